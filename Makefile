@@ -1,0 +1,35 @@
+# Two entry points: `make demo` (the main job on the built-in simulated orchard) and `make test`.
+# Both set up everything on a fresh machine: the system library Open3D needs, a private virtual
+# environment in .venv (our top-level package names, `datasets` above all, clash with other
+# projects in a shared environment), and the package with its test extra.
+VENV    := .venv
+PY      := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed
+CACHE   ?= $(HOME)/.cache/orchard-slam
+DEMO    := $(CACHE)/demo
+
+.PHONY: setup demo test clean-demo
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then \
+	  if [ "$$(id -u)" = 0 ]; then (apt-get update -qq && apt-get install -y -qq libusb-1.0-0) >/dev/null; \
+	  elif command -v sudo >/dev/null && sudo -n true 2>/dev/null; then (sudo apt-get update -qq && sudo apt-get install -y -qq libusb-1.0-0) >/dev/null; \
+	  else echo "Open3D needs libusb-1.0-0: run 'sudo apt-get install libusb-1.0-0', then make again" >&2; exit 1; fi; \
+	fi
+	@[ -x $(PY) ] || python3 -m venv $(VENV)
+	@$(PY) -m pip install -q --disable-pip-version-check --upgrade pip
+	@$(PY) -m pip install -q --disable-pip-version-check -e '.[test]'
+	@touch $(STAMP)
+
+demo: setup
+	@mkdir -p $(DEMO)
+	@[ -f $(DEMO)/sim/ground_truth.tum ] || $(VENV)/bin/orchard-sim --scenario orchard-rows --seed 1 -o $(DEMO)/sim
+	$(VENV)/bin/orchard-info $(DEMO)/sim/bag
+
+test: setup
+	$(PY) -m pytest -n 2 -q
+
+clean-demo:
+	rm -rf $(DEMO)

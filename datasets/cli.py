@@ -1,0 +1,69 @@
+"""Commands of the data layer: `orchard-info` and `orchard-sim`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from datasets.cli_common import (
+    ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
+    make_app, print_summary, progress_bar, results_dir, write_results,
+)
+
+info_app = make_app("Describe a bag, log or frame folder: topics, rates, LiDAR fields, IMU gravity, static transforms.")
+sim_app = make_app("Simulate an orchard run and write a bag with ground truth.")
+
+
+@info_app.command()
+@guarded("orchard-info")
+def info(
+    path: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder/.db3/.mcap, CARMEN log, KITTI/PCD folder."),
+    output: Optional[Path] = OutputOpt,
+    json_out: bool = JsonOpt,
+    version: bool = VersionOpt,
+) -> None:
+    from datasets.info import describe, render
+
+    report = describe(path)
+    if output is not None:
+        write_results(results_dir("orchard-info", output), report)
+    if json_out:
+        write_results(None, report, as_json=True)
+    else:
+        render(report)
+
+
+@sim_app.command()
+@guarded("orchard-sim")
+def sim(
+    scenario: str = typer.Option("orchard-rows", "--scenario", help="orchard-rows, waypoints, calibration or obstacles."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Seconds to simulate (default: the scenario's)."),
+    seed: int = typer.Option(0, "--seed", help="World and noise seed; the same seed gives the same bag."),
+    bag_format: str = typer.Option("ros2", "--format", help="ros1 or ros2."),
+    output: Optional[Path] = OutputOpt,
+    config: Optional[Path] = ConfigOpt,
+    dump_config: bool = DumpConfigOpt,
+    json_out: bool = JsonOpt,
+    version: bool = VersionOpt,
+) -> None:
+    from datasets.sim import scenario_config, simulate
+
+    cfg = scenario_config(scenario, config_path=config, duration_s=duration, seed=seed, bag_format=bag_format)
+    if dump_config:
+        dump_config_and_exit(cfg)
+    out = results_dir("orchard-sim", output)
+    with progress_bar(f"simulating {scenario}") as update:
+        summary = simulate(cfg, out, progress=update)
+    write_results(out, summary, cfg, as_json=json_out)
+    if not json_out:
+        print_summary(f"orchard-sim {scenario} -> {out}", summary)
+
+
+def info_main() -> None:
+    info_app()
+
+
+def sim_main() -> None:
+    sim_app()

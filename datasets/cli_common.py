@@ -1,0 +1,194 @@
+"""What every `orchard-*` command shares: options, the results folder, one-line errors, summaries.
+
+Commands stay thin: parse, call one library function, report. Heavy imports (Open3D, GTSAM,
+KISS-ICP) happen inside the command bodies so that `--help` answers at once.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import os
+import sys
+import traceback
+from datetime import datetime
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import typer
+
+from datasets import __version__
+from datasets.errors import OrchardError
+
+# Reusable option declarations (typer reads them from the default values).
+OutputOpt = typer.Option(None, "-o", "--output", help="Results folder (default results/<command>-<timestamp>/).")
+JsonOpt = typer.Option(False, "--json", help="Print the summary as one JSON object.")
+ConfigOpt = typer.Option(None, "--config", help="YAML file overriding the default settings.")
+DumpConfigOpt = typer.Option(False, "--dump-config", help="Print the settings in effect as YAML and exit.")
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"orchard-slam {__version__}")
+        raise typer.Exit()
+
+
+VersionOpt = typer.Option(False, "--version", callback=_print_version, is_eager=True, help="Print the version and exit.")
+
+
+def make_app(help_text: str) -> typer.Typer:
+    """A one-command typer app with tracebacks off (errors are reported by `guarded`)."""
+    return typer.Typer(
+        help=help_text,
+        add_completion=False,
+        pretty_exceptions_enable=False,
+        context_settings={"help_option_names": ["-h", "--help"]},
+    )
+
+
+def fail(command: str, message: str) -> None:
+    """Print one line naming the problem and exit 1."""
+    typer.echo(f"{command}: error: {message}", err=True)
+    raise typer.Exit(1)
+
+
+def guarded(command: str) -> Callable:
+    """Decorator for a command body: known errors become one line on stderr and exit status 1.
+
+    Set ORCHARD_DEBUG=1 to see the traceback of an unexpected error.
+    """
+
+    def wrap(fn: Callable) -> Callable:
+        @functools.wraps(fn)
+        def inner(*args, **kwargs):
+            try:
+                return fn(*args, **kwargs)
+            except (typer.Exit, typer.Abort, SystemExit):
+                raise
+            except KeyboardInterrupt:
+                typer.echo(f"{command}: interrupted", err=True)
+                raise typer.Exit(130)
+            except OrchardError as exc:
+                fail(command, str(exc))
+            except OSError as exc:
+                name = f": {exc.filename}" if exc.filename else ""
+                fail(command, f"{exc.strerror or exc}{name}")
+            except Exception as exc:  # a bug: still one line, the traceback on request
+                if os.environ.get("ORCHARD_DEBUG"):
+                    traceback.print_exc()
+                fail(command, f"internal error ({type(exc).__name__}: {exc}); rerun with ORCHARD_DEBUG=1 for details")
+
+        return inner
+
+    return wrap
+
+
+def results_dir(command: str, output: Optional[Path]) -> Path:
+    """The folder a command writes to: `output`, or results/<command>-<timestamp>/ with `latest` beside it."""
+    if output is not None:
+        output = Path(output)
+        output.mkdir(parents=True, exist_ok=True)
+        return output
+    root = Path("results")
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = root / f"{command}-{stamp}"
+    suffix = 1
+    while out.exists():
+        out = root / f"{command}-{stamp}-{suffix}"
+        suffix += 1
+    out.mkdir(parents=True)
+    latest = root / "latest"
+    if latest.is_symlink() or latest.exists():
+        latest.unlink()
+    latest.symlink_to(out.name)
+    return out
+
+
+def _jsonable(value: Any) -> Any:
+    import numpy as np
+
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def to_json(summary: dict) -> str:
+    return json.dumps(_jsonable(summary), indent=2)
+
+
+def write_results(out_dir: Optional[Path], summary: dict, config: Any = None, as_json: bool = False) -> None:
+    """Write summary.json (and config.yaml) into `out_dir`; print the summary as JSON when asked."""
+    text = to_json(summary)
+    if out_dir is not None:
+        (out_dir / "summary.json").write_text(text + "\n")
+        if config is not None:
+            from datasets.config import dump_yaml
+
+            (out_dir / "config.yaml").write_text(dump_yaml(config))
+    if as_json:
+        sys.stdout.write(text + "\n")
+
+
+def dump_config_and_exit(config: Any) -> None:
+    from datasets.config import dump_yaml
+
+    sys.stdout.write(dump_yaml(config))
+    raise typer.Exit()
+
+
+class progress_bar:
+    """Context manager yielding `update(done, total)` for library progress callbacks.
+
+    Drawn on stderr with rich, so that `--json` output on stdout stays clean; silent when
+    stderr is not a terminal unless `force` is set.
+    """
+
+    def __init__(self, description: str, force: bool = False):
+        self.description = description
+        self.enabled = force or sys.stderr.isatty()
+
+    def __enter__(self) -> Callable[[float, float], None]:
+        if not self.enabled:
+            return lambda done, total: None
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TimeRemainingColumn
+
+        self._progress = Progress(
+            "[progress.description]{task.description}", BarColumn(), "{task.percentage:>3.0f}%",
+            TimeRemainingColumn(), console=Console(stderr=True), transient=True,
+        )
+        self._progress.start()
+        self._task = self._progress.add_task(self.description, total=None)
+
+        def update(done: float, total: float) -> None:
+            self._progress.update(self._task, completed=done, total=total)
+
+        return update
+
+    def __exit__(self, *exc) -> None:
+        if self.enabled:
+            self._progress.stop()
+
+
+def print_summary(title: str, summary: dict) -> None:
+    """A person-readable two-column table of the top-level scalar figures of a summary."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=title, show_header=False)
+    for key, value in summary.items():
+        if isinstance(value, float):
+            value = f"{value:.4g}"
+        if not isinstance(value, (dict, list)):
+            table.add_row(str(key), str(value))
+    Console().print(table)

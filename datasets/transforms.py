@@ -1,0 +1,78 @@
+"""Rigid transforms as 4x4 matrices. Quaternions are always named by order: `xyzw` here."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from datasets.errors import ConfigError
+
+
+def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation and (3,) translation -> (4, 4) transform."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = t
+    return T
+
+
+def invert(T: np.ndarray) -> np.ndarray:
+    """Inverse of one (4, 4) or a stack (..., 4, 4) of rigid transforms."""
+    R = T[..., :3, :3]
+    t = T[..., :3, 3]
+    out = np.zeros_like(T)
+    Rt = np.swapaxes(R, -1, -2)
+    out[..., :3, :3] = Rt
+    out[..., :3, 3] = -np.einsum("...ij,...j->...i", Rt, t)
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def from_xyz_quat_xyzw(xyz, quat_xyzw) -> np.ndarray:
+    """Translation (3,) and quaternion (qx, qy, qz, qw) -> (4, 4); stacks (N, 3), (N, 4) -> (N, 4, 4)."""
+    xyz = np.asarray(xyz, dtype=np.float64)
+    quat = np.asarray(quat_xyzw, dtype=np.float64)
+    R = Rotation.from_quat(quat).as_matrix()
+    T = np.zeros(xyz.shape[:-1] + (4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = xyz
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def to_xyz_quat_xyzw(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(…, 4, 4) -> translation (…, 3) and quaternion (…, 4) in (qx, qy, qz, qw) order, qw >= 0."""
+    quat = Rotation.from_matrix(T[..., :3, :3]).as_quat()
+    quat = np.where(quat[..., 3:4] < 0, -quat, quat)
+    return T[..., :3, 3].copy(), quat
+
+
+def from_xyz_rpy(x=0.0, y=0.0, z=0.0, roll=0.0, pitch=0.0, yaw=0.0) -> np.ndarray:
+    """Translation in metres and roll/pitch/yaw in radians (R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    R = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
+    return make_T(R, [x, y, z])
+
+
+def se2(x: float, y: float, yaw: float) -> np.ndarray:
+    """Planar pose as a (4, 4) transform."""
+    return from_xyz_rpy(x, y, 0.0, 0.0, 0.0, yaw)
+
+
+def yaw_of(T: np.ndarray) -> np.ndarray:
+    """Heading (rad) of one or a stack of transforms."""
+    return np.arctan2(T[..., 1, 0], T[..., 0, 0])
+
+
+def parse_pose(text: str, what: str = "pose") -> np.ndarray:
+    """Parse 'x,y,z,qx,qy,qz,qw' (the command-line form of an extrinsic) into (4, 4)."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 7:
+        raise ConfigError(f"{what} must be 'x,y,z,qx,qy,qz,qw', got '{text}'")
+    quat = np.asarray(values[3:])
+    norm = np.linalg.norm(quat)
+    if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
+        raise ConfigError(f"{what}: quaternion (qx,qy,qz,qw) must have unit norm, got {norm:.6f}")
+    return from_xyz_quat_xyzw(values[:3], quat / norm)

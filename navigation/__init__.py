@@ -1,0 +1,1 @@
+"""How do I get there: costmaps, global planners, DWA, skid-steer kinematics, missions."""

@@ -1,0 +1,48 @@
+"""The package order of DESIGN.md: datasets < mapping < slam < {calibration, navigation}."""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+RANK = {"datasets": 0, "mapping": 1, "slam": 2, "calibration": 3, "navigation": 3}
+
+
+def imported_packages(path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            names.add(node.module.split(".")[0])
+    return names & set(RANK)
+
+
+def forbidden(importer: str, imported: str) -> bool:
+    if importer == imported:
+        return False
+    return RANK[imported] >= RANK[importer]
+
+
+def test_the_five_packages_exist():
+    assert all((ROOT / name / "__init__.py").is_file() for name in RANK)
+
+
+@pytest.mark.parametrize("package", sorted(RANK))
+def test_imports_point_down_the_package_order(package):
+    wrong = []
+    for path in sorted((ROOT / package).rglob("*.py")):
+        for imported in imported_packages(path):
+            if forbidden(package, imported):
+                wrong.append(f"{path.relative_to(ROOT)} imports {imported}")
+    assert wrong == []
+
+
+def test_the_rule_itself_rejects_upward_and_sideways_imports():
+    assert forbidden("datasets", "slam")
+    assert forbidden("navigation", "calibration")
+    assert forbidden("calibration", "navigation")
+    assert not forbidden("navigation", "slam")
+    assert not forbidden("slam", "mapping")
