@@ -1,0 +1,307 @@
+"""Write records into ROS 1 bags and ROS 2 bags (sqlite3 or mcap) through rosbags.
+
+The message type follows from the record type: ImuSample -> sensor_msgs/Imu, LidarScan ->
+sensor_msgs/PointCloud2, LaserScan2D -> sensor_msgs/LaserScan, WheelOdometry -> nav_msgs/Odometry,
+PoseStamped -> geometry_msgs/PoseStamped, GnssFix -> sensor_msgs/NavSatFix, StaticTransform lists ->
+tf2_msgs/TFMessage. A LiDAR scan is laid out like one vendor's driver (`LIDAR_LAYOUTS`), each with
+its own per-point time convention, so that readers can be tested against all of them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from datasets.errors import DatasetError
+from datasets.records import (
+    GnssFix, ImuSample, LaserScan2D, LidarScan, PoseStamped, StaticTransform, WheelOdometry,
+)
+from datasets.transforms import to_xyz_quat_xyzw
+
+# sensor_msgs/PointField datatypes
+INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
+_NUMPY_OF = {INT8: "i1", UINT8: "u1", INT16: "i2", UINT16: "u2", INT32: "i4", UINT32: "u4", FLOAT32: "f4", FLOAT64: "f8"}
+
+# name -> (fields as (name, offset, datatype), point_step). Offsets copy the drivers' own layouts,
+# padding included (velodyne's PCL-aligned points leave gaps; robosense packs a float64 unaligned).
+LIDAR_LAYOUTS: dict[str, tuple[tuple[tuple[str, int, int], ...], int]] = {
+    # rslidar_sdk: absolute float64 seconds per point
+    "robosense": ((("x", 0, FLOAT32), ("y", 4, FLOAT32), ("z", 8, FLOAT32), ("intensity", 12, FLOAT32),
+                   ("ring", 16, UINT16), ("timestamp", 18, FLOAT64)), 26),
+    # velodyne_pointcloud PointXYZIRT through PCL: float32 seconds relative to the header stamp
+    "velodyne": ((("x", 0, FLOAT32), ("y", 4, FLOAT32), ("z", 8, FLOAT32), ("intensity", 16, FLOAT32),
+                  ("ring", 20, UINT16), ("time", 24, FLOAT32)), 32),
+    # ouster-ros: uint32 nanoseconds from the scan start (the header stamp)
+    "ouster": ((("x", 0, FLOAT32), ("y", 4, FLOAT32), ("z", 8, FLOAT32), ("intensity", 12, FLOAT32),
+                ("t", 16, UINT32), ("reflectivity", 20, UINT16), ("ring", 22, UINT16),
+                ("ambient", 24, UINT16), ("range", 28, UINT32)), 32),
+    # livox (CustomMsg converted to a cloud): uint32 nanoseconds from the header stamp, line = ring
+    "livox": ((("x", 0, FLOAT32), ("y", 4, FLOAT32), ("z", 8, FLOAT32), ("intensity", 12, FLOAT32),
+               ("tag", 16, UINT8), ("line", 17, UINT8), ("offset_time", 20, UINT32)), 24),
+}
+
+_TF_MESSAGE_ROS1 = "geometry_msgs/TransformStamped[] transforms\n"
+
+
+def layout_dtype(layout: str) -> np.dtype:
+    """The little-endian numpy structured dtype of one vendor layout (itemsize = point_step)."""
+    fields, step = LIDAR_LAYOUTS[layout]
+    return np.dtype({
+        "names": [f[0] for f in fields],
+        "formats": ["<" + _NUMPY_OF[f[2]] for f in fields],
+        "offsets": [f[1] for f in fields],
+        "itemsize": step,
+    })
+
+
+def _typestore(fmt: str):
+    from rosbags.typesys import Stores, get_typestore, get_types_from_msg
+
+    if fmt == "ros1":
+        store = get_typestore(Stores.ROS1_NOETIC)
+        store.register(get_types_from_msg(_TF_MESSAGE_ROS1, "tf2_msgs/msg/TFMessage"))
+        return store
+    return get_typestore(Stores.ROS2_HUMBLE)
+
+
+class _Messages:
+    """Builds rosbags message objects from records for one ROS version."""
+
+    def __init__(self, store, ros1: bool, lidar_layout: str):
+        self.store = store
+        self.ros1 = ros1
+        self.layout = lidar_layout
+        self.T = store.types
+
+    def time(self, stamp_ns: int):
+        sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+        return self.T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec)
+
+    def header(self, stamp_ns: int, frame: str):
+        Header = self.T["std_msgs/msg/Header"]
+        if self.ros1:
+            return Header(seq=0, stamp=self.time(stamp_ns), frame_id=frame)
+        return Header(stamp=self.time(stamp_ns), frame_id=frame)
+
+    def vector3(self, v):
+        return self.T["geometry_msgs/msg/Vector3"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+    def quaternion(self, q_xyzw):
+        return self.T["geometry_msgs/msg/Quaternion"](x=float(q_xyzw[0]), y=float(q_xyzw[1]), z=float(q_xyzw[2]), w=float(q_xyzw[3]))
+
+    def pose(self, T: np.ndarray):
+        xyz, q = to_xyz_quat_xyzw(np.asarray(T))
+        point = self.T["geometry_msgs/msg/Point"](x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
+        return self.T["geometry_msgs/msg/Pose"](position=point, orientation=self.quaternion(q))
+
+    def imu(self, rec: ImuSample):
+        unknown = np.zeros(9)
+        unknown[0] = -1.0  # sensor_msgs/Imu: no orientation estimate
+        return self.T["sensor_msgs/msg/Imu"](
+            header=self.header(rec.stamp_ns, rec.frame),
+            orientation=self.quaternion((0.0, 0.0, 0.0, 1.0)), orientation_covariance=unknown,
+            angular_velocity=self.vector3(rec.gyro), angular_velocity_covariance=np.zeros(9),
+            linear_acceleration=self.vector3(rec.accel), linear_acceleration_covariance=np.zeros(9),
+        )
+
+    def pointcloud(self, rec: LidarScan):
+        fields, step = LIDAR_LAYOUTS[self.layout]
+        n = len(rec)
+        cloud = np.zeros(n, dtype=layout_dtype(self.layout))
+        cloud["x"], cloud["y"], cloud["z"] = rec.points[:, 0], rec.points[:, 1], rec.points[:, 2]
+        if rec.intensity is not None:
+            cloud["intensity"] = rec.intensity
+        ring = rec.ring if rec.ring is not None else np.zeros(n, np.uint16)
+        offset_ns = rec.point_stamps_ns - np.int64(rec.stamp_ns)
+        if self.layout == "robosense":
+            cloud["ring"] = ring
+            cloud["timestamp"] = rec.point_stamps_ns / 1e9
+        elif self.layout == "velodyne":
+            cloud["ring"] = ring
+            cloud["time"] = offset_ns / 1e9
+        else:
+            if n and (offset_ns.min() < 0 or offset_ns.max() > np.iinfo(np.uint32).max):
+                raise DatasetError(
+                    f"{self.layout} layout stores point times as uint32 ns after the header stamp; "
+                    f"this scan spans {offset_ns.min()}..{offset_ns.max()} ns")
+            if self.layout == "ouster":
+                cloud["t"] = offset_ns
+                cloud["ring"] = ring
+                cloud["range"] = np.round(np.linalg.norm(rec.points, axis=1) * 1000.0)
+            else:
+                cloud["offset_time"] = offset_ns
+                cloud["line"] = ring
+        PointField = self.T["sensor_msgs/msg/PointField"]
+        return self.T["sensor_msgs/msg/PointCloud2"](
+            header=self.header(rec.stamp_ns, rec.frame), height=1, width=n,
+            fields=[PointField(name=name, offset=off, datatype=dt, count=1) for name, off, dt in fields],
+            is_bigendian=False, point_step=step, row_step=step * n,
+            data=np.frombuffer(cloud.tobytes(), dtype=np.uint8), is_dense=bool(np.isfinite(rec.points).all()),
+        )
+
+    def laserscan(self, rec: LaserScan2D):
+        n = rec.ranges_m.shape[0]
+        intensities = rec.intensities if rec.intensities is not None else np.zeros(0, np.float32)
+        return self.T["sensor_msgs/msg/LaserScan"](
+            header=self.header(rec.stamp_ns, rec.frame),
+            angle_min=float(rec.angle_min_rad), angle_max=float(rec.angle_min_rad + rec.angle_increment_rad * max(n - 1, 0)),
+            angle_increment=float(rec.angle_increment_rad), time_increment=float(rec.time_increment_s),
+            scan_time=float(rec.time_increment_s * n), range_min=float(rec.range_min_m), range_max=float(rec.range_max_m),
+            ranges=rec.ranges_m.astype(np.float32), intensities=np.asarray(intensities, np.float32),
+        )
+
+    def odometry(self, rec: WheelOdometry):
+        T = self.T
+        return T["nav_msgs/msg/Odometry"](
+            header=self.header(rec.stamp_ns, rec.frame), child_frame_id=rec.child_frame,
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=self.pose(rec.T_odom_base), covariance=np.zeros(36)),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](
+                twist=T["geometry_msgs/msg/Twist"](linear=self.vector3(rec.linear_mps), angular=self.vector3(rec.angular_radps)),
+                covariance=np.zeros(36)),
+        )
+
+    def posestamped(self, rec: PoseStamped):
+        return self.T["geometry_msgs/msg/PoseStamped"](header=self.header(rec.stamp_ns, rec.frame), pose=self.pose(rec.T))
+
+    def navsatfix(self, rec: GnssFix):
+        status = self.T["sensor_msgs/msg/NavSatStatus"](status=0, service=1)  # STATUS_FIX, SERVICE_GPS
+        return self.T["sensor_msgs/msg/NavSatFix"](
+            header=self.header(rec.stamp_ns, rec.frame), status=status,
+            latitude=float(rec.latitude_deg), longitude=float(rec.longitude_deg), altitude=float(rec.altitude_m),
+            position_covariance=rec.covariance.reshape(9).copy(), position_covariance_type=3,  # COVARIANCE_TYPE_KNOWN
+        )
+
+    def tf(self, transforms: list[StaticTransform], stamp_ns: int):
+        T = self.T
+        out = []
+        for tr in transforms:
+            xyz, q = to_xyz_quat_xyzw(tr.T_parent_child)
+            out.append(T["geometry_msgs/msg/TransformStamped"](
+                header=self.header(stamp_ns, tr.parent), child_frame_id=tr.child,
+                transform=T["geometry_msgs/msg/Transform"](translation=self.vector3(xyz), rotation=self.quaternion(q))))
+        return T["tf2_msgs/msg/TFMessage"](transforms=out)
+
+
+# record type -> (message type, builder method name)
+_MESSAGE_OF: dict[type, tuple[str, str]] = {
+    ImuSample: ("sensor_msgs/msg/Imu", "imu"),
+    LidarScan: ("sensor_msgs/msg/PointCloud2", "pointcloud"),
+    LaserScan2D: ("sensor_msgs/msg/LaserScan", "laserscan"),
+    WheelOdometry: ("nav_msgs/msg/Odometry", "odometry"),
+    PoseStamped: ("geometry_msgs/msg/PoseStamped", "posestamped"),
+    GnssFix: ("sensor_msgs/msg/NavSatFix", "navsatfix"),
+}
+TF_MSGTYPE = "tf2_msgs/msg/TFMessage"
+
+
+class BagWriter:
+    """Context manager writing records into a new bag.
+
+    path : a `.bag` file (fmt="ros1") or a bag folder (fmt="ros2", storage "sqlite3" or "mcap").
+    Messages are stamped in the log with `log_time_ns`, by default the record's `stamp_ns`.
+    """
+
+    def __init__(self, path: str | Path, fmt: str = "ros2", storage: str = "sqlite3", lidar_layout: str = "robosense"):
+        if fmt not in ("ros1", "ros2"):
+            raise DatasetError(f"bag format must be 'ros1' or 'ros2', got '{fmt}'")
+        if storage not in ("sqlite3", "mcap"):
+            raise DatasetError(f"bag storage must be 'sqlite3' or 'mcap', got '{storage}'")
+        if lidar_layout not in LIDAR_LAYOUTS:
+            raise DatasetError(f"unknown LiDAR layout '{lidar_layout}' (known: {', '.join(LIDAR_LAYOUTS)})")
+        self.path = Path(path)
+        self.fmt = fmt
+        self.storage = storage
+        self.lidar_layout = lidar_layout
+        self._writer: Any = None
+        self._connections: dict[str, Any] = {}
+        self._store = None
+        self._messages: _Messages | None = None
+        self._serialize: Callable | None = None
+
+    # 1. Open the rosbags writer of the chosen format.
+    def open(self) -> "BagWriter":
+        if self.path.exists():
+            raise DatasetError(f"{self.path}: exists already, not overwriting")
+        self._store = _typestore(self.fmt)
+        self._messages = _Messages(self._store, self.fmt == "ros1", self.lidar_layout)
+        try:
+            if self.fmt == "ros1":
+                from rosbags.rosbag1 import Writer
+
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._writer = Writer(self.path)
+                self._serialize = self._store.serialize_ros1
+            else:
+                from rosbags.rosbag2 import StoragePlugin, Writer
+
+                plugin = StoragePlugin.MCAP if self.storage == "mcap" else StoragePlugin.SQLITE3
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._writer = Writer(self.path, version=8, storage_plugin=plugin)
+                self._serialize = self._store.serialize_cdr
+            self._writer.open()
+        except Exception as exc:  # rosbags' WriterError, OSError
+            raise DatasetError(f"{self.path}: cannot create bag ({exc})") from None
+        return self
+
+    def close(self) -> None:
+        if self._writer is not None:
+            writer, self._writer = self._writer, None
+            try:
+                writer.close()
+            except Exception as exc:
+                raise DatasetError(f"{self.path}: cannot finish bag ({exc})") from None
+
+    def __enter__(self) -> "BagWriter":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # 2. One connection per topic, created on first use, with latching for /tf_static.
+    def _connection(self, topic: str, msgtype: str, latched: bool = False):
+        conn = self._connections.get(topic)
+        if conn is not None:
+            if conn.msgtype != msgtype:
+                raise DatasetError(f"topic {topic} already carries {conn.msgtype}, cannot write {msgtype}")
+            return conn
+        if self.fmt == "ros1":
+            conn = self._writer.add_connection(topic, msgtype, typestore=self._store, latching=1 if latched else None)
+        else:
+            qos = _transient_local_qos() if latched else ()
+            conn = self._writer.add_connection(topic, msgtype, typestore=self._store, offered_qos_profiles=qos)
+        self._connections[topic] = conn
+        return conn
+
+    def _write_message(self, topic: str, msgtype: str, message, log_time_ns: int, latched: bool = False) -> None:
+        if self._writer is None:
+            raise DatasetError(f"{self.path}: bag is not open for writing")
+        conn = self._connection(topic, msgtype, latched)
+        self._writer.write(conn, int(log_time_ns), self._serialize(message, msgtype))
+
+    # 3. Records, static and dynamic transforms.
+    def write(self, topic: str, record, log_time_ns: int | None = None) -> None:
+        """Write one record on `topic`, as the message type its record type maps to."""
+        kind = _MESSAGE_OF.get(type(record))
+        if kind is None:
+            raise DatasetError(f"cannot write a {type(record).__name__} into a bag (topic {topic})")
+        msgtype, builder = kind
+        message = getattr(self._messages, builder)(record)
+        self._write_message(topic, msgtype, message, record.stamp_ns if log_time_ns is None else log_time_ns)
+
+    def write_static_transforms(self, transforms: list[StaticTransform], stamp_ns: int) -> None:
+        """All static transforms in one latched TFMessage on /tf_static."""
+        self._write_message("/tf_static", TF_MSGTYPE, self._messages.tf(transforms, stamp_ns), stamp_ns, latched=True)
+
+    def write_transforms(self, transforms: list[StaticTransform], stamp_ns: int, topic: str = "/tf") -> None:
+        """One TFMessage with `transforms` stamped `stamp_ns` (e.g. odom -> base_link on /tf)."""
+        self._write_message(topic, TF_MSGTYPE, self._messages.tf(transforms, stamp_ns), stamp_ns)
+
+
+def _transient_local_qos():
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    zero = QosTime(0, 0)
+    return [Qos(QosHistory.KEEP_LAST, 1, QosReliability.RELIABLE, QosDurability.TRANSIENT_LOCAL,
+                zero, zero, QosLiveliness.AUTOMATIC, zero, False)]
