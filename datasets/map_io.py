@@ -1,0 +1,230 @@
+"""ROS map_server / Nav2 map files: a YAML description beside a grey-scale image.
+
+YAML keys (Nav2 `map_io`): `image` (relative to the YAML file unless absolute), `resolution`
+(m/cell), `origin` [x, y, yaw] of the lower-left pixel, `negate` (0/1 or bool), `occupied_thresh`,
+`free_thresh` and the optional `mode` (trinary by default, scale, raw).
+
+Loading follows Nav2's rules pixel for pixel: `shade` is the mean of the colour channels in
+[0, 1] (in trinary mode an alpha channel is averaged in, opaque counting as white), `occ` is
+`1 - shade` (`shade` when `negate`); trinary: `occ > occupied_thresh` -> 100, `occ < free_thresh`
+-> 0, else -1; scale: a pixel that is not fully opaque -> -1, else the same thresholds with the
+values between scaled linearly to 0..100; raw: `round(255 shade)` when in 0..100, else -1.
+The origin yaw is read (see `read_map_metadata`) but, as in Nav2, not applied.
+
+Saving writes the trinary pgm of `map_saver`: 0 occupied, 254 free, 205 unknown, the origin at
+the lower-left pixel, yaw 0, and `free_thresh: 0.196` (as ROS 1 map_saver) so that the 205 of
+unknown cells loads back as unknown rather than free. Files written here load back to the same
+grid and are rewritten byte for byte.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from datasets.errors import MapFileError
+from datasets.records import OccupancyGrid
+
+MODES = ("trinary", "scale", "raw")
+SAVE_OCCUPIED_THRESH = 0.65
+SAVE_FREE_THRESH = 0.196
+FREE_PIXEL, UNKNOWN_PIXEL, OCCUPIED_PIXEL = 254, 205, 0
+REQUIRED_KEYS = ("image", "resolution", "origin", "negate", "occupied_thresh", "free_thresh")
+
+
+@dataclass(frozen=True)
+class MapMetadata:
+    """The YAML half of a map file, validated. `image_path` is resolved against the YAML's folder."""
+
+    image_path: Path
+    resolution_m: float
+    origin_xy: tuple[float, float]
+    origin_yaw_rad: float
+    negate: bool
+    occupied_thresh: float
+    free_thresh: float
+    mode: str = "trinary"
+
+
+def _number(doc: dict, key: str, where: Path) -> float:
+    value = doc[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise MapFileError(f"map file {where}: '{key}' must be a finite number, got {value!r}")
+    return float(value)
+
+
+def read_map_metadata(yaml_path: str | Path) -> MapMetadata:
+    """Read and check a map YAML file; raises MapFileError naming the problem."""
+    yaml_path = Path(yaml_path)
+    if not yaml_path.is_file():
+        raise MapFileError(f"map file not found: {yaml_path}")
+    try:
+        doc = yaml.safe_load(yaml_path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise MapFileError(f"map file {yaml_path} is not valid YAML: {first}") from None
+    if not isinstance(doc, dict):
+        raise MapFileError(f"map file {yaml_path} must hold a mapping of map_server keys")
+    missing = [key for key in REQUIRED_KEYS if key not in doc]
+    if missing:
+        raise MapFileError(f"map file {yaml_path} lacks {', '.join(repr(k) for k in missing)}")
+
+    image = doc["image"]
+    if not isinstance(image, str) or not image.strip():
+        raise MapFileError(f"map file {yaml_path}: 'image' must name an image file, got {image!r}")
+    image_path = Path(image) if Path(image).is_absolute() else yaml_path.parent / image
+
+    resolution = _number(doc, "resolution", yaml_path)
+    if resolution <= 0:
+        raise MapFileError(f"map file {yaml_path}: 'resolution' must be positive, got {resolution}")
+
+    origin = doc["origin"]
+    if not isinstance(origin, (list, tuple)) or len(origin) != 3:
+        raise MapFileError(f"map file {yaml_path}: 'origin' must be [x, y, yaw], got {origin!r}")
+    origin_values = [_number({"origin": v}, "origin", yaml_path) for v in origin]
+
+    negate = doc["negate"]
+    if isinstance(negate, bool):
+        negate_flag = negate
+    elif isinstance(negate, int) and negate in (0, 1):
+        negate_flag = bool(negate)
+    else:
+        raise MapFileError(f"map file {yaml_path}: 'negate' must be 0 or 1, got {negate!r}")
+
+    occupied = _number(doc, "occupied_thresh", yaml_path)
+    free = _number(doc, "free_thresh", yaml_path)
+    if not (0.0 <= free < occupied <= 1.0):
+        raise MapFileError(
+            f"map file {yaml_path}: thresholds must satisfy 0 <= free_thresh < occupied_thresh <= 1, "
+            f"got free_thresh {free} and occupied_thresh {occupied}"
+        )
+
+    mode = doc.get("mode", "trinary")
+    if mode not in MODES:
+        raise MapFileError(f"map file {yaml_path}: 'mode' must be one of {', '.join(MODES)}, got {mode!r}")
+
+    return MapMetadata(
+        image_path=image_path, resolution_m=resolution, origin_xy=(origin_values[0], origin_values[1]),
+        origin_yaw_rad=origin_values[2], negate=negate_flag, occupied_thresh=occupied, free_thresh=free,
+        mode=mode,
+    )
+
+
+def _read_image(path: Path) -> np.ndarray:
+    """(H, W) or (H, W, C) image as stored (BGR[A] order from OpenCV), top row first."""
+    import cv2
+
+    if not path.is_file():
+        raise MapFileError(f"map image not found: {path}")
+    raw = np.fromfile(path, dtype=np.uint8)
+    image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+    if image is None or image.size == 0:
+        raise MapFileError(f"map image {path} cannot be read as an image")
+    if image.dtype not in (np.uint8, np.uint16):
+        raise MapFileError(f"map image {path} has unsupported pixel type {image.dtype}")
+    return image
+
+
+def pixels_to_cells(image: np.ndarray, meta: MapMetadata) -> np.ndarray:
+    """Nav2's pixel rules. image : (H, W[, C]) uint8/uint16, top row first -> (H, W) int8 cells,
+    still top row first."""
+    full_scale = float(np.iinfo(image.dtype).max)
+    pixels = image.astype(np.float64) / full_scale
+    if pixels.ndim == 2:
+        pixels = pixels[..., None]
+    channels = pixels.shape[2]
+    # Grey images count as three equal colour channels, as Magick reports them.
+    colour = pixels[..., :3] if channels >= 3 else np.repeat(pixels[..., :1], 3, axis=2)
+    alpha = pixels[..., -1] if channels in (2, 4) else None
+    if meta.mode == "trinary" and alpha is not None:
+        colour = np.concatenate([colour, alpha[..., None]], axis=2)
+    shade = colour.mean(axis=2)
+    occ = shade if meta.negate else 1.0 - shade
+
+    cells = np.full(shade.shape, OccupancyGrid.UNKNOWN, dtype=np.int8)
+    if meta.mode == "raw":
+        percent = np.floor(shade * 255.0 + 0.5)
+        inside = (percent >= 0) & (percent <= 100)
+        cells[inside] = percent[inside].astype(np.int8)
+        return cells
+    occupied = occ > meta.occupied_thresh
+    free = ~occupied & (occ < meta.free_thresh)
+    cells[occupied] = OccupancyGrid.OCCUPIED
+    cells[free] = OccupancyGrid.FREE
+    if meta.mode == "scale":
+        between = ~occupied & ~free
+        ratio = (occ - meta.free_thresh) / (meta.occupied_thresh - meta.free_thresh)
+        cells[between] = np.rint(ratio[between] * 100.0).astype(np.int8)
+        if alpha is not None:
+            cells[alpha < 1.0] = OccupancyGrid.UNKNOWN
+    return cells
+
+
+def load_map(yaml_path: str | Path, frame: str = "map") -> OccupancyGrid:
+    """Load a map_server map (YAML + pgm/png/bmp image) into an OccupancyGrid in `frame`.
+
+    Row 0 of the grid is the lowest y, so the image (top row first) is flipped. The origin yaw is
+    ignored, as Nav2 does; read it with `read_map_metadata` when it matters.
+    """
+    meta = read_map_metadata(yaml_path)
+    if meta.origin_yaw_rad != 0.0:
+        warnings.warn(
+            f"map {yaml_path}: origin yaw {meta.origin_yaw_rad} rad is ignored, as Nav2 ignores it", stacklevel=2
+        )
+    image = _read_image(meta.image_path)
+    cells = pixels_to_cells(image, meta)
+    return OccupancyGrid(np.flipud(cells), meta.resolution_m, meta.origin_xy, frame)
+
+
+def grid_to_pixels(data: np.ndarray) -> np.ndarray:
+    """(H, W) int8 cells -> (H, W) uint8 trinary pixels (same row order)."""
+    data = np.asarray(data)
+    free_max = int(np.rint(SAVE_FREE_THRESH * 100.0))
+    occupied_min = int(np.rint(SAVE_OCCUPIED_THRESH * 100.0))
+    known = (data >= 0) & (data <= 100)
+    pixels = np.full(data.shape, UNKNOWN_PIXEL, dtype=np.uint8)
+    pixels[known & (data <= free_max)] = FREE_PIXEL
+    pixels[known & (data >= occupied_min)] = OCCUPIED_PIXEL
+    return pixels
+
+
+def map_yaml_text(image_name: str, grid: OccupancyGrid) -> str:
+    """The YAML a saved map carries; floats in their shortest exact form."""
+    x, y = grid.origin_xy
+    return (
+        f"image: {image_name}\n"
+        f"mode: trinary\n"
+        f"resolution: {float(grid.resolution_m)!r}\n"
+        f"origin: [{float(x)!r}, {float(y)!r}, 0.0]\n"
+        f"negate: 0\n"
+        f"occupied_thresh: {SAVE_OCCUPIED_THRESH!r}\n"
+        f"free_thresh: {SAVE_FREE_THRESH!r}\n"
+    )
+
+
+def save_map(grid: OccupancyGrid, yaml_path: str | Path) -> None:
+    """Write `grid` as `<yaml_path>` plus a pgm of the same stem beside it (trinary, yaw 0)."""
+    import cv2
+
+    yaml_path = Path(yaml_path)
+    if yaml_path.suffix.lower() not in (".yaml", ".yml"):
+        raise MapFileError(f"map file name must end in .yaml, got {yaml_path}")
+    if not yaml_path.parent.is_dir():
+        raise MapFileError(f"cannot save map: folder {yaml_path.parent} does not exist")
+    if 0 in grid.data.shape:
+        raise MapFileError(f"cannot save an empty map of shape {grid.data.shape} to {yaml_path}")
+    image_path = yaml_path.with_suffix(".pgm")
+    pixels = np.ascontiguousarray(np.flipud(grid_to_pixels(grid.data)))
+    ok, encoded = cv2.imencode(".pgm", pixels, [cv2.IMWRITE_PXM_BINARY, 1])
+    if not ok:
+        raise MapFileError(f"cannot encode map image for {image_path}")
+    try:
+        image_path.write_bytes(encoded.tobytes())
+        yaml_path.write_text(map_yaml_text(image_path.name, grid))
+    except OSError as exc:
+        raise MapFileError(f"cannot write map {yaml_path}: {exc.strerror or exc}") from None
