@@ -1,0 +1,94 @@
+"""Fixed-lag smoothing over pose X, velocity V and IMU bias B (GTSAM).
+
+Per scan: a CombinedImuFactor between consecutive states, the registration as a prior on the
+pose with the ICP Hessian as information, and optionally a wheel-odometry between-factor. The
+incremental fixed-lag smoother marginalises states older than the lag: bounded cost per scan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from slam.config import BackendConfig
+
+INFORMATION_FLOOR = 1e-3  # keeps unobserved directions invertible: sigma ~ 30 m or rad
+
+
+@dataclass(frozen=True)
+class NavEstimate:
+    T_world_imu: np.ndarray      # (4, 4)
+    velocity_mps: np.ndarray     # (3,) world frame
+    gyro_bias_radps: np.ndarray  # (3,)
+    accel_bias_mps2: np.ndarray  # (3,)
+
+
+class Backend:
+    def __init__(self, config: BackendConfig, imu_params):
+        self.config = config
+        self.params = imu_params
+        self.key = -1
+        self.smoother = None
+
+    def start(self, t_s: float, state: NavEstimate, velocity_sigma_mps: float,
+              gyro_bias_sigma: float | None = None, accel_bias_sigma: float | None = None) -> None:
+        """A fresh smoother anchored at `state` (also the reset after a failure)."""
+        import gtsam
+        from gtsam.symbol_shorthand import B, V, X
+
+        c = self.config
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(0.05)
+        self.smoother = gtsam.IncrementalFixedLagSmoother(c.lag_s, params)
+        self.key += 1
+        k = self.key
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        # 1. Priors on the anchor state
+        pose_sigmas = np.r_[[c.prior_rotation_sigma_rad] * 3, [c.prior_position_sigma_m] * 3]
+        bias_sigmas = np.r_[[accel_bias_sigma or c.prior_accel_bias_sigma_mps2] * 3,
+                            [gyro_bias_sigma or c.prior_gyro_bias_sigma_radps] * 3]
+        pose, bias = gtsam.Pose3(state.T_world_imu), gtsam.imuBias.ConstantBias(state.accel_bias_mps2, state.gyro_bias_radps)
+        graph.add(gtsam.PriorFactorPose3(X(k), pose, gtsam.noiseModel.Diagonal.Sigmas(pose_sigmas)))
+        graph.add(gtsam.PriorFactorVector(V(k), state.velocity_mps, gtsam.noiseModel.Isotropic.Sigma(3, velocity_sigma_mps)))
+        graph.add(gtsam.PriorFactorConstantBias(B(k), bias, gtsam.noiseModel.Diagonal.Sigmas(bias_sigmas)))
+        values.insert(X(k), pose)
+        values.insert(V(k), state.velocity_mps)
+        values.insert(B(k), bias)
+        self.smoother.update(graph, values, {X(k): t_s, V(k): t_s, B(k): t_s})
+
+    def add_scan(self, t_s: float, pim, prediction: NavEstimate, T_icp: np.ndarray | None,
+                 information: np.ndarray | None, T_prev_cur_odom: np.ndarray | None = None) -> NavEstimate:
+        """Add the state at `t_s` linked by `pim`; T_icp with its (6, 6) information (rotation first)."""
+        import gtsam
+        from gtsam.symbol_shorthand import B, V, X
+
+        i, k = self.key, self.key + 1
+        graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+        # 2. IMU between the previous and the new state
+        graph.add(gtsam.CombinedImuFactor(X(i), V(i), X(k), V(k), B(i), B(k), pim))
+        # 3. The registration, weak where the geometry is
+        if T_icp is not None:
+            info = information + np.eye(6) * INFORMATION_FLOOR
+            graph.add(gtsam.PriorFactorPose3(X(k), gtsam.Pose3(T_icp), gtsam.noiseModel.Gaussian.Information(info)))
+        # 4. Wheels, when the bag has them (relative motion of the IMU frame)
+        if T_prev_cur_odom is not None:
+            c = self.config
+            sig = np.r_[[c.odom_rotation_sigma_rad] * 3, [c.odom_translation_sigma_m] * 3]
+            graph.add(gtsam.BetweenFactorPose3(X(i), X(k), gtsam.Pose3(T_prev_cur_odom),
+                                               gtsam.noiseModel.Diagonal.Sigmas(sig)))
+        values.insert(X(k), gtsam.Pose3(prediction.T_world_imu))
+        values.insert(V(k), prediction.velocity_mps)
+        values.insert(B(k), gtsam.imuBias.ConstantBias(prediction.accel_bias_mps2, prediction.gyro_bias_radps))
+        self.smoother.update(graph, values, {X(k): t_s, V(k): t_s, B(k): t_s})
+        self.key = k
+        return self.estimate()
+
+    def estimate(self) -> NavEstimate:
+        from gtsam.symbol_shorthand import B, V, X
+
+        k = self.key
+        pose = self.smoother.calculateEstimatePose3(X(k))
+        vel = self.smoother.calculateEstimateVector(V(k))
+        bias = self.smoother.calculateEstimateConstantBias(B(k))
+        return NavEstimate(pose.matrix(), np.asarray(vel), np.asarray(bias.gyroscope()), np.asarray(bias.accelerometer()))

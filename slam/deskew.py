@@ -1,0 +1,43 @@
+"""Motion compensation: every point moved into the body frame at the scan's state time."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from datasets.transforms import invert
+
+BUCKETS = 64  # poses evaluated across the sweep; each point takes its bucket's pose
+
+
+def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarray) -> np.ndarray:
+    """Poses (K, 4, 4) at ascending knot times (K,) -> (M, 4, 4) at `times_s` (clamped to the knots)."""
+    if len(knots_s) == 1:
+        return np.repeat(poses, len(times_s), axis=0)
+    t = np.clip(times_s, knots_s[0], knots_s[-1])
+    out = np.tile(np.eye(4), (len(t), 1, 1))
+    out[:, :3, :3] = Slerp(knots_s, Rotation.from_matrix(poses[:, :3, :3]))(t).as_matrix()
+    for axis in range(3):
+        out[:, axis, 3] = np.interp(t, knots_s, poses[:, axis, 3])
+    return out
+
+
+def deskew(points: np.ndarray, stamps_ns: np.ndarray, knots_ns: np.ndarray, T_world_body_knots: np.ndarray,
+           T_world_body_ref: np.ndarray, T_body_sensor: np.ndarray) -> np.ndarray:
+    """points : (N, 3) sensor frame, each at its stamp (N,) ns -> (N, 3) in the body frame at the reference pose.
+
+    knots_ns (K,) with T_world_body_knots (K, 4, 4): the predicted motion across the sweep (IMU or
+    constant velocity). Points outside the knots take the nearest knot's pose.
+    """
+    origin = int(knots_ns[0])
+    knots_s = (knots_ns - origin) * 1e-9
+    times_s = (stamps_ns - origin) * 1e-9
+    lo, hi = float(times_s.min()), float(times_s.max())
+    T_ref_world = invert(T_world_body_ref)
+    if hi - lo < 1e-6:
+        T = T_ref_world @ interpolate_poses(knots_s, T_world_body_knots, np.array([lo]))[0] @ T_body_sensor
+        return points @ T[:3, :3].T + T[:3, 3]
+    bucket_s = np.linspace(lo, hi, BUCKETS)
+    T = T_ref_world @ interpolate_poses(knots_s, T_world_body_knots, bucket_s) @ T_body_sensor
+    idx = np.rint((times_s - lo) / (hi - lo) * (BUCKETS - 1)).astype(np.intp)
+    return np.einsum("nij,nj->ni", T[idx, :3, :3], points) + T[idx, :3, 3]

@@ -1,0 +1,23 @@
+"""Exception types of the odometry and SLAM layer."""
+
+from datasets.errors import OrchardError
+
+
+class SlamError(OrchardError):
+    """Odometry or SLAM cannot run on the given input."""
+
+
+class NoImuDataError(SlamError):
+    """The IMU topic has no messages where the LiDAR scans are."""
+
+
+class EmptyScanError(SlamError):
+    """A LiDAR scan has no usable points."""
+
+
+class ExtrinsicsError(SlamError):
+    """A sensor's mounting transform is neither given nor in the bag."""
+
+
+class EstimatorDivergedError(SlamError):
+    """The estimate left the plausible range (speed, bias) or the linear system became singular."""

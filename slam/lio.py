@@ -1,0 +1,261 @@
+"""LiDAR-inertial odometry: one `step` per scan.
+
+The core loop: (1) preintegrate the IMU since the last state, (2) deskew the sweep with the
+predicted IMU-rate poses, (3) register against the voxel map from the prediction, (4) add IMU,
+ICP (Hessian-weighted) and wheel factors and smooth, (5) insert the scan at the smoothed pose.
+Until the IMU has given gravity and biases, and whenever it is missing, the step falls back to
+KISS-ICP's constant-velocity model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from datasets.records import ImuSample, LidarScan, WheelOdometry
+from datasets.transforms import invert, make_T
+from slam.backend import Backend, NavEstimate
+from slam.config import OdometryConfig
+from slam.deskew import deskew
+from slam.errors import EmptyScanError
+from slam.initialization import gravity_alignment, initialise
+from slam.preintegration import combined_params, knot_poses, preintegrate
+from slam.registration import ScanMatcher
+
+
+@dataclass(frozen=True)
+class OdometryState:
+    """The estimate at one scan. Poses (4, 4) in the odometry frame; biases in the IMU frame."""
+
+    stamp_ns: int
+    T_world_base: np.ndarray
+    velocity_mps: np.ndarray
+    gyro_bias_radps: np.ndarray
+    accel_bias_mps2: np.ndarray
+    mode: str                    # "lidar" (constant velocity) or "lio"
+    diagnostics: dict = field(default_factory=dict)
+
+
+class LioOdometry:
+    """T_base_lidar, T_base_imu : (4, 4) extrinsics; T_base_imu None means LiDAR-only."""
+
+    def __init__(self, config: OdometryConfig, T_base_lidar: np.ndarray, T_base_imu: np.ndarray | None = None):
+        self.config = config
+        self.use_imu = T_base_imu is not None and config.use_imu
+        self.T_base_body = T_base_imu if self.use_imu else np.eye(4)
+        self.T_body_base = invert(self.T_base_body)
+        self.T_body_lidar = self.T_body_base @ T_base_lidar
+        self.matcher = ScanMatcher(config.scan, config.icp)
+        self.params = combined_params(config.imu) if self.use_imu else None
+        self.backend = Backend(config.backend, self.params) if self.use_imu else None
+        self.events: list[str] = []                   # initialisation path, resets, fallbacks
+        self.init_path: str | None = None
+        self.imu_rate: list[tuple[int, np.ndarray]] = []  # (stamp_ns, T_world_body)
+        self._stamps: list[int] = []
+        self._poses: list[np.ndarray] = []            # T_world_body per scan
+        self._imu_t = np.zeros(0, np.int64)
+        self._imu_w = np.zeros((0, 3))
+        self._imu_a = np.zeros((0, 3))
+        self._held = None                             # (gyro, accel) in force at the last state
+        self._nav: NavEstimate | None = None
+        self._last_delta = np.eye(4)
+        self._odom_prev: np.ndarray | None = None
+        self._imu_seen = 0
+
+    # -- public -----------------------------------------------------------------------------
+    def step(self, scan: LidarScan, imu_samples: list[ImuSample] = (), odom: WheelOdometry | None = None) -> OdometryState:
+        """Process one sweep; `imu_samples` are those since the previous call (up to the sweep end),
+        `odom` the wheel odometry interpolated at the sweep end."""
+        points, stamps = self._usable_points(scan)
+        t_ns = int(stamps.max()) if scan.deskewable else int(scan.stamp_ns)
+        self._append_imu(imu_samples)
+        if not self._stamps:
+            return self._first(points, stamps, t_ns, odom)
+        if self.use_imu and self._nav is None:
+            self._try_initialise(t_ns)
+        t_prev = self._stamps[-1]
+        if self._nav is not None and self._imu_covers(t_prev, t_ns):
+            return self._lio_step(points, stamps, t_prev, t_ns, odom)
+        if self._nav is not None:
+            self.events.append(f"{t_ns * 1e-9:.3f}: IMU gap, constant-velocity step and backend restart")
+        return self._lidar_step(points, stamps, t_prev, t_ns, odom)
+
+    def trajectory_body(self) -> tuple[np.ndarray, np.ndarray]:
+        """Scan-rate (N,) stamps_ns and (N, 4, 4) T_world_body."""
+        return np.asarray(self._stamps, np.int64), np.asarray(self._poses).reshape(-1, 4, 4)
+
+    # -- steps ------------------------------------------------------------------------------
+    def _first(self, points, stamps, t_ns, odom) -> OdometryState:
+        R0 = np.eye(3)
+        if self.use_imu and len(self._imu_a):
+            R0 = gravity_alignment(self._imu_a[-20:].mean(axis=0))  # level the odometry frame at once
+        T0 = make_T(R0, np.zeros(3))
+        body = points @ self.T_body_lidar[:3, :3].T + self.T_body_lidar[:3, 3]
+        _, insert = self.matcher.voxelize(body)
+        self.matcher.update_map(insert, T0)
+        self._odom_prev = None if odom is None else odom.T_odom_base
+        return self._record(t_ns, T0, np.zeros(3), "lidar", {"points": len(points)})
+
+    def _lidar_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
+        T_last = self._poses[-1]
+        T_guess = T_last @ self._last_delta
+        knots = np.array([t_prev, t_ns], np.int64)
+        body = deskew(points, stamps, knots, np.stack([T_last, T_guess]), T_guess, self.T_body_lidar)
+        source, insert = self.matcher.voxelize(body)
+        reg = self.matcher.register(source, T_guess)
+        self.matcher.update_map(insert, reg.T_world_body)
+        self._last_delta = invert(T_last) @ reg.T_world_body
+        dt = max((t_ns - t_prev) * 1e-9, 1e-6)
+        velocity = (reg.T_world_body[:3, 3] - T_last[:3, 3]) / dt
+        if self._nav is not None:  # IMU gap: re-anchor the smoother after it
+            nav = NavEstimate(reg.T_world_body, velocity, self._nav.gyro_bias_radps, self._nav.accel_bias_mps2)
+            self._start_backend(t_ns, nav, self.config.backend.moving_velocity_sigma_mps)
+        if odom is not None:
+            self._odom_prev = odom.T_odom_base
+        return self._record(t_ns, reg.T_world_body, velocity, "lidar", self._diag(reg, len(points), T_guess))
+
+    def _lio_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
+        import gtsam
+
+        nav = self._nav
+        bias = gtsam.imuBias.ConstantBias(nav.accel_bias_mps2, nav.gyro_bias_radps)
+        sel = (self._imu_t > t_prev) & (self._imu_t <= t_ns)
+        pim, knots, deltas = preintegrate(self.params, bias, self._imu_t[sel], self._imu_w[sel], self._imu_a[sel],
+                                          t_prev, t_ns, *self._held)
+        self._hold_until(t_ns)
+        R_i, p_i = nav.T_world_imu[:3, :3], nav.T_world_imu[:3, 3]
+        T_knots = knot_poses(deltas, t_prev, knots, R_i, p_i, nav.velocity_mps, self.config.imu.gravity_mps2)
+        state_i = gtsam.NavState(gtsam.Pose3(nav.T_world_imu), nav.velocity_mps)
+        pred_state = pim.predict(state_i, bias)
+        T_pred = pred_state.pose().matrix()
+        pred = NavEstimate(T_pred, np.asarray(pred_state.velocity()), nav.gyro_bias_radps, nav.accel_bias_mps2)
+        body = deskew(points, stamps, knots, T_knots, T_pred, self.T_body_lidar)
+        source, insert = self.matcher.voxelize(body)
+        reg = self.matcher.register(source, T_pred)
+        odom_rel = self._odom_between(odom)
+        diag = self._diag(reg, len(points), T_pred)
+        try:
+            est = self.backend.add_scan(t_ns * 1e-9, pim, pred, reg.T_world_body, reg.information, odom_rel)
+            problem = self._implausible(est)
+        except RuntimeError as exc:
+            if "Indeterminant" not in str(exc):
+                raise
+            est, problem = None, "indeterminant linear system"
+        if problem:
+            self.events.append(f"{t_ns * 1e-9:.3f}: reset ({problem})")
+            v = (reg.T_world_body[:3, 3] - nav.T_world_imu[:3, 3]) / max((t_ns - t_prev) * 1e-9, 1e-6)
+            est = NavEstimate(reg.T_world_body, v, nav.gyro_bias_radps * 0, nav.accel_bias_mps2 * 0)
+            self._start_backend(t_ns, est, self.config.backend.moving_velocity_sigma_mps)
+            diag["reset"] = 1
+        self._nav = est
+        self.matcher.update_map(insert, est.T_world_imu)
+        self._last_delta = invert(self._poses[-1]) @ est.T_world_imu
+        correction = est.T_world_imu @ invert(T_pred)
+        self._imu_rate_poses(knots, T_knots, correction)
+        return self._record(t_ns, est.T_world_imu, est.velocity_mps, "lio", diag, est)
+
+    # -- helpers ----------------------------------------------------------------------------
+    def _usable_points(self, scan: LidarScan):
+        pts = scan.points
+        r = np.linalg.norm(pts, axis=1)
+        ok = np.isfinite(r) & (r >= self.config.scan.min_range_m) & (r <= self.config.scan.max_range_m)
+        if ok.sum() < self.config.scan.min_points:
+            raise EmptyScanError(f"scan at {scan.stamp_ns * 1e-9:.3f} s has {int(ok.sum())} usable points "
+                                 f"(need {self.config.scan.min_points} within {self.config.scan.min_range_m}-"
+                                 f"{self.config.scan.max_range_m} m)")
+        return pts[ok], scan.point_stamps_ns[ok]
+
+    def _append_imu(self, samples) -> None:
+        if not len(samples):
+            return
+        self._imu_seen += len(samples)
+        self._imu_t = np.r_[self._imu_t, [s.stamp_ns for s in samples]].astype(np.int64)
+        self._imu_w = np.vstack([self._imu_w, [s.gyro for s in samples]])
+        self._imu_a = np.vstack([self._imu_a, [s.accel for s in samples]])
+        keep = self._imu_t >= self._imu_t[-1] - int(2 * self.config.imu.init_window_s * 1e9) - int(1e9)
+        self._imu_t, self._imu_w, self._imu_a = self._imu_t[keep], self._imu_w[keep], self._imu_a[keep]
+
+    def _imu_covers(self, t0: int, t1: int) -> bool:
+        if self._held is None or not len(self._imu_t):
+            return False
+        inside = self._imu_t[(self._imu_t > t0) & (self._imu_t <= t1)]
+        edges = np.r_[t0, inside, t1]
+        return bool(np.diff(edges).max() * 1e-9 <= self.config.imu.max_gap_s and self._imu_t[-1] >= t1 - int(self.config.imu.max_gap_s * 1e9))
+
+    def _hold_until(self, t_ns: int) -> None:
+        before = np.nonzero(self._imu_t <= t_ns)[0]
+        if len(before):
+            self._held = (self._imu_w[before[-1]], self._imu_a[before[-1]])
+
+    def _try_initialise(self, t_ns: int) -> None:
+        c = self.config.imu
+        sel = (self._imu_t > t_ns - int(c.init_window_s * 1e9)) & (self._imu_t <= t_ns)
+        if sel.sum() < 10 or (self._imu_t[sel].max() - self._imu_t[sel].min()) * 1e-9 < 0.8 * c.init_window_s:
+            return
+        init = initialise(self._imu_w[sel], self._imu_a[sel], c)
+        # Re-level the odometry frame: gravity measured now, as seen through the registered pose.
+        R_world_imu = self._poses[-1][:3, :3]
+        R_fix = gravity_alignment(R_world_imu @ self._imu_a[sel].mean(axis=0))
+        if not np.allclose(R_fix, np.eye(3), atol=1e-9):
+            self._relevel(make_T(R_fix, np.zeros(3)))
+        T = self._poses[-1]
+        if init.static:
+            v, sigma = np.zeros(3), self.config.backend.static_velocity_sigma_mps
+        else:  # velocity from the first registrations
+            dt = max((self._stamps[-1] - self._stamps[-2]) * 1e-9, 1e-6) if len(self._stamps) > 1 else 1.0
+            v = (T[:3, 3] - self._poses[-2][:3, 3]) / dt if len(self._poses) > 1 else np.zeros(3)
+            sigma = 0.3
+        self.init_path = init.path
+        self.events.append(f"{t_ns * 1e-9:.3f}: initialised from a {init.path} start, |v0| = {np.linalg.norm(v):.2f} m/s")
+        nav = NavEstimate(T, v, init.gyro_bias_radps, init.accel_bias_mps2)
+        self._hold_until(self._stamps[-1])
+        self._start_backend(self._stamps[-1], nav, sigma)
+
+    def _relevel(self, T_fix: np.ndarray) -> None:
+        self._poses = [T_fix @ T for T in self._poses]
+        self.imu_rate = [(t, T_fix @ T) for t, T in self.imu_rate]
+        pts = self.matcher.map_points()
+        self.matcher.reset_map(pts @ T_fix[:3, :3].T)
+
+    def _start_backend(self, t_ns: int, nav: NavEstimate, velocity_sigma: float) -> None:
+        self.backend.start(t_ns * 1e-9, nav, velocity_sigma)
+        self._nav = nav
+
+    def _implausible(self, est: NavEstimate) -> str | None:
+        c = self.config.imu
+        if not np.all(np.isfinite(est.T_world_imu)) or np.linalg.norm(est.velocity_mps) > c.max_speed_mps:
+            return f"implausible velocity {np.linalg.norm(est.velocity_mps):.1f} m/s"
+        if np.abs(est.gyro_bias_radps).max() > c.max_gyro_bias_radps or np.abs(est.accel_bias_mps2).max() > c.max_accel_bias_mps2:
+            return "implausible IMU bias"
+        return None
+
+    def _odom_between(self, odom: WheelOdometry | None) -> np.ndarray | None:
+        if odom is None or not self.config.use_wheel_odometry:
+            return None
+        prev, self._odom_prev = self._odom_prev, odom.T_odom_base
+        if prev is None:
+            return None
+        return self.T_body_base @ invert(prev) @ odom.T_odom_base @ self.T_base_body
+
+    def _imu_rate_poses(self, knots, T_knots, correction) -> None:
+        import gtsam
+
+        xi = gtsam.Pose3.Logmap(gtsam.Pose3(correction))
+        span = max(int(knots[-1] - knots[0]), 1)
+        for t, T in zip(knots[1:], T_knots[1:]):
+            frac = (int(t) - int(knots[0])) / span
+            self.imu_rate.append((int(t), gtsam.Pose3.Expmap(frac * xi).matrix() @ T))
+
+    def _diag(self, reg, n_points: int, T_guess: np.ndarray) -> dict:
+        dev = invert(T_guess) @ reg.T_world_body
+        return {"points": n_points, "correspondences": reg.correspondences, "threshold_m": reg.threshold_m,
+                "correction_m": float(np.linalg.norm(dev[:3, 3])), "translation_ratio": reg.translation_ratio,
+                "min_eigenvalue": float(reg.eigenvalues[0]), "degenerate": int(reg.degenerate), "reset": 0}
+
+    def _record(self, t_ns, T_world_body, velocity, mode, diag, est: NavEstimate | None = None) -> OdometryState:
+        self._stamps.append(int(t_ns))
+        self._poses.append(T_world_body)
+        gb = est.gyro_bias_radps if est is not None else np.zeros(3)
+        ab = est.accel_bias_mps2 if est is not None else np.zeros(3)
+        return OdometryState(int(t_ns), T_world_body @ self.T_body_base, np.asarray(velocity), gb, ab, mode, diag)

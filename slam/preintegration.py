@@ -1,0 +1,60 @@
+"""IMU preintegration between scan states (GTSAM) and the IMU-rate poses it predicts."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slam.config import ImuConfig
+
+
+def combined_params(config: ImuConfig):
+    """PreintegrationCombinedParams for a z-up world with the configured noise densities."""
+    import gtsam
+
+    p = gtsam.PreintegrationCombinedParams.MakeSharedU(config.gravity_mps2)
+    p.setGyroscopeCovariance(np.eye(3) * config.gyro_noise**2)
+    p.setAccelerometerCovariance(np.eye(3) * config.accel_noise**2)
+    p.setBiasOmegaCovariance(np.eye(3) * config.gyro_bias_walk**2)
+    p.setBiasAccCovariance(np.eye(3) * config.accel_bias_walk**2)
+    p.setIntegrationCovariance(np.eye(3) * config.integration_sigma**2)
+    return p
+
+
+def preintegrate(params, bias, stamps_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
+                 t0_ns: int, t1_ns: int, held_gyro: np.ndarray, held_accel: np.ndarray):
+    """Integrate (zero-order hold) from t0 to t1.
+
+    stamps_ns : (N,) samples inside (t0, t1]; gyro, accel : (N, 3); held_* : the sample in force at t0.
+    Returns the PreintegratedCombinedMeasurements and the knot times (K,) ns with the partial
+    integrations' (deltaTij) ends, for `knot_states`.
+    """
+    import gtsam
+
+    pim = gtsam.PreintegratedCombinedMeasurements(params, bias)
+    knots_ns = [t0_ns]
+    deltas = [(np.eye(3), np.zeros(3), np.zeros(3))]
+    t_prev, w, a = t0_ns, held_gyro, held_accel
+    ends = np.append(stamps_ns[stamps_ns < t1_ns], t1_ns)
+    for i, t_end in enumerate(ends):
+        dt = (int(t_end) - t_prev) * 1e-9
+        if dt > 0:
+            pim.integrateMeasurement(a, w, dt)
+            knots_ns.append(int(t_end))
+            deltas.append((pim.deltaRij().matrix(), pim.deltaPij(), pim.deltaVij()))
+        t_prev = int(t_end)
+        if i < len(stamps_ns) and stamps_ns[i] < t1_ns:
+            w, a = gyro[i], accel[i]
+    return pim, np.asarray(knots_ns, dtype=np.int64), deltas
+
+
+def knot_poses(deltas, t0_ns: int, knots_ns: np.ndarray, R_i: np.ndarray, p_i: np.ndarray,
+               v_i: np.ndarray, gravity_mps2: float) -> np.ndarray:
+    """World poses (K, 4, 4) of the IMU at the knots from the start state and the preintegrated deltas
+    (bias-corrected at the preintegration's bias)."""
+    g = np.array([0.0, 0.0, -gravity_mps2])
+    out = np.tile(np.eye(4), (len(knots_ns), 1, 1))
+    for k, (dR, dP, _dV) in enumerate(deltas):
+        dt = (knots_ns[k] - t0_ns) * 1e-9
+        out[k, :3, :3] = R_i @ dR
+        out[k, :3, 3] = p_i + v_i * dt + 0.5 * g * dt * dt + R_i @ dP
+    return out
