@@ -1,0 +1,79 @@
+"""Commands of the SLAM layer: `orchard-odometry` and `orchard-map`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from datasets.cli_common import (
+    ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
+    make_app, print_summary, progress_bar, results_dir, write_results,
+)
+
+odometry_app = make_app("LiDAR-inertial odometry over a bag: trajectories, biases, diagnostics, map.")
+map_app = make_app("Build a 2D occupancy map from a bag: odometry, projection, cleanup.")
+
+
+@odometry_app.command()
+@guarded("orchard-odometry")
+def odometry(
+    bag: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3 or .mcap."),
+    output: Optional[Path] = OutputOpt,
+    lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="PointCloud2 topic (auto when one)."),
+    imu_topic: Optional[str] = typer.Option(None, "--imu-topic", help="Imu topic (auto when one)."),
+    odom_topic: Optional[str] = typer.Option(None, "--odom-topic", help="Wheel odometry topic (auto when one)."),
+    config: Optional[Path] = ConfigOpt,
+    ground_truth: Optional[Path] = typer.Option(None, "--ground-truth", help="TUM file of the base frame for ATE/RPE."),
+    T_base_lidar: Optional[str] = typer.Option(None, "--T-base-lidar", help="x,y,z,qx,qy,qz,qw of the LiDAR in base_link."),
+    T_base_imu: Optional[str] = typer.Option(None, "--T-base-imu", help="x,y,z,qx,qy,qz,qw of the IMU in base_link."),
+    start: Optional[float] = typer.Option(None, "--start", help="Seconds from the bag start."),
+    end: Optional[float] = typer.Option(None, "--end", help="Seconds from the bag start."),
+    dump_config: bool = DumpConfigOpt,
+    json_out: bool = JsonOpt,
+    version: bool = VersionOpt,
+) -> None:
+    from datasets.config import load_config
+    from slam.config import OdometryConfig
+    from slam.pipeline import run_odometry
+
+    cfg = load_config(OdometryConfig, config)
+    if dump_config:
+        dump_config_and_exit(cfg)
+    out = results_dir("orchard-odometry", output)
+    with progress_bar(f"odometry {bag.name}") as update:
+        result = run_odometry(bag, out, cfg, lidar_topic, imu_topic, odom_topic, ground_truth,
+                              T_base_lidar, T_base_imu, start, end, progress=update)
+    for line in result.warnings:
+        typer.echo(f"orchard-odometry: warning: {line}", err=True)
+    write_results(out, result.summary, cfg, as_json=json_out)
+    if not json_out:
+        print_summary(f"orchard-odometry {bag.name} -> {out}", result.summary)
+
+
+@map_app.command()
+@guarded("orchard-map")
+def build(
+    bag: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3 or .mcap."),
+    output: Optional[Path] = OutputOpt,
+    config: Optional[Path] = ConfigOpt,
+    json_out: bool = JsonOpt,
+    version: bool = VersionOpt,
+) -> None:
+    from slam.map_pipeline import build_map
+
+    out = results_dir("orchard-map", output)
+    with progress_bar(f"mapping {bag.name}") as update:
+        summary = build_map(bag, out, config_path=config, progress=update)
+    write_results(out, summary, as_json=json_out)
+    if not json_out:
+        print_summary(f"orchard-map {bag.name} -> {out}", summary)
+
+
+def odometry_main() -> None:
+    odometry_app()
+
+
+def map_main() -> None:
+    map_app()

@@ -1,0 +1,70 @@
+"""Where the sensors sit on the robot: explicit values, else /tf_static, else a URDF.
+
+Each result names its source, so that a run can say which one it used.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from datasets.errors import DatasetError
+from datasets.records import StaticTransform
+from datasets.tf import TfTree
+from datasets.transforms import from_xyz_rpy, parse_pose
+from slam.errors import ExtrinsicsError
+
+
+@dataclass(frozen=True)
+class Extrinsic:
+    T_base_sensor: np.ndarray  # (4, 4)
+    source: str                # "explicit", "config", "/tf_static", "urdf <path>" or "identity (sensor is the base)"
+
+
+def urdf_tree(path: str | Path) -> TfTree:
+    """The fixed joints of a URDF as a static TF tree."""
+    path = Path(path)
+    if not path.is_file():
+        raise ExtrinsicsError(f"URDF not found: {path}")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ExtrinsicsError(f"URDF {path} is not valid XML: {exc}") from None
+    edges = []
+    for joint in root.iter("joint"):
+        if joint.get("type") != "fixed":
+            continue
+        parent, child, origin = joint.find("parent"), joint.find("child"), joint.find("origin")
+        if parent is None or child is None:
+            raise ExtrinsicsError(f"URDF {path}: joint '{joint.get('name')}' lacks a parent or child link")
+        xyz = [float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()]
+        rpy = [float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
+        edges.append(StaticTransform(parent.get("link"), child.get("link"), from_xyz_rpy(*xyz, *rpy)))
+    return TfTree(edges)
+
+
+def resolve(sensor: str, frame: str, base_frame: str, explicit: np.ndarray | str | None, configured: str | None,
+            tf: TfTree, urdf: str | None) -> Extrinsic:
+    """T_base_sensor for the sensor whose messages carry `frame`."""
+    if explicit is not None:
+        T = parse_pose(explicit, f"T_base_{sensor}") if isinstance(explicit, str) else np.asarray(explicit, float)
+        return Extrinsic(T, "explicit")
+    if configured is not None:
+        return Extrinsic(parse_pose(configured, f"T_base_{sensor}"), "config")
+    if frame == base_frame:
+        return Extrinsic(np.eye(4), "identity (sensor is the base)")
+    if tf.has(frame) and tf.has(base_frame):
+        try:
+            return Extrinsic(tf.lookup(base_frame, frame), "/tf_static")
+        except DatasetError:
+            pass
+    if urdf is not None:
+        tree = urdf_tree(urdf)
+        if tree.has(frame) and tree.has(base_frame):
+            return Extrinsic(tree.lookup(base_frame, frame), f"urdf {urdf}")
+    known = ", ".join(tf.frames) or "none"
+    raise ExtrinsicsError(f"no extrinsic for the {sensor} frame '{frame}' relative to '{base_frame}': give "
+                          f"--T-base-{sensor}, set it in the config, or provide /tf_static or a URDF (static frames: {known})")

@@ -1,0 +1,71 @@
+"""The files of an odometry run (DESIGN.md results folder)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from datasets.errors import OrchardError
+from datasets.records import Trajectory
+
+DIAGNOSTIC_COLUMNS = ("stamp_s", "mode", "points", "correspondences", "threshold_m", "correction_m",
+                      "translation_ratio", "min_eigenvalue", "degenerate", "reset", "step_ms")
+
+
+def write_csv(path: Path, header: list[str], rows: np.ndarray, fmt: str = "%.9g") -> None:
+    np.savetxt(path, rows, delimiter=",", header=",".join(header), comments="", fmt=fmt)
+
+
+def write_run_files(out: Path, result, ground_truth: Trajectory | None) -> None:
+    """trajectory.tum/.kitti, trajectory_imu_rate.tum, biases.csv, diagnostics.csv, map.pcd, trajectory.png."""
+    import open3d as o3d
+
+    from datasets.pictures import draw_top_view
+    from datasets.trajectory_io import write_kitti, write_tum
+
+    out = Path(out)
+    write_tum(out / "trajectory.tum", result.trajectory)
+    write_kitti(out / "trajectory.kitti", result.trajectory)
+    if len(result.trajectory_imu_rate):
+        write_tum(out / "trajectory_imu_rate.tum", result.trajectory_imu_rate)
+    else:  # LiDAR-only: the scan-rate poses are all there is
+        write_tum(out / "trajectory_imu_rate.tum", result.trajectory)
+    b = result.biases
+    write_csv(out / "biases.csv", ["stamp_s", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps",
+                                   "accel_x_mps2", "accel_y_mps2", "accel_z_mps2"],
+              np.column_stack([b["stamp_ns"] * 1e-9, b["gyro_radps"], b["accel_mps2"]]), fmt="%.9f")
+    d = result.diagnostics
+    write_csv(out / "diagnostics.csv", list(DIAGNOSTIC_COLUMNS),
+              np.column_stack([d[c] for c in DIAGNOSTIC_COLUMNS]).astype(object),
+              fmt=["%.9f", "%s"] + ["%.6g"] * (len(DIAGNOSTIC_COLUMNS) - 2))
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(result.map_points))
+    o3d.io.write_point_cloud(str(out / "map.pcd"), pcd)
+    tracks = {"odometry": result.trajectory.positions_xyz[:, :2]}
+    if ground_truth is not None:
+        tracks = {"ground truth": ground_truth.positions_xyz[:, :2], **tracks}
+    pts = result.map_points
+    if len(pts) > 200_000:
+        pts = pts[:: len(pts) // 200_000 + 1]
+    draw_top_view(out / "trajectory.png", tracks, points_xy=pts[:, :2])
+
+
+def accuracy(est: Trajectory, ref: Trajectory) -> dict:
+    """ATE (SE(3)-aligned), RPE per metre and per frame, and KITTI errors over lengths the run allows."""
+    from datasets.metrics import ate, kitti_errors, rpe
+
+    out = {"ate": ate(est, ref, align="se3")}
+    for name, delta, unit in (("rpe_1m", 1.0, "m"), ("rpe_frame", 1, "frames")):
+        try:
+            out[name] = rpe(est, ref, delta=delta, unit=unit)
+        except OrchardError as exc:  # too short a run for this delta
+            out[name] = {"error": str(exc)}
+    length = est.length_m
+    lengths = tuple(L for L in (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0) if L < length) or \
+        tuple(L for L in (length / 4, length / 2) if L > 1.0)
+    if lengths:
+        try:
+            out["kitti"] = kitti_errors(est, ref, lengths_m=lengths)
+        except OrchardError as exc:
+            out["kitti"] = {"error": str(exc)}
+    return out
