@@ -1,0 +1,425 @@
+"""Read ROS 1 bags and ROS 2 bags (folder, `.db3`, `.mcap`) as one time-ordered stream of records.
+
+Everything goes through rosbags (`AnyReader`); messages are read one at a time, so memory stays
+bounded whatever the bag's length. Every failure of the underlying readers, including the bare
+assertions rosbags raises on some malformed files, becomes a one-line `DatasetError` naming the
+file. A ROS 1 bag whose index records are damaged or missing is read anyway: its index is rebuilt
+by scanning the chunks (what `rosbag reindex` does), see `_ReindexedRos1Reader`.
+"""
+
+from __future__ import annotations
+
+import os
+import sqlite3
+import struct
+from collections import defaultdict
+from collections.abc import Callable, Iterable, Iterator
+from io import BytesIO
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from datasets.errors import DatasetError, TopicError
+from datasets.messages import CONVERTERS, KIND_OF, stamp_ns, tfmessage_to_transforms
+from datasets.tf import TfTree
+
+KINDS = ("lidar", "imu", "odom", "scan", "pose", "fix")
+_ROS1_MAGIC = b"#ROSBAG V2.0\n"
+_PROGRESS_STEPS = 200  # progress callbacks per pass, at most
+
+
+class TopicInfo(NamedTuple):
+    """One topic of a bag: name and message type spelled as in the bag, message count."""
+
+    name: str
+    msgtype: str
+    count: int
+
+
+def _reader_errors() -> tuple[type[BaseException], ...]:
+    """Everything rosbags (and the libraries beneath it) raises on unreadable input."""
+    from rosbags.highlevel import AnyReaderError
+    from rosbags.rosbag1 import ReaderError as Ros1ReaderError
+    from rosbags.rosbag2 import ReaderError as Ros2ReaderError
+    from rosbags.serde import SerdeError
+
+    return (AnyReaderError, Ros1ReaderError, Ros2ReaderError, SerdeError, AssertionError, struct.error,
+            sqlite3.Error, KeyError, IndexError, ValueError, EOFError, OSError, RuntimeError)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text[:300]
+
+
+# --- ROS 1 index rebuilding -------------------------------------------------------------------
+
+def _rebuilt_ros1_reader_class():
+    """A rosbags ROS 1 reader whose `open` rebuilds the index from the chunks instead of trusting
+    the index records at the end of the file."""
+    from rosbags.interfaces import Connection, ConnectionExtRosbag1, MessageDefinition, MessageDefinitionFormat
+    from rosbags.rosbag1 import Reader
+    from rosbags.rosbag1.reader import (
+        Chunk, ChunkInfo, Header, IndexData, RecordType, decompressors, normalize, read_uint32,
+    )
+    from rosbags.typesys.msg import normalize_msgtype
+
+    class ReindexedRos1Reader(Reader):
+        def _connection(self, header, bio) -> Connection:
+            conn_id = header.get_uint32("conn")
+            topic = normalize(header.get_string("topic"))
+            data = Header.read(bio)
+            latching = data.get_string("latching") if "latching" in data else None
+            # Bags from before ROS Diamondback define Header as roslib/Header.
+            msgdef = data.get_string("message_definition").replace("MSG: roslib/Header\n", "MSG: std_msgs/Header\n")
+            return Connection(
+                conn_id, topic, normalize_msgtype(data.get_string("type")),
+                MessageDefinition(MessageDefinitionFormat.MSG, msgdef),
+                data.get_string("md5sum"), 0,
+                ConnectionExtRosbag1(data.get_string("callerid") if "callerid" in data else None,
+                                     int(latching) if latching not in (None, "") else None),
+                self,
+            )
+
+        def _scan_chunk(self, chunk_pos: int, raw: bytes, connections: dict, indexes: dict) -> tuple[int, int]:
+            bio = BytesIO(raw)
+            start, end = 2**63 - 1, 0
+            while bio.tell() < len(raw):
+                offset = bio.tell()
+                header = Header.read(bio)
+                op = header.get_uint8("op")
+                if op == RecordType.CONNECTION:
+                    conn = self._connection(header, bio)
+                    connections.setdefault(conn.id, conn)
+                elif op == RecordType.MSGDATA:
+                    time = header.get_time("time")
+                    indexes[header.get_uint32("conn")].append(IndexData(time, chunk_pos, offset))
+                    start, end = min(start, time), max(end, time + 1)
+                    bio.seek(read_uint32(bio), os.SEEK_CUR)
+                else:
+                    bio.seek(read_uint32(bio), os.SEEK_CUR)
+            return start, end
+
+        def open(self) -> None:
+            self.bio = self.path.open("rb")
+            size = os.fstat(self.bio.fileno()).st_size
+            self.bio.readline()
+            connections: dict[int, Connection] = {}
+            indexes: dict[int, list] = defaultdict(list)
+            while self.bio.tell() < size:
+                pos = self.bio.tell()
+                header = Header.read(self.bio)
+                op = header.get_uint8("op")
+                datasize = read_uint32(self.bio)
+                datapos = self.bio.tell()
+                if op == RecordType.IDXDATA:
+                    # The record's own length is what breaks in damaged bags: the spec fixes it
+                    # at 12 bytes (time + offset) per indexed message.
+                    datasize = 12 * header.get_uint32("count")
+                elif op == RecordType.CHUNK_INFO:
+                    datasize = 8 * header.get_uint32("count")
+                if datapos + datasize > size:
+                    raise DatasetError(
+                        f"truncated ROS 1 bag: record at byte {pos} runs past the end of the file ({size} bytes)")
+                if op == RecordType.CHUNK:
+                    compression = header.get_string("compression")
+                    if compression not in decompressors:
+                        raise DatasetError(f"chunk at byte {pos} uses unsupported compression '{compression}'")
+                    chunk = Chunk(datasize, datapos, decompressors[compression])
+                    self.chunks[pos] = chunk
+                    raw = chunk.decompressor(self.bio.read(datasize))
+                    start, end = self._scan_chunk(pos, raw, connections, indexes)
+                    self.chunk_infos.append(ChunkInfo(pos, start, end, {}))
+                elif op == RecordType.CONNECTION:
+                    self.bio.seek(datapos - 4)  # its data is itself a length-prefixed header
+                    conn = self._connection(header, self.bio)
+                    connections.setdefault(conn.id, conn)
+                self.bio.seek(datapos + datasize)
+            self.indexes = {cid: sorted(indexes[cid]) for cid in connections}
+            self.connections = [conn._replace(msgcount=len(self.indexes[cid])) for cid, conn in sorted(connections.items())]
+
+    return ReindexedRos1Reader
+
+
+# --- Opening ----------------------------------------------------------------------------------
+
+def _ros2_target(path: Path) -> Path:
+    """The path AnyReader should open for a ROS 2 input."""
+    if path.is_dir():
+        if (path / "metadata.yaml").is_file():
+            return path
+        storage = sorted(path.glob("*.mcap")) + sorted(path.glob("*.db3"))
+        if len(storage) == 1:
+            return storage[0]
+        if not storage:
+            raise DatasetError(f"{path}: not a ROS 2 bag folder (no metadata.yaml, .db3 or .mcap inside)")
+        raise DatasetError(f"{path}: no metadata.yaml and several storage files ({', '.join(p.name for p in storage)})")
+    return path
+
+
+def _check_ros1_header(path: Path) -> None:
+    from rosbags.rosbag1.reader import Header, RecordType, ReaderError
+
+    size = path.stat().st_size
+    with path.open("rb") as bio:
+        magic = bio.read(len(_ROS1_MAGIC))
+        if magic != _ROS1_MAGIC:
+            if not magic:
+                raise DatasetError(f"{path}: empty file, not a ROS 1 bag")
+            raise DatasetError(f"{path}: not a ROS 1 bag (no '#ROSBAG V2.0' header)")
+        try:
+            header = Header.read(bio, RecordType.BAGHEADER)
+            index_pos = header.get_uint64("index_pos")
+        except ReaderError as exc:
+            raise DatasetError(f"{path}: truncated or corrupt ROS 1 bag header ({_one_line(exc)})") from None
+    if index_pos > size:
+        raise DatasetError(f"{path}: truncated ROS 1 bag: index expected at byte {index_pos}, file has {size} bytes")
+
+
+def _open_any_reader(path: Path):
+    """An open AnyReader on `path`, with the index rebuilt for damaged ROS 1 bags."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    errors = _reader_errors()
+    if path.suffix == ".bag" and path.is_file():
+        _check_ros1_header(path)
+        reader = AnyReader([path])
+        try:
+            reader.open()
+            return reader, None
+        except errors as exc:
+            index_problem = _one_line(exc) if str(exc) else f"{type(exc).__name__} in the index records"
+        reader = AnyReader([path])
+        reader.readers = [_rebuilt_ros1_reader_class()(path)]
+        try:
+            reader.open()
+        except DatasetError as exc:
+            raise DatasetError(f"{path}: {exc}") from None
+        except errors as exc:
+            raise DatasetError(f"{path}: broken index ({index_problem}) and the chunks cannot be scanned ({_one_line(exc)})") from None
+        return reader, f"index damaged ({index_problem}); rebuilt from the chunks"
+
+    if path.is_file() and path.suffix not in (".db3", ".mcap"):
+        raise DatasetError(f"{path}: not a bag (expected a ROS 1 .bag, a ROS 2 bag folder, .db3 or .mcap)")
+    target = _ros2_target(path)
+    try:
+        reader = AnyReader([target], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except errors as exc:
+        raise DatasetError(f"{path}: cannot read as a ROS 2 bag ({_one_line(exc)})") from None
+    return reader, None
+
+
+def _ros1_spelling(msgtype: str) -> str:
+    """rosbags names every type pkg/msg/Name; a ROS 1 bag spells it pkg/Name."""
+    pkg, _, name = msgtype.rpartition("/msg/")
+    return f"{pkg}/{name}" if pkg else msgtype
+
+
+# --- The reader -------------------------------------------------------------------------------
+
+class BagReader:
+    """A ROS 1 `.bag`, ROS 2 bag folder, `.db3` or `.mcap`, opened for reading.
+
+    topics : {name: TopicInfo}.  start_ns / end_ns : first and last log time.  duration_s.
+    notes : what the reader had to do to read the file (e.g. a rebuilt index), for reports.
+    """
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise DatasetError(f"{self.path}: no such file or folder")
+        self._reader, note = _open_any_reader(self.path)
+        self.notes = [note] if note else []
+        self.ros1 = not self._reader.is2
+        self._connections: dict[str, list] = defaultdict(list)
+        for conn in self._reader.connections:
+            self._connections[conn.topic].append(conn)
+        self._msgtype = {topic: conns[0].msgtype for topic, conns in self._connections.items()}
+        self.topics: dict[str, TopicInfo] = {}
+        for topic, conns in sorted(self._connections.items()):
+            msgtype = _ros1_spelling(conns[0].msgtype) if self.ros1 else conns[0].msgtype
+            self.topics[topic] = TopicInfo(topic, msgtype, sum(c.msgcount for c in conns))
+        total = sum(t.count for t in self.topics.values())
+        if total:
+            self.start_ns = int(self._reader.start_time)
+            self.end_ns = max(int(self._reader.end_time) - 1, self.start_ns)
+        else:
+            self.start_ns = self.end_ns = 0
+        self._static: TfTree | None = None
+
+    @property
+    def duration_s(self) -> float:
+        return (self.end_ns - self.start_ns) / 1e9
+
+    def close(self) -> None:
+        if self._reader is not None:
+            reader, self._reader = self._reader, None
+            try:
+                reader.close()
+            except Exception:  # closing a half-read broken file must not hide the first error
+                pass
+
+    def __enter__(self) -> "BagReader":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # 1. Topics by kind.
+    def kind_of(self, topic: str) -> str | None:
+        """'lidar', 'imu', 'odom', 'scan', 'pose', 'fix', 'tf' or None for the topic's message type."""
+        return KIND_OF.get(self._msgtype.get(topic, ""))
+
+    def topics_of_kind(self, kind: str) -> list[str]:
+        return [name for name, info in self.topics.items() if self.kind_of(name) == kind and info.count > 0]
+
+    def find_topic(self, kind: str, requested: str | None = None) -> str | None:
+        """The topic of `kind` to use: `requested` (checked), the only candidate, or None when none.
+
+        Raises TopicError when `requested` is missing or of another kind, or several candidates exist.
+        """
+        if kind not in KINDS:
+            raise TopicError(f"unknown topic kind '{kind}' (known: {', '.join(KINDS)})")
+        if requested is not None:
+            if requested not in self.topics:
+                raise TopicError(f"topic {requested} not in {self.path.name} (topics: {', '.join(self.topics) or 'none'})")
+            if self.kind_of(requested) != kind:
+                raise TopicError(f"topic {requested} carries {self.topics[requested].msgtype}, not {kind} data")
+            return requested
+        candidates = self.topics_of_kind(kind)
+        if len(candidates) > 1:
+            raise TopicError(f"several {kind} topics in {self.path.name}: {', '.join(candidates)}; choose one")
+        return candidates[0] if candidates else None
+
+    # 2. Raw messages, in log-time order.
+    def _range_ns(self, start_s: float | None, end_s: float | None) -> tuple[int | None, int | None]:
+        if start_s is not None and start_s < 0:
+            raise DatasetError(f"time range start {start_s} s is before the bag's start")
+        if start_s is not None and end_s is not None and end_s <= start_s:
+            raise DatasetError(f"time range end {end_s} s is not after its start {start_s} s")
+        start = None if start_s is None else self.start_ns + round(start_s * 1e9)
+        stop = None if end_s is None else self.start_ns + round(end_s * 1e9) + 1
+        return start, stop
+
+    def _selected(self, topics: Iterable[str] | str) -> list:
+        names = [topics] if isinstance(topics, str) else list(topics)
+        missing = [t for t in names if t not in self.topics]
+        if missing:
+            raise TopicError(f"topic {missing[0]} not in {self.path.name} (topics: {', '.join(self.topics) or 'none'})")
+        return [c for t in dict.fromkeys(names) for c in self._connections[t]]
+
+    def messages(self, topics: Iterable[str] | str, start_s: float | None = None, end_s: float | None = None,
+                 progress: Callable[[float, float], None] | None = None) -> Iterator[tuple[str, int, Any]]:
+        """(topic, log_time_ns, deserialised message) for `topics` within [start_s, end_s] of the bag."""
+        connections = self._selected(topics)
+        start, stop = self._range_ns(start_s, end_s)
+        if not connections:
+            return
+        first = self.start_ns if start is None else start
+        last = self.end_ns if stop is None else min(stop - 1, self.end_ns)
+        total_s = max((last - first) / 1e9, 0.0)
+        step_s, next_report = total_s / _PROGRESS_STEPS, 0.0
+        errors = _reader_errors()
+        reader = self._reader
+        count = 0
+        stream = reader.messages(connections=connections, start=start, stop=stop)
+        while True:
+            try:
+                item = next(stream, None)
+                if item is None:
+                    break
+                conn, log_ns, raw = item
+                message = reader.deserialize(raw, conn.msgtype)
+            except DatasetError:
+                raise
+            except errors as exc:
+                raise DatasetError(f"{self.path}: cannot read message {count + 1} ({_one_line(exc)})") from None
+            count += 1
+            if progress is not None and (log_ns - first) / 1e9 >= next_report:
+                progress((log_ns - first) / 1e9, total_s)
+                next_report += step_s
+            yield conn.topic, log_ns, message
+        if progress is not None:
+            progress(total_s, total_s)
+
+    # 3. Records.
+    def records(self, topics: Iterable[str] | str, start_s: float | None = None, end_s: float | None = None,
+                progress: Callable[[float, float], None] | None = None) -> Iterator[tuple[str, Any]]:
+        """(topic, record) in log-time order; TFMessage topics give lists of StaticTransform."""
+        names = [topics] if isinstance(topics, str) else list(topics)
+        for name in names:
+            if name in self.topics and self._msgtype[name] not in CONVERTERS:
+                raise TopicError(f"topic {name} carries {self.topics[name].msgtype}, which has no record type")
+        for topic, log_ns, message in self.messages(names, start_s, end_s, progress):
+            convert = CONVERTERS[self._msgtype[topic]][1]
+            try:
+                yield topic, convert(message)
+            except DatasetError as exc:
+                raise DatasetError(f"{self.path}: {topic} at {(log_ns - self.start_ns) / 1e9:.3f} s: {exc}") from None
+
+    def static_transforms(self) -> TfTree:
+        """The static TF tree of every TFMessage on /tf_static (empty when the bag has none)."""
+        if self._static is None:
+            transforms = []
+            topics = [t for t in self.topics if t.rstrip("/").endswith("tf_static") and self.kind_of(t) == "tf"]
+            if topics:
+                for _, _, message in self.messages(topics):
+                    transforms.extend(tfmessage_to_transforms(message))
+            self._static = TfTree(transforms)
+        return self._static
+
+    def time_spans_ns(self) -> dict[str, tuple[int, int]]:
+        """{topic: (first, last) log time ns}, from the index where the format has one."""
+        spans: dict[str, tuple[int, int]] = {}
+        owner = self._reader.readers[0]
+        if self.ros1:
+            for topic, conns in self._connections.items():
+                entries = [owner.indexes.get(c.id) or [] for c in conns]
+                times = [index[i].time for index in entries if index for i in (0, -1)]
+                if times:
+                    spans[topic] = (min(times), max(times))
+            return spans
+        db3 = self._db3_files()
+        if db3:
+            try:
+                for file in db3:
+                    with sqlite3.connect(f"file:{file}?mode=ro", uri=True) as db:
+                        rows = db.execute("SELECT topics.name, MIN(messages.timestamp), MAX(messages.timestamp) FROM messages "
+                                          "JOIN topics ON messages.topic_id = topics.id GROUP BY topics.name").fetchall()
+                    for name, lo, hi in rows:
+                        old = spans.get(name, (lo, hi))
+                        spans[name] = (min(old[0], lo), max(old[1], hi))
+                return spans
+            except sqlite3.Error as exc:
+                raise DatasetError(f"{self.path}: cannot read the message table ({_one_line(exc)})") from None
+        errors = _reader_errors()
+        try:
+            for conn, log_ns, _ in self._reader.messages():
+                lo, hi = spans.get(conn.topic, (log_ns, log_ns))
+                spans[conn.topic] = (min(lo, log_ns), max(hi, log_ns))
+        except errors as exc:
+            raise DatasetError(f"{self.path}: cannot read messages ({_one_line(exc)})") from None
+        return spans
+
+    def _db3_files(self) -> list[Path]:
+        if self.path.suffix == ".db3":
+            return [self.path]
+        if self.path.is_dir():
+            return sorted(self.path.glob("*.db3"))
+        return []
+
+    def first_messages(self, topic: str, limit: int) -> list[tuple[int, Any]]:
+        """Up to `limit` (log_time_ns, message) from the start of `topic`."""
+        out = []
+        for _, log_ns, message in self.messages([topic]):
+            out.append((log_ns, message))
+            if len(out) >= limit:
+                break
+        return out
+
+
+def header_stamp_ns(message) -> int | None:
+    """header.stamp of a message that has one, else None."""
+    header = getattr(message, "header", None)
+    return stamp_ns(header) if header is not None else None
