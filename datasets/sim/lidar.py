@@ -1,0 +1,94 @@
+"""Spinning multi-beam LiDAR (RS-16 by default), ray cast through Open3D's RaycastingScene.
+
+A sweep is `columns` firings at equal time steps over 1/rate; each firing casts all beams at
+once from the sensor pose at that firing's time, so every point is measured from the pose at
+its own time (the skew a moving robot sees). Points are returned in the sensor frame at their
+measurement time. The head spins clockwise seen from above (as RoboSense and Velodyne heads do),
+starting behind the sensor, so the seam of the sweep is behind the robot.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from datasets.records import LidarScan
+from datasets.sim.config import LidarConfig
+
+
+class LidarModel:
+    """Ray directions of one sweep and the measurement model (noise, dropouts, intensity)."""
+
+    def __init__(self, cfg: LidarConfig, seed: int = 0, frame: str = "lidar_link"):
+        self.cfg = cfg
+        self.frame = frame
+        self._rng = np.random.default_rng([seed, 4])
+        self.columns = int(round(360.0 / cfg.azimuth_step_deg))
+        elevation = np.radians(np.asarray(cfg.elevations_deg, np.float64))
+        self.ring_order = np.argsort(elevation, kind="stable")  # ring 0 = lowest beam
+        elevation = elevation[self.ring_order]
+        self.azimuth_rad = np.pi - 2 * np.pi * np.arange(self.columns) / self.columns
+        ce, se = np.cos(elevation), np.sin(elevation)
+        ca, sa = np.cos(self.azimuth_rad), np.sin(self.azimuth_rad)
+        # (columns, beams, 3) unit directions in the sensor frame.
+        self.directions = np.stack([ca[:, None] * ce[None, :], sa[:, None] * ce[None, :],
+                                    np.broadcast_to(se, (self.columns, elevation.size))], axis=-1)
+        self.beams = elevation.size
+        self.period_s = 1.0 / cfg.rate_hz
+
+    def firing_offsets_s(self) -> np.ndarray:
+        """(columns,) firing times from the sweep start."""
+        return np.arange(self.columns) * (self.period_s / self.columns)
+
+    def cast(self, scene_and_reflectivity, T_map_sensor: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """True ranges (C, B) (inf: no return), reflectivity (C, B) and |cos incidence| (C, B).
+
+        T_map_sensor : (C, 4, 4) one pose per firing, or (4, 4) for a sweep from a standing sensor.
+        """
+        import open3d as o3d
+
+        scene, reflectivity = scene_and_reflectivity
+        T = np.broadcast_to(T_map_sensor, (self.columns, 4, 4))
+        directions = np.einsum("cij,cbj->cbi", T[:, :3, :3], self.directions)
+        origins = np.broadcast_to(T[:, None, :3, 3], directions.shape)
+        rays = np.concatenate([origins, directions], axis=-1).reshape(-1, 6).astype(np.float32)
+        hit = scene.cast_rays(o3d.core.Tensor(rays))
+        t_hit = hit["t_hit"].numpy().reshape(self.columns, self.beams).astype(np.float64)
+        gid = hit["geometry_ids"].numpy().reshape(self.columns, self.beams)
+        normals = hit["primitive_normals"].numpy().reshape(self.columns, self.beams, 3)
+        found = np.isfinite(t_hit)
+        refl = np.where(found, reflectivity[np.where(found, gid, len(reflectivity) - 1)], 0.0)
+        cos_incidence = np.abs(np.einsum("cbi,cbi->cb", normals, directions))
+        return t_hit, refl, cos_incidence
+
+    def measure(self, t_hit, reflectivity, cos_incidence, stamp_ns: int, firing_stamps_ns: np.ndarray,
+                noise: bool = True) -> LidarScan:
+        """Apply the sensor model to true ranges (C, B) and build the scan (points in time order)."""
+        c = self.cfg
+        ranges = t_hit + (self._rng.normal(0, c.range_noise_m, t_hit.shape) if noise and c.range_noise_m else 0.0)
+        keep = np.isfinite(t_hit) & (ranges >= c.min_range_m) & (ranges <= c.max_range_m)
+        if noise:
+            u = self._rng.random(t_hit.shape)
+            far = np.clip((ranges - c.far_dropout_start_m) / max(c.max_range_m - c.far_dropout_start_m, 1e-9), 0, 1)
+            # Weak returns (dark, grazing, far) drop out more often.
+            keep &= u >= c.dropout_probability + far * (1 - c.dropout_probability)
+        points = (self.directions * np.where(keep, ranges, 0.0)[..., None])[keep]
+        intensity = np.clip(255.0 * reflectivity * (0.3 + 0.7 * cos_incidence), 0, 255)[keep]
+        if noise:
+            intensity = np.clip(intensity + self._rng.normal(0, 2.0, intensity.shape), 0, 255)
+        stamps = np.broadcast_to(firing_stamps_ns[:, None], t_hit.shape)[keep]
+        rings = np.broadcast_to(np.arange(self.beams, dtype=np.uint16), t_hit.shape)[keep]
+        return LidarScan(int(stamp_ns), points, stamps, self.frame, True, intensity.astype(np.float32), rings)
+
+    def sweep(self, scene_and_reflectivity, motion, T_base_sensor: np.ndarray, start_s: float, noise: bool = True) -> LidarScan:
+        """One sweep starting at `start_s` from the moving robot."""
+        times = start_s + self.firing_offsets_s()
+        T = motion.frame_pose(times, T_base_sensor)
+        t_hit, refl, cos_inc = self.cast(scene_and_reflectivity, T)
+        firing_ns = np.round(times * 1e9).astype(np.int64)
+        stamp = firing_ns[0] if self.cfg.stamp_at == "start" else firing_ns[-1]
+        return self.measure(t_hit, refl, cos_inc, stamp, firing_ns, noise)
+
+    def sweep_at(self, scene_and_reflectivity, T_map_sensor: np.ndarray, stamp_ns: int = 0, noise: bool = True) -> LidarScan:
+        """One sweep from a standing sensor at T_map_sensor (4, 4); all points stamped `stamp_ns`."""
+        t_hit, refl, cos_inc = self.cast(scene_and_reflectivity, np.asarray(T_map_sensor, np.float64))
+        return self.measure(t_hit, refl, cos_inc, stamp_ns, np.full(self.columns, stamp_ns, np.int64), noise)

@@ -1,0 +1,105 @@
+"""Named scenarios: settings (`scenario_config`) and what the robot drives in each (`plan`).
+
+- orchard-rows: coverage of a 4-row block, 30 m rows, lawnmower over the 3 alleys with headland turns.
+- waypoints: the paper's stop test: 4 waypoints along two alleys, 5 s stop at each.
+- calibration: excitation on a hill: stand still, spin both ways on the slope, figure-eights.
+- obstacles: a 3-row block with static and temporary obstacles in the alleys, for avoidance.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from datasets.config import from_dict
+from datasets.errors import ConfigError
+from datasets.sim import paths
+from datasets.sim.config import SCENARIOS, SimConfig
+from datasets.sim.trajectories import Controller, PathFollower, Sequence, Spin, Wait
+from datasets.sim.world import World
+
+START_STILL_S = 2.0  # standing still first: odometry pipelines initialise gravity and biases
+
+_SCENARIO_SETTINGS = {
+    "orchard-rows": {"world": {"rows": 4, "row_length_m": 30.0}},
+    "waypoints": {"world": {"rows": 4, "row_length_m": 30.0}, "trajectory": {"kind": "waypoints", "stop_s": 5.0}},
+    "calibration": {
+        "world": {"rows": 3, "row_length_m": 15.0, "ground": {"hill_height_m": 0.8, "hill_radius_m": 3.0, "hill_xy": [7.5, -5.0]}},
+        "trajectory": {"kind": "excitation", "cruise_speed_mps": 0.6, "excitation_loops": 3},
+    },
+    "obstacles": {
+        "world": {"rows": 3, "row_length_m": 20.0, "obstacles": [
+            {"kind": "box", "xy": [8.0, 2.0], "size": [0.6, 0.6, 0.8]},
+            {"kind": "person", "xy": [14.0, 1.8], "size": [0.25, 0.25, 1.75]},
+            {"kind": "cylinder", "xy": [10.0, 6.2], "size": [0.3, 0.3, 1.0], "temporary": True},
+        ]},
+    },
+}
+
+
+def _merge(base: dict, extra: dict) -> dict:
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def scenario_config(name: str, config_path=None, duration_s: float | None = None, seed: int = 0,
+                    bag_format: str = "ros2") -> SimConfig:
+    """The settings of scenario `name`, overridden by the YAML file `config_path`, then the arguments."""
+    if name not in SCENARIOS:
+        raise ConfigError(f"unknown scenario '{name}' (known: {', '.join(SCENARIOS)})")
+    settings = _merge({"scenario": name}, _SCENARIO_SETTINGS[name])
+    if config_path is not None:
+        path = Path(config_path)
+        if not path.is_file():
+            raise ConfigError(f"config file not found: {path}")
+        try:
+            extra = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"config file {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
+        if not isinstance(extra, dict):
+            raise ConfigError(f"config file {path} must hold a mapping of settings")
+        settings = _merge(settings, extra)
+    settings["seed"] = seed
+    settings["bag_format"] = bag_format
+    if duration_s is not None:
+        settings["duration_s"] = float(duration_s)
+    return from_dict(SimConfig, settings)
+
+
+def plan(cfg: SimConfig, world: World) -> tuple[tuple[float, float], float, Controller]:
+    """Start (x, y), start yaw and the controller that drives the scenario."""
+    t = cfg.trajectory
+    r = cfg.robot
+    if t.kind == "excitation":
+        hill = np.array(cfg.world.ground.hill_xy)
+        start = hill + [-1.5, 0.0]
+        figure = paths.lemniscate(hill, 4.0, t.excitation_loops, t)
+        steps = [Wait(START_STILL_S), Spin(2 * np.pi, 0.8), Spin(-2 * np.pi, 1.0),
+                 PathFollower(paths.through_points([start, figure.xy[0]], t, False), t.lookahead_m, 0.0, r.max_yaw_rate_radps),
+                 PathFollower(figure, t.lookahead_m, 0.0, r.max_yaw_rate_radps, accel_mps2=1.0, decel_mps2=1.2)]
+        return (float(start[0]), float(start[1])), 0.0, Sequence(steps)
+    if t.kind == "waypoints" and t.waypoints_xy:
+        start = t.start_xy or tuple(t.waypoints_xy[0])
+        path = paths.through_points([start] + [tuple(p) for p in t.waypoints_xy], t)
+    elif t.kind == "waypoints":
+        path = paths.lawnmower(world.rows_y, world.row_x_range, t, alleys=2)
+        x0, x1 = world.row_x_range
+        y0, y1 = path.xy[0, 1], path.xy[-1, 1]
+        stops = [(x0 + (x1 - x0) / 3, y0), (x0 + 2 * (x1 - x0) / 3, y0), (x0 + 2 * (x1 - x0) / 3, y1), (x0 + (x1 - x0) / 3, y1)]
+        path = paths.with_stops_near(path, stops)
+    elif cfg.scenario == "obstacles":
+        fx0, fy0, fx1, _ = world.fence_bounds_xy
+        y = float(world.rows_y[0]) - cfg.world.headland_m / 2
+        x0, x1 = world.row_x_range
+        path = paths.through_points([(x0 - 3.0, y), (x1 + 3.0, y)], t, False)
+    else:
+        path = paths.lawnmower(world.rows_y, world.row_x_range, t)
+    start = t.start_xy or tuple(path.xy[0])
+    heading = path.xy[min(5, len(path.xy) - 1)] - path.xy[0]
+    yaw = float(np.arctan2(heading[1], heading[0])) if t.start_xy is None else t.start_yaw_rad
+    follower = PathFollower(path, t.lookahead_m, t.stop_s, r.max_yaw_rate_radps)
+    return (float(start[0]), float(start[1])), yaw, Sequence([Wait(START_STILL_S), follower])

@@ -1,0 +1,69 @@
+"""The ground: an analytic, seeded height field z = h(x, y) and its triangle mesh.
+
+Analytic so that the robot's z, roll and pitch are smooth functions of its planar position (the
+IMU is differentiated from them) and so that "height above the local ground" is exact anywhere.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from datasets.sim.config import GroundConfig
+
+_CHUNK = 65536  # points per vectorised block (bounds the (points x bumps) temporaries)
+
+
+class Ground:
+    """Height field over the world. Arrays of x, y in metres, any matching shapes."""
+
+    def __init__(self, cfg: GroundConfig, bounds_xy: tuple[float, float, float, float], rng: np.random.Generator):
+        self.cfg = cfg
+        self.bounds_xy = bounds_xy
+        x0, y0, x1, y1 = bounds_xy
+        # Three long waves in random directions: the gentle undulation.
+        angles = rng.uniform(0, np.pi, 3)
+        self._wave_k = (2 * np.pi / (cfg.undulation_wavelength_m * rng.uniform(0.7, 1.4, 3)))[:, None] * np.stack(
+            [np.cos(angles), np.sin(angles)], axis=1)
+        self._wave_phase = rng.uniform(0, 2 * np.pi, 3)
+        self._wave_amp = cfg.undulation_amplitude_m * np.array([0.5, 0.3, 0.2])
+        n_bumps = rng.poisson(cfg.bump_count_per_100m2 * (x1 - x0) * (y1 - y0) / 100.0)
+        self.bump_xy = np.column_stack([rng.uniform(x0, x1, n_bumps), rng.uniform(y0, y1, n_bumps)])
+        self.bump_height_m = cfg.bump_height_m * rng.uniform(0.3, 1.0, n_bumps) * rng.choice([-1.0, 1.0], n_bumps, p=[0.3, 0.7])
+        self.bump_radius_m = cfg.bump_radius_m * rng.uniform(0.6, 1.4, n_bumps)
+
+    def height(self, x, y) -> np.ndarray:
+        """Ground height (m) at (x, y); same shape as the broadcast inputs."""
+        x, y = np.broadcast_arrays(np.asarray(x, np.float64), np.asarray(y, np.float64))
+        shape = x.shape
+        x, y = x.reshape(-1), y.reshape(-1)
+        out = np.empty_like(x)
+        for start in range(0, x.size, _CHUNK):
+            out[start:start + _CHUNK] = self._height_flat(x[start:start + _CHUNK], y[start:start + _CHUNK])
+        return out.reshape(shape)
+
+    def _height_flat(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        c = self.cfg
+        z = c.slope_x * x + c.slope_y * y
+        phase = np.outer(x, self._wave_k[:, 0]) + np.outer(y, self._wave_k[:, 1]) + self._wave_phase
+        z += np.sin(phase) @ self._wave_amp
+        if c.hill_height_m:
+            d2 = (x - c.hill_xy[0]) ** 2 + (y - c.hill_xy[1]) ** 2
+            z += c.hill_height_m * np.exp(-0.5 * d2 / c.hill_radius_m ** 2)
+        if len(self.bump_xy):
+            d2 = (x[:, None] - self.bump_xy[:, 0]) ** 2 + (y[:, None] - self.bump_xy[:, 1]) ** 2
+            z += np.exp(-0.5 * d2 / self.bump_radius_m ** 2) @ self.bump_height_m
+        return z
+
+    def mesh(self) -> tuple[np.ndarray, np.ndarray]:
+        """Regular-grid triangle mesh: vertices (V, 3) float64, triangles (T, 3) int32."""
+        x0, y0, x1, y1 = self.bounds_xy
+        res = self.cfg.mesh_resolution_m
+        xs = np.linspace(x0, x1, int(np.ceil((x1 - x0) / res)) + 1)
+        ys = np.linspace(y0, y1, int(np.ceil((y1 - y0) / res)) + 1)
+        gx, gy = np.meshgrid(xs, ys)
+        vertices = np.column_stack([gx.ravel(), gy.ravel(), self.height(gx, gy).ravel()])
+        nx = xs.size
+        i = np.arange(ys.size - 1)[:, None] * nx + np.arange(nx - 1)[None, :]
+        i = i.ravel()
+        triangles = np.concatenate([np.column_stack([i, i + 1, i + nx + 1]), np.column_stack([i, i + nx + 1, i + nx])])
+        return vertices, triangles.astype(np.int32)
