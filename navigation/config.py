@@ -1,0 +1,143 @@
+"""Settings of navigation. The defaults document the reference robot (PAPER.md) and our choices.
+
+The paper gives no footprint or track width; 1.0 m x 0.75 m (inscribed radius 0.375 m) matches its
+collision at inflation 0.3 m and none at 0.4 m. Its local costmap used 0.5 m cells, which cannot tell
+those radii apart, so both costmaps default to 0.05 m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from datasets.config import require
+
+PLANNER_NAMES = ("dijkstra", "astar", "improved-astar", "improved-astar-printed", "improved-astar-text")
+
+
+@dataclass(frozen=True)
+class FootprintConfig:
+    length_m: float = 1.0
+    width_m: float = 0.75
+
+    def __post_init__(self):
+        require(self.length_m > 0 and self.width_m > 0, "footprint length_m and width_m must be positive")
+
+    @property
+    def inscribed_radius_m(self) -> float:
+        return 0.5 * min(self.length_m, self.width_m)
+
+
+@dataclass(frozen=True)
+class CostmapConfig:
+    resolution_m: float = 0.05
+    inflation_radius_m: float = 0.6
+    cost_scaling_factor: float = 3.0
+    occupied_threshold: int = 65  # occupancy value (0..100) from which a map cell is lethal
+    obstacle_range_m: float = 2.5
+    raytrace_range_m: float = 3.0
+    min_obstacle_height_m: float = 0.2
+    max_obstacle_height_m: float = 2.0
+    local_size_m: float = 10.0
+
+    def __post_init__(self):
+        require(self.resolution_m > 0, "costmap resolution_m must be positive")
+        require(self.inflation_radius_m >= 0, "inflation_radius_m must be >= 0")
+        require(self.cost_scaling_factor > 0, "cost_scaling_factor must be positive")
+        require(0 < self.occupied_threshold <= 100, "occupied_threshold must be in 1..100")
+        require(0 < self.obstacle_range_m <= self.raytrace_range_m, "need 0 < obstacle_range_m <= raytrace_range_m")
+        require(self.min_obstacle_height_m < self.max_obstacle_height_m, "min_obstacle_height_m must be below max")
+        require(self.local_size_m > 2 * self.resolution_m, "local_size_m must span several cells")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    name: str = "improved-astar"
+    cost_penalty: float = 2.0  # step cost = length * (1 + cost_penalty * cost / 252): keeps clearance (Nav2-like)
+    allow_unknown: bool = False
+    snap_tolerance_m: float = 0.0  # > 0: move an occupied start/goal to the nearest free cell within this
+    shortcut: bool = True
+    smooth: bool = True
+    smooth_iterations: int = 60
+
+    def __post_init__(self):
+        require(self.name in PLANNER_NAMES, f"unknown planner '{self.name}' (known: {', '.join(PLANNER_NAMES)})")
+        require(self.cost_penalty >= 0, "cost_penalty must be >= 0")
+        require(self.snap_tolerance_m >= 0, "snap_tolerance_m must be >= 0")
+        require(self.smooth_iterations >= 0, "smooth_iterations must be >= 0")
+
+
+@dataclass(frozen=True)
+class DwaConfig:
+    max_speed_mps: float = 0.8
+    min_speed_mps: float = 0.0
+    max_omega_radps: float = 1.0
+    accel_mps2: float = 1.0
+    alpha_accel_radps2: float = 2.0
+    control_period_s: float = 0.1
+    sim_time_s: float = 2.0
+    sim_dt_s: float = 0.1
+    v_samples: int = 20
+    omega_samples: int = 21
+    alpha_heading: float = 0.6
+    beta_clearance: float = 0.3
+    gamma_velocity: float = 0.1
+    clearance_cap_m: float = 1.0
+    collision_margin_m: float = 0.03
+    lookahead_m: float = 3.0
+    rotate_in_place_rad: float = 0.9
+    xy_tolerance_m: float = 0.03
+    yaw_tolerance_rad: float = 0.015
+    approach_radius_m: float = 1.0
+
+    def __post_init__(self):
+        require(self.max_speed_mps > 0 and self.max_omega_radps > 0, "max_speed_mps and max_omega_radps must be positive")
+        require(0 <= self.min_speed_mps < self.max_speed_mps, "need 0 <= min_speed_mps < max_speed_mps")
+        require(self.accel_mps2 > 0 and self.alpha_accel_radps2 > 0, "accelerations must be positive")
+        require(0 < self.sim_dt_s <= self.sim_time_s, "need 0 < sim_dt_s <= sim_time_s")
+        require(self.control_period_s > 0, "control_period_s must be positive")
+        require(self.v_samples >= 2 and self.omega_samples >= 3, "need v_samples >= 2 and omega_samples >= 3")
+        require(min(self.alpha_heading, self.beta_clearance, self.gamma_velocity) >= 0, "DWA weights must be >= 0")
+        require(self.xy_tolerance_m > 0 and self.yaw_tolerance_rad > 0, "goal tolerances must be positive")
+
+
+@dataclass(frozen=True)
+class KinematicsConfig:
+    track_width_m: float = 0.6
+    max_wheel_speed_mps: float = 1.2
+
+    def __post_init__(self):
+        require(self.track_width_m > 0, "track_width_m must be positive")
+        require(self.max_wheel_speed_mps > 0, "max_wheel_speed_mps must be positive")
+
+
+@dataclass(frozen=True)
+class LocalisationConfig:
+    noise_xy_m: float = 0.02
+    noise_yaw_deg: float = 0.5
+    seed: int = 0
+
+    def __post_init__(self):
+        require(self.noise_xy_m >= 0 and self.noise_yaw_deg >= 0, "localisation noise must be >= 0")
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    cruise_speed_mps: float = 0.8
+    replan_period_s: float = 1.0  # global costmap update rate of the paper (1 Hz)
+    max_duration_s: float = 600.0
+    blocked_timeout_s: float = 5.0  # no admissible command and no path this long: stop and report
+
+    def __post_init__(self):
+        require(self.cruise_speed_mps > 0, "cruise_speed_mps must be positive")
+        require(self.replan_period_s > 0 and self.max_duration_s > 0, "periods must be positive")
+
+
+@dataclass(frozen=True)
+class NavigationConfig:
+    footprint: FootprintConfig = field(default_factory=FootprintConfig)
+    costmap: CostmapConfig = field(default_factory=CostmapConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    dwa: DwaConfig = field(default_factory=DwaConfig)
+    kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
+    localisation: LocalisationConfig = field(default_factory=LocalisationConfig)
+    mission: MissionConfig = field(default_factory=MissionConfig)

@@ -1,0 +1,107 @@
+"""Global planners behind one interface, chosen by name (`GlobalPlanner(config).plan(costmap, start, goal)`).
+
+Names: `dijkstra`, `astar` (8-connected, Euclidean g and h), `improved-astar-printed` and
+`improved-astar-text` (the two readings of the paper's adaptive weight, see heuristics.py), and
+`improved-astar`, the better reading as measured by benchmarks/planners.py: the printed one (it
+expands fewer nodes than the text's on the maze and orchard grids; neither reading beats A* with
+tie-breaking on open maps).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from navigation.config import PlannerConfig
+from navigation.costmap import INSCRIBED, MAX_INFLATED, UNKNOWN, Costmap
+from navigation.errors import NoPathFound, UnknownPlanner
+from navigation.planners import path_metrics
+from navigation.planners.endpoints import endpoint_cell
+from navigation.planners.grid_search import grid_search
+from navigation.planners.heuristics import weighted_heuristic
+from navigation.planners.postprocess import densify, safe_mask, shortcut, smooth
+
+DEFAULT_READING = "improved-astar-printed"
+SEARCH_KIND = {"dijkstra": "dijkstra", "astar": "astar", "improved-astar": DEFAULT_READING,
+               "improved-astar-printed": "improved-astar-printed", "improved-astar-text": "improved-astar-text"}
+
+
+@dataclass(frozen=True)
+class Plan:
+    """path_xy : (N, 2) metres in the costmap's frame.  yaw_rad : (N,).  cells : (K, 2) the raw grid path."""
+
+    planner: str
+    path_xy: np.ndarray
+    yaw_rad: np.ndarray
+    cells: np.ndarray
+    nodes_expanded: int
+    length_m: float
+    raw_length_m: float
+    time_s: float
+    min_clearance_m: float
+    smoothness_rad: float
+    start_cell: tuple[int, int]
+    goal_cell: tuple[int, int]
+
+    def summary(self) -> dict:
+        return {"planner": self.planner, "nodes_expanded": self.nodes_expanded, "length_m": self.length_m,
+                "raw_length_m": self.raw_length_m, "time_s": self.time_s, "min_clearance_m": self.min_clearance_m,
+                "smoothness_rad": self.smoothness_rad, "n_poses": int(self.path_xy.shape[0])}
+
+
+def traversable(costmap: Costmap, allow_unknown: bool) -> np.ndarray:
+    """(H, W) bool: cells the robot's centre may occupy (below inscribed; unknown when allowed)."""
+    ok = costmap.cost < INSCRIBED
+    return ok | (costmap.cost == UNKNOWN) if allow_unknown else ok
+
+
+class GlobalPlanner:
+    def __init__(self, config: PlannerConfig | None = None, name: str | None = None):
+        self.config = config or PlannerConfig()
+        self.name = name or self.config.name
+        if self.name not in SEARCH_KIND:
+            raise UnknownPlanner(f"unknown planner '{self.name}' (known: {', '.join(SEARCH_KIND)})")
+
+    def plan(self, costmap: Costmap, start_xy, goal_xy, goal_yaw_rad: float | None = None) -> Plan:
+        """Plan from start (x, y) to goal (x, y) metres. Raises StartOutsideMap, GoalOutsideMap,
+        StartOccupied, GoalOccupied or NoPathFound."""
+        cfg = self.config
+        t0 = time.perf_counter()
+        passable = traversable(costmap, cfg.allow_unknown)
+        start = endpoint_cell(costmap, passable, start_xy, "start", cfg.snap_tolerance_m)
+        goal = endpoint_cell(costmap, passable, goal_xy, "goal", cfg.snap_tolerance_m)
+        kind = SEARCH_KIND[self.name]
+        factor = None
+        if cfg.cost_penalty > 0:
+            inflated = np.where(costmap.cost <= MAX_INFLATED, costmap.cost, 0).astype(np.float64)
+            factor = 1.0 + cfg.cost_penalty * inflated / MAX_INFLATED
+        result = grid_search(passable, start, goal, weighted_heuristic(passable.shape, start, goal, kind), factor)
+        if result.cells is None:
+            raise NoPathFound(
+                f"no path from start ({start_xy[0]:.2f}, {start_xy[1]:.2f}) to goal ({goal_xy[0]:.2f}, "
+                f"{goal_xy[1]:.2f}): they are not connected through traversable cells "
+                f"({result.nodes_expanded} cells reachable)")
+        raw = costmap.grid_to_world(result.cells)
+        path = raw
+        if path.shape[0] > 2 and (cfg.shortcut or cfg.smooth):
+            safe = safe_mask(passable)
+            if cfg.shortcut:
+                path = shortcut(costmap, safe, path)
+            if cfg.smooth:
+                path = smooth(costmap, safe, densify(path, 2 * costmap.resolution_m), cfg.smooth_iterations)
+        elapsed = time.perf_counter() - t0
+        return Plan(
+            planner=self.name, path_xy=path, yaw_rad=path_metrics.headings_rad(path, goal_yaw_rad),
+            cells=result.cells, nodes_expanded=result.nodes_expanded, length_m=path_metrics.length_m(path),
+            raw_length_m=path_metrics.length_m(raw), time_s=elapsed,
+            min_clearance_m=path_metrics.min_clearance_m(costmap, path),
+            smoothness_rad=path_metrics.smoothness_rad(path),
+            start_cell=(int(start[0]), int(start[1])), goal_cell=(int(goal[0]), int(goal[1])))
+
+
+def plan_path(costmap: Costmap, start_xy, goal_xy, config: PlannerConfig | None = None,
+              name: str | None = None, goal_yaw_rad: float | None = None) -> Plan:
+    """One-call form of `GlobalPlanner(config, name).plan(...)`."""
+    return GlobalPlanner(config, name).plan(costmap, start_xy, goal_xy, goal_yaw_rad)

@@ -1,0 +1,86 @@
+"""Path post-processing: line-of-sight shortcuts, then smoothing; neither enters an inscribed cell.
+
+A segment is accepted when points sampled every quarter cell along it fall in cells whose whole
+3x3 neighbourhood is traversable: a point between two samples is within an eighth of a cell of
+one, so it lies in that sample's cell or a neighbour, and the whole segment stays on traversable
+cells. A shortcut must also not raise the cost above the highest cost on the stretch of path it
+replaces, so the clearance the planner paid for is kept.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.ndimage import minimum_filter
+
+from navigation.costmap import Costmap
+
+
+def safe_mask(passable: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the cells whose 3x3 neighbourhood is traversable (outside the map is not)."""
+    return minimum_filter(passable.astype(np.uint8), size=3, mode="constant", cval=0).astype(bool)
+
+
+def segments_ok(costmap: Costmap, safe: np.ndarray, a: np.ndarray, b: np.ndarray, max_cost: np.ndarray) -> np.ndarray:
+    """Segments a (K, 2) -> b (K, 2) in metres, with a cost ceiling (K,) each -> (K,) bool."""
+    length = np.hypot(*(b - a).T)
+    n = int(np.ceil(length.max(initial=0.0) / (0.25 * costmap.resolution_m))) + 2
+    t = np.linspace(0.0, 1.0, n)
+    pts = a[:, None, :] + (b - a)[:, None, :] * t[None, :, None]  # (K, n, 2)
+    rc = costmap.world_to_grid(pts)
+    inside = costmap.inside(rc).all(axis=1)
+    rc = np.clip(rc, 0, np.array(costmap.shape) - 1)
+    ok = safe[rc[..., 0], rc[..., 1]].all(axis=1)
+    ok &= (costmap.cost[rc[..., 0], rc[..., 1]] <= max_cost[:, None]).all(axis=1)
+    return ok & inside
+
+
+def shortcut(costmap: Costmap, safe: np.ndarray, xy: np.ndarray, window: int = 64) -> np.ndarray:
+    """Greedy line of sight over the path xy (N, 2): from each kept node jump to the last node of the
+    visible stretch (up to the first blocked one). Returns the kept nodes (M, 2)."""
+    n = xy.shape[0]
+    node_cost = costmap.cost_at(xy).astype(np.int64)
+    keep = [0]
+    i = 0
+    while i < n - 1:  # one vectorised visibility test per kept node
+        j_end = min(i + window, n - 1)
+        js = np.arange(i + 1, j_end + 1)
+        ceiling = np.maximum.accumulate(node_cost[i + 1:j_end + 1])
+        ceiling = np.maximum(ceiling, node_cost[i])
+        ok = segments_ok(costmap, safe, np.repeat(xy[i:i + 1], js.size, axis=0), xy[js], ceiling)
+        ok[0] = True  # neighbouring grid nodes are always connected
+        blocked = np.flatnonzero(~ok)
+        i = int(js[blocked[0] - 1]) if blocked.size else int(js[-1])
+        keep.append(i)
+    return xy[keep]
+
+
+def densify(xy: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Insert points so that no segment of xy (N, 2) is longer than spacing_m; keeps the vertices."""
+    seg = np.diff(xy, axis=0)
+    counts = np.maximum(np.ceil(np.hypot(*seg.T) / spacing_m).astype(int), 1)
+    t = np.concatenate([np.arange(c) / c for c in counts])
+    base = np.repeat(np.arange(seg.shape[0]), counts)
+    return np.vstack([xy[base] + seg[base] * t[:, None], xy[-1:]])
+
+
+def smooth(costmap: Costmap, safe: np.ndarray, xy: np.ndarray, iterations: int, data_weight: float = 0.1,
+           smooth_weight: float = 0.3) -> np.ndarray:
+    """Gradient smoothing of xy (N, 2), end points fixed, in red-black order: the even points move with
+    the odd ones held, then the reverse, so a move is judged on its own two segments and undone when
+    either would touch an unsafe cell or exceed the path's highest cost."""
+    n = xy.shape[0]
+    if n < 3 or iterations == 0:
+        return xy
+    anchor = xy.copy()
+    ceiling = np.full(n - 1, int(costmap.cost_at(densify(xy, 0.25 * costmap.resolution_m)).max()))
+    out = xy.copy()
+    inner = np.arange(1, n - 1)
+    for _ in range(iterations):
+        for parity in (0, 1):
+            idx = inner[inner % 2 == parity]
+            lap = out[idx - 1] + out[idx + 1] - 2 * out[idx]
+            moved = out[idx] + data_weight * (anchor[idx] - out[idx]) + smooth_weight * lap
+            ok = segments_ok(costmap, safe, out[idx - 1], moved, ceiling[idx - 1])
+            ok &= segments_ok(costmap, safe, moved, out[idx + 1], ceiling[idx])
+            out[idx[ok]] = moved[ok]
+    return out
