@@ -59,8 +59,9 @@ class ImuConfig:
     accel_bias_walk: float = 5e-4     # m/s^3/sqrt(Hz)
     integration_sigma: float = 1e-4
     init_window_s: float = 0.5        # IMU span used for the initial gravity and biases
-    static_gyro_std_radps: float = 0.02
-    static_accel_std_mps2: float = 0.15
+    static_gyro_std_radps: float = 0.05
+    static_accel_std_mps2: float = 0.3
+    static_speed_mps: float = 0.1     # registered speed below this (with a steady IMU): a static start
     max_speed_mps: float = 15.0       # beyond this (or biases beyond the limits) the estimator resets
     max_gyro_bias_radps: float = 0.2
     max_accel_bias_mps2: float = 1.5

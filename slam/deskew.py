@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from datasets.transforms import invert
 
-BUCKETS = 64  # poses evaluated across the sweep; each point takes its bucket's pose
+BUCKETS = 1024  # poses evaluated across the sweep (0.1 ms apart at 10 Hz); each point takes its bucket's pose
 
 
 def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarray) -> np.ndarray:

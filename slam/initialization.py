@@ -36,16 +36,20 @@ def gravity_alignment(specific_force: np.ndarray) -> np.ndarray:
     return np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]]) @ R
 
 
-def initialise(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig) -> InitialState:
+def initialise(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig,
+               registered_speed_mps: float | None = None) -> InitialState:
     """gyro, accel : (N, 3) samples of the initial window.
 
     Static (gyro and specific force steady): gyro bias = mean rate, gravity = mean specific force,
     accelerometer bias = its excess over g along gravity. Moving: gravity from the mean specific
     force, biases zero (their priors stay loose); the velocity comes from the first registrations.
+    A steady IMU alone cannot tell rest from constant velocity: `registered_speed_mps` (from the
+    first scan registrations, when there are any) must also be below `static_speed_mps`.
     """
     mean_f = accel.mean(axis=0)
     static = bool(np.linalg.norm(gyro.std(axis=0)) < config.static_gyro_std_radps
-                  and np.linalg.norm(accel.std(axis=0)) < config.static_accel_std_mps2)
+                  and np.linalg.norm(accel.std(axis=0)) < config.static_accel_std_mps2
+                  and (registered_speed_mps is None or registered_speed_mps < config.static_speed_mps))
     R = gravity_alignment(mean_f)
     if static:
         norm = np.linalg.norm(mean_f)

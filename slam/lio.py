@@ -190,10 +190,12 @@ class LioOdometry:
 
     def _try_initialise(self, t_ns: int) -> None:
         c = self.config.imu
+        if len(self._poses) < 3:  # rest or constant velocity: the registrations must tell
+            return
         sel = (self._imu_t > t_ns - int(c.init_window_s * 1e9)) & (self._imu_t <= t_ns)
         if sel.sum() < 10 or (self._imu_t[sel].max() - self._imu_t[sel].min()) * 1e-9 < 0.8 * c.init_window_s:
             return
-        init = initialise(self._imu_w[sel], self._imu_a[sel], c)
+        init = initialise(self._imu_w[sel], self._imu_a[sel], c, self._registered_speed_mps())
         # Re-level the odometry frame: gravity measured now, as seen through the registered pose.
         R_world_imu = self._poses[-1][:3, :3]
         R_fix = gravity_alignment(R_world_imu @ self._imu_a[sel].mean(axis=0))
@@ -203,14 +205,28 @@ class LioOdometry:
         if init.static:
             v, sigma = np.zeros(3), self.config.backend.static_velocity_sigma_mps
         else:  # velocity from the first registrations
-            dt = max((self._stamps[-1] - self._stamps[-2]) * 1e-9, 1e-6) if len(self._stamps) > 1 else 1.0
-            v = (T[:3, 3] - self._poses[-2][:3, 3]) / dt if len(self._poses) > 1 else np.zeros(3)
-            sigma = 0.3
+            v, sigma = self._registered_velocity_mps(), 0.3
         self.init_path = init.path
         self.events.append(f"{t_ns * 1e-9:.3f}: initialised from a {init.path} start, |v0| = {np.linalg.norm(v):.2f} m/s")
         nav = NavEstimate(T, v, init.gyro_bias_radps, init.accel_bias_mps2)
         self._hold_until(self._stamps[-1])
         self._start_backend(self._stamps[-1], nav, sigma)
+
+    def _registered_velocity_mps(self) -> np.ndarray:
+        """World velocity (3,) over the last two registered scans (zero with fewer)."""
+        if len(self._poses) < 2:
+            return np.zeros(3)
+        dt = max((self._stamps[-1] - self._stamps[-2]) * 1e-9, 1e-6)
+        return (self._poses[-1][:3, 3] - self._poses[-2][:3, 3]) / dt
+
+    def _registered_speed_mps(self) -> float | None:
+        """Mean speed over the registrations of the initialisation window (single steps are noisy)."""
+        if len(self._poses) < 2:
+            return None
+        t = np.asarray(self._stamps)
+        i = int(np.searchsorted(t, t[-1] - int(self.config.imu.init_window_s * 1e9)))
+        i = min(i, len(t) - 2)
+        return float(np.linalg.norm(self._poses[-1][:3, 3] - self._poses[i][:3, 3]) / max((t[-1] - t[i]) * 1e-9, 1e-6))
 
     def _relevel(self, T_fix: np.ndarray) -> None:
         self._poses = [T_fix @ T for T in self._poses]

@@ -1,0 +1,202 @@
+"""LioOdometry on a synthetic orchard row: trunks, canopy and bumpy ground, an analytic trajectory,
+IMU samples derived from it (with biases and noise) and sweeps skewed by the motion."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from datasets.records import ImuSample, LidarScan
+from datasets.transforms import from_xyz_rpy, invert
+from slam.config import ImuConfig, OdometryConfig
+from slam.deskew import deskew
+from slam.errors import EmptyScanError
+from slam.initialization import gravity_alignment, initialise
+from slam.lio import LioOdometry
+from slam.registration import ScanMatcher
+
+G = 9.80665
+GYRO_BIAS = np.array([0.003, -0.002, 0.001])
+ACCEL_BIAS = np.array([0.05, -0.03, 0.02])
+T_IMU_LIDAR = from_xyz_rpy(0.2, 0.0, 0.3, 0.01, -0.02, 0.03)
+
+
+def orchard_points(rng, length_m):
+    """(N, 3) world points: gently waving ground, rows of 0.1 m trunks every 1.5 m with canopies."""
+    gx, gy = np.meshgrid(np.arange(-10, length_m + 10, 0.2), np.arange(-8, 8, 0.2))
+    parts = [np.column_stack([gx.ravel(), gy.ravel(), 0.02 * np.sin(gx.ravel())])]
+    xs = np.arange(-10, length_m + 10, 1.5)
+    for row_y in (-2.5, 2.5, -7.5, 7.5):
+        x = np.repeat(xs + rng.uniform(-0.2, 0.2, xs.size), 200)
+        th, z = rng.uniform(0, 2 * np.pi, x.size), rng.uniform(0, 1.4, x.size)
+        parts.append(np.column_stack([x + 0.1 * np.cos(th), row_y + 0.1 * np.sin(th), z]))
+        u = rng.normal(size=(x.size, 3))
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        parts.append(np.column_stack([x, np.full(x.size, row_y), np.full(x.size, 2.2)]) + u * [0.9, 0.9, 0.7])
+    return np.vstack(parts)
+
+
+def pose_at(t):
+    """T_world_imu (M, 4, 4) at times t (M,) s: at rest for 1 s, then accelerating along the row."""
+    t = np.asarray(t, float)
+    s = np.clip(t - 1.0, 0, None)
+    ramp = 1 - np.exp(-s)
+    x = 1.2 * (s - ramp)
+    T = np.tile(np.eye(4), (len(t), 1, 1))
+    yaw, roll, pitch = 0.1 * np.sin(0.3 * t) * ramp, 0.02 * np.sin(1.7 * x), 0.02 * np.cos(1.3 * x)
+    T[:, :3, :3] = Rotation.from_euler("ZYX", np.column_stack([yaw, pitch, roll])).as_matrix()
+    T[:, :3, 3] = np.column_stack([x, 0.3 * np.sin(0.3 * t) * ramp, 0.5 + 0.03 * np.sin(2.0 * x)])
+    return T
+
+
+def imu_samples(t0, t1, rng, rate_hz=200.0):
+    ts = np.arange(t0, t1, 1.0 / rate_hz)
+    h = 1e-3
+    Tm, T0, Tp = pose_at(ts - h), pose_at(ts), pose_at(ts + h)
+    accel_world = (Tp[:, :3, 3] - 2 * T0[:, :3, 3] + Tm[:, :3, 3]) / h**2
+    force = np.einsum("nji,nj->ni", T0[:, :3, :3], accel_world + [0, 0, G])
+    rate = Rotation.from_matrix(np.einsum("nji,njk->nik", Tm[:, :3, :3], Tp[:, :3, :3])).as_rotvec() / (2 * h)
+    gyro = rate + GYRO_BIAS + rng.normal(0, 5e-4 * np.sqrt(rate_hz), rate.shape)
+    accel = force + ACCEL_BIAS + rng.normal(0, 3e-3 * np.sqrt(rate_hz), force.shape)
+    return [ImuSample(int(round(t * 1e9)), w, a) for t, w, a in zip(ts, gyro, accel)]
+
+
+def sweep(world, t_start, rng, period_s=0.1, n_points=8000, max_range_m=40.0):
+    """A rotating sweep: each point seen from the sensor pose at its own azimuth's time."""
+    T_c = pose_at([t_start + period_s / 2])[0] @ T_IMU_LIDAR
+    local = (world - T_c[:3, 3]) @ T_c[:3, :3]
+    r = np.linalg.norm(local, axis=1)
+    near = np.flatnonzero((r < max_range_m) & (r > 1.5))
+    near = near[rng.choice(near.size, min(n_points, near.size), replace=False)]
+    t_point = t_start + (np.arctan2(local[near, 1], local[near, 0]) + np.pi) / (2 * np.pi) * period_s
+    T = pose_at(t_point) @ T_IMU_LIDAR
+    pts = np.einsum("nji,nj->ni", T[:, :3, :3], world[near] - T[:, :3, 3]) + rng.normal(0, 0.01, (near.size, 3))
+    return LidarScan(int(round(t_start * 1e9)), pts, np.round(t_point * 1e9).astype(np.int64), "lidar")
+
+
+def run(t0_s, duration_s, use_imu=True, seed=0, fault=None):
+    """Feed the sequence to LioOdometry; returns (odometry, stamps_ns, T_world_imu estimates)."""
+    rng = np.random.default_rng(seed)
+    world = orchard_points(rng, 1.2 * (t0_s + duration_s) + 2)
+    imu = imu_samples(t0_s - 0.6 if t0_s > 0 else 0.0, t0_s + duration_s + 0.2, rng)
+    imu_t = np.array([s.stamp_ns for s in imu])
+    odo = LioOdometry(OdometryConfig(), T_base_lidar=T_IMU_LIDAR, T_base_imu=np.eye(4) if use_imu else None)
+    if fault:
+        fault(odo)
+    j = np.searchsorted(imu_t, int(t0_s * 1e9) - 500_000_000) if t0_s > 0 else 0
+    for t in np.arange(t0_s, t0_s + duration_s, 0.1):
+        scan = sweep(world, t, rng)
+        k = np.searchsorted(imu_t, scan.point_stamps_ns.max(), side="right")
+        odo.step(scan, imu[j:k] if use_imu else [])
+        j = k
+    stamps, poses = odo.trajectory_body()
+    return odo, stamps, poses
+
+
+def position_errors_m(stamps, poses):
+    """Errors after aligning the first pose with the truth (the odometry frame's origin)."""
+    truth = pose_at(stamps * 1e-9)
+    aligned = truth[0] @ invert(poses[0]) @ poses
+    return np.linalg.norm(aligned[:, :3, 3] - truth[:, :3, 3], axis=1)
+
+
+@pytest.fixture(scope="module")
+def static_start():
+    return run(0.0, 8.0)
+
+
+def test_a_static_start_estimates_the_gyro_bias_and_tracks_the_row_within_five_centimetres(static_start):
+    odo, stamps, poses = static_start
+    assert odo.init_path == "static"
+    err = position_errors_m(stamps, poses)
+    assert np.sqrt(np.mean(err**2)) < 0.05
+    assert np.linalg.norm(odo._nav.gyro_bias_radps - GYRO_BIAS) < 1.5e-3
+
+
+def test_a_start_while_moving_takes_the_moving_path_and_still_tracks(tmp_path):
+    odo, stamps, poses = run(4.0, 4.0, seed=1)
+    assert odo.init_path == "moving"
+    assert any("moving start" in e for e in odo.events)
+    err = position_errors_m(stamps, poses)
+    assert np.sqrt(np.mean(err**2)) < 0.08
+
+
+def test_lidar_only_mode_runs_on_constant_velocity_and_stays_within_ten_centimetres():
+    odo, stamps, poses = run(1.0, 5.0, use_imu=False, seed=2)
+    assert odo.init_path is None and not odo.use_imu
+    err = position_errors_m(stamps, poses)
+    assert np.sqrt(np.mean(err**2)) < 0.10
+
+
+def test_an_indeterminant_system_is_recovered_with_a_logged_reset():
+    def fail_once(odo):
+        original = odo.backend.add_scan
+        calls = {"n": 0}
+
+        def add_scan(*args, **kwargs):
+            calls["n"] += 1
+            if calls["n"] == 15:
+                raise RuntimeError("Indeterminant linear system detected while working near variable 1234")
+            return original(*args, **kwargs)
+
+        odo.backend.add_scan = add_scan
+
+    odo, stamps, poses = run(0.0, 4.0, seed=3, fault=fail_once)
+    assert sum("reset (indeterminant linear system)" in e for e in odo.events) == 1
+    err = position_errors_m(stamps, poses)
+    assert np.sqrt(np.mean(err**2)) < 0.08
+
+
+def test_a_scan_without_usable_points_is_rejected_by_name():
+    odo = LioOdometry(OdometryConfig(), np.eye(4), None)
+    scan = LidarScan(1_500_000_000, np.full((10, 3), 0.1), np.full(10, 1_500_000_000), "lidar")
+    with pytest.raises(EmptyScanError, match=r"scan at 1.500 s has 0 usable points \(need 50 within 1.0-60.0 m\)"):
+        odo.step(scan)
+
+
+def test_gravity_alignment_levels_a_tilted_specific_force_with_zero_yaw():
+    R_true = Rotation.from_euler("ZYX", [0.0, 0.1, -0.2]).as_matrix()
+    force_imu = R_true.T @ [0, 0, G]
+    R = gravity_alignment(force_imu)
+    np.testing.assert_allclose(R @ force_imu, [0, 0, G], atol=1e-9)
+    np.testing.assert_allclose(R, R_true, atol=1e-9)
+
+
+def test_a_static_window_gives_gyro_bias_and_accel_bias_along_gravity():
+    rng = np.random.default_rng(4)
+    gyro = GYRO_BIAS + rng.normal(0, 1e-3, (100, 3))
+    accel = np.array([0, 0, G + 0.08]) + rng.normal(0, 1e-2, (100, 3))
+    init = initialise(gyro, accel, ImuConfig())
+    assert init.static and init.path == "static"
+    np.testing.assert_allclose(init.gyro_bias_radps, GYRO_BIAS, atol=3e-4)
+    np.testing.assert_allclose(init.accel_bias_mps2, [0, 0, 0.08], atol=3e-3)
+
+
+def test_deskew_undoes_a_known_rotation_and_translation_within_a_millimetre():
+    rng = np.random.default_rng(5)
+    world = rng.uniform(-10, 10, (2000, 3))
+    times_ns = np.sort(rng.integers(0, 100_000_000, 2000))
+    knots_ns = np.array([0, 50_000_000, 100_000_000])
+    knots = np.stack([from_xyz_rpy(0.1 * k, 0, 0, 0, 0, 0.05 * k) for k in range(3)])
+    t = times_ns * 1e-9 / 0.05
+    truth = np.stack([from_xyz_rpy(0.1 * s, 0, 0, 0, 0, 0.05 * s) for s in t])
+    seen = np.einsum("nji,nj->ni", truth[:, :3, :3], world - truth[:, :3, 3])
+    out = deskew(seen, times_ns, knots_ns, knots, knots[-1], np.eye(4))
+    expected = (world - knots[-1][:3, 3]) @ knots[-1][:3, :3]
+    assert np.abs(out - expected).max() < 1e-3
+
+
+def test_a_corridor_of_walls_is_degenerate_along_its_axis_and_the_information_says_so():
+    rng = np.random.default_rng(6)
+    x = rng.uniform(-30, 30, 40000)
+    walls = np.column_stack([x, np.where(rng.random(x.size) < 0.5, -3.0, 3.0), rng.uniform(0, 3, x.size)])
+    ground = np.column_stack([rng.uniform(-30, 30, 20000), rng.uniform(-3, 3, 20000), np.zeros(20000)])
+    pts = np.vstack([walls, ground])
+    config = OdometryConfig()
+    matcher = ScanMatcher(config.scan, config.icp)
+    source, insert = matcher.voxelize(pts)
+    matcher.update_map(insert, np.eye(4))
+    reg = matcher.register(source, np.eye(4))
+    assert reg.degenerate
+    cov = np.linalg.inv(reg.information + np.eye(6) * 1e-3)
+    sigma_xyz = np.sqrt(np.diag(cov)[3:])
+    assert sigma_xyz[0] > 20 * max(sigma_xyz[1], sigma_xyz[2])
