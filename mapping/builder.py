@@ -1,0 +1,42 @@
+"""Build a grid from posed scans: 3D clouds through the height band, or planar laser scans."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from datasets.records import LaserScan2D, OccupancyGrid
+from mapping.config import MappingConfig
+from mapping.grid import LogOddsGrid
+from mapping.projection import project_scan
+
+
+class MapBuilder:
+    """Accumulates observations into one LogOddsGrid; `grid()` exports the trinary map."""
+
+    def __init__(self, config: MappingConfig | None = None, frame: str = "odom"):
+        self.config = config or MappingConfig()
+        self.log_odds = LogOddsGrid(self.config.grid, frame)
+        self.scans = 0
+        self.points = 0
+
+    def add_cloud(self, points_world: np.ndarray, T_world_sensor: np.ndarray, T_world_base: np.ndarray) -> None:
+        """One deskewed 3D scan, points (N, 3) already in the world frame; the sensor origin and
+        base_link pose (4, 4) are in the same frame."""
+        cfg = self.config
+        base = np.asarray(T_world_base, dtype=np.float64)
+        ground_under_robot = base[:3, 3] - base[:3, 2] * cfg.projection.base_height_m
+        projected = project_scan(points_world, np.asarray(T_world_sensor)[:3, 3], ground_under_robot,
+                                 cfg.projection, cfg.grid)
+        self.log_odds.integrate(projected.sensor_xy, projected.angles_rad, projected.free_ranges_m,
+                                projected.obstacles_xy)
+        self.scans += 1
+        self.points += int(np.asarray(points_world).shape[0])
+
+    def add_laser_scan(self, scan: LaserScan2D, T_world_sensor: np.ndarray) -> None:
+        """One planar scan at the sensor pose (4, 4)."""
+        self.log_odds.insert_laser_scan(scan, T_world_sensor)
+        self.scans += 1
+        self.points += int(scan.ranges_m.shape[0])
+
+    def grid(self) -> OccupancyGrid:
+        return self.log_odds.to_occupancy_grid()

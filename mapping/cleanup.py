@@ -1,0 +1,209 @@
+"""Map cleanup: pure passes from a grid to a grid of the same geometry, each counting its changes.
+
+Every pass works on the trinary classes of the map_server saver (occupied >= 65, free 0..20,
+else unknown) and returns a trinary (H, W) int8 array. `clean_map` runs them in order,
+repeating until a round changes nothing, which makes it idempotent.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import ndimage
+
+from datasets.records import OccupancyGrid
+from mapping.config import CleanupConfig
+from mapping.polygons import Zones, rasterize
+
+OCC, FREE, UNK = OccupancyGrid.OCCUPIED, OccupancyGrid.FREE, OccupancyGrid.UNKNOWN
+_EIGHT = np.ones((3, 3), dtype=bool)
+_FOUR = ndimage.generate_binary_structure(2, 1)
+
+
+def trinary(data: np.ndarray) -> np.ndarray:
+    """(H, W) int8 0..100 / -1 -> -1 / 0 / 100 with the saver's thresholds."""
+    data = np.asarray(data)
+    out = np.full(data.shape, UNK, dtype=np.int8)
+    out[(data >= 0) & (data <= 20)] = FREE
+    out[(data >= 65) & (data <= 100)] = OCC
+    return out
+
+
+def _disk(diameter_cells: int) -> np.ndarray:
+    d = max(int(diameter_cells), 1)
+    c = (d - 1) / 2.0
+    yy, xx = np.mgrid[:d, :d]
+    return (yy - c) ** 2 + (xx - c) ** 2 <= (d / 2.0) ** 2 + 1e-9
+
+
+def remove_speckle(t: np.ndarray, max_cells: int) -> np.ndarray:
+    """Occupied 8-connected clusters of at most `max_cells` cells vanish: they become free, or
+    unknown where they touch unknown cells."""
+    if max_cells <= 0:
+        return t
+    labels, n = ndimage.label(t == OCC, structure=_EIGHT)
+    if n == 0:
+        return t
+    sizes = np.bincount(labels.ravel())
+    small = (sizes <= max_cells)
+    small[0] = False
+    speck = small[labels]
+    near_unknown = ndimage.binary_dilation(t == UNK, structure=_EIGHT)
+    out = t.copy()
+    out[speck] = np.where(near_unknown[speck], UNK, FREE)
+    return out
+
+
+def fill_unknown_islands(t: np.ndarray, max_cells: int) -> np.ndarray:
+    """Unknown 4-connected pockets of at most `max_cells` cells that touch only free cells (not
+    occupied cells, not the map edge) become free."""
+    if max_cells <= 0:
+        return t
+    labels, n = ndimage.label(t == UNK, structure=_FOUR)
+    if n == 0:
+        return t
+    sizes = np.bincount(labels.ravel())
+    bad = np.zeros(n + 1, dtype=bool)
+    bad[np.unique(labels[ndimage.binary_dilation(t == OCC, structure=_FOUR)])] = True
+    edge = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
+    bad[np.unique(edge)] = True
+    island = (sizes <= max_cells) & ~bad
+    island[0] = False
+    out = t.copy()
+    out[island[labels]] = FREE
+    return out
+
+
+def _lines(length: int) -> list[np.ndarray]:
+    """Line structuring elements of `length` cells: horizontal, vertical and both diagonals."""
+    flat = np.ones((1, length), dtype=bool)
+    return [flat, flat.T, np.eye(length, dtype=bool), np.fliplr(np.eye(length, dtype=bool))]
+
+
+def close_gaps(t: np.ndarray, gap_cells: int) -> np.ndarray:
+    """Closings of the occupied cells with line elements in four directions: gaps up to
+    `gap_cells` along a wall or row fill in, corners do not fatten, and nothing occupied is ever
+    removed, so thin structure survives."""
+    if gap_cells <= 0:
+        return t
+    occupied = t == OCC
+    closed = occupied.copy()
+    for line in _lines(gap_cells + 1):
+        closed |= ndimage.binary_closing(occupied, structure=line, border_value=0)
+    out = t.copy()
+    out[closed] = OCC
+    return out
+
+
+def seed_cells(t: np.ndarray, trajectory_rc: np.ndarray | None) -> np.ndarray:
+    """(H, W) bool: the free cells the robot stood on (within 2 cells of its trajectory), or the
+    largest free region when no trajectory is given."""
+    free = t == FREE
+    seeds = np.zeros(t.shape, dtype=bool)
+    if trajectory_rc is not None and len(trajectory_rc):
+        rc = np.asarray(trajectory_rc, dtype=np.int64).reshape(-1, 2)
+        inside = (rc[:, 0] >= 0) & (rc[:, 0] < t.shape[0]) & (rc[:, 1] >= 0) & (rc[:, 1] < t.shape[1])
+        seeds[rc[inside, 0], rc[inside, 1]] = True
+        seeds = ndimage.binary_dilation(seeds, structure=_EIGHT, iterations=2) & free
+    if not seeds.any():
+        labels, n = ndimage.label(free, structure=_FOUR)
+        if n:
+            sizes = np.bincount(labels.ravel())
+            sizes[0] = 0
+            seeds = labels == int(np.argmax(sizes))
+    return seeds
+
+
+def reachable_free(t: np.ndarray, trajectory_rc: np.ndarray | None) -> np.ndarray:
+    """(H, W) bool: free cells 4-connected to the seeds."""
+    labels, _ = ndimage.label(t == FREE, structure=_FOUR)
+    keep = np.unique(labels[seed_cells(t, trajectory_rc)])
+    keep = keep[keep > 0]
+    return np.isin(labels, keep)
+
+
+def remove_leaks(t: np.ndarray, width_cells: int, trajectory_rc: np.ndarray | None) -> np.ndarray:
+    """Free space that leaked through gaps becomes unknown: free spurs narrower than
+    `width_cells` (a morphological opening), then free regions not connected to the seeds."""
+    if width_cells <= 0:
+        return t
+    free = t == FREE
+    opened = ndimage.binary_opening(free, structure=_disk(width_cells), border_value=0)
+    out = t.copy()
+    out[free & ~opened] = UNK
+    out[(out == FREE) & ~reachable_free(out, trajectory_rc)] = UNK
+    return out
+
+
+def delineate(t: np.ndarray, mode: str, outside: str, margin_cells: int,
+              trajectory_rc: np.ndarray | None) -> np.ndarray:
+    """Everything outside the operational region becomes `outside` (unknown or occupied).
+
+    explored: the known cells; reachable: the free cells connected to the robot's trajectory;
+    either grown by `margin_cells` (so the structure bounding it stays inside) with holes filled.
+    """
+    if mode == "none":
+        return t
+    core = (t != UNK) if mode == "explored" else reachable_free(t, trajectory_rc)
+    if not core.any():
+        return t
+    region = ndimage.binary_dilation(core, structure=_EIGHT, iterations=max(margin_cells, 0)) if margin_cells else core
+    region = ndimage.binary_fill_holes(region)
+    out = t.copy()
+    out[~region] = OCC if outside == "occupied" else UNK
+    return out
+
+
+def apply_zones(t: np.ndarray, grid: OccupancyGrid, zones: Zones | None) -> np.ndarray:
+    """Keep-out polygons and everything outside the keep-in polygons become occupied."""
+    if zones is None or (not zones.keep_out and not zones.keep_in):
+        return t
+    out = t.copy()
+    if zones.keep_out:
+        out[rasterize(zones.keep_out, grid)] = OCC
+    if zones.keep_in:
+        out[~rasterize(zones.keep_in, grid)] = OCC
+    return out
+
+
+PASSES = ("speckle", "unknown_islands", "gaps", "leaks", "boundary", "zones")
+
+
+def clean_map(grid: OccupancyGrid, config: CleanupConfig | None = None, trajectory_xy: np.ndarray | None = None,
+              zones: Zones | None = None) -> tuple[OccupancyGrid, dict]:
+    """Clean `grid`; returns the cleaned grid (same size, resolution, origin, frame) and a report
+    {passes: {name: cells changed}, rounds, before/after cell counts}.
+
+    trajectory_xy : (N, 2) robot positions in the map frame, or None.
+    """
+    cfg = config or CleanupConfig()
+    res = grid.resolution_m
+    traj_rc = None if trajectory_xy is None else grid.world_to_grid(np.asarray(trajectory_xy).reshape(-1, 2))
+    steps = {
+        "speckle": lambda t: remove_speckle(t, cfg.speckle_max_cells),
+        "unknown_islands": lambda t: fill_unknown_islands(t, cfg.unknown_island_max_cells),
+        "gaps": lambda t: close_gaps(t, int(round(cfg.gap_close_m / res))),
+        "leaks": lambda t: remove_leaks(t, int(round(cfg.leak_width_m / res)), traj_rc),
+        "boundary": lambda t: delineate(t, cfg.boundary, cfg.outside, int(math.ceil(cfg.boundary_margin_m / res)),
+                                        traj_rc),
+        "zones": lambda t: apply_zones(t, grid, zones),
+    }
+    t = trinary(grid.data)
+    before = _counts(t)
+    changed = dict.fromkeys(PASSES, 0)
+    changed["trinary"] = int((t != grid.data).sum())
+    rounds = 0
+    for rounds in range(1, cfg.max_rounds + 1):
+        start = t
+        for name in PASSES:
+            new = steps[name](t)
+            changed[name] += int((new != t).sum())
+            t = new
+        if np.array_equal(start, t):
+            break
+    return grid.with_data(t), {"passes": changed, "rounds": rounds, "before": before, "after": _counts(t)}
+
+
+def _counts(t: np.ndarray) -> dict:
+    return {"occupied": int((t == OCC).sum()), "free": int((t == FREE).sum()), "unknown": int((t == UNK).sum())}

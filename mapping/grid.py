@@ -1,0 +1,174 @@
+"""Log-odds occupancy grid with bulk ray casting.
+
+Cells are indexed by global integers `(floor(y / res), floor(x / res))`, so the array can grow in
+any direction without resampling; `offset_rc` is the global index of array cell (0, 0). One
+`integrate` call is one observation from one sensor position: free space is rasterised with
+OpenCV (one polygon fill for the fan of all beams, one bulk line draw for the beams themselves)
+into a window of the grid, hits are scattered into the same window, and each touched cell gets
+exactly one update, a hit winning over a miss.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from datasets.records import LaserScan2D, OccupancyGrid
+from mapping.config import GridConfig
+from mapping.errors import MappingError
+
+_SHIFT = 4  # OpenCV sub-pixel bits for polygon and line vertices
+_SCALE = float(1 << _SHIFT)
+
+
+def _logit(p: float) -> float:
+    return math.log(p / (1.0 - p))
+
+
+class LogOddsGrid:
+    """A growing (H, W) float32 log-odds grid in one world frame (metres, x right, y up)."""
+
+    def __init__(self, config: GridConfig | None = None, frame: str = "odom"):
+        self.config = config or GridConfig()
+        self.frame = frame
+        self.log_odds = np.zeros((0, 0), dtype=np.float32)
+        self.observed = np.zeros((0, 0), dtype=bool)
+        self.offset_rc = np.zeros(2, dtype=np.int64)
+        self.rays_cast = 0
+        self.hits_inserted = 0
+
+    @property
+    def resolution_m(self) -> float:
+        return self.config.resolution_m
+
+    # --- geometry -------------------------------------------------------------------------
+    def global_cells(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) metres -> (N, 2) int64 global (row, col)."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        return np.floor(xy[:, ::-1] / self.resolution_m).astype(np.int64)
+
+    def _ensure(self, lo_rc: np.ndarray, hi_rc: np.ndarray) -> None:
+        """Grow the arrays so that global cells lo_rc..hi_rc (inclusive) exist."""
+        h, w = self.log_odds.shape
+        if h and w:
+            cur_lo, cur_hi = self.offset_rc, self.offset_rc + np.array([h - 1, w - 1])
+            if (lo_rc >= cur_lo).all() and (hi_rc <= cur_hi).all():
+                return
+        else:
+            cur_lo, cur_hi = lo_rc, hi_rc
+        margin = max(int(math.ceil(self.config.grow_margin_m / self.resolution_m)), 1)
+        new_lo = np.where(lo_rc < cur_lo, lo_rc - margin, cur_lo) if h else lo_rc - margin
+        new_hi = np.where(hi_rc > cur_hi, hi_rc + margin, cur_hi) if h else hi_rc + margin
+        shape = tuple(int(v) for v in new_hi - new_lo + 1)
+        log_odds = np.zeros(shape, dtype=np.float32)
+        observed = np.zeros(shape, dtype=bool)
+        if h and w:
+            r0, c0 = (self.offset_rc - new_lo).astype(int)
+            log_odds[r0:r0 + h, c0:c0 + w] = self.log_odds
+            observed[r0:r0 + h, c0:c0 + w] = self.observed
+        self.log_odds, self.observed, self.offset_rc = log_odds, observed, new_lo.astype(np.int64)
+
+    # --- updates ----------------------------------------------------------------------------
+    def integrate(self, sensor_xy, angles_rad, free_ranges_m, hits_xy=None) -> None:
+        """One observation from `sensor_xy` (2,) metres.
+
+        angles_rad : (B,) world-frame beam directions.  free_ranges_m : (B,) how far each beam
+        clears free space (0 or NaN: not at all), capped at `max_free_range_m`.
+        hits_xy : (H, 2) occupied endpoints.
+        """
+        cfg = self.config
+        res = self.resolution_m
+        sensor_xy = np.asarray(sensor_xy, dtype=np.float64).reshape(2)
+        if not np.isfinite(sensor_xy).all():
+            raise MappingError(f"sensor position must be finite, got {sensor_xy.tolist()}")
+        angles = np.asarray(angles_rad, dtype=np.float64).reshape(-1)
+        free = np.nan_to_num(np.asarray(free_ranges_m, dtype=np.float64).reshape(-1), nan=0.0, posinf=0.0)
+        if angles.shape != free.shape:
+            raise MappingError(f"angles ({angles.size}) and free ranges ({free.size}) differ in length")
+        free = np.clip(free, 0.0, cfg.max_free_range_m)
+        hits = np.zeros((0, 2)) if hits_xy is None else np.asarray(hits_xy, dtype=np.float64).reshape(-1, 2)
+        hits = hits[np.isfinite(hits).all(axis=1)]
+
+        keep = free > 0
+        angles, free = np.mod(angles[keep] + np.pi, 2.0 * np.pi) - np.pi, free[keep]
+        order = np.argsort(angles, kind="stable")
+        angles, free = angles[order], free[order]
+        directions = np.column_stack([np.cos(angles), np.sin(angles)])
+        ends = sensor_xy + directions * free[:, None]
+
+        # 1. The window of the grid this observation touches.
+        extent = np.vstack([sensor_xy[None], ends, hits])
+        lo = self.global_cells(extent.min(axis=0)[None])[0] - 1
+        hi = self.global_cells(extent.max(axis=0)[None])[0] + 1
+        self._ensure(lo, hi)
+        r0, c0 = (lo - self.offset_rc).astype(int)
+        shape = tuple(int(v) for v in hi - lo + 1)
+        free_mask = np.zeros(shape, dtype=np.uint8)
+
+        # 2. Free space: the fan of wedges (each up to the nearer of its two beams) and the beams.
+        if angles.size:
+            import cv2
+
+            origin_px = (lo[::-1] + 0.5) * res  # world xy of the window's (0, 0) pixel centre
+
+            def to_px(xy):
+                return np.round((xy - origin_px) / res * _SCALE).astype(np.int32)
+
+            gaps = np.diff(np.append(angles, angles[0] + 2.0 * np.pi))
+            filled = gaps <= math.radians(cfg.max_beam_gap_deg)
+            wedge = np.where(filled, np.minimum(free, np.roll(free, -1)), 0.0)
+            if angles.size > 1 and filled.any():
+                before = np.roll(wedge, 1)  # the wedge ending at each beam
+                radii = np.column_stack([before, wedge]).reshape(-1)
+                dirs = np.repeat(directions, 2, axis=0)
+                polygon = to_px(sensor_xy + dirs * radii[:, None])
+                cv2.fillPoly(free_mask, [polygon.reshape(-1, 1, 2)], 1, cv2.LINE_8, _SHIFT)
+            segments = np.stack([np.broadcast_to(to_px(sensor_xy[None]), (ends.shape[0], 2)), to_px(ends)], axis=1)
+            cv2.polylines(free_mask, list(segments.reshape(-1, 2, 1, 2)), False, 1, 1, cv2.LINE_8, _SHIFT)
+            self.rays_cast += int(angles.size)
+
+        # 3. Hits, one per cell, win over free space.
+        hit_mask = np.zeros(shape, dtype=bool)
+        if hits.size:
+            rc = self.global_cells(hits) - lo
+            hit_mask[rc[:, 0], rc[:, 1]] = True
+            self.hits_inserted += int(hits.shape[0])
+        free_cells = free_mask.view(bool) & ~hit_mask
+
+        window = self.log_odds[r0:r0 + shape[0], c0:c0 + shape[1]]
+        window[free_cells] += np.float32(cfg.miss_log_odds)
+        window[hit_mask] += np.float32(cfg.hit_log_odds)
+        np.clip(window, cfg.min_log_odds, cfg.max_log_odds, out=window)
+        self.observed[r0:r0 + shape[0], c0:c0 + shape[1]] |= free_cells | hit_mask
+
+    def insert_laser_scan(self, scan: LaserScan2D, T_world_sensor: np.ndarray) -> None:
+        """A planar scan taken at `T_world_sensor` (4, 4); only its position and yaw are used."""
+        cfg = self.config
+        T = np.asarray(T_world_sensor, dtype=np.float64)
+        yaw = math.atan2(T[1, 0], T[0, 0])
+        angles = scan.angles_rad + yaw
+        ranges = scan.ranges_m
+        returned = scan.valid_mask() & (ranges <= cfg.max_range_m)
+        free = np.where(returned, ranges - self.resolution_m, cfg.no_return_clear_m)
+        endpoints = T[:2, 3] + ranges[returned, None] * np.column_stack([np.cos(angles[returned]),
+                                                                          np.sin(angles[returned])])
+        self.integrate(T[:2, 3], angles, free, endpoints)
+
+    # --- export -----------------------------------------------------------------------------
+    def to_occupancy_grid(self, border_cells: int = 10) -> OccupancyGrid:
+        """Trinary grid (-1 / 0 / 100) cropped to the observed cells plus `border_cells`."""
+        cfg = self.config
+        if not self.observed.any():
+            raise MappingError("the grid has no observed cells: no scan reached it")
+        rows, cols = np.nonzero(self.observed.any(axis=1))[0], np.nonzero(self.observed.any(axis=0))[0]
+        h, w = self.observed.shape
+        r0, r1 = max(rows[0] - border_cells, 0), min(rows[-1] + border_cells + 1, h)
+        c0, c1 = max(cols[0] - border_cells, 0), min(cols[-1] + border_cells + 1, w)
+        lo = self.log_odds[r0:r1, c0:c1]
+        seen = self.observed[r0:r1, c0:c1]
+        data = np.full(lo.shape, OccupancyGrid.UNKNOWN, dtype=np.int8)
+        data[seen & (lo > _logit(cfg.occupied_probability))] = OccupancyGrid.OCCUPIED
+        data[seen & (lo < _logit(cfg.free_probability))] = OccupancyGrid.FREE
+        origin = ((self.offset_rc[1] + c0) * self.resolution_m, (self.offset_rc[0] + r0) * self.resolution_m)
+        return OccupancyGrid(data, self.resolution_m, origin, self.frame)

@@ -1,0 +1,155 @@
+"""3D scans to 2D observations: the obstacle band above a locally estimated ground.
+
+`estimate_ground` fits a coarse, robust height field to one scan (see `ProjectionConfig`);
+`project_scan` classifies every point by its height above that ground and condenses the scan
+into a virtual planar scan for free-space ray casting (one beam per azimuth bin).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from mapping.config import GridConfig, ProjectionConfig
+from mapping.errors import MappingError
+
+
+@dataclass(frozen=True)
+class GroundSurface:
+    """Ground heights (h, w) on a coarse grid of `cell_m` whose cell (0, 0) starts at `origin_xy`."""
+
+    heights_m: np.ndarray
+    origin_xy: tuple[float, float]
+    cell_m: float
+
+    def height_at(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) metres -> (N,) ground height, bilinear between cell centres."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        u = (xy[:, 0] - self.origin_xy[0]) / self.cell_m - 0.5
+        v = (xy[:, 1] - self.origin_xy[1]) / self.cell_m - 0.5
+        return ndimage.map_coordinates(self.heights_m, [v, u], order=1, mode="nearest")
+
+
+@dataclass(frozen=True)
+class ProjectedScan:
+    """One scan in 2D. angles_rad, free_ranges_m : (B,) virtual beams; obstacles_xy : (M, 2);
+    counts of the points by class."""
+
+    sensor_xy: np.ndarray
+    angles_rad: np.ndarray
+    free_ranges_m: np.ndarray
+    obstacles_xy: np.ndarray
+    n_ground: int
+    n_obstacle: int
+    n_other: int
+
+
+def _cell_percentile(ix: np.ndarray, iy: np.ndarray, z: np.ndarray, shape, percentile: float, min_points: int):
+    """Per coarse cell, the `percentile` of z (NaN where fewer than `min_points`). -> (h, w)."""
+    flat = iy * shape[1] + ix
+    order = np.lexsort((z, flat))
+    flat_sorted, z_sorted = flat[order], z[order]
+    counts = np.bincount(flat_sorted, minlength=shape[0] * shape[1])
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    enough = counts >= min_points
+    pick = starts[enough] + np.floor(percentile / 100.0 * (counts[enough] - 1)).astype(np.int64)
+    out = np.full(shape[0] * shape[1], np.nan)
+    out[enough] = z_sorted[pick]
+    return out.reshape(shape)
+
+
+def _reject_steep_cells(z_low: np.ndarray, cell_m: float, cfg: ProjectionConfig) -> np.ndarray:
+    """Cells that stand more steeply than the allowed slope above any neighbour, or sink far below
+    their neighbours' median, are not ground. -> (h, w) bool accepted."""
+    w = cfg.ground_window_cells
+    valid = np.isfinite(z_low)
+    padded = np.pad(np.where(valid, z_low, np.inf), w, constant_values=np.inf)
+    h_, w_ = z_low.shape
+    reject = np.zeros_like(valid)
+    neighbours = []
+    for di in range(-w, w + 1):
+        for dj in range(-w, w + 1):
+            if di == 0 and dj == 0:
+                continue
+            other = padded[w + di:w + di + h_, w + dj:w + dj + w_]
+            limit = cfg.max_ground_slope * cell_m * math.hypot(di, dj) + cfg.ground_slope_tolerance_m
+            reject |= valid & np.isfinite(other) & (z_low - other > limit)
+            if abs(di) <= 1 and abs(dj) <= 1:
+                neighbours.append(np.where(np.isfinite(other), other, np.nan))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN neighbourhoods
+        median = np.nanmedian(np.stack(neighbours), axis=0)
+    # A lone low cell (a return from below the ground) must not veto its neighbours.
+    sink_m = 4.0 * cfg.ground_slope_tolerance_m + cfg.max_ground_slope * cell_m
+    sunk = valid & np.isfinite(median) & (z_low < median - sink_m)
+    return valid & ~reject & ~sunk
+
+
+def estimate_ground(points_xyz: np.ndarray, robot_ground_xyz: np.ndarray, cfg: ProjectionConfig) -> GroundSurface:
+    """A robust local ground for one scan. points_xyz : (N, 3) world frame; robot_ground_xyz : (3,)
+    the ground point under the robot, which anchors the surface where the sensor sees no ground."""
+    stride = max(1, int(math.ceil(points_xyz.shape[0] / cfg.ground_sample_points)))
+    sample = points_xyz[::stride]
+    robot = np.asarray(robot_ground_xyz, dtype=np.float64).reshape(3)
+    cell = cfg.ground_cell_m
+    xy = np.vstack([sample[:, :2], robot[None, :2]])
+    x0 = math.floor(xy[:, 0].min() / cell) * cell
+    y0 = math.floor(xy[:, 1].min() / cell) * cell
+    ix = np.floor((sample[:, 0] - x0) / cell).astype(np.int64)
+    iy = np.floor((sample[:, 1] - y0) / cell).astype(np.int64)
+    shape = (int(max(iy.max(initial=0), math.floor((robot[1] - y0) / cell))) + 1,
+             int(max(ix.max(initial=0), math.floor((robot[0] - x0) / cell))) + 1)
+    z_low = _cell_percentile(ix, iy, sample[:, 2], shape, cfg.ground_percentile, cfg.ground_min_points)
+    robot_rc = (int((robot[1] - y0) // cell), int((robot[0] - x0) // cell))
+    z_low[robot_rc] = robot[2]
+
+    accepted = _reject_steep_cells(z_low, cell, cfg)
+    accepted[robot_rc] = True
+    # Fill from the nearest accepted cell, then smooth out the steps that leaves.
+    _, (near_r, near_c) = ndimage.distance_transform_edt(~accepted, return_indices=True)
+    filled = z_low[near_r, near_c]
+    smooth = ndimage.uniform_filter(filled, size=3, mode="nearest")
+    return GroundSurface(smooth, (x0, y0), cell)
+
+
+def project_scan(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xyz: np.ndarray,
+                 cfg: ProjectionConfig, grid_cfg: GridConfig) -> ProjectedScan:
+    """Classify one deskewed scan (N, 3) in the world frame and condense it for the grid.
+
+    sensor_xyz : (3,) the LiDAR origin; robot_ground_xyz : (3,) the ground under the robot.
+    """
+    points = np.asarray(points_xyz, dtype=np.float64).reshape(-1, 3)
+    points = points[np.isfinite(points).all(axis=1)]
+    if points.shape[0] == 0:
+        raise MappingError("empty scan: no finite points to project")
+    sensor = np.asarray(sensor_xyz, dtype=np.float64).reshape(3)
+    ground = estimate_ground(points, robot_ground_xyz, cfg)
+
+    offsets = points[:, :2] - sensor[:2]
+    ranges = np.hypot(offsets[:, 0], offsets[:, 1])
+    in_range = (ranges >= cfg.min_range_m) & (ranges <= grid_cfg.max_range_m)
+    height = points[:, 2] - ground.height_at(points[:, :2])
+    obstacle = in_range & (height >= cfg.min_height_m) & (height <= cfg.max_height_m)
+    ground_return = in_range & (height < cfg.ground_tolerance_m)
+
+    # One virtual beam per azimuth bin: the nearest obstacle, else the farthest ground return,
+    # else (no point at all in the bin) a no-return beam.
+    n_bins = int(math.ceil(360.0 / cfg.azimuth_bin_deg))
+    bin_rad = 2.0 * math.pi / n_bins
+    azimuth = np.arctan2(offsets[:, 1], offsets[:, 0])
+    bins = np.minimum(((azimuth + math.pi) / bin_rad).astype(np.int64), n_bins - 1)
+    nearest = np.full(n_bins, np.inf)
+    np.minimum.at(nearest, bins[obstacle], ranges[obstacle])
+    farthest = np.zeros(n_bins)
+    np.maximum.at(farthest, bins[ground_return], ranges[ground_return])
+    any_point = np.bincount(bins, minlength=n_bins) > 0
+    free = np.where(np.isfinite(nearest), nearest - grid_cfg.resolution_m,
+                    np.where(farthest > 0, farthest, np.where(any_point, 0.0, grid_cfg.no_return_clear_m)))
+    angles = (np.arange(n_bins) + 0.5) * bin_rad - math.pi
+    n_obstacle, n_ground = int(obstacle.sum()), int(ground_return.sum())
+    return ProjectedScan(sensor[:2].copy(), angles, free, points[obstacle, :2], n_ground, n_obstacle,
+                         int(points.shape[0]) - n_obstacle - n_ground)
