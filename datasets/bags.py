@@ -59,7 +59,7 @@ def _rebuilt_ros1_reader_class():
     from rosbags.interfaces import Connection, ConnectionExtRosbag1, MessageDefinition, MessageDefinitionFormat
     from rosbags.rosbag1 import Reader
     from rosbags.rosbag1.reader import (
-        Chunk, ChunkInfo, Header, IndexData, RecordType, decompressors, normalize, read_uint32,
+        Chunk, ChunkInfo, Header, IndexData, ReaderError, RecordType, decompressors, normalize, read_uint32,
     )
     from rosbags.typesys.msg import normalize_msgtype
 
@@ -107,9 +107,14 @@ def _rebuilt_ros1_reader_class():
             indexes: dict[int, list] = defaultdict(list)
             while self.bio.tell() < size:
                 pos = self.bio.tell()
-                header = Header.read(self.bio)
-                op = header.get_uint8("op")
-                datasize = read_uint32(self.bio)
+                try:
+                    header = Header.read(self.bio)
+                    op = header.get_uint8("op")
+                    datasize = read_uint32(self.bio)
+                except ReaderError as exc:
+                    if self.bio.tell() >= size:
+                        raise DatasetError(f"truncated ROS 1 bag: record at byte {pos} is cut off by the end of the file ({size} bytes)") from None
+                    raise DatasetError(f"corrupt ROS 1 bag: record at byte {pos} cannot be read ({_one_line(exc)})") from None
                 datapos = self.bio.tell()
                 if op == RecordType.IDXDATA:
                     # The record's own length is what breaks in damaged bags: the spec fixes it
@@ -119,7 +124,7 @@ def _rebuilt_ros1_reader_class():
                     datasize = 8 * header.get_uint32("count")
                 if datapos + datasize > size:
                     raise DatasetError(
-                        f"truncated ROS 1 bag: record at byte {pos} runs past the end of the file ({size} bytes)")
+                        f"truncated ROS 1 bag: record at byte {pos} is cut off by the end of the file ({size} bytes)")
                 if op == RecordType.CHUNK:
                     compression = header.get_string("compression")
                     if compression not in decompressors:
@@ -206,8 +211,19 @@ def _open_any_reader(path: Path):
         reader = AnyReader([target], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except errors as exc:
-        raise DatasetError(f"{path}: cannot read as a ROS 2 bag ({_one_line(exc)})") from None
+        raise DatasetError(f"{path}: cannot read as a ROS 2 bag: {_ros2_problem(exc)}") from None
     return reader, None
+
+
+def _ros2_problem(exc: BaseException) -> str:
+    text = _one_line(exc)
+    if "end magic" in text:
+        return f"truncated MCAP file ({text})"
+    if "malformed" in text:
+        return f"truncated or corrupt sqlite3 database ({text})"
+    if "not a database" in text or "File magic is invalid" in text:
+        return f"not a bag file ({text})"
+    return text
 
 
 def _ros1_spelling(msgtype: str) -> str:

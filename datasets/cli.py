@@ -32,7 +32,9 @@ def info(
     if json_out:
         write_results(None, report, as_json=True)
     else:
-        render(report)
+        from rich.console import Console
+
+        Console().print(render(report))
 
 
 @sim_app.command()

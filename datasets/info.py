@@ -1,0 +1,253 @@
+"""What is in a recording: the report behind `orchard-info`.
+
+`describe(path)` returns one JSON-friendly dict (topic names, message types and field names
+spelled as in the input); `render(report)` turns it into rich tables for a person.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from datasets.errors import DatasetError
+
+_GRAVITY_SAMPLES = 200  # IMU messages averaged for the gravity check
+
+
+def _rate(count: int, first_ns: int, last_ns: int) -> tuple[float | None, float]:
+    duration_s = (last_ns - first_ns) / 1e9
+    rate = (count - 1) / duration_s if count > 1 and duration_s > 0 else None
+    return rate, duration_s
+
+
+def _lidar_details(bag, topic: str) -> dict:
+    from datasets.pointcloud import detect_time_field, field_names, TYPE_NAMES
+
+    first = bag.first_messages(topic, 1)
+    if not first:
+        return {}
+    msg = first[0][1]
+    field = detect_time_field(msg)
+    return {
+        "frame": msg.header.frame_id,
+        "fields": field_names(msg),
+        "field_types": {f.name: TYPE_NAMES.get(int(f.datatype), str(f.datatype)) for f in msg.fields},
+        "points_per_scan": int(msg.width) * int(msg.height),
+        "time_field": field.name if field else None,
+        "time_convention": field.convention if field else "none (scans cannot be deskewed)",
+        "deskewable": field is not None,
+    }
+
+
+def _imu_details(bag, topic: str) -> dict:
+    from datasets.messages import gravity_check
+
+    first = bag.first_messages(topic, _GRAVITY_SAMPLES)
+    if not first:
+        return {}
+    accel = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for _, m in first])
+    check = gravity_check(accel)
+    return {
+        "frame": first[0][1].header.frame_id,
+        "gravity_axis": check.axis,
+        "gravity_mps2": round(check.magnitude_mps2, 4),
+        "gravity_alignment": round(check.alignment, 4),
+        "rep145": check.rep145,
+        "gravity": check.describe(),
+        "samples": len(first),
+    }
+
+
+def _frame_details(bag, topic: str) -> dict:
+    first = bag.first_messages(topic, 1)
+    header = getattr(first[0][1], "header", None) if first else None
+    return {"frame": header.frame_id} if header is not None else {}
+
+
+def _static_transforms(tree) -> list[dict]:
+    from datasets.transforms import to_xyz_quat_xyzw
+
+    out = []
+    for tr in tree.transforms:
+        xyz, quat = to_xyz_quat_xyzw(tr.T_parent_child)
+        out.append({"parent": tr.parent, "child": tr.child,
+                    "translation_m": [round(float(v), 9) for v in xyz],
+                    "quaternion_xyzw": [round(float(v), 9) for v in quat]})
+    return out
+
+
+def describe_bag(path: Path) -> dict:
+    """Report of a ROS 1 or ROS 2 bag."""
+    from datasets.bags import BagReader
+
+    with BagReader(path) as bag:
+        if not bag.topics or not any(t.count for t in bag.topics.values()):
+            raise DatasetError(f"{path}: bag holds no messages")
+        usable = [name for name, info in bag.topics.items() if bag.kind_of(name) and info.count]
+        if not usable:
+            found = ", ".join(f"{t.name} ({t.msgtype})" for t in bag.topics.values())
+            raise DatasetError(f"{path}: no usable topics (LiDAR, IMU, odometry, scans, poses, GNSS or TF); found {found}")
+        spans = bag.time_spans_ns()
+        topics: dict[str, Any] = {}
+        for name, info in bag.topics.items():
+            first_ns, last_ns = spans.get(name, (bag.start_ns, bag.start_ns))
+            rate, duration_s = _rate(info.count, first_ns, last_ns)
+            kind = bag.kind_of(name)
+            entry = {"msgtype": info.msgtype, "kind": kind, "count": info.count,
+                     "rate_hz": None if rate is None else round(rate, 4), "duration_s": round(duration_s, 6)}
+            if info.count and kind == "lidar":
+                entry.update(_lidar_details(bag, name))
+            elif info.count and kind == "imu":
+                entry.update(_imu_details(bag, name))
+            elif info.count and kind in ("odom", "scan", "pose", "fix"):
+                entry.update(_frame_details(bag, name))
+            topics[name] = entry
+        if bag.ros1:
+            fmt = "ROS 1 bag"
+        else:
+            fmt = "ROS 2 bag (mcap)" if _is_mcap(path) else "ROS 2 bag (sqlite3)"
+        return {
+            "path": str(path), "format": fmt,
+            "start_ns": bag.start_ns, "end_ns": bag.end_ns, "duration_s": round(bag.duration_s, 6),
+            "message_count": sum(t.count for t in bag.topics.values()),
+            "topics": topics,
+            "static_transforms": _static_transforms(bag.static_transforms()),
+            "notes": list(bag.notes),
+        }
+
+
+def _is_mcap(path: Path) -> bool:
+    return path.suffix == ".mcap" or (path.is_dir() and any(path.glob("*.mcap")))
+
+
+def describe(path: str | Path) -> dict:
+    """Report of any supported input: ROS 1 .bag, ROS 2 bag folder/.db3/.mcap, CARMEN log, KITTI/PCD folder."""
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"{path}: no such file or folder")
+    if _is_carmen(path):
+        return describe_carmen(path)
+    if _is_frame_folder(path):
+        return describe_frames(path)
+    return describe_bag(path)
+
+
+def _fmt(value, digits: int = 4) -> str:
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def _details(entry: dict) -> str:
+    parts = []
+    if entry.get("frame"):
+        parts.append(f"frame {entry['frame']}")
+    if "fields" in entry:
+        parts.append("fields " + " ".join(entry["fields"]))
+        parts.append(f"time {entry['time_field']}: {entry['time_convention']}" if entry["time_field"]
+                     else f"time: {entry['time_convention']}")
+        parts.append(f"{entry['points_per_scan']} points")
+    if "gravity" in entry:
+        parts.append(entry["gravity"])
+    if "beams" in entry:
+        parts.append(f"{entry['beams']} beams")
+    return "; ".join(parts)
+
+
+def render(report: dict):
+    """A rich renderable (tables) of a `describe` report."""
+    from rich.console import Group
+    from rich.table import Table
+
+    title = f"{report['path']} — {report['format']}, {_fmt(report.get('duration_s'))} s"
+    if "message_count" in report:
+        title += f", {report['message_count']} messages"
+    topics = Table(title=title, title_justify="left")
+    for column in ("topic", "type", "count", "rate Hz", "duration s", "details"):
+        topics.add_column(column, overflow="fold")
+    for name, entry in report["topics"].items():
+        topics.add_row(name, entry["msgtype"], str(entry["count"]), _fmt(entry.get("rate_hz")),
+                       _fmt(entry.get("duration_s")), _details(entry))
+    parts: list = [topics]
+    statics = report.get("static_transforms") or []
+    if statics:
+        table = Table(title="static transforms (T_parent_child)", title_justify="left")
+        for column in ("parent", "child", "translation m (x y z)", "quaternion (x y z w)"):
+            table.add_column(column)
+        for tr in statics:
+            table.add_row(tr["parent"], tr["child"], " ".join(f"{v:.6g}" for v in tr["translation_m"]),
+                          " ".join(f"{v:.6g}" for v in tr["quaternion_xyzw"]))
+        parts.append(table)
+    else:
+        parts.append("no static transforms")
+    for note in report.get("notes") or []:
+        parts.append(f"note: {note}")
+    return Group(*parts)
+
+
+# --- Logs and frame folders -------------------------------------------------------------------
+
+_CARMEN_SUFFIXES = (".clf", ".log")
+
+
+def _is_carmen(path: Path) -> bool:
+    suffixes = path.suffixes
+    if suffixes and suffixes[-1] in (".gz", ".bz2"):
+        suffixes = suffixes[:-1]
+    return path.is_file() and bool(suffixes) and suffixes[-1] in _CARMEN_SUFFIXES
+
+
+def _is_frame_folder(path: Path) -> bool:
+    if not path.is_dir() or (path / "metadata.yaml").exists():
+        return False
+    return any(path.glob("*.pcd")) or any(path.glob("clouds/*.pcd")) or any(path.glob("*.bin")) or any(path.glob("velodyne/*.bin"))
+
+
+def _series_entry(kind: str, msgtype: str, stamps_ns: np.ndarray, extra: dict | None = None) -> dict:
+    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    count = int(stamps_ns.shape[0])
+    first, last = (int(stamps_ns.min()), int(stamps_ns.max())) if count else (0, 0)
+    rate, duration_s = _rate(count, first, last)
+    entry = {"msgtype": msgtype, "kind": kind, "count": count,
+             "rate_hz": None if rate is None else round(rate, 4), "duration_s": round(duration_s, 6)}
+    entry.update(extra or {})
+    return entry
+
+
+def _reader_module(name: str, what: str):
+    import importlib
+
+    try:
+        return importlib.import_module(f"datasets.{name}")
+    except ModuleNotFoundError:
+        raise DatasetError(f"reading {what} needs datasets.{name}, which this installation lacks") from None
+
+
+def describe_carmen(path: Path) -> dict:
+    """Report of a CARMEN log: laser scans and wheel odometry as two series."""
+    carmen = _reader_module("carmen", "CARMEN logs")
+    log = carmen.read_carmen(path)
+    topics = {}
+    if log.scans:
+        first = log.scans[0]
+        topics["scans"] = _series_entry("scan", "LaserScan2D", [s.stamp_ns for s in log.scans],
+                                        {"frame": first.frame, "beams": int(first.ranges_m.shape[0])})
+    if log.odometry:
+        topics["odometry"] = _series_entry("odom", "WheelOdometry", [o.stamp_ns for o in log.odometry],
+                                           {"frame": log.odometry[0].frame})
+    if not topics:
+        raise DatasetError(f"{path}: CARMEN log holds no laser or odometry records")
+    starts = [e for e in topics.values()]
+    stamps = np.array([s.stamp_ns for s in log.scans] + [o.stamp_ns for o in log.odometry], dtype=np.int64)
+    return {"path": str(path), "format": "CARMEN log", "start_ns": int(stamps.min()), "end_ns": int(stamps.max()),
+            "duration_s": round((int(stamps.max()) - int(stamps.min())) / 1e9, 6),
+            "message_count": int(sum(e["count"] for e in starts)), "topics": topics,
+            "static_transforms": [], "notes": []}
+
+
+def describe_frames(path: Path) -> dict:
+    raise DatasetError(f"{path}: frame folders are not supported yet")
