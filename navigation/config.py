@@ -82,7 +82,8 @@ class DwaConfig:
     beta_clearance: float = 0.3
     gamma_velocity: float = 0.1
     clearance_cap_m: float = 1.0
-    collision_margin_m: float = 0.03
+    collision_margin_m: float = 0.02
+    footprint_spacing_m: float = 0.08  # outline points checked against the local costmap
     lookahead_m: float = 3.0
     rotate_in_place_rad: float = 0.9
     xy_tolerance_m: float = 0.03
@@ -97,6 +98,7 @@ class DwaConfig:
         require(self.control_period_s > 0, "control_period_s must be positive")
         require(self.v_samples >= 2 and self.omega_samples >= 3, "need v_samples >= 2 and omega_samples >= 3")
         require(min(self.alpha_heading, self.beta_clearance, self.gamma_velocity) >= 0, "DWA weights must be >= 0")
+        require(self.footprint_spacing_m > 0, "footprint_spacing_m must be positive")
         require(self.xy_tolerance_m > 0 and self.yaw_tolerance_rad > 0, "goal tolerances must be positive")
 
 

@@ -4,7 +4,8 @@ Costs: 0 free, 1..252 inflated, 253 inscribed (the robot's centre here means its
 touches an obstacle), 254 lethal, 255 unknown. Inflation follows costmap_2d's law, with d the
 distance between cell centres: 254 at d = 0, 253 for d <= r_inscribed, and
 floor(252 exp(-k (d - r_inscribed))) out to the inflation radius (rounded up to whole cells, as
-costmap_2d's `cellDistance` does), 0 beyond. An unknown cell keeps 255 unless inflation makes it
+costmap_2d's `cellDistance` does), 0 beyond, even inside r_inscribed when the inflation radius is
+smaller. An unknown cell keeps 255 unless inflation makes it
 inscribed or lethal (costmap_2d with inflate_unknown false).
 """
 
@@ -82,9 +83,11 @@ def inflation_cost(distance_m: np.ndarray, resolution_m: float, inscribed_radius
     tol = 1e-4 * resolution_m  # distances arrive as float32 multiples of the resolution
     reach_m = math.ceil(inflation_radius_m / resolution_m - 1e-6) * resolution_m
     decay = MAX_INFLATED * np.exp(-cost_scaling_factor * (d - inscribed_radius_m))
-    cost = np.where(d <= reach_m + tol, np.floor(np.minimum(decay, MAX_INFLATED)), 0.0)
-    cost = np.where(d <= inscribed_radius_m + tol, INSCRIBED, cost)
-    return np.where(d <= tol, LETHAL, cost).astype(np.uint8)
+    cost = np.where(d <= inscribed_radius_m + tol, INSCRIBED, np.floor(np.minimum(decay, MAX_INFLATED)))
+    cost = np.where(d <= tol, LETHAL, cost)
+    # Nothing beyond the inflation radius, even inside the inscribed radius when the inflation
+    # radius is the smaller: costmap_2d never visits those cells (the paper's 0.3 m collisions).
+    return np.where(d <= reach_m + tol, cost, 0.0).astype(np.uint8)
 
 
 def inflate(lethal: np.ndarray, unknown: np.ndarray, resolution_m: float, inscribed_radius_m: float,

@@ -1,0 +1,190 @@
+"""The Dynamic Window Approach local planner (`Dwa.command`), vectorised over all samples and steps.
+
+Each control step: the window of (v, omega) reachable within one control period under the
+acceleration limits is sampled; every sample is rolled out as a constant-velocity arc over
+sim_time; rollouts whose footprint touches an obstacle (or unknown space) in the local costmap
+are dropped; the rest are scored `alpha heading + beta clearance + gamma velocity`, each term
+min-max normalised across the admissible samples (the paper's sigma). The target is the furthest
+node of the global path within the lookahead (the paper's guide nodes); a node blocked by a new
+obstacle hands over to the next free one. Large heading errors turn the robot in place, and near
+the goal the speed is capped so that it can brake to a stop on the goal, then turn to its yaw.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from navigation.config import DwaConfig, FootprintConfig
+from navigation.costmap import INSCRIBED, Costmap
+from navigation.footprint import outline_points, transform
+
+
+def wrap(angle):
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class DwaCommand:
+    """mode: "track", "rotate", "align" (turning to the goal yaw), "arrived" or "blocked".
+    trajectory : (T, 3) the chosen rollout (x, y, yaw), or None."""
+
+    v_mps: float
+    omega_radps: float
+    mode: str
+    target_xy: np.ndarray | None = None
+    trajectory: np.ndarray | None = None
+    n_admissible: int = 0
+
+
+class Dwa:
+    def __init__(self, config: DwaConfig | None = None, footprint: FootprintConfig | None = None):
+        self.config = config or DwaConfig()
+        self.footprint = footprint or FootprintConfig()
+        self.outline_body = outline_points(self.footprint, self.config.footprint_spacing_m)
+        self.steps_s = np.arange(1, int(round(self.config.sim_time_s / self.config.sim_dt_s)) + 1) * self.config.sim_dt_s
+        self.progress_index = 0
+        self._goal_reached_xy = None
+
+    def reset(self) -> None:
+        self.progress_index = 0
+        self._goal_reached_xy = None
+
+    # 1. Where to head: the furthest guide node within the lookahead.
+    def local_target(self, pose, path_xy: np.ndarray, costmap: Costmap) -> np.ndarray:
+        cfg = self.config
+        xy = np.asarray(pose[:2], dtype=float)
+        ahead = path_xy[self.progress_index:]
+        dist = np.hypot(*(ahead - xy).T)
+        window = slice(0, max(int(np.argmax(dist > cfg.lookahead_m + 1.0)), 1) if (dist > cfg.lookahead_m + 1.0).any() else None)
+        nearest = int(np.argmin(dist[window]))
+        self.progress_index += nearest
+        ahead, dist = ahead[nearest:], dist[nearest:]
+        beyond = np.flatnonzero(dist > cfg.lookahead_m)
+        last = int(beyond[0]) - 1 if beyond.size else ahead.shape[0] - 1
+        last = max(last, 0)
+        free = costmap.cost_at(ahead) < INSCRIBED
+        if not free[last]:  # the guide node is blocked: the next free node in the local window takes over
+            half = 0.5 * min(costmap.shape) * costmap.resolution_m - 0.5
+            inside = np.max(np.abs(ahead - xy), axis=1) < half
+            later = np.flatnonzero(free & inside & (np.arange(ahead.shape[0]) > last))
+            if later.size:
+                last = int(later[0])
+        return ahead[last]
+
+    # 2. The dynamic window and its rollouts.
+    def rollouts(self, pose, velocity, v_cap_mps: float, rotate_only: bool = False):
+        """-> samples (N, 2) (v, omega) and trajectories (N, T, 3)."""
+        cfg = self.config
+        v0, w0 = float(velocity[0]), float(velocity[1])
+        dt = cfg.control_period_s
+        v_lo = max(cfg.min_speed_mps, v0 - cfg.accel_mps2 * dt)
+        v_hi = max(v_lo, min(cfg.max_speed_mps, v_cap_mps, v0 + cfg.accel_mps2 * dt))
+        w_lo = max(-cfg.max_omega_radps, w0 - cfg.alpha_accel_radps2 * dt)
+        w_hi = min(cfg.max_omega_radps, w0 + cfg.alpha_accel_radps2 * dt)
+        vs = np.zeros(1) if rotate_only else np.linspace(v_lo, v_hi, cfg.v_samples)
+        ws = np.linspace(w_lo, w_hi, cfg.omega_samples * (cfg.v_samples if rotate_only else 1))
+        v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
+        t = self.steps_s[None, :]
+        yaw0 = float(pose[2])
+        yaw = yaw0 + w[:, None] * t
+        straight = np.abs(w) < 1e-6
+        w_safe = np.where(straight, 1.0, w)[:, None]
+        x = np.where(straight[:, None], v[:, None] * t * np.cos(yaw0), v[:, None] / w_safe * (np.sin(yaw) - np.sin(yaw0)))
+        y = np.where(straight[:, None], v[:, None] * t * np.sin(yaw0), -v[:, None] / w_safe * (np.cos(yaw) - np.cos(yaw0)))
+        traj = np.stack([x + pose[0], y + pose[1], yaw], axis=-1)
+        return np.column_stack([v, w]), traj
+
+    # 3. Footprint clearance of every rollout.
+    def clearance_m(self, traj: np.ndarray, costmap: Costmap) -> np.ndarray:
+        """(N, T, 3) -> (N,) smallest edge-to-edge distance from the footprint to an obstacle cell.
+
+        Works in float32 cell units: the footprint outline of every pose of every rollout is looked
+        up in the distance field at once (N * T * P cells, about 0.6 M for the defaults)."""
+        res = costmap.resolution_m
+        h, w = costmap.shape
+        body = (self.outline_body / res).astype(np.float32)  # (P, 2)
+        cx = ((traj[..., 0] - costmap.origin_xy[0]) / res).astype(np.float32)[..., None]
+        cy = ((traj[..., 1] - costmap.origin_xy[1]) / res).astype(np.float32)[..., None]
+        c = np.cos(traj[..., 2]).astype(np.float32)[..., None]
+        s = np.sin(traj[..., 2]).astype(np.float32)[..., None]
+        col = np.clip(cx + c * body[:, 0] - s * body[:, 1], 0, w - 1).astype(np.int32)
+        row = np.clip(cy + s * body[:, 0] + c * body[:, 1], 0, h - 1).astype(np.int32)
+        d = self._field(costmap).take(row * w + col)
+        # Cell centre to cell centre, less a cell (both half cells) and half the outline spacing
+        # (the field changes by at most that between two outline points).
+        return d.reshape(d.shape[0], -1).min(axis=1) - res - 0.5 * self.config.footprint_spacing_m
+
+    def _field(self, costmap: Costmap) -> np.ndarray:
+        """The distance field with its border ring zeroed: poses past the window count as blocked."""
+        if getattr(self, "_field_of", None) is not costmap:
+            field = costmap.distance_m.astype(np.float32, copy=True)
+            field[[0, -1], :] = 0.0
+            field[:, [0, -1]] = 0.0
+            self._field_cache, self._field_of = field.ravel(), costmap
+        return self._field_cache
+
+    def _choose(self, samples, traj, clearance, target_xy, speed_ref_mps):
+        cfg = self.config
+        ok = clearance >= cfg.collision_margin_m
+        if not ok.any():
+            return None, 0
+        end = traj[:, -1, :]
+        bearing = np.arctan2(target_xy[1] - end[:, 1], target_xy[0] - end[:, 0])
+        heading = 1.0 - np.abs(wrap(bearing - end[:, 2])) / np.pi
+        clear = np.minimum(clearance, cfg.clearance_cap_m) / cfg.clearance_cap_m
+        speed = samples[:, 0] / max(speed_ref_mps, 1e-9)
+
+        def norm(term):
+            lo, hi = term[ok].min(), term[ok].max()
+            return (term - lo) / (hi - lo) if hi - lo > 1e-12 else np.zeros_like(term)
+
+        score = cfg.alpha_heading * norm(heading) + cfg.beta_clearance * norm(clear) + cfg.gamma_velocity * norm(speed)
+        score = np.where(ok, score, -np.inf)
+        return int(np.argmax(score)), int(ok.sum())
+
+    def command(self, pose, velocity, costmap: Costmap, path_xy: np.ndarray, goal=None) -> DwaCommand:
+        """pose (x, y, yaw), velocity (v, omega) now; the local costmap; the global path (N, 2);
+        goal (x, y, yaw) or (x, y) to stop at (defaults to the path's end)."""
+        cfg = self.config
+        pose = np.asarray(pose, dtype=float)
+        goal = np.asarray(path_xy[-1] if goal is None else goal, dtype=float)
+        dist_goal = float(np.hypot(*(goal[:2] - pose[:2])))
+        if self._goal_reached_xy is not None and not np.allclose(self._goal_reached_xy, goal[:2]):
+            self._goal_reached_xy = None
+        if self._goal_reached_xy is None and dist_goal < cfg.xy_tolerance_m:
+            self._goal_reached_xy = goal[:2].copy()
+        if self._goal_reached_xy is not None:  # on the spot: turn to the goal yaw, then stop
+            if goal.shape[0] < 3 or abs(float(wrap(goal[2] - pose[2]))) < cfg.yaw_tolerance_rad:
+                return DwaCommand(0.0, 0.0, "arrived", goal[:2])
+            return self._turn(pose, velocity, costmap, float(wrap(goal[2] - pose[2])), "align", goal[:2])
+        target = goal[:2] if dist_goal < cfg.approach_radius_m else self.local_target(pose, path_xy, costmap)
+        error = float(wrap(np.arctan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]))
+        if abs(error) > cfg.rotate_in_place_rad:
+            return self._turn(pose, velocity, costmap, error, "rotate", target)
+        # Braking profile: at 70 % of the deceleration limit the robot stops on the goal.
+        v_cap = np.sqrt(2.0 * 0.7 * cfg.accel_mps2 * max(dist_goal - 0.5 * cfg.xy_tolerance_m, 0.0))
+        samples, traj = self.rollouts(pose, velocity, v_cap)
+        best, n_ok = self._choose(samples, traj, self.clearance_m(traj, costmap), target, cfg.max_speed_mps)
+        if best is None:
+            return DwaCommand(0.0, 0.0, "blocked", target)
+        return DwaCommand(float(samples[best, 0]), float(samples[best, 1]), "track", target, traj[best], n_ok)
+
+    def _turn(self, pose, velocity, costmap, error_rad, mode, target) -> DwaCommand:
+        """Turn in place towards `error_rad`, slowing down first; the swept footprint is checked."""
+        cfg = self.config
+        v0, w0 = float(velocity[0]), float(velocity[1])
+        dt = cfg.control_period_s
+        v = max(0.0, v0 - cfg.accel_mps2 * dt)
+        # Proportional turn rate, at least a slow creep, at most what can still stop on the heading.
+        w_stop = np.sqrt(2.0 * 0.7 * cfg.alpha_accel_radps2 * abs(error_rad))
+        w_want = np.sign(error_rad) * min(cfg.max_omega_radps, max(1.5 * abs(error_rad), 0.05), w_stop)
+        w = float(np.clip(w_want, w0 - cfg.alpha_accel_radps2 * dt, w0 + cfg.alpha_accel_radps2 * dt))
+        horizon = min(cfg.sim_time_s, abs(error_rad) / max(abs(w), 1e-3) + cfg.sim_dt_s)
+        t = self.steps_s[self.steps_s <= horizon + 1e-9]
+        t = t if t.size else self.steps_s[:1]
+        traj = np.column_stack([np.full(t.size, pose[0]), np.full(t.size, pose[1]), pose[2] + w * t])[None]
+        if self.clearance_m(traj, costmap)[0] < cfg.collision_margin_m and abs(w) > 1e-6:
+            return DwaCommand(0.0, 0.0, "blocked", target)
+        return DwaCommand(v, w, mode, target, traj[0], 1)

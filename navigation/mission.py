@@ -1,0 +1,54 @@
+"""Waypoint missions: a YAML file `waypoints: [{x, y, yaw, dwell_s}]` (metres, radians, seconds) in the map frame."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from navigation.errors import MissionError
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    x: float
+    y: float
+    yaw: float | None = None
+    dwell_s: float = 0.0
+
+
+def parse_waypoints(data, source: str = "mission") -> list[Waypoint]:
+    """A mapping with a `waypoints` list -> waypoints; names the bad entry."""
+    if not isinstance(data, dict) or not isinstance(data.get("waypoints"), list) or not data["waypoints"]:
+        raise MissionError(f"{source}: expected a non-empty list under 'waypoints'")
+    out = []
+    for i, entry in enumerate(data["waypoints"]):
+        if not isinstance(entry, dict):
+            raise MissionError(f"{source}: waypoint {i} must be a mapping with x, y[, yaw, dwell_s]")
+        unknown = sorted(set(entry) - {"x", "y", "yaw", "dwell_s"})
+        if unknown:
+            raise MissionError(f"{source}: waypoint {i} has unknown key '{unknown[0]}'")
+        try:
+            x, y = float(entry["x"]), float(entry["y"])
+            yaw = None if entry.get("yaw") is None else float(entry["yaw"])
+            dwell = float(entry.get("dwell_s", 0.0))
+        except KeyError as exc:
+            raise MissionError(f"{source}: waypoint {i} lacks '{exc.args[0]}'") from None
+        except (TypeError, ValueError):
+            raise MissionError(f"{source}: waypoint {i} has a non-numeric value") from None
+        if dwell < 0:
+            raise MissionError(f"{source}: waypoint {i} has a negative dwell_s")
+        out.append(Waypoint(x, y, yaw, dwell))
+    return out
+
+
+def load_mission(path: str | Path) -> list[Waypoint]:
+    path = Path(path)
+    if not path.is_file():
+        raise MissionError(f"waypoint file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise MissionError(f"waypoint file {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
+    return parse_waypoints(data, str(path))
