@@ -196,9 +196,13 @@ def decode_pointcloud2(msg) -> LidarScan:
 
     field = detect_time_field(msg, cloud)
     if field is not None:
-        stamps = _stamps_ns(cloud[field.name], field, header_ns)
-        if cloud[field.name].dtype.kind == "f":
-            keep &= np.isfinite(cloud[field.name])
+        values = cloud[field.name]
+        if values.dtype.kind == "f":
+            finite = np.isfinite(values)
+            if not finite.all():
+                keep &= finite
+                values = np.where(finite, values, 0.0)
+        stamps = _stamps_ns(values, field, header_ns)
     else:
         stamps = np.full(n, header_ns, dtype=np.int64)
 
