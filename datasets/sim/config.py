@@ -74,7 +74,7 @@ class WorldConfig:
     tree_position_jitter_m: float = 0.1
     missing_tree_probability: float = 0.08
     trunk_radius_m: tuple[float, float] = (0.05, 0.15)
-    trunk_height_m: tuple[float, float] = (0.7, 1.2)   # to where the canopy starts
+    trunk_height_m: tuple[float, float] = (1.6, 2.2)   # to where the canopy starts (above the band)
     canopy_radius_along_m: tuple[float, float] = (0.8, 1.3)
     canopy_radius_across_m: tuple[float, float] = (0.6, 0.95)
     canopy_height_m: tuple[float, float] = (1.2, 2.0)
@@ -224,7 +224,7 @@ class OdometryConfig:
 class Scan2DConfig:
     """LaserScan made from the 3D sweep's height band (pointcloud_to_laserscan style)."""
 
-    enabled: bool = False
+    enabled: bool = True
     min_height_m: float = 0.2
     max_height_m: float = 2.0
     angle_increment_deg: float = 0.5

@@ -32,6 +32,7 @@ class LidarModel:
         # (columns, beams, 3) unit directions in the sensor frame.
         self.directions = np.stack([ca[:, None] * ce[None, :], sa[:, None] * ce[None, :],
                                     np.broadcast_to(se, (self.columns, elevation.size))], axis=-1)
+        self._directions32 = self.directions.astype(np.float32)
         self.beams = elevation.size
         self.period_s = 1.0 / cfg.rate_hz
 
@@ -47,17 +48,18 @@ class LidarModel:
         import open3d as o3d
 
         scene, reflectivity = scene_and_reflectivity
-        T = np.broadcast_to(T_map_sensor, (self.columns, 4, 4))
-        directions = np.einsum("cij,cbj->cbi", T[:, :3, :3], self.directions)
-        origins = np.broadcast_to(T[:, None, :3, 3], directions.shape)
-        rays = np.concatenate([origins, directions], axis=-1).reshape(-1, 6).astype(np.float32)
-        hit = scene.cast_rays(o3d.core.Tensor(rays))
+        T = np.broadcast_to(T_map_sensor, (self.columns, 4, 4)).astype(np.float32)
+        rays = np.empty((self.columns, self.beams, 6), np.float32)
+        rays[..., 3:] = np.matmul(self._directions32, T[:, :3, :3].transpose(0, 2, 1))
+        rays[..., :3] = T[:, None, :3, 3]
+        directions = rays[..., 3:]
+        hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))
         t_hit = hit["t_hit"].numpy().reshape(self.columns, self.beams).astype(np.float64)
         gid = hit["geometry_ids"].numpy().reshape(self.columns, self.beams)
         normals = hit["primitive_normals"].numpy().reshape(self.columns, self.beams, 3)
         found = np.isfinite(t_hit)
         refl = np.where(found, reflectivity[np.where(found, gid, len(reflectivity) - 1)], 0.0)
-        cos_incidence = np.abs(np.einsum("cbi,cbi->cb", normals, directions))
+        cos_incidence = np.abs((normals * directions).sum(axis=-1))
         return t_hit, refl, cos_incidence
 
     def measure(self, t_hit, reflectivity, cos_incidence, stamp_ns: int, firing_stamps_ns: np.ndarray,

@@ -11,6 +11,8 @@ import numpy as np
 from datasets.sim.config import GroundConfig
 
 _CHUNK = 65536  # points per vectorised block (bounds the (points x bumps) temporaries)
+SUPPORT_FACTOR = 2.5  # a bump of radius r reaches out to 2.5 r
+_NEIGHBOURS = np.array([(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)])
 
 
 class Ground:
@@ -30,6 +32,34 @@ class Ground:
         self.bump_xy = np.column_stack([rng.uniform(x0, x1, n_bumps), rng.uniform(y0, y1, n_bumps)])
         self.bump_height_m = cfg.bump_height_m * rng.uniform(0.3, 1.0, n_bumps) * rng.choice([-1.0, 1.0], n_bumps, p=[0.3, 0.7])
         self.bump_radius_m = cfg.bump_radius_m * rng.uniform(0.6, 1.4, n_bumps)
+        self._index_bumps()
+
+    def _index_bumps(self) -> None:
+        """Bucket the bumps on a grid of their support size, so a point only meets its neighbours."""
+        support = SUPPORT_FACTOR * self.bump_radius_m
+        self._cell_m = float(support.max()) if support.size else 1.0
+        x0, y0, x1, y1 = self.bounds_xy
+        self._cells = (int(np.ceil((x1 - x0) / self._cell_m)) + 1, int(np.ceil((y1 - y0) / self._cell_m)) + 1)
+        cx, cy = self._cell_of(self.bump_xy[:, 0], self.bump_xy[:, 1]) if support.size else (np.zeros(0, int),) * 2
+        flat = cx * self._cells[1] + cy
+        per_cell = np.bincount(flat, minlength=self._cells[0] * self._cells[1])
+        depth = max(int(per_cell.max(initial=0)), 1)
+        table = np.full((self._cells[0] * self._cells[1], depth), len(self.bump_xy), dtype=np.int64)  # pad: a null bump
+        order = np.argsort(flat, kind="stable")
+        rank = np.arange(order.size) - np.repeat(np.cumsum(per_cell) - per_cell, per_cell)
+        table[flat[order], rank] = order
+        # A border of empty cells: the 3x3 neighbourhood of any clipped cell never repeats a bump.
+        self._table = np.pad(table.reshape(self._cells[0], self._cells[1], depth), ((1, 1), (1, 1), (0, 0)),
+                             constant_values=len(self.bump_xy))
+        self._bump_xy = np.vstack([self.bump_xy, [[0.0, 0.0]]])
+        self._bump_h = np.append(self.bump_height_m, 0.0)
+        self._bump_support = np.append(support, 1.0)
+
+    def _cell_of(self, x, y):
+        x0, y0 = self.bounds_xy[:2]
+        cx = np.clip(np.floor((x - x0) / self._cell_m).astype(np.int64), 0, self._cells[0] - 1)
+        cy = np.clip(np.floor((y - y0) / self._cell_m).astype(np.int64), 0, self._cells[1] - 1)
+        return cx, cy
 
     def height(self, x, y) -> np.ndarray:
         """Ground height (m) at (x, y); same shape as the broadcast inputs."""
@@ -50,8 +80,11 @@ class Ground:
             d2 = (x - c.hill_xy[0]) ** 2 + (y - c.hill_xy[1]) ** 2
             z += c.hill_height_m * np.exp(-0.5 * d2 / c.hill_radius_m ** 2)
         if len(self.bump_xy):
-            d2 = (x[:, None] - self.bump_xy[:, 0]) ** 2 + (y[:, None] - self.bump_xy[:, 1]) ** 2
-            z += np.exp(-0.5 * d2 / self.bump_radius_m ** 2) @ self.bump_height_m
+            cx, cy = self._cell_of(x, y)
+            near = self._table[cx[:, None] + 1 + _NEIGHBOURS[:, 0], cy[:, None] + 1 + _NEIGHBOURS[:, 1]].reshape(x.size, -1)
+            d2 = (x[:, None] - self._bump_xy[near, 0]) ** 2 + (y[:, None] - self._bump_xy[near, 1]) ** 2
+            u = np.clip(1.0 - d2 / self._bump_support[near] ** 2, 0.0, None)
+            z += (u ** 3 * self._bump_h[near]).sum(axis=1)  # (1 - d^2/R^2)^3: smooth, zero outside R
         return z
 
     def mesh(self) -> tuple[np.ndarray, np.ndarray]:

@@ -128,7 +128,7 @@ class World:
             mid = (a + b) / 2
             for rail_z in (0.5 * height, 0.95 * height):
                 base = self._z(*mid) + rail_z
-                self._add("fence", meshes.box((length, 0.04, 0.04)), (mid[0], mid[1], base), yaw)
+                self._add("fence", meshes.box((length, 0.06, 0.06)), (mid[0], mid[1], base), yaw)
 
     def _build_buildings(self, count: int) -> None:
         x0, y0, x1, y1 = self.fence_bounds_xy

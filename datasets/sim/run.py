@@ -1,0 +1,159 @@
+"""Simulate a scenario and write its files: the bag, ground truth per frame, world, map, picture."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from datasets.config import to_dict
+from datasets.records import ImuSample, Trajectory
+from datasets.sim import scenarios
+from datasets.sim.config import SimConfig
+from datasets.sim.errors import SimError
+from datasets.sim.gt_map import ground_truth_map
+from datasets.sim.imu import ImuModel
+from datasets.sim.lidar import LidarModel
+from datasets.sim.mounting import extrinsics, static_transforms
+from datasets.sim.robot import SkidSteerPlant
+from datasets.sim.sensors import gnss_fixes, odometry_poses, odometry_records, scan2d_from_sweep
+from datasets.sim.trajectories import drive, motion_from_log
+from datasets.sim.world import World
+from datasets.transforms import from_xyz_rpy
+
+EPOCH_NS = 1_700_000_000_000_000_000  # sim time 0 as a plausible wall-clock stamp (2023-11-14)
+CHUNK_S = 1.0
+
+
+def _ns(t_s) -> np.ndarray:
+    return EPOCH_NS + np.round(np.asarray(t_s) * 1e9).astype(np.int64)
+
+
+def _grid_times(t0_s: float, t1_s: float, rate_hz: float) -> np.ndarray:
+    """Sample times k / rate in [t0, t1) (integer-indexed, so chunks never drift or overlap)."""
+    k0, k1 = int(np.ceil(t0_s * rate_hz - 1e-9)), int(np.ceil(t1_s * rate_hz - 1e-9))
+    return np.arange(k0, k1) / rate_hz
+
+
+def bag_path(cfg: SimConfig, out_dir: Path) -> Path:
+    return out_dir / ("orchard.bag" if cfg.bag_format == "ros1" else "bag")
+
+
+def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
+    """Run the scenario of `cfg` and write the DESIGN.md files into `out_dir`; returns the summary."""
+    from datasets.bag_writer import BagWriter
+    from datasets.map_io import save_map
+    from datasets.trajectory_io import write_tum
+
+    started = time.perf_counter()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    bag = bag_path(cfg, out_dir)
+    if bag.exists():
+        raise SimError(f"{bag}: exists already, not overwriting")
+
+    # 1. The world and the motion through it.
+    world = World(cfg.world, cfg.seed)
+    start_xy, start_yaw, controller = scenarios.plan(cfg, world)
+    plant = SkidSteerPlant(cfg.robot, world.ground, start_xy, start_yaw, seed=cfg.seed)
+    log = drive(plant, controller, cfg.duration_s)
+    motion = motion_from_log(log, plant)
+    duration_s = float(log.t_s[-1])
+
+    # 2. Sensors and their mounting.
+    mounts = extrinsics(cfg.mount)
+    lidar = LidarModel(cfg.lidar, cfg.seed)
+    imu = ImuModel(cfg.imu, mounts["imu_link"], cfg.seed)
+    scene = world.scene() if cfg.lidar.enabled else None
+    rng_odom = np.random.default_rng([cfg.seed, 7])
+    rng_gnss = np.random.default_rng([cfg.seed, 8])
+    ox, oy, oyaw, ov, ow = odometry_poses(log.t_s, log.wheel_v_mps, log.wheel_omega_radps, cfg.odometry, rng_odom)
+    odom_every = max(1, int(round((1.0 / np.median(np.diff(log.t_s))) / cfg.odometry.rate_hz)))
+    odom_index = np.arange(0, log.t_s.size, odom_every)
+
+    # 3. The bag, written chunk by chunk in stamp order (bounded memory).
+    topics = cfg.topics
+    counts = {"scans": 0, "points": 0, "imu": 0, "odom": 0, "scan2d": 0, "fix": 0}
+    with BagWriter(bag, fmt=cfg.bag_format, storage=cfg.bag_storage, lidar_layout=cfg.lidar.layout) as writer:
+        tf = static_transforms(mounts, cfg.tf_static, cfg.seed)
+        if tf:
+            writer.write_static_transforms(tf, EPOCH_NS)
+        chunks = int(np.ceil(duration_s / CHUNK_S - 1e-9))
+        for c in range(chunks):
+            t0, t1 = c * CHUNK_S, min((c + 1) * CHUNK_S, duration_s + 1e-9)
+            pending: list[tuple[int, int, str, object]] = []
+            if cfg.imu.enabled:
+                t = _grid_times(t0, t1, cfg.imu.rate_hz)
+                s = imu.samples(motion, t)
+                stamps = EPOCH_NS + s["stamps_ns"]
+                pending += [(int(st), 0, topics.imu, ImuSample(int(st), g, a)) for st, g, a in zip(stamps, s["gyro"], s["accel"])]
+            if cfg.lidar.enabled:
+                for start in _grid_times(t0, t1, cfg.lidar.rate_hz):
+                    if start + lidar.period_s > duration_s + 1e-9:
+                        continue
+                    sweep = lidar.sweep(scene, motion, mounts["lidar_link"], start)
+                    sweep = type(sweep)(sweep.stamp_ns + EPOCH_NS, sweep.points, sweep.point_stamps_ns + EPOCH_NS,
+                                        sweep.frame, True, sweep.intensity, sweep.ring)
+                    pending.append((sweep.stamp_ns, 1, topics.points, sweep))
+                    counts["points"] += len(sweep)
+                    if cfg.scan2d.enabled:
+                        pending.append((sweep.stamp_ns, 2, topics.scan, scan2d_from_sweep(sweep, mounts["lidar_link"], cfg.scan2d)))
+            if cfg.odometry.enabled:
+                idx = odom_index[(log.t_s[odom_index] >= t0) & (log.t_s[odom_index] < t1)]
+                for rec in odometry_records(_ns(log.t_s[idx]), ox[idx], oy[idx], oyaw[idx], ov[idx], ow[idx]):
+                    pending.append((rec.stamp_ns, 3, topics.odom, rec))
+            if cfg.gnss.enabled:
+                t = _grid_times(t0, t1, cfg.gnss.rate_hz)
+                if t.size:
+                    antenna = motion.frame_pose(t, mounts["gnss_link"])[:, :3, 3]
+                    for rec in gnss_fixes(_ns(t), antenna, cfg.gnss, rng_gnss):
+                        pending.append((rec.stamp_ns, 4, topics.fix, rec))
+            pending.sort(key=lambda item: (item[0], item[1]))
+            for stamp, _, topic, record in pending:
+                writer.write(topic, record)
+                key = {topics.imu: "imu", topics.odom: "odom", topics.scan: "scan2d", topics.fix: "fix", topics.points: "scans"}[topic]
+                counts[key] += 1
+            if progress is not None:
+                progress(t1, duration_s)
+
+    # 4. Ground truth: base_link and every sensor frame, at true times on a fixed grid.
+    t_gt = _grid_times(0.0, duration_s + 1e-9, cfg.ground_truth_rate_hz)
+    T_map_base = motion.pose(t_gt)
+    stamps = _ns(t_gt)
+    write_tum(out_dir / "ground_truth.tum", Trajectory(stamps, T_map_base, "map"))
+    for frame in ("lidar_link", "imu_link"):
+        write_tum(out_dir / f"ground_truth_{frame}.tum", Trajectory(stamps, T_map_base @ mounts[frame], "map"))
+
+    # 5. World description, ground-truth map, overview picture.
+    grid = ground_truth_map(world, cfg.gt_map)
+    save_map(grid, out_dir / "ground_truth_map.yaml")
+    T_map_odom = from_xyz_rpy(start_xy[0], start_xy[1], 0.0, yaw=start_yaw)
+    world_doc = {
+        "scenario": cfg.scenario, "seed": cfg.seed, "frame": "map", "epoch_ns": EPOCH_NS,
+        "start": {"xy_m": list(start_xy), "yaw_rad": start_yaw},
+        "T_map_odom_at_start": T_map_odom.tolist(),
+        "extrinsics": {f"T_base_{k}": v.tolist() for k, v in mounts.items()},
+        "tf_static": cfg.tf_static.mode,
+        "world": world.describe(), "settings": to_dict(cfg.world),
+    }
+    (out_dir / "world.yaml").write_text(yaml.safe_dump(world_doc, sort_keys=False))
+    _overview(out_dir / "overview.png", grid, T_map_base, T_map_odom, ox, oy)
+    xy = T_map_base[:, :2, 3]
+    elapsed = time.perf_counter() - started
+    return {
+        "scenario": cfg.scenario, "seed": cfg.seed, "duration_s": duration_s,
+        "path_length_m": float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()),
+        "bag": str(bag), "lidar_scans": counts["scans"], "lidar_points": counts["points"],
+        "imu_samples": counts["imu"], "odometry_messages": counts["odom"], "scan2d_messages": counts["scan2d"],
+        "gnss_fixes": counts["fix"], "trees": len(world.trees), "generation_s": elapsed,
+        "real_time_ratio": duration_s / elapsed if elapsed > 0 else float("inf"),
+    }
+
+
+def _overview(path: Path, grid, T_map_base: np.ndarray, T_map_odom: np.ndarray, ox, oy) -> None:
+    from datasets.pictures import draw_top_view
+
+    odom = np.column_stack([ox, oy, np.zeros_like(ox), np.ones_like(ox)]) @ T_map_odom.T
+    draw_top_view(path, {"ground truth": T_map_base[:, :2, 3], "wheel odometry": odom[:, :2]}, grid=grid)
