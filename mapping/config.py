@@ -60,9 +60,9 @@ class ProjectionConfig:
     min_height_m: float = 0.2
     max_height_m: float = 2.0
     ground_tolerance_m: float = 0.1
-    ground_cell_m: float = 1.0
+    ground_cell_m: float = 0.5
     ground_percentile: float = 10.0
-    ground_min_points: int = 3
+    ground_min_points: int = 1
     ground_sample_points: int = 8000    # the ground is estimated from at most this many points
     max_ground_slope: float = 0.25      # rise over run
     ground_slope_tolerance_m: float = 0.1

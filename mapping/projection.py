@@ -92,8 +92,13 @@ def _reject_steep_cells(z_low: np.ndarray, cell_m: float, cfg: ProjectionConfig)
 def estimate_ground(points_xyz: np.ndarray, robot_ground_xyz: np.ndarray, cfg: ProjectionConfig) -> GroundSurface:
     """A robust local ground for one scan. points_xyz : (N, 3) world frame; robot_ground_xyz : (3,)
     the ground point under the robot, which anchors the surface where the sensor sees no ground."""
-    stride = max(1, int(math.ceil(points_xyz.shape[0] / cfg.ground_sample_points)))
-    sample = points_xyz[::stride]
+    n = points_xyz.shape[0]
+    if n > cfg.ground_sample_points:
+        # A golden-ratio sequence: no aliasing with the ring or column order of the points.
+        pick = np.floor(np.mod(np.arange(cfg.ground_sample_points) * 0.6180339887498949, 1.0) * n).astype(np.int64)
+        sample = points_xyz[pick]
+    else:
+        sample = points_xyz
     robot = np.asarray(robot_ground_xyz, dtype=np.float64).reshape(3)
     cell = cfg.ground_cell_m
     xy = np.vstack([sample[:, :2], robot[None, :2]])
@@ -109,11 +114,17 @@ def estimate_ground(points_xyz: np.ndarray, robot_ground_xyz: np.ndarray, cfg: P
 
     accepted = _reject_steep_cells(z_low, cell, cfg)
     accepted[robot_rc] = True
-    # Fill from the nearest accepted cell, then smooth out the steps that leaves.
+    # Fill the gaps by normalised convolution of the accepted cells (nearest cell where none is
+    # close), keeping accepted cells as measured.
+    weight = accepted.astype(np.float64)
+    values = np.where(accepted, z_low, 0.0)
+    num = ndimage.gaussian_filter(values, 1.5, mode="constant", truncate=3.0)
+    den = ndimage.gaussian_filter(weight, 1.5, mode="constant", truncate=3.0)
     _, (near_r, near_c) = ndimage.distance_transform_edt(~accepted, return_indices=True)
-    filled = z_low[near_r, near_c]
-    smooth = ndimage.uniform_filter(filled, size=3, mode="nearest")
-    return GroundSurface(smooth, (x0, y0), cell)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        spread = np.where(den > 1e-3, num / den, z_low[near_r, near_c])
+    heights = np.where(accepted, z_low, spread)
+    return GroundSurface(heights, (x0, y0), cell)
 
 
 def project_scan(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xyz: np.ndarray,
