@@ -228,25 +228,26 @@ def _reader_module(name: str, what: str):
 
 
 def describe_carmen(path: Path) -> dict:
-    """Report of a CARMEN log: laser scans and wheel odometry as two series."""
+    """Report of a CARMEN log: front and rear laser scans and wheel odometry as series."""
     carmen = _reader_module("carmen", "CARMEN logs")
     log = carmen.read_carmen(path)
     topics = {}
-    if log.scans:
-        first = log.scans[0]
-        topics["scans"] = _series_entry("scan", "LaserScan2D", [s.stamp_ns for s in log.scans],
-                                        {"frame": first.frame, "beams": int(first.ranges_m.shape[0])})
+    for name, scans in (("front_laser", log.scans), ("rear_laser", log.rear_scans)):
+        if scans:
+            topics[name] = _series_entry("scan", "LaserScan2D", [s.stamp_ns for s in scans],
+                                         {"frame": scans[0].frame, "beams": int(scans[0].ranges_m.shape[0])})
     if log.odometry:
         topics["odometry"] = _series_entry("odom", "WheelOdometry", [o.stamp_ns for o in log.odometry],
                                            {"frame": log.odometry[0].frame})
     if not topics:
         raise DatasetError(f"{path}: CARMEN log holds no laser or odometry records")
-    starts = [e for e in topics.values()]
-    stamps = np.array([s.stamp_ns for s in log.scans] + [o.stamp_ns for o in log.odometry], dtype=np.int64)
-    return {"path": str(path), "format": "CARMEN log", "start_ns": int(stamps.min()), "end_ns": int(stamps.max()),
+    stamps = np.concatenate([[r.stamp_ns for r in series] for series in (log.scans, log.rear_scans, log.odometry) if series])
+    notes = [f"skipped {count} {kind} lines" for kind, count in sorted(log.skipped.items())]
+    return {"path": str(path), "format": "CARMEN log", "time_source": log.timestamp_source,
+            "start_ns": int(stamps.min()), "end_ns": int(stamps.max()),
             "duration_s": round((int(stamps.max()) - int(stamps.min())) / 1e9, 6),
-            "message_count": int(sum(e["count"] for e in starts)), "topics": topics,
-            "static_transforms": [], "notes": []}
+            "message_count": int(sum(e["count"] for e in topics.values())), "topics": topics,
+            "static_transforms": [], "notes": notes}
 
 
 def describe_frames(path: Path) -> dict:
