@@ -1,0 +1,139 @@
+"""Simulated runs end to end: the files, the bag through the readers, determinism, the cache, the
+closed loop and the command."""
+
+import hashlib
+import threading
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from datasets.bags import BagReader
+from datasets.cli import sim_app
+from datasets.map_io import load_map
+from datasets.sim import ObstacleConfig, cached_run, scenario_config, simulate
+from datasets.sim.closed_loop import ClosedLoopSim
+from datasets.sim.mounting import extrinsics
+from datasets.trajectory_io import read_tum
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim") / "run"
+    cfg = scenario_config("orchard-rows", duration_s=3.0, seed=4)
+    summary = simulate(cfg, out)
+    return cfg, out, summary
+
+
+def test_a_run_writes_every_file_the_design_names(short_run):
+    _, out, summary = short_run
+    for name in ("bag", "ground_truth.tum", "ground_truth_lidar_link.tum", "ground_truth_imu_link.tum", "world.yaml",
+                 "ground_truth_map.yaml", "ground_truth_map.pgm", "overview.png"):
+        assert (out / name).exists(), name
+    assert summary["lidar_scans"] == 30 and summary["imu_samples"] == 600 and summary["odometry_messages"] == 150
+
+
+def test_the_bag_reads_back_through_the_readers_with_the_true_extrinsics(short_run):
+    cfg, out, _ = short_run
+    with BagReader(out / "bag") as bag:
+        assert {"/points", "/imu", "/odom", "/scan", "/fix", "/tf_static"} <= set(bag.topics)
+        assert bag.topics["/points"].count == 30 and bag.topics["/imu"].count == 600
+        assert bag.find_topic("lidar") == "/points" and bag.find_topic("imu") == "/imu"
+        tree = bag.static_transforms()
+        true = extrinsics(cfg.mount)
+        np.testing.assert_allclose(tree.lookup("base_link", "lidar_link"), true["lidar_link"], atol=1e-9)
+        np.testing.assert_allclose(tree.lookup("lidar_link", "imu_link"),
+                                   np.linalg.inv(true["lidar_link"]) @ true["imu_link"], atol=1e-9)
+        scans = [rec for _, rec in bag.records(["/points"])]
+        imu = [rec for _, rec in bag.records(["/imu"])]
+    first = scans[0]
+    assert len(first) > 10000 and first.frame == "lidar_link" and first.ring.max() == 15
+    span_ns = first.point_stamps_ns.max() - first.point_stamps_ns.min()
+    assert span_ns == pytest.approx(0.1e9, rel=0.01)
+    # At rest (the first 2 s) the IMU reads gravity, rotated into the IMU frame.
+    accel = np.array([s.accel for s in imu[:200]])
+    assert np.linalg.norm(accel.mean(axis=0)) == pytest.approx(9.80665, abs=0.1)
+
+
+def test_ground_truth_files_name_their_frame_and_match_the_extrinsics(short_run):
+    cfg, out, _ = short_run
+    base = read_tum(out / "ground_truth.tum")
+    lidar = read_tum(out / "ground_truth_lidar_link.tum")
+    assert base.frame == "map" and len(base) == 601
+    np.testing.assert_allclose(lidar.poses, base.poses @ extrinsics(cfg.mount)["lidar_link"], atol=1e-8)
+    grid = load_map(out / "ground_truth_map.yaml")
+    assert grid.resolution_m == pytest.approx(0.05) and (grid.data == 100).any()
+
+
+def bag_digest(folder):
+    with BagReader(folder) as bag:
+        h = hashlib.sha256()
+        for topic, log_ns, msg in bag.messages(list(bag.topics)):
+            h.update(topic.encode() + str(log_ns).encode() + repr(msg).encode())
+    return h.hexdigest()
+
+
+def test_the_same_seed_gives_the_same_bag_and_another_seed_another(tmp_path):
+    runs = {}
+    for name, seed in (("a", 2), ("b", 2), ("c", 3)):
+        simulate(scenario_config("obstacles", duration_s=1.0, seed=seed, bag_format="ros1"), tmp_path / name)
+        runs[name] = (tmp_path / name / "orchard.bag").read_bytes()
+    assert hashlib.sha256(runs["a"]).digest() == hashlib.sha256(runs["b"]).digest()
+    assert runs["a"] != runs["c"]
+    assert bag_digest(tmp_path / "a" / "orchard.bag") == bag_digest(tmp_path / "b" / "orchard.bag")
+
+
+def test_perturbed_static_transforms_differ_from_the_truth_by_the_configured_amount(tmp_path):
+    cfg = scenario_config("obstacles", duration_s=0.5, seed=1)
+    cfg.tf_static.mode = "perturbed"
+    simulate(cfg, tmp_path / "run")
+    with BagReader(tmp_path / "run" / "bag") as bag:
+        told = bag.static_transforms().lookup("base_link", "lidar_link")
+    true = extrinsics(cfg.mount)["lidar_link"]
+    assert np.linalg.norm(told[:3, 3] - true[:3, 3]) == pytest.approx(cfg.tf_static.perturb_translation_m, abs=1e-9)
+    angle = np.degrees(np.arccos((np.trace(true[:3, :3].T @ told[:3, :3]) - 1) / 2))
+    assert angle == pytest.approx(cfg.tf_static.perturb_rotation_deg, abs=1e-6)
+
+
+def test_cached_run_generates_once_even_when_two_callers_race(tmp_path):
+    results = []
+    threads = [threading.Thread(target=lambda: results.append(cached_run("obstacles", 0.5, 7, root=tmp_path)))
+               for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(results) == 2 and results[0] == results[1]
+    assert [p.name for p in tmp_path.iterdir()] == [results[0].name]
+    stamp = (results[0] / "summary.json").stat().st_mtime_ns
+    assert cached_run("obstacles", 0.5, 7, root=tmp_path) == results[0]
+    assert (results[0] / "summary.json").stat().st_mtime_ns == stamp
+    other = cached_run("obstacles", 0.5, 7, root=tmp_path, imu={"time_offset_s": 0.01})
+    assert other != results[0]
+
+
+def test_the_closed_loop_sees_and_hits_a_box_placed_in_the_robots_way():
+    sim = ClosedLoopSim(scenario_config("obstacles"), start_xy=(-3.0, 2.0), start_yaw_rad=0.0)
+    sim.add_obstacle(ObstacleConfig("box", xy=(2.0, 2.0), size=(0.4, 2.0, 1.0), temporary=True))
+    scan = sim.scan2d(noise=False)
+    ahead = np.abs(scan.angles_rad) < np.radians(1.0)
+    # The box's near face is 4.8 m ahead of base_link (robot at x=-3, face at x=1.8); terrain tilt shifts it by cm.
+    assert np.nanmin(scan.ranges_m[ahead]) == pytest.approx(4.8, abs=0.05)
+    result = sim.run(lambda t, obs: (0.6, 0.0), duration_s=20.0)
+    assert result.collided and not result.finished
+    x_front = result.trajectory.positions_xyz[-1, 0] + sim.cfg.robot.footprint_length_m / 2
+    assert x_front == pytest.approx(1.8, abs=0.15)
+
+
+def test_the_closed_loop_stops_when_the_controller_is_done():
+    sim = ClosedLoopSim(scenario_config("obstacles"))
+    result = sim.run(lambda t, obs: (0.5, 0.0) if t < 2.0 else None, duration_s=10.0, with_scan=False)
+    assert result.finished and not result.collided
+    assert result.duration_s == pytest.approx(2.0, abs=0.11)
+    assert result.commands.shape == (len(result.trajectory) - 1, 2)
+
+
+def test_the_command_rejects_an_unknown_scenario_in_one_line(tmp_path):
+    result = CliRunner().invoke(sim_app, ["--scenario", "vineyard", "-o", str(tmp_path / "x")])
+    assert result.exit_code == 1
+    assert "orchard-sim: error: unknown scenario 'vineyard'" in result.output
