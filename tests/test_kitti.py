@@ -1,0 +1,137 @@
+"""KITTI frame folders: the shared 30 Velodyne frames with their poses, PCD files made here, bad input."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from datasets.errors import DatasetError
+from datasets.kitti import read_kitti_frames, read_pcd
+from tests.conftest import require_file
+
+
+@pytest.fixture(scope="module")
+def frames(shared_data):
+    return read_kitti_frames(require_file(shared_data / "kitti_frames"))
+
+
+def test_shared_frames_are_thirty_clouds_in_numeric_order_at_ten_hertz(frames):
+    assert len(frames) == 30
+    assert [p.name for p in frames.cloud_paths[:12]] == [f"{k}.pcd" for k in range(12)]
+    assert frames.stamp_source == "synthetic 10 Hz"
+    assert frames.stamps_ns.tolist() == [k * 100_000_000 for k in range(30)]
+    scan = frames.scan(0)
+    assert 120_000 < len(scan) < 130_000
+    assert not scan.deskewable and (scan.point_stamps_ns == 0).all()
+    assert scan.frame == "velodyne"
+    # An HDL-64 sees tens of metres around the car.
+    ranges = np.linalg.norm(scan.points, axis=1)
+    assert 20.0 < np.percentile(ranges, 95) < 120.0
+
+
+def test_reference_is_the_velodyne_trajectory_driving_forward_about_24_m(frames):
+    ref = frames.reference
+    assert ref.frame == "velodyne_0" and len(ref) == 30
+    np.testing.assert_allclose(ref.poses[0], np.eye(4), atol=1e-8)
+    # Velodyne x is forward (the camera's z): the car drives along +x.
+    final = ref.positions_xyz[-1]
+    assert final[0] == pytest.approx(24.4, abs=1.0)
+    assert abs(final[1]) < 3.0 and abs(final[2]) < 1.0
+    assert ref.length_m == pytest.approx(24.0, abs=1.5)
+    # T_velo0_velok = Tr^-1 P_k Tr: rotations stay rotations.
+    R = ref.poses[:, :3, :3]
+    np.testing.assert_allclose(R @ np.swapaxes(R, 1, 2), np.broadcast_to(np.eye(3), R.shape), atol=1e-5)
+
+
+def above_ground_nearby(points):
+    """Points above the road (the sensor sits 1.73 m up) within 30 m: structure that overlaps."""
+    return points[(points[:, 2] > -1.2) & (np.linalg.norm(points[:, :2], axis=1) < 30.0)]
+
+
+@pytest.mark.parametrize("k", [10, 20])
+def test_reference_poses_register_a_later_cloud_onto_the_first(frames, k):
+    first = cKDTree(above_ground_nearby(frames.scan(0).points))
+    later = above_ground_nearby(frames.scan(k).points)[::5]
+    T = frames.reference.poses[k]
+    aligned_m = first.query(later @ T[:3, :3].T + T[:3, 3])[0]
+    unmoved_m = first.query(later)[0]
+    # Registration-consistent poses (loose tolerance): most structure lands within 20 cm, and far
+    # better than assuming no motion.
+    assert np.median(aligned_m) < 0.15
+    assert np.mean(aligned_m < 0.2) > 0.6
+    assert np.median(aligned_m) < 0.2 * np.median(unmoved_m)
+
+
+def write_pcd(path, header_fields, dtype, points, mode="binary"):
+    names, sizes, types, counts = zip(*header_fields)
+    head = ["# .PCD v0.7", "VERSION 0.7", f"FIELDS {' '.join(names)}", f"SIZE {' '.join(map(str, sizes))}",
+            f"TYPE {' '.join(types)}", f"COUNT {' '.join(map(str, counts))}", f"WIDTH {len(points)}", "HEIGHT 1",
+            "VIEWPOINT 0 0 0 1 0 0 0", f"POINTS {len(points)}", f"DATA {mode}"]
+    body = np.asarray(points, dtype).tobytes() if mode == "binary" else "\n".join(
+        " ".join(str(v) for v in np.atleast_1d(row).tolist()) for row in points).encode()
+    path.write_bytes(("\n".join(head) + "\n").encode() + body)
+
+
+def test_pcd_reader_handles_binary_with_extra_fields_and_ascii(tmp_path):
+    dtype = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", "<u2"), ("t", "<f8")])
+    points = np.zeros(3, dtype)
+    points["x"], points["y"], points["z"] = [1, 2, 3], [4, 5, 6], [7, 8, 9]
+    points["intensity"], points["t"] = [10, 20, 30], [0.1, 0.2, 0.3]
+    fields = [("x", 4, "F", 1), ("y", 4, "F", 1), ("z", 4, "F", 1), ("intensity", 2, "U", 1), ("t", 8, "F", 1)]
+    write_pcd(tmp_path / "b.pcd", fields, dtype, points)
+    cloud = read_pcd(tmp_path / "b.pcd")
+    assert cloud["x"].tolist() == [1, 2, 3] and cloud["intensity"].tolist() == [10, 20, 30]
+    np.testing.assert_allclose(cloud["t"], [0.1, 0.2, 0.3])
+    rows = [[1.5, 2.5, 3.5], [4.0, 5.0, 6.0]]
+    write_pcd(tmp_path / "a.pcd", fields[:3], None, rows, mode="ascii")
+    cloud = read_pcd(tmp_path / "a.pcd")
+    assert cloud["x"].tolist() == [1.5, 4.0] and cloud["z"].tolist() == [3.5, 6.0]
+
+
+def test_frame_folder_without_calibration_uses_the_poses_as_they_are(tmp_path):
+    dtype = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    fields = [("x", 4, "F", 1), ("y", 4, "F", 1), ("z", 4, "F", 1)]
+    (tmp_path / "clouds").mkdir()
+    for k in (0, 1, 2, 10):
+        cloud = np.zeros(2, dtype)
+        cloud["x"] = [k, np.nan]
+        write_pcd(tmp_path / "clouds" / f"{k}.pcd", fields, dtype, cloud)
+    lines = [f"1 0 0 {k} 0 1 0 0 0 0 1 0" for k in range(4)]
+    (tmp_path / "poses.txt").write_text("\n".join(lines) + "\n")
+    (tmp_path / "times.txt").write_text("0.0\n0.103\n0.2\n0.31\n")
+    frames = read_kitti_frames(tmp_path)
+    assert [p.name for p in frames.cloud_paths] == ["0.pcd", "1.pcd", "2.pcd", "10.pcd"]
+    assert frames.stamps_ns.tolist() == [0, 103_000_000, 200_000_000, 310_000_000]
+    assert frames.T_cam_velo is None
+    assert frames.reference.positions_xyz[:, 0].tolist() == [0, 1, 2, 3]
+    scan = frames.scan(3)
+    assert len(scan) == 1 and scan.points[0, 0] == 10.0  # the NaN point dropped
+
+
+def test_bad_frame_folders_and_pcd_files_name_the_problem(tmp_path):
+    with pytest.raises(DatasetError, match=r"KITTI frame folder not found: .*nowhere"):
+        read_kitti_frames(tmp_path / "nowhere")
+    with pytest.raises(DatasetError, match=r"no clouds \(looked for clouds/\*.pcd"):
+        read_kitti_frames(tmp_path)
+    dtype = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    fields = [("x", 4, "F", 1), ("y", 4, "F", 1), ("z", 4, "F", 1)]
+    write_pcd(tmp_path / "0.pcd", fields, dtype, np.zeros(100, dtype))
+    data = (tmp_path / "0.pcd").read_bytes()
+    (tmp_path / "0.pcd").write_bytes(data[:-100])
+    with pytest.raises(DatasetError, match=r"0.pcd: truncated PCD \(1100 data bytes, 1200 expected for 100 points\)"):
+        read_pcd(tmp_path / "0.pcd")
+    (tmp_path / "junk.pcd").write_bytes(b"hello world")
+    with pytest.raises(DatasetError, match=r"junk.pcd: not a PCD file \(no DATA line in the header\)"):
+        read_pcd(tmp_path / "junk.pcd")
+    with pytest.raises(DatasetError, match=r"junk.pcd: frame file name carries no frame number"):
+        read_kitti_frames(tmp_path)
+    (tmp_path / "junk.pcd").unlink()
+    (tmp_path / "0.pcd").write_bytes(data)
+    (tmp_path / "poses").mkdir()
+    (tmp_path / "poses" / "0.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n")
+    (tmp_path / "poses" / "1.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n")
+    with pytest.raises(DatasetError, match=r"1 clouds but 2 poses"):
+        read_kitti_frames(tmp_path)
+    (tmp_path / "poses" / "1.txt").unlink()
+    (tmp_path / "calib.txt").write_text("P0: 1 2 3\nTr: 1 0 0\n")
+    with pytest.raises(DatasetError, match=r"calib.txt:2: Tr needs 12 numbers"):
+        read_kitti_frames(tmp_path)
