@@ -82,17 +82,21 @@ def _lines(length: int) -> list[np.ndarray]:
 
 
 def close_gaps(t: np.ndarray, gap_cells: int) -> np.ndarray:
-    """Closings of the occupied cells with line elements in four directions: gaps up to
+    """Closings of the occupied cells with line elements in four directions: free gaps up to
     `gap_cells` along a wall or row fill in, corners do not fatten, and nothing occupied is ever
     removed, so thin structure survives."""
     if gap_cells <= 0:
         return t
-    occupied = t == OCC
-    closed = occupied.copy()
-    for line in _lines(gap_cells + 1):
-        closed |= ndimage.binary_closing(occupied, structure=line, border_value=0)
+    closed = t == OCC
+    for _ in range(8):  # the union of closings is not itself closed: repeat to its fixed point
+        grown = closed.copy()
+        for line in _lines(gap_cells + 1):
+            grown |= ndimage.binary_closing(closed, structure=line, border_value=0)
+        if np.array_equal(grown, closed):
+            break
+        closed = grown
     out = t.copy()
-    out[closed] = OCC
+    out[closed & (t == FREE)] = OCC  # only free gap cells let leaks through; unknown ones stay
     return out
 
 

@@ -20,10 +20,10 @@ class GridConfig:
 
     resolution_m: float = 0.05
     hit_log_odds: float = 0.85          # ln(0.7 / 0.3)
-    miss_log_odds: float = -0.4         # ln(0.4 / 0.6)
+    miss_log_odds: float = -0.2         # misses weigh less than hits: grazing rays must not erase walls
     min_log_odds: float = -2.0
     max_log_odds: float = 3.5
-    occupied_probability: float = 0.65  # export: occupied above (one hit), free below (two misses)
+    occupied_probability: float = 0.65  # export: occupied above (one hit), free below (four misses)
     free_probability: float = 0.35
     max_range_m: float = 30.0           # returns farther away count as no-return beams
     max_free_range_m: float = 20.0      # free space is cleared at most this far from the sensor

@@ -15,8 +15,8 @@ from mapping.projection import estimate_ground, project_scan
 RES = 0.05
 
 
-def twice(grid: LogOddsGrid, *args):
-    for _ in range(2):  # two misses make a cell free, one hit occupied
+def observed_often(grid: LogOddsGrid, *args):
+    for _ in range(4):  # misses clear a cell, one hit occupies it
         grid.integrate(*args)
     return grid.to_occupancy_grid(border_cells=0)
 
@@ -27,13 +27,13 @@ def cell_centre_distances(grid, xy):
 
 
 def test_a_ray_along_a_row_frees_every_cell_before_the_return_and_occupies_the_return():
-    grid = twice(LogOddsGrid(), [0.025, 0.025], [0.0], [1.0 - RES], [[1.025, 0.025]])
+    grid = observed_often(LogOddsGrid(), [0.025, 0.025], [0.0], [1.0 - RES], [[1.025, 0.025]])
     assert grid.shape == (1, 21) and grid.origin_xy == (0.0, 0.0)
     np.testing.assert_array_equal(grid.data[0], [0] * 20 + [100])
 
 
 def test_a_diagonal_ray_walks_the_diagonal_cells():
-    grid = twice(LogOddsGrid(), [0.025, 0.025], [math.pi / 4], [math.sqrt(0.5) - RES], [[0.525, 0.525]])
+    grid = observed_often(LogOddsGrid(), [0.025, 0.025], [math.pi / 4], [math.sqrt(0.5) - RES], [[0.525, 0.525]])
     assert grid.shape == (11, 11)
     expected = np.full((11, 11), -1)
     expected[np.arange(10), np.arange(10)] = 0
@@ -44,7 +44,7 @@ def test_a_diagonal_ray_walks_the_diagonal_cells():
 def test_a_beam_without_return_clears_free_space_up_to_the_limit():
     scan = LaserScan2D(0, math.pi / 2, 0.0, [np.inf], 0.1, 30.0)
     grid = LogOddsGrid(GridConfig(no_return_clear_m=0.5))
-    for _ in range(2):
+    for _ in range(4):
         grid.insert_laser_scan(scan, se2(0.025, 0.025, 0.0))
     out = grid.to_occupancy_grid(border_cells=0)
     assert out.shape == (11, 1)
@@ -54,7 +54,7 @@ def test_a_beam_without_return_clears_free_space_up_to_the_limit():
 def test_a_full_fan_of_beams_frees_the_disc_and_occupies_its_rim():
     angles = np.radians(np.arange(360.0))
     rim = 0.025 + np.column_stack([np.cos(angles), np.sin(angles)])
-    grid = twice(LogOddsGrid(), [0.025, 0.025], angles, np.full(360, 1.0 - RES), rim)
+    grid = observed_often(LogOddsGrid(), [0.025, 0.025], angles, np.full(360, 1.0 - RES), rim)
     d = cell_centre_distances(grid, [0.025, 0.025])
     assert (grid.data[d <= 0.9] == 0).all()
     assert (grid.data[d > 1.0 + RES] == -1).all()
@@ -64,7 +64,7 @@ def test_a_full_fan_of_beams_frees_the_disc_and_occupies_its_rim():
 
 
 def test_beams_further_apart_than_the_gap_limit_do_not_fill_the_wedge_between_them():
-    grid = twice(LogOddsGrid(GridConfig(max_beam_gap_deg=2.0)), [0.025, 0.025], np.radians([0.0, 10.0]),
+    grid = observed_often(LogOddsGrid(GridConfig(max_beam_gap_deg=2.0)), [0.025, 0.025], np.radians([0.0, 10.0]),
                  [1.0, 1.0], None)
     wedge = grid.world_to_grid(np.array([0.025 + 0.8 * math.cos(math.radians(5)), 0.025 + 0.8 * math.sin(math.radians(5))]))
     assert grid.data[tuple(wedge)] == -1
@@ -73,7 +73,7 @@ def test_beams_further_apart_than_the_gap_limit_do_not_fill_the_wedge_between_th
 def test_the_wedge_between_beams_stops_at_the_nearer_one():
     angles = np.radians(np.arange(0.0, 10.0, 1.0))
     free = np.where(np.arange(10) < 5, 0.5, 2.0)
-    grid = twice(LogOddsGrid(), [0.025, 0.025], angles, free, None)
+    grid = observed_often(LogOddsGrid(), [0.025, 0.025], angles, free, None)
     behind = grid.world_to_grid(np.array([0.025 + 1.5 * math.cos(math.radians(4.5)), 0.025 + 1.5 * math.sin(math.radians(4.5))]))
     beyond = grid.world_to_grid(np.array([0.025 + 1.5 * math.cos(math.radians(7)), 0.025 + 1.5 * math.sin(math.radians(7))]))
     assert grid.data[tuple(behind)] == -1 and grid.data[tuple(beyond)] == 0
@@ -84,7 +84,7 @@ def test_a_hit_wins_over_a_miss_in_the_same_observation():
     grid.integrate([0.025, 0.025], [0.0], [2.0], [[0.525, 0.025]])
     r, c = grid.global_cells(np.array([[0.525, 0.025]]))[0] - grid.offset_rc
     assert grid.log_odds[r, c] == pytest.approx(0.85)
-    assert grid.log_odds[r, c - 1] == pytest.approx(-0.4) and grid.log_odds[r, c + 1] == pytest.approx(-0.4)
+    assert grid.log_odds[r, c - 1] == pytest.approx(-0.2) and grid.log_odds[r, c + 1] == pytest.approx(-0.2)
 
 
 def test_the_grid_grows_in_every_direction_and_keeps_cells_aligned_to_the_resolution():
