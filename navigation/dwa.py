@@ -125,9 +125,15 @@ class Dwa:
             self._field_cache, self._field_of = field.ravel(), costmap
         return self._field_cache
 
-    def _choose(self, samples, traj, clearance, target_xy, speed_ref_mps):
+    def admissible(self, clearance: np.ndarray, pose: np.ndarray, costmap: Costmap) -> np.ndarray:
+        """Rollouts keeping the margin; when the robot already stands inside it (noise, a new
+        obstacle), those that do not bring it any closer, so that it can back out of it."""
+        margin = self.config.collision_margin_m
+        now = float(self.clearance_m(np.asarray(pose, float)[None, None, :], costmap)[0])
+        return clearance >= (margin if now >= margin else now + 1e-3)
+
+    def _choose(self, samples, traj, clearance, target_xy, speed_ref_mps, ok):
         cfg = self.config
-        ok = clearance >= cfg.collision_margin_m
         if not ok.any():
             return None, 0
         end = traj[:, -1, :]
@@ -166,7 +172,9 @@ class Dwa:
         # Braking profile: at 70 % of the deceleration limit the robot stops on the goal.
         v_cap = np.sqrt(2.0 * 0.7 * cfg.accel_mps2 * max(dist_goal - 0.5 * cfg.xy_tolerance_m, 0.0))
         samples, traj = self.rollouts(pose, velocity, v_cap)
-        best, n_ok = self._choose(samples, traj, self.clearance_m(traj, costmap), target, cfg.max_speed_mps)
+        clearance = self.clearance_m(traj, costmap)
+        best, n_ok = self._choose(samples, traj, clearance, target, cfg.max_speed_mps,
+                                  self.admissible(clearance, pose, costmap))
         if best is None:
             return DwaCommand(0.0, 0.0, "blocked", target)
         return DwaCommand(float(samples[best, 0]), float(samples[best, 1]), "track", target, traj[best], n_ok)
@@ -185,6 +193,6 @@ class Dwa:
         t = self.steps_s[self.steps_s <= horizon + 1e-9]
         t = t if t.size else self.steps_s[:1]
         traj = np.column_stack([np.full(t.size, pose[0]), np.full(t.size, pose[1]), pose[2] + w * t])[None]
-        if self.clearance_m(traj, costmap)[0] < cfg.collision_margin_m and abs(w) > 1e-6:
+        if not self.admissible(self.clearance_m(traj, costmap), pose, costmap)[0] and abs(w) > 1e-6:
             return DwaCommand(0.0, 0.0, "blocked", target)
         return DwaCommand(v, w, mode, target, traj[0], 1)

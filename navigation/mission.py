@@ -22,6 +22,9 @@ def parse_waypoints(data, source: str = "mission") -> list[Waypoint]:
     """A mapping with a `waypoints` list -> waypoints; names the bad entry."""
     if not isinstance(data, dict) or not isinstance(data.get("waypoints"), list) or not data["waypoints"]:
         raise MissionError(f"{source}: expected a non-empty list under 'waypoints'")
+    extra = sorted(set(data) - {"waypoints", "start"})
+    if extra:
+        raise MissionError(f"{source}: unknown key '{extra[0]}' (known: start, waypoints)")
     out = []
     for i, entry in enumerate(data["waypoints"]):
         if not isinstance(entry, dict):
@@ -43,7 +46,15 @@ def parse_waypoints(data, source: str = "mission") -> list[Waypoint]:
     return out
 
 
-def load_mission(path: str | Path) -> list[Waypoint]:
+@dataclass(frozen=True)
+class Mission:
+    """The waypoints, and the start pose (optional `start: {x, y, yaw}` in the file)."""
+
+    waypoints: list[Waypoint]
+    start: Waypoint | None = None
+
+
+def load_mission(path: str | Path) -> Mission:
     path = Path(path)
     if not path.is_file():
         raise MissionError(f"waypoint file not found: {path}")
@@ -51,4 +62,8 @@ def load_mission(path: str | Path) -> list[Waypoint]:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise MissionError(f"waypoint file {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
-    return parse_waypoints(data, str(path))
+    waypoints = parse_waypoints(data, str(path))
+    start = None
+    if data.get("start") is not None:
+        start = parse_waypoints({"waypoints": [data["start"]]}, f"{path} start")[0]
+    return Mission(waypoints, start)

@@ -1,0 +1,114 @@
+"""Commands of navigation: `orchard-plan` (one global plan on a map) and `orchard-navigate` (a waypoint
+mission in closed loop with the simulator)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from datasets.cli_common import (
+    ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
+    make_app, print_summary, results_dir, write_results,
+)
+
+plan_app = make_app("Plan a global path on a map_server map: path.csv, plan.json, plan.png.")
+navigate_app = make_app("Drive a waypoint mission on a map in closed loop with the simulator.")
+
+
+def parse_pose(text: str, role: str) -> tuple[float, float, float | None]:
+    from navigation.errors import NavigationError
+
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise NavigationError(f"{role} must be X,Y[,YAW] in metres and radians, got '{text}'") from None
+    if len(values) not in (2, 3):
+        raise NavigationError(f"{role} must be X,Y[,YAW] in metres and radians, got '{text}'")
+    return values[0], values[1], values[2] if len(values) == 3 else None
+
+
+def _config(config_path, planner: Optional[str] = None):
+    import dataclasses
+
+    from datasets.config import load_config
+    from navigation.config import NavigationConfig
+
+    cfg = load_config(NavigationConfig, config_path)
+    if planner is not None:
+        from datasets.config import from_dict, to_dict
+        from navigation.config import PlannerConfig
+
+        cfg = dataclasses.replace(cfg, planner=from_dict(PlannerConfig, {**to_dict(cfg.planner), "name": planner}))
+    return cfg
+
+
+@plan_app.command()
+@guarded("orchard-plan")
+def plan(
+    map_yaml: Path = typer.Option(..., "--map", help="map_server YAML file."),
+    start: str = typer.Option(..., "--start", help="X,Y[,YAW] in the map frame (m, rad)."),
+    goal: str = typer.Option(..., "--goal", help="X,Y[,YAW] in the map frame (m, rad)."),
+    planner: Optional[str] = typer.Option(None, "--planner", help="dijkstra, astar, improved-astar (default), improved-astar-printed, improved-astar-text."),
+    output: Optional[Path] = OutputOpt,
+    config: Optional[Path] = ConfigOpt,
+    dump_config: bool = DumpConfigOpt,
+    json_out: bool = JsonOpt,
+    version: bool = VersionOpt,
+) -> None:
+    cfg = _config(config, planner)
+    if dump_config:
+        dump_config_and_exit(cfg)
+    from datasets.map_io import load_map
+    from navigation.plan_job import run_plan
+
+    sx, sy, _ = parse_pose(start, "start")
+    gx, gy, gyaw = parse_pose(goal, "goal")
+    grid = load_map(map_yaml)
+    out = results_dir("orchard-plan", output)
+    summary = run_plan(grid, (sx, sy), (gx, gy), gyaw, cfg, out)
+    (out / "plan.json").write_text(__import__("json").dumps(summary, indent=2) + "\n")
+    write_results(out, summary, cfg, as_json=json_out)
+    if not json_out:
+        print_summary(f"orchard-plan -> {out}", summary)
+
+
+@navigate_app.command()
+@guarded("orchard-navigate")
+def navigate(
+    map_yaml: Path = typer.Option(..., "--map", help="map_server YAML file."),
+    waypoints: Path = typer.Option(..., "--waypoints", help="YAML: waypoints: [{x, y, yaw, dwell_s}]."),
+    sim: bool = typer.Option(False, "--sim", help="Close the loop with the simulator (the only mode for now)."),
+    output: Optional[Path] = OutputOpt,
+    config: Optional[Path] = ConfigOpt,
+    dump_config: bool = DumpConfigOpt,
+    json_out: bool = JsonOpt,
+    version: bool = VersionOpt,
+) -> None:
+    cfg = _config(config)
+    if dump_config:
+        dump_config_and_exit(cfg)
+    from navigation.errors import NavigationError
+
+    if not sim:
+        raise NavigationError("only --sim is supported: live command output is not available yet")
+    from datasets.map_io import load_map
+    from navigation.mission import load_mission
+    from navigation.navigate_job import run_navigation
+
+    grid = load_map(map_yaml)
+    mission = load_mission(waypoints)
+    out = results_dir("orchard-navigate", output)
+    summary = run_navigation(grid, mission, cfg, out)
+    write_results(out, summary, cfg, as_json=json_out)
+    if not json_out:
+        print_summary(f"orchard-navigate -> {out}", summary)
+
+
+def plan_main() -> None:
+    plan_app()
+
+
+def navigate_main() -> None:
+    navigate_app()

@@ -1,0 +1,101 @@
+import math
+
+import numpy as np
+import pytest
+
+from datasets.records import OccupancyGrid
+from navigation.config import CostmapConfig, PlannerConfig
+from navigation.costmap import INSCRIBED
+from navigation.costmaps import costmap_from_grid
+from navigation.errors import GoalOccupied, GoalOutsideMap, NoPathFound, StartOccupied, StartOutsideMap, UnknownPlanner
+from navigation.planners import GlobalPlanner, plan_path
+from navigation.planners.postprocess import densify
+from navigation.synthetic_maps import maze_grid, orchard_grid
+
+RAW = PlannerConfig(cost_penalty=0.0, shortcut=False, smooth=False)
+
+
+def open_costmap(n=60):
+    return costmap_from_grid(OccupancyGrid(np.zeros((n, n), np.int8), 0.1), CostmapConfig(resolution_m=0.1, inflation_radius_m=0.0))
+
+
+@pytest.mark.parametrize("name", ["dijkstra", "astar"])
+def test_the_grid_path_length_equals_the_octile_optimum_on_an_open_grid(name):
+    cm = open_costmap()
+    plan = plan_path(cm, (0.55, 0.55), (4.55, 2.55), RAW, name)  # 40 x 20 cells
+    assert plan.raw_length_m == pytest.approx(0.1 * (20 * math.sqrt(2) + 20), rel=1e-9)
+
+
+def test_a_star_finds_the_dijkstra_optimum_on_a_maze_and_expands_fewer_nodes():
+    cm = costmap_from_grid(maze_grid(12, seed=3), CostmapConfig(resolution_m=0.25))
+    dij = plan_path(cm, (1.5, 1.5), (23.0, 23.0), RAW, "dijkstra")
+    ast = plan_path(cm, (1.5, 1.5), (23.0, 23.0), RAW, "astar")
+    assert ast.raw_length_m == pytest.approx(dij.raw_length_m, rel=1e-6)
+    assert ast.nodes_expanded < dij.nodes_expanded
+
+
+@pytest.mark.parametrize("name", ["improved-astar-printed", "improved-astar-text"])
+def test_both_readings_of_the_adaptive_weight_stay_within_their_1_5_bound_of_the_optimum(name):
+    cm = costmap_from_grid(maze_grid(12, seed=3), CostmapConfig(resolution_m=0.25))
+    dij = plan_path(cm, (1.5, 1.5), (23.0, 23.0), RAW, "dijkstra")
+    imp = plan_path(cm, (1.5, 1.5), (23.0, 23.0), RAW, name)
+    assert dij.raw_length_m <= imp.raw_length_m <= 1.5 * dij.raw_length_m
+    assert imp.raw_length_m <= 1.05 * dij.raw_length_m  # measured: within 1 % on this maze
+
+
+def test_the_default_improved_planner_is_the_printed_reading_and_expands_fewer_nodes_than_a_star_on_a_large_maze():
+    cm = costmap_from_grid(maze_grid(40, seed=1), CostmapConfig(resolution_m=0.25))
+    start, goal = (1.5, 1.5), (79.0, 79.0)
+    ast = plan_path(cm, start, goal, RAW, "astar")
+    imp = plan_path(cm, start, goal, RAW, "improved-astar")
+    printed = plan_path(cm, start, goal, RAW, "improved-astar-printed")
+    assert imp.nodes_expanded == printed.nodes_expanded
+    assert imp.nodes_expanded < ast.nodes_expanded
+    assert imp.raw_length_m <= 1.05 * ast.raw_length_m
+
+
+def test_shortcut_and_smoothing_never_enter_inscribed_cells_and_shorten_the_path():
+    cm = costmap_from_grid(orchard_grid(20, 20))
+    plan = plan_path(cm, (2.0, 2.0), (18.0, 18.0), PlannerConfig(), "astar")
+    dense = densify(plan.path_xy, 0.005)
+    assert (cm.cost_at(dense) < INSCRIBED).all()
+    assert plan.length_m < plan.raw_length_m
+    assert plan.min_clearance_m > 0.375 - 0.05
+    assert plan.smoothness_rad < 2 * np.pi
+
+
+def test_plans_report_their_figures():
+    cm = costmap_from_grid(orchard_grid(20, 20))
+    summary = plan_path(cm, (2.0, 2.0), (18.0, 18.0)).summary()
+    assert set(summary) >= {"nodes_expanded", "length_m", "time_s", "min_clearance_m", "smoothness_rad"}
+    assert summary["length_m"] >= math.hypot(16, 16)
+
+
+def wall_costmap():
+    data = np.zeros((60, 60), np.int8)
+    data[:, 30] = 100
+    return costmap_from_grid(OccupancyGrid(data, 0.1), CostmapConfig(resolution_m=0.1, inflation_radius_m=0.5))
+
+
+def test_each_failure_mode_raises_its_own_error():
+    cm = wall_costmap()
+    with pytest.raises(StartOutsideMap, match=r"start \(-1.00, 1.00\) lies outside the map \(x 0.00..6.00 m, y 0.00..6.00 m\)"):
+        plan_path(cm, (-1, 1), (1, 1))
+    with pytest.raises(GoalOutsideMap, match=r"goal \(1.00, 7.00\) lies outside the map"):
+        plan_path(cm, (1, 1), (1, 7))
+    with pytest.raises(StartOccupied, match=r"start \(3.05, 1.00\) lies in lethal obstacle \(cost 254\)"):
+        plan_path(cm, (3.05, 1.0), (1, 1))
+    with pytest.raises(GoalOccupied, match=r"goal \(2.85, 1.00\) lies in inscribed inflation \(cost 253\)"):
+        plan_path(cm, (1, 1), (2.85, 1.0))
+    with pytest.raises(NoPathFound, match=r"no path from start \(1.00, 1.00\) to goal \(5.00, 1.00\)"):
+        plan_path(cm, (1, 1), (5, 1))
+    with pytest.raises(UnknownPlanner, match="unknown planner 'rrt'"):
+        GlobalPlanner(name="rrt")
+
+
+def test_an_occupied_goal_snaps_to_the_nearest_free_cell_within_the_tolerance():
+    cm = wall_costmap()
+    plan = plan_path(cm, (1, 1), (2.85, 1.0), PlannerConfig(snap_tolerance_m=0.5))
+    assert plan.goal_cell == (10, 26)  # 0.4 m left of the wall's cells: the first below inscribed
+    with pytest.raises(GoalOccupied, match="no free cell is within 0.10 m"):
+        plan_path(cm, (1, 1), (2.85, 1.0), PlannerConfig(snap_tolerance_m=0.1))
