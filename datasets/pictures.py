@@ -122,7 +122,13 @@ def _bounds(trajectories: dict, points_xy, grid: OccupancyGrid | None) -> tuple[
 def _draw_grid_background(canvas: np.ndarray, to_px: _WorldToPixel, grid: OccupancyGrid) -> None:
     rc = grid.world_to_grid(to_px.pixel_centres_world())
     inside = grid.inside(rc)
-    grey = grid_image(grid)[::-1, :, 0]  # back to grid row order
+    grey = np.ascontiguousarray(grid_image(grid)[::-1, :, 0])  # back to grid row order
+    cells_per_px = 1.0 / (grid.resolution_m * to_px.px_per_m)
+    if cells_per_px > 1.0:
+        # Coarser picture than grid: keep the darkest cell under each pixel so thin obstacles
+        # (a trunk one cell wide) stay visible.
+        size = int(np.ceil(cells_per_px))
+        grey = _cv2().erode(grey, np.ones((size, size), np.uint8))
     canvas[inside] = grey[rc[inside][:, 0], rc[inside][:, 1], None]
 
 

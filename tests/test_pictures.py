@@ -61,6 +61,24 @@ def test_top_view_draws_grid_cells_at_their_world_position(tmp_path):
     assert dots[0, 0] < dots[1, 0] or dots[0, 1] > dots[1, 1]  # (10,10) is up and right of (0,0)
 
 
+def test_top_view_keeps_one_cell_obstacles_of_a_grid_finer_than_the_picture(tmp_path):
+    data = np.zeros((4000, 4000), np.int8)   # 200 m at 5 cm: ~4 cells per pixel
+    trunks = [(1000, 1000), (2000, 3000), (3500, 500)]
+    for row, col in trunks:
+        data[row, col] = OccupancyGrid.OCCUPIED
+    grid = OccupancyGrid(data, 0.05)
+    image = draw_top_view(tmp_path / "trunks.png", {}, grid=grid)
+    black = pixels_of(image, (0, 0, 0))
+    h = image.shape[0]
+    for row, col in trunks:
+        x, y = grid.grid_to_world(np.array([row, col]))
+        # Pixel of the trunk (north up), allowing the few pixels of the min filter.
+        u = 20 + (x - (-10.0)) * (image.shape[1] - 40) / 220.0
+        v = 20 + (210.0 - y) * (h - 40) / 220.0
+        near = np.abs(black[:, 1] - u) + np.abs(black[:, 0] - v) < 4
+        assert near.any(), (row, col)
+
+
 def test_top_view_with_nothing_to_draw_names_the_problem(tmp_path):
     with pytest.raises(DatasetError, match="top view: nothing to draw"):
         draw_top_view(tmp_path / "x.png", {"empty": np.zeros((0, 2))})
