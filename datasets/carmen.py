@@ -101,10 +101,10 @@ def _read_text(path: Path) -> str:
 def _group_lines(text: str) -> dict[str, list[tuple[int, str]]]:
     groups: dict[str, list[tuple[int, str]]] = {}
     for line_no, line in enumerate(text.splitlines(), 1):
-        name, _, rest = line.strip().partition(" ")
-        if not name or name.startswith("#"):
+        parts = line.split(None, 1)
+        if not parts or parts[0].startswith("#"):
             continue
-        groups.setdefault(name, []).append((line_no, rest))
+        groups.setdefault(parts[0], []).append((line_no, parts[1] if len(parts) > 1 else ""))
     return groups
 
 

@@ -11,6 +11,12 @@ Conventions (`est` is the estimate, `ref` the reference; poses are `T_frame_body
   length L, j = the first frame whose travelled distance exceeds dist[i] + L; t_err = |t(E)| / L,
   r_err = angle(E) / L, averaged over all segments of all lengths.
 Rotation angles are the norm of the rotation vector (accurate at small angles).
+
+Against evo (tests/test_metrics.py): ATE and RPE agree to 1e-6 on the same pairs. Differences:
+evo's association may pair one reference pose with several estimates (ours is one-to-one); evo's
+RPE takes pairs from the estimate unless `pairs_from_reference=True`; with all_pairs and a
+distance delta evo takes the pose whose distance is closest to delta within a tolerance, ours the
+first that reaches it; evo has no KITTI segment metric (ours follows the devkit).
 """
 
 from __future__ import annotations
