@@ -13,8 +13,9 @@ records are returned sorted by stamp (stable).
 
 Beam geometry of the old FLASER/RLASER lines follows CARMEN's own reader (`readlog.c`): first beam
 at -90 deg, 1 deg apart for 180/181 beams, 0.5 deg for 360/361, 0.25 deg for 400/401, otherwise
-180 deg spread over the beams; maximum range `robot_front_laser_max` (PARAM) or 80 m. Readings at or
-beyond the maximum are the scanner's "no return".
+180 deg spread over the beams; maximum range `robot_front_laser_max` (PARAM) or 80 m. Readings
+beyond the maximum are the scanner's "no return" (Intel logs 81.83 m for them), readings under
+1 cm are errors.
 
 Numbers are parsed per message type in one batch (`np.fromstring` over the joined lines); only a
 malformed log falls back to line-by-line parsing, to name the bad line.
@@ -37,6 +38,7 @@ from datasets.trajectory_io import associate
 from datasets.transforms import invert, se2
 
 DEFAULT_MAX_RANGE_M = 80.0  # CARMEN's guess for SICK scanners in old-format lines
+MIN_RANGE_M = 0.01  # below: a zero or error reading, not a return
 LASER_KINDS = ("FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2")
 # Corrected logs print stamps with 6 significant digits (10 ms steps past 1000 s).
 DEFAULT_MATCH_DT_NS = 20_000_000
@@ -280,7 +282,7 @@ def _scans_of(table: _ScanTable, frame: str, path: Path, offset_param: str | Non
     robot_T = _se2_stack(np.concatenate(table.robot_pose))[order]
     stamps_ns = stamps_ns[order]
     scans = [
-        LaserScan2D(int(stamps_ns[k]), float(angle_min[k]), float(angle_inc[k]), table.ranges[i], 0.0,
+        LaserScan2D(int(stamps_ns[k]), float(angle_min[k]), float(angle_inc[k]), table.ranges[i], MIN_RANGE_M,
                     float(range_max[k]), frame, table.intensities[i])
         for k, i in enumerate(order.tolist())
     ]
