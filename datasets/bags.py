@@ -42,8 +42,17 @@ def _reader_errors() -> tuple[type[BaseException], ...]:
     from rosbags.rosbag2 import ReaderError as Ros2ReaderError
     from rosbags.serde import SerdeError
 
-    return (AnyReaderError, Ros1ReaderError, Ros2ReaderError, SerdeError, AssertionError, struct.error,
-            sqlite3.Error, KeyError, IndexError, ValueError, EOFError, OSError, RuntimeError)
+    errors = [AnyReaderError, Ros1ReaderError, Ros2ReaderError, SerdeError, AssertionError, struct.error,
+              sqlite3.Error, KeyError, IndexError, ValueError, EOFError, OSError, RuntimeError,
+              ArithmeticError, TypeError,
+              MemoryError]  # a corrupt length field can ask for an absurd allocation
+    try:
+        import apsw  # rosbags' sqlite3 storage
+
+        errors.append(apsw.Error)
+    except ImportError:
+        pass
+    return tuple(errors)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -370,9 +379,10 @@ class BagReader:
         for topic, log_ns, message in self.messages(names, start_s, end_s, progress):
             convert = CONVERTERS[self._msgtype[topic]][1]
             try:
-                yield topic, convert(message)
-            except DatasetError as exc:
-                raise DatasetError(f"{self.path}: {topic} at {(log_ns - self.start_ns) / 1e9:.3f} s: {exc}") from None
+                record = convert(message)
+            except (DatasetError, ValueError, TypeError, AttributeError) as exc:
+                raise DatasetError(f"{self.path}: {topic} at {(log_ns - self.start_ns) / 1e9:.3f} s: {_one_line(exc)}") from None
+            yield topic, record
 
     def static_transforms(self) -> TfTree:
         """The static TF tree of every TFMessage on /tf_static (empty when the bag has none)."""

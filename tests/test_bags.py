@@ -363,3 +363,26 @@ def test_husky_bag_streams_imu_odometry_and_gps(shared_data):
     assert counts["/imu/data"] == pytest.approx(300, abs=3)
     assert counts["/husky_velocity_controller/odom"] == pytest.approx(100, abs=2)
     assert counts["/fix"] == pytest.approx(25, abs=1)
+
+
+@pytest.mark.parametrize("fid", FORMAT_IDS)
+def test_randomly_corrupted_bags_fail_only_with_one_line_dataset_errors(tmp_path, fid):
+    fmt, storage, name = FORMATS[FORMAT_IDS.index(fid)]
+    path = write_bag(tmp_path / name, fmt, storage)
+    target = path if fmt == "ros1" else next(path.glob(f"*.{'db3' if storage == 'sqlite3' else 'mcap'}"))
+    original = target.read_bytes()
+    rng = np.random.default_rng(11)
+    failures = 0
+    for _ in range(20):
+        data = bytearray(original)
+        for at in rng.integers(0, len(data), rng.integers(1, 20)):
+            data[at] = rng.integers(0, 256)
+        target.write_bytes(bytes(data))
+        try:
+            with BagReader(path) as bag:
+                for _ in bag.records([t for t in bag.topics if bag.kind_of(t)]):
+                    pass
+        except DatasetError as exc:
+            failures += 1
+            assert "\n" not in str(exc) and str(exc).startswith(str(path))
+    assert failures > 0  # the corruption was noticed at least sometimes
