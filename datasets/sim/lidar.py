@@ -40,8 +40,9 @@ class LidarModel:
         """(columns,) firing times from the sweep start."""
         return np.arange(self.columns) * (self.period_s / self.columns)
 
-    def cast(self, scene_and_reflectivity, T_map_sensor: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """True ranges (C, B) (inf: no return), reflectivity (C, B) and |cos incidence| (C, B).
+    def cast(self, scene_and_reflectivity, T_map_sensor: np.ndarray):
+        """The rays that hit something: flat index into (C, B) (M,) int64 in time order, true range
+        (M,) float64, reflectivity (M,) and |cos incidence| (M,) float32.
 
         T_map_sensor : (C, 4, 4) one pose per firing, or (4, 4) for a sweep from a standing sensor.
         """
@@ -52,45 +53,44 @@ class LidarModel:
         rays = np.empty((self.columns, self.beams, 6), np.float32)
         rays[..., 3:] = np.matmul(self._directions32, T[:, :3, :3].transpose(0, 2, 1))
         rays[..., :3] = T[:, None, :3, 3]
-        directions = rays[..., 3:]
-        hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)))
-        t_hit = hit["t_hit"].numpy().reshape(self.columns, self.beams).astype(np.float64)
-        gid = hit["geometry_ids"].numpy().reshape(self.columns, self.beams)
-        normals = hit["primitive_normals"].numpy().reshape(self.columns, self.beams, 3)
-        found = np.isfinite(t_hit)
-        refl = np.where(found, reflectivity[np.where(found, gid, len(reflectivity) - 1)], 0.0)
-        cos_incidence = np.abs((normals * directions).sum(axis=-1))
-        return t_hit, refl, cos_incidence
+        rays = rays.reshape(-1, 6)
+        hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
+        t_hit = hit["t_hit"].numpy()
+        index = np.flatnonzero(np.isfinite(t_hit))
+        normals = hit["primitive_normals"].numpy()[index]
+        cos_incidence = np.abs((normals * rays[index, 3:]).sum(axis=1))
+        refl = reflectivity[hit["geometry_ids"].numpy()[index]]
+        return index, t_hit[index].astype(np.float64), refl, cos_incidence
 
-    def measure(self, t_hit, reflectivity, cos_incidence, stamp_ns: int, firing_stamps_ns: np.ndarray,
-                noise: bool = True) -> LidarScan:
-        """Apply the sensor model to true ranges (C, B) and build the scan (points in time order)."""
+    def measure(self, cast, stamp_ns: int, firing_stamps_ns: np.ndarray, noise: bool = True) -> LidarScan:
+        """Apply the sensor model (noise, range limits, dropouts, intensity) to the output of `cast`."""
         c = self.cfg
+        index, t_hit, reflectivity, cos_incidence = cast
         ranges = t_hit + (self._rng.normal(0, c.range_noise_m, t_hit.shape) if noise and c.range_noise_m else 0.0)
-        keep = np.isfinite(t_hit) & (ranges >= c.min_range_m) & (ranges <= c.max_range_m)
+        keep = (ranges >= c.min_range_m) & (ranges <= c.max_range_m)
         if noise:
-            u = self._rng.random(t_hit.shape)
+            u = self._rng.random(t_hit.shape, dtype=np.float32)
             far = np.clip((ranges - c.far_dropout_start_m) / max(c.max_range_m - c.far_dropout_start_m, 1e-9), 0, 1)
-            # Weak returns (dark, grazing, far) drop out more often.
+            # Weak returns (far ones) drop out more often.
             keep &= u >= c.dropout_probability + far * (1 - c.dropout_probability)
-        points = (self.directions * np.where(keep, ranges, 0.0)[..., None])[keep]
-        intensity = np.clip(255.0 * reflectivity * (0.3 + 0.7 * cos_incidence), 0, 255)[keep]
+        index, ranges = index[keep], ranges[keep]
+        points = self.directions.reshape(-1, 3)[index] * ranges[:, None]
+        intensity = 255.0 * reflectivity[keep] * (0.3 + 0.7 * cos_incidence[keep])
         if noise:
-            intensity = np.clip(intensity + self._rng.normal(0, 2.0, intensity.shape), 0, 255)
-        stamps = np.broadcast_to(firing_stamps_ns[:, None], t_hit.shape)[keep]
-        rings = np.broadcast_to(np.arange(self.beams, dtype=np.uint16), t_hit.shape)[keep]
-        return LidarScan(int(stamp_ns), points, stamps, self.frame, True, intensity.astype(np.float32), rings)
+            intensity += self._rng.standard_normal(intensity.shape, dtype=np.float32) * 2.0
+        column, ring = np.divmod(index, self.beams)
+        return LidarScan(int(stamp_ns), points, firing_stamps_ns[column], self.frame, True,
+                         np.clip(intensity, 0, 255).astype(np.float32), ring.astype(np.uint16))
 
     def sweep(self, scene_and_reflectivity, motion, T_base_sensor: np.ndarray, start_s: float, noise: bool = True) -> LidarScan:
         """One sweep starting at `start_s` from the moving robot."""
         times = start_s + self.firing_offsets_s()
         T = motion.frame_pose(times, T_base_sensor)
-        t_hit, refl, cos_inc = self.cast(scene_and_reflectivity, T)
         firing_ns = np.round(times * 1e9).astype(np.int64)
         stamp = firing_ns[0] if self.cfg.stamp_at == "start" else firing_ns[-1]
-        return self.measure(t_hit, refl, cos_inc, stamp, firing_ns, noise)
+        return self.measure(self.cast(scene_and_reflectivity, T), stamp, firing_ns, noise)
 
     def sweep_at(self, scene_and_reflectivity, T_map_sensor: np.ndarray, stamp_ns: int = 0, noise: bool = True) -> LidarScan:
         """One sweep from a standing sensor at T_map_sensor (4, 4); all points stamped `stamp_ns`."""
-        t_hit, refl, cos_inc = self.cast(scene_and_reflectivity, np.asarray(T_map_sensor, np.float64))
-        return self.measure(t_hit, refl, cos_inc, stamp_ns, np.full(self.columns, stamp_ns, np.int64), noise)
+        cast = self.cast(scene_and_reflectivity, np.asarray(T_map_sensor, np.float64))
+        return self.measure(cast, stamp_ns, np.full(self.columns, stamp_ns, np.int64), noise)

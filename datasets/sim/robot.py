@@ -80,6 +80,8 @@ class SkidSteerPlant:
         self.omega = 0.0
         self._slip_noise = np.zeros(2)
         self._substep_s = 1.0 / robot.plant_rate_hz
+        self._slope_at_s = -np.inf
+        self._slope = 0.0
 
     @property
     def state(self) -> PlantState:
@@ -91,11 +93,15 @@ class SkidSteerPlant:
         return pose_on_terrain(self.ground, self.robot, self.x_m, self.y_m, self.yaw_rad)[0]
 
     def _cross_slope(self) -> float:
-        """Ground rise per metre to the robot's left (drives the sideways creep)."""
-        d = 0.3
-        left = self.ground.height(self.x_m - d * math.sin(self.yaw_rad), self.y_m + d * math.cos(self.yaw_rad))
-        right = self.ground.height(self.x_m + d * math.sin(self.yaw_rad), self.y_m - d * math.cos(self.yaw_rad))
-        return float(left - right) / (2 * d)
+        """Ground rise per metre to the robot's left (drives the sideways creep), refreshed every 0.1 s
+        (the slope changes over metres, the robot moves 8 cm in that time)."""
+        if self.t_s - self._slope_at_s >= 0.1 - 1e-9:
+            d = 0.3
+            s, c = math.sin(self.yaw_rad), math.cos(self.yaw_rad)
+            left, right = self.ground.height([self.x_m - d * s, self.x_m + d * s], [self.y_m + d * c, self.y_m - d * c])
+            self._slope = float(left - right) / (2 * d)
+            self._slope_at_s = self.t_s
+        return self._slope
 
     def step(self, v_cmd: float, omega_cmd: float, dt: float) -> PlantState:
         """Hold the command for `dt` seconds (integrated in substeps); returns the state after it."""
