@@ -10,7 +10,7 @@ from datasets.carmen import (
     carmen_to_bag, match_reference, read_carmen, read_corrected_poses, reference_for_scans,
 )
 from datasets.errors import DatasetError
-from datasets.metrics import ate
+from datasets.metrics import ate, rpe
 from datasets.records import Trajectory
 from datasets.transforms import yaw_of
 from tests.conftest import require_file
@@ -87,12 +87,11 @@ def test_intel_scans_match_the_corrected_log_by_timestamp(intel, shared_data):
     idx, ref_traj = reference_for_scans(intel, corrected_path)
     assert np.array_equal(idx, scan_idx)
     assert np.array_equal(ref_traj.stamps_ns, intel.scan_stamps_ns[scan_idx])
-    # Odometry against the corrected poses: metres of drift over 45 minutes, not centimetres,
-    # and not more than the building is wide.
-    odometry = Trajectory(intel.scan_stamps_ns[idx], intel.scan_odometry.poses[idx])
-    result = ate(odometry, ref_traj, align="se3")
-    assert result["n"] == 910
-    assert 0.5 < result["rmse_m"] < 30.0
+    # Wheel odometry against the corrected poses: locally good (a decimetre per metre driven), but
+    # its heading drift over 45 minutes puts it metres off the building's corrected layout.
+    odometry = Trajectory(intel.scan_stamps_ns[idx], intel.scan_laser_poses.poses[idx])
+    assert ate(odometry, ref_traj, align="se3")["rmse_m"] > 5.0
+    assert rpe(odometry, ref_traj, delta=1.0, unit="m")["trans_rmse_m"] < 0.2
     # The corrected run starts where the odometry does.
     np.testing.assert_allclose(ref_traj.poses[0, :2, 3], odometry.poses[0, :2, 3], atol=1.0)
 
