@@ -251,4 +251,33 @@ def describe_carmen(path: Path) -> dict:
 
 
 def describe_frames(path: Path) -> dict:
-    raise DatasetError(f"{path}: frame folders are not supported yet")
+    """Report of a KITTI/PCD frame folder: the clouds (fields of the first) and the reference poses."""
+    kitti = _reader_module("kitti", "KITTI/PCD frame folders")
+    frames = kitti.read_kitti_frames(path)
+    if len(frames) == 0:
+        raise DatasetError(f"{path}: frame folder holds no clouds")
+    first = frames.cloud_paths[0]
+    cloud = kitti.read_kitti_bin(first) if first.suffix == ".bin" else kitti.read_pcd(first)
+    names = list(cloud.dtype.names or ())
+    clouds = _series_entry("lidar", "KITTI bin" if first.suffix == ".bin" else "PCD", frames.stamps_ns, {
+        "frame": frames.frame, "fields": names,
+        "field_types": {n: cloud.dtype[n].base.name for n in names},
+        "points_per_scan": int(cloud.shape[0]), "time_field": None,
+        "time_convention": "none (scans cannot be deskewed)", "deskewable": False,
+    })
+    topics = {"clouds": clouds}
+    if frames.reference is not None:
+        topics["poses"] = _series_entry("pose", "KITTI poses", frames.reference.stamps_ns,
+                                        {"frame": frames.reference.frame})
+    statics = []
+    if frames.T_cam_velo is not None:
+        from datasets.records import StaticTransform
+        from datasets.tf import TfTree
+
+        statics = _static_transforms(TfTree([StaticTransform("camera", frames.frame, frames.T_cam_velo)]))
+    stamps = np.asarray(frames.stamps_ns)
+    return {"path": str(path), "format": "KITTI/PCD frame folder", "time_source": frames.stamp_source,
+            "start_ns": int(stamps.min()), "end_ns": int(stamps.max()),
+            "duration_s": round((int(stamps.max()) - int(stamps.min())) / 1e9, 6),
+            "message_count": int(sum(e["count"] for e in topics.values())), "topics": topics,
+            "static_transforms": statics, "notes": [f"frame stamps: {frames.stamp_source}"]}

@@ -203,3 +203,38 @@ def test_carmen_log_is_described_as_scan_and_odometry_series(shared_data):
     assert report["topics"]["front_laser"]["beams"] == 180
     assert report["topics"]["odometry"]["count"] == 26915
     assert report["duration_s"] == pytest.approx(45 * 60, rel=0.05)
+
+
+def _write_pcd(path, points):
+    header = ("VERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\n"
+              f"WIDTH {len(points)}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {len(points)}\nDATA ascii\n")
+    path.write_text(header + "\n".join(" ".join(f"{v:.3f}" for v in p) for p in points) + "\n")
+
+
+def test_frame_folder_is_described_with_cloud_fields_and_poses(tmp_path):
+    rng = np.random.default_rng(0)
+    (tmp_path / "poses").mkdir()
+    for k in range(12):
+        _write_pcd(tmp_path / f"{k}.pcd", rng.uniform(-5, 5, (50 + k, 4)))
+        pose = np.hstack([np.eye(3), [[k * 0.5], [0.0], [0.0]]])
+        (tmp_path / "poses" / f"{k}.txt").write_text(" ".join(f"{v:g}" for v in pose.ravel()) + "\n")
+    report = describe(tmp_path)
+    clouds = report["topics"]["clouds"]
+    assert report["format"] == "KITTI/PCD frame folder"
+    assert (clouds["count"], clouds["fields"], clouds["points_per_scan"]) == (12, ["x", "y", "z", "intensity"], 50)
+    assert clouds["rate_hz"] == pytest.approx(10.0) and clouds["deskewable"] is False
+    assert report["topics"]["poses"]["count"] == 12
+    assert report["notes"] == ["frame stamps: synthetic 10 Hz"]
+
+
+def test_kitti_frames_are_described(shared_data):
+    report = describe(require_file(shared_data / "kitti_frames"))
+    clouds = report["topics"]["clouds"]
+    assert clouds["count"] == 30 and clouds["fields"] == ["x", "y", "z"]
+    assert clouds["points_per_scan"] == pytest.approx(124_000, rel=0.05)
+    assert report["topics"]["poses"]["count"] == 30
+    [calib] = report["static_transforms"]
+    assert (calib["parent"], calib["child"]) == ("camera", "velodyne")
+    # Tr velo->cam of KITTI: the LiDAR origin sits about 0.29 m behind the camera (camera z forward)
+    assert calib["translation_m"][2] == pytest.approx(-0.29, abs=0.02)
+    assert np.linalg.norm(calib["translation_m"][:2]) < 0.1
