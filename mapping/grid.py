@@ -128,19 +128,19 @@ class LogOddsGrid:
             cv2.polylines(free_mask, list(segments.reshape(-1, 2, 1, 2)), False, 1, 1, cv2.LINE_8, _SHIFT)
             self.rays_cast += int(angles.size)
 
-        # 3. Hits, one per cell, win over free space.
+        # 3. Hits, one per cell, win over free space; only the touched cells are updated.
         hit_mask = np.zeros(shape, dtype=bool)
         if hits.size:
             rc = self.global_cells(hits) - lo
             hit_mask[rc[:, 0], rc[:, 1]] = True
             self.hits_inserted += int(hits.shape[0])
-        free_cells = free_mask.view(bool) & ~hit_mask
-
-        window = self.log_odds[r0:r0 + shape[0], c0:c0 + shape[1]]
-        window[free_cells] += np.float32(cfg.miss_log_odds)
-        window[hit_mask] += np.float32(cfg.hit_log_odds)
+        free_mask[hit_mask] = 0
+        rows, cols = slice(r0, r0 + shape[0]), slice(c0, c0 + shape[1])
+        window, seen = self.log_odds[rows, cols], self.observed[rows, cols]
+        for mask, step in ((free_mask.view(bool), cfg.miss_log_odds), (hit_mask, cfg.hit_log_odds)):
+            np.add(window, np.float32(step), out=window, where=mask)
+            np.logical_or(seen, mask, out=seen)
         np.clip(window, cfg.min_log_odds, cfg.max_log_odds, out=window)
-        self.observed[r0:r0 + shape[0], c0:c0 + shape[1]] |= free_cells | hit_mask
 
     def insert_laser_scan(self, scan: LaserScan2D, T_world_sensor: np.ndarray) -> None:
         """A planar scan taken at `T_world_sensor` (4, 4); only its position and yaw are used."""

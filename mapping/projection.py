@@ -8,7 +8,6 @@ into a virtual planar scan for free-space ray casting (one beam per azimuth bin)
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,16 +75,18 @@ def _reject_steep_cells(z_low: np.ndarray, cell_m: float, cfg: ProjectionConfig)
             if di == 0 and dj == 0:
                 continue
             other = padded[w + di:w + di + h_, w + dj:w + dj + w_]
+            seen = np.isfinite(other)
             limit = cfg.max_ground_slope * cell_m * math.hypot(di, dj) + cfg.ground_slope_tolerance_m
-            reject |= valid & np.isfinite(other) & (z_low - other > limit)
+            reject |= valid & seen & (z_low - other > limit)
             if abs(di) <= 1 and abs(dj) <= 1:
-                neighbours.append(np.where(np.isfinite(other), other, np.nan))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN neighbourhoods
-        median = np.nanmedian(np.stack(neighbours), axis=0)
-    # A lone low cell (a return from below the ground) must not veto its neighbours.
+                neighbours.append(other)
+    # A lone low cell (a return from below the ground) must not veto its neighbours: compare it
+    # with the median of its seen 3x3 neighbours (missing ones sort last as +inf).
+    stack = np.sort(np.stack(neighbours), axis=0)
+    count = np.isfinite(stack).sum(axis=0)
+    median = np.take_along_axis(stack, np.maximum((count - 1) // 2, 0)[None], axis=0)[0]
     sink_m = 4.0 * cfg.ground_slope_tolerance_m + cfg.max_ground_slope * cell_m
-    sunk = valid & np.isfinite(median) & (z_low < median - sink_m)
+    sunk = valid & (count >= 3) & (z_low < median - sink_m)
     return valid & ~reject & ~sunk
 
 
@@ -138,11 +139,10 @@ def project_scan(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xy
     if points.shape[0] == 0:
         raise MappingError("empty scan: no finite points to project")
     sensor = np.asarray(sensor_xyz, dtype=np.float64).reshape(3)
-    ground = estimate_ground(points, robot_ground_xyz, cfg)
-
     offsets = points[:, :2] - sensor[:2]
     ranges = np.hypot(offsets[:, 0], offsets[:, 1])
     in_range = (ranges >= cfg.min_range_m) & (ranges <= grid_cfg.max_range_m)
+    ground = estimate_ground(points[in_range], robot_ground_xyz, cfg)
     height = points[:, 2] - ground.height_at(points[:, :2])
     obstacle = in_range & (height >= cfg.min_height_m) & (height <= cfg.max_height_m)
     ground_return = in_range & (height < cfg.ground_tolerance_m)

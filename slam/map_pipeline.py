@@ -1,0 +1,311 @@
+"""`build_map`: odometry (or given poses), then the occupancy grid, cleanup and the results files.
+
+Inputs: a bag with a 3D LiDAR topic (odometry runs unless `poses` is given), a bag with a planar
+LaserScan topic (poses from `poses`, else the bag's wheel odometry), or a CARMEN log (poses from
+`poses`: a corrected CARMEN log or a TUM file; else the log's own odometry). Writes into
+`out_dir`: `map.yaml/.pgm` (as built), `map_clean.yaml/.pgm`, `trajectory.tum` (the poses the map
+was built from), the 3D map `map.pcd` (3D input only), `map.png`, `config.yaml`, `summary.json`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from datasets.records import LaserScan2D, LidarScan, Trajectory
+from datasets.transforms import invert
+from mapping.builder import MapBuilder
+from mapping.config import MappingConfig
+from slam.config import OdometryConfig
+from slam.errors import SlamError
+
+CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
+
+
+@dataclass
+class MapPipelineConfig:
+    """Settings of `orchard-map`: the odometry that makes the poses and the mapping that uses them."""
+
+    mapping: MappingConfig = field(default_factory=MappingConfig)
+    odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    scan_stride: int = 1            # use every n-th scan for the grid
+    max_pose_gap_s: float = 0.5     # a scan further than this from any pose is skipped
+    map_voxel_m: float = 0.1        # voxel of the 3D map written when poses are given
+
+    def __post_init__(self):
+        if self.scan_stride < 1:
+            raise ValueError("scan_stride must be at least 1")
+        if self.max_pose_gap_s <= 0 or self.map_voxel_m <= 0:
+            raise ValueError("max_pose_gap_s and map_voxel_m must be positive")
+
+
+def is_carmen_log(path: Path) -> bool:
+    suffixes = [s.lower() for s in Path(path).suffixes]
+    while suffixes and suffixes[-1] in (".gz", ".bz2"):
+        suffixes.pop()
+    return bool(suffixes) and suffixes[-1] in CARMEN_SUFFIXES
+
+
+# --- poses ----------------------------------------------------------------------------------
+def _read_poses(path: Path) -> Trajectory:
+    """A TUM file, or a corrected CARMEN log (its laser poses)."""
+    path = Path(path)
+    if is_carmen_log(path):
+        from datasets.carmen import read_corrected_poses
+
+        return read_corrected_poses(path, body="laser")
+    from datasets.trajectory_io import read_tum
+
+    return read_tum(path)
+
+
+def poses_at(trajectory: Trajectory, stamps_ns: np.ndarray, max_gap_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Poses interpolated at `stamps_ns` (N,) -> (valid (N,) bool, poses (N, 4, 4)); a stamp is valid
+    inside the trajectory's span and within `max_gap_ns` of a pose."""
+    from slam.deskew import interpolate_poses
+
+    stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+    t = trajectory.stamps_ns
+    j = np.clip(np.searchsorted(t, stamps_ns), 0, len(t) - 1)
+    nearest = np.minimum(np.abs(t[j] - stamps_ns), np.abs(t[np.maximum(j - 1, 0)] - stamps_ns))
+    valid = (stamps_ns >= t[0]) & (stamps_ns <= t[-1]) & (nearest <= max_gap_ns)
+    origin = int(t[0])
+    poses = interpolate_poses((t - origin) * 1e-9, trajectory.poses, (stamps_ns - origin) * 1e-9)
+    return valid, poses
+
+
+def deskewed_points(scan: LidarScan, trajectory: Trajectory, T_base_lidar: np.ndarray, buckets: int = 16):
+    """The scan's points (N, 3) in the trajectory frame, each moved with the pose at its own stamp
+    (interpolated at `buckets` times across the sweep) -> points, T_world_lidar at the scan stamp."""
+    from slam.deskew import interpolate_poses
+
+    stamps = scan.point_stamps_ns
+    lo, hi = int(stamps.min()), int(stamps.max())
+    # only the poses around the sweep take part in the interpolation
+    t = trajectory.stamps_ns
+    a = max(int(np.searchsorted(t, min(lo, scan.stamp_ns))) - 1, 0)
+    b = min(int(np.searchsorted(t, max(hi, scan.stamp_ns), side="right")) + 1, len(t))
+    origin = int(t[a])
+    knots = np.linspace(lo, hi, buckets) if hi > lo else np.array([float(lo)])
+    T_world_base = interpolate_poses((t[a:b] - origin) * 1e-9, trajectory.poses[a:b],
+                                     (np.append(knots, scan.stamp_ns) - origin) * 1e-9)
+    T_world_lidar = T_world_base @ T_base_lidar
+    which = np.zeros(len(scan), np.int64) if hi == lo else np.minimum(
+        np.round((stamps - lo) / (hi - lo) * (buckets - 1)).astype(np.int64), buckets - 1)
+    R = T_world_lidar[which, :3, :3]
+    points = np.einsum("nij,nj->ni", R, scan.points) + T_world_lidar[which, :3, 3]
+    return points, T_world_lidar[-1], T_world_base[-1]
+
+
+# --- inputs ---------------------------------------------------------------------------------
+def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary: dict):
+    from datasets.carmen import read_carmen, reference_for_scans
+
+    log = read_carmen(path)
+    if not log.scans:
+        raise SlamError(f"{path}: no laser scans to map")
+    if poses_path is not None and is_carmen_log(Path(poses_path)):
+        idx, reference = reference_for_scans(log, poses_path, body="laser")
+        summary["poses"] = f"corrected CARMEN log {poses_path}"
+        T_world_laser = reference.poses
+    elif poses_path is not None:
+        reference = _read_poses(Path(poses_path))
+        valid, T_world_base = poses_at(reference, log.scan_stamps_ns, int(cfg.max_pose_gap_s * 1e9))
+        idx = np.flatnonzero(valid)
+        T_world_laser = T_world_base[idx] @ log.T_base_laser
+        summary["poses"] = f"TUM {poses_path} (base frame)"
+    else:
+        idx = np.arange(len(log.scans))
+        T_world_laser = log.scan_laser_poses.poses
+        summary["poses"] = "the log's own odometry"
+    keep = np.arange(0, len(idx), cfg.scan_stride)
+    scans = [log.scans[i] for i in idx[keep]]
+    T_world_laser = T_world_laser[keep]
+    stamps = np.array([s.stamp_ns for s in scans], np.int64)
+    trajectory = Trajectory(stamps, T_world_laser @ invert(log.T_base_laser), "map")
+    return scans, T_world_laser, trajectory
+
+
+def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfig, summary: dict, progress):
+    """(scans, T_world_sensor (N, 4, 4), trajectory of base poses) of a planar-scan bag."""
+    tf = reader.static_transforms()
+    if poses_path is not None:
+        trajectory = _read_poses(Path(poses_path))
+        summary["poses"] = f"{poses_path}"
+    else:
+        odom = reader.find_topic("odom")
+        if odom is None:
+            raise SlamError("a LaserScan bag needs poses: give --poses (TUM or corrected CARMEN log) "
+                            "or record wheel odometry in the bag")
+        records = [r for _, r in reader.records([odom])]
+        trajectory = Trajectory(np.array([r.stamp_ns for r in records]), np.stack([r.T_odom_base for r in records]),
+                                records[0].frame)
+        summary["poses"] = f"wheel odometry {odom}"
+    scans = [r for _, r in reader.records([topic], progress=progress)]
+    if not scans:
+        raise SlamError(f"no LaserScan messages on {topic}")
+    valid, T_world_base = poses_at(trajectory, np.array([s.stamp_ns for s in scans]), int(cfg.max_pose_gap_s * 1e9))
+    idx = np.flatnonzero(valid)[::cfg.scan_stride]
+    frame = scans[0].frame
+    base = cfg.odometry.base_frame
+    T_base_laser = tf.lookup(base, frame) if tf.has(base) and tf.has(frame) else np.eye(4)
+    summary["extrinsics_scan"] = "/tf_static" if tf.has(base) and tf.has(frame) else "identity (laser is the base)"
+    stamps = np.array([scans[i].stamp_ns for i in idx], np.int64)
+    used = Trajectory(stamps, T_world_base[idx], trajectory.frame)
+    return [scans[i] for i in idx], T_world_base[idx] @ T_base_laser, used
+
+
+# --- outputs --------------------------------------------------------------------------------
+def _write_point_map(path: Path, points: np.ndarray) -> None:
+    import open3d as o3d
+
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    o3d.io.write_point_cloud(str(path), cloud)
+
+
+def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, trajectory: Trajectory,
+                   write_trajectory: bool, summary: dict) -> None:
+    from datasets.config import dump_yaml
+    from datasets.map_io import save_map
+    from datasets.pictures import draw_top_view, grid_image, side_by_side
+    from mapping.cleanup import clean_map
+
+    grid = builder.grid()
+    t0 = time.perf_counter()
+    cleaned, report = clean_map(grid, cfg.mapping.cleanup, trajectory_xy=trajectory.positions_xyz[:, :2])
+    summary["cleanup_s"] = time.perf_counter() - t0
+    save_map(grid, out / "map.yaml")
+    save_map(cleaned, out / "map_clean.yaml")
+    if write_trajectory:
+        from datasets.trajectory_io import write_tum
+
+        write_tum(out / "trajectory.tum", trajectory)
+    top = draw_top_view(out / "map_top.png", {"trajectory": trajectory.positions_xyz[:, :2]}, grid=cleaned)
+    side_by_side(out / "map.png", [grid_image(grid), grid_image(cleaned), top], ["as built", "cleaned", "trajectory"])
+    (out / "map_top.png").unlink(missing_ok=True)
+    (out / "config.yaml").write_text(dump_yaml(cfg))
+    summary.update({
+        "map_shape": list(grid.shape), "resolution_m": grid.resolution_m, "origin_xy": list(grid.origin_xy),
+        "frame": grid.frame, "cleanup": report["passes"], "cleanup_rounds": report["rounds"],
+        "occupied_cells": report["after"]["occupied"], "free_cells": report["after"]["free"],
+        "rays": builder.log_odds.rays_cast, "hits": builder.log_odds.hits_inserted, "scans_mapped": builder.scans,
+    })
+
+
+def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=None,
+              progress: Callable[[float, float], None] | None = None, config_path=None,
+              lidar_topic: str | None = None, scan_topic: str | None = None) -> dict:
+    """Build `map.yaml` / `map_clean.yaml` and the other results of `orchard-map` into `out_dir`.
+
+    source : bag (3D LiDAR or LaserScan) or CARMEN log.  poses : TUM file (base frame) or corrected
+    CARMEN log; given, no odometry runs.  config / config_path : MapPipelineConfig or its YAML.
+    Returns the summary (also written as summary.json).
+    """
+    from datasets.cli_common import to_json
+    from datasets.config import load_config
+
+    cfg = config or load_config(MapPipelineConfig, config_path)
+    source, out = Path(source), Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if not source.exists():
+        raise SlamError(f"input not found: {source}")
+    wall0 = time.perf_counter()
+    summary: dict = {"input": str(source)}
+    builder = None
+
+    if is_carmen_log(source):
+        scans, T_world_laser, trajectory = _carmen_observations(source, poses, cfg, summary)
+        builder = _grid_from_scans(scans, T_world_laser, cfg, "map" if poses else "odom", progress, summary)
+        _write_outputs(out, builder, cfg, trajectory, True, summary)
+    else:
+        from datasets.bags import BagReader
+
+        with BagReader(source) as reader:
+            lidar = reader.find_topic("lidar", lidar_topic)
+            scan = None if lidar else reader.find_topic("scan", scan_topic)
+            if lidar is None and scan is None:
+                raise SlamError(f"no PointCloud2 or LaserScan topic in {source} "
+                                f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")
+            if scan is not None:
+                scans, T_world_laser, trajectory = _bag_scan_observations(reader, scan, poses, cfg, summary, progress)
+                builder = _grid_from_scans(scans, T_world_laser, cfg, trajectory.frame, progress, summary)
+        if builder is not None:
+            _write_outputs(out, builder, cfg, trajectory, True, summary)
+        else:
+            builder, trajectory, ran_odometry = _grid_from_lidar_bag(source, lidar, poses, cfg, out, progress, summary)
+            _write_outputs(out, builder, cfg, trajectory, not ran_odometry, summary)
+    summary["wall_s"] = time.perf_counter() - wall0
+    (out / "summary.json").write_text(to_json(summary) + "\n")
+    return summary
+
+
+def _grid_from_scans(scans: list[LaserScan2D], T_world_laser: np.ndarray, cfg: MapPipelineConfig, frame: str,
+                     progress, summary: dict) -> MapBuilder:
+    builder = MapBuilder(cfg.mapping, frame)
+    t0 = time.perf_counter()
+    for k, (scan, T) in enumerate(zip(scans, T_world_laser)):  # one bulk update per scan
+        builder.add_laser_scan(scan, T)
+        if progress is not None and k % 50 == 0:
+            progress(k, len(scans))
+    summary["grid_s"] = time.perf_counter() - t0
+    return builder
+
+
+def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig, out: Path, progress,
+                         summary: dict):
+    """Odometry (unless poses are given), then a second pass over the scans into the grid."""
+    from datasets.bags import BagReader
+    from slam.extrinsics import resolve
+
+    ran_odometry = poses is None
+    if ran_odometry:
+        from slam.pipeline import run_odometry
+
+        t0 = time.perf_counter()
+        result = run_odometry(source, out, cfg.odometry, lidar_topic=lidar, progress=progress)
+        summary["odometry_s"] = time.perf_counter() - t0
+        summary["odometry"] = {k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))}
+        trajectory, base = result.trajectory, result.base_frame
+        summary["poses"] = f"odometry ({result.mode})"
+    else:
+        trajectory = _read_poses(Path(poses))
+        base = cfg.odometry.base_frame
+        summary["poses"] = str(poses)
+    builder = MapBuilder(cfg.mapping, trajectory.frame)
+    map_points = []
+    t_grid = 0.0
+    with BagReader(source) as reader:
+        tf = reader.static_transforms()
+        T_base_lidar = None
+        total = reader.topics[lidar].count
+        for k, (_, scan) in enumerate(reader.records([lidar])):
+            if k % cfg.scan_stride or len(scan) == 0:
+                continue
+            if T_base_lidar is None:
+                frame_base = base if (tf.has(base) or cfg.odometry.T_base_lidar or cfg.odometry.urdf) else scan.frame
+                ext = resolve("lidar", scan.frame, frame_base, None, cfg.odometry.T_base_lidar, tf, cfg.odometry.urdf)
+                T_base_lidar = ext.T_base_sensor
+                summary["extrinsics_lidar"] = ext.source
+            valid, _ = poses_at(trajectory, np.array([scan.stamp_ns]), int(cfg.max_pose_gap_s * 1e9))
+            if not valid[0]:
+                continue
+            t0 = time.perf_counter()
+            points, T_world_lidar, T_world_base = deskewed_points(scan, trajectory, T_base_lidar)
+            builder.add_cloud(points, T_world_lidar, T_world_base)
+            t_grid += time.perf_counter() - t0
+            if not ran_odometry:
+                map_points.append(points[:: max(1, len(points) // 2000)])
+            if progress is not None and k % 20 == 0:
+                progress(k, total)
+    if builder.scans == 0:
+        raise SlamError(f"no LiDAR scan of {source} lies within the poses' time span")
+    summary["grid_s"] = t_grid
+    if not ran_odometry:
+        cloud = np.vstack(map_points)
+        keys = np.unique(np.floor(cloud / cfg.map_voxel_m).astype(np.int64), axis=0, return_index=True)[1]
+        _write_point_map(out / "map.pcd", cloud[np.sort(keys)])
+    return builder, trajectory, ran_odometry
