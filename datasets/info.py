@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from datasets.errors import DatasetError
+from datasets.transforms import make_T, to_xyz_quat_xyzw
 
 _GRAVITY_SAMPLES = 200  # IMU messages averaged for the gravity check
 
@@ -49,12 +50,15 @@ def _imu_details(bag, topic: str) -> dict:
         return {}
     accel = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for _, m in first])
     check = gravity_check(accel)
+    _, quat = to_xyz_quat_xyzw(make_T(check.R_rep145_imu, np.zeros(3)))
     return {
         "frame": first[0][1].header.frame_id,
         "gravity_axis": check.axis,
         "gravity_mps2": round(check.magnitude_mps2, 4),
         "gravity_alignment": round(check.alignment, 4),
         "rep145": check.rep145,
+        # the axis-aligned rotation that would put gravity on +z, for the user to pass explicitly
+        "rotation_to_rep145_xyzw": [round(float(v), 9) for v in quat],
         "gravity": check.describe(),
         "samples": len(first),
     }
@@ -67,8 +71,6 @@ def _frame_details(bag, topic: str) -> dict:
 
 
 def _static_transforms(tree) -> list[dict]:
-    from datasets.transforms import to_xyz_quat_xyzw
-
     out = []
     for tr in tree.transforms:
         xyz, quat = to_xyz_quat_xyzw(tr.T_parent_child)

@@ -175,6 +175,8 @@ def test_husky_imu_reports_gravity_on_plus_y(shared_data):
     assert imu["rate_hz"] == pytest.approx(30.0, abs=0.1)
     assert report["topics"]["/fix"]["rate_hz"] == pytest.approx(2.5, abs=0.05)
     assert report["topics"]["/husky_velocity_controller/odom"]["msgtype"] == "nav_msgs/Odometry"
+    # the suggested rotation takes +y onto +z: a +90 degree turn about x
+    assert imu["rotation_to_rep145_xyzw"] == pytest.approx([np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])
     assert report["duration_s"] == pytest.approx(395.3, abs=0.1)
 
 
