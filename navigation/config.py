@@ -81,7 +81,7 @@ class DwaConfig:
     alpha_heading: float = 0.6
     beta_clearance: float = 0.3
     gamma_velocity: float = 0.1
-    clearance_cap_m: float = 1.0
+    clearance_cap_m: float = 0.15  # beyond this a rollout counts as clear: a larger cap makes DWA stall before obstacles
     collision_margin_m: float = 0.02
     footprint_spacing_m: float = 0.08  # outline points checked against the local costmap
     lookahead_m: float = 3.0

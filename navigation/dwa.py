@@ -65,13 +65,23 @@ class Dwa:
         last = int(beyond[0]) - 1 if beyond.size else ahead.shape[0] - 1
         last = max(last, 0)
         free = costmap.cost_at(ahead) < INSCRIBED
-        if not free[last]:  # the guide node is blocked: the next free node in the local window takes over
+        if free[last]:  # the furthest node the robot can see: a straight run to it keeps off inscribed cells
+            seen = self._visible(xy, ahead[: last + 1], costmap)
+            last = int(np.flatnonzero(seen)[-1]) if seen.any() else 0
+        else:  # the guide node is blocked: the next free node in the local window takes over
             half = 0.5 * min(costmap.shape) * costmap.resolution_m - 0.5
             inside = np.max(np.abs(ahead - xy), axis=1) < half
             later = np.flatnonzero(free & inside & (np.arange(ahead.shape[0]) > last))
             if later.size:
                 last = int(later[0])
         return ahead[last]
+
+    @staticmethod
+    def _visible(xy: np.ndarray, nodes: np.ndarray, costmap: Costmap) -> np.ndarray:
+        """(K,) whether the segment from xy to each node stays below the inscribed cost."""
+        t = np.linspace(0.0, 1.0, 32)
+        pts = xy + (nodes - xy)[:, None, :] * t[None, :, None]
+        return (costmap.cost_at(pts) < INSCRIBED).all(axis=1)
 
     # 2. The dynamic window and its rollouts.
     def rollouts(self, pose, velocity, v_cap_mps: float, rotate_only: bool = False):
@@ -177,7 +187,10 @@ class Dwa:
                                   self.admissible(clearance, pose, costmap))
         if best is None:
             return DwaCommand(0.0, 0.0, "blocked", target)
-        return DwaCommand(float(samples[best, 0]), float(samples[best, 1]), "track", target, traj[best], n_ok)
+        v, w = float(samples[best, 0]), float(samples[best, 1])
+        # Creeping to a halt far from the goal is DWA's local minimum: report it so the global plan is redone.
+        stalled = v < 0.02 and abs(w) < 0.02 and float(velocity[0]) < 0.05 and dist_goal > cfg.approach_radius_m
+        return DwaCommand(v, w, "blocked" if stalled else "track", target, traj[best], n_ok)
 
     def _turn(self, pose, velocity, costmap, error_rad, mode, target) -> DwaCommand:
         """Turn in place towards `error_rad`, slowing down first; the swept footprint is checked."""

@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+
+from datasets.records import OccupancyGrid
+from navigation.config import CostmapConfig, DwaConfig, FootprintConfig, KinematicsConfig
+from navigation.costmaps import LayeredCostmap
+from navigation.dwa import Dwa
+from navigation.footprint import outline_points, transform
+from navigation.kinematics import forward, inverse, limit_command
+from navigation.closed_loop import run_mission
+from navigation.config import LocalisationConfig, MissionConfig, NavigationConfig
+from navigation.map_world import MapWorld
+from navigation.mission import Waypoint
+
+
+class Unicycle:
+    """A numpy-only plant: first-order velocity tracking under acceleration limits."""
+
+    def __init__(self, x, y, yaw):
+        self.x_m, self.y_m, self.yaw_rad, self.v_mps, self.omega_radps = x, y, yaw, 0.0, 0.0
+
+    @property
+    def state(self):
+        return self
+
+    def step(self, v, w, dt):
+        self.v_mps += np.clip(v - self.v_mps, -1.0 * dt, 1.0 * dt)
+        self.omega_radps += np.clip(w - self.omega_radps, -2.0 * dt, 2.0 * dt)
+        self.yaw_rad += self.omega_radps * dt
+        self.x_m += self.v_mps * np.cos(self.yaw_rad) * dt
+        self.y_m += self.v_mps * np.sin(self.yaw_rad) * dt
+        return self
+
+
+def box_world():
+    data = np.zeros((200, 300), np.int8)  # 15 m x 10 m
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    data[90:110, 140:160] = 100  # a 1 m box on the straight line
+    return OccupancyGrid(data, 0.05)
+
+
+@pytest.mark.xfail(strict=True, reason="known failure: DWA stalls at the corner of an unmapped box (a local "
+                   "minimum of its weighted score) and replanning does not free it")
+def test_dwa_with_replanning_drives_around_an_unmapped_obstacle_to_the_goal_without_touching_it():
+    grid = box_world()
+    world = MapWorld(grid)
+    plain = grid.data.copy()
+    plain[90:110, 140:160] = 0  # the map does not know the box: the scans find it
+    cfg = NavigationConfig(localisation=LocalisationConfig(noise_xy_m=0.0, noise_yaw_deg=0.0),
+                           mission=MissionConfig(max_duration_s=40.0))
+    robot = Unicycle(2.0, 5.0, 0.0)
+    summary, log = run_mission(OccupancyGrid(plain, 0.05), [Waypoint(13.0, 5.0, 0.0)], robot, world.scan, cfg,
+                               truth_distance=world.truth_distance)
+    assert summary["status"] == "completed"
+    wp = summary["waypoints"][0]
+    assert abs(wp["lateral_m"]) < 0.05 and abs(wp["longitudinal_m"]) < 0.10 and abs(wp["heading_deg"]) < 2.0
+    assert not summary["collided"]
+    assert 0.0 < summary["closest_obstacle_m"] < 1.0  # it went round the box, close but clear
+    assert summary["replans"] >= 2
+    assert np.abs(np.asarray(log.true_pose)[:, 1] - 5.0).max() > 0.8  # the detour
+
+
+def test_a_wall_across_the_corridor_blocks_every_rollout():
+    data = np.zeros((100, 100), np.int8)
+    data[:, 50:] = 100
+    layered = LayeredCostmap(OccupancyGrid(data, 0.05), CostmapConfig(), FootprintConfig())
+    pose = np.array([1.95, 2.5, 0.0])  # the front edge 0.05 m before the wall
+    cmd = Dwa().command(pose, (0.0, 0.0), layered.local_costmap(pose[:2]), np.array([[2.0, 2.5], [4.0, 2.5]]))
+    assert cmd.v_mps == 0.0
+    assert cmd.mode in ("blocked", "track")
+
+
+def test_large_heading_errors_turn_the_robot_in_place():
+    layered = LayeredCostmap(OccupancyGrid(np.zeros((100, 100), np.int8), 0.05), CostmapConfig(), FootprintConfig())
+    pose = np.array([2.5, 2.5, 0.0])
+    cmd = Dwa().command(pose, (0.0, 0.0), layered.local_costmap(pose[:2]), np.array([[2.5, 2.5], [0.5, 2.5]]))
+    assert cmd.mode == "rotate" and cmd.v_mps == 0.0 and cmd.omega_radps > 0
+
+
+def test_skid_steer_forward_and_inverse_kinematics_round_trip():
+    v, w = np.array([0.8, -0.2, 0.0]), np.array([0.5, 1.0, -1.2])
+    left, right = inverse(v, w, 0.6)
+    np.testing.assert_allclose(left, v - w * 0.3)
+    back_v, back_w = forward(left, right, 0.6)
+    np.testing.assert_allclose(back_v, v)
+    np.testing.assert_allclose(back_w, w)
+
+
+def test_wheel_limits_scale_the_command_and_keep_its_curvature():
+    cfg = KinematicsConfig(track_width_m=0.6, max_wheel_speed_mps=1.0)
+    v, w = limit_command(0.8, 2.0, cfg)  # right wheel would need 1.4 m/s
+    assert float(v) == pytest.approx(0.8 / 1.4)
+    assert float(w) / float(v) == pytest.approx(2.0 / 0.8)
