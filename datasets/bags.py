@@ -109,6 +109,15 @@ def _rebuilt_ros1_reader_class():
             return start, end
 
         def open(self) -> None:
+            try:
+                self._rebuild_index()
+            except BaseException:
+                if self.bio is not None:
+                    self.bio.close()
+                    self.bio = None
+                raise
+
+        def _rebuild_index(self) -> None:
             self.bio = self.path.open("rb")
             size = os.fstat(self.bio.fileno()).st_size
             self.bio.readline()
@@ -170,6 +179,11 @@ def _ros2_target(path: Path) -> Path:
     return path
 
 
+def _starts_with_ros1_magic(path: Path) -> bool:
+    with path.open("rb") as bio:
+        return bio.read(len(_ROS1_MAGIC)) == _ROS1_MAGIC
+
+
 def _check_ros1_header(path: Path) -> None:
     from rosbags.rosbag1.reader import Header, RecordType, ReaderError
 
@@ -195,7 +209,10 @@ def _open_any_reader(path: Path):
     from rosbags.typesys import Stores, get_typestore
 
     errors = _reader_errors()
-    if path.suffix == ".bag" and path.is_file():
+    if path.is_file() and path.suffix != ".bag" and _starts_with_ros1_magic(path):
+        # rosbags picks the ROS version by suffix (a recorder's leftover `x.bag.active`, say)
+        raise DatasetError(f"{path}: a ROS 1 bag without the .bag suffix; rename it to end in .bag")
+    if path.is_file() and path.suffix == ".bag":
         _check_ros1_header(path)
         reader = AnyReader([path])
         try:

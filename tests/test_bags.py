@@ -386,3 +386,10 @@ def test_randomly_corrupted_bags_fail_only_with_one_line_dataset_errors(tmp_path
             failures += 1
             assert "\n" not in str(exc) and str(exc).startswith(str(path))
     assert failures > 0  # the corruption was noticed at least sometimes
+
+
+def test_ros1_bag_without_its_suffix_is_named_as_such(tmp_path):
+    path = write_bag(tmp_path / "run.bag", "ros1", "sqlite3", records=[])
+    active = path.rename(tmp_path / "run.bag.active")
+    with pytest.raises(DatasetError, match=r"run.bag.active: a ROS 1 bag without the .bag suffix; rename it to end in .bag"):
+        BagReader(active)
