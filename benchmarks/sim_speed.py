@@ -26,13 +26,13 @@ def run(duration_s: float, seed: int, only_lidar_imu: bool) -> dict:
         cfg.odometry.enabled = cfg.gnss.enabled = cfg.scan2d.enabled = False
     out = Path(tempfile.mkdtemp(prefix="sim-speed-"))
     try:
-        started = time.perf_counter()
+        started, cpu_started = time.perf_counter(), time.process_time()
         summary = simulate(cfg, out / "run")
-        wall = time.perf_counter() - started
+        wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
         size_mb = sum(p.stat().st_size for p in (out / "run" / "bag").iterdir()) / 1e6
     finally:
         shutil.rmtree(out, ignore_errors=True)
-    return {"wall_s": wall, "ratio": summary["duration_s"] / wall, "points": summary["lidar_points"],
+    return {"wall_s": wall, "ratio": summary["duration_s"] / wall, "cpu_ratio": summary["duration_s"] / cpu, "points": summary["lidar_points"],
             "scans": summary["lidar_scans"], "bag_mb": size_mb}
 
 
@@ -70,6 +70,8 @@ def main() -> None:
     print(f"  all default sensors : {full['wall_s']:6.2f} s wall  -> {full['ratio']:5.2f}x real time "
           f"({full['scans']} sweeps, {full['points'] / full['scans']:.0f} points/sweep, bag {full['bag_mb']:.0f} MB)")
     print(f"  LiDAR + IMU only    : {lean['wall_s']:6.2f} s wall  -> {lean['ratio']:5.2f}x real time")
+    print(f"  CPU time (all cores): {full['cpu_ratio']:5.2f}x / {lean['cpu_ratio']:5.2f}x simulated s per CPU s "
+          f"(the wall ratio on one idle core; the load average was {os.getloadavg()[0]:.1f})")
     print(f"  ray casting alone   : {cast_s * 1e3:6.2f} ms/sweep -> {1.0 / (cast_s * rate):5.2f}x real time "
           f"(the Embree floor, {np.round(cast_s * rate / (lean['wall_s'] / args.duration) * 100):.0f}% of the LiDAR + IMU run)")
     print(f"  target >= 10x real time: {'met' if lean['ratio'] >= 10 else 'NOT met'}")

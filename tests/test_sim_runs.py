@@ -137,3 +137,24 @@ def test_the_command_rejects_an_unknown_scenario_in_one_line(tmp_path):
     result = CliRunner().invoke(sim_app, ["--scenario", "vineyard", "-o", str(tmp_path / "x")])
     assert result.exit_code == 1
     assert "orchard-sim: error: unknown scenario 'vineyard'" in result.output
+
+
+def test_sweeps_in_the_bag_placed_with_the_ground_truth_lie_on_the_worlds_surfaces(short_run):
+    import open3d as o3d
+    from scipy.spatial.transform import Rotation, Slerp
+
+    from datasets.sim import World
+
+    cfg, out, _ = short_run
+    scene, _ = World(cfg.world, cfg.seed).scene()
+    gt = read_tum(out / "ground_truth_lidar_link.tum")
+    slerp = Slerp((gt.stamps_ns - gt.stamps_ns[0]).astype(float), Rotation.from_matrix(np.array(gt.poses[:, :3, :3])))
+    with BagReader(out / "bag") as bag:
+        scan = [rec for _, rec in bag.records(["/points"])][25]  # 2.5 s in: the robot is driving off
+    t = scan.point_stamps_ns - gt.stamps_ns[0]
+    position = np.column_stack([np.interp(t, gt.stamps_ns - gt.stamps_ns[0], gt.poses[:, i, 3]) for i in range(3)])
+    in_map = slerp(t.astype(float)).apply(np.array(scan.points)) + position
+    distance = scene.compute_distance(o3d.core.Tensor(in_map.astype(np.float32))).numpy()
+    # Range noise is 2 cm (1 sigma) along the beam: 95% of the points lie within about 2 sigma of a surface.
+    assert np.percentile(distance, 95) < 0.045
+    assert np.median(distance) < 0.015
