@@ -28,7 +28,12 @@ class ScanConfig:
 
 @dataclass
 class IcpConfig:
-    max_iterations: int = 100
+    # "kiss_point_to_plane": KISS-ICP, then point-to-plane Gauss-Newton from its result;
+    # "point_to_plane": Gauss-Newton from the prediction; "kiss": KISS-ICP alone (Hessian at its result)
+    method: str = "point_to_plane"
+    max_iterations: int = 100        # KISS-ICP's; the refinement takes at most refine_iterations
+    refine_iterations: int = 10
+    refine_convergence: float = 1e-3  # |step| in rad and m
     convergence: float = 1e-4
     initial_threshold_m: float = 1.0
     min_motion_m: float = 0.05
@@ -41,6 +46,8 @@ class IcpConfig:
     degenerate_ratio: float = 0.02    # translation eigenvalue ratio below this: degenerate scan
 
     def __post_init__(self):
+        require(self.method in ("kiss_point_to_plane", "point_to_plane", "kiss"),
+                f"method must be kiss_point_to_plane, point_to_plane or kiss, got '{self.method}'")
         require(self.max_iterations >= 1, "max_iterations must be >= 1")
         require(self.point_sigma_m > 0, "point_sigma_m must be positive")
         require(self.correlation_points >= 1, "correlation_points must be >= 1")
@@ -53,14 +60,14 @@ class IcpConfig:
 @dataclass
 class ImuConfig:
     gravity_mps2: float = 9.80665
-    gyro_noise: float = 2e-3          # rad/s/sqrt(Hz)
-    accel_noise: float = 2e-2         # m/s^2/sqrt(Hz)
+    gyro_noise: float = 5e-3          # rad/s/sqrt(Hz)
+    accel_noise: float = 3e-2         # m/s^2/sqrt(Hz)
     gyro_bias_walk: float = 2e-5      # rad/s^2/sqrt(Hz)
     accel_bias_walk: float = 5e-4     # m/s^3/sqrt(Hz)
     integration_sigma: float = 1e-4
     init_window_s: float = 0.5        # IMU span used for the initial gravity and biases
-    static_gyro_std_radps: float = 0.05
-    static_accel_std_mps2: float = 0.3
+    static_gyro_std_radps: float = 0.3
+    static_accel_std_mps2: float = 1.0
     static_speed_mps: float = 0.1     # registered speed below this (with a steady IMU): a static start
     max_speed_mps: float = 15.0       # beyond this (or biases beyond the limits) the estimator resets
     max_gyro_bias_radps: float = 0.2

@@ -21,7 +21,7 @@ from slam.deskew import deskew
 from slam.errors import EmptyScanError
 from slam.initialization import gravity_alignment, initialise
 from slam.preintegration import combined_params, knot_poses, preintegrate
-from slam.registration import ScanMatcher
+from slam.registration import ScanMatcher, orthonormal
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ class LioOdometry:
 
     def _lidar_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
         T_last = self._poses[-1]
-        T_guess = T_last @ self._last_delta
+        T_guess = orthonormal(T_last @ self._last_delta)
         knots = np.array([t_prev, t_ns], np.int64)
         body = deskew(points, stamps, knots, np.stack([T_last, T_guess]), T_guess, self.T_body_lidar)
         source, insert = self.matcher.voxelize(body)

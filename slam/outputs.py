@@ -36,9 +36,11 @@ def write_run_files(out: Path, result, ground_truth: Trajectory | None) -> None:
                                    "accel_x_mps2", "accel_y_mps2", "accel_z_mps2"],
               np.column_stack([b["stamp_ns"] * 1e-9, b["gyro_radps"], b["accel_mps2"]]), fmt="%.9f")
     d = result.diagnostics
-    write_csv(out / "diagnostics.csv", list(DIAGNOSTIC_COLUMNS),
-              np.column_stack([d[c] for c in DIAGNOSTIC_COLUMNS]).astype(object),
-              fmt=["%.9f", "%s"] + ["%.6g"] * (len(DIAGNOSTIC_COLUMNS) - 2))
+    numbers = np.column_stack([d[c] for c in DIAGNOSTIC_COLUMNS[2:]]).reshape(len(d["mode"]), -1)
+    lines = [",".join(DIAGNOSTIC_COLUMNS)]
+    lines += [f"{t:.9f},{m}," + ",".join(f"{v:.6g}" for v in row)
+              for t, m, row in zip(d["stamp_s"], d["mode"], numbers)]
+    (out / "diagnostics.csv").write_text("\n".join(lines) + "\n")
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(result.map_points))
     o3d.io.write_point_cloud(str(out / "map.pcd"), pcd)
     tracks = {"odometry": result.trajectory.positions_xyz[:, :2]}

@@ -62,16 +62,68 @@ class ScanMatcher:
         return source, insert
 
     def register(self, source: np.ndarray, T_guess: np.ndarray) -> Registration:
-        """Align `source` (N, 3, body frame) to the map starting from `T_guess` (4, 4)."""
+        """Align `source` (N, 3, body frame) to the map starting from `T_guess` (4, 4).
+
+        KISS-ICP's point-to-point solution is biased towards "no motion" along a row: the rings a
+        16-beam sensor draws on flat ground and canopy move with the sensor. A point-to-plane
+        refinement on the map's normals, started from the guess, removes that bias; the
+        along-row direction is then observed by the trunks only, as it should be.
+        """
         sigma = float(self._threshold._compute_threshold())
-        T = np.asarray(self._registration._align_points_to_map(
-            points=self._kp._Vector3dVector(source), voxel_map=self._map, initial_guess=T_guess,
-            max_correspondance_distance=3.0 * sigma, kernel=sigma))
-        self._threshold._update_model_deviation(model_deviation=np.linalg.inv(T_guess) @ T)
-        return self._information(source, T, sigma)
+        if self.icp.method in ("kiss", "kiss_point_to_plane"):
+            T = np.asarray(self._registration._align_points_to_map(
+                points=self._kp._Vector3dVector(source), voxel_map=self._map, initial_guess=orthonormal(T_guess),
+                max_correspondance_distance=3.0 * sigma, kernel=sigma))
+        else:
+            T = T_guess
+        if self._index is None or self._since_refresh >= self.icp.index_refresh_scans:
+            self._refresh_index()
+        sub = source
+        if len(source) > self.icp.hessian_points:
+            sub = source[self._rng.choice(len(source), self.icp.hessian_points, replace=False)]
+        H, g, n = self._linearise(sub, T, sigma)
+        if self.icp.method != "kiss":
+            T, H, n = self._gauss_newton(sub, T, sigma, H, g, n)
+        T = orthonormal(T)
+        self._threshold._update_model_deviation(model_deviation=orthonormal(np.linalg.inv(T_guess) @ T))
+        return self._result(T, H, n, sigma)
+
+    def _gauss_newton(self, p, T, sigma, H, g, n):
+        """Damped point-to-plane Gauss-Newton from T; steps capped at the threshold (translation) and 0.1 rad."""
+        min_count = max(30, len(p) // 10)
+        for _ in range(self.icp.refine_iterations):
+            if n < min_count:
+                break
+            damping = 1e-3 * np.trace(H) / 6 + 1e-9
+            delta = -np.linalg.solve(H + damping * np.eye(6), g)
+            delta[:3] *= min(1.0, 0.1 / max(np.linalg.norm(delta[:3]), 1e-12))
+            delta[3:] *= min(1.0, sigma / max(np.linalg.norm(delta[3:]), 1e-12))
+            T_new = _retract(T, delta)
+            H_new, g_new, n_new = self._linearise(p, T_new, sigma)
+            if n_new < min_count:
+                break
+            T, H, g, n = T_new, H_new, g_new, n_new
+            if np.linalg.norm(delta) < self.icp.refine_convergence:
+                break
+        return T, H, n
+
+    def _linearise(self, p: np.ndarray, T: np.ndarray, sigma: float):
+        """Point-to-plane Gauss-Newton system at T with KISS-ICP's robust weights: H (6, 6), g (6,), count."""
+        R, t = T[:3, :3], T[:3, 3]
+        world = p @ R.T + t
+        dist, idx = self._index.query(world, k=1, distance_upper_bound=3.0 * sigma, workers=1)
+        ok = np.isfinite(dist)
+        p, idx = p[ok], idx[ok]
+        n = self._normals_of(idx)
+        residual = np.einsum("ij,ij->i", n, world[ok] - self._map_points[idx])
+        m = n @ R                              # normals in the body frame
+        J = np.hstack([np.cross(p, m), m])     # d(n.(R Exp(xi) p + t)) / d(rot, trans)
+        w = sigma**2 / (sigma + residual**2) ** 2
+        Jw = J * w[:, None]
+        return Jw.T @ J, Jw.T @ residual, int(ok.sum())
 
     def update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:
-        self._map._update(self._kp._Vector3dVector(insert), T_world_body)
+        self._map._update(self._kp._Vector3dVector(insert), orthonormal(T_world_body))
         self._since_refresh += 1
 
     def reset_map(self, points_world: np.ndarray) -> None:
@@ -85,34 +137,54 @@ class ScanMatcher:
         return np.asarray(self._map._point_cloud())
 
     def _refresh_index(self) -> None:
-        import open3d as o3d
         from scipy.spatial import cKDTree
 
         pts = np.asarray(self._kp._voxel_down_sample(self._map._point_cloud(), self.scan.insert_voxel_m))
-        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-        pcd.estimate_normals(o3d.geometry.KDTreeSearchParamKNN(self.icp.normal_neighbours))
-        self._map_points, self._normals = pts, np.asarray(pcd.normals)
         self._index = cKDTree(pts)
+        self._map_points = pts
+        self._normals = np.full((len(pts), 3), np.nan)  # filled on first use: few map points are ever matched
         self._since_refresh = 0
 
-    def _information(self, source: np.ndarray, T: np.ndarray, sigma: float) -> Registration:
-        if self._index is None or self._since_refresh >= self.icp.index_refresh_scans:
-            self._refresh_index()
-        if len(source) > self.icp.hessian_points:
-            source = source[self._rng.choice(len(source), self.icp.hessian_points, replace=False)]
-        R, t = T[:3, :3], T[:3, 3]
-        world = source @ R.T + t
-        dist, idx = self._index.query(world, k=1, distance_upper_bound=3.0 * sigma, workers=1)
-        ok = np.isfinite(dist)
-        p, n = source[ok], self._normals[idx[ok]]
-        residual = np.einsum("ij,ij->i", n, world[ok] - self._map_points[idx[ok]])
-        m = n @ R                              # normals in the body frame
-        J = np.hstack([np.cross(p, m), m])     # d(n.(R Exp(xi) p + t)) / d(rot, trans)
-        w = sigma**2 / (sigma + residual**2) ** 2
-        H = (J * w[:, None]).T @ J
+    def _normals_of(self, idx: np.ndarray) -> np.ndarray:
+        missing = np.unique(idx[np.isnan(self._normals[idx, 0])])
+        if len(missing):
+            self._normals[missing] = _normals(self._map_points, missing, self._index, self.icp.normal_neighbours)
+        return self._normals[idx]
+
+    def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float) -> Registration:
         scale = 1.0 / (self.icp.point_sigma_m**2 * self.icp.correlation_points)
-        H_trans = H[3:, 3:]
-        ev_t = np.linalg.eigvalsh(H_trans)
+        ev_t = np.linalg.eigvalsh(H[3:, 3:])
         ratio = float(ev_t[0] / ev_t[-1]) if ev_t[-1] > 0 else 0.0
-        return Registration(T, H * scale, int(ok.sum()), np.linalg.eigvalsh(H), ratio,
+        return Registration(T, H * scale, count, np.linalg.eigvalsh(H), ratio,
                             ratio < self.icp.degenerate_ratio, sigma)
+
+
+def _retract(T: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """T Exp(delta), delta = (rotation (3,), translation (3,)) in the body frame (first order in translation)."""
+    from scipy.spatial.transform import Rotation
+
+    out = T.copy()
+    out[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(delta[:3]).as_matrix()
+    out[:3, 3] = T[:3, 3] + T[:3, :3] @ delta[3:]
+    return out
+
+
+def orthonormal(T: np.ndarray) -> np.ndarray:
+    """The nearest rigid transform: KISS-ICP's Sophus refuses rotations off by round-off."""
+    from scipy.spatial.transform import Rotation
+
+    out = np.array(T, dtype=np.float64)
+    out[:3, :3] = Rotation.from_matrix(T[:3, :3]).as_matrix()
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
+def _normals(points: np.ndarray, which: np.ndarray, index, k: int) -> np.ndarray:
+    """(K, 3) unit normals of points[which]: the smallest principal axis of k nearest neighbours."""
+    k = min(k, len(points))
+    _, nn = index.query(points[which], k=k, workers=1)
+    nbrs = points[nn.reshape(len(which), k)]
+    centred = nbrs - nbrs.mean(axis=1, keepdims=True)
+    cov = np.einsum("mki,mkj->mij", centred, centred)
+    _, vecs = np.linalg.eigh(cov)
+    return vecs[:, :, 0]
