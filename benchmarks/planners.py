@@ -1,0 +1,88 @@
+"""The paper's planner comparison: Dijkstra, A* and both readings of the improved A* on a maze grid and
+orchard grids (time, length, nodes), a 1000 x 1000-cell orchard plan, and PyPI python-motion-planning's
+A* as a peer on the same maze (in its own venv ~/.cache/orchard-slam/venvs/pmp, created when missing).
+
+Run: .venv/bin/python benchmarks/planners.py
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from navigation.config import CostmapConfig, PlannerConfig
+from navigation.costmaps import costmap_from_grid
+from navigation.planners import plan_path, traversable
+from navigation.synthetic_maps import maze_grid, orchard_grid
+
+NAMES = ["dijkstra", "astar", "improved-astar-printed", "improved-astar-text"]
+VENV = Path(os.environ.get("ORCHARD_CACHE", Path.home() / ".cache" / "orchard-slam")) / "venvs" / "pmp"
+
+PEER = r"""
+import json, sys, time, numpy as np
+from python_motion_planning.common import Grid, TYPES
+from python_motion_planning.path_planner import AStar
+blocked = np.load(sys.argv[1]); s = tuple(json.loads(sys.argv[2])); g = tuple(json.loads(sys.argv[3]))
+grid = Grid(bounds=[[0, blocked.shape[0]], [0, blocked.shape[1]]], resolution=1.0)
+grid.type_map[blocked] = TYPES.OBSTACLE
+planner = AStar(map_=grid, start=s, goal=g)
+t = time.perf_counter(); path, info = planner.plan(); t = time.perf_counter() - t
+print(json.dumps({"time_s": t, "length": float(info["length"]), "nodes": len(info["expand"]), "success": info["success"]}))
+"""
+
+
+def peer_venv() -> Path | None:
+    python = VENV / "bin" / "python"
+    if not python.exists():
+        subprocess.run([sys.executable, "-m", "venv", str(VENV)], check=True)
+        subprocess.run([str(python), "-m", "pip", "install", "-q", "python-motion-planning"], check=True)
+    return python
+
+
+def compare(label, costmap, start, goal, raw=True):
+    cfg = PlannerConfig(cost_penalty=0.0, shortcut=False, smooth=False) if raw else PlannerConfig()
+    rows = {}
+    for name in NAMES:
+        p = plan_path(costmap, start, goal, cfg, name)
+        rows[name] = p
+        print(f"{label:22s} {name:24s} nodes {p.nodes_expanded:8d}  length {p.raw_length_m:8.2f} m  time {p.time_s:6.3f} s")
+    a, d = rows["astar"], rows["dijkstra"]
+    for name in NAMES[2:]:
+        r = rows[name]
+        print(f"{label:22s} {name:24s} nodes/A* {r.nodes_expanded / a.nodes_expanded:5.2f}  length/Dijkstra {r.raw_length_m / d.raw_length_m:5.3f}")
+    return rows
+
+
+def main() -> None:
+    print("paper (MATLAB grid): A* 10.5 s 44.32 m 427 nodes; improved 4.3 s 38.79 m 374 nodes; Dijkstra 18.7 s 38.79 m 684 nodes")
+    maze = costmap_from_grid(maze_grid(40, seed=1), CostmapConfig(resolution_m=0.25))
+    rows = compare("maze 322x322", maze, (1.5, 1.5), (79.0, 79.0))
+    small = costmap_from_grid(maze_grid(12, seed=3), CostmapConfig(resolution_m=0.25))
+    compare("maze 98x98", small, (1.5, 1.5), (23.0, 23.0))
+    orchard = costmap_from_grid(orchard_grid())
+    compare("orchard 1000x1000", orchard, (2.0, 2.0), (48.0, 48.0))
+    for name in ["astar", "improved-astar"]:
+        p = plan_path(orchard, (2.0, 2.0), (48.0, 48.0), PlannerConfig(), name)
+        print(f"1000x1000 orchard, full plan (cost-aware, smoothed) {name:16s} {p.time_s:.3f} s  {p.length_m:.2f} m")
+    python = peer_venv()
+    with tempfile.TemporaryDirectory() as tmp:
+        blocked = ~traversable(small, False)
+        np.save(Path(tmp) / "grid.npy", blocked)
+        s, g = small.world_to_grid(np.array([1.5, 1.5])).tolist(), small.world_to_grid(np.array([23.0, 23.0])).tolist()
+        out = subprocess.run([str(python), "-c", PEER, str(Path(tmp) / "grid.npy"), json.dumps(s), json.dumps(g)],
+                             capture_output=True, text=True, check=True)
+        peer = json.loads(out.stdout.strip().splitlines()[-1])
+    ours = plan_path(small, (1.5, 1.5), (23.0, 23.0), PlannerConfig(cost_penalty=0.0, shortcut=False, smooth=False), "astar")
+    print(f"peer python-motion-planning A* (maze 98x98): {peer['time_s']:.3f} s, {peer['nodes']} nodes, length {peer['length']:.1f} cells")
+    print(f"ours A*: {ours.time_s:.4f} s, {ours.nodes_expanded} nodes; speed-up {peer['time_s'] / ours.time_s:.1f}x")
+
+
+if __name__ == "__main__":
+    main()
