@@ -66,8 +66,17 @@ def _imu_details(bag, topic: str) -> dict:
 
 def _frame_details(bag, topic: str) -> dict:
     first = bag.first_messages(topic, 1)
-    header = getattr(first[0][1], "header", None) if first else None
-    return {"frame": header.frame_id} if header is not None else {}
+    if not first:
+        return {}
+    msg = first[0][1]
+    out = {"frame": msg.header.frame_id}
+    if hasattr(msg, "child_frame_id"):
+        out["child_frame"] = msg.child_frame_id
+    if hasattr(msg, "ranges"):
+        beams = len(msg.ranges)
+        out["beams"] = beams
+        out["fov_deg"] = round(float(np.degrees(msg.angle_increment * max(beams - 1, 0))), 3)
+    return out
 
 
 def _static_transforms(tree) -> list[dict]:
@@ -155,8 +164,10 @@ def _details(entry: dict) -> str:
         parts.append(f"{entry['points_per_scan']} points")
     if "gravity" in entry:
         parts.append(entry["gravity"])
+    if entry.get("child_frame"):
+        parts.append(f"child {entry['child_frame']}")
     if "beams" in entry:
-        parts.append(f"{entry['beams']} beams")
+        parts.append(f"{entry['beams']} beams" + (f" over {entry['fov_deg']:g} deg" if "fov_deg" in entry else ""))
     return "; ".join(parts)
 
 

@@ -393,3 +393,25 @@ def test_ros1_bag_without_its_suffix_is_named_as_such(tmp_path):
     active = path.rename(tmp_path / "run.bag.active")
     with pytest.raises(DatasetError, match=r"run.bag.active: a ROS 1 bag without the .bag suffix; rename it to end in .bag"):
         BagReader(active)
+
+
+@pytest.mark.parametrize("fid", FORMAT_IDS)
+def test_streaming_a_bag_holds_only_a_few_scans_in_memory(tmp_path, fid):
+    import tracemalloc
+
+    fmt, storage, name = FORMATS[FORMAT_IDS.index(fid)]
+    n = 20_000
+    points = np.random.default_rng(0).uniform(-20, 20, (n, 3))
+    with BagWriter(tmp_path / name, fmt, storage, "ouster") as writer:
+        for i in range(60):  # 60 scans of 640 kB: a 38 MB bag
+            stamp = T0_NS + i * 100_000_000
+            writer.write("/points", LidarScan(stamp, points, stamp + np.arange(n) * 5000, "lidar"))
+    tracemalloc.start()
+    try:
+        with BagReader(tmp_path / name) as bag:
+            count = sum(1 for _ in bag.records("/points"))
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert count == 60
+    assert peak < 12e6  # a reader that loaded the bag would hold 38 MB

@@ -174,7 +174,8 @@ def test_husky_imu_reports_gravity_on_plus_y(shared_data):
     assert imu["gravity_mps2"] == pytest.approx(9.8, abs=0.1)
     assert imu["rate_hz"] == pytest.approx(30.0, abs=0.1)
     assert report["topics"]["/fix"]["rate_hz"] == pytest.approx(2.5, abs=0.05)
-    assert report["topics"]["/husky_velocity_controller/odom"]["msgtype"] == "nav_msgs/Odometry"
+    odom = report["topics"]["/husky_velocity_controller/odom"]
+    assert (odom["msgtype"], odom["frame"], odom["child_frame"]) == ("nav_msgs/Odometry", "odom", "base_link")
     # the suggested rotation takes +y onto +z: a +90 degree turn about x
     assert imu["rotation_to_rep145_xyzw"] == pytest.approx([np.sqrt(0.5), 0.0, 0.0, np.sqrt(0.5)])
     assert report["duration_s"] == pytest.approx(395.3, abs=0.1)
@@ -195,6 +196,8 @@ def test_bad_index_bag_is_described_with_a_note(shared_data):
     report = describe(require_file(shared_data / "ros1_bags" / "hokuyo_scan_demo_bad_index.bag"))
     assert report["topics"]["/scan"]["count"] == 360
     assert report["topics"]["/scan"]["rate_hz"] == pytest.approx(10.0, abs=0.1)
+    assert report["topics"]["/scan"]["beams"] == 681
+    assert report["topics"]["/scan"]["fov_deg"] == pytest.approx(240.0, abs=1.0)
     assert "rebuilt from the chunks" in report["notes"][0]
 
 
