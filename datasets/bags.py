@@ -230,6 +230,8 @@ def _open_any_reader(path: Path):
             raise DatasetError(f"{path}: broken index ({index_problem}) and the chunks cannot be scanned ({_one_line(exc)})") from None
         return reader, f"index damaged ({index_problem}); rebuilt from the chunks"
 
+    if path.name == "metadata.yaml":
+        path = path.parent
     if path.is_file() and path.suffix not in (".db3", ".mcap"):
         raise DatasetError(f"{path}: not a bag (expected a ROS 1 .bag, a ROS 2 bag folder, .db3 or .mcap)")
     target = _ros2_target(path)

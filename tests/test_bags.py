@@ -172,10 +172,10 @@ def test_reversed_time_range_is_refused(written):
             list(bag.records(["/imu"], start_s=0.5, end_s=0.1))
 
 
-def test_storage_files_open_directly(written):
+def test_storage_files_and_metadata_open_directly(written):
     db3 = next(written["ros2-sqlite3"].glob("*.db3"))
     mcap = next(written["ros2-mcap"].glob("*.mcap"))
-    for path in (db3, mcap):
+    for path in (db3, mcap, written["ros2-mcap"] / "metadata.yaml"):
         with BagReader(path) as bag:
             assert bag.topics["/points"].count == 10
             assert sum(1 for _ in bag.records("/points")) == 10
