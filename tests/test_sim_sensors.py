@@ -234,3 +234,19 @@ def test_removing_an_obstacle_that_was_never_placed_names_its_id():
 def test_a_bad_obstacle_kind_is_rejected():
     with pytest.raises(ValueError, match="obstacle kind must be box, cylinder or person, got 'tree'"):
         ObstacleConfig(kind="tree")
+
+
+def test_wheel_odometry_is_blind_to_slip_and_drifts_by_its_errors():
+    from datasets.sim.sensors import odometry_poses
+
+    cfg = scenario_config("orchard-rows")
+    world = World(cfg.world, 0)
+    start, yaw, controller = plan(cfg, world)
+    plant = SkidSteerPlant(cfg.robot, world.ground, start, yaw)
+    log = drive(plant, controller, 40.0)  # the first alley, straight
+    x, y, heading, v, _ = odometry_poses(log.t_s, log.wheel_v_mps, log.wheel_omega_radps, cfg.odometry,
+                                         np.random.default_rng(0), cfg.robot.turn_slip)
+    odom_m = np.hypot(x[-1], y[-1])
+    true_m = np.hypot(log.x_m[-1] - log.x_m[0], log.y_m[-1] - log.y_m[0])
+    ratio = (1 + cfg.odometry.scale_error) / (1 - cfg.robot.longitudinal_slip)
+    assert odom_m / true_m == pytest.approx(ratio, abs=0.01)

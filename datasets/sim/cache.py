@@ -34,7 +34,8 @@ def cached_run(scenario: str, duration_s: float | None, seed: int = 0, root=None
         cfg = from_dict(SimConfig, _merge(to_dict(cfg), overrides))
     key = hashlib.sha1(json.dumps(to_dict(cfg), sort_keys=True).encode()).hexdigest()[:10]
     root = Path(root) if root is not None else cache_root()
-    target = root / f"{scenario}-{duration_s if duration_s is not None else 'full'}s-seed{seed}-{key}"
+    length = f"{float(duration_s):g}s" if duration_s is not None else "full"
+    target = root / f"{scenario}-{length}-seed{seed}-{key}"
     if (target / DONE_FILE).is_file():
         return target
     root.mkdir(parents=True, exist_ok=True)

@@ -65,7 +65,7 @@ class ClosedLoopSim:
         self.plant = SkidSteerPlant(cfg.robot, self.world.ground, start_xy, start_yaw_rad or 0.0, seed=cfg.seed)
         self.mounts = extrinsics(cfg.mount)
         self.lidar = LidarModel(cfg.lidar, cfg.seed)
-        self.odometry = OdometryIntegrator(cfg.odometry, cfg.seed)
+        self.odometry = OdometryIntegrator(cfg.odometry, cfg.seed, cfg.robot.turn_slip)
         self._clearance: tuple | None = None
 
     # -- the robot ---------------------------------------------------------------------------

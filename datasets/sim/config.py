@@ -211,10 +211,15 @@ class ImuConfig:
 
 @dataclass
 class OdometryConfig:
-    """Wheel odometry from the wheel speeds: blind to slip, with scale and track-width errors."""
+    """Wheel odometry from the wheel speeds, blind to slip, with scale and track-width errors.
+
+    Like skid-steer drivers in the field, it divides by an effective track width calibrated for
+    the nominal turn slip (c / (1 - turn_slip)), so its yaw is right on average; the slip's
+    variation, the longitudinal slip, sideways creep and these errors still make it drift."""
 
     enabled: bool = True
     rate_hz: float = 50.0
+    calibrated_turn_slip: bool = True
     scale_error: float = 0.015
     track_width_error: float = 0.03
     speed_noise_mps: float = 0.01

@@ -69,7 +69,8 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     scene = world.scene() if cfg.lidar.enabled else None
     rng_odom = np.random.default_rng([cfg.seed, 7])
     rng_gnss = np.random.default_rng([cfg.seed, 8])
-    ox, oy, oyaw, ov, ow = odometry_poses(log.t_s, log.wheel_v_mps, log.wheel_omega_radps, cfg.odometry, rng_odom)
+    ox, oy, oyaw, ov, ow = odometry_poses(log.t_s, log.wheel_v_mps, log.wheel_omega_radps, cfg.odometry, rng_odom,
+                                         cfg.robot.turn_slip)
     odom_every = max(1, int(round((1.0 / np.median(np.diff(log.t_s))) / cfg.odometry.rate_hz)))
     odom_index = np.arange(0, log.t_s.size, odom_every)
 

@@ -11,14 +11,19 @@ from datasets.transforms import from_xyz_rpy
 EARTH_RADIUS_M = 6378137.0
 
 
-def odometry_poses(t_s, wheel_v_mps, wheel_omega_radps, cfg: OdometryConfig, rng: np.random.Generator):
+def _yaw_gain(cfg: OdometryConfig, turn_slip: float) -> float:
+    return (1 - turn_slip if cfg.calibrated_turn_slip else 1.0) / (1 + cfg.track_width_error)
+
+
+def odometry_poses(t_s, wheel_v_mps, wheel_omega_radps, cfg: OdometryConfig, rng: np.random.Generator,
+                   turn_slip: float = 0.0):
     """Dead reckoning from the wheels, starting at the identity of the odom frame.
 
     All inputs (N,). Returns x, y, yaw (N,) and the measured v, omega (N,): what the wheels say,
     scaled by the calibration errors, blind to slip.
     """
     v = wheel_v_mps * (1 + cfg.scale_error) + rng.normal(0, cfg.speed_noise_mps, len(t_s))
-    omega = wheel_omega_radps / (1 + cfg.track_width_error)
+    omega = wheel_omega_radps * _yaw_gain(cfg, turn_slip)
     dt = np.diff(t_s, prepend=t_s[0])
     yaw = np.cumsum(omega * dt)
     yaw_mid = yaw - 0.5 * omega * dt
@@ -30,14 +35,15 @@ def odometry_poses(t_s, wheel_v_mps, wheel_omega_radps, cfg: OdometryConfig, rng
 class OdometryIntegrator:
     """The same dead reckoning, one step at a time (for the closed loop)."""
 
-    def __init__(self, cfg: OdometryConfig, seed: int = 0):
+    def __init__(self, cfg: OdometryConfig, seed: int = 0, turn_slip: float = 0.0):
         self.cfg = cfg
+        self._yaw_gain = _yaw_gain(cfg, turn_slip)
         self._rng = np.random.default_rng([seed, 5])
         self.x = self.y = self.yaw = 0.0
 
     def update(self, stamp_ns: int, wheel_v_mps: float, wheel_omega_radps: float, dt_s: float) -> WheelOdometry:
         v = wheel_v_mps * (1 + self.cfg.scale_error) + self._rng.normal(0, self.cfg.speed_noise_mps)
-        omega = wheel_omega_radps / (1 + self.cfg.track_width_error)
+        omega = wheel_omega_radps * self._yaw_gain
         yaw_mid = self.yaw + 0.5 * omega * dt_s
         self.x += v * np.cos(yaw_mid) * dt_s
         self.y += v * np.sin(yaw_mid) * dt_s
