@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 from datasets.errors import DatasetError, TopicError
-from datasets.messages import CONVERTERS, KIND_OF, stamp_ns, tfmessage_to_transforms
+from datasets.messages import CONVERTERS, KIND_OF, tfmessage_to_transforms
 from datasets.tf import TfTree
 
 KINDS = ("lidar", "imu", "odom", "scan", "pose", "fix")
@@ -462,9 +462,3 @@ class BagReader:
             if len(out) >= limit:
                 break
         return out
-
-
-def header_stamp_ns(message) -> int | None:
-    """header.stamp of a message that has one, else None."""
-    header = getattr(message, "header", None)
-    return stamp_ns(header) if header is not None else None

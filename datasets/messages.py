@@ -17,8 +17,6 @@ from datasets.records import (
 )
 from datasets.transforms import from_xyz_quat_xyzw
 
-GRAVITY_MPS2 = 9.80665
-
 
 def stamp_ns(header) -> int:
     """header.stamp as integer nanoseconds."""
