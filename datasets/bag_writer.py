@@ -200,16 +200,22 @@ class BagWriter:
     """Context manager writing records into a new bag.
 
     path : a `.bag` file (fmt="ros1") or a bag folder (fmt="ros2", storage "sqlite3" or "mcap").
+    compression : None, "bz2" or "lz4" chunks (ROS 1), "zstd" per message (ROS 2).
     Messages are stamped in the log with `log_time_ns`, by default the record's `stamp_ns`.
     """
 
-    def __init__(self, path: str | Path, fmt: str = "ros2", storage: str = "sqlite3", lidar_layout: str = "robosense"):
+    def __init__(self, path: str | Path, fmt: str = "ros2", storage: str = "sqlite3", lidar_layout: str = "robosense",
+                 compression: str | None = None):
         if fmt not in ("ros1", "ros2"):
             raise DatasetError(f"bag format must be 'ros1' or 'ros2', got '{fmt}'")
         if storage not in ("sqlite3", "mcap"):
             raise DatasetError(f"bag storage must be 'sqlite3' or 'mcap', got '{storage}'")
         if lidar_layout not in LIDAR_LAYOUTS:
             raise DatasetError(f"unknown LiDAR layout '{lidar_layout}' (known: {', '.join(LIDAR_LAYOUTS)})")
+        allowed = ("bz2", "lz4") if fmt == "ros1" else ("zstd",)
+        if compression is not None and compression not in allowed:
+            raise DatasetError(f"{fmt} bags compress with {' or '.join(allowed)}, not '{compression}'")
+        self.compression = compression
         self.path = Path(path)
         self.fmt = fmt
         self.storage = storage
@@ -232,13 +238,17 @@ class BagWriter:
 
                 self.path.parent.mkdir(parents=True, exist_ok=True)
                 self._writer = Writer(self.path)
+                if self.compression:
+                    self._writer.set_compression(Writer.CompressionFormat[self.compression.upper()])
                 self._serialize = self._store.serialize_ros1
             else:
-                from rosbags.rosbag2 import StoragePlugin, Writer
+                from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
 
                 plugin = StoragePlugin.MCAP if self.storage == "mcap" else StoragePlugin.SQLITE3
                 self.path.parent.mkdir(parents=True, exist_ok=True)
                 self._writer = Writer(self.path, version=8, storage_plugin=plugin)
+                if self.compression:
+                    self._writer.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
                 self._serialize = self._store.serialize_cdr
             self._writer.open()
         except Exception as exc:  # rosbags' WriterError, OSError

@@ -50,8 +50,8 @@ STATIC = [
 ]
 
 
-def write_bag(path, fmt, storage, records=None, layout="ouster"):
-    with BagWriter(path, fmt=fmt, storage=storage, lidar_layout=layout) as writer:
+def write_bag(path, fmt, storage, records=None, layout="ouster", compression=None):
+    with BagWriter(path, fmt=fmt, storage=storage, lidar_layout=layout, compression=compression) as writer:
         writer.write_static_transforms(STATIC, T0_NS)
         for topic, record in records if records is not None else make_records():
             writer.write(topic, record)
@@ -305,8 +305,27 @@ def test_ros1_bag_with_a_malformed_index_is_read_by_rebuilding_it(tmp_path):
         assert_same(record, got_by_topic[topic].pop(0))
 
 
-def test_unindexed_ros1_bag_is_read_by_rebuilding_the_index(tmp_path):
-    path = write_bag(tmp_path / "run.bag", "ros1", "sqlite3")
+@pytest.mark.parametrize("fmt, storage, name, compression", [
+    ("ros1", "sqlite3", "run.bag", "bz2"), ("ros1", "sqlite3", "run.bag", "lz4"),
+    ("ros2", "sqlite3", "run", "zstd"), ("ros2", "mcap", "run", "zstd")])
+def test_compressed_bags_round_trip(tmp_path, fmt, storage, name, compression):
+    path = write_bag(tmp_path / name, fmt, storage, compression=compression)
+    expected = [r for t, r in make_records() if t == "/points"]
+    with BagReader(path) as bag:
+        got = [r for _, r in bag.records("/points")]
+    assert len(got) == len(expected)
+    for a, b in zip(expected, got):
+        assert_same(a, b)
+
+
+def test_compressed_bags_refuse_an_unknown_compressor(tmp_path):
+    with pytest.raises(DatasetError, match=r"ros1 bags compress with bz2 or lz4, not 'zstd'"):
+        BagWriter(tmp_path / "x.bag", fmt="ros1", compression="zstd")
+
+
+@pytest.mark.parametrize("compression", [None, "lz4"])
+def test_unindexed_ros1_bag_is_read_by_rebuilding_the_index(tmp_path, compression):
+    path = write_bag(tmp_path / "run.bag", "ros1", "sqlite3", compression=compression)
     data = bytearray(path.read_bytes())
     at = data.index(b"index_pos=") + len(b"index_pos=")
     struct.pack_into("<Q", data, at, 0)  # as a recorder that died before writing its index leaves it
