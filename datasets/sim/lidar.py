@@ -58,7 +58,7 @@ class LidarModel:
         t_hit = hit["t_hit"].numpy()
         index = np.flatnonzero(np.isfinite(t_hit))
         normals = hit["primitive_normals"].numpy()[index]
-        cos_incidence = np.abs((normals * rays[index, 3:]).sum(axis=1))
+        cos_incidence = np.abs(np.einsum("ij,ij->i", normals, rays[index, 3:]))
         refl = reflectivity[hit["geometry_ids"].numpy()[index]]
         return index, t_hit[index].astype(np.float64), refl, cos_incidence
 
@@ -66,7 +66,10 @@ class LidarModel:
         """Apply the sensor model (noise, range limits, dropouts, intensity) to the output of `cast`."""
         c = self.cfg
         index, t_hit, reflectivity, cos_incidence = cast
-        ranges = t_hit + (self._rng.normal(0, c.range_noise_m, t_hit.shape) if noise and c.range_noise_m else 0.0)
+        if noise and c.range_noise_m:
+            ranges = t_hit + c.range_noise_m * self._rng.standard_normal(t_hit.shape, dtype=np.float32)
+        else:
+            ranges = t_hit
         keep = (ranges >= c.min_range_m) & (ranges <= c.max_range_m)
         if noise:
             u = self._rng.random(t_hit.shape, dtype=np.float32)
@@ -82,13 +85,20 @@ class LidarModel:
         return LidarScan(int(stamp_ns), points, firing_stamps_ns[column], self.frame, True,
                          np.clip(intensity, 0, 255).astype(np.float32), ring.astype(np.uint16))
 
+    def cast_moving(self, scene_and_reflectivity, motion, T_base_sensor: np.ndarray, start_s: float):
+        """(firing times (C,) s, `cast` output) of the sweep starting at `start_s` from the moving robot."""
+        times = start_s + self.firing_offsets_s()
+        return times, self.cast(scene_and_reflectivity, motion.frame_pose(times, T_base_sensor))
+
+    def measure_moving(self, times_s: np.ndarray, cast, noise: bool = True) -> LidarScan:
+        """The scan of `cast_moving`'s output, stamped at the sweep start (or end, by config)."""
+        firing_ns = np.round(times_s * 1e9).astype(np.int64)
+        stamp = firing_ns[0] if self.cfg.stamp_at == "start" else firing_ns[-1]
+        return self.measure(cast, stamp, firing_ns, noise)
+
     def sweep(self, scene_and_reflectivity, motion, T_base_sensor: np.ndarray, start_s: float, noise: bool = True) -> LidarScan:
         """One sweep starting at `start_s` from the moving robot."""
-        times = start_s + self.firing_offsets_s()
-        T = motion.frame_pose(times, T_base_sensor)
-        firing_ns = np.round(times * 1e9).astype(np.int64)
-        stamp = firing_ns[0] if self.cfg.stamp_at == "start" else firing_ns[-1]
-        return self.measure(self.cast(scene_and_reflectivity, T), stamp, firing_ns, noise)
+        return self.measure_moving(*self.cast_moving(scene_and_reflectivity, motion, T_base_sensor, start_s), noise)
 
     def sweep_at(self, scene_and_reflectivity, T_map_sensor: np.ndarray, stamp_ns: int = 0, noise: bool = True) -> LidarScan:
         """One sweep from a standing sensor at T_map_sensor (4, 4); all points stamped `stamp_ns`."""

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +27,7 @@ from datasets.transforms import from_xyz_rpy
 
 EPOCH_NS = 1_700_000_000_000_000_000  # sim time 0 as a plausible wall-clock stamp (2023-11-14)
 CHUNK_S = 1.0
+LOOKAHEAD_SWEEPS = 2
 
 
 def _ns(t_s) -> np.ndarray:
@@ -74,8 +77,14 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     odom_every = max(1, int(round((1.0 / np.median(np.diff(log.t_s))) / cfg.odometry.rate_hz)))
     odom_index = np.arange(0, log.t_s.size, odom_every)
 
-    # 3. The bag, written chunk by chunk in stamp order (bounded memory).
+    # 3. The bag, written chunk by chunk in stamp order (bounded memory). Ray casting releases the
+    #    GIL, so the next sweeps are cast in a worker thread while this one is measured and written.
     topics = cfg.topics
+    sweep_starts = [s for s in _grid_times(0.0, duration_s + 1e-9, cfg.lidar.rate_hz)
+                    if s + lidar.period_s <= duration_s + 1e-9] if cfg.lidar.enabled else []
+    pool = ThreadPoolExecutor(max_workers=1)
+    casts = deque(pool.submit(lidar.cast_moving, scene, motion, mounts["lidar_link"], s) for s in sweep_starts[:LOOKAHEAD_SWEEPS])
+    submitted = len(casts)
     counts = {"scans": 0, "points": 0, "imu": 0, "odom": 0, "scan2d": 0, "fix": 0}
     with BagWriter(bag, fmt=cfg.bag_format, storage=cfg.bag_storage, lidar_layout=cfg.lidar.layout) as writer:
         tf = static_transforms(mounts, cfg.tf_static, cfg.seed)
@@ -94,7 +103,10 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
                 for start in _grid_times(t0, t1, cfg.lidar.rate_hz):
                     if start + lidar.period_s > duration_s + 1e-9:
                         continue
-                    sweep = lidar.sweep(scene, motion, mounts["lidar_link"], start)
+                    sweep = lidar.measure_moving(*casts.popleft().result())
+                    if submitted < len(sweep_starts):
+                        casts.append(pool.submit(lidar.cast_moving, scene, motion, mounts["lidar_link"], sweep_starts[submitted]))
+                        submitted += 1
                     sweep = type(sweep)(sweep.stamp_ns + EPOCH_NS, sweep.points, sweep.point_stamps_ns + EPOCH_NS,
                                         sweep.frame, True, sweep.intensity, sweep.ring)
                     pending.append((sweep.stamp_ns, 1, topics.points, sweep))
@@ -118,6 +130,7 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
                 counts[key] += 1
             if progress is not None:
                 progress(t1, duration_s)
+    pool.shutdown()
 
     # 4. Ground truth: base_link and every sensor frame, at true times on a fixed grid.
     t_gt = _grid_times(0.0, duration_s + 1e-9, cfg.ground_truth_rate_hz)
