@@ -56,22 +56,26 @@ def remove_speckle(t: np.ndarray, max_cells: int) -> np.ndarray:
 
 
 def fill_unknown_islands(t: np.ndarray, max_cells: int) -> np.ndarray:
-    """Unknown 4-connected pockets of at most `max_cells` cells that touch only free cells (not
-    occupied cells, not the map edge) become free."""
+    """Unknown 4-connected pockets of at most `max_cells` cells not on the map edge: enclosed by
+    free cells only they become free, by occupied cells only (the unseen inside of a trunk or a
+    canopy) occupied; pockets touching both stay unknown."""
     if max_cells <= 0:
         return t
     labels, n = ndimage.label(t == UNK, structure=_FOUR)
     if n == 0:
         return t
     sizes = np.bincount(labels.ravel())
-    bad = np.zeros(n + 1, dtype=bool)
-    bad[np.unique(labels[ndimage.binary_dilation(t == OCC, structure=_FOUR)])] = True
-    edge = np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]])
-    bad[np.unique(edge)] = True
-    island = (sizes <= max_cells) & ~bad
-    island[0] = False
+    touches_occ = np.zeros(n + 1, dtype=bool)
+    touches_free = np.zeros(n + 1, dtype=bool)
+    touches_occ[np.unique(labels[ndimage.binary_dilation(t == OCC, structure=_FOUR)])] = True
+    touches_free[np.unique(labels[ndimage.binary_dilation(t == FREE, structure=_FOUR)])] = True
+    edge = np.zeros(n + 1, dtype=bool)
+    edge[np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))] = True
+    small = (sizes <= max_cells) & ~edge
+    small[0] = False
     out = t.copy()
-    out[island[labels]] = FREE
+    out[(small & touches_free & ~touches_occ)[labels]] = FREE
+    out[(small & touches_occ & ~touches_free)[labels]] = OCC
     return out
 
 

@@ -25,8 +25,8 @@ class GridConfig:
     max_log_odds: float = 3.5
     occupied_probability: float = 0.65  # export: occupied above (one hit), free below (four misses)
     free_probability: float = 0.35
-    max_range_m: float = 30.0           # returns farther away count as no-return beams
-    max_free_range_m: float = 20.0      # free space is cleared at most this far from the sensor
+    max_range_m: float = 25.0           # returns farther away count as no-return beams
+    max_free_range_m: float = 15.0      # free space is cleared at most this far from the sensor
     no_return_clear_m: float = 3.0      # a beam without return clears this far (0: not at all)
     max_beam_gap_deg: float = 2.0
     grow_margin_m: float = 10.0         # the grid grows in steps of at least this much
@@ -66,7 +66,7 @@ class ProjectionConfig:
     ground_sample_points: int = 8000    # the ground is estimated from at most this many points
     max_ground_slope: float = 0.25      # rise over run
     ground_slope_tolerance_m: float = 0.1
-    ground_window_cells: int = 3
+    ground_window_cells: int = 2
     base_height_m: float = 0.0          # base_link above the ground under the robot
     azimuth_bin_deg: float = 0.25
     min_range_m: float = 0.3            # closer returns are the robot itself

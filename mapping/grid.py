@@ -155,6 +155,25 @@ class LogOddsGrid:
                                                                           np.sin(angles[returned])])
         self.integrate(T[:2, 3], angles, free, endpoints)
 
+    def merge(self, other: "LogOddsGrid") -> None:
+        """Add the evidence of `other` (same resolution) into this grid, as if its observations
+        had been integrated here (up to clamping order)."""
+        if other.resolution_m != self.resolution_m:
+            raise MappingError(f"cannot merge grids of {other.resolution_m} m and {self.resolution_m} m cells")
+        if not other.observed.any():
+            return
+        lo = other.offset_rc
+        hi = other.offset_rc + np.array(other.log_odds.shape) - 1
+        self._ensure(lo, hi)
+        r0, c0 = (lo - self.offset_rc).astype(int)
+        h, w = other.log_odds.shape
+        window = self.log_odds[r0:r0 + h, c0:c0 + w]
+        window += other.log_odds
+        np.clip(window, self.config.min_log_odds, self.config.max_log_odds, out=window)
+        self.observed[r0:r0 + h, c0:c0 + w] |= other.observed
+        self.rays_cast += other.rays_cast
+        self.hits_inserted += other.hits_inserted
+
     # --- export -----------------------------------------------------------------------------
     def to_occupancy_grid(self, border_cells: int = 10) -> OccupancyGrid:
         """Trinary grid (-1 / 0 / 100) cropped to the observed cells plus `border_cells`."""

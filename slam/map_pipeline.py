@@ -66,33 +66,41 @@ def _read_poses(path: Path) -> Trajectory:
 def poses_at(trajectory: Trajectory, stamps_ns: np.ndarray, max_gap_ns: int) -> tuple[np.ndarray, np.ndarray]:
     """Poses interpolated at `stamps_ns` (N,) -> (valid (N,) bool, poses (N, 4, 4)); a stamp is valid
     inside the trajectory's span and within `max_gap_ns` of a pose."""
-    from slam.deskew import interpolate_poses
-
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
     t = trajectory.stamps_ns
     j = np.clip(np.searchsorted(t, stamps_ns), 0, len(t) - 1)
     nearest = np.minimum(np.abs(t[j] - stamps_ns), np.abs(t[np.maximum(j - 1, 0)] - stamps_ns))
     valid = (stamps_ns >= t[0]) & (stamps_ns <= t[-1]) & (nearest <= max_gap_ns)
-    origin = int(t[0])
-    poses = interpolate_poses((t - origin) * 1e-9, trajectory.poses, (stamps_ns - origin) * 1e-9)
-    return valid, poses
+    return valid, _poses_at_times(t, trajectory.poses, stamps_ns)
+
+
+def _poses_at_times(stamps_ns: np.ndarray, poses: np.ndarray, times_ns: np.ndarray) -> np.ndarray:
+    """(K, 4, 4) poses at `times_ns` (K,): translation linear, rotation along the geodesic between
+    the two poses around each time (clamped to the ends)."""
+    from scipy.spatial.transform import Rotation
+
+    times = np.clip(times_ns, stamps_ns[0], stamps_ns[-1])
+    b = np.clip(np.searchsorted(stamps_ns, times, side="right"), 1, max(len(stamps_ns) - 1, 1))
+    a = b - 1 if len(stamps_ns) > 1 else np.zeros_like(b)
+    b = np.minimum(b, len(stamps_ns) - 1)
+    span = (stamps_ns[b] - stamps_ns[a]).astype(np.float64)
+    f = np.divide((times - stamps_ns[a]).astype(np.float64), span, out=np.zeros(len(times)), where=span > 0)
+    Ra, Rb = poses[a, :3, :3], poses[b, :3, :3]
+    step = Rotation.from_matrix(np.swapaxes(Ra, 1, 2) @ Rb).as_rotvec() * f[:, None]
+    out = np.tile(np.eye(4), (len(times), 1, 1))
+    out[:, :3, :3] = Ra @ Rotation.from_rotvec(step).as_matrix()
+    out[:, :3, 3] = poses[a, :3, 3] + (poses[b, :3, 3] - poses[a, :3, 3]) * f[:, None]
+    return out
 
 
 def deskewed_points(scan: LidarScan, trajectory: Trajectory, T_base_lidar: np.ndarray, buckets: int = 16):
     """The scan's points (N, 3) in the trajectory frame, each moved with the pose at its own stamp
-    (interpolated at `buckets` times across the sweep) -> points, T_world_lidar at the scan stamp."""
-    from slam.deskew import interpolate_poses
-
+    (interpolated at `buckets` times across the sweep) -> points, T_world_lidar and T_world_base
+    at the scan stamp."""
     stamps = scan.point_stamps_ns
     lo, hi = int(stamps.min()), int(stamps.max())
-    # only the poses around the sweep take part in the interpolation
-    t = trajectory.stamps_ns
-    a = max(int(np.searchsorted(t, min(lo, scan.stamp_ns))) - 1, 0)
-    b = min(int(np.searchsorted(t, max(hi, scan.stamp_ns), side="right")) + 1, len(t))
-    origin = int(t[a])
-    knots = np.linspace(lo, hi, buckets) if hi > lo else np.array([float(lo)])
-    T_world_base = interpolate_poses((t[a:b] - origin) * 1e-9, trajectory.poses[a:b],
-                                     (np.append(knots, scan.stamp_ns) - origin) * 1e-9)
+    knots = np.linspace(lo, hi, buckets).astype(np.int64) if hi > lo else np.array([lo], np.int64)
+    T_world_base = _poses_at_times(trajectory.stamps_ns, trajectory.poses, np.append(knots, scan.stamp_ns))
     T_world_lidar = T_world_base @ T_base_lidar
     which = np.zeros(len(scan), np.int64) if hi == lo else np.minimum(
         np.round((stamps - lo) / (hi - lo) * (buckets - 1)).astype(np.int64), buckets - 1)

@@ -196,3 +196,17 @@ def test_ground_returns_clear_free_space_and_trunks_stop_it():
 def test_an_empty_scan_cannot_be_projected():
     with pytest.raises(MappingError, match="^empty scan: no finite points to project$"):
         project_scan(np.full((3, 3), np.nan), np.zeros(3), np.zeros(3), ProjectionConfig(), GridConfig())
+
+
+def test_merging_two_grids_equals_integrating_both_observations_into_one():
+    one, left, right = LogOddsGrid(), LogOddsGrid(), LogOddsGrid()
+    observations = [([0.0, 0.0], np.radians(np.arange(0, 90, 1.0)), np.full(90, 2.0), None),
+                    ([5.0, 3.0], np.radians(np.arange(180, 270, 1.0)), np.full(90, 1.5), [[4.0, 2.0]])]
+    for obs in observations:
+        one.integrate(*obs)
+    left.integrate(*observations[0])
+    right.integrate(*observations[1])
+    left.merge(right)
+    a, b = one.to_occupancy_grid(), left.to_occupancy_grid()
+    assert a.origin_xy == b.origin_xy
+    np.testing.assert_array_equal(a.data, b.data)
