@@ -49,7 +49,7 @@ class ProjectionConfig:
     """3D points to 2D: the obstacle band above the local ground.
 
     The ground is estimated per scan on a coarse grid: the `ground_percentile` of z per cell,
-    cells that rise more steeply than `max_ground_slope` above any neighbour (or above the
+    cells that rise more steeply than `max_ground_slope` above a nearby cell (or above the
     ground under the robot, `base_height_m` below base_link) are rejected, and the gaps are filled
     from the nearest accepted cell and smoothed. A point between `min_height_m` and
     `max_height_m` above that ground is an obstacle; one below `ground_tolerance_m` is a ground
@@ -66,7 +66,7 @@ class ProjectionConfig:
     ground_sample_points: int = 8000    # the ground is estimated from at most this many points
     max_ground_slope: float = 0.25      # rise over run
     ground_slope_tolerance_m: float = 0.1
-    ground_window_cells: int = 2
+    ground_window_cells: int = 3
     base_height_m: float = 0.0          # base_link above the ground under the robot
     azimuth_bin_deg: float = 0.25
     min_range_m: float = 0.3            # closer returns are the robot itself

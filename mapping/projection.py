@@ -62,27 +62,22 @@ def _cell_percentile(ix: np.ndarray, iy: np.ndarray, z: np.ndarray, shape, perce
 
 
 def _reject_steep_cells(z_low: np.ndarray, cell_m: float, cfg: ProjectionConfig) -> np.ndarray:
-    """Cells that stand more steeply than the allowed slope above any neighbour, or sink far below
-    their neighbours' median, are not ground. -> (h, w) bool accepted."""
-    w = cfg.ground_window_cells
+    """Cells that stand more steeply than the allowed slope above the lowest cell within k cells
+    (k = 1..window, Chebyshev distance), or sink far below their neighbours' median, are not
+    ground. -> (h, w) bool accepted."""
     valid = np.isfinite(z_low)
-    padded = np.pad(np.where(valid, z_low, np.inf), w, constant_values=np.inf)
-    h_, w_ = z_low.shape
+    high = np.where(valid, z_low, np.inf)
     reject = np.zeros_like(valid)
-    neighbours = []
-    for di in range(-w, w + 1):
-        for dj in range(-w, w + 1):
-            if di == 0 and dj == 0:
-                continue
-            other = padded[w + di:w + di + h_, w + dj:w + dj + w_]
-            seen = np.isfinite(other)
-            limit = cfg.max_ground_slope * cell_m * math.hypot(di, dj) + cfg.ground_slope_tolerance_m
-            reject |= valid & seen & (z_low - other > limit)
-            if abs(di) <= 1 and abs(dj) <= 1:
-                neighbours.append(other)
+    for k in range(1, cfg.ground_window_cells + 1):
+        lowest = ndimage.minimum_filter(high, size=2 * k + 1, mode="constant", cval=np.inf)
+        limit = cfg.max_ground_slope * cell_m * k + cfg.ground_slope_tolerance_m
+        reject |= valid & np.isfinite(lowest) & (z_low - lowest > limit)
     # A lone low cell (a return from below the ground) must not veto its neighbours: compare it
     # with the median of its seen 3x3 neighbours (missing ones sort last as +inf).
-    stack = np.sort(np.stack(neighbours), axis=0)
+    padded = np.pad(high, 1, constant_values=np.inf)
+    h_, w_ = z_low.shape
+    stack = np.sort(np.stack([padded[1 + di:1 + di + h_, 1 + dj:1 + dj + w_]
+                              for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]), axis=0)
     count = np.isfinite(stack).sum(axis=0)
     median = np.take_along_axis(stack, np.maximum((count - 1) // 2, 0)[None], axis=0)[0]
     sink_m = 4.0 * cfg.ground_slope_tolerance_m + cfg.max_ground_slope * cell_m
