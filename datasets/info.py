@@ -24,20 +24,28 @@ def _rate(count: int, first_ns: int, last_ns: int) -> tuple[float | None, float]
 
 
 def _lidar_details(bag, topic: str) -> dict:
-    from datasets.pointcloud import detect_time_field, field_names, TYPE_NAMES
+    from datasets.pointcloud import TIME_FIELDS, TYPE_NAMES, detect_time_field, field_names
 
     first = bag.first_messages(topic, 1)
     if not first:
         return {}
     msg = first[0][1]
     field = detect_time_field(msg)
+    names = field_names(msg)
+    candidate = next((name for name in TIME_FIELDS if name in names), None)
+    if field is not None:
+        convention = field.convention
+    elif candidate is not None:
+        convention = "unrecognised: values fit neither the header stamp nor offsets from it (scans cannot be deskewed)"
+    else:
+        convention = "none (scans cannot be deskewed)"
     return {
         "frame": msg.header.frame_id,
-        "fields": field_names(msg),
+        "fields": names,
         "field_types": {f.name: TYPE_NAMES.get(int(f.datatype), str(f.datatype)) for f in msg.fields},
         "points_per_scan": int(msg.width) * int(msg.height),
-        "time_field": field.name if field else None,
-        "time_convention": field.convention if field else "none (scans cannot be deskewed)",
+        "time_field": field.name if field else candidate,
+        "time_convention": convention,
         "deskewable": field is not None,
     }
 

@@ -119,14 +119,19 @@ def _first(names, candidates) -> str | None:
 
 
 def _classify(name: str, datatype: int, values: np.ndarray, header_s: float) -> tuple[float, bool] | None:
-    """(scale_s, relative) that puts the sampled values near the header stamp or near zero."""
+    """(scale_s, relative) that puts the sampled values near the header stamp or near zero.
+
+    The datatype's usual unit (ns for integers, s for floats) may give offsets or absolute stamps;
+    other units are accepted only where they land on the header stamp (e.g. float64 absolute ns),
+    since scaling any value down would make it look like a small offset.
+    """
     integer = datatype <= 6
     scales = (1e-9, 1e-6, 1e-3, 1.0) if integer else (1.0, 1e-9, 1e-6, 1e-3)
     prefer_absolute = name in _ABSOLUTE_BY_NAME
     mid = float(np.median(values)) if values.size else 0.0
-    for scale in scales:
+    for k, scale in enumerate(scales):
         near_header = abs(mid * scale - header_s) < _NEAR_S
-        near_zero = abs(mid * scale) < _NEAR_S
+        near_zero = k == 0 and abs(mid * scale) < _NEAR_S
         if near_header and near_zero:  # header close to 0 (simulated time): trust the name
             return scale, not prefer_absolute
         if near_header:

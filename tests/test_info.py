@@ -243,3 +243,12 @@ def test_kitti_frames_are_described(shared_data):
     # Tr velo->cam of KITTI: the LiDAR origin sits about 0.29 m behind the camera (camera z forward)
     assert calib["translation_m"][2] == pytest.approx(-0.29, abs=0.02)
     assert np.linalg.norm(calib["translation_m"][:2]) < 0.1
+
+
+def test_report_flags_a_time_field_it_cannot_interpret(tmp_path):
+    scan = LidarScan(T0_NS, np.ones((10, 3)), np.full(10, T0_NS - 3600 * 10**9), "lidar")  # an hour off
+    with BagWriter(tmp_path / "run", lidar_layout="robosense") as writer:
+        writer.write("/points", scan)
+    lidar = describe(tmp_path / "run")["topics"]["/points"]
+    assert lidar["time_field"] == "timestamp" and lidar["deskewable"] is False
+    assert lidar["time_convention"].startswith("unrecognised: values fit neither the header stamp nor offsets from it")

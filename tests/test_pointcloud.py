@@ -211,3 +211,22 @@ def test_real_ouster_scan_decodes_its_t_field(shared_data):
     decoded_range_m = np.linalg.norm(scans[0].points - lidar_origin, axis=1)
     assert decoded_range_m.shape == driver_range_m.shape
     assert np.abs(decoded_range_m - driver_range_m).max() < 0.002
+
+
+def test_time_values_on_a_foreign_clock_leave_the_scan_undeskewed():
+    n = 100
+    since_boot_s = 1234.5 + np.linspace(0, 0.1, n)  # neither near the header stamp nor offsets from it
+    msg = cloud_message(XYZ + [("timestamp", 16, FLOAT64)], {"x": np.ones(n), "y": np.ones(n), "z": np.ones(n), "timestamp": since_boot_s})
+    scan = decode_pointcloud2(msg)
+    assert detect_time_field(msg) is None and not scan.deskewable
+    np.testing.assert_array_equal(scan.point_stamps_ns, np.full(n, T0_NS))
+
+
+def test_absolute_nanoseconds_stored_as_float64_are_recognised():
+    n = 100
+    absolute_ns = T0_NS + np.linspace(0, 99e6, n)  # as livox_ros_driver2 stores `timestamp`
+    msg = cloud_message(XYZ + [("timestamp", 16, FLOAT64)], {"x": np.ones(n), "y": np.ones(n), "z": np.ones(n), "timestamp": absolute_ns})
+    field = detect_time_field(msg)
+    assert (field.unit, field.relative) == ("ns", False)
+    scan = decode_pointcloud2(msg)
+    assert np.abs(scan.point_stamps_ns - absolute_ns.astype(np.int64)).max() <= 256  # float64 spacing at 1.6e18
