@@ -26,6 +26,7 @@ def windows(shared_data):
     truth = read_ground_truth(require_file(root / "evo_full_gt" / "V102_groundtruth.csv"))
     noise = sequence.noise
     assert np.allclose(noise.T_body_sensor, np.eye(4))
+    # g = 9.81 m/s^2 as EuRoC evaluations take it; the noise only shapes the covariance, not the prediction
     params = combined_params(ImuConfig(gravity_mps2=9.81, gyro_noise=noise.gyro_noise_density,
                                        accel_noise=noise.accel_noise_density,
                                        gyro_bias_walk=noise.gyro_random_walk,
