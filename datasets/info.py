@@ -167,8 +167,8 @@ def _details(entry: dict) -> str:
         parts.append(f"frame {entry['frame']}")
     if "fields" in entry:
         parts.append("fields " + " ".join(entry["fields"]))
-        parts.append(f"time {entry['time_field']}: {entry['time_convention']}" if entry["time_field"]
-                     else f"time: {entry['time_convention']}")
+        parts.append(f"per-point time '{entry['time_field']}': {entry['time_convention']}" if entry["time_field"]
+                     else f"per-point time: {entry['time_convention']}")
         parts.append(f"{entry['points_per_scan']} points")
     if "gravity" in entry:
         parts.append(entry["gravity"])
@@ -188,8 +188,9 @@ def render(report: dict):
     if "message_count" in report:
         title += f", {report['message_count']} messages"
     topics = Table(title=title, title_justify="left")
-    for column in ("topic", "type", "count", "rate Hz", "duration s", "details"):
-        topics.add_column(column, overflow="fold")
+    for column in ("topic", "type", "count", "rate Hz", "duration s"):
+        topics.add_column(column, no_wrap=True)
+    topics.add_column("details", overflow="fold", ratio=1)
     for name, entry in report["topics"].items():
         topics.add_row(name, entry["msgtype"], str(entry["count"]), _fmt(entry.get("rate_hz")),
                        _fmt(entry.get("duration_s")), _details(entry))

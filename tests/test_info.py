@@ -119,7 +119,7 @@ def test_render_builds_tables_for_a_person(tmp_path):
     console = Console(width=200, record=True)
     console.print(render(describe(write_sensor_bag(tmp_path / "run"))))
     text = console.export_text()
-    assert "/velodyne_points" in text and "time time: float32 s relative to the header stamp" in text
+    assert "/velodyne_points" in text and "per-point time 'time': float32 s relative to the header stamp" in text
     assert "gravity on +z" in text and "base_link" in text
 
 
