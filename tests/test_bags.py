@@ -434,3 +434,15 @@ def test_streaming_a_bag_holds_only_a_few_scans_in_memory(tmp_path, fid):
         tracemalloc.stop()
     assert count == 60
     assert peak < 12e6  # a reader that loaded the bag would hold 38 MB
+
+
+@pytest.mark.parametrize("fid", FORMAT_IDS)
+def test_log_time_orders_the_stream_while_records_keep_their_header_stamps(tmp_path, fid):
+    fmt, storage, name = FORMATS[FORMAT_IDS.index(fid)]
+    with BagWriter(tmp_path / name, fmt=fmt, storage=storage) as writer:
+        # the second sample was stamped earlier but logged later (a late-arriving message)
+        writer.write("/imu", ImuSample(T0_NS + 50, [0, 0, 0], [0, 0, 9.8]), log_time_ns=T0_NS + 100)
+        writer.write("/imu", ImuSample(T0_NS + 10, [0, 0, 1], [0, 0, 9.8]), log_time_ns=T0_NS + 200)
+    with BagReader(tmp_path / name) as bag:
+        assert (bag.start_ns, bag.end_ns) == (T0_NS + 100, T0_NS + 200)
+        assert [r.stamp_ns for _, r in bag.records("/imu")] == [T0_NS + 50, T0_NS + 10]
