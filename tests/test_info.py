@@ -252,3 +252,10 @@ def test_report_flags_a_time_field_it_cannot_interpret(tmp_path):
     lidar = describe(tmp_path / "run")["topics"]["/points"]
     assert lidar["time_field"] == "timestamp" and lidar["deskewable"] is False
     assert lidar["time_convention"].startswith("unrecognised: values fit neither the header stamp nor offsets from it")
+
+
+def test_command_reports_husky_gravity_on_plus_y(shared_data):
+    result = run_info("--json", require_file(shared_data / "ros1_bags" / "husky_imu_odom_gps.bag"))
+    assert result.returncode == 0, result.stderr
+    imu = json.loads(result.stdout)["topics"]["/imu/data"]
+    assert (imu["msgtype"], imu["gravity_axis"], imu["rep145"]) == ("sensor_msgs/Imu", "+y", False)
