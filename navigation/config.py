@@ -71,7 +71,7 @@ class DwaConfig:
     max_speed_mps: float = 0.8
     min_speed_mps: float = 0.0
     max_omega_radps: float = 1.0
-    accel_mps2: float = 1.0
+    accel_mps2: float = 1.2
     alpha_accel_radps2: float = 2.0
     control_period_s: float = 0.1
     sim_time_s: float = 2.0
@@ -81,7 +81,6 @@ class DwaConfig:
     alpha_heading: float = 0.6
     beta_clearance: float = 0.3
     gamma_velocity: float = 0.1
-    clearance_cap_m: float = 0.15  # beyond this a rollout counts as clear: a larger cap makes DWA stall before obstacles
     collision_margin_m: float = 0.02
     footprint_spacing_m: float = 0.08  # outline points checked against the local costmap
     lookahead_m: float = 3.0

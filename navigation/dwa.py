@@ -2,8 +2,8 @@
 
 Each control step: the window of (v, omega) reachable within one control period under the
 acceleration limits is sampled; every sample is rolled out as a constant-velocity arc over
-sim_time; rollouts whose footprint touches an obstacle (or unknown space) in the local costmap
-are dropped; the rest are scored `alpha heading + beta clearance + gamma velocity`, each term
+sim_time; rollouts on which the robot could not stop before its footprint touches an obstacle
+(or unknown space) in the local costmap are dropped; the rest are scored `alpha heading + beta clearance + gamma velocity`, each term
 min-max normalised across the admissible samples (the paper's sigma). The target is the furthest
 node of the global path within the lookahead (the paper's guide nodes); a node blocked by a new
 obstacle hands over to the next free one. Large heading errors turn the robot in place, and near
@@ -65,9 +65,9 @@ class Dwa:
         last = int(beyond[0]) - 1 if beyond.size else ahead.shape[0] - 1
         last = max(last, 0)
         free = costmap.cost_at(ahead) < INSCRIBED
-        if free[last]:  # the furthest node the robot can see: a straight run to it keeps off inscribed cells
+        if free[last]:  # the furthest node the robot can drive straight to, else the nearest one ahead
             seen = self._visible(xy, ahead[: last + 1], costmap)
-            last = int(np.flatnonzero(seen)[-1]) if seen.any() else 0
+            last = int(np.flatnonzero(seen)[-1]) if seen.any() else min(last, 2)
         else:  # the guide node is blocked: the next free node in the local window takes over
             half = 0.5 * min(costmap.shape) * costmap.resolution_m - 0.5
             inside = np.max(np.abs(ahead - xy), axis=1) < half
@@ -76,16 +76,19 @@ class Dwa:
                 last = int(later[0])
         return ahead[last]
 
-    @staticmethod
-    def _visible(xy: np.ndarray, nodes: np.ndarray, costmap: Costmap) -> np.ndarray:
-        """(K,) whether the segment from xy to each node stays below the inscribed cost."""
-        t = np.linspace(0.0, 1.0, 32)
-        pts = xy + (nodes - xy)[:, None, :] * t[None, :, None]
-        return (costmap.cost_at(pts) < INSCRIBED).all(axis=1)
+    def _visible(self, xy: np.ndarray, nodes: np.ndarray, costmap: Costmap) -> np.ndarray:
+        """(K,) whether the robot could drive straight from xy to each node, facing it, with its
+        footprint clear of obstacles (a line that grazes a corner would lead the rollouts into it)."""
+        t = np.linspace(0.0, 1.0, 24)
+        pts = xy + (nodes - xy)[:, None, :] * t[None, :, None]  # (K, S, 2)
+        yaw = np.arctan2(nodes[:, 1] - xy[1], nodes[:, 0] - xy[0])
+        poses = np.concatenate([pts, np.broadcast_to(yaw[:, None, None], pts.shape[:2] + (1,))], axis=-1)
+        margin = min(self.config.collision_margin_m, float(self.clearance_m(np.array([[[*xy, yaw[0] if yaw.size else 0.0]]]), costmap)[0]))
+        return self.step_clearance_m(poses[:, 1:], costmap).min(axis=1) >= margin
 
     # 2. The dynamic window and its rollouts.
-    def rollouts(self, pose, velocity, v_cap_mps: float, rotate_only: bool = False):
-        """-> samples (N, 2) (v, omega) and trajectories (N, T, 3)."""
+    def rollouts(self, pose, velocity, v_cap_mps: float, rotate_only: bool = False, horizon_s: float | None = None):
+        """-> samples (N, 2) (v, omega) and trajectories (N, T, 3) over min(sim_time, horizon_s)."""
         cfg = self.config
         v0, w0 = float(velocity[0]), float(velocity[1])
         dt = cfg.control_period_s
@@ -96,7 +99,8 @@ class Dwa:
         vs = np.zeros(1) if rotate_only else np.linspace(v_lo, v_hi, cfg.v_samples)
         ws = np.linspace(w_lo, w_hi, cfg.omega_samples * (cfg.v_samples if rotate_only else 1))
         v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
-        t = self.steps_s[None, :]
+        steps = self.steps_s if horizon_s is None else self.steps_s[self.steps_s <= max(horizon_s, 2 * cfg.sim_dt_s) + 1e-9]
+        t = steps[None, :]
         yaw0 = float(pose[2])
         yaw = yaw0 + w[:, None] * t
         straight = np.abs(w) < 1e-6
@@ -107,11 +111,11 @@ class Dwa:
         return np.column_stack([v, w]), traj
 
     # 3. Footprint clearance of every rollout.
-    def clearance_m(self, traj: np.ndarray, costmap: Costmap) -> np.ndarray:
-        """(N, T, 3) -> (N,) smallest edge-to-edge distance from the footprint to an obstacle cell.
+    def step_clearance_m(self, traj: np.ndarray, costmap: Costmap) -> np.ndarray:
+        """(N, T, 3) -> (N, T) smallest edge-to-edge distance from the footprint to an obstacle cell.
 
         Works in float32 cell units: the footprint outline of every pose of every rollout is looked
-        up in the distance field at once (N * T * P cells, about 0.6 M for the defaults)."""
+        up in the distance field at once (N * T * P cells, about 0.4 M for the defaults)."""
         res = costmap.resolution_m
         h, w = costmap.shape
         body = (self.outline_body / res).astype(np.float32)  # (P, 2)
@@ -121,10 +125,14 @@ class Dwa:
         s = np.sin(traj[..., 2]).astype(np.float32)[..., None]
         col = np.clip(cx + c * body[:, 0] - s * body[:, 1], 0, w - 1).astype(np.int32)
         row = np.clip(cy + s * body[:, 0] + c * body[:, 1], 0, h - 1).astype(np.int32)
-        d = self._field(costmap).take(row * w + col)
+        d = self._field(costmap).take(row * w + col).min(axis=-1)
         # Cell centre to cell centre, less a cell (both half cells) and half the outline spacing
         # (the field changes by at most that between two outline points).
-        return d.reshape(d.shape[0], -1).min(axis=1) - res - 0.5 * self.config.footprint_spacing_m
+        return d - res - 0.5 * self.config.footprint_spacing_m
+
+    def clearance_m(self, traj: np.ndarray, costmap: Costmap) -> np.ndarray:
+        """(N, T, 3) -> (N,) smallest footprint clearance along each rollout."""
+        return self.step_clearance_m(traj, costmap).min(axis=1)
 
     def _field(self, costmap: Costmap) -> np.ndarray:
         """The distance field with its border ring zeroed: poses past the window count as blocked."""
@@ -135,21 +143,33 @@ class Dwa:
             self._field_cache, self._field_of = field.ravel(), costmap
         return self._field_cache
 
-    def admissible(self, clearance: np.ndarray, pose: np.ndarray, costmap: Costmap) -> np.ndarray:
-        """Rollouts keeping the margin; when the robot already stands inside it (noise, a new
-        obstacle), those that do not bring it any closer, so that it can back out of it."""
-        margin = self.config.collision_margin_m
-        now = float(self.clearance_m(np.asarray(pose, float)[None, None, :], costmap)[0])
-        return clearance >= (margin if now >= margin else now + 1e-3)
+    def admissible(self, samples: np.ndarray, step_clearance: np.ndarray, pose: np.ndarray,
+                   costmap: Costmap) -> tuple[np.ndarray, np.ndarray]:
+        """-> (ok (N,), time_to_collision_s (N,), inf when the rollout stays clear).
 
-    def _choose(self, samples, traj, clearance, target_xy, speed_ref_mps, ok):
+        As in Fox et al.'s DWA, a rollout is admissible when the robot could still stop before
+        the point where its footprint would come within the margin. When the robot already stands
+        inside the margin (noise, a new obstacle), only rollouts that bring it no closer are."""
+        cfg = self.config
+        margin = cfg.collision_margin_m
+        hit = step_clearance < margin
+        first = np.argmax(hit, axis=1)
+        time_to_hit = np.where(hit.any(axis=1), self.steps_s[first], np.inf)  # steps_s[: T]
+        now = float(self.clearance_m(np.asarray(pose, float)[None, None, :], costmap)[0])
+        if now < margin:
+            return step_clearance.min(axis=1) >= now + 1e-3, time_to_hit
+        stop_s = np.maximum(np.abs(samples[:, 0]) / cfg.accel_mps2, np.abs(samples[:, 1]) / cfg.alpha_accel_radps2)
+        return time_to_hit > stop_s + cfg.control_period_s, time_to_hit
+
+    def _choose(self, samples, traj, time_to_hit, target_xy, speed_ref_mps, ok):
         cfg = self.config
         if not ok.any():
             return None, 0
         end = traj[:, -1, :]
         bearing = np.arctan2(target_xy[1] - end[:, 1], target_xy[0] - end[:, 0])
         heading = 1.0 - np.abs(wrap(bearing - end[:, 2])) / np.pi
-        clear = np.minimum(clearance, cfg.clearance_cap_m) / cfg.clearance_cap_m
+        # dist: how far along the rollout the nearest obstacle is, as time to reach it (Fox et al.).
+        clear = np.minimum(time_to_hit, cfg.sim_time_s) / cfg.sim_time_s
         speed = samples[:, 0] / max(speed_ref_mps, 1e-9)
 
         def norm(term):
@@ -179,12 +199,20 @@ class Dwa:
         error = float(wrap(np.arctan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]))
         if abs(error) > cfg.rotate_in_place_rad:
             return self._turn(pose, velocity, costmap, error, "rotate", target)
-        # Braking profile: at 70 % of the deceleration limit the robot stops on the goal.
-        v_cap = np.sqrt(2.0 * 0.7 * cfg.accel_mps2 * max(dist_goal - 0.5 * cfg.xy_tolerance_m, 0.0))
-        samples, traj = self.rollouts(pose, velocity, v_cap)
-        clearance = self.clearance_m(traj, costmap)
-        best, n_ok = self._choose(samples, traj, clearance, target, cfg.max_speed_mps,
-                                  self.admissible(clearance, pose, costmap))
+        # Braking profile: at 60 % of the deceleration limit, one control period of travel ahead
+        # (the drives lag the command), the robot stops on the goal.
+        ahead_m = dist_goal - abs(float(velocity[0])) * cfg.control_period_s - 0.5 * cfg.xy_tolerance_m
+        v_cap = np.sqrt(2.0 * 0.6 * cfg.accel_mps2 * max(ahead_m, 0.0))
+        # Near the goal the rollouts end where the fastest one would reach it: judged beyond it, every
+        # fast rollout would look like it points away from the goal, and the robot would crawl in.
+        horizon = dist_goal / max(v_cap, 1e-3) if dist_goal < cfg.approach_radius_m else None
+        samples, traj = self.rollouts(pose, velocity, v_cap, horizon_s=horizon)
+        ok, time_to_hit = self.admissible(samples, self.step_clearance_m(traj, costmap), pose, costmap)
+        # Standing still always scores well on clearance: it is the last resort, not a choice.
+        still = (np.abs(samples[:, 0]) < 0.01) & (np.abs(samples[:, 1]) < 0.01)
+        if (ok & ~still).any():
+            ok &= ~still
+        best, n_ok = self._choose(samples, traj, time_to_hit, target, cfg.max_speed_mps, ok)
         if best is None:
             return DwaCommand(0.0, 0.0, "blocked", target)
         v, w = float(samples[best, 0]), float(samples[best, 1])
@@ -206,6 +234,9 @@ class Dwa:
         t = self.steps_s[self.steps_s <= horizon + 1e-9]
         t = t if t.size else self.steps_s[:1]
         traj = np.column_stack([np.full(t.size, pose[0]), np.full(t.size, pose[1]), pose[2] + w * t])[None]
-        if not self.admissible(self.clearance_m(traj, costmap), pose, costmap)[0] and abs(w) > 1e-6:
+        margin = cfg.collision_margin_m
+        now = float(self.clearance_m(pose[None, None, :], costmap)[0])
+        swept = float(self.clearance_m(traj, costmap)[0])
+        if abs(w) > 1e-6 and swept < (margin if now >= margin else now + 1e-3):
             return DwaCommand(0.0, 0.0, "blocked", target)
         return DwaCommand(v, w, mode, target, traj[0], 1)

@@ -39,8 +39,6 @@ def box_world():
     return OccupancyGrid(data, 0.05)
 
 
-@pytest.mark.xfail(strict=True, reason="known failure: DWA stalls at the corner of an unmapped box (a local "
-                   "minimum of its weighted score) and replanning does not free it")
 def test_dwa_with_replanning_drives_around_an_unmapped_obstacle_to_the_goal_without_touching_it():
     grid = box_world()
     world = MapWorld(grid)
@@ -73,7 +71,7 @@ def test_a_wall_across_the_corridor_blocks_every_rollout():
 def test_large_heading_errors_turn_the_robot_in_place():
     layered = LayeredCostmap(OccupancyGrid(np.zeros((100, 100), np.int8), 0.05), CostmapConfig(), FootprintConfig())
     pose = np.array([2.5, 2.5, 0.0])
-    cmd = Dwa().command(pose, (0.0, 0.0), layered.local_costmap(pose[:2]), np.array([[2.5, 2.5], [0.5, 2.5]]))
+    cmd = Dwa().command(pose, (0.0, 0.0), layered.local_costmap(pose[:2]), np.array([[2.5, 2.5], [1.0, 3.5]]))
     assert cmd.mode == "rotate" and cmd.v_mps == 0.0 and cmd.omega_radps > 0
 
 
