@@ -227,8 +227,9 @@ def _open_any_reader(path: Path):
         except DatasetError as exc:
             raise DatasetError(f"{path}: {exc}") from None
         except errors as exc:
-            raise DatasetError(f"{path}: broken index ({index_problem}) and the chunks cannot be scanned ({_one_line(exc)})") from None
-        return reader, f"index damaged ({index_problem}); rebuilt from the chunks"
+            raise DatasetError(f"{path}: unreadable ROS 1 bag ({index_problem}); rebuilding its index from the chunks "
+                               f"failed too ({_one_line(exc)})") from None
+        return reader, f"index unreadable ({index_problem}); rebuilt from the chunks"
 
     if path.name == "metadata.yaml":
         path = path.parent
