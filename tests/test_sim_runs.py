@@ -158,3 +158,36 @@ def test_sweeps_in_the_bag_placed_with_the_ground_truth_lie_on_the_worlds_surfac
     # Range noise is 2 cm (1 sigma) along the beam: 95% of the points lie within about 2 sigma of a surface.
     assert np.percentile(distance, 95) < 0.045
     assert np.median(distance) < 0.015
+
+
+def test_the_waypoint_tour_halts_at_its_four_stops_for_five_seconds():
+    from datasets.sim import SkidSteerPlant, World
+    from datasets.sim.scenarios import plan, planned_stops
+    from datasets.sim.trajectories import drive
+
+    cfg = scenario_config("waypoints", seed=0)
+    world = World(cfg.world, cfg.seed)
+    start, yaw, controller = plan(cfg, world)
+    stops = np.array(planned_stops(controller))
+    log = drive(SkidSteerPlant(cfg.robot, world.ground, start, yaw), controller, None)
+    xy = np.column_stack([log.x_m, log.y_m])
+    assert stops.shape == (4, 2)
+    for stop in stops:
+        still = (np.linalg.norm(xy - stop, axis=1) < 0.05) & (np.abs(log.wheel_v_mps) < 1e-3)
+        assert np.ptp(log.t_s[still]) == pytest.approx(cfg.trajectory.stop_s, abs=0.05)
+
+
+@pytest.mark.parametrize("layout", ["velodyne", "ouster"])
+def test_other_vendor_layouts_read_back_with_the_same_point_times(tmp_path, layout):
+    stamps = {}
+    for name in ("robosense", layout):
+        cfg = scenario_config("obstacles", duration_s=0.3, seed=5)
+        cfg.lidar.layout = name
+        cfg.imu.enabled = cfg.odometry.enabled = cfg.gnss.enabled = cfg.scan2d.enabled = False
+        simulate(cfg, tmp_path / name)
+        with BagReader(tmp_path / name / "bag") as bag:
+            stamps[name] = [rec for _, rec in bag.records(["/points"])]
+    for a, b in zip(stamps["robosense"], stamps[layout]):
+        assert a.stamp_ns == b.stamp_ns
+        np.testing.assert_allclose(a.point_stamps_ns, b.point_stamps_ns, atol=1000)  # 1 us
+        np.testing.assert_allclose(a.points, b.points, atol=1e-6)

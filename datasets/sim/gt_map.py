@@ -27,9 +27,15 @@ def ground_truth_map(world, cfg: GtMapConfig, include_temporary: bool = False, b
         bounds_xy = (x0 - 2.0, y0 - 2.0, x1 + 2.0, y1 + 2.0)
     x0, y0, x1, y1 = bounds_xy
     width, height = int(np.ceil((x1 - x0) / res)), int(np.ceil((y1 - y0) / res))
-    cols, rows = np.meshgrid(np.arange(width), np.arange(height))
-    x = (x0 + (cols.ravel() + 0.5) * res)
-    y = (y0 + (rows.ravel() + 0.5) * res)
+    # Only cells under some solid's footprint box can be occupied: test those alone.
+    candidate = np.zeros((height, width), dtype=bool)
+    for solid in world.all_solids(include_temporary):
+        lo = np.floor((solid.vertices[:, :2].min(axis=0) - (x0, y0)) / res).astype(int)
+        hi = np.ceil((solid.vertices[:, :2].max(axis=0) - (x0, y0)) / res).astype(int)
+        candidate[max(lo[1], 0):max(hi[1] + 1, 0), max(lo[0], 0):max(hi[0] + 1, 0)] = True
+    rows, cols = np.nonzero(candidate)
+    x = x0 + (cols + 0.5) * res
+    y = y0 + (rows + 0.5) * res
     ground = world.ground.height(x, y)
     scene, _ = world.scene(include_ground=False, include_temporary=include_temporary)
     band = cfg.max_height_m - cfg.min_height_m
@@ -46,5 +52,6 @@ def ground_truth_map(world, cfg: GtMapConfig, include_temporary: bool = False, b
         middle = (bottom + [0.0, 0.0, band / 2]).astype(np.float32)
         inside = scene.compute_occupancy(o3d.core.Tensor(middle)).numpy() > 0.5
         occupied[sl] = hit_up | hit_down | inside
-    data = np.where(occupied, OccupancyGrid.OCCUPIED, OccupancyGrid.FREE).astype(np.int8).reshape(height, width)
+    data = np.full((height, width), OccupancyGrid.FREE, dtype=np.int8)
+    data[rows[occupied], cols[occupied]] = OccupancyGrid.OCCUPIED
     return OccupancyGrid(data, res, (x0, y0), frame)

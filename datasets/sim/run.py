@@ -60,6 +60,7 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     # 1. The world and the motion through it.
     world = World(cfg.world, cfg.seed)
     start_xy, start_yaw, controller = scenarios.plan(cfg, world)
+    stops_xy = scenarios.planned_stops(controller)
     plant = SkidSteerPlant(cfg.robot, world.ground, start_xy, start_yaw, seed=cfg.seed)
     log = drive(plant, controller, cfg.duration_s)
     motion = motion_from_log(log, plant)
@@ -146,7 +147,7 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     T_map_odom = from_xyz_rpy(start_xy[0], start_xy[1], 0.0, yaw=start_yaw)
     world_doc = {
         "scenario": cfg.scenario, "seed": cfg.seed, "frame": "map", "epoch_ns": EPOCH_NS,
-        "start": {"xy_m": list(start_xy), "yaw_rad": start_yaw},
+        "start": {"xy_m": list(start_xy), "yaw_rad": start_yaw}, "stops_xy_m": stops_xy,
         "T_map_odom_at_start": T_map_odom.tolist(),
         "extrinsics": {f"T_base_{k}": v.tolist() for k, v in mounts.items()},
         "tf_static": cfg.tf_static.mode,

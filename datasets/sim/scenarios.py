@@ -103,3 +103,9 @@ def plan(cfg: SimConfig, world: World) -> tuple[tuple[float, float], float, Cont
     yaw = float(np.arctan2(heading[1], heading[0])) if t.start_xy is None else t.start_yaw_rad
     follower = PathFollower(path, t.lookahead_m, t.stop_s, r.max_yaw_rate_radps)
     return (float(start[0]), float(start[1])), yaw, Sequence([Wait(START_STILL_S), follower])
+
+
+def planned_stops(controller: Controller) -> list[list[float]]:
+    """The (x, y) where the scenario's path followers halt (the waypoints of a stop test)."""
+    steps = controller.steps if isinstance(controller, Sequence) else [controller]
+    return [[float(v) for v in step.path.xy[i]] for step in steps if isinstance(step, PathFollower) for i in step.path.stops]

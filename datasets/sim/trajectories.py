@@ -46,9 +46,10 @@ class PathFollower:
         target = self.halts[0]
         remaining = self.s[target] - self.s[self.index]
         if remaining <= ARRIVED_M or (self.index >= target):
-            if self.halted_since is None:
+            # The stop's clock starts once the robot stands still.
+            if self.halted_since is None and abs(state.v_mps) < 1e-3:
                 self.halted_since = t_s
-            if t_s - self.halted_since < (self.stop_s if target != len(self.path.xy) - 1 else 0.0) or abs(state.v_mps) > 0.01:
+            if self.halted_since is None or t_s - self.halted_since < (self.stop_s if target != len(self.path.xy) - 1 else 0.0):
                 return 0.0, 0.0
             self.halts.pop(0)
             self.halted_since = None
