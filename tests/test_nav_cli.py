@@ -1,0 +1,85 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from datasets.map_io import save_map
+from navigation.synthetic_maps import orchard_grid
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def orchard_map(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("map") / "orchard.yaml"
+    save_map(orchard_grid(20, 20), path)
+    return path
+
+
+def run(*args):
+    return subprocess.run([str(BIN / args[0]), *args[1:]], capture_output=True, text=True, timeout=120)
+
+
+def test_orchard_plan_writes_the_path_the_plan_and_its_picture(orchard_map, tmp_path):
+    out = tmp_path / "plan"
+    res = run("orchard-plan", "--map", str(orchard_map), "--start", "2,2", "--goal", "18,18,1.57", "-o", str(out), "--json")
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert set(summary) >= {"nodes_expanded", "length_m", "time_s", "min_clearance_m", "smoothness_rad"}
+    assert summary["length_m"] >= np.hypot(16, 16)
+    assert json.loads((out / "plan.json").read_text()) == summary
+    rows = np.loadtxt(out / "path.csv", delimiter=",", skiprows=1)
+    assert (out / "path.csv").read_text().splitlines()[0] == "x,y,yaw"
+    np.testing.assert_allclose(rows[0, :2], [2.025, 2.025], atol=1e-6)
+    np.testing.assert_allclose(rows[-1], [18.025, 18.025, 1.57], atol=1e-6)
+    assert (out / "plan.png").stat().st_size > 1000
+    assert (out / "config.yaml").is_file()
+
+
+def test_a_goal_inside_a_tree_is_one_line_and_exit_status_1(orchard_map, tmp_path):
+    res = run("orchard-plan", "--map", str(orchard_map), "--start", "2,2", "--goal", "5,4", "-o", str(tmp_path))
+    assert res.returncode == 1
+    assert res.stderr.strip().splitlines() == ["orchard-plan: error: goal (5.00, 4.00) lies in lethal obstacle (cost 254)"]
+
+
+def test_bad_inputs_name_the_problem(orchard_map, tmp_path):
+    res = run("orchard-plan", "--map", str(tmp_path / "none.yaml"), "--start", "2,2", "--goal", "3,3")
+    assert res.returncode == 1 and len(res.stderr.strip().splitlines()) == 1 and "none.yaml" in res.stderr
+    res = run("orchard-plan", "--map", str(orchard_map), "--start", "2;2", "--goal", "3,3")
+    assert res.stderr.strip() == "orchard-plan: error: start must be X,Y[,YAW] in metres and radians, got '2;2'"
+    res = run("orchard-plan", "--map", str(orchard_map), "--start", "2,2", "--goal", "3,3", "--planner", "rrt")
+    assert res.returncode == 1 and "unknown planner 'rrt'" in res.stderr
+    wp = tmp_path / "wp.yaml"
+    wp.write_text("waypoints:\n  - {x: 1.0}\n")
+    res = run("orchard-navigate", "--map", str(orchard_map), "--waypoints", str(wp), "--sim")
+    assert res.stderr.strip() == f"orchard-navigate: error: {wp}: waypoint 0 lacks 'y'"
+
+
+def test_commands_answer_help_version_and_dump_config():
+    for command in ("orchard-plan", "orchard-navigate"):
+        assert run(command, "--help").returncode == 0
+        assert run(command, "--version").stdout.startswith("orchard-slam ")
+    dumped = run("orchard-plan", "--map", "x", "--start", "0,0", "--goal", "1,1", "--dump-config", "--planner", "astar").stdout
+    assert "name: astar" in dumped and "inflation_radius_m: 0.6" in dumped
+
+
+def test_orchard_navigate_drives_a_two_waypoint_mission_in_the_simulator(orchard_map, tmp_path):
+    wp = tmp_path / "wp.yaml"
+    wp.write_text("start: {x: 2.0, y: 2.0, yaw: 0.0}\nwaypoints:\n"
+                  "  - {x: 2.5, y: 10.0, yaw: 1.5708, dwell_s: 1}\n  - {x: 10.0, y: 18.0, yaw: 0.0, dwell_s: 1}\n")
+    out = tmp_path / "nav"
+    res = run("orchard-navigate", "--map", str(orchard_map), "--waypoints", str(wp), "--sim", "-o", str(out), "--json")
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["status"] == "completed" and summary["waypoints_reached"] == 2
+    assert not summary["collided"]
+    for stop in summary["waypoints"]:
+        assert abs(stop["lateral_m"]) < 0.05
+        assert abs(stop["longitudinal_m"]) < 0.10
+        assert abs(stop["heading_deg"]) < 2.0
+    assert 0.6 < summary["mean_cruise_speed_mps"] <= 0.8
+    for name in ("driven.csv", "navigation.png", "speed.png", "summary.json", "config.yaml"):
+        assert (out / name).is_file()
