@@ -191,3 +191,15 @@ def test_other_vendor_layouts_read_back_with_the_same_point_times(tmp_path, layo
         assert a.stamp_ns == b.stamp_ns
         np.testing.assert_allclose(a.point_stamps_ns, b.point_stamps_ns, atol=1000)  # 1 us
         np.testing.assert_allclose(a.points, b.points, atol=1e-6)
+
+
+def test_a_cached_run_names_its_own_bag_and_its_config(tmp_path):
+    import json
+
+    import yaml
+
+    folder = cached_run("obstacles", 0.3, 2, root=tmp_path, bag_format="ros1")
+    summary = json.loads((folder / "summary.json").read_text())
+    assert summary["bag"] == str(folder / "orchard.bag") and (folder / "orchard.bag").is_file()
+    assert yaml.safe_load((folder / "world.yaml").read_text())["seed"] == 2
+    assert yaml.safe_load((folder / "config.yaml").read_text())["bag_format"] == "ros1"

@@ -9,7 +9,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from datasets.config import from_dict, to_dict
+from datasets.config import dump_yaml, from_dict, to_dict
 from datasets.sim.config import SimConfig
 from datasets.sim.scenarios import _merge, scenario_config
 
@@ -42,8 +42,11 @@ def cached_run(scenario: str, duration_s: float | None, seed: int = 0, root=None
     from datasets.sim.run import simulate
 
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}-", dir=root))
+    tmp.chmod(0o755)  # mkdtemp's 0700 would hide the run from other users of the cache
     try:
         summary = simulate(cfg, tmp)
+        summary["bag"] = str(target / Path(summary["bag"]).name)
+        (tmp / "config.yaml").write_text(dump_yaml(cfg))
         (tmp / DONE_FILE).write_text(to_json(summary) + "\n")
         try:
             os.rename(tmp, target)
