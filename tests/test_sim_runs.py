@@ -203,3 +203,21 @@ def test_a_cached_run_names_its_own_bag_and_its_config(tmp_path):
     assert summary["bag"] == str(folder / "orchard.bag") and (folder / "orchard.bag").is_file()
     assert yaml.safe_load((folder / "world.yaml").read_text())["seed"] == 2
     assert yaml.safe_load((folder / "config.yaml").read_text())["bag_format"] == "ros1"
+
+
+def test_the_true_imu_biases_are_written_beside_the_ground_truth(short_run):
+    cfg, out, _ = short_run
+    rows = np.loadtxt(out / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
+    assert rows.shape == (30, 7)
+    assert np.all(np.diff(rows[:, 0]) == 100_000_000)
+    # Turn-on biases of the configured size, drifting by a random walk over 3 s.
+    assert np.abs(rows[:, 1:4]).max() < 5 * cfg.imu.gyro_bias_initial_radps
+    assert np.abs(np.diff(rows[:, 4:7], axis=0)).max() < 10 * cfg.imu.accel_bias_random_walk * np.sqrt(0.1)
+
+
+def test_simulating_into_a_folder_that_has_a_bag_is_refused(tmp_path):
+    from datasets.sim.errors import SimError
+
+    (tmp_path / "bag").mkdir()
+    with pytest.raises(SimError, match="bag: exists already, not overwriting"):
+        simulate(scenario_config("obstacles", duration_s=0.2), tmp_path)

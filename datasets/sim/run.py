@@ -1,4 +1,8 @@
-"""Simulate a scenario and write its files: the bag, ground truth per frame, world, map, picture."""
+"""Simulate a scenario and write its files: the bag, ground truth per frame, world, map, picture.
+
+Besides the DESIGN.md files, `ground_truth_imu_biases.csv` holds the true IMU biases at 10 Hz
+(stamp_ns at the true sample time, gyro rad/s, accel m/s^2, IMU frame).
+"""
 
 from __future__ import annotations
 
@@ -28,6 +32,7 @@ from datasets.transforms import from_xyz_rpy
 EPOCH_NS = 1_700_000_000_000_000_000  # sim time 0 as a plausible wall-clock stamp (2023-11-14)
 CHUNK_S = 1.0
 LOOKAHEAD_SWEEPS = 2
+BIAS_RATE_HZ = 10.0  # the true IMU biases, for checking bias estimates (they drift slowly)
 
 
 def _ns(t_s) -> np.ndarray:
@@ -86,6 +91,7 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     pool = ThreadPoolExecutor(max_workers=1)
     casts = deque(pool.submit(lidar.cast_moving, scene, motion, mounts["lidar_link"], s) for s in sweep_starts[:LOOKAHEAD_SWEEPS])
     submitted = len(casts)
+    biases: list[np.ndarray] = []
     counts = {"scans": 0, "points": 0, "imu": 0, "odom": 0, "scan2d": 0, "fix": 0}
     with BagWriter(bag, fmt=cfg.bag_format, storage=cfg.bag_storage, lidar_layout=cfg.lidar.layout) as writer:
         tf = static_transforms(mounts, cfg.tf_static, cfg.seed)
@@ -100,6 +106,8 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
                 s = imu.samples(motion, t)
                 stamps = EPOCH_NS + s["stamps_ns"]
                 pending += [(int(st), 0, topics.imu, ImuSample(int(st), g, a)) for st, g, a in zip(stamps, s["gyro"], s["accel"])]
+                every = max(1, int(round(cfg.imu.rate_hz / BIAS_RATE_HZ)))
+                biases.append(np.column_stack([t, s["gyro_bias"], s["accel_bias"]])[::every])
             if cfg.lidar.enabled:
                 for start in _grid_times(t0, t1, cfg.lidar.rate_hz):
                     if start + lidar.period_s > duration_s + 1e-9:
@@ -140,6 +148,12 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     write_tum(out_dir / "ground_truth.tum", Trajectory(stamps, T_map_base, "map"))
     for frame in ("lidar_link", "imu_link"):
         write_tum(out_dir / f"ground_truth_{frame}.tum", Trajectory(stamps, T_map_base @ mounts[frame], "map"))
+    if biases:
+        rows = np.vstack(biases)
+        np.savetxt(out_dir / "ground_truth_imu_biases.csv", np.column_stack([_ns(rows[:, 0]), rows[:, 1:]]),
+                   fmt=["%d"] + ["%.9f"] * 6, delimiter=",", comments="",
+                   header="stamp_ns,gyro_bias_x_radps,gyro_bias_y_radps,gyro_bias_z_radps,"
+                          "accel_bias_x_mps2,accel_bias_y_mps2,accel_bias_z_mps2")
 
     # 5. World description, ground-truth map, overview picture.
     grid = ground_truth_map(world, cfg.gt_map)
