@@ -240,7 +240,8 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
                                 f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")
             if scan is not None:
                 scans, T_world_laser, trajectory = _bag_scan_observations(reader, scan, poses, cfg, summary, progress)
-                builder = _grid_from_scans(scans, T_world_laser, cfg, trajectory.frame, progress, summary)
+                frame = "odom" if trajectory.frame == cfg.odometry.base_frame else trajectory.frame
+                builder = _grid_from_scans(scans, T_world_laser, cfg, frame, progress, summary)
         if builder is not None:
             _write_outputs(out, builder, cfg, trajectory, True, summary)
         else:
@@ -283,7 +284,10 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
         trajectory = _read_poses(Path(poses))
         base = cfg.odometry.base_frame
         summary["poses"] = str(poses)
-    builder = MapBuilder(cfg.mapping, trajectory.frame)
+    # Trajectory files name either the world frame or the body frame: the odometry's own poses
+    # and body-named files are in the odometry frame.
+    frame = "odom" if ran_odometry or trajectory.frame == base else trajectory.frame
+    builder = MapBuilder(cfg.mapping, frame)
     map_points = []
     t_grid = 0.0
     with BagReader(source) as reader:
