@@ -163,6 +163,45 @@ def _rebuilt_ros1_reader_class():
     return ReindexedRos1Reader
 
 
+# --- MCAP per-channel time spans --------------------------------------------------------------
+
+def _mcap_spans(reader2) -> dict[str, tuple[int, int]] | None:
+    """{topic: (first, last) log time} from the message indexes of a single MCAP file (16 bytes a
+    message, no chunk decompressed), or None where they are not available."""
+    storage = getattr(reader2, "storage", None)
+    storages = getattr(storage, "storages", None) or [storage]
+    if len(storages) != 1 or type(storages[0]).__name__ != "McapReader":
+        return None
+    mcap = storages[0]
+    chunks, bio, channels = getattr(mcap, "chunks", None), getattr(mcap, "bio", None), getattr(mcap, "channels", None)
+    if not chunks or bio is None or not channels:
+        return None
+    import numpy as np
+
+    spans: dict[str, tuple[int, int]] = {}
+    position = bio.tell()
+    try:
+        for chunk in chunks:
+            for channel, offset in chunk.message_index_offsets.items():
+                bio.seek(offset)
+                # MessageIndex: op (1), record length (8), channel id (2), entries length (4), entries
+                head = bio.read(15)
+                if len(head) != 15 or head[0] != 0x07:
+                    return None
+                (length,) = struct.unpack_from("<I", head, 11)
+                entries = np.frombuffer(bio.read(length), dtype="<u8")
+                if entries.shape[0] < 2:
+                    continue
+                times = entries[0::2]
+                lo, hi = int(times.min()), int(times.max())
+                topic = channels[channel].topic
+                old = spans.get(topic, (lo, hi))
+                spans[topic] = (min(old[0], lo), max(old[1], hi))
+    finally:
+        bio.seek(position)
+    return spans
+
+
 # --- Opening ----------------------------------------------------------------------------------
 
 def _ros2_target(path: Path) -> Path:
@@ -440,6 +479,12 @@ class BagReader:
             except sqlite3.Error as exc:
                 raise DatasetError(f"{self.path}: cannot read the message table ({_one_line(exc)})") from None
         errors = _reader_errors()
+        try:
+            mcap = _mcap_spans(owner)
+        except errors:
+            mcap = None  # the message stream below reports what is wrong
+        if mcap is not None:
+            return mcap
         try:
             for conn, log_ns, _ in self._reader.messages():
                 lo, hi = spans.get(conn.topic, (log_ns, log_ns))

@@ -434,6 +434,8 @@ def test_streaming_a_bag_holds_only_a_few_scans_in_memory(tmp_path, fid):
         tracemalloc.stop()
     assert count == 60
     assert peak < 12e6  # a reader that loaded the bag would hold 38 MB
+    with BagReader(tmp_path / name) as bag:  # spans across many chunks, from the index where there is one
+        assert bag.time_spans_ns() == {"/points": (T0_NS, T0_NS + 5_900_000_000)}
 
 
 @pytest.mark.parametrize("fid", FORMAT_IDS)
