@@ -395,7 +395,11 @@ class BagReader:
 
     def messages(self, topics: Iterable[str] | str, start_s: float | None = None, end_s: float | None = None,
                  progress: Callable[[float, float], None] | None = None) -> Iterator[tuple[str, int, Any]]:
-        """(topic, log_time_ns, deserialised message) for `topics` within [start_s, end_s] of the bag."""
+        """(topic, log_time_ns, deserialised message) for `topics` within [start_s, end_s] of the bag.
+
+        start_s / end_s : seconds from the bag's first message (end inclusive).
+        progress(done_s, total_s) : bag seconds covered so far, called at most ~200 times a pass.
+        """
         connections = self._selected(topics)
         start, stop = self._range_ns(start_s, end_s)
         if not connections:
@@ -430,7 +434,8 @@ class BagReader:
     # 3. Records.
     def records(self, topics: Iterable[str] | str, start_s: float | None = None, end_s: float | None = None,
                 progress: Callable[[float, float], None] | None = None) -> Iterator[tuple[str, Any]]:
-        """(topic, record) in log-time order; TFMessage topics give lists of StaticTransform."""
+        """(topic, record) in log-time order, one message in memory at a time; TFMessage topics
+        give lists of StaticTransform. Time range and progress as in `messages`."""
         names = [topics] if isinstance(topics, str) else list(topics)
         for name in names:
             if name in self.topics and self._msgtype[name] not in CONVERTERS:
