@@ -1,0 +1,80 @@
+"""`build_map` on a planar-scan bag written here, on a real CARMEN log, and on bad input."""
+
+import math
+
+import numpy as np
+import pytest
+
+from conftest import require_file
+from datasets.bag_writer import BagWriter
+from datasets.map_io import load_map
+from datasets.records import LaserScan2D, StaticTransform, WheelOdometry
+from datasets.trajectory_io import read_tum
+from datasets.transforms import se2
+from slam.errors import SlamError
+from slam.map_pipeline import build_map
+
+
+def room_scan(x: float, stamp_ns: int) -> LaserScan2D:
+    """A 360-beam scan from (x, 0) inside the square room [-3, 7] x [-3, 3] (walls only)."""
+    angles = np.radians(np.arange(-180.0, 180.0, 1.0))
+    c, s = np.cos(angles), np.sin(angles)
+    with np.errstate(divide="ignore"):
+        tx = np.where(c > 0, (7.0 - x) / c, np.where(c < 0, (-3.0 - x) / c, np.inf))
+        ty = np.where(s > 0, 3.0 / s, np.where(s < 0, -3.0 / s, np.inf))
+    return LaserScan2D(stamp_ns, -math.pi, math.radians(1.0), np.minimum(tx, ty), 0.05, 30.0, frame="laser")
+
+
+@pytest.fixture(scope="module")
+def scan_bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bags") / "room"
+    with BagWriter(path, fmt="ros2") as writer:
+        writer.write_static_transforms([StaticTransform("base_link", "laser", se2(0.0, 0.0, 0.0))], 0)
+        for k in range(40):
+            stamp = 1_000_000_000 + k * 100_000_000
+            x = 0.1 * k
+            writer.write("/odom", WheelOdometry(stamp, se2(x, 0.0, 0.0)))
+            writer.write("/scan", room_scan(x, stamp + 1_000_000))
+    return path
+
+
+def test_a_laser_scan_bag_is_mapped_from_its_wheel_odometry(scan_bag, tmp_path):
+    summary = build_map(scan_bag, tmp_path)
+    assert summary["poses"] == "wheel odometry /odom" and summary["scans_mapped"] == 39
+    grid = load_map(tmp_path / "map_clean.yaml")
+    walls = np.array([[7.0, 0.0], [-3.0, 1.0], [2.0, 3.0], [2.0, -3.0]])
+    for xy in walls:  # the walls lie on cell edges: one of the two cells beside each is occupied
+        r, c = grid.world_to_grid(xy)
+        assert (grid.data[r - 1:r + 2, c - 1:c + 2] == 100).any(), xy
+    assert grid.data[tuple(grid.world_to_grid(np.array([2.0, 0.5])))] == 0
+    assert len(read_tum(tmp_path / "trajectory.tum")) == 39
+    for name in ("map.yaml", "map.pgm", "map_clean.pgm", "map.png", "config.yaml", "summary.json"):
+        assert (tmp_path / name).is_file()
+
+
+def test_a_carmen_log_is_mapped_from_its_corrected_poses(shared_data, tmp_path):
+    corrected = require_file(shared_data / "carmen" / "intel-corrected.log.gz")
+    summary = build_map(corrected, tmp_path, poses=corrected)
+    assert summary["scans_mapped"] == 910 and summary["frame"] == "map"
+    assert summary["occupied_cells"] > 5000 and summary["free_cells"] > 20 * 5000
+
+
+def test_a_missing_input_is_named(tmp_path):
+    with pytest.raises(SlamError, match=r"^input not found: .*nothing\.bag$"):
+        build_map(tmp_path / "nothing.bag", tmp_path / "out")
+
+
+def test_a_bag_without_scans_or_clouds_is_refused(tmp_path):
+    path = tmp_path / "odom_only"
+    with BagWriter(path, fmt="ros2") as writer:
+        writer.write("/odom", WheelOdometry(1, np.eye(4)))
+    with pytest.raises(SlamError, match=r"^no PointCloud2 or LaserScan topic in .*odom_only \(topics: /odom\)$"):
+        build_map(path, tmp_path / "out")
+
+
+def test_a_scan_bag_without_poses_or_odometry_is_refused(tmp_path):
+    path = tmp_path / "scans_only"
+    with BagWriter(path, fmt="ros2") as writer:
+        writer.write("/scan", room_scan(0.0, 1))
+    with pytest.raises(SlamError, match="a LaserScan bag needs poses: give --poses"):
+        build_map(path, tmp_path / "out")
