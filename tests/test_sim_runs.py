@@ -146,7 +146,7 @@ def test_sweeps_in_the_bag_placed_with_the_ground_truth_lie_on_the_worlds_surfac
     from datasets.sim import World
 
     cfg, out, _ = short_run
-    scene, _ = World(cfg.world, cfg.seed).scene()
+    scene, surfaces = World(cfg.world, cfg.seed).scene()
     gt = read_tum(out / "ground_truth_lidar_link.tum")
     slerp = Slerp((gt.stamps_ns - gt.stamps_ns[0]).astype(float), Rotation.from_matrix(np.array(gt.poses[:, :3, :3])))
     with BagReader(out / "bag") as bag:
@@ -154,7 +154,11 @@ def test_sweeps_in_the_bag_placed_with_the_ground_truth_lie_on_the_worlds_surfac
     t = scan.point_stamps_ns - gt.stamps_ns[0]
     position = np.column_stack([np.interp(t, gt.stamps_ns - gt.stamps_ns[0], gt.poses[:, i, 3]) for i in range(3)])
     in_map = slerp(t.astype(float)).apply(np.array(scan.points)) + position
-    distance = scene.compute_distance(o3d.core.Tensor(in_map.astype(np.float32))).numpy()
+    query = o3d.core.Tensor(in_map.astype(np.float32))
+    distance = scene.compute_distance(query).numpy()
+    hard = surfaces[scene.compute_closest_points(query)["geometry_ids"].numpy(), 1] == 0  # not foliage
+    distance = distance[hard]
+    assert hard.mean() > 0.5
     # Range noise is 2 cm (1 sigma) along the beam: 95% of the points lie within about 2 sigma of a surface.
     assert np.percentile(distance, 95) < 0.045
     assert np.median(distance) < 0.015

@@ -22,13 +22,13 @@ NOISELESS = dict(range_noise_m=0.0, dropout_probability=0.0)
 
 
 def scene_of(*solids):
-    """A RaycastingScene of (vertices, triangles) meshes, reflectivity 0.5 each."""
+    """A RaycastingScene of (vertices, triangles) meshes, reflectivity 0.5 each, hard surfaces."""
     import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()
     for vertices, triangles in solids:
         scene.add_triangles(o3d.core.Tensor(vertices.astype(np.float32)), o3d.core.Tensor(triangles.astype(np.uint32)))
-    return scene, np.full(len(solids) + 1, 0.5, np.float32)
+    return scene, np.tile(np.float32([0.5, 0.0]), (len(solids) + 1, 1))
 
 
 def wall_at(x_m: float):
@@ -91,6 +91,19 @@ def test_range_noise_and_dropouts_follow_the_settings():
     forward = np.abs(noisy.points[:, 1]) < 1.0
     assert np.std(noisy.points[forward, 0] - 5.0 * 1.0) == pytest.approx(0.02, rel=0.15)
     assert noisy.intensity.min() >= 0 and noisy.intensity.max() <= 255
+
+
+def test_beams_reach_into_the_canopy_by_the_foliage_depth():
+    from datasets.sim.world import PENETRATION_M
+
+    vertices, triangles = meshes.box((2.0, 40.0, 20.0))
+    scene, table = scene_of((meshes.place(vertices, (6.0, 0.0, -10.0)), triangles))
+    table[:, 1] = PENETRATION_M["canopy"]
+    lidar = LidarModel(LidarConfig(range_noise_m=0.0, dropout_probability=0.0), seed=1)
+    scan = lidar.sweep_at((scene, table), np.eye(4))
+    x = scan.points[np.abs(scan.points[:, 1]) < 0.5, 0]
+    assert x.min() >= 5.0 - 1e-4
+    assert np.mean(x - 5.0) == pytest.approx(PENETRATION_M["canopy"], rel=0.1)
 
 
 def calibration_motion(duration_s=30.0):

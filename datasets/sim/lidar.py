@@ -42,7 +42,8 @@ class LidarModel:
 
     def cast(self, scene_and_reflectivity, T_map_sensor: np.ndarray):
         """The rays that hit something: flat index into (C, B) (M,) int64 in time order, true range
-        (M,) float64, reflectivity (M,) and |cos incidence| (M,) float32.
+        (M,) float64, surface properties (M, 2) (reflectivity, mean penetration m) and |cos
+        incidence| (M,) float32.
 
         T_map_sensor : (C, 4, 4) one pose per firing, or (4, 4) for a sweep from a standing sensor.
         """
@@ -59,17 +60,20 @@ class LidarModel:
         index = np.flatnonzero(np.isfinite(t_hit))
         normals = hit["primitive_normals"].numpy()[index]
         cos_incidence = np.abs(np.einsum("ij,ij->i", normals, rays[index, 3:]))
-        refl = reflectivity[hit["geometry_ids"].numpy()[index]]
-        return index, t_hit[index].astype(np.float64), refl, cos_incidence
+        surface = reflectivity[hit["geometry_ids"].numpy()[index]]
+        return index, t_hit[index].astype(np.float64), surface, cos_incidence
 
     def measure(self, cast, stamp_ns: int, firing_stamps_ns: np.ndarray, noise: bool = True) -> LidarScan:
         """Apply the sensor model (noise, range limits, dropouts, intensity) to the output of `cast`."""
         c = self.cfg
-        index, t_hit, reflectivity, cos_incidence = cast
+        index, t_hit, surface, cos_incidence = cast
+        reflectivity, penetration_m = surface[:, 0], surface[:, 1]
         if noise and c.range_noise_m:
             ranges = t_hit + c.range_noise_m * self._rng.standard_normal(t_hit.shape, dtype=np.float32)
         else:
             ranges = t_hit
+        if noise and penetration_m.any():
+            ranges = ranges + penetration_m * self._rng.standard_exponential(t_hit.shape, dtype=np.float32)
         keep = (ranges >= c.min_range_m) & (ranges <= c.max_range_m)
         if noise:
             u = self._rng.random(t_hit.shape, dtype=np.float32)

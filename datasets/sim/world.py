@@ -20,6 +20,9 @@ from datasets.sim.terrain import Ground
 # Diffuse reflectivity at 905 nm (0..1): leaves are bright in the near infrared, bark darker.
 REFLECTIVITY = {"ground": 0.25, "trunk": 0.35, "canopy": 0.55, "post": 0.6, "fence": 0.5,
                 "building": 0.3, "obstacle": 0.7}
+# Mean depth (m) a beam travels into the material before a return: foliage is not a hard shell,
+# leaf returns come from inside the canopy's outer layer (exponentially distributed depth).
+PENETRATION_M = {"canopy": 0.15}
 MATERIALS = tuple(REFLECTIVITY)
 GROUND_MARGIN_M = 12.0  # ground beyond the fence, so far beams still hit something
 SINK_M = 0.15           # solids start below the ground so slopes leave no gap
@@ -170,7 +173,8 @@ class World:
 
     # -- ray casting --------------------------------------------------------------------------
     def scene(self, include_ground: bool = True, include_temporary: bool = True):
-        """(RaycastingScene, reflectivity per geometry id (G,) float32), built once per obstacle set."""
+        """(RaycastingScene, surface table (G, 2) float32 per geometry id: reflectivity, mean
+        penetration depth m), built once per obstacle set."""
         key = (include_ground, include_temporary)
         if key not in self._scenes:
             self._scenes[key] = self._build_scene(include_ground, include_temporary)
@@ -194,8 +198,8 @@ class World:
                 offset += solid.vertices.shape[0]
             gid = scene.add_triangles(o3d.core.Tensor(np.vstack(vertices).astype(np.float32)),
                                       o3d.core.Tensor(np.vstack(triangles).astype(np.uint32)))
-            reflectivity[gid] = REFLECTIVITY[material]
-        table = np.zeros(max(reflectivity, default=0) + 2, dtype=np.float32)
+            reflectivity[gid] = (REFLECTIVITY[material], PENETRATION_M.get(material, 0.0))
+        table = np.zeros((max(reflectivity, default=0) + 2, 2), dtype=np.float32)
         for gid, value in reflectivity.items():
             table[gid] = value
         return scene, table
