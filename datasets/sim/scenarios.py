@@ -1,9 +1,13 @@
 """Named scenarios: settings (`scenario_config`) and what the robot drives in each (`plan`).
 
-- orchard-rows: coverage of a 4-row block, 30 m rows, lawnmower over the 3 alleys with headland turns.
-- waypoints: the paper's stop test: 4 waypoints along two alleys, 5 s stop at each.
-- calibration: excitation on a hill: stand still, spin both ways on the slope, figure-eights.
-- obstacles: a 3-row block with static and temporary obstacles in the alleys, for avoidance.
+- orchard-rows: coverage of a 4-row block, 30 m rows, lawnmower over the 3 alleys with headland
+  turns: about 175 s and 121 m at up to 0.8 m/s (0.4 m/s in the turns).
+- waypoints: the paper's stop test: 4 waypoints along two alleys, 5 s stop at each (about 135 s).
+- calibration: excitation on a 0.8 m hill: stand still, spin both ways on the slope, three
+  figure-eights across it (about 145 s).
+- obstacles: a 3-row block with static and temporary obstacles in the alleys, for avoidance; the
+  offline run drives past them along the headland (about 37 s).
+Every scenario stands still for its first 2 s (odometry pipelines initialise gravity and biases).
 """
 
 from __future__ import annotations
