@@ -11,7 +11,7 @@ from pathlib import Path
 
 from datasets.config import dump_yaml, from_dict, to_dict
 from datasets.sim.config import SimConfig
-from datasets.sim.scenarios import _merge, scenario_config
+from datasets.sim.scenarios import merge_settings, scenario_config
 
 DONE_FILE = "summary.json"
 
@@ -31,7 +31,7 @@ def cached_run(scenario: str, duration_s: float | None, seed: int = 0, root=None
 
     cfg = scenario_config(scenario, duration_s=duration_s, seed=seed, bag_format=overrides.pop("bag_format", "ros2"))
     if overrides:
-        cfg = from_dict(SimConfig, _merge(to_dict(cfg), overrides))
+        cfg = from_dict(SimConfig, merge_settings(to_dict(cfg), overrides))
     key = hashlib.sha1(json.dumps(to_dict(cfg), sort_keys=True).encode()).hexdigest()[:10]
     root = Path(root) if root is not None else cache_root()
     length = f"{float(duration_s):g}s" if duration_s is not None else "full"

@@ -108,3 +108,31 @@ class LidarModel:
         """One sweep from a standing sensor at T_map_sensor (4, 4); all points stamped `stamp_ns`."""
         cast = self.cast(scene_and_reflectivity, np.asarray(T_map_sensor, np.float64))
         return self.measure(cast, stamp_ns, np.full(self.columns, stamp_ns, np.int64), noise)
+
+
+class SweepStream:
+    """The sweeps starting at `starts_s`, in order, each cast ahead in a worker thread (ray casting
+    releases the GIL) while the caller measures and writes the one before; stamps offset by `epoch_ns`."""
+
+    def __init__(self, lidar: LidarModel, scene, motion, T_base_sensor: np.ndarray, starts_s, epoch_ns: int = 0,
+                 lookahead: int = 2):
+        from concurrent.futures import ThreadPoolExecutor
+
+        self._lidar, self._epoch_ns = lidar, epoch_ns
+        self._cast = lambda start: lidar.cast_moving(scene, motion, T_base_sensor, start)
+        self._starts = list(starts_s)
+        self._pool = ThreadPoolExecutor(max_workers=1)
+        self._queue = [self._pool.submit(self._cast, s) for s in self._starts[:lookahead]]
+        self._submitted = len(self._queue)
+
+    def next(self) -> LidarScan:
+        times_s, cast = self._queue.pop(0).result()
+        if self._submitted < len(self._starts):
+            self._queue.append(self._pool.submit(self._cast, self._starts[self._submitted]))
+            self._submitted += 1
+        scan = self._lidar.measure_moving(times_s, cast)
+        return LidarScan(scan.stamp_ns + self._epoch_ns, scan.points, scan.point_stamps_ns + self._epoch_ns,
+                         scan.frame, True, scan.intensity, scan.ring)
+
+    def close(self) -> None:
+        self._pool.shutdown(cancel_futures=True)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from datasets.sim.config import RobotConfig
+from datasets.sim.kinematics import rotation_zyx
 from datasets.sim.terrain import Ground
 
 
@@ -52,8 +53,6 @@ def terrain_attitude(ground: Ground, robot: RobotConfig, x, y, yaw):
 
 def pose_on_terrain(ground: Ground, robot: RobotConfig, x, y, yaw) -> np.ndarray:
     """(N,) planar poses -> (N, 4, 4) T_map_base on the ground (R = Rz(yaw) Ry(pitch) Rx(roll))."""
-    from datasets.sim.kinematics import rotation_zyx
-
     x, y, yaw = (np.atleast_1d(np.asarray(a, np.float64)) for a in (x, y, yaw))
     z, roll, pitch = terrain_attitude(ground, robot, x, y, yaw)
     T = np.zeros((x.size, 4, 4))

@@ -7,8 +7,6 @@ Besides the DESIGN.md files, `ground_truth_imu_biases.csv` holds the true IMU bi
 from __future__ import annotations
 
 import time
-from collections import deque
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +19,7 @@ from datasets.sim.config import SimConfig
 from datasets.sim.errors import SimError
 from datasets.sim.gt_map import ground_truth_map
 from datasets.sim.imu import ImuModel
-from datasets.sim.lidar import LidarModel
+from datasets.sim.lidar import LidarModel, SweepStream
 from datasets.sim.mounting import extrinsics, static_transforms
 from datasets.sim.robot import SkidSteerPlant
 from datasets.sim.sensors import gnss_fixes, odometry_poses, odometry_records, scan2d_from_sweep
@@ -83,63 +81,57 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     odom_every = max(1, int(round((1.0 / np.median(np.diff(log.t_s))) / cfg.odometry.rate_hz)))
     odom_index = np.arange(0, log.t_s.size, odom_every)
 
-    # 3. The bag, written chunk by chunk in stamp order (bounded memory). Ray casting releases the
-    #    GIL, so the next sweeps are cast in a worker thread while this one is measured and written.
+    # 3. The bag, written chunk by chunk in stamp order (bounded memory).
     topics = cfg.topics
     sweep_starts = [s for s in _grid_times(0.0, duration_s + 1e-9, cfg.lidar.rate_hz)
                     if s + lidar.period_s <= duration_s + 1e-9] if cfg.lidar.enabled else []
-    pool = ThreadPoolExecutor(max_workers=1)
-    casts = deque(pool.submit(lidar.cast_moving, scene, motion, mounts["lidar_link"], s) for s in sweep_starts[:LOOKAHEAD_SWEEPS])
-    submitted = len(casts)
+    sweeps = SweepStream(lidar, scene, motion, mounts["lidar_link"], sweep_starts, EPOCH_NS, LOOKAHEAD_SWEEPS)
     biases: list[np.ndarray] = []
     counts = {"scans": 0, "points": 0, "imu": 0, "odom": 0, "scan2d": 0, "fix": 0}
-    with BagWriter(bag, fmt=cfg.bag_format, storage=cfg.bag_storage, lidar_layout=cfg.lidar.layout) as writer:
-        tf = static_transforms(mounts, cfg.tf_static, cfg.seed)
-        if tf:
-            writer.write_static_transforms(tf, EPOCH_NS)
-        chunks = int(np.ceil(duration_s / CHUNK_S - 1e-9))
-        for c in range(chunks):
-            t0, t1 = c * CHUNK_S, min((c + 1) * CHUNK_S, duration_s + 1e-9)
-            pending: list[tuple[int, int, str, object]] = []
-            if cfg.imu.enabled:
-                t = _grid_times(t0, t1, cfg.imu.rate_hz)
-                s = imu.samples(motion, t)
-                stamps = EPOCH_NS + s["stamps_ns"]
-                pending += [(int(st), 0, topics.imu, ImuSample(int(st), g, a)) for st, g, a in zip(stamps, s["gyro"], s["accel"])]
-                every = max(1, int(round(cfg.imu.rate_hz / BIAS_RATE_HZ)))
-                biases.append(np.column_stack([t, s["gyro_bias"], s["accel_bias"]])[::every])
-            if cfg.lidar.enabled:
-                for start in _grid_times(t0, t1, cfg.lidar.rate_hz):
-                    if start + lidar.period_s > duration_s + 1e-9:
-                        continue
-                    sweep = lidar.measure_moving(*casts.popleft().result())
-                    if submitted < len(sweep_starts):
-                        casts.append(pool.submit(lidar.cast_moving, scene, motion, mounts["lidar_link"], sweep_starts[submitted]))
-                        submitted += 1
-                    sweep = type(sweep)(sweep.stamp_ns + EPOCH_NS, sweep.points, sweep.point_stamps_ns + EPOCH_NS,
-                                        sweep.frame, True, sweep.intensity, sweep.ring)
-                    pending.append((sweep.stamp_ns, 1, topics.points, sweep))
-                    counts["points"] += len(sweep)
-                    if cfg.scan2d.enabled:
-                        pending.append((sweep.stamp_ns, 2, topics.scan, scan2d_from_sweep(sweep, mounts["lidar_link"], cfg.scan2d)))
-            if cfg.odometry.enabled:
-                idx = odom_index[(log.t_s[odom_index] >= t0) & (log.t_s[odom_index] < t1)]
-                for rec in odometry_records(_ns(log.t_s[idx]), ox[idx], oy[idx], oyaw[idx], ov[idx], ow[idx]):
-                    pending.append((rec.stamp_ns, 3, topics.odom, rec))
-            if cfg.gnss.enabled:
-                t = _grid_times(t0, t1, cfg.gnss.rate_hz)
-                if t.size:
-                    antenna = motion.frame_pose(t, mounts["gnss_link"])[:, :3, 3]
-                    for rec in gnss_fixes(_ns(t), antenna, cfg.gnss, rng_gnss):
-                        pending.append((rec.stamp_ns, 4, topics.fix, rec))
-            pending.sort(key=lambda item: (item[0], item[1]))
-            for stamp, _, topic, record in pending:
-                writer.write(topic, record)
-                key = {topics.imu: "imu", topics.odom: "odom", topics.scan: "scan2d", topics.fix: "fix", topics.points: "scans"}[topic]
-                counts[key] += 1
-            if progress is not None:
-                progress(t1, duration_s)
-    pool.shutdown()
+    try:
+        with BagWriter(bag, fmt=cfg.bag_format, storage=cfg.bag_storage, lidar_layout=cfg.lidar.layout) as writer:
+            tf = static_transforms(mounts, cfg.tf_static, cfg.seed)
+            if tf:
+                writer.write_static_transforms(tf, EPOCH_NS)
+            chunks = int(np.ceil(duration_s / CHUNK_S - 1e-9))
+            for c in range(chunks):
+                t0, t1 = c * CHUNK_S, min((c + 1) * CHUNK_S, duration_s + 1e-9)
+                pending: list[tuple[int, int, str, object]] = []
+                if cfg.imu.enabled:
+                    t = _grid_times(t0, t1, cfg.imu.rate_hz)
+                    s = imu.samples(motion, t)
+                    stamps = EPOCH_NS + s["stamps_ns"]
+                    pending += [(int(st), 0, topics.imu, ImuSample(int(st), g, a)) for st, g, a in zip(stamps, s["gyro"], s["accel"])]
+                    every = max(1, int(round(cfg.imu.rate_hz / BIAS_RATE_HZ)))
+                    biases.append(np.column_stack([t, s["gyro_bias"], s["accel_bias"]])[::every])
+                if cfg.lidar.enabled:
+                    for start in _grid_times(t0, t1, cfg.lidar.rate_hz):
+                        if start + lidar.period_s > duration_s + 1e-9:
+                            continue
+                        sweep = sweeps.next()
+                        pending.append((sweep.stamp_ns, 1, topics.points, sweep))
+                        counts["points"] += len(sweep)
+                        if cfg.scan2d.enabled:
+                            pending.append((sweep.stamp_ns, 2, topics.scan, scan2d_from_sweep(sweep, mounts["lidar_link"], cfg.scan2d)))
+                if cfg.odometry.enabled:
+                    idx = odom_index[(log.t_s[odom_index] >= t0) & (log.t_s[odom_index] < t1)]
+                    for rec in odometry_records(_ns(log.t_s[idx]), ox[idx], oy[idx], oyaw[idx], ov[idx], ow[idx]):
+                        pending.append((rec.stamp_ns, 3, topics.odom, rec))
+                if cfg.gnss.enabled:
+                    t = _grid_times(t0, t1, cfg.gnss.rate_hz)
+                    if t.size:
+                        antenna = motion.frame_pose(t, mounts["gnss_link"])[:, :3, 3]
+                        for rec in gnss_fixes(_ns(t), antenna, cfg.gnss, rng_gnss):
+                            pending.append((rec.stamp_ns, 4, topics.fix, rec))
+                pending.sort(key=lambda item: (item[0], item[1]))
+                for stamp, _, topic, record in pending:
+                    writer.write(topic, record)
+                    key = {topics.imu: "imu", topics.odom: "odom", topics.scan: "scan2d", topics.fix: "fix", topics.points: "scans"}[topic]
+                    counts[key] += 1
+                if progress is not None:
+                    progress(t1, duration_s)
+    finally:
+        sweeps.close()
 
     # 4. Ground truth: base_link and every sensor frame, at true times on a fixed grid.
     t_gt = _grid_times(0.0, duration_s + 1e-9, cfg.ground_truth_rate_hz)

@@ -43,10 +43,11 @@ _SCENARIO_SETTINGS = {
 }
 
 
-def _merge(base: dict, extra: dict) -> dict:
+def merge_settings(base: dict, extra: dict) -> dict:
+    """`base` with `extra` laid over it, nested mappings merged key by key."""
     out = dict(base)
     for key, value in extra.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+        out[key] = merge_settings(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
     return out
 
 
@@ -55,7 +56,7 @@ def scenario_config(name: str, config_path=None, duration_s: float | None = None
     """The settings of scenario `name`, overridden by the YAML file `config_path`, then the arguments."""
     if name not in SCENARIOS:
         raise ConfigError(f"unknown scenario '{name}' (known: {', '.join(SCENARIOS)})")
-    settings = _merge({"scenario": name}, _SCENARIO_SETTINGS[name])
+    settings = merge_settings({"scenario": name}, _SCENARIO_SETTINGS[name])
     if config_path is not None:
         path = Path(config_path)
         if not path.is_file():
@@ -66,7 +67,7 @@ def scenario_config(name: str, config_path=None, duration_s: float | None = None
             raise ConfigError(f"config file {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
         if not isinstance(extra, dict):
             raise ConfigError(f"config file {path} must hold a mapping of settings")
-        settings = _merge(settings, extra)
+        settings = merge_settings(settings, extra)
     settings["seed"] = seed
     settings["bag_format"] = bag_format
     if duration_s is not None:
