@@ -15,7 +15,7 @@ class ScanConfig:
     map_voxel_m: float = 0.3          # KISS-ICP would take max_range/100 = 0.6 m: trunks would vanish
     insert_voxel_m: float = 0.15      # points added to the map per scan
     source_voxel_m: float = 0.3       # points registered per scan
-    max_points_per_voxel: int = 20
+    max_points_per_voxel: int = 8     # inserts come 0.15 m apart: at most 8 fit a 0.3 m voxel
     min_points: int = 50              # fewer usable points than this: the scan is rejected
 
     def __post_init__(self):
@@ -40,8 +40,9 @@ class IcpConfig:
     threads: int = 2
     point_sigma_m: float = 0.05       # point-to-plane noise of one correspondence
     correlation_points: float = 20.0  # neighbouring correspondences are not independent: count one per this many
-    hessian_points: int = 1500        # subsample of the scan that gives the information matrix
-    index_refresh_scans: int = 5      # rebuild the map's KD-tree and normals this often
+    hessian_points: int = 1200        # subsample of the scan that is registered and gives the information
+    index_refresh_scans: int = 10     # rebuild the map's KD-tree this often
+    index_radius_m: float = 40.0      # around the robot
     normal_neighbours: int = 10
     degenerate_ratio: float = 0.02    # translation eigenvalue ratio below this: degenerate scan
 

@@ -77,7 +77,7 @@ class ScanMatcher:
         else:
             T = T_guess
         if self._index is None or self._since_refresh >= self.icp.index_refresh_scans:
-            self._refresh_index()
+            self._refresh_index(T_guess[:3, 3])
         sub = source
         if len(source) > self.icp.hessian_points:
             sub = source[self._rng.choice(len(source), self.icp.hessian_points, replace=False)]
@@ -136,10 +136,12 @@ class ScanMatcher:
         """(M, 3) world points of the local map."""
         return np.asarray(self._map._point_cloud())
 
-    def _refresh_index(self) -> None:
+    def _refresh_index(self, centre: np.ndarray) -> None:
         from scipy.spatial import cKDTree
 
-        pts = np.asarray(self._kp._voxel_down_sample(self._map._point_cloud(), self.scan.insert_voxel_m))
+        pts = np.asarray(self._map._point_cloud())
+        near = np.abs(pts - centre).max(axis=1) < self.icp.index_radius_m  # only what this scan can reach
+        pts = np.asarray(self._kp._voxel_down_sample(self._kp._Vector3dVector(pts[near]), self.scan.insert_voxel_m))
         self._index = cKDTree(pts)
         self._map_points = pts
         self._normals = np.full((len(pts), 3), np.nan)  # filled on first use: few map points are ever matched
