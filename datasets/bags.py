@@ -4,26 +4,25 @@ Everything goes through rosbags (`AnyReader`); messages are read one at a time, 
 bounded whatever the bag's length. Every failure of the underlying readers, including the bare
 assertions rosbags raises on some malformed files, becomes a one-line `DatasetError` naming the
 file. A ROS 1 bag whose index records are damaged or missing is read anyway: its index is rebuilt
-by scanning the chunks (what `rosbag reindex` does), see `_ReindexedRos1Reader`.
+by scanning the chunks, see `datasets.ros1_recovery`.
 """
 
 from __future__ import annotations
 
-import os
 import sqlite3
 import struct
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator
-from io import BytesIO
 from pathlib import Path
 from typing import Any, NamedTuple
 
 from datasets.errors import DatasetError, TopicError
 from datasets.messages import CONVERTERS, KIND_OF, tfmessage_to_transforms
+from datasets.ros1_recovery import open_ros1, starts_with_ros1_magic
+from datasets.rosbags_errors import one_line, reader_errors
 from datasets.tf import TfTree
 
 KINDS = ("lidar", "imu", "odom", "scan", "pose", "fix")
-_ROS1_MAGIC = b"#ROSBAG V2.0\n"
 _PROGRESS_STEPS = 200  # progress callbacks per pass, at most
 
 
@@ -33,134 +32,6 @@ class TopicInfo(NamedTuple):
     name: str
     msgtype: str
     count: int
-
-
-def _reader_errors() -> tuple[type[BaseException], ...]:
-    """Everything rosbags (and the libraries beneath it) raises on unreadable input."""
-    from rosbags.highlevel import AnyReaderError
-    from rosbags.rosbag1 import ReaderError as Ros1ReaderError
-    from rosbags.rosbag2 import ReaderError as Ros2ReaderError
-    from rosbags.serde import SerdeError
-
-    errors = [AnyReaderError, Ros1ReaderError, Ros2ReaderError, SerdeError, AssertionError, struct.error,
-              sqlite3.Error, KeyError, IndexError, ValueError, EOFError, OSError, RuntimeError,
-              ArithmeticError, TypeError,
-              MemoryError]  # a corrupt length field can ask for an absurd allocation
-    try:
-        import apsw  # rosbags' sqlite3 storage
-
-        errors.append(apsw.Error)
-    except ImportError:
-        pass
-    return tuple(errors)
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split()) or type(exc).__name__
-    return text[:300]
-
-
-# --- ROS 1 index rebuilding -------------------------------------------------------------------
-
-def _rebuilt_ros1_reader_class():
-    """A rosbags ROS 1 reader whose `open` rebuilds the index from the chunks instead of trusting
-    the index records at the end of the file."""
-    from rosbags.interfaces import Connection, ConnectionExtRosbag1, MessageDefinition, MessageDefinitionFormat
-    from rosbags.rosbag1 import Reader
-    from rosbags.rosbag1.reader import (
-        Chunk, ChunkInfo, Header, IndexData, ReaderError, RecordType, decompressors, normalize, read_uint32,
-    )
-    from rosbags.typesys.msg import normalize_msgtype
-
-    class ReindexedRos1Reader(Reader):
-        def _connection(self, header, bio) -> Connection:
-            conn_id = header.get_uint32("conn")
-            topic = normalize(header.get_string("topic"))
-            data = Header.read(bio)
-            latching = data.get_string("latching") if "latching" in data else None
-            # Bags from before ROS Diamondback define Header as roslib/Header.
-            msgdef = data.get_string("message_definition").replace("MSG: roslib/Header\n", "MSG: std_msgs/Header\n")
-            return Connection(
-                conn_id, topic, normalize_msgtype(data.get_string("type")),
-                MessageDefinition(MessageDefinitionFormat.MSG, msgdef),
-                data.get_string("md5sum"), 0,
-                ConnectionExtRosbag1(data.get_string("callerid") if "callerid" in data else None,
-                                     int(latching) if latching not in (None, "") else None),
-                self,
-            )
-
-        def _scan_chunk(self, chunk_pos: int, raw: bytes, connections: dict, indexes: dict) -> tuple[int, int]:
-            bio = BytesIO(raw)
-            start, end = 2**63 - 1, 0
-            while bio.tell() < len(raw):
-                offset = bio.tell()
-                header = Header.read(bio)
-                op = header.get_uint8("op")
-                if op == RecordType.CONNECTION:
-                    conn = self._connection(header, bio)
-                    connections.setdefault(conn.id, conn)
-                elif op == RecordType.MSGDATA:
-                    time = header.get_time("time")
-                    indexes[header.get_uint32("conn")].append(IndexData(time, chunk_pos, offset))
-                    start, end = min(start, time), max(end, time + 1)
-                    bio.seek(read_uint32(bio), os.SEEK_CUR)
-                else:
-                    bio.seek(read_uint32(bio), os.SEEK_CUR)
-            return start, end
-
-        def open(self) -> None:
-            try:
-                self._rebuild_index()
-            except BaseException:
-                if self.bio is not None:
-                    self.bio.close()
-                    self.bio = None
-                raise
-
-        def _rebuild_index(self) -> None:
-            self.bio = self.path.open("rb")
-            size = os.fstat(self.bio.fileno()).st_size
-            self.bio.readline()
-            connections: dict[int, Connection] = {}
-            indexes: dict[int, list] = defaultdict(list)
-            while self.bio.tell() < size:
-                pos = self.bio.tell()
-                try:
-                    header = Header.read(self.bio)
-                    op = header.get_uint8("op")
-                    datasize = read_uint32(self.bio)
-                except ReaderError as exc:
-                    if self.bio.tell() >= size:
-                        raise DatasetError(f"truncated ROS 1 bag: record at byte {pos} is cut off by the end of the file ({size} bytes)") from None
-                    raise DatasetError(f"corrupt ROS 1 bag: record at byte {pos} cannot be read ({_one_line(exc)})") from None
-                datapos = self.bio.tell()
-                if op == RecordType.IDXDATA:
-                    # The record's own length is what breaks in damaged bags: the spec fixes it
-                    # at 12 bytes (time + offset) per indexed message.
-                    datasize = 12 * header.get_uint32("count")
-                elif op == RecordType.CHUNK_INFO:
-                    datasize = 8 * header.get_uint32("count")
-                if datapos + datasize > size:
-                    raise DatasetError(
-                        f"truncated ROS 1 bag: record at byte {pos} is cut off by the end of the file ({size} bytes)")
-                if op == RecordType.CHUNK:
-                    compression = header.get_string("compression")
-                    if compression not in decompressors:
-                        raise DatasetError(f"chunk at byte {pos} uses unsupported compression '{compression}'")
-                    chunk = Chunk(datasize, datapos, decompressors[compression])
-                    self.chunks[pos] = chunk
-                    raw = chunk.decompressor(self.bio.read(datasize))
-                    start, end = self._scan_chunk(pos, raw, connections, indexes)
-                    self.chunk_infos.append(ChunkInfo(pos, start, end, {}))
-                elif op == RecordType.CONNECTION:
-                    self.bio.seek(datapos - 4)  # its data is itself a length-prefixed header
-                    conn = self._connection(header, self.bio)
-                    connections.setdefault(conn.id, conn)
-                self.bio.seek(datapos + datasize)
-            self.indexes = {cid: sorted(indexes[cid]) for cid in connections}
-            self.connections = [conn._replace(msgcount=len(self.indexes[cid])) for cid, conn in sorted(connections.items())]
-
-    return ReindexedRos1Reader
 
 
 # --- MCAP per-channel time spans --------------------------------------------------------------
@@ -218,57 +89,17 @@ def _ros2_target(path: Path) -> Path:
     return path
 
 
-def _starts_with_ros1_magic(path: Path) -> bool:
-    with path.open("rb") as bio:
-        return bio.read(len(_ROS1_MAGIC)) == _ROS1_MAGIC
-
-
-def _check_ros1_header(path: Path) -> None:
-    from rosbags.rosbag1.reader import Header, RecordType, ReaderError
-
-    size = path.stat().st_size
-    with path.open("rb") as bio:
-        magic = bio.read(len(_ROS1_MAGIC))
-        if magic != _ROS1_MAGIC:
-            if not magic:
-                raise DatasetError(f"{path}: empty file, not a ROS 1 bag")
-            raise DatasetError(f"{path}: not a ROS 1 bag (no '#ROSBAG V2.0' header)")
-        try:
-            header = Header.read(bio, RecordType.BAGHEADER)
-            index_pos = header.get_uint64("index_pos")
-        except ReaderError as exc:
-            raise DatasetError(f"{path}: truncated or corrupt ROS 1 bag header ({_one_line(exc)})") from None
-    if index_pos > size:
-        raise DatasetError(f"{path}: truncated ROS 1 bag: index expected at byte {index_pos}, file has {size} bytes")
-
-
 def _open_any_reader(path: Path):
     """An open AnyReader on `path`, with the index rebuilt for damaged ROS 1 bags."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    errors = _reader_errors()
-    if path.is_file() and path.suffix != ".bag" and _starts_with_ros1_magic(path):
+    errors = reader_errors()
+    if path.is_file() and path.suffix != ".bag" and starts_with_ros1_magic(path):
         # rosbags picks the ROS version by suffix (a recorder's leftover `x.bag.active`, say)
         raise DatasetError(f"{path}: a ROS 1 bag without the .bag suffix; rename it to end in .bag")
     if path.is_file() and path.suffix == ".bag":
-        _check_ros1_header(path)
-        reader = AnyReader([path])
-        try:
-            reader.open()
-            return reader, None
-        except errors as exc:
-            index_problem = _one_line(exc) if str(exc) else f"{type(exc).__name__} in the index records"
-        reader = AnyReader([path])
-        reader.readers = [_rebuilt_ros1_reader_class()(path)]
-        try:
-            reader.open()
-        except DatasetError as exc:
-            raise DatasetError(f"{path}: {exc}") from None
-        except errors as exc:
-            raise DatasetError(f"{path}: unreadable ROS 1 bag ({index_problem}); rebuilding its index from the chunks "
-                               f"failed too ({_one_line(exc)})") from None
-        return reader, f"index unreadable ({index_problem}); rebuilt from the chunks"
+        return open_ros1(path)
 
     if path.name == "metadata.yaml":
         path = path.parent
@@ -284,7 +115,7 @@ def _open_any_reader(path: Path):
 
 
 def _ros2_problem(exc: BaseException) -> str:
-    text = _one_line(exc)
+    text = one_line(exc)
     if "end magic" in text:
         return f"truncated MCAP file ({text})"
     if "malformed" in text:
@@ -408,7 +239,7 @@ class BagReader:
         last = self.end_ns if stop is None else min(stop - 1, self.end_ns)
         total_s = max((last - first) / 1e9, 0.0)
         step_s, next_report = total_s / _PROGRESS_STEPS, 0.0
-        errors = _reader_errors()
+        errors = reader_errors()
         reader = self._reader
         count = 0
         stream = reader.messages(connections=connections, start=start, stop=stop)
@@ -422,7 +253,7 @@ class BagReader:
             except DatasetError:
                 raise
             except errors as exc:
-                raise DatasetError(f"{self.path}: cannot read message {count + 1} ({_one_line(exc)})") from None
+                raise DatasetError(f"{self.path}: cannot read message {count + 1} ({one_line(exc)})") from None
             count += 1
             if progress is not None and (log_ns - first) / 1e9 >= next_report:
                 progress((log_ns - first) / 1e9, total_s)
@@ -445,7 +276,7 @@ class BagReader:
             try:
                 record = convert(message)
             except (DatasetError, ValueError, TypeError, AttributeError) as exc:
-                raise DatasetError(f"{self.path}: {topic} at {(log_ns - self.start_ns) / 1e9:.3f} s: {_one_line(exc)}") from None
+                raise DatasetError(f"{self.path}: {topic} at {(log_ns - self.start_ns) / 1e9:.3f} s: {one_line(exc)}") from None
             yield topic, record
 
     def static_transforms(self) -> TfTree:
@@ -482,8 +313,8 @@ class BagReader:
                         spans[name] = (min(old[0], lo), max(old[1], hi))
                 return spans
             except sqlite3.Error as exc:
-                raise DatasetError(f"{self.path}: cannot read the message table ({_one_line(exc)})") from None
-        errors = _reader_errors()
+                raise DatasetError(f"{self.path}: cannot read the message table ({one_line(exc)})") from None
+        errors = reader_errors()
         try:
             mcap = _mcap_spans(owner)
         except errors:
@@ -495,7 +326,7 @@ class BagReader:
                 lo, hi = spans.get(conn.topic, (log_ns, log_ns))
                 spans[conn.topic] = (min(lo, log_ns), max(hi, log_ns))
         except errors as exc:
-            raise DatasetError(f"{self.path}: cannot read messages ({_one_line(exc)})") from None
+            raise DatasetError(f"{self.path}: cannot read messages ({one_line(exc)})") from None
         return spans
 
     def _db3_files(self) -> list[Path]:

@@ -1,0 +1,170 @@
+"""ROS 1 bags that rosbags cannot open as they are: header checks, and an index rebuilt from the chunks.
+
+A recorder that dies, or a copy cut short, leaves the index records at the end of a `.bag`
+damaged or missing while the chunks before them hold every message. `open_ros1` first lets
+rosbags read the index; when that fails it scans the chunks instead (what `rosbag reindex` does)
+and says so in the note it returns.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import defaultdict
+from io import BytesIO
+from pathlib import Path
+
+from datasets.errors import DatasetError
+from datasets.rosbags_errors import one_line, reader_errors
+
+ROS1_MAGIC = b"#ROSBAG V2.0\n"
+
+
+def starts_with_ros1_magic(path: Path) -> bool:
+    """Whether the file begins with the ROS 1 bag magic line, whatever its suffix."""
+    with path.open("rb") as bio:
+        return bio.read(len(ROS1_MAGIC)) == ROS1_MAGIC
+
+
+def _check_header(path: Path) -> None:
+    """DatasetError for an empty file, a missing magic line, an unreadable bag header or an index past the end."""
+    from rosbags.rosbag1.reader import Header, RecordType, ReaderError
+
+    size = path.stat().st_size
+    with path.open("rb") as bio:
+        magic = bio.read(len(ROS1_MAGIC))
+        if magic != ROS1_MAGIC:
+            if not magic:
+                raise DatasetError(f"{path}: empty file, not a ROS 1 bag")
+            raise DatasetError(f"{path}: not a ROS 1 bag (no '#ROSBAG V2.0' header)")
+        try:
+            header = Header.read(bio, RecordType.BAGHEADER)
+            index_pos = header.get_uint64("index_pos")
+        except ReaderError as exc:
+            raise DatasetError(f"{path}: truncated or corrupt ROS 1 bag header ({one_line(exc)})") from None
+    if index_pos > size:
+        raise DatasetError(f"{path}: truncated ROS 1 bag: index expected at byte {index_pos}, file has {size} bytes")
+
+
+def _rebuilt_reader_class():
+    """A rosbags ROS 1 reader whose `open` rebuilds the index from the chunks instead of trusting
+    the index records at the end of the file."""
+    from rosbags.interfaces import Connection, ConnectionExtRosbag1, MessageDefinition, MessageDefinitionFormat
+    from rosbags.rosbag1 import Reader
+    from rosbags.rosbag1.reader import (
+        Chunk, ChunkInfo, Header, IndexData, ReaderError, RecordType, decompressors, normalize, read_uint32,
+    )
+    from rosbags.typesys.msg import normalize_msgtype
+
+    class ReindexedRos1Reader(Reader):
+        def _connection(self, header, bio) -> Connection:
+            conn_id = header.get_uint32("conn")
+            topic = normalize(header.get_string("topic"))
+            data = Header.read(bio)
+            latching = data.get_string("latching") if "latching" in data else None
+            # Bags from before ROS Diamondback define Header as roslib/Header.
+            msgdef = data.get_string("message_definition").replace("MSG: roslib/Header\n", "MSG: std_msgs/Header\n")
+            return Connection(
+                conn_id, topic, normalize_msgtype(data.get_string("type")),
+                MessageDefinition(MessageDefinitionFormat.MSG, msgdef),
+                data.get_string("md5sum"), 0,
+                ConnectionExtRosbag1(data.get_string("callerid") if "callerid" in data else None,
+                                     int(latching) if latching not in (None, "") else None),
+                self,
+            )
+
+        def _scan_chunk(self, chunk_pos: int, raw: bytes, connections: dict, indexes: dict) -> tuple[int, int]:
+            bio = BytesIO(raw)
+            start, end = 2**63 - 1, 0
+            while bio.tell() < len(raw):
+                offset = bio.tell()
+                header = Header.read(bio)
+                op = header.get_uint8("op")
+                if op == RecordType.CONNECTION:
+                    conn = self._connection(header, bio)
+                    connections.setdefault(conn.id, conn)
+                elif op == RecordType.MSGDATA:
+                    time = header.get_time("time")
+                    indexes[header.get_uint32("conn")].append(IndexData(time, chunk_pos, offset))
+                    start, end = min(start, time), max(end, time + 1)
+                    bio.seek(read_uint32(bio), os.SEEK_CUR)
+                else:
+                    bio.seek(read_uint32(bio), os.SEEK_CUR)
+            return start, end
+
+        def open(self) -> None:
+            try:
+                self._rebuild_index()
+            except BaseException:
+                if self.bio is not None:
+                    self.bio.close()
+                    self.bio = None
+                raise
+
+        def _rebuild_index(self) -> None:
+            self.bio = self.path.open("rb")
+            size = os.fstat(self.bio.fileno()).st_size
+            self.bio.readline()
+            connections: dict[int, Connection] = {}
+            indexes: dict[int, list] = defaultdict(list)
+            while self.bio.tell() < size:
+                pos = self.bio.tell()
+                try:
+                    header = Header.read(self.bio)
+                    op = header.get_uint8("op")
+                    datasize = read_uint32(self.bio)
+                except ReaderError as exc:
+                    if self.bio.tell() >= size:
+                        raise DatasetError(f"truncated ROS 1 bag: record at byte {pos} is cut off by the end of the file ({size} bytes)") from None
+                    raise DatasetError(f"corrupt ROS 1 bag: record at byte {pos} cannot be read ({one_line(exc)})") from None
+                datapos = self.bio.tell()
+                if op == RecordType.IDXDATA:
+                    # The record's own length is what breaks in damaged bags: the spec fixes it
+                    # at 12 bytes (time + offset) per indexed message.
+                    datasize = 12 * header.get_uint32("count")
+                elif op == RecordType.CHUNK_INFO:
+                    datasize = 8 * header.get_uint32("count")
+                if datapos + datasize > size:
+                    raise DatasetError(
+                        f"truncated ROS 1 bag: record at byte {pos} is cut off by the end of the file ({size} bytes)")
+                if op == RecordType.CHUNK:
+                    compression = header.get_string("compression")
+                    if compression not in decompressors:
+                        raise DatasetError(f"chunk at byte {pos} uses unsupported compression '{compression}'")
+                    chunk = Chunk(datasize, datapos, decompressors[compression])
+                    self.chunks[pos] = chunk
+                    raw = chunk.decompressor(self.bio.read(datasize))
+                    start, end = self._scan_chunk(pos, raw, connections, indexes)
+                    self.chunk_infos.append(ChunkInfo(pos, start, end, {}))
+                elif op == RecordType.CONNECTION:
+                    self.bio.seek(datapos - 4)  # its data is itself a length-prefixed header
+                    conn = self._connection(header, self.bio)
+                    connections.setdefault(conn.id, conn)
+                self.bio.seek(datapos + datasize)
+            self.indexes = {cid: sorted(indexes[cid]) for cid in connections}
+            self.connections = [conn._replace(msgcount=len(self.indexes[cid])) for cid, conn in sorted(connections.items())]
+
+    return ReindexedRos1Reader
+
+
+def open_ros1(path: Path):
+    """(open AnyReader on the `.bag` at `path`, note or None): the note says when the index was rebuilt."""
+    from rosbags.highlevel import AnyReader
+
+    errors = reader_errors()
+    _check_header(path)
+    reader = AnyReader([path])
+    try:
+        reader.open()
+        return reader, None
+    except errors as exc:
+        index_problem = one_line(exc) if str(exc) else f"{type(exc).__name__} in the index records"
+    reader = AnyReader([path])
+    reader.readers = [_rebuilt_reader_class()(path)]
+    try:
+        reader.open()
+    except DatasetError as exc:
+        raise DatasetError(f"{path}: {exc}") from None
+    except errors as exc:
+        raise DatasetError(f"{path}: unreadable ROS 1 bag ({index_problem}); rebuilding its index from the chunks "
+                           f"failed too ({one_line(exc)})") from None
+    return reader, f"index unreadable ({index_problem}); rebuilt from the chunks"
