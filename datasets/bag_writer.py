@@ -15,6 +15,7 @@ from typing import Any, Callable
 import numpy as np
 
 from datasets.errors import DatasetError
+from datasets.pointcloud import point_dtype
 from datasets.records import (
     GnssFix, ImuSample, LaserScan2D, LidarScan, PoseStamped, StaticTransform, WheelOdometry,
 )
@@ -22,7 +23,6 @@ from datasets.transforms import to_xyz_quat_xyzw
 
 # sensor_msgs/PointField datatypes
 INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
-_NUMPY_OF = {INT8: "i1", UINT8: "u1", INT16: "i2", UINT16: "u2", INT32: "i4", UINT32: "u4", FLOAT32: "f4", FLOAT64: "f8"}
 
 # name -> (fields as (name, offset, datatype), point_step). Offsets copy the drivers' own layouts,
 # padding included (velodyne's PCL-aligned points leave gaps; robosense packs a float64 unaligned).
@@ -48,12 +48,7 @@ _TF_MESSAGE_ROS1 = "geometry_msgs/TransformStamped[] transforms\n"
 def layout_dtype(layout: str) -> np.dtype:
     """The little-endian numpy structured dtype of one vendor layout (itemsize = point_step)."""
     fields, step = LIDAR_LAYOUTS[layout]
-    return np.dtype({
-        "names": [f[0] for f in fields],
-        "formats": ["<" + _NUMPY_OF[f[2]] for f in fields],
-        "offsets": [f[1] for f in fields],
-        "itemsize": step,
-    })
+    return point_dtype(tuple((name, offset, datatype, 1) for name, offset, datatype in fields), step, False)
 
 
 def _typestore(fmt: str):

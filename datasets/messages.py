@@ -11,29 +11,32 @@ from typing import Any, Callable
 import numpy as np
 
 from datasets.errors import DatasetError
-from datasets.pointcloud import decode_pointcloud2
+from datasets.pointcloud import decode_pointcloud2, stamp_ns
 from datasets.records import (
     GnssFix, ImuSample, LaserScan2D, PoseStamped, StaticTransform, WheelOdometry,
 )
 from datasets.transforms import from_xyz_quat_xyzw
 
 
-def stamp_ns(header) -> int:
-    """header.stamp as integer nanoseconds."""
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
-
-
 def _xyz(v) -> list[float]:
     return [v.x, v.y, v.z]
 
 
-def _pose_T(pose) -> np.ndarray:
-    q = pose.orientation
-    quat = np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
+def _rigid_T(translation, rotation) -> tuple[np.ndarray | None, np.ndarray]:
+    """(4, 4) from a Point/Vector3 and a Quaternion message, the quaternion normalised, or None
+    when it is zero or not finite; and the quaternion (x, y, z, w) as read."""
+    quat = np.array([rotation.x, rotation.y, rotation.z, rotation.w], dtype=np.float64)
     norm = np.linalg.norm(quat)
     if not np.isfinite(norm) or norm < 1e-9:
+        return None, quat
+    return from_xyz_quat_xyzw(_xyz(translation), quat / norm), quat
+
+
+def _pose_T(pose) -> np.ndarray:
+    T, quat = _rigid_T(pose.position, pose.orientation)
+    if T is None:
         raise DatasetError(f"pose quaternion (x,y,z,w) {quat.tolist()} is not a rotation")
-    return from_xyz_quat_xyzw(_xyz(pose.position), quat / norm)
+    return T
 
 
 def imu_to_record(msg) -> ImuSample:
@@ -72,12 +75,9 @@ def tfmessage_to_transforms(msg) -> list[StaticTransform]:
     """Each TransformStamped as `T_parent_child` (parent = header.frame_id, leading '/' removed)."""
     out = []
     for tr in msg.transforms:
-        r = tr.transform.rotation
-        quat = np.array([r.x, r.y, r.z, r.w], dtype=np.float64)
-        norm = np.linalg.norm(quat)
-        if not np.isfinite(norm) or norm < 1e-9:
+        T, _ = _rigid_T(tr.transform.translation, tr.transform.rotation)
+        if T is None:
             raise DatasetError(f"transform {tr.header.frame_id} -> {tr.child_frame_id} has no valid rotation")
-        T = from_xyz_quat_xyzw(_xyz(tr.transform.translation), quat / norm)
         out.append(StaticTransform(tr.header.frame_id.lstrip("/"), tr.child_frame_id.lstrip("/"), T))
     return out
 

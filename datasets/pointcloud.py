@@ -65,7 +65,9 @@ def _field_key(msg) -> tuple:
 
 
 @lru_cache(maxsize=64)
-def _dtype(fields: tuple, point_step: int, bigendian: bool) -> np.dtype:
+def point_dtype(fields: tuple, point_step: int, bigendian: bool) -> np.dtype:
+    """Structured dtype of one point (itemsize = point_step) from PointField-like
+    ((name, offset, datatype, count), ...); count-0, unnamed and repeated fields are skipped."""
     order = ">" if bigendian else "<"
     names, formats, offsets = [], [], []
     for name, offset, datatype, count in fields:
@@ -87,7 +89,7 @@ def _dtype(fields: tuple, point_step: int, bigendian: bool) -> np.dtype:
 
 def cloud_dtype(msg) -> np.dtype:
     """The structured dtype of one point (itemsize = point_step), from the message's fields."""
-    return _dtype(_field_key(msg), int(msg.point_step), bool(msg.is_bigendian))
+    return point_dtype(_field_key(msg), int(msg.point_step), bool(msg.is_bigendian))
 
 
 def structured_points(msg) -> np.ndarray:
@@ -141,8 +143,9 @@ def _classify(name: str, datatype: int, values: np.ndarray, header_s: float) -> 
     return None
 
 
-def _header_ns(msg) -> int:
-    return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+def stamp_ns(header) -> int:
+    """header.stamp as integer nanoseconds."""
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
 def detect_time_field(msg, points: np.ndarray | None = None) -> TimeField | None:
@@ -158,7 +161,7 @@ def detect_time_field(msg, points: np.ndarray | None = None) -> TimeField | None
         return None
     sample = values[:: max(1, values.shape[0] // 256)].astype(np.float64)
     sample = sample[np.isfinite(sample)]
-    found = _classify(name, types[name], sample, _header_ns(msg) / 1e9)
+    found = _classify(name, types[name], sample, stamp_ns(msg.header) / 1e9)
     if found is None:
         return None
     return TimeField(name, TYPE_NAMES[types[name]], found[0], found[1])
@@ -188,7 +191,7 @@ def decode_pointcloud2(msg) -> LidarScan:
     if missing:
         raise DatasetError(f"PointCloud2 has no '{missing[0]}' field (fields: {', '.join(field_names(msg))})")
     cloud = structured_points(msg)
-    header_ns = _header_ns(msg)
+    header_ns = stamp_ns(msg.header)
     n = cloud.shape[0]
     x, y, z = cloud["x"], cloud["y"], cloud["z"]
     points = np.empty((n, 3))
