@@ -17,19 +17,25 @@ from datasets.transforms import make_T, to_xyz_quat_xyzw
 _GRAVITY_SAMPLES = 200  # IMU messages averaged for the gravity check
 
 
-def _rate(count: int, first_ns: int, last_ns: int) -> tuple[float | None, float]:
+def _topic_entry(kind: str | None, msgtype: str, count: int, first_ns: int, last_ns: int) -> dict:
+    """Type, kind, count, mean rate (None below two messages) and time span of one topic."""
     duration_s = (last_ns - first_ns) / 1e9
     rate = (count - 1) / duration_s if count > 1 and duration_s > 0 else None
-    return rate, duration_s
+    return {"msgtype": msgtype, "kind": kind, "count": count,
+            "rate_hz": None if rate is None else round(rate, 4), "duration_s": round(duration_s, 6)}
+
+
+def _first_message(bag, topic: str):
+    first = bag.first_messages(topic, 1)
+    return first[0][1] if first else None
 
 
 def _lidar_details(bag, topic: str) -> dict:
     from datasets.pointcloud import TIME_FIELDS, TYPE_NAMES, detect_time_field, field_names
 
-    first = bag.first_messages(topic, 1)
-    if not first:
+    msg = _first_message(bag, topic)
+    if msg is None:
         return {}
-    msg = first[0][1]
     field = detect_time_field(msg)
     names = field_names(msg)
     candidate = next((name for name in TIME_FIELDS if name in names), None)
@@ -73,10 +79,9 @@ def _imu_details(bag, topic: str) -> dict:
 
 
 def _frame_details(bag, topic: str) -> dict:
-    first = bag.first_messages(topic, 1)
-    if not first:
+    msg = _first_message(bag, topic)
+    if msg is None:
         return {}
-    msg = first[0][1]
     out = {"frame": msg.header.frame_id}
     if hasattr(msg, "child_frame_id"):
         out["child_frame"] = msg.child_frame_id
@@ -112,10 +117,8 @@ def describe_bag(path: Path) -> dict:
         topics: dict[str, Any] = {}
         for name, info in bag.topics.items():
             first_ns, last_ns = spans.get(name, (bag.start_ns, bag.start_ns))
-            rate, duration_s = _rate(info.count, first_ns, last_ns)
             kind = bag.kind_of(name)
-            entry = {"msgtype": info.msgtype, "kind": kind, "count": info.count,
-                     "rate_hz": None if rate is None else round(rate, 4), "duration_s": round(duration_s, 6)}
+            entry = _topic_entry(kind, info.msgtype, info.count, first_ns, last_ns)
             if info.count and kind == "lidar":
                 entry.update(_lidar_details(bag, name))
             elif info.count and kind == "imu":
@@ -233,11 +236,20 @@ def _series_entry(kind: str, msgtype: str, stamps_ns: np.ndarray, extra: dict | 
     stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
     count = int(stamps_ns.shape[0])
     first, last = (int(stamps_ns.min()), int(stamps_ns.max())) if count else (0, 0)
-    rate, duration_s = _rate(count, first, last)
-    entry = {"msgtype": msgtype, "kind": kind, "count": count,
-             "rate_hz": None if rate is None else round(rate, 4), "duration_s": round(duration_s, 6)}
+    entry = _topic_entry(kind, msgtype, count, first, last)
     entry.update(extra or {})
     return entry
+
+
+def _series_report(path: Path, fmt: str, time_source: str, stamps_ns, topics: dict, statics: list,
+                   notes: list) -> dict:
+    """The report of a log or frame folder (topics from `_series_entry`, stamps_ns (N,) of every record)."""
+    stamps_ns = np.asarray(stamps_ns)
+    start_ns, end_ns = int(stamps_ns.min()), int(stamps_ns.max())
+    return {"path": str(path), "format": fmt, "time_source": time_source,
+            "start_ns": start_ns, "end_ns": end_ns, "duration_s": round((end_ns - start_ns) / 1e9, 6),
+            "message_count": int(sum(e["count"] for e in topics.values())), "topics": topics,
+            "static_transforms": statics, "notes": notes}
 
 
 def _reader_module(name: str, what: str):
@@ -265,11 +277,7 @@ def describe_carmen(path: Path) -> dict:
         raise DatasetError(f"{path}: CARMEN log holds no laser or odometry records")
     stamps = np.concatenate([[r.stamp_ns for r in series] for series in (log.scans, log.rear_scans, log.odometry) if series])
     notes = [f"skipped {count} {kind} lines" for kind, count in sorted(log.skipped.items())]
-    return {"path": str(path), "format": "CARMEN log", "time_source": log.timestamp_source,
-            "start_ns": int(stamps.min()), "end_ns": int(stamps.max()),
-            "duration_s": round((int(stamps.max()) - int(stamps.min())) / 1e9, 6),
-            "message_count": int(sum(e["count"] for e in topics.values())), "topics": topics,
-            "static_transforms": [], "notes": notes}
+    return _series_report(path, "CARMEN log", log.timestamp_source, stamps, topics, [], notes)
 
 
 def describe_frames(path: Path) -> dict:
@@ -297,9 +305,5 @@ def describe_frames(path: Path) -> dict:
         from datasets.tf import TfTree
 
         statics = _static_transforms(TfTree([StaticTransform("camera", frames.frame, frames.T_cam_velo)]))
-    stamps = np.asarray(frames.stamps_ns)
-    return {"path": str(path), "format": "KITTI/PCD frame folder", "time_source": frames.stamp_source,
-            "start_ns": int(stamps.min()), "end_ns": int(stamps.max()),
-            "duration_s": round((int(stamps.max()) - int(stamps.min())) / 1e9, 6),
-            "message_count": int(sum(e["count"] for e in topics.values())), "topics": topics,
-            "static_transforms": statics, "notes": [f"frame stamps: {frames.stamp_source}"]}
+    return _series_report(path, "KITTI/PCD frame folder", frames.stamp_source, frames.stamps_ns, topics, statics,
+                          [f"frame stamps: {frames.stamp_source}"])
