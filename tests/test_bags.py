@@ -99,6 +99,16 @@ def assert_same(a, b):
         assert b.frame == a.frame
 
 
+def assert_each_expected_record_was_read(got, expected) -> dict:
+    """Compare topic by topic, in order; returns {topic: records read beyond the expected ones}."""
+    by_topic = {}
+    for topic, record in got:
+        by_topic.setdefault(topic, []).append(record)
+    for topic, record in expected:
+        assert_same(record, by_topic[topic].pop(0))
+    return by_topic
+
+
 @pytest.mark.parametrize("fid", FORMAT_IDS)
 def test_every_record_type_survives_a_round_trip(written, fid):
     expected = make_records()
@@ -106,12 +116,8 @@ def test_every_record_type_survives_a_round_trip(written, fid):
         topics = ["/imu", "/points", "/scan", "/odom", "/pose", "/fix"]
         got = list(bag.records(topics))
     assert len(got) == len(expected) == 140
-    by_topic = {}
-    for topic, record in got:
-        by_topic.setdefault(topic, []).append(record)
-    for topic, record in expected:
-        assert_same(record, by_topic[topic].pop(0))
-    assert all(not rest for rest in by_topic.values())
+    unmatched = assert_each_expected_record_was_read(got, expected)
+    assert all(not rest for rest in unmatched.values())
 
 
 @pytest.mark.parametrize("fid", FORMAT_IDS)
@@ -298,11 +304,7 @@ def test_ros1_bag_with_a_malformed_index_is_read_by_rebuilding_it(tmp_path):
         got = list(bag.records(["/imu", "/points", "/scan", "/odom", "/pose", "/fix"]))
         assert bag.static_transforms().has("imu_link")
     assert len(got) == len(expected)
-    got_by_topic = {}
-    for topic, record in got:
-        got_by_topic.setdefault(topic, []).append(record)
-    for topic, record in expected:
-        assert_same(record, got_by_topic[topic].pop(0))
+    assert_each_expected_record_was_read(got, expected)
 
 
 @pytest.mark.parametrize("fmt, storage, name, compression", [
