@@ -17,6 +17,7 @@ class ScanConfig:
     source_voxel_m: float = 0.3       # points registered per scan
     max_points_per_voxel: int = 8     # inserts come 0.15 m apart: at most 8 fit a 0.3 m voxel
     min_points: int = 50              # fewer usable points than this: the scan is rejected
+    redeskew_m: float = 0.05          # LiDAR-only: a registration this far from the guess is deskewed again
 
     def __post_init__(self):
         require(0.0 <= self.min_range_m < self.max_range_m, "min_range_m must be >= 0 and below max_range_m")

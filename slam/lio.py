@@ -62,6 +62,7 @@ class LioOdometry:
         self._last_delta = np.eye(4)
         self._odom_prev: np.ndarray | None = None
         self._imu_seen = 0
+        self._first_scan = None
 
     # -- public -----------------------------------------------------------------------------
     def step(self, scan: LidarScan, imu_samples: list[ImuSample] = (), odom: WheelOdometry | None = None) -> OdometryState:
@@ -94,8 +95,19 @@ class LioOdometry:
         body = points @ self.T_body_lidar[:3, :3].T + self.T_body_lidar[:3, 3]
         _, insert = self.matcher.voxelize(body)
         self.matcher.update_map(insert, T0)
+        self._first_scan = (points, stamps, t_ns) if len(np.unique(stamps)) > 1 else None
         self._odom_prev = None if odom is None else odom.T_odom_base
         return self._record(t_ns, T0, np.zeros(3), "lidar", {"points": len(points)})
+
+    def _redeskew_first_scan(self, delta: np.ndarray) -> None:
+        """The first sweep went into the map as it came; once the motion is known, put it in straight."""
+        points, stamps, t_ns = self._first_scan
+        T0 = self._poses[0]
+        knots = np.array([t_ns - (stamps.max() - stamps.min()), t_ns], np.int64)
+        body = deskew(points, stamps, knots, np.stack([T0 @ invert(delta), T0]), T0, self.T_body_lidar)
+        _, insert = self.matcher.voxelize(body)
+        self.matcher.reset_map(insert @ T0[:3, :3].T + T0[:3, 3])
+        self._first_scan = None
 
     def _lidar_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
         T_last = self._poses[-1]
@@ -104,6 +116,14 @@ class LioOdometry:
         body = deskew(points, stamps, knots, np.stack([T_last, T_guess]), T_guess, self.T_body_lidar)
         source, insert = self.matcher.voxelize(body)
         reg = self.matcher.register(source, T_guess)
+        if len(self._poses) == 1 and self._first_scan is not None:
+            self._redeskew_first_scan(invert(T_last) @ reg.T_world_body)
+        correction = invert(T_guess) @ reg.T_world_body
+        if np.linalg.norm(correction[:3, 3]) > self.config.scan.redeskew_m or len(self._poses) == 1:
+            # The constant-velocity guess was off: deskew again with the registered motion.
+            body = deskew(points, stamps, knots, np.stack([T_last, reg.T_world_body]), reg.T_world_body, self.T_body_lidar)
+            source, insert = self.matcher.voxelize(body)
+            reg = self.matcher.register(source, reg.T_world_body)
         self.matcher.update_map(insert, reg.T_world_body)
         self._last_delta = invert(T_last) @ reg.T_world_body
         dt = max((t_ns - t_prev) * 1e-9, 1e-6)

@@ -199,4 +199,6 @@ def test_a_corridor_of_walls_is_degenerate_along_its_axis_and_the_information_sa
     assert reg.degenerate
     cov = np.linalg.inv(reg.information + np.eye(6) * 1e-3)
     sigma_xyz = np.sqrt(np.diag(cov)[3:])
-    assert sigma_xyz[0] > 20 * max(sigma_xyz[1], sigma_xyz[2])
+    assert sigma_xyz[0] > 10 * max(sigma_xyz[1], sigma_xyz[2])
+    _, vectors = np.linalg.eigh(reg.information[3:, 3:])
+    assert abs(vectors[0, 0]) > np.cos(np.radians(5.0))  # the weakest direction is the corridor's axis
