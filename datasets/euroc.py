@@ -166,16 +166,16 @@ def read_euroc(root) -> EurocSequence:
     if not root.is_dir():
         raise DatasetError(f"EuRoC sequence folder not found: {root}")
     imu = read_imu(root)
-    try:
-        ground_truth = read_ground_truth(root)
-    except DatasetError as exc:
-        if "no EuRoC ground truth file" not in str(exc):
-            raise
-        ground_truth = None
-    try:
-        noise = read_imu_noise(root)
-    except DatasetError as exc:
-        if "no EuRoC IMU sensor.yaml" not in str(exc):
-            raise
-        noise = None
+    ground_truth = _unless_absent(read_ground_truth, root, "ground truth")
+    noise = _unless_absent(read_imu_noise, root, "IMU sensor.yaml")
     return EurocSequence(root, imu, ground_truth, noise)
+
+
+def _unless_absent(read, root: Path, what: str):
+    """read(root), or None when the sequence has no `what` file (a file that is there but bad still raises)."""
+    try:
+        return read(root)
+    except DatasetError as exc:
+        if f"no EuRoC {what} file" not in str(exc):
+            raise
+        return None

@@ -67,6 +67,15 @@ def _to_float(path: Path, numbers: np.ndarray, fields: np.ndarray, texts: list[s
     raise DatasetError(f"{path}: not a number")
 
 
+def _pose_table(path: Path, lines: list[str], what: str, count: int, layout: str):
+    """Line numbers (N,), str fields (N, count) and float64 values (N, count) of a pose file's data lines."""
+    numbers, texts = _data_rows(lines)
+    if not texts:
+        raise DatasetError(f"{path}: no poses in {what} file")
+    fields = _split_fields(path, numbers, texts, count, layout)
+    return numbers, fields, _to_float(path, numbers, fields, texts)
+
+
 def seconds_text_to_ns(texts: np.ndarray) -> np.ndarray:
     """(N,) decimal second strings ('1317.123456789', '-0.5', '12') -> (N,) int64 ns, exactly.
 
@@ -114,11 +123,7 @@ def read_tum(path, default_frame: str = "odom") -> Trajectory:
     lines = _read_lines(path, "TUM")
     match = _FRAME_LINE.match(lines[0].strip()) if lines else None
     frame = match.group(1) if match else default_frame
-    numbers, texts = _data_rows(lines)
-    if not texts:
-        raise DatasetError(f"{path}: no poses in TUM file")
-    fields = _split_fields(path, numbers, texts, 8, "timestamp tx ty tz qx qy qz qw")
-    values = _to_float(path, numbers, fields, texts)
+    numbers, fields, values = _pose_table(path, lines, "TUM", 8, "timestamp tx ty tz qx qy qz qw")
     if not np.isfinite(values).all():
         i = np.flatnonzero(~np.isfinite(values).all(axis=1))[0]
         raise DatasetError(f"{path}:{numbers[i]}: non-finite value")
@@ -155,11 +160,8 @@ def read_kitti(path, stamps_ns: np.ndarray | None = None, frame: str = "odom",
     stamps_ns : (N,) stamps of the poses; when None, synthetic `k * period_ns` (10 Hz by default).
     """
     path = Path(path)
-    numbers, texts = _data_rows(_read_lines(path, "KITTI"))
-    if not texts:
-        raise DatasetError(f"{path}: no poses in KITTI file")
-    fields = _split_fields(path, numbers, texts, 12, "r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz")
-    values = _to_float(path, numbers, fields, texts)
+    _, _, values = _pose_table(path, _read_lines(path, "KITTI"), "KITTI", 12,
+                               "r11 r12 r13 tx r21 r22 r23 ty r31 r32 r33 tz")
     poses = np.tile(np.eye(4), (values.shape[0], 1, 1))
     poses[:, :3, :] = values.reshape(-1, 3, 4)
     if stamps_ns is None:
