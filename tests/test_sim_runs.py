@@ -46,6 +46,11 @@ def test_the_bag_reads_back_through_the_readers_with_the_true_extrinsics(short_r
                                    np.linalg.inv(true["lidar_link"]) @ true["imu_link"], atol=1e-9)
         scans = [rec for _, rec in bag.records(["/points"])]
         imu = [rec for _, rec in bag.records(["/imu"])]
+        odom = [rec for _, rec in bag.records(["/odom"])]
+    # Wheel odometry starts at the identity of its frame and stays planar.
+    np.testing.assert_allclose(odom[0].T_odom_base, np.eye(4), atol=1e-12)
+    assert odom[-1].frame == "odom" and odom[-1].child_frame == "base_link" and odom[-1].T_odom_base[2, 3] == 0.0
+    assert odom[-1].T_odom_base[0, 3] > 0.1 and odom[-1].linear_mps[0] > 0.1  # driving off along the alley
     first = scans[0]
     assert len(first) > 10000 and first.frame == "lidar_link" and first.ring.max() == 15
     span_ns = first.point_stamps_ns.max() - first.point_stamps_ns.min()

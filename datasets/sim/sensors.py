@@ -52,8 +52,13 @@ class OdometryIntegrator:
 
 
 def odometry_records(stamps_ns, x, y, yaw, v, omega) -> list[WheelOdometry]:
-    return [WheelOdometry(int(s), from_xyz_rpy(px, py, 0.0, yaw=pyaw), [pv, 0.0, 0.0], [0.0, 0.0, pw])
-            for s, px, py, pyaw, pv, pw in zip(stamps_ns, x, y, yaw, v, omega)]
+    """(N,) arrays -> N planar odometry records (poses built for all at once)."""
+    T = np.zeros((len(x), 4, 4))
+    c, s = np.cos(yaw), np.sin(yaw)
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+    T[:, 2, 2] = T[:, 3, 3] = 1.0
+    T[:, 0, 3], T[:, 1, 3] = x, y
+    return [WheelOdometry(int(st), pose, [pv, 0.0, 0.0], [0.0, 0.0, pw]) for st, pose, pv, pw in zip(stamps_ns, T, v, omega)]
 
 
 def gnss_fixes(stamps_ns, antenna_xyz_m: np.ndarray, cfg: GnssConfig, rng: np.random.Generator) -> list[GnssFix]:
