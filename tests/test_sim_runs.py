@@ -230,3 +230,15 @@ def test_simulating_into_a_folder_that_has_a_bag_is_refused(tmp_path):
     (tmp_path / "bag").mkdir()
     with pytest.raises(SimError, match="bag: exists already, not overwriting"):
         simulate(scenario_config("obstacles", duration_s=0.2), tmp_path)
+
+
+def test_a_removed_temporary_obstacle_leaves_the_scan_and_the_clearance():
+    sim = ClosedLoopSim(scenario_config("obstacles"), start_xy=(-3.0, 2.0), start_yaw_rad=0.0)
+    oid = sim.add_obstacle(ObstacleConfig("cylinder", xy=(0.0, 2.0), size=(0.3, 0.3, 1.2), temporary=True))
+    ahead = lambda scan: np.nanmin(scan.ranges_m[np.abs(scan.angles_rad) < np.radians(1.0)])
+    assert ahead(sim.scan2d(noise=False)) == pytest.approx(2.7, abs=0.05)
+    assert sim.clearance_m(np.array([[-1.0, 2.0]]))[0] == pytest.approx(0.7, abs=0.06)
+    assert (sim.ground_truth_map().data == 100).sum() < (sim.ground_truth_map(include_temporary=True).data == 100).sum()
+    sim.remove_obstacle(oid)
+    assert ahead(sim.scan2d(noise=False)) > 5.0
+    assert sim.clearance_m(np.array([[-1.0, 2.0]]))[0] > 1.5
