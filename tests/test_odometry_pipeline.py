@@ -1,0 +1,133 @@
+"""run_odometry and orchard-odometry on bags: a short simulated orchard run against its ground truth,
+and the one-line errors for bad input."""
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from datasets.bag_writer import BagWriter
+from datasets.records import ImuSample, LidarScan
+from slam.config import OdometryConfig
+from slam.errors import EmptyScanError, ExtrinsicsError, NoImuDataError, SlamError
+from slam.pipeline import run_odometry
+
+ROOT = Path(__file__).resolve().parents[1]
+T0_NS = 1_700_000_000_000_000_000
+
+
+@pytest.fixture(scope="module")
+def sim_run():
+    from datasets.sim import cached_run
+
+    return cached_run("orchard-rows", 20.0, 0)
+
+
+@pytest.fixture(scope="module")
+def lio_result(sim_run, tmp_path_factory):
+    out = tmp_path_factory.mktemp("odometry")
+    return run_odometry(sim_run / "bag", out, ground_truth=sim_run / "ground_truth.tum"), out
+
+
+def test_a_short_simulated_orchard_run_is_tracked_within_five_centimetres_ate(lio_result):
+    result, _ = lio_result
+    assert result.mode == "lio"
+    assert result.metrics["ate"]["rmse_m"] < 0.05
+    assert result.metrics["rpe_frame"]["trans_rmse_m"] < 0.02
+    assert result.summary["resets"] == 0
+    assert any("static start" in e for e in result.events)
+
+
+def test_the_run_names_its_topics_and_extrinsic_sources(lio_result):
+    result, _ = lio_result
+    assert result.topics == {"lidar": "/points", "imu": "/imu", "odom": "/odom"}
+    assert result.extrinsics == {"T_base_lidar": "/tf_static", "T_base_imu": "/tf_static"}
+    assert result.base_frame == "base_link"
+
+
+def test_the_results_folder_holds_the_design_files(lio_result):
+    from datasets.trajectory_io import read_tum
+
+    result, out = lio_result
+    for name in ("trajectory.tum", "trajectory.kitti", "trajectory_imu_rate.tum", "biases.csv", "diagnostics.csv",
+                 "map.pcd", "trajectory.png"):
+        assert (out / name).is_file(), name
+    assert (out / "trajectory.tum").read_text().splitlines()[0] == "# frame: base_link"
+    assert len(read_tum(out / "trajectory.tum")) == len(result.trajectory)
+    imu_rate = read_tum(out / "trajectory_imu_rate.tum")
+    assert np.median(np.diff(imu_rate.stamps_ns)) == pytest.approx(5e6, rel=0.01)  # the 200 Hz IMU
+    header = (out / "diagnostics.csv").read_text().splitlines()[0]
+    assert header.startswith("stamp_s,mode,points,correspondences,threshold_m,correction_m,translation_ratio")
+
+
+def test_without_wheel_odometry_and_without_imu_the_run_stays_within_five_centimetres(sim_run):
+    gt = sim_run / "ground_truth.tum"
+    no_wheels = run_odometry(sim_run / "bag", config=OdometryConfig(use_wheel_odometry=False), ground_truth=gt)
+    lidar_only = run_odometry(sim_run / "bag", config=OdometryConfig(use_imu=False, use_wheel_odometry=False),
+                              ground_truth=gt, end_s=10.0)
+    assert no_wheels.topics["odom"] is None and no_wheels.metrics["ate"]["rmse_m"] < 0.05
+    assert lidar_only.mode == "lidar" and lidar_only.metrics["ate"]["rmse_m"] < 0.05
+    assert lidar_only.warnings == ["no IMU topic: LiDAR-only odometry (constant-velocity model)"]
+
+
+def scan(k: int, rng, n_points: int = 2000, frame: str = "lidar_link") -> LidarScan:
+    stamp = T0_NS + k * 100_000_000
+    pts = rng.uniform(-10, 10, (n_points, 3))
+    return LidarScan(stamp, pts, stamp + np.sort(rng.integers(0, 100_000_000, n_points)), frame)
+
+
+def imu(t_ns: int) -> ImuSample:
+    return ImuSample(t_ns, np.zeros(3), np.array([0.0, 0.0, 9.81]), "imu_link")
+
+
+def write_bag(path: Path, scans=(), imus=(), static=()):
+    with BagWriter(path) as writer:
+        if static:
+            writer.write_static_transforms(list(static), T0_NS)
+        for rec in sorted([*scans, *imus], key=lambda r: r.stamp_ns):
+            writer.write("/points" if isinstance(rec, LidarScan) else "/imu", rec)
+    return path
+
+
+def test_a_bag_without_a_lidar_topic_is_rejected_by_name(tmp_path):
+    bag = write_bag(tmp_path / "imu_only", imus=[imu(T0_NS + k * 5_000_000) for k in range(20)])
+    with pytest.raises(SlamError, match=r"no LiDAR \(PointCloud2\) topic in .*imu_only \(topics: /imu\)"):
+        run_odometry(bag)
+
+
+def test_imu_messages_outside_the_scans_are_an_error_naming_the_topic_and_span(tmp_path):
+    from datasets.records import StaticTransform
+
+    rng = np.random.default_rng(0)
+    tf = [StaticTransform("base_link", "lidar_link", np.eye(4)), StaticTransform("base_link", "imu_link", np.eye(4))]
+    late = [imu(T0_NS + 5_000_000_000 + k * 5_000_000) for k in range(20)]
+    bag = write_bag(tmp_path / "late_imu", scans=[scan(k, rng) for k in range(3)], imus=late, static=tf)
+    with pytest.raises(NoImuDataError, match=r"no IMU messages on /imu within the LiDAR scans \(\d+\.\d{3}-\d+\.\d{3} s\)"):
+        run_odometry(bag)
+    with pytest.raises(NoImuDataError, match=r"no IMU messages on /imu in the chosen time range"):
+        run_odometry(bag, end_s=1.0)
+
+
+def test_a_missing_imu_extrinsic_is_an_error_naming_the_frames(tmp_path):
+    rng = np.random.default_rng(1)
+    bag = write_bag(tmp_path / "no_tf", scans=[scan(k, rng) for k in range(2)], imus=[imu(T0_NS + 1_000_000)])
+    with pytest.raises(ExtrinsicsError, match=r"no extrinsic for the imu frame 'imu_link' relative to 'lidar_link'"):
+        run_odometry(bag)
+
+
+def test_a_scan_with_no_points_is_an_error_naming_its_time(tmp_path):
+    rng = np.random.default_rng(2)
+    empty = LidarScan(T0_NS + 100_000_000, np.zeros((0, 3)), np.zeros(0, np.int64), "lidar_link")
+    bag = write_bag(tmp_path / "empty", scans=[scan(0, rng), empty])
+    with pytest.raises(EmptyScanError, match=r"scan at 1700000000.100 s has 0 usable points"):
+        run_odometry(bag, config=OdometryConfig(use_imu=False))
+
+
+def test_the_command_reports_bad_input_in_one_line_with_exit_status_one(tmp_path):
+    exe = ROOT / ".venv" / "bin" / "orchard-odometry"
+    done = subprocess.run([str(exe), str(tmp_path / "missing.bag"), "-o", str(tmp_path / "out")],
+                          capture_output=True, text=True)
+    assert done.returncode == 1
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("orchard-odometry: error: ")
