@@ -242,3 +242,28 @@ def test_a_removed_temporary_obstacle_leaves_the_scan_and_the_clearance():
     sim.remove_obstacle(oid)
     assert ahead(sim.scan2d(noise=False)) > 5.0
     assert sim.clearance_m(np.array([[-1.0, 2.0]]))[0] > 1.5
+
+
+def test_the_command_applies_a_config_file_and_writes_its_results(tmp_path):
+    import json
+
+    config = tmp_path / "sim.yaml"
+    config.write_text("tf_static:\n  mode: omit\nimu:\n  time_offset_s: 0.01\n")
+    out = tmp_path / "run"
+    result = CliRunner().invoke(sim_app, ["--scenario", "obstacles", "--duration", "0.5", "--seed", "3",
+                                          "--config", str(config), "-o", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.output)["imu_samples"] == 100
+    with BagReader(out / "bag") as bag:
+        assert "/tf_static" not in bag.topics
+        first_imu = next(iter(bag.records(["/imu"])))[1]
+    assert first_imu.stamp_ns - read_tum(out / "ground_truth.tum").stamps_ns[0] == 10_000_000
+    assert (out / "config.yaml").is_file() and (out / "summary.json").is_file()
+
+
+def test_an_unknown_setting_in_the_config_file_is_named(tmp_path):
+    config = tmp_path / "sim.yaml"
+    config.write_text("imu:\n  rate: 100\n")
+    result = CliRunner().invoke(sim_app, ["--config", str(config), "-o", str(tmp_path / "x")])
+    assert result.exit_code == 1
+    assert "orchard-sim: error: unknown setting 'imu.rate'" in result.output

@@ -95,7 +95,7 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
                 writer.write_static_transforms(tf, EPOCH_NS)
             chunks = int(np.ceil(duration_s / CHUNK_S - 1e-9))
             for c in range(chunks):
-                t0, t1 = c * CHUNK_S, min((c + 1) * CHUNK_S, duration_s + 1e-9)
+                t0, t1 = c * CHUNK_S, min((c + 1) * CHUNK_S, duration_s)  # samples in [0, duration)
                 pending: list[tuple[int, int, str, object]] = []
                 if cfg.imu.enabled:
                     t = _grid_times(t0, t1, cfg.imu.rate_hz)
