@@ -74,6 +74,7 @@ class ImuConfig:
     max_speed_mps: float = 15.0       # beyond this (or biases beyond the limits) the estimator resets
     max_gyro_bias_radps: float = 0.2
     max_accel_bias_mps2: float = 1.5
+    max_prediction_gap_m: float = 0.5  # IMU and constant-velocity guesses this far apart: the IMU is not trusted
     max_gap_s: float = 0.25           # longer IMU gaps fall back to the constant-velocity guess
 
     def __post_init__(self):

@@ -150,6 +150,15 @@ class LioOdometry:
         pred_state = pim.predict(state_i, bias)
         T_pred = pred_state.pose().matrix()
         pred = NavEstimate(T_pred, np.asarray(pred_state.velocity()), nav.gyro_bias_radps, nav.accel_bias_mps2)
+        T_cv = self._poses[-1] @ self._last_delta
+        if (np.linalg.norm(pred.velocity_mps) > self.config.imu.max_speed_mps
+                or np.linalg.norm(T_pred[:3, 3] - T_cv[:3, 3]) > self.config.imu.max_prediction_gap_m):
+            # A faulty IMU interval: register from the constant-velocity guess and restart the smoother.
+            self.events.append(f"{t_ns * 1e-9:.3f}: reset (implausible velocity predicted by the IMU, "
+                               f"{np.linalg.norm(pred.velocity_mps):.1f} m/s)")
+            state = self._lidar_step(points, stamps, t_prev, t_ns, odom)
+            state.diagnostics["reset"] = 1
+            return state
         body = deskew(points, stamps, knots, T_knots, T_pred, self.T_body_lidar)
         source, insert = self.matcher.voxelize(body)
         reg = self.matcher.register(source, T_pred)
