@@ -62,7 +62,8 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], plant: Plant,
                 truth_distance: Callable[[np.ndarray], np.ndarray] | None = None,
                 events: Callable[[float], None] | None = None) -> tuple[dict, MissionLog]:
     """Drive through the waypoints. Returns (summary, log). The summary's `status` is "completed",
-    "no_path" (stopped because no path existed for blocked_timeout_s) or "timeout"."""
+    "no_path" (stopped: no path existed for blocked_timeout_s), "stuck" (stopped: a path existed but
+    no admissible motion along it for blocked_timeout_s) or "timeout"."""
     cfg = config or NavigationConfig()
     dt = cfg.dwa.control_period_s
     dwa_cfg = dataclasses.replace(cfg.dwa, max_speed_mps=cfg.mission.cruise_speed_mps)
@@ -83,6 +84,7 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], plant: Plant,
     for index, wp in enumerate(waypoints):
         goal = np.array([wp.x, wp.y] + ([wp.yaw] if wp.yaw is not None else []))
         path, last_plan_t, unreachable_since, force = None, -np.inf, None, True
+        blocked_since = None
         dwa.reset()
         while True:
             if t > cfg.mission.max_duration_s:
@@ -122,7 +124,13 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], plant: Plant,
                 cmd_v, cmd_w, mode = cmd.v_mps, cmd.omega_radps, cmd.mode
                 if mode == "blocked":
                     blocked_steps += 1
+                    blocked_since = t if blocked_since is None else blocked_since
                     force = t - last_plan_t >= cfg.mission.replan_period_s
+                    if t - blocked_since >= cfg.mission.blocked_timeout_s:
+                        status, reason = "stuck", f"no admissible motion towards waypoint {index} for {t - blocked_since:.1f} s"
+                        break
+                else:
+                    blocked_since = None
                 if mode == "arrived":
                     results.append(waypoint_error(true, wp, path))
                     arrivals.append(len(log.t_s))

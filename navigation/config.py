@@ -54,6 +54,9 @@ class PlannerConfig:
     name: str = "improved-astar"
     cost_penalty: float = 2.0  # step cost = length * (1 + cost_penalty * cost / 252): keeps clearance (Nav2-like)
     allow_unknown: bool = False
+    # Room kept beyond the inscribed radius: the local planner checks the rectangle conservatively
+    # and must find the global path drivable (also what keeps inflation radii below r_inscribed safe).
+    clearance_margin_m: float = 0.15
     snap_tolerance_m: float = 0.0  # > 0: move an occupied start/goal to the nearest free cell within this
     shortcut: bool = True
     smooth: bool = True
@@ -62,6 +65,7 @@ class PlannerConfig:
     def __post_init__(self):
         require(self.name in PLANNER_NAMES, f"unknown planner '{self.name}' (known: {', '.join(PLANNER_NAMES)})")
         require(self.cost_penalty >= 0, "cost_penalty must be >= 0")
+        require(self.clearance_margin_m >= 0, "clearance_margin_m must be >= 0")
         require(self.snap_tolerance_m >= 0, "snap_tolerance_m must be >= 0")
         require(self.smooth_iterations >= 0, "smooth_iterations must be >= 0")
 
@@ -81,6 +85,7 @@ class DwaConfig:
     alpha_heading: float = 0.6
     beta_clearance: float = 0.3
     gamma_velocity: float = 0.1
+    clearance_cap_m: float = 0.3  # the clearance term counts the time a rollout stays farther than this
     collision_margin_m: float = 0.02
     footprint_spacing_m: float = 0.08  # outline points checked against the local costmap
     lookahead_m: float = 3.0
@@ -126,7 +131,7 @@ class MissionConfig:
     cruise_speed_mps: float = 0.8
     replan_period_s: float = 1.0  # global costmap update rate of the paper (1 Hz)
     max_duration_s: float = 600.0
-    blocked_timeout_s: float = 5.0  # no admissible command and no path this long: stop and report
+    blocked_timeout_s: float = 10.0  # no admissible command and no path this long: stop and report
 
     def __post_init__(self):
         require(self.cruise_speed_mps > 0, "cruise_speed_mps must be positive")

@@ -33,6 +33,7 @@ class Costmap:
     resolution_m: float
     origin_xy: tuple[float, float] = (0.0, 0.0)
     frame: str = "map"
+    inscribed_radius_m: float = 0.0
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -99,7 +100,8 @@ def inflate(lethal: np.ndarray, unknown: np.ndarray, resolution_m: float, inscri
                           cost_scaling_factor)
     cost = np.where(unknown & (cost < INSCRIBED), UNKNOWN, cost).astype(np.uint8)
     distance = distance_to_cells_m(lethal | unknown, resolution_m)
-    return Costmap(cost, distance, float(resolution_m), (float(origin_xy[0]), float(origin_xy[1])), frame)
+    return Costmap(cost, distance, float(resolution_m), (float(origin_xy[0]), float(origin_xy[1])), frame,
+                   float(inscribed_radius_m))
 
 
 def static_layer(grid: OccupancyGrid, occupied_threshold: int, resolution_m: float | None = None):

@@ -2,8 +2,8 @@
 
 Each control step: the window of (v, omega) reachable within one control period under the
 acceleration limits is sampled; every sample is rolled out as a constant-velocity arc over
-sim_time; rollouts on which the robot could not stop before its footprint touches an obstacle
-(or unknown space) in the local costmap are dropped; the rest are scored `alpha heading + beta clearance + gamma velocity`, each term
+sim_time; rollouts whose footprint comes within the margin of an obstacle (or unknown space) in
+the local costmap are dropped; the rest are scored `alpha heading + beta clearance + gamma velocity`, each term
 min-max normalised across the admissible samples (the paper's sigma). The target is the furthest
 node of the global path within the lookahead (the paper's guide nodes); a node blocked by a new
 obstacle hands over to the next free one. Large heading errors turn the robot in place, and near
@@ -143,33 +143,31 @@ class Dwa:
             self._field_cache, self._field_of = field.ravel(), costmap
         return self._field_cache
 
-    def admissible(self, samples: np.ndarray, step_clearance: np.ndarray, pose: np.ndarray,
-                   costmap: Costmap) -> tuple[np.ndarray, np.ndarray]:
-        """-> (ok (N,), time_to_collision_s (N,), inf when the rollout stays clear).
-
-        As in Fox et al.'s DWA, a rollout is admissible when the robot could still stop before
-        the point where its footprint would come within the margin. When the robot already stands
-        inside the margin (noise, a new obstacle), only rollouts that bring it no closer are."""
-        cfg = self.config
-        margin = cfg.collision_margin_m
-        hit = step_clearance < margin
-        first = np.argmax(hit, axis=1)
-        time_to_hit = np.where(hit.any(axis=1), self.steps_s[first], np.inf)  # steps_s[: T]
+    def admissible(self, step_clearance: np.ndarray, pose: np.ndarray, costmap: Costmap) -> np.ndarray:
+        """(N,) rollouts whose footprint keeps the margin over the whole horizon (as ROS's DWA does:
+        a rollout that would touch later is dropped now, before the robot is committed to a corner).
+        When the robot already stands inside the margin (noise, a new obstacle), those that end
+        farther out than it is now and dip no deeper on the way, so that it can back out."""
+        margin = self.config.collision_margin_m
         now = float(self.clearance_m(np.asarray(pose, float)[None, None, :], costmap)[0])
-        if now < margin:
-            return step_clearance.min(axis=1) >= now + 1e-3, time_to_hit
-        stop_s = np.maximum(np.abs(samples[:, 0]) / cfg.accel_mps2, np.abs(samples[:, 1]) / cfg.alpha_accel_radps2)
-        return time_to_hit > stop_s + cfg.control_period_s, time_to_hit
+        if now >= margin:
+            return step_clearance.min(axis=1) >= margin
+        return (step_clearance[:, -1] > now) & (step_clearance.min(axis=1) >= now - 0.02)
 
-    def _choose(self, samples, traj, time_to_hit, target_xy, speed_ref_mps, ok):
+    def _choose(self, samples, traj, clearance, target_xy, speed_ref_mps, ok):
+        """clearance : (N, T) footprint clearance per rollout step."""
         cfg = self.config
         if not ok.any():
             return None, 0
         end = traj[:, -1, :]
         bearing = np.arctan2(target_xy[1] - end[:, 1], target_xy[0] - end[:, 0])
         heading = 1.0 - np.abs(wrap(bearing - end[:, 2])) / np.pi
-        # dist: how far along the rollout the nearest obstacle is, as time to reach it (Fox et al.).
-        clear = np.minimum(time_to_hit, cfg.sim_time_s) / cfg.sim_time_s
+        # dist (Fox et al.): how long the rollout stays farther than clearance_cap_m from obstacles.
+        # Measured as time, not distance, it does not punish passing a corner the path goes round:
+        # near one, standing still scores no better than driving on.
+        near = clearance < cfg.clearance_cap_m
+        first = np.argmax(near, axis=1)
+        clear = np.where(near.any(axis=1), self.steps_s[first] / cfg.sim_time_s, 1.0)
         speed = samples[:, 0] / max(speed_ref_mps, 1e-9)
 
         def norm(term):
@@ -207,12 +205,13 @@ class Dwa:
         # fast rollout would look like it points away from the goal, and the robot would crawl in.
         horizon = dist_goal / max(v_cap, 1e-3) if dist_goal < cfg.approach_radius_m else None
         samples, traj = self.rollouts(pose, velocity, v_cap, horizon_s=horizon)
-        ok, time_to_hit = self.admissible(samples, self.step_clearance_m(traj, costmap), pose, costmap)
+        step_clearance = self.step_clearance_m(traj, costmap)
+        ok = self.admissible(step_clearance, pose, costmap)
         # Standing still always scores well on clearance: it is the last resort, not a choice.
         still = (np.abs(samples[:, 0]) < 0.01) & (np.abs(samples[:, 1]) < 0.01)
         if (ok & ~still).any():
             ok &= ~still
-        best, n_ok = self._choose(samples, traj, time_to_hit, target, cfg.max_speed_mps, ok)
+        best, n_ok = self._choose(samples, traj, step_clearance, target, cfg.max_speed_mps, ok)
         if best is None:
             return DwaCommand(0.0, 0.0, "blocked", target)
         v, w = float(samples[best, 0]), float(samples[best, 1])

@@ -12,7 +12,7 @@ from navigation.planners import GlobalPlanner, plan_path
 from navigation.planners.postprocess import densify
 from navigation.synthetic_maps import maze_grid, orchard_grid
 
-RAW = PlannerConfig(cost_penalty=0.0, shortcut=False, smooth=False)
+RAW = PlannerConfig(cost_penalty=0.0, clearance_margin_m=0.0, shortcut=False, smooth=False)
 
 
 def open_costmap(n=60):
@@ -60,7 +60,7 @@ def test_shortcut_and_smoothing_never_enter_inscribed_cells_and_shorten_the_path
     dense = densify(plan.path_xy, 0.005)
     assert (cm.cost_at(dense) < INSCRIBED).all()
     assert plan.length_m < plan.raw_length_m
-    assert plan.min_clearance_m > 0.375 - 0.05
+    assert plan.min_clearance_m > 0.375 + 0.15 - 0.05
     assert plan.smoothness_rad < 2 * np.pi
 
 
@@ -87,6 +87,8 @@ def test_each_failure_mode_raises_its_own_error():
         plan_path(cm, (3.05, 1.0), (1, 1))
     with pytest.raises(GoalOccupied, match=r"goal \(2.85, 1.00\) lies in inscribed inflation \(cost 253\)"):
         plan_path(cm, (1, 1), (2.85, 1.0))
+    with pytest.raises(GoalOccupied, match=r"goal \(2.55, 1.00\) lies in the clearance margin of an obstacle \(cost 173\)"):
+        plan_path(cm, (1, 1), (2.55, 1.0))
     with pytest.raises(NoPathFound, match=r"no path from start \(1.00, 1.00\) to goal \(5.00, 1.00\)"):
         plan_path(cm, (1, 1), (5, 1))
     with pytest.raises(UnknownPlanner, match="unknown planner 'rrt'"):
@@ -95,7 +97,9 @@ def test_each_failure_mode_raises_its_own_error():
 
 def test_an_occupied_goal_snaps_to_the_nearest_free_cell_within_the_tolerance():
     cm = wall_costmap()
-    plan = plan_path(cm, (1, 1), (2.85, 1.0), PlannerConfig(snap_tolerance_m=0.5))
+    plan = plan_path(cm, (1, 1), (2.85, 1.0), PlannerConfig(snap_tolerance_m=0.5, clearance_margin_m=0.0))
     assert plan.goal_cell == (10, 26)  # 0.4 m left of the wall's cells: the first below inscribed
+    plan = plan_path(cm, (1, 1), (2.85, 1.0), PlannerConfig(snap_tolerance_m=0.5))
+    assert plan.goal_cell == (10, 24)  # 0.6 m: the first beyond inscribed radius + the 0.15 m margin
     with pytest.raises(GoalOccupied, match="no free cell is within 0.10 m"):
         plan_path(cm, (1, 1), (2.85, 1.0), PlannerConfig(snap_tolerance_m=0.1))

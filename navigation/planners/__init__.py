@@ -51,10 +51,15 @@ class Plan:
                 "smoothness_rad": self.smoothness_rad, "n_poses": int(self.path_xy.shape[0])}
 
 
-def traversable(costmap: Costmap, allow_unknown: bool) -> np.ndarray:
-    """(H, W) bool: cells the robot's centre may occupy (below inscribed; unknown when allowed)."""
+def traversable(costmap: Costmap, allow_unknown: bool, clearance_margin_m: float = 0.0) -> np.ndarray:
+    """(H, W) bool: cells the robot's centre may occupy: below inscribed (unknown when allowed) and
+    farther than inscribed radius + margin from any obstacle cell centre."""
     ok = costmap.cost < INSCRIBED
-    return ok | (costmap.cost == UNKNOWN) if allow_unknown else ok
+    if allow_unknown:
+        ok |= costmap.cost == UNKNOWN
+    if clearance_margin_m > 0:
+        ok &= costmap.distance_m > costmap.inscribed_radius_m + clearance_margin_m + 1e-6
+    return ok
 
 
 class GlobalPlanner:
@@ -69,7 +74,7 @@ class GlobalPlanner:
         StartOccupied, GoalOccupied or NoPathFound."""
         cfg = self.config
         t0 = time.perf_counter()
-        passable = traversable(costmap, cfg.allow_unknown)
+        passable = traversable(costmap, cfg.allow_unknown, cfg.clearance_margin_m)
         start = endpoint_cell(costmap, passable, start_xy, "start", cfg.snap_tolerance_m)
         goal = endpoint_cell(costmap, passable, goal_xy, "goal", cfg.snap_tolerance_m)
         kind = SEARCH_KIND[self.name]

@@ -29,7 +29,7 @@ def endpoint_cell(costmap: Costmap, passable: np.ndarray, xy, role: str, snap_to
     if passable[rc[0], rc[1]]:
         return rc
     cost = int(costmap.cost[rc[0], rc[1]])
-    kind = _COST_NAMES.get(cost, f"cost {cost}")
+    kind = _COST_NAMES.get(cost, "the clearance margin of an obstacle")
     if snap_tolerance_m > 0:
         reach = int(np.ceil(snap_tolerance_m / costmap.resolution_m))
         r0, c0 = max(rc[0] - reach, 0), max(rc[1] - reach, 0)
