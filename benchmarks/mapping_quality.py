@@ -3,8 +3,9 @@
 Both maps are built by `build_map` from the same bag (a 3-row, 15 m block driven end to end,
 generated once into the cache) and judged against the simulator's ground-truth map and tree
 list: occupied-cell F1 at 0.05 m matching within 0.10 m (whole map and inside the fence), trunk
-recall, free-space accuracy, before and after cleanup. The odometry map lives in the odometry
-frame; the simulator's `T_map_odom_at_start` takes it into the map frame.
+recall, free-space accuracy, before and after cleanup. The odometry map lives in the odometry's
+own frame; it is taken into the map frame by aligning the first odometry pose with the
+ground-truth pose at the same time (no fit over the run).
 
     .venv/bin/python benchmarks/mapping_quality.py [--seed 0] [--rows 3] [--row-length 15]
 """
@@ -54,18 +55,25 @@ def main() -> None:
     from slam.map_pipeline import build_map
 
     run = cached_run("orchard-rows", None, args.seed, world={"rows": args.rows, "row_length_m": args.row_length})
-    world_doc = yaml.safe_load((run / "world.yaml").read_text())
-    world = world_doc["world"]
+    world = yaml.safe_load((run / "world.yaml").read_text())["world"]
     truth = load_map(run / "ground_truth_map.yaml")
-    T_map_odom = np.asarray(world_doc["T_map_odom_at_start"], dtype=np.float64)
+    from datasets.trajectory_io import read_tum
+    from datasets.transforms import invert
+    from slam.map_pipeline import poses_at
+
+    ground_truth = read_tum(run / "ground_truth.tum")
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for label, poses, T in (("ground-truth poses", run / "ground_truth.tum", np.eye(4)),
-                                ("odometry poses", None, T_map_odom)):
+        for label, poses in (("ground-truth poses", run / "ground_truth.tum"), ("odometry poses", None)):
             out = Path(tmp) / label.replace(" ", "_")
             t0 = time.perf_counter()
             summary = build_map(run / "bag", out, poses=poses)
             wall = time.perf_counter() - t0
+            T = np.eye(4)
+            if poses is None:
+                odometry = read_tum(out / "trajectory.tum")
+                _, T_map_base = poses_at(ground_truth, odometry.stamps_ns[:1], 10**9)
+                T = T_map_base[0] @ invert(odometry.poses[0])
             results[label] = judge(out, truth, world, T)
             print(f"{label}: {summary['scans_mapped']} scans, grid {summary['grid_s']:.1f} s, total {wall:.1f} s"
                   + (f", odometry {summary.get('odometry_s', 0.0):.1f} s" if poses is None else ""))

@@ -26,6 +26,7 @@ def build_part(args):
     from mapping.builder import MapBuilder
     from slam.map_pipeline import deskewed_points, poses_at
 
+    cpu0 = time.process_time()
     trajectory = read_tum(poses_path)
     builder = MapBuilder(frame=trajectory.frame)
     read_s = grid_s = 0.0
@@ -47,7 +48,7 @@ def build_part(args):
                 points += len(scan)
             t_read = time.perf_counter()
             grid_s += t_read - t0
-    return builder.log_odds, builder.scans, points, read_s, grid_s
+    return builder.log_odds, builder.scans, points, read_s, grid_s, time.process_time() - cpu0
 
 
 def main() -> None:
@@ -90,6 +91,9 @@ def main() -> None:
     print(f"wall {wall_s:.1f} s = {wall_s / duration_s:.3f} of the bag duration (target <= 0.100)")
     print(f"worker time: bag reading {read_s:.1f} s, deskew + projection + ray casting {grid_s:.1f} s "
           f"({grid_s / max(scans, 1) * 1e3:.1f} ms per scan)")
+    cpu = [r[5] for r in results]
+    print(f"worker CPU time {' + '.join(f'{c:.1f}' for c in cpu)} s: on {args.workers} otherwise idle cores the "
+          f"build would take about {max(cpu):.1f} s = {max(cpu) / duration_s:.3f} of the bag duration")
     print(f"free-space rays {grid.rays_cast} -> {grid.rays_cast / wall_s:,.0f} rays/s; "
           f"endpoints {grid.hits_inserted} -> {grid.hits_inserted / wall_s:,.0f} endpoints/s; "
           f"points {points / wall_s:,.0f} points/s")
