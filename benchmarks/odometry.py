@@ -7,6 +7,7 @@ the simulator's ground truth; throughput as x real time and as a ratio to KISS-I
 The peers are run as `benchmarks/peers_on_sim.py` runs them.
 
     .venv/bin/python benchmarks/odometry.py [--seeds 1 2 3] [--rows 6] [--row-length 60] [--no-peers]
+        [--folders SIM_RUN ...]
 
 Targets: ATE RMSE <= 0.10 m, <= half of KISS-ICP's and below rko_lio's; throughput >= 0.75x
 KISS-ICP's and >= 5x real time.
@@ -48,6 +49,8 @@ def main() -> None:
     parser.add_argument("--row-length", type=float, default=60.0)
     parser.add_argument("--duration", type=float, default=None, help="seconds (default: the whole coverage)")
     parser.add_argument("--no-peers", action="store_true", help="only our runs")
+    parser.add_argument("--folders", type=Path, nargs="+", default=None,
+                        help="simulated run folders to use instead of generating them (one per seed)")
     args = parser.parse_args()
 
     from datasets.sim import cached_run
@@ -55,8 +58,10 @@ def main() -> None:
     from peers_on_sim import read_plain_tum, run_kiss, run_rko, score
 
     table = []
-    for seed in args.seeds:
-        folder = cached_run("orchard-rows", args.duration, seed, world={"rows": args.rows, "row_length_m": args.row_length})
+    folders = args.folders or [None] * len(args.seeds)
+    for seed, folder in zip(args.seeds, folders):
+        if folder is None:
+            folder = cached_run("orchard-rows", args.duration, seed, world={"rows": args.rows, "row_length_m": args.row_length})
         gt_base = read_tum(folder / "ground_truth.tum")
         gt_lidar = read_tum(folder / "ground_truth_lidar_link.tum")
         duration_s = (gt_base.stamps_ns[-1] - gt_base.stamps_ns[0]) / 1e9

@@ -55,20 +55,25 @@ def odometry(
 @map_app.command()
 @guarded("orchard-map")
 def build(
-    bag: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3 or .mcap."),
+    source: Path = typer.Argument(..., help="Bag (3D LiDAR or LaserScan) or CARMEN log."),
     output: Optional[Path] = OutputOpt,
     config: Optional[Path] = ConfigOpt,
+    poses: Optional[Path] = typer.Option(None, "--poses", help="TUM file (base frame) or corrected CARMEN log: no odometry runs."),
+    lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="PointCloud2 topic (auto when one)."),
+    scan_topic: Optional[str] = typer.Option(None, "--scan-topic", help="LaserScan topic (auto when one)."),
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,
 ) -> None:
     from slam.map_pipeline import build_map
 
     out = results_dir("orchard-map", output)
-    with progress_bar(f"mapping {bag.name}") as update:
-        summary = build_map(bag, out, config_path=config, progress=update)
-    write_results(out, summary, as_json=json_out)
-    if not json_out:
-        print_summary(f"orchard-map {bag.name} -> {out}", summary)
+    with progress_bar(f"mapping {source.name}") as update:
+        summary = build_map(source, out, poses=poses, progress=update, config_path=config,
+                            lidar_topic=lidar_topic, scan_topic=scan_topic)
+    if json_out:
+        write_results(None, summary, as_json=True)
+    else:
+        print_summary(f"orchard-map {source.name} -> {out}", summary)
 
 
 def odometry_main() -> None:
