@@ -94,7 +94,7 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     from slam.lio import LioOdometry
 
     config = config or OdometryConfig()
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     warnings: list[str] = []
     with BagReader(bag) as reader:
         # 1. Topics and extrinsics
@@ -169,6 +169,7 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
         result.metrics = accuracy(result.trajectory, gt)
     wall_s = time.perf_counter() - wall0
     result.summary = _summary(result, wall_s, np.asarray(step_ms))
+    result.summary["cpu_s"] = time.process_time() - cpu0  # wall time on a shared machine overstates the cost
     if out_dir is not None:
         result.out_dir = Path(out_dir)
         result.out_dir.mkdir(parents=True, exist_ok=True)
