@@ -26,13 +26,17 @@ def run(duration_s: float, seed: int, only_lidar_imu: bool) -> dict:
         cfg.odometry.enabled = cfg.gnss.enabled = cfg.scan2d.enabled = False
     out = Path(tempfile.mkdtemp(prefix="sim-speed-"))
     try:
-        started, cpu_started = time.perf_counter(), time.process_time()
+        started, cpu_started, main_started = time.perf_counter(), time.process_time(), time.thread_time()
         summary = simulate(cfg, out / "run")
         wall, cpu = time.perf_counter() - started, time.process_time() - cpu_started
+        main_cpu = time.thread_time() - main_started
         size_mb = sum(p.stat().st_size for p in (out / "run" / "bag").iterdir()) / 1e6
     finally:
         shutil.rmtree(out, ignore_errors=True)
-    return {"wall_s": wall, "ratio": summary["duration_s"] / wall, "cpu_ratio": summary["duration_s"] / cpu, "points": summary["lidar_points"],
+    # On two idle cores the run takes at least its main thread's CPU time and half its total CPU time.
+    idle_two_core_s = max(main_cpu, cpu / 2)
+    return {"wall_s": wall, "ratio": summary["duration_s"] / wall, "cpu_ratio": summary["duration_s"] / cpu,
+            "idle_ratio": summary["duration_s"] / idle_two_core_s, "points": summary["lidar_points"],
             "scans": summary["lidar_scans"], "bag_mb": size_mb}
 
 
@@ -72,9 +76,12 @@ def main() -> None:
     print(f"  LiDAR + IMU only    : {lean['wall_s']:6.2f} s wall  -> {lean['ratio']:5.2f}x real time")
     print(f"  CPU time (all cores): {full['cpu_ratio']:5.2f}x / {lean['cpu_ratio']:5.2f}x simulated s per CPU s "
           f"(the wall ratio on one idle core; the load average was {os.getloadavg()[0]:.1f})")
+    print(f"  two idle cores bound: {full['idle_ratio']:5.2f}x / {lean['idle_ratio']:5.2f}x "
+          f"(simulated s per max(main-thread CPU s, total CPU s / 2): the bound when nothing else runs)")
     print(f"  ray casting alone   : {cast_s * 1e3:6.2f} ms/sweep -> {1.0 / (cast_s * rate):5.2f}x real time "
           f"(the Embree floor, {np.round(cast_s * rate / (lean['wall_s'] / args.duration) * 100):.0f}% of the LiDAR + IMU run)")
-    print(f"  target >= 10x real time: {'met' if lean['ratio'] >= 10 else 'NOT met'}")
+    verdict = "met" if lean["ratio"] >= 10 else f"NOT met (at best {lean['idle_ratio']:.1f}x on two idle cores)"
+    print(f"  target >= 10x real time on this machine now: {verdict}")
 
 
 if __name__ == "__main__":
