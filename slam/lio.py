@@ -294,7 +294,7 @@ class LioOdometry:
 
     def _diag(self, reg, n_points: int, T_guess: np.ndarray) -> dict:
         dev = invert(T_guess) @ reg.T_world_body
-        return {"points": n_points, "correspondences": reg.correspondences, "threshold_m": reg.threshold_m,
+        return {"points": n_points, "icp_iterations": reg.iterations, "correspondences": reg.correspondences, "threshold_m": reg.threshold_m,
                 "correction_m": float(np.linalg.norm(dev[:3, 3])), "translation_ratio": reg.translation_ratio,
                 "min_eigenvalue": float(reg.eigenvalues[0]), "degenerate": int(reg.degenerate), "reset": 0}
 

@@ -288,7 +288,7 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
     # and body-named files are in the odometry frame.
     frame = "odom" if ran_odometry or trajectory.frame == base else trajectory.frame
     builder = MapBuilder(cfg.mapping, frame)
-    map_points = []
+    map_points, used_stamps, used_poses = [], [], []
     t_grid = 0.0
     with BagReader(source) as reader:
         tf = reader.static_transforms()
@@ -309,6 +309,8 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
             points, T_world_lidar, T_world_base = deskewed_points(scan, trajectory, T_base_lidar)
             builder.add_cloud(points, T_world_lidar, T_world_base)
             t_grid += time.perf_counter() - t0
+            used_stamps.append(scan.stamp_ns)
+            used_poses.append(T_world_base)
             if not ran_odometry:
                 map_points.append(points[:: max(1, len(points) // 2000)])
             if progress is not None and k % 20 == 0:
@@ -320,4 +322,5 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
         cloud = np.vstack(map_points)
         keys = np.unique(np.floor(cloud / cfg.map_voxel_m).astype(np.int64), axis=0, return_index=True)[1]
         _write_point_map(out / "map.pcd", cloud[np.sort(keys)])
+        trajectory = Trajectory(np.array(used_stamps, np.int64), np.stack(used_poses), trajectory.frame)
     return builder, trajectory, ran_odometry

@@ -9,7 +9,7 @@ import numpy as np
 from datasets.errors import OrchardError
 from datasets.records import Trajectory
 
-DIAGNOSTIC_COLUMNS = ("stamp_s", "mode", "points", "correspondences", "threshold_m", "correction_m",
+DIAGNOSTIC_COLUMNS = ("stamp_s", "mode", "points", "icp_iterations", "correspondences", "threshold_m", "correction_m",
                       "translation_ratio", "min_eigenvalue", "degenerate", "reset", "step_ms")
 
 

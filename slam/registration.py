@@ -26,6 +26,7 @@ class Registration:
     translation_ratio: float     # smallest / largest eigenvalue of the translation block
     degenerate: bool
     threshold_m: float
+    iterations: int = 0          # point-to-plane Gauss-Newton iterations to convergence
 
 
 class ScanMatcher:
@@ -83,14 +84,17 @@ class ScanMatcher:
             sub = source[self._rng.choice(len(source), self.icp.hessian_points, replace=False)]
         H, g, n = self._linearise(sub, T, sigma)
         if self.icp.method != "kiss":
-            T, H, n = self._gauss_newton(sub, T, sigma, H, g, n)
+            T, H, n, iterations = self._gauss_newton(sub, T, sigma, H, g, n)
+        else:
+            iterations = 0
         T = orthonormal(T)
         self._threshold._update_model_deviation(model_deviation=orthonormal(np.linalg.inv(T_guess) @ T))
-        return self._result(T, H, n, sigma)
+        return self._result(T, H, n, sigma, iterations)
 
     def _gauss_newton(self, p, T, sigma, H, g, n):
         """Damped point-to-plane Gauss-Newton from T; steps capped at the threshold (translation) and 0.1 rad."""
         min_count = max(30, len(p) // 10)
+        done = 0
         for _ in range(self.icp.refine_iterations):
             if n < min_count:
                 break
@@ -103,9 +107,10 @@ class ScanMatcher:
             if n_new < min_count:
                 break
             T, H, g, n = T_new, H_new, g_new, n_new
+            done += 1
             if np.linalg.norm(delta) < self.icp.refine_convergence:
                 break
-        return T, H, n
+        return T, H, n, done
 
     def _linearise(self, p: np.ndarray, T: np.ndarray, sigma: float):
         """Point-to-plane Gauss-Newton system at T with KISS-ICP's robust weights: H (6, 6), g (6,), count."""
@@ -153,12 +158,12 @@ class ScanMatcher:
             self._normals[missing] = _normals(self._map_points, missing, self._index, self.icp.normal_neighbours)
         return self._normals[idx]
 
-    def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float) -> Registration:
+    def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float, iterations: int) -> Registration:
         scale = 1.0 / (self.icp.point_sigma_m**2 * self.icp.correlation_points)
         ev_t = np.linalg.eigvalsh(H[3:, 3:])
         ratio = float(ev_t[0] / ev_t[-1]) if ev_t[-1] > 0 else 0.0
         return Registration(T, H * scale, count, np.linalg.eigvalsh(H), ratio,
-                            ratio < self.icp.degenerate_ratio, sigma)
+                            ratio < self.icp.degenerate_ratio, sigma, iterations)
 
 
 def _retract(T: np.ndarray, delta: np.ndarray) -> np.ndarray:

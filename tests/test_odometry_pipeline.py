@@ -58,7 +58,9 @@ def test_the_results_folder_holds_the_design_files(lio_result):
     imu_rate = read_tum(out / "trajectory_imu_rate.tum")
     assert np.median(np.diff(imu_rate.stamps_ns)) == pytest.approx(5e6, rel=0.01)  # the 200 Hz IMU
     header = (out / "diagnostics.csv").read_text().splitlines()[0]
-    assert header.startswith("stamp_s,mode,points,correspondences,threshold_m,correction_m,translation_ratio")
+    assert header.startswith("stamp_s,mode,points,icp_iterations,correspondences,threshold_m,correction_m,translation_ratio")
+    iterations = np.loadtxt(out / "diagnostics.csv", delimiter=",", skiprows=1, usecols=3)
+    assert 1 <= np.median(iterations) <= 10
 
 
 def test_without_wheel_odometry_and_without_imu_the_run_stays_within_five_centimetres(sim_run):
