@@ -10,6 +10,7 @@ import pytest
 import yaml
 
 from datasets.map_io import load_map
+from datasets.trajectory_io import read_tum
 from mapping.quality import compare_maps, trunk_recall
 from slam.map_pipeline import MapPipelineConfig, build_map
 
@@ -40,6 +41,7 @@ def test_orchard_map_writes_its_result_files(mapped):
                  "config.yaml", "summary.json"):
         assert (out / name).is_file(), name
     assert summary["scans_mapped"] >= 300 and summary["frame"] == "map"
+    assert len(read_tum(out / "trajectory.tum")) == summary["scans_mapped"]
 
 
 def test_every_trunk_is_in_the_cleaned_map(mapped):
