@@ -77,7 +77,7 @@ def main() -> None:
     print(f"  CPU time (all cores): {full['cpu_ratio']:5.2f}x / {lean['cpu_ratio']:5.2f}x simulated s per CPU s "
           f"(the wall ratio on one idle core; the load average was {os.getloadavg()[0]:.1f})")
     print(f"  two idle cores bound: {full['idle_ratio']:5.2f}x / {lean['idle_ratio']:5.2f}x "
-          f"(simulated s per max(main-thread CPU s, total CPU s / 2): the bound when nothing else runs)")
+          f"(simulated s per max(main-thread CPU s, total CPU s / 2), an upper bound: perfect overlap, nothing else running)")
     print(f"  ray casting alone   : {cast_s * 1e3:6.2f} ms/sweep -> {1.0 / (cast_s * rate):5.2f}x real time "
           f"(the Embree floor, {np.round(cast_s * rate / (lean['wall_s'] / args.duration) * 100):.0f}% of the LiDAR + IMU run)")
     verdict = "met" if lean["ratio"] >= 10 else f"NOT met (at best {lean['idle_ratio']:.1f}x on two idle cores)"
