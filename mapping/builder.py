@@ -28,7 +28,7 @@ class MapBuilder:
         projected = project_scan(points_world, np.asarray(T_world_sensor)[:3, 3], ground_under_robot,
                                  cfg.projection, cfg.grid)
         self.log_odds.integrate(projected.sensor_xy, projected.angles_rad, projected.free_ranges_m,
-                                projected.obstacles_xy)
+                                projected.obstacles_xy, cfg.projection.miss_log_odds)
         self.scans += 1
         self.points += int(np.asarray(points_world).shape[0])
 

@@ -70,6 +70,9 @@ class ProjectionConfig:
     base_height_m: float = 0.0          # base_link above the ground under the robot
     azimuth_bin_deg: float = 0.25
     min_range_m: float = 0.3            # closer returns are the robot itself
+    # A 3D beam crosses the band at one height only: its miss is weaker evidence of a free column
+    # than a planar beam's (GridConfig.miss_log_odds), while a hit anywhere in the band is an obstacle.
+    miss_log_odds: float = -0.1
 
     def __post_init__(self):
         require(0 <= self.min_height_m < self.max_height_m, "projection needs 0 <= min_height_m < max_height_m")
@@ -83,6 +86,7 @@ class ProjectionConfig:
         require(self.ground_window_cells >= 1, "projection ground_window_cells must be at least 1")
         require(self.azimuth_bin_deg > 0, "projection azimuth_bin_deg must be positive")
         require(self.min_range_m >= 0, "projection min_range_m must not be negative")
+        require(self.miss_log_odds < 0, "projection miss_log_odds must be negative")
 
 
 BOUNDARY_MODES = ("none", "explored", "reachable")

@@ -70,12 +70,14 @@ class LogOddsGrid:
         self.log_odds, self.observed, self.offset_rc = log_odds, observed, new_lo.astype(np.int64)
 
     # --- updates ----------------------------------------------------------------------------
-    def integrate(self, sensor_xy, angles_rad, free_ranges_m, hits_xy=None) -> None:
+    def integrate(self, sensor_xy, angles_rad, free_ranges_m, hits_xy=None,
+                  miss_log_odds: float | None = None) -> None:
         """One observation from `sensor_xy` (2,) metres.
 
         angles_rad : (B,) world-frame beam directions.  free_ranges_m : (B,) how far each beam
         clears free space (0 or NaN: not at all), capped at `max_free_range_m`.
-        hits_xy : (H, 2) occupied endpoints.
+        hits_xy : (H, 2) occupied endpoints.  miss_log_odds : the weight of this observation's
+        misses (default: the config's).
         """
         cfg = self.config
         res = self.resolution_m
@@ -137,7 +139,8 @@ class LogOddsGrid:
         free_mask[hit_mask] = 0
         rows, cols = slice(r0, r0 + shape[0]), slice(c0, c0 + shape[1])
         window, seen = self.log_odds[rows, cols], self.observed[rows, cols]
-        for mask, step in ((free_mask.view(bool), cfg.miss_log_odds), (hit_mask, cfg.hit_log_odds)):
+        miss = cfg.miss_log_odds if miss_log_odds is None else miss_log_odds
+        for mask, step in ((free_mask.view(bool), miss), (hit_mask, cfg.hit_log_odds)):
             np.add(window, np.float32(step), out=window, where=mask)
             np.logical_or(seen, mask, out=seen)
         np.clip(window, cfg.min_log_odds, cfg.max_log_odds, out=window)

@@ -68,10 +68,8 @@ def test_cleanup_does_not_lower_the_f1_inside_the_fence(mapped):
     assert clean["f1"] >= raw["f1"] - 0.005, (raw, clean)
 
 
-@pytest.mark.xfail(reason="measured F1 0.85 over the whole ground truth and 0.89 inside the fence: the "
-                          "16-beam sweep misses most of the 6 cm fence rails and the far sides of the outer "
-                          "canopies are never in view", strict=True)
 def test_occupied_cell_f1_reaches_0_9_after_cleanup(mapped):
-    _, out, _, _, truth = mapped
+    _, out, _, world, truth = mapped
     quality = compare_maps(load_map(out / "map_clean.yaml"), truth, MATCH_M)
     assert quality["f1"] >= 0.9, quality
+    assert compare_maps(load_map(out / "map_clean.yaml"), truth, MATCH_M, inside_fence(truth, world))["f1"] >= 0.9
