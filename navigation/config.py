@@ -85,7 +85,7 @@ class DwaConfig:
     alpha_heading: float = 0.6
     beta_clearance: float = 0.3
     gamma_velocity: float = 0.1
-    clearance_cap_m: float = 0.3  # the clearance term counts the time a rollout stays farther than this
+    clearance_cap_m: float = 0.15  # the clearance term: how far along its curve a sample stays farther than this
     collision_margin_m: float = 0.02
     footprint_spacing_m: float = 0.08  # outline points checked against the local costmap
     lookahead_m: float = 3.0

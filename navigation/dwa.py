@@ -3,7 +3,8 @@
 Each control step: the window of (v, omega) reachable within one control period under the
 acceleration limits is sampled; every sample is rolled out as a constant-velocity arc over
 sim_time; rollouts whose footprint comes within the margin of an obstacle (or unknown space) in
-the local costmap are dropped; the rest are scored `alpha heading + beta clearance + gamma velocity`, each term
+the local costmap are dropped; the rest are scored `alpha heading + beta clearance + gamma velocity`
+(clearance as Fox et al.'s dist along each sample's curve), each term
 min-max normalised across the admissible samples (the paper's sigma). The target is the furthest
 node of the global path within the lookahead (the paper's guide nodes); a node blocked by a new
 obstacle hands over to the next free one. Large heading errors turn the robot in place, and near
@@ -77,14 +78,20 @@ class Dwa:
         return ahead[last]
 
     def _visible(self, xy: np.ndarray, nodes: np.ndarray, costmap: Costmap) -> np.ndarray:
-        """(K,) whether the robot could drive straight from xy to each node, facing it, with its
-        footprint clear of obstacles (a line that grazes a corner would lead the rollouts into it)."""
-        t = np.linspace(0.0, 1.0, 24)
+        """(K,) whether the robot could drive straight from xy to each node, facing it, without coming
+        closer to obstacles than the path itself does on the way there (up to clearance_cap_m): a
+        line that grazes a corner the path goes round would lead the rollouts into it."""
+        cfg = self.config
+        t = np.linspace(0.0, 1.0, 24)[1:]
         pts = xy + (nodes - xy)[:, None, :] * t[None, :, None]  # (K, S, 2)
         yaw = np.arctan2(nodes[:, 1] - xy[1], nodes[:, 0] - xy[0])
         poses = np.concatenate([pts, np.broadcast_to(yaw[:, None, None], pts.shape[:2] + (1,))], axis=-1)
-        margin = min(self.config.collision_margin_m, float(self.clearance_m(np.array([[[*xy, yaw[0] if yaw.size else 0.0]]]), costmap)[0]))
-        return self.step_clearance_m(poses[:, 1:], costmap).min(axis=1) >= margin
+        line = self.step_clearance_m(poses, costmap).min(axis=1)
+        seg = np.diff(np.vstack([xy, nodes]), axis=0)
+        along = np.column_stack([nodes, np.arctan2(seg[:, 1], seg[:, 0])])[None]
+        path = np.minimum.accumulate(self.step_clearance_m(along, costmap)[0])
+        need = np.maximum(np.minimum(path, cfg.clearance_cap_m) - 0.02, cfg.collision_margin_m)
+        return line >= need
 
     # 2. The dynamic window and its rollouts.
     def rollouts(self, pose, velocity, v_cap_mps: float, rotate_only: bool = False, horizon_s: float | None = None):
@@ -114,18 +121,21 @@ class Dwa:
     def step_clearance_m(self, traj: np.ndarray, costmap: Costmap) -> np.ndarray:
         """(N, T, 3) -> (N, T) smallest edge-to-edge distance from the footprint to an obstacle cell.
 
-        Works in float32 cell units: the footprint outline of every pose of every rollout is looked
-        up in the distance field at once (N * T * P cells, about 0.4 M for the defaults)."""
+        Works in float32 cell units on a zero-padded distance field (so no bounds tests): the
+        footprint outline of every pose of every rollout is looked up at once (N * T * P cells,
+        about 0.4 M for the defaults)."""
         res = costmap.resolution_m
-        h, w = costmap.shape
+        field, pad, width = self._field(costmap)
         body = (self.outline_body / res).astype(np.float32)  # (P, 2)
-        cx = ((traj[..., 0] - costmap.origin_xy[0]) / res).astype(np.float32)[..., None]
-        cy = ((traj[..., 1] - costmap.origin_xy[1]) / res).astype(np.float32)[..., None]
+        cx = ((traj[..., 0] - costmap.origin_xy[0]) / res + pad).astype(np.float32)[..., None]
+        cy = ((traj[..., 1] - costmap.origin_xy[1]) / res + pad).astype(np.float32)[..., None]
         c = np.cos(traj[..., 2]).astype(np.float32)[..., None]
         s = np.sin(traj[..., 2]).astype(np.float32)[..., None]
-        col = np.clip(cx + c * body[:, 0] - s * body[:, 1], 0, w - 1).astype(np.int32)
-        row = np.clip(cy + s * body[:, 0] + c * body[:, 1], 0, h - 1).astype(np.int32)
-        d = self._field(costmap).take(row * w + col).min(axis=-1)
+        col = (cx + c * body[:, 0] - s * body[:, 1]).astype(np.int32)
+        row = (cy + s * body[:, 0] + c * body[:, 1]).astype(np.int32)
+        flat = row * np.int32(width) + col
+        np.clip(flat, 0, field.size - 1, out=flat)
+        d = field.take(flat).min(axis=-1)
         # Cell centre to cell centre, less a cell (both half cells) and half the outline spacing
         # (the field changes by at most that between two outline points).
         return d - res - 0.5 * self.config.footprint_spacing_m
@@ -134,13 +144,19 @@ class Dwa:
         """(N, T, 3) -> (N,) smallest footprint clearance along each rollout."""
         return self.step_clearance_m(traj, costmap).min(axis=1)
 
-    def _field(self, costmap: Costmap) -> np.ndarray:
-        """The distance field with its border ring zeroed: poses past the window count as blocked."""
+    def _field(self, costmap: Costmap):
+        """The distance field, its border ring zeroed and padded with zeros wide enough for any
+        rollout from the window's centre: poses past the window count as blocked.
+        Returns (flat field, pad in cells, padded width)."""
         if getattr(self, "_field_of", None) is not costmap:
+            reach_m = self.config.max_speed_mps * self.config.sim_time_s + 0.5 * np.hypot(
+                self.footprint.length_m, self.footprint.width_m)
+            pad = int(np.ceil(reach_m / costmap.resolution_m)) + 2
             field = costmap.distance_m.astype(np.float32, copy=True)
             field[[0, -1], :] = 0.0
             field[:, [0, -1]] = 0.0
-            self._field_cache, self._field_of = field.ravel(), costmap
+            field = np.pad(field, pad)
+            self._field_cache, self._field_of = (field.ravel(), pad, field.shape[1]), costmap
         return self._field_cache
 
     def admissible(self, step_clearance: np.ndarray, pose: np.ndarray, costmap: Costmap) -> np.ndarray:
@@ -154,20 +170,38 @@ class Dwa:
             return step_clearance.min(axis=1) >= margin
         return (step_clearance[:, -1] > now) & (step_clearance.min(axis=1) >= now - 0.02)
 
-    def _choose(self, samples, traj, clearance, target_xy, speed_ref_mps, ok):
-        """clearance : (N, T) footprint clearance per rollout step."""
+    def curve_clearance(self, pose: np.ndarray, samples: np.ndarray, costmap: Costmap) -> np.ndarray:
+        """(N,) Fox et al.'s dist: how far along the curve of each sample (curvature omega / v,
+        followed for max_speed * sim_time metres whatever the sample's speed) the footprint stays
+        farther than clearance_cap_m from obstacles, as a fraction of that length. It depends on
+        the curve, not on the speed, so slowing down earns nothing; turning in place scores 0.
+        Evaluated on 61 curvature bins and read back per sample."""
+        cfg = self.config
+        length = cfg.max_speed_mps * cfg.sim_time_s
+        turn = np.linspace(-np.pi, np.pi, 61)  # heading change over the curve's length
+        s = np.linspace(0.0, length, 17)[1:]
+        kappa = turn / length
+        yaw = pose[2] + kappa[:, None] * s[None, :]
+        k_safe = np.where(np.abs(kappa) < 1e-9, 1.0, kappa)[:, None]
+        straight = (np.abs(kappa) < 1e-9)[:, None]
+        x = np.where(straight, s * np.cos(pose[2]), (np.sin(yaw) - np.sin(pose[2])) / k_safe)
+        y = np.where(straight, s * np.sin(pose[2]), -(np.cos(yaw) - np.cos(pose[2])) / k_safe)
+        arcs = np.stack([x + pose[0], y + pose[1], yaw], axis=-1)
+        near = self.step_clearance_m(arcs, costmap) < cfg.clearance_cap_m
+        dist = np.where(near.any(axis=1), s[np.argmax(near, axis=1)] - s[0], length) / length
+        moving = samples[:, 0] > 0.01
+        bin_of = np.clip(samples[:, 1] / np.maximum(samples[:, 0], 1e-6) * length, -np.pi, np.pi)
+        index = np.round((bin_of + np.pi) / (2 * np.pi) * (turn.size - 1)).astype(int)
+        return np.where(moving, dist[index], 0.0)
+
+    def _choose(self, samples, traj, clear, target_xy, speed_ref_mps, ok):
+        """clear : (N,) clearance term in [0, 1]."""
         cfg = self.config
         if not ok.any():
             return None, 0
         end = traj[:, -1, :]
         bearing = np.arctan2(target_xy[1] - end[:, 1], target_xy[0] - end[:, 0])
         heading = 1.0 - np.abs(wrap(bearing - end[:, 2])) / np.pi
-        # dist (Fox et al.): how long the rollout stays farther than clearance_cap_m from obstacles.
-        # Measured as time, not distance, it does not punish passing a corner the path goes round:
-        # near one, standing still scores no better than driving on.
-        near = clearance < cfg.clearance_cap_m
-        first = np.argmax(near, axis=1)
-        clear = np.where(near.any(axis=1), self.steps_s[first] / cfg.sim_time_s, 1.0)
         speed = samples[:, 0] / max(speed_ref_mps, 1e-9)
 
         def norm(term):
@@ -211,7 +245,8 @@ class Dwa:
         still = (np.abs(samples[:, 0]) < 0.01) & (np.abs(samples[:, 1]) < 0.01)
         if (ok & ~still).any():
             ok &= ~still
-        best, n_ok = self._choose(samples, traj, step_clearance, target, cfg.max_speed_mps, ok)
+        clear = self.curve_clearance(pose, samples, costmap)
+        best, n_ok = self._choose(samples, traj, clear, target, cfg.max_speed_mps, ok)
         if best is None:
             return DwaCommand(0.0, 0.0, "blocked", target)
         v, w = float(samples[best, 0]), float(samples[best, 1])

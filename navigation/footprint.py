@@ -14,10 +14,11 @@ def polygon(config: FootprintConfig) -> np.ndarray:
 
 
 def outline_points(config: FootprintConfig, spacing_m: float) -> np.ndarray:
-    """(P, 2) points every <= spacing_m along the outline, plus the centre, in the body frame."""
+    """(P, 2) points every <= spacing_m along the outline, in the body frame. (An obstacle cell can
+    only get inside the footprint by crossing the outline, so the inside needs no points.)"""
     corners = polygon(config)
     edges = np.roll(corners, -1, axis=0) - corners
-    pieces = [np.zeros((1, 2))]
+    pieces = []
     for start, edge in zip(corners, edges):  # four edges
         n = max(int(np.ceil(np.hypot(*edge) / spacing_m)), 1)
         pieces.append(start + edge * (np.arange(n) / n)[:, None])

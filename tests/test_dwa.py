@@ -39,8 +39,6 @@ def box_world():
     return OccupancyGrid(data, 0.05)
 
 
-@pytest.mark.xfail(strict=True, reason="known failure: with an ideal unicycle the robot halts 1 m before the "
-                   "box's corner (the clearance term outweighs speed there); the skid-steer corridor runs pass")
 def test_dwa_with_replanning_drives_around_an_unmapped_obstacle_to_the_goal_without_touching_it():
     grid = box_world()
     world = MapWorld(grid)

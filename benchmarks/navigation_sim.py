@@ -1,0 +1,101 @@
+"""The paper's navigation experiments in the simulator, its tables printed next to ours, and the DWA
+control-step time.
+
+- waypoint stops: 4 waypoints, 5 s dwell, 3 repetitions (seeds) through an orchard block;
+- obstacle avoidance: inflation radius 1.0/0.8/0.6/0.4/0.3 m, 3 trials each, plus the case where
+  the gaps are narrower than the robot (it must stop and report no path);
+- a temporary obstacle dropped on the global path;
+- DWA: one control step with 420 (v, omega) samples x 20 rollout steps on a 10 m local costmap.
+
+Run: .venv/bin/python benchmarks/navigation_sim.py
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from datasets.records import OccupancyGrid
+from navigation.config import CostmapConfig, DwaConfig, FootprintConfig
+from navigation.costmaps import LayeredCostmap
+from navigation.dwa import Dwa
+from navigation.experiments import obstacle_trial, temporary_obstacle_trial, waypoint_trial
+
+PAPER_STOPS = {"lateral_m": [0.097, 0.241, 0.273, 0.040], "longitudinal_m": [0.253, 0.310, 0.526, 0.040],
+               "heading_deg": [2.1, 3.5, 4.2, 1.8]}
+PAPER_OBSTACLES = {1.0: ("yes", "no", 1.284), 0.8: ("no", "no", 0.826), 0.6: ("no", "no", 0.643),
+                   0.4: ("no", "no", 0.375), 0.3: ("no", "yes", 0.0)}
+
+
+def waypoint_table() -> None:
+    runs = [waypoint_trial(seed) for seed in range(3)]
+    print("\nWaypoint stops (4 waypoints, 5 s dwell, 3 runs): |error| per waypoint, paper | ours")
+    for key in ("lateral_m", "longitudinal_m", "heading_deg"):
+        ours = np.array([[abs(w[key]) for w in r["waypoints"]] + [np.nan] * (4 - len(r["waypoints"])) for r in runs])
+        per_wp = np.nanmean(ours, axis=0)
+        paper = PAPER_STOPS[key]
+        cells = "  ".join(f"WP{i + 1} {p:.3f}|{o:.3f}" for i, (p, o) in enumerate(zip(paper, per_wp)))
+        print(f"  {key:15s} {cells}  mean {np.mean(paper):.3f}|{np.nanmean(ours):.3f}  std {np.std(paper, ddof=1):.3f}|{np.nanstd(ours):.3f}")
+    for name, paper in (("mean_cruise_speed_mps", 0.74), ("braking_time_s", 0.46), ("startup_time_s", 0.64)):
+        values = [r[name] for r in runs if r[name] is not None]
+        print(f"  {name:22s} paper {paper:.2f} | ours {np.mean(values):.2f}")
+    print("  status per run:", [r["status"] for r in runs], " collisions:", sum(r["collided"] for r in runs))
+
+
+def obstacle_table() -> None:
+    print("\nObstacle avoidance (unmapped 1 m box, 1.5 m each side; 3 trials): paper | ours")
+    print("  inflation  confusion      collision      closest (m)")
+    for radius, (p_conf, p_coll, p_close) in PAPER_OBSTACLES.items():
+        runs = [obstacle_trial(radius, seed=seed) for seed in range(3)]
+        conf = "yes" if any(r["status"] != "completed" for r in runs) else "no"
+        coll = "yes" if any(r["collided"] for r in runs) else "no"
+        close = min(r["closest_obstacle_m"] for r in runs)
+        times = np.mean([r["duration_s"] for r in runs])
+        print(f"  {radius:4.1f} m     {p_conf:3s} | {conf:3s}      {p_coll:3s} | {coll:3s}      {p_close:.3f} | {close:.3f}"
+              f"   (ours: {times:.1f} s to the goal, {[r['status'] for r in runs]})")
+    closed = obstacle_trial(0.6, gap_m=0.7)
+    print(f"  gaps 0.7 m (narrower than the robot): status {closed['status']}, driven {closed['driven_length_m']:.2f} m, "
+          f"collided {closed['collided']}: {closed['reason']}")
+
+
+def temporary_obstacle() -> None:
+    r = temporary_obstacle_trial()
+    print(f"\nTemporary obstacle on the path: status {r['status']}, replans {r['replans']}, collided {r['collided']}, "
+          f"closest {r['closest_obstacle_m']:.3f} m, {r['duration_s']:.1f} s")
+
+
+def dwa_step_time() -> None:
+    data = np.zeros((400, 400), np.int8)
+    data[180:220, 230:250] = 100
+    layered = LayeredCostmap(OccupancyGrid(data, 0.05), CostmapConfig(), FootprintConfig())
+    local = layered.local_costmap((10.0, 10.0))
+    dwa = Dwa(DwaConfig(), FootprintConfig())
+    path = np.column_stack([np.linspace(8, 18, 101), np.full(101, 10.0)])
+    pose, vel = np.array([10.0, 10.0, 0.05]), (0.5, 0.0)
+    for _ in range(5):
+        dwa.command(pose, vel, local, path, (18.0, 10.0, 0.0))
+    times, cpu = [], []
+    for _ in range(50):
+        dwa.reset()
+        t0, c0 = time.perf_counter(), time.process_time()
+        cmd = dwa.command(pose, vel, local, path, (18.0, 10.0, 0.0))
+        times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    n = DwaConfig().v_samples * DwaConfig().omega_samples
+    print(f"\nDWA control step: {n} samples x {len(dwa.steps_s)} steps x {dwa.outline_body.shape[0]} footprint points: "
+          f"median {1e3 * np.median(times):.2f} ms wall, {1e3 * np.median(cpu):.2f} ms CPU, p90 {1e3 * np.percentile(times, 90):.2f} ms "
+          f"(target <= 10 ms; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores); "
+          f"command v {cmd.v_mps:.2f} m/s omega {cmd.omega_radps:.2f} rad/s")
+
+
+def main() -> None:
+    dwa_step_time()
+    temporary_obstacle()
+    obstacle_table()
+    waypoint_table()
+
+
+if __name__ == "__main__":
+    main()
