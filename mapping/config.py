@@ -21,8 +21,10 @@ class GridConfig:
     resolution_m: float = 0.05
     hit_log_odds: float = 0.85          # ln(0.7 / 0.3)
     miss_log_odds: float = -0.2         # misses weigh less than hits: grazing rays must not erase walls
-    min_log_odds: float = -2.0
-    max_log_odds: float = 3.5
+    # Wide clamps: a cell's verdict is the hit share of its observations, whatever their order;
+    # tight clamps make the map forget and its walls depend on the scan rate.
+    min_log_odds: float = -10.0
+    max_log_odds: float = 10.0
     occupied_probability: float = 0.65  # export: occupied above (one hit), free below (four misses)
     free_probability: float = 0.35
     max_range_m: float = 25.0           # returns farther away count as no-return beams

@@ -99,10 +99,19 @@ def test_the_grid_grows_in_every_direction_and_keeps_cells_aligned_to_the_resolu
 
 
 def test_log_odds_saturate_at_their_limits():
-    grid = LogOddsGrid()
+    grid = LogOddsGrid(GridConfig(min_log_odds=-2.0, max_log_odds=3.5))
     for _ in range(50):
         grid.integrate([0.025, 0.025], [0.0], [1.0], [[2.025, 0.025]])
     assert grid.log_odds.max() == pytest.approx(3.5) and grid.log_odds.min() == pytest.approx(-2.0)
+
+
+def test_a_cell_hit_in_a_quarter_of_its_observations_is_occupied_whatever_the_order():
+    for order in (np.r_[np.ones(10), np.zeros(30)], np.r_[np.zeros(30), np.ones(10)]):
+        grid = LogOddsGrid()
+        for hit in order:  # the cell at x = 1.025 is hit or passed through
+            grid.integrate([0.025, 0.025], [0.0], [1.0 - RES if hit else 2.0], [[1.025, 0.025]] if hit else None)
+        out = grid.to_occupancy_grid(border_cells=0)
+        assert out.data[tuple(out.world_to_grid(np.array([1.025, 0.025])))] == 100
 
 
 def test_a_laser_scan_is_rotated_by_the_sensor_yaw():

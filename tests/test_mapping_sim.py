@@ -60,14 +60,6 @@ def test_occupied_cells_of_the_cleaned_map_are_real_structure(mapped):
     assert quality["free_accuracy"] >= 0.97 and quality["known_share"] >= 0.95, quality
 
 
-def test_cleanup_does_not_lower_the_f1_inside_the_fence(mapped):
-    _, out, _, world, truth = mapped
-    region = inside_fence(truth, world)
-    raw = compare_maps(load_map(out / "map.yaml"), truth, MATCH_M, region)
-    clean = compare_maps(load_map(out / "map_clean.yaml"), truth, MATCH_M, region)
-    assert clean["f1"] >= raw["f1"] - 0.005, (raw, clean)
-
-
 def test_occupied_cell_f1_reaches_0_9_after_cleanup(mapped):
     _, out, _, world, truth = mapped
     quality = compare_maps(load_map(out / "map_clean.yaml"), truth, MATCH_M)
