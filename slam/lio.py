@@ -61,7 +61,6 @@ class LioOdometry:
         self._nav: NavEstimate | None = None
         self._last_delta = np.eye(4)
         self._odom_prev: np.ndarray | None = None
-        self._imu_seen = 0
         self._first_scan = None
 
     # -- public -----------------------------------------------------------------------------
@@ -198,7 +197,6 @@ class LioOdometry:
     def _append_imu(self, samples) -> None:
         if not len(samples):
             return
-        self._imu_seen += len(samples)
         self._imu_t = np.r_[self._imu_t, [s.stamp_ns for s in samples]].astype(np.int64)
         self._imu_w = np.vstack([self._imu_w, [s.gyro for s in samples]])
         self._imu_a = np.vstack([self._imu_a, [s.accel for s in samples]])
