@@ -68,9 +68,15 @@ def main() -> None:
     compare("maze 98x98", small, (1.5, 1.5), (23.0, 23.0))
     orchard = costmap_from_grid(orchard_grid())
     compare("orchard 1000x1000", orchard, (2.0, 2.0), (48.0, 48.0))
-    for name in ["astar", "improved-astar"]:
-        p = plan_path(orchard, (2.0, 2.0), (48.0, 48.0), PlannerConfig(), name)
-        print(f"1000x1000 orchard, full plan (cost-aware, smoothed) {name:16s} {p.time_s:.3f} s  {p.length_m:.2f} m")
+    print(f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: wall times below are also given as CPU time)")
+    for label, cfg in (("raw grid search", PlannerConfig(cost_penalty=0.0, clearance_margin_m=0.0, shortcut=False, smooth=False)),
+                       ("full plan: cost-aware, shortcut, smoothed", PlannerConfig())):
+        for name in ["astar", "improved-astar"]:
+            c0 = time.process_time()
+            p = plan_path(orchard, (2.0, 2.0), (48.0, 48.0), cfg, name)
+            cpu = time.process_time() - c0
+            print(f"1000x1000 orchard corner to corner, {label}, {name:15s}: {p.time_s:.3f} s wall, {cpu:.3f} s CPU, "
+                  f"{p.nodes_expanded} nodes, {p.length_m:.2f} m (target <= 0.5 s)")
     python = peer_venv()
     with tempfile.TemporaryDirectory() as tmp:
         blocked = ~traversable(small, False)

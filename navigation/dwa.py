@@ -68,7 +68,10 @@ class Dwa:
         free = costmap.cost_at(ahead) < INSCRIBED
         if free[last]:  # the furthest node the robot can drive straight to, else the nearest one ahead
             seen = self._visible(xy, ahead[: last + 1], costmap)
-            last = int(np.flatnonzero(seen)[-1]) if seen.any() else min(last, 2)
+            if seen.any():
+                last = int(np.flatnonzero(seen)[-1])
+            else:  # nothing in sight: the first node half a metre on
+                last = min(last, int(np.argmax(dist >= 0.5)) if (dist >= 0.5).any() else last)
         else:  # the guide node is blocked: the next free node in the local window takes over
             half = 0.5 * min(costmap.shape) * costmap.resolution_m - 0.5
             inside = np.max(np.abs(ahead - xy), axis=1) < half
@@ -78,20 +81,17 @@ class Dwa:
         return ahead[last]
 
     def _visible(self, xy: np.ndarray, nodes: np.ndarray, costmap: Costmap) -> np.ndarray:
-        """(K,) whether the robot could drive straight from xy to each node, facing it, without coming
-        closer to obstacles than the path itself does on the way there (up to clearance_cap_m): a
-        line that grazes a corner the path goes round would lead the rollouts into it."""
+        """(K,) whether the straight line from xy to each node keeps the robot's centre as far from
+        obstacles as the path itself does on the way there (up to inscribed radius +
+        clearance_cap_m): a line that grazes a corner the path goes round would lead the rollouts
+        into it. Judged on the centre line, so that the robot's heading now does not matter."""
         cfg = self.config
+        reach = self.footprint.inscribed_radius_m + cfg.clearance_cap_m
         t = np.linspace(0.0, 1.0, 24)[1:]
         pts = xy + (nodes - xy)[:, None, :] * t[None, :, None]  # (K, S, 2)
-        yaw = np.arctan2(nodes[:, 1] - xy[1], nodes[:, 0] - xy[0])
-        poses = np.concatenate([pts, np.broadcast_to(yaw[:, None, None], pts.shape[:2] + (1,))], axis=-1)
-        line = self.step_clearance_m(poses, costmap).min(axis=1)
-        seg = np.diff(np.vstack([xy, nodes]), axis=0)
-        along = np.column_stack([nodes, np.arctan2(seg[:, 1], seg[:, 0])])[None]
-        path = np.minimum.accumulate(self.step_clearance_m(along, costmap)[0])
-        need = np.maximum(np.minimum(path, cfg.clearance_cap_m) - 0.02, cfg.collision_margin_m)
-        return line >= need
+        line = costmap.distance_at(pts).min(axis=1)
+        path = np.minimum.accumulate(costmap.distance_at(nodes))
+        return line >= np.minimum(path, reach) - costmap.resolution_m
 
     # 2. The dynamic window and its rollouts.
     def rollouts(self, pose, velocity, v_cap_mps: float, rotate_only: bool = False, horizon_s: float | None = None):

@@ -80,7 +80,8 @@ def smooth(costmap: Costmap, safe: np.ndarray, xy: np.ndarray, iterations: int, 
             idx = inner[inner % 2 == parity]
             lap = out[idx - 1] + out[idx + 1] - 2 * out[idx]
             moved = out[idx] + data_weight * (anchor[idx] - out[idx]) + smooth_weight * lap
-            ok = segments_ok(costmap, safe, out[idx - 1], moved, ceiling[idx - 1])
-            ok &= segments_ok(costmap, safe, moved, out[idx + 1], ceiling[idx])
+            both = segments_ok(costmap, safe, np.vstack([out[idx - 1], moved]), np.vstack([moved, out[idx + 1]]),
+                               np.concatenate([ceiling[idx - 1], ceiling[idx]]))
+            ok = both[: idx.size] & both[idx.size:]
             out[idx[ok]] = moved[ok]
     return out
