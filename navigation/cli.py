@@ -80,6 +80,7 @@ def navigate(
     map_yaml: Path = typer.Option(..., "--map", help="map_server YAML file."),
     waypoints: Path = typer.Option(..., "--waypoints", help="YAML: waypoints: [{x, y, yaw, dwell_s}]."),
     sim: bool = typer.Option(False, "--sim", help="Close the loop with the simulator (the only mode for now)."),
+    scenario: Optional[str] = typer.Option(None, "--scenario", help="Simulator world (orchard-rows, waypoints, obstacles, ...); default: the map itself."),
     output: Optional[Path] = OutputOpt,
     config: Optional[Path] = ConfigOpt,
     dump_config: bool = DumpConfigOpt,
@@ -100,7 +101,7 @@ def navigate(
     grid = load_map(map_yaml)
     mission = load_mission(waypoints)
     out = results_dir("orchard-navigate", output)
-    summary = run_navigation(grid, mission, cfg, out)
+    summary = run_navigation(grid, mission, cfg, out, scenario=scenario)
     write_results(out, summary, cfg, as_json=json_out)
     if not json_out:
         print_summary(f"orchard-navigate -> {out}", summary)

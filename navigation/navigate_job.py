@@ -1,5 +1,5 @@
-"""The `orchard-navigate --sim` job: the simulator's skid-steer plant on its terrain, a laser on the map
-world, the closed loop, and its files (driven.csv, navigation.png, speed.png)."""
+"""The `orchard-navigate --sim` job: the simulator's closed loop (a scenario's world), or its
+skid-steer plant with a laser on the map as the world; the files (driven.csv, navigation.png, speed.png)."""
 
 from __future__ import annotations
 
@@ -27,11 +27,19 @@ def simulated_plant(grid: OccupancyGrid, start_xy, start_yaw_rad: float, seed: i
 
 
 def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConfig, out_dir: Path | None,
-                   world: MapWorld | None = None, events=None) -> dict:
-    world = world or MapWorld(grid, config.costmap.occupied_threshold)
+                   world: MapWorld | None = None, events=None, scenario: str | None = None) -> dict:
+    """Drive the mission. The world: the simulator's scenario `scenario` when given (its plant, scans
+    and obstacles; `grid` is then only the map planned on), else `world`, else the map itself."""
     start = mission.start or mission.waypoints[0]
-    plant = simulated_plant(grid, (start.x, start.y), start.yaw or 0.0, config.localisation.seed)
     waypoints = mission.waypoints if mission.start else mission.waypoints[1:] or mission.waypoints
+    if scenario is not None:
+        from navigation.sim_world import scenario_world
+
+        world = scenario_world(scenario, (start.x, start.y), start.yaw or 0.0, config.localisation.seed)
+        plant = world.plant
+    else:
+        world = world or MapWorld(grid, config.costmap.occupied_threshold)
+        plant = simulated_plant(grid, (start.x, start.y), start.yaw or 0.0, config.localisation.seed)
     summary, log = run_mission(grid, waypoints, plant, world.scan, config, truth_distance=world.truth_distance,
                                events=events)
     if out_dir is not None:
