@@ -47,16 +47,17 @@ def peer_venv() -> Path | None:
 
 
 def compare(label, costmap, start, goal, raw=True):
-    cfg = PlannerConfig(cost_penalty=0.0, shortcut=False, smooth=False) if raw else PlannerConfig()
+    """raw: geometric cost, no clearance margin, no post-processing (the paper's setting); else the defaults."""
+    cfg = PlannerConfig(cost_penalty=0.0, clearance_margin_m=0.0, shortcut=False, smooth=False) if raw else PlannerConfig()
     rows = {}
     for name in NAMES:
         p = plan_path(costmap, start, goal, cfg, name)
         rows[name] = p
-        print(f"{label:22s} {name:24s} nodes {p.nodes_expanded:8d}  length {p.raw_length_m:8.2f} m  time {p.time_s:6.3f} s")
+        print(f"{label:26s} {name:24s} nodes {p.nodes_expanded:8d}  length {p.raw_length_m:8.2f} m  time {p.time_s:6.3f} s")
     a, d = rows["astar"], rows["dijkstra"]
     for name in NAMES[2:]:
         r = rows[name]
-        print(f"{label:22s} {name:24s} nodes/A* {r.nodes_expanded / a.nodes_expanded:5.2f}  length/Dijkstra {r.raw_length_m / d.raw_length_m:5.3f}")
+        print(f"{label:26s} {name:24s} nodes/A* {r.nodes_expanded / a.nodes_expanded:5.2f}  length/Dijkstra {r.raw_length_m / d.raw_length_m:5.3f}")
     return rows
 
 
@@ -68,6 +69,16 @@ def main() -> None:
     compare("maze 98x98", small, (1.5, 1.5), (23.0, 23.0))
     orchard = costmap_from_grid(orchard_grid())
     compare("orchard 1000x1000", orchard, (2.0, 2.0), (48.0, 48.0))
+    compare("orchard 1000x1000 cost", orchard, (2.0, 2.0), (48.0, 48.0), raw=False)
+    from datasets.sim import ClosedLoopSim, scenario_config
+
+    sim_map = ClosedLoopSim(scenario_config("orchard-rows")).ground_truth_map()
+    sim_cm = costmap_from_grid(sim_map)
+    x0, y0 = sim_map.origin_xy
+    h, w = sim_map.shape
+    start = (x0 + 3.5, y0 + 3.5)
+    goal = (x0 + w * sim_map.resolution_m - 3.5, y0 + h * sim_map.resolution_m - 3.5)
+    compare(f"sim orchard-rows {h}x{w}", sim_cm, start, goal)
     print(f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: wall times below are also given as CPU time)")
     for label, cfg in (("raw grid search", PlannerConfig(cost_penalty=0.0, clearance_margin_m=0.0, shortcut=False, smooth=False)),
                        ("full plan: cost-aware, shortcut, smoothed", PlannerConfig())):

@@ -44,8 +44,7 @@ def obstacle_trial(inflation_radius_m: float, gap_m: float | None = None, seed: 
     half_width = 0.5 if gap_m is None else 2.0 - gap_m
     box = world.grid.grid_to_world(np.stack(np.indices(grid.shape), axis=-1))
     inside = (np.abs(box[..., 0] - 7.0) <= 0.5) & (np.abs(box[..., 1] - centre_y) <= half_width)
-    world.static = world.static | inside  # the world has the box; the map the robot plans on does not
-    world._refresh()
+    world.add_static(inside)  # the world has the box; the map the robot plans on does not
     mission = Mission([Waypoint(12.0, centre_y, 0.0)], Waypoint(2.0, centre_y, 0.0))
     summary = run_navigation(grid, mission, cfg, None, world=world)
     summary["inflation_radius_m"] = inflation_radius_m

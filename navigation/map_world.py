@@ -31,6 +31,11 @@ class MapWorld:
         self.occupied = occ
         self._distance = distance_to_cells_m(occ, self.grid.resolution_m)
 
+    def add_static(self, mask: np.ndarray) -> None:
+        """Make the cells of `mask` (H, W) bool permanent obstacles of the world (not of its map)."""
+        self.static = self.static | mask
+        self._refresh()
+
     def add_circle(self, xy, radius_m: float) -> int:
         self._next_id += 1
         self.circles[self._next_id] = (float(xy[0]), float(xy[1]), float(radius_m))
