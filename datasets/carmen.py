@@ -287,7 +287,8 @@ def _scans_of(table: _ScanTable, frame: str, path: Path, offset_param: str | Non
         for k, i in enumerate(order.tolist())
     ]
     T_base_laser = _mounting(offset_param, laser_T, robot_T, path, param_name)
-    return (scans, Trajectory(stamps_ns, robot_T, "odom"), Trajectory(stamps_ns, laser_T, "odom"), T_base_laser)
+    return (scans, Trajectory(stamps_ns, robot_T, "odom", "base_link"), Trajectory(stamps_ns, laser_T, "odom", frame),
+            T_base_laser)
 
 
 def _odometry_of(path: Path, lines) -> list[WheelOdometry]:
@@ -366,7 +367,7 @@ def read_corrected_poses(path, body: str = "laser") -> Trajectory:
     poses = log.scan_laser_poses.poses
     if body == "base":
         poses = poses @ invert(log.T_base_laser)
-    return Trajectory(log.scan_laser_poses.stamps_ns, poses, "map")
+    return Trajectory(log.scan_laser_poses.stamps_ns, poses, "map", "base_link" if body == "base" else "laser")
 
 
 def _ranges_matrix(scans: list[LaserScan2D], beams: int) -> np.ndarray:
@@ -432,7 +433,7 @@ def reference_for_scans(log: CarmenLog, corrected_path, body: str = "laser",
     scan_idx, ref_idx = match_reference(log, reference, max_dt_ns, corrected.scans)
     if scan_idx.size == 0:
         raise DatasetError(f"{corrected_path}: no corrected pose within {max_dt_ns * 1e-9:g} s of a scan of {log.path}")
-    return scan_idx, Trajectory(log.scan_stamps_ns[scan_idx], reference.poses[ref_idx], "map")
+    return scan_idx, Trajectory(log.scan_stamps_ns[scan_idx], reference.poses[ref_idx], "map", reference.body)
 
 
 def carmen_to_bag(log_path, bag_path, fmt: str = "ros2", storage: str = "sqlite3") -> dict:

@@ -108,7 +108,7 @@ def read_ground_truth(path) -> GroundTruth:
         raise DatasetError(f"{path}: quaternion of data row {row + 1} has norm {norms[row]:.4f}, not 1")
     quat_xyzw = quat_wxyz[:, [1, 2, 3, 0]] / norms[:, None]
     poses = from_xyz_quat_xyzw(values[:, :3], quat_xyzw)
-    return GroundTruth(Trajectory(stamps, poses, "world"), values[:, 7:10], values[:, 10:13], values[:, 13:16])
+    return GroundTruth(Trajectory(stamps, poses, "world", "imu0"), values[:, 7:10], values[:, 10:13], values[:, 13:16])
 
 
 def _in_sequence(root: Path, candidates: tuple[str, ...], what: str) -> Path:

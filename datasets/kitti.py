@@ -252,5 +252,5 @@ def read_kitti_frames(path, period_ns: int = KITTI_PERIOD_NS) -> KittiFrames:
             lidar_poses = invert(T_cam_velo) @ camera_poses @ T_cam_velo
         else:
             lidar_poses = camera_poses
-        reference = Trajectory(stamps_ns, lidar_poses, "velodyne_0")
+        reference = Trajectory(stamps_ns, lidar_poses, "velodyne_0", "velodyne")
     return KittiFrames(root, clouds, stamps_ns, stamp_source, reference, T_cam_velo)

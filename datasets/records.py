@@ -165,11 +165,13 @@ class StaticTransform:
 
 @dataclass(frozen=True)
 class Trajectory:
-    """A timed sequence of poses. stamps_ns : (N,) int64 ascending.  poses : (N, 4, 4) `T_frame_body`."""
+    """A timed sequence of poses `T_frame_body`: where the `body` frame (base_link, lidar_link...)
+    is in the fixed `frame` (odom, map...). stamps_ns : (N,) int64 ascending.  poses : (N, 4, 4)."""
 
     stamps_ns: np.ndarray
     poses: np.ndarray
     frame: str = "odom"
+    body: str = "base_link"
 
     def __post_init__(self):
         stamps = _frozen(self.stamps_ns, np.int64).reshape(-1)

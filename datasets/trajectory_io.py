@@ -1,7 +1,9 @@
 """Trajectory files in and out (TUM, KITTI) and time association of two stamp sequences.
 
 TUM: one pose a line, `timestamp tx ty tz qx qy qz qw` (seconds; quaternion in xyzw order). The
-first line `# frame: <name>` names the frame the poses are in; other `#` lines are comments.
+first line `# frame: <name>` names the body frame whose motion the file describes (base_link,
+lidar_link...); a `# parent: <name>` line names the fixed frame the poses are in (odom, map...);
+other `#` lines are comments.
 Stamps are parsed from their decimal text straight into integer nanoseconds, so that
 nanosecond stamps survive a write/read round trip exactly (a float64 of seconds since 1970 would
 keep only ~0.2 us).
@@ -22,6 +24,7 @@ from datasets.transforms import from_xyz_quat_xyzw, to_xyz_quat_xyzw
 
 KITTI_PERIOD_NS = 100_000_000  # 10 Hz, the KITTI Velodyne rate, when a pose file has no stamps
 _FRAME_LINE = re.compile(r"^#\s*frame:\s*(\S+)\s*$")
+_PARENT_LINE = re.compile(r"^#\s*parent:\s*(\S+)\s*$")
 
 
 def _read_lines(path: Path, what: str) -> list[str]:
@@ -117,12 +120,15 @@ def _check_ascending(path: Path, numbers: np.ndarray, stamps_ns: np.ndarray) -> 
         raise DatasetError(f"{path}:{numbers[i]}: timestamp not after the previous line's (stamps must increase)")
 
 
-def read_tum(path, default_frame: str = "odom") -> Trajectory:
-    """A TUM file -> Trajectory in the frame of its `# frame: <name>` line (else `default_frame`)."""
+def read_tum(path, default_frame: str = "odom", default_body: str = "base_link") -> Trajectory:
+    """A TUM file -> Trajectory of the body named by its `# frame:` first line in the frame named by
+    its `# parent:` line (else `default_body`, `default_frame`)."""
     path = Path(path)
     lines = _read_lines(path, "TUM")
     match = _FRAME_LINE.match(lines[0].strip()) if lines else None
-    frame = match.group(1) if match else default_frame
+    body = match.group(1) if match else default_body
+    parents = [m.group(1) for m in map(_PARENT_LINE.match, (line.strip() for line in lines[:3])) if m]
+    frame = parents[0] if parents else default_frame
     numbers, fields, values = _pose_table(path, lines, "TUM", 8, "timestamp tx ty tz qx qy qz qw")
     if not np.isfinite(values).all():
         i = np.flatnonzero(~np.isfinite(values).all(axis=1))[0]
@@ -135,7 +141,7 @@ def read_tum(path, default_frame: str = "odom") -> Trajectory:
         i = np.flatnonzero(norms < 1e-9)[0]
         raise DatasetError(f"{path}:{numbers[i]}: zero quaternion")
     poses = from_xyz_quat_xyzw(values[:, :3], values[:, 3:] / norms[:, None])
-    return Trajectory(stamps_ns, poses, frame)
+    return Trajectory(stamps_ns, poses, frame, body)
 
 
 def _write_text(path: Path, header: list[str], rows: np.ndarray) -> None:
@@ -146,11 +152,12 @@ def _write_text(path: Path, header: list[str], rows: np.ndarray) -> None:
 
 
 def write_tum(path, traj: Trajectory) -> None:
-    """Write `traj` as TUM with a first line `# frame: <traj.frame>`; stamps exact to the ns."""
+    """Write `traj` as TUM with first lines `# frame: <traj.body>`, `# parent: <traj.frame>`;
+    stamps exact to the ns."""
     xyz, quat_xyzw = to_xyz_quat_xyzw(traj.poses)
     numbers = np.char.mod("%.9f", np.column_stack([xyz, quat_xyzw]))
     rows = np.column_stack([ns_to_seconds_text(traj.stamps_ns), numbers])
-    _write_text(path, [f"# frame: {traj.frame}", "# timestamp tx ty tz qx qy qz qw"], rows)
+    _write_text(path, [f"# frame: {traj.body}", f"# parent: {traj.frame}", "# timestamp tx ty tz qx qy qz qw"], rows)
 
 
 def read_kitti(path, stamps_ns: np.ndarray | None = None, frame: str = "odom",

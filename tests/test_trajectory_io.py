@@ -9,22 +9,22 @@ from datasets.records import Trajectory
 from datasets.trajectory_io import associate, read_kitti, read_tum, write_kitti, write_tum
 
 
-def random_trajectory(n=50, seed=0, frame="map", t0_ns=1_700_000_000_123_456_789):
+def random_trajectory(n=50, seed=0, frame="map", t0_ns=1_700_000_000_123_456_789, body="lidar_link"):
     rng = np.random.default_rng(seed)
     poses = np.tile(np.eye(4), (n, 1, 1))
     poses[:, :3, :3] = Rotation.random(n, random_state=seed).as_matrix()
     poses[:, :3, 3] = rng.normal(scale=50.0, size=(n, 3))
     stamps = t0_ns + np.cumsum(rng.integers(1, 200_000_000, n))
-    return Trajectory(stamps, poses, frame)
+    return Trajectory(stamps, poses, frame, body)
 
 
 def test_tum_round_trip_keeps_nanosecond_stamps_frame_and_poses(tmp_path):
     traj = random_trajectory()
     path = tmp_path / "out" / "traj.tum"
     write_tum(path, traj)
-    assert path.read_text().splitlines()[0] == "# frame: map"
+    assert path.read_text().splitlines()[:2] == ["# frame: lidar_link", "# parent: map"]
     back = read_tum(path)
-    assert back.frame == "map"
+    assert (back.frame, back.body) == ("map", "lidar_link")
     assert np.array_equal(back.stamps_ns, traj.stamps_ns)
     np.testing.assert_allclose(back.poses, traj.poses, atol=1e-8)
 
@@ -47,7 +47,7 @@ def test_tum_reader_parses_comments_commas_short_stamps_and_defaults_the_frame(t
                     "12.5,4,5,6,0,0,0.7071067811865476,0.7071067811865476\n"
                     "13.0000000015 0 0 0 0 0 0 2\n")
     traj = read_tum(path, default_frame="odom")
-    assert traj.frame == "odom"
+    assert (traj.frame, traj.body) == ("odom", "base_link")
     assert traj.stamps_ns.tolist() == [12_000_000_000, 12_500_000_000, 13_000_000_002]
     np.testing.assert_allclose(traj.poses[1, :3, :3], Rotation.from_euler("z", 90, degrees=True).as_matrix(), atol=1e-12)
     np.testing.assert_allclose(traj.poses[2, :3, :3], np.eye(3))  # quaternion normalised

@@ -137,9 +137,9 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     t_gt = _grid_times(0.0, duration_s + 1e-9, cfg.ground_truth_rate_hz)
     T_map_base = motion.pose(t_gt)
     stamps = _ns(t_gt)
-    write_tum(out_dir / "ground_truth.tum", Trajectory(stamps, T_map_base, "map"))
+    write_tum(out_dir / "ground_truth.tum", Trajectory(stamps, T_map_base, "map", "base_link"))
     for frame in ("lidar_link", "imu_link"):
-        write_tum(out_dir / f"ground_truth_{frame}.tum", Trajectory(stamps, T_map_base @ mounts[frame], "map"))
+        write_tum(out_dir / f"ground_truth_{frame}.tum", Trajectory(stamps, T_map_base @ mounts[frame], "map", frame))
     if biases:
         rows = np.vstack(biases)
         np.savetxt(out_dir / "ground_truth_imu_biases.csv", np.column_stack([_ns(rows[:, 0]), rows[:, 1:]]),
