@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datasets.records import OccupancyGrid
 from navigation.config import CostmapConfig, PlannerConfig
 from navigation.costmaps import costmap_from_grid
 from navigation.planners import plan_path, traversable
@@ -67,6 +68,8 @@ def main() -> None:
     rows = compare("maze 322x322", maze, (1.5, 1.5), (79.0, 79.0))
     small = costmap_from_grid(maze_grid(12, seed=3), CostmapConfig(resolution_m=0.25))
     compare("maze 98x98", small, (1.5, 1.5), (23.0, 23.0))
+    open_map = costmap_from_grid(OccupancyGrid(np.zeros((1000, 1000), np.int8), 0.05))
+    compare("open 1000x1000", open_map, (1.0, 1.0), (49.0, 30.0))
     orchard = costmap_from_grid(orchard_grid())
     compare("orchard 1000x1000", orchard, (2.0, 2.0), (48.0, 48.0))
     compare("orchard 1000x1000 cost", orchard, (2.0, 2.0), (48.0, 48.0), raw=False)
@@ -96,9 +99,13 @@ def main() -> None:
         out = subprocess.run([str(python), "-c", PEER, str(Path(tmp) / "grid.npy"), json.dumps(s), json.dumps(g)],
                              capture_output=True, text=True, check=True)
         peer = json.loads(out.stdout.strip().splitlines()[-1])
-    ours = plan_path(small, (1.5, 1.5), (23.0, 23.0), PlannerConfig(cost_penalty=0.0, shortcut=False, smooth=False), "astar")
+    raw = PlannerConfig(cost_penalty=0.0, clearance_margin_m=0.0, shortcut=False, smooth=False)
+    c0 = time.process_time()
+    ours = plan_path(small, (1.5, 1.5), (23.0, 23.0), raw, "astar")
+    ours_cpu = time.process_time() - c0
     print(f"peer python-motion-planning A* (maze 98x98): {peer['time_s']:.3f} s, {peer['nodes']} nodes, length {peer['length']:.1f} cells")
-    print(f"ours A*: {ours.time_s:.4f} s, {ours.nodes_expanded} nodes; speed-up {peer['time_s'] / ours.time_s:.1f}x")
+    print(f"ours A*: {ours.time_s:.4f} s ({ours_cpu:.4f} s CPU), {ours.nodes_expanded} nodes, length "
+          f"{ours.raw_length_m / small.resolution_m:.1f} cells; speed-up {peer['time_s'] / ours.time_s:.0f}x")
 
 
 if __name__ == "__main__":

@@ -121,7 +121,8 @@ class Dwa:
     def step_clearance_m(self, traj: np.ndarray, costmap: Costmap) -> np.ndarray:
         """(N, T, 3) -> (N, T) smallest edge-to-edge distance from the footprint to an obstacle cell.
 
-        Works in float32 cell units on a zero-padded distance field (so no bounds tests): the
+        Works in float32 cell units on a zero-padded distance field (so no bounds tests; the cell
+        arithmetic is the OccupancyGrid convention inlined for this hot path): the
         footprint outline of every pose of every rollout is looked up at once (N * T * P cells,
         about 0.4 M for the defaults)."""
         res = costmap.resolution_m

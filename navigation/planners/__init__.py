@@ -2,9 +2,10 @@
 
 Names: `dijkstra`, `astar` (8-connected, Euclidean g and h), `improved-astar-printed` and
 `improved-astar-text` (the two readings of the paper's adaptive weight, see heuristics.py), and
-`improved-astar`, the better reading as measured by benchmarks/planners.py: the printed one (it
-expands fewer nodes than the text's on the maze and orchard grids; neither reading beats A* with
-tie-breaking on open maps).
+`improved-astar`, the better reading as measured by benchmarks/planners.py: the printed one. It
+expands fewer nodes than the text's reading on every grid measured, and fewer than A* (with
+tie-breaking) on mazes (0.75-0.86x), the simulator's orchard map (0.61x) and an open map (0.78x),
+within 2 % of the optimal length; on dense synthetic tree grids it expands more than A*.
 """
 
 from __future__ import annotations
