@@ -65,6 +65,8 @@ class Dwa:
         beyond = np.flatnonzero(dist > cfg.lookahead_m)
         last = int(beyond[0]) - 1 if beyond.size else ahead.shape[0] - 1
         last = max(last, 0)
+        if dist[last] < 0.5 * cfg.lookahead_m and last + 1 < ahead.shape[0]:  # sparse path: the next node
+            last += 1
         free = costmap.cost_at(ahead) < INSCRIBED
         if free[last]:  # the furthest node the robot can drive straight to, else the nearest one ahead
             seen = self._visible(xy, ahead[: last + 1], costmap)
