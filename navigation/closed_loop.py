@@ -19,8 +19,8 @@ from datasets.records import OccupancyGrid
 from navigation.config import NavigationConfig
 from navigation.costmap import INSCRIBED
 from navigation.costmaps import LayeredCostmap
-from navigation.dwa import Dwa, wrap
-from navigation.errors import NavigationError, NoPathFound
+from navigation.dwa import Dwa
+from navigation.errors import NavigationError
 from navigation.footprint import outline_points, transform
 from navigation.kinematics import limit_command
 from navigation.localisation import Localiser, NoisyGroundTruth

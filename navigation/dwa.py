@@ -18,8 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from navigation.config import DwaConfig, FootprintConfig
-from navigation.costmap import INSCRIBED, Costmap
-from navigation.footprint import outline_points, transform
+from navigation.costmap import Costmap
+from navigation.footprint import outline_points
+from navigation.guide_nodes import guide_target
 
 
 def wrap(angle):
@@ -54,49 +55,13 @@ class Dwa:
 
     # 1. Where to head: the furthest guide node within the lookahead.
     def local_target(self, pose, path_xy: np.ndarray, costmap: Costmap) -> np.ndarray:
-        cfg = self.config
-        xy = np.asarray(pose[:2], dtype=float)
-        ahead = path_xy[self.progress_index:]
-        dist = np.hypot(*(ahead - xy).T)
-        window = slice(0, max(int(np.argmax(dist > cfg.lookahead_m + 1.0)), 1) if (dist > cfg.lookahead_m + 1.0).any() else None)
-        nearest = int(np.argmin(dist[window]))
-        self.progress_index += nearest
-        ahead, dist = ahead[nearest:], dist[nearest:]
-        beyond = np.flatnonzero(dist > cfg.lookahead_m)
-        last = int(beyond[0]) - 1 if beyond.size else ahead.shape[0] - 1
-        last = max(last, 0)
-        if dist[last] < 0.5 * cfg.lookahead_m and last + 1 < ahead.shape[0]:  # sparse path: the next node
-            last += 1
-        free = costmap.cost_at(ahead) < INSCRIBED
-        if free[last]:  # the furthest node the robot can drive straight to, else the nearest one ahead
-            seen = self._visible(xy, ahead[: last + 1], costmap)
-            if seen.any():
-                last = int(np.flatnonzero(seen)[-1])
-            else:  # nothing in sight: the first node half a metre on
-                last = min(last, int(np.argmax(dist >= 0.5)) if (dist >= 0.5).any() else last)
-        else:  # the guide node is blocked: the next free node in the local window takes over
-            half = 0.5 * min(costmap.shape) * costmap.resolution_m - 0.5
-            inside = np.max(np.abs(ahead - xy), axis=1) < half
-            later = np.flatnonzero(free & inside & (np.arange(ahead.shape[0]) > last))
-            if later.size:
-                last = int(later[0])
-        return ahead[last]
-
-    def _visible(self, xy: np.ndarray, nodes: np.ndarray, costmap: Costmap) -> np.ndarray:
-        """(K,) whether the straight line from xy to each node keeps the robot's centre as far from
-        obstacles as the path itself does on the way there (up to inscribed radius +
-        clearance_cap_m): a line that grazes a corner the path goes round would lead the rollouts
-        into it. Judged on the centre line, so that the robot's heading now does not matter."""
-        cfg = self.config
-        reach = self.footprint.inscribed_radius_m + cfg.clearance_cap_m
-        t = np.linspace(0.0, 1.0, 24)[1:]
-        pts = xy + (nodes - xy)[:, None, :] * t[None, :, None]  # (K, S, 2)
-        line = costmap.distance_at(pts).min(axis=1)
-        path = np.minimum.accumulate(costmap.distance_at(nodes))
-        return line >= np.minimum(path, reach) - costmap.resolution_m
+        target, self.progress_index = guide_target(
+            np.asarray(pose[:2], dtype=float), path_xy, self.progress_index, costmap, self.config.lookahead_m,
+            self.footprint.inscribed_radius_m + self.config.clearance_cap_m)
+        return target
 
     # 2. The dynamic window and its rollouts.
-    def rollouts(self, pose, velocity, v_cap_mps: float, rotate_only: bool = False, horizon_s: float | None = None):
+    def rollouts(self, pose, velocity, v_cap_mps: float, horizon_s: float | None = None):
         """-> samples (N, 2) (v, omega) and trajectories (N, T, 3) over min(sim_time, horizon_s)."""
         cfg = self.config
         v0, w0 = float(velocity[0]), float(velocity[1])
@@ -105,8 +70,8 @@ class Dwa:
         v_hi = max(v_lo, min(cfg.max_speed_mps, v_cap_mps, v0 + cfg.accel_mps2 * dt))
         w_lo = max(-cfg.max_omega_radps, w0 - cfg.alpha_accel_radps2 * dt)
         w_hi = min(cfg.max_omega_radps, w0 + cfg.alpha_accel_radps2 * dt)
-        vs = np.zeros(1) if rotate_only else np.linspace(v_lo, v_hi, cfg.v_samples)
-        ws = np.linspace(w_lo, w_hi, cfg.omega_samples * (cfg.v_samples if rotate_only else 1))
+        vs = np.linspace(v_lo, v_hi, cfg.v_samples)
+        ws = np.linspace(w_lo, w_hi, cfg.omega_samples)
         v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
         steps = self.steps_s if horizon_s is None else self.steps_s[self.steps_s <= max(horizon_s, 2 * cfg.sim_dt_s) + 1e-9]
         t = steps[None, :]

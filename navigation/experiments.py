@@ -14,7 +14,7 @@ import dataclasses
 import numpy as np
 
 from datasets.records import OccupancyGrid
-from navigation.config import CostmapConfig, MissionConfig, NavigationConfig
+from navigation.config import NavigationConfig
 from navigation.map_world import MapWorld
 from navigation.mission import Mission, Waypoint
 from navigation.navigate_job import run_navigation

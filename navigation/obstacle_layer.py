@@ -40,7 +40,6 @@ class ObstacleLayer:
         points = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
         if points.shape[0] == 0:
             return
-        res = self.resolution_m
         # One return per cell is enough: rays to the same cell clear the same cells.
         rc, _ = self._cells(points)
         _, first = np.unique(rc, axis=0, return_index=True)
