@@ -88,7 +88,7 @@ class DwaConfig:
     clearance_cap_m: float = 0.15  # the clearance term: how far along its curve a sample stays farther than this
     collision_margin_m: float = 0.02
     footprint_spacing_m: float = 0.08  # outline points checked against the local costmap
-    lookahead_m: float = 1.5
+    lookahead_m: float = 2.0
     rotate_in_place_rad: float = 0.9
     xy_tolerance_m: float = 0.03
     yaw_tolerance_rad: float = 0.015
