@@ -37,8 +37,10 @@ def run_ours(bag: Path, gt: Path, work: Path, name: str, settings: dict) -> tupl
     exe = ROOT / ".venv" / "bin" / "orchard-odometry"
     started = time.perf_counter()
     done = subprocess.run([str(exe), str(bag), "-o", str(work / name), "--config", str(config), "--json"],
-                          check=True, capture_output=True, text=True)
+                          capture_output=True, text=True)
     wall = time.perf_counter() - started
+    if done.returncode != 0:
+        raise RuntimeError(done.stderr.strip().splitlines()[-1] if done.stderr.strip() else f"exit {done.returncode}")
     return wall, work / name / "trajectory.tum", json.loads(done.stdout)
 
 
@@ -72,7 +74,11 @@ def main() -> None:
             work = Path(tmp)
             rows = {}
             for name, settings in (("ours", {}), ("ours, no wheels", {"use_wheel_odometry": False})):
-                wall, tum, summary = run_ours(bag, folder / "ground_truth.tum", work, name.replace(", ", "_").replace(" ", "_"), settings)
+                try:
+                    wall, tum, summary = run_ours(bag, folder / "ground_truth.tum", work, name.replace(", ", "_").replace(" ", "_"), settings)
+                except RuntimeError as exc:
+                    print(f"  {name} failed: {exc}", flush=True)
+                    continue
                 rows[name] = (score(read_tum(tum), gt_base), wall, summary)
                 print(f"  {name}: {rows[name][0]['ate_rmse_m']:.3f} m in {wall:.0f} s", flush=True)
             if not args.no_peers:
