@@ -22,7 +22,7 @@ from navigation.planners import path_metrics
 from navigation.planners.endpoints import endpoint_cell
 from navigation.planners.grid_search import grid_search
 from navigation.planners.heuristics import weighted_heuristic
-from navigation.planners.postprocess import densify, safe_mask, shortcut, smooth
+from navigation.planners.postprocess import densify, segment_table, shortcut, smooth
 
 DEFAULT_READING = "improved-astar-printed"
 SEARCH_KIND = {"dijkstra": "dijkstra", "astar": "astar", "improved-astar": DEFAULT_READING,
@@ -92,11 +92,11 @@ class GlobalPlanner:
         raw = costmap.grid_to_world(result.cells)
         path = raw
         if path.shape[0] > 2 and (cfg.shortcut or cfg.smooth):
-            safe = safe_mask(passable)
+            table = segment_table(costmap, passable)
             if cfg.shortcut:
-                path = shortcut(costmap, safe, path)
+                path = shortcut(costmap, table, path)
             if cfg.smooth:
-                path = smooth(costmap, safe, densify(path, 2 * costmap.resolution_m), cfg.smooth_iterations)
+                path = smooth(costmap, table, densify(path, 2 * costmap.resolution_m), cfg.smooth_iterations)
         elapsed = time.perf_counter() - t0
         return Plan(
             planner=self.name, path_xy=path, yaw_rad=path_metrics.headings_rad(path, goal_yaw_rad),

@@ -1,9 +1,15 @@
-"""Best-first search on an 8-connected grid: Dijkstra, A* and weighted A* share one loop.
+"""Best-first search on an 8-connected grid: Dijkstra, A* and weighted A* share one compiled loop.
 
-The loop works on flat indices into a grid padded with one blocked cell all round, so a neighbour
-is `index + offset` with no bounds test; the per-cell heuristic and step-cost factors are
-precomputed with numpy. Ties in f go to the node with the larger g (deeper first), the usual
-tie-break that keeps A* from flooding plateaus of equal f (see TIE).
+The loop works on flat row-major indices (the caller's arrays, no copies); the per-cell heuristic
+and step-cost factors are precomputed with numpy. Ties in f go to the node with the larger g (deeper first), the usual
+tie-break that keeps A* from flooding plateaus of equal f (see TIE); equal keys then go to the
+smaller flat index, so the expansion order is fully determined.
+
+The loop is compiled with numba (a plain-Python heap loop costs about 0.5 us per node, 0.7 s for a
+corner-to-corner plan across 1000 x 1000 cells); the compiled kernel is cached next to this file.
+The open list is numba's heapq on a list of (key, node) tuples with lazy deletion: a node is pushed
+again when its g improves and stale entries are skipped when popped. (A hand-written heap on two
+numpy arrays measured 3x slower.)
 """
 
 from __future__ import annotations
@@ -13,6 +19,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 SQRT2 = math.sqrt(2.0)
 # Ties in f go to the deeper node: f is keyed as g (1 - 1e-9) + w h, an order change far below
@@ -30,76 +37,80 @@ class SearchResult:
     nodes_expanded: int
 
 
-def grid_search(passable: np.ndarray, start_rc, goal_rc, heuristic: np.ndarray | None = None,
-                step_factor: np.ndarray | None = None) -> SearchResult:
-    """passable : (H, W) bool.  heuristic : (H, W) `w h` in cells or None (Dijkstra).
-    step_factor : (H, W) float >= 1 multiplying the length of a step into a cell, or None (1)."""
-    h, w = passable.shape
-    wp = w + 2
-    pad = np.zeros((h + 2, wp), dtype=np.uint8)
-    pad[1:-1, 1:-1] = passable
-    free = pad.ravel().tobytes()
-    n = pad.size
-
-    def padded(values):
-        out = np.zeros((h + 2, wp))
-        out[1:-1, 1:-1] = values
-        return out.ravel().tolist()
-
-    hw = padded(heuristic) if heuristic is not None else None
-    factor = padded(step_factor) if step_factor is not None else None
-    start = (int(start_rc[0]) + 1) * wp + int(start_rc[1]) + 1
-    goal = (int(goal_rc[0]) + 1) * wp + int(goal_rc[1]) + 1
-    steps = [(-wp, 1.0), (wp, 1.0), (-1, 1.0), (1, 1.0),
-             (-wp - 1, SQRT2), (-wp + 1, SQRT2), (wp - 1, SQRT2), (wp + 1, SQRT2)]
-
-    g = [math.inf] * n
-    parent = {start: -1}
-    open_ok = bytearray(free)  # free and not yet expanded
+@njit(cache=True)
+def _search(free, hw, factor, use_hw, use_factor, start, goal, width, tie):
+    """free : (n,) bool flat row-major grid of `width` columns.  hw, factor : (n,) float64 (read
+    only when use_*). Returns (parent (n,) int64, g (n,) float64, expanded, found)."""
+    n = free.size
+    height = n // width
+    d_row = np.array([-1, 1, 0, 0, -1, -1, 1, 1], dtype=np.int64)
+    d_col = np.array([0, 0, -1, 1, -1, 1, -1, 1], dtype=np.int64)
+    lengths = np.array([1.0, 1.0, 1.0, 1.0, SQRT2, SQRT2, SQRT2, SQRT2])
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    open_ok = free.copy()  # free and not yet expanded
     g[start] = 0.0
-    heap = [(0.0, start)]
-    push, pop = heapq.heappush, heapq.heappop
+    heap = [(0.0, np.int64(start))]
     expanded = 0
     found = False
-    if factor is None:
-        factor = [1.0] * n if hw is None else None
-    if hw is None:
-        hw = [0.0] * n
-    while heap:
-        u = pop(heap)[1]
+    while len(heap) > 0:
+        u = heapq.heappop(heap)[1]
         if not open_ok[u]:
             continue
-        open_ok[u] = 0
+        open_ok[u] = False
         expanded += 1
         if u == goal:
             found = True
             break
         gu = g[u]
-        if factor is None:
-            for off, length in steps:
-                v = u + off
-                if open_ok[v]:
-                    gv = gu + length
-                    if gv < g[v]:
-                        g[v] = gv
-                        parent[v] = u
-                        push(heap, (gv * TIE + hw[v], v))
-        else:
-            for off, length in steps:
-                v = u + off
-                if open_ok[v]:
-                    gv = gu + length * factor[v]
-                    if gv < g[v]:
-                        g[v] = gv
-                        parent[v] = u
-                        push(heap, (gv * TIE + hw[v], v))
+        row, col = u // width, u % width
+        for k in range(8):
+            r, c = row + d_row[k], col + d_col[k]
+            if r < 0 or r >= height or c < 0 or c >= width:
+                continue
+            v = r * width + c
+            if open_ok[v]:
+                gv = gu + lengths[k] * factor[v] if use_factor else gu + lengths[k]
+                if gv < g[v]:
+                    g[v] = gv
+                    parent[v] = u
+                    heapq.heappush(heap, (gv * tie + hw[v] if use_hw else gv * tie, v))
+    return parent, g, expanded, found
+
+
+@njit(cache=True)
+def _chain(parent, goal):
+    """The flat nodes from the start to goal, following parent links."""
+    count = 1
+    v = goal
+    while parent[v] != -1:
+        v = parent[v]
+        count += 1
+    out = np.empty(count, dtype=np.int64)
+    v = goal
+    for i in range(count - 1, -1, -1):
+        out[i] = v
+        v = parent[v]
+    return out
+
+
+def _flat(values: np.ndarray | None, dtype) -> np.ndarray:
+    if values is None:
+        return np.zeros(1, dtype=dtype)
+    return np.ascontiguousarray(values, dtype=dtype).ravel()
+
+
+def grid_search(passable: np.ndarray, start_rc, goal_rc, heuristic: np.ndarray | None = None,
+                step_factor: np.ndarray | None = None) -> SearchResult:
+    """passable : (H, W) bool.  heuristic : (H, W) `w h` in cells or None (Dijkstra).
+    step_factor : (H, W) float >= 1 multiplying the length of a step into a cell, or None (1)."""
+    width = passable.shape[1]
+    start = int(start_rc[0]) * width + int(start_rc[1])
+    goal = int(goal_rc[0]) * width + int(goal_rc[1])
+    parent, g, expanded, found = _search(_flat(passable, np.bool_), _flat(heuristic, np.float64),
+                                         _flat(step_factor, np.float64), heuristic is not None,
+                                         step_factor is not None, start, goal, width, TIE)
     if not found:
-        return SearchResult(None, math.inf, expanded)
-    chain = []
-    node = goal
-    while node != -1:
-        chain.append(node)
-        node = parent[node]
-    flat = np.array(chain[::-1], dtype=np.int64)
-    cells = np.column_stack([flat // wp - 1, flat % wp - 1])
-    return SearchResult(cells, g[goal], expanded)
+        return SearchResult(None, math.inf, int(expanded))
+    flat = _chain(parent, goal)
+    return SearchResult(np.column_stack([flat // width, flat % width]), float(g[goal]), int(expanded))
