@@ -1,6 +1,7 @@
 """The paper's planner comparison: Dijkstra, A* and both readings of the improved A* on a maze grid and
-orchard grids (time, length, nodes), a 1000 x 1000-cell orchard plan, and PyPI python-motion-planning's
-A* as a peer on the same maze (in its own venv ~/.cache/orchard-slam/venvs/pmp, created when missing).
+orchard grids (time, length, nodes), the full default plan across 1000 x 1000-cell orchard and open maps
+(target 0.5 s), and PyPI python-motion-planning's A* as a peer on the small maze and the 1000 x 1000
+orchard (in its own venv ~/.cache/orchard-slam/venvs/pmp, created when missing).
 
 Run: .venv/bin/python benchmarks/planners.py
 """
@@ -24,6 +25,7 @@ from navigation.planners import plan_path, traversable
 from navigation.synthetic_maps import maze_grid, orchard_grid
 
 NAMES = ["dijkstra", "astar", "improved-astar-printed", "improved-astar-text"]
+REPEATS = 5  # the 1000 x 1000 plans report the median (and the slowest) of this many runs
 VENV = Path(os.environ.get("ORCHARD_CACHE", Path.home() / ".cache" / "orchard-slam")) / "venvs" / "pmp"
 
 PEER = r"""
@@ -63,6 +65,11 @@ def compare(label, costmap, start, goal, raw=True):
 
 
 def main() -> None:
+    c0 = time.perf_counter()
+    plan_path(costmap_from_grid(maze_grid(4, seed=0), CostmapConfig(resolution_m=0.25)), (1.5, 1.5), (7.0, 7.0),
+              PlannerConfig(clearance_margin_m=0.0))
+    print(f"first plan of the process (loads the compiled search kernel, compiles it when not cached): "
+          f"{time.perf_counter() - c0:.2f} s")
     print("paper (MATLAB grid): A* 10.5 s 44.32 m 427 nodes; improved 4.3 s 38.79 m 374 nodes; Dijkstra 18.7 s 38.79 m 684 nodes")
     maze = costmap_from_grid(maze_grid(40, seed=1), CostmapConfig(resolution_m=0.25))
     rows = compare("maze 322x322", maze, (1.5, 1.5), (79.0, 79.0))
@@ -83,30 +90,48 @@ def main() -> None:
     goal = (x0 + w * sim_map.resolution_m - 3.5, y0 + h * sim_map.resolution_m - 3.5)
     compare(f"sim orchard-rows {h}x{w}", sim_cm, start, goal)
     print(f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: wall times below are also given as CPU time)")
-    for label, cfg in (("raw grid search", PlannerConfig(cost_penalty=0.0, clearance_margin_m=0.0, shortcut=False, smooth=False)),
-                       ("full plan: cost-aware, shortcut, smoothed", PlannerConfig())):
-        for name in ["astar", "improved-astar"]:
-            c0 = time.process_time()
-            p = plan_path(orchard, (2.0, 2.0), (48.0, 48.0), cfg, name)
-            cpu = time.process_time() - c0
-            print(f"1000x1000 orchard corner to corner, {label}, {name:15s}: {p.time_s:.3f} s wall, {cpu:.3f} s CPU, "
-                  f"{p.nodes_expanded} nodes, {p.length_m:.2f} m (target <= 0.5 s)")
+    raw = PlannerConfig(cost_penalty=0.0, clearance_margin_m=0.0, shortcut=False, smooth=False)
+    full = {}
+    for map_label, costmap, start, goal in (("orchard", orchard, (2.0, 2.0), (48.0, 48.0)),
+                                            ("open", open_map, (1.0, 1.0), (49.0, 30.0))):
+        for label, cfg in (("raw grid search", raw), ("full default plan", PlannerConfig())):
+            for name in ["astar", "improved-astar"]:
+                walls, cpus = [], []
+                for _ in range(REPEATS):
+                    c0 = time.process_time()
+                    p = plan_path(costmap, start, goal, cfg, name)
+                    cpus.append(time.process_time() - c0)
+                    walls.append(p.time_s)
+                full[(map_label, label, name)] = float(np.median(walls))
+                print(f"1000x1000 {map_label:7s} corner to corner, {label:17s}, {name:15s}: {np.median(walls):.3f} s wall "
+                      f"(max {max(walls):.3f}), {np.median(cpus):.3f} s CPU, {p.nodes_expanded:7d} nodes, "
+                      f"{p.length_m:.2f} m (target <= 0.5 s)")
     python = peer_venv()
+    for label, costmap, start, goal in (("maze 98x98", small, (1.5, 1.5), (23.0, 23.0)),
+                                        ("orchard 1000x1000", orchard, (2.0, 2.0), (48.0, 48.0))):
+        peer = peer_astar(python, costmap, start, goal)
+        c0 = time.process_time()
+        ours = plan_path(costmap, start, goal, raw, "astar")
+        ours_cpu = time.process_time() - c0
+        print(f"peer python-motion-planning A* ({label}): {peer['time_s']:.3f} s, {peer['nodes']} nodes, "
+              f"length {peer['length']:.1f} cells")
+        print(f"ours A* ({label}): {ours.time_s:.4f} s ({ours_cpu:.4f} s CPU), {ours.nodes_expanded} nodes, length "
+              f"{ours.raw_length_m / costmap.resolution_m:.1f} cells; speed-up {peer['time_s'] / ours.time_s:.0f}x")
+    for name in ["astar", "improved-astar"]:
+        wall = full[("orchard", "full default plan", name)]
+        print(f"ours full default plan ({name}, orchard 1000x1000, median): {wall:.3f} s = "
+              f"{wall / peer['time_s']:.2f}x the peer's raw A* time on the same map")
+
+
+def peer_astar(python: Path, costmap, start_xy, goal_xy) -> dict:
+    """python-motion-planning's A* on the costmap's traversable cells (no clearance margin)."""
     with tempfile.TemporaryDirectory() as tmp:
-        blocked = ~traversable(small, False)
-        np.save(Path(tmp) / "grid.npy", blocked)
-        s, g = small.world_to_grid(np.array([1.5, 1.5])).tolist(), small.world_to_grid(np.array([23.0, 23.0])).tolist()
+        np.save(Path(tmp) / "grid.npy", ~traversable(costmap, False))
+        s = costmap.world_to_grid(np.array(start_xy)).tolist()
+        g = costmap.world_to_grid(np.array(goal_xy)).tolist()
         out = subprocess.run([str(python), "-c", PEER, str(Path(tmp) / "grid.npy"), json.dumps(s), json.dumps(g)],
                              capture_output=True, text=True, check=True)
-        peer = json.loads(out.stdout.strip().splitlines()[-1])
-    raw = PlannerConfig(cost_penalty=0.0, clearance_margin_m=0.0, shortcut=False, smooth=False)
-    c0 = time.process_time()
-    ours = plan_path(small, (1.5, 1.5), (23.0, 23.0), raw, "astar")
-    ours_cpu = time.process_time() - c0
-    print(f"peer python-motion-planning A* (maze 98x98): {peer['time_s']:.3f} s, {peer['nodes']} nodes, length {peer['length']:.1f} cells")
-    print(f"ours A*: {ours.time_s:.4f} s ({ours_cpu:.4f} s CPU), {ours.nodes_expanded} nodes, length "
-          f"{ours.raw_length_m / small.resolution_m:.1f} cells; speed-up {peer['time_s'] / ours.time_s:.0f}x")
-
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 if __name__ == "__main__":
     main()

@@ -81,8 +81,9 @@ class GlobalPlanner:
         kind = SEARCH_KIND[self.name]
         factor = None
         if cfg.cost_penalty > 0:
-            inflated = np.where(costmap.cost <= MAX_INFLATED, costmap.cost, 0).astype(np.float64)
-            factor = 1.0 + cfg.cost_penalty * inflated / MAX_INFLATED
+            levels = np.arange(256, dtype=np.float64)  # one factor per cost value, looked up per cell
+            inflated = np.where(levels <= MAX_INFLATED, levels, 0.0)
+            factor = (1.0 + cfg.cost_penalty * inflated / MAX_INFLATED)[costmap.cost]
         result = grid_search(passable, start, goal, weighted_heuristic(passable.shape, start, goal, kind), factor)
         if result.cells is None:
             raise NoPathFound(
