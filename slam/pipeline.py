@@ -180,14 +180,16 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
 def _result(odometry, states, step_ms, base, ext_lidar, ext_imu, topics, warnings) -> OdometryResult:
     stamps, T_world_body = odometry.trajectory_body()
     T_body_base = odometry.T_body_base
-    traj = Trajectory(stamps, T_world_body @ T_body_base, base)
+    T_world_base = T_world_body @ T_body_base
+    T_odom_world = _odom_anchor(T_world_base[0]) if len(T_world_base) else np.eye(4)
+    traj = Trajectory(stamps, T_odom_world @ T_world_base, "odom", base)
     if odometry.imu_rate:
         t_imu = np.array([t for t, _ in odometry.imu_rate], np.int64)
-        P_imu = np.array([T for _, T in odometry.imu_rate]) @ T_body_base
+        P_imu = T_odom_world @ np.array([T for _, T in odometry.imu_rate]) @ T_body_base
         keep = np.r_[True, np.diff(t_imu) > 0]
-        imu_traj = Trajectory(t_imu[keep], P_imu[keep], base)
+        imu_traj = Trajectory(t_imu[keep], P_imu[keep], "odom", base)
     else:
-        imu_traj = Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4)), base)
+        imu_traj = Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4)), "odom", base)
     biases = {"stamp_ns": stamps, "gyro_radps": np.array([s.gyro_bias_radps for s in states]).reshape(-1, 3),
               "accel_mps2": np.array([s.accel_bias_mps2 for s in states]).reshape(-1, 3)}
     diag = {c: np.array([s.diagnostics.get(c, 0) for s in states], dtype=float) for c in DIAGNOSTIC_COLUMNS
@@ -198,8 +200,20 @@ def _result(odometry, states, step_ms, base, ext_lidar, ext_imu, topics, warning
     modes = sorted(set(diag["mode"].tolist()))
     mode = "lio" if "lio" in modes else "lidar"
     extrinsics = {"T_base_lidar": ext_lidar.source, "T_base_imu": ext_imu.source if ext_imu else None}
-    return OdometryResult(traj, imu_traj, biases, diag, odometry.matcher.map_points(), base, mode,
+    map_points = odometry.matcher.map_points() @ T_odom_world[:3, :3].T + T_odom_world[:3, 3]
+    return OdometryResult(traj, imu_traj, biases, diag, map_points, base, mode,
                           extrinsics, topics, list(odometry.events), warnings)
+
+
+def _odom_anchor(T_world_base0: np.ndarray) -> np.ndarray:
+    """T_odom_world: the odometry frame starts at the first base pose (REP-105), keeping the
+    estimator's gravity-aligned z, so only the start position and heading are removed."""
+    yaw = float(np.arctan2(T_world_base0[1, 0], T_world_base0[0, 0]))
+    c, s = np.cos(yaw), np.sin(yaw)
+    T_world_odom = np.eye(4)
+    T_world_odom[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T_world_odom[:3, 3] = T_world_base0[:3, 3]
+    return invert(T_world_odom)
 
 
 def _summary(result: OdometryResult, wall_s: float, step_ms: np.ndarray) -> dict:

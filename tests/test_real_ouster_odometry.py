@@ -74,10 +74,6 @@ def test_os1_odometry_travels_in_the_reference_direction(os1_relative):
     assert np.linalg.norm(d_ref) == pytest.approx(0.498, abs=1e-3)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "end point 0.114 m off (0.61 m travelled vs 0.50 m; sweep-to-sweep errors 0.019 and 0.133 m) vs 0.05 m: "
-    "the first sweeps enter the map un-deskewed (no velocity yet) while the third is deskewed at constant "
-    "velocity, which biases its registration by half a sweep's motion (0.12 m at 2.5 m/s)"))
 def test_os1_trajectory_matches_the_three_reference_poses_within_five_centimetres(os1_relative):
     est, ref = os1_relative
     end_error_m = float(np.linalg.norm(est.poses[-1, :3, 3] - ref.poses[-1, :3, 3]))
