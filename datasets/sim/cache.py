@@ -14,6 +14,8 @@ from datasets.sim.config import SimConfig
 from datasets.sim.scenarios import merge_settings, scenario_config
 
 DONE_FILE = "summary.json"
+# Part of the cache key: bump whenever the files a run writes change, so stale runs are not reused.
+OUTPUT_VERSION = 2
 
 
 def cache_root() -> Path:
@@ -32,7 +34,8 @@ def cached_run(scenario: str, duration_s: float | None, seed: int = 0, root=None
     cfg = scenario_config(scenario, duration_s=duration_s, seed=seed, bag_format=overrides.pop("bag_format", "ros2"))
     if overrides:
         cfg = from_dict(SimConfig, merge_settings(to_dict(cfg), overrides))
-    key = hashlib.sha1(json.dumps(to_dict(cfg), sort_keys=True).encode()).hexdigest()[:10]
+    keyed = {"output_version": OUTPUT_VERSION, "config": to_dict(cfg)}
+    key = hashlib.sha1(json.dumps(keyed, sort_keys=True).encode()).hexdigest()[:10]
     root = Path(root) if root is not None else cache_root()
     length = f"{float(duration_s):g}s" if duration_s is not None else "full"
     target = root / f"{scenario}-{length}-seed{seed}-{key}"
