@@ -4,6 +4,7 @@
 # projects in a shared environment), and the package with its test extra.
 VENV    := .venv
 PY      := $(VENV)/bin/python
+BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 CACHE   ?= $(HOME)/.cache/orchard-slam
 DEMO    := $(CACHE)/demo
@@ -23,10 +24,18 @@ $(STAMP): pyproject.toml
 	@$(PY) -m pip install -q --disable-pip-version-check -e '.[test]'
 	@touch $(STAMP)
 
+# The main job on the built-in default data: simulate the default orchard-rows run once (cached),
+# map it (odometry, occupancy grid, cleanup; ATE against the simulator's ground truth), then plan
+# a route on the cleaned map from where the robot started to where it ended.
 demo: setup
-	@mkdir -p $(DEMO)
-	@[ -f $(DEMO)/sim/ground_truth.tum ] || $(VENV)/bin/orchard-sim --scenario orchard-rows --seed 1 -o $(DEMO)/sim
-	$(VENV)/bin/orchard-info $(DEMO)/sim/bag
+	@if [ ! -f $(DEMO)/sim/summary.json ]; then \
+	  rm -rf $(DEMO)/sim.partial && $(BIN)/orchard-sim --scenario orchard-rows --seed 1 -o $(DEMO)/sim.partial \
+	  && rm -rf $(DEMO)/sim && mv $(DEMO)/sim.partial $(DEMO)/sim; fi
+	$(BIN)/orchard-map $(DEMO)/sim/bag --ground-truth $(DEMO)/sim/ground_truth.tum -o $(DEMO)/map
+	$(BIN)/orchard-plan --map $(DEMO)/map/map_clean.yaml -o $(DEMO)/plan \
+	  --start $$(awk '!/^#/ {print $$2","$$3; exit}' $(DEMO)/map/trajectory.tum) \
+	  --goal $$(awk '!/^#/ {p=$$2","$$3} END {print p}' $(DEMO)/map/trajectory.tum)
+	@echo "demo results in $(DEMO): sim/overview.png, map/map.png, map/trajectory.png, plan/plan.png"
 
 test: setup
 	$(PY) -m pytest -n 2 -q

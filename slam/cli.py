@@ -61,19 +61,27 @@ def build(
     poses: Optional[Path] = typer.Option(None, "--poses", help="TUM file (base frame) or corrected CARMEN log: no odometry runs."),
     lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="PointCloud2 topic (auto when one)."),
     scan_topic: Optional[str] = typer.Option(None, "--scan-topic", help="LaserScan topic (auto when one)."),
+    ground_truth: Optional[Path] = typer.Option(None, "--ground-truth", help="TUM file of the base frame: the odometry reports ATE/RPE."),
+    dump_config: bool = DumpConfigOpt,
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,
 ) -> None:
-    from slam.map_pipeline import build_map
+    from datasets.config import load_config
+    from slam.map_pipeline import MapPipelineConfig, build_map
 
+    cfg = load_config(MapPipelineConfig, config)
+    if dump_config:
+        dump_config_and_exit(cfg)
     out = results_dir("orchard-map", output)
     with progress_bar(f"mapping {source.name}") as update:
-        summary = build_map(source, out, poses=poses, progress=update, config_path=config,
-                            lidar_topic=lidar_topic, scan_topic=scan_topic)
+        summary = build_map(source, out, cfg, poses=poses, progress=update, lidar_topic=lidar_topic,
+                            scan_topic=scan_topic, ground_truth=ground_truth)
     if json_out:
         write_results(None, summary, as_json=True)
     else:
         print_summary(f"orchard-map {source.name} -> {out}", summary)
+        if "odometry" in summary:
+            print_summary("odometry", summary["odometry"])
 
 
 def odometry_main() -> None:

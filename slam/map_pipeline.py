@@ -206,11 +206,12 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
 
 def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=None,
               progress: Callable[[float, float], None] | None = None, config_path=None,
-              lidar_topic: str | None = None, scan_topic: str | None = None) -> dict:
+              lidar_topic: str | None = None, scan_topic: str | None = None, ground_truth=None) -> dict:
     """Build `map.yaml` / `map_clean.yaml` and the other results of `orchard-map` into `out_dir`.
 
     source : bag (3D LiDAR or LaserScan) or CARMEN log.  poses : TUM file (base frame) or corrected
     CARMEN log; given, no odometry runs.  config / config_path : MapPipelineConfig or its YAML.
+    ground_truth : TUM file of the base frame; the odometry then reports ATE/RPE against it.
     Returns the summary (also written as summary.json).
     """
     from datasets.cli_common import to_json
@@ -245,7 +246,8 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
         if builder is not None:
             _write_outputs(out, builder, cfg, trajectory, True, summary)
         else:
-            builder, trajectory, ran_odometry = _grid_from_lidar_bag(source, lidar, poses, cfg, out, progress, summary)
+            builder, trajectory, ran_odometry = _grid_from_lidar_bag(source, lidar, poses, cfg, out, progress, summary,
+                                                                     ground_truth)
             _write_outputs(out, builder, cfg, trajectory, not ran_odometry, summary)
     summary["wall_s"] = time.perf_counter() - wall0
     (out / "summary.json").write_text(to_json(summary) + "\n")
@@ -265,7 +267,7 @@ def _grid_from_scans(scans: list[LaserScan2D], T_world_laser: np.ndarray, cfg: M
 
 
 def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig, out: Path, progress,
-                         summary: dict):
+                         summary: dict, ground_truth=None):
     """Odometry (unless poses are given), then a second pass over the scans into the grid."""
     from datasets.bags import BagReader
     from slam.extrinsics import resolve
@@ -275,7 +277,8 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
         from slam.pipeline import run_odometry
 
         t0 = time.perf_counter()
-        result = run_odometry(source, out, cfg.odometry, lidar_topic=lidar, progress=progress)
+        result = run_odometry(source, out, cfg.odometry, lidar_topic=lidar, ground_truth=ground_truth,
+                              progress=progress)
         summary["odometry_s"] = time.perf_counter() - t0
         summary["odometry"] = {k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))}
         trajectory, base = result.trajectory, result.base_frame
