@@ -45,11 +45,20 @@ def write_run_files(out: Path, result, ground_truth: Trajectory | None) -> None:
     o3d.io.write_point_cloud(str(out / "map.pcd"), pcd)
     tracks = {"odometry": result.trajectory.positions_xyz[:, :2]}
     if ground_truth is not None:
-        tracks = {"ground truth": ground_truth.positions_xyz[:, :2], **tracks}
+        tracks = {"ground truth": _ground_truth_in_odom(result.trajectory, ground_truth)[:, :2], **tracks}
     pts = result.map_points
     if len(pts) > 200_000:
         pts = pts[:: len(pts) // 200_000 + 1]
     draw_top_view(out / "trajectory.png", tracks, points_xy=pts[:, :2])
+
+
+def _ground_truth_in_odom(est: Trajectory, ref: Trajectory) -> np.ndarray:
+    """(N, 3) ground-truth positions brought onto the odometry frame by the ATE's SE(3) alignment."""
+    from datasets.metrics import matched_poses, umeyama
+
+    est_poses, ref_poses, _ = matched_poses(est, ref)
+    R, t, _ = umeyama(ref_poses[:, :3, 3], est_poses[:, :3, 3], with_scale=False)
+    return ref.positions_xyz @ R.T + t
 
 
 def accuracy(est: Trajectory, ref: Trajectory) -> dict:
