@@ -26,7 +26,8 @@ $(STAMP): pyproject.toml
 
 # The main job on the built-in default data: simulate the default orchard-rows run once (cached),
 # map it (odometry, occupancy grid, cleanup; ATE against the simulator's ground truth), then plan
-# a route on the cleaned map from where the robot started to where it ended.
+# a route on the cleaned map from where the robot started to where it ended, and drive a two-stop
+# mission on that map in closed loop with the simulator.
 demo: setup
 	@if [ ! -f $(DEMO)/sim/summary.json ]; then \
 	  rm -rf $(DEMO)/sim.partial && $(BIN)/orchard-sim --scenario orchard-rows --seed 1 -o $(DEMO)/sim.partial \
@@ -35,7 +36,8 @@ demo: setup
 	$(BIN)/orchard-plan --map $(DEMO)/map/map_clean.yaml -o $(DEMO)/plan \
 	  --start $$(awk '!/^#/ {print $$2","$$3; exit}' $(DEMO)/map/trajectory.tum) \
 	  --goal $$(awk '!/^#/ {p=$$2","$$3} END {print p}' $(DEMO)/map/trajectory.tum)
-	@echo "demo results in $(DEMO): sim/overview.png, map/map.png, map/trajectory.png, plan/plan.png"
+	$(BIN)/orchard-navigate --map $(DEMO)/map/map_clean.yaml --waypoints examples/demo_waypoints.yaml --sim -o $(DEMO)/navigate
+	@echo "demo results in $(DEMO): sim/overview.png, map/map.png, map/trajectory.png, plan/plan.png, navigate/navigation.png"
 
 test: setup
 	$(PY) -m pytest -n 2 -q
