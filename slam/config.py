@@ -34,7 +34,7 @@ class IcpConfig:
     method: str = "point_to_plane"
     max_iterations: int = 100        # KISS-ICP's; the refinement takes at most refine_iterations
     refine_iterations: int = 10
-    refine_convergence: float = 1e-3  # |step| in rad and m
+    refine_convergence: float = 4e-3  # |step| in rad and m (the prediction is close: 2-3 steps on orchard rows)
     convergence: float = 1e-4
     initial_threshold_m: float = 1.0
     min_motion_m: float = 0.05
@@ -42,7 +42,7 @@ class IcpConfig:
     point_sigma_m: float = 0.05       # point-to-plane noise of one correspondence
     correlation_points: float = 20.0  # neighbouring correspondences are not independent: count one per this many
     hessian_points: int = 1200        # subsample of the scan that is registered and gives the information
-    index_refresh_scans: int = 10     # rebuild the map's KD-tree this often
+    index_refresh_scans: int = 20     # rebuild the map's KD-tree this often (2 m at 1 m/s; the tree reaches 40 m)
     index_radius_m: float = 40.0      # around the robot
     normal_neighbours: int = 10
     degenerate_ratio: float = 0.02    # translation eigenvalue ratio below this: degenerate scan

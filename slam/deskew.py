@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from datasets.transforms import invert
 
@@ -16,10 +16,28 @@ def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarra
         return np.repeat(poses, len(times_s), axis=0)
     t = np.clip(times_s, knots_s[0], knots_s[-1])
     out = np.tile(np.eye(4), (len(t), 1, 1))
-    out[:, :3, :3] = Slerp(knots_s, Rotation.from_matrix(poses[:, :3, :3]))(t).as_matrix()
+    # Slerp: R_j Exp(f log(R_j^T R_j+1)) on each knot interval, one Rodrigues formula for all times.
+    R = poses[:, :3, :3]
+    steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec()  # (K-1, 3)
+    j = np.clip(np.searchsorted(knots_s, t, side="right") - 1, 0, len(knots_s) - 2)
+    f = (t - knots_s[j]) / np.maximum(knots_s[j + 1] - knots_s[j], 1e-15)
+    out[:, :3, :3] = R[j] @ _exp_so3(steps[j] * f[:, None])
     for axis in range(3):
         out[:, axis, 3] = np.interp(t, knots_s, poses[:, axis, 3])
     return out
+
+
+def _exp_so3(rotvec: np.ndarray) -> np.ndarray:
+    """(M, 3) rotation vectors -> (M, 3, 3) matrices (Rodrigues; series near zero)."""
+    theta = np.linalg.norm(rotvec, axis=1)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6, np.sin(theta) / safe)
+    b = np.where(small, 0.5 - theta**2 / 24, (1.0 - np.cos(theta)) / safe**2)
+    K = np.zeros((len(rotvec), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -rotvec[:, 2], rotvec[:, 1], -rotvec[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = rotvec[:, 2], -rotvec[:, 1], rotvec[:, 0]
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
 def deskew(points: np.ndarray, stamps_ns: np.ndarray, knots_ns: np.ndarray, T_world_body_knots: np.ndarray,
