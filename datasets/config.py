@@ -93,10 +93,8 @@ def dump_yaml(config: Any) -> str:
     return yaml.safe_dump(to_dict(config), sort_keys=False)
 
 
-def load_config(cls: type[C], path: str | Path | None) -> C:
-    """The defaults of `cls`, overridden by the YAML file at `path` when given."""
-    if path is None:
-        return cls()
+def read_settings(path: str | Path) -> dict:
+    """The mapping of settings in the YAML file at `path`."""
     path = Path(path)
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
@@ -106,7 +104,12 @@ def load_config(cls: type[C], path: str | Path | None) -> C:
         raise ConfigError(f"config file {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"config file {path} must hold a mapping of settings")
-    return from_dict(cls, data)
+    return data
+
+
+def load_config(cls: type[C], path: str | Path | None) -> C:
+    """The defaults of `cls`, overridden by the YAML file at `path` when given."""
+    return cls() if path is None else from_dict(cls, read_settings(path))
 
 
 def require(condition: bool, message: str) -> None:

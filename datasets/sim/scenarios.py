@@ -12,12 +12,10 @@ Every scenario stands still for its first 2 s (odometry pipelines initialise gra
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import numpy as np
-import yaml
 
-from datasets.config import from_dict
+from datasets.config import from_dict, read_settings
 from datasets.errors import ConfigError
 from datasets.sim import paths
 from datasets.sim.config import SCENARIOS, SimConfig
@@ -58,16 +56,7 @@ def scenario_config(name: str, config_path=None, duration_s: float | None = None
         raise ConfigError(f"unknown scenario '{name}' (known: {', '.join(SCENARIOS)})")
     settings = merge_settings({"scenario": name}, _SCENARIO_SETTINGS[name])
     if config_path is not None:
-        path = Path(config_path)
-        if not path.is_file():
-            raise ConfigError(f"config file not found: {path}")
-        try:
-            extra = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"config file {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
-        if not isinstance(extra, dict):
-            raise ConfigError(f"config file {path} must hold a mapping of settings")
-        settings = merge_settings(settings, extra)
+        settings = merge_settings(settings, read_settings(config_path))
     settings["seed"] = seed
     settings["bag_format"] = bag_format
     if duration_s is not None:
