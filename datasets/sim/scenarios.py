@@ -12,7 +12,6 @@ Every scenario stands still for its first 2 s (odometry pipelines initialise gra
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from datasets.config import from_dict, read_settings
