@@ -58,4 +58,5 @@ def deskew(points: np.ndarray, stamps_ns: np.ndarray, knots_ns: np.ndarray, T_wo
     bucket_s = np.linspace(lo, hi, BUCKETS)
     T = T_ref_world @ interpolate_poses(knots_s, T_world_body_knots, bucket_s) @ T_body_sensor
     idx = np.rint((times_s - lo) / (hi - lo) * (BUCKETS - 1)).astype(np.intp)
-    return np.einsum("nij,nj->ni", T[idx, :3, :3], points) + T[idx, :3, 3]
+    R = np.ascontiguousarray(T[:, :3, :3])[idx]  # a contiguous gather is cheaper than one of strided slices
+    return np.einsum("nij,nj->ni", R, points) + np.ascontiguousarray(T[:, :3, 3])[idx]

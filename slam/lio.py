@@ -186,8 +186,8 @@ class LioOdometry:
     # -- helpers ----------------------------------------------------------------------------
     def _usable_points(self, scan: LidarScan):
         pts = scan.points
-        r = np.linalg.norm(pts, axis=1)
-        ok = np.isfinite(r) & (r >= self.config.scan.min_range_m) & (r <= self.config.scan.max_range_m)
+        r2 = np.einsum("ij,ij->i", pts, pts)  # squared ranges: no square root per point
+        ok = np.isfinite(r2) & (r2 >= self.config.scan.min_range_m**2) & (r2 <= self.config.scan.max_range_m**2)
         if ok.sum() < self.config.scan.min_points:
             raise EmptyScanError(f"scan at {scan.stamp_ns * 1e-9:.3f} s has {int(ok.sum())} usable points "
                                  f"(need {self.config.scan.min_points} within {self.config.scan.min_range_m}-"
