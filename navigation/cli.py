@@ -10,7 +10,7 @@ import typer
 
 from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
-    make_app, print_summary, results_dir, write_results,
+    make_app, print_summary, results_dir, to_json, write_results,
 )
 
 plan_app = make_app("Plan a global path on a map_server map: path.csv, plan.json, plan.png.")
@@ -68,7 +68,7 @@ def plan(
     grid = load_map(map_yaml)
     out = results_dir("orchard-plan", output)
     summary = run_plan(grid, (sx, sy), (gx, gy), gyaw, cfg, out)
-    (out / "plan.json").write_text(__import__("json").dumps(summary, indent=2) + "\n")
+    (out / "plan.json").write_text(to_json(summary) + "\n")
     write_results(out, summary, cfg, as_json=json_out)
     if not json_out:
         print_summary(f"orchard-plan -> {out}", summary)
