@@ -1,7 +1,7 @@
 """Scan-to-map registration on KISS-ICP's voxel map, and the information it carries.
 
 KISS-ICP returns only the pose. At convergence we find the correspondences of a subsample of the
-scan in a KD-tree of the (voxel-thinned) map that is rebuilt only every few scans, and build the
+scan in a spatial hash of the (voxel-thinned) map that is rebuilt only every few scans, and build the
 point-to-plane Gauss-Newton Hessian with KISS-ICP's robust weights. Its inverse is the factor's
 covariance: directions the geometry does not observe (along a row of trunks) stay weak.
 """
@@ -13,6 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from slam.config import IcpConfig, ScanConfig
+from slam.point_grid import PointGrid
+
+_GRID_CELL_M = 0.3    # a few map points (0.15 m apart) per cell
+_NORMAL_REACH_M = 0.3  # a normal's neighbours lie closer than this
 
 
 @dataclass(frozen=True)
@@ -116,7 +120,7 @@ class ScanMatcher:
         """Point-to-plane Gauss-Newton system at T with KISS-ICP's robust weights: H (6, 6), g (6,), count."""
         R, t = T[:3, :3], T[:3, 3]
         world = p @ R.T + t
-        dist, idx = self._index.query(world, k=1, distance_upper_bound=3.0 * sigma, workers=1)
+        dist, idx = self._index.nearest(world, 3.0 * sigma)
         ok = np.isfinite(dist)
         p, idx = p[ok], idx[ok]
         n = self._normals_of(idx)
@@ -142,20 +146,18 @@ class ScanMatcher:
         return np.asarray(self._map._point_cloud())
 
     def _refresh_index(self, centre: np.ndarray) -> None:
-        from scipy.spatial import cKDTree
-
         pts = np.asarray(self._map._point_cloud())
         near = np.abs(pts - centre).max(axis=1) < self.icp.index_radius_m  # only what this scan can reach
         pts = np.asarray(self._kp._voxel_down_sample(self._kp._Vector3dVector(pts[near]), self.scan.insert_voxel_m))
-        self._index = cKDTree(pts, balanced_tree=False, compact_nodes=False)  # twice as fast to build, queries as fast
-        self._map_points = pts
+        self._index = PointGrid(pts, _GRID_CELL_M)
+        self._map_points = self._index.points
         self._normals = np.full((len(pts), 3), np.nan)  # filled on first use: few map points are ever matched
         self._since_refresh = 0
 
     def _normals_of(self, idx: np.ndarray) -> np.ndarray:
         missing = np.unique(idx[np.isnan(self._normals[idx, 0])])
         if len(missing):
-            self._normals[missing] = _normals(self._map_points, missing, self._index, self.icp.normal_neighbours)
+            self._normals[missing] = self._index.normals(missing, self.icp.normal_neighbours, _NORMAL_REACH_M)
         return self._normals[idx]
 
     def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float, iterations: int) -> Registration:
@@ -184,14 +186,3 @@ def orthonormal(T: np.ndarray) -> np.ndarray:
     out[:3, :3] = Rotation.from_matrix(T[:3, :3]).as_matrix()
     out[3] = (0.0, 0.0, 0.0, 1.0)
     return out
-
-
-def _normals(points: np.ndarray, which: np.ndarray, index, k: int) -> np.ndarray:
-    """(K, 3) unit normals of points[which]: the smallest principal axis of k nearest neighbours."""
-    k = min(k, len(points))
-    _, nn = index.query(points[which], k=k, workers=1)
-    nbrs = points[nn.reshape(len(which), k)]
-    centred = nbrs - nbrs.mean(axis=1, keepdims=True)
-    cov = np.einsum("mki,mkj->mij", centred, centred)
-    _, vecs = np.linalg.eigh(cov)
-    return vecs[:, :, 0]

@@ -1,0 +1,208 @@
+"""Compiled spatial hash over map points: O(N) build, nearest neighbour and k nearest over nearby cells.
+
+Cells are cubes of `cell_m`; an open-addressing table (numpy arrays) maps a cell's packed integer
+coordinates to the run of its points in a cell-sorted order. Nothing is rebalanced: a rebuild costs
+one pass over the points, far less than a KD-tree.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_OFFSET = 1 << 20  # cell coordinates in [-2^20, 2^20): +-100 km at 0.1 m cells
+_EMPTY = np.int64(-1)
+
+
+@njit(cache=True, inline="always")
+def _pack(ix, iy, iz):
+    return ((ix + _OFFSET) << 42) | ((iy + _OFFSET) << 21) | (iz + _OFFSET)
+
+
+@njit(cache=True, inline="always")
+def _slot(keys, key):
+    mask = len(keys) - 1
+    h = key ^ (key >> 29)  # mix the high (x, y) bits into the low ones the mask keeps
+    h = h * np.int64(-4658895280553007687)
+    i = (h ^ (h >> 32)) & mask
+    while keys[i] != _EMPTY and keys[i] != key:
+        i = (i + 1) & mask
+    return i
+
+
+@njit(cache=True)
+def _build(points, cell_m):
+    n = len(points)
+    size = 1
+    while size < 2 * n + 16:
+        size *= 2
+    keys = np.full(size, _EMPTY, dtype=np.int64)
+    count = np.zeros(size, dtype=np.int64)
+    slot_of = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        key = _pack(np.int64(np.floor(points[j, 0] / cell_m)), np.int64(np.floor(points[j, 1] / cell_m)),
+                    np.int64(np.floor(points[j, 2] / cell_m)))
+        i = _slot(keys, key)
+        keys[i] = key
+        count[i] += 1
+        slot_of[j] = i
+    start = np.zeros(size, dtype=np.int64)
+    total = 0
+    for i in range(size):
+        start[i] = total
+        total += count[i]
+    fill = start.copy()
+    order = np.empty(n, dtype=np.int64)
+    for j in range(n):
+        i = slot_of[j]
+        order[fill[i]] = j
+        fill[i] += 1
+    return keys, start, count, order
+
+
+@njit(cache=True, inline="always")
+def _gap(d, f):
+    """Distance, in cells, from a point at fraction f in [0, 1) of its cell to the cell d steps away."""
+    if d < 0:
+        return f - d - 1.0
+    return max(0.0, d - f)
+
+
+@njit(cache=True)
+def _nearest(points, keys, start, count, order, cell_m, queries, max_dist_m):
+    m = len(queries)
+    dist = np.full(m, np.inf)
+    idx = np.full(m, len(points), dtype=np.int64)
+    rings = max(1, int(np.ceil(max_dist_m / cell_m)))
+    for q in range(m):
+        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
+        cx, cy, cz = int(np.floor(x / cell_m)), int(np.floor(y / cell_m)), int(np.floor(z / cell_m))
+        fx, fy, fz = x / cell_m - cx, y / cell_m - cy, z / cell_m - cz
+        best, best_j = max_dist_m * max_dist_m, -1
+        for ring in range(2):  # the own cell first: a close match prunes the others
+            for dx in range(-rings * ring, rings * ring + 1):
+                gx = _gap(dx, fx) * cell_m
+                if gx * gx >= best:
+                    continue
+                for dy in range(-rings * ring, rings * ring + 1):
+                    gy = _gap(dy, fy) * cell_m
+                    if gx * gx + gy * gy >= best:
+                        continue
+                    for dz in range(-rings * ring, rings * ring + 1):
+                        gz = _gap(dz, fz) * cell_m
+                        if gx * gx + gy * gy + gz * gz >= best or (ring == 1 and dx == 0 and dy == 0 and dz == 0):
+                            continue
+                        i = _slot(keys, _pack(np.int64(cx + dx), np.int64(cy + dy), np.int64(cz + dz)))
+                        if keys[i] == _EMPTY:
+                            continue
+                        for s in range(start[i], start[i] + count[i]):
+                            j = order[s]
+                            ex, ey, ez = points[j, 0] - x, points[j, 1] - y, points[j, 2] - z
+                            d2 = ex * ex + ey * ey + ez * ez
+                            if d2 < best:
+                                best, best_j = d2, j
+        if best_j >= 0:
+            dist[q] = np.sqrt(best)
+            idx[q] = best_j
+    return dist, idx
+
+
+@njit(cache=True)
+def _k_nearest(points, keys, start, count, order, cell_m, which, k, rings):
+    """(K, k) indices of the k nearest points within `rings` cells around points[which]; short lists
+    repeat their nearest point (an isolated point gets a degenerate, not a wrong, neighbourhood)."""
+    out = np.empty((len(which), k), dtype=np.int64)
+    best_d = np.empty(k)
+    best_j = np.empty(k, dtype=np.int64)
+    for q in range(len(which)):
+        x, y, z = points[which[q], 0], points[which[q], 1], points[which[q], 2]
+        cx, cy, cz = int(np.floor(x / cell_m)), int(np.floor(y / cell_m)), int(np.floor(z / cell_m))
+        fx, fy, fz = x / cell_m - cx, y / cell_m - cy, z / cell_m - cz
+        found = 0
+        for ring in range(2):
+            for dx in range(-rings * ring, rings * ring + 1):
+                gx = _gap(dx, fx) * cell_m
+                if found == k and gx * gx >= best_d[k - 1]:
+                    continue
+                for dy in range(-rings * ring, rings * ring + 1):
+                    gy = _gap(dy, fy) * cell_m
+                    if found == k and gx * gx + gy * gy >= best_d[k - 1]:
+                        continue
+                    for dz in range(-rings * ring, rings * ring + 1):
+                        gz = _gap(dz, fz) * cell_m
+                        if (found == k and gx * gx + gy * gy + gz * gz >= best_d[k - 1]) or (
+                                ring == 1 and dx == 0 and dy == 0 and dz == 0):
+                            continue
+                        i = _slot(keys, _pack(np.int64(cx + dx), np.int64(cy + dy), np.int64(cz + dz)))
+                        if keys[i] == _EMPTY:
+                            continue
+                        for s in range(start[i], start[i] + count[i]):
+                            j = order[s]
+                            ex, ey, ez = points[j, 0] - x, points[j, 1] - y, points[j, 2] - z
+                            d2 = ex * ex + ey * ey + ez * ez
+                            if found < k:
+                                pos = found
+                                found += 1
+                            elif d2 < best_d[k - 1]:
+                                pos = k - 1
+                            else:
+                                continue
+                            while pos > 0 and best_d[pos - 1] > d2:  # insertion into the sorted short list
+                                best_d[pos] = best_d[pos - 1]
+                                best_j[pos] = best_j[pos - 1]
+                                pos -= 1
+                            best_d[pos] = d2
+                            best_j[pos] = j
+        for c in range(k):
+            out[q, c] = best_j[c] if c < found else best_j[0]
+    return out
+
+
+@njit(cache=True)
+def _normals(points, keys, start, count, order, cell_m, which, k, rings):
+    """(K, 3) smallest principal axes of the k nearest neighbours of points[which]."""
+    nn = _k_nearest(points, keys, start, count, order, cell_m, which, k, rings)
+    out = np.empty((len(which), 3))
+    cov = np.empty((3, 3))
+    for q in range(len(which)):
+        mean = np.zeros(3)
+        for c in range(k):
+            for a in range(3):
+                mean[a] += points[nn[q, c], a]
+        mean /= k
+        cov[:] = 0.0
+        for c in range(k):
+            j = nn[q, c]
+            for a in range(3):
+                for b in range(3):
+                    cov[a, b] += (points[j, a] - mean[a]) * (points[j, b] - mean[b])
+        _, vecs = np.linalg.eigh(cov)
+        out[q] = vecs[:, 0]
+    return out
+
+
+class PointGrid:
+    """Spatial hash of points (N, 3) with cubic cells of `cell_m`."""
+
+    def __init__(self, points: np.ndarray, cell_m: float):
+        self.points = np.ascontiguousarray(points, dtype=np.float64)
+        self.cell_m = float(cell_m)
+        self._table = _build(self.points, self.cell_m)
+
+    def nearest(self, queries: np.ndarray, max_dist_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """(M, 3) -> distances (M,) (inf beyond max_dist_m) and indices (M,) (N where none), as cKDTree.query."""
+        return _nearest(self.points, *self._table, self.cell_m, np.ascontiguousarray(queries, dtype=np.float64),
+                        float(max_dist_m))
+
+    def k_nearest(self, which: np.ndarray, k: int, reach_m: float) -> np.ndarray:
+        """(K,) point indices -> (K, k) indices of their k nearest points (themselves included) among
+        those at most about `reach_m` away (exact within reach_m)."""
+        rings = max(1, int(np.ceil(reach_m / self.cell_m)))
+        return _k_nearest(self.points, *self._table, self.cell_m, np.ascontiguousarray(which, dtype=np.int64),
+                          int(k), rings)
+
+    def normals(self, which: np.ndarray, k: int, reach_m: float) -> np.ndarray:
+        """(K,) point indices -> (K, 3) unit normals: the smallest principal axis of their k_nearest."""
+        rings = max(1, int(np.ceil(reach_m / self.cell_m)))
+        return _normals(self.points, *self._table, self.cell_m, np.ascontiguousarray(which, dtype=np.int64),
+                        int(k), rings)
