@@ -119,22 +119,22 @@ def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary
     if poses_path is not None and is_carmen_log(Path(poses_path)):
         idx, reference = reference_for_scans(log, poses_path, body="laser")
         summary["poses"] = f"corrected CARMEN log {poses_path}"
-        T_world_laser = reference.poses
+        T_world_laser, frame = reference.poses, reference.frame
     elif poses_path is not None:
         reference = _read_poses(Path(poses_path))
         valid, T_world_base = poses_at(reference, log.scan_stamps_ns, int(cfg.max_pose_gap_s * 1e9))
         idx = np.flatnonzero(valid)
-        T_world_laser = T_world_base[idx] @ log.T_base_laser
+        T_world_laser, frame = T_world_base[idx] @ log.T_base_laser, reference.frame
         summary["poses"] = f"TUM {poses_path} (base frame)"
     else:
         idx = np.arange(len(log.scans))
-        T_world_laser = log.scan_laser_poses.poses
+        T_world_laser, frame = log.scan_laser_poses.poses, log.scan_laser_poses.frame
         summary["poses"] = "the log's own odometry"
     keep = np.arange(0, len(idx), cfg.scan_stride)
     scans = [log.scans[i] for i in idx[keep]]
     T_world_laser = T_world_laser[keep]
     stamps = np.array([s.stamp_ns for s in scans], np.int64)
-    trajectory = Trajectory(stamps, T_world_laser @ invert(log.T_base_laser), "map")
+    trajectory = Trajectory(stamps, T_world_laser @ invert(log.T_base_laser), frame)
     return scans, T_world_laser, trajectory
 
 
@@ -228,7 +228,7 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
 
     if is_carmen_log(source):
         scans, T_world_laser, trajectory = _carmen_observations(source, poses, cfg, summary)
-        builder = _grid_from_scans(scans, T_world_laser, cfg, "map" if poses else "odom", progress, summary)
+        builder = _grid_from_scans(scans, T_world_laser, cfg, trajectory.frame, progress, summary)
         _write_outputs(out, builder, cfg, trajectory, True, summary)
     else:
         from datasets.bags import BagReader
@@ -241,8 +241,7 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
                                 f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")
             if scan is not None:
                 scans, T_world_laser, trajectory = _bag_scan_observations(reader, scan, poses, cfg, summary, progress)
-                frame = "odom" if trajectory.frame == cfg.odometry.base_frame else trajectory.frame
-                builder = _grid_from_scans(scans, T_world_laser, cfg, frame, progress, summary)
+                builder = _grid_from_scans(scans, T_world_laser, cfg, trajectory.frame, progress, summary)
         if builder is not None:
             _write_outputs(out, builder, cfg, trajectory, True, summary)
         else:
@@ -287,10 +286,7 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
         trajectory = _read_poses(Path(poses))
         base = cfg.odometry.base_frame
         summary["poses"] = str(poses)
-    # Trajectory files name either the world frame or the body frame: the odometry's own poses
-    # and body-named files are in the odometry frame.
-    frame = "odom" if ran_odometry or trajectory.frame == base else trajectory.frame
-    builder = MapBuilder(cfg.mapping, frame)
+    builder = MapBuilder(cfg.mapping, trajectory.frame)  # the map is in the frame of its poses
     map_points, used_stamps, used_poses = [], [], []
     t_grid = 0.0
     with BagReader(source) as reader:
