@@ -28,6 +28,35 @@ def invert(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def exp_so3(rotvec: np.ndarray) -> np.ndarray:
+    """(3,) or (M, 3) rotation vectors -> (3, 3) or (M, 3, 3) matrices (Rodrigues; series near zero).
+    Much cheaper than a Rotation object for the small batches of an ICP or deskewing step."""
+    v = np.asarray(rotvec, dtype=np.float64)
+    single = v.ndim == 1
+    v = v.reshape(-1, 3)
+    theta = np.linalg.norm(v, axis=1)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    a = np.where(small, 1.0 - theta**2 / 6, np.sin(theta) / safe)
+    b = np.where(small, 0.5 - theta**2 / 24, (1.0 - np.cos(theta)) / safe**2)
+    K = np.zeros((len(v), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    R = np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+    return R[0] if single else R
+
+
+def nearest_rigid(T: np.ndarray) -> np.ndarray:
+    """(4, 4) -> the nearest rigid transform (rotation by SVD, last row exact): round-off removed."""
+    out = np.array(T, dtype=np.float64)
+    U, _, Vt = np.linalg.svd(out[:3, :3])
+    if np.linalg.det(U @ Vt) < 0:
+        U[:, -1] *= -1
+    out[:3, :3] = U @ Vt
+    out[3] = (0.0, 0.0, 0.0, 1.0)
+    return out
+
+
 def from_xyz_quat_xyzw(xyz, quat_xyzw) -> np.ndarray:
     """Translation (3,) and quaternion (qx, qy, qz, qw) -> (4, 4); stacks (N, 3), (N, 4) -> (N, 4, 4)."""
     xyz = np.asarray(xyz, dtype=np.float64)

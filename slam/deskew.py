@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from datasets.transforms import invert
+from datasets.transforms import exp_so3, invert
 
 BUCKETS = 1024  # poses evaluated across the sweep (0.1 ms apart at 10 Hz); each point takes its bucket's pose
 
@@ -21,23 +21,10 @@ def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarra
     steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec()  # (K-1, 3)
     j = np.clip(np.searchsorted(knots_s, t, side="right") - 1, 0, len(knots_s) - 2)
     f = (t - knots_s[j]) / np.maximum(knots_s[j + 1] - knots_s[j], 1e-15)
-    out[:, :3, :3] = R[j] @ _exp_so3(steps[j] * f[:, None])
+    out[:, :3, :3] = R[j] @ exp_so3(steps[j] * f[:, None])
     for axis in range(3):
         out[:, axis, 3] = np.interp(t, knots_s, poses[:, axis, 3])
     return out
-
-
-def _exp_so3(rotvec: np.ndarray) -> np.ndarray:
-    """(M, 3) rotation vectors -> (M, 3, 3) matrices (Rodrigues; series near zero)."""
-    theta = np.linalg.norm(rotvec, axis=1)
-    small = theta < 1e-8
-    safe = np.where(small, 1.0, theta)
-    a = np.where(small, 1.0 - theta**2 / 6, np.sin(theta) / safe)
-    b = np.where(small, 0.5 - theta**2 / 24, (1.0 - np.cos(theta)) / safe**2)
-    K = np.zeros((len(rotvec), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -rotvec[:, 2], rotvec[:, 1], -rotvec[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = rotvec[:, 2], -rotvec[:, 1], rotvec[:, 0]
-    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
 def deskew(points: np.ndarray, stamps_ns: np.ndarray, knots_ns: np.ndarray, T_world_body_knots: np.ndarray,

@@ -1,8 +1,9 @@
 """LiDAR-inertial odometry: one `step` per scan.
 
-The core loop: (1) preintegrate the IMU since the last state, (2) deskew the sweep with the
-predicted IMU-rate poses, (3) register against the voxel map from the prediction, (4) add IMU,
-ICP (Hessian-weighted) and wheel factors and smooth, (5) insert the scan at the smoothed pose.
+The core loop: (1) preintegrate the IMU since the last state, (2) deskew the sweep (one point per
+insert voxel) with the predicted IMU-rate poses, (3) register against the voxel map from the
+prediction, (4) add IMU, ICP (Hessian-weighted) and wheel factors and smooth, (5) insert the scan
+at the smoothed pose.
 Until the IMU has given gravity and biases, and whenever it is missing, the step falls back to
 KISS-ICP's constant-velocity model.
 """
@@ -62,6 +63,7 @@ class LioOdometry:
         self._last_delta = np.eye(4)
         self._odom_prev: np.ndarray | None = None
         self._first_scan = None
+        self._usable = 0                              # usable points of the current scan
 
     # -- public -----------------------------------------------------------------------------
     def step(self, scan: LidarScan, imu_samples: list[ImuSample] = (), odom: WheelOdometry | None = None) -> OdometryState:
@@ -69,6 +71,9 @@ class LioOdometry:
         `odom` the wheel odometry interpolated at the sweep end."""
         points, stamps = self._usable_points(scan)
         t_ns = int(stamps.max()) if scan.deskewable else int(scan.stamp_ns)
+        self._usable = len(points)
+        keep = self.matcher.insert_subset(points)
+        points, stamps = points[keep], stamps[keep]
         self._append_imu(imu_samples)
         if not self._stamps:
             return self._first(points, stamps, t_ns, odom)
@@ -92,11 +97,10 @@ class LioOdometry:
             R0 = gravity_alignment(self._imu_a[-20:].mean(axis=0))  # level the odometry frame at once
         T0 = make_T(R0, np.zeros(3))
         body = points @ self.T_body_lidar[:3, :3].T + self.T_body_lidar[:3, 3]
-        _, insert = self.matcher.voxelize(body)
-        self.matcher.update_map(insert, T0)
+        self.matcher.update_map(body, T0)
         self._first_scan = (points, stamps, t_ns) if len(np.unique(stamps)) > 1 else None
         self._odom_prev = None if odom is None else odom.T_odom_base
-        return self._record(t_ns, T0, np.zeros(3), "lidar", {"points": len(points)})
+        return self._record(t_ns, T0, np.zeros(3), "lidar", {"points": self._usable})
 
     def _redeskew_first_scan(self, delta: np.ndarray) -> None:
         """The first sweep went into the map as it came; once the motion is known, put it in straight."""
@@ -104,8 +108,7 @@ class LioOdometry:
         T0 = self._poses[0]
         knots = np.array([t_ns - (stamps.max() - stamps.min()), t_ns], np.int64)
         body = deskew(points, stamps, knots, np.stack([T0 @ invert(delta), T0]), T0, self.T_body_lidar)
-        _, insert = self.matcher.voxelize(body)
-        self.matcher.reset_map(insert @ T0[:3, :3].T + T0[:3, 3])
+        self.matcher.reset_map(body @ T0[:3, :3].T + T0[:3, 3])
         self._first_scan = None
 
     def _lidar_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
@@ -113,17 +116,15 @@ class LioOdometry:
         T_guess = orthonormal(T_last @ self._last_delta)
         knots = np.array([t_prev, t_ns], np.int64)
         body = deskew(points, stamps, knots, np.stack([T_last, T_guess]), T_guess, self.T_body_lidar)
-        source, insert = self.matcher.voxelize(body)
-        reg = self.matcher.register(source, T_guess)
+        reg = self.matcher.register(self.matcher.source_of(body), T_guess)
         if len(self._poses) == 1 and self._first_scan is not None:
             self._redeskew_first_scan(invert(T_last) @ reg.T_world_body)
         correction = invert(T_guess) @ reg.T_world_body
         if np.linalg.norm(correction[:3, 3]) > self.config.scan.redeskew_m or len(self._poses) == 1:
             # The constant-velocity guess was off: deskew again with the registered motion.
             body = deskew(points, stamps, knots, np.stack([T_last, reg.T_world_body]), reg.T_world_body, self.T_body_lidar)
-            source, insert = self.matcher.voxelize(body)
-            reg = self.matcher.register(source, reg.T_world_body)
-        self.matcher.update_map(insert, reg.T_world_body)
+            reg = self.matcher.register(self.matcher.source_of(body), reg.T_world_body)
+        self.matcher.update_map(body, reg.T_world_body)
         self._last_delta = invert(T_last) @ reg.T_world_body
         dt = max((t_ns - t_prev) * 1e-9, 1e-6)
         velocity = (reg.T_world_body[:3, 3] - T_last[:3, 3]) / dt
@@ -132,7 +133,7 @@ class LioOdometry:
             self._start_backend(t_ns, nav, self.config.backend.moving_velocity_sigma_mps)
         if odom is not None:
             self._odom_prev = odom.T_odom_base
-        return self._record(t_ns, reg.T_world_body, velocity, "lidar", self._diag(reg, len(points), T_guess))
+        return self._record(t_ns, reg.T_world_body, velocity, "lidar", self._diag(reg, T_guess))
 
     def _lio_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
         import gtsam
@@ -159,10 +160,9 @@ class LioOdometry:
             state.diagnostics["reset"] = 1
             return state
         body = deskew(points, stamps, knots, T_knots, T_pred, self.T_body_lidar)
-        source, insert = self.matcher.voxelize(body)
-        reg = self.matcher.register(source, T_pred)
+        reg = self.matcher.register(self.matcher.source_of(body), T_pred)
         odom_rel = self._odom_between(odom)
-        diag = self._diag(reg, len(points), T_pred)
+        diag = self._diag(reg, T_pred)
         try:
             est = self.backend.add_scan(t_ns * 1e-9, pim, pred, reg.T_world_body, reg.information, odom_rel)
             problem = self._implausible(est)
@@ -177,7 +177,7 @@ class LioOdometry:
             self._start_backend(t_ns, est, self.config.backend.moving_velocity_sigma_mps)
             diag["reset"] = 1
         self._nav = est
-        self.matcher.update_map(insert, est.T_world_imu)
+        self.matcher.update_map(body, est.T_world_imu)
         self._last_delta = invert(self._poses[-1]) @ est.T_world_imu
         correction = est.T_world_imu @ invert(T_pred)
         self._imu_rate_poses(knots, T_knots, correction)
@@ -290,9 +290,9 @@ class LioOdometry:
             frac = (int(t) - int(knots[0])) / span
             self.imu_rate.append((int(t), gtsam.Pose3.Expmap(frac * xi).matrix() @ T))
 
-    def _diag(self, reg, n_points: int, T_guess: np.ndarray) -> dict:
+    def _diag(self, reg, T_guess: np.ndarray) -> dict:
         dev = invert(T_guess) @ reg.T_world_body
-        return {"points": n_points, "icp_iterations": reg.iterations, "correspondences": reg.correspondences, "threshold_m": reg.threshold_m,
+        return {"points": self._usable, "icp_iterations": reg.iterations, "correspondences": reg.correspondences, "threshold_m": reg.threshold_m,
                 "correction_m": float(np.linalg.norm(dev[:3, 3])), "translation_ratio": reg.translation_ratio,
                 "min_eigenvalue": float(reg.eigenvalues[0]), "degenerate": int(reg.degenerate), "reset": 0}
 

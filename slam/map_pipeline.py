@@ -16,6 +16,7 @@ from typing import Callable
 
 import numpy as np
 
+from datasets.pcd import write_pcd
 from datasets.records import LaserScan2D, LidarScan, Trajectory
 from datasets.transforms import invert
 from mapping.builder import MapBuilder
@@ -168,13 +169,6 @@ def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfi
 
 
 # --- outputs --------------------------------------------------------------------------------
-def _write_point_map(path: Path, points: np.ndarray) -> None:
-    import open3d as o3d
-
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
-    o3d.io.write_point_cloud(str(path), cloud)
-
-
 def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, trajectory: Trajectory,
                    write_trajectory: bool, summary: dict) -> None:
     from datasets.config import dump_yaml
@@ -320,6 +314,6 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
     if not ran_odometry:
         cloud = np.vstack(map_points)
         keys = np.unique(np.floor(cloud / cfg.map_voxel_m).astype(np.int64), axis=0, return_index=True)[1]
-        _write_point_map(out / "map.pcd", cloud[np.sort(keys)])
+        write_pcd(out / "map.pcd", cloud[np.sort(keys)])
         trajectory = Trajectory(np.array(used_stamps, np.int64), np.stack(used_poses), trajectory.frame)
     return builder, trajectory, ran_odometry

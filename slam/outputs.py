@@ -19,8 +19,7 @@ def write_csv(path: Path, header: list[str], rows: np.ndarray, fmt: str = "%.9g"
 
 def write_run_files(out: Path, result, ground_truth: Trajectory | None) -> None:
     """trajectory.tum/.kitti, trajectory_imu_rate.tum, biases.csv, diagnostics.csv, map.pcd, trajectory.png."""
-    import open3d as o3d
-
+    from datasets.pcd import write_pcd
     from datasets.pictures import draw_top_view
     from datasets.trajectory_io import write_kitti, write_tum
 
@@ -41,8 +40,7 @@ def write_run_files(out: Path, result, ground_truth: Trajectory | None) -> None:
     lines += [f"{t:.9f},{m}," + ",".join(f"{v:.6g}" for v in row)
               for t, m, row in zip(d["stamp_s"], d["mode"], numbers)]
     (out / "diagnostics.csv").write_text("\n".join(lines) + "\n")
-    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(result.map_points))
-    o3d.io.write_point_cloud(str(out / "map.pcd"), pcd)
+    write_pcd(out / "map.pcd", result.map_points)
     tracks = {"odometry": result.trajectory.positions_xyz[:, :2]}
     if ground_truth is not None:
         tracks = {"ground truth": _ground_truth_in_odom(result.trajectory, ground_truth)[:, :2], **tracks}

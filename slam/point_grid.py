@@ -1,4 +1,5 @@
-"""Compiled spatial hash over map points: O(N) build, nearest neighbour and k nearest over nearby cells.
+"""Compiled spatial hash over map points: O(N) build, nearest neighbour and k nearest over nearby cells,
+and a voxel subsample on the same hash.
 
 Cells are cubes of `cell_m`; an open-addressing table (numpy arrays) maps a cell's packed integer
 coordinates to the run of its points in a cell-sorted order. Nothing is rebalanced: a rebuild costs
@@ -30,7 +31,7 @@ def _slot(keys, key):
     return i
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _build(points, cell_m):
     n = len(points)
     size = 1
@@ -60,6 +61,31 @@ def _build(points, cell_m):
     return keys, start, count, order
 
 
+@njit(cache=True, nogil=True)
+def _first_per_voxel(points, voxel_m):
+    n = len(points)
+    size = 1
+    while size < 2 * n + 16:
+        size *= 2
+    keys = np.full(size, _EMPTY, dtype=np.int64)
+    keep = np.empty(n, dtype=np.int64)
+    kept = 0
+    for j in range(n):
+        key = _pack(np.int64(np.floor(points[j, 0] / voxel_m)), np.int64(np.floor(points[j, 1] / voxel_m)),
+                    np.int64(np.floor(points[j, 2] / voxel_m)))
+        i = _slot(keys, key)
+        if keys[i] == _EMPTY:
+            keys[i] = key
+            keep[kept] = j
+            kept += 1
+    return keep[:kept]
+
+
+def voxel_subsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    """(N, 3) -> ascending indices of the first point in each occupied voxel of `voxel_m` (KISS-ICP's rule)."""
+    return _first_per_voxel(np.ascontiguousarray(points, dtype=np.float64), float(voxel_m))
+
+
 @njit(cache=True, inline="always")
 def _gap(d, f):
     """Distance, in cells, from a point at fraction f in [0, 1) of its cell to the cell d steps away."""
@@ -68,7 +94,7 @@ def _gap(d, f):
     return max(0.0, d - f)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _nearest(points, keys, start, count, order, cell_m, queries, max_dist_m):
     m = len(queries)
     dist = np.full(m, np.inf)
@@ -107,7 +133,7 @@ def _nearest(points, keys, start, count, order, cell_m, queries, max_dist_m):
     return dist, idx
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _k_nearest(points, keys, start, count, order, cell_m, which, k, rings):
     """(K, k) indices of the k nearest points within `rings` cells around points[which]; short lists
     repeat their nearest point (an isolated point gets a degenerate, not a wrong, neighbourhood)."""
@@ -158,7 +184,7 @@ def _k_nearest(points, keys, start, count, order, cell_m, which, k, rings):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _normals(points, keys, start, count, order, cell_m, which, k, rings):
     """(K, 3) smallest principal axes of the k nearest neighbours of points[which]."""
     nn = _k_nearest(points, keys, start, count, order, cell_m, which, k, rings)
@@ -176,9 +202,52 @@ def _normals(points, keys, start, count, order, cell_m, which, k, rings):
             for a in range(3):
                 for b in range(3):
                     cov[a, b] += (points[j, a] - mean[a]) * (points[j, b] - mean[b])
-        _, vecs = np.linalg.eigh(cov)
-        out[q] = vecs[:, 0]
+        out[q] = _smallest_axis(cov)
     return out
+
+
+@njit(cache=True, inline="always")
+def _smallest_axis(A):
+    """Unit eigenvector of the smallest eigenvalue of a symmetric (3, 3) matrix, in closed form
+    (trigonometric eigenvalue, then a cross product of two rows of A - lambda I): a LAPACK call per
+    point costs more than the neighbour search."""
+    p1 = A[0, 1] ** 2 + A[0, 2] ** 2 + A[1, 2] ** 2
+    q = (A[0, 0] + A[1, 1] + A[2, 2]) / 3.0
+    p2 = (A[0, 0] - q) ** 2 + (A[1, 1] - q) ** 2 + (A[2, 2] - q) ** 2 + 2.0 * p1
+    axis = np.zeros(3)
+    if p2 <= 1e-30:  # isotropic or empty: no preferred axis
+        axis[2] = 1.0
+        return axis
+    p = np.sqrt(p2 / 6.0)
+    b00, b11, b22 = (A[0, 0] - q) / p, (A[1, 1] - q) / p, (A[2, 2] - q) / p
+    b01, b02, b12 = A[0, 1] / p, A[0, 2] / p, A[1, 2] / p
+    r = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02))
+    phi = np.arccos(min(1.0, max(-1.0, r))) / 3.0
+    lam = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    M = A.copy()
+    for a in range(3):
+        M[a, a] -= lam
+    best = -1.0
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        c0 = M[a, 1] * M[b, 2] - M[a, 2] * M[b, 1]
+        c1 = M[a, 2] * M[b, 0] - M[a, 0] * M[b, 2]
+        c2 = M[a, 0] * M[b, 1] - M[a, 1] * M[b, 0]
+        n2 = c0 * c0 + c1 * c1 + c2 * c2
+        if n2 > best:
+            best = n2
+            axis[0], axis[1], axis[2] = c0, c1, c2
+    if best > 1e-24 * p2 * p2:
+        return axis / np.sqrt(best)
+    # Two smallest eigenvalues equal (points on a line): any axis across the line will do.
+    row = M[0]
+    for a in range(1, 3):
+        if M[a, 0] ** 2 + M[a, 1] ** 2 + M[a, 2] ** 2 > row[0] ** 2 + row[1] ** 2 + row[2] ** 2:
+            row = M[a]
+    if abs(row[0]) < 0.9 * np.sqrt(row[0] ** 2 + row[1] ** 2 + row[2] ** 2):
+        axis[0], axis[1], axis[2] = 0.0, row[2], -row[1]
+    else:
+        axis[0], axis[1], axis[2] = -row[2], 0.0, row[0]
+    return axis / np.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2 + 1e-300)
 
 
 class PointGrid:

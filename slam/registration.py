@@ -12,8 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datasets.transforms import exp_so3, nearest_rigid
 from slam.config import IcpConfig, ScanConfig
-from slam.point_grid import PointGrid
+from slam.point_grid import PointGrid, voxel_subsample
 
 _GRID_CELL_M = 0.3    # a few map points (0.15 m apart) per cell
 _NORMAL_REACH_M = 0.3  # a normal's neighbours lie closer than this
@@ -57,14 +58,19 @@ class ScanMatcher:
     def empty(self) -> bool:
         return self._map._empty()
 
+    def insert_subset(self, points: np.ndarray) -> np.ndarray:
+        """(N, 3) -> indices of the points that go into the map: one per insert voxel. Taken before
+        deskewing, so only these points are deskewed (the choice barely depends on the skew)."""
+        return voxel_subsample(points, self.scan.insert_voxel_m)
+
+    def source_of(self, insert: np.ndarray) -> np.ndarray:
+        """The subsample of the insert points (M, 3) that is registered: one per source voxel."""
+        return insert[voxel_subsample(insert, self.scan.source_voxel_m)]
+
     def voxelize(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) -> (source points to register, points to insert into the map)."""
-        vec = self._kp._Vector3dVector
-        if not points.flags.writeable:
-            points = points.copy()
-        insert = np.asarray(self._kp._voxel_down_sample(vec(points), self.scan.insert_voxel_m))
-        source = np.asarray(self._kp._voxel_down_sample(vec(insert), self.scan.source_voxel_m))
-        return source, insert
+        insert = points[self.insert_subset(points)]
+        return self.source_of(insert), insert
 
     def register(self, source: np.ndarray, T_guess: np.ndarray) -> Registration:
         """Align `source` (N, 3, body frame) to the map starting from `T_guess` (4, 4).
@@ -148,7 +154,8 @@ class ScanMatcher:
     def _refresh_index(self, centre: np.ndarray) -> None:
         pts = np.asarray(self._map._point_cloud())
         near = np.abs(pts - centre).max(axis=1) < self.icp.index_radius_m  # only what this scan can reach
-        pts = np.asarray(self._kp._voxel_down_sample(self._kp._Vector3dVector(pts[near]), self.scan.insert_voxel_m))
+        pts = pts[near]
+        pts = pts[voxel_subsample(pts, self.scan.insert_voxel_m)]
         self._index = PointGrid(pts, _GRID_CELL_M)
         self._map_points = self._index.points
         self._normals = np.full((len(pts), 3), np.nan)  # filled on first use: few map points are ever matched
@@ -170,19 +177,12 @@ class ScanMatcher:
 
 def _retract(T: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """T Exp(delta), delta = (rotation (3,), translation (3,)) in the body frame (first order in translation)."""
-    from scipy.spatial.transform import Rotation
-
     out = T.copy()
-    out[:3, :3] = T[:3, :3] @ Rotation.from_rotvec(delta[:3]).as_matrix()
+    out[:3, :3] = T[:3, :3] @ exp_so3(delta[:3])
     out[:3, 3] = T[:3, 3] + T[:3, :3] @ delta[3:]
     return out
 
 
 def orthonormal(T: np.ndarray) -> np.ndarray:
     """The nearest rigid transform: KISS-ICP's Sophus refuses rotations off by round-off."""
-    from scipy.spatial.transform import Rotation
-
-    out = np.array(T, dtype=np.float64)
-    out[:3, :3] = Rotation.from_matrix(T[:3, :3]).as_matrix()
-    out[3] = (0.0, 0.0, 0.0, 1.0)
-    return out
+    return nearest_rigid(T)

@@ -5,7 +5,8 @@ import pytest
 from scipy.spatial import cKDTree
 
 from datasets.errors import DatasetError
-from datasets.kitti import read_kitti_frames, read_pcd
+from datasets.kitti import read_kitti_frames
+from datasets.pcd import read_pcd
 from tests.conftest import require_file
 
 

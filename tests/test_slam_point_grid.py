@@ -49,3 +49,37 @@ def test_normals_of_a_tilted_plane_are_its_normal():
     normals = PointGrid(pts, 0.3).normals(np.arange(0, 5000, 50), 10, 0.3)
     np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-9)
     assert np.abs(normals @ normal).min() > 0.999
+
+
+def test_normals_are_the_smallest_principal_axes_lapack_finds_even_for_lines_and_noise():
+    rng = np.random.default_rng(2)
+    line = np.column_stack([rng.uniform(-2, 2, 300), np.zeros(300), np.zeros(300)]) + rng.normal(0, 1e-3, (300, 3))
+    blob = rng.normal(0, 0.2, (3000, 3))
+    for pts, angle_tol_deg in ((blob, 0.01), (line, None)):
+        grid = PointGrid(pts, 0.3)
+        which = np.arange(0, len(pts), 7)
+        got = grid.normals(which, 10, 0.3)
+        nn = grid.k_nearest(which, 10, 0.3)
+        cov = np.einsum("qki,qkj->qij", pts[nn] - pts[nn].mean(axis=1, keepdims=True),
+                        pts[nn] - pts[nn].mean(axis=1, keepdims=True))
+        w, v = np.linalg.eigh(cov)
+        np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-9)
+        # got is an eigenvector of the smallest eigenvalue: its Rayleigh quotient is that eigenvalue.
+        rayleigh = np.einsum("qi,qij,qj->q", got, cov, got)
+        np.testing.assert_allclose(rayleigh, w[:, 0], atol=1e-9 * w[:, 2].max())
+        if angle_tol_deg is not None:  # distinct eigenvalues: the same axis up to sign
+            cos = np.abs(np.einsum("qi,qi->q", got, v[:, :, 0]))
+            assert np.degrees(np.arccos(np.clip(cos.min(), -1, 1))) < angle_tol_deg
+
+
+def test_voxel_subsample_keeps_the_first_point_of_each_voxel_as_kiss_icp_does():
+    from kiss_icp.pybind import kiss_icp_pybind as kp
+
+    from slam.point_grid import voxel_subsample
+
+    pts, _ = _cloud(30000, seed=3)
+    keep = voxel_subsample(pts, 0.5)
+    ref = np.asarray(kp._voxel_down_sample(kp._Vector3dVector(pts), 0.5))
+    assert np.all(np.diff(keep) > 0)
+    np.testing.assert_array_equal(np.sort(pts[keep].view("f8,f8,f8"), axis=0), np.sort(ref.view("f8,f8,f8"), axis=0))
+    assert len(np.unique(np.floor(pts[keep] / 0.5), axis=0)) == len(keep)
