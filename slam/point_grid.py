@@ -95,7 +95,7 @@ def _gap(d, f):
 
 
 @njit(cache=True, nogil=True)
-def _nearest(points, keys, start, count, order, cell_m, queries, max_dist_m):
+def _nearest(points, keys, start, count, order, cell_m, queries, max_dist_m, hint):
     m = len(queries)
     dist = np.full(m, np.inf)
     idx = np.full(m, len(points), dtype=np.int64)
@@ -105,6 +105,12 @@ def _nearest(points, keys, start, count, order, cell_m, queries, max_dist_m):
         cx, cy, cz = int(np.floor(x / cell_m)), int(np.floor(y / cell_m)), int(np.floor(z / cell_m))
         fx, fy, fz = x / cell_m - cx, y / cell_m - cy, z / cell_m - cz
         best, best_j = max_dist_m * max_dist_m, -1
+        h = hint[q]
+        if 0 <= h < len(points):  # a previous match bounds the search from the start
+            ex, ey, ez = points[h, 0] - x, points[h, 1] - y, points[h, 2] - z
+            d2 = ex * ex + ey * ey + ez * ez
+            if d2 < best:
+                best, best_j = d2, h
         for ring in range(2):  # the own cell first: a close match prunes the others
             for dx in range(-rings * ring, rings * ring + 1):
                 gx = _gap(dx, fx) * cell_m
@@ -258,10 +264,14 @@ class PointGrid:
         self.cell_m = float(cell_m)
         self._table = _build(self.points, self.cell_m)
 
-    def nearest(self, queries: np.ndarray, max_dist_m: float) -> tuple[np.ndarray, np.ndarray]:
-        """(M, 3) -> distances (M,) (inf beyond max_dist_m) and indices (M,) (N where none), as cKDTree.query."""
-        return _nearest(self.points, *self._table, self.cell_m, np.ascontiguousarray(queries, dtype=np.float64),
-                        float(max_dist_m))
+    def nearest(self, queries: np.ndarray, max_dist_m: float, hint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(M, 3) -> distances (M,) (inf beyond max_dist_m) and indices (M,) (N where none), as cKDTree.query.
+
+        hint : (M,) indices of likely matches (e.g. the previous iteration's; N for none): the result
+        is the same, found sooner."""
+        queries = np.ascontiguousarray(queries, dtype=np.float64)
+        hint = np.full(len(queries), len(self.points), np.int64) if hint is None else np.ascontiguousarray(hint, np.int64)
+        return _nearest(self.points, *self._table, self.cell_m, queries, float(max_dist_m), hint)
 
     def k_nearest(self, which: np.ndarray, k: int, reach_m: float) -> np.ndarray:
         """(K,) point indices -> (K, k) indices of their k nearest points (themselves included) among

@@ -92,16 +92,16 @@ class ScanMatcher:
         sub = source
         if len(source) > self.icp.hessian_points:
             sub = source[self._rng.choice(len(source), self.icp.hessian_points, replace=False)]
-        H, g, n = self._linearise(sub, T, sigma)
+        H, g, n, match = self._linearise(sub, T, sigma)
         if self.icp.method != "kiss":
-            T, H, n, iterations = self._gauss_newton(sub, T, sigma, H, g, n)
+            T, H, n, iterations = self._gauss_newton(sub, T, sigma, H, g, n, match)
         else:
             iterations = 0
         T = orthonormal(T)
         self._threshold._update_model_deviation(model_deviation=orthonormal(np.linalg.inv(T_guess) @ T))
         return self._result(T, H, n, sigma, iterations)
 
-    def _gauss_newton(self, p, T, sigma, H, g, n):
+    def _gauss_newton(self, p, T, sigma, H, g, n, match):
         """Damped point-to-plane Gauss-Newton from T; steps capped at the threshold (translation) and 0.1 rad."""
         min_count = max(30, len(p) // 10)
         done = 0
@@ -113,7 +113,7 @@ class ScanMatcher:
             delta[:3] *= min(1.0, 0.1 / max(np.linalg.norm(delta[:3]), 1e-12))
             delta[3:] *= min(1.0, sigma / max(np.linalg.norm(delta[3:]), 1e-12))
             T_new = _retract(T, delta)
-            H_new, g_new, n_new = self._linearise(p, T_new, sigma)
+            H_new, g_new, n_new, match = self._linearise(p, T_new, sigma, match)
             if n_new < min_count:
                 break
             T, H, g, n = T_new, H_new, g_new, n_new
@@ -122,20 +122,21 @@ class ScanMatcher:
                 break
         return T, H, n, done
 
-    def _linearise(self, p: np.ndarray, T: np.ndarray, sigma: float):
-        """Point-to-plane Gauss-Newton system at T with KISS-ICP's robust weights: H (6, 6), g (6,), count."""
+    def _linearise(self, p: np.ndarray, T: np.ndarray, sigma: float, hint: np.ndarray | None = None):
+        """Point-to-plane Gauss-Newton system at T with KISS-ICP's robust weights: H (6, 6), g (6,),
+        count, and the matches (N,) that seed the next iteration's search."""
         R, t = T[:3, :3], T[:3, 3]
         world = p @ R.T + t
-        dist, idx = self._index.nearest(world, 3.0 * sigma)
+        dist, match = self._index.nearest(world, 3.0 * sigma, hint)
         ok = np.isfinite(dist)
-        p, idx = p[ok], idx[ok]
+        p, idx = p[ok], match[ok]
         n = self._normals_of(idx)
         residual = np.einsum("ij,ij->i", n, world[ok] - self._map_points[idx])
         m = n @ R                              # normals in the body frame
         J = np.hstack([np.cross(p, m), m])     # d(n.(R Exp(xi) p + t)) / d(rot, trans)
         w = sigma**2 / (sigma + residual**2) ** 2
         Jw = J * w[:, None]
-        return Jw.T @ J, Jw.T @ residual, int(ok.sum())
+        return Jw.T @ J, Jw.T @ residual, int(ok.sum()), match
 
     def update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:
         self._map._update(self._kp._Vector3dVector(insert), orthonormal(T_world_body))
