@@ -42,8 +42,9 @@ class IcpConfig:
     point_sigma_m: float = 0.05       # point-to-plane noise of one correspondence
     correlation_points: float = 20.0  # neighbouring correspondences are not independent: count one per this many
     hessian_points: int = 1200        # subsample of the scan that is registered and gives the information
-    index_refresh_scans: int = 20     # rebuild the map's KD-tree this often (2 m at 1 m/s; the tree reaches 40 m)
-    index_radius_m: float = 40.0      # around the robot
+    index_prune_scans: int = 50       # prune the correspondence index to index_radius_m this often
+    index_radius_m: float = 40.0      # around the robot (a box)
+    index_delay_scans: int = 20       # a scan's points are matched from this many scans on (see registration.py)
     normal_neighbours: int = 10
     degenerate_ratio: float = 0.02    # translation eigenvalue ratio below this: degenerate scan
 
@@ -54,7 +55,8 @@ class IcpConfig:
         require(self.point_sigma_m > 0, "point_sigma_m must be positive")
         require(self.correlation_points >= 1, "correlation_points must be >= 1")
         require(self.hessian_points >= 50, "hessian_points must be >= 50")
-        require(self.index_refresh_scans >= 1, "index_refresh_scans must be >= 1")
+        require(self.index_prune_scans >= 1, "index_prune_scans must be >= 1")
+        require(self.index_delay_scans >= 0, "index_delay_scans must be >= 0")
         require(self.normal_neighbours >= 3, "normal_neighbours must be >= 3")
         require(0 < self.degenerate_ratio < 1, "degenerate_ratio must lie in (0, 1)")
 
@@ -70,7 +72,8 @@ class ImuConfig:
     init_window_s: float = 0.5        # IMU span used for the initial gravity and biases
     static_gyro_std_radps: float = 0.3
     static_accel_std_mps2: float = 1.0
-    static_speed_mps: float = 0.1     # registered speed below this (with a steady IMU): a static start
+    static_speed_mps: float = 0.2     # registered speed below this (with a steady IMU): a static start.
+    # LiDAR-only registrations wander by a few cm before the IMU joins: 0.2 m/s over the window is twice that.
     max_speed_mps: float = 15.0       # beyond this (or biases beyond the limits) the estimator resets
     max_gyro_bias_radps: float = 0.2
     max_accel_bias_mps2: float = 1.5

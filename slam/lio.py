@@ -217,7 +217,8 @@ class LioOdometry:
 
     def _try_initialise(self, t_ns: int) -> None:
         c = self.config.imu
-        if len(self._poses) < 3:  # rest or constant velocity: the registrations must tell
+        span_s = (self._stamps[-1] - self._stamps[0]) * 1e-9
+        if len(self._poses) < 3 or span_s < 0.8 * c.init_window_s:  # rest or constant velocity: the registrations must tell
             return
         sel = (self._imu_t > t_ns - int(c.init_window_s * 1e9)) & (self._imu_t <= t_ns)
         if sel.sum() < 10 or (self._imu_t[sel].max() - self._imu_t[sel].min()) * 1e-9 < 0.8 * c.init_window_s:
@@ -247,13 +248,15 @@ class LioOdometry:
         return (self._poses[-1][:3, 3] - self._poses[-2][:3, 3]) / dt
 
     def _registered_speed_mps(self) -> float | None:
-        """Mean speed over the registrations of the initialisation window (single steps are noisy)."""
+        """Speed over the registrations of the initialisation window: the least-squares slope of the
+        positions against time (single steps jitter by centimetres before the IMU takes part)."""
         if len(self._poses) < 2:
             return None
-        t = np.asarray(self._stamps)
-        i = int(np.searchsorted(t, t[-1] - int(self.config.imu.init_window_s * 1e9)))
-        i = min(i, len(t) - 2)
-        return float(np.linalg.norm(self._poses[-1][:3, 3] - self._poses[i][:3, 3]) / max((t[-1] - t[i]) * 1e-9, 1e-6))
+        t = np.asarray(self._stamps) * 1e-9
+        i = min(int(np.searchsorted(t, t[-1] - self.config.imu.init_window_s)), len(t) - 2)
+        t, p = t[i:] - t[i:].mean(), np.array([T[:3, 3] for T in self._poses[i:]])
+        slope = (t @ (p - p.mean(axis=0))) / max(float(t @ t), 1e-12)
+        return float(np.linalg.norm(slope))
 
     def _relevel(self, T_fix: np.ndarray) -> None:
         self._poses = [T_fix @ T for T in self._poses]

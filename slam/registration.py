@@ -1,23 +1,22 @@
 """Scan-to-map registration on KISS-ICP's voxel map, and the information it carries.
 
-KISS-ICP returns only the pose. At convergence we find the correspondences of a subsample of the
-scan in a spatial hash of the (voxel-thinned) map that is rebuilt only every few scans, and build the
-point-to-plane Gauss-Newton Hessian with KISS-ICP's robust weights. Its inverse is the factor's
+KISS-ICP returns only the pose. We find the correspondences of a subsample of the scan in an
+index that receives the same inserts as KISS-ICP's voxel map (slam/map_index.py: it grows with each
+scan and caches normals, nothing is rebuilt per scan), and build the point-to-plane Gauss-Newton
+Hessian with KISS-ICP's robust weights. Its inverse is the factor's
 covariance: directions the geometry does not observe (along a row of trunks) stay weak.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
 from datasets.transforms import exp_so3, nearest_rigid
 from slam.config import IcpConfig, ScanConfig
-from slam.point_grid import PointGrid, voxel_subsample
-
-_GRID_CELL_M = 0.3    # a few map points (0.15 m apart) per cell
-_NORMAL_REACH_M = 0.3  # a normal's neighbours lie closer than this
+from slam.map_index import MapIndex, voxel_subsample
 
 
 @dataclass(frozen=True)
@@ -48,10 +47,9 @@ class ScanMatcher:
                                               convergence_criterion=icp.convergence, max_num_threads=icp.threads)
         self._threshold = kp._AdaptiveThreshold(initial_threshold=icp.initial_threshold_m,
                                                 min_motion_th=icp.min_motion_m, max_range=scan.max_range_m)
-        self._index = None
-        self._normals = None
-        self._map_points = None
-        self._since_refresh = 0
+        self._index = self._new_index()
+        self._since_prune = 0
+        self._delayed: deque[np.ndarray] = deque()  # world points not yet in the index, oldest first
         self._rng = np.random.default_rng(0)
 
     @property
@@ -87,8 +85,6 @@ class ScanMatcher:
                 max_correspondance_distance=3.0 * sigma, kernel=sigma))
         else:
             T = T_guess
-        if self._index is None or self._since_refresh >= self.icp.index_refresh_scans:
-            self._refresh_index(T_guess[:3, 3])
         sub = source
         if len(source) > self.icp.hessian_points:
             sub = source[self._rng.choice(len(source), self.icp.hessian_points, replace=False)]
@@ -130,8 +126,8 @@ class ScanMatcher:
         dist, match = self._index.nearest(world, 3.0 * sigma, hint)
         ok = np.isfinite(dist)
         p, idx = p[ok], match[ok]
-        n = self._normals_of(idx)
-        residual = np.einsum("ij,ij->i", n, world[ok] - self._map_points[idx])
+        n = self._index.normals(idx, self.icp.normal_neighbours)
+        residual = np.einsum("ij,ij->i", n, world[ok] - self._index.point(idx))
         m = n @ R                              # normals in the body frame
         J = np.hstack([np.cross(p, m), m])     # d(n.(R Exp(xi) p + t)) / d(rot, trans)
         w = sigma**2 / (sigma + residual**2) ** 2
@@ -139,34 +135,35 @@ class ScanMatcher:
         return Jw.T @ J, Jw.T @ residual, int(ok.sum()), match
 
     def update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:
-        self._map._update(self._kp._Vector3dVector(insert), orthonormal(T_world_body))
-        self._since_refresh += 1
+        T = orthonormal(T_world_body)
+        self._map._update(self._kp._Vector3dVector(insert), T)
+        # The index takes a scan only index_delay_scans later: the rings a 16-beam sensor draws on the
+        # ground move with it, and matched against the last few scans' rings the point-to-plane
+        # solution is drawn towards "no motion" along a row (0.13 m ATE on the 60 s bench bag with no
+        # delay, 0.017 m with 20 scans). The first scan seeds the index at once.
+        self._delayed.append(insert @ T[:3, :3].T + T[:3, 3])
+        while self._delayed and (len(self._delayed) > self.icp.index_delay_scans or self._index.cells == 0):
+            self._index.insert(self._delayed.popleft())
+        self._since_prune += 1
+        if self._since_prune >= self.icp.index_prune_scans:
+            self._index.prune(T[:3, 3], self.icp.index_radius_m)  # only what the next scans can reach
+            self._since_prune = 0
 
     def reset_map(self, points_world: np.ndarray) -> None:
         """Replace the map's content (e.g. after re-levelling the odometry frame)."""
         self._map._clear()
         self._map._add_points(self._kp._Vector3dVector(points_world))
-        self._index = None
+        self._index = self._new_index()
+        self._index.insert(points_world)
+        self._delayed.clear()
 
     def map_points(self) -> np.ndarray:
         """(M, 3) world points of the local map."""
         return np.asarray(self._map._point_cloud())
 
-    def _refresh_index(self, centre: np.ndarray) -> None:
-        pts = np.asarray(self._map._point_cloud())
-        near = np.abs(pts - centre).max(axis=1) < self.icp.index_radius_m  # only what this scan can reach
-        pts = pts[near]
-        pts = pts[voxel_subsample(pts, self.scan.insert_voxel_m)]
-        self._index = PointGrid(pts, _GRID_CELL_M)
-        self._map_points = self._index.points
-        self._normals = np.full((len(pts), 3), np.nan)  # filled on first use: few map points are ever matched
-        self._since_refresh = 0
-
-    def _normals_of(self, idx: np.ndarray) -> np.ndarray:
-        missing = np.unique(idx[np.isnan(self._normals[idx, 0])])
-        if len(missing):
-            self._normals[missing] = self._index.normals(missing, self.icp.normal_neighbours, _NORMAL_REACH_M)
-        return self._normals[idx]
+    def _new_index(self) -> MapIndex:
+        # One point per insert voxel in each octant of a cell: the index thins the map as the inserts are thinned.
+        return MapIndex(2.0 * self.scan.insert_voxel_m)
 
     def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float, iterations: int) -> Registration:
         scale = 1.0 / (self.icp.point_sigma_m**2 * self.icp.correlation_points)

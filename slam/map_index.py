@@ -1,0 +1,360 @@
+"""The local map's search index: a compiled spatial hash that grows with each scan and keeps its normals.
+
+Cells are cubes of `cell_m` in an open-addressing table (numpy arrays, numba loops). A cell holds
+at most one point per octant (a sub-voxel of cell_m / 2), so inserting a scan subsamples it exactly
+as a voxel filter of cell_m / 2 would, and a point's slot is `cell * 8 + octant`. Normals are
+computed when a point is first matched and cached with the reach of their neighbourhood; a point
+added closer than that reach makes the normal stale (it would now be among the neighbours), so a
+cached normal always equals the one computed afresh. Nothing is rebuilt per
+scan: the table only grows (rehashing at half load) and is pruned to the robot's surroundings now
+and then. Also here, on the same hash: the voxel subsample of a scan.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_OFFSET = 1 << 20  # cell coordinates in [-2^20, 2^20): +-100 km at 0.1 m cells
+_EMPTY = np.int64(-1)
+
+
+@njit(cache=True, inline="always")
+def _pack(ix, iy, iz):
+    return ((ix + _OFFSET) << 42) | ((iy + _OFFSET) << 21) | (iz + _OFFSET)
+
+
+@njit(cache=True, inline="always")
+def _slot(keys, key):
+    mask = len(keys) - 1
+    h = key ^ (key >> 29)  # mix the high (x, y) bits into the low ones the mask keeps
+    h = h * np.int64(-4658895280553007687)
+    i = (h ^ (h >> 32)) & mask
+    while keys[i] != _EMPTY and keys[i] != key:
+        i = (i + 1) & mask
+    return i
+
+
+@njit(cache=True, inline="always")
+def _cell_of(x, y, z, cell_m):
+    return np.int64(np.floor(x / cell_m)), np.int64(np.floor(y / cell_m)), np.int64(np.floor(z / cell_m))
+
+
+# --- voxel subsample ------------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def _first_per_voxel(points, voxel_m):
+    n = len(points)
+    size = 1
+    while size < 2 * n + 16:
+        size *= 2
+    keys = np.full(size, _EMPTY, dtype=np.int64)
+    keep = np.empty(n, dtype=np.int64)
+    kept = 0
+    for j in range(n):
+        ix, iy, iz = _cell_of(points[j, 0], points[j, 1], points[j, 2], voxel_m)
+        key = _pack(ix, iy, iz)
+        i = _slot(keys, key)
+        if keys[i] == _EMPTY:
+            keys[i] = key
+            keep[kept] = j
+            kept += 1
+    return keep[:kept]
+
+
+def voxel_subsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    """(N, 3) -> ascending indices of the first point in each occupied voxel of `voxel_m` (KISS-ICP's rule)."""
+    return _first_per_voxel(np.ascontiguousarray(points, dtype=np.float64), float(voxel_m))
+
+
+# --- the index's table ----------------------------------------------------------------------
+@njit(cache=True, nogil=True)
+def _insert(keys, pts, nrm, reach, used, points, cell_m):
+    """Add points to free octants; stale the cached normals whose neighbourhood the new point enters.
+    Returns the number of cells in use, or -1 when the table must grow first (kept under half load)."""
+    half = 0.5 * cell_m
+    for j in range(len(points)):
+        x, y, z = points[j, 0], points[j, 1], points[j, 2]
+        cx, cy, cz = _cell_of(x, y, z, cell_m)
+        i = _slot(keys, _pack(cx, cy, cz))
+        if keys[i] == _EMPTY:
+            if 2 * (used + 1) > len(keys):
+                return -1
+            keys[i] = _pack(cx, cy, cz)
+            used += 1
+        o = (int(x - cx * cell_m >= half) << 2) | (int(y - cy * cell_m >= half) << 1) | int(z - cz * cell_m >= half)
+        if not np.isnan(pts[i, o, 0]):
+            continue
+        pts[i, o, 0], pts[i, o, 1], pts[i, o, 2] = x, y, z
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    k = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
+                    if keys[k] == _EMPTY:
+                        continue
+                    for c in range(8):
+                        if not np.isnan(nrm[k, c, 0]) and (
+                                (pts[k, c, 0] - x) ** 2 + (pts[k, c, 1] - y) ** 2 + (pts[k, c, 2] - z) ** 2 < reach[k, c]):
+                            nrm[k, c, 0] = np.nan
+    return used
+
+
+@njit(cache=True, nogil=True)
+def _rehash(keys, pts, nrm, reach, size, centre, radius_m, cell_m):
+    """The cells whose centre lies within `radius_m` (box) of `centre`, in a table of `size` slots."""
+    new_keys = np.full(size, _EMPTY, dtype=np.int64)
+    new_pts = np.full((size, 8, 3), np.nan)
+    new_nrm = np.full((size, 8, 3), np.nan)
+    new_reach = np.zeros((size, 8))
+    used = 0
+    mask21 = (np.int64(1) << 21) - 1
+    for i in range(len(keys)):
+        key = keys[i]
+        if key == _EMPTY:
+            continue
+        ix = ((key >> 42) & mask21) - _OFFSET
+        iy = ((key >> 21) & mask21) - _OFFSET
+        iz = (key & mask21) - _OFFSET
+        if (abs((ix + 0.5) * cell_m - centre[0]) > radius_m or abs((iy + 0.5) * cell_m - centre[1]) > radius_m
+                or abs((iz + 0.5) * cell_m - centre[2]) > radius_m):
+            continue
+        k = _slot(new_keys, key)
+        new_keys[k] = key
+        new_pts[k] = pts[i]
+        new_nrm[k] = nrm[i]
+        new_reach[k] = reach[i]
+        used += 1
+    return new_keys, new_pts, new_nrm, new_reach, used
+
+
+# --- searches -------------------------------------------------------------------------------
+@njit(cache=True, inline="always")
+def _gap(d, f):
+    """Distance, in cells, from a point at fraction f in [0, 1) of its cell to the cell d steps away."""
+    if d < 0:
+        return f - d - 1.0
+    return max(0.0, d - f)
+
+
+@njit(cache=True, nogil=True)
+def _nearest(keys, pts, cell_m, queries, max_dist_m, hint):
+    m = len(queries)
+    none = len(keys) * 8
+    flat = pts.reshape(none, 3)
+    dist = np.full(m, np.inf)
+    idx = np.full(m, none, dtype=np.int64)
+    rings = max(1, int(np.ceil(max_dist_m / cell_m)))
+    for q in range(m):
+        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
+        cx, cy, cz = _cell_of(x, y, z, cell_m)
+        fx, fy, fz = x / cell_m - cx, y / cell_m - cy, z / cell_m - cz
+        best, best_j = max_dist_m * max_dist_m, -1
+        h = hint[q]
+        if 0 <= h < none and not np.isnan(flat[h, 0]):  # a previous match bounds the search from the start
+            d2 = (flat[h, 0] - x) ** 2 + (flat[h, 1] - y) ** 2 + (flat[h, 2] - z) ** 2
+            if d2 < best:
+                best, best_j = d2, h
+        for ring in range(2):  # the own cell first: a close match prunes the others
+            for dx in range(-rings * ring, rings * ring + 1):
+                gx = _gap(dx, fx) * cell_m
+                if gx * gx >= best:
+                    continue
+                for dy in range(-rings * ring, rings * ring + 1):
+                    gy = _gap(dy, fy) * cell_m
+                    if gx * gx + gy * gy >= best:
+                        continue
+                    for dz in range(-rings * ring, rings * ring + 1):
+                        gz = _gap(dz, fz) * cell_m
+                        if gx * gx + gy * gy + gz * gz >= best or (ring == 1 and dx == 0 and dy == 0 and dz == 0):
+                            continue
+                        i = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
+                        if keys[i] == _EMPTY:
+                            continue
+                        for o in range(8):
+                            if np.isnan(pts[i, o, 0]):
+                                continue
+                            d2 = (pts[i, o, 0] - x) ** 2 + (pts[i, o, 1] - y) ** 2 + (pts[i, o, 2] - z) ** 2
+                            if d2 < best:
+                                best, best_j = d2, i * 8 + o
+        if best_j >= 0:
+            dist[q] = np.sqrt(best)
+            idx[q] = best_j
+    return dist, idx
+
+
+@njit(cache=True, nogil=True)
+def _k_nearest(keys, pts, cell_m, centre, k, best_d, best_j):
+    """Fill best_d/best_j (k,) with the k nearest stored points within one ring of cells of `centre`,
+    ascending; returns how many were found."""
+    flat = pts.reshape(len(keys) * 8, 3)
+    x, y, z = centre[0], centre[1], centre[2]
+    cx, cy, cz = _cell_of(x, y, z, cell_m)
+    found = 0
+    for dx in range(-1, 2):
+        for dy in range(-1, 2):
+            for dz in range(-1, 2):
+                i = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
+                if keys[i] == _EMPTY:
+                    continue
+                for o in range(8):
+                    j = i * 8 + o
+                    if np.isnan(flat[j, 0]):
+                        continue
+                    d2 = (flat[j, 0] - x) ** 2 + (flat[j, 1] - y) ** 2 + (flat[j, 2] - z) ** 2
+                    if found < k:
+                        pos = found
+                        found += 1
+                    elif d2 < best_d[k - 1]:
+                        pos = k - 1
+                    else:
+                        continue
+                    while pos > 0 and best_d[pos - 1] > d2:  # insertion into the sorted short list
+                        best_d[pos] = best_d[pos - 1]
+                        best_j[pos] = best_j[pos - 1]
+                        pos -= 1
+                    best_d[pos] = d2
+                    best_j[pos] = j
+    return found
+
+
+@njit(cache=True, nogil=True)
+def _normals(keys, pts, nrm, reach, cell_m, which, k):
+    """(K, 3) normals of the stored points `which` (flat slots), computed where stale and cached
+    with the squared distance of their farthest neighbour (any distance while fewer than k)."""
+    flat = pts.reshape(len(keys) * 8, 3)
+    cache = nrm.reshape(len(keys) * 8, 3)
+    cache_reach = reach.reshape(len(keys) * 8)
+    out = np.empty((len(which), 3))
+    best_d = np.empty(k)
+    best_j = np.empty(k, dtype=np.int64)
+    cov = np.empty((3, 3))
+    for q in range(len(which)):
+        w = which[q]
+        if np.isnan(cache[w, 0]):
+            found = _k_nearest(keys, pts, cell_m, flat[w], k, best_d, best_j)
+            mean = np.zeros(3)
+            for c in range(found):
+                for a in range(3):
+                    mean[a] += flat[best_j[c], a]
+            mean /= found
+            cov[:] = 0.0
+            for c in range(found):
+                for a in range(3):
+                    for b in range(3):
+                        cov[a, b] += (flat[best_j[c], a] - mean[a]) * (flat[best_j[c], b] - mean[b])
+            cache[w] = _smallest_axis(cov)
+            cache_reach[w] = best_d[k - 1] if found == k else np.inf
+        out[q] = cache[w]
+    return out
+
+
+@njit(cache=True, inline="always")
+def _smallest_axis(A):
+    """Unit eigenvector of the smallest eigenvalue of a symmetric (3, 3) matrix, in closed form
+    (trigonometric eigenvalue, then a cross product of two rows of A - lambda I): a LAPACK call per
+    point costs more than the neighbour search."""
+    p1 = A[0, 1] ** 2 + A[0, 2] ** 2 + A[1, 2] ** 2
+    q = (A[0, 0] + A[1, 1] + A[2, 2]) / 3.0
+    p2 = (A[0, 0] - q) ** 2 + (A[1, 1] - q) ** 2 + (A[2, 2] - q) ** 2 + 2.0 * p1
+    axis = np.zeros(3)
+    if p2 <= 1e-30:  # isotropic or a single point: no preferred axis
+        axis[2] = 1.0
+        return axis
+    p = np.sqrt(p2 / 6.0)
+    b00, b11, b22 = (A[0, 0] - q) / p, (A[1, 1] - q) / p, (A[2, 2] - q) / p
+    b01, b02, b12 = A[0, 1] / p, A[0, 2] / p, A[1, 2] / p
+    r = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02))
+    phi = np.arccos(min(1.0, max(-1.0, r))) / 3.0
+    lam = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    M = A.copy()
+    for a in range(3):
+        M[a, a] -= lam
+    best = -1.0
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        c0 = M[a, 1] * M[b, 2] - M[a, 2] * M[b, 1]
+        c1 = M[a, 2] * M[b, 0] - M[a, 0] * M[b, 2]
+        c2 = M[a, 0] * M[b, 1] - M[a, 1] * M[b, 0]
+        n2 = c0 * c0 + c1 * c1 + c2 * c2
+        if n2 > best:
+            best = n2
+            axis[0], axis[1], axis[2] = c0, c1, c2
+    if best > 1e-24 * p2 * p2:
+        return axis / np.sqrt(best)
+    # Two smallest eigenvalues equal (points on a line): any axis across the line will do.
+    row = M[0]
+    for a in range(1, 3):
+        if M[a, 0] ** 2 + M[a, 1] ** 2 + M[a, 2] ** 2 > row[0] ** 2 + row[1] ** 2 + row[2] ** 2:
+            row = M[a]
+    if abs(row[0]) < 0.9 * np.sqrt(row[0] ** 2 + row[1] ** 2 + row[2] ** 2):
+        axis[0], axis[1], axis[2] = 0.0, row[2], -row[1]
+    else:
+        axis[0], axis[1], axis[2] = -row[2], 0.0, row[0]
+    return axis / np.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2 + 1e-300)
+
+
+class MapIndex:
+    """Incremental index of map points (world frame): cells of `cell_m`, one point per octant.
+
+    A point is addressed by its slot (an int); slots stay valid until `prune` or a growth of the
+    table, which `insert` reports by returning True (callers drop slots they hold)."""
+
+    def __init__(self, cell_m: float, capacity: int = 1 << 14):
+        self.cell_m = float(cell_m)
+        size = 1 << max(4, int(np.ceil(np.log2(max(capacity, 16)))))
+        self._keys = np.full(size, _EMPTY, dtype=np.int64)
+        self._pts = np.full((size, 8, 3), np.nan)
+        self._nrm = np.full((size, 8, 3), np.nan)
+        self._reach = np.zeros((size, 8))  # squared reach of each cached normal's neighbourhood
+        self._used = 0
+
+    @property
+    def none(self) -> int:
+        """The slot value meaning "no point" (as cKDTree's n)."""
+        return len(self._keys) * 8
+
+    @property
+    def cells(self) -> int:
+        return self._used
+
+    def insert(self, points: np.ndarray) -> bool:
+        """Add world points (N, 3) to the octants they find empty. True when slots were renumbered."""
+        points = np.ascontiguousarray(points, dtype=np.float64)
+        grown = False
+        while True:
+            used = _insert(self._keys, self._pts, self._nrm, self._reach, self._used, points, self.cell_m)
+            if used >= 0:
+                self._used = used
+                return grown
+            # Out of room: double and retry (points already in are found again and skipped).
+            self._keys, self._pts, self._nrm, self._reach, self._used = _rehash(
+                self._keys, self._pts, self._nrm, self._reach, 2 * len(self._keys), np.zeros(3), np.inf, self.cell_m)
+            grown = True
+
+    def prune(self, centre: np.ndarray, radius_m: float) -> None:
+        """Keep the cells within `radius_m` (box) of `centre`; renumbers the slots."""
+        size = len(self._keys)
+        while size > 1 << 14 and 8 * self._used < size:  # shrink a table left mostly empty
+            size //= 2
+        self._keys, self._pts, self._nrm, self._reach, self._used = _rehash(
+            self._keys, self._pts, self._nrm, self._reach, size, np.asarray(centre, np.float64), float(radius_m), self.cell_m)
+
+    def points(self) -> np.ndarray:
+        """(M, 3) all stored points."""
+        flat = self._pts.reshape(-1, 3)
+        return flat[~np.isnan(flat[:, 0])]
+
+    def point(self, slots: np.ndarray) -> np.ndarray:
+        return self._pts.reshape(-1, 3)[slots]
+
+    def nearest(self, queries: np.ndarray, max_dist_m: float, hint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(M, 3) -> distances (M,) (inf beyond max_dist_m) and slots (M,) (`none` where none).
+
+        hint : (M,) slots of likely matches (e.g. the previous iteration's): the same result, found sooner."""
+        queries = np.ascontiguousarray(queries, dtype=np.float64)
+        hint = np.full(len(queries), self.none, np.int64) if hint is None else np.ascontiguousarray(hint, np.int64)
+        return _nearest(self._keys, self._pts, self.cell_m, queries, float(max_dist_m), hint)
+
+    def normals(self, slots: np.ndarray, k: int) -> np.ndarray:
+        """(K,) slots -> (K, 3) unit normals: the smallest principal axis of the k nearest stored
+        points within one cell around each (fewer where fewer exist), cached until a closer point arrives."""
+        return _normals(self._keys, self._pts, self._nrm, self._reach, self.cell_m,
+                        np.ascontiguousarray(slots, dtype=np.int64), int(k))

@@ -1,0 +1,125 @@
+"""The map's incremental index finds what a KD-tree over its points finds, and its cached normals
+are the ones computed afresh."""
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from slam.map_index import MapIndex, voxel_subsample
+
+
+def _cloud(n=20000, seed=0):
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform(-15.0, 15.0, (n, 3))
+    pts[:, 2] *= 0.1
+    return pts, rng
+
+
+def _fresh_normals(points, queries, k=10, cell_m=0.3):
+    """Reference: smallest principal axis (LAPACK) of the k nearest among the points in the 27 cells around each query."""
+    tree = cKDTree(points)
+    out = np.empty((len(queries), 3))
+    for q, x in enumerate(queries):
+        near = np.array(tree.query_ball_point(x, 2 * cell_m * np.sqrt(3)))
+        c = np.floor(x / cell_m)
+        near = near[np.all(np.abs(np.floor(points[near] / cell_m) - c) <= 1, axis=1)]
+        d = np.linalg.norm(points[near] - x, axis=1)
+        nn = points[near[np.argsort(d)[:k]]]
+        out[q] = np.linalg.eigh(np.cov(nn.T))[1][:, 0]
+    return out
+
+
+def test_inserting_in_chunks_keeps_one_point_per_half_cell_as_a_voxel_filter_would():
+    pts, _ = _cloud()
+    index = MapIndex(0.3, capacity=16)  # small on purpose: the table must grow several times
+    for chunk in np.array_split(pts, 7):
+        index.insert(chunk)
+    ref = pts[voxel_subsample(pts, 0.15)]
+    stored = index.points()
+    assert len(stored) == len(ref) > 15000
+    np.testing.assert_array_equal(np.sort(stored.view("f8,f8,f8"), axis=0), np.sort(ref.view("f8,f8,f8"), axis=0))
+
+
+def test_nearest_matches_a_kd_tree_within_the_radius_and_hints_change_nothing():
+    pts, rng = _cloud()
+    index = MapIndex(0.3)
+    index.insert(pts)
+    stored = index.points()
+    tree = cKDTree(stored)
+    queries = rng.uniform(-16.0, 16.0, (2000, 3))
+    for radius_m in (0.1, 0.5, 1.2):
+        dist, slots = index.nearest(queries, radius_m)
+        ref_dist, ref_idx = tree.query(queries, k=1, distance_upper_bound=radius_m)
+        found = np.isfinite(ref_dist)
+        np.testing.assert_array_equal(np.isfinite(dist), found)
+        np.testing.assert_allclose(dist[found], ref_dist[found], atol=1e-12)
+        np.testing.assert_array_equal(index.point(slots[found]), stored[ref_idx[found]])
+        assert np.all(slots[~found] == index.none) and 0 < found.sum() < len(queries)
+        wrong_hint = np.roll(slots, 1)  # hints are only a head start, even when they are bad
+        dist_h, slots_h = index.nearest(queries, radius_m, wrong_hint)
+        np.testing.assert_array_equal(slots_h, slots)
+
+
+def test_cached_normals_equal_fresh_ones_after_points_arrive_around_them():
+    rng = np.random.default_rng(1)
+    uv = rng.uniform(-3.0, 3.0, (6000, 2))
+    normal = np.array([0.3, -0.2, 1.0]) / np.linalg.norm([0.3, -0.2, 1.0])
+    u = np.cross(normal, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    plane = uv[:, :1] * u + uv[:, 1:] * v + rng.normal(0, 0.01, (6000, 1)) * normal
+    index = MapIndex(0.3)
+    index.insert(plane[:3000])
+    probe = index.points()[::40]
+    slots = index.nearest(probe, 1e-9)[1]
+    first = index.normals(slots, 10)
+    assert np.abs(first @ normal).min() > 0.95
+    index.insert(plane[3000:])  # densifies every neighbourhood: most cached normals must be recomputed
+    slots = index.nearest(probe, 1e-9)[1]
+    cached = index.normals(slots, 10)
+    fresh = _fresh_normals(index.points(), probe)
+    np.testing.assert_allclose(np.abs(np.einsum("qi,qi->q", cached, fresh)), 1.0, atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(cached, axis=1), 1.0, atol=1e-9)
+
+
+def test_closed_form_normals_match_lapack_for_blobs_and_take_an_axis_across_lines():
+    rng = np.random.default_rng(2)
+    blob = rng.normal(0, 0.2, (3000, 3))
+    index = MapIndex(0.3)
+    index.insert(blob)
+    probe = index.points()[::7]
+    got = index.normals(index.nearest(probe, 1e-9)[1], 10)
+    fresh = _fresh_normals(index.points(), probe)
+    assert np.abs(np.einsum("qi,qi->q", got, fresh)).min() > 1 - 1e-9
+    line = np.column_stack([np.linspace(-2, 2, 200), np.zeros(200), np.zeros(200)])
+    index = MapIndex(0.3)
+    index.insert(line)
+    probe = index.points()
+    got = index.normals(index.nearest(probe, 1e-9)[1], 10)
+    np.testing.assert_allclose(np.linalg.norm(got, axis=1), 1.0, atol=1e-9)
+    assert np.abs(got[:, 0]).max() < 1e-9  # perpendicular to the line
+
+
+def test_prune_keeps_the_cells_around_the_robot_and_their_normals():
+    pts, _ = _cloud()
+    index = MapIndex(0.3)
+    index.insert(pts)
+    probe = np.array([[1.0, 1.0, 0.0]])
+    slot = index.nearest(probe, 1.0)[1]
+    before = index.normals(slot, 10)
+    kept = index.points()
+    index.prune(np.zeros(3), 5.0)
+    inside = kept[np.all(np.abs(np.floor(kept / 0.3) * 0.3 + 0.15) <= 5.0, axis=1)]
+    assert len(index.points()) == len(inside) < len(kept)
+    after = index.normals(index.nearest(probe, 1.0)[1], 10)
+    np.testing.assert_array_equal(after, before)
+
+
+def test_voxel_subsample_keeps_the_first_point_of_each_voxel_as_kiss_icp_does():
+    from kiss_icp.pybind import kiss_icp_pybind as kp
+
+    pts, _ = _cloud(30000, seed=3)
+    keep = voxel_subsample(pts, 0.5)
+    ref = np.asarray(kp._voxel_down_sample(kp._Vector3dVector(pts), 0.5))
+    assert np.all(np.diff(keep) > 0)
+    np.testing.assert_array_equal(np.sort(pts[keep].view("f8,f8,f8"), axis=0), np.sort(ref.view("f8,f8,f8"), axis=0))
+    assert len(np.unique(np.floor(pts[keep] / 0.5), axis=0)) == len(keep)
