@@ -42,8 +42,7 @@ class IcpConfig:
     point_sigma_m: float = 0.05       # point-to-plane noise of one correspondence
     correlation_points: float = 20.0  # neighbouring correspondences are not independent: count one per this many
     hessian_points: int = 1200        # subsample of the scan that is registered and gives the information
-    index_prune_scans: int = 50       # prune the correspondence index to index_radius_m this often
-    index_radius_m: float = 40.0      # around the robot (a box)
+    index_prune_scans: int = 50       # drop index cells beyond max_range_m this often
     index_delay_scans: int = 20       # a scan's points are matched from this many scans on (see registration.py)
     normal_neighbours: int = 10
     degenerate_ratio: float = 0.02    # translation eigenvalue ratio below this: degenerate scan

@@ -1,13 +1,14 @@
 """The local map's search index: a compiled spatial hash that grows with each scan and keeps its normals.
 
-Cells are cubes of `cell_m` in an open-addressing table (numpy arrays, numba loops). A cell holds
-at most one point per octant (a sub-voxel of cell_m / 2), so inserting a scan subsamples it exactly
-as a voxel filter of cell_m / 2 would, and a point's slot is `cell * 8 + octant`. Normals are
+Cells are cubes of `cell_m` in an open-addressing table (numpy arrays, numba loops). A cell fills
+as a KISS-ICP voxel does (at most `capacity` points, none closer than KISS-ICP's map resolution,
+first come), so the index holds what KISS-ICP's map holds; of those, the first point in each octant
+(a sub-voxel of cell_m / 2) is searchable, and its slot is `cell * 8 + octant`. Normals are
 computed when a point is first matched and cached with the reach of their neighbourhood; a point
 added closer than that reach makes the normal stale (it would now be among the neighbours), so a
-cached normal always equals the one computed afresh. Nothing is rebuilt per
-scan: the table only grows (rehashing at half load) and is pruned to the robot's surroundings now
-and then. Also here, on the same hash: the voxel subsample of a scan.
+cached normal always equals the one computed afresh. Nothing is rebuilt per scan: the table only
+grows (rehashing at half load) and is pruned to the robot's surroundings now and then. Also here,
+on the same hash: the voxel subsample of a scan.
 """
 
 from __future__ import annotations
@@ -68,10 +69,14 @@ def voxel_subsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
 
 # --- the index's table ----------------------------------------------------------------------
 @njit(cache=True, nogil=True)
-def _insert(keys, pts, nrm, reach, used, points, cell_m):
-    """Add points to free octants; stale the cached normals whose neighbourhood the new point enters.
-    Returns the number of cells in use, or -1 when the table must grow first (kept under half load)."""
+def _insert(keys, vox, pts, nrm, reach, used, points, cell_m, min_spacing_m):
+    """Add points as KISS-ICP's voxel map does (a cell takes a point while it holds fewer than its
+    capacity and none closer than min_spacing_m); a taken point that finds its octant empty becomes
+    searchable and stales the cached normals whose neighbourhood it enters. Returns the number of
+    cells in use, or -1 when the table must grow first (kept under half load)."""
     half = 0.5 * cell_m
+    capacity = vox.shape[1]
+    spacing2 = min_spacing_m * min_spacing_m
     for j in range(len(points)):
         x, y, z = points[j, 0], points[j, 1], points[j, 2]
         cx, cy, cz = _cell_of(x, y, z, cell_m)
@@ -81,6 +86,15 @@ def _insert(keys, pts, nrm, reach, used, points, cell_m):
                 return -1
             keys[i] = _pack(cx, cy, cz)
             used += 1
+        n = 0
+        crowded = False
+        while n < capacity and not np.isnan(vox[i, n, 0]):
+            if (vox[i, n, 0] - x) ** 2 + (vox[i, n, 1] - y) ** 2 + (vox[i, n, 2] - z) ** 2 < spacing2:
+                crowded = True
+            n += 1
+        if crowded or n == capacity:
+            continue
+        vox[i, n, 0], vox[i, n, 1], vox[i, n, 2] = x, y, z
         o = (int(x - cx * cell_m >= half) << 2) | (int(y - cy * cell_m >= half) << 1) | int(z - cz * cell_m >= half)
         if not np.isnan(pts[i, o, 0]):
             continue
@@ -99,9 +113,10 @@ def _insert(keys, pts, nrm, reach, used, points, cell_m):
 
 
 @njit(cache=True, nogil=True)
-def _rehash(keys, pts, nrm, reach, size, centre, radius_m, cell_m):
-    """The cells whose centre lies within `radius_m` (box) of `centre`, in a table of `size` slots."""
+def _rehash(keys, vox, pts, nrm, reach, size, centre, radius_m, cell_m):
+    """The cells whose centre lies within `radius_m` of `centre`, in a table of `size` slots."""
     new_keys = np.full(size, _EMPTY, dtype=np.int64)
+    new_vox = np.full((size, vox.shape[1], 3), np.nan)
     new_pts = np.full((size, 8, 3), np.nan)
     new_nrm = np.full((size, 8, 3), np.nan)
     new_reach = np.zeros((size, 8))
@@ -114,16 +129,17 @@ def _rehash(keys, pts, nrm, reach, size, centre, radius_m, cell_m):
         ix = ((key >> 42) & mask21) - _OFFSET
         iy = ((key >> 21) & mask21) - _OFFSET
         iz = (key & mask21) - _OFFSET
-        if (abs((ix + 0.5) * cell_m - centre[0]) > radius_m or abs((iy + 0.5) * cell_m - centre[1]) > radius_m
-                or abs((iz + 0.5) * cell_m - centre[2]) > radius_m):
+        if ((ix + 0.5) * cell_m - centre[0]) ** 2 + ((iy + 0.5) * cell_m - centre[1]) ** 2 + (
+                (iz + 0.5) * cell_m - centre[2]) ** 2 > radius_m * radius_m:
             continue
         k = _slot(new_keys, key)
         new_keys[k] = key
+        new_vox[k] = vox[i]
         new_pts[k] = pts[i]
         new_nrm[k] = nrm[i]
         new_reach[k] = reach[i]
         used += 1
-    return new_keys, new_pts, new_nrm, new_reach, used
+    return new_keys, new_vox, new_pts, new_nrm, new_reach, used
 
 
 # --- searches -------------------------------------------------------------------------------
@@ -292,16 +308,20 @@ def _smallest_axis(A):
 
 
 class MapIndex:
-    """Incremental index of map points (world frame): cells of `cell_m`, one point per octant.
+    """Incremental index of map points (world frame) in cells of `cell_m` that fill as KISS-ICP's
+    voxels do (`capacity` points at least sqrt(cell_m^2 / capacity) apart, first come), of which the
+    first in each octant is searchable.
 
     A point is addressed by its slot (an int); slots stay valid until `prune` or a growth of the
     table, which `insert` reports by returning True (callers drop slots they hold)."""
 
-    def __init__(self, cell_m: float, capacity: int = 1 << 14):
+    def __init__(self, cell_m: float, capacity: int = 8, size: int = 1 << 14):
         self.cell_m = float(cell_m)
-        size = 1 << max(4, int(np.ceil(np.log2(max(capacity, 16)))))
+        self.min_spacing_m = float(np.sqrt(cell_m * cell_m / capacity))  # KISS-ICP's map resolution
+        size = 1 << max(4, int(np.ceil(np.log2(max(size, 16)))))
         self._keys = np.full(size, _EMPTY, dtype=np.int64)
-        self._pts = np.full((size, 8, 3), np.nan)
+        self._vox = np.full((size, capacity, 3), np.nan)  # what KISS-ICP's voxel holds
+        self._pts = np.full((size, 8, 3), np.nan)         # searchable: one per octant
         self._nrm = np.full((size, 8, 3), np.nan)
         self._reach = np.zeros((size, 8))  # squared reach of each cached normal's neighbourhood
         self._used = 0
@@ -320,25 +340,33 @@ class MapIndex:
         points = np.ascontiguousarray(points, dtype=np.float64)
         grown = False
         while True:
-            used = _insert(self._keys, self._pts, self._nrm, self._reach, self._used, points, self.cell_m)
+            used = _insert(self._keys, self._vox, self._pts, self._nrm, self._reach, self._used, points, self.cell_m,
+                           self.min_spacing_m)
             if used >= 0:
                 self._used = used
                 return grown
             # Out of room: double and retry (points already in are found again and skipped).
-            self._keys, self._pts, self._nrm, self._reach, self._used = _rehash(
-                self._keys, self._pts, self._nrm, self._reach, 2 * len(self._keys), np.zeros(3), np.inf, self.cell_m)
+            self._keys, self._vox, self._pts, self._nrm, self._reach, self._used = _rehash(
+                self._keys, self._vox, self._pts, self._nrm, self._reach, 2 * len(self._keys), np.zeros(3), np.inf,
+                self.cell_m)
             grown = True
 
     def prune(self, centre: np.ndarray, radius_m: float) -> None:
-        """Keep the cells within `radius_m` (box) of `centre`; renumbers the slots."""
+        """Keep the cells within `radius_m` of `centre`; renumbers the slots."""
         size = len(self._keys)
         while size > 1 << 14 and 8 * self._used < size:  # shrink a table left mostly empty
             size //= 2
-        self._keys, self._pts, self._nrm, self._reach, self._used = _rehash(
-            self._keys, self._pts, self._nrm, self._reach, size, np.asarray(centre, np.float64), float(radius_m), self.cell_m)
+        self._keys, self._vox, self._pts, self._nrm, self._reach, self._used = _rehash(
+            self._keys, self._vox, self._pts, self._nrm, self._reach, size, np.asarray(centre, np.float64),
+            float(radius_m), self.cell_m)
+
+    def voxel_points(self) -> np.ndarray:
+        """(M, 3) everything the cells hold (what KISS-ICP's voxel map would hold)."""
+        flat = self._vox.reshape(-1, 3)
+        return flat[~np.isnan(flat[:, 0])]
 
     def points(self) -> np.ndarray:
-        """(M, 3) all stored points."""
+        """(M, 3) the searchable points."""
         flat = self._pts.reshape(-1, 3)
         return flat[~np.isnan(flat[:, 0])]
 

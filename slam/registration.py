@@ -137,16 +137,18 @@ class ScanMatcher:
     def update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:
         T = orthonormal(T_world_body)
         self._map._update(self._kp._Vector3dVector(insert), T)
-        # The index takes a scan only index_delay_scans later: the rings a 16-beam sensor draws on the
-        # ground move with it, and matched against the last few scans' rings the point-to-plane
-        # solution is drawn towards "no motion" along a row (0.13 m ATE on the 60 s bench bag with no
-        # delay, 0.017 m with 20 scans). The first scan seeds the index at once.
+        # The index fills as KISS-ICP's voxels do, but takes a scan only index_delay_scans later, and
+        # forgets like KISS-ICP's map (beyond max_range_m): the rings a 16-beam sensor draws on the
+        # ground move with it, and matched against the last scans' rings the point-to-plane solution
+        # is drawn towards "no motion" along a row. On the 60 s bench bag: 0.13 m ATE without the
+        # delay, 0.017 m with 20 scans; pruning at 40 m instead of 60 m (fresher points replace
+        # established ones) doubled the ATE of a 356 m run. The first scan seeds the index at once.
         self._delayed.append(insert @ T[:3, :3].T + T[:3, 3])
         while self._delayed and (len(self._delayed) > self.icp.index_delay_scans or self._index.cells == 0):
             self._index.insert(self._delayed.popleft())
         self._since_prune += 1
         if self._since_prune >= self.icp.index_prune_scans:
-            self._index.prune(T[:3, 3], self.icp.index_radius_m)  # only what the next scans can reach
+            self._index.prune(T[:3, 3], self.scan.max_range_m)
             self._since_prune = 0
 
     def reset_map(self, points_world: np.ndarray) -> None:
@@ -162,8 +164,7 @@ class ScanMatcher:
         return np.asarray(self._map._point_cloud())
 
     def _new_index(self) -> MapIndex:
-        # One point per insert voxel in each octant of a cell: the index thins the map as the inserts are thinned.
-        return MapIndex(2.0 * self.scan.insert_voxel_m)
+        return MapIndex(self.scan.map_voxel_m, self.scan.max_points_per_voxel)
 
     def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float, iterations: int) -> Registration:
         scale = 1.0 / (self.icp.point_sigma_m**2 * self.icp.correlation_points)

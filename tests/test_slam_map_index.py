@@ -1,5 +1,5 @@
-"""The map's incremental index finds what a KD-tree over its points finds, and its cached normals
-are the ones computed afresh."""
+"""The map's incremental index holds what KISS-ICP's voxel map holds, finds what a KD-tree over its
+points finds, and its cached normals are the ones computed afresh."""
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -28,15 +28,21 @@ def _fresh_normals(points, queries, k=10, cell_m=0.3):
     return out
 
 
-def test_inserting_in_chunks_keeps_one_point_per_half_cell_as_a_voxel_filter_would():
+def test_the_index_holds_what_kiss_icps_voxel_map_holds_and_searches_one_point_per_octant():
+    from kiss_icp.pybind import kiss_icp_pybind as kp
+
     pts, _ = _cloud()
-    index = MapIndex(0.3, capacity=16)  # small on purpose: the table must grow several times
+    index = MapIndex(0.3, 8, size=16)  # small on purpose: the table must grow several times
+    kiss = kp._VoxelHashMap(voxel_size=0.3, max_distance=1e6, max_points_per_voxel=8)
     for chunk in np.array_split(pts, 7):
         index.insert(chunk)
-    ref = pts[voxel_subsample(pts, 0.15)]
-    stored = index.points()
-    assert len(stored) == len(ref) > 15000
-    np.testing.assert_array_equal(np.sort(stored.view("f8,f8,f8"), axis=0), np.sort(ref.view("f8,f8,f8"), axis=0))
+        kiss._add_points(kp._Vector3dVector(chunk))
+    theirs = np.asarray(kiss._point_cloud())
+    as_rows = lambda a: np.sort(np.ascontiguousarray(a).view("f8,f8,f8"), axis=0)
+    np.testing.assert_array_equal(as_rows(index.voxel_points()), as_rows(theirs))
+    searchable = theirs[voxel_subsample(theirs, 0.15)]  # octants of 0.3 m cells are the 0.15 m voxels
+    np.testing.assert_array_equal(as_rows(index.points()), as_rows(searchable))
+    assert 10000 < len(searchable) < len(theirs)
 
 
 def test_nearest_matches_a_kd_tree_within_the_radius_and_hints_change_nothing():
@@ -108,7 +114,8 @@ def test_prune_keeps_the_cells_around_the_robot_and_their_normals():
     before = index.normals(slot, 10)
     kept = index.points()
     index.prune(np.zeros(3), 5.0)
-    inside = kept[np.all(np.abs(np.floor(kept / 0.3) * 0.3 + 0.15) <= 5.0, axis=1)]
+    centres = np.floor(kept / 0.3) * 0.3 + 0.15
+    inside = kept[np.linalg.norm(centres, axis=1) <= 5.0]
     assert len(index.points()) == len(inside) < len(kept)
     after = index.normals(index.nearest(probe, 1.0)[1], 10)
     np.testing.assert_array_equal(after, before)
