@@ -69,12 +69,10 @@ def voxel_subsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
 
 # --- the index's table ----------------------------------------------------------------------
 @njit(cache=True, nogil=True)
-def _insert(keys, vox, pts, nrm, reach, used, points, cell_m, min_spacing_m):
-    """Add points as KISS-ICP's voxel map does (a cell takes a point while it holds fewer than its
-    capacity and none closer than min_spacing_m); a taken point that finds its octant empty becomes
-    searchable and stales the cached normals whose neighbourhood it enters. Returns the number of
-    cells in use, or -1 when the table must grow first (kept under half load)."""
-    half = 0.5 * cell_m
+def _add(keys, vox, used, points, cell_m, min_spacing_m, taken):
+    """KISS-ICP's rule: a cell takes a point while it holds fewer than its capacity and none closer
+    than min_spacing_m. Marks `taken`; returns (cells in use, points done): fewer than all when the
+    table must grow first (it is kept under half load)."""
     capacity = vox.shape[1]
     spacing2 = min_spacing_m * min_spacing_m
     for j in range(len(points)):
@@ -83,7 +81,7 @@ def _insert(keys, vox, pts, nrm, reach, used, points, cell_m, min_spacing_m):
         i = _slot(keys, _pack(cx, cy, cz))
         if keys[i] == _EMPTY:
             if 2 * (used + 1) > len(keys):
-                return -1
+                return used, j
             keys[i] = _pack(cx, cy, cz)
             used += 1
         n = 0
@@ -92,13 +90,29 @@ def _insert(keys, vox, pts, nrm, reach, used, points, cell_m, min_spacing_m):
             if (vox[i, n, 0] - x) ** 2 + (vox[i, n, 1] - y) ** 2 + (vox[i, n, 2] - z) ** 2 < spacing2:
                 crowded = True
             n += 1
-        if crowded or n == capacity:
+        if not crowded and n < capacity:
+            vox[i, n, 0], vox[i, n, 1], vox[i, n, 2] = x, y, z
+            taken[j] = True
+    return used, len(points)
+
+
+@njit(cache=True, nogil=True)
+def _publish(keys, pts, nrm, reach, points, cell_m):
+    """Make points searchable where their octant is empty (cells pruned meanwhile are skipped) and
+    stale the cached normals whose neighbourhood they enter. Returns how many became searchable."""
+    half = 0.5 * cell_m
+    added = 0
+    for j in range(len(points)):
+        x, y, z = points[j, 0], points[j, 1], points[j, 2]
+        cx, cy, cz = _cell_of(x, y, z, cell_m)
+        i = _slot(keys, _pack(cx, cy, cz))
+        if keys[i] == _EMPTY:
             continue
-        vox[i, n, 0], vox[i, n, 1], vox[i, n, 2] = x, y, z
         o = (int(x - cx * cell_m >= half) << 2) | (int(y - cy * cell_m >= half) << 1) | int(z - cz * cell_m >= half)
         if not np.isnan(pts[i, o, 0]):
             continue
         pts[i, o, 0], pts[i, o, 1], pts[i, o, 2] = x, y, z
+        added += 1
         for dx in range(-1, 2):
             for dy in range(-1, 2):
                 for dz in range(-1, 2):
@@ -109,7 +123,7 @@ def _insert(keys, vox, pts, nrm, reach, used, points, cell_m, min_spacing_m):
                         if not np.isnan(nrm[k, c, 0]) and (
                                 (pts[k, c, 0] - x) ** 2 + (pts[k, c, 1] - y) ** 2 + (pts[k, c, 2] - z) ** 2 < reach[k, c]):
                             nrm[k, c, 0] = np.nan
-    return used
+    return added
 
 
 @njit(cache=True, nogil=True)
@@ -312,8 +326,8 @@ class MapIndex:
     voxels do (`capacity` points at least sqrt(cell_m^2 / capacity) apart, first come), of which the
     first in each octant is searchable.
 
-    A point is addressed by its slot (an int); slots stay valid until `prune` or a growth of the
-    table, which `insert` reports by returning True (callers drop slots they hold)."""
+    A searchable point is addressed by its slot (an int); slots stay valid until `prune` or `add`
+    (which may grow the table): hold them only within one registration."""
 
     def __init__(self, cell_m: float, capacity: int = 8, size: int = 1 << 14):
         self.cell_m = float(cell_m)
@@ -325,6 +339,7 @@ class MapIndex:
         self._nrm = np.full((size, 8, 3), np.nan)
         self._reach = np.zeros((size, 8))  # squared reach of each cached normal's neighbourhood
         self._used = 0
+        self.searchable = 0
 
     @property
     def none(self) -> int:
@@ -335,30 +350,40 @@ class MapIndex:
     def cells(self) -> int:
         return self._used
 
-    def insert(self, points: np.ndarray) -> bool:
-        """Add world points (N, 3) to the octants they find empty. True when slots were renumbered."""
+    def add(self, points: np.ndarray) -> np.ndarray:
+        """Add world points (N, 3) to the cells by KISS-ICP's rule; returns the (M, 3) taken ones,
+        which become searchable once `publish`ed. Slots are renumbered when the table grows."""
         points = np.ascontiguousarray(points, dtype=np.float64)
-        grown = False
+        taken = np.zeros(len(points), dtype=np.bool_)
+        done = 0
         while True:
-            used = _insert(self._keys, self._vox, self._pts, self._nrm, self._reach, self._used, points, self.cell_m,
-                           self.min_spacing_m)
-            if used >= 0:
-                self._used = used
-                return grown
-            # Out of room: double and retry (points already in are found again and skipped).
-            self._keys, self._vox, self._pts, self._nrm, self._reach, self._used = _rehash(
-                self._keys, self._vox, self._pts, self._nrm, self._reach, 2 * len(self._keys), np.zeros(3), np.inf,
-                self.cell_m)
-            grown = True
+            self._used, stop = _add(self._keys, self._vox, self._used, points[done:], self.cell_m,
+                                    self.min_spacing_m, taken[done:])
+            done += stop
+            if done == len(points):
+                return points[taken]
+            self._rehash(2 * len(self._keys), np.zeros(3), np.inf)  # out of room: double and go on
+
+    def publish(self, points: np.ndarray) -> None:
+        """Make taken points (M, 3) searchable: each that finds its octant empty."""
+        self.searchable += _publish(self._keys, self._pts, self._nrm, self._reach,
+                                    np.ascontiguousarray(points, dtype=np.float64), self.cell_m)
+
+    def insert(self, points: np.ndarray) -> None:
+        """`add` and `publish` at once."""
+        self.publish(self.add(points))
 
     def prune(self, centre: np.ndarray, radius_m: float) -> None:
         """Keep the cells within `radius_m` of `centre`; renumbers the slots."""
         size = len(self._keys)
         while size > 1 << 14 and 8 * self._used < size:  # shrink a table left mostly empty
             size //= 2
+        self._rehash(size, np.asarray(centre, np.float64), float(radius_m))
+
+    def _rehash(self, size: int, centre: np.ndarray, radius_m: float) -> None:
         self._keys, self._vox, self._pts, self._nrm, self._reach, self._used = _rehash(
-            self._keys, self._vox, self._pts, self._nrm, self._reach, size, np.asarray(centre, np.float64),
-            float(radius_m), self.cell_m)
+            self._keys, self._vox, self._pts, self._nrm, self._reach, size, centre, radius_m, self.cell_m)
+        self.searchable = int(np.count_nonzero(~np.isnan(self._pts[:, :, 0])))
 
     def voxel_points(self) -> np.ndarray:
         """(M, 3) everything the cells hold (what KISS-ICP's voxel map would hold)."""

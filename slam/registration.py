@@ -34,27 +34,32 @@ class Registration:
 
 
 class ScanMatcher:
-    """KISS-ICP voxel map + adaptive threshold + robust registration, with an information estimate."""
+    """Voxel map (KISS-ICP's rules, slam/map_index.py) + KISS-ICP's adaptive threshold and robust
+    kernel, point-to-plane registration with an information estimate. KISS-ICP's own map object is
+    kept only for the methods where KISS-ICP registers (it needs it); otherwise the index, which
+    holds the same points, is the map."""
 
     def __init__(self, scan: ScanConfig, icp: IcpConfig):
         from kiss_icp.pybind import kiss_icp_pybind as kp
 
         self._kp = kp
         self.scan, self.icp = scan, icp
-        self._map = kp._VoxelHashMap(voxel_size=scan.map_voxel_m, max_distance=scan.max_range_m,
-                                     max_points_per_voxel=scan.max_points_per_voxel)
+        self._map = None
+        if icp.method != "point_to_plane":
+            self._map = kp._VoxelHashMap(voxel_size=scan.map_voxel_m, max_distance=scan.max_range_m,
+                                         max_points_per_voxel=scan.max_points_per_voxel)
         self._registration = kp._Registration(max_num_iterations=icp.max_iterations,
                                               convergence_criterion=icp.convergence, max_num_threads=icp.threads)
         self._threshold = kp._AdaptiveThreshold(initial_threshold=icp.initial_threshold_m,
                                                 min_motion_th=icp.min_motion_m, max_range=scan.max_range_m)
         self._index = self._new_index()
         self._since_prune = 0
-        self._delayed: deque[np.ndarray] = deque()  # world points not yet in the index, oldest first
+        self._delayed: deque[np.ndarray] = deque()  # map points not yet searchable, oldest first
         self._rng = np.random.default_rng(0)
 
     @property
     def empty(self) -> bool:
-        return self._map._empty()
+        return self._index.cells == 0
 
     def insert_subset(self, points: np.ndarray) -> np.ndarray:
         """(N, 3) -> indices of the points that go into the map: one per insert voxel. Taken before
@@ -136,16 +141,18 @@ class ScanMatcher:
 
     def update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:
         T = orthonormal(T_world_body)
-        self._map._update(self._kp._Vector3dVector(insert), T)
-        # The index fills as KISS-ICP's voxels do, but takes a scan only index_delay_scans later, and
-        # forgets like KISS-ICP's map (beyond max_range_m): the rings a 16-beam sensor draws on the
-        # ground move with it, and matched against the last scans' rings the point-to-plane solution
-        # is drawn towards "no motion" along a row. On the 60 s bench bag: 0.13 m ATE without the
-        # delay, 0.017 m with 20 scans; pruning at 40 m instead of 60 m (fresher points replace
-        # established ones) doubled the ATE of a 356 m run. The first scan seeds the index at once.
-        self._delayed.append(insert @ T[:3, :3].T + T[:3, 3])
-        while self._delayed and (len(self._delayed) > self.icp.index_delay_scans or self._index.cells == 0):
-            self._index.insert(self._delayed.popleft())
+        if self._map is not None:
+            self._map._update(self._kp._Vector3dVector(insert), T)
+        # A scan's points join the map at once but become searchable only index_delay_scans later:
+        # the rings a 16-beam sensor draws on the ground move with it, and matched against the last
+        # scans' rings the point-to-plane solution is drawn towards "no motion" along a row (60 s
+        # bench bag: 0.13 m ATE without the delay, 0.017 m with 20 scans). For the same reason the
+        # map forgets only beyond max_range_m, as KISS-ICP's does: pruning at 40 m let fresher
+        # points replace established ones and doubled the ATE of a 356 m run. The first scan is
+        # searchable at once.
+        self._delayed.append(self._index.add(insert @ T[:3, :3].T + T[:3, 3]))
+        while self._delayed and (len(self._delayed) > self.icp.index_delay_scans or self._index.searchable == 0):
+            self._index.publish(self._delayed.popleft())
         self._since_prune += 1
         if self._since_prune >= self.icp.index_prune_scans:
             self._index.prune(T[:3, 3], self.scan.max_range_m)
@@ -153,15 +160,16 @@ class ScanMatcher:
 
     def reset_map(self, points_world: np.ndarray) -> None:
         """Replace the map's content (e.g. after re-levelling the odometry frame)."""
-        self._map._clear()
-        self._map._add_points(self._kp._Vector3dVector(points_world))
+        if self._map is not None:
+            self._map._clear()
+            self._map._add_points(self._kp._Vector3dVector(points_world))
         self._index = self._new_index()
         self._index.insert(points_world)
         self._delayed.clear()
 
     def map_points(self) -> np.ndarray:
         """(M, 3) world points of the local map."""
-        return np.asarray(self._map._point_cloud())
+        return self._index.voxel_points()
 
     def _new_index(self) -> MapIndex:
         return MapIndex(self.scan.map_voxel_m, self.scan.max_points_per_voxel)

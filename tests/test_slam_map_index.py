@@ -130,3 +130,14 @@ def test_voxel_subsample_keeps_the_first_point_of_each_voxel_as_kiss_icp_does():
     assert np.all(np.diff(keep) > 0)
     np.testing.assert_array_equal(np.sort(pts[keep].view("f8,f8,f8"), axis=0), np.sort(ref.view("f8,f8,f8"), axis=0))
     assert len(np.unique(np.floor(pts[keep] / 0.5), axis=0)) == len(keep)
+
+
+def test_added_points_are_in_the_map_at_once_and_searchable_once_published():
+    pts, _ = _cloud(5000)
+    index = MapIndex(0.3)
+    taken = index.add(pts)
+    assert len(index.voxel_points()) == len(taken) > 0 and len(index.points()) == index.searchable == 0
+    assert np.all(np.isinf(index.nearest(pts[:10], 0.5)[0]))
+    index.publish(taken)
+    assert index.searchable == len(index.points()) > 0
+    np.testing.assert_array_equal(index.nearest(pts[:1], 1e-9)[0], [0.0])
