@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.spatial.transform import Rotation
 
 from datasets.transforms import exp_so3, invert
@@ -44,6 +45,17 @@ def deskew(points: np.ndarray, stamps_ns: np.ndarray, knots_ns: np.ndarray, T_wo
         return points @ T[:3, :3].T + T[:3, 3]
     bucket_s = np.linspace(lo, hi, BUCKETS)
     T = T_ref_world @ interpolate_poses(knots_s, T_world_body_knots, bucket_s) @ T_body_sensor
-    idx = np.rint((times_s - lo) / (hi - lo) * (BUCKETS - 1)).astype(np.intp)
-    R = np.ascontiguousarray(T[:, :3, :3])[idx]  # a contiguous gather is cheaper than one of strided slices
-    return np.einsum("nij,nj->ni", R, points) + np.ascontiguousarray(T[:, :3, 3])[idx]
+    idx = np.rint((times_s - lo) / (hi - lo) * (BUCKETS - 1)).astype(np.int64)
+    return _move_by_bucket(np.ascontiguousarray(points, dtype=np.float64), idx, np.ascontiguousarray(T))
+
+
+@njit(cache=True, nogil=True)
+def _move_by_bucket(points, idx, T):
+    """points[n] moved by T[idx[n]]: one compiled pass instead of gathering a matrix per point."""
+    out = np.empty_like(points)
+    for n in range(len(points)):
+        M = T[idx[n]]
+        x, y, z = points[n, 0], points[n, 1], points[n, 2]
+        for a in range(3):
+            out[n, a] = M[a, 0] * x + M[a, 1] * y + M[a, 2] * z + M[a, 3]
+    return out

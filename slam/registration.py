@@ -1,10 +1,10 @@
-"""Scan-to-map registration on KISS-ICP's voxel map, and the information it carries.
+"""Scan-to-map registration on a KISS-ICP-style voxel map, and the information it carries.
 
-KISS-ICP returns only the pose. We find the correspondences of a subsample of the scan in an
-index that receives the same inserts as KISS-ICP's voxel map (slam/map_index.py: it grows with each
-scan and caches normals, nothing is rebuilt per scan), and build the point-to-plane Gauss-Newton
-Hessian with KISS-ICP's robust weights. Its inverse is the factor's
-covariance: directions the geometry does not observe (along a row of trunks) stay weak.
+KISS-ICP's bindings return only a pose and expose no correspondences or normals. The map here is
+slam/map_index.py: it fills and forgets by KISS-ICP's rules, grows with each scan, caches normals
+and rebuilds nothing per scan. A subsample of the scan is registered on it point-to-plane with
+KISS-ICP's adaptive threshold and robust weights; the Gauss-Newton Hessian at convergence is the
+factor's information, so directions the geometry does not observe (along a row of trunks) stay weak.
 """
 
 from __future__ import annotations
