@@ -57,10 +57,6 @@ class ScanMatcher:
         self._delayed: deque[np.ndarray] = deque()  # map points not yet searchable, oldest first
         self._rng = np.random.default_rng(0)
 
-    @property
-    def empty(self) -> bool:
-        return self._index.cells == 0
-
     def insert_subset(self, points: np.ndarray) -> np.ndarray:
         """(N, 3) -> indices of the points that go into the map: one per insert voxel. Taken before
         deskewing, so only these points are deskewed (the choice barely depends on the skew)."""
