@@ -47,7 +47,8 @@ def exp_so3(rotvec: np.ndarray) -> np.ndarray:
 
 
 def nearest_rigid(T: np.ndarray) -> np.ndarray:
-    """(4, 4) -> the nearest rigid transform (rotation by SVD, last row exact): round-off removed."""
+    """(4, 4) -> the nearest rigid transform (rotation by SVD, last row exact): round-off removed
+    (KISS-ICP's Sophus refuses rotations off by round-off)."""
     out = np.array(T, dtype=np.float64)
     U, _, Vt = np.linalg.svd(out[:3, :3])
     if np.linalg.det(U @ Vt) < 0:

@@ -15,14 +15,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from datasets.records import ImuSample, LidarScan, WheelOdometry
-from datasets.transforms import invert, make_T
+from datasets.transforms import invert, make_T, nearest_rigid
 from slam.backend import Backend, NavEstimate
 from slam.config import OdometryConfig
 from slam.deskew import deskew
 from slam.errors import EmptyScanError
 from slam.initialization import gravity_alignment, initialise
 from slam.preintegration import combined_params, knot_poses, preintegrate
-from slam.registration import ScanMatcher, orthonormal
+from slam.registration import ScanMatcher
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,7 @@ class LioOdometry:
 
     def _lidar_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
         T_last = self._poses[-1]
-        T_guess = orthonormal(T_last @ self._last_delta)
+        T_guess = nearest_rigid(T_last @ self._last_delta)
         knots = np.array([t_prev, t_ns], np.int64)
         body = deskew(points, stamps, knots, np.stack([T_last, T_guess]), T_guess, self.T_body_lidar)
         reg = self.matcher.register(self.matcher.source_of(body), T_guess)

@@ -346,10 +346,6 @@ class MapIndex:
         """The slot value meaning "no point" (as cKDTree's n)."""
         return len(self._keys) * 8
 
-    @property
-    def cells(self) -> int:
-        return self._used
-
     def add(self, points: np.ndarray) -> np.ndarray:
         """Add world points (N, 3) to the cells by KISS-ICP's rule; returns the (M, 3) taken ones,
         which become searchable once `publish`ed. Slots are renumbered when the table grows."""

@@ -82,7 +82,7 @@ class ScanMatcher:
         sigma = float(self._threshold._compute_threshold())
         if self.icp.method in ("kiss", "kiss_point_to_plane"):
             T = np.asarray(self._registration._align_points_to_map(
-                points=self._kp._Vector3dVector(source), voxel_map=self._map, initial_guess=orthonormal(T_guess),
+                points=self._kp._Vector3dVector(source), voxel_map=self._map, initial_guess=nearest_rigid(T_guess),
                 max_correspondance_distance=3.0 * sigma, kernel=sigma))
         else:
             T = T_guess
@@ -94,8 +94,8 @@ class ScanMatcher:
             T, H, n, iterations = self._gauss_newton(sub, T, sigma, H, g, n, match)
         else:
             iterations = 0
-        T = orthonormal(T)
-        self._threshold._update_model_deviation(model_deviation=orthonormal(np.linalg.inv(T_guess) @ T))
+        T = nearest_rigid(T)
+        self._threshold._update_model_deviation(model_deviation=nearest_rigid(np.linalg.inv(T_guess) @ T))
         return self._result(T, H, n, sigma, iterations)
 
     def _gauss_newton(self, p, T, sigma, H, g, n, match):
@@ -136,7 +136,7 @@ class ScanMatcher:
         return Jw.T @ J, Jw.T @ residual, int(ok.sum()), match
 
     def update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:
-        T = orthonormal(T_world_body)
+        T = nearest_rigid(T_world_body)
         if self._map is not None:
             self._map._update(self._kp._Vector3dVector(insert), T)
         # A scan's points join the map at once but become searchable only index_delay_scans later:
@@ -184,8 +184,3 @@ def _retract(T: np.ndarray, delta: np.ndarray) -> np.ndarray:
     out[:3, :3] = T[:3, :3] @ exp_so3(delta[:3])
     out[:3, 3] = T[:3, 3] + T[:3, :3] @ delta[3:]
     return out
-
-
-def orthonormal(T: np.ndarray) -> np.ndarray:
-    """The nearest rigid transform: KISS-ICP's Sophus refuses rotations off by round-off."""
-    return nearest_rigid(T)
