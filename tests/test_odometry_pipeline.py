@@ -2,6 +2,7 @@
 and the one-line errors for bad input."""
 
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -127,7 +128,7 @@ def test_a_scan_with_no_points_is_an_error_naming_its_time(tmp_path):
 
 
 def test_the_command_reports_bad_input_in_one_line_with_exit_status_one(tmp_path):
-    exe = ROOT / ".venv" / "bin" / "orchard-odometry"
+    exe = Path(sys.executable).parent / "orchard-odometry"
     done = subprocess.run([str(exe), str(tmp_path / "missing.bag"), "-o", str(tmp_path / "out")],
                           capture_output=True, text=True)
     assert done.returncode == 1

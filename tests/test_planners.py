@@ -61,14 +61,18 @@ def test_shortcut_and_smoothing_never_enter_inscribed_cells_and_shorten_the_path
     assert (cm.cost_at(dense) < INSCRIBED).all()
     assert plan.length_m < plan.raw_length_m
     assert plan.min_clearance_m > 0.375 + 0.15 - 0.05
-    assert plan.smoothness_rad < 2 * np.pi
+    raw = plan_path(cm, (2.0, 2.0), (18.0, 18.0), PlannerConfig(shortcut=False, smooth=False), "astar")
+    assert plan.smoothness_rad < 0.25 * raw.smoothness_rad  # measured 5.4 rad against 33.8 for the grid path
 
 
 def test_plans_report_their_figures():
     cm = costmap_from_grid(orchard_grid(20, 20))
     summary = plan_path(cm, (2.0, 2.0), (18.0, 18.0)).summary()
     assert set(summary) >= {"nodes_expanded", "length_m", "time_s", "min_clearance_m", "smoothness_rad"}
-    assert summary["length_m"] >= math.hypot(16, 16)
+    # The rows leave an almost straight diagonal: measured 0.9 % longer than the straight line.
+    assert math.hypot(16, 16) <= summary["length_m"] <= 1.02 * math.hypot(16, 16)
+    assert summary["raw_length_m"] > summary["length_m"]
+    assert summary["n_poses"] >= 2 and summary["min_clearance_m"] > 0.375
 
 
 def wall_costmap():
