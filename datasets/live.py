@@ -1,0 +1,250 @@
+"""The live wire: a Zenoh session, key expressions and CDR payloads (the one module importing zenoh).
+
+    cfg = LiveConfig(connect=("tcp/127.0.0.1:7447",))
+    with LiveSession(cfg) as session:
+        stats = session.subscribe("odom", ODOMETRY, lambda record, arrival_ns: ...)  # records, decoded
+        pub = session.publisher("amcl_pose", POSE_COV_STAMPED)
+        pub.put(message)                 # a rosbags message;  pub.put_bytes(cdr) for bytes as they are
+
+The session is a Zenoh peer with multicast and gossip scouting off: it talks only to the endpoints
+named (by default it listens on tcp/127.0.0.1:7447; with `connect` and no `listen` it listens
+nowhere). `zenoh_config` names a Zenoh configuration file (JSON5) passed through for TLS or
+user/password authentication; the mode, scouting and endpoint rules above still apply on top of it.
+
+Key expressions, by default as zenoh-bridge-ros2dds maps ROS 2 topics: the topic name without its
+leading slash, under an optional namespace (`robot1/scan`). `key_style="rmw_zenoh"` uses the
+rmw_zenoh layout `<domain>/<topic>/<pkg>::msg::dds_::<Type>_/<RIHS01 hash>` with the hash from
+rosbags' typestore (see README: what was and was not verified against ROS 2).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import zenoh
+
+from datasets.errors import DatasetError
+from datasets.live_buffer import RateLimitedLog, TopicStats, log
+from datasets.live_codec import (
+    MalformedMessageError, decode, encode, message_to_record, type_hash,
+)
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+KEY_STYLES = ("bridge", "rmw_zenoh")
+_IP_ENDPOINT = re.compile(r"^(tcp|tls|udp|quic|ws)/(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})([?#].*)?$")
+_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
+
+
+class TransportError(DatasetError):
+    """The live transport cannot be set up as asked (endpoint, configuration, key)."""
+
+
+@dataclass(frozen=True)
+class LiveConfig:
+    """Where the session listens and connects, and how topics map to keys.
+
+    listen / connect : Zenoh endpoints such as tcp/127.0.0.1:7447 (listen defaults to that one
+    when neither is given, here or in the configuration file).  zenoh_config : JSON5 file.
+    namespace : prefix of every key ("" none).  key_style : bridge or rmw_zenoh.
+    domain_id : ROS_DOMAIN_ID of the rmw_zenoh keys.  distro : humble or jazzy (type hashes).
+    """
+
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    zenoh_config: Path | None = None
+    namespace: str = ""
+    key_style: str = "bridge"
+    domain_id: int = 0
+    distro: str = "humble"
+
+    def __post_init__(self):
+        object.__setattr__(self, "listen", tuple(self.listen))
+        object.__setattr__(self, "connect", tuple(self.connect))
+        for endpoint in self.listen + self.connect:
+            check_endpoint(endpoint)
+        if self.key_style not in KEY_STYLES:
+            raise TransportError(f"key style must be one of {', '.join(KEY_STYLES)}, got '{self.key_style}'")
+        if self.namespace and not _NAME.match(self.namespace.strip("/")):
+            raise TransportError(f"namespace '{self.namespace}' is not a ROS name (letters, digits, '_', '/')")
+        if not 0 <= self.domain_id <= 232:
+            raise TransportError(f"ROS domain id must be in 0..232, got {self.domain_id}")
+
+
+def check_endpoint(endpoint: str) -> str:
+    """An endpoint with an explicit address and port (tcp/127.0.0.1:7447), or TransportError."""
+    match = _IP_ENDPOINT.match(endpoint)
+    if match is None:
+        raise TransportError(f"endpoint '{endpoint}' is not <protocol>/<address>:<port> (e.g. tcp/127.0.0.1:7447)")
+    if not 0 <= int(match.group(3)) <= 65535:
+        raise TransportError(f"endpoint '{endpoint}': port {match.group(3)} is out of range")
+    return endpoint
+
+
+# --- key expressions ----------------------------------------------------------------------------
+
+def key_expr(topic: str, msgtype: str, cfg: LiveConfig) -> str:
+    """The Zenoh key of a ROS topic carrying `msgtype` ('pkg/msg/Name')."""
+    name = topic.strip("/")
+    if not _NAME.match(name):
+        raise TransportError(f"topic '{topic}' is not a ROS name (letters, digits, '_', '/')")
+    namespace = cfg.namespace.strip("/")
+    full = f"{namespace}/{name}" if namespace else name
+    if cfg.key_style == "bridge":
+        return full
+    pkg, _, type_name = msgtype.partition("/msg/")
+    digest = type_hash(msgtype, cfg.distro)
+    return f"{cfg.domain_id}/{full}/{pkg}::msg::dds_::{type_name}_/{digest}"
+
+
+# --- session ------------------------------------------------------------------------------------
+
+def _endpoints(config: "zenoh.Config", key: str) -> list[str]:
+    value = json.loads(config.get_json(key))
+    if isinstance(value, dict):  # per-mode form {"router": [...], "peer": [...]}
+        value = value.get("peer") or []
+    return list(value)
+
+
+def zenoh_config(cfg: LiveConfig) -> "zenoh.Config":
+    """The Zenoh configuration of `cfg`: the file (if any), then peer mode, no scouting, endpoints."""
+    try:
+        config = zenoh.Config.from_file(str(cfg.zenoh_config)) if cfg.zenoh_config else zenoh.Config()
+    except zenoh.ZError as exc:
+        raise TransportError(f"{cfg.zenoh_config}: not a valid Zenoh configuration ({str(exc).splitlines()[0][:200]})") from None
+    from_file_listen = _endpoints(config, "listen/endpoints") if cfg.zenoh_config else []
+    from_file_connect = _endpoints(config, "connect/endpoints") if cfg.zenoh_config else []
+    listen = list(cfg.listen) or from_file_listen
+    connect = list(cfg.connect) or from_file_connect
+    if not listen and not connect:
+        listen = [DEFAULT_LISTEN]
+    for endpoint in listen + connect:
+        check_endpoint(endpoint)
+    try:
+        config.insert_json5("mode", '"peer"')
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5("scouting/gossip/enabled", "false")
+        # An explicit empty list: Zenoh's peer default would listen on every interface.
+        config.insert_json5("listen/endpoints", json.dumps(listen))
+        config.insert_json5("connect/endpoints", json.dumps(connect))
+    except zenoh.ZError as exc:
+        raise TransportError(f"invalid Zenoh endpoint ({str(exc).splitlines()[0][:200]})") from None
+    return config
+
+
+class LivePublisher:
+    """Publishes one topic: rosbags messages (encoded to CDR) or CDR bytes as they are."""
+
+    def __init__(self, publisher, topic: str, msgtype: str, distro: str):
+        self._publisher = publisher
+        self.topic = topic
+        self.msgtype = msgtype
+        self._distro = distro
+        self.sent = 0
+
+    def put(self, message) -> None:
+        self.put_bytes(encode(self.msgtype, message, self._distro))
+
+    def put_bytes(self, payload: bytes) -> None:
+        self._publisher.put(payload)
+        self.sent += 1
+
+    @property
+    def matched(self) -> bool:
+        """Whether a subscriber of this key is connected."""
+        return bool(self._publisher.matching_status.matching)
+
+
+Sink = Callable[[Any, int], None]  # (record, arrival monotonic ns)
+
+
+class LiveSession:
+    """One Zenoh peer session with typed publishers and decoding subscribers."""
+
+    def __init__(self, cfg: LiveConfig | None = None):
+        self.cfg = cfg or LiveConfig()
+        config = zenoh_config(self.cfg)
+        try:
+            self._session = zenoh.open(config)
+        except zenoh.ZError as exc:
+            raise TransportError(f"cannot open the Zenoh session ({str(exc).splitlines()[0][:200]})") from None
+        self._subscribers: list = []
+        self._publishers: list = []
+        self.stats: dict[str, TopicStats] = {}
+        self.problems = RateLimitedLog()
+        self._lock = threading.Lock()
+
+    def key(self, topic: str, msgtype: str) -> str:
+        return key_expr(topic, msgtype, self.cfg)
+
+    def publisher(self, topic: str, msgtype: str, drop_when_congested: bool = True) -> LivePublisher:
+        congestion = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
+        pub = self._session.declare_publisher(self.key(topic, msgtype), congestion_control=congestion)
+        self._publishers.append(pub)
+        return LivePublisher(pub, topic, msgtype, self.cfg.distro)
+
+    def subscribe(self, topic: str, msgtype: str, sink: Sink, convert: Callable[[str, Any], Any] | None = None) -> TopicStats:
+        """Decode every sample of `topic` into a record (`convert(msgtype, message)`, by default
+        `message_to_record`) and hand it to `sink(record, arrival_ns)` on the transport's thread.
+        Malformed payloads are counted and logged (once per topic, then rate-limited), never raised."""
+        stats = self.stats.setdefault(topic, TopicStats(topic))
+        convert = convert or message_to_record
+        distro = self.cfg.distro
+
+        def on_sample(sample) -> None:
+            arrival_ns = time.monotonic_ns()
+            with self._lock:
+                stats.received += 1
+            try:
+                record = convert(msgtype, decode(msgtype, sample.payload.to_bytes(), distro))
+            except MalformedMessageError as exc:
+                with self._lock:
+                    stats.malformed += 1
+                self.problems.warning(topic, f"malformed message skipped: {exc}")
+                return
+            try:
+                sink(record, arrival_ns)
+            except Exception as exc:  # a consumer bug must not kill the transport thread
+                with self._lock:
+                    stats.drop("consumer_error")
+                self.problems.warning(topic, f"consumer failed on a message ({type(exc).__name__}: {exc})")
+
+        self._subscribers.append(self._session.declare_subscriber(self.key(topic, msgtype), on_sample))
+        return stats
+
+    def close(self) -> None:
+        if self._session is None:
+            return
+        session, self._session = self._session, None
+        for entity in self._subscribers + self._publishers:
+            try:
+                entity.undeclare()
+            except zenoh.ZError:
+                pass
+        try:
+            session.close()
+        except zenoh.ZError as exc:
+            log.warning("closing the Zenoh session: %s", exc)
+
+    def __enter__(self) -> "LiveSession":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def wait_for_subscribers(publishers: list[LivePublisher], timeout_s: float, stop: threading.Event | None = None) -> bool:
+    """Wait until each publisher has a matching subscriber; False when the timeout passes first."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if all(p.matched for p in publishers):
+            return True
+        if stop is not None and stop.is_set():
+            return False
+        time.sleep(0.02)
+    return all(p.matched for p in publishers)
