@@ -344,3 +344,23 @@ class BagReader:
             if len(out) >= limit:
                 break
         return out
+
+    def raw_messages(self, topics: Iterable[str] | str) -> Iterator[tuple[str, int, bytes]]:
+        """(topic, log_time_ns, bytes as stored: CDR in ROS 2 bags, ROS 1 wire format in ROS 1 bags)."""
+        errors = reader_errors()
+        stream = self._reader.messages(connections=self._selected(topics))
+        count = 0
+        while True:
+            try:
+                item = next(stream, None)
+            except errors as exc:
+                raise DatasetError(f"{self.path}: cannot read message {count + 1} ({one_line(exc)})") from None
+            if item is None:
+                return
+            count += 1
+            conn, log_ns, raw = item
+            yield conn.topic, log_ns, bytes(raw)
+
+    def msgtype_of(self, topic: str) -> str:
+        """The topic's message type spelled the rosbags way, pkg/msg/Name."""
+        return self._msgtype[topic]

@@ -1,4 +1,4 @@
-"""Commands of the data layer: `orchard-info` and `orchard-sim`."""
+"""Commands of the data layer: `orchard-info`, `orchard-sim` and `orchard-replay`."""
 
 from __future__ import annotations
 
@@ -11,9 +11,11 @@ from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
     make_app, print_summary, progress_bar, results_dir, write_results,
 )
+from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
 
 info_app = make_app("Describe a bag, log or frame folder: topics, rates, LiDAR fields, IMU gravity, static transforms.")
 sim_app = make_app("Simulate an orchard run and write a bag with ground truth.")
+replay_app = make_app("Publish a bag's messages over Zenoh (ROS 2 CDR) with their original timing scaled by --rate.")
 
 
 @info_app.command()
@@ -61,6 +63,41 @@ def sim(
     write_results(out, summary, cfg, as_json=json_out)
     if not json_out:
         print_summary(f"orchard-sim {scenario} -> {out}", summary)
+
+
+@replay_app.command()
+@guarded("orchard-replay")
+def replay(
+    bag: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3 or .mcap."),
+    rate: float = typer.Option(1.0, "--rate", help="Bag seconds per wall second (2 = twice real time)."),
+    topics: Optional[list[str]] = typer.Option(None, "--topics", help="Topic to publish (repeatable; default all)."),
+    wait: float = typer.Option(5.0, "--wait", help="Seconds to wait for a subscriber before starting (0: start at once)."),
+    start: Optional[float] = typer.Option(None, "--start", help="Seconds from the bag start."),
+    end: Optional[float] = typer.Option(None, "--end", help="Seconds from the bag start."),
+    listen: Optional[list[str]] = ListenOpt,
+    connect: Optional[list[str]] = ConnectOpt,
+    zenoh_config: Optional[Path] = ZenohConfigOpt,
+    namespace: str = NamespaceOpt,
+    key_style: str = KeyStyleOpt,
+    domain_id: int = DomainOpt,
+    json_out: bool = JsonOpt,
+    version: bool = VersionOpt,
+) -> None:
+    from datasets.live import LiveSession
+    from datasets.live_signals import stop_on_signals
+    from datasets.replay import ReplayConfig, replay_bag
+
+    live = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)
+    cfg = ReplayConfig(rate=rate, topics=tuple(topics or ()), wait_for_subscribers_s=wait, start_s=start, end_s=end)
+    with stop_on_signals() as stop, LiveSession(live) as session:
+        summary = replay_bag(bag, session, cfg, stop=stop)
+    write_results(None, summary, as_json=json_out)
+    if not json_out:
+        print_summary(f"orchard-replay {bag.name}", summary)
+
+
+def replay_main() -> None:
+    replay_app()
 
 
 def info_main() -> None:

@@ -20,86 +20,18 @@ rosbags' typestore (see README: what was and was not verified against ROS 2).
 from __future__ import annotations
 
 import json
-import re
 import threading
 import time
-from dataclasses import dataclass
-from pathlib import Path
 from typing import Any, Callable
 
 import zenoh
 
-from datasets.errors import DatasetError
 from datasets.live_buffer import RateLimitedLog, TopicStats, log
-from datasets.live_codec import (
-    MalformedMessageError, decode, encode, message_to_record, type_hash,
-)
+from datasets.live_codec import MalformedMessageError, decode, encode, message_to_record
+from datasets.live_config import DEFAULT_LISTEN, LiveConfig, TransportError, check_endpoint, key_expr
 
-DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
-KEY_STYLES = ("bridge", "rmw_zenoh")
-_IP_ENDPOINT = re.compile(r"^(tcp|tls|udp|quic|ws)/(\[[0-9a-fA-F:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})([?#].*)?$")
-_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*$")
-
-
-class TransportError(DatasetError):
-    """The live transport cannot be set up as asked (endpoint, configuration, key)."""
-
-
-@dataclass(frozen=True)
-class LiveConfig:
-    """Where the session listens and connects, and how topics map to keys.
-
-    listen / connect : Zenoh endpoints such as tcp/127.0.0.1:7447 (listen defaults to that one
-    when neither is given, here or in the configuration file).  zenoh_config : JSON5 file.
-    namespace : prefix of every key ("" none).  key_style : bridge or rmw_zenoh.
-    domain_id : ROS_DOMAIN_ID of the rmw_zenoh keys.  distro : humble or jazzy (type hashes).
-    """
-
-    listen: tuple[str, ...] = ()
-    connect: tuple[str, ...] = ()
-    zenoh_config: Path | None = None
-    namespace: str = ""
-    key_style: str = "bridge"
-    domain_id: int = 0
-    distro: str = "humble"
-
-    def __post_init__(self):
-        object.__setattr__(self, "listen", tuple(self.listen))
-        object.__setattr__(self, "connect", tuple(self.connect))
-        for endpoint in self.listen + self.connect:
-            check_endpoint(endpoint)
-        if self.key_style not in KEY_STYLES:
-            raise TransportError(f"key style must be one of {', '.join(KEY_STYLES)}, got '{self.key_style}'")
-        if self.namespace and not _NAME.match(self.namespace.strip("/")):
-            raise TransportError(f"namespace '{self.namespace}' is not a ROS name (letters, digits, '_', '/')")
-        if not 0 <= self.domain_id <= 232:
-            raise TransportError(f"ROS domain id must be in 0..232, got {self.domain_id}")
-
-
-def check_endpoint(endpoint: str) -> str:
-    """An endpoint with an explicit address and port (tcp/127.0.0.1:7447), or TransportError."""
-    match = _IP_ENDPOINT.match(endpoint)
-    if match is None:
-        raise TransportError(f"endpoint '{endpoint}' is not <protocol>/<address>:<port> (e.g. tcp/127.0.0.1:7447)")
-    if not 0 <= int(match.group(3)) <= 65535:
-        raise TransportError(f"endpoint '{endpoint}': port {match.group(3)} is out of range")
-    return endpoint
-
-
-# --- key expressions ----------------------------------------------------------------------------
-
-def key_expr(topic: str, msgtype: str, cfg: LiveConfig) -> str:
-    """The Zenoh key of a ROS topic carrying `msgtype` ('pkg/msg/Name')."""
-    name = topic.strip("/")
-    if not _NAME.match(name):
-        raise TransportError(f"topic '{topic}' is not a ROS name (letters, digits, '_', '/')")
-    namespace = cfg.namespace.strip("/")
-    full = f"{namespace}/{name}" if namespace else name
-    if cfg.key_style == "bridge":
-        return full
-    pkg, _, type_name = msgtype.partition("/msg/")
-    digest = type_hash(msgtype, cfg.distro)
-    return f"{cfg.domain_id}/{full}/{pkg}::msg::dds_::{type_name}_/{digest}"
+__all__ = ["DEFAULT_LISTEN", "LiveConfig", "LivePublisher", "LiveSession", "TransportError", "check_endpoint",
+           "key_expr", "wait_for_subscribers", "zenoh_config"]
 
 
 # --- session ------------------------------------------------------------------------------------
@@ -238,13 +170,16 @@ class LiveSession:
         self.close()
 
 
-def wait_for_subscribers(publishers: list[LivePublisher], timeout_s: float, stop: threading.Event | None = None) -> bool:
-    """Wait until each publisher has a matching subscriber; False when the timeout passes first."""
+def wait_for_subscribers(publishers: list[LivePublisher], timeout_s: float, stop: threading.Event | None = None,
+                         settle_s: float = 0.5) -> bool:
+    """Wait until one publisher has a matching subscriber, then up to `settle_s` more for the
+    others (a consumer rarely wants every topic); False when none matched within the timeout."""
     deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if all(p.matched for p in publishers):
-            return True
-        if stop is not None and stop.is_set():
+    while not any(p.matched for p in publishers):
+        if time.monotonic() >= deadline or (stop is not None and stop.is_set()):
             return False
-        time.sleep(0.02)
-    return all(p.matched for p in publishers)
+        time.sleep(0.01)
+    settle = time.monotonic() + settle_s
+    while not all(p.matched for p in publishers) and time.monotonic() < settle:
+        time.sleep(0.01)
+    return True

@@ -1,0 +1,149 @@
+"""Publish a bag's messages over the live transport with their original timing, scaled by a rate.
+
+ROS 2 bags hold CDR already: their bytes are published as they are. ROS 1 messages are converted
+field by field to their ROS 2 definitions (Header.seq dropped) and encoded to CDR. The last
+message of each latched topic (/tf_static) is published again every `latched_every_s`, so that a
+process that joins late still learns the extrinsics, as a transient-local subscriber would.
+
+`inject(topic, log_ns, payload) -> list[bytes]` lets tests and demos drop (return []), duplicate
+or corrupt messages on the way out.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable
+
+from datasets.bags import BagReader
+from datasets.errors import DatasetError, TopicError
+
+Inject = Callable[[str, int, bytes], list]
+LATCHED_TOPICS = ("tf_static",)
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    """rate : bag seconds per wall second (2.0 = twice real time).  topics : () = every topic.
+    wait_for_subscribers_s : wait this long for a subscriber of each sensor topic before starting
+    (0: start at once).  latched_every_s : republish period of latched topics."""
+
+    rate: float = 1.0
+    topics: tuple[str, ...] = ()
+    wait_for_subscribers_s: float = 0.0
+    latched_every_s: float = 1.0
+    start_s: float | None = None
+    end_s: float | None = None
+
+    def __post_init__(self):
+        if not self.rate > 0:
+            raise DatasetError(f"replay rate must be positive, got {self.rate}")
+        if self.wait_for_subscribers_s < 0 or not self.latched_every_s > 0:
+            raise DatasetError("wait_for_subscribers_s must be >= 0 and latched_every_s positive")
+
+
+def _latched(topic: str) -> bool:
+    return topic.strip("/").split("/")[-1] in LATCHED_TOPICS
+
+
+def _payloads(reader: BagReader, topics: list[str], distro: str) -> Iterable[tuple[str, int, bytes]]:
+    """(topic, log_ns, CDR bytes) in log-time order."""
+    if not reader.ros1:
+        yield from reader.raw_messages(topics)
+        return
+    from datasets.live_codec import encode, ros1_to_ros2
+
+    for topic, log_ns, message in reader.messages(topics):
+        msgtype = reader.msgtype_of(topic)
+        yield topic, log_ns, encode(msgtype, ros1_to_ros2(message, msgtype, distro), distro)
+
+
+def _select_topics(reader: BagReader, requested: tuple[str, ...]) -> list[str]:
+    if not requested:
+        return [t for t, info in reader.topics.items() if info.count > 0]
+    known = {t.strip("/"): t for t in reader.topics}
+    out = []
+    for name in requested:
+        topic = name if name in reader.topics else known.get(name.strip("/"))
+        if topic is None:
+            raise TopicError(f"topic {name} not in {reader.path.name} (topics: {', '.join(reader.topics) or 'none'})")
+        out.append(topic)
+    return out
+
+
+def replay_bag(path: str | Path, session, cfg: ReplayConfig | None = None, stop: threading.Event | None = None,
+               inject: Inject | None = None, progress: Callable[[float, float], None] | None = None) -> dict:
+    """Publish the bag at `path` through `session` (a datasets.live.LiveSession); returns the summary.
+
+    Messages leave at start + (log time - first log time) / rate of the wall clock; `stop` ends
+    the replay early. The summary gives messages per topic, how late the schedule ran (p50/max).
+    """
+    from datasets.live import wait_for_subscribers
+    from datasets.live_codec import typestore
+
+    cfg = cfg or ReplayConfig()
+    stop = stop or threading.Event()
+    distro = session.cfg.distro
+    with BagReader(path) as reader:
+        topics = _select_topics(reader, cfg.topics)
+        store = typestore(distro)
+        missing = [t for t in topics if reader.msgtype_of(t) not in store.types]
+        if missing:
+            raise TopicError(f"topic {missing[0]} carries {reader.msgtype_of(missing[0])}, which has no ROS 2 definition")
+        publishers = {t: session.publisher(t, reader.msgtype_of(t), drop_when_congested=False) for t in topics}
+        sensors = [p for t, p in publishers.items() if not _latched(t)]
+        matched = True
+        if cfg.wait_for_subscribers_s > 0:
+            matched = wait_for_subscribers(sensors, cfg.wait_for_subscribers_s, stop)
+
+        sent: Counter = Counter()
+        lateness_s: list[float] = []
+        latched: dict[str, bytes] = {}
+        first_ns = reader.start_ns + round((cfg.start_s or 0.0) * 1e9)
+        last_ns = reader.end_ns if cfg.end_s is None else reader.start_ns + round(cfg.end_s * 1e9)
+        if last_ns < first_ns:
+            raise DatasetError(f"replay range {cfg.start_s} .. {cfg.end_s} s is empty")
+        total_s = (last_ns - first_ns) / 1e9 / cfg.rate
+        start_wall = time.monotonic()
+        next_latched = start_wall + cfg.latched_every_s
+        for topic, log_ns, payload in _payloads(reader, topics, distro):
+            if stop.is_set() or log_ns > last_ns:
+                break
+            if log_ns < first_ns:
+                if _latched(topic):
+                    latched[topic] = payload
+                continue
+            due = start_wall + (log_ns - first_ns) / 1e9 / cfg.rate
+            while True:
+                now = time.monotonic()
+                if now >= next_latched:
+                    for name, raw in latched.items():
+                        publishers[name].put_bytes(raw)
+                    next_latched = now + cfg.latched_every_s
+                wait = due - now
+                if wait <= 0 or stop.is_set():
+                    break
+                stop.wait(min(wait, max(next_latched - now, 0.0)))
+            lateness_s.append(max(time.monotonic() - due, 0.0))
+            if _latched(topic):
+                latched[topic] = payload
+            for out in (inject(topic, log_ns, payload) if inject is not None else [payload]):
+                publishers[topic].put_bytes(out)
+                sent[topic] += 1
+            if progress is not None and sum(sent.values()) % 100 == 0:
+                progress(time.monotonic() - start_wall, total_s)
+        elapsed = time.monotonic() - start_wall
+
+    import numpy as np
+
+    late = np.asarray(lateness_s) * 1e3
+    return {
+        "bag": str(path), "rate": cfg.rate, "topics": {t: int(sent[t]) for t in topics},
+        "messages": int(sum(sent.values())), "wall_s": elapsed, "bag_s": reader.duration_s,
+        "subscribers_matched": matched, "stopped_early": stop.is_set(),
+        "lateness_p50_ms": float(np.median(late)) if late.size else 0.0,
+        "lateness_max_ms": float(late.max()) if late.size else 0.0,
+    }
