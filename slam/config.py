@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from datasets.config import require
+from mapping.config import ProjectionConfig
 
 
 @dataclass
@@ -115,3 +116,119 @@ class OdometryConfig:
     urdf: str | None = None
     base_frame: str = "base_link"
     min_imu_coverage: float = 0.8     # share of scan intervals with IMU below this: LiDAR-only
+
+
+@dataclass(frozen=True)
+class AmclConfig:
+    """Particle-filter localisation. Names and defaults follow Nav2's nav2_amcl where it has them;
+    what goes beyond it (recovery on, the lost/converged indicator, the scoring) is marked."""
+
+    min_particles: int = 500
+    max_particles: int = 2000
+    pf_err: float = 0.05              # KLD: bound on the KL error of the sample-based posterior
+    pf_z: float = 0.99                # KLD: used as the normal quantile, as Nav2 does
+    kld_bin_m: float = 0.5            # KLD and clustering histogram cells (Nav2's kd-tree leaves)
+    kld_bin_rad: float = 0.17453292519943295  # 10 deg
+    alpha1: float = 0.2               # rotation noise from rotation
+    alpha2: float = 0.2               # rotation noise from translation
+    alpha3: float = 0.2               # translation noise from translation
+    alpha4: float = 0.2               # translation noise from rotation
+    alpha5: float = 0.2               # strafe noise from translation (omni only)
+    update_min_d: float = 0.25        # motion before the next sensor update (the prediction always runs)
+    update_min_a: float = 0.2
+    resample_interval: int = 1
+    # Nav2 ships 0/0 (recovery off); on here: random free-space particles when the short-term
+    # per-beam likelihood falls below the long-term one.
+    recovery_alpha_slow: float = 0.05
+    recovery_alpha_fast: float = 0.5
+    recovery_lost_fraction: float = 0.1   # beyond Nav2: share of random particles while lost
+    laser_model_type: str = "likelihood_field"   # or "beam"
+    # "log_product": weights from the product of beam likelihoods raised to beam_exponent
+    # (measured better); "sum_cubes": Nav2's 1 + sum(p^3).
+    laser_score: str = "log_product"
+    beam_exponent: float = 0.5        # beams are not independent: each counts this much
+    laser_likelihood_max_dist: float = 2.0
+    z_hit: float = 0.5
+    z_rand: float = 0.5
+    z_short: float = 0.05             # beam model only
+    z_max: float = 0.05               # beam model only
+    lambda_short: float = 0.1         # beam model only
+    sigma_hit: float = 0.2
+    max_beams: int = 60
+    laser_min_range: float = -1.0     # <= 0: the scan's own range_min
+    laser_max_range: float = 100.0    # <= 0: the scan's own range_max
+    robot_model_type: str = "differential"  # or "omni"
+    initial_cov_xx: float = 0.25
+    initial_cov_yy: float = 0.25
+    initial_cov_aa: float = 0.06853891945200942  # (pi/12)^2
+    # Beyond Nav2: a beam is explained when its end point at the estimate lies this close to an
+    # obstacle; lost when fewer than lost_explained_fraction are, or when the short/long
+    # likelihood ratio falls below lost_likelihood_ratio.
+    explained_dist_m: float = 0.3
+    lost_explained_fraction: float = 0.4
+    lost_likelihood_ratio: float = 0.5
+    converged_explained_fraction: float = 0.6
+    converged_cluster_weight: float = 0.8   # share of the weight in the best cluster
+    converged_std_m: float = 0.3
+    seed: int = 0
+
+    def __post_init__(self):
+        require(self.min_particles >= 1, f"min_particles must be >= 1, got {self.min_particles}")
+        require(self.max_particles >= self.min_particles,
+                f"max_particles ({self.max_particles}) must be >= min_particles ({self.min_particles})")
+        require(0 < self.pf_err < 1, f"pf_err must lie in (0, 1), got {self.pf_err}")
+        require(self.pf_z > 0, f"pf_z must be positive, got {self.pf_z}")
+        for name in ("kld_bin_m", "kld_bin_rad", "sigma_hit", "laser_likelihood_max_dist", "beam_exponent",
+                     "explained_dist_m", "converged_std_m", "lambda_short"):
+            require(getattr(self, name) > 0, f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("alpha1", "alpha2", "alpha3", "alpha4", "alpha5", "update_min_d", "update_min_a",
+                     "z_hit", "z_rand", "z_short", "z_max", "initial_cov_xx", "initial_cov_yy",
+                     "initial_cov_aa"):
+            require(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
+        require(self.z_hit + self.z_rand > 0, "z_hit + z_rand must be positive")
+        require(self.resample_interval >= 1, f"resample_interval must be >= 1, got {self.resample_interval}")
+        require(0 <= self.recovery_alpha_slow <= self.recovery_alpha_fast <= 1,
+                "recovery alphas must satisfy 0 <= recovery_alpha_slow <= recovery_alpha_fast <= 1, "
+                f"got {self.recovery_alpha_slow} and {self.recovery_alpha_fast}")
+        require(self.laser_model_type in ("likelihood_field", "beam"),
+                f"laser_model_type must be likelihood_field or beam, got '{self.laser_model_type}'")
+        require(self.laser_score in ("log_product", "sum_cubes"),
+                f"laser_score must be log_product or sum_cubes, got '{self.laser_score}'")
+        require(self.robot_model_type in ("differential", "omni"),
+                f"robot_model_type must be differential or omni, got '{self.robot_model_type}'")
+        require(self.max_beams >= 2, f"max_beams must be >= 2, got {self.max_beams}")
+        require(self.laser_max_range <= 0 or self.laser_max_range > self.laser_min_range,
+                "laser_max_range must exceed laser_min_range")
+        for name in ("recovery_lost_fraction", "lost_explained_fraction", "converged_explained_fraction", "converged_cluster_weight",
+                     "lost_likelihood_ratio"):
+            require(0 <= getattr(self, name) <= 1, f"{name} must lie in [0, 1], got {getattr(self, name)}")
+
+
+@dataclass
+class LocalizeConfig:
+    """Settings of `orchard-localize`: the filter, the slice of a 3D sweep, the inputs.
+
+    `projection` must be the one the map was built with (the defaults of `orchard-map`): the slice
+    keeps the same height band above the same local ground.
+    """
+
+    amcl: AmclConfig = field(default_factory=AmclConfig)
+    projection: ProjectionConfig = field(default_factory=ProjectionConfig)
+    slice_bin_deg: float = 1.0          # one beam per degree of azimuth; the filter uses max_beams of them
+    slice_range_max_m: float = 25.0     # the map builder's GridConfig.max_range_m
+    max_odometry_gap_s: float = 0.5     # a scan further than this from any odometry pose is skipped
+    particle_snapshots: int = 4         # particle clouds drawn in localization.png (the first included)
+    converged_error_m: float = 0.25     # with ground truth: converged once the error stays below this
+    base_frame: str = "base_link"
+    # Extrinsics 'x,y,z,qx,qy,qz,qw'; None: from /tf_static, else the URDF.
+    T_base_lidar: str | None = None
+    T_base_laser: str | None = None
+    urdf: str | None = None
+    lio: OdometryConfig = field(default_factory=OdometryConfig)  # --odometry lio
+
+    def __post_init__(self):
+        require(self.slice_bin_deg > 0, "slice_bin_deg must be positive")
+        require(self.slice_range_max_m > 0, "slice_range_max_m must be positive")
+        require(self.max_odometry_gap_s > 0, "max_odometry_gap_s must be positive")
+        require(self.particle_snapshots >= 1, "particle_snapshots must be >= 1")
+        require(self.converged_error_m > 0, "converged_error_m must be positive")

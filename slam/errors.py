@@ -21,3 +21,23 @@ class ExtrinsicsError(SlamError):
 
 class EstimatorDivergedError(SlamError):
     """The estimate left the plausible range (speed, bias) or the linear system became singular."""
+
+
+class LocalisationError(SlamError):
+    """The particle filter cannot start or continue on the given input."""
+
+
+class PoseOutsideMapError(LocalisationError):
+    """A pose given to the filter lies outside the map."""
+
+
+class PoseInObstacleError(LocalisationError):
+    """A pose given to the filter lies in an occupied cell of the map."""
+
+
+class NoFreeSpaceError(LocalisationError):
+    """The map has no free cell to spread particles over."""
+
+
+class NotInitialisedError(LocalisationError):
+    """The filter was updated before it was given an initial pose or told to localise globally."""

@@ -1,0 +1,288 @@
+"""AMCL: Monte Carlo localisation on an occupancy grid (Nav2's nav2_amcl, vectorised).
+
+Each `update` (1) predicts every particle with the odometry since the last prediction once the
+robot has moved update_min_d / update_min_a, (2) weights them with the laser when a scan follows a
+prediction, (3) takes the pose from the heaviest cluster, (4) resamples with a KLD-adaptive count,
+injecting random free-space particles when the short-term likelihood falls below the long-term
+one or the estimate explains too few beams (augmented MCL). Between sensor updates the pose is the
+last estimate composed with odometry.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from datasets.records import LaserScan2D, OccupancyGrid
+from slam import errors
+from slam.config import AmclConfig
+from slam.motion_model import compose, inverse, relative, sample_motion, wrap_angle
+from slam.pose_clusters import ClusterStats, best_cluster, weighted_pose_stats
+from slam.resampling import kld_sample_count, low_variance_indices
+from slam.sensor_model import BeamModel, LikelihoodField, free_mask, occupied_mask
+
+
+class BeamScan(NamedTuple):
+    """One planar scan for the sensor model."""
+    stamp_ns: int
+    ranges_m: np.ndarray      # (N,) float, inf/nan = no return
+    angles_rad: np.ndarray    # (N,) beam angles in the sensor frame
+    sensor_pose: np.ndarray   # (3,) x_m, y_m, yaw_rad of the sensor in base_link
+    range_min_m: float
+    range_max_m: float
+
+
+def beam_scan_from_laser(scan: LaserScan2D, T_base_sensor: np.ndarray) -> BeamScan:
+    """A LaserScan2D seen from a sensor mounted at T_base_sensor (4, 4); a tilted or upside-down
+    mount is projected onto the base plane."""
+    T = np.asarray(T_base_sensor, dtype=np.float64)
+    angles = scan.angles_rad
+    directions = T[:3, :3] @ np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)])
+    yaw = float(np.arctan2(T[1, 0], T[0, 0]))
+    horizontal = np.hypot(directions[0], directions[1])
+    return BeamScan(int(scan.stamp_ns), scan.ranges_m * horizontal,
+                    wrap_angle(np.arctan2(directions[1], directions[0]) - yaw),
+                    np.array([T[0, 3], T[1, 3], yaw]), float(scan.range_min_m), float(scan.range_max_m))
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    stamp_ns: int
+    pose: np.ndarray          # (3,) x_m, y_m, yaw_rad of base_link in the map frame
+    covariance: np.ndarray    # (3, 3) over (x, y, yaw)
+    map_to_odom: np.ndarray   # (3,) x, y, yaw of T_map_odom
+    n_particles: int
+    updated: bool             # True when this call ran the sensor update
+    converged: bool           # the filter believes it is localised (not just small covariance)
+    lost: bool                # short-term likelihood collapsed / diverged: do not trust `pose`
+
+
+def _pose_text(pose) -> str:
+    return f"({pose[0]:.3f}, {pose[1]:.3f}, {pose[2]:.3f})"
+
+
+class ParticleFilter:
+    """Localise base_link in the map of `grid` from odometry and planar scans."""
+
+    def __init__(self, grid: OccupancyGrid, config: AmclConfig | None = None):
+        self.config = config or AmclConfig()
+        self.grid = grid
+        self._rng = np.random.default_rng(self.config.seed)
+        self._free_rc = np.argwhere(free_mask(grid))
+        self._occupied = occupied_mask(grid)
+        cfg = self.config
+        range_max = cfg.laser_max_range if cfg.laser_max_range > 0 else 100.0
+        self._field = LikelihoodField(grid, cfg.z_hit, cfg.z_rand, cfg.sigma_hit,
+                                      cfg.laser_likelihood_max_dist, range_max)
+        self._beam_model = None
+        self._particles: np.ndarray | None = None
+        self._weights: np.ndarray | None = None
+        self._reset_tracking()
+
+    # -- state ------------------------------------------------------------------------------
+    def _reset_tracking(self) -> None:
+        self._odom_anchor = None          # odometry at the last prediction
+        self._estimate = None             # (3,) pose at _estimate_odom
+        self._estimate_odom = None
+        self._covariance = np.zeros((3, 3))
+        self._sensor_pending = True       # the next scan runs the sensor update
+        self._w_slow = self._w_fast = 0.0
+        self._updates = 0
+        self._converged = False
+        self._lost = False
+        self.explained_fraction = 0.0     # of the last scan's beams at the estimate
+        self.cluster_weight = 0.0         # share of the weight in the best cluster
+        self.likelihood_ratio = 1.0       # short-term / long-term per-beam likelihood
+
+    @property
+    def particles(self) -> np.ndarray:
+        """(M, 3) x, y, yaw in the map frame."""
+        return self._require_particles()
+
+    @property
+    def weights(self) -> np.ndarray:
+        """(M,) normalised weights."""
+        self._require_particles()
+        return self._weights
+
+    def _require_particles(self) -> np.ndarray:
+        if self._particles is None:
+            raise errors.NotInitialisedError(
+                "the particle filter has no particles: call set_initial_pose or set_global first")
+        return self._particles
+
+    def _set_particles(self, particles: np.ndarray) -> None:
+        self._particles = particles
+        self._weights = np.full(len(particles), 1.0 / len(particles))
+        self._reset_tracking()
+        stats = best_cluster(particles, self._weights, self.config.kld_bin_m, self.config.kld_bin_rad)
+        self._estimate, self._covariance = stats.mean, stats.covariance
+        self.cluster_weight = stats.weight
+
+    def set_initial_pose(self, pose: np.ndarray, covariance: np.ndarray | None = None) -> None:
+        """Particles (max_particles) drawn around pose (3,) with covariance (3, 3) over x, y, yaw
+        (default: initial_cov_xx/yy/aa)."""
+        pose = np.asarray(pose, dtype=np.float64).reshape(-1)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise errors.LocalisationError(f"initial pose must be three finite numbers x, y, yaw, got {pose}")
+        rc = self.grid.world_to_grid(pose[:2])
+        if not self.grid.inside(rc):
+            (x0, y0), (h, w) = self.grid.origin_xy, self.grid.shape
+            res = self.grid.resolution_m
+            raise errors.PoseOutsideMapError(
+                f"initial pose {_pose_text(pose)} lies outside the map "
+                f"(x {x0:.2f}..{x0 + w * res:.2f} m, y {y0:.2f}..{y0 + h * res:.2f} m)")
+        if self._occupied[rc[0], rc[1]]:
+            raise errors.PoseInObstacleError(
+                f"initial pose {_pose_text(pose)} lies inside an obstacle (map cell row {rc[0]}, col {rc[1]})")
+        cfg = self.config
+        if covariance is None:
+            covariance = np.diag([cfg.initial_cov_xx, cfg.initial_cov_yy, cfg.initial_cov_aa])
+        covariance = np.asarray(covariance, dtype=np.float64)
+        if covariance.shape != (3, 3) or not np.all(np.isfinite(covariance)) \
+                or not np.allclose(covariance, covariance.T) or np.linalg.eigvalsh(covariance).min() < -1e-12:
+            raise errors.LocalisationError("initial covariance must be a symmetric positive semi-definite 3x3 matrix")
+        vals, vecs = np.linalg.eigh(covariance)
+        noise = self._rng.standard_normal((cfg.max_particles, 3)) * np.sqrt(np.maximum(vals, 0.0))
+        particles = pose + noise @ vecs.T
+        particles[:, 2] = wrap_angle(particles[:, 2])
+        self._set_particles(particles)
+
+    def set_global(self) -> None:
+        """max_particles spread uniformly over the map's free cells, with uniform yaw."""
+        self._set_particles(self._random_poses(self.config.max_particles))
+
+    def _random_poses(self, n: int) -> np.ndarray:
+        if len(self._free_rc) == 0:
+            raise errors.NoFreeSpaceError("the map has no free cell to spread particles over")
+        rc = self._free_rc[self._rng.integers(0, len(self._free_rc), n)]
+        xy = self.grid.grid_to_world(rc) + (self._rng.random((n, 2)) - 0.5) * self.grid.resolution_m
+        return np.column_stack([xy, self._rng.uniform(-np.pi, np.pi, n)])
+
+    # -- the filter step --------------------------------------------------------------------
+    def update(self, odom_pose: np.ndarray, scan: BeamScan | None, stamp_ns: int) -> PoseEstimate:
+        """Advance with the odometry pose (3,) of base_link at the scan's time and, when given and
+        due, the scan. The first call anchors odometry (and runs the sensor update with a scan)."""
+        self._require_particles()
+        odom = np.asarray(odom_pose, dtype=np.float64).reshape(-1)
+        if odom.shape != (3,) or not np.all(np.isfinite(odom)):
+            raise errors.LocalisationError(f"odometry pose must be three finite numbers x, y, yaw, got {odom}")
+        cfg = self.config
+        if self._odom_anchor is None:
+            self._odom_anchor, self._estimate_odom = odom, odom
+        # 1. Predict once the robot moved enough; the whole step since the last prediction at once.
+        step = relative(self._odom_anchor, odom)
+        if np.hypot(step[0], step[1]) >= cfg.update_min_d or abs(step[2]) >= cfg.update_min_a:
+            self._particles = sample_motion(self._particles, self._odom_anchor, odom,
+                                            (cfg.alpha1, cfg.alpha2, cfg.alpha3, cfg.alpha4, cfg.alpha5),
+                                            cfg.robot_model_type, self._rng)
+            self._odom_anchor = odom
+            self._sensor_pending = True
+        updated = False
+        if scan is not None and self._sensor_pending:
+            # The sensor sees the particles at the anchor; odometry since then is composed on top.
+            updated = self._sensor_update(scan, self._odom_anchor)
+        pose = compose(self._estimate, relative(self._estimate_odom, odom))
+        return PoseEstimate(int(stamp_ns), pose, self._covariance.copy(), compose(pose, inverse(odom)),
+                            len(self._particles), updated, self._converged, self._lost)
+
+    def _beams(self, scan: BeamScan) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Selected beams: ranges (N,), angles (N,), end points in base (N, 2), the range cap."""
+        cfg = self.config
+        ranges = np.asarray(scan.ranges_m, dtype=np.float64)
+        angles = np.asarray(scan.angles_rad, dtype=np.float64)
+        if ranges.shape != angles.shape or ranges.ndim != 1:
+            raise errors.LocalisationError(
+                f"scan ranges {ranges.shape} and angles {angles.shape} must be two arrays of one length")
+        range_min = max(scan.range_min_m, cfg.laser_min_range) if cfg.laser_min_range > 0 else scan.range_min_m
+        range_max = min(scan.range_max_m, cfg.laser_max_range) if cfg.laser_max_range > 0 else scan.range_max_m
+        with np.errstate(invalid="ignore"):
+            if cfg.laser_model_type == "beam":  # no return is a max-range reading there
+                usable = ~(ranges < range_min)
+                ranges = np.where(np.isfinite(ranges), np.minimum(ranges, range_max), range_max)
+            else:
+                usable = (ranges >= range_min) & (ranges < range_max)
+        index = np.flatnonzero(usable)
+        if len(index) > cfg.max_beams:
+            index = index[np.round(np.linspace(0, len(index) - 1, cfg.max_beams)).astype(np.intp)]
+        r, a = ranges[index], angles[index]
+        sensor = np.asarray(scan.sensor_pose, dtype=np.float64)
+        ends = compose(np.broadcast_to(sensor, (len(r), 3)), np.column_stack([r * np.cos(a), r * np.sin(a),
+                                                                              np.zeros_like(r)]))[:, :2]
+        return r, a, ends, float(range_max)
+
+    def _sensor_update(self, scan: BeamScan, odom: np.ndarray) -> bool:
+        cfg = self.config
+        ranges, angles, ends, range_max = self._beams(scan)
+        if len(ranges) == 0:
+            return False
+        if abs(range_max - self._field.range_max_m) > 1e-9:
+            self._field.set_range_max(range_max)
+        # 2. Weight: log-weights over particles x beams, plus a per-beam quality for recovery.
+        hits_only = ranges < range_max
+        n_hits = int(hits_only.sum())
+        if n_hits:
+            sum_log, sum_cubes = self._field.beam_sums(self._particles, ends[hits_only])
+            quality = np.exp(sum_log / n_hits)   # geometric mean per beam: any beam count compares
+        else:
+            sum_log = sum_cubes = quality = np.zeros(len(self._particles))
+        if cfg.laser_model_type == "beam":
+            if self._beam_model is None:
+                self._beam_model = BeamModel(self._field, cfg.z_hit, cfg.z_short, cfg.z_max, cfg.z_rand,
+                                             cfg.sigma_hit, cfg.lambda_short)
+            log_w = self._beam_model.score(self._particles, ranges, angles, np.asarray(scan.sensor_pose, float),
+                                           range_max, cfg.laser_score, cfg.beam_exponent)
+        elif cfg.laser_score == "sum_cubes":
+            log_w = np.log1p(sum_cubes)
+        else:
+            log_w = cfg.beam_exponent * sum_log
+        w_avg = float(self._weights @ quality)
+        log_w = log_w + np.log(np.maximum(self._weights, 1e-300))
+        weights = np.exp(log_w - log_w.max())
+        weights /= weights.sum()
+        self._w_slow = w_avg if self._w_slow == 0.0 else self._w_slow + cfg.recovery_alpha_slow * (w_avg - self._w_slow)
+        self._w_fast = w_avg if self._w_fast == 0.0 else self._w_fast + cfg.recovery_alpha_fast * (w_avg - self._w_fast)
+        self.likelihood_ratio = self._w_fast / self._w_slow if self._w_slow > 0 else 1.0
+        # 3. Pose of the heaviest cluster, and whether to trust it.
+        stats = best_cluster(self._particles, weights, cfg.kld_bin_m, cfg.kld_bin_rad)
+        self._estimate, self._covariance, self._estimate_odom = stats.mean, stats.covariance, odom
+        self.cluster_weight = stats.weight
+        self.explained_fraction = self._field.explained_fraction(stats.mean, ends[hits_only], cfg.explained_dist_m)
+        self._lost = bool(self.explained_fraction < cfg.lost_explained_fraction
+                          or self.likelihood_ratio < cfg.lost_likelihood_ratio)
+        spread_m = float(np.sqrt(stats.covariance[0, 0] + stats.covariance[1, 1]))
+        self._converged = bool(not self._lost and self.explained_fraction >= cfg.converged_explained_fraction
+                               and stats.weight >= cfg.converged_cluster_weight and spread_m <= cfg.converged_std_m)
+        # 4. Resample (KLD count), part of it random poses while the likelihood collapses.
+        self._updates += 1
+        self._weights = weights
+        if self._updates % cfg.resample_interval == 0:
+            self._resample()
+        self._sensor_pending = False
+        return True
+
+    def _resample(self) -> None:
+        cfg = self.config
+        n = kld_sample_count(self._particles, self._weights, self._rng, cfg.min_particles, cfg.max_particles,
+                             cfg.pf_err, cfg.pf_z, cfg.kld_bin_m, cfg.kld_bin_rad)
+        random_share = max(0.0, 1.0 - self.likelihood_ratio)
+        if self._lost:
+            random_share = max(random_share, cfg.recovery_lost_fraction)
+        if self._lost:
+            n = cfg.max_particles
+        n_random = int(self._rng.binomial(n, random_share)) if random_share > 0 else 0
+        kept = self._particles[low_variance_indices(self._weights, n - n_random, self._rng)]
+        if n_random:
+            kept = np.concatenate([kept, self._random_poses(n_random)])
+        self._particles = kept
+        self._weights = np.full(n, 1.0 / n)
+
+    def cluster(self) -> ClusterStats:
+        """The heaviest cluster of the current weighted set."""
+        return best_cluster(self.particles, self._weights, self.config.kld_bin_m, self.config.kld_bin_rad)
+
+    def mean_and_covariance(self) -> tuple[np.ndarray, np.ndarray]:
+        """(3,), (3, 3) of the whole weighted set."""
+        return weighted_pose_stats(self.particles, self._weights)

@@ -1,0 +1,57 @@
+"""Low-variance resampling and the KLD-adaptive sample count (Fox 2003, as Nav2 applies it).
+
+Nav2 draws one sample at a time and stops once the count exceeds the KLD bound for the number of
+histogram cells hit so far. Here the same rule is evaluated for every prefix of one shuffled
+low-variance draw at once: the cells hit by each prefix come from the first occurrence of each cell
+key (np.unique), so no loop runs over samples.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from slam.motion_model import wrap_angle
+
+
+def low_variance_indices(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
+    """(n,) indices drawn from normalised weights (M,) with one random offset (systematic sampling)."""
+    cdf = np.cumsum(weights)
+    cdf /= cdf[-1]
+    points = (rng.random() + np.arange(n)) / n
+    return np.minimum(np.searchsorted(cdf, points, side="right"), len(weights) - 1)
+
+
+def bin_keys(particles: np.ndarray, bin_m: float, bin_rad: float) -> np.ndarray:
+    """(M,) int64 key of each particle's (x, y, yaw) histogram cell."""
+    ix = np.floor(particles[:, 0] / bin_m).astype(np.int64)
+    iy = np.floor(particles[:, 1] / bin_m).astype(np.int64)
+    n_yaw = int(np.ceil(2.0 * np.pi / bin_rad))
+    it = np.floor((wrap_angle(particles[:, 2]) + np.pi) / bin_rad).astype(np.int64) % n_yaw
+    # 2^21 cells per axis: 1 000 km at 0.5 m, ample for any map
+    return ((ix + (1 << 20)) << 42) | ((iy + (1 << 20)) << 21) | it
+
+
+def kld_limit(k: np.ndarray, pf_err: float, pf_z: float, min_n: int, max_n: int) -> np.ndarray:
+    """(K,) samples needed for k occupied cells (Nav2's pf_resample_limit, pf_z used as the quantile)."""
+    k = np.asarray(k, dtype=np.float64)
+    km1 = np.maximum(k - 1.0, 1.0)
+    b = 2.0 / (9.0 * km1)
+    x = 1.0 - b + np.sqrt(b) * pf_z
+    n = np.ceil(km1 / (2.0 * pf_err) * x**3)
+    n = np.clip(n, min_n, max_n)
+    return np.where(k <= 1, max_n, n).astype(np.int64)
+
+
+def kld_sample_count(particles: np.ndarray, weights: np.ndarray, rng: np.random.Generator, min_n: int,
+                     max_n: int, pf_err: float, pf_z: float, bin_m: float, bin_rad: float) -> int:
+    """How many samples the weighted set (M, 3), (M,) needs by the KLD bound, in [min_n, max_n]."""
+    draw = low_variance_indices(weights, max_n, rng)[rng.permutation(max_n)]
+    keys = bin_keys(particles[draw], bin_m, bin_rad)
+    _, first = np.unique(keys, return_index=True)
+    new_cell = np.zeros(max_n, dtype=np.int64)
+    new_cell[first] = 1
+    cells_hit = np.cumsum(new_cell)
+    count = np.arange(1, max_n + 1)
+    enough = np.flatnonzero(count > kld_limit(cells_hit, pf_err, pf_z, min_n, max_n))
+    n = int(enough[0]) + 1 if len(enough) else max_n
+    return int(np.clip(n, min_n, max_n))

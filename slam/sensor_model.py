@@ -1,0 +1,160 @@
+"""Laser sensor models on an occupancy grid: Nav2's likelihood field (from a distance transform of
+the map) and, as an option, its beam model (ranges ray-marched through the same distance transform).
+
+Both score all particles x beams at once. A beam's likelihood is Nav2's mixture
+`z_hit * N(d; 0, sigma_hit) + z_rand / range_max`; the scores combine beams either as Nav2 does,
+`1 + sum(p^3)`, or as a tempered product `exp(beam_exponent * sum(log p))` (`laser_score`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from scipy.ndimage import distance_transform_edt
+
+from datasets.records import OccupancyGrid
+
+OCCUPIED_MIN = 65   # map_server's occupied_thresh 0.65
+FREE_MAX = 25       # and its free_thresh 0.25 (values 0..100)
+
+
+def occupied_mask(grid: OccupancyGrid) -> np.ndarray:
+    """(H, W) bool cells that count as obstacles."""
+    return grid.data >= OCCUPIED_MIN
+
+
+def free_mask(grid: OccupancyGrid) -> np.ndarray:
+    """(H, W) bool cells known to be free."""
+    return (grid.data >= 0) & (grid.data <= FREE_MAX)
+
+
+@njit(cache=True, fastmath=True)
+def _beam_sums(particles, ends_x, ends_y, log_p, p_cubed, inv_res, origin_x, origin_y, width, height):
+    """Per particle: sum of log p and of p^3 over the end points (one pass over particles x beams)."""
+    m, n = particles.shape[0], ends_x.shape[0]
+    sum_log, sum_cubes = np.empty(m), np.empty(m)
+    for i in range(m):
+        c, s = np.cos(particles[i, 2]), np.sin(particles[i, 2])
+        px = (particles[i, 0] - origin_x) * inv_res + 1.0
+        py = (particles[i, 1] - origin_y) * inv_res + 1.0
+        acc_log, acc_cubes = 0.0, 0.0
+        for j in range(n):
+            gx = min(max(px + c * ends_x[j] - s * ends_y[j], 0.0), width - 1.0)
+            gy = min(max(py + s * ends_x[j] + c * ends_y[j], 0.0), height - 1.0)
+            k = int(gy) * width + int(gx)
+            acc_log += log_p[k]
+            acc_cubes += p_cubed[k]
+        sum_log[i], sum_cubes[i] = acc_log, acc_cubes
+    return sum_log, sum_cubes
+
+
+class LikelihoodField:
+    """Per-cell beam likelihoods of a map, looked up at beam end points.
+
+    The tables are padded by one cell on every side holding the value of "far from everything",
+    so end points off the map clip onto the border instead of being tested.
+    """
+
+    def __init__(self, grid: OccupancyGrid, z_hit: float, z_rand: float, sigma_hit: float,
+                 max_dist_m: float, range_max_m: float):
+        occupied = occupied_mask(grid)
+        if occupied.any():
+            dist_m = distance_transform_edt(~occupied) * grid.resolution_m
+        else:
+            dist_m = np.full(grid.shape, np.inf)
+        self.grid = grid
+        self.dist_m = np.pad(np.minimum(dist_m, max_dist_m), 1, constant_values=max_dist_m)
+        self.sigma_hit = sigma_hit
+        self.z_hit, self.z_rand = z_hit, z_rand
+        self.set_range_max(range_max_m)
+
+    def set_range_max(self, range_max_m: float) -> None:
+        """Rebuild the tables for another maximum range (z_rand's density is 1 / range_max)."""
+        self.range_max_m = range_max_m
+        p = self.z_hit * np.exp(-self.dist_m**2 / (2.0 * self.sigma_hit**2)) + self.z_rand / range_max_m
+        self.p_beam = p.ravel()
+        self.log_p_beam = np.log(np.maximum(p, 1e-300)).ravel()
+        self.p_cubed = (p**3).ravel()
+        self.dist_flat_m = self.dist_m.ravel()
+
+    def cells(self, particles: np.ndarray, endpoints_base: np.ndarray) -> np.ndarray:
+        """(M, N) flat indices into the padded tables of the end points (N, 2), base frame, seen
+        from each particle (M, 3)."""
+        inv = 1.0 / self.grid.resolution_m
+        h, w = self.dist_m.shape
+        ex, ey = endpoints_base[:, 0] * inv, endpoints_base[:, 1] * inv
+        c, s = np.cos(particles[:, 2:3]) , np.sin(particles[:, 2:3])
+        px = (particles[:, 0:1] - self.grid.origin_xy[0]) * inv + 1.0
+        py = (particles[:, 1:2] - self.grid.origin_xy[1]) * inv + 1.0
+        col = np.clip(px + c * ex - s * ey, 0.0, w - 1).astype(np.intp)
+        row = np.clip(py + s * ex + c * ey, 0.0, h - 1).astype(np.intp)
+        return row * w + col
+
+    def beam_sums(self, particles: np.ndarray, endpoints_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(M,) sum of log p and (M,) sum of p^3 over the end points (N, 2), base frame, seen from
+        each particle (M, 3)."""
+        inv = 1.0 / self.grid.resolution_m
+        h, w = self.dist_m.shape
+        ends = np.ascontiguousarray(endpoints_base, dtype=np.float64) * inv
+        return _beam_sums(np.ascontiguousarray(particles, dtype=np.float64), ends[:, 0].copy(), ends[:, 1].copy(),
+                          self.log_p_beam, self.p_cubed, inv, self.grid.origin_xy[0], self.grid.origin_xy[1], w, h)
+
+    def explained_fraction(self, pose: np.ndarray, endpoints_base: np.ndarray, dist_m: float) -> float:
+        """Share of the end points that land within dist_m of an obstacle seen from `pose` (3,)."""
+        if len(endpoints_base) == 0:
+            return 0.0
+        flat = self.cells(np.asarray(pose, float)[None, :], endpoints_base)[0]
+        return float(np.mean(self.dist_flat_m[flat] <= dist_m))
+
+
+class BeamModel:
+    """Nav2's beam model: expected ranges from the map, compared with the measured ones.
+
+    Expected ranges come from sphere tracing through the distance transform (each step advances by
+    the distance to the nearest obstacle), so no loop runs over rays.
+    """
+
+    def __init__(self, field: LikelihoodField, z_hit: float, z_short: float, z_max: float, z_rand: float,
+                 sigma_hit: float, lambda_short: float, iterations: int = 48):
+        occupied = occupied_mask(field.grid)
+        dist_m = distance_transform_edt(~occupied) * field.grid.resolution_m if occupied.any() \
+            else np.full(field.grid.shape, 1e9)
+        self.field = field
+        self.dist_m = np.pad(dist_m, 1, constant_values=0.0)  # off the map: the ray stops
+        self.z = (z_hit, z_short, z_max, z_rand)
+        self.sigma_hit, self.lambda_short = sigma_hit, lambda_short
+        self.iterations = iterations
+
+    def expected_ranges(self, origins: np.ndarray, bearings_rad: np.ndarray, range_max_m: float) -> np.ndarray:
+        """(M, N) ranges from sensor origins (M, 2) along world bearings (M, N), capped at range_max_m."""
+        grid = self.field.grid
+        res = grid.resolution_m
+        h, w = self.dist_m.shape
+        cx, cy = np.cos(bearings_rad), np.sin(bearings_rad)
+        t = np.zeros(bearings_rad.shape)
+        ox = (origins[:, 0:1] - grid.origin_xy[0]) / res + 1.0
+        oy = (origins[:, 1:2] - grid.origin_xy[1]) / res + 1.0
+        for _ in range(self.iterations):  # fixed number of sphere-tracing steps, all rays at once
+            col = np.clip(ox + cx * t / res, 0, w - 1).astype(np.intp)
+            row = np.clip(oy + cy * t / res, 0, h - 1).astype(np.intp)
+            d = self.dist_m[row, col]
+            t = np.minimum(t + np.where(d > res, d - 0.5 * res, 0.0), range_max_m)
+        return t
+
+    def score(self, particles: np.ndarray, ranges_m: np.ndarray, angles_rad: np.ndarray,
+              sensor_pose: np.ndarray, range_max_m: float, mode: str, beam_exponent: float) -> np.ndarray:
+        """(M,) log-weights for measured ranges (N,) (range_max_m where there was no return)."""
+        c, s = np.cos(particles[:, 2]), np.sin(particles[:, 2])
+        origins = np.stack([particles[:, 0] + c * sensor_pose[0] - s * sensor_pose[1],
+                            particles[:, 1] + s * sensor_pose[0] + c * sensor_pose[1]], axis=1)
+        bearings = particles[:, 2:3] + sensor_pose[2] + angles_rad[None, :]
+        expected = self.expected_ranges(origins, bearings, range_max_m)
+        z_hit, z_short, z_max, z_rand = self.z
+        err = ranges_m[None, :] - expected
+        p = z_hit * np.exp(-err**2 / (2.0 * self.sigma_hit**2))
+        p += np.where(err < 0, z_short * self.lambda_short * np.exp(-self.lambda_short * ranges_m), 0.0)
+        at_max = ranges_m >= range_max_m
+        p += np.where(at_max, z_max, z_rand / range_max_m)[None, :]
+        if mode == "sum_cubes":
+            return np.log1p((p**3).sum(axis=1))
+        return beam_exponent * np.log(np.maximum(p, 1e-300)).sum(axis=1)
