@@ -109,7 +109,6 @@ class LiveSession:
         self._publishers: list = []
         self.stats: dict[str, TopicStats] = {}
         self.problems = RateLimitedLog()
-        self._lock = threading.Lock()
 
     def key(self, topic: str, msgtype: str) -> str:
         return key_expr(topic, msgtype, self.cfg)
@@ -130,20 +129,17 @@ class LiveSession:
 
         def on_sample(sample) -> None:
             arrival_ns = time.monotonic_ns()
-            with self._lock:
-                stats.received += 1
+            stats.count("received")
             try:
                 record = convert(msgtype, decode(msgtype, sample.payload.to_bytes(), distro))
             except MalformedMessageError as exc:
-                with self._lock:
-                    stats.malformed += 1
+                stats.count("malformed")
                 self.problems.warning(topic, f"malformed message skipped: {exc}")
                 return
             try:
                 sink(record, arrival_ns)
             except Exception as exc:  # a consumer bug must not kill the transport thread
-                with self._lock:
-                    stats.drop("consumer_error")
+                stats.drop("consumer_error")
                 self.problems.warning(topic, f"consumer failed on a message ({type(exc).__name__}: {exc})")
 
         self._subscribers.append(self._session.declare_subscriber(self.key(topic, msgtype), on_sample))

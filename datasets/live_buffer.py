@@ -26,10 +26,17 @@ class TopicStats:
     processed: int = 0
     malformed: int = 0
     dropped: Counter = field(default_factory=Counter)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
+
+    def count(self, name: str, n: int = 1) -> None:
+        """Add `n` to received, processed or malformed (from any thread)."""
+        with self._lock:
+            setattr(self, name, getattr(self, name) + n)
 
     def drop(self, reason: str, count: int = 1) -> None:
         if count:
-            self.dropped[reason] += count
+            with self._lock:
+                self.dropped[reason] += count
 
     def as_dict(self) -> dict[str, Any]:
         return {"received": self.received, "processed": self.processed, "malformed": self.malformed,
@@ -67,13 +74,14 @@ class LatestBuffer:
     drops the oldest ("buffer_full"); items passed over by take_newest are "superseded".
     """
 
-    def __init__(self, stats: TopicStats, capacity: int = 2):
+    def __init__(self, stats: TopicStats, capacity: int = 2, condition: threading.Condition | None = None):
+        """condition : shared with other buffers so that one consumer can wait on several."""
         if capacity < 1:
             raise ValueError("buffer capacity must be >= 1")
         self.stats = stats
         self._items: deque = deque()
         self._capacity = capacity
-        self._ready = threading.Condition()
+        self._ready = condition or threading.Condition()
 
     def put(self, item, arrival_ns: int) -> None:
         with self._ready:

@@ -1,0 +1,421 @@
+"""`orchard-localize --live`: AMCL as a long-lived process on the live transport.
+
+Subscribes `points` (PointCloud2, sliced through the map's height band as offline) or `scan`
+(LaserScan), `odom`, `tf_static` and `initialpose`; publishes per processed scan `amcl_pose`
+(PoseWithCovarianceStamped, stamped with the scan's header stamp and giving the pose at that
+stamp), `tf` (map -> odom, in the robot's own odometry frame) and, throttled, `particle_cloud`.
+
+The scan path is the offline one (`slam.localize_inputs`: the time a sweep stands for,
+deskewing, slicing; `ParticleFilter.update`), fed from bounded buffers: the newest scan wins
+and every scan passed over is counted. Defined behaviour for a misbehaving stream:
+- malformed payloads: counted per topic and logged (rate-limited) by the transport, skipped;
+- scans with a stamp not after the last processed one: dropped ("duplicate", "out_of_order");
+- scans the odometry does not reach (before its window, after it by more than the allowed
+  extrapolation, or across a gap): dropped ("no_odometry"); odometry jumps are bridged
+  (`slam.live_odometry`); scans whose frame has no extrinsic yet: dropped ("no_extrinsics");
+- a scan source silent for `sensor_timeout_s`: logged and counted in `sensor_gaps`; nothing is
+  published meanwhile, and the first pose after it comes from a fresh scan;
+- an estimate the filter flags `lost` is not published on amcl_pose (counted in `lost_scans`).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from datasets.live_buffer import LatestBuffer, TopicStats
+from datasets.records import LaserScan2D, LidarScan, OccupancyGrid
+from datasets.tf import TfTree
+from slam.config import LocalizeConfig
+from slam.errors import LocalisationError, SlamError
+from slam.live_odometry import OdometryWindow
+from slam.localize_outputs import LocalizationRun, planar, se2_matrices
+
+log = logging.getLogger("orchard.localize")
+SCAN_SOURCES = ("auto", "points", "scan")
+
+
+@dataclass(frozen=True)
+class LiveTopics:
+    """Topic names (ROS names; keys follow the transport's key style and namespace)."""
+
+    points: str = "points"
+    scan: str = "scan"
+    odom: str = "odom"
+    tf_static: str = "tf_static"
+    initialpose: str = "initialpose"
+    amcl_pose: str = "amcl_pose"
+    tf: str = "tf"
+    particle_cloud: str = "particle_cloud"
+
+
+@dataclass(frozen=True)
+class LiveLocalizeConfig:
+    """scan_source : points, scan, or auto (points while they come, else scan).
+    particle_cloud_hz : publication rate of the particles (0: never).
+    max_extrapolation_s : how far odometry may be extrapolated past its newest pose.
+    sensor_timeout_s : silence of the scan source reported as a sensor gap.
+    scan_buffer : scans waiting at most (the newest wins)."""
+
+    localize: LocalizeConfig = field(default_factory=LocalizeConfig)
+    topics: LiveTopics = field(default_factory=LiveTopics)
+    scan_source: str = "auto"
+    particle_cloud_hz: float = 2.0
+    odometry_window_s: float = 10.0
+    max_extrapolation_s: float = 0.2
+    sensor_timeout_s: float = 1.0
+    scan_buffer: int = 2
+    odom_frame: str = "odom"
+
+    def __post_init__(self):
+        if self.scan_source not in SCAN_SOURCES:
+            raise SlamError(f"scan source must be one of {', '.join(SCAN_SOURCES)}, got '{self.scan_source}'")
+        if self.particle_cloud_hz < 0 or self.max_extrapolation_s < 0 or not self.sensor_timeout_s > 0:
+            raise SlamError("particle_cloud_hz and max_extrapolation_s must be >= 0, sensor_timeout_s positive")
+        if self.scan_buffer < 1 or not self.odometry_window_s > 0:
+            raise SlamError("scan_buffer must be >= 1 and odometry_window_s positive")
+
+
+class LiveLocalizer:
+    """The filter between the subscriptions and the publishers of one live session."""
+
+    def __init__(self, grid: OccupancyGrid, session, cfg: LiveLocalizeConfig | None = None,
+                 initial_pose: np.ndarray | None = None):
+        from datasets.live_codec import MessageBuilder
+        from slam.particle_filter import ParticleFilter
+
+        self.cfg = cfg = cfg or LiveLocalizeConfig()
+        self.grid = grid
+        self.session = session
+        self.pf = ParticleFilter(grid, cfg.localize.amcl)
+        if initial_pose is not None:
+            self.pf.set_initial_pose(np.asarray(initial_pose, dtype=np.float64))
+        else:
+            self.pf.set_global()
+        self.start = "initial pose" if initial_pose is not None else "global"
+        self.run_rows = LocalizationRun()
+        self.latency_ms: list[float] = []
+        self.slice_ms: list[float] = []
+        self.lost_scans = 0
+        self.sensor_gaps = 0
+        self.initial_poses = 0
+        self.extrinsics_source: str | None = None
+        self._builder = MessageBuilder(session.cfg.distro)
+        self._wake = threading.Condition()
+        self._tf = TfTree()
+        self._tf_lock = threading.Lock()
+        self._extrinsics: dict[str, np.ndarray] = {}
+        self._pending_pose = None
+        self._last_mid_ns: int | None = None
+        self._last_scan_wall = time.monotonic()
+        self._in_gap = False
+        self._last_cloud_wall = 0.0
+        self._subscribe()
+        self._publishers()
+
+    # 1. Subscriptions: decoded records into bounded buffers (transport threads).
+    def _subscribe(self) -> None:
+        from datasets.live_codec import LASERSCAN, ODOMETRY, POINTCLOUD2, POSE_COV_STAMPED, TFMESSAGE
+
+        t, s = self.cfg.topics, self.session
+        self.stats: dict[str, TopicStats] = {}
+        self.buffers: dict[str, LatestBuffer] = {}
+        for name, topic, msgtype in (("points", t.points, POINTCLOUD2), ("scan", t.scan, LASERSCAN)):
+            if self.cfg.scan_source in ("auto", name):
+                stats = s.stats.setdefault(topic, TopicStats(topic))
+                self.buffers[name] = LatestBuffer(stats, self.cfg.scan_buffer, self._wake)
+                self.stats[topic] = s.subscribe(topic, msgtype, self.buffers[name].put)
+        odom_stats = s.stats.setdefault(t.odom, TopicStats(t.odom))
+        self.odometry = OdometryWindow(odom_stats, self.cfg.odometry_window_s,
+                                       max_gap_s=self.cfg.localize.max_odometry_gap_s,
+                                       max_extrapolation_s=self.cfg.max_extrapolation_s)
+        self.stats[t.odom] = s.subscribe(t.odom, ODOMETRY, lambda record, _: self.odometry.add(record))
+        self.stats[t.tf_static] = s.subscribe(t.tf_static, TFMESSAGE, self._on_tf_static)
+        self.stats[t.initialpose] = s.subscribe(t.initialpose, POSE_COV_STAMPED, self._on_initialpose)
+
+    def _on_tf_static(self, transforms, _arrival_ns) -> None:
+        with self._tf_lock:
+            self._tf = TfTree(self._tf.transforms + list(transforms))
+            self._extrinsics.clear()
+        self.stats[self.cfg.topics.tf_static].count("processed")
+
+    def _on_initialpose(self, pose, _arrival_ns) -> None:
+        stats = self.stats[self.cfg.topics.initialpose]
+        if pose.frame.lstrip("/") not in (self.grid.frame, ""):
+            stats.drop("wrong_frame")
+            self.session.problems.warning(self.cfg.topics.initialpose,
+                                          f"initial pose in frame '{pose.frame}', not the map's '{self.grid.frame}': ignored")
+            return
+        self._pending_pose = pose
+
+    # 2. Publishers.
+    def _publishers(self) -> None:
+        from datasets.live_codec import POSE_ARRAY, POSE_COV_STAMPED, TFMESSAGE
+
+        t = self.cfg.topics
+        self.pub_pose = self.session.publisher(t.amcl_pose, POSE_COV_STAMPED)
+        self.pub_tf = self.session.publisher(t.tf, TFMESSAGE)
+        self.pub_cloud = self.session.publisher(t.particle_cloud, POSE_ARRAY)
+
+    # 3. The loop: newest scan, odometry at its time, filter, publish.
+    def warm_up(self) -> None:
+        """One filter step, deskew and slice on synthetic data, so that compiled kernels are ready
+        before the first real scan (the first call of each compiles for up to a second)."""
+        import copy
+
+        from datasets.records import Trajectory
+        from mapping.errors import MappingError
+        from slam.localize_inputs import PoseTrack, deskewed_base_points
+        from slam.particle_filter import beam_scan_from_laser
+
+        pf = copy.deepcopy(self.pf)
+        n = 360
+        scan = LaserScan2D(0, -np.pi, 2 * np.pi / n, np.full(n, 5.0), 0.1, 30.0, "warm_up")
+        pf.update(np.zeros(3), beam_scan_from_laser(scan, np.eye(4)), 0)
+        pf.update(np.array([0.3, 0.0, 0.1]), beam_scan_from_laser(scan, np.eye(4)), 1)
+        angles = np.linspace(-np.pi, np.pi, 2000)
+        points = np.column_stack([5 * np.cos(angles), 5 * np.sin(angles), np.linspace(-1.0, 1.0, 2000)])
+        sweep = LidarScan(0, points, np.linspace(0, 1e8, 2000).astype(np.int64), "warm_up")
+        track = PoseTrack(Trajectory(np.array([0, 100_000_000]), np.stack([np.eye(4), np.eye(4)]), "odom"), "warm-up")
+        try:
+            self._slice(sweep, track, np.eye(4), 50_000_000, deskewed_base_points)
+        except MappingError:
+            pass
+
+    def run(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
+        self.warm_up()
+        if ready is not None:
+            ready.set()
+        while not stop.is_set():
+            item = self._next_scan(timeout_s=0.05)
+            if item is None:
+                self._check_gap()
+                continue
+            arrival_ns, record = item
+            self._process(record, arrival_ns)
+
+    def _next_scan(self, timeout_s: float):
+        with self._wake:
+            self._wake.wait_for(lambda: any(len(b) for b in self.buffers.values()), timeout_s)
+        points, scans = self.buffers.get("points"), self.buffers.get("scan")
+        if points is not None:
+            item = points.take_newest()
+            if item is not None:
+                self._points_wall = time.monotonic()
+                if scans is not None:  # auto: points win while they come
+                    scans.stats.drop("points_preferred", len(scans.take_all()))
+                return item
+        if scans is not None:
+            recent_points = time.monotonic() - getattr(self, "_points_wall", -np.inf) < self.cfg.sensor_timeout_s
+            if recent_points:
+                scans.stats.drop("points_preferred", len(scans.take_all()))
+                return None
+            return scans.take_newest()
+        return None
+
+    def _check_gap(self) -> None:
+        silent_s = time.monotonic() - self._last_scan_wall
+        if not self._in_gap and silent_s > self.cfg.sensor_timeout_s:
+            self._in_gap = True
+            self.sensor_gaps += 1
+            log.warning("no scan for %.1f s: publishing nothing until scans come back", silent_s)
+
+    def _extrinsic(self, frame: str, lidar: bool) -> np.ndarray | None:
+        from slam.errors import ExtrinsicsError
+        from slam.extrinsics import resolve
+
+        with self._tf_lock:
+            if frame not in self._extrinsics:
+                c = self.cfg.localize
+                configured = c.T_base_lidar if lidar else c.T_base_laser
+                try:
+                    ext = resolve("lidar" if lidar else "laser", frame, c.base_frame, None, configured, self._tf, c.urdf)
+                except ExtrinsicsError:
+                    return None
+                self._extrinsics[frame] = ext.T_base_sensor
+                self.extrinsics_source = ext.source
+            return self._extrinsics[frame]
+
+    def _process(self, record, arrival_ns: int) -> None:
+        from slam.localize_inputs import deskewed_base_points, laser_mid_ns, sweep_mid_ns
+
+        lidar = isinstance(record, LidarScan)
+        topic = self.cfg.topics.points if lidar else self.cfg.topics.scan
+        stats = self.stats[topic]
+        now = time.monotonic()
+        if self._in_gap:
+            log.warning("scans back after %.1f s", now - self._last_scan_wall)
+            self._in_gap = False
+        self._last_scan_wall = now
+        # a. Time: strictly after the last processed scan.
+        mid = sweep_mid_ns(record) if lidar else laser_mid_ns(record)
+        if self._last_mid_ns is not None and mid <= self._last_mid_ns:
+            stats.drop("duplicate" if mid == self._last_mid_ns else "out_of_order")
+            return
+        # b. Extrinsic and odometry.
+        T_base_sensor = self._extrinsic(record.frame, lidar)
+        if T_base_sensor is None:
+            stats.drop("no_extrinsics")
+            return
+        lo = int(record.point_stamps_ns.min()) if lidar and len(record) else mid
+        hi = int(record.point_stamps_ns.max()) if lidar and len(record) else mid
+        track = self.odometry.track(min(lo, record.stamp_ns), max(hi, record.stamp_ns))
+        if track is None:
+            stats.drop("no_odometry")
+            return
+        # c. The planar scan, as offline.
+        if lidar:
+            t0 = time.perf_counter()
+            scan = self._slice(record, track, T_base_sensor, mid, deskewed_base_points)
+            self.slice_ms.append((time.perf_counter() - t0) * 1e3)
+            if scan is None:
+                stats.drop("empty_slice")
+                return
+            scan, T_base_sensor = scan
+        else:
+            scan = record
+        self._apply_initial_pose()
+        estimate, odom_pose, step_ms = self._filter(scan, T_base_sensor, track, mid)
+        if estimate is None:
+            stats.drop("filter_error")
+            return
+        self._last_mid_ns = mid
+        stats.count("processed")
+        self.run_rows.add(estimate, odom_pose, step_ms)
+        self._publish(record.stamp_ns, estimate, track, arrival_ns)
+
+    def _slice(self, record: LidarScan, track, T_base_lidar, mid: int, deskewed_base_points):
+        from mapping.scan_slice import slice_sweep
+
+        if len(record) == 0:
+            return None
+        c = self.cfg.localize
+        points = deskewed_base_points(record, track, T_base_lidar, mid)
+        sliced = slice_sweep(points, T_base_lidar, mid, c.projection, c.slice_bin_deg, c.slice_range_max_m,
+                             f"{record.frame}_slice")
+        return None if sliced.band_points == 0 else (sliced.scan, sliced.T_base_slice)
+
+    def _apply_initial_pose(self) -> None:
+        pose, self._pending_pose = self._pending_pose, None
+        if pose is None:
+            return
+        stats = self.stats[self.cfg.topics.initialpose]
+        cov = pose.covariance if np.any(pose.covariance) else None
+        try:
+            self.pf.set_initial_pose(pose.pose, cov)
+        except LocalisationError as exc:
+            stats.drop("rejected")
+            self.session.problems.warning(self.cfg.topics.initialpose, f"initial pose rejected: {exc}")
+            return
+        stats.count("processed")
+        self.initial_poses += 1
+        self.start = "initial pose"
+        log.info("initial pose (%.2f, %.2f, %.2f) applied", *pose.pose)
+
+    def _filter(self, scan: LaserScan2D, T_base_sensor, track, mid: int):
+        from slam.particle_filter import beam_scan_from_laser
+
+        odom_pose = planar(track.poses_at(np.array([mid]))[0])
+        t0 = time.perf_counter()
+        try:
+            estimate = self.pf.update(odom_pose, beam_scan_from_laser(scan, T_base_sensor), mid)
+        except LocalisationError as exc:
+            self.session.problems.warning("filter", f"update failed: {exc}")
+            return None, odom_pose, 0.0
+        return estimate, odom_pose, (time.perf_counter() - t0) * 1e3
+
+    # 4. Outputs of one scan.
+    def _publish(self, stamp_ns: int, estimate, track, arrival_ns: int) -> None:
+        if estimate.lost:
+            self.lost_scans += 1
+            return
+        T_map_odom = se2_matrices(estimate.map_to_odom)[0]
+        # The pose at the scan's header stamp (the filter's is at the time the scan stands for).
+        pose = planar(T_map_odom @ track.poses_at(np.array([stamp_ns]))[0])
+        frame = self.grid.frame
+        self.pub_pose.put(self._builder.pose_with_covariance(stamp_ns, frame, pose, estimate.covariance))
+        T_map_odomraw = T_map_odom @ self.odometry.T_odom_odomraw
+        self.pub_tf.put(self._builder.transform(frame, self.cfg.odom_frame, planar(T_map_odomraw), stamp_ns))
+        self.latency_ms.append((time.monotonic_ns() - arrival_ns) * 1e-6)
+        now = time.monotonic()
+        if self.cfg.particle_cloud_hz > 0 and now - self._last_cloud_wall >= 1.0 / self.cfg.particle_cloud_hz:
+            self._last_cloud_wall = now
+            self.pub_cloud.put(self._builder.pose_array(stamp_ns, frame, self.pf.particles))
+
+    # 5. Figures.
+    def summary(self) -> dict:
+        from slam.localize_outputs import summary_figures
+
+        latency = np.asarray(self.latency_ms)
+        figures = {
+            "start": self.start, "scan_source": self.cfg.scan_source, "extrinsics_scan": self.extrinsics_source,
+            "messages": {topic: stats.as_dict() for topic, stats in sorted(self.session.stats.items())},
+            "published_poses": self.pub_pose.sent, "lost_scans": self.lost_scans, "sensor_gaps": self.sensor_gaps,
+            "odometry_jumps": self.odometry.jumps, "initial_poses": self.initial_poses,
+        }
+        if latency.size:
+            p50, p90, p99 = np.percentile(latency, [50, 90, 99])
+            figures["latency_ms"] = {"p50": float(p50), "p90": float(p90), "p99": float(p99),
+                                     "max": float(latency.max()), "mean": float(latency.mean()), "count": int(latency.size)}
+        if self.slice_ms:
+            figures["slice_ms_mean"] = float(np.mean(self.slice_ms))
+        figures.update(summary_figures(self.run_rows))
+        return figures
+
+
+def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeConfig | None = None,
+                          initial_pose: str | np.ndarray | None = None, ground_truth=None,
+                          stop: threading.Event | None = None, ready: threading.Event | None = None,
+                          write_picture: bool = True) -> dict:
+    """Localise live until `stop` is set; write trajectory.tum, covariance.csv, map_to_odom.tum,
+    (localization.png), config.yaml and summary.json into `out_dir`; return the summary.
+
+    live_cfg : datasets.live.LiveConfig (endpoints, key style).  ready : set once subscribed.
+    """
+    from datasets.cli_common import to_json
+    from datasets.config import dump_yaml
+    from datasets.live import LiveConfig, LiveSession
+    from slam.localize_outputs import accuracy, write_run_files
+    from slam.localize_pipeline import load_localization_map, load_reference, parse_initial_pose
+
+    cfg = cfg or LiveLocalizeConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    stop = stop or threading.Event()
+    grid = load_localization_map(map_path)
+    if isinstance(initial_pose, str):
+        initial_pose = parse_initial_pose(initial_pose)
+    reference = load_reference(ground_truth, grid, None) if ground_truth is not None else None
+    wall0 = time.monotonic()
+    with LiveSession(live_cfg or LiveConfig()) as session:
+        node = LiveLocalizer(grid, session, cfg, initial_pose)
+        node.run(stop, ready)
+        summary = {"map": str(map_path), "frame": grid.frame, "listen": list(session.cfg.listen),
+                   "connect": list(session.cfg.connect), **node.summary()}
+    summary["wall_s"] = time.monotonic() - wall0
+    if node.run_rows.stamps_ns:
+        if reference is not None:
+            summary["ground_truth"] = str(ground_truth)
+            summary.update(accuracy(node.run_rows, reference, cfg.localize.converged_error_m))
+        _write_files(out, node.run_rows, grid, reference, write_picture, write_run_files)
+    (out / "config.yaml").write_text(dump_yaml(cfg))
+    (out / "summary.json").write_text(to_json(summary) + "\n")
+    return summary
+
+
+def _write_files(out: Path, run: LocalizationRun, grid, reference, write_picture: bool, write_run_files) -> None:
+    if write_picture:
+        write_run_files(out, run, grid, reference)
+        return
+    from slam import localize_outputs
+
+    draw, localize_outputs.draw_localization = localize_outputs.draw_localization, lambda *a, **k: None
+    try:
+        write_run_files(out, run, grid, reference)
+    finally:
+        localize_outputs.draw_localization = draw
