@@ -167,12 +167,14 @@ def draw_top_view(
     points_xy: np.ndarray | None = None,
     grid: OccupancyGrid | None = None,
     max_side_px: int = 1000,
+    point_bgr: tuple[int, int, int] = POINT_BGR,
+    point_radius_px: int = 0,
 ) -> np.ndarray:
     """Trajectories seen from above, north up, with legend and a scale bar in metres.
 
     trajectories : label -> (N, 2) xy metres, one distinct colour per label (in order).
-    points_xy : (M, 2) metres drawn as grey dots.  grid : drawn underneath.
-    Returns the (H, W, 3) uint8 image written to `path`.
+    points_xy : (M, 2) metres drawn as dots of `point_bgr`, `point_radius_px` around one pixel.
+    grid : drawn underneath. Returns the (H, W, 3) uint8 image written to `path`.
     """
     cv2 = _cv2()
     lo, hi = _bounds(trajectories, points_xy, grid)
@@ -183,7 +185,11 @@ def draw_top_view(
     if points_xy is not None:
         uv = np.floor(to_px(points_xy)).astype(np.int64)
         keep = (uv >= 0).all(axis=1) & (uv[:, 0] < to_px.width) & (uv[:, 1] < to_px.height)
-        canvas[uv[keep, 1], uv[keep, 0]] = POINT_BGR
+        for du in range(-point_radius_px, point_radius_px + 1):
+            for dv in range(-point_radius_px, point_radius_px + 1):  # a few shifted copies, not a loop per point
+                u = np.clip(uv[keep, 0] + du, 0, to_px.width - 1)
+                v = np.clip(uv[keep, 1] + dv, 0, to_px.height - 1)
+                canvas[v, u] = point_bgr
     colours = []
     for i, xy in enumerate(trajectories.values()):
         colour = colour_of(i)

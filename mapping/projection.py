@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy import ndimage
@@ -123,6 +124,31 @@ def estimate_ground(points_xyz: np.ndarray, robot_ground_xyz: np.ndarray, cfg: P
     return GroundSurface(heights, (x0, y0), cell)
 
 
+class BandPoints(NamedTuple):
+    """Each point of a scan (N,) classified by its height above the local ground: planar range
+    and azimuth from the sensor, in the obstacle band, a ground return."""
+
+    ranges_m: np.ndarray
+    azimuth_rad: np.ndarray
+    obstacle: np.ndarray
+    ground_return: np.ndarray
+
+
+def classify_band(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xyz: np.ndarray,
+                  cfg: ProjectionConfig, max_range_m: float) -> BandPoints:
+    """The height band of one scan: finite points (N, 3) in a z-up frame, the sensor origin (3,)
+    and the ground under the robot (3,) in the same frame. Points beyond `max_range_m` (planar)
+    or closer than `cfg.min_range_m` are neither obstacle nor ground."""
+    offsets = points_xyz[:, :2] - sensor_xyz[:2]
+    ranges = np.hypot(offsets[:, 0], offsets[:, 1])
+    in_range = (ranges >= cfg.min_range_m) & (ranges <= max_range_m)
+    ground = estimate_ground(points_xyz[in_range], robot_ground_xyz, cfg)
+    height = points_xyz[:, 2] - ground.height_at(points_xyz[:, :2])
+    obstacle = in_range & (height >= cfg.min_height_m) & (height <= cfg.max_height_m)
+    ground_return = in_range & (height < cfg.ground_tolerance_m)
+    return BandPoints(ranges, np.arctan2(offsets[:, 1], offsets[:, 0]), obstacle, ground_return)
+
+
 def project_scan(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xyz: np.ndarray,
                  cfg: ProjectionConfig, grid_cfg: GridConfig) -> ProjectedScan:
     """Classify one deskewed scan (N, 3) in the world frame and condense it for the grid.
@@ -134,20 +160,14 @@ def project_scan(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xy
     if points.shape[0] == 0:
         raise MappingError("empty scan: no finite points to project")
     sensor = np.asarray(sensor_xyz, dtype=np.float64).reshape(3)
-    offsets = points[:, :2] - sensor[:2]
-    ranges = np.hypot(offsets[:, 0], offsets[:, 1])
-    in_range = (ranges >= cfg.min_range_m) & (ranges <= grid_cfg.max_range_m)
-    ground = estimate_ground(points[in_range], robot_ground_xyz, cfg)
-    height = points[:, 2] - ground.height_at(points[:, :2])
-    obstacle = in_range & (height >= cfg.min_height_m) & (height <= cfg.max_height_m)
-    ground_return = in_range & (height < cfg.ground_tolerance_m)
+    band = classify_band(points, sensor, robot_ground_xyz, cfg, grid_cfg.max_range_m)
+    ranges, obstacle, ground_return = band.ranges_m, band.obstacle, band.ground_return
 
     # One virtual beam per azimuth bin: the nearest obstacle, else the farthest ground return,
     # else (no point at all in the bin) a no-return beam.
     n_bins = int(math.ceil(360.0 / cfg.azimuth_bin_deg))
     bin_rad = 2.0 * math.pi / n_bins
-    azimuth = np.arctan2(offsets[:, 1], offsets[:, 0])
-    bins = np.minimum(((azimuth + math.pi) / bin_rad).astype(np.int64), n_bins - 1)
+    bins = np.minimum(((band.azimuth_rad + math.pi) / bin_rad).astype(np.int64), n_bins - 1)
     nearest = np.full(n_bins, np.inf)
     np.minimum.at(nearest, bins[obstacle], ranges[obstacle])
     farthest = np.zeros(n_bins)

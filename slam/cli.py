@@ -1,4 +1,4 @@
-"""Commands of the SLAM layer: `orchard-odometry` and `orchard-map`."""
+"""Commands of the SLAM layer: `orchard-odometry`, `orchard-map` and `orchard-localize`."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from datasets.cli_common import (
 
 odometry_app = make_app("LiDAR-inertial odometry over a bag: trajectories, biases, diagnostics, map.")
 map_app = make_app("Build a 2D occupancy map from a bag: odometry, projection, cleanup.")
+localize_app = make_app("Localise a recording in a 2D map with a particle filter (AMCL).")
 
 
 @odometry_app.command()
@@ -84,9 +85,52 @@ def build(
             print_summary("odometry", summary["odometry"])
 
 
+@localize_app.command()
+@guarded("orchard-localize")
+def localize(
+    source: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3, .mcap or CARMEN log."),
+    map_path: Path = typer.Option(..., "--map", help="map_server YAML of the map to localise in."),
+    output: Optional[Path] = OutputOpt,
+    initial_pose: Optional[str] = typer.Option(None, "--initial-pose", help="x,y,yaw in the map frame (m, rad); "
+                                               "without it the filter localises globally."),
+    ground_truth: Optional[Path] = typer.Option(None, "--ground-truth", help="TUM file of base_link in the map frame "
+                                                "(or the corrected CARMEN log): RMSE and max error."),
+    odometry: str = typer.Option("wheel", "--odometry", help="wheel, lio, or a TUM file of base_link in odom."),
+    lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="PointCloud2 topic, sliced (auto when one)."),
+    scan_topic: Optional[str] = typer.Option(None, "--scan-topic", help="LaserScan topic instead of a PointCloud2."),
+    odom_topic: Optional[str] = typer.Option(None, "--odom-topic", help="nav_msgs/Odometry topic (auto when one)."),
+    config: Optional[Path] = ConfigOpt,
+    start: Optional[float] = typer.Option(None, "--start", help="Seconds from the first scan."),
+    end: Optional[float] = typer.Option(None, "--end", help="Seconds from the first scan."),
+    dump_config: bool = DumpConfigOpt,
+    json_out: bool = JsonOpt,
+    version: bool = VersionOpt,
+) -> None:
+    from datasets.config import load_config
+    from slam.config import LocalizeConfig
+    from slam.localize_pipeline import run_localization
+
+    cfg = load_config(LocalizeConfig, config)
+    if dump_config:
+        dump_config_and_exit(cfg)
+    out = results_dir("orchard-localize", output)
+    with progress_bar(f"localising {source.name}") as update:
+        summary = run_localization(map_path, source, out, cfg, initial_pose=initial_pose, ground_truth=ground_truth,
+                                   odometry=odometry, lidar_topic=lidar_topic, scan_topic=scan_topic,
+                                   odom_topic=odom_topic, progress=update, start_s=start, end_s=end)
+    if json_out:
+        write_results(None, summary, as_json=True)
+    else:
+        print_summary(f"orchard-localize {source.name} -> {out}", summary)
+
+
 def odometry_main() -> None:
     odometry_app()
 
 
 def map_main() -> None:
     map_app()
+
+
+def localize_main() -> None:
+    localize_app()

@@ -1,0 +1,295 @@
+"""What `orchard-localize` reads from a recording: odometry, and planar scans at the time they stand for.
+
+Sources: a ROS 1 or ROS 2 bag (PointCloud2 sliced through the map's height band, or LaserScan),
+or a CARMEN log (FLASER / ROBOTLASER1). Odometry: the recording's wheel odometry
+(nav_msgs/Odometry; for CARMEN the odometry pose of each laser line), this project's LiDAR-inertial
+odometry, or a TUM file of base_link in an odometry frame.
+
+A 3D sweep stands for the middle of its sweep: its points are deskewed with the odometry into
+base_link at that time, and the odometry pose is taken there too (the robot moves about 8 cm
+during one sweep at 0.8 m/s; taking the pose at the sweep's start or end biases every update).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterator, NamedTuple
+
+import numpy as np
+
+from datasets.records import LaserScan2D, LidarScan, Trajectory
+from slam.errors import SlamError
+
+CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
+ODOMETRY_KINDS = ("wheel", "lio")
+
+
+class Observation(NamedTuple):
+    """One planar scan for the filter. stamp_ns : the time the scan stands for (mid-sweep);
+    T_base_sensor : (4, 4) the scan's frame in base_link; T_odom_base : (4, 4) odometry there."""
+
+    stamp_ns: int
+    scan: LaserScan2D
+    T_base_sensor: np.ndarray
+    T_odom_base: np.ndarray
+
+
+@dataclass
+class PoseTrack:
+    """Poses (N, 4, 4) of a body at ascending stamps (odometry, ground truth), interpolated on request."""
+
+    trajectory: Trajectory
+    source: str
+    max_gap_ns: int = 500_000_000
+
+    def __post_init__(self):
+        t = self.trajectory.stamps_ns
+        keep = np.r_[True, np.diff(t) > 0]  # repeated stamps (CARMEN bursts): the first pose
+        self.trajectory = Trajectory(t[keep], self.trajectory.poses[keep], self.trajectory.frame,
+                                     self.trajectory.body)
+
+    @property
+    def span_ns(self) -> tuple[int, int]:
+        return int(self.trajectory.stamps_ns[0]), int(self.trajectory.stamps_ns[-1])
+
+    def covers(self, stamps_ns: np.ndarray) -> np.ndarray:
+        """(K,) bool: inside the span and within `max_gap_ns` of a pose."""
+        t = self.trajectory.stamps_ns
+        s = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
+        j = np.clip(np.searchsorted(t, s), 0, len(t) - 1)
+        nearest = np.minimum(np.abs(t[j] - s), np.abs(t[np.maximum(j - 1, 0)] - s))
+        return (s >= t[0]) & (s <= t[-1]) & (nearest <= self.max_gap_ns)
+
+    def poses_at(self, stamps_ns: np.ndarray) -> np.ndarray:
+        """(K,) ns -> (K, 4, 4), linear in translation, geodesic in rotation (clamped to the ends)."""
+        from slam.deskew import interpolate_poses
+
+        t = self.trajectory.stamps_ns
+        origin = int(t[0])
+        return interpolate_poses((t - origin) * 1e-9, self.trajectory.poses,
+                                 (np.asarray(stamps_ns, dtype=np.int64).reshape(-1) - origin) * 1e-9)
+
+
+def is_carmen_log(path: Path) -> bool:
+    suffixes = [s.lower() for s in Path(path).suffixes]
+    while suffixes and suffixes[-1] in (".gz", ".bz2", ".xz"):
+        suffixes.pop()
+    return bool(suffixes) and suffixes[-1] in CARMEN_SUFFIXES
+
+
+def sweep_mid_ns(scan: LidarScan) -> int:
+    """The time a sweep stands for: the middle of its point stamps."""
+    if len(scan) == 0:
+        return int(scan.stamp_ns)
+    lo, hi = int(scan.point_stamps_ns.min()), int(scan.point_stamps_ns.max())
+    return lo + (hi - lo) // 2
+
+
+def laser_mid_ns(scan: LaserScan2D) -> int:
+    """The time a planar scan stands for: the middle of its beams when their spacing is known."""
+    return int(scan.stamp_ns + round(0.5 * scan.time_increment_s * max(scan.ranges_m.shape[0] - 1, 0) * 1e9))
+
+
+def deskewed_base_points(scan: LidarScan, odometry: PoseTrack, T_base_lidar: np.ndarray,
+                         mid_ns: int) -> np.ndarray:
+    """The sweep's points (N, 3) in base_link at `mid_ns`, each moved with the odometry at its stamp."""
+    from slam.deskew import deskew
+
+    lo, hi = int(scan.point_stamps_ns.min()), int(scan.point_stamps_ns.max())
+    if not scan.deskewable or hi == lo:
+        return scan.points @ T_base_lidar[:3, :3].T + T_base_lidar[:3, 3]
+    t = odometry.trajectory.stamps_ns
+    inner = t[(t > lo) & (t < hi)]
+    knots = np.concatenate([[lo], inner, [hi]]).astype(np.int64)
+    T_knots = odometry.poses_at(knots)
+    T_mid = odometry.poses_at(np.array([mid_ns]))[0]
+    return deskew(scan.points, scan.point_stamps_ns, knots, T_knots, T_mid, T_base_lidar)
+
+
+@dataclass
+class Recording:
+    """A SOURCE opened for localisation: its odometry, and a pass over its scans.
+
+    observations(progress) yields Observation in time order; scans outside the odometry are
+    counted in `skipped`. description names the topics, extrinsics and odometry used.
+    """
+
+    path: Path
+    odometry: PoseTrack
+    scan_count: int
+    description: dict
+    _scans: Callable[[Callable | None], Iterator[Observation]]
+    skipped: dict = field(default_factory=lambda: {"outside_odometry": 0, "empty_slice": 0})
+    carmen_log: object = None
+
+    def observations(self, progress: Callable[[float, float], None] | None = None) -> Iterator[Observation]:
+        return self._scans(progress)
+
+
+def _read_odometry_file(path: Path) -> PoseTrack:
+    from datasets.trajectory_io import read_tum
+
+    trajectory = read_tum(path)
+    if len(trajectory) < 2:
+        raise SlamError(f"no odometry in {path}: fewer than two poses")
+    return PoseTrack(trajectory, f"TUM {path}")
+
+
+def _odometry_choice(odometry: str) -> str:
+    if odometry in ODOMETRY_KINDS or odometry.lower().endswith(".tum"):
+        return odometry
+    raise SlamError(f"--odometry must be wheel, lio or a .tum file, got '{odometry}'")
+
+
+def open_recording(source, odometry: str = "wheel", lidar_topic: str | None = None, scan_topic: str | None = None,
+                   odom_topic: str | None = None, config=None, start_s: float | None = None,
+                   end_s: float | None = None) -> Recording:
+    """Open SOURCE (bag or CARMEN log) with the chosen odometry ('wheel', 'lio' or a .tum path).
+
+    start_s, end_s : the scans to use, in seconds from the first scan of SOURCE (end inclusive).
+    """
+    from slam.config import LocalizeConfig
+
+    cfg = config or LocalizeConfig()
+    source = Path(source)
+    if not source.exists():
+        raise SlamError(f"input not found: {source}")
+    odometry = _odometry_choice(odometry)
+    if start_s is not None and end_s is not None and end_s <= start_s:
+        raise SlamError(f"time range end {end_s} s is not after its start {start_s} s")
+    window = (start_s, end_s)
+    if is_carmen_log(source):
+        return _open_carmen(source, odometry, cfg, window)
+    return _open_bag(source, odometry, lidar_topic, scan_topic, odom_topic, cfg, window)
+
+
+def _in_window(stamps_ns: np.ndarray, first_ns: int, window) -> np.ndarray:
+    t_s = (np.asarray(stamps_ns, np.int64) - first_ns) * 1e-9
+    start_s, end_s = window
+    return (t_s >= (start_s if start_s is not None else -np.inf)) & (t_s <= (end_s if end_s is not None else np.inf))
+
+
+# --- CARMEN ---------------------------------------------------------------------------------
+def _open_carmen(path: Path, odometry: str, cfg, window) -> Recording:
+    from datasets.carmen import read_carmen
+
+    log = read_carmen(path)
+    if not log.scans:
+        raise SlamError(f"no scan in {path}: no FLASER or ROBOTLASER1 lines")
+    if odometry == "lio":
+        raise SlamError(f"--odometry lio needs a 3D LiDAR bag; {path} is a CARMEN log (use wheel or a .tum file)")
+    if odometry == "wheel":
+        # The odometry pose each laser line carries was taken at the scan's own time by the robot;
+        # the logger stamps bunch up when it writes buffered scans at once, so ODOM interpolated at
+        # them would misplace those scans.
+        if len(log.scan_odometry) < 2:
+            raise SlamError(f"no odometry in {path}: no laser lines with odometry poses (give --odometry FILE.tum)")
+        track = PoseTrack(log.scan_odometry, "CARMEN odometry of the laser lines", int(cfg.max_odometry_gap_s * 1e9))
+        scan_poses = log.scan_odometry.poses
+    else:
+        track = _read_odometry_file(Path(odometry))
+        scan_poses = None
+    T_base_laser = log.T_base_laser
+    stamps = log.scan_stamps_ns
+    chosen = np.flatnonzero(_in_window(stamps, int(stamps[0]), window))
+    if chosen.size == 0:
+        raise SlamError(f"no scan in {path} within the chosen time range")
+    description = {"scans": "CARMEN front laser", "extrinsics_scan": "CARMEN laser offset", "odometry": track.source}
+
+    def scans(progress):
+        valid = track.covers(stamps)
+        poses = scan_poses if scan_poses is not None else track.poses_at(stamps)
+        for n, k in enumerate(chosen.tolist()):  # one observation per scan
+            if not valid[k]:
+                recording.skipped["outside_odometry"] += 1
+                continue
+            if progress is not None and n % 50 == 0:
+                progress(n, chosen.size)
+            yield Observation(int(stamps[k]), log.scans[k], T_base_laser, poses[k])
+        if progress is not None:
+            progress(chosen.size, chosen.size)
+
+    recording = Recording(path, track, int(chosen.size), description, scans, carmen_log=log)
+    return recording
+
+
+# --- bags -----------------------------------------------------------------------------------
+def _wheel_track(reader, path: Path, odom_topic: str | None, cfg) -> PoseTrack:
+    topic = reader.find_topic("odom", odom_topic)
+    if topic is None:
+        raise SlamError(f"no odometry in {path}: no nav_msgs/Odometry topic (give --odometry lio or --odometry FILE.tum)")
+    records = [r for _, r in reader.records([topic])]
+    if len(records) < 2:
+        raise SlamError(f"no odometry in {path}: {len(records)} message(s) on {topic}")
+    stamps = np.array([r.stamp_ns for r in records], np.int64)
+    order = np.argsort(stamps, kind="stable")
+    poses = np.stack([r.T_odom_base for r in records])[order]
+    return PoseTrack(Trajectory(stamps[order], poses, records[0].frame), f"wheel odometry {topic}",
+                         int(cfg.max_odometry_gap_s * 1e9))
+
+
+def _lio_track(path: Path, lidar: str | None, cfg) -> PoseTrack:
+    from slam.pipeline import run_odometry
+
+    if lidar is None:
+        raise SlamError(f"--odometry lio needs a PointCloud2 topic; {path} has none")
+    result = run_odometry(path, None, cfg.lio, lidar_topic=lidar)
+    trajectory = result.trajectory_imu_rate if len(result.trajectory_imu_rate) > 1 else result.trajectory
+    return PoseTrack(trajectory, f"LiDAR-inertial odometry ({result.mode})", int(cfg.max_odometry_gap_s * 1e9))
+
+
+def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cfg, window) -> Recording:
+    from datasets.bags import BagReader
+    from slam.extrinsics import resolve
+
+    with BagReader(path) as reader:
+        lidar = None if scan_topic is not None else reader.find_topic("lidar", lidar_topic)
+        scan = None if lidar is not None else reader.find_topic("scan", scan_topic)
+        topic = lidar or scan
+        if topic is None or reader.topics[topic].count == 0:
+            raise SlamError(f"no scan in {path}: no PointCloud2 or LaserScan messages "
+                            f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")
+        count = reader.topics[topic].count
+        tf = reader.static_transforms()
+        first = next(iter(reader.records([topic])))[1]
+        first_ns = int(first.stamp_ns)
+        if odometry == "wheel":
+            track = _wheel_track(reader, path, odom_topic, cfg)
+        elif odometry != "lio":
+            track = _read_odometry_file(Path(odometry))
+    if odometry == "lio":
+        track = _lio_track(path, lidar, cfg)
+    configured = cfg.T_base_lidar if lidar else cfg.T_base_laser
+    ext = resolve("lidar" if lidar else "laser", first.frame, cfg.base_frame, None, configured, tf, cfg.urdf)
+    description = {"scans": f"{topic} ({'sliced PointCloud2' if lidar else 'LaserScan'})",
+                   "extrinsics_scan": ext.source, "odometry": track.source}
+
+    def scans(progress):
+        from mapping.scan_slice import slice_sweep
+
+        with BagReader(path) as reader:
+            for _, record in reader.records([topic], progress=progress):
+                if not _in_window(np.array([record.stamp_ns]), first_ns, window)[0]:
+                    continue
+                mid = sweep_mid_ns(record) if lidar else laser_mid_ns(record)
+                if not track.covers(np.array([mid]))[0]:
+                    recording.skipped["outside_odometry"] += 1
+                    continue
+                T_odom_base = track.poses_at(np.array([mid]))[0]
+                if scan is not None:
+                    yield Observation(mid, record, ext.T_base_sensor, T_odom_base)
+                    continue
+                if len(record) == 0:
+                    recording.skipped["empty_slice"] += 1
+                    continue
+                points = deskewed_base_points(record, track, ext.T_base_sensor, mid)
+                sliced = slice_sweep(points, ext.T_base_sensor, mid, cfg.projection, cfg.slice_bin_deg,
+                                     cfg.slice_range_max_m, f"{record.frame}_slice")
+                if sliced.band_points == 0:
+                    recording.skipped["empty_slice"] += 1
+                    continue
+                yield Observation(mid, sliced.scan, sliced.T_base_slice, T_odom_base)
+
+    recording = Recording(path, track, count, description, scans)
+    return recording

@@ -1,0 +1,183 @@
+"""`run_localization`: a map and a recording in, poses in the map frame and their figures out.
+
+Owns the files and the progress; the estimation itself is `ParticleFilter.update`. The inputs
+come from `slam.localize_inputs` (any object with `observations(progress)` and `scan_count`
+will do, so a live source can stand in for a recording).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import yaml
+
+from datasets.records import OccupancyGrid, Trajectory
+from slam.config import LocalizeConfig
+from slam.errors import SlamError
+from slam.localize_outputs import LocalizationRun, accuracy, planar, summary_figures, write_run_files
+
+MAX_SNAPSHOT_PARTICLES = 3000
+
+
+def map_frame_of(map_path: Path) -> str:
+    """The frame a map is in: a `frame:` key of its YAML (Nav2 ignores unknown keys), else the
+    `frame` of the `orchard-map` summary.json beside it, else "map"."""
+    map_path = Path(map_path)
+    try:
+        doc = yaml.safe_load(map_path.read_text())
+        if isinstance(doc, dict) and isinstance(doc.get("frame"), str):
+            return doc["frame"]
+    except (OSError, yaml.YAMLError, UnicodeDecodeError):
+        pass  # load_map names what is wrong with the file
+    summary = map_path.parent / "summary.json"
+    if summary.is_file():
+        try:
+            frame = json.loads(summary.read_text()).get("frame")
+        except (OSError, ValueError, AttributeError):
+            frame = None
+        if isinstance(frame, str):
+            return frame
+    return "map"
+
+
+def load_localization_map(map_path) -> OccupancyGrid:
+    from datasets.map_io import load_map
+
+    map_path = Path(map_path)
+    return load_map(map_path, frame=map_frame_of(map_path))
+
+
+def parse_initial_pose(text: str) -> np.ndarray:
+    """'x,y,yaw' (metres, radians) -> (3,)."""
+    try:
+        values = [float(v) for v in str(text).replace(" ", "").split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not np.isfinite(values).all():
+        raise SlamError(f"--initial-pose must be 'x,y,yaw' (metres, radians), got '{text}'")
+    return np.asarray(values)
+
+
+def load_reference(path, grid: OccupancyGrid, recording) -> Trajectory:
+    """Ground truth of base_link in the map's frame: a TUM file, or (for a CARMEN log) its
+    corrected log, matched scan by scan."""
+    from slam.localize_inputs import is_carmen_log
+
+    path = Path(path)
+    if is_carmen_log(path):
+        if recording is None or recording.carmen_log is None:
+            raise SlamError(f"ground truth {path} is a CARMEN log; it matches only a CARMEN SOURCE")
+        from datasets.carmen import reference_for_scans
+
+        _, reference = reference_for_scans(recording.carmen_log, path, body="base")
+    else:
+        from datasets.trajectory_io import read_tum
+
+        reference = read_tum(path, default_frame=grid.frame)
+    if reference.frame != grid.frame:
+        raise SlamError(f"ground truth {path.name} is in frame '{reference.frame}' but the map is in frame "
+                        f"'{grid.frame}': the map frame cannot match")
+    if reference.body != "base_link":
+        raise SlamError(f"ground truth {path.name} describes '{reference.body}', not base_link")
+    return reference
+
+
+def reference_gap_ns(path) -> int:
+    """How far from a reference pose a scan may be and still be scored: a corrected CARMEN log
+    is matched scan by scan (its own stamps only: the logger bunches stamps of buffered scans);
+    a TUM ground truth is interpolated within 10 ms of its poses."""
+    from slam.localize_inputs import is_carmen_log
+
+    return 0 if is_carmen_log(Path(path)) else 10_000_000
+
+
+def _snapshot_indices(count: int, snapshots: int) -> set[int]:
+    return set(np.round(np.linspace(0, max(count - 1, 0), snapshots)).astype(int).tolist())
+
+
+def localize(pf, recording, cfg: LocalizeConfig, progress: Callable | None = None) -> LocalizationRun:
+    """Feed every observation of `recording` to the filter `pf`; one row per scan."""
+    from slam.particle_filter import beam_scan_from_laser
+
+    run = LocalizationRun()
+    snap_at = _snapshot_indices(recording.scan_count, cfg.particle_snapshots)
+    def snapshot(stamp_ns: int) -> None:
+        particles = np.array(pf.particles, dtype=np.float64)
+        step = max(1, particles.shape[0] // MAX_SNAPSHOT_PARTICLES)
+        run.snapshots.append((stamp_ns, particles[::step]))
+
+    for k, obs in enumerate(recording.observations(progress)):
+        odom_pose = planar(obs.T_odom_base)
+        beams = beam_scan_from_laser(obs.scan, obs.T_base_sensor)
+        if k == 0:
+            snapshot(obs.stamp_ns)  # the cloud the filter starts from
+        t0 = time.perf_counter()
+        estimate = pf.update(odom_pose, beams, obs.stamp_ns)
+        run.add(estimate, odom_pose, (time.perf_counter() - t0) * 1e3)
+        if k in snap_at and k > 0:
+            snapshot(obs.stamp_ns)
+    return run
+
+
+def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = None,
+                     initial_pose: str | np.ndarray | None = None, ground_truth=None, odometry: str = "wheel",
+                     lidar_topic: str | None = None, scan_topic: str | None = None, odom_topic: str | None = None,
+                     progress: Callable[[float, float], None] | None = None, recording=None,
+                     start_s: float | None = None, end_s: float | None = None) -> dict:
+    """Localise SOURCE (bag or CARMEN log) in the map; write the results files into `out_dir`.
+
+    initial_pose : 'x,y,yaw' or (3,) in the map frame; None: global localisation over the map's
+    free space. ground_truth : TUM file of base_link in the map's frame (or the corrected CARMEN
+    log of a CARMEN SOURCE). odometry : 'wheel', 'lio' or a .tum file. start_s, end_s : the
+    scans to use, seconds from the first scan. recording : an opened source instead of SOURCE
+    (e.g. a live one). Returns the summary (also summary.json).
+    """
+    from datasets.cli_common import to_json
+    from datasets.config import dump_yaml
+    from slam.localize_inputs import open_recording
+    from slam.particle_filter import ParticleFilter
+
+    cfg = config or LocalizeConfig()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+
+    # 1. The map and the start, checked before any input is read.
+    grid = load_localization_map(map_path)
+    pf = ParticleFilter(grid, cfg.amcl)
+    if initial_pose is not None:
+        pose = parse_initial_pose(initial_pose) if isinstance(initial_pose, str) else np.asarray(initial_pose, float)
+        pf.set_initial_pose(pose)
+    else:
+        pf.set_global()
+
+    # 2. The inputs and the reference.
+    if recording is None:
+        recording = open_recording(source, odometry, lidar_topic, scan_topic, odom_topic, cfg, start_s, end_s)
+    reference = load_reference(ground_truth, grid, recording) if ground_truth is not None else None
+
+    # 3. The filter over every scan.
+    run = localize(pf, recording, cfg, progress)
+    if not run.stamps_ns:
+        raise SlamError(f"no scan of {recording.path} lies within the odometry's time span")
+
+    # 4. Results.
+    summary: dict = {"input": str(recording.path), "map": str(map_path), "frame": grid.frame,
+                     "start": "initial pose" if initial_pose is not None else "global",
+                     **recording.description, "skipped": dict(recording.skipped)}
+    summary.update(summary_figures(run))
+    if reference is not None:
+        summary["ground_truth"] = str(ground_truth)
+        summary.update(accuracy(run, reference, cfg.converged_error_m, reference_gap_ns(ground_truth)))
+    write_run_files(out, run, grid, reference)
+    wall_s = time.perf_counter() - wall0
+    summary["wall_s"] = wall_s
+    summary["cpu_s"] = time.process_time() - cpu0
+    summary["realtime_factor"] = summary.get("duration_s", 0.0) / wall_s if wall_s > 0 else None
+    (out / "config.yaml").write_text(dump_yaml(cfg))
+    (out / "summary.json").write_text(to_json(summary) + "\n")
+    return summary
