@@ -48,6 +48,15 @@ def sim(
     bag_format: str = typer.Option("ros2", "--format", help="ros1 or ros2."),
     output: Optional[Path] = OutputOpt,
     config: Optional[Path] = ConfigOpt,
+    live: bool = typer.Option(False, "--live", help="Run the robot as a live node: publish its sensors over Zenoh at "
+                              "real time, drive from cmd_vel (until Ctrl-C, or --duration)."),
+    sensor: str = typer.Option("points", "--sensor", help="--live: points (PointCloud2) or scan (LaserScan)."),
+    listen: Optional[list[str]] = ListenOpt,
+    connect: Optional[list[str]] = ConnectOpt,
+    zenoh_config: Optional[Path] = ZenohConfigOpt,
+    namespace: str = NamespaceOpt,
+    key_style: str = KeyStyleOpt,
+    domain_id: int = DomainOpt,
     dump_config: bool = DumpConfigOpt,
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,
@@ -58,6 +67,19 @@ def sim(
     if dump_config:
         dump_config_and_exit(cfg)
     out = results_dir("orchard-sim", output)
+    if live:
+        from datasets.live import LiveSession
+        from datasets.live_signals import stop_on_signals
+        from datasets.sim.live_node import LiveSimConfig, run_live_sim
+
+        node = LiveSimConfig(sensor=sensor, duration_s=duration)
+        endpoints = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)
+        with stop_on_signals() as stop, LiveSession(endpoints) as session:
+            summary = run_live_sim(cfg, session, node, out, stop=stop)
+        write_results(out, summary, cfg, as_json=json_out)
+        if not json_out:
+            print_summary(f"orchard-sim --live {scenario} -> {out}", summary)
+        return
     with progress_bar(f"simulating {scenario}") as update:
         summary = simulate(cfg, out, progress=update)
     write_results(out, summary, cfg, as_json=json_out)

@@ -370,10 +370,9 @@ class LiveLocalizer:
 
 def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeConfig | None = None,
                           initial_pose: str | np.ndarray | None = None, ground_truth=None,
-                          stop: threading.Event | None = None, ready: threading.Event | None = None,
-                          write_picture: bool = True) -> dict:
+                          stop: threading.Event | None = None, ready: threading.Event | None = None) -> dict:
     """Localise live until `stop` is set; write trajectory.tum, covariance.csv, map_to_odom.tum,
-    (localization.png), config.yaml and summary.json into `out_dir`; return the summary.
+    localization.png, config.yaml and summary.json into `out_dir`; return the summary.
 
     live_cfg : datasets.live.LiveConfig (endpoints, key style).  ready : set once subscribed.
     """
@@ -402,20 +401,28 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
         if reference is not None:
             summary["ground_truth"] = str(ground_truth)
             summary.update(accuracy(node.run_rows, reference, cfg.localize.converged_error_m))
-        _write_files(out, node.run_rows, grid, reference, write_picture, write_run_files)
+        write_run_files(out, node.run_rows, grid, reference)
     (out / "config.yaml").write_text(dump_yaml(cfg))
     (out / "summary.json").write_text(to_json(summary) + "\n")
     return summary
 
 
-def _write_files(out: Path, run: LocalizationRun, grid, reference, write_picture: bool, write_run_files) -> None:
-    if write_picture:
-        write_run_files(out, run, grid, reference)
-        return
-    from slam import localize_outputs
 
-    draw, localize_outputs.draw_localization = localize_outputs.draw_localization, lambda *a, **k: None
-    try:
-        write_run_files(out, run, grid, reference)
-    finally:
-        localize_outputs.draw_localization = draw
+def live_command(source, map_path, output, localize_cfg: LocalizeConfig, live_cfg, initial_pose, ground_truth,
+                 lidar_topic: str | None, scan_topic: str | None, odom_topic: str | None) -> tuple[dict, Path]:
+    """`orchard-localize --live`: the options of the offline command mapped onto the live node, run
+    until SIGINT/SIGTERM; returns the summary and the results folder."""
+    from datasets.cli_common import results_dir
+    from datasets.live_signals import stop_on_signals
+
+    if source is not None:
+        raise SlamError(f"--live takes no SOURCE ({source}): scans and odometry come over Zenoh")
+    defaults = LiveTopics()
+    topics = LiveTopics(points=lidar_topic or defaults.points, scan=scan_topic or defaults.scan,
+                        odom=odom_topic or defaults.odom)
+    source_kind = "scan" if scan_topic else "points" if lidar_topic else "auto"
+    cfg = LiveLocalizeConfig(localize=localize_cfg, topics=topics, scan_source=source_kind)
+    out = results_dir("orchard-localize", output)
+    with stop_on_signals() as stop:
+        summary = run_live_localization(map_path, out, live_cfg, cfg, initial_pose, ground_truth, stop=stop)
+    return summary, out

@@ -1,0 +1,164 @@
+"""`orchard-sim --live`: the simulated robot as a live node on the transport.
+
+At real time (scaled by `real_time_factor`) the node steps the plant with the latest `cmd_vel`
+(geometry_msgs/Twist; the robot stops when none came for `cmd_timeout_s`), and publishes what a
+robot's drivers would: `odom` (nav_msgs/Odometry) at the odometry rate, `points` (PointCloud2 in
+lidar_link) or `scan` (LaserScan in base_link) at the LiDAR rate, and `tf_static` every
+`tf_static_every_s` (Zenoh has no latching: late joiners learn the extrinsics within a period).
+Stamps are the wall clock at the start plus simulated time. The true trajectory is written to
+`ground_truth.tum` when the node stops.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from datasets.records import LaserScan2D, LidarScan, Trajectory, WheelOdometry
+from datasets.sim.config import SimConfig
+from datasets.sim.errors import SimError
+
+SENSORS = ("points", "scan")
+
+
+@dataclass(frozen=True)
+class LiveSimConfig:
+    """sensor : points (3D sweeps) or scan (the 2D band).  control_rate_hz : plant steps per second.
+    duration_s : None runs until stopped.  start_xy / start_yaw_rad : None takes the scenario's."""
+
+    sensor: str = "points"
+    control_rate_hz: float = 50.0
+    cmd_timeout_s: float = 0.5
+    tf_static_every_s: float = 1.0
+    real_time_factor: float = 1.0
+    duration_s: float | None = None
+    start_xy: tuple[float, float] | None = None
+    start_yaw_rad: float | None = None
+    points_topic: str = "points"
+    scan_topic: str = "scan"
+    odom_topic: str = "odom"
+    tf_static_topic: str = "tf_static"
+    cmd_vel_topic: str = "cmd_vel"
+
+    def __post_init__(self):
+        if self.sensor not in SENSORS:
+            raise SimError(f"live sensor must be points or scan, got '{self.sensor}'")
+        if not (self.control_rate_hz > 0 and self.cmd_timeout_s > 0 and self.tf_static_every_s > 0
+                and self.real_time_factor > 0):
+            raise SimError("control_rate_hz, cmd_timeout_s, tf_static_every_s and real_time_factor must be positive")
+        if self.duration_s is not None and not self.duration_s > 0:
+            raise SimError(f"duration must be positive, got {self.duration_s}")
+
+
+class _Command:
+    """The latest velocity command and when it arrived (transport thread -> loop)."""
+
+    def __init__(self):
+        self.v_mps = self.omega_radps = 0.0
+        self.arrival_s = -np.inf
+        self.count = 0
+        self._lock = threading.Lock()
+
+    def set(self, command, _arrival_ns) -> None:
+        with self._lock:
+            self.v_mps, self.omega_radps = command.v_mps, command.omega_radps
+            self.arrival_s = time.monotonic()
+            self.count += 1
+
+    def get(self, timeout_s: float) -> tuple[float, float]:
+        with self._lock:
+            if time.monotonic() - self.arrival_s > timeout_s:
+                return 0.0, 0.0
+            return self.v_mps, self.omega_radps
+
+
+def _restamp(record, offset_ns: int):
+    if isinstance(record, LidarScan):
+        return LidarScan(record.stamp_ns + offset_ns, record.points, record.point_stamps_ns + offset_ns, record.frame,
+                         record.deskewable, record.intensity, record.ring)
+    if isinstance(record, LaserScan2D):
+        return LaserScan2D(record.stamp_ns + offset_ns, record.angle_min_rad, record.angle_increment_rad, record.ranges_m,
+                           record.range_min_m, record.range_max_m, record.frame, record.intensities, record.time_increment_s)
+    return WheelOdometry(record.stamp_ns + offset_ns, record.T_odom_base, record.linear_mps, record.angular_radps,
+                         "odom", "base_link")
+
+
+def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out_dir=None,
+                 stop: threading.Event | None = None, ready: threading.Event | None = None) -> dict:
+    """Run the robot of `cfg` on `session` (datasets.live.LiveSession) until `stop` or the duration."""
+    from datasets.live_codec import LASERSCAN, ODOMETRY, POINTCLOUD2, TFMESSAGE, TWIST, MessageBuilder
+    from datasets.sim.closed_loop import ClosedLoopSim
+    from datasets.sim.mounting import static_transforms
+
+    live = live or LiveSimConfig()
+    stop = stop or threading.Event()
+    # 1. The robot, its sensors, the wire.
+    sim = ClosedLoopSim(cfg, start_xy=live.start_xy, start_yaw_rad=live.start_yaw_rad)
+    builder = MessageBuilder(session.cfg.distro, "ouster")
+    command = _Command()
+    session.subscribe(live.cmd_vel_topic, TWIST, command.set)
+    pub_odom = session.publisher(live.odom_topic, ODOMETRY)
+    pub_tf = session.publisher(live.tf_static_topic, TFMESSAGE)
+    pub_scan = (session.publisher(live.points_topic, POINTCLOUD2) if live.sensor == "points"
+                else session.publisher(live.scan_topic, LASERSCAN))
+    tf_static = static_transforms(sim.mounts, cfg.tf_static, cfg.seed)
+    if out_dir is not None:  # the map a localiser can load before the robot moves
+        from datasets.map_io import save_map
+
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        save_map(sim.ground_truth_map(), Path(out_dir) / "ground_truth_map.yaml")
+    # Sweeps from a standing sensor: every point carries the sweep's stamp (nothing to deskew).
+    scan_record = sim.scan3d if live.sensor == "points" else sim.scan2d
+    scan_record()  # builds the ray-casting scene (about a second) before the clock starts
+
+    # 2. The loop: one plant step per tick, sensors when due, sleeping off the rest of the tick.
+    dt_s = 1.0 / live.control_rate_hz
+    odom_every = max(1, int(round(live.control_rate_hz / cfg.odometry.rate_hz)))
+    scan_every = max(1, int(round(live.control_rate_hz / cfg.lidar.rate_hz)))
+    epoch_ns = time.time_ns() - int(round(sim.plant.t_s * 1e9))
+    stamps, poses = [], []
+    counts = {"odom": 0, "scans": 0, "late_ticks": 0}
+    if ready is not None:
+        ready.set()
+    wall0, next_tf = time.monotonic(), 0.0
+    k = 0
+    while not stop.is_set():
+        t_s = k * dt_s
+        if live.duration_s is not None and t_s >= live.duration_s:
+            break
+        now = time.monotonic() - wall0
+        if now >= next_tf:
+            pub_tf.put(builder.tf(tf_static, epoch_ns + int(round(sim.plant.t_s * 1e9))))
+            next_tf = now + live.tf_static_every_s
+        stamps.append(epoch_ns + int(round(sim.plant.t_s * 1e9)))
+        poses.append(sim.pose())
+        if k % odom_every == 0:
+            pub_odom.put(builder.record(_restamp(sim.wheel_odometry(), epoch_ns))[1])
+            counts["odom"] += 1
+        if k % scan_every == 0:
+            pub_scan.put(builder.record(_restamp(scan_record(), epoch_ns))[1])
+            counts["scans"] += 1
+        v, omega = command.get(live.cmd_timeout_s)
+        sim.step(v, omega, dt_s)
+        k += 1
+        wait = wall0 + k * dt_s / live.real_time_factor - time.monotonic()
+        if wait > 0:
+            stop.wait(wait)
+        else:
+            counts["late_ticks"] += 1
+
+    # 3. What happened, and the truth.
+    summary = {"scenario": cfg.scenario, "sensor": live.sensor, "sim_s": k * dt_s, "wall_s": time.monotonic() - wall0,
+               "odometry_messages": counts["odom"], "scan_messages": counts["scans"], "late_ticks": counts["late_ticks"],
+               "commands_received": command.count,
+               "final_pose_xy_yaw": [float(sim.state.x_m), float(sim.state.y_m), float(sim.state.yaw_rad)]}
+    if out_dir is not None and stamps:
+        from datasets.trajectory_io import write_tum
+
+        write_tum(Path(out_dir) / "ground_truth.tum",
+                  Trajectory(np.array(stamps, np.int64), np.array(poses), "map", "base_link"))
+    return summary
