@@ -11,6 +11,7 @@ from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
     make_app, print_summary, progress_bar, results_dir, write_results,
 )
+from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
 
 odometry_app = make_app("LiDAR-inertial odometry over a bag: trajectories, biases, diagnostics, map.")
 map_app = make_app("Build a 2D occupancy map from a bag: odometry, projection, cleanup.")
@@ -88,7 +89,8 @@ def build(
 @localize_app.command()
 @guarded("orchard-localize")
 def localize(
-    source: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3, .mcap or CARMEN log."),
+    source: Optional[Path] = typer.Argument(None, help="ROS 1 .bag, ROS 2 bag folder, .db3, .mcap or CARMEN log "
+                                            "(none with --live)."),
     map_path: Path = typer.Option(..., "--map", help="map_server YAML of the map to localise in."),
     output: Optional[Path] = OutputOpt,
     initial_pose: Optional[str] = typer.Option(None, "--initial-pose", help="x,y,yaw in the map frame (m, rad); "
@@ -102,6 +104,14 @@ def localize(
     config: Optional[Path] = ConfigOpt,
     start: Optional[float] = typer.Option(None, "--start", help="Seconds from the first scan."),
     end: Optional[float] = typer.Option(None, "--end", help="Seconds from the first scan."),
+    live: bool = typer.Option(False, "--live", help="Localise live over Zenoh (points/scan, odom, tf_static, "
+                              "initialpose in; amcl_pose, tf, particle_cloud out) until Ctrl-C or SIGTERM."),
+    listen: Optional[list[str]] = ListenOpt,
+    connect: Optional[list[str]] = ConnectOpt,
+    zenoh_config: Optional[Path] = ZenohConfigOpt,
+    namespace: str = NamespaceOpt,
+    key_style: str = KeyStyleOpt,
+    domain_id: int = DomainOpt,
     dump_config: bool = DumpConfigOpt,
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,
@@ -113,6 +123,20 @@ def localize(
     cfg = load_config(LocalizeConfig, config)
     if dump_config:
         dump_config_and_exit(cfg)
+    if live:
+        from slam.live_localize import live_command
+
+        endpoints = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)
+        summary, out = live_command(source, map_path, output, cfg, endpoints, initial_pose, ground_truth,
+                                    lidar_topic, scan_topic, odom_topic)
+        write_results(None, summary, as_json=json_out)
+        if not json_out:
+            print_summary(f"orchard-localize --live -> {out}", summary)
+        return
+    if source is None:
+        from slam.errors import SlamError
+
+        raise SlamError("SOURCE is missing: give a bag or CARMEN log, or --live")
     out = results_dir("orchard-localize", output)
     with progress_bar(f"localising {source.name}") as update:
         summary = run_localization(map_path, source, out, cfg, initial_pose=initial_pose, ground_truth=ground_truth,
