@@ -145,6 +145,18 @@ class LiveSession:
         self._subscribers.append(self._session.declare_subscriber(self.key(topic, msgtype), on_sample))
         return stats
 
+    def subscribe_raw(self, topic: str, msgtype: str, sink: Sink) -> TopicStats:
+        """Hand every payload of `topic` to `sink(bytes, arrival_ns)` undecoded (recorders, bridges)."""
+        stats = self.stats.setdefault(topic, TopicStats(topic))
+
+        def on_sample(sample) -> None:
+            arrival_ns = time.monotonic_ns()
+            stats.count("received")
+            sink(sample.payload.to_bytes(), arrival_ns)
+
+        self._subscribers.append(self._session.declare_subscriber(self.key(topic, msgtype), on_sample))
+        return stats
+
     def close(self) -> None:
         if self._session is None:
             return

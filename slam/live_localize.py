@@ -115,8 +115,10 @@ class LiveLocalizer:
         self._last_scan_wall = time.monotonic()
         self._in_gap = False
         self._last_cloud_wall = 0.0
-        self._subscribe()
+        self._points_wall = -np.inf
+        self.warm_up()
         self._publishers()
+        self._subscribe()
 
     # 1. Subscriptions: decoded records into bounded buffers (transport threads).
     def _subscribe(self) -> None:
@@ -188,16 +190,21 @@ class LiveLocalizer:
             pass
 
     def run(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
-        self.warm_up()
+        """Process scans until `stop` is set (checked every 50 ms)."""
         if ready is not None:
             ready.set()
         while not stop.is_set():
-            item = self._next_scan(timeout_s=0.05)
-            if item is None:
-                self._check_gap()
-                continue
-            arrival_ns, record = item
-            self._process(record, arrival_ns)
+            self.spin_once(0.05)
+
+    def spin_once(self, timeout_s: float) -> bool:
+        """Process the newest waiting scan (waiting up to `timeout_s` for one); False when none came."""
+        item = self._next_scan(timeout_s)
+        if item is None:
+            self._check_gap()
+            return False
+        arrival_ns, record = item
+        self._process(record, arrival_ns)
+        return True
 
     def _next_scan(self, timeout_s: float):
         with self._wake:
@@ -211,7 +218,7 @@ class LiveLocalizer:
                     scans.stats.drop("points_preferred", len(scans.take_all()))
                 return item
         if scans is not None:
-            recent_points = time.monotonic() - getattr(self, "_points_wall", -np.inf) < self.cfg.sensor_timeout_s
+            recent_points = time.monotonic() - self._points_wall < self.cfg.sensor_timeout_s
             if recent_points:
                 scans.stats.drop("points_preferred", len(scans.take_all()))
                 return None
