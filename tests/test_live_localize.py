@@ -1,0 +1,221 @@
+"""The live localiser's defined behaviour, fed record by record through a stand-in transport."""
+
+import time
+
+import numpy as np
+import pytest
+
+from datasets import live_codec as lc
+from datasets.live_buffer import RateLimitedLog, TopicStats
+from datasets.live_config import LiveConfig
+from datasets.records import LaserScan2D, WheelOdometry
+from datasets.transforms import se2, yaw_of
+from slam.live_localize import LiveLocalizeConfig, LiveLocalizer
+from slam.live_odometry import OdometryWindow
+
+EPOCH = 1_800_000_000_000_000_000
+
+
+class FakePublisher:
+    def __init__(self):
+        self.messages = []
+        self.sent = 0
+
+    def put(self, message):
+        self.messages.append(message)
+        self.sent += 1
+
+
+class FakeSession:
+    """The subset of datasets.live.LiveSession the localiser uses, without a network."""
+
+    def __init__(self):
+        self.cfg = LiveConfig()
+        self.stats, self.sinks, self.pubs = {}, {}, {}
+        self.problems = RateLimitedLog()
+
+    def subscribe(self, topic, msgtype, sink, convert=None):
+        stats = self.stats.setdefault(topic, TopicStats(topic))
+        self.sinks[topic] = sink
+        return stats
+
+    def publisher(self, topic, msgtype, drop_when_congested=True):
+        self.pubs[topic] = FakePublisher()
+        return self.pubs[topic]
+
+    def deliver(self, topic, record):
+        self.stats[topic].count("received")
+        self.sinks[topic](record, time.monotonic_ns())
+
+
+@pytest.fixture(scope="module")
+def drive():
+    """4 s of the simulated robot: odometry at 50 Hz, planar scans at 10 Hz, the truth at each scan."""
+    from datasets.sim import ClosedLoopSim, scenario_config
+
+    sim = ClosedLoopSim(scenario_config("orchard-rows", seed=0))
+    grid = sim.ground_truth_map()
+    start = np.array([sim.state.x_m, sim.state.y_m, sim.state.yaw_rad])
+    odom, scans, truth = [], [], []
+    for k in range(200):
+        o = sim.wheel_odometry()
+        odom.append(WheelOdometry(EPOCH + o.stamp_ns, o.T_odom_base, o.linear_mps, o.angular_radps))
+        if k % 5 == 0:
+            s = sim.scan2d()
+            scans.append(LaserScan2D(EPOCH + s.stamp_ns, s.angle_min_rad, s.angle_increment_rad, s.ranges_m,
+                                     s.range_min_m, s.range_max_m, s.frame))
+            truth.append([sim.state.x_m, sim.state.y_m, sim.state.yaw_rad])
+        sim.step(0.6, 0.05, 0.02)
+    return grid, start, odom, scans, np.array(truth)
+
+
+def make_node(grid, start, **overrides):
+    session = FakeSession()
+    cfg = LiveLocalizeConfig(scan_source="scan", particle_cloud_hz=0, **overrides)
+    return LiveLocalizer(grid, session, cfg, initial_pose=start), session
+
+
+def feed(node, session, odom, scans, upto_scan, start_scan=0, odom_after_ns=0):
+    """Odometry up to (and 20 ms past) each scan, then the scan, then one filter step."""
+    k_odom = 0
+    for scan in scans[start_scan:upto_scan]:
+        while k_odom < len(odom) and odom[k_odom].stamp_ns <= scan.stamp_ns + odom_after_ns:
+            newest = node.odometry.newest_ns()
+            if newest is None or odom[k_odom].stamp_ns > newest:  # a second feed continues the stream
+                session.deliver("odom", odom[k_odom])
+            k_odom += 1
+        session.deliver("scan", scan)
+        node.spin_once(0.0)
+
+
+def published_poses(session):
+    return [lc.message_to_record(lc.POSE_COV_STAMPED, m) for m in session.pubs["amcl_pose"].messages]
+
+
+def test_it_tracks_the_robot_and_publishes_one_pose_and_transform_per_scan(drive):
+    grid, start, odom, scans, truth = drive
+    node, session = make_node(grid, start)
+    feed(node, session, odom, scans, len(scans), odom_after_ns=20_000_000)
+    poses = published_poses(session)
+    assert len(poses) == len(scans) == session.stats["scan"].processed
+    assert [p.stamp_ns for p in poses] == [s.stamp_ns for s in scans]
+    error = np.hypot(*(np.array([p.pose[:2] for p in poses]) - truth[:, :2]).T)
+    assert error.max() < 0.25  # the filter on its own reaches 0.05-0.07 m RMSE on these runs
+    # map -> odom composed with the odometry at the last scan gives the published pose.
+    (tf,) = lc.message_to_record(lc.TFMESSAGE, session.pubs["tf"].messages[-1])
+    assert (tf.parent, tf.child) == ("map", "odom")
+    T = tf.T_parent_child @ [o for o in odom if o.stamp_ns == scans[-1].stamp_ns][0].T_odom_base
+    np.testing.assert_allclose([T[0, 3], T[1, 3], yaw_of(T)], poses[-1].pose, atol=1e-6)
+    assert node.summary()["latency_ms"]["count"] == len(scans)
+
+
+def test_duplicated_and_out_of_order_scans_are_dropped_and_counted(drive):
+    grid, start, odom, scans, _ = drive
+    node, session = make_node(grid, start)
+    feed(node, session, odom, scans, 10, odom_after_ns=20_000_000)
+    for late in (scans[9], scans[4]):
+        session.deliver("scan", late)
+        node.spin_once(0.0)
+    assert session.stats["scan"].dropped == {"duplicate": 1, "out_of_order": 1}
+    assert session.pubs["amcl_pose"].sent == 10
+
+
+def test_scans_the_odometry_does_not_reach_are_dropped(drive):
+    grid, start, odom, scans, _ = drive
+    node, session = make_node(grid, start, max_extrapolation_s=0.1)
+    session.deliver("scan", scans[0])          # no odometry yet
+    node.spin_once(0.0)
+    for o in odom[:20]:                        # odometry until 0.38 s
+        session.deliver("odom", o)
+    session.deliver("scan", scans[9])          # 0.9 s: 0.52 s past the newest odometry
+    node.spin_once(0.0)
+    session.deliver("scan", scans[4])          # 0.4 s: 20 ms ahead, extrapolated
+    node.spin_once(0.0)
+    assert session.stats["scan"].dropped == {"no_odometry": 2}
+    assert session.stats["scan"].processed == 1
+
+
+def test_a_scan_flood_is_processed_newest_first_and_the_rest_counted(drive):
+    grid, start, odom, scans, _ = drive
+    node, session = make_node(grid, start, scan_buffer=2)
+    for o in odom[:30]:
+        session.deliver("odom", o)
+    for scan in scans[:6]:                     # six scans while the consumer is busy
+        session.deliver("scan", scan)
+    assert node.spin_once(0.0) and not node.spin_once(0.0)
+    assert published_poses(session)[0].stamp_ns == scans[5].stamp_ns
+    assert session.stats["scan"].dropped == {"buffer_full": 4, "superseded": 1}
+
+
+def test_an_odometry_jump_is_bridged_and_map_to_odom_stays_in_the_robot_frame(drive):
+    grid, start, odom, scans, truth = drive
+    node, session = make_node(grid, start)
+    T_jump = se2(10.0, -5.0, 1.0)              # the driver restarts with another origin at 2 s
+    jumped = [o if o.stamp_ns < odom[100].stamp_ns else
+              WheelOdometry(o.stamp_ns, T_jump @ o.T_odom_base, o.linear_mps, o.angular_radps) for o in odom]
+    feed(node, session, jumped, scans, len(scans), odom_after_ns=20_000_000)
+    assert node.odometry.jumps == 1
+    poses = published_poses(session)
+    error = np.hypot(*(np.array([p.pose[:2] for p in poses]) - truth[:, :2]).T)
+    assert error.max() < 0.25
+    (tf,) = lc.message_to_record(lc.TFMESSAGE, session.pubs["tf"].messages[-1])
+    raw = [o for o in jumped if o.stamp_ns == scans[-1].stamp_ns][0].T_odom_base
+    T = tf.T_parent_child @ raw
+    np.testing.assert_allclose([T[0, 3], T[1, 3]], poses[-1].pose[:2], atol=1e-6)
+
+
+def test_a_sensor_that_stops_is_reported_and_its_return_gives_fresh_poses(drive):
+    grid, start, odom, scans, truth = drive
+    node, session = make_node(grid, start, sensor_timeout_s=0.2)
+    feed(node, session, odom, scans, 10, odom_after_ns=20_000_000)
+    deadline = time.monotonic() + 0.4
+    while time.monotonic() < deadline:         # silence: nothing to process
+        assert not node.spin_once(0.05)
+    assert node.sensor_gaps == 1
+    sent = session.pubs["amcl_pose"].sent
+    assert sent == 10
+    feed(node, session, odom, scans, 40, start_scan=25, odom_after_ns=20_000_000)  # 1.5 s of scans missed
+    poses = published_poses(session)[sent:]
+    assert [p.stamp_ns for p in poses] == [s.stamp_ns for s in scans[25:40]]
+    assert np.hypot(*(poses[-1].pose[:2] - truth[39, :2])) < 0.25
+
+
+def test_initial_poses_in_another_frame_or_inside_obstacles_are_refused(drive):
+    grid, start, odom, scans, _ = drive
+    node, session = make_node(grid, start)
+    session.deliver("initialpose", lc.PoseWithCovariance2D(0, np.array([1.0, 1.0, 0.0]), np.eye(3) * 0.01, "odom"))
+    occupied = grid.grid_to_world(np.argwhere(grid.data == grid.OCCUPIED)[0])
+    session.deliver("initialpose", lc.PoseWithCovariance2D(0, np.array([*occupied, 0.0]), np.zeros((3, 3)), "map"))
+    feed(node, session, odom, scans, 2, odom_after_ns=20_000_000)
+    assert session.stats["initialpose"].dropped == {"wrong_frame": 1, "rejected": 1}
+    assert node.initial_poses == 0
+
+
+# --- the odometry window on its own -------------------------------------------------------------
+
+def odo(k, x, y=0.0, yaw=0.0):
+    return WheelOdometry(EPOCH + k * 20_000_000, se2(x, y, yaw))
+
+
+def test_the_odometry_window_orders_drops_duplicates_and_forgets_old_poses():
+    stats = TopicStats("odom")
+    window = OdometryWindow(stats, window_s=1.0)
+    for k in (0, 1, 3, 2, 2, 4):
+        window.add(odo(k, 0.01 * k))
+    window.add(odo(200, 2.0))                  # 4 s later (0.5 m/s): the first poses leave the window
+    window.add(odo(1, 0.01))
+    assert stats.dropped == {"duplicate": 1, "too_old": 1}
+    assert stats.processed == 6
+    track = window.track(EPOCH + 200 * 20_000_000 - 10_000_000, EPOCH + 200 * 20_000_000)
+    assert track is None                       # one pose left in the window: nothing to interpolate
+
+
+def test_the_odometry_window_extrapolates_only_as_far_as_allowed():
+    window = OdometryWindow(TopicStats("odom"), max_extrapolation_s=0.1)
+    for k in range(10):
+        window.add(odo(k, 0.01 * k))           # 0.5 m/s along x
+    newest = EPOCH + 9 * 20_000_000
+    track = window.track(newest - 40_000_000, newest + 60_000_000)
+    np.testing.assert_allclose(track.poses_at(np.array([newest + 60_000_000]))[0][:2, 3], [0.12, 0.0], atol=1e-9)
+    assert window.track(newest - 40_000_000, newest + 150_000_000) is None
+    assert window.track(EPOCH - 1, newest) is None
