@@ -71,6 +71,7 @@ class LiveLocalizeConfig:
     sensor_timeout_s: float = 1.0
     scan_buffer: int = 2
     odom_frame: str = "odom"
+    picture: bool = False               # localization.png on exit (slow: the exit budget is 2 s)
 
     def __post_init__(self):
         if self.scan_source not in SCAN_SOURCES:
@@ -101,6 +102,7 @@ class LiveLocalizer:
         self.run_rows = LocalizationRun()
         self.latency_ms: list[float] = []
         self.slice_ms: list[float] = []
+        self.cpu_ms: list[float] = []       # CPU time of this thread per scan: load-independent cost
         self.lost_scans = 0
         self.sensor_gaps = 0
         self.initial_poses = 0
@@ -203,7 +205,9 @@ class LiveLocalizer:
             self._check_gap()
             return False
         arrival_ns, record = item
+        cpu0 = time.thread_time_ns()
         self._process(record, arrival_ns)
+        self.cpu_ms.append((time.thread_time_ns() - cpu0) * 1e-6)
         return True
 
     def _next_scan(self, timeout_s: float):
@@ -367,10 +371,18 @@ class LiveLocalizer:
         }
         if latency.size:
             p50, p90, p99 = np.percentile(latency, [50, 90, 99])
+            third = max(latency.size // 3, 1)
             figures["latency_ms"] = {"p50": float(p50), "p90": float(p90), "p99": float(p99),
-                                     "max": float(latency.max()), "mean": float(latency.mean()), "count": int(latency.size)}
+                                     "max": float(latency.max()), "mean": float(latency.mean()), "count": int(latency.size),
+                                     # a growing backlog shows as a later median above the earlier one
+                                     "p50_first_last_third": [float(np.median(latency[:third])),
+                                                              float(np.median(latency[-third:]))]}
         if self.slice_ms:
             figures["slice_ms_mean"] = float(np.mean(self.slice_ms))
+        if self.cpu_ms:
+            cpu = np.asarray(self.cpu_ms)
+            figures["scan_cpu_ms"] = {"p50": float(np.median(cpu)), "p99": float(np.percentile(cpu, 99)),
+                                      "max": float(cpu.max())}
         figures.update(summary_figures(self.run_rows))
         return figures
 
@@ -408,7 +420,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
         if reference is not None:
             summary["ground_truth"] = str(ground_truth)
             summary.update(accuracy(node.run_rows, reference, cfg.localize.converged_error_m))
-        write_run_files(out, node.run_rows, grid, reference)
+        write_run_files(out, node.run_rows, grid, reference, picture=cfg.picture)
     (out / "config.yaml").write_text(dump_yaml(cfg))
     (out / "summary.json").write_text(to_json(summary) + "\n")
     return summary

@@ -169,8 +169,9 @@ def accuracy(run: LocalizationRun, reference: Trajectory, converged_error_m: flo
     return out
 
 
-def write_run_files(out: Path, run: LocalizationRun, grid: OccupancyGrid, reference: Trajectory | None) -> None:
-    """trajectory.tum, covariance.csv, map_to_odom.tum, localization.png."""
+def write_run_files(out: Path, run: LocalizationRun, grid: OccupancyGrid, reference: Trajectory | None,
+                    picture: bool = True) -> None:
+    """trajectory.tum, covariance.csv, map_to_odom.tum, localization.png (unless `picture` is False)."""
     from datasets.trajectory_io import ns_to_seconds_text, write_tum
 
     a = run.arrays()
@@ -181,7 +182,8 @@ def write_run_files(out: Path, run: LocalizationRun, grid: OccupancyGrid, refere
     rows = np.column_stack([ns_to_seconds_text(a["stamps_ns"]), numbers, a["particles"].astype(str),
                             a["converged"].astype(np.int64).astype(str)])
     (out / "covariance.csv").write_text("\n".join([COVARIANCE_HEADER] + [",".join(r) for r in rows.tolist()]) + "\n")
-    draw_localization(out / "localization.png", run, grid, reference)
+    if picture:
+        draw_localization(out / "localization.png", run, grid, reference)
 
 
 def draw_localization(path: Path, run: LocalizationRun, grid: OccupancyGrid, reference: Trajectory | None) -> None:

@@ -1,0 +1,116 @@
+"""Live localisation over Zenoh: latency, backlog, accuracy against the offline command, shutdown.
+
+Targets (issue 10): scan arrival -> amcl_pose median <= 15 ms and p99 <= 40 ms with 2000
+particles on 2 cores; a 10 Hz LiDAR replayed at 3x processed without a growing backlog; RMSE at
+2x equal to offline within 0.01 m; SIGTERM ends the process within 2 s with its results.
+
+For each rate, `orchard-localize --live` runs as its own process (min = max = 2000 particles),
+`orchard-replay` feeds it the simulated bag, and SIGTERM ends it. The peer is `orchard-localize`
+offline on the same bag with the same settings; printed: latency percentiles, scans processed /
+dropped (and why), RMSE live / offline and their difference, the latency of the first and last
+third of the run (a growing backlog shows as a rising latency), the shutdown time.
+
+    .venv/bin/python benchmarks/live_latency.py [--duration 30] [--rates 1 2 3] [--source points|scan]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+START = "-3.0,2.0,0.0"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def offline(folder: Path, config: Path, source: str, out: Path) -> dict:
+    from datasets.config import load_config
+    from slam.config import LocalizeConfig
+    from slam.localize_pipeline import run_localization
+
+    cfg = load_config(LocalizeConfig, config)
+    return run_localization(folder / "ground_truth_map.yaml", folder / "bag", out, cfg, initial_pose=START,
+                            ground_truth=folder / "ground_truth.tum", scan_topic="/scan" if source == "scan" else None)
+
+
+def live(folder: Path, config: Path, source: str, rate: float, out: Path) -> dict:
+    port = free_port()
+    topic = "/scan" if source == "scan" else "/points"
+    localize = [sys.executable, "-c", "from slam.cli import localize_main; localize_main()", "--map",
+                str(folder / "ground_truth_map.yaml"), "--live", "--listen", f"tcp/127.0.0.1:{port}", "-o", str(out),
+                "--initial-pose", START, "--ground-truth", str(folder / "ground_truth.tum"), "--config", str(config),
+                "--json"] + (["--scan-topic", "scan"] if source == "scan" else [])
+    proc = subprocess.Popen(localize, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    replay = subprocess.run([sys.executable, "-c", "from datasets.cli import replay_main; replay_main()",
+                             str(folder / "bag"), "--rate", str(rate), "--connect", f"tcp/127.0.0.1:{port}", "--wait", "60",
+                             "--topics", topic, "--topics", "/odom", "--topics", "/tf_static", "--json"],
+                            capture_output=True, text=True)
+    time.sleep(0.5)
+    signalled = time.perf_counter()
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=60)
+    stop_s = time.perf_counter() - signalled
+    if proc.returncode != 0 or replay.returncode != 0:
+        raise SystemExit(f"live run failed: {stderr[-2000:]} {replay.stderr[-2000:]}")
+    summary = json.loads(stdout)
+    summary["stop_s"] = stop_s
+    summary["replay"] = json.loads(replay.stdout)
+    return summary
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration", type=float, default=30.0)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--rates", type=float, nargs="+", default=[1.0, 2.0, 3.0])
+    parser.add_argument("--source", choices=("points", "scan"), default="points")
+    parser.add_argument("--particles", type=int, default=2000)
+    args = parser.parse_args()
+
+    from datasets.sim import cached_run
+
+    folder = cached_run("orchard-rows", args.duration, args.seed)
+    work = Path(tempfile.mkdtemp(prefix="live-latency-"))
+    config = work / "config.yaml"
+    config.write_text(yaml.safe_dump({"amcl": {"min_particles": args.particles, "max_particles": args.particles}}))
+    peer = offline(folder, config, args.source, work / "offline")
+    print(f"bag {folder.name}: {args.duration:g} s, {args.source}, {args.particles} particles")
+    print(f"offline peer: RMSE {peer['position_rmse_m']:.4f} m, {peer['scans']} scans, "
+          f"filter {peer['step_ms_mean']:.1f} ms/scan mean")
+    header = (f"{'rate':>5} {'p50 ms':>7} {'p90 ms':>7} {'p99 ms':>7} {'max ms':>7} {'processed':>9} {'dropped':>8} "
+              f"{'RMSE m':>7} {'d RMSE':>7} {'p50 1st/3rd ms':>15} {'stop s':>6}  drops")
+    print(header)
+    for rate in args.rates:
+        out = work / f"live-{rate:g}x"
+        s = live(folder, config, args.source, rate, out)
+        topic = "scan" if args.source == "scan" else "points"
+        m = s["messages"][topic]
+        lat = s["latency_ms"]
+        thirds = lat["p50_first_last_third"]
+        print(f"{rate:>5g} {lat['p50']:>7.1f} {lat['p90']:>7.1f} {lat['p99']:>7.1f} {lat['max']:>7.1f} "
+              f"{m['processed']:>9} {m['dropped_total']:>8} {s['position_rmse_m']:>7.4f} "
+              f"{s['position_rmse_m'] - peer['position_rmse_m']:>+7.4f} {thirds[0]:>7.1f}/{thirds[1]:<7.1f} "
+              f"{s['stop_s']:>6.2f}  {m['dropped']}")
+        cpu = s["scan_cpu_ms"]
+        print(f"{'':>5} CPU per scan (load-independent): p50 {cpu['p50']:.1f} ms, p99 {cpu['p99']:.1f} ms; "
+              f"slice {s.get('slice_ms_mean', 0.0):.1f} ms mean; filter update {s.get('update_ms_mean') or 0.0:.1f} ms mean")
+    print(f"targets: p50 <= 15 ms, p99 <= 40 ms; |d RMSE| <= 0.01 m at 2x; no growing backlog at 3x; stop <= 2 s")
+    print(f"results in {work}")
+
+
+if __name__ == "__main__":
+    main()

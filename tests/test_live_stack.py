@@ -1,0 +1,73 @@
+"""The live stack as separate processes on loopback: `orchard-sim --live` (the robot) and
+`orchard-localize --live`, with this test as the driver that sends cmd_vel and listens to
+amcl_pose, as a navigation node would (it connects to both: peers do not forward for each other)."""
+
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from datasets import live_codec as lc
+from datasets.live import LiveConfig, LiveSession
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_the_simulated_robot_is_localised_live_while_it_drives_from_cmd_vel(tmp_path):
+    from datasets.trajectory_io import read_tum
+
+    robot, localiser = free_port(), free_port()
+    sim = subprocess.Popen([sys.executable, "-c", "from datasets.cli import sim_main; sim_main()", "--live",
+                            "--listen", f"tcp/127.0.0.1:{robot}", "-o", str(tmp_path / "sim"),
+                            "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    loc = None
+    try:
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "sim" / "ground_truth_map.yaml").exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        loc = subprocess.Popen([sys.executable, "-c", "from slam.cli import localize_main; localize_main()",
+                                "--map", str(tmp_path / "sim" / "ground_truth_map.yaml"), "--live",
+                                "--listen", f"tcp/127.0.0.1:{localiser}", "--connect", f"tcp/127.0.0.1:{robot}",
+                                "--initial-pose", "-3.0,2.0,0.0", "-o", str(tmp_path / "loc"), "--json"],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        poses = []
+        with LiveSession(LiveConfig(connect=(f"tcp/127.0.0.1:{robot}", f"tcp/127.0.0.1:{localiser}"))) as driver:
+            driver.subscribe("amcl_pose", lc.POSE_COV_STAMPED, lambda pose, arrival_ns: poses.append(pose))
+            cmd = driver.publisher("cmd_vel", lc.TWIST)
+            builder = lc.MessageBuilder()
+            deadline = time.monotonic() + 90
+            while not poses and time.monotonic() < deadline:  # the robot stands until it is localised
+                time.sleep(0.05)
+            first = len(poses)
+            drive_until = time.monotonic() + 6.0
+            while time.monotonic() < drive_until and sim.poll() is None:
+                cmd.put(builder.twist(0.6, 0.08))
+                time.sleep(0.05)
+            sim.send_signal(signal.SIGTERM)
+            sim_out, sim_err = sim.communicate(timeout=30)
+    finally:
+        if sim.poll() is None:
+            sim.kill()
+        if loc is not None:
+            loc.send_signal(signal.SIGTERM)
+            loc_out, loc_err = loc.communicate(timeout=30)
+    assert sim.returncode == 0, sim_err
+    assert loc.returncode == 0, loc_err
+    sim_summary, loc_summary = json.loads(sim_out), json.loads(loc_out)
+    assert sim_summary["commands_received"] > 50
+    truth = read_tum(tmp_path / "sim" / "ground_truth.tum")
+    assert truth.length_m > 2.0                                   # it drove
+    assert first >= 1 and len(poses) - first >= 20 and loc_summary["published_poses"] >= len(poses)
+    stamps = np.array([p.stamp_ns for p in poses])
+    k = np.searchsorted(truth.stamps_ns, stamps).clip(0, len(truth) - 1)
+    error = np.hypot(*(np.array([p.pose[:2] for p in poses]) - truth.positions_xyz[k, :2]).T)
+    assert np.abs(truth.stamps_ns[k] - stamps).max() <= 20_000_000  # poses stamped with the scans' sim time
+    assert error[-10:].max() < 0.25
