@@ -2,8 +2,9 @@
 
 Incoming bytes come from other processes and are untrusted: every failure to decode, including a
 payload of another type that happens to parse, becomes one `MalformedMessageError`. Decoding is
-strict: the payload must start with a CDR encapsulation header and re-encode to its own length
-(give or take the final alignment padding), which catches most wrong-type payloads.
+strict: the payload must start with a CDR encapsulation header and be exactly as long as the
+message it decodes to (rosbags checks this, give or take the final alignment padding), which
+catches most wrong-type payloads.
 
 Outgoing messages are built with the same builders the bag writer uses (`_Messages`), plus the
 localisation and control types: PoseWithCovarianceStamped, PoseArray, Twist.
@@ -33,7 +34,6 @@ LIVE_TYPES = (POINTCLOUD2, LASERSCAN, ODOMETRY, TFMESSAGE, POSE_COV_STAMPED, POS
 DISTROS = ("humble", "jazzy")
 
 _CDR_HEADERS = (b"\x00\x01\x00\x00", b"\x00\x00\x00\x00")  # little / big endian plain CDR
-_MAX_TRAILING_BYTES = 8  # alignment padding some CDR writers leave after the last field
 _MAX_COMMAND = 50.0  # |v| m/s, |omega| rad/s beyond any ground robot: random bytes, not a command
 
 
@@ -82,13 +82,9 @@ def decode(msgtype: str, payload: bytes, distro: str = "humble"):
     if len(payload) < 4 or bytes(payload[:4]) not in _CDR_HEADERS:
         raise MalformedMessageError(f"{msgtype}: {len(payload)} bytes without a CDR encapsulation header")
     try:
-        message = store.deserialize_cdr(payload, msgtype)
-        length = len(store.serialize_cdr(message, msgtype))
-    except Exception as exc:  # rosbags raises struct/index/value/unicode errors on bad bytes
+        return store.deserialize_cdr(payload, msgtype)
+    except Exception as exc:  # rosbags raises its SerdeError, struct/index/value/unicode errors on bad bytes
         raise MalformedMessageError(f"{msgtype}: cannot decode {len(payload)} bytes ({type(exc).__name__}: {exc})") from None
-    if not 0 <= len(payload) - length < _MAX_TRAILING_BYTES:
-        raise MalformedMessageError(f"{msgtype}: {len(payload)} bytes, a message of this type re-encodes to {length}")
-    return message
 
 
 def encode(msgtype: str, message, distro: str = "humble") -> bytes:
