@@ -1,0 +1,137 @@
+"""LiDAR-IMU calibration against the simulator's truth (issue 11 targets), printed as a table.
+
+1. `calibration` scenario (hill, spins, figure-eights), five seeds, IMU clock offsets -20..+20 ms:
+   rotation <= 0.1 deg, translation <= 1 cm on the excited axes, time offset <= 1 ms; spread over seeds.
+2. Planar orchard rows, no /tf_static: IMU turned 90 deg in yaw, and mounted upside down:
+   rotation <= 0.5 deg, offset <= 2 ms, the axes planar driving cannot excite reported unobservable.
+3. End to end: orchard-odometry with the calibration vs with the true extrinsics, same bag: ATE within 10 %.
+4. Speed: a 5-minute recording in under a minute (wall and CPU, 2 cores), with the LiDAR-only
+   odometry's share (the peer inside the same run: the rest is the calibration's own cost).
+No ROS peer (LI-Init, lidar_align) runs here: they need a ROS installation.
+
+    .venv/bin/python benchmarks/calibration.py [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# this file's folder comes first on sys.path and its name would hide the calibration package
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+import numpy as np
+import yaml
+from scipy.spatial.transform import Rotation
+
+OFFSETS_S = [-0.020, -0.011, 0.004, 0.013, 0.020]
+UPSIDE_DOWN = [np.pi, 0.0, np.pi / 2]
+YAW_90 = [0.0, 0.0, np.pi / 2]
+
+
+def truth(folder: Path) -> tuple[np.ndarray, float]:
+    world = yaml.safe_load((folder / "world.yaml").read_text())
+    cfg = yaml.safe_load((folder / "config.yaml").read_text())
+    ext = world["extrinsics"]
+    T = np.linalg.inv(np.array(ext["T_base_lidar_link"])) @ np.array(ext["T_base_imu_link"])
+    return T, -float(cfg["imu"]["time_offset_s"])  # the calibration's offset is added to IMU stamps
+
+
+def errors(result, folder: Path) -> dict:
+    T_true, offset_true = truth(folder)
+    T = result.estimate.T_lidar_imu
+    sigma = result.summary["sigma"]["translation_m"]
+    excited = [i for i, s in enumerate(sigma) if s != "unobservable"]
+    dp = T[:3, 3] - T_true[:3, 3]
+    return {"rotation_deg": float(np.degrees(np.linalg.norm(Rotation.from_matrix(T[:3, :3].T @ T_true[:3, :3]).as_rotvec()))),
+            "translation_excited_m": float(np.max(np.abs(dp[excited]))) if excited else float("nan"),
+            "translation_err_m": dp.round(4).tolist(), "offset_ms": 1e3 * (result.estimate.time_offset_s - offset_true),
+            "unobservable": sorted(result.summary["unobservable"]), "sigma": result.summary["sigma"],
+            "wall_s": result.summary["wall_s"]}
+
+
+def run_seeds(quick: bool) -> None:
+    from calibration.pipeline import calibrate
+    from datasets.sim import cached_run
+
+    print("\n1. calibration scenario (145 s), five seeds")
+    rows = []
+    for seed, offset in enumerate(OFFSETS_S[:2] if quick else OFFSETS_S):
+        folder = cached_run("calibration", None, seed, imu={"time_offset_s": offset})
+        e = errors(calibrate(folder / "bag"), folder)
+        rows.append(e)
+        print(f"  seed {seed} offset {offset * 1e3:+.0f} ms: rotation {e['rotation_deg']:.3f} deg, translation (excited axes) "
+              f"{100 * e['translation_excited_m']:.2f} cm {e['translation_err_m']}, offset {e['offset_ms']:+.2f} ms, "
+              f"unobservable {e['unobservable']}, sigma {e['sigma']}, {e['wall_s']:.0f} s", flush=True)
+    for key, target in (("rotation_deg", 0.1), ("translation_excited_m", 0.01), ("offset_ms", 1.0)):
+        v = np.abs([r[key] for r in rows])
+        print(f"  {key}: max {v.max():.4f} mean {v.mean():.4f} spread (std over seeds) {np.std([r[key] for r in rows]):.4f} "
+              f"target <= {target} -> {'met' if v.max() <= target else 'NOT met'}")
+
+
+def run_planar() -> None:
+    from calibration.pipeline import calibrate
+    from datasets.sim import cached_run
+
+    print("\n2. planar orchard rows (175 s), no /tf_static")
+    for name, rpy, offset in (("yaw90", YAW_90, 0.009), ("upside-down", UPSIDE_DOWN, -0.014)):
+        folder = cached_run("orchard-rows", None, 1, tf_static={"mode": "omit"}, mount={"imu_in_lidar_rpy_rad": rpy},
+                            imu={"time_offset_s": offset})
+        e = errors(calibrate(folder / "bag"), folder)
+        ok = e["rotation_deg"] <= 0.5 and abs(e["offset_ms"]) <= 2.0 and "translation_z" in e["unobservable"]
+        print(f"  {name}: rotation {e['rotation_deg']:.3f} deg, offset {e['offset_ms']:+.2f} ms, unobservable {e['unobservable']}, "
+              f"translation err {e['translation_err_m']}, sigma {e['sigma']} -> {'met' if ok else 'NOT met'}", flush=True)
+
+
+def run_end_to_end() -> None:
+    from calibration.pipeline import calibrate
+    from datasets.sim import cached_run
+    from slam.pipeline import run_odometry
+
+    print("\n3. end to end: orchard-odometry with the calibration vs the true extrinsics (calibration seed 0)")
+    folder = cached_run("calibration", None, 0, imu={"time_offset_s": OFFSETS_S[0]})
+    gt = folder / "ground_truth.tum"
+    with tempfile.TemporaryDirectory() as tmp:
+        calibrate(folder / "bag", Path(tmp))
+        # the true offset is applied with the true extrinsics too, so that only the estimate differs
+        T_true, offset_true = truth(folder)
+        true_file = Path(tmp) / "true.yaml"
+        q = Rotation.from_matrix(T_true[:3, :3]).as_quat()
+        true_file.write_text(yaml.safe_dump({"T_lidar_imu": {"xyz": T_true[:3, 3].tolist(), "q_xyzw": q.tolist()},
+                                             "time_offset_s": offset_true}))
+        ate_true = run_odometry(folder / "bag", None, ground_truth=gt, calibration=true_file).summary["ate_rmse_m"]
+        ate_cal = run_odometry(folder / "bag", None, ground_truth=gt, calibration=Path(tmp) / "calibration.yaml").summary["ate_rmse_m"]
+    print(f"  ATE true extrinsics {ate_true:.4f} m, calibrated {ate_cal:.4f} m, ratio {ate_cal / ate_true:.3f} "
+          f"(target <= 1.10) -> {'met' if ate_cal <= 1.1 * ate_true else 'NOT met'}", flush=True)
+
+
+def run_speed() -> None:
+    from calibration.pipeline import calibrate
+    from datasets.sim import cached_run
+
+    print("\n4. speed: a 5-minute recording")
+    folder = cached_run("calibration", 300.0, 5, trajectory={"excitation_loops": 7}, imu={"time_offset_s": 0.007})
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    result = calibrate(folder / "bag")
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    odo = result.summary["lidar_odometry"]["wall_s"]
+    print(f"  {result.summary['duration_s']:.0f} s recording: {wall:.1f} s wall, {cpu:.1f} s CPU; LiDAR-only odometry "
+          f"{odo:.1f} s ({odo / wall:.2f} of it), estimation {wall - odo:.1f} s; target < 60 s -> {'met' if wall < 60 else 'NOT met'}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="two seeds, no planar/end-to-end/speed")
+    parser.add_argument("--only", choices=("seeds", "planar", "e2e", "speed"), help="run one part")
+    args = parser.parse_args()
+    parts = {"seeds": lambda: run_seeds(args.quick), "planar": run_planar, "e2e": run_end_to_end, "speed": run_speed}
+    for name, part in parts.items():
+        if args.only in (None, name) and not (args.quick and name != "seeds"):
+            part()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,49 @@
+"""Calibration settings; the defaults document what a ground robot's recording supports.
+
+The thresholds turn the information of the data into words: a quantity whose 1-sigma exceeds its
+`*_unobservable_*` limit is reported "unobservable" and keeps its prior.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from datasets.config import require
+from slam.config import OdometryConfig
+
+
+def lidar_only_odometry() -> OdometryConfig:
+    """The project's registration without the IMU (the IMU is what is being calibrated) and without
+    wheel odometry (its frame is the base, not the LiDAR). Every sweep is deskewed again with its
+    registered motion: the constant-velocity guess lags in the spin starts and stops that carry the
+    time offset (30 s calibration bag: 22 ms offset error without, 7 ms with)."""
+    cfg = OdometryConfig(use_imu=False, use_wheel_odometry=False)
+    cfg.scan.redeskew_m = 0.0
+    return cfg
+
+
+@dataclass
+class CalibrationConfig:
+    max_time_offset_s: float = 0.2          # cross-correlation searches +-this
+    accel_window_s: float = 1.0             # half-width of the position second differences (lever arm):
+    # the signal grows with it, LiDAR position jitter shrinks with it (145 s figure-eights: 0.5 s -> 9 cm, 1.0 s -> 1 cm)
+    substeps_per_imu_sample: float = 2.0    # gyro integration: sub-steps per IMU period (linear interpolation)
+    robust_scale: float = 3.0               # residuals beyond this many sigma are down-weighted (soft L1)
+    rotation_unobservable_deg: float = 0.5  # 1-sigma above this: "unobservable"
+    translation_unobservable_m: float = 0.03
+    time_offset_unobservable_s: float = 0.005
+    min_rotation_deg: float = 20.0          # less total rotation than this: too little motion for anything
+    min_scans: int = 20
+    min_imu_coverage: float = 0.95          # IMU span / LiDAR span below this: refused
+    odometry: OdometryConfig = field(default_factory=lidar_only_odometry)
+
+    def __post_init__(self):
+        require(self.max_time_offset_s > 0, "max_time_offset_s must be positive")
+        require(self.accel_window_s > 0, "accel_window_s must be positive")
+        require(self.substeps_per_imu_sample >= 1, "substeps_per_imu_sample must be >= 1")
+        require(self.robust_scale > 0, "robust_scale must be positive")
+        for name in ("rotation_unobservable_deg", "translation_unobservable_m", "time_offset_unobservable_s",
+                     "min_rotation_deg"):
+            require(getattr(self, name) > 0, f"{name} must be positive")
+        require(self.min_scans >= 3, "min_scans must be >= 3")
+        require(0 < self.min_imu_coverage <= 1, "min_imu_coverage must lie in (0, 1]")

@@ -1,0 +1,23 @@
+"""Exception types of the calibration layer (one per failure mode the command reports)."""
+
+from datasets.errors import OrchardError
+
+
+class CalibrationError(OrchardError):
+    """The calibration cannot run on the given input."""
+
+
+class MissingTopicError(CalibrationError):
+    """The recording has no IMU or no LiDAR topic."""
+
+
+class TooLittleMotionError(CalibrationError):
+    """The recording does not move enough to determine anything."""
+
+
+class ImuCoverageError(CalibrationError):
+    """The IMU covers less of the recording than the LiDAR does."""
+
+
+class InitialGuessError(CalibrationError):
+    """The `--initial-guess` is malformed or its rotation is not a rotation."""

@@ -1,0 +1,146 @@
+"""`estimate`: the IMU's extrinsic and clock offset from an IMU stream and the other sensor's poses.
+
+1. Enough motion?  2. Coarse time offset (angular-rate magnitudes).  3. Hand-eye rotation with
+gyro bias and the time offset refined jointly.  4. The rotation the gyro leaves free (planar
+drives) found from the accelerations.  5. Joint refinement with lever arm, accelerometer bias
+and gravity.  6. Observability; directions the data does not determine go back to the prior and
+the rest is solved again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calibration.config import CalibrationConfig
+from calibration.errors import TooLittleMotionError
+from calibration.joint import N_PARAMS, Joint, yaw_search
+from calibration.observability import DRIVE, N_FULL, Observability, analyse
+from calibration.rotation import HandEye, RotationFit
+from calibration.streams import ImuStream, PoseStream, log_so3
+from calibration.time_offset import coarse_time_offset
+from calibration.translation import LeverArmWindows
+from datasets.transforms import make_T
+
+GRAVITY_MPS2 = 9.80665
+WEAK_PRIOR_SIGMA = np.array([0.5] * 3 + [1.0] * 3 + [1.0] * 3 + [1.0] * 2)  # keeps unseen directions put
+
+
+@dataclass
+class Estimate:
+    T_lidar_imu: np.ndarray          # (4, 4)
+    time_offset_s: float             # added to IMU stamps
+    gyro_bias_radps: np.ndarray
+    accel_bias_mps2: np.ndarray
+    gravity_mps2: np.ndarray         # in the pose stream's world frame
+    observability: Observability
+    coarse_offset_s: float
+    coarse_correlation: float
+    rotation_fit: RotationFit
+    sigma_gyro_rad: float
+    sigma_accel_mps: float
+    windows: int
+    increments: int
+    yaw_searched: bool
+    kept_prior: list
+    increment_t_s: np.ndarray        # (K,) midpoints of the hand-eye increments
+
+
+def motion_amount(poses: PoseStream) -> tuple[float, float]:
+    """Total rotation (deg) and path length (m) of the pose stream."""
+    rotvec, _ = poses.rate_increments()
+    return float(np.degrees(np.linalg.norm(rotvec, axis=1).sum())), float(np.linalg.norm(np.diff(poses.p_world_sensor, axis=0), axis=1).sum())
+
+
+def check_motion(poses: PoseStream, config: CalibrationConfig) -> None:
+    turned, travelled = motion_amount(poses)
+    if len(poses.t_s) < config.min_scans or turned < config.min_rotation_deg:
+        drive = "; ".join([DRIVE[("rotation", "z")], DRIVE[("rotation", "y")], DRIVE[("rotation", "x")]])
+        raise TooLittleMotionError(
+            f"too little motion for anything: {len(poses.t_s)} poses over {poses.duration_s:.1f} s, {turned:.1f} deg of rotation, "
+            f"{travelled:.1f} m of travel (needs >= {config.min_scans} poses and >= {config.min_rotation_deg:g} deg of rotation); "
+            f"drive: {drive}")
+
+
+def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: CalibrationConfig) -> Estimate:
+    """poses: the other sensor's T_world_sensor; imu on its own clock; T_prior (4, 4) T_lidar_imu prior."""
+    # 1. Enough motion, 2. coarse offset
+    check_motion(poses, config)
+    d0, corr, _, _ = coarse_time_offset(poses, imu, config.max_time_offset_s)
+
+    # 3. Hand-eye rotation, gyro bias, time offset
+    he = HandEye(poses, imu, config.substeps_per_imu_sample, config.max_time_offset_s)
+    R_prior = T_prior[:3, :3]
+    rot = he.fit(he.initial_rotation(R_prior, d0), d0, config.robust_scale)
+    imu_dR = he.imu_increments(rot.gyro_bias_radps, rot.time_offset_s)
+
+    # 4. The rotation the gyro leaves free, from the accelerations
+    windows = LeverArmWindows(poses, imu, rot.gyro_bias_radps, rot.time_offset_s, config.accel_window_s,
+                              config.substeps_per_imu_sample)
+    Hg = rot.jacobian.T @ rot.jacobian
+    cov_phi = np.linalg.pinv(Hg)[:3, :3]
+    w, V = np.linalg.eigh(cov_phi)
+    R0 = rot.R_lidar_imu
+    searched = bool(np.sqrt(max(w[-1], 0)) > np.radians(config.rotation_unobservable_deg) and len(windows) > 10)
+    if searched:
+        R0 = yaw_search(windows, R0, V[:, -1])
+
+    # 5. Joint refinement
+    p, ba, g, _ = windows.linear_solve(R0)
+    joint = Joint(windows, he.poses_dR, imu_dR, R0, g, GRAVITY_MPS2, rot.sigma_rad)
+    prior_x = _prior_x(joint, R0, R_prior, T_prior[:3, 3])
+    x0 = np.r_[np.zeros(3), p, ba, 0.0, 0.0]
+    fit = joint.fit(x0, np.eye(N_PARAMS), config.robust_scale, prior_x, WEAK_PRIOR_SIGMA)
+
+    # 6. Observability; unobservable directions back to the prior, the rest solved again
+    obs = analyse(_information(rot, fit), fit.R_lidar_imu, config)
+    kept = []
+    if obs.rotation.unobservable_dirs.size or obs.translation.unobservable_dirs.size:
+        x_start, free = _hold_at_prior(fit.x, prior_x, fit.R_lidar_imu, obs)
+        fit = joint.fit(x_start, free, config.robust_scale)
+        kept = [f"rotation {a}" for a in obs.rotation.unobservable_axes] + [f"translation {a}" for a in obs.translation.unobservable_axes]
+    return Estimate(make_T(fit.R_lidar_imu, fit.p_m), rot.time_offset_s, rot.gyro_bias_radps, fit.accel_bias_mps2,
+                    fit.gravity_mps2, obs, d0, corr, rot, rot.sigma_rad, fit.sigma_accel_mps, len(windows),
+                    len(he.t0), searched, kept, 0.5 * (he.t0 + he.t1))
+
+
+def _prior_x(joint: Joint, R0: np.ndarray, R_prior: np.ndarray, p_prior: np.ndarray) -> np.ndarray:
+    x = np.zeros(N_PARAMS)
+    x[:3] = log_so3(R0.T @ R_prior)
+    x[3:6] = p_prior
+    return x
+
+
+def _information(rot: RotationFit, fit) -> np.ndarray:
+    """(15, 15) in (phi, b_g, d, p, b_a, gravity): the gyro fit's and the accelerations' information."""
+    H = np.zeros((N_FULL, N_FULL))
+    H[:7, :7] += rot.jacobian.T @ rot.jacobian
+    idx = np.r_[0:3, 7:15]
+    H[np.ix_(idx, idx)] += fit.jacobian_accel.T @ fit.jacobian_accel
+    return H
+
+
+def _hold_at_prior(x: np.ndarray, prior_x: np.ndarray, R_fit: np.ndarray, obs: Observability):
+    """Start at the fit with its unobservable directions set to the prior's; a basis of the rest."""
+    x = x.copy()
+    cols = []
+    # rotation: directions are in the LiDAR frame; phi is in the IMU frame of R0
+    U_rot = obs.rotation.unobservable_dirs
+    U_phi = (R_fit.T @ U_rot) if U_rot.size else np.zeros((3, 0))
+    P_rot = np.eye(3) - U_phi @ U_phi.T
+    x[:3] = P_rot @ x[:3] + (np.eye(3) - P_rot) @ prior_x[:3]
+    U_p = obs.translation.unobservable_dirs
+    P_p = np.eye(3) - U_p @ U_p.T if U_p.size else np.eye(3)
+    x[3:6] = P_p @ x[3:6] + (np.eye(3) - P_p) @ prior_x[3:6]
+    for P, offset in ((P_rot, 0), (P_p, 3)):
+        w, V = np.linalg.eigh(P)
+        for i in np.flatnonzero(w > 0.5):
+            col = np.zeros(N_PARAMS)
+            col[offset:offset + 3] = V[:, i]
+            cols.append(col)
+    for i in range(6, N_PARAMS):
+        col = np.zeros(N_PARAMS)
+        col[i] = 1.0
+        cols.append(col)
+    return x, np.column_stack(cols)

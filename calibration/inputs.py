@@ -1,0 +1,203 @@
+"""What a calibration reads: the IMU (a bag topic or a EuRoC folder), the other sensor's poses
+(LiDAR-only odometry of the bag, or a TUM trajectory) and the prior extrinsic (`--initial-guess`,
+the bag's /tf_static, or a URDF).
+
+Everything is checked up front, with one-line errors: no IMU or LiDAR topic, IMU coverage shorter
+than the other sensor's, an initial guess that is not a rotation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from calibration.config import CalibrationConfig
+from calibration.errors import ImuCoverageError, InitialGuessError, MissingTopicError
+from calibration.streams import ImuStream, PoseStream
+from datasets.errors import DatasetError
+from datasets.records import Trajectory
+from datasets.transforms import from_xyz_quat_xyzw
+
+
+@dataclass(frozen=True)
+class Prior:
+    """T_lidar_imu (4, 4) to keep where the data says nothing; source names where it came from."""
+
+    T_lidar_imu: np.ndarray
+    source: str
+
+
+@dataclass
+class Inputs:
+    """imu, poses on a common epoch (ns); T_base_lidar (4, 4) when the base frame is known."""
+
+    imu: ImuStream
+    poses: PoseStream
+    epoch_ns: int
+    prior: Prior
+    lidar_frame: str
+    imu_frame: str
+    topics: dict
+    base_frame: str | None = None
+    T_base_lidar: np.ndarray | None = None
+    odometry_summary: dict | None = None
+
+
+def parse_initial_guess(text: str) -> np.ndarray:
+    """'x,y,z,qx,qy,qz,qw' -> T_lidar_imu (4, 4); a quaternion off unit norm is not a rotation."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 7 or not np.all(np.isfinite(values)):
+        raise InitialGuessError(f"initial guess must be 'x,y,z,qx,qy,qz,qw' (7 numbers), got '{text}'")
+    norm = float(np.linalg.norm(values[3:]))
+    if abs(norm - 1.0) > 1e-3:
+        raise InitialGuessError(f"initial guess is not a rotation: quaternion (qx,qy,qz,qw) has norm {norm:.6f}, not 1")
+    return from_xyz_quat_xyzw(values[:3], np.asarray(values[3:]) / norm)
+
+
+def is_euroc(path: Path) -> bool:
+    return Path(path).is_dir() and any((Path(path) / sub / "imu0" / "data.csv").is_file() for sub in ("mav0", "."))
+
+
+def check_coverage(imu: ImuStream, poses: PoseStream, imu_name: str, pose_name: str, minimum: float) -> None:
+    lo, hi = max(imu.t_s[0], poses.t_s[0]), min(imu.t_s[-1], poses.t_s[-1])
+    span = poses.duration_s
+    share = max(hi - lo, 0.0) / span if span > 0 else 0.0
+    if share < minimum:
+        raise ImuCoverageError(f"the IMU on {imu_name} covers {max(hi - lo, 0.0):.1f} s of the {span:.1f} s of {pose_name} "
+                               f"({100 * share:.0f} %, needs {100 * minimum:.0f} %): record the IMU for the whole drive")
+
+
+def crop_to(poses: PoseStream, imu: ImuStream) -> PoseStream:
+    """A given trajectory (motion capture, GNSS/INS) may outlast the IMU: only the overlap counts."""
+    keep = (poses.t_s >= imu.t_s[0]) & (poses.t_s <= imu.t_s[-1])
+    return PoseStream(poses.t_s[keep], poses.R_world_sensor[keep], poses.p_world_sensor[keep], poses.frame)
+
+
+def pose_stream(traj: Trajectory, epoch_ns: int) -> PoseStream:
+    t = (traj.stamps_ns - epoch_ns) * 1e-9
+    return PoseStream(t, traj.poses[:, :3, :3].copy(), traj.poses[:, :3, 3].copy(), traj.body)
+
+
+def imu_stream(stamps_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray, epoch_ns: int, frame: str) -> ImuStream:
+    return ImuStream((np.asarray(stamps_ns, np.int64) - epoch_ns) * 1e-9, np.asarray(gyro, float),
+                     np.asarray(accel, float), frame)
+
+
+def _read_bag_imu(reader, topic: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
+    stamps, gyro, accel, frame = [], [], [], None
+    for _, s in reader.records([topic]):
+        stamps.append(s.stamp_ns)
+        gyro.append(s.gyro)
+        accel.append(s.accel)
+        frame = frame or s.frame
+    stamps = np.asarray(stamps, np.int64)
+    order = np.argsort(stamps, kind="stable")
+    keep = np.r_[True, np.diff(stamps[order]) > 0]
+    order = order[keep]
+    return stamps[order], np.asarray(gyro)[order], np.asarray(accel)[order], frame
+
+
+def load(source, config: CalibrationConfig, lidar_topic: str | None = None, imu_topic: str | None = None,
+         trajectory=None, initial_guess: str | None = None, base_frame: str | None = None,
+         progress=None) -> Inputs:
+    """Read the IMU, the poses and the prior of `source` (a bag, or a EuRoC folder with `trajectory`)."""
+    from datasets.trajectory_io import read_tum
+
+    guess = parse_initial_guess(initial_guess) if initial_guess is not None else None
+    source = Path(source)
+    traj = None
+    if trajectory is not None:
+        traj = trajectory if isinstance(trajectory, Trajectory) else read_tum(trajectory, default_body="sensor")
+    if is_euroc(source):
+        from datasets.euroc import read_imu
+
+        if traj is None:
+            raise MissingTopicError(f"{source}: a EuRoC folder has no LiDAR; give the other sensor's poses with --trajectory FILE.tum")
+        series = read_imu(source)
+        epoch = int(min(series.stamps_ns[0], traj.stamps_ns[0]))
+        imu = imu_stream(series.stamps_ns, series.gyro_radps, series.accel_mps2, epoch, series.frame)
+        poses = crop_to(pose_stream(traj, epoch), imu)
+        prior = Prior(guess, "--initial-guess") if guess is not None else Prior(np.eye(4), "none (identity)")
+        return Inputs(imu, poses, epoch, prior, traj.body, series.frame, {"imu": "imu0/data.csv", "poses": str(trajectory)})
+    return _load_bag(source, config, lidar_topic, imu_topic, traj, trajectory, guess, base_frame, progress)
+
+
+def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, guess, base_frame, progress) -> Inputs:
+    from datasets.bags import BagReader
+
+    with BagReader(bag) as reader:
+        imu_name = reader.find_topic("imu", imu_topic)
+        if imu_name is None:
+            raise MissingTopicError(f"no IMU (sensor_msgs/Imu) topic in {bag} (topics: {', '.join(sorted(reader.topics)) or 'none'})")
+        lidar_name = None
+        if traj is None:
+            lidar_name = reader.find_topic("lidar", lidar_topic)
+            if lidar_name is None:
+                raise MissingTopicError(f"no LiDAR (PointCloud2) topic in {bag} (topics: {', '.join(sorted(reader.topics)) or 'none'}); "
+                                        "give the other sensor's poses with --trajectory FILE.tum")
+        stamps, gyro, accel, imu_frame = _read_bag_imu(reader, imu_name)
+        if len(stamps) < 2:
+            raise ImuCoverageError(f"the IMU on {imu_name} has {len(stamps)} message(s) in {bag}: record the IMU for the whole drive")
+        tf = reader.static_transforms()
+        if lidar_name is not None:
+            spans = reader.time_spans_ns()
+            lo, hi = spans[lidar_name]
+            epoch = int(min(stamps[0], lo))
+            probe = PoseStream((np.array([lo, hi]) - epoch) * 1e-9, np.zeros((2, 3, 3)), np.zeros((2, 3)))
+            check_coverage(imu_stream(stamps, gyro, accel, epoch, imu_frame), probe, imu_name, lidar_name, config.min_imu_coverage)
+    odometry_summary = None
+    if traj is None:
+        from slam.pipeline import run_odometry
+
+        result = run_odometry(bag, None, config.odometry, lidar_topic=lidar_name, T_base_lidar=np.eye(4), progress=progress)
+        traj = result.trajectory
+        lidar_frame = _first_scan_frame(bag, lidar_name)
+        odometry_summary = {k: result.summary[k] for k in ("scans", "length_m", "duration_s", "wall_s", "degenerate_scans")}
+    else:
+        lidar_frame = traj.body
+    epoch = int(min(stamps[0], traj.stamps_ns[0]))
+    imu = imu_stream(stamps, gyro, accel, epoch, imu_frame)
+    poses = pose_stream(traj, epoch)
+    if lidar_name is None:
+        poses = crop_to(poses, imu)
+    else:
+        check_coverage(imu, poses, imu_name, lidar_name, config.min_imu_coverage)
+    prior = _prior(guess, tf, lidar_frame, imu_frame, config)
+    base = base_frame or ("base_link" if tf.has("base_link") else None)
+    T_base_lidar = None
+    if base is not None and tf.has(base) and tf.has(lidar_frame):
+        T_base_lidar = tf.lookup(base, lidar_frame)
+    return Inputs(imu, poses, epoch, prior, lidar_frame, imu_frame, {"imu": imu_name, "lidar": lidar_name},
+                  base if T_base_lidar is not None else None, T_base_lidar, odometry_summary)
+
+
+def _first_scan_frame(bag: Path, topic: str) -> str:
+    from datasets.bags import BagReader
+
+    with BagReader(bag) as reader:
+        for _, scan in reader.records([topic]):
+            return scan.frame
+    return "lidar_link"
+
+
+def _prior(guess, tf, lidar_frame: str, imu_frame: str, config) -> Prior:
+    if guess is not None:
+        return Prior(guess, "--initial-guess")
+    if tf.has(lidar_frame) and tf.has(imu_frame):
+        try:
+            return Prior(tf.lookup(lidar_frame, imu_frame), "/tf_static")
+        except DatasetError:  # disconnected trees: no prior from them
+            pass
+    urdf = config.odometry.urdf
+    if urdf:
+        from slam.extrinsics import urdf_tree
+
+        tree = urdf_tree(urdf)
+        if tree.has(lidar_frame) and tree.has(imu_frame):
+            return Prior(tree.lookup(lidar_frame, imu_frame), f"urdf {urdf}")
+    return Prior(np.eye(4), "none (identity)")

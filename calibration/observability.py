@@ -1,0 +1,140 @@
+"""What the recording determines: per-axis excitation, 1-sigma or "unobservable" with the reason,
+and the motion checklist for what is missing.
+
+The information of the stacked (whitened) residuals is H = J^T J over (phi (3), b_g (3), d (1),
+p (3), b_a (3), gravity (2)); its inverse gives the covariance. Rotation and lever arm are judged
+by the eigen-decomposition of their marginal covariance (LiDAR frame): an eigen-direction whose
+1-sigma exceeds the config's limit is unobservable, and so is an axis that lies mostly (> 50 %)
+in such directions. Those directions keep the prior.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from calibration.config import CalibrationConfig
+
+AXES = ("x", "y", "z")
+SLICES = {"rotation": slice(0, 3), "gyro_bias": slice(3, 6), "time_offset": slice(6, 7), "translation": slice(7, 10),
+          "accel_bias": slice(10, 13), "gravity": slice(13, 15)}
+N_FULL = 15
+
+DRIVE = {
+    ("rotation", "x"): "roll it: drive across a side slope, put one side over a kerb",
+    ("rotation", "y"): "pitch it: drive up and down a slope, over a kerb",
+    ("rotation", "z"): "turn it: turns in place both ways, figure-eights",
+    ("translation", "x"): "turns in place both ways and pitching over a kerb (x needs yaw or pitch rotation)",
+    ("translation", "y"): "turns in place both ways and rolling on a side slope (y needs yaw or roll rotation)",
+    ("translation", "z"): "pitching over a kerb, turns on a slope (z needs roll or pitch rotation)",
+    ("time_offset", "-"): "sharp starts and stops of turns (changes of turn rate)",
+}
+REASON = {
+    ("rotation", "x"): "too little rotation about the other axes to fix it (the gyro sees the turns, the accelerometer too few accelerations)",
+    ("rotation", "y"): "too little rotation about the other axes to fix it (the gyro sees the turns, the accelerometer too few accelerations)",
+    ("rotation", "z"): "the motion turns about one axis only and accelerates too little to fix the rotation about it",
+    ("translation", "x"): "too little rotation about y and z: the lever arm along x leaves no trace",
+    ("translation", "y"): "too little rotation about x and z: the lever arm along y leaves no trace",
+    ("translation", "z"): "planar motion (rotation about the vertical only) leaves the vertical lever arm without effect",
+    ("time_offset", "-"): "the turn rate hardly changes, so a shift in time changes nothing",
+}
+
+
+@dataclass(frozen=True)
+class Block:
+    """One vector quantity: sigma per axis (nan where unobservable), unobservable axes, the
+    unobservable eigen-directions (3, m) and the marginal information's eigenvalues (3,)."""
+
+    sigma: np.ndarray
+    unobservable_axes: tuple[str, ...]
+    unobservable_dirs: np.ndarray
+    eigenvalues: np.ndarray
+
+
+def covariance(H: np.ndarray) -> np.ndarray:
+    """Pseudo-inverse of a symmetric information matrix (directions without information -> huge)."""
+    w, V = np.linalg.eigh(0.5 * (H + H.T))
+    floor = max(w.max(), 1.0) * 1e-14
+    return (V / np.maximum(w, floor)) @ V.T
+
+
+def block(cov3: np.ndarray, limit: float) -> Block:
+    w, V = np.linalg.eigh(0.5 * (cov3 + cov3.T))
+    weak = np.sqrt(np.maximum(w, 0)) > limit
+    dirs = V[:, weak]
+    share = (dirs**2).sum(axis=1) if dirs.size else np.zeros(3)
+    unobs = tuple(a for a, s in zip(AXES, share) if s > 0.5)
+    sigma = np.sqrt(np.maximum(np.diag(cov3), 0))
+    if dirs.size:  # the observable part's sigma, once the weak directions are held at the prior
+        P = np.eye(3) - dirs @ dirs.T
+        sigma = np.sqrt(np.maximum(np.diag(P @ cov3 @ P), 0))
+    sigma = np.array([np.nan if a in unobs else s for a, s in zip(AXES, sigma)])
+    return Block(sigma, unobs, dirs, np.sort(1.0 / np.maximum(w, 1e-300)))
+
+
+@dataclass
+class Observability:
+    rotation: Block           # LiDAR frame, radians
+    translation: Block        # LiDAR frame, metres
+    time_offset_sigma_s: float
+    time_offset_observable: bool
+    cov: np.ndarray           # (15, 15)
+    rotation_cov: np.ndarray  # (3, 3) LiDAR frame, rad^2
+
+    def sigma_yaml(self) -> dict:
+        def fmt(values, scale, digits):
+            return [("unobservable" if not np.isfinite(v) else round(float(v) * scale, digits)) for v in values]
+
+        return {"rotation_deg": fmt(self.rotation.sigma, 180 / np.pi, 4),
+                "translation_m": fmt(self.translation.sigma, 1.0, 4),
+                "time_offset_s": round(self.time_offset_sigma_s, 6) if self.time_offset_observable else "unobservable"}
+
+    def missing(self) -> list[tuple[str, str]]:
+        out = [("rotation", a) for a in self.rotation.unobservable_axes]
+        out += [("translation", a) for a in self.translation.unobservable_axes]
+        if not self.time_offset_observable:
+            out.append(("time_offset", "-"))
+        return out
+
+    def reasons(self) -> dict:
+        return {f"{q}_{a}" if a != "-" else q: REASON[(q, a)] for q, a in self.missing()}
+
+    def checklist(self) -> list[str]:
+        return list(dict.fromkeys(DRIVE[m] for m in self.missing()))
+
+    def excitation(self, config: CalibrationConfig) -> dict:
+        """Per axis: information (1/sigma^2 in deg or m), sigma, status, and what to drive when low."""
+        out: dict = {}
+        for name, blk, scale, limit in (("rotation", self.rotation, 180 / np.pi, config.rotation_unobservable_deg),
+                                        ("translation", self.translation, 1.0, config.translation_unobservable_m)):
+            cov3 = self.rotation_cov if name == "rotation" else self.cov[SLICES[name], SLICES[name]]
+            sig_all = np.sqrt(np.maximum(np.diag(cov3), 0)) * scale
+            axes = {}
+            for i, a in enumerate(AXES):
+                low = a in blk.unobservable_axes
+                entry = {"information": float(1.0 / max(sig_all[i], 1e-12) ** 2), "sigma": float(sig_all[i]),
+                         "status": "low" if low else "ok"}
+                if low:
+                    entry["drive"] = DRIVE[(name, a)]
+                axes[a] = entry
+            axes["eigenvalues"] = [float(v / scale**2) for v in blk.eigenvalues]
+            axes["unit"] = "deg" if name == "rotation" else "m"
+            out[name] = axes
+        entry = {"sigma_s": self.time_offset_sigma_s, "status": "ok" if self.time_offset_observable else "low"}
+        if not self.time_offset_observable:
+            entry["drive"] = DRIVE[("time_offset", "-")]
+        out["time_offset"] = entry
+        return out
+
+
+def analyse(H: np.ndarray, R_lidar_imu: np.ndarray, config: CalibrationConfig) -> Observability:
+    """H (15, 15) information in (phi_imu, b_g, d, p, b_a, gravity); rotation reported in the LiDAR frame."""
+    cov = covariance(H)
+    rot_imu = cov[SLICES["rotation"], SLICES["rotation"]]
+    rot = R_lidar_imu @ rot_imu @ R_lidar_imu.T
+    obs = Observability(block(rot, np.radians(config.rotation_unobservable_deg)),
+                        block(cov[SLICES["translation"], SLICES["translation"]], config.translation_unobservable_m),
+                        float(np.sqrt(max(cov[6, 6], 0))), bool(np.sqrt(max(cov[6, 6], 0)) <= config.time_offset_unobservable_s),
+                        cov, rot)
+    return obs

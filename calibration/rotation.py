@@ -1,0 +1,158 @@
+"""Rotation, gyro bias and time offset by hand-eye on rotation increments.
+
+Between two poses k, k+1 of the other sensor its rotation increment dR_L equals the IMU's, seen
+through the extrinsic: dR_L = R_LI dR_I(b_g, d) R_LI^T, where dR_I integrates the gyro minus its
+bias b_g over the interval shifted by the time offset d (`gyro.py`). The start is a Wahba
+(SVD) solution on the increments' rotation vectors with the prior mixed in at a small weight,
+so that directions the motion leaves free stay at the prior; then robust (soft-L1) least
+squares on all seven unknowns. The rotation is perturbed on the right, R_LI Exp(phi), phi in
+the IMU frame.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from calibration.gyro import integrate, substeps_for
+from calibration.streams import ImuStream, PoseStream, log_so3
+from datasets.transforms import exp_so3
+
+
+@dataclass(frozen=True)
+class RotationFit:
+    """R_lidar_imu (3, 3), gyro_bias_radps (3,), time_offset_s; jacobian (3K, 7) of the whitened
+    residuals in (phi, b_g, d); sigma_rad: the per-increment noise the residuals show."""
+
+    R_lidar_imu: np.ndarray
+    gyro_bias_radps: np.ndarray
+    time_offset_s: float
+    jacobian: np.ndarray
+    sigma_rad: float
+    residuals_rad: np.ndarray   # (K, 3) at the solution, unwhitened
+    inliers: float              # share of increments within the robust scale
+
+
+def wahba(a: np.ndarray, b: np.ndarray, R_prior: np.ndarray, prior_weight: float) -> np.ndarray:
+    """R minimising sum |a_k - R b_k|^2 + prior_weight |R - R_prior|^2; a, b (K, 3)."""
+    B = a.T @ b + prior_weight * R_prior
+    U, _, Vt = np.linalg.svd(B)
+    S = np.diag([1.0, 1.0, np.linalg.det(U @ Vt)])
+    return U @ S @ Vt
+
+
+def _residuals(poses_dR: np.ndarray, imu_dR: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """log(dR_L^T R dR_I R^T) (K, 3)."""
+    return log_so3(np.einsum("kji,jl,klm,nm->kin", poses_dR, R, imu_dR, R))
+
+
+class HandEye:
+    """The increments of one recording, ready for repeated evaluation."""
+
+    def __init__(self, poses: PoseStream, imu: ImuStream, substeps_per_sample: float, max_offset_s: float):
+        t0, t1 = poses.t_s[:-1], poses.t_s[1:]
+        inside = (t0 - max_offset_s >= imu.t_s[0]) & (t1 + max_offset_s <= imu.t_s[-1])
+        self.t0, self.t1 = t0[inside], t1[inside]
+        R = poses.R_world_sensor
+        self.poses_dR = np.einsum("kji,kjl->kil", R[:-1], R[1:])[inside]
+        self.imu = imu
+        self.substeps = substeps_for(imu, self.t0, self.t1, substeps_per_sample)
+        self._last = (None, None)
+
+    def imu_increments(self, bias: np.ndarray, offset_s: float) -> np.ndarray:
+        key = (*np.asarray(bias, float).tolist(), float(offset_s))
+        if self._last[0] != key:  # rotation-only perturbations reuse the last integration
+            self._last = (key, integrate(self.imu, self.t0, self.t1, bias, offset_s, self.substeps).delta_R)
+        return self._last[1]
+
+    def residuals(self, R: np.ndarray, bias: np.ndarray, offset_s: float) -> np.ndarray:
+        return _residuals(self.poses_dR, self.imu_increments(bias, offset_s), R)
+
+    def initial_rotation(self, R_prior: np.ndarray, offset_s: float) -> np.ndarray:
+        a = log_so3(self.poses_dR)
+        b = log_so3(self.imu_increments(np.zeros(3), offset_s))
+        weight = 1e-3 * float(np.sum(np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1)))
+        return wahba(a, b, R_prior, weight)
+
+    def fit(self, R0: np.ndarray, offset0_s: float, robust_scale: float) -> RotationFit:
+        def unpack(x):
+            return R0 @ exp_so3(x[:3]), x[3:6], offset0_s + x[6]
+
+        def fun(x, sigma):
+            return (self.residuals(*unpack(x)) / sigma).ravel()
+
+        x = np.zeros(7)
+        sigma = _robust_sigma(self.residuals(R0, np.zeros(3), offset0_s))
+        for _ in range(2):  # re-scale once the residuals are those of the solution
+            sol = least_squares(fun, x, args=(sigma,), loss="soft_l1", f_scale=robust_scale, x_scale=[1e-2] * 6 + [1e-3],
+                                diff_step=1e-6)
+            x = sol.x
+            sigma = _robust_sigma(self.residuals(*unpack(x)))
+        R, bias, offset = unpack(x)
+        R, bias, offset, jac = self._refine(R, bias, offset, sigma, robust_scale)
+        res = self.residuals(R, bias, offset)
+        jac = jac / np.sqrt(correlation_length(res, 10))
+        inliers = float(np.mean(np.linalg.norm(res, axis=1) < robust_scale * sigma * np.sqrt(3)))
+        return RotationFit(R, bias, offset, jac, sigma, res, inliers)
+
+    def offset_column(self, R: np.ndarray, offset_s: float, smooth_s: float = 0.05) -> np.ndarray:
+        """d(residual)/d(offset) (K, 3) from the gyro averaged over +-smooth_s: shifting the window
+        trades the rate at its start for the rate at its end. The raw samples would put their own
+        noise into this derivative and make the offset look better determined than it is."""
+        from calibration.time_offset import mean_gyro
+
+        def rate(t):
+            return mean_gyro(self.imu, t - offset_s - smooth_s, t - offset_s + smooth_s)
+
+        return -(rate(self.t1) - rate(self.t0)) @ R.T
+
+    def _refine(self, R, bias, offset, sigma, robust_scale, iterations: int = 4):
+        """Iteratively reweighted Gauss-Newton with the smoothed offset column (see offset_column);
+        returns the solution and its whitened jacobian (3K, 7)."""
+        for _ in range(iterations):
+            def fun(v):
+                return (self.residuals(R @ exp_so3(v[:3]), bias + v[3:6], offset) / sigma).ravel()
+
+            r = fun(np.zeros(6))
+            J = np.column_stack([numeric_jacobian(fun, np.zeros(6), [1e-6] * 6),
+                                 self.offset_column(R, offset).ravel() / sigma])
+            z = np.abs(r) / robust_scale
+            w = 1.0 / np.sqrt(1.0 + z**2)                     # soft-L1 weights
+            Jw = J * w[:, None]
+            step = -np.linalg.solve(Jw.T @ J + 1e-9 * np.eye(7), Jw.T @ r)
+            R, bias, offset = R @ exp_so3(step[:3]), bias + step[3:6], offset + step[6]
+            if np.abs(step[6]) < 1e-6 and np.linalg.norm(step[:6]) < 1e-7:
+                break
+        return R, bias, offset, J
+
+
+def numeric_jacobian(fun, x: np.ndarray, steps) -> np.ndarray:
+    """Central differences of fun (R^n -> R^m) at x: (m, n)."""
+    cols = []
+    for i, h in enumerate(steps):
+        e = np.zeros_like(x)
+        e[i] = h
+        cols.append((fun(x + e) - fun(x - e)) / (2 * h))
+    return np.column_stack(cols)
+
+
+def correlation_length(res: np.ndarray, max_lag: int) -> float:
+    """Effective number of consecutive residual rows (K, 3) that carry one row's information:
+    1 + 2 sum of the autocorrelation over lags 1..max_lag (at least 1). Overlapping windows and
+    slowly varying errors make neighbouring residuals alike; counting them as independent would
+    make every sigma look better than the data supports."""
+    r = res - np.median(res, axis=0)
+    r = np.clip(r, -5 * _robust_sigma(res), 5 * _robust_sigma(res))
+    denom = float(np.sum(r * r))
+    if denom <= 0 or len(r) < 4:
+        return 1.0
+    lags = range(1, min(max_lag, len(r) // 2) + 1)
+    rho = [float(np.sum(r[l:] * r[:-l])) / denom for l in lags]
+    return float(max(1.0, 1.0 + 2.0 * sum(rho)))
+
+
+def _robust_sigma(res: np.ndarray) -> float:
+    """Per-component sigma from the median absolute deviation of (K, 3) residuals."""
+    return float(max(1.4826 * np.median(np.abs(res - np.median(res, axis=0))), 1e-6))

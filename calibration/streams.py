@@ -1,0 +1,66 @@
+"""The two signals a calibration compares, as arrays on one time axis (float seconds from `epoch_ns`).
+
+`ImuStream`: IMU samples on the IMU's clock. `PoseStream`: poses of the other sensor (LiDAR
+odometry or a given trajectory) on its clock, T_world_sensor split into rotations and positions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+
+@dataclass(frozen=True)
+class ImuStream:
+    """t_s (N,) seconds from the epoch, gyro_radps (N, 3), accel_mps2 (N, 3), IMU frame."""
+
+    t_s: np.ndarray
+    gyro_radps: np.ndarray
+    accel_mps2: np.ndarray
+    frame: str = "imu_link"
+
+    def gyro_at(self, t_s: np.ndarray) -> np.ndarray:
+        """Gyro linearly interpolated at IMU-clock times t_s (...,) -> (..., 3)."""
+        return _interp3(t_s, self.t_s, self.gyro_radps)
+
+    def accel_at(self, t_s: np.ndarray) -> np.ndarray:
+        return _interp3(t_s, self.t_s, self.accel_mps2)
+
+    @property
+    def rate_hz(self) -> float:
+        return float(1.0 / np.median(np.diff(self.t_s))) if self.t_s.size > 1 else 0.0
+
+
+@dataclass(frozen=True)
+class PoseStream:
+    """t_s (K,) seconds from the epoch, R_world_sensor (K, 3, 3), p_world_sensor (K, 3)."""
+
+    t_s: np.ndarray
+    R_world_sensor: np.ndarray
+    p_world_sensor: np.ndarray
+    frame: str = "lidar_link"
+
+    def rate_increments(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rotation increments R_k^T R_{k+1} as rotation vectors (K-1, 3) in the sensor frame, and
+        the interval lengths (K-1,) s."""
+        dR = np.einsum("kji,kjl->kil", self.R_world_sensor[:-1], self.R_world_sensor[1:])
+        return Rotation.from_matrix(dR).as_rotvec(), np.diff(self.t_s)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t_s[-1] - self.t_s[0]) if self.t_s.size else 0.0
+
+
+def _interp3(t: np.ndarray, ts: np.ndarray, values: np.ndarray) -> np.ndarray:
+    t = np.asarray(t, dtype=np.float64)
+    flat = t.reshape(-1)
+    out = np.column_stack([np.interp(flat, ts, values[:, i]) for i in range(3)])
+    return out.reshape(t.shape + (3,))
+
+
+def log_so3(R: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotations -> (..., 3) rotation vectors."""
+    shape = R.shape[:-2]
+    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(shape + (3,))

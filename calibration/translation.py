@@ -1,0 +1,90 @@
+"""Lever arm, accelerometer bias and gravity from second differences of positions.
+
+Chosen over a batch graph with preintegrated IMU factors because the problem is then linear in
+the lever arm p (IMU origin in the LiDAR frame), the accelerometer bias b_a and gravity g: no
+velocities, no initial guess for them, a closed-form start, and an information matrix per window
+that states directly what the motion excites. For three pose times t0 < t1 < t2 the second
+divided difference of the IMU's world position equals the hat-kernel integral of its world
+acceleration:
+
+    (x2 - x1)/(t2 - t1) - (x1 - x0)/(t1 - t0) = int K(s) (R_wI(s) (f(s) - b_a) + g) ds,
+    x(t) = p_wL(t) + R_wL(t) p,   K rising 0..1 on [t0, t1], falling 1..0 on [t1, t2],
+
+with the IMU orientation R_wI(s) = R_wL(t_k) R_LI dR_I(t_k -> s) anchored at the pose that starts
+each interval (gyro integrated with its bias and the time offset of `rotation.py`). The lever arm
+enters through the rotation of the sensor, so it is seen only in the directions the rotations
+excite: for planar driving the vertical component stays undetermined, which the information says.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from calibration.gyro import integrate, substeps_for
+from calibration.streams import ImuStream, PoseStream
+
+
+class LeverArmWindows:
+    """The windows of one recording: everything that does not depend on R_LI, p, b_a or g."""
+
+    def __init__(self, poses: PoseStream, imu: ImuStream, gyro_bias_radps: np.ndarray, offset_s: float,
+                 window_s: float, substeps_per_sample: float):
+        t = poses.t_s
+        n = max(1, int(round(window_s / float(np.median(np.diff(t))))))
+        t0, t1 = t[:-1], t[1:]
+        covered = (t0 - offset_s >= imu.t_s[0]) & (t1 - offset_s <= imu.t_s[-1])
+        M = substeps_for(imu, t0, t1, substeps_per_sample)
+        gi = integrate(imu, t0, t1, gyro_bias_radps, offset_s, M, partials=True)
+        f = imu.accel_at(gi.tau_s - offset_s)                          # (K-1, M, 3)
+        A = np.einsum("kmab,kmb->kma", gi.R_mid, f)
+        centres = np.arange(n, len(t) - n)
+        gaps = np.r_[0, np.cumsum(~covered)]              # uncovered intervals before each index
+        centres = centres[gaps[centres + n] - gaps[centres - n] == 0]
+        self.n = n
+        self.centres = centres
+        W = len(centres)
+        lo, mid, hi = t[centres - n], t[centres], t[centres + n]
+        self.S = np.zeros((W, 2 * n, 3))
+        self.T = np.zeros((W, 2 * n, 3, 3))
+        self.Rw = np.zeros((W, 2 * n, 3, 3))
+        for j, o in enumerate(range(-n, n)):
+            k = centres + o
+            tau = gi.tau_s[k]
+            if o < 0:
+                kernel = (tau - lo[:, None]) / (mid - lo)[:, None]
+            else:
+                kernel = (hi[:, None] - tau) / (hi - mid)[:, None]
+            c = kernel * gi.weights_s[k]
+            self.S[:, j] = np.einsum("wm,wma->wa", c, A[k])
+            self.T[:, j] = np.einsum("wm,wmab->wab", c, gi.R_mid[k])
+            self.Rw[:, j] = poses.R_world_sensor[k]
+        p, R = poses.p_world_sensor, poses.R_world_sensor
+        d1, d2 = (mid - lo)[:, None], (hi - mid)[:, None]
+        self.d2p = (p[centres + n] - p[centres]) / d2 - (p[centres] - p[centres - n]) / d1
+        self.d2R = (R[centres + n] - R[centres]) / d2[:, :, None] - (R[centres] - R[centres - n]) / d1[:, :, None]
+        self.gravity_coef = 0.5 * (hi - lo)
+
+    def __len__(self) -> int:
+        return len(self.centres)
+
+    def forces(self, R_lidar_imu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """F (W, 3): kernel integral of R_wI f; Mb (W, 3, 3): of R_wI (the bias's coefficient)."""
+        RwR = self.Rw @ R_lidar_imu
+        F = (RwR @ self.S[..., None]).sum(axis=1)[..., 0]
+        Mb = (RwR @ self.T).sum(axis=1)
+        return F, Mb
+
+    def residuals(self, R_lidar_imu, p_m, accel_bias_mps2, gravity_mps2) -> np.ndarray:
+        """(W, 3) m/s: positions' second difference minus the IMU's."""
+        F, Mb = self.forces(R_lidar_imu)
+        return (self.d2p + self.d2R @ p_m - F + Mb @ accel_bias_mps2 - self.gravity_coef[:, None] * gravity_mps2)
+
+    def linear_solve(self, R_lidar_imu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Least squares with gravity free: p (3,), b_a (3,), g (3,) and the RMS residual (m/s)."""
+        F, Mb = self.forces(R_lidar_imu)
+        W = len(self)
+        A = np.concatenate([self.d2R, Mb, -self.gravity_coef[:, None, None] * np.eye(3)[None]], axis=2).reshape(3 * W, 9)
+        y = (F - self.d2p).reshape(-1)
+        x, *_ = np.linalg.lstsq(A, y, rcond=None)
+        rms = float(np.sqrt(np.mean((A @ x - y) ** 2)))
+        return x[:3], x[3:6], x[6:9], rms
