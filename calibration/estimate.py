@@ -16,7 +16,7 @@ import numpy as np
 from calibration.config import CalibrationConfig
 from calibration.errors import TooLittleMotionError
 from calibration.joint import N_PARAMS, Joint, yaw_search
-from calibration.observability import DRIVE, N_FULL, Observability, analyse
+from calibration.observability import N_FULL, Observability, analyse, drive_advice
 from calibration.rotation import HandEye, RotationFit
 from calibration.streams import ImuStream, PoseStream, log_so3
 from calibration.time_offset import coarse_time_offset
@@ -56,11 +56,10 @@ def motion_amount(poses: PoseStream) -> tuple[float, float]:
 def check_motion(poses: PoseStream, config: CalibrationConfig) -> None:
     turned, travelled = motion_amount(poses)
     if len(poses.t_s) < config.min_scans or turned < config.min_rotation_deg:
-        drive = "; ".join([DRIVE[("rotation", "z")], DRIVE[("rotation", "y")], DRIVE[("rotation", "x")]])
         raise TooLittleMotionError(
             f"too little motion for anything: {len(poses.t_s)} poses over {poses.duration_s:.1f} s, {turned:.1f} deg of rotation, "
             f"{travelled:.1f} m of travel (needs >= {config.min_scans} poses and >= {config.min_rotation_deg:g} deg of rotation); "
-            f"drive: {drive}")
+            f"drive: {drive_advice()}")
 
 
 def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: CalibrationConfig) -> Estimate:

@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from calibration.config import CalibrationConfig
-from calibration.errors import ImuCoverageError, InitialGuessError, MissingTopicError
+from calibration.errors import ImuCoverageError, InitialGuessError, MissingTopicError, TooLittleMotionError
+from calibration.observability import drive_advice
 from calibration.streams import ImuStream, PoseStream
 from datasets.errors import DatasetError
 from datasets.records import Trajectory
@@ -147,6 +148,11 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
         if lidar_name is not None:
             spans = reader.time_spans_ns()
             lo, hi = spans[lidar_name]
+            scans = reader.topics[lidar_name].count
+            if scans < config.min_scans:  # before anything else: nothing could be determined
+                raise TooLittleMotionError(f"too little motion for anything: {scans} scans over {(hi - lo) * 1e-9:.1f} s on {lidar_name} "
+                                           f"(needs >= {config.min_scans} poses and >= {config.min_rotation_deg:g} deg of rotation); "
+                                           f"drive: {drive_advice()}")
             epoch = int(min(stamps[0], lo))
             probe = PoseStream((np.array([lo, hi]) - epoch) * 1e-9, np.zeros((2, 3, 3)), np.zeros((2, 3)))
             check_coverage(imu_stream(stamps, gyro, accel, epoch, imu_frame), probe, imu_name, lidar_name, config.min_imu_coverage)

@@ -30,6 +30,13 @@ DRIVE = {
     ("translation", "z"): "pitching over a kerb, turns on a slope (z needs roll or pitch rotation)",
     ("time_offset", "-"): "sharp starts and stops of turns (changes of turn rate)",
 }
+
+
+def drive_advice() -> str:
+    """What to drive when nothing at all is excited, as one line."""
+    return "; ".join(DRIVE[("rotation", a)] for a in ("z", "y", "x"))
+
+
 REASON = {
     ("rotation", "x"): "too little rotation about the other axes to fix it (the gyro sees the turns, the accelerometer too few accelerations)",
     ("rotation", "y"): "too little rotation about the other axes to fix it (the gyro sees the turns, the accelerometer too few accelerations)",
