@@ -141,7 +141,11 @@ class AmclConfig:
     # per-beam likelihood falls below the long-term one.
     recovery_alpha_slow: float = 0.05
     recovery_alpha_fast: float = 0.5
-    recovery_lost_fraction: float = 0.1   # beyond Nav2: share of random particles while lost
+    # Beyond Nav2: while lost or not converged this share of the particles is random, drawn from
+    # recovery_candidates uniform free-space poses by their likelihood (0: plain uniform poses).
+    recovery_lost_fraction: float = 0.1
+    recovery_trigger_ratio: float = 0.8   # w_fast / w_slow below this injects 1 - ratio of random poses
+    recovery_candidates: int = 20000
     laser_model_type: str = "likelihood_field"   # or "beam"
     # "log_product": weights from the product of beam likelihoods raised to beam_exponent
     # (measured better); "sum_cubes": Nav2's 1 + sum(p^3).
@@ -163,11 +167,13 @@ class AmclConfig:
     initial_cov_aa: float = 0.06853891945200942  # (pi/12)^2
     # Beyond Nav2: a beam is explained when its end point at the estimate lies this close to an
     # obstacle; lost when fewer than lost_explained_fraction are, or when the short/long
-    # likelihood ratio falls below lost_likelihood_ratio.
+    # likelihood ratio falls below lost_likelihood_ratio; converged when not lost, the explained
+    # share holds up against its long-term level, the best cluster holds most of the weight and
+    # is compact.
     explained_dist_m: float = 0.3
     lost_explained_fraction: float = 0.4
     lost_likelihood_ratio: float = 0.5
-    converged_explained_fraction: float = 0.6
+    converged_explained_fraction: float = 0.9   # of its long-term level (which starts at 1)
     converged_cluster_weight: float = 0.8   # share of the weight in the best cluster
     converged_std_m: float = 0.3
     seed: int = 0
@@ -186,6 +192,7 @@ class AmclConfig:
                      "initial_cov_aa"):
             require(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
         require(self.z_hit + self.z_rand > 0, "z_hit + z_rand must be positive")
+        require(self.recovery_candidates >= 0, f"recovery_candidates must be >= 0, got {self.recovery_candidates}")
         require(self.resample_interval >= 1, f"resample_interval must be >= 1, got {self.resample_interval}")
         require(0 <= self.recovery_alpha_slow <= self.recovery_alpha_fast <= 1,
                 "recovery alphas must satisfy 0 <= recovery_alpha_slow <= recovery_alpha_fast <= 1, "
@@ -199,7 +206,7 @@ class AmclConfig:
         require(self.max_beams >= 2, f"max_beams must be >= 2, got {self.max_beams}")
         require(self.laser_max_range <= 0 or self.laser_max_range > self.laser_min_range,
                 "laser_max_range must exceed laser_min_range")
-        for name in ("recovery_lost_fraction", "lost_explained_fraction", "converged_explained_fraction", "converged_cluster_weight",
+        for name in ("recovery_lost_fraction", "recovery_trigger_ratio", "lost_explained_fraction", "converged_explained_fraction", "converged_cluster_weight",
                      "lost_likelihood_ratio"):
             require(0 <= getattr(self, name) <= 1, f"{name} must lie in [0, 1], got {getattr(self, name)}")
 

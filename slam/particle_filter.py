@@ -92,7 +92,9 @@ class ParticleFilter:
         self._updates = 0
         self._converged = False
         self._lost = False
+        self._searching = False           # global localisation or lost: random poses until converged
         self.explained_fraction = 0.0     # of the last scan's beams at the estimate
+        self._explained_slow = 1.0        # its long-term level, from "a good map explains every beam"
         self.cluster_weight = 0.0         # share of the weight in the best cluster
         self.likelihood_ratio = 1.0       # short-term / long-term per-beam likelihood
 
@@ -153,6 +155,7 @@ class ParticleFilter:
     def set_global(self) -> None:
         """max_particles spread uniformly over the map's free cells, with uniform yaw."""
         self._set_particles(self._random_poses(self.config.max_particles))
+        self._searching = True
 
     def _random_poses(self, n: int) -> np.ndarray:
         if len(self._free_rc) == 0:
@@ -230,18 +233,16 @@ class ParticleFilter:
             sum_log = sum_cubes = quality = np.zeros(len(self._particles))
         if cfg.laser_model_type == "beam":
             if self._beam_model is None:
-                self._beam_model = BeamModel(self._field, cfg.z_hit, cfg.z_short, cfg.z_max, cfg.z_rand,
+                self._beam_model = BeamModel(self.grid, cfg.z_hit, cfg.z_short, cfg.z_max, cfg.z_rand,
                                              cfg.sigma_hit, cfg.lambda_short)
-            log_w = self._beam_model.score(self._particles, ranges, angles, np.asarray(scan.sensor_pose, float),
-                                           range_max, cfg.laser_score, cfg.beam_exponent)
-        elif cfg.laser_score == "sum_cubes":
-            log_w = np.log1p(sum_cubes)
-        else:
-            log_w = cfg.beam_exponent * sum_log
-        w_avg = float(self._weights @ quality)
+            sum_log, sum_cubes = self._beam_model.beam_sums(self._particles, ranges, angles, scan.sensor_pose,
+                                                            range_max)
+        log_w = np.log1p(sum_cubes) if cfg.laser_score == "sum_cubes" else cfg.beam_exponent * sum_log
         log_w = log_w + np.log(np.maximum(self._weights, 1e-300))
         weights = np.exp(log_w - log_w.max())
         weights /= weights.sum()
+        # The likelihood of what the filter believes: injected particles the scan rejects do not count.
+        w_avg = float(weights @ quality)
         self._w_slow = w_avg if self._w_slow == 0.0 else self._w_slow + cfg.recovery_alpha_slow * (w_avg - self._w_slow)
         self._w_fast = w_avg if self._w_fast == 0.0 else self._w_fast + cfg.recovery_alpha_fast * (w_avg - self._w_fast)
         self.likelihood_ratio = self._w_fast / self._w_slow if self._w_slow > 0 else 1.0
@@ -253,31 +254,49 @@ class ParticleFilter:
         self._lost = bool(self.explained_fraction < cfg.lost_explained_fraction
                           or self.likelihood_ratio < cfg.lost_likelihood_ratio)
         spread_m = float(np.sqrt(stats.covariance[0, 0] + stats.covariance[1, 1]))
-        self._converged = bool(not self._lost and self.explained_fraction >= cfg.converged_explained_fraction
+        # A look-alike place explains most beams too, but fewer than the place the filter knew.
+        self._explained_slow += cfg.recovery_alpha_slow * (self.explained_fraction - self._explained_slow)
+        explained_enough = self.explained_fraction >= cfg.converged_explained_fraction * self._explained_slow
+        self._converged = bool(not self._lost and explained_enough
                                and stats.weight >= cfg.converged_cluster_weight and spread_m <= cfg.converged_std_m)
         # 4. Resample (KLD count), part of it random poses while the likelihood collapses.
         self._updates += 1
         self._weights = weights
         if self._updates % cfg.resample_interval == 0:
-            self._resample()
+            self._resample(ends[hits_only])
         self._sensor_pending = False
         return True
 
-    def _resample(self) -> None:
+    def _resample(self, ends_base: np.ndarray) -> None:
         cfg = self.config
         n = kld_sample_count(self._particles, self._weights, self._rng, cfg.min_particles, cfg.max_particles,
                              cfg.pf_err, cfg.pf_z, cfg.kld_bin_m, cfg.kld_bin_rad)
-        random_share = max(0.0, 1.0 - self.likelihood_ratio)
-        if self._lost:
+        # Nav2's share 1 - w_fast / w_slow, once the ratio is clearly down (noise keeps it near 1)
+        random_share = 1.0 - self.likelihood_ratio if self.likelihood_ratio < cfg.recovery_trigger_ratio else 0.0
+        # Searching: globally, or since the filter got lost, until it converges.
+        self._searching = (self._searching or self._lost) and not self._converged
+        if self._searching:
             random_share = max(random_share, cfg.recovery_lost_fraction)
-        if self._lost:
             n = cfg.max_particles
         n_random = int(self._rng.binomial(n, random_share)) if random_share > 0 else 0
         kept = self._particles[low_variance_indices(self._weights, n - n_random, self._rng)]
         if n_random:
-            kept = np.concatenate([kept, self._random_poses(n_random)])
+            kept = np.concatenate([kept, self._recovery_poses(n_random, ends_base)])
         self._particles = kept
         self._weights = np.full(n, 1.0 / n)
+
+    def _recovery_poses(self, n: int, ends_base: np.ndarray) -> np.ndarray:
+        """n poses drawn from the free space by how well they explain the scan: the best of
+        recovery_candidates uniform poses, resampled by their scan likelihood."""
+        cfg = self.config
+        candidates = self._random_poses(max(cfg.recovery_candidates, n))
+        if cfg.recovery_candidates == 0 or len(ends_base) == 0:
+            return candidates[:n]
+        step = max(1, len(ends_base) // 30)   # a coarse look at the scan is enough to rank them
+        sum_log, _ = self._field.beam_sums(candidates, ends_base[::step])
+        log_w = cfg.beam_exponent * step * sum_log
+        w = np.exp(log_w - log_w.max())
+        return candidates[low_variance_indices(w / w.sum(), n, self._rng)]
 
     def cluster(self) -> ClusterStats:
         """The heaviest cluster of the current weighted set."""

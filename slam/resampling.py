@@ -32,14 +32,17 @@ def bin_keys(particles: np.ndarray, bin_m: float, bin_rad: float) -> np.ndarray:
 
 
 def kld_limit(k: np.ndarray, pf_err: float, pf_z: float, min_n: int, max_n: int) -> np.ndarray:
-    """(K,) samples needed for k occupied cells (Nav2's pf_resample_limit, pf_z used as the quantile)."""
+    """(K,) samples needed for k occupied cells (Nav2's pf_resample_limit, pf_z used as the quantile).
+
+    One cell needs min_n: Nav2 returns max_n there, so a set that has collapsed into a single
+    cell, the most certain state, would keep every particle.
+    """
     k = np.asarray(k, dtype=np.float64)
     km1 = np.maximum(k - 1.0, 1.0)
     b = 2.0 / (9.0 * km1)
     x = 1.0 - b + np.sqrt(b) * pf_z
     n = np.ceil(km1 / (2.0 * pf_err) * x**3)
-    n = np.clip(n, min_n, max_n)
-    return np.where(k <= 1, max_n, n).astype(np.int64)
+    return np.clip(np.where(k <= 1, min_n, n), min_n, max_n).astype(np.int64)
 
 
 def kld_sample_count(particles: np.ndarray, weights: np.ndarray, rng: np.random.Generator, min_n: int,

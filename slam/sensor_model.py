@@ -107,54 +107,70 @@ class LikelihoodField:
         return float(np.mean(self.dist_flat_m[flat] <= dist_m))
 
 
+@njit(cache=True, fastmath=True)
+def _beam_model_sums(particles, sensor_pose, ranges, angles, dist, inv_res, res, origin_x, origin_y, width, height,
+                     range_max, z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short):
+    """Per particle: sum of log p and of p^3 of Nav2's beam model, expected ranges sphere-traced
+    through the distance transform `dist` (flat, padded, 0 on obstacles and off the map)."""
+    m, n = particles.shape[0], ranges.shape[0]
+    sum_log, sum_cubes = np.empty(m), np.empty(m)
+    safe_m = 1.5 * res   # a cell centre's distance overstates a point's by at most this
+    for i in range(m):
+        c, s = np.cos(particles[i, 2]), np.sin(particles[i, 2])
+        ox = particles[i, 0] + c * sensor_pose[0] - s * sensor_pose[1]
+        oy = particles[i, 1] + s * sensor_pose[0] + c * sensor_pose[1]
+        gx0, gy0 = (ox - origin_x) * inv_res + 1.0, (oy - origin_y) * inv_res + 1.0
+        acc_log, acc_cubes = 0.0, 0.0
+        for j in range(n):
+            bearing = particles[i, 2] + sensor_pose[2] + angles[j]
+            dx, dy = np.cos(bearing) * inv_res, np.sin(bearing) * inv_res
+            t = 0.0
+            while t < range_max:
+                gx = min(max(gx0 + dx * t, 0.0), width - 1.0)
+                gy = min(max(gy0 + dy * t, 0.0), height - 1.0)
+                d = dist[int(gy) * width + int(gx)]
+                if d <= 0.0:
+                    break
+                t += max(d - safe_m, 0.5 * res)
+            expected = min(t, range_max)
+            z = ranges[j] - expected
+            p = z_hit * np.exp(-z * z / (2.0 * sigma_hit * sigma_hit))
+            if z < 0.0:
+                p += z_short * lambda_short * np.exp(-lambda_short * ranges[j])
+            if ranges[j] >= range_max:
+                p += z_max
+            else:
+                p += z_rand / range_max
+            acc_log += np.log(p)
+            acc_cubes += p * p * p
+        sum_log[i], sum_cubes[i] = acc_log, acc_cubes
+    return sum_log, sum_cubes
+
+
 class BeamModel:
     """Nav2's beam model: expected ranges from the map, compared with the measured ones.
 
     Expected ranges come from sphere tracing through the distance transform (each step advances by
-    the distance to the nearest obstacle), so no loop runs over rays.
+    the distance to the nearest obstacle), compiled over particles x beams.
     """
 
-    def __init__(self, field: LikelihoodField, z_hit: float, z_short: float, z_max: float, z_rand: float,
-                 sigma_hit: float, lambda_short: float, iterations: int = 48):
-        occupied = occupied_mask(field.grid)
-        dist_m = distance_transform_edt(~occupied) * field.grid.resolution_m if occupied.any() \
-            else np.full(field.grid.shape, 1e9)
-        self.field = field
+    def __init__(self, grid: OccupancyGrid, z_hit: float, z_short: float, z_max: float, z_rand: float,
+                 sigma_hit: float, lambda_short: float):
+        occupied = occupied_mask(grid)
+        dist_m = distance_transform_edt(~occupied) * grid.resolution_m if occupied.any() \
+            else np.full(grid.shape, 1e9)
+        self.grid = grid
         self.dist_m = np.pad(dist_m, 1, constant_values=0.0)  # off the map: the ray stops
-        self.z = (z_hit, z_short, z_max, z_rand)
-        self.sigma_hit, self.lambda_short = sigma_hit, lambda_short
-        self.iterations = iterations
+        self.params = (z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short)
 
-    def expected_ranges(self, origins: np.ndarray, bearings_rad: np.ndarray, range_max_m: float) -> np.ndarray:
-        """(M, N) ranges from sensor origins (M, 2) along world bearings (M, N), capped at range_max_m."""
-        grid = self.field.grid
-        res = grid.resolution_m
+    def beam_sums(self, particles: np.ndarray, ranges_m: np.ndarray, angles_rad: np.ndarray,
+                  sensor_pose: np.ndarray, range_max_m: float) -> tuple[np.ndarray, np.ndarray]:
+        """(M,) sum of log p and (M,) sum of p^3 for measured ranges (N,) at beam angles (N,)
+        (range_max_m where there was no return), sensor at sensor_pose (3,) in base."""
+        res = self.grid.resolution_m
         h, w = self.dist_m.shape
-        cx, cy = np.cos(bearings_rad), np.sin(bearings_rad)
-        t = np.zeros(bearings_rad.shape)
-        ox = (origins[:, 0:1] - grid.origin_xy[0]) / res + 1.0
-        oy = (origins[:, 1:2] - grid.origin_xy[1]) / res + 1.0
-        for _ in range(self.iterations):  # fixed number of sphere-tracing steps, all rays at once
-            col = np.clip(ox + cx * t / res, 0, w - 1).astype(np.intp)
-            row = np.clip(oy + cy * t / res, 0, h - 1).astype(np.intp)
-            d = self.dist_m[row, col]
-            t = np.minimum(t + np.where(d > res, d - 0.5 * res, 0.0), range_max_m)
-        return t
-
-    def score(self, particles: np.ndarray, ranges_m: np.ndarray, angles_rad: np.ndarray,
-              sensor_pose: np.ndarray, range_max_m: float, mode: str, beam_exponent: float) -> np.ndarray:
-        """(M,) log-weights for measured ranges (N,) (range_max_m where there was no return)."""
-        c, s = np.cos(particles[:, 2]), np.sin(particles[:, 2])
-        origins = np.stack([particles[:, 0] + c * sensor_pose[0] - s * sensor_pose[1],
-                            particles[:, 1] + s * sensor_pose[0] + c * sensor_pose[1]], axis=1)
-        bearings = particles[:, 2:3] + sensor_pose[2] + angles_rad[None, :]
-        expected = self.expected_ranges(origins, bearings, range_max_m)
-        z_hit, z_short, z_max, z_rand = self.z
-        err = ranges_m[None, :] - expected
-        p = z_hit * np.exp(-err**2 / (2.0 * self.sigma_hit**2))
-        p += np.where(err < 0, z_short * self.lambda_short * np.exp(-self.lambda_short * ranges_m), 0.0)
-        at_max = ranges_m >= range_max_m
-        p += np.where(at_max, z_max, z_rand / range_max_m)[None, :]
-        if mode == "sum_cubes":
-            return np.log1p((p**3).sum(axis=1))
-        return beam_exponent * np.log(np.maximum(p, 1e-300)).sum(axis=1)
+        return _beam_model_sums(np.ascontiguousarray(particles, dtype=np.float64),
+                                np.asarray(sensor_pose, dtype=np.float64), np.ascontiguousarray(ranges_m, float),
+                                np.ascontiguousarray(angles_rad, float), self.dist_m.ravel(), 1.0 / res, res,
+                                self.grid.origin_xy[0], self.grid.origin_xy[1], w, h, float(range_max_m),
+                                *self.params)

@@ -7,9 +7,12 @@ import pytest
 
 from datasets.records import OccupancyGrid
 from slam.config import AmclConfig
+from datasets.records import LaserScan2D
 from slam.errors import NotInitialisedError, PoseInObstacleError, PoseOutsideMapError
-from slam.motion_model import compose, relative, wrap_angle
-from slam.particle_filter import BeamScan, ParticleFilter
+from slam.motion_model import compose, relative, sample_motion, wrap_angle
+from slam.particle_filter import BeamScan, ParticleFilter, beam_scan_from_laser
+from slam.resampling import kld_limit, kld_sample_count
+from slam.sensor_model import free_mask
 
 RES_M = 0.05
 LANES_Y_M = (2.0, 6.0, 10.0, 14.0)
@@ -60,8 +63,8 @@ def serpentine_pose(s_m: np.ndarray) -> np.ndarray:
 
 
 def ray_cast(grid: OccupancyGrid, pose: np.ndarray, angles_rad: np.ndarray, max_range_m: float) -> np.ndarray:
-    """(N,) ranges from base pose (3,) by marching every beam at a quarter cell; inf without a hit."""
-    steps = np.arange(0.0, max_range_m, grid.resolution_m / 4)
+    """(N,) ranges from base pose (3,) by marching every beam at half a cell; inf without a hit."""
+    steps = np.arange(0.0, max_range_m, grid.resolution_m / 2)
     bearing = pose[2] + angles_rad
     x = pose[0] + np.cos(bearing)[:, None] * steps[None, :]
     y = pose[1] + np.sin(bearing)[:, None] * steps[None, :]
@@ -127,6 +130,118 @@ def test_tracking_from_an_initial_pose_off_by_30_cm_and_5_deg_stays_within_5_cm_
     assert np.rad2deg(np.sqrt(np.mean(yaw_rad**2))) <= 1.0
     assert position_m.max() <= 0.25
     assert all(e.converged for e in estimates[30:])
+
+
+def test_the_beam_model_tracks_within_5_cm_too(grid):
+    drive = Drive(grid, np.arange(0.0, 15.0, 0.1), seed=4)
+    pf = ParticleFilter(grid, AmclConfig(laser_model_type="beam", laser_max_range=12.0))
+    pf.set_initial_pose(drive.truth[0] + [0.3, 0.0, np.deg2rad(5.0)])
+    position_m, yaw_rad = errors_of(run(pf, drive)[30:], drive.truth[30:])
+    assert np.sqrt(np.mean(position_m**2)) <= 0.05
+    assert np.rad2deg(np.sqrt(np.mean(yaw_rad**2))) <= 1.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_global_localisation_converges_within_3_m_of_driving_and_stays(grid, seed):
+    drive = Drive(grid, np.arange(5.0, 25.0, 0.1), seed=seed)   # 20 m from (9, 2), no initial pose
+    pf = ParticleFilter(grid, AmclConfig(seed=seed))
+    pf.set_global()
+    assert len(pf.particles) == 2000
+    rc = grid.world_to_grid(pf.particles[:, :2])
+    assert free_mask(grid)[rc[:, 0], rc[:, 1]].all()
+    estimates = run(pf, drive)
+    position_m, _ = errors_of(estimates, drive.truth)
+    settled = np.flatnonzero(position_m > 0.25)[-1] + 1
+    assert settled <= 30                                          # 3 m at 0.1 m per scan
+    assert np.sqrt(np.mean(position_m[settled:] ** 2)) <= 0.08
+    assert all(e.converged for e in estimates[settled + 10:])
+    assert not estimates[0].converged
+
+
+def test_a_robot_carried_21_m_is_flagged_lost_and_back_within_25_cm_in_5_s(grid):
+    # 20 m along the first lane, then carried to the third lane while odometry sees an ordinary step
+    s = np.concatenate([np.arange(0.0, 20.0, 0.1), np.arange(57.0, 75.0, 0.1)])
+    drive = Drive(grid, s, seed=5, cut=200)
+    assert np.hypot(*(drive.truth[200, :2] - drive.truth[199, :2])) > 20.0
+    pf = ParticleFilter(grid)
+    pf.set_initial_pose(drive.truth[0])
+    estimates = run(pf, drive)
+    position_m, _ = errors_of(estimates, drive.truth)
+    assert position_m[:200].max() <= 0.25 and not any(e.lost for e in estimates[:200])
+    first_update = next(i for i in range(200, len(s)) if estimates[i].updated)
+    assert estimates[first_update].lost
+    back = np.flatnonzero(position_m > 0.25)[-1] + 1
+    assert back - 200 <= 50                                        # 5 s at 10 Hz
+    wrong = np.flatnonzero(position_m[first_update:] > 0.5) + first_update
+    assert not any(estimates[i].converged for i in wrong)
+    assert np.sqrt(np.mean(position_m[back:] ** 2)) <= 0.05
+
+
+def test_kld_bound_matches_nav2s_formula():
+    # one cell: the minimum (Nav2: the maximum); k = 100 cells: (k - 1) / (2 pf_err) * (1 - 2/(9(k-1)) + sqrt(2/(9(k-1))) z)^3 = 990 * 1.04466^3 = 1128.6
+    assert kld_limit(np.array([1, 2, 100, 1000]), 0.05, 0.99, 1, 5000).tolist() == [1, 20, 1129, 5000]
+    assert kld_limit(np.array([100]), 0.05, 0.99, 500, 1000).tolist() == [1000]
+
+
+def test_kld_keeps_max_particles_while_searching_and_drops_to_min_once_converged(grid):
+    drive = Drive(grid, np.arange(5.0, 12.0, 0.1), seed=0)
+    pf = ParticleFilter(grid, AmclConfig(min_particles=300, max_particles=3000))
+    pf.set_global()
+    estimates = run(pf, drive)
+    first_converged = next(i for i, e in enumerate(estimates) if e.converged)
+    assert all(e.n_particles == 3000 for e in estimates[:first_converged])
+    assert max(e.n_particles for e in estimates[first_converged + 5:]) <= 301   # Nav2 stops one past the bound
+    assert pf.weights.shape == (estimates[-1].n_particles,)
+
+
+def test_the_kld_count_of_a_spread_set_is_large_and_of_a_tight_one_min():
+    rng = np.random.default_rng(2)
+    spread = np.column_stack([rng.uniform(0, 20, 5000), rng.uniform(0, 20, 5000), rng.uniform(-np.pi, np.pi, 5000)])
+    tight = np.column_stack([rng.normal(5.25, 0.05, 5000), rng.normal(5.25, 0.05, 5000), rng.normal(0.1, 0.02, 5000)])
+    w = np.full(5000, 1 / 5000)
+    assert kld_sample_count(spread, w, rng, 100, 5000, 0.05, 0.99, 0.5, np.deg2rad(10)) == 5000
+    # one cell: the bound is min_n = 100, and Nav2's rule stops one sample past it
+    assert kld_sample_count(tight, w, rng, 100, 5000, 0.05, 0.99, 0.5, np.deg2rad(10)) == 101
+
+
+def test_without_noise_both_motion_models_move_particles_by_the_odometry_step():
+    rng = np.random.default_rng(0)
+    particles = np.column_stack([rng.uniform(-5, 5, 50), rng.uniform(-5, 5, 50), rng.uniform(-np.pi, np.pi, 50)])
+    odom_prev, odom_now = np.array([1.0, 2.0, 0.3]), np.array([1.8, 2.5, 0.9])
+    step = relative(odom_prev, odom_now)
+    for model in ("differential", "omni"):
+        moved = sample_motion(particles, odom_prev, odom_now, (0.0,) * 5, model, rng)
+        np.testing.assert_allclose(moved, compose(particles, np.broadcast_to(step, particles.shape)), atol=1e-12)
+
+
+def test_motion_noise_grows_with_the_step_as_nav2_alphas_say():
+    rng = np.random.default_rng(1)
+    particles = np.zeros((20000, 3))
+    moved = sample_motion(particles, np.zeros(3), np.array([1.0, 0.0, 0.0]), (0.0, 0.0, 0.04, 0.0, 0.0),
+                          "differential", rng)
+    assert abs(moved[:, 0].mean() - 1.0) < 0.005
+    assert abs(moved[:, 0].std() - 0.2) < 0.005          # sqrt(alpha3) * 1 m
+    assert np.abs(moved[:, 1:]).max() < 1e-12           # no rotation noise without alpha1/alpha2
+    strafe = sample_motion(particles, np.zeros(3), np.array([1.0, 0.0, 0.0]), (0.0, 0.0, 0.0, 0.0, 0.09),
+                           "omni", rng)
+    assert abs(strafe[:, 1].std() - 0.3) < 0.01           # sqrt(alpha5) * 1 m sideways
+
+
+def test_a_scan_from_an_upside_down_laser_mounted_sideways_lands_where_the_beams_point():
+    scan = LaserScan2D(0, -0.5, 0.25, np.array([2.0, 3.0, np.inf, 1.5, 4.0]), 0.1, 10.0)
+    T_base_laser = np.eye(4)
+    T_base_laser[:3, :3] = np.array([[0, 1, 0], [1, 0, 0], [0, 0, -1.0]])   # rolled over, facing +y
+    T_base_laser[:3, 3] = (0.2, -0.1, 0.5)
+    beams = beam_scan_from_laser(scan, T_base_laser)
+    finite = np.isfinite(scan.ranges_m)
+    r, a = scan.ranges_m[finite], scan.angles_rad[finite]
+    expected = (T_base_laser[:3, :3] @ np.stack([r * np.cos(a), r * np.sin(a), np.zeros_like(r)]))[:2].T \
+        + T_base_laser[:2, 3]
+    r, a = beams.ranges_m[finite], beams.angles_rad[finite]
+    sensor = np.broadcast_to(beams.sensor_pose, (len(r), 3))
+    got = compose(sensor, np.column_stack([r * np.cos(a), r * np.sin(a), np.zeros_like(r)]))[:, :2]
+    np.testing.assert_allclose(got, expected, atol=1e-12)
+    assert np.isinf(beams.ranges_m[2])
 
 
 def test_map_to_odom_maps_the_odometry_pose_onto_the_estimate(grid):
