@@ -114,7 +114,7 @@ class LiveLocalizer:
         self._extrinsics: dict[str, np.ndarray] = {}
         self._pending_pose = None
         self._last_mid_ns: int | None = None
-        self._last_scan_wall = time.monotonic()
+        self._last_scan_wall: float | None = None  # gaps count from the first scan on
         self._in_gap = False
         self._last_cloud_wall = 0.0
         self._points_wall = -np.inf
@@ -230,6 +230,8 @@ class LiveLocalizer:
         return None
 
     def _check_gap(self) -> None:
+        if self._last_scan_wall is None:
+            return
         silent_s = time.monotonic() - self._last_scan_wall
         if not self._in_gap and silent_s > self.cfg.sensor_timeout_s:
             self._in_gap = True
@@ -413,16 +415,22 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     with LiveSession(live_cfg or LiveConfig()) as session:
         node = LiveLocalizer(grid, session, cfg, initial_pose)
         node.run(stop, ready)
+        stopped = time.monotonic()
         summary = {"map": str(map_path), "frame": grid.frame, "listen": list(session.cfg.listen),
                    "connect": list(session.cfg.connect), **node.summary()}
+    phases = {"close_s": time.monotonic() - stopped}
     summary["wall_s"] = time.monotonic() - wall0
     if node.run_rows.stamps_ns:
         if reference is not None:
             summary["ground_truth"] = str(ground_truth)
             summary.update(accuracy(node.run_rows, reference, cfg.localize.converged_error_m))
+        phases["accuracy_s"] = time.monotonic() - stopped
         write_run_files(out, node.run_rows, grid, reference, picture=cfg.picture)
+    phases["files_s"] = time.monotonic() - stopped
+    summary["shutdown_s"] = phases
     (out / "config.yaml").write_text(dump_yaml(cfg))
     (out / "summary.json").write_text(to_json(summary) + "\n")
+    log.info("stopped; results in %s after %.2f s", out, time.monotonic() - stopped)
     return summary
 
 
@@ -436,6 +444,7 @@ def live_command(source, map_path, output, localize_cfg: LocalizeConfig, live_cf
 
     if source is not None:
         raise SlamError(f"--live takes no SOURCE ({source}): scans and odometry come over Zenoh")
+    logging.basicConfig(format="orchard-localize: %(message)s", level=logging.INFO)
     defaults = LiveTopics()
     topics = LiveTopics(points=lidar_topic or defaults.points, scan=scan_topic or defaults.scan,
                         odom=odom_topic or defaults.odom)
