@@ -35,6 +35,8 @@ def cluster_labels(particles: np.ndarray, bin_m: float, bin_rad: float) -> np.nd
     occupied = np.zeros((ix.max() + 1, iy.max() + 1, n_yaw), dtype=bool)
     occupied[ix, iy, it] = True
     cells, n = label(occupied, structure=_NEIGHBOURS_26)
+    if not (occupied[:, :, 0].any() and occupied[:, :, -1].any()):
+        return cells[ix, iy, it]
     # Join the labels that touch across yaw = +-pi (last and first yaw slices, 9 neighbours).
     first = np.pad(cells[:, :, 0], 1)
     last = cells[:, :, -1]

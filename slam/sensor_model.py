@@ -63,19 +63,19 @@ class LikelihoodField:
         else:
             dist_m = np.full(grid.shape, np.inf)
         self.grid = grid
-        self.dist_m = np.pad(np.minimum(dist_m, max_dist_m), 1, constant_values=max_dist_m)
+        self.dist_m = np.pad(np.minimum(dist_m, max_dist_m), 1, constant_values=max_dist_m).astype(np.float32)
+        self.dist_flat_m = self.dist_m.ravel()
         self.sigma_hit = sigma_hit
         self.z_hit, self.z_rand = z_hit, z_rand
         self.set_range_max(range_max_m)
 
     def set_range_max(self, range_max_m: float) -> None:
-        """Rebuild the tables for another maximum range (z_rand's density is 1 / range_max)."""
+        """Rebuild the tables for another maximum range (z_rand's density is 1 / range_max).
+        float32 tables: half the memory and cache traffic of float64, ample precision."""
         self.range_max_m = range_max_m
         p = self.z_hit * np.exp(-self.dist_m**2 / (2.0 * self.sigma_hit**2)) + self.z_rand / range_max_m
-        self.p_beam = p.ravel()
-        self.log_p_beam = np.log(np.maximum(p, 1e-300)).ravel()
-        self.p_cubed = (p**3).ravel()
-        self.dist_flat_m = self.dist_m.ravel()
+        self.log_p_beam = np.log(np.maximum(p, 1e-300)).astype(np.float32).ravel()
+        self.p_cubed = (p**3).astype(np.float32).ravel()
 
     def cells(self, particles: np.ndarray, endpoints_base: np.ndarray) -> np.ndarray:
         """(M, N) flat indices into the padded tables of the end points (N, 2), base frame, seen
