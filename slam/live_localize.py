@@ -23,6 +23,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,6 +39,7 @@ from slam.localize_outputs import LocalizationRun, planar, se2_matrices
 
 log = logging.getLogger("orchard.localize")
 SCAN_SOURCES = ("auto", "points", "scan")
+RECENT_SCANS = 100_000
 
 
 @dataclass(frozen=True)
@@ -86,7 +88,8 @@ class LiveLocalizer:
     """The filter between the subscriptions and the publishers of one live session."""
 
     def __init__(self, grid: OccupancyGrid, session, cfg: LiveLocalizeConfig | None = None,
-                 initial_pose: np.ndarray | None = None):
+                 initial_pose: np.ndarray | None = None, rows=None):
+        """rows : where the per-scan rows go (a slam.live_outputs.StreamingRun; default in memory)."""
         from datasets.live_codec import MessageBuilder
         from slam.particle_filter import ParticleFilter
 
@@ -99,10 +102,11 @@ class LiveLocalizer:
         else:
             self.pf.set_global()
         self.start = "initial pose" if initial_pose is not None else "global"
-        self.run_rows = LocalizationRun()
-        self.latency_ms: list[float] = []
-        self.slice_ms: list[float] = []
-        self.cpu_ms: list[float] = []       # CPU time of this thread per scan: load-independent cost
+        self.run_rows = rows if rows is not None else LocalizationRun()
+        # Percentiles over the last RECENT_SCANS scans: memory stays flat on a day-long run.
+        self.latency_ms: deque = deque(maxlen=RECENT_SCANS)
+        self.slice_ms: deque = deque(maxlen=RECENT_SCANS)
+        self.cpu_ms: deque = deque(maxlen=RECENT_SCANS)  # CPU time of this thread per scan: load-independent
         self.lost_scans = 0
         self.sensor_gaps = 0
         self.initial_poses = 0
@@ -385,7 +389,8 @@ class LiveLocalizer:
             cpu = np.asarray(self.cpu_ms)
             figures["scan_cpu_ms"] = {"p50": float(np.median(cpu)), "p99": float(np.percentile(cpu, 99)),
                                       "max": float(cpu.max())}
-        figures.update(summary_figures(self.run_rows))
+        rows = self.run_rows
+        figures.update(rows.figures() if hasattr(rows, "figures") else summary_figures(rows))
         return figures
 
 
@@ -400,7 +405,8 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     from datasets.cli_common import to_json
     from datasets.config import dump_yaml
     from datasets.live import LiveConfig, LiveSession
-    from slam.localize_outputs import accuracy, write_run_files
+    from slam.live_outputs import StreamingRun
+    from slam.localize_outputs import accuracy, draw_localization
     from slam.localize_pipeline import load_localization_map, load_reference, parse_initial_pose
 
     cfg = cfg or LiveLocalizeConfig()
@@ -412,20 +418,25 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
         initial_pose = parse_initial_pose(initial_pose)
     reference = load_reference(ground_truth, grid, None) if ground_truth is not None else None
     wall0 = time.monotonic()
-    with LiveSession(live_cfg or LiveConfig()) as session:
-        node = LiveLocalizer(grid, session, cfg, initial_pose)
-        node.run(stop, ready)
-        stopped = time.monotonic()
-        summary = {"map": str(map_path), "frame": grid.frame, "listen": list(session.cfg.listen),
-                   "connect": list(session.cfg.connect), **node.summary()}
+    rows = StreamingRun(out, grid.frame)
+    try:
+        with LiveSession(live_cfg or LiveConfig()) as session:
+            node = LiveLocalizer(grid, session, cfg, initial_pose, rows)
+            node.run(stop, ready)
+            stopped = time.monotonic()
+            summary = {"map": str(map_path), "frame": grid.frame, "listen": list(session.cfg.listen),
+                       "connect": list(session.cfg.connect), **node.summary()}
+    finally:
+        rows.close()
     phases = {"close_s": time.monotonic() - stopped}
     summary["wall_s"] = time.monotonic() - wall0
-    if node.run_rows.stamps_ns:
+    if rows.count and (reference is not None or cfg.picture):
+        run = rows.full_run()
         if reference is not None:
             summary["ground_truth"] = str(ground_truth)
-            summary.update(accuracy(node.run_rows, reference, cfg.localize.converged_error_m))
-        phases["accuracy_s"] = time.monotonic() - stopped
-        write_run_files(out, node.run_rows, grid, reference, picture=cfg.picture)
+            summary.update(accuracy(run, reference, cfg.localize.converged_error_m))
+        if cfg.picture:
+            draw_localization(out / "localization.png", run, grid, reference)
     phases["files_s"] = time.monotonic() - stopped
     summary["shutdown_s"] = phases
     (out / "config.yaml").write_text(dump_yaml(cfg))

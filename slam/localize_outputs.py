@@ -169,9 +169,8 @@ def accuracy(run: LocalizationRun, reference: Trajectory, converged_error_m: flo
     return out
 
 
-def write_run_files(out: Path, run: LocalizationRun, grid: OccupancyGrid, reference: Trajectory | None,
-                    picture: bool = True) -> None:
-    """trajectory.tum, covariance.csv, map_to_odom.tum, localization.png (unless `picture` is False)."""
+def write_run_files(out: Path, run: LocalizationRun, grid: OccupancyGrid, reference: Trajectory | None) -> None:
+    """trajectory.tum, covariance.csv, map_to_odom.tum, localization.png."""
     from datasets.trajectory_io import ns_to_seconds_text, write_tum
 
     a = run.arrays()
@@ -182,8 +181,7 @@ def write_run_files(out: Path, run: LocalizationRun, grid: OccupancyGrid, refere
     rows = np.column_stack([ns_to_seconds_text(a["stamps_ns"]), numbers, a["particles"].astype(str),
                             a["converged"].astype(np.int64).astype(str)])
     (out / "covariance.csv").write_text("\n".join([COVARIANCE_HEADER] + [",".join(r) for r in rows.tolist()]) + "\n")
-    if picture:
-        draw_localization(out / "localization.png", run, grid, reference)
+    draw_localization(out / "localization.png", run, grid, reference)
 
 
 def draw_localization(path: Path, run: LocalizationRun, grid: OccupancyGrid, reference: Trajectory | None) -> None:

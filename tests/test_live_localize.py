@@ -219,3 +219,33 @@ def test_the_odometry_window_extrapolates_only_as_far_as_allowed():
     np.testing.assert_allclose(track.poses_at(np.array([newest + 60_000_000]))[0][:2, 3], [0.12, 0.0], atol=1e-9)
     assert window.track(newest - 40_000_000, newest + 150_000_000) is None
     assert window.track(EPOCH - 1, newest) is None
+
+
+def test_rows_streamed_to_files_give_the_offline_files_and_figures(drive, tmp_path):
+    from slam.live_outputs import StreamingRun
+    from slam.localize_outputs import LocalizationRun, summary_figures, write_run_files
+
+    grid, start, odom, scans, _ = drive
+    streamed = StreamingRun(tmp_path, grid.frame, flush_rows=7)   # several partial chunks
+    node, session = make_node(grid, start)
+    node.run_rows = streamed
+    feed(node, session, odom, scans, len(scans), odom_after_ns=20_000_000)
+    figures = streamed.figures()
+    streamed.close()
+    memory = LocalizationRun()
+    again, session2 = make_node(grid, start)                     # the same seed and inputs: the same rows
+    again.run_rows = memory
+    feed(again, session2, odom, scans, len(scans), odom_after_ns=20_000_000)
+    (tmp_path / "offline").mkdir()
+    write_run_files(tmp_path / "offline", memory, grid, None)
+    for name in ("trajectory.tum", "map_to_odom.tum", "covariance.csv"):
+        assert (tmp_path / name).read_text() == (tmp_path / "offline" / name).read_text()
+    expected = summary_figures(memory)
+    assert figures.keys() == expected.keys()
+    for key, value in expected.items():
+        if key.endswith("_ms_mean") or key.endswith("_ms_max") or key == "step_ms_mean":
+            continue  # wall-clock figures of two runs
+        assert figures[key] == pytest.approx(value), key
+    back = streamed.full_run().arrays()
+    np.testing.assert_allclose(back["poses"], memory.arrays()["poses"], atol=1e-8)
+    np.testing.assert_allclose(back["odom_poses"], memory.arrays()["odom_poses"], atol=1e-8)
