@@ -142,7 +142,7 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
         if k % scan_every == 0:
             pub_scan.put(builder.record(_restamp(scan_record(), epoch_ns))[1])
             counts["scans"] += 1
-        v, omega = command.get(live.cmd_timeout_s)
+        v, omega = command.get(live.cmd_timeout_s / live.real_time_factor)  # the timeout is simulated time
         sim.step(v, omega, dt_s)
         k += 1
         wait = wall0 + k * dt_s / live.real_time_factor - time.monotonic()

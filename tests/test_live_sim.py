@@ -1,0 +1,74 @@
+"""`orchard-sim --live`: the robot drives from cmd_vel, stops without it, publishes at its rates."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from datasets import live_codec as lc
+from datasets.live_buffer import RateLimitedLog, TopicStats
+from datasets.live_config import LiveConfig
+from datasets.sim.errors import SimError
+from datasets.sim.live_node import LiveSimConfig, run_live_sim
+
+
+class Publisher:
+    def __init__(self):
+        self.messages = []
+
+    def put(self, message):
+        self.messages.append(message)
+
+
+class Session:
+    def __init__(self):
+        self.cfg = LiveConfig()
+        self.sinks, self.pubs = {}, {}
+        self.problems = RateLimitedLog()
+
+    def subscribe(self, topic, msgtype, sink, convert=None):
+        self.sinks[topic] = sink
+        return TopicStats(topic)
+
+    def publisher(self, topic, msgtype, drop_when_congested=True):
+        self.pubs[topic] = Publisher()
+        return self.pubs[topic]
+
+
+def test_the_live_robot_follows_cmd_vel_then_stops_when_commands_cease(tmp_path):
+    from datasets.sim import scenario_config
+    from datasets.trajectory_io import read_tum
+
+    session, ready, stop = Session(), threading.Event(), threading.Event()
+    live = LiveSimConfig(sensor="scan", duration_s=3.0, real_time_factor=2.0)
+    result = {}
+    node = threading.Thread(target=lambda: result.update(
+        run_live_sim(scenario_config("orchard-rows"), session, live, tmp_path, stop=stop, ready=ready)))
+    node.start()
+    assert ready.wait(60)
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 0.5:        # 1 s of simulated time at 0.5 m/s, then silence
+        session.sinks["cmd_vel"](lc.VelocityCommand(0.5, 0.0), 0)
+        time.sleep(0.02)
+    node.join(60)
+    assert result["sim_s"] == pytest.approx(3.0)
+    assert result["odometry_messages"] == 150 and result["scan_messages"] == 30
+    odom = [lc.message_to_record(lc.ODOMETRY, m) for m in session.pubs["odom"].messages]
+    stamps = np.array([o.stamp_ns for o in odom])
+    assert np.all(np.diff(stamps) == 20_000_000)
+    truth = read_tum(tmp_path / "ground_truth.tum")
+    moved = np.hypot(*(truth.positions_xyz[-1, :2] - truth.positions_xyz[0, :2]))
+    assert 0.3 < moved < 1.0                   # about 0.5 m/s for 1 s plus ramps and the timeout
+    tail = truth.positions_xyz[-50:, :2]       # the last simulated second: standing
+    assert np.hypot(*(tail[-1] - tail[0])) < 1e-3
+    (tf,) = [lc.message_to_record(lc.TFMESSAGE, session.pubs["tf_static"].messages[0])]
+    assert {t.child for t in tf} == {"lidar_link", "imu_link", "gnss_link"}
+    assert (tmp_path / "ground_truth_map.yaml").is_file()
+
+
+def test_bad_live_settings_are_refused():
+    with pytest.raises(SimError, match="live sensor must be points or scan, got 'radar'"):
+        LiveSimConfig(sensor="radar")
+    with pytest.raises(SimError, match="duration must be positive, got 0"):
+        LiveSimConfig(duration_s=0)
