@@ -249,3 +249,22 @@ def test_rows_streamed_to_files_give_the_offline_files_and_figures(drive, tmp_pa
     back = streamed.full_run().arrays()
     np.testing.assert_allclose(back["poses"], memory.arrays()["poses"], atol=1e-8)
     np.testing.assert_allclose(back["odom_poses"], memory.arrays()["odom_poses"], atol=1e-8)
+
+
+def test_the_live_command_reports_bad_input_in_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    code = "from slam.cli import localize_main; localize_main()"
+    run = lambda *args: subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120)
+    result = run("some.bag", "--map", str(tmp_path / "map.yaml"), "--live")
+    assert result.returncode == 1
+    assert result.stderr.strip() == ("orchard-localize: error: --live takes no SOURCE (some.bag): "
+                                     "scans and odometry come over Zenoh")
+    result = run("--map", str(tmp_path / "map.yaml"), "--live", "--connect", "tcp/localhost")
+    assert result.returncode == 1
+    assert result.stderr.strip() == ("orchard-localize: error: endpoint 'tcp/localhost' is not "
+                                     "<protocol>/<address>:<port> (e.g. tcp/127.0.0.1:7447)")
+    result = run("--map", str(tmp_path / "map.yaml"))
+    assert result.returncode == 1
+    assert result.stderr.strip() == "orchard-localize: error: SOURCE is missing: give a bag or CARMEN log, or --live"
