@@ -25,7 +25,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 START = "-3.0,2.0,0.0"
@@ -88,7 +87,10 @@ def main() -> None:
     config = work / "config.yaml"
     config.write_text(yaml.safe_dump({"amcl": {"min_particles": args.particles, "max_particles": args.particles}}))
     peer = offline(folder, config, args.source, work / "offline")
-    print(f"bag {folder.name}: {args.duration:g} s, {args.source}, {args.particles} particles")
+    import os
+
+    print(f"bag {folder.name}: {args.duration:g} s, {args.source}, {args.particles} particles; "
+          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"offline peer: RMSE {peer['position_rmse_m']:.4f} m, {peer['scans']} scans, "
           f"filter {peer['step_ms_mean']:.1f} ms/scan mean")
     header = (f"{'rate':>5} {'p50 ms':>7} {'p90 ms':>7} {'p99 ms':>7} {'max ms':>7} {'processed':>9} {'dropped':>8} "
@@ -106,7 +108,7 @@ def main() -> None:
               f"{s['position_rmse_m'] - peer['position_rmse_m']:>+7.4f} {thirds[0]:>7.1f}/{thirds[1]:<7.1f} "
               f"{s['stop_s']:>6.2f}  {m['dropped']}")
         cpu = s["scan_cpu_ms"]
-        print(f"{'':>5} CPU per scan (load-independent): p50 {cpu['p50']:.1f} ms, p99 {cpu['p99']:.1f} ms; "
+        print(f"{'':>5} load {os.getloadavg()[0]:.1f}; CPU per scan (load-independent): p50 {cpu['p50']:.1f} ms, p99 {cpu['p99']:.1f} ms; "
               f"slice {s.get('slice_ms_mean', 0.0):.1f} ms mean; filter update {s.get('update_ms_mean') or 0.0:.1f} ms mean")
     print(f"targets: p50 <= 15 ms, p99 <= 40 ms; |d RMSE| <= 0.01 m at 2x; no growing backlog at 3x; stop <= 2 s")
     print(f"results in {work}")

@@ -21,7 +21,7 @@ from datasets.errors import DatasetError
 from datasets.messages import to_record
 from datasets.pointcloud import stamp_ns
 from datasets.records import StaticTransform
-from datasets.transforms import from_xyz_quat_xyzw, se2, to_xyz_quat_xyzw, yaw_of
+from datasets.transforms import from_xyz_quat_xyzw, se2, yaw_of
 
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
 LASERSCAN = "sensor_msgs/msg/LaserScan"
@@ -225,10 +225,5 @@ class MessageBuilder:
         return self._bag.tf([StaticTransform(parent, child, se2(x, y, yaw))], stamp_ns)
 
 
-def pose_xyyaw(T: np.ndarray) -> np.ndarray:
-    """(4, 4) -> (3,) x, y, yaw."""
-    return np.array([T[0, 3], T[1, 3], float(yaw_of(T))])
-
-
 __all__ = ["MalformedMessageError", "PoseWithCovariance2D", "VelocityCommand", "MessageBuilder", "decode", "encode",
-           "message_to_record", "ros1_to_ros2", "type_hash", "typestore", "pose_xyyaw", "to_xyz_quat_xyzw"]
+           "message_to_record", "ros1_to_ros2", "type_hash", "typestore"]

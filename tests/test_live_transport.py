@@ -10,7 +10,7 @@ import pytest
 from datasets import live_codec as lc
 from datasets.live_buffer import LatestBuffer, TopicStats
 from datasets.live_config import LiveConfig, TransportError, check_endpoint, key_expr
-from datasets.records import LaserScan2D, LidarScan, StaticTransform, WheelOdometry
+from datasets.records import LaserScan2D, LidarScan, WheelOdometry
 from datasets.transforms import se2
 
 
