@@ -2,8 +2,8 @@
 (a port of Nav2's AMCL) at the same particle count, on the same scans and odometry.
 
 The simulator drives the robot 30 m along an orchard lane; a planar scan (720 beams, the
-0.2..2.0 m band of the LiDAR) is taken every 0.3 m, so every call is a filter update for both
-(ours gates at update_min_d = 0.25 m, the peer updates on every call). Particles are fixed at
+0.2..2.0 m band of the LiDAR) is taken every 0.3 m of odometry, so every call is a filter update
+for both (both gate at Nav2's update_min_d = 0.25 m). Particles are fixed at
 2000 (min = max) for both, 60 beams each; ours is also run with its default KLD range
 (500..2000) and with the beam model. Prints ms per update (median wall and CPU), updates per
 second, the ratio to the peer and the position RMSE against the truth.
@@ -105,10 +105,12 @@ def run_peer(grid, truth, odom, scans, particles: int, beams: int):
                  laser_pose=np.zeros(3), stamps_ns=np.array([s.stamp_ns for s in scans]), odom=odom,
                  ranges=ranges, angles=angles, range_max_m=float(scans[0].range_max_m), initial=truth[0],
                  initial_cov=np.array([0.01, 0.01, 0.003]),
-                 params=np.array([particles, particles, 0.2, 0.2, 0.2, 0.2, 0.2, 0.5, 0.5, 0.2, beams], float))
+                 params=np.array([particles, particles, 0.2, 0.2, 0.2, 0.2, 0.2, 0.5, 0.5, 0.2, beams, 0.25, 0.2],
+                                 float))
         subprocess.run([str(python), str(PEER_RUNNER), str(inputs), str(outputs)], check=True)
         out = np.load(outputs)
-        return out["update_ms"][1:], out["poses"]
+        update_ms = out["update_ms"][1:]
+        return update_ms[np.isfinite(update_ms)], out["poses"]
 
 
 def rmse_m(poses, truth) -> float:
@@ -141,6 +143,7 @@ def main() -> None:
         wall, poses = run_peer(grid, truth, odom, scans, args.particles, args.beams)
         peer_ms = float(np.median(wall))
         rows.append(("amcl (PyPI, Nav2 port)", args.particles, peer_ms, float("nan"), rmse_m(poses, truth)))
+        print(f"  peer: {peer_ms:.2f} ms/update over {len(wall)} updates", flush=True)
     print(f"\n{'method':24s} {'particles':>9s} {'wall ms':>8s} {'CPU ms':>7s} {'upd/s':>7s} {'x peer':>7s} "
           f"{'RMSE m':>7s}")
     for name, n, wall_ms, cpu_ms, rmse in rows:

@@ -1,8 +1,8 @@
 """AMCL: Monte Carlo localisation on an occupancy grid (Nav2's nav2_amcl, vectorised).
 
 Each `update` (1) predicts every particle with the odometry since the last prediction once the
-robot has moved update_min_d / update_min_a, (2) weights them with the laser when a scan follows a
-prediction, (3) takes the pose from the heaviest cluster, (4) resamples with a KLD-adaptive count,
+robot has moved update_min_d / update_min_a (the gate decides when the sensor update is due; the
+motion below it is kept, not lost), (2) weights them with the laser when a scan is due, (3) takes the pose from the heaviest cluster, (4) resamples with a KLD-adaptive count,
 injecting random free-space particles when the short-term likelihood falls below the long-term
 one or the estimate explains too few beams (augmented MCL). Between sensor updates the pose is the
 last estimate composed with odometry.
@@ -84,6 +84,7 @@ class ParticleFilter:
     # -- state ------------------------------------------------------------------------------
     def _reset_tracking(self) -> None:
         self._odom_anchor = None          # odometry at the last prediction
+        self._odom_last = None            # odometry of the last call
         self._estimate = None             # (3,) pose at _estimate_odom
         self._estimate_odom = None
         self._covariance = np.zeros((3, 3))
@@ -100,8 +101,13 @@ class ParticleFilter:
 
     @property
     def particles(self) -> np.ndarray:
-        """(M, 3) x, y, yaw in the map frame."""
-        return self._require_particles()
+        """(M, 3) x, y, yaw in the map frame, at the last odometry pose given (the motion since
+        the last prediction applied without noise)."""
+        particles = self._require_particles()
+        if self._odom_anchor is None or np.array_equal(self._odom_anchor, self._odom_last):
+            return particles
+        step = relative(self._odom_anchor, self._odom_last)
+        return compose(particles, np.broadcast_to(step, particles.shape))
 
     @property
     def weights(self) -> np.ndarray:
@@ -175,18 +181,20 @@ class ParticleFilter:
         cfg = self.config
         if self._odom_anchor is None:
             self._odom_anchor, self._estimate_odom = odom, odom
-        # 1. Predict once the robot moved enough; the whole step since the last prediction at once.
+        self._odom_last = odom
+        # 1. Predict with the whole step since the last prediction (Nav2's model is for the
+        #    accumulated step, not a sum of small noisy ones), once the robot moved enough or when
+        #    a due scan needs the particles where it was taken.
         step = relative(self._odom_anchor, odom)
-        if np.hypot(step[0], step[1]) >= cfg.update_min_d or abs(step[2]) >= cfg.update_min_a:
+        moved = bool(np.hypot(step[0], step[1]) >= cfg.update_min_d or abs(step[2]) >= cfg.update_min_a)
+        self._sensor_pending |= moved
+        if moved or (scan is not None and self._sensor_pending and np.any(step != 0.0)):
             self._particles = sample_motion(self._particles, self._odom_anchor, odom,
                                             (cfg.alpha1, cfg.alpha2, cfg.alpha3, cfg.alpha4, cfg.alpha5),
                                             cfg.robot_model_type, self._rng)
             self._odom_anchor = odom
-            self._sensor_pending = True
-        updated = False
-        if scan is not None and self._sensor_pending:
-            # The sensor sees the particles at the anchor; odometry since then is composed on top.
-            updated = self._sensor_update(scan, self._odom_anchor)
+        # 2-4. The sensor update, the estimate and resampling, when a scan is due.
+        updated = self._sensor_update(scan, odom) if scan is not None and self._sensor_pending else False
         pose = compose(self._estimate, relative(self._estimate_odom, odom))
         return PoseEstimate(int(stamp_ns), pose, self._covariance.copy(), compose(pose, inverse(odom)),
                             len(self._particles), updated, self._converged, self._lost)

@@ -261,6 +261,21 @@ def test_sensor_update_runs_on_the_first_scan_and_then_after_update_min_d(grid):
     assert updated == [True, False, False, True, False, False, True, False, False, True]
 
 
+def test_odometry_without_scans_predicts_and_the_next_scan_is_used_at_once(grid):
+    drive = Drive(grid, np.arange(0.0, 12.0, 0.1), seed=3)
+    pf = ParticleFilter(grid)
+    pf.set_initial_pose(drive.truth[0])
+    estimates = []
+    for i in range(len(drive.truth)):
+        with_scan = i % 5 == 0                       # odometry at 10 Hz, scans at 2 Hz
+        estimates.append(pf.update(drive.odom[i], drive.scan(i) if with_scan else None, i))
+        assert estimates[-1].updated == (with_scan and i > 0 or i == 0)   # 0.5 m since the last scan: due
+        cloud_xy = np.average(pf.particles[:, :2], axis=0, weights=pf.weights)
+        assert np.hypot(*(cloud_xy - estimates[-1].pose[:2])) < 0.1     # the cloud moves with odometry
+    position_m, yaw_rad = errors_of(estimates[10:], drive.truth[10:])
+    assert np.sqrt(np.mean(position_m**2)) <= 0.05 and position_m.max() <= 0.15
+
+
 def test_an_initial_pose_outside_the_map_is_refused_with_its_coordinates(grid):
     pf = ParticleFilter(grid)
     with pytest.raises(PoseOutsideMapError,
