@@ -14,7 +14,7 @@ from datasets.cli_common import (
 )
 
 plan_app = make_app("Plan a global path on a map_server map: path.csv, plan.json, plan.png.")
-navigate_app = make_app("Drive a waypoint mission on a map in closed loop with the simulator.")
+navigate_app = make_app("Drive a waypoint mission on a map in closed loop with the simulator, localised by AMCL.")
 
 
 def parse_pose(text: str, role: str) -> tuple[float, float, float | None]:
@@ -29,18 +29,18 @@ def parse_pose(text: str, role: str) -> tuple[float, float, float | None]:
     return values[0], values[1], values[2] if len(values) == 3 else None
 
 
-def _config(config_path, planner: Optional[str] = None):
+def _config(config_path, planner: Optional[str] = None, localisation: Optional[str] = None):
     import dataclasses
 
-    from datasets.config import load_config
-    from navigation.config import NavigationConfig
+    from datasets.config import from_dict, load_config, to_dict
+    from navigation.config import LocalisationConfig, NavigationConfig, PlannerConfig
 
     cfg = load_config(NavigationConfig, config_path)
     if planner is not None:
-        from datasets.config import from_dict, to_dict
-        from navigation.config import PlannerConfig
-
         cfg = dataclasses.replace(cfg, planner=from_dict(PlannerConfig, {**to_dict(cfg.planner), "name": planner}))
+    if localisation is not None:
+        cfg = dataclasses.replace(cfg, localisation=from_dict(
+            LocalisationConfig, {**to_dict(cfg.localisation), "method": localisation}))
     return cfg
 
 
@@ -81,13 +81,14 @@ def navigate(
     waypoints: Path = typer.Option(..., "--waypoints", help="YAML: waypoints: [{x, y, yaw, dwell_s}]."),
     sim: bool = typer.Option(False, "--sim", help="Close the loop with the simulator (the only mode for now)."),
     scenario: Optional[str] = typer.Option(None, "--scenario", help="Simulator world (orchard-rows, waypoints, obstacles, ...); default: the map itself."),
+    localisation: Optional[str] = typer.Option(None, "--localisation", help="amcl (default: particle filter from the scans and wheel odometry) or ground-truth (the true pose plus noise)."),
     output: Optional[Path] = OutputOpt,
     config: Optional[Path] = ConfigOpt,
     dump_config: bool = DumpConfigOpt,
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,
 ) -> None:
-    cfg = _config(config)
+    cfg = _config(config, localisation=localisation)
     if dump_config:
         dump_config_and_exit(cfg)
     from navigation.errors import NavigationError

@@ -1,10 +1,9 @@
-"""The navigation loop around a simulated robot: localise, sense, replan, DWA, drive.
+"""The navigation loop around a simulated robot: sense, localise, replan, DWA, drive.
 
-The simulator owns the world; navigation only calls it through three hooks:
-  plant.state -> an object with x_m, y_m, yaw_rad, v_mps, omega_radps (and plant.step(v, omega, dt)
-  returns the next one), `scan(true_pose) -> (points_xyz (N, 3), sensor_xyz (3,))` in the map
-  frame, and optionally `truth_distance(points_xy (M, 2)) -> (M,)` metres from each point to the
-  nearest real obstacle (negative inside), used only to score collisions and the closest approach.
+The simulator owns the world; the loop drives it through a `Robot`: `step(v, omega, dt)`,
+`wheel_odometry()` and `scan()` are what a robot has, and all the loop gives the localiser and the
+costmaps. `true_pose()`, `true_velocity()` and `truth_distance(points_xy)` are the truth, used only
+to log, to score stops and collisions and to measure the localisation error.
 """
 
 from __future__ import annotations
@@ -15,7 +14,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from datasets.records import OccupancyGrid
+from datasets.records import LaserScan2D, OccupancyGrid, WheelOdometry
 from navigation.config import NavigationConfig
 from navigation.costmap import INSCRIBED
 from navigation.costmaps import LayeredCostmap
@@ -23,22 +22,32 @@ from navigation.dwa import Dwa
 from navigation.errors import NavigationError
 from navigation.footprint import outline_points, transform
 from navigation.kinematics import limit_command
-from navigation.localisation import Localiser, NoisyGroundTruth
+from navigation.localisation import Localiser, compose, planar_pose
 from navigation.mission import Waypoint
 from navigation.planners import GlobalPlanner
 from navigation.run_metrics import speed_phases, waypoint_error
 
 
-class Plant(Protocol):
-    @property
-    def state(self): ...
+class Robot(Protocol):
+    def step(self, v_cmd: float, omega_cmd: float, dt: float) -> None: ...
 
-    def step(self, v_cmd: float, omega_cmd: float, dt: float): ...
+    def wheel_odometry(self) -> WheelOdometry: ...
+
+    def scan(self) -> tuple[LaserScan2D, np.ndarray]:
+        """The latest scan in the sensor frame and T_base_sensor (4, 4)."""
+
+    def true_pose(self) -> np.ndarray: ...
+
+    def true_velocity(self) -> tuple[float, float]: ...
+
+    def truth_distance(self, points_xy: np.ndarray) -> np.ndarray:
+        """(..., 2) -> (...) metres to the nearest real obstacle (<= 0 inside)."""
 
 
 @dataclass
 class MissionLog:
-    """Per control step: t_s (K,), true and estimated poses (K, 3), commanded and actual (v, omega) (K, 2)."""
+    """Per control step, at the instant the command was chosen: t_s (K,), true and estimated poses
+    (K, 3), commanded and true (v, omega) (K, 2), whether the localiser said it was lost (K,)."""
 
     t_s: list = field(default_factory=list)
     true_pose: list = field(default_factory=list)
@@ -46,24 +55,20 @@ class MissionLog:
     command: list = field(default_factory=list)
     velocity: list = field(default_factory=list)
     mode: list = field(default_factory=list)
+    lost: list = field(default_factory=list)
     plans: list = field(default_factory=list)
 
     def arrays(self) -> dict:
-        return {k: np.asarray(getattr(self, k)) for k in ("t_s", "true_pose", "est_pose", "command", "velocity")}
+        return {k: np.asarray(getattr(self, k)) for k in ("t_s", "true_pose", "est_pose", "command", "velocity", "lost")}
 
 
-def _pose(state) -> np.ndarray:
-    return np.array([state.x_m, state.y_m, state.yaw_rad])
-
-
-def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], plant: Plant,
-                scan: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
-                config: NavigationConfig | None = None, localiser: Localiser | None = None,
-                truth_distance: Callable[[np.ndarray], np.ndarray] | None = None,
+def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], robot: Robot, localiser: Localiser,
+                config: NavigationConfig | None = None,
                 events: Callable[[float], None] | None = None) -> tuple[dict, MissionLog]:
     """Drive through the waypoints. Returns (summary, log). The summary's `status` is "completed",
     "no_path" (stopped: no path existed for blocked_timeout_s), "stuck" (stopped: a path existed but
-    no admissible motion along it for blocked_timeout_s) or "timeout"."""
+    no admissible motion along it for blocked_timeout_s) or "timeout"; the stop errors are of the
+    true pose, the localisation errors of the estimate against it at every control step."""
     cfg = config or NavigationConfig()
     dt = cfg.dwa.control_period_s
     dwa_cfg = dataclasses.replace(cfg.dwa, max_speed_mps=cfg.mission.cruise_speed_mps)
@@ -72,14 +77,12 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], plant: Plant,
     replan_cfg = dataclasses.replace(cfg.planner, snap_tolerance_m=max(cfg.planner.snap_tolerance_m, 0.5))
     planner = GlobalPlanner(replan_cfg)
     dwa = Dwa(dwa_cfg, cfg.footprint)
-    localiser = localiser or NoisyGroundTruth(cfg.localisation)
     outline = outline_points(cfg.footprint, 0.02)
     log = MissionLog()
-    state = plant.state
     t = 0.0
     status, reason = "completed", ""
     closest_m, collided = np.inf, False
-    results, arrivals, replans, blocked_steps = [], [], 0, 0
+    results, replans, blocked_steps = [], 0, 0
 
     for index, wp in enumerate(waypoints):
         goal = np.array([wp.x, wp.y] + ([wp.yaw] if wp.yaw is not None else []))
@@ -92,11 +95,16 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], plant: Plant,
                 break
             if events is not None:
                 events(t)
-            true = _pose(state)
-            est = localiser.estimate(true, t)
-            points, sensor = scan(true)
-            layered.obstacles.update(points, sensor)
+            # 1. What the robot has: odometry and a scan; the localiser turns them into a pose.
+            odom = robot.wheel_odometry()
+            scan, T_base_sensor = robot.scan()
+            fix = localiser.update(odom, scan, T_base_sensor)
+            est = fix.pose
+            # 2. The scan into the obstacle layer, placed with the estimate.
+            sensor = compose(est, planar_pose(T_base_sensor))
+            layered.obstacles.update_xy(_to_map(scan, sensor), sensor[:2])
             local = layered.local_costmap(est[:2])
+            # 3. Replan when the path ahead runs into an obstacle, or on the replan period.
             if path is not None and t - last_plan_t >= cfg.mission.replan_period_s:
                 ahead = path[dwa.progress_index:]
                 near = np.hypot(*(ahead - est[:2]).T) < 0.5 * cfg.costmap.local_size_m - 0.5
@@ -116,11 +124,13 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], plant: Plant,
                     if t - unreachable_since >= cfg.mission.blocked_timeout_s:
                         status = "no_path"
                         break
+            # 4. DWA on the local costmap, with the velocity the wheels report.
             if path is None:
                 cmd_v, cmd_w, mode = 0.0, 0.0, "waiting"
                 force = t - last_plan_t >= cfg.mission.replan_period_s
             else:
-                cmd = dwa.command(est, (state.v_mps, state.omega_radps), local, path, goal)
+                velocity = (float(odom.linear_mps[0]), float(odom.angular_radps[2]))
+                cmd = dwa.command(est, velocity, local, path, goal)
                 cmd_v, cmd_w, mode = cmd.v_mps, cmd.omega_radps, cmd.mode
                 if mode == "blocked":
                     blocked_steps += 1
@@ -131,23 +141,23 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], plant: Plant,
                         break
                 else:
                     blocked_since = None
-                if mode == "arrived":
-                    results.append(waypoint_error(true, wp, path))
-                    arrivals.append(len(log.t_s))
-                    break
+            _record(log, t, robot, est, (cmd_v, cmd_w), mode, fix.lost)  # estimate and truth at the same instant
+            if mode == "arrived":
+                results.append(waypoint_error(robot.true_pose(), wp, path))
+                break
+            # 5. Drive; score the footprint against the real obstacles.
             v, w = limit_command(cmd_v, cmd_w, cfg.kinematics)
-            state = plant.step(float(v), float(w), dt)
+            robot.step(float(v), float(w), dt)
             t += dt
-            _record(log, t, state, est, (cmd_v, cmd_w), mode)
-            if truth_distance is not None:
-                d = float(truth_distance(transform(outline, _pose(state))).min())
-                closest_m, collided = min(closest_m, d), collided or d <= 0.0
+            d = float(robot.truth_distance(transform(outline, robot.true_pose())).min())
+            closest_m, collided = min(closest_m, d), collided or d <= 0.0
         if status != "completed":
             break
-        for _ in range(int(round(wp.dwell_s / dt))):  # the stop at the waypoint
-            state = plant.step(0.0, 0.0, dt)
+        for _ in range(int(round(wp.dwell_s / dt))):  # the stop at the waypoint: odometry only, no scans
+            robot.step(0.0, 0.0, dt)
             t += dt
-            _record(log, t, state, _pose(state), (0.0, 0.0), "dwell")
+            fix = localiser.update(robot.wheel_odometry())
+            _record(log, t, robot, fix.pose, (0.0, 0.0), "dwell", fix.lost)
     arrays = log.arrays()
     summary = {
         "status": status, "reason": reason if status != "completed" else "",
@@ -160,15 +170,38 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], plant: Plant,
         values = np.abs([r[key] for r in results]) if results else np.array([np.nan])
         summary[f"{key}_mean"] = float(np.mean(values))
         summary[f"{key}_std"] = float(np.std(values))
+    summary.update(localisation_errors(arrays))
     if len(log.t_s) > 1:
         summary.update(speed_phases(arrays["t_s"], arrays["velocity"][:, 0], cfg.mission.cruise_speed_mps))
     return summary, log
 
 
-def _record(log: MissionLog, t, state, est, command, mode) -> None:
+def localisation_errors(arrays: dict) -> dict:
+    """RMSE and max of the estimated against the true pose over the logged steps (position m, yaw deg)."""
+    if len(arrays["t_s"]) == 0:
+        return {"localisation_rmse_m": None, "localisation_max_m": None,
+                "localisation_yaw_rmse_deg": None, "localisation_yaw_max_deg": None, "localisation_lost_s": 0.0}
+    err = arrays["est_pose"] - arrays["true_pose"]
+    position = np.hypot(err[:, 0], err[:, 1])
+    yaw = np.degrees(np.abs((err[:, 2] + np.pi) % (2 * np.pi) - np.pi))
+    dt = np.diff(arrays["t_s"], prepend=0.0)
+    return {"localisation_rmse_m": float(np.sqrt(np.mean(position ** 2))), "localisation_max_m": float(position.max()),
+            "localisation_yaw_rmse_deg": float(np.sqrt(np.mean(yaw ** 2))), "localisation_yaw_max_deg": float(yaw.max()),
+            "localisation_lost_s": float(dt[arrays["lost"].astype(bool)].sum())}
+
+
+def _to_map(scan: LaserScan2D, sensor_pose: np.ndarray) -> np.ndarray:
+    """The scan's returns (M, 2) in the map frame, the sensor at `sensor_pose` (3,)."""
+    pts = scan.points_xy()
+    c, s = np.cos(sensor_pose[2]), np.sin(sensor_pose[2])
+    return np.column_stack([sensor_pose[0] + c * pts[:, 0] - s * pts[:, 1], sensor_pose[1] + s * pts[:, 0] + c * pts[:, 1]])
+
+
+def _record(log: MissionLog, t, robot: Robot, est, command, mode, lost: bool) -> None:
     log.t_s.append(t)
-    log.true_pose.append(_pose(state))
+    log.true_pose.append(robot.true_pose())
     log.est_pose.append(np.asarray(est, dtype=float))
     log.command.append(command)
-    log.velocity.append((state.v_mps, state.omega_radps))
+    log.velocity.append(robot.true_velocity())
     log.mode.append(mode)
+    log.lost.append(bool(lost))

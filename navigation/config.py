@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from datasets.config import require
+from slam.config import AmclConfig
 
 PLANNER_NAMES = ("dijkstra", "astar", "improved-astar", "improved-astar-printed", "improved-astar-text")
 
@@ -116,14 +117,30 @@ class KinematicsConfig:
         require(self.max_wheel_speed_mps > 0, "max_wheel_speed_mps must be positive")
 
 
+LOCALISATION_METHODS = ("amcl", "ground-truth")
+
+
 @dataclass(frozen=True)
 class LocalisationConfig:
+    """How the navigator localises: "amcl" (slam's particle filter on the map, from the scans and the
+    wheel odometry, started at the mission's start with the initial spread below) or "ground-truth"
+    (the simulator's true pose plus Gaussian noise of the noise_* sigmas, for experiments)."""
+
+    method: str = "amcl"
     noise_xy_m: float = 0.02
     noise_yaw_deg: float = 0.5
+    initial_sigma_xy_m: float = 0.1     # the start is known to about this (1 sigma, each axis)
+    initial_sigma_yaw_deg: float = 3.0
     seed: int = 0
+    # The robot stops within 3 cm of a waypoint: sensor updates every 0.1 m / 0.1 rad (Nav2's
+    # 0.25 m / 0.2 rad leave up to 25 cm of odometry drift on the final approach).
+    amcl: AmclConfig = field(default_factory=lambda: AmclConfig(update_min_d=0.1, update_min_a=0.1))
 
     def __post_init__(self):
+        require(self.method in LOCALISATION_METHODS,
+                f"unknown localisation method '{self.method}' (known: {', '.join(LOCALISATION_METHODS)})")
         require(self.noise_xy_m >= 0 and self.noise_yaw_deg >= 0, "localisation noise must be >= 0")
+        require(self.initial_sigma_xy_m > 0 and self.initial_sigma_yaw_deg > 0, "initial sigmas must be positive")
 
 
 @dataclass(frozen=True)

@@ -33,3 +33,7 @@ class UnknownPlanner(NavigationError):
 
 class MissionError(NavigationError):
     """A waypoint file cannot be read or holds invalid waypoints."""
+
+
+class LocalisationStartError(NavigationError):
+    """The localiser cannot start at the mission's start (outside the map, inside an obstacle)."""

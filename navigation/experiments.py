@@ -30,6 +30,16 @@ def corridor(length_m: float = 14.0, width_m: float = 4.0, resolution_m: float =
     return OccupancyGrid(data, resolution_m)
 
 
+def framed(grid: OccupancyGrid, margin_m: float = 1.0) -> OccupancyGrid:
+    """The map with `margin_m` of unknown cells around it (same world coordinates): its outer walls
+    no longer lie on the map's edge, where a laser end point past a one-cell wall would land off the
+    map and score as far from everything (a one-sided pull on AMCL of a few centimetres)."""
+    pad = int(round(margin_m / grid.resolution_m))
+    origin = (grid.origin_xy[0] - pad * grid.resolution_m, grid.origin_xy[1] - pad * grid.resolution_m)
+    return OccupancyGrid(np.pad(grid.data, pad, constant_values=OccupancyGrid.UNKNOWN), grid.resolution_m, origin,
+                         grid.frame)
+
+
 def obstacle_trial(inflation_radius_m: float, gap_m: float | None = None, seed: int = 0,
                    config: NavigationConfig | None = None) -> dict:
     """Drive 10 m down the corridor past an unmapped box. Returns the closed-loop summary."""
@@ -38,8 +48,8 @@ def obstacle_trial(inflation_radius_m: float, gap_m: float | None = None, seed: 
         cfg, costmap=dataclasses.replace(cfg.costmap, inflation_radius_m=inflation_radius_m),
         localisation=dataclasses.replace(cfg.localisation, seed=seed),
         mission=dataclasses.replace(cfg.mission, max_duration_s=90.0))
-    grid = corridor()
-    world = MapWorld(grid)
+    grid = framed(corridor())
+    world = MapWorld(grid, seed=seed)
     centre_y = 0.5 + 2.0
     half_width = 0.5 if gap_m is None else 2.0 - gap_m
     box = world.grid.grid_to_world(np.stack(np.indices(grid.shape), axis=-1))
@@ -55,7 +65,7 @@ def waypoint_trial(seed: int = 0, config: NavigationConfig | None = None, dwell_
     """Four waypoints through a 30 m x 20 m orchard block (rows 4 m apart), a dwell at each."""
     cfg = config or NavigationConfig()
     cfg = dataclasses.replace(cfg, localisation=dataclasses.replace(cfg.localisation, seed=seed))
-    grid = orchard_grid(30.0, 20.0, seed=seed)
+    grid = framed(orchard_grid(30.0, 20.0, seed=seed))
     waypoints = [Waypoint(10.0, 6.0, 0.0, dwell_s), Waypoint(27.5, 10.0, np.pi / 2, dwell_s),
                  Waypoint(15.0, 14.0, np.pi, dwell_s), Waypoint(2.5, 6.0, -np.pi / 2, dwell_s)]
     mission = Mission(waypoints, Waypoint(2.5, 2.0, 0.0))
@@ -68,8 +78,8 @@ def temporary_obstacle_trial(seed: int = 0, config: NavigationConfig | None = No
     cfg = config or NavigationConfig()
     cfg = dataclasses.replace(cfg, localisation=dataclasses.replace(cfg.localisation, seed=seed),
                               mission=dataclasses.replace(cfg.mission, max_duration_s=90.0))
-    grid = corridor()
-    world = MapWorld(grid)
+    grid = framed(corridor())
+    world = MapWorld(grid, seed=seed)
     state = {"id": None, "done": False}
 
     def events(t_s: float) -> None:

@@ -1,24 +1,25 @@
 """A world made from a map, for closed-loop runs: its occupied cells (plus temporary round obstacles)
 are the obstacles, a planar laser ray-marches them, and their exact distances score collisions.
-
-The LiDAR returns are placed at `return_height_m`, inside the obstacle layer's height band.
+`MapRobot` drives a plant in it: the loop's robot (plant, wheel odometry, laser; truth for scoring).
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from datasets.records import OccupancyGrid
+from datasets.records import LaserScan2D, OccupancyGrid, WheelOdometry
 from navigation.costmap import distance_to_cells_m
 
 
 class MapWorld:
     def __init__(self, grid: OccupancyGrid, occupied_threshold: int = 65, beams: int = 360,
-                 max_range_m: float = 6.0, sensor_height_m: float = 0.9, return_height_m: float = 0.5):
+                 max_range_m: float = 12.0, range_noise_m: float = 0.02, seed: int = 0):
         self.grid = grid
         self.static = grid.data >= occupied_threshold
-        self.beams, self.max_range_m = beams, max_range_m
-        self.sensor_height_m, self.return_height_m = sensor_height_m, return_height_m
+        self.beams, self.max_range_m, self.range_noise_m = beams, max_range_m, range_noise_m
+        self.rng = np.random.default_rng([seed, 11])
         self.circles: dict[int, tuple[float, float, float]] = {}
         self._next_id = 0
         self._refresh()
@@ -46,21 +47,29 @@ class MapWorld:
         self.circles.pop(obstacle_id, None)
         self._refresh()
 
-    def scan(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(x, y, yaw) -> returns (N, 3) in the map frame and the sensor origin (3,)."""
+    def scan(self, pose: np.ndarray) -> LaserScan2D:
+        """A planar laser at base_link of the true pose (x, y, yaw): `beams` beams over 360 deg, in
+        base_link, inf where nothing lies within max_range_m; range noise of range_noise_m (1 sigma)."""
         res = self.grid.resolution_m
-        angles = pose[2] + np.linspace(-np.pi, np.pi, self.beams, endpoint=False)
-        steps = np.arange(1, int(self.max_range_m / (0.5 * res)) + 1) * (0.5 * res)
-        xy = pose[None, None, :2] + steps[None, :, None] * np.stack([np.cos(angles), np.sin(angles)], -1)[:, None, :]
-        rc = self.grid.world_to_grid(xy)
-        inside = self.grid.inside(rc)
-        rc = np.clip(rc, 0, np.array(self.occupied.shape) - 1)
-        hit = self.occupied[rc[..., 0], rc[..., 1]] & inside
-        has_hit = hit.any(axis=1)
-        first = np.argmax(hit, axis=1)
-        pts = xy[np.flatnonzero(has_hit), first[has_hit]]
-        points = np.column_stack([pts, np.full(pts.shape[0], self.return_height_m)])
-        return points, np.array([pose[0], pose[1], self.sensor_height_m])
+        increment = 2 * np.pi / self.beams
+        beam_angles = -np.pi + increment * np.arange(self.beams)
+        unit = np.column_stack([np.cos(pose[2] + beam_angles), np.sin(pose[2] + beam_angles)])
+        # Sphere tracing on the distance field: a sample whose cell centre lies d from the nearest
+        # occupied centre has no occupied cell within d - sqrt(2) res; below that, half-cell steps.
+        ranges = np.full(self.beams, 0.5 * res)
+        hit = np.zeros(self.beams, dtype=bool)
+        active = np.arange(self.beams)
+        while active.size:
+            rc = self.grid.world_to_grid(pose[:2] + ranges[active, None] * unit[active])
+            inside = self.grid.inside(rc)
+            rc = np.clip(rc, 0, np.array(self.occupied.shape) - 1)
+            occupied = self.occupied[rc[:, 0], rc[:, 1]] & inside
+            hit[active[occupied]] = True
+            step = np.maximum(self._distance[rc[:, 0], rc[:, 1]] - 1.415 * res, 0.5 * res)
+            ranges[active] += np.where(occupied, 0.0, step)
+            active = active[~occupied & inside & (ranges[active] <= self.max_range_m)]
+        ranges = np.where(hit, ranges, np.inf) + self.rng.normal(0.0, self.range_noise_m, self.beams)
+        return LaserScan2D(0, float(beam_angles[0]), float(increment), ranges, 0.1, self.max_range_m, "base_link")
 
     def truth_distance(self, points_xy: np.ndarray) -> np.ndarray:
         """(..., 2) -> (...) metres from each point to the nearest obstacle cell's edge (<= 0 inside one)."""
@@ -69,3 +78,52 @@ class MapWorld:
         rc = np.clip(rc, 0, np.array(self.occupied.shape) - 1)
         d = self._distance[rc[..., 0], rc[..., 1]] - 0.5 * self.grid.resolution_m
         return np.where(inside & ~self.occupied[rc[..., 0], rc[..., 1]], d, 0.0)
+
+
+class MapRobot:
+    """A plant in a MapWorld, as the closed loop sees it: `step`, `wheel_odometry()`, `scan()` ->
+    (LaserScan2D in base_link, T_base_sensor (4, 4)); and, for scoring only, `true_pose()`,
+    `true_velocity()`, `truth_distance(points_xy)`.
+
+    The plant has `step(v, omega, dt)` and `state` (x_m, y_m, yaw_rad, v_mps, omega_radps, and t_s
+    where it keeps time); its `wheel_odometry()` is used when it has one (the simulator's, with its
+    drift), else the odometry is exact (the true motion since the start)."""
+
+    def __init__(self, world: MapWorld, plant):
+        self.world, self.plant = world, plant
+        self._start = self.true_pose()
+        self._t_s = 0.0
+
+    def step(self, v_cmd: float, omega_cmd: float, dt: float) -> None:
+        self.plant.step(v_cmd, omega_cmd, dt)
+        self._t_s += dt
+
+    def _stamp_ns(self) -> int:
+        return int(round(getattr(self.plant.state, "t_s", self._t_s) * 1e9))
+
+    def wheel_odometry(self) -> WheelOdometry:
+        if hasattr(self.plant, "wheel_odometry"):
+            return self.plant.wheel_odometry()
+        x0, y0, yaw0 = self._start
+        x, y, yaw = self.true_pose()
+        c, s = np.cos(yaw0), np.sin(yaw0)
+        dx, dy, dyaw = c * (x - x0) + s * (y - y0), -s * (x - x0) + c * (y - y0), yaw - yaw0
+        T = np.eye(4)
+        T[:2, :2] = [[np.cos(dyaw), -np.sin(dyaw)], [np.sin(dyaw), np.cos(dyaw)]]
+        T[:2, 3] = dx, dy
+        v, w = self.true_velocity()
+        return WheelOdometry(self._stamp_ns(), T, [v, 0.0, 0.0], [0.0, 0.0, w])
+
+    def scan(self) -> tuple[LaserScan2D, np.ndarray]:
+        return dataclasses.replace(self.world.scan(self.true_pose()), stamp_ns=self._stamp_ns()), np.eye(4)
+
+    def true_pose(self) -> np.ndarray:
+        s = self.plant.state
+        return np.array([s.x_m, s.y_m, s.yaw_rad])
+
+    def true_velocity(self) -> tuple[float, float]:
+        s = self.plant.state
+        return float(s.v_mps), float(s.omega_radps)
+
+    def truth_distance(self, points_xy: np.ndarray) -> np.ndarray:
+        return self.world.truth_distance(points_xy)

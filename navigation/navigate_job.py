@@ -1,5 +1,7 @@
-"""The `orchard-navigate --sim` job: the simulator's closed loop (a scenario's world), or its
-skid-steer plant with a laser on the map as the world; the files (driven.csv, navigation.png, speed.png)."""
+"""The `orchard-navigate --sim` job: the robot is the simulator's (a scenario's world), or its
+skid-steer plant and wheel odometry with a laser on the map as the world; localised by the
+configured localiser (AMCL by default) from the mission's start; the files (driven.csv,
+navigation.png, speed.png)."""
 
 from __future__ import annotations
 
@@ -10,12 +12,15 @@ import numpy as np
 from datasets.records import OccupancyGrid
 from navigation.closed_loop import run_mission
 from navigation.config import NavigationConfig
-from navigation.map_world import MapWorld
+from navigation.localisation import make_localiser
+from navigation.map_world import MapRobot, MapWorld
 from navigation.mission import Mission
 
 
 def simulated_plant(grid: OccupancyGrid, start_xy, start_yaw_rad: float, seed: int = 0):
-    from datasets.sim.config import GroundConfig, RobotConfig
+    """The simulator's skid-steer plant on flat-ish ground over the map, with its wheel odometry."""
+    from datasets.sim.closed_loop import PlantWithOdometry
+    from datasets.sim.config import GroundConfig, OdometryConfig, RobotConfig
     from datasets.sim.robot import SkidSteerPlant
     from datasets.sim.terrain import Ground
 
@@ -23,25 +28,29 @@ def simulated_plant(grid: OccupancyGrid, start_xy, start_yaw_rad: float, seed: i
     x0, y0 = grid.origin_xy
     bounds = (x0, y0, x0 + w * grid.resolution_m, y0 + h * grid.resolution_m)
     ground = Ground(GroundConfig(), bounds, np.random.default_rng(seed))
-    return SkidSteerPlant(RobotConfig(), ground, start_xy, start_yaw_rad, seed=seed)
+    plant = SkidSteerPlant(RobotConfig(), ground, start_xy, start_yaw_rad, seed=seed)
+    return PlantWithOdometry(plant, OdometryConfig(), seed)
 
 
 def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConfig, out_dir: Path | None,
                    world: MapWorld | None = None, events=None, scenario: str | None = None) -> dict:
-    """Drive the mission. The world: the simulator's scenario `scenario` when given (its plant, scans
-    and obstacles; `grid` is then only the map planned on), else `world`, else the map itself."""
+    """Drive the mission. The world: the simulator's scenario `scenario` when given (its plant,
+    sensors and obstacles; `grid` is then only the map planned and localised on), else `world`,
+    else the map itself. The localiser starts at the mission's start."""
     start = mission.start or mission.waypoints[0]
     waypoints = mission.waypoints if mission.start else mission.waypoints[1:] or mission.waypoints
+    start_pose = np.array([start.x, start.y, start.yaw or 0.0])
+    seed = config.localisation.seed
     if scenario is not None:
-        from navigation.sim_world import scenario_world
+        from navigation.sim_world import scenario_robot
 
-        world = scenario_world(scenario, (start.x, start.y), start.yaw or 0.0, config.localisation.seed)
-        plant = world.plant
+        robot = scenario_robot(scenario, start_pose[:2], start_pose[2], seed)
     else:
-        world = world or MapWorld(grid, config.costmap.occupied_threshold)
-        plant = simulated_plant(grid, (start.x, start.y), start.yaw or 0.0, config.localisation.seed)
-    summary, log = run_mission(grid, waypoints, plant, world.scan, config, truth_distance=world.truth_distance,
-                               events=events)
+        world = world or MapWorld(grid, config.costmap.occupied_threshold, seed=seed)
+        robot = MapRobot(world, simulated_plant(grid, start_pose[:2], start_pose[2], seed))
+    localiser = make_localiser(config.localisation, grid, start_pose, robot.true_pose)
+    summary, log = run_mission(grid, waypoints, robot, localiser, config, events=events)
+    summary = {"localisation": config.localisation.method, **summary}
     if out_dir is not None:
         write_files(Path(out_dir), grid, log)
     return summary
@@ -58,6 +67,7 @@ def write_files(out_dir: Path, grid: OccupancyGrid, log) -> None:
                header="t_s,x,y,yaw,est_x,est_y,est_yaw,cmd_v,cmd_omega,v,omega")
     trajectories = {f"plan {i}": p for i, p in enumerate(log.plans[:3])}
     trajectories["driven"] = a["true_pose"][:, :2]
+    trajectories["estimated"] = a["est_pose"][:, :2]
     draw_top_view(out_dir / "navigation.png", trajectories, grid=grid)
     plot_series(out_dir / "speed.png", {"speed": (a["t_s"], a["velocity"][:, 0]),
                                          "command": (a["t_s"], a["command"][:, 0])}, "time (s)", "speed (m/s)")

@@ -1,30 +1,38 @@
-"""The simulator's closed loop (`datasets.sim.ClosedLoopSim`) seen through navigation's three hooks:
-the plant, a scan at the robot's pose, and the true clearance of points.
-
-The simulator's 2D scan is the obstacle height band of a LiDAR sweep, in base_link; its returns
-are placed in the map frame with the true pose at a height inside the obstacle layer's band.
-"""
+"""The simulator's world (`datasets.sim.ClosedLoopSim`) as the closed loop's robot: its plant, its
+wheel odometry and its 2D scan (the LiDAR sweep's obstacle band, in base_link); and, for scoring
+only, the true pose and the true clearance of points."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from datasets.records import LaserScan2D, WheelOdometry
 
-class SimWorld:
-    """Wraps a ClosedLoopSim: `plant` (state, step), `scan(true_pose)`, `truth_distance(points_xy)`."""
 
-    def __init__(self, sim, return_height_m: float = 1.0):
+class SimRobot:
+    """Wraps a ClosedLoopSim: `step`, `wheel_odometry()`, `scan()`; truth: `true_pose()`,
+    `true_velocity()`, `truth_distance(points_xy)`."""
+
+    def __init__(self, sim):
         self.sim = sim
-        self.plant = sim
-        self.return_height_m = return_height_m
 
-    def scan(self, pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        scan = self.sim.scan2d(self.sim.pose_at(float(pose[0]), float(pose[1]), float(pose[2])))
-        pts = scan.points_xy()
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        world = np.column_stack([pose[0] + c * pts[:, 0] - s * pts[:, 1], pose[1] + s * pts[:, 0] + c * pts[:, 1]])
-        points = np.column_stack([world, np.full(world.shape[0], self.return_height_m)])
-        return points, np.array([pose[0], pose[1], self.return_height_m])
+    def step(self, v_cmd: float, omega_cmd: float, dt: float) -> None:
+        self.sim.step(v_cmd, omega_cmd, dt)
+
+    def wheel_odometry(self) -> WheelOdometry:
+        return self.sim.wheel_odometry()
+
+    def scan(self) -> tuple[LaserScan2D, np.ndarray]:
+        """The scan at the true pose now: LaserScan2D in base_link, and T_base_sensor = identity."""
+        return self.sim.scan2d(), np.eye(4)
+
+    def true_pose(self) -> np.ndarray:
+        s = self.sim.state
+        return np.array([s.x_m, s.y_m, s.yaw_rad])
+
+    def true_velocity(self) -> tuple[float, float]:
+        s = self.sim.state
+        return float(s.v_mps), float(s.omega_radps)
 
     def truth_distance(self, points_xy: np.ndarray) -> np.ndarray:
         """(..., 2) -> (...) metres to the nearest obstacle, temporary ones included (0 when inside)."""
@@ -33,7 +41,7 @@ class SimWorld:
         return np.maximum(d, 0.0).reshape(pts.shape[:-1])
 
 
-def scenario_world(name: str, start_xy, start_yaw_rad: float, seed: int = 0) -> SimWorld:
+def scenario_robot(name: str, start_xy, start_yaw_rad: float, seed: int = 0) -> SimRobot:
     from datasets.sim import ClosedLoopSim, scenario_config
 
-    return SimWorld(ClosedLoopSim(scenario_config(name, seed=seed), start_xy=tuple(start_xy), start_yaw_rad=start_yaw_rad))
+    return SimRobot(ClosedLoopSim(scenario_config(name, seed=seed), start_xy=tuple(start_xy), start_yaw_rad=start_yaw_rad))

@@ -9,7 +9,8 @@ from navigation.footprint import outline_points, transform
 from navigation.kinematics import forward, inverse, limit_command
 from navigation.closed_loop import run_mission
 from navigation.config import LocalisationConfig, MissionConfig, NavigationConfig
-from navigation.map_world import MapWorld
+from navigation.localisation import NoisyGroundTruth
+from navigation.map_world import MapRobot, MapWorld
 from navigation.mission import Waypoint
 
 
@@ -44,11 +45,11 @@ def test_dwa_with_replanning_drives_around_an_unmapped_obstacle_to_the_goal_with
     world = MapWorld(grid)
     plain = grid.data.copy()
     plain[90:110, 140:160] = 0  # the map does not know the box: the scans find it
-    cfg = NavigationConfig(localisation=LocalisationConfig(noise_xy_m=0.0, noise_yaw_deg=0.0),
+    cfg = NavigationConfig(localisation=LocalisationConfig(method="ground-truth", noise_xy_m=0.0, noise_yaw_deg=0.0),
                            mission=MissionConfig(max_duration_s=40.0))
-    robot = Unicycle(2.0, 5.0, 0.0)
-    summary, log = run_mission(OccupancyGrid(plain, 0.05), [Waypoint(13.0, 5.0, 0.0)], robot, world.scan, cfg,
-                               truth_distance=world.truth_distance)
+    robot = MapRobot(world, Unicycle(2.0, 5.0, 0.0))
+    summary, log = run_mission(OccupancyGrid(plain, 0.05), [Waypoint(13.0, 5.0, 0.0)], robot,
+                               NoisyGroundTruth(robot.true_pose, cfg.localisation), cfg)
     assert summary["status"] == "completed"
     wp = summary["waypoints"][0]
     assert abs(wp["lateral_m"]) < 0.05 and abs(wp["longitudinal_m"]) < 0.10 and abs(wp["heading_deg"]) < 2.0

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from datasets.map_io import save_map
+from navigation.experiments import framed
 from navigation.synthetic_maps import orchard_grid
 
 BIN = Path(sys.executable).parent
@@ -15,7 +16,7 @@ BIN = Path(sys.executable).parent
 @pytest.fixture(scope="module")
 def orchard_map(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("map") / "orchard.yaml"
-    save_map(orchard_grid(20, 20), path)
+    save_map(framed(orchard_grid(20, 20)), path)  # unknown around the border wall, as a built map has
     return path
 
 

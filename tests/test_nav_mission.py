@@ -54,8 +54,9 @@ def test_braking_and_start_up_times_come_from_the_speed_profile():
     assert phases["mean_cruise_speed_mps"] == pytest.approx(v[v > 0.4].mean())
 
 
-def test_noisy_ground_truth_has_the_configured_spread():
-    loc = NoisyGroundTruth(LocalisationConfig(noise_xy_m=0.02, noise_yaw_deg=0.5, seed=3))
-    est = np.array([loc.estimate(np.array([1.0, 2.0, 0.3]), 0.0) for _ in range(4000)])
+def test_noisy_ground_truth_reads_the_truth_through_its_callback_and_has_the_configured_spread():
+    cfg = LocalisationConfig(method="ground-truth", noise_xy_m=0.02, noise_yaw_deg=0.5, seed=3)
+    loc = NoisyGroundTruth(lambda: np.array([1.0, 2.0, 0.3]), cfg)
+    est = np.array([loc.update(None).pose for _ in range(4000)])
     np.testing.assert_allclose(est.mean(axis=0), [1.0, 2.0, 0.3], atol=2e-3)
     np.testing.assert_allclose(est.std(axis=0), [0.02, 0.02, np.radians(0.5)], rtol=0.05)

@@ -117,25 +117,33 @@ def test_cached_run_generates_once_even_when_two_callers_race(tmp_path):
     assert other != results[0]
 
 
-def test_the_closed_loop_sees_and_hits_a_box_placed_in_the_robots_way():
+def test_the_driven_simulator_sees_and_hits_a_box_placed_in_the_robots_way():
     sim = ClosedLoopSim(scenario_config("obstacles"), start_xy=(-3.0, 2.0), start_yaw_rad=0.0)
     sim.add_obstacle(ObstacleConfig("box", xy=(2.0, 2.0), size=(0.4, 2.0, 1.0), temporary=True))
     scan = sim.scan2d(noise=False)
     ahead = np.abs(scan.angles_rad) < np.radians(1.0)
     # The box's near face is 4.8 m ahead of base_link (robot at x=-3, face at x=1.8); terrain tilt shifts it by cm.
     assert np.nanmin(scan.ranges_m[ahead]) == pytest.approx(4.8, abs=0.05)
-    result = sim.run(lambda t, obs: (0.6, 0.0), duration_s=20.0)
-    assert result.collided and not result.finished
-    x_front = result.trajectory.positions_xyz[-1, 0] + sim.cfg.robot.footprint_length_m / 2
-    assert x_front == pytest.approx(1.8, abs=0.15)
+    for _ in range(200):  # drive straight at it until the footprint touches
+        state = sim.step(0.6, 0.0, 0.1)
+        if sim.footprint_clearance_m(state.x_m, state.y_m, state.yaw_rad) <= 0.0:
+            break
+    assert sim.footprint_clearance_m(state.x_m, state.y_m, state.yaw_rad) == 0.0
+    assert state.x_m + sim.cfg.robot.footprint_length_m / 2 == pytest.approx(1.8, abs=0.15)
 
 
-def test_the_closed_loop_stops_when_the_controller_is_done():
-    sim = ClosedLoopSim(scenario_config("obstacles"))
-    result = sim.run(lambda t, obs: (0.5, 0.0) if t < 2.0 else None, duration_s=10.0, with_scan=False)
-    assert result.finished and not result.collided
-    assert result.duration_s == pytest.approx(2.0, abs=0.11)
-    assert result.commands.shape == (len(result.trajectory) - 1, 2)
+def test_the_wheel_odometry_of_the_driven_simulator_runs_at_its_rate_and_drifts_by_its_errors():
+    sim = ClosedLoopSim(scenario_config("obstacles"), start_xy=(-3.0, 2.0), start_yaw_rad=0.0)
+    first = sim.wheel_odometry()
+    np.testing.assert_allclose(first.T_odom_base, np.eye(4))
+    for _ in range(50):
+        state = sim.step(0.5, 0.0, 0.1)
+    odom = sim.wheel_odometry()
+    assert odom.stamp_ns == int(round(state.t_s * 1e9)) == 5_000_000_000
+    travelled = state.x_m + 3.0
+    # The wheels overstate the chassis' travel by the slip and the scale error (2 % and 1.5 %).
+    assert odom.T_odom_base[0, 3] / travelled == pytest.approx(1.035, abs=0.01)
+    assert odom.linear_mps[0] == pytest.approx(0.5 * 1.015, abs=0.03)
 
 
 def test_the_command_rejects_an_unknown_scenario_in_one_line(tmp_path):

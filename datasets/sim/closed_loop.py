@@ -1,25 +1,22 @@
-"""The simulator driven from outside: navigation closes the loop through a controller callback.
+"""The simulator driven from outside: navigation owns the loop and calls the plant and the sensors.
 
     sim = ClosedLoopSim(scenario_config("obstacles"), start_xy=(-3.0, 2.0), start_yaw_rad=0.0)
     oid = sim.add_obstacle(ObstacleConfig("box", xy=(8.0, 2.0), size=(0.5, 0.5, 1.0), temporary=True))
     grid = sim.ground_truth_map()                   # static map (temporary obstacles left out)
-    state = sim.step(0.5, 0.1, 0.05)               # PlantState after 50 ms of (v, omega)
+    state = sim.step(0.5, 0.1, 0.1)                # PlantState after 100 ms of (v, omega)
+    odom = sim.wheel_odometry()                     # WheelOdometry now (odom frame, identity at the start; drifts)
     scan = sim.scan2d()                             # LaserScan2D in base_link at the current pose
-    result = sim.run(controller, duration_s=60.0)   # controller(t_s, Observation) -> (v, omega) | None
+    clear = sim.footprint_clearance_m(state.x_m, state.y_m, state.yaw_rad)  # truth, for scoring only
 
 Poses are T_map_base (4, 4) on the terrain, in the world ("map") frame of the ground-truth map.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Callable, Optional
-
 import numpy as np
 
-from datasets.records import LaserScan2D, LidarScan, OccupancyGrid, Trajectory, WheelOdometry
-from datasets.sim.config import ObstacleConfig, SimConfig
-from datasets.sim.errors import SimError
+from datasets.records import LaserScan2D, LidarScan, OccupancyGrid, WheelOdometry
+from datasets.sim.config import ObstacleConfig, OdometryConfig, SimConfig
 from datasets.sim.gt_map import ground_truth_map
 from datasets.sim.lidar import LidarModel
 from datasets.sim.mounting import extrinsics
@@ -29,32 +26,36 @@ from datasets.sim.sensors import OdometryIntegrator, scan2d_from_sweep
 from datasets.sim.world import World
 
 
-@dataclass(frozen=True)
-class Observation:
-    """What a controller sees each control step."""
+class PlantWithOdometry:
+    """A plant and its wheel odometry, integrated from the wheel speeds at the odometry's rate while
+    the plant is driven (the drift of OdometryConfig: scale and track-width errors, blind to slip)."""
 
-    t_s: float
-    state: PlantState           # true planar state (x, y, yaw, velocities)
-    T_map_base: np.ndarray      # (4, 4) true pose on the terrain
-    odometry: WheelOdometry     # wheel odometry (odom frame, starts at identity; drifts)
-    scan: LaserScan2D | None    # 2D scan in base_link (None unless asked for)
+    def __init__(self, plant: SkidSteerPlant, cfg: OdometryConfig, seed: int = 0):
+        self.plant = plant
+        self.odometry = OdometryIntegrator(cfg, seed, plant.robot.turn_slip)
+        self._period_s = 1.0 / cfg.rate_hz
+        self._last = self.odometry.update(int(round(plant.t_s * 1e9)), 0.0, 0.0, 0.0)
 
+    @property
+    def state(self) -> PlantState:
+        return self.plant.state
 
-@dataclass(frozen=True)
-class ClosedLoopResult:
-    trajectory: Trajectory      # true T_map_base at every control step
-    commands: np.ndarray        # (N, 2) v_mps, omega_radps sent
-    min_clearance_m: float      # closest the footprint came to an obstacle (0: touched)
-    collided: bool
-    finished: bool              # the controller returned None before the time ran out
-    duration_s: float
+    def step(self, v_cmd: float, omega_cmd: float, dt: float) -> PlantState:
+        """Hold (v_cmd m/s, omega_cmd rad/s) for dt seconds; returns the true state after it."""
+        n = max(1, int(round(dt / self._period_s)))
+        for _ in range(n):
+            state = self.plant.step(v_cmd, omega_cmd, dt / n)
+            self._last = self.odometry.update(int(round(state.t_s * 1e9)), state.wheel_v_mps,
+                                              state.wheel_omega_radps, dt / n)
+        return state
 
-
-Controller = Callable[[float, Observation], Optional[tuple[float, float]]]
+    def wheel_odometry(self) -> WheelOdometry:
+        """The latest odometry: T_odom_base (identity where the plant started) and the measured twist."""
+        return self._last
 
 
 class ClosedLoopSim:
-    """One world, one robot, its sensors; stepped by the caller or by `run`."""
+    """One world, one robot, its sensors; stepped by the caller."""
 
     def __init__(self, cfg: SimConfig, start_xy=None, start_yaw_rad: float | None = None):
         self.cfg = cfg
@@ -65,15 +66,18 @@ class ClosedLoopSim:
         self.plant = SkidSteerPlant(cfg.robot, self.world.ground, start_xy, start_yaw_rad or 0.0, seed=cfg.seed)
         self.mounts = extrinsics(cfg.mount)
         self.lidar = LidarModel(cfg.lidar, cfg.seed)
-        self.odometry = OdometryIntegrator(cfg.odometry, cfg.seed, cfg.robot.turn_slip)
+        self.driven = PlantWithOdometry(self.plant, cfg.odometry, cfg.seed)
+        self.odometry = self.driven.odometry
         self._clearance: tuple | None = None
 
     # -- the robot ---------------------------------------------------------------------------
     def step(self, v_cmd: float, omega_cmd: float, dt: float) -> PlantState:
         """Drive with (v_cmd m/s, omega_cmd rad/s) for dt seconds."""
-        state = self.plant.step(v_cmd, omega_cmd, dt)
-        self._last_odom = self.odometry.update(int(round(state.t_s * 1e9)), state.wheel_v_mps, state.wheel_omega_radps, dt)
-        return state
+        return self.driven.step(v_cmd, omega_cmd, dt)
+
+    def wheel_odometry(self) -> WheelOdometry:
+        """The latest wheel odometry (T_odom_base and the measured body twist), stamped now."""
+        return self.driven.wheel_odometry()
 
     @property
     def state(self) -> PlantState:
@@ -136,36 +140,3 @@ class ClosedLoopSim:
         points = np.vstack([ring, inner]) @ np.array([[c, s], [-s, c]]) + [x_m, y_m]
         d = self.clearance_m(points)
         return 0.0 if np.any(d[len(ring):] <= self.cfg.gt_map.resolution_m) else float(max(d[:len(ring)].min() - self.cfg.gt_map.resolution_m / 2, 0.0))
-
-    # -- the loop ----------------------------------------------------------------------------
-    def run(self, controller: Controller, duration_s: float, control_rate_hz: float = 10.0,
-            with_scan: bool = True, stop_on_collision: bool = True) -> ClosedLoopResult:
-        """Call `controller(t_s, Observation)` at `control_rate_hz` until it returns None or time runs out."""
-        if duration_s <= 0 or control_rate_hz <= 0:
-            raise SimError("closed loop needs a positive duration_s and control_rate_hz")
-        dt = 1.0 / control_rate_hz
-        t0 = self.plant.t_s
-        stamps, poses, commands = [], [], []
-        min_clear, collided, finished = np.inf, False, False
-        self._last_odom = self.odometry.update(int(round(t0 * 1e9)), 0.0, 0.0, 0.0)
-        for k in range(int(np.ceil(duration_s * control_rate_hz - 1e-9))):
-            state = self.plant.state
-            T = self.pose()
-            stamps.append(int(round(state.t_s * 1e9)))
-            poses.append(T)
-            clear = self.footprint_clearance_m(state.x_m, state.y_m, state.yaw_rad)
-            min_clear = min(min_clear, clear)
-            if clear <= 0.0:
-                collided = True
-                if stop_on_collision:
-                    break
-            scan = self.scan2d(T) if with_scan else None
-            command = controller(state.t_s - t0, Observation(state.t_s - t0, state, T, self._last_odom, scan))
-            if command is None:
-                finished = True
-                break
-            commands.append(command)
-            self.step(float(command[0]), float(command[1]), dt)
-        return ClosedLoopResult(Trajectory(np.array(stamps, np.int64), np.array(poses), "map"),
-                                np.array(commands, np.float64).reshape(-1, 2), float(min_clear), collided, finished,
-                                self.plant.t_s - t0)
