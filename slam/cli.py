@@ -132,7 +132,14 @@ def localize(
         write_results(None, summary, as_json=json_out)
         if not json_out:
             print_summary(f"orchard-localize --live -> {out}", summary)
-        return
+        # Results are on disk and printed: skip the interpreter's teardown (about 0.5-1.5 s of
+        # finalisers), so that SIGTERM ends the process well within its 2 s budget.
+        import os
+        import sys
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     if source is None:
         from slam.errors import SlamError
 
