@@ -27,7 +27,7 @@ class CalibrationConfig:
     max_time_offset_s: float = 0.2          # cross-correlation searches +-this
     accel_window_s: float = 1.0             # half-width of the position second differences (lever arm):
     # the signal grows with it, LiDAR position jitter shrinks with it (145 s figure-eights: 0.5 s -> 9 cm, 1.0 s -> 1 cm)
-    substeps_per_imu_sample: float = 2.0    # gyro integration: sub-steps per IMU period (linear interpolation)
+    substeps_per_imu_sample: float = 1.0    # gyro integration: sub-steps per IMU period (linear interpolation)
     robust_scale: float = 3.0               # residuals beyond this many sigma are down-weighted (soft L1)
     rotation_unobservable_deg: float = 0.5  # 1-sigma above this: "unobservable"
     translation_unobservable_m: float = 0.03

@@ -21,7 +21,7 @@ from calibration.rotation import HandEye, RotationFit
 from calibration.streams import ImuStream, PoseStream, log_so3
 from calibration.time_offset import coarse_time_offset
 from calibration.translation import LeverArmWindows
-from datasets.transforms import make_T
+from datasets.transforms import exp_so3, make_T
 
 GRAVITY_MPS2 = 9.80665
 WEAK_PRIOR_SIGMA = np.array([0.5] * 3 + [1.0] * 3 + [1.0] * 3 + [1.0] * 2)  # keeps unseen directions put
@@ -96,7 +96,7 @@ def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: Cal
     obs = analyse(_information(rot, fit), fit.R_lidar_imu, config)
     kept = []
     if obs.rotation.unobservable_dirs.size or obs.translation.unobservable_dirs.size:
-        x_start, free = _hold_at_prior(fit.x, prior_x, fit.R_lidar_imu, obs)
+        x_start, free = _hold_at_prior(fit.x, prior_x, R0, R_prior, obs)
         fit = joint.fit(x_start, free, config.robust_scale)
         kept = [f"rotation {a}" for a in obs.rotation.unobservable_axes] + [f"translation {a}" for a in obs.translation.unobservable_axes]
     return Estimate(make_T(fit.R_lidar_imu, fit.p_m), rot.time_offset_s, rot.gyro_bias_radps, fit.accel_bias_mps2,
@@ -120,15 +120,29 @@ def _information(rot: RotationFit, fit) -> np.ndarray:
     return H
 
 
-def _hold_at_prior(x: np.ndarray, prior_x: np.ndarray, R_fit: np.ndarray, obs: Observability):
+def _closest_to_prior(R_fit: np.ndarray, U_imu: np.ndarray, R_prior: np.ndarray) -> np.ndarray:
+    """R_fit Exp(U psi) closest to R_prior: the prior's value of the free directions U (3, m), the
+    fitted value of the others, even when the prior is far off in those."""
+    from scipy.optimize import minimize
+
+    def cost(psi):
+        return float(np.sum(log_so3(R_prior.T @ R_fit @ exp_so3(U_imu @ psi)) ** 2))
+
+    starts = [np.zeros(U_imu.shape[1])] + [np.full(U_imu.shape[1], a) for a in (-2.5, -1.5, 1.5, 2.5)]
+    best = min((minimize(cost, x0, method="Nelder-Mead") for x0 in starts), key=lambda r: r.fun)
+    return R_fit @ exp_so3(U_imu @ best.x)
+
+
+def _hold_at_prior(x: np.ndarray, prior_x: np.ndarray, R0: np.ndarray, R_prior: np.ndarray, obs: Observability):
     """Start at the fit with its unobservable directions set to the prior's; a basis of the rest."""
     x = x.copy()
     cols = []
-    # rotation: directions are in the LiDAR frame; phi is in the IMU frame of R0
-    U_rot = obs.rotation.unobservable_dirs
-    U_phi = (R_fit.T @ U_rot) if U_rot.size else np.zeros((3, 0))
+    R_fit = R0 @ exp_so3(x[:3])
+    U_rot = obs.rotation.unobservable_dirs                # LiDAR frame
+    U_phi = R_fit.T @ U_rot if U_rot.size else np.zeros((3, 0))  # IMU frame (right perturbation)
+    if U_phi.shape[1]:
+        x[:3] = log_so3(R0.T @ _closest_to_prior(R_fit, U_phi, R_prior))
     P_rot = np.eye(3) - U_phi @ U_phi.T
-    x[:3] = P_rot @ x[:3] + (np.eye(3) - P_rot) @ prior_x[:3]
     U_p = obs.translation.unobservable_dirs
     P_p = np.eye(3) - U_p @ U_p.T if U_p.size else np.eye(3)
     x[3:6] = P_p @ x[3:6] + (np.eye(3) - P_p) @ prior_x[3:6]

@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from calibration.gyro import integrate, substeps_for
 from calibration.streams import ImuStream, PoseStream, log_so3
@@ -45,7 +44,7 @@ def wahba(a: np.ndarray, b: np.ndarray, R_prior: np.ndarray, prior_weight: float
 
 def _residuals(poses_dR: np.ndarray, imu_dR: np.ndarray, R: np.ndarray) -> np.ndarray:
     """log(dR_L^T R dR_I R^T) (K, 3)."""
-    return log_so3(np.einsum("kji,jl,klm,nm->kin", poses_dR, R, imu_dR, R))
+    return log_so3(np.swapaxes(poses_dR, 1, 2) @ (R @ imu_dR @ R.T))
 
 
 class HandEye:
@@ -77,21 +76,12 @@ class HandEye:
         return wahba(a, b, R_prior, weight)
 
     def fit(self, R0: np.ndarray, offset0_s: float, robust_scale: float) -> RotationFit:
-        def unpack(x):
-            return R0 @ exp_so3(x[:3]), x[3:6], offset0_s + x[6]
-
-        def fun(x, sigma):
-            return (self.residuals(*unpack(x)) / sigma).ravel()
-
-        x = np.zeros(7)
-        sigma = _robust_sigma(self.residuals(R0, np.zeros(3), offset0_s))
-        for _ in range(2):  # re-scale once the residuals are those of the solution
-            sol = least_squares(fun, x, args=(sigma,), loss="soft_l1", f_scale=robust_scale, x_scale=[1e-2] * 6 + [1e-3],
-                                diff_step=1e-6)
-            x = sol.x
-            sigma = _robust_sigma(self.residuals(*unpack(x)))
-        R, bias, offset = unpack(x)
-        R, bias, offset, jac = self._refine(R, bias, offset, sigma, robust_scale)
+        """Robust Gauss-Newton on (phi, b_g, d) from R0, zero bias and the coarse offset."""
+        bias = np.zeros(3)
+        sigma = _robust_sigma(self.residuals(R0, bias, offset0_s))
+        R, bias, offset, _ = self._refine(R0, bias, offset0_s, sigma, robust_scale, iterations=6)
+        sigma = _robust_sigma(self.residuals(R, bias, offset))   # the noise the solution shows
+        R, bias, offset, jac = self._refine(R, bias, offset, sigma, robust_scale, iterations=4)
         res = self.residuals(R, bias, offset)
         jac = jac / np.sqrt(correlation_length(res, 10))
         inliers = float(np.mean(np.linalg.norm(res, axis=1) < robust_scale * sigma * np.sqrt(3)))
@@ -111,13 +101,14 @@ class HandEye:
     def _refine(self, R, bias, offset, sigma, robust_scale, iterations: int = 4):
         """Iteratively reweighted Gauss-Newton with the smoothed offset column (see offset_column);
         returns the solution and its whitened jacobian (3K, 7)."""
+        dt = (self.t1 - self.t0)[:, None, None]
         for _ in range(iterations):
-            def fun(v):
-                return (self.residuals(R @ exp_so3(v[:3]), bias + v[3:6], offset) / sigma).ravel()
-
-            r = fun(np.zeros(6))
-            J = np.column_stack([numeric_jacobian(fun, np.zeros(6), [1e-6] * 6),
-                                 self.offset_column(R, offset).ravel() / sigma])
+            imu_dR = self.imu_increments(bias, offset)
+            r = (_residuals(self.poses_dR, imu_dR, R) / sigma).ravel()
+            # first order in the (small) increments: r ~ R theta_I - theta_L
+            J_phi = R @ (np.eye(3) - imu_dR)                 # (K, 3, 3)
+            J_bias = -np.broadcast_to(R, imu_dR.shape) * dt
+            J = np.concatenate([J_phi, J_bias, self.offset_column(R, offset)[:, :, None]], axis=2).reshape(-1, 7) / sigma
             z = np.abs(r) / robust_scale
             w = 1.0 / np.sqrt(1.0 + z**2)                     # soft-L1 weights
             Jw = J * w[:, None]

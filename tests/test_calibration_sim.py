@@ -1,0 +1,150 @@
+"""Calibration on the simulator's `calibration` scenario (30 s: still, spins both ways on a slope,
+the start of the figure-eights) against its truth. The other sensor's poses are the ground truth
+here, so that these tests measure the estimation; benchmarks/calibration.py runs the whole chain
+(LiDAR-only odometry included) on the full scenario."""
+
+import numpy as np
+import pytest
+import yaml
+from scipy.spatial.transform import Rotation
+
+from calibration.config import CalibrationConfig
+from calibration.pipeline import calibrate
+from datasets.records import Trajectory
+from datasets.trajectory_io import read_tum
+from datasets.transforms import from_xyz_quat_xyzw
+
+OFFSET_S = 0.012  # IMU stamps late by 12 ms: the calibration must say -0.012
+
+
+def _truth(folder):
+    ext = yaml.safe_load((folder / "world.yaml").read_text())["extrinsics"]
+    return np.linalg.inv(np.array(ext["T_base_lidar_link"])) @ np.array(ext["T_base_imu_link"]), np.array(ext["T_base_imu_link"])
+
+
+def _lidar_poses(folder, jitter_m=0.0, jitter_rad=0.0, seed=0) -> Trajectory:
+    gt = read_tum(folder / "ground_truth_lidar_link.tum")
+    keep = np.arange(0, len(gt), 20)  # 10 Hz, like the LiDAR
+    poses = gt.poses[keep].copy()
+    rng = np.random.default_rng(seed)
+    poses[:, :3, 3] += rng.normal(0, jitter_m, (len(keep), 3))
+    poses[:, :3, :3] = poses[:, :3, :3] @ Rotation.from_rotvec(rng.normal(0, jitter_rad, (len(keep), 3))).as_matrix()
+    return Trajectory(gt.stamps_ns[keep], poses, "map", "lidar_link")
+
+
+def _rotation_error_deg(T, T_true):
+    return float(np.degrees(np.linalg.norm(Rotation.from_matrix(T[:3, :3].T @ T_true[:3, :3]).as_rotvec())))
+
+
+@pytest.fixture(scope="module")
+def exact():
+    from datasets.sim import cached_run
+
+    folder = cached_run("calibration", 30.0, 0, imu={"time_offset_s": OFFSET_S, "noise": False})
+    return folder, calibrate(folder / "bag", trajectory=_lidar_poses(folder))
+
+
+@pytest.fixture(scope="module")
+def noisy(tmp_path_factory):
+    from datasets.sim import cached_run
+
+    folder = cached_run("calibration", 30.0, 0, imu={"time_offset_s": OFFSET_S})
+    out = tmp_path_factory.mktemp("calib")
+    # LiDAR-odometry-like jitter: 1 cm, 2 mrad per pose
+    return folder, calibrate(folder / "bag", out, trajectory=_lidar_poses(folder, 0.01, 0.002)), out
+
+
+def test_exact_data_give_the_exact_extrinsic_and_offset(exact):
+    folder, result = exact
+    T_true, _ = _truth(folder)
+    est = result.estimate
+    assert _rotation_error_deg(est.T_lidar_imu, T_true) < 1e-3
+    np.testing.assert_allclose(est.T_lidar_imu[:3, 3], T_true[:3, 3], atol=0.002)
+    assert est.time_offset_s == pytest.approx(-OFFSET_S, abs=5e-5)
+    np.testing.assert_allclose(est.gyro_bias_radps, 0.0, atol=1e-6)
+    np.testing.assert_allclose(est.accel_bias_mps2, 0.0, atol=2e-3)
+
+
+def test_noisy_errors_stay_within_three_reported_sigmas(noisy):
+    folder, result, _ = noisy
+    T_true, _ = _truth(folder)
+    est, sigma = result.estimate, result.summary["sigma"]
+    err = Rotation.from_matrix(est.T_lidar_imu[:3, :3] @ T_true[:3, :3].T).as_rotvec()  # LiDAR frame
+    for i, s in enumerate(sigma["rotation_deg"]):
+        if s != "unobservable":
+            assert abs(np.degrees(err[i])) <= 3 * s + 0.02
+    assert _rotation_error_deg(est.T_lidar_imu, T_true) <= 0.5
+    for i, s in enumerate(sigma["translation_m"]):
+        if s != "unobservable":
+            assert abs(est.T_lidar_imu[i, 3] - T_true[i, 3]) <= 3 * s + 0.002
+
+
+def test_the_gyro_noise_alone_leaves_the_offset_within_three_sigmas():
+    from calibration.inputs import load
+    from calibration.rotation import HandEye
+    from datasets.sim import cached_run
+
+    folder = cached_run("calibration", 30.0, 0, imu={"time_offset_s": OFFSET_S})
+    T_true, _ = _truth(folder)
+    inputs = load(folder / "bag", CalibrationConfig(), trajectory=_lidar_poses(folder))
+    fit = HandEye(inputs.poses, inputs.imu, 1.0, 0.2).fit(T_true[:3, :3], 0.0, 3.0)
+    sigma_s = float(np.sqrt(np.linalg.inv(fit.jacobian.T @ fit.jacobian)[6, 6]))
+    assert 5e-4 < sigma_s < 5e-3  # spins on a slope: a few ms from 30 s of a noisy MEMS gyro
+    assert abs(fit.time_offset_s + OFFSET_S) <= 3 * sigma_s
+
+
+def test_spinning_on_a_slope_leaves_the_vertical_lever_arm_unobservable_and_at_the_prior(noisy):
+    folder, result, _ = noisy
+    T_true, _ = _truth(folder)
+    assert result.summary["sigma"]["translation_m"][2] == "unobservable"
+    assert "vertical lever arm" in result.summary["unobservable"]["translation_z"]
+    assert result.summary["prior_source"] == "/tf_static"
+    # the held direction is the prior's (here /tf_static carries the truth), not a fitted number
+    assert result.estimate.T_lidar_imu[2, 3] == pytest.approx(T_true[2, 3], abs=0.01)
+    assert any("kerb" in line for line in result.summary["motion_checklist"])
+
+
+def test_files_follow_the_issue_and_feed_the_odometry(noisy):
+    from slam.extrinsics import read_calibration
+
+    folder, result, out = noisy
+    doc = yaml.safe_load((out / "calibration.yaml").read_text())
+    T = from_xyz_quat_xyzw(doc["T_lidar_imu"]["xyz"], doc["T_lidar_imu"]["q_xyzw"])
+    np.testing.assert_allclose(T, result.estimate.T_lidar_imu, atol=1e-6)
+    assert doc["time_offset_s"] == pytest.approx(result.estimate.time_offset_s, abs=1e-6)
+    assert doc["sigma"]["translation_m"][2] == "unobservable"
+    assert doc["excitation"]["translation"]["z"]["status"] == "low" and "drive" in doc["excitation"]["translation"]["z"]
+    _, T_base_imu_true = _truth(folder)
+    T_base = from_xyz_quat_xyzw(doc["T_base_imu"]["xyz"], doc["T_base_imu"]["q_xyzw"])
+    assert np.linalg.norm(T_base[:3, 3] - T_base_imu_true[:3, 3]) < 0.05
+    joint = (out / "urdf_joint.xml").read_text()
+    assert '<parent link="lidar_link"/>' in joint and '<child link="imu_link"/>' in joint
+    line = (out / "static_transform.txt").read_text().split()
+    assert line[:4] == ["ros2", "run", "tf2_ros", "static_transform_publisher"]
+    assert line[line.index("--frame-id") + 1] == "lidar_link" and line[line.index("--child-frame-id") + 1] == "imu_link"
+    cal = read_calibration(out / "calibration.yaml")
+    np.testing.assert_allclose(cal.T_lidar_imu, T, atol=1e-6)
+    assert cal.time_offset_s == doc["time_offset_s"]
+
+
+def test_planar_rows_keep_the_initial_guess_where_they_cannot_see():
+    from datasets.sim import cached_run
+
+    folder = cached_run("orchard-rows", 30.0, 1, world={"row_length_m": 8.0}, tf_static={"mode": "omit"},
+                        mount={"imu_in_lidar_rpy_rad": [np.pi, 0.0, np.pi / 2]}, imu={"time_offset_s": -0.007})
+    T_true, _ = _truth(folder)
+    guess = T_true.copy()
+    guess[:3, :3] = Rotation.from_rotvec([0.0, 0.0, np.radians(2.0)]).as_matrix() @ T_true[:3, :3]  # 2 deg off in yaw
+    guess[:3, 3] += [0.03, -0.02, 0.05]
+    q = Rotation.from_matrix(guess[:3, :3]).as_quat()
+    text = ",".join(f"{v:.9f}" for v in [*guess[:3, 3], *q])
+    result = calibrate(folder / "bag", config=CalibrationConfig(), trajectory=_lidar_poses(folder, 0.005, 0.001), initial_guess=text)
+    s = result.summary
+    assert s["prior_source"] == "--initial-guess"
+    assert s["sigma"]["translation_m"][2] == "unobservable"
+    # one slow headland turn: the vertical lever arm and what the turn cannot show stay at the guess
+    assert result.estimate.T_lidar_imu[2, 3] == pytest.approx(guess[2, 3], abs=1e-6)
+    for axis in ("x", "y", "z"):
+        if s["sigma"]["rotation_deg"]["xyz".index(axis)] == "unobservable":
+            assert f"rotation_{axis}" in s["unobservable"]
+    assert _rotation_error_deg(result.estimate.T_lidar_imu, T_true) <= 2.5
