@@ -134,15 +134,18 @@ class AmclConfig:
     alpha3: float = 0.2               # translation noise from translation
     alpha4: float = 0.2               # translation noise from rotation
     alpha5: float = 0.2               # strafe noise from translation (omni only)
-    update_min_d: float = 0.25        # motion before the next sensor update (the prediction always runs)
+    update_min_d: float = 0.25        # motion before the next sensor update (motion below it is kept)
     update_min_a: float = 0.2
     resample_interval: int = 1
     # Nav2 ships 0/0 (recovery off); on here: random free-space particles when the short-term
-    # per-beam likelihood falls below the long-term one.
+    # likelihood falls below the long-term one. The likelihood is the per-beam geometric mean of
+    # the posterior (not Nav2's mean weight, which the random particles themselves drag down);
+    # the slow average follows within ~20 updates so that a kidnap soon after a global start shows.
     recovery_alpha_slow: float = 0.05
     recovery_alpha_fast: float = 0.5
-    # Beyond Nav2: while lost or not converged this share of the particles is random, drawn from
-    # recovery_candidates uniform free-space poses by their likelihood (0: plain uniform poses).
+    # Beyond Nav2: while searching (global start, or since lost) until converged, this share of
+    # the particles is random, drawn from recovery_candidates uniform free-space poses by their
+    # likelihood for the scan (0: plain uniform poses, as Nav2).
     recovery_lost_fraction: float = 0.1
     recovery_trigger_ratio: float = 0.8   # w_fast / w_slow below this injects 1 - ratio of random poses
     recovery_candidates: int = 20000
@@ -206,9 +209,28 @@ class AmclConfig:
         require(self.max_beams >= 2, f"max_beams must be >= 2, got {self.max_beams}")
         require(self.laser_max_range <= 0 or self.laser_max_range > self.laser_min_range,
                 "laser_max_range must exceed laser_min_range")
-        for name in ("recovery_lost_fraction", "recovery_trigger_ratio", "lost_explained_fraction", "converged_explained_fraction", "converged_cluster_weight",
-                     "lost_likelihood_ratio"):
+        for name in ("recovery_lost_fraction", "recovery_trigger_ratio", "lost_explained_fraction",
+                     "converged_explained_fraction", "converged_cluster_weight", "lost_likelihood_ratio"):
             require(0 <= getattr(self, name) <= 1, f"{name} must lie in [0, 1], got {getattr(self, name)}")
+
+
+@dataclass(frozen=True)
+class OrchardAmclConfig(AmclConfig):
+    """The filter of orchard-localize: Nav2's settings except where measured better on the orchard.
+
+    Measured on the simulated orchard bags (30 s, three worlds, from 0.3 m / 5 deg off): RMSE
+    0.043-0.050 m with Nav2's values -> 0.036-0.041 m with these; Intel unchanged (0.074 m).
+    Wheel odometry is good to a few per cent, so a quarter of Nav2's motion noise; a sensor update
+    every 0.1 m / 0.1 rad instead of 0.25 m / 0.2 rad (rows constrain the along-row position
+    weakly, more updates average it).
+    """
+
+    alpha1: float = 0.05
+    alpha2: float = 0.05
+    alpha3: float = 0.05
+    alpha4: float = 0.05
+    update_min_d: float = 0.1
+    update_min_a: float = 0.1
 
 
 @dataclass
@@ -219,7 +241,7 @@ class LocalizeConfig:
     keeps the same height band above the same local ground.
     """
 
-    amcl: AmclConfig = field(default_factory=AmclConfig)
+    amcl: OrchardAmclConfig = field(default_factory=OrchardAmclConfig)
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     slice_bin_deg: float = 1.0          # one beam per degree of azimuth; the filter uses max_beams of them
     slice_range_max_m: float = 25.0     # the map builder's GridConfig.max_range_m

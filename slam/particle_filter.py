@@ -2,10 +2,12 @@
 
 Each `update` (1) predicts every particle with the odometry since the last prediction once the
 robot has moved update_min_d / update_min_a (the gate decides when the sensor update is due; the
-motion below it is kept, not lost), (2) weights them with the laser when a scan is due, (3) takes the pose from the heaviest cluster, (4) resamples with a KLD-adaptive count,
-injecting random free-space particles when the short-term likelihood falls below the long-term
-one or the estimate explains too few beams (augmented MCL). Between sensor updates the pose is the
-last estimate composed with odometry.
+motion below it is kept, not lost), (2) weights them with the laser when a scan is due, (3) takes
+the pose from the heaviest cluster and judges it (explained beams, short/long-term likelihood,
+cluster weight), (4) resamples with a KLD-adaptive count, injecting scan-ranked random free-space
+poses when the short-term likelihood falls below the long-term one, or while searching (global
+start, lost) until converged (augmented MCL). Between sensor updates the pose is the last estimate
+composed with odometry.
 """
 
 from __future__ import annotations

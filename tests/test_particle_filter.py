@@ -178,7 +178,8 @@ def test_a_robot_carried_21_m_is_flagged_lost_and_back_within_25_cm_in_5_s(grid)
 
 
 def test_kld_bound_matches_nav2s_formula():
-    # one cell: the minimum (Nav2: the maximum); k = 100 cells: (k - 1) / (2 pf_err) * (1 - 2/(9(k-1)) + sqrt(2/(9(k-1))) z)^3 = 990 * 1.04466^3 = 1128.6
+    # one cell: the minimum (Nav2: the maximum); k = 100 cells:
+    # (k - 1) / (2 pf_err) * (1 - 2/(9(k-1)) + sqrt(2/(9(k-1))) z)^3 = 990 * 1.04466^3 = 1128.6
     assert kld_limit(np.array([1, 2, 100, 1000]), 0.05, 0.99, 1, 5000).tolist() == [1, 20, 1129, 5000]
     assert kld_limit(np.array([100]), 0.05, 0.99, 500, 1000).tolist() == [1000]
 
