@@ -18,6 +18,7 @@ class MapBuilder:
         self.log_odds = LogOddsGrid(self.config.grid, frame)
         self.scans = 0
         self.points = 0
+        self.clouds = 0
 
     def add_cloud(self, points_world: np.ndarray, T_world_sensor: np.ndarray, T_world_base: np.ndarray) -> None:
         """One deskewed 3D scan, points (N, 3) already in the world frame; the sensor origin and
@@ -30,6 +31,7 @@ class MapBuilder:
         self.log_odds.integrate(projected.sensor_xy, projected.angles_rad, projected.free_ranges_m,
                                 projected.obstacles_xy, cfg.projection.miss_log_odds)
         self.scans += 1
+        self.clouds += 1
         self.points += int(np.asarray(points_world).shape[0])
 
     def add_laser_scan(self, scan: LaserScan2D, T_world_sensor: np.ndarray) -> None:
@@ -38,5 +40,18 @@ class MapBuilder:
         self.scans += 1
         self.points += int(scan.ranges_m.shape[0])
 
+    def _min_hit_share(self) -> float:
+        """The export's hit-share rule: the projection's as soon as one 3D cloud went in."""
+        cfg = self.config
+        return max(cfg.grid.min_hit_share, cfg.projection.min_hit_share) if self.clouds else cfg.grid.min_hit_share
+
     def grid(self) -> OccupancyGrid:
-        return self.log_odds.to_occupancy_grid()
+        return self.log_odds.to_occupancy_grid(min_hit_share=self._min_hit_share())
+
+    def hit_counts(self) -> np.ndarray:
+        """(H, W) int32 observations that hit each cell of `grid()` (cleanup protects supported cells)."""
+        return self.log_odds.hit_counts()
+
+    def weak_cells(self) -> np.ndarray:
+        """(H, W) bool cells of `grid()` occupied through the hit-share rule alone."""
+        return self.log_odds.weak_cells(min_hit_share=self._min_hit_share())

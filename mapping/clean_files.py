@@ -12,18 +12,41 @@ from mapping.cleanup import clean_map
 from mapping.config import CleanupConfig
 from mapping.errors import MappingError
 from mapping.polygons import load_zones
+from mapping.rows import RowModel, write_rows_csv, write_rows_geojson
 
 
-def before_after_picture(path: Path, before: OccupancyGrid, after: OccupancyGrid) -> None:
-    """OUT.png: the map before and after cleanup, north up."""
+def draw_rows(image: np.ndarray, grid: OccupancyGrid, model: RowModel) -> np.ndarray:
+    """The rows (lines) and their trees (circles) drawn on a `grid_image` of `grid`, in place."""
+    import cv2
+
+    def px(xy):
+        rc = (np.asarray(xy, float).reshape(-1, 2) - grid.origin_xy) / grid.resolution_m
+        return np.column_stack([rc[:, 0], grid.shape[0] - 1 - rc[:, 1]]).round().astype(np.int32)
+
+    for row in model.rows:
+        (a, b) = px(np.vstack([row.start_xy, row.end_xy]))
+        cv2.line(image, tuple(int(v) for v in a), tuple(int(v) for v in b), (40, 160, 40), 1, cv2.LINE_AA)
+        for p in px(row.trees_xy):
+            cv2.circle(image, tuple(int(v) for v in p), 3, (0, 0, 220), 1, cv2.LINE_AA)
+    return image
+
+
+def before_after_picture(path: Path, before: OccupancyGrid, after: OccupancyGrid, model: RowModel | None = None) -> None:
+    """OUT.png: the map before and after cleanup, north up, the tree rows drawn on the second."""
     from datasets.pictures import grid_image, side_by_side
 
-    side_by_side(path, [grid_image(before), grid_image(after)], ["before", "after cleanup"])
+    cleaned = grid_image(after)
+    title = "after cleanup"
+    if model is not None and model.found:
+        draw_rows(cleaned, after, model)
+        title = f"after cleanup, {len(model.rows)} tree rows"
+    side_by_side(path, [grid_image(before), cleaned], ["before", title])
 
 
 def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
                    trajectory_path: Path | None = None) -> dict:
-    """Clean `map_yaml` into `out_yaml` (+ .pgm, + .png); returns the summary of the passes."""
+    """Clean `map_yaml` into `out_yaml` (+ .pgm, + .png, + rows.csv and rows.geojson beside it);
+    returns the summary of the passes."""
     out_yaml = Path(out_yaml)
     if out_yaml.suffix.lower() not in (".yaml", ".yml"):
         raise MappingError(f"output must be a .yaml file name, got {out_yaml}")
@@ -35,9 +58,13 @@ def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
         trajectory_xy = np.asarray(read_tum(trajectory_path).positions_xyz)[:, :2]
     zones = load_zones(config.polygons_path) if config.polygons_path else None
     cleaned, report = clean_map(grid, config, trajectory_xy=trajectory_xy, zones=zones)
+    model = report.pop("row_model")
     out_yaml.parent.mkdir(parents=True, exist_ok=True)
     save_map(cleaned, out_yaml)
     picture = out_yaml.with_suffix(".png")
-    before_after_picture(picture, grid, cleaned)
+    before_after_picture(picture, grid, cleaned, model)
+    rows_csv, rows_geojson = out_yaml.parent / "rows.csv", out_yaml.parent / "rows.geojson"
+    write_rows_csv(rows_csv, model)
+    write_rows_geojson(rows_geojson, model, grid.frame)
     return {"input": str(map_yaml), "output": str(out_yaml), "picture": str(picture), "shape": list(grid.shape),
-            "resolution_m": grid.resolution_m, **report}
+            "resolution_m": grid.resolution_m, "rows_csv": str(rows_csv), "rows_geojson": str(rows_geojson), **report}

@@ -15,6 +15,7 @@ from scipy import ndimage
 from datasets.records import OccupancyGrid
 from mapping.config import CleanupConfig
 from mapping.polygons import Zones, rasterize
+from mapping.rows import RowModel, detect_rows
 
 OCC, FREE, UNK = OccupancyGrid.OCCUPIED, OccupancyGrid.FREE, OccupancyGrid.UNKNOWN
 _EIGHT = np.ones((3, 3), dtype=bool)
@@ -37,9 +38,10 @@ def _disk(diameter_cells: int) -> np.ndarray:
     return (yy - c) ** 2 + (xx - c) ** 2 <= (d / 2.0) ** 2 + 1e-9
 
 
-def remove_speckle(t: np.ndarray, max_cells: int) -> np.ndarray:
+def remove_speckle(t: np.ndarray, max_cells: int, hits: np.ndarray | None = None, protect_hits: int = 0) -> np.ndarray:
     """Occupied 8-connected clusters of at most `max_cells` cells vanish: they become free, or
-    unknown where they touch unknown cells."""
+    unknown where they touch unknown cells. With hits (H, W), clusters with a cell hit
+    `protect_hits` times or more stay."""
     if max_cells <= 0:
         return t
     labels, n = ndimage.label(t == OCC, structure=_EIGHT)
@@ -48,10 +50,53 @@ def remove_speckle(t: np.ndarray, max_cells: int) -> np.ndarray:
     sizes = np.bincount(labels.ravel())
     small = (sizes <= max_cells)
     small[0] = False
+    if hits is not None:
+        small &= _blob_max(hits, labels, n) < protect_hits
     speck = small[labels]
     near_unknown = ndimage.binary_dilation(t == UNK, structure=_EIGHT)
     out = t.copy()
     out[speck] = np.where(near_unknown[speck], UNK, FREE)
+    return out
+
+
+def _blob_max(values: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
+    """(n + 1,) the maximum of `values` (H, W) over each label (0 for label 0)."""
+    out = np.zeros(n + 1, dtype=np.int64)
+    np.maximum.at(out, labels.ravel(), values.ravel().astype(np.int64))
+    out[0] = 0
+    return out
+
+
+def remove_lane_blobs(t: np.ndarray, grid: OccupancyGrid, model: RowModel, max_cells: int, clearance_cells: int,
+                      hits: np.ndarray | None = None, protect_hits: int = 0) -> np.ndarray:
+    """Small occupied blobs (at most `max_cells` across) in the lanes and headlands of an
+    orchard vanish like speckle: inside the block of `model`'s rows, off every row, farther than
+    `clearance_cells` from other structure, and (with hits (H, W)) none of their cells hit
+    `protect_hits` times or more. Without rows nothing changes."""
+    if not model.found or max_cells <= 0:
+        return t
+    labels, n = ndimage.label(t == OCC, structure=_EIGHT)
+    if n == 0:
+        return t
+    boxes = ndimage.find_objects(labels)
+    extent = np.array([max(b[0].stop - b[0].start, b[1].stop - b[1].start) for b in boxes])
+    small = np.r_[False, extent <= max_cells]
+    structure = (labels > 0) & ~small[labels]
+    if structure.any() and clearance_cells > 0:
+        far = ndimage.distance_transform_edt(~structure) > clearance_cells
+        near_structure = np.r_[False, _blob_max(~far, labels, n)[1:] > 0]
+    else:
+        near_structure = np.zeros(n + 1, bool)
+    centre_rc = np.asarray(ndimage.center_of_mass(np.ones_like(labels), labels, np.arange(1, n + 1))).reshape(-1, 2)
+    centre_xy = np.asarray(grid.origin_xy) + (centre_rc[:, ::-1] + 0.5) * grid.resolution_m
+    lane = np.r_[False, model.in_block(centre_xy) & ~model.on_row(centre_xy)]
+    remove = small & lane & ~near_structure
+    if hits is not None:
+        remove &= _blob_max(hits, labels, n) < protect_hits
+    gone = remove[labels]
+    near_unknown = ndimage.binary_dilation(t == UNK, structure=_EIGHT)
+    out = t.copy()
+    out[gone] = np.where(near_unknown[gone], UNK, FREE)
     return out
 
 
@@ -175,21 +220,36 @@ def apply_zones(t: np.ndarray, grid: OccupancyGrid, zones: Zones | None) -> np.n
     return out
 
 
-PASSES = ("speckle", "unknown_islands", "gaps", "leaks", "boundary", "zones")
+PASSES = ("speckle", "lanes", "unknown_islands", "gaps", "leaks", "boundary", "zones")
 
 
 def clean_map(grid: OccupancyGrid, config: CleanupConfig | None = None, trajectory_xy: np.ndarray | None = None,
-              zones: Zones | None = None) -> tuple[OccupancyGrid, dict]:
+              zones: Zones | None = None, hits: np.ndarray | None = None,
+              weak: np.ndarray | None = None) -> tuple[OccupancyGrid, dict]:
     """Clean `grid`; returns the cleaned grid (same size, resolution, origin, frame) and a report
-    {passes: {name: cells changed}, rounds, before/after cell counts}.
+    {passes: {name: cells changed}, rounds, before/after cell counts, rows: the row model's
+    summary, site: orchard or generic}.
 
     trajectory_xy : (N, 2) robot positions in the map frame, or None.
+    hits : (H, W) observations that hit each cell (`MapBuilder.hit_counts`), or None.
+    weak : (H, W) bool, the occupied cells that rest on the grid's hit-share rule alone
+    (`MapBuilder.weak_cells`): passed through far more often than hit, real but thin evidence
+    (fuzzy wall fringes, things that moved). The structural passes run without them, and they
+    come back where the cleaned map is free.
     """
     cfg = config or CleanupConfig()
     res = grid.resolution_m
     traj_rc = None if trajectory_xy is None else grid.world_to_grid(np.asarray(trajectory_xy).reshape(-1, 2))
+    t = trinary(grid.data)
+    model = detect_rows(grid.with_data(t), cfg.rows) if cfg.orchard else RowModel((), 0.0, 0.0, 0.0)
+    lane_cells = int(round(cfg.lane_blob_max_m / res))
+    clearance_cells = int(round(cfg.lane_clearance_m / res))
+    small_passes = {
+        "speckle": lambda t: remove_speckle(t, cfg.speckle_max_cells, hits, cfg.protect_hits),
+        "lanes": lambda t: remove_lane_blobs(t, grid, model, lane_cells, clearance_cells, hits, cfg.protect_hits),
+    }
     steps = {
-        "speckle": lambda t: remove_speckle(t, cfg.speckle_max_cells),
+        **small_passes,
         "unknown_islands": lambda t: fill_unknown_islands(t, cfg.unknown_island_max_cells),
         "gaps": lambda t: close_gaps(t, int(round(cfg.gap_close_m / res))),
         "leaks": lambda t: remove_leaks(t, int(round(cfg.leak_width_m / res)), traj_rc),
@@ -197,10 +257,11 @@ def clean_map(grid: OccupancyGrid, config: CleanupConfig | None = None, trajecto
                                         traj_rc),
         "zones": lambda t: apply_zones(t, grid, zones),
     }
-    t = trinary(grid.data)
     before = _counts(t)
     changed = dict.fromkeys(PASSES, 0)
     changed["trinary"] = int((t != grid.data).sum())
+    weak = np.zeros(t.shape, bool) if weak is None else np.asarray(weak, bool) & (t == OCC)
+    t = np.where(weak, FREE, t).astype(np.int8)
     rounds = 0
     for rounds in range(1, cfg.max_rounds + 1):
         start = t
@@ -210,7 +271,17 @@ def clean_map(grid: OccupancyGrid, config: CleanupConfig | None = None, trajecto
             t = new
         if np.array_equal(start, t):
             break
-    return grid.with_data(t), {"passes": changed, "rounds": rounds, "before": before, "after": _counts(t)}
+    if weak.any():
+        restored = weak & (t == FREE)
+        t = np.where(restored, OCC, t).astype(np.int8)
+        for name, step in small_passes.items():
+            new = step(t)
+            changed[name] += int((new != t).sum())
+            t = new
+        changed["weak_restored"] = int(restored.sum())
+    site = "orchard" if model.found else "generic (no tree rows found: the lane rule is off)"
+    return grid.with_data(t), {"passes": changed, "rounds": rounds, "before": before, "after": _counts(t),
+                               "rows": model.summary(), "site": site, "row_model": model}
 
 
 def _counts(t: np.ndarray) -> dict:

@@ -12,7 +12,8 @@ from datasets.cli_common import (
     write_results,
 )
 
-clean_map_app = make_app("Clean a map_server map: speckle, gaps, leaks, operational boundary, keep-out zones.")
+clean_map_app = make_app("Clean a map_server map: speckle, blobs in orchard lanes (tree rows found), gaps, leaks, "
+                         "operational boundary, keep-out zones.")
 
 
 @clean_map_app.command()
@@ -43,7 +44,8 @@ def clean(
     summary = clean_map_file(map_yaml, output, cfg, trajectory_path=trajectory)
     write_results(None, summary, as_json=json_out)
     if not json_out:
-        print_summary(f"orchard-clean-map -> {output}", {**summary["passes"], "rounds": summary["rounds"]})
+        print_summary(f"orchard-clean-map -> {output}", {**summary["passes"], "rounds": summary["rounds"],
+                                                          "site": summary["site"], "tree rows": summary["rows"]["rows"]})
 
 
 def clean_map_main() -> None:

@@ -15,7 +15,7 @@ class GridConfig:
     the nearer of its two ranges, so depth edges never clear what lies behind a near return) plus
     the line of each beam, all stopping one cell short of the return. Wedges between beams more
     than `max_beam_gap_deg` apart are left alone. A cell is updated at most once per observation,
-    and a hit wins over a miss.
+    and a hit wins over a miss; hits and misses are also counted per cell.
     """
 
     resolution_m: float = 0.05
@@ -32,6 +32,18 @@ class GridConfig:
     no_return_clear_m: float = 3.0      # a beam without return clears this far (0: not at all)
     max_beam_gap_deg: float = 2.0
     grow_margin_m: float = 10.0         # the grid grows in steps of at least this much
+    # A planar return is a surface at the scan plane: a cell hit in at least `min_hit_share` of
+    # the observations that reached it (and at least `min_hits` times) is occupied whatever the
+    # log-odds say (1.0: log-odds only). Held out, every other scan of Intel / FR079 lands next to
+    # an occupied cell 99.17 / 99.93 % of the time (as often as on a map of every endpoint), against
+    # 96.9 / 95.9 % from the log-odds alone. Projected 3D scans use ProjectionConfig.min_hit_share.
+    min_hit_share: float = 0.003
+    min_hits: int = 1
+    # Remedies measured and left off (see benchmarks/mapping_endpoints.py): not clearing the cells
+    # within `endpoint_guard_cells` of an endpoint of the same scan, and ending the free space of a
+    # beam that glances off a surface up to `grazing_max_m` earlier.
+    endpoint_guard_cells: int = 0
+    grazing_max_m: float = 0.0
 
     def __post_init__(self):
         require(self.resolution_m > 0, "grid resolution_m must be positive")
@@ -44,6 +56,10 @@ class GridConfig:
         require(self.no_return_clear_m >= 0, "grid no_return_clear_m must not be negative")
         require(self.max_beam_gap_deg > 0, "grid max_beam_gap_deg must be positive")
         require(self.grow_margin_m >= 0, "grid grow_margin_m must not be negative")
+        require(self.endpoint_guard_cells >= 0, "grid endpoint_guard_cells must not be negative")
+        require(self.grazing_max_m >= 0, "grid grazing_max_m must not be negative")
+        require(0 < self.min_hit_share <= 1, "grid min_hit_share must be in (0, 1]")
+        require(self.min_hits >= 1, "grid min_hits must be at least 1")
 
 
 @dataclass
@@ -75,8 +91,13 @@ class ProjectionConfig:
     # A 3D beam crosses the band at one height only: its miss is weaker evidence of a free column
     # than a planar beam's (GridConfig.miss_log_odds), while a hit anywhere in the band is an obstacle.
     miss_log_odds: float = -0.1
+    # The hit-share rule of GridConfig, for projected scans: off, because a projected hit comes
+    # through an estimated ground and stray ones are common (on the simulated orchard, a share of
+    # 0.01 takes occupied precision from 0.976 to 0.919 and free accuracy from 0.989 to 0.986).
+    min_hit_share: float = 1.0
 
     def __post_init__(self):
+        require(0 < self.min_hit_share <= 1, "projection min_hit_share must be in (0, 1]")
         require(0 <= self.min_height_m < self.max_height_m, "projection needs 0 <= min_height_m < max_height_m")
         require(0 < self.ground_tolerance_m <= self.min_height_m or self.min_height_m == 0,
                 "projection ground_tolerance_m must be positive and at most min_height_m")
@@ -89,6 +110,40 @@ class ProjectionConfig:
         require(self.azimuth_bin_deg > 0, "projection azimuth_bin_deg must be positive")
         require(self.min_range_m >= 0, "projection min_range_m must not be negative")
         require(self.miss_log_odds < 0, "projection miss_log_odds must be negative")
+
+
+@dataclass
+class RowConfig:
+    """Tree-row detection (`mapping.rows`): straight parallel rows of trunk-sized blobs."""
+
+    max_tree_m: float = 2.5             # blobs at most this wide can be trees (trunk and low canopy) ...
+    min_tree_area_m2: float = 0.03      # ... and rows are found from blobs at least this large (3 x 3 cells: 0.0225)
+    min_spacing_m: float = 1.0          # tree spacing along a row, bounds
+    max_spacing_m: float = 8.0
+    tree_tolerance_m: float = 0.5       # a tree's blob centre lies this close to its lattice position along the row
+    across_tolerance_m: float = 0.4     # ... and to the row line across it
+    spacing_tolerance: float = 0.3      # gaps between trees are whole spacings to within this share
+    min_trees: int = 4                  # a row has at least this many trees
+    min_tree_share: float = 0.5         # of its lattice positions, at least this share hold a tree
+    max_missing_trees: int = 3          # a row ends after this many missing trees in a row
+    min_rows: int = 2                   # fewer rows: not an orchard (the orchard rule does not fire)
+    min_on_row_share: float = 0.5       # ... nor when the rows hold less of the block's tree-sized blobs (weighted)
+    direction_bin_deg: float = 1.0
+    headland_m: float = 4.0             # the block the rows span, grown by this: its lanes and headlands
+
+    def __post_init__(self):
+        require(self.max_tree_m > 0, "rows max_tree_m must be positive")
+        require(self.min_tree_area_m2 >= 0, "rows min_tree_area_m2 must not be negative")
+        require(0 < self.min_spacing_m < self.max_spacing_m, "rows need 0 < min_spacing_m < max_spacing_m")
+        require(self.tree_tolerance_m > 0 and self.across_tolerance_m > 0, "rows tolerances must be positive")
+        require(0 < self.spacing_tolerance < 0.5, "rows spacing_tolerance must be in (0, 0.5)")
+        require(self.min_trees >= 3, "rows min_trees must be at least 3")
+        require(0 < self.min_tree_share <= 1, "rows min_tree_share must be in (0, 1]")
+        require(self.max_missing_trees >= 0, "rows max_missing_trees must not be negative")
+        require(self.min_rows >= 1, "rows min_rows must be at least 1")
+        require(0 <= self.min_on_row_share <= 1, "rows min_on_row_share must be in [0, 1]")
+        require(self.direction_bin_deg > 0, "rows direction_bin_deg must be positive")
+        require(self.headland_m >= 0, "rows headland_m must not be negative")
 
 
 BOUNDARY_MODES = ("none", "explored", "reachable")
@@ -104,6 +159,15 @@ class CleanupConfig:
     """
 
     speckle_max_cells: int = 2           # occupied clusters (8-connected) this small are removed
+    # In an orchard (tree rows found), small blobs in its lanes and headlands are removed too:
+    # at most `lane_blob_max_m` across, off every row, farther than `lane_clearance_m` from
+    # other structure. Without rows (a generic site) this pass does nothing.
+    orchard: bool = True
+    lane_blob_max_m: float = 0.15
+    lane_clearance_m: float = 0.3
+    rows: RowConfig = field(default_factory=RowConfig)
+    # With hit counts (from the pipeline): a blob with a cell hit this often is never removed.
+    protect_hits: int = 20
     unknown_island_max_cells: int = 400  # unknown pockets enclosed by free space become free
     gap_close_m: float = 0.15            # gaps in structure up to this wide are closed
     leak_width_m: float = 0.25           # free spurs narrower than this become unknown
@@ -115,6 +179,9 @@ class CleanupConfig:
 
     def __post_init__(self):
         require(self.speckle_max_cells >= 0, "cleanup speckle_max_cells must not be negative")
+        require(self.lane_blob_max_m >= 0, "cleanup lane_blob_max_m must not be negative")
+        require(self.lane_clearance_m >= 0, "cleanup lane_clearance_m must not be negative")
+        require(self.protect_hits >= 1, "cleanup protect_hits must be at least 1")
         require(self.unknown_island_max_cells >= 0, "cleanup unknown_island_max_cells must not be negative")
         require(self.gap_close_m >= 0, "cleanup gap_close_m must not be negative")
         require(self.leak_width_m >= 0, "cleanup leak_width_m must not be negative")

@@ -5,7 +5,10 @@ any direction without resampling; `offset_rc` is the global index of array cell 
 `integrate` call is one observation from one sensor position: free space is rasterised with
 OpenCV (one polygon fill for the fan of all beams, one bulk line draw for the beams themselves)
 into a window of the grid, hits are scattered into the same window, and each touched cell gets
-exactly one update, a hit winning over a miss.
+exactly one update, a hit winning over a miss. Beside the log-odds the grid counts, per cell, the
+observations that hit it and those that passed through it: a wall seen at a grazing angle or
+from slightly inconsistent poses is passed through far more often than it is hit, and the counts
+let the export keep it (`GridConfig.min_hit_share`) and let cleanup protect well-supported cells.
 """
 
 from __future__ import annotations
@@ -20,10 +23,36 @@ from mapping.errors import MappingError
 
 _SHIFT = 4  # OpenCV sub-pixel bits for polygon and line vertices
 _SCALE = float(1 << _SHIFT)
+GRAZING_NEIGHBOUR_M = 1.0
 
 
 def _logit(p: float) -> float:
     return math.log(p / (1.0 - p))
+
+
+def grazing_shortening_m(directions: np.ndarray, ends_xy: np.ndarray, returned: np.ndarray, resolution_m: float,
+                         max_m: float) -> np.ndarray:
+    """How much earlier each beam stops clearing: a beam meeting a surface at grazing angle a
+    runs within one cell of it for `resolution_m / tan(a)` before its return, and would clear
+    the surface's own cells there. The surface direction comes from the neighbouring returns.
+
+    directions, ends_xy : (B, 2) in beam order; returned : (B,) bool. -> (B,) metres in [0, max_m].
+    """
+    out = np.zeros(len(directions))
+    if max_m <= 0 or len(directions) < 3:
+        return out
+    prev_ok = np.r_[False, returned[:-1]] & returned
+    next_ok = np.r_[returned[1:], False] & returned
+    a = np.where(prev_ok[:, None], np.roll(ends_xy, 1, axis=0), ends_xy)
+    b = np.where(next_ok[:, None], np.roll(ends_xy, -1, axis=0), ends_xy)
+    tangent = b - a
+    length = np.hypot(tangent[:, 0], tangent[:, 1])
+    # neighbours farther apart than a few cells lie on another surface: no estimate
+    usable = (prev_ok | next_ok) & (length > 1e-9) & (length <= GRAZING_NEIGHBOUR_M * (1 + (prev_ok & next_ok)))
+    sin_a = np.abs(directions[:, 0] * tangent[:, 1] - directions[:, 1] * tangent[:, 0]) / np.maximum(length, 1e-9)
+    cot_a = np.sqrt(np.clip(1.0 - sin_a ** 2, 0.0, 1.0)) / np.maximum(sin_a, 1e-6)
+    out[usable] = np.minimum(resolution_m * cot_a[usable], max_m)
+    return out
 
 
 class LogOddsGrid:
@@ -34,6 +63,8 @@ class LogOddsGrid:
         self.frame = frame
         self.log_odds = np.zeros((0, 0), dtype=np.float32)
         self.observed = np.zeros((0, 0), dtype=bool)
+        self.hits = np.zeros((0, 0), dtype=np.int32)    # observations that hit each cell
+        self.misses = np.zeros((0, 0), dtype=np.int32)  # observations that passed through it
         self.offset_rc = np.zeros(2, dtype=np.int64)
         self.rays_cast = 0
         self.hits_inserted = 0
@@ -61,13 +92,15 @@ class LogOddsGrid:
         new_lo = np.where(lo_rc < cur_lo, lo_rc - margin, cur_lo) if h else lo_rc - margin
         new_hi = np.where(hi_rc > cur_hi, hi_rc + margin, cur_hi) if h else hi_rc + margin
         shape = tuple(int(v) for v in new_hi - new_lo + 1)
-        log_odds = np.zeros(shape, dtype=np.float32)
-        observed = np.zeros(shape, dtype=bool)
-        if h and w:
-            r0, c0 = (self.offset_rc - new_lo).astype(int)
-            log_odds[r0:r0 + h, c0:c0 + w] = self.log_odds
-            observed[r0:r0 + h, c0:c0 + w] = self.observed
-        self.log_odds, self.observed, self.offset_rc = log_odds, observed, new_lo.astype(np.int64)
+        grown = {}
+        for name in ("log_odds", "observed", "hits", "misses"):
+            old = getattr(self, name)
+            grown[name] = np.zeros(shape, dtype=old.dtype)
+            if h and w:
+                r0, c0 = (self.offset_rc - new_lo).astype(int)
+                grown[name][r0:r0 + h, c0:c0 + w] = old
+            setattr(self, name, grown[name])
+        self.offset_rc = new_lo.astype(np.int64)
 
     # --- updates ----------------------------------------------------------------------------
     def integrate(self, sensor_xy, angles_rad, free_ranges_m, hits_xy=None,
@@ -136,14 +169,23 @@ class LogOddsGrid:
             rc = self.global_cells(hits) - lo
             hit_mask[rc[:, 0], rc[:, 1]] = True
             self.hits_inserted += int(hits.shape[0])
-        free_mask[hit_mask] = 0
+        if cfg.endpoint_guard_cells > 0 and hits.size:
+            import cv2
+
+            guard = cv2.dilate(hit_mask.view(np.uint8), np.ones((2 * cfg.endpoint_guard_cells + 1,) * 2, np.uint8))
+            free_mask[guard.view(bool)] = 0
+        else:
+            free_mask[hit_mask] = 0
         rows, cols = slice(r0, r0 + shape[0]), slice(c0, c0 + shape[1])
         window, seen = self.log_odds[rows, cols], self.observed[rows, cols]
         miss = cfg.miss_log_odds if miss_log_odds is None else miss_log_odds
-        for mask, step in ((free_mask.view(bool), miss), (hit_mask, cfg.hit_log_odds)):
+        missed = free_mask.view(bool)
+        for mask, step in ((missed, miss), (hit_mask, cfg.hit_log_odds)):
             np.add(window, np.float32(step), out=window, where=mask)
             np.logical_or(seen, mask, out=seen)
         np.clip(window, cfg.min_log_odds, cfg.max_log_odds, out=window)
+        self.hits[rows, cols] += hit_mask
+        self.misses[rows, cols] += missed
 
     def insert_laser_scan(self, scan: LaserScan2D, T_world_sensor: np.ndarray) -> None:
         """A planar scan taken at `T_world_sensor` (4, 4); only its position and yaw are used."""
@@ -153,10 +195,11 @@ class LogOddsGrid:
         angles = scan.angles_rad + yaw
         ranges = scan.ranges_m
         returned = scan.valid_mask() & (ranges <= cfg.max_range_m)
-        free = np.where(returned, ranges - self.resolution_m, cfg.no_return_clear_m)
-        endpoints = T[:2, 3] + ranges[returned, None] * np.column_stack([np.cos(angles[returned]),
-                                                                          np.sin(angles[returned])])
-        self.integrate(T[:2, 3], angles, free, endpoints)
+        directions = np.column_stack([np.cos(angles), np.sin(angles)])
+        ends = T[:2, 3] + np.where(returned, ranges, 0.0)[:, None] * directions
+        early = grazing_shortening_m(directions, ends, returned, self.resolution_m, cfg.grazing_max_m)
+        free = np.where(returned, ranges - self.resolution_m - early, cfg.no_return_clear_m)
+        self.integrate(T[:2, 3], angles, free, ends[returned])
 
     def merge(self, other: "LogOddsGrid") -> None:
         """Add the evidence of `other` (same resolution) into this grid, as if its observations
@@ -174,23 +217,47 @@ class LogOddsGrid:
         window += other.log_odds
         np.clip(window, self.config.min_log_odds, self.config.max_log_odds, out=window)
         self.observed[r0:r0 + h, c0:c0 + w] |= other.observed
+        self.hits[r0:r0 + h, c0:c0 + w] += other.hits
+        self.misses[r0:r0 + h, c0:c0 + w] += other.misses
         self.rays_cast += other.rays_cast
         self.hits_inserted += other.hits_inserted
 
     # --- export -----------------------------------------------------------------------------
-    def to_occupancy_grid(self, border_cells: int = 10) -> OccupancyGrid:
-        """Trinary grid (-1 / 0 / 100) cropped to the observed cells plus `border_cells`."""
-        cfg = self.config
+    def _crop(self, border_cells: int) -> tuple[slice, slice]:
+        """The observed cells plus `border_cells`, as array slices."""
         if not self.observed.any():
             raise MappingError("the grid has no observed cells: no scan reached it")
         rows, cols = np.nonzero(self.observed.any(axis=1))[0], np.nonzero(self.observed.any(axis=0))[0]
         h, w = self.observed.shape
-        r0, r1 = max(rows[0] - border_cells, 0), min(rows[-1] + border_cells + 1, h)
-        c0, c1 = max(cols[0] - border_cells, 0), min(cols[-1] + border_cells + 1, w)
-        lo = self.log_odds[r0:r1, c0:c1]
-        seen = self.observed[r0:r1, c0:c1]
+        return (slice(max(rows[0] - border_cells, 0), min(rows[-1] + border_cells + 1, h)),
+                slice(max(cols[0] - border_cells, 0), min(cols[-1] + border_cells + 1, w)))
+
+    def to_occupancy_grid(self, border_cells: int = 10, min_hit_share: float | None = None) -> OccupancyGrid:
+        """Trinary grid (-1 / 0 / 100) cropped to the observed cells plus `border_cells`.
+
+        Occupied: log-odds above the occupied threshold, or hit at least `min_hits` times in at
+        least `min_hit_share` of its observations (default: the config's; 1.0: log-odds only).
+        """
+        cfg = self.config
+        share = cfg.min_hit_share if min_hit_share is None else min_hit_share
+        rows, cols = self._crop(border_cells)
+        lo, seen = self.log_odds[rows, cols], self.observed[rows, cols]
         data = np.full(lo.shape, OccupancyGrid.UNKNOWN, dtype=np.int8)
-        data[seen & (lo > _logit(cfg.occupied_probability))] = OccupancyGrid.OCCUPIED
         data[seen & (lo < _logit(cfg.free_probability))] = OccupancyGrid.FREE
-        origin = ((self.offset_rc[1] + c0) * self.resolution_m, (self.offset_rc[0] + r0) * self.resolution_m)
+        data[seen & (lo > _logit(cfg.occupied_probability))] = OccupancyGrid.OCCUPIED
+        if share < 1.0:
+            hits, misses = self.hits[rows, cols], self.misses[rows, cols]
+            data[(hits >= cfg.min_hits) & (hits >= share * (hits + misses))] = OccupancyGrid.OCCUPIED
+        origin = ((self.offset_rc[1] + cols.start) * self.resolution_m, (self.offset_rc[0] + rows.start) * self.resolution_m)
         return OccupancyGrid(data, self.resolution_m, origin, self.frame)
+
+    def hit_counts(self, border_cells: int = 10) -> np.ndarray:
+        """(H, W) int32 observations that hit each cell, on the crop of `to_occupancy_grid`."""
+        rows, cols = self._crop(border_cells)
+        return self.hits[rows, cols].copy()
+
+    def weak_cells(self, border_cells: int = 10, min_hit_share: float | None = None) -> np.ndarray:
+        """(H, W) bool, on the crop of `to_occupancy_grid`: the cells occupied through the
+        hit-share rule alone (the log-odds do not call them occupied)."""
+        occupied = self.to_occupancy_grid(border_cells, min_hit_share).data == OccupancyGrid.OCCUPIED
+        return occupied & (self.to_occupancy_grid(border_cells, 1.0).data != OccupancyGrid.OCCUPIED)

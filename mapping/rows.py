@@ -1,0 +1,353 @@
+"""Tree rows of an orchard map: straight, parallel lines of trunk-sized blobs at regular spacing.
+
+`detect_rows` works on the centroids of the small occupied blobs (at most `max_tree_m` across):
+1. pairs of blobs a plausible tree spacing apart vote for their direction when a third blob
+   continues them at the same spacing (collinear, equally spaced triplets are rare in speckle);
+2. along the winning direction, blobs bunch at the offsets of the rows: each bunch is a row
+   candidate (RANSAC-like: the line through it is refitted on its inliers);
+3. on each candidate, the tree lattice (first tree + k x spacing) is fitted by least squares
+   on the blobs near it; rows with at least `min_trees` lattice trees are kept;
+4. a site is an orchard when at least `min_rows` rows are found.
+A site that is not an orchard gets an empty model, and cleanup then keeps its generic rules.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from datasets.records import OccupancyGrid
+from mapping.config import RowConfig
+
+
+@dataclass(frozen=True)
+class Blob:
+    """Occupied 8-connected components of a grid. labels : (H, W) int (0: none); for blob k
+    (index k - 1): centroids_xy (K, 2) metres, cells (K,), extent_m (K,) the larger bounding-box side."""
+
+    labels: np.ndarray
+    centroids_xy: np.ndarray
+    cells: np.ndarray
+    extent_m: np.ndarray
+
+
+def occupied_blobs(grid: OccupancyGrid) -> Blob:
+    labels, n = ndimage.label(grid.data >= 65, structure=np.ones((3, 3), bool))
+    if n == 0:
+        return Blob(labels, np.zeros((0, 2)), np.zeros(0, np.int64), np.zeros(0))
+    index = np.arange(1, n + 1)
+    centre_rc = np.asarray(ndimage.center_of_mass(np.ones_like(labels), labels, index)).reshape(-1, 2)
+    cells = np.bincount(labels.ravel(), minlength=n + 1)[1:]
+    boxes = ndimage.find_objects(labels)
+    extent = np.array([max(b[0].stop - b[0].start, b[1].stop - b[1].start) for b in boxes]) * grid.resolution_m
+    origin = np.asarray(grid.origin_xy)
+    centroids = origin + (centre_rc[:, ::-1] + 0.5) * grid.resolution_m
+    return Blob(labels, centroids, cells, extent)
+
+
+@dataclass(frozen=True)
+class TreeRow:
+    """One row: the line `point_xy + s * direction_xy`, trees at s = first_s + k * spacing_m for
+    k = 0..n_positions - 1. trees_xy : (T, 2) the blobs found at those positions."""
+
+    point_xy: np.ndarray
+    direction_xy: np.ndarray
+    first_s: float
+    spacing_m: float
+    n_positions: int
+    trees_xy: np.ndarray
+
+    @property
+    def start_xy(self) -> np.ndarray:
+        return self.point_xy + self.first_s * self.direction_xy
+
+    @property
+    def end_xy(self) -> np.ndarray:
+        return self.point_xy + (self.first_s + (self.n_positions - 1) * self.spacing_m) * self.direction_xy
+
+    def positions_xy(self) -> np.ndarray:
+        """(n_positions, 2) the lattice positions (where a tree stands or would stand)."""
+        s = self.first_s + self.spacing_m * np.arange(self.n_positions)
+        return self.point_xy + s[:, None] * self.direction_xy
+
+    def coordinates(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 2) -> along (N,) and across (N,) metres in the row's frame."""
+        d = np.asarray(xy, float).reshape(-1, 2) - self.point_xy
+        u = self.direction_xy
+        return d @ u, d @ np.array([-u[1], u[0]])
+
+
+@dataclass(frozen=True)
+class RowModel:
+    """The rows of a site (empty: not an orchard) and the tolerances that judge a blob."""
+
+    rows: tuple[TreeRow, ...]
+    across_tolerance_m: float
+    along_tolerance_m: float
+    headland_m: float
+
+    @property
+    def found(self) -> bool:
+        return len(self.rows) > 0
+
+    @property
+    def heading_rad(self) -> float:
+        """Direction of the rows, in [0, pi)."""
+        if not self.rows:
+            return float("nan")
+        u = self.rows[0].direction_xy
+        return float(math.atan2(u[1], u[0]) % math.pi)
+
+    def on_row(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) -> (N,) bool: on a row line, from one spacing before its first tree to one
+        spacing after its last (trees, missing trees, the posts at the row ends)."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        out = np.zeros(len(xy), bool)
+        for row in self.rows:
+            along, across = row.coordinates(xy)
+            span = (along >= row.first_s - row.spacing_m) & \
+                (along <= row.first_s + row.n_positions * row.spacing_m)
+            out |= (np.abs(across) <= self.across_tolerance_m) & span
+        return out
+
+    def at_tree_position(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) -> (N,) bool: on a row line and near one of its lattice positions (also those
+        of missing trees)."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        out = np.zeros(len(xy), bool)
+        for row in self.rows:
+            along, across = row.coordinates(xy)
+            k = np.round((along - row.first_s) / row.spacing_m)
+            lattice = np.abs(along - row.first_s - k * row.spacing_m) <= self.along_tolerance_m
+            out |= (np.abs(across) <= self.across_tolerance_m) & lattice & (k >= 0) & (k < row.n_positions)
+        return out
+
+    def in_block(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) -> (N,) bool: inside the block the rows span, grown by `headland_m` (its lanes
+        and headlands), where the orchard rule applies."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        if not self.rows:
+            return np.zeros(len(xy), bool)
+        first = self.rows[0]
+        along_all, across_all = [], []
+        for row in self.rows:
+            ends = np.vstack([row.start_xy, row.end_xy])
+            a, c = first.coordinates(ends)
+            along_all.append(a)
+            across_all.append(c)
+        along_all, across_all = np.concatenate(along_all), np.concatenate(across_all)
+        a, c = first.coordinates(xy)
+        h = self.headland_m
+        return (a >= along_all.min() - h) & (a <= along_all.max() + h) & (c >= across_all.min() - h) & \
+            (c <= across_all.max() + h)
+
+    def summary(self) -> dict:
+        return {"rows": len(self.rows), "heading_rad": None if not self.rows else self.heading_rad,
+                "trees": int(sum(len(r.trees_xy) for r in self.rows)),
+                "spacing_m": [round(r.spacing_m, 3) for r in self.rows]}
+
+
+def _direction(xy: np.ndarray, weights: np.ndarray, cfg: RowConfig, thetas: np.ndarray):
+    """How much the blobs bunch across each direction `thetas` (T,): the Hough score of the
+    weighted offsets, the sum of squared bin weights. -> thetas, scores (T,)."""
+    normals = np.stack([-np.sin(thetas), np.cos(thetas)], axis=1)  # (T, 2)
+    offsets = xy @ normals.T  # (N, T)
+    bins = np.floor((offsets - offsets.min(axis=0)) / cfg.across_tolerance_m).astype(np.int64)
+    width = int(bins.max()) + 2
+    flat = bins + np.arange(len(thetas))[None, :] * width
+    hist = np.bincount(flat.ravel(), np.repeat(weights, len(thetas)), minlength=width * len(thetas))
+    hist = hist.reshape(len(thetas), width)
+    hist = hist + np.roll(hist, 1, axis=1)  # a row on a bin edge counts whole
+    return thetas, (hist ** 2).sum(axis=1)
+
+
+def _best_direction(xy: np.ndarray, weights: np.ndarray, cfg: RowConfig) -> float:
+    """Coarse Hough peak, then a tenfold finer search around it."""
+    coarse = np.radians(np.arange(0.0, 180.0, cfg.direction_bin_deg))
+    thetas, score = _direction(xy, weights, cfg, coarse)
+    best = thetas[int(np.argmax(score))]
+    fine = best + np.radians(np.linspace(-cfg.direction_bin_deg, cfg.direction_bin_deg, 21))
+    thetas, score = _direction(xy, weights, cfg, fine)
+    return float(thetas[int(np.argmax(score))] % math.pi)
+
+
+def _merge_pieces(along: np.ndarray, weights: np.ndarray, min_gap_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Blobs closer than `min_gap_m` along the row are pieces of one tree -> positions (T,) (weighted
+    means, sorted) and for each blob (N,) its tree index."""
+    order = np.argsort(along)
+    tree = np.zeros(len(along), np.int64)
+    tree[order] = np.concatenate([[0], np.cumsum(np.diff(along[order]) > min_gap_m)])
+    n = int(tree.max()) + 1
+    positions = np.bincount(tree, along * weights, n) / np.bincount(tree, weights, n)
+    return positions, tree
+
+
+def _regular_run(positions: np.ndarray, cfg: RowConfig) -> tuple[float, np.ndarray]:
+    """Spacing and the longest run (bool (T,)) of sorted tree positions whose gaps are whole
+    multiples of the spacing (up to `max_missing_trees` missing in a row)."""
+    gaps = np.diff(positions)
+    if len(gaps) == 0:
+        return float("nan"), np.zeros(len(positions), bool)
+    # the spacing that makes most gaps whole multiples (a missing tree doubles a gap)
+    divisors = np.arange(1, cfg.max_missing_trees + 2)
+    candidates = (gaps[:, None] / divisors[None, :]).ravel()
+    candidates = candidates[(candidates >= cfg.min_spacing_m) & (candidates <= cfg.max_spacing_m)]
+    if candidates.size == 0:
+        return float("nan"), np.zeros(len(positions), bool)
+
+    def fitting(spacing):
+        multiple = np.round(gaps / spacing)
+        return multiple, (multiple >= 1) & (multiple <= cfg.max_missing_trees + 1) & \
+            (np.abs(gaps - multiple * spacing) <= cfg.spacing_tolerance * spacing)
+
+    counts = np.array([fitting(c)[1].sum() - 0.01 * fitting(c)[0].sum() for c in candidates])
+    spacing = float(candidates[int(np.argmax(counts))])
+    multiple, fits = fitting(spacing)
+    if fits.sum() >= 2:  # refit the spacing on the regular gaps
+        spacing = float((gaps[fits]).sum() / multiple[fits].sum())
+    best, start = (0, 0, 0), 0
+    for i in range(len(gaps) + 1):  # runs of fitting gaps; T is small (trees of one row)
+        if i == len(gaps) or not fits[i]:
+            if i + 1 - start > best[0]:
+                best = (i + 1 - start, start, i)
+            start = i + 1
+    run = np.zeros(len(positions), bool)
+    run[best[1]:best[2] + 1] = True
+    return spacing, run
+
+
+def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blob | None = None) -> RowModel:
+    """The tree rows of `grid` (an empty model when fewer than `min_rows` are found)."""
+    cfg = config or RowConfig()
+    empty = RowModel((), cfg.across_tolerance_m, cfg.tree_tolerance_m, cfg.headland_m)
+    blobs = blobs or occupied_blobs(grid)
+    area_m2 = blobs.cells * grid.resolution_m ** 2
+    tree_like = (blobs.extent_m <= cfg.max_tree_m + 1e-9) & (area_m2 >= cfg.min_tree_area_m2 - 1e-12)
+    xy, weights = blobs.centroids_xy[tree_like], np.sqrt(blobs.cells[tree_like].astype(float))
+    if len(xy) < cfg.min_trees * cfg.min_rows:
+        return empty
+    # 1. The direction of the rows.
+    theta = _best_direction(xy, weights, cfg)
+    u = np.array([math.cos(theta), math.sin(theta)])
+    normal = np.array([-u[1], u[0]])
+    offset, along = xy @ normal, xy @ u
+    all_xy = blobs.centroids_xy[blobs.extent_m <= cfg.max_tree_m + 1e-9]
+    # 2. Row candidates, strongest first: the blobs near a peak of the offsets, the line refitted
+    # through their weighted median.
+    rows, taken = [], np.zeros(len(xy), bool)
+    while True:
+        free = ~taken
+        if free.sum() < cfg.min_trees:
+            break
+        near = np.abs(offset[free][:, None] - offset[free][None, :]) <= cfg.across_tolerance_m
+        support = near.astype(float) @ weights[free]
+        seed = np.flatnonzero(free)[int(np.argmax(support))]
+        member = free & (np.abs(offset - offset[seed]) <= cfg.across_tolerance_m)
+        taken |= member
+        if member.sum() < cfg.min_trees:
+            if member.sum() <= 1:
+                break
+            continue
+        # the row's own line: weighted total least squares through its blobs, twice
+        point, direction = xy[seed], u
+        for _ in range(2):
+            point, direction = _fit_line(xy[member], weights[member], direction)
+            across = (xy - point) @ np.array([-direction[1], direction[0]])
+            member = (free | taken & member) & (np.abs(across) <= cfg.across_tolerance_m)
+        taken |= member
+        if member.sum() < cfg.min_trees:
+            continue
+        row_normal = np.array([-direction[1], direction[0]])
+        centre = float(point @ row_normal)
+        row_along = xy[member] @ direction
+        # 3. Trees at regular spacing along it.
+        positions, _ = _merge_pieces(row_along, weights[member], cfg.min_spacing_m)
+        spacing, run = _regular_run(positions, cfg)
+        if run.sum() < cfg.min_trees or not (cfg.min_spacing_m <= spacing <= cfg.max_spacing_m):
+            continue
+        on_line = np.abs(all_xy @ row_normal - centre) <= cfg.across_tolerance_m
+        trees_s = _extend(positions[run], spacing, all_xy[on_line] @ direction, cfg)
+        first = float(trees_s[0])
+        n_positions = int(round((trees_s[-1] - first) / spacing)) + 1
+        if run.sum() < cfg.min_tree_share * n_positions:
+            continue
+        rows.append(TreeRow(point_xy=centre * row_normal, direction_xy=direction, first_s=first, spacing_m=spacing,
+                            n_positions=n_positions, trees_xy=centre * row_normal + trees_s[:, None] * direction))
+    # 4. An orchard: enough rows of one spacing.
+    if rows:
+        reference = float(np.median([r.spacing_m for r in rows]))
+        rows = [r for r in rows if abs(r.spacing_m - reference) <= 0.15 * reference]
+    if len(rows) < cfg.min_rows:
+        return empty
+    rows.sort(key=lambda r: float(r.point_xy @ normal))
+    model = RowModel(tuple(rows), cfg.across_tolerance_m, cfg.tree_tolerance_m, cfg.headland_m)
+    # 5. In an orchard most tree-sized blobs of the block stand in its rows; lines through a few
+    # pieces of furniture among many do not make one.
+    inside = model.in_block(xy)
+    on = model.on_row(xy) & inside
+    if weights[on].sum() < cfg.min_on_row_share * weights[inside].sum():
+        return empty
+    return model
+
+
+def _fit_line(xy: np.ndarray, weights: np.ndarray, near_direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted total least squares line through (N, 2) points -> a point on it and its unit
+    direction (the sign of `near_direction`)."""
+    centre = (xy * weights[:, None]).sum(axis=0) / weights.sum()
+    d = xy - centre
+    cov = (d * weights[:, None]).T @ d
+    _, vectors = np.linalg.eigh(cov)
+    direction = vectors[:, -1]
+    return centre, direction if direction @ near_direction >= 0 else -direction
+
+
+def _extend(trees_s: np.ndarray, spacing: float, line_s: np.ndarray, cfg: RowConfig) -> np.ndarray:
+    """Trees (sorted along-row positions) grown at both ends by blobs of any size on the line at
+    the next lattice positions (thin trunks too small to find rows from), across at most
+    `max_missing_trees` empty positions."""
+    trees = list(trees_s)
+    for sign in (-1.0, 1.0):
+        end, missing = (trees[0] if sign < 0 else trees[-1]), 0
+        while missing <= cfg.max_missing_trees:
+            target = end + sign * spacing * (missing + 1)
+            near = line_s[np.abs(line_s - target) <= cfg.tree_tolerance_m]
+            if near.size:
+                end, missing = float(near[np.argmin(np.abs(near - target))]), 0
+                trees.insert(0, end) if sign < 0 else trees.append(end)
+            else:
+                missing += 1
+    return np.array(trees)
+
+
+def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
+    order = np.argsort(values)
+    cumulative = np.cumsum(weights[order])
+    return float(values[order][np.searchsorted(cumulative, 0.5 * cumulative[-1])])
+
+
+# --- files -------------------------------------------------------------------------------------
+def write_rows_csv(path: Path, model: RowModel) -> None:
+    """One line per row: index, start and end (metres, map frame), spacing, lattice positions, trees."""
+    lines = ["row,start_x,start_y,end_x,end_y,spacing_m,positions,trees"]
+    for i, r in enumerate(model.rows):
+        (x0, y0), (x1, y1) = r.start_xy, r.end_xy
+        lines.append(f"{i},{x0:.3f},{y0:.3f},{x1:.3f},{y1:.3f},{r.spacing_m:.3f},{r.n_positions},{len(r.trees_xy)}")
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+def write_rows_geojson(path: Path, model: RowModel, frame: str) -> None:
+    """Rows as LineStrings and trees as MultiPoints (map-frame metres, not WGS84)."""
+    features = []
+    for i, r in enumerate(model.rows):
+        props = {"row": i, "spacing_m": round(r.spacing_m, 4), "positions": r.n_positions, "frame": frame}
+        features.append({"type": "Feature", "properties": {**props, "kind": "row"},
+                         "geometry": {"type": "LineString", "coordinates": [r.start_xy.round(3).tolist(),
+                                                                            r.end_xy.round(3).tolist()]}})
+        features.append({"type": "Feature", "properties": {**props, "kind": "trees"},
+                         "geometry": {"type": "MultiPoint", "coordinates": r.trees_xy.round(3).tolist()}})
+    Path(path).write_text(json.dumps({"type": "FeatureCollection", "features": features}, indent=1) + "\n")
