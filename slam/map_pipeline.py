@@ -178,7 +178,8 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
 
     grid = builder.grid()
     t0 = time.perf_counter()
-    cleaned, report = clean_map(grid, cfg.mapping.cleanup, trajectory_xy=trajectory.positions_xyz[:, :2])
+    cleaned, report = clean_map(grid, cfg.mapping.cleanup, trajectory_xy=trajectory.positions_xyz[:, :2],
+                                hits=builder.hit_counts(), weak=builder.weak_cells())
     summary["cleanup_s"] = time.perf_counter() - t0
     save_map(grid, out / "map.yaml")
     save_map(cleaned, out / "map_clean.yaml")
@@ -193,6 +194,7 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
     summary.update({
         "map_shape": list(grid.shape), "resolution_m": grid.resolution_m, "origin_xy": list(grid.origin_xy),
         "frame": grid.frame, "cleanup": report["passes"], "cleanup_rounds": report["rounds"],
+        "site": report["site"], "tree_rows": report["rows"],
         "occupied_cells": report["after"]["occupied"], "free_cells": report["after"]["free"],
         "rays": builder.log_odds.rays_cast, "hits": builder.log_odds.hits_inserted, "scans_mapped": builder.scans,
     })
