@@ -30,6 +30,7 @@ def odometry(
     ground_truth: Optional[Path] = typer.Option(None, "--ground-truth", help="TUM file of the base frame for ATE/RPE."),
     T_base_lidar: Optional[str] = typer.Option(None, "--T-base-lidar", help="x,y,z,qx,qy,qz,qw of the LiDAR in base_link."),
     T_base_imu: Optional[str] = typer.Option(None, "--T-base-imu", help="x,y,z,qx,qy,qz,qw of the IMU in base_link."),
+    calibration: Optional[Path] = typer.Option(None, "--calibration", help="calibration.yaml of orchard-calibrate: T_lidar_imu and the IMU time offset (over /tf_static)."),
     start: Optional[float] = typer.Option(None, "--start", help="Seconds from the bag start."),
     end: Optional[float] = typer.Option(None, "--end", help="Seconds from the bag start."),
     dump_config: bool = DumpConfigOpt,
@@ -46,7 +47,7 @@ def odometry(
     out = results_dir("orchard-odometry", output)
     with progress_bar(f"odometry {bag.name}") as update:
         result = run_odometry(bag, out, cfg, lidar_topic, imu_topic, odom_topic, ground_truth,
-                              T_base_lidar, T_base_imu, start, end, progress=update)
+                              T_base_lidar, T_base_imu, start, end, progress=update, calibration=calibration)
     for line in result.warnings:
         typer.echo(f"orchard-odometry: warning: {line}", err=True)
     write_results(out, result.summary, cfg, as_json=json_out)

@@ -68,3 +68,35 @@ def resolve(sensor: str, frame: str, base_frame: str, explicit: np.ndarray | str
     known = ", ".join(tf.frames) or "none"
     raise ExtrinsicsError(f"no extrinsic for the {sensor} frame '{frame}' relative to '{base_frame}': give "
                           f"--T-base-{sensor}, set it in the config, or provide /tf_static or a URDF (static frames: {known})")
+
+
+@dataclass(frozen=True)
+class SensorCalibration:
+    """What `orchard-calibrate` wrote: T_lidar_imu (4, 4) and the IMU clock offset (s, added to IMU stamps)."""
+
+    T_lidar_imu: np.ndarray
+    time_offset_s: float
+    source: str
+
+
+def read_calibration(path: str | Path) -> SensorCalibration:
+    """calibration.yaml (`T_lidar_imu: {xyz, q_xyzw}`, `time_offset_s`) -> SensorCalibration."""
+    import yaml
+
+    from datasets.transforms import from_xyz_quat_xyzw
+
+    path = Path(path)
+    if not path.is_file():
+        raise ExtrinsicsError(f"calibration file not found: {path}")
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+        pose = doc["T_lidar_imu"]
+        xyz = np.asarray(pose["xyz"], float).reshape(3)
+        quat = np.asarray(pose["q_xyzw"], float).reshape(4)
+        offset = float(doc.get("time_offset_s", 0.0))
+    except (yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError):
+        raise ExtrinsicsError(f"{path}: not a calibration file (needs T_lidar_imu: {{xyz: [3], q_xyzw: [4]}} and time_offset_s)") from None
+    norm = float(np.linalg.norm(quat))
+    if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3 or not np.isfinite(xyz).all() or not np.isfinite(offset):
+        raise ExtrinsicsError(f"{path}: T_lidar_imu q_xyzw must be a unit quaternion and all values finite")
+    return SensorCalibration(from_xyz_quat_xyzw(xyz, quat / norm), offset, f"calibration {path}")

@@ -16,7 +16,7 @@ from datasets.records import ImuSample, Trajectory, WheelOdometry
 from datasets.transforms import invert
 from slam.config import OdometryConfig
 from slam.errors import NoImuDataError, SlamError
-from slam.extrinsics import Extrinsic, resolve
+from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, resolve
 from slam.outputs import DIAGNOSTIC_COLUMNS, accuracy, write_run_files
 
 MAX_PENDING_SCANS = 5  # scans waiting for IMU coverage; beyond this they go ahead without it
@@ -67,7 +67,8 @@ def _interpolate_odometry(buffer: list[WheelOdometry], t_ns: int) -> WheelOdomet
     return nearest if abs(nearest.stamp_ns - t_ns) < 50_000_000 else None
 
 
-def _extrinsics(reader, config, scan_frame, imu_frame, T_base_lidar, T_base_imu) -> tuple[str, Extrinsic, Extrinsic | None]:
+def _extrinsics(reader, config, scan_frame, imu_frame, T_base_lidar, T_base_imu,
+                calibration=None) -> tuple[str, Extrinsic, Extrinsic | None]:
     tf = reader.static_transforms()
     base = config.base_frame
     explicit = T_base_lidar is not None or config.T_base_lidar is not None
@@ -75,7 +76,10 @@ def _extrinsics(reader, config, scan_frame, imu_frame, T_base_lidar, T_base_imu)
         base = scan_frame  # no robot body known: the LiDAR frame is the body
     lidar = resolve("lidar", scan_frame, base, T_base_lidar, config.T_base_lidar, tf, config.urdf)
     imu = None
-    if imu_frame is not None:
+    if imu_frame is not None and calibration is not None and T_base_imu is None:
+        # a calibration wins over the config and /tf_static; the IMU follows the LiDAR's extrinsic
+        imu = Extrinsic(lidar.T_base_sensor @ calibration.T_lidar_imu, calibration.source)
+    elif imu_frame is not None:
         imu = resolve("imu", imu_frame, base, T_base_imu, config.T_base_imu, tf, config.urdf)
     return base, lidar, imu
 
@@ -83,17 +87,22 @@ def _extrinsics(reader, config, scan_frame, imu_frame, T_base_lidar, T_base_imu)
 def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_topic: str | None = None,
                  imu_topic: str | None = None, odom_topic: str | None = None, ground_truth=None,
                  T_base_lidar=None, T_base_imu=None, start_s: float | None = None, end_s: float | None = None,
-                 progress: Callable[[float, float], None] | None = None) -> OdometryResult:
+                 progress: Callable[[float, float], None] | None = None, calibration=None) -> OdometryResult:
     """LiDAR-inertial odometry over a bag.
 
     ground_truth : TUM path or Trajectory (base frame) for ATE/RPE/KITTI figures. T_base_* : (4, 4)
     or 'x,y,z,qx,qy,qz,qw', winning over config, /tf_static and URDF. start_s, end_s : seconds from
-    the bag start. Writes the DESIGN.md files into `out_dir` when given.
+    the bag start. Writes the DESIGN.md files into `out_dir` when given. calibration : path of an
+    `orchard-calibrate` calibration.yaml (or a slam.extrinsics.SensorCalibration): its T_lidar_imu
+    gives T_base_imu (over the config and /tf_static) and its time offset is added to IMU stamps.
     """
     from datasets.bags import BagReader
     from slam.lio import LioOdometry
 
     config = config or OdometryConfig()
+    if calibration is not None and not isinstance(calibration, SensorCalibration):
+        calibration = read_calibration(calibration)
+    imu_shift_ns = int(round(calibration.time_offset_s * 1e9)) if calibration is not None else 0
     wall0, cpu0 = time.perf_counter(), time.process_time()
     warnings: list[str] = []
     with BagReader(bag) as reader:
@@ -110,7 +119,8 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
         if imu is not None and first_imu is None:
             raise NoImuDataError(f"no IMU messages on {imu} in the chosen time range of {bag}")
         base, ext_lidar, ext_imu = _extrinsics(reader, config, first_scan.frame,
-                                               first_imu.frame if first_imu else None, T_base_lidar, T_base_imu)
+                                               first_imu.frame if first_imu else None, T_base_lidar, T_base_imu,
+                                               calibration)
         odometry = LioOdometry(config, ext_lidar.T_base_sensor, ext_imu.T_base_sensor if ext_imu else None)
 
         # 2. The stream: a scan goes once the IMU has reached its sweep end
@@ -139,6 +149,8 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
 
         for topic, record in reader.records(topics, start_s=start_s, end_s=end_s, progress=progress):
             if topic == imu:
+                if imu_shift_ns:
+                    record = ImuSample(record.stamp_ns + imu_shift_ns, record.gyro, record.accel, record.frame)
                 imu_buffer.append(record)
                 imu_latest = record.stamp_ns
             elif topic == odom:
