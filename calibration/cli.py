@@ -19,7 +19,7 @@ calibrate_app = make_app("LiDAR-IMU extrinsic and time offset from an ordinary r
 @calibrate_app.command()
 @guarded("orchard-calibrate")
 def calibrate(
-    bag: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3/.mcap, or a EuRoC sequence folder (with --trajectory)."),
+    bag: Optional[Path] = typer.Argument(None, help="ROS 1 .bag, ROS 2 bag folder, .db3/.mcap, or a EuRoC sequence folder (with --trajectory)."),
     output: Optional[Path] = OutputOpt,
     lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="PointCloud2 topic (auto when one)."),
     imu_topic: Optional[str] = typer.Option(None, "--imu-topic", help="Imu topic (auto when one)."),
@@ -38,6 +38,10 @@ def calibrate(
     cfg = load_config(CalibrationConfig, config)
     if dump_config:
         dump_config_and_exit(cfg)
+    if bag is None:
+        from calibration.errors import CalibrationError
+
+        raise CalibrationError("give a recording: orchard-calibrate BAG [-o DIR] ...")
     out = results_dir("orchard-calibrate", output)
     with progress_bar(f"calibrating {bag.name}") as update:
         result = run(bag, out, cfg, lidar_topic, imu_topic, trajectory, initial_guess, base_frame, progress=update)
