@@ -124,15 +124,18 @@ def _beam_model_sums(particles, sensor_pose, ranges, angles, dist, inv_res, res,
         for j in range(n):
             bearing = particles[i, 2] + sensor_pose[2] + angles[j]
             dx, dy = np.cos(bearing) * inv_res, np.sin(bearing) * inv_res
+            # Beyond r + 4 sigma the expected range no longer changes p (z_hit is gone, z_short
+            # depends on the measured range only): stop tracing there.
+            t_stop = min(range_max, ranges[j] + 4.0 * sigma_hit)
             t = 0.0
-            while t < range_max:
+            while t < t_stop:
                 gx = min(max(gx0 + dx * t, 0.0), width - 1.0)
                 gy = min(max(gy0 + dy * t, 0.0), height - 1.0)
                 d = dist[int(gy) * width + int(gx)]
                 if d <= 0.0:
                     break
                 t += max(d - safe_m, 0.5 * res)
-            expected = min(t, range_max)
+            expected = min(t, t_stop)
             z = ranges[j] - expected
             p = z_hit * np.exp(-z * z / (2.0 * sigma_hit * sigma_hit))
             if z < 0.0:
