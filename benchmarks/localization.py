@@ -80,8 +80,11 @@ def read_once(source: Path, start_s=None, end_s=None) -> ListedRecording:
 
 
 # --- the peer -------------------------------------------------------------------------------
-def run_peer(grid, recording: ListedRecording, initial, cfg) -> tuple[np.ndarray, np.ndarray]:
-    """Poses (N, 3) and ms per call of the PyPI amcl package on the same scans and odometry."""
+def run_peer(grid, recording: ListedRecording, initial, cfg=None) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (N, 3) and ms per update of the PyPI amcl package on the same scans and odometry, with
+    Nav2's defaults (those of AmclConfig: 500..2000 particles, alphas 0.2, likelihood field
+    z_hit 0.5 / z_rand 0.5 / sigma 0.2, 60 beams, updates every 0.25 m / 0.2 rad)."""
+    from slam.config import AmclConfig
     from slam.localize_outputs import planar
 
     obs = recording._observations
@@ -92,7 +95,7 @@ def run_peer(grid, recording: ListedRecording, initial, cfg) -> tuple[np.ndarray
         r = o.scan.ranges_m.copy()
         r[~o.scan.valid_mask()] = np.inf
         ranges[k, :r.size], angles[k, :r.size] = r, o.scan.angles_rad
-    a = cfg.amcl
+    a = AmclConfig()
     with tempfile.TemporaryDirectory() as tmp:
         inputs, outputs = Path(tmp) / "in.npz", Path(tmp) / "out.npz"
         np.savez(inputs, grid=grid.data, resolution_m=grid.resolution_m, origin_xy=np.array(grid.origin_xy),
@@ -339,8 +342,8 @@ def main() -> None:
     parser.add_argument("--global-seeds", type=int, nargs="+", default=list(range(10)))
     parser.add_argument("--global-window", type=float, default=70.0, help="seconds of each global run")
     parser.add_argument("--kidnap-at", type=float, default=40.0, help="seconds into the run where the carry starts")
-    parser.add_argument("--config", type=Path, default=None, help="LocalizeConfig YAML for ours (and the peer's "
-                        "particles, alphas and laser model)")
+    parser.add_argument("--config", type=Path, default=None, help="LocalizeConfig YAML for ours (the peer keeps "
+                        "Nav2's defaults)")
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     args = parser.parse_args()

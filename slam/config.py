@@ -218,17 +218,13 @@ class AmclConfig:
 class OrchardAmclConfig(AmclConfig):
     """The filter of orchard-localize: Nav2's settings except where measured better on the orchard.
 
-    Measured on the simulated orchard bags (30 s, three worlds, from 0.3 m / 5 deg off): RMSE
-    0.043-0.050 m with Nav2's values -> 0.036-0.041 m with these; Intel unchanged (0.074 m).
-    Wheel odometry is good to a few per cent, so a quarter of Nav2's motion noise; a sensor update
-    every 0.1 m / 0.1 rad instead of 0.25 m / 0.2 rad (rows constrain the along-row position
-    weakly, more updates average it).
+    A sensor update every 0.1 m / 0.1 rad instead of 0.25 m / 0.2 rad: the rows constrain the
+    along-row position weakly and more updates average it. Measured on the simulated orchard bags
+    (30 s, three worlds, from 0.3 m / 5 deg off): RMSE 0.043-0.050 m -> 0.040-0.046 m; Intel
+    unchanged (0.074 m). A quarter of Nav2's motion noise (alphas 0.05) tracked better still
+    (0.036-0.041 m) but after a global start the cloud re-centred slowly (0.094 m vs 0.070 m).
     """
 
-    alpha1: float = 0.05
-    alpha2: float = 0.05
-    alpha3: float = 0.05
-    alpha4: float = 0.05
     update_min_d: float = 0.1
     update_min_a: float = 0.1
 

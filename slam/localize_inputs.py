@@ -44,10 +44,16 @@ class PoseTrack:
     max_gap_ns: int = 500_000_000
 
     def __post_init__(self):
+        from scipy.spatial.transform import Rotation
+
         t = self.trajectory.stamps_ns
         keep = np.r_[True, np.diff(t) > 0]  # repeated stamps (CARMEN bursts): the first pose
         self.trajectory = Trajectory(t[keep], self.trajectory.poses[keep], self.trajectory.frame,
                                      self.trajectory.body)
+        R = self.trajectory.poses[:, :3, :3]
+        # Rotation from each pose to the next, once: queries then cost one Rodrigues formula each.
+        self._steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec() \
+            if len(R) > 1 else np.zeros((0, 3))
 
     @property
     def span_ns(self) -> tuple[int, int]:
@@ -63,12 +69,18 @@ class PoseTrack:
 
     def poses_at(self, stamps_ns: np.ndarray) -> np.ndarray:
         """(K,) ns -> (K, 4, 4), linear in translation, geodesic in rotation (clamped to the ends)."""
-        from slam.deskew import interpolate_poses
+        from datasets.transforms import exp_so3
 
-        t = self.trajectory.stamps_ns
-        origin = int(t[0])
-        return interpolate_poses((t - origin) * 1e-9, self.trajectory.poses,
-                                 (np.asarray(stamps_ns, dtype=np.int64).reshape(-1) - origin) * 1e-9)
+        t, poses = self.trajectory.stamps_ns, self.trajectory.poses
+        s = np.clip(np.asarray(stamps_ns, dtype=np.int64).reshape(-1), t[0], t[-1])
+        if len(t) == 1:
+            return np.repeat(poses, len(s), axis=0)
+        j = np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2)
+        f = ((s - t[j]) / (t[j + 1] - t[j]).astype(np.float64))[:, None]
+        out = np.tile(np.eye(4), (len(s), 1, 1))
+        out[:, :3, :3] = poses[j, :3, :3] @ exp_so3(self._steps[j] * f)
+        out[:, :3, 3] = poses[j, :3, 3] + (poses[j + 1, :3, 3] - poses[j, :3, 3]) * f
+        return out
 
 
 def is_carmen_log(path: Path) -> bool:
@@ -269,7 +281,11 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
         from mapping.scan_slice import slice_sweep
 
         with BagReader(path) as reader:
-            for _, record in reader.records([topic], progress=progress):
+            # The reader's range counts from the bag's first message, the window from the first scan.
+            lead_s = max((first_ns - reader.start_ns) * 1e-9, 0.0)
+            start_s = None if window[0] is None else max(window[0] + lead_s - 1.0, 0.0)
+            end_s = None if window[1] is None else window[1] + lead_s + 1.0
+            for _, record in reader.records([topic], start_s=start_s, end_s=end_s, progress=progress):
                 if not _in_window(np.array([record.stamp_ns]), first_ns, window)[0]:
                     continue
                 mid = sweep_mid_ns(record) if lidar else laser_mid_ns(record)

@@ -165,3 +165,21 @@ def test_an_unknown_odometry_choice_is_one_line(room, tmp_path):
     bag, map_yaml, _ = room
     line = error_line(localize(bag, "--map", map_yaml, "--odometry", "gps", "-o", tmp_path))
     assert line == "orchard-localize: error: --odometry must be wheel, lio or a .tum file, got 'gps'"
+
+
+def test_odometry_from_a_tum_file_gives_the_run_of_the_bag_odometry(room, tmp_path):
+    from datasets.bags import BagReader
+
+    bag, map_yaml, truth = room
+    with BagReader(bag) as reader:
+        records = [r for _, r in reader.records(["/odom"])]
+    write_tum(tmp_path / "odom.tum", Trajectory(np.array([r.stamp_ns for r in records]),
+                                                np.stack([r.T_odom_base for r in records]), "odom", "base_link"))
+    runs = []
+    for odometry in ("wheel", tmp_path / "odom.tum"):
+        result = localize(bag, "--map", map_yaml, "--initial-pose", "1.25,2.2,0.08", "--ground-truth", truth,
+                          "--odometry", odometry, "-o", tmp_path / "out", "--json")
+        assert result.exit_code == 0, result.output
+        runs.append(json.loads(result.stdout))
+    assert runs[1]["odometry"] == f"TUM {tmp_path / 'odom.tum'}"
+    assert runs[1]["position_rmse_m"] == pytest.approx(runs[0]["position_rmse_m"], abs=1e-6)
