@@ -221,22 +221,12 @@ def _regular_run(positions: np.ndarray, cfg: RowConfig) -> tuple[float, np.ndarr
     return spacing, run
 
 
-def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blob | None = None) -> RowModel:
-    """The tree rows of `grid` (an empty model when fewer than `min_rows` are found)."""
-    cfg = config or RowConfig()
-    empty = RowModel((), cfg.across_tolerance_m, cfg.tree_tolerance_m, cfg.headland_m)
-    blobs = blobs or occupied_blobs(grid)
-    area_m2 = blobs.cells * grid.resolution_m ** 2
-    tree_like = (blobs.extent_m <= cfg.max_tree_m + 1e-9) & (area_m2 >= cfg.min_tree_area_m2 - 1e-12)
-    xy, weights = blobs.centroids_xy[tree_like], np.sqrt(blobs.cells[tree_like].astype(float))
-    if len(xy) < cfg.min_trees * cfg.min_rows:
-        return empty
-    # 1. The direction of the rows.
-    theta = _best_direction(xy, weights, cfg)
+def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.ndarray, cfg: RowConfig):
+    """Rows parallel to `theta` -> (rows, the blob indices of each row)."""
     u = np.array([math.cos(theta), math.sin(theta)])
     normal = np.array([-u[1], u[0]])
-    offset, along = xy @ normal, xy @ u
-    all_xy = blobs.centroids_xy[blobs.extent_m <= cfg.max_tree_m + 1e-9]
+    offset = xy @ normal
+    groups = []
     # 2. Row candidates, strongest first: the blobs near a peak of the offsets, the line refitted
     # through their weighted median.
     rows, taken = [], np.zeros(len(xy), bool)
@@ -253,17 +243,15 @@ def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blo
             if member.sum() <= 1:
                 break
             continue
-        # the row's own line: weighted total least squares through its blobs, twice
-        point, direction = xy[seed], u
+        # the line through them, parallel to the others (one Hough direction for the block)
+        direction = u
         for _ in range(2):
-            point, direction = _fit_line(xy[member], weights[member], direction)
-            across = (xy - point) @ np.array([-direction[1], direction[0]])
-            member = (free | taken & member) & (np.abs(across) <= cfg.across_tolerance_m)
+            centre = _weighted_median(offset[member], weights[member])
+            member = (free | member) & (np.abs(offset - centre) <= cfg.across_tolerance_m)
         taken |= member
         if member.sum() < cfg.min_trees:
             continue
-        row_normal = np.array([-direction[1], direction[0]])
-        centre = float(point @ row_normal)
+        row_normal = normal
         row_along = xy[member] @ direction
         # 3. Trees at regular spacing along it.
         positions, _ = _merge_pieces(row_along, weights[member], cfg.min_spacing_m)
@@ -276,8 +264,37 @@ def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blo
         n_positions = int(round((trees_s[-1] - first) / spacing)) + 1
         if run.sum() < cfg.min_tree_share * n_positions:
             continue
+        groups.append(np.flatnonzero(member))
         rows.append(TreeRow(point_xy=centre * row_normal, direction_xy=direction, first_s=first, spacing_m=spacing,
                             n_positions=n_positions, trees_xy=centre * row_normal + trees_s[:, None] * direction))
+    return rows, groups
+
+
+def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blob | None = None) -> RowModel:
+    """The tree rows of `grid` (an empty model when fewer than `min_rows` are found)."""
+    cfg = config or RowConfig()
+    empty = RowModel((), cfg.across_tolerance_m, cfg.tree_tolerance_m, cfg.headland_m)
+    blobs = blobs or occupied_blobs(grid)
+    area_m2 = blobs.cells * grid.resolution_m ** 2
+    tree_like = (blobs.extent_m <= cfg.max_tree_m + 1e-9) & (area_m2 >= cfg.min_tree_area_m2 - 1e-12)
+    xy, weights = blobs.centroids_xy[tree_like], np.sqrt(blobs.cells[tree_like].astype(float))
+    if len(xy) < cfg.min_trees * cfg.min_rows:
+        return empty
+    all_xy = blobs.centroids_xy[blobs.extent_m <= cfg.max_tree_m + 1e-9]
+    # 1. The direction of the rows: the Hough peak, then refined on the rows it gives (the
+    # pooled within-row scatter of their blobs).
+    theta = _best_direction(xy, weights, cfg)
+    for refine in (True, False):
+        rows, groups = _rows_along(theta, xy, weights, all_xy, cfg)
+        if not refine or not groups:
+            break
+        scatter = np.zeros((2, 2))
+        for g in groups:
+            d = xy[g] - (xy[g] * weights[g, None]).sum(axis=0) / weights[g].sum()
+            scatter += (d * weights[g, None]).T @ d
+        major = np.linalg.eigh(scatter)[1][:, -1]
+        theta = float(math.atan2(major[1], major[0]) % math.pi)
+    normal = np.array([-math.sin(theta), math.cos(theta)])
     # 4. An orchard: enough rows of one spacing.
     if rows:
         reference = float(np.median([r.spacing_m for r in rows]))
@@ -293,17 +310,6 @@ def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blo
     if weights[on].sum() < cfg.min_on_row_share * weights[inside].sum():
         return empty
     return model
-
-
-def _fit_line(xy: np.ndarray, weights: np.ndarray, near_direction: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted total least squares line through (N, 2) points -> a point on it and its unit
-    direction (the sign of `near_direction`)."""
-    centre = (xy * weights[:, None]).sum(axis=0) / weights.sum()
-    d = xy - centre
-    cov = (d * weights[:, None]).T @ d
-    _, vectors = np.linalg.eigh(cov)
-    direction = vectors[:, -1]
-    return centre, direction if direction @ near_direction >= 0 else -direction
 
 
 def _extend(trees_s: np.ndarray, spacing: float, line_s: np.ndarray, cfg: RowConfig) -> np.ndarray:

@@ -1,0 +1,106 @@
+"""Tree rows and the orchard cleanup on noisy copies of simulated ground-truth orchard maps.
+
+The maps are the simulator's ground truth (3 rows of 15 m, seed 0; 4 rows of 30 m, seed 1;
+generated once into the cache). Noise: blobs of 1 x 1 to 3 x 3 cells in the lanes and
+headlands, each more than 0.3 m from structure and off the rows.
+"""
+
+import numpy as np
+import pytest
+import yaml
+from scipy import ndimage
+
+from datasets.map_io import load_map
+from datasets.records import OccupancyGrid
+from mapping.cleanup import clean_map
+from mapping.config import CleanupConfig
+from mapping.quality import trunk_recall
+from mapping.rows import detect_rows
+
+WORLDS = {"3 rows": (0, {"rows": 3, "row_length_m": 15.0}), "4 rows": (1, {"rows": 4, "row_length_m": 30.0})}
+
+
+@pytest.fixture(scope="module", params=list(WORLDS))
+def orchard(request):
+    from datasets.sim import cached_run
+
+    seed, world = WORLDS[request.param]
+    run = cached_run("orchard-rows", None, seed, world=world)
+    return load_map(run / "ground_truth_map.yaml"), yaml.safe_load((run / "world.yaml").read_text())["world"]
+
+
+def lane_noise(truth: OccupancyGrid, world: dict, count: int, seed: int = 0):
+    """Blobs of 1..3 cells square in free space of the orchard block, > 0.3 m from structure,
+    > 0.8 m from every row line (the row band is +-0.4 m around a line through blob centres,
+    which low-canopy pieces shift by up to ~0.37 m) and apart from each other.
+    -> noisy grid, (count, 2) blob corners xy."""
+    rng = np.random.default_rng(seed)
+    res = truth.resolution_m
+    far = ndimage.distance_transform_edt(truth.data < 65) * res > 0.3 + 3 * res
+    xy = truth.grid_to_world(np.indices(truth.shape).reshape(2, -1).T).reshape(truth.shape + (2,))
+    x0, x1 = world["row_x_range_m"]
+    rows_y = np.array(world["rows_y_m"])
+    in_block = (xy[..., 0] > x0 - 3.0) & (xy[..., 0] < x1 + 3.0) & (xy[..., 1] > rows_y.min() - 3.0) & \
+        (xy[..., 1] < rows_y.max() + 3.0)
+    off_row = np.abs(xy[..., 1][..., None] - rows_y).min(axis=-1) > 0.8
+    candidates = np.argwhere(far & in_block & off_row & (truth.data == 0))
+    picks = candidates[rng.choice(len(candidates), 4 * count, replace=False)]
+    keep = []
+    for k, rc in enumerate(picks):  # at least 6 cells apart (Chebyshev), so blobs never merge
+        if not keep or np.abs(picks[keep] - rc).max(axis=1).min() >= 6:
+            keep.append(k)
+        if len(keep) == count:
+            break
+    picks = picks[keep]
+    data = truth.data.copy()
+    sizes = rng.integers(1, 4, count)
+    for (r, c), size in zip(picks, sizes):  # a few hundred blobs, each a small slice
+        data[r:r + size, c:c + size] = 100
+    return truth.with_data(data), truth.grid_to_world(picks)
+
+
+def test_the_rows_of_a_simulated_orchard_are_found_with_their_spacing(orchard):
+    truth, world = orchard
+    model = detect_rows(truth)
+    assert len(model.rows) == len(world["rows_y_m"])
+    for row, y in zip(model.rows, sorted(world["rows_y_m"])):
+        along, across = row.coordinates(np.array([[world["row_x_range_m"][0], y], [world["row_x_range_m"][1], y]]))
+        assert np.abs(across).max() < 0.5  # blob centres: low-canopy pieces tilt or shift a row line up to ~0.43 m
+        assert row.spacing_m == pytest.approx(2.5, abs=0.2)
+    assert abs(np.angle(np.exp(2j * model.heading_rad))) / 2 < np.radians(2.0)
+
+
+def test_lane_blobs_go_and_every_trunk_and_true_cell_stays(orchard):
+    truth, world = orchard
+    noisy, centres = lane_noise(truth, world, 300)
+    cleaned, report = clean_map(noisy, CleanupConfig(boundary="none", leak_width_m=0.0))
+    noise = (noisy.data == 100) & (truth.data != 100)
+    removed = noise & (cleaned.data != 100)
+    true_cells = truth.data >= 0
+    touched = ((cleaned.data != truth.data) & ~noise & true_cells).sum() / true_cells.sum()
+    trees = world["trees"]
+    trunks = trunk_recall(cleaned, [t["xy"] for t in trees], [t["trunk_radius_m"] for t in trees], 0.10)
+    assert report["site"] == "orchard" and report["rows"]["rows"] == len(world["rows_y_m"])
+    assert removed.sum() / noise.sum() >= 0.99, f"{removed.sum()} of {noise.sum()} noise cells removed"
+    assert trunks["recall"] == 1.0, trunks
+    assert touched < 0.005, f"{touched:.4f} of true cells changed"
+
+
+def test_without_rows_the_lane_rule_does_not_fire_and_says_so():
+    data = np.zeros((200, 200), dtype=np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    data[50:52, 50:52] = data[120:123, 80:83] = 100  # a 2 x 2 and a 3 x 3 blob, no rows
+    cleaned, report = clean_map(OccupancyGrid(data, 0.05), CleanupConfig(boundary="none"))
+    assert report["site"].startswith("generic") and report["passes"]["lanes"] == 0
+    assert (cleaned.data[50:52, 50:52] == 100).all() and (cleaned.data[120:123, 80:83] == 100).all()
+
+
+def test_a_blob_the_scans_hit_often_is_kept_even_in_a_lane(orchard):
+    truth, world = orchard
+    noisy, centres = lane_noise(truth, world, 20, seed=3)
+    hits = np.where(noisy.data == 100, 1, 0).astype(np.int32)
+    rc = noisy.world_to_grid(centres[:1])[0]
+    hits[rc[0], rc[1]] = 50
+    cleaned, report = clean_map(noisy, CleanupConfig(boundary="none", leak_width_m=0.0), hits=hits)
+    assert cleaned.data[rc[0], rc[1]] == 100
+    assert report["passes"]["lanes"] > 0
