@@ -268,3 +268,31 @@ def test_the_live_command_reports_bad_input_in_one_line(tmp_path):
     result = run("--map", str(tmp_path / "map.yaml"))
     assert result.returncode == 1
     assert result.stderr.strip() == "orchard-localize: error: SOURCE is missing: give a bag or CARMEN log, or --live"
+
+
+def test_a_late_scan_is_posed_with_the_odometry_of_its_own_time(drive):
+    grid, start, odom, scans, truth = drive
+    node, session = make_node(grid, start)
+    feed(node, session, odom, scans, 12, odom_after_ns=20_000_000)
+    for o in odom:                                       # odometry runs 0.5 s ahead of the next scan
+        if scans[11].stamp_ns + 20_000_000 < o.stamp_ns <= scans[12].stamp_ns + 500_000_000:
+            session.deliver("odom", o)
+    session.deliver("scan", scans[12])
+    assert node.spin_once(0.0)
+    pose = published_poses(session)[-1]
+    assert pose.stamp_ns == scans[12].stamp_ns
+    assert np.hypot(*(pose.pose[:2] - truth[12, :2])) < 0.25
+
+
+def test_the_particle_cloud_is_throttled_and_carries_every_particle(drive):
+    grid, start, odom, scans, _ = drive
+    session = FakeSession()
+    node = LiveLocalizer(grid, session, LiveLocalizeConfig(scan_source="scan", particle_cloud_hz=1e6), initial_pose=start)
+    feed(node, session, odom, scans, 3, odom_after_ns=20_000_000)
+    clouds = [lc.message_to_record(lc.POSE_ARRAY, m) for m in session.pubs["particle_cloud"].messages]
+    assert len(clouds) == 3
+    np.testing.assert_allclose(clouds[-1], node.pf.particles, atol=1e-9)
+    session = FakeSession()                              # the first cloud at once, the next after 1000 s
+    slow = LiveLocalizer(grid, session, LiveLocalizeConfig(scan_source="scan", particle_cloud_hz=0.001), initial_pose=start)
+    feed(slow, session, odom, scans, 3, odom_after_ns=20_000_000)
+    assert session.pubs["particle_cloud"].sent == 1
