@@ -258,3 +258,23 @@ def test_stop_on_signals_turns_sigterm_into_a_stop_event():
         threading.Timer(0.05, lambda: os.kill(os.getpid(), signal.SIGTERM)).start()
         assert stop.wait(5.0)
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
+
+
+def test_rmw_zenoh_keys_carry_the_type_so_another_type_never_matches(builder):
+    from datasets.live import LiveSession
+
+    port = free_port()
+    style = {"key_style": "rmw_zenoh", "domain_id": 7}
+    got = []
+    with LiveSession(LiveConfig(listen=(f"tcp/127.0.0.1:{port}",), **style)) as rx, \
+            LiveSession(LiveConfig(connect=(f"tcp/127.0.0.1:{port}",), **style)) as tx:
+        stats = rx.subscribe("cmd_vel", lc.TWIST, lambda record, arrival_ns: got.append(record))
+        wrong = tx.publisher("cmd_vel", lc.POSE_COV_STAMPED)
+        right = tx.publisher("cmd_vel", lc.TWIST)
+        assert wait_until(lambda: right.matched)
+        assert not wrong.matched
+        wrong.put(builder.pose_with_covariance(1, "map", [0, 0, 0], np.eye(3)))
+        right.put(builder.twist(0.3, 0.0))
+        assert wait_until(lambda: len(got) == 1)
+    assert got == [lc.VelocityCommand(0.3, 0.0)]
+    assert (stats.received, stats.malformed) == (1, 0)
