@@ -178,7 +178,7 @@ class AmclConfig:
     lost_likelihood_ratio: float = 0.5
     converged_explained_fraction: float = 0.9   # of its long-term level (which starts at 1)
     converged_cluster_weight: float = 0.8   # share of the weight in the best cluster
-    converged_std_m: float = 0.3
+    converged_std_m: float = 0.5       # Nav2's flat sum_cubes scoring keeps the cloud about 0.45 m wide
     seed: int = 0
 
     def __post_init__(self):

@@ -261,14 +261,18 @@ class ParticleFilter:
         self._estimate, self._covariance, self._estimate_odom = stats.mean, stats.covariance, odom
         self.cluster_weight = stats.weight
         self.explained_fraction = self._field.explained_fraction(stats.mean, ends[hits_only], cfg.explained_dist_m)
-        self._lost = bool(self.explained_fraction < cfg.lost_explained_fraction
-                          or self.likelihood_ratio < cfg.lost_likelihood_ratio)
+        lost_now = bool(self.explained_fraction < cfg.lost_explained_fraction
+                        or self.likelihood_ratio < cfg.lost_likelihood_ratio)
         spread_m = float(np.sqrt(stats.covariance[0, 0] + stats.covariance[1, 1]))
         # A look-alike place explains most beams too, but fewer than the place the filter knew.
         self._explained_slow += cfg.recovery_alpha_slow * (self.explained_fraction - self._explained_slow)
         explained_enough = self.explained_fraction >= cfg.converged_explained_fraction * self._explained_slow
-        self._converged = bool(not self._lost and explained_enough
+        self._converged = bool(not lost_now and explained_enough
                                and stats.weight >= cfg.converged_cluster_weight and spread_m <= cfg.converged_std_m)
+        # Searching (globally, or since the filter got lost) until it converges; the pose is not
+        # to be trusted all that time.
+        self._searching = (self._searching or lost_now) and not self._converged
+        self._lost = lost_now or self._searching
         # 4. Resample (KLD count), part of it random poses while the likelihood collapses.
         self._updates += 1
         self._weights = weights
@@ -283,8 +287,6 @@ class ParticleFilter:
                              cfg.pf_err, cfg.pf_z, cfg.kld_bin_m, cfg.kld_bin_rad)
         # Nav2's share 1 - w_fast / w_slow, once the ratio is clearly down (noise keeps it near 1)
         random_share = 1.0 - self.likelihood_ratio if self.likelihood_ratio < cfg.recovery_trigger_ratio else 0.0
-        # Searching: globally, or since the filter got lost, until it converges.
-        self._searching = (self._searching or self._lost) and not self._converged
         if self._searching:
             random_share = max(random_share, cfg.recovery_lost_fraction)
             n = cfg.max_particles

@@ -154,8 +154,8 @@ def test_global_localisation_converges_within_3_m_of_driving_and_stays(grid, see
     settled = np.flatnonzero(position_m > 0.25)[-1] + 1
     assert settled <= 30                                          # 3 m at 0.1 m per scan
     assert np.sqrt(np.mean(position_m[settled:] ** 2)) <= 0.08
-    assert all(e.converged for e in estimates[settled + 10:])
-    assert not estimates[0].converged
+    assert all(e.converged and not e.lost for e in estimates[settled + 10:])
+    assert not estimates[0].converged and estimates[0].lost      # searching: not to be trusted yet
 
 
 def test_a_robot_carried_21_m_is_flagged_lost_and_back_within_25_cm_in_5_s(grid):
@@ -173,7 +173,7 @@ def test_a_robot_carried_21_m_is_flagged_lost_and_back_within_25_cm_in_5_s(grid)
     back = np.flatnonzero(position_m > 0.25)[-1] + 1
     assert back - 200 <= 50                                        # 5 s at 10 Hz
     wrong = np.flatnonzero(position_m[first_update:] > 0.5) + first_update
-    assert not any(estimates[i].converged for i in wrong)
+    assert all(estimates[i].lost and not estimates[i].converged for i in wrong)
     assert np.sqrt(np.mean(position_m[back:] ** 2)) <= 0.05
 
 
