@@ -39,6 +39,11 @@ def _config(config_path, planner: Optional[str] = None, localisation: Optional[s
     if planner is not None:
         cfg = dataclasses.replace(cfg, planner=from_dict(PlannerConfig, {**to_dict(cfg.planner), "name": planner}))
     if localisation is not None:
+        from navigation.config import LOCALISATION_METHODS
+        from navigation.errors import NavigationError
+
+        if localisation not in LOCALISATION_METHODS:
+            raise NavigationError(f"--localisation must be one of {', '.join(LOCALISATION_METHODS)}, got '{localisation}'")
         cfg = dataclasses.replace(cfg, localisation=from_dict(
             LocalisationConfig, {**to_dict(cfg.localisation), "method": localisation}))
     return cfg

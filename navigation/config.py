@@ -132,8 +132,9 @@ class LocalisationConfig:
     initial_sigma_xy_m: float = 0.1     # the start is known to about this (1 sigma, each axis)
     initial_sigma_yaw_deg: float = 3.0
     seed: int = 0
-    # The robot stops within 3 cm of a waypoint: sensor updates every 0.1 m / 0.1 rad (Nav2's
-    # 0.25 m / 0.2 rad leave up to 25 cm of odometry drift on the final approach).
+    # The robot stops within 3 cm of a waypoint: sensor updates every 0.1 m / 0.1 rad. Nav2's
+    # 0.25 m / 0.2 rad: 1.3-1.9 cm RMS along an orchard alley instead of 0.7-1.1 cm. A config file
+    # that sets `amcl` starts from AmclConfig's own (Nav2) defaults.
     amcl: AmclConfig = field(default_factory=lambda: AmclConfig(update_min_d=0.1, update_min_a=0.1))
 
     def __post_init__(self):

@@ -57,6 +57,14 @@ def test_bad_inputs_name_the_problem(orchard_map, tmp_path):
     wp.write_text("waypoints:\n  - {x: 1.0}\n")
     res = run("orchard-navigate", "--map", str(orchard_map), "--waypoints", str(wp), "--sim")
     assert res.stderr.strip() == f"orchard-navigate: error: {wp}: waypoint 0 lacks 'y'"
+    res = run("orchard-navigate", "--map", str(orchard_map), "--waypoints", str(wp), "--sim", "--localisation", "slam")
+    assert res.returncode == 1
+    assert res.stderr.strip() == "orchard-navigate: error: --localisation must be one of amcl, ground-truth, got 'slam'"
+    inside = tmp_path / "inside.yaml"
+    inside.write_text("start: {x: 5.0, y: 4.0, yaw: 0.0}\nwaypoints:\n  - {x: 2.0, y: 2.0}\n")  # a trunk at (5, 4)
+    res = run("orchard-navigate", "--map", str(orchard_map), "--waypoints", str(inside), "--sim", "-o", str(tmp_path / "n"))
+    assert res.returncode == 1 and len(res.stderr.strip().splitlines()) == 1
+    assert res.stderr.startswith("orchard-navigate: error: cannot start AMCL at the mission's start: initial pose (5.000, 4.000, 0.000) lies inside an obstacle")
 
 
 def test_commands_answer_help_version_and_dump_config():
@@ -77,6 +85,8 @@ def test_orchard_navigate_drives_a_two_waypoint_mission_in_the_simulator(orchard
     summary = json.loads(res.stdout)
     assert summary["status"] == "completed" and summary["waypoints_reached"] == 2
     assert not summary["collided"]
+    assert summary["localisation"] == "amcl"  # the default: from the simulated scans and wheel odometry
+    assert summary["localisation_rmse_m"] < 0.05 and summary["localisation_max_m"] < 0.12
     for stop in summary["waypoints"]:
         assert abs(stop["lateral_m"]) < 0.05
         assert abs(stop["longitudinal_m"]) < 0.10

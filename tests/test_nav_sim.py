@@ -1,4 +1,5 @@
-"""Closed loop with the simulator's own world (datasets.sim.ClosedLoopSim): LiDAR-band scans, slip, terrain."""
+"""Closed loop with the simulator's own world (datasets.sim.ClosedLoopSim): LiDAR-band scans, slip, terrain,
+wheel odometry with its drift; localised by AMCL on the scenario's map."""
 
 import dataclasses
 
@@ -26,3 +27,6 @@ def test_the_robot_drives_round_the_unmapped_cylinder_of_the_obstacles_scenario_
     assert summary["replans"] >= 2  # the cylinder was found by the scans and planned round
     stop = summary["waypoints"][0]
     assert abs(stop["lateral_m"]) < 0.05 and abs(stop["longitudinal_m"]) < 0.10 and abs(stop["heading_deg"]) < 2.0
+    assert summary["localisation"] == "amcl"
+    assert summary["localisation_rmse_m"] < 0.05 and summary["localisation_max_m"] < 0.12  # measured 0.030, 0.055
+    assert summary["localisation_yaw_rmse_deg"] < 1.0
