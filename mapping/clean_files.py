@@ -11,6 +11,7 @@ from datasets.records import OccupancyGrid
 from mapping.cleanup import clean_map
 from mapping.config import CleanupConfig
 from mapping.errors import MappingError
+from mapping.evidence import evidence_path, read_evidence
 from mapping.polygons import load_zones
 from mapping.rows import RowModel, write_rows_csv, write_rows_geojson
 
@@ -46,7 +47,8 @@ def before_after_picture(path: Path, before: OccupancyGrid, after: OccupancyGrid
 def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
                    trajectory_path: Path | None = None) -> dict:
     """Clean `map_yaml` into `out_yaml` (+ .pgm, + .png, + rows.csv and rows.geojson beside it);
-    returns the summary of the passes."""
+    the hit counts of `NAME_evidence.npz` beside the map are used when present. Returns the
+    summary of the passes."""
     out_yaml = Path(out_yaml)
     if out_yaml.suffix.lower() not in (".yaml", ".yml"):
         raise MappingError(f"output must be a .yaml file name, got {out_yaml}")
@@ -57,7 +59,11 @@ def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
 
         trajectory_xy = np.asarray(read_tum(trajectory_path).positions_xyz)[:, :2]
     zones = load_zones(config.polygons_path) if config.polygons_path else None
-    cleaned, report = clean_map(grid, config, trajectory_xy=trajectory_xy, zones=zones)
+    hits = weak = None
+    evidence = evidence_path(map_yaml)
+    if evidence.is_file():  # written by orchard-map beside the map it built
+        hits, weak = read_evidence(evidence, grid.shape)
+    cleaned, report = clean_map(grid, config, trajectory_xy=trajectory_xy, zones=zones, hits=hits, weak=weak)
     model = report.pop("row_model")
     out_yaml.parent.mkdir(parents=True, exist_ok=True)
     save_map(cleaned, out_yaml)
@@ -67,4 +73,5 @@ def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
     write_rows_csv(rows_csv, model)
     write_rows_geojson(rows_geojson, model, grid.frame)
     return {"input": str(map_yaml), "output": str(out_yaml), "picture": str(picture), "shape": list(grid.shape),
-            "resolution_m": grid.resolution_m, "rows_csv": str(rows_csv), "rows_geojson": str(rows_geojson), **report}
+            "resolution_m": grid.resolution_m, "rows_csv": str(rows_csv), "rows_geojson": str(rows_geojson),
+            "evidence": str(evidence) if hits is not None else None, **report}

@@ -234,9 +234,13 @@ def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.nd
         free = ~taken
         if free.sum() < cfg.min_trees:
             break
-        near = np.abs(offset[free][:, None] - offset[free][None, :]) <= cfg.across_tolerance_m
-        support = near.astype(float) @ weights[free]
-        seed = np.flatnonzero(free)[int(np.argmax(support))]
+        # each free blob's support: the weight of the free blobs within the tolerance across
+        order = np.argsort(offset[free])
+        sorted_offset = offset[free][order]
+        cumulative = np.concatenate([[0.0], np.cumsum(weights[free][order])])
+        lo = np.searchsorted(sorted_offset, sorted_offset - cfg.across_tolerance_m, side="left")
+        hi = np.searchsorted(sorted_offset, sorted_offset + cfg.across_tolerance_m, side="right")
+        seed = np.flatnonzero(free)[order[int(np.argmax(cumulative[hi] - cumulative[lo]))]]
         member = free & (np.abs(offset - offset[seed]) <= cfg.across_tolerance_m)
         taken |= member
         if member.sum() < cfg.min_trees:

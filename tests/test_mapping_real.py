@@ -138,3 +138,23 @@ def test_the_log_odds_alone_explain_fewer_odd_scan_endpoints(even_odd):
     name, builder, held_xy, naive, _, _ = even_odd
     share = explained_xy(builder.log_odds.to_occupancy_grid(min_hit_share=1.0), held_xy)
     assert 0.94 <= share <= explained_xy(naive, held_xy) - 0.01, f"{name}: {share:.4f}"
+
+
+def test_real_sites_have_no_tree_rows_so_the_lane_rule_leaves_them_alone(built):
+    name, _, _, _, _, _, report, _ = built
+    assert report["rows"]["rows"] == 0 and report["passes"]["lanes"] == 0, name
+    assert report["site"].startswith("generic")
+
+
+def test_orchard_clean_map_on_the_map_orchard_map_wrote_uses_its_evidence_and_gives_the_same_map(shared_data, tmp_path):
+    from datasets.map_io import load_map
+    from mapping.clean_files import clean_map_file
+    from slam.map_pipeline import build_map
+
+    log = require_file(shared_data / "carmen" / "intel.clf.bz2")
+    summary = build_map(log, tmp_path / "map", poses=require_file(shared_data / "carmen" / "intel-corrected.log.gz"))
+    assert summary["site"].startswith("generic") and (tmp_path / "map" / "map_evidence.npz").is_file()
+    again = clean_map_file(tmp_path / "map" / "map.yaml", tmp_path / "again.yaml", MappingConfig().cleanup,
+                           trajectory_path=tmp_path / "map" / "trajectory.tum")
+    assert again["evidence"].endswith("map_evidence.npz")
+    np.testing.assert_array_equal(load_map(tmp_path / "again.yaml").data, load_map(tmp_path / "map" / "map_clean.yaml").data)

@@ -1,0 +1,36 @@
+"""The grid's evidence beside a saved map: per-cell hit counts and the cells occupied through the
+hit-share rule alone, so that cleaning a saved map later treats them as the pipeline does.
+
+`map_evidence.npz` beside `map.yaml`: `hits` (H, W) int32 and `weak` (H, W) bool, rows in the
+OccupancyGrid's order (row 0 = lowest y), the same shape as the map.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from mapping.errors import MappingError
+
+
+def evidence_path(map_yaml: Path) -> Path:
+    """`DIR/NAME.yaml` -> `DIR/NAME_evidence.npz`."""
+    map_yaml = Path(map_yaml)
+    return map_yaml.with_name(map_yaml.stem + "_evidence.npz")
+
+
+def write_evidence(path: Path, hits: np.ndarray, weak: np.ndarray) -> None:
+    np.savez_compressed(Path(path), hits=np.asarray(hits, np.int32), weak=np.asarray(weak, bool))
+
+
+def read_evidence(path: Path, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """-> hits (H, W) int32, weak (H, W) bool; refused when they do not fit a map of `shape`."""
+    try:
+        with np.load(Path(path)) as data:
+            hits, weak = data["hits"], data["weak"]
+    except (OSError, KeyError, ValueError) as exc:
+        raise MappingError(f"{path}: not a map evidence file (hits, weak): {exc}") from None
+    if hits.shape != tuple(shape) or weak.shape != tuple(shape):
+        raise MappingError(f"{path}: evidence of shape {list(hits.shape)} does not fit the map's {list(shape)}")
+    return hits.astype(np.int32), weak.astype(bool)
