@@ -4,7 +4,8 @@ Inputs: a bag with a 3D LiDAR topic (odometry runs unless `poses` is given), a b
 LaserScan topic (poses from `poses`, else the bag's wheel odometry), or a CARMEN log (poses from
 `poses`: a corrected CARMEN log or a TUM file; else the log's own odometry). Writes into
 `out_dir`: `map.yaml/.pgm` (as built), `map_clean.yaml/.pgm`, `trajectory.tum` (the poses the map
-was built from), the 3D map `map.pcd` (3D input only), `map.png`, `config.yaml`, `summary.json`.
+was built from), the 3D map `map.pcd` (3D input only), `map.png`, `config.yaml`, `summary.json`,
+and `map_evidence.npz` (per-cell hit counts, read by `orchard-clean-map` when it cleans map.yaml).
 """
 
 from __future__ import annotations
@@ -175,13 +176,16 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
     from datasets.map_io import save_map
     from datasets.pictures import draw_top_view, grid_image, side_by_side
     from mapping.cleanup import clean_map
+    from mapping.evidence import evidence_path, write_evidence
 
     grid = builder.grid()
+    hits, weak = builder.hit_counts(), builder.weak_cells()
     t0 = time.perf_counter()
     cleaned, report = clean_map(grid, cfg.mapping.cleanup, trajectory_xy=trajectory.positions_xyz[:, :2],
-                                hits=builder.hit_counts(), weak=builder.weak_cells())
+                                hits=hits, weak=weak)
     summary["cleanup_s"] = time.perf_counter() - t0
     save_map(grid, out / "map.yaml")
+    write_evidence(evidence_path(out / "map.yaml"), hits, weak)
     save_map(cleaned, out / "map_clean.yaml")
     if write_trajectory:
         from datasets.trajectory_io import write_tum
