@@ -8,7 +8,8 @@ import pytest
 from datasets.records import OccupancyGrid
 from slam.config import AmclConfig
 from datasets.records import LaserScan2D
-from slam.errors import NotInitialisedError, PoseInObstacleError, PoseOutsideMapError
+from slam.errors import (LocalisationError, NoFreeSpaceError, NotInitialisedError, PoseInObstacleError,
+                         PoseOutsideMapError)
 from slam.motion_model import compose, relative, sample_motion, wrap_angle
 from slam.particle_filter import BeamScan, ParticleFilter, beam_scan_from_laser
 from slam.resampling import kld_limit, kld_sample_count
@@ -245,6 +246,15 @@ def test_a_scan_from_an_upside_down_laser_mounted_sideways_lands_where_the_beams
     assert np.isinf(beams.ranges_m[2])
 
 
+def test_nav2s_sum_of_cubes_scoring_tracks_too_if_less_tightly(grid):
+    drive = Drive(grid, np.arange(0.0, 15.0, 0.1), seed=4)
+    pf = ParticleFilter(grid, AmclConfig(laser_score="sum_cubes"))
+    pf.set_initial_pose(drive.truth[0] + [0.3, 0.0, np.deg2rad(5.0)])
+    position_m, yaw_rad = errors_of(run(pf, drive)[30:], drive.truth[30:])
+    assert np.sqrt(np.mean(position_m**2)) <= 0.08 and position_m.max() <= 0.25
+    assert np.rad2deg(np.sqrt(np.mean(yaw_rad**2))) <= 1.5
+
+
 def test_map_to_odom_maps_the_odometry_pose_onto_the_estimate(grid):
     drive = Drive(grid, np.arange(0.0, 3.0, 0.1), seed=2)
     pf = ParticleFilter(grid)
@@ -296,6 +306,22 @@ def test_an_initial_pose_inside_an_obstacle_is_refused_with_its_cell(grid):
 def test_update_before_any_initial_pose_is_refused(grid):
     with pytest.raises(NotInitialisedError, match="call set_initial_pose or set_global first"):
         ParticleFilter(grid).update(np.zeros(3), None, 0)
+
+
+def test_bad_odometry_and_scans_are_refused_by_what_is_wrong(grid):
+    pf = ParticleFilter(grid)
+    pf.set_initial_pose(np.array([9.0, 2.0, 0.0]))
+    with pytest.raises(LocalisationError, match=r"^odometry pose must be three finite numbers x, y, yaw, got \[ 0\. nan  0\.\]$"):
+        pf.update(np.array([0.0, np.nan, 0.0]), None, 0)
+    bad = BeamScan(0, np.ones(4), np.zeros(3), np.zeros(3), 0.1, 10.0)
+    with pytest.raises(LocalisationError, match=r"^scan ranges \(4,\) and angles \(3,\) must be two arrays of one length$"):
+        pf.update(np.zeros(3), bad, 0)
+
+
+def test_a_map_without_free_cells_cannot_spread_particles():
+    occupied = OccupancyGrid(np.full((10, 10), 100, dtype=np.int8), 0.1)
+    with pytest.raises(NoFreeSpaceError, match="^the map has no free cell to spread particles over$"):
+        ParticleFilter(occupied).set_global()
 
 
 @pytest.mark.parametrize("values, message", [
