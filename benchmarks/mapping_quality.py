@@ -8,6 +8,12 @@ own frame; it is taken into the map frame by aligning the first odometry pose wi
 ground-truth pose at the same time (no fit over the run).
 
     .venv/bin/python benchmarks/mapping_quality.py [--seed 0] [--rows 3] [--row-length 15]
+    .venv/bin/python benchmarks/mapping_quality.py --cleanup   # orchard cleanup on noisy ground truth
+
+`--cleanup` instead cleans noisy copies of the ground-truth maps of two simulated orchards (3 rows
+of 15 m, seed 0; 4 rows of 30 m, seed 1): 300 blobs of 1 x 1 to 3 x 3 cells in the lanes and
+headlands (> 0.3 m from structure, > 0.8 m from the row lines), with the tree rows found and with
+the generic rules only (the peer: the cleanup before it knew orchards), and prints each pass.
 """
 
 from __future__ import annotations
@@ -43,12 +49,69 @@ def judge(out: Path, truth, world: dict, T_map_frame: np.ndarray) -> dict:
     return rows
 
 
+def lane_noise(truth, world: dict, count: int, seed: int = 0):
+    """A copy of `truth` with `count` blobs (1..3 cells square) in the lanes and headlands."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(seed)
+    res = truth.resolution_m
+    far = ndimage.distance_transform_edt(truth.data < 65) * res > 0.3 + 3 * res
+    xy = truth.grid_to_world(np.indices(truth.shape).reshape(2, -1).T).reshape(truth.shape + (2,))
+    x0, x1 = world["row_x_range_m"]
+    rows_y = np.array(world["rows_y_m"])
+    block = (xy[..., 0] > x0 - 3) & (xy[..., 0] < x1 + 3) & (xy[..., 1] > rows_y.min() - 3) & (xy[..., 1] < rows_y.max() + 3)
+    off_row = np.abs(xy[..., 1][..., None] - rows_y).min(axis=-1) > 0.8
+    candidates = np.argwhere(far & block & off_row & (truth.data == 0))
+    picks = candidates[rng.choice(len(candidates), 4 * count, replace=False)]
+    keep = []
+    for k, rc in enumerate(picks):  # blobs apart, so that they never merge
+        if not keep or np.abs(picks[keep] - rc).max(axis=1).min() >= 6:
+            keep.append(k)
+        if len(keep) == count:
+            break
+    data = truth.data.copy()
+    for (r, c), size in zip(picks[keep], rng.integers(1, 4, len(keep))):
+        data[r:r + size, c:c + size] = 100
+    return truth.with_data(data)
+
+
+def cleanup_benchmark() -> None:
+    from datasets.map_io import load_map
+    from datasets.sim import cached_run
+    from mapping.cleanup import clean_map
+    from mapping.config import CleanupConfig
+    from mapping.quality import trunk_recall
+
+    for seed, world_cfg in ((0, {"rows": 3, "row_length_m": 15.0}), (1, {"rows": 4, "row_length_m": 30.0})):
+        run = cached_run("orchard-rows", None, seed, world=world_cfg)
+        truth = load_map(run / "ground_truth_map.yaml")
+        world = yaml.safe_load((run / "world.yaml").read_text())["world"]
+        noisy = lane_noise(truth, world, 300)
+        noise = (noisy.data == 100) & (truth.data != 100)
+        known = truth.data >= 0
+        for label, orchard in (("rows found", True), ("generic rules (peer)", False)):
+            t0 = time.perf_counter()
+            cleaned, report = clean_map(noisy, CleanupConfig(boundary="none", leak_width_m=0.0, orchard=orchard))
+            wall = time.perf_counter() - t0
+            removed = (noise & (cleaned.data != 100)).sum() / noise.sum()
+            touched = ((cleaned.data != truth.data) & ~noise & known).sum() / known.sum()
+            trunks = trunk_recall(cleaned, [t["xy"] for t in world["trees"]], [t["trunk_radius_m"] for t in world["trees"]])
+            print(f"seed {seed}, {world_cfg['rows']} rows, {label:22s}: rows {report['rows']['rows']}, noise removed "
+                  f"{removed:.4f}, trunks {trunks['recall']:.3f}, true cells touched {touched:.5f}, {wall:.2f} s")
+            print(f"    passes: {report['passes']}")
+    print("targets: noise removed >= 0.99, trunks 1.000, true cells touched < 0.005")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rows", type=int, default=3)
     parser.add_argument("--row-length", type=float, default=15.0)
+    parser.add_argument("--cleanup", action="store_true", help="orchard cleanup on noisy ground-truth maps")
     args = parser.parse_args()
+    if args.cleanup:
+        cleanup_benchmark()
+        return
 
     from datasets.map_io import load_map
     from datasets.sim import cached_run
