@@ -9,7 +9,7 @@
    rotation angle, since ||R(theta) - I||_F^2 = 2 theta^2 to second order.
 3. Anchor the first vertex (or the FIX vertices) with a tight prior: the gauge.
 4. Optimise with Levenberg-Marquardt, or with graduated non-convexity (truncated least squares,
-   odometry edges known inliers) when wrong loop closures are expected.
+   odometry edges known inliers, see `_robust_gnc`) when wrong loop closures are expected.
 
 The library is shared by every job that owns a pose graph: it takes a `PoseGraph`
 (datasets.g2o) and returns poses, objectives and per-edge inlier flags.
@@ -24,12 +24,17 @@ import numpy as np
 
 from datasets.g2o import PoseGraph, odometry_chain_poses
 from slam.errors import SlamError
+from slam.robust_init import calibrated_threshold_sq, robust_initial_poses
 from slam.rotation_init import chordal_rotations, shonan_rotations, translations_given_rotations
 from slam.sesync_objective import sesync_objective, sesync_weights
 
 INITIALISATIONS = ("chordal", "shonan", "odometry", "file")
 ROBUST = ("none", "gnc", "huber", "cauchy")
 ANCHOR_SIGMA = 1e-6  # metres / radians: a gauge, not a measurement
+GNC_INNER_ITERATIONS = 20
+GNC_INNER_RELATIVE_TOL = 1e-5
+MAX_RECLASSIFICATIONS = 8
+READMIT_FACTOR = 10.0
 
 
 @dataclass
@@ -223,29 +228,94 @@ def _lm_params(config: PoseGraphConfig):
     return params
 
 
-def _optimise(factors, initial, graph: PoseGraph, config: PoseGraphConfig):
-    """(values, iterations, inlier weights (M,)) of LM or GNC on `factors` (edges first, then anchors)."""
+def _lm(factors, initial, config: PoseGraphConfig):
+    """(values, iterations) of Levenberg-Marquardt."""
+    import gtsam
+
+    optimizer = gtsam.LevenbergMarquardtOptimizer(factors, initial, _lm_params(config))
+    try:
+        values = optimizer.optimize()
+    except RuntimeError as exc:
+        if "ndetermin" in str(exc):
+            raise SlamError("the pose graph is under-constrained (indeterminant linear system)") from None
+        raise
+    return values, int(optimizer.iterations())
+
+
+def _gnc_inliers(factors, initial, graph: PoseGraph, config: PoseGraphConfig) -> np.ndarray:
+    """(M,) bool inlier edges by GNC with truncated least squares; odometry and anchors known inliers."""
     import gtsam
 
     n_edges = len(graph.edges)
-    if config.robust != "gnc":
-        optimizer = gtsam.LevenbergMarquardtOptimizer(factors, initial, _lm_params(config))
-        try:
-            values = optimizer.optimize()
-        except RuntimeError as exc:
-            if "ndetermin" in str(exc):
-                raise SlamError("the pose graph is under-constrained (indeterminant linear system)") from None
-            raise
-        return values, int(optimizer.iterations()), np.ones(n_edges)
-    params = gtsam.GncLMParams(_lm_params(config))
+    # Each GNC step re-solves the whole graph: a loose inner solve is enough to move the weights.
+    inner = _lm_params(config)
+    inner.setMaxIterations(GNC_INNER_ITERATIONS)
+    inner.setRelativeErrorTol(GNC_INNER_RELATIVE_TOL)
+    params = gtsam.GncLMParams(inner)
     params.setLossType(gtsam.GncLossType.TLS)
     known = np.flatnonzero(odometry_edges(graph)).tolist() + list(range(n_edges, factors.size()))
     params.setKnownInliers(known)
     optimizer = gtsam.GncLMOptimizer(factors, initial, params)
     optimizer.setInlierCostThresholdsAtProbability(config.gnc_inlier_probability)
-    values = optimizer.optimize()
-    weights = np.asarray(optimizer.getWeights())[:n_edges]
-    return values, None, weights
+    optimizer.optimize()
+    return np.asarray(optimizer.getWeights())[:n_edges] > 0.5
+
+
+def whitened_chi2(factors, values, n_edges: int) -> np.ndarray:
+    """(M,) squared whitened residual of the first `n_edges` factors at `values`."""
+    return np.array([2.0 * factors.at(k).error(values) for k in range(n_edges)])
+
+
+def edge_subgraph(graph: PoseGraph, keep: np.ndarray) -> PoseGraph:
+    """`graph` with only the edges where `keep` (M,) is True (vertices unchanged)."""
+    return graph.with_edges(graph.edges[keep], graph.measurements[keep], graph.information[keep])
+
+
+def _robust_gnc(graph: PoseGraph, config: PoseGraphConfig):
+    """(start poses, values, inliers (M,)) of the three-stage outlier rejection.
+
+    A. GNC from the odometry chain (odometry edges are trusted; a rotation relaxation over all
+       edges would average the wrong ones in) gives a first inlier set.
+    B. The configured initialisation and LM on that inlier set alone: near the clean optimum.
+    C. Every loop edge is re-judged by its chi-square at that estimate (the relaxations may drop
+       true edges whose residual was large far from the optimum) against the chi-square quantile
+       or twice the worst odometry residual, whichever is larger, and LM re-runs on the new set,
+       until the set stops changing.
+    """
+    from scipy.stats import chi2
+
+    d = graph.dim
+    n_edges = len(graph.edges)
+    factors = build_factor_graph(graph, config.isotropic)
+    kappa, tau = sesync_weights(graph.information)
+    _, inliers = robust_initial_poses(len(graph.ids), graph.edge_indices, graph.measurements, kappa, tau,
+                                      odometry_edges(graph), odometry_chain_poses(graph),
+                                      config.gnc_inlier_probability)
+    threshold = chi2.ppf(config.gnc_inlier_probability, 3 if d == 2 else 6)
+    loops = ~odometry_edges(graph)
+    start = None
+    values = None
+    tried = np.zeros(n_edges, dtype=bool)
+    for _ in range(MAX_RECLASSIFICATIONS):
+        sub = edge_subgraph(graph, inliers)
+        if start is None:
+            start, _ = initial_poses(sub, config)
+            values = to_values(start)
+        sub_factors = build_factor_graph(sub, config.isotropic)
+        add_anchor(sub_factors, sub, start)
+        values, _ = _lm(sub_factors, values, config)
+        residual_sq = whitened_chi2(factors, values, n_edges)
+        limit = calibrated_threshold_sq(threshold, residual_sq[~loops])
+        keep = ~loops | (residual_sq <= limit)
+        # Rejected edges not far beyond the limit get one more chance: a true edge left out of
+        # an estimate it would have bent looks worse there than it is.
+        candidates = loops & ~inliers & ~tried & (residual_sq <= READMIT_FACTOR * limit)
+        tried |= candidates
+        judged = keep | candidates
+        if np.array_equal(judged, inliers):
+            break
+        inliers = judged
+    return start, values, keep
 
 
 def optimise_pose_graph(graph: PoseGraph, config: PoseGraphConfig | None = None) -> PoseGraphResult:
@@ -254,16 +324,20 @@ def optimise_pose_graph(graph: PoseGraph, config: PoseGraphConfig | None = None)
     d, n = graph.dim, len(graph.ids)
     idx = graph.edge_indices
     t0 = time.perf_counter()
-    start, init_report = initial_poses(graph, config)
+    start, init_report = initial_poses(graph, config) if config.robust != "gnc" else (None, {})
     t_init = time.perf_counter() - t0
 
-    factors = build_factor_graph(graph, config.isotropic, config.robust, config.robust_kernel_width)
-    add_anchor(factors, graph, start)
     t1 = time.perf_counter()
-    values, iterations, weights = _optimise(factors, to_values(start), graph, config)
+    if config.robust == "gnc":
+        start, values, inliers = _robust_gnc(graph, config)
+        iterations = None
+    else:
+        factors = build_factor_graph(graph, config.isotropic, config.robust, config.robust_kernel_width)
+        add_anchor(factors, graph, start)
+        values, iterations = _lm(factors, to_values(start), config)
+        inliers = np.ones(len(graph.edges), dtype=bool)
     t_opt = time.perf_counter() - t1
     poses = from_values(values, n, d)
-    inliers = weights > 0.5
 
     def objectives(P):
         full = build_factor_graph(graph, isotropic=False)
