@@ -231,9 +231,10 @@ def global_runs(args, cfg, results):
 
 
 def cut_recording(rec: ListedRecording, gt, cut_from_s: float, min_carry_m: float):
-    """The recording with a span removed where the robot moved >= min_carry_m: odometry made
-    continuous across the cut (the robot is carried: odometry sees nothing), stamps kept (the
-    carry takes the time it took). -> recording, reference Trajectory, cut stamp, carry (m)."""
+    """The recording with a span removed over which the robot ends up >= min_carry_m (straight
+    line) from where the span began: odometry made continuous across the cut (the robot is
+    carried: odometry sees nothing), stamps kept (the carry takes the time it took).
+    -> recording, reference Trajectory, stamp where it resumes, carry (m)."""
     from datasets.records import Trajectory
     from datasets.transforms import invert
     from slam.localize_inputs import Observation
@@ -242,11 +243,12 @@ def cut_recording(rec: ListedRecording, gt, cut_from_s: float, min_carry_m: floa
     t0 = obs[0].stamp_ns
     stamps = np.array([o.stamp_ns for o in obs])
     a = int(np.searchsorted(stamps, t0 + int(cut_from_s * 1e9)))
-    xy = np.array([o.T_odom_base[:2, 3] for o in obs])
-    travelled = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
-    b = int(np.searchsorted(travelled, travelled[a] + min_carry_m))
-    if b >= len(obs) - 50:
+    xy = np.column_stack([np.interp(stamps, gt.stamps_ns, gt.poses[:, 0, 3]),
+                          np.interp(stamps, gt.stamps_ns, gt.poses[:, 1, 3])])  # where it truly is
+    far = np.flatnonzero(np.hypot(*(xy[a:] - xy[a]).T) >= min_carry_m)
+    if far.size == 0 or a + far[0] >= len(obs) - 50:
         raise SystemExit("kidnap: the bag is too short for the cut; use a longer --duration")
+    b = a + int(far[0])
     # After the cut odometry continues from where it stopped: T' = T_a T_b^-1 T.
     fix = obs[a].T_odom_base @ invert(obs[b].T_odom_base)
     kept = obs[:a] + [Observation(o.stamp_ns, o.scan, o.T_base_sensor, fix @ o.T_odom_base) for o in obs[b:]]
@@ -294,7 +296,8 @@ def real_logs(args, cfg, results):
     from slam.map_pipeline import build_map
 
     print("\n== real logs: raw log localised in the map of its corrected poses")
-    line("log", "start", "ours RMSE m", "ours max m", "ours yaw deg", "peer RMSE m", "ratio", "settled s")
+    line("log", "start", "ours RMSE m", "ours max m", "ours yaw deg", "peer RMSE m", "ratio", "settled s",
+         "RMSE after m")
     cache = Path(tempfile.gettempdir()) / "orchard-localization-benchmark"
     for name, raw, corrected in (("intel", "intel.clf.bz2", "intel-corrected.log.gz"),
                                  ("fr079", "fr079.clf.bz2", "freiburg-079-corrected.log.gz")):
@@ -317,18 +320,22 @@ def real_logs(args, cfg, results):
             pos, yaw = errors(t, p, reference, max_gap_ns=0)
             matched = np.isfinite(pos)
             first = settled_index(pos[matched])
-            mine = figures(pos[matched], yaw[matched], first or 0)
+            # With an initial pose every scan counts; a global start counts from where it settled.
+            mine = figures(pos[matched], yaw[matched], 0 if initial is not None else (first or 0))
+            tail = figures(pos[matched], yaw[matched], first) if first is not None else {"rmse_m": float("nan")}
             peer = {"rmse_m": float("nan")}
             if initial is not None:
                 peer_poses, _ = run_peer(grid, rec, initial, cfg)
                 ppos, pyaw = errors(t, peer_poses, reference, max_gap_ns=0)
                 peer = figures(ppos[matched], pyaw[matched])
             settled = None if first is None else float((t[matched][first] - t[0]) * 1e-9)
-            results[f"{name}_{mode}"] = {"ours": mine, "peer": peer, "settled_s": settled,
+            results[f"{name}_{mode}"] = {"ours": mine, "peer": peer, "settled_s": settled, "after_settled": tail,
                                          "converged_after_s": summary.get("converged_after_s")}
             line(name, mode, fmt(mine["rmse_m"]), fmt(mine["max_m"]), fmt(mine["yaw_rmse_deg"], 2),
                  fmt(peer["rmse_m"]), fmt(mine["rmse_m"] / peer["rmse_m"], 2) if initial is not None else "-",
-                 fmt(settled, 1))
+                 fmt(settled, 1), fmt(tail["rmse_m"]))
+    print("RMSE with an initial pose over every matched scan; global from where it settled for good "
+          "(within 0.25 m to the end); last column: RMSE from there")
     print("targets: RMSE <= 0.05 m with an initial pose; global localisation converges")
 
 
@@ -341,7 +348,8 @@ def main() -> None:
     parser.add_argument("--global-worlds", type=int, default=1, help="worlds of the global runs")
     parser.add_argument("--global-seeds", type=int, nargs="+", default=list(range(10)))
     parser.add_argument("--global-window", type=float, default=70.0, help="seconds of each global run")
-    parser.add_argument("--kidnap-at", type=float, default=40.0, help="seconds into the run where the carry starts")
+    parser.add_argument("--kidnap-at", type=float, default=6.0, help="seconds into the run where the carry starts "
+                        "(early in the first alley: 20 m further it is still in it)")
     parser.add_argument("--config", type=Path, default=None, help="LocalizeConfig YAML for ours (the peer keeps "
                         "Nav2's defaults)")
     parser.add_argument("--data", type=Path, default=DATA)

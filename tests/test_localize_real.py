@@ -15,16 +15,15 @@ GLOBAL_WINDOW_S = 100.0
 
 
 @pytest.fixture(scope="module")
-def intel(shared_data, cache_dir):
+def intel(shared_data, tmp_path_factory):
     from datasets.carmen import read_carmen, reference_for_scans
     from slam.localize_outputs import planar
     from slam.map_pipeline import build_map
 
     raw = require_file(shared_data / "carmen" / "intel.clf.bz2")
     corrected = require_file(shared_data / "carmen" / "intel-corrected.log.gz")
-    map_dir = cache_dir / "localize-intel-map"
-    if not (map_dir / "map.yaml").is_file():
-        build_map(raw, map_dir, poses=corrected)
+    map_dir = tmp_path_factory.mktemp("intel-map")  # built each time: the map follows the mapping code
+    build_map(raw, map_dir, poses=corrected)
     log = read_carmen(raw)
     idx, reference = reference_for_scans(log, corrected, body="base")
     first_s = (log.scan_stamps_ns[idx[0]] - log.scan_stamps_ns[0]) * 1e-9
