@@ -163,7 +163,7 @@ class ParticleFilter:
     def set_global(self) -> None:
         """max_particles spread uniformly over the map's free cells, with uniform yaw."""
         self._set_particles(self._random_poses(self.config.max_particles))
-        self._searching = True
+        self._searching = self._lost = True   # no pose to trust until the scans agree on one
 
     def _random_poses(self, n: int) -> np.ndarray:
         if len(self._free_rc) == 0:

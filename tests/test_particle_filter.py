@@ -147,6 +147,7 @@ def test_global_localisation_converges_within_3_m_of_driving_and_stays(grid, see
     drive = Drive(grid, np.arange(5.0, 25.0, 0.1), seed=seed)   # 20 m from (9, 2), no initial pose
     pf = ParticleFilter(grid, AmclConfig(seed=seed))
     pf.set_global()
+    assert pf.update(drive.odom[0], None, 0).lost           # before any scan
     assert len(pf.particles) == 2000
     rc = grid.world_to_grid(pf.particles[:, :2])
     assert free_mask(grid)[rc[:, 0], rc[:, 1]].all()
