@@ -166,3 +166,46 @@ def map_main() -> None:
 
 def localize_main() -> None:
     localize_app()
+
+
+posegraph_app = make_app("Optimise a pose graph (g2o 2D/3D, TORO 2D): optimized.g2o, objective, picture.")
+
+
+@posegraph_app.command()
+@guarded("orchard-posegraph")
+def posegraph(
+    graph_file: Path = typer.Argument(..., help="g2o (EDGE_SE2 / EDGE_SE3:QUAT) or TORO 2D (EDGE2) file."),
+    output: Optional[Path] = OutputOpt,
+    config: Optional[Path] = ConfigOpt,
+    init: Optional[str] = typer.Option(None, "--init", help="chordal (default), shonan, odometry or file."),
+    isotropic: Optional[bool] = typer.Option(None, "--isotropic/--full-information",
+                                             help="Optimise SE-Sync's isotropic problem (to compare with its published optima)."),
+    robust: Optional[str] = typer.Option(None, "--robust", help="none (default), gnc (wrong loop edges expected), huber or cauchy."),
+    dump_config: bool = DumpConfigOpt,
+    json_out: bool = JsonOpt,
+    version: bool = VersionOpt,
+) -> None:
+    import dataclasses
+
+    from datasets.config import load_config
+    from datasets.errors import ConfigError
+    from slam.posegraph import PoseGraphConfig
+    from slam.posegraph_pipeline import run_posegraph
+
+    cfg = load_config(PoseGraphConfig, config)
+    overrides = {k: v for k, v in {"initialisation": init, "isotropic": isotropic, "robust": robust}.items() if v is not None}
+    try:
+        cfg = dataclasses.replace(cfg, **overrides)
+    except ValueError as exc:
+        raise ConfigError(str(exc)) from None
+    if dump_config:
+        dump_config_and_exit(cfg)
+    out = results_dir("orchard-posegraph", output)
+    summary = run_posegraph(graph_file, out, cfg)
+    write_results(out, summary, cfg, as_json=json_out)
+    if not json_out:
+        print_summary(f"orchard-posegraph {graph_file.name} -> {out}", summary)
+
+
+def posegraph_main() -> None:
+    posegraph_app()
