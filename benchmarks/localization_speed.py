@@ -6,7 +6,8 @@ The simulator drives the robot 30 m along an orchard lane; a planar scan (720 be
 for both (both gate at Nav2's update_min_d = 0.25 m). Particles are fixed at
 2000 (min = max) for both, 60 beams each; ours is also run with its default KLD range
 (500..2000) and with the beam model. Prints ms per update (median wall and CPU), updates per
-second, the ratio to the peer and the position RMSE against the truth. The machine is shared:
+second, the ratio to the peer (wall and CPU; the peer's CPU is its whole process over its updates,
+an upper bound) and the position RMSE against the truth. The machine is shared:
 ours at the target setting runs --repeats times and the least loaded run counts; the load average
 is printed.
 
@@ -24,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -109,10 +111,16 @@ def run_peer(grid, truth, odom, scans, particles: int, beams: int):
                  initial_cov=np.array([0.01, 0.01, 0.003]),
                  params=np.array([particles, particles, 0.2, 0.2, 0.2, 0.2, 0.2, 0.5, 0.5, 0.2, beams, 0.25, 0.2],
                                  float))
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         subprocess.run([str(python), str(PEER_RUNNER), str(inputs), str(outputs)], check=True)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
         out = np.load(outputs)
         update_ms = out["update_ms"][1:]
-        return update_ms[np.isfinite(update_ms)], out["poses"]
+        update_ms = update_ms[np.isfinite(update_ms)]
+        # The peer's CPU time per update, bounded from above: its whole process (start-up, map
+        # conversion, scan lists) shared over its updates.
+        cpu_ms = (after.ru_utime + after.ru_stime - before.ru_utime - before.ru_stime) * 1e3 / (len(update_ms) + 1)
+        return update_ms, cpu_ms, out["poses"]
 
 
 def rmse_m(poses, truth) -> float:
@@ -147,15 +155,17 @@ def main() -> None:
               f"{', '.join(f'{c:.2f}' for c in cpu)} CPU", flush=True)
     peer_ms = None
     if not args.no_peer:
-        wall, poses = run_peer(grid, truth, odom, scans, args.particles, args.beams)
+        wall, peer_cpu_ms, poses = run_peer(grid, truth, odom, scans, args.particles, args.beams)
         peer_ms = float(np.median(wall))
-        rows.append(("amcl (PyPI, Nav2 port)", args.particles, peer_ms, float("nan"), rmse_m(poses, truth)))
+        rows.append(("amcl (PyPI, Nav2 port)", args.particles, peer_ms, peer_cpu_ms, rmse_m(poses, truth)))
         print(f"  peer: {peer_ms:.2f} ms/update over {len(wall)} updates", flush=True)
+    peer_cpu = rows[-1][3] if peer_ms else None
     print(f"\n{'method':24s} {'particles':>9s} {'wall ms':>8s} {'CPU ms':>7s} {'upd/s':>7s} {'x peer':>7s} "
-          f"{'RMSE m':>7s}")
+          f"{'x CPU':>6s} {'RMSE m':>7s}")
     for name, n, wall_ms, cpu_ms, rmse in rows:
         ratio = f"{peer_ms / wall_ms:7.1f}" if peer_ms else f"{'-':>7s}"
-        print(f"{name:24s} {n:9d} {wall_ms:8.2f} {cpu_ms:7.2f} {1e3 / wall_ms:7.0f} {ratio} {rmse:7.3f}")
+        cpu_ratio = f"{peer_cpu / cpu_ms:6.1f}" if peer_cpu else f"{'-':>6s}"
+        print(f"{name:24s} {n:9d} {wall_ms:8.2f} {cpu_ms:7.2f} {1e3 / wall_ms:7.0f} {ratio} {cpu_ratio} {rmse:7.3f}")
     print(f"load {os.getloadavg()[0]:.1f}")
     print(f"\ntargets: ours <= 5 ms per update at {args.particles} particles x {args.beams} beams; >= 3x the peer's "
           "updates per second")
