@@ -12,7 +12,7 @@ ground-truth pose at the same time (no fit over the run).
 
 `--cleanup` instead cleans noisy copies of the ground-truth maps of two simulated orchards (3 rows
 of 15 m, seed 0; 4 rows of 30 m, seed 1): 300 blobs of 1 x 1 to 3 x 3 cells in the lanes and
-headlands (> 0.3 m from structure, > 0.8 m from the row lines), with the tree rows found and with
+headlands (> 0.3 m from structure, > 0.6 m from the row lines), with the tree rows found and with
 the generic rules only (the peer: the cleanup before it knew orchards), and prints each pass.
 """
 
@@ -60,7 +60,7 @@ def lane_noise(truth, world: dict, count: int, seed: int = 0):
     x0, x1 = world["row_x_range_m"]
     rows_y = np.array(world["rows_y_m"])
     block = (xy[..., 0] > x0 - 3) & (xy[..., 0] < x1 + 3) & (xy[..., 1] > rows_y.min() - 3) & (xy[..., 1] < rows_y.max() + 3)
-    off_row = np.abs(xy[..., 1][..., None] - rows_y).min(axis=-1) > 0.8
+    off_row = np.abs(xy[..., 1][..., None] - rows_y).min(axis=-1) > 0.6
     candidates = np.argwhere(far & block & off_row & (truth.data == 0))
     picks = candidates[rng.choice(len(candidates), 4 * count, replace=False)]
     keep = []

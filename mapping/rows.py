@@ -1,13 +1,18 @@
-"""Tree rows of an orchard map: straight, parallel lines of trunk-sized blobs at regular spacing.
+"""Tree rows of an orchard map: straight, parallel lines of tree-sized blobs at regular spacing.
 
-`detect_rows` works on the centroids of the small occupied blobs (at most `max_tree_m` across):
-1. pairs of blobs a plausible tree spacing apart vote for their direction when a third blob
-   continues them at the same spacing (collinear, equally spaced triplets are rare in speckle);
-2. along the winning direction, blobs bunch at the offsets of the rows: each bunch is a row
-   candidate (RANSAC-like: the line through it is refitted on its inliers);
-3. on each candidate, the tree lattice (first tree + k x spacing) is fitted by least squares
-   on the blobs near it; rows with at least `min_trees` lattice trees are kept;
-4. a site is an orchard when at least `min_rows` rows are found.
+`detect_rows` works on the centres of the tree-sized occupied blobs (larger than any speckle the
+cleanup removes, at most `max_tree_m` across: a trunk with the low canopy around it):
+1. a Hough transform over directions: across the rows' direction the blobs bunch at the rows'
+   offsets (sum of squared histogram weights), searched coarse then fine;
+2. strongest bunch first, the line through it (parallel to the others) is refitted on its
+   inliers (median of their offsets); the common direction is then refined on the pooled
+   scatter of the rows' blobs and the rows found again;
+3. along each line, blobs closer than `min_spacing_m` merge into one tree, and the longest run of
+   trees at whole multiples of one spacing makes the row (at least `min_trees`, at least
+   `min_tree_share` of its positions filled), grown at its ends by blobs of any size (thin trunks)
+   at the next lattice positions;
+4. a site is an orchard when at least `min_rows` rows of one spacing (within 15 %) are found
+   and they hold most (`min_on_row_share`) of the tree-sized blobs of the block they span.
 A site that is not an orchard gets an empty model, and cleanup then keeps its generic rules.
 """
 
@@ -205,7 +210,11 @@ def _regular_run(positions: np.ndarray, cfg: RowConfig) -> tuple[float, np.ndarr
         return multiple, (multiple >= 1) & (multiple <= cfg.max_missing_trees + 1) & \
             (np.abs(gaps - multiple * spacing) <= cfg.spacing_tolerance * spacing)
 
-    counts = np.array([fitting(c)[1].sum() - 0.01 * fitting(c)[0].sum() for c in candidates])
+    def score(spacing):  # fitting gaps, less a quarter per missing tree they imply
+        multiple, fits = fitting(spacing)
+        return fits.sum() - 0.25 * (multiple[fits] - 1).sum()
+
+    counts = np.array([score(c) for c in candidates])
     spacing = float(candidates[int(np.argmax(counts))])
     multiple, fits = fitting(spacing)
     if fits.sum() >= 2:  # refit the spacing on the regular gaps
@@ -228,7 +237,7 @@ def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.nd
     offset = xy @ normal
     groups = []
     # 2. Row candidates, strongest first: the blobs near a peak of the offsets, the line refitted
-    # through their weighted median.
+    # through their median.
     rows, taken = [], np.zeros(len(xy), bool)
     while True:
         free = ~taken
@@ -250,7 +259,7 @@ def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.nd
         # the line through them, parallel to the others (one Hough direction for the block)
         direction = u
         for _ in range(2):
-            centre = _weighted_median(offset[member], weights[member])
+            centre = float(np.median(offset[member]))  # unweighted, as the direction
             member = (free | member) & (np.abs(offset - centre) <= cfg.across_tolerance_m)
         taken |= member
         if member.sum() < cfg.min_trees:
@@ -294,8 +303,8 @@ def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blo
             break
         scatter = np.zeros((2, 2))
         for g in groups:
-            d = xy[g] - (xy[g] * weights[g, None]).sum(axis=0) / weights[g].sum()
-            scatter += (d * weights[g, None]).T @ d
+            d = xy[g] - xy[g].mean(axis=0)  # unweighted: big low-canopy pieces must not tilt the rows
+            scatter += d.T @ d
         major = np.linalg.eigh(scatter)[1][:, -1]
         theta = float(math.atan2(major[1], major[0]) % math.pi)
     normal = np.array([-math.sin(theta), math.cos(theta)])
@@ -332,12 +341,6 @@ def _extend(trees_s: np.ndarray, spacing: float, line_s: np.ndarray, cfg: RowCon
             else:
                 missing += 1
     return np.array(trees)
-
-
-def _weighted_median(values: np.ndarray, weights: np.ndarray) -> float:
-    order = np.argsort(values)
-    cumulative = np.cumsum(weights[order])
-    return float(values[order][np.searchsorted(cumulative, 0.5 * cumulative[-1])])
 
 
 # --- files -------------------------------------------------------------------------------------

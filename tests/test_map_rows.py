@@ -31,8 +31,7 @@ def orchard(request):
 
 def lane_noise(truth: OccupancyGrid, world: dict, count: int, seed: int = 0):
     """Blobs of 1..3 cells square in free space of the orchard block, > 0.3 m from structure,
-    > 0.8 m from every row line (the row band is +-0.4 m around a line through blob centres,
-    which low-canopy pieces shift by up to ~0.37 m) and apart from each other.
+    > 0.6 m from every row line (the row band is +-0.4 m) and apart from each other.
     -> noisy grid, (count, 2) blob corners xy."""
     rng = np.random.default_rng(seed)
     res = truth.resolution_m
@@ -42,7 +41,7 @@ def lane_noise(truth: OccupancyGrid, world: dict, count: int, seed: int = 0):
     rows_y = np.array(world["rows_y_m"])
     in_block = (xy[..., 0] > x0 - 3.0) & (xy[..., 0] < x1 + 3.0) & (xy[..., 1] > rows_y.min() - 3.0) & \
         (xy[..., 1] < rows_y.max() + 3.0)
-    off_row = np.abs(xy[..., 1][..., None] - rows_y).min(axis=-1) > 0.8
+    off_row = np.abs(xy[..., 1][..., None] - rows_y).min(axis=-1) > 0.6
     candidates = np.argwhere(far & in_block & off_row & (truth.data == 0))
     picks = candidates[rng.choice(len(candidates), 4 * count, replace=False)]
     keep = []
@@ -65,7 +64,7 @@ def test_the_rows_of_a_simulated_orchard_are_found_with_their_spacing(orchard):
     assert len(model.rows) == len(world["rows_y_m"])
     for row, y in zip(model.rows, sorted(world["rows_y_m"])):
         along, across = row.coordinates(np.array([[world["row_x_range_m"][0], y], [world["row_x_range_m"][1], y]]))
-        assert np.abs(across).max() < 0.5  # blob centres: low-canopy pieces tilt or shift a row line up to ~0.43 m
+        assert np.abs(across).max() < 0.2
         assert row.spacing_m == pytest.approx(2.5, abs=0.2)
     assert abs(np.angle(np.exp(2j * model.heading_rad))) / 2 < np.radians(2.0)
 
