@@ -119,6 +119,12 @@ class HandEye:
         return R, bias, offset, J
 
 
+def offset_sigma_s(fit: RotationFit) -> float:
+    """1-sigma of the time offset from a fit's information."""
+    cov = np.linalg.pinv(fit.jacobian.T @ fit.jacobian)
+    return float(np.sqrt(max(cov[6, 6], 0.0)))
+
+
 def numeric_jacobian(fun, x: np.ndarray, steps) -> np.ndarray:
     """Central differences of fun (R^n -> R^m) at x: (m, n)."""
     cols = []

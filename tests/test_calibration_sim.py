@@ -81,14 +81,14 @@ def test_noisy_errors_stay_within_three_reported_sigmas(noisy):
 
 def test_the_gyro_noise_alone_leaves_the_offset_within_three_sigmas():
     from calibration.inputs import load
-    from calibration.rotation import HandEye
+    from calibration.rotation import HandEye, offset_sigma_s
     from datasets.sim import cached_run
 
     folder = cached_run("calibration", 30.0, 0, imu={"time_offset_s": OFFSET_S})
     T_true, _ = _truth(folder)
     inputs = load(folder / "bag", CalibrationConfig(), trajectory=_lidar_poses(folder))
     fit = HandEye(inputs.poses, inputs.imu, 1.0, 0.2).fit(T_true[:3, :3], 0.0, 3.0)
-    sigma_s = float(np.sqrt(np.linalg.inv(fit.jacobian.T @ fit.jacobian)[6, 6]))
+    sigma_s = offset_sigma_s(fit)
     assert 5e-4 < sigma_s < 5e-3  # spins on a slope: a few ms from 30 s of a noisy MEMS gyro
     assert abs(fit.time_offset_s + OFFSET_S) <= 3 * sigma_s
 
