@@ -3,15 +3,22 @@ control-step time.
 
 - waypoint stops: 4 waypoints, 5 s dwell, 3 repetitions (seeds) through an orchard block;
 - obstacle avoidance: inflation radius 1.0/0.8/0.6/0.4/0.3 m, 3 trials each, plus the case where
-  the gaps are narrower than the robot (it must stop and report no path);
+  the gaps are narrower than the robot (it must stop and report no path); the footprint clearance
+  along the whole drive (minimum, 5th percentile, where the minimum happened);
+- the same in an orchard lane: an unmapped 0.5 m crate in the middle of a lane (1.5 m either side);
 - a temporary obstacle dropped on the global path;
 - DWA: one control step with 420 (v, omega) samples x 20 rollout steps on a 10 m local costmap.
 
-Run: .venv/bin/python benchmarks/navigation_sim.py
+Targets (issue 16): clearance >= 0.30 m at inflation 1.0 m, >= 0.20 m at 0.6 m, never below 0.10 m
+where the gap allows 0.30 m, growing with the radius; the temporary obstacle passed at >= 0.25 m;
+no collisions; DWA step median <= 10 ms.
+
+Run: .venv/bin/python benchmarks/navigation_sim.py [--seeds N]
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import time
 
@@ -21,7 +28,8 @@ from datasets.records import OccupancyGrid
 from navigation.config import CostmapConfig, DwaConfig, FootprintConfig
 from navigation.costmaps import LayeredCostmap
 from navigation.dwa import Dwa
-from navigation.experiments import obstacle_trial, temporary_obstacle_trial, waypoint_trial
+from navigation.clearance_experiments import corridor_box_trial, orchard_lane_trial, temporary_obstacle_trial
+from navigation.experiments import waypoint_trial
 
 PAPER_STOPS = {"lateral_m": [0.097, 0.241, 0.273, 0.040], "longitudinal_m": [0.253, 0.310, 0.526, 0.040],
                "heading_deg": [2.1, 3.5, 4.2, 1.8]}
@@ -29,9 +37,9 @@ PAPER_OBSTACLES = {1.0: ("yes", "no", 1.284), 0.8: ("no", "no", 0.826), 0.6: ("n
                    0.4: ("no", "no", 0.375), 0.3: ("no", "yes", 0.0)}
 
 
-def waypoint_table() -> None:
-    runs = [waypoint_trial(seed) for seed in range(3)]
-    print("\nWaypoint stops (4 waypoints, 5 s dwell, 3 runs): |error| per waypoint, paper | ours")
+def waypoint_table(seeds: int) -> None:
+    runs = [waypoint_trial(seed) for seed in range(seeds)]
+    print(f"\nWaypoint stops (4 waypoints, 5 s dwell, {seeds} runs): |error| per waypoint, paper | ours")
     for key in ("lateral_m", "longitudinal_m", "heading_deg"):
         ours = np.array([[abs(w[key]) for w in r["waypoints"]] + [np.nan] * (4 - len(r["waypoints"])) for r in runs])
         per_wp = np.nanmean(ours, axis=0)
@@ -44,26 +52,42 @@ def waypoint_table() -> None:
     print("  status per run:", [r["status"] for r in runs], " collisions:", sum(r["collided"] for r in runs))
 
 
-def obstacle_table() -> None:
-    print("\nObstacle avoidance (unmapped 1 m box, 1.5 m each side; 3 trials): paper | ours")
-    print("  inflation  confusion      collision      closest (m)")
+def clearance_cells(runs: list[dict]) -> str:
+    worst = min(runs, key=lambda r: r["clearance_min_m"])
+    where = worst["clearance_min_xy"]
+    return (f"min {worst['clearance_min_m']:.3f} m at ({where[0]:.2f}, {where[1]:.2f}), "
+            f"p5 {min(r['clearance_p5_m'] for r in runs):.3f} m")
+
+
+def obstacle_table(seeds: int) -> None:
+    print(f"\nObstacle avoidance (unmapped 1 m box, 1.5 m each side; {seeds} trials): paper | ours")
+    print("  inflation  confusion      collision      closest (m)      footprint clearance along the drive (worst trial)")
     for radius, (p_conf, p_coll, p_close) in PAPER_OBSTACLES.items():
-        runs = [obstacle_trial(radius, seed=seed) for seed in range(3)]
+        runs = [corridor_box_trial(radius, seed=seed) for seed in range(seeds)]
         conf = "yes" if any(r["status"] != "completed" for r in runs) else "no"
         coll = "yes" if any(r["collided"] for r in runs) else "no"
         close = min(r["closest_obstacle_m"] for r in runs)
         times = np.mean([r["duration_s"] for r in runs])
         print(f"  {radius:4.1f} m     {p_conf:3s} | {conf:3s}      {p_coll:3s} | {coll:3s}      {p_close:.3f} | {close:.3f}"
-              f"   (ours: {times:.1f} s to the goal, {[r['status'] for r in runs]})")
-    closed = obstacle_trial(0.6, gap_m=0.7)
+              f"    {clearance_cells(runs)}  ({times:.1f} s to the goal, {[r['status'] for r in runs]})")
+    closed = corridor_box_trial(0.6, gap_m=0.7)
     print(f"  gaps 0.7 m (narrower than the robot): status {closed['status']}, driven {closed['driven_length_m']:.2f} m, "
           f"collided {closed['collided']}: {closed['reason']}")
 
 
-def temporary_obstacle() -> None:
-    r = temporary_obstacle_trial()
-    print(f"\nTemporary obstacle on the path: status {r['status']}, replans {r['replans']}, collided {r['collided']}, "
-          f"closest {r['closest_obstacle_m']:.3f} m, {r['duration_s']:.1f} s")
+def orchard_lane_table(seeds: int) -> None:
+    print(f"\nOrchard lane (unmapped 0.5 m crate mid-lane, 1.5 m to the trunks each side; {seeds} trials)")
+    for radius in (1.0, 0.6, 0.3):
+        runs = [orchard_lane_trial(radius, seed=seed) for seed in range(seeds)]
+        print(f"  inflation {radius:.1f} m: {clearance_cells(runs)}, collisions {sum(r['collided'] for r in runs)}, "
+              f"{[r['status'] for r in runs]}, lateral stop error {np.mean([r['lateral_m_mean'] for r in runs]):.3f} m")
+
+
+def temporary_obstacle(seeds: int) -> None:
+    runs = [temporary_obstacle_trial(seed) for seed in range(seeds)]
+    print(f"\nTemporary obstacle on the path ({seeds} trials): {clearance_cells(runs)}, "
+          f"statuses {[r['status'] for r in runs]}, replans {[r['replans'] for r in runs]}, "
+          f"collisions {sum(r['collided'] for r in runs)}")
 
 
 def dwa_step_time() -> None:
@@ -91,10 +115,14 @@ def dwa_step_time() -> None:
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=3, help="trials per experiment (default 3)")
+    seeds = parser.parse_args().seeds
     dwa_step_time()
-    temporary_obstacle()
-    obstacle_table()
-    waypoint_table()
+    temporary_obstacle(seeds)
+    obstacle_table(seeds)
+    orchard_lane_table(seeds)
+    waypoint_table(seeds)
 
 
 if __name__ == "__main__":

@@ -86,10 +86,12 @@ class DwaConfig:
     alpha_heading: float = 0.6
     beta_clearance: float = 0.3
     gamma_velocity: float = 0.1
-    clearance_cap_m: float = 0.15  # the clearance term: how far along its curve a sample stays farther than this
+    keep_clear_m: float = 0.25  # footprint clearance below which a rollout pays the near-collision cost
+    keep_band_share: float = 0.5  # of the inflated band (inflation radius - inscribed radius) kept when possible
     collision_margin_m: float = 0.02
     footprint_spacing_m: float = 0.08  # outline points checked against the local costmap
     lookahead_m: float = 2.0
+    target_slide_m: float = 1.0  # how far the guide node may slide across the path to cheaper cells (0: never)
     rotate_in_place_rad: float = 0.9
     xy_tolerance_m: float = 0.03
     yaw_tolerance_rad: float = 0.015
@@ -104,6 +106,9 @@ class DwaConfig:
         require(self.v_samples >= 2 and self.omega_samples >= 3, "need v_samples >= 2 and omega_samples >= 3")
         require(min(self.alpha_heading, self.beta_clearance, self.gamma_velocity) >= 0, "DWA weights must be >= 0")
         require(self.footprint_spacing_m > 0, "footprint_spacing_m must be positive")
+        require(self.keep_clear_m > 0, "keep_clear_m must be positive")
+        require(0 <= self.keep_band_share < 1, "keep_band_share must be in [0, 1)")
+        require(self.target_slide_m >= 0, "target_slide_m must be >= 0")
         require(self.xy_tolerance_m > 0 and self.yaw_tolerance_rad > 0, "goal tolerances must be positive")
 
 

@@ -34,6 +34,8 @@ class Costmap:
     origin_xy: tuple[float, float] = (0.0, 0.0)
     frame: str = "map"
     inscribed_radius_m: float = 0.0
+    inflation_radius_m: float = 0.0
+    cost_scaling_factor: float = 3.0
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -50,6 +52,13 @@ class Costmap:
         rc = np.asarray(rc)
         h, w = self.cost.shape
         return (rc[..., 0] >= 0) & (rc[..., 0] < h) & (rc[..., 1] >= 0) & (rc[..., 1] < w)
+
+    def cost_of_clearance(self, clearance_m: np.ndarray) -> np.ndarray:
+        """(...,) footprint clearance (m) -> (...,) uint8: the inflated cost of a cell that far beyond
+        the inscribed radius (the inflation law at r_inscribed + clearance). For the sides of the
+        footprint it is the cost under its centre; at its corners it is what the centre cost misses."""
+        return inflation_cost(self.inscribed_radius_m + np.maximum(clearance_m, 0.0), self.resolution_m,
+                              self.inscribed_radius_m, self.inflation_radius_m, self.cost_scaling_factor)
 
     def cost_at(self, xy: np.ndarray) -> np.ndarray:
         """(..., 2) metres -> (...,) uint8 cost; UNKNOWN outside the map."""
@@ -101,7 +110,7 @@ def inflate(lethal: np.ndarray, unknown: np.ndarray, resolution_m: float, inscri
     cost = np.where(unknown & (cost < INSCRIBED), UNKNOWN, cost).astype(np.uint8)
     distance = distance_to_cells_m(lethal | unknown, resolution_m)
     return Costmap(cost, distance, float(resolution_m), (float(origin_xy[0]), float(origin_xy[1])), frame,
-                   float(inscribed_radius_m))
+                   float(inscribed_radius_m), float(inflation_radius_m), float(cost_scaling_factor))
 
 
 def static_layer(grid: OccupancyGrid, occupied_threshold: int, resolution_m: float | None = None):

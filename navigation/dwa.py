@@ -3,12 +3,25 @@
 Each control step: the window of (v, omega) reachable within one control period under the
 acceleration limits is sampled; every sample is rolled out as a constant-velocity arc over
 sim_time; rollouts whose footprint comes within the margin of an obstacle (or unknown space) in
-the local costmap are dropped; the rest are scored `alpha heading + beta clearance + gamma velocity`
-(clearance as Fox et al.'s dist along each sample's curve), each term
-min-max normalised across the admissible samples (the paper's sigma). The target is the furthest
-node of the global path within the lookahead (the paper's guide nodes); a node blocked by a new
-obstacle hands over to the next free one. Large heading errors turn the robot in place, and near
-the goal the speed is capped so that it can brake to a stop on the goal, then turn to its yaw.
+the local costmap are dropped, and where some motion (at a creep or faster) keeps `keep_clear_m()`
+over the horizon, only those remain. The rest are scored as the paper does,
+`alpha heading + beta clearance + gamma velocity` (0.6, 0.3, 0.1), each term min-max normalised
+across the admissible samples (the paper's sigma):
+
+- heading: 1 - |bearing to the target - yaw| / pi, judged where the robot would stand after one
+  control period at the sample and braking to a stop (Fox et al.);
+- clearance: 1 - the costmap's cost of the sample's curve, the way Nav2's critics read the
+  costmap: along the curve (curvature omega / v, max_speed * sim_time long, whatever the speed),
+  the highest of each pose's inflated cost, taken at the footprint's nearest point, over 253, or
+  the near-collision cost 1 - clearance / keep_clear_m where higher. A larger inflation radius
+  therefore makes every curve near an obstacle dearer, and in a gap the middle is the cheapest;
+- velocity: v / max_speed.
+
+The target is a node of the global path within the lookahead (the paper's guide nodes, slid
+across the path to the cheapest cells, `guide_nodes.py`); a node blocked by a new obstacle hands
+over to the next free one. Large heading errors turn the robot in place, sharp turns are driven
+slowly, and near the goal the speed is capped so that it can brake to a stop on the goal, then
+turn to its yaw.
 """
 
 from __future__ import annotations
@@ -20,7 +33,12 @@ import numpy as np
 from navigation.config import DwaConfig, FootprintConfig
 from navigation.costmap import Costmap
 from navigation.footprint import outline_points
-from navigation.guide_nodes import guide_target
+from navigation.guide_nodes import guide_target, pose_cost
+from navigation.rollout_lookup import PaddedCostmap
+
+CURVE_BINS = 61  # curvature bins of the obstacle cost, over a heading change of -pi..pi
+CURVE_POINTS = 16  # poses along each curve
+CREEP_MPS = 0.15  # the slowest motion the clearance rule may leave the robot
 
 
 def wrap(angle):
@@ -57,7 +75,7 @@ class Dwa:
     def local_target(self, pose, path_xy: np.ndarray, costmap: Costmap) -> np.ndarray:
         target, self.progress_index = guide_target(
             np.asarray(pose[:2], dtype=float), path_xy, self.progress_index, costmap, self.config.lookahead_m,
-            self.footprint.inscribed_radius_m + self.config.clearance_cap_m)
+            self.config.keep_clear_m, self.config.target_slide_m)
         return target
 
     # 2. The dynamic window and its rollouts.
@@ -84,90 +102,93 @@ class Dwa:
         traj = np.stack([x + pose[0], y + pose[1], yaw], axis=-1)
         return np.column_stack([v, w]), traj
 
-    # 3. Footprint clearance of every rollout.
+    # 3. What the costmap says along every rollout.
     def step_clearance_m(self, traj: np.ndarray, costmap: Costmap) -> np.ndarray:
-        """(N, T, 3) -> (N, T) smallest edge-to-edge distance from the footprint to an obstacle cell.
-
-        Works in float32 cell units on a zero-padded distance field (so no bounds tests; the cell
-        arithmetic is the OccupancyGrid convention inlined for this hot path): the
-        footprint outline of every pose of every rollout is looked up at once (N * T * P cells,
-        about 0.4 M for the defaults)."""
-        res = costmap.resolution_m
-        field, pad, width = self._field(costmap)
-        body = (self.outline_body / res).astype(np.float32)  # (P, 2)
-        cx = ((traj[..., 0] - costmap.origin_xy[0]) / res + pad).astype(np.float32)[..., None]
-        cy = ((traj[..., 1] - costmap.origin_xy[1]) / res + pad).astype(np.float32)[..., None]
-        c = np.cos(traj[..., 2]).astype(np.float32)[..., None]
-        s = np.sin(traj[..., 2]).astype(np.float32)[..., None]
-        col = (cx + c * body[:, 0] - s * body[:, 1]).astype(np.int32)
-        row = (cy + s * body[:, 0] + c * body[:, 1]).astype(np.int32)
-        flat = row * np.int32(width) + col
-        np.clip(flat, 0, field.size - 1, out=flat)
-        d = field.take(flat).min(axis=-1)
+        """(N, T, 3) -> (N, T) smallest edge-to-edge distance from the footprint to a lethal or unknown
+        cell at each pose (about 0.4 M outline lookups for the defaults, one compiled pass)."""
+        field_min = self._padded(costmap).lookup(traj, self.outline_body)
         # Cell centre to cell centre, less a cell (both half cells) and half the outline spacing
         # (the field changes by at most that between two outline points).
-        return d - res - 0.5 * self.config.footprint_spacing_m
+        return field_min - costmap.resolution_m - 0.5 * self.config.footprint_spacing_m
 
     def clearance_m(self, traj: np.ndarray, costmap: Costmap) -> np.ndarray:
         """(N, T, 3) -> (N,) smallest footprint clearance along each rollout."""
         return self.step_clearance_m(traj, costmap).min(axis=1)
 
-    def _field(self, costmap: Costmap):
-        """The distance field, its border ring zeroed and padded with zeros wide enough for any
-        rollout from the window's centre: poses past the window count as blocked.
-        Returns (flat field, pad in cells, padded width)."""
-        if getattr(self, "_field_of", None) is not costmap:
+    def _padded(self, costmap: Costmap) -> PaddedCostmap:
+        if getattr(self, "_padded_of", None) is not costmap:
             reach_m = self.config.max_speed_mps * self.config.sim_time_s + 0.5 * np.hypot(
                 self.footprint.length_m, self.footprint.width_m)
-            pad = int(np.ceil(reach_m / costmap.resolution_m)) + 2
-            field = costmap.distance_m.astype(np.float32, copy=True)
-            field[[0, -1], :] = 0.0
-            field[:, [0, -1]] = 0.0
-            field = np.pad(field, pad)
-            self._field_cache, self._field_of = (field.ravel(), pad, field.shape[1]), costmap
-        return self._field_cache
+            self._padded_map, self._padded_of = PaddedCostmap(costmap, reach_m), costmap
+        return self._padded_map
 
-    def admissible(self, step_clearance: np.ndarray, pose: np.ndarray, costmap: Costmap) -> np.ndarray:
+    def admissible(self, step_clearance: np.ndarray, pose: np.ndarray, costmap: Costmap,
+                   speed_mps: np.ndarray | None = None) -> np.ndarray:
         """(N,) rollouts whose footprint keeps the margin over the whole horizon (as ROS's DWA does:
         a rollout that would touch later is dropped now, before the robot is committed to a corner).
         When the robot already stands inside the margin (noise, a new obstacle), those that end
         farther out than it is now and dip no deeper on the way, so that it can back out."""
         margin = self.config.collision_margin_m
         now = float(self.clearance_m(np.asarray(pose, float)[None, None, :], costmap)[0])
-        if now >= margin:
-            return step_clearance.min(axis=1) >= margin
-        return (step_clearance[:, -1] > now) & (step_clearance.min(axis=1) >= now - 0.02)
+        if now < margin:
+            return (step_clearance[:, -1] > now) & (step_clearance.min(axis=1) >= now - 0.02)
+        # Where some motion keeps `keep_clear_m()` over the horizon, only those count (Nav2 MPPI's
+        # collision margin, as a rule): a gap wide enough is never passed closer than that, however
+        # the terms weigh, and where only slower motions keep it, the robot slows down (to a
+        # creep at least: where only standing keeps it, the margin is the rule, or DWA stalls).
+        lowest = step_clearance.min(axis=1)
+        wide = lowest >= min(self.keep_clear_m(costmap), now)
+        if speed_mps is not None and not (wide & (speed_mps >= CREEP_MPS)).any():
+            wide[:] = False
+        return wide if wide.any() else lowest >= margin
 
-    def curve_clearance(self, pose: np.ndarray, samples: np.ndarray, costmap: Costmap) -> np.ndarray:
-        """(N,) Fox et al.'s dist: how far along the curve of each sample (curvature omega / v,
-        followed for max_speed * sim_time metres whatever the sample's speed) the footprint stays
-        farther than clearance_cap_m from obstacles, as a fraction of that length. It depends on
-        the curve, not on the speed, so slowing down earns nothing; turning in place scores 0.
-        Evaluated on 61 curvature bins and read back per sample."""
+    def keep_clear_m(self, costmap: Costmap) -> float:
+        """The clearance kept whenever some motion can: keep_clear_m, or the share keep_band_share
+        of the inflated band beyond the inscribed radius when that is wider (a larger inflation
+        radius keeps the robot further away)."""
+        band_m = costmap.inflation_radius_m - costmap.inscribed_radius_m
+        return max(self.config.keep_clear_m, self.config.keep_band_share * band_m)
+
+    def obstacle_cost(self, step_clearance: np.ndarray, costmap: Costmap) -> np.ndarray:
+        """(K, S) footprint clearance of the poses along K curves -> (K,) in [0, 1]: the highest
+        `pose_cost` along each curve, the inflated cost taken at the footprint's nearest point
+        (`Costmap.cost_of_clearance`), so that a corner swung towards an obstacle counts."""
+        cost = costmap.cost_of_clearance(step_clearance)
+        return pose_cost(cost, step_clearance, self.config.keep_clear_m).max(axis=1)
+
+    def curve_cost(self, pose: np.ndarray, samples: np.ndarray, costmap: Costmap) -> np.ndarray:
+        """(N,) the obstacle cost of each sample's curve (curvature omega / v) followed for
+        max_speed * sim_time metres whatever the sample's speed: like Fox et al.'s dist, it depends
+        on the curve, not on the speed, so slowing down earns nothing; turning in place costs 1.
+        Evaluated on CURVE_BINS curvature bins and read back per sample."""
         cfg = self.config
         length = cfg.max_speed_mps * cfg.sim_time_s
-        turn = np.linspace(-np.pi, np.pi, 61)  # heading change over the curve's length
-        s = np.linspace(0.0, length, 17)[1:]
+        turn = np.linspace(-np.pi, np.pi, CURVE_BINS)  # heading change over the curve's length
+        s = np.linspace(0.0, length, CURVE_POINTS + 1)[1:]
         kappa = turn / length
         yaw = pose[2] + kappa[:, None] * s[None, :]
         k_safe = np.where(np.abs(kappa) < 1e-9, 1.0, kappa)[:, None]
         straight = (np.abs(kappa) < 1e-9)[:, None]
         x = np.where(straight, s * np.cos(pose[2]), (np.sin(yaw) - np.sin(pose[2])) / k_safe)
         y = np.where(straight, s * np.sin(pose[2]), -(np.cos(yaw) - np.cos(pose[2])) / k_safe)
-        arcs = np.stack([x + pose[0], y + pose[1], yaw], axis=-1)
-        near = self.step_clearance_m(arcs, costmap) < cfg.clearance_cap_m
-        dist = np.where(near.any(axis=1), s[np.argmax(near, axis=1)] - s[0], length) / length
+        clearance = self.step_clearance_m(np.stack([x + pose[0], y + pose[1], yaw], axis=-1), costmap)
+        cost = self.obstacle_cost(clearance, costmap)
         moving = samples[:, 0] > 0.01
         bin_of = np.clip(samples[:, 1] / np.maximum(samples[:, 0], 1e-6) * length, -np.pi, np.pi)
         index = np.round((bin_of + np.pi) / (2 * np.pi) * (turn.size - 1)).astype(int)
-        return np.where(moving, dist[index], 0.0)
+        return np.where(moving, cost[index], 1.0)
 
     def _choose(self, samples, traj, clear, target_xy, speed_ref_mps, ok):
         """clear : (N,) clearance term in [0, 1]."""
         cfg = self.config
         if not ok.any():
             return None, 0
-        end = traj[:, -1, :]
+        # Fox et al.'s heading: judged where the robot would stand after one control period at the
+        # sample and braking to a stop, not at the rollout's end (a constant-curvature arc held for
+        # sim_time overshoots any turn that should straighten out, so it would favour timid turns).
+        stop_s = cfg.control_period_s + samples[:, 0] / cfg.accel_mps2
+        step = np.clip(np.round(stop_s / cfg.sim_dt_s).astype(int) - 1, 0, traj.shape[1] - 1)
+        end = traj[np.arange(traj.shape[0]), step]
         bearing = np.arctan2(target_xy[1] - end[:, 1], target_xy[0] - end[:, 0])
         heading = 1.0 - np.abs(wrap(bearing - end[:, 2])) / np.pi
         speed = samples[:, 0] / max(speed_ref_mps, 1e-9)
@@ -203,17 +224,20 @@ class Dwa:
         # (the drives lag the command), the robot stops on the goal.
         ahead_m = dist_goal - abs(float(velocity[0])) * cfg.control_period_s - 0.5 * cfg.xy_tolerance_m
         v_cap = np.sqrt(2.0 * 0.6 * cfg.accel_mps2 * max(ahead_m, 0.0))
+        # A sharp turn towards the target is driven slowly (Nav2's curvature-regulated speed): the
+        # arcs of a fast robot are wide, and it would swing past the line it is turning onto.
+        v_cap = min(v_cap, cfg.max_speed_mps * max(np.cos(error) ** 2, 0.3))
         # Near the goal the rollouts end where the fastest one would reach it: judged beyond it, every
         # fast rollout would look like it points away from the goal, and the robot would crawl in.
         horizon = dist_goal / max(v_cap, 1e-3) if dist_goal < cfg.approach_radius_m else None
         samples, traj = self.rollouts(pose, velocity, v_cap, horizon_s=horizon)
         step_clearance = self.step_clearance_m(traj, costmap)
-        ok = self.admissible(step_clearance, pose, costmap)
+        ok = self.admissible(step_clearance, pose, costmap, samples[:, 0])
         # Standing still always scores well on clearance: it is the last resort, not a choice.
         still = (np.abs(samples[:, 0]) < 0.01) & (np.abs(samples[:, 1]) < 0.01)
         if (ok & ~still).any():
             ok &= ~still
-        clear = self.curve_clearance(pose, samples, costmap)
+        clear = 1.0 - self.curve_cost(pose, samples, costmap)
         best, n_ok = self._choose(samples, traj, clear, target, cfg.max_speed_mps, ok)
         if best is None:
             return DwaCommand(0.0, 0.0, "blocked", target)

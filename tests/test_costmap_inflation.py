@@ -5,6 +5,7 @@ from datasets.records import OccupancyGrid
 from navigation.config import CostmapConfig, FootprintConfig
 from navigation.costmap import INSCRIBED, LETHAL, UNKNOWN, inflation_cost
 from navigation.costmaps import LayeredCostmap, costmap_from_grid
+from navigation.guide_nodes import centre_cost, pose_cost, slide_across
 
 
 def single_obstacle(n=80, res=0.05):
@@ -68,3 +69,34 @@ def test_the_local_costmap_is_a_10_m_window_on_the_global_cells():
     np.testing.assert_array_equal(local.cost[100, 100:110], layered.global_costmap().cost[200, 200:210])
     corner = layered.local_costmap((0.5, 0.5))
     assert corner.cost_at(np.array([-1.0, -1.0])) == UNKNOWN
+
+
+def test_the_cost_of_a_footprint_clearance_is_the_inflation_law_beyond_the_inscribed_radius():
+    cm = costmap_from_grid(single_obstacle(), CostmapConfig(inflation_radius_m=0.6))
+    np.testing.assert_array_equal(cm.cost_of_clearance(np.array([0.025, 0.225, 0.30])), [233, 128, 0])
+    assert cm.cost_of_clearance(np.array([0.0]))[0] == INSCRIBED
+
+
+def gap_costmap(inflation_radius_m):
+    """Two walls 1.5 m apart (y = 1.0 and y = 2.5), lethal rows of cells."""
+    data = np.zeros((70, 80), np.int8)
+    data[19, :] = data[50, :] = 100  # cell centres at y = 0.975 and 2.525
+    return costmap_from_grid(OccupancyGrid(data, 0.05), CostmapConfig(inflation_radius_m=inflation_radius_m))
+
+
+def test_a_guide_node_slides_to_the_middle_of_a_gap_when_both_sides_are_inflated():
+    cm = gap_costmap(1.0)
+    slid = slide_across(np.array([[2.0, 1.5]]), np.array([[1.0, 0.0]]), cm, 1.0, 0.25)
+    assert slid[0, 1] == pytest.approx(1.75, abs=0.051)
+
+
+def test_a_guide_node_slides_only_to_the_edge_of_the_inflation_when_the_gap_has_free_cells():
+    cm = gap_costmap(0.6)
+    slid = slide_across(np.array([[2.0, 1.4]]), np.array([[1.0, 0.0]]), cm, 1.0, 0.25)
+    assert slid[0, 1] == pytest.approx(0.975 + 0.6, abs=0.051)  # the nearest cell the inflation leaves free
+    assert centre_cost(cm, slid, 0.25)[0] == 0.0
+
+
+def test_the_pose_cost_is_the_inflated_cost_or_the_near_collision_cost_whichever_is_higher():
+    cost = pose_cost(np.array([0, 0, 126, 254], np.uint8), np.array([0.5, 0.05, 0.5, 0.5]), 0.25)
+    np.testing.assert_allclose(cost, [0.0, 0.8, 126 / 253, 1.0], rtol=1e-6)

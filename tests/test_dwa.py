@@ -90,3 +90,25 @@ def test_wheel_limits_scale_the_command_and_keep_its_curvature():
     v, w = limit_command(0.8, 2.0, cfg)  # right wheel would need 1.4 m/s
     assert float(v) == pytest.approx(0.8 / 1.4)
     assert float(w) / float(v) == pytest.approx(2.0 / 0.8)
+
+
+def test_a_larger_inflation_radius_makes_a_curve_past_an_obstacle_dearer():
+    data = np.zeros((200, 200), np.int8)
+    data[115:135, 120:140] = 100  # a 1 m box left of the line ahead, 0.375 m beyond the footprint's side
+    costs = []
+    for radius in (0.6, 1.0):
+        layered = LayeredCostmap(OccupancyGrid(data, 0.05), CostmapConfig(inflation_radius_m=radius), FootprintConfig())
+        local = layered.local_costmap((5.0, 5.0))
+        dwa = Dwa()
+        costs.append(dwa.curve_cost(np.array([5.0, 5.0, 0.0]), np.array([[0.8, 0.0], [0.8, -0.4]]), local))
+    straight, away = np.array(costs).T
+    assert straight[0] == 0.0  # beyond the inflation of 0.6 m and beyond keep_clear_m: free
+    assert straight[1] > 0.3  # inside the inflation of 1.0 m
+    assert away[1] < straight[1]  # turning away from the box is cheaper
+
+
+def test_bad_dwa_settings_are_rejected_with_a_message():
+    with pytest.raises(ValueError, match="keep_clear_m must be positive"):
+        DwaConfig(keep_clear_m=0.0)
+    with pytest.raises(ValueError, match=r"keep_band_share must be in \[0, 1\)"):
+        DwaConfig(keep_band_share=1.0)

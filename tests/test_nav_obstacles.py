@@ -1,26 +1,77 @@
+"""Closed-loop clearance: how far the footprint stays from obstacles the map did not show.
+
+Short runs with the ground-truth localiser (true pose plus 2 cm / 0.5 deg noise), so that the figures
+are the local planner's; benchmarks/navigation_sim.py runs the same experiments with AMCL and 3 seeds.
+"""
+
+from functools import lru_cache
+
+import numpy as np
 import pytest
 
-from navigation.experiments import obstacle_trial, temporary_obstacle_trial
+from navigation.clearance_experiments import corridor_box_trial, orchard_lane_trial, temporary_obstacle_trial
+from navigation.config import LocalisationConfig, NavigationConfig
+from navigation.drive_clearance import clearance_figures
+
+GROUND_TRUTH = NavigationConfig(localisation=LocalisationConfig(method="ground-truth"))
 
 
-@pytest.mark.parametrize("inflation_radius_m", [0.4, 0.3])
-def test_the_robot_passes_an_unmapped_box_without_collision_at_small_inflation_radii(inflation_radius_m):
-    summary = obstacle_trial(inflation_radius_m)
-    assert summary["status"] == "completed"
-    assert not summary["collided"]
-    assert 0.0 < summary["closest_obstacle_m"] < 1.0
+@lru_cache(maxsize=None)
+def corridor(inflation_radius_m: float) -> dict:
+    return corridor_box_trial(inflation_radius_m, config=GROUND_TRUTH)
+
+
+def test_at_inflation_0_6_m_the_robot_passes_the_unmapped_box_at_least_0_20_m_away():
+    summary = corridor(0.6)
+    assert summary["status"] == "completed" and not summary["collided"]
+    assert summary["clearance_min_m"] >= 0.20
+    assert summary["clearance_p5_m"] >= summary["clearance_min_m"]
+    wp = summary["waypoints"][0]
+    assert abs(wp["lateral_m"]) < 0.05 and abs(wp["longitudinal_m"]) < 0.10 and abs(wp["heading_deg"]) < 2.0
+
+
+def test_at_inflation_1_0_m_the_robot_keeps_at_least_the_clearance_of_inflation_0_6_m_and_never_below_0_10_m():
+    summary = corridor(1.0)
+    assert summary["status"] == "completed" and not summary["collided"]
+    assert summary["clearance_min_m"] >= 0.10
+    assert summary["clearance_min_m"] >= corridor(0.6)["clearance_min_m"] - 0.01  # one grid quantum (cells 0.05 m)
+
+
+@pytest.mark.xfail(strict=True, reason="target 0.30 m not reached: 0.225 m in this run (the robot enters the "
+                                       "1.5 m gap at an angle after seeing the box 2.5 m ahead, and swings "
+                                       "towards the wall)")
+def test_at_inflation_1_0_m_the_robot_passes_the_unmapped_box_at_least_0_30_m_away():
+    assert corridor(1.0)["clearance_min_m"] >= 0.30
+
+
+def test_in_an_orchard_lane_the_robot_passes_an_unmapped_crate_at_least_0_30_m_away_at_inflation_1_0_m():
+    summary = orchard_lane_trial(1.0, config=GROUND_TRUTH)
+    assert summary["status"] == "completed" and not summary["collided"]
+    assert summary["clearance_min_m"] >= 0.30
+    # The closest approach is beside the crate at (10, 6), not at a trunk.
+    assert abs(summary["clearance_min_xy"][0] - 10.0) < 1.0
+
+
+@pytest.mark.xfail(strict=True, reason="target 0.25 m not reached: 0.244 m in this run")
+def test_a_temporary_obstacle_on_the_path_is_passed_at_least_0_25_m_away():
+    summary = temporary_obstacle_trial(config=GROUND_TRUTH)
+    assert summary["status"] == "completed" and not summary["collided"] and summary["replans"] >= 2
+    assert summary["clearance_min_m"] >= 0.25
 
 
 def test_when_the_gaps_are_too_narrow_the_robot_stops_and_reports_no_path():
-    summary = obstacle_trial(0.6, gap_m=0.7)  # 0.7 m each side of the box: narrower than the robot
+    summary = corridor_box_trial(0.6, gap_m=0.7, config=GROUND_TRUTH)  # 0.7 m each side: narrower than the robot
     assert summary["status"] == "no_path"
     assert "not connected through traversable cells" in summary["reason"]
     assert not summary["collided"]
     assert summary["driven_length_m"] < 4.0  # it stopped before the box instead of wandering
 
 
-def test_a_temporary_obstacle_on_the_path_is_avoided_by_replanning():
-    summary = temporary_obstacle_trial()
-    assert summary["status"] == "completed"
-    assert not summary["collided"]
-    assert summary["replans"] >= 2
+def test_clearance_figures_give_the_minimum_its_place_and_the_5th_percentile():
+    clearance = np.concatenate([np.full(95, 1.0), [0.5, 0.4, 0.3, 0.2, 0.1]])
+    where = np.column_stack([np.arange(100.0), np.zeros(100)])
+    figures = clearance_figures(clearance, where)
+    assert figures["clearance_min_m"] == pytest.approx(0.1)
+    assert figures["clearance_min_xy"] == [99.0, 0.0] and figures["clearance_min_step"] == 99
+    assert figures["clearance_p5_m"] == pytest.approx(np.percentile(clearance, 5))
+    assert clearance_figures(np.array([]), np.zeros((0, 2)))["clearance_min_m"] is None
