@@ -339,8 +339,9 @@ def optimise_pose_graph(graph: PoseGraph, config: PoseGraphConfig | None = None)
     t_opt = time.perf_counter() - t1
     poses = from_values(values, n, d)
 
+    full = build_factor_graph(graph, isotropic=False)
+
     def objectives(P):
-        full = build_factor_graph(graph, isotropic=False)
         return {"sesync": sesync_objective(P, idx, graph.measurements, graph.information),
                 "g2o_chi2": 2.0 * full.error(to_values(P))}
 
