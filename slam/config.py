@@ -147,7 +147,9 @@ class AmclConfig:
     # the particles is random, drawn from recovery_candidates uniform free-space poses by their
     # likelihood for the scan (0: plain uniform poses, as Nav2).
     recovery_lost_fraction: float = 0.1
-    recovery_trigger_ratio: float = 0.8   # w_fast / w_slow below this injects 1 - ratio of random poses
+    # w_fast / w_slow below this injects 1 - ratio of random poses. 0.8 let a dip while tracking
+    # well (FR079, 0.92 of the beams explained) hand the pose to the mirrored corridor 34 m away.
+    recovery_trigger_ratio: float = 0.5
     recovery_candidates: int = 20000
     laser_model_type: str = "likelihood_field"   # or "beam"
     # "log_product": weights from the product of beam likelihoods raised to beam_exponent
