@@ -151,3 +151,18 @@ def test_bad_polygon_files_are_named(tmp_path):
     (tmp_path / "line.geojson").write_text(json.dumps({"type": "Feature", "geometry": {"type": "LineString"}}))
     with pytest.raises(MappingError, match=r"feature 0: geometry must be a Polygon or MultiPolygon, got 'LineString'$"):
         load_zones(tmp_path / "line.geojson")
+
+
+def test_weak_cells_sit_out_gap_closing_and_come_back_where_the_map_stays_free():
+    data = np.zeros((80, 80), dtype=np.int8)
+    data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
+    weak = np.zeros(data.shape, bool)
+    weak[20:50:3, 20:50:3] = True  # a scatter 3 cells apart: the gap pass would fill it in
+    data[weak] = 100
+    config = CleanupConfig(boundary="none", speckle_max_cells=0)
+    filled, _ = clean_map(OccupancyGrid(data, RES), config)
+    assert (filled.data[20:48, 20:48] == 100).mean() > 0.9
+    cleaned, report = clean_map(OccupancyGrid(data, RES), config, weak=weak)
+    inner = (slice(10, 70), slice(10, 70))  # the wall corners round off, as without weak cells
+    np.testing.assert_array_equal(cleaned.data[inner] == 100, data[inner] == 100)
+    assert report["passes"]["weak_restored"] == weak.sum()
