@@ -328,24 +328,29 @@ def optimise_pose_graph(graph: PoseGraph, config: PoseGraphConfig | None = None)
     t_init = time.perf_counter() - t0
 
     t1 = time.perf_counter()
+    n_edges = len(graph.edges)
+    full = build_factor_graph(graph, isotropic=False)  # the g2o cost, for its chi-square
     if config.robust == "gnc":
         start, values, inliers = _robust_gnc(graph, config)
+        initial = to_values(start)
         iterations = None
     else:
-        factors = build_factor_graph(graph, config.isotropic, config.robust, config.robust_kernel_width)
+        if config.isotropic or config.robust != "none":
+            factors = build_factor_graph(graph, config.isotropic, config.robust, config.robust_kernel_width)
+        else:
+            factors = full  # the anchor goes after the edges, which alone count in the chi-square
         add_anchor(factors, graph, start)
-        values, iterations = _lm(factors, to_values(start), config)
-        inliers = np.ones(len(graph.edges), dtype=bool)
+        initial = to_values(start)
+        values, iterations = _lm(factors, initial, config)
+        inliers = np.ones(n_edges, dtype=bool)
     t_opt = time.perf_counter() - t1
     poses = from_values(values, n, d)
 
-    full = build_factor_graph(graph, isotropic=False)
-
-    def objectives(P):
+    def objectives(P, V):
         return {"sesync": sesync_objective(P, idx, graph.measurements, graph.information),
-                "g2o_chi2": 2.0 * full.error(to_values(P))}
+                "g2o_chi2": float(whitened_chi2(full, V, n_edges).sum())}
 
-    before, after = objectives(start), objectives(poses)
+    before, after = objectives(start, initial), objectives(poses, values)
     summary = {
         "dimension": d, "vertices": n, "edges": len(graph.edges),
         "loop_edges": int((~odometry_edges(graph)).sum()),
