@@ -23,7 +23,7 @@ from mapping.errors import MappingError
 
 _SHIFT = 4  # OpenCV sub-pixel bits for polygon and line vertices
 _SCALE = float(1 << _SHIFT)
-GRAZING_NEIGHBOUR_M = 1.0
+_GRAZING_NEIGHBOUR_M = 1.0  # returns farther apart along the scan lie on different surfaces
 
 
 def _logit(p: float) -> float:
@@ -47,8 +47,7 @@ def grazing_shortening_m(directions: np.ndarray, ends_xy: np.ndarray, returned: 
     b = np.where(next_ok[:, None], np.roll(ends_xy, -1, axis=0), ends_xy)
     tangent = b - a
     length = np.hypot(tangent[:, 0], tangent[:, 1])
-    # neighbours farther apart than a few cells lie on another surface: no estimate
-    usable = (prev_ok | next_ok) & (length > 1e-9) & (length <= GRAZING_NEIGHBOUR_M * (1 + (prev_ok & next_ok)))
+    usable = (prev_ok | next_ok) & (length > 1e-9) & (length <= _GRAZING_NEIGHBOUR_M * (1 + (prev_ok & next_ok)))
     sin_a = np.abs(directions[:, 0] * tangent[:, 1] - directions[:, 1] * tangent[:, 0]) / np.maximum(length, 1e-9)
     cot_a = np.sqrt(np.clip(1.0 - sin_a ** 2, 0.0, 1.0)) / np.maximum(sin_a, 1e-6)
     out[usable] = np.minimum(resolution_m * cot_a[usable], max_m)

@@ -219,3 +219,36 @@ def test_merging_two_grids_equals_integrating_both_observations_into_one():
     a, b = one.to_occupancy_grid(), left.to_occupancy_grid()
     assert a.origin_xy == b.origin_xy
     np.testing.assert_array_equal(a.data, b.data)
+
+
+def test_a_cell_hit_once_and_passed_through_often_is_kept_by_the_hit_share_rule_only():
+    grid = LogOddsGrid(GridConfig(min_hit_share=0.05))
+    grid.integrate([0.025, 0.025], [0.0], [1.0 - RES], [[1.025, 0.025]])  # one hit ...
+    for _ in range(10):  # ... and ten rays through the cell
+        grid.integrate([0.025, 0.025], [0.0], [2.0])
+    cell = tuple(grid.global_cells(np.array([[1.025, 0.025]]))[0] - grid.offset_rc)
+    assert grid.hits[cell] == 1 and grid.misses[cell] == 10
+    assert grid.to_occupancy_grid(border_cells=0, min_hit_share=1.0).data[0, 20] == 0
+    assert grid.to_occupancy_grid(border_cells=0).data[0, 20] == 100  # 1 of 11 >= 5 %
+    assert grid.to_occupancy_grid(border_cells=0, min_hit_share=0.1).data[0, 20] == 0
+    weak = grid.weak_cells(border_cells=0)
+    assert weak[0, 20] and weak.sum() == 1
+
+
+def test_the_endpoint_guard_keeps_the_cells_next_to_a_return_from_being_cleared():
+    grid = LogOddsGrid(GridConfig(endpoint_guard_cells=1))
+    grid.integrate([0.025, 0.025], [0.0], [2.0], [[1.025, 0.025]])
+    r, c = grid.global_cells(np.array([[1.025, 0.025]]))[0] - grid.offset_rc
+    assert grid.misses[r, c - 1] == 0 and grid.misses[r, c + 1] == 0 and grid.misses[r, c - 2] == 1
+
+
+def test_a_beam_glancing_off_a_wall_stops_clearing_earlier():
+    # a wall along y = 1 seen from the origin at shallow angles
+    angles = np.radians(np.arange(20.0, 30.0, 0.5))
+    ranges = 1.0 / np.sin(angles)
+    directions = np.column_stack([np.cos(angles), np.sin(angles)])
+    ends = ranges[:, None] * directions
+    from mapping.grid import grazing_shortening_m
+
+    early = grazing_shortening_m(directions, ends, np.ones(len(angles), bool), RES, 0.5)
+    np.testing.assert_allclose(early[1:-1], RES / np.tan(angles[1:-1]), rtol=0.05)
