@@ -103,3 +103,25 @@ def test_a_blob_the_scans_hit_often_is_kept_even_in_a_lane(orchard):
     cleaned, report = clean_map(noisy, CleanupConfig(boundary="none", leak_width_m=0.0), hits=hits)
     assert cleaned.data[rc[0], rc[1]] == 100
     assert report["passes"]["lanes"] > 0
+
+
+def test_orchard_clean_map_writes_the_rows_beside_its_output(orchard, tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from datasets.map_io import save_map
+    from mapping.cli import clean_map_app
+
+    truth, world = orchard
+    save_map(truth, tmp_path / "map.yaml")
+    result = CliRunner().invoke(clean_map_app, [str(tmp_path / "map.yaml"), "-o", str(tmp_path / "out" / "clean.yaml"),
+                                                "--json"])
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert summary["site"] == "orchard" and summary["rows"]["rows"] == len(world["rows_y_m"])
+    lines = (tmp_path / "out" / "rows.csv").read_text().splitlines()
+    assert lines[0].startswith("row,start_x,start_y,end_x,end_y,spacing_m") and len(lines) == 1 + len(world["rows_y_m"])
+    features = json.loads((tmp_path / "out" / "rows.geojson").read_text())["features"]
+    assert sorted({f["geometry"]["type"] for f in features}) == ["LineString", "MultiPoint"]
+    assert (tmp_path / "out" / "clean.png").is_file()
