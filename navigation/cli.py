@@ -12,9 +12,11 @@ from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
     make_app, print_summary, results_dir, to_json, write_results,
 )
+from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
 
 plan_app = make_app("Plan a global path on a map_server map: path.csv, plan.json, plan.png.")
-navigate_app = make_app("Drive a waypoint mission on a map in closed loop with the simulator, localised by AMCL.")
+navigate_app = make_app("Drive a waypoint mission on a map in closed loop with the simulator, localised by AMCL; "
+                        "or, with --live, a robot over Zenoh (cmd_vel from amcl_pose, odom and scans).")
 
 
 def parse_pose(text: str, role: str) -> tuple[float, float, float | None]:
@@ -84,9 +86,20 @@ def plan(
 def navigate(
     map_yaml: Path = typer.Option(..., "--map", help="map_server YAML file."),
     waypoints: Path = typer.Option(..., "--waypoints", help="YAML: waypoints: [{x, y, yaw, dwell_s}]."),
-    sim: bool = typer.Option(False, "--sim", help="Close the loop with the simulator (the only mode for now)."),
+    sim: bool = typer.Option(False, "--sim", help="Close the loop with the simulator."),
     scenario: Optional[str] = typer.Option(None, "--scenario", help="Simulator world (orchard-rows, waypoints, obstacles, ...); default: the map itself."),
     localisation: Optional[str] = typer.Option(None, "--localisation", help="amcl (default: particle filter from the scans and wheel odometry) or ground-truth (the true pose plus noise)."),
+    live: bool = typer.Option(False, "--live", help="Drive a robot over Zenoh: amcl_pose/tf, odom, points/scan in, "
+                              "cmd_vel out, until the mission ends or Ctrl-C."),
+    scan_source: str = typer.Option("auto", "--scan-source", help="--live: points, scan, or auto (the fresher)."),
+    wait_for_pose: Optional[float] = typer.Option(None, "--wait-for-pose", help="--live: give up after this many "
+                                                  "seconds without a pose (default: wait)."),
+    listen: Optional[list[str]] = ListenOpt,
+    connect: Optional[list[str]] = ConnectOpt,
+    zenoh_config: Optional[Path] = ZenohConfigOpt,
+    namespace: str = NamespaceOpt,
+    key_style: str = KeyStyleOpt,
+    domain_id: int = DomainOpt,
     output: Optional[Path] = OutputOpt,
     config: Optional[Path] = ConfigOpt,
     dump_config: bool = DumpConfigOpt,
@@ -98,8 +111,19 @@ def navigate(
         dump_config_and_exit(cfg)
     from navigation.errors import NavigationError
 
+    if live:
+        from navigation.live_navigate import live_command
+
+        if sim or scenario is not None:
+            raise NavigationError("--live drives a robot over Zenoh: it takes no --sim or --scenario")
+        endpoints = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)
+        summary, out = live_command(map_yaml, waypoints, output, cfg, endpoints, scan_source, wait_for_pose)
+        write_results(None, summary, as_json=json_out)
+        if not json_out:
+            print_summary(f"orchard-navigate --live -> {out}", summary)
+        return
     if not sim:
-        raise NavigationError("only --sim is supported: live command output is not available yet")
+        raise NavigationError("give --sim (closed loop with the simulator) or --live (a robot over Zenoh)")
     from datasets.map_io import load_map
     from navigation.mission import load_mission
     from navigation.navigate_job import run_navigation

@@ -8,7 +8,6 @@ to log, to score stops and collisions and to measure the localisation error.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
@@ -16,15 +15,11 @@ import numpy as np
 
 from datasets.records import LaserScan2D, OccupancyGrid, WheelOdometry
 from navigation.config import NavigationConfig
-from navigation.costmap import INSCRIBED
-from navigation.costmaps import LayeredCostmap
-from navigation.dwa import Dwa
-from navigation.errors import NavigationError
+from navigation.controller import WaypointController
 from navigation.footprint import outline_points, transform
 from navigation.kinematics import limit_command
-from navigation.localisation import Localiser, compose, planar_pose
+from navigation.localisation import Localiser
 from navigation.mission import Waypoint
-from navigation.planners import GlobalPlanner
 from navigation.run_metrics import speed_phases, waypoint_error
 
 
@@ -71,24 +66,16 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], robot: Robot, lo
     true pose, the localisation errors of the estimate against it at every control step."""
     cfg = config or NavigationConfig()
     dt = cfg.dwa.control_period_s
-    dwa_cfg = dataclasses.replace(cfg.dwa, max_speed_mps=cfg.mission.cruise_speed_mps)
-    layered = LayeredCostmap(grid, cfg.costmap, cfg.footprint)
-    # Replanning from where the robot is: it may stand in inflation after dodging an obstacle.
-    replan_cfg = dataclasses.replace(cfg.planner, snap_tolerance_m=max(cfg.planner.snap_tolerance_m, 0.5))
-    planner = GlobalPlanner(replan_cfg)
-    dwa = Dwa(dwa_cfg, cfg.footprint)
+    controller = WaypointController(grid, cfg)
     outline = outline_points(cfg.footprint, 0.02)
     log = MissionLog()
     t = 0.0
     status, reason = "completed", ""
     closest_m, collided = np.inf, False
-    results, replans, blocked_steps = [], 0, 0
+    results = []
 
     for index, wp in enumerate(waypoints):
-        goal = np.array([wp.x, wp.y] + ([wp.yaw] if wp.yaw is not None else []))
-        path, last_plan_t, unreachable_since, force = None, -np.inf, None, True
-        blocked_since = None
-        dwa.reset()
+        controller.start(wp, index)
         while True:
             if t > cfg.mission.max_duration_s:
                 status, reason = "timeout", f"waypoint {index} not reached within {cfg.mission.max_duration_s:.0f} s"
@@ -100,53 +87,18 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], robot: Robot, lo
             scan, T_base_sensor = robot.scan()
             fix = localiser.update(odom, scan, T_base_sensor)
             est = fix.pose
-            # 2. The scan into the obstacle layer, placed with the estimate.
-            sensor = compose(est, planar_pose(T_base_sensor))
-            layered.obstacles.update_xy(_to_map(scan, sensor), sensor[:2])
-            local = layered.local_costmap(est[:2])
-            # 3. Replan when the path ahead runs into an obstacle, or on the replan period.
-            if path is not None and t - last_plan_t >= cfg.mission.replan_period_s:
-                ahead = path[dwa.progress_index:]
-                near = np.hypot(*(ahead - est[:2]).T) < 0.5 * cfg.costmap.local_size_m - 0.5
-                force |= bool((local.cost_at(ahead[near]) >= INSCRIBED).any())
-            if force:
-                force = False
-                try:
-                    plan = planner.plan(layered.global_costmap(), est[:2], goal[:2], wp.yaw)
-                    path, last_plan_t, unreachable_since = plan.path_xy, t, None
-                    log.plans.append(plan.path_xy)
-                    dwa.reset()
-                    replans += 1
-                except NavigationError as exc:
-                    path, last_plan_t = None, t
-                    unreachable_since = t if unreachable_since is None else unreachable_since
-                    reason = str(exc)
-                    if t - unreachable_since >= cfg.mission.blocked_timeout_s:
-                        status = "no_path"
-                        break
-            # 4. DWA on the local costmap, with the velocity the wheels report.
-            if path is None:
-                cmd_v, cmd_w, mode = 0.0, 0.0, "waiting"
-                force = t - last_plan_t >= cfg.mission.replan_period_s
-            else:
-                velocity = (float(odom.linear_mps[0]), float(odom.angular_radps[2]))
-                cmd = dwa.command(est, velocity, local, path, goal)
-                cmd_v, cmd_w, mode = cmd.v_mps, cmd.omega_radps, cmd.mode
-                if mode == "blocked":
-                    blocked_steps += 1
-                    blocked_since = t if blocked_since is None else blocked_since
-                    force = t - last_plan_t >= cfg.mission.replan_period_s
-                    if t - blocked_since >= cfg.mission.blocked_timeout_s:
-                        status, reason = "stuck", f"no admissible motion towards waypoint {index} for {t - blocked_since:.1f} s"
-                        break
-                else:
-                    blocked_since = None
-            _record(log, t, robot, est, (cmd_v, cmd_w), mode, fix.lost)  # estimate and truth at the same instant
-            if mode == "arrived":
-                results.append(waypoint_error(robot.true_pose(), wp, path))
+            # 2. The scan into the obstacle layer; replan, DWA with the velocity the wheels report.
+            controller.observe(scan, T_base_sensor, est)
+            step = controller.step(t, est, (float(odom.linear_mps[0]), float(odom.angular_radps[2])))
+            if step.outcome is not None:
+                status, reason = step.outcome, controller.reason
                 break
-            # 5. Drive; score the footprint against the real obstacles.
-            v, w = limit_command(cmd_v, cmd_w, cfg.kinematics)
+            _record(log, t, robot, est, (step.v_mps, step.omega_radps), step.mode, fix.lost)  # estimate and truth at the same instant
+            if step.mode == "arrived":
+                results.append(waypoint_error(robot.true_pose(), wp, controller.path))
+                break
+            # 3. Drive; score the footprint against the real obstacles.
+            v, w = limit_command(step.v_mps, step.omega_radps, cfg.kinematics)
             robot.step(float(v), float(w), dt)
             t += dt
             d = float(robot.truth_distance(transform(outline, robot.true_pose())).min())
@@ -158,11 +110,12 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], robot: Robot, lo
             t += dt
             fix = localiser.update(robot.wheel_odometry())
             _record(log, t, robot, fix.pose, (0.0, 0.0), "dwell", fix.lost)
+    log.plans = controller.plans
     arrays = log.arrays()
     summary = {
         "status": status, "reason": reason if status != "completed" else "",
-        "waypoints_reached": len(results), "waypoints": results, "replans": replans,
-        "blocked_steps": blocked_steps, "duration_s": t, "collided": bool(collided),
+        "waypoints_reached": len(results), "waypoints": results, "replans": controller.replans,
+        "blocked_steps": controller.blocked_steps, "duration_s": t, "collided": bool(collided),
         "closest_obstacle_m": float(closest_m) if np.isfinite(closest_m) else None,
         "driven_length_m": float(np.hypot(*np.diff(arrays["true_pose"][:, :2], axis=0).T).sum()) if len(log.t_s) > 1 else 0.0,
     }
@@ -188,13 +141,6 @@ def localisation_errors(arrays: dict) -> dict:
     return {"localisation_rmse_m": float(np.sqrt(np.mean(position ** 2))), "localisation_max_m": float(position.max()),
             "localisation_yaw_rmse_deg": float(np.sqrt(np.mean(yaw ** 2))), "localisation_yaw_max_deg": float(yaw.max()),
             "localisation_lost_s": float(dt[arrays["lost"].astype(bool)].sum())}
-
-
-def _to_map(scan: LaserScan2D, sensor_pose: np.ndarray) -> np.ndarray:
-    """The scan's returns (M, 2) in the map frame, the sensor at `sensor_pose` (3,)."""
-    pts = scan.points_xy()
-    c, s = np.cos(sensor_pose[2]), np.sin(sensor_pose[2])
-    return np.column_stack([sensor_pose[0] + c * pts[:, 0] - s * pts[:, 1], sensor_pose[1] + s * pts[:, 0] + c * pts[:, 1]])
 
 
 def _record(log: MissionLog, t, robot: Robot, est, command, mode, lost: bool) -> None:

@@ -6,7 +6,8 @@ robot's drivers would: `odom` (nav_msgs/Odometry) at the odometry rate, `points`
 lidar_link) or `scan` (LaserScan in base_link) at the LiDAR rate, and `tf_static` every
 `tf_static_every_s` (Zenoh has no latching: late joiners learn the extrinsics within a period).
 Stamps are the wall clock at the start plus simulated time. The true trajectory is written to
-`ground_truth.tum` when the node stops.
+`ground_truth.tum` when the node stops, and published on `ground_truth` (nav_msgs/Odometry in the
+map frame, as Gazebo's ground-truth plugin does) with the odometry, for scoring only.
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ class LiveSimConfig:
     odom_topic: str = "odom"
     tf_static_topic: str = "tf_static"
     cmd_vel_topic: str = "cmd_vel"
+    ground_truth_topic: str | None = "ground_truth"  # None: the truth stays in ground_truth.tum
 
     def __post_init__(self):
         if self.sensor not in SENSORS:
@@ -103,6 +105,7 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
     session.subscribe(live.cmd_vel_topic, TWIST, command.set)
     pub_odom = session.publisher(live.odom_topic, ODOMETRY)
     pub_tf = session.publisher(live.tf_static_topic, TFMESSAGE)
+    pub_truth = session.publisher(live.ground_truth_topic, ODOMETRY) if live.ground_truth_topic else None
     pub_scan = (session.publisher(live.points_topic, POINTCLOUD2) if live.sensor == "points"
                 else session.publisher(live.scan_topic, LASERSCAN))
     tf_static = static_transforms(sim.mounts, cfg.tf_static, cfg.seed)
@@ -125,6 +128,7 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
     if ready is not None:
         ready.set()
     wall0, next_tf = time.monotonic(), 0.0
+    slipped_s = 0.0  # wall time the schedule gave up: a starved node slows down rather than step blind
     k = 0
     while not stop.is_set():
         t_s = k * dt_s
@@ -139,21 +143,31 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
         if k % odom_every == 0:
             pub_odom.put(builder.record(_restamp(sim.wheel_odometry(), epoch_ns))[1])
             counts["odom"] += 1
+            if pub_truth is not None:
+                state = sim.state
+                pub_truth.put(builder.record(WheelOdometry(
+                    stamps[-1], sim.pose(), np.array([state.v_mps, 0.0, 0.0]), np.array([0.0, 0.0, state.omega_radps]),
+                    "map", "base_link"))[1])
         if k % scan_every == 0:
             pub_scan.put(builder.record(_restamp(scan_record(), epoch_ns))[1])
             counts["scans"] += 1
         v, omega = command.get(live.cmd_timeout_s / live.real_time_factor)  # the timeout is simulated time
         sim.step(v, omega, dt_s)
         k += 1
-        wait = wall0 + k * dt_s / live.real_time_factor - time.monotonic()
+        wait = wall0 + slipped_s + k * dt_s / live.real_time_factor - time.monotonic()
         if wait > 0:
             stop.wait(wait)
         else:
             counts["late_ticks"] += 1
+            # More than a tick behind: catching up would drive on the last command with no one
+            # able to react (as Gazebo, simulated time runs slower than the wall clock instead).
+            if wait < -dt_s / live.real_time_factor:
+                slipped_s -= wait
 
     # 3. What happened, and the truth.
     summary = {"scenario": cfg.scenario, "sensor": live.sensor, "sim_s": k * dt_s, "wall_s": time.monotonic() - wall0,
                "odometry_messages": counts["odom"], "scan_messages": counts["scans"], "late_ticks": counts["late_ticks"],
+               "slipped_s": slipped_s,
                "commands_received": command.count,
                "final_pose_xy_yaw": [float(sim.state.x_m), float(sim.state.y_m), float(sim.state.yaw_rad)]}
     if out_dir is not None and stamps:

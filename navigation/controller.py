@@ -1,0 +1,119 @@
+"""One waypoint at a time, one control step at a time: costmaps, plan/replan, DWA, arrival.
+
+The offline closed loop and the live node both drive through `WaypointController.step`, so that
+plan, replan, DWA and arrival logic exist once. The caller owns time, the localiser and the robot.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import numpy as np
+
+from datasets.records import LaserScan2D, OccupancyGrid
+from navigation.config import NavigationConfig
+from navigation.costmap import INSCRIBED
+from navigation.costmaps import LayeredCostmap
+from navigation.dwa import Dwa
+from navigation.errors import NavigationError
+from navigation.localisation import compose, planar_pose
+from navigation.mission import Waypoint
+
+
+class ControlStep(NamedTuple):
+    """The command of one step. mode: DWA's ("track", "rotate", "align", "arrived", "blocked") or
+    "waiting" (no path yet); outcome: None while driving on, else "no_path" or "stuck" (give up)."""
+
+    v_mps: float
+    omega_radps: float
+    mode: str
+    outcome: str | None = None
+
+
+class WaypointController:
+    """Layered costmap, global planner and DWA on `grid`, heading for one waypoint at a time."""
+
+    def __init__(self, grid: OccupancyGrid, config: NavigationConfig | None = None):
+        from navigation.planners import GlobalPlanner
+
+        self.config = cfg = config or NavigationConfig()
+        self.layered = LayeredCostmap(grid, cfg.costmap, cfg.footprint)
+        # Replanning from where the robot is: it may stand in inflation after dodging an obstacle.
+        replan_cfg = dataclasses.replace(cfg.planner, snap_tolerance_m=max(cfg.planner.snap_tolerance_m, 0.5))
+        self.planner = GlobalPlanner(replan_cfg)
+        self.dwa = Dwa(dataclasses.replace(cfg.dwa, max_speed_mps=cfg.mission.cruise_speed_mps), cfg.footprint)
+        self.plans: list[np.ndarray] = []
+        self.replans = self.blocked_steps = 0
+        self.reason = ""
+        self.start(None, 0)
+
+    def start(self, waypoint: Waypoint | None, index: int) -> None:
+        """Head for `waypoint` (the `index`-th of the mission) from the next step on."""
+        self.waypoint, self.index = waypoint, index
+        if waypoint is not None:
+            self.goal = np.array([waypoint.x, waypoint.y] + ([waypoint.yaw] if waypoint.yaw is not None else []))
+        self.path, self.last_plan_t, self.unreachable_since, self.force = None, -np.inf, None, True
+        self.blocked_since = None
+        self.dwa.reset()
+
+    def observe(self, scan: LaserScan2D, T_base_sensor: np.ndarray, pose: np.ndarray) -> None:
+        """A scan (sensor frame) into the obstacle layer, placed with the estimate `pose` (3,)."""
+        sensor = compose(pose, planar_pose(T_base_sensor))
+        self.layered.obstacles.update_xy(scan_to_map(scan, sensor), sensor[:2])
+
+    def observe_points(self, points_xyz: np.ndarray, T_base_sensor: np.ndarray, pose: np.ndarray) -> None:
+        """A 3D sweep (N, 3) in the sensor frame into the obstacle layer: the returns within the
+        costmap's height band above base_link, placed with the estimate `pose` (3,)."""
+        base = np.asarray(points_xyz, dtype=np.float64) @ T_base_sensor[:3, :3].T + T_base_sensor[:3, 3]
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        world = np.column_stack([pose[0] + c * base[:, 0] - s * base[:, 1], pose[1] + s * base[:, 0] + c * base[:, 1], base[:, 2]])
+        sensor = compose(pose, planar_pose(T_base_sensor))
+        self.layered.obstacles.update(world, np.array([sensor[0], sensor[1], T_base_sensor[2, 3]]))
+
+    def step(self, t_s: float, pose: np.ndarray, velocity: tuple[float, float]) -> ControlStep:
+        """The command at time t_s (s, the caller's clock) for the estimate `pose` (3,) and the
+        measured (v m/s, omega rad/s)."""
+        cfg, dwa = self.config, self.dwa
+        local = self.layered.local_costmap(pose[:2])
+        # 1. Replan when the path ahead runs into an obstacle, or on the replan period.
+        if self.path is not None and t_s - self.last_plan_t >= cfg.mission.replan_period_s:
+            ahead = self.path[dwa.progress_index:]
+            near = np.hypot(*(ahead - pose[:2]).T) < 0.5 * cfg.costmap.local_size_m - 0.5
+            self.force |= bool((local.cost_at(ahead[near]) >= INSCRIBED).any())
+        if self.force:
+            self.force = False
+            try:
+                plan = self.planner.plan(self.layered.global_costmap(), pose[:2], self.goal[:2], self.waypoint.yaw)
+                self.path, self.last_plan_t, self.unreachable_since = plan.path_xy, t_s, None
+                self.plans.append(plan.path_xy)
+                dwa.reset()
+                self.replans += 1
+            except NavigationError as exc:
+                self.path, self.last_plan_t = None, t_s
+                self.unreachable_since = t_s if self.unreachable_since is None else self.unreachable_since
+                self.reason = str(exc)
+                if t_s - self.unreachable_since >= cfg.mission.blocked_timeout_s:
+                    return ControlStep(0.0, 0.0, "waiting", "no_path")
+        # 2. DWA on the local costmap.
+        if self.path is None:
+            self.force = t_s - self.last_plan_t >= cfg.mission.replan_period_s
+            return ControlStep(0.0, 0.0, "waiting")
+        cmd = dwa.command(pose, velocity, local, self.path, self.goal)
+        if cmd.mode != "blocked":
+            self.blocked_since = None
+            return ControlStep(cmd.v_mps, cmd.omega_radps, cmd.mode)
+        self.blocked_steps += 1
+        self.blocked_since = t_s if self.blocked_since is None else self.blocked_since
+        self.force = t_s - self.last_plan_t >= cfg.mission.replan_period_s
+        if t_s - self.blocked_since >= cfg.mission.blocked_timeout_s:
+            self.reason = f"no admissible motion towards waypoint {self.index} for {t_s - self.blocked_since:.1f} s"
+            return ControlStep(cmd.v_mps, cmd.omega_radps, cmd.mode, "stuck")
+        return ControlStep(cmd.v_mps, cmd.omega_radps, cmd.mode)
+
+
+def scan_to_map(scan: LaserScan2D, sensor_pose: np.ndarray) -> np.ndarray:
+    """The scan's returns (M, 2) in the map frame, the sensor at `sensor_pose` (3,)."""
+    pts = scan.points_xy()
+    c, s = np.cos(sensor_pose[2]), np.sin(sensor_pose[2])
+    return np.column_stack([sensor_pose[0] + c * pts[:, 0] - s * pts[:, 1], sensor_pose[1] + s * pts[:, 0] + c * pts[:, 1]])
