@@ -103,7 +103,19 @@ def odometry_edges(graph: PoseGraph) -> np.ndarray:
 
 
 def initial_poses(graph: PoseGraph, config: PoseGraphConfig) -> tuple[np.ndarray, dict]:
-    """(N, d+1, d+1) initial poses by `config.initialisation`, and a report of the step."""
+    """(N, d+1, d+1) initial poses by `config.initialisation`, and a report of the step.
+
+    With FIX vertices the poses are moved rigidly so that the first of them sits where the file
+    puts it (the anchor then holds every FIX vertex there).
+    """
+    poses, report = _initial_poses(graph, config)
+    if graph.fixed_ids:
+        f = int(np.searchsorted(graph.ids, graph.fixed_ids[0]))
+        poses = np.einsum("ab,nbc->nac", graph.poses[f] @ np.linalg.inv(poses[f]), poses)
+    return poses, report
+
+
+def _initial_poses(graph: PoseGraph, config: PoseGraphConfig) -> tuple[np.ndarray, dict]:
     d = graph.dim
     if config.initialisation == "file":
         return graph.poses.copy(), {}
@@ -203,15 +215,18 @@ def build_factor_graph(graph: PoseGraph, isotropic: bool, robust: str = "none", 
 
 
 def add_anchor(factors, graph: PoseGraph, poses: np.ndarray) -> None:
-    """Hold the FIX vertices (or the first vertex) at `poses`: the gauge of the problem."""
+    """Hold the FIX vertices where the file puts them, or else the first vertex at `poses`: the gauge."""
     import gtsam
 
     d = graph.dim
     Prior = gtsam.PriorFactorPose2 if d == 2 else gtsam.PriorFactorPose3
     dof = 3 if d == 2 else 6
-    rows = np.searchsorted(graph.ids, graph.fixed_ids) if graph.fixed_ids else [0]
+    if graph.fixed_ids:
+        rows, held = np.searchsorted(graph.ids, graph.fixed_ids), graph.poses
+    else:
+        rows, held = [0], poses
     for r in rows:
-        factors.add(Prior(int(r), _pose(d, poses[r]), gtsam.noiseModel.Isotropic.Sigma(dof, ANCHOR_SIGMA)))
+        factors.add(Prior(int(r), _pose(d, held[r]), gtsam.noiseModel.Isotropic.Sigma(dof, ANCHOR_SIGMA)))
 
 
 # ---------------------------------------------------------------------------------------------

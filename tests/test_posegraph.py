@@ -133,6 +133,18 @@ def test_wrong_loop_edges_in_a_3d_graph_are_rejected_by_gnc_and_dampened_by_cauc
     assert error(cauchy.poses) < 0.5 * error(plain.poses)
 
 
+@pytest.mark.parametrize("initialisation", ["chordal", "odometry"])
+def test_a_fix_vertex_stays_where_the_file_puts_it(tmp_path, initialisation):
+    path = tmp_path / "fixed.graph"
+    path.write_text("VERTEX2 0 0 0 0\nVERTEX2 1 1.1 0 0.2\nVERTEX2 2 2.2 0.1 0\nFIX 1\n"
+                    "EDGE2 0 1 1 0 0 100 0 100 1000 0 0\nEDGE2 1 2 1 0 0 100 0 100 1000 0 0\n"
+                    "EDGE2 0 2 2 0 0 100 0 100 1000 0 0\n")
+    graph = read_pose_graph(path)
+    result = optimise_pose_graph(graph, PoseGraphConfig(initialisation=initialisation))
+    assert np.allclose(result.poses[1], graph.poses[1], atol=1e-6)
+    assert result.summary["g2o_chi2"] < 1e-9
+
+
 def test_bad_settings_are_rejected_with_a_message():
     with pytest.raises(ValueError, match="initialisation must be one of chordal, shonan, odometry, file"):
         PoseGraphConfig(initialisation="random")
