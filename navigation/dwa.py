@@ -136,11 +136,13 @@ class Dwa:
         # collision margin, as a rule): a gap wide enough is never passed closer than that, however
         # the terms weigh, and where only slower motions keep it, the robot slows down (to a
         # creep at least: where only standing keeps it, the margin is the rule, or DWA stalls).
+        # Tried in turn: the inflation's share, then keep_clear_m, then the margin alone.
         lowest = step_clearance.min(axis=1)
-        wide = lowest >= min(self.keep_clear_m(costmap), now)
-        if speed_mps is not None and not (wide & (speed_mps >= CREEP_MPS)).any():
-            wide[:] = False
-        return wide if wide.any() else lowest >= margin
+        for keep_m in (self.keep_clear_m(costmap), self.config.keep_clear_m):
+            wide = lowest >= min(keep_m, now)
+            if wide.any() and (speed_mps is None or (wide & (speed_mps >= CREEP_MPS)).any()):
+                return wide
+        return lowest >= margin
 
     def keep_clear_m(self, costmap: Costmap) -> float:
         """The clearance kept whenever some motion can: keep_clear_m, or the share keep_band_share

@@ -37,7 +37,7 @@ def test_at_inflation_1_0_m_the_robot_keeps_at_least_the_clearance_of_inflation_
     assert summary["clearance_min_m"] >= corridor(0.6)["clearance_min_m"] - 0.01  # one grid quantum (cells 0.05 m)
 
 
-@pytest.mark.xfail(strict=True, reason="target 0.30 m not reached: 0.225 m in this run (the robot enters the "
+@pytest.mark.xfail(strict=True, reason="target 0.30 m not reached: 0.267 m in this run (the robot enters the "
                                        "1.5 m gap at an angle after seeing the box 2.5 m ahead, and swings "
                                        "towards the wall)")
 def test_at_inflation_1_0_m_the_robot_passes_the_unmapped_box_at_least_0_30_m_away():
