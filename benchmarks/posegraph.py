@@ -3,7 +3,8 @@
 g2o optimum beside it, times (target under 10 s each on 2 cores), and plain GTSAM as the peer:
 `gtsam.readG2o` + Levenberg-Marquardt from the file's vertices (the odometry chain where the file
 has none). Then outlier robustness: 10 % random wrong loop edges added to intel and manhattan
-(3 seeds), GNC, RMSE of the positions to the optimum without them (target 0.1 m).
+(3 seeds), GNC, RMSE of the positions to the optimum without them (target 0.1 m); on intel seed 0
+GTSAM's GncLMOptimizer as the first stage is the peer.
 
 Run: .venv/bin/python benchmarks/posegraph.py [--quick]   (--quick: one outlier seed)
 """
@@ -94,6 +95,14 @@ def outliers(seeds: int) -> None:
             rejected = ~result.inliers
             print(f"{name:10s} {seed:4d} {int(wrong.sum()):6d} {int((rejected & wrong).sum()):6d} "
                   f"{int((rejected & ~wrong).sum()):9d} {rmse(result.poses):8.4f} {rmse(plain):12.3f} {seconds:7.2f}", flush=True)
+            if name == "intel" and seed == 0:  # the peer: GTSAM's GncLMOptimizer as the first stage
+                t0 = time.perf_counter()
+                peer = optimise_pose_graph(corrupted, PoseGraphConfig(isotropic=True, robust="gnc-gtsam"))
+                peer_s = time.perf_counter() - t0
+                lost = ~peer.inliers
+                print(f"{'  gnc-gtsam':10s} {seed:4d} {int(wrong.sum()):6d} {int((lost & wrong).sum()):6d} "
+                      f"{int((lost & ~wrong).sum()):9d} {rmse(peer.poses):8.4f} {'':12s} {peer_s:7.2f}"
+                      f"  (ours / gtsam time {seconds / peer_s:.2f})", flush=True)
     print("caught: wrong edges rejected; true_lost: true edges rejected; plain: LM without rejection (20 iterations)")
 
 

@@ -180,7 +180,7 @@ def posegraph(
     init: Optional[str] = typer.Option(None, "--init", help="chordal (default), shonan, odometry or file."),
     isotropic: Optional[bool] = typer.Option(None, "--isotropic/--full-information",
                                              help="Optimise SE-Sync's isotropic problem (to compare with its published optima)."),
-    robust: Optional[str] = typer.Option(None, "--robust", help="none (default), gnc (wrong loop edges expected), huber or cauchy."),
+    robust: Optional[str] = typer.Option(None, "--robust", help="none (default), gnc (wrong loop edges expected), gnc-gtsam, huber or cauchy."),
     dump_config: bool = DumpConfigOpt,
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,

@@ -29,7 +29,7 @@ from slam.rotation_init import chordal_rotations, shonan_rotations, translations
 from slam.sesync_objective import sesync_objective, sesync_weights
 
 INITIALISATIONS = ("chordal", "shonan", "odometry", "file")
-ROBUST = ("none", "gnc", "huber", "cauchy")
+ROBUST = ("none", "gnc", "gnc-gtsam", "huber", "cauchy")
 ANCHOR_SIGMA = 1e-6  # metres / radians: a gauge, not a measurement
 GNC_INNER_ITERATIONS = 20
 GNC_INNER_RELATIVE_TOL = 1e-5
@@ -46,8 +46,10 @@ class PoseGraphConfig:
         file's vertices, the odometry chain where it has none).
     isotropic : optimise SE-Sync's isotropic problem instead of the full-information g2o cost
         (on when comparing with the published SE-Sync optima).
-    robust : none, gnc (graduated non-convexity with truncated least squares; odometry edges are
-        known inliers), huber or cauchy (M-estimators on the loop edges).
+    robust : none, gnc (graduated non-convexity with truncated least squares on the linear
+        relaxations; odometry edges are known inliers), gnc-gtsam (the same first stage by
+        GTSAM's GncLMOptimizer on the pose graph itself: slower), huber or cauchy (M-estimators
+        on the loop edges).
     gnc_inlier_probability : a loop edge is an inlier while its whitened residual stays below
         the chi-square quantile of this probability.
     robust_kernel_width : Huber/Cauchy width in whitened units (sigmas).
@@ -290,7 +292,8 @@ def _robust_gnc(graph: PoseGraph, config: PoseGraphConfig):
     """(start poses, values, inliers (M,)) of the three-stage outlier rejection.
 
     A. GNC from the odometry chain (odometry edges are trusted; a rotation relaxation over all
-       edges would average the wrong ones in) gives a first inlier set.
+       edges would average the wrong ones in) gives a first inlier set: on the chordal and
+       translation relaxations (`slam.robust_init`), or with `gnc-gtsam` GTSAM's GncLMOptimizer.
     B. The configured initialisation and LM on that inlier set alone: near the clean optimum.
     C. Every loop edge is re-judged by its chi-square at that estimate (the relaxations may drop
        true edges whose residual was large far from the optimum) against the chi-square quantile
@@ -302,10 +305,15 @@ def _robust_gnc(graph: PoseGraph, config: PoseGraphConfig):
     d = graph.dim
     n_edges = len(graph.edges)
     factors = build_factor_graph(graph, config.isotropic)
-    kappa, tau = sesync_weights(graph.information)
-    _, inliers = robust_initial_poses(len(graph.ids), graph.edge_indices, graph.measurements, kappa, tau,
-                                      odometry_edges(graph), odometry_chain_poses(graph),
-                                      config.gnc_inlier_probability)
+    chain = odometry_chain_poses(graph)
+    if config.robust == "gnc-gtsam":
+        anchored = build_factor_graph(graph, config.isotropic)
+        add_anchor(anchored, graph, chain)
+        inliers = _gnc_inliers(anchored, to_values(chain), graph, config)
+    else:
+        kappa, tau = sesync_weights(graph.information)
+        _, inliers = robust_initial_poses(len(graph.ids), graph.edge_indices, graph.measurements, kappa, tau,
+                                          odometry_edges(graph), chain, config.gnc_inlier_probability)
     threshold = chi2.ppf(config.gnc_inlier_probability, 3 if d == 2 else 6)
     loops = ~odometry_edges(graph)
     start = None
@@ -339,13 +347,13 @@ def optimise_pose_graph(graph: PoseGraph, config: PoseGraphConfig | None = None)
     d, n = graph.dim, len(graph.ids)
     idx = graph.edge_indices
     t0 = time.perf_counter()
-    start, init_report = initial_poses(graph, config) if config.robust != "gnc" else (None, {})
+    start, init_report = (None, {}) if config.robust.startswith("gnc") else initial_poses(graph, config)
     t_init = time.perf_counter() - t0
 
     t1 = time.perf_counter()
     n_edges = len(graph.edges)
     full = build_factor_graph(graph, isotropic=False)  # the g2o cost, for its chi-square
-    if config.robust == "gnc":
+    if config.robust in ("gnc", "gnc-gtsam"):
         start, values, inliers = _robust_gnc(graph, config)
         initial = to_values(start)
         iterations = None

@@ -78,7 +78,7 @@ def draw_posegraph(path, graph, result: PoseGraphResult, config: PoseGraphConfig
     summary = result.summary
     initial = _panel(result.initial_poses[:, :2, d], idx, loops, np.zeros_like(rejected))
     final = _panel(result.poses[:, :2, d], idx, loops, rejected)
-    init_name = f"{config.initialisation} on the GNC inliers" if config.robust == "gnc" else config.initialisation
+    init_name = f"{config.initialisation} on the GNC inliers" if config.robust.startswith("gnc") else config.initialisation
     side_by_side(path, [initial, final], [
         f"initial ({init_name}): SE-Sync F = {summary['sesync_objective_initial']:.6g}",
         f"optimised: F = {summary['sesync_objective']:.6g}" + (f", {int(rejected.sum())} rejected" if rejected.any() else ""),
