@@ -123,10 +123,11 @@ def test_ten_percent_wrong_loop_edges_on_intel_are_all_rejected_and_the_clean_op
 def test_wrong_loop_edges_in_a_3d_graph_are_rejected_by_gnc_and_dampened_by_cauchy():
     graph, truth = synthetic_3d_graph(np.random.default_rng(3))
     corrupted, wrong = add_wrong_loop_edges(graph, 0.1, seed=1)
-    result = optimise_pose_graph(corrupted, PoseGraphConfig(robust="gnc"))
-    assert np.array_equal(~result.inliers, wrong)
     clean = optimise_pose_graph(graph, PoseGraphConfig())
-    assert np.abs(result.poses[:, :3, 3] - clean.poses[:, :3, 3]).max() < 1e-6
+    for robust in ("gnc", "gnc-gtsam"):
+        result = optimise_pose_graph(corrupted, PoseGraphConfig(robust=robust))
+        assert np.array_equal(~result.inliers, wrong), robust
+        assert np.abs(result.poses[:, :3, 3] - clean.poses[:, :3, 3]).max() < 1e-6, robust
     cauchy = optimise_pose_graph(corrupted, PoseGraphConfig(robust="cauchy"))
     plain = optimise_pose_graph(corrupted, PoseGraphConfig())
     error = lambda P: np.sqrt(np.mean(np.sum((P[:, :3, 3] - truth[:, :3, 3]) ** 2, axis=1)))  # noqa: E731
