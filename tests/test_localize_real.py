@@ -39,8 +39,9 @@ def tracked(intel, tmp_path_factory):
                             ground_truth=corrected, start_s=first_s, end_s=first_s + WINDOW_S)
 
 
-@pytest.mark.xfail(strict=True, reason="target 0.05 m RMSE against the corrected poses; reached 0.07-0.08 m "
-                   "(the error grows with speed along the motion, about 0.18 s x speed)")
+@pytest.mark.xfail(strict=True, reason="target 0.05 m RMSE against the corrected poses not reached: 0.056 m over "
+                   "the first 600 s, 0.064 m over the whole log (benchmarks/localization.py); the error grows with "
+                   "the speed along the motion")
 def test_the_raw_intel_log_tracks_the_corrected_poses_within_5_cm(tracked):
     assert tracked["position_rmse_m"] <= 0.05
 
