@@ -147,6 +147,23 @@ def main() -> None:
             row += f" {share:8.4f} {share / naive[name]:7.4f}"
         quality = compare_maps(build(sim_scans, sim_poses, kwargs), truth, 0.10)
         print(row + f" {quality['free_accuracy']:9.4f} {quality['precision']:9.4f}", flush=True)
+    print("\ncleaned maps (orchard-map's cleanup, with and without the grid's evidence):")
+    from mapping.builder import MapBuilder
+    from mapping.cleanup import clean_map
+    from mapping.config import MappingConfig
+
+    for label, kwargs in (("log-odds only (before)", dict(min_hit_share=1.0)), ("hit share 0.003 (default)", {})):
+        row = f"{label:30s}"
+        for name, (scans, poses, held_xy) in splits.items():
+            builder = MapBuilder(MappingConfig(grid=GridConfig(**kwargs)), frame="map")
+            for scan, T in zip(scans, poses):
+                builder.add_laser_scan(scan, T)
+            grid = builder.grid()
+            with_evidence, _ = clean_map(grid, trajectory_xy=poses[:, :2, 3], hits=builder.hit_counts(),
+                                         weak=builder.weak_cells())
+            without, _ = clean_map(grid, trajectory_xy=poses[:, :2, 3])
+            row += f" {name} {explained_share(with_evidence, held_xy):.4f} / {explained_share(without, held_xy):.4f}"
+        print(row)
     print("\ntarget: /naive >= 1 on both logs; sim free accuracy as before or better")
 
 
