@@ -192,21 +192,27 @@ def draw_localization(path: Path, run: LocalizationRun, grid: OccupancyGrid, ref
 
     a = run.arrays()
     path = Path(path)
-    tracks = {}
-    if reference is not None:
-        tracks["ground truth"] = reference.positions_xyz[:, :2]
-    tracks["estimate"] = a["poses"][:, :2]
+    stamps = a["stamps_ns"]
+    ref_t = reference.stamps_ns if reference is not None else np.zeros(0, np.int64)
+    ref_xy = reference.positions_xyz[:, :2] if reference is not None else np.zeros((0, 2))
+
+    def tracks_until(stamp_ns: int) -> dict:
+        """Reference and estimate from the first scan up to `stamp_ns`."""
+        out = {}
+        if reference is not None:
+            out["ground truth"] = ref_xy[(ref_t >= stamps[0]) & (ref_t <= stamp_ns)]
+        out["estimate"] = a["poses"][stamps <= stamp_ns, :2]
+        return out
+
+    tracks = tracks_until(int(stamps[-1])) if stamps.size else {"estimate": np.zeros((0, 2))}
     tmp = path.with_name(f".{path.stem}-panel.png")
     try:
         main = draw_top_view(tmp, tracks, grid=grid, max_side_px=1400)
         panels, titles = [], []
-        t0 = a["stamps_ns"][0] if a["stamps_ns"].size else 0
+        t0 = stamps[0] if stamps.size else 0
         for stamp_ns, particles in run.snapshots:
-            upto = a["stamps_ns"] <= stamp_ns
-            snap = {k: v for k, v in tracks.items() if k != "estimate"}
-            snap["estimate"] = a["poses"][upto, :2]
-            panels.append(draw_top_view(tmp, snap, points_xy=particles[:, :2], grid=grid, max_side_px=700,
-                                        point_bgr=(40, 40, 220), point_radius_px=1))
+            panels.append(draw_top_view(tmp, tracks_until(stamp_ns), points_xy=particles[:, :2], grid=grid,
+                                        max_side_px=700, point_bgr=(40, 40, 220), point_radius_px=1))
             titles.append(f"particles at {(stamp_ns - t0) * 1e-9:.1f} s")
         rows = [main]
         for i in range(0, len(panels), 2):  # two snapshots a row, each half the main view's width
