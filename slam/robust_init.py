@@ -111,8 +111,12 @@ def robust_initial_poses(n_vertices: int, edge_indices: np.ndarray, measurements
     def rotation_r2(R):
         return kappa * np.sum((R[j] - R[i] @ R_meas) ** 2, axis=(1, 2))
 
+    # Edges at weight 0 leave the system altogether: wrong edges join random vertex pairs, and
+    # even at a tiny weight their fill-in made each factorisation 5-10x slower. The trusted
+    # odometry keeps the graph connected.
     def solve_rotations(w):
-        return chordal_rotations(n_vertices, edge_indices, R_meas, kappa * w + 1e-12 * kappa, 0, anchor[:d, :d])
+        on = w > 0
+        return chordal_rotations(n_vertices, edge_indices[on], R_meas[on], kappa[on] * w[on], 0, anchor[:d, :d])
 
     R, w_rot = gnc_tls_scaled(solve_rotations, rotation_r2, trusted, chi2.ppf(inlier_probability, rot_dof),
                               start_poses[:, :d, :d])
@@ -122,7 +126,8 @@ def robust_initial_poses(n_vertices: int, edge_indices: np.ndarray, measurements
         return tau * np.sum((t[j] - t[i] - np.einsum("mab,mb->ma", R[i], t_meas)) ** 2, axis=1)
 
     def solve_translations(w):
-        return translations_given_rotations(R, edge_indices, t_meas, tau * w + 1e-12 * tau, 0, anchor[:d, d])
+        on = w > 0
+        return translations_given_rotations(R, edge_indices[on], t_meas[on], tau[on] * w[on], 0, anchor[:d, d])
 
     t, w_t = gnc_tls_scaled(solve_translations, translation_r2, trusted, chi2.ppf(inlier_probability, d),
                             start_poses[:, :d, d], excluded=w_rot == 0)
