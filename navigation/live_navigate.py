@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datasets.errors import DatasetError
 from datasets.records import LaserScan2D, LidarScan, OccupancyGrid
 from navigation.config import NavigationConfig
 from navigation.errors import NavigationError
@@ -124,6 +125,7 @@ class LiveNavigator:
         self.inputs.history = OdometryHistory()
         self._builder = MessageBuilder(session.cfg.distro)
         self._extrinsics: dict[str, np.ndarray] = {}
+        self._last_scan = None
         self.stops: dict[str, int] = {}
         self.results: list[dict] = []
         self.rows: list[tuple] = []
@@ -186,6 +188,8 @@ class LiveNavigator:
         record, age = (points, points_age) if points_age <= scan_age else (scan, scan_age)
         if record is None or age > self.cfg.scan_timeout_s:
             return False
+        if record is self._last_scan:  # already in the obstacle layer
+            return True
         T_map_odom, _ = self.inputs.get("map_odom")
         if isinstance(record, LidarScan):
             T_base_sensor = self._extrinsic(record.frame)
@@ -201,6 +205,7 @@ class LiveNavigator:
         if odom_pose is None:
             return False
         pose = compose(planar_pose(T_map_odom), odom_pose)
+        self._last_scan = record
         if isinstance(record, LaserScan2D):
             self.controller.observe(record, T_base_sensor, pose)
         else:
@@ -210,9 +215,12 @@ class LiveNavigator:
     def _extrinsic(self, frame: str) -> np.ndarray | None:
         if frame not in self._extrinsics:
             tree, _ = self.inputs.get("tf_static")
-            if tree is None or not tree.has(frame) or not tree.has(self.cfg.base_frame):
+            if tree is None:
                 return None
-            self._extrinsics[frame] = tree.lookup(self.cfg.base_frame, frame)
+            try:
+                self._extrinsics[frame] = tree.lookup(self.cfg.base_frame, frame)
+            except DatasetError:  # not (yet) connected to base_link: no scan for the costmap
+                return None
         return self._extrinsics[frame]
 
     def truth_now(self) -> np.ndarray | None:
@@ -252,6 +260,7 @@ class LiveNavigator:
                     first_pose_s = now - wall0
                 elif self.cfg.wait_for_pose_s is not None and now - wall0 > self.cfg.wait_for_pose_s:
                     status = "no_pose"
+                    self.controller.reason = f"no pose (amcl_pose and tf map -> odom) within {self.cfg.wait_for_pose_s:g} s"
                     break
             v = w = 0.0
             mode = why

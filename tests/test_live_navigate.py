@@ -123,6 +123,7 @@ def test_the_live_stack_completes_the_mission_stopping_within_twice_the_offline_
     # The stop errors: distance to the waypoint and heading, mean over the waypoints, against the
     # offline loop's; floors (3 cm, the goal tolerance; 1 deg) so that twice a near-zero error
     # still means something.
+    (out / "offline_summary.json").write_text(json.dumps(offline, indent=1))  # beside the live results
     assert offline["status"] == "completed" and not offline["collided"]
 
     def position_m(summary):
@@ -238,3 +239,27 @@ def test_the_readme_mission_is_the_tested_one():
     mission = load_mission(Path(__file__).parent.parent / "examples" / "live_mission.yaml")
     assert (mission.start.x, mission.start.y, mission.start.yaw) == START
     assert [w.__dict__ for w in mission.waypoints] == [{"yaw": None, "dwell_s": 0.0, **w} for w in WAYPOINTS]
+
+
+def test_without_a_localiser_the_node_gives_up_after_wait_for_pose_having_commanded_only_zero():
+    import threading
+
+    from datasets.live import LiveConfig, LiveSession
+    from navigation.live_navigate import LiveNavConfig, LiveNavigator
+    from navigation.mission import Mission, Waypoint
+    from navigation.synthetic_maps import orchard_grid
+
+    port = free_port()
+    with LiveSession(LiveConfig(listen=(f"tcp/127.0.0.1:{port}",))) as node_session, \
+            LiveSession(LiveConfig(connect=(f"tcp/127.0.0.1:{port}",))) as test_session:
+        commands = []
+        from datasets import live_codec as lc
+
+        test_session.subscribe("cmd_vel", lc.TWIST, lambda cmd, _: commands.append(cmd))
+        node = LiveNavigator(orchard_grid(20.0, 12.0, seed=2), Mission([Waypoint(8.0, 2.0)], Waypoint(2.5, 2.0)),
+                             node_session, LiveNavConfig(wait_for_pose_s=1.0, settle_s=0.2))
+        summary = node.run(threading.Event())
+    assert summary["status"] == "no_pose"
+    assert summary["reason"] == "no pose (amcl_pose and tf map -> odom) within 1 s"
+    assert summary["stopped_ticks"]["no_pose_yet"] >= 5
+    assert commands and all(c == (0.0, 0.0) for c in commands)
