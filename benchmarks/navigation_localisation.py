@@ -6,7 +6,8 @@ odometry) next to the same experiments on ground truth plus noise, in one script
   (3 trials each, as navigation_sim.py), and a temporary obstacle dropped on the path.
 
 Target (issue 18): with AMCL, stop errors within 2x of those with ground-truth localisation and no
-collisions. Run: .venv/bin/python benchmarks/navigation_localisation.py [--seeds N]
+collisions. AMCL runs with surface_upsample=2 (the experiments' worlds are map cells seen by a
+planar laser). Run: .venv/bin/python benchmarks/navigation_localisation.py [--seeds N]
 """
 
 from __future__ import annotations
@@ -26,7 +27,9 @@ RADII_M = (1.0, 0.8, 0.6, 0.4, 0.3)
 
 
 def config(method: str) -> NavigationConfig:
-    return dataclasses.replace(NavigationConfig(), localisation=LocalisationConfig(method=method))
+    # The worlds of these experiments are map cells seen by a planar laser: AMCL scores against
+    # the cells' surfaces (LocalisationConfig.surface_upsample).
+    return dataclasses.replace(NavigationConfig(), localisation=LocalisationConfig(method=method, surface_upsample=2))
 
 
 def stop_errors(runs: list[dict]) -> dict:

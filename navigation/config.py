@@ -136,6 +136,11 @@ class LocalisationConfig:
     noise_yaw_deg: float = 0.5
     initial_sigma_xy_m: float = 0.1     # the start is known to about this (1 sigma, each axis)
     initial_sigma_yaw_deg: float = 3.0
+    # > 0: AMCL scores scans against the obstacles' surfaces on cells this many times finer
+    # (navigation.localisation.surface_map). Right for a planar laser on hard cell walls (the map
+    # worlds of navigation.experiments: corridor RMSE 3.0 -> 0.7 cm); wrong where the scan reaches
+    # into foliage (the simulator's LiDAR band: obstacles scenario 3.0 -> 5.9 cm). 0: the map as built.
+    surface_upsample: int = 0
     seed: int = 0
     # The robot stops within 3 cm of a waypoint: sensor updates every 0.1 m / 0.1 rad. Nav2's
     # 0.25 m / 0.2 rad: 1.3-1.9 cm RMS along an orchard alley instead of 0.7-1.1 cm. A config file
@@ -147,6 +152,7 @@ class LocalisationConfig:
                 f"unknown localisation method '{self.method}' (known: {', '.join(LOCALISATION_METHODS)})")
         require(self.noise_xy_m >= 0 and self.noise_yaw_deg >= 0, "localisation noise must be >= 0")
         require(self.initial_sigma_xy_m > 0 and self.initial_sigma_yaw_deg > 0, "initial sigmas must be positive")
+        require(0 <= self.surface_upsample <= 4, "surface_upsample must be in 0..4")
 
 
 @dataclass(frozen=True)

@@ -79,19 +79,46 @@ class OdometryHistory:
         return np.array([np.interp(q, t, poses[:, 0]), np.interp(q, t, poses[:, 1]), np.interp(q, t, yaw)])
 
 
+def surface_map(grid: OccupancyGrid, upsample: int = 2) -> OccupancyGrid:
+    """The map as a laser can hit it, on cells `upsample` times finer: the fine occupied cells that
+    touch a free one (8-neighbourhood) stay, the rest of walls and trunks (their inside, their back
+    to unknown space) becomes unknown. The likelihood field scores every occupied cell as a perfect
+    hit, so an obstacle's depth is a flat top that pulls the pose into it by about half that depth:
+    4 cm at the 10 cm end walls of the corridor experiment, 2 cm with one 5 cm cell left."""
+    import cv2
+
+    from slam.sensor_model import free_mask, occupied_mask
+
+    fine = OccupancyGrid(np.repeat(np.repeat(grid.data, upsample, axis=0), upsample, axis=1),
+                         grid.resolution_m / upsample, grid.origin_xy, grid.frame)
+    near_free = cv2.dilate(free_mask(fine).astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    data = fine.data.copy()
+    data[occupied_mask(fine) & ~near_free] = OccupancyGrid.UNKNOWN
+    return OccupancyGrid(data, fine.resolution_m, fine.origin_xy, fine.frame)
+
+
 class AmclLocaliser:
-    """slam.particle_filter.ParticleFilter on `grid`, from `initial_pose` (3,) with the configured spread."""
+    """slam.particle_filter.ParticleFilter on `grid` (or its surface, see `surface_map`, when
+    config.surface_upsample > 0), from `initial_pose` (3,) with the configured spread."""
 
     def __init__(self, grid: OccupancyGrid, initial_pose: np.ndarray, config: LocalisationConfig | None = None):
         from slam.errors import LocalisationError
         from slam.particle_filter import ParticleFilter
+        from slam.sensor_model import occupied_mask
 
         self.config = config or LocalisationConfig()
         cfg = self.config
-        self.filter = ParticleFilter(grid, dataclasses.replace(cfg.amcl, seed=cfg.seed))
+        start = np.asarray(initial_pose, dtype=np.float64)[:3]
+        rc = grid.world_to_grid(start[:2])
+        if grid.inside(rc) and occupied_mask(grid)[rc[0], rc[1]]:  # a surface map no longer says so inside
+            raise LocalisationStartError(
+                f"cannot start AMCL at the mission's start: initial pose ({start[0]:.3f}, {start[1]:.3f}, "
+                f"{start[2]:.3f}) lies inside an obstacle (map cell row {rc[0]}, col {rc[1]})")
+        amcl_map = surface_map(grid, cfg.surface_upsample) if cfg.surface_upsample else grid
+        self.filter = ParticleFilter(amcl_map, dataclasses.replace(cfg.amcl, seed=cfg.seed))
         sigma = np.array([cfg.initial_sigma_xy_m, cfg.initial_sigma_xy_m, np.radians(cfg.initial_sigma_yaw_deg)])
         try:
-            self.filter.set_initial_pose(np.asarray(initial_pose, dtype=np.float64)[:3], np.diag(sigma ** 2))
+            self.filter.set_initial_pose(start, np.diag(sigma ** 2))
         except LocalisationError as exc:
             raise LocalisationStartError(f"cannot start AMCL at the mission's start: {exc}") from None
         self.history = OdometryHistory()

@@ -15,7 +15,7 @@ from navigation.costmap import distance_to_cells_m
 
 class MapWorld:
     def __init__(self, grid: OccupancyGrid, occupied_threshold: int = 65, beams: int = 360,
-                 max_range_m: float = 12.0, range_noise_m: float = 0.02, seed: int = 0):
+                 max_range_m: float = 30.0, range_noise_m: float = 0.02, seed: int = 0):
         self.grid = grid
         self.static = grid.data >= occupied_threshold
         self.beams, self.max_range_m, self.range_noise_m = beams, max_range_m, range_noise_m

@@ -18,7 +18,7 @@ from navigation.experiments import framed
 from navigation.synthetic_maps import orchard_grid
 
 START = np.array([2.5, 2.0, 0.0])
-WAYPOINTS = [Waypoint(8.0, 2.0, 0.0, 1.0), Waypoint(17.0, 4.5, np.pi / 2, 0.0)]  # along an alley, past the row end
+WAYPOINTS = [Waypoint(8.0, 2.0, 0.0, 1.0), Waypoint(17.5, 2.0, np.pi / 2, 0.0)]  # along an alley, turn at its end
 
 
 class Recording:
@@ -35,7 +35,8 @@ class Recording:
 @pytest.fixture(scope="module")
 def amcl_run():
     grid = framed(orchard_grid(20.0, 12.0, seed=2))
-    cfg = dataclasses.replace(NavigationConfig(), mission=MissionConfig(max_duration_s=45.0))
+    cfg = dataclasses.replace(NavigationConfig(), mission=MissionConfig(max_duration_s=45.0),
+                              localisation=LocalisationConfig(surface_upsample=2))  # a planar laser on map cells
     robot = MapRobot(MapWorld(grid, seed=2), simulated_plant(grid, START[:2], START[2], seed=2))
     localiser = Recording(make_localiser(cfg.localisation, grid, START, robot.true_pose))
     summary, log = run_mission(grid, WAYPOINTS, robot, localiser, cfg)
@@ -103,3 +104,18 @@ def test_an_unknown_localisation_method_is_named():
 
     with pytest.raises(Exception, match=r"unknown localisation method 'slam' \(known: amcl, ground-truth\)"):
         from_dict(LocalisationConfig, {"method": "slam"})
+
+
+def test_the_filter_sees_only_the_surfaces_of_obstacles_on_cells_twice_as_fine():
+    from datasets.records import OccupancyGrid
+    from navigation.localisation import surface_map
+
+    data = np.zeros((20, 40), np.int8)
+    data[:, 30:] = OccupancyGrid.OCCUPIED   # a 0.5 m thick wall facing free space at x = 1.5 m
+    data[:, 35:] = OccupancyGrid.UNKNOWN    # ... of which the back is unknown
+    data[:, 32:35] = OccupancyGrid.OCCUPIED
+    surface = surface_map(OccupancyGrid(data, 0.05, (1.0, 2.0)))
+    assert surface.resolution_m == 0.025 and surface.shape == (40, 80) and surface.origin_xy == (1.0, 2.0)
+    occupied_cols = np.flatnonzero((surface.data == OccupancyGrid.OCCUPIED).any(axis=0))
+    np.testing.assert_array_equal(occupied_cols, [60])  # one fine cell at the face, x 1.500..1.525 m
+    assert (surface.data[:, 61:70] == OccupancyGrid.UNKNOWN).all() and (surface.data[:, :60] == 0).all()
