@@ -47,10 +47,12 @@ def test_the_live_robot_follows_cmd_vel_then_stops_when_commands_cease(tmp_path)
         run_live_sim(scenario_config("orchard-rows"), session, live, tmp_path, stop=stop, ready=ready)))
     node.start()
     assert ready.wait(60)
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < 0.5:        # 1 s of simulated time at 0.5 m/s, then silence
+    # 1 s of simulated time at 0.5 m/s (counted in published odometry, 50 Hz, so a loaded machine
+    # that runs the simulation slower than asked does not shorten it), then silence.
+    t0, first = time.monotonic(), len(session.pubs["odom"].messages)
+    while len(session.pubs["odom"].messages) - first < 50 and time.monotonic() - t0 < 30:
         session.sinks["cmd_vel"](lc.VelocityCommand(0.5, 0.0), 0)
-        time.sleep(0.02)
+        time.sleep(0.01)
     node.join(60)
     assert result["sim_s"] == pytest.approx(3.0)
     assert result["odometry_messages"] == 150 and result["scan_messages"] == 30
