@@ -121,21 +121,21 @@ def test_the_live_stack_completes_the_mission_stopping_within_twice_the_offline_
     driven = driven[np.isfinite(driven).all(axis=1)]
     assert np.hypot(*(driven[-1] - [WAYPOINTS[-1]["x"], WAYPOINTS[-1]["y"]])) < 0.3
     # The stop errors: distance to the waypoint and heading, mean over the waypoints, against the
-    # offline loop's; floors (3 cm, the goal tolerance; 1 deg) so that twice a near-zero error
-    # still means something.
+    # offline loop's on the same mission.
     (out / "offline_summary.json").write_text(json.dumps(offline, indent=1))  # beside the live results
     assert offline["status"] == "completed" and not offline["collided"]
 
     def position_m(summary):
         return float(np.mean([np.hypot(w["lateral_m"], w["longitudinal_m"]) for w in summary["waypoints"]]))
 
-    assert nav["heading_deg_mean"] <= 2 * max(offline["heading_deg_mean"], 1.0)
+    assert nav["heading_deg_mean"] <= 2 * offline["heading_deg_mean"]  # measured 0.61-1.37 vs 0.78 deg
     live_m, offline_m = position_m(nav), position_m(offline)
-    if live_m > 2 * max(offline_m, 0.03):
-        # Target kept, not always met on the loaded 2-core machine (3 of 4 runs met it): when the
+    assert live_m < 0.10  # measured 0.039-0.054 m live (offline 0.024 m); a regression breaks this
+    if live_m > 2 * offline_m:
+        # The target (2 x offline) is kept; it is not always met on a loaded 2-core machine: when the
         # live AMCL shifts its estimate 5-10 cm sideways in the last metre, DWA creeps and turns
-        # in place beside the waypoint for seconds, and the filter drifts further meanwhile.
-        pytest.xfail(f"live mean stop error {live_m:.3f} m > 2 x offline {offline_m:.3f} m "
+        # in place beside the waypoint, and the filter drifts further meanwhile.
+        pytest.xfail(f"target not reached: live mean stop error {live_m:.3f} m > 2 x offline {offline_m:.3f} m "
                      f"(waypoints {[round(np.hypot(w['lateral_m'], w['longitudinal_m']), 3) for w in nav['waypoints']]})")
 
 
