@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from navigation.config import LocalisationConfig, NavigationConfig
-from navigation.experiments import obstacle_trial, temporary_obstacle_trial, waypoint_trial
+from navigation.experiments import corridor_box_trial, temporary_obstacle_trial, waypoint_trial
 
 METHODS = ("ground-truth", "amcl")
 STOP_KEYS = ("lateral_m", "longitudinal_m", "heading_deg")
@@ -73,7 +73,7 @@ def main() -> None:
            {m: [waypoint_trial(seed, config(m)) for seed in seeds] for m in METHODS})
     for radius in RADII_M:
         report(f"Obstacle avoidance, inflation {radius:.1f} m ({args.seeds} trials): the stop at the corridor's end",
-               {m: [obstacle_trial(radius, seed=seed, config=config(m)) for seed in seeds] for m in METHODS})
+               {m: [corridor_box_trial(radius, seed=seed, config=config(m)) for seed in seeds] for m in METHODS})
     report(f"Temporary obstacle on the path ({args.seeds} trials)",
            {m: [temporary_obstacle_trial(seed, config(m)) for seed in seeds] for m in METHODS})
     print(f"\n({time.perf_counter() - t0:.0f} s)")

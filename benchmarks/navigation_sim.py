@@ -28,8 +28,7 @@ from datasets.records import OccupancyGrid
 from navigation.config import CostmapConfig, DwaConfig, FootprintConfig
 from navigation.costmaps import LayeredCostmap
 from navigation.dwa import Dwa
-from navigation.clearance_experiments import corridor_box_trial, orchard_lane_trial, temporary_obstacle_trial
-from navigation.experiments import waypoint_trial
+from navigation.experiments import corridor_box_trial, orchard_lane_trial, temporary_obstacle_trial, waypoint_trial
 
 PAPER_STOPS = {"lateral_m": [0.097, 0.241, 0.273, 0.040], "longitudinal_m": [0.253, 0.310, 0.526, 0.040],
                "heading_deg": [2.1, 3.5, 4.2, 1.8]}

@@ -3,8 +3,13 @@
 - obstacle avoidance against the inflation radius: a 4 m corridor with a 1 m box on the route that
   the map does not show (the scans find it), 1.5 m to pass on either side; with `gap_m` the box
   grows sideways until only that much room is left on each side;
+- an orchard block (rows 4 m apart, trunks 0.25 m in radius): an unmapped 0.5 m crate in the middle
+  of a lane, 1.5 m to the trunks on either side, as in the corridor;
 - waypoint stops: a loop of waypoints through orchard rows, a dwell at each;
-- a temporary obstacle dropped on the global path while the robot drives.
+- a temporary obstacle (0.6 m, round) dropped on the global path while the robot drives.
+
+The obstacle trials return the closed-loop summary plus the footprint clearance along the whole
+drive: `clearance_min_m`, `clearance_p5_m` and where the minimum happened (`clearance_min_xy`).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import numpy as np
 
 from datasets.records import OccupancyGrid
 from navigation.config import NavigationConfig
+from navigation.drive_clearance import ClearanceTrack
 from navigation.map_world import MapWorld
 from navigation.mission import Mission, Waypoint
 from navigation.navigate_job import run_navigation
@@ -40,25 +46,49 @@ def framed(grid: OccupancyGrid, margin_m: float = 1.0) -> OccupancyGrid:
                          grid.frame)
 
 
-def obstacle_trial(inflation_radius_m: float, gap_m: float | None = None, seed: int = 0,
-                   config: NavigationConfig | None = None) -> dict:
-    """Drive 10 m down the corridor past an unmapped box. Returns the closed-loop summary."""
+def _config(config: NavigationConfig | None, inflation_radius_m: float | None, seed: int,
+            max_duration_s: float) -> NavigationConfig:
     cfg = config or NavigationConfig()
-    cfg = dataclasses.replace(
-        cfg, costmap=dataclasses.replace(cfg.costmap, inflation_radius_m=inflation_radius_m),
-        localisation=dataclasses.replace(cfg.localisation, seed=seed),
-        mission=dataclasses.replace(cfg.mission, max_duration_s=90.0))
-    grid = framed(corridor())
-    world = MapWorld(grid, seed=seed)
-    centre_y = 0.5 + 2.0
-    half_width = 0.5 if gap_m is None else 2.0 - gap_m
-    box = world.grid.grid_to_world(np.stack(np.indices(grid.shape), axis=-1))
-    inside = (np.abs(box[..., 0] - 7.0) <= 0.5) & (np.abs(box[..., 1] - centre_y) <= half_width)
-    world.add_static(inside)  # the world has the box; the map the robot plans on does not
-    mission = Mission([Waypoint(12.0, centre_y, 0.0)], Waypoint(2.0, centre_y, 0.0))
-    summary = run_navigation(grid, mission, cfg, None, world=world)
-    summary["inflation_radius_m"] = inflation_radius_m
+    costmap = cfg.costmap if inflation_radius_m is None else dataclasses.replace(
+        cfg.costmap, inflation_radius_m=inflation_radius_m)
+    return dataclasses.replace(cfg, costmap=costmap, localisation=dataclasses.replace(cfg.localisation, seed=seed),
+                               mission=dataclasses.replace(cfg.mission, max_duration_s=max_duration_s))
+
+
+def _drive(grid, world: MapWorld, mission: Mission, cfg: NavigationConfig, events=None) -> dict:
+    track = ClearanceTrack(world)
+    summary = run_navigation(grid, mission, cfg, None, world=track, events=events)
+    summary.update(track.figures())
+    summary["inflation_radius_m"] = cfg.costmap.inflation_radius_m
     return summary
+
+
+def _box(world: MapWorld, centre_xy, half_size_xy) -> np.ndarray:
+    xy = world.grid.grid_to_world(np.stack(np.indices(world.grid.shape), axis=-1))
+    return (np.abs(xy[..., 0] - centre_xy[0]) <= half_size_xy[0]) & (np.abs(xy[..., 1] - centre_xy[1]) <= half_size_xy[1])
+
+
+def corridor_box_trial(inflation_radius_m: float, gap_m: float | None = None, seed: int = 0,
+                       config: NavigationConfig | None = None) -> dict:
+    """Drive 10 m down the 4 m corridor past an unmapped box (1 m, or leaving `gap_m` either side)."""
+    cfg = _config(config, inflation_radius_m, seed, 90.0)
+    grid = framed(corridor())
+    world = MapWorld(grid, cfg.costmap.occupied_threshold, seed=seed)
+    half_width = 0.5 if gap_m is None else 2.0 - gap_m
+    world.add_static(_box(world, (7.0, 2.5), (0.5, half_width)))  # in the world, not in the map
+    mission = Mission([Waypoint(12.0, 2.5, 0.0)], Waypoint(2.0, 2.5, 0.0))
+    return _drive(grid, world, mission, cfg)
+
+
+def orchard_lane_trial(inflation_radius_m: float, seed: int = 0, config: NavigationConfig | None = None) -> dict:
+    """Drive 15 m down the lane of a 20 m x 12 m orchard block (tree rows at y = 4 m and 8 m) past an
+    unmapped 0.5 m crate at the lane's centre (10, 6)."""
+    cfg = _config(config, inflation_radius_m, seed, 90.0)
+    grid = framed(orchard_grid(20.0, 12.0, seed=seed, jitter_m=0.0))
+    world = MapWorld(grid, cfg.costmap.occupied_threshold, seed=seed)
+    world.add_static(_box(world, (10.0, 6.0), (0.25, 0.25)))
+    mission = Mission([Waypoint(17.5, 6.0, 0.0)], Waypoint(2.5, 6.0, 0.0))
+    return _drive(grid, world, mission, cfg)
 
 
 def waypoint_trial(seed: int = 0, config: NavigationConfig | None = None, dwell_s: float = 5.0) -> dict:
@@ -73,13 +103,11 @@ def waypoint_trial(seed: int = 0, config: NavigationConfig | None = None, dwell_
 
 
 def temporary_obstacle_trial(seed: int = 0, config: NavigationConfig | None = None) -> dict:
-    """A 0.6 m round obstacle appears on the path 3 m ahead of the robot 3 s into the run and goes
-    again after 25 s."""
-    cfg = config or NavigationConfig()
-    cfg = dataclasses.replace(cfg, localisation=dataclasses.replace(cfg.localisation, seed=seed),
-                              mission=dataclasses.replace(cfg.mission, max_duration_s=90.0))
+    """A 0.6 m round obstacle appears on the path 3 m ahead of the robot 3 s into the run, and goes again
+    after 25 s."""
+    cfg = _config(config, None, seed, 90.0)
     grid = framed(corridor())
-    world = MapWorld(grid, seed=seed)
+    world = MapWorld(grid, cfg.costmap.occupied_threshold, seed=seed)
     state = {"id": None, "done": False}
 
     def events(t_s: float) -> None:
@@ -90,4 +118,4 @@ def temporary_obstacle_trial(seed: int = 0, config: NavigationConfig | None = No
             state["id"], state["done"] = None, True
 
     mission = Mission([Waypoint(12.0, 2.5, 0.0)], Waypoint(2.0, 2.5, 0.0))
-    return run_navigation(grid, mission, cfg, None, world=world, events=events)
+    return _drive(grid, world, mission, cfg, events)

@@ -9,7 +9,7 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from navigation.clearance_experiments import corridor_box_trial, orchard_lane_trial, temporary_obstacle_trial
+from navigation.experiments import corridor_box_trial, orchard_lane_trial, temporary_obstacle_trial
 from navigation.config import LocalisationConfig, NavigationConfig
 from navigation.drive_clearance import clearance_figures
 
