@@ -97,7 +97,11 @@ def replay_bag(path: str | Path, session, cfg: ReplayConfig | None = None, stop:
         sensors = [p for t, p in publishers.items() if not _latched(t)]
         matched = True
         if cfg.wait_for_subscribers_s > 0:
+            # A sensor subscriber starts the replay; the other topics' subscribers (tf_static
+            # included, whose first message would otherwise be lost) get a moment to match too.
             matched = wait_for_subscribers(sensors, cfg.wait_for_subscribers_s, stop)
+            if matched:
+                wait_for_subscribers(list(publishers.values()), 0.0, stop, settle_s=2.0)
 
         sent: Counter = Counter()
         lateness_s: list[float] = []
