@@ -1,7 +1,7 @@
 """What is in a recording: the report behind `orchard-info`.
 
 `describe(path)` returns one JSON-friendly dict (topic names, message types and field names
-spelled as in the input); `render(report)` turns it into rich tables for a person.
+spelled as in the input); `render(report)` turns it into indented lines for a person.
 """
 
 from __future__ import annotations
@@ -164,54 +164,63 @@ def _fmt(value, digits: int = 4) -> str:
     return str(value)
 
 
-def _details(entry: dict) -> str:
-    parts = []
+def _details(entry: dict) -> list[str]:
+    """One line per detail of a topic: frame, LiDAR fields and time convention, gravity check, beams."""
+    lines = []
     if entry.get("frame"):
-        parts.append(f"frame {entry['frame']}")
+        lines.append(f"frame {entry['frame']}" + (f", child {entry['child_frame']}" if entry.get("child_frame") else ""))
     if "fields" in entry:
-        parts.append("fields " + " ".join(entry["fields"]))
-        parts.append(f"per-point time '{entry['time_field']}': {entry['time_convention']}" if entry["time_field"]
+        lines.append(f"{entry['points_per_scan']} points, fields " + " ".join(entry["fields"]))
+        lines.append(f"per-point time '{entry['time_field']}': {entry['time_convention']}" if entry["time_field"]
                      else f"per-point time: {entry['time_convention']}")
-        parts.append(f"{entry['points_per_scan']} points")
     if "gravity" in entry:
-        parts.append(entry["gravity"])
-    if entry.get("child_frame"):
-        parts.append(f"child {entry['child_frame']}")
+        lines.append(entry["gravity"])
     if "beams" in entry:
-        parts.append(f"{entry['beams']} beams" + (f" over {entry['fov_deg']:g} deg" if "fov_deg" in entry else ""))
-    return "; ".join(parts)
+        lines.append(f"{entry['beams']} beams" + (f" over {entry['fov_deg']:g} deg" if "fov_deg" in entry else ""))
+    return lines
+
+
+class _IndentedLines:
+    """(indent, text, style) lines, wrapped at the console's width with a hanging indent, never cut."""
+
+    def __init__(self, lines: list[tuple[int, str, str]]):
+        self.lines = lines
+
+    def __rich_console__(self, console, options):
+        import textwrap
+
+        from rich.text import Text
+
+        for indent, text, style in self.lines:
+            for line in textwrap.wrap(text, width=options.max_width, initial_indent=" " * indent,
+                                      subsequent_indent=" " * (indent + 2), break_on_hyphens=False):
+                yield Text(line, style=style)
 
 
 def render(report: dict):
-    """A rich renderable (tables) of a `describe` report."""
-    from rich.console import Group
-    from rich.table import Table
+    """A rich renderable of a `describe` report: a line per topic, its details indented below it.
 
+    Lines rather than a table, so that at 80 columns and in a pipe nothing is cut: long lines wrap.
+    """
     title = f"{report['path']} — {report['format']}, {_fmt(report.get('duration_s'))} s"
     if "message_count" in report:
         title += f", {report['message_count']} messages"
-    topics = Table(title=title, title_justify="left")
-    for column in ("topic", "type", "count", "rate Hz", "duration s"):
-        topics.add_column(column, no_wrap=True)
-    topics.add_column("details", overflow="fold", ratio=1)
+    lines = [(0, title, "bold")]
     for name, entry in report["topics"].items():
-        topics.add_row(name, entry["msgtype"], str(entry["count"]), _fmt(entry.get("rate_hz")),
-                       _fmt(entry.get("duration_s")), _details(entry))
-    parts: list = [topics]
+        lines.append((2, f"{name}  {entry['msgtype']}", "bold"))
+        count = entry["count"]
+        lines.append((4, f"{count} message{'' if count == 1 else 's'}, {_fmt(entry.get('rate_hz'))} Hz, "
+                         f"{_fmt(entry.get('duration_s'))} s", ""))
+        lines.extend((4, line, "") for line in _details(entry))
     statics = report.get("static_transforms") or []
-    if statics:
-        table = Table(title="static transforms (T_parent_child)", title_justify="left")
-        for column in ("parent", "child", "translation m (x y z)", "quaternion (x y z w)"):
-            table.add_column(column)
-        for tr in statics:
-            table.add_row(tr["parent"], tr["child"], " ".join(f"{v:.6g}" for v in tr["translation_m"]),
-                          " ".join(f"{v:.6g}" for v in tr["quaternion_xyzw"]))
-        parts.append(table)
-    else:
-        parts.append("no static transforms")
-    for note in report.get("notes") or []:
-        parts.append(f"note: {note}")
-    return Group(*parts)
+    lines.append((0, "static transforms (T_parent_child: translation m x y z, quaternion x y z w)" if statics
+                  else "no static transforms", "bold"))
+    for tr in statics:
+        lines.append((2, f"{tr['parent']} -> {tr['child']}", ""))
+        lines.append((4, "translation " + " ".join(f"{v:.6g}" for v in tr["translation_m"])
+                      + ", quaternion " + " ".join(f"{v:.6g}" for v in tr["quaternion_xyzw"]), ""))
+    lines.extend((0, f"note: {note}", "") for note in report.get("notes") or [])
+    return _IndentedLines(lines)
 
 
 # --- Logs and frame folders -------------------------------------------------------------------

@@ -1,6 +1,7 @@
 """orchard-info: the report of bags and logs, the REP-145 gravity check, and the command's errors."""
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -113,7 +114,7 @@ def test_empty_bag_is_refused(tmp_path):
         describe(tmp_path / "empty.bag")
 
 
-def test_render_builds_tables_for_a_person(tmp_path):
+def test_render_writes_lines_for_a_person(tmp_path):
     from rich.console import Console
 
     console = Console(width=200, record=True)
@@ -152,6 +153,56 @@ def test_command_reports_bad_input_in_one_line_and_exits_1(tmp_path, make_input,
     assert len(lines) == 1 and lines[0].startswith("orchard-info: error: ")
     assert re.search(message, lines[0])
     assert "Traceback" not in result.stderr + result.stdout
+
+
+# Plain output stays whole at 80 columns and in a pipe (where rich falls back to 80): long lines wrap.
+WIDTHS = {"80 columns": "80", "120 columns": "120", "pipe": None}
+
+
+def run_info_plain(path, columns):
+    env = {k: v for k, v in os.environ.items() if k not in ("COLUMNS", "LINES")}
+    if columns is not None:
+        env["COLUMNS"] = columns
+    result = subprocess.run([str(COMMAND), str(path)], capture_output=True, text=True, timeout=120, cwd=ROOT, env=env)
+    assert result.returncode == 0, result.stderr
+    return result.stdout
+
+
+def assert_whole_at_width(path, columns, phrases):
+    text = run_info_plain(path, columns)
+    width = int(columns or 80)
+    assert max(len(line) for line in text.splitlines()) <= width
+    assert "…" not in text
+    words = " ".join(text.split())  # a wrapped phrase reads whole once the line breaks are spaces again
+    for phrase in phrases:
+        assert phrase in words
+
+
+@pytest.mark.parametrize("columns", WIDTHS.values(), ids=WIDTHS.keys())
+def test_plain_output_wraps_instead_of_cutting(tmp_path, columns):
+    path = write_sensor_bag(tmp_path / "run.bag", fmt="ros1", accel=(-9.8, 0.3, 0.2), layout="ouster")
+    assert_whole_at_width(path, columns, [
+        "/velodyne_points sensor_msgs/PointCloud2", "21 messages, 10 Hz, 2 s",
+        "300 points, fields x y z intensity t reflectivity ring ambient range",
+        "per-point time 't': uint32 ns relative to the header stamp",
+        "/imu/data sensor_msgs/Imu", "201 messages, 100 Hz, 2 s",
+        "gravity on -x (9.81 m/s^2), not +z as REP-145 expects: pass the IMU rotation explicitly",
+        "base_link -> velodyne", "translation 0.2 0 1.1, quaternion 0 0 0.707107 0.707107"])
+
+
+@pytest.mark.parametrize("columns", WIDTHS.values(), ids=WIDTHS.keys())
+@pytest.mark.parametrize("name, phrases", [
+    ("ouster/OS-1-128_lb_n3_converted.bag", [
+        "fields x y z intensity t reflectivity ring ambient range",
+        "per-point time 't': uint32 ns relative to the header stamp",
+        "gravity on +z (10.62 m/s^2), as REP-145 expects", "os_sensor -> os_lidar"]),
+    ("ros1_bags/husky_imu_odom_gps.bag", [
+        "/husky_velocity_controller/odom nav_msgs/Odometry", "3952 messages, 9.995 Hz, 395.3 s",
+        "frame odom, child base_link",
+        "gravity on +y (9.79 m/s^2), not +z as REP-145 expects: pass the IMU rotation explicitly"]),
+], ids=["ouster", "husky"])
+def test_plain_output_of_real_bags_wraps_instead_of_cutting(shared_data, name, phrases, columns):
+    assert_whole_at_width(require_file(shared_data / name), columns, phrases)
 
 
 def _text_file(path):
