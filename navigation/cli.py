@@ -56,7 +56,9 @@ def _config(config_path, planner: Optional[str] = None, localisation: Optional[s
 def plan(
     map_yaml: Path = typer.Option(..., "--map", help="map_server YAML file."),
     start: str = typer.Option(..., "--start", help="X,Y[,YAW] in the map frame (m, rad)."),
-    goal: str = typer.Option(..., "--goal", help="X,Y[,YAW] in the map frame (m, rad)."),
+    goal: Optional[str] = typer.Option(None, "--goal", help="X,Y[,YAW] in the map frame (m, rad)."),
+    rows: bool = typer.Option(False, "--rows", help="Instead of a goal: a coverage route of every lane between "
+                              "the map's tree rows (also writes waypoints.yaml for orchard-navigate)."),
     planner: Optional[str] = typer.Option(None, "--planner", help="dijkstra, astar, improved-astar (default), improved-astar-printed, improved-astar-text."),
     output: Optional[Path] = OutputOpt,
     config: Optional[Path] = ConfigOpt,
@@ -68,13 +70,21 @@ def plan(
     if dump_config:
         dump_config_and_exit(cfg)
     from datasets.map_io import load_map
-    from navigation.plan_job import run_plan
+    from navigation.errors import NavigationError
+    from navigation.plan_job import run_plan, run_row_plan
 
-    sx, sy, _ = parse_pose(start, "start")
-    gx, gy, gyaw = parse_pose(goal, "goal")
+    if rows and goal is not None:
+        raise NavigationError("--rows plans a route through every lane: it takes no --goal")
+    if not rows and goal is None:
+        raise NavigationError("give --goal X,Y[,YAW] or --rows (a coverage route of every lane)")
+    sx, sy, syaw = parse_pose(start, "start")
+    gx, gy, gyaw = parse_pose(goal, "goal") if goal is not None else (None, None, None)
     grid = load_map(map_yaml)
     out = results_dir("orchard-plan", output)
-    summary = run_plan(grid, (sx, sy), (gx, gy), gyaw, cfg, out)
+    if rows:
+        summary = run_row_plan(grid, (sx, sy), syaw, cfg, out, str(map_yaml))
+    else:
+        summary = run_plan(grid, (sx, sy), (gx, gy), gyaw, cfg, out)
     (out / "plan.json").write_text(to_json(summary) + "\n")
     write_results(out, summary, cfg, as_json=json_out)
     if not json_out:

@@ -37,3 +37,7 @@ class MissionError(NavigationError):
 
 class LocalisationStartError(NavigationError):
     """The localiser cannot start at the mission's start (outside the map, inside an obstacle)."""
+
+
+class NoTreeRows(NavigationError):
+    """A row-coverage route asked of a map in which no tree rows are found."""

@@ -23,20 +23,28 @@ def costmap_image(costmap: Costmap) -> np.ndarray:
     return img[::-1].copy()
 
 
-def draw_plan(path: str | Path, costmap: Costmap, paths_xy: dict[str, np.ndarray], max_side_px: int = 1000) -> None:
+def draw_plan(path: str | Path, costmap: Costmap, paths_xy: dict[str, np.ndarray], max_side_px: int = 1000,
+              lines_xy: list[np.ndarray] = ()) -> None:
+    """The costmap with each labelled path, and unlabelled `lines_xy` (each (K, 2), e.g. tree rows) beneath."""
     import cv2
 
     img = costmap_image(costmap)
     h, w = costmap.shape
     scale = max(1, int(max_side_px // max(h, w)))
     img = cv2.resize(img, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
+
+    def pixels(xy):
+        cols = (xy[:, 0] - costmap.origin_xy[0]) / costmap.resolution_m * scale
+        rows = h * scale - (xy[:, 1] - costmap.origin_xy[1]) / costmap.resolution_m * scale
+        return np.round(np.column_stack([cols, rows])).astype(np.int32).reshape(-1, 1, 2)
+
+    for xy in lines_xy:
+        cv2.polylines(img, [pixels(np.asarray(xy, float))], False, (40, 140, 40), max(1, scale), cv2.LINE_AA)
     colours = [(0, 0, 220), (0, 160, 0), (200, 0, 200), (0, 120, 255)]
     for k, (label, xy) in enumerate(paths_xy.items()):
         if xy is None or len(xy) < 2:
             continue
-        cols = (xy[:, 0] - costmap.origin_xy[0]) / costmap.resolution_m * scale
-        rows = h * scale - (xy[:, 1] - costmap.origin_xy[1]) / costmap.resolution_m * scale
-        pts = np.round(np.column_stack([cols, rows])).astype(np.int32).reshape(-1, 1, 2)
+        pts = pixels(xy)
         colour = colours[k % len(colours)]
         cv2.polylines(img, [pts], False, colour, max(1, scale // 2 + 1), cv2.LINE_AA)
         cv2.putText(img, label, (10, 25 + 22 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.6, colour, 2, cv2.LINE_AA)

@@ -24,3 +24,23 @@ def run_plan(grid: OccupancyGrid, start_xy, goal_xy, goal_yaw_rad, config: Navig
     write_path_csv(out_dir / "path.csv", plan.path_xy, plan.yaw_rad)
     draw_plan(out_dir / "plan.png", costmap, {plan.planner: plan.path_xy})
     return plan.summary()
+
+
+def run_row_plan(grid: OccupancyGrid, start_xy, start_yaw_rad, config: NavigationConfig, out_dir: Path,
+                 map_name: str) -> dict:
+    """`orchard-plan --rows`: the coverage route of every lane (path.csv, plan.png with the rows,
+    waypoints.yaml for `orchard-navigate --waypoints`)."""
+    import yaml
+
+    from navigation.row_coverage import plan_row_coverage
+
+    costmap = costmap_from_grid(grid, config.costmap, config.footprint)
+    route, model = plan_row_coverage(grid, costmap, start_xy, config, map_name=map_name)
+    write_path_csv(out_dir / "path.csv", route.path_xy, route.yaw_rad)
+    rows_xy = [np.vstack([r.start_xy, r.end_xy]) for r in model.rows]
+    draw_plan(out_dir / "plan.png", costmap, {"row coverage": route.path_xy}, lines_xy=rows_xy)
+    start = {"x": float(start_xy[0]), "y": float(start_xy[1]),
+             "yaw": float(route.lanes[0].yaw_rad if start_yaw_rad is None else start_yaw_rad)}
+    (out_dir / "waypoints.yaml").write_text(yaml.safe_dump({"start": start, "waypoints": route.waypoints()},
+                                                           sort_keys=False, default_flow_style=None))
+    return {"planner": config.planner.name, "rows": len(model.rows), **route.summary()}

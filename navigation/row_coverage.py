@@ -1,0 +1,181 @@
+"""A coverage route of every lane of an orchard, from the row model of its map.
+
+Lanes are the centre lines between adjacent tree rows, plus the outer lanes half a row spacing
+beyond the first and last rows when the costmap leaves room there (the whole line clear of
+inscribed, lethal and unknown cells). Each lane is entered and left `margin_m` beyond the row
+ends (pulled back towards the rows where the headland is too short), and the lanes are visited
+boustrophedon: starting from the lane nearest the start, entered from its nearer end, each
+next lane the neighbour of the last, in alternating directions. When the first lane is an inner
+one the sweep goes to the nearer edge of the block first and then jumps once to the lanes
+left on the other side. The route through these waypoints is planned leg by leg with the
+global planner, so the turns around the row ends keep clear of the trees.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from datasets.records import OccupancyGrid
+from mapping.rows import RowModel, detect_rows
+from navigation.config import NavigationConfig
+from navigation.costmap import INSCRIBED, Costmap
+from navigation.errors import NoTreeRows
+from navigation.planners import GlobalPlanner, Plan
+from navigation.planners.postprocess import densify
+
+
+@dataclass(frozen=True)
+class Lane:
+    """One lane's centre line from `entry_xy` to `exit_xy` (the direction it is driven);
+    `index` counts the lanes across the block, in the order of the rows' offsets."""
+
+    index: int
+    entry_xy: np.ndarray
+    exit_xy: np.ndarray
+
+    @property
+    def yaw_rad(self) -> float:
+        d = self.exit_xy - self.entry_xy
+        return float(np.arctan2(d[1], d[0]))
+
+    def reversed(self) -> "Lane":
+        return Lane(self.index, self.exit_xy, self.entry_xy)
+
+    def samples_xy(self, step_m: float) -> np.ndarray:
+        """(N, 2) points along the centre line every `step_m`, both ends included."""
+        n = max(int(np.ceil(np.linalg.norm(self.exit_xy - self.entry_xy) / step_m)), 1) + 1
+        t = np.linspace(0.0, 1.0, n)[:, None]
+        return self.entry_xy + t * (self.exit_xy - self.entry_xy)
+
+
+@dataclass(frozen=True)
+class CoverageRoute:
+    """lanes in visiting order; path_xy (N, 2), yaw_rad (N,) the whole route; coverage (L,) the
+    share of each lane's centre line (visiting order) within `coverage_radius_m` of the route."""
+
+    lanes: tuple[Lane, ...]
+    path_xy: np.ndarray
+    yaw_rad: np.ndarray
+    legs: tuple[Plan, ...]
+    coverage: np.ndarray
+    coverage_radius_m: float
+
+    @property
+    def length_m(self) -> float:
+        return float(np.linalg.norm(np.diff(self.path_xy, axis=0), axis=1).sum())
+
+    def waypoints(self) -> list[dict]:
+        """Mission entries: each lane's entry and exit, facing along the lane."""
+        out = []
+        for lane in self.lanes:
+            for xy in (lane.entry_xy, lane.exit_xy):
+                out.append({"x": round(float(xy[0]), 3), "y": round(float(xy[1]), 3),
+                            "yaw": round(lane.yaw_rad, 4), "dwell_s": 0.0})
+        return out
+
+    def summary(self) -> dict:
+        return {"lanes": len(self.lanes), "lane_order": [lane.index for lane in self.lanes],
+                "route_length_m": round(self.length_m, 3), "coverage_radius_m": self.coverage_radius_m,
+                "coverage_min": round(float(self.coverage.min()), 4),
+                "coverage_mean": round(float(self.coverage.mean()), 4),
+                "coverage_per_lane": [round(float(c), 4) for c in self.coverage],
+                "n_waypoints": 2 * len(self.lanes), "n_poses": int(len(self.path_xy)),
+                "min_clearance_m": round(min(p.min_clearance_m for p in self.legs), 3),
+                "plan_time_s": round(sum(p.time_s for p in self.legs), 3)}
+
+
+def _clear(costmap: Costmap, xy: np.ndarray) -> np.ndarray:
+    return costmap.cost_at(xy) < INSCRIBED
+
+
+def _pull_back(costmap: Costmap, end_xy: np.ndarray, inward_xy: np.ndarray, step_m: float) -> np.ndarray:
+    """The first clear point from `end_xy` towards `inward_xy` (the end itself when clear)."""
+    line = Lane(0, end_xy, inward_xy).samples_xy(step_m)
+    ok = np.flatnonzero(_clear(costmap, line))
+    return line[ok[0]] if ok.size else end_xy
+
+
+def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5) -> list[Lane]:
+    """The lanes of the rows (ordered across the block), each from its low-along end to its high."""
+    rows = model.rows
+    u = rows[0].direction_xy
+    normal = np.array([-u[1], u[0]])
+    offsets = np.array([float(r.point_xy @ normal) for r in rows])
+    spans = np.array([sorted((float(r.start_xy @ u), float(r.end_xy @ u))) for r in rows])  # (R, 2)
+    gap = float(np.median(np.diff(offsets)))
+    # outer lanes first and last, kept only when their whole centre line is clear
+    candidates = [(offsets[0] - gap / 2, spans[0], True)]
+    candidates += [((offsets[i] + offsets[i + 1]) / 2, (min(spans[i, 0], spans[i + 1, 0]),
+                                                      max(spans[i, 1], spans[i + 1, 1])), False)
+                   for i in range(len(rows) - 1)]
+    candidates += [(offsets[-1] + gap / 2, spans[-1], True)]
+    step = costmap.resolution_m
+    lanes = []
+    for c, (lo, hi), outer in candidates:
+        a = c * normal + lo * u
+        b = c * normal + hi * u
+        if outer and not _clear(costmap, Lane(0, a, b).samples_xy(step)).all():
+            continue
+        entry = _pull_back(costmap, a - margin_m * u, a, step)
+        exit_ = _pull_back(costmap, b + margin_m * u, b, step)
+        lanes.append(Lane(len(lanes), entry, exit_))
+    return lanes
+
+
+def serpentine(lanes: list[Lane], start_xy) -> list[Lane]:
+    """Visiting order and directions: the lane nearest the start first, entered from its nearer
+    end; then towards the nearer edge of the block, neighbour after neighbour, alternating
+    directions; then the lanes on the other side of the first one."""
+    start = np.asarray(start_xy, float)
+
+    def distance(lane: Lane) -> float:
+        d = lane.exit_xy - lane.entry_xy
+        t = np.clip((start - lane.entry_xy) @ d / max(d @ d, 1e-12), 0.0, 1.0)
+        return float(np.linalg.norm(lane.entry_xy + t * d - start))
+
+    k = int(np.argmin([distance(lane) for lane in lanes]))
+    n = len(lanes)
+    if k <= n - 1 - k:
+        order = list(range(k, -1, -1)) + list(range(k + 1, n))
+    else:
+        order = list(range(k, n)) + list(range(k - 1, -1, -1))
+    out, here = [], start
+    for i in order:
+        lane = lanes[i]
+        if np.linalg.norm(lane.exit_xy - here) < np.linalg.norm(lane.entry_xy - here):
+            lane = lane.reversed()
+        out.append(lane)
+        here = lane.exit_xy
+    return out
+
+
+def lane_coverage(lanes: list[Lane], path_xy: np.ndarray, radius_m: float, step_m: float = 0.05) -> np.ndarray:
+    """(L,) share of each lane's centre line (sampled every `step_m`) within `radius_m` of the
+    route `path_xy` (N, 2), the route densified to `step_m / 2`."""
+    tree = cKDTree(densify(path_xy, step_m / 2))
+    return np.array([float((tree.query(lane.samples_xy(step_m))[0] <= radius_m).mean()) for lane in lanes])
+
+
+def plan_row_coverage(grid: OccupancyGrid, costmap: Costmap, start_xy, config: NavigationConfig,
+                      margin_m: float = 1.5, coverage_radius_m: float = 0.3,
+                      model: RowModel | None = None, map_name: str = "the map") -> tuple[CoverageRoute, RowModel]:
+    """The coverage route of every lane of `grid`'s rows, planned on `costmap` from `start_xy`.
+    Raises NoTreeRows when the map holds no rows, and the planner's errors for a leg."""
+    model = model if model is not None else detect_rows(grid)
+    if not model.found:
+        raise NoTreeRows(f"no tree rows found in {map_name}: --rows needs an orchard map")
+    lanes = serpentine(lane_lines(model, costmap, margin_m), start_xy)
+    planner = GlobalPlanner(config.planner)
+    targets = [xy for lane in lanes for xy in (lane.entry_xy, lane.exit_xy)]
+    yaws = [lane.yaw_rad for lane in lanes for _ in range(2)]
+    legs, here = [], np.asarray(start_xy, float)
+    for goal, yaw in zip(targets, yaws):  # one plan per waypoint: 2 per lane, a few dozen at most
+        legs.append(planner.plan(costmap, tuple(here), tuple(goal), yaw))
+        here = legs[-1].path_xy[-1]
+    path = np.vstack([legs[0].path_xy] + [leg.path_xy[1:] for leg in legs[1:]])
+    yaw = np.concatenate([legs[0].yaw_rad] + [leg.yaw_rad[1:] for leg in legs[1:]])
+    coverage = lane_coverage(lanes, path, coverage_radius_m)
+    return CoverageRoute(tuple(lanes), path, yaw, tuple(legs), coverage, coverage_radius_m), model
