@@ -104,12 +104,32 @@ def static_start():
     return run(0.0, 8.0)
 
 
-def test_a_static_start_estimates_the_gyro_bias_and_tracks_the_row_within_five_centimetres(static_start):
+def bias_bounds(span_s):
+    """3-sigma per-axis bounds (gyro rad/s, accel m/s^2) on a constant bias seen for span_s: the
+    generator's white noise (5e-4 rad/s/sqrt(Hz), 3e-3 m/s^2/sqrt(Hz); no random walk) averages
+    down as density / sqrt(span_s) while the LiDAR pins the motion."""
+    return 3 * 5e-4 / np.sqrt(span_s), 3 * 3e-3 / np.sqrt(span_s)
+
+
+def test_a_static_start_estimates_the_biases_and_tracks_the_row_within_five_centimetres(static_start):
+    # Measured after 8 s: gyro errors 2.6e-4, 0.3e-4, 3.0e-4 rad/s (bound 5.3e-4); accel z 1.2e-3 m/s^2
+    # (bound 3.2e-3). A bias stuck at its start value misses both (GYRO_BIAS x 3e-3, ACCEL_BIAS z 0.02).
     odo, stamps, poses = static_start
     assert odo.init_path == "static"
     err = position_errors_m(stamps, poses)
     assert np.sqrt(np.mean(err**2)) < 0.05
-    assert np.linalg.norm(odo._nav.gyro_bias_radps - GYRO_BIAS) < 1.5e-3
+    gyro_bound, accel_bound = bias_bounds((stamps[-1] - stamps[0]) * 1e-9)
+    assert np.all(np.abs(odo._nav.gyro_bias_radps - GYRO_BIAS) < gyro_bound), odo._nav.gyro_bias_radps
+    assert abs(odo._nav.accel_bias_mps2[2] - ACCEL_BIAS[2]) < accel_bound, odo._nav.accel_bias_mps2
+
+
+@pytest.mark.xfail(strict=True, reason="from rest the horizontal accelerometer bias trades against the initial "
+                   "tilt (g * angle) and 0.1 rad of yaw swing does not separate them: measured errors -0.044, "
+                   "+0.083 m/s^2 after 8 s against a 3.2e-3 m/s^2 bound")
+def test_a_static_start_estimates_the_horizontal_accelerometer_bias(static_start):
+    odo, stamps, _ = static_start
+    _, accel_bound = bias_bounds((stamps[-1] - stamps[0]) * 1e-9)
+    assert np.all(np.abs(odo._nav.accel_bias_mps2[:2] - ACCEL_BIAS[:2]) < accel_bound), odo._nav.accel_bias_mps2
 
 
 def test_a_start_while_moving_takes_the_moving_path_and_still_tracks(tmp_path):
