@@ -166,6 +166,44 @@ def test_an_indeterminant_system_is_recovered_with_a_logged_reset():
     assert np.sqrt(np.mean(err**2)) < 0.08
 
 
+def make_singular_once(odo, at_call=15):
+    """On the `at_call`-th scan, GTSAM's own solver meets a pose whose translation nothing constrains
+    (a rotation-only prior): a genuine indeterminate linear system, raised from inside add_scan."""
+    import gtsam
+    from gtsam.symbol_shorthand import L
+
+    original = odo.backend.add_scan
+    calls = {"n": 0}
+
+    def add_scan(t_s, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == at_call:
+            smoother = odo.backend.smoother
+            update = smoother.update
+
+            def singular_update(graph, values, stamps):
+                graph.add(gtsam.PriorFactorPose3(L(0), gtsam.Pose3(),
+                                                 gtsam.noiseModel.Diagonal.Precisions(np.r_[1.0, 1.0, 1.0, 0.0, 0.0, 0.0])))
+                values.insert(L(0), gtsam.Pose3())
+                return update(graph, values, {**stamps, L(0): t_s})
+
+            odo.backend.smoother = type("SingularOnce", (), {"update": staticmethod(singular_update),
+                                                             "__getattr__": lambda self, name: getattr(smoother, name)})()
+        return original(t_s, *args, **kwargs)
+
+    odo.backend.add_scan = add_scan
+
+
+@pytest.mark.xfail(strict=True, raises=RuntimeError,
+                   reason="GTSAM 4.3 spells its message 'Indeterminate linear system', the reset in slam/lio.py "
+                   "matches 'Indeterminant': the real failure escapes the reset path as a RuntimeError")
+def test_a_genuinely_singular_graph_is_recovered_with_a_logged_reset():
+    odo, stamps, poses = run(0.0, 4.0, seed=3, fault=make_singular_once)
+    assert sum("reset (indeterminant linear system)" in e for e in odo.events) == 1
+    err = position_errors_m(stamps, poses)
+    assert np.sqrt(np.mean(err**2)) < 0.08
+
+
 def test_a_scan_without_usable_points_is_rejected_by_name():
     odo = LioOdometry(OdometryConfig(), np.eye(4), None)
     scan = LidarScan(1_500_000_000, np.full((10, 3), 0.1), np.full(10, 1_500_000_000), "lidar")
