@@ -57,7 +57,7 @@ def test_the_headland_bias_estimates_settle_within_the_noise_model_of_the_run(li
     # white noise: sigma = noise_density / sqrt(T) per axis (the simulator's densities: gyro
     # 0.005 rad/s/sqrt(Hz), accel 0.02 m/s^2/sqrt(Hz)), plus the walk over T (5e-5 rad/s^2/sqrt(Hz)
     # * sqrt(T), 5e-4 m/s^3/sqrt(Hz) * sqrt(T)). Bound: 3 sigma of both. Measured at the end
-    # (t = 29 s): gyro errors 0.05e-3, 1.4e-3, 0.25e-3 rad/s; accel z 5.3e-3 m/s^2.
+    # (t = 29.9 s): |gyro error| 1.26e-3 rad/s; accel z about 5e-3 m/s^2.
     truth = np.loadtxt(headland_run / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
     stamps = lio.biases["stamp_ns"]
     span_s = (stamps[-1] - stamps[0]) * 1e-9
@@ -68,6 +68,9 @@ def test_the_headland_bias_estimates_settle_within_the_noise_model_of_the_run(li
     accel_err = np.abs(lio.biases["accel_mps2"][-1] - truth[j, 4:7])
     assert np.all(gyro_err < gyro_bound), (gyro_err, gyro_bound)
     assert accel_err[2] < accel_bound, (accel_err, accel_bound)
+    # The gyro truth (|b| = 2.9e-3 rad/s) lies inside that bound, so also beat the zero-bias peer:
+    # measured |error| = 0.43 |b|; an estimate stuck at zero gives 1, one frozen at its 0.5 s start about 4.
+    assert np.linalg.norm(gyro_err) < 0.7 * np.linalg.norm(truth[j, 1:4]), (gyro_err, truth[j, 1:4])
 
 
 @pytest.mark.xfail(strict=True, reason="the horizontal accelerometer bias trades against tilt (g * angle) on a "
