@@ -167,7 +167,9 @@ class LioOdometry:
             est = self.backend.add_scan(t_ns * 1e-9, pim, pred, reg.T_world_body, reg.information, odom_rel)
             problem = self._implausible(est)
         except RuntimeError as exc:
-            if "Indeterminant" not in str(exc):
+            # GTSAM's IndeterminantLinearSystemException reaches Python as a RuntimeError; 4.3 spells
+            # its message "Indeterminate linear system", older releases "Indeterminant".
+            if "indetermin" not in str(exc).lower():
                 raise
             est, problem = None, "indeterminant linear system"
         if problem:

@@ -194,9 +194,6 @@ def make_singular_once(odo, at_call=15):
     odo.backend.add_scan = add_scan
 
 
-@pytest.mark.xfail(strict=True, raises=RuntimeError,
-                   reason="GTSAM 4.3 spells its message 'Indeterminate linear system', the reset in slam/lio.py "
-                   "matches 'Indeterminant': the real failure escapes the reset path as a RuntimeError")
 def test_a_genuinely_singular_graph_is_recovered_with_a_logged_reset():
     odo, stamps, poses = run(0.0, 4.0, seed=3, fault=make_singular_once)
     assert sum("reset (indeterminant linear system)" in e for e in odo.events) == 1
