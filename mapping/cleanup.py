@@ -52,10 +52,14 @@ def remove_speckle(t: np.ndarray, max_cells: int, hits: np.ndarray | None = None
     small[0] = False
     if hits is not None:
         small &= _blob_max(hits, labels, n) < protect_hits
-    speck = small[labels]
+    return _erase(t, small[labels])
+
+
+def _erase(t: np.ndarray, gone: np.ndarray) -> np.ndarray:
+    """Cells `gone` (H, W) bool become free, or unknown where they touch unknown space."""
     near_unknown = ndimage.binary_dilation(t == UNK, structure=_EIGHT)
     out = t.copy()
-    out[speck] = np.where(near_unknown[speck], UNK, FREE)
+    out[gone] = np.where(near_unknown[gone], UNK, FREE)
     return out
 
 
@@ -88,16 +92,12 @@ def remove_lane_blobs(t: np.ndarray, grid: OccupancyGrid, model: RowModel, max_c
     else:
         near_structure = np.zeros(n + 1, bool)
     centre_rc = np.asarray(ndimage.center_of_mass(np.ones_like(labels), labels, np.arange(1, n + 1))).reshape(-1, 2)
-    centre_xy = np.asarray(grid.origin_xy) + (centre_rc[:, ::-1] + 0.5) * grid.resolution_m
+    centre_xy = grid.grid_to_world(centre_rc)
     lane = np.r_[False, model.in_block(centre_xy) & ~model.on_row(centre_xy)]
     remove = small & lane & ~near_structure
     if hits is not None:
         remove &= _blob_max(hits, labels, n) < protect_hits
-    gone = remove[labels]
-    near_unknown = ndimage.binary_dilation(t == UNK, structure=_EIGHT)
-    out = t.copy()
-    out[gone] = np.where(near_unknown[gone], UNK, FREE)
-    return out
+    return _erase(t, remove[labels])
 
 
 def fill_unknown_islands(t: np.ndarray, max_cells: int) -> np.ndarray:

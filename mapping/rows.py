@@ -50,9 +50,7 @@ def occupied_blobs(grid: OccupancyGrid) -> Blob:
     cells = np.bincount(labels.ravel(), minlength=n + 1)[1:]
     boxes = ndimage.find_objects(labels)
     extent = np.array([max(b[0].stop - b[0].start, b[1].stop - b[1].start) for b in boxes]) * grid.resolution_m
-    origin = np.asarray(grid.origin_xy)
-    centroids = origin + (centre_rc[:, ::-1] + 0.5) * grid.resolution_m
-    return Blob(labels, centroids, cells, extent)
+    return Blob(labels, grid.grid_to_world(centre_rc), cells, extent)
 
 
 @dataclass(frozen=True)
