@@ -1,11 +1,13 @@
 """`build_map`: odometry (or given poses), then the occupancy grid, cleanup and the results files.
 
 Inputs: a bag with a 3D LiDAR topic (odometry runs unless `poses` is given), a bag with a planar
-LaserScan topic (poses from `poses`, else the bag's wheel odometry), or a CARMEN log (poses from
-`poses`: a corrected CARMEN log or a TUM file; else the log's own odometry). Writes into
+LaserScan topic (poses from `poses`, else 2D SLAM on the scans and the bag's wheel odometry), or a
+CARMEN log (poses from `poses`: a corrected CARMEN log or a TUM file; else 2D SLAM on the log's
+scans and odometry, `slam.slam2d`; with `laser_slam: false` the odometry alone). Writes into
 `out_dir`: `map.yaml/.pgm` (as built), `map_clean.yaml/.pgm`, `trajectory.tum` (the poses the map
 was built from), the 3D map `map.pcd` (3D input only), `map.png`, `config.yaml`, `summary.json`,
 and `map_evidence.npz` (per-cell hit counts, read by `orchard-clean-map` when it cleans map.yaml).
+After 2D SLAM also `loop_closures.csv` and `trajectory.png` (`slam.slam2d_pipeline`).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from mapping.builder import MapBuilder
 from mapping.config import MappingConfig
 from slam.config import OdometryConfig
 from slam.errors import SlamError
+from slam.slam2d_config import Slam2dConfig
 
 CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
 
@@ -37,6 +40,8 @@ class MapPipelineConfig:
     scan_stride: int = 1            # use every n-th scan for the grid
     max_pose_gap_s: float = 0.5     # a scan further than this from any pose is skipped
     map_voxel_m: float = 0.1        # voxel of the 3D map written when poses are given
+    laser_slam: bool = True         # planar laser without --poses: 2D SLAM (else the odometry alone)
+    slam2d: Slam2dConfig = field(default_factory=Slam2dConfig)
 
     def __post_init__(self):
         if self.scan_stride < 1:
@@ -112,7 +117,21 @@ def deskewed_points(scan: LidarScan, trajectory: Trajectory, T_base_lidar: np.nd
 
 
 # --- inputs ---------------------------------------------------------------------------------
-def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary: dict):
+def _slam_poses(scans: list[LaserScan2D], T_odom_laser: np.ndarray, cfg: MapPipelineConfig, summary: dict,
+                progress):
+    """(T_world_laser (N, 4, 4) by 2D SLAM, its Slam2dResult) of scans with odometry laser poses."""
+    from slam.pose2d import to_matrix4
+    from slam.slam2d_pipeline import run_slam2d
+
+    result = run_slam2d(scans, T_odom_laser, cfg.slam2d, progress)
+    summary["slam2d"] = result.summary
+    T = to_matrix4(result.poses_xyt)
+    T[:, 2, 3] = T_odom_laser[:, 2, 3]
+    return T, result
+
+
+def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary: dict, progress=None):
+    """(scans, T_world_laser (N, 4, 4), trajectory of base poses, Slam2dResult or None)."""
     from datasets.carmen import read_carmen, reference_for_scans
 
     log = read_carmen(path)
@@ -128,6 +147,11 @@ def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary
         idx = np.flatnonzero(valid)
         T_world_laser, frame = T_world_base[idx] @ log.T_base_laser, reference.frame
         summary["poses"] = f"TUM {poses_path} (base frame)"
+    elif cfg.laser_slam:
+        idx = np.arange(len(log.scans))
+        T_world_laser, slam = _slam_poses(log.scans, log.scan_laser_poses.poses, cfg, summary, progress)
+        frame = log.scan_laser_poses.frame
+        summary["poses"] = "2D SLAM on the log's scans and odometry"
     else:
         idx = np.arange(len(log.scans))
         T_world_laser, frame = log.scan_laser_poses.poses, log.scan_laser_poses.frame
@@ -137,7 +161,7 @@ def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary
     T_world_laser = T_world_laser[keep]
     stamps = np.array([s.stamp_ns for s in scans], np.int64)
     trajectory = Trajectory(stamps, T_world_laser @ invert(log.T_base_laser), frame)
-    return scans, T_world_laser, trajectory
+    return scans, T_world_laser, trajectory, (slam if poses_path is None and cfg.laser_slam else None)
 
 
 def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfig, summary: dict, progress):
@@ -159,14 +183,21 @@ def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfi
     if not scans:
         raise SlamError(f"no LaserScan messages on {topic}")
     valid, T_world_base = poses_at(trajectory, np.array([s.stamp_ns for s in scans]), int(cfg.max_pose_gap_s * 1e9))
-    idx = np.flatnonzero(valid)[::cfg.scan_stride]
     frame = scans[0].frame
     base = cfg.odometry.base_frame
     T_base_laser = tf.lookup(base, frame) if tf.has(base) and tf.has(frame) else np.eye(4)
     summary["extrinsics_scan"] = "/tf_static" if tf.has(base) and tf.has(frame) else "identity (laser is the base)"
+    slam = None
+    if poses_path is None and cfg.laser_slam:
+        valid_idx = np.flatnonzero(valid)
+        T_slam, slam = _slam_poses([scans[i] for i in valid_idx], T_world_base[valid_idx] @ T_base_laser, cfg,
+                                   summary, progress)
+        T_world_base[valid_idx] = T_slam @ invert(T_base_laser)
+        summary["poses"] = f"2D SLAM on the scans and {summary['poses']}"
+    idx = np.flatnonzero(valid)[::cfg.scan_stride]
     stamps = np.array([scans[i].stamp_ns for i in idx], np.int64)
     used = Trajectory(stamps, T_world_base[idx], trajectory.frame)
-    return [scans[i] for i in idx], T_world_base[idx] @ T_base_laser, used
+    return [scans[i] for i in idx], T_world_base[idx] @ T_base_laser, used, slam
 
 
 # --- outputs --------------------------------------------------------------------------------
@@ -227,9 +258,10 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
     builder = None
 
     if is_carmen_log(source):
-        scans, T_world_laser, trajectory = _carmen_observations(source, poses, cfg, summary)
+        scans, T_world_laser, trajectory, slam = _carmen_observations(source, poses, cfg, summary, progress)
         builder = _grid_from_scans(scans, T_world_laser, cfg, trajectory.frame, progress, summary)
         _write_outputs(out, builder, cfg, trajectory, True, summary)
+        _write_slam_outputs(out, slam)
     else:
         from datasets.bags import BagReader
 
@@ -240,10 +272,12 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
                 raise SlamError(f"no PointCloud2 or LaserScan topic in {source} "
                                 f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")
             if scan is not None:
-                scans, T_world_laser, trajectory = _bag_scan_observations(reader, scan, poses, cfg, summary, progress)
+                scans, T_world_laser, trajectory, slam = _bag_scan_observations(reader, scan, poses, cfg, summary,
+                                                                                progress)
                 builder = _grid_from_scans(scans, T_world_laser, cfg, trajectory.frame, progress, summary)
         if builder is not None:
             _write_outputs(out, builder, cfg, trajectory, True, summary)
+            _write_slam_outputs(out, slam)
         else:
             builder, trajectory, ran_odometry = _grid_from_lidar_bag(source, lidar, poses, cfg, out, progress, summary,
                                                                      ground_truth)
@@ -251,6 +285,13 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
     summary["wall_s"] = time.perf_counter() - wall0
     (out / "summary.json").write_text(to_json(summary) + "\n")
     return summary
+
+
+def _write_slam_outputs(out: Path, slam) -> None:
+    if slam is not None:
+        from slam.slam2d_pipeline import write_slam2d_outputs
+
+        write_slam2d_outputs(out, slam)
 
 
 def _grid_from_scans(scans: list[LaserScan2D], T_world_laser: np.ndarray, cfg: MapPipelineConfig, frame: str,

@@ -387,3 +387,15 @@ def optimise_pose_graph(graph: PoseGraph, config: PoseGraphConfig | None = None)
     if init_report:
         summary["shonan"] = init_report
     return PoseGraphResult(poses, start, inliers, summary)
+
+
+def refine_poses(graph: PoseGraph, poses: np.ndarray, robust: str = "none", kernel_width: float = 3.0,
+                 max_iterations: int = 20) -> tuple[np.ndarray, int]:
+    """Levenberg-Marquardt on `graph` (full-information cost, `robust` kernel on the loop edges)
+    from `poses` (N, d+1, d+1), the first vertex held there -> (optimised poses, iterations).
+    For a caller that keeps a good estimate between calls (an incremental SLAM front end)."""
+    factors = build_factor_graph(graph, False, robust, kernel_width)
+    add_anchor(factors, graph, poses)
+    config = PoseGraphConfig(max_iterations=max_iterations, relative_error_tol=1e-6, absolute_error_tol=1e-9)
+    values, iterations = _lm(factors, to_values(poses), config)
+    return from_values(values, len(poses), graph.dim), iterations

@@ -1,0 +1,76 @@
+"""2D SLAM over a list of laser scans with odometry, and its results files.
+
+`run_slam2d` feeds `Slam2d` scan by scan; `write_slam2d_outputs` writes `loop_closures.csv`
+(every verified candidate, accepted or rejected, with its figures) and `trajectory.png` (the
+SLAM trajectory over the odometry, accepted closures green, rejected red).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from datasets.records import LaserScan2D
+from slam.pose2d import from_matrix
+from slam.slam2d import Slam2d, Slam2dResult, scan_points
+from slam.slam2d_config import Slam2dConfig
+
+
+def run_slam2d(scans: list[LaserScan2D], T_odom_laser: np.ndarray, config: Slam2dConfig | None = None,
+               progress: Callable[[float, float], None] | None = None) -> Slam2dResult:
+    """SLAM over `scans` (N) with the odometry's laser poses T_odom_laser (N, 4, 4) at their stamps."""
+    cfg = config or Slam2dConfig()
+    slam = Slam2d(cfg)
+    odom = from_matrix(T_odom_laser)
+    cpu0, wall0 = time.process_time(), time.perf_counter()
+    for k, scan in enumerate(scans):  # the scans arrive one by one, as on a robot
+        slam.add_scan(scan_points(scan.ranges_m, scan.angles_rad, scan.valid_mask(), cfg), odom[k])
+        if progress is not None and k % 100 == 0:
+            progress(k, len(scans))
+    result = slam.finish()
+    result.summary["slam_cpu_s"] = time.process_time() - cpu0
+    result.summary["slam_wall_s"] = time.perf_counter() - wall0
+    if len(scans) > 1:
+        result.summary["log_duration_s"] = (scans[-1].stamp_ns - scans[0].stamp_ns) * 1e-9
+    return result
+
+
+def write_slam2d_outputs(out: Path, result: Slam2dResult) -> None:
+    """loop_closures.csv and trajectory.png into `out`."""
+    out = Path(out)
+    rows = ["old_keyframe,new_keyframe,old_scan,new_scan,status,reason,score,inlier_share,rms_m,dx_m,dy_m,dtheta_rad"]
+    for c in result.closures:
+        rows.append(f"{c.old},{c.new},{result.keyframe_scans[c.old]},{result.keyframe_scans[c.new]},{c.status},"
+                    f"{c.reason},{c.score:.4f},{c.inlier_share:.4f},{c.rms_m:.4f},"
+                    f"{c.measured_xyt[0]:.4f},{c.measured_xyt[1]:.4f},{c.measured_xyt[2]:.5f}")
+    (out / "loop_closures.csv").write_text("\n".join(rows) + "\n")
+    draw_closures(out / "trajectory.png", result)
+
+
+def draw_closures(path: Path, result: Slam2dResult, max_side_px: int = 1000) -> None:
+    import cv2
+
+    kf = result.keyframe_poses_xyt[:, :2]
+    xy = [result.poses_xyt[:, :2], result.odometry_xyt[:, :2]]
+    lo = np.min([a.min(axis=0) for a in xy], axis=0) - 1.0
+    hi = np.max([a.max(axis=0) for a in xy], axis=0) + 1.0
+    scale = (max_side_px - 40) / max(hi - lo)
+    w, h = (np.ceil((hi - lo) * scale) + 40).astype(int)
+    canvas = np.full((h, w, 3), 255, np.uint8)
+
+    def px(p):
+        return np.column_stack([20 + (p[:, 0] - lo[0]) * scale, 20 + (hi[1] - p[:, 1]) * scale]).round().astype(np.int32)
+
+    cv2.polylines(canvas, [px(xy[1]).reshape(-1, 1, 2)], False, (180, 180, 180), 1, cv2.LINE_AA)
+    for c in result.closures:  # one segment per closure
+        colour = {"accepted": (0, 160, 0), "rejected": (0, 0, 220)}.get(c.status, (0, 160, 220))
+        a, b = px(kf[[c.old, c.new]])
+        cv2.line(canvas, tuple(int(v) for v in a), tuple(int(v) for v in b), colour, 1, cv2.LINE_AA)
+    cv2.polylines(canvas, [px(xy[0]).reshape(-1, 1, 2)], False, (200, 80, 0), 2, cv2.LINE_AA)
+    for i, (label, colour) in enumerate([("SLAM", (200, 80, 0)), ("odometry", (150, 150, 150)),
+                                         ("closure accepted", (0, 160, 0)), ("closure rejected", (0, 0, 220))]):
+        cv2.putText(canvas, label, (10, 20 + 18 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
+    cv2.imwrite(str(path), canvas)

@@ -1,0 +1,178 @@
+"""2D SLAM (`slam.slam2d`): a simulated laser log with known truth, and slices of the Intel log.
+
+The simulated world is a ring corridor (outer walls 24 x 16 m around a 14 x 6 m block) with
+pillars and alcoves so that no stretch of corridor is featureless; the robot drives the ring one
+and a half times at 0.1 m per scan; its odometry drifts in heading (0.4 deg per metre) and
+scale (2 %). Scans are ray-cast exactly against the wall segments, with 1 cm range noise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from datasets.records import LaserScan2D
+from slam.pose2d import between, compose, to_matrix4
+from slam.slam2d_config import Slam2dConfig
+from slam.slam2d_eval import relation_error, relations, se2_alignment, trajectory_error
+from slam.slam2d_pipeline import run_slam2d
+from tests.conftest import require_file
+
+BEAMS = 181
+MAX_RANGE_M = 20.0
+
+
+def _box(x0, y0, x1, y1):
+    return [(x0, y0, x1, y0), (x1, y0, x1, y1), (x1, y1, x0, y1), (x0, y1, x0, y0)]
+
+
+def ring_world() -> np.ndarray:
+    """(S, 4) wall segments x0 y0 x1 y1 (m)."""
+    segments = _box(0, 0, 24, 16) + _box(5, 5, 19, 11)
+    for x, y in [(2.5, 0.6), (9, 0.5), (15.5, 0.7), (21.5, 0.5), (23.3, 8), (21, 15.4), (13, 15.5), (6.5, 15.3),
+                 (0.6, 9.5), (0.7, 4), (7, 4.6), (16, 11.4), (18.6, 8)]:
+        segments += _box(x - 0.3, y - 0.3, x + 0.3, y + 0.3)
+    return np.array(segments, np.float64)
+
+
+def ray_cast(segments: np.ndarray, pose_xyt: np.ndarray, angles_rad: np.ndarray) -> np.ndarray:
+    """(B,) range to the nearest segment along each beam, inf when none within MAX_RANGE_M."""
+    d = np.stack([np.cos(pose_xyt[2] + angles_rad), np.sin(pose_xyt[2] + angles_rad)], axis=1)   # (B, 2)
+    p, q = segments[:, :2], segments[:, 2:] - segments[:, :2]                                      # (S, 2)
+    denom = d[:, None, 0] * q[None, :, 1] - d[:, None, 1] * q[None, :, 0]                         # (B, S)
+    w = p - pose_xyt[:2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (w[None, :, 0] * q[None, :, 1] - w[None, :, 1] * q[None, :, 0]) / denom
+        u = (w[None, :, 0] * d[:, None, 1] - w[None, :, 1] * d[:, None, 0]) / denom
+    hit = (np.abs(denom) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
+    r = np.where(hit, t, np.inf).min(axis=1)
+    return np.where(r <= MAX_RANGE_M, r, np.inf)
+
+
+def ring_path(step_m: float = 0.1, laps: float = 1.5, turn_step_rad: float = np.radians(10)) -> np.ndarray:
+    """(N, 3) poses along the corridor centre line (2.5 m from the walls), counter-clockwise,
+    turning on the spot at the corners in `turn_step_rad` steps."""
+    corners = np.array([[2.5, 2.5], [21.5, 2.5], [21.5, 13.5], [2.5, 13.5]])
+    poses, travelled, total = [], 0.0, laps * 2 * (19.0 + 11.0)
+    leg = 0
+    while travelled < total:  # one leg (a handful) per iteration
+        a, b = corners[leg % 4], corners[(leg + 1) % 4]
+        yaw = np.arctan2(*(b - a)[::-1])
+        n = int(round(np.linalg.norm(b - a) / step_m))
+        f = np.arange(n) / n
+        poses.append(np.column_stack([a + f[:, None] * (b - a), np.full(n, yaw)]))
+        turns = yaw + turn_step_rad * np.arange(1, int(round(np.pi / 2 / turn_step_rad)))
+        poses.append(np.column_stack([np.tile(b, (len(turns), 1)), turns]))
+        travelled += np.linalg.norm(b - a)
+        leg += 1
+    path = np.vstack(poses)
+    path[:, 2] = np.arctan2(np.sin(path[:, 2]), np.cos(path[:, 2]))
+    return path
+
+
+def simulated_log(seed: int = 0):
+    """(scans, true poses (N, 3), odometry poses (N, 3))."""
+    rng = np.random.default_rng(seed)
+    truth = ring_path()
+    segments = ring_world()
+    angles = np.linspace(-np.pi / 2, np.pi / 2, BEAMS)
+    scans = []
+    for k, pose in enumerate(truth):  # one vectorised ray cast per scan
+        r = ray_cast(segments, pose, angles)
+        r = r + rng.normal(0, 0.01, r.shape)
+        scans.append(LaserScan2D(int(k * 2e8), -np.pi / 2, np.pi / (BEAMS - 1), r, 0.01, MAX_RANGE_M))
+    steps = between(truth[:-1], truth[1:])
+    dist = np.linalg.norm(steps[:, :2], axis=1)
+    noisy = steps.copy()
+    noisy[:, :2] *= 1.02
+    noisy[:, 2] += np.radians(0.4) * dist + rng.normal(0, np.radians(0.1), len(dist))
+    noisy[:, :2] += rng.normal(0, 0.005, (len(dist), 2))
+    odom = [truth[0]]
+    for step in noisy:  # composing the odometry chain, one step per scan
+        odom.append(compose(odom[-1], step))
+    return scans, truth, np.array(odom)
+
+
+@pytest.fixture(scope="module")
+def ring_runs():
+    scans, truth, odom = simulated_log()
+    with_loops = run_slam2d(scans, to_matrix4(odom), Slam2dConfig())
+    without = run_slam2d(scans, to_matrix4(odom), Slam2dConfig(loop_closure=False))
+    return truth, odom, with_loops, without
+
+
+def _end_error_m(est_xyt, truth_xyt):
+    """End-point error after aligning the first pose (the start is where it was)."""
+    start = compose(truth_xyt[0], between(est_xyt[0], est_xyt[-1]))
+    return float(np.hypot(*(start[:2] - truth_xyt[-1, :2])))
+
+
+def test_loop_closure_brings_the_end_point_error_below_a_tenth_of_the_odometrys(ring_runs):
+    truth, odom, with_loops, without = ring_runs
+    odom_end = _end_error_m(odom, truth)
+    slam_end = _end_error_m(with_loops.poses_xyt, truth)
+    assert odom_end > 2.0   # the odometry drifts metres over the 90 m
+    assert slam_end < 0.1 * odom_end
+    assert slam_end < 0.10
+    assert with_loops.summary["loop_closures_accepted"] >= 5
+
+
+def test_loop_closure_beats_the_front_end_alone_on_trajectory_error(ring_runs):
+    truth, odom, with_loops, without = ring_runs
+    ate_loops = trajectory_error(with_loops.poses_xyt, truth)["ate_rmse_m"]
+    ate_front = trajectory_error(without.poses_xyt, truth)["ate_rmse_m"]
+    ate_odom = trajectory_error(odom, truth)["ate_rmse_m"]
+    assert ate_loops < 0.05
+    assert ate_loops < ate_front < ate_odom
+
+
+def test_no_false_loop_closure_is_accepted_in_the_ring(ring_runs):
+    truth, _, with_loops, _ = ring_runs
+    kf = with_loops.keyframe_scans
+    for c in with_loops.closures:
+        if c.status != "accepted":
+            continue
+        true_rel = between(truth[kf[c.old]], truth[kf[c.new]])
+        assert np.hypot(*(true_rel[:2] - c.measured_xyt[:2])) < 0.1
+
+
+def test_relation_error_on_the_ring_is_centimetres(ring_runs):
+    truth, _, with_loops, _ = ring_runs
+    stamps = np.arange(len(truth)) * 200_000_000
+    i, j = relations(truth, stamps, window_s=10.0, near_m=1.0)
+    err = relation_error(with_loops.poses_xyt, truth, i, j)
+    assert err["trans_mean_m"] < 0.02
+
+
+def test_se2_alignment_recovers_a_known_motion():
+    rng = np.random.default_rng(1)
+    ref = np.column_stack([rng.uniform(-5, 5, (50, 2)), rng.uniform(-3, 3, 50)])
+    A = np.array([1.5, -2.0, 0.7])
+    est = compose(between(A, np.zeros(3)), ref)      # est = A^-1 * ref
+    np.testing.assert_allclose(se2_alignment(est, ref), A, atol=1e-9)
+    assert trajectory_error(est, ref)["ate_rmse_m"] < 1e-9
+
+
+def test_a_bad_setting_is_refused_with_its_name():
+    with pytest.raises(ValueError, match="slam2d.loop_min_score must be in"):
+        Slam2dConfig(loop_min_score=1.5)
+    with pytest.raises(ValueError, match="slam2d.robust_loops must be one of huber, cauchy, none"):
+        Slam2dConfig(robust_loops="tukey")
+
+
+# --- real data: the first minutes of Intel ------------------------------------------------------
+INTEL_MINUTES = 8.0
+
+
+@pytest.fixture(scope="module")
+def intel_slice(shared_data):
+    from datasets.carmen import read_carmen, reference_for_scans
+    from slam.pose2d import from_matrix
+
+    log = read_carmen(require_file(shared_data / "carmen" / "intel.clf.bz2"))
+    stamps = log.scan_stamps_ns
+    n = int(np.searchsorted(stamps, stamps[0] + INTEL_MINUTES * 60e9))
+    result = run_slam2d(log.scans[:n], log.scan_laser_poses.poses[:n])
+    idx, ref = reference_for_scans(log, require_file(shared_data / "carmen" / "intel-corrected.log.gz"))
+    keep = idx < n
+    return result, idx[keep], from_matrix(ref.poses[keep]), ref.stamps_ns[keep], from_matrix(log.scan_laser_poses.poses)
