@@ -58,13 +58,19 @@ def odometry(
 @map_app.command()
 @guarded("orchard-map")
 def build(
-    source: Path = typer.Argument(..., help="Bag (3D LiDAR or LaserScan) or CARMEN log."),
+    sources: list[Path] = typer.Argument(..., help="Bag (3D LiDAR or LaserScan) or CARMEN log; several 3D bags "
+                                         "of one site: one graph, one map."),
     output: Optional[Path] = OutputOpt,
     config: Optional[Path] = ConfigOpt,
     poses: Optional[Path] = typer.Option(None, "--poses", help="TUM file (base frame) or corrected CARMEN log: no odometry runs."),
     lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="PointCloud2 topic (auto when one)."),
     scan_topic: Optional[str] = typer.Option(None, "--scan-topic", help="LaserScan topic (auto when one)."),
-    ground_truth: Optional[Path] = typer.Option(None, "--ground-truth", help="TUM file of the base frame: the odometry reports ATE/RPE."),
+    ground_truth: Optional[list[Path]] = typer.Option(None, "--ground-truth", help="TUM file of the base frame: the "
+                                                      "odometry reports ATE/RPE (once per bag with several)."),
+    loop_closure: Optional[bool] = typer.Option(None, "--loop-closure/--no-loop-closure", help="Loop closure after "
+                                                "the odometry (default: on for 3D runs of 40 m or more, and for several bags)."),
+    prior_map: Optional[Path] = typer.Option(None, "--prior-map", help="Results folder of an earlier orchard-map run: "
+                                             "its bag joins the graph as the first session."),
     dump_config: bool = DumpConfigOpt,
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,
@@ -73,16 +79,34 @@ def build(
     from slam.map_pipeline import MapPipelineConfig, build_map
 
     cfg = load_config(MapPipelineConfig, config)
+    if loop_closure is not None:
+        cfg.loop_closure.enabled = loop_closure
+        cfg.loop_closure.min_run_length_m = 0.0 if loop_closure else cfg.loop_closure.min_run_length_m
     if dump_config:
         dump_config_and_exit(cfg)
+    sources = list(sources)
+    if prior_map is not None:
+        from slam.map_sessions import prior_map_bag
+
+        sources.insert(0, prior_map_bag(prior_map))
+    ground_truth = list(ground_truth or [])
     out = results_dir("orchard-map", output)
-    with progress_bar(f"mapping {source.name}") as update:
-        summary = build_map(source, out, cfg, poses=poses, progress=update, lidar_topic=lidar_topic,
-                            scan_topic=scan_topic, ground_truth=ground_truth)
+    name = " + ".join(s.name for s in sources)
+    with progress_bar(f"mapping {name}") as update:
+        if len(sources) > 1:
+            from slam.map_sessions import build_session_map
+
+            if prior_map is not None and ground_truth:
+                ground_truth.insert(0, None)
+            summary = build_session_map(sources, out, cfg, progress=update, lidar_topic=lidar_topic,
+                                        ground_truths=ground_truth)
+        else:
+            summary = build_map(sources[0], out, cfg, poses=poses, progress=update, lidar_topic=lidar_topic,
+                                scan_topic=scan_topic, ground_truth=ground_truth[0] if ground_truth else None)
     if json_out:
         write_results(None, summary, as_json=True)
     else:
-        print_summary(f"orchard-map {source.name} -> {out}", summary)
+        print_summary(f"orchard-map {name} -> {out}", summary)
         if "odometry" in summary:
             print_summary("odometry", summary["odometry"])
 

@@ -26,6 +26,7 @@ from mapping.builder import MapBuilder
 from mapping.config import MappingConfig
 from slam.config import OdometryConfig
 from slam.errors import SlamError
+from slam.loop_closure import LoopClosureConfig
 from slam.slam2d_config import Slam2dConfig
 
 CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
@@ -37,6 +38,7 @@ class MapPipelineConfig:
 
     mapping: MappingConfig = field(default_factory=MappingConfig)
     odometry: OdometryConfig = field(default_factory=OdometryConfig)
+    loop_closure: LoopClosureConfig = field(default_factory=LoopClosureConfig)  # 3D bags after odometry
     scan_stride: int = 1            # use every n-th scan for the grid
     max_pose_gap_s: float = 0.5     # a scan further than this from any pose is skipped
     map_voxel_m: float = 0.1        # voxel of the 3D map written when poses are given
@@ -307,8 +309,9 @@ def _grid_from_scans(scans: list[LaserScan2D], T_world_laser: np.ndarray, cfg: M
 
 
 def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig, out: Path, progress,
-                         summary: dict, ground_truth=None):
-    """Odometry (unless poses are given), then a second pass over the scans into the grid."""
+                         summary: dict, ground_truth=None, builder: MapBuilder | None = None):
+    """Odometry (unless poses are given) and loop closure when the run is long, then a second pass
+    over the scans into the grid (into `builder` when given: several sessions, one map)."""
     from datasets.bags import BagReader
     from slam.extrinsics import resolve
 
@@ -323,11 +326,17 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
         summary["odometry"] = {k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))}
         trajectory, base = result.trajectory, result.base_frame
         summary["poses"] = f"odometry ({result.mode})"
+        from slam.loop_pipeline import Session, close_session_loops, should_close_loops
+
+        if should_close_loops(cfg.loop_closure, [trajectory]):
+            trajectory = close_session_loops([Session(source, lidar, trajectory, base, ground_truth)], cfg.loop_closure,
+                                             cfg.odometry, out, summary)[0]
+            summary["poses"] = f"odometry ({result.mode}) + loop closure"
     else:
         trajectory = _read_poses(Path(poses))
         base = cfg.odometry.base_frame
         summary["poses"] = str(poses)
-    builder = MapBuilder(cfg.mapping, trajectory.frame)  # the map is in the frame of its poses
+    builder = builder or MapBuilder(cfg.mapping, trajectory.frame)  # the map is in the frame of its poses
     map_points, used_stamps, used_poses = [], [], []
     t_grid = 0.0
     with BagReader(source) as reader:
