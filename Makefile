@@ -1,7 +1,8 @@
 # Two entry points: `make demo` (the main job on the built-in simulated orchard) and `make test`.
 # Both set up everything on a fresh machine: the system library Open3D needs, a private virtual
 # environment in .venv (our top-level package names, `datasets` above all, clash with other
-# projects in a shared environment), and the package with its test extra.
+# projects in a shared environment), and the package with its test extra; then the planner's numba kernels are
+# compiled into their disk cache, so that a user's first command does not spend seconds compiling.
 VENV    := .venv
 PY      := $(VENV)/bin/python
 BIN     := $(VENV)/bin
@@ -22,6 +23,7 @@ $(STAMP): pyproject.toml
 	@[ -x $(PY) ] || python3 -m venv $(VENV)
 	@$(PY) -m pip install -q --disable-pip-version-check --upgrade pip
 	@$(PY) -m pip install -q --disable-pip-version-check -e '.[test]'
+	@$(PY) -m navigation.planners.precompile >/dev/null
 	@touch $(STAMP)
 
 # The main job on the built-in default data: simulate the default orchard-rows run once (cached),

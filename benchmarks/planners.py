@@ -1,5 +1,9 @@
-"""The paper's planner comparison: Dijkstra, A* and both readings of the improved A* on a maze grid and
-orchard grids (time, length, nodes), the full default plan across 1000 x 1000-cell orchard and open maps
+"""The paper's planner comparison: Dijkstra, A*, the improved A* (default: the printed weight floored at 1)
+and both literal readings of its weight on a maze grid and orchard grids (time, length, nodes); the
+orchard suite (1540 x 480-cell maps from the simulator's ground truth and synthetic tree rows, several
+worlds, seeds and start/goal pairs, the default plan settings: target improved/A* nodes <= 0.85x with
+the path within 5 % of the optimum); the first plan of a fresh process with and without the
+install-time compiled kernels; the full default plan across 1000 x 1000-cell orchard and open maps
 (target 0.5 s), and PyPI python-motion-planning's A* as a peer on the small maze and the 1000 x 1000
 orchard (in its own venv ~/.cache/orchard-slam/venvs/pmp, created when missing).
 
@@ -10,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -24,7 +29,7 @@ from navigation.costmaps import costmap_from_grid
 from navigation.planners import plan_path, traversable
 from navigation.synthetic_maps import maze_grid, orchard_grid
 
-NAMES = ["dijkstra", "astar", "improved-astar-printed", "improved-astar-text"]
+NAMES = ["dijkstra", "astar", "improved-astar", "improved-astar-printed", "improved-astar-text"]
 REPEATS = 5  # the 1000 x 1000 plans report the median (and the slowest) of this many runs
 VENV = Path(os.environ.get("ORCHARD_CACHE", Path.home() / ".cache" / "orchard-slam")) / "venvs" / "pmp"
 
@@ -64,12 +69,118 @@ def compare(label, costmap, start, goal, raw=True):
     return rows
 
 
+FIRST = r"""
+import json, time
+c0 = time.process_time()
+import numpy as np
+from datasets.numba_cache import cache_counts
+from datasets.records import OccupancyGrid
+from navigation.costmaps import costmap_from_grid
+from navigation.planners import plan_path
+from navigation.planners.grid_search import _search
+cm = costmap_from_grid(OccupancyGrid(np.zeros((200, 200), np.int8), 0.05))
+c1 = time.process_time()
+plan_path(cm, (1.0, 1.0), (9.0, 9.0))
+c2 = time.process_time()
+plan_path(cm, (1.0, 9.0), (9.0, 1.0))
+c3 = time.process_time()
+loaded, compiled = cache_counts(_search)
+print(json.dumps({"import_s": c1 - c0, "first_s": c2 - c1, "second_s": c3 - c2, "loaded": loaded, "compiled": compiled}))
+"""
+
+
+def first_call() -> None:
+    """The first plan of fresh processes on an empty numba cache: without the install-time step (what
+    a user's first `orchard-plan` paid), then after `python -m navigation.planners.precompile`, and the
+    process after that. CPU time of each child (the machine is shared)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        def child(cache, *args):
+            env = {**os.environ, "NUMBA_CACHE_DIR": str(Path(tmp) / cache)}
+            out = subprocess.run([sys.executable, *args], env=env, capture_output=True, text=True, check=True)
+            return out.stdout.strip().splitlines()[-1]
+
+        runs = [("no install-time step", json.loads(child("cold", "-c", FIRST)))]
+        c0 = resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime
+        report = child("installed", "-m", "navigation.planners.precompile")
+        print(f"install-time step (make setup: python -m navigation.planners.precompile): {report}, "
+              f"{resource.getrusage(resource.RUSAGE_CHILDREN).ru_utime - c0:.2f} s CPU")
+        runs += [(label, json.loads(child("installed", "-c", FIRST))) for label in ("first after install", "next process")]
+    for label, r in runs:
+        print(f"fresh process, {label:20s}: first plan {r['first_s']:.3f} s CPU, second plan {r['second_s']:.3f} s CPU "
+              f"(kernel signatures loaded {r['loaded']}, compiled {r['compiled']}; imports {r['import_s']:.2f} s)")
+    base, first, nxt = (r["first_s"] for _, r in runs)
+    print(f"first plan after install / next process's first plan: {first / nxt:.2f} (was {base / nxt:.2f} "
+          f"without the install-time step)")
+
+
+SUITE_NAMES = ["dijkstra", "astar", "improved-astar", "improved-astar-printed", "improved-astar-text"]
+SIM_WORLDS = [(3, 61.0, 6.0), (4, 65.0, 4.0), (2, 57.0, 8.0)]  # rows, row length, headland: 1540 x 480 cells
+SYNTH_TREES = [(2.0, 0.25), (2.5, 0.3), (1.5, 0.2)]  # tree spacing, trunk radius (m) of orchard_grid 77 x 24 m
+
+
+def suite_maps():
+    """(label, grid, lane centre ys, x range of the rows, fixed start, fixed goal) of each orchard map."""
+    from datasets.sim.config import GtMapConfig, WorldConfig
+    from datasets.sim.gt_map import ground_truth_map
+    from datasets.sim.world import World
+
+    for rows, length_m, headland_m in SIM_WORLDS:
+        for seed in range(3):
+            world = World(WorldConfig(rows=rows, row_length_m=length_m, headland_m=headland_m), seed=seed)
+            lanes = [-2.0 + 4.0 * i for i in range(rows + 1)]
+            yield (f"sim {rows} rows seed {seed}", ground_truth_map(world, GtMapConfig()), lanes, (0.0, length_m),
+                   (2.0, 2.0), (40.0, 10.0))
+    for seed, (spacing_m, trunk_m) in enumerate(SYNTH_TREES):
+        grid = orchard_grid(77.0, 24.0, tree_spacing_m=spacing_m, trunk_radius_m=trunk_m, seed=seed)
+        yield (f"synthetic trees {spacing_m} m", grid, [2.0 + 4.0 * i for i in range(6)], (5.0, 72.0),
+               (7.0, 2.0), (45.0, 10.0))
+
+
+def suite_pairs(costmap, passable, lanes, x_range, fixed, rng, n_random=4):
+    """The fixed pair and `n_random` start/goal pairs in different lanes, at least 15 m apart along x."""
+    pairs = [fixed]
+    while len(pairs) < n_random + 1:
+        a, b = rng.choice(len(lanes), 2, replace=False)
+        s = (rng.uniform(*x_range), lanes[a] + rng.uniform(-0.3, 0.3))
+        g = (rng.uniform(*x_range), lanes[b] + rng.uniform(-0.3, 0.3))
+        rs, rg = costmap.world_to_grid(np.array(s)), costmap.world_to_grid(np.array(g))
+        if abs(s[0] - g[0]) >= 15.0 and passable[rs[0], rs[1]] and passable[rg[0], rg[1]]:
+            pairs.append((s, g))
+    return pairs
+
+
+def orchard_suite() -> None:
+    """Every planner with the default settings (what orchard-plan runs) on each map and pair; nodes
+    against A*'s, the searched cost against Dijkstra's (the optimum), final length against Dijkstra's."""
+    cfg = PlannerConfig()
+    rng = np.random.default_rng(7)
+    nodes, cost, length = ({n: [] for n in SUITE_NAMES[2:]} for _ in range(3))
+    for label, grid, lanes, x_range, *fixed in suite_maps():
+        costmap = costmap_from_grid(grid)
+        passable = traversable(costmap, cfg.allow_unknown, cfg.clearance_margin_m)
+        for start, goal in suite_pairs(costmap, passable, lanes, x_range, tuple(fixed), rng):
+            plans = {n: plan_path(costmap, start, goal, cfg, n) for n in SUITE_NAMES}
+            a, d = plans["astar"], plans["dijkstra"]
+            line = f"{label:24s} ({start[0]:5.1f}, {start[1]:5.1f}) -> ({goal[0]:5.1f}, {goal[1]:5.1f}) A* {a.nodes_expanded:7d}"
+            for n in SUITE_NAMES[2:]:
+                p = plans[n]
+                nodes[n].append(p.nodes_expanded / a.nodes_expanded)
+                cost[n].append(p.cost_m / d.cost_m)
+                length[n].append(p.length_m / d.length_m)
+                line += f" | {n.replace('improved-astar', 'imp')} {nodes[n][-1]:.2f}x cost {cost[n][-1]:.3f} len {length[n][-1]:.3f}"
+            print(line, flush=True)
+    print(f"orchard suite, {len(nodes['improved-astar'])} plans on 1540 x 480-cell maps (target: improved-astar nodes/A* "
+          f"<= 0.85x, path within 5 % of the optimum):")
+    for n in SUITE_NAMES[2:]:
+        r, c, L = np.array(nodes[n]), np.array(cost[n]), np.array(length[n])
+        print(f"  {n:24s} nodes/A* geometric mean {np.exp(np.log(r).mean()):.3f}, median {np.median(r):.3f}, max {r.max():.3f}; "
+              f"cost/optimum mean {c.mean():.4f}, max {c.max():.4f}, within 5 % {(c <= 1.05).sum()}/{c.size}; "
+              f"final length/Dijkstra's mean {L.mean():.4f}, max {L.max():.4f}, within 5 % {(L <= 1.05).sum()}/{L.size}")
+
+
+
 def main() -> None:
-    c0 = time.perf_counter()
-    plan_path(costmap_from_grid(maze_grid(4, seed=0), CostmapConfig(resolution_m=0.25)), (1.5, 1.5), (7.0, 7.0),
-              PlannerConfig(clearance_margin_m=0.0))
-    print(f"first plan of the process (loads the compiled search kernel, compiles it when not cached): "
-          f"{time.perf_counter() - c0:.2f} s")
+    first_call()
     print("paper (MATLAB grid): A* 10.5 s 44.32 m 427 nodes; improved 4.3 s 38.79 m 374 nodes; Dijkstra 18.7 s 38.79 m 684 nodes")
     maze = costmap_from_grid(maze_grid(40, seed=1), CostmapConfig(resolution_m=0.25))
     rows = compare("maze 322x322", maze, (1.5, 1.5), (79.0, 79.0))
@@ -89,6 +200,7 @@ def main() -> None:
     start = (x0 + 3.5, y0 + 3.5)
     goal = (x0 + w * sim_map.resolution_m - 3.5, y0 + h * sim_map.resolution_m - 3.5)
     compare(f"sim orchard-rows {h}x{w}", sim_cm, start, goal)
+    orchard_suite()
     print(f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores: wall times below are also given as CPU time)")
     raw = PlannerConfig(cost_penalty=0.0, clearance_margin_m=0.0, shortcut=False, smooth=False)
     full = {}

@@ -9,6 +9,7 @@ from navigation.costmap import INSCRIBED
 from navigation.costmaps import costmap_from_grid
 from navigation.errors import GoalOccupied, GoalOutsideMap, NoPathFound, StartOccupied, StartOutsideMap, UnknownPlanner
 from navigation.planners import GlobalPlanner, plan_path
+from navigation.planners.heuristics import weight_floored, weight_printed
 from navigation.planners.postprocess import densify
 from navigation.synthetic_maps import maze_grid, orchard_grid
 
@@ -24,6 +25,7 @@ def test_the_grid_path_length_equals_the_octile_optimum_on_an_open_grid(name):
     cm = open_costmap()
     plan = plan_path(cm, (0.55, 0.55), (4.55, 2.55), RAW, name)  # 40 x 20 cells
     assert plan.raw_length_m == pytest.approx(0.1 * (20 * math.sqrt(2) + 20), rel=1e-9)
+    assert plan.cost_m == pytest.approx(plan.raw_length_m, rel=1e-9)  # no cost penalty: cost is length
 
 
 def test_a_star_finds_the_dijkstra_optimum_on_a_maze_and_expands_fewer_nodes():
@@ -43,15 +45,44 @@ def test_both_readings_of_the_adaptive_weight_stay_within_their_1_5_bound_of_the
     assert imp.raw_length_m <= 1.05 * dij.raw_length_m  # measured: within 1 % on this maze
 
 
-def test_the_default_improved_planner_is_the_printed_reading_and_expands_fewer_nodes_than_a_star_on_a_large_maze():
+def test_the_default_improved_planner_floors_the_printed_weight_at_one():
+    x = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
+    assert weight_floored(x) == pytest.approx([1.5, weight_printed(0.25), 1.0, 1.0, 1.0])
+    assert weight_printed(0.25) == pytest.approx(0.5 + math.cos(math.pi / 8) ** 2)
+
+
+def test_the_default_improved_planner_expands_fewer_nodes_than_a_star_and_the_printed_reading_on_a_large_maze():
     cm = costmap_from_grid(maze_grid(40, seed=1), CostmapConfig(resolution_m=0.25))
     start, goal = (1.5, 1.5), (79.0, 79.0)
     ast = plan_path(cm, start, goal, RAW, "astar")
     imp = plan_path(cm, start, goal, RAW, "improved-astar")
     printed = plan_path(cm, start, goal, RAW, "improved-astar-printed")
-    assert imp.nodes_expanded == printed.nodes_expanded
-    assert imp.nodes_expanded < ast.nodes_expanded
-    assert imp.raw_length_m <= 1.05 * ast.raw_length_m
+    assert imp.nodes_expanded < 0.8 * ast.nodes_expanded  # measured 0.73x (printed 0.86x)
+    assert imp.nodes_expanded < printed.nodes_expanded
+    assert imp.raw_length_m <= 1.05 * ast.raw_length_m  # measured 0.9 % longer
+
+
+@pytest.fixture(scope="module")
+def sim_orchard_costmap():
+    """A 1540 x 480-cell ground-truth map of a simulated 3-row orchard (61 m rows, 6 m headlands)."""
+    from datasets.sim.config import GtMapConfig, WorldConfig
+    from datasets.sim.gt_map import ground_truth_map
+    from datasets.sim.world import World
+
+    grid = ground_truth_map(World(WorldConfig(rows=3, row_length_m=61.0, headland_m=6.0), seed=0), GtMapConfig())
+    assert grid.shape == (480, 1540)
+    return costmap_from_grid(grid)
+
+
+def test_across_orchard_lanes_the_improved_planner_expands_at_most_0_85x_a_stars_nodes_within_5_percent_of_the_optimum(
+        sim_orchard_costmap):
+    cm = sim_orchard_costmap
+    plans = {n: plan_path(cm, (2.0, 2.0), (40.0, 10.0), name=n) for n in ("dijkstra", "astar", "improved-astar")}
+    imp, ast, dij = plans["improved-astar"], plans["astar"], plans["dijkstra"]
+    assert imp.nodes_expanded <= 0.85 * ast.nodes_expanded  # measured 0.39x (the printed reading 0.96x)
+    assert imp.cost_m <= 1.05 * dij.cost_m  # measured 0.4 % above the optimum
+    assert imp.length_m <= 1.05 * dij.length_m
+    assert ast.cost_m == pytest.approx(dij.cost_m, rel=1e-9)
 
 
 def test_shortcut_and_smoothing_never_enter_inscribed_cells_and_shorten_the_path():

@@ -1,11 +1,12 @@
 """Global planners behind one interface, chosen by name (`GlobalPlanner(config).plan(costmap, start, goal)`).
 
 Names: `dijkstra`, `astar` (8-connected, Euclidean g and h), `improved-astar-printed` and
-`improved-astar-text` (the two readings of the paper's adaptive weight, see heuristics.py), and
-`improved-astar`, the better reading as measured by benchmarks/planners.py: the printed one. It
-expands fewer nodes than the text's reading on every grid measured, and fewer than A* (with
-tie-breaking) on mazes (0.75-0.86x), the simulator's orchard map (0.61x) and an open map (0.78x),
-within 2 % of the optimal length; on dense synthetic tree grids it expands more than A*.
+`improved-astar-text` (the two literal readings of the paper's adaptive weight, see heuristics.py),
+and `improved-astar`, the default: the printed reading floored at A*'s weight of 1, as measured by
+benchmarks/planners.py. On 60 plans across 1540 x 480-cell orchard maps (simulator ground truth and
+synthetic tree rows) it expands 0.33x A*'s nodes (geometric mean; the printed reading 0.88x, the
+text's 2.26x), path cost 0.9 % above the optimum on average; 0.30-0.73x on the mazes, the open map
+and the simulator's orchard, where the printed reading took 0.61-10.7x.
 """
 
 from __future__ import annotations
@@ -24,14 +25,15 @@ from navigation.planners.grid_search import grid_search
 from navigation.planners.heuristics import weighted_heuristic
 from navigation.planners.postprocess import densify, segment_table, shortcut, smooth
 
-DEFAULT_READING = "improved-astar-printed"
+DEFAULT_READING = "improved-astar-floored"
 SEARCH_KIND = {"dijkstra": "dijkstra", "astar": "astar", "improved-astar": DEFAULT_READING,
                "improved-astar-printed": "improved-astar-printed", "improved-astar-text": "improved-astar-text"}
 
 
 @dataclass(frozen=True)
 class Plan:
-    """path_xy : (N, 2) metres in the costmap's frame.  yaw_rad : (N,).  cells : (K, 2) the raw grid path."""
+    """path_xy : (N, 2) metres in the costmap's frame.  yaw_rad : (N,).  cells : (K, 2) the raw grid path.
+    cost_m : what the search minimised along `cells`: step lengths (m) times the step-cost factor."""
 
     planner: str
     path_xy: np.ndarray
@@ -40,6 +42,7 @@ class Plan:
     nodes_expanded: int
     length_m: float
     raw_length_m: float
+    cost_m: float
     time_s: float
     min_clearance_m: float
     smoothness_rad: float
@@ -48,7 +51,7 @@ class Plan:
 
     def summary(self) -> dict:
         return {"planner": self.planner, "nodes_expanded": self.nodes_expanded, "length_m": self.length_m,
-                "raw_length_m": self.raw_length_m, "time_s": self.time_s, "min_clearance_m": self.min_clearance_m,
+                "raw_length_m": self.raw_length_m, "cost_m": self.cost_m, "time_s": self.time_s, "min_clearance_m": self.min_clearance_m,
                 "smoothness_rad": self.smoothness_rad, "n_poses": int(self.path_xy.shape[0])}
 
 
@@ -102,7 +105,7 @@ class GlobalPlanner:
         return Plan(
             planner=self.name, path_xy=path, yaw_rad=path_metrics.headings_rad(path, goal_yaw_rad),
             cells=result.cells, nodes_expanded=result.nodes_expanded, length_m=path_metrics.length_m(path),
-            raw_length_m=path_metrics.length_m(raw), time_s=elapsed,
+            raw_length_m=path_metrics.length_m(raw), cost_m=result.cost_cells * costmap.resolution_m, time_s=elapsed,
             min_clearance_m=path_metrics.min_clearance_m(costmap, path),
             smoothness_rad=path_metrics.smoothness_rad(path),
             start_cell=(int(start[0]), int(start[1])), goal_cell=(int(goal[0]), int(goal[1])))

@@ -6,7 +6,8 @@ tie-break that keeps A* from flooding plateaus of equal f (see TIE); equal keys 
 smaller flat index, so the expansion order is fully determined.
 
 The loop is compiled with numba (a plain-Python heap loop costs about 0.5 us per node, 0.7 s for a
-corner-to-corner plan across 1000 x 1000 cells); the compiled kernel is cached next to this file.
+corner-to-corner plan across 1000 x 1000 cells); the compiled kernel is cached on disk (datasets/numba_cache.py) and built at install time
+(navigation/planners/precompile.py, run by `make setup`).
 The open list is numba's heapq on a list of (key, node) tuples with lazy deletion: a node is pushed
 again when its g improves and stale entries are skipped when popped. (A hand-written heap on two
 numpy arrays measured 3x slower.)
@@ -19,7 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from datasets.numba_cache import njit
 
 SQRT2 = math.sqrt(2.0)
 # Ties in f go to the deeper node: f is keyed as g (1 - 1e-9) + w h, an order change far below
@@ -37,7 +38,7 @@ class SearchResult:
     nodes_expanded: int
 
 
-@njit(cache=True)
+@njit
 def _search(free, hw, factor, use_hw, use_factor, start, goal, width, tie):
     """free : (n,) bool flat row-major grid of `width` columns.  hw, factor : (n,) float64 (read
     only when use_*). Returns (parent (n,) int64, g (n,) float64, expanded, found)."""
@@ -78,7 +79,7 @@ def _search(free, hw, factor, use_hw, use_factor, start, goal, width, tie):
     return parent, g, expanded, found
 
 
-@njit(cache=True)
+@njit
 def _chain(parent, goal):
     """The flat nodes from the start to goal, following parent links."""
     count = 1

@@ -5,6 +5,14 @@ d the Euclidean distance from the start to the node and D the start-goal distanc
 [0, 1]. The printed formula and the text disagree (PAPER.md); both are here:
   printed: w = sin^2(pi/2 (1 - x)) + 1/2   (1.5 at the start, 0.5 at the goal)
   text:    w = sin^2(pi/2 x) + 1/2         (0.5 at the start, 1.5 at the goal)
+  floored: w = max(printed, 1)             (the printed curve down to 1 at x = 1/2, then A*'s 1)
+
+Why the floor: where w < 1, f = g + w h underestimates more than A*'s, and every node with
+g + w h below the path cost is expanded. When the path must detour (orchard lanes: the goal lies
+beyond a row, the path is much longer than D), that set covers whole lanes, and every node farther
+than D from the start has w = 1/2. The printed reading then floods the goal's side of the map
+(10.7x A*'s nodes on the 1000 x 1000 tree grid; 0.88x on 1540 x 480 orchard maps against the
+floored 0.33x, paths as close to the optimum). The shape above 1 is the paper's.
 """
 
 from __future__ import annotations
@@ -20,7 +28,12 @@ def weight_text(x: np.ndarray) -> np.ndarray:
     return np.sin(0.5 * np.pi * x) ** 2 + 0.5
 
 
-WEIGHTS = {"astar": None, "improved-astar-printed": weight_printed, "improved-astar-text": weight_text}
+def weight_floored(x: np.ndarray) -> np.ndarray:
+    return np.maximum(weight_printed(x), 1.0)
+
+
+WEIGHTS = {"astar": None, "improved-astar-printed": weight_printed, "improved-astar-text": weight_text,
+           "improved-astar-floored": weight_floored}
 
 
 def weighted_heuristic(shape: tuple[int, int], start_rc, goal_rc, kind: str) -> np.ndarray | None:
