@@ -92,7 +92,7 @@ def test_frame_folder_without_calibration_uses_the_poses_as_they_are(tmp_path):
     dtype = np.dtype([("x", "<f4"), ("y", "<f4"), ("z", "<f4")])
     fields = [("x", 4, "F", 1), ("y", 4, "F", 1), ("z", 4, "F", 1)]
     (tmp_path / "clouds").mkdir()
-    for k in (0, 1, 2, 10):
+    for k in (8, 9, 10, 11):
         cloud = np.zeros(2, dtype)
         cloud["x"] = [k, np.nan]
         write_pcd(tmp_path / "clouds" / f"{k}.pcd", fields, dtype, cloud)
@@ -100,12 +100,111 @@ def test_frame_folder_without_calibration_uses_the_poses_as_they_are(tmp_path):
     (tmp_path / "poses.txt").write_text("\n".join(lines) + "\n")
     (tmp_path / "times.txt").write_text("0.0\n0.103\n0.2\n0.31\n")
     frames = read_kitti_frames(tmp_path)
-    assert [p.name for p in frames.cloud_paths] == ["0.pcd", "1.pcd", "2.pcd", "10.pcd"]
+    assert [p.name for p in frames.cloud_paths] == ["8.pcd", "9.pcd", "10.pcd", "11.pcd"]
+    assert frames.first_number == 8
     assert frames.stamps_ns.tolist() == [0, 103_000_000, 200_000_000, 310_000_000]
     assert frames.T_cam_velo is None
     assert frames.reference.positions_xyz[:, 0].tolist() == [0, 1, 2, 3]
-    scan = frames.scan(3)
+    scan = frames.scan(2)
     assert len(scan) == 1 and scan.points[0, 0] == 10.0  # the NaN point dropped
+
+
+def write_bin(path, points):
+    rows = np.zeros((len(points), 4), "<f4")
+    rows[:, :3] = points
+    rows.tofile(path)
+
+
+def pose_rows(xs, four_by_four):
+    """One pose a line, translation x along x, 3x4 (12 numbers) or 4x4 (16)."""
+    rows = []
+    for x in xs:
+        T = np.eye(4)
+        T[0, 3] = x
+        rows.append(" ".join(f"{v:g}" for v in (T if four_by_four else T[:3]).ravel()))
+    return "\n".join(rows) + "\n"
+
+
+@pytest.mark.parametrize("four_by_four", [False, True])
+def test_a_segment_cut_out_of_a_sequence_reads_its_lines_of_the_sequence_files(tmp_path, four_by_four):
+    # Frames 60..100 as zero-padded .bin files; poses.txt and times.txt are the whole sequence's.
+    (tmp_path / "velodyne").mkdir()
+    for k in range(60, 101):
+        write_bin(tmp_path / "velodyne" / f"{k:06d}.bin", [[k, 0.0, 0.0], [0.0, k, 0.0]])
+    (tmp_path / "poses.txt").write_text(pose_rows(0.5 * np.arange(120), four_by_four))
+    (tmp_path / "times.txt").write_text("".join(f"{0.1 * k:.6e}\n" for k in range(120)))
+    frames = read_kitti_frames(tmp_path)
+    assert len(frames) == 41 and frames.first_number == 60
+    assert frames.cloud_paths[0].name == "000060.bin" and frames.cloud_paths[-1].name == "000100.bin"
+    assert frames.stamp_source == "times.txt"
+    assert frames.stamps_ns[0] == 6_000_000_000 and frames.stamps_ns[-1] == 10_000_000_000
+    # The reference starts at the identity at frame 60 and moves 0.5 m a frame.
+    np.testing.assert_allclose(frames.reference.positions_xyz[:, 0], 0.5 * np.arange(41), atol=1e-9)
+    assert frames.scan(40).points[0, 0] == 100.0
+
+
+def test_per_frame_pose_files_may_be_four_by_four_matrices_numbered_like_the_clouds_or_from_zero(tmp_path):
+    (tmp_path / "velodyne").mkdir()
+    (tmp_path / "poses").mkdir()
+    for k in (60, 61, 62):
+        write_bin(tmp_path / "velodyne" / f"{k:06d}.bin", [[1.0, 2.0, 3.0]])
+        T = np.eye(4)
+        T[1, 3] = 2.0 * k
+        np.savetxt(tmp_path / "poses" / f"{k:06d}.txt", T)  # 4 lines of 4 numbers
+    frames = read_kitti_frames(tmp_path)
+    np.testing.assert_allclose(frames.reference.positions_xyz[:, 1], [0.0, 2.0, 4.0], atol=1e-9)
+    for k in (60, 61, 62):
+        (tmp_path / "poses" / f"{k:06d}.txt").rename(tmp_path / "poses" / f"{k - 60}.txt")
+    np.testing.assert_allclose(read_kitti_frames(tmp_path).reference.positions_xyz[:, 1], [0.0, 2.0, 4.0], atol=1e-9)
+
+
+def test_the_shared_frames_renamed_as_a_zero_padded_segment_with_four_by_four_poses_read_the_same(frames, tmp_path):
+    (tmp_path / "clouds").mkdir()
+    (tmp_path / "poses").mkdir()
+    cam = np.stack([np.loadtxt(frames.path / "poses" / f"{k}.txt").reshape(3, 4) for k in range(10, 15)])
+    for j, k in enumerate(range(10, 15)):
+        (tmp_path / "clouds" / f"{k:06d}.pcd").symlink_to(frames.cloud_paths[k])
+        np.savetxt(tmp_path / "poses" / f"{k:06d}.txt", np.vstack([cam[j], [0, 0, 0, 1]]))
+    (tmp_path / "calib.txt").symlink_to(frames.path / "poses" / "calib.txt")
+    segment = read_kitti_frames(tmp_path)
+    assert segment.first_number == 10 and len(segment) == 5
+    expected = np.linalg.inv(frames.reference.poses[10]) @ frames.reference.poses[10:15]
+    np.testing.assert_allclose(segment.reference.poses, expected, atol=1e-5)  # the shared rotations are orthonormal to 1e-6
+    assert len(segment.scan(4)) == len(frames.scan(14))
+
+
+def test_frame_folders_with_gaps_or_bad_pose_files_name_the_problem(tmp_path):
+    (tmp_path / "velodyne").mkdir()
+    for k in (60, 61, 62, 65):
+        write_bin(tmp_path / "velodyne" / f"{k:06d}.bin", [[1.0, 2.0, 3.0]])
+    with pytest.raises(DatasetError, match=r"velodyne: cloud files are not numbered contiguously: "
+                                           r"frames 63..64 missing between 000062.bin and 000065.bin$"):
+        read_kitti_frames(tmp_path)
+    (tmp_path / "velodyne" / "000065.bin").unlink()
+    write_bin(tmp_path / "velodyne" / "61.bin", [[1.0, 2.0, 3.0]])
+    with pytest.raises(DatasetError, match=r"two cloud files for frame 61: 000061.bin and 61.bin$"):
+        read_kitti_frames(tmp_path)
+    (tmp_path / "velodyne" / "61.bin").unlink()
+    (tmp_path / "poses.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1\n1 0 0 0 0 1 0 0 0 0 1 0\n")
+    with pytest.raises(DatasetError, match=r"poses.txt:2: a pose is 12 numbers \(3x4 row-major\) or 16 \(4x4\), got 11$"):
+        read_kitti_frames(tmp_path)
+    (tmp_path / "poses.txt").write_text(pose_rows([0, 1], True).replace("0 0 0 1\n", "0 0 1 1\n", 1))
+    with pytest.raises(DatasetError, match=r"poses.txt:1: a 4x4 pose's last row must be 0 0 0 1, got 0 0 1 1$"):
+        read_kitti_frames(tmp_path)
+    (tmp_path / "poses.txt").write_text(pose_rows([0, 1], False))
+    with pytest.raises(DatasetError, match=r"poses.txt: 3 clouds \(frames 60..62\) but 2 poses$"):
+        read_kitti_frames(tmp_path)
+    (tmp_path / "poses.txt").write_text(pose_rows([0, 1, 2], False))
+    (tmp_path / "times.txt").write_text("0.0\n0.1\n0.1\n")
+    with pytest.raises(DatasetError, match=r"times.txt: stamps must increase \(frame 62 is not after frame 61\)$"):
+        read_kitti_frames(tmp_path)
+    (tmp_path / "times.txt").unlink()
+    (tmp_path / "poses.txt").unlink()
+    (tmp_path / "poses").mkdir()
+    for k in (5, 6, 7):
+        (tmp_path / "poses" / f"{k}.txt").write_text("1 0 0 0 0 1 0 0 0 0 1 0\n")
+    with pytest.raises(DatasetError, match=r"poses: pose files start at frame 5, the clouds at 60$"):
+        read_kitti_frames(tmp_path)
 
 
 def test_bad_frame_folders_and_pcd_files_name_the_problem(tmp_path):
