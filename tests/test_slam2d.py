@@ -176,3 +176,31 @@ def intel_slice(shared_data):
     idx, ref = reference_for_scans(log, require_file(shared_data / "carmen" / "intel-corrected.log.gz"))
     keep = idx < n
     return result, idx[keep], from_matrix(ref.poses[keep]), ref.stamps_ns[keep], from_matrix(log.scan_laser_poses.poses)
+
+
+def test_intel_first_minutes_relation_error_is_a_few_centimetres(intel_slice):
+    result, idx, ref_xyt, stamps, odom_all = intel_slice
+    i, j = relations(ref_xyt, stamps)
+    slam = relation_error(result.poses_xyt[idx], ref_xyt, i, j)
+    odom = relation_error(odom_all[idx], ref_xyt, i, j)
+    assert slam["trans_mean_m"] < 0.06           # measured 0.046 +- 0.045 m over 485 relations
+    assert slam["trans_mean_m"] < 0.05 * odom["trans_mean_m"]
+    assert slam["rot_mean_deg"] < 0.6            # measured 0.38 deg
+
+
+@pytest.mark.xfail(strict=True, reason="Intel, first 8 minutes: relation error 0.046 +- 0.045 m against the published "
+                                       "graph-mapping 0.031 +- 0.026 m (whole log: 0.037 +- 0.028 m, benchmarks/slam2d.py); "
+                                       "pairwise ICP of well-overlapping relation scans differs from the corrected "
+                                       "poses by 0.029 +- 0.026 m, the reference's own floor")
+def test_intel_first_minutes_relation_error_equals_the_published_graph_mapping(intel_slice):
+    result, idx, ref_xyt, stamps, _ = intel_slice
+    i, j = relations(ref_xyt, stamps)
+    assert relation_error(result.poses_xyt[idx], ref_xyt, i, j)["trans_mean_m"] <= 0.031
+
+
+def test_intel_first_minutes_trajectory_error_is_under_a_decimetre(intel_slice):
+    result, idx, ref_xyt, _, odom_all = intel_slice
+    slam = trajectory_error(result.poses_xyt[idx], ref_xyt)
+    odom = trajectory_error(odom_all[idx], ref_xyt)
+    assert slam["ate_rmse_m"] < 0.10
+    assert slam["ate_rmse_m"] < 0.05 * odom["ate_rmse_m"]
