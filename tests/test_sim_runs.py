@@ -9,6 +9,7 @@ import pytest
 from typer.testing import CliRunner
 
 from datasets.bags import BagReader
+from datasets.errors import DatasetError
 from datasets.cli import sim_app
 from datasets.map_io import load_map
 from datasets.sim import ObstacleConfig, cached_run, scenario_config, simulate
@@ -275,3 +276,40 @@ def test_an_unknown_setting_in_the_config_file_is_named(tmp_path):
     result = CliRunner().invoke(sim_app, ["--config", str(config), "-o", str(tmp_path / "x")])
     assert result.exit_code == 1
     assert "orchard-sim: error: unknown setting 'imu.rate'" in result.output
+
+
+class _FailingWriter:
+    """Stands in for a BagWriter: fails on the record named 'bad', records what it wrote."""
+
+    def __init__(self):
+        self.written, self.closed = [], False
+
+    def write(self, topic, record):
+        if record == "bad":
+            raise DatasetError(f"cannot write a bad record (topic {topic})")
+        self.written.append(record)
+
+    def close(self):
+        self.closed = True
+
+
+def test_an_error_of_the_bag_writer_thread_reaches_the_caller_and_the_bag_is_closed():
+    from datasets.sim.bag_thread import ThreadedBagWriter
+
+    fake = _FailingWriter()
+    with pytest.raises(DatasetError, match=r"cannot write a bad record \(topic /b\)"):
+        with ThreadedBagWriter(lambda: fake) as background:
+            background.write_batch([("/a", 1), ("/a", 2)])
+            background.write_batch([("/b", "bad"), ("/a", 3)])
+    assert fake.written == [1, 2] and fake.closed
+
+
+def test_a_bag_that_cannot_be_created_is_named_before_anything_is_simulated(tmp_path):
+    from datasets.sim.bag_thread import ThreadedBagWriter
+
+    def refuse():
+        raise DatasetError(f"{tmp_path}/bag: cannot create bag (read-only)")
+
+    with pytest.raises(DatasetError, match="bag: cannot create bag"):
+        with ThreadedBagWriter(refuse):
+            pytest.fail("the block must not run when the bag cannot be opened")

@@ -50,18 +50,20 @@ class LidarModel:
         import open3d as o3d
 
         scene, reflectivity = scene_and_reflectivity
-        T = np.broadcast_to(T_map_sensor, (self.columns, 4, 4)).astype(np.float32)
+        T = np.broadcast_to(np.asarray(T_map_sensor, np.float32), (self.columns, 4, 4))
         rays = np.empty((self.columns, self.beams, 6), np.float32)
-        rays[..., 3:] = np.matmul(self._directions32, T[:, :3, :3].transpose(0, 2, 1))
+        np.matmul(self._directions32, T[:, :3, :3].transpose(0, 2, 1), out=rays[..., 3:])
         rays[..., :3] = T[:, None, :3, 3]
         rays = rays.reshape(-1, 6)
         hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
         t_hit = hit["t_hit"].numpy()
         index = np.flatnonzero(np.isfinite(t_hit))
-        normals = hit["primitive_normals"].numpy()[index]
-        cos_incidence = np.abs(np.einsum("ij,ij->i", normals, rays[index, 3:]))
-        surface = reflectivity[hit["geometry_ids"].numpy()[index]]
-        return index, t_hit[index].astype(np.float64), surface, cos_incidence
+        # np.take, not fancy indexing: several times faster on (N, 3) rows.
+        normals = np.take(hit["primitive_normals"].numpy(), index, axis=0)
+        directions = np.take(rays[:, 3:], index, axis=0)
+        cos_incidence = np.abs(np.einsum("ij,ij->i", normals, directions))
+        surface = np.take(reflectivity, np.take(hit["geometry_ids"].numpy(), index), axis=0)
+        return index, np.take(t_hit, index).astype(np.float64), surface, cos_incidence
 
     def measure(self, cast, stamp_ns: int, firing_stamps_ns: np.ndarray, noise: bool = True) -> LidarScan:
         """Apply the sensor model (noise, range limits, dropouts, intensity) to the output of `cast`."""
@@ -81,7 +83,7 @@ class LidarModel:
             # Weak returns (far ones) drop out more often.
             keep &= u >= c.dropout_probability + far * (1 - c.dropout_probability)
         index, ranges = index[keep], ranges[keep]
-        points = self.directions.reshape(-1, 3)[index] * ranges[:, None]
+        points = np.take(self.directions.reshape(-1, 3), index, axis=0) * ranges[:, None]
         intensity = 255.0 * reflectivity[keep] * (0.3 + 0.7 * cos_incidence[keep])
         if noise:
             intensity += self._rng.standard_normal(intensity.shape, dtype=np.float32) * 2.0
@@ -94,9 +96,9 @@ class LidarModel:
         times = start_s + self.firing_offsets_s()
         return times, self.cast(scene_and_reflectivity, motion.frame_pose(times, T_base_sensor))
 
-    def measure_moving(self, times_s: np.ndarray, cast, noise: bool = True) -> LidarScan:
-        """The scan of `cast_moving`'s output, stamped at the sweep start (or end, by config)."""
-        firing_ns = np.round(times_s * 1e9).astype(np.int64)
+    def measure_moving(self, times_s: np.ndarray, cast, noise: bool = True, epoch_ns: int = 0) -> LidarScan:
+        """The scan of `cast_moving`'s output, stamped at the sweep start (or end, by config), plus `epoch_ns`."""
+        firing_ns = np.round(times_s * 1e9).astype(np.int64) + epoch_ns
         stamp = firing_ns[0] if self.cfg.stamp_at == "start" else firing_ns[-1]
         return self.measure(cast, stamp, firing_ns, noise)
 
@@ -111,28 +113,32 @@ class LidarModel:
 
 
 class SweepStream:
-    """The sweeps starting at `starts_s`, in order, each cast ahead in a worker thread (ray casting
-    releases the GIL) while the caller measures and writes the one before; stamps offset by `epoch_ns`."""
+    """The sweeps starting at `starts_s`, in order, each cast and measured ahead in a worker thread
+    (ray casting releases the GIL) while the caller writes the ones before; stamps offset by
+    `epoch_ns`. `derive(scan)`, when given, also runs in the worker (e.g. the 2D scan of the sweep)."""
 
     def __init__(self, lidar: LidarModel, scene, motion, T_base_sensor: np.ndarray, starts_s, epoch_ns: int = 0,
-                 lookahead: int = 2):
+                 lookahead: int = 2, derive=None):
         from concurrent.futures import ThreadPoolExecutor
 
-        self._lidar, self._epoch_ns = lidar, epoch_ns
-        self._cast = lambda start: lidar.cast_moving(scene, motion, T_base_sensor, start)
+        def work(start_s: float):
+            times_s, cast = lidar.cast_moving(scene, motion, T_base_sensor, start_s)
+            scan = lidar.measure_moving(times_s, cast, epoch_ns=epoch_ns)
+            return scan, (derive(scan) if derive is not None else None)
+
+        self._work = work
         self._starts = list(starts_s)
         self._pool = ThreadPoolExecutor(max_workers=1)
-        self._queue = [self._pool.submit(self._cast, s) for s in self._starts[:lookahead]]
+        self._queue = [self._pool.submit(work, s) for s in self._starts[:lookahead]]
         self._submitted = len(self._queue)
 
-    def next(self) -> LidarScan:
-        times_s, cast = self._queue.pop(0).result()
+    def next(self):
+        """(LidarScan, derive's result or None) of the next sweep."""
+        result = self._queue.pop(0).result()
         if self._submitted < len(self._starts):
-            self._queue.append(self._pool.submit(self._cast, self._starts[self._submitted]))
+            self._queue.append(self._pool.submit(self._work, self._starts[self._submitted]))
             self._submitted += 1
-        scan = self._lidar.measure_moving(times_s, cast)
-        return LidarScan(scan.stamp_ns + self._epoch_ns, scan.points, scan.point_stamps_ns + self._epoch_ns,
-                         scan.frame, True, scan.intensity, scan.ring)
+        return result
 
     def close(self) -> None:
         self._pool.shutdown(cancel_futures=True)

@@ -2,6 +2,11 @@
 
 Besides the DESIGN.md files, `ground_truth_imu_biases.csv` holds the true IMU biases at 10 Hz
 (stamp_ns at the true sample time, gyro rad/s, accel m/s^2, IMU frame).
+
+Three threads share the work: the caller generates each chunk's records, a worker casts and
+measures the LiDAR sweeps ahead of it (Embree releases the GIL), and the bag is written by a
+thread of its own. The summary's `generation_cpu_s` is the process CPU time of the run (all
+threads), `main_thread_cpu_s` the calling thread's since it started (start-up included).
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ import yaml
 from datasets.config import to_dict
 from datasets.records import ImuSample, Trajectory
 from datasets.sim import scenarios
+from datasets.sim.bag_thread import ThreadedBagWriter
 from datasets.sim.config import SimConfig
 from datasets.sim.errors import SimError
 from datasets.sim.gt_map import ground_truth_map
@@ -53,7 +59,7 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     from datasets.map_io import save_map
     from datasets.trajectory_io import write_tum
 
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     bag = bag_path(cfg, out_dir)
@@ -85,14 +91,17 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     topics = cfg.topics
     sweep_starts = [s for s in _grid_times(0.0, duration_s + 1e-9, cfg.lidar.rate_hz)
                     if s + lidar.period_s <= duration_s + 1e-9] if cfg.lidar.enabled else []
-    sweeps = SweepStream(lidar, scene, motion, mounts["lidar_link"], sweep_starts, EPOCH_NS, LOOKAHEAD_SWEEPS)
+    scan2d = (lambda sweep: scan2d_from_sweep(sweep, mounts["lidar_link"], cfg.scan2d)) if cfg.scan2d.enabled else None
+    sweeps = SweepStream(lidar, scene, motion, mounts["lidar_link"], sweep_starts, EPOCH_NS, LOOKAHEAD_SWEEPS, scan2d)
     biases: list[np.ndarray] = []
     counts = {"scans": 0, "points": 0, "imu": 0, "odom": 0, "scan2d": 0, "fix": 0}
+    kind_of = {topics.imu: "imu", topics.odom: "odom", topics.scan: "scan2d", topics.fix: "fix", topics.points: "scans"}
     try:
-        with BagWriter(bag, fmt=cfg.bag_format, storage=cfg.bag_storage, lidar_layout=cfg.lidar.layout) as writer:
+        open_bag = BagWriter(bag, fmt=cfg.bag_format, storage=cfg.bag_storage, lidar_layout=cfg.lidar.layout).open
+        with ThreadedBagWriter(open_bag) as background:
             tf = static_transforms(mounts, cfg.tf_static, cfg.seed)
             if tf:
-                writer.write_static_transforms(tf, EPOCH_NS)
+                background.call(lambda writer: writer.write_static_transforms(tf, EPOCH_NS))
             chunks = int(np.ceil(duration_s / CHUNK_S - 1e-9))
             for c in range(chunks):
                 t0, t1 = c * CHUNK_S, min((c + 1) * CHUNK_S, duration_s)  # samples in [0, duration)
@@ -108,11 +117,11 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
                     for start in _grid_times(t0, t1, cfg.lidar.rate_hz):
                         if start + lidar.period_s > duration_s + 1e-9:
                             continue
-                        sweep = sweeps.next()
+                        sweep, flat = sweeps.next()
                         pending.append((sweep.stamp_ns, 1, topics.points, sweep))
                         counts["points"] += len(sweep)
-                        if cfg.scan2d.enabled:
-                            pending.append((sweep.stamp_ns, 2, topics.scan, scan2d_from_sweep(sweep, mounts["lidar_link"], cfg.scan2d)))
+                        if flat is not None:
+                            pending.append((sweep.stamp_ns, 2, topics.scan, flat))
                 if cfg.odometry.enabled:
                     idx = odom_index[(log.t_s[odom_index] >= t0) & (log.t_s[odom_index] < t1)]
                     for rec in odometry_records(_ns(log.t_s[idx]), ox[idx], oy[idx], oyaw[idx], ov[idx], ow[idx]):
@@ -124,10 +133,9 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
                         for rec in gnss_fixes(_ns(t), antenna, cfg.gnss, rng_gnss):
                             pending.append((rec.stamp_ns, 4, topics.fix, rec))
                 pending.sort(key=lambda item: (item[0], item[1]))
-                for stamp, _, topic, record in pending:
-                    writer.write(topic, record)
-                    key = {topics.imu: "imu", topics.odom: "odom", topics.scan: "scan2d", topics.fix: "fix", topics.points: "scans"}[topic]
-                    counts[key] += 1
+                for _, _, topic, _ in pending:
+                    counts[kind_of[topic]] += 1
+                background.write_batch([(topic, record) for _, _, topic, record in pending])
                 if progress is not None:
                     progress(t1, duration_s)
     finally:
@@ -170,6 +178,7 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
         "imu_samples": counts["imu"], "odometry_messages": counts["odom"], "scan2d_messages": counts["scan2d"],
         "gnss_fixes": counts["fix"], "trees": len(world.trees), "generation_s": elapsed,
         "real_time_ratio": duration_s / elapsed if elapsed > 0 else float("inf"),
+        "generation_cpu_s": time.process_time() - cpu_started, "main_thread_cpu_s": time.thread_time(),
     }
 
 
