@@ -143,9 +143,9 @@ def find_closures(kf: Keyframes, config: LoopClosureConfig, progress=None) -> tu
     pc = config.place
     descs = np.stack([scan_context(c, pc) for c in kf.clouds])
     near = radius_candidates(kf.poses[:, :3, 3], kf.travelled_m, kf.session, pc)
-    within, d_within, _ = rank_by_descriptor(near, descs, pc)
+    within, d_within, _ = rank_by_descriptor(near, descs, pc, pc.max_descriptor_distance_within)
     cross = descriptor_candidates(descs, kf.travelled_m, kf.session, pc, cross_session_only=True)
-    across, d_across, s_across = rank_by_descriptor(cross, descs, pc)
+    across, d_across, s_across = rank_by_descriptor(cross, descs, pc, pc.max_descriptor_distance)
     counts = {"radius_candidates": int(len(near)), "radius_ranked": int(len(within)),
               "cross_session_candidates": int(len(cross)), "cross_session_ranked": int(len(across))}
     rows = []

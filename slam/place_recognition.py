@@ -26,7 +26,9 @@ class PlaceRecognitionConfig:
     radius_m: float = 3.0            # radius search: the radius at zero travel...
     drift_fraction: float = 0.03     # ...grown by this share of the travel between the two
     max_radius_m: float = 12.0
-    max_descriptor_distance: float = 0.35   # scan-context distance (0 same, 1 unrelated)
+    max_descriptor_distance: float = 0.35   # scan-context distance (0 same, 1 unrelated) across sessions
+    max_descriptor_distance_within: float = 0.7  # within a session (the odometry already says "near";
+                                                 # scan context is not translation invariant)
     per_keyframe: int = 2            # candidates kept per query keyframe (best descriptor first)
     cross_session_neighbours: int = 10      # ring-key neighbours compared per keyframe across sessions
 
@@ -35,8 +37,8 @@ class PlaceRecognitionConfig:
             raise ValueError("scan context needs at least 2 rings and 4 sectors")
         if min(self.max_range_m, self.radius_m, self.max_radius_m) <= 0 or self.drift_fraction < 0:
             raise ValueError("place recognition ranges must be positive")
-        if not 0 < self.max_descriptor_distance <= 1:
-            raise ValueError("max_descriptor_distance must be in (0, 1]")
+        if not (0 < self.max_descriptor_distance <= 1 and 0 < self.max_descriptor_distance_within <= 1):
+            raise ValueError("max_descriptor_distance(_within) must be in (0, 1]")
         if self.per_keyframe < 1 or self.cross_session_neighbours < 1:
             raise ValueError("per_keyframe and cross_session_neighbours must be >= 1")
 
@@ -116,9 +118,9 @@ def descriptor_candidates(descs: np.ndarray, travelled: np.ndarray, session: np.
     return np.unique(np.column_stack([a, b])[keep], axis=0)
 
 
-def rank_by_descriptor(pairs: np.ndarray, descs: np.ndarray, config: PlaceRecognitionConfig):
-    """Keep per query keyframe the `per_keyframe` pairs of lowest scan-context distance below the
-    threshold -> (pairs (Q, 2), distances (Q,), shifts (Q,))."""
+def rank_by_descriptor(pairs: np.ndarray, descs: np.ndarray, config: PlaceRecognitionConfig, max_distance: float):
+    """Keep per query keyframe the `per_keyframe` pairs of lowest scan-context distance below
+    `max_distance` -> (pairs (Q, 2), distances (Q,), shifts (Q,))."""
     if not len(pairs):
         return np.zeros((0, 2), np.int64), np.zeros(0), np.zeros(0, np.int64)
     scored = np.array([descriptor_distance(descs[i], descs[j]) for i, j in pairs])  # one per pair, not per point
@@ -127,5 +129,5 @@ def rank_by_descriptor(pairs: np.ndarray, descs: np.ndarray, config: PlaceRecogn
     pairs, dist, shift = pairs[order], dist[order], shift[order]
     first = np.r_[0, np.flatnonzero(np.diff(pairs[:, 0])) + 1]
     rank = np.arange(len(pairs)) - np.repeat(first, np.diff(np.r_[first, len(pairs)]))
-    keep = (rank < config.per_keyframe) & (dist <= config.max_descriptor_distance)
+    keep = (rank < config.per_keyframe) & (dist <= max_distance)
     return pairs[keep], dist[keep], shift[keep]
