@@ -7,11 +7,13 @@ install-time compiled kernels; the full default plan across 1000 x 1000-cell orc
 (target 0.5 s), and PyPI python-motion-planning's A* as a peer on the small maze and the 1000 x 1000
 orchard (in its own venv ~/.cache/orchard-slam/venvs/pmp, created when missing).
 
-Run: .venv/bin/python benchmarks/planners.py
+Run: .venv/bin/python benchmarks/planners.py            (all of the above)
+     .venv/bin/python benchmarks/planners.py --study    (why the printed weight gains little on lane maps)
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import resource
@@ -179,6 +181,47 @@ def orchard_suite() -> None:
 
 
 
+def study() -> None:
+    """Why the printed reading gains little on lane maps: nodes/A* on the orchard suite's plans with each
+    candidate cause switched, the raw grid search alone (no post-processing). Causes: the weight's shape
+    near the goal (printed vs floored at 1), the cost-aware traversal term (default cost penalty vs none),
+    the tie-break towards deeper nodes (on vs off)."""
+    from navigation.costmap import MAX_INFLATED
+    gs = importlib.import_module("navigation.planners.grid_search")  # the module: the package re-exports its function
+    from navigation.planners.heuristics import weighted_heuristic
+
+    rng = np.random.default_rng(7)
+    settings = {"cost penalty 2 (default)": PlannerConfig(), "no cost penalty": PlannerConfig(cost_penalty=0.0)}
+    ratios, costs = {}, {}
+    for label, grid, lanes, x_range, *fixed in suite_maps():
+        costmap = costmap_from_grid(grid)
+        for setting, cfg in settings.items():
+            passable = traversable(costmap, cfg.allow_unknown, cfg.clearance_margin_m)
+            levels = np.arange(256, dtype=np.float64)
+            factor = (1.0 + cfg.cost_penalty * np.where(levels <= MAX_INFLATED, levels, 0.0) / MAX_INFLATED)[costmap.cost]
+            state = rng.bit_generator.state
+            for start, goal in suite_pairs(costmap, passable, lanes, x_range, tuple(fixed), rng):
+                s, g = costmap.world_to_grid(np.array(start)), costmap.world_to_grid(np.array(goal))
+                best = gs.grid_search(passable, s, g, None, factor).cost_cells
+                for tie_label, tie in (("tie-break on", 1.0 - 1e-9), ("tie-break off", 1.0)):
+                    gs.TIE = tie
+                    found = {k: gs.grid_search(passable, s, g, weighted_heuristic(passable.shape, s, g, k), factor)
+                             for k in ("astar", "improved-astar-printed", "improved-astar-floored")}
+                    for k in ("improved-astar-printed", "improved-astar-floored"):
+                        key = (setting, tie_label, k)
+                        ratios.setdefault(key, []).append(found[k].nodes_expanded / found["astar"].nodes_expanded)
+                        costs.setdefault(key, []).append(found[k].cost_cells / best)
+                gs.TIE = 1.0 - 1e-9
+            if setting != list(settings)[-1]:
+                rng.bit_generator.state = state  # the same pairs under every setting
+    print("why: nodes/A* (geometric mean, max) and cost/optimum (max) on the orchard suite, raw grid search")
+    for key, r in ratios.items():
+        r, c = np.array(r), np.array(costs[key])
+        print(f"  {key[0]:26s} {key[1]:14s} {key[2]:24s} nodes/A* {np.exp(np.log(r).mean()):.3f} (max {r.max():.3f}), "
+              f"cost/optimum max {c.max():.4f}")
+
+
+
 def main() -> None:
     first_call()
     print("paper (MATLAB grid): A* 10.5 s 44.32 m 427 nodes; improved 4.3 s 38.79 m 374 nodes; Dijkstra 18.7 s 38.79 m 684 nodes")
@@ -246,4 +289,4 @@ def peer_astar(python: Path, costmap, start_xy, goal_xy) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 if __name__ == "__main__":
-    main()
+    study() if "--study" in sys.argv[1:] else main()
