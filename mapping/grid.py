@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from datasets.records import LaserScan2D, OccupancyGrid
+from mapping import raycast
 from mapping.config import GridConfig
 from mapping.errors import MappingError
 
@@ -52,6 +53,22 @@ def grazing_shortening_m(directions: np.ndarray, ends_xy: np.ndarray, returned: 
     cot_a = np.sqrt(np.clip(1.0 - sin_a ** 2, 0.0, 1.0)) / np.maximum(sin_a, 1e-6)
     out[usable] = np.minimum(resolution_m * cot_a[usable], max_m)
     return out
+
+
+def checked_observation(sensor_xy, angles_rad, free_ranges_m, hits_xy, max_free_range_m: float):
+    """The inputs of `LogOddsGrid.integrate` checked: -> sensor_xy (2,), angles (B,), free ranges
+    (B,) in [0, max_free_range_m] (NaN and inf: 0), finite hits (H, 2), all float64."""
+    sensor_xy = np.asarray(sensor_xy, dtype=np.float64).reshape(2)
+    if not np.isfinite(sensor_xy).all():
+        raise MappingError(f"sensor position must be finite, got {sensor_xy.tolist()}")
+    angles = np.asarray(angles_rad, dtype=np.float64).reshape(-1)
+    free = np.nan_to_num(np.asarray(free_ranges_m, dtype=np.float64).reshape(-1), nan=0.0, posinf=0.0)
+    if angles.shape != free.shape:
+        raise MappingError(f"angles ({angles.size}) and free ranges ({free.size}) differ in length")
+    free = np.clip(free, 0.0, max_free_range_m)
+    hits = np.zeros((0, 2)) if hits_xy is None else np.asarray(hits_xy, dtype=np.float64).reshape(-1, 2)
+    hits = hits[np.isfinite(hits).all(axis=1)]
+    return sensor_xy, angles, free, hits
 
 
 class LogOddsGrid:
@@ -111,19 +128,16 @@ class LogOddsGrid:
         hits_xy : (H, 2) occupied endpoints.  miss_log_odds : the weight of this observation's
         misses (default: the config's).
         """
+        sensor_xy, angles, free, hits = checked_observation(sensor_xy, angles_rad, free_ranges_m, hits_xy,
+                                                            self.config.max_free_range_m)
+        self.integrate_cells(sensor_xy, angles, free, self.global_cells(hits), miss_log_odds)
+
+    def integrate_cells(self, sensor_xy: np.ndarray, angles: np.ndarray, free: np.ndarray, hit_cells: np.ndarray,
+                        miss_log_odds: float | None = None) -> None:
+        """`integrate` with checked inputs and the hits as global cells (H, 2) int64 (row, col),
+        one per endpoint (a cell may repeat): what a worker process hands over per scan."""
         cfg = self.config
         res = self.resolution_m
-        sensor_xy = np.asarray(sensor_xy, dtype=np.float64).reshape(2)
-        if not np.isfinite(sensor_xy).all():
-            raise MappingError(f"sensor position must be finite, got {sensor_xy.tolist()}")
-        angles = np.asarray(angles_rad, dtype=np.float64).reshape(-1)
-        free = np.nan_to_num(np.asarray(free_ranges_m, dtype=np.float64).reshape(-1), nan=0.0, posinf=0.0)
-        if angles.shape != free.shape:
-            raise MappingError(f"angles ({angles.size}) and free ranges ({free.size}) differ in length")
-        free = np.clip(free, 0.0, cfg.max_free_range_m)
-        hits = np.zeros((0, 2)) if hits_xy is None else np.asarray(hits_xy, dtype=np.float64).reshape(-1, 2)
-        hits = hits[np.isfinite(hits).all(axis=1)]
-
         keep = free > 0
         angles, free = np.mod(angles[keep] + np.pi, 2.0 * np.pi) - np.pi, free[keep]
         order = np.argsort(angles, kind="stable")
@@ -132,13 +146,12 @@ class LogOddsGrid:
         ends = sensor_xy + directions * free[:, None]
 
         # 1. The window of the grid this observation touches.
-        extent = np.vstack([sensor_xy[None], ends, hits])
-        lo = self.global_cells(extent.min(axis=0)[None])[0] - 1
-        hi = self.global_cells(extent.max(axis=0)[None])[0] + 1
+        cells = np.vstack([self.global_cells(np.vstack([sensor_xy[None], ends])), hit_cells])
+        lo, hi = cells.min(axis=0) - 1, cells.max(axis=0) + 1
         self._ensure(lo, hi)
         r0, c0 = (lo - self.offset_rc).astype(int)
         shape = tuple(int(v) for v in hi - lo + 1)
-        free_mask = np.zeros(shape, dtype=np.uint8)
+        mask = np.zeros(shape, dtype=np.uint8)  # raycast.MISS / HIT per cell of the window
 
         # 2. Free space: the fan of wedges (each up to the nearer of its two beams) and the beams.
         if angles.size:
@@ -157,34 +170,25 @@ class LogOddsGrid:
                 radii = np.column_stack([before, wedge]).reshape(-1)
                 dirs = np.repeat(directions, 2, axis=0)
                 polygon = to_px(sensor_xy + dirs * radii[:, None])
-                cv2.fillPoly(free_mask, [polygon.reshape(-1, 1, 2)], 1, cv2.LINE_8, _SHIFT)
-            segments = np.stack([np.broadcast_to(to_px(sensor_xy[None]), (ends.shape[0], 2)), to_px(ends)], axis=1)
-            cv2.polylines(free_mask, list(segments.reshape(-1, 2, 1, 2)), False, 1, 1, cv2.LINE_8, _SHIFT)
+                cv2.fillPoly(mask, [polygon.reshape(-1, 1, 2)], raycast.MISS, cv2.LINE_8, _SHIFT)
+            raycast.draw_beams(mask, to_px(sensor_xy), to_px(ends), _SHIFT, raycast.MISS)
             self.rays_cast += int(angles.size)
 
         # 3. Hits, one per cell, win over free space; only the touched cells are updated.
-        hit_mask = np.zeros(shape, dtype=bool)
-        if hits.size:
-            rc = self.global_cells(hits) - lo
-            hit_mask[rc[:, 0], rc[:, 1]] = True
-            self.hits_inserted += int(hits.shape[0])
-        if cfg.endpoint_guard_cells > 0 and hits.size:
-            import cv2
+        if hit_cells.size:
+            rc = hit_cells - lo
+            if cfg.endpoint_guard_cells > 0:
+                import cv2
 
-            guard = cv2.dilate(hit_mask.view(np.uint8), np.ones((2 * cfg.endpoint_guard_cells + 1,) * 2, np.uint8))
-            free_mask[guard.view(bool)] = 0
-        else:
-            free_mask[hit_mask] = 0
-        rows, cols = slice(r0, r0 + shape[0]), slice(c0, c0 + shape[1])
-        window, seen = self.log_odds[rows, cols], self.observed[rows, cols]
+                hit_mask = np.zeros(shape, dtype=np.uint8)
+                hit_mask[rc[:, 0], rc[:, 1]] = 1
+                guard = cv2.dilate(hit_mask, np.ones((2 * cfg.endpoint_guard_cells + 1,) * 2, np.uint8))
+                mask[guard.view(bool)] = 0
+            raycast.mark_hits(mask, rc)
+            self.hits_inserted += int(hit_cells.shape[0])
         miss = cfg.miss_log_odds if miss_log_odds is None else miss_log_odds
-        missed = free_mask.view(bool)
-        for mask, step in ((missed, miss), (hit_mask, cfg.hit_log_odds)):
-            np.add(window, np.float32(step), out=window, where=mask)
-            np.logical_or(seen, mask, out=seen)
-        np.clip(window, cfg.min_log_odds, cfg.max_log_odds, out=window)
-        self.hits[rows, cols] += hit_mask
-        self.misses[rows, cols] += missed
+        raycast.apply_observation(mask, self.log_odds, self.observed, self.hits, self.misses, r0, c0, miss,
+                                  cfg.hit_log_odds, cfg.min_log_odds, cfg.max_log_odds)
 
     def insert_laser_scan(self, scan: LaserScan2D, T_world_sensor: np.ndarray) -> None:
         """A planar scan taken at `T_world_sensor` (4, 4); only its position and yaw are used."""

@@ -113,8 +113,9 @@ def deskewed_points(scan: LidarScan, trajectory: Trajectory, T_base_lidar: np.nd
     T_world_lidar = T_world_base @ T_base_lidar
     which = np.zeros(len(scan), np.int64) if hi == lo else np.minimum(
         np.round((stamps - lo) / (hi - lo) * (buckets - 1)).astype(np.int64), buckets - 1)
-    R = T_world_lidar[which, :3, :3]
-    points = np.einsum("nij,nj->ni", R, scan.points) + T_world_lidar[which, :3, 3]
+    from slam.lidar_grid import transform_each
+
+    points = transform_each(np.ascontiguousarray(scan.points, dtype=np.float64), T_world_lidar, which)
     return points, T_world_lidar[-1], T_world_base[-1]
 
 
@@ -312,8 +313,7 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
                          summary: dict, ground_truth=None, builder: MapBuilder | None = None):
     """Odometry (unless poses are given) and loop closure when the run is long, then a second pass
     over the scans into the grid (into `builder` when given: several sessions, one map)."""
-    from datasets.bags import BagReader
-    from slam.extrinsics import resolve
+    from slam.lidar_grid import grid_pass, lidar_extrinsics
 
     ran_odometry = poses is None
     if ran_odometry:
@@ -337,39 +337,17 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
         base = cfg.odometry.base_frame
         summary["poses"] = str(poses)
     builder = builder or MapBuilder(cfg.mapping, trajectory.frame)  # the map is in the frame of its poses
-    map_points, used_stamps, used_poses = [], [], []
-    t_grid = 0.0
-    with BagReader(source) as reader:
-        tf = reader.static_transforms()
-        T_base_lidar = None
-        total = reader.topics[lidar].count
-        for k, (_, scan) in enumerate(reader.records([lidar])):
-            if k % cfg.scan_stride or len(scan) == 0:
-                continue
-            if T_base_lidar is None:
-                frame_base = base if (tf.has(base) or cfg.odometry.T_base_lidar or cfg.odometry.urdf) else scan.frame
-                ext = resolve("lidar", scan.frame, frame_base, None, cfg.odometry.T_base_lidar, tf, cfg.odometry.urdf)
-                T_base_lidar = ext.T_base_sensor
-                summary["extrinsics_lidar"] = ext.source
-            valid, _ = poses_at(trajectory, np.array([scan.stamp_ns]), int(cfg.max_pose_gap_s * 1e9))
-            if not valid[0]:
-                continue
-            t0 = time.perf_counter()
-            points, T_world_lidar, T_world_base = deskewed_points(scan, trajectory, T_base_lidar)
-            builder.add_cloud(points, T_world_lidar, T_world_base)
-            t_grid += time.perf_counter() - t0
-            used_stamps.append(scan.stamp_ns)
-            used_poses.append(T_world_base)
-            if not ran_odometry:
-                map_points.append(points[:: max(1, len(points) // 2000)])
-            if progress is not None and k % 20 == 0:
-                progress(k, total)
-    if builder.scans == 0:
+    T_base_lidar, summary["extrinsics_lidar"] = lidar_extrinsics(source, lidar, base, cfg.odometry)
+    # deskew, projection and ray casting, on both cores (`slam.lidar_grid`)
+    done = grid_pass(source, lidar, trajectory, T_base_lidar, builder, cfg.max_pose_gap_s, not ran_odometry,
+                     cfg.scan_stride, progress=progress)
+    if not done.scans:
         raise SlamError(f"no LiDAR scan of {source} lies within the poses' time span")
-    summary["grid_s"] = t_grid
+    summary.update({"grid_s": done.wall_s, "grid_cpu_s": done.cpu_s, "grid_workers": done.workers})
     if not ran_odometry:
-        cloud = np.vstack(map_points)
+        cloud = np.vstack([r.sample_xyz for r in done.scans])
         keys = np.unique(np.floor(cloud / cfg.map_voxel_m).astype(np.int64), axis=0, return_index=True)[1]
         write_pcd(out / "map.pcd", cloud[np.sort(keys)])
-        trajectory = Trajectory(np.array(used_stamps, np.int64), np.stack(used_poses), trajectory.frame)
+        trajectory = Trajectory(np.array([r.stamp_ns for r in done.scans], np.int64),
+                                np.stack([r.T_world_base for r in done.scans]), trajectory.frame)
     return builder, trajectory, ran_odometry

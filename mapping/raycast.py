@@ -1,0 +1,90 @@
+"""Compiled kernels of one grid observation: the beams' lines and the fused cell update.
+
+`draw_beams` rasterises the segments from the sensor to each beam's end into a uint8 mask as
+OpenCV's `polylines` does for 8-connected lines with fractional bits (the same pixels, checked
+against it in the tests), without building one Python object per beam.
+`apply_observation` then updates every touched cell of the window once: a hit wins over a miss,
+log-odds clamped, hit and miss counts kept.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+MISS, HIT = 1, 2  # mask values: passed through, hit (a hit wins)
+
+
+@njit(cache=True, nogil=True)
+def _put(mask, x, y, value):
+    if 0 <= x < mask.shape[1] and 0 <= y < mask.shape[0]:
+        mask[y, x] = value
+
+
+@njit(cache=True, nogil=True)
+def _line(mask, x1, y1, x2, y2, value):
+    """One 8-connected segment between integer pixels (x, y), both ends included, walked left to
+    right along x with the error term and tie rule of OpenCV's line iterator."""
+    if x2 < x1:
+        x1, x2, y1, y2 = x2, x1, y2, y1
+    dx, dy = x2 - x1, y2 - y1
+    sy = 1 if dy >= 0 else -1
+    dy = abs(dy)
+    steep = dy > dx
+    major, minor = (dy, dx) if steep else (dx, dy)
+    err = major - 2 * minor
+    x, y = x1, y1
+    for _ in range(major + 1):
+        _put(mask, x, y, value)
+        step_minor = err < 0
+        err += -2 * minor + (2 * major if step_minor else 0)
+        if steep:
+            y += sy
+            if step_minor:
+                x += 1
+        else:
+            x += 1
+            if step_minor:
+                y += sy
+
+
+@njit(cache=True, nogil=True)
+def draw_beams(mask, origin_px, ends_px, shift, value):
+    """Segments from `origin_px` (2,) to each of `ends_px` (B, 2), integer pixel (x, y) with
+    `shift` fractional bits (rounded half up to whole pixels first, as OpenCV does for
+    8-connected lines), drawn into `mask` (H, W) uint8 as `value`."""
+    half = (1 << shift) >> 1
+    x0, y0 = (np.int64(origin_px[0]) + half) >> shift, (np.int64(origin_px[1]) + half) >> shift
+    for b in range(ends_px.shape[0]):
+        _line(mask, x0, y0, (np.int64(ends_px[b, 0]) + half) >> shift, (np.int64(ends_px[b, 1]) + half) >> shift,
+              value)
+
+
+@njit(cache=True, nogil=True)
+def mark_hits(mask, hit_rc):
+    """Cells `hit_rc` (H, 2) window (row, col) become HIT in `mask`."""
+    for k in range(hit_rc.shape[0]):
+        mask[hit_rc[k, 0], hit_rc[k, 1]] = HIT
+
+
+@njit(cache=True, nogil=True)
+def apply_observation(mask, log_odds, observed, hits, misses, r0, c0, miss_step, hit_step, lo_clamp, hi_clamp):
+    """Each cell of `mask` (h, w) that is MISS or HIT updates the cell (r0 + i, c0 + j) of the
+    grid arrays once: log-odds (float32) by `miss_step` or `hit_step` then clamped, the matching
+    count by one, observed set."""
+    miss32, hit32 = np.float32(miss_step), np.float32(hit_step)
+    lo32, hi32 = np.float32(lo_clamp), np.float32(hi_clamp)
+    for i in range(mask.shape[0]):
+        for j in range(mask.shape[1]):
+            v = mask[i, j]
+            if v == 0:
+                continue
+            r, c = r0 + i, c0 + j
+            if v == HIT:
+                value = log_odds[r, c] + hit32
+                hits[r, c] += 1
+            else:
+                value = log_odds[r, c] + miss32
+                misses[r, c] += 1
+            log_odds[r, c] = min(max(value, lo32), hi32)
+            observed[r, c] = True

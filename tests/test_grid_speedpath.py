@@ -1,0 +1,198 @@
+"""The compiled grid path gives the cells of the previous implementation, to the bit.
+
+Checked piece by piece (the beams' lines against OpenCV's `polylines`, the condensed virtual
+scan against `projection.project_scan`) and whole: the grid pass of a 20 s simulated orchard
+bag on two processes against a sequential pass through the reference integration below (the
+OpenCV-drawn implementation the compiled one replaced).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from mapping.builder import MapBuilder
+from mapping.config import MappingConfig
+from mapping.raycast import MISS, draw_beams
+
+
+def reference_integrate(grid, sensor_xy, angles_rad, free_ranges_m, hits_xy, miss_log_odds):
+    """The previous `LogOddsGrid.integrate` (OpenCV fill and lines, numpy masked updates)."""
+    import cv2
+
+    cfg, res, scale, shift = grid.config, grid.resolution_m, 16.0, 4
+    sensor_xy = np.asarray(sensor_xy, float).reshape(2)
+    angles = np.asarray(angles_rad, float).reshape(-1)
+    free = np.clip(np.nan_to_num(np.asarray(free_ranges_m, float), nan=0.0, posinf=0.0), 0.0, cfg.max_free_range_m)
+    hits = np.asarray(hits_xy, float).reshape(-1, 2)
+    hits = hits[np.isfinite(hits).all(axis=1)]
+    keep = free > 0
+    angles, free = np.mod(angles[keep] + np.pi, 2.0 * np.pi) - np.pi, free[keep]
+    order = np.argsort(angles, kind="stable")
+    angles, free = angles[order], free[order]
+    directions = np.column_stack([np.cos(angles), np.sin(angles)])
+    ends = sensor_xy + directions * free[:, None]
+    extent = np.vstack([sensor_xy[None], ends, hits])
+    lo = grid.global_cells(extent.min(axis=0)[None])[0] - 1
+    hi = grid.global_cells(extent.max(axis=0)[None])[0] + 1
+    grid._ensure(lo, hi)
+    r0, c0 = (lo - grid.offset_rc).astype(int)
+    shape = tuple(int(v) for v in hi - lo + 1)
+    free_mask = np.zeros(shape, np.uint8)
+    origin_px = (lo[::-1] + 0.5) * res
+
+    def to_px(xy):
+        return np.round((xy - origin_px) / res * scale).astype(np.int32)
+
+    gaps = np.diff(np.append(angles, angles[0] + 2.0 * np.pi))
+    filled = gaps <= math.radians(cfg.max_beam_gap_deg)
+    wedge = np.where(filled, np.minimum(free, np.roll(free, -1)), 0.0)
+    if angles.size > 1 and filled.any():
+        radii = np.column_stack([np.roll(wedge, 1), wedge]).reshape(-1)
+        polygon = to_px(sensor_xy + np.repeat(directions, 2, axis=0) * radii[:, None])
+        cv2.fillPoly(free_mask, [polygon.reshape(-1, 1, 2)], 1, cv2.LINE_8, shift)
+    segments = np.stack([np.broadcast_to(to_px(sensor_xy[None]), (ends.shape[0], 2)), to_px(ends)], axis=1)
+    cv2.polylines(free_mask, list(segments.reshape(-1, 2, 1, 2)), False, 1, 1, cv2.LINE_8, shift)
+    hit_mask = np.zeros(shape, bool)
+    rc = grid.global_cells(hits) - lo
+    hit_mask[rc[:, 0], rc[:, 1]] = True
+    free_mask[hit_mask] = 0
+    rows, cols = slice(r0, r0 + shape[0]), slice(c0, c0 + shape[1])
+    window, seen = grid.log_odds[rows, cols], grid.observed[rows, cols]
+    missed = free_mask.view(bool)
+    for mask, step in ((missed, miss_log_odds), (hit_mask, cfg.hit_log_odds)):
+        np.add(window, np.float32(step), out=window, where=mask)
+        np.logical_or(seen, mask, out=seen)
+    np.clip(window, cfg.min_log_odds, cfg.max_log_odds, out=window)
+    grid.hits[rows, cols] += hit_mask
+    grid.misses[rows, cols] += missed
+    grid.rays_cast += int(angles.size)
+    grid.hits_inserted += int(hits.shape[0])
+
+
+def test_the_beams_are_the_pixels_of_opencv_polylines():
+    import cv2
+
+    rng = np.random.default_rng(0)
+    for trial in range(60):
+        h, w = (int(v) for v in rng.integers(5, 300, 2))
+        origin = np.array([rng.integers(0, (w - 1) * 16 + 8), rng.integers(0, (h - 1) * 16 + 8)], np.int32)
+        ends = np.column_stack([rng.integers(0, (w - 1) * 16 + 8, 300), rng.integers(0, (h - 1) * 16 + 8, 300)])
+        ends = ends.astype(np.int32)
+        ends[:40, 1], ends[40:80, 0] = origin[1], origin[0]  # level and plumb lines too
+        expected, drawn = np.zeros((h, w), np.uint8), np.zeros((h, w), np.uint8)
+        segments = np.stack([np.broadcast_to(origin, ends.shape), ends], axis=1)
+        cv2.polylines(expected, list(segments.reshape(-1, 2, 1, 2)), False, MISS, 1, cv2.LINE_8, 4)
+        draw_beams(drawn, origin, ends, 4, MISS)
+        np.testing.assert_array_equal(drawn, expected)
+
+
+@pytest.fixture(scope="module")
+def sim_bag():
+    from datasets.sim import cached_run
+    from datasets.trajectory_io import read_tum
+    from slam.config import OdometryConfig
+    from slam.lidar_grid import lidar_extrinsics
+
+    run = cached_run("orchard-rows", 20.0, 0)
+    T_base_lidar, _ = lidar_extrinsics(run / "bag", "/points", "base_link", OdometryConfig())
+    return run / "bag", read_tum(run / "ground_truth.tum"), T_base_lidar
+
+
+def test_the_compiled_virtual_scan_is_project_scan_to_the_bit(sim_bag):
+    from datasets.bags import BagReader
+    from mapping.beams import project_scan_fast
+    from mapping.projection import project_scan
+    from slam.map_pipeline import deskewed_points
+
+    bag, trajectory, T_base_lidar = sim_bag
+    cfg = MappingConfig()
+    with BagReader(bag) as reader:
+        for k, (_, scan) in enumerate(reader.records(["/points"])):
+            if k % 40:
+                continue
+            points, T_world_lidar, T_world_base = deskewed_points(scan, trajectory, T_base_lidar)
+            points[::97] = np.nan  # non-finite points are dropped by both
+            args = (points, T_world_lidar[:3, 3], T_world_base[:3, 3], cfg.projection, cfg.grid)
+            expected, got = project_scan(*args), project_scan_fast(*args)
+            for name in ("sensor_xy", "angles_rad", "free_ranges_m", "obstacles_xy", "n_ground", "n_obstacle",
+                         "n_other"):
+                np.testing.assert_array_equal(getattr(got, name), getattr(expected, name), err_msg=name)
+
+
+def test_the_two_process_grid_pass_builds_the_cells_of_the_reference_implementation(sim_bag):
+    from datasets.bags import BagReader
+    from mapping.grid import LogOddsGrid
+    from mapping.projection import project_scan
+    from slam.lidar_grid import grid_pass
+
+    bag, trajectory, T_base_lidar = sim_bag
+    cfg = MappingConfig()
+    builder = MapBuilder(cfg, trajectory.frame)
+    done = grid_pass(bag, "/points", trajectory, T_base_lidar, builder, 0.5, keep_points=True, workers=2)
+    assert done.workers == 2 and done.main_cpu_s > 0 and done.worker_cpu_s > 0
+
+    # the reference: one process, einsum deskew, project_scan, the OpenCV-drawn integration
+    from slam.map_pipeline import _poses_at_times
+
+    reference = LogOddsGrid(cfg.grid, trajectory.frame)
+    stamps = []
+    with BagReader(bag) as reader:
+        for _, scan in reader.records(["/points"]):
+            t = scan.point_stamps_ns
+            lo, hi = int(t.min()), int(t.max())
+            knots = np.linspace(lo, hi, 16).astype(np.int64)
+            T_world_base = _poses_at_times(trajectory.stamps_ns, trajectory.poses, np.append(knots, scan.stamp_ns))
+            T_world_lidar = T_world_base @ T_base_lidar
+            which = np.minimum(np.round((t - lo) / (hi - lo) * 15).astype(np.int64), 15)
+            points = np.einsum("nij,nj->ni", T_world_lidar[which, :3, :3], scan.points) + T_world_lidar[which, :3, 3]
+            p = project_scan(points, T_world_lidar[-1, :3, 3], T_world_base[-1, :3, 3], cfg.projection, cfg.grid)
+            reference_integrate(reference, p.sensor_xy, p.angles_rad, p.free_ranges_m, p.obstacles_xy,
+                                cfg.projection.miss_log_odds)
+            stamps.append(scan.stamp_ns)
+    grid = builder.log_odds
+    assert [r.stamp_ns for r in done.scans] == stamps and builder.scans == len(stamps) == 200
+    for name in ("offset_rc", "log_odds", "observed", "hits", "misses"):
+        np.testing.assert_array_equal(getattr(grid, name), getattr(reference, name), err_msg=name)
+    assert grid.rays_cast == reference.rays_cast and grid.hits_inserted == reference.hits_inserted
+    occupied = builder.grid().data == 100
+    assert occupied.sum() > 1000 and np.array_equal(occupied, reference.to_occupancy_grid(min_hit_share=1.0).data == 100)
+    assert all(r.sample_xyz.shape[1] == 3 and len(r.sample_xyz) >= 1000 for r in done.scans)
+
+
+def test_an_error_in_the_worker_process_reaches_the_caller(sim_bag, monkeypatch):
+    import os
+
+    import slam.lidar_grid as lidar_grid
+    from datasets.errors import DatasetError
+
+    bag, trajectory, T_base_lidar = sim_bag
+    parent, real = os.getpid(), lidar_grid._observe_chunk
+
+    def fails_in_the_worker(job, reader, start_s, end_s):
+        if os.getpid() != parent:
+            raise DatasetError("bag: cannot read message 7 (truncated)")
+        return real(job, reader, start_s, end_s)
+
+    monkeypatch.setattr(lidar_grid, "_observe_chunk", fails_in_the_worker)
+    with pytest.raises(DatasetError, match=r"^bag: cannot read message 7 \(truncated\)$"):
+        lidar_grid.grid_pass(bag, "/points", trajectory, T_base_lidar, MapBuilder(), 0.5, False, workers=2)
+
+
+def test_a_worker_process_that_dies_is_reported_not_waited_for(sim_bag, monkeypatch):
+    import os
+
+    import slam.lidar_grid as lidar_grid
+    from slam.errors import SlamError
+
+    bag, trajectory, T_base_lidar = sim_bag
+    parent, real = os.getpid(), lidar_grid._observe_chunk
+
+    def dies_in_the_worker(job, reader, start_s, end_s):
+        if os.getpid() != parent:
+            os._exit(3)
+        return real(job, reader, start_s, end_s)
+
+    monkeypatch.setattr(lidar_grid, "_observe_chunk", dies_in_the_worker)
+    with pytest.raises(SlamError, match="^the grid worker process ended without handing over its scans$"):
+        lidar_grid.grid_pass(bag, "/points", trajectory, T_base_lidar, MapBuilder(), 0.5, False, workers=2)
