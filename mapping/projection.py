@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
 from mapping.config import GridConfig, ProjectionConfig
@@ -28,10 +29,30 @@ class GroundSurface:
 
     def height_at(self, xy: np.ndarray) -> np.ndarray:
         """(N, 2) metres -> (N,) ground height, bilinear between cell centres."""
-        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        u = (xy[:, 0] - self.origin_xy[0]) / self.cell_m - 0.5
-        v = (xy[:, 1] - self.origin_xy[1]) / self.cell_m - 0.5
-        return ndimage.map_coordinates(self.heights_m, [v, u], order=1, mode="nearest")
+        xy = np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+        return _bilinear_nearest(np.ascontiguousarray(self.heights_m, dtype=np.float64),
+                                 float(self.origin_xy[0]), float(self.origin_xy[1]), float(self.cell_m), xy)
+
+
+@njit(cache=True)
+def _bilinear_nearest(heights, x0, y0, cell_m, xy):
+    """scipy's map_coordinates(order=1, mode="nearest") at cell-centre coordinates, term by term
+    in its order (the same numbers to the bit), without its per-call overhead."""
+    h, w = heights.shape
+    out = np.empty(xy.shape[0])
+    for i in range(xy.shape[0]):
+        u = (xy[i, 0] - x0) / cell_m - 0.5
+        v = (xy[i, 1] - y0) / cell_m - 0.5
+        r0, c0 = int(np.floor(v)), int(np.floor(u))
+        tr, tc = v - r0, u - c0
+        wr, wc = (1.0 - tr, tr), (1.0 - tc, tc)
+        total = 0.0
+        for a in range(2):
+            rr = min(max(r0 + a, 0), h - 1)
+            for b in range(2):
+                total += heights[rr, min(max(c0 + b, 0), w - 1)] * wr[a] * wc[b]
+        out[i] = total
+    return out
 
 
 @dataclass(frozen=True)
@@ -48,42 +69,83 @@ class ProjectedScan:
     n_other: int
 
 
-def _cell_percentile(ix: np.ndarray, iy: np.ndarray, z: np.ndarray, shape, percentile: float, min_points: int):
-    """Per coarse cell, the `percentile` of z (NaN where fewer than `min_points`). -> (h, w)."""
-    flat = iy * shape[1] + ix
-    order = np.lexsort((z, flat))
-    flat_sorted, z_sorted = flat[order], z[order]
-    counts = np.bincount(flat_sorted, minlength=shape[0] * shape[1])
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    enough = counts >= min_points
-    pick = starts[enough] + np.floor(percentile / 100.0 * (counts[enough] - 1)).astype(np.int64)
-    out = np.full(shape[0] * shape[1], np.nan)
-    out[enough] = z_sorted[pick]
-    return out.reshape(shape)
+@njit(cache=True)
+def _cell_percentile(ix, iy, z, shape, percentile, min_points):
+    """Per coarse cell, the `percentile` of z (NaN where fewer than `min_points`). -> (h, w).
+    One sort by z, then a counting sort by cell."""
+    h, w = shape
+    flat = iy * w + ix
+    counts = np.zeros(h * w, np.int64)
+    for f in flat:
+        counts[f] += 1
+    starts = np.zeros(h * w + 1, np.int64)
+    for c in range(h * w):
+        starts[c + 1] = starts[c] + counts[c]
+    fill = starts[:-1].copy()
+    z_by_cell = np.empty(len(z))
+    for i in np.argsort(z):  # in ascending z: each cell's run comes out sorted
+        z_by_cell[fill[flat[i]]] = z[i]
+        fill[flat[i]] += 1
+    out = np.full(h * w, np.nan)
+    for c in range(h * w):
+        if counts[c] >= min_points and counts[c] > 0:
+            out[c] = z_by_cell[starts[c] + int(np.floor(percentile / 100.0 * (counts[c] - 1)))]
+    return out.reshape(h, w)
+
+
+@njit(cache=True)
+def _reject_steep_cells_kernel(z_low, cell_m, max_slope, tolerance_m, window):
+    h, w = z_low.shape
+    accepted = np.zeros((h, w), np.bool_)
+    sink_m = 4.0 * tolerance_m + max_slope * cell_m
+    ring = np.empty(8)
+    for r in range(h):
+        for c in range(w):
+            z = z_low[r, c]
+            if not np.isfinite(z):
+                continue
+            # Steep: above some cell at Chebyshev distance d by more than the slope allows at d.
+            steep = False
+            for dr in range(-window, window + 1):
+                rr = r + dr
+                if rr < 0 or rr >= h:
+                    continue
+                for dc in range(-window, window + 1):
+                    cc = c + dc
+                    if cc < 0 or cc >= w or (dr == 0 and dc == 0):
+                        continue
+                    zn = z_low[rr, cc]
+                    if np.isfinite(zn) and z - zn > max_slope * cell_m * max(abs(dr), abs(dc)) + tolerance_m:
+                        steep = True
+                        break
+                if steep:
+                    break
+            if steep:
+                continue
+            # Sunk: far below the median of its seen 3x3 neighbours.
+            n = 0
+            for dr in range(-1, 2):
+                for dc in range(-1, 2):
+                    rr, cc = r + dr, c + dc
+                    if (dr or dc) and 0 <= rr < h and 0 <= cc < w and np.isfinite(z_low[rr, cc]):
+                        ring[n] = z_low[rr, cc]
+                        n += 1
+            if n >= 3:
+                seen = np.sort(ring[:n])
+                if z < seen[(n - 1) // 2] - sink_m:
+                    continue
+            accepted[r, c] = True
+    return accepted
 
 
 def _reject_steep_cells(z_low: np.ndarray, cell_m: float, cfg: ProjectionConfig) -> np.ndarray:
     """Cells that stand more steeply than the allowed slope above the lowest cell within k cells
     (k = 1..window, Chebyshev distance), or sink far below their neighbours' median, are not
-    ground. -> (h, w) bool accepted."""
-    valid = np.isfinite(z_low)
-    high = np.where(valid, z_low, np.inf)
-    reject = np.zeros_like(valid)
-    for k in range(1, cfg.ground_window_cells + 1):
-        lowest = ndimage.minimum_filter(high, size=2 * k + 1, mode="constant", cval=np.inf)
-        limit = cfg.max_ground_slope * cell_m * k + cfg.ground_slope_tolerance_m
-        reject |= valid & np.isfinite(lowest) & (z_low - lowest > limit)
-    # A lone low cell (a return from below the ground) must not veto its neighbours: compare it
-    # with the median of its seen 3x3 neighbours (missing ones sort last as +inf).
-    padded = np.pad(high, 1, constant_values=np.inf)
-    h_, w_ = z_low.shape
-    stack = np.sort(np.stack([padded[1 + di:1 + di + h_, 1 + dj:1 + dj + w_]
-                              for di in (-1, 0, 1) for dj in (-1, 0, 1) if di or dj]), axis=0)
-    count = np.isfinite(stack).sum(axis=0)
-    median = np.take_along_axis(stack, np.maximum((count - 1) // 2, 0)[None], axis=0)[0]
-    sink_m = 4.0 * cfg.ground_slope_tolerance_m + cfg.max_ground_slope * cell_m
-    sunk = valid & (count >= 3) & (z_low < median - sink_m)
-    return valid & ~reject & ~sunk
+    ground. -> (h, w) bool accepted. A lone low cell (a return from below the ground) must not
+    veto its neighbours: it is compared with the median of its seen 3x3 neighbours."""
+    return _reject_steep_cells_kernel(np.ascontiguousarray(z_low, dtype=np.float64), float(cell_m),
+                                      float(cfg.max_ground_slope), float(cfg.ground_slope_tolerance_m),
+                                      int(cfg.ground_window_cells))
 
 
 def estimate_ground(points_xyz: np.ndarray, robot_ground_xyz: np.ndarray, cfg: ProjectionConfig) -> GroundSurface:
@@ -117,9 +179,12 @@ def estimate_ground(points_xyz: np.ndarray, robot_ground_xyz: np.ndarray, cfg: P
     values = np.where(accepted, z_low, 0.0)
     num = ndimage.gaussian_filter(values, 1.5, mode="constant", truncate=3.0)
     den = ndimage.gaussian_filter(weight, 1.5, mode="constant", truncate=3.0)
-    _, (near_r, near_c) = ndimage.distance_transform_edt(~accepted, return_indices=True)
     with np.errstate(invalid="ignore", divide="ignore"):
-        spread = np.where(den > 1e-3, num / den, z_low[near_r, near_c])
+        spread = num / den
+    far = ~accepted & ~(den > 1e-3)
+    if far.any():  # the nearest accepted cell, only where the smoothing reaches none
+        _, (near_r, near_c) = ndimage.distance_transform_edt(~accepted, return_indices=True)
+        spread[far] = z_low[near_r[far], near_c[far]]
     heights = np.where(accepted, z_low, spread)
     return GroundSurface(heights, (x0, y0), cell)
 
@@ -142,10 +207,12 @@ def classify_band(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_x
     offsets = points_xyz[:, :2] - sensor_xyz[:2]
     ranges = np.hypot(offsets[:, 0], offsets[:, 1])
     in_range = (ranges >= cfg.min_range_m) & (ranges <= max_range_m)
-    ground = estimate_ground(points_xyz[in_range], robot_ground_xyz, cfg)
-    height = points_xyz[:, 2] - ground.height_at(points_xyz[:, :2])
-    obstacle = in_range & (height >= cfg.min_height_m) & (height <= cfg.max_height_m)
-    ground_return = in_range & (height < cfg.ground_tolerance_m)
+    near = points_xyz[in_range]
+    ground = estimate_ground(near, robot_ground_xyz, cfg)
+    height = near[:, 2] - ground.height_at(near[:, :2])
+    obstacle, ground_return = np.zeros_like(in_range), np.zeros_like(in_range)
+    obstacle[in_range] = (height >= cfg.min_height_m) & (height <= cfg.max_height_m)
+    ground_return[in_range] = height < cfg.ground_tolerance_m
     return BandPoints(ranges, np.arctan2(offsets[:, 1], offsets[:, 0]), obstacle, ground_return)
 
 
