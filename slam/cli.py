@@ -14,7 +14,8 @@ from datasets.cli_common import (
 from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
 
 odometry_app = make_app("LiDAR-inertial odometry over a bag: trajectories, biases, diagnostics, map.")
-map_app = make_app("Build a 2D occupancy map from a bag: odometry, projection, cleanup.")
+map_app = make_app("Build a 2D occupancy map from a bag or a laser log: odometry (3D LiDAR) or 2D SLAM "
+                   "(planar laser + odometry, loop closures), projection, cleanup.")
 localize_app = make_app("Localise a recording in a 2D map with a particle filter (AMCL).")
 
 
@@ -62,7 +63,8 @@ def build(
                                          "of one site: one graph, one map."),
     output: Optional[Path] = OutputOpt,
     config: Optional[Path] = ConfigOpt,
-    poses: Optional[Path] = typer.Option(None, "--poses", help="TUM file (base frame) or corrected CARMEN log: no odometry runs."),
+    poses: Optional[Path] = typer.Option(None, "--poses", help="TUM file (base frame) or corrected CARMEN log: no odometry or SLAM runs "
+                                         "(without it a planar-laser input is mapped by 2D SLAM)."),
     lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="PointCloud2 topic (auto when one)."),
     scan_topic: Optional[str] = typer.Option(None, "--scan-topic", help="LaserScan topic (auto when one)."),
     ground_truth: Optional[list[Path]] = typer.Option(None, "--ground-truth", help="TUM file of the base frame: the "
@@ -82,6 +84,7 @@ def build(
     if loop_closure is not None:
         cfg.loop_closure.enabled = loop_closure
         cfg.loop_closure.min_run_length_m = 0.0 if loop_closure else cfg.loop_closure.min_run_length_m
+        cfg.slam2d.loop_closure = loop_closure  # a planar-laser input: the loop closures of its 2D SLAM
     if dump_config:
         dump_config_and_exit(cfg)
     sources = list(sources)
@@ -109,6 +112,8 @@ def build(
         print_summary(f"orchard-map {name} -> {out}", summary)
         if "odometry" in summary:
             print_summary("odometry", summary["odometry"])
+        if "loop_closure" in summary:
+            print_summary("loop closure", {k: v for k, v in summary["loop_closure"].items() if not isinstance(v, list)})
 
 
 @localize_app.command()

@@ -69,13 +69,13 @@ def close_session_loops(sessions: list[Session], config: LoopClosureConfig, odom
     lc["keyframe_memory_mb"] = sum(c.nbytes for c in kf.clouds) / 1e6
     lc["wall_s"], lc["cpu_s"] = time.perf_counter() - t0, time.process_time() - cpu0
     if any(s.ground_truth is not None for s in sessions):
-        lc.update(_accuracy(sessions, out_trajectories, kf, result))
+        lc.update(accuracy_against_truth(sessions, out_trajectories, kf, result))
     summary["loop_closure"] = lc
     _write_files(out, sessions, out_trajectories, kf, result)
     return out_trajectories
 
 
-def _accuracy(sessions, optimised, kf, result) -> dict:
+def accuracy_against_truth(sessions, optimised, kf, result) -> dict:
     """ATE of the odometry and of the optimised trajectory per session, and the closures whose
     measured relative pose is off the truth (false closures: > 1 m or > 5 deg)."""
     from datasets.metrics import ate
