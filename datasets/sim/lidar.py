@@ -33,7 +33,11 @@ class LidarModel:
         self.directions = np.stack([ca[:, None] * ce[None, :], sa[:, None] * ce[None, :],
                                     np.broadcast_to(se, (self.columns, elevation.size))], axis=-1)
         self._directions32 = self.directions.astype(np.float32)
+        self._directions_flat = self.directions.reshape(-1, 3)
         self.beams = elevation.size
+        # Column and ring of each flat ray index, looked up instead of divided out per sweep.
+        self._column_of = np.repeat(np.arange(self.columns), self.beams)
+        self._ring_of = np.tile(np.arange(self.beams, dtype=np.uint16), self.columns)
         self.period_s = 1.0 / cfg.rate_hz
 
     def firing_offsets_s(self) -> np.ndarray:
@@ -51,17 +55,17 @@ class LidarModel:
 
         scene, reflectivity = scene_and_reflectivity
         T = np.broadcast_to(np.asarray(T_map_sensor, np.float32), (self.columns, 4, 4))
-        rays = np.empty((self.columns, self.beams, 6), np.float32)
-        np.matmul(self._directions32, T[:, :3, :3].transpose(0, 2, 1), out=rays[..., 3:])
-        rays[..., :3] = T[:, None, :3, 3]
-        rays = rays.reshape(-1, 6)
+        directions = np.matmul(self._directions32, T[:, :3, :3].transpose(0, 2, 1)).reshape(-1, 3)
+        rays = np.empty((directions.shape[0], 6), np.float32)
+        rays[:, :3] = np.repeat(T[:, :3, 3], self.beams, axis=0)
+        rays[:, 3:] = directions
         hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
         t_hit = hit["t_hit"].numpy()
         index = np.flatnonzero(np.isfinite(t_hit))
-        # np.take, not fancy indexing: several times faster on (N, 3) rows.
-        normals = np.take(hit["primitive_normals"].numpy(), index, axis=0)
-        directions = np.take(rays[:, 3:], index, axis=0)
-        cos_incidence = np.abs(np.einsum("ij,ij->i", normals, directions))
+        # np.take on contiguous arrays, not fancy indexing: several times faster on (N, 3) rows.
+        n = np.take(hit["primitive_normals"].numpy(), index, axis=0)
+        d = np.take(directions, index, axis=0)
+        cos_incidence = np.abs(n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1] + n[:, 2] * d[:, 2])
         surface = np.take(reflectivity, np.take(hit["geometry_ids"].numpy(), index), axis=0)
         return index, np.take(t_hit, index).astype(np.float64), surface, cos_incidence
 
@@ -75,21 +79,24 @@ class LidarModel:
         else:
             ranges = t_hit
         if noise and penetration_m.any():
-            ranges = ranges + penetration_m * self._rng.standard_exponential(t_hit.shape, dtype=np.float32)
+            ranges += penetration_m * self._rng.standard_exponential(t_hit.shape, dtype=np.float32)
         keep = (ranges >= c.min_range_m) & (ranges <= c.max_range_m)
         if noise:
             u = self._rng.random(t_hit.shape, dtype=np.float32)
-            far = np.clip((ranges - c.far_dropout_start_m) / max(c.max_range_m - c.far_dropout_start_m, 1e-9), 0, 1)
-            # Weak returns (far ones) drop out more often.
+            # Weak returns (far ones) drop out more often: u >= p + far * (1 - p), far in [0, 1].
+            far = ranges - c.far_dropout_start_m
+            far *= 1.0 / max(c.max_range_m - c.far_dropout_start_m, 1e-9)
+            np.clip(far, 0, 1, out=far)
             keep &= u >= c.dropout_probability + far * (1 - c.dropout_probability)
         index, ranges = index[keep], ranges[keep]
-        points = np.take(self.directions.reshape(-1, 3), index, axis=0) * ranges[:, None]
+        points = np.take(self._directions_flat, index, axis=0)
+        points *= ranges[:, None]
         intensity = 255.0 * reflectivity[keep] * (0.3 + 0.7 * cos_incidence[keep])
         if noise:
             intensity += self._rng.standard_normal(intensity.shape, dtype=np.float32) * 2.0
-        column, ring = np.divmod(index, self.beams)
-        return LidarScan(int(stamp_ns), points, firing_stamps_ns[column], self.frame, True,
-                         np.clip(intensity, 0, 255).astype(np.float32), ring.astype(np.uint16))
+        np.clip(intensity, 0, 255, out=intensity)
+        return LidarScan(int(stamp_ns), points, np.take(firing_stamps_ns, np.take(self._column_of, index)), self.frame,
+                         True, intensity.astype(np.float32), np.take(self._ring_of, index))
 
     def cast_moving(self, scene_and_reflectivity, motion, T_base_sensor: np.ndarray, start_s: float):
         """(firing times (C,) s, `cast` output) of the sweep starting at `start_s` from the moving robot."""

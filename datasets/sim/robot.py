@@ -105,8 +105,9 @@ class SkidSteerPlant:
     def step(self, v_cmd: float, omega_cmd: float, dt: float) -> PlantState:
         """Hold the command for `dt` seconds (integrated in substeps); returns the state after it."""
         r = self.robot
-        v_cmd = float(np.clip(v_cmd, -r.max_speed_mps, r.max_speed_mps))
-        omega_cmd = float(np.clip(omega_cmd, -r.max_yaw_rate_radps, r.max_yaw_rate_radps))
+        # Scalar min/max: np.clip costs microseconds per call, and this runs at the control rate.
+        v_cmd = min(max(float(v_cmd), -r.max_speed_mps), r.max_speed_mps)
+        omega_cmd = min(max(float(omega_cmd), -r.max_yaw_rate_radps), r.max_yaw_rate_radps)
         # Slow slip variation: an Ornstein-Uhlenbeck step per call (time constant 2 s).
         decay = math.exp(-dt / 2.0)
         self._slip_noise = self._slip_noise * decay + r.slip_noise * math.sqrt(1 - decay ** 2) * self._rng.normal(size=2)

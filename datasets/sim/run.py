@@ -55,9 +55,9 @@ def bag_path(cfg: SimConfig, out_dir: Path) -> Path:
 
 def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     """Run the scenario of `cfg` and write the DESIGN.md files into `out_dir`; returns the summary."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from datasets.bag_writer import BagWriter
-    from datasets.map_io import save_map
-    from datasets.trajectory_io import write_tum
 
     started, cpu_started = time.perf_counter(), time.process_time()
     out_dir = Path(out_dir)
@@ -87,7 +87,12 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     odom_every = max(1, int(round((1.0 / np.median(np.diff(log.t_s))) / cfg.odometry.rate_hz)))
     odom_index = np.arange(0, log.t_s.size, odom_every)
 
-    # 3. The bag, written chunk by chunk in stamp order (bounded memory).
+    # 3. Ground truth, world description, map and picture: in a thread of their own, beside the bag.
+    files = ThreadPoolExecutor(max_workers=1)
+    ground_truth = files.submit(_write_ground_truth, out_dir, cfg, world, motion, mounts, duration_s,
+                                (start_xy, start_yaw, stops_xy), ox, oy)
+
+    # 4. The bag, written chunk by chunk in stamp order (bounded memory).
     topics = cfg.topics
     sweep_starts = [s for s in _grid_times(0.0, duration_s + 1e-9, cfg.lidar.rate_hz)
                     if s + lidar.period_s <= duration_s + 1e-9] if cfg.lidar.enabled else []
@@ -140,14 +145,9 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
                     progress(t1, duration_s)
     finally:
         sweeps.close()
+        files.shutdown(wait=True)
 
-    # 4. Ground truth: base_link and every sensor frame, at true times on a fixed grid.
-    t_gt = _grid_times(0.0, duration_s + 1e-9, cfg.ground_truth_rate_hz)
-    T_map_base = motion.pose(t_gt)
-    stamps = _ns(t_gt)
-    write_tum(out_dir / "ground_truth.tum", Trajectory(stamps, T_map_base, "map", "base_link"))
-    for frame in ("lidar_link", "imu_link"):
-        write_tum(out_dir / f"ground_truth_{frame}.tum", Trajectory(stamps, T_map_base @ mounts[frame], "map", frame))
+    # 5. The true IMU biases, collected while writing.
     if biases:
         rows = np.vstack(biases)
         np.savetxt(out_dir / "ground_truth_imu_biases.csv", np.column_stack([_ns(rows[:, 0]), rows[:, 1:]]),
@@ -155,7 +155,33 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
                    header="stamp_ns,gyro_bias_x_radps,gyro_bias_y_radps,gyro_bias_z_radps,"
                           "accel_bias_x_mps2,accel_bias_y_mps2,accel_bias_z_mps2")
 
-    # 5. World description, ground-truth map, overview picture.
+    path_length_m = ground_truth.result()
+    elapsed = time.perf_counter() - started
+    return {
+        "scenario": cfg.scenario, "seed": cfg.seed, "duration_s": duration_s,
+        "path_length_m": path_length_m,
+        "bag": str(bag), "lidar_scans": counts["scans"], "lidar_points": counts["points"],
+        "imu_samples": counts["imu"], "odometry_messages": counts["odom"], "scan2d_messages": counts["scan2d"],
+        "gnss_fixes": counts["fix"], "trees": len(world.trees), "generation_s": elapsed,
+        "real_time_ratio": duration_s / elapsed if elapsed > 0 else float("inf"),
+        "generation_cpu_s": time.process_time() - cpu_started, "main_thread_cpu_s": time.thread_time(),
+    }
+
+
+def _write_ground_truth(out_dir: Path, cfg: SimConfig, world: World, motion, mounts: dict, duration_s: float,
+                        start, ox: np.ndarray, oy: np.ndarray) -> float:
+    """The ground-truth trajectories (base_link and every sensor frame, at true times on a fixed
+    grid), the world description, the ground-truth map and the overview; returns the path length m."""
+    from datasets.map_io import save_map
+    from datasets.trajectory_io import write_tum
+
+    start_xy, start_yaw, stops_xy = start
+    t_gt = _grid_times(0.0, duration_s + 1e-9, cfg.ground_truth_rate_hz)
+    T_map_base = motion.pose(t_gt)
+    stamps = _ns(t_gt)
+    write_tum(out_dir / "ground_truth.tum", Trajectory(stamps, T_map_base, "map", "base_link"))
+    for frame in ("lidar_link", "imu_link"):
+        write_tum(out_dir / f"ground_truth_{frame}.tum", Trajectory(stamps, T_map_base @ mounts[frame], "map", frame))
     grid = ground_truth_map(world, cfg.gt_map)
     save_map(grid, out_dir / "ground_truth_map.yaml")
     T_map_odom = from_xyz_rpy(start_xy[0], start_xy[1], 0.0, yaw=start_yaw)
@@ -169,17 +195,7 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     }
     (out_dir / "world.yaml").write_text(yaml.safe_dump(world_doc, sort_keys=False))
     _overview(out_dir / "overview.png", grid, T_map_base, T_map_odom, ox, oy)
-    xy = T_map_base[:, :2, 3]
-    elapsed = time.perf_counter() - started
-    return {
-        "scenario": cfg.scenario, "seed": cfg.seed, "duration_s": duration_s,
-        "path_length_m": float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()),
-        "bag": str(bag), "lidar_scans": counts["scans"], "lidar_points": counts["points"],
-        "imu_samples": counts["imu"], "odometry_messages": counts["odom"], "scan2d_messages": counts["scan2d"],
-        "gnss_fixes": counts["fix"], "trees": len(world.trees), "generation_s": elapsed,
-        "real_time_ratio": duration_s / elapsed if elapsed > 0 else float("inf"),
-        "generation_cpu_s": time.process_time() - cpu_started, "main_thread_cpu_s": time.thread_time(),
-    }
+    return float(np.linalg.norm(np.diff(T_map_base[:, :2, 3], axis=0), axis=1).sum())
 
 
 def _overview(path: Path, grid, T_map_base: np.ndarray, T_map_odom: np.ndarray, ox, oy) -> None:
