@@ -183,6 +183,42 @@ def _in_window(stamps_ns: np.ndarray, first_ns: int, window) -> np.ndarray:
 
 
 # --- CARMEN ---------------------------------------------------------------------------------
+def reversals_mirrored(scan_odometry: Trajectory, odometry: list) -> tuple[Trajectory, int]:
+    """The odometry poses of the scans (N,) with every step that moves forward while the log's own
+    velocity says the robot reversed driven backwards instead. Some robots integrate the distance
+    without its sign (FR079 logs tv -0.5 m/s while its pose moves forward by 0.05 m a step), and
+    no filter can follow a robot whose odometry points the wrong way. odometry : the log's ODOM
+    messages (WheelOdometry with linear_mps); logs without velocities are returned unchanged.
+    -> (the trajectory, how many steps were mirrored)."""
+    from datasets.transforms import yaw_of
+
+    poses, stamps = scan_odometry.poses, scan_odometry.stamps_ns
+    if len(odometry) < 2 or len(poses) < 2:
+        return scan_odometry, 0
+    odom_ns = np.array([o.stamp_ns for o in odometry], np.int64)
+    tv = np.array([o.linear_mps[0] for o in odometry])
+    if not np.any(tv < 0):
+        return scan_odometry, 0
+    # The mean velocity over each step (the ODOM messages logged within it, else the next one).
+    csum = np.concatenate([[0.0], np.cumsum(tv)])
+    lo, hi = np.searchsorted(odom_ns, stamps[:-1], "right"), np.searchsorted(odom_ns, stamps[1:], "right")
+    nearest = np.minimum(lo, len(tv) - 1)
+    mean_tv = np.where(hi > lo, (csum[hi] - csum[lo]) / np.maximum(hi - lo, 1), tv[nearest])
+    steps = np.einsum("kji,kjl->kil", poses[:-1, :3, :3], poses[1:, :3, 3:] - poses[:-1, :3, 3:])[:, :, 0]
+    mirror = (mean_tv < 0) & (steps[:, 0] > 0)
+    if not mirror.any():
+        return scan_odometry, 0
+    # Re-chain the steps in the plane: the headings are the log's, only the sign of the mirrored
+    # forward steps changes.
+    yaw = yaw_of(poses[:-1])
+    forward = np.where(mirror, -steps[:, 0], steps[:, 0])
+    world = np.column_stack([np.cos(yaw) * forward - np.sin(yaw) * steps[:, 1],
+                             np.sin(yaw) * forward + np.cos(yaw) * steps[:, 1]])
+    out = poses.copy()
+    out[1:, :2, 3] = poses[0, :2, 3] + np.cumsum(world, axis=0)
+    return Trajectory(stamps, out, scan_odometry.frame, scan_odometry.body), int(mirror.sum())
+
+
 def _open_carmen(path: Path, odometry: str, cfg, window) -> Recording:
     from datasets.carmen import read_carmen
 
@@ -197,8 +233,10 @@ def _open_carmen(path: Path, odometry: str, cfg, window) -> Recording:
         # them would misplace those scans.
         if len(log.scan_odometry) < 2:
             raise SlamError(f"no odometry in {path}: no laser lines with odometry poses (give --odometry FILE.tum)")
-        track = PoseTrack(log.scan_odometry, "CARMEN odometry of the laser lines", int(cfg.max_odometry_gap_s * 1e9))
-        scan_poses = log.scan_odometry.poses
+        scan_odometry, mirrored = reversals_mirrored(log.scan_odometry, log.odometry)
+        source = "CARMEN odometry of the laser lines" + (f" ({mirrored} reversing steps mirrored)" if mirrored else "")
+        track = PoseTrack(scan_odometry, source, int(cfg.max_odometry_gap_s * 1e9))
+        scan_poses = scan_odometry.poses
     else:
         track = _read_odometry_file(Path(odometry))
         scan_poses = None

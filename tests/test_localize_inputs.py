@@ -86,3 +86,42 @@ def test_deskewing_moves_every_point_into_base_link_at_the_middle_of_the_sweep()
     # Without deskewing the same points would smear by the 10 cm driven during the sweep.
     raw = points @ T_BASE_LIDAR[:3, :3].T + T_BASE_LIDAR[:3, 3]
     assert np.abs(raw - expected).max() > 0.04
+
+
+def _straight_log(speeds_mps, dt_s=0.2, heading_rad=0.7):
+    """Scan odometry of a robot whose pose always moves forward by |v| dt (the sign of v lost),
+    and the ODOM messages carrying v, as a log with that fault records them."""
+    from datasets.records import WheelOdometry
+
+    n = len(speeds_mps) + 1
+    stamps = (np.arange(n) * dt_s * 1e9).astype(np.int64)
+    travelled = np.concatenate([[0.0], np.cumsum(np.abs(speeds_mps) * dt_s)])
+    poses = se2_matrices(np.column_stack([np.cos(heading_rad) * travelled, np.sin(heading_rad) * travelled,
+                                          np.full(n, heading_rad)]))
+    messages = [WheelOdometry(int(t - 0.05e9), T, np.array([v, 0.0, 0.0]))
+                for t, T, v in zip(stamps[1:], poses[1:], speeds_mps)]
+    return Trajectory(stamps, poses, "odom", "base_link"), messages
+
+
+def test_odometry_that_moves_forward_while_its_velocity_reverses_is_driven_backwards():
+    from slam.localize_inputs import reversals_mirrored
+
+    speeds = np.array([0.5] * 5 + [-0.5] * 5)  # 0.5 m out, 0.5 m back: truly back at the start
+    scan_odometry, messages = _straight_log(speeds)
+    fixed, mirrored = reversals_mirrored(scan_odometry, messages)
+    assert mirrored == 5
+    xy = fixed.poses[:, :2, 3]
+    np.testing.assert_allclose(np.hypot(*xy[5]), 0.5, atol=1e-12)       # the turning point
+    np.testing.assert_allclose(xy[-1], [0.0, 0.0], atol=1e-12)          # back where it started
+    np.testing.assert_allclose(fixed.poses[:, :3, :3], scan_odometry.poses[:, :3, :3])  # headings kept
+
+
+def test_odometry_that_agrees_with_its_velocity_or_has_none_is_left_as_it_is():
+    from slam.localize_inputs import reversals_mirrored
+
+    scan_odometry, messages = _straight_log(np.array([0.5] * 6))
+    assert reversals_mirrored(scan_odometry, messages) == (scan_odometry, 0)
+    assert reversals_mirrored(scan_odometry, []) == (scan_odometry, 0)
+    # A log that records no velocity at all (Intel: tv 0 throughout) has nothing to contradict.
+    silent = [m.__class__(m.stamp_ns, m.T_odom_base) for m in messages]
+    assert reversals_mirrored(scan_odometry, silent)[1] == 0
