@@ -52,11 +52,10 @@ def test_in_an_orchard_lane_the_robot_passes_an_unmapped_crate_at_least_0_30_m_a
     assert abs(summary["clearance_min_xy"][0] - 10.0) < 1.0
 
 
-@pytest.mark.xfail(strict=True, reason="target 0.25 m not reached: 0.244 m in this run")
 def test_a_temporary_obstacle_on_the_path_is_passed_at_least_0_25_m_away():
     summary = temporary_obstacle_trial(config=GROUND_TRUTH)
     assert summary["status"] == "completed" and not summary["collided"] and summary["replans"] >= 2
-    assert summary["clearance_min_m"] >= 0.25
+    assert summary["clearance_min_m"] >= 0.25  # measured 0.267 m (0.244 m with the printed weight's planner)
 
 
 def test_when_the_gaps_are_too_narrow_the_robot_stops_and_reports_no_path():
