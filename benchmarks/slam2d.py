@@ -8,6 +8,9 @@ Per log:
   further apart in time), translational mean +- std, next to the published figures;
 - the map against the map `orchard-map LOG --poses CORRECTED` builds (same grid settings): the
   share of each map's occupied cells within 1 and 2 cells of the other's, their F1, the IoU;
+- the reference's own floor: on relations whose two scans overlap well (70 % of the points within
+  0.1 m after alignment), the pose of direct pairwise point-to-line ICP differs from the
+  corrected relation by this much; the SLAM's relation is compared with the ICP one too;
 - CPU time (process time, all threads) of the SLAM and of the whole `build_map`, against the
   log's duration; wall time is printed too but the machine is shared.
 
@@ -34,11 +37,38 @@ def _laser_xyt(trajectory_path: Path, T_base_laser: np.ndarray) -> np.ndarray:
     return from_matrix(read_tum(trajectory_path).poses @ T_base_laser)
 
 
+def reference_floor(log, idx, ref_xyt, est_xyt, i, j, samples: int = 600, seed: int = 0) -> dict:
+    """Pairwise ICP on well-overlapping relations: mean |ICP - reference| and |SLAM - ICP| (m)."""
+    from slam.pose2d import between
+    from slam.scan_refine2d import refine_pose, with_normals
+    from slam.slam2d import scan_points
+    from slam.slam2d_config import Slam2dConfig
+
+    cfg, loose = Slam2dConfig(), np.array([10.0, 10.0, 3.0])
+    pick = np.random.default_rng(seed).choice(len(i), min(samples, len(i)), replace=False)
+    ref_err, slam_err = [], []
+    for a, b in zip(i[pick], j[pick]):  # one registration per sampled relation
+        sa, sb = log.scans[idx[a]], log.scans[idx[b]]
+        pa = scan_points(sa.ranges_m, sa.angles_rad, sa.valid_mask(), cfg)
+        pb = scan_points(sb.ranges_m, sb.angles_rad, sb.valid_mask(), cfg)
+        if len(pa) < 10 or len(pb) < 10:
+            continue
+        submap, d = with_normals(pa), between(ref_xyt[a], ref_xyt[b])
+        fit = refine_pose(submap, pb, d, d, loose, max_distance_m=0.3, iterations=30)
+        fit = refine_pose(submap, pb, fit.pose_xyt, fit.pose_xyt, loose, max_distance_m=0.1, iterations=30)
+        if fit.inlier_share < 0.7:
+            continue
+        ref_err.append(np.hypot(*between(d, fit.pose_xyt)[:2]))
+        slam_err.append(np.hypot(*between(fit.pose_xyt, between(est_xyt[a], est_xyt[b]))[:2]))
+    return {"pairs": len(ref_err), "icp_vs_reference_m": float(np.mean(ref_err)),
+            "icp_vs_reference_std_m": float(np.std(ref_err)), "slam_vs_icp_m": float(np.mean(slam_err))}
+
+
 def evaluate(name: str, data: Path, out: Path) -> dict:
     from datasets.carmen import read_carmen, reference_for_scans
     from datasets.map_io import load_map
     from slam.map_pipeline import MapPipelineConfig, build_map
-    from slam.pose2d import from_matrix
+    from slam.pose2d import compose, from_matrix, to_matrix4
     from slam.slam2d_eval import map_agreement, relation_error, relations, se2_alignment, trajectory_error
 
     raw, corrected = (data / "carmen" / f for f in LOGS[name])
@@ -58,11 +88,29 @@ def evaluate(name: str, data: Path, out: Path) -> dict:
     for label, xyt in (("slam", est), ("odometry", odom)):
         row[label] = {**trajectory_error(xyt, ref_xyt), **relation_error(xyt, ref_xyt, i, j)}
 
+    row["floor"] = reference_floor(log, idx, ref_xyt, est, i, j)
     build_map(raw, out / f"{name}-corrected", MapPipelineConfig(), poses=corrected)
     alignment = se2_alignment(est, ref_xyt)
     est_grid, ref_grid = load_map(out / f"{name}-slam" / "map.yaml"), load_map(out / f"{name}-corrected" / "map.yaml")
-    row["map"] = {**map_agreement(est_grid, ref_grid, alignment, 1), **map_agreement(est_grid, ref_grid, alignment, 2)}
+    row["map_outputs"] = {**map_agreement(est_grid, ref_grid, alignment, 1),
+                          **map_agreement(est_grid, ref_grid, alignment, 2)}
+    # The fair comparison: the same scans (those with a corrected pose), two pose sets.
+    scans = [log.scans[k] for k in idx]
+    same_est = _grid(scans, to_matrix4(compose(alignment, est)))
+    same_ref = _grid(scans, ref.poses)
+    identity = np.zeros(3)
+    row["map"] = {**map_agreement(same_est, same_ref, identity, 1), **map_agreement(same_est, same_ref, identity, 2)}
     return row
+
+
+def _grid(scans, T_world_laser: np.ndarray):
+    from mapping.builder import MapBuilder
+    from mapping.config import MappingConfig
+
+    builder = MapBuilder(MappingConfig(), "map")
+    for scan, T in zip(scans, T_world_laser):  # one bulk update per scan
+        builder.add_laser_scan(scan, T)
+    return builder.grid()
 
 
 def main() -> None:
@@ -73,7 +121,7 @@ def main() -> None:
     args = parser.parse_args()
     for name in args.logs:
         r = evaluate(name, args.data, args.out)
-        s, o, m = r["slam"], r["odometry"], r["map"]
+        s, o = r["slam"], r["odometry"]
         pub = PUBLISHED_M[name]
         print(f"\n== {name}: {r['duration_s']:.0f} s of data, {r['keyframes']} keyframes, closures "
               f"{r['loop_closures_accepted']} accepted / {r['loop_closures_rejected']} rejected, {r['relations']} relations")
@@ -82,10 +130,16 @@ def main() -> None:
               f"odometry {o['trans_mean_m']:.4f} +- {o['trans_std_m']:.4f} m")
         print(f"relation error, rotation: SLAM {s['rot_mean_deg']:.3f} +- {s['rot_std_deg']:.3f} deg; "
               f"odometry {o['rot_mean_deg']:.3f} +- {o['rot_std_deg']:.3f} deg")
+        f = r["floor"]
+        print(f"reference floor: on {f['pairs']} well-overlapping relations pairwise ICP differs from the corrected "
+              f"poses by {f['icp_vs_reference_m']:.4f} +- {f['icp_vs_reference_std_m']:.4f} m; SLAM from ICP by "
+              f"{f['slam_vs_icp_m']:.4f} m")
         print(f"ATE (SE(2) aligned): SLAM rmse {s['ate_rmse_m']:.3f} m, max {s['ate_max_m']:.3f} m; "
               f"odometry rmse {o['ate_rmse_m']:.3f} m (ratio {o['ate_rmse_m'] / s['ate_rmse_m']:.0f}x)")
-        print(f"map vs corrected-pose map: within 1 cell P {m['precision_1cell']:.3f} R {m['recall_1cell']:.3f} "
-              f"F1 {m['f1_1cell']:.3f}; within 2 cells F1 {m['f1_2cell']:.3f}; IoU {m['iou']:.3f}")
+        for label, m in (("same scans", r["map"]), ("orchard-map outputs (all scans vs corrected ones)", r["map_outputs"])):
+            print(f"map vs corrected-pose map, {label}: occupied within 1 cell P {m['precision_1cell']:.3f} "
+                  f"R {m['recall_1cell']:.3f} F1 {m['f1_1cell']:.3f}; within 2 cells P {m['precision_2cell']:.3f} "
+                  f"R {m['recall_2cell']:.3f} F1 {m['f1_2cell']:.3f}; IoU {m['iou']:.3f}")
         print(f"time: SLAM {r['slam_cpu_s']:.0f} s CPU, whole orchard-map {r['map_cpu_s']:.0f} s CPU "
               f"({r['map_wall_s']:.0f} s wall, shared machine) for {r['duration_s']:.0f} s of data: "
               f"{r['map_cpu_s'] / r['duration_s']:.3f} of real time")

@@ -204,3 +204,33 @@ def test_intel_first_minutes_trajectory_error_is_under_a_decimetre(intel_slice):
     odom = trajectory_error(odom_all[idx], ref_xyt)
     assert slam["ate_rmse_m"] < 0.10
     assert slam["ate_rmse_m"] < 0.05 * odom["ate_rmse_m"]
+
+
+def write_carmen_log(path, scans, odom_xyt) -> None:
+    """A CARMEN log of FLASER lines (the odometry pose as laser and robot pose); no return = 81.83 m."""
+    lines = ["PARAM robot_front_laser_max 80.0 nohost 0.0", "PARAM robot_frontlaser_offset 0.0 nohost 0.0"]
+    for scan, pose in zip(scans, odom_xyt):  # one line per scan
+        r = np.where(np.isfinite(scan.ranges_m), scan.ranges_m, 81.83)
+        t = scan.stamp_ns * 1e-9
+        p = " ".join(f"{v:.6f}" for v in pose)
+        lines.append(f"FLASER {len(r)} {' '.join(f'{v:.4f}' for v in r)} {p} {p} {t:.6f} sim {t:.6f}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_orchard_map_maps_a_laser_log_without_poses_by_slam(tmp_path):
+    from datasets.trajectory_io import read_tum
+    from slam.map_pipeline import build_map
+    from slam.pose2d import from_matrix
+
+    scans, truth, odom = simulated_log(seed=3)
+    write_carmen_log(tmp_path / "ring.clf", scans, odom)
+    summary = build_map(tmp_path / "ring.clf", tmp_path / "out")
+    out = tmp_path / "out"
+    for name in ("map.yaml", "map_clean.yaml", "trajectory.tum", "trajectory.png", "loop_closures.csv", "map.png"):
+        assert (out / name).exists(), name
+    assert summary["poses"] == "2D SLAM on the log's scans and odometry"
+    est = from_matrix(read_tum(out / "trajectory.tum").poses)
+    assert trajectory_error(est, truth)["ate_rmse_m"] < 0.03
+    rows = (out / "loop_closures.csv").read_text().splitlines()
+    assert rows[0].startswith("old_keyframe,new_keyframe,old_scan,new_scan,status")
+    assert sum(",accepted," in r for r in rows) == summary["slam2d"]["loop_closures_accepted"] >= 5
