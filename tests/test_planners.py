@@ -74,13 +74,22 @@ def sim_orchard_costmap():
     return costmap_from_grid(grid)
 
 
+def synthetic_orchard_costmap():
+    """A 1540 x 480-cell synthetic orchard: five rows of trunks 2 m apart, 4 m between rows."""
+    return costmap_from_grid(orchard_grid(77.0, 24.0, tree_spacing_m=2.0, trunk_radius_m=0.25))
+
+
+@pytest.mark.parametrize("where, start, goal, measured", [
+    ("sim", (2.0, 2.0), (40.0, 10.0), "0.39x A*, cost +0.4 % (the printed reading 0.96x)"),
+    ("synthetic", (7.0, 2.0), (45.0, 10.0), "0.41x A*, cost +0.3 % (the printed reading 0.70x)"),
+], ids=["sim", "synthetic"])
 def test_across_orchard_lanes_the_improved_planner_expands_at_most_0_85x_a_stars_nodes_within_5_percent_of_the_optimum(
-        sim_orchard_costmap):
-    cm = sim_orchard_costmap
-    plans = {n: plan_path(cm, (2.0, 2.0), (40.0, 10.0), name=n) for n in ("dijkstra", "astar", "improved-astar")}
+        sim_orchard_costmap, where, start, goal, measured):
+    cm = sim_orchard_costmap if where == "sim" else synthetic_orchard_costmap()
+    plans = {n: plan_path(cm, start, goal, name=n) for n in ("dijkstra", "astar", "improved-astar")}
     imp, ast, dij = plans["improved-astar"], plans["astar"], plans["dijkstra"]
-    assert imp.nodes_expanded <= 0.85 * ast.nodes_expanded  # measured 0.39x (the printed reading 0.96x)
-    assert imp.cost_m <= 1.05 * dij.cost_m  # measured 0.4 % above the optimum
+    assert imp.nodes_expanded <= 0.85 * ast.nodes_expanded, measured
+    assert imp.cost_m <= 1.05 * dij.cost_m, measured
     assert imp.length_m <= 1.05 * dij.length_m
     assert ast.cost_m == pytest.approx(dij.cost_m, rel=1e-9)
 
