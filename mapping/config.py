@@ -121,7 +121,12 @@ class RowConfig:
     min_spacing_m: float = 1.0          # tree spacing along a row, bounds
     max_spacing_m: float = 8.0
     tree_tolerance_m: float = 0.5       # a tree's blob centre lies this close to its lattice position along the row
-    across_tolerance_m: float = 0.4     # ... and to the row line across it
+    across_tolerance_m: float = 0.4     # ... and to the row line across it (at least; see below)
+    # On a built map a row's blobs scatter more across it (canopy pieces, pose error): the across
+    # tolerance grows to this many robust standard deviations of the measured scatter, at most
+    # this share of the distance between rows.
+    across_sigmas: float = 2.5
+    max_across_share: float = 0.25
     spacing_tolerance: float = 0.3      # gaps between trees are whole spacings to within this share
     min_trees: int = 4                  # a row has at least this many trees
     min_tree_share: float = 0.5         # of its lattice positions, at least this share hold a tree
@@ -136,6 +141,8 @@ class RowConfig:
         require(self.min_tree_area_m2 >= 0, "rows min_tree_area_m2 must not be negative")
         require(0 < self.min_spacing_m < self.max_spacing_m, "rows need 0 < min_spacing_m < max_spacing_m")
         require(self.tree_tolerance_m > 0 and self.across_tolerance_m > 0, "rows tolerances must be positive")
+        require(self.across_sigmas > 0, "rows across_sigmas must be positive")
+        require(0 < self.max_across_share < 0.5, "rows max_across_share must be in (0, 0.5)")
         require(0 < self.spacing_tolerance < 0.5, "rows spacing_tolerance must be in (0, 0.5)")
         require(self.min_trees >= 3, "rows min_trees must be at least 3")
         require(0 < self.min_tree_share <= 1, "rows min_tree_share must be in (0, 1]")

@@ -6,7 +6,10 @@ cleanup removes, at most `max_tree_m` across: a trunk with the low canopy around
    offsets (sum of squared histogram weights), searched coarse then fine;
 2. strongest bunch first, the line through it (parallel to the others) is refitted on its
    inliers (median of their offsets); the common direction is then refined on the pooled
-   scatter of the rows' blobs and the rows found again;
+   scatter of the rows' blobs and the rows found again. The tolerance across a row starts at
+   `across_tolerance_m` and follows the measured scatter of the rows' blobs (a built map's
+   trunks and canopy pieces scatter more than a drawn map's), bounded by a share of the
+   distance between rows; rows and direction are found again until it settles;
 3. along each line, blobs closer than `min_spacing_m` merge into one tree, and the longest run of
    trees at whole multiples of one spacing makes the row (at least `min_trees`, at least
    `min_tree_share` of its positions filled), grown at its ends by blobs of any size (thin trunks)
@@ -228,8 +231,10 @@ def _regular_run(positions: np.ndarray, cfg: RowConfig) -> tuple[float, np.ndarr
     return spacing, run
 
 
-def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.ndarray, cfg: RowConfig):
-    """Rows parallel to `theta` -> (rows, the blob indices of each row)."""
+def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.ndarray, cfg: RowConfig,
+                across_m: float):
+    """Rows parallel to `theta`, their blobs within `across_m` of the line -> (rows, the blob
+    indices of each row)."""
     u = np.array([math.cos(theta), math.sin(theta)])
     normal = np.array([-u[1], u[0]])
     offset = xy @ normal
@@ -245,10 +250,10 @@ def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.nd
         order = np.argsort(offset[free])
         sorted_offset = offset[free][order]
         cumulative = np.concatenate([[0.0], np.cumsum(weights[free][order])])
-        lo = np.searchsorted(sorted_offset, sorted_offset - cfg.across_tolerance_m, side="left")
-        hi = np.searchsorted(sorted_offset, sorted_offset + cfg.across_tolerance_m, side="right")
+        lo = np.searchsorted(sorted_offset, sorted_offset - across_m, side="left")
+        hi = np.searchsorted(sorted_offset, sorted_offset + across_m, side="right")
         seed = np.flatnonzero(free)[order[int(np.argmax(cumulative[hi] - cumulative[lo]))]]
-        member = free & (np.abs(offset - offset[seed]) <= cfg.across_tolerance_m)
+        member = free & (np.abs(offset - offset[seed]) <= across_m)
         taken |= member
         if member.sum() < cfg.min_trees:
             if member.sum() <= 1:
@@ -258,7 +263,7 @@ def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.nd
         direction = u
         for _ in range(2):
             centre = float(np.median(offset[member]))  # unweighted, as the direction
-            member = (free | member) & (np.abs(offset - centre) <= cfg.across_tolerance_m)
+            member = (free | member) & (np.abs(offset - centre) <= across_m)
         taken |= member
         if member.sum() < cfg.min_trees:
             continue
@@ -269,7 +274,7 @@ def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.nd
         spacing, run = _regular_run(positions, cfg)
         if run.sum() < cfg.min_trees or not (cfg.min_spacing_m <= spacing <= cfg.max_spacing_m):
             continue
-        on_line = np.abs(all_xy @ row_normal - centre) <= cfg.across_tolerance_m
+        on_line = np.abs(all_xy @ row_normal - centre) <= across_m
         trees_s = _extend(positions[run], spacing, all_xy[on_line] @ direction, cfg)
         first = float(trees_s[0])
         n_positions = int(round((trees_s[-1] - first) / spacing)) + 1
@@ -279,6 +284,51 @@ def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.nd
         rows.append(TreeRow(point_xy=centre * row_normal, direction_xy=direction, first_s=first, spacing_m=spacing,
                             n_positions=n_positions, trees_xy=centre * row_normal + trees_s[:, None] * direction))
     return rows, groups
+
+
+def _canonical(theta: float) -> float:
+    """A row direction (either sense) as the one angle in [-pi/4, 3 pi/4): rows near the x axis
+    point towards +x and are listed by increasing y, whichever way the estimate fell."""
+    return float((theta + math.pi / 4) % math.pi - math.pi / 4)
+
+
+def _common_direction(xy: np.ndarray, groups: list) -> float:
+    """The direction of the major axis of the rows' pooled within-row scatter (unweighted: big
+    low-canopy pieces must not tilt the rows)."""
+    scatter = np.zeros((2, 2))
+    for g in groups:
+        d = xy[g] - xy[g].mean(axis=0)
+        scatter += d.T @ d
+    major = np.linalg.eigh(scatter)[1][:, -1]
+    return _canonical(math.atan2(major[1], major[0]))
+
+
+def _measured_across_m(theta: float, rows: list, groups: list, xy: np.ndarray, across_m: float,
+                       cfg: RowConfig) -> float:
+    """The across-row tolerance that the scatter of the rows' own blobs calls for: `across_sigmas`
+    robust standard deviations (1.4826 MAD) of their offsets from their row's median line (lines
+    closer than two tolerances are pieces of one row), at least `across_tolerance_m`, at most
+    `max_across_share` of the distance between rows. Only blobs already within the tolerance
+    count, so lane clutter never widens it; repeated, it grows to the rows' full scatter."""
+    normal = np.array([-math.sin(theta), math.cos(theta)])
+    order = np.argsort([float(r.point_xy @ normal) for r in rows])
+    merged = [[order[0]]]
+    for i in order[1:]:
+        previous = float(rows[merged[-1][-1]].point_xy @ normal)
+        if float(rows[i].point_xy @ normal) - previous <= 2.0 * across_m:
+            merged[-1].append(i)
+        else:
+            merged.append([i])
+    offset = xy @ normal
+    residuals, centres = [], []
+    for pieces in merged:
+        members = np.unique(np.concatenate([groups[i] for i in pieces]))
+        centre = float(np.median(offset[members]))
+        residuals.append(offset[members] - centre)
+        centres.append(centre)
+    sigma_m = 1.4826 * float(np.median(np.abs(np.concatenate(residuals))))
+    cap_m = cfg.max_across_share * float(np.diff(centres).min()) if len(centres) > 1 else across_m
+    return float(min(max(cfg.across_sigmas * sigma_m, cfg.across_tolerance_m), max(cap_m, cfg.across_tolerance_m)))
 
 
 def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blob | None = None) -> RowModel:
@@ -293,18 +343,23 @@ def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blo
         return empty
     all_xy = blobs.centroids_xy[blobs.extent_m <= cfg.max_tree_m + 1e-9]
     # 1. The direction of the rows: the Hough peak, then refined on the rows it gives (the
-    # pooled within-row scatter of their blobs).
-    theta = _best_direction(xy, weights, cfg)
-    for refine in (True, False):
-        rows, groups = _rows_along(theta, xy, weights, all_xy, cfg)
-        if not refine or not groups:
+    # pooled within-row scatter of their blobs). On a built map the blobs of a row scatter
+    # across it more than on a drawn one (canopy pieces, pose error): the tolerance across the
+    # rows then follows the measured scatter, and rows and direction are found again with it.
+    theta = _canonical(_best_direction(xy, weights, cfg))
+    across_m = cfg.across_tolerance_m
+    for _ in range(4):
+        rows, groups = _rows_along(theta, xy, weights, all_xy, cfg, across_m)
+        if not groups:
             break
-        scatter = np.zeros((2, 2))
-        for g in groups:
-            d = xy[g] - xy[g].mean(axis=0)  # unweighted: big low-canopy pieces must not tilt the rows
-            scatter += d.T @ d
-        major = np.linalg.eigh(scatter)[1][:, -1]
-        theta = float(math.atan2(major[1], major[0]) % math.pi)
+        theta = _common_direction(xy, groups)
+        rows, groups = _rows_along(theta, xy, weights, all_xy, cfg, across_m)
+        if not groups:
+            break
+        measured_m = _measured_across_m(theta, rows, groups, xy, across_m, cfg)
+        if abs(measured_m - across_m) <= 0.05 * across_m:
+            break
+        across_m = measured_m
     normal = np.array([-math.sin(theta), math.cos(theta)])
     # 4. An orchard: enough rows of one spacing.
     if rows:
@@ -313,7 +368,7 @@ def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blo
     if len(rows) < cfg.min_rows:
         return empty
     rows.sort(key=lambda r: float(r.point_xy @ normal))
-    model = RowModel(tuple(rows), cfg.across_tolerance_m, cfg.tree_tolerance_m, cfg.headland_m)
+    model = RowModel(tuple(rows), across_m, cfg.tree_tolerance_m, cfg.headland_m)
     # 5. In an orchard most tree-sized blobs of the block stand in its rows; lines through a few
     # pieces of furniture among many do not make one.
     inside = model.in_block(xy)

@@ -1,8 +1,10 @@
-"""Tree rows and the orchard cleanup on noisy copies of simulated ground-truth orchard maps.
+"""Tree rows and the orchard cleanup on noisy copies of simulated ground-truth orchard maps, and
+the rows of a map built from a simulated bag.
 
 The maps are the simulator's ground truth (3 rows of 15 m, seed 0; 4 rows of 30 m, seed 1;
 generated once into the cache). Noise: blobs of 1 x 1 to 3 x 3 cells in the lanes and
-headlands, each more than 0.3 m from structure and off the rows.
+headlands, each more than 0.3 m from structure and off the rows. The built map is `orchard-map`'s
+of the 4-row world's bag: its blobs scatter across the rows more than the ground truth's.
 """
 
 import numpy as np
@@ -85,6 +87,15 @@ def test_lane_blobs_go_and_every_trunk_and_true_cell_stays(orchard):
     assert touched < 0.005, f"{touched:.4f} of true cells changed"
 
 
+def test_bad_row_tolerance_settings_are_named():
+    from mapping.config import RowConfig
+
+    with pytest.raises(ValueError, match=r"^rows max_across_share must be in \(0, 0.5\)$"):
+        RowConfig(max_across_share=0.5)
+    with pytest.raises(ValueError, match="^rows across_sigmas must be positive$"):
+        RowConfig(across_sigmas=0.0)
+
+
 def test_without_rows_the_lane_rule_does_not_fire_and_says_so():
     data = np.zeros((200, 200), dtype=np.int8)
     data[0, :] = data[-1, :] = data[:, 0] = data[:, -1] = 100
@@ -125,3 +136,68 @@ def test_orchard_clean_map_writes_the_rows_beside_its_output(orchard, tmp_path):
     features = json.loads((tmp_path / "out" / "rows.geojson").read_text())["features"]
     assert sorted({f["geometry"]["type"] for f in features}) == ["LineString", "MultiPoint"]
     assert (tmp_path / "out" / "clean.png").is_file()
+
+
+# --- rows on a map built from a simulated bag ------------------------------------------------------
+@pytest.fixture(scope="module")
+def built_orchard(tmp_path_factory):
+    """The 4-row, 30 m world mapped from its simulated bag (every 2nd scan, ground-truth poses so
+    that the map is in the world frame), as `orchard-map` writes it: map.yaml and map_clean.yaml."""
+    from datasets.sim import cached_run
+    from slam.map_pipeline import MapPipelineConfig, build_map
+
+    seed, world = WORLDS["4 rows"]
+    run = cached_run("orchard-rows", None, seed, world=world)
+    out = tmp_path_factory.mktemp("built-orchard")
+    build_map(run / "bag", out, MapPipelineConfig(scan_stride=2), poses=run / "ground_truth.tum")
+    return out, yaml.safe_load((run / "world.yaml").read_text())["world"]
+
+
+def true_tree_spacing_m(world: dict) -> float:
+    """Median gap between neighbouring trees of one row (the simulator jitters them)."""
+    gaps = []
+    for row in {t["row"] for t in world["trees"]}:
+        x = np.sort([t["xy"][0] for t in world["trees"] if t["row"] == row])
+        gaps.extend(np.diff(x))
+    return float(np.median(gaps))
+
+
+def test_the_rows_of_a_built_and_cleaned_map_match_the_simulated_world(built_orchard):
+    out, world = built_orchard
+    rows_y, spacing = np.sort(world["rows_y_m"]), true_tree_spacing_m(world)
+    trees = np.array([t["xy"] for t in world["trees"]])
+    for name in ("map.yaml", "map_clean.yaml"):
+        model = detect_rows(load_map(out / name))
+        assert len(model.rows) == len(rows_y), name
+        assert abs(np.angle(np.exp(2j * model.heading_rad))) / 2 < np.radians(1.0), name
+        for row, y in zip(model.rows, rows_y):  # listed bottom to top, each on its true line
+            _, across = row.coordinates(np.array([[world["row_x_range_m"][0], y], [world["row_x_range_m"][1], y]]))
+            assert np.abs(across).max() < 0.3, (name, y, across)
+            assert row.spacing_m == pytest.approx(spacing, abs=0.2), name
+        found = np.vstack([r.trees_xy for r in model.rows])
+        matched = np.linalg.norm(trees[:, None] - found[None], axis=2).min(axis=1) < 0.5
+        assert matched.mean() >= 0.8, (name, int(matched.sum()), len(trees))  # measured 42 and 40 of 48
+    # the cleaned map's blobs scatter across the rows more than the fixed 0.4 m allowed
+    assert detect_rows(load_map(out / "map_clean.yaml")).across_tolerance_m > 0.5
+
+
+def test_orchard_plan_rows_covers_every_true_lane_of_the_built_map(built_orchard, tmp_path):
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from test_row_coverage import true_lane_coverage
+
+    out, world = built_orchard
+    rows_y, x_range = world["rows_y_m"], world["row_x_range_m"]
+    plan = tmp_path / "plan"
+    res = subprocess.run([str(Path(sys.executable).parent / "orchard-plan"), "--map", str(out / "map_clean.yaml"),
+                          "--rows", "--start", f"{x_range[0] - 2.0},{min(rows_y) - 2.5},0", "-o", str(plan), "--json"],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    assert summary["rows"] == len(rows_y) and summary["lanes"] == len(rows_y) + 1
+    path = np.loadtxt(plan / "path.csv", delimiter=",", skiprows=1)
+    coverage = true_lane_coverage(path[:, :2], rows_y, x_range)
+    assert coverage.min() >= 0.9, coverage
