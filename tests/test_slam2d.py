@@ -207,13 +207,15 @@ def test_intel_first_minutes_trajectory_error_is_under_a_decimetre(intel_slice):
 
 
 def write_carmen_log(path, scans, odom_xyt) -> None:
-    """A CARMEN log of FLASER lines (the odometry pose as laser and robot pose); no return = 81.83 m."""
+    """A CARMEN log of FLASER lines (the odometry pose as laser and robot pose; no return = 81.83 m)
+    and an ODOM line at each scan."""
     lines = ["PARAM robot_front_laser_max 80.0 nohost 0.0", "PARAM robot_frontlaser_offset 0.0 nohost 0.0"]
     for scan, pose in zip(scans, odom_xyt):  # one line per scan
         r = np.where(np.isfinite(scan.ranges_m), scan.ranges_m, 81.83)
         t = scan.stamp_ns * 1e-9
         p = " ".join(f"{v:.6f}" for v in pose)
         lines.append(f"FLASER {len(r)} {' '.join(f'{v:.4f}' for v in r)} {p} {p} {t:.6f} sim {t:.6f}")
+        lines.append(f"ODOM {p} 0.5 0.0 0.0 {t:.6f} sim {t:.6f}")
     path.write_text("\n".join(lines) + "\n")
 
 
@@ -234,3 +236,35 @@ def test_orchard_map_maps_a_laser_log_without_poses_by_slam(tmp_path):
     rows = (out / "loop_closures.csv").read_text().splitlines()
     assert rows[0].startswith("old_keyframe,new_keyframe,old_scan,new_scan,status")
     assert sum(",accepted," in r for r in rows) == summary["slam2d"]["loop_closures_accepted"] >= 5
+
+
+def test_orchard_map_maps_a_laserscan_bag_with_wheel_odometry_by_slam(tmp_path):
+    from datasets.carmen import carmen_to_bag
+    from datasets.trajectory_io import read_tum
+    from slam.map_pipeline import build_map
+    from slam.pose2d import from_matrix
+
+    scans, truth, odom = simulated_log(seed=4)
+    scans, truth, odom = scans[:300], truth[:300], odom[:300]   # 30 m of corridor, two corners
+    write_carmen_log(tmp_path / "ring.clf", scans, odom)
+    carmen_to_bag(tmp_path / "ring.clf", tmp_path / "bag")
+    summary = build_map(tmp_path / "bag", tmp_path / "out")
+    assert summary["poses"].startswith("2D SLAM on the scans and wheel odometry")
+    est = from_matrix(read_tum(tmp_path / "out" / "trajectory.tum").poses)
+    assert len(est) == len(truth)
+    assert trajectory_error(est, truth)["ate_rmse_m"] < 0.03
+    assert trajectory_error(odom, truth)["ate_rmse_m"] > 0.1
+
+
+def test_a_bad_slam2d_setting_in_the_config_is_one_line_and_exit_status_1(tmp_path):
+    from typer.testing import CliRunner
+
+    from slam.cli import map_app
+
+    scans, _, odom = simulated_log()
+    write_carmen_log(tmp_path / "ring.clf", scans[:20], odom[:20])
+    (tmp_path / "bad.yaml").write_text("slam2d:\n  loop_min_score: 1.5\n")
+    result = CliRunner().invoke(map_app, [str(tmp_path / "ring.clf"), "--config", str(tmp_path / "bad.yaml"),
+                                          "-o", str(tmp_path / "out")])
+    assert result.exit_code == 1
+    assert result.output.strip() == "orchard-map: error: slam2d: slam2d.loop_min_score must be in [0, 1], got 1.5"
