@@ -6,8 +6,9 @@ tie-break that keeps A* from flooding plateaus of equal f (see TIE); equal keys 
 smaller flat index, so the expansion order is fully determined.
 
 The loop is compiled with numba (a plain-Python heap loop costs about 0.5 us per node, 0.7 s for a
-corner-to-corner plan across 1000 x 1000 cells); the compiled kernel is cached on disk (datasets/numba_cache.py) and built at install time
-(navigation/planners/precompile.py, run by `make setup`).
+corner-to-corner plan across 1000 x 1000 cells). The compiled code is cached on disk
+(datasets/numba_cache.py) and built at install time (navigation/planners/precompile.py, run by
+`make setup`), so no plan pays the 2 s of compilation.
 The open list is numba's heapq on a list of (key, node) tuples with lazy deletion: a node is pushed
 again when its g improves and stale entries are skipped when popped. (A hand-written heap on two
 numpy arrays measured 3x slower.)
