@@ -133,3 +133,16 @@ def test_sessions_that_never_overlap_are_one_error_naming_them():
     joined = Keyframes.joined([keyframes(0, 0.0), keyframes(1, 5.0)])
     with pytest.raises(SessionsDoNotOverlapError, match=r"session\(s\) bag1 share no verified place with the others"):
         close_loops(joined, LoopClosureConfig())
+
+
+def test_a_prior_map_folder_without_a_run_is_one_line_and_exit_status_1(tmp_path):
+    from typer.testing import CliRunner
+
+    from slam.cli import map_app
+
+    bag = tmp_path / "bag"
+    bag.mkdir()
+    result = CliRunner().invoke(map_app, [str(bag), "--prior-map", str(tmp_path / "old"), "-o", str(tmp_path / "out")])
+    assert result.exit_code == 1, result.output
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1 and "no summary.json of an orchard-map run there" in lines[0], result.output
