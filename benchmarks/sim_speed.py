@@ -3,14 +3,16 @@
 Each sensor set runs the real command end to end (start-up included) in a child process on the
 orchard-rows scenario: LiDAR + IMU + odometry (the target), all default sensors, and each of
 LiDAR, IMU and odometry alone. Reported per run: wall time, CPU time of the child (user + sys,
-all its threads) and the ratios of simulated seconds to each. On a shared machine wall time
-measures the load, not the simulator, so the CPU ratio is the figure to read: it is what one
-idle core would take; on two idle cores the run takes at least max(CPU / 2, the busiest thread),
-which `simulate` reports as `main_thread_cpu_s` (the "2-core bound" column, an upper bound on the
-ratio).
+all its threads, from getrusage) and the ratios of simulated seconds to each. On a shared
+machine wall time measures the load, not the simulator, so the CPU ratio is the figure to read:
+it is what one idle core would take. The "idle 2-core" column estimates the wall time on two idle
+cores from the child's per-thread CPU times (sampled from /proc every 50 ms): the serial start
+(until a second thread gets busy) plus the rest spread over two cores, but no less than its
+busiest thread; it assumes perfect overlap, so it is a lower bound on that wall time (an upper
+bound on the ratio).
 
 `--baseline REV` runs the same sets with the simulator of another commit (its `datasets/` from
-`git archive`, nothing checked out) alternately with this one, and prints the CPU ratio new/old.
+`git archive`, nothing checked out) alternately with this one, and prints the CPU ratio old/new.
 `--stages` prints where the time goes inside one run (CPU seconds per stage, in-process).
 
     .venv/bin/python benchmarks/sim_speed.py [--duration 60] [--seed 11] [--baseline REV] [--stages]
@@ -40,6 +42,58 @@ SETS = {  # name -> the sensors switched on (None: the scenario's defaults)
     "odometry alone": ("odometry",),
 }
 
+# The child: orchard-sim's entry point with a sampler of per-thread CPU times beside it.
+CHILD = r"""
+import json, os, sys, threading, time
+tick, main_tid = os.sysconf("SC_CLK_TCK"), os.getpid()
+cpu, start = {}, {}
+def sample():
+    for name in os.listdir("/proc/self/task"):
+        tid = int(name)
+        if tid == sampler_tid:
+            continue
+        try:
+            fields = open(f"/proc/self/task/{tid}/stat").read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        cpu[tid] = (int(fields[11]) + int(fields[12])) / tick
+    others = sum(v for k, v in cpu.items() if k != main_tid)
+    if not start and others > 0.05:
+        start.update(main=cpu[main_tid], total=sum(cpu.values()))
+def loop():
+    while True:
+        sample()
+        time.sleep(0.05)
+sampler = threading.Thread(target=loop, daemon=True)
+sampler_tid = None
+sampler.start()
+sampler_tid = sampler.native_id
+from datasets.cli import sim_main
+try:
+    sim_main()
+except SystemExit as exit:
+    code = exit.code
+else:
+    code = 0
+sample()
+own = open(f"/proc/self/task/{sampler_tid}/stat").read().rsplit(")", 1)[1].split()
+json.dump({"threads_cpu_s": cpu, "main_tid": main_tid, "parallel_start": start,
+           "sampler_cpu_s": (int(own[11]) + int(own[12])) / tick}, open(os.environ["SIM_THREADS_JSON"], "w"))
+sys.exit(code)
+"""
+
+
+def idle_two_core_s(threads: dict) -> float | None:
+    """Estimated wall s on two idle cores: serial start + the rest over two cores, at least its busiest thread."""
+    cpu = {int(k): v for k, v in threads["threads_cpu_s"].items()}
+    start = threads["parallel_start"]
+    if not start:
+        return sum(cpu.values())
+    main = threads["main_tid"]
+    rest = sum(cpu.values()) - start["total"]
+    busiest = max([cpu[main] - start["main"]] + [v for k, v in cpu.items() if k != main])
+    return start["total"] + max(rest / 2, busiest)
+
 
 def _config(on) -> str:
     import yaml
@@ -60,10 +114,9 @@ def run_command(duration_s: float, seed: int, on, work: Path, pythonpath: Path |
     cfg.write_text(_config(on))
     out = work / "run"
     shutil.rmtree(out, ignore_errors=True)
-    code = "from datasets.cli import sim_main; sim_main()"
-    cmd = [sys.executable, "-c", code, "--scenario", "orchard-rows", "--duration", str(duration_s), "--seed", str(seed),
+    cmd = [sys.executable, "-c", CHILD, "--scenario", "orchard-rows", "--duration", str(duration_s), "--seed", str(seed),
            "--json", "-o", str(out)] + (["--config", str(cfg)] if on is not None else [])
-    env = dict(os.environ)
+    env = dict(os.environ, SIM_THREADS_JSON=str(work / "threads.json"))
     if pythonpath is not None:
         env["PYTHONPATH"] = str(pythonpath)
     cpu0, wall0 = _children_cpu_s(), time.perf_counter()
@@ -73,7 +126,9 @@ def run_command(duration_s: float, seed: int, on, work: Path, pythonpath: Path |
         raise SystemExit(f"orchard-sim failed: {done.stderr.strip().splitlines()[-1:]}")
     summary = json.loads((out / "summary.json").read_text())
     shutil.rmtree(out, ignore_errors=True)
-    return {"wall_s": wall, "cpu_s": cpu, "summary": summary}
+    threads = json.loads((work / "threads.json").read_text())
+    cpu -= threads["sampler_cpu_s"]  # the sampler is ours, not the simulator's
+    return {"wall_s": wall, "cpu_s": cpu, "summary": summary, "idle_2core_s": idle_two_core_s(threads)}
 
 
 def baseline_tree(rev: str, work: Path) -> Path:
@@ -86,11 +141,8 @@ def baseline_tree(rev: str, work: Path) -> Path:
 
 
 def _line(name: str, duration_s: float, r: dict) -> str:
-    s = r["summary"]
-    main_s = s.get("main_thread_cpu_s")
-    bound = f"{duration_s / max(r['cpu_s'] / 2, main_s):6.1f}x" if main_s else "     - "
-    return (f"  {name:24s} {r['wall_s']:6.2f} s wall {duration_s / r['wall_s']:6.1f}x | {r['cpu_s']:6.2f} s CPU "
-            f"{duration_s / r['cpu_s']:6.1f}x | 2-core bound {bound}")
+    return (f"  {name:24s} {r['wall_s']:6.2f} s wall {duration_s / r['wall_s']:5.1f}x | {r['cpu_s']:6.2f} s CPU "
+            f"{duration_s / r['cpu_s']:5.1f}x | idle 2-core {r['idle_2core_s']:5.2f} s {duration_s / r['idle_2core_s']:5.1f}x")
 
 
 def stages(duration_s: float, seed: int) -> dict:

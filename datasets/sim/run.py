@@ -6,7 +6,7 @@ Besides the DESIGN.md files, `ground_truth_imu_biases.csv` holds the true IMU bi
 Three threads share the work: the caller generates each chunk's records, a worker casts and
 measures the LiDAR sweeps ahead of it (Embree releases the GIL), and the bag is written by a
 thread of its own. The summary's `generation_cpu_s` is the process CPU time of the run (all
-threads), `main_thread_cpu_s` the calling thread's since it started (start-up included).
+threads; `generation_s` is its wall time).
 """
 
 from __future__ import annotations
@@ -164,7 +164,7 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
         "imu_samples": counts["imu"], "odometry_messages": counts["odom"], "scan2d_messages": counts["scan2d"],
         "gnss_fixes": counts["fix"], "trees": len(world.trees), "generation_s": elapsed,
         "real_time_ratio": duration_s / elapsed if elapsed > 0 else float("inf"),
-        "generation_cpu_s": time.process_time() - cpu_started, "main_thread_cpu_s": time.thread_time(),
+        "generation_cpu_s": time.process_time() - cpu_started,
     }
 
 
