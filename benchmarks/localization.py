@@ -115,10 +115,10 @@ def run_peer(grid, recording: ListedRecording, initial, cfg=None) -> tuple[np.nd
 # --- scoring --------------------------------------------------------------------------------
 def errors(stamps_ns, poses, reference, max_gap_ns=10_000_000):
     """Per-scan position (m) and yaw (rad) errors against a reference trajectory; NaN where unmatched."""
-    from slam.localize_inputs import PoseTrack
+    from slam.odometry_history import OdometryHistory
     from slam.localize_outputs import planar, wrap_rad
 
-    track = PoseTrack(reference, "reference", max_gap_ns)
+    track = OdometryHistory.of(reference, "reference", max_gap_ns)
     ok = track.covers(stamps_ns)
     pos, yaw = np.full(len(stamps_ns), np.nan), np.full(len(stamps_ns), np.nan)
     ref = planar(track.poses_at(np.asarray(stamps_ns)[ok]))

@@ -10,7 +10,6 @@ Both answer `update(odometry, scan, T_base_sensor) -> LocalisedPose`, once per c
 from __future__ import annotations
 
 import dataclasses
-from collections import deque
 from typing import Callable, NamedTuple, Protocol
 
 import numpy as np
@@ -18,6 +17,7 @@ import numpy as np
 from datasets.records import LaserScan2D, OccupancyGrid, WheelOdometry
 from navigation.config import LocalisationConfig
 from navigation.errors import LocalisationStartError
+from slam.odometry_history import OdometryHistory  # noqa: F401 (the loop's odometry, re-exported)
 
 
 class LocalisedPose(NamedTuple):
@@ -51,32 +51,6 @@ def compose(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def scan_time_ns(scan: LaserScan2D) -> int:
     """The time a scan stands for: the middle of its sweep (its stamp is the first beam's time)."""
     return int(scan.stamp_ns + round(0.5 * scan.time_increment_s * scan.ranges_m.shape[0] * 1e9))
-
-
-class OdometryHistory:
-    """The last `span_s` seconds of planar odometry poses, interpolated to a scan's time."""
-
-    def __init__(self, span_s: float = 2.0):
-        self.span_ns = int(span_s * 1e9)
-        self.stamps_ns: deque[int] = deque()
-        self.poses: deque[np.ndarray] = deque()
-
-    def add(self, odometry: WheelOdometry) -> None:
-        if self.stamps_ns and odometry.stamp_ns <= self.stamps_ns[-1]:
-            return
-        self.stamps_ns.append(odometry.stamp_ns)
-        self.poses.append(planar_pose(odometry.T_odom_base))
-        while self.stamps_ns[-1] - self.stamps_ns[0] > self.span_ns:
-            self.stamps_ns.popleft()
-            self.poses.popleft()
-
-    def at(self, stamp_ns: int) -> np.ndarray:
-        """(3,) odometry pose at `stamp_ns` (held at the ends of the history)."""
-        t = np.asarray(self.stamps_ns, dtype=np.float64) - self.stamps_ns[-1]
-        poses = np.array(self.poses)
-        yaw = np.unwrap(poses[:, 2])
-        q = float(stamp_ns - self.stamps_ns[-1])
-        return np.array([np.interp(q, t, poses[:, 0]), np.interp(q, t, poses[:, 1]), np.interp(q, t, yaw)])
 
 
 def surface_map(grid: OccupancyGrid, upsample: int = 2) -> OccupancyGrid:

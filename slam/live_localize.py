@@ -178,7 +178,8 @@ class LiveLocalizer:
 
         from datasets.records import Trajectory
         from mapping.errors import MappingError
-        from slam.localize_inputs import PoseTrack, deskewed_base_points
+        from slam.localize_inputs import deskewed_base_points
+        from slam.odometry_history import OdometryHistory
         from slam.particle_filter import beam_scan_from_laser
 
         pf = copy.deepcopy(self.pf)
@@ -189,7 +190,8 @@ class LiveLocalizer:
         angles = np.linspace(-np.pi, np.pi, 2000)
         points = np.column_stack([5 * np.cos(angles), 5 * np.sin(angles), np.linspace(-1.0, 1.0, 2000)])
         sweep = LidarScan(0, points, np.linspace(0, 1e8, 2000).astype(np.int64), "warm_up")
-        track = PoseTrack(Trajectory(np.array([0, 100_000_000]), np.stack([np.eye(4), np.eye(4)]), "odom"), "warm-up")
+        track = OdometryHistory.of(Trajectory(np.array([0, 100_000_000]), np.stack([np.eye(4), np.eye(4)]), "odom"),
+                                   "warm-up")
         try:
             self._slice(sweep, track, np.eye(4), 50_000_000, deskewed_base_points)
         except MappingError:

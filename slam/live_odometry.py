@@ -14,62 +14,58 @@ Defined behaviour for what a live odometry stream does wrong:
 
 from __future__ import annotations
 
-import bisect
 import threading
 
 import numpy as np
 
 from datasets.live_buffer import TopicStats
-from datasets.records import Trajectory, WheelOdometry
+from datasets.records import WheelOdometry
 from datasets.transforms import invert, se2, yaw_of
-from slam.localize_inputs import PoseTrack
+from slam.odometry_history import ADDED, OdometryHistory
 
 
 class OdometryWindow:
-    """Thread-safe window of (stamp_ns, T_odom_base (4, 4)) in the bridged odometry frame."""
+    """Thread-safe window of (stamp_ns, T_odom_base (4, 4)) in the bridged odometry frame, kept
+    in a bounded `OdometryHistory`."""
 
     def __init__(self, stats: TopicStats, window_s: float = 10.0, max_speed_mps: float = 5.0,
                  max_yaw_rate_radps: float = 6.0, max_gap_s: float = 0.5, max_extrapolation_s: float = 0.2,
                  velocity_window_s: float = 0.1):
         self.stats = stats
-        self.window_ns = int(window_s * 1e9)
         self.max_speed_mps = max_speed_mps
         self.max_yaw_rate_radps = max_yaw_rate_radps
-        self.max_gap_ns = int(max_gap_s * 1e9)
         self.max_extrapolation_ns = int(max_extrapolation_s * 1e9)
         self.velocity_window_ns = int(velocity_window_s * 1e9)
-        self._stamps: list[int] = []
-        self._poses: list[np.ndarray] = []
+        self._history = OdometryHistory(window_s, max_gap_s, "live odometry")
         self._raw_last: np.ndarray | None = None
         self.T_odom_odomraw = np.eye(4)   # bridged frame <- the robot's odometry frame
         self.jumps = 0
-        self.frame = "odom"
         self._lock = threading.Lock()
+
+    @property
+    def frame(self) -> str:
+        return self._history.frame
 
     def add(self, record: WheelOdometry) -> None:
         stamp = int(record.stamp_ns)
+        raw = record.T_odom_base
         with self._lock:
-            self.frame = record.frame or self.frame
-            newest = self._stamps[-1] if self._stamps else None
-            if newest is not None and stamp <= newest - self.window_ns:
-                self.stats.drop("too_old")
+            self._history.frame = record.frame or self._history.frame
+            newest = self._history.span_ns[1] if len(self._history) else None
+            ahead = newest is None or stamp > newest   # never a duplicate nor too old
+            T_odom_odomraw = self.T_odom_odomraw
+            jumped = ahead and self._raw_last is not None and newest is not None \
+                and self._jumped(self._raw_last, raw, (stamp - newest) * 1e-9)
+            if jumped:
+                # Continue from the last bridged pose: T_odom_odomraw maps the new raw pose onto it.
+                T_odom_odomraw = self._history.newest_pose @ invert(raw)
+            status = self._history.insert(stamp, T_odom_odomraw @ raw)
+            if status != ADDED:
+                self.stats.drop(status)
                 return
-            k = bisect.bisect_left(self._stamps, stamp)
-            if k < len(self._stamps) and self._stamps[k] == stamp:
-                self.stats.drop("duplicate")
-                return
-            raw = record.T_odom_base
-            if newest is None or stamp > newest:
-                if self._raw_last is not None and self._jumped(self._raw_last, raw, (stamp - newest) * 1e-9):
-                    # Continue from the last bridged pose: T_odom_odomraw maps the new raw pose onto it.
-                    self.T_odom_odomraw = self._poses[-1] @ invert(raw)
-                    self.jumps += 1
-                self._raw_last = raw
-            self._stamps.insert(k, stamp)
-            self._poses.insert(k, self.T_odom_odomraw @ raw)
-            while self._stamps[-1] - self._stamps[0] > self.window_ns:
-                self._stamps.pop(0)
-                self._poses.pop(0)
+            if ahead:
+                self.T_odom_odomraw, self._raw_last = T_odom_odomraw, raw
+                self.jumps += int(jumped)
         self.stats.count("processed")
 
     def _jumped(self, T_a: np.ndarray, T_b: np.ndarray, dt_s: float) -> bool:
@@ -81,32 +77,24 @@ class OdometryWindow:
 
     def newest_ns(self) -> int | None:
         with self._lock:
-            return self._stamps[-1] if self._stamps else None
+            return self._history.span_ns[1] if len(self._history) else None
 
-    def track(self, lo_ns: int, hi_ns: int) -> PoseTrack | None:
-        """A PoseTrack covering [lo_ns, hi_ns], extrapolated past the newest pose when allowed;
-        None when the odometry does not reach there (the scan has no odometry coverage)."""
+    def track(self, lo_ns: int, hi_ns: int) -> OdometryHistory | None:
+        """The odometry around [lo_ns, hi_ns], extrapolated past the newest pose when allowed;
+        None when it does not reach there (the scan has no odometry coverage)."""
         with self._lock:
-            if len(self._stamps) < 2 or lo_ns < self._stamps[0]:
+            if len(self._history) < 2 or lo_ns < self._history.span_ns[0]:
                 return None
-            # The poses around [lo, hi] only (and those the velocity estimate needs): interpolation
-            # and deskewing cost grows with the poses handed over.
-            i = max(bisect.bisect_right(self._stamps, lo_ns) - 1, 0)
-            j = bisect.bisect_left(self._stamps, hi_ns) + 1
-            i = min(i, bisect.bisect_left(self._stamps, self._stamps[-1] - self.velocity_window_ns) - 1)
-            i = max(i, 0)
-            stamps = np.array(self._stamps[i:j], np.int64)
-            poses = np.array(self._poses[i:j])
+            part = self._history.between(lo_ns, hi_ns, self.velocity_window_ns)
+        stamps, poses = part.trajectory.stamps_ns, part.trajectory.poses
         if hi_ns > stamps[-1]:
             ahead = hi_ns - stamps[-1]
             if ahead > self.max_extrapolation_ns:
                 return None
-            stamps = np.append(stamps, hi_ns)
-            poses = np.concatenate([poses, self._extrapolate(stamps[:-1], poses, ahead)[None]])
-        track = PoseTrack(Trajectory(stamps, poses, self.frame, "base_link"), "live odometry", self.max_gap_ns)
-        if not track.covers(np.array([lo_ns, hi_ns])).all():
+            part.insert(hi_ns, self._extrapolate(stamps, poses, ahead))
+        if not part.covers(np.array([lo_ns, hi_ns])).all():
             return None
-        return track
+        return part
 
     def _extrapolate(self, stamps: np.ndarray, poses: np.ndarray, ahead_ns: int) -> np.ndarray:
         """The newest pose moved on for `ahead_ns` with the planar velocity of the recent poses."""

@@ -20,6 +20,7 @@ import numpy as np
 
 from datasets.records import LaserScan2D, LidarScan, Trajectory
 from slam.errors import SlamError
+from slam.odometry_history import OdometryHistory
 
 CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
 ODOMETRY_KINDS = ("wheel", "lio")
@@ -33,54 +34,6 @@ class Observation(NamedTuple):
     scan: LaserScan2D
     T_base_sensor: np.ndarray
     T_odom_base: np.ndarray
-
-
-@dataclass
-class PoseTrack:
-    """Poses (N, 4, 4) of a body at ascending stamps (odometry, ground truth), interpolated on request."""
-
-    trajectory: Trajectory
-    source: str
-    max_gap_ns: int = 500_000_000
-
-    def __post_init__(self):
-        from scipy.spatial.transform import Rotation
-
-        t = self.trajectory.stamps_ns
-        keep = np.r_[True, np.diff(t) > 0]  # repeated stamps (CARMEN bursts): the first pose
-        self.trajectory = Trajectory(t[keep], self.trajectory.poses[keep], self.trajectory.frame,
-                                     self.trajectory.body)
-        R = self.trajectory.poses[:, :3, :3]
-        # Rotation from each pose to the next, once: queries then cost one Rodrigues formula each.
-        self._steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec() \
-            if len(R) > 1 else np.zeros((0, 3))
-
-    @property
-    def span_ns(self) -> tuple[int, int]:
-        return int(self.trajectory.stamps_ns[0]), int(self.trajectory.stamps_ns[-1])
-
-    def covers(self, stamps_ns: np.ndarray) -> np.ndarray:
-        """(K,) bool: inside the span and within `max_gap_ns` of a pose."""
-        t = self.trajectory.stamps_ns
-        s = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
-        j = np.clip(np.searchsorted(t, s), 0, len(t) - 1)
-        nearest = np.minimum(np.abs(t[j] - s), np.abs(t[np.maximum(j - 1, 0)] - s))
-        return (s >= t[0]) & (s <= t[-1]) & (nearest <= self.max_gap_ns)
-
-    def poses_at(self, stamps_ns: np.ndarray) -> np.ndarray:
-        """(K,) ns -> (K, 4, 4), linear in translation, geodesic in rotation (clamped to the ends)."""
-        from datasets.transforms import exp_so3
-
-        t, poses = self.trajectory.stamps_ns, self.trajectory.poses
-        s = np.clip(np.asarray(stamps_ns, dtype=np.int64).reshape(-1), t[0], t[-1])
-        if len(t) == 1:
-            return np.repeat(poses, len(s), axis=0)
-        j = np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2)
-        f = ((s - t[j]) / (t[j + 1] - t[j]).astype(np.float64))[:, None]
-        out = np.tile(np.eye(4), (len(s), 1, 1))
-        out[:, :3, :3] = poses[j, :3, :3] @ exp_so3(self._steps[j] * f)
-        out[:, :3, 3] = poses[j, :3, 3] + (poses[j + 1, :3, 3] - poses[j, :3, 3]) * f
-        return out
 
 
 def is_carmen_log(path: Path) -> bool:
@@ -103,7 +56,7 @@ def laser_mid_ns(scan: LaserScan2D) -> int:
     return int(scan.stamp_ns + round(0.5 * scan.time_increment_s * max(scan.ranges_m.shape[0] - 1, 0) * 1e9))
 
 
-def deskewed_base_points(scan: LidarScan, odometry: PoseTrack, T_base_lidar: np.ndarray,
+def deskewed_base_points(scan: LidarScan, odometry: OdometryHistory, T_base_lidar: np.ndarray,
                          mid_ns: int) -> np.ndarray:
     """The sweep's points (N, 3) in base_link at `mid_ns`, each moved with the odometry at its stamp."""
     from slam.deskew import deskew
@@ -128,7 +81,7 @@ class Recording:
     """
 
     path: Path
-    odometry: PoseTrack
+    odometry: OdometryHistory
     scan_count: int
     description: dict
     _scans: Callable[[Callable | None], Iterator[Observation]]
@@ -139,13 +92,13 @@ class Recording:
         return self._scans(progress)
 
 
-def _read_odometry_file(path: Path) -> PoseTrack:
+def _read_odometry_file(path: Path) -> OdometryHistory:
     from datasets.trajectory_io import read_tum
 
     trajectory = read_tum(path)
     if len(trajectory) < 2:
         raise SlamError(f"no odometry in {path}: fewer than two poses")
-    return PoseTrack(trajectory, f"TUM {path}")
+    return OdometryHistory.of(trajectory, f"TUM {path}")
 
 
 def _odometry_choice(odometry: str) -> str:
@@ -235,7 +188,7 @@ def _open_carmen(path: Path, odometry: str, cfg, window) -> Recording:
             raise SlamError(f"no odometry in {path}: no laser lines with odometry poses (give --odometry FILE.tum)")
         scan_odometry, mirrored = reversals_mirrored(log.scan_odometry, log.odometry)
         source = "CARMEN odometry of the laser lines" + (f" ({mirrored} reversing steps mirrored)" if mirrored else "")
-        track = PoseTrack(scan_odometry, source, int(cfg.max_odometry_gap_s * 1e9))
+        track = OdometryHistory.of(scan_odometry, source, int(cfg.max_odometry_gap_s * 1e9))
         scan_poses = scan_odometry.poses
     else:
         track = _read_odometry_file(Path(odometry))
@@ -265,7 +218,7 @@ def _open_carmen(path: Path, odometry: str, cfg, window) -> Recording:
 
 
 # --- bags -----------------------------------------------------------------------------------
-def _wheel_track(reader, path: Path, odom_topic: str | None, cfg) -> PoseTrack:
+def _wheel_track(reader, path: Path, odom_topic: str | None, cfg) -> OdometryHistory:
     topic = reader.find_topic("odom", odom_topic)
     if topic is None:
         raise SlamError(f"no odometry in {path}: no nav_msgs/Odometry topic (give --odometry lio or --odometry FILE.tum)")
@@ -275,18 +228,18 @@ def _wheel_track(reader, path: Path, odom_topic: str | None, cfg) -> PoseTrack:
     stamps = np.array([r.stamp_ns for r in records], np.int64)
     order = np.argsort(stamps, kind="stable")
     poses = np.stack([r.T_odom_base for r in records])[order]
-    return PoseTrack(Trajectory(stamps[order], poses, records[0].frame), f"wheel odometry {topic}",
+    return OdometryHistory.of(Trajectory(stamps[order], poses, records[0].frame), f"wheel odometry {topic}",
                          int(cfg.max_odometry_gap_s * 1e9))
 
 
-def _lio_track(path: Path, lidar: str | None, cfg) -> PoseTrack:
+def _lio_track(path: Path, lidar: str | None, cfg) -> OdometryHistory:
     from slam.pipeline import run_odometry
 
     if lidar is None:
         raise SlamError(f"--odometry lio needs a PointCloud2 topic; {path} has none")
     result = run_odometry(path, None, cfg.lio, lidar_topic=lidar)
     trajectory = result.trajectory_imu_rate if len(result.trajectory_imu_rate) > 1 else result.trajectory
-    return PoseTrack(trajectory, f"LiDAR-inertial odometry ({result.mode})", int(cfg.max_odometry_gap_s * 1e9))
+    return OdometryHistory.of(trajectory, f"LiDAR-inertial odometry ({result.mode})", int(cfg.max_odometry_gap_s * 1e9))
 
 
 def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cfg, window) -> Recording:

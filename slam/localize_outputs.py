@@ -121,10 +121,10 @@ def summary_figures(run: LocalizationRun) -> dict:
 
 def errors_against(run: LocalizationRun, reference: Trajectory, max_gap_ns: int = 10_000_000):
     """Per-scan errors against a reference of base_link: (idx (K,), position_m (K,), yaw_rad (K,))."""
-    from slam.localize_inputs import PoseTrack
+    from slam.odometry_history import OdometryHistory
 
     a = run.arrays()
-    track = PoseTrack(reference, "reference", max_gap_ns)
+    track = OdometryHistory.of(reference, "reference", max_gap_ns)
     idx = np.flatnonzero(track.covers(a["stamps_ns"]))
     ref = planar(track.poses_at(a["stamps_ns"][idx]))
     est = a["poses"][idx]

@@ -9,7 +9,8 @@ from datasets.transforms import from_xyz_rpy
 from mapping.config import ProjectionConfig
 from mapping.errors import MappingError
 from mapping.scan_slice import slice_sweep
-from slam.localize_inputs import PoseTrack, deskewed_base_points, laser_mid_ns, sweep_mid_ns
+from slam.localize_inputs import deskewed_base_points, laser_mid_ns, sweep_mid_ns
+from slam.odometry_history import OdometryHistory
 from slam.localize_outputs import planar, se2_matrices
 
 T_BASE_LIDAR = from_xyz_rpy(0.25, 0.0, 1.15)
@@ -60,7 +61,7 @@ def straight_drive(speed_mps=1.0, yaw_rate=0.0):
     t = np.arange(0, 2_000_000_000, 20_000_000, dtype=np.int64)
     yaw = yaw_rate * t * 1e-9
     x = speed_mps * t * 1e-9
-    return PoseTrack(Trajectory(t, se2_matrices(np.column_stack([x, 0.5 * x, yaw])), "odom"), "test")
+    return OdometryHistory.of(Trajectory(t, se2_matrices(np.column_stack([x, 0.5 * x, yaw])), "odom"), "test")
 
 
 def test_odometry_is_interpolated_at_any_stamp_and_covers_only_its_span():
