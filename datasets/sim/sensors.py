@@ -75,9 +75,10 @@ def gnss_fixes(stamps_ns, antenna_xyz_m: np.ndarray, cfg: GnssConfig, rng: np.ra
 
 def scan2d_from_sweep(scan: LidarScan, T_base_lidar: np.ndarray, cfg: Scan2DConfig, frame: str = "base_link") -> LaserScan2D:
     """The height band of a sweep, flattened into a planar scan in `frame` (nearest return per bin)."""
-    p = scan.points @ T_base_lidar[:3, :3].T + T_base_lidar[:3, 3]
-    band = (p[:, 2] >= cfg.min_height_m) & (p[:, 2] <= cfg.max_height_m)
-    p = p[band]
+    # Heights first, so that only the band's points (about a third) are transformed.
+    z = scan.points @ T_base_lidar[2, :3] + T_base_lidar[2, 3]
+    band = (z >= cfg.min_height_m) & (z <= cfg.max_height_m)
+    p = scan.points[band] @ T_base_lidar[:3, :3].T + T_base_lidar[:3, 3]
     increment = np.radians(cfg.angle_increment_deg)
     bins = int(round(2 * np.pi / increment))
     r = np.hypot(p[:, 0], p[:, 1])
