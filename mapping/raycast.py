@@ -74,17 +74,20 @@ def apply_observation(mask, log_odds, observed, hits, misses, r0, c0, miss_step,
     count by one, observed set."""
     miss32, hit32 = np.float32(miss_step), np.float32(hit_step)
     lo32, hi32 = np.float32(lo_clamp), np.float32(hi_clamp)
-    for i in range(mask.shape[0]):
-        for j in range(mask.shape[1]):
-            v = mask[i, j]
+    h, w = mask.shape
+    for i in range(h):  # row views: one index per cell in the inner loop
+        flags = mask[i]
+        lo_row, seen_row = log_odds[r0 + i, c0:c0 + w], observed[r0 + i, c0:c0 + w]
+        hit_row, miss_row = hits[r0 + i, c0:c0 + w], misses[r0 + i, c0:c0 + w]
+        for j in range(w):
+            v = flags[j]
             if v == 0:
                 continue
-            r, c = r0 + i, c0 + j
             if v == HIT:
-                value = log_odds[r, c] + hit32
-                hits[r, c] += 1
+                value = lo_row[j] + hit32
+                hit_row[j] += 1
             else:
-                value = log_odds[r, c] + miss32
-                misses[r, c] += 1
-            log_odds[r, c] = min(max(value, lo32), hi32)
-            observed[r, c] = True
+                value = lo_row[j] + miss32
+                miss_row[j] += 1
+            lo_row[j] = min(max(value, lo32), hi32)
+            seen_row[j] = True
