@@ -32,10 +32,10 @@ def transform_each(points, T, which):
     """points (N, 3), T (K, 4, 4), which (N,) -> (N, 3): point n moved by T[which[n]]."""
     out = np.empty_like(points)
     for n in range(points.shape[0]):
-        M = T[which[n]]
+        k = which[n]
         x, y, z = points[n, 0], points[n, 1], points[n, 2]
         for i in range(3):
-            out[n, i] = M[i, 0] * x + M[i, 1] * y + M[i, 2] * z + M[i, 3]
+            out[n, i] = T[k, i, 0] * x + T[k, i, 1] * y + T[k, i, 2] * z + T[k, i, 3]
     return out
 
 
@@ -151,6 +151,13 @@ def _drain(results, pending: dict, state: dict, worker, wait: bool) -> None:
         wait = False
 
 
+def _usable_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def _chunks(reader) -> list[tuple[float, float]]:
     """[start_s, end_s] (end inclusive, to the nanosecond) covering the bag without overlap."""
     span_ns = max(reader.end_ns - reader.start_ns, 0)
@@ -181,13 +188,15 @@ def grid_pass(source, lidar: str, trajectory, T_base_lidar: np.ndarray, builder,
     """Every `stride`-th scan of `lidar` within `max_gap_s` of a pose of `trajectory`, deskewed,
     projected and integrated into `builder` (a MapBuilder) in bag order.
 
-    workers : processes observing scans (default: 2 where the machine has two cores, else 1).
+    workers : processes observing scans (default: 2 where this process may use two cores, else 1;
+    always 1 with a stride other than 1 or where processes cannot be forked).
     """
     from datasets.bags import BagReader
 
     if workers is None:
-        workers = 2 if (os.cpu_count() or 1) >= 2 else 1
-    workers = workers if stride == 1 else 1
+        workers = 2 if _usable_cores() >= 2 else 1
+    if stride != 1 or "fork" not in mp.get_all_start_methods():
+        workers = 1
     job = _Job(str(source), lidar, trajectory, np.asarray(T_base_lidar, float), builder, int(max_gap_s * 1e9),
                keep_points)
     wall0, cpu0 = time.perf_counter(), time.process_time()
