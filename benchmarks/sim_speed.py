@@ -256,11 +256,13 @@ def main() -> None:
                 old = run_command(args.duration, args.seed, on, work, pythonpath=peer)
                 print(_line(f"  {args.baseline}", args.duration, old) +
                       f" | CPU old/new {old['cpu_s'] / ours['cpu_s']:.2f}x", flush=True)
-        target = run_command(args.duration, args.seed, SETS["LiDAR + IMU + odometry"], work) if "LiDAR + IMU + odometry" in sets else None
-        if target is not None:
-            ratio = args.duration / target["cpu_s"]
-            verdict = "met" if ratio >= 10 else ("bar (8x) met, target not" if ratio >= 8 else "NOT met")
-            print(f"  LiDAR + IMU + odometry again: {ratio:.1f}x real time per CPU second -> target 10x {verdict}")
+        if "LiDAR + IMU + odometry" in sets:
+            target = run_command(args.duration, args.seed, SETS["LiDAR + IMU + odometry"], work)
+            print(_line("LiDAR + IMU + odometry", args.duration, target) + " (again)")
+            for label, seconds in (("per CPU second", target["cpu_s"]), ("idle 2-core estimate", target["idle_2core_s"])):
+                ratio = args.duration / seconds
+                verdict = "met" if ratio >= 10 else ("NOT met, the 8x bar met" if ratio >= 8 else "NOT met, nor the 8x bar")
+                print(f"  LiDAR + IMU + odometry {label}: {ratio:.1f}x real time -> target 10x {verdict}")
         if args.stages:
             result = stages(args.duration, args.seed)
             sweeps = result.pop("_sweeps")
