@@ -178,6 +178,9 @@ class AmclConfig:
     explained_dist_m: float = 0.3
     lost_explained_fraction: float = 0.4
     lost_likelihood_ratio: float = 0.5
+    # Beyond Nav2: resample only when the effective sample size falls below this share of the
+    # set (1.0: at every update, as Nav2). 0.5 measured no better on Intel (0.065 vs 0.064 m).
+    resample_neff_ratio: float = 1.0
     converged_explained_fraction: float = 0.9   # of its long-term level (which starts at 1)
     converged_cluster_weight: float = 0.8   # share of the weight in the best cluster
     converged_std_m: float = 0.5       # Nav2's flat sum_cubes scoring keeps the cloud about 0.45 m wide
@@ -190,7 +193,7 @@ class AmclConfig:
         require(0 < self.pf_err < 1, f"pf_err must lie in (0, 1), got {self.pf_err}")
         require(self.pf_z > 0, f"pf_z must be positive, got {self.pf_z}")
         for name in ("kld_bin_m", "kld_bin_rad", "sigma_hit", "laser_likelihood_max_dist", "beam_exponent",
-                     "explained_dist_m", "converged_std_m", "lambda_short"):
+                     "explained_dist_m", "converged_std_m", "lambda_short", "refine_sigma_m", "refine_outlier_m"):
             require(getattr(self, name) > 0, f"{name} must be positive, got {getattr(self, name)}")
         for name in ("alpha1", "alpha2", "alpha3", "alpha4", "alpha5", "update_min_d", "update_min_a",
                      "z_hit", "z_rand", "z_short", "z_max", "initial_cov_xx", "initial_cov_yy",
@@ -222,6 +225,14 @@ class OrchardAmclConfig(AmclConfig):
 
     A sensor update every 0.1 m / 0.1 rad instead of 0.25 m / 0.2 rad: the rows constrain the
     along-row position weakly and more updates average it. Measured on the simulated orchard bags
+    # Beyond Nav2: once converged, the estimate is refined by Gauss-Newton on the distance field
+    # with up to refine_max_beams beams (slam.scan_refinement); the particles are left as they
+    # are. The cloud alone is a few centimetres off (Intel 0.064 m RMSE against its corrected
+    # poses, the perfect-odometry FR079 0.059 m); the scan pins the pose to about 0.02 m there.
+    refine_estimate: bool = True
+    refine_max_beams: int = 360
+    refine_sigma_m: float = 0.05       # end point to obstacle, about the map's resolution
+    refine_outlier_m: float = 0.3      # end points further from any obstacle do not pull
     (30 s, three worlds, from 0.3 m / 5 deg off): RMSE 0.043-0.050 m -> 0.040-0.046 m; Intel
     unchanged (0.074 m). A quarter of Nav2's motion noise (alphas 0.05) tracked better still
     (0.036-0.041 m) but after a global start the cloud re-centred slowly (0.094 m vs 0.070 m).
@@ -240,6 +251,9 @@ class LocalizeConfig:
     """
 
     amcl: OrchardAmclConfig = field(default_factory=OrchardAmclConfig)
+        require(self.refine_max_beams >= 3, f"refine_max_beams must be >= 3, got {self.refine_max_beams}")
+        require(0 < self.resample_neff_ratio <= 1,
+                f"resample_neff_ratio must lie in (0, 1], got {self.resample_neff_ratio}")
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     slice_bin_deg: float = 1.0          # one beam per degree of azimuth; the filter uses max_beams of them
     slice_range_max_m: float = 25.0     # the map builder's GridConfig.max_range_m

@@ -4,10 +4,11 @@ Each `update` (1) predicts every particle with the odometry since the last predi
 robot has moved update_min_d / update_min_a (the gate decides when the sensor update is due; the
 motion below it is kept, not lost), (2) weights them with the laser when a scan is due, (3) takes
 the pose from the heaviest cluster and judges it (explained beams, short/long-term likelihood,
-cluster weight), (4) resamples with a KLD-adaptive count, injecting scan-ranked random free-space
-poses when the short-term likelihood falls below the long-term one, or while searching (global
-start, lost) until converged (augmented MCL). Between sensor updates the pose is the last estimate
-composed with odometry.
+cluster weight) and, once converged, refines it against the map with the whole scan, (4)
+resamples (selectively when so configured) with a KLD-adaptive count, injecting scan-ranked
+random free-space poses when the short-term likelihood falls below the long-term one, or while
+searching (global start, lost) until converged (augmented MCL). Between sensor updates the pose
+is the last estimate composed with odometry.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from slam.config import AmclConfig
 from slam.motion_model import compose, inverse, relative, sample_motion, wrap_angle
 from slam.pose_clusters import ClusterStats, best_cluster, weighted_pose_stats
 from slam.resampling import kld_sample_count, low_variance_indices
+from slam.scan_refinement import refine_pose
 from slam.sensor_model import BeamModel, LikelihoodField, free_mask, occupied_mask
 
 
@@ -100,6 +102,7 @@ class ParticleFilter:
         self._explained_slow = 1.0        # its long-term level, from "a good map explains every beam"
         self.cluster_weight = 0.0         # share of the weight in the best cluster
         self.likelihood_ratio = 1.0       # short-term / long-term per-beam likelihood
+        self.refined_shift_m = 0.0        # how far the last refinement moved the cluster mean
 
     @property
     def particles(self) -> np.ndarray:
@@ -201,8 +204,9 @@ class ParticleFilter:
         return PoseEstimate(int(stamp_ns), pose, self._covariance.copy(), compose(pose, inverse(odom)),
                             len(self._particles), updated, self._converged, self._lost)
 
-    def _beams(self, scan: BeamScan) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Selected beams: ranges (N,), angles (N,), end points in base (N, 2), the range cap."""
+    def _beams(self, scan: BeamScan, max_beams: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """Selected beams (at most max_beams, default the config's): ranges (N,), angles (N,),
+        end points in base (N, 2), the range cap."""
         cfg = self.config
         ranges = np.asarray(scan.ranges_m, dtype=np.float64)
         angles = np.asarray(scan.angles_rad, dtype=np.float64)
@@ -218,8 +222,9 @@ class ParticleFilter:
             else:
                 usable = (ranges >= range_min) & (ranges < range_max)
         index = np.flatnonzero(usable)
-        if len(index) > cfg.max_beams:
-            index = index[np.round(np.linspace(0, len(index) - 1, cfg.max_beams)).astype(np.intp)]
+        max_beams = cfg.max_beams if max_beams is None else max_beams
+        if len(index) > max_beams:
+            index = index[np.round(np.linspace(0, len(index) - 1, max_beams)).astype(np.intp)]
         r, a = ranges[index], angles[index]
         sensor = np.asarray(scan.sensor_pose, dtype=np.float64)
         ends = compose(np.broadcast_to(sensor, (len(r), 3)), np.column_stack([r * np.cos(a), r * np.sin(a),
@@ -273,13 +278,37 @@ class ParticleFilter:
         # to be trusted all that time.
         self._searching = (self._searching or lost_now) and not self._converged
         self._lost = lost_now or self._searching
+        if self._converged and cfg.refine_estimate:
+            self._refine(scan)
         # 4. Resample (KLD count), part of it random poses while the likelihood collapses.
         self._updates += 1
         self._weights = weights
-        if self._updates % cfg.resample_interval == 0:
+        if self._updates % cfg.resample_interval == 0 and self._resampling_due():
             self._resample(ends[hits_only])
         self._sensor_pending = False
         return True
+
+    def _refine(self, scan: BeamScan) -> None:
+        """The estimate moved onto the map by the whole scan (slam.scan_refinement). Only the
+        reported pose moves, not the particles: a refinement caught by a look-alike place lasts
+        until the next sensor update."""
+        cfg = self.config
+        ranges, _, ends, range_max = self._beams(scan, cfg.refine_max_beams)
+        refined = refine_pose(self._field, self._estimate, ends[ranges < range_max], self._covariance,
+                              cfg.refine_sigma_m, cfg.refine_outlier_m)
+        if refined is not None:
+            self.refined_shift_m = float(np.hypot(*(refined[:2] - self._estimate[:2])))
+            self._estimate = refined
+
+    def _resampling_due(self) -> bool:
+        """Selective resampling: only once the weights have degenerated (effective sample size
+        below resample_neff_ratio of the set), or while random poses are to be injected. Each
+        resampling adds its own noise; a scan that barely tells the particles apart needs none."""
+        cfg = self.config
+        if self._searching or self.likelihood_ratio < cfg.recovery_trigger_ratio:
+            return True
+        n_eff = 1.0 / float(self._weights @ self._weights)
+        return n_eff < cfg.resample_neff_ratio * len(self._weights)
 
     def _resample(self, ends_base: np.ndarray) -> None:
         cfg = self.config

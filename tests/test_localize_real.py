@@ -2,16 +2,19 @@
 the map `orchard-map` builds from the corrected poses, scored against those corrected poses
 (matched scan by scan on the shared logger stamps).
 
-Windows of 200 s (100 s for global localisation) from the first corrected scan keeps the test short; benchmarks/localization.py
-runs the whole of Intel and FR079.
+Windows of 200 s (100 s for global localisation) from the first corrected scan keep the test short,
+and FR079 is run over 280..400 s only, through a reversal; benchmarks/localization.py runs the
+whole of Intel and FR079.
 """
 
+import numpy as np
 import pytest
 
 from conftest import require_file
 
 WINDOW_S = 200.0
 GLOBAL_WINDOW_S = 100.0
+FR079_WINDOW_S = (280.0, 400.0)   # seconds from the log's first scan
 
 
 @pytest.fixture(scope="module")
@@ -39,10 +42,8 @@ def tracked(intel, tmp_path_factory):
                             ground_truth=corrected, start_s=first_s, end_s=first_s + WINDOW_S)
 
 
-@pytest.mark.xfail(strict=True, reason="target 0.05 m RMSE against the corrected poses not reached: 0.056 m over "
-                   "the first 600 s, 0.064 m over the whole log (benchmarks/localization.py); the error grows with "
-                   "the speed along the motion")
 def test_the_raw_intel_log_tracks_the_corrected_poses_within_5_cm(tracked):
+    # 0.033 m measured (0.037 m over the whole log); the particle cloud's mean alone was 0.056 m.
     assert tracked["position_rmse_m"] <= 0.05
 
 
@@ -51,6 +52,36 @@ def test_the_raw_intel_log_stays_within_a_quarter_metre_of_the_corrected_poses(t
     assert tracked["matched"] >= 50
     assert tracked["position_max_m"] <= 0.25 and tracked["yaw_rmse_deg"] <= 2.0
     assert tracked["position_rmse_m"] <= 0.09
+
+
+@pytest.fixture(scope="module")
+def fr079(shared_data, tmp_path_factory):
+    from datasets.carmen import read_carmen, reference_for_scans
+    from slam.map_pipeline import build_map
+
+    raw = require_file(shared_data / "carmen" / "fr079.clf.bz2")
+    corrected = require_file(shared_data / "carmen" / "freiburg-079-corrected.log.gz")
+    map_dir = tmp_path_factory.mktemp("fr079-map")
+    build_map(raw, map_dir, poses=corrected)
+    log = read_carmen(raw)
+    idx, reference = reference_for_scans(log, corrected, body="base")
+    return raw, corrected, map_dir / "map.yaml", log.scan_stamps_ns[0], reference
+
+
+def test_the_raw_fr079_log_follows_the_robot_through_a_reversal_its_odometry_drives_forwards(fr079, tmp_path):
+    """At 301.6 s the robot backs up at 0.5 m/s while the log's odometry pose moves forwards (the
+    robot integrated |v|): read as it is, the filter slid 4.4 m off (2.47 m RMSE over 280..400 s)."""
+    from slam.localize_outputs import planar
+    from slam.localize_pipeline import run_localization
+
+    raw, corrected, map_yaml, first_ns, reference = fr079
+    k = int(np.searchsorted(reference.stamps_ns, first_ns + int(FR079_WINDOW_S[0] * 1e9)))
+    start_s = (reference.stamps_ns[k] - first_ns) * 1e-9
+    summary = run_localization(map_yaml, raw, tmp_path, initial_pose=planar(reference.poses[k]), ground_truth=corrected,
+                               start_s=start_s, end_s=FR079_WINDOW_S[1])
+    assert "reversing steps mirrored" in summary["odometry"]
+    assert summary["matched"] >= 400
+    assert summary["position_max_m"] <= 0.25 and summary["position_rmse_m"] <= 0.08   # 0.171, 0.048 measured
 
 
 def test_global_localisation_finds_itself_in_the_intel_map(intel, tmp_path):

@@ -336,6 +336,9 @@ def test_a_map_without_free_cells_cannot_spread_particles():
     ({"laser_model_type": "ray"}, "laser_model_type must be likelihood_field or beam, got 'ray'"),
     ({"robot_model_type": "tricycle"}, "robot_model_type must be differential or omni, got 'tricycle'"),
     ({"max_beams": 1}, "max_beams must be >= 2, got 1"),
+    ({"refine_sigma_m": 0.0}, "refine_sigma_m must be positive, got 0.0"),
+    ({"refine_max_beams": 2}, "refine_max_beams must be >= 3, got 2"),
+    ({"resample_neff_ratio": 1.5}, r"resample_neff_ratio must lie in \(0, 1\], got 1.5"),
 ])
 def test_bad_config_values_are_refused_by_name(values, message):
     with pytest.raises(ValueError, match=message):
