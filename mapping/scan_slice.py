@@ -15,11 +15,22 @@ import math
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
 from datasets.records import LaserScan2D
 from mapping.config import ProjectionConfig
 from mapping.errors import MappingError
 from mapping.projection import classify_band
+
+
+@njit(cache=True)
+def _nearest_per_bin(bins, ranges_m, n_bins):
+    """(n_bins,) the smallest range per bin, inf where none (np.minimum.at, without its overhead)."""
+    out = np.full(n_bins, np.inf)
+    for k in range(bins.shape[0]):
+        if ranges_m[k] < out[bins[k]]:
+            out[bins[k]] = ranges_m[k]
+    return out
 
 
 class SlicedScan(NamedTuple):
@@ -41,7 +52,9 @@ def slice_sweep(points_base: np.ndarray, T_base_lidar: np.ndarray, stamp_ns: int
     if not bin_deg > 0:
         raise MappingError(f"slice bin_deg must be positive, got {bin_deg}")
     points = np.asarray(points_base, dtype=np.float64).reshape(-1, 3)
-    points = points[np.isfinite(points).all(axis=1)]
+    finite = np.isfinite(points.sum(axis=1))   # a NaN or inf coordinate makes the sum non-finite
+    if not finite.all():
+        points = points[finite]
     if points.shape[0] == 0:
         raise MappingError("empty sweep: no finite points to slice")
     sensor = np.array([T_base_lidar[0, 3], T_base_lidar[1, 3], T_base_lidar[2, 3]], dtype=np.float64)
@@ -51,8 +64,7 @@ def slice_sweep(points_base: np.ndarray, T_base_lidar: np.ndarray, stamp_ns: int
     n_bins = int(round(360.0 / bin_deg))
     bin_rad = 2.0 * math.pi / n_bins
     bins = np.minimum(((band.azimuth_rad[band.obstacle] + math.pi) / bin_rad).astype(np.int64), n_bins - 1)
-    ranges = np.full(n_bins, np.inf)
-    np.minimum.at(ranges, bins, band.ranges_m[band.obstacle])
+    ranges = _nearest_per_bin(bins, band.ranges_m[band.obstacle], n_bins)
     scan = LaserScan2D(int(stamp_ns), -math.pi + 0.5 * bin_rad, bin_rad, ranges, cfg.min_range_m, range_max_m, frame)
     T_base_slice = np.eye(4)
     T_base_slice[:2, 3] = sensor[:2]

@@ -122,8 +122,6 @@ class OdometryHistory:
 
     def poses_at(self, stamps_ns) -> np.ndarray:
         """(K,) ns -> (K, 4, 4), linear in translation, geodesic in rotation, held at the ends."""
-        from scipy.spatial.transform import Rotation
-
         from datasets.transforms import exp_so3
 
         t, poses = self._stacked()
@@ -135,7 +133,7 @@ class OdometryHistory:
         j = np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2)
         f = ((s - t[j]) / (t[j + 1] - t[j]).astype(np.float64))[:, None]
         R_a, R_b = poses[j, :3, :3], poses[j + 1, :3, :3]
-        steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R_a, R_b)).as_rotvec()
+        steps = _rotation_vectors(np.einsum("kji,kjl->kil", R_a, R_b))
         out = np.tile(np.eye(4), (len(s), 1, 1))
         out[:, :3, :3] = R_a @ exp_so3(steps * f)
         out[:, :3, 3] = poses[j, :3, 3] + (poses[j + 1, :3, 3] - poses[j, :3, 3]) * f
@@ -145,3 +143,21 @@ class OdometryHistory:
         """(3,) x_m, y_m, yaw_rad of the odometry pose at stamp_ns (held at the ends)."""
         T = self.poses_at(np.array([stamp_ns]))[0]
         return np.array([T[0, 3], T[1, 3], np.arctan2(T[1, 0], T[0, 0])])
+
+
+def _rotation_vectors(R: np.ndarray) -> np.ndarray:
+    """(K, 3, 3) rotations -> (K, 3) rotation vectors. The angle from atan2 of the skew and
+    symmetric parts (exact near 0, where arccos of the trace is not); near pi, where the skew part
+    vanishes, scipy's quaternion route. Odometry steps are small: scipy for all of them costs
+    more than the rest of an interpolation."""
+    skew = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=-1)
+    norm = np.linalg.norm(skew, axis=-1)                      # 2 sin(angle)
+    angle = np.arctan2(0.5 * norm, 0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0))
+    scale = np.where(norm > 1e-12, angle / np.maximum(norm, 1e-300), 0.5)
+    out = skew * scale[:, None]
+    near_pi = angle > np.pi - 1e-3
+    if near_pi.any():
+        from scipy.spatial.transform import Rotation
+
+        out[near_pi] = Rotation.from_matrix(R[near_pi]).as_rotvec()
+    return out

@@ -163,3 +163,23 @@ def test_a_lone_sunk_cell_and_a_steep_cell_are_judged_as_the_reference_judges_th
     fast = projection._reject_steep_cells(z, 0.5, cfg)
     np.testing.assert_array_equal(fast, reference_reject_steep_cells(z, 0.5, cfg))
     assert not fast[4, 5] and not fast[8, 9] and fast.sum() > 50
+
+
+def test_the_slice_keeps_the_nearest_band_point_per_bin_as_minimum_at_does_with_bad_points_dropped(sweeps):
+    from mapping.scan_slice import slice_sweep
+
+    cfg = ProjectionConfig()
+    for points, sensor in sweeps[:3]:
+        broken = points.copy()
+        broken[::97, 1] = np.nan                 # a driver's invalid returns
+        broken[::101, 2] = np.inf
+        T_base_lidar = np.eye(4)
+        T_base_lidar[:3, 3] = sensor
+        sliced = slice_sweep(broken, T_base_lidar, 0, cfg, 1.0, RANGE_MAX_M)
+        good = broken[np.isfinite(broken).all(axis=1)]
+        band = projection.classify_band(good, sensor, np.array([0.0, 0.0, -cfg.base_height_m]), cfg, RANGE_MAX_M)
+        bins = np.minimum(((band.azimuth_rad[band.obstacle] + np.pi) / np.radians(1.0)).astype(np.int64), 359)
+        nearest = np.full(360, np.inf)
+        np.minimum.at(nearest, bins, band.ranges_m[band.obstacle])
+        np.testing.assert_array_equal(sliced.scan.ranges_m, nearest)
+        assert sliced.band_points == int(band.obstacle.sum()) > 100
