@@ -103,6 +103,7 @@ class Slam2d:
         if np.hypot(step[0], step[1]) >= self.cfg.keyframe_m or abs(step[2]) >= self.cfg.keyframe_rad:
             self.since_closure_m += float(np.hypot(step[0], step[1]))
             self._add_keyframe(points_xy, information, len(self.odometry) - 1)
+            self.scan_keyframe[-1], self.scan_rel[-1] = len(self.kf_poses) - 1, np.zeros(3)  # it is the keyframe
             # 5. Loop closure.
             if self.cfg.loop_closure and (len(self.kf_poses) - 1) % self.cfg.loop_every == 0:
                 self._close_loops()
