@@ -18,6 +18,8 @@ from slam.pose2d import from_matrix
 from slam.slam2d import Slam2d, Slam2dResult, scan_points
 from slam.slam2d_config import Slam2dConfig
 
+LEGEND_PX = 80
+
 
 def run_slam2d(scans: list[LaserScan2D], T_odom_laser: np.ndarray, config: Slam2dConfig | None = None,
                progress: Callable[[float, float], None] | None = None) -> Slam2dResult:
@@ -59,10 +61,11 @@ def draw_closures(path: Path, result: Slam2dResult, max_side_px: int = 1000) -> 
     hi = np.max([a.max(axis=0) for a in xy], axis=0) + 1.0
     scale = (max_side_px - 40) / max(hi - lo)
     w, h = (np.ceil((hi - lo) * scale) + 40).astype(int)
+    h += LEGEND_PX  # the legend's band above the drawing
     canvas = np.full((h, w, 3), 255, np.uint8)
 
     def px(p):
-        return np.column_stack([20 + (p[:, 0] - lo[0]) * scale, 20 + (hi[1] - p[:, 1]) * scale]).round().astype(np.int32)
+        return np.column_stack([20 + (p[:, 0] - lo[0]) * scale, LEGEND_PX + 20 + (hi[1] - p[:, 1]) * scale]).round().astype(np.int32)
 
     cv2.polylines(canvas, [px(xy[1]).reshape(-1, 1, 2)], False, (180, 180, 180), 1, cv2.LINE_AA)
     for c in result.closures:  # one segment per closure
