@@ -99,23 +99,6 @@ class LikelihoodField:
         return _beam_sums(np.ascontiguousarray(particles, dtype=np.float64), ends[:, 0].copy(), ends[:, 1].copy(),
                           self.log_p_beam, self.p_cubed, inv, self.grid.origin_xy[0], self.grid.origin_xy[1], w, h)
 
-    def distance_and_gradient(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(N,) distance to the nearest obstacle (capped at max_dist_m) at points (N, 2) in the map
-        frame, bilinear between cell centres, and its gradient (N, 2) per metre."""
-        inv = 1.0 / self.grid.resolution_m
-        h, w = self.dist_m.shape
-        # Padded tables: cell (r, c) of the map is (r + 1, c + 1) here, its centre at +0.5.
-        u = np.clip((xy[:, 0] - self.grid.origin_xy[0]) * inv + 0.5, 0.0, w - 1.0 - 1e-9)
-        v = np.clip((xy[:, 1] - self.grid.origin_xy[1]) * inv + 0.5, 0.0, h - 1.0 - 1e-9)
-        c0, r0 = u.astype(np.intp), v.astype(np.intp)
-        tu, tv = u - c0, v - r0
-        flat = self.dist_flat_m
-        k = r0 * w + c0
-        d00, d01, d10, d11 = flat[k], flat[k + 1], flat[k + w], flat[k + w + 1]
-        bottom, top = d00 + tu * (d01 - d00), d10 + tu * (d11 - d10)
-        gradient = np.column_stack([(1.0 - tv) * (d01 - d00) + tv * (d11 - d10), top - bottom]) * inv
-        return bottom + tv * (top - bottom), gradient
-
     def explained_fraction(self, pose: np.ndarray, endpoints_base: np.ndarray, dist_m: float) -> float:
         """Share of the end points that land within dist_m of an obstacle seen from `pose` (3,)."""
         if len(endpoints_base) == 0:

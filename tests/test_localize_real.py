@@ -43,7 +43,7 @@ def tracked(intel, tmp_path_factory):
 
 
 def test_the_raw_intel_log_tracks_the_corrected_poses_within_5_cm(tracked):
-    # 0.033 m measured (0.037 m over the whole log); the particle cloud's mean alone was 0.056 m.
+    # 0.033 m measured (0.031 m over the whole log); the particle cloud's mean alone was 0.056 m.
     assert tracked["position_rmse_m"] <= 0.05
 
 
