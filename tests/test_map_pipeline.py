@@ -12,7 +12,7 @@ from datasets.records import LaserScan2D, StaticTransform, WheelOdometry
 from datasets.trajectory_io import read_tum
 from datasets.transforms import se2
 from slam.errors import SlamError
-from slam.map_pipeline import build_map
+from slam.map_pipeline import MapPipelineConfig, build_map
 
 
 def room_scan(x: float, stamp_ns: int) -> LaserScan2D:
@@ -39,7 +39,7 @@ def scan_bag(tmp_path_factory):
 
 
 def test_a_laser_scan_bag_is_mapped_from_its_wheel_odometry(scan_bag, tmp_path):
-    summary = build_map(scan_bag, tmp_path)
+    summary = build_map(scan_bag, tmp_path, MapPipelineConfig(laser_slam=False))  # no 2D SLAM: the odometry alone
     assert summary["poses"] == "wheel odometry /odom" and summary["scans_mapped"] == 39
     grid = load_map(tmp_path / "map_clean.yaml")
     walls = np.array([[7.0, 0.0], [-3.0, 1.0], [2.0, 3.0], [2.0, -3.0]])
