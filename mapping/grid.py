@@ -2,10 +2,11 @@
 
 Cells are indexed by global integers `(floor(y / res), floor(x / res))`, so the array can grow in
 any direction without resampling; `offset_rc` is the global index of array cell (0, 0). One
-`integrate` call is one observation from one sensor position: free space is rasterised with
-OpenCV (one polygon fill for the fan of all beams, one bulk line draw for the beams themselves)
-into a window of the grid, hits are scattered into the same window, and each touched cell gets
-exactly one update, a hit winning over a miss. Beside the log-odds the grid counts, per cell, the
+`integrate` call is one observation from one sensor position: free space is rasterised into a
+window of the grid (one OpenCV polygon fill for the fan of all beams, the beams' own lines by a
+compiled walker that sets OpenCV's pixels, `mapping.raycast`), hits are marked in the same
+window, and one compiled pass gives each touched cell exactly one update, a hit winning over a
+miss. Beside the log-odds the grid counts, per cell, the
 observations that hit it and those that passed through it: a wall seen at a grazing angle or
 from slightly inconsistent poses is passed through far more often than it is hit, and the counts
 let the export keep it (`GridConfig.min_hit_share`) and let cleanup protect well-supported cells.
