@@ -114,6 +114,8 @@ def build(
             print_summary("odometry", summary["odometry"])
         if "loop_closure" in summary:
             print_summary("loop closure", {k: v for k, v in summary["loop_closure"].items() if not isinstance(v, list)})
+        if "slam2d" in summary:
+            print_summary("2D SLAM", summary["slam2d"])
 
 
 @localize_app.command()

@@ -74,8 +74,8 @@ class Slam2d:
         self.submap: Submap | None = None
         self.since_closure_m = 0.0
         self.unoptimised_loops = 0
-        self.stats = {"matched": 0, "lost": 0, "optimisations": 0, "match_s": 0.0, "submap_s": 0.0,
-                      "closure_s": 0.0, "optimise_s": 0.0}
+        self.stats = {"matched": 0, "lost": 0, "optimisations": 0, "match_cpu_s": 0.0, "submap_cpu_s": 0.0,
+                      "closure_cpu_s": 0.0, "optimise_cpu_s": 0.0}
 
     # -- per scan ---------------------------------------------------------------------------
     def add_scan(self, points_xy: np.ndarray, odom_xyt: np.ndarray) -> None:
@@ -128,7 +128,7 @@ class Slam2d:
         sigma_t = cfg.odometry_sigma_rad + cfg.odometry_sigma_per_rad * abs(u[2])
         fit = refine_pose(self.submap.points, points_xy, cand, guess, np.array([sigma_xy, sigma_xy, sigma_t]))
         self.stats["matched"] += 1
-        self.stats["match_s"] += time.process_time() - t0
+        self.stats["match_cpu_s"] += time.process_time() - t0
         return fit.pose_xyt, fit.information
 
     # -- keyframes and submaps --------------------------------------------------------------
@@ -159,7 +159,7 @@ class Slam2d:
         keyframes = np.arange(max(0, n - cfg.submap_keyframes), n)
         self.submap = build_submap(self.kf_points, np.asarray(self.kf_poses), keyframes, cfg.resolution_m,
                                    cfg.field_sigma_m, LOCAL_MARGIN_M, cfg.field_levels, cfg.scan_voxel_m)
-        self.stats["submap_s"] += time.process_time() - t0
+        self.stats["submap_cpu_s"] += time.process_time() - t0
 
     # -- loop closure -----------------------------------------------------------------------
     def _close_loops(self) -> None:
@@ -171,7 +171,7 @@ class Slam2d:
         radius = search_radius_m(cfg, self.since_closure_m)
         old = nearest_candidate(poses, new, radius, cfg.loop_min_gap)
         if old < 0:
-            self.stats["closure_s"] += time.process_time() - t0
+            self.stats["closure_cpu_s"] += time.process_time() - t0
             return
         lo, hi = max(0, old - cfg.loop_submap_half), min(new - cfg.loop_min_gap, old + cfg.loop_submap_half + 1)
         submap = build_submap(self.kf_points, poses, np.arange(lo, hi), cfg.resolution_m, cfg.field_sigma_m,
@@ -179,17 +179,17 @@ class Slam2d:
         query = np.vstack([transform_points(between(poses[new], poses[m]), self.kf_points[m])
                            for m in range(max(0, new - 2), new + 1)])  # the last three keyframes
         if submap is None or len(query) < 10:
-            self.stats["closure_s"] += time.process_time() - t0
+            self.stats["closure_cpu_s"] += time.process_time() - t0
             return
         closure = verify(submap, query, poses, old, new, radius, cfg)
         self.closures.append(closure)
         if closure.status == "rejected":
-            self.stats["closure_s"] += time.process_time() - t0
+            self.stats["closure_cpu_s"] += time.process_time() - t0
             return
         accept = select_consistent(self.pending, closure, poses[new], cfg)
         if not accept:
             self.pending.append(closure)
-            self.stats["closure_s"] += time.process_time() - t0
+            self.stats["closure_cpu_s"] += time.process_time() - t0
             return
         small = len(accept) == 1 and accept[0] is closure and not self.pending and \
             np.hypot(*closure.correction_xyt[:2]) < 0.5 * cfg.consistency_m
@@ -202,7 +202,7 @@ class Slam2d:
         self.pending = []
         self.since_closure_m = 0.0
         self.unoptimised_loops += len(accept)
-        self.stats["closure_s"] += time.process_time() - t0
+        self.stats["closure_cpu_s"] += time.process_time() - t0
         if not small or self.unoptimised_loops >= SMALL_CORRECTION_BATCH:
             self._optimise()
 
@@ -236,7 +236,7 @@ class Slam2d:
         self.kf_poses = [p for p in new]
         self.unoptimised_loops = 0
         self.stats["optimisations"] += 1
-        self.stats["optimise_s"] += time.process_time() - t0
+        self.stats["optimise_cpu_s"] += time.process_time() - t0
         self._rebuild_local_submap()
 
     # -- the end ------------------------------------------------------------------------------
