@@ -24,6 +24,7 @@ from slam.odometry_history import OdometryHistory
 
 CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
 ODOMETRY_KINDS = ("wheel", "lio")
+REVERSE_MIN_MPS = 0.02   # slower 'reversing' is a standing robot's velocity noise
 
 
 class Observation(NamedTuple):
@@ -158,7 +159,7 @@ def reversals_mirrored(scan_odometry: Trajectory, odometry: list) -> tuple[Traje
     nearest = np.minimum(lo, len(tv) - 1)
     mean_tv = np.where(hi > lo, (csum[hi] - csum[lo]) / np.maximum(hi - lo, 1), tv[nearest])
     steps = np.einsum("kji,kjl->kil", poses[:-1, :3, :3], poses[1:, :3, 3:] - poses[:-1, :3, 3:])[:, :, 0]
-    mirror = (mean_tv < 0) & (steps[:, 0] > 0)
+    mirror = (mean_tv < -REVERSE_MIN_MPS) & (steps[:, 0] > 0)
     if not mirror.any():
         return scan_odometry, 0
     # Re-chain the steps in the plane: the headings are the log's, only the sign of the mirrored
