@@ -163,6 +163,7 @@ def main() -> None:
     ap.add_argument("--lidar-only", action="store_true")
     ap.add_argument("--sessions", action="store_true")
     ap.add_argument("--no-drift-case", action="store_true", help="skip case A (added heading drift)")
+    ap.add_argument("--no-reference", action="store_true", help="skip the LIO run without added drift")
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     rows = []
@@ -170,7 +171,9 @@ def main() -> None:
         run = repeated_rows_run(args.duration_s, seed)
         if not args.no_drift_case:
             result, cpu = odometry(run, lidar_only=False)
-            for drift, label in ((0.0, "LIO, no wheels"), (np.radians(args.drift_deg_s), f"LIO + {args.drift_deg_s} deg/s")):
+            cases = [(np.radians(args.drift_deg_s), f"LIO + {args.drift_deg_s} deg/s")]
+            cases = cases if args.no_reference else [(0.0, "LIO, no wheels")] + cases
+            for drift, label in cases:
                 rows.append(one_case(run, result, drift, label, cpu))
                 print_row(seed, rows[-1])
         if args.lidar_only:
