@@ -147,8 +147,7 @@ class LogOddsGrid:
         ends = sensor_xy + directions * free[:, None]
 
         # 1. The window of the grid this observation touches.
-        cells = np.vstack([self.global_cells(np.vstack([sensor_xy[None], ends])), hit_cells])
-        lo, hi = cells.min(axis=0) - 1, cells.max(axis=0) + 1
+        lo, hi = raycast.window_cells(sensor_xy, ends, np.asarray(hit_cells, np.int64).reshape(-1, 2), res)
         self._ensure(lo, hi)
         r0, c0 = (lo - self.offset_rc).astype(int)
         shape = tuple(int(v) for v in hi - lo + 1)
@@ -159,20 +158,11 @@ class LogOddsGrid:
             import cv2
 
             origin_px = (lo[::-1] + 0.5) * res  # world xy of the window's (0, 0) pixel centre
-
-            def to_px(xy):
-                return np.round((xy - origin_px) / res * _SCALE).astype(np.int32)
-
-            gaps = np.diff(np.append(angles, angles[0] + 2.0 * np.pi))
-            filled = gaps <= math.radians(cfg.max_beam_gap_deg)
-            wedge = np.where(filled, np.minimum(free, np.roll(free, -1)), 0.0)
-            if angles.size > 1 and filled.any():
-                before = np.roll(wedge, 1)  # the wedge ending at each beam
-                radii = np.column_stack([before, wedge]).reshape(-1)
-                dirs = np.repeat(directions, 2, axis=0)
-                polygon = to_px(sensor_xy + dirs * radii[:, None])
+            polygon, ends_px, sensor_px, fill = raycast.fan_pixels(
+                sensor_xy, angles, directions, free, origin_px, res, _SCALE, math.radians(cfg.max_beam_gap_deg))
+            if fill:
                 cv2.fillPoly(mask, [polygon.reshape(-1, 1, 2)], raycast.MISS, cv2.LINE_8, _SHIFT)
-            raycast.draw_beams(mask, to_px(sensor_xy), to_px(ends), _SHIFT, raycast.MISS)
+            raycast.draw_beams(mask, sensor_px, ends_px, _SHIFT, raycast.MISS)
             self.rays_cast += int(angles.size)
 
         # 3. Hits, one per cell, win over free space; only the touched cells are updated.

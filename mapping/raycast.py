@@ -16,6 +16,59 @@ MISS, HIT = 1, 2  # mask values: passed through, hit (a hit wins)
 
 
 @njit(cache=True, nogil=True)
+def window_cells(sensor_xy, ends, hit_cells, resolution_m):
+    """The global cells (row, col) spanned by the sensor (2,), the beam ends (B, 2) and the hit
+    cells (H, 2), grown by one: -> lo (2,), hi (2,) int64."""
+    lo = np.empty(2, np.int64)
+    hi = np.empty(2, np.int64)
+    lo[0] = hi[0] = np.int64(np.floor(sensor_xy[1] / resolution_m))
+    lo[1] = hi[1] = np.int64(np.floor(sensor_xy[0] / resolution_m))
+    for b in range(ends.shape[0]):
+        r, c = np.int64(np.floor(ends[b, 1] / resolution_m)), np.int64(np.floor(ends[b, 0] / resolution_m))
+        lo[0], hi[0], lo[1], hi[1] = min(lo[0], r), max(hi[0], r), min(lo[1], c), max(hi[1], c)
+    for k in range(hit_cells.shape[0]):
+        r, c = hit_cells[k, 0], hit_cells[k, 1]
+        lo[0], hi[0], lo[1], hi[1] = min(lo[0], r), max(hi[0], r), min(lo[1], c), max(hi[1], c)
+    return lo - 1, hi + 1
+
+
+@njit(cache=True, nogil=True)
+def _px(x, y, origin_x, origin_y, resolution_m, scale):
+    return np.int32(np.rint((x - origin_x) / resolution_m * scale)), np.int32(np.rint((y - origin_y) / resolution_m * scale))
+
+
+@njit(cache=True, nogil=True)
+def fan_pixels(sensor_xy, angles, directions, free, origin_xy, resolution_m, scale, max_gap_rad):
+    """The free-space fan of one observation in window pixels (x, y, `scale` per pixel, from the
+    pixel centre `origin_xy`): beams sorted by angle (B,), unit directions (B, 2), free ranges
+    (B,). Each wedge between neighbouring beams at most `max_gap_rad` apart reaches the nearer
+    of their ranges. -> polygon (2B, 2) int32 (at each beam the wedge before it, then its own),
+    beam ends (B, 2) int32, sensor (2,) int32, whether any wedge is filled."""
+    n = angles.shape[0]
+    wedge = np.zeros(n)
+    filled_any = False
+    for i in range(n):
+        gap = angles[i + 1] - angles[i] if i + 1 < n else (angles[0] + 2.0 * np.pi) - angles[i]
+        if gap <= max_gap_rad:
+            wedge[i] = min(free[i], free[(i + 1) % n])
+            filled_any = True
+    polygon = np.empty((2 * n, 2), np.int32)
+    ends = np.empty((n, 2), np.int32)
+    sx, sy = sensor_xy[0], sensor_xy[1]
+    ox, oy = origin_xy[0], origin_xy[1]
+    for i in range(n):
+        dx, dy = directions[i, 0], directions[i, 1]
+        before = wedge[i - 1] if i > 0 else wedge[n - 1]
+        polygon[2 * i, 0], polygon[2 * i, 1] = _px(sx + dx * before, sy + dy * before, ox, oy, resolution_m, scale)
+        polygon[2 * i + 1, 0], polygon[2 * i + 1, 1] = _px(sx + dx * wedge[i], sy + dy * wedge[i], ox, oy,
+                                                           resolution_m, scale)
+        ends[i, 0], ends[i, 1] = _px(sx + dx * free[i], sy + dy * free[i], ox, oy, resolution_m, scale)
+    sensor = np.empty(2, np.int32)
+    sensor[0], sensor[1] = _px(sx, sy, ox, oy, resolution_m, scale)
+    return polygon, ends, sensor, filled_any and n > 1
+
+
+@njit(cache=True, nogil=True)
 def _put(mask, x, y, value):
     if 0 <= x < mask.shape[1] and 0 <= y < mask.shape[0]:
         mask[y, x] = value
