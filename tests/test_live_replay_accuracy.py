@@ -52,10 +52,18 @@ def stop_localizer(proc) -> dict:
     return json.loads(stdout)
 
 
-def sockets_of(pid):
+def sockets_of(pid, timeout_s: float = 60.0):
+    """The process's sockets once the replay is connected to it (a loaded machine takes several
+    seconds to start both): listening (ip, port), UDP sockets, every address involved."""
     import psutil
 
-    connections = psutil.Process(pid).net_connections(kind="inet")
+    deadline = time.monotonic() + timeout_s
+    while True:
+        connections = psutil.Process(pid).net_connections(kind="inet")
+        connected = any(c.status == psutil.CONN_ESTABLISHED for c in connections)
+        if connected or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
     listening = [(c.laddr.ip, c.laddr.port) for c in connections if c.status == psutil.CONN_LISTEN]
     udp = [c for c in connections if c.type == socket.SOCK_DGRAM]
     return listening, udp, {c.laddr.ip for c in connections} | {c.raddr.ip for c in connections if c.raddr}
@@ -69,8 +77,7 @@ def test_live_at_twice_real_time_matches_offline_and_opens_only_its_loopback_lis
                                    str(run20 / "bag"), "--rate", "2", "--connect", f"tcp/127.0.0.1:{port}", "--wait", "60",
                                    *[a for t in TOPICS for a in ("--topics", t)], "--json"],
                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(6.0)  # mid-replay (it starts once the localiser subscribes)
-        listening, udp, addresses = sockets_of(proc.pid)
+        listening, udp, addresses = sockets_of(proc.pid)   # mid-replay (it starts once the localiser subscribes)
         stdout, stderr = replay.communicate(timeout=120)
         assert replay.returncode == 0, stderr
         assert json.loads(stdout)["topics"]["/points"] == 200
