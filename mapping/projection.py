@@ -70,9 +70,34 @@ class ProjectedScan:
 
 
 @njit(cache=True)
+def _select(values, k):
+    """The k-th smallest of `values` (1-D, reordered in place): Hoare's selection, linear on average."""
+    lo, hi = 0, values.shape[0] - 1
+    while lo < hi:
+        pivot = values[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while values[i] < pivot:
+                i += 1
+            while values[j] > pivot:
+                j -= 1
+            if i <= j:
+                values[i], values[j] = values[j], values[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return values[k]
+
+
+@njit(cache=True)
 def _cell_percentile(ix, iy, z, shape, percentile, min_points):
     """Per coarse cell, the `percentile` of z (NaN where fewer than `min_points`). -> (h, w).
-    One sort by z, then a counting sort by cell."""
+    A counting sort by cell, then a selection within each cell (no sort of all points)."""
     h, w = shape
     flat = iy * w + ix
     counts = np.zeros(h * w, np.int64)
@@ -83,13 +108,14 @@ def _cell_percentile(ix, iy, z, shape, percentile, min_points):
         starts[c + 1] = starts[c] + counts[c]
     fill = starts[:-1].copy()
     z_by_cell = np.empty(len(z))
-    for i in np.argsort(z):  # in ascending z: each cell's run comes out sorted
+    for i in range(len(z)):
         z_by_cell[fill[flat[i]]] = z[i]
         fill[flat[i]] += 1
     out = np.full(h * w, np.nan)
     for c in range(h * w):
         if counts[c] >= min_points and counts[c] > 0:
-            out[c] = z_by_cell[starts[c] + int(np.floor(percentile / 100.0 * (counts[c] - 1)))]
+            k = int(np.floor(percentile / 100.0 * (counts[c] - 1)))
+            out[c] = _select(z_by_cell[starts[c]:starts[c + 1]], k)
     return out.reshape(h, w)
 
 
@@ -130,10 +156,8 @@ def _reject_steep_cells_kernel(z_low, cell_m, max_slope, tolerance_m, window):
                     if (dr or dc) and 0 <= rr < h and 0 <= cc < w and np.isfinite(z_low[rr, cc]):
                         ring[n] = z_low[rr, cc]
                         n += 1
-            if n >= 3:
-                seen = np.sort(ring[:n])
-                if z < seen[(n - 1) // 2] - sink_m:
-                    continue
+            if n >= 3 and z < _select(ring[:n], (n - 1) // 2) - sink_m:
+                continue
             accepted[r, c] = True
     return accepted
 
