@@ -24,6 +24,7 @@ $(STAMP): pyproject.toml
 	@$(PY) -m pip install -q --disable-pip-version-check --upgrade pip
 	@$(PY) -m pip install -q --disable-pip-version-check -e '.[test]'
 	@$(PY) -m navigation.planners.precompile >/dev/null
+	@$(PY) -m mapping.precompile >/dev/null
 	@touch $(STAMP)
 
 # The main job on the built-in default data: simulate the default orchard-rows run once (cached),

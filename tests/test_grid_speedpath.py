@@ -196,3 +196,12 @@ def test_a_worker_process_that_dies_is_reported_not_waited_for(sim_bag, monkeypa
     monkeypatch.setattr(lidar_grid, "_observe_chunk", dies_in_the_worker)
     with pytest.raises(SlamError, match="^the grid worker process ended without handing over its scans$"):
         lidar_grid.grid_pass(bag, "/points", trajectory, T_base_lidar, MapBuilder(), 0.5, False, workers=2)
+
+
+def test_precompile_runs_every_grid_kernel():
+    from mapping.precompile import precompile
+
+    report = precompile()
+    assert set(report) == {"window_cells", "fan_pixels", "draw_beams", "mark_hits", "apply_observation",
+                           "all_finite", "condense"}
+    assert set(report.values()) <= {"loaded", "compiled"}, report
