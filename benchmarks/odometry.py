@@ -7,10 +7,18 @@ the simulator's ground truth; throughput as x real time and as a ratio to KISS-I
 The peers are run as `benchmarks/peers_on_sim.py` runs them.
 
     .venv/bin/python benchmarks/odometry.py [--seeds 1 2 3] [--rows 6] [--row-length 60] [--no-peers]
-        [--folders SIM_RUN ...]
+        [--folders SIM_RUN ...] [--no-orchard] [--no-kitti]
 
 Targets: ATE RMSE <= 0.10 m, <= half of KISS-ICP's and below rko_lio's; throughput >= 0.75x
 KISS-ICP's and >= 5x real time.
+
+Large motion between scans (`--no-orchard` for these alone): the shared KITTI frames (every
+frame, every 3rd, every 5th: 0.8, 2.5 and 4.1 m apart), ours LiDAR-only against KISS-ICP 1.3.0's
+own odometry (voxel 1.0 m, no deskew) on the same frames, and a simulated 4 m/s orchard drive
+without IMU, every scan and every 5th from a moving start (`tests/test_large_motion.py`). End-point
+drift in % of the distance; CPU time per scan (process time: the machine is shared) as median and
+max / median (target: no scan above 3x the median) and as a ratio to KISS-ICP's. Targets: every 5th
+KITTI frame <= 2 % and <= KISS-ICP's; every frame and every 3rd no worse than before (0.50 %, 0.43 %).
 """
 
 from __future__ import annotations
@@ -24,9 +32,12 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT / "tests"))
 
 
 def run_ours(bag: Path, gt: Path, work: Path, name: str, settings: dict) -> tuple[float, Path, dict]:
@@ -44,6 +55,94 @@ def run_ours(bag: Path, gt: Path, work: Path, name: str, settings: dict) -> tupl
     return wall, work / name / "trajectory.tum", json.loads(done.stdout)
 
 
+def _drift_pct(poses, reference) -> tuple[float, float]:
+    """End-point drift (% of the reference's distance) and that distance (m); (N, 4, 4) each."""
+    length_m = float(np.linalg.norm(np.diff(reference[:, :3, 3], axis=0), axis=1).sum())
+    return 100.0 * float(np.linalg.norm(poses[-1, :3, 3] - reference[-1, :3, 3])) / length_m, length_m
+
+
+def run_ours_on_scans(scans) -> tuple[np.ndarray, np.ndarray]:
+    """Our LiDAR-only odometry (defaults, the sensor as the body) over LidarScans: poses (N, 4, 4)
+    and CPU seconds per scan (N,)."""
+    from slam.config import OdometryConfig
+    from slam.lio import LioOdometry
+
+    odometry = LioOdometry(OdometryConfig(), np.eye(4))
+    poses, cpu = [], []
+    for scan in scans:
+        t0 = time.process_time()
+        poses.append(odometry.step(scan).T_world_base)
+        cpu.append(time.process_time() - t0)
+    return np.asarray(poses), np.asarray(cpu)
+
+
+def run_kiss_on_points(clouds, times=None) -> tuple[np.ndarray, np.ndarray]:
+    """KISS-ICP 1.3.0's own odometry (voxel 1.0 m, max range 100 m; deskewed when `times` are
+    given): poses (N, 4, 4) and CPU seconds per scan (N,)."""
+    from kiss_icp.config import KISSConfig
+    from kiss_icp.kiss_icp import KissICP
+
+    config = KISSConfig()
+    config.mapping.voxel_size, config.data.deskew, config.data.max_range = 1.0, times is not None, 100.0
+    kiss = KissICP(config)
+    poses, cpu = [], []
+    for k, points in enumerate(clouds):
+        stamps = times[k] if times is not None else np.zeros(len(points))
+        t0 = time.process_time()
+        kiss.register_frame(np.array(points, dtype=np.float64), stamps)
+        cpu.append(time.process_time() - t0)
+        poses.append(kiss.last_pose.copy())
+    return np.asarray(poses), np.asarray(cpu)
+
+
+def large_motion_rows() -> list[tuple]:
+    """(case, method, drift %, distance m, scans, median CPU s, max/median, CPU vs KISS-ICP)."""
+    from datasets.kitti import read_kitti_frames
+    from tests.conftest import shared_data_dir
+
+    rows = []
+
+    def add(case, reference, ours, kiss):
+        (p_ours, c_ours), (p_kiss, c_kiss) = ours, kiss
+        for name, poses, cpu in (("ours", p_ours, c_ours), ("KISS-ICP", p_kiss, c_kiss)):
+            drift, length_m = _drift_pct(poses, reference)
+            tail = cpu[1:]  # the first scan only fills the map
+            rows.append((case, name, drift, length_m, len(poses), float(np.median(tail)),
+                         float(tail.max() / np.median(tail)), float(cpu.sum() / c_kiss.sum())))
+            print(f"  {case}, {name}: {drift:.2f} % of {length_m:.1f} m, CPU/scan median {np.median(tail):.3f} s, "
+                  f"max {tail.max() / np.median(tail):.1f}x median", flush=True)
+
+    folder = shared_data_dir() / "kitti_frames"
+    if folder.is_dir():
+        frames = read_kitti_frames(folder)
+        for every in (1, 3, 5):
+            idx = list(range(0, len(frames), every))
+            scans = [frames.scan(k) for k in idx]
+            add(f"KITTI every {every}", frames.reference.poses[idx], run_ours_on_scans(scans),
+                run_kiss_on_points([s.points for s in scans]))
+    else:
+        print(f"  KITTI frames not found at {folder}: skipped", flush=True)
+    from datasets.bags import BagReader
+    from datasets.sim import cached_run
+    from datasets.trajectory_io import read_tum
+    from datasets.transforms import invert
+    from test_large_motion import FAST, START_S
+
+    sim = cached_run("orchard-rows", 30.0, 3, **FAST)
+    gt = read_tum(sim / "ground_truth.tum")
+    with BagReader(sim / "bag") as reader:
+        T_base_lidar = reader.static_transforms().lookup("base_link", "lidar_link")
+        scans = [r for _, r in reader.records(["/points"]) if (r.stamp_ns - gt.stamps_ns[0]) * 1e-9 >= START_S]
+    for every in (1, 5):
+        chosen = scans[::every]
+        idx = np.clip(np.searchsorted(gt.stamps_ns, [int(s.point_stamps_ns.max()) for s in chosen]), 0, len(gt) - 1)
+        reference = invert(gt.poses[idx[0]] @ T_base_lidar) @ gt.poses[idx] @ T_base_lidar  # the LiDAR's track
+        times = [(s.point_stamps_ns - s.point_stamps_ns.min()) / max(np.ptp(s.point_stamps_ns), 1) for s in chosen]
+        add(f"sim 4 m/s every {every}", reference, run_ours_on_scans(chosen),
+            run_kiss_on_points([s.points for s in chosen], [t.astype(np.float64) for t in times]))
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
@@ -53,7 +152,19 @@ def main() -> None:
     parser.add_argument("--no-peers", action="store_true", help="only our runs")
     parser.add_argument("--folders", type=Path, nargs="+", default=None,
                         help="simulated run folders to use instead of generating them (one per seed)")
+    parser.add_argument("--no-orchard", action="store_true", help="only the large-motion cases")
+    parser.add_argument("--no-kitti", action="store_true", help="skip the large-motion cases")
     args = parser.parse_args()
+
+    if not args.no_kitti:
+        print("large motion between scans (LiDAR-only, CPU time per scan):", flush=True)
+        large = large_motion_rows()
+        print(f"\n{'case':22s} {'method':9s} {'drift %':>8s} {'dist m':>7s} {'scans':>6s} {'CPU/scan s':>11s} "
+              f"{'max/median':>11s} {'CPU x KISS':>11s}")
+        for case, name, drift, length_m, n, median_s, peak, ratio in large:
+            print(f"{case:22s} {name:9s} {drift:8.2f} {length_m:7.1f} {n:6d} {median_s:11.3f} {peak:11.1f} {ratio:11.2f}")
+        if args.no_orchard:
+            return
 
     from datasets.sim import cached_run
     from datasets.trajectory_io import read_tum

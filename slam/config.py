@@ -12,6 +12,9 @@ from mapping.config import ProjectionConfig
 @dataclass
 class ScanConfig:
     min_range_m: float = 1.0          # the robot's own body and the mast
+    # Points beyond are dropped and the map forgets beyond it. 60 m keeps the returns a 16-beam
+    # sensor places reliably and, on a car's HDL-64, still tens of thousands of points a scan (the
+    # shared KITTI frames drift 0.5 % with it); KISS-ICP's 100 m suits only dense long-range sensors.
     max_range_m: float = 60.0
     map_voxel_m: float = 0.3          # KISS-ICP would take max_range/100 = 0.6 m: trunks would vanish
     insert_voxel_m: float = 0.15      # points added to the map per scan
@@ -44,9 +47,29 @@ class IcpConfig:
     correlation_points: float = 20.0  # neighbouring correspondences are not independent: count one per this many
     hessian_points: int = 1200        # subsample of the scan that is registered and gives the information
     index_prune_scans: int = 50       # drop index cells beyond max_range_m this often
-    index_delay_scans: int = 20       # a scan's points are matched from this many scans on (see registration.py)
+    index_delay_scans: int = 20       # a scan's points are matched from this many scans on (see registration.py),
+    index_delay_m: float = 8.0        # or once the sensor has moved this far from where they were taken
     normal_neighbours: int = 10
     degenerate_ratio: float = 0.02    # translation eigenvalue ratio below this: degenerate scan
+    # While the motion is unknown (the first registration, dropped scans) the scan is first found
+    # coarsely (slam/coarse_registration.py): from rest the guess is "no motion", and scans of a
+    # throttled topic or a car lie metres apart. A translation search within coarse_search_m on a
+    # grid of coarse_search_voxel_m, then KISS-ICP point-to-point from the best coarse_candidates
+    # shifts at coarse_voxels_m (coarse first); the best fit (the guess included) wins.
+    coarse_search_m: float = 6.0      # a car at 2 Hz moves 4-6 m a scan; the cost grows with its square
+    coarse_search_voxel_m: float = 1.0
+    coarse_voxels_m: tuple[float, ...] = (1.0, 0.5)
+    coarse_candidates: int = 3
+    # When the fine stage does not converge in refine_iterations, the search runs again (the first
+    # one shifts only) over these yaw offsets of the guess too, and its result is kept only where it
+    # fits better: a turn that starts or ends between scans 0.5 s apart leaves the constant-velocity
+    # guess 10-20 degrees off.
+    coarse_yaws_deg: tuple[float, ...] = (0.0, -8.0, 8.0, -16.0, 16.0, -24.0, 24.0)
+    # Correspondences are searched within 3 thresholds, at most this far: a query's cost grows with
+    # the cube of the radius, and after large deviations the threshold grows to metres (scans 4 m
+    # apart: 3.5 m); what lies further is the coarse stage's job. KISS-ICP's reach is similar (the
+    # 27 voxels around a point). Orchard rows: 3 thresholds are 0.7 m, below it.
+    max_correspondence_m: float = 1.5
 
     def __post_init__(self):
         require(self.method in ("kiss_point_to_plane", "point_to_plane", "kiss"),
@@ -57,8 +80,16 @@ class IcpConfig:
         require(self.hessian_points >= 50, "hessian_points must be >= 50")
         require(self.index_prune_scans >= 1, "index_prune_scans must be >= 1")
         require(self.index_delay_scans >= 0, "index_delay_scans must be >= 0")
+        require(self.index_delay_m > 0, "index_delay_m must be positive")
         require(self.normal_neighbours >= 3, "normal_neighbours must be >= 3")
         require(0 < self.degenerate_ratio < 1, "degenerate_ratio must lie in (0, 1)")
+        self.coarse_voxels_m = tuple(float(v) for v in self.coarse_voxels_m)
+        require(all(v > 0 for v in self.coarse_voxels_m), "coarse_voxels_m must be positive sizes (empty: no coarse stage)")
+        require(self.coarse_search_m >= 0, "coarse_search_m must be >= 0")
+        require(self.coarse_search_voxel_m > 0, "coarse_search_voxel_m must be positive")
+        require(self.coarse_candidates >= 1, "coarse_candidates must be >= 1")
+        self.coarse_yaws_deg = tuple(float(v) for v in self.coarse_yaws_deg) or (0.0,)
+        require(self.max_correspondence_m > 0, "max_correspondence_m must be positive")
 
 
 @dataclass
@@ -70,20 +101,32 @@ class ImuConfig:
     accel_bias_walk: float = 5e-4     # m/s^3/sqrt(Hz)
     integration_sigma: float = 1e-4
     init_window_s: float = 0.5        # IMU span used for the initial gravity and biases
+    level_samples: int = 20           # accelerometer samples averaged to level the first pose (0.1 s at 200 Hz)
     static_gyro_std_radps: float = 0.3
     static_accel_std_mps2: float = 1.0
     static_speed_mps: float = 0.2     # registered speed below this (with a steady IMU): a static start.
     # LiDAR-only registrations wander by a few cm before the IMU joins: 0.2 m/s over the window is twice that.
-    max_speed_mps: float = 15.0       # beyond this (or biases beyond the limits) the estimator resets
-    max_gyro_bias_radps: float = 0.2
-    max_accel_bias_mps2: float = 1.5
-    max_prediction_gap_m: float = 0.5  # IMU and constant-velocity guesses this far apart: the IMU is not trusted
+    # Plausibility limits: beyond them the estimate has diverged and the estimator resets. They must
+    # pass every platform the toolkit serves (orchard robots and a Husky at 1-2 m/s, cars on a
+    # highway at 30-40 m/s, drones at up to 20 m/s) and still catch a diverged IMU integration,
+    # whose velocity grows by metres per second each second.
+    max_speed_mps: float = 70.0       # 250 km/h: above any road vehicle
+    max_gyro_bias_radps: float = 0.2  # 11 deg/s: MEMS gyros drift by hundredths of that
+    max_accel_bias_mps2: float = 1.5  # 0.15 g: three times a consumer MEMS accelerometer's offset
+    # IMU and constant-velocity guesses further apart than max_prediction_gap_m plus what a change of
+    # acceleration of max_accel_change_mps2 explains over the interval (0.5 a dt^2: 5 cm at 10 Hz,
+    # 1.25 m at 2 Hz): the IMU interval is not trusted. 10 m/s^2 is the onset of a car's full braking.
+    max_prediction_gap_m: float = 0.5
+    max_accel_change_mps2: float = 10.0
     max_gap_s: float = 0.25           # longer IMU gaps fall back to the constant-velocity guess
 
     def __post_init__(self):
         for name in ("gravity_mps2", "gyro_noise", "accel_noise", "gyro_bias_walk", "accel_bias_walk",
-                     "integration_sigma", "init_window_s", "max_speed_mps", "max_gap_s"):
+                     "integration_sigma", "init_window_s", "max_speed_mps", "max_gap_s", "max_gyro_bias_radps",
+                     "max_accel_bias_mps2", "max_prediction_gap_m"):
             require(getattr(self, name) > 0, f"{name} must be positive")
+        require(self.max_accel_change_mps2 >= 0, "max_accel_change_mps2 must be >= 0")
+        require(self.level_samples >= 1, "level_samples must be >= 1")
 
 
 @dataclass
@@ -92,7 +135,10 @@ class BackendConfig:
     prior_rotation_sigma_rad: float = 0.01
     prior_position_sigma_m: float = 0.01
     static_velocity_sigma_mps: float = 0.02
-    moving_velocity_sigma_mps: float = 3.0
+    moving_velocity_sigma_mps: float = 3.0   # restarts after a reset or an IMU gap
+    # A start on the move: the velocity prior comes from the first registrations, good to a few
+    # centimetres over the init window (0.5 s): 0.3 m/s leaves room for their jitter.
+    moving_start_velocity_sigma_mps: float = 0.3
     prior_gyro_bias_sigma_radps: float = 0.01
     prior_accel_bias_sigma_mps2: float = 0.2
     odom_translation_sigma_m: float = 0.05   # per scan interval
@@ -100,6 +146,8 @@ class BackendConfig:
 
     def __post_init__(self):
         require(self.lag_s > 0, "lag_s must be positive")
+        for name in ("static_velocity_sigma_mps", "moving_velocity_sigma_mps", "moving_start_velocity_sigma_mps"):
+            require(getattr(self, name) > 0, f"{name} must be positive")
 
 
 @dataclass
@@ -115,7 +163,6 @@ class OdometryConfig:
     T_base_imu: str | None = None
     urdf: str | None = None
     base_frame: str = "base_link"
-    min_imu_coverage: float = 0.8     # share of scan intervals with IMU below this: LiDAR-only
 
 
 @dataclass(frozen=True)
@@ -137,6 +184,9 @@ class AmclConfig:
     update_min_d: float = 0.25        # motion before the next sensor update (motion below it is kept)
     update_min_a: float = 0.2
     resample_interval: int = 1
+    # Beyond Nav2: resample only when the effective sample size falls below this share of the
+    # set (1.0: at every update, as Nav2). 0.5 measured no better on Intel (0.065 vs 0.064 m).
+    resample_neff_ratio: float = 1.0
     # Nav2 ships 0/0 (recovery off); on here: random free-space particles when the short-term
     # likelihood falls below the long-term one. The likelihood is the per-beam geometric mean of
     # the posterior (not Nav2's mean weight, which the random particles themselves drag down);
@@ -178,12 +228,17 @@ class AmclConfig:
     explained_dist_m: float = 0.3
     lost_explained_fraction: float = 0.4
     lost_likelihood_ratio: float = 0.5
-    # Beyond Nav2: resample only when the effective sample size falls below this share of the
-    # set (1.0: at every update, as Nav2). 0.5 measured no better on Intel (0.065 vs 0.064 m).
-    resample_neff_ratio: float = 1.0
     converged_explained_fraction: float = 0.9   # of its long-term level (which starts at 1)
     converged_cluster_weight: float = 0.8   # share of the weight in the best cluster
     converged_std_m: float = 0.5       # Nav2's flat sum_cubes scoring keeps the cloud about 0.45 m wide
+    # Beyond Nav2: once converged, the estimate is refined by Gauss-Newton on the distance field
+    # with up to refine_max_beams beams (slam.scan_refinement); the particles are left as they
+    # are. The cloud alone is a few centimetres off (Intel 0.064 m RMSE against its corrected
+    # poses, the perfect-odometry FR079 0.059 m); the scan pins the pose to about 0.02 m there.
+    refine_estimate: bool = True
+    refine_max_beams: int = 360
+    refine_sigma_m: float = 0.05       # end point to obstacle, about the map's resolution
+    refine_outlier_m: float = 0.3      # end points further from any obstacle do not pull
     seed: int = 0
 
     def __post_init__(self):
@@ -202,6 +257,9 @@ class AmclConfig:
         require(self.z_hit + self.z_rand > 0, "z_hit + z_rand must be positive")
         require(self.recovery_candidates >= 0, f"recovery_candidates must be >= 0, got {self.recovery_candidates}")
         require(self.resample_interval >= 1, f"resample_interval must be >= 1, got {self.resample_interval}")
+        require(self.refine_max_beams >= 3, f"refine_max_beams must be >= 3, got {self.refine_max_beams}")
+        require(0 < self.resample_neff_ratio <= 1,
+                f"resample_neff_ratio must lie in (0, 1], got {self.resample_neff_ratio}")
         require(0 <= self.recovery_alpha_slow <= self.recovery_alpha_fast <= 1,
                 "recovery alphas must satisfy 0 <= recovery_alpha_slow <= recovery_alpha_fast <= 1, "
                 f"got {self.recovery_alpha_slow} and {self.recovery_alpha_fast}")
@@ -225,14 +283,6 @@ class OrchardAmclConfig(AmclConfig):
 
     A sensor update every 0.1 m / 0.1 rad instead of 0.25 m / 0.2 rad: the rows constrain the
     along-row position weakly and more updates average it. Measured on the simulated orchard bags
-    # Beyond Nav2: once converged, the estimate is refined by Gauss-Newton on the distance field
-    # with up to refine_max_beams beams (slam.scan_refinement); the particles are left as they
-    # are. The cloud alone is a few centimetres off (Intel 0.064 m RMSE against its corrected
-    # poses, the perfect-odometry FR079 0.059 m); the scan pins the pose to about 0.02 m there.
-    refine_estimate: bool = True
-    refine_max_beams: int = 360
-    refine_sigma_m: float = 0.05       # end point to obstacle, about the map's resolution
-    refine_outlier_m: float = 0.3      # end points further from any obstacle do not pull
     (30 s, three worlds, from 0.3 m / 5 deg off): RMSE 0.043-0.050 m -> 0.040-0.046 m; Intel
     unchanged (0.074 m). A quarter of Nav2's motion noise (alphas 0.05) tracked better still
     (0.036-0.041 m) but after a global start the cloud re-centred slowly (0.094 m vs 0.070 m).
@@ -251,9 +301,6 @@ class LocalizeConfig:
     """
 
     amcl: OrchardAmclConfig = field(default_factory=OrchardAmclConfig)
-        require(self.refine_max_beams >= 3, f"refine_max_beams must be >= 3, got {self.refine_max_beams}")
-        require(0 < self.resample_neff_ratio <= 1,
-                f"resample_neff_ratio must lie in (0, 1], got {self.resample_neff_ratio}")
     projection: ProjectionConfig = field(default_factory=ProjectionConfig)
     slice_bin_deg: float = 1.0          # one beam per degree of azimuth; the filter uses max_beams of them
     slice_range_max_m: float = 25.0     # the map builder's GridConfig.max_range_m

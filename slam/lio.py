@@ -5,7 +5,9 @@ insert voxel) with the predicted IMU-rate poses, (3) register against the voxel 
 prediction, (4) add IMU, ICP (Hessian-weighted) and wheel factors and smooth, (5) insert the scan
 at the smoothed pose.
 Until the IMU has given gravity and biases, and whenever it is missing, the step falls back to
-KISS-ICP's constant-velocity model.
+KISS-ICP's constant-velocity model (stretched to the scan interval). While that model knows no
+motion yet (the first registration, dropped scans) and when the fine registration does not
+converge, a coarse search (slam/coarse_registration.py) finds scans that lie metres apart.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 from datasets.records import ImuSample, LidarScan, WheelOdometry
 from datasets.transforms import invert, make_T, nearest_rigid
 from slam.backend import Backend, NavEstimate
+from slam.coarse_registration import coarse_align
 from slam.config import OdometryConfig
 from slam.deskew import deskew
 from slam.errors import EmptyScanError
@@ -94,7 +97,7 @@ class LioOdometry:
     def _first(self, points, stamps, t_ns, odom) -> OdometryState:
         R0 = np.eye(3)
         if self.use_imu and len(self._imu_a):
-            R0 = gravity_alignment(self._imu_a[-20:].mean(axis=0))  # level the odometry frame at once
+            R0 = gravity_alignment(self._imu_a[-self.config.imu.level_samples:].mean(axis=0))  # level the odometry frame at once
         T0 = make_T(R0, np.zeros(3))
         body = points @ self.T_body_lidar[:3, :3].T + self.T_body_lidar[:3, 3]
         self.matcher.update_map(body, T0)
@@ -102,28 +105,45 @@ class LioOdometry:
         self._odom_prev = None if odom is None else odom.T_odom_base
         return self._record(t_ns, T0, np.zeros(3), "lidar", {"points": self._usable})
 
-    def _redeskew_first_scan(self, delta: np.ndarray) -> None:
-        """The first sweep went into the map as it came; once the motion is known, put it in straight."""
+    def _redeskew_first_scan(self, delta: np.ndarray, interval_ns: int) -> None:
+        """The first sweep went into the map as it came; once the motion is known, put it in straight.
+        delta : (4, 4) the motion over `interval_ns` up to the second sweep, which may span several
+        sweeps (a throttled topic): the first sweep moved by its share of it."""
         points, stamps, t_ns = self._first_scan
         T0 = self._poses[0]
-        knots = np.array([t_ns - (stamps.max() - stamps.min()), t_ns], np.int64)
+        knots = np.array([t_ns - max(int(interval_ns), int(stamps.max() - stamps.min())), t_ns], np.int64)
         body = deskew(points, stamps, knots, np.stack([T0 @ invert(delta), T0]), T0, self.T_body_lidar)
         self.matcher.reset_map(body @ T0[:3, :3].T + T0[:3, 3])
         self._first_scan = None
 
     def _lidar_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
         T_last = self._poses[-1]
-        T_guess = nearest_rigid(T_last @ self._last_delta)
+        T_guess = nearest_rigid(T_last @ self._constant_velocity_delta(t_ns))
         knots = np.array([t_prev, t_ns], np.int64)
         body = deskew(points, stamps, knots, np.stack([T_last, T_guess]), T_guess, self.T_body_lidar)
-        reg = self.matcher.register(self.matcher.source_of(body), T_guess)
+        T_start = T_guess
+        coarse = len(self._poses) == 1 or self._interval_ratio(t_ns) > 1.5
+        if coarse:  # no motion model yet, or scans dropped: the guess may lie metres off
+            T_start = self._coarse(body, T_guess)
+        # From a coarse start the threshold learns the fine stage's deviation only: a motion model's
+        # error it never made would widen the kernel (to 3 m after a 4 m start) and let the rings pull.
+        reg = self.matcher.register(self.matcher.source_of(body), T_start)
         if len(self._poses) == 1 and self._first_scan is not None:
-            self._redeskew_first_scan(invert(T_last) @ reg.T_world_body)
+            self._redeskew_first_scan(invert(T_last) @ reg.T_world_body, t_ns - t_prev)
         correction = invert(T_guess) @ reg.T_world_body
-        if np.linalg.norm(correction[:3, 3]) > self.config.scan.redeskew_m or len(self._poses) == 1:
+        skewed = stamps.max() > stamps.min()  # without per-point time deskewing changes nothing
+        if skewed and (np.linalg.norm(correction[:3, 3]) > self.config.scan.redeskew_m or len(self._poses) == 1):
             # The constant-velocity guess was off: deskew again with the registered motion.
             body = deskew(points, stamps, knots, np.stack([T_last, reg.T_world_body]), reg.T_world_body, self.T_body_lidar)
             reg = self.matcher.register(self.matcher.source_of(body), reg.T_world_body)
+        if reg.iterations >= self.config.icp.refine_iterations:
+            # The fine stage did not converge: the motion may have changed more than it follows (a
+            # turn ending between scans 0.5 s apart). Search turned copies too; a result is kept
+            # only where it fits clearly better.
+            T_coarse = self._coarse(body, T_guess, reg.T_world_body, self.config.icp.coarse_yaws_deg)
+            if not np.array_equal(T_coarse, nearest_rigid(reg.T_world_body)):
+                reg = self.matcher.register(self.matcher.source_of(body), T_coarse)
+                self.events.append(f"{t_ns * 1e-9:.3f}: registration searched again (did not converge)")
         self.matcher.update_map(body, reg.T_world_body)
         self._last_delta = invert(T_last) @ reg.T_world_body
         dt = max((t_ns - t_prev) * 1e-9, 1e-6)
@@ -150,9 +170,10 @@ class LioOdometry:
         pred_state = pim.predict(state_i, bias)
         T_pred = pred_state.pose().matrix()
         pred = NavEstimate(T_pred, np.asarray(pred_state.velocity()), nav.gyro_bias_radps, nav.accel_bias_mps2)
-        T_cv = self._poses[-1] @ self._last_delta
-        if (np.linalg.norm(pred.velocity_mps) > self.config.imu.max_speed_mps
-                or np.linalg.norm(T_pred[:3, 3] - T_cv[:3, 3]) > self.config.imu.max_prediction_gap_m):
+        T_cv = self._poses[-1] @ self._constant_velocity_delta(t_ns)
+        c = self.config.imu
+        gap_m = c.max_prediction_gap_m + 0.5 * c.max_accel_change_mps2 * ((t_ns - t_prev) * 1e-9) ** 2
+        if np.linalg.norm(pred.velocity_mps) > c.max_speed_mps or np.linalg.norm(T_pred[:3, 3] - T_cv[:3, 3]) > gap_m:
             # A faulty IMU interval: register from the constant-velocity guess and restart the smoother.
             self.events.append(f"{t_ns * 1e-9:.3f}: reset (implausible velocity predicted by the IMU, "
                                f"{np.linalg.norm(pred.velocity_mps):.1f} m/s)")
@@ -186,6 +207,30 @@ class LioOdometry:
         return self._record(t_ns, est.T_world_imu, est.velocity_mps, "lio", diag, est)
 
     # -- helpers ----------------------------------------------------------------------------
+    def _coarse(self, body: np.ndarray, T_guess: np.ndarray, T_rival: np.ndarray | None = None,
+                yaws_deg: tuple[float, ...] = (0.0,)) -> np.ndarray:
+        """The coarse alignment (slam/coarse_registration.py) of the insert points `body` (N, 3)."""
+        c = self.config.icp
+        return coarse_align(body, self.matcher.map_points(), T_guess, c.coarse_search_m, c.coarse_search_voxel_m,
+                            c.coarse_voxels_m, c.coarse_candidates, c.threads, tuple(np.radians(yaws_deg)), T_rival)
+
+    def _interval_ratio(self, t_ns: int) -> float:
+        """This scan interval over the previous one (1 without a previous one)."""
+        if len(self._stamps) < 2 or self._stamps[-1] <= self._stamps[-2]:
+            return 1.0
+        return (t_ns - self._stamps[-1]) / (self._stamps[-1] - self._stamps[-2])
+
+    def _constant_velocity_delta(self, t_ns: int) -> np.ndarray:
+        """(4, 4) the last registered motion stretched to this interval: constant velocity, not a
+        constant step, so that a dropped scan or an uneven rate does not halve the guess."""
+        ratio = self._interval_ratio(t_ns)
+        if abs(ratio - 1.0) < 0.01:
+            return self._last_delta
+        import gtsam
+
+        xi = gtsam.Pose3.Logmap(gtsam.Pose3(nearest_rigid(self._last_delta)))
+        return gtsam.Pose3.Expmap(min(ratio, 10.0) * xi).matrix()
+
     def _usable_points(self, scan: LidarScan):
         pts = scan.points
         r2 = np.einsum("ij,ij->i", pts, pts)  # squared ranges: no square root per point
@@ -235,7 +280,7 @@ class LioOdometry:
         if init.static:
             v, sigma = np.zeros(3), self.config.backend.static_velocity_sigma_mps
         else:  # velocity from the first registrations
-            v, sigma = self._registered_velocity_mps(), 0.3
+            v, sigma = self._registered_velocity_mps(), self.config.backend.moving_start_velocity_sigma_mps
         self.init_path = init.path
         self.events.append(f"{t_ns * 1e-9:.3f}: initialised from a {init.path} start, |v0| = {np.linalg.norm(v):.2f} m/s")
         nav = NavEstimate(T, v, init.gyro_bias_radps, init.accel_bias_mps2)

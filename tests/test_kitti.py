@@ -235,3 +235,45 @@ def test_bad_frame_folders_and_pcd_files_name_the_problem(tmp_path):
     (tmp_path / "calib.txt").write_text("P0: 1 2 3\nTr: 1 0 0\n")
     with pytest.raises(DatasetError, match=r"calib.txt:2: Tr needs 12 numbers"):
         read_kitti_frames(tmp_path)
+
+
+def kiss_icp_end_drift_m(frames, idx):
+    """KISS-ICP 1.3.0's own odometry (voxel 1.0 m, no deskew) over the frames `idx`: end-point error (m)."""
+    from kiss_icp.config import KISSConfig
+    from kiss_icp.kiss_icp import KissICP
+
+    config = KISSConfig()
+    config.mapping.voxel_size, config.data.deskew, config.data.max_range = 1.0, False, 100.0
+    kiss = KissICP(config)
+    for k in idx:
+        points = np.array(frames.scan(k).points, dtype=np.float64)
+        kiss.register_frame(points, np.zeros(len(points)))
+    return float(np.linalg.norm(kiss.last_pose[:3, 3] - frames.reference.poses[idx[-1], :3, 3]))
+
+
+def lidar_only_end_drift_m(frames, idx, tmp_path):
+    """Our odometry (defaults) over the frames `idx` written to a ROS 2 bag: end-point error (m)
+    and the run."""
+    from datasets.bag_writer import BagWriter
+    from slam.pipeline import run_odometry
+
+    with BagWriter(tmp_path / "bag", fmt="ros2", lidar_layout="velodyne") as writer:
+        for k in idx:
+            writer.write("/velodyne_points", frames.scan(k))
+    run = run_odometry(tmp_path / "bag")
+    return float(np.linalg.norm(run.trajectory.poses[-1, :3, 3] - frames.reference.poses[idx[-1], :3, 3])), run
+
+
+@pytest.mark.parametrize("every, bound_pct", [(5, 2.0), (3, 0.5)])
+def test_every_fifth_and_third_frame_drift_at_most_as_kiss_icp_and_within_bound(frames, tmp_path, every, bound_pct,
+                                                                                 record_property):
+    # Every 5th frame: 6 frames 4.1 m apart, the first registration from rest must find 4.1 m.
+    # Measured: 0.35-0.40 % (25 % before the coarse stage; KISS-ICP 0.79 %). Every 3rd frame,
+    # 2.5 m apart: 0.43 % (0.43 % before; KISS-ICP 0.73 %). Every frame: test_real_kitti_lidar_only.py.
+    idx = list(range(0, len(frames), every))
+    length_m = float(np.linalg.norm(np.diff(frames.reference.poses[idx, :3, 3], axis=0), axis=1).sum())
+    drift_m, run = lidar_only_end_drift_m(frames, idx, tmp_path)
+    record_property("end_drift_pct", 100 * drift_m / length_m)
+    assert run.diagnostics["reset"].sum() == 0
+    assert drift_m <= bound_pct / 100 * length_m
+    assert drift_m <= kiss_icp_end_drift_m(frames, idx)

@@ -1,0 +1,144 @@
+"""Coarse alignment for when the motion between scans is unknown (from rest, after dropped scans).
+
+The fine registration (slam/registration.py) starts from a prediction and reaches a few times its
+adaptive threshold. From rest the prediction is "no motion", and scans of a throttled topic, a
+car or a fast robot lie metres apart: the fine stage stops a fraction of the way, and a local
+search of any kind is drawn to the nearest look-alike (an orchard row repeats every tree spacing:
+KISS-ICP locks on the tree behind). So, coarse to fine:
+1. a translation search: the scan's voxels against the map's for every shift of the guess within
+   `search_m` (horizontal, plus a voxel up and down), off the ground (its rings move with the
+   sensor and match at "no motion"); the best few distinct shifts are candidates, the guess too;
+2. KISS-ICP's point-to-point registration from each candidate at decreasing voxel sizes;
+3. the candidate that puts most scan points near map points wins (the guess when none beats it).
+The cost is that of a few KISS-ICP registrations and one vectorised voxel lookup, whatever the
+displacement.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from datasets.transforms import nearest_rigid
+from slam.map_index import MapIndex, voxel_subsample
+
+_OFFSET = 1 << 20  # voxel coordinates packed into one int64, 21 bits each
+
+
+def off_ground(points: np.ndarray, cell_m: float = 2.0, band_m: float = 0.3) -> np.ndarray:
+    """Mask (N,) of the points (N, 3) more than `band_m` above the lowest point of their `cell_m`
+    column: the ground a spinning LiDAR sees is drawn as rings centred on the sensor, which move
+    with it, so matched against an earlier scan's rings they pull towards "no motion"."""
+    cells = np.floor(points[:, :2] / cell_m).astype(np.int64)
+    _, inverse = np.unique(((cells[:, 0] + _OFFSET) << 21) | (cells[:, 1] + _OFFSET), return_inverse=True)
+    lowest = np.full(inverse.max() + 1, np.inf)
+    np.minimum.at(lowest, inverse, points[:, 2])
+    return points[:, 2] > lowest[inverse] + band_m
+
+
+def _pack(cells: np.ndarray) -> np.ndarray:
+    return ((cells[..., 0] + _OFFSET) << 42) | ((cells[..., 1] + _OFFSET) << 21) | (cells[..., 2] + _OFFSET)
+
+
+def shift_hits(map_world: np.ndarray, scan_world: np.ndarray, voxel_m: float, search_m: float,
+               probes: int = 500) -> tuple[np.ndarray, np.ndarray]:
+    """World shifts (S, 3) of the scan and their hits (S,): how many of the shifted scan's voxels
+    (a sample of `probes`) are map voxels, for horizontal shifts within `search_m` on the voxel grid
+    and one voxel up or down. map_world (M, 3), scan_world (N, 3)."""
+    map_keys = np.unique(_pack(np.floor(map_world / voxel_m).astype(np.int64)))
+    cells = np.floor(scan_world[voxel_subsample(scan_world, voxel_m)] / voxel_m).astype(np.int64)
+    if len(cells) > probes:  # a sample of the voxels discriminates as well as all of them
+        cells = cells[np.random.default_rng(0).choice(len(cells), probes, replace=False)]
+    n = int(np.ceil(search_m / voxel_m))
+    r = np.arange(-n, n + 1)
+    shifts = np.stack(np.meshgrid(r, r, np.arange(-1, 2), indexing="ij"), axis=-1).reshape(-1, 3)
+    shifts = shifts[np.hypot(shifts[:, 0], shifts[:, 1]) <= n]
+    keys = _pack(cells[None, :, :] + shifts[:, None, :])                  # (S, P)
+    found = map_keys[np.searchsorted(map_keys, keys).clip(0, len(map_keys) - 1)] == keys
+    return shifts * voxel_m, found.sum(axis=1) / len(cells)
+
+
+def _yawed(T: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """T (4, 4) turned by yaw_rad about the world z axis through its own position."""
+    c, s = np.cos(yaw_rad), np.sin(yaw_rad)
+    out = T.copy()
+    out[:3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ T[:3, :3]
+    return out
+
+
+def start_candidates(map_structure: np.ndarray, scan_structure: np.ndarray, T_guess: np.ndarray, search_m: float,
+                     voxel_m: float, yaws_rad: tuple[float, ...], count: int) -> list[np.ndarray]:
+    """The `count` best starts (4, 4) by voxel hits over the shifts of `shift_hits` and the yaw
+    offsets `yaws_rad` of the guess, at least two voxels or one yaw step apart."""
+    pooled = []
+    for yaw in yaws_rad:
+        T = _yawed(T_guess, yaw)
+        shifts, hits = shift_hits(map_structure, scan_structure @ T[:3, :3].T + T[:3, 3], voxel_m, search_m)
+        for i in np.argsort(-hits, kind="stable")[: 4 * count]:
+            pooled.append((hits[i], yaw, shifts[i]))
+    pooled.sort(key=lambda h: -h[0])
+    chosen: list[tuple[float, np.ndarray]] = []
+    for _, yaw, shift in pooled:
+        if len(chosen) == count:
+            break
+        if all(yaw != y or np.abs(shift - c).max() >= 2 * voxel_m for y, c in chosen):
+            chosen.append((yaw, shift))
+    starts = []
+    for yaw, shift in chosen:
+        T = _yawed(T_guess, yaw)
+        T[:3, 3] += shift
+        starts.append(T)
+    return starts
+
+
+def fit_share(index: MapIndex, source_body: np.ndarray, T_world_body: np.ndarray, radius_m: float) -> float:
+    """Share of the points `source_body` (N, 3) that land within `radius_m` of a map point at T (4, 4)."""
+    world = source_body @ T_world_body[:3, :3].T + T_world_body[:3, 3]
+    return float(np.isfinite(index.nearest(world, radius_m)[0]).mean())
+
+
+def coarse_align(source_body: np.ndarray, map_world: np.ndarray, T_guess: np.ndarray, search_m: float,
+                 search_voxel_m: float, voxels_m: tuple[float, ...], candidates: int, threads: int,
+                 yaws_rad: tuple[float, ...] = (0.0,), T_rival: np.ndarray | None = None,
+                 margin: float = 0.05) -> np.ndarray:
+    """T_world_body (4, 4) aligning `source_body` (N, 3) to `map_world` (M, 3): the best of the guess
+    `T_guess` (4, 4), `T_rival` (another estimate, e.g. a fine registration that did not converge)
+    and the KISS-ICP refinements (at `voxels_m`, coarse first, kernel one voxel) of the guess and
+    of the `candidates` best starts within `search_m` and `yaws_rad` of it (grid `search_voxel_m`);
+    a refinement must put a share `margin` more of the scan near the map than the first of them."""
+    from kiss_icp.pybind import kiss_icp_pybind as kp
+
+    T_guess = nearest_rigid(T_guess)
+    rivals = ([nearest_rigid(T_rival)] if T_rival is not None else []) + [T_guess]
+    if not voxels_m or len(map_world) < 3 or len(source_body) < 3:
+        return rivals[0]
+    reach = np.linalg.norm(map_world[:, :2] - T_guess[:2, 3], axis=1) < 40.0 + search_m  # the structure a scan overlaps
+    map_near = map_world[reach]
+    scan_structure = source_body[off_ground(source_body)]
+    map_structure = map_near[off_ground(map_near)]
+    if len(scan_structure) < 3 or len(map_structure) < 3:
+        return rivals[0]
+    # 1. Starts: the guess and the best shifted (and turned) copies of it
+    starts = [T_guess] + start_candidates(map_structure, scan_structure, T_guess, search_m, search_voxel_m,
+                                          yaws_rad, candidates)
+    # 2. KISS-ICP from each start, on voxel maps of the structure at decreasing resolution
+    registration = kp._Registration(max_num_iterations=500, convergence_criterion=1e-4, max_num_threads=threads)
+    levels = []
+    for voxel_m in voxels_m:
+        voxel_map = kp._VoxelHashMap(voxel_size=voxel_m, max_distance=1e9, max_points_per_voxel=20)
+        voxel_map._add_points(kp._Vector3dVector(map_structure[voxel_subsample(map_structure, 0.5 * voxel_m)]))
+        levels.append((voxel_map, kp._Vector3dVector(scan_structure[voxel_subsample(scan_structure, 1.5 * voxel_m)]), voxel_m))
+    results = list(rivals)
+    for T in starts:
+        for voxel_map, source, voxel_m in levels:
+            T = np.asarray(registration._align_points_to_map(points=source, voxel_map=voxel_map, initial_guess=T,
+                                                             max_correspondance_distance=3.0 * voxel_m, kernel=voxel_m))
+        results.append(nearest_rigid(T))
+    # 3. The best fit, by a margin over the first (the rival, else the guess): near the truth every
+    # start fits about as well, and the fine stage is the better judge there
+    fine_m = min(voxels_m)
+    index = MapIndex(0.5 * fine_m)
+    index.insert(map_structure[voxel_subsample(map_structure, 0.25 * fine_m)])
+    probe = scan_structure[voxel_subsample(scan_structure, 0.5 * fine_m)]
+    scores = [fit_share(index, probe, T, 0.5 * fine_m) for T in results]
+    best = int(np.argmax(scores))
+    return results[best] if scores[best] > scores[0] + margin else results[0]

@@ -1,0 +1,109 @@
+"""Odometry when scans lie metres apart: a fast simulated orchard drive throttled to every 5th scan,
+without an IMU, starting on the move (the first registration has no motion model); the
+plausibility limits of a car; the settings of the coarse stage."""
+
+import numpy as np
+import pytest
+
+from datasets.bag_writer import BagWriter
+from datasets.bags import BagReader
+from datasets.trajectory_io import read_tum
+from datasets.transforms import invert
+from slam.backend import NavEstimate
+from slam.config import IcpConfig, ImuConfig, OdometryConfig
+from slam.lio import LioOdometry
+from slam.pipeline import run_odometry
+
+# 4 m/s between the rows of a 50 m block, no IMU in the bag: at every 5th scan (2 Hz) the
+# scans lie up to 2 m apart and the headland turns take 8-10 degrees a scan.
+FAST = {"robot": {"max_speed_mps": 4.0, "max_accel_mps2": 2.0},
+        "trajectory": {"cruise_speed_mps": 4.0, "turn_speed_mps": 1.5},
+        "world": {"rows": 3, "row_length_m": 50.0}, "imu": {"enabled": False},
+        "scan2d": {"enabled": False}, "gnss": {"enabled": False}, "odometry": {"enabled": False}}
+START_S = 5.0  # at cruise speed by then (the scenario stands still for 2 s, then accelerates)
+
+
+@pytest.fixture(scope="module")
+def fast_drive():
+    from datasets.sim import cached_run
+
+    return cached_run("orchard-rows", 30.0, 3, **FAST)
+
+
+def throttled_bag(folder, out, every):
+    """The sim's LiDAR topic from START_S on, every `every`-th scan, with its /tf_static."""
+    gt = read_tum(folder / "ground_truth.tum")
+    with BagReader(folder / "bag") as reader, BagWriter(out, fmt="ros2") as writer:
+        n = 0
+        for topic, record in reader.records(["/points", "/tf_static"]):
+            if topic == "/tf_static":
+                writer.write_static_transforms(record, 0)
+            elif (record.stamp_ns - gt.stamps_ns[0]) * 1e-9 >= START_S:
+                if n % every == 0:
+                    writer.write("/points", record)
+                n += 1
+    return gt
+
+
+def errors_from_start(run, gt):
+    """Position errors (N,) of the run against the truth re-anchored at the first scan, and the
+    distance travelled (m)."""
+    est = run.trajectory
+    idx = np.clip(np.searchsorted(gt.stamps_ns, est.stamps_ns), 0, len(gt) - 1)
+    truth = invert(gt.poses[idx[0]]) @ gt.poses[idx]
+    length_m = float(np.linalg.norm(np.diff(truth[:, :3, 3], axis=0), axis=1).sum())
+    return np.linalg.norm(est.poses[:, :3, 3] - truth[:, :3, 3], axis=1), length_m
+
+
+@pytest.fixture(scope="module")
+def every_fifth(fast_drive, tmp_path_factory):
+    bag = tmp_path_factory.mktemp("throttled") / "bag"
+    gt = throttled_bag(fast_drive, bag, 5)
+    return run_odometry(bag), gt
+
+
+def test_a_throttled_fast_drive_without_imu_keeps_its_drift_below_one_and_a_half_percent(every_fifth, record_property):
+    run, gt = every_fifth
+    err, length_m = errors_from_start(run, gt)
+    record_property("end_drift_pct", 100 * err[-1] / length_m)
+    assert run.mode == "lidar" and run.diagnostics["reset"].sum() == 0
+    assert len(run.trajectory) == 50 and length_m == pytest.approx(72.7, abs=2.0)
+    # The first registration starts from "no motion" 1.9 m short: the coarse search finds it.
+    # Measured: 0.03 m (KISS-ICP's own pipeline: 2.5 m, it locks on the tree behind).
+    step_m = float(np.linalg.norm(run.trajectory.poses[1, :3, 3]))
+    assert step_m > 1.5 and err[1] < 0.1
+    # Measured: 0.30 m end drift over 72.7 m (0.42 %), at most 0.61 m, through a headland turn
+    # (before the coarse stage: 57 %; KISS-ICP 1.3.0 on the same scans: 70 %).
+    assert err[-1] <= 0.015 * length_m
+    assert err.max() <= 1.0
+
+
+def test_every_scan_of_the_same_drive_stays_within_half_a_percent(fast_drive, tmp_path):
+    gt = throttled_bag(fast_drive, tmp_path / "bag", 1)
+    run = run_odometry(tmp_path / "bag")
+    err, length_m = errors_from_start(run, gt)
+    # Measured: 0.23 m over 74.2 m (0.31 %).
+    assert err[-1] <= 0.005 * length_m
+
+
+def test_the_plausibility_limits_let_a_car_on_a_highway_through_and_catch_a_diverged_state():
+    odo = LioOdometry(OdometryConfig(), np.eye(4), np.eye(4))
+    car = NavEstimate(np.eye(4), np.array([33.0, 0.0, 0.0]), np.zeros(3), np.zeros(3))  # 120 km/h
+    assert odo._implausible(car) is None
+    diverged = NavEstimate(np.eye(4), np.array([90.0, 0.0, 0.0]), np.zeros(3), np.zeros(3))
+    assert odo._implausible(diverged) == "implausible velocity 90.0 m/s"
+    biased = NavEstimate(np.eye(4), np.zeros(3), np.array([0.0, 0.0, 0.3]), np.zeros(3))
+    assert odo._implausible(biased) == "implausible IMU bias"
+
+
+def test_large_motion_settings_are_validated():
+    with pytest.raises(ValueError, match="coarse_voxels_m must be positive sizes"):
+        IcpConfig(coarse_voxels_m=(1.0, -0.5))
+    with pytest.raises(ValueError, match="max_correspondence_m must be positive"):
+        IcpConfig(max_correspondence_m=0.0)
+    with pytest.raises(ValueError, match="index_delay_m must be positive"):
+        IcpConfig(index_delay_m=-1.0)
+    with pytest.raises(ValueError, match="max_accel_change_mps2 must be >= 0"):
+        ImuConfig(max_accel_change_mps2=-1.0)
+    with pytest.raises(ValueError, match="max_speed_mps must be positive"):
+        ImuConfig(max_speed_mps=0.0)
