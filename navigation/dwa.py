@@ -3,25 +3,31 @@
 Each control step: the window of (v, omega) reachable within one control period under the
 acceleration limits is sampled; every sample is rolled out as a constant-velocity arc over
 sim_time; rollouts whose footprint comes within the margin of an obstacle (or unknown space) in
-the local costmap are dropped, and where some motion (at a creep or faster) keeps `keep_clear_m()`
-over the horizon, only those remain. The rest are scored as the paper does,
+the local costmap are dropped, and of the rest only those that keep what the space allows remain:
+the widest clearance some motion at a creep or faster keeps over the horizon, less 2 cm, capped
+by `keep_clear_m()` (`keep_m`). Those are scored as the paper does,
 `alpha heading + beta clearance + gamma velocity` (0.6, 0.3, 0.1), each term min-max normalised
 across the admissible samples (the paper's sigma):
 
 - heading: 1 - |bearing to the target - yaw| / pi, judged where the robot would stand after one
-  control period at the sample and braking to a stop (Fox et al.);
+  control period at the sample and braking to a stop (Fox et al.); within ALIGN_RANGE_M of the
+  guide node, the direction the path leaves it in counts too (up to ALIGN_SHARE), so the robot
+  straightens before a gap instead of entering it at an angle;
 - clearance: 1 - the costmap's cost of the sample's curve, the way Nav2's critics read the
   costmap: along the curve (curvature omega / v, max_speed * sim_time long, whatever the speed),
-  the highest of each pose's inflated cost, taken at the footprint's nearest point, over 253, or
-  the near-collision cost 1 - clearance / keep_clear_m where higher. A larger inflation radius
-  therefore makes every curve near an obstacle dearer, and in a gap the middle is the cheapest;
+  the mean of each pose's inflated cost (Nav2 MPPI's cost critic sums them), taken at the
+  footprint's nearest point, over 253, or the near-collision cost 1 - clearance / keep_clear_m
+  where higher. A larger inflation radius therefore makes every curve near an obstacle dearer, and
+  in a gap the curves towards the middle are the cheaper (the highest cost along a curve would be
+  where the robot stands now, the same for all of them);
 - velocity: v / max_speed.
 
 The target is a node of the global path within the lookahead (the paper's guide nodes, slid
 across the path to the cheapest cells, `guide_nodes.py`); a node blocked by a new obstacle hands
-over to the next free one. Large heading errors turn the robot in place, sharp turns are driven
-slowly, and near the goal the speed is capped so that it can brake to a stop on the goal, then
-turn to its yaw.
+over to the next free one. Large heading errors turn the robot in place; sharp turns (towards the
+target, or onto the path's direction at it) are driven slowly, and so is the robot near obstacles
+(Nav2 regulated pure pursuit's cost-regulated speed); near the goal the speed is capped so that it
+can brake to a stop on the goal, then turn to its yaw.
 """
 
 from __future__ import annotations
@@ -39,10 +45,30 @@ from navigation.rollout_lookup import PaddedCostmap
 CURVE_BINS = 61  # curvature bins of the obstacle cost, over a heading change of -pi..pi
 CURVE_POINTS = 16  # poses along each curve
 CREEP_MPS = 0.15  # the slowest motion the clearance rule may leave the robot
+KEEP_TOLERANCE_M = 0.02  # how much less than the widest clearance some motion keeps the others may keep
+ALIGN_SHARE = 0.5  # the most the path's direction at the guide node counts in the heading error
+ALIGN_RANGE_M = 1.5  # from this distance to the guide node in, the path's direction starts to count
+NEAR_SPEED_SHARE = 0.3  # of max_speed: the floor of the speed cap near obstacles
 
 
 def wrap(angle):
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+def path_direction_rad(path_xy: np.ndarray, xy: np.ndarray, start_index: int, span_m: float = 0.3) -> float | None:
+    """The direction (rad) of the path (N, 2), from `start_index` on, where it passes nearest xy (2,),
+    over about +- span_m of arc; None for a path of one node."""
+    ahead = path_xy[start_index:]
+    if ahead.shape[0] < 2:
+        return None
+    k = int(np.argmin(np.hypot(*(ahead - xy).T)))
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(ahead, axis=0).T))])
+    lo = int(np.searchsorted(arc, arc[k] - span_m))
+    hi = min(int(np.searchsorted(arc, arc[k] + span_m)), ahead.shape[0] - 1)
+    if hi <= lo:
+        lo, hi = max(hi - 1, 0), max(hi, 1)
+    d = ahead[hi] - ahead[lo]
+    return float(np.arctan2(d[1], d[0]))
 
 
 @dataclass(frozen=True)
@@ -66,16 +92,19 @@ class Dwa:
         self.steps_s = np.arange(1, int(round(self.config.sim_time_s / self.config.sim_dt_s)) + 1) * self.config.sim_dt_s
         self.progress_index = 0
         self._goal_reached_xy = None
+        self.leave_rad = None  # the path's direction at the current guide node
 
     def reset(self) -> None:
         self.progress_index = 0
         self._goal_reached_xy = None
+        self.leave_rad = None  # the path's direction at the current guide node
 
     # 1. Where to head: the furthest guide node within the lookahead.
     def local_target(self, pose, path_xy: np.ndarray, costmap: Costmap) -> np.ndarray:
         target, self.progress_index = guide_target(
             np.asarray(pose[:2], dtype=float), path_xy, self.progress_index, costmap, self.config.lookahead_m,
             self.config.keep_clear_m, self.config.target_slide_m)
+        self.leave_rad = path_direction_rad(path_xy, target, self.progress_index)
         return target
 
     # 2. The dynamic window and its rollouts.
@@ -125,24 +154,29 @@ class Dwa:
     def admissible(self, step_clearance: np.ndarray, pose: np.ndarray, costmap: Costmap,
                    speed_mps: np.ndarray | None = None) -> np.ndarray:
         """(N,) rollouts whose footprint keeps the margin over the whole horizon (as ROS's DWA does:
-        a rollout that would touch later is dropped now, before the robot is committed to a corner).
+        a rollout that would touch later is dropped now, before the robot is committed to a corner)
+        and, of those, the ones that keep `keep_m` over it.
         When the robot already stands inside the margin (noise, a new obstacle), those that end
         farther out than it is now and dip no deeper on the way, so that it can back out."""
         margin = self.config.collision_margin_m
         now = float(self.clearance_m(np.asarray(pose, float)[None, None, :], costmap)[0])
         if now < margin:
             return (step_clearance[:, -1] > now) & (step_clearance.min(axis=1) >= now - 0.02)
-        # Where some motion keeps `keep_clear_m()` over the horizon, only those count (Nav2 MPPI's
-        # collision margin, as a rule): a gap wide enough is never passed closer than that, however
-        # the terms weigh, and where only slower motions keep it, the robot slows down (to a
-        # creep at least: where only standing keeps it, the margin is the rule, or DWA stalls).
-        # Tried in turn: the inflation's share, then keep_clear_m, then the margin alone.
         lowest = step_clearance.min(axis=1)
-        for keep_m in (self.keep_clear_m(costmap), self.config.keep_clear_m):
-            wide = lowest >= min(keep_m, now)
-            if wide.any() and (speed_mps is None or (wide & (speed_mps >= CREEP_MPS)).any()):
-                return wide
-        return lowest >= margin
+        safe = lowest >= margin
+        moving = safe if speed_mps is None else safe & (speed_mps >= CREEP_MPS)
+        if not moving.any():
+            return safe
+        return safe & (lowest >= self.keep_m(float(lowest[moving].max()), costmap))
+
+    def keep_m(self, widest_m: float, costmap: Costmap) -> float:
+        """The clearance the admissible motions keep over the horizon (Nav2 MPPI's collision margin,
+        as a rule): what the space allows, the widest clearance some motion at a creep or faster
+        keeps (`widest_m`) less KEEP_TOLERANCE_M, capped by `keep_clear_m()`, at least the margin.
+        A gap wide enough is never passed closer than the cap however the terms weigh; a narrower one
+        as far from both sides as the robot can get, where a fixed fallback chain would drop to
+        whichever stage some motion still met (in a 1.5 m gap, often the bare margin)."""
+        return max(self.config.collision_margin_m, min(self.keep_clear_m(costmap), widest_m - KEEP_TOLERANCE_M))
 
     def keep_clear_m(self, costmap: Costmap) -> float:
         """The clearance kept whenever some motion can: keep_clear_m, or the share keep_band_share
@@ -152,11 +186,11 @@ class Dwa:
         return max(self.config.keep_clear_m, self.config.keep_band_share * band_m)
 
     def obstacle_cost(self, step_clearance: np.ndarray, costmap: Costmap) -> np.ndarray:
-        """(K, S) footprint clearance of the poses along K curves -> (K,) in [0, 1]: the highest
+        """(K, S) footprint clearance of the poses along K curves -> (K,) in [0, 1]: the mean
         `pose_cost` along each curve, the inflated cost taken at the footprint's nearest point
         (`Costmap.cost_of_clearance`), so that a corner swung towards an obstacle counts."""
         cost = costmap.cost_of_clearance(step_clearance)
-        return pose_cost(cost, step_clearance, self.config.keep_clear_m).max(axis=1)
+        return pose_cost(cost, step_clearance, self.config.keep_clear_m).mean(axis=1)
 
     def curve_cost(self, pose: np.ndarray, samples: np.ndarray, costmap: Costmap) -> np.ndarray:
         """(N,) the obstacle cost of each sample's curve (curvature omega / v) followed for
@@ -180,8 +214,8 @@ class Dwa:
         index = np.round((bin_of + np.pi) / (2 * np.pi) * (turn.size - 1)).astype(int)
         return np.where(moving, cost[index], 1.0)
 
-    def _choose(self, samples, traj, clear, target_xy, speed_ref_mps, ok):
-        """clear : (N,) clearance term in [0, 1]."""
+    def _choose(self, samples, traj, clear, target_xy, speed_ref_mps, ok, leave_rad=None):
+        """clear : (N,) clearance term in [0, 1]; leave_rad: the path's direction at the target, or None."""
         cfg = self.config
         if not ok.any():
             return None, 0
@@ -192,7 +226,13 @@ class Dwa:
         step = np.clip(np.round(stop_s / cfg.sim_dt_s).astype(int) - 1, 0, traj.shape[1] - 1)
         end = traj[np.arange(traj.shape[0]), step]
         bearing = np.arctan2(target_xy[1] - end[:, 1], target_xy[0] - end[:, 0])
-        heading = 1.0 - np.abs(wrap(bearing - end[:, 2])) / np.pi
+        error = np.abs(wrap(bearing - end[:, 2]))
+        if leave_rad is not None:
+            # Near the guide node the path's direction there counts as well (Nav2's path align
+            # critic): pure pursuit of a node at a gap's mouth would reach it at an angle.
+            near = ALIGN_SHARE * np.clip(1.0 - np.hypot(*(target_xy - end[:, :2]).T) / ALIGN_RANGE_M, 0.0, 1.0)
+            error = (1.0 - near) * error + near * np.abs(wrap(leave_rad - end[:, 2]))
+        heading = 1.0 - error / np.pi
         speed = samples[:, 0] / max(speed_ref_mps, 1e-9)
 
         def norm(term):
@@ -218,7 +258,10 @@ class Dwa:
             if goal.shape[0] < 3 or abs(float(wrap(goal[2] - pose[2]))) < cfg.yaw_tolerance_rad:
                 return DwaCommand(0.0, 0.0, "arrived", goal[:2])
             return self._turn(pose, velocity, costmap, float(wrap(goal[2] - pose[2])), "align", goal[:2])
-        target = goal[:2] if dist_goal < cfg.approach_radius_m else self.local_target(pose, path_xy, costmap)
+        if dist_goal < cfg.approach_radius_m:
+            target, self.leave_rad = goal[:2], None
+        else:
+            target = self.local_target(pose, path_xy, costmap)
         error = float(wrap(np.arctan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]))
         if abs(error) > cfg.rotate_in_place_rad:
             return self._turn(pose, velocity, costmap, error, "rotate", target)
@@ -226,9 +269,16 @@ class Dwa:
         # (the drives lag the command), the robot stops on the goal.
         ahead_m = dist_goal - abs(float(velocity[0])) * cfg.control_period_s - 0.5 * cfg.xy_tolerance_m
         v_cap = np.sqrt(2.0 * 0.6 * cfg.accel_mps2 * max(ahead_m, 0.0))
-        # A sharp turn towards the target is driven slowly (Nav2's curvature-regulated speed): the
-        # arcs of a fast robot are wide, and it would swing past the line it is turning onto.
-        v_cap = min(v_cap, cfg.max_speed_mps * max(np.cos(error) ** 2, 0.3))
+        # A sharp turn towards the target, or onto the path's direction at it, is driven slowly
+        # (Nav2's curvature-regulated speed): the arcs of a fast robot are wide, and it would swing
+        # past the line it is turning onto.
+        turn = abs(error) if self.leave_rad is None else max(abs(error), abs(float(wrap(self.leave_rad - pose[2]))))
+        v_cap = min(v_cap, cfg.max_speed_mps * max(np.cos(min(turn, 0.5 * np.pi)) ** 2, 0.3))
+        # Near obstacles, slower in proportion to the clearance over the inflated band (Nav2 regulated
+        # pure pursuit's cost-regulated speed), so that the turns made there are tight.
+        band_m = max(costmap.inflation_radius_m - costmap.inscribed_radius_m, cfg.keep_clear_m)
+        now_m = float(self.clearance_m(pose[None, None, :], costmap)[0])
+        v_cap = min(v_cap, cfg.max_speed_mps * max(NEAR_SPEED_SHARE, now_m / band_m))
         # Near the goal the rollouts end where the fastest one would reach it: judged beyond it, every
         # fast rollout would look like it points away from the goal, and the robot would crawl in.
         horizon = dist_goal / max(v_cap, 1e-3) if dist_goal < cfg.approach_radius_m else None
@@ -240,7 +290,7 @@ class Dwa:
         if (ok & ~still).any():
             ok &= ~still
         clear = 1.0 - self.curve_cost(pose, samples, costmap)
-        best, n_ok = self._choose(samples, traj, clear, target, cfg.max_speed_mps, ok)
+        best, n_ok = self._choose(samples, traj, clear, target, cfg.max_speed_mps, ok, self.leave_rad)
         if best is None:
             return DwaCommand(0.0, 0.0, "blocked", target)
         v, w = float(samples[best, 0]), float(samples[best, 1])
