@@ -3,7 +3,8 @@ corrected logs, next to the published graph-mapping figures (Kummerle et al. 200
 
 Per log:
 - trajectory error (ATE after SE(2) alignment) of the SLAM laser poses at the corrected poses'
-  scans, and the same for the log's odometry (the peer of the same run);
+  scans, and the same for the log's odometry (the peer of the same run) and for the SLAM without
+  loop closures (what the closures add);
 - relation error (`slam.slam2d_eval.relations`: pairs within 10 s, and pairs within 1 m that lie
   further apart in time), translational mean +- std, next to the published figures;
 - the map against the map `orchard-map LOG --poses CORRECTED` builds (same grid settings): the
@@ -85,7 +86,8 @@ def evaluate(name: str, data: Path, out: Path) -> dict:
     row.update({k: summary["slam2d"][k] for k in ("keyframes", "loop_closures_accepted", "loop_closures_rejected")})
     est = _laser_xyt(out / f"{name}-slam" / "trajectory.tum", log.T_base_laser)[idx]
     odom = from_matrix(log.scan_laser_poses.poses)[idx]
-    for label, xyt in (("slam", est), ("odometry", odom)):
+    front = _front_end_alone(log)[idx]
+    for label, xyt in (("slam", est), ("odometry", odom), ("front_end", front)):
         row[label] = {**trajectory_error(xyt, ref_xyt), **relation_error(xyt, ref_xyt, i, j)}
 
     row["floor"] = reference_floor(log, idx, ref_xyt, est, i, j)
@@ -101,6 +103,14 @@ def evaluate(name: str, data: Path, out: Path) -> dict:
     identity = np.zeros(3)
     row["map"] = {**map_agreement(same_est, same_ref, identity, 1), **map_agreement(same_est, same_ref, identity, 2)}
     return row
+
+
+def _front_end_alone(log) -> np.ndarray:
+    """(N, 3) laser poses of the same SLAM without loop closures: what the closures add."""
+    from slam.slam2d_config import Slam2dConfig
+    from slam.slam2d_pipeline import run_slam2d
+
+    return run_slam2d(log.scans, log.scan_laser_poses.poses, Slam2dConfig(loop_closure=False)).poses_xyt
 
 
 def _grid(scans, T_world_laser: np.ndarray):
@@ -128,6 +138,9 @@ def main() -> None:
         print(f"relation error, translation: SLAM {s['trans_mean_m']:.4f} +- {s['trans_std_m']:.4f} m "
               f"(published graph mapping {pub[0]:.3f} +- {pub[1]:.3f} m; ratio {s['trans_mean_m'] / pub[0]:.2f}); "
               f"odometry {o['trans_mean_m']:.4f} +- {o['trans_std_m']:.4f} m")
+        fe = r["front_end"]
+        print(f"without loop closures (front end alone): relation error {fe['trans_mean_m']:.4f} +- "
+              f"{fe['trans_std_m']:.4f} m, ATE rmse {fe['ate_rmse_m']:.3f} m")
         print(f"relation error, rotation: SLAM {s['rot_mean_deg']:.3f} +- {s['rot_std_deg']:.3f} deg; "
               f"odometry {o['rot_mean_deg']:.3f} +- {o['rot_std_deg']:.3f} deg")
         f = r["floor"]
