@@ -1,64 +1,142 @@
-"""Throughput of `orchard-odometry` against KISS-ICP's pipeline on one simulated orchard-rows bag.
+"""Throughput of `orchard-odometry` against rko_lio and KISS-ICP on the same simulated orchard bags.
 
-Both run as the command a user would run, end to end (start-up and decoding included), one after
-the other, `--repeats` times each (the median counts). Prints per-scan step time, x real time,
-the ratio to KISS-ICP's wall time and both ATEs.
+Each runs as the command a user would run, end to end (start-up and decoding included), one
+after the other on the same bag, `--repeats` times (the median counts). For each run: wall time,
+CPU time (user + system of that process, from wait4: on a shared machine the wall time counts the
+other processes' load, the CPU time does not), peak RSS and ATE against the simulator's ground
+truth. Prints the throughput ratios (ours / peer, wall and CPU; above 1 means faster) and where
+our CPU went per stage (`stage_cpu_s` of our summary: decode in the reader thread, the rest in
+the main thread).
 
-    .venv/bin/python benchmarks/odometry_speed.py [--duration 60] [--seed 1] [--repeats 2] [--folder SIM_RUN]
+    .venv/bin/python benchmarks/odometry_speed.py [--duration 60] [--seeds 1] [--repeats 1]
+        [--folders SIM_RUN ...] [--no-kiss]
 
-Targets: >= 5x real time and >= 0.75x KISS-ICP's throughput.
+rko_lio (PyPI rko-lio 0.4.0) lives in its own venv, `.benchmarks-venv-rko/` (git-ignored), made
+here when missing:  python3 -m venv .benchmarks-venv-rko && .benchmarks-venv-rko/bin/pip install rko-lio==0.4.0 rosbags
+
+Target: throughput at least rko_lio's (ratio >= 1) with ATE within 10 % of the figure before the
+speed work (README, odometry section).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
+RKO_VENV = ROOT / ".benchmarks-venv-rko"
+
+
+def ensure_rko() -> Path:
+    exe = RKO_VENV / "bin" / "rko_lio"
+    if not exe.exists():
+        subprocess.run(["python3", "-m", "venv", str(RKO_VENV)], check=True)
+        subprocess.run([str(RKO_VENV / "bin" / "pip"), "install", "-q", "rko-lio==0.4.0", "rosbags"], check=True)
+    return exe
+
+
+def timed_run(cmd: list[str], **kwargs) -> dict:
+    """Run `cmd` to completion: wall_s, cpu_s (user + system of the process and what it waited
+    for), rss_mb (its peak resident set), stdout."""
+    started = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, **kwargs)
+    out = proc.stdout.read()
+    _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    wall = time.perf_counter() - started
+    if proc.returncode != 0:
+        raise RuntimeError(f"{Path(cmd[0]).name} exited with {proc.returncode}")
+    return {"wall_s": wall, "cpu_s": usage.ru_utime + usage.ru_stime, "rss_mb": usage.ru_maxrss / 1024, "stdout": out}
+
+
+def run_ours(bag: Path, work: Path) -> tuple[dict, Path, dict]:
+    exe = ROOT / ".venv" / "bin" / "orchard-odometry"
+    run = timed_run([str(exe), str(bag), "-o", str(work / "ours"), "--json"])
+    return run, work / "ours" / "trajectory.tum", json.loads(run["stdout"])
+
+
+def run_kiss(bag: Path, work: Path) -> tuple[dict, Path]:
+    config = work / "kiss.yaml"
+    config.write_text("data:\n  deskew: true\n  max_range: 100.0\n  min_range: 0.5\n")
+    exe = ROOT / ".venv" / "bin" / "kiss_icp_pipeline"
+    run = timed_run([str(exe), "--topic", "/points", "--config", str(config), str(bag)],
+                    env=dict(os.environ, kiss_icp_out_dir=str(work / "kiss")))
+    return run, next((work / "kiss" / "latest").glob("*_poses_tum.txt"))
+
+
+def run_rko(bag: Path, work: Path) -> tuple[dict, Path]:
+    run = timed_run([str(ensure_rko()), str(bag), "--dataloader", "rosbag", "--base_frame", "base_link", "--imu", "/imu",
+                     "--lidar", "/points", "--log", "--log_dir", str(work / "rko"), "--run_name", "orchard"], cwd=work)
+    return run, next((work / "rko").rglob("*_tum.txt"))
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=60.0)
-    parser.add_argument("--seed", type=int, default=1)
-    parser.add_argument("--repeats", type=int, default=2)
-    parser.add_argument("--folder", type=Path, default=None, help="simulated run folder instead of the cached run")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[1])
+    parser.add_argument("--repeats", type=int, default=1)
+    parser.add_argument("--folders", type=Path, nargs="+", default=None, help="simulated run folders instead of cached runs")
+    parser.add_argument("--no-kiss", action="store_true", help="skip KISS-ICP (the slowest peer)")
     args = parser.parse_args()
 
     from datasets.sim import cached_run
     from datasets.trajectory_io import read_tum
-    from odometry import run_ours
-    from peers_on_sim import read_plain_tum, run_kiss, score
+    from peers_on_sim import read_plain_tum, score
 
-    folder = args.folder or cached_run("orchard-rows", args.duration, args.seed)
-    gt_base = read_tum(folder / "ground_truth.tum")
-    gt_lidar = read_tum(folder / "ground_truth_lidar_link.tum")
-    duration_s = (gt_base.stamps_ns[-1] - gt_base.stamps_ns[0]) / 1e9
-    print(f"{folder.name}: {duration_s:.0f} s, {gt_base.length_m:.0f} m, load {os.getloadavg()[0]:.1f}", flush=True)
-    ours, kiss = [], []
-    with tempfile.TemporaryDirectory(prefix="odometry-speed-") as tmp:
-        for i in range(args.repeats):
-            work = Path(tmp) / str(i)
-            work.mkdir()
-            wall, tum, summary = run_ours(folder / "bag", folder / "ground_truth.tum", work, "ours", {})
-            ours.append((wall, summary["step_ms_mean"], score(read_tum(tum), gt_base)["ate_rmse_m"]))
-            _, wall_k, tum_k = run_kiss(folder / "bag", work, 0.1)
-            kiss.append((wall_k, score(read_plain_tum(tum_k, 50_000_000), gt_lidar)["ate_rmse_m"]))
-            print(f"  run {i}: ours {wall:.1f} s ({summary['step_ms_mean']:.1f} ms/scan, ATE {ours[-1][2]:.3f} m), "
-                  f"KISS-ICP {wall_k:.1f} s (ATE {kiss[-1][1]:.3f} m)", flush=True)
-    wall = statistics.median(w for w, _, _ in ours)
-    wall_k = statistics.median(w for w, _ in kiss)
-    print(f"\n{'method':10s} {'wall s':>7s} {'ms/scan':>8s} {'x real':>7s} {'x KISS':>7s} {'ATE m':>7s}")
-    print(f"{'ours':10s} {wall:7.1f} {statistics.median(m for _, m, _ in ours):8.1f} {duration_s / wall:7.2f} "
-          f"{wall_k / wall:7.2f} {ours[0][2]:7.3f}")
-    print(f"{'KISS-ICP':10s} {wall_k:7.1f} {'-':>8s} {duration_s / wall_k:7.2f} {1.0:7.2f} {kiss[0][1]:7.3f}")
-    print(f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores at the end)")
+    folders = args.folders or [cached_run("orchard-rows", args.duration, seed) for seed in args.seeds]
+    rows = []
+    for folder in folders:
+        gt_base = read_tum(folder / "ground_truth.tum")
+        gt_lidar = read_tum(folder / "ground_truth_lidar_link.tum")
+        duration_s = (gt_base.stamps_ns[-1] - gt_base.stamps_ns[0]) / 1e9
+        print(f"{folder.name}: {duration_s:.0f} s, {gt_base.length_m:.0f} m, load {os.getloadavg()[0]:.1f}", flush=True)
+        runs: dict[str, list] = {"ours": [], "rko_lio": [], "KISS-ICP": []}
+        stages = []
+        with tempfile.TemporaryDirectory(prefix="odometry-speed-") as tmp:
+            for i in range(args.repeats):
+                work = Path(tmp) / str(i)
+                work.mkdir()
+                run, tum, summary = run_ours(folder / "bag", work)
+                runs["ours"].append((run, score(read_tum(tum), gt_base)["ate_rmse_m"]))
+                stages.append(summary.get("stage_cpu_s", {}))
+                run, tum = run_rko(folder / "bag", work)
+                runs["rko_lio"].append((run, score(read_plain_tum(tum), gt_base)["ate_rmse_m"]))
+                if not args.no_kiss:
+                    run, tum = run_kiss(folder / "bag", work)  # KISS-ICP stamps the sweep start, poses are mid-sweep
+                    runs["KISS-ICP"].append((run, score(read_plain_tum(tum, 50_000_000), gt_lidar)["ate_rmse_m"]))
+                print("  run " + str(i) + ": " + ", ".join(
+                    f"{name} {r[-1][0]['wall_s']:.1f} s wall {r[-1][0]['cpu_s']:.1f} s CPU ATE {r[-1][1]:.3f} m"
+                    for name, r in runs.items() if r), flush=True)
+        rows.append((folder.name, duration_s, {k: v for k, v in runs.items() if v}, stages))
+
+    print(f"\n{'bag':34s} {'method':9s} {'wall s':>7s} {'CPU s':>6s} {'RSS MB':>7s} {'x real':>7s} {'ATE m':>7s} "
+          f"{'wall x rko':>10s} {'CPU x rko':>9s}")
+    for name, duration_s, runs, _ in rows:
+        med = {m: {k: statistics.median(r[0][k] for r in rs) for k in ("wall_s", "cpu_s", "rss_mb")} for m, rs in runs.items()}
+        rko = med["rko_lio"]
+        for method, rs in runs.items():
+            m = med[method]
+            print(f"{name[:34]:34s} {method:9s} {m['wall_s']:7.1f} {m['cpu_s']:6.1f} {m['rss_mb']:7.0f} "
+                  f"{duration_s / m['wall_s']:7.2f} {statistics.median(r[1] for r in rs):7.3f} "
+                  f"{rko['wall_s'] / m['wall_s']:10.2f} {rko['cpu_s'] / m['cpu_s']:9.2f}")
+    print("\nours, CPU seconds per stage (median over repeats; decode runs in the reader thread):")
+    for name, _, runs, stages in rows:
+        total = statistics.median(r[0]["cpu_s"] for r in runs["ours"])
+        keys = list(stages[0])
+        figures = {k: statistics.median(s.get(k, 0.0) for s in stages) for k in keys}
+        start_up = total - sum(figures.values())
+        print(f"  {name}: " + ", ".join(f"{k} {v:.2f}" for k, v in figures.items()) +
+              f", start-up and the rest {start_up:.2f} (process {total:.2f})")
+    print(f"(wall ratios depend on the load: average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores at the end)")
 
 
 if __name__ == "__main__":

@@ -231,6 +231,12 @@ class BagReader:
         start_s / end_s : seconds from the bag's first message (end inclusive).
         progress(done_s, total_s) : bag seconds covered so far, called at most ~200 times a pass.
         """
+        for topic, log_ns, message, _ in self._stream(topics, start_s, end_s, progress, {}):
+            yield topic, log_ns, message
+
+    def _stream(self, topics, start_s, end_s, progress, fast: dict) -> Iterator[tuple[str, int, Any, Any]]:
+        """(topic, log_time_ns, message, record): `record` where a decoder of `fast` (message type ->
+        decoder of the stored bytes) gave one, else None and the deserialised `message`."""
         connections = self._selected(topics)
         start, stop = self._range_ns(start_s, end_s)
         if not connections:
@@ -249,7 +255,9 @@ class BagReader:
                 if item is None:
                     break
                 conn, log_ns, raw = item
-                message = reader.deserialize(raw, conn.msgtype)
+                decode = fast.get(conn.msgtype)
+                record = decode(raw) if decode is not None else None
+                message = reader.deserialize(raw, conn.msgtype) if record is None else None
             except DatasetError:
                 raise
             except errors as exc:
@@ -258,7 +266,7 @@ class BagReader:
             if progress is not None and (log_ns - first) / 1e9 >= next_report:
                 progress((log_ns - first) / 1e9, total_s)
                 next_report += step_s
-            yield conn.topic, log_ns, message
+            yield conn.topic, log_ns, message, record
         if progress is not None:
             progress(total_s, total_s)
 
@@ -266,12 +274,19 @@ class BagReader:
     def records(self, topics: Iterable[str] | str, start_s: float | None = None, end_s: float | None = None,
                 progress: Callable[[float, float], None] | None = None) -> Iterator[tuple[str, Any]]:
         """(topic, record) in log-time order, one message in memory at a time; TFMessage topics
-        give lists of StaticTransform. Time range and progress as in `messages`."""
+        give lists of StaticTransform. Time range and progress as in `messages`. IMU and wheel
+        odometry of ROS 2 bags are decoded straight from their bytes (datasets.cdr_fast)."""
+        from datasets.cdr_fast import FAST_DECODERS
+
         names = [topics] if isinstance(topics, str) else list(topics)
         for name in names:
             if name in self.topics and self._msgtype[name] not in CONVERTERS:
                 raise TopicError(f"topic {name} carries {self.topics[name].msgtype}, which has no record type")
-        for topic, log_ns, message in self.messages(names, start_s, end_s, progress):
+        fast = {} if self.ros1 else FAST_DECODERS
+        for topic, log_ns, message, record in self._stream(names, start_s, end_s, progress, fast):
+            if record is not None:
+                yield topic, record
+                continue
             convert = CONVERTERS[self._msgtype[topic]][1]
             try:
                 record = convert(message)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slam.config import BackendConfig
+from slam.stage_clock import NO_CLOCK, timed
 
 INFORMATION_FLOOR = 1e-3  # keeps unobserved directions invertible: sigma ~ 30 m or rad
 
@@ -30,7 +31,9 @@ class Backend:
         self.params = imu_params
         self.key = -1
         self.smoother = None
+        self.clock = NO_CLOCK  # a pipeline's StageClock when the run is timed
 
+    @timed("graph update")
     def start(self, t_s: float, state: NavEstimate, velocity_sigma_mps: float,
               gyro_bias_sigma: float | None = None, accel_bias_sigma: float | None = None) -> None:
         """A fresh smoother anchored at `state` (also the reset after a failure)."""
@@ -57,6 +60,7 @@ class Backend:
         values.insert(B(k), bias)
         self.smoother.update(graph, values, {X(k): t_s, V(k): t_s, B(k): t_s})
 
+    @timed("graph update")
     def add_scan(self, t_s: float, pim, prediction: NavEstimate, T_icp: np.ndarray | None,
                  information: np.ndarray | None, T_prev_cur_odom: np.ndarray | None = None) -> NavEstimate:
         """Add the state at `t_s` linked by `pim`; T_icp with its (6, 6) information (rotation first)."""

@@ -156,6 +156,23 @@ def _rehash(keys, vox, pts, nrm, reach, size, centre, radius_m, cell_m):
     return new_keys, new_vox, new_pts, new_nrm, new_reach, used
 
 
+@njit(cache=True, nogil=True)
+def _any_outside(keys, centre, radius_m, cell_m):
+    """Whether a cell's centre lies beyond `radius_m` of `centre` (what `_rehash` would drop)."""
+    mask21 = (np.int64(1) << 21) - 1
+    for i in range(len(keys)):
+        key = keys[i]
+        if key == _EMPTY:
+            continue
+        ix = ((key >> 42) & mask21) - _OFFSET
+        iy = ((key >> 21) & mask21) - _OFFSET
+        iz = (key & mask21) - _OFFSET
+        if ((ix + 0.5) * cell_m - centre[0]) ** 2 + ((iy + 0.5) * cell_m - centre[1]) ** 2 + (
+                (iz + 0.5) * cell_m - centre[2]) ** 2 > radius_m * radius_m:
+            return True
+    return False
+
+
 # --- searches -------------------------------------------------------------------------------
 @njit(cache=True, inline="always")
 def _gap(d, f):
@@ -163,6 +180,42 @@ def _gap(d, f):
     if d < 0:
         return f - d - 1.0
     return max(0.0, d - f)
+
+
+@njit(cache=True, inline="always")
+def _nearest_one(keys, pts, flat, cell_m, rings, x, y, z, max_dist_m, h):
+    """(squared distance, flat slot) of the searchable point nearest (x, y, z) within max_dist_m, or
+    (max_dist_m^2, -1); h : a likely match's slot (outside [0, len(flat)): none)."""
+    cx, cy, cz = _cell_of(x, y, z, cell_m)
+    fx, fy, fz = x / cell_m - cx, y / cell_m - cy, z / cell_m - cz
+    best, best_j = max_dist_m * max_dist_m, -1
+    if 0 <= h < len(flat) and not np.isnan(flat[h, 0]):  # a previous match bounds the search from the start
+        d2 = (flat[h, 0] - x) ** 2 + (flat[h, 1] - y) ** 2 + (flat[h, 2] - z) ** 2
+        if d2 < best:
+            best, best_j = d2, h
+    for ring in range(2):  # the own cell first: a close match prunes the others
+        for dx in range(-rings * ring, rings * ring + 1):
+            gx = _gap(dx, fx) * cell_m
+            if gx * gx >= best:
+                continue
+            for dy in range(-rings * ring, rings * ring + 1):
+                gy = _gap(dy, fy) * cell_m
+                if gx * gx + gy * gy >= best:
+                    continue
+                for dz in range(-rings * ring, rings * ring + 1):
+                    gz = _gap(dz, fz) * cell_m
+                    if gx * gx + gy * gy + gz * gz >= best or (ring == 1 and dx == 0 and dy == 0 and dz == 0):
+                        continue
+                    i = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
+                    if keys[i] == _EMPTY:
+                        continue
+                    for o in range(8):
+                        if np.isnan(pts[i, o, 0]):
+                            continue
+                        d2 = (pts[i, o, 0] - x) ** 2 + (pts[i, o, 1] - y) ** 2 + (pts[i, o, 2] - z) ** 2
+                        if d2 < best:
+                            best, best_j = d2, i * 8 + o
+    return best, best_j
 
 
 @njit(cache=True, nogil=True)
@@ -174,37 +227,8 @@ def _nearest(keys, pts, cell_m, queries, max_dist_m, hint):
     idx = np.full(m, none, dtype=np.int64)
     rings = max(1, int(np.ceil(max_dist_m / cell_m)))
     for q in range(m):
-        x, y, z = queries[q, 0], queries[q, 1], queries[q, 2]
-        cx, cy, cz = _cell_of(x, y, z, cell_m)
-        fx, fy, fz = x / cell_m - cx, y / cell_m - cy, z / cell_m - cz
-        best, best_j = max_dist_m * max_dist_m, -1
-        h = hint[q]
-        if 0 <= h < none and not np.isnan(flat[h, 0]):  # a previous match bounds the search from the start
-            d2 = (flat[h, 0] - x) ** 2 + (flat[h, 1] - y) ** 2 + (flat[h, 2] - z) ** 2
-            if d2 < best:
-                best, best_j = d2, h
-        for ring in range(2):  # the own cell first: a close match prunes the others
-            for dx in range(-rings * ring, rings * ring + 1):
-                gx = _gap(dx, fx) * cell_m
-                if gx * gx >= best:
-                    continue
-                for dy in range(-rings * ring, rings * ring + 1):
-                    gy = _gap(dy, fy) * cell_m
-                    if gx * gx + gy * gy >= best:
-                        continue
-                    for dz in range(-rings * ring, rings * ring + 1):
-                        gz = _gap(dz, fz) * cell_m
-                        if gx * gx + gy * gy + gz * gz >= best or (ring == 1 and dx == 0 and dy == 0 and dz == 0):
-                            continue
-                        i = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
-                        if keys[i] == _EMPTY:
-                            continue
-                        for o in range(8):
-                            if np.isnan(pts[i, o, 0]):
-                                continue
-                            d2 = (pts[i, o, 0] - x) ** 2 + (pts[i, o, 1] - y) ** 2 + (pts[i, o, 2] - z) ** 2
-                            if d2 < best:
-                                best, best_j = d2, i * 8 + o
+        best, best_j = _nearest_one(keys, pts, flat, cell_m, rings, queries[q, 0], queries[q, 1], queries[q, 2],
+                                    max_dist_m, hint[q])
         if best_j >= 0:
             dist[q] = np.sqrt(best)
             idx[q] = best_j
@@ -246,10 +270,30 @@ def _k_nearest(keys, pts, cell_m, centre, k, best_d, best_j):
     return found
 
 
+@njit(cache=True, inline="always")
+def _normal_of(keys, pts, flat, cache, cache_reach, cell_m, w, k, best_d, best_j, cov):
+    """The normal (3,) of flat slot w: the cached one, or computed from its k nearest and cached
+    with the squared distance of their farthest (any distance while fewer than k)."""
+    if np.isnan(cache[w, 0]):
+        found = _k_nearest(keys, pts, cell_m, flat[w], k, best_d, best_j)
+        mean = np.zeros(3)
+        for c in range(found):
+            for a in range(3):
+                mean[a] += flat[best_j[c], a]
+        mean /= found
+        cov[:] = 0.0
+        for c in range(found):
+            for a in range(3):
+                for b in range(3):
+                    cov[a, b] += (flat[best_j[c], a] - mean[a]) * (flat[best_j[c], b] - mean[b])
+        cache[w] = _smallest_axis(cov)
+        cache_reach[w] = best_d[k - 1] if found == k else np.inf
+    return cache[w]
+
+
 @njit(cache=True, nogil=True)
 def _normals(keys, pts, nrm, reach, cell_m, which, k):
-    """(K, 3) normals of the stored points `which` (flat slots), computed where stale and cached
-    with the squared distance of their farthest neighbour (any distance while fewer than k)."""
+    """(K, 3) normals of the stored points `which` (flat slots), computed where stale."""
     flat = pts.reshape(len(keys) * 8, 3)
     cache = nrm.reshape(len(keys) * 8, 3)
     cache_reach = reach.reshape(len(keys) * 8)
@@ -258,22 +302,7 @@ def _normals(keys, pts, nrm, reach, cell_m, which, k):
     best_j = np.empty(k, dtype=np.int64)
     cov = np.empty((3, 3))
     for q in range(len(which)):
-        w = which[q]
-        if np.isnan(cache[w, 0]):
-            found = _k_nearest(keys, pts, cell_m, flat[w], k, best_d, best_j)
-            mean = np.zeros(3)
-            for c in range(found):
-                for a in range(3):
-                    mean[a] += flat[best_j[c], a]
-            mean /= found
-            cov[:] = 0.0
-            for c in range(found):
-                for a in range(3):
-                    for b in range(3):
-                        cov[a, b] += (flat[best_j[c], a] - mean[a]) * (flat[best_j[c], b] - mean[b])
-            cache[w] = _smallest_axis(cov)
-            cache_reach[w] = best_d[k - 1] if found == k else np.inf
-        out[q] = cache[w]
+        out[q] = _normal_of(keys, pts, flat, cache, cache_reach, cell_m, which[q], k, best_d, best_j, cov)
     return out
 
 
@@ -370,11 +399,16 @@ class MapIndex:
         self.publish(self.add(points))
 
     def prune(self, centre: np.ndarray, radius_m: float) -> None:
-        """Keep the cells within `radius_m` of `centre`; renumbers the slots."""
+        """Keep the cells within `radius_m` of `centre`; renumbers the slots when any go."""
         size = len(self._keys)
         while size > 1 << 14 and 8 * self._used < size:  # shrink a table left mostly empty
             size //= 2
-        self._rehash(size, np.asarray(centre, np.float64), float(radius_m))
+        centre = np.asarray(centre, np.float64)
+        # A table copy costs ~0.1 s at orchard scale: only when a cell is to go (in a field
+        # block everything stays within range and most prunes remove nothing).
+        if size == len(self._keys) and not _any_outside(self._keys, centre, float(radius_m), self.cell_m):
+            return
+        self._rehash(size, centre, float(radius_m))
 
     def _rehash(self, size: int, centre: np.ndarray, radius_m: float) -> None:
         self._keys, self._vox, self._pts, self._nrm, self._reach, self._used = _rehash(

@@ -18,12 +18,22 @@ def write_csv(path: Path, header: list[str], rows: np.ndarray, fmt: str = "%.9g"
 
 
 def write_run_files(out: Path, result, ground_truth: Trajectory | None) -> None:
-    """trajectory.tum/.kitti, trajectory_imu_rate.tum, biases.csv, diagnostics.csv, map.pcd, trajectory.png."""
-    from datasets.pcd import write_pcd
-    from datasets.pictures import draw_top_view
-    from datasets.trajectory_io import write_kitti, write_tum
+    """trajectory.tum/.kitti, trajectory_imu_rate.tum, biases.csv, diagnostics.csv, map.pcd, trajectory.png.
+
+    The map and the picture (binary writes and OpenCV, which release the GIL) go in a second thread
+    while this one formats the text files."""
+    from concurrent.futures import ThreadPoolExecutor
 
     out = Path(out)
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="outputs") as pool:
+        binary = pool.submit(_write_map_and_picture, out, result, ground_truth)
+        _write_text_files(out, result)
+        binary.result()  # its error, if any, surfaces here
+
+
+def _write_text_files(out: Path, result) -> None:
+    from datasets.trajectory_io import write_kitti, write_tum
+
     write_tum(out / "trajectory.tum", result.trajectory)
     write_kitti(out / "trajectory.kitti", result.trajectory)
     if len(result.trajectory_imu_rate):
@@ -40,6 +50,12 @@ def write_run_files(out: Path, result, ground_truth: Trajectory | None) -> None:
     lines += [f"{t:.9f},{m}," + ",".join(f"{v:.6g}" for v in row)
               for t, m, row in zip(d["stamp_s"], d["mode"], numbers)]
     (out / "diagnostics.csv").write_text("\n".join(lines) + "\n")
+
+
+def _write_map_and_picture(out: Path, result, ground_truth: Trajectory | None) -> None:
+    from datasets.pcd import write_pcd
+    from datasets.pictures import draw_top_view
+
     write_pcd(out / "map.pcd", result.map_points)
     tracks = {"odometry": result.trajectory.positions_xyz[:, :2]}
     if ground_truth is not None:

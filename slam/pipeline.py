@@ -1,6 +1,9 @@
 """`run_odometry`: a bag in, trajectories, biases, diagnostics and a map out.
 
-Owns the files and the progress; the estimation itself is `LioOdometry.step`.
+Owns the files and the progress; the estimation itself is `LioOdometry.step`. The bag is decoded
+in a reader thread (datasets.prefetch) while the estimator works; `ScanSync` hands each scan to
+the estimator with the IMU samples of its sweep, `RunLog` keeps what the run found in compact
+arrays (memory grows by a few hundred bytes a scan), and `StageClock` says where the CPU went.
 """
 
 from __future__ import annotations
@@ -12,14 +15,18 @@ from typing import Callable
 
 import numpy as np
 
-from datasets.records import ImuSample, Trajectory, WheelOdometry
+from datasets.records import ImuSample, LidarScan, Trajectory, WheelOdometry
 from datasets.transforms import invert
 from slam.config import OdometryConfig
 from slam.errors import NoImuDataError, SlamError
 from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, resolve
 from slam.outputs import DIAGNOSTIC_COLUMNS, accuracy, write_run_files
+from slam.stage_clock import StageClock
 
 MAX_PENDING_SCANS = 5  # scans waiting for IMU coverage; beyond this they go ahead without it
+PREFETCH_CHUNKS = 8    # decoded chunks (each up to one scan and the IMU before it) read ahead
+STAGES = ("decode", "voxel subsample", "deskew and preintegration", "registration", "graph update", "map insert",
+          "stream", "output")
 
 
 @dataclass
@@ -84,10 +91,107 @@ def _extrinsics(reader, config, scan_frame, imu_frame, T_base_lidar, T_base_imu,
     return base, lidar, imu
 
 
+class ScanSync:
+    """Orders the stream for the estimator: a scan goes once the IMU has reached its sweep end (or
+    once more than MAX_PENDING_SCANS wait), with the IMU samples up to that end and the wheel
+    odometry interpolated there. Also counts the IMU samples that fell within the scans."""
+
+    def __init__(self, has_imu: bool, imu_shift_ns: int = 0):
+        self.has_imu, self.imu_shift_ns = has_imu, imu_shift_ns
+        self.imu_in_span = 0
+        self.scan_span: list[int | None] = [None, None]
+        self._imu: list[ImuSample] = []
+        self._odom: list[WheelOdometry] = []
+        self._pending: list[tuple[LidarScan, int]] = []  # with the sweep's end stamp
+        self._imu_latest = -1
+
+    def add_imu(self, sample: ImuSample) -> None:
+        if self.imu_shift_ns:
+            sample = ImuSample(sample.stamp_ns + self.imu_shift_ns, sample.gyro, sample.accel, sample.frame)
+        self._imu.append(sample)
+        self._imu_latest = sample.stamp_ns
+
+    def add_odom(self, record: WheelOdometry) -> None:
+        self._odom.append(record)
+
+    def add_scan(self, scan: LidarScan) -> None:
+        self._pending.append((scan, int(scan.point_stamps_ns.max(initial=scan.stamp_ns))))
+
+    def ready(self, final: bool = False):
+        """(scan, imu samples, wheel odometry or None) for each scan that can go now (all when final)."""
+        while self._pending and (final or not self.has_imu or len(self._pending) > MAX_PENDING_SCANS
+                                 or self._imu_latest >= self._pending[0][1]):
+            yield self._release(self._pending.pop(0)[0])
+
+    def _release(self, scan: LidarScan):
+        end = int(scan.point_stamps_ns.max()) if len(scan) else scan.stamp_ns
+        lo = int(scan.point_stamps_ns.min()) if len(scan) else scan.stamp_ns
+        split = next((i for i, s in enumerate(self._imu) if s.stamp_ns > end), len(self._imu))
+        ready, self._imu = self._imu[:split], self._imu[split:]
+        self.imu_in_span += sum(1 for s in ready if s.stamp_ns >= lo - 100_000_000)
+        self.scan_span[0] = lo if self.scan_span[0] is None else self.scan_span[0]
+        self.scan_span[1] = end
+        odom = _interpolate_odometry(self._odom, end)
+        del self._odom[: max(0, len(self._odom) - 50)]
+        return scan, ready, odom
+
+
+class _Columns:
+    """Growing (N, width) arrays without per-row Python objects (capacity doubles)."""
+
+    def __init__(self, width: int, dtype=np.float64):
+        self._data = np.zeros((1024, width), dtype)
+        self.n = 0
+
+    def append(self, row) -> None:
+        if self.n == len(self._data):
+            self._data = np.concatenate([self._data, np.zeros_like(self._data)])
+        self._data[self.n] = row
+        self.n += 1
+
+    def extend(self, rows: np.ndarray) -> None:
+        while self.n + len(rows) > len(self._data):
+            self._data = np.concatenate([self._data, np.zeros_like(self._data)])
+        self._data[self.n:self.n + len(rows)] = rows
+        self.n += len(rows)
+
+    @property
+    def array(self) -> np.ndarray:
+        return self._data[:self.n]
+
+
+_NUMERIC = tuple(c for c in DIAGNOSTIC_COLUMNS if c not in ("stamp_s", "mode", "step_ms"))
+
+
+class RunLog:
+    """What each step gave, kept compactly: biases, diagnostics, step times, modes, and the IMU-rate
+    poses, moved out of the estimator's list after every step (a (4, 4) array per IMU sample is
+    ~300 bytes as Python objects, 128 here)."""
+
+    def __init__(self):
+        self.biases = _Columns(6)                      # gyro (3), accel (3)
+        self.diagnostics = _Columns(len(_NUMERIC) + 1)  # the numeric columns, then step_ms
+        self.modes: list[str] = []
+        self.imu_stamps = _Columns(1, np.int64)
+        self.imu_poses = _Columns(12)                  # T_world_body[:3, :4] per IMU sample
+        self.step_cpu_s = 0.0
+
+    def add(self, state, step_ms: float, odometry) -> None:
+        self.biases.append(np.r_[state.gyro_bias_radps, state.accel_bias_mps2])
+        self.diagnostics.append([state.diagnostics.get(c, 0) for c in _NUMERIC] + [step_ms])
+        self.modes.append(state.mode)
+        if odometry.imu_rate:
+            # The estimator re-levels its IMU-rate poses only while initialising, before it makes any.
+            self.imu_stamps.extend(np.array([[t] for t, _ in odometry.imu_rate], np.int64))
+            self.imu_poses.extend(np.array([T[:3].reshape(12) for _, T in odometry.imu_rate]))
+            odometry.imu_rate.clear()
+
+
 def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_topic: str | None = None,
                  imu_topic: str | None = None, odom_topic: str | None = None, ground_truth=None,
                  T_base_lidar=None, T_base_imu=None, start_s: float | None = None, end_s: float | None = None,
-                 progress: Callable[[float, float], None] | None = None, calibration=None) -> OdometryResult:
+                 progress: Callable[[float, float], None] | None = None, calibration=None,
+                 read_ahead_chunks: int = PREFETCH_CHUNKS) -> OdometryResult:
     """LiDAR-inertial odometry over a bag.
 
     ground_truth : TUM path or Trajectory (base frame) for ATE/RPE/KITTI figures. T_base_* : (4, 4)
@@ -95,8 +199,11 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     the bag start. Writes the DESIGN.md files into `out_dir` when given. calibration : path of an
     `orchard-calibrate` calibration.yaml (or a slam.extrinsics.SensorCalibration): its T_lidar_imu
     gives T_base_imu (over the config and /tf_static) and its time offset is added to IMU stamps.
+    read_ahead_chunks : decoded chunks the reader thread may hold (0: decode in this thread, serially).
+    summary["stage_cpu_s"] : CPU seconds per stage (STAGES), decode in the reader thread.
     """
     from datasets.bags import BagReader
+    from datasets.prefetch import Prefetch
     from slam.lio import LioOdometry
 
     config = config or OdometryConfig()
@@ -104,6 +211,7 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
         calibration = read_calibration(calibration)
     imu_shift_ns = int(round(calibration.time_offset_s * 1e9)) if calibration is not None else 0
     wall0, cpu0 = time.perf_counter(), time.process_time()
+    clock = StageClock()
     warnings: list[str] = []
     with BagReader(bag) as reader:
         # 1. Topics and extrinsics
@@ -122,99 +230,149 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
                                                first_imu.frame if first_imu else None, T_base_lidar, T_base_imu,
                                                calibration)
         odometry = LioOdometry(config, ext_lidar.T_base_sensor, ext_imu.T_base_sensor if ext_imu else None)
+        odometry.matcher.clock = clock
+        if odometry.backend is not None:
+            odometry.backend.clock = clock
 
-        # 2. The stream: a scan goes once the IMU has reached its sweep end
+        # 2. The stream, decoded ahead in a thread: a scan goes once the IMU has reached its sweep end
         topics = [t for t in (lidar, imu, odom) if t]
-        imu_buffer: list[ImuSample] = []
-        odom_buffer: list[WheelOdometry] = []
-        pending = []
-        states, step_ms = [], []
-        imu_latest = -1
-        imu_in_span = 0
-        scan_span = [None, None]
+        sync, log = ScanSync(imu is not None, imu_shift_ns), RunLog()
+        seen = [0.0, 0.0]  # bag seconds decoded, of total: reported from this thread
+        def decoded():
+            return reader.records(topics, start_s=start_s, end_s=end_s,
+                                  progress=lambda done, total: seen.__setitem__(slice(None), (done, total)))
 
-        def process(scan):
-            nonlocal imu_buffer, imu_in_span
-            end = int(scan.point_stamps_ns.max()) if len(scan) else scan.stamp_ns
-            ready = [s for s in imu_buffer if s.stamp_ns <= end]
-            imu_buffer = [s for s in imu_buffer if s.stamp_ns > end]
-            lo = int(scan.point_stamps_ns.min()) if len(scan) else scan.stamp_ns
-            imu_in_span += sum(1 for s in ready if s.stamp_ns >= lo - 100_000_000)
-            scan_span[0] = lo if scan_span[0] is None else scan_span[0]
-            scan_span[1] = end
-            t0 = time.perf_counter()
-            states.append(odometry.step(scan, ready, _interpolate_odometry(odom_buffer, end)))
-            step_ms.append((time.perf_counter() - t0) * 1e3)
-            del odom_buffer[: max(0, len(odom_buffer) - 50)]
-
-        for topic, record in reader.records(topics, start_s=start_s, end_s=end_s, progress=progress):
-            if topic == imu:
-                if imu_shift_ns:
-                    record = ImuSample(record.stamp_ns + imu_shift_ns, record.gyro, record.accel, record.frame)
-                imu_buffer.append(record)
-                imu_latest = record.stamp_ns
-            elif topic == odom:
-                odom_buffer.append(record)
-            else:
-                pending.append(record)
-            while pending and (imu is None or imu_latest >= pending[0].point_stamps_ns.max(initial=pending[0].stamp_ns)
-                               or len(pending) > MAX_PENDING_SCANS):
-                process(pending.pop(0))
-        for scan in pending:
-            process(scan)
+        feed = Prefetch(decoded, depth=read_ahead_chunks, flush=lambda item: item[0] == lidar) if read_ahead_chunks \
+            else _Serial(decoded)
+        main0 = time.thread_time()
+        with feed as records:
+            for topic, record in records:
+                if topic == imu:
+                    sync.add_imu(record)
+                elif topic == odom:
+                    sync.add_odom(record)
+                else:
+                    sync.add_scan(record)
+                    if progress is not None:
+                        progress(*seen)
+                _steps(sync.ready(), odometry, log)
+            _steps(sync.ready(final=True), odometry, log)
+        if progress is not None:
+            progress(seen[1], seen[1])
+        clock.add("decode", feed.cpu_s)
+        clock.add("stream", time.thread_time() - main0 - log.step_cpu_s)
 
     # 3. What the run found out about its inputs
-    if imu is not None and imu_in_span == 0:
+    if imu is not None and sync.imu_in_span == 0:
         raise NoImuDataError(f"no IMU messages on {imu} within the LiDAR scans "
-                             f"({scan_span[0] * 1e-9:.3f}-{scan_span[1] * 1e-9:.3f} s); set use_imu: false for LiDAR-only odometry")
+                             f"({sync.scan_span[0] * 1e-9:.3f}-{sync.scan_span[1] * 1e-9:.3f} s); set use_imu: false for LiDAR-only odometry")
     if imu is not None and odometry.init_path is None:
-        warnings.append(f"IMU coverage on {imu} too short to initialise ({imu_in_span} samples over the scans): ran LiDAR-only")
+        warnings.append(f"IMU coverage on {imu} too short to initialise ({sync.imu_in_span} samples over the scans): ran LiDAR-only")
     if imu is None:
         warnings.append("no IMU topic: LiDAR-only odometry (constant-velocity model)")
-    result = _result(odometry, states, step_ms, base, ext_lidar, ext_imu,
-                     {"lidar": lidar, "imu": imu, "odom": odom}, warnings)
+    estimate = _Estimate(odometry)
+    del odometry  # its map is the largest thing a run holds: gone before the trajectories are assembled
+    result = _result(estimate, log, base, ext_lidar, ext_imu, {"lidar": lidar, "imu": imu, "odom": odom}, warnings)
+    step_cpu_s = log.step_cpu_s
+    del estimate, log
     gt = None
     if ground_truth is not None:
         from datasets.trajectory_io import read_tum
 
         gt = ground_truth if isinstance(ground_truth, Trajectory) else read_tum(ground_truth)
         result.metrics = accuracy(result.trajectory, gt)
-    wall_s = time.perf_counter() - wall0
-    result.summary = _summary(result, wall_s, np.asarray(step_ms))
-    result.summary["cpu_s"] = time.process_time() - cpu0  # wall time on a shared machine overstates the cost
     if out_dir is not None:
         result.out_dir = Path(out_dir)
         result.out_dir.mkdir(parents=True, exist_ok=True)
-        write_run_files(result.out_dir, result, gt)
+        with clock("output"):
+            write_run_files(result.out_dir, result, gt)
+    wall_s = time.perf_counter() - wall0
+    result.summary = _summary(result, wall_s, result.diagnostics["step_ms"])
+    result.summary["cpu_s"] = time.process_time() - cpu0  # wall time on a shared machine overstates the cost
+    result.summary["stage_cpu_s"] = _stage_figures(clock, step_cpu_s)
     return result
 
 
-def _result(odometry, states, step_ms, base, ext_lidar, ext_imu, topics, warnings) -> OdometryResult:
-    stamps, T_world_body = odometry.trajectory_body()
-    T_body_base = odometry.T_body_base
+class _Serial:
+    """Prefetch's interface without the thread (decode time then counts in the stream stage)."""
+
+    cpu_s = 0.0
+
+    def __init__(self, source):
+        self._source = source
+
+    def __enter__(self):
+        return self._source()
+
+    def __exit__(self, *exc) -> None:
+        pass
+
+
+def _steps(ready, odometry, log: RunLog) -> None:
+    for scan, imu_samples, odom in ready:
+        wall0, cpu0 = time.perf_counter(), time.thread_time()
+        state = odometry.step(scan, imu_samples, odom)
+        log.step_cpu_s += time.thread_time() - cpu0
+        log.add(state, (time.perf_counter() - wall0) * 1e3, odometry)
+
+
+def _stage_figures(clock: StageClock, step_cpu_s: float) -> dict:
+    """CPU seconds per stage; what the step spent outside the timed parts is deskewing, IMU
+    preintegration and the estimator's bookkeeping."""
+    cpu = dict(clock.cpu_s)
+    inner = sum(cpu.get(s, 0.0) for s in ("voxel subsample", "registration", "graph update", "map insert"))
+    cpu["deskew and preintegration"] = max(step_cpu_s - inner, 0.0)
+    return {s: round(cpu.get(s, 0.0), 3) for s in STAGES}
+
+
+class _Estimate:
+    """What the result needs from the estimator, so that the estimator (and its map) can go first."""
+
+    def __init__(self, odometry):
+        self.stamps_ns, self.T_world_body = odometry.trajectory_body()
+        self.T_body_base = odometry.T_body_base
+        self.map_points_world = odometry.matcher.map_points()
+        self.events = list(odometry.events)
+
+
+def _imu_rate_poses(log: RunLog, keep: np.ndarray, T_odom_world: np.ndarray, T_body_base: np.ndarray) -> np.ndarray:
+    """(K, 4, 4) T_odom_base of the kept IMU-rate samples, assembled in blocks (no full-size temporaries)."""
+    rows = np.nonzero(keep)[0]
+    out = np.empty((len(rows), 4, 4))
+    for i in range(0, len(rows), 65536):
+        block = rows[i:i + 65536]
+        P = np.zeros((len(block), 4, 4))
+        P[:, :3] = log.imu_poses.array[block].reshape(-1, 3, 4)
+        P[:, 3, 3] = 1.0
+        out[i:i + 65536] = T_odom_world @ P @ T_body_base
+    return out
+
+
+def _result(estimate: _Estimate, log: RunLog, base, ext_lidar, ext_imu, topics, warnings) -> OdometryResult:
+    stamps, T_world_body = estimate.stamps_ns, estimate.T_world_body
+    T_body_base = estimate.T_body_base
     T_world_base = T_world_body @ T_body_base
     T_odom_world = _odom_anchor(T_world_base[0]) if len(T_world_base) else np.eye(4)
     traj = Trajectory(stamps, T_odom_world @ T_world_base, "odom", base)
-    if odometry.imu_rate:
-        t_imu = np.array([t for t, _ in odometry.imu_rate], np.int64)
-        P_imu = T_odom_world @ np.array([T for _, T in odometry.imu_rate]) @ T_body_base
+    if log.imu_stamps.n:
+        t_imu = log.imu_stamps.array[:, 0]
         keep = np.r_[True, np.diff(t_imu) > 0]
-        imu_traj = Trajectory(t_imu[keep], P_imu[keep], "odom", base)
+        imu_traj = Trajectory(t_imu[keep], _imu_rate_poses(log, keep, T_odom_world, T_body_base), "odom", base)
     else:
         imu_traj = Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4)), "odom", base)
-    biases = {"stamp_ns": stamps, "gyro_radps": np.array([s.gyro_bias_radps for s in states]).reshape(-1, 3),
-              "accel_mps2": np.array([s.accel_bias_mps2 for s in states]).reshape(-1, 3)}
-    diag = {c: np.array([s.diagnostics.get(c, 0) for s in states], dtype=float) for c in DIAGNOSTIC_COLUMNS
-            if c not in ("stamp_s", "mode", "step_ms")}
+    b = log.biases.array
+    biases = {"stamp_ns": stamps, "gyro_radps": b[:, :3].copy(), "accel_mps2": b[:, 3:].copy()}
+    d = log.diagnostics.array
+    diag = {c: d[:, i].copy() for i, c in enumerate(_NUMERIC)}
     diag["stamp_s"] = stamps * 1e-9
-    diag["mode"] = np.array([s.mode for s in states])
-    diag["step_ms"] = np.asarray(step_ms)
-    modes = sorted(set(diag["mode"].tolist()))
+    diag["mode"] = np.array(log.modes)
+    diag["step_ms"] = d[:, -1].copy()
+    modes = sorted(set(log.modes))
     mode = "lio" if "lio" in modes else "lidar"
     extrinsics = {"T_base_lidar": ext_lidar.source, "T_base_imu": ext_imu.source if ext_imu else None}
-    map_points = odometry.matcher.map_points() @ T_odom_world[:3, :3].T + T_odom_world[:3, 3]
+    map_points = estimate.map_points_world @ T_odom_world[:3, :3].T + T_odom_world[:3, 3]
     return OdometryResult(traj, imu_traj, biases, diag, map_points, base, mode,
-                          extrinsics, topics, list(odometry.events), warnings)
+                          extrinsics, topics, estimate.events, warnings)
 
 
 def _odom_anchor(T_world_base0: np.ndarray) -> np.ndarray:

@@ -17,6 +17,7 @@ import numpy as np
 from datasets.transforms import exp_so3, nearest_rigid
 from slam.config import IcpConfig, ScanConfig
 from slam.map_index import MapIndex, voxel_subsample
+from slam.stage_clock import NO_CLOCK, timed
 
 
 @dataclass(frozen=True)
@@ -54,14 +55,17 @@ class ScanMatcher:
                                                 min_motion_th=icp.min_motion_m, max_range=scan.max_range_m)
         self._index = self._new_index()
         self._since_prune = 0
-        self._delayed: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (map points, sensor position) not yet searchable, oldest first
+        self._delayed: deque[np.ndarray] = deque()  # map points not yet searchable, oldest first
         self._rng = np.random.default_rng(0)
+        self.clock = NO_CLOCK  # a pipeline's StageClock when the run is timed
 
+    @timed("voxel subsample")
     def insert_subset(self, points: np.ndarray) -> np.ndarray:
         """(N, 3) -> indices of the points that go into the map: one per insert voxel. Taken before
         deskewing, so only these points are deskewed (the choice barely depends on the skew)."""
         return voxel_subsample(points, self.scan.insert_voxel_m)
 
+    @timed("voxel subsample")
     def source_of(self, insert: np.ndarray) -> np.ndarray:
         """The subsample of the insert points (M, 3) that is registered: one per source voxel."""
         return insert[voxel_subsample(insert, self.scan.source_voxel_m)]
@@ -71,6 +75,7 @@ class ScanMatcher:
         insert = points[self.insert_subset(points)]
         return self.source_of(insert), insert
 
+    @timed("registration")
     def register(self, source: np.ndarray, T_guess: np.ndarray) -> Registration:
         """Align `source` (N, 3, body frame) to the map starting from `T_guess` (4, 4).
 
@@ -124,9 +129,7 @@ class ScanMatcher:
         count, and the matches (N,) that seed the next iteration's search."""
         R, t = T[:3, :3], T[:3, 3]
         world = p @ R.T + t
-        # The search radius is bounded: it sets the cost of a query (the cells within it) when the
-        # threshold has grown after large deviations; the coarse stage covers larger ones.
-        dist, match = self._index.nearest(world, min(3.0 * sigma, self.icp.max_correspondence_m), hint)
+        dist, match = self._index.nearest(world, 3.0 * sigma, hint)
         ok = np.isfinite(dist)
         p, idx = p[ok], match[ok]
         n = self._index.normals(idx, self.icp.normal_neighbours)
@@ -137,6 +140,7 @@ class ScanMatcher:
         Jw = J * w[:, None]
         return Jw.T @ J, Jw.T @ residual, int(ok.sum()), match
 
+    @timed("map insert")
     def update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:
         T = nearest_rigid(T_world_body)
         if self._map is not None:
@@ -148,17 +152,15 @@ class ScanMatcher:
         # map forgets only beyond max_range_m, as KISS-ICP's does: pruning at 40 m let fresher
         # points replace established ones and doubled the ATE of a 356 m run. The first scan is
         # searchable at once.
-        # The rings are the problem only while the sensor is near where they were drawn: scans far
-        # apart (a throttled topic, a car) become searchable once it has moved index_delay_m on.
-        self._delayed.append((self._index.add(insert @ T[:3, :3].T + T[:3, 3]), T[:3, 3].copy()))
-        while self._delayed and (len(self._delayed) > self.icp.index_delay_scans or self._index.searchable == 0
-                                 or np.linalg.norm(T[:3, 3] - self._delayed[0][1]) > self.icp.index_delay_m):
-            self._index.publish(self._delayed.popleft()[0])
+        self._delayed.append(self._index.add(insert @ T[:3, :3].T + T[:3, 3]))
+        while self._delayed and (len(self._delayed) > self.icp.index_delay_scans or self._index.searchable == 0):
+            self._index.publish(self._delayed.popleft())
         self._since_prune += 1
         if self._since_prune >= self.icp.index_prune_scans:
             self._index.prune(T[:3, 3], self.scan.max_range_m)
             self._since_prune = 0
 
+    @timed("map insert")
     def reset_map(self, points_world: np.ndarray) -> None:
         """Replace the map's content (e.g. after re-levelling the odometry frame)."""
         if self._map is not None:
