@@ -58,13 +58,13 @@ class IcpConfig:
     # shifts at coarse_voxels_m (coarse first); the best fit (the guess included) wins.
     coarse_search_m: float = 6.0      # a car at 2 Hz moves 4-6 m a scan; the cost grows with its square
     coarse_search_voxel_m: float = 1.0
-    coarse_voxels_m: tuple[float, ...] = (1.0, 0.5)
+    coarse_voxels_m: tuple[float, ...] = (1.0,)
     coarse_candidates: int = 3
     # When the fine stage does not converge in refine_iterations, the search runs again (the first
     # one shifts only) over these yaw offsets of the guess too, and its result is kept only where it
     # fits better: a turn that starts or ends between scans 0.5 s apart leaves the constant-velocity
     # guess 10-20 degrees off.
-    coarse_yaws_deg: tuple[float, ...] = (0.0, -8.0, 8.0, -16.0, 16.0, -24.0, 24.0)
+    coarse_yaws_deg: tuple[float, ...] = (0.0, -10.0, 10.0, -20.0, 20.0)
     # Correspondences are searched within 3 thresholds, at most this far: a query's cost grows with
     # the cube of the radius, and after large deviations the threshold grows to metres (scans 4 m
     # apart: 3.5 m); what lies further is the coarse stage's job. KISS-ICP's reach is similar (the
