@@ -13,7 +13,9 @@ Targets (issue 16): clearance >= 0.30 m at inflation 1.0 m, >= 0.20 m at 0.6 m, 
 where the gap allows 0.30 m, growing with the radius; the temporary obstacle passed at >= 0.25 m;
 no collisions; DWA step median <= 10 ms.
 
-Run: .venv/bin/python benchmarks/navigation_sim.py [--seeds N]
+Localised by AMCL; `--localisation ground-truth` uses the true pose plus noise (the local planner's own figures).
+
+Run: .venv/bin/python benchmarks/navigation_sim.py [--seeds N] [--localisation amcl|ground-truth]
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ import time
 import numpy as np
 
 from datasets.records import OccupancyGrid
-from navigation.config import CostmapConfig, DwaConfig, FootprintConfig
+from navigation.config import CostmapConfig, DwaConfig, FootprintConfig, LocalisationConfig, NavigationConfig
 from navigation.costmaps import LayeredCostmap
 from navigation.dwa import Dwa
 from navigation.experiments import corridor_box_trial, orchard_lane_trial, temporary_obstacle_trial, waypoint_trial
@@ -36,8 +38,8 @@ PAPER_OBSTACLES = {1.0: ("yes", "no", 1.284), 0.8: ("no", "no", 0.826), 0.6: ("n
                    0.4: ("no", "no", 0.375), 0.3: ("no", "yes", 0.0)}
 
 
-def waypoint_table(seeds: int) -> None:
-    runs = [waypoint_trial(seed) for seed in range(seeds)]
+def waypoint_table(seeds: int, config: NavigationConfig) -> None:
+    runs = [waypoint_trial(seed, config) for seed in range(seeds)]
     print(f"\nWaypoint stops (4 waypoints, 5 s dwell, {seeds} runs): |error| per waypoint, paper | ours")
     for key in ("lateral_m", "longitudinal_m", "heading_deg"):
         ours = np.array([[abs(w[key]) for w in r["waypoints"]] + [np.nan] * (4 - len(r["waypoints"])) for r in runs])
@@ -58,32 +60,32 @@ def clearance_cells(runs: list[dict]) -> str:
             f"p5 {min(r['clearance_p5_m'] for r in runs):.3f} m")
 
 
-def obstacle_table(seeds: int) -> None:
+def obstacle_table(seeds: int, config: NavigationConfig) -> None:
     print(f"\nObstacle avoidance (unmapped 1 m box, 1.5 m each side; {seeds} trials): paper | ours")
     print("  inflation  confusion      collision      closest (m)      footprint clearance along the drive (worst trial)")
     for radius, (p_conf, p_coll, p_close) in PAPER_OBSTACLES.items():
-        runs = [corridor_box_trial(radius, seed=seed) for seed in range(seeds)]
+        runs = [corridor_box_trial(radius, seed=seed, config=config) for seed in range(seeds)]
         conf = "yes" if any(r["status"] != "completed" for r in runs) else "no"
         coll = "yes" if any(r["collided"] for r in runs) else "no"
         close = min(r["closest_obstacle_m"] for r in runs)
         times = np.mean([r["duration_s"] for r in runs])
         print(f"  {radius:4.1f} m     {p_conf:3s} | {conf:3s}      {p_coll:3s} | {coll:3s}      {p_close:.3f} | {close:.3f}"
               f"    {clearance_cells(runs)}  ({times:.1f} s to the goal, {[r['status'] for r in runs]})")
-    closed = corridor_box_trial(0.6, gap_m=0.7)
+    closed = corridor_box_trial(0.6, gap_m=0.7, config=config)
     print(f"  gaps 0.7 m (narrower than the robot): status {closed['status']}, driven {closed['driven_length_m']:.2f} m, "
           f"collided {closed['collided']}: {closed['reason']}")
 
 
-def orchard_lane_table(seeds: int) -> None:
+def orchard_lane_table(seeds: int, config: NavigationConfig) -> None:
     print(f"\nOrchard lane (unmapped 0.5 m crate mid-lane, 1.5 m to the trunks each side; {seeds} trials)")
     for radius in (1.0, 0.6, 0.3):
-        runs = [orchard_lane_trial(radius, seed=seed) for seed in range(seeds)]
+        runs = [orchard_lane_trial(radius, seed=seed, config=config) for seed in range(seeds)]
         print(f"  inflation {radius:.1f} m: {clearance_cells(runs)}, collisions {sum(r['collided'] for r in runs)}, "
               f"{[r['status'] for r in runs]}, lateral stop error {np.mean([r['lateral_m_mean'] for r in runs]):.3f} m")
 
 
-def temporary_obstacle(seeds: int) -> None:
-    runs = [temporary_obstacle_trial(seed) for seed in range(seeds)]
+def temporary_obstacle(seeds: int, config: NavigationConfig) -> None:
+    runs = [temporary_obstacle_trial(seed, config) for seed in range(seeds)]
     print(f"\nTemporary obstacle on the path ({seeds} trials): {clearance_cells(runs)}, "
           f"statuses {[r['status'] for r in runs]}, replans {[r['replans'] for r in runs]}, "
           f"collisions {sum(r['collided'] for r in runs)}")
@@ -116,12 +118,16 @@ def dwa_step_time() -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3, help="trials per experiment (default 3)")
-    seeds = parser.parse_args().seeds
+    parser.add_argument("--localisation", choices=("amcl", "ground-truth"), default="amcl",
+                        help="how the robot localises (default amcl)")
+    args = parser.parse_args()
+    config = NavigationConfig(localisation=LocalisationConfig(method=args.localisation))
+    print(f"localisation: {args.localisation}")
     dwa_step_time()
-    temporary_obstacle(seeds)
-    obstacle_table(seeds)
-    orchard_lane_table(seeds)
-    waypoint_table(seeds)
+    temporary_obstacle(args.seeds, config)
+    obstacle_table(args.seeds, config)
+    orchard_lane_table(args.seeds, config)
+    waypoint_table(args.seeds, config)
 
 
 if __name__ == "__main__":
