@@ -277,3 +277,14 @@ def test_every_fifth_and_third_frame_drift_at_most_as_kiss_icp_and_within_bound(
     assert run.diagnostics["reset"].sum() == 0
     assert drift_m <= bound_pct / 100 * length_m
     assert drift_m <= kiss_icp_end_drift_m(frames, idx)
+
+
+def test_a_dropped_stretch_of_frames_is_bridged_by_constant_velocity_over_the_longer_interval(frames, tmp_path):
+    # Every 2nd frame with frames 9..13 missing: the interval triples once. The guess stretches the
+    # last motion to it and the coarse search confirms it. Measured: at most 0.11 m off along the
+    # way, 0.06 m at the frame after the gap (2.6 m there when the guess was the last step).
+    idx = [0, 2, 4, 6, 8, 14, 16, 18, 20, 22, 24, 26, 28]
+    _, run = lidar_only_end_drift_m(frames, idx, tmp_path)
+    err_m = np.linalg.norm(run.trajectory.poses[:, :3, 3] - frames.reference.poses[idx, :3, 3], axis=1)
+    assert run.diagnostics["reset"].sum() == 0
+    assert err_m[5] < 0.15 and err_m.max() < 0.2
