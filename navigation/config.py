@@ -144,8 +144,11 @@ class LocalisationConfig:
     seed: int = 0
     # The robot stops within 3 cm of a waypoint: sensor updates every 0.1 m / 0.1 rad. Nav2's
     # 0.25 m / 0.2 rad: 1.3-1.9 cm RMS along an orchard alley instead of 0.7-1.1 cm. A config file
-    # that sets `amcl` starts from AmclConfig's own (Nav2) defaults.
-    amcl: AmclConfig = field(default_factory=lambda: AmclConfig(update_min_d=0.1, update_min_a=0.1))
+    # that sets `amcl` starts from AmclConfig's own (Nav2) defaults. No refinement against the map:
+    # it pins planar-laser scans on hard walls (Intel 0.064 -> 0.031 m), but the simulator's LiDAR
+    # band reaches into foliage and the refined pose follows it (obstacles scenario 0.041 -> 0.053 m).
+    amcl: AmclConfig = field(default_factory=lambda: AmclConfig(update_min_d=0.1, update_min_a=0.1,
+                                                                refine_estimate=False))
 
     def __post_init__(self):
         require(self.method in LOCALISATION_METHODS,
