@@ -29,7 +29,8 @@ $(STAMP): pyproject.toml
 
 # The main job on the built-in default data: simulate the default orchard-rows run once (cached),
 # map it (odometry, occupancy grid, cleanup; ATE against the simulator's ground truth), then plan
-# a route on the cleaned map from where the robot started to where it ended, localise the bag
+# a route on the cleaned map from where the robot started to where it ended and a coverage route of
+# every lane between the tree rows it finds, localise the bag
 # globally (no initial pose) in the simulator's map with AMCL against ground truth, and drive a
 # two-stop mission on the built map in closed loop with the simulator, localised by AMCL.
 demo: setup
@@ -40,9 +41,11 @@ demo: setup
 	$(BIN)/orchard-plan --map $(DEMO)/map/map_clean.yaml -o $(DEMO)/plan \
 	  --start $$(awk '!/^#/ {print $$2","$$3; exit}' $(DEMO)/map/trajectory.tum) \
 	  --goal $$(awk '!/^#/ {p=$$2","$$3} END {print p}' $(DEMO)/map/trajectory.tum)
+	$(BIN)/orchard-plan --map $(DEMO)/map/map_clean.yaml --rows -o $(DEMO)/rows \
+	  --start $$(awk '!/^#/ {print $$2","$$3; exit}' $(DEMO)/map/trajectory.tum)
 	$(BIN)/orchard-localize $(DEMO)/sim/bag --map $(DEMO)/sim/ground_truth_map.yaml --ground-truth $(DEMO)/sim/ground_truth.tum -o $(DEMO)/localize
 	$(BIN)/orchard-navigate --map $(DEMO)/map/map_clean.yaml --waypoints examples/demo_waypoints.yaml --sim -o $(DEMO)/navigate
-	@echo "demo results in $(DEMO): sim/overview.png, map/map.png, map/trajectory.png, plan/plan.png, localize/localization.png, navigate/navigation.png"
+	@echo "demo results in $(DEMO): sim/overview.png, map/map.png, map/trajectory.png, plan/plan.png, rows/plan.png, localize/localization.png, navigate/navigation.png"
 
 test: setup
 	$(PY) -m pytest -n 2 -q
