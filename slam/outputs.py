@@ -37,7 +37,7 @@ def _write_text_files(out: Path, result) -> None:
     write_tum(out / "trajectory.tum", result.trajectory)
     write_kitti(out / "trajectory.kitti", result.trajectory)
     if len(result.trajectory_imu_rate):
-        write_tum(out / "trajectory_imu_rate.tum", result.trajectory_imu_rate)
+        write_tum_in_blocks(out / "trajectory_imu_rate.tum", result.trajectory_imu_rate)
     else:  # LiDAR-only: the scan-rate poses are all there is
         write_tum(out / "trajectory_imu_rate.tum", result.trajectory)
     b = result.biases
@@ -50,6 +50,21 @@ def _write_text_files(out: Path, result) -> None:
     lines += [f"{t:.9f},{m}," + ",".join(f"{v:.6g}" for v in row)
               for t, m, row in zip(d["stamp_s"], d["mode"], numbers)]
     (out / "diagnostics.csv").write_text("\n".join(lines) + "\n")
+
+
+def write_tum_in_blocks(path: Path, traj: Trajectory, block: int = 8192) -> None:
+    """The file `datasets.trajectory_io.write_tum` writes, formatted `block` rows at a time: 30 minutes
+    at IMU rate (378k rows) formatted at once took 790 MB of strings, in blocks 21 MB."""
+    from datasets.trajectory_io import ns_to_seconds_text
+    from datasets.transforms import to_xyz_quat_xyzw
+
+    with open(path, "w") as f:
+        f.write(f"# frame: {traj.body}\n# parent: {traj.frame}\n# timestamp tx ty tz qx qy qz qw\n")
+        for i in range(0, len(traj), block):
+            xyz, quat_xyzw = to_xyz_quat_xyzw(traj.poses[i:i + block])
+            numbers = np.char.mod("%.9f", np.column_stack([xyz, quat_xyzw]))
+            rows = np.column_stack([ns_to_seconds_text(traj.stamps_ns[i:i + block]), numbers])
+            f.write("\n".join(" ".join(row) for row in rows.tolist()) + "\n")
 
 
 def _write_map_and_picture(out: Path, result, ground_truth: Trajectory | None) -> None:

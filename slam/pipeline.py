@@ -137,27 +137,43 @@ class ScanSync:
 
 
 class _Columns:
-    """Growing (N, width) arrays without per-row Python objects (capacity doubles)."""
+    """Growing (N, width) arrays without per-row Python objects, in fixed blocks: growing never
+    copies what is there (a doubling array would hold both copies at the moment it grows)."""
+
+    BLOCK = 65536
 
     def __init__(self, width: int, dtype=np.float64):
-        self._data = np.zeros((1024, width), dtype)
+        self._width, self._dtype = width, dtype
+        self._blocks: list[np.ndarray] = []
         self.n = 0
 
     def append(self, row) -> None:
-        if self.n == len(self._data):
-            self._data = np.concatenate([self._data, np.zeros_like(self._data)])
-        self._data[self.n] = row
-        self.n += 1
+        self.extend(np.asarray(row, self._dtype).reshape(1, self._width))
 
     def extend(self, rows: np.ndarray) -> None:
-        while self.n + len(rows) > len(self._data):
-            self._data = np.concatenate([self._data, np.zeros_like(self._data)])
-        self._data[self.n:self.n + len(rows)] = rows
-        self.n += len(rows)
+        done = 0
+        while done < len(rows):
+            at = self.n % self.BLOCK
+            if at == 0:
+                self._blocks.append(np.empty((self.BLOCK, self._width), self._dtype))
+            take = min(self.BLOCK - at, len(rows) - done)
+            self._blocks[-1][at:at + take] = rows[done:done + take]
+            done += take
+            self.n += take
 
     @property
     def array(self) -> np.ndarray:
-        return self._data[:self.n]
+        """(N, width), a copy."""
+        return np.concatenate(self._blocks)[:self.n] if self._blocks else np.zeros((0, self._width), self._dtype)
+
+    def take(self, index: np.ndarray) -> np.ndarray:
+        """(K, width) rows `index` (K,), without joining the blocks."""
+        block, offset = np.divmod(np.asarray(index, np.int64), self.BLOCK)
+        out = np.empty((len(block), self._width), self._dtype)
+        for k in np.unique(block):
+            sel = block == k
+            out[sel] = self._blocks[k][offset[sel]]
+        return out
 
 
 _NUMERIC = tuple(c for c in DIAGNOSTIC_COLUMNS if c not in ("stamp_s", "mode", "step_ms"))
@@ -342,7 +358,7 @@ def _imu_rate_poses(log: RunLog, keep: np.ndarray, T_odom_world: np.ndarray, T_b
     for i in range(0, len(rows), 65536):
         block = rows[i:i + 65536]
         P = np.zeros((len(block), 4, 4))
-        P[:, :3] = log.imu_poses.array[block].reshape(-1, 3, 4)
+        P[:, :3] = log.imu_poses.take(block).reshape(-1, 3, 4)
         P[:, 3, 3] = 1.0
         out[i:i + 65536] = T_odom_world @ P @ T_body_base
     return out
