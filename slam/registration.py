@@ -55,7 +55,7 @@ class ScanMatcher:
                                                 min_motion_th=icp.min_motion_m, max_range=scan.max_range_m)
         self._index = self._new_index()
         self._since_prune = 0
-        self._delayed: deque[np.ndarray] = deque()  # map points not yet searchable, oldest first
+        self._delayed: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (map points, sensor position) not yet searchable, oldest first
         self._rng = np.random.default_rng(0)
         self.clock = NO_CLOCK  # a pipeline's StageClock when the run is timed
 
@@ -129,7 +129,9 @@ class ScanMatcher:
         count, and the matches (N,) that seed the next iteration's search."""
         R, t = T[:3, :3], T[:3, 3]
         world = p @ R.T + t
-        dist, match = self._index.nearest(world, 3.0 * sigma, hint)
+        # The search radius is bounded: it sets the cost of a query (the cells within it) when the
+        # threshold has grown after large deviations; the coarse stage covers larger ones.
+        dist, match = self._index.nearest(world, min(3.0 * sigma, self.icp.max_correspondence_m), hint)
         ok = np.isfinite(dist)
         p, idx = p[ok], match[ok]
         n = self._index.normals(idx, self.icp.normal_neighbours)
@@ -152,9 +154,12 @@ class ScanMatcher:
         # map forgets only beyond max_range_m, as KISS-ICP's does: pruning at 40 m let fresher
         # points replace established ones and doubled the ATE of a 356 m run. The first scan is
         # searchable at once.
-        self._delayed.append(self._index.add(insert @ T[:3, :3].T + T[:3, 3]))
-        while self._delayed and (len(self._delayed) > self.icp.index_delay_scans or self._index.searchable == 0):
-            self._index.publish(self._delayed.popleft())
+        # The rings are the problem only while the sensor is near where they were drawn: scans far
+        # apart (a throttled topic, a car) become searchable once it has moved index_delay_m on.
+        self._delayed.append((self._index.add(insert @ T[:3, :3].T + T[:3, 3]), T[:3, 3].copy()))
+        while self._delayed and (len(self._delayed) > self.icp.index_delay_scans or self._index.searchable == 0
+                                 or np.linalg.norm(T[:3, 3] - self._delayed[0][1]) > self.icp.index_delay_m):
+            self._index.publish(self._delayed.popleft()[0])
         self._since_prune += 1
         if self._since_prune >= self.icp.index_prune_scans:
             self._index.prune(T[:3, 3], self.scan.max_range_m)
