@@ -211,8 +211,10 @@ class LioOdometry:
                 yaws_deg: tuple[float, ...] = (0.0,)) -> np.ndarray:
         """The coarse alignment (slam/coarse_registration.py) of the insert points `body` (N, 3)."""
         c = self.config.icp
+        # One thread: KISS-ICP's multi-threaded sums differ from run to run, and a different first
+        # pose makes a different run (ATE 0.017-0.019 m on one 60 s bag); the search runs rarely.
         return coarse_align(body, self.matcher.map_points(), T_guess, c.coarse_search_m, c.coarse_search_voxel_m,
-                            c.coarse_voxels_m, c.coarse_candidates, c.threads, tuple(np.radians(yaws_deg)), T_rival)
+                            c.coarse_voxels_m, c.coarse_candidates, 1, tuple(np.radians(yaws_deg)), T_rival)
 
     def _interval_ratio(self, t_ns: int) -> float:
         """This scan interval over the previous one (1 without a previous one)."""
