@@ -69,6 +69,11 @@ class LiveLocalizeConfig:
     scan_source: str = "auto"
     particle_cloud_hz: float = 2.0
     odometry_window_s: float = 10.0
+    # An odometry step implying more than these is a jump (a driver restart), bridged, not motion:
+    # above what any platform drives (a car on a highway at 30+ m/s); a restart that moves the
+    # origin by metres or turns it still shows.
+    odometry_jump_speed_mps: float = 40.0
+    odometry_jump_yaw_rate_radps: float = 6.0
     max_extrapolation_s: float = 0.2
     sensor_timeout_s: float = 1.0
     scan_buffer: int = 2
@@ -82,6 +87,8 @@ class LiveLocalizeConfig:
             raise SlamError("particle_cloud_hz and max_extrapolation_s must be >= 0, sensor_timeout_s positive")
         if self.scan_buffer < 1 or not self.odometry_window_s > 0:
             raise SlamError("scan_buffer must be >= 1 and odometry_window_s positive")
+        if not (self.odometry_jump_speed_mps > 0 and self.odometry_jump_yaw_rate_radps > 0):
+            raise SlamError("odometry_jump_speed_mps and odometry_jump_yaw_rate_radps must be positive")
 
 
 class LiveLocalizer:
@@ -139,7 +146,8 @@ class LiveLocalizer:
                 self.buffers[name] = LatestBuffer(stats, self.cfg.scan_buffer, self._wake)
                 self.stats[topic] = s.subscribe(topic, msgtype, self.buffers[name].put)
         odom_stats = s.stats.setdefault(t.odom, TopicStats(t.odom))
-        self.odometry = OdometryWindow(odom_stats, self.cfg.odometry_window_s,
+        self.odometry = OdometryWindow(odom_stats, self.cfg.odometry_window_s, self.cfg.odometry_jump_speed_mps,
+                                       self.cfg.odometry_jump_yaw_rate_radps,
                                        max_gap_s=self.cfg.localize.max_odometry_gap_s,
                                        max_extrapolation_s=self.cfg.max_extrapolation_s)
         self.stats[t.odom] = s.subscribe(t.odom, ODOMETRY, lambda record, _: self.odometry.add(record))

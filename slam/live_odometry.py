@@ -28,7 +28,7 @@ class OdometryWindow:
     """Thread-safe window of (stamp_ns, T_odom_base (4, 4)) in the bridged odometry frame, kept
     in a bounded `OdometryHistory`."""
 
-    def __init__(self, stats: TopicStats, window_s: float = 10.0, max_speed_mps: float = 5.0,
+    def __init__(self, stats: TopicStats, window_s: float = 10.0, max_speed_mps: float = 40.0,
                  max_yaw_rate_radps: float = 6.0, max_gap_s: float = 0.5, max_extrapolation_s: float = 0.2,
                  velocity_window_s: float = 0.1):
         self.stats = stats

@@ -221,6 +221,18 @@ def test_the_odometry_window_extrapolates_only_as_far_as_allowed():
     assert window.track(EPOCH - 1, newest) is None
 
 
+def test_car_speed_odometry_is_motion_and_a_restart_is_a_jump():
+    window = OdometryWindow(TopicStats("odom"))
+    for k in range(50):
+        window.add(odo(k, 0.6 * k))            # 30 m/s at 50 Hz: a car on a highway
+    assert window.jumps == 0
+    window.add(odo(50, 0.6 * 50 + 5.0))        # the driver restarts 5 m further on
+    assert window.jumps == 1
+    track = window.track(EPOCH + 49 * 20_000_000, EPOCH + 50 * 20_000_000)
+    np.testing.assert_allclose(track.poses_at(np.array([EPOCH + 50 * 20_000_000]))[0][:2, 3], [0.6 * 49, 0.0],
+                               atol=1e-9)       # bridged: no motion assumed across the jump
+
+
 def test_rows_streamed_to_files_give_the_offline_files_and_figures(drive, tmp_path):
     from slam.live_outputs import StreamingRun
     from slam.localize_outputs import LocalizationRun, summary_figures, write_run_files
