@@ -119,6 +119,9 @@ class ImuConfig:
     max_prediction_gap_m: float = 0.5
     max_accel_change_mps2: float = 10.0
     max_gap_s: float = 0.25           # longer IMU gaps fall back to the constant-velocity guess
+    # Scans held back waiting for IMU coverage of their sweep; beyond this many they go ahead
+    # without it (an IMU that stopped must not stall the odometry; 0.5 s at 10 Hz).
+    max_pending_scans: int = 5
 
     def __post_init__(self):
         for name in ("gravity_mps2", "gyro_noise", "accel_noise", "gyro_bias_walk", "accel_bias_walk",
@@ -127,6 +130,7 @@ class ImuConfig:
             require(getattr(self, name) > 0, f"{name} must be positive")
         require(self.max_accel_change_mps2 >= 0, "max_accel_change_mps2 must be >= 0")
         require(self.level_samples >= 1, "level_samples must be >= 1")
+        require(self.max_pending_scans >= 0, "max_pending_scans must be >= 0")
 
 
 @dataclass

@@ -23,7 +23,6 @@ from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, reso
 from slam.outputs import DIAGNOSTIC_COLUMNS, accuracy, write_run_files
 from slam.stage_clock import StageClock
 
-MAX_PENDING_SCANS = 5  # scans waiting for IMU coverage; beyond this they go ahead without it
 PREFETCH_CHUNKS = 8    # decoded chunks (each up to one scan and the IMU before it) read ahead
 STAGES = ("decode", "voxel subsample", "deskew and preintegration", "registration", "graph update", "map insert",
           "stream", "output")
@@ -93,11 +92,12 @@ def _extrinsics(reader, config, scan_frame, imu_frame, T_base_lidar, T_base_imu,
 
 class ScanSync:
     """Orders the stream for the estimator: a scan goes once the IMU has reached its sweep end (or
-    once more than MAX_PENDING_SCANS wait), with the IMU samples up to that end and the wheel
+    once more than `max_pending_scans` wait), with the IMU samples up to that end and the wheel
     odometry interpolated there. Also counts the IMU samples that fell within the scans."""
 
-    def __init__(self, has_imu: bool, imu_shift_ns: int = 0):
+    def __init__(self, has_imu: bool, imu_shift_ns: int = 0, max_pending_scans: int = 5):
         self.has_imu, self.imu_shift_ns = has_imu, imu_shift_ns
+        self.max_pending_scans = max_pending_scans
         self.imu_in_span = 0
         self.scan_span: list[int | None] = [None, None]
         self._imu: list[ImuSample] = []
@@ -119,7 +119,7 @@ class ScanSync:
 
     def ready(self, final: bool = False):
         """(scan, imu samples, wheel odometry or None) for each scan that can go now (all when final)."""
-        while self._pending and (final or not self.has_imu or len(self._pending) > MAX_PENDING_SCANS
+        while self._pending and (final or not self.has_imu or len(self._pending) > self.max_pending_scans
                                  or self._imu_latest >= self._pending[0][1]):
             yield self._release(self._pending.pop(0)[0])
 
@@ -252,7 +252,7 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
 
         # 2. The stream, decoded ahead in a thread: a scan goes once the IMU has reached its sweep end
         topics = [t for t in (lidar, imu, odom) if t]
-        sync, log = ScanSync(imu is not None, imu_shift_ns), RunLog()
+        sync, log = ScanSync(imu is not None, imu_shift_ns, config.imu.max_pending_scans), RunLog()
         seen = [0.0, 0.0]  # bag seconds decoded, of total: reported from this thread
         def decoded():
             return reader.records(topics, start_s=start_s, end_s=end_s,
