@@ -9,6 +9,7 @@ its own per-point time convention, so that readers can be tested against all of 
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any, Callable
 
@@ -41,6 +42,35 @@ LIDAR_LAYOUTS: dict[str, tuple[tuple[tuple[str, int, int], ...], int]] = {
     "livox": ((("x", 0, FLOAT32), ("y", 4, FLOAT32), ("z", 8, FLOAT32), ("intensity", 12, FLOAT32),
                ("tag", 16, UINT8), ("line", 17, UINT8), ("offset_time", 20, UINT32)), 24),
 }
+
+def translation_quat_xyzw(T) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
+    """One (4, 4) transform -> translation (x, y, z) and quaternion (qx, qy, qz, qw), qw >= 0, as floats.
+
+    The closed form scipy's Rotation.from_matrix uses (Markley: the largest of the diagonal and the
+    trace picks the branch) on plain floats: one message costs microseconds instead of a Rotation object.
+    """
+    (m00, m01, m02, tx), (m10, m11, m12, ty), (m20, m21, m22, tz) = np.asarray(T, dtype=np.float64)[:3].tolist()
+    off_orthogonal = max(abs(m00 * m00 + m01 * m01 + m02 * m02 - 1.0), abs(m10 * m10 + m11 * m11 + m12 * m12 - 1.0),
+                         abs(m20 * m20 + m21 * m21 + m22 * m22 - 1.0), abs(m00 * m10 + m01 * m11 + m02 * m12),
+                         abs(m00 * m20 + m01 * m21 + m02 * m22), abs(m10 * m20 + m11 * m21 + m12 * m22))
+    if not off_orthogonal <= 1e-12:  # scipy projects such a matrix onto SO(3) first (or rejects NaN)
+        xyz, quat = to_xyz_quat_xyzw(np.asarray(T, dtype=np.float64))
+        return tuple(xyz.tolist()), tuple(quat.tolist())
+    trace = m00 + m11 + m22
+    # the first maximum of (m00, m11, m22, trace), as argmax picks it
+    if m00 >= m11 and m00 >= m22 and m00 >= trace:
+        q = [1.0 - trace + 2.0 * m00, m10 + m01, m20 + m02, m21 - m12]
+    elif m11 >= m22 and m11 >= trace:
+        q = [m01 + m10, 1.0 - trace + 2.0 * m11, m21 + m12, m02 - m20]
+    elif m22 >= trace:
+        q = [m02 + m20, m12 + m21, 1.0 - trace + 2.0 * m22, m10 - m01]
+    else:
+        q = [m21 - m12, m02 - m20, m10 - m01, 1.0 + trace]
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    if q[3] < 0:
+        norm = -norm
+    return (tx, ty, tz), (q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm)
+
 
 _TF_MESSAGE_ROS1 = "geometry_msgs/TransformStamped[] transforms\n"
 
@@ -87,7 +117,7 @@ class _Messages:
         return self.T["geometry_msgs/msg/Quaternion"](x=float(q_xyzw[0]), y=float(q_xyzw[1]), z=float(q_xyzw[2]), w=float(q_xyzw[3]))
 
     def pose(self, T: np.ndarray):
-        xyz, q = to_xyz_quat_xyzw(np.asarray(T))
+        xyz, q = translation_quat_xyzw(T)
         point = self.T["geometry_msgs/msg/Point"](x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
         return self.T["geometry_msgs/msg/Pose"](position=point, orientation=self.quaternion(q))
 
@@ -172,7 +202,7 @@ class _Messages:
         T = self.T
         out = []
         for tr in transforms:
-            xyz, q = to_xyz_quat_xyzw(tr.T_parent_child)
+            xyz, q = translation_quat_xyzw(tr.T_parent_child)
             out.append(T["geometry_msgs/msg/TransformStamped"](
                 header=self.header(stamp_ns, tr.parent), child_frame_id=tr.child,
                 transform=T["geometry_msgs/msg/Transform"](translation=self.vector3(xyz), rotation=self.quaternion(q))))

@@ -13,6 +13,7 @@ KITTI: one pose a line, the top 3x4 of `T_frame_body` row-major, no stamps.
 
 from __future__ import annotations
 
+import locale
 import re
 from pathlib import Path
 
@@ -120,27 +121,103 @@ def _check_ascending(path: Path, numbers: np.ndarray, stamps_ns: np.ndarray) -> 
         raise DatasetError(f"{path}:{numbers[i]}: timestamp not after the previous line's (stamps must increase)")
 
 
+TUM_LAYOUT = "timestamp tx ty tz qx qy qz qw"
+_TUM_BLOCK_BYTES = 1 << 20  # ~10k lines a block: transient memory stays a few MB whatever the file's length
+
+
+def _text_blocks(path: Path, what: str):
+    """Yield (first line number, lines) per ~1 MB block of a text file, cut after a newline (lines as
+    `str.splitlines` gives them, numbered from 1)."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{what} file not found: {path}")
+    encoding = locale.getpreferredencoding(False)
+    first_line, offset, carry = 1, 0, b""
+    with path.open("rb") as f:
+        while True:
+            chunk = f.read(_TUM_BLOCK_BYTES)
+            data = carry + chunk
+            cut = len(data) if not chunk else data.rfind(b"\n") + 1
+            if cut == 0 and chunk:
+                carry = data
+                continue
+            block, carry = data[:cut], data[cut:]
+            try:
+                lines = block.decode(encoding).splitlines()
+            except UnicodeDecodeError as exc:
+                raise DatasetError(f"{path}: not a text {what} file ({exc.reason} at byte {offset + exc.start})") from None
+            if lines:
+                yield first_line, lines
+            first_line += len(lines)
+            offset += len(block)
+            if not chunk:
+                return
+
+
+def _tum_block(path: Path, first_line: int, lines: list[str]):
+    """One block's data lines -> ((numbers (n,), finite (n,) bool, stamps (n,) int64 ns, values (n, 7)
+    float64), None), or (None, (kind, message)) for its first error, kind 0 = field count, 1 = not a
+    number. Stamps of non-finite lines are left 0 (the caller reports those lines)."""
+    numbers, texts = _data_rows(lines)
+    if not texts:
+        return None, None
+    numbers = numbers + (first_line - 1)
+    try:
+        fields = _split_fields(path, numbers, texts, 8, TUM_LAYOUT)
+    except DatasetError as exc:
+        return None, (0, str(exc))
+    try:
+        values = _to_float(path, numbers, fields, texts)
+    except DatasetError as exc:
+        return None, (1, str(exc))
+    finite = np.isfinite(values).all(axis=1)
+    stamps_ns = np.zeros(len(texts), np.int64)
+    stamps_ns[finite] = seconds_text_to_ns(fields[finite, 0])
+    return (numbers, finite, stamps_ns, values[:, 1:]), None
+
+
 def read_tum(path, default_frame: str = "odom", default_body: str = "base_link") -> Trajectory:
     """A TUM file -> Trajectory of the body named by its `# frame:` first line in the frame named by
-    its `# parent:` line (else `default_body`, `default_frame`)."""
+    its `# parent:` line (else `default_body`, `default_frame`).
+
+    Parsed block by block into (N,) int64 stamps and (N, 7) float64 values; the error reported for a
+    bad file is the one a whole-file parse would report first (field count, then not a number, then
+    non-finite, order of stamps, zero quaternion; the earliest line of that kind).
+    """
     path = Path(path)
-    lines = _read_lines(path, "TUM")
-    match = _FRAME_LINE.match(lines[0].strip()) if lines else None
+    head: list[str] = []
+    parts, first_error = [], [None, None]
+    for first_line, lines in _text_blocks(path, "TUM"):
+        if len(head) < 3:
+            head += lines[:3 - len(head)]
+        if first_error[0] is not None:
+            continue  # a field-count error outranks anything later blocks could raise
+        part, error = _tum_block(path, first_line, lines)
+        if error is not None and first_error[error[0]] is None:
+            first_error[error[0]] = error[1]
+        if part is not None:
+            parts.append(part)
+    match = _FRAME_LINE.match(head[0].strip()) if head else None
     body = match.group(1) if match else default_body
-    parents = [m.group(1) for m in map(_PARENT_LINE.match, (line.strip() for line in lines[:3])) if m]
+    parents = [m.group(1) for m in map(_PARENT_LINE.match, (line.strip() for line in head)) if m]
     frame = parents[0] if parents else default_frame
-    numbers, fields, values = _pose_table(path, lines, "TUM", 8, "timestamp tx ty tz qx qy qz qw")
-    if not np.isfinite(values).all():
-        i = np.flatnonzero(~np.isfinite(values).all(axis=1))[0]
+    for message in first_error:
+        if message is not None:
+            raise DatasetError(message)
+    if not parts:
+        raise DatasetError(f"{path}: no poses in TUM file")
+    numbers, finite, stamps_ns, values = (np.concatenate(column) for column in zip(*parts))
+    del parts
+    if not finite.all():
+        i = np.flatnonzero(~finite)[0]
         raise DatasetError(f"{path}:{numbers[i]}: non-finite value")
-    values = values[:, 1:]
-    stamps_ns = seconds_text_to_ns(fields[:, 0])
     _check_ascending(path, numbers, stamps_ns)
     norms = np.linalg.norm(values[:, 3:], axis=1)
     if (norms < 1e-9).any():
         i = np.flatnonzero(norms < 1e-9)[0]
         raise DatasetError(f"{path}:{numbers[i]}: zero quaternion")
-    poses = from_xyz_quat_xyzw(values[:, :3], values[:, 3:] / norms[:, None])
+    values[:, 3:] /= norms[:, None]
+    poses = from_xyz_quat_xyzw(values[:, :3], values[:, 3:])
     return Trajectory(stamps_ns, poses, frame, body)
 
 
@@ -151,13 +228,27 @@ def _write_text(path: Path, header: list[str], rows: np.ndarray) -> None:
     path.write_text("\n".join(header + body) + "\n")
 
 
+_TUM_ROW = "%s%d.%09d" + " %.9f" * 7  # the text ns_to_seconds_text and np.char.mod("%.9f") give
+_WRITE_BLOCK_ROWS = 65536
+
+
 def write_tum(path, traj: Trajectory) -> None:
     """Write `traj` as TUM with first lines `# frame: <traj.body>`, `# parent: <traj.frame>`;
-    stamps exact to the ns."""
+    stamps exact to the ns. Formatted in blocks of rows, so memory stays bounded."""
     xyz, quat_xyzw = to_xyz_quat_xyzw(traj.poses)
-    numbers = np.char.mod("%.9f", np.column_stack([xyz, quat_xyzw]))
-    rows = np.column_stack([ns_to_seconds_text(traj.stamps_ns), numbers])
-    _write_text(path, [f"# frame: {traj.body}", f"# parent: {traj.frame}", "# timestamp tx ty tz qx qy qz qw"], rows)
+    stamps_ns = np.asarray(traj.stamps_ns, dtype=np.int64)
+    magnitude = np.abs(stamps_ns)
+    header = [f"# frame: {traj.body}", f"# parent: {traj.frame}", "# timestamp tx ty tz qx qy qz qw"]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w") as f:
+        f.write("\n".join(header) + "\n")
+        for start in range(0, stamps_ns.shape[0], _WRITE_BLOCK_ROWS):
+            block = slice(start, start + _WRITE_BLOCK_ROWS)
+            sign = np.where(stamps_ns[block] < 0, "-", "").tolist()
+            columns = [sign, (magnitude[block] // 1_000_000_000).tolist(), (magnitude[block] % 1_000_000_000).tolist()]
+            columns += np.column_stack([xyz[block], quat_xyzw[block]]).T.tolist()
+            f.write("".join([_TUM_ROW % row + "\n" for row in zip(*columns)]))
 
 
 def read_kitti(path, stamps_ns: np.ndarray | None = None, frame: str = "odom",
