@@ -273,7 +273,7 @@ def test_every_fifth_and_third_frame_drift_at_most_as_kiss_icp_and_within_bound(
     idx = list(range(0, len(frames), every))
     length_m = float(np.linalg.norm(np.diff(frames.reference.poses[idx, :3, 3], axis=0), axis=1).sum())
     drift_m, run = lidar_only_end_drift_m(frames, idx, tmp_path)
-    record_property("end_drift_pct", 100 * drift_m / length_m)
+    record_property("end_drift_pct", float(100 * drift_m / length_m))
     assert run.diagnostics["reset"].sum() == 0
     assert drift_m <= bound_pct / 100 * length_m
     assert drift_m <= kiss_icp_end_drift_m(frames, idx)

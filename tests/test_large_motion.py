@@ -65,7 +65,7 @@ def every_fifth(fast_drive, tmp_path_factory):
 def test_a_throttled_fast_drive_without_imu_keeps_its_drift_below_one_and_a_half_percent(every_fifth, record_property):
     run, gt = every_fifth
     err, length_m = errors_from_start(run, gt)
-    record_property("end_drift_pct", 100 * err[-1] / length_m)
+    record_property("end_drift_pct", float(100 * err[-1] / length_m))
     assert run.mode == "lidar" and run.diagnostics["reset"].sum() == 0
     assert len(run.trajectory) == 50 and length_m == pytest.approx(72.7, abs=2.0)
     # The first registration starts from "no motion" 1.9 m short: the coarse search finds it.

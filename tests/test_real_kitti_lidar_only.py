@@ -41,7 +41,7 @@ def test_end_point_drift_is_within_two_percent_of_the_distance_travelled(run, ki
     # Measured: 0.135 m over 24.4 m (0.55 %). Both trajectories start at the identity.
     ref = kitti_frames.reference
     drift_m = float(np.linalg.norm(run.trajectory.poses[-1, :3, 3] - ref.poses[-1, :3, 3]))
-    record_property("end_point_drift_pct", 100 * drift_m / ref.length_m)
+    record_property("end_point_drift_pct", float(100 * drift_m / ref.length_m))
     assert ref.length_m == pytest.approx(24.4, abs=0.5)
     assert run.trajectory.length_m == pytest.approx(ref.length_m, rel=0.02)
     assert drift_m <= 0.02 * ref.length_m
@@ -50,8 +50,8 @@ def test_end_point_drift_is_within_two_percent_of_the_distance_travelled(run, ki
 def test_per_frame_relative_pose_error_is_centimetres_and_hundredths_of_a_degree(run, kitti_frames, record_property):
     # Measured: 1.8 cm and 0.065 deg RMSE over 29 frame pairs (2.4 % of the 0.84 m per frame).
     errors = rpe(run.trajectory, kitti_frames.reference, 1, unit="frames")
-    record_property("rpe_frame_trans_rmse_m", errors["trans_rmse_m"])
-    record_property("rpe_frame_rot_rmse_deg", errors["rot_rmse_deg"])
+    record_property("rpe_frame_trans_rmse_m", float(errors["trans_rmse_m"]))
+    record_property("rpe_frame_rot_rmse_deg", float(errors["rot_rmse_deg"]))
     assert errors["n"] == 29
     assert errors["trans_rmse_m"] <= 0.04
     assert errors["rot_rmse_deg"] <= 0.15
