@@ -123,6 +123,7 @@ def _check_ascending(path: Path, numbers: np.ndarray, stamps_ns: np.ndarray) -> 
 
 TUM_LAYOUT = "timestamp tx ty tz qx qy qz qw"
 _TUM_BLOCK_BYTES = 1 << 20  # ~10k lines a block: transient memory stays a few MB whatever the file's length
+_POSE_BLOCK_ROWS = 65536  # poses converted / formatted per block
 
 
 def _text_blocks(path: Path, what: str):
@@ -173,7 +174,7 @@ def _tum_block(path: Path, first_line: int, lines: list[str]):
     finite = np.isfinite(values).all(axis=1)
     stamps_ns = np.zeros(len(texts), np.int64)
     stamps_ns[finite] = seconds_text_to_ns(fields[finite, 0])
-    return (numbers, finite, stamps_ns, values[:, 1:]), None
+    return (numbers, finite, stamps_ns, np.ascontiguousarray(values[:, 1:])), None
 
 
 def read_tum(path, default_frame: str = "odom", default_body: str = "base_link") -> Trajectory:
@@ -217,7 +218,11 @@ def read_tum(path, default_frame: str = "odom", default_body: str = "base_link")
         i = np.flatnonzero(norms < 1e-9)[0]
         raise DatasetError(f"{path}:{numbers[i]}: zero quaternion")
     values[:, 3:] /= norms[:, None]
-    poses = from_xyz_quat_xyzw(values[:, :3], values[:, 3:])
+    poses = np.empty((values.shape[0], 4, 4))
+    for start in range(0, values.shape[0], _POSE_BLOCK_ROWS):  # in blocks: no (N, 3, 3) temporaries
+        block = slice(start, start + _POSE_BLOCK_ROWS)
+        poses[block] = from_xyz_quat_xyzw(values[block, :3], values[block, 3:])
+    del values, norms, numbers, finite  # Trajectory copies the poses: free the rest first
     return Trajectory(stamps_ns, poses, frame, body)
 
 
@@ -229,7 +234,6 @@ def _write_text(path: Path, header: list[str], rows: np.ndarray) -> None:
 
 
 _TUM_ROW = "%s%d.%09d" + " %.9f" * 7  # the text ns_to_seconds_text and np.char.mod("%.9f") give
-_WRITE_BLOCK_ROWS = 65536
 
 
 def write_tum(path, traj: Trajectory) -> None:
@@ -243,8 +247,8 @@ def write_tum(path, traj: Trajectory) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w") as f:
         f.write("\n".join(header) + "\n")
-        for start in range(0, stamps_ns.shape[0], _WRITE_BLOCK_ROWS):
-            block = slice(start, start + _WRITE_BLOCK_ROWS)
+        for start in range(0, stamps_ns.shape[0], _POSE_BLOCK_ROWS):
+            block = slice(start, start + _POSE_BLOCK_ROWS)
             sign = np.where(stamps_ns[block] < 0, "-", "").tolist()
             columns = [sign, (magnitude[block] // 1_000_000_000).tolist(), (magnitude[block] % 1_000_000_000).tolist()]
             columns += np.column_stack([xyz[block], quat_xyzw[block]]).T.tolist()

@@ -51,6 +51,7 @@ def sim_truth_files():
 @pytest.mark.parametrize("block_bytes", [1 << 20, 4096])
 def test_simulated_ground_truth_reads_bit_identically(sim_truth_files, monkeypatch, block_bytes):
     monkeypatch.setattr(tio, "_TUM_BLOCK_BYTES", block_bytes)
+    monkeypatch.setattr(tio, "_POSE_BLOCK_ROWS", 1000)
     assert len(sim_truth_files) == 3
     for path in sim_truth_files:
         stamps_ns, poses = whole_file_tum(path)
@@ -108,7 +109,7 @@ def test_errors_rank_as_a_whole_file_parse_ranks_them(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("seed, n, t0_ns", [(0, 1000, 1_700_000_000_000_000_001), (1, 150, -200_000_000_000), (2, 64, 0)])
 def test_write_tum_gives_the_bytes_of_the_row_by_row_writer(tmp_path, monkeypatch, seed, n, t0_ns):
-    monkeypatch.setattr(tio, "_WRITE_BLOCK_ROWS", 64)
+    monkeypatch.setattr(tio, "_POSE_BLOCK_ROWS", 64)
     traj = random_trajectory(n, seed, t0_ns)
     tio.write_tum(tmp_path / "t.tum", traj)
     assert (tmp_path / "t.tum").read_bytes() == whole_file_tum_text(traj).encode()
