@@ -6,7 +6,10 @@ bag on two processes against a sequential pass through the reference integration
 OpenCV-drawn implementation the compiled one replaced).
 """
 
+import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -199,9 +202,10 @@ def test_a_worker_process_that_dies_is_reported_not_waited_for(sim_bag, monkeypa
 
 
 def test_precompile_runs_every_grid_kernel():
-    from mapping.precompile import precompile
-
-    report = precompile()
+    # In a fresh interpreter: in this one earlier tests may already hold the kernels in memory, and
+    # a kernel that is neither loaded nor compiled again reads "not run".
+    done = subprocess.run([sys.executable, "-m", "mapping.precompile"], capture_output=True, text=True, check=True)
+    report = json.loads(done.stdout.strip().splitlines()[-1])
     assert set(report) == {"window_cells", "fan_pixels", "draw_beams", "mark_hits", "apply_observation",
                            "all_finite", "condense"}
     assert set(report.values()) <= {"loaded", "compiled"}, report
