@@ -123,7 +123,7 @@ def _check_ascending(path: Path, numbers: np.ndarray, stamps_ns: np.ndarray) -> 
 
 TUM_LAYOUT = "timestamp tx ty tz qx qy qz qw"
 _TUM_BLOCK_BYTES = 1 << 20  # ~10k lines a block: transient memory stays a few MB whatever the file's length
-_POSE_BLOCK_ROWS = 65536  # poses converted / formatted per block
+_POSE_BLOCK_ROWS = 16384  # poses converted / formatted per block
 
 
 def _text_blocks(path: Path, what: str):
@@ -239,7 +239,6 @@ _TUM_ROW = "%s%d.%09d" + " %.9f" * 7  # the text ns_to_seconds_text and np.char.
 def write_tum(path, traj: Trajectory) -> None:
     """Write `traj` as TUM with first lines `# frame: <traj.body>`, `# parent: <traj.frame>`;
     stamps exact to the ns. Formatted in blocks of rows, so memory stays bounded."""
-    xyz, quat_xyzw = to_xyz_quat_xyzw(traj.poses)
     stamps_ns = np.asarray(traj.stamps_ns, dtype=np.int64)
     magnitude = np.abs(stamps_ns)
     header = [f"# frame: {traj.body}", f"# parent: {traj.frame}", "# timestamp tx ty tz qx qy qz qw"]
@@ -251,7 +250,8 @@ def write_tum(path, traj: Trajectory) -> None:
             block = slice(start, start + _POSE_BLOCK_ROWS)
             sign = np.where(stamps_ns[block] < 0, "-", "").tolist()
             columns = [sign, (magnitude[block] // 1_000_000_000).tolist(), (magnitude[block] % 1_000_000_000).tolist()]
-            columns += np.column_stack([xyz[block], quat_xyzw[block]]).T.tolist()
+            xyz, quat_xyzw = to_xyz_quat_xyzw(traj.poses[block])
+            columns += np.column_stack([xyz, quat_xyzw]).T.tolist()
             f.write("".join([_TUM_ROW % row + "\n" for row in zip(*columns)]))
 
 
