@@ -9,10 +9,10 @@ Target (issue 18): with AMCL, stop errors within 2x of those with ground-truth l
 collisions. AMCL runs with surface_upsample=2 (the experiments' worlds are map cells seen by a
 planar laser). Run: .venv/bin/python benchmarks/navigation_localisation.py [--seeds N]
 
-Measured (3 seeds, 2 shared cores, 530 s): no collisions, every run completed; AMCL localisation
-RMSE 0.008-0.010 m (max 0.032 m) against 0.028 m for ground truth + noise; AMCL / ground-truth
-stop errors 0.21x-1.49x in 20 of 21 cells (waypoints: lateral 1.38x, longitudinal 1.10x, heading
-0.59x); the miss: corridor at inflation 0.4 m, longitudinal 0.016 m vs 0.006 m (2.68x).
+Measured (3 seeds, 2 cores, 216 s): no collisions, every run completed; AMCL localisation RMSE
+0.007-0.010 m (max 0.031 m) against 0.028 m for ground truth + noise; AMCL / ground-truth stop
+errors 0.34x-1.84x in 20 of 21 cells (waypoints: lateral 0.79x, longitudinal 1.51x, heading 0.83x);
+the miss: corridor at inflation 0.8 m, lateral 0.008 m vs 0.003 m (3.01x).
 """
 
 from __future__ import annotations
