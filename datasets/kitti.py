@@ -20,6 +20,8 @@ Layout (the first that exists wins):
 from __future__ import annotations
 
 import re
+import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -232,3 +234,25 @@ def read_kitti_frames(path, period_ns: int = KITTI_PERIOD_NS) -> KittiFrames:
             lidar_poses = camera_poses
         reference = Trajectory(stamps_ns, lidar_poses, "velodyne_0", "velodyne")
     return KittiFrames(root, clouds, stamps_ns, stamp_source, reference, T_cam_velo, numbers[0])
+
+
+def is_frame_folder(path) -> bool:
+    """A folder holding clouds in one of the layouts above, and not a ROS 2 bag."""
+    root = Path(path)
+    return root.is_dir() and not (root / "metadata.yaml").is_file() and any(
+        next(root.glob(pattern), None) is not None for pattern in ("clouds/*.pcd", "*.pcd", "velodyne/*.bin", "*.bin"))
+
+
+@contextmanager
+def frames_as_bag(path, topic: str = "/points"):
+    """The frame folder `path` as a temporary ROS 2 bag for the odometry (one PointCloud2 a frame, no
+    per-point time): yields (bag folder, the reference Trajectory or None); removed afterwards."""
+    from datasets.bag_writer import BagWriter
+
+    frames = read_kitti_frames(path)
+    with tempfile.TemporaryDirectory(prefix="orchard-frames-") as tmp:
+        bag = Path(tmp) / "bag"
+        with BagWriter(bag, fmt="ros2", lidar_layout="velodyne") as writer:
+            for k in range(len(frames)):
+                writer.write(topic, frames.scan(k))
+        yield bag, frames.reference

@@ -22,7 +22,8 @@ localize_app = make_app("Localise a recording in a 2D map with a particle filter
 @odometry_app.command()
 @guarded("orchard-odometry")
 def odometry(
-    bag: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3 or .mcap."),
+    bag: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3 or .mcap, or a KITTI/PCD frame folder "
+                                         "(its poses, when present, are the ground truth)."),
     output: Optional[Path] = OutputOpt,
     lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="PointCloud2 topic (auto when one)."),
     imu_topic: Optional[str] = typer.Option(None, "--imu-topic", help="Imu topic (auto when one)."),
@@ -45,9 +46,14 @@ def odometry(
     cfg = load_config(OdometryConfig, config)
     if dump_config:
         dump_config_and_exit(cfg)
+    from contextlib import nullcontext
+
+    from datasets.kitti import frames_as_bag, is_frame_folder
+
     out = results_dir("orchard-odometry", output)
-    with progress_bar(f"odometry {bag.name}") as update:
-        result = run_odometry(bag, out, cfg, lidar_topic, imu_topic, odom_topic, ground_truth,
+    source = frames_as_bag(bag) if is_frame_folder(bag) else nullcontext((bag, None))
+    with source as (bag_path, reference), progress_bar(f"odometry {bag.name}") as update:
+        result = run_odometry(bag_path, out, cfg, lidar_topic, imu_topic, odom_topic, ground_truth or reference,
                               T_base_lidar, T_base_imu, start, end, progress=update, calibration=calibration)
     for line in result.warnings:
         typer.echo(f"orchard-odometry: warning: {line}", err=True)

@@ -1,5 +1,11 @@
 """KITTI frame folders: the shared 30 Velodyne frames with their poses, PCD files made here, bad input."""
 
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -288,3 +294,22 @@ def test_a_dropped_stretch_of_frames_is_bridged_by_constant_velocity_over_the_lo
     err_m = np.linalg.norm(run.trajectory.poses[:, :3, 3] - frames.reference.poses[idx, :3, 3], axis=1)
     assert run.diagnostics["reset"].sum() == 0
     assert err_m[5] < 0.15 and err_m.max() < 0.2
+
+
+def test_orchard_odometry_runs_on_a_frame_folder_against_its_own_poses(shared_data, tmp_path):
+    exe = Path(sys.executable).parent / "orchard-odometry"
+    frames = require_file(shared_data / "kitti_frames")
+    done = subprocess.run([str(exe), str(frames), "-o", str(tmp_path / "run"), "--json"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    # 30 frames, 24.4 m: LiDAR-only, scored against the folder's poses (measured ATE 0.016 m, 0.63 %).
+    assert summary["scans"] == 30 and summary["mode"] == "lidar"
+    assert summary["ate_rmse_m"] < 0.05 and summary["kitti_t_err_pct"] < 2.0
+    gap = tmp_path / "gap"
+    gap.mkdir()
+    for k in (0, 1, 2, 4):
+        shutil.copy(frames / "clouds" / f"{k}.pcd", gap / f"{k}.pcd")
+    done = subprocess.run([str(exe), str(gap), "-o", str(tmp_path / "bad")], capture_output=True, text=True)
+    assert done.returncode == 1
+    assert done.stderr.strip() == (f"orchard-odometry: error: {gap}: cloud files are not numbered contiguously: "
+                                   "frame 3 missing between 2.pcd and 4.pcd")
