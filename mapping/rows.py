@@ -195,7 +195,7 @@ def _merge_pieces(along: np.ndarray, weights: np.ndarray, min_gap_m: float) -> t
 
 def _regular_run(positions: np.ndarray, cfg: RowConfig) -> tuple[float, np.ndarray]:
     """Spacing and the longest run (bool (T,)) of sorted tree positions whose gaps are whole
-    multiples of the spacing (up to `max_missing_trees` missing in a row)."""
+    multiples of the spacing (up to `max_missing_trees` missing in a row, blobs between skipped)."""
     gaps = np.diff(positions)
     if len(gaps) == 0:
         return float("nan"), np.zeros(len(positions), bool)
@@ -220,15 +220,30 @@ def _regular_run(positions: np.ndarray, cfg: RowConfig) -> tuple[float, np.ndarr
     multiple, fits = fitting(spacing)
     if fits.sum() >= 2:  # refit the spacing on the regular gaps
         spacing = float((gaps[fits]).sum() / multiple[fits].sum())
-    best, start = (0, 0, 0), 0
-    for i in range(len(gaps) + 1):  # runs of fitting gaps; T is small (trees of one row)
-        if i == len(gaps) or not fits[i]:
-            if i + 1 - start > best[0]:
-                best = (i + 1 - start, start, i)
-            start = i + 1
+    best: list[int] = []
+    for start in range(len(positions)):  # T is small (the trees of one row)
+        walk = _walk(positions, start, spacing, cfg)
+        if len(walk) > len(best):
+            best = walk
     run = np.zeros(len(positions), bool)
-    run[best[1]:best[2] + 1] = True
+    run[best] = True
     return spacing, run
+
+
+def _walk(positions: np.ndarray, start: int, spacing: float, cfg: RowConfig) -> list[int]:
+    """The trees reached from `start` in steps of whole spacings. A blob short of the next
+    position is skipped, not the row's end: a canopy piece, or a centroid its neighbour's
+    foliage pulled aside."""
+    chosen, last = [start], positions[start]
+    for j in range(start + 1, len(positions)):
+        gap = positions[j] - last
+        multiple = round(gap / spacing)
+        if 1 <= multiple <= cfg.max_missing_trees + 1 and abs(gap - multiple * spacing) <= cfg.spacing_tolerance * spacing:
+            chosen.append(j)
+            last = positions[j]
+        elif gap >= (1.0 - cfg.spacing_tolerance) * spacing:
+            break
+    return chosen
 
 
 def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.ndarray, cfg: RowConfig,

@@ -127,7 +127,7 @@ class LiveLocalizer:
         self._last_mid_ns: int | None = None
         self._last_scan_wall: float | None = None  # gaps count from the first scan on
         self._in_gap = False
-        self._last_cloud_wall = 0.0
+        self._last_cloud_wall = float("-inf")  # the first cloud at once, however recently the clock started
         self._points_wall = -np.inf
         self.warm_up()
         self._publishers()

@@ -15,7 +15,7 @@ from datasets.sim.scenarios import merge_settings, scenario_config
 
 DONE_FILE = "summary.json"
 # Part of the cache key: bump whenever the files a run writes change, so stale runs are not reused.
-OUTPUT_VERSION = 2
+OUTPUT_VERSION = 3  # 3: closed-form bag quaternions (last bits differ from scipy's)
 
 
 def cache_root() -> Path:
