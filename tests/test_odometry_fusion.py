@@ -102,7 +102,7 @@ def test_wheel_odometry_improves_lidar_inertial_odometry_along_the_headland(head
 
 
 @pytest.mark.xfail(strict=True, reason="LiDAR-only odometry reads the wheel odometry but never uses it (the "
-                   "constant-velocity guess alone): measured ATE 0.158 m with and without wheels (1.00x)")
+                   "constant-velocity guess alone): measured ATE 0.140 m with and without wheels (1.00x)")
 def test_wheel_odometry_improves_lidar_only_odometry_along_the_headland(headland_run, lidar_only):
     with_wheels = odometry(headland_run, use_imu=False)
     assert with_wheels.topics["odom"] == "/odom" and with_wheels.mode == "lidar"
