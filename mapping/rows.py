@@ -193,6 +193,15 @@ def _merge_pieces(along: np.ndarray, weights: np.ndarray, min_gap_m: float) -> t
     return positions, tree
 
 
+def _whole_spacings(gaps, spacing: float, cfg: RowConfig):
+    """(multiple, fits) of gaps (array or scalar): the whole number of spacings each spans, and
+    whether it is one to `max_missing_trees` + 1 of them to within `spacing_tolerance`."""
+    multiple = np.round(gaps / spacing)
+    fits = (multiple >= 1) & (multiple <= cfg.max_missing_trees + 1) & \
+        (np.abs(gaps - multiple * spacing) <= cfg.spacing_tolerance * spacing)
+    return multiple, fits
+
+
 def _regular_run(positions: np.ndarray, cfg: RowConfig) -> tuple[float, np.ndarray]:
     """Spacing and the longest run (bool (T,)) of sorted tree positions whose gaps are whole
     multiples of the spacing (up to `max_missing_trees` missing in a row, blobs between skipped)."""
@@ -206,18 +215,13 @@ def _regular_run(positions: np.ndarray, cfg: RowConfig) -> tuple[float, np.ndarr
     if candidates.size == 0:
         return float("nan"), np.zeros(len(positions), bool)
 
-    def fitting(spacing):
-        multiple = np.round(gaps / spacing)
-        return multiple, (multiple >= 1) & (multiple <= cfg.max_missing_trees + 1) & \
-            (np.abs(gaps - multiple * spacing) <= cfg.spacing_tolerance * spacing)
-
     def score(spacing):  # fitting gaps, less a quarter per missing tree they imply
-        multiple, fits = fitting(spacing)
+        multiple, fits = _whole_spacings(gaps, spacing, cfg)
         return fits.sum() - 0.25 * (multiple[fits] - 1).sum()
 
     counts = np.array([score(c) for c in candidates])
     spacing = float(candidates[int(np.argmax(counts))])
-    multiple, fits = fitting(spacing)
+    multiple, fits = _whole_spacings(gaps, spacing, cfg)
     if fits.sum() >= 2:  # refit the spacing on the regular gaps
         spacing = float((gaps[fits]).sum() / multiple[fits].sum())
     best: list[int] = []
@@ -237,8 +241,7 @@ def _walk(positions: np.ndarray, start: int, spacing: float, cfg: RowConfig) -> 
     chosen, last = [start], positions[start]
     for j in range(start + 1, len(positions)):
         gap = positions[j] - last
-        multiple = round(gap / spacing)
-        if 1 <= multiple <= cfg.max_missing_trees + 1 and abs(gap - multiple * spacing) <= cfg.spacing_tolerance * spacing:
+        if _whole_spacings(gap, spacing, cfg)[1]:
             chosen.append(j)
             last = positions[j]
         elif gap >= (1.0 - cfg.spacing_tolerance) * spacing:

@@ -126,6 +126,17 @@ def _publish(keys, pts, nrm, reach, points, cell_m):
     return added
 
 
+@njit(cache=True, inline="always")
+def _outside(key, centre, radius_m, cell_m):
+    """Whether the centre of the cell `key` lies beyond `radius_m` of `centre`."""
+    mask21 = (np.int64(1) << 21) - 1
+    ix = ((key >> 42) & mask21) - _OFFSET
+    iy = ((key >> 21) & mask21) - _OFFSET
+    iz = (key & mask21) - _OFFSET
+    return ((ix + 0.5) * cell_m - centre[0]) ** 2 + ((iy + 0.5) * cell_m - centre[1]) ** 2 + (
+        (iz + 0.5) * cell_m - centre[2]) ** 2 > radius_m * radius_m
+
+
 @njit(cache=True, nogil=True)
 def _rehash(keys, vox, pts, nrm, reach, size, centre, radius_m, cell_m):
     """The cells whose centre lies within `radius_m` of `centre`, in a table of `size` slots."""
@@ -135,16 +146,9 @@ def _rehash(keys, vox, pts, nrm, reach, size, centre, radius_m, cell_m):
     new_nrm = np.full((size, 8, 3), np.nan)
     new_reach = np.zeros((size, 8))
     used = 0
-    mask21 = (np.int64(1) << 21) - 1
     for i in range(len(keys)):
         key = keys[i]
-        if key == _EMPTY:
-            continue
-        ix = ((key >> 42) & mask21) - _OFFSET
-        iy = ((key >> 21) & mask21) - _OFFSET
-        iz = (key & mask21) - _OFFSET
-        if ((ix + 0.5) * cell_m - centre[0]) ** 2 + ((iy + 0.5) * cell_m - centre[1]) ** 2 + (
-                (iz + 0.5) * cell_m - centre[2]) ** 2 > radius_m * radius_m:
+        if key == _EMPTY or _outside(key, centre, radius_m, cell_m):
             continue
         k = _slot(new_keys, key)
         new_keys[k] = key
@@ -159,16 +163,8 @@ def _rehash(keys, vox, pts, nrm, reach, size, centre, radius_m, cell_m):
 @njit(cache=True, nogil=True)
 def _any_outside(keys, centre, radius_m, cell_m):
     """Whether a cell's centre lies beyond `radius_m` of `centre` (what `_rehash` would drop)."""
-    mask21 = (np.int64(1) << 21) - 1
     for i in range(len(keys)):
-        key = keys[i]
-        if key == _EMPTY:
-            continue
-        ix = ((key >> 42) & mask21) - _OFFSET
-        iy = ((key >> 21) & mask21) - _OFFSET
-        iz = (key & mask21) - _OFFSET
-        if ((ix + 0.5) * cell_m - centre[0]) ** 2 + ((iy + 0.5) * cell_m - centre[1]) ** 2 + (
-                (iz + 0.5) * cell_m - centre[2]) ** 2 > radius_m * radius_m:
+        if keys[i] != _EMPTY and _outside(keys[i], centre, radius_m, cell_m):
             return True
     return False
 
