@@ -90,7 +90,8 @@ class DwaConfig:
     keep_band_share: float = 0.5  # of the inflated band (inflation radius - inscribed radius) kept when possible
     collision_margin_m: float = 0.02
     footprint_spacing_m: float = 0.08  # outline points checked against the local costmap
-    lookahead_m: float = 2.0
+    lookahead_m: float = 2.0  # the guide node's distance; shorter in a passage inflated on both sides (Dwa.lookahead_m)
+    min_lookahead_m: float = 1.0  # ... but never shorter than this (about the footprint's length)
     target_slide_m: float = 1.0  # how far the guide node may slide across the path to cheaper cells (0: never)
     rotate_in_place_rad: float = 0.9
     xy_tolerance_m: float = 0.03
@@ -108,6 +109,7 @@ class DwaConfig:
         require(self.footprint_spacing_m > 0, "footprint_spacing_m must be positive")
         require(self.keep_clear_m > 0, "keep_clear_m must be positive")
         require(0 <= self.keep_band_share < 1, "keep_band_share must be in [0, 1)")
+        require(0 < self.min_lookahead_m <= self.lookahead_m, "need 0 < min_lookahead_m <= lookahead_m")
         require(self.target_slide_m >= 0, "target_slide_m must be >= 0")
         require(self.xy_tolerance_m > 0 and self.yaw_tolerance_rad > 0, "goal tolerances must be positive")
 

@@ -24,7 +24,12 @@ across the admissible samples (the paper's sigma):
 
 The target is a node of the global path within the lookahead (the paper's guide nodes, slid
 across the path to the cheapest cells, `guide_nodes.py`); a node blocked by a new obstacle hands
-over to the next free one. Large heading errors turn the robot in place; sharp turns (towards the
+over to the next free one. In a passage that the robot cannot pass outside the inflated band (some
+slid node within the lookahead stays in it) the lookahead shortens to lookahead_m times the path's
+smallest clearance within it over the band, at least min_lookahead_m: the robot then follows the
+slid nodes, which lie in the passage's middle, instead of heading for a node 2 m on, which it would
+reach at an angle (the corridor box at inflation 1.0 m: entered at yaw -0.5 rad, 0.279 m from its
+corner, with a fixed 2 m). Large heading errors turn the robot in place; sharp turns (towards the
 target, or onto the path's direction at it) are driven slowly, and so is the robot near obstacles
 (Nav2 regulated pure pursuit's cost-regulated speed); near the goal the speed is capped so that it
 can brake to a stop on the goal, then turn to its yaw.
@@ -39,7 +44,7 @@ import numpy as np
 from navigation.config import DwaConfig, FootprintConfig
 from navigation.costmap import Costmap
 from navigation.footprint import outline_points
-from navigation.guide_nodes import guide_target, pose_cost
+from navigation.guide_nodes import guide_target, pose_cost, slide_across
 from navigation.rollout_lookup import PaddedCostmap
 
 CURVE_BINS = 61  # curvature bins of the obstacle cost, over a heading change of -pi..pi
@@ -99,13 +104,41 @@ class Dwa:
         self._goal_reached_xy = None
         self.leave_rad = None  # the path's direction at the current guide node
 
-    # 1. Where to head: the furthest guide node within the lookahead.
+    # 1. Where to head: the furthest guide node within the lookahead, shorter in a passage.
     def local_target(self, pose, path_xy: np.ndarray, costmap: Costmap) -> np.ndarray:
+        xy = np.asarray(pose[:2], dtype=float)
         target, self.progress_index = guide_target(
-            np.asarray(pose[:2], dtype=float), path_xy, self.progress_index, costmap, self.config.lookahead_m,
+            xy, path_xy, self.progress_index, costmap, self.lookahead_m(xy, path_xy, costmap),
             self.config.keep_clear_m, self.config.target_slide_m)
         self.leave_rad = path_direction_rad(path_xy, target, self.progress_index)
         return target
+
+    def lookahead_m(self, xy: np.ndarray, path_xy: np.ndarray, costmap: Costmap) -> float:
+        """The guide node's distance. lookahead_m, unless the path within it leads through a passage
+        that the robot cannot pass outside the inflated band (the band of the cost-regulated speed):
+        some node, slid across to the cheapest cells as the guide nodes are, stays in the band. Then
+        lookahead_m times the smallest clearance of the path's own nodes within it (distance to an
+        obstacle less the inscribed radius) over the band, at least min_lookahead_m: a node 2 m on
+        lies at the passage's far end and the robot would cut towards it; the slid nodes close ahead
+        lie in its middle. Where the space lets the robot leave the band, the far node is reached
+        through free space and the lookahead stays."""
+        cfg = self.config
+        ahead = path_xy[self.progress_index:]
+        index = np.flatnonzero(np.hypot(*(ahead - xy).T) <= cfg.lookahead_m)
+        if index.size == 0:
+            return cfg.lookahead_m
+        band_m = max(costmap.inflation_radius_m - costmap.inscribed_radius_m, cfg.keep_clear_m)
+        clear_m = costmap.distance_at(ahead[index]) - costmap.inscribed_radius_m
+        inside = clear_m < band_m  # only these can slide (a node beyond the band costs nothing and stays)
+        if not inside.any():
+            return cfg.lookahead_m
+        if cfg.target_slide_m > 0 and ahead.shape[0] > 1:
+            index = index[inside]
+            directions = ahead[np.minimum(index + 1, ahead.shape[0] - 1)] - ahead[np.maximum(index - 1, 0)]
+            slid = slide_across(ahead[index], directions, costmap, cfg.target_slide_m, cfg.keep_clear_m)
+            if float((costmap.distance_at(slid) - costmap.inscribed_radius_m).min()) >= band_m:
+                return cfg.lookahead_m
+        return float(np.clip(float(clear_m.min()) / band_m * cfg.lookahead_m, cfg.min_lookahead_m, cfg.lookahead_m))
 
     # 2. The dynamic window and its rollouts.
     def rollouts(self, pose, velocity, v_cap_mps: float, horizon_s: float | None = None):

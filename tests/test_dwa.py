@@ -107,8 +107,32 @@ def test_a_larger_inflation_radius_makes_a_curve_past_an_obstacle_dearer():
     assert away[1] < straight[1]  # turning away from the box is cheaper
 
 
+def test_the_guide_node_comes_closer_only_in_a_passage_that_the_robot_cannot_pass_outside_the_inflated_band():
+    box = np.zeros((200, 200), np.int8)
+    box[115:135, 120:140] = 100  # a 1 m box, 0.75 m (cell centres) left of the path along y = 5 m
+    passage = box.copy()
+    passage[85, :] = 100  # and a wall 0.75 m right of it: a passage 1.5 m wide, 0.375 m each side of the footprint
+    path = np.column_stack([np.linspace(1.0, 9.0, 161), np.full(161, 5.0)])
+    lookahead = {}
+    for name, data in (("box", box), ("passage", passage)):
+        for radius in (0.6, 1.0):
+            layered = LayeredCostmap(OccupancyGrid(data, 0.05), CostmapConfig(inflation_radius_m=radius), FootprintConfig())
+            for x in (3.0, 5.0):
+                local = layered.local_costmap((x, 5.0))
+                lookahead[name, radius, x] = Dwa().lookahead_m(np.array([x, 5.0]), path, local)
+    full = DwaConfig().lookahead_m
+    assert lookahead["box", 1.0, 5.0] == full  # beside the box alone the robot can leave the band
+    assert lookahead["passage", 1.0, 3.0] == full  # the passage still beyond the lookahead
+    assert lookahead["passage", 0.6, 5.0] == full  # the passage wider than the band of inflation 0.6 m on both sides
+    # In the passage the path keeps 0.375 m of the 0.625 m band of inflation 1.0 m: 0.6 of the lookahead.
+    assert lookahead["passage", 1.0, 5.0] == pytest.approx(0.6 * full, abs=0.01)
+    assert lookahead["passage", 1.0, 5.0] >= DwaConfig().min_lookahead_m
+
+
 def test_bad_dwa_settings_are_rejected_with_a_message():
     with pytest.raises(ValueError, match="keep_clear_m must be positive"):
         DwaConfig(keep_clear_m=0.0)
     with pytest.raises(ValueError, match=r"keep_band_share must be in \[0, 1\)"):
         DwaConfig(keep_band_share=1.0)
+    with pytest.raises(ValueError, match="need 0 < min_lookahead_m <= lookahead_m"):
+        DwaConfig(min_lookahead_m=2.5)

@@ -37,18 +37,27 @@ def test_at_inflation_1_0_m_the_robot_keeps_at_least_the_clearance_of_inflation_
     assert summary["clearance_min_m"] >= corridor(0.6)["clearance_min_m"] - 0.01  # one grid quantum (cells 0.05 m)
 
 
-@pytest.mark.xfail(strict=True, reason="target 0.30 m not reached: 0.279 m in this run (AMCL 0.267 m). The box "
-                                       "is seen 2.5 m ahead; to clear both its corner and the wall by 0.30 m the "
-                                       "robot must be centred within ~5 cm, straight, before its front reaches the "
-                                       "box: a 1.2 m sidestep in ~1.3 m of travel. DWA's constant arcs creep in "
-                                       "diagonally (yaw -0.65 rad) and straighten inside the gap")
 def test_at_inflation_1_0_m_the_robot_passes_the_unmapped_box_at_least_0_30_m_away():
+    # Measured 0.310 m; 0.279 m with a fixed 2 m lookahead (the robot entered the gap at yaw -0.5 rad).
     assert corridor(1.0)["clearance_min_m"] >= 0.30
 
 
+def test_at_inflation_1_0_m_the_other_seeds_of_the_benchmark_pass_the_box_at_least_0_30_m_away():
+    # Measured 0.310 m for both (seed 1 0.279 m, seed 2 0.267 m with a fixed 2 m lookahead).
+    assert min(corridor_box_trial(1.0, seed=seed, config=GROUND_TRUTH)["clearance_min_m"] for seed in (1, 2)) >= 0.30
+
+
+@pytest.mark.xfail(strict=True, reason="target 0.30 m not reached with AMCL: seed 0 0.275 m, beside the gap's "
+                                       "wall (seeds 1, 2: 0.310, 0.291 m; 0.267 m with the fixed 2 m lookahead). "
+                                       "With ground truth seeds 0-2 keep 0.310 m: the gap allows 0.375 m centred, and "
+                                       "the estimate's few centimetres of error take what is left")
+def test_at_inflation_1_0_m_the_robot_localised_by_amcl_passes_the_unmapped_box_at_least_0_30_m_away():
+    assert corridor_box_trial(1.0, config=NavigationConfig())["clearance_min_m"] >= 0.30
+
+
 def test_a_larger_inflation_radius_keeps_the_robot_at_least_as_far_from_the_box():
-    # Measured 0.258 m at 0.3 m (the inflation radius below the inscribed radius: keep_clear_m rules),
-    # 0.275 m at 0.8 m, 0.279 m at 1.0 m; one grid quantum (0.05 m cells) of slack.
+    # Measured 0.244 m at 0.3 m (the inflation radius below the inscribed radius: keep_clear_m rules),
+    # 0.225 m at 0.4 m, 0.267 m at 0.6 m, 0.275 m at 0.8 m, 0.310 m at 1.0 m; one grid quantum (0.05 m cells) of slack.
     low = corridor_box_trial(0.3, config=GROUND_TRUTH)
     assert low["status"] == "completed" and not low["collided"] and low["clearance_min_m"] >= 0.20
     assert corridor(1.0)["clearance_min_m"] >= low["clearance_min_m"] - 0.01
@@ -65,7 +74,7 @@ def test_in_an_orchard_lane_the_robot_passes_an_unmapped_crate_at_least_0_30_m_a
 def test_a_temporary_obstacle_on_the_path_is_passed_at_least_0_25_m_away():
     summary = temporary_obstacle_trial(config=GROUND_TRUTH)
     assert summary["status"] == "completed" and not summary["collided"] and summary["replans"] >= 2
-    assert summary["clearance_min_m"] >= 0.25  # measured 0.291 m (AMCL 0.267 m)
+    assert summary["clearance_min_m"] >= 0.25  # measured 0.291 m (AMCL seeds 0-2: 0.291, 0.310, 0.291 m)
 
 
 def test_when_the_gaps_are_too_narrow_the_robot_stops_and_reports_no_path():
