@@ -28,6 +28,9 @@ class CalibrationConfig:
     accel_window_s: float = 1.0             # half-width of the position second differences (lever arm):
     # the signal grows with it, LiDAR position jitter shrinks with it (145 s figure-eights: 0.5 s -> 9 cm, 1.0 s -> 1 cm)
     substeps_per_imu_sample: float = 1.0    # gyro integration: sub-steps per IMU period (linear interpolation)
+    increment_s: float = 0.5                # hand-eye increments span this long (rotation.HandEye): long against
+    # the odometry's errors in turn starts (145 s, 5 seeds: offset +5.8..+23 ms from 0.1 s increments, mean +1.3 ms
+    # from 0.5 s), short against large rotations, whose gyro errors add up (EuRoC V1_02: 0.15 deg at 0.5 s, 0.24 at 1 s)
     robust_scale: float = 3.0               # residuals beyond this many sigma are down-weighted (soft L1)
     rotation_unobservable_deg: float = 0.5  # 1-sigma above this: "unobservable"
     translation_unobservable_m: float = 0.03
@@ -40,6 +43,7 @@ class CalibrationConfig:
     def __post_init__(self):
         require(self.max_time_offset_s > 0, "max_time_offset_s must be positive")
         require(self.accel_window_s > 0, "accel_window_s must be positive")
+        require(self.increment_s >= 0, "increment_s must be >= 0 (0: from each pose to the next)")
         require(self.substeps_per_imu_sample >= 1, "substeps_per_imu_sample must be >= 1")
         require(self.robust_scale > 0, "robust_scale must be positive")
         for name in ("rotation_unobservable_deg", "translation_unobservable_m", "time_offset_unobservable_s",

@@ -69,7 +69,7 @@ def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: Cal
     d0, corr, _, _ = coarse_time_offset(poses, imu, config.max_time_offset_s)
 
     # 3. Hand-eye rotation, gyro bias, time offset
-    he = HandEye(poses, imu, config.substeps_per_imu_sample, config.max_time_offset_s)
+    he = HandEye(poses, imu, config.substeps_per_imu_sample, config.max_time_offset_s, config.increment_s)
     R_prior = T_prior[:3, :3]
     rot = he.fit(he.initial_rotation(R_prior, d0), d0, config.robust_scale)
     imu_dR = he.imu_increments(rot.gyro_bias_radps, rot.time_offset_s)

@@ -1,8 +1,8 @@
 """Rotation, gyro bias and time offset by hand-eye on rotation increments.
 
-Between two poses k, k+1 of the other sensor its rotation increment dR_L equals the IMU's, seen
-through the extrinsic: dR_L = R_LI dR_I(b_g, d) R_LI^T, where dR_I integrates the gyro minus its
-bias b_g over the interval shifted by the time offset d (`gyro.py`). The start is a Wahba
+Between two poses k, k+m of the other sensor (span_s apart) its rotation increment dR_L equals the
+IMU's, seen through the extrinsic: dR_L = R_LI dR_I(b_g, d) R_LI^T, where dR_I integrates the gyro
+minus its bias b_g over the interval shifted by the time offset d (`gyro.py`). The start is a Wahba
 (SVD) solution on the increments' rotation vectors with the prior mixed in at a small weight,
 so that directions the motion leaves free stay at the prior; then robust (soft-L1) least
 squares on all seven unknowns. The rotation is perturbed on the right, R_LI Exp(phi), phi in
@@ -50,12 +50,20 @@ def _residuals(poses_dR: np.ndarray, imu_dR: np.ndarray, R: np.ndarray) -> np.nd
 class HandEye:
     """The increments of one recording, ready for repeated evaluation."""
 
-    def __init__(self, poses: PoseStream, imu: ImuStream, substeps_per_sample: float, max_offset_s: float):
-        t0, t1 = poses.t_s[:-1], poses.t_s[1:]
+    def __init__(self, poses: PoseStream, imu: ImuStream, substeps_per_sample: float, max_offset_s: float,
+                 span_s: float = 0.0):
+        """Increments from each pose to the one span_s later (at least the next). The offset shows
+        as the change of the rate across an increment, which grows with its length while the poses'
+        own errors do not: LiDAR odometry trails every change of the turn rate by a few mrad and
+        catches up once it is steady, as large as the offset's signal over 0.1 s but small over
+        0.5 s."""
+        steps = max(1, int(round(span_s / np.median(np.diff(poses.t_s))))) if len(poses.t_s) > 1 else 1
+        steps = min(steps, max(len(poses.t_s) - 1, 1))
+        t0, t1 = poses.t_s[:-steps], poses.t_s[steps:]
         inside = (t0 - max_offset_s >= imu.t_s[0]) & (t1 + max_offset_s <= imu.t_s[-1])
-        self.t0, self.t1 = t0[inside], t1[inside]
+        self.t0, self.t1, self.steps = t0[inside], t1[inside], steps
         R = poses.R_world_sensor
-        self.poses_dR = np.einsum("kji,kjl->kil", R[:-1], R[1:])[inside]
+        self.poses_dR = np.einsum("kji,kjl->kil", R[:-steps], R[steps:])[inside]
         self.imu = imu
         self.substeps = substeps_for(imu, self.t0, self.t1, substeps_per_sample)
         self._last = (None, None)
@@ -83,7 +91,7 @@ class HandEye:
         sigma = _robust_sigma(self.residuals(R, bias, offset))   # the noise the solution shows
         R, bias, offset, jac = self._refine(R, bias, offset, sigma, robust_scale, iterations=4)
         res = self.residuals(R, bias, offset)
-        jac = jac / np.sqrt(correlation_length(res, 10))
+        jac = jac / np.sqrt(correlation_length(res, 10 * self.steps))  # overlapping increments
         inliers = float(np.mean(np.linalg.norm(res, axis=1) < robust_scale * sigma * np.sqrt(3)))
         return RotationFit(R, bias, offset, jac, sigma, res, inliers)
 

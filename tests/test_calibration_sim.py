@@ -93,6 +93,31 @@ def test_the_gyro_noise_alone_leaves_the_offset_within_three_sigmas():
     assert abs(fit.time_offset_s + OFFSET_S) <= 3 * sigma_s
 
 
+def _trailing_poses(folder, c_s2: float) -> Trajectory:
+    """True 10 Hz poses turned by -c_s2 * (angular acceleration): poses that lag behind every
+    change of the rate and catch up once it is steady, as the LiDAR-only odometry's do."""
+    gt = read_tum(folder / "ground_truth_lidar_link.tum")
+    t, R = gt.stamps_ns * 1e-9, gt.poses[:, :3, :3]
+    rate = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec() / np.diff(t)[:, None]
+    alpha = np.gradient(np.vstack([rate, rate[-1:]]), t, axis=0)
+    keep = np.arange(0, len(gt), 20)
+    poses = gt.poses[keep].copy()
+    poses[:, :3, :3] = poses[:, :3, :3] @ Rotation.from_rotvec(-c_s2 * alpha[keep]).as_matrix()
+    return Trajectory(gt.stamps_ns[keep], poses, "map", "lidar_link")
+
+
+def test_poses_that_trail_the_rate_changes_do_not_move_the_offset():
+    # Increments of 0.1 s see the offset only as the small rate change across them, the same size
+    # as this error: it moved the offset by 4.8 ms. Over 0.5 s the rate change is large and the
+    # error, which vanishes once the rate is steady, counts for 0.8 ms.
+    from datasets.sim import cached_run
+
+    folder = cached_run("calibration", 30.0, 0, imu={"time_offset_s": OFFSET_S})
+    true = calibrate(folder / "bag", trajectory=_lidar_poses(folder)).estimate.time_offset_s
+    trailing = calibrate(folder / "bag", trajectory=_trailing_poses(folder, 0.01)).estimate.time_offset_s
+    assert abs(trailing - true) < 1e-3
+
+
 def test_spinning_on_a_slope_leaves_the_vertical_lever_arm_unobservable_and_at_the_prior(noisy):
     folder, result, _ = noisy
     T_true, _ = _truth(folder)
