@@ -83,7 +83,7 @@ def baseline_pass(bag, trajectory, T_base_lidar):
     from mapping.config import MappingConfig
     from mapping.grid import LogOddsGrid
     from mapping.projection import project_scan
-    from slam.map_pipeline import _poses_at_times
+    from slam.deskew import poses_at_ns
 
     cfg = MappingConfig()
     grid = LogOddsGrid(cfg.grid, trajectory.frame)
@@ -93,7 +93,7 @@ def baseline_pass(bag, trajectory, T_base_lidar):
             t = scan.point_stamps_ns
             lo, hi = int(t.min()), int(t.max())
             knots = np.linspace(lo, hi, 16).astype(np.int64)
-            T_world_base = _poses_at_times(trajectory.stamps_ns, trajectory.poses, np.append(knots, scan.stamp_ns))
+            T_world_base = poses_at_ns(trajectory.stamps_ns, trajectory.poses, np.append(knots, scan.stamp_ns))
             T_world_lidar = T_world_base @ T_base_lidar
             which = np.minimum(np.round((t - lo) / max(hi - lo, 1) * 15).astype(np.int64), 15)
             points = np.einsum("nij,nj->ni", T_world_lidar[which, :3, :3], scan.points) + T_world_lidar[which, :3, 3]

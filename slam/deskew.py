@@ -28,6 +28,14 @@ def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarra
     return out
 
 
+def poses_at_ns(stamps_ns: np.ndarray, poses: np.ndarray, times_ns: np.ndarray) -> np.ndarray:
+    """`interpolate_poses` on nanosecond stamps (K,) -> poses (M, 4, 4) at `times_ns` (M,), seconds
+    counted from the first stamp so that epoch-sized stamps keep their precision."""
+    origin = int(stamps_ns[0])
+    return interpolate_poses((np.asarray(stamps_ns, np.int64) - origin) * 1e-9, poses,
+                             (np.asarray(times_ns, np.int64) - origin) * 1e-9)
+
+
 def deskew(points: np.ndarray, stamps_ns: np.ndarray, knots_ns: np.ndarray, T_world_body_knots: np.ndarray,
            T_world_body_ref: np.ndarray, T_body_sensor: np.ndarray) -> np.ndarray:
     """points : (N, 3) sensor frame, each at its stamp (N,) ns -> (N, 3) in the body frame at the reference pose.
@@ -46,16 +54,17 @@ def deskew(points: np.ndarray, stamps_ns: np.ndarray, knots_ns: np.ndarray, T_wo
     bucket_s = np.linspace(lo, hi, BUCKETS)
     T = T_ref_world @ interpolate_poses(knots_s, T_world_body_knots, bucket_s) @ T_body_sensor
     idx = np.rint((times_s - lo) / (hi - lo) * (BUCKETS - 1)).astype(np.int64)
-    return _move_by_bucket(np.ascontiguousarray(points, dtype=np.float64), idx, np.ascontiguousarray(T))
+    return transform_each(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(T), idx)
 
 
 @njit(cache=True, nogil=True)
-def _move_by_bucket(points, idx, T):
-    """points[n] moved by T[idx[n]]: one compiled pass instead of gathering a matrix per point."""
+def transform_each(points, T, which):
+    """points (N, 3), T (K, 4, 4), which (N,) -> (N, 3): point n moved by T[which[n]]. One compiled
+    pass instead of gathering a matrix per point."""
     out = np.empty_like(points)
-    for n in range(len(points)):
-        M = T[idx[n]]
+    for n in range(points.shape[0]):
+        k = which[n]
         x, y, z = points[n, 0], points[n, 1], points[n, 2]
-        for a in range(3):
-            out[n, a] = M[a, 0] * x + M[a, 1] * y + M[a, 2] * z + M[a, 3]
+        for i in range(3):
+            out[n, i] = T[k, i, 0] * x + T[k, i, 1] * y + T[k, i, 2] * z + T[k, i, 3]
     return out

@@ -19,24 +19,11 @@ import time
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from slam.errors import SlamError
 
 CHUNK_S = 2.0       # bag seconds per unit of work
 _POLL_S = 0.5       # how often the main process checks that its worker is alive
-
-
-@njit(cache=True, nogil=True)
-def transform_each(points, T, which):
-    """points (N, 3), T (K, 4, 4), which (N,) -> (N, 3): point n moved by T[which[n]]."""
-    out = np.empty_like(points)
-    for n in range(points.shape[0]):
-        k = which[n]
-        x, y, z = points[n, 0], points[n, 1], points[n, 2]
-        for i in range(3):
-            out[n, i] = T[k, i, 0] * x + T[k, i, 1] * y + T[k, i, 2] * z + T[k, i, 3]
-    return out
 
 
 class ScanResult(NamedTuple):

@@ -282,11 +282,11 @@ def corrected_trajectory(trajectory: Trajectory, kf_stamps_ns: np.ndarray, kf_od
                          kf_optimised: np.ndarray, frame: str) -> Trajectory:
     """The scan-rate `trajectory` moved by the keyframes' corrections T_opt T_odom^-1 (K, 4, 4),
     interpolated between keyframes (held beyond the first and last)."""
-    from slam.map_pipeline import _poses_at_times
+    from slam.deskew import poses_at_ns
 
     corrections = np.einsum("kab,kbc->kac", kf_optimised, invert(kf_odometry))
     if len(kf_stamps_ns) == 1:
         C = np.repeat(corrections, len(trajectory), axis=0)
     else:
-        C = _poses_at_times(np.asarray(kf_stamps_ns, np.int64), corrections, trajectory.stamps_ns)
+        C = poses_at_ns(np.asarray(kf_stamps_ns, np.int64), corrections, trajectory.stamps_ns)
     return Trajectory(trajectory.stamps_ns, np.einsum("nab,nbc->nac", C, trajectory.poses), frame, trajectory.body)

@@ -25,6 +25,7 @@ from datasets.transforms import invert
 from mapping.builder import MapBuilder
 from mapping.config import MappingConfig
 from slam.config import OdometryConfig
+from slam.deskew import poses_at_ns, transform_each
 from slam.errors import SlamError
 from slam.loop_closure import LoopClosureConfig
 from slam.slam2d_config import Slam2dConfig
@@ -80,26 +81,7 @@ def poses_at(trajectory: Trajectory, stamps_ns: np.ndarray, max_gap_ns: int) -> 
     j = np.clip(np.searchsorted(t, stamps_ns), 0, len(t) - 1)
     nearest = np.minimum(np.abs(t[j] - stamps_ns), np.abs(t[np.maximum(j - 1, 0)] - stamps_ns))
     valid = (stamps_ns >= t[0]) & (stamps_ns <= t[-1]) & (nearest <= max_gap_ns)
-    return valid, _poses_at_times(t, trajectory.poses, stamps_ns)
-
-
-def _poses_at_times(stamps_ns: np.ndarray, poses: np.ndarray, times_ns: np.ndarray) -> np.ndarray:
-    """(K, 4, 4) poses at `times_ns` (K,): translation linear, rotation along the geodesic between
-    the two poses around each time (clamped to the ends)."""
-    from scipy.spatial.transform import Rotation
-
-    times = np.clip(times_ns, stamps_ns[0], stamps_ns[-1])
-    b = np.clip(np.searchsorted(stamps_ns, times, side="right"), 1, max(len(stamps_ns) - 1, 1))
-    a = b - 1 if len(stamps_ns) > 1 else np.zeros_like(b)
-    b = np.minimum(b, len(stamps_ns) - 1)
-    span = (stamps_ns[b] - stamps_ns[a]).astype(np.float64)
-    f = np.divide((times - stamps_ns[a]).astype(np.float64), span, out=np.zeros(len(times)), where=span > 0)
-    Ra, Rb = poses[a, :3, :3], poses[b, :3, :3]
-    step = Rotation.from_matrix(np.swapaxes(Ra, 1, 2) @ Rb).as_rotvec() * f[:, None]
-    out = np.tile(np.eye(4), (len(times), 1, 1))
-    out[:, :3, :3] = Ra @ Rotation.from_rotvec(step).as_matrix()
-    out[:, :3, 3] = poses[a, :3, 3] + (poses[b, :3, 3] - poses[a, :3, 3]) * f[:, None]
-    return out
+    return valid, poses_at_ns(t, trajectory.poses, stamps_ns)
 
 
 def deskewed_points(scan: LidarScan, trajectory: Trajectory, T_base_lidar: np.ndarray, buckets: int = 16):
@@ -109,12 +91,10 @@ def deskewed_points(scan: LidarScan, trajectory: Trajectory, T_base_lidar: np.nd
     stamps = scan.point_stamps_ns
     lo, hi = int(stamps.min()), int(stamps.max())
     knots = np.linspace(lo, hi, buckets).astype(np.int64) if hi > lo else np.array([lo], np.int64)
-    T_world_base = _poses_at_times(trajectory.stamps_ns, trajectory.poses, np.append(knots, scan.stamp_ns))
+    T_world_base = poses_at_ns(trajectory.stamps_ns, trajectory.poses, np.append(knots, scan.stamp_ns))
     T_world_lidar = T_world_base @ T_base_lidar
     which = np.zeros(len(scan), np.int64) if hi == lo else np.minimum(
         np.round((stamps - lo) / (hi - lo) * (buckets - 1)).astype(np.int64), buckets - 1)
-    from slam.lidar_grid import transform_each
-
     points = transform_each(np.ascontiguousarray(scan.points, dtype=np.float64), T_world_lidar, which)
     return points, T_world_lidar[-1], T_world_base[-1]
 

@@ -136,7 +136,7 @@ def test_the_two_process_grid_pass_builds_the_cells_of_the_reference_implementat
     assert done.workers == 2 and done.main_cpu_s > 0 and done.worker_cpu_s > 0
 
     # the reference: one process, einsum deskew, project_scan, the OpenCV-drawn integration
-    from slam.map_pipeline import _poses_at_times
+    from slam.deskew import poses_at_ns
 
     reference = LogOddsGrid(cfg.grid, trajectory.frame)
     stamps = []
@@ -145,7 +145,7 @@ def test_the_two_process_grid_pass_builds_the_cells_of_the_reference_implementat
             t = scan.point_stamps_ns
             lo, hi = int(t.min()), int(t.max())
             knots = np.linspace(lo, hi, 16).astype(np.int64)
-            T_world_base = _poses_at_times(trajectory.stamps_ns, trajectory.poses, np.append(knots, scan.stamp_ns))
+            T_world_base = poses_at_ns(trajectory.stamps_ns, trajectory.poses, np.append(knots, scan.stamp_ns))
             T_world_lidar = T_world_base @ T_base_lidar
             which = np.minimum(np.round((t - lo) / (hi - lo) * 15).astype(np.int64), 15)
             points = np.einsum("nij,nj->ni", T_world_lidar[which, :3, :3], scan.points) + T_world_lidar[which, :3, 3]
