@@ -196,7 +196,10 @@ class LioOdometry:
         if problem:
             self.events.append(f"{t_ns * 1e-9:.3f}: reset ({problem})")
             v = (reg.T_world_body[:3, 3] - nav.T_world_imu[:3, 3]) / max((t_ns - t_prev) * 1e-9, 1e-6)
-            est = NavEstimate(reg.T_world_body, v, nav.gyro_bias_radps * 0, nav.accel_bias_mps2 * 0)
+            # Every restart (this one, an IMU gap, an implausible IMU prediction) keeps the biases of the
+            # last accepted state: they passed the plausibility check, and a real gyro's bias (EuRoC:
+            # 0.076 rad/s) zeroed would turn the next seconds of preintegration into a drift.
+            est = NavEstimate(reg.T_world_body, v, nav.gyro_bias_radps, nav.accel_bias_mps2)
             self._start_backend(t_ns, est, self.config.backend.moving_velocity_sigma_mps)
             diag["reset"] = 1
         self._nav = est

@@ -166,6 +166,34 @@ def test_an_indeterminant_system_is_recovered_with_a_logged_reset():
     assert np.sqrt(np.mean(err**2)) < 0.08
 
 
+def test_a_reset_restarts_the_smoother_from_the_last_accepted_biases():
+    seen = {}
+
+    def fail_once(odo):
+        add_scan, start = odo.backend.add_scan, odo.backend.start
+        calls = {"n": 0}
+
+        def failing_add_scan(*args, **kwargs):
+            calls["n"] += 1
+            if calls["n"] == 15:
+                seen["accepted"] = (odo._nav.gyro_bias_radps.copy(), odo._nav.accel_bias_mps2.copy())
+                raise RuntimeError("Indeterminant linear system detected while working near variable 1234")
+            return add_scan(*args, **kwargs)
+
+        def recording_start(t_s, nav, velocity_sigma):
+            if "accepted" in seen and "restart" not in seen:
+                seen["restart"] = nav
+            return start(t_s, nav, velocity_sigma)
+
+        odo.backend.add_scan, odo.backend.start = failing_add_scan, recording_start
+
+    run(0.0, 4.0, seed=3, fault=fail_once)
+    gyro, accel = seen["accepted"]
+    assert np.abs(gyro).max() > 0 and np.abs(accel).max() > 0  # estimated, not the zero start
+    np.testing.assert_array_equal(seen["restart"].gyro_bias_radps, gyro)
+    np.testing.assert_array_equal(seen["restart"].accel_bias_mps2, accel)
+
+
 def make_singular_once(odo, at_call=15):
     """On the `at_call`-th scan, GTSAM's own solver meets a pose whose translation nothing constrains
     (a rotation-only prior): a genuine indeterminate linear system, raised from inside add_scan."""
