@@ -29,6 +29,7 @@ class ScanConfig:
             require(getattr(self, name) > 0, f"{name} must be positive")
         require(self.max_points_per_voxel >= 1, "max_points_per_voxel must be >= 1")
         require(self.min_points >= 3, "min_points must be >= 3")
+        require(self.redeskew_m >= 0, "redeskew_m must be >= 0")
 
 
 @dataclass
@@ -75,6 +76,11 @@ class IcpConfig:
         require(self.method in ("kiss_point_to_plane", "point_to_plane", "kiss"),
                 f"method must be kiss_point_to_plane, point_to_plane or kiss, got '{self.method}'")
         require(self.max_iterations >= 1, "max_iterations must be >= 1")
+        require(self.refine_iterations >= 0, "refine_iterations must be >= 0")
+        require(self.threads >= 1, "threads must be >= 1")
+        require(self.min_motion_m >= 0, "min_motion_m must be >= 0")
+        for name in ("refine_convergence", "convergence", "initial_threshold_m"):
+            require(getattr(self, name) > 0, f"{name} must be positive")
         require(self.point_sigma_m > 0, "point_sigma_m must be positive")
         require(self.correlation_points >= 1, "correlation_points must be >= 1")
         require(self.hessian_points >= 50, "hessian_points must be >= 50")
@@ -126,7 +132,8 @@ class ImuConfig:
     def __post_init__(self):
         for name in ("gravity_mps2", "gyro_noise", "accel_noise", "gyro_bias_walk", "accel_bias_walk",
                      "integration_sigma", "init_window_s", "max_speed_mps", "max_gap_s", "max_gyro_bias_radps",
-                     "max_accel_bias_mps2", "max_prediction_gap_m"):
+                     "max_accel_bias_mps2", "max_prediction_gap_m", "static_gyro_std_radps", "static_accel_std_mps2",
+                     "static_speed_mps"):
             require(getattr(self, name) > 0, f"{name} must be positive")
         require(self.max_accel_change_mps2 >= 0, "max_accel_change_mps2 must be >= 0")
         require(self.level_samples >= 1, "level_samples must be >= 1")
@@ -150,7 +157,9 @@ class BackendConfig:
 
     def __post_init__(self):
         require(self.lag_s > 0, "lag_s must be positive")
-        for name in ("static_velocity_sigma_mps", "moving_velocity_sigma_mps", "moving_start_velocity_sigma_mps"):
+        for name in ("static_velocity_sigma_mps", "moving_velocity_sigma_mps", "moving_start_velocity_sigma_mps",
+                     "prior_rotation_sigma_rad", "prior_position_sigma_m", "prior_gyro_bias_sigma_radps",
+                     "prior_accel_bias_sigma_mps2", "odom_translation_sigma_m", "odom_rotation_sigma_rad"):
             require(getattr(self, name) > 0, f"{name} must be positive")
 
 

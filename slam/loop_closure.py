@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from datasets.config import require
 from datasets.records import Trajectory
 from datasets.transforms import invert, make_T
 from slam.errors import SlamError
@@ -39,6 +40,12 @@ class VerificationConfig:
     max_rmse_m: float = 0.15
     normal_radius_m: float = 1.0
 
+    def __post_init__(self):
+        for name in ("voxel_m", "inlier_m", "max_rmse_m", "normal_radius_m"):
+            require(getattr(self, name) > 0, f"verification {name} must be positive")
+        require(self.iterations >= 1, "verification iterations must be >= 1")
+        require(0 < self.min_overlap <= 1, "verification min_overlap must lie in (0, 1]")
+
 
 @dataclass
 class GraphConfig:
@@ -52,6 +59,13 @@ class GraphConfig:
     inlier_probability: float = 0.99
     session_agreement_m: float = 3.0       # cross-session closures agreeing on the frames' offset
     session_agreement_rad: float = 0.15
+
+    def __post_init__(self):
+        for name in ("translation_drift", "rotation_drift_rad_per_m", "rotation_drift_per_rad", "min_translation_sigma_m",
+                     "min_rotation_sigma_rad", "closure_translation_sigma_m", "closure_rotation_sigma_rad",
+                     "session_agreement_m", "session_agreement_rad"):
+            require(getattr(self, name) > 0, f"graph {name} must be positive")
+        require(0 < self.inlier_probability < 1, "graph inlier_probability must lie in (0, 1)")
 
 
 @dataclass
@@ -67,8 +81,7 @@ class LoopClosureConfig:
     graph: GraphConfig = field(default_factory=GraphConfig)
 
     def __post_init__(self):
-        if self.min_run_length_m < 0:
-            raise ValueError("min_run_length_m must be >= 0")
+        require(self.min_run_length_m >= 0, "min_run_length_m must be >= 0")
 
 
 @dataclass
