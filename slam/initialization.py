@@ -42,7 +42,10 @@ def initialise(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig,
 
     Static (gyro and specific force steady): gyro bias = mean rate, gravity = mean specific force,
     accelerometer bias = its excess over g along gravity. Moving: gravity from the mean specific
-    force, biases zero (their priors stay loose); the velocity comes from the first registrations.
+    force, biases zero under the usual bias priors; the velocity comes from the first
+    registrations. The registered acceleration is not subtracted: from the positions of a 0.5 s
+    window (6 scans) it is known to 0.33 m/s^2 per centimetre of registration jitter, more than a
+    ground robot accelerates while it starts, so it would tilt gravity more than it corrects.
     A steady IMU alone cannot tell rest from constant velocity: `registered_speed_mps` (from the
     first scan registrations, when there are any) must also be below `static_speed_mps`.
     """
