@@ -57,9 +57,9 @@ class HandEye:
         own errors do not: LiDAR odometry trails every change of the turn rate by a few mrad and
         catches up once it is steady, as large as the offset's signal over 0.1 s but small over
         0.5 s."""
-        steps = max(1, int(round(span_s / np.median(np.diff(poses.t_s))))) if len(poses.t_s) > 1 else 1
-        steps = min(steps, max(len(poses.t_s) - 1, 1))
-        t0, t1 = poses.t_s[:-steps], poses.t_s[steps:]
+        t = poses.t_s
+        steps = 1 if len(t) < 2 else int(np.clip(round(span_s / np.median(np.diff(t))), 1, len(t) - 1))
+        t0, t1 = t[:-steps], t[steps:]
         inside = (t0 - max_offset_s >= imu.t_s[0]) & (t1 + max_offset_s <= imu.t_s[-1])
         self.t0, self.t1, self.steps = t0[inside], t1[inside], steps
         R = poses.R_world_sensor

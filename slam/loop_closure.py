@@ -21,6 +21,7 @@ import numpy as np
 from datasets.config import require
 from datasets.records import Trajectory
 from datasets.transforms import invert, make_T
+from slam.deskew import poses_at_ns
 from slam.errors import SlamError
 from slam.keyframes import KeyframeConfig, Keyframes
 from slam.place_recognition import PlaceRecognitionConfig
@@ -295,8 +296,6 @@ def corrected_trajectory(trajectory: Trajectory, kf_stamps_ns: np.ndarray, kf_od
                          kf_optimised: np.ndarray, frame: str) -> Trajectory:
     """The scan-rate `trajectory` moved by the keyframes' corrections T_opt T_odom^-1 (K, 4, 4),
     interpolated between keyframes (held beyond the first and last)."""
-    from slam.deskew import poses_at_ns
-
     corrections = np.einsum("kab,kbc->kac", kf_optimised, invert(kf_odometry))
     if len(kf_stamps_ns) == 1:
         C = np.repeat(corrections, len(trajectory), axis=0)
