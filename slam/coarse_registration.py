@@ -39,12 +39,16 @@ def _pack(cells: np.ndarray) -> np.ndarray:
     return ((cells[..., 0] + _OFFSET) << 42) | ((cells[..., 1] + _OFFSET) << 21) | (cells[..., 2] + _OFFSET)
 
 
-def shift_hits(map_world: np.ndarray, scan_world: np.ndarray, voxel_m: float, search_m: float,
+def voxel_keys(points: np.ndarray, voxel_m: float) -> np.ndarray:
+    """Sorted keys (K,) of the voxels of `voxel_m` that the points (N, 3) occupy."""
+    return np.unique(_pack(np.floor(points / voxel_m).astype(np.int64)))
+
+
+def shift_hits(map_keys: np.ndarray, scan_world: np.ndarray, voxel_m: float, search_m: float,
                probes: int = 500) -> tuple[np.ndarray, np.ndarray]:
     """World shifts (S, 3) of the scan and their hits (S,): how many of the shifted scan's voxels
-    (a sample of `probes`) are map voxels, for horizontal shifts within `search_m` on the voxel grid
-    and one voxel up or down. map_world (M, 3), scan_world (N, 3)."""
-    map_keys = np.unique(_pack(np.floor(map_world / voxel_m).astype(np.int64)))
+    (a sample of `probes`) are map voxels (`voxel_keys` of the map), for horizontal shifts within
+    `search_m` on the voxel grid and one voxel up or down. scan_world (N, 3)."""
     cells = np.floor(scan_world[voxel_subsample(scan_world, voxel_m)] / voxel_m).astype(np.int64)
     if len(cells) > probes:  # a sample of the voxels discriminates as well as all of them
         cells = cells[np.random.default_rng(0).choice(len(cells), probes, replace=False)]
@@ -70,9 +74,10 @@ def start_candidates(map_structure: np.ndarray, scan_structure: np.ndarray, T_gu
     """The `count` best starts (4, 4) by voxel hits over the shifts of `shift_hits` and the yaw
     offsets `yaws_rad` of the guess, at least two voxels or one yaw step apart."""
     pooled = []
+    map_keys = voxel_keys(map_structure, voxel_m)
     for yaw in yaws_rad:
         T = _yawed(T_guess, yaw)
-        shifts, hits = shift_hits(map_structure, scan_structure @ T[:3, :3].T + T[:3, 3], voxel_m, search_m)
+        shifts, hits = shift_hits(map_keys, scan_structure @ T[:3, :3].T + T[:3, 3], voxel_m, search_m)
         for i in np.argsort(-hits, kind="stable")[: 4 * count]:
             pooled.append((hits[i], yaw, shifts[i]))
     pooled.sort(key=lambda h: -h[0])

@@ -1,14 +1,16 @@
 """The local map's search index: a compiled spatial hash that grows with each scan and keeps its normals.
 
-Cells are cubes of `cell_m` in an open-addressing table (numpy arrays, numba loops). A cell fills
-as a KISS-ICP voxel does (at most `capacity` points, none closer than KISS-ICP's map resolution,
-first come), so the index holds what KISS-ICP's map holds; of those, the first point in each octant
-(a sub-voxel of cell_m / 2) is searchable, and its slot is `cell * 8 + octant`. Normals are
-computed when a point is first matched and cached with the reach of their neighbourhood; a point
-added closer than that reach makes the normal stale (it would now be among the neighbours), so a
-cached normal always equals the one computed afresh. Nothing is rebuilt per scan: the table only
-grows (rehashing at half load) and is pruned to the robot's surroundings now and then. Also here,
-on the same hash: the voxel subsample of a scan.
+Cells are cubes of `cell_m`. An open-addressing table (numpy arrays, numba loops) maps each cell's
+key to its row in dense per-cell arrays. A cell fills as a KISS-ICP voxel does (at most `capacity`
+points, none closer than KISS-ICP's map resolution, first come), so the index holds what KISS-ICP's
+map holds; of those, the first point in each octant (a sub-voxel of cell_m / 2) is searchable, and
+its slot is `row * 8 + octant`. Normals are computed when a point is first matched and cached with
+the reach of their neighbourhood; a point added closer than that reach makes the normal stale (it
+would now be among the neighbours), so a cached normal always equals the one computed afresh.
+Nothing is rebuilt per scan: the rows only grow, and are pruned to the robot's surroundings now and
+then. The rows are dense so that neither costs a scan much: growing copies the rows in one block and
+rehashes only the keys (12 bytes a slot against ~650 a row), and pruning compacts the kept rows.
+Also here, on the same hash: the voxel subsample of a scan.
 """
 
 from __future__ import annotations
@@ -69,35 +71,39 @@ def voxel_subsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
 
 # --- the index's table ----------------------------------------------------------------------
 @njit(cache=True, nogil=True)
-def _add(keys, vox, used, points, cell_m, min_spacing_m, taken):
+def _add(keys, rows, row_keys, vox, pts, nrm, reach, used, points, cell_m, min_spacing_m, taken):
     """KISS-ICP's rule: a cell takes a point while it holds fewer than its capacity and none closer
     than min_spacing_m. Marks `taken`; returns (cells in use, points done): fewer than all when the
-    table must grow first (it is kept under half load)."""
+    table (kept under half load) or the rows must grow first. A new cell's row is emptied here, so
+    that rows beyond those in use need no filling."""
     capacity = vox.shape[1]
     spacing2 = min_spacing_m * min_spacing_m
     for j in range(len(points)):
         x, y, z = points[j, 0], points[j, 1], points[j, 2]
         cx, cy, cz = _cell_of(x, y, z, cell_m)
-        i = _slot(keys, _pack(cx, cy, cz))
+        key = _pack(cx, cy, cz)
+        i = _slot(keys, key)
         if keys[i] == _EMPTY:
-            if 2 * (used + 1) > len(keys):
+            if 2 * (used + 1) > len(keys) or used == len(vox):
                 return used, j
-            keys[i] = _pack(cx, cy, cz)
+            keys[i], rows[i], row_keys[used] = key, used, key
+            vox[used], pts[used], nrm[used], reach[used] = np.nan, np.nan, np.nan, 0.0
             used += 1
+        r = rows[i]
         n = 0
         crowded = False
-        while n < capacity and not np.isnan(vox[i, n, 0]):
-            if (vox[i, n, 0] - x) ** 2 + (vox[i, n, 1] - y) ** 2 + (vox[i, n, 2] - z) ** 2 < spacing2:
+        while n < capacity and not np.isnan(vox[r, n, 0]):
+            if (vox[r, n, 0] - x) ** 2 + (vox[r, n, 1] - y) ** 2 + (vox[r, n, 2] - z) ** 2 < spacing2:
                 crowded = True
             n += 1
         if not crowded and n < capacity:
-            vox[i, n, 0], vox[i, n, 1], vox[i, n, 2] = x, y, z
+            vox[r, n, 0], vox[r, n, 1], vox[r, n, 2] = x, y, z
             taken[j] = True
     return used, len(points)
 
 
 @njit(cache=True, nogil=True)
-def _publish(keys, pts, nrm, reach, points, cell_m):
+def _publish(keys, rows, pts, nrm, reach, points, cell_m):
     """Make points searchable where their octant is empty (cells pruned meanwhile are skipped) and
     stale the cached normals whose neighbourhood they enter. Returns how many became searchable."""
     half = 0.5 * cell_m
@@ -108,6 +114,7 @@ def _publish(keys, pts, nrm, reach, points, cell_m):
         i = _slot(keys, _pack(cx, cy, cz))
         if keys[i] == _EMPTY:
             continue
+        i = rows[i]
         o = (int(x - cx * cell_m >= half) << 2) | (int(y - cy * cell_m >= half) << 1) | int(z - cz * cell_m >= half)
         if not np.isnan(pts[i, o, 0]):
             continue
@@ -119,6 +126,7 @@ def _publish(keys, pts, nrm, reach, points, cell_m):
                     k = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
                     if keys[k] == _EMPTY:
                         continue
+                    k = rows[k]
                     for c in range(8):
                         if not np.isnan(nrm[k, c, 0]) and (
                                 (pts[k, c, 0] - x) ** 2 + (pts[k, c, 1] - y) ** 2 + (pts[k, c, 2] - z) ** 2 < reach[k, c]):
@@ -138,35 +146,26 @@ def _outside(key, centre, radius_m, cell_m):
 
 
 @njit(cache=True, nogil=True)
-def _rehash(keys, vox, pts, nrm, reach, size, centre, radius_m, cell_m):
-    """The cells whose centre lies within `radius_m` of `centre`, in a table of `size` slots."""
+def _key_table(keys, rows, new_row, size):
+    """A table of `size` slots for the keys of (keys, rows), taken in their slot order, each now
+    at row new_row[row] (-1: dropped)."""
     new_keys = np.full(size, _EMPTY, dtype=np.int64)
-    new_vox = np.full((size, vox.shape[1], 3), np.nan)
-    new_pts = np.full((size, 8, 3), np.nan)
-    new_nrm = np.full((size, 8, 3), np.nan)
-    new_reach = np.zeros((size, 8))
-    used = 0
+    new_rows = np.zeros(size, dtype=np.int64)
     for i in range(len(keys)):
-        key = keys[i]
-        if key == _EMPTY or _outside(key, centre, radius_m, cell_m):
+        if keys[i] == _EMPTY or new_row[rows[i]] < 0:
             continue
-        k = _slot(new_keys, key)
-        new_keys[k] = key
-        new_vox[k] = vox[i]
-        new_pts[k] = pts[i]
-        new_nrm[k] = nrm[i]
-        new_reach[k] = reach[i]
-        used += 1
-    return new_keys, new_vox, new_pts, new_nrm, new_reach, used
+        k = _slot(new_keys, keys[i])
+        new_keys[k], new_rows[k] = keys[i], new_row[rows[i]]
+    return new_keys, new_rows
 
 
 @njit(cache=True, nogil=True)
-def _any_outside(keys, centre, radius_m, cell_m):
-    """Whether a cell's centre lies beyond `radius_m` of `centre` (what `_rehash` would drop)."""
-    for i in range(len(keys)):
-        if keys[i] != _EMPTY and _outside(keys[i], centre, radius_m, cell_m):
-            return True
-    return False
+def _inside(row_keys, centre, radius_m, cell_m):
+    """(R,) whether each row's cell centre lies within `radius_m` of `centre`."""
+    keep = np.empty(len(row_keys), dtype=np.bool_)
+    for r in range(len(row_keys)):
+        keep[r] = not _outside(row_keys[r], centre, radius_m, cell_m)
+    return keep
 
 
 # --- searches -------------------------------------------------------------------------------
@@ -179,7 +178,7 @@ def _gap(d, f):
 
 
 @njit(cache=True, inline="always")
-def _nearest_one(keys, pts, flat, cell_m, rings, x, y, z, max_dist_m, h):
+def _nearest_one(keys, rows, pts, flat, cell_m, rings, x, y, z, max_dist_m, h):
     """(squared distance, flat slot) of the searchable point nearest (x, y, z) within max_dist_m, or
     (max_dist_m^2, -1); h : a likely match's slot (outside [0, len(flat)): none)."""
     cx, cy, cz = _cell_of(x, y, z, cell_m)
@@ -205,6 +204,7 @@ def _nearest_one(keys, pts, flat, cell_m, rings, x, y, z, max_dist_m, h):
                     i = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
                     if keys[i] == _EMPTY:
                         continue
+                    i = rows[i]
                     for o in range(8):
                         if np.isnan(pts[i, o, 0]):
                             continue
@@ -215,15 +215,15 @@ def _nearest_one(keys, pts, flat, cell_m, rings, x, y, z, max_dist_m, h):
 
 
 @njit(cache=True, nogil=True)
-def _nearest(keys, pts, cell_m, queries, max_dist_m, hint):
+def _nearest(keys, rows, pts, cell_m, queries, max_dist_m, hint):
     m = len(queries)
-    none = len(keys) * 8
+    none = len(pts) * 8
     flat = pts.reshape(none, 3)
     dist = np.full(m, np.inf)
     idx = np.full(m, none, dtype=np.int64)
     rings = max(1, int(np.ceil(max_dist_m / cell_m)))
     for q in range(m):
-        best, best_j = _nearest_one(keys, pts, flat, cell_m, rings, queries[q, 0], queries[q, 1], queries[q, 2],
+        best, best_j = _nearest_one(keys, rows, pts, flat, cell_m, rings, queries[q, 0], queries[q, 1], queries[q, 2],
                                     max_dist_m, hint[q])
         if best_j >= 0:
             dist[q] = np.sqrt(best)
@@ -232,10 +232,10 @@ def _nearest(keys, pts, cell_m, queries, max_dist_m, hint):
 
 
 @njit(cache=True, nogil=True)
-def _k_nearest(keys, pts, cell_m, centre, k, best_d, best_j):
+def _k_nearest(keys, rows, pts, cell_m, centre, k, best_d, best_j):
     """Fill best_d/best_j (k,) with the k nearest stored points within one ring of cells of `centre`,
     ascending; returns how many were found."""
-    flat = pts.reshape(len(keys) * 8, 3)
+    flat = pts.reshape(len(pts) * 8, 3)
     x, y, z = centre[0], centre[1], centre[2]
     cx, cy, cz = _cell_of(x, y, z, cell_m)
     found = 0
@@ -246,7 +246,7 @@ def _k_nearest(keys, pts, cell_m, centre, k, best_d, best_j):
                 if keys[i] == _EMPTY:
                     continue
                 for o in range(8):
-                    j = i * 8 + o
+                    j = rows[i] * 8 + o
                     if np.isnan(flat[j, 0]):
                         continue
                     d2 = (flat[j, 0] - x) ** 2 + (flat[j, 1] - y) ** 2 + (flat[j, 2] - z) ** 2
@@ -267,11 +267,11 @@ def _k_nearest(keys, pts, cell_m, centre, k, best_d, best_j):
 
 
 @njit(cache=True, inline="always")
-def _normal_of(keys, pts, flat, cache, cache_reach, cell_m, w, k, best_d, best_j, cov):
+def _normal_of(keys, rows, pts, flat, cache, cache_reach, cell_m, w, k, best_d, best_j, cov):
     """The normal (3,) of flat slot w: the cached one, or computed from its k nearest and cached
     with the squared distance of their farthest (any distance while fewer than k)."""
     if np.isnan(cache[w, 0]):
-        found = _k_nearest(keys, pts, cell_m, flat[w], k, best_d, best_j)
+        found = _k_nearest(keys, rows, pts, cell_m, flat[w], k, best_d, best_j)
         mean = np.zeros(3)
         for c in range(found):
             for a in range(3):
@@ -288,17 +288,17 @@ def _normal_of(keys, pts, flat, cache, cache_reach, cell_m, w, k, best_d, best_j
 
 
 @njit(cache=True, nogil=True)
-def _normals(keys, pts, nrm, reach, cell_m, which, k):
+def _normals(keys, rows, pts, nrm, reach, cell_m, which, k):
     """(K, 3) normals of the stored points `which` (flat slots), computed where stale."""
-    flat = pts.reshape(len(keys) * 8, 3)
-    cache = nrm.reshape(len(keys) * 8, 3)
-    cache_reach = reach.reshape(len(keys) * 8)
+    flat = pts.reshape(len(pts) * 8, 3)
+    cache = nrm.reshape(len(pts) * 8, 3)
+    cache_reach = reach.reshape(len(pts) * 8)
     out = np.empty((len(which), 3))
     best_d = np.empty(k)
     best_j = np.empty(k, dtype=np.int64)
     cov = np.empty((3, 3))
     for q in range(len(which)):
-        out[q] = _normal_of(keys, pts, flat, cache, cache_reach, cell_m, which[q], k, best_d, best_j, cov)
+        out[q] = _normal_of(keys, rows, pts, flat, cache, cache_reach, cell_m, which[q], k, best_d, best_j, cov)
     return out
 
 
@@ -351,43 +351,45 @@ class MapIndex:
     voxels do (`capacity` points at least sqrt(cell_m^2 / capacity) apart, first come), of which the
     first in each octant is searchable.
 
-    A searchable point is addressed by its slot (an int); slots stay valid until `prune` or `add`
-    (which may grow the table): hold them only within one registration."""
+    A searchable point is addressed by its slot (an int); slots stay valid until `prune` (which
+    compacts the rows): hold them only within one registration."""
 
     def __init__(self, cell_m: float, capacity: int = 8, size: int = 1 << 14):
         self.cell_m = float(cell_m)
+        self.capacity = int(capacity)
         self.min_spacing_m = float(np.sqrt(cell_m * cell_m / capacity))  # KISS-ICP's map resolution
-        size = 1 << max(4, int(np.ceil(np.log2(max(size, 16)))))
-        self._keys = np.full(size, _EMPTY, dtype=np.int64)
-        self._vox = np.full((size, capacity, 3), np.nan)  # what KISS-ICP's voxel holds
-        self._pts = np.full((size, 8, 3), np.nan)         # searchable: one per octant
-        self._nrm = np.full((size, 8, 3), np.nan)
-        self._reach = np.zeros((size, 8))  # squared reach of each cached normal's neighbourhood
+        self._min_slots = 1 << max(4, int(np.ceil(np.log2(max(size, 16)))))
         self._used = 0
+        self._set_rows(self._min_slots // 2)
+        self._keys, self._rows = np.full(self._min_slots, _EMPTY, dtype=np.int64), np.zeros(self._min_slots, np.int64)
         self.searchable = 0
 
     @property
     def none(self) -> int:
         """The slot value meaning "no point" (as cKDTree's n)."""
-        return len(self._keys) * 8
+        return len(self._pts) * 8
 
     def add(self, points: np.ndarray) -> np.ndarray:
         """Add world points (N, 3) to the cells by KISS-ICP's rule; returns the (M, 3) taken ones,
-        which become searchable once `publish`ed. Slots are renumbered when the table grows."""
+        which become searchable once `publish`ed."""
         points = np.ascontiguousarray(points, dtype=np.float64)
         taken = np.zeros(len(points), dtype=np.bool_)
         done = 0
         while True:
-            self._used, stop = _add(self._keys, self._vox, self._used, points[done:], self.cell_m,
-                                    self.min_spacing_m, taken[done:])
+            self._used, stop = _add(self._keys, self._rows, *self._arrays(), self._used, points[done:],
+                                    self.cell_m, self.min_spacing_m, taken[done:])
             done += stop
             if done == len(points):
                 return points[taken]
-            self._rehash(2 * len(self._keys), np.zeros(3), np.inf)  # out of room: double and go on
+            # out of room: double the rows or the table and go on
+            if self._used == len(self._vox):
+                self._set_rows(2 * len(self._vox))
+            else:
+                self._rehash(np.arange(self._used), 2 * len(self._keys))
 
     def publish(self, points: np.ndarray) -> None:
         """Make taken points (M, 3) searchable: each that finds its octant empty."""
-        self.searchable += _publish(self._keys, self._pts, self._nrm, self._reach,
+        self.searchable += _publish(self._keys, self._rows, self._pts, self._nrm, self._reach,
                                     np.ascontiguousarray(points, dtype=np.float64), self.cell_m)
 
     def insert(self, points: np.ndarray) -> None:
@@ -396,29 +398,57 @@ class MapIndex:
 
     def prune(self, centre: np.ndarray, radius_m: float) -> None:
         """Keep the cells within `radius_m` of `centre`; renumbers the slots when any go."""
-        size = len(self._keys)
-        while size > 1 << 14 and 8 * self._used < size:  # shrink a table left mostly empty
-            size //= 2
-        centre = np.asarray(centre, np.float64)
-        # A table copy costs ~0.1 s at orchard scale: only when a cell is to go (in a field
-        # block everything stays within range and most prunes remove nothing).
-        if size == len(self._keys) and not _any_outside(self._keys, centre, float(radius_m), self.cell_m):
+        used = self._used
+        slots = len(self._keys)
+        while slots > self._min_slots and 8 * used < slots:  # shrink a table left mostly empty
+            slots //= 2
+        keep = _inside(self._row_keys[:used], np.asarray(centre, np.float64), float(radius_m), self.cell_m)
+        if slots == len(self._keys) and keep.all():  # in a field block most prunes remove nothing
             return
-        self._rehash(size, centre, float(radius_m))
+        kept = np.flatnonzero(keep)
+        new_row = np.full(used, -1, np.int64)
+        new_row[kept] = np.arange(len(kept))
+        for a in self._arrays():
+            a[: len(kept)] = a[kept]
+        self._used = len(kept)
+        self._rehash(new_row, slots)
+        rows = len(self._vox)
+        while rows > self._min_slots // 2 and 4 * self._used < rows:  # what a denser stretch left mostly empty
+            rows //= 2
+        if rows < len(self._vox):
+            self._set_rows(rows)
+        self.searchable = int(np.count_nonzero(~np.isnan(self._pts[: self._used, :, 0])))
 
-    def _rehash(self, size: int, centre: np.ndarray, radius_m: float) -> None:
-        self._keys, self._vox, self._pts, self._nrm, self._reach, self._used = _rehash(
-            self._keys, self._vox, self._pts, self._nrm, self._reach, size, centre, radius_m, self.cell_m)
-        self.searchable = int(np.count_nonzero(~np.isnan(self._pts[:, :, 0])))
+    def _rehash(self, new_row: np.ndarray, slots: int) -> None:
+        """The key table at `slots` slots, row r now new_row[r] (-1: dropped). The keys go in in
+        their slot order, so the table (and the order of `points`) is the one the same insertions
+        into a table of that size make."""
+        self._keys, self._rows = _key_table(self._keys, self._rows, new_row, slots)
+
+    def _arrays(self) -> tuple:
+        return self._row_keys, self._vox, self._pts, self._nrm, self._reach
+
+    def _set_rows(self, rows: int) -> None:
+        """Resize the per-cell arrays to `rows`, keeping the rows in use (the others are emptied when
+        taken: left unwritten, the pages of a grown block cost nothing until then)."""
+        fresh = (np.empty(rows, np.int64), np.empty((rows, self.capacity, 3)), np.empty((rows, 8, 3)),
+                 np.empty((rows, 8, 3)), np.empty((rows, 8)))
+        if self._used:
+            for new, old in zip(fresh, self._arrays()):
+                new[: self._used] = old[: self._used]
+        self._row_keys, self._vox, self._pts, self._nrm, self._reach = fresh
+
+    def _rows_in_slot_order(self) -> np.ndarray:
+        return self._rows[self._keys != _EMPTY]
 
     def voxel_points(self) -> np.ndarray:
-        """(M, 3) everything the cells hold (what KISS-ICP's voxel map would hold)."""
-        flat = self._vox.reshape(-1, 3)
+        """(M, 3) everything the cells hold (what KISS-ICP's voxel map would hold), cells in slot order."""
+        flat = self._vox[self._rows_in_slot_order()].reshape(-1, 3)
         return flat[~np.isnan(flat[:, 0])]
 
     def points(self) -> np.ndarray:
-        """(M, 3) the searchable points."""
-        flat = self._pts.reshape(-1, 3)
+        """(M, 3) the searchable points, cells in slot order."""
+        flat = self._pts[self._rows_in_slot_order()].reshape(-1, 3)
         return flat[~np.isnan(flat[:, 0])]
 
     def point(self, slots: np.ndarray) -> np.ndarray:
@@ -430,10 +460,10 @@ class MapIndex:
         hint : (M,) slots of likely matches (e.g. the previous iteration's): the same result, found sooner."""
         queries = np.ascontiguousarray(queries, dtype=np.float64)
         hint = np.full(len(queries), self.none, np.int64) if hint is None else np.ascontiguousarray(hint, np.int64)
-        return _nearest(self._keys, self._pts, self.cell_m, queries, float(max_dist_m), hint)
+        return _nearest(self._keys, self._rows, self._pts, self.cell_m, queries, float(max_dist_m), hint)
 
     def normals(self, slots: np.ndarray, k: int) -> np.ndarray:
         """(K,) slots -> (K, 3) unit normals: the smallest principal axis of the k nearest stored
         points within one cell around each (fewer where fewer exist), cached until a closer point arrives."""
-        return _normals(self._keys, self._pts, self._nrm, self._reach, self.cell_m,
+        return _normals(self._keys, self._rows, self._pts, self._nrm, self._reach, self.cell_m,
                         np.ascontiguousarray(slots, dtype=np.int64), int(k))
