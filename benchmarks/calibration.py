@@ -49,6 +49,7 @@ def errors(result, folder: Path) -> dict:
     return {"rotation_deg": float(np.degrees(np.linalg.norm(Rotation.from_matrix(T[:3, :3].T @ T_true[:3, :3]).as_rotvec()))),
             "translation_excited_m": float(np.max(np.abs(dp[excited]))) if excited else float("nan"),
             "translation_err_m": dp.round(4).tolist(), "offset_ms": 1e3 * (result.estimate.time_offset_s - offset_true),
+            "offset_sigma_ms": 1e3 * result.estimate.observability.time_offset_sigma_s,  # also when "unobservable"
             "unobservable": sorted(result.summary["unobservable"]), "sigma": result.summary["sigma"],
             "wall_s": result.summary["wall_s"]}
 
@@ -64,7 +65,8 @@ def run_seeds(quick: bool) -> None:
         e = errors(calibrate(folder / "bag"), folder)
         rows.append(e)
         print(f"  seed {seed} offset {offset * 1e3:+.0f} ms: rotation {e['rotation_deg']:.3f} deg, translation (excited axes) "
-              f"{100 * e['translation_excited_m']:.2f} cm {e['translation_err_m']}, offset {e['offset_ms']:+.2f} ms, "
+              f"{100 * e['translation_excited_m']:.2f} cm {e['translation_err_m']}, offset {e['offset_ms']:+.2f} ms "
+              f"(sigma {e['offset_sigma_ms']:.2f} ms, error/sigma {abs(e['offset_ms']) / e['offset_sigma_ms']:.2f}), "
               f"unobservable {e['unobservable']}, sigma {e['sigma']}, {e['wall_s']:.0f} s", flush=True)
     for key, target in (("rotation_deg", 0.1), ("translation_excited_m", 0.01), ("offset_ms", 1.0)):
         v = np.abs([r[key] for r in rows])
@@ -82,7 +84,8 @@ def run_planar() -> None:
                             imu={"time_offset_s": offset})
         e = errors(calibrate(folder / "bag"), folder)
         ok = e["rotation_deg"] <= 0.5 and abs(e["offset_ms"]) <= 2.0 and "translation_z" in e["unobservable"]
-        print(f"  {name}: rotation {e['rotation_deg']:.3f} deg, offset {e['offset_ms']:+.2f} ms, unobservable {e['unobservable']}, "
+        print(f"  {name}: rotation {e['rotation_deg']:.3f} deg, offset {e['offset_ms']:+.2f} ms (sigma {e['offset_sigma_ms']:.2f} ms, "
+              f"error/sigma {abs(e['offset_ms']) / e['offset_sigma_ms']:.2f}), unobservable {e['unobservable']}, "
               f"translation err {e['translation_err_m']}, sigma {e['sigma']} -> {'met' if ok else 'NOT met'}", flush=True)
 
 

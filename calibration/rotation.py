@@ -64,6 +64,10 @@ class HandEye:
         self.t0, self.t1, self.steps = t0[inside], t1[inside], steps
         R = poses.R_world_sensor
         self.poses_dR = np.einsum("kji,kjl->kil", R[:-steps], R[steps:])[inside]
+        lo, hi, rate = neighbour_rates(poses)
+        ends = (np.arange(len(t) - steps)[inside], np.arange(steps, len(t))[inside])
+        self.rate_windows = [(t[lo[e]], t[hi[e]]) for e in ends]   # around each increment's start and end pose
+        self.pose_rate_change = rate[ends[1]] - rate[ends[0]]       # (K, 3) the other sensor's, own frame
         self.imu = imu
         self.substeps = substeps_for(imu, self.t0, self.t1, substeps_per_sample)
         self._last = (None, None)
@@ -92,6 +96,7 @@ class HandEye:
         R, bias, offset, jac = self._refine(R, bias, offset, sigma, robust_scale, iterations=4)
         res = self.residuals(R, bias, offset)
         jac = jac / np.sqrt(correlation_length(res, 10 * self.steps))  # overlapping increments
+        jac[:, 6] *= np.sqrt(self.offset_signal_share(R, offset))      # the column's own gyro noise is no information
         inliers = float(np.mean(np.linalg.norm(res, axis=1) < robust_scale * sigma * np.sqrt(3)))
         return RotationFit(R, bias, offset, jac, sigma, res, inliers)
 
@@ -105,6 +110,21 @@ class HandEye:
             return mean_gyro(self.imu, t - offset_s - smooth_s, t - offset_s + smooth_s)
 
         return -(rate(self.t1) - rate(self.t0)) @ R.T
+
+    def offset_signal_share(self, R: np.ndarray, offset_s: float) -> float:
+        """Share of the offset column's energy that is the rate change itself, not gyro noise.
+
+        The column is built from the gyro, so its noise counts in its self-product as if it were
+        signal (planar rows: 5x the signal; the claimed sigma was 2-3x too small). The product with
+        the same rate change seen by the other sensor, whose noise is independent of the gyro's,
+        keeps only the signal."""
+        from calibration.time_offset import mean_gyro
+
+        (a0, b0), (a1, b1) = self.rate_windows
+        gyro_change = (mean_gyro(self.imu, a1 - offset_s, b1 - offset_s) - mean_gyro(self.imu, a0 - offset_s, b0 - offset_s)) @ R.T
+        column = self.offset_column(R, offset_s)
+        energy = float(np.sum(column**2))
+        return float(np.clip(np.sum(gyro_change * self.pose_rate_change) / energy, 0.0, 1.0)) if energy > 0 else 0.0
 
     def _refine(self, R, bias, offset, sigma, robust_scale, iterations: int = 4):
         """Iteratively reweighted Gauss-Newton with the smoothed offset column (see offset_column);
@@ -125,6 +145,16 @@ class HandEye:
             if np.abs(step[6]) < 1e-6 and np.linalg.norm(step[:6]) < 1e-7:
                 break
         return R, bias, offset, J
+
+
+def neighbour_rates(poses: PoseStream) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The body-frame rate (K, 3) at each pose from its two neighbours (one-sided at the ends), and
+    the indices (K,), (K,) of the poses it spans."""
+    k = np.arange(len(poses.t_s))
+    lo, hi = np.clip(k - 1, 0, None), np.clip(k + 1, None, len(k) - 1)
+    R = poses.R_world_sensor
+    dR = np.einsum("kji,kjl->kil", R[lo], R[hi])
+    return lo, hi, log_so3(dR) / (poses.t_s[hi] - poses.t_s[lo])[:, None]
 
 
 def offset_sigma_s(fit: RotationFit) -> float:

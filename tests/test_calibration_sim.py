@@ -93,6 +93,31 @@ def test_the_gyro_noise_alone_leaves_the_offset_within_three_sigmas():
     assert abs(fit.time_offset_s + OFFSET_S) <= 3 * sigma_s
 
 
+def test_the_offset_sigma_covers_the_spread_a_noisy_gyro_gives():
+    # The offset's column in the hand-eye jacobian is built from the gyro, and its noise used to
+    # count as information: with a gyro 6x noisier than the simulator's MEMS the claimed sigma was
+    # 2.4x smaller than the spread over noise realisations; now 1.3x.
+    from dataclasses import replace
+
+    from calibration.inputs import load
+    from calibration.rotation import HandEye, offset_sigma_s
+    from datasets.sim import cached_run
+
+    folder = cached_run("calibration", 30.0, 0, imu={"time_offset_s": OFFSET_S, "noise": False})
+    T_true, _ = _truth(folder)
+    inputs = load(folder / "bag", CalibrationConfig(), trajectory=_lidar_poses(folder))
+    clean = inputs.imu
+    assert HandEye(inputs.poses, clean, 1.0, 0.2, 0.5).offset_signal_share(T_true[:3, :3], -OFFSET_S) == pytest.approx(1.0, abs=0.05)  # windows differ: 0.98
+    errors, sigmas = [], []
+    for seed in range(12):
+        noise = np.random.default_rng(seed).normal(0, 0.03 * np.sqrt(clean.rate_hz), clean.gyro_radps.shape)
+        fit = HandEye(inputs.poses, replace(clean, gyro_radps=clean.gyro_radps + noise), 1.0, 0.2, 0.5).fit(T_true[:3, :3], 0.0, 3.0)
+        errors.append(fit.time_offset_s + OFFSET_S)
+        sigmas.append(offset_sigma_s(fit))
+    spread, sigma = float(np.sqrt(np.mean(np.square(errors)))), float(np.median(sigmas))
+    assert 0.5 * sigma <= spread <= 1.6 * sigma
+
+
 def _trailing_poses(folder, c_s2: float) -> Trajectory:
     """True 10 Hz poses turned by -c_s2 * (angular acceleration): poses that lag behind every
     change of the rate and catch up once it is steady, as the LiDAR-only odometry's do."""
