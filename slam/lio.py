@@ -23,9 +23,11 @@ from slam.coarse_registration import coarse_align
 from slam.config import OdometryConfig
 from slam.deskew import deskew
 from slam.errors import EmptyScanError
+from slam.imu_buffer import ImuBuffer
 from slam.initialization import gravity_alignment, initialise
 from slam.preintegration import combined_params, knot_poses, preintegrate
 from slam.registration import ScanMatcher
+from slam.scan_poses import ScanPoses
 
 
 @dataclass(frozen=True)
@@ -42,7 +44,12 @@ class OdometryState:
 
 
 class LioOdometry:
-    """T_base_lidar, T_base_imu : (4, 4) extrinsics; T_base_imu None means LiDAR-only."""
+    """T_base_lidar, T_base_imu : (4, 4) extrinsics; T_base_imu None means LiDAR-only.
+
+    Its parts, one job each: `matcher` (slam/registration.py: the voxel map and the registration),
+    `scans` (slam/scan_poses.py: the registered poses and the constant-velocity model), `imu`
+    (slam/imu_buffer.py: the recent samples) and `backend` (slam/backend.py: the smoother). This
+    class decides, per scan, which step runs and with what."""
 
     def __init__(self, config: OdometryConfig, T_base_lidar: np.ndarray, T_base_imu: np.ndarray | None = None):
         self.config = config
@@ -56,14 +63,10 @@ class LioOdometry:
         self.events: list[str] = []                   # initialisation path, resets, fallbacks
         self.init_path: str | None = None
         self.imu_rate: list[tuple[int, np.ndarray]] = []  # (stamp_ns, T_world_body)
-        self._stamps: list[int] = []
-        self._poses: list[np.ndarray] = []            # T_world_body per scan
-        self._imu_t = np.zeros(0, np.int64)
-        self._imu_w = np.zeros((0, 3))
-        self._imu_a = np.zeros((0, 3))
-        self._held = None                             # (gyro, accel) in force at the last state
+        self.scans = ScanPoses()
+        # the initialisation looks back two windows; a second more covers the scan being processed
+        self.imu = ImuBuffer(2 * config.imu.init_window_s + 1.0, config.imu.max_gap_s)
         self._nav: NavEstimate | None = None
-        self._last_delta = np.eye(4)
         self._odom_prev: np.ndarray | None = None
         self._first_scan = None
         self._usable = 0                              # usable points of the current scan
@@ -77,13 +80,13 @@ class LioOdometry:
         self._usable = len(points)
         keep = self.matcher.insert_subset(points)
         points, stamps = points[keep], stamps[keep]
-        self._append_imu(imu_samples)
-        if not self._stamps:
+        self.imu.append(imu_samples)
+        if not len(self.scans):
             return self._first(points, stamps, t_ns, odom)
         if self.use_imu and self._nav is None:
             self._try_initialise(t_ns)
-        t_prev = self._stamps[-1]
-        if self._nav is not None and self._imu_covers(t_prev, t_ns):
+        t_prev = self.scans.stamps[-1]
+        if self._nav is not None and self.imu.covers(t_prev, t_ns):
             return self._lio_step(points, stamps, t_prev, t_ns, odom)
         if self._nav is not None:
             self.events.append(f"{t_ns * 1e-9:.3f}: IMU gap, constant-velocity step and backend restart")
@@ -91,13 +94,13 @@ class LioOdometry:
 
     def trajectory_body(self) -> tuple[np.ndarray, np.ndarray]:
         """Scan-rate (N,) stamps_ns and (N, 4, 4) T_world_body."""
-        return np.asarray(self._stamps, np.int64), np.asarray(self._poses).reshape(-1, 4, 4)
+        return np.asarray(self.scans.stamps, np.int64), np.asarray(self.scans.poses).reshape(-1, 4, 4)
 
     # -- steps ------------------------------------------------------------------------------
     def _first(self, points, stamps, t_ns, odom) -> OdometryState:
         R0 = np.eye(3)
-        if self.use_imu and len(self._imu_a):
-            R0 = gravity_alignment(self._imu_a[-self.config.imu.level_samples:].mean(axis=0))  # level the odometry frame at once
+        if self.use_imu and len(self.imu):
+            R0 = gravity_alignment(self.imu.accel[-self.config.imu.level_samples:].mean(axis=0))  # level the odometry frame at once
         T0 = make_T(R0, np.zeros(3))
         body = points @ self.T_body_lidar[:3, :3].T + self.T_body_lidar[:3, 3]
         self.matcher.update_map(body, T0)
@@ -110,29 +113,29 @@ class LioOdometry:
         delta : (4, 4) the motion over `interval_ns` up to the second sweep, which may span several
         sweeps (a throttled topic): the first sweep moved by its share of it."""
         points, stamps, t_ns = self._first_scan
-        T0 = self._poses[0]
+        T0 = self.scans.poses[0]
         knots = np.array([t_ns - max(int(interval_ns), int(stamps.max() - stamps.min())), t_ns], np.int64)
         body = deskew(points, stamps, knots, np.stack([T0 @ invert(delta), T0]), T0, self.T_body_lidar)
         self.matcher.reset_map(body @ T0[:3, :3].T + T0[:3, 3])
         self._first_scan = None
 
     def _lidar_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
-        T_last = self._poses[-1]
-        T_guess = nearest_rigid(T_last @ self._constant_velocity_delta(t_ns))
+        T_last = self.scans.poses[-1]
+        T_guess = nearest_rigid(T_last @ self.scans.constant_velocity_delta(t_ns))
         knots = np.array([t_prev, t_ns], np.int64)
         body = deskew(points, stamps, knots, np.stack([T_last, T_guess]), T_guess, self.T_body_lidar)
         T_start = T_guess
-        coarse = len(self._poses) == 1 or self._interval_ratio(t_ns) > 1.5
+        coarse = len(self.scans) == 1 or self.scans.interval_ratio(t_ns) > 1.5
         if coarse:  # no motion model yet, or scans dropped: the guess may lie metres off
             T_start = self._coarse(body, T_guess)
         # From a coarse start the threshold learns the fine stage's deviation only: a motion model's
         # error it never made would widen the kernel (to 3 m after a 4 m start) and let the rings pull.
         reg = self.matcher.register(self.matcher.source_of(body), T_start)
-        if len(self._poses) == 1 and self._first_scan is not None:
+        if len(self.scans) == 1 and self._first_scan is not None:
             self._redeskew_first_scan(invert(T_last) @ reg.T_world_body, t_ns - t_prev)
         correction = invert(T_guess) @ reg.T_world_body
         skewed = stamps.max() > stamps.min()  # without per-point time deskewing changes nothing
-        if skewed and (np.linalg.norm(correction[:3, 3]) > self.config.scan.redeskew_m or len(self._poses) == 1):
+        if skewed and (np.linalg.norm(correction[:3, 3]) > self.config.scan.redeskew_m or len(self.scans) == 1):
             # The constant-velocity guess was off: deskew again with the registered motion.
             body = deskew(points, stamps, knots, np.stack([T_last, reg.T_world_body]), reg.T_world_body, self.T_body_lidar)
             reg = self.matcher.register(self.matcher.source_of(body), reg.T_world_body)
@@ -145,7 +148,6 @@ class LioOdometry:
                 reg = self.matcher.register(self.matcher.source_of(body), T_coarse)
                 self.events.append(f"{t_ns * 1e-9:.3f}: registration searched again (did not converge)")
         self.matcher.update_map(body, reg.T_world_body)
-        self._last_delta = invert(T_last) @ reg.T_world_body
         dt = max((t_ns - t_prev) * 1e-9, 1e-6)
         velocity = (reg.T_world_body[:3, 3] - T_last[:3, 3]) / dt
         if self._nav is not None:  # IMU gap: re-anchor the smoother after it
@@ -160,17 +162,17 @@ class LioOdometry:
 
         nav = self._nav
         bias = gtsam.imuBias.ConstantBias(nav.accel_bias_mps2, nav.gyro_bias_radps)
-        sel = (self._imu_t > t_prev) & (self._imu_t <= t_ns)
-        pim, knots, deltas = preintegrate(self.params, bias, self._imu_t[sel], self._imu_w[sel], self._imu_a[sel],
-                                          t_prev, t_ns, *self._held)
-        self._hold_until(t_ns)
+        sel = self.imu.between(t_prev, t_ns)
+        pim, knots, deltas = preintegrate(self.params, bias, self.imu.t[sel], self.imu.gyro[sel], self.imu.accel[sel],
+                                          t_prev, t_ns, *self.imu.held)
+        self.imu.hold_until(t_ns)
         R_i, p_i = nav.T_world_imu[:3, :3], nav.T_world_imu[:3, 3]
         T_knots = knot_poses(deltas, t_prev, knots, R_i, p_i, nav.velocity_mps, self.config.imu.gravity_mps2)
         state_i = gtsam.NavState(gtsam.Pose3(nav.T_world_imu), nav.velocity_mps)
         pred_state = pim.predict(state_i, bias)
         T_pred = pred_state.pose().matrix()
         pred = NavEstimate(T_pred, np.asarray(pred_state.velocity()), nav.gyro_bias_radps, nav.accel_bias_mps2)
-        T_cv = self._poses[-1] @ self._constant_velocity_delta(t_ns)
+        T_cv = self.scans.poses[-1] @ self.scans.constant_velocity_delta(t_ns)
         c = self.config.imu
         gap_m = c.max_prediction_gap_m + 0.5 * c.max_accel_change_mps2 * ((t_ns - t_prev) * 1e-9) ** 2
         if np.linalg.norm(pred.velocity_mps) > c.max_speed_mps or np.linalg.norm(T_pred[:3, 3] - T_cv[:3, 3]) > gap_m:
@@ -204,7 +206,6 @@ class LioOdometry:
             diag["reset"] = 1
         self._nav = est
         self.matcher.update_map(body, est.T_world_imu)
-        self._last_delta = invert(self._poses[-1]) @ est.T_world_imu
         correction = est.T_world_imu @ invert(T_pred)
         self._imu_rate_poses(knots, T_knots, correction)
         return self._record(t_ns, est.T_world_imu, est.velocity_mps, "lio", diag, est)
@@ -219,23 +220,6 @@ class LioOdometry:
         return coarse_align(body, self.matcher.map_points(), T_guess, c.coarse_search_m, c.coarse_search_voxel_m,
                             c.coarse_voxels_m, c.coarse_candidates, 1, tuple(np.radians(yaws_deg)), T_rival)
 
-    def _interval_ratio(self, t_ns: int) -> float:
-        """This scan interval over the previous one (1 without a previous one)."""
-        if len(self._stamps) < 2 or self._stamps[-1] <= self._stamps[-2]:
-            return 1.0
-        return (t_ns - self._stamps[-1]) / (self._stamps[-1] - self._stamps[-2])
-
-    def _constant_velocity_delta(self, t_ns: int) -> np.ndarray:
-        """(4, 4) the last registered motion stretched to this interval: constant velocity, not a
-        constant step, so that a dropped scan or an uneven rate does not halve the guess."""
-        ratio = self._interval_ratio(t_ns)
-        if abs(ratio - 1.0) < 0.01:
-            return self._last_delta
-        import gtsam
-
-        xi = gtsam.Pose3.Logmap(gtsam.Pose3(nearest_rigid(self._last_delta)))
-        return gtsam.Pose3.Expmap(min(ratio, 10.0) * xi).matrix()
-
     def _usable_points(self, scan: LidarScan):
         pts = scan.points
         r2 = np.einsum("ij,ij->i", pts, pts)  # squared ranges: no square root per point
@@ -246,72 +230,33 @@ class LioOdometry:
                                  f"{self.config.scan.max_range_m} m)")
         return pts[ok], scan.point_stamps_ns[ok]
 
-    def _append_imu(self, samples) -> None:
-        if not len(samples):
-            return
-        self._imu_t = np.r_[self._imu_t, [s.stamp_ns for s in samples]].astype(np.int64)
-        self._imu_w = np.vstack([self._imu_w, [s.gyro for s in samples]])
-        self._imu_a = np.vstack([self._imu_a, [s.accel for s in samples]])
-        keep = self._imu_t >= self._imu_t[-1] - int(2 * self.config.imu.init_window_s * 1e9) - int(1e9)
-        self._imu_t, self._imu_w, self._imu_a = self._imu_t[keep], self._imu_w[keep], self._imu_a[keep]
-
-    def _imu_covers(self, t0: int, t1: int) -> bool:
-        if self._held is None or not len(self._imu_t):
-            return False
-        inside = self._imu_t[(self._imu_t > t0) & (self._imu_t <= t1)]
-        edges = np.r_[t0, inside, t1]
-        return bool(np.diff(edges).max() * 1e-9 <= self.config.imu.max_gap_s and self._imu_t[-1] >= t1 - int(self.config.imu.max_gap_s * 1e9))
-
-    def _hold_until(self, t_ns: int) -> None:
-        before = np.nonzero(self._imu_t <= t_ns)[0]
-        if len(before):
-            self._held = (self._imu_w[before[-1]], self._imu_a[before[-1]])
-
     def _try_initialise(self, t_ns: int) -> None:
         c = self.config.imu
-        span_s = (self._stamps[-1] - self._stamps[0]) * 1e-9
-        if len(self._poses) < 3 or span_s < 0.8 * c.init_window_s:  # rest or constant velocity: the registrations must tell
+        span_s = (self.scans.stamps[-1] - self.scans.stamps[0]) * 1e-9
+        if len(self.scans) < 3 or span_s < 0.8 * c.init_window_s:  # rest or constant velocity: the registrations must tell
             return
-        sel = (self._imu_t > t_ns - int(c.init_window_s * 1e9)) & (self._imu_t <= t_ns)
-        if sel.sum() < 10 or (self._imu_t[sel].max() - self._imu_t[sel].min()) * 1e-9 < 0.8 * c.init_window_s:
+        sel = self.imu.between(t_ns - int(c.init_window_s * 1e9), t_ns)
+        if sel.sum() < 10 or (self.imu.t[sel].max() - self.imu.t[sel].min()) * 1e-9 < 0.8 * c.init_window_s:
             return
-        init = initialise(self._imu_w[sel], self._imu_a[sel], c, self._registered_speed_mps())
+        init = initialise(self.imu.gyro[sel], self.imu.accel[sel], c, self.scans.speed_mps(c.init_window_s))
         # Re-level the odometry frame: gravity measured now, as seen through the registered pose.
-        R_world_imu = self._poses[-1][:3, :3]
-        R_fix = gravity_alignment(R_world_imu @ self._imu_a[sel].mean(axis=0))
+        R_world_imu = self.scans.poses[-1][:3, :3]
+        R_fix = gravity_alignment(R_world_imu @ self.imu.accel[sel].mean(axis=0))
         if not np.allclose(R_fix, np.eye(3), atol=1e-9):
             self._relevel(make_T(R_fix, np.zeros(3)))
-        T = self._poses[-1]
+        T = self.scans.poses[-1]
         if init.static:
             v, sigma = np.zeros(3), self.config.backend.static_velocity_sigma_mps
         else:  # velocity from the first registrations
-            v, sigma = self._registered_velocity_mps(), self.config.backend.moving_start_velocity_sigma_mps
+            v, sigma = self.scans.velocity_mps(), self.config.backend.moving_start_velocity_sigma_mps
         self.init_path = init.path
         self.events.append(f"{t_ns * 1e-9:.3f}: initialised from a {init.path} start, |v0| = {np.linalg.norm(v):.2f} m/s")
         nav = NavEstimate(T, v, init.gyro_bias_radps, init.accel_bias_mps2)
-        self._hold_until(self._stamps[-1])
-        self._start_backend(self._stamps[-1], nav, sigma)
-
-    def _registered_velocity_mps(self) -> np.ndarray:
-        """World velocity (3,) over the last two registered scans (zero with fewer)."""
-        if len(self._poses) < 2:
-            return np.zeros(3)
-        dt = max((self._stamps[-1] - self._stamps[-2]) * 1e-9, 1e-6)
-        return (self._poses[-1][:3, 3] - self._poses[-2][:3, 3]) / dt
-
-    def _registered_speed_mps(self) -> float | None:
-        """Speed over the registrations of the initialisation window: the least-squares slope of the
-        positions against time (single steps jitter by centimetres before the IMU takes part)."""
-        if len(self._poses) < 2:
-            return None
-        t = np.asarray(self._stamps) * 1e-9
-        i = min(int(np.searchsorted(t, t[-1] - self.config.imu.init_window_s)), len(t) - 2)
-        t, p = t[i:] - t[i:].mean(), np.array([T[:3, 3] for T in self._poses[i:]])
-        slope = (t @ (p - p.mean(axis=0))) / max(float(t @ t), 1e-12)
-        return float(np.linalg.norm(slope))
+        self.imu.hold_until(self.scans.stamps[-1])
+        self._start_backend(self.scans.stamps[-1], nav, sigma)
 
     def _relevel(self, T_fix: np.ndarray) -> None:
-        self._poses = [T_fix @ T for T in self._poses]
+        self.scans.relevel(T_fix)
         self.imu_rate = [(t, T_fix @ T) for t, T in self.imu_rate]
         pts = self.matcher.map_points()
         self.matcher.reset_map(pts @ T_fix[:3, :3].T)
@@ -352,8 +297,7 @@ class LioOdometry:
                 "min_eigenvalue": float(reg.eigenvalues[0]), "degenerate": int(reg.degenerate), "reset": 0}
 
     def _record(self, t_ns, T_world_body, velocity, mode, diag, est: NavEstimate | None = None) -> OdometryState:
-        self._stamps.append(int(t_ns))
-        self._poses.append(T_world_body)
+        self.scans.append(t_ns, T_world_body)
         gb = est.gyro_bias_radps if est is not None else np.zeros(3)
         ab = est.accel_bias_mps2 if est is not None else np.zeros(3)
         return OdometryState(int(t_ns), T_world_body @ self.T_body_base, np.asarray(velocity), gb, ab, mode, diag)

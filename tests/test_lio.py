@@ -289,14 +289,14 @@ def test_a_corridor_of_walls_is_degenerate_along_its_axis_and_the_information_sa
 
 def test_an_imu_fault_that_makes_the_velocity_implausible_is_recovered_with_a_logged_reset():
     def spike(odo):
-        original = odo._append_imu
+        original = odo.imu.append
 
         def append(samples):
             bad = [ImuSample(s.stamp_ns, s.gyro, s.accel + [800.0, 0, 0]) if 2.0e9 < s.stamp_ns - 0 <= 2.1e9 else s
                    for s in samples]
             original(bad)
 
-        odo._append_imu = append
+        odo.imu.append = append
 
     odo, stamps, poses = run(0.0, 4.0, seed=7, fault=spike)
     assert any("reset (implausible velocity" in e for e in odo.events)
