@@ -6,8 +6,8 @@ odometry) next to the same experiments on ground truth plus noise, in one script
   (3 trials each, as navigation_sim.py), and a temporary obstacle dropped on the path.
 
 Target (issue 18): with AMCL, stop errors within 2x of those with ground-truth localisation and no
-collisions. AMCL runs with surface_upsample=2 (the experiments' worlds are map cells seen by a
-planar laser). Run: .venv/bin/python benchmarks/navigation_localisation.py [--seeds N]
+collisions. AMCL runs with surface_upsample=2 (navigation.experiments.map_world_localisation: the
+experiments' worlds are map cells seen by a planar laser). Run: .venv/bin/python benchmarks/navigation_localisation.py [--seeds N]
 
 Measured (3 seeds, 2 cores, 216 s): no collisions, every run completed; AMCL localisation RMSE
 0.007-0.010 m (max 0.031 m) against 0.028 m for ground truth + noise; AMCL / ground-truth stop
@@ -23,8 +23,8 @@ import time
 
 import numpy as np
 
-from navigation.config import LocalisationConfig, NavigationConfig
-from navigation.experiments import corridor_box_trial, temporary_obstacle_trial, waypoint_trial
+from navigation.config import NavigationConfig
+from navigation.experiments import corridor_box_trial, map_world_localisation, temporary_obstacle_trial, waypoint_trial
 
 METHODS = ("ground-truth", "amcl")
 STOP_KEYS = ("lateral_m", "longitudinal_m", "heading_deg")
@@ -32,9 +32,7 @@ RADII_M = (1.0, 0.8, 0.6, 0.4, 0.3)
 
 
 def config(method: str) -> NavigationConfig:
-    # The worlds of these experiments are map cells seen by a planar laser: AMCL scores against
-    # the cells' surfaces (LocalisationConfig.surface_upsample).
-    return dataclasses.replace(NavigationConfig(), localisation=LocalisationConfig(method=method, surface_upsample=2))
+    return dataclasses.replace(NavigationConfig(), localisation=map_world_localisation(method))
 
 
 def stop_errors(runs: list[dict]) -> dict:

@@ -13,7 +13,9 @@ Targets (issue 16): clearance >= 0.30 m at inflation 1.0 m, >= 0.20 m at 0.6 m, 
 where the gap allows 0.30 m, growing with the radius; the temporary obstacle passed at >= 0.25 m;
 no collisions; DWA step median <= 10 ms.
 
-Localised by AMCL; `--localisation ground-truth` uses the true pose plus noise (the local planner's own figures).
+Localised by AMCL on the obstacles' surfaces (navigation.experiments.map_world_localisation: the worlds
+are map cells seen by a planar laser); `--localisation ground-truth` uses the true pose plus noise (the
+local planner's own figures).
 
 Run: .venv/bin/python benchmarks/navigation_sim.py [--seeds N] [--localisation amcl|ground-truth]
 """
@@ -27,10 +29,11 @@ import time
 import numpy as np
 
 from datasets.records import OccupancyGrid
-from navigation.config import CostmapConfig, DwaConfig, FootprintConfig, LocalisationConfig, NavigationConfig
+from navigation.config import CostmapConfig, DwaConfig, FootprintConfig, NavigationConfig
 from navigation.costmaps import LayeredCostmap
 from navigation.dwa import Dwa
-from navigation.experiments import corridor_box_trial, orchard_lane_trial, temporary_obstacle_trial, waypoint_trial
+from navigation.experiments import (corridor_box_trial, map_world_localisation, orchard_lane_trial,
+                                    temporary_obstacle_trial, waypoint_trial)
 
 PAPER_STOPS = {"lateral_m": [0.097, 0.241, 0.273, 0.040], "longitudinal_m": [0.253, 0.310, 0.526, 0.040],
                "heading_deg": [2.1, 3.5, 4.2, 1.8]}
@@ -121,7 +124,7 @@ def main() -> None:
     parser.add_argument("--localisation", choices=("amcl", "ground-truth"), default="amcl",
                         help="how the robot localises (default amcl)")
     args = parser.parse_args()
-    config = NavigationConfig(localisation=LocalisationConfig(method=args.localisation))
+    config = NavigationConfig(localisation=map_world_localisation(args.localisation))
     print(f"localisation: {args.localisation}")
     dwa_step_time()
     temporary_obstacle(args.seeds, config)

@@ -9,7 +9,8 @@ from functools import lru_cache
 import numpy as np
 import pytest
 
-from navigation.experiments import corridor_box_trial, orchard_lane_trial, temporary_obstacle_trial
+from navigation.experiments import (corridor_box_trial, map_world_localisation, orchard_lane_trial,
+                                    temporary_obstacle_trial)
 from navigation.config import LocalisationConfig, NavigationConfig
 from navigation.drive_clearance import clearance_figures
 
@@ -47,12 +48,13 @@ def test_at_inflation_1_0_m_the_other_seeds_of_the_benchmark_pass_the_box_at_lea
     assert min(corridor_box_trial(1.0, seed=seed, config=GROUND_TRUTH)["clearance_min_m"] for seed in (1, 2)) >= 0.30
 
 
-@pytest.mark.xfail(strict=True, reason="target 0.30 m not reached with AMCL: seed 0 0.275 m, beside the gap's "
-                                       "wall (seeds 1, 2: 0.310, 0.291 m; 0.267 m with the fixed 2 m lookahead). "
-                                       "With ground truth seeds 0-2 keep 0.310 m: the gap allows 0.375 m centred, and "
-                                       "the estimate's few centimetres of error take what is left")
 def test_at_inflation_1_0_m_the_robot_localised_by_amcl_passes_the_unmapped_box_at_least_0_30_m_away():
-    assert corridor_box_trial(1.0, config=NavigationConfig())["clearance_min_m"] >= 0.30
+    # Measured 0.310 m at worst over seeds 0-2. AMCL on the map as built leaned 2.8 cm towards the
+    # nearer corridor wall beside the box (flat likelihood inside the 0.5 m walls): 0.275 m.
+    amcl = NavigationConfig(localisation=map_world_localisation())
+    summary = corridor_box_trial(1.0, config=amcl)
+    assert summary["status"] == "completed" and not summary["collided"]
+    assert summary["clearance_min_m"] >= 0.30
 
 
 def test_a_larger_inflation_radius_keeps_the_robot_at_least_as_far_from_the_box():
