@@ -14,7 +14,7 @@ from navigation.localisation import AmclLocaliser, OdometryHistory, make_localis
 from navigation.map_world import MapRobot, MapWorld
 from navigation.mission import Waypoint
 from navigation.navigate_job import simulated_plant
-from navigation.experiments import framed
+from navigation.experiments import framed, map_world_localisation
 from navigation.synthetic_maps import orchard_grid
 
 START = np.array([2.5, 2.0, 0.0])
@@ -36,7 +36,7 @@ class Recording:
 def amcl_run():
     grid = framed(orchard_grid(20.0, 12.0, seed=2))
     cfg = dataclasses.replace(NavigationConfig(), mission=MissionConfig(max_duration_s=45.0),
-                              localisation=LocalisationConfig(surface_upsample=2))  # a planar laser on map cells
+                              localisation=map_world_localisation())  # a planar laser on map cells
     robot = MapRobot(MapWorld(grid, seed=2), simulated_plant(grid, START[:2], START[2], seed=2))
     localiser = Recording(make_localiser(cfg.localisation, grid, START, robot.true_pose))
     summary, log = run_mission(grid, WAYPOINTS, robot, localiser, cfg)
