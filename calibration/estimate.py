@@ -99,7 +99,11 @@ def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: Cal
         x_start, free = _hold_at_prior(fit.x, prior_x, R0, R_prior, obs)
         fit = joint.fit(x_start, free, config.robust_scale)
         kept = [f"rotation {a}" for a in obs.rotation.unobservable_axes] + [f"translation {a}" for a in obs.translation.unobservable_axes]
-    return Estimate(make_T(fit.R_lidar_imu, fit.p_m), rot.time_offset_s, rot.gyro_bias_radps, fit.accel_bias_mps2,
+    offset_s = rot.time_offset_s
+    if not obs.time_offset_observable:  # the prior, never a fitted number: the IMU's stamps as they are
+        offset_s = 0.0
+        kept.append("time offset")
+    return Estimate(make_T(fit.R_lidar_imu, fit.p_m), offset_s, rot.gyro_bias_radps, fit.accel_bias_mps2,
                     fit.gravity_mps2, obs, d0, corr, rot, rot.sigma_rad, fit.sigma_accel_mps, len(windows),
                     len(he.t0), searched, kept, 0.5 * (he.t0 + he.t1))
 

@@ -198,3 +198,8 @@ def test_planar_rows_keep_the_initial_guess_where_they_cannot_see():
         if s["sigma"]["rotation_deg"]["xyz".index(axis)] == "unobservable":
             assert f"rotation_{axis}" in s["unobservable"]
     assert _rotation_error_deg(result.estimate.T_lidar_imu, T_true) <= 2.5
+    # an offset the turn does not determine is the prior's (none: the IMU's stamps as they are), never a fitted number
+    if s["sigma"]["time_offset_s"] == "unobservable":
+        assert result.estimate.time_offset_s == 0.0 and "time offset" in s["kept_prior_for"]
+    else:
+        assert abs(result.estimate.time_offset_s - -0.007) < 3 * s["sigma"]["time_offset_s"]
