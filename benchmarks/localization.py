@@ -18,7 +18,10 @@ for the real logs the `orchard-map` of the log with its corrected poses (frame "
 The peer runs in its own environment (GPL, never a dependency of the project):
 
     python3 -m venv .benchmarks-venv-amcl && .benchmarks-venv-amcl/bin/pip install amcl numpy
-    .venv/bin/python benchmarks/localization.py [--parts tracking global kidnap real] [--seeds 0 1 2]
+    .venv/bin/python benchmarks/localization.py [--parts tracking global kidnap real] [--seeds 0 1 2] [--no-peer]
+
+Global localisation on the real logs runs over --real-global-seeds filter seeds (look-alike
+corridors make it depend on where the first random particles fall).
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PEER_PYTHON = ROOT / ".benchmarks-venv-amcl" / "bin" / "python"
 DATA = ROOT.parent / "shared" / "data"
 ROW_SPACING_M = 4.0
+PEER_ENABLED = True
 
 
 # --- inputs ---------------------------------------------------------------------------------
@@ -81,13 +85,15 @@ def read_once(source: Path, start_s=None, end_s=None) -> ListedRecording:
 
 # --- the peer -------------------------------------------------------------------------------
 def run_peer(grid, recording: ListedRecording, initial, cfg=None) -> tuple[np.ndarray, np.ndarray]:
-    """Poses (N, 3) and ms per update of the PyPI amcl package on the same scans and odometry, with
+    """NaN poses when the peer is switched off (--no-peer); otherwise Poses (N, 3) and ms per update of the PyPI amcl package on the same scans and odometry, with
     Nav2's defaults (those of AmclConfig: 500..2000 particles, alphas 0.2, likelihood field
     z_hit 0.5 / z_rand 0.5 / sigma 0.2, 60 beams, updates every 0.25 m / 0.2 rad)."""
     from slam.config import AmclConfig
     from slam.localize_outputs import planar
 
     obs = recording._observations
+    if not PEER_ENABLED:
+        return np.full((len(obs), 3), np.nan), np.full(1, np.nan)
     n_beams = max(o.scan.ranges_m.shape[0] for o in obs)
     ranges = np.full((len(obs), n_beams), np.inf)
     angles = np.zeros((len(obs), n_beams))
@@ -290,6 +296,8 @@ def kidnap(args, cfg, results):
 
 
 def real_logs(args, cfg, results):
+    import dataclasses
+
     from datasets.carmen import read_carmen, reference_for_scans
     from slam.localize_outputs import planar
     from slam.localize_pipeline import load_localization_map
@@ -301,6 +309,8 @@ def real_logs(args, cfg, results):
     cache = Path(tempfile.gettempdir()) / "orchard-localization-benchmark"
     for name, raw, corrected in (("intel", "intel.clf.bz2", "intel-corrected.log.gz"),
                                  ("fr079", "fr079.clf.bz2", "freiburg-079-corrected.log.gz")):
+        if name not in args.real_logs:
+            continue
         raw_path, corrected_path = args.data / "carmen" / raw, args.data / "carmen" / corrected
         if not raw_path.is_file() or not corrected_path.is_file():
             print(f"{name}: data not found under {args.data}, skipped")
@@ -314,9 +324,12 @@ def real_logs(args, cfg, results):
         rec = read_once(raw_path, start_s=first_s - 1e-6)
         start = planar(reference.poses[0])
         grid = load_localization_map(map_dir / "map.yaml")
-        for mode, initial in (("initial pose", start), ("global", None)):
+        runs = [("initial pose", start, cfg)] + [
+            (f"global {s}", None, dataclasses.replace(cfg, amcl=dataclasses.replace(cfg.amcl, seed=s)))
+            for s in args.real_global_seeds]
+        for mode, initial, run_cfg in runs:
             with tempfile.TemporaryDirectory() as tmp:
-                t, p, summary = ours(map_dir / "map.yaml", rec, Path(tmp), cfg, initial, corrected_path)
+                t, p, summary = ours(map_dir / "map.yaml", rec, Path(tmp), run_cfg, initial, corrected_path)
             pos, yaw = errors(t, p, reference, max_gap_ns=0)
             matched = np.isfinite(pos)
             first = settled_index(pos[matched])
@@ -334,8 +347,8 @@ def real_logs(args, cfg, results):
             line(name, mode, fmt(mine["rmse_m"]), fmt(mine["max_m"]), fmt(mine["yaw_rmse_deg"], 2),
                  fmt(peer["rmse_m"]), fmt(mine["rmse_m"] / peer["rmse_m"], 2) if initial is not None else "-",
                  fmt(settled, 1), fmt(tail["rmse_m"]))
-    print("RMSE with an initial pose over every matched scan; global from where it settled for good "
-          "(within 0.25 m to the end); last column: RMSE from there")
+    print("RMSE with an initial pose over every matched scan; global (filter seed N) from where it settled for "
+          "good (within 0.25 m to the end); last column: RMSE from there")
     print("targets: RMSE <= 0.05 m with an initial pose; global localisation converges")
 
 
@@ -352,6 +365,10 @@ def main() -> None:
                         "(early in the first alley: 20 m further it is still in it)")
     parser.add_argument("--config", type=Path, default=None, help="LocalizeConfig YAML for ours (the peer keeps "
                         "Nav2's defaults)")
+    parser.add_argument("--real-global-seeds", type=int, nargs="+", default=list(range(5)),
+                        help="filter seeds of the global runs on the real logs")
+    parser.add_argument("--real-logs", nargs="+", default=["intel", "fr079"], choices=["intel", "fr079"])
+    parser.add_argument("--no-peer", action="store_true", help="ours only (no peer environment needed)")
     parser.add_argument("--data", type=Path, default=DATA)
     parser.add_argument("--json", type=Path, default=None, help="write the figures here")
     args = parser.parse_args()
@@ -359,7 +376,9 @@ def main() -> None:
     from datasets.config import load_config
     from slam.config import LocalizeConfig
 
-    if not PEER_PYTHON.is_file():
+    global PEER_ENABLED
+    PEER_ENABLED = not args.no_peer
+    if PEER_ENABLED and not PEER_PYTHON.is_file():
         raise SystemExit(f"peer environment missing: {PEER_PYTHON} (see this script's docstring)")
     cfg = load_config(LocalizeConfig, args.config)
     results: dict = {}

@@ -214,6 +214,20 @@ class AmclConfig:
     # well (FR079, 0.92 of the beams explained) hand the pose to the mirrored corridor 34 m away.
     recovery_trigger_ratio: float = 0.5
     recovery_candidates: int = 20000
+    # Beyond Nav2: a global start spreads global_particles (at least max_particles), KLD-adaptive
+    # down to max_particles while searching: 2000 over a building leave the true pose without a
+    # particle nearby.
+    global_particles: int = 20000
+    # While searching, a scan's likelihood is tempered (its exponent lowered) so that the effective
+    # sample size stays above this share of the set: one scan must not collapse the cloud onto
+    # the first place that explains it, look-alike corridors explain it as well.
+    search_min_ess_ratio: float = 0.1
+    # While searching, the best cluster must have held (stayed where odometry carries it) over
+    # this much driving before the filter trusts it; until then the search goes on.
+    # FR079 (look-alike corridors), 5 filter seeds: settled after 0-472 s without these three
+    # (the first scan's best place trusted at once), after 4.1-5.1 s with them; each one alone
+    # fixed the two failing seeds over 200 s, together they are the margin.
+    search_confirm_m: float = 5.0
     laser_model_type: str = "likelihood_field"   # or "beam"
     # "log_product": weights from the product of beam likelihoods raised to beam_exponent
     # (measured better); "sum_cubes": Nav2's 1 + sum(p^3).
@@ -268,6 +282,8 @@ class AmclConfig:
                      "initial_cov_aa"):
             require(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
         require(self.z_hit + self.z_rand > 0, "z_hit + z_rand must be positive")
+        require(self.global_particles >= 1, f"global_particles must be >= 1, got {self.global_particles}")
+        require(self.search_confirm_m >= 0, f"search_confirm_m must be >= 0, got {self.search_confirm_m}")
         require(self.recovery_candidates >= 0, f"recovery_candidates must be >= 0, got {self.recovery_candidates}")
         require(self.resample_interval >= 1, f"resample_interval must be >= 1, got {self.resample_interval}")
         require(self.refine_max_beams >= 3, f"refine_max_beams must be >= 3, got {self.refine_max_beams}")
@@ -285,8 +301,9 @@ class AmclConfig:
         require(self.max_beams >= 2, f"max_beams must be >= 2, got {self.max_beams}")
         require(self.laser_max_range <= 0 or self.laser_max_range > self.laser_min_range,
                 "laser_max_range must exceed laser_min_range")
-        for name in ("recovery_lost_fraction", "recovery_trigger_ratio", "lost_explained_fraction",
-                     "converged_explained_fraction", "converged_cluster_weight", "lost_likelihood_ratio"):
+        for name in ("recovery_lost_fraction", "recovery_trigger_ratio", "search_min_ess_ratio",
+                     "lost_explained_fraction", "converged_explained_fraction", "converged_cluster_weight",
+                     "lost_likelihood_ratio"):
             require(0 <= getattr(self, name) <= 1, f"{name} must lie in [0, 1], got {getattr(self, name)}")
 
 

@@ -9,6 +9,11 @@ resamples (selectively when so configured) with a KLD-adaptive count, injecting 
 random free-space poses when the short-term likelihood falls below the long-term one, or while
 searching (global start, lost) until converged (augmented MCL). Between sensor updates the pose
 is the last estimate composed with odometry.
+
+While searching, look-alike places are kept in play: a global start spreads global_particles
+(KLD-adaptive down to max_particles), each scan's likelihood is tempered so that it cannot
+collapse the cloud onto the first place that explains it, and the best cluster is trusted only
+once it has held over search_confirm_m of driving.
 """
 
 from __future__ import annotations
@@ -23,7 +28,7 @@ from slam import errors
 from slam.config import AmclConfig
 from slam.motion_model import compose, inverse, relative, sample_motion, wrap_angle
 from slam.pose_clusters import ClusterStats, best_cluster, weighted_pose_stats
-from slam.resampling import kld_sample_count, low_variance_indices
+from slam.resampling import kld_sample_count, low_variance_indices, tempering_exponent
 from slam.scan_refinement import refine_pose
 from slam.sensor_model import BeamModel, LikelihoodField, free_mask, occupied_mask
 
@@ -98,6 +103,7 @@ class ParticleFilter:
         self._converged = False
         self._lost = False
         self._searching = False           # global localisation or lost: random poses until converged
+        self._held_m = 0.0                # driving over which the best cluster has held while searching
         self.explained_fraction = 0.0     # of the last scan's beams at the estimate
         self._explained_slow = 1.0        # its long-term level, from "a good map explains every beam"
         self.cluster_weight = 0.0         # share of the weight in the best cluster
@@ -164,9 +170,13 @@ class ParticleFilter:
         self._set_particles(particles)
 
     def set_global(self) -> None:
-        """max_particles spread uniformly over the map's free cells, with uniform yaw."""
-        self._set_particles(self._random_poses(self.config.max_particles))
+        """global_particles (at least max_particles) spread uniformly over the map's free cells,
+        with uniform yaw."""
+        self._set_particles(self._random_poses(self._global_count()))
         self._searching = self._lost = True   # no pose to trust until the scans agree on one
+
+    def _global_count(self) -> int:
+        return max(self.config.global_particles, self.config.max_particles)
 
     def _random_poses(self, n: int) -> np.ndarray:
         if len(self._free_rc) == 0:
@@ -252,8 +262,11 @@ class ParticleFilter:
                                              cfg.sigma_hit, cfg.lambda_short)
             sum_log, sum_cubes = self._beam_model.beam_sums(self._particles, ranges, angles, scan.sensor_pose,
                                                             range_max)
-        log_w = np.log1p(sum_cubes) if cfg.laser_score == "sum_cubes" else cfg.beam_exponent * sum_log
-        log_w = log_w + np.log(np.maximum(self._weights, 1e-300))
+        log_l = np.log1p(sum_cubes) if cfg.laser_score == "sum_cubes" else cfg.beam_exponent * sum_log
+        log_prior = np.log(np.maximum(self._weights, 1e-300))
+        if self._searching:   # keep the other places that explain the scan alive
+            log_l = log_l * tempering_exponent(log_l, log_prior, cfg.search_min_ess_ratio)
+        log_w = log_l + log_prior
         weights = np.exp(log_w - log_w.max())
         weights /= weights.sum()
         # The likelihood of what the filter believes: injected particles the scan rejects do not count.
@@ -262,6 +275,9 @@ class ParticleFilter:
         self._w_fast = w_avg if self._w_fast == 0.0 else self._w_fast + cfg.recovery_alpha_fast * (w_avg - self._w_fast)
         self.likelihood_ratio = self._w_fast / self._w_slow if self._w_slow > 0 else 1.0
         # 3. Pose of the heaviest cluster, and whether to trust it.
+        searching = self._searching
+        held_before = compose(self._estimate, relative(self._estimate_odom, odom))
+        step_m = float(np.hypot(*relative(self._estimate_odom, odom)[:2]))
         stats = best_cluster(self._particles, weights, cfg.kld_bin_m, cfg.kld_bin_rad)
         self._estimate, self._covariance, self._estimate_odom = stats.mean, stats.covariance, odom
         self.cluster_weight = stats.weight
@@ -272,11 +288,13 @@ class ParticleFilter:
         # A look-alike place explains most beams too, but fewer than the place the filter knew.
         self._explained_slow += cfg.recovery_alpha_slow * (self.explained_fraction - self._explained_slow)
         explained_enough = self.explained_fraction >= cfg.converged_explained_fraction * self._explained_slow
+        self._held_m = self._held_distance(searching, held_before, stats.mean, step_m)
         self._converged = bool(not lost_now and explained_enough
-                               and stats.weight >= cfg.converged_cluster_weight and spread_m <= cfg.converged_std_m)
+                               and stats.weight >= cfg.converged_cluster_weight and spread_m <= cfg.converged_std_m
+                               and (not searching or self._held_m >= cfg.search_confirm_m))
         # Searching (globally, or since the filter got lost) until it converges; the pose is not
         # to be trusted all that time.
-        self._searching = (self._searching or lost_now) and not self._converged
+        self._searching = (searching or lost_now) and not self._converged
         self._lost = lost_now or self._searching
         if self._converged and cfg.refine_estimate:
             self._refine(scan)
@@ -287,6 +305,16 @@ class ParticleFilter:
             self._resample(ends[hits_only])
         self._sensor_pending = False
         return True
+
+    def _held_distance(self, searching: bool, predicted: np.ndarray, best: np.ndarray, step_m: float) -> float:
+        """Driving over which the best cluster has stayed where odometry carried the last one (a
+        jump to another place starts the count again); 0 while tracking."""
+        if not searching:
+            return 0.0
+        cfg = self.config
+        jumped = (np.hypot(*(best[:2] - predicted[:2])) > 2.0 * cfg.kld_bin_m
+                  or abs(wrap_angle(best[2] - predicted[2])) > 3.0 * cfg.kld_bin_rad)
+        return 0.0 if jumped else self._held_m + step_m
 
     def _refine(self, scan: BeamScan) -> None:
         """The estimate moved onto the map by the whole scan (slam.scan_refinement). Only the
@@ -312,13 +340,15 @@ class ParticleFilter:
 
     def _resample(self, ends_base: np.ndarray) -> None:
         cfg = self.config
-        n = kld_sample_count(self._particles, self._weights, self._rng, cfg.min_particles, cfg.max_particles,
-                             cfg.pf_err, cfg.pf_z, cfg.kld_bin_m, cfg.kld_bin_rad)
+        # While searching: as many as the spread needs, from max_particles up to the global count.
+        low, high = (cfg.max_particles, self._global_count()) if self._searching else (cfg.min_particles,
+                                                                                        cfg.max_particles)
+        n = kld_sample_count(self._particles, self._weights, self._rng, low, high, cfg.pf_err, cfg.pf_z,
+                             cfg.kld_bin_m, cfg.kld_bin_rad)
         # Nav2's share 1 - w_fast / w_slow, once the ratio is clearly down (noise keeps it near 1)
         random_share = 1.0 - self.likelihood_ratio if self.likelihood_ratio < cfg.recovery_trigger_ratio else 0.0
         if self._searching:
             random_share = max(random_share, cfg.recovery_lost_fraction)
-            n = cfg.max_particles
         n_random = int(self._rng.binomial(n, random_share)) if random_share > 0 else 0
         kept = self._particles[low_variance_indices(self._weights, n - n_random, self._rng)]
         if n_random:

@@ -1,4 +1,5 @@
-"""Low-variance resampling and the KLD-adaptive sample count (Fox 2003, as Nav2 applies it).
+"""Low-variance resampling, the KLD-adaptive sample count (Fox 2003, as Nav2 applies it) and the
+tempering of a likelihood that would leave too few effective samples.
 
 Nav2 draws one sample at a time and stops once the count exceeds the KLD bound for the number of
 histogram cells hit so far. Here the same rule is evaluated for every prefix of one shuffled
@@ -58,3 +59,21 @@ def kld_sample_count(particles: np.ndarray, weights: np.ndarray, rng: np.random.
     enough = np.flatnonzero(count > kld_limit(cells_hit, pf_err, pf_z, min_n, max_n))
     n = int(enough[0]) + 1 if len(enough) else max_n
     return int(np.clip(n, min_n, max_n))
+
+
+def effective_sample_size(log_w: np.ndarray) -> np.ndarray:
+    """(..., ) 1 / sum(w^2) of the normalised weights exp(log_w) over the last axis."""
+    w = np.exp(log_w - log_w.max(axis=-1, keepdims=True))
+    w /= w.sum(axis=-1, keepdims=True)
+    return 1.0 / np.sum(w * w, axis=-1)
+
+
+def tempering_exponent(log_l: np.ndarray, log_prior: np.ndarray, min_ess_ratio: float,
+                       steps: int = 24, smallest: float = 1e-3) -> float:
+    """The largest exponent b in [smallest, 1] (on a geometric grid) for which the weights
+    prior * likelihood^b (log_l, log_prior: (M,)) keep an effective sample size of at least
+    min_ess_ratio * M (adaptive tempering, as in annealed importance sampling)."""
+    grid = np.geomspace(1.0, smallest, steps)
+    ess = effective_sample_size(grid[:, None] * log_l[None, :] + log_prior[None, :])
+    ok = np.flatnonzero(ess >= min_ess_ratio * log_l.shape[0])
+    return float(grid[ok[0]]) if ok.size else smallest

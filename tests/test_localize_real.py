@@ -1,6 +1,6 @@
-"""`run_localization` on the real Intel Research Lab log: the raw log (scans + odometry) localised in
-the map `orchard-map` builds from the corrected poses, scored against those corrected poses
-(matched scan by scan on the shared logger stamps).
+"""`run_localization` on the real Intel Research Lab and FR079 logs: the raw log (scans + odometry)
+localised in the map `orchard-map` builds from the corrected poses, scored against those corrected
+poses (matched scan by scan on the shared logger stamps).
 
 Windows of 200 s (100 s for global localisation) from the first corrected scan keep the test short,
 and FR079 is run over 280..400 s only, through a reversal; benchmarks/localization.py runs the
@@ -93,3 +93,25 @@ def test_global_localisation_finds_itself_in_the_intel_map(intel, tmp_path):
     assert summary["start"] == "global"
     assert summary["within_bound_after_s"] is not None and summary["within_bound_after_s"] <= 30.0
     assert summary["position_rmse_within_bound_m"] <= 0.1
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_global_localisation_finds_itself_in_the_fr079_map_on_every_filter_seed(fr079, tmp_path, seed):
+    """FR079's corridors look alike: the first scan over 2000 uniform particles crowned a place
+    5.5 m (seed 0) or 13 m (seed 3) off, trusted it at once and held it until 472 s / 136 s.
+    Measured over the whole log (benchmarks/localization.py): within 0.25 m to stay after
+    4.1-5.1 s (1.1-2.1 s of driving) on seeds 0-4, RMSE afterwards 0.047-0.048 m."""
+    import dataclasses
+
+    from slam.config import LocalizeConfig
+    from slam.localize_pipeline import run_localization
+
+    raw, corrected, map_yaml, first_ns, reference = fr079
+    cfg = LocalizeConfig()
+    cfg = dataclasses.replace(cfg, amcl=dataclasses.replace(cfg.amcl, seed=seed))
+    start_s = (reference.stamps_ns[0] - first_ns) * 1e-9
+    summary = run_localization(map_yaml, raw, tmp_path, cfg, ground_truth=corrected, start_s=start_s - 1e-6,
+                               end_s=start_s + GLOBAL_WINDOW_S)
+    assert summary["start"] == "global"
+    assert summary["within_bound_after_driving_s"] is not None and summary["within_bound_after_driving_s"] <= 30.0
+    assert summary["position_rmse_within_bound_m"] <= 0.08

@@ -12,7 +12,7 @@ from slam.errors import (LocalisationError, NoFreeSpaceError, NotInitialisedErro
                          PoseOutsideMapError)
 from slam.motion_model import compose, relative, sample_motion, wrap_angle
 from slam.particle_filter import BeamScan, ParticleFilter, beam_scan_from_laser
-from slam.resampling import kld_limit, kld_sample_count
+from slam.resampling import effective_sample_size, kld_limit, kld_sample_count, tempering_exponent
 from slam.sensor_model import free_mask
 
 RES_M = 0.05
@@ -145,10 +145,11 @@ def test_the_beam_model_tracks_within_5_cm_too(grid):
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_global_localisation_converges_within_3_m_of_driving_and_stays(grid, seed):
     drive = Drive(grid, np.arange(5.0, 25.0, 0.1), seed=seed)   # 20 m from (9, 2), no initial pose
-    pf = ParticleFilter(grid, AmclConfig(seed=seed))
+    cfg = AmclConfig(seed=seed)
+    pf = ParticleFilter(grid, cfg)
     pf.set_global()
     assert pf.update(drive.odom[0], None, 0).lost           # before any scan
-    assert len(pf.particles) == 2000
+    assert len(pf.particles) == cfg.global_particles
     rc = grid.world_to_grid(pf.particles[:, :2])
     assert free_mask(grid)[rc[:, 0], rc[:, 1]].all()
     estimates = run(pf, drive)
@@ -156,7 +157,10 @@ def test_global_localisation_converges_within_3_m_of_driving_and_stays(grid, see
     settled = np.flatnonzero(position_m > 0.25)[-1] + 1
     assert settled <= 30                                          # 3 m at 0.1 m per scan
     assert np.sqrt(np.mean(position_m[settled:] ** 2)) <= 0.08
-    assert all(e.converged and not e.lost for e in estimates[settled + 10:])
+    # Trusted once the cluster has held over search_confirm_m of driving (0.1 m per scan).
+    confirmed = settled + int(round(cfg.search_confirm_m / 0.1))
+    assert all(e.converged and not e.lost for e in estimates[confirmed + 10:])
+    assert not any(e.converged for e in estimates[:confirmed - 10])
     assert not estimates[0].converged and estimates[0].lost      # searching: not to be trusted yet
 
 
@@ -186,15 +190,28 @@ def test_kld_bound_matches_nav2s_formula():
     assert kld_limit(np.array([100]), 0.05, 0.99, 500, 1000).tolist() == [1000]
 
 
-def test_kld_keeps_max_particles_while_searching_and_drops_to_min_once_converged(grid):
-    drive = Drive(grid, np.arange(5.0, 12.0, 0.1), seed=0)
-    pf = ParticleFilter(grid, AmclConfig(min_particles=300, max_particles=3000))
+def test_kld_keeps_max_to_global_particles_while_searching_and_drops_to_min_once_converged(grid):
+    drive = Drive(grid, np.arange(5.0, 17.0, 0.1), seed=0)
+    pf = ParticleFilter(grid, AmclConfig(min_particles=300, max_particles=3000, global_particles=12000))
     pf.set_global()
+    assert len(pf.particles) == 12000
     estimates = run(pf, drive)
     first_converged = next(i for i, e in enumerate(estimates) if e.converged)
-    assert all(e.n_particles == 3000 for e in estimates[:first_converged])
+    assert all(3000 <= e.n_particles <= 12000 for e in estimates[:first_converged])
+    assert estimates[first_converged - 1].n_particles < 12000    # the KLD count follows the cloud down
     assert max(e.n_particles for e in estimates[first_converged + 5:]) <= 301   # Nav2 stops one past the bound
     assert pf.weights.shape == (estimates[-1].n_particles,)
+
+
+def test_tempering_keeps_the_effective_sample_size_above_its_floor_and_leaves_a_mild_scan_alone():
+    rng = np.random.default_rng(0)
+    log_prior = np.full(5000, -np.log(5000))
+    sharp = -200.0 * rng.random(5000)            # one scan that all but one particle fail
+    b = tempering_exponent(sharp, log_prior, 0.1)
+    assert 0.0 < b < 0.1
+    assert effective_sample_size(b * sharp) >= 500
+    assert effective_sample_size(2.0 * b * sharp) < 500     # not flattened more than it takes
+    assert tempering_exponent(-0.1 * rng.random(5000), log_prior, 0.1) == 1.0
 
 
 def test_the_kld_count_of_a_spread_set_is_large_and_of_a_tight_one_min():
@@ -339,6 +356,9 @@ def test_a_map_without_free_cells_cannot_spread_particles():
     ({"refine_sigma_m": 0.0}, "refine_sigma_m must be positive, got 0.0"),
     ({"refine_max_beams": 2}, "refine_max_beams must be >= 3, got 2"),
     ({"resample_neff_ratio": 1.5}, r"resample_neff_ratio must lie in \(0, 1\], got 1.5"),
+    ({"global_particles": 0}, "global_particles must be >= 1, got 0"),
+    ({"search_min_ess_ratio": 1.5}, r"search_min_ess_ratio must lie in \[0, 1\], got 1.5"),
+    ({"search_confirm_m": -1.0}, "search_confirm_m must be >= 0, got -1.0"),
 ])
 def test_bad_config_values_are_refused_by_name(values, message):
     with pytest.raises(ValueError, match=message):
