@@ -7,12 +7,16 @@ odometry) next to the same experiments on ground truth plus noise, in one script
 
 Target (issue 18): with AMCL, stop errors within 2x of those with ground-truth localisation and no
 collisions. AMCL runs with surface_upsample=2 (navigation.experiments.map_world_localisation: the
-experiments' worlds are map cells seen by a planar laser). Run: .venv/bin/python benchmarks/navigation_localisation.py [--seeds N]
+experiments' worlds are map cells seen by a planar laser).
+Run: .venv/bin/python benchmarks/navigation_localisation.py [--seeds N]
 
-Measured (3 seeds, 2 cores, 216 s): no collisions, every run completed; AMCL localisation RMSE
-0.007-0.010 m (max 0.031 m) against 0.028 m for ground truth + noise; AMCL / ground-truth stop
-errors 0.34x-1.84x in 20 of 21 cells (waypoints: lateral 0.79x, longitudinal 1.51x, heading 0.83x);
-the miss: corridor at inflation 0.8 m, lateral 0.008 m vs 0.003 m (3.01x).
+Measured (3 seeds, 2 cores loaded to 3-13, 785 s CPU): no collisions, every run completed; AMCL
+localisation RMSE 0.007-0.011 m (max 0.032 m) against 0.028 m for ground truth + noise; AMCL /
+ground-truth stop errors within 2x in 18 of 21 cells (waypoints: lateral 0.79x, longitudinal 1.51x,
+heading 0.83x; corridor 0.8 m lateral 0.98x); the misses, all longitudinal at the corridor's end and
+inside the 3 cm arrival tolerance: 0.6 m 0.013 vs 0.004 m (3.34x), 0.4 m 0.015 vs 0.006 m (2.34x),
+0.3 m 0.017 vs 0.006 m (2.87x). At arrival (0.8 m runs) AMCL's own longitudinal error is +0.4 cm
+while the robot stands 1.1-2.2 cm short: it stops on entering the tolerance.
 """
 
 from __future__ import annotations
