@@ -295,8 +295,12 @@ class LiveLocalizer:
         if track is None:
             stats.drop("no_odometry")
             return
-        # c. The planar scan, as offline.
-        if lidar:
+        # c. The planar scan, as offline; one the filter would not use (the robot has not moved
+        #    update_min_d / update_min_a) is not prepared: its pose comes from the odometry alone.
+        self._apply_initial_pose()
+        if not self.pf.sensor_due(planar(track.poses_at(np.array([mid]))[0])):
+            scan = None
+        elif lidar:
             t0 = time.perf_counter()
             scan = self._slice(record, track, T_base_sensor, mid, deskewed_base_points)
             self.slice_ms.append((time.perf_counter() - t0) * 1e3)
@@ -306,7 +310,6 @@ class LiveLocalizer:
             scan, T_base_sensor = scan
         else:
             scan = record
-        self._apply_initial_pose()
         estimate, odom_pose, step_ms = self._filter(scan, T_base_sensor, track, mid)
         if estimate is None:
             stats.drop("filter_error")
@@ -344,13 +347,14 @@ class LiveLocalizer:
         self.start = "initial pose"
         log.info("initial pose (%.2f, %.2f, %.2f) applied", *pose.pose)
 
-    def _filter(self, scan: LaserScan2D, T_base_sensor, track, mid: int):
+    def _filter(self, scan: LaserScan2D | None, T_base_sensor, track, mid: int):
         from slam.particle_filter import beam_scan_from_laser
 
         odom_pose = planar(track.poses_at(np.array([mid]))[0])
         t0 = time.perf_counter()
         try:
-            estimate = self.pf.update(odom_pose, beam_scan_from_laser(scan, T_base_sensor), mid)
+            beams = None if scan is None else beam_scan_from_laser(scan, T_base_sensor)
+            estimate = self.pf.update(odom_pose, beams, mid)
         except LocalisationError as exc:
             self.session.problems.warning("filter", f"update failed: {exc}")
             return None, odom_pose, 0.0

@@ -201,7 +201,7 @@ class ParticleFilter:
         #    accumulated step, not a sum of small noisy ones), once the robot moved enough or when
         #    a due scan needs the particles where it was taken.
         step = relative(self._odom_anchor, odom)
-        moved = bool(np.hypot(step[0], step[1]) >= cfg.update_min_d or abs(step[2]) >= cfg.update_min_a)
+        moved = self._moved(step)
         self._sensor_pending |= moved
         if moved or (scan is not None and self._sensor_pending and np.any(step != 0.0)):
             self._particles = sample_motion(self._particles, self._odom_anchor, odom,
@@ -213,6 +213,18 @@ class ParticleFilter:
         pose = compose(self._estimate, relative(self._estimate_odom, odom))
         return PoseEstimate(int(stamp_ns), pose, self._covariance.copy(), compose(pose, inverse(odom)),
                             len(self._particles), updated, self._converged, self._lost)
+
+    def sensor_due(self, odom_pose: np.ndarray) -> bool:
+        """Whether `update` at this odometry pose (3,) would use a scan: one is pending, or the robot
+        has moved update_min_d / update_min_a since the last prediction. A caller may skip preparing
+        (slicing, deskewing) a scan that would not be used; `update` with None then does the same."""
+        if self._sensor_pending or self._odom_anchor is None:
+            return True
+        return self._moved(relative(self._odom_anchor, np.asarray(odom_pose, dtype=np.float64).reshape(-1)))
+
+    def _moved(self, step: np.ndarray) -> bool:
+        cfg = self.config
+        return bool(np.hypot(step[0], step[1]) >= cfg.update_min_d or abs(step[2]) >= cfg.update_min_a)
 
     def _beams(self, scan: BeamScan, max_beams: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """Selected beams (at most max_beams, default the config's): ranges (N,), angles (N,),

@@ -290,6 +290,24 @@ def test_sensor_update_runs_on_the_first_scan_and_then_after_update_min_d(grid):
     assert updated == [True, False, False, True, False, False, True, False, False, True]
 
 
+def test_sensor_due_says_when_a_scan_would_be_used_and_skipping_it_then_changes_nothing(grid):
+    drive = Drive(grid, np.arange(0.0, 2.0, 0.1), seed=2)
+    with_all, skipping = ParticleFilter(grid), ParticleFilter(grid)
+    for pf in (with_all, skipping):
+        pf.set_initial_pose(drive.truth[0])
+    due = []
+    for i in range(len(drive.truth)):
+        due.append(skipping.sensor_due(drive.odom[i]))
+        scan = drive.scan(i)  # once: the drive's range noise draws from its own generator
+        a = with_all.update(drive.odom[i], scan, i * 100_000_000)
+        b = skipping.update(drive.odom[i], scan if due[-1] else None, i * 100_000_000)
+        assert a.updated == due[-1] == b.updated   # due exactly when the full filter runs its sensor update
+        np.testing.assert_array_equal(a.pose, b.pose)
+        np.testing.assert_array_equal(with_all.particles, skipping.particles)
+    # odometry runs 3 % long: 0.25 m is passed every third step of 0.1 m
+    assert due[:7] == [True, False, False, True, False, False, True]
+
+
 def test_odometry_without_scans_predicts_and_the_next_scan_is_used_at_once(grid):
     drive = Drive(grid, np.arange(0.0, 12.0, 0.1), seed=3)
     pf = ParticleFilter(grid)
