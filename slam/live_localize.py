@@ -298,7 +298,8 @@ class LiveLocalizer:
         # c. The planar scan, as offline; one the filter would not use (the robot has not moved
         #    update_min_d / update_min_a) is not prepared: its pose comes from the odometry alone.
         self._apply_initial_pose()
-        if not self.pf.sensor_due(planar(track.poses_at(np.array([mid]))[0])):
+        odom_pose = planar(track.poses_at(np.array([mid]))[0])
+        if not self.pf.sensor_due(odom_pose):
             scan = None
         elif lidar:
             t0 = time.perf_counter()
@@ -310,7 +311,7 @@ class LiveLocalizer:
             scan, T_base_sensor = scan
         else:
             scan = record
-        estimate, odom_pose, step_ms = self._filter(scan, T_base_sensor, track, mid)
+        estimate, step_ms = self._filter(scan, T_base_sensor, odom_pose, mid)
         if estimate is None:
             stats.drop("filter_error")
             return
@@ -347,18 +348,17 @@ class LiveLocalizer:
         self.start = "initial pose"
         log.info("initial pose (%.2f, %.2f, %.2f) applied", *pose.pose)
 
-    def _filter(self, scan: LaserScan2D | None, T_base_sensor, track, mid: int):
+    def _filter(self, scan: LaserScan2D | None, T_base_sensor, odom_pose: np.ndarray, mid: int):
         from slam.particle_filter import beam_scan_from_laser
 
-        odom_pose = planar(track.poses_at(np.array([mid]))[0])
         t0 = time.perf_counter()
         try:
             beams = None if scan is None else beam_scan_from_laser(scan, T_base_sensor)
             estimate = self.pf.update(odom_pose, beams, mid)
         except LocalisationError as exc:
             self.session.problems.warning("filter", f"update failed: {exc}")
-            return None, odom_pose, 0.0
-        return estimate, odom_pose, (time.perf_counter() - t0) * 1e3
+            return None, 0.0
+        return estimate, (time.perf_counter() - t0) * 1e3
 
     # 4. Outputs of one scan.
     def _publish(self, stamp_ns: int, estimate, track, arrival_ns: int) -> None:
