@@ -3,15 +3,16 @@ tempering of a likelihood that would leave too few effective samples.
 
 Nav2 draws one sample at a time and stops once the count exceeds the KLD bound for the number of
 histogram cells hit so far. Here the same rule is evaluated for every prefix of one shuffled
-low-variance draw at once: the cells hit by each prefix come from the first occurrence of each cell
-key (np.unique), so no loop runs over samples.
+low-variance draw: one compiled pass counts the cells hit so far (a small hash set of cell keys)
+and stops at the first prefix that is large enough, as Nav2 does.
 """
 
 from __future__ import annotations
 
-import numpy as np
+from functools import lru_cache
 
-from slam.motion_model import wrap_angle
+import numpy as np
+from numba import njit
 
 
 def low_variance_indices(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -20,16 +21,6 @@ def low_variance_indices(weights: np.ndarray, n: int, rng: np.random.Generator) 
     cdf /= cdf[-1]
     points = (rng.random() + np.arange(n)) / n
     return np.minimum(np.searchsorted(cdf, points, side="right"), len(weights) - 1)
-
-
-def bin_keys(particles: np.ndarray, bin_m: float, bin_rad: float) -> np.ndarray:
-    """(M,) int64 key of each particle's (x, y, yaw) histogram cell."""
-    ix = np.floor(particles[:, 0] / bin_m).astype(np.int64)
-    iy = np.floor(particles[:, 1] / bin_m).astype(np.int64)
-    n_yaw = int(np.ceil(2.0 * np.pi / bin_rad))
-    it = np.floor((wrap_angle(particles[:, 2]) + np.pi) / bin_rad).astype(np.int64) % n_yaw
-    # 2^21 cells per axis: 1 000 km at 0.5 m, ample for any map
-    return ((ix + (1 << 20)) << 42) | ((iy + (1 << 20)) << 21) | it
 
 
 def kld_limit(k: np.ndarray, pf_err: float, pf_z: float, min_n: int, max_n: int) -> np.ndarray:
@@ -46,18 +37,51 @@ def kld_limit(k: np.ndarray, pf_err: float, pf_z: float, min_n: int, max_n: int)
     return np.clip(np.where(k <= 1, min_n, n), min_n, max_n).astype(np.int64)
 
 
+@lru_cache(maxsize=8)
+def _kld_table(pf_err: float, pf_z: float, min_n: int, max_n: int) -> np.ndarray:
+    """(max_n + 1,) kld_limit for 0..max_n occupied cells."""
+    return kld_limit(np.arange(max_n + 1), pf_err, pf_z, min_n, max_n)
+
+
+@njit(cache=True)
+def _first_enough(particles, draw, limit, bin_m, bin_rad):
+    """The first prefix length c of the drawn particles whose c exceeds limit[cells they hit],
+    else len(draw). A cell is a particle's (x, y, yaw) histogram bin."""
+    n = draw.shape[0]
+    n_yaw = np.int64(np.ceil(2.0 * np.pi / bin_rad))
+    bits = 1
+    while (1 << bits) < 2 * n:
+        bits += 1
+    size = 1 << bits
+    table = np.empty(size, dtype=np.int64)
+    used = np.zeros(size, dtype=np.bool_)
+    cells = 0
+    for c in range(n):
+        x, y, yaw = particles[draw[c], 0], particles[draw[c], 1], particles[draw[c], 2]
+        # yaw wrapped into [-pi, pi) first (motion_model.wrap_angle), then shifted to [0, 2 pi)
+        it = np.int64(np.floor(((yaw + np.pi) % (2.0 * np.pi) - np.pi + np.pi) / bin_rad)) % n_yaw
+        # 2^21 cells per axis: 1 000 km at 0.5 m, ample for any map
+        key = (((np.int64(np.floor(x / bin_m)) + (1 << 20)) << 42)
+               | ((np.int64(np.floor(y / bin_m)) + (1 << 20)) << 21) | it)
+        # Fibonacci hashing (the product's top bits), linear probing
+        slot = np.int64((np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(64 - bits))
+        while used[slot] and table[slot] != key:
+            slot = (slot + 1) & (size - 1)
+        if not used[slot]:
+            used[slot] = True
+            table[slot] = key
+            cells += 1
+        if c + 1 > limit[cells]:
+            return c + 1
+    return n
+
+
 def kld_sample_count(particles: np.ndarray, weights: np.ndarray, rng: np.random.Generator, min_n: int,
                      max_n: int, pf_err: float, pf_z: float, bin_m: float, bin_rad: float) -> int:
     """How many samples the weighted set (M, 3), (M,) needs by the KLD bound, in [min_n, max_n]."""
     draw = low_variance_indices(weights, max_n, rng)[rng.permutation(max_n)]
-    keys = bin_keys(particles[draw], bin_m, bin_rad)
-    _, first = np.unique(keys, return_index=True)
-    new_cell = np.zeros(max_n, dtype=np.int64)
-    new_cell[first] = 1
-    cells_hit = np.cumsum(new_cell)
-    count = np.arange(1, max_n + 1)
-    enough = np.flatnonzero(count > kld_limit(cells_hit, pf_err, pf_z, min_n, max_n))
-    n = int(enough[0]) + 1 if len(enough) else max_n
+    n = _first_enough(np.ascontiguousarray(particles, dtype=np.float64), draw,
+                      _kld_table(float(pf_err), float(pf_z), int(min_n), int(max_n)), float(bin_m), float(bin_rad))
     return int(np.clip(n, min_n, max_n))
 
 
