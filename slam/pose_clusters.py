@@ -1,18 +1,13 @@
 """Clusters of particles (connected cells of the KLD histogram, as Nav2's kd-tree clusters) and the
-weighted mean and covariance of the heaviest one."""
+weighted mean and covariance of the heaviest one, in compiled passes (a filter update needs them
+for thousands of particles; numpy's many small steps cost more than the work)."""
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
 import numpy as np
-from scipy.ndimage import label
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
-
-from slam.motion_model import wrap_angle
-
-_NEIGHBOURS_26 = np.ones((3, 3, 3), dtype=bool)
+from numba import njit
 
 
 class ClusterStats(NamedTuple):
@@ -23,56 +18,139 @@ class ClusterStats(NamedTuple):
     members: np.ndarray       # (M,) bool, particles of the best cluster
 
 
-def cluster_labels(particles: np.ndarray, bin_m: float, bin_rad: float) -> np.ndarray:
-    """(M,) cluster label per particle (M, 3): histogram cells joined with their 26 neighbours,
-    yaw wrapping around."""
-    n_yaw = int(np.ceil(2.0 * np.pi / bin_rad))
-    ix = np.floor(particles[:, 0] / bin_m).astype(np.int64)
-    iy = np.floor(particles[:, 1] / bin_m).astype(np.int64)
-    it = np.floor((wrap_angle(particles[:, 2]) + np.pi) / bin_rad).astype(np.int64) % n_yaw
-    ix -= ix.min()
-    iy -= iy.min()
-    occupied = np.zeros((ix.max() + 1, iy.max() + 1, n_yaw), dtype=bool)
-    occupied[ix, iy, it] = True
-    cells, n = label(occupied, structure=_NEIGHBOURS_26)
-    if not (occupied[:, :, 0].any() and occupied[:, :, -1].any()):
-        return cells[ix, iy, it]
-    # Join the labels that touch across yaw = +-pi (last and first yaw slices, 9 neighbours).
-    first = np.pad(cells[:, :, 0], 1)
-    last = cells[:, :, -1]
-    pairs = []
-    for dx in (0, 1, 2):
-        for dy in (0, 1, 2):
-            other = first[dx:dx + last.shape[0], dy:dy + last.shape[1]]
-            touch = (last > 0) & (other > 0) & (last != other)
-            pairs.append(np.stack([last[touch], other[touch]]))
-    pairs = np.concatenate(pairs, axis=1)
-    if pairs.shape[1]:
-        graph = coo_matrix((np.ones(pairs.shape[1], dtype=np.int8), (pairs[0], pairs[1])), shape=(n + 1, n + 1))
-        _, merged = connected_components(graph, directed=False)
-        return merged[cells[ix, iy, it]]
-    return cells[ix, iy, it]
+@njit(cache=True)
+def _lookup(table_key, table_cell, key, bits):
+    """Slot of key in the open-addressing table (Fibonacci hashing, linear probing): the slot
+    holding it, or the empty one where it would go."""
+    mask = (1 << bits) - 1
+    slot = np.int64((np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(64 - bits))
+    while table_cell[slot] >= 0 and table_key[slot] != key:
+        slot = (slot + 1) & mask
+    return slot
+
+
+@njit(cache=True)
+def _root(parent, a):
+    """Union-find root of a, halving the path on the way."""
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@njit(cache=True)
+def _component_labels(ix, iy, it, n_yaw):
+    """(M,) label per particle of cell (ix, iy, it) (ix, iy >= 0): cells joined with their 26
+    neighbours, yaw index modulo n_yaw; labels 0.. in the order of each component's first cell
+    in (ix, iy, it) order."""
+    m = ix.shape[0]
+    bits = 1
+    while (1 << bits) < 2 * m:
+        bits += 1
+    table_key = np.empty(1 << bits, dtype=np.int64)
+    table_cell = np.full(1 << bits, -1, dtype=np.int64)
+    cell_of = np.empty(m, dtype=np.int64)
+    cell_key = np.empty(m, dtype=np.int64)
+    n_cells = 0
+    for p in range(m):
+        key = (ix[p] << 42) | (iy[p] << 21) | it[p]
+        slot = _lookup(table_key, table_cell, key, bits)
+        if table_cell[slot] < 0:
+            table_key[slot], table_cell[slot] = key, n_cells
+            cell_key[n_cells] = key
+            n_cells += 1
+        cell_of[p] = table_cell[slot]
+    parent = np.arange(n_cells)
+    for c in range(n_cells):
+        cx, cy, ct = cell_key[c] >> 42, (cell_key[c] >> 21) & ((1 << 21) - 1), cell_key[c] & ((1 << 21) - 1)
+        for dx in range(0, 2):   # half the 26 neighbours: each pair of cells is met once from either end
+            for dy in range(-dx, 2):
+                if cy + dy < 0:
+                    continue
+                for dt in range(-1 if dx or dy else 1, 2):
+                    key = ((cx + dx) << 42) | ((cy + dy) << 21) | ((ct + dt) % n_yaw)
+                    d = table_cell[_lookup(table_key, table_cell, key, bits)]
+                    if d < 0:
+                        continue
+                    a, b = _root(parent, c), _root(parent, d)
+                    if a != b:
+                        parent[max(a, b)] = min(a, b)
+    first_key = np.full(n_cells, np.iinfo(np.int64).max)
+    root = np.empty(n_cells, dtype=np.int64)
+    for c in range(n_cells):
+        r = _root(parent, c)
+        root[c] = r
+        first_key[r] = min(first_key[r], cell_key[c])
+    roots = np.flatnonzero(first_key < np.iinfo(np.int64).max)
+    order = roots[np.argsort(first_key[roots])]
+    label_of_root = np.empty(n_cells, dtype=np.int64)
+    label_of_root[order] = np.arange(order.shape[0])
+    return label_of_root[root[cell_of]]
+
+
+@njit(cache=True)
+def _heaviest_cluster(particles, weights, significant, bin_m, bin_rad):
+    """Over the significant particles (indices): (M,) bool members of the heaviest cluster, its
+    weight, the number of clusters. Ties go to the cluster whose first cell comes first."""
+    m = significant.shape[0]
+    n_yaw = np.int64(np.ceil(2.0 * np.pi / bin_rad))
+    ix, iy, it = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.int64)
+    for p in range(m):
+        x, y, yaw = particles[significant[p], 0], particles[significant[p], 1], particles[significant[p], 2]
+        ix[p], iy[p] = np.int64(np.floor(x / bin_m)), np.int64(np.floor(y / bin_m))
+        # yaw wrapped into [-pi, pi) first (motion_model.wrap_angle), then shifted to [0, 2 pi)
+        it[p] = np.int64(np.floor(((yaw + np.pi) % (2.0 * np.pi) - np.pi + np.pi) / bin_rad)) % n_yaw
+    labels = _component_labels(ix - ix.min(), iy - iy.min(), it, n_yaw)
+    cluster_weight = np.zeros(labels.max() + 1)
+    for p in range(m):
+        cluster_weight[labels[p]] += weights[significant[p]]
+    best = np.argmax(cluster_weight)
+    members = np.zeros(particles.shape[0], dtype=np.bool_)
+    for p in range(m):
+        members[significant[p]] = labels[p] == best
+    return members, cluster_weight[best], np.count_nonzero(cluster_weight)
+
+
+@njit(cache=True)
+def _pose_stats(particles, weights, members):
+    """(3,) weighted mean (circular in yaw) and (3, 3) covariance of the member particles."""
+    total, x, y, s, c = 0.0, 0.0, 0.0, 0.0, 0.0
+    for i in range(particles.shape[0]):
+        if members[i]:
+            total += weights[i]
+    for i in range(particles.shape[0]):
+        if members[i]:
+            w = weights[i] / total
+            x += w * particles[i, 0]
+            y += w * particles[i, 1]
+            s += w * np.sin(particles[i, 2])
+            c += w * np.cos(particles[i, 2])
+    mean = np.array([x, y, np.arctan2(s, c)])
+    cov = np.zeros((3, 3))
+    d = np.empty(3)
+    for i in range(particles.shape[0]):
+        if members[i]:
+            w = weights[i] / total
+            d[0], d[1] = particles[i, 0] - mean[0], particles[i, 1] - mean[1]
+            d[2] = (particles[i, 2] - mean[2] + np.pi) % (2.0 * np.pi) - np.pi
+            for a in range(3):
+                for b in range(3):
+                    cov[a, b] += w * d[a] * d[b]
+    return mean, cov
 
 
 def weighted_pose_stats(particles: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(3,) weighted mean (circular in yaw) and (3, 3) covariance of particles (M, 3)."""
-    w = weights / weights.sum()
-    yaw = np.arctan2(w @ np.sin(particles[:, 2]), w @ np.cos(particles[:, 2]))
-    mean = np.array([w @ particles[:, 0], w @ particles[:, 1], yaw])
-    d = particles - mean
-    d[:, 2] = wrap_angle(d[:, 2])
-    return mean, (d * w[:, None]).T @ d
+    return _pose_stats(np.ascontiguousarray(particles, dtype=np.float64), np.asarray(weights, dtype=np.float64),
+                       np.ones(len(particles), dtype=bool))
 
 
 def best_cluster(particles: np.ndarray, weights: np.ndarray, bin_m: float, bin_rad: float) -> ClusterStats:
     """Statistics of the heaviest cluster of the weighted set (M, 3), (M,)."""
+    particles = np.ascontiguousarray(particles, dtype=np.float64)
+    weights = np.asarray(weights, dtype=np.float64)
     # Particles the sensor all but ruled out would bridge the clusters of the ones it kept.
     significant = np.flatnonzero(weights >= 1e-2 * weights.mean())
-    labels = cluster_labels(particles[significant], bin_m, bin_rad)
-    cluster_weight = np.bincount(labels, weights=weights[significant])
-    best = int(np.argmax(cluster_weight))
-    members = np.zeros(len(particles), dtype=bool)
-    members[significant[labels == best]] = True
-    mean, cov = weighted_pose_stats(particles[members], weights[members])
-    return ClusterStats(mean, cov, float(cluster_weight[best] / weights.sum()),
-                        int(np.count_nonzero(cluster_weight)), members)
+    members, weight, n_clusters = _heaviest_cluster(particles, weights, significant, float(bin_m), float(bin_rad))
+    mean, cov = _pose_stats(particles, weights, members)
+    return ClusterStats(mean, cov, float(weight / weights.sum()), int(n_clusters), members)

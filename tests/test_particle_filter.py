@@ -12,6 +12,7 @@ from slam.errors import (LocalisationError, NoFreeSpaceError, NotInitialisedErro
                          PoseOutsideMapError)
 from slam.motion_model import compose, relative, sample_motion, wrap_angle
 from slam.particle_filter import BeamScan, ParticleFilter, beam_scan_from_laser
+from slam.pose_clusters import best_cluster
 from slam.resampling import effective_sample_size, kld_limit, kld_sample_count, tempering_exponent
 from slam.sensor_model import free_mask
 
@@ -222,6 +223,28 @@ def test_the_kld_count_of_a_spread_set_is_large_and_of_a_tight_one_min():
     assert kld_sample_count(spread, w, rng, 100, 5000, 0.05, 0.99, 0.5, np.deg2rad(10)) == 5000
     # one cell: the bound is min_n = 100, and Nav2's rule stops one sample past it
     assert kld_sample_count(tight, w, rng, 100, 5000, 0.05, 0.99, 0.5, np.deg2rad(10)) == 101
+
+
+def test_clusters_join_across_plus_minus_pi_and_the_heaviest_gives_the_pose():
+    rng = np.random.default_rng(5)
+    # One place seen at yaw ~ +-pi (a cloud that straddles the wrap), another 5 m away, lighter.
+    yaw = np.where(rng.random(600) < 0.5, np.pi - 0.02, -np.pi + 0.02) + rng.normal(0, 0.005, 600)
+    straddling = np.column_stack([rng.normal(1.0, 0.05, 600), rng.normal(2.0, 0.05, 600), yaw])
+    other = np.column_stack([rng.normal(6.0, 0.05, 400), rng.normal(2.0, 0.05, 400), rng.normal(0.3, 0.01, 400)])
+    particles = np.concatenate([straddling, other])
+    stats = best_cluster(particles, np.full(1000, 1e-3), 0.5, np.deg2rad(10))
+    assert stats.n_clusters == 2
+    assert stats.members[:600].all() and not stats.members[600:].any()
+    assert stats.weight == pytest.approx(0.6)
+    assert np.hypot(stats.mean[0] - 1.0, stats.mean[1] - 2.0) < 0.01
+    assert abs(wrap_angle(stats.mean[2] - np.pi)) < 0.01          # the circular mean, not 0
+    assert np.sqrt(stats.covariance[2, 2]) < 0.03                  # yaw spread across the wrap stays small
+    # Weighted towards the other place, that one wins; particles the weights ruled out do not count.
+    weights = np.concatenate([np.full(600, 1e-4), np.full(400, 1.0)])
+    weights /= weights.sum()
+    stats = best_cluster(particles, weights, 0.5, np.deg2rad(10))
+    assert stats.members[600:].all() and not stats.members[:600].any()
+    assert stats.mean[2] == pytest.approx(0.3, abs=0.005)
 
 
 def test_without_noise_both_motion_models_move_particles_by_the_odometry_step():
