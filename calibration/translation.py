@@ -44,9 +44,9 @@ class LeverArmWindows:
         self.centres = centres
         W = len(centres)
         lo, mid, hi = t[centres - n], t[centres], t[centres + n]
-        self.S = np.zeros((W, 2 * n, 3))
-        self.T = np.zeros((W, 2 * n, 3, 3))
-        self.Rw = np.zeros((W, 2 * n, 3, 3))
+        S = np.zeros((W, 2 * n, 3))
+        T = np.zeros((W, 2 * n, 3, 3))
+        Rw = np.zeros((W, 2 * n, 3, 3))
         for j, o in enumerate(range(-n, n)):
             k = centres + o
             tau = gi.tau_s[k]
@@ -55,9 +55,13 @@ class LeverArmWindows:
             else:
                 kernel = (hi[:, None] - tau) / (hi - mid)[:, None]
             c = kernel * gi.weights_s[k]
-            self.S[:, j] = np.einsum("wm,wma->wa", c, A[k])
-            self.T[:, j] = np.einsum("wm,wmab->wab", c, gi.R_mid[k])
-            self.Rw[:, j] = poses.R_world_sensor[k]
+            S[:, j] = np.einsum("wm,wma->wa", c, A[k])
+            T[:, j] = np.einsum("wm,wmab->wab", c, gi.R_mid[k])
+            Rw[:, j] = poses.R_world_sensor[k]
+        # sum_j Rw_j R_LI S_j is linear in R_LI: its coefficients once, so that each evaluation
+        # (hundreds in the fits) costs one small contraction instead of 2n matrix products per window
+        self.F_coef = np.einsum("wjab,wjc->wabc", Rw, S, optimize=True).reshape(W, 3, 9)           # [w, a, (b, c)]
+        self.Mb_coef = np.einsum("wjab,wjcd->wadbc", Rw, T, optimize=True).reshape(W, 3, 3, 9)  # [w, a, d, (b, c)]
         p, R = poses.p_world_sensor, poses.R_world_sensor
         d1, d2 = (mid - lo)[:, None], (hi - mid)[:, None]
         self.d2p = (p[centres + n] - p[centres]) / d2 - (p[centres] - p[centres - n]) / d1
@@ -69,10 +73,8 @@ class LeverArmWindows:
 
     def forces(self, R_lidar_imu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """F (W, 3): kernel integral of R_wI f; Mb (W, 3, 3): of R_wI (the bias's coefficient)."""
-        RwR = self.Rw @ R_lidar_imu
-        F = (RwR @ self.S[..., None]).sum(axis=1)[..., 0]
-        Mb = (RwR @ self.T).sum(axis=1)
-        return F, Mb
+        r = np.asarray(R_lidar_imu, float).reshape(9)
+        return self.F_coef @ r, self.Mb_coef @ r
 
     def residuals(self, R_lidar_imu, p_m, accel_bias_mps2, gravity_mps2) -> np.ndarray:
         """(W, 3) m/s: positions' second difference minus the IMU's."""
