@@ -3,6 +3,10 @@
 `estimate_ground` fits a coarse, robust height field to one scan (see `ProjectionConfig`);
 `project_scan` classifies every point by its height above that ground and condenses the scan
 into a virtual planar scan for free-space ray casting (one beam per azimuth bin).
+
+The compiled kernels give the numbers of the numpy/scipy code they replaced to the bit (that code
+is kept in tests/test_projection_kernels.py as the specification): the same operations in the
+same order, without the temporaries and per-call overheads of many small array passes.
 """
 
 from __future__ import annotations
@@ -13,7 +17,6 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
-from scipy import ndimage
 
 from mapping.config import GridConfig, ProjectionConfig
 from mapping.errors import MappingError
@@ -34,24 +37,30 @@ class GroundSurface:
                                  float(self.origin_xy[0]), float(self.origin_xy[1]), float(self.cell_m), xy)
 
 
-@njit(cache=True)
-def _bilinear_nearest(heights, x0, y0, cell_m, xy):
-    """scipy's map_coordinates(order=1, mode="nearest") at cell-centre coordinates, term by term
-    in its order (the same numbers to the bit), without its per-call overhead."""
+@njit(cache=True, nogil=True)
+def _bilinear(heights, x0, y0, cell_m, x, y):
+    """scipy's map_coordinates(order=1, mode="nearest") at the cell-centre coordinates of (x, y),
+    term by term in its order (the same number to the bit)."""
     h, w = heights.shape
+    u = (x - x0) / cell_m - 0.5
+    v = (y - y0) / cell_m - 0.5
+    r0, c0 = int(np.floor(v)), int(np.floor(u))
+    tr, tc = v - r0, u - c0
+    wr, wc = (1.0 - tr, tr), (1.0 - tc, tc)
+    total = 0.0
+    for a in range(2):
+        rr = min(max(r0 + a, 0), h - 1)
+        for b in range(2):
+            total += heights[rr, min(max(c0 + b, 0), w - 1)] * wr[a] * wc[b]
+    return total
+
+
+@njit(cache=True, nogil=True)
+def _bilinear_nearest(heights, x0, y0, cell_m, xy):
+    """(N, 2) -> (N,) `_bilinear` at each point."""
     out = np.empty(xy.shape[0])
     for i in range(xy.shape[0]):
-        u = (xy[i, 0] - x0) / cell_m - 0.5
-        v = (xy[i, 1] - y0) / cell_m - 0.5
-        r0, c0 = int(np.floor(v)), int(np.floor(u))
-        tr, tc = v - r0, u - c0
-        wr, wc = (1.0 - tr, tr), (1.0 - tc, tc)
-        total = 0.0
-        for a in range(2):
-            rr = min(max(r0 + a, 0), h - 1)
-            for b in range(2):
-                total += heights[rr, min(max(c0 + b, 0), w - 1)] * wr[a] * wc[b]
-        out[i] = total
+        out[i] = _bilinear(heights, x0, y0, cell_m, xy[i, 0], xy[i, 1])
     return out
 
 
@@ -69,7 +78,7 @@ class ProjectedScan:
     n_other: int
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _select(values, k):
     """The k-th smallest of `values` (1-D, reordered in place): Hoare's selection, linear on average."""
     lo, hi = 0, values.shape[0] - 1
@@ -94,7 +103,7 @@ def _select(values, k):
     return values[k]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _cell_percentile(ix, iy, z, shape, percentile, min_points):
     """Per coarse cell, the `percentile` of z (NaN where fewer than `min_points`). -> (h, w).
     A counting sort by cell, then a selection within each cell (no sort of all points)."""
@@ -119,11 +128,17 @@ def _cell_percentile(ix, iy, z, shape, percentile, min_points):
     return out.reshape(h, w)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _reject_steep_cells_kernel(z_low, cell_m, max_slope, tolerance_m, window):
     h, w = z_low.shape
     accepted = np.zeros((h, w), np.bool_)
     sink_m = 4.0 * tolerance_m + max_slope * cell_m
+    limit = np.empty(window + 1)   # the rise allowed at Chebyshev distance d
+    for d in range(window + 1):
+        limit[d] = max_slope * cell_m * d + tolerance_m
+    # NaN around the edges: an unseen or missing neighbour compares False.
+    padded = np.full((h + 2 * window, w + 2 * window), np.nan)
+    padded[window:window + h, window:window + w] = z_low
     ring = np.empty(8)
     for r in range(h):
         for c in range(w):
@@ -133,15 +148,9 @@ def _reject_steep_cells_kernel(z_low, cell_m, max_slope, tolerance_m, window):
             # Steep: above some cell at Chebyshev distance d by more than the slope allows at d.
             steep = False
             for dr in range(-window, window + 1):
-                rr = r + dr
-                if rr < 0 or rr >= h:
-                    continue
+                row = r + window + dr
                 for dc in range(-window, window + 1):
-                    cc = c + dc
-                    if cc < 0 or cc >= w or (dr == 0 and dc == 0):
-                        continue
-                    zn = z_low[rr, cc]
-                    if np.isfinite(zn) and z - zn > max_slope * cell_m * max(abs(dr), abs(dc)) + tolerance_m:
+                    if z - padded[row, c + window + dc] > limit[max(abs(dr), abs(dc))] and (dr != 0 or dc != 0):
                         steep = True
                         break
                 if steep:
@@ -152,9 +161,9 @@ def _reject_steep_cells_kernel(z_low, cell_m, max_slope, tolerance_m, window):
             n = 0
             for dr in range(-1, 2):
                 for dc in range(-1, 2):
-                    rr, cc = r + dr, c + dc
-                    if (dr or dc) and 0 <= rr < h and 0 <= cc < w and np.isfinite(z_low[rr, cc]):
-                        ring[n] = z_low[rr, cc]
+                    zn = padded[r + window + dr, c + window + dc]
+                    if (dr or dc) and np.isfinite(zn):
+                        ring[n] = zn
                         n += 1
             if n >= 3 and z < _select(ring[:n], (n - 1) // 2) - sink_m:
                 continue
@@ -172,45 +181,248 @@ def _reject_steep_cells(z_low: np.ndarray, cell_m: float, cfg: ProjectionConfig)
                                       int(cfg.ground_window_cells))
 
 
+# The gap filling's smoothing: scipy's gaussian_filter(sigma 1.5, truncate 3.0, mode "constant"),
+# whose weights are these (computed as scipy computes them, reversed for its correlation).
+_SMOOTH_SIGMA, _SMOOTH_TRUNCATE = 1.5, 3.0
+
+
+def _gaussian_weights(sigma: float, truncate: float) -> np.ndarray:
+    radius = int(truncate * float(sigma) + 0.5)
+    x = np.arange(-radius, radius + 1)
+    phi_x = np.exp(-0.5 / (sigma * sigma) * x ** 2)
+    return np.ascontiguousarray((phi_x / phi_x.sum())[::-1])
+
+
+_SMOOTH_WEIGHTS = _gaussian_weights(_SMOOTH_SIGMA, _SMOOTH_TRUNCATE)
+
+
+@njit(cache=True, nogil=True)
+def _smooth(a, weights):
+    """scipy's gaussian_filter of (h, w) with this (symmetric) kernel and zeros beyond the edges:
+    its correlate1d along axis 0, then along axis 1, each output the centre term plus the pairs
+    from the outermost in (its summation order)."""
+    h, w = a.shape
+    r = weights.shape[0] // 2
+    rows = np.zeros((h + 2 * r, w))
+    rows[r:r + h] = a
+    mid = np.zeros((h, w + 2 * r))
+    for i in range(h):
+        for k in range(w):
+            mid[i, r + k] = rows[i + r, k] * weights[r]
+        for j in range(-r, 0):
+            for k in range(w):
+                mid[i, r + k] += (rows[i + r + j, k] + rows[i + r - j, k]) * weights[r + j]
+    out = np.empty((h, w))
+    for i in range(h):
+        for k in range(w):
+            out[i, k] = mid[i, r + k] * weights[r]
+        for j in range(-r, 0):
+            for k in range(w):
+                out[i, k] += (mid[i, r + k + j] + mid[i, r + k - j]) * weights[r + j]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _voronoi_line(f_along, f_across, across, g, take):
+    """One line of scipy's exact Euclidean feature transform (Maurer et al. 2003, as in its
+    ni_morphology.c, in integers where it uses integer-valued doubles). f_along, f_across (n,):
+    the nearest feature found so far for each cell of the line, its coordinate along the line
+    and across it (f_along -1: none); across: the line's own coordinate across. -> take (n,),
+    the cell whose feature each cell takes; False (take unwritten) where the line has none."""
+    n = f_along.shape[0]
+    top = -1
+    for i in range(n):
+        if f_along[i] < 0:
+            continue
+        tw = f_across[i] - across
+        w_sq = tw * tw
+        while top >= 1:
+            i1, i2 = g[top], g[top - 1]
+            a = f_along[i1] - f_along[i2]
+            b = f_along[i] - f_along[i1]
+            c = a + b
+            tu, tv = f_across[i2] - across, f_across[i1] - across
+            if c * tv * tv - b * tu * tu - a * w_sq - a * b * c <= 0:
+                break
+            top -= 1
+        top += 1
+        g[top] = i
+    if top < 0:
+        return False
+    k = 0
+    for i in range(n):
+        t0, t1 = f_along[g[k]] - i, f_across[g[k]] - across
+        delta1 = t0 * t0 + t1 * t1
+        while k < top:
+            t0, t1 = f_along[g[k + 1]] - i, f_across[g[k + 1]] - across
+            delta2 = t0 * t0 + t1 * t1
+            if delta1 <= delta2:
+                break
+            delta1 = delta2
+            k += 1
+        take[i] = g[k]
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _nearest_feature(feature):
+    """(h, w) bool -> the (row, col) of each cell's nearest feature cell, (h, w) each: scipy's
+    distance_transform_edt(~feature, return_indices=True), its ties broken as it breaks them."""
+    h, w = feature.shape
+    near_r, near_c = np.full((h, w), -1, np.int64), np.zeros((h, w), np.int64)
+    g, take = np.empty(max(h, w), np.int64), np.empty(max(h, w), np.int64)
+    f_along, f_across = np.empty(h, np.int64), np.full(h, 0, np.int64)
+    for c in range(w):   # along the columns (one without a feature keeps -1), then along the rows
+        for r in range(h):
+            f_along[r] = r if feature[r, c] else -1
+            f_across[r] = c if feature[r, c] else 0
+        if _voronoi_line(f_along, f_across, c, g, take):
+            for r in range(h):
+                near_r[r, c], near_c[r, c] = f_along[take[r]], f_across[take[r]]
+    f_along, f_across = np.empty(w, np.int64), np.empty(w, np.int64)
+    for r in range(h):
+        for c in range(w):
+            f_along[c] = near_c[r, c] if near_r[r, c] >= 0 else -1
+            f_across[c] = near_r[r, c]
+        if _voronoi_line(f_along, f_across, r, g, take):
+            for c in range(w):
+                near_r[r, c], near_c[r, c] = f_across[take[c]], f_along[take[c]]
+    return near_r, near_c
+
+
+@njit(cache=True, nogil=True)
+def _fill_gaps(z_low, accepted, weights):
+    """Accepted cells as measured; the others by normalised convolution of the accepted cells,
+    or, where it reaches none (weight <= 1e-3), the nearest accepted cell. -> heights (h, w)."""
+    h, w = z_low.shape
+    values, mass = np.zeros((h, w)), np.zeros((h, w))
+    for r in range(h):
+        for c in range(w):
+            if accepted[r, c]:
+                values[r, c], mass[r, c] = z_low[r, c], 1.0
+    num, den = _smooth(values, weights), _smooth(mass, weights)
+    heights = np.empty((h, w))
+    far = False
+    for r in range(h):
+        for c in range(w):
+            if accepted[r, c]:
+                heights[r, c] = z_low[r, c]
+            elif den[r, c] > 1e-3:
+                heights[r, c] = num[r, c] / den[r, c]
+            else:
+                far = True
+    if far:
+        near_r, near_c = _nearest_feature(accepted)
+        for r in range(h):
+            for c in range(w):
+                if not accepted[r, c] and not den[r, c] > 1e-3:
+                    heights[r, c] = z_low[near_r[r, c], near_c[r, c]]
+    return heights
+
+
+@njit(cache=True, nogil=True)
+def _ground_sample(points, index, max_points):
+    """The rows `index` of points (N, 3), at most `max_points` of them picked by a golden-ratio
+    sequence (no aliasing with the ring or column order of the points). -> (S, 3)."""
+    n = index.shape[0]
+    thin = n > max_points
+    out = np.empty((max_points if thin else n, 3))
+    for k in range(out.shape[0]):
+        i = index[int(np.floor((k * 0.6180339887498949) % 1.0 * n))] if thin else index[k]
+        out[k, 0], out[k, 1], out[k, 2] = points[i, 0], points[i, 1], points[i, 2]
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _cells_of(sample, x0, y0, cell_m):
+    """(S, 3) -> the coarse cell (ix, iy) of each point, (S,) each."""
+    ix, iy = np.empty(sample.shape[0], np.int64), np.empty(sample.shape[0], np.int64)
+    for k in range(sample.shape[0]):
+        ix[k] = int(np.floor((sample[k, 0] - x0) / cell_m))
+        iy[k] = int(np.floor((sample[k, 1] - y0) / cell_m))
+    return ix, iy
+
+
 def estimate_ground(points_xyz: np.ndarray, robot_ground_xyz: np.ndarray, cfg: ProjectionConfig) -> GroundSurface:
     """A robust local ground for one scan. points_xyz : (N, 3) world frame; robot_ground_xyz : (3,)
     the ground point under the robot, which anchors the surface where the sensor sees no ground."""
-    n = points_xyz.shape[0]
-    if n > cfg.ground_sample_points:
-        # A golden-ratio sequence: no aliasing with the ring or column order of the points.
-        pick = np.floor(np.mod(np.arange(cfg.ground_sample_points) * 0.6180339887498949, 1.0) * n).astype(np.int64)
-        sample = points_xyz[pick]
-    else:
-        sample = points_xyz
+    points = np.ascontiguousarray(points_xyz, dtype=np.float64).reshape(-1, 3)
+    return _ground_of(points, np.arange(points.shape[0]), robot_ground_xyz, cfg)
+
+
+def _ground_of(points: np.ndarray, index: np.ndarray, robot_ground_xyz: np.ndarray,
+               cfg: ProjectionConfig) -> GroundSurface:
+    """`estimate_ground` of the rows `index` of points (N, 3), without gathering them all."""
+    sample = _ground_sample(points, index, cfg.ground_sample_points)
     robot = np.asarray(robot_ground_xyz, dtype=np.float64).reshape(3)
     cell = cfg.ground_cell_m
-    xy = np.vstack([sample[:, :2], robot[None, :2]])
-    x0 = math.floor(xy[:, 0].min() / cell) * cell
-    y0 = math.floor(xy[:, 1].min() / cell) * cell
-    ix = np.floor((sample[:, 0] - x0) / cell).astype(np.int64)
-    iy = np.floor((sample[:, 1] - y0) / cell).astype(np.int64)
+    x0 = math.floor(np.min(sample[:, 0], initial=robot[0]) / cell) * cell
+    y0 = math.floor(np.min(sample[:, 1], initial=robot[1]) / cell) * cell
+    ix, iy = _cells_of(sample, x0, y0, cell)
     shape = (int(max(iy.max(initial=0), math.floor((robot[1] - y0) / cell))) + 1,
              int(max(ix.max(initial=0), math.floor((robot[0] - x0) / cell))) + 1)
-    z_low = _cell_percentile(ix, iy, sample[:, 2], shape, cfg.ground_percentile, cfg.ground_min_points)
+    z_low = _cell_percentile(ix, iy, sample[:, 2].copy(), shape, cfg.ground_percentile, cfg.ground_min_points)
     robot_rc = (int((robot[1] - y0) // cell), int((robot[0] - x0) // cell))
     z_low[robot_rc] = robot[2]
 
     accepted = _reject_steep_cells(z_low, cell, cfg)
     accepted[robot_rc] = True
-    # Fill the gaps by normalised convolution of the accepted cells (nearest cell where none is
-    # close), keeping accepted cells as measured.
-    weight = accepted.astype(np.float64)
-    values = np.where(accepted, z_low, 0.0)
-    num = ndimage.gaussian_filter(values, 1.5, mode="constant", truncate=3.0)
-    den = ndimage.gaussian_filter(weight, 1.5, mode="constant", truncate=3.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        spread = num / den
-    far = ~accepted & ~(den > 1e-3)
-    if far.any():  # the nearest accepted cell, only where the smoothing reaches none
-        _, (near_r, near_c) = ndimage.distance_transform_edt(~accepted, return_indices=True)
-        spread[far] = z_low[near_r[far], near_c[far]]
-    heights = np.where(accepted, z_low, spread)
-    return GroundSurface(heights, (x0, y0), cell)
+    return GroundSurface(_fill_gaps(z_low, accepted, _SMOOTH_WEIGHTS), (x0, y0), cell)
+
+
+@njit(cache=True, nogil=True)
+def _planar_ranges(points, sx, sy, min_range_m, max_range_m):
+    """-> the planar range (N,) of each point from (sx, sy) (np.hypot's), and the indices (M,) of
+    those within [min_range_m, max_range_m]."""
+    n = points.shape[0]
+    ranges, index = np.empty(n), np.empty(n, np.int64)
+    m = 0
+    for i in range(n):
+        ranges[i] = math.hypot(points[i, 0] - sx, points[i, 1] - sy)
+        if ranges[i] >= min_range_m and ranges[i] <= max_range_m:
+            index[m] = i
+            m += 1
+    return ranges, index[:m]
+
+
+@njit(cache=True, nogil=True)
+def _within_range(points, sx, sy, min_range_m, max_range_m):
+    """The indices of `_planar_ranges` alone: the squared range decides all points but those
+    within round-off of a bound (hypot is within an ulp of the true range), which take hypot."""
+    lo_out, lo_in = (min_range_m * (1.0 - 1e-9)) ** 2, (min_range_m * (1.0 + 1e-9)) ** 2
+    hi_in, hi_out = (max_range_m * (1.0 - 1e-9)) ** 2, (max_range_m * (1.0 + 1e-9)) ** 2
+    index = np.empty(points.shape[0], np.int64)
+    m = 0
+    for i in range(points.shape[0]):
+        dx, dy = points[i, 0] - sx, points[i, 1] - sy
+        r_sq = dx * dx + dy * dy
+        if r_sq < lo_out or r_sq > hi_out:
+            continue
+        if r_sq < lo_in or r_sq > hi_in or r_sq < 1e-280:   # near a bound, or the square underflows
+            r = math.hypot(dx, dy)
+            if not (r >= min_range_m and r <= max_range_m):
+                continue
+        index[m] = i
+        m += 1
+    return index[:m]
+
+
+@njit(cache=True, nogil=True)
+def _heights_above(points, index, heights, x0, y0, cell_m):
+    """(M,) the height of the points `index` above the ground surface."""
+    out = np.empty(index.shape[0])
+    for k in range(index.shape[0]):
+        i = index[k]
+        out[k] = points[i, 2] - _bilinear(heights, x0, y0, cell_m, points[i, 0], points[i, 1])
+    return out
+
+
+def _band_heights(points: np.ndarray, index: np.ndarray, robot_ground_xyz: np.ndarray,
+                  cfg: ProjectionConfig) -> np.ndarray:
+    """The ground estimated from the points `index` (those in range), and their heights above it (M,)."""
+    ground = _ground_of(points, index, robot_ground_xyz, cfg)
+    return _heights_above(points, index, ground.heights_m, float(ground.origin_xy[0]), float(ground.origin_xy[1]),
+                          float(ground.cell_m))
 
 
 class BandPoints(NamedTuple):
@@ -228,16 +440,38 @@ def classify_band(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_x
     """The height band of one scan: finite points (N, 3) in a z-up frame, the sensor origin (3,)
     and the ground under the robot (3,) in the same frame. Points beyond `max_range_m` (planar)
     or closer than `cfg.min_range_m` are neither obstacle nor ground."""
-    offsets = points_xyz[:, :2] - sensor_xyz[:2]
-    ranges = np.hypot(offsets[:, 0], offsets[:, 1])
-    in_range = (ranges >= cfg.min_range_m) & (ranges <= max_range_m)
-    near = points_xyz[in_range]
-    ground = estimate_ground(near, robot_ground_xyz, cfg)
-    height = near[:, 2] - ground.height_at(near[:, :2])
-    obstacle, ground_return = np.zeros_like(in_range), np.zeros_like(in_range)
+    points = np.ascontiguousarray(points_xyz, dtype=np.float64).reshape(-1, 3)
+    sx, sy = float(sensor_xyz[0]), float(sensor_xyz[1])
+    ranges, in_range = _planar_ranges(points, sx, sy, float(cfg.min_range_m), float(max_range_m))
+    height = _band_heights(points, in_range, robot_ground_xyz, cfg)
+    obstacle, ground_return = np.zeros(points.shape[0], bool), np.zeros(points.shape[0], bool)
     obstacle[in_range] = (height >= cfg.min_height_m) & (height <= cfg.max_height_m)
     ground_return[in_range] = height < cfg.ground_tolerance_m
-    return BandPoints(ranges, np.arctan2(offsets[:, 1], offsets[:, 0]), obstacle, ground_return)
+    # numpy's arctan2 (SIMD where the CPU has it) is not libm's atan2 to the bit: kept. The ranges
+    # go out with numpy's own float64: a cached kernel's arrays carry an unpickled copy of it, for
+    # which ufunc.at (project_scan) leaves its fast path and runs 20x slower.
+    return BandPoints(ranges.view(np.float64), np.arctan2(points[:, 1] - sy, points[:, 0] - sx), obstacle,
+                      ground_return)
+
+
+def band_obstacles(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xyz: np.ndarray,
+                   cfg: ProjectionConfig, max_range_m: float) -> np.ndarray:
+    """The indices of the points that `classify_band` puts in the obstacle band, without the
+    range and azimuth of every point (a slice needs those of the band only). points (N, 3)."""
+    points = np.ascontiguousarray(points_xyz, dtype=np.float64).reshape(-1, 3)
+    in_range = _within_range(points, float(sensor_xyz[0]), float(sensor_xyz[1]), float(cfg.min_range_m),
+                             float(max_range_m))
+    height = _band_heights(points, in_range, robot_ground_xyz, cfg)
+    return in_range[(height >= cfg.min_height_m) & (height <= cfg.max_height_m)]
+
+
+@njit(cache=True, nogil=True)
+def _finite_rows(points):
+    """(N,) the rows (N, 3) whose coordinates are all finite."""
+    out = np.empty(points.shape[0], np.bool_)
+    for i in range(points.shape[0]):
+        out[i] = np.isfinite(points[i, 0]) and np.isfinite(points[i, 1]) and np.isfinite(points[i, 2])
+    return out
 
 
 def project_scan(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xyz: np.ndarray,
@@ -246,8 +480,10 @@ def project_scan(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xy
 
     sensor_xyz : (3,) the LiDAR origin; robot_ground_xyz : (3,) the ground under the robot.
     """
-    points = np.asarray(points_xyz, dtype=np.float64).reshape(-1, 3)
-    points = points[np.isfinite(points).all(axis=1)]
+    points = np.ascontiguousarray(points_xyz, dtype=np.float64).reshape(-1, 3)
+    finite = _finite_rows(points)
+    if not finite.all():
+        points = points[finite]
     if points.shape[0] == 0:
         raise MappingError("empty scan: no finite points to project")
     sensor = np.asarray(sensor_xyz, dtype=np.float64).reshape(3)

@@ -65,11 +65,15 @@ def deskewed_base_points(scan: LidarScan, odometry: OdometryHistory, T_base_lida
     lo, hi = int(scan.point_stamps_ns.min()), int(scan.point_stamps_ns.max())
     if not scan.deskewable or hi == lo:
         return scan.points @ T_base_lidar[:3, :3].T + T_base_lidar[:3, 3]
-    t = odometry.trajectory.stamps_ns
+    # The poses around the sweep (to the first after its end, so that a stamp on a pose takes the
+    # interval the whole history would) interpolate as the whole history does, without copying a
+    # whole recording's odometry per sweep.
+    around = odometry.between(min(lo, int(mid_ns)), max(hi, int(mid_ns)) + 1)
+    t = np.asarray(around.stamps_ns, dtype=np.int64)
     inner = t[(t > lo) & (t < hi)]
     knots = np.concatenate([[lo], inner, [hi]]).astype(np.int64)
-    T_knots = odometry.poses_at(knots)
-    T_mid = odometry.poses_at(np.array([mid_ns]))[0]
+    T_knots = around.poses_at(knots)
+    T_mid = around.poses_at(np.array([mid_ns]))[0]
     return deskew(scan.points, scan.point_stamps_ns, knots, T_knots, T_mid, T_base_lidar)
 
 

@@ -1,7 +1,9 @@
 """The compiled kernels of `mapping.projection` give the numbers of the numpy/scipy code they
 replaced, to the bit, on real simulated sweeps (orchard rows, 16-beam LiDAR, deskewed into
-base_link): the per-cell percentile, the steep/sunk cell test, the bilinear ground lookup and so
-the whole height band of `classify_band`.
+base_link): the per-cell percentile, the steep/sunk cell test, the gap filling's Gaussian
+smoothing and nearest accepted cell (scipy's gaussian_filter and distance_transform_edt, also on
+random grids, ties included), the bilinear ground lookup and so the whole height band of
+`classify_band`.
 
 The reference functions below are that earlier code, kept here as the specification.
 """
@@ -183,3 +185,18 @@ def test_the_slice_keeps_the_nearest_band_point_per_bin_as_minimum_at_does_with_
         np.minimum.at(nearest, bins, band.ranges_m[band.obstacle])
         np.testing.assert_array_equal(sliced.scan.ranges_m, nearest)
         assert sliced.band_points == int(band.obstacle.sum()) > 100
+
+
+def test_the_gap_filling_smooths_and_finds_the_nearest_cell_as_scipy_does_on_random_grids():
+    rng = np.random.default_rng(11)
+    for _ in range(400):
+        shape = tuple(rng.integers(1, 50, 2))
+        accepted = rng.random(shape) < rng.choice([0.003, 0.02, 0.1, 0.5])
+        accepted[rng.integers(shape[0]), rng.integers(shape[1])] = True
+        values = np.where(accepted, rng.normal(0.0, 0.5, shape), 0.0)
+        np.testing.assert_array_equal(projection._smooth(values, projection._SMOOTH_WEIGHTS),
+                                      ndimage.gaussian_filter(values, 1.5, mode="constant", truncate=3.0))
+        _, (near_r, near_c) = ndimage.distance_transform_edt(~accepted, return_indices=True)
+        got_r, got_c = projection._nearest_feature(accepted)
+        np.testing.assert_array_equal(got_r, near_r)
+        np.testing.assert_array_equal(got_c, near_c)
