@@ -12,7 +12,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.streams import ImuStream
-from datasets.transforms import exp_so3
 
 
 @dataclass(frozen=True)
@@ -40,13 +39,45 @@ def integrate(imu: ImuStream, t0_s: np.ndarray, t1_s: np.ndarray, bias_radps: np
     tau = t0_s[:, None] + (np.arange(M)[None, :] + 0.5) * h[:, None]
     w = imu.gyro_at(tau - offset_s) - bias_radps            # (K, M, 3)
     K = len(t0_s)
-    R = np.broadcast_to(np.eye(3), (K, 3, 3)).copy()
-    mids = np.empty((K, M, 3, 3)) if partials else None
+    # composed as quaternions (a product of 16 multiplies per interval and sub-step), converted once
+    q = np.zeros((K, 4))
+    q[:, 0] = 1.0
+    mids = np.empty((K, M, 4)) if partials else None
     for j in range(M):
         step = w[:, j] * h[:, None]
         if partials:
-            mids[:, j] = R @ exp_so3(0.5 * step)
-        R = R @ exp_so3(step)
+            mids[:, j] = _quat_mul(q, _quat_exp(0.5 * step))
+        q = _quat_mul(q, _quat_exp(step))
+    R = _quat_to_matrix(q)
     if not partials:
         return GyroIntervals(R)
+    mids = _quat_to_matrix(mids)
     return GyroIntervals(R, tau, np.repeat(h[:, None], M, axis=1), mids)
+
+
+def _quat_exp(v: np.ndarray) -> np.ndarray:
+    """(..., 3) rotation vectors -> (..., 4) unit quaternions (w, x, y, z); series near zero."""
+    theta = np.linalg.norm(v, axis=-1)
+    small = theta < 1e-8
+    safe = np.where(small, 1.0, theta)
+    k = np.where(small, 0.5 - theta**2 / 48, np.sin(0.5 * theta) / safe)
+    return np.concatenate([np.cos(0.5 * theta)[..., None], k[..., None] * v], axis=-1)
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of (..., 4) quaternions (w, x, y, z): the rotation a then b (R_a R_b)."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz,
+                     aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
+def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """(..., 4) quaternions (w, x, y, z), normalised here -> (..., 3, 3) rotation matrices."""
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], -2)

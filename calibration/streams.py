@@ -61,6 +61,20 @@ def _interp3(t: np.ndarray, ts: np.ndarray, values: np.ndarray) -> np.ndarray:
 
 
 def log_so3(R: np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotations -> (..., 3) rotation vectors."""
+    """(..., 3, 3) rotations -> (..., 3) rotation vectors.
+
+    From the trace and the skew part directly (the fits evaluate it hundreds of times on thousands
+    of small rotations); within 1e-3 rad of a half turn, where the skew part vanishes, by scipy."""
     shape = R.shape[:-2]
-    return Rotation.from_matrix(R.reshape(-1, 3, 3)).as_rotvec().reshape(shape + (3,))
+    R = np.asarray(R, dtype=np.float64).reshape(-1, 3, 3)
+    skew = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=-1)
+    cos = np.clip(0.5 * (R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2] - 1.0), -1.0, 1.0)
+    sin = 0.5 * np.linalg.norm(skew, axis=-1)
+    theta = np.arctan2(sin, cos)
+    small = theta < 1e-4
+    scale = np.where(small, 0.5 + theta**2 / 12, theta / (2 * np.where(small, 1.0, sin)))
+    out = scale[:, None] * skew
+    near_pi = theta > np.pi - 1e-3
+    if near_pi.any():
+        out[near_pi] = Rotation.from_matrix(R[near_pi]).as_rotvec()
+    return out.reshape(shape + (3,))
