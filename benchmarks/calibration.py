@@ -120,9 +120,10 @@ def run_speed() -> None:
     wall0, cpu0 = time.perf_counter(), time.process_time()
     result = calibrate(folder / "bag")
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
-    odo = result.summary["lidar_odometry"]["wall_s"]
+    odo, odo_cpu = result.summary["lidar_odometry"]["wall_s"], result.summary["lidar_odometry"]["cpu_s"]
     print(f"  {result.summary['duration_s']:.0f} s recording: {wall:.1f} s wall, {cpu:.1f} s CPU; LiDAR-only odometry "
-          f"{odo:.1f} s ({odo / wall:.2f} of it), estimation {wall - odo:.1f} s; target < 60 s -> {'met' if wall < 60 else 'NOT met'}")
+          f"{odo:.1f} s wall / {odo_cpu:.1f} s CPU ({odo_cpu / cpu:.2f} of the CPU), the rest (reading, estimation, files) "
+          f"{cpu - odo_cpu:.1f} s CPU; target < 60 s -> wall {'met' if wall < 60 else 'NOT met'}, CPU {'met' if cpu < 60 else 'NOT met'}")
 
 
 def main() -> None:

@@ -163,7 +163,7 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
         result = run_odometry(bag, None, config.odometry, lidar_topic=lidar_name, T_base_lidar=np.eye(4), progress=progress)
         traj = result.trajectory
         lidar_frame = _first_scan_frame(bag, lidar_name)
-        odometry_summary = {k: result.summary[k] for k in ("scans", "length_m", "duration_s", "wall_s", "degenerate_scans")}
+        odometry_summary = {k: result.summary[k] for k in ("scans", "length_m", "duration_s", "wall_s", "cpu_s", "degenerate_scans")}
     else:
         lidar_frame = traj.body
     epoch = int(min(stamps[0], traj.stamps_ns[0]))
