@@ -29,36 +29,57 @@ def off_ground(points: np.ndarray, cell_m: float = 2.0, band_m: float = 0.3) -> 
     column: the ground a spinning LiDAR sees is drawn as rings centred on the sensor, which move
     with it, so matched against an earlier scan's rings they pull towards "no motion"."""
     cells = np.floor(points[:, :2] / cell_m).astype(np.int64)
-    _, inverse = np.unique(((cells[:, 0] + _OFFSET) << 21) | (cells[:, 1] + _OFFSET), return_inverse=True)
-    lowest = np.full(inverse.max() + 1, np.inf)
-    np.minimum.at(lowest, inverse, points[:, 2])
-    return points[:, 2] > lowest[inverse] + band_m
+    keys = ((cells[:, 0] + _OFFSET) << 21) | (cells[:, 1] + _OFFSET)
+    order = np.argsort(keys, kind="stable")  # columns contiguous: one reduction per column
+    sorted_keys = keys[order]
+    starts = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
+    lowest = np.empty(len(points))
+    lowest[order] = np.repeat(np.minimum.reduceat(points[order, 2], starts), np.diff(np.r_[starts, len(points)]))
+    return points[:, 2] > lowest + band_m
 
 
-def _pack(cells: np.ndarray) -> np.ndarray:
-    return ((cells[..., 0] + _OFFSET) << 42) | ((cells[..., 1] + _OFFSET) << 21) | (cells[..., 2] + _OFFSET)
+class _Occupancy:
+    """The voxels (cells of a grid) that map points occupy within a box of cells [lo, hi], as a
+    dense boolean grid: looking up a shifted scan voxel is one index, not a search among keys."""
+
+    def __init__(self, map_cells: np.ndarray, lo: np.ndarray, hi: np.ndarray):
+        shape = hi - lo + 1
+        self.lo = lo
+        self.strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+        inside = np.all((map_cells >= lo) & (map_cells <= hi), axis=1)
+        self.flat = np.zeros(int(np.prod(shape)), dtype=bool)
+        self.flat[self.index(map_cells[inside])] = True
+
+    def index(self, cells: np.ndarray) -> np.ndarray:
+        """(N,) flat indices of cells (N, 3) inside the box; shifts (S, 3) map to index offsets with `offset`."""
+        return (cells - self.lo) @ self.strides
+
+    def offset(self, shifts: np.ndarray) -> np.ndarray:
+        return shifts @ self.strides
 
 
-def voxel_keys(points: np.ndarray, voxel_m: float) -> np.ndarray:
-    """Sorted keys (K,) of the voxels of `voxel_m` that the points (N, 3) occupy."""
-    return np.unique(_pack(np.floor(points / voxel_m).astype(np.int64)))
-
-
-def shift_hits(map_keys: np.ndarray, scan_world: np.ndarray, voxel_m: float, search_m: float,
-               probes: int = 500) -> tuple[np.ndarray, np.ndarray]:
-    """World shifts (S, 3) of the scan and their hits (S,): how many of the shifted scan's voxels
-    (a sample of `probes`) are map voxels (`voxel_keys` of the map), for horizontal shifts within
-    `search_m` on the voxel grid and one voxel up or down. scan_world (N, 3)."""
+def probe_cells(scan_world: np.ndarray, voxel_m: float, probes: int = 500) -> np.ndarray:
+    """The voxels (P, 3) that the points (N, 3) occupy, a sample of `probes` of them at most (a
+    sample discriminates the shifts as well as all of them)."""
     cells = np.floor(scan_world[voxel_subsample(scan_world, voxel_m)] / voxel_m).astype(np.int64)
-    if len(cells) > probes:  # a sample of the voxels discriminates as well as all of them
+    if len(cells) > probes:
         cells = cells[np.random.default_rng(0).choice(len(cells), probes, replace=False)]
+    return cells
+
+
+def search_shifts(voxel_m: float, search_m: float) -> np.ndarray:
+    """(S, 3) voxel shifts: horizontal within `search_m` on the voxel grid, one voxel up or down."""
     n = int(np.ceil(search_m / voxel_m))
     r = np.arange(-n, n + 1)
     shifts = np.stack(np.meshgrid(r, r, np.arange(-1, 2), indexing="ij"), axis=-1).reshape(-1, 3)
-    shifts = shifts[np.hypot(shifts[:, 0], shifts[:, 1]) <= n]
-    keys = _pack(cells[None, :, :] + shifts[:, None, :])                  # (S, P)
-    found = map_keys[np.searchsorted(map_keys, keys).clip(0, len(map_keys) - 1)] == keys
-    return shifts * voxel_m, found.sum(axis=1) / len(cells)
+    return shifts[np.hypot(shifts[:, 0], shifts[:, 1]) <= n]
+
+
+def shift_hits(occupied: _Occupancy, cells: np.ndarray, shifts: np.ndarray) -> np.ndarray:
+    """(S,) the share of the scan's voxels `cells` (P, 3) that are map voxels once shifted by each
+    of `shifts` (S, 3); the box of `occupied` must hold every shifted voxel."""
+    found = occupied.flat[occupied.offset(shifts)[:, None] + occupied.index(cells)[None, :]]
+    return found.sum(axis=1) / len(cells)
 
 
 def _yawed(T: np.ndarray, yaw_rad: float) -> np.ndarray:
@@ -71,15 +92,19 @@ def _yawed(T: np.ndarray, yaw_rad: float) -> np.ndarray:
 
 def start_candidates(map_structure: np.ndarray, scan_structure: np.ndarray, T_guess: np.ndarray, search_m: float,
                      voxel_m: float, yaws_rad: tuple[float, ...], count: int) -> list[np.ndarray]:
-    """The `count` best starts (4, 4) by voxel hits over the shifts of `shift_hits` and the yaw
-    offsets `yaws_rad` of the guess, at least two voxels or one yaw step apart."""
+    """The `count` best starts (4, 4) by voxel hits (`shift_hits`) over the shifts within `search_m`
+    and the yaw offsets `yaws_rad` of the guess, at least two voxels or one yaw step apart."""
+    shifts = search_shifts(voxel_m, search_m)
+    probes = [probe_cells(scan_structure @ T[:3, :3].T + T[:3, 3], voxel_m)
+              for T in (_yawed(T_guess, yaw) for yaw in yaws_rad)]
+    every = np.concatenate(probes)
+    occupied = _Occupancy(np.floor(map_structure / voxel_m).astype(np.int64),
+                          every.min(axis=0) + shifts.min(axis=0), every.max(axis=0) + shifts.max(axis=0))
     pooled = []
-    map_keys = voxel_keys(map_structure, voxel_m)
-    for yaw in yaws_rad:
-        T = _yawed(T_guess, yaw)
-        shifts, hits = shift_hits(map_keys, scan_structure @ T[:3, :3].T + T[:3, 3], voxel_m, search_m)
+    for yaw, cells in zip(yaws_rad, probes):
+        hits = shift_hits(occupied, cells, shifts)
         for i in np.argsort(-hits, kind="stable")[: 4 * count]:
-            pooled.append((hits[i], yaw, shifts[i]))
+            pooled.append((hits[i], yaw, shifts[i] * voxel_m))
     pooled.sort(key=lambda h: -h[0])
     chosen: list[tuple[float, np.ndarray]] = []
     for _, yaw, shift in pooled:

@@ -66,6 +66,10 @@ class IcpConfig:
     # fits better: a turn that starts or ends between scans 0.5 s apart leaves the constant-velocity
     # guess 10-20 degrees off.
     coarse_yaws_deg: tuple[float, ...] = (0.0, -10.0, 10.0, -20.0, 20.0)
+    # ... unless its last step is below this (rad and m): then it is creeping along a weakly observed
+    # direction near its end (simulated 4 m/s drive: 2-12 mm an iteration, the search kept every one
+    # of them), not stepping 0.1 m and 1 deg an iteration out of a guess 17 degrees off.
+    unconverged_step: float = 0.03
     # Correspondences are searched within 3 thresholds, at most this far: a query's cost grows with
     # the cube of the radius, and after large deviations the threshold grows to metres (scans 4 m
     # apart: 3.5 m); what lies further is the coarse stage's job. KISS-ICP's reach is similar (the
@@ -95,6 +99,7 @@ class IcpConfig:
         require(self.coarse_search_voxel_m > 0, "coarse_search_voxel_m must be positive")
         require(self.coarse_candidates >= 1, "coarse_candidates must be >= 1")
         self.coarse_yaws_deg = tuple(float(v) for v in self.coarse_yaws_deg) or (0.0,)
+        require(self.unconverged_step >= 0, "unconverged_step must be >= 0")
         require(self.max_correspondence_m > 0, "max_correspondence_m must be positive")
 
 

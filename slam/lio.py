@@ -131,6 +131,16 @@ class LioOdometry:
         # From a coarse start the threshold learns the fine stage's deviation only: a motion model's
         # error it never made would widen the kernel (to 3 m after a 4 m start) and let the rings pull.
         reg = self.matcher.register(self.matcher.source_of(body), T_start)
+        if not self.matcher.converging(reg):
+            # The fine stage is still stepping far from its start: the motion may have changed more
+            # than the model follows (a turn ending between scans 0.5 s apart). Search turned copies
+            # too, before deskewing again with a motion that may be wrong; a result is kept only
+            # where it fits clearly better. The registration after deskewing again starts where
+            # this one ended and is not searched.
+            T_coarse = self._coarse(body, T_guess, reg.T_world_body, self.config.icp.coarse_yaws_deg)
+            if not np.array_equal(T_coarse, nearest_rigid(reg.T_world_body)):
+                reg = self.matcher.register(self.matcher.source_of(body), T_coarse)
+                self.events.append(f"{t_ns * 1e-9:.3f}: registration searched again (did not converge)")
         if len(self.scans) == 1 and self._first_scan is not None:
             self._redeskew_first_scan(invert(T_last) @ reg.T_world_body, t_ns - t_prev)
         correction = invert(T_guess) @ reg.T_world_body
@@ -139,14 +149,6 @@ class LioOdometry:
             # The constant-velocity guess was off: deskew again with the registered motion.
             body = deskew(points, stamps, knots, np.stack([T_last, reg.T_world_body]), reg.T_world_body, self.T_body_lidar)
             reg = self.matcher.register(self.matcher.source_of(body), reg.T_world_body)
-        if reg.iterations >= self.config.icp.refine_iterations:
-            # The fine stage did not converge: the motion may have changed more than it follows (a
-            # turn ending between scans 0.5 s apart). Search turned copies too; a result is kept
-            # only where it fits clearly better.
-            T_coarse = self._coarse(body, T_guess, reg.T_world_body, self.config.icp.coarse_yaws_deg)
-            if not np.array_equal(T_coarse, nearest_rigid(reg.T_world_body)):
-                reg = self.matcher.register(self.matcher.source_of(body), T_coarse)
-                self.events.append(f"{t_ns * 1e-9:.3f}: registration searched again (did not converge)")
         self.matcher.update_map(body, reg.T_world_body)
         dt = max((t_ns - t_prev) * 1e-9, 1e-6)
         velocity = (reg.T_world_body[:3, 3] - T_last[:3, 3]) / dt

@@ -32,6 +32,7 @@ class Registration:
     degenerate: bool
     threshold_m: float
     iterations: int = 0          # point-to-plane Gauss-Newton iterations to convergence
+    final_step: float = 0.0      # |last step| (rad and m): below refine_convergence, converged
 
 
 class ScanMatcher:
@@ -45,12 +46,15 @@ class ScanMatcher:
 
         self._kp = kp
         self.scan, self.icp = scan, icp
-        self._map = None
+        self._map = self._registration = None
         if icp.method != "point_to_plane":
+            # Made only where used: KISS-ICP's first registration object in a process sets the
+            # thread count of all later ones (a static TBB limit); the coarse stage's asks for one
+            # thread, and with two its sums, and so the whole run, differed from run to run.
             self._map = kp._VoxelHashMap(voxel_size=scan.map_voxel_m, max_distance=scan.max_range_m,
                                          max_points_per_voxel=scan.max_points_per_voxel)
-        self._registration = kp._Registration(max_num_iterations=icp.max_iterations,
-                                              convergence_criterion=icp.convergence, max_num_threads=icp.threads)
+            self._registration = kp._Registration(max_num_iterations=icp.max_iterations,
+                                                  convergence_criterion=icp.convergence, max_num_threads=icp.threads)
         self._threshold = kp._AdaptiveThreshold(initial_threshold=icp.initial_threshold_m,
                                                 min_motion_th=icp.min_motion_m, max_range=scan.max_range_m)
         self._index = self._new_index()
@@ -96,17 +100,23 @@ class ScanMatcher:
             sub = source[self._rng.choice(len(source), self.icp.hessian_points, replace=False)]
         H, g, n, match = self._linearise(sub, T, sigma)
         if self.icp.method != "kiss":
-            T, H, n, iterations = self._gauss_newton(sub, T, sigma, H, g, n, match)
+            T, H, n, iterations, step = self._gauss_newton(sub, T, sigma, H, g, n, match)
         else:
-            iterations = 0
+            iterations, step = 0, 0.0
         T = nearest_rigid(T)
         self._threshold._update_model_deviation(model_deviation=nearest_rigid(np.linalg.inv(T_guess) @ T))
-        return self._result(T, H, n, sigma, iterations)
+        return self._result(T, H, n, sigma, iterations, step)
+
+    def converging(self, reg: Registration) -> bool:
+        """Whether `reg` converged, or ran out of iterations while still creeping (steps below
+        unconverged_step: along a weakly observed direction, near where it would stop)."""
+        return reg.iterations < self.icp.refine_iterations or reg.final_step <= self.icp.unconverged_step
 
     def _gauss_newton(self, p, T, sigma, H, g, n, match):
-        """Damped point-to-plane Gauss-Newton from T; steps capped at the threshold (translation) and 0.1 rad."""
+        """Damped point-to-plane Gauss-Newton from T; steps capped at the threshold (translation) and 0.1 rad.
+        Returns T, H, the count, the iterations and the last step's norm (0 without a step)."""
         min_count = max(30, len(p) // 10)
-        done = 0
+        done, step = 0, 0.0
         for _ in range(self.icp.refine_iterations):
             if n < min_count:
                 break
@@ -120,9 +130,10 @@ class ScanMatcher:
                 break
             T, H, g, n = T_new, H_new, g_new, n_new
             done += 1
-            if np.linalg.norm(delta) < self.icp.refine_convergence:
+            step = float(np.linalg.norm(delta))
+            if step < self.icp.refine_convergence:
                 break
-        return T, H, n, done
+        return T, H, n, done, step
 
     def _linearise(self, p: np.ndarray, T: np.ndarray, sigma: float, hint: np.ndarray | None = None):
         """Point-to-plane Gauss-Newton system at T with KISS-ICP's robust weights: H (6, 6), g (6,),
@@ -182,12 +193,12 @@ class ScanMatcher:
     def _new_index(self) -> MapIndex:
         return MapIndex(self.scan.map_voxel_m, self.scan.max_points_per_voxel)
 
-    def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float, iterations: int) -> Registration:
+    def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float, iterations: int, step: float) -> Registration:
         scale = 1.0 / (self.icp.point_sigma_m**2 * self.icp.correlation_points)
         ev_t = np.linalg.eigvalsh(H[3:, 3:])
         ratio = float(ev_t[0] / ev_t[-1]) if ev_t[-1] > 0 else 0.0
         return Registration(T, H * scale, count, np.linalg.eigvalsh(H), ratio,
-                            ratio < self.icp.degenerate_ratio, sigma, iterations)
+                            ratio < self.icp.degenerate_ratio, sigma, iterations, step)
 
 
 def _retract(T: np.ndarray, delta: np.ndarray) -> np.ndarray:

@@ -103,6 +103,8 @@ def test_large_motion_settings_are_validated():
         IcpConfig(max_correspondence_m=0.0)
     with pytest.raises(ValueError, match="index_delay_m must be positive"):
         IcpConfig(index_delay_m=-1.0)
+    with pytest.raises(ValueError, match="unconverged_step must be >= 0"):
+        IcpConfig(unconverged_step=-0.01)
     with pytest.raises(ValueError, match="max_accel_change_mps2 must be >= 0"):
         ImuConfig(max_accel_change_mps2=-1.0)
     with pytest.raises(ValueError, match="max_speed_mps must be positive"):
