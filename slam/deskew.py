@@ -17,14 +17,19 @@ def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarra
         return np.repeat(poses, len(times_s), axis=0)
     t = np.clip(times_s, knots_s[0], knots_s[-1])
     out = np.tile(np.eye(4), (len(t), 1, 1))
+    if len(t) == 0:
+        return out
     # Slerp: R_j Exp(f log(R_j^T R_j+1)) on each knot interval, one Rodrigues formula for all times.
+    # Only the intervals from the first to the last one used: a sweep's few of a whole trajectory's.
     R = poses[:, :3, :3]
-    steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec()  # (K-1, 3)
     j = np.clip(np.searchsorted(knots_s, t, side="right") - 1, 0, len(knots_s) - 2)
+    first, last = int(j.min()), int(j.max())
+    steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[first:last + 1], R[first + 1:last + 2])).as_rotvec()
     f = (t - knots_s[j]) / np.maximum(knots_s[j + 1] - knots_s[j], 1e-15)
-    out[:, :3, :3] = R[j] @ exp_so3(steps[j] * f[:, None])
+    out[:, :3, :3] = R[j] @ exp_so3(steps[j - first] * f[:, None])
+    span = slice(first, last + 2)   # every time lies within these knots: np.interp's same numbers
     for axis in range(3):
-        out[:, axis, 3] = np.interp(t, knots_s, poses[:, axis, 3])
+        out[:, axis, 3] = np.interp(t, knots_s[span], poses[span, axis, 3])
     return out
 
 

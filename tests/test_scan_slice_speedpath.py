@@ -1,7 +1,8 @@
-"""The live slice's fast path gives today's numbers to the bit: deskewing over the poses around
+"""The slice's and the grid's fast paths give today's numbers to the bit: deskewing over the poses around
 the sweep equals deskewing over the whole odometry history (also where odometry stamps fall on
 the sweep's first and last point stamps), and the slice's band equals `classify_band`'s, points
-on and within round-off of the range bounds included."""
+on and within round-off of the range bounds included; interpolating within a long trajectory
+(the grid's deskewing) equals interpolating over all its knot intervals."""
 
 import numpy as np
 
@@ -67,3 +68,34 @@ def test_the_band_of_the_slice_is_the_obstacle_band_of_classify_band_also_at_the
     obstacles = projection.band_obstacles(points, sensor, under, cfg, 25.0)
     np.testing.assert_array_equal(obstacles, np.flatnonzero(band.obstacle))
     assert obstacles.size > 5000
+
+
+def every_interval_interpolation(knots_s, poses, times_s):
+    """slam.deskew.interpolate_poses as it was: the rotation steps of every knot interval, np.interp over all knots."""
+    from scipy.spatial.transform import Rotation
+
+    from datasets.transforms import exp_so3
+
+    t = np.clip(times_s, knots_s[0], knots_s[-1])
+    out = np.tile(np.eye(4), (len(t), 1, 1))
+    R = poses[:, :3, :3]
+    steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec()
+    j = np.clip(np.searchsorted(knots_s, t, side="right") - 1, 0, len(knots_s) - 2)
+    f = (t - knots_s[j]) / np.maximum(knots_s[j + 1] - knots_s[j], 1e-15)
+    out[:, :3, :3] = R[j] @ exp_so3(steps[j] * f[:, None])
+    for axis in range(3):
+        out[:, axis, 3] = np.interp(t, knots_s, poses[:, axis, 3])
+    return out
+
+
+def test_interpolating_within_a_long_trajectory_uses_its_few_intervals_with_the_same_numbers():
+    from slam.deskew import interpolate_poses
+
+    track = curving_drive(period_ns=10_000_000)
+    knots_s, poses = (track.trajectory.stamps_ns - track.trajectory.stamps_ns[0]) * 1e-9, track.trajectory.poses
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        lo = rng.uniform(-0.2, 3.0)
+        times = np.append(np.linspace(lo, lo + 0.1, 16), rng.uniform(lo - 0.05, lo + 0.15, 5))
+        for t in (times, knots_s[rng.integers(0, len(knots_s), 7)], np.array([knots_s[-1]]), np.zeros(0)):
+            np.testing.assert_array_equal(interpolate_poses(knots_s, poses, t), every_interval_interpolation(knots_s, poses, t))
