@@ -54,6 +54,7 @@ KEEP_TOLERANCE_M = 0.02  # how much less than the widest clearance some motion k
 ALIGN_SHARE = 0.5  # the most the path's direction at the guide node counts in the heading error
 ALIGN_RANGE_M = 1.5  # from this distance to the guide node in, the path's direction starts to count
 NEAR_SPEED_SHARE = 0.3  # of max_speed: the floor of the speed cap near obstacles
+ARRIVAL_SPEED_MPS = 0.05  # at most this fast inside the goal tolerance counts as having stopped there
 
 
 def wrap(angle):
@@ -285,7 +286,10 @@ class Dwa:
         dist_goal = float(np.hypot(*(goal[:2] - pose[:2])))
         if self._goal_reached_xy is not None and not np.allclose(self._goal_reached_xy, goal[:2]):
             self._goal_reached_xy = None
-        if self._goal_reached_xy is None and dist_goal < cfg.xy_tolerance_m:
+        # Arrived once inside the tolerance and (nearly) at rest there: a robot still rolling in would
+        # stop wherever it happened to cross the tolerance's edge, not on the goal.
+        settled = abs(float(velocity[0])) <= ARRIVAL_SPEED_MPS or dist_goal < 0.3 * cfg.xy_tolerance_m
+        if self._goal_reached_xy is None and dist_goal < cfg.xy_tolerance_m and settled:
             self._goal_reached_xy = goal[:2].copy()
         if self._goal_reached_xy is not None:  # on the spot: turn to the goal yaw, then stop
             if goal.shape[0] < 3 or abs(float(wrap(goal[2] - pose[2]))) < cfg.yaw_tolerance_rad:
@@ -300,7 +304,7 @@ class Dwa:
             return self._turn(pose, velocity, costmap, error, "rotate", target)
         # Braking profile: at 60 % of the deceleration limit, one control period of travel ahead
         # (the drives lag the command), the robot stops on the goal.
-        ahead_m = dist_goal - abs(float(velocity[0])) * cfg.control_period_s - 0.5 * cfg.xy_tolerance_m
+        ahead_m = dist_goal - abs(float(velocity[0])) * cfg.control_period_s
         v_cap = np.sqrt(2.0 * 0.6 * cfg.accel_mps2 * max(ahead_m, 0.0))
         # A sharp turn towards the target, or onto the path's direction at it, is driven slowly
         # (Nav2's curvature-regulated speed): the arcs of a fast robot are wide, and it would swing

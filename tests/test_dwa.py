@@ -59,6 +59,23 @@ def test_dwa_with_replanning_drives_around_an_unmapped_obstacle_to_the_goal_with
     assert np.abs(np.asarray(log.true_pose)[:, 1] - 5.0).max() > 0.8  # the detour
 
 
+def test_a_robot_that_knows_where_it_is_stops_on_the_goal_not_at_the_tolerances_edge():
+    # Exact localisation: what is left is the controller's own stop, which should be on the goal
+    # (it used to brake for a point 1.5 cm short and stop on entering the 3 cm tolerance).
+    data = box_world().data.copy()
+    data[90:110, 140:160] = 0
+    grid = OccupancyGrid(data, 0.05)
+    cfg = NavigationConfig(localisation=LocalisationConfig(method="ground-truth", noise_xy_m=0.0, noise_yaw_deg=0.0),
+                           mission=MissionConfig(max_duration_s=40.0))
+    stops = []
+    for goal in (Waypoint(9.0, 5.0, 0.0), Waypoint(8.0, 7.0, 1.0)):
+        robot = MapRobot(MapWorld(grid), Unicycle(2.0, 5.0, 0.0))
+        summary, _ = run_mission(grid, [goal], robot, NoisyGroundTruth(robot.true_pose, cfg.localisation), cfg)
+        assert summary["status"] == "completed"
+        stops.append(np.hypot(summary["waypoints"][0]["lateral_m"], summary["waypoints"][0]["longitudinal_m"]))
+    assert max(stops) < 0.01, stops
+
+
 def test_a_wall_across_the_corridor_blocks_every_rollout():
     data = np.zeros((100, 100), np.int8)
     data[:, 50:] = 100
