@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from mapping import projection
+from mapping import gap_fill, projection
 from mapping.config import ProjectionConfig
 
 SWEEPS = 8
@@ -194,9 +194,9 @@ def test_the_gap_filling_smooths_and_finds_the_nearest_cell_as_scipy_does_on_ran
         accepted = rng.random(shape) < rng.choice([0.003, 0.02, 0.1, 0.5])
         accepted[rng.integers(shape[0]), rng.integers(shape[1])] = True
         values = np.where(accepted, rng.normal(0.0, 0.5, shape), 0.0)
-        np.testing.assert_array_equal(projection._smooth(values, projection._SMOOTH_WEIGHTS),
+        np.testing.assert_array_equal(gap_fill.smooth(values, gap_fill.SMOOTH_WEIGHTS),
                                       ndimage.gaussian_filter(values, 1.5, mode="constant", truncate=3.0))
         _, (near_r, near_c) = ndimage.distance_transform_edt(~accepted, return_indices=True)
-        got_r, got_c = projection._nearest_feature(accepted)
+        got_r, got_c = gap_fill.nearest_feature(accepted)
         np.testing.assert_array_equal(got_r, near_r)
         np.testing.assert_array_equal(got_c, near_c)
