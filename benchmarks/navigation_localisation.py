@@ -10,13 +10,12 @@ collisions. AMCL runs with surface_upsample=2 (navigation.experiments.map_world_
 experiments' worlds are map cells seen by a planar laser).
 Run: .venv/bin/python benchmarks/navigation_localisation.py [--seeds N]
 
-Measured (3 seeds, 2 cores loaded to 3-13, 785 s CPU): no collisions, every run completed; AMCL
+Measured (3 seeds, 2 cores loaded to 2-3, 719 s): no collisions, every run completed; AMCL
 localisation RMSE 0.007-0.011 m (max 0.032 m) against 0.028 m for ground truth + noise; AMCL /
-ground-truth stop errors within 2x in 18 of 21 cells (waypoints: lateral 0.79x, longitudinal 1.51x,
-heading 0.83x; corridor 0.8 m lateral 0.98x); the misses, all longitudinal at the corridor's end and
-inside the 3 cm arrival tolerance: 0.6 m 0.013 vs 0.004 m (3.34x), 0.4 m 0.015 vs 0.006 m (2.34x),
-0.3 m 0.017 vs 0.006 m (2.87x). At arrival (0.8 m runs) AMCL's own longitudinal error is +0.4 cm
-while the robot stands 1.1-2.2 cm short: it stops on entering the tolerance.
+ground-truth stop errors within 2x in all 21 cells (waypoints: lateral 0.46x, longitudinal 0.96x,
+heading 0.73x; nearest the limit: the corridor's end at 0.3 m longitudinal 1.95x, at 0.6 m lateral
+1.83x). Before DWA braked for the goal itself and arrived at rest, 18 of 21: AMCL's smooth estimate
+entered the 3 cm tolerance 1-2 cm short of the goal and the robot stopped there.
 """
 
 from __future__ import annotations
