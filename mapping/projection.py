@@ -328,7 +328,7 @@ def band_obstacles(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_
 
 
 @njit(cache=True, nogil=True)
-def _finite_rows(points):
+def finite_rows(points):
     """(N,) the rows (N, 3) whose coordinates are all finite."""
     out = np.empty(points.shape[0], np.bool_)
     for i in range(points.shape[0]):
@@ -343,7 +343,7 @@ def project_scan(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xy
     sensor_xyz : (3,) the LiDAR origin; robot_ground_xyz : (3,) the ground under the robot.
     """
     points = np.ascontiguousarray(points_xyz, dtype=np.float64).reshape(-1, 3)
-    finite = _finite_rows(points)
+    finite = finite_rows(points)
     if not finite.all():
         points = points[finite]
     if points.shape[0] == 0:

@@ -21,17 +21,7 @@ from numba import njit
 from datasets.records import LaserScan2D
 from mapping.config import ProjectionConfig
 from mapping.errors import MappingError
-from mapping.projection import band_obstacles
-
-
-@njit(cache=True, nogil=True)
-def _finite_rows(points):
-    """(N,) the rows whose coordinates sum to a finite number (a NaN or inf coordinate makes the sum
-    non-finite), summed in numpy's order."""
-    out = np.empty(points.shape[0], np.bool_)
-    for i in range(points.shape[0]):
-        out[i] = np.isfinite(points[i, 0] + points[i, 1] + points[i, 2])
-    return out
+from mapping.projection import band_obstacles, finite_rows
 
 
 @njit(cache=True, nogil=True)
@@ -75,7 +65,7 @@ def slice_sweep(points_base: np.ndarray, T_base_lidar: np.ndarray, stamp_ns: int
     if not bin_deg > 0:
         raise MappingError(f"slice bin_deg must be positive, got {bin_deg}")
     points = np.ascontiguousarray(points_base, dtype=np.float64).reshape(-1, 3)
-    finite = _finite_rows(points)
+    finite = finite_rows(points)
     if not finite.all():
         points = points[finite]
     if points.shape[0] == 0:

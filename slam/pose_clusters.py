@@ -9,6 +9,8 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from slam.histogram_cells import lookup, table_bits, yaw_bin
+
 
 class ClusterStats(NamedTuple):
     mean: np.ndarray          # (3,) x, y, yaw
@@ -16,17 +18,6 @@ class ClusterStats(NamedTuple):
     weight: float             # share of the total weight in this cluster
     n_clusters: int
     members: np.ndarray       # (M,) bool, particles of the best cluster
-
-
-@njit(cache=True)
-def _lookup(table_key, table_cell, key, bits):
-    """Slot of key in the open-addressing table (Fibonacci hashing, linear probing): the slot
-    holding it, or the empty one where it would go."""
-    mask = (1 << bits) - 1
-    slot = np.int64((np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(64 - bits))
-    while table_cell[slot] >= 0 and table_key[slot] != key:
-        slot = (slot + 1) & mask
-    return slot
 
 
 @njit(cache=True)
@@ -44,9 +35,7 @@ def _component_labels(ix, iy, it, n_yaw):
     neighbours, yaw index modulo n_yaw; labels 0.. in the order of each component's first cell
     in (ix, iy, it) order."""
     m = ix.shape[0]
-    bits = 1
-    while (1 << bits) < 2 * m:
-        bits += 1
+    bits = table_bits(m)
     table_key = np.empty(1 << bits, dtype=np.int64)
     table_cell = np.full(1 << bits, -1, dtype=np.int64)
     cell_of = np.empty(m, dtype=np.int64)
@@ -54,7 +43,7 @@ def _component_labels(ix, iy, it, n_yaw):
     n_cells = 0
     for p in range(m):
         key = (ix[p] << 42) | (iy[p] << 21) | it[p]
-        slot = _lookup(table_key, table_cell, key, bits)
+        slot = lookup(table_key, table_cell, key, bits)
         if table_cell[slot] < 0:
             table_key[slot], table_cell[slot] = key, n_cells
             cell_key[n_cells] = key
@@ -69,7 +58,7 @@ def _component_labels(ix, iy, it, n_yaw):
                     continue
                 for dt in range(-1 if dx or dy else 1, 2):
                     key = ((cx + dx) << 42) | ((cy + dy) << 21) | ((ct + dt) % n_yaw)
-                    d = table_cell[_lookup(table_key, table_cell, key, bits)]
+                    d = table_cell[lookup(table_key, table_cell, key, bits)]
                     if d < 0:
                         continue
                     a, b = _root(parent, c), _root(parent, d)
@@ -98,8 +87,7 @@ def _heaviest_cluster(particles, weights, significant, bin_m, bin_rad):
     for p in range(m):
         x, y, yaw = particles[significant[p], 0], particles[significant[p], 1], particles[significant[p], 2]
         ix[p], iy[p] = np.int64(np.floor(x / bin_m)), np.int64(np.floor(y / bin_m))
-        # yaw wrapped into [-pi, pi) first (motion_model.wrap_angle), then shifted to [0, 2 pi)
-        it[p] = np.int64(np.floor(((yaw + np.pi) % (2.0 * np.pi) - np.pi + np.pi) / bin_rad)) % n_yaw
+        it[p] = yaw_bin(yaw, bin_rad, n_yaw)
     labels = _component_labels(ix - ix.min(), iy - iy.min(), it, n_yaw)
     cluster_weight = np.zeros(labels.max() + 1)
     for p in range(m):

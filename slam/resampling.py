@@ -14,6 +14,8 @@ from functools import lru_cache
 import numpy as np
 from numba import njit
 
+from slam.histogram_cells import lookup, table_bits, yaw_bin
+
 
 def low_variance_indices(weights: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     """(n,) indices drawn from normalised weights (M,) with one random offset (systematic sampling)."""
@@ -49,27 +51,18 @@ def _first_enough(particles, draw, limit, bin_m, bin_rad):
     else len(draw). A cell is a particle's (x, y, yaw) histogram bin."""
     n = draw.shape[0]
     n_yaw = np.int64(np.ceil(2.0 * np.pi / bin_rad))
-    bits = 1
-    while (1 << bits) < 2 * n:
-        bits += 1
-    size = 1 << bits
-    table = np.empty(size, dtype=np.int64)
-    used = np.zeros(size, dtype=np.bool_)
+    bits = table_bits(n)
+    table_key = np.empty(1 << bits, dtype=np.int64)
+    table_cell = np.full(1 << bits, -1, dtype=np.int64)
     cells = 0
     for c in range(n):
         x, y, yaw = particles[draw[c], 0], particles[draw[c], 1], particles[draw[c], 2]
-        # yaw wrapped into [-pi, pi) first (motion_model.wrap_angle), then shifted to [0, 2 pi)
-        it = np.int64(np.floor(((yaw + np.pi) % (2.0 * np.pi) - np.pi + np.pi) / bin_rad)) % n_yaw
         # 2^21 cells per axis: 1 000 km at 0.5 m, ample for any map
         key = (((np.int64(np.floor(x / bin_m)) + (1 << 20)) << 42)
-               | ((np.int64(np.floor(y / bin_m)) + (1 << 20)) << 21) | it)
-        # Fibonacci hashing (the product's top bits), linear probing
-        slot = np.int64((np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(64 - bits))
-        while used[slot] and table[slot] != key:
-            slot = (slot + 1) & (size - 1)
-        if not used[slot]:
-            used[slot] = True
-            table[slot] = key
+               | ((np.int64(np.floor(y / bin_m)) + (1 << 20)) << 21) | yaw_bin(yaw, bin_rad, n_yaw))
+        slot = lookup(table_key, table_cell, key, bits)
+        if table_cell[slot] < 0:
+            table_key[slot], table_cell[slot] = key, cells
             cells += 1
         if c + 1 > limit[cells]:
             return c + 1
