@@ -20,6 +20,7 @@ and every scan passed over is counted. Defined behaviour for a misbehaving strea
 
 from __future__ import annotations
 
+import gc
 import logging
 import threading
 import time
@@ -180,21 +181,22 @@ class LiveLocalizer:
 
     # 3. The loop: newest scan, odometry at its time, filter, publish.
     def warm_up(self) -> None:
-        """One filter step, deskew and slice on synthetic data, so that compiled kernels are ready
-        before the first real scan (the first call of each compiles for up to a second)."""
-        import copy
-
+        """The filter's passes, deskew, slice and the outputs' encoders on synthetic data, so that
+        compiled kernels and serialisers are ready before the first real scan (the first call of
+        each compiles or loads for up to a second)."""
+        from datasets.live_codec import POSE_COV_STAMPED, TFMESSAGE, encode
         from datasets.records import Trajectory
         from mapping.errors import MappingError
         from slam.localize_inputs import deskewed_base_points
         from slam.odometry_history import OdometryHistory
         from slam.particle_filter import beam_scan_from_laser
 
-        pf = copy.deepcopy(self.pf)
         n = 360
         scan = LaserScan2D(0, -np.pi, 2 * np.pi / n, np.full(n, 5.0), 0.1, 30.0, "warm_up")
-        pf.update(np.zeros(3), beam_scan_from_laser(scan, np.eye(4)), 0)
-        pf.update(np.array([0.3, 0.0, 0.1]), beam_scan_from_laser(scan, np.eye(4)), 1)
+        self.pf.warm_up(beam_scan_from_laser(scan, np.eye(4)))
+        distro, frame = self._builder.distro, self.grid.frame
+        encode(POSE_COV_STAMPED, self._builder.pose_with_covariance(0, frame, np.zeros(3), np.eye(3)), distro)
+        encode(TFMESSAGE, self._builder.transform(frame, self.cfg.odom_frame, np.zeros(3), 0), distro)
         angles = np.linspace(-np.pi, np.pi, 2000)
         points = np.column_stack([5 * np.cos(angles), 5 * np.sin(angles), np.linspace(-1.0, 1.0, 2000)])
         sweep = LidarScan(0, points, np.linspace(0, 1e8, 2000).astype(np.int64), "warm_up")
@@ -376,7 +378,7 @@ class LiveLocalizer:
         now = time.monotonic()
         if self.cfg.particle_cloud_hz > 0 and now - self._last_cloud_wall >= 1.0 / self.cfg.particle_cloud_hz:
             self._last_cloud_wall = now
-            self.pub_cloud.put(self._builder.pose_array(stamp_ns, frame, self.pf.particles))
+            self.pub_cloud.put_bytes(self._builder.pose_array_cdr(stamp_ns, frame, self.pf.particles))
 
     # 5. Figures.
     def summary(self) -> dict:
@@ -408,6 +410,14 @@ class LiveLocalizer:
         return figures
 
 
+def settle_heap() -> None:
+    """Collect once, then keep every object alive now (modules, compiled kernels, the map, the
+    filter) out of the collector's reach: a full collection would walk them all again, ~100 ms
+    CPU on whichever scan triggers it."""
+    gc.collect()
+    gc.freeze()
+
+
 def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeConfig | None = None,
                           initial_pose: str | np.ndarray | None = None, ground_truth=None,
                           stop: threading.Event | None = None, ready: threading.Event | None = None) -> dict:
@@ -436,6 +446,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     try:
         with LiveSession(live_cfg or LiveConfig()) as session:
             node = LiveLocalizer(grid, session, cfg, initial_pose, rows)
+            settle_heap()
             node.run(stop, ready)
             stopped = time.monotonic()
             summary = {"map": str(map_path), "frame": grid.frame, "listen": list(session.cfg.listen),

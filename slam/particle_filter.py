@@ -381,6 +381,20 @@ class ParticleFilter:
         w = np.exp(log_w - log_w.max())
         return candidates[low_variance_indices(w / w.sum(), n, self._rng)]
 
+    def warm_up(self, scan: BeamScan) -> None:
+        """Run every compiled pass of an update once (motion, sensor update, clustering, refinement,
+        KLD resampling with recovery poses) on a copy of this filter, which is left as it was: the
+        first call of each loads or compiles it (up to a second), which would otherwise fall on the
+        first real scans."""
+        import copy
+
+        pf = copy.deepcopy(self)
+        pf.update(np.zeros(3), scan, 0)
+        pf.update(np.array([0.3, 0.0, 0.1]), scan, 1)
+        pf._refine(scan)
+        pf.likelihood_ratio = 0.0  # a collapsed likelihood: resampling injects recovery poses
+        pf._resample(pf._beams(scan)[2])
+
     def cluster(self) -> ClusterStats:
         """The heaviest cluster of the current weighted set."""
         return best_cluster(self.particles, self._weights, self.config.kld_bin_m, self.config.kld_bin_rad)

@@ -17,13 +17,17 @@ EPOCH = 1_800_000_000_000_000_000
 
 
 class FakePublisher:
-    def __init__(self):
+    def __init__(self, msgtype):
+        self.msgtype = msgtype
         self.messages = []
         self.sent = 0
 
     def put(self, message):
         self.messages.append(message)
         self.sent += 1
+
+    def put_bytes(self, payload):
+        self.put(lc.decode(self.msgtype, payload))
 
 
 class FakeSession:
@@ -40,7 +44,7 @@ class FakeSession:
         return stats
 
     def publisher(self, topic, msgtype, drop_when_congested=True):
-        self.pubs[topic] = FakePublisher()
+        self.pubs[topic] = FakePublisher(msgtype)
         return self.pubs[topic]
 
     def deliver(self, topic, record):
@@ -308,3 +312,19 @@ def test_the_particle_cloud_is_throttled_and_carries_every_particle(drive):
     slow = LiveLocalizer(grid, session, LiveLocalizeConfig(scan_source="scan", particle_cloud_hz=0.001), initial_pose=start)
     feed(slow, session, odom, scans, 3, odom_after_ns=20_000_000)
     assert session.pubs["particle_cloud"].sent == 1
+
+
+def test_warming_up_the_filter_leaves_it_as_it_was(drive):
+    from slam.particle_filter import ParticleFilter, beam_scan_from_laser
+
+    grid, start, odom, scans, _ = drive
+    pf, twin = ParticleFilter(grid), ParticleFilter(grid)
+    pf.set_initial_pose(start)
+    twin.set_initial_pose(start)
+    pf.warm_up(beam_scan_from_laser(scans[0], np.eye(4)))   # compiled passes ready, the copy discarded
+    for o, scan in zip(odom[::5][:6], scans[:6]):
+        pose = np.array([o.T_odom_base[0, 3], o.T_odom_base[1, 3], yaw_of(o.T_odom_base)])
+        a = pf.update(pose, beam_scan_from_laser(scan, np.eye(4)), scan.stamp_ns)
+        b = twin.update(pose, beam_scan_from_laser(scan, np.eye(4)), scan.stamp_ns)
+        np.testing.assert_array_equal(a.pose, b.pose)
+    np.testing.assert_array_equal(pf.particles, twin.particles)

@@ -78,6 +78,16 @@ def test_pose_twist_tf_and_particles_round_trip(builder):
     np.testing.assert_allclose(back, particles, atol=1e-9)
 
 
+def test_the_particle_cloud_laid_out_by_numpy_is_rosbags_cdr_to_the_byte(builder):
+    rng = np.random.default_rng(1)
+    for frame in ("", "m", "map", "mapp", "map1234", "robot_1/map"):   # every padding of the frame name
+        for n in (0, 1, 3, 2000):
+            for stamp in (0, 9, 1_800_000_000_123_456_789):
+                poses = rng.normal(size=(n, 3)) * [10.0, 10.0, 4.0]
+                assert builder.pose_array_cdr(stamp, frame, poses) == \
+                    lc.encode(lc.POSE_ARRAY, builder.pose_array(stamp, frame, poses))
+
+
 def test_random_bytes_truncated_cdr_and_other_types_are_malformed(builder):
     odom = lc.encode(*builder.record(WheelOdometry(1, se2(0, 0, 0))))
     twist = lc.encode(lc.TWIST, builder.twist(0.1, 0.2))
