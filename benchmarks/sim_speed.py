@@ -13,7 +13,9 @@ bound on the ratio).
 
 `--baseline REV` runs the same sets with the simulator of another commit (its `datasets/` from
 `git archive`, nothing checked out) alternately with this one, and prints the CPU ratio old/new.
-`--stages` prints where the time goes inside one run (CPU seconds per stage, in-process).
+`--stages` prints where the time goes inside one real run of the LiDAR + IMU + odometry set: CPU
+seconds per stage and thread (the stage functions wrapped with per-thread clocks, in a child
+process so that the imports count).
 
     .venv/bin/python benchmarks/sim_speed.py [--duration 60] [--seed 11] [--baseline REV] [--stages]
 """
@@ -145,94 +147,102 @@ def _line(name: str, duration_s: float, r: dict) -> str:
             f"{duration_s / r['cpu_s']:5.1f}x | idle 2-core {r['idle_2core_s']:5.2f} s {duration_s / r['idle_2core_s']:5.1f}x")
 
 
-def stages(duration_s: float, seed: int) -> dict:
-    """CPU seconds per stage of one in-process run (the stages `simulate` chains), measured alone."""
-    started = time.process_time()
-    out: dict[str, float] = {}
+# Stages of the real command: (module, attribute, label); a class attribute is wrapped on the class.
+# Inner stages are listed apart from the stage that contains them (labels say "of which").
+STAGES = (
+    ("datasets.sim.run", "World", "start: world (meshes)"),
+    ("datasets.sim.run", "drive", "start: drive (plant, controller)"),
+    ("datasets.sim.run", "motion_from_log", "start: motion splines"),
+    ("datasets.sim.world.World", "_build_scene", "start: ray-casting scene (meshes into Embree)"),
+    ("datasets.sim.lidar.LidarModel", "cast", "LiDAR cast (rays, Embree, gathers)"),
+    ("open3d.t.geometry.RaycastingScene", "cast_rays", "  of which Embree (cast_rays; BVH built on the first)"),
+    ("datasets.sim.motion.Motion", "frame_pose", "LiDAR firing poses (splines; also GNSS)"),
+    ("datasets.sim.lidar.LidarModel", "measure", "LiDAR sensor model (noise, dropouts, points, stamps)"),
+    ("datasets.sim.imu.ImuModel", "samples", "IMU samples"),
+    ("datasets.sim.run", "odometry_poses", "odometry dead reckoning"),
+    ("datasets.sim.run", "odometry_records", "odometry records"),
+    ("datasets.bag_writer.BagWriter", "write", "bag: records to CDR + storage"),
+    ("rosbags.rosbag2.storage_sqlite3.Sqlite3Writer", "write", "  of which sqlite inserts"),
+    ("datasets.bag_writer", "cloud_array", "  of which PointCloud2 point packing"),
+    ("datasets.bag_writer.BagWriter", "close", "bag: close (commit)"),
+    ("datasets.sim.run", "_write_ground_truth", "ground truth files (TUM, map, world, overview)"),
+)
 
-    def clock(name, fn, cpu=time.process_time):
-        t0 = cpu()
-        value = fn()
-        out[name] = out.get(name, 0.0) + cpu() - t0
-        return value
-
-    def imports():
-        import open3d  # noqa: F401
-
-        from datasets.bag_writer import BagWriter  # noqa: F401
-        from datasets.sim import scenario_config  # noqa: F401
-        from datasets.trajectory_io import write_tum  # noqa: F401
-    clock("start-up imports (in this process)", imports)
-    import numpy as np
-
-    from datasets.bag_writer import BagWriter
-    from datasets.records import ImuSample, Trajectory
-    from datasets.sim import scenario_config, scenarios
-    from datasets.sim.gt_map import ground_truth_map
-    from datasets.sim.imu import ImuModel
-    from datasets.sim.lidar import LidarModel
-    from datasets.sim.mounting import extrinsics
-    from datasets.sim.robot import SkidSteerPlant
-    from datasets.sim.sensors import odometry_poses, odometry_records, scan2d_from_sweep
-    from datasets.sim.trajectories import drive, motion_from_log
-    from datasets.sim.world import World
-    from datasets.trajectory_io import write_tum
-
-    cfg = scenario_config("orchard-rows", duration_s=duration_s, seed=seed)
-    world = clock("world (meshes)", lambda: World(cfg.world, cfg.seed))
-    start_xy, start_yaw, controller = scenarios.plan(cfg, world)
-    plant = SkidSteerPlant(cfg.robot, world.ground, start_xy, start_yaw, seed=cfg.seed)
-    log = clock("drive (plant) + motion splines", lambda: drive(plant, controller, cfg.duration_s))
-    motion = clock("drive (plant) + motion splines", lambda: motion_from_log(log, plant))
-    scene = clock("ray-casting scene (Embree BVH)", world.scene)
-    mounts = extrinsics(cfg.mount)
-    lidar, imu = LidarModel(cfg.lidar, seed), ImuModel(cfg.imu, mounts["imu_link"], seed)
-    starts = np.arange(int(duration_s * cfg.lidar.rate_hz)) / cfg.lidar.rate_hz
-    casts = clock("LiDAR ray casting", lambda: [lidar.cast_moving(scene, motion, mounts["lidar_link"], s) for s in starts])
-    scans = clock("LiDAR sensor model", lambda: [lidar.measure_moving(t, c) for t, c in casts])
-    del casts
-    flat = clock("2D scan from the sweeps", lambda: [scan2d_from_sweep(s, mounts["lidar_link"], cfg.scan2d) for s in scans])
-
-    def imu_records():
-        t = np.arange(int(duration_s * cfg.imu.rate_hz)) / cfg.imu.rate_hz
-        s = imu.samples(motion, t)
-        return [ImuSample(int(st), g, a) for st, g, a in zip(s["stamps_ns"], s["gyro"], s["accel"])]
-    imus = clock("IMU samples + records", imu_records)
-
-    def odom_records():
-        rng = np.random.default_rng([seed, 7])
-        ox, oy, oyaw, ov, ow = odometry_poses(log.t_s, log.wheel_v_mps, log.wheel_omega_radps, cfg.odometry, rng,
-                                             cfg.robot.turn_slip)
-        i = np.arange(0, log.t_s.size, 2)
-        return odometry_records(np.arange(i.size), ox[i], oy[i], oyaw[i], ov[i], ow[i])
-    odoms = clock("odometry records", odom_records)
-    work = Path(tempfile.mkdtemp(prefix="sim-stages-"))
+PROFILE_CHILD = r"""
+import collections, importlib, json, sys, threading, time
+t0 = time.process_time()
+from datasets.sim import scenario_config, simulate
+from datasets.sim.open3d_core import open3d
+open3d()
+import datasets.bag_writer, datasets.sim.run, rosbags.rosbag2.storage_sqlite3
+imports = time.process_time() - t0
+cpu, calls = collections.defaultdict(float), collections.defaultdict(int)
+def owner_of(path):
+    parts = path.split(".")
+    for cut in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for name in parts[cut:]:
+            obj = getattr(obj, name)
+        return obj
+def wrap(owner, name, label):
+    fn = getattr(owner, name)
+    def timed(*a, **k):
+        c0 = time.thread_time()
+        try:
+            return fn(*a, **k)
+        finally:
+            key = label + "|" + threading.current_thread().name.rsplit("_", 1)[0]
+            cpu[key] += time.thread_time() - c0
+            calls[key] += 1
+    setattr(owner, name, timed)
+for path, name, label in json.loads(sys.argv[1]):
+    wrap(owner_of(path), name, label)
+totals = {}
+run = threading.Thread.run
+def counted(self):
     try:
-        with BagWriter(work / "bag") as writer:
-            for topic, records in (("/points", scans), ("/imu", imus), ("/odom", odoms), ("/scan", flat)):
-                clock(f"bag: {topic} (build, serialise, sqlite)", lambda: [writer.write(topic, r) for r in records])
-        grid = clock("ground truth: occupancy map", lambda: ground_truth_map(world, cfg.gt_map))
-        t_gt = np.arange(int(duration_s * cfg.ground_truth_rate_hz) + 1) / cfg.ground_truth_rate_hz
-
-        def tum():
-            T = motion.pose(t_gt)
-            for frame in ("base_link", "lidar_link", "imu_link"):
-                write_tum(work / f"{frame}.tum", Trajectory(np.arange(t_gt.size), T @ mounts.get(frame, np.eye(4)),
-                                                            "map", frame))
-        clock("ground truth: trajectories (TUM)", tum)
-
-        def pictures():
-            from datasets.map_io import save_map
-            from datasets.pictures import draw_top_view
-
-            save_map(grid, work / "map.yaml")
-            draw_top_view(work / "overview.png", {"ground truth": motion.pose(t_gt)[:, :2, 3]}, grid=grid)
-        clock("ground truth: map file + overview", pictures)
+        run(self)
     finally:
-        shutil.rmtree(work, ignore_errors=True)
-    out["total"] = time.process_time() - started
-    out["_sweeps"] = len(scans)
-    return out
+        totals[self.name.rsplit("_", 1)[0]] = totals.get(self.name.rsplit("_", 1)[0], 0.0) + time.thread_time()
+threading.Thread.run = counted
+cfg = scenario_config("orchard-rows", sys.argv[4], duration_s=float(sys.argv[2]), seed=int(sys.argv[3]))
+c0, w0 = time.process_time(), time.perf_counter()
+summary = simulate(cfg, sys.argv[5])
+totals["MainThread (simulate)"] = time.thread_time() - imports
+json.dump({"imports_s": imports, "simulate_cpu_s": time.process_time() - c0, "simulate_wall_s": time.perf_counter() - w0,
+           "threads": totals, "cpu": cpu, "calls": calls, "sweeps": summary["lidar_scans"]}, sys.stdout)
+"""
+
+
+def stages(duration_s: float, seed: int, work: Path, on=SETS["LiDAR + IMU + odometry"]) -> dict:
+    """CPU seconds per stage and per thread of one real `simulate` run (in a child process, so
+    that its imports count), the stage functions wrapped with per-thread CPU clocks."""
+    cfg, out = work / "stages.yaml", work / "stages"
+    cfg.write_text(_config(on))
+    shutil.rmtree(out, ignore_errors=True)
+    done = subprocess.run([sys.executable, "-c", PROFILE_CHILD, json.dumps(STAGES), str(duration_s), str(seed),
+                           str(cfg), str(out)], capture_output=True, text=True, cwd=ROOT,
+                          env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    shutil.rmtree(out, ignore_errors=True)
+    if done.returncode != 0:
+        raise SystemExit(f"profiled run failed: {done.stderr.strip().splitlines()[-1:]}")
+    return json.loads(done.stdout)
+
+
+def print_stages(result: dict) -> None:
+    sweeps = result["sweeps"]
+    print(f"stages of one run (CPU s per thread, thread_time; {sweeps} sweeps; "
+          f"run {result['simulate_cpu_s']:.2f} s CPU, {result['simulate_wall_s']:.2f} s wall, after imports):")
+    print(f"  {'start: imports (numpy, scipy, open3d, rosbags, ...)':56s} {'MainThread':22s} {result['imports_s']:6.2f}")
+    order = {label: i for i, (_, _, label) in enumerate(STAGES)}
+    for key, seconds in sorted(result["cpu"].items(), key=lambda kv: (order[kv[0].split("|")[0]], kv[0])):
+        label, thread = key.split("|")
+        per = f"  ({seconds / sweeps * 1e3:.2f} ms/sweep)" if sweeps and ("LiDAR" in label or "of which Embree" in label) else ""
+        print(f"  {label:56s} {thread:22s} {seconds:6.2f}{per}")
+    print("  threads' CPU s: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(result["threads"].items())))
 
 
 def main() -> None:
@@ -241,7 +251,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument("--baseline", help="a git revision whose simulator runs alternately as the peer")
     parser.add_argument("--sets", default="all", help="comma-separated set names' first words (e.g. LiDAR,all)")
-    parser.add_argument("--stages", action="store_true", help="also print the CPU seconds per stage")
+    parser.add_argument("--stages", action="store_true", help="also print the CPU seconds per stage and thread")
     args = parser.parse_args()
     sets = {k: v for k, v in SETS.items() if args.sets == "all" or k.split()[0] in args.sets.split(",")}
     work = Path(tempfile.mkdtemp(prefix="sim-speed-"))
@@ -264,12 +274,7 @@ def main() -> None:
                 verdict = "met" if ratio >= 10 else ("NOT met, the 8x bar met" if ratio >= 8 else "NOT met, nor the 8x bar")
                 print(f"  LiDAR + IMU + odometry {label}: {ratio:.1f}x real time -> target 10x {verdict}")
         if args.stages:
-            result = stages(args.duration, args.seed)
-            sweeps = result.pop("_sweeps")
-            print(f"stages (CPU s, in-process, each alone; {sweeps} sweeps):")
-            for name, seconds in result.items():
-                per = f"  ({seconds / sweeps * 1e3:.2f} ms/sweep)" if name.startswith("LiDAR") else ""
-                print(f"  {name:44s} {seconds:6.2f}{per}")
+            print_stages(stages(args.duration, args.seed, work))
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

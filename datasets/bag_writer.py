@@ -81,6 +81,36 @@ def layout_dtype(layout: str) -> np.dtype:
     return point_dtype(tuple((name, offset, datatype, 1) for name, offset, datatype in fields), step, False)
 
 
+def cloud_array(rec: LidarScan, layout: str) -> np.ndarray:
+    """The points of `rec` as one vendor layout's structured array (its PointCloud2 data)."""
+    n = len(rec)
+    cloud = np.zeros(n, dtype=layout_dtype(layout))
+    cloud["x"], cloud["y"], cloud["z"] = rec.points[:, 0], rec.points[:, 1], rec.points[:, 2]
+    if rec.intensity is not None:
+        cloud["intensity"] = rec.intensity
+    ring = rec.ring if rec.ring is not None else np.zeros(n, np.uint16)
+    offset_ns = rec.point_stamps_ns - np.int64(rec.stamp_ns)
+    if layout == "robosense":
+        cloud["ring"] = ring
+        cloud["timestamp"] = rec.point_stamps_ns / 1e9
+    elif layout == "velodyne":
+        cloud["ring"] = ring
+        cloud["time"] = offset_ns / 1e9
+    else:
+        if n and (offset_ns.min() < 0 or offset_ns.max() > np.iinfo(np.uint32).max):
+            raise DatasetError(
+                f"{layout} layout stores point times as uint32 ns after the header stamp; "
+                f"this scan spans {offset_ns.min()}..{offset_ns.max()} ns")
+        if layout == "ouster":
+            cloud["t"] = offset_ns
+            cloud["ring"] = ring
+            cloud["range"] = np.round(np.linalg.norm(rec.points, axis=1) * 1000.0)
+        else:
+            cloud["offset_time"] = offset_ns
+            cloud["line"] = ring
+    return cloud
+
+
 def _typestore(fmt: str):
     from rosbags.typesys import Stores, get_typestore, get_types_from_msg
 
@@ -134,30 +164,7 @@ class _Messages:
     def pointcloud(self, rec: LidarScan):
         fields, step = LIDAR_LAYOUTS[self.layout]
         n = len(rec)
-        cloud = np.zeros(n, dtype=layout_dtype(self.layout))
-        cloud["x"], cloud["y"], cloud["z"] = rec.points[:, 0], rec.points[:, 1], rec.points[:, 2]
-        if rec.intensity is not None:
-            cloud["intensity"] = rec.intensity
-        ring = rec.ring if rec.ring is not None else np.zeros(n, np.uint16)
-        offset_ns = rec.point_stamps_ns - np.int64(rec.stamp_ns)
-        if self.layout == "robosense":
-            cloud["ring"] = ring
-            cloud["timestamp"] = rec.point_stamps_ns / 1e9
-        elif self.layout == "velodyne":
-            cloud["ring"] = ring
-            cloud["time"] = offset_ns / 1e9
-        else:
-            if n and (offset_ns.min() < 0 or offset_ns.max() > np.iinfo(np.uint32).max):
-                raise DatasetError(
-                    f"{self.layout} layout stores point times as uint32 ns after the header stamp; "
-                    f"this scan spans {offset_ns.min()}..{offset_ns.max()} ns")
-            if self.layout == "ouster":
-                cloud["t"] = offset_ns
-                cloud["ring"] = ring
-                cloud["range"] = np.round(np.linalg.norm(rec.points, axis=1) * 1000.0)
-            else:
-                cloud["offset_time"] = offset_ns
-                cloud["line"] = ring
+        cloud = cloud_array(rec, self.layout)
         PointField = self.T["sensor_msgs/msg/PointField"]
         return self.T["sensor_msgs/msg/PointCloud2"](
             header=self.header(rec.stamp_ns, rec.frame), height=1, width=n,
@@ -250,6 +257,7 @@ class BagWriter:
         self._store = None
         self._messages: _Messages | None = None
         self._serialize: Callable | None = None
+        self._encoders: dict[type, Callable] | None = None
 
     # 1. Open the rosbags writer of the chosen format.
     def open(self) -> "BagWriter":
@@ -275,6 +283,7 @@ class BagWriter:
                 if self.compression:
                     self._writer.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
                 self._serialize = self._store.serialize_cdr
+                self._encoders = _cdr_encoders(self.lidar_layout)
             self._writer.open()
         except Exception as exc:  # rosbags' WriterError, OSError
             raise DatasetError(f"{self.path}: cannot create bag ({exc})") from None
@@ -322,8 +331,15 @@ class BagWriter:
         if kind is None:
             raise DatasetError(f"cannot write a {type(record).__name__} into a bag (topic {topic})")
         msgtype, builder = kind
+        log_time_ns = record.stamp_ns if log_time_ns is None else log_time_ns
+        encode = self._encoders.get(type(record)) if self._encoders is not None else None
+        if encode is not None:
+            if self._writer is None:
+                raise DatasetError(f"{self.path}: bag is not open for writing")
+            self._writer.write(self._connection(topic, msgtype), int(log_time_ns), encode(record))
+            return
         message = getattr(self._messages, builder)(record)
-        self._write_message(topic, msgtype, message, record.stamp_ns if log_time_ns is None else log_time_ns)
+        self._write_message(topic, msgtype, message, log_time_ns)
 
     def write_static_transforms(self, transforms: list[StaticTransform], stamp_ns: int) -> None:
         """All static transforms in one latched TFMessage on /tf_static."""
@@ -332,6 +348,30 @@ class BagWriter:
     def write_transforms(self, transforms: list[StaticTransform], stamp_ns: int, topic: str = "/tf") -> None:
         """One TFMessage with `transforms` stamped `stamp_ns` (e.g. odom -> base_link on /tf)."""
         self._write_message(topic, TF_MSGTYPE, self._messages.tf(transforms, stamp_ns), stamp_ns)
+
+
+def _cdr_encoders(lidar_layout: str) -> dict[type, Callable]:
+    """record type -> its CDR bytes written directly (the bytes rosbags serialises from `_Messages`'
+    message), for the high-rate records; the others take the message path."""
+    from datasets import cdr_fast
+
+    fields, step = LIDAR_LAYOUTS[lidar_layout]
+    fields_cdr = cdr_fast.pointfields_cdr(fields)
+
+    def imu(rec: ImuSample) -> bytes:
+        return cdr_fast.imu_to_cdr(rec.stamp_ns, rec.frame, rec.gyro, rec.accel)
+
+    def odometry(rec: WheelOdometry) -> bytes:
+        xyz, quat = translation_quat_xyzw(rec.T_odom_base)
+        return cdr_fast.odometry_to_cdr(rec.stamp_ns, rec.frame, rec.child_frame, xyz, quat, rec.linear_mps,
+                                        rec.angular_radps)
+
+    def pointcloud(rec: LidarScan) -> bytes:
+        cloud = cloud_array(rec, lidar_layout)
+        return cdr_fast.pointcloud2_to_cdr(rec.stamp_ns, rec.frame, fields_cdr, step, len(rec), cloud.view(np.uint8),
+                                           bool(np.isfinite(rec.points).all()))
+
+    return {ImuSample: imu, WheelOdometry: odometry, LidarScan: pointcloud}
 
 
 def _transient_local_qos():

@@ -1,9 +1,11 @@
-"""Direct decoding of the high-rate ROS 2 messages (Imu, Odometry) from their CDR bytes.
+"""Direct decoding and encoding of the high-rate ROS 2 messages (Imu, Odometry, PointCloud2) as CDR bytes.
 
 rosbags' generic deserialiser builds a Python object per nested message (about 0.1 ms per IMU
-sample); these read the few fields a record needs with one `struct` call each (a few us), and
+sample); the decoders read the few fields a record needs with one `struct` call each (a few us), and
 give the same records as `datasets.messages`. They return None for anything unexpected (big-endian
 payload, truncated bytes), and the caller then takes the generic path, which reports the problem.
+The encoders write the bytes rosbags' serialiser writes for the messages `datasets.bag_writer`
+builds (little-endian CDR, zero padding), without building the message objects.
 """
 
 from __future__ import annotations
@@ -19,6 +21,11 @@ _STAMP = struct.Struct("<iII")  # sec, nanosec, frame_id length (little-endian C
 _UINT32 = struct.Struct("<I")
 _VEC3 = struct.Struct("<3d")
 _POSE = struct.Struct("<7d")    # position xyz, orientation xyzw
+_ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR little-endian, no options
+_IMU_BODY = struct.Struct("<37d")  # orientation, its covariance, gyro, covariance, accel, covariance
+_ODOM_BODY = struct.Struct("<85d")  # pose (7d), covariance (36d), twist linear, angular (6d), covariance (36d)
+_ZEROS9, _ZEROS36 = (0.0,) * 9, (0.0,) * 36
+_IMU_ORIENTATION = (0.0, 0.0, 0.0, 1.0, -1.0) + (0.0,) * 8  # no orientation estimate: covariance[0] = -1
 
 
 def _header(raw: bytes) -> tuple[int, str, int] | None:
@@ -75,6 +82,76 @@ def odometry_from_cdr(raw: bytes) -> WheelOdometry | None:
     # The same arithmetic as datasets.messages (bit for bit: the estimator amplifies 1e-16 differences)
     T = from_xyz_quat_xyzw(list(pose[:3]), quat / norm)
     return WheelOdometry(stamp, T, _VEC3.unpack_from(raw, p + 344), _VEC3.unpack_from(raw, p + 368), frame, child)
+
+
+def _padded(parts: list, length: int, size: int) -> int:
+    """Append the zero padding that aligns `length` bytes (header included) to `size`; the new length."""
+    aligned = _align(length, size)
+    if aligned > length:
+        parts.append(bytes(aligned - length))
+    return aligned
+
+
+def _string(text: str) -> bytes:
+    data = text.encode("utf-8") + b"\0"
+    return _UINT32.pack(len(data)) + data
+
+
+def _header_parts(stamp_ns: int, frame: str) -> tuple[list, int]:
+    """The encapsulation and std_msgs/Header (stamp, frame_id) as parts, and their length."""
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    frame_bytes = frame.encode("utf-8") + b"\0"
+    head = _ENCAPSULATION + _STAMP.pack(sec, nanosec, len(frame_bytes)) + frame_bytes
+    return [head], len(head)
+
+
+def imu_to_cdr(stamp_ns: int, frame: str, gyro, accel) -> bytes:
+    """sensor_msgs/msg/Imu bytes: no orientation estimate, zero covariances."""
+    parts, length = _header_parts(stamp_ns, frame)
+    _padded(parts, length, 8)
+    parts.append(_IMU_BODY.pack(*_IMU_ORIENTATION, float(gyro[0]), float(gyro[1]), float(gyro[2]), *_ZEROS9,
+                                float(accel[0]), float(accel[1]), float(accel[2]), *_ZEROS9))
+    return b"".join(parts)
+
+
+def odometry_to_cdr(stamp_ns: int, frame: str, child_frame: str, xyz, quat_xyzw, linear, angular) -> bytes:
+    """nav_msgs/msg/Odometry bytes: the pose as translation and quaternion, zero covariances."""
+    parts, length = _header_parts(stamp_ns, frame)
+    length = _padded(parts, length, 4)
+    child = _string(child_frame)
+    parts.append(child)
+    _padded(parts, length + len(child), 8)
+    parts.append(_ODOM_BODY.pack(*(float(v) for v in xyz), *(float(v) for v in quat_xyzw), *_ZEROS36,
+                                 float(linear[0]), float(linear[1]), float(linear[2]),
+                                 float(angular[0]), float(angular[1]), float(angular[2]), *_ZEROS36))
+    return b"".join(parts)
+
+
+def pointfields_cdr(fields) -> bytes:
+    """The `fields` sequence of sensor_msgs/msg/PointCloud2 ((name, offset, datatype) each, count 1),
+    encoded to follow a 4-aligned offset (every element ends 4-aligned)."""
+    parts, length = [_UINT32.pack(len(fields))], 4
+    for name, offset, datatype in fields:
+        text = _string(name)
+        parts.append(text)
+        length = _padded(parts, length + len(text), 4)
+        parts.append(struct.pack("<IB", offset, datatype))
+        length = _padded(parts, length + 5, 4)
+        parts.append(_UINT32.pack(1))
+        length += 4
+    return b"".join(parts)
+
+
+def pointcloud2_to_cdr(stamp_ns: int, frame: str, fields_cdr: bytes, point_step: int, width: int, data,
+                       is_dense: bool) -> bytes:
+    """sensor_msgs/msg/PointCloud2 bytes of one unordered cloud (height 1, little-endian points);
+    `fields_cdr` from `pointfields_cdr`, `data` the points' bytes (width * point_step)."""
+    parts, length = _header_parts(stamp_ns, frame)
+    length = _padded(parts, length, 4)
+    parts += [struct.pack("<II", 1, width), fields_cdr, b"\0"]  # height, width, fields, is_bigendian
+    length = _padded(parts, length + 8 + len(fields_cdr) + 1, 4)
+    parts += [struct.pack("<III", point_step, point_step * width, len(data)), data, b"\x01" if is_dense else b"\0"]
+    return b"".join(parts)
 
 
 # message type -> decoder of its CDR bytes (None: take the generic path)

@@ -19,7 +19,8 @@ _CHUNK = 500_000
 def ground_truth_map(world, cfg: GtMapConfig, include_temporary: bool = False, bounds_xy=None,
                      frame: str = "map") -> OccupancyGrid:
     """(H, W) OccupancyGrid over `bounds_xy` (default: inside the fence plus 2 m)."""
-    import open3d as o3d
+    from datasets.sim.open3d_core import open3d
+    o3d = open3d()
 
     res = cfg.resolution_m
     if bounds_xy is None:

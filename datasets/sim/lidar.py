@@ -44,22 +44,25 @@ class LidarModel:
         """(columns,) firing times from the sweep start."""
         return np.arange(self.columns) * (self.period_s / self.columns)
 
-    def cast(self, scene_and_reflectivity, T_map_sensor: np.ndarray):
+    def cast(self, scene_and_reflectivity, T_map_sensor: np.ndarray, nthreads: int = 0):
         """The rays that hit something: flat index into (C, B) (M,) int64 in time order, true range
         (M,) float64, surface properties (M, 2) (reflectivity, mean penetration m) and |cos
         incidence| (M,) float32.
 
         T_map_sensor : (C, 4, 4) one pose per firing, or (4, 4) for a sweep from a standing sensor.
+        nthreads : Embree's threads for this sweep (0: all cores); each ray's result is the same for any.
         """
-        import open3d as o3d
+        from datasets.sim.open3d_core import open3d
+        o3d = open3d()
 
         scene, reflectivity = scene_and_reflectivity
         T = np.broadcast_to(np.asarray(T_map_sensor, np.float32), (self.columns, 4, 4))
-        directions = np.matmul(self._directions32, T[:, :3, :3].transpose(0, 2, 1)).reshape(-1, 3)
-        rays = np.empty((directions.shape[0], 6), np.float32)
-        rays[:, :3] = np.repeat(T[:, :3, 3], self.beams, axis=0)
-        rays[:, 3:] = directions
-        hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays))
+        directions = np.matmul(self._directions32, T[:, :3, :3].transpose(0, 2, 1))
+        rays = np.empty((self.columns, self.beams, 6), np.float32)
+        rays[:, :, 3:] = directions
+        rays[:, :, :3] = T[:, None, :3, 3]  # each firing's origin, broadcast over its beams
+        directions = directions.reshape(-1, 3)
+        hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)), nthreads=nthreads)
         t_hit = hit["t_hit"].numpy()
         index = np.flatnonzero(np.isfinite(t_hit))
         # np.take on contiguous arrays, not fancy indexing: several times faster on (N, 3) rows.
@@ -98,10 +101,10 @@ class LidarModel:
         return LidarScan(int(stamp_ns), points, np.take(firing_stamps_ns, np.take(self._column_of, index)), self.frame,
                          True, intensity.astype(np.float32), np.take(self._ring_of, index))
 
-    def cast_moving(self, scene_and_reflectivity, motion, T_base_sensor: np.ndarray, start_s: float):
+    def cast_moving(self, scene_and_reflectivity, motion, T_base_sensor: np.ndarray, start_s: float, nthreads: int = 0):
         """(firing times (C,) s, `cast` output) of the sweep starting at `start_s` from the moving robot."""
         times = start_s + self.firing_offsets_s()
-        return times, self.cast(scene_and_reflectivity, motion.frame_pose(times, T_base_sensor))
+        return times, self.cast(scene_and_reflectivity, motion.frame_pose(times, T_base_sensor), nthreads)
 
     def measure_moving(self, times_s: np.ndarray, cast, noise: bool = True, epoch_ns: int = 0) -> LidarScan:
         """The scan of `cast_moving`'s output, stamped at the sweep start (or end, by config), plus `epoch_ns`."""
@@ -120,32 +123,39 @@ class LidarModel:
 
 
 class SweepStream:
-    """The sweeps starting at `starts_s`, in order, each cast and measured ahead in a worker thread
-    (ray casting releases the GIL) while the caller writes the ones before; stamps offset by
-    `epoch_ns`. `derive(scan)`, when given, also runs in the worker (e.g. the 2D scan of the sweep)."""
+    """The sweeps starting at `starts_s`, in order, stamps offset by `epoch_ns`, prepared ahead of the
+    caller: `casters` threads cast them (Embree releases the GIL; one core each), and one thread
+    measures them in sweep order (the noise is one random sequence), while the caller writes the
+    ones before. `derive(scan)`, when given, also runs there (e.g. the 2D scan of the sweep)."""
 
     def __init__(self, lidar: LidarModel, scene, motion, T_base_sensor: np.ndarray, starts_s, epoch_ns: int = 0,
-                 lookahead: int = 2, derive=None):
+                 lookahead: int = 2, derive=None, casters: int = 2):
         from concurrent.futures import ThreadPoolExecutor
 
-        def work(start_s: float):
-            times_s, cast = lidar.cast_moving(scene, motion, T_base_sensor, start_s)
+        def measure(cast_future):
+            times_s, cast = cast_future.result()
             scan = lidar.measure_moving(times_s, cast, epoch_ns=epoch_ns)
             return scan, (derive(scan) if derive is not None else None)
 
-        self._work = work
+        def submit(start_s: float):
+            cast = self._casting.submit(lidar.cast_moving, scene, motion, T_base_sensor, start_s, 1)
+            return self._measuring.submit(measure, cast)
+
+        self._submit = submit
         self._starts = list(starts_s)
-        self._pool = ThreadPoolExecutor(max_workers=1)
-        self._queue = [self._pool.submit(work, s) for s in self._starts[:lookahead]]
+        self._casting = ThreadPoolExecutor(max_workers=max(1, casters), thread_name_prefix="lidar-cast")
+        self._measuring = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lidar-measure")  # FIFO: in order
+        self._queue = [submit(s) for s in self._starts[:lookahead]]
         self._submitted = len(self._queue)
 
     def next(self):
         """(LidarScan, derive's result or None) of the next sweep."""
         result = self._queue.pop(0).result()
         if self._submitted < len(self._starts):
-            self._queue.append(self._pool.submit(self._work, self._starts[self._submitted]))
+            self._queue.append(self._submit(self._starts[self._submitted]))
             self._submitted += 1
         return result
 
     def close(self) -> None:
-        self._pool.shutdown(cancel_futures=True)
+        self._measuring.shutdown(cancel_futures=True)
+        self._casting.shutdown(cancel_futures=True)

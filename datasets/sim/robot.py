@@ -113,23 +113,34 @@ class SkidSteerPlant:
         self._slip_noise = self._slip_noise * decay + r.slip_noise * math.sqrt(1 - decay ** 2) * self._rng.normal(size=2)
         long_slip = r.longitudinal_slip * (1 + self._slip_noise[0] / max(r.longitudinal_slip, 1e-9) * 0.5)
         turn_slip = min(max(r.turn_slip + self._slip_noise[1], 0.0), 0.9)
-        creep_gain = r.lateral_slip_per_slope * self._cross_slope()
+        creep_gain = float(r.lateral_slip_per_slope * self._cross_slope())
         n = max(1, int(round(dt / self._substep_s)))
         h = dt / n
-        tau = r.wheel_time_constant_s
+        # The substeps on local Python floats (numpy scalars and attribute look-ups cost more than
+        # the arithmetic); the same operations in the same order, so the same numbers.
+        tau, accel, decel, yaw_accel = r.wheel_time_constant_s, r.max_accel_mps2, r.max_decel_mps2, r.max_yaw_accel_radps2
+        keep_v, keep_omega = 1 - float(long_slip), 1 - float(turn_slip)
+        wheel_v, wheel_omega, v, omega = self.wheel_v, self.wheel_omega, self.v, self.omega
+        x, y, yaw = self.x_m, self.y_m, self.yaw_rad
+        cos, sin = math.cos, math.sin
         for _ in range(n):
-            dv = (v_cmd - self.wheel_v) / tau
-            limit_v = r.max_accel_mps2 if dv * self.wheel_v >= 0 else r.max_decel_mps2
-            self.wheel_v += min(max(dv, -limit_v), limit_v) * h
-            dw = (omega_cmd - self.wheel_omega) / tau
-            self.wheel_omega += min(max(dw, -r.max_yaw_accel_radps2), r.max_yaw_accel_radps2) * h
-            self.v = self.wheel_v * (1 - long_slip)
-            self.omega = self.wheel_omega * (1 - turn_slip)
-            lateral = -creep_gain * abs(self.v)  # downhill: the rise is to the left, creep to the right
-            yaw_mid = self.yaw_rad + 0.5 * self.omega * h
-            c, s = math.cos(yaw_mid), math.sin(yaw_mid)
-            self.x_m += (c * self.v - s * lateral) * h
-            self.y_m += (s * self.v + c * lateral) * h
-            self.yaw_rad += self.omega * h
+            dv = (v_cmd - wheel_v) / tau
+            limit_v = accel if dv * wheel_v >= 0 else decel
+            # min(max(dv, -limit), limit), as the builtins pick
+            dv = -limit_v if -limit_v > dv else dv
+            wheel_v += (limit_v if limit_v < dv else dv) * h
+            dw = (omega_cmd - wheel_omega) / tau
+            dw = -yaw_accel if -yaw_accel > dw else dw
+            wheel_omega += (yaw_accel if yaw_accel < dw else dw) * h
+            v = wheel_v * keep_v
+            omega = wheel_omega * keep_omega
+            lateral = -creep_gain * abs(v)  # downhill: the rise is to the left, creep to the right
+            yaw_mid = yaw + 0.5 * omega * h
+            c, s = cos(yaw_mid), sin(yaw_mid)
+            x += (c * v - s * lateral) * h
+            y += (s * v + c * lateral) * h
+            yaw += omega * h
+        self.wheel_v, self.wheel_omega, self.v, self.omega = wheel_v, wheel_omega, v, omega
+        self.x_m, self.y_m, self.yaw_rad = x, y, yaw
         self.t_s += n * h
         return self.state

@@ -3,9 +3,10 @@
 Besides the DESIGN.md files, `ground_truth_imu_biases.csv` holds the true IMU biases at 10 Hz
 (stamp_ns at the true sample time, gyro rad/s, accel m/s^2, IMU frame).
 
-Three threads share the work: the caller generates each chunk's records, a worker casts and
-measures the LiDAR sweeps ahead of it (Embree releases the GIL), and the bag is written by a
-thread of its own. The summary's `generation_cpu_s` is the process CPU time of the run (all
+The work is spread over threads: the caller generates each chunk's records, two workers cast
+the LiDAR sweeps ahead of it (Embree releases the GIL; one core each) and a third measures them
+in order, the bag is written by a thread of its own (CDR bytes, sqlite releases the GIL), and the
+ground-truth files by another. The summary's `generation_cpu_s` is the process CPU time of the run (all
 threads; `generation_s` is its wall time).
 """
 
@@ -35,7 +36,7 @@ from datasets.transforms import from_xyz_rpy
 
 EPOCH_NS = 1_700_000_000_000_000_000  # sim time 0 as a plausible wall-clock stamp (2023-11-14)
 CHUNK_S = 1.0
-LOOKAHEAD_SWEEPS = 2
+LOOKAHEAD_SWEEPS = 4  # two being cast, one being measured, one ready
 BIAS_RATE_HZ = 10.0  # the true IMU biases, for checking bias estimates (they drift slowly)
 
 
@@ -66,8 +67,11 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     if bag.exists():
         raise SimError(f"{bag}: exists already, not overwriting")
 
-    # 1. The world and the motion through it.
+    # 1. The world and the motion through it. The ray-casting scene (ground mesh, Embree's BVH) is
+    # built in the files' thread meanwhile: its large numpy operations and Embree release the GIL.
     world = World(cfg.world, cfg.seed)
+    files = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ground-truth")
+    scene_built = files.submit(world.scene) if cfg.lidar.enabled else None
     start_xy, start_yaw, controller = scenarios.plan(cfg, world)
     stops_xy = scenarios.planned_stops(controller)
     plant = SkidSteerPlant(cfg.robot, world.ground, start_xy, start_yaw, seed=cfg.seed)
@@ -79,7 +83,7 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     mounts = extrinsics(cfg.mount)
     lidar = LidarModel(cfg.lidar, cfg.seed)
     imu = ImuModel(cfg.imu, mounts["imu_link"], cfg.seed)
-    scene = world.scene() if cfg.lidar.enabled else None
+    scene = scene_built.result() if scene_built is not None else None
     rng_odom = np.random.default_rng([cfg.seed, 7])
     rng_gnss = np.random.default_rng([cfg.seed, 8])
     ox, oy, oyaw, ov, ow = odometry_poses(log.t_s, log.wheel_v_mps, log.wheel_omega_radps, cfg.odometry, rng_odom,
@@ -88,7 +92,6 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     odom_index = np.arange(0, log.t_s.size, odom_every)
 
     # 3. Ground truth, world description, map and picture: in a thread of their own, beside the bag.
-    files = ThreadPoolExecutor(max_workers=1)
     ground_truth = files.submit(_write_ground_truth, out_dir, cfg, world, motion, mounts, duration_s,
                                 (start_xy, start_yaw, stops_xy), ox, oy)
 
@@ -193,7 +196,9 @@ def _write_ground_truth(out_dir: Path, cfg: SimConfig, world: World, motion, mou
         "tf_static": cfg.tf_static.mode,
         "world": world.describe(), "settings": to_dict(cfg.world),
     }
-    (out_dir / "world.yaml").write_text(yaml.safe_dump(world_doc, sort_keys=False))
+    # libyaml's emitter when there is one: the same text as the pure-Python one, 6x faster
+    dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+    (out_dir / "world.yaml").write_text(yaml.dump(world_doc, Dumper=dumper, sort_keys=False))
     _overview(out_dir / "overview.png", grid, T_map_base, T_map_odom, ox, oy)
     return float(np.linalg.norm(np.diff(T_map_base[:, :2, 3], axis=0), axis=1).sum())
 

@@ -181,7 +181,8 @@ class World:
         return self._scenes[key]
 
     def _build_scene(self, include_ground: bool, include_temporary: bool):
-        import open3d as o3d
+        from datasets.sim.open3d_core import open3d
+        o3d = open3d()
 
         groups: dict[str, list[Solid]] = {}
         for solid in self.all_solids(include_temporary):
@@ -199,6 +200,8 @@ class World:
             gid = scene.add_triangles(o3d.core.Tensor(np.vstack(vertices).astype(np.float32)),
                                       o3d.core.Tensor(np.vstack(triangles).astype(np.uint32)))
             reflectivity[gid] = (REFLECTIVITY[material], PENETRATION_M.get(material, 0.0))
+        # Embree builds its BVH on the first cast: here, on all cores, rather than in a sweep's thread.
+        scene.cast_rays(o3d.core.Tensor(np.zeros((1, 6), np.float32)))
         table = np.zeros((max(reflectivity, default=0) + 2, 2), dtype=np.float32)
         for gid, value in reflectivity.items():
             table[gid] = value

@@ -1,0 +1,125 @@
+"""The simulator's fast paths give the numbers and bytes of the plain ones, to the bit."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from datasets.bag_writer import LIDAR_LAYOUTS, _cdr_encoders, _Messages, _typestore
+from datasets.records import ImuSample, LidarScan, WheelOdometry
+from datasets.sim import scenario_config
+from datasets.sim.config import LidarConfig, RobotConfig
+from datasets.sim.lidar import LidarModel, SweepStream
+from datasets.sim.mounting import extrinsics
+from datasets.sim.robot import SkidSteerPlant
+from datasets.sim.scenarios import plan
+from datasets.sim.trajectories import drive, motion_from_log
+from datasets.sim.world import World
+
+MSGTYPES = {ImuSample: "sensor_msgs/msg/Imu", WheelOdometry: "nav_msgs/msg/Odometry",
+            LidarScan: "sensor_msgs/msg/PointCloud2"}
+
+
+def _records(rng, i: int):
+    stamp = int(rng.integers(0, 2 ** 31 * 10 ** 9))
+    frame = "x" * int(rng.integers(1, 12))
+    yield ImuSample(stamp, rng.normal(size=3) * 10.0 ** rng.integers(-5, 5), rng.normal(size=3), frame)
+    T = np.eye(4)
+    T[:3, :3] = Rotation.random(random_state=i).as_matrix()
+    T[:3, 3] = rng.normal(size=3) * 100
+    yield WheelOdometry(stamp, T, rng.normal(size=3), rng.normal(size=3), frame, "c" * int(rng.integers(1, 14)))
+    n = int(rng.integers(0, 300))
+    points = rng.normal(size=(n, 3)) * 20
+    if i % 7 == 0 and n:
+        points[0, 1] = np.nan
+    yield LidarScan(stamp, points, stamp + np.sort(rng.integers(0, 10 ** 8, n)), frame, True,
+                    (rng.random(n) * 255).astype(np.float32) if i % 5 else None,
+                    rng.integers(0, 16, n).astype(np.uint16) if i % 4 else None)
+
+
+@pytest.mark.parametrize("layout", sorted(LIDAR_LAYOUTS))
+def test_the_direct_cdr_bytes_equal_rosbags_serialisation_of_the_built_messages(layout):
+    store = _typestore("ros2")
+    messages, encoders = _Messages(store, False, layout), _cdr_encoders(layout)
+    builders = {ImuSample: messages.imu, WheelOdometry: messages.odometry, LidarScan: messages.pointcloud}
+    rng = np.random.default_rng(3)
+    compared = 0
+    for i in range(60):
+        for record in _records(rng, i):
+            expected = bytes(store.serialize_cdr(builders[type(record)](record), MSGTYPES[type(record)]))
+            assert encoders[type(record)](record) == expected
+            compared += 1
+    assert compared == 180
+
+
+def _reference_step(plant, v_cmd, omega_cmd, dt):
+    """The plant's step written on its attributes with min/max, as the substeps read before."""
+    r = plant.robot
+    v_cmd = min(max(float(v_cmd), -r.max_speed_mps), r.max_speed_mps)
+    omega_cmd = min(max(float(omega_cmd), -r.max_yaw_rate_radps), r.max_yaw_rate_radps)
+    decay = math.exp(-dt / 2.0)
+    plant._slip_noise = plant._slip_noise * decay + r.slip_noise * math.sqrt(1 - decay ** 2) * plant._rng.normal(size=2)
+    long_slip = r.longitudinal_slip * (1 + plant._slip_noise[0] / max(r.longitudinal_slip, 1e-9) * 0.5)
+    turn_slip = min(max(r.turn_slip + plant._slip_noise[1], 0.0), 0.9)
+    creep_gain = r.lateral_slip_per_slope * plant._cross_slope()
+    n = max(1, int(round(dt / plant._substep_s)))
+    h = dt / n
+    tau = r.wheel_time_constant_s
+    for _ in range(n):
+        dv = (v_cmd - plant.wheel_v) / tau
+        limit_v = r.max_accel_mps2 if dv * plant.wheel_v >= 0 else r.max_decel_mps2
+        plant.wheel_v += min(max(dv, -limit_v), limit_v) * h
+        dw = (omega_cmd - plant.wheel_omega) / tau
+        plant.wheel_omega += min(max(dw, -r.max_yaw_accel_radps2), r.max_yaw_accel_radps2) * h
+        plant.v = plant.wheel_v * (1 - long_slip)
+        plant.omega = plant.wheel_omega * (1 - turn_slip)
+        lateral = -creep_gain * abs(plant.v)
+        yaw_mid = plant.yaw_rad + 0.5 * plant.omega * h
+        c, s = math.cos(yaw_mid), math.sin(yaw_mid)
+        plant.x_m += (c * plant.v - s * lateral) * h
+        plant.y_m += (s * plant.v + c * lateral) * h
+        plant.yaw_rad += plant.omega * h
+    plant.t_s += n * h
+
+
+def test_the_plant_steps_on_local_floats_give_the_attribute_version_s_numbers():
+    cfg = scenario_config("calibration", seed=2)
+    world = World(cfg.world, cfg.seed)
+    robot = RobotConfig(lateral_slip_per_slope=0.3)
+    fast = SkidSteerPlant(robot, world.ground, (6.0, -5.0), 0.3, seed=5)
+    reference = SkidSteerPlant(robot, world.ground, (6.0, -5.0), 0.3, seed=5)
+    rng = np.random.default_rng(8)
+    for _ in range(1500):  # commands past the limits both ways, holds of 1..30 ms
+        v, omega, dt = rng.uniform(-2, 2), rng.uniform(-3, 3), float(rng.integers(1, 31)) / 1000
+        fast.step(v, omega, dt)
+        _reference_step(reference, v, omega, dt)
+        assert (fast.x_m, fast.y_m, fast.yaw_rad, fast.wheel_v, fast.wheel_omega, fast.v, fast.omega, fast.t_s) == \
+            (reference.x_m, reference.y_m, reference.yaw_rad, reference.wheel_v, reference.wheel_omega,
+             reference.v, reference.omega, reference.t_s)
+
+
+def test_sweeps_cast_by_two_threads_and_measured_in_order_equal_one_by_one_sweeps():
+    cfg = scenario_config("orchard-rows", duration_s=4.0, seed=6)
+    world = World(cfg.world, cfg.seed)
+    start_xy, start_yaw, controller = plan(cfg, world)
+    plant = SkidSteerPlant(cfg.robot, world.ground, start_xy, start_yaw, seed=cfg.seed)
+    log = drive(plant, controller, cfg.duration_s)
+    motion = motion_from_log(log, plant)
+    T_base_lidar = extrinsics(cfg.mount)["lidar_link"]
+    lidar_cfg = LidarConfig(azimuth_step_deg=1.0)
+    scene, starts = world.scene(), np.arange(30) / 10.0
+    one_by_one = LidarModel(lidar_cfg, seed=4)
+    expected = [one_by_one.measure_moving(*one_by_one.cast_moving(scene, motion, T_base_lidar, s), epoch_ns=7)
+                for s in starts]
+    stream = SweepStream(LidarModel(lidar_cfg, seed=4), scene, motion, T_base_lidar, starts, 7, lookahead=4,
+                         derive=len, casters=2)
+    try:
+        got = [stream.next() for _ in starts]
+    finally:
+        stream.close()
+    for (scan, count), want in zip(got, expected):
+        assert count == len(want) > 0
+        assert scan.stamp_ns == want.stamp_ns
+        for name in ("points", "point_stamps_ns", "intensity", "ring"):
+            assert np.array_equal(getattr(scan, name), getattr(want, name))
