@@ -11,6 +11,7 @@ dropped (and why), RMSE live / offline and their difference, the latency of the 
 third of the run (a growing backlog shows as a rising latency), the shutdown time.
 
     .venv/bin/python benchmarks/live_latency.py [--duration 30] [--rates 1 2 3] [--source points|scan]
+    .venv/bin/python benchmarks/live_latency.py --stages 10   # in-process: the slowest scans, stage by stage
 """
 
 from __future__ import annotations
@@ -71,6 +72,103 @@ def live(folder: Path, config: Path, source: str, rate: float, out: Path) -> dic
     return summary
 
 
+STAGES = (("slam.localize_inputs", None, "deskewed_base_points", "deskew"), ("mapping.scan_slice", None, "slice_sweep", "slice"),
+          ("slam.particle_filter", None, "sample_motion", "motion"), ("slam.sensor_model", "LikelihoodField", "beam_sums", "likelihood"),
+          ("slam.particle_filter", None, "best_cluster", "clustering"), ("slam.particle_filter", "ParticleFilter", "_refine", "refinement"),
+          ("slam.particle_filter", "ParticleFilter", "_resample", "resampling"),
+          ("slam.particle_filter", "ParticleFilter", "_recovery_poses", "recovery"),
+          ("slam.particle_filter", "ParticleFilter", "update", "update (all)"), ("slam.live_localize", "LiveLocalizer", "_publish", "publish"),
+          ("slam.localize_outputs", "LocalizationRun", "add", "rows"))
+
+
+def stages(folder: Path, particles: int, slowest: int) -> None:
+    """The live localiser in this process, fed the bag's PointCloud2 and odometry as the transport
+    would (decoded records, one scan processed as it comes), each stage under a CPU clock (thread
+    time; the filter update includes its own parts) and the garbage collector's passes timed: the
+    slowest scans, stage by stage."""
+    import gc
+    import importlib
+    from collections import defaultdict
+
+    import numpy as np
+
+    from datasets.bags import BagReader
+    from datasets.live_buffer import RateLimitedLog, TopicStats
+    from datasets.live_codec import decode, encode, message_to_record
+    from datasets.live_config import LiveConfig
+    from slam.config import AmclConfig, LocalizeConfig
+    from slam.live_localize import LiveLocalizeConfig, LiveLocalizer, settle_heap
+    from slam.localize_pipeline import load_localization_map, parse_initial_pose
+
+    spent: dict = defaultdict(float)
+
+    def clocked(function, label):
+        def timed(*args, **kwargs):
+            t0 = time.thread_time_ns()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                spent[label] += (time.thread_time_ns() - t0) * 1e-6
+        return timed
+
+    for module, owner, name, label in STAGES:
+        target = importlib.import_module(module)
+        target = getattr(target, owner) if owner else target
+        setattr(target, name, clocked(getattr(target, name), label))
+    gc_start = [0]
+
+    def on_gc(phase, info):
+        if phase == "start":
+            gc_start[0] = time.thread_time_ns()
+        else:
+            spent[f"gc{info['generation']}"] += (time.thread_time_ns() - gc_start[0]) * 1e-6
+    gc.callbacks.append(on_gc)
+
+    class Publisher:   # serialises as the transport would, sends nowhere
+        def __init__(self, msgtype):
+            self.msgtype, self.sent = msgtype, 0
+
+        def put(self, message):
+            self.put_bytes(encode(self.msgtype, message))
+
+        def put_bytes(self, payload):
+            self.sent += 1
+
+    class Session:
+        def __init__(self):
+            self.cfg, self.stats, self.sinks, self.problems = LiveConfig(), {}, {}, RateLimitedLog()
+
+        def subscribe(self, topic, msgtype, sink, convert=None):
+            self.sinks["/" + topic] = (sink, msgtype)
+            return self.stats.setdefault(topic, TopicStats(topic))
+
+        def publisher(self, topic, msgtype, drop_when_congested=True):
+            return Publisher(msgtype)
+
+    session = Session()
+    amcl = AmclConfig(min_particles=particles, max_particles=particles)
+    node = LiveLocalizer(load_localization_map(folder / "ground_truth_map.yaml"), session,
+                         LiveLocalizeConfig(localize=LocalizeConfig(amcl=amcl), scan_source="points"),
+                         parse_initial_pose(START))
+    settle_heap()   # as orchard-localize --live does after its warm-up
+    rows = []
+    with BagReader(folder / "bag") as reader:
+        for topic, _, payload in reader.raw_messages(["/points", "/odom", "/tf_static"]):
+            sink, msgtype = session.sinks[topic]
+            sink(message_to_record(msgtype, decode(msgtype, payload)), time.monotonic_ns())
+            if topic == "/points":
+                spent.clear()
+                t0 = time.thread_time_ns()
+                node.spin_once(0.0)
+                rows.append(((time.thread_time_ns() - t0) * 1e-6, dict(spent)))
+    cpu = np.array([r[0] for r in rows])
+    print(f"in-process, {len(rows)} sweeps, {particles} particles: CPU per scan p50 {np.median(cpu):.1f} ms, "
+          f"p98 {np.percentile(cpu, 98):.1f}, p99 {np.percentile(cpu, 99):.1f}, max {cpu.max():.1f}; slowest {slowest}:")
+    for i in np.argsort(cpu)[::-1][:slowest]:
+        parts = sorted(rows[i][1].items(), key=lambda kv: -kv[1])
+        print(f"  scan {i:4d} {cpu[i]:6.1f} ms: " + ", ".join(f"{k} {v:.1f}" for k, v in parts if v >= 0.3))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--duration", type=float, default=30.0)
@@ -78,11 +176,16 @@ def main() -> None:
     parser.add_argument("--rates", type=float, nargs="+", default=[1.0, 2.0, 3.0])
     parser.add_argument("--source", choices=("points", "scan"), default="points")
     parser.add_argument("--particles", type=int, default=2000)
+    parser.add_argument("--stages", type=int, metavar="N", default=0,
+                        help="instead: the localiser in this process, the N slowest scans stage by stage (PointCloud2)")
     args = parser.parse_args()
 
     from datasets.sim import cached_run
 
     folder = cached_run("orchard-rows", args.duration, args.seed)
+    if args.stages:
+        stages(folder, args.particles, args.stages)
+        return
     work = Path(tempfile.mkdtemp(prefix="live-latency-"))
     config = work / "config.yaml"
     config.write_text(yaml.safe_dump({"amcl": {"min_particles": args.particles, "max_particles": args.particles}}))
