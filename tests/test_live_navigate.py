@@ -134,10 +134,10 @@ def test_the_live_stack_completes_the_mission_stopping_within_twice_the_offline_
     if live_m > 2 * offline_m:
         # The target (2 x offline) is kept; it is not always met. The stop error is AMCL's error at
         # the arrival (first waypoint: 0.05-0.11 m sideways live), not the lag: commands reach the
-        # robot 19-36 ms (p50) after they are sent, and the estimate stops as close to the first
-        # waypoint about as offline (0.01-0.08 m live, 0.02-0.05 m offline). The offline AMCL errs alike
-        # along this alley: over filter seeds 0-5 its mean stop error is 0.022-0.064 m, and seed 0,
-        # the reference here, is the best of them.
+        # robot 15-36 ms (p50) after they are sent, and the estimate stops about as close to the
+        # first waypoint as offline (0.01-0.08 m live, 0.02-0.05 m offline). The offline AMCL errs
+        # alike along this alley: over filter seeds 0-5 its mean stop error is 0.022-0.064 m, and
+        # seed 0, the reference here, is the best of them.
         pytest.xfail(f"target not reached: live mean stop error {live_m:.3f} m > 2 x offline {offline_m:.3f} m "
                      f"(waypoints {[round(np.hypot(w['lateral_m'], w['longitudinal_m']), 3) for w in nav['waypoints']]})")
 
