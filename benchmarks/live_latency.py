@@ -96,8 +96,9 @@ def stages(folder: Path, particles: int, slowest: int) -> None:
     from datasets.live_buffer import RateLimitedLog, TopicStats
     from datasets.live_codec import decode, encode, message_to_record
     from datasets.live_config import LiveConfig
+    from datasets.live_heap import settle_heap
     from slam.config import AmclConfig, LocalizeConfig
-    from slam.live_localize import LiveLocalizeConfig, LiveLocalizer, settle_heap
+    from slam.live_localize import LiveLocalizeConfig, LiveLocalizer
     from slam.localize_pipeline import load_localization_map, parse_initial_pose
 
     spent: dict = defaultdict(float)

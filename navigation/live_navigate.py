@@ -365,6 +365,7 @@ def run_live_navigation(grid: OccupancyGrid, mission: Mission, out_dir, live_cfg
     from datasets.cli_common import to_json
     from datasets.config import dump_yaml
     from datasets.live import LiveConfig, LiveSession
+    from datasets.live_heap import settle_heap
 
     cfg = cfg or LiveNavConfig()
     out = Path(out_dir)
@@ -372,6 +373,7 @@ def run_live_navigation(grid: OccupancyGrid, mission: Mission, out_dir, live_cfg
     stop = stop or threading.Event()
     with LiveSession(live_cfg or LiveConfig()) as session:
         node = LiveNavigator(grid, mission, session, cfg)
+        settle_heap()
         summary = {"listen": list(session.cfg.listen), "connect": list(session.cfg.connect), **node.run(stop)}
     node.write_path(out / "path.csv")
     (out / "config.yaml").write_text(dump_yaml(cfg))

@@ -20,7 +20,6 @@ and every scan passed over is counted. Defined behaviour for a misbehaving strea
 
 from __future__ import annotations
 
-import gc
 import logging
 import threading
 import time
@@ -410,14 +409,6 @@ class LiveLocalizer:
         return figures
 
 
-def settle_heap() -> None:
-    """Collect once, then keep every object alive now (modules, compiled kernels, the map, the
-    filter) out of the collector's reach: a full collection would walk them all again, ~100 ms
-    CPU on whichever scan triggers it."""
-    gc.collect()
-    gc.freeze()
-
-
 def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeConfig | None = None,
                           initial_pose: str | np.ndarray | None = None, ground_truth=None,
                           stop: threading.Event | None = None, ready: threading.Event | None = None) -> dict:
@@ -429,6 +420,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     from datasets.cli_common import to_json
     from datasets.config import dump_yaml
     from datasets.live import LiveConfig, LiveSession
+    from datasets.live_heap import settle_heap
     from slam.live_outputs import StreamingRun
     from slam.localize_outputs import accuracy, draw_localization
     from slam.localize_pipeline import load_localization_map, load_reference, parse_initial_pose

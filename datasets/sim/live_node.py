@@ -93,6 +93,7 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
                  stop: threading.Event | None = None, ready: threading.Event | None = None) -> dict:
     """Run the robot of `cfg` on `session` (datasets.live.LiveSession) until `stop` or the duration."""
     from datasets.live_codec import LASERSCAN, ODOMETRY, POINTCLOUD2, TFMESSAGE, TWIST, MessageBuilder
+    from datasets.live_heap import settle_heap
     from datasets.sim.closed_loop import ClosedLoopSim
     from datasets.sim.mounting import static_transforms
 
@@ -117,6 +118,7 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
     # Sweeps from a standing sensor: every point carries the sweep's stamp (nothing to deskew).
     scan_record = sim.scan3d if live.sensor == "points" else sim.scan2d
     scan_record()  # builds the ray-casting scene (about a second) before the clock starts
+    settle_heap()
 
     # 2. The loop: one plant step per tick, sensors when due, sleeping off the rest of the tick.
     dt_s = 1.0 / live.control_rate_hz
