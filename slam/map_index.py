@@ -20,6 +20,10 @@ from numba import njit
 
 _OFFSET = 1 << 20  # cell coordinates in [-2^20, 2^20): +-100 km at 0.1 m cells
 _EMPTY = np.int64(-1)
+# Occupancy bits: one 64-bit word per (x, y) cell column, a bit per z cell, both taken modulo the
+# grid (512 x 512 columns x 64 bits, 2 MB). A clear bit proves a cell holds no searchable point (a
+# set one may be another cell's alias), so a search skips empty columns and cells without a look-up.
+_GRID_BITS = 9
 
 
 @njit(cache=True, inline="always")
@@ -102,10 +106,47 @@ def _add(keys, rows, row_keys, vox, pts, nrm, reach, used, points, cell_m, min_s
     return used, len(points)
 
 
+@njit(cache=True, inline="always")
+def _column(ix, iy):
+    mask = (1 << _GRID_BITS) - 1
+    return ((ix & mask) << _GRID_BITS) | (iy & mask)
+
+
+@njit(cache=True, inline="always")
+def _z_bit(iz):
+    return np.uint64(1) << np.uint64(iz & 63)
+
+
+@njit(cache=True, inline="always")
+def _z_bits(z0, z1):
+    """The bits of the z cells z0..z1 (a span below 64 wraps around the word)."""
+    if z1 - z0 >= 63:
+        return ~np.uint64(0)
+    run = (np.uint64(1) << np.uint64(z1 - z0 + 1)) - np.uint64(1)
+    s = np.uint64(z0 & 63)
+    if s == 0:
+        return run
+    return (run << s) | (run >> (np.uint64(64) - s))
+
+
 @njit(cache=True, nogil=True)
-def _publish(keys, rows, pts, nrm, reach, points, cell_m):
-    """Make points searchable where their octant is empty (cells pruned meanwhile are skipped) and
-    stale the cached normals whose neighbourhood they enter. Returns how many became searchable."""
+def _occupancy(row_keys, pts, used):
+    """The occupancy bits of the first `used` rows' searchable points."""
+    bits = np.zeros(1 << (2 * _GRID_BITS), dtype=np.uint64)
+    for r in range(used):
+        for o in range(8):
+            if not np.isnan(pts[r, o, 0]):
+                ix, iy, iz = _coords(row_keys[r])
+                bits[_column(ix, iy)] |= _z_bit(iz)
+                break
+    return bits
+
+
+@njit(cache=True, nogil=True)
+def _publish(keys, rows, bits, pts, nrm, reach, points, cell_m):
+    """Make points searchable where their octant is empty (cells pruned meanwhile are skipped), set
+    their occupancy bits, and stale the cached normals whose neighbourhood they enter. Returns how
+    many became searchable."""
     half = 0.5 * cell_m
     added = 0
     for j in range(len(points)):
@@ -119,6 +160,7 @@ def _publish(keys, rows, pts, nrm, reach, points, cell_m):
         if not np.isnan(pts[i, o, 0]):
             continue
         pts[i, o, 0], pts[i, o, 1], pts[i, o, 2] = x, y, z
+        bits[_column(cx, cy)] |= _z_bit(cz)
         added += 1
         for dx in range(-1, 2):
             for dy in range(-1, 2):
@@ -135,12 +177,15 @@ def _publish(keys, rows, pts, nrm, reach, points, cell_m):
 
 
 @njit(cache=True, inline="always")
+def _coords(key):
+    mask21 = (np.int64(1) << 21) - 1
+    return ((key >> 42) & mask21) - _OFFSET, ((key >> 21) & mask21) - _OFFSET, (key & mask21) - _OFFSET
+
+
+@njit(cache=True, inline="always")
 def _outside(key, centre, radius_m, cell_m):
     """Whether the centre of the cell `key` lies beyond `radius_m` of `centre`."""
-    mask21 = (np.int64(1) << 21) - 1
-    ix = ((key >> 42) & mask21) - _OFFSET
-    iy = ((key >> 21) & mask21) - _OFFSET
-    iz = (key & mask21) - _OFFSET
+    ix, iy, iz = _coords(key)
     return ((ix + 0.5) * cell_m - centre[0]) ** 2 + ((iy + 0.5) * cell_m - centre[1]) ** 2 + (
         (iz + 0.5) * cell_m - centre[2]) ** 2 > radius_m * radius_m
 
@@ -178,7 +223,7 @@ def _gap(d, f):
 
 
 @njit(cache=True, inline="always")
-def _nearest_one(keys, rows, pts, flat, cell_m, rings, x, y, z, max_dist_m, h):
+def _nearest_one(keys, rows, bits, pts, flat, cell_m, rings, x, y, z, max_dist_m, h):
     """(squared distance, flat slot) of the searchable point nearest (x, y, z) within max_dist_m, or
     (max_dist_m^2, -1); h : a likely match's slot (outside [0, len(flat)): none)."""
     cx, cy, cz = _cell_of(x, y, z, cell_m)
@@ -189,6 +234,7 @@ def _nearest_one(keys, rows, pts, flat, cell_m, rings, x, y, z, max_dist_m, h):
         if d2 < best:
             best, best_j = d2, h
     for ring in range(2):  # the own cell first: a close match prunes the others
+        span = _z_bits(cz - rings * ring, cz + rings * ring)
         for dx in range(-rings * ring, rings * ring + 1):
             gx = _gap(dx, fx) * cell_m
             if gx * gx >= best:
@@ -197,9 +243,14 @@ def _nearest_one(keys, rows, pts, flat, cell_m, rings, x, y, z, max_dist_m, h):
                 gy = _gap(dy, fy) * cell_m
                 if gx * gx + gy * gy >= best:
                     continue
+                column = bits[_column(cx + dx, cy + dy)]
+                if column & span == 0:
+                    continue
                 for dz in range(-rings * ring, rings * ring + 1):
                     gz = _gap(dz, fz) * cell_m
                     if gx * gx + gy * gy + gz * gz >= best or (ring == 1 and dx == 0 and dy == 0 and dz == 0):
+                        continue
+                    if column & _z_bit(cz + dz) == 0:
                         continue
                     i = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
                     if keys[i] == _EMPTY:
@@ -215,7 +266,7 @@ def _nearest_one(keys, rows, pts, flat, cell_m, rings, x, y, z, max_dist_m, h):
 
 
 @njit(cache=True, nogil=True)
-def _nearest(keys, rows, pts, cell_m, queries, max_dist_m, hint):
+def _nearest(keys, rows, bits, pts, cell_m, queries, max_dist_m, hint):
     m = len(queries)
     none = len(pts) * 8
     flat = pts.reshape(none, 3)
@@ -223,8 +274,8 @@ def _nearest(keys, rows, pts, cell_m, queries, max_dist_m, hint):
     idx = np.full(m, none, dtype=np.int64)
     rings = max(1, int(np.ceil(max_dist_m / cell_m)))
     for q in range(m):
-        best, best_j = _nearest_one(keys, rows, pts, flat, cell_m, rings, queries[q, 0], queries[q, 1], queries[q, 2],
-                                    max_dist_m, hint[q])
+        best, best_j = _nearest_one(keys, rows, bits, pts, flat, cell_m, rings, queries[q, 0], queries[q, 1],
+                                    queries[q, 2], max_dist_m, hint[q])
         if best_j >= 0:
             dist[q] = np.sqrt(best)
             idx[q] = best_j
@@ -362,6 +413,7 @@ class MapIndex:
         self._used = 0
         self._set_rows(self._min_slots // 2)
         self._keys, self._rows = np.full(self._min_slots, _EMPTY, dtype=np.int64), np.zeros(self._min_slots, np.int64)
+        self._bits = _occupancy(self._row_keys, self._pts, 0)
         self.searchable = 0
 
     @property
@@ -389,7 +441,7 @@ class MapIndex:
 
     def publish(self, points: np.ndarray) -> None:
         """Make taken points (M, 3) searchable: each that finds its octant empty."""
-        self.searchable += _publish(self._keys, self._rows, self._pts, self._nrm, self._reach,
+        self.searchable += _publish(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach,
                                     np.ascontiguousarray(points, dtype=np.float64), self.cell_m)
 
     def insert(self, points: np.ndarray) -> None:
@@ -412,6 +464,7 @@ class MapIndex:
             a[: len(kept)] = a[kept]
         self._used = len(kept)
         self._rehash(new_row, slots)
+        self._bits = _occupancy(self._row_keys, self._pts, self._used)
         rows = len(self._vox)
         while rows > self._min_slots // 2 and 4 * self._used < rows:  # what a denser stretch left mostly empty
             rows //= 2
@@ -460,10 +513,28 @@ class MapIndex:
         hint : (M,) slots of likely matches (e.g. the previous iteration's): the same result, found sooner."""
         queries = np.ascontiguousarray(queries, dtype=np.float64)
         hint = np.full(len(queries), self.none, np.int64) if hint is None else np.ascontiguousarray(hint, np.int64)
-        return _nearest(self._keys, self._rows, self._pts, self.cell_m, queries, float(max_dist_m), hint)
+        return _nearest(self._keys, self._rows, self._bits, self._pts, self.cell_m, queries, float(max_dist_m), hint)
 
     def normals(self, slots: np.ndarray, k: int) -> np.ndarray:
         """(K,) slots -> (K, 3) unit normals: the smallest principal axis of the k nearest stored
         points within one cell around each (fewer where fewer exist), cached until a closer point arrives."""
         return _normals(self._keys, self._rows, self._pts, self._nrm, self._reach, self.cell_m,
                         np.ascontiguousarray(slots, dtype=np.int64), int(k))
+
+
+def load_kernels() -> None:
+    """Load (or compile) the index's kernels once per process, on a few points: on first use each
+    costs 10-30 ms of loading from numba's cache, which would otherwise fall on one scan."""
+    global _kernels_loaded
+    if _kernels_loaded:
+        return
+    points = np.array([[0.0, 0.0, 0.0], [0.1, 0.2, 0.3], [1.0, 1.0, 1.0]])
+    voxel_subsample(points, 0.3)
+    index = MapIndex(0.3)
+    index.insert(points)
+    index.normals(index.nearest(points, 0.5)[1][:2], 3)
+    index.prune(np.zeros(3), 0.5)  # drops a cell: the compaction's kernels run too
+    _kernels_loaded = True
+
+
+_kernels_loaded = False

@@ -16,7 +16,7 @@ import numpy as np
 
 from datasets.transforms import exp_so3, nearest_rigid
 from slam.config import IcpConfig, ScanConfig
-from slam.map_index import MapIndex, voxel_subsample
+from slam.map_index import MapIndex, load_kernels, voxel_subsample
 from slam.stage_clock import NO_CLOCK, timed
 
 
@@ -57,6 +57,7 @@ class ScanMatcher:
                                                   convergence_criterion=icp.convergence, max_num_threads=icp.threads)
         self._threshold = kp._AdaptiveThreshold(initial_threshold=icp.initial_threshold_m,
                                                 min_motion_th=icp.min_motion_m, max_range=scan.max_range_m)
+        load_kernels()  # here, not on the first scans that use them
         self._index = self._new_index()
         self._since_prune = 0
         self._delayed: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (map points, sensor position) not yet searchable, oldest first

@@ -141,3 +141,28 @@ def test_added_points_are_in_the_map_at_once_and_searchable_once_published():
     index.publish(taken)
     assert index.searchable == len(index.points()) > 0
     np.testing.assert_array_equal(index.nearest(pts[:1], 1e-9)[0], [0.0])
+
+
+def test_nearest_in_sparse_clusters_far_apart_matches_a_kd_tree_after_pruning():
+    # Clusters with empty space between them and copies 153.6 m away (the same occupancy bits):
+    # wide searches that skip empty cells must still find what a KD-tree finds.
+    rng = np.random.default_rng(4)
+    centres = rng.uniform(-20.0, 20.0, (12, 3))
+    blobs = centres[rng.integers(0, 12, 8000)] + rng.normal(0, 0.4, (8000, 3))
+    far = blobs[:2000] + [153.6, -153.6, 19.2]
+    index = MapIndex(0.3, 8, size=16)
+    for chunk in (blobs[:4000], far, blobs[4000:]):
+        index.insert(chunk)
+    index.prune(np.zeros(3), 60.0)  # the copies go, their occupancy with them
+    index.insert(blobs[:500] + [153.6, 0.0, 0.0])
+    stored = index.points()
+    tree = cKDTree(stored)
+    queries = np.vstack([rng.uniform(-25.0, 25.0, (3000, 3)), blobs[::8] + rng.normal(0, 0.8, (1000, 3))])
+    for radius_m in (0.3, 1.5, 4.0):
+        dist, slots = index.nearest(queries, radius_m)
+        ref_dist, ref_idx = tree.query(queries, k=1, distance_upper_bound=radius_m)
+        found = np.isfinite(ref_dist)
+        np.testing.assert_array_equal(np.isfinite(dist), found)
+        np.testing.assert_allclose(dist[found], ref_dist[found], atol=1e-12)
+        np.testing.assert_array_equal(index.point(slots[found]), stored[ref_idx[found]])
+        assert 0.1 < found.mean() < 0.9
