@@ -4,7 +4,8 @@ control-step time.
 - waypoint stops: 4 waypoints, 5 s dwell, 3 repetitions (seeds) through an orchard block;
 - obstacle avoidance: inflation radius 1.0/0.8/0.6/0.4/0.3 m, 3 trials each, plus the case where
   the gaps are narrower than the robot (it must stop and report no path); the footprint clearance
-  along the whole drive (minimum, 5th percentile, where the minimum happened);
+  along the whole drive (minimum, 5th percentile, where the minimum happened; rounded to the 5 cm
+  cells, and exact: the footprint polygon to the cells' squares);
 - the same in an orchard lane: an unmapped 0.5 m crate in the middle of a lane (1.5 m either side);
 - a temporary obstacle dropped on the global path;
 - DWA: one control step with 420 (v, omega) samples x 20 rollout steps on a 10 m local costmap.
@@ -59,8 +60,10 @@ def waypoint_table(seeds: int, config: NavigationConfig) -> None:
 def clearance_cells(runs: list[dict]) -> str:
     worst = min(runs, key=lambda r: r["clearance_min_m"])
     where = worst["clearance_min_xy"]
+    exact = min(r["exact_clearance_min_m"] for r in runs)
     return (f"min {worst['clearance_min_m']:.3f} m at ({where[0]:.2f}, {where[1]:.2f}), "
-            f"p5 {min(r['clearance_p5_m'] for r in runs):.3f} m")
+            f"p5 {min(r['clearance_p5_m'] for r in runs):.3f} m; exact (footprint polygon to the cells' squares) "
+            f"min {exact:.3f} m, per trial {[round(r['exact_clearance_min_m'], 3) for r in runs]}")
 
 
 def obstacle_table(seeds: int, config: NavigationConfig) -> None:

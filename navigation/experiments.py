@@ -9,7 +9,9 @@
 - a temporary obstacle (0.6 m, round) dropped on the global path while the robot drives.
 
 The obstacle trials return the closed-loop summary plus the footprint clearance along the whole
-drive: `clearance_min_m`, `clearance_p5_m` and where the minimum happened (`clearance_min_xy`).
+drive: `clearance_min_m`, `clearance_p5_m` and where the minimum happened (`clearance_min_xy`), rounded
+to the world's 5 cm cells, and `exact_clearance_min_m`, `exact_clearance_p5_m` from the footprint
+polygon to the cells' squares.
 `map_world_localisation` is the localisation these worlds call for.
 """
 

@@ -31,3 +31,24 @@ def transform(points_body: np.ndarray, poses: np.ndarray) -> np.ndarray:
     x = poses[..., 0:1] + c * points_body[:, 0] - s * points_body[:, 1]
     y = poses[..., 1:2] + s * points_body[:, 0] + c * points_body[:, 1]
     return np.stack([x, y], axis=-1)
+
+
+def distance_to_cells_m(polygon_xy: np.ndarray, centres_xy: np.ndarray, half_cell_m: float) -> np.ndarray:
+    """The exact distance (m) from a convex polygon (V, 2), counter-clockwise, to each of M square
+    cells (M, 2) centres, half side half_cell_m -> (M,), 0 where they overlap. Disjoint convex shapes
+    are nearest at a vertex of one and an edge of the other."""
+    h = float(half_cell_m)
+    gap = np.abs(polygon_xy[None, :, :] - centres_xy[:, None, :]) - h  # (M, V, 2)
+    vertex_to_cell = np.hypot(np.maximum(gap[..., 0], 0.0), np.maximum(gap[..., 1], 0.0)).min(axis=1)
+    corners = centres_xy[:, None, :] + h * np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+    start, edge = polygon_xy, np.roll(polygon_xy, -1, axis=0) - polygon_xy
+    rel = corners[:, :, None, :] - start  # (M, 4, V, 2)
+    t = np.clip((rel * edge).sum(axis=-1) / (edge * edge).sum(axis=-1), 0.0, 1.0)
+    off = rel - t[..., None] * edge
+    corner_to_edge = np.hypot(off[..., 0], off[..., 1]).min(axis=(1, 2))
+    # Overlap: no separating axis among the polygon's edge normals and the cells' x and y.
+    normals = np.column_stack([edge[:, 1], -edge[:, 0]]) / np.hypot(edge[:, 0], edge[:, 1])[:, None]
+    axes = np.vstack([normals, np.eye(2)])
+    along_polygon, along_cells = polygon_xy @ axes.T, corners @ axes.T  # (V, A), (M, 4, A)
+    apart = (along_cells.max(axis=1) < along_polygon.min(axis=0)) | (along_cells.min(axis=1) > along_polygon.max(axis=0))
+    return np.where(apart.any(axis=1), np.minimum(vertex_to_cell, corner_to_edge), 0.0)

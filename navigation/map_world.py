@@ -11,6 +11,7 @@ import numpy as np
 
 from datasets.records import LaserScan2D, OccupancyGrid, WheelOdometry
 from navigation.costmap import distance_to_cells_m
+from navigation.footprint import distance_to_cells_m as polygon_to_cells_m
 
 
 class MapWorld:
@@ -78,6 +79,18 @@ class MapWorld:
         rc = np.clip(rc, 0, np.array(self.occupied.shape) - 1)
         d = self._distance[rc[..., 0], rc[..., 1]] - 0.5 * self.grid.resolution_m
         return np.where(inside & ~self.occupied[rc[..., 0], rc[..., 1]], d, 0.0)
+
+    def polygon_distance(self, polygon_xy: np.ndarray, reach_m: float = 1.0) -> float:
+        """The exact distance (m) from a convex polygon (V, 2), counter-clockwise, to the nearest
+        obstacle cell's square (0 when they overlap), at most reach_m: `truth_distance` rounds to
+        the cells, this does not."""
+        rc = self.grid.world_to_grid(np.array([polygon_xy.min(axis=0) - reach_m, polygon_xy.max(axis=0) + reach_m]))
+        (r0, c0), (r1, c1) = np.maximum(rc[0], 0), np.minimum(rc[1] + 1, self.occupied.shape)
+        rows, cols = np.nonzero(self.occupied[r0:r1, c0:c1])
+        if rows.size == 0:
+            return float(reach_m)
+        centres = self.grid.grid_to_world(np.column_stack([rows + r0, cols + c0]))
+        return float(min(polygon_to_cells_m(polygon_xy, centres, 0.5 * self.grid.resolution_m).min(), reach_m))
 
 
 class MapRobot:

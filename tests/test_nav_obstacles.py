@@ -13,6 +13,7 @@ from navigation.experiments import (corridor_box_trial, map_world_localisation, 
                                     temporary_obstacle_trial)
 from navigation.config import LocalisationConfig, NavigationConfig
 from navigation.drive_clearance import clearance_figures
+from navigation.footprint import distance_to_cells_m
 
 GROUND_TRUTH = NavigationConfig(localisation=LocalisationConfig(method="ground-truth"))
 
@@ -65,6 +66,25 @@ def test_a_larger_inflation_radius_keeps_the_robot_at_least_as_far_from_the_box(
     assert corridor(1.0)["clearance_min_m"] >= low["clearance_min_m"] - 0.01
 
 
+@pytest.mark.xfail(strict=True, reason="issue 16: the kept clearance is max(keep_clear_m 0.25, 0.5 x band), so below "
+                   "inflation 0.875 m the fixed 0.25 m sets it; exact clearance (ground truth, seed 0) 0.321 / 0.297 / "
+                   "0.250 / 0.249 / 0.264 m at 1.0 / 0.8 / 0.6 / 0.4 / 0.3 m")
+def test_the_clearance_kept_from_the_box_grows_with_the_inflation_radius():
+    # Exact footprint clearance (the polygon to the cells' squares): the rounded figure moves in 5 cm steps.
+    radii = (0.3, 0.4, 0.6, 0.8, 1.0)
+    runs = [corridor(radius) for radius in radii]
+    assert all(r["status"] == "completed" and not r["collided"] for r in runs)
+    exact = [r["exact_clearance_min_m"] for r in runs]
+    assert min(exact) >= 0.10
+    assert all(far > near for near, far in zip(exact, exact[1:])), dict(zip(radii, exact))
+
+
+def test_the_rounded_clearance_is_the_exact_one_to_within_a_cell():
+    summary = corridor(0.6)
+    assert abs(summary["clearance_min_m"] - summary["exact_clearance_min_m"]) <= 0.05  # the world's cells: 0.05 m
+    assert summary["exact_clearance_p5_m"] >= summary["exact_clearance_min_m"]
+
+
 def test_in_an_orchard_lane_the_robot_passes_an_unmapped_crate_at_least_0_30_m_away_at_inflation_1_0_m():
     summary = orchard_lane_trial(1.0, config=GROUND_TRUTH)
     assert summary["status"] == "completed" and not summary["collided"]
@@ -95,3 +115,21 @@ def test_clearance_figures_give_the_minimum_its_place_and_the_5th_percentile():
     assert figures["clearance_min_xy"] == [99.0, 0.0] and figures["clearance_min_step"] == 99
     assert figures["clearance_p5_m"] == pytest.approx(np.percentile(clearance, 5))
     assert clearance_figures(np.array([]), np.zeros((0, 2)))["clearance_min_m"] is None
+
+
+def test_the_exact_clearance_of_a_polygon_to_cells_matches_a_dense_sampling():
+    rng = np.random.default_rng(4)
+    corners = np.array([[0.5, 0.375], [-0.5, 0.375], [-0.5, -0.375], [0.5, -0.375]])
+    edge_t = np.linspace(0.0, 1.0, 801)[:, None]
+    square = np.stack(np.meshgrid(*[np.linspace(-0.025, 0.025, 21)] * 2), axis=-1).reshape(-1, 2)
+    for _ in range(20):
+        yaw = rng.uniform(-np.pi, np.pi)
+        rotation = np.array([[np.cos(yaw), -np.sin(yaw)], [np.sin(yaw), np.cos(yaw)]])
+        polygon = corners @ rotation.T + rng.uniform(-0.5, 0.5, 2)
+        cells = rng.uniform(-1.5, 1.5, (6, 2))
+        exact = distance_to_cells_m(polygon, cells, 0.025)
+        outline = np.vstack([a + (b - a) * edge_t for a, b in zip(polygon, np.roll(polygon, -1, axis=0))])
+        for cell, d in zip(cells, exact):
+            inside = np.all(np.abs((square + cell - polygon.mean(axis=0)) @ rotation) <= [0.5, 0.375], axis=1)
+            sampled = 0.0 if inside.any() else np.hypot(*(outline[:, None] - (square + cell)[None]).T).min()
+            assert d == pytest.approx(sampled, abs=3e-3)
