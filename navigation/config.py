@@ -86,8 +86,18 @@ class DwaConfig:
     alpha_heading: float = 0.6
     beta_clearance: float = 0.3
     gamma_velocity: float = 0.1
-    keep_clear_m: float = 0.25  # footprint clearance below which a rollout pays the near-collision cost
-    keep_band_share: float = 0.5  # of the inflated band (inflation radius - inscribed radius) kept when possible
+    # The footprint clearance kept where the space allows (Dwa.keep_clear_m), in terms of the inflated
+    # band (inflation radius - inscribed radius, negative below the inscribed radius): the larger of
+    # keep_clear_m and keep_band_share x band, but never more than keep_at_inscribed_m +
+    # keep_growth x band, so that every radius a user sets counts (0.3 / 0.4 / 0.6 / 1.0 m keep
+    # 0.13 / 0.17 / 0.25 / 0.31 m). keep_at_inscribed_m is about the room the global path keeps
+    # (PlannerConfig.clearance_margin_m 0.15 m) and a centimetre; keep_floor_m holds for radii far
+    # below the inscribed one (the 0.10 m that must stay, and a localisation error).
+    keep_clear_m: float = 0.25  # also: below the smaller of this and the kept clearance a rollout pays the near-collision cost
+    keep_band_share: float = 0.5
+    keep_at_inscribed_m: float = 0.16
+    keep_growth: float = 0.4
+    keep_floor_m: float = 0.12
     collision_margin_m: float = 0.02
     footprint_spacing_m: float = 0.08  # outline points checked against the local costmap
     lookahead_m: float = 2.0  # the guide node's distance; shorter in a passage inflated on both sides (Dwa.lookahead_m)
@@ -109,6 +119,9 @@ class DwaConfig:
         require(self.footprint_spacing_m > 0, "footprint_spacing_m must be positive")
         require(self.keep_clear_m > 0, "keep_clear_m must be positive")
         require(0 <= self.keep_band_share < 1, "keep_band_share must be in [0, 1)")
+        require(self.collision_margin_m <= self.keep_floor_m <= self.keep_at_inscribed_m <= self.keep_clear_m,
+                "need collision_margin_m <= keep_floor_m <= keep_at_inscribed_m <= keep_clear_m")
+        require(self.keep_growth >= 0, "keep_growth must be >= 0")
         require(0 < self.min_lookahead_m <= self.lookahead_m, "need 0 < min_lookahead_m <= lookahead_m")
         require(self.target_slide_m >= 0, "target_slide_m must be >= 0")
         require(self.xy_tolerance_m > 0 and self.yaw_tolerance_rad > 0, "goal tolerances must be positive")

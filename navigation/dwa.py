@@ -16,7 +16,7 @@ across the admissible samples (the paper's sigma):
 - clearance: 1 - the costmap's cost of the sample's curve, the way Nav2's critics read the
   costmap: along the curve (curvature omega / v, max_speed * sim_time long, whatever the speed),
   the mean of each pose's inflated cost (Nav2 MPPI's cost critic sums them), taken at the
-  footprint's nearest point, over 253, or the near-collision cost 1 - clearance / keep_clear_m
+  footprint's nearest point, over 253, or the near-collision cost 1 - clearance / `near_clear_m()`
   where higher. A larger inflation radius therefore makes every curve near an obstacle dearer, and
   in a gap the curves towards the middle are the cheaper (the highest cost along a curve would be
   where the robot stands now, the same for all of them);
@@ -110,7 +110,7 @@ class Dwa:
         xy = np.asarray(pose[:2], dtype=float)
         target, self.progress_index = guide_target(
             xy, path_xy, self.progress_index, costmap, self.lookahead_m(xy, path_xy, costmap),
-            self.config.keep_clear_m, self.config.target_slide_m)
+            self.near_clear_m(costmap), self.config.target_slide_m)
         self.leave_rad = path_direction_rad(path_xy, target, self.progress_index)
         return target
 
@@ -128,7 +128,7 @@ class Dwa:
         index = np.flatnonzero(np.hypot(*(ahead - xy).T) <= cfg.lookahead_m)
         if index.size == 0:
             return cfg.lookahead_m
-        band_m = max(costmap.inflation_radius_m - costmap.inscribed_radius_m, cfg.keep_clear_m)
+        band_m = max(costmap.inflation_radius_m - costmap.inscribed_radius_m, self.near_clear_m(costmap))
         clear_m = costmap.distance_at(ahead[index]) - costmap.inscribed_radius_m
         inside = clear_m < band_m  # only these can slide (a node beyond the band costs nothing and stays)
         if not inside.any():
@@ -136,7 +136,7 @@ class Dwa:
         if cfg.target_slide_m > 0 and ahead.shape[0] > 1:
             index = index[inside]
             directions = ahead[np.minimum(index + 1, ahead.shape[0] - 1)] - ahead[np.maximum(index - 1, 0)]
-            slid = slide_across(ahead[index], directions, costmap, cfg.target_slide_m, cfg.keep_clear_m)
+            slid = slide_across(ahead[index], directions, costmap, cfg.target_slide_m, self.near_clear_m(costmap))
             if float((costmap.distance_at(slid) - costmap.inscribed_radius_m).min()) >= band_m:
                 return cfg.lookahead_m
         return float(np.clip(float(clear_m.min()) / band_m * cfg.lookahead_m, cfg.min_lookahead_m, cfg.lookahead_m))
@@ -213,18 +213,25 @@ class Dwa:
         return max(self.config.collision_margin_m, min(self.keep_clear_m(costmap), widest_m - KEEP_TOLERANCE_M))
 
     def keep_clear_m(self, costmap: Costmap) -> float:
-        """The clearance kept whenever some motion can: keep_clear_m, or the share keep_band_share
-        of the inflated band beyond the inscribed radius when that is wider (a larger inflation
-        radius keeps the robot further away)."""
+        """The clearance kept whenever some motion can, growing with the inflation radius (see
+        DwaConfig): keep_clear_m or the share keep_band_share of the inflated band when wider,
+        at most keep_at_inscribed_m + keep_growth x band, at least keep_floor_m."""
+        cfg = self.config
         band_m = costmap.inflation_radius_m - costmap.inscribed_radius_m
-        return max(self.config.keep_clear_m, self.config.keep_band_share * band_m)
+        grown_m = cfg.keep_at_inscribed_m + cfg.keep_growth * band_m
+        return max(cfg.keep_floor_m, min(grown_m, max(cfg.keep_clear_m, cfg.keep_band_share * band_m)))
+
+    def near_clear_m(self, costmap: Costmap) -> float:
+        """The clearance below which a pose pays the near-collision cost (and guide nodes slide
+        away): keep_clear_m, or the kept clearance where that is smaller (small inflation radii)."""
+        return min(self.config.keep_clear_m, self.keep_clear_m(costmap))
 
     def obstacle_cost(self, step_clearance: np.ndarray, costmap: Costmap) -> np.ndarray:
         """(K, S) footprint clearance of the poses along K curves -> (K,) in [0, 1]: the mean
         `pose_cost` along each curve, the inflated cost taken at the footprint's nearest point
         (`Costmap.cost_of_clearance`), so that a corner swung towards an obstacle counts."""
         cost = costmap.cost_of_clearance(step_clearance)
-        return pose_cost(cost, step_clearance, self.config.keep_clear_m).mean(axis=1)
+        return pose_cost(cost, step_clearance, self.near_clear_m(costmap)).mean(axis=1)
 
     def curve_cost(self, pose: np.ndarray, samples: np.ndarray, costmap: Costmap) -> np.ndarray:
         """(N,) the obstacle cost of each sample's curve (curvature omega / v) followed for
@@ -313,7 +320,7 @@ class Dwa:
         v_cap = min(v_cap, cfg.max_speed_mps * max(np.cos(min(turn, 0.5 * np.pi)) ** 2, 0.3))
         # Near obstacles, slower in proportion to the clearance over the inflated band (Nav2 regulated
         # pure pursuit's cost-regulated speed), so that the turns made there are tight.
-        band_m = max(costmap.inflation_radius_m - costmap.inscribed_radius_m, cfg.keep_clear_m)
+        band_m = max(costmap.inflation_radius_m - costmap.inscribed_radius_m, self.near_clear_m(costmap))
         now_m = float(self.clearance_m(pose[None, None, :], costmap)[0])
         v_cap = min(v_cap, cfg.max_speed_mps * max(NEAR_SPEED_SHARE, now_m / band_m))
         # Near the goal the rollouts end where the fastest one would reach it: judged beyond it, every

@@ -153,3 +153,23 @@ def test_bad_dwa_settings_are_rejected_with_a_message():
         DwaConfig(keep_band_share=1.0)
     with pytest.raises(ValueError, match="need 0 < min_lookahead_m <= lookahead_m"):
         DwaConfig(min_lookahead_m=2.5)
+    with pytest.raises(ValueError, match="need collision_margin_m <= keep_floor_m <= keep_at_inscribed_m <= keep_clear_m"):
+        DwaConfig(keep_floor_m=0.2)
+    with pytest.raises(ValueError, match="keep_growth must be >= 0"):
+        DwaConfig(keep_growth=-0.1)
+
+
+def test_the_kept_clearance_grows_with_the_inflation_radius():
+    # Inscribed radius 0.375 m: band = radius - 0.375 m. Below 0.6 m the clearance grows 0.4 m per metre
+    # of radius from 0.16 m at the inscribed radius; from there the larger of 0.25 m and half the band.
+    data = np.zeros((100, 100), np.int8)
+    keep, near = {}, {}
+    for radius in (0.0, 0.3, 0.4, 0.6, 0.8, 1.0):
+        local = LayeredCostmap(OccupancyGrid(data, 0.05), CostmapConfig(inflation_radius_m=radius),
+                               FootprintConfig()).local_costmap((2.5, 2.5))
+        keep[radius], near[radius] = Dwa().keep_clear_m(local), Dwa().near_clear_m(local)
+    assert keep[0.0] == pytest.approx(0.12)  # far below the inscribed radius the floor holds
+    assert keep[0.3] == pytest.approx(0.13) and keep[0.4] == pytest.approx(0.17)
+    assert keep[0.6] == pytest.approx(0.25) and keep[0.8] == pytest.approx(0.25)
+    assert keep[1.0] == pytest.approx(0.3125)
+    assert near[0.3] == pytest.approx(0.13) and near[0.6] == near[1.0] == pytest.approx(0.25)

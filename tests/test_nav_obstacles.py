@@ -58,19 +58,11 @@ def test_at_inflation_1_0_m_the_robot_localised_by_amcl_passes_the_unmapped_box_
     assert summary["clearance_min_m"] >= 0.30
 
 
-def test_a_larger_inflation_radius_keeps_the_robot_at_least_as_far_from_the_box():
-    # Measured 0.244 m at 0.3 m (the inflation radius below the inscribed radius: keep_clear_m rules),
-    # 0.225 m at 0.4 m, 0.267 m at 0.6 m, 0.275 m at 0.8 m, 0.310 m at 1.0 m; one grid quantum (0.05 m cells) of slack.
-    low = corridor_box_trial(0.3, config=GROUND_TRUTH)
-    assert low["status"] == "completed" and not low["collided"] and low["clearance_min_m"] >= 0.20
-    assert corridor(1.0)["clearance_min_m"] >= low["clearance_min_m"] - 0.01
-
-
-@pytest.mark.xfail(strict=True, reason="issue 16: the kept clearance is max(keep_clear_m 0.25, 0.5 x band), so below "
-                   "inflation 0.875 m the fixed 0.25 m sets it; exact clearance (ground truth, seed 0) 0.321 / 0.297 / "
-                   "0.250 / 0.249 / 0.264 m at 1.0 / 0.8 / 0.6 / 0.4 / 0.3 m")
 def test_the_clearance_kept_from_the_box_grows_with_the_inflation_radius():
     # Exact footprint clearance (the polygon to the cells' squares): the rounded figure moves in 5 cm steps.
+    # Measured 0.159 / 0.209 / 0.250 / 0.297 / 0.321 m (before the kept clearance grew below 0.6 m: 0.264 /
+    # 0.249 / 0.250 / 0.297 / 0.321 m, a fixed 0.25 m floor overriding the radius). The gap leaves 1.5 m,
+    # so the issue's floor of 0.10 m holds at every radius.
     radii = (0.3, 0.4, 0.6, 0.8, 1.0)
     runs = [corridor(radius) for radius in radii]
     assert all(r["status"] == "completed" and not r["collided"] for r in runs)
