@@ -38,6 +38,13 @@ class CalibrationConfig:
     min_rotation_deg: float = 20.0          # less total rotation than this: too little motion for anything
     min_scans: int = 20
     min_imu_coverage: float = 0.95          # IMU span / LiDAR span below this: refused
+    odometry_processes: int = 1             # LiDAR-only odometry in this many time segments at once (0: the usable cores);
+    # one until segments are shown not to cost end-to-end accuracy (145 s seed 0: LIO ATE with the calibration 1.12x -> 1.17x
+    # the true extrinsics' with two segments, from estimates within 0.005 deg, 0.3 mm, 0.004 ms of one run's)
+    segment_warmup_s: float = 10.0          # a segment's first seconds (zero-velocity start, a map of its own first sweeps),
+    # dropped (145 s figure-eights, a segment from 60 s: 0.5 s rotation increments 9 mrad off the truth over its first 4 s,
+    # 1.2-1.7 like one run's from 8 s; 1 s accelerations 0.09-0.1 m/s^2 off until 8 s, 0.03-0.06 like one run's after)
+    min_segment_s: float = 40.0             # segments shorter than this: fewer processes (one for short recordings)
     odometry: OdometryConfig = field(default_factory=lidar_only_odometry)
 
     def __post_init__(self):
@@ -51,3 +58,6 @@ class CalibrationConfig:
             require(getattr(self, name) > 0, f"{name} must be positive")
         require(self.min_scans >= 3, "min_scans must be >= 3")
         require(0 < self.min_imu_coverage <= 1, "min_imu_coverage must lie in (0, 1]")
+        require(self.odometry_processes >= 0, "odometry_processes must be >= 0 (0: the usable cores)")
+        require(self.segment_warmup_s > 0, "segment_warmup_s must be positive")
+        require(self.min_segment_s > self.segment_warmup_s, "min_segment_s must exceed segment_warmup_s")

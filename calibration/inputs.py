@@ -8,6 +8,7 @@ than the other sensor's, an initial guess that is not a rotation.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -148,6 +149,7 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
         if lidar_name is not None:
             spans = reader.time_spans_ns()
             lo, hi = spans[lidar_name]
+            lidar_span_s = ((lo - reader.start_ns) * 1e-9, (hi - reader.start_ns) * 1e-9)
             scans = reader.topics[lidar_name].count
             if scans < config.min_scans:  # before anything else: nothing could be determined
                 raise TooLittleMotionError(f"too little motion for anything: {scans} scans over {(hi - lo) * 1e-9:.1f} s on {lidar_name} "
@@ -158,12 +160,8 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
             check_coverage(imu_stream(stamps, gyro, accel, epoch, imu_frame), probe, imu_name, lidar_name, config.min_imu_coverage)
     odometry_summary = None
     if traj is None:
-        from slam.pipeline import run_odometry
-
-        result = run_odometry(bag, None, config.odometry, lidar_topic=lidar_name, T_base_lidar=np.eye(4), progress=progress)
-        traj = result.trajectory
+        traj, odometry_summary = _lidar_odometry(bag, config, lidar_name, lidar_span_s, progress)
         lidar_frame = _first_scan_frame(bag, lidar_name)
-        odometry_summary = {k: result.summary[k] for k in ("scans", "length_m", "duration_s", "wall_s", "cpu_s", "degenerate_scans")}
     else:
         lidar_frame = traj.body
     epoch = int(min(stamps[0], traj.stamps_ns[0]))
@@ -180,6 +178,29 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
         T_base_lidar = tf.lookup(base, lidar_frame)
     return Inputs(imu, poses, epoch, prior, lidar_frame, imu_frame, {"imu": imu_name, "lidar": lidar_name},
                   base if T_base_lidar is not None else None, T_base_lidar, odometry_summary)
+
+
+def _lidar_odometry(bag: Path, config: CalibrationConfig, lidar_name: str, span_s: tuple[float, float], progress):
+    """The LiDAR-only trajectory (lidar frame) and the odometry's figures; in time segments on
+    several processes where the recording is long enough and more than one core is usable."""
+    from calibration import segments
+
+    wall0 = time.perf_counter()
+    processes = config.odometry_processes or segments.usable_cores()
+    plan = segments.plan(*span_s, processes, config.segment_warmup_s, config.min_segment_s)
+    runs = segments.run_segments(bag, config.odometry, lidar_name, plan, progress)
+    if len(runs) == 1:
+        summary = {k: runs[0].summary[k] for k in ("scans", "length_m", "duration_s", "wall_s", "cpu_s", "degenerate_scans")}
+        return Trajectory(runs[0].stamps_ns, runs[0].poses, runs[0].frame, runs[0].body), summary
+    traj = segments.join(runs, config.segment_warmup_s)
+    summary = {"scans": len(traj), "length_m": traj.length_m, "duration_s": float((traj.stamps_ns[-1] - traj.stamps_ns[0]) * 1e-9),
+               "wall_s": time.perf_counter() - wall0,
+               # the first segment's odometry here, the whole processes (their start included) of the others
+               "cpu_s": runs[0].summary["cpu_s"] + sum(r.process_cpu_s for r in runs[1:]),
+               "degenerate_scans": sum(int(r.summary["degenerate_scans"]) for r in runs),
+               "processes": len(runs), "segments_s": [[s.start_s, s.end_s] for s in plan],
+               "segment_cpu_s": [r.summary["cpu_s"] for r in runs]}
+    return traj, summary
 
 
 def _first_scan_frame(bag: Path, topic: str) -> str:
