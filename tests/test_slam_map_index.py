@@ -28,6 +28,17 @@ def _fresh_normals(points, queries, k=10, cell_m=0.3):
     return out
 
 
+
+def assert_nearest_matches_kdtree(index, stored, tree, queries, radius_m):
+    """index.nearest against a KD-tree of the stored points: same hits, distances, points -> (slots, found)."""
+    dist, slots = index.nearest(queries, radius_m)
+    ref_dist, ref_idx = tree.query(queries, k=1, distance_upper_bound=radius_m)
+    found = np.isfinite(ref_dist)
+    np.testing.assert_array_equal(np.isfinite(dist), found)
+    np.testing.assert_allclose(dist[found], ref_dist[found], atol=1e-12)
+    np.testing.assert_array_equal(index.point(slots[found]), stored[ref_idx[found]])
+    return slots, found
+
 def test_the_index_holds_what_kiss_icps_voxel_map_holds_and_searches_one_point_per_octant():
     from kiss_icp.pybind import kiss_icp_pybind as kp
 
@@ -53,12 +64,7 @@ def test_nearest_matches_a_kd_tree_within_the_radius_and_hints_change_nothing():
     tree = cKDTree(stored)
     queries = rng.uniform(-16.0, 16.0, (2000, 3))
     for radius_m in (0.1, 0.5, 1.2):
-        dist, slots = index.nearest(queries, radius_m)
-        ref_dist, ref_idx = tree.query(queries, k=1, distance_upper_bound=radius_m)
-        found = np.isfinite(ref_dist)
-        np.testing.assert_array_equal(np.isfinite(dist), found)
-        np.testing.assert_allclose(dist[found], ref_dist[found], atol=1e-12)
-        np.testing.assert_array_equal(index.point(slots[found]), stored[ref_idx[found]])
+        slots, found = assert_nearest_matches_kdtree(index, stored, tree, queries, radius_m)
         assert np.all(slots[~found] == index.none) and 0 < found.sum() < len(queries)
         wrong_hint = np.roll(slots, 1)  # hints are only a head start, even when they are bad
         dist_h, slots_h = index.nearest(queries, radius_m, wrong_hint)
@@ -159,10 +165,5 @@ def test_nearest_in_sparse_clusters_far_apart_matches_a_kd_tree_after_pruning():
     tree = cKDTree(stored)
     queries = np.vstack([rng.uniform(-25.0, 25.0, (3000, 3)), blobs[::8] + rng.normal(0, 0.8, (1000, 3))])
     for radius_m in (0.3, 1.5, 4.0):
-        dist, slots = index.nearest(queries, radius_m)
-        ref_dist, ref_idx = tree.query(queries, k=1, distance_upper_bound=radius_m)
-        found = np.isfinite(ref_dist)
-        np.testing.assert_array_equal(np.isfinite(dist), found)
-        np.testing.assert_allclose(dist[found], ref_dist[found], atol=1e-12)
-        np.testing.assert_array_equal(index.point(slots[found]), stored[ref_idx[found]])
+        slots, found = assert_nearest_matches_kdtree(index, stored, tree, queries, radius_m)
         assert 0.1 < found.mean() < 0.9
