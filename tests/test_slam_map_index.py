@@ -28,7 +28,6 @@ def _fresh_normals(points, queries, k=10, cell_m=0.3):
     return out
 
 
-
 def assert_nearest_matches_kdtree(index, stored, tree, queries, radius_m):
     """index.nearest against a KD-tree of the stored points: same hits, distances, points -> (slots, found)."""
     dist, slots = index.nearest(queries, radius_m)
