@@ -154,6 +154,22 @@ def pointcloud2_to_cdr(stamp_ns: int, frame: str, fields_cdr: bytes, point_step:
     return b"".join(parts)
 
 
+def pose_array_to_cdr(stamp_ns: int, frame: str, poses_xyyaw: np.ndarray) -> bytes:
+    """geometry_msgs/msg/PoseArray bytes of planar poses (x, y, yaw), laid out by numpy: a particle
+    cloud's thousands of Pose objects would cost tens of milliseconds and feed the garbage collector."""
+    poses = np.asarray(poses_xyyaw, dtype=np.float64).reshape(-1, 3)
+    parts, length = _header_parts(stamp_ns, frame)
+    length = _padded(parts, length, 4)
+    parts.append(_UINT32.pack(len(poses)))
+    if len(poses):
+        _padded(parts, length + 4, 8)
+    body = np.zeros((len(poses), 7), dtype="<f8")  # position x y z, orientation x y z w
+    body[:, :2] = poses[:, :2]
+    body[:, 5], body[:, 6] = np.sin(poses[:, 2] / 2), np.cos(poses[:, 2] / 2)
+    parts.append(body.tobytes())
+    return b"".join(parts)
+
+
 # message type -> decoder of its CDR bytes (None: take the generic path)
 FAST_DECODERS = {
     "sensor_msgs/msg/Imu": imu_from_cdr,

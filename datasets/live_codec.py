@@ -12,7 +12,6 @@ localisation and control types: PoseWithCovarianceStamped, PoseArray, Twist.
 
 from __future__ import annotations
 
-import struct
 from functools import lru_cache
 from typing import Any, NamedTuple
 
@@ -218,21 +217,10 @@ class MessageBuilder:
         return T[POSE_ARRAY](header=self._bag.header(stamp_ns, frame), poses=items)
 
     def pose_array_cdr(self, stamp_ns: int, frame: str, poses_xyyaw: np.ndarray) -> bytes:
-        """The CDR bytes of `pose_array` (what `encode` gives, to the byte), laid out by numpy: the
-        particle cloud's thousands of Pose objects cost tens of milliseconds and feed the garbage
-        collector on every publication."""
-        poses = np.asarray(poses_xyyaw, dtype=np.float64).reshape(-1, 3)
-        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        name = frame.encode() + b"\0"
-        # Offsets count from the end of the encapsulation header; float64 aligns to 8.
-        head = struct.pack("<iII", sec, nanosec, len(name)) + name
-        head += bytes(-len(head) % 4) + struct.pack("<I", len(poses))
-        if len(poses):
-            head += bytes(-len(head) % 8)
-        body = np.zeros((len(poses), 7), dtype="<f8")  # position x y z, orientation x y z w
-        body[:, :2] = poses[:, :2]
-        body[:, 5], body[:, 6] = np.sin(poses[:, 2] / 2), np.cos(poses[:, 2] / 2)
-        return _CDR_HEADERS[0] + head + body.tobytes()
+        """The CDR bytes of `pose_array` (what `encode` gives, to the byte), without its objects."""
+        from datasets.cdr_fast import pose_array_to_cdr
+
+        return pose_array_to_cdr(stamp_ns, frame, poses_xyyaw)
 
     def twist(self, v_mps: float, omega_radps: float):
         return self.T[TWIST](linear=self._bag.vector3((v_mps, 0.0, 0.0)), angular=self._bag.vector3((0.0, 0.0, omega_radps)))
