@@ -18,6 +18,7 @@ from calibration.config import CalibrationConfig
 from calibration.errors import ImuCoverageError, InitialGuessError, MissingTopicError, TooLittleMotionError
 from calibration.observability import drive_advice
 from calibration.streams import ImuStream, PoseStream
+from datasets.cores import usable_cores
 from datasets.errors import DatasetError
 from datasets.records import Trajectory
 from datasets.transforms import from_xyz_quat_xyzw
@@ -186,7 +187,7 @@ def _lidar_odometry(bag: Path, config: CalibrationConfig, lidar_name: str, span_
     from calibration import segments
 
     wall0 = time.perf_counter()
-    processes = config.odometry_processes or segments.usable_cores()
+    processes = config.odometry_processes or usable_cores()
     plan = segments.plan(*span_s, processes, config.segment_warmup_s, config.min_segment_s)
     runs = segments.run_segments(bag, config.odometry, lidar_name, plan, progress)
     if len(runs) == 1:

@@ -11,7 +11,6 @@ that reads the bag for its window only; the first runs in this one.
 from __future__ import annotations
 
 import multiprocessing
-import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,10 +40,6 @@ class SegmentRun:
     body: str
     summary: dict
     process_cpu_s: float
-
-
-def usable_cores() -> int:
-    return len(os.sched_getaffinity(0))
 
 
 def plan(lo_s: float, hi_s: float, processes: int, warmup_s: float, min_segment_s: float) -> list[Segment]:

@@ -13,13 +13,13 @@ runs the single pass.
 from __future__ import annotations
 
 import multiprocessing as mp
-import os
 import queue
 import time
 from typing import NamedTuple
 
 import numpy as np
 
+from datasets.cores import usable_cores
 from slam.errors import SlamError
 
 CHUNK_S = 2.0       # bag seconds per unit of work
@@ -138,13 +138,6 @@ def _drain(results, pending: dict, state: dict, worker, wait: bool) -> None:
         wait = False
 
 
-def _usable_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
 def _chunks(reader) -> list[tuple[float, float]]:
     """[start_s, end_s] (end inclusive, to the nanosecond) covering the bag without overlap."""
     span_ns = max(reader.end_ns - reader.start_ns, 0)
@@ -181,7 +174,7 @@ def grid_pass(source, lidar: str, trajectory, T_base_lidar: np.ndarray, builder,
     from datasets.bags import BagReader
 
     if workers is None:
-        workers = 2 if _usable_cores() >= 2 else 1
+        workers = 2 if usable_cores() >= 2 else 1
     if stride != 1 or "fork" not in mp.get_all_start_methods():
         workers = 1
     job = _Job(str(source), lidar, trajectory, np.asarray(T_base_lidar, float), builder, int(max_gap_s * 1e9),
