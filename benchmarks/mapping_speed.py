@@ -5,7 +5,7 @@ is generated once by the simulator into the cache; its ground-truth poses stand 
 odometry. Three runs over the same bag, one after the other:
 
 1. the single-process pass with the CPU time of each stage (decode, deskew, height band,
-   virtual scan, ray casting);
+   virtual scan, ray casting, grid update);
 2. the pass `orchard-map` runs (`slam.lidar_grid.grid_pass`: this process and one worker);
 3. the previous implementation (OpenCV-drawn ray casting, `project_scan`, einsum deskew), the
    baseline the ratios are taken against (`--no-baseline` skips it).
@@ -57,8 +57,9 @@ def staged_pass(bag, trajectory, T_base_lidar):
     timed(map_pipeline, "deskewed_points", "deskew")
     timed(beams, "classify_band", "height band (classify_band)")
     timed(builder_module, "project_scan_fast", "projection")
+    timed(builder_module, "rasterise", "ray casting (rasterise)")
     timed(MapBuilder, "observe_cloud", "observation")
-    timed(LogOddsGrid, "integrate_cells", "ray casting + update")
+    timed(LogOddsGrid, "apply_footprint", "grid update")
     try:
         builder = MapBuilder(frame=trajectory.frame)
         cpu0 = time.process_time()
@@ -69,7 +70,7 @@ def staged_pass(bag, trajectory, T_base_lidar):
             setattr(owner, name, original)
     stages["virtual scan"] = stages.pop("projection") - stages["height band (classify_band)"]
     stages["observation checks"] = stages.pop("observation") - stages["virtual scan"] - \
-        stages["height band (classify_band)"]
+        stages["height band (classify_band)"] - stages["ray casting (rasterise)"]
     stages["bag reading + decoding + rest"] = total - sum(stages.values())
     return stages, len(done.scans), builder.log_odds
 

@@ -7,21 +7,17 @@ from typing import NamedTuple
 import numpy as np
 
 from datasets.records import LaserScan2D, OccupancyGrid
-from mapping.config import MappingConfig
-from mapping.grid import LogOddsGrid
 from mapping.beams import project_scan_fast
-from mapping.grid import checked_observation
+from mapping.config import MappingConfig
+from mapping.footprint import Footprint, rasterise
+from mapping.grid import LogOddsGrid, checked_observation
 
 
 class CloudObservation(NamedTuple):
-    """One projected 3D scan as the grid takes it: sensor_xy (2,), angles_rad and free_ranges_m
-    (B,) checked and clipped, hit_cells (H, 2) int64 global (row, col), one per obstacle point;
-    n_points of the scan."""
+    """One projected 3D scan as the grid takes it: the cells it touches (its virtual scan's
+    fan, beams and obstacle points, rasterised) and n_points of the scan."""
 
-    sensor_xy: np.ndarray
-    angles_rad: np.ndarray
-    free_ranges_m: np.ndarray
-    hit_cells: np.ndarray
+    footprint: Footprint
     n_points: int
 
 
@@ -42,8 +38,8 @@ class MapBuilder:
 
     def observe_cloud(self, points_world: np.ndarray, T_world_sensor: np.ndarray,
                       T_world_base: np.ndarray) -> CloudObservation:
-        """The projection of one 3D scan (as `add_cloud`), without touching the grid: the bulk of
-        the work, which a worker process can do."""
+        """The projection of one 3D scan (as `add_cloud`) down to the cells it touches, without
+        touching the grid: all of the work but the update, which a worker process can do."""
         cfg = self.config
         base = np.asarray(T_world_base, dtype=np.float64)
         ground_under_robot = base[:3, 3] - base[:3, 2] * cfg.projection.base_height_m
@@ -52,17 +48,15 @@ class MapBuilder:
         sensor, angles, free, hits = checked_observation(projected.sensor_xy, projected.angles_rad,
                                                          projected.free_ranges_m, projected.obstacles_xy,
                                                          cfg.grid.max_free_range_m)
-        return CloudObservation(sensor, angles, free, self.log_odds.global_cells(hits),
-                                int(np.asarray(points_world).shape[0]))
+        footprint = rasterise(cfg.grid, sensor, angles, free, self.log_odds.global_cells(hits))
+        return CloudObservation(footprint, int(np.asarray(points_world).shape[0]))
 
     def add_observation(self, observation: CloudObservation) -> None:
         """Integrate one `observe_cloud` result (in scan order: the grid is order-dependent)."""
-        o = observation
-        self.log_odds.integrate_cells(o.sensor_xy, o.angles_rad, o.free_ranges_m, o.hit_cells,
-                                      self.config.projection.miss_log_odds)
+        self.log_odds.apply_footprint(observation.footprint, self.config.projection.miss_log_odds)
         self.scans += 1
         self.clouds += 1
-        self.points += o.n_points
+        self.points += observation.n_points
 
     def add_laser_scan(self, scan: LaserScan2D, T_world_sensor: np.ndarray) -> None:
         """One planar scan at the sensor pose (4, 4)."""

@@ -4,7 +4,7 @@ Cells are indexed by global integers `(floor(y / res), floor(x / res))`, so the 
 any direction without resampling; `offset_rc` is the global index of array cell (0, 0). One
 `integrate` call is one observation from one sensor position: free space is rasterised into a
 window of the grid (one OpenCV polygon fill for the fan of all beams, the beams' own lines by a
-compiled walker that sets OpenCV's pixels, `mapping.raycast`), hits are marked in the same
+compiled walker that sets OpenCV's pixels, `mapping.footprint`), hits are marked in the same
 window, and one compiled pass gives each touched cell exactly one update, a hit winning over a
 miss. Beside the log-odds the grid counts, per cell, the
 observations that hit it and those that passed through it: a wall seen at a grazing angle or
@@ -22,9 +22,7 @@ from datasets.records import LaserScan2D, OccupancyGrid
 from mapping import raycast
 from mapping.config import GridConfig
 from mapping.errors import MappingError
-
-_SHIFT = 4  # OpenCV sub-pixel bits for polygon and line vertices
-_SCALE = float(1 << _SHIFT)
+from mapping.footprint import Footprint, rasterise
 _GRAZING_NEIGHBOUR_M = 1.0  # returns farther apart along the scan lie on different surfaces
 
 
@@ -136,50 +134,20 @@ class LogOddsGrid:
     def integrate_cells(self, sensor_xy: np.ndarray, angles: np.ndarray, free: np.ndarray, hit_cells: np.ndarray,
                         miss_log_odds: float | None = None) -> None:
         """`integrate` with checked inputs and the hits as global cells (H, 2) int64 (row, col),
-        one per endpoint (a cell may repeat): what a worker process hands over per scan."""
+        one per endpoint (a cell may repeat)."""
+        self.apply_footprint(rasterise(self.config, sensor_xy, angles, free, hit_cells), miss_log_odds)
+
+    def apply_footprint(self, footprint: Footprint, miss_log_odds: float | None = None) -> None:
+        """One rasterised observation (`footprint.rasterise`): each of its cells updated once,
+        a hit by `hit_log_odds`, a miss by `miss_log_odds` (default: the config's)."""
         cfg = self.config
-        res = self.resolution_m
-        keep = free > 0
-        angles, free = np.mod(angles[keep] + np.pi, 2.0 * np.pi) - np.pi, free[keep]
-        order = np.argsort(angles, kind="stable")
-        angles, free = angles[order], free[order]
-        directions = np.column_stack([np.cos(angles), np.sin(angles)])
-        ends = sensor_xy + directions * free[:, None]
-
-        # 1. The window of the grid this observation touches.
-        lo, hi = raycast.window_cells(sensor_xy, ends, np.asarray(hit_cells, np.int64).reshape(-1, 2), res)
-        self._ensure(lo, hi)
-        r0, c0 = (lo - self.offset_rc).astype(int)
-        shape = tuple(int(v) for v in hi - lo + 1)
-        mask = np.zeros(shape, dtype=np.uint8)  # raycast.MISS / HIT per cell of the window
-
-        # 2. Free space: the fan of wedges (each up to the nearer of its two beams) and the beams.
-        if angles.size:
-            import cv2
-
-            origin_px = (lo[::-1] + 0.5) * res  # world xy of the window's (0, 0) pixel centre
-            polygon, ends_px, sensor_px, fill = raycast.fan_pixels(
-                sensor_xy, angles, directions, free, origin_px, res, _SCALE, math.radians(cfg.max_beam_gap_deg))
-            if fill:
-                cv2.fillPoly(mask, [polygon.reshape(-1, 1, 2)], raycast.MISS, cv2.LINE_8, _SHIFT)
-            raycast.draw_beams(mask, sensor_px, ends_px, _SHIFT, raycast.MISS)
-            self.rays_cast += int(angles.size)
-
-        # 3. Hits, one per cell, win over free space; only the touched cells are updated.
-        if hit_cells.size:
-            rc = hit_cells - lo
-            if cfg.endpoint_guard_cells > 0:
-                import cv2
-
-                hit_mask = np.zeros(shape, dtype=np.uint8)
-                hit_mask[rc[:, 0], rc[:, 1]] = 1
-                guard = cv2.dilate(hit_mask, np.ones((2 * cfg.endpoint_guard_cells + 1,) * 2, np.uint8))
-                mask[guard.view(bool)] = 0
-            raycast.mark_hits(mask, rc)
-            self.hits_inserted += int(hit_cells.shape[0])
+        self._ensure(footprint.lo_rc, footprint.hi_rc)
+        r0, c0 = (footprint.lo_rc - self.offset_rc).astype(int)
         miss = cfg.miss_log_odds if miss_log_odds is None else miss_log_odds
-        raycast.apply_observation(mask, self.log_odds, self.observed, self.hits, self.misses, r0, c0, miss,
-                                  cfg.hit_log_odds, cfg.min_log_odds, cfg.max_log_odds)
+        raycast.apply_runs(footprint.miss_runs, footprint.hit_rc, self.log_odds, self.observed, self.hits,
+                           self.misses, r0, c0, miss, cfg.hit_log_odds, cfg.min_log_odds, cfg.max_log_odds)
+        self.rays_cast += footprint.rays
+        self.hits_inserted += footprint.hits
 
     def insert_laser_scan(self, scan: LaserScan2D, T_world_sensor: np.ndarray) -> None:
         """A planar scan taken at `T_world_sensor` (4, 4); only its position and yaw are used."""

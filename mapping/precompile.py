@@ -33,7 +33,7 @@ def precompile() -> dict[str, str]:
         builder.add_laser_scan(LaserScan2D(0, -np.pi / 2, np.pi / 180, np.full(181, 4.0), 0.1, 30.0), pose)
 
     kernels = {name: getattr(raycast, name) for name in ("window_cells", "fan_pixels", "draw_beams", "mark_hits",
-                                                         "apply_observation")}
+                                                         "mask_runs", "apply_runs")}
     kernels.update({"all_finite": beams._all_finite, "condense": beams._condense})
     return warm_up(kernels, run)
 

@@ -3,8 +3,9 @@
 `draw_beams` rasterises the segments from the sensor to each beam's end into a uint8 mask as
 OpenCV's `polylines` does for 8-connected lines with fractional bits (the same pixels, checked
 against it in the tests), without building one Python object per beam.
-`apply_observation` then updates every touched cell of the window once: a hit wins over a miss,
-log-odds clamped, hit and miss counts kept.
+`mask_runs` reads the window mask back as row runs of missed cells and a list of hit cells, and
+`apply_runs` updates each of those cells once: a hit wins over a miss, log-odds clamped, hit and
+miss counts kept.
 """
 
 from __future__ import annotations
@@ -86,6 +87,19 @@ def _line(mask, x1, y1, x2, y2, value):
     steep = dy > dx
     major, minor = (dy, dx) if steep else (dx, dy)
     err = major - 2 * minor
+    h, w = mask.shape
+    if x1 >= 0 and x2 < w and min(y1, y2) >= 0 and max(y1, y2) < h:
+        # Inside the mask (the usual case): no bounds test per pixel, and the minor step taken
+        # by arithmetic rather than a branch (its outcome alternates unpredictably).
+        flat = mask.reshape(-1)
+        at = y1 * w + x1
+        major_step, minor_step = (sy * w, 1) if steep else (1, sy * w)
+        for _ in range(major + 1):
+            flat[at] = value
+            step = 1 if err < 0 else 0
+            err += 2 * major * step - 2 * minor
+            at += major_step + minor_step * step
+        return
     x, y = x1, y1
     for _ in range(major + 1):
         _put(mask, x, y, value)
@@ -121,26 +135,70 @@ def mark_hits(mask, hit_rc):
 
 
 @njit(cache=True, nogil=True)
-def apply_observation(mask, log_odds, observed, hits, misses, r0, c0, miss_step, hit_step, lo_clamp, hi_clamp):
-    """Each cell of `mask` (h, w) that is MISS or HIT updates the cell (r0 + i, c0 + j) of the
-    grid arrays once: log-odds (float32) by `miss_step` or `hit_step` then clamped, the matching
-    count by one, observed set."""
+def mask_runs(mask, width, max_hits):
+    """The marked cells of `mask` (h, W) uint8, its first `width` columns (W a multiple of 8, the
+    rest zero), at most `max_hits` of them HIT: -> runs (R, 3) int32 (row, first col, end col) of
+    consecutive MISS cells, and the HIT cells (K, 2) int32 (row, col). Eight cells at a time where
+    they are all blank or all MISS (most of a fan), one at a time elsewhere."""
+    h, w = mask.shape
+    words = mask.reshape(-1).view(np.uint64)
+    zero, all_miss = np.uint64(0), np.uint64(0x0101010101010101 * MISS)  # all_miss: the same either endianness
+    per_row = w // 8
+    # sized for the worst case (arrays that grow inside the loop would slow all of it down)
+    runs = np.empty((h * ((width + 1) // 2), 3), np.int32)
+    hit_rc = np.empty((max_hits, 2), np.int32)
+    n_runs = n_hits = 0
+    for i in range(h):
+        start = -1
+        for k in range(per_row):
+            word = words[i * per_row + k]
+            if word == zero:
+                if start >= 0:
+                    runs[n_runs, 0], runs[n_runs, 1], runs[n_runs, 2] = i, start, 8 * k
+                    n_runs += 1
+                    start = -1
+                continue
+            if word == all_miss and 8 * k + 8 <= width:
+                if start < 0:
+                    start = 8 * k
+                continue
+            for j in range(8 * k, min(8 * k + 8, width)):
+                v = mask[i, j]
+                if v == MISS:
+                    if start < 0:
+                        start = j
+                    continue
+                if start >= 0:
+                    runs[n_runs, 0], runs[n_runs, 1], runs[n_runs, 2] = i, start, j
+                    n_runs += 1
+                    start = -1
+                if v == HIT:
+                    hit_rc[n_hits, 0], hit_rc[n_hits, 1] = i, j
+                    n_hits += 1
+        if start >= 0:
+            runs[n_runs, 0], runs[n_runs, 1], runs[n_runs, 2] = i, start, width
+            n_runs += 1
+    return runs[:n_runs].copy(), hit_rc[:n_hits].copy()
+
+
+@njit(cache=True, nogil=True)
+def apply_runs(runs, hit_rc, log_odds, observed, hits, misses, r0, c0, miss_step, hit_step, lo_clamp, hi_clamp):
+    """`apply_observation` of the cells `mask_runs` gives (window cells offset by r0, c0): each
+    cell of a run updated once as a miss, each hit cell once as a hit."""
     miss32, hit32 = np.float32(miss_step), np.float32(hit_step)
     lo32, hi32 = np.float32(lo_clamp), np.float32(hi_clamp)
-    h, w = mask.shape
-    for i in range(h):  # row views: one index per cell in the inner loop
-        flags = mask[i]
-        lo_row, seen_row = log_odds[r0 + i, c0:c0 + w], observed[r0 + i, c0:c0 + w]
-        hit_row, miss_row = hits[r0 + i, c0:c0 + w], misses[r0 + i, c0:c0 + w]
-        for j in range(w):
-            v = flags[j]
-            if v == 0:
-                continue
-            if v == HIT:
-                value = lo_row[j] + hit32
-                hit_row[j] += 1
-            else:
-                value = lo_row[j] + miss32
-                miss_row[j] += 1
-            lo_row[j] = min(max(value, lo32), hi32)
-            seen_row[j] = True
+    for k in range(runs.shape[0]):
+        r, a, b = r0 + runs[k, 0], c0 + runs[k, 1], c0 + runs[k, 2]
+        # one array per loop: each vectorises
+        lo_row = log_odds[r, a:b]
+        for j in range(b - a):
+            lo_row[j] = min(max(lo_row[j] + miss32, lo32), hi32)
+        miss_row = misses[r, a:b]
+        for j in range(b - a):
+            miss_row[j] += 1
+        observed[r, a:b] = True
+    for k in range(hit_rc.shape[0]):
+        r, c = r0 + hit_rc[k, 0], c0 + hit_rc[k, 1]
+        log_odds[r, c] = min(max(log_odds[r, c] + hit32, lo32), hi32)
+        hits[r, c] += 1
+        observed[r, c] = True

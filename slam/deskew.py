@@ -36,9 +36,15 @@ def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarra
 def poses_at_ns(stamps_ns: np.ndarray, poses: np.ndarray, times_ns: np.ndarray) -> np.ndarray:
     """`interpolate_poses` on nanosecond stamps (K,) -> poses (M, 4, 4) at `times_ns` (M,), seconds
     counted from the first stamp so that epoch-sized stamps keep their precision."""
+    stamps_ns, times_ns = np.asarray(stamps_ns, np.int64), np.asarray(times_ns, np.int64)
     origin = int(stamps_ns[0])
-    return interpolate_poses((np.asarray(stamps_ns, np.int64) - origin) * 1e-9, poses,
-                             (np.asarray(times_ns, np.int64) - origin) * 1e-9)
+    if len(stamps_ns) > 2 and len(times_ns):
+        # Only the knots around the times, one spare either side (the same clamping and the same
+        # intervals): converting a long trajectory's every stamp would cost more than the rest.
+        a = max(int(np.searchsorted(stamps_ns, times_ns.min(), side="right")) - 2, 0)
+        b = min(int(np.searchsorted(stamps_ns, times_ns.max(), side="right")) + 2, len(stamps_ns))
+        stamps_ns, poses = stamps_ns[a:b], poses[a:b]
+    return interpolate_poses((stamps_ns - origin) * 1e-9, poses, (times_ns - origin) * 1e-9)
 
 
 def deskew(points: np.ndarray, stamps_ns: np.ndarray, knots_ns: np.ndarray, T_world_body_knots: np.ndarray,

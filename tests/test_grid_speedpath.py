@@ -206,6 +206,25 @@ def test_precompile_runs_every_grid_kernel():
     # a kernel that is neither loaded nor compiled again reads "not run".
     done = subprocess.run([sys.executable, "-m", "mapping.precompile"], capture_output=True, text=True, check=True)
     report = json.loads(done.stdout.strip().splitlines()[-1])
-    assert set(report) == {"window_cells", "fan_pixels", "draw_beams", "mark_hits", "apply_observation",
+    assert set(report) == {"window_cells", "fan_pixels", "draw_beams", "mark_hits", "mask_runs", "apply_runs",
                            "all_finite", "condense"}
     assert set(report.values()) <= {"loaded", "compiled"}, report
+
+
+def test_poses_at_stamps_use_the_knots_around_them_with_the_numbers_of_all_knots():
+    from scipy.spatial.transform import Rotation
+
+    from slam.deskew import interpolate_poses, poses_at_ns
+
+    rng = np.random.default_rng(3)
+    for n in (1, 2, 3, 5, 400):
+        stamps = 1_700_000_000_000_000_000 + np.cumsum(rng.integers(1, 20_000_000, n)).astype(np.int64)
+        poses = np.tile(np.eye(4), (n, 1, 1))
+        poses[:, :3, :3] = Rotation.from_rotvec(rng.normal(0.0, 1.0, (n, 3))).as_matrix()
+        poses[:, :3, 3] = rng.normal(0.0, 10.0, (n, 3))
+        for _ in range(40):
+            lo = int(rng.choice(stamps)) + int(rng.integers(-50_000_000, 50_000_000))
+            times = np.append(np.linspace(lo, lo + 100_000_000, 16).astype(np.int64), rng.choice(stamps, 2))
+            for t in (times, times - 10 ** 12, times + 10 ** 12, stamps[[0]], stamps[[-1]]):
+                everything = interpolate_poses((stamps - stamps[0]) * 1e-9, poses, (t - stamps[0]) * 1e-9)
+                np.testing.assert_array_equal(poses_at_ns(stamps, poses, t), everything)
