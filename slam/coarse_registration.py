@@ -8,10 +8,11 @@ KISS-ICP locks on the tree behind). So, coarse to fine:
 1. a translation search: the scan's voxels against the map's for every shift of the guess within
    `search_m` (horizontal, plus a voxel up and down), off the ground (its rings move with the
    sensor and match at "no motion"); the best few distinct shifts are candidates, the guess too;
-2. KISS-ICP's point-to-point registration from each candidate at decreasing voxel sizes;
-3. the candidate that puts most scan points near map points wins (the guess when none beats it).
-The cost is that of a few KISS-ICP registrations and one vectorised voxel lookup, whatever the
-displacement.
+2. a few iterations of KISS-ICP's point-to-point registration from each candidate, scored;
+3. the best of them registered to the end, at decreasing voxel sizes;
+4. that result wins if it puts clearly more scan points near map points than the guess does.
+The cost is that of about two KISS-ICP registrations and one vectorised voxel lookup, whatever
+the displacement.
 """
 
 from __future__ import annotations
@@ -19,23 +20,16 @@ from __future__ import annotations
 import numpy as np
 
 from datasets.transforms import nearest_rigid
-from slam.map_index import MapIndex, voxel_subsample
-
-_OFFSET = 1 << 20  # voxel coordinates packed into one int64, 21 bits each
+from slam.map_index import MapIndex, column_floor, voxel_subsample
 
 
-def off_ground(points: np.ndarray, cell_m: float = 2.0, band_m: float = 0.3) -> np.ndarray:
-    """Mask (N,) of the points (N, 3) more than `band_m` above the lowest point of their `cell_m`
-    column: the ground a spinning LiDAR sees is drawn as rings centred on the sensor, which move
-    with it, so matched against an earlier scan's rings they pull towards "no motion"."""
-    cells = np.floor(points[:, :2] / cell_m).astype(np.int64)
-    keys = ((cells[:, 0] + _OFFSET) << 21) | (cells[:, 1] + _OFFSET)
-    order = np.argsort(keys, kind="stable")  # columns contiguous: one reduction per column
-    sorted_keys = keys[order]
-    starts = np.flatnonzero(np.r_[True, sorted_keys[1:] != sorted_keys[:-1]])
-    lowest = np.empty(len(points))
-    lowest[order] = np.repeat(np.minimum.reduceat(points[order, 2], starts), np.diff(np.r_[starts, len(points)]))
-    return points[:, 2] > lowest + band_m
+def off_ground(points: np.ndarray, cell_m: float = 2.0, band_m: float = 0.3, centre_xy=(0.0, 0.0),
+               radius_m: float = np.inf) -> np.ndarray:
+    """Mask (N,) of the points (N, 3) within `radius_m` of `centre_xy` (horizontally) that lie more
+    than `band_m` above the lowest of those in their `cell_m` column: the ground a spinning LiDAR
+    sees is drawn as rings centred on the sensor, which move with it, so matched against an earlier
+    scan's rings they pull towards "no motion"."""
+    return points[:, 2] > column_floor(points, cell_m, centre_xy, radius_m) + band_m
 
 
 class _Occupancy:
@@ -46,13 +40,15 @@ class _Occupancy:
         shape = hi - lo + 1
         self.lo = lo
         self.strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
-        inside = np.all((map_cells >= lo) & (map_cells <= hi), axis=1)
+        rel, size = (map_cells - lo).astype(np.uint64), shape.astype(np.uint64)  # below lo wraps to a huge value
+        inside = (rel[:, 0] < size[0]) & (rel[:, 1] < size[1]) & (rel[:, 2] < size[2])
         self.flat = np.zeros(int(np.prod(shape)), dtype=bool)
         self.flat[self.index(map_cells[inside])] = True
 
     def index(self, cells: np.ndarray) -> np.ndarray:
         """(N,) flat indices of cells (N, 3) inside the box; shifts (S, 3) map to index offsets with `offset`."""
-        return (cells - self.lo) @ self.strides
+        s = self.strides
+        return (cells[:, 0] - self.lo[0]) * s[0] + (cells[:, 1] - self.lo[1]) * s[1] + (cells[:, 2] - self.lo[2])
 
     def offset(self, shifts: np.ndarray) -> np.ndarray:
         return shifts @ self.strides
@@ -126,49 +122,76 @@ def fit_share(index: MapIndex, source_body: np.ndarray, T_world_body: np.ndarray
     return float(np.isfinite(index.nearest(world, radius_m)[0]).mean())
 
 
+def nested_subsample(points: np.ndarray, fine: np.ndarray, fine_m: float, voxel_m: float) -> np.ndarray:
+    """(M, 3) one point per voxel of `voxel_m` of `points` (N, 3) (voxel_subsample's), taken from
+    `fine`, their subsample at `fine_m`, where the grids nest (a power-of-two ratio): the first point
+    of a voxel is the first of its sub-voxel too, and a sub-voxel's is among `fine` in the same order."""
+    ratio = voxel_m / fine_m
+    nested = ratio >= 1.0 and float(ratio).is_integer() and (int(ratio) & (int(ratio) - 1)) == 0
+    source = fine if nested else points
+    return source[voxel_subsample(source, voxel_m)]
+
+
 def coarse_align(source_body: np.ndarray, map_world: np.ndarray, T_guess: np.ndarray, search_m: float,
                  search_voxel_m: float, voxels_m: tuple[float, ...], candidates: int, threads: int,
                  yaws_rad: tuple[float, ...] = (0.0,), T_rival: np.ndarray | None = None,
-                 margin: float = 0.05) -> np.ndarray:
+                 margin: float = 0.05, screen_iterations: int = 5) -> np.ndarray:
     """T_world_body (4, 4) aligning `source_body` (N, 3) to `map_world` (M, 3): the best of the guess
     `T_guess` (4, 4), `T_rival` (another estimate, e.g. a fine registration that did not converge)
-    and the KISS-ICP refinements (at `voxels_m`, coarse first, kernel one voxel) of the guess and
-    of the `candidates` best starts within `search_m` and `yaws_rad` of it (grid `search_voxel_m`);
-    a refinement must put a share `margin` more of the scan near the map than the first of them."""
+    and the KISS-ICP refinement (at `voxels_m`, coarse first, kernel one voxel) of the best start:
+    the guess and the `candidates` best starts within `search_m` and `yaws_rad` of it (grid
+    `search_voxel_m`), each refined `screen_iterations` at the first voxel size and scored; a
+    refinement must put a share `margin` more of the scan near the map than the first of them."""
     from kiss_icp.pybind import kiss_icp_pybind as kp
 
     T_guess = nearest_rigid(T_guess)
     rivals = ([nearest_rigid(T_rival)] if T_rival is not None else []) + [T_guess]
     if not voxels_m or len(map_world) < 3 or len(source_body) < 3:
         return rivals[0]
-    reach = np.linalg.norm(map_world[:, :2] - T_guess[:2, 3], axis=1) < 40.0 + search_m  # the structure a scan overlaps
-    map_near = map_world[reach]
     scan_structure = source_body[off_ground(source_body)]
-    map_structure = map_near[off_ground(map_near)]
+    map_structure = map_world[off_ground(map_world, centre_xy=T_guess[:2, 3], radius_m=40.0 + search_m)]  # what a scan overlaps
     if len(scan_structure) < 3 or len(map_structure) < 3:
         return rivals[0]
-    # 1. Starts: the guess and the best shifted (and turned) copies of it
-    starts = [T_guess] + start_candidates(map_structure, scan_structure, T_guess, search_m, search_voxel_m,
-                                          yaws_rad, candidates)
-    # 2. KISS-ICP from each start, on voxel maps of the structure at decreasing resolution
-    registration = kp._Registration(max_num_iterations=500, convergence_criterion=1e-4, max_num_threads=threads)
+    fine_m = min(voxels_m)
+    map_fine = map_structure[voxel_subsample(map_structure, 0.25 * fine_m)]  # the others are taken from it
+    # 1. Starts: the guess and the best shifted (and turned) copies of it (one map point per cell will do)
+    starts = [T_guess] + start_candidates(nested_subsample(map_structure, map_fine, 0.25 * fine_m, search_voxel_m),
+                                          scan_structure, T_guess, search_m, search_voxel_m, yaws_rad, candidates)
+    # The score: the share of the scan near map points
+    index = MapIndex(0.5 * fine_m)
+    index.insert(map_fine)
+    probe = scan_structure[voxel_subsample(scan_structure, 0.5 * fine_m)]
+    scores = [fit_share(index, probe, T, 0.5 * fine_m) for T in rivals]
+    # 2. KISS-ICP on voxel maps of the structure at decreasing resolution. Starts in the right basin
+    # score near their converged fit within a few iterations and the others far below it (scans
+    # 4 m apart: 0.83 against 0.26-0.46 after 3); starts that converge to the same pose are the
+    # rule, so only the best one after screening is refined to the end.
     levels = []
     for voxel_m in voxels_m:
         voxel_map = kp._VoxelHashMap(voxel_size=voxel_m, max_distance=1e9, max_points_per_voxel=20)
-        voxel_map._add_points(kp._Vector3dVector(map_structure[voxel_subsample(map_structure, 0.5 * voxel_m)]))
+        voxel_map._add_points(kp._Vector3dVector(nested_subsample(map_structure, map_fine, 0.25 * fine_m, 0.5 * voxel_m)))
         levels.append((voxel_map, kp._Vector3dVector(scan_structure[voxel_subsample(scan_structure, 1.5 * voxel_m)]), voxel_m))
-    results = list(rivals)
-    for T in starts:
-        for voxel_map, source, voxel_m in levels:
-            T = np.asarray(registration._align_points_to_map(points=source, voxel_map=voxel_map, initial_guess=T,
-                                                             max_correspondance_distance=3.0 * voxel_m, kernel=voxel_m))
-        results.append(nearest_rigid(T))
+
+    def refine(registration, T, level):
+        voxel_map, source, voxel_m = level
+        return np.asarray(registration._align_points_to_map(points=source, voxel_map=voxel_map, initial_guess=T,
+                                                            max_correspondance_distance=3.0 * voxel_m, kernel=voxel_m))
+
+    if len(starts) > 1:
+        screen = kp._Registration(max_num_iterations=screen_iterations, convergence_criterion=1e-4,
+                                  max_num_threads=threads)
+        screened = [refine(screen, T, levels[0]) for T in starts]
+        sample = probe[:: max(1, len(probe) // 1000)]  # the same points for every start: the ranking is paired
+        fits = [fit_share(index, sample, nearest_rigid(T), 0.5 * fine_m) for T in screened]
+        T = screened[int(np.argmax(fits))]
+    else:
+        T = starts[0]
+    registration = kp._Registration(max_num_iterations=500, convergence_criterion=1e-4, max_num_threads=threads)
+    for level in levels:
+        T = refine(registration, T, level)
+    results = rivals + [nearest_rigid(T)]
+    scores.append(fit_share(index, probe, results[-1], 0.5 * fine_m))
     # 3. The best fit, by a margin over the first (the rival, else the guess): near the truth every
     # start fits about as well, and the fine stage is the better judge there
-    fine_m = min(voxels_m)
-    index = MapIndex(0.5 * fine_m)
-    index.insert(map_structure[voxel_subsample(map_structure, 0.25 * fine_m)])
-    probe = scan_structure[voxel_subsample(scan_structure, 0.5 * fine_m)]
-    scores = [fit_share(index, probe, T, 0.5 * fine_m) for T in results]
     best = int(np.argmax(scores))
     return results[best] if scores[best] > scores[0] + margin else results[0]

@@ -55,12 +55,17 @@ class IcpConfig:
     # While the motion is unknown (the first registration, dropped scans) the scan is first found
     # coarsely (slam/coarse_registration.py): from rest the guess is "no motion", and scans of a
     # throttled topic or a car lie metres apart. A translation search within coarse_search_m on a
-    # grid of coarse_search_voxel_m, then KISS-ICP point-to-point from the best coarse_candidates
-    # shifts at coarse_voxels_m (coarse first); the best fit (the guess included) wins.
+    # grid of coarse_search_voxel_m, then coarse_screen_iterations of KISS-ICP point-to-point from
+    # the guess and the best coarse_candidates shifts; the best of those goes on to convergence at
+    # coarse_voxels_m (coarse first), and wins if it fits clearly better than the guess.
     coarse_search_m: float = 6.0      # a car at 2 Hz moves 4-6 m a scan; the cost grows with its square
     coarse_search_voxel_m: float = 1.0
     coarse_voxels_m: tuple[float, ...] = (1.0,)
     coarse_candidates: int = 3
+    # A start in the right basin fits almost as well as converged after 3 iterations (KITTI scans
+    # 4 m apart: 0.83 of the scan near the map against 0.26-0.46 for the others); they mostly
+    # converge to the same pose, 10-40 iterations each.
+    coarse_screen_iterations: int = 5
     # When the fine stage does not converge in refine_iterations, the search runs again (the first
     # one shifts only) over these yaw offsets of the guess too, and its result is kept only where it
     # fits better: a turn that starts or ends between scans 0.5 s apart leaves the constant-velocity
@@ -98,6 +103,7 @@ class IcpConfig:
         require(self.coarse_search_m >= 0, "coarse_search_m must be >= 0")
         require(self.coarse_search_voxel_m > 0, "coarse_search_voxel_m must be positive")
         require(self.coarse_candidates >= 1, "coarse_candidates must be >= 1")
+        require(self.coarse_screen_iterations >= 1, "coarse_screen_iterations must be >= 1")
         self.coarse_yaws_deg = tuple(float(v) for v in self.coarse_yaws_deg) or (0.0,)
         require(self.unconverged_step >= 0, "unconverged_step must be >= 0")
         require(self.max_correspondence_m > 0, "max_correspondence_m must be positive")

@@ -220,7 +220,8 @@ class LioOdometry:
         # One thread: KISS-ICP's multi-threaded sums differ from run to run, and a different first
         # pose makes a different run (ATE 0.017-0.019 m on one 60 s bag); the search runs rarely.
         return coarse_align(body, self.matcher.map_points(), T_guess, c.coarse_search_m, c.coarse_search_voxel_m,
-                            c.coarse_voxels_m, c.coarse_candidates, 1, tuple(np.radians(yaws_deg)), T_rival)
+                            c.coarse_voxels_m, c.coarse_candidates, 1, tuple(np.radians(yaws_deg)), T_rival,
+                            screen_iterations=c.coarse_screen_iterations)
 
     def _usable_points(self, scan: LidarScan):
         pts = scan.points

@@ -10,7 +10,7 @@ would now be among the neighbours), so a cached normal always equals the one com
 Nothing is rebuilt per scan: the rows only grow, and are pruned to the robot's surroundings now and
 then. The rows are dense so that neither costs a scan much: growing copies the rows in one block and
 rehashes only the keys (12 bytes a slot against ~650 a row), and pruning compacts the kept rows.
-Also here, on the same hash: the voxel subsample of a scan.
+Also here, on the same hash: the voxel subsample of a scan and the floor of its columns.
 """
 
 from __future__ import annotations
@@ -71,6 +71,39 @@ def _first_per_voxel(points, voxel_m):
 def voxel_subsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
     """(N, 3) -> ascending indices of the first point in each occupied voxel of `voxel_m` (KISS-ICP's rule)."""
     return _first_per_voxel(np.ascontiguousarray(points, dtype=np.float64), float(voxel_m))
+
+
+@njit(cache=True, nogil=True)
+def _column_floor(points, cell_m, cx, cy, radius_m):
+    n = len(points)
+    size = 1
+    while size < 2 * n + 16:
+        size *= 2
+    keys = np.full(size, _EMPTY, dtype=np.int64)
+    lowest = np.full(size, np.inf)
+    slot = np.full(n, -1, dtype=np.int64)
+    r2 = radius_m * radius_m
+    for j in range(n):
+        if (points[j, 0] - cx) ** 2 + (points[j, 1] - cy) ** 2 >= r2:
+            continue
+        ix, iy, _ = _cell_of(points[j, 0], points[j, 1], 0.0, cell_m)
+        key = _pack(ix, iy, 0)
+        i = _slot(keys, key)
+        keys[i] = key
+        lowest[i] = min(lowest[i], points[j, 2])
+        slot[j] = i
+    out = np.full(n, np.inf)
+    for j in range(n):
+        if slot[j] >= 0:
+            out[j] = lowest[slot[j]]
+    return out
+
+
+def column_floor(points: np.ndarray, cell_m: float, centre_xy=(0.0, 0.0), radius_m: float = np.inf) -> np.ndarray:
+    """(N, 3) -> (N,) the lowest z in each point's (x, y) column of `cell_m` among the points
+    within `radius_m` of `centre_xy` (horizontally); inf for the points beyond it."""
+    return _column_floor(np.ascontiguousarray(points, dtype=np.float64), float(cell_m), float(centre_xy[0]),
+                         float(centre_xy[1]), float(radius_m))
 
 
 # --- the index's table ----------------------------------------------------------------------
@@ -143,10 +176,10 @@ def _occupancy(row_keys, pts, used):
 
 
 @njit(cache=True, nogil=True)
-def _publish(keys, rows, bits, pts, nrm, reach, points, cell_m):
+def _publish(keys, rows, bits, pts, nrm, reach, points, cell_m, stale):
     """Make points searchable where their octant is empty (cells pruned meanwhile are skipped), set
-    their occupancy bits, and stale the cached normals whose neighbourhood they enter. Returns how
-    many became searchable."""
+    their occupancy bits, and (with `stale`) stale the cached normals whose neighbourhood they
+    enter. Returns how many became searchable."""
     half = 0.5 * cell_m
     added = 0
     for j in range(len(points)):
@@ -162,6 +195,8 @@ def _publish(keys, rows, bits, pts, nrm, reach, points, cell_m):
         pts[i, o, 0], pts[i, o, 1], pts[i, o, 2] = x, y, z
         bits[_column(cx, cy)] |= _z_bit(cz)
         added += 1
+        if not stale:
+            continue
         for dx in range(-1, 2):
             for dy in range(-1, 2):
                 for dz in range(-1, 2):
@@ -414,6 +449,7 @@ class MapIndex:
         self._set_rows(self._min_slots // 2)
         self._keys, self._rows = np.full(self._min_slots, _EMPTY, dtype=np.int64), np.zeros(self._min_slots, np.int64)
         self._bits = _occupancy(self._row_keys, self._pts, 0)
+        self._normals_cached = False  # until then a point published stales nothing: skip the search
         self.searchable = 0
 
     @property
@@ -442,7 +478,8 @@ class MapIndex:
     def publish(self, points: np.ndarray) -> None:
         """Make taken points (M, 3) searchable: each that finds its octant empty."""
         self.searchable += _publish(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach,
-                                    np.ascontiguousarray(points, dtype=np.float64), self.cell_m)
+                                    np.ascontiguousarray(points, dtype=np.float64), self.cell_m,
+                                    self._normals_cached)
 
     def insert(self, points: np.ndarray) -> None:
         """`add` and `publish` at once."""
@@ -518,6 +555,7 @@ class MapIndex:
     def normals(self, slots: np.ndarray, k: int) -> np.ndarray:
         """(K,) slots -> (K, 3) unit normals: the smallest principal axis of the k nearest stored
         points within one cell around each (fewer where fewer exist), cached until a closer point arrives."""
+        self._normals_cached = True
         return _normals(self._keys, self._rows, self._pts, self._nrm, self._reach, self.cell_m,
                         np.ascontiguousarray(slots, dtype=np.int64), int(k))
 
@@ -530,6 +568,7 @@ def load_kernels() -> None:
         return
     points = np.array([[0.0, 0.0, 0.0], [0.1, 0.2, 0.3], [1.0, 1.0, 1.0]])
     voxel_subsample(points, 0.3)
+    column_floor(points, 0.3)
     index = MapIndex(0.3)
     index.insert(points)
     index.normals(index.nearest(points, 0.5)[1][:2], 3)

@@ -10,8 +10,10 @@ from datasets.bags import BagReader
 from datasets.trajectory_io import read_tum
 from datasets.transforms import invert
 from slam.backend import NavEstimate
+from slam.coarse_registration import nested_subsample, off_ground
 from slam.config import IcpConfig, ImuConfig, OdometryConfig
 from slam.lio import LioOdometry
+from slam.map_index import voxel_subsample
 from slam.pipeline import run_odometry
 
 # 4 m/s between the rows of a 50 m block, no IMU in the bag: at every 5th scan (2 Hz) the
@@ -105,7 +107,27 @@ def test_large_motion_settings_are_validated():
         IcpConfig(index_delay_m=-1.0)
     with pytest.raises(ValueError, match="unconverged_step must be >= 0"):
         IcpConfig(unconverged_step=-0.01)
+    with pytest.raises(ValueError, match="coarse_screen_iterations must be >= 1"):
+        IcpConfig(coarse_screen_iterations=0)
     with pytest.raises(ValueError, match="max_accel_change_mps2 must be >= 0"):
         ImuConfig(max_accel_change_mps2=-1.0)
     with pytest.raises(ValueError, match="max_speed_mps must be positive"):
         ImuConfig(max_speed_mps=0.0)
+
+
+def test_the_coarse_stage_s_ground_mask_and_nested_subsamples_are_the_direct_ones():
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-30.0, 30.0, (20000, 3)) * [1.0, 1.0, 0.1]
+    centre, radius = np.array([3.0, -2.0]), 20.0
+    # Reference: the lowest point of each 2 m column among those within the radius, by sorting.
+    near = np.linalg.norm(pts[:, :2] - centre, axis=1) < radius
+    cells = np.floor(pts[near, :2] / 2.0)
+    _, column = np.unique(cells, axis=0, return_inverse=True)
+    floor = np.full(column.max() + 1, np.inf)
+    np.minimum.at(floor, column.ravel(), pts[near, 2])
+    expected = np.zeros(len(pts), bool)
+    expected[near] = pts[near, 2] > floor[column.ravel()] + 0.3
+    np.testing.assert_array_equal(off_ground(pts, 2.0, 0.3, centre, radius), expected)
+    fine = pts[voxel_subsample(pts, 0.25)]
+    for voxel_m in (0.25, 0.5, 1.0, 4.0, 0.75):  # 0.75 does not nest: taken from all the points
+        np.testing.assert_array_equal(nested_subsample(pts, fine, 0.25, voxel_m), pts[voxel_subsample(pts, voxel_m)])
