@@ -31,25 +31,33 @@ SMOOTH_WEIGHTS = _gaussian_weights(SMOOTH_SIGMA, SMOOTH_TRUNCATE)
 def smooth(a, weights):
     """scipy's gaussian_filter of (h, w) with this (symmetric) kernel and zeros beyond the edges:
     its correlate1d along axis 0, then along axis 1, each output the centre term plus the pairs
-    from the outermost in (its summation order)."""
+    from the outermost in (its summation order). Row views and the weight held in a local: the
+    inner loops vectorise (each output keeps its order of operations)."""
     h, w = a.shape
     r = weights.shape[0] // 2
     rows = np.zeros((h + 2 * r, w))
     rows[r:r + h] = a
     mid = np.zeros((h, w + 2 * r))
+    centre = weights[r]
     for i in range(h):
+        dst, src = mid[i, r:r + w], rows[i + r]
         for k in range(w):
-            mid[i, r + k] = rows[i + r, k] * weights[r]
+            dst[k] = src[k] * centre
         for j in range(-r, 0):
+            wj = weights[r + j]
+            up, down = rows[i + r + j], rows[i + r - j]
             for k in range(w):
-                mid[i, r + k] += (rows[i + r + j, k] + rows[i + r - j, k]) * weights[r + j]
+                dst[k] += (up[k] + down[k]) * wj
     out = np.empty((h, w))
     for i in range(h):
+        dst, src = out[i], mid[i]
         for k in range(w):
-            out[i, k] = mid[i, r + k] * weights[r]
+            dst[k] = src[r + k] * centre
         for j in range(-r, 0):
+            wj = weights[r + j]
+            left, right = src[r + j:r + j + w], src[r - j:r - j + w]
             for k in range(w):
-                out[i, k] += (mid[i, r + k + j] + mid[i, r + k - j]) * weights[r + j]
+                dst[k] += (left[k] + right[k]) * wj
     return out
 
 
@@ -99,6 +107,13 @@ def _voronoi_line(f_along, f_across, across, g, take):
 def nearest_feature(feature):
     """(h, w) bool -> the (row, col) of each cell's nearest feature cell, (h, w) each: scipy's
     distance_transform_edt(~feature, return_indices=True), its ties broken as it breaks them."""
+    return nearest_feature_in_rows(feature, np.ones(feature.shape[0], np.bool_))
+
+
+@njit(cache=True, nogil=True)
+def nearest_feature_in_rows(feature, rows):
+    """`nearest_feature`, valid in the rows where `rows` (h,) is True (the second pass, along
+    the rows, skips the others)."""
     h, w = feature.shape
     near_r, near_c = np.full((h, w), -1, np.int64), np.zeros((h, w), np.int64)
     g, take = np.empty(max(h, w), np.int64), np.empty(max(h, w), np.int64)
@@ -112,6 +127,8 @@ def nearest_feature(feature):
                 near_r[r, c], near_c[r, c] = f_along[take[r]], f_across[take[r]]
     f_along, f_across = np.empty(w, np.int64), np.empty(w, np.int64)
     for r in range(h):
+        if not rows[r]:
+            continue
         for c in range(w):
             f_along[c] = near_c[r, c] if near_r[r, c] >= 0 else -1
             f_across[c] = near_r[r, c]
@@ -122,9 +139,10 @@ def nearest_feature(feature):
 
 
 @njit(cache=True, nogil=True)
-def _fill_gaps(z_low, accepted, weights):
+def _fill_gaps(z_low, accepted, weights, wanted):
     """Accepted cells as measured; the others by normalised convolution of the accepted cells,
-    or, where it reaches none (weight <= 1e-3), the nearest accepted cell. -> heights (h, w)."""
+    or, where it reaches none (weight <= 1e-3), the nearest accepted cell, searched for in the
+    rows of such cells that are `wanted` (h, w) only (elsewhere NaN). -> heights (h, w)."""
     h, w = z_low.shape
     values, mass = np.zeros((h, w)), np.zeros((h, w))
     for r in range(h):
@@ -133,7 +151,7 @@ def _fill_gaps(z_low, accepted, weights):
                 values[r, c], mass[r, c] = z_low[r, c], 1.0
     num, den = smooth(values, weights), smooth(mass, weights)
     heights = np.empty((h, w))
-    far = False
+    far_rows = np.zeros(h, np.bool_)   # rows with a wanted cell that the convolution does not reach
     for r in range(h):
         for c in range(w):
             if accepted[r, c]:
@@ -141,17 +159,24 @@ def _fill_gaps(z_low, accepted, weights):
             elif den[r, c] > 1e-3:
                 heights[r, c] = num[r, c] / den[r, c]
             else:
-                far = True
-    if far:
-        near_r, near_c = nearest_feature(accepted)
+                heights[r, c] = np.nan
+                far_rows[r] |= wanted[r, c]
+    if far_rows.any():
+        near_r, near_c = nearest_feature_in_rows(accepted, far_rows)
         for r in range(h):
+            if not far_rows[r]:
+                continue
             for c in range(w):
                 if not accepted[r, c] and not den[r, c] > 1e-3:
                     heights[r, c] = z_low[near_r[r, c], near_c[r, c]]
     return heights
 
 
-def fill_gaps(z_low: np.ndarray, accepted: np.ndarray) -> np.ndarray:
-    """(h, w) heights, (h, w) bool seen-and-accepted -> (h, w) heights with every cell filled."""
+def fill_gaps(z_low: np.ndarray, accepted: np.ndarray, wanted: np.ndarray | None = None) -> np.ndarray:
+    """(h, w) heights, (h, w) bool seen-and-accepted -> (h, w) heights with every cell filled,
+    or with `wanted` (h, w) bool at least the wanted cells (the nearest-cell search, the costly
+    part, runs only in rows that hold a wanted cell it fills; other cells may stay NaN)."""
+    if wanted is None:
+        wanted = np.ones(np.shape(z_low), np.bool_)
     return _fill_gaps(np.ascontiguousarray(z_low, dtype=np.float64), np.ascontiguousarray(accepted, dtype=np.bool_),
-                      SMOOTH_WEIGHTS)
+                      SMOOTH_WEIGHTS, np.ascontiguousarray(wanted, dtype=np.bool_))

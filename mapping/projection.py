@@ -130,6 +130,12 @@ def _cell_percentile(ix, iy, z, shape, percentile, min_points):
 
 
 @njit(cache=True, nogil=True)
+def _or_inf(z):
+    """An unseen cell (NaN) as infinitely high: never the lowest."""
+    return z if z == z else np.inf
+
+
+@njit(cache=True, nogil=True)
 def _reject_steep_cells_kernel(z_low, cell_m, max_slope, tolerance_m, window):
     h, w = z_low.shape
     accepted = np.zeros((h, w), np.bool_)
@@ -146,15 +152,19 @@ def _reject_steep_cells_kernel(z_low, cell_m, max_slope, tolerance_m, window):
             z = z_low[r, c]
             if not np.isfinite(z):
                 continue
-            # Steep: above some cell at Chebyshev distance d by more than the slope allows at d.
+            # Steep: above some cell at Chebyshev distance d by more than the slope allows at d,
+            # that is (the allowance grows with d, z - x falls as x grows) above the lowest cell
+            # within distance d by more than the allowance at d.
+            lowest = np.inf
             steep = False
-            for dr in range(-window, window + 1):
-                row = r + window + dr
-                for dc in range(-window, window + 1):
-                    if z - padded[row, c + window + dc] > limit[max(abs(dr), abs(dc))] and (dr != 0 or dc != 0):
-                        steep = True
-                        break
-                if steep:
+            pr, pc = r + window, c + window
+            for d in range(1, window + 1):
+                for dc in range(-d, d + 1):   # the ring's top and bottom rows ...
+                    lowest = min(lowest, _or_inf(padded[pr - d, pc + dc]), _or_inf(padded[pr + d, pc + dc]))
+                for dr in range(-d + 1, d):   # ... and its sides
+                    lowest = min(lowest, _or_inf(padded[pr + dr, pc - d]), _or_inf(padded[pr + dr, pc + d]))
+                if z - lowest > limit[d]:
+                    steep = True
                     break
             if steep:
                 continue
@@ -212,9 +222,27 @@ def estimate_ground(points_xyz: np.ndarray, robot_ground_xyz: np.ndarray, cfg: P
     return _ground_of(points, np.arange(points.shape[0]), robot_ground_xyz, cfg)
 
 
+@njit(cache=True, nogil=True)
+def _cells_read(points, index, shape, x0, y0, cell_m):
+    """(h, w) bool: the cells `_bilinear` reads for the points `index` of points (N, 3)."""
+    h, w = shape
+    read = np.zeros((h, w), np.bool_)
+    for k in range(index.shape[0]):
+        i = index[k]
+        r0 = int(np.floor((points[i, 1] - y0) / cell_m - 0.5))
+        c0 = int(np.floor((points[i, 0] - x0) / cell_m - 0.5))
+        for a in range(2):
+            rr = min(max(r0 + a, 0), h - 1)
+            for b in range(2):
+                read[rr, min(max(c0 + b, 0), w - 1)] = True
+    return read
+
+
 def _ground_of(points: np.ndarray, index: np.ndarray, robot_ground_xyz: np.ndarray,
-               cfg: ProjectionConfig) -> GroundSurface:
-    """`estimate_ground` of the rows `index` of points (N, 3), without gathering them all."""
+               cfg: ProjectionConfig, only_where_read: bool = False) -> GroundSurface:
+    """`estimate_ground` of the rows `index` of points (N, 3), without gathering them all; with
+    `only_where_read`, a surface valid where the heights of those points read it (elsewhere
+    possibly NaN)."""
     sample = _ground_sample(points, index, cfg.ground_sample_points)
     robot = np.asarray(robot_ground_xyz, dtype=np.float64).reshape(3)
     cell = cfg.ground_cell_m
@@ -229,22 +257,35 @@ def _ground_of(points: np.ndarray, index: np.ndarray, robot_ground_xyz: np.ndarr
 
     accepted = _reject_steep_cells(z_low, cell, cfg)
     accepted[robot_rc] = True
-    return GroundSurface(fill_gaps(z_low, accepted), (x0, y0), cell)
+    wanted = _cells_read(points, index, shape, x0, y0, cell) if only_where_read else None
+    return GroundSurface(fill_gaps(z_low, accepted, wanted), (x0, y0), cell)
 
 
 @njit(cache=True, nogil=True)
 def _planar_ranges(points, sx, sy, min_range_m, max_range_m):
-    """-> the planar range (N,) of each point from (sx, sy) (np.hypot's), and the indices (M,) of
-    those within [min_range_m, max_range_m]."""
+    """-> the planar offsets dx, dy (N,) of each point from (sx, sy) and its range (np.hypot's),
+    and the indices (M,) of those within [min_range_m, max_range_m]."""
     n = points.shape[0]
-    ranges, index = np.empty(n), np.empty(n, np.int64)
+    dx, dy, ranges, index = np.empty(n), np.empty(n), np.empty(n), np.empty(n, np.int64)
     m = 0
     for i in range(n):
-        ranges[i] = math.hypot(points[i, 0] - sx, points[i, 1] - sy)
+        dx[i], dy[i] = points[i, 0] - sx, points[i, 1] - sy
+        ranges[i] = math.hypot(dx[i], dy[i])
         if ranges[i] >= min_range_m and ranges[i] <= max_range_m:
             index[m] = i
             m += 1
-    return ranges, index[:m]
+    return dx, dy, ranges, index[:m]
+
+
+@njit(cache=True, nogil=True)
+def _band_classes(n, index, height, min_height_m, max_height_m, ground_tolerance_m):
+    """(N,) bool each: the points `index` (M,) whose heights (M,) lie in the obstacle band, and
+    those below the ground tolerance."""
+    obstacle, ground_return = np.zeros(n, np.bool_), np.zeros(n, np.bool_)
+    for k in range(index.shape[0]):
+        obstacle[index[k]] = height[k] >= min_height_m and height[k] <= max_height_m
+        ground_return[index[k]] = height[k] < ground_tolerance_m
+    return obstacle, ground_return
 
 
 @njit(cache=True, nogil=True)
@@ -282,7 +323,7 @@ def _heights_above(points, index, heights, x0, y0, cell_m):
 def _band_heights(points: np.ndarray, index: np.ndarray, robot_ground_xyz: np.ndarray,
                   cfg: ProjectionConfig) -> np.ndarray:
     """The ground estimated from the points `index` (those in range), and their heights above it (M,)."""
-    ground = _ground_of(points, index, robot_ground_xyz, cfg)
+    ground = _ground_of(points, index, robot_ground_xyz, cfg, only_where_read=True)
     return _heights_above(points, index, ground.heights_m, float(ground.origin_xy[0]), float(ground.origin_xy[1]),
                           float(ground.cell_m))
 
@@ -304,16 +345,14 @@ def classify_band(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_x
     or closer than `cfg.min_range_m` are neither obstacle nor ground."""
     points = np.ascontiguousarray(points_xyz, dtype=np.float64).reshape(-1, 3)
     sx, sy = float(sensor_xyz[0]), float(sensor_xyz[1])
-    ranges, in_range = _planar_ranges(points, sx, sy, float(cfg.min_range_m), float(max_range_m))
+    dx, dy, ranges, in_range = _planar_ranges(points, sx, sy, float(cfg.min_range_m), float(max_range_m))
     height = _band_heights(points, in_range, robot_ground_xyz, cfg)
-    obstacle, ground_return = np.zeros(points.shape[0], bool), np.zeros(points.shape[0], bool)
-    obstacle[in_range] = (height >= cfg.min_height_m) & (height <= cfg.max_height_m)
-    ground_return[in_range] = height < cfg.ground_tolerance_m
+    obstacle, ground_return = _band_classes(points.shape[0], in_range, height, float(cfg.min_height_m),
+                                            float(cfg.max_height_m), float(cfg.ground_tolerance_m))
     # numpy's arctan2 (SIMD where the CPU has it) is not libm's atan2 to the bit: kept. The ranges
     # go out with numpy's own float64: a cached kernel's arrays carry an unpickled copy of it, for
     # which ufunc.at (project_scan) leaves its fast path and runs 20x slower.
-    return BandPoints(ranges.view(np.float64), np.arctan2(points[:, 1] - sy, points[:, 0] - sx), obstacle,
-                      ground_return)
+    return BandPoints(ranges.view(np.float64), np.arctan2(dy, dx), obstacle, ground_return)
 
 
 def band_obstacles(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xyz: np.ndarray,

@@ -228,3 +228,34 @@ def test_poses_at_stamps_use_the_knots_around_them_with_the_numbers_of_all_knots
             for t in (times, times - 10 ** 12, times + 10 ** 12, stamps[[0]], stamps[[-1]]):
                 everything = interpolate_poses((stamps - stamps[0]) * 1e-9, poses, (t - stamps[0]) * 1e-9)
                 np.testing.assert_array_equal(poses_at_ns(stamps, poses, t), everything)
+
+
+def test_the_steep_cell_test_by_the_lowest_cell_within_each_distance_is_the_reference_on_random_grids():
+    from test_projection_kernels import reference_reject_steep_cells
+
+    from mapping.config import ProjectionConfig
+    from mapping.projection import _reject_steep_cells
+
+    rng = np.random.default_rng(5)
+    for trial in range(300):
+        cfg = ProjectionConfig(max_ground_slope=float(rng.choice([0.05, 0.25, 1.0])),
+                               ground_window_cells=int(rng.integers(1, 5)))
+        shape = tuple(int(v) for v in rng.integers(1, 40, 2))
+        z = rng.normal(0.0, float(rng.choice([0.02, 0.2, 1.0])), shape).round(int(rng.integers(1, 4)))  # ties too
+        z[rng.random(shape) < rng.choice([0.0, 0.3, 0.8])] = np.nan
+        np.testing.assert_array_equal(_reject_steep_cells(z, 0.5, cfg), reference_reject_steep_cells(z, 0.5, cfg))
+
+
+def test_gaps_filled_for_the_wanted_cells_only_are_the_full_filling_there():
+    from mapping.gap_fill import fill_gaps
+
+    rng = np.random.default_rng(6)
+    for _ in range(300):
+        shape = tuple(int(v) for v in rng.integers(1, 60, 2))
+        accepted = rng.random(shape) < rng.choice([0.003, 0.02, 0.1, 0.5])
+        accepted[rng.integers(shape[0]), rng.integers(shape[1])] = True
+        z = np.where(accepted, rng.normal(0.0, 0.5, shape), np.nan)
+        wanted = rng.random(shape) < rng.choice([0.01, 0.2, 1.0])
+        full, some = fill_gaps(z, accepted), fill_gaps(z, accepted, wanted)
+        np.testing.assert_array_equal(some[wanted], full[wanted])
+        assert np.isfinite(full).all()
