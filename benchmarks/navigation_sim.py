@@ -8,7 +8,8 @@ control-step time.
   cells, and exact: the footprint polygon to the cells' squares);
 - the same in an orchard lane: an unmapped 0.5 m crate in the middle of a lane (1.5 m either side);
 - a temporary obstacle dropped on the global path;
-- DWA: one control step with 420 (v, omega) samples x 20 rollout steps on a 10 m local costmap.
+- DWA: one control step with 420 (v, omega) samples x 20 rollout steps on a 10 m local costmap
+  (`--dwa-step`: only that, and the CPU time of its parts).
 
 Targets (issue 16): clearance >= 0.30 m at inflation 1.0 m, >= 0.20 m at 0.6 m, never below 0.10 m
 where the gap allows 0.30 m, growing with the radius; the temporary obstacle passed at >= 0.25 m;
@@ -18,7 +19,7 @@ Localised by AMCL on the obstacles' surfaces (navigation.experiments.map_world_l
 are map cells seen by a planar laser); `--localisation ground-truth` uses the true pose plus noise (the
 local planner's own figures).
 
-Run: .venv/bin/python benchmarks/navigation_sim.py [--seeds N] [--localisation amcl|ground-truth]
+Run: .venv/bin/python benchmarks/navigation_sim.py [--seeds N] [--localisation amcl|ground-truth] [--dwa-step]
 """
 
 from __future__ import annotations
@@ -97,28 +98,72 @@ def temporary_obstacle(seeds: int, config: NavigationConfig) -> None:
           f"collisions {sum(r['collided'] for r in runs)}")
 
 
-def dwa_step_time() -> None:
+def dwa_step_setup():
+    """The control step timed here: a 10 m local costmap with a box 1.5 m ahead, the robot at 0.5 m/s
+    on a straight path to a goal 8 m on."""
     data = np.zeros((400, 400), np.int8)
     data[180:220, 230:250] = 100
     layered = LayeredCostmap(OccupancyGrid(data, 0.05), CostmapConfig(), FootprintConfig())
     local = layered.local_costmap((10.0, 10.0))
-    dwa = Dwa(DwaConfig(), FootprintConfig())
     path = np.column_stack([np.linspace(8, 18, 101), np.full(101, 10.0)])
-    pose, vel = np.array([10.0, 10.0, 0.05]), (0.5, 0.0)
-    for _ in range(5):
-        dwa.command(pose, vel, local, path, (18.0, 10.0, 0.0))
-    times, cpu = [], []
-    for _ in range(50):
+    return Dwa(DwaConfig(), FootprintConfig()), np.array([10.0, 10.0, 0.05]), (0.5, 0.0), local, path, (18.0, 10.0, 0.0)
+
+
+def median_cpu_ms(call, repeats: int = 5, calls: int = 50) -> float:
+    """Median process time (ms) of `call` over repeats x calls calls."""
+    cpu = []
+    for _ in range(repeats * calls):
+        c0 = time.process_time()
+        call()
+        cpu.append(time.process_time() - c0)
+    return 1e3 * float(np.median(cpu))
+
+
+def dwa_step_time() -> None:
+    """Dwa.command after 10 warm-up calls, 5 x 50 steps from a reset planner: median CPU time."""
+    dwa, pose, vel, local, path, goal = dwa_step_setup()
+    for _ in range(10):
+        dwa.command(pose, vel, local, path, goal)
+    wall, cpu = [], []
+    for _ in range(5 * 50):
         dwa.reset()
         t0, c0 = time.perf_counter(), time.process_time()
-        cmd = dwa.command(pose, vel, local, path, (18.0, 10.0, 0.0))
-        times.append(time.perf_counter() - t0)
+        cmd = dwa.command(pose, vel, local, path, goal)
+        wall.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
     n = DwaConfig().v_samples * DwaConfig().omega_samples
     print(f"\nDWA control step: {n} samples x {len(dwa.steps_s)} steps x {dwa.outline_body.shape[0]} footprint points: "
-          f"median {1e3 * np.median(times):.2f} ms wall, {1e3 * np.median(cpu):.2f} ms CPU, p90 {1e3 * np.percentile(times, 90):.2f} ms "
-          f"(target <= 10 ms; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores); "
+          f"median {1e3 * np.median(cpu):.2f} ms CPU (p90 {1e3 * np.percentile(cpu, 90):.2f}), {1e3 * np.median(wall):.2f} ms wall "
+          f"(target <= 10 ms, goal 2 ms; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores); "
           f"command v {cmd.v_mps:.2f} m/s omega {cmd.omega_radps:.2f} rad/s")
+
+
+def dwa_step_profile() -> None:
+    """Median CPU time of each part of the control step, called alone on the step's own inputs."""
+    dwa, pose, vel, local, path, goal = dwa_step_setup()
+    for _ in range(10):
+        dwa.command(pose, vel, local, path, goal)
+    dwa.reset()
+    target = dwa.local_target(pose, path, local)
+    samples, traj, step_clearance = dwa.rollouts(pose, vel, DwaConfig().max_speed_mps, local)
+    ok = dwa.admissible(step_clearance, pose, local, samples[:, 0])
+    clear = 1.0 - dwa.curve_cost(pose, samples, local)
+
+    def guide_node():
+        dwa.reset()
+        dwa.local_target(pose, path, local)
+
+    parts = {"whole step": lambda: (dwa.reset(), dwa.command(pose, vel, local, path, goal)),
+             "guide node (lookahead, slide, line of sight)": guide_node,
+             "  of it the passage lookahead": lambda: dwa.lookahead_m(pose[:2], path, local),
+             "rollouts and their footprint look-up": lambda: dwa.rollouts(pose, vel, DwaConfig().max_speed_mps, local),
+             "admissible set": lambda: dwa.admissible(step_clearance, pose, local, samples[:, 0]),
+             "curve cost": lambda: dwa.curve_cost(pose, samples, local),
+             "scoring": lambda: dwa._choose(samples, traj, clear, target, DwaConfig().max_speed_mps, ok, dwa.leave_rad),
+             "footprint clearance at the pose": lambda: dwa.pose_clearance_m(pose, local)}
+    print(f"\nDWA control step per part, median CPU ms (load average {os.getloadavg()[0]:.1f}):")
+    for name, call in parts.items():
+        print(f"  {name:46s} {median_cpu_ms(call):.3f}")
 
 
 def main() -> None:
@@ -126,7 +171,12 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3, help="trials per experiment (default 3)")
     parser.add_argument("--localisation", choices=("amcl", "ground-truth"), default="amcl",
                         help="how the robot localises (default amcl)")
+    parser.add_argument("--dwa-step", action="store_true", help="only the DWA control step's time and its parts")
     args = parser.parse_args()
+    if args.dwa_step:
+        dwa_step_time()
+        dwa_step_profile()
+        return
     config = NavigationConfig(localisation=map_world_localisation(args.localisation))
     print(f"localisation: {args.localisation}")
     dwa_step_time()

@@ -33,6 +33,10 @@ corner, with a fixed 2 m). Large heading errors turn the robot in place; sharp t
 target, or onto the path's direction at it) are driven slowly, and so is the robot near obstacles
 (Nav2 regulated pure pursuit's cost-regulated speed); near the goal the speed is capped so that it
 can brake to a stop on the goal, then turn to its yaw.
+
+The rollouts and the curves are made and read against the costmap's distance field in compiled
+passes (`rollout_lookup.py`), the guide nodes' cell reads and slide too (`guide_nodes.py`); what
+stays in numpy works on a few hundred values.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ import numpy as np
 from navigation.config import DwaConfig, FootprintConfig
 from navigation.costmap import Costmap
 from navigation.footprint import outline_points
-from navigation.guide_nodes import guide_target, pose_cost, slide_across
+from navigation.guide_nodes import cells_at, guide_target, pose_cost, slide_across
 from navigation.rollout_lookup import PaddedCostmap
 
 CURVE_BINS = 61  # curvature bins of the obstacle cost, over a heading change of -pi..pi
@@ -96,6 +100,11 @@ class Dwa:
         self.footprint = footprint or FootprintConfig()
         self.outline_body = outline_points(self.footprint, self.config.footprint_spacing_m)
         self.steps_s = np.arange(1, int(round(self.config.sim_time_s / self.config.sim_dt_s)) + 1) * self.config.sim_dt_s
+        # The curves of the obstacle cost depend on the config alone: a heading change of -pi..pi over
+        # the curve's length, CURVE_POINTS poses along it.
+        curve_m = self.config.max_speed_mps * self.config.sim_time_s
+        self.curve_kappa = np.linspace(-np.pi, np.pi, CURVE_BINS) / curve_m
+        self.curve_arc_m = np.linspace(0.0, curve_m, CURVE_POINTS + 1)[1:]
         self.progress_index = 0
         self._goal_reached_xy = None
         self.leave_rad = None  # the path's direction at the current guide node
@@ -108,13 +117,14 @@ class Dwa:
     # 1. Where to head: the furthest guide node within the lookahead, shorter in a passage.
     def local_target(self, pose, path_xy: np.ndarray, costmap: Costmap) -> np.ndarray:
         xy = np.asarray(pose[:2], dtype=float)
+        near_m = self.near_clear_m(costmap)
         target, self.progress_index = guide_target(
-            xy, path_xy, self.progress_index, costmap, self.lookahead_m(xy, path_xy, costmap),
-            self.near_clear_m(costmap), self.config.target_slide_m)
+            xy, path_xy, self.progress_index, costmap, self.lookahead_m(xy, path_xy, costmap, near_m),
+            near_m, self.config.target_slide_m)
         self.leave_rad = path_direction_rad(path_xy, target, self.progress_index)
         return target
 
-    def lookahead_m(self, xy: np.ndarray, path_xy: np.ndarray, costmap: Costmap) -> float:
+    def lookahead_m(self, xy: np.ndarray, path_xy: np.ndarray, costmap: Costmap, near_m: float | None = None) -> float:
         """The guide node's distance. lookahead_m, unless the path within it leads through a passage
         that the robot cannot pass outside the inflated band (the band of the cost-regulated speed):
         some node, slid across to the cheapest cells as the guide nodes are, stays in the band. Then
@@ -122,28 +132,30 @@ class Dwa:
         obstacle less the inscribed radius) over the band, at least min_lookahead_m: a node 2 m on
         lies at the passage's far end and the robot would cut towards it; the slid nodes close ahead
         lie in its middle. Where the space lets the robot leave the band, the far node is reached
-        through free space and the lookahead stays."""
+        through free space and the lookahead stays. near_m: `near_clear_m()`, when known."""
         cfg = self.config
+        near_m = self.near_clear_m(costmap) if near_m is None else near_m
         ahead = path_xy[self.progress_index:]
         index = np.flatnonzero(np.hypot(*(ahead - xy).T) <= cfg.lookahead_m)
         if index.size == 0:
             return cfg.lookahead_m
-        band_m = max(costmap.inflation_radius_m - costmap.inscribed_radius_m, self.near_clear_m(costmap))
-        clear_m = costmap.distance_at(ahead[index]) - costmap.inscribed_radius_m
+        band_m = max(costmap.inflation_radius_m - costmap.inscribed_radius_m, near_m)
+        clear_m = cells_at(costmap, ahead[index])[1] - costmap.inscribed_radius_m
         inside = clear_m < band_m  # only these can slide (a node beyond the band costs nothing and stays)
         if not inside.any():
             return cfg.lookahead_m
         if cfg.target_slide_m > 0 and ahead.shape[0] > 1:
             index = index[inside]
             directions = ahead[np.minimum(index + 1, ahead.shape[0] - 1)] - ahead[np.maximum(index - 1, 0)]
-            slid = slide_across(ahead[index], directions, costmap, cfg.target_slide_m, self.near_clear_m(costmap))
-            if float((costmap.distance_at(slid) - costmap.inscribed_radius_m).min()) >= band_m:
+            slid = slide_across(ahead[index], directions, costmap, cfg.target_slide_m, near_m)
+            if float((cells_at(costmap, slid)[1] - costmap.inscribed_radius_m).min()) >= band_m:
                 return cfg.lookahead_m
         return float(np.clip(float(clear_m.min()) / band_m * cfg.lookahead_m, cfg.min_lookahead_m, cfg.lookahead_m))
 
     # 2. The dynamic window and its rollouts.
-    def rollouts(self, pose, velocity, v_cap_mps: float, horizon_s: float | None = None):
-        """-> samples (N, 2) (v, omega) and trajectories (N, T, 3) over min(sim_time, horizon_s)."""
+    def rollouts(self, pose, velocity, v_cap_mps: float, costmap: Costmap, horizon_s: float | None = None):
+        """-> samples (N, 2) (v, omega), trajectories (N, T, 3) over min(sim_time, horizon_s) and their
+        `step_clearance_m` (N, T), made and read in one compiled pass."""
         cfg = self.config
         v0, w0 = float(velocity[0]), float(velocity[1])
         dt = cfg.control_period_s
@@ -153,23 +165,19 @@ class Dwa:
         w_hi = min(cfg.max_omega_radps, w0 + cfg.alpha_accel_radps2 * dt)
         vs = np.linspace(v_lo, v_hi, cfg.v_samples)
         ws = np.linspace(w_lo, w_hi, cfg.omega_samples)
-        v, w = (a.ravel() for a in np.meshgrid(vs, ws, indexing="ij"))
         steps = self.steps_s if horizon_s is None else self.steps_s[self.steps_s <= max(horizon_s, 2 * cfg.sim_dt_s) + 1e-9]
-        t = steps[None, :]
-        yaw0 = float(pose[2])
-        yaw = yaw0 + w[:, None] * t
-        straight = np.abs(w) < 1e-6
-        w_safe = np.where(straight, 1.0, w)[:, None]
-        x = np.where(straight[:, None], v[:, None] * t * np.cos(yaw0), v[:, None] / w_safe * (np.sin(yaw) - np.sin(yaw0)))
-        y = np.where(straight[:, None], v[:, None] * t * np.sin(yaw0), -v[:, None] / w_safe * (np.cos(yaw) - np.cos(yaw0)))
-        traj = np.stack([x + pose[0], y + pose[1], yaw], axis=-1)
-        return np.column_stack([v, w]), traj
+        padded = self._padded(costmap)
+        traj, field_min = padded.arcs(pose, vs, ws, steps, self._body_cells)
+        samples = np.column_stack([np.repeat(vs, ws.size), np.tile(ws, vs.size)])
+        return samples, traj, self._clearance_of_field(field_min, costmap)
 
     # 3. What the costmap says along every rollout.
     def step_clearance_m(self, traj: np.ndarray, costmap: Costmap) -> np.ndarray:
         """(N, T, 3) -> (N, T) smallest edge-to-edge distance from the footprint to a lethal or unknown
         cell at each pose (about 0.4 M outline lookups for the defaults, one compiled pass)."""
-        field_min = self._padded(costmap).lookup(traj, self.outline_body)
+        return self._clearance_of_field(self._padded(costmap).lookup(traj, self.outline_body), costmap)
+
+    def _clearance_of_field(self, field_min: np.ndarray, costmap: Costmap) -> np.ndarray:
         # Cell centre to cell centre, less a cell (both half cells) and half the outline spacing
         # (the field changes by at most that between two outline points).
         return field_min - costmap.resolution_m - 0.5 * self.config.footprint_spacing_m
@@ -178,22 +186,28 @@ class Dwa:
         """(N, T, 3) -> (N,) smallest footprint clearance along each rollout."""
         return self.step_clearance_m(traj, costmap).min(axis=1)
 
+    def pose_clearance_m(self, pose, costmap: Costmap) -> float:
+        """The footprint clearance at one pose (x, y, yaw)."""
+        return float(self.clearance_m(np.asarray(pose, float)[None, None, :], costmap)[0])
+
     def _padded(self, costmap: Costmap) -> PaddedCostmap:
         if getattr(self, "_padded_of", None) is not costmap:
             reach_m = self.config.max_speed_mps * self.config.sim_time_s + 0.5 * np.hypot(
                 self.footprint.length_m, self.footprint.width_m)
             self._padded_map, self._padded_of = PaddedCostmap(costmap, reach_m), costmap
+            self._body_cells = self._padded_map.body_cells(self.outline_body)
         return self._padded_map
 
     def admissible(self, step_clearance: np.ndarray, pose: np.ndarray, costmap: Costmap,
-                   speed_mps: np.ndarray | None = None) -> np.ndarray:
+                   speed_mps: np.ndarray | None = None, now_m: float | None = None) -> np.ndarray:
         """(N,) rollouts whose footprint keeps the margin over the whole horizon (as ROS's DWA does:
         a rollout that would touch later is dropped now, before the robot is committed to a corner)
         and, of those, the ones that keep `keep_m` over it.
         When the robot already stands inside the margin (noise, a new obstacle), those that end
-        farther out than it is now and dip no deeper on the way, so that it can back out."""
+        farther out than it is now and dip no deeper on the way, so that it can back out.
+        now_m: `pose_clearance_m(pose)`, when known."""
         margin = self.config.collision_margin_m
-        now = float(self.clearance_m(np.asarray(pose, float)[None, None, :], costmap)[0])
+        now = self.pose_clearance_m(pose, costmap) if now_m is None else now_m
         if now < margin:
             return (step_clearance[:, -1] > now) & (step_clearance.min(axis=1) >= now - 0.02)
         lowest = step_clearance.min(axis=1)
@@ -237,22 +251,17 @@ class Dwa:
         """(N,) the obstacle cost of each sample's curve (curvature omega / v) followed for
         max_speed * sim_time metres whatever the sample's speed: like Fox et al.'s dist, it depends
         on the curve, not on the speed, so slowing down earns nothing; turning in place costs 1.
-        Evaluated on CURVE_BINS curvature bins and read back per sample."""
-        cfg = self.config
-        length = cfg.max_speed_mps * cfg.sim_time_s
-        turn = np.linspace(-np.pi, np.pi, CURVE_BINS)  # heading change over the curve's length
-        s = np.linspace(0.0, length, CURVE_POINTS + 1)[1:]
-        kappa = turn / length
-        yaw = pose[2] + kappa[:, None] * s[None, :]
-        k_safe = np.where(np.abs(kappa) < 1e-9, 1.0, kappa)[:, None]
-        straight = (np.abs(kappa) < 1e-9)[:, None]
-        x = np.where(straight, s * np.cos(pose[2]), (np.sin(yaw) - np.sin(pose[2])) / k_safe)
-        y = np.where(straight, s * np.sin(pose[2]), -(np.cos(yaw) - np.cos(pose[2])) / k_safe)
-        clearance = self.step_clearance_m(np.stack([x + pose[0], y + pose[1], yaw], axis=-1), costmap)
-        cost = self.obstacle_cost(clearance, costmap)
+        Evaluated on the CURVE_BINS curvature bins that some moving sample reads (the window spans a
+        few of them) and read back per sample."""
+        length = self.config.max_speed_mps * self.config.sim_time_s
         moving = samples[:, 0] > 0.01
         bin_of = np.clip(samples[:, 1] / np.maximum(samples[:, 0], 1e-6) * length, -np.pi, np.pi)
-        index = np.round((bin_of + np.pi) / (2 * np.pi) * (turn.size - 1)).astype(int)
+        index = np.round((bin_of + np.pi) / (2 * np.pi) * (CURVE_BINS - 1)).astype(int)
+        cost = np.zeros(CURVE_BINS, np.float32)
+        read = np.unique(index[moving])
+        if read.size:
+            field_min = self._padded(costmap).curves(pose, self.curve_kappa[read], self.curve_arc_m, self._body_cells)
+            cost[read] = self.obstacle_cost(self._clearance_of_field(field_min, costmap), costmap)
         return np.where(moving, cost[index], 1.0)
 
     def _choose(self, samples, traj, clear, target_xy, speed_ref_mps, ok, leave_rad=None):
@@ -277,7 +286,8 @@ class Dwa:
         speed = samples[:, 0] / max(speed_ref_mps, 1e-9)
 
         def norm(term):
-            lo, hi = term[ok].min(), term[ok].max()
+            kept = term[ok]
+            lo, hi = kept.min(), kept.max()
             return (term - lo) / (hi - lo) if hi - lo > 1e-12 else np.zeros_like(term)
 
         score = cfg.alpha_heading * norm(heading) + cfg.beta_clearance * norm(clear) + cfg.gamma_velocity * norm(speed)
@@ -321,14 +331,13 @@ class Dwa:
         # Near obstacles, slower in proportion to the clearance over the inflated band (Nav2 regulated
         # pure pursuit's cost-regulated speed), so that the turns made there are tight.
         band_m = max(costmap.inflation_radius_m - costmap.inscribed_radius_m, self.near_clear_m(costmap))
-        now_m = float(self.clearance_m(pose[None, None, :], costmap)[0])
+        now_m = self.pose_clearance_m(pose, costmap)
         v_cap = min(v_cap, cfg.max_speed_mps * max(NEAR_SPEED_SHARE, now_m / band_m))
         # Near the goal the rollouts end where the fastest one would reach it: judged beyond it, every
         # fast rollout would look like it points away from the goal, and the robot would crawl in.
         horizon = dist_goal / max(v_cap, 1e-3) if dist_goal < cfg.approach_radius_m else None
-        samples, traj = self.rollouts(pose, velocity, v_cap, horizon_s=horizon)
-        step_clearance = self.step_clearance_m(traj, costmap)
-        ok = self.admissible(step_clearance, pose, costmap, samples[:, 0])
+        samples, traj, step_clearance = self.rollouts(pose, velocity, v_cap, costmap, horizon_s=horizon)
+        ok = self.admissible(step_clearance, pose, costmap, samples[:, 0], now_m)
         # Standing still always scores well on clearance: it is the last resort, not a choice.
         still = (np.abs(samples[:, 0]) < 0.01) & (np.abs(samples[:, 1]) < 0.01)
         if (ok & ~still).any():
