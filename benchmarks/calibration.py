@@ -1,7 +1,9 @@
 """LiDAR-IMU calibration against the simulator's truth (issue 11 targets), printed as a table.
 
 1. `calibration` scenario (hill, spins, figure-eights), five seeds, IMU clock offsets -20..+20 ms:
-   rotation <= 0.1 deg, translation <= 1 cm on the excited axes, time offset <= 1 ms; spread over seeds.
+   rotation <= 0.1 deg, translation <= 1 cm on the excited axes, time offset <= 1 ms; spread over seeds;
+   then seeds 9, 13, 21 at 100 s (the simulator's own offset): every reported sigma against the
+   error, per axis (aim: within 3 sigma).
 2. Planar orchard rows, no /tf_static: IMU turned 90 deg in yaw, and mounted upside down:
    rotation <= 0.5 deg, offset <= 2 ms, the axes planar driving cannot excite reported unobservable.
 3. End to end: orchard-odometry with the calibration vs with the true extrinsics, same bag: ATE within 10 %.
@@ -53,7 +55,23 @@ def errors(result, folder: Path) -> dict:
             "translation_err_m": dp.round(4).tolist(), "offset_ms": 1e3 * (result.estimate.time_offset_s - offset_true),
             "offset_sigma_ms": 1e3 * result.estimate.observability.time_offset_sigma_s,  # also when "unobservable"
             "unobservable": sorted(result.summary["unobservable"]), "sigma": result.summary["sigma"],
-            "wall_s": result.summary["wall_s"]}
+            "wall_s": result.summary["wall_s"], "per_axis": per_axis(result, T_true, offset_true)}
+
+
+def per_axis(result, T_true: np.ndarray, offset_true: float) -> str:
+    """Error / reported sigma (error in sigmas) per axis: translation (cm) and rotation (deg, LiDAR
+    frame), the offset (ms); "unobs" where the calibration said unobservable."""
+    T, sigma = result.estimate.T_lidar_imu, result.summary["sigma"]
+    rot = np.degrees(Rotation.from_matrix(T[:3, :3] @ T_true[:3, :3].T).as_rotvec())
+    parts = []
+    for name, err, sig, scale in (("p", T[:3, 3] - T_true[:3, 3], sigma["translation_m"], 100.0),
+                                  ("rot", rot, sigma["rotation_deg"], 1.0)):
+        parts.append(name + " " + " ".join(f"{a}:{scale * e:+.2f}/" + ("unobs" if s == "unobservable" else f"{scale * s:.2f}({abs(e) / s:.1f})")
+                                           for a, e, s in zip("xyz", err, sig)))
+    s = sigma["time_offset_s"]
+    e = result.estimate.time_offset_s - offset_true
+    parts.append(f"offset {1e3 * e:+.2f}/" + ("unobs" if s == "unobservable" else f"{1e3 * s:.2f}({abs(e) / s:.1f})") + " ms")
+    return " | ".join(parts)
 
 
 def run_seeds(quick: bool) -> None:
@@ -69,11 +87,18 @@ def run_seeds(quick: bool) -> None:
         print(f"  seed {seed} offset {offset * 1e3:+.0f} ms: rotation {e['rotation_deg']:.3f} deg, translation (excited axes) "
               f"{100 * e['translation_excited_m']:.2f} cm {e['translation_err_m']}, offset {e['offset_ms']:+.2f} ms "
               f"(sigma {e['offset_sigma_ms']:.2f} ms, error/sigma {abs(e['offset_ms']) / e['offset_sigma_ms']:.2f}), "
-              f"unobservable {e['unobservable']}, sigma {e['sigma']}, {e['wall_s']:.0f} s", flush=True)
+              f"unobservable {e['unobservable']}, {e['wall_s']:.0f} s\n    error/sigma {e['per_axis']}", flush=True)
     for key, target in (("rotation_deg", 0.1), ("translation_excited_m", 0.01), ("offset_ms", 1.0)):
         v = np.abs([r[key] for r in rows])
         print(f"  {key}: max {v.max():.4f} mean {v.mean():.4f} spread (std over seeds) {np.std([r[key] for r in rows]):.4f} "
               f"target <= {target} -> {'met' if v.max() <= target else 'NOT met'}")
+    if quick:
+        return
+    print("\n1b. calibration scenario, 100 s, seeds 9, 13, 21: error/sigma per axis")
+    for seed in (9, 13, 21):
+        folder = cached_run("calibration", 100.0, seed)
+        e = errors(calibrate(folder / "bag"), folder)
+        print(f"  seed {seed}: {e['per_axis']}", flush=True)
 
 
 def run_planar() -> None:

@@ -6,7 +6,8 @@
 Modules in the order of the method: `inputs` (IMU, the other sensor's poses, the prior), `time_offset`
 (rate-magnitude correlation), `gyro` (integration over intervals), `rotation` (hand-eye with gyro
 bias and offset), `translation` (lever arm, accelerometer bias, gravity from second differences),
-`joint` (both together), `observability` (sigmas, unobservable directions, checklist), `estimate`
+`joint` (both together), `sandwich` (information from errors that are correlated and largest in the
+turns), `observability` (sigmas, unobservable directions, checklist), `estimate`
 (the steps), `pipeline` and `outputs` (files), `cli`.
 """
 

@@ -77,7 +77,7 @@ def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: Cal
     # 4. The rotation the gyro leaves free, from the accelerations
     windows = LeverArmWindows(poses, imu, rot.gyro_bias_radps, rot.time_offset_s, config.accel_window_s,
                               config.substeps_per_imu_sample)
-    Hg = rot.jacobian.T @ rot.jacobian
+    Hg = rot.information
     cov_phi = np.linalg.pinv(Hg)[:3, :3]
     w, V = np.linalg.eigh(cov_phi)
     R0 = rot.R_lidar_imu
@@ -118,9 +118,9 @@ def _prior_x(joint: Joint, R0: np.ndarray, R_prior: np.ndarray, p_prior: np.ndar
 def _information(rot: RotationFit, fit) -> np.ndarray:
     """(15, 15) in (phi, b_g, d, p, b_a, gravity): the gyro fit's and the accelerations' information."""
     H = np.zeros((N_FULL, N_FULL))
-    H[:7, :7] += rot.jacobian.T @ rot.jacobian
+    H[:7, :7] += rot.information
     idx = np.r_[0:3, 7:15]
-    H[np.ix_(idx, idx)] += fit.jacobian_accel.T @ fit.jacobian_accel
+    H[np.ix_(idx, idx)] += fit.information_accel
     return H
 
 

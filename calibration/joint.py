@@ -17,6 +17,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from calibration.rotation import _residuals, _robust_sigma, correlation_length, numeric_jacobian
+from calibration.sandwich import bartlett_meat, sandwich_information, window_scores
 from calibration.translation import LeverArmWindows
 from datasets.transforms import exp_so3
 
@@ -31,6 +32,7 @@ class JointFit:
     gravity_mps2: np.ndarray      # (3,) in the pose stream's world frame
     x: np.ndarray                 # (11,) parameters
     jacobian_accel: np.ndarray    # (3W, 11) whitened accel residuals
+    information_accel: np.ndarray  # (11, 11) the accelerations' sandwich information (sandwich.py)
     jacobian_gyro: np.ndarray     # (3K, 11) whitened gyro residuals (only phi columns nonzero)
     sigma_accel_mps: float
     residuals_accel: np.ndarray   # (W, 3)
@@ -78,11 +80,14 @@ class Joint:
         x = x0 + free @ z
         steps = np.array([1e-6] * 3 + [1e-5] * 3 + [1e-5] * 3 + [1e-6] * 2)
         J_a = numeric_jacobian(lambda v: (self.accel_residuals(v) / sigma_a).ravel(), x, steps)
-        J_a /= np.sqrt(correlation_length(self.accel_residuals(x), 4 * self.w.n))  # windows overlap
+        scores, bread = window_scores(J_a, (self.accel_residuals(x) / sigma_a).ravel(), 3, robust_scale)
+        # a window shares its poses with those up to 2n centres away
+        overlap = correlation_length(self.accel_residuals(x), 4 * self.w.n)
+        info_a = sandwich_information(bread, bartlett_meat(scores, 2 * self.w.n), overlap)
         J_g = np.zeros((self.poses_dR.shape[0] * 3, N_PARAMS))
         J_g[:, :3] = numeric_jacobian(lambda v: (self.gyro_residuals(np.r_[v, x[3:]]) / self.sigma_gyro).ravel(), x[:3], steps[:3])
         R, p, b, g = self.unpack(x)
-        return JointFit(R, p, b, g, x, J_a, J_g, sigma_a, self.accel_residuals(x))
+        return JointFit(R, p, b, g, x, J_a, info_a, J_g, sigma_a, self.accel_residuals(x))
 
 
 def yaw_search(windows: LeverArmWindows, R0: np.ndarray, axis_imu: np.ndarray, steps: int = 36) -> np.ndarray:

@@ -16,19 +16,21 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.gyro import integrate, substeps_for
+from calibration.sandwich import bartlett_meat, sandwich_information, window_scores
 from calibration.streams import ImuStream, PoseStream, log_so3
 from datasets.transforms import exp_so3
 
 
 @dataclass(frozen=True)
 class RotationFit:
-    """R_lidar_imu (3, 3), gyro_bias_radps (3,), time_offset_s; jacobian (3K, 7) of the whitened
-    residuals in (phi, b_g, d); sigma_rad: the per-increment noise the residuals show."""
+    """R_lidar_imu (3, 3), gyro_bias_radps (3,), time_offset_s; information (7, 7) in (phi, b_g, d)
+    (sandwich.py: the increments' errors as they are, correlated and largest in the turns);
+    sigma_rad: the per-increment noise the residuals show."""
 
     R_lidar_imu: np.ndarray
     gyro_bias_radps: np.ndarray
     time_offset_s: float
-    jacobian: np.ndarray
+    information: np.ndarray
     sigma_rad: float
     residuals_rad: np.ndarray   # (K, 3) at the solution, unwhitened
     inliers: float              # share of increments within the robust scale
@@ -95,10 +97,12 @@ class HandEye:
         sigma = _robust_sigma(self.residuals(R, bias, offset))   # the noise the solution shows
         R, bias, offset, jac = self._refine(R, bias, offset, sigma, robust_scale, iterations=4)
         res = self.residuals(R, bias, offset)
-        jac = jac / np.sqrt(correlation_length(res, 10 * self.steps))  # overlapping increments
-        jac[:, 6] *= np.sqrt(self.offset_signal_share(R, offset))      # the column's own gyro noise is no information
+        scores, bread = window_scores(jac, (res / sigma).ravel(), 3, robust_scale)
+        # an increment shares poses with those up to `steps` away; Bartlett weights over twice that
+        info = sandwich_information(bread, bartlett_meat(scores, 2 * self.steps), correlation_length(res, 10 * self.steps))
+        share = np.sqrt(np.r_[np.ones(6), self.offset_signal_share(R, offset)])  # the offset column's own gyro noise is no information
         inliers = float(np.mean(np.linalg.norm(res, axis=1) < robust_scale * sigma * np.sqrt(3)))
-        return RotationFit(R, bias, offset, jac, sigma, res, inliers)
+        return RotationFit(R, bias, offset, info * np.outer(share, share), sigma, res, inliers)
 
     def offset_column(self, R: np.ndarray, offset_s: float, smooth_s: float = 0.05) -> np.ndarray:
         """d(residual)/d(offset) (K, 3) from the gyro averaged over +-smooth_s: shifting the window
@@ -159,7 +163,7 @@ def neighbour_rates(poses: PoseStream) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 def offset_sigma_s(fit: RotationFit) -> float:
     """1-sigma of the time offset from a fit's information."""
-    cov = np.linalg.pinv(fit.jacobian.T @ fit.jacobian)
+    cov = np.linalg.pinv(fit.information)
     return float(np.sqrt(max(cov[6, 6], 0.0)))
 
 
