@@ -19,8 +19,8 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-from numba import njit
 
+from datasets.numba_cache import njit
 from navigation.costmap import INSCRIBED, UNKNOWN, Costmap
 
 LINE_SAMPLES = 24  # points on the straight line from the robot to a candidate node
@@ -83,7 +83,7 @@ def _cells(costmap: Costmap, keep_clear_m: float) -> tuple:
             np.float32(1.0 / INSCRIBED), np.float32(1.0 / keep_clear_m))
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(nogil=True, inline="always")
 def _cell_at(x, y, cost, distance, origin_x, origin_y, res):
     """-> (cost, distance) of the cell under (x, y), as OccupancyGrid.world_to_grid finds it."""
     col = np.floor((x - origin_x) / res)
@@ -93,7 +93,7 @@ def _cell_at(x, y, cost, distance, origin_x, origin_y, res):
     return UNKNOWN, np.float32(0.0)
 
 
-@njit(cache=True, nogil=True)
+@njit(nogil=True)
 def _cell_values(xy, cost, distance, origin_x, origin_y, res):
     cells, distances = np.empty(xy.shape[0], np.uint8), np.empty(xy.shape[0], np.float32)
     for i in range(xy.shape[0]):
@@ -101,7 +101,7 @@ def _cell_values(xy, cost, distance, origin_x, origin_y, res):
     return cells, distances
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(nogil=True, inline="always")
 def _centre_cost_at(x, y, cost, distance, origin_x, origin_y, res, inscribed, inv_inscribed, inv_keep):
     """-> (cost cell value, `pose_cost` of the centre) at (x, y): `centre_cost` for one point, in
     float32 as the array version computes it (UNKNOWN and distance 0 outside the map)."""
@@ -111,7 +111,7 @@ def _centre_cost_at(x, y, cost, distance, origin_x, origin_y, res, inscribed, in
     return cell, min(max(max(inflated, near), np.float32(0.0)), np.float32(1.0))
 
 
-@njit(cache=True, nogil=True)
+@njit(nogil=True)
 def _centre_costs(xy, cost, distance, origin_x, origin_y, res, inscribed, inv_inscribed, inv_keep):
     out = np.empty(xy.shape[0], np.float32)
     for i in range(xy.shape[0]):
@@ -120,7 +120,7 @@ def _centre_costs(xy, cost, distance, origin_x, origin_y, res, inscribed, inv_in
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(nogil=True)
 def _slide(nodes, normal, offsets, centre, reach_m, cost, distance, origin_x, origin_y, res, inscribed,
            inv_inscribed, inv_keep):
     m = offsets.size

@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
+from datasets.numba_cache import njit
 from navigation.costmap import Costmap
 
 
@@ -63,7 +63,7 @@ class PaddedCostmap:
         return _curves(float(pose[0]), float(pose[1]), float(pose[2]), kappa, arc_m, body_cells, *self._grid())
 
 
-@njit(cache=True, nogil=True)
+@njit(nogil=True)
 def _lookup(traj, body_cells, field, width, pad, origin_x, origin_y, res):
     n, steps = traj.shape[0], traj.shape[1]
     clearance = np.empty((n, steps), np.float32)
@@ -86,7 +86,7 @@ def _lookup(traj, body_cells, field, width, pad, origin_x, origin_y, res):
     return clearance
 
 
-@njit(cache=True, nogil=True)
+@njit(nogil=True)
 def _arcs(x0, y0, yaw0, vs, ws, steps, body_cells, field, width, pad, origin_x, origin_y, res):
     nv, nw, n_steps = vs.size, ws.size, steps.size
     bx, by = body_cells[0], body_cells[1]
@@ -129,7 +129,7 @@ def _arcs(x0, y0, yaw0, vs, ws, steps, body_cells, field, width, pad, origin_x, 
     return traj, clearance
 
 
-@njit(cache=True, nogil=True)
+@njit(nogil=True)
 def _curves(x0, y0, yaw0, kappa, arc_m, body_cells, field, width, pad, origin_x, origin_y, res):
     """Curves of curvature kappa (K,) from (x0, y0, yaw0), poses at arc lengths arc_m (S,) -> (K, S)
     float32 field minimum under the outline."""

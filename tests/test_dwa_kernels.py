@@ -6,6 +6,11 @@ and the centre cost, and so whole control steps.
 The reference functions below are that earlier code, kept here as the specification.
 """
 
+import json
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -139,3 +144,16 @@ def test_the_guide_nodes_slide_and_centre_cost_are_those_of_the_numpy_code_to_th
         cost, distance = cells_at(costmap, pts)
         np.testing.assert_array_equal(cost, costmap.cost_at(pts))
         np.testing.assert_array_equal(distance, costmap.distance_at(pts))
+
+
+def test_the_install_time_step_compiles_every_controller_kernel_and_a_fresh_process_then_loads_them(tmp_path):
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}
+
+    def precompile() -> dict:
+        done = subprocess.run([sys.executable, "-m", "navigation.precompile"], env=env, capture_output=True,
+                              text=True, check=True)
+        return json.loads(done.stdout.strip().splitlines()[-1])
+
+    kernels = {"_lookup", "_arcs", "_curves", "_cell_values", "_centre_costs", "_slide"}
+    assert precompile() == dict.fromkeys(kernels, "compiled")
+    assert precompile() == dict.fromkeys(kernels, "loaded")
