@@ -21,6 +21,7 @@ from functools import lru_cache
 import numpy as np
 
 from datasets.errors import DatasetError
+from datasets.numba_cache import njit
 from datasets.records import LidarScan
 
 _NUMPY_OF = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
@@ -180,6 +181,17 @@ def _stamps_ns(values: np.ndarray, field: TimeField, header_ns: int) -> np.ndarr
     return np.round(scaled * 1e9).astype(np.int64) + base_s * 1_000_000_000
 
 
+@njit(nogil=True)
+def _returns(points):
+    """(N,) bool: the points (N, 3) whose coordinates are finite (their float64 sum is) and
+    which are not the origin. One compiled pass instead of a dozen array passes."""
+    keep = np.empty(points.shape[0], np.bool_)
+    for i in range(points.shape[0]):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        keep[i] = np.isfinite(x + y + z) and (x != 0 or y != 0 or z != 0)
+    return keep
+
+
 def decode_pointcloud2(msg) -> LidarScan:
     """PointCloud2 message -> LidarScan (points (N, 3) float64, absolute per-point stamps).
 
@@ -193,14 +205,9 @@ def decode_pointcloud2(msg) -> LidarScan:
     cloud = structured_points(msg)
     header_ns = stamp_ns(msg.header)
     n = cloud.shape[0]
-    x, y, z = cloud["x"], cloud["y"], cloud["z"]
     points = np.empty((n, 3))
-    points[:, 0], points[:, 1], points[:, 2] = x, y, z
-    # Column-wise tests: much cheaper than reducing the (N, 3) array along its rows.
-    total = x.astype(np.float64)
-    total += y
-    total += z
-    keep = np.isfinite(total) & ((x != 0) | (y != 0) | (z != 0))
+    points[:, 0], points[:, 1], points[:, 2] = cloud["x"], cloud["y"], cloud["z"]
+    keep = _returns(points)
 
     field = detect_time_field(msg, cloud)
     if field is not None:

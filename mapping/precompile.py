@@ -2,7 +2,8 @@
 after installation loads them instead of spending seconds compiling.
 
 One small 3D cloud through `MapBuilder.add_cloud` (the height band, the virtual scan, the fan and
-lines, the cell update: the types `orchard-map` passes) and one planar scan.
+lines, the cell update: the types `orchard-map` passes), one planar scan, and the PointCloud2
+decoder's pass over the points.
 
 Run: python -m mapping.precompile  (prints what it did per kernel: loaded or compiled)
 """
@@ -17,6 +18,7 @@ from datasets.numba_cache import warm_up
 
 
 def precompile() -> dict[str, str]:
+    from datasets import pointcloud
     from datasets.records import LaserScan2D
     from mapping import beams, raycast
     from mapping.builder import MapBuilder
@@ -31,10 +33,11 @@ def precompile() -> dict[str, str]:
         builder = MapBuilder()
         builder.add_cloud(cloud, pose, pose)
         builder.add_laser_scan(LaserScan2D(0, -np.pi / 2, np.pi / 180, np.full(181, 4.0), 0.1, 30.0), pose)
+        pointcloud._returns(np.empty((cloud.shape[0], 3)))  # the (N, 3) float64 array the decoder fills
 
     kernels = {name: getattr(raycast, name) for name in ("window_cells", "fan_pixels", "draw_beams", "mark_hits",
                                                          "mask_runs", "apply_runs")}
-    kernels.update({"all_finite": beams._all_finite, "condense": beams._condense})
+    kernels.update({"all_finite": beams._all_finite, "condense": beams._condense, "returns": pointcloud._returns})
     return warm_up(kernels, run)
 
 

@@ -207,7 +207,7 @@ def test_precompile_runs_every_grid_kernel():
     done = subprocess.run([sys.executable, "-m", "mapping.precompile"], capture_output=True, text=True, check=True)
     report = json.loads(done.stdout.strip().splitlines()[-1])
     assert set(report) == {"window_cells", "fan_pixels", "draw_beams", "mark_hits", "mask_runs", "apply_runs",
-                           "all_finite", "condense"}
+                           "all_finite", "condense", "returns"}
     assert set(report.values()) <= {"loaded", "compiled"}, report
 
 
