@@ -1,7 +1,7 @@
 # Two entry points: `make demo` (the main job on the built-in simulated orchard) and `make test`.
 # Both set up everything on a fresh machine: the system library Open3D needs, a private virtual
 # environment in .venv (our top-level package names, `datasets` above all, clash with other
-# projects in a shared environment), and the package with its test extra; then the numba kernels (planner, controller, grid) are
+# projects in a shared environment), and the package with its test extra; then the numba kernels (planner, controller, grid, odometry, localiser) are
 # compiled into their disk cache, so that a user's first command does not spend seconds compiling.
 VENV    := .venv
 PY      := $(VENV)/bin/python
@@ -26,6 +26,7 @@ $(STAMP): pyproject.toml
 	@$(PY) -m navigation.planners.precompile >/dev/null
 	@$(PY) -m navigation.precompile >/dev/null
 	@$(PY) -m mapping.precompile >/dev/null
+	@$(PY) -m slam.precompile >/dev/null
 	@touch $(STAMP)
 
 # The main job on the built-in default data: simulate the default orchard-rows run once (cached),
