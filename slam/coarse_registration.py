@@ -9,10 +9,11 @@ KISS-ICP locks on the tree behind). So, coarse to fine:
    `search_m` (horizontal, plus a voxel up and down), off the ground (its rings move with the
    sensor and match at "no motion"); the best few distinct shifts are candidates, the guess too;
 2. a few iterations of KISS-ICP's point-to-point registration from each candidate, scored;
-3. the best of them registered to the end, at decreasing voxel sizes;
-4. that result wins if it puts clearly more scan points near map points than the guess does.
-The cost is that of about two KISS-ICP registrations and one vectorised voxel lookup, whatever
-the displacement.
+3. the candidates that screened about as well as the best registered to the end, at decreasing
+   voxel sizes;
+4. the one that puts most scan points near map points wins, if clearly more than the guess.
+The cost is that of a few KISS-ICP registrations and one vectorised voxel lookup, whatever the
+displacement.
 """
 
 from __future__ import annotations
@@ -138,10 +139,11 @@ def coarse_align(source_body: np.ndarray, map_world: np.ndarray, T_guess: np.nda
                  margin: float = 0.05, screen_iterations: int = 5) -> np.ndarray:
     """T_world_body (4, 4) aligning `source_body` (N, 3) to `map_world` (M, 3): the best of the guess
     `T_guess` (4, 4), `T_rival` (another estimate, e.g. a fine registration that did not converge)
-    and the KISS-ICP refinement (at `voxels_m`, coarse first, kernel one voxel) of the best start:
-    the guess and the `candidates` best starts within `search_m` and `yaws_rad` of it (grid
-    `search_voxel_m`), each refined `screen_iterations` at the first voxel size and scored; a
-    refinement must put a share `margin` more of the scan near the map than the first of them."""
+    and the KISS-ICP refinements (at `voxels_m`, coarse first, kernel one voxel) of the starts: the
+    guess and the `candidates` best starts within `search_m` and `yaws_rad` of it (grid
+    `search_voxel_m`), each screened by `screen_iterations` at the first voxel size; those within
+    `margin` of the best screened fit are refined; a refinement must put a share `margin` more of
+    the scan near the map than the first of them."""
     from kiss_icp.pybind import kiss_icp_pybind as kp
 
     T_guess = nearest_rigid(T_guess)
@@ -164,8 +166,9 @@ def coarse_align(source_body: np.ndarray, map_world: np.ndarray, T_guess: np.nda
     scores = [fit_share(index, probe, T, 0.5 * fine_m) for T in rivals]
     # 2. KISS-ICP on voxel maps of the structure at decreasing resolution. Starts in the right basin
     # score near their converged fit within a few iterations and the others far below it (scans
-    # 4 m apart: 0.83 against 0.26-0.46 after 3); starts that converge to the same pose are the
-    # rule, so only the best one after screening is refined to the end.
+    # 4 m apart: 0.83 against 0.26-0.46 after 3), so every start is screened for a few iterations
+    # and only those within `margin` of the best screened fit are registered to the end: one where
+    # the winner is clear, all of them where the starts are alike (then as if none were screened).
     levels = []
     for voxel_m in voxels_m:
         voxel_map = kp._VoxelHashMap(voxel_size=voxel_m, max_distance=1e9, max_points_per_voxel=20)
@@ -180,17 +183,17 @@ def coarse_align(source_body: np.ndarray, map_world: np.ndarray, T_guess: np.nda
     if len(starts) > 1:
         screen = kp._Registration(max_num_iterations=screen_iterations, convergence_criterion=1e-4,
                                   max_num_threads=threads)
-        screened = [refine(screen, T, levels[0]) for T in starts]
         sample = probe[:: max(1, len(probe) // 1000)]  # the same points for every start: the ranking is paired
-        fits = [fit_share(index, sample, nearest_rigid(T), 0.5 * fine_m) for T in screened]
-        T = screened[int(np.argmax(fits))]
-    else:
-        T = starts[0]
+        fits = np.array([fit_share(index, sample, nearest_rigid(refine(screen, T, levels[0])), 0.5 * fine_m)
+                         for T in starts])
+        starts = [T for T, fit in zip(starts, fits) if fit >= fits.max() - margin]
     registration = kp._Registration(max_num_iterations=500, convergence_criterion=1e-4, max_num_threads=threads)
-    for level in levels:
-        T = refine(registration, T, level)
-    results = rivals + [nearest_rigid(T)]
-    scores.append(fit_share(index, probe, results[-1], 0.5 * fine_m))
+    results = list(rivals)
+    for T in starts:
+        for level in levels:
+            T = refine(registration, T, level)
+        results.append(nearest_rigid(T))
+        scores.append(fit_share(index, probe, results[-1], 0.5 * fine_m))
     # 3. The best fit, by a margin over the first (the rival, else the guess): near the truth every
     # start fits about as well, and the fine stage is the better judge there
     best = int(np.argmax(scores))

@@ -56,8 +56,9 @@ class IcpConfig:
     # coarsely (slam/coarse_registration.py): from rest the guess is "no motion", and scans of a
     # throttled topic or a car lie metres apart. A translation search within coarse_search_m on a
     # grid of coarse_search_voxel_m, then coarse_screen_iterations of KISS-ICP point-to-point from
-    # the guess and the best coarse_candidates shifts; the best of those goes on to convergence at
-    # coarse_voxels_m (coarse first), and wins if it fits clearly better than the guess.
+    # the guess and the best coarse_candidates shifts; those that screen about as well as the best
+    # go on to convergence at coarse_voxels_m (coarse first), and the best fit wins if clearly better
+    # than the guess.
     coarse_search_m: float = 6.0      # a car at 2 Hz moves 4-6 m a scan; the cost grows with its square
     coarse_search_voxel_m: float = 1.0
     coarse_voxels_m: tuple[float, ...] = (1.0,)
