@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from datasets.bag_writer import LIDAR_LAYOUTS, _cdr_encoders, _Messages, _typestore
-from datasets.records import ImuSample, LidarScan, WheelOdometry
+from datasets.bag_writer import LIDAR_LAYOUTS, BagWriter, _cdr_encoders, _Messages, _typestore, tf_message_to_cdr
+from datasets.records import ImuSample, LidarScan, StaticTransform, WheelOdometry
 from datasets.sim import scenario_config
 from datasets.sim.config import LidarConfig, RobotConfig
 from datasets.sim.lidar import LidarModel, SweepStream
@@ -51,6 +51,54 @@ def test_the_direct_cdr_bytes_equal_rosbags_serialisation_of_the_built_messages(
             assert encoders[type(record)](record) == expected
             compared += 1
     assert compared == 180
+
+
+def test_the_direct_tf_message_bytes_equal_rosbags_serialisation():
+    store = _typestore("ros2")
+    messages = _Messages(store, False, "robosense")
+    rng = np.random.default_rng(5)
+    for n in range(5):
+        for _ in range(20):
+            transforms = [StaticTransform("p" * int(rng.integers(0, 9)), "c" * int(rng.integers(0, 12)),
+                                          _random_transform(rng)) for _ in range(n)]
+            stamp = int(rng.integers(0, 2 ** 31 * 10 ** 9))
+            expected = bytes(store.serialize_cdr(messages.tf(transforms, stamp), "tf2_msgs/msg/TFMessage"))
+            assert tf_message_to_cdr(transforms, stamp) == expected
+
+
+def _random_transform(rng) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(rng.normal(size=3)).as_matrix()
+    T[:3, 3] = rng.normal(size=3)
+    return T
+
+
+def _connections(bag):
+    from rosbags.rosbag2 import Reader
+
+    with Reader(bag) as reader:
+        return sorted((c.topic, c.msgtype, c.msgdef.data, c.digest) for c in reader.connections)
+
+
+def test_ros2_bags_take_the_typestore_s_definitions_from_the_cache_file_without_building_it(tmp_path, monkeypatch):
+    monkeypatch.setenv("ORCHARD_CACHE", str(tmp_path / "cache"))
+    store = _typestore("ros2")
+    rng = np.random.default_rng(2)
+    records = list(_records(rng, 1))
+    tf = [StaticTransform("base_link", "lidar_link", _random_transform(rng))]
+    opened = []
+    for name in ("cold", "warm"):
+        with BagWriter(tmp_path / name) as writer:
+            writer.write_static_transforms(tf, 5)
+            for topic, record in zip(("/imu", "/odom", "/points"), records):
+                writer.write(topic, record)
+            opened.append(writer._store)
+    assert opened[0] is not None and opened[1] is None  # generated once, then read back
+    expected = sorted((topic, msgtype, store.generate_msgdef(msgtype, ros_version=2)[0], store.hash_rihs01(msgtype))
+                      for topic, msgtype in (("/tf_static", "tf2_msgs/msg/TFMessage"), ("/imu", "sensor_msgs/msg/Imu"),
+                                             ("/odom", "nav_msgs/msg/Odometry"),
+                                             ("/points", "sensor_msgs/msg/PointCloud2")))
+    assert _connections(tmp_path / "cold") == _connections(tmp_path / "warm") == expected
 
 
 def _reference_step(plant, v_cmd, omega_cmd, dt):

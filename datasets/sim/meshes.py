@@ -6,6 +6,8 @@ Returns vertices (V, 3) float64 and triangles (T, 3) int32.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 
@@ -38,8 +40,9 @@ def box(size_xyz_m) -> tuple[np.ndarray, np.ndarray]:
     return vertices, faces
 
 
+@lru_cache(maxsize=8)
 def sphere(rings: int = 8, segments: int = 12) -> tuple[np.ndarray, np.ndarray]:
-    """Unit UV sphere centred at the origin."""
+    """Unit UV sphere centred at the origin (read-only arrays, shared: every canopy lobe starts from it)."""
     polar = np.linspace(0, np.pi, rings + 1)[1:-1]
     a = np.linspace(0, 2 * np.pi, segments, endpoint=False)
     p, q = np.meshgrid(polar, a, indexing="ij")
@@ -54,7 +57,10 @@ def sphere(rings: int = 8, segments: int = 12) -> tuple[np.ndarray, np.ndarray]:
         tris += [np.column_stack([a0 + i, a1 + i, a1 + j]), np.column_stack([a0 + i, a1 + j, a0 + j])]
     last = 1 + (rings - 2) * segments
     tris.append(np.column_stack([np.full(segments, south), last + j, last + i]))
-    return vertices, np.concatenate(tris).astype(np.int32)
+    triangles = np.concatenate(tris).astype(np.int32)
+    vertices.setflags(write=False)
+    triangles.setflags(write=False)
+    return vertices, triangles
 
 
 def blob(radii_m, roughness: float, rng: np.random.Generator, rings: int = 8, segments: int = 12):

@@ -10,7 +10,7 @@ import numpy as np
 
 from datasets.sim.config import GroundConfig
 
-_CHUNK = 65536  # points per vectorised block (bounds the (points x bumps) temporaries)
+_CHUNK = 8192  # points per vectorised block: the (points x 27 bumps) temporaries stay in cache (65536: 1.5-2x slower)
 SUPPORT_FACTOR = 2.5  # a bump of radius r reaches out to 2.5 r
 _NEIGHBOURS = np.array([(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)])
 
