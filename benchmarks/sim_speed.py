@@ -16,8 +16,11 @@ bound on the ratio).
 `--stages` prints where the time goes inside one real run of the LiDAR + IMU + odometry set: CPU
 seconds per stage and thread (the stage functions wrapped with per-thread clocks, in a child
 process so that the imports count).
+`--startup N` prints the serial start-up's parts (CPU s, one fresh process per round: the command's
+imports, open3d, the world, the drive, the motion splines, the ray-casting scene, opening the bag and
+writing /tf_static), N rounds, alternating with `--baseline` when given.
 
-    .venv/bin/python benchmarks/sim_speed.py [--duration 60] [--seed 11] [--baseline REV] [--stages]
+    .venv/bin/python benchmarks/sim_speed.py [--duration 60] [--seed 11] [--baseline REV] [--stages] [--startup N]
 """
 
 from __future__ import annotations
@@ -217,6 +220,64 @@ json.dump({"imports_s": imports, "simulate_cpu_s": time.process_time() - c0, "si
 """
 
 
+STARTUP_CHILD = r"""
+import json, os, sys, time
+clock = time.process_time
+parts, c = {}, clock()
+def done(name):
+    global c
+    now = clock()
+    parts[name] = now - c
+    c = now
+import datasets.cli
+from datasets.sim import scenario_config, scenarios
+from datasets.sim.world import World
+from datasets.sim.robot import SkidSteerPlant
+from datasets.sim.trajectories import drive, motion_from_log
+from datasets.sim.mounting import extrinsics, static_transforms
+from datasets.bag_writer import BagWriter
+done("imports (command, simulator, bag writer)")
+from datasets.sim.open3d_core import open3d
+open3d()
+done("open3d")
+cfg = scenario_config("orchard-rows", sys.argv[1], duration_s=float(sys.argv[2]), seed=int(sys.argv[3]))
+world = World(cfg.world, cfg.seed)
+done("world (meshes)")
+start_xy, start_yaw, controller = scenarios.plan(cfg, world)
+plant = SkidSteerPlant(cfg.robot, world.ground, start_xy, start_yaw, seed=cfg.seed)
+log = drive(plant, controller, cfg.duration_s)
+done("drive (plant, controller)")
+motion = motion_from_log(log, plant)
+done("motion splines")
+world.scene()
+done("ray-casting scene (ground mesh, BVH)")
+with BagWriter(os.path.join(sys.argv[4], "bag"), lidar_layout=cfg.lidar.layout) as bag:
+    bag.write_static_transforms(static_transforms(extrinsics(cfg.mount), cfg.tf_static, cfg.seed), 0)
+done("bag open + /tf_static")
+json.dump(parts, sys.stdout)
+"""
+
+
+def startup_parts(duration_s: float, seed: int, work: Path, pythonpath: Path | None = None,
+                  on=SETS["LiDAR + IMU + odometry"]) -> dict:
+    """CPU s of each part of the serial start-up, in a fresh child process (imports included)."""
+    cfg, out = work / "startup.yaml", work / "startup"
+    cfg.write_text(_config(on))
+    shutil.rmtree(out, ignore_errors=True)
+    out.mkdir()
+    done = subprocess.run([sys.executable, "-c", STARTUP_CHILD, str(cfg), str(duration_s), str(seed), str(out)],
+                          capture_output=True, text=True, cwd=pythonpath or ROOT,
+                          env=dict(os.environ, PYTHONPATH=str(pythonpath or ROOT)))
+    shutil.rmtree(out, ignore_errors=True)
+    if done.returncode != 0:
+        raise SystemExit(f"start-up run failed: {done.stderr.strip().splitlines()[-1:]}")
+    return json.loads(done.stdout)
+
+
+def _startup_line(name: str, parts: dict) -> str:
+    return f"  {name:10s} " + ", ".join(f"{k} {v:.2f}" for k, v in parts.items()) + f" | sum {sum(parts.values()):.2f} s CPU"
+
+
 def stages(duration_s: float, seed: int, work: Path, on=SETS["LiDAR + IMU + odometry"]) -> dict:
     """CPU seconds per stage and per thread of one real `simulate` run (in a child process, so
     that its imports count), the stage functions wrapped with per-thread CPU clocks."""
@@ -252,6 +313,8 @@ def main() -> None:
     parser.add_argument("--baseline", help="a git revision whose simulator runs alternately as the peer")
     parser.add_argument("--sets", default="all", help="comma-separated set names' first words (e.g. LiDAR,all)")
     parser.add_argument("--stages", action="store_true", help="also print the CPU seconds per stage and thread")
+    parser.add_argument("--startup", type=int, default=0, metavar="N",
+                        help="only print the start-up's parts, N rounds (alternating with --baseline)")
     args = parser.parse_args()
     sets = {k: v for k, v in SETS.items() if args.sets == "all" or k.split()[0] in args.sets.split(",")}
     work = Path(tempfile.mkdtemp(prefix="sim-speed-"))
@@ -259,6 +322,13 @@ def main() -> None:
         peer = baseline_tree(args.baseline, work) if args.baseline else None
         print(f"orchard-rows, {args.duration:g} s simulated, seed {args.seed}, {len(os.sched_getaffinity(0))} cores, "
               f"load average {os.getloadavg()[0]:.1f} at the start")
+        if args.startup:
+            print("start-up parts (CPU s, process_time, one fresh process each):")
+            for _ in range(args.startup):
+                print(_startup_line("this code", startup_parts(args.duration, args.seed, work)), flush=True)
+                if peer is not None:
+                    print(_startup_line(args.baseline, startup_parts(args.duration, args.seed, work, peer)), flush=True)
+            return
         for name, on in sets.items():
             ours = run_command(args.duration, args.seed, on, work)
             print(_line(name, args.duration, ours), flush=True)
