@@ -17,7 +17,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import struct
 import tempfile
 from pathlib import Path
 from typing import Any, Callable
@@ -161,27 +160,12 @@ def _save_definitions(path: Path, definitions: dict[str, list[str]]) -> None:
         pass  # a read-only cache only costs the typestore next time
 
 
-_TRANSFORM = struct.Struct("<7d")  # translation xyz, rotation xyzw
-
-
-def _cdr_string(text: str) -> bytes:
-    data = text.encode("utf-8") + b"\0"
-    return struct.pack("<I", len(data)) + data
-
-
 def tf_message_to_cdr(transforms: list[StaticTransform], stamp_ns: int) -> bytes:
-    """tf2_msgs/msg/TFMessage bytes (little-endian CDR), as rosbags serialises `_Messages.tf`'s message."""
-    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-    out = bytearray(b"\x00\x01\x00\x00")  # encapsulation: CDR little-endian
-    out += struct.pack("<I", len(transforms))
-    for tr in transforms:
-        xyz, q = translation_quat_xyzw(tr.T_parent_child)
-        out += struct.pack("<iI", sec, nanosec) + _cdr_string(tr.parent)
-        out += bytes(-(len(out) - 4) % 4)  # alignment counts from after the encapsulation
-        out += _cdr_string(tr.child)
-        out += bytes(-(len(out) - 4) % 8)
-        out += _TRANSFORM.pack(*xyz, *q)
-    return bytes(out)
+    """tf2_msgs/msg/TFMessage bytes, as rosbags serialises `_Messages.tf`'s message."""
+    from datasets import cdr_fast
+
+    return cdr_fast.tf_message_to_cdr(stamp_ns, [(tr.parent, tr.child, *translation_quat_xyzw(tr.T_parent_child))
+                                                 for tr in transforms])
 
 
 class _Messages:

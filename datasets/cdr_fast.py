@@ -1,4 +1,5 @@
-"""Direct decoding and encoding of the high-rate ROS 2 messages (Imu, Odometry, PointCloud2) as CDR bytes.
+"""Direct decoding and encoding of the high-rate ROS 2 messages (Imu, Odometry, PointCloud2) as CDR bytes
+(and the encoding of the simulator's TFMessage, PoseArray).
 
 rosbags' generic deserialiser builds a Python object per nested message (about 0.1 ms per IMU
 sample); the decoders read the few fields a record needs with one `struct` call each (a few us), and
@@ -169,6 +170,22 @@ def pose_array_to_cdr(stamp_ns: int, frame: str, poses_xyyaw: np.ndarray) -> byt
     parts.append(body.tobytes())
     return b"".join(parts)
 
+
+
+def tf_message_to_cdr(stamp_ns: int, transforms: list[tuple[str, str, tuple, tuple]]) -> bytes:
+    """tf2_msgs/msg/TFMessage bytes of (parent, child, xyz, quat_xyzw) transforms, all stamped `stamp_ns`."""
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    parts, length = [_ENCAPSULATION, _UINT32.pack(len(transforms))], 8
+    for parent, child, xyz, quat_xyzw in transforms:
+        head = struct.pack("<iI", sec, nanosec) + _string(parent)
+        parts.append(head)
+        length = _padded(parts, length + len(head), 4)
+        text = _string(child)
+        parts.append(text)
+        length = _padded(parts, length + len(text), 8)
+        parts.append(_POSE.pack(*(float(v) for v in xyz), *(float(v) for v in quat_xyzw)))
+        length += _POSE.size
+    return b"".join(parts)
 
 # message type -> decoder of its CDR bytes (None: take the generic path)
 FAST_DECODERS = {
