@@ -82,8 +82,7 @@ def test_a_wall_across_the_corridor_blocks_every_rollout():
     layered = LayeredCostmap(OccupancyGrid(data, 0.05), CostmapConfig(), FootprintConfig())
     pose = np.array([1.95, 2.5, 0.0])  # the front edge 0.05 m before the wall
     cmd = Dwa().command(pose, (0.0, 0.0), layered.local_costmap(pose[:2]), np.array([[2.0, 2.5], [4.0, 2.5]]))
-    assert cmd.v_mps == 0.0
-    assert cmd.mode in ("blocked", "track")
+    assert (cmd.mode, cmd.v_mps, cmd.omega_radps, cmd.n_admissible) == ("blocked", 0.0, 0.0, 0)
 
 
 def test_large_heading_errors_turn_the_robot_in_place():
