@@ -63,6 +63,20 @@ class PaddedCostmap:
         return _curves(float(pose[0]), float(pose[1]), float(pose[2]), kappa, arc_m, body_cells, *self._grid())
 
 
+@njit(nogil=True, inline="always")
+def _outline_min(field, width, last, cx, cy, c, s, bx, by):
+    """The field's minimum under the outline (body cells bx, by) turned by (c, s) = (cos, sin) yaw
+    and placed at the padded cell (cx, cy)."""
+    best = np.float32(np.inf)
+    for k in range(bx.size):
+        col = int(cx + c * bx[k] - s * by[k])
+        row = int(cy + s * bx[k] + c * by[k])
+        flat = min(max(row * width + col, 0), last)
+        if field[flat] < best:
+            best = field[flat]
+    return best
+
+
 @njit(nogil=True)
 def _lookup(traj, body_cells, field, width, pad, origin_x, origin_y, res):
     n, steps = traj.shape[0], traj.shape[1]
@@ -74,15 +88,8 @@ def _lookup(traj, body_cells, field, width, pad, origin_x, origin_y, res):
         for j in range(steps):
             cx = (traj[i, j, 0] - origin_x) * inv + pad
             cy = (traj[i, j, 1] - origin_y) * inv + pad
-            c, s = math.cos(traj[i, j, 2]), math.sin(traj[i, j, 2])
-            best = np.float32(np.inf)
-            for k in range(bx.size):
-                col = int(cx + c * bx[k] - s * by[k])
-                row = int(cy + s * bx[k] + c * by[k])
-                flat = min(max(row * width + col, 0), last)
-                if field[flat] < best:
-                    best = field[flat]
-            clearance[i, j] = best
+            clearance[i, j] = _outline_min(field, width, last, cx, cy, math.cos(traj[i, j, 2]),
+                                           math.sin(traj[i, j, 2]), bx, by)
     return clearance
 
 
@@ -150,12 +157,5 @@ def _curves(x0, y0, yaw0, kappa, arc_m, body_cells, field, width, pad, origin_x,
                 x, y = (s - s0) / k_i, -(c - c0) / k_i
             cx = (x + x0 - origin_x) * inv + pad
             cy = (y + y0 - origin_y) * inv + pad
-            best = np.float32(np.inf)
-            for k in range(bx.size):
-                col = int(cx + c * bx[k] - s * by[k])
-                row = int(cy + s * bx[k] + c * by[k])
-                flat = min(max(row * width + col, 0), last)
-                if field[flat] < best:
-                    best = field[flat]
-            clearance[i, j] = best
+            clearance[i, j] = _outline_min(field, width, last, cx, cy, c, s, bx, by)
     return clearance
