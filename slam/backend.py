@@ -42,7 +42,7 @@ class Backend:
 
         c = self.config
         params = gtsam.ISAM2Params()
-        params.setRelinearizeThreshold(0.05)
+        params.setRelinearizeThreshold(c.relinearize_threshold)
         self.smoother = gtsam.IncrementalFixedLagSmoother(c.lag_s, params)
         self.key += 1
         k = self.key

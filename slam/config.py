@@ -81,6 +81,12 @@ class IcpConfig:
     # apart: 3.5 m); what lies further is the coarse stage's job. KISS-ICP's reach is similar (the
     # 27 voxels around a point). Orchard rows: 3 thresholds are 0.7 m, below it.
     max_correspondence_m: float = 1.5
+    # Point-to-plane Gauss-Newton (registration._gauss_newton): H + refine_damping x mean(diag H) x I
+    # keeps a weakly observed direction (along a row) from taking an unbounded step, and each step's
+    # rotation is capped at refine_max_rotation_step_rad (its translation at the adaptive threshold):
+    # a linearisation far from the solution cannot throw the pose out of the basin in one step.
+    refine_damping: float = 1e-3
+    refine_max_rotation_step_rad: float = 0.1
 
     def __post_init__(self):
         require(self.method in ("kiss_point_to_plane", "point_to_plane", "kiss"),
@@ -108,6 +114,8 @@ class IcpConfig:
         self.coarse_yaws_deg = tuple(float(v) for v in self.coarse_yaws_deg) or (0.0,)
         require(self.unconverged_step >= 0, "unconverged_step must be >= 0")
         require(self.max_correspondence_m > 0, "max_correspondence_m must be positive")
+        require(self.refine_damping >= 0, "refine_damping must be >= 0")
+        require(self.refine_max_rotation_step_rad > 0, "refine_max_rotation_step_rad must be positive")
 
 
 @dataclass
@@ -166,9 +174,13 @@ class BackendConfig:
     prior_accel_bias_sigma_mps2: float = 0.2
     odom_translation_sigma_m: float = 0.05   # per scan interval
     odom_rotation_sigma_rad: float = 0.02
+    # iSAM2 relinearises a variable whose linear update exceeds this (rad, m, m/s and bias units
+    # alike); GTSAM's default is 0.1.
+    relinearize_threshold: float = 0.05
 
     def __post_init__(self):
         require(self.lag_s > 0, "lag_s must be positive")
+        require(self.relinearize_threshold > 0, "relinearize_threshold must be positive")
         for name in ("static_velocity_sigma_mps", "moving_velocity_sigma_mps", "moving_start_velocity_sigma_mps",
                      "prior_rotation_sigma_rad", "prior_position_sigma_m", "prior_gyro_bias_sigma_radps",
                      "prior_accel_bias_sigma_mps2", "odom_translation_sigma_m", "odom_rotation_sigma_rad"):

@@ -114,16 +114,17 @@ class ScanMatcher:
         return reg.iterations < self.icp.refine_iterations or reg.final_step <= self.icp.unconverged_step
 
     def _gauss_newton(self, p, T, sigma, H, g, n, match):
-        """Damped point-to-plane Gauss-Newton from T; steps capped at the threshold (translation) and 0.1 rad.
-        Returns T, H, the count, the iterations and the last step's norm (0 without a step)."""
+        """Damped point-to-plane Gauss-Newton from T; steps capped at the threshold (translation) and
+        icp.refine_max_rotation_step_rad (rotation). Returns T, H, the count, the iterations and the
+        last step's norm (0 without a step)."""
         min_count = max(30, len(p) // 10)
         done, step = 0, 0.0
         for _ in range(self.icp.refine_iterations):
             if n < min_count:
                 break
-            damping = 1e-3 * np.trace(H) / 6 + 1e-9
+            damping = self.icp.refine_damping * np.trace(H) / 6 + 1e-9
             delta = -np.linalg.solve(H + damping * np.eye(6), g)
-            delta[:3] *= min(1.0, 0.1 / max(np.linalg.norm(delta[:3]), 1e-12))
+            delta[:3] *= min(1.0, self.icp.refine_max_rotation_step_rad / max(np.linalg.norm(delta[:3]), 1e-12))
             delta[3:] *= min(1.0, sigma / max(np.linalg.norm(delta[3:]), 1e-12))
             T_new = _retract(T, delta)
             H_new, g_new, n_new, match = self._linearise(p, T_new, sigma, match)
