@@ -61,7 +61,10 @@ def test_the_results_folder_holds_the_design_files(lio_result):
     header = (out / "diagnostics.csv").read_text().splitlines()[0]
     assert header.startswith("stamp_s,mode,points,icp_iterations,correspondences,threshold_m,correction_m,translation_ratio")
     iterations = np.loadtxt(out / "diagnostics.csv", delimiter=",", skiprows=1, usecols=3)
-    assert 1 <= np.median(iterations) <= 10
+    # From the IMU's prediction the refinement converges in a few steps (measured: median 3, max 5
+    # of 200 scans), never at the cap, which would mean a registration that did not converge.
+    assert 2 <= np.median(iterations) <= 4
+    assert iterations.max() < OdometryConfig().icp.refine_iterations
 
 
 def test_without_wheel_odometry_and_without_imu_the_run_stays_within_five_centimetres(sim_run):
