@@ -71,7 +71,8 @@ def test_os1_odometry_travels_in_the_reference_direction(os1_relative):
     d_est, d_ref = est.poses[-1, :3, 3], ref.poses[-1, :3, 3]
     cos = d_est @ d_ref / (np.linalg.norm(d_est) * np.linalg.norm(d_ref))
     assert np.degrees(np.arccos(min(cos, 1.0))) <= 2.0  # measured 0.4 deg
-    assert np.linalg.norm(d_ref) == pytest.approx(0.498, abs=1e-3)
+    # and as far: 0.490 m against the reference's 0.498 m
+    assert np.linalg.norm(d_est) == pytest.approx(np.linalg.norm(d_ref), abs=0.02)
 
 
 def test_os1_trajectory_matches_the_three_reference_poses_within_five_centimetres(os1_relative):
