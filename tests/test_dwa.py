@@ -54,7 +54,10 @@ def test_dwa_with_replanning_drives_around_an_unmapped_obstacle_to_the_goal_with
     wp = summary["waypoints"][0]
     assert abs(wp["lateral_m"]) < 0.05 and abs(wp["longitudinal_m"]) < 0.10 and abs(wp["heading_deg"]) < 2.0
     assert not summary["collided"]
-    assert 0.0 < summary["closest_obstacle_m"] < 1.0  # it went round the box, close but clear
+    # It went round the box, close but clear: no nearer than the clearance DWA keeps whenever some
+    # motion can (0.25 m at the default 0.6 m inflation radius; measured 0.291 m).
+    costmap = LayeredCostmap(grid, cfg.costmap, cfg.footprint).local_costmap(np.array([7.0, 5.0]))
+    assert Dwa(cfg.dwa, cfg.footprint).keep_clear_m(costmap) <= summary["closest_obstacle_m"] < 1.0
     assert summary["replans"] >= 2
     assert np.abs(np.asarray(log.true_pose)[:, 1] - 5.0).max() > 0.8  # the detour
 
