@@ -30,9 +30,12 @@ def test_orchard_plan_writes_the_path_the_plan_and_its_picture(orchard_map, tmp_
     assert res.returncode == 0, res.stderr
     summary = json.loads(res.stdout)
     assert set(summary) >= {"nodes_expanded", "length_m", "time_s", "min_clearance_m", "smoothness_rad"}
-    assert summary["length_m"] >= np.hypot(16, 16)
     assert json.loads((out / "plan.json").read_text()) == summary
     rows = np.loadtxt(out / "path.csv", delimiter=",", skiprows=1)
+    # the length reported is the written path's, and within 2 % of the straight diagonal (measured
+    # 22.86 m against 22.63 m)
+    assert summary["length_m"] == pytest.approx(np.hypot(*np.diff(rows[:, :2], axis=0).T).sum(), rel=1e-6)
+    assert np.hypot(16, 16) <= summary["length_m"] < 1.02 * np.hypot(16, 16)
     assert (out / "path.csv").read_text().splitlines()[0] == "x,y,yaw"
     np.testing.assert_allclose(rows[0, :2], [2.025, 2.025], atol=1e-6)
     np.testing.assert_allclose(rows[-1], [18.025, 18.025, 1.57], atol=1e-6)
