@@ -48,7 +48,8 @@ def test_the_run_names_its_topics_and_extrinsic_sources(lio_result):
 
 
 def test_the_results_folder_holds_the_design_files(lio_result):
-    from datasets.trajectory_io import read_tum
+    from datasets.pcd import read_pcd
+    from datasets.trajectory_io import read_kitti, read_tum
 
     result, out = lio_result
     for name in ("trajectory.tum", "trajectory.kitti", "trajectory_imu_rate.tum", "biases.csv", "diagnostics.csv",
@@ -56,6 +57,18 @@ def test_the_results_folder_holds_the_design_files(lio_result):
         assert (out / name).is_file(), name
     assert (out / "trajectory.tum").read_text().splitlines()[0] == "# frame: base_link"
     assert len(read_tum(out / "trajectory.tum")) == len(result.trajectory)
+    # The files hold the run's own poses, biases and map, not just a header.
+    kitti = read_kitti(out / "trajectory.kitti", stamps_ns=result.trajectory.stamps_ns, frame="base_link")
+    np.testing.assert_allclose(kitti.poses, result.trajectory.poses, atol=1e-6)
+    biases = np.loadtxt(out / "biases.csv", delimiter=",", skiprows=1)
+    assert len(biases) == len(result.trajectory)
+    np.testing.assert_allclose(biases[:, 1:4], result.biases["gyro_radps"], atol=1e-8)
+    np.testing.assert_allclose(biases[:, 4:7], result.biases["accel_mps2"], atol=1e-8)
+    cloud = read_pcd(out / "map.pcd")
+    cloud = np.column_stack([cloud[c] for c in "xyz"]).astype(float)
+    positions = result.trajectory.poses[:, :3, 3]
+    nearest_m = np.sqrt(((cloud[:, None, :] - positions[None, ::10, :]) ** 2).sum(axis=2)).min(axis=1)
+    assert len(cloud) > 10_000 and nearest_m.max() < OdometryConfig().scan.max_range_m + 2.0  # the map forgets beyond it
     imu_rate = read_tum(out / "trajectory_imu_rate.tum")
     assert np.median(np.diff(imu_rate.stamps_ns)) == pytest.approx(5e6, rel=0.01)  # the 200 Hz IMU
     header = (out / "diagnostics.csv").read_text().splitlines()[0]
