@@ -2,11 +2,13 @@
 
 import json
 
+import cv2
 import numpy as np
 import yaml
 from typer.testing import CliRunner
 
 from datasets.map_io import load_map, save_map
+from datasets.pictures import grid_image
 from datasets.records import OccupancyGrid, Trajectory
 from datasets.trajectory_io import write_tum
 from mapping.cli import clean_map_app
@@ -31,11 +33,23 @@ def test_the_command_writes_the_cleaned_map_and_a_before_after_picture(tmp_path)
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["passes"]["speckle"] == 2
-    for name in ("clean.yaml", "clean.pgm", "clean.png"):
-        assert (tmp_path / "out" / name).is_file()
-    cleaned = load_map(tmp_path / "out" / "clean.yaml")
+    before = load_map(tmp_path / "map.yaml")
+    cleaned = load_map(tmp_path / "out" / "clean.yaml")  # its clean.pgm decodes into the grid
     assert cleaned.shape == (80, 120) and cleaned.origin_xy == (1.0, 2.0)
     assert (cleaned.data[40:42, 60:62] == 100).all() and cleaned.data[25, 30] == 0
+    # The summary counts the cells of the files it names.
+    assert summary["shape"] == [80, 120] and summary["picture"] == str(tmp_path / "out" / "clean.png")
+    for grid, key in ((before, "before"), (cleaned, "after")):
+        counts = {"occupied": int((grid.data == 100).sum()), "free": int((grid.data == 0).sum()),
+                  "unknown": int((grid.data < 0).sum())}
+        assert summary[key] == counts, key
+    # clean.png: a 34-pixel title band over the two maps at one pixel a cell, 10 pixels apart, each
+    # panel exactly the grid's picture (no tree rows in this map, so nothing is drawn on the second).
+    picture = cv2.imread(str(tmp_path / "out" / "clean.png"))
+    assert picture is not None and picture.shape == (34 + 80, 120 + 10 + 120, 3)
+    np.testing.assert_array_equal(picture[34:, :120], grid_image(before))
+    np.testing.assert_array_equal(picture[34:, 130:], grid_image(cleaned))
+    assert (picture[34:, 130:] == 0).all(axis=2).sum() == summary["after"]["occupied"]
 
 
 def test_cleaning_the_output_again_changes_no_cell(tmp_path):
