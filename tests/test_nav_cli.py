@@ -3,10 +3,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
+import yaml
 
+from datasets.config import from_dict
 from datasets.map_io import save_map
+from datasets.pictures import colour_of
+from navigation.config import NavigationConfig
 from navigation.experiments import framed
 from navigation.synthetic_maps import orchard_grid
 
@@ -39,8 +44,19 @@ def test_orchard_plan_writes_the_path_the_plan_and_its_picture(orchard_map, tmp_
     assert (out / "path.csv").read_text().splitlines()[0] == "x,y,yaw"
     np.testing.assert_allclose(rows[0, :2], [2.025, 2.025], atol=1e-6)
     np.testing.assert_allclose(rows[-1], [18.025, 18.025, 1.57], atol=1e-6)
-    assert (out / "plan.png").stat().st_size > 1000
-    assert (out / "config.yaml").is_file()
+    assert from_dict(NavigationConfig, yaml.safe_load((out / "config.yaml").read_text())) == NavigationConfig()
+    assert json.loads((out / "summary.json").read_text()) == summary
+    # plan.png: the 440 x 440 costmap at the picture module's whole-pixel scale (1000 // 440 = 2),
+    # the path in the first planner colour from the start's pixel to the goal's (below the label
+    # written in that colour in the top 40 rows), lethal trunks black.
+    picture = cv2.imread(str(out / "plan.png"))
+    assert picture is not None and picture.shape == (880, 880, 3)
+    assert (picture == 0).all(axis=2).sum() > 1000
+    rows_px, cols_px = np.nonzero((picture[40:] == (0, 0, 220)).all(axis=2))
+    rows_px += 40
+    px = (rows[[0, -1], :2] + 1.0) / 0.05 * 2  # origin (-1, -1), 0.05 m cells
+    np.testing.assert_allclose([cols_px.min(), cols_px.max()], px[:, 0], atol=3)
+    np.testing.assert_allclose([880 - rows_px.max(), 880 - rows_px.min()], px[:, 1], atol=3)
 
 
 def test_a_goal_inside_a_tree_is_one_line_and_exit_status_1(orchard_map, tmp_path):
@@ -95,5 +111,21 @@ def test_orchard_navigate_drives_a_two_waypoint_mission_in_the_simulator(orchard
         assert abs(stop["longitudinal_m"]) < 0.10
         assert abs(stop["heading_deg"]) < 2.0
     assert 0.6 < summary["mean_cruise_speed_mps"] <= 0.8
-    for name in ("driven.csv", "navigation.png", "speed.png", "summary.json", "config.yaml"):
-        assert (out / name).is_file()
+    assert json.loads((out / "summary.json").read_text()) == summary
+    assert from_dict(NavigationConfig, yaml.safe_load((out / "config.yaml").read_text())) == NavigationConfig()
+    # driven.csv: the robot ends on the last waypoint within the stop tolerances above, the estimate
+    # stays within the reported worst localisation error, and the path is the driven length.
+    driven = np.loadtxt(out / "driven.csv", delimiter=",", skiprows=1)
+    assert abs(driven[-1, 1] - 10.0) < 0.10 and abs(driven[-1, 2] - 18.0) < 0.05
+    assert np.hypot(*(driven[:, 4:6] - driven[:, 1:3]).T).max() <= summary["localisation_max_m"] + 1e-4
+    assert np.hypot(*np.diff(driven[:, 1:3], axis=0).T).sum() == pytest.approx(summary["driven_length_m"], rel=0.01)
+    # navigation.png: the top view of the framed map (square: max_side_px on each side), with the
+    # first three plans (one per replan), the driven and the estimated paths in their own colours.
+    top = cv2.imread(str(out / "navigation.png"))
+    assert top is not None and top.shape[0] in (1000, 1001) and top.shape[1] in (1000, 1001)
+    for label in range(min(3, summary["replans"]) + 2):
+        assert (top == colour_of(label)).all(axis=2).sum() > 50, label
+    # speed.png: plot_series' default 900 x 560 with the speed and command lines.
+    speed = cv2.imread(str(out / "speed.png"))
+    assert speed is not None and speed.shape == (560, 900, 3)
+    assert all((speed == colour_of(i)).all(axis=2).sum() > 500 for i in (0, 1))
