@@ -1,13 +1,18 @@
 """`build_map` on a planar-scan bag written here, on a real CARMEN log, and on bad input."""
 
+import json
 import math
 
+import cv2
 import numpy as np
 import pytest
+import yaml
 
 from conftest import require_file
 from datasets.bag_writer import BagWriter
+from datasets.config import from_dict, to_dict
 from datasets.map_io import load_map
+from datasets.pictures import colour_of
 from datasets.records import LaserScan2D, StaticTransform, WheelOdometry
 from datasets.trajectory_io import read_tum
 from datasets.transforms import se2
@@ -48,8 +53,33 @@ def test_a_laser_scan_bag_is_mapped_from_its_wheel_odometry(scan_bag, tmp_path):
         assert (grid.data[r - 1:r + 2, c - 1:c + 2] == 100).any(), xy
     assert grid.data[tuple(grid.world_to_grid(np.array([2.0, 0.5])))] == 0
     assert len(read_tum(tmp_path / "trajectory.tum")) == 39
-    for name in ("map.yaml", "map.pgm", "map_clean.pgm", "map.png", "config.yaml", "summary.json"):
-        assert (tmp_path / name).is_file()
+    # summary.json is the returned summary, whose figures are the written grids'.
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+    built = load_map(tmp_path / "map.yaml")
+    assert summary["map_shape"] == list(built.shape) == list(grid.shape) and summary["origin_xy"] == list(grid.origin_xy)
+    assert summary["occupied_cells"] == (grid.data == 100).sum() and summary["free_cells"] == (grid.data == 0).sum()
+    # config.yaml holds exactly the settings of the run.
+    assert yaml.safe_load((tmp_path / "config.yaml").read_text()) == to_dict(MapPipelineConfig(laser_slam=False))
+    # map.png: as built, cleaned (both scaled to the top view's height) and the top view, under a
+    # 34-pixel title band, 10 pixels apart; the top view spans the map plus the picture module's
+    # 5 % (at least 0.5 m) margin at 960 px over the longer side, 20 px border.
+    picture = cv2.imread(str(tmp_path / "map.png"))
+    span_m = np.array(grid.shape[::-1]) * grid.resolution_m
+    span_m += 2 * max(0.05 * span_m.max(), 0.5)
+    top_w, top_h = np.ceil(span_m * 960 / span_m.max()).astype(int) + 40
+    grid_w = round(grid.shape[1] * top_h / grid.shape[0])
+    assert picture is not None and picture.shape == (34 + top_h, 2 * grid_w + top_w + 20, 3)
+    cleaned_panel = picture[34:, grid_w + 10:2 * grid_w + 10]
+    assert (cleaned_panel == 0).all(axis=2).mean() == pytest.approx((grid.data == 100).mean(), rel=0.1)
+    assert (picture[34:, 2 * grid_w + 20:] == colour_of(0)).all(axis=2).sum() > 500  # the trajectory
+
+
+@pytest.mark.xfail(strict=True, reason="VerificationConfig.scales_m is typed a bare `tuple`, so config.yaml's "
+                   "list loads back as a list and the config differs from the one the run used")
+def test_the_written_config_loads_back_into_the_config_the_run_used(scan_bag, tmp_path):
+    config = MapPipelineConfig(laser_slam=False)
+    build_map(scan_bag, tmp_path, config)
+    assert from_dict(MapPipelineConfig, yaml.safe_load((tmp_path / "config.yaml").read_text())) == config
 
 
 def test_a_carmen_log_is_mapped_from_its_corrected_poses(shared_data, tmp_path):
