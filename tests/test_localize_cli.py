@@ -6,15 +6,20 @@ odometry with a 3 % scale error, the true poses as ground truth.
 
 import json
 
+import cv2
 import numpy as np
 import pytest
+import yaml
 from typer.testing import CliRunner
 
 from datasets.bag_writer import BagWriter
+from datasets.config import from_dict
 from datasets.map_io import save_map
+from datasets.pictures import colour_of
 from datasets.records import LaserScan2D, OccupancyGrid, StaticTransform, Trajectory, WheelOdometry
 from datasets.trajectory_io import read_tum, write_tum
 from slam.cli import localize_app
+from slam.config import LocalizeConfig
 from slam.localize_outputs import se2_matrices
 
 runner = CliRunner()
@@ -93,13 +98,31 @@ def test_a_run_writes_every_results_file_and_tracks_the_true_poses(room, tmp_pat
     result = localize(bag, "--map", map_yaml, "--initial-pose", "1.25,2.2,0.08", "--ground-truth", truth, "-o", out, "--json")
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
-    for name in ("trajectory.tum", "covariance.csv", "map_to_odom.tum", "localization.png", "summary.json", "config.yaml"):
-        assert (out / name).is_file(), name
+    assert json.loads((out / "summary.json").read_text()) == summary
+    assert from_dict(LocalizeConfig, yaml.safe_load((out / "config.yaml").read_text())) == LocalizeConfig()
     assert (out / "trajectory.tum").read_text().splitlines()[:2] == ["# frame: base_link", "# parent: map"]
     lines = (out / "covariance.csv").read_text().splitlines()
     assert lines[0] == "t,xx,xy,yy,yaw-yaw,particles,converged" and len(lines) == 1 + summary["scans"] == 1 + 70
     estimate = read_tum(out / "trajectory.tum")
     assert len(estimate) == 70 and estimate.frame == "map"
+    # The written estimate's errors at the scans' stamps (ground truth has a pose at each) are the
+    # summary's, within the bound below.
+    reference = read_tum(truth)
+    at = np.searchsorted(reference.stamps_ns, estimate.stamps_ns)
+    assert (reference.stamps_ns[at] == estimate.stamps_ns).all()
+    errors_m = np.hypot(*(estimate.positions_xyz[:, :2] - reference.positions_xyz[at, :2]).T)
+    assert errors_m.max() == pytest.approx(summary["position_max_m"], abs=1e-6) and errors_m.max() < 0.05
+    assert np.sqrt(np.mean(errors_m**2)) == pytest.approx(summary["position_rmse_m"], abs=1e-6)
+    assert int(lines[-1].split(",")[5]) == summary["particles_final"]
+    # localization.png: the top view of the 12 m x 8 m room (+ the picture module's 0.6 m margin) at
+    # 1360 px over 13.2 m, 20 px border, ground truth and estimate drawn; below, the particle panels.
+    picture = cv2.imread(str(out / "localization.png"))
+    main_h = int(np.ceil(9.2 * 1360 / 13.2)) + 40
+    assert picture is not None and picture.shape[1] in (1400, 1401) and picture.shape[0] > main_h + 100
+    for label in (0, 1):  # ground truth, then the estimate over it (mm apart: little truth shows)
+        assert (picture[:main_h] == colour_of(label)).all(axis=2).sum() > 50, label
+    assert (picture[:main_h] == colour_of(1)).all(axis=2).sum() > 1000
+    assert (picture[main_h:] == (40, 40, 220)).all(axis=2).sum() > 1000  # the particles
     assert summary["odometry"] == "wheel odometry /odom" and summary["extrinsics_scan"] == "/tf_static"
     assert summary["updates"] >= 20 and summary["update_ms_mean"] > 0
     assert summary["position_rmse_m"] < 0.05 and summary["yaw_rmse_deg"] < 1.0
