@@ -32,6 +32,10 @@ def _coerce(value: Any, hint: Any, key: str) -> Any:
             return None
         inner = [a for a in args if a is not type(None)]
         return _coerce(value, inner[0], key)
+    if hint in (tuple, list):  # a bare annotation: the container, its entries as read
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"setting '{key}' must be a list")
+        return hint(value)
     if origin in (tuple, list):
         if not isinstance(value, (list, tuple)):
             raise ConfigError(f"setting '{key}' must be a list")

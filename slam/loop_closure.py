@@ -34,7 +34,7 @@ class SessionsDoNotOverlapError(SlamError):
 @dataclass
 class VerificationConfig:
     voxel_m: float = 0.3             # clouds thinned to this for ICP
-    scales_m: tuple = (2.0, 1.0, 0.5)  # correspondence distances, coarse to fine
+    scales_m: tuple[float, ...] = (2.0, 1.0, 0.5)  # correspondence distances, coarse to fine
     iterations: int = 30
     inlier_m: float = 0.3            # overlap: a point with a partner this close
     min_overlap: float = 0.55        # share of points with a partner, each way

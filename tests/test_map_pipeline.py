@@ -74,8 +74,6 @@ def test_a_laser_scan_bag_is_mapped_from_its_wheel_odometry(scan_bag, tmp_path):
     assert (picture[34:, 2 * grid_w + 20:] == colour_of(0)).all(axis=2).sum() > 500  # the trajectory
 
 
-@pytest.mark.xfail(strict=True, reason="VerificationConfig.scales_m is typed a bare `tuple`, so config.yaml's "
-                   "list loads back as a list and the config differs from the one the run used")
 def test_the_written_config_loads_back_into_the_config_the_run_used(scan_bag, tmp_path):
     config = MapPipelineConfig(laser_slam=False)
     build_map(scan_bag, tmp_path, config)
