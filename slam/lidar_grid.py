@@ -150,16 +150,14 @@ def lidar_extrinsics(source, lidar: str, base: str, odometry_cfg) -> tuple[np.nd
     """T_base_lidar (4, 4) and where it came from (config, /tf_static or URDF), for the frame of
     the first scan of `lidar`; without any, the LiDAR is the base."""
     from datasets.bags import BagReader
-    from slam.extrinsics import resolve
+    from slam.extrinsics import resolve_lidar
 
     with BagReader(source) as reader:
         tf = reader.static_transforms()
         first = next(reader.records([lidar]), None)
     if first is None:
         raise SlamError(f"no LiDAR scan on {lidar} in {source}")
-    frame = first[1].frame
-    frame_base = base if (tf.has(base) or odometry_cfg.T_base_lidar or odometry_cfg.urdf) else frame
-    ext = resolve("lidar", frame, frame_base, None, odometry_cfg.T_base_lidar, tf, odometry_cfg.urdf)
+    _, ext = resolve_lidar(first[1].frame, base, None, odometry_cfg.T_base_lidar, tf, odometry_cfg.urdf)
     return ext.T_base_sensor, ext.source
 
 

@@ -19,7 +19,7 @@ from datasets.records import ImuSample, LidarScan, Trajectory, WheelOdometry
 from datasets.transforms import invert
 from slam.config import OdometryConfig
 from slam.errors import NoImuDataError, SlamError
-from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, resolve
+from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, resolve, resolve_lidar
 from slam.outputs import DIAGNOSTIC_COLUMNS, accuracy, write_run_files
 from slam.stage_clock import StageClock
 
@@ -76,11 +76,7 @@ def _interpolate_odometry(buffer: list[WheelOdometry], t_ns: int) -> WheelOdomet
 def _extrinsics(reader, config, scan_frame, imu_frame, T_base_lidar, T_base_imu,
                 calibration=None) -> tuple[str, Extrinsic, Extrinsic | None]:
     tf = reader.static_transforms()
-    base = config.base_frame
-    explicit = T_base_lidar is not None or config.T_base_lidar is not None
-    if not (explicit or tf.has(base) or config.urdf):
-        base = scan_frame  # no robot body known: the LiDAR frame is the body
-    lidar = resolve("lidar", scan_frame, base, T_base_lidar, config.T_base_lidar, tf, config.urdf)
+    base, lidar = resolve_lidar(scan_frame, config.base_frame, T_base_lidar, config.T_base_lidar, tf, config.urdf)
     imu = None
     if imu_frame is not None and calibration is not None and T_base_imu is None:
         # a calibration wins over the config and /tf_static; the IMU follows the LiDAR's extrinsic
