@@ -80,14 +80,13 @@ def select_keyframes(poses: np.ndarray, spacing_m: float, spacing_rad: float) ->
 
 
 def lidar_extrinsic(reader, lidar: str, base: str, odometry_config) -> np.ndarray:
-    """T_base_lidar (4, 4) resolved as the map's grid pass resolves it."""
-    from slam.extrinsics import resolve
+    """T_base_lidar (4, 4) resolved as the odometry and the map's grid pass resolve it."""
+    from slam.extrinsics import resolve_lidar
 
     tf = reader.static_transforms()
     for _, scan in reader.records([lidar]):
         oc = odometry_config
-        frame_base = base if (tf.has(base) or oc.T_base_lidar or oc.urdf) else scan.frame
-        return resolve("lidar", scan.frame, frame_base, None, oc.T_base_lidar, tf, oc.urdf).T_base_sensor
+        return resolve_lidar(scan.frame, base, None, oc.T_base_lidar, tf, oc.urdf)[1].T_base_sensor
     raise SlamError(f"no LiDAR messages on {lidar}")
 
 
