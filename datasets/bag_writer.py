@@ -24,15 +24,14 @@ from typing import Any, Callable
 import numpy as np
 
 from datasets.errors import DatasetError
+from datasets.point_fields import point_dtype
 from datasets.records import (
     GnssFix, ImuSample, LaserScan2D, LidarScan, PoseStamped, StaticTransform, WheelOdometry,
 )
 from datasets.transforms import to_xyz_quat_xyzw
 
-# sensor_msgs/PointField datatypes and their little-endian numpy types
+# sensor_msgs/PointField datatypes
 INT8, UINT8, INT16, UINT16, INT32, UINT32, FLOAT32, FLOAT64 = range(1, 9)
-_NUMPY_LE = {INT8: "<i1", UINT8: "<u1", INT16: "<i2", UINT16: "<u2", INT32: "<i4", UINT32: "<u4", FLOAT32: "<f4",
-             FLOAT64: "<f8"}
 
 # name -> (fields as (name, offset, datatype), point_step). Offsets copy the drivers' own layouts,
 # padding included (velodyne's PCL-aligned points leave gaps; robosense packs a float64 unaligned).
@@ -85,13 +84,9 @@ _TF_MESSAGE_ROS1 = "geometry_msgs/TransformStamped[] transforms\n"
 
 
 def layout_dtype(layout: str) -> np.dtype:
-    """The little-endian numpy structured dtype of one vendor layout (itemsize = point_step).
-
-    Built here rather than by datasets.pointcloud's reader-side `point_dtype`, whose module loads
-    numba: writing a bag needs none of it (0.4-0.5 s of the simulator's start-up)."""
+    """The little-endian numpy structured dtype of one vendor layout (itemsize = point_step)."""
     fields, step = LIDAR_LAYOUTS[layout]
-    return np.dtype({"names": [name for name, _, _ in fields], "formats": [_NUMPY_LE[dt] for _, _, dt in fields],
-                     "offsets": [offset for _, offset, _ in fields], "itemsize": step})
+    return point_dtype(tuple((name, offset, datatype, 1) for name, offset, datatype in fields), step, False)
 
 
 def cloud_array(rec: LidarScan, layout: str) -> np.ndarray:

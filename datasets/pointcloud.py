@@ -16,15 +16,14 @@ rather than trusted from the name alone. Without a time field the scan is not de
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
 from datasets.errors import DatasetError
 from datasets.numba_cache import njit
+from datasets.point_fields import point_dtype
 from datasets.records import LidarScan
 
-_NUMPY_OF = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}
 TYPE_NAMES = {1: "int8", 2: "uint8", 3: "int16", 4: "uint16", 5: "int32", 6: "uint32", 7: "float32", 8: "float64"}
 
 # Time field names by preference, with the convention their drivers use.
@@ -63,29 +62,6 @@ class TimeField:
 
 def _field_key(msg) -> tuple:
     return tuple((f.name, int(f.offset), int(f.datatype), int(f.count)) for f in msg.fields)
-
-
-@lru_cache(maxsize=64)
-def point_dtype(fields: tuple, point_step: int, bigendian: bool) -> np.dtype:
-    """Structured dtype of one point (itemsize = point_step) from PointField-like
-    ((name, offset, datatype, count), ...); count-0, unnamed and repeated fields are skipped."""
-    order = ">" if bigendian else "<"
-    names, formats, offsets = [], [], []
-    for name, offset, datatype, count in fields:
-        if datatype not in _NUMPY_OF:
-            raise DatasetError(f"PointCloud2 field '{name}' has unknown datatype {datatype}")
-        if count == 0 or name in names or not name:
-            continue
-        fmt = np.dtype(order + _NUMPY_OF[datatype])
-        if count > 1:
-            fmt = np.dtype((fmt, (count,)))
-        if offset + fmt.itemsize > point_step:
-            raise DatasetError(
-                f"PointCloud2 field '{name}' (offset {offset}, {fmt.itemsize} bytes) lies outside point_step {point_step}")
-        names.append(name)
-        formats.append(fmt)
-        offsets.append(offset)
-    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
 
 
 def cloud_dtype(msg) -> np.dtype:
