@@ -1,5 +1,5 @@
 """Direct decoding and encoding of the high-rate ROS 2 messages (Imu, Odometry, PointCloud2) as CDR bytes
-(and the encoding of the simulator's TFMessage, PoseArray).
+(and the encoding of the simulator's TFMessage, the localiser's PoseWithCovarianceStamped, PoseArray).
 
 rosbags' generic deserialiser builds a Python object per nested message (about 0.1 ms per IMU
 sample); the decoders read the few fields a record needs with one `struct` call each (a few us), and
@@ -22,6 +22,7 @@ _STAMP = struct.Struct("<iII")  # sec, nanosec, frame_id length (little-endian C
 _UINT32 = struct.Struct("<I")
 _VEC3 = struct.Struct("<3d")
 _POSE = struct.Struct("<7d")    # position xyz, orientation xyzw
+_POSE_COV = struct.Struct("<43d")  # position xyz, orientation xyzw, covariance (6, 6) row-major
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR little-endian, no options
 _IMU_BODY = struct.Struct("<37d")  # orientation, its covariance, gyro, covariance, accel, covariance
 _ODOM_BODY = struct.Struct("<85d")  # pose (7d), covariance (36d), twist linear, angular (6d), covariance (36d)
@@ -152,6 +153,15 @@ def pointcloud2_to_cdr(stamp_ns: int, frame: str, fields_cdr: bytes, point_step:
     parts += [struct.pack("<II", 1, width), fields_cdr, b"\0"]  # height, width, fields, is_bigendian
     length = _padded(parts, length + 8 + len(fields_cdr) + 1, 4)
     parts += [struct.pack("<III", point_step, point_step * width, len(data)), data, b"\x01" if is_dense else b"\0"]
+    return b"".join(parts)
+
+
+def pose_with_covariance_stamped_to_cdr(stamp_ns: int, frame: str, xyz, quat_xyzw, covariance_36) -> bytes:
+    """geometry_msgs/msg/PoseWithCovarianceStamped bytes: the pose as translation and quaternion,
+    covariance (36 floats) over (x, y, z, roll, pitch, yaw), row-major."""
+    parts, length = _header_parts(stamp_ns, frame)
+    _padded(parts, length, 8)
+    parts.append(_POSE_COV.pack(*(float(v) for v in xyz), *(float(v) for v in quat_xyzw), *covariance_36))
     return b"".join(parts)
 
 

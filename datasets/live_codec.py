@@ -12,6 +12,7 @@ localisation and control types: PoseWithCovarianceStamped, PoseArray, Twist.
 
 from __future__ import annotations
 
+import math
 from functools import lru_cache
 from typing import Any, NamedTuple
 
@@ -139,6 +140,26 @@ def _cov6_to_3(values) -> np.ndarray:
     return cov6[np.ix_(keep, keep)]
 
 
+_COV36_OF_3X3 = (0, 1, 5, 6, 7, 11, 30, 31, 35)  # (x, y, yaw) rows/columns in (x, y, z, roll, pitch, yaw)
+
+
+def _cov3_to_6(covariance_3x3) -> np.ndarray:
+    return np.asarray(_cov3_to_36(covariance_3x3)).reshape(6, 6)
+
+
+def _cov3_to_36(covariance_3x3) -> list[float]:
+    cov = [0.0] * 36
+    for slot, value in zip(_COV36_OF_3X3, np.asarray(covariance_3x3, dtype=np.float64).reshape(9).tolist()):
+        cov[slot] = value
+    return cov
+
+
+def _yaw_quat_xyzw(yaw_rad: float) -> tuple[float, float, float, float]:
+    """The quaternion of a turn about z, qw >= 0 (as translation_quat_xyzw gives it)."""
+    qz, qw = math.sin(0.5 * yaw_rad), math.cos(0.5 * yaw_rad)
+    return (0.0, 0.0, -qz, -qw) if qw < 0 else (0.0, 0.0, qz, qw)
+
+
 def _pose3(pose) -> np.ndarray:
     quat = [pose.orientation.x, pose.orientation.y, pose.orientation.z, pose.orientation.w]
     if not np.isfinite(quat).all() or np.linalg.norm(quat) < 1e-9:
@@ -198,12 +219,18 @@ class MessageBuilder:
         return self._bag.pose(se2(x, y, yaw))
 
     def pose_with_covariance(self, stamp_ns: int, frame: str, pose_xyyaw, covariance_3x3):
-        cov6 = np.zeros((6, 6))
-        keep = [0, 1, 5]
-        cov6[np.ix_(keep, keep)] = np.asarray(covariance_3x3, dtype=np.float64).reshape(3, 3)
         T = self.T
         return T[POSE_COV_STAMPED](header=self._bag.header(stamp_ns, frame), pose=T["geometry_msgs/msg/PoseWithCovariance"](
-            pose=self._pose(pose_xyyaw), covariance=cov6.reshape(36)))
+            pose=self._pose(pose_xyyaw), covariance=_cov3_to_6(covariance_3x3).reshape(36)))
+
+    def pose_with_covariance_cdr(self, stamp_ns: int, frame: str, pose_xyyaw, covariance_3x3) -> bytes:
+        """The CDR bytes of `pose_with_covariance`, laid out directly (the localiser publishes one
+        per scan: building and serialising the message objects costs ~0.5 ms)."""
+        from datasets.cdr_fast import pose_with_covariance_stamped_to_cdr
+
+        x, y, yaw = (float(v) for v in pose_xyyaw)
+        return pose_with_covariance_stamped_to_cdr(stamp_ns, frame, (x, y, 0.0), _yaw_quat_xyzw(yaw),
+                                                   _cov3_to_36(covariance_3x3))
 
     def pose_array(self, stamp_ns: int, frame: str, poses_xyyaw: np.ndarray):
         """poses_xyyaw : (M, 3). Built without a per-pose Python transform: quaternions in one pass."""
@@ -230,6 +257,34 @@ class MessageBuilder:
         x, y, yaw = (float(v) for v in pose_xyyaw)
         return self._bag.tf([StaticTransform(parent, child, se2(x, y, yaw))], stamp_ns)
 
+    def transform_cdr(self, parent: str, child: str, pose_xyyaw, stamp_ns: int) -> bytes:
+        """The CDR bytes of `transform`, laid out directly."""
+        from datasets.cdr_fast import tf_message_to_cdr
+
+        x, y, yaw = (float(v) for v in pose_xyyaw)
+        return tf_message_to_cdr(stamp_ns, [(parent, child, (x, y, 0.0), _yaw_quat_xyzw(yaw))])
+
+
+def warm_up(msgtypes, distro: str = "humble") -> None:
+    """Decode and convert one small message of each of `msgtypes`: the first of a type generates
+    rosbags' deserialiser and loads the converters' compiled kernels (~1.5 s for a PointCloud2,
+    ~80 ms for an Odometry), which would otherwise fall on the first real message."""
+    from datasets.records import LaserScan2D, LidarScan, WheelOdometry
+
+    builder = MessageBuilder(distro)
+    zeros = np.zeros(3)
+    samples = {
+        POINTCLOUD2: lambda: builder.record(LidarScan(0, np.ones((4, 3)), np.arange(4, dtype=np.int64), "warm_up"))[1],
+        LASERSCAN: lambda: builder.record(LaserScan2D(0, -np.pi, np.pi / 2, np.ones(4), 0.1, 10.0, "warm_up"))[1],
+        ODOMETRY: lambda: builder.record(WheelOdometry(0, np.eye(4), zeros, zeros))[1],
+        TFMESSAGE: lambda: builder.transform("map", "odom", zeros, 0),
+        POSE_COV_STAMPED: lambda: builder.pose_with_covariance(0, "map", zeros, np.eye(3)),
+        POSE_ARRAY: lambda: builder.pose_array(0, "map", np.zeros((2, 3))),
+        TWIST: lambda: builder.twist(0.0, 0.0),
+    }
+    for msgtype in msgtypes:
+        message_to_record(msgtype, decode(msgtype, encode(msgtype, samples[msgtype](), distro), distro))
+
 
 __all__ = ["MalformedMessageError", "PoseWithCovariance2D", "VelocityCommand", "MessageBuilder", "decode", "encode",
-           "message_to_record", "ros1_to_ros2", "type_hash", "typestore"]
+           "message_to_record", "ros1_to_ros2", "type_hash", "typestore", "warm_up"]

@@ -180,22 +180,30 @@ class LiveLocalizer:
 
     # 3. The loop: newest scan, odometry at its time, filter, publish.
     def warm_up(self) -> None:
-        """The filter's passes, deskew, slice and the outputs' encoders on synthetic data, so that
-        compiled kernels and serialisers are ready before the first real scan (the first call of
-        each compiles or loads for up to a second)."""
-        from datasets.live_codec import POSE_COV_STAMPED, TFMESSAGE, encode
+        """The decoders of the subscribed types, the filter's passes, deskew, slice and the outputs'
+        encoders on synthetic data, so that compiled kernels and serialisers are ready before the
+        first real scan (the first call of each compiles or loads for up to a second)."""
+        from datasets import live_codec
         from datasets.records import Trajectory
         from mapping.errors import MappingError
+        from slam.extrinsics import resolve  # noqa: F401  (imported here, not on the first scan: ~30 ms)
         from slam.localize_inputs import deskewed_base_points
         from slam.odometry_history import OdometryHistory
         from slam.particle_filter import beam_scan_from_laser
 
+        sources = [live_codec.POINTCLOUD2, live_codec.LASERSCAN] if self.cfg.scan_source == "auto" else \
+            [live_codec.POINTCLOUD2 if self.cfg.scan_source == "points" else live_codec.LASERSCAN]
+        live_codec.warm_up(sources + [live_codec.ODOMETRY, live_codec.TFMESSAGE, live_codec.POSE_COV_STAMPED],
+                           self._builder.distro)
         n = 360
-        scan = LaserScan2D(0, -np.pi, 2 * np.pi / n, np.full(n, 5.0), 0.1, 30.0, "warm_up")
+        # The range cap of the slices (a LaserScan's own cap is known only once one comes).
+        range_max = self.cfg.localize.slice_range_max_m if self.cfg.scan_source != "scan" else 30.0
+        scan = LaserScan2D(0, -np.pi, 2 * np.pi / n, np.full(n, 5.0), 0.1, range_max, "warm_up")
         self.pf.warm_up(beam_scan_from_laser(scan, np.eye(4)))
-        distro, frame = self._builder.distro, self.grid.frame
-        encode(POSE_COV_STAMPED, self._builder.pose_with_covariance(0, frame, np.zeros(3), np.eye(3)), distro)
-        encode(TFMESSAGE, self._builder.transform(frame, self.cfg.odom_frame, np.zeros(3), 0), distro)
+        frame = self.grid.frame
+        self._builder.pose_with_covariance_cdr(0, frame, np.zeros(3), np.eye(3))
+        self._builder.transform_cdr(frame, self.cfg.odom_frame, np.zeros(3), 0)
+        self._builder.pose_array_cdr(0, frame, self.pf.particles)
         angles = np.linspace(-np.pi, np.pi, 2000)
         points = np.column_stack([5 * np.cos(angles), 5 * np.sin(angles), np.linspace(-1.0, 1.0, 2000)])
         sweep = LidarScan(0, points, np.linspace(0, 1e8, 2000).astype(np.int64), "warm_up")
@@ -223,11 +231,17 @@ class LiveLocalizer:
         cpu0 = time.thread_time_ns()
         self._process(record, arrival_ns)
         self.cpu_ms.append((time.thread_time_ns() - cpu0) * 1e-6)
+        # The files are written between scans, not on a scan's way to its pose.
+        if getattr(self.run_rows, "flush_due", False) and not self._scan_waiting():
+            self.run_rows.flush()
         return True
+
+    def _scan_waiting(self) -> bool:
+        return any(len(b) for b in self.buffers.values())
 
     def _next_scan(self, timeout_s: float):
         with self._wake:
-            self._wake.wait_for(lambda: any(len(b) for b in self.buffers.values()), timeout_s)
+            self._wake.wait_for(self._scan_waiting, timeout_s)
         points, scans = self.buffers.get("points"), self.buffers.get("scan")
         if points is not None:
             item = points.take_newest()
@@ -299,7 +313,10 @@ class LiveLocalizer:
         # c. The planar scan, as offline; one the filter would not use (the robot has not moved
         #    update_min_d / update_min_a) is not prepared: its pose comes from the odometry alone.
         self._apply_initial_pose()
-        odom_pose = planar(track.poses_at(np.array([mid]))[0])
+        # The odometry at the time the scan stands for (the filter's) and at its header stamp (the
+        # published pose's), interpolated together.
+        T_odom_mid, T_odom_stamp = track.poses_at(np.array([mid, record.stamp_ns]))
+        odom_pose = planar(T_odom_mid)
         if not self.pf.sensor_due(odom_pose):
             scan = None
         elif lidar:
@@ -318,8 +335,8 @@ class LiveLocalizer:
             return
         self._last_mid_ns = mid
         stats.count("processed")
+        self._publish(record.stamp_ns, estimate, T_odom_stamp, arrival_ns)
         self.run_rows.add(estimate, odom_pose, step_ms)
-        self._publish(record.stamp_ns, estimate, track, arrival_ns)
 
     def _slice(self, record: LidarScan, track, T_base_lidar, mid: int, deskewed_base_points):
         from mapping.scan_slice import slice_sweep
@@ -362,18 +379,19 @@ class LiveLocalizer:
         return estimate, (time.perf_counter() - t0) * 1e3
 
     # 4. Outputs of one scan.
-    def _publish(self, stamp_ns: int, estimate, track, arrival_ns: int) -> None:
+    def _publish(self, stamp_ns: int, estimate, T_odom_stamp: np.ndarray, arrival_ns: int) -> None:
+        """T_odom_stamp : (4, 4) the odometry at the scan's header stamp."""
         if estimate.lost:
             self.lost_scans += 1
             return
         T_map_odom = se2_matrices(estimate.map_to_odom)[0]
         # The pose at the scan's header stamp (the filter's is at the time the scan stands for).
-        pose = planar(T_map_odom @ track.poses_at(np.array([stamp_ns]))[0])
+        pose = planar(T_map_odom @ T_odom_stamp)
         frame = self.grid.frame
-        self.pub_pose.put(self._builder.pose_with_covariance(stamp_ns, frame, pose, estimate.covariance))
+        self.pub_pose.put_bytes(self._builder.pose_with_covariance_cdr(stamp_ns, frame, pose, estimate.covariance))
+        self.latency_ms.append((time.monotonic_ns() - arrival_ns) * 1e-6)  # scan arrival -> amcl_pose
         T_map_odomraw = T_map_odom @ self.odometry.T_odom_odomraw
-        self.pub_tf.put(self._builder.transform(frame, self.cfg.odom_frame, planar(T_map_odomraw), stamp_ns))
-        self.latency_ms.append((time.monotonic_ns() - arrival_ns) * 1e-6)
+        self.pub_tf.put_bytes(self._builder.transform_cdr(frame, self.cfg.odom_frame, planar(T_map_odomraw), stamp_ns))
         now = time.monotonic()
         if self.cfg.particle_cloud_hz > 0 and now - self._last_cloud_wall >= 1.0 / self.cfg.particle_cloud_hz:
             self._last_cloud_wall = now

@@ -15,6 +15,7 @@ from datasets.trajectory_io import ns_to_seconds_text
 from datasets.transforms import to_xyz_quat_xyzw
 from slam.localize_outputs import COVARIANCE_HEADER, LocalizationRun, driving_seconds, planar, se2_matrices
 
+FLUSH_AT_LATEST = 4
 _TUM_HEADER = "# frame: {body}\n# parent: {parent}\n# timestamp tx ty tz qx qy qz qw\n"
 
 
@@ -26,7 +27,9 @@ def _tum_lines(stamps_ns: np.ndarray, poses_xyyaw: np.ndarray) -> str:
 
 
 class StreamingRun:
-    """Rows of a live run: `add` per scan, `flush` every `flush_rows`, `close` at the end."""
+    """Rows of a live run: `add` per scan, `flush` once `flush_due` (the caller picks a moment
+    between scans: formatting 100 rows takes ~10 ms), `close` at the end. Rows never wait beyond
+    FLUSH_AT_LATEST x flush_rows, so memory stays bounded however busy the caller is."""
 
     def __init__(self, out: Path, frame: str, flush_rows: int = 100):
         self.out = Path(out)
@@ -52,8 +55,13 @@ class StreamingRun:
     def add(self, estimate, odom_pose: np.ndarray, step_ms: float) -> None:
         self._chunk.add(estimate, odom_pose, step_ms)
         self.count += 1
-        if len(self._chunk.stamps_ns) >= self.flush_rows:
+        if len(self._chunk.stamps_ns) >= FLUSH_AT_LATEST * self.flush_rows:
             self.flush()
+
+    @property
+    def flush_due(self) -> bool:
+        """flush_rows rows wait to be written."""
+        return len(self._chunk.stamps_ns) >= self.flush_rows
 
     def flush(self) -> None:
         if not self._chunk.stamps_ns:

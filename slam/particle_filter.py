@@ -264,7 +264,8 @@ class ParticleFilter:
         hits_only = ranges < range_max
         n_hits = int(hits_only.sum())
         if n_hits:
-            sum_log, sum_cubes = self._field.beam_sums(self._particles, ends[hits_only])
+            sum_log, sum_cubes = self._field.beam_sums(self._particles, ends[hits_only],
+                                                       cubes=cfg.laser_score == "sum_cubes")
             quality = np.exp(sum_log / n_hits)   # geometric mean per beam: any beam count compares
         else:
             sum_log = sum_cubes = quality = np.zeros(len(self._particles))
@@ -376,16 +377,17 @@ class ParticleFilter:
         if cfg.recovery_candidates == 0 or len(ends_base) == 0:
             return candidates[:n]
         step = max(1, len(ends_base) // 30)   # a coarse look at the scan is enough to rank them
-        sum_log, _ = self._field.beam_sums(candidates, ends_base[::step])
+        sum_log, _ = self._field.beam_sums(candidates, ends_base[::step], cubes=False)
         log_w = cfg.beam_exponent * step * sum_log
         w = np.exp(log_w - log_w.max())
         return candidates[low_variance_indices(w / w.sum(), n, self._rng)]
 
     def warm_up(self, scan: BeamScan) -> None:
         """Run every compiled pass of an update once (motion, sensor update, clustering, refinement,
-        KLD resampling with recovery poses) on a copy of this filter, which is left as it was: the
-        first call of each loads or compiles it (up to a second), which would otherwise fall on the
-        first real scans."""
+        KLD resampling with recovery poses) on a copy of this filter, which is left as it was but for
+        its likelihood tables, built for the range cap of scans like `scan`: the first call of each
+        pass loads or compiles it (up to a second) and a new range cap rebuilds the tables (~25 ms),
+        which would otherwise fall on the first real scans."""
         import copy
 
         pf = copy.deepcopy(self)
@@ -394,6 +396,9 @@ class ParticleFilter:
         pf._refine(scan)
         pf.likelihood_ratio = 0.0  # a collapsed likelihood: resampling injects recovery poses
         pf._resample(pf._beams(scan)[2])
+        range_max = self._beams(scan)[3]
+        if abs(range_max - self._field.range_max_m) > 1e-9:
+            self._field.set_range_max(range_max)
 
     def cluster(self) -> ClusterStats:
         """The heaviest cluster of the current weighted set."""

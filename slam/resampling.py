@@ -45,7 +45,7 @@ def _kld_table(pf_err: float, pf_z: float, min_n: int, max_n: int) -> np.ndarray
     return kld_limit(np.arange(max_n + 1), pf_err, pf_z, min_n, max_n)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _first_enough(particles, draw, limit, bin_m, bin_rad):
     """The first prefix length c of the drawn particles whose c exceeds limit[cells they hit],
     else len(draw). A cell is a particle's (x, y, yaw) histogram bin."""

@@ -18,7 +18,7 @@ from slam.motion_model import wrap_angle
 from slam.sensor_model import LikelihoodField
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _normal_equations(dist_flat, width, height, inv_res, origin_x, origin_y, ends, pose, outlier_m):
     """J^T J (3, 3), J^T r (3,) and the inlier count of the end points (N, 2, base frame) at pose
     (3,): residual the distance to the nearest obstacle, bilinear between cell centres of the

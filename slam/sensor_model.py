@@ -28,11 +28,13 @@ def free_mask(grid: OccupancyGrid) -> np.ndarray:
     return (grid.data >= 0) & (grid.data <= FREE_MAX)
 
 
-@njit(cache=True, fastmath=True)
-def _beam_sums(particles, ends_x, ends_y, log_p, p_cubed, inv_res, origin_x, origin_y, width, height):
-    """Per particle: sum of log p and of p^3 over the end points (one pass over particles x beams)."""
+# The kernels release the GIL: a live node's transport threads decode messages meanwhile.
+@njit(cache=True, fastmath=True, nogil=True)
+def _beam_sums(particles, ends_x, ends_y, log_p, p_cubed, cubes, inv_res, origin_x, origin_y, width, height):
+    """Per particle: sum of log p and, when `cubes`, of p^3 over the end points (one pass over
+    particles x beams; the look-ups dominate, so the second table is read only when asked for)."""
     m, n = particles.shape[0], ends_x.shape[0]
-    sum_log, sum_cubes = np.empty(m), np.empty(m)
+    sum_log, sum_cubes = np.empty(m), np.zeros(m)
     for i in range(m):
         c, s = np.cos(particles[i, 2]), np.sin(particles[i, 2])
         px = (particles[i, 0] - origin_x) * inv_res + 1.0
@@ -43,7 +45,8 @@ def _beam_sums(particles, ends_x, ends_y, log_p, p_cubed, inv_res, origin_x, ori
             gy = min(max(py + s * ends_x[j] + c * ends_y[j], 0.0), height - 1.0)
             k = int(gy) * width + int(gx)
             acc_log += log_p[k]
-            acc_cubes += p_cubed[k]
+            if cubes:
+                acc_cubes += p_cubed[k]
         sum_log[i], sum_cubes[i] = acc_log, acc_cubes
     return sum_log, sum_cubes
 
@@ -90,14 +93,16 @@ class LikelihoodField:
         row = np.clip(py + s * ex + c * ey, 0.0, h - 1).astype(np.intp)
         return row * w + col
 
-    def beam_sums(self, particles: np.ndarray, endpoints_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(M,) sum of log p and (M,) sum of p^3 over the end points (N, 2), base frame, seen from
-        each particle (M, 3)."""
+    def beam_sums(self, particles: np.ndarray, endpoints_base: np.ndarray,
+                  cubes: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(M,) sum of log p and (M,) sum of p^3 (zeros unless `cubes`) over the end points (N, 2),
+        base frame, seen from each particle (M, 3)."""
         inv = 1.0 / self.grid.resolution_m
         h, w = self.dist_m.shape
         ends = np.ascontiguousarray(endpoints_base, dtype=np.float64) * inv
         return _beam_sums(np.ascontiguousarray(particles, dtype=np.float64), ends[:, 0].copy(), ends[:, 1].copy(),
-                          self.log_p_beam, self.p_cubed, inv, self.grid.origin_xy[0], self.grid.origin_xy[1], w, h)
+                          self.log_p_beam, self.p_cubed, bool(cubes), inv, self.grid.origin_xy[0], self.grid.origin_xy[1],
+                          w, h)
 
     def explained_fraction(self, pose: np.ndarray, endpoints_base: np.ndarray, dist_m: float) -> float:
         """Share of the end points that land within dist_m of an obstacle seen from `pose` (3,)."""
@@ -107,7 +112,7 @@ class LikelihoodField:
         return float(np.mean(self.dist_flat_m[flat] <= dist_m))
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=True, nogil=True)
 def _beam_model_sums(particles, sensor_pose, ranges, angles, dist, inv_res, res, origin_x, origin_y, width, height,
                      range_max, z_hit, z_short, z_max, z_rand, sigma_hit, lambda_short):
     """Per particle: sum of log p and of p^3 of Nav2's beam model, expected ranges sphere-traced

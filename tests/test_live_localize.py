@@ -1,5 +1,6 @@
 """The live localiser's defined behaviour, fed record by record through a stand-in transport."""
 
+import dataclasses
 import time
 
 import numpy as np
@@ -265,6 +266,31 @@ def test_rows_streamed_to_files_give_the_offline_files_and_figures(drive, tmp_pa
     back = streamed.full_run().arrays()
     np.testing.assert_allclose(back["poses"], memory.arrays()["poses"], atol=1e-8)
     np.testing.assert_allclose(back["odom_poses"], memory.arrays()["odom_poses"], atol=1e-8)
+
+
+def test_rows_are_written_once_no_scan_waits_and_never_wait_beyond_four_chunks(drive, tmp_path):
+    from slam.live_outputs import FLUSH_AT_LATEST, StreamingRun
+
+    grid, start, odom, scans, _ = drive
+    node, session = make_node(grid, start)
+    node.run_rows = StreamingRun(tmp_path, grid.frame, flush_rows=5)
+
+    def rows_written(folder=tmp_path):
+        return sum(not line.startswith("#") for line in (folder / "trajectory.tum").read_text().splitlines())
+
+    feed(node, session, odom, scans, 4, odom_after_ns=20_000_000)
+    assert rows_written() == 0 and not node.run_rows.flush_due
+    feed(node, session, odom, scans, 5, start_scan=4, odom_after_ns=20_000_000)
+    assert rows_written() == 5          # the fifth scan published, nothing waiting: written
+    # A caller that never finds a moment: the rows are written once FLUSH_AT_LATEST chunks wait.
+    (tmp_path / "busy").mkdir()
+    busy = StreamingRun(tmp_path / "busy", grid.frame, flush_rows=5)
+    estimate = node.pf.update(np.zeros(3), None, scans[0].stamp_ns)
+    for k in range(5 * FLUSH_AT_LATEST):
+        assert rows_written(tmp_path / "busy") == 0
+        busy.add(dataclasses.replace(estimate, stamp_ns=scans[0].stamp_ns + k), np.zeros(3), 1.0)
+    assert rows_written(tmp_path / "busy") == 5 * FLUSH_AT_LATEST
+    busy.close()
 
 
 def test_the_live_command_reports_bad_input_in_one_line(tmp_path):

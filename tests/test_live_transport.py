@@ -88,6 +88,32 @@ def test_the_particle_cloud_laid_out_by_numpy_is_rosbags_cdr_to_the_byte(builder
                     lc.encode(lc.POSE_ARRAY, builder.pose_array(stamp, frame, poses))
 
 
+def test_the_pose_and_tf_laid_out_directly_are_rosbags_cdr_of_the_same_values(builder):
+    rng = np.random.default_rng(2)
+    for frame in ("", "m", "map", "mapp", "map1234", "robot_1/map"):   # every padding of the frame name
+        for stamp in (0, 9, 1_800_000_000_123_456_789):
+            pose = rng.normal(size=3) * [10.0, 10.0, 4.0]
+            a = rng.normal(size=(3, 3))
+            cov = a @ a.T
+            for msgtype, fast, built in (
+                    (lc.POSE_COV_STAMPED, builder.pose_with_covariance_cdr(stamp, frame, pose, cov),
+                     builder.pose_with_covariance(stamp, frame, pose, cov)),
+                    (lc.TFMESSAGE, builder.transform_cdr(frame, "odom", pose, stamp), builder.transform(frame, "odom", pose, stamp))):
+                message = lc.decode(msgtype, fast)
+                assert lc.encode(msgtype, message) == fast                 # rosbags' layout, to the byte
+                assert len(fast) == len(lc.encode(msgtype, built))
+                mine = message.pose.pose if msgtype == lc.POSE_COV_STAMPED else message.transforms[0].transform
+                theirs = built.pose.pose if msgtype == lc.POSE_COV_STAMPED else built.transforms[0].transform
+                for q in ("orientation", "position") if msgtype == lc.POSE_COV_STAMPED else ("rotation", "translation"):
+                    for axis in ("x", "y", "z", "w") if q in ("orientation", "rotation") else ("x", "y", "z"):
+                        assert getattr(getattr(mine, q), axis) == pytest.approx(getattr(getattr(theirs, q), axis), abs=1e-15)
+            back = lc.message_to_record(lc.POSE_COV_STAMPED, lc.decode(lc.POSE_COV_STAMPED, builder.pose_with_covariance_cdr(
+                stamp, frame, pose, cov)))
+            assert (back.stamp_ns, back.frame) == (stamp, frame)
+            np.testing.assert_array_equal(back.covariance, cov)
+            np.testing.assert_allclose(back.pose, [pose[0], pose[1], np.angle(np.exp(1j * pose[2]))], atol=1e-12)
+
+
 def test_random_bytes_truncated_cdr_and_other_types_are_malformed(builder):
     odom = lc.encode(*builder.record(WheelOdometry(1, se2(0, 0, 0))))
     twist = lc.encode(lc.TWIST, builder.twist(0.1, 0.2))
