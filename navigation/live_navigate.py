@@ -107,6 +107,7 @@ class LiveNavigator:
     """The controller between one live session's subscriptions and its cmd_vel publisher."""
 
     def __init__(self, grid: OccupancyGrid, mission: Mission, session, cfg: LiveNavConfig | None = None):
+        from datasets import live_codec as lc
         from datasets.live_codec import MessageBuilder
         from navigation.controller import WaypointController
         from navigation.costmaps import costmap_from_grid
@@ -124,6 +125,10 @@ class LiveNavigator:
         self.inputs = _Inputs()
         self.inputs.history = OdometryHistory()
         self._builder = MessageBuilder(session.cfg.distro)
+        # Decoders ready before the subscriptions: a first PointCloud2 would hold the interpreter
+        # for ~1.5 s of control ticks.
+        scans = [lc.POINTCLOUD2] * (cfg.scan_source in ("auto", "points")) + [lc.LASERSCAN] * (cfg.scan_source in ("auto", "scan"))
+        lc.warm_up(scans + [lc.POSE_COV_STAMPED, lc.TFMESSAGE, lc.ODOMETRY], session.cfg.distro)
         self._extrinsics: dict[str, np.ndarray] = {}
         self._last_scan = None
         self.stops: dict[str, int] = {}
