@@ -9,10 +9,10 @@
 3. End to end: orchard-odometry with the calibration vs with the true extrinsics, same bag: ATE within 10 %.
 4. Speed: a 5-minute recording in under a minute (wall clock, 2 cores; CPU of all processes), with
    the LiDAR-only odometry's share (in time segments on the usable cores: the rest is the
-   calibration's own cost).
+   calibration's own cost), and the wall time on idle cores estimated from the CPU per process.
 No ROS peer (LI-Init, lidar_align) runs here: they need a ROS installation.
 
-    .venv/bin/python benchmarks/calibration.py [--quick]
+    .venv/bin/python benchmarks/calibration.py [--quick] [--only PART] [--odometry-processes N]
 """
 
 from __future__ import annotations
@@ -146,14 +146,16 @@ def cpu_s() -> float:
     return time.process_time() + children.ru_utime + children.ru_stime
 
 
-def run_speed() -> None:
+def run_speed(processes: int | None = None) -> None:
+    from calibration.config import CalibrationConfig
     from calibration.pipeline import calibrate
     from datasets.sim import cached_run
 
     print("\n4. speed: a 5-minute recording")
     folder = cached_run("calibration", 300.0, 5, trajectory={"excitation_loops": 7}, imu={"time_offset_s": 0.007})
+    config = CalibrationConfig() if processes is None else CalibrationConfig(odometry_processes=processes)
     wall0, cpu0 = time.perf_counter(), cpu_s()
-    result = calibrate(folder / "bag")
+    result = calibrate(folder / "bag", config=config)
     wall, cpu = time.perf_counter() - wall0, cpu_s() - cpu0
     odometry = result.summary["lidar_odometry"]
     odo, odo_cpu = odometry["wall_s"], odometry["cpu_s"]
@@ -161,14 +163,26 @@ def run_speed() -> None:
           f"odometry in {odometry.get('processes', 1)} process(es) {odo:.1f} s wall / {odo_cpu:.1f} s CPU ({odo_cpu / cpu:.2f} of "
           f"the CPU), the rest (reading, estimation, files) {cpu - odo_cpu:.1f} s CPU; target < 60 s on 2 cores -> wall "
           f"{'met' if wall < 60 else 'NOT met'} (load {os.getloadavg()[0]:.1f})")
+    # On a shared machine the wall time says little: the wall on idle cores, one process per core, is
+    # the longest segment's process (a spawned one's imports and bag opening included) plus the rest.
+    segments = odometry.get("segment_cpu_s", [odo_cpu])
+    startup = (odo_cpu - sum(segments)) / max(len(segments) - 1, 1)
+    longest = max([segments[0]] + [s + startup for s in segments[1:]])
+    estimate = longest + cpu - odo_cpu
+    print(f"  on {len(segments)} idle core(s): about {estimate:.1f} s wall (segments' odometry "
+          f"{', '.join(f'{s:.1f}' for s in segments)} s CPU, a spawned process's start {startup:.1f} s, the rest "
+          f"{cpu - odo_cpu:.1f} s) -> {'met' if estimate < 60 else 'NOT met'}", flush=True)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="two seeds, no planar/end-to-end/speed")
     parser.add_argument("--only", choices=("seeds", "planar", "e2e", "speed"), help="run one part")
+    parser.add_argument("--odometry-processes", type=int, help="speed: the LiDAR odometry's processes (0: the usable "
+                        "cores; default: the calibration's default)")
     args = parser.parse_args()
-    parts = {"seeds": lambda: run_seeds(args.quick), "planar": run_planar, "e2e": run_end_to_end, "speed": run_speed}
+    parts = {"seeds": lambda: run_seeds(args.quick), "planar": run_planar, "e2e": run_end_to_end,
+             "speed": lambda: run_speed(args.odometry_processes)}
     for name, part in parts.items():
         if args.only in (None, name) and not (args.quick and name != "seeds"):
             part()
