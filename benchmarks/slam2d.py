@@ -11,7 +11,9 @@ Per log:
   share of each map's occupied cells within 1 and 2 cells of the other's, their F1, the IoU;
 - the reference's own floor: on relations whose two scans overlap well (70 % of the points within
   0.1 m after alignment), the pose of direct pairwise point-to-line ICP differs from the
-  corrected relation by this much; the SLAM's relation is compared with the ICP one too;
+  corrected relation by this much; on relations across in-place turns, whose scans do not
+  overlap, ICP bridged through the scan halfway through the turn does the same; the SLAM's
+  relation is compared with the ICP one too;
 - CPU time (process time, all threads) of the SLAM and of the whole `build_map`, against the
   log's duration; wall time is printed too but the machine is shared.
 
@@ -38,31 +40,76 @@ def _laser_xyt(trajectory_path: Path, T_base_laser: np.ndarray) -> np.ndarray:
     return from_matrix(read_tum(trajectory_path).poses @ T_base_laser)
 
 
-def reference_floor(log, idx, ref_xyt, est_xyt, i, j, samples: int = 600, seed: int = 0) -> dict:
-    """Pairwise ICP on well-overlapping relations: mean |ICP - reference| and |SLAM - ICP| (m)."""
-    from slam.pose2d import between
+def _icp(points_a, points_b, guess_xyt):
+    """Pairwise point-to-line ICP of scan b onto scan a (0.3 m, then 0.1 m pairs) from a guess."""
     from slam.scan_refine2d import refine_pose, with_normals
+
+    loose, submap = np.array([10.0, 10.0, 3.0]), with_normals(points_a)
+    fit = refine_pose(submap, points_b, guess_xyt, guess_xyt, loose, max_distance_m=0.3, iterations=30)
+    return refine_pose(submap, points_b, fit.pose_xyt, fit.pose_xyt, loose, max_distance_m=0.1, iterations=30)
+
+
+def reference_floor(log, idx, ref_xyt, all_xyt, i, j, stamps_ns, samples: int = 600, seed: int = 0) -> dict:
+    """How far the reference and the SLAM lie from what the scans say, on sampled relations:
+    - well-overlapping ones (70 % of the points paired within 0.1 m): direct pairwise ICP;
+    - relations within 10 s whose scans do not overlap (under 50 %: the in-place turns): bridged
+      by ICP through the scan in between whose SLAM heading is halfway, when it overlaps both
+      (60 %); the composed relation is what the scans say across the turn.
+    Means of |ICP - reference| and |ICP - SLAM| (m). all_xyt : SLAM laser poses of every scan."""
+    from slam.pose2d import between, compose, wrap_rad
     from slam.slam2d import scan_points
     from slam.slam2d_config import Slam2dConfig
 
-    cfg, loose = Slam2dConfig(), np.array([10.0, 10.0, 3.0])
+    cfg, est_xyt = Slam2dConfig(), all_xyt[idx]
+    t_s = (np.asarray(stamps_ns) - stamps_ns[0]) * 1e-9
+
+    def points(k):
+        s = log.scans[k]
+        return scan_points(s.ranges_m, s.angles_rad, s.valid_mask(), cfg)
+
     pick = np.random.default_rng(seed).choice(len(i), min(samples, len(i)), replace=False)
-    ref_err, slam_err = [], []
-    for a, b in zip(i[pick], j[pick]):  # one registration per sampled relation
-        sa, sb = log.scans[idx[a]], log.scans[idx[b]]
-        pa = scan_points(sa.ranges_m, sa.angles_rad, sa.valid_mask(), cfg)
-        pb = scan_points(sb.ranges_m, sb.angles_rad, sb.valid_mask(), cfg)
+    direct, bridged = [], []
+    for a, b in zip(i[pick], j[pick]):  # one registration (or two) per sampled relation
+        sa, sb = idx[a], idx[b]
+        pa, pb = points(sa), points(sb)
         if len(pa) < 10 or len(pb) < 10:
             continue
-        submap, d = with_normals(pa), between(ref_xyt[a], ref_xyt[b])
-        fit = refine_pose(submap, pb, d, d, loose, max_distance_m=0.3, iterations=30)
-        fit = refine_pose(submap, pb, fit.pose_xyt, fit.pose_xyt, loose, max_distance_m=0.1, iterations=30)
-        if fit.inlier_share < 0.7:
+        d, d_est = between(ref_xyt[a], ref_xyt[b]), between(est_xyt[a], est_xyt[b])
+        fit = _icp(pa, pb, d)
+        if fit.inlier_share >= 0.7:
+            direct.append((np.hypot(*between(d, fit.pose_xyt)[:2]), np.hypot(*between(d_est, fit.pose_xyt)[:2])))
             continue
-        ref_err.append(np.hypot(*between(d, fit.pose_xyt)[:2]))
-        slam_err.append(np.hypot(*between(fit.pose_xyt, between(est_xyt[a], est_xyt[b]))[:2]))
-    return {"pairs": len(ref_err), "icp_vs_reference_m": float(np.mean(ref_err)),
-            "icp_vs_reference_std_m": float(np.std(ref_err)), "slam_vs_icp_m": float(np.mean(slam_err))}
+        if fit.inlier_share >= 0.5 or t_s[b] - t_s[a] > 10.0 or sb - sa < 2:
+            continue
+        mid = all_xyt[sa, 2] + 0.5 * wrap_rad(all_xyt[sb, 2] - all_xyt[sa, 2])
+        c = sa + int(np.argmin(np.abs(wrap_rad(all_xyt[sa:sb + 1, 2] - mid))))
+        pc = points(c)
+        if len(pc) < 10:
+            continue
+        first = _icp(pa, pc, between(all_xyt[sa], all_xyt[c]))
+        second = _icp(pc, pb, between(first.pose_xyt, d))
+        if min(first.inlier_share, second.inlier_share) < 0.6:
+            continue
+        across = compose(first.pose_xyt, second.pose_xyt)
+        bridged.append((np.hypot(*between(d, across)[:2]), np.hypot(*between(d_est, across)[:2])))
+    direct, bridged = np.array(direct).reshape(-1, 2), np.array(bridged).reshape(-1, 2)
+    return {"pairs": len(direct), "icp_vs_reference_m": float(direct[:, 0].mean()),
+            "icp_vs_reference_std_m": float(direct[:, 0].std()), "slam_vs_icp_m": float(direct[:, 1].mean()),
+            "icp_vs_reference_median_m": float(np.median(direct[:, 0])),
+            "slam_vs_icp_median_m": float(np.median(direct[:, 1])), "turn_pairs": len(bridged),
+            "turn_icp_vs_reference_m": float(bridged[:, 0].mean()) if len(bridged) else np.nan,
+            "turn_slam_vs_icp_m": float(bridged[:, 1].mean()) if len(bridged) else np.nan}
+
+
+def error_by_rotation(est_xyt, ref_xyt, i, j, edges_deg=(0, 45, 90, 135, 181)) -> list[tuple]:
+    """(low, high, relations, mean translational error m) per bin of the relation's rotation."""
+    from slam.pose2d import between
+
+    d_ref = between(ref_xyt[i], ref_xyt[j])
+    err = np.linalg.norm(between(d_ref, between(est_xyt[i], est_xyt[j]))[:, :2], axis=1)
+    rot = np.degrees(np.abs(d_ref[:, 2]))
+    masks = [(lo, hi, (rot >= lo) & (rot < hi)) for lo, hi in zip(edges_deg[:-1], edges_deg[1:])]
+    return [(lo, hi, int(m.sum()), float(err[m].mean())) for lo, hi, m in masks if m.any()]
 
 
 def evaluate(name: str, data: Path, out: Path) -> dict:
@@ -84,13 +131,15 @@ def evaluate(name: str, data: Path, out: Path) -> dict:
     row["map_cpu_s"], row["map_wall_s"] = time.process_time() - cpu0, time.perf_counter() - wall0
     row["slam_cpu_s"] = summary["slam2d"]["slam_cpu_s"]
     row.update({k: summary["slam2d"][k] for k in ("keyframes", "loop_closures_accepted", "loop_closures_rejected")})
-    est = _laser_xyt(out / f"{name}-slam" / "trajectory.tum", log.T_base_laser)[idx]
+    est_all = _laser_xyt(out / f"{name}-slam" / "trajectory.tum", log.T_base_laser)
+    est = est_all[idx]
     odom = from_matrix(log.scan_laser_poses.poses)[idx]
     front = _front_end_alone(log)[idx]
     for label, xyt in (("slam", est), ("odometry", odom), ("front_end", front)):
         row[label] = {**trajectory_error(xyt, ref_xyt), **relation_error(xyt, ref_xyt, i, j)}
 
-    row["floor"] = reference_floor(log, idx, ref_xyt, est, i, j)
+    row["by_rotation"] = error_by_rotation(est, ref_xyt, i, j)
+    row["floor"] = reference_floor(log, idx, ref_xyt, est_all, i, j, ref.stamps_ns, samples=3000)
     build_map(raw, out / f"{name}-corrected", MapPipelineConfig(), poses=corrected)
     alignment = se2_alignment(est, ref_xyt)
     est_grid, ref_grid = load_map(out / f"{name}-slam" / "map.yaml"), load_map(out / f"{name}-corrected" / "map.yaml")
@@ -143,10 +192,14 @@ def main() -> None:
               f"{fe['trans_std_m']:.4f} m, ATE rmse {fe['ate_rmse_m']:.3f} m")
         print(f"relation error, rotation: SLAM {s['rot_mean_deg']:.3f} +- {s['rot_std_deg']:.3f} deg; "
               f"odometry {o['rot_mean_deg']:.3f} +- {o['rot_std_deg']:.3f} deg")
+        print("relation error by the relation's rotation: " + ", ".join(
+            f"{lo}-{min(hi, 180)} deg {e:.4f} m ({n})" for lo, hi, n, e in r["by_rotation"]))
         f = r["floor"]
         print(f"reference floor: on {f['pairs']} well-overlapping relations pairwise ICP differs from the corrected "
               f"poses by {f['icp_vs_reference_m']:.4f} +- {f['icp_vs_reference_std_m']:.4f} m; SLAM from ICP by "
-              f"{f['slam_vs_icp_m']:.4f} m")
+              f"{f['slam_vs_icp_m']:.4f} m (medians {f['icp_vs_reference_median_m']:.4f} / {f['slam_vs_icp_median_m']:.4f} m); on {f['turn_pairs']} relations across turns (no overlap, bridged by ICP "
+              f"through the scan halfway) the bridged ICP differs from the corrected poses by "
+              f"{f['turn_icp_vs_reference_m']:.4f} m, from the SLAM by {f['turn_slam_vs_icp_m']:.4f} m")
         print(f"ATE (SE(2) aligned): SLAM rmse {s['ate_rmse_m']:.3f} m, max {s['ate_max_m']:.3f} m; "
               f"odometry rmse {o['ate_rmse_m']:.3f} m (ratio {o['ate_rmse_m'] / s['ate_rmse_m']:.0f}x)")
         for label, m in (("same scans", r["map"]), ("orchard-map outputs (all scans vs corrected ones)", r["map_outputs"])):

@@ -191,7 +191,10 @@ def test_intel_first_minutes_relation_error_is_a_few_centimetres(intel_slice):
 @pytest.mark.xfail(strict=True, reason="Intel, first 8 minutes: relation error 0.046 +- 0.045 m against the published "
                                        "graph-mapping 0.031 +- 0.026 m (whole log: 0.037 +- 0.028 m, benchmarks/slam2d.py); "
                                        "pairwise ICP of well-overlapping relation scans differs from the corrected "
-                                       "poses by 0.029 +- 0.026 m, the reference's own floor")
+                                       "poses by 0.035 m (median 0.024), from the SLAM by 0.018 (0.008); relations "
+                                       "turning 90-180 deg (39 %) average 0.042 m, and across such turns ICP bridged "
+                                       "through the scan halfway differs from the corrected poses by 0.037 m, from the "
+                                       "SLAM by 0.015 m: the rest is the reference's own error")
 def test_intel_first_minutes_relation_error_equals_the_published_graph_mapping(intel_slice):
     result, idx, ref_xyt, stamps, _ = intel_slice
     i, j = relations(ref_xyt, stamps)
