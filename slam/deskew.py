@@ -79,3 +79,19 @@ def transform_each(points, T, which):
         for i in range(3):
             out[n, i] = T[k, i, 0] * x + T[k, i, 1] * y + T[k, i, 2] * z + T[k, i, 3]
     return out
+
+
+def load_kernels() -> None:
+    """Load (or compile) the deskewing's kernel once per process, on a few points: on first use it
+    costs tens of milliseconds of loading from numba's cache, which would fall on one scan."""
+    global _kernels_loaded
+    if _kernels_loaded:
+        return
+    knots = np.array([0, 100_000_000], np.int64)
+    poses = np.tile(np.eye(4), (2, 1, 1))
+    poses[1, 0, 3] = 0.1
+    deskew(np.ones((3, 3)), np.array([0, 40_000_000, 100_000_000], np.int64), knots, poses, poses[-1], np.eye(4))
+    _kernels_loaded = True
+
+
+_kernels_loaded = False

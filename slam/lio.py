@@ -22,9 +22,11 @@ from slam.backend import Backend, NavEstimate
 from slam.coarse_registration import coarse_align
 from slam.config import OdometryConfig
 from slam.deskew import deskew
+from slam.deskew import load_kernels as load_deskew_kernels
 from slam.errors import EmptyScanError
 from slam.imu_buffer import ImuBuffer
 from slam.initialization import gravity_alignment, initialise
+from slam.map_index import in_range
 from slam.preintegration import combined_params, knot_poses, preintegrate
 from slam.registration import ScanMatcher
 from slam.scan_poses import ScanPoses
@@ -58,6 +60,7 @@ class LioOdometry:
         self.T_body_base = invert(self.T_base_body)
         self.T_body_lidar = self.T_body_base @ T_base_lidar
         self.matcher = ScanMatcher(config.scan, config.icp)
+        load_deskew_kernels()  # here, not on the first scan that deskews
         self.params = combined_params(config.imu) if self.use_imu else None
         self.backend = Backend(config.backend, self.params) if self.use_imu else None
         self.events: list[str] = []                   # initialisation path, resets, fallbacks
@@ -224,14 +227,12 @@ class LioOdometry:
                             screen_iterations=c.coarse_screen_iterations)
 
     def _usable_points(self, scan: LidarScan):
-        pts = scan.points
-        r2 = np.einsum("ij,ij->i", pts, pts)  # squared ranges: no square root per point
-        ok = np.isfinite(r2) & (r2 >= self.config.scan.min_range_m**2) & (r2 <= self.config.scan.max_range_m**2)
-        if ok.sum() < self.config.scan.min_points:
-            raise EmptyScanError(f"scan at {scan.stamp_ns * 1e-9:.3f} s has {int(ok.sum())} usable points "
+        pts, stamps = in_range(scan.points, scan.point_stamps_ns, self.config.scan.min_range_m, self.config.scan.max_range_m)
+        if len(pts) < self.config.scan.min_points:
+            raise EmptyScanError(f"scan at {scan.stamp_ns * 1e-9:.3f} s has {len(pts)} usable points "
                                  f"(need {self.config.scan.min_points} within {self.config.scan.min_range_m}-"
                                  f"{self.config.scan.max_range_m} m)")
-        return pts[ok], scan.point_stamps_ns[ok]
+        return pts, stamps
 
     def _try_initialise(self, t_ns: int) -> None:
         c = self.config.imu

@@ -74,6 +74,28 @@ def voxel_subsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
+def _in_range(points, stamps, min2, max2):
+    out = np.empty((len(points), 3))
+    out_stamps = np.empty(len(points), dtype=np.int64)
+    kept = 0
+    for j in range(len(points)):
+        x, y, z = points[j, 0], points[j, 1], points[j, 2]
+        r2 = x * x + y * y + z * z
+        if np.isfinite(r2) and min2 <= r2 <= max2:
+            out[kept, 0], out[kept, 1], out[kept, 2] = x, y, z
+            out_stamps[kept] = stamps[j]
+            kept += 1
+    return out[:kept], out_stamps[:kept]
+
+
+def in_range(points: np.ndarray, stamps: np.ndarray, min_m: float, max_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) points and their (N,) int64 stamps -> those of the finite points whose range lies in
+    [min_m, max_m], in their order (float64 copies; one pass instead of a mask and two gathers)."""
+    return _in_range(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(stamps, dtype=np.int64),
+                     float(min_m) ** 2, float(max_m) ** 2)
+
+
+@njit(cache=True, nogil=True)
 def _column_floor(points, cell_m, cx, cy, radius_m):
     n = len(points)
     size = 1
@@ -568,6 +590,7 @@ def load_kernels() -> None:
         return
     points = np.array([[0.0, 0.0, 0.0], [0.1, 0.2, 0.3], [1.0, 1.0, 1.0]])
     voxel_subsample(points, 0.3)
+    in_range(points, np.zeros(len(points), np.int64), 0.1, 1.0)
     column_floor(points, 0.3)
     index = MapIndex(0.3)
     index.insert(points)
