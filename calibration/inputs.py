@@ -187,7 +187,8 @@ def _lidar_odometry(bag: Path, config: CalibrationConfig, lidar_name: str, span_
     from calibration import segments
 
     wall0 = time.perf_counter()
-    processes = config.odometry_processes or usable_cores()
+    cores = usable_cores()
+    processes = min(config.odometry_processes, cores) if config.odometry_processes else cores
     plan = segments.plan(*span_s, processes, config.segment_warmup_s, config.min_segment_s)
     runs = segments.run_segments(bag, config.odometry, lidar_name, plan, progress)
     if len(runs) == 1:

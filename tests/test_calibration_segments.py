@@ -110,12 +110,13 @@ def _accelerations(poses, h=10):
     return np.einsum("kji,kj->ki", poses[h:-h, :3, :3], p[2 * h:] - 2 * p[h:-h] + p[:-2 * h])
 
 
-def test_joined_segments_of_a_real_odometry_run_have_no_step_at_the_join():
+def test_joined_segments_of_a_real_odometry_run_have_no_step_at_the_join(monkeypatch):
     from calibration.config import CalibrationConfig
     from calibration.inputs import _lidar_odometry
     from datasets.sim import cached_run
     from datasets.trajectory_io import read_tum
 
+    monkeypatch.setattr("calibration.inputs.usable_cores", lambda: 2)  # segments are capped at the usable cores
     folder = cached_run("calibration", 30.0, 0)
     config = CalibrationConfig(odometry_processes=2, min_segment_s=12.0)
     traj, summary = _lidar_odometry(folder / "bag", config, "/points", (0.0, 30.0), None)
