@@ -70,7 +70,7 @@ class LioOdometry:
         # the initialisation looks back two windows; a second more covers the scan being processed
         self.imu = ImuBuffer(2 * config.imu.init_window_s + 1.0, config.imu.max_gap_s)
         self._nav: NavEstimate | None = None
-        self._odom_prev: np.ndarray | None = None
+        self._odom_prev: WheelOdometry | None = None  # the wheel odometry at the previous scan
         self._first_scan = None
         self._usable = 0                              # usable points of the current scan
 
@@ -108,7 +108,7 @@ class LioOdometry:
         body = points @ self.T_body_lidar[:3, :3].T + self.T_body_lidar[:3, 3]
         self.matcher.update_map(body, T0)
         self._first_scan = (points, stamps, t_ns) if len(np.unique(stamps)) > 1 else None
-        self._odom_prev = None if odom is None else odom.T_odom_base
+        self._odom_prev = odom
         return self._record(t_ns, T0, np.zeros(3), "lidar", {"points": self._usable})
 
     def _redeskew_first_scan(self, delta: np.ndarray, interval_ns: int) -> None:
@@ -124,7 +124,7 @@ class LioOdometry:
 
     def _lidar_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
         T_last = self.scans.poses[-1]
-        T_guess = nearest_rigid(T_last @ self.scans.constant_velocity_delta(t_ns))
+        T_guess = nearest_rigid(T_last @ self._motion_guess(t_prev, t_ns, odom))
         knots = np.array([t_prev, t_ns], np.int64)
         body = deskew(points, stamps, knots, np.stack([T_last, T_guess]), T_guess, self.T_body_lidar)
         T_start = T_guess
@@ -159,7 +159,7 @@ class LioOdometry:
             nav = NavEstimate(reg.T_world_body, velocity, self._nav.gyro_bias_radps, self._nav.accel_bias_mps2)
             self._start_backend(t_ns, nav, self.config.backend.moving_velocity_sigma_mps)
         if odom is not None:
-            self._odom_prev = odom.T_odom_base
+            self._odom_prev = odom
         return self._record(t_ns, reg.T_world_body, velocity, "lidar", self._diag(reg, T_guess))
 
     def _lio_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
@@ -280,10 +280,25 @@ class LioOdometry:
     def _odom_between(self, odom: WheelOdometry | None) -> np.ndarray | None:
         if odom is None or not self.config.use_wheel_odometry:
             return None
-        prev, self._odom_prev = self._odom_prev, odom.T_odom_base
+        prev, self._odom_prev = self._odom_prev, odom
         if prev is None:
             return None
-        return self.T_body_base @ invert(prev) @ odom.T_odom_base @ self.T_base_body
+        return self._body_increment(prev, odom)
+
+    def _body_increment(self, a: WheelOdometry, b: WheelOdometry) -> np.ndarray:
+        """(4, 4) the wheel odometry's motion from `a` to `b`, in the body frame."""
+        return self.T_body_base @ invert(a.T_odom_base) @ b.T_odom_base @ self.T_base_body
+
+    def _motion_guess(self, t_prev: int, t_ns: int, odom: WheelOdometry | None) -> np.ndarray:
+        """(4, 4) the body's motion from the previous scan to this one: the wheel odometry's where it
+        was interpolated at both scan times (along a degenerate row the registration keeps to its
+        guess, and the wheels measure this interval instead of repeating the last), else KISS-ICP's
+        constant velocity."""
+        prev = self._odom_prev
+        if (self.config.use_wheel_odometry and odom is not None and prev is not None
+                and prev.stamp_ns == t_prev and odom.stamp_ns == t_ns):
+            return self._body_increment(prev, odom)
+        return self.scans.constant_velocity_delta(t_ns)
 
     def _imu_rate_poses(self, knots, T_knots, correction) -> None:
         import gtsam

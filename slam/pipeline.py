@@ -87,12 +87,14 @@ def _extrinsics(reader, config, scan_frame, imu_frame, T_base_lidar, T_base_imu,
 
 
 class ScanSync:
-    """Orders the stream for the estimator: a scan goes once the IMU has reached its sweep end (or
-    once more than `max_pending_scans` wait), with the IMU samples up to that end and the wheel
-    odometry interpolated there. Also counts the IMU samples that fell within the scans."""
+    """Orders the stream for the estimator: a scan goes once the IMU and the wheel odometry (those
+    it has) have reached its sweep end (or once more than `max_pending_scans` wait), with the IMU
+    samples up to that end and the wheel odometry interpolated there (a bag writes a scan at its
+    sweep start, before the sweep's wheel records). Also counts the IMU samples that fell within
+    the scans."""
 
-    def __init__(self, has_imu: bool, imu_shift_ns: int = 0, max_pending_scans: int = 5):
-        self.has_imu, self.imu_shift_ns = has_imu, imu_shift_ns
+    def __init__(self, has_imu: bool, imu_shift_ns: int = 0, max_pending_scans: int = 5, has_odom: bool = False):
+        self.has_imu, self.has_odom, self.imu_shift_ns = has_imu, has_odom, imu_shift_ns
         self.max_pending_scans = max_pending_scans
         self.imu_in_span = 0
         self.scan_span: list[int | None] = [None, None]
@@ -100,6 +102,7 @@ class ScanSync:
         self._odom: list[WheelOdometry] = []
         self._pending: list[tuple[LidarScan, int]] = []  # with the sweep's end stamp
         self._imu_latest = -1
+        self._odom_latest = -1
 
     def add_imu(self, sample: ImuSample) -> None:
         if self.imu_shift_ns:
@@ -109,15 +112,18 @@ class ScanSync:
 
     def add_odom(self, record: WheelOdometry) -> None:
         self._odom.append(record)
+        self._odom_latest = record.stamp_ns
 
     def add_scan(self, scan: LidarScan) -> None:
         self._pending.append((scan, int(scan.point_stamps_ns.max(initial=scan.stamp_ns))))
 
     def ready(self, final: bool = False):
         """(scan, imu samples, wheel odometry or None) for each scan that can go now (all when final)."""
-        while self._pending and (final or not self.has_imu or len(self._pending) > self.max_pending_scans
-                                 or self._imu_latest >= self._pending[0][1]):
+        while self._pending and (final or len(self._pending) > self.max_pending_scans or self._streams_reach(self._pending[0][1])):
             yield self._release(self._pending.pop(0)[0])
+
+    def _streams_reach(self, end_ns: int) -> bool:
+        return (not self.has_imu or self._imu_latest >= end_ns) and (not self.has_odom or self._odom_latest >= end_ns)
 
     def _release(self, scan: LidarScan):
         end = int(scan.point_stamps_ns.max()) if len(scan) else scan.stamp_ns
@@ -248,7 +254,7 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
 
         # 2. The stream, decoded ahead in a thread: a scan goes once the IMU has reached its sweep end
         topics = [t for t in (lidar, imu, odom) if t]
-        sync, log = ScanSync(imu is not None, imu_shift_ns, config.imu.max_pending_scans), RunLog()
+        sync, log = ScanSync(imu is not None, imu_shift_ns, config.imu.max_pending_scans, odom is not None), RunLog()
         seen = [0.0, 0.0]  # bag seconds decoded, of total: reported from this thread
         def decoded():
             return reader.records(topics, start_s=start_s, end_s=end_s,

@@ -94,17 +94,41 @@ def test_the_horizontal_accelerometer_bias_settles_within_the_noise_model_of_the
 
 
 def test_wheel_odometry_improves_lidar_inertial_odometry_along_the_headland(headland_run, lio):
-    # Measured: ATE 0.084 m with wheels vs 0.102 m without (1.21x), per-frame RPE 0.0103 vs 0.0102 m.
+    # Measured: ATE 0.0747 m with wheels vs 0.102 m without (1.36x), per-frame RPE 0.0088 vs 0.0102 m.
     with_wheels = odometry(headland_run)
     assert with_wheels.topics["odom"] == "/odom" and with_wheels.mode == "lio"
     ate_ratio, _ = ratios(lio, with_wheels)
     assert ate_ratio > 1.2, f"ATE without / with wheels = {ate_ratio:.2f}"
 
 
-@pytest.mark.xfail(strict=True, reason="LiDAR-only odometry reads the wheel odometry but never uses it (the "
-                   "constant-velocity guess alone): measured ATE 0.140 m with and without wheels (1.00x)")
 def test_wheel_odometry_improves_lidar_only_odometry_along_the_headland(headland_run, lidar_only):
+    # The wheels' increment is the registration's guess; along the row the registration keeps near it.
+    # Measured: ATE 0.0884 m with wheels vs 0.140 m without (1.58x), per-frame RPE 0.050 vs 0.102 m.
+    # The constant-velocity guess alone gives 1.00x.
     with_wheels = odometry(headland_run, use_imu=False)
     assert with_wheels.topics["odom"] == "/odom" and with_wheels.mode == "lidar"
     ate_ratio, _ = ratios(lidar_only, with_wheels)
     assert ate_ratio > 1.2, f"ATE without / with wheels = {ate_ratio:.2f}"
+
+
+def test_a_scan_waits_for_the_wheel_odometry_of_its_sweep_end():
+    # A bag writes a scan at its sweep start, before the sweep's wheel records: released at once
+    # (as before, without an IMU), the nearest record lay 120 ms off and no wheel odometry reached
+    # LiDAR-only odometry.
+    from datasets.records import LidarScan, WheelOdometry
+    from datasets.transforms import make_T
+    from slam.pipeline import ScanSync
+
+    def wheels(t_s):
+        return WheelOdometry(int(t_s * 1e9), make_T(np.eye(3), np.array([2.0 * t_s, 0.0, 0.0])))
+
+    stamps = np.array([0, 50_000_000, 99_000_000], np.int64)
+    sync = ScanSync(has_imu=False, has_odom=True)
+    for t in (0.0, 0.02, 0.04, 0.06, 0.08):
+        sync.add_odom(wheels(t))
+    sync.add_scan(LidarScan(0, np.ones((3, 3)), stamps))
+    assert list(sync.ready()) == []
+    sync.add_odom(wheels(0.1))
+    (_, _, odom), = sync.ready()
+    assert odom.stamp_ns == 99_000_000
+    assert odom.T_odom_base[0, 3] == pytest.approx(2.0 * 0.099, abs=1e-9)
