@@ -8,7 +8,10 @@ For each rate, `orchard-localize --live` runs as its own process (min = max = 20
 `orchard-replay` feeds it the simulated bag, and SIGTERM ends it. The peer is `orchard-localize`
 offline on the same bag with the same settings; printed: latency percentiles, scans processed /
 dropped (and why), RMSE live / offline and their difference, the latency of the first and last
-third of the run (a growing backlog shows as a rising latency), the shutdown time.
+third of the run (a growing backlog shows as a rising latency), the shutdown time; and, split by
+the scans the filter updated on and those posed from the odometry alone, latency and CPU time, and
+what else a scan's time on the processing thread went to: waiting for a core (the machine's other
+processes, or this one's other threads) and being blocked (the interpreter lock, a lock).
 
     .venv/bin/python benchmarks/live_latency.py [--duration 30] [--rates 1 2 3] [--source points|scan]
     .venv/bin/python benchmarks/live_latency.py --stages 10   # in-process: the slowest scans, stage by stage
@@ -78,7 +81,9 @@ STAGES = (("slam.localize_inputs", None, "deskewed_base_points", "deskew"), ("ma
           ("slam.particle_filter", "ParticleFilter", "_resample", "resampling"),
           ("slam.particle_filter", "ParticleFilter", "_recovery_poses", "recovery"),
           ("slam.particle_filter", "ParticleFilter", "update", "update (all)"), ("slam.live_localize", "LiveLocalizer", "_publish", "publish"),
-          ("slam.localize_outputs", "LocalizationRun", "add", "rows"))
+          ("slam.localize_outputs", "LocalizationRun", "add", "rows"),
+          ("slam.live_odometry", "OdometryWindow", "track", "odometry window"),
+          ("slam.odometry_history", "OdometryHistory", "poses_at", "interpolation (all)"))
 
 
 def stages(folder: Path, particles: int, slowest: int) -> None:
@@ -86,6 +91,7 @@ def stages(folder: Path, particles: int, slowest: int) -> None:
     would (decoded records, one scan processed as it comes), each stage under a CPU clock (thread
     time; the filter update includes its own parts) and the garbage collector's passes timed: the
     slowest scans, stage by stage."""
+    import dataclasses
     import gc
     import importlib
     from collections import defaultdict
@@ -97,7 +103,7 @@ def stages(folder: Path, particles: int, slowest: int) -> None:
     from datasets.live_codec import decode, encode, message_to_record
     from datasets.live_config import LiveConfig
     from datasets.live_heap import settle_heap
-    from slam.config import AmclConfig, LocalizeConfig
+    from slam.config import LocalizeConfig
     from slam.live_localize import LiveLocalizeConfig, LiveLocalizer
     from slam.localize_pipeline import load_localization_map, parse_initial_pose
 
@@ -147,24 +153,43 @@ def stages(folder: Path, particles: int, slowest: int) -> None:
             return Publisher(msgtype)
 
     session = Session()
-    amcl = AmclConfig(min_particles=particles, max_particles=particles)
+    localize = LocalizeConfig()   # orchard-localize's filter settings (update every 0.1 m / 0.1 rad)
+    localize = dataclasses.replace(localize, amcl=dataclasses.replace(localize.amcl, min_particles=particles,
+                                                                      max_particles=particles))
     node = LiveLocalizer(load_localization_map(folder / "ground_truth_map.yaml"), session,
-                         LiveLocalizeConfig(localize=LocalizeConfig(amcl=amcl), scan_source="points"),
-                         parse_initial_pose(START))
+                         LiveLocalizeConfig(localize=localize, scan_source="points"), parse_initial_pose(START))
     settle_heap()   # as orchard-localize --live does after its warm-up
-    rows = []
+    rows, decoding = [], defaultdict(list)
     with BagReader(folder / "bag") as reader:
         for topic, _, payload in reader.raw_messages(["/points", "/odom", "/tf_static"]):
             sink, msgtype = session.sinks[topic]
-            sink(message_to_record(msgtype, decode(msgtype, payload)), time.monotonic_ns())
+            t0 = time.thread_time_ns()
+            record = message_to_record(msgtype, decode(msgtype, payload))
+            decoding[topic].append((time.thread_time_ns() - t0) * 1e-6)
+            sink(record, time.monotonic_ns())
             if topic == "/points":
                 spent.clear()
                 t0 = time.thread_time_ns()
                 node.spin_once(0.0)
                 rows.append(((time.thread_time_ns() - t0) * 1e-6, dict(spent)))
     cpu = np.array([r[0] for r in rows])
+    # The scans the filter updated on (moved update_min_d / update_min_a) were sliced; the others
+    # cost a few ms: a median over all scans mixes the two kinds.
+    updated = np.array(["slice" in r[1] for r in rows])
     print(f"in-process, {len(rows)} sweeps, {particles} particles: CPU per scan p50 {np.median(cpu):.1f} ms, "
-          f"p98 {np.percentile(cpu, 98):.1f}, p99 {np.percentile(cpu, 99):.1f}, max {cpu.max():.1f}; slowest {slowest}:")
+          f"p98 {np.percentile(cpu, 98):.1f}, p99 {np.percentile(cpu, 99):.1f}, max {cpu.max():.1f}; "
+          f"sliced and updated ({updated.sum()}) p50 {np.median(cpu[updated]):.1f} ms, "
+          f"others p50 {np.median(cpu[~updated]):.1f} ms")
+    for kind, mask in (("sliced", updated), ("others", ~updated)):
+        means = defaultdict(float)
+        for r in np.flatnonzero(mask):
+            for k, v in rows[r][1].items():
+                means[k] += v / mask.sum()
+        ranked = sorted(means.items(), key=lambda kv: -kv[1])
+        print(f"  {kind}, mean CPU by stage: " + ", ".join(f"{k} {v:.2f}" for k, v in ranked if v >= 0.05))
+    print("  decoding on the transport thread (payload -> record), CPU p50: " +
+          ", ".join(f"{topic} {np.median(v):.2f} ms ({len(v)})" for topic, v in decoding.items()))
+    print(f"  the {slowest} slowest:")
     for i in np.argsort(cpu)[::-1][:slowest]:
         parts = sorted(rows[i][1].items(), key=lambda kv: -kv[1])
         print(f"  scan {i:4d} {cpu[i]:6.1f} ms: " + ", ".join(f"{k} {v:.1f}" for k, v in parts if v >= 0.3))
@@ -213,7 +238,17 @@ def main() -> None:
               f"{s['stop_s']:>6.2f}  {m['dropped']}")
         cpu = s["scan_cpu_ms"]
         print(f"{'':>5} load {os.getloadavg()[0]:.1f}; CPU per scan (load-independent): p50 {cpu['p50']:.1f} ms, p99 {cpu['p99']:.1f} ms; "
-              f"slice {s.get('slice_ms_mean', 0.0):.1f} ms mean; filter update {s.get('update_ms_mean') or 0.0:.1f} ms mean")
+              f"slice {s.get('slice_ms_mean', 0.0):.1f} ms mean; filter update {s.get('update_ms_mean') or 0.0:.1f} ms mean (wall)")
+        for kind, parts in s.get("by_update", {}).items():
+            lat, cpu = parts["latency_ms"], parts["cpu_ms"]
+            if lat and cpu:
+                print(f"{'':>5} {kind} ({lat['count']}): latency p50 {lat['p50']:.1f} p99 {lat['p99']:.1f} ms, "
+                      f"CPU p50 {cpu['p50']:.1f} p99 {cpu['p99']:.1f} ms")
+        if "scan_wait_ms" in s:
+            wait, blocked = s["scan_wait_ms"], s["scan_blocked_ms"]
+            print(f"{'':>5} per scan on the processing thread, besides its CPU: waiting for a core "
+                  f"p50 {wait['p50']:.1f} p99 {wait['p99']:.1f} ms, blocked (interpreter lock, locks) "
+                  f"p50 {blocked['p50']:.1f} p99 {blocked['p99']:.1f} ms")
     print(f"targets: p50 <= 15 ms, p99 <= 40 ms; |d RMSE| <= 0.01 m at 2x; no growing backlog at 3x; stop <= 2 s")
     print(f"results in {work}")
 

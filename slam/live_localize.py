@@ -42,6 +42,24 @@ SCAN_SOURCES = ("auto", "points", "scan")
 RECENT_SCANS = 100_000
 
 
+def waiting_ns() -> int | None:
+    """Nanoseconds the calling thread has spent runnable but waiting for a core (Linux schedstat);
+    None where the kernel does not say."""
+    try:
+        with open("/proc/thread-self/schedstat", "rb") as f:
+            return int(f.read().split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def _percentiles(values) -> dict | None:
+    values = np.asarray(values, dtype=np.float64)
+    if not values.size:
+        return None
+    p50, p99 = np.percentile(values, [50, 99])
+    return {"p50": float(p50), "p99": float(p99), "max": float(values.max()), "count": int(values.size)}
+
+
 @dataclass(frozen=True)
 class LiveTopics:
     """Topic names (ROS names; keys follow the transport's key style and namespace)."""
@@ -114,6 +132,17 @@ class LiveLocalizer:
         self.latency_ms: deque = deque(maxlen=RECENT_SCANS)
         self.slice_ms: deque = deque(maxlen=RECENT_SCANS)
         self.cpu_ms: deque = deque(maxlen=RECENT_SCANS)  # CPU time of this thread per scan: load-independent
+        # A scan's time on this thread = its CPU time + the time it waited for a core (other
+        # processes, or this one's other threads) + the time it was blocked (the interpreter lock
+        # held by the transport's threads, a lock): which of the three a slow scan lacked.
+        self.wait_ms: deque = deque(maxlen=RECENT_SCANS)
+        self.blocked_ms: deque = deque(maxlen=RECENT_SCANS)
+        # Scans the filter updated on (sliced, scored) and those posed from the odometry alone (the
+        # robot had not moved update_min_d / update_min_a), by latency and CPU time: a median over
+        # all scans mixes a few milliseconds with twenty.
+        self._updated: bool | None = None
+        self.by_update = {kind: {"latency_ms": deque(maxlen=RECENT_SCANS), "cpu_ms": deque(maxlen=RECENT_SCANS)}
+                          for kind in ("updated", "odometry_only")}
         self.lost_scans = 0
         self.sensor_gaps = 0
         self.initial_poses = 0
@@ -228,9 +257,18 @@ class LiveLocalizer:
             self._check_gap()
             return False
         arrival_ns, record = item
-        cpu0 = time.thread_time_ns()
+        wait0, wall0, cpu0 = waiting_ns(), time.perf_counter_ns(), time.thread_time_ns()
+        self._updated = None
         self._process(record, arrival_ns)
-        self.cpu_ms.append((time.thread_time_ns() - cpu0) * 1e-6)
+        cpu_ms = (time.thread_time_ns() - cpu0) * 1e-6
+        wall_ms, wait1 = (time.perf_counter_ns() - wall0) * 1e-6, waiting_ns()
+        self.cpu_ms.append(cpu_ms)
+        if wait0 is not None and wait1 is not None:
+            waited_ms = (wait1 - wait0) * 1e-6
+            self.wait_ms.append(waited_ms)
+            self.blocked_ms.append(max(wall_ms - cpu_ms - waited_ms, 0.0))
+        if self._updated is not None:
+            self.by_update["updated" if self._updated else "odometry_only"]["cpu_ms"].append(cpu_ms)
         # The files are written between scans, not on a scan's way to its pose.
         if getattr(self.run_rows, "flush_due", False) and not self._scan_waiting():
             self.run_rows.flush()
@@ -333,6 +371,7 @@ class LiveLocalizer:
         if estimate is None:
             stats.drop("filter_error")
             return
+        self._updated = bool(estimate.updated)
         self._last_mid_ns = mid
         stats.count("processed")
         self._publish(record.stamp_ns, estimate, T_odom_stamp, arrival_ns)
@@ -389,7 +428,10 @@ class LiveLocalizer:
         pose = planar(T_map_odom @ T_odom_stamp)
         frame = self.grid.frame
         self.pub_pose.put_bytes(self._builder.pose_with_covariance_cdr(stamp_ns, frame, pose, estimate.covariance))
-        self.latency_ms.append((time.monotonic_ns() - arrival_ns) * 1e-6)  # scan arrival -> amcl_pose
+        latency_ms = (time.monotonic_ns() - arrival_ns) * 1e-6  # scan arrival -> amcl_pose
+        self.latency_ms.append(latency_ms)
+        if self._updated is not None:
+            self.by_update["updated" if self._updated else "odometry_only"]["latency_ms"].append(latency_ms)
         T_map_odomraw = T_map_odom @ self.odometry.T_odom_odomraw
         self.pub_tf.put_bytes(self._builder.transform_cdr(frame, self.cfg.odom_frame, planar(T_map_odomraw), stamp_ns))
         now = time.monotonic()
@@ -422,6 +464,11 @@ class LiveLocalizer:
             cpu = np.asarray(self.cpu_ms)
             figures["scan_cpu_ms"] = {"p50": float(np.median(cpu)), "p99": float(np.percentile(cpu, 99)),
                                       "max": float(cpu.max())}
+        for name, values in (("scan_wait_ms", self.wait_ms), ("scan_blocked_ms", self.blocked_ms)):
+            if values:
+                figures[name] = _percentiles(values)
+        figures["by_update"] = {kind: {name: _percentiles(values) for name, values in parts.items()}
+                                for kind, parts in self.by_update.items()}
         rows = self.run_rows
         figures.update(rows.figures() if hasattr(rows, "figures") else summary_figures(rows))
         return figures

@@ -111,7 +111,16 @@ def test_it_tracks_the_robot_and_publishes_one_pose_and_transform_per_scan(drive
     assert (tf.parent, tf.child) == ("map", "odom")
     T = tf.T_parent_child @ [o for o in odom if o.stamp_ns == scans[-1].stamp_ns][0].T_odom_base
     np.testing.assert_allclose([T[0, 3], T[1, 3], yaw_of(T)], poses[-1].pose, atol=1e-6)
-    assert node.summary()["latency_ms"]["count"] == len(scans)
+    summary = node.summary()
+    assert summary["latency_ms"]["count"] == len(scans)
+    # Latency and CPU split by the scans the filter updated on and those posed from the odometry.
+    updated = int(node.run_rows.arrays()["updated"].sum())
+    assert 0 < updated < len(scans)
+    by_update = summary["by_update"]
+    assert [by_update[k]["latency_ms"]["count"] for k in ("updated", "odometry_only")] == [updated, len(scans) - updated]
+    assert [by_update[k]["cpu_ms"]["count"] for k in ("updated", "odometry_only")] == [updated, len(scans) - updated]
+    if summary.get("scan_wait_ms") is not None:   # Linux: what a scan waited on besides its CPU
+        assert summary["scan_wait_ms"]["count"] == summary["scan_blocked_ms"]["count"] == len(scans)
 
 
 def test_duplicated_and_out_of_order_scans_are_dropped_and_counted(drive):
