@@ -1,4 +1,7 @@
-"""Motion compensation: every point moved into the body frame at the scan's state time."""
+"""Motion compensation: every point of a sweep moved with the pose at its own stamp, into the body
+frame at the scan's state time (the odometry: `deskew`, over knots across the sweep) or into a
+trajectory's frame (the map's grid pass: `deskew_along`). Both take the pose of the nearest of a few
+bucket times across the sweep, interpolated by `interpolate_poses`."""
 
 from __future__ import annotations
 
@@ -8,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from datasets.transforms import exp_so3, invert
 
-BUCKETS = 1024  # poses evaluated across the sweep (0.1 ms apart at 10 Hz); each point takes its bucket's pose
+BUCKETS = 1024  # the odometry's poses across the sweep (0.1 ms apart at 10 Hz); each point takes its bucket's pose
 
 
 def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarray) -> np.ndarray:
@@ -48,7 +51,7 @@ def poses_at_ns(stamps_ns: np.ndarray, poses: np.ndarray, times_ns: np.ndarray) 
 
 
 def deskew(points: np.ndarray, stamps_ns: np.ndarray, knots_ns: np.ndarray, T_world_body_knots: np.ndarray,
-           T_world_body_ref: np.ndarray, T_body_sensor: np.ndarray) -> np.ndarray:
+           T_world_body_ref: np.ndarray, T_body_sensor: np.ndarray, buckets: int = BUCKETS) -> np.ndarray:
     """points : (N, 3) sensor frame, each at its stamp (N,) ns -> (N, 3) in the body frame at the reference pose.
 
     knots_ns (K,) with T_world_body_knots (K, 4, 4): the predicted motion across the sweep (IMU or
@@ -56,16 +59,42 @@ def deskew(points: np.ndarray, stamps_ns: np.ndarray, knots_ns: np.ndarray, T_wo
     """
     origin = int(knots_ns[0])
     knots_s = (knots_ns - origin) * 1e-9
-    times_s = (stamps_ns - origin) * 1e-9
-    lo, hi = float(times_s.min()), float(times_s.max())
-    T_ref_world = invert(T_world_body_ref)
+    return _by_buckets(points, (stamps_ns - origin) * 1e-9, lambda t: interpolate_poses(knots_s, T_world_body_knots, t),
+                       invert(T_world_body_ref), T_body_sensor, buckets)
+
+
+def deskew_along(trajectory_stamps_ns: np.ndarray, trajectory_poses: np.ndarray, points: np.ndarray,
+                 stamps_ns: np.ndarray, T_body_sensor: np.ndarray, buckets: int, at_ns: int):
+    """points : (N, 3) sensor frame, each at its stamp (N,) ns -> (N, 3) in the frame of a trajectory
+    of body poses (K,) ns, (K, 4, 4) taken at `buckets` times across the sweep, and the trajectory's
+    pose (4, 4) at `at_ns` (the scan stamp). Interpolated by `poses_at_ns`, on whole nanoseconds."""
+    held = {}
+
+    def poses_at(bucket_ns):  # and the pose at `at_ns`: one interpolation (scipy's) instead of two
+        T = poses_at_ns(trajectory_stamps_ns, trajectory_poses, np.append(bucket_ns.astype(np.int64), at_ns))
+        held["at"] = T[-1]
+        return T[:-1]
+
+    points = _by_buckets(points, np.asarray(stamps_ns, np.int64), poses_at, None, T_body_sensor, buckets)
+    return points, held["at"]
+
+
+def _by_buckets(points, times, poses_at, T_left, T_right, buckets) -> np.ndarray:
+    """points (N, 3) at `times` (N,), seconds or nanoseconds: each moved by T_left @ T(t) @ T_right,
+    T(t) = poses_at(t) at the nearest of `buckets` times spread evenly from the first time to the last.
+    T_left None: the identity."""
+    lo, hi = times.min(), times.max()
     if hi - lo < 1e-6:
-        T = T_ref_world @ interpolate_poses(knots_s, T_world_body_knots, np.array([lo]))[0] @ T_body_sensor
+        T = _product(T_left, poses_at(np.array([lo]))[0], T_right)
         return points @ T[:3, :3].T + T[:3, 3]
-    bucket_s = np.linspace(lo, hi, BUCKETS)
-    T = T_ref_world @ interpolate_poses(knots_s, T_world_body_knots, bucket_s) @ T_body_sensor
-    idx = np.rint((times_s - lo) / (hi - lo) * (BUCKETS - 1)).astype(np.int64)
+    T = _product(T_left, poses_at(np.linspace(lo, hi, buckets)), T_right)
+    idx = np.rint((times - lo) / (hi - lo) * (buckets - 1)).astype(np.int64)
     return transform_each(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(T), idx)
+
+
+def _product(T_left, T, T_right):
+    """(T_left @ T) @ T_right in this order (round-off), T_left None: the identity."""
+    return (T if T_left is None else T_left @ T) @ T_right
 
 
 @njit(cache=True, nogil=True)

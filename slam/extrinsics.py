@@ -70,13 +70,20 @@ def resolve(sensor: str, frame: str, base_frame: str, explicit: np.ndarray | str
                           f"--T-base-{sensor}, set it in the config, or provide /tf_static or a URDF (static frames: {known})")
 
 
-def resolve_lidar(scan_frame: str, base_frame: str, explicit: np.ndarray | str | None, configured: str | None,
-                  tf: TfTree, urdf: str | None) -> tuple[str, Extrinsic]:
-    """The base frame and T_base_lidar for scans in `scan_frame`. With no extrinsic given, no
-    `base_frame` on /tf_static and no URDF, no robot body is known: the LiDAR frame is the base."""
+def resolve_scanner(sensor: str, scan_frame: str, base_frame: str, explicit: np.ndarray | str | None,
+                    configured: str | None, tf: TfTree, urdf: str | None) -> tuple[str, Extrinsic]:
+    """The base frame and T_base_<sensor> for scans (3D LiDAR or planar laser) in `scan_frame`. With
+    no extrinsic given, no `base_frame` on /tf_static and no URDF, no robot body is known: the
+    scanner's frame is the base."""
     if explicit is None and configured is None and not tf.has(base_frame) and not urdf:
         base_frame = scan_frame
-    return base_frame, resolve("lidar", scan_frame, base_frame, explicit, configured, tf, urdf)
+    return base_frame, resolve(sensor, scan_frame, base_frame, explicit, configured, tf, urdf)
+
+
+def resolve_lidar(scan_frame: str, base_frame: str, explicit: np.ndarray | str | None, configured: str | None,
+                  tf: TfTree, urdf: str | None) -> tuple[str, Extrinsic]:
+    """`resolve_scanner` for a 3D LiDAR."""
+    return resolve_scanner("lidar", scan_frame, base_frame, explicit, configured, tf, urdf)
 
 
 @dataclass(frozen=True)

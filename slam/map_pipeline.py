@@ -25,12 +25,17 @@ from datasets.transforms import invert
 from mapping.builder import MapBuilder
 from mapping.config import MappingConfig
 from slam.config import OdometryConfig
-from slam.deskew import poses_at_ns, transform_each
+from slam.deskew import deskew_along, poses_at_ns
 from slam.errors import SlamError
+from slam.extrinsics import resolve_scanner
 from slam.loop_closure import LoopClosureConfig
 from slam.slam2d_config import Slam2dConfig
 
 CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
+# Poses per sweep for the grid, 6.7 ms apart at 10 Hz. benchmarks/mapping_quality.py: 64 raise the
+# cleaned map's F1 from odometry poses 0.9475 -> 0.9492 at the same CPU, the odometry's 1024 cost
+# 1.5 ms more a scan; tests/test_grid_speedpath.py's reference integration deskews with 16.
+GRID_BUCKETS = 16
 
 
 @dataclass
@@ -84,19 +89,13 @@ def poses_at(trajectory: Trajectory, stamps_ns: np.ndarray, max_gap_ns: int) -> 
     return valid, poses_at_ns(t, trajectory.poses, stamps_ns)
 
 
-def deskewed_points(scan: LidarScan, trajectory: Trajectory, T_base_lidar: np.ndarray, buckets: int = 16):
-    """The scan's points (N, 3) in the trajectory frame, each moved with the pose at its own stamp
-    (interpolated at `buckets` times across the sweep) -> points, T_world_lidar and T_world_base
-    at the scan stamp."""
-    stamps = scan.point_stamps_ns
-    lo, hi = int(stamps.min()), int(stamps.max())
-    knots = np.linspace(lo, hi, buckets).astype(np.int64) if hi > lo else np.array([lo], np.int64)
-    T_world_base = poses_at_ns(trajectory.stamps_ns, trajectory.poses, np.append(knots, scan.stamp_ns))
-    T_world_lidar = T_world_base @ T_base_lidar
-    which = np.zeros(len(scan), np.int64) if hi == lo else np.minimum(
-        np.round((stamps - lo) / (hi - lo) * (buckets - 1)).astype(np.int64), buckets - 1)
-    points = transform_each(np.ascontiguousarray(scan.points, dtype=np.float64), T_world_lidar, which)
-    return points, T_world_lidar[-1], T_world_base[-1]
+def deskewed_points(scan: LidarScan, trajectory: Trajectory, T_base_lidar: np.ndarray, buckets: int = GRID_BUCKETS):
+    """The scan's points (N, 3) in the trajectory frame, each moved with the trajectory's pose at
+    its bucket's time (`slam.deskew.deskew_along`) -> points, T_world_lidar and T_world_base at the
+    scan stamp."""
+    points, T_world_base = deskew_along(trajectory.stamps_ns, trajectory.poses, scan.points, scan.point_stamps_ns,
+                                        T_base_lidar, buckets, scan.stamp_ns)
+    return points, T_world_base @ T_base_lidar, T_world_base
 
 
 # --- inputs ---------------------------------------------------------------------------------
@@ -166,10 +165,8 @@ def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfi
     if not scans:
         raise SlamError(f"no LaserScan messages on {topic}")
     valid, T_world_base = poses_at(trajectory, np.array([s.stamp_ns for s in scans]), int(cfg.max_pose_gap_s * 1e9))
-    frame = scans[0].frame
-    base = cfg.odometry.base_frame
-    T_base_laser = tf.lookup(base, frame) if tf.has(base) and tf.has(frame) else np.eye(4)
-    summary["extrinsics_scan"] = "/tf_static" if tf.has(base) and tf.has(frame) else "identity (laser is the base)"
+    _, ext = resolve_scanner("laser", scans[0].frame, cfg.odometry.base_frame, None, None, tf, cfg.odometry.urdf)
+    T_base_laser, summary["extrinsics_scan"] = ext.T_base_sensor, ext.source
     slam = None
     if poses_path is None and cfg.laser_slam:
         valid_idx = np.flatnonzero(valid)
