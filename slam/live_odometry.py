@@ -86,7 +86,8 @@ class OdometryWindow:
             if len(self._history) < 2 or lo_ns < self._history.span_ns[0]:
                 return None
             part = self._history.between(lo_ns, hi_ns, self.velocity_window_ns)
-        stamps, poses = part.trajectory.stamps_ns, part.trajectory.poses
+        trajectory = part.trajectory
+        stamps, poses = trajectory.stamps_ns, trajectory.poses
         if hi_ns > stamps[-1]:
             ahead = hi_ns - stamps[-1]
             if ahead > self.max_extrapolation_ns:

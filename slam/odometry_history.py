@@ -12,6 +12,7 @@ from __future__ import annotations
 import bisect
 
 import numpy as np
+from numba import njit
 
 from datasets.records import Trajectory, WheelOdometry
 
@@ -116,27 +117,30 @@ class OdometryHistory:
         s = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
         if len(t) == 0:
             return np.zeros(len(s), bool)
-        j = np.clip(np.searchsorted(t, s), 0, len(t) - 1)
+        j = np.minimum(np.searchsorted(t, s), len(t) - 1)
         nearest = np.minimum(np.abs(t[j] - s), np.abs(t[np.maximum(j - 1, 0)] - s))
         return (s >= t[0]) & (s <= t[-1]) & (nearest <= self.max_gap_ns)
 
     def poses_at(self, stamps_ns) -> np.ndarray:
         """(K,) ns -> (K, 4, 4), linear in translation, geodesic in rotation, held at the ends."""
-        from datasets.transforms import exp_so3
-
         t, poses = self._stacked()
         if len(t) == 0:
             raise ValueError(f"{self.source}: no pose to interpolate")
-        s = np.clip(np.asarray(stamps_ns, dtype=np.int64).reshape(-1), t[0], t[-1])
+        s = np.asarray(stamps_ns, dtype=np.int64).reshape(-1)
         if len(t) == 1:
             return np.repeat(poses, len(s), axis=0)
-        j = np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2)
-        f = ((s - t[j]) / (t[j + 1] - t[j]).astype(np.float64))[:, None]
-        R_a, R_b = poses[j, :3, :3], poses[j + 1, :3, :3]
-        steps = _rotation_vectors(np.einsum("kji,kjl->kil", R_a, R_b))
-        out = np.tile(np.eye(4), (len(s), 1, 1))
-        out[:, :3, :3] = R_a @ exp_so3(steps * f)
-        out[:, :3, 3] = poses[j, :3, 3] + (poses[j + 1, :3, 3] - poses[j, :3, 3]) * f
+        # R_j Exp(f log(R_j^T R_j+1)) in a few compiled passes: a query is one or a few stamps,
+        # where numpy's per-call cost was all of it. numpy keeps atan2, sin, cos and the matrix
+        # products (its SIMD atan2 and BLAS products round differently from scalar code).
+        out, j, f, R_a, skew, y, x = _intervals(t, poses, s)
+        angle = np.arctan2(y, x)
+        steps, near_pi = _rotation_vectors(skew, angle)
+        if near_pi.any():
+            from scipy.spatial.transform import Rotation
+
+            steps[near_pi] = Rotation.from_matrix(_relative(poses, j[near_pi])).as_rotvec()
+        theta, K = _scaled(steps, f)
+        out[:, :3, :3] = R_a @ _rodrigues(theta, np.sin(theta), np.cos(theta), K, K @ K)
         return out
 
     def at(self, stamp_ns: int) -> np.ndarray:
@@ -145,19 +149,81 @@ class OdometryHistory:
         return np.array([T[0, 3], T[1, 3], np.arctan2(T[1, 0], T[0, 0])])
 
 
-def _rotation_vectors(R: np.ndarray) -> np.ndarray:
-    """(K, 3, 3) rotations -> (K, 3) rotation vectors. The angle from atan2 of the skew and
-    symmetric parts (exact near 0, where arccos of the trace is not); near pi, where the skew part
-    vanishes, scipy's quaternion route. Odometry steps are small: scipy for all of them costs
-    more than the rest of an interpolation."""
-    skew = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=-1)
-    norm = np.linalg.norm(skew, axis=-1)                      # 2 sin(angle)
-    angle = np.arctan2(0.5 * norm, 0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0))
-    scale = np.where(norm > 1e-12, angle / np.maximum(norm, 1e-300), 0.5)
-    out = skew * scale[:, None]
-    near_pi = angle > np.pi - 1e-3
-    if near_pi.any():
-        from scipy.spatial.transform import Rotation
+@njit(cache=True, nogil=True)
+def _intervals(t, poses, s):
+    """Per stamp (clamped to the span): the output with its translation and last row, its
+    interval j and the fraction f into it, R_j, and of R_j^T R_j+1 the skew part and the atan2
+    arguments of its angle (skew and symmetric parts: exact near 0, where arccos of the trace is
+    not). Sums in numpy's order (its einsum and trace start from 0)."""
+    n, last = len(s), len(t) - 1
+    out = np.zeros((n, 4, 4))
+    interval, f, R_a, skew = np.empty(n, np.int64), np.empty(n), np.empty((n, 3, 3)), np.empty((n, 3))
+    y, x = np.empty(n), np.empty(n)
+    M = np.empty((3, 3))
+    for k in range(n):
+        stamp = min(max(s[k], t[0]), t[last])
+        j = min(max(np.searchsorted(t, stamp, side="right") - 1, 0), last - 1)
+        interval[k] = j
+        f[k] = (stamp - t[j]) / np.float64(t[j + 1] - t[j])
+        for a in range(3):
+            out[k, a, 3] = poses[j, a, 3] + (poses[j + 1, a, 3] - poses[j, a, 3]) * f[k]
+            for b in range(3):
+                R_a[k, a, b] = poses[j, a, b]
+                acc = 0.0
+                for c in range(3):
+                    acc += poses[j, c, a] * poses[j + 1, c, b]
+                M[a, b] = acc
+        out[k, 3, 3] = 1.0
+        skew[k, 0], skew[k, 1], skew[k, 2] = M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]
+        y[k] = 0.5 * np.sqrt(skew[k, 0] * skew[k, 0] + skew[k, 1] * skew[k, 1] + skew[k, 2] * skew[k, 2])
+        x[k] = 0.5 * (((0.0 + M[0, 0]) + M[1, 1]) + M[2, 2] - 1.0)
+    return out, interval, f, R_a, skew, y, x
 
-        out[near_pi] = Rotation.from_matrix(R[near_pi]).as_rotvec()
-    return out
+
+@njit(cache=True, nogil=True)
+def _rotation_vectors(skew, angle):
+    """(K, 3) skew parts (2 sin(angle) axis) and angles -> rotation vectors, and which lie near pi
+    (the skew part vanishes there: scipy's quaternion route takes them)."""
+    n = len(angle)
+    out, near_pi = np.empty((n, 3)), np.empty(n, np.bool_)
+    for k in range(n):
+        norm = np.sqrt(skew[k, 0] * skew[k, 0] + skew[k, 1] * skew[k, 1] + skew[k, 2] * skew[k, 2])
+        scale = angle[k] / max(norm, 1e-300) if norm > 1e-12 else 0.5
+        for a in range(3):
+            out[k, a] = skew[k, a] * scale
+        near_pi[k] = angle[k] > np.pi - 1e-3
+    return out, near_pi
+
+
+def _relative(poses: np.ndarray, j: np.ndarray) -> np.ndarray:
+    return np.einsum("kji,kjl->kil", poses[j, :3, :3], poses[j + 1, :3, :3])
+
+
+@njit(cache=True, nogil=True)
+def _scaled(steps, f):
+    """The rotation vectors f * step: their angles and skew matrices."""
+    n = len(f)
+    v, theta, K = np.empty((n, 3)), np.empty(n), np.zeros((n, 3, 3))
+    for k in range(n):
+        for a in range(3):
+            v[k, a] = steps[k, a] * f[k]
+        theta[k] = np.sqrt(v[k, 0] * v[k, 0] + v[k, 1] * v[k, 1] + v[k, 2] * v[k, 2])
+        K[k, 0, 1], K[k, 0, 2], K[k, 1, 2] = -v[k, 2], v[k, 1], -v[k, 0]
+        K[k, 1, 0], K[k, 2, 0], K[k, 2, 1] = v[k, 2], -v[k, 1], v[k, 0]
+    return theta, K
+
+
+@njit(cache=True, nogil=True)
+def _rodrigues(theta, sin, cos, K, KK):
+    """Rodrigues' formula I + a K + b K^2 (series near zero), as datasets.transforms.exp_so3."""
+    n = len(theta)
+    R = np.empty((n, 3, 3))
+    for k in range(n):
+        if theta[k] < 1e-8:
+            a, b = 1.0 - theta[k] * theta[k] / 6, 0.5 - theta[k] * theta[k] / 24
+        else:
+            a, b = sin[k] / theta[k], (1.0 - cos[k]) / (theta[k] * theta[k])
+        for r in range(3):
+            for c in range(3):
+                R[k, r, c] = ((1.0 if r == c else 0.0) + a * K[k, r, c]) + b * KK[k, r, c]
+    return R

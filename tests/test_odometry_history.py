@@ -60,3 +60,47 @@ def test_the_offline_history_keeps_the_first_of_repeated_stamps_and_the_part_aro
 def test_an_empty_history_refuses_to_interpolate_by_name():
     with pytest.raises(ValueError, match="live odometry: no pose to interpolate"):
         OdometryHistory(source="live odometry").at(0)
+
+
+def _numpy_poses_at(t, poses, s):
+    """The interpolation as numpy writes it: R_j Exp(f log(R_j^T R_j+1)), translation linear."""
+    from scipy.spatial.transform import Rotation
+
+    from datasets.transforms import exp_so3
+
+    s = np.clip(s, t[0], t[-1])
+    j = np.clip(np.searchsorted(t, s, side="right") - 1, 0, len(t) - 2)
+    f = ((s - t[j]) / (t[j + 1] - t[j]).astype(np.float64))[:, None]
+    R = np.einsum("kji,kjl->kil", poses[j, :3, :3], poses[j + 1, :3, :3])
+    skew = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=-1)
+    norm = np.linalg.norm(skew, axis=-1)
+    angle = np.arctan2(0.5 * norm, 0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0))
+    steps = skew * np.where(norm > 1e-12, angle / np.maximum(norm, 1e-300), 0.5)[:, None]
+    near_pi = angle > np.pi - 1e-3
+    steps[near_pi] = Rotation.from_matrix(R[near_pi]).as_rotvec()
+    out = np.tile(np.eye(4), (len(s), 1, 1))
+    out[:, :3, :3] = poses[j, :3, :3] @ exp_so3(steps * f)
+    out[:, :3, 3] = poses[j, :3, 3] + (poses[j + 1, :3, 3] - poses[j, :3, 3]) * f
+    return out
+
+
+def test_the_compiled_interpolation_is_numpys_to_the_bit_across_small_large_and_half_turn_steps():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    for trial in range(60):
+        k = int(rng.integers(2, 10))
+        if trial % 3 == 0:      # planar, steps up to and through a half turn, repeated poses
+            yaws = np.cumsum(rng.choice([0.0, 1e-9, 1e-3, 0.5, np.pi - 1e-4, np.pi], k))
+            poses = se2_matrices(np.column_stack([rng.normal(size=k), rng.normal(size=k), yaws]))
+        else:                   # 3D: random rotations, or small steps about a tilted axis
+            rotvecs = Rotation.random(k, rng=rng).as_rotvec() if trial % 3 == 1 else \
+                rng.normal(size=(k, 3)) * 1e-4 + [0.1, 0.0, 0.3]
+            poses = np.tile(np.eye(4), (k, 1, 1))
+            poses[:, :3, :3], poses[:, :3, 3] = Rotation.from_rotvec(rotvecs).as_matrix(), rng.normal(size=(k, 3))
+        t = np.sort(rng.choice(10**9, k, replace=False)).astype(np.int64) + 10**18
+        s = np.concatenate([rng.integers(t[0] - 10**7, t[-1] + 10**7, 20), t])
+        got = OdometryHistory.of(Trajectory(t, poses, "odom"), "test").poses_at(s)
+        want = _numpy_poses_at(t, poses, s)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(np.signbit(got), np.signbit(want))
