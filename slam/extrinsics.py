@@ -66,8 +66,10 @@ def resolve(sensor: str, frame: str, base_frame: str, explicit: np.ndarray | str
         if tree.has(frame) and tree.has(base_frame):
             return Extrinsic(tree.lookup(base_frame, frame), f"urdf {urdf}")
     known = ", ".join(tf.frames) or "none"
-    raise ExtrinsicsError(f"no extrinsic for the {sensor} frame '{frame}' relative to '{base_frame}': give "
-                          f"--T-base-{sensor}, set it in the config, or provide /tf_static or a URDF (static frames: {known})")
+    # a planar laser's mount has no option or config key of its own (orchard-map reads /tf_static or the URDF)
+    remedy = "provide" if sensor == "laser" else f"give --T-base-{sensor}, set it in the config, or provide"
+    raise ExtrinsicsError(f"no extrinsic for the {sensor} frame '{frame}' relative to '{base_frame}': {remedy} "
+                          f"/tf_static or a URDF (static frames: {known})")
 
 
 def resolve_scanner(sensor: str, scan_frame: str, base_frame: str, explicit: np.ndarray | str | None,

@@ -154,5 +154,6 @@ def test_a_base_frame_on_tf_static_without_the_laser_frame_is_an_error_naming_bo
     from slam.errors import ExtrinsicsError
     from slam.map_pipeline import MapPipelineConfig, build_map
 
-    with pytest.raises(ExtrinsicsError, match=r"^no extrinsic for the laser frame 'laser' relative to 'base_link'"):
+    with pytest.raises(ExtrinsicsError, match=r"^no extrinsic for the laser frame 'laser' relative to 'base_link': "
+                                              r"provide /tf_static or a URDF \(static frames: "):
         build_map(_laser_bag(tmp_path / "bag", "other"), tmp_path / "out", MapPipelineConfig(laser_slam=False))
