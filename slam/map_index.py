@@ -410,6 +410,54 @@ def _normals(keys, rows, pts, nrm, reach, cell_m, which, k):
     return out
 
 
+@njit(cache=True, nogil=True)
+def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dist_m, sigma, k, hint):
+    """The point-to-plane Gauss-Newton system of `body` (N, 3) at (R, t) in one pass: per point the
+    nearest searchable point within max_dist_m, its normal n, the residual r = n.(R p + t - q), the
+    Jacobian J = (p x R^T n, R^T n) and the weight sigma^2 / (sigma + r^2)^2 (KISS-ICP's
+    Geman-McClure); returns H (6, 6), g (6,), the count and the matches (N,) (`none` where none)."""
+    none = len(pts) * 8
+    flat = pts.reshape(none, 3)
+    cache = nrm.reshape(none, 3)
+    cache_reach = reach.reshape(none)
+    rings = max(1, int(np.ceil(max_dist_m / cell_m)))
+    H = np.zeros((6, 6))
+    g = np.zeros(6)
+    J = np.empty(6)
+    match = np.full(len(body), none, dtype=np.int64)
+    best_d = np.empty(k)
+    best_j = np.empty(k, dtype=np.int64)
+    cov = np.empty((3, 3))
+    count = 0
+    for q in range(len(body)):
+        px, py, pz = body[q, 0], body[q, 1], body[q, 2]
+        x = R[0, 0] * px + R[0, 1] * py + R[0, 2] * pz + t[0]
+        y = R[1, 0] * px + R[1, 1] * py + R[1, 2] * pz + t[1]
+        z = R[2, 0] * px + R[2, 1] * py + R[2, 2] * pz + t[2]
+        _, j = _nearest_one(keys, rows, bits, pts, flat, cell_m, rings, x, y, z, max_dist_m, hint[q])
+        if j < 0:
+            continue
+        match[q] = j
+        count += 1
+        n = _normal_of(keys, rows, pts, flat, cache, cache_reach, cell_m, j, k, best_d, best_j, cov)
+        r = n[0] * (x - flat[j, 0]) + n[1] * (y - flat[j, 1]) + n[2] * (z - flat[j, 2])
+        mx = n[0] * R[0, 0] + n[1] * R[1, 0] + n[2] * R[2, 0]  # the normal in the body frame
+        my = n[0] * R[0, 1] + n[1] * R[1, 1] + n[2] * R[2, 1]
+        mz = n[0] * R[0, 2] + n[1] * R[1, 2] + n[2] * R[2, 2]
+        J[0], J[1], J[2] = py * mz - pz * my, pz * mx - px * mz, px * my - py * mx
+        J[3], J[4], J[5] = mx, my, mz
+        w = sigma * sigma / (sigma + r * r) ** 2
+        for a in range(6):
+            wa = w * J[a]
+            g[a] += wa * r
+            for b in range(a, 6):
+                H[a, b] += wa * J[b]
+    for a in range(6):
+        for b in range(a):
+            H[a, b] = H[b, a]
+    return H, g, count, match
+
+
 @njit(cache=True, inline="always")
 def _smallest_axis(A):
     """Unit eigenvector of the smallest eigenvalue of a symmetric (3, 3) matrix, in closed form
@@ -581,6 +629,19 @@ class MapIndex:
         return _normals(self._keys, self._rows, self._pts, self._nrm, self._reach, self.cell_m,
                         np.ascontiguousarray(slots, dtype=np.int64), int(k))
 
+    def plane_system(self, body: np.ndarray, T: np.ndarray, max_dist_m: float, sigma: float, k: int,
+                     hint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+        """The point-to-plane system of body points (N, 3) at T (4, 4) against the searchable points
+        within max_dist_m (normals of k neighbours, as `normals`), robust weights of scale sigma:
+        H (6, 6), g (6,) in (rotation, translation) order, the count of matched points and the
+        matches (N,) (`none` where none), which as `hint` give the next iteration's search a start."""
+        self._normals_cached = True
+        body = np.ascontiguousarray(body, dtype=np.float64)
+        hint = np.full(len(body), self.none, np.int64) if hint is None else np.ascontiguousarray(hint, np.int64)
+        return _plane_system(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach, self.cell_m,
+                             body, np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
+                             float(max_dist_m), float(sigma), int(k), hint)
+
 
 def load_kernels() -> None:
     """Load (or compile) the index's kernels once per process, on a few points: on first use each
@@ -595,6 +656,7 @@ def load_kernels() -> None:
     index = MapIndex(0.3)
     index.insert(points)
     index.normals(index.nearest(points, 0.5)[1][:2], 3)
+    index.plane_system(points, np.eye(4), 0.5, 0.1, 3)
     index.prune(np.zeros(3), 0.5)  # drops a cell: the compaction's kernels run too
     _kernels_loaded = True
 

@@ -98,7 +98,8 @@ class ScanMatcher:
             T = T_guess
         sub = source
         if len(source) > self.icp.hessian_points:
-            sub = source[self._rng.choice(len(source), self.icp.hessian_points, replace=False)]
+            # in scan order: neighbouring points query neighbouring cells, which stay in the cache
+            sub = source[np.sort(self._rng.choice(len(source), self.icp.hessian_points, replace=False))]
         H, g, n, match = self._linearise(sub, T, sigma)
         if self.icp.method != "kiss":
             T, H, n, iterations, step = self._gauss_newton(sub, T, sigma, H, g, n, match)
@@ -139,21 +140,12 @@ class ScanMatcher:
 
     def _linearise(self, p: np.ndarray, T: np.ndarray, sigma: float, hint: np.ndarray | None = None):
         """Point-to-plane Gauss-Newton system at T with KISS-ICP's robust weights: H (6, 6), g (6,),
-        count, and the matches (N,) that seed the next iteration's search."""
-        R, t = T[:3, :3], T[:3, 3]
-        world = p @ R.T + t
+        count, and the matches (N,) that seed the next iteration's search (one compiled pass,
+        slam/map_index.py: MapIndex.plane_system)."""
         # The search radius is bounded: it sets the cost of a query (the cells within it) when the
         # threshold has grown after large deviations; the coarse stage covers larger ones.
-        dist, match = self._index.nearest(world, min(3.0 * sigma, self.icp.max_correspondence_m), hint)
-        ok = np.isfinite(dist)
-        p, idx = p[ok], match[ok]
-        n = self._index.normals(idx, self.icp.normal_neighbours)
-        residual = np.einsum("ij,ij->i", n, world[ok] - self._index.point(idx))
-        m = n @ R                              # normals in the body frame
-        J = np.hstack([np.cross(p, m), m])     # d(n.(R Exp(xi) p + t)) / d(rot, trans)
-        w = sigma**2 / (sigma + residual**2) ** 2
-        Jw = J * w[:, None]
-        return Jw.T @ J, Jw.T @ residual, int(ok.sum()), match
+        return self._index.plane_system(p, T, min(3.0 * sigma, self.icp.max_correspondence_m), sigma,
+                                        self.icp.normal_neighbours, hint)
 
     @timed("map insert")
     def update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:

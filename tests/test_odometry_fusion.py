@@ -1,79 +1,104 @@
-"""What each sensor adds, on one simulated segment where the orchard degeneracy bites: the robot
+"""What each sensor adds, on one simulated scenario where the orchard degeneracy bites: the robot
 starts from rest in the headland beside the first row and drives 28 m along it (30 s bag). No fence
 and no building: across the track the ground and the row's trunks constrain the scan, along it only
-the trunks, 2.5 m apart, do. Each run is compared with the same bag's ground truth."""
+the trunks, 2.5 m apart, do. Each run is compared with the same bag's ground truth.
+
+The segment is chaotic: millimetre changes to the first registrations at rest (a static robot's
+scans register 2-4 cm apart; a change of rounding is enough) swing one bag's LiDAR-inertial ATE
+between 0.066 and 0.126 m. So the ratios are taken on several seeds of the scenario (the same
+layout and drive; each seed its own trees, terrain and sensor noise) and their mean is asserted."""
 
 import math
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
 
+from datasets.cores import usable_cores
 from slam.config import OdometryConfig
 from slam.pipeline import run_odometry
 
 HEADLAND = {"kind": "waypoints", "start_xy": [-4.0, -4.0], "start_yaw_rad": 0.0, "waypoints_xy": [[34.0, -4.0]]}
+SEEDS = (0, 1, 2, 3)
+SETTINGS = {"lio": {"use_wheel_odometry": False}, "lidar_only": {"use_imu": False, "use_wheel_odometry": False},
+            "lio_wheels": {}, "lidar_only_wheels": {"use_imu": False}}
 
 
-@pytest.fixture(scope="module")
-def headland_run():
+def headland_run(seed: int):
     from datasets.sim import cached_run
 
-    return cached_run("orchard-rows", 30.0, 0, trajectory=HEADLAND, world={"fence": False, "buildings": 0})
+    return cached_run("orchard-rows", 30.0, seed, trajectory=HEADLAND, world={"fence": False, "buildings": 0})
 
 
 def odometry(run, **settings):
     return run_odometry(run / "bag", config=OdometryConfig(**settings), ground_truth=run / "ground_truth.tum")
 
 
-@pytest.fixture(scope="module")
-def lio(headland_run):
-    return odometry(headland_run, use_wheel_odometry=False)
+def _figures(seed: int, name: str) -> dict:
+    """One run's figures (a spawned process's return value)."""
+    result = odometry(headland_run(seed), **SETTINGS[name])
+    return {"ate": result.metrics["ate"]["rmse_m"], "rpe": result.metrics["rpe_frame"]["trans_rmse_m"],
+            "mode": result.mode, "resets": result.summary["resets"], "odom": result.topics["odom"],
+            "biases": result.biases}
 
 
 @pytest.fixture(scope="module")
-def lidar_only(headland_run):
-    return odometry(headland_run, use_imu=False, use_wheel_odometry=False)
+def runs():
+    """{(seed, setting): figures} of every seed and setting, in spawned processes on the usable cores."""
+    for seed in SEEDS:  # simulated here, once, not by two processes at a time
+        headland_run(seed)
+    jobs = [(seed, name) for seed in SEEDS for name in SETTINGS]
+    workers = min(2, usable_cores())
+    if workers == 1:
+        return {job: _figures(*job) for job in jobs}
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return dict(zip(jobs, pool.map(_figures, *zip(*jobs))))
 
 
-def ratios(worse, better):
-    """(ATE ratio, per-frame RPE ratio) of two results on the same bag."""
-    ate = worse.metrics["ate"]["rmse_m"] / better.metrics["ate"]["rmse_m"]
-    rpe = worse.metrics["rpe_frame"]["trans_rmse_m"] / better.metrics["rpe_frame"]["trans_rmse_m"]
-    return ate, rpe
+def mean_ratio(runs, worse: str, better: str, figure: str = "ate") -> tuple[float, list[float]]:
+    """Mean over the seeds of worse / better (ATE or per-frame RPE), and the per-seed ratios."""
+    each = [runs[seed, worse][figure] / runs[seed, better][figure] for seed in SEEDS]
+    return float(np.mean(each)), each
 
 
-def test_lidar_inertial_beats_lidar_only_per_frame_along_the_headland(lio, lidar_only):
-    # Measured: per-frame RPE 0.0102 m vs 0.102 m (10x), no resets. An IMU that stops contributing
-    # brings the ratio to about 1.
-    assert lio.mode == "lio" and lidar_only.mode == "lidar"
-    assert lio.summary["resets"] == 0 and lidar_only.summary["resets"] == 0
-    _, rpe_ratio = ratios(lidar_only, lio)
-    assert rpe_ratio > 5.0, f"per-frame RPE LiDAR-only / LiDAR-inertial = {rpe_ratio:.2f}"
+def test_lidar_inertial_beats_lidar_only_per_frame_along_the_headland(runs):
+    # Measured, seeds 0-3: per-frame RPE ratios 8.4, 7.6, 13.5, 3.8 (mean 8.3), no resets. An IMU
+    # that stops contributing brings the ratio to about 1.
+    for seed in SEEDS:
+        assert runs[seed, "lio"]["mode"] == "lio" and runs[seed, "lidar_only"]["mode"] == "lidar"
+        assert runs[seed, "lio"]["resets"] == 0 and runs[seed, "lidar_only"]["resets"] == 0, seed
+    rpe_ratio, each = mean_ratio(runs, "lidar_only", "lio", "rpe")
+    assert rpe_ratio > 5.0, f"per-frame RPE LiDAR-only / LiDAR-inertial = {rpe_ratio:.2f} (seeds: {each})"
 
 
-@pytest.mark.xfail(strict=True, reason="measured ATE 0.102 m LiDAR-inertial vs 0.140 m LiDAR-only (1.37x). Along this "
-                   "degenerate headland the LiDAR-inertial ATE swings between 0.066 and 0.126 m with millimetre changes "
-                   "to the first registrations at rest (a static robot's scans register 2-4 cm apart): 0.066 m before "
-                   "the coarse first registration, 0.126 m with the rest scans pinned to the first pose")
-def test_lidar_inertial_beats_lidar_only_along_the_headland(lio, lidar_only):
-    ate_ratio, _ = ratios(lidar_only, lio)
-    assert ate_ratio > 1.4, f"ATE LiDAR-only / LiDAR-inertial = {ate_ratio:.2f}"
+def test_lidar_inertial_beats_lidar_only_along_the_headland(runs):
+    # Measured, seeds 0-3: ATE LiDAR-only / LiDAR-inertial 0.123/0.092, 0.088/0.055, 0.107/0.027,
+    # 0.161/0.259 m: ratios 1.34, 1.60, 3.91, 0.62 (mean 1.87). On seed 3 LiDAR-inertial drifts more
+    # than LiDAR-only along the row.
+    ate_ratio, each = mean_ratio(runs, "lidar_only", "lio")
+    assert ate_ratio > 1.4, f"ATE LiDAR-only / LiDAR-inertial = {ate_ratio:.2f} (seeds: {each})"
 
 
-def test_the_headland_bias_estimates_settle_within_the_noise_model_of_the_run(lio, headland_run):
+@pytest.fixture(scope="module")
+def lio(runs):
+    return runs[SEEDS[0], "lio"]
+
+
+def test_the_headland_bias_estimates_settle_within_the_noise_model_of_the_run(lio):
     # The bias is constant up to its random walk, so over T seconds its estimate is limited by the
     # white noise: sigma = noise_density / sqrt(T) per axis (the simulator's densities: gyro
     # 0.005 rad/s/sqrt(Hz), accel 0.02 m/s^2/sqrt(Hz)), plus the walk over T (5e-5 rad/s^2/sqrt(Hz)
-    # * sqrt(T), 5e-4 m/s^3/sqrt(Hz) * sqrt(T)). Bound: 3 sigma of both. Measured at the end
-    # (t = 29.9 s): |gyro error| 1.26e-3 rad/s; accel z about 5e-3 m/s^2.
-    truth = np.loadtxt(headland_run / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
-    stamps = lio.biases["stamp_ns"]
+    # * sqrt(T), 5e-4 m/s^3/sqrt(Hz) * sqrt(T)). Bound: 3 sigma of both. Measured on seed 0 at the
+    # end (t = 29.9 s): |gyro error| 1.26e-3 rad/s; accel z about 5e-3 m/s^2.
+    truth = np.loadtxt(headland_run(SEEDS[0]) / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
+    stamps = lio["biases"]["stamp_ns"]
     span_s = (stamps[-1] - stamps[0]) * 1e-9
     j = min(np.searchsorted(truth[:, 0], stamps[-1]), len(truth) - 1)
     gyro_bound = 3 * math.hypot(0.005 / math.sqrt(span_s), 5e-5 * math.sqrt(span_s))
     accel_bound = 3 * math.hypot(0.02 / math.sqrt(span_s), 5e-4 * math.sqrt(span_s))
-    gyro_err = np.abs(lio.biases["gyro_radps"][-1] - truth[j, 1:4])
-    accel_err = np.abs(lio.biases["accel_mps2"][-1] - truth[j, 4:7])
+    gyro_err = np.abs(lio["biases"]["gyro_radps"][-1] - truth[j, 1:4])
+    accel_err = np.abs(lio["biases"]["accel_mps2"][-1] - truth[j, 4:7])
     assert np.all(gyro_err < gyro_bound), (gyro_err, gyro_bound)
     assert accel_err[2] < accel_bound, (accel_err, accel_bound)
     # The gyro truth (|b| = 2.9e-3 rad/s) lies inside that bound, so also beat the zero-bias peer:
@@ -82,33 +107,36 @@ def test_the_headland_bias_estimates_settle_within_the_noise_model_of_the_run(li
 
 
 @pytest.mark.xfail(strict=True, reason="the horizontal accelerometer bias trades against tilt (g * angle) on a "
-                   "straight drive: measured errors 0.051, 0.026 m/s^2 at 29 s against a 0.012 m/s^2 3-sigma bound")
-def test_the_horizontal_accelerometer_bias_settles_within_the_noise_model_of_the_run(lio, headland_run):
-    truth = np.loadtxt(headland_run / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
-    stamps = lio.biases["stamp_ns"]
+                   "straight drive: measured errors 0.052, 0.027 m/s^2 at 29 s (seed 0) against a 0.014 m/s^2 3-sigma bound")
+def test_the_horizontal_accelerometer_bias_settles_within_the_noise_model_of_the_run(lio):
+    truth = np.loadtxt(headland_run(SEEDS[0]) / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
+    stamps = lio["biases"]["stamp_ns"]
     span_s = (stamps[-1] - stamps[0]) * 1e-9
     j = min(np.searchsorted(truth[:, 0], stamps[-1]), len(truth) - 1)
     accel_bound = 3 * math.hypot(0.02 / math.sqrt(span_s), 5e-4 * math.sqrt(span_s))
-    accel_err = np.abs(lio.biases["accel_mps2"][-1] - truth[j, 4:7])
+    accel_err = np.abs(lio["biases"]["accel_mps2"][-1] - truth[j, 4:7])
     assert np.all(accel_err[:2] < accel_bound), (accel_err, accel_bound)
 
 
-def test_wheel_odometry_improves_lidar_inertial_odometry_along_the_headland(headland_run, lio):
-    # Measured: ATE 0.0747 m with wheels vs 0.102 m without (1.36x), per-frame RPE 0.0088 vs 0.0102 m.
-    with_wheels = odometry(headland_run)
-    assert with_wheels.topics["odom"] == "/odom" and with_wheels.mode == "lio"
-    ate_ratio, _ = ratios(lio, with_wheels)
-    assert ate_ratio > 1.2, f"ATE without / with wheels = {ate_ratio:.2f}"
+@pytest.mark.xfail(strict=True, reason="measured, seeds 0-3: ATE with / without wheels 0.084/0.092, 0.050/0.055, "
+                   "0.025/0.027, 0.190/0.259 m: ratios 1.10, 1.11, 1.09, 1.37, mean 1.16 < 1.2 (with the previous "
+                   "rounding of the registration 1.36, 0.93, 0.94, 0.71: mean 0.99; seed 0 alone read 1.36)")
+def test_wheel_odometry_improves_lidar_inertial_odometry_along_the_headland(runs):
+    for seed in SEEDS:
+        assert runs[seed, "lio_wheels"]["odom"] == "/odom" and runs[seed, "lio_wheels"]["mode"] == "lio"
+    ate_ratio, each = mean_ratio(runs, "lio", "lio_wheels")
+    assert ate_ratio > 1.2, f"ATE without / with wheels = {ate_ratio:.2f} (seeds: {each})"
 
 
-def test_wheel_odometry_improves_lidar_only_odometry_along_the_headland(headland_run, lidar_only):
+def test_wheel_odometry_improves_lidar_only_odometry_along_the_headland(runs):
     # The wheels' increment is the registration's guess; along the row the registration keeps near it.
-    # Measured: ATE 0.0884 m with wheels vs 0.140 m without (1.58x), per-frame RPE 0.050 vs 0.102 m.
-    # The constant-velocity guess alone gives 1.00x.
-    with_wheels = odometry(headland_run, use_imu=False)
-    assert with_wheels.topics["odom"] == "/odom" and with_wheels.mode == "lidar"
-    ate_ratio, _ = ratios(lidar_only, with_wheels)
-    assert ate_ratio > 1.2, f"ATE without / with wheels = {ate_ratio:.2f}"
+    # Measured, seeds 0-3: ATE with / without wheels 0.090/0.123, 0.071/0.088, 0.038/0.107,
+    # 0.077/0.161 m: ratios 1.37, 1.25, 2.79, 2.09 (mean 1.87). The constant-velocity guess alone
+    # gives 1.00x (seed 0).
+    for seed in SEEDS:
+        assert runs[seed, "lidar_only_wheels"]["odom"] == "/odom" and runs[seed, "lidar_only_wheels"]["mode"] == "lidar"
+    ate_ratio, each = mean_ratio(runs, "lidar_only", "lidar_only_wheels")
+    assert ate_ratio > 1.2, f"ATE without / with wheels = {ate_ratio:.2f} (seeds: {each})"
 
 
 def test_a_scan_waits_for_the_wheel_odometry_of_its_sweep_end():
