@@ -32,10 +32,10 @@ from slam.loop_closure import LoopClosureConfig
 from slam.slam2d_config import Slam2dConfig
 
 CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
-# Poses per sweep for the grid, 6.7 ms apart at 10 Hz. benchmarks/mapping_quality.py: 64 raise the
-# cleaned map's F1 from odometry poses 0.9475 -> 0.9492 at the same CPU, the odometry's 1024 cost
-# 1.5 ms more a scan; tests/test_grid_speedpath.py's reference integration deskews with 16.
-GRID_BUCKETS = 16
+# Poses per sweep for the grid, 1.6 ms apart at 10 Hz. benchmarks/mapping_quality.py: 64 raise the
+# cleaned map's F1 from odometry poses 0.9475 -> 0.9492 against 16 at the same CPU; the odometry's
+# 1024 cost 1.5 ms more a scan and gain nothing further (0.9486).
+GRID_BUCKETS = 64
 
 
 @dataclass

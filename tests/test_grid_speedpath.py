@@ -137,6 +137,7 @@ def test_the_two_process_grid_pass_builds_the_cells_of_the_reference_implementat
 
     # the reference: one process, einsum deskew, project_scan, the OpenCV-drawn integration
     from slam.deskew import poses_at_ns
+    from slam.map_pipeline import GRID_BUCKETS
 
     reference = LogOddsGrid(cfg.grid, trajectory.frame)
     stamps = []
@@ -144,10 +145,11 @@ def test_the_two_process_grid_pass_builds_the_cells_of_the_reference_implementat
         for _, scan in reader.records(["/points"]):
             t = scan.point_stamps_ns
             lo, hi = int(t.min()), int(t.max())
-            knots = np.linspace(lo, hi, 16).astype(np.int64)
+            knots = np.linspace(lo, hi, GRID_BUCKETS).astype(np.int64)
             T_world_base = poses_at_ns(trajectory.stamps_ns, trajectory.poses, np.append(knots, scan.stamp_ns))
             T_world_lidar = T_world_base @ T_base_lidar
-            which = np.minimum(np.round((t - lo) / (hi - lo) * 15).astype(np.int64), 15)
+            last = GRID_BUCKETS - 1
+            which = np.minimum(np.round((t - lo) / (hi - lo) * last).astype(np.int64), last)
             points = np.einsum("nij,nj->ni", T_world_lidar[which, :3, :3], scan.points) + T_world_lidar[which, :3, 3]
             p = project_scan(points, T_world_lidar[-1, :3, 3], T_world_base[-1, :3, 3], cfg.projection, cfg.grid)
             reference_integrate(reference, p.sensor_xy, p.angles_rad, p.free_ranges_m, p.obstacles_xy,
