@@ -248,9 +248,13 @@ class ParticleFilter:
         if len(index) > max_beams:
             index = index[np.round(np.linspace(0, len(index) - 1, max_beams)).astype(np.intp)]
         r, a = ranges[index], angles[index]
-        sensor = np.asarray(scan.sensor_pose, dtype=np.float64)
-        ends = compose(np.broadcast_to(sensor, (len(r), 3)), np.column_stack([r * np.cos(a), r * np.sin(a),
-                                                                              np.zeros_like(r)]))[:, :2]
+        # The sensor pose composed with each beam: compose's arithmetic, without its copies of the
+        # sensor pose per beam and the yaw it would wrap for nothing.
+        sx, sy, yaw = np.asarray(scan.sensor_pose, dtype=np.float64)
+        c, s = np.cos(yaw), np.sin(yaw)
+        dx, dy = r * np.cos(a), r * np.sin(a)
+        ends = np.empty((len(r), 2))
+        ends[:, 0], ends[:, 1] = sx + c * dx - s * dy, sy + s * dx + c * dy
         return r, a, ends, float(range_max)
 
     def _sensor_update(self, scan: BeamScan, odom: np.ndarray) -> bool:
@@ -261,10 +265,10 @@ class ParticleFilter:
         if abs(range_max - self._field.range_max_m) > 1e-9:
             self._field.set_range_max(range_max)
         # 2. Weight: log-weights over particles x beams, plus a per-beam quality for recovery.
-        hits_only = ranges < range_max
-        n_hits = int(hits_only.sum())
+        hits = ends[ranges < range_max]
+        n_hits = len(hits)
         if n_hits:
-            sum_log, sum_cubes = self._field.beam_sums(self._particles, ends[hits_only],
+            sum_log, sum_cubes = self._field.beam_sums(self._particles, hits,
                                                        cubes=cfg.laser_score == "sum_cubes")
             quality = np.exp(sum_log / n_hits)   # geometric mean per beam: any beam count compares
         else:
@@ -294,7 +298,7 @@ class ParticleFilter:
         stats = best_cluster(self._particles, weights, cfg.kld_bin_m, cfg.kld_bin_rad)
         self._estimate, self._covariance, self._estimate_odom = stats.mean, stats.covariance, odom
         self.cluster_weight = stats.weight
-        self.explained_fraction = self._field.explained_fraction(stats.mean, ends[hits_only], cfg.explained_dist_m)
+        self.explained_fraction = self._field.explained_fraction(stats.mean, hits, cfg.explained_dist_m)
         lost_now = bool(self.explained_fraction < cfg.lost_explained_fraction
                         or self.likelihood_ratio < cfg.lost_likelihood_ratio)
         spread_m = float(np.sqrt(stats.covariance[0, 0] + stats.covariance[1, 1]))
@@ -315,7 +319,7 @@ class ParticleFilter:
         self._updates += 1
         self._weights = weights
         if self._updates % cfg.resample_interval == 0 and self._resampling_due():
-            self._resample(ends[hits_only])
+            self._resample(hits)
         self._sensor_pending = False
         return True
 

@@ -51,6 +51,20 @@ def _beam_sums(particles, ends_x, ends_y, log_p, p_cubed, cubes, inv_res, origin
     return sum_log, sum_cubes
 
 
+@njit(cache=True, nogil=True)
+def _within(ends, inv_res, px, py, c, s, dist, dist_m, width, height):
+    """How many end points (N, 2), seen from the pose at grid coordinates (px, py) with heading
+    cos c, sin s, fall on cells of `dist` (flat, padded) within dist_m: `cells`' arithmetic, and
+    numpy's float32 comparison (dist_m comes as float32)."""
+    count = 0
+    for j in range(ends.shape[0]):
+        ex, ey = ends[j, 0] * inv_res, ends[j, 1] * inv_res
+        col = int(min(max(px + c * ex - s * ey, 0.0), width - 1.0))
+        row = int(min(max(py + s * ex + c * ey, 0.0), height - 1.0))
+        count += dist[row * width + col] <= dist_m
+    return count
+
+
 class LikelihoodField:
     """Per-cell beam likelihoods of a map, looked up at beam end points.
 
@@ -105,11 +119,18 @@ class LikelihoodField:
                           w, h)
 
     def explained_fraction(self, pose: np.ndarray, endpoints_base: np.ndarray, dist_m: float) -> float:
-        """Share of the end points that land within dist_m of an obstacle seen from `pose` (3,)."""
+        """Share of the end points that land within dist_m of an obstacle seen from `pose` (3,):
+        the cells of `cells` in one compiled pass (numpy's cos and sin of the one heading)."""
         if len(endpoints_base) == 0:
             return 0.0
-        flat = self.cells(np.asarray(pose, float)[None, :], endpoints_base)[0]
-        return float(np.mean(self.dist_flat_m[flat] <= dist_m))
+        x, y, yaw = np.asarray(pose, dtype=np.float64)
+        inv = 1.0 / self.grid.resolution_m
+        h, w = self.dist_m.shape
+        ends = np.ascontiguousarray(endpoints_base, dtype=np.float64)
+        px = (x - self.grid.origin_xy[0]) * inv + 1.0
+        py = (y - self.grid.origin_xy[1]) * inv + 1.0
+        near = _within(ends, inv, px, py, np.cos(yaw), np.sin(yaw), self.dist_flat_m, np.float32(dist_m), w, h)
+        return near / len(ends)
 
 
 @njit(cache=True, fastmath=True, nogil=True)
