@@ -27,6 +27,8 @@ from pathlib import Path
 # this file's folder comes first on sys.path and its name would hide the calibration package
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as orchard-calibrate runs (calibration/cli.py)
+
 import numpy as np
 import yaml
 from scipy.spatial.transform import Rotation
@@ -164,14 +166,19 @@ def run_speed(processes: int | None = None) -> None:
           f"the CPU), the rest (reading, estimation, files) {cpu - odo_cpu:.1f} s CPU; target < 60 s on 2 cores -> wall "
           f"{'met' if wall < 60 else 'NOT met'} (load {os.getloadavg()[0]:.1f})")
     # On a shared machine the wall time says little: the wall on idle cores, one process per core, is
-    # the longest segment's process (a spawned one's imports and bag opening included) plus the rest.
+    # the longest of this process's CPU while the spawned segments ran (its own segment, and what it
+    # read meanwhile) and the spawned processes (their imports and bag opening included), plus this
+    # process's CPU outside that time (before they started, and the estimation after).
     segments = odometry.get("segment_cpu_s", [odo_cpu])
     startup = (odo_cpu - sum(segments)) / max(len(segments) - 1, 1)
-    longest = max([segments[0]] + [s + startup for s in segments[1:]])
-    estimate = longest + cpu - odo_cpu
+    main_cpu = cpu - (odo_cpu - segments[0])                 # without the spawned processes
+    overlapped = odometry.get("overlapped_cpu_s", segments[0])
+    longest = max([overlapped] + [s + startup for s in segments[1:]])
+    estimate = longest + main_cpu - overlapped
     print(f"  on {len(segments)} idle core(s): about {estimate:.1f} s wall (segments' odometry "
-          f"{', '.join(f'{s:.1f}' for s in segments)} s CPU, a spawned process's start {startup:.1f} s, the rest "
-          f"{cpu - odo_cpu:.1f} s) -> {'met' if estimate < 60 else 'NOT met'}", flush=True)
+          f"{', '.join(f'{s:.1f}' for s in segments)} s CPU, a spawned process's start {startup:.1f} s; this process "
+          f"{overlapped:.1f} s while they ran, {main_cpu - overlapped:.1f} s outside) -> "
+          f"{'met' if estimate < 60 else 'NOT met'}", flush=True)
 
 
 def main() -> None:

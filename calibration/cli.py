@@ -2,6 +2,14 @@
 
 from __future__ import annotations
 
+import os
+
+# Before numpy loads OpenBLAS: the estimation's least squares are tall and thin (thousands of rows,
+# 7-11 columns), where OpenBLAS's threads only add CPU (a 9000 x 9 lstsq: 24 against 2.5 ms; the
+# 5-minute estimation 7.8 -> 5.6 s, the same numbers). The odometry's segments inherit it (their
+# poses are the same too). A user's own setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 from pathlib import Path
 from typing import Optional
 

@@ -9,11 +9,13 @@ than the other sensor's, an initial guess that is not a rotation.
 from __future__ import annotations
 
 import time
+from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from calibration import segments
 from calibration.config import CalibrationConfig
 from calibration.errors import ImuCoverageError, InitialGuessError, MissingTopicError, TooLittleMotionError
 from calibration.observability import drive_advice
@@ -133,38 +135,40 @@ def load(source, config: CalibrationConfig, lidar_topic: str | None = None, imu_
 def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, guess, base_frame, progress) -> Inputs:
     from datasets.bags import BagReader
 
-    with BagReader(bag) as reader:
-        imu_name = reader.find_topic("imu", imu_topic)
-        if imu_name is None:
-            raise MissingTopicError(f"no IMU (sensor_msgs/Imu) topic in {bag} (topics: {', '.join(sorted(reader.topics)) or 'none'})")
-        lidar_name = None
+    with ExitStack() as running:  # the later odometry segments' processes: ended on any error
+        with BagReader(bag) as reader:
+            imu_name = reader.find_topic("imu", imu_topic)
+            if imu_name is None:
+                raise MissingTopicError(f"no IMU (sensor_msgs/Imu) topic in {bag} (topics: {', '.join(sorted(reader.topics)) or 'none'})")
+            lidar_name = None
+            if traj is None:
+                lidar_name = reader.find_topic("lidar", lidar_topic)
+                if lidar_name is None:
+                    raise MissingTopicError(f"no LiDAR (PointCloud2) topic in {bag} (topics: {', '.join(sorted(reader.topics)) or 'none'}); "
+                                            "give the other sensor's poses with --trajectory FILE.tum")
+                lo, hi = reader.time_spans_ns()[lidar_name]
+                scans = reader.topics[lidar_name].count
+                if scans < config.min_scans:  # before anything else: nothing could be determined
+                    raise TooLittleMotionError(f"too little motion for anything: {scans} scans over {(hi - lo) * 1e-9:.1f} s on {lidar_name} "
+                                               f"(needs >= {config.min_scans} poses and >= {config.min_rotation_deg:g} deg of rotation); "
+                                               f"drive: {drive_advice()}")
+                # the odometry's later segments start now: they run while this process reads the IMU
+                plan = _plan(config, ((lo - reader.start_ns) * 1e-9, (hi - reader.start_ns) * 1e-9))
+                later = running.enter_context(segments.LaterSegments(bag, config.odometry, lidar_name, plan[1:]))
+            stamps, gyro, accel, imu_frame = _read_bag_imu(reader, imu_name)
+            if len(stamps) < 2:
+                raise ImuCoverageError(f"the IMU on {imu_name} has {len(stamps)} message(s) in {bag}: record the IMU for the whole drive")
+            tf = reader.static_transforms()
+            if lidar_name is not None:
+                lidar_frame = _first_scan_frame(reader, lidar_name)
+                epoch = int(min(stamps[0], lo))
+                probe = PoseStream((np.array([lo, hi]) - epoch) * 1e-9, np.zeros((2, 3, 3)), np.zeros((2, 3)))
+                check_coverage(imu_stream(stamps, gyro, accel, epoch, imu_frame), probe, imu_name, lidar_name, config.min_imu_coverage)
+        odometry_summary = None
         if traj is None:
-            lidar_name = reader.find_topic("lidar", lidar_topic)
-            if lidar_name is None:
-                raise MissingTopicError(f"no LiDAR (PointCloud2) topic in {bag} (topics: {', '.join(sorted(reader.topics)) or 'none'}); "
-                                        "give the other sensor's poses with --trajectory FILE.tum")
-        stamps, gyro, accel, imu_frame = _read_bag_imu(reader, imu_name)
-        if len(stamps) < 2:
-            raise ImuCoverageError(f"the IMU on {imu_name} has {len(stamps)} message(s) in {bag}: record the IMU for the whole drive")
-        tf = reader.static_transforms()
-        if lidar_name is not None:
-            spans = reader.time_spans_ns()
-            lo, hi = spans[lidar_name]
-            lidar_span_s = ((lo - reader.start_ns) * 1e-9, (hi - reader.start_ns) * 1e-9)
-            scans = reader.topics[lidar_name].count
-            if scans < config.min_scans:  # before anything else: nothing could be determined
-                raise TooLittleMotionError(f"too little motion for anything: {scans} scans over {(hi - lo) * 1e-9:.1f} s on {lidar_name} "
-                                           f"(needs >= {config.min_scans} poses and >= {config.min_rotation_deg:g} deg of rotation); "
-                                           f"drive: {drive_advice()}")
-            epoch = int(min(stamps[0], lo))
-            probe = PoseStream((np.array([lo, hi]) - epoch) * 1e-9, np.zeros((2, 3, 3)), np.zeros((2, 3)))
-            check_coverage(imu_stream(stamps, gyro, accel, epoch, imu_frame), probe, imu_name, lidar_name, config.min_imu_coverage)
-    odometry_summary = None
-    if traj is None:
-        traj, odometry_summary = _lidar_odometry(bag, config, lidar_name, lidar_span_s, progress)
-        lidar_frame = _first_scan_frame(bag, lidar_name)
-    else:
-        lidar_frame = traj.body
+            traj, odometry_summary = _lidar_odometry(bag, config, lidar_name, plan, later, progress)
+        else:
+            lidar_frame = traj.body
     epoch = int(min(stamps[0], traj.stamps_ns[0]))
     imu = imu_stream(stamps, gyro, accel, epoch, imu_frame)
     poses = pose_stream(traj, epoch)
@@ -181,16 +185,20 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
                   base if T_base_lidar is not None else None, T_base_lidar, odometry_summary)
 
 
-def _lidar_odometry(bag: Path, config: CalibrationConfig, lidar_name: str, span_s: tuple[float, float], progress):
-    """The LiDAR-only trajectory (lidar frame) and the odometry's figures; in time segments on
-    several processes where the recording is long enough and more than one core is usable."""
-    from calibration import segments
-
-    wall0 = time.perf_counter()
+def _plan(config: CalibrationConfig, span_s: tuple[float, float]) -> list:
+    """The odometry's time segments over the LiDAR's span (bag seconds), at most one per usable core."""
     cores = usable_cores()
     processes = min(config.odometry_processes, cores) if config.odometry_processes else cores
-    plan = segments.plan(*span_s, processes, config.segment_warmup_s, config.min_segment_s)
-    runs = segments.run_segments(bag, config.odometry, lidar_name, plan, progress)
+    return segments.plan(*span_s, processes, config.segment_warmup_s, config.min_segment_s)
+
+
+def _lidar_odometry(bag: Path, config: CalibrationConfig, lidar_name: str, plan: list, later, progress):
+    """The LiDAR-only trajectory (lidar frame) and the odometry's figures: the first segment here,
+    joined to the later ones' runs (`later`, a started segments.LaterSegments)."""
+    wall0 = time.perf_counter()
+    runs = [segments.run_segment(bag, config.odometry, lidar_name, plan[0], progress)]
+    overlapped_cpu_s = time.process_time() - later.started_cpu_s
+    runs += later.results()
     if len(runs) == 1:
         summary = {k: runs[0].summary[k] for k in ("scans", "length_m", "duration_s", "wall_s", "cpu_s", "degenerate_scans")}
         return Trajectory(runs[0].stamps_ns, runs[0].poses, runs[0].frame, runs[0].body), summary
@@ -201,16 +209,15 @@ def _lidar_odometry(bag: Path, config: CalibrationConfig, lidar_name: str, span_
                "cpu_s": runs[0].summary["cpu_s"] + sum(r.process_cpu_s for r in runs[1:]),
                "degenerate_scans": sum(int(r.summary["degenerate_scans"]) for r in runs),
                "processes": len(runs), "segments_s": [[s.start_s, s.end_s] for s in plan],
-               "segment_cpu_s": [r.summary["cpu_s"] for r in runs]}
+               "segment_cpu_s": [r.summary["cpu_s"] for r in runs],
+               # this process's CPU while the later segments ran (the IMU read, its own segment)
+               "overlapped_cpu_s": overlapped_cpu_s}
     return traj, summary
 
 
-def _first_scan_frame(bag: Path, topic: str) -> str:
-    from datasets.bags import BagReader
-
-    with BagReader(bag) as reader:
-        for _, scan in reader.records([topic]):
-            return scan.frame
+def _first_scan_frame(reader, topic: str) -> str:
+    for _, scan in reader.records([topic]):
+        return scan.frame
     return "lidar_link"
 
 

@@ -49,6 +49,7 @@ class Joint:
         e1 /= np.linalg.norm(e1)
         self.g_basis = (g, e1, np.cross(g, e1))
         self.sigma_gyro = sigma_gyro
+        self._last_gyro = (None, None)
 
     def unpack(self, x):
         g, e1, e2 = self.g_basis
@@ -59,7 +60,10 @@ class Joint:
         return self.w.residuals(*self.unpack(x))
 
     def gyro_residuals(self, x) -> np.ndarray:
-        return _residuals(self.poses_dR, self.imu_dR, self.R0 @ exp_so3(x[:3]))
+        key = np.asarray(x[:3], float).tobytes()
+        if self._last_gyro[0] != key:  # they depend on the rotation only: steps in the others reuse them
+            self._last_gyro = (key, _residuals(self.poses_dR, self.imu_dR, self.R0 @ exp_so3(x[:3])))
+        return self._last_gyro[1]
 
     def fit(self, x0: np.ndarray, free: np.ndarray, robust_scale: float, prior_x: np.ndarray | None = None,
             prior_sigma: np.ndarray | None = None) -> JointFit:

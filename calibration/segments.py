@@ -101,20 +101,38 @@ def _worker(connection, bag, config, lidar_topic, segment) -> None:
     connection.close()
 
 
-def run_segments(bag: Path, config, lidar_topic: str, segments: list[Segment], progress=None) -> list[SegmentRun]:
-    """The first segment here, the others in spawned processes (a fork would copy this process's
-    threads' locks); an error of any segment is raised here as it was raised there, one line."""
-    context = multiprocessing.get_context("spawn")
-    workers = []
-    try:
-        for segment in segments[1:]:
-            receive, send = context.Pipe(duplex=False)
-            process = context.Process(target=_worker, args=(send, bag, config, lidar_topic, segment), daemon=True)
-            process.start()
-            send.close()
-            workers.append((process, receive, segment))
-        runs = [run_segment(bag, config, lidar_topic, segments[0], progress)]
-        for process, receive, segment in workers:
+class LaterSegments:
+    """The processes of every segment but the first, started on entering so that they register
+    while this process reads the rest of its inputs and the first segment; ended on leaving, so
+    that an error here does not leave them running."""
+
+    def __init__(self, bag: Path, config, lidar_topic: str, segments: list[Segment]):
+        self._args = (bag, config, lidar_topic)
+        self._segments = segments
+        self._workers: list = []
+        self.started_cpu_s = 0.0  # this process's CPU time once they were started
+
+    def __enter__(self) -> "LaterSegments":
+        # spawned: a fork would copy this process's threads' locks
+        context = multiprocessing.get_context("spawn")
+        try:
+            for segment in self._segments:
+                receive, send = context.Pipe(duplex=False)
+                process = context.Process(target=_worker, args=(send, *self._args, segment), daemon=True)
+                process.start()
+                send.close()
+                self._workers.append((process, receive, segment))
+        except BaseException:
+            self.__exit__()
+            raise
+        self.started_cpu_s = time.process_time()
+        return self
+
+    def results(self) -> list[SegmentRun]:
+        """Their runs in order; an error of any segment is raised here as it was raised there, one line."""
+        bag = self._args[0]
+        runs = []
+        for process, receive, segment in self._workers:
             try:
                 status, payload = receive.recv()
             except EOFError:
@@ -127,9 +145,18 @@ def run_segments(bag: Path, config, lidar_topic: str, segments: list[Segment], p
             runs.append(payload)
             process.join()
         return runs
-    finally:
-        for process, receive, _ in workers:
+
+    def __exit__(self, *exc) -> None:
+        for process, receive, _ in self._workers:
             receive.close()
             if process.is_alive():
                 process.terminate()
                 process.join()
+        self._workers = []
+
+
+def run_segments(bag: Path, config, lidar_topic: str, segments: list[Segment], progress=None) -> list[SegmentRun]:
+    """The first segment here, the others in spawned processes at the same time."""
+    with LaterSegments(bag, config, lidar_topic, segments[1:]) as later:
+        first = run_segment(bag, config, lidar_topic, segments[0], progress)
+        return [first] + later.results()

@@ -67,6 +67,7 @@ class LeverArmWindows:
         self.d2p = (p[centres + n] - p[centres]) / d2 - (p[centres] - p[centres - n]) / d1
         self.d2R = (R[centres + n] - R[centres]) / d2[:, :, None] - (R[centres] - R[centres - n]) / d1[:, :, None]
         self.gravity_coef = 0.5 * (hi - lo)
+        self._last = (None, None)
 
     def __len__(self) -> int:
         return len(self.centres)
@@ -74,7 +75,10 @@ class LeverArmWindows:
     def forces(self, R_lidar_imu: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """F (W, 3): kernel integral of R_wI f; Mb (W, 3, 3): of R_wI (the bias's coefficient)."""
         r = np.asarray(R_lidar_imu, float).reshape(9)
-        return self.F_coef @ r, self.Mb_coef @ r
+        key = r.tobytes()
+        if self._last[0] != key:  # a fit's steps in p, b_a or g keep the rotation: its forces again
+            self._last = (key, (self.F_coef @ r, self.Mb_coef @ r))
+        return self._last[1]
 
     def residuals(self, R_lidar_imu, p_m, accel_bias_mps2, gravity_mps2) -> np.ndarray:
         """(W, 3) m/s: positions' second difference minus the IMU's."""

@@ -112,14 +112,17 @@ def _accelerations(poses, h=10):
 
 def test_joined_segments_of_a_real_odometry_run_have_no_step_at_the_join(monkeypatch):
     from calibration.config import CalibrationConfig
-    from calibration.inputs import _lidar_odometry
+    from calibration.inputs import _lidar_odometry, _plan
+    from calibration.segments import LaterSegments
     from datasets.sim import cached_run
     from datasets.trajectory_io import read_tum
 
     monkeypatch.setattr("calibration.inputs.usable_cores", lambda: 2)  # segments are capped at the usable cores
     folder = cached_run("calibration", 30.0, 0)
     config = CalibrationConfig(odometry_processes=2, min_segment_s=12.0)
-    traj, summary = _lidar_odometry(folder / "bag", config, "/points", (0.0, 30.0), None)
+    plan = _plan(config, (0.0, 30.0))
+    with LaterSegments(folder / "bag", config.odometry, "/points", plan[1:]) as later:
+        traj, summary = _lidar_odometry(folder / "bag", config, "/points", plan, later, None)
     assert summary["processes"] == 2 and summary["scans"] == len(traj)
     assert np.all(np.diff(traj.stamps_ns) > 0)
     gt = read_tum(folder / "ground_truth_lidar_link.tum")
