@@ -293,8 +293,9 @@ class ParticleFilter:
         self.likelihood_ratio = self._w_fast / self._w_slow if self._w_slow > 0 else 1.0
         # 3. Pose of the heaviest cluster, and whether to trust it.
         searching = self._searching
-        held_before = compose(self._estimate, relative(self._estimate_odom, odom))
-        step_m = float(np.hypot(*relative(self._estimate_odom, odom)[:2]))
+        moved = relative(self._estimate_odom, odom)   # since the last estimate
+        held_before = compose(self._estimate, moved) if searching else None
+        step_m = float(np.hypot(*moved[:2]))
         stats = best_cluster(self._particles, weights, cfg.kld_bin_m, cfg.kld_bin_rad)
         self._estimate, self._covariance, self._estimate_odom = stats.mean, stats.covariance, odom
         self.cluster_weight = stats.weight
@@ -323,7 +324,7 @@ class ParticleFilter:
         self._sensor_pending = False
         return True
 
-    def _held_distance(self, searching: bool, predicted: np.ndarray, best: np.ndarray, step_m: float) -> float:
+    def _held_distance(self, searching: bool, predicted: np.ndarray | None, best: np.ndarray, step_m: float) -> float:
         """Driving over which the best cluster has stayed where odometry carried the last one (a
         jump to another place starts the count again); 0 while tracking."""
         if not searching:
