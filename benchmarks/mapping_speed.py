@@ -55,7 +55,7 @@ def staged_pass(bag, trajectory, T_base_lidar):
         patched.append((owner, name, original))
 
     timed(map_pipeline, "deskewed_points", "deskew")
-    timed(beams, "classify_band", "height band (classify_band)")
+    timed(beams, "in_range_heights", "height band")
     timed(builder_module, "project_scan_fast", "projection")
     timed(builder_module, "rasterise", "ray casting (rasterise)")
     timed(MapBuilder, "observe_cloud", "observation")
@@ -68,9 +68,9 @@ def staged_pass(bag, trajectory, T_base_lidar):
     finally:
         for owner, name, original in patched:
             setattr(owner, name, original)
-    stages["virtual scan"] = stages.pop("projection") - stages["height band (classify_band)"]
+    stages["virtual scan"] = stages.pop("projection") - stages["height band"]
     stages["observation checks"] = stages.pop("observation") - stages["virtual scan"] - \
-        stages["height band (classify_band)"] - stages["ray casting (rasterise)"]
+        stages["height band"] - stages["ray casting (rasterise)"]
     stages["bag reading + decoding + rest"] = total - sum(stages.values())
     return stages, len(done.scans), builder.log_odds
 

@@ -20,7 +20,7 @@ from numba import njit
 
 from mapping.config import GridConfig, ProjectionConfig
 from mapping.errors import MappingError
-from mapping.gap_fill import fill_gaps
+from mapping.gap_fill import fill_gaps, nearest_feature_in_rows
 
 
 @dataclass(frozen=True)
@@ -238,11 +238,9 @@ def _cells_read(points, index, shape, x0, y0, cell_m):
     return read
 
 
-def _ground_of(points: np.ndarray, index: np.ndarray, robot_ground_xyz: np.ndarray,
-               cfg: ProjectionConfig, only_where_read: bool = False) -> GroundSurface:
-    """`estimate_ground` of the rows `index` of points (N, 3), without gathering them all; with
-    `only_where_read`, a surface valid where the heights of those points read it (elsewhere
-    possibly NaN)."""
+def _ground_cells(points: np.ndarray, index: np.ndarray, robot_ground_xyz: np.ndarray, cfg: ProjectionConfig):
+    """The measured part of `estimate_ground` of the rows `index` of points (N, 3), without
+    gathering them all: -> z_low (h, w), accepted (h, w) bool, origin (x0, y0), cell_m."""
     sample = _ground_sample(points, index, cfg.ground_sample_points)
     robot = np.asarray(robot_ground_xyz, dtype=np.float64).reshape(3)
     cell = cfg.ground_cell_m
@@ -257,8 +255,36 @@ def _ground_of(points: np.ndarray, index: np.ndarray, robot_ground_xyz: np.ndarr
 
     accepted = _reject_steep_cells(z_low, cell, cfg)
     accepted[robot_rc] = True
-    wanted = _cells_read(points, index, shape, x0, y0, cell) if only_where_read else None
-    return GroundSurface(fill_gaps(z_low, accepted, wanted), (x0, y0), cell)
+    return z_low, accepted, (x0, y0), cell
+
+
+def _ground_of(points: np.ndarray, index: np.ndarray, robot_ground_xyz: np.ndarray,
+               cfg: ProjectionConfig) -> GroundSurface:
+    """`estimate_ground` of the rows `index` of points (N, 3), every cell filled."""
+    z_low, accepted, origin, cell = _ground_cells(points, index, robot_ground_xyz, cfg)
+    return GroundSurface(fill_gaps(z_low, accepted), origin, cell)
+
+
+@njit(cache=True, nogil=True)
+def _fill_far(heights, z_low, accepted, wanted):
+    """`fill_gaps`' last step on its result without it (`heights`, NaN where the convolution
+    reaches no accepted cell): those cells take their nearest accepted cell's height, in the rows
+    where such a cell is `wanted` (h, w). -> heights (h, w), a copy."""
+    h, w = heights.shape
+    far_rows = np.zeros(h, np.bool_)
+    for r in range(h):
+        for c in range(w):
+            far_rows[r] |= wanted[r, c] and heights[r, c] != heights[r, c]
+    out = heights.copy()
+    if not far_rows.any():
+        return out
+    near_r, near_c = nearest_feature_in_rows(accepted, far_rows)
+    for r in range(h):
+        if far_rows[r]:
+            for c in range(w):
+                if out[r, c] != out[r, c]:
+                    out[r, c] = z_low[near_r[r, c], near_c[r, c]]
+    return out
 
 
 @njit(cache=True, nogil=True)
@@ -322,10 +348,21 @@ def _heights_above(points, index, heights, x0, y0, cell_m):
 
 def _band_heights(points: np.ndarray, index: np.ndarray, robot_ground_xyz: np.ndarray,
                   cfg: ProjectionConfig) -> np.ndarray:
-    """The ground estimated from the points `index` (those in range), and their heights above it (M,)."""
-    ground = _ground_of(points, index, robot_ground_xyz, cfg, only_where_read=True)
-    return _heights_above(points, index, ground.heights_m, float(ground.origin_xy[0]), float(ground.origin_xy[1]),
-                          float(ground.cell_m))
+    """The ground estimated from the points `index` (those in range), and their heights above it (M,).
+
+    The nearest-cell fill of `fill_gaps` is needed only in the rows of cells that the points'
+    heights read and the convolution does not reach. Those points are the ones whose height
+    comes out NaN from the convolution alone (a few hundred of ~20k): the cells they read are
+    found and filled, their heights taken again (every cell read is then `fill_gaps`' to the bit)."""
+    z_low, accepted, (x0, y0), cell = _ground_cells(points, index, robot_ground_xyz, cfg)
+    near = fill_gaps(z_low, accepted, np.zeros(z_low.shape, np.bool_))
+    height = _heights_above(points, index, near, float(x0), float(y0), float(cell))
+    far = np.flatnonzero(np.isnan(height))
+    if far.size:
+        wanted = _cells_read(points, index[far], z_low.shape, x0, y0, cell)
+        heights = _fill_far(near, z_low, accepted, wanted)
+        height[far] = _heights_above(points, index[far], heights, float(x0), float(y0), float(cell))
+    return height
 
 
 class BandPoints(NamedTuple):
@@ -355,14 +392,22 @@ def classify_band(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_x
     return BandPoints(ranges.view(np.float64), np.arctan2(dy, dx), obstacle, ground_return)
 
 
+def in_range_heights(points: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xyz: np.ndarray,
+                     cfg: ProjectionConfig, max_range_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The height band's measure without classes, ranges or azimuths: the indices (M,) of the
+    points (N, 3) within the planar range bounds of `classify_band`, and their heights (M,)
+    above the local ground."""
+    in_range = _within_range(points, float(sensor_xyz[0]), float(sensor_xyz[1]), float(cfg.min_range_m),
+                             float(max_range_m))
+    return in_range, _band_heights(points, in_range, robot_ground_xyz, cfg)
+
+
 def band_obstacles(points_xyz: np.ndarray, sensor_xyz: np.ndarray, robot_ground_xyz: np.ndarray,
                    cfg: ProjectionConfig, max_range_m: float) -> np.ndarray:
     """The indices of the points that `classify_band` puts in the obstacle band, without the
     range and azimuth of every point (a slice needs those of the band only). points (N, 3)."""
     points = np.ascontiguousarray(points_xyz, dtype=np.float64).reshape(-1, 3)
-    in_range = _within_range(points, float(sensor_xyz[0]), float(sensor_xyz[1]), float(cfg.min_range_m),
-                             float(max_range_m))
-    height = _band_heights(points, in_range, robot_ground_xyz, cfg)
+    in_range, height = in_range_heights(points, sensor_xyz, robot_ground_xyz, cfg, max_range_m)
     return in_range[(height >= cfg.min_height_m) & (height <= cfg.max_height_m)]
 
 

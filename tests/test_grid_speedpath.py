@@ -261,3 +261,29 @@ def test_gaps_filled_for_the_wanted_cells_only_are_the_full_filling_there():
         full, some = fill_gaps(z, accepted), fill_gaps(z, accepted, wanted)
         np.testing.assert_array_equal(some[wanted], full[wanted])
         assert np.isfinite(full).all()
+
+
+def test_heights_with_the_far_cells_filled_for_the_points_that_read_them_are_those_on_the_full_ground(sim_bag):
+    from datasets.bags import BagReader
+    from mapping import projection
+    from slam.map_pipeline import deskewed_points
+
+    bag, trajectory, T_base_lidar = sim_bag
+    cfg = MappingConfig().projection
+    far_points = 0
+    with BagReader(bag) as reader:
+        for k, (_, scan) in enumerate(reader.records(["/points"])):
+            if k % 25:
+                continue
+            points, T_world_lidar, T_world_base = deskewed_points(scan, trajectory, T_base_lidar)
+            points = np.ascontiguousarray(points[np.isfinite(points).all(axis=1)])
+            under = T_world_base[:3, 3] - T_world_base[:3, 2] * cfg.base_height_m
+            index, height = projection.in_range_heights(points, T_world_lidar[:3, 3], under, cfg, 25.0)
+            ground = projection._ground_of(points, index, under, cfg)
+            expected = points[index, 2] - ground.height_at(points[index, :2])
+            np.testing.assert_array_equal(height, expected)
+            # the points whose heights need the nearest-cell fill (beyond the convolution's reach)
+            z_low, accepted, (x0, y0), cell = projection._ground_cells(points, index, under, cfg)
+            near = projection.fill_gaps(z_low, accepted, np.zeros(z_low.shape, np.bool_))
+            far_points += int(np.isnan(projection._heights_above(points, index, near, x0, y0, cell)).sum())
+    assert far_points > 0
