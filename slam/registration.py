@@ -98,8 +98,7 @@ class ScanMatcher:
             T = T_guess
         sub = source
         if len(source) > self.icp.hessian_points:
-            # in scan order: neighbouring points query neighbouring cells, which stay in the cache
-            sub = source[np.sort(self._rng.choice(len(source), self.icp.hessian_points, replace=False))]
+            sub = source[self._rng.choice(len(source), self.icp.hessian_points, replace=False)]
         H, g, n, match = self._linearise(sub, T, sigma)
         if self.icp.method != "kiss":
             T, H, n, iterations, step = self._gauss_newton(sub, T, sigma, H, g, n, match)

@@ -63,7 +63,7 @@ def mean_ratio(runs, worse: str, better: str, figure: str = "ate") -> tuple[floa
 
 
 def test_lidar_inertial_beats_lidar_only_per_frame_along_the_headland(runs):
-    # Measured, seeds 0-3: per-frame RPE ratios 8.4, 7.6, 13.5, 3.8 (mean 8.3), no resets. An IMU
+    # Measured, seeds 0-3: per-frame RPE ratios 8.0, 11.7, 11.3, 4.5 (mean 8.9), no resets. An IMU
     # that stops contributing brings the ratio to about 1.
     for seed in SEEDS:
         assert runs[seed, "lio"]["mode"] == "lio" and runs[seed, "lidar_only"]["mode"] == "lidar"
@@ -73,8 +73,8 @@ def test_lidar_inertial_beats_lidar_only_per_frame_along_the_headland(runs):
 
 
 def test_lidar_inertial_beats_lidar_only_along_the_headland(runs):
-    # Measured, seeds 0-3: ATE LiDAR-only / LiDAR-inertial 0.123/0.092, 0.088/0.055, 0.107/0.027,
-    # 0.161/0.259 m: ratios 1.34, 1.60, 3.91, 0.62 (mean 1.87). On seed 3 LiDAR-inertial drifts more
+    # Measured, seeds 0-3: ATE LiDAR-only / LiDAR-inertial 0.095/0.089, 0.169/0.057, 0.084/0.024,
+    # 0.182/0.263 m: ratios 1.07, 2.96, 3.53, 0.69 (mean 2.06). On seed 3 LiDAR-inertial drifts more
     # than LiDAR-only along the row.
     ate_ratio, each = mean_ratio(runs, "lidar_only", "lio")
     assert ate_ratio > 1.4, f"ATE LiDAR-only / LiDAR-inertial = {ate_ratio:.2f} (seeds: {each})"
@@ -90,7 +90,7 @@ def test_the_headland_bias_estimates_settle_within_the_noise_model_of_the_run(li
     # white noise: sigma = noise_density / sqrt(T) per axis (the simulator's densities: gyro
     # 0.005 rad/s/sqrt(Hz), accel 0.02 m/s^2/sqrt(Hz)), plus the walk over T (5e-5 rad/s^2/sqrt(Hz)
     # * sqrt(T), 5e-4 m/s^3/sqrt(Hz) * sqrt(T)). Bound: 3 sigma of both. Measured on seed 0 at the
-    # end (t = 29.9 s): |gyro error| 1.26e-3 rad/s; accel z about 5e-3 m/s^2.
+    # end (t = 29.9 s): |gyro error| 1.28e-3 rad/s; accel z about 5e-3 m/s^2.
     truth = np.loadtxt(headland_run(SEEDS[0]) / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
     stamps = lio["biases"]["stamp_ns"]
     span_s = (stamps[-1] - stamps[0]) * 1e-9
@@ -102,12 +102,12 @@ def test_the_headland_bias_estimates_settle_within_the_noise_model_of_the_run(li
     assert np.all(gyro_err < gyro_bound), (gyro_err, gyro_bound)
     assert accel_err[2] < accel_bound, (accel_err, accel_bound)
     # The gyro truth (|b| = 2.9e-3 rad/s) lies inside that bound, so also beat the zero-bias peer:
-    # measured |error| = 0.43 |b|; an estimate stuck at zero gives 1, one frozen at its 0.5 s start about 4.
+    # measured |error| = 0.44 |b|; an estimate stuck at zero gives 1, one frozen at its 0.5 s start about 4.
     assert np.linalg.norm(gyro_err) < 0.7 * np.linalg.norm(truth[j, 1:4]), (gyro_err, truth[j, 1:4])
 
 
 @pytest.mark.xfail(strict=True, reason="the horizontal accelerometer bias trades against tilt (g * angle) on a "
-                   "straight drive: measured errors 0.052, 0.027 m/s^2 at 29 s (seed 0) against a 0.014 m/s^2 3-sigma bound")
+                   "straight drive: measured errors 0.051, 0.027 m/s^2 at 29 s (seed 0) against a 0.014 m/s^2 3-sigma bound")
 def test_the_horizontal_accelerometer_bias_settles_within_the_noise_model_of_the_run(lio):
     truth = np.loadtxt(headland_run(SEEDS[0]) / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
     stamps = lio["biases"]["stamp_ns"]
@@ -118,8 +118,8 @@ def test_the_horizontal_accelerometer_bias_settles_within_the_noise_model_of_the
     assert np.all(accel_err[:2] < accel_bound), (accel_err, accel_bound)
 
 
-@pytest.mark.xfail(strict=True, reason="measured, seeds 0-3: ATE with / without wheels 0.084/0.092, 0.050/0.055, "
-                   "0.025/0.027, 0.190/0.259 m: ratios 1.10, 1.11, 1.09, 1.37, mean 1.16 < 1.2 (with the previous "
+@pytest.mark.xfail(strict=True, reason="measured, seeds 0-3: ATE with / without wheels 0.111/0.089, 0.063/0.057, "
+                   "0.023/0.024, 0.369/0.263 m: ratios 0.80, 0.90, 1.03, 0.71, mean 0.86 < 1.2 (with the previous "
                    "rounding of the registration 1.36, 0.93, 0.94, 0.71: mean 0.99; seed 0 alone read 1.36)")
 def test_wheel_odometry_improves_lidar_inertial_odometry_along_the_headland(runs):
     for seed in SEEDS:
@@ -130,8 +130,8 @@ def test_wheel_odometry_improves_lidar_inertial_odometry_along_the_headland(runs
 
 def test_wheel_odometry_improves_lidar_only_odometry_along_the_headland(runs):
     # The wheels' increment is the registration's guess; along the row the registration keeps near it.
-    # Measured, seeds 0-3: ATE with / without wheels 0.090/0.123, 0.071/0.088, 0.038/0.107,
-    # 0.077/0.161 m: ratios 1.37, 1.25, 2.79, 2.09 (mean 1.87). The constant-velocity guess alone
+    # Measured, seeds 0-3: ATE with / without wheels 0.073/0.095, 0.051/0.169, 0.043/0.084,
+    # 0.075/0.182 m: ratios 1.29, 3.33, 1.95, 2.43 (mean 2.25). The constant-velocity guess alone
     # gives 1.00x (seed 0).
     for seed in SEEDS:
         assert runs[seed, "lidar_only_wheels"]["odom"] == "/odom" and runs[seed, "lidar_only_wheels"]["mode"] == "lidar"
