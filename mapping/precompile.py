@@ -20,7 +20,7 @@ from datasets.numba_cache import warm_up
 def precompile() -> dict[str, str]:
     from datasets import pointcloud
     from datasets.records import LaserScan2D
-    from mapping import beams, raycast
+    from mapping import beams, projection, raycast
     from mapping.builder import MapBuilder
 
     rng = np.random.default_rng(0)
@@ -34,10 +34,12 @@ def precompile() -> dict[str, str]:
         builder.add_cloud(cloud, pose, pose)
         builder.add_laser_scan(LaserScan2D(0, -np.pi / 2, np.pi / 180, np.full(181, 4.0), 0.1, 30.0), pose)
         pointcloud._returns(np.empty((cloud.shape[0], 3)))  # the (N, 3) float64 array the decoder fills
+        projection.load_far_fill()  # the small cloud has no far points
 
     kernels = {name: getattr(raycast, name) for name in ("window_cells", "fan_pixels", "draw_beams", "mark_hits",
                                                          "mask_runs", "apply_runs")}
-    kernels.update({"all_finite": beams._all_finite, "condense": beams._condense, "returns": pointcloud._returns})
+    kernels.update({"all_finite": beams._all_finite, "condense": beams._condense, "returns": pointcloud._returns,
+                    "fill_far": projection._fill_far, "cells_read": projection._cells_read})
     return warm_up(kernels, run)
 
 

@@ -287,6 +287,14 @@ def _fill_far(heights, z_low, accepted, wanted):
     return out
 
 
+def load_far_fill() -> None:
+    """Load (or compile) the kernels the height band calls only for points that read a cell the
+    ground's convolution does not reach: start-up work, not the first scan with such a point."""
+    heights = np.full((2, 2), np.nan)
+    wanted = _cells_read(np.zeros((1, 3)), np.zeros(1, np.int64), heights.shape, 0.0, 0.0, 1.0)
+    _fill_far(heights, np.zeros((2, 2)), np.ones((2, 2), np.bool_), wanted)
+
+
 @njit(cache=True, nogil=True)
 def _planar_ranges(points, sx, sy, min_range_m, max_range_m):
     """-> the planar offsets dx, dy (N,) of each point from (sx, sy) and its range (np.hypot's),

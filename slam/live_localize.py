@@ -215,6 +215,7 @@ class LiveLocalizer:
         from datasets import live_codec
         from datasets.records import Trajectory
         from mapping.errors import MappingError
+        from mapping.projection import load_far_fill
         from slam.extrinsics import resolve  # noqa: F401  (imported here, not on the first scan: ~30 ms)
         from slam.localize_inputs import deskewed_base_points
         from slam.odometry_history import OdometryHistory
@@ -242,6 +243,7 @@ class LiveLocalizer:
             self._slice(sweep, track, np.eye(4), 50_000_000, deskewed_base_points)
         except MappingError:
             pass
+        load_far_fill()  # the synthetic sweep has no point beyond the ground's reach
 
     def run(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
         """Process scans until `stop` is set (checked every 50 ms)."""

@@ -209,7 +209,7 @@ def test_precompile_runs_every_grid_kernel():
     done = subprocess.run([sys.executable, "-m", "mapping.precompile"], capture_output=True, text=True, check=True)
     report = json.loads(done.stdout.strip().splitlines()[-1])
     assert set(report) == {"window_cells", "fan_pixels", "draw_beams", "mark_hits", "mask_runs", "apply_runs",
-                           "all_finite", "condense", "returns"}
+                           "all_finite", "condense", "returns", "fill_far", "cells_read"}
     assert set(report.values()) <= {"loaded", "compiled"}, report
 
 
@@ -270,6 +270,8 @@ def test_heights_with_the_far_cells_filled_for_the_points_that_read_them_are_tho
 
     bag, trajectory, T_base_lidar = sim_bag
     cfg = MappingConfig().projection
+    projection.load_far_fill()  # what the precompile and the live warm-up load
+    loaded = {k: list(projection.__dict__[k].signatures) for k in ("_fill_far", "_cells_read")}
     far_points = 0
     with BagReader(bag) as reader:
         for k, (_, scan) in enumerate(reader.records(["/points"])):
@@ -287,3 +289,5 @@ def test_heights_with_the_far_cells_filled_for_the_points_that_read_them_are_tho
             near = projection.fill_gaps(z_low, accepted, np.zeros(z_low.shape, np.bool_))
             far_points += int(np.isnan(projection._heights_above(points, index, near, x0, y0, cell)).sum())
     assert far_points > 0
+    # the scans' far fill ran the loaded signatures: nothing compiled or loaded on a real scan
+    assert {k: list(projection.__dict__[k].signatures) for k in loaded} == loaded
