@@ -272,7 +272,7 @@ class LiveLocalizer:
         if self._updated is not None:
             self.by_update["updated" if self._updated else "odometry_only"]["cpu_ms"].append(cpu_ms)
         # The files are written between scans, not on a scan's way to its pose.
-        if getattr(self.run_rows, "flush_due", False) and not self._scan_waiting():
+        if self.run_rows.flush_due and not self._scan_waiting():
             self.run_rows.flush()
         return True
 

@@ -54,6 +54,8 @@ class LocalizationRun:
     step_ms: list = field(default_factory=list)
     snapshots: list = field(default_factory=list)
 
+    flush_due = False  # held whole in memory: nothing to write between scans (live_outputs.StreamingRun does)
+
     def add(self, estimate, odom_pose: np.ndarray, step_ms: float) -> None:
         self.stamps_ns.append(int(estimate.stamp_ns))
         self.poses.append(np.asarray(estimate.pose, dtype=np.float64))
