@@ -9,7 +9,8 @@ import numpy as np
 from numba import njit
 from scipy.spatial.transform import Rotation
 
-from datasets.transforms import exp_so3, invert
+from datasets.transforms import invert
+from slam.odometry_history import _rodrigues, _scaled
 
 BUCKETS = 1024  # the odometry's poses across the sweep (0.1 ms apart at 10 Hz); each point takes its bucket's pose
 
@@ -18,22 +19,65 @@ def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarra
     """Poses (K, 4, 4) at ascending knot times (K,) -> (M, 4, 4) at `times_s` (clamped to the knots)."""
     if len(knots_s) == 1:
         return np.repeat(poses, len(times_s), axis=0)
-    t = np.clip(times_s, knots_s[0], knots_s[-1])
-    out = np.tile(np.eye(4), (len(t), 1, 1))
-    if len(t) == 0:
-        return out
-    # Slerp: R_j Exp(f log(R_j^T R_j+1)) on each knot interval, one Rodrigues formula for all times.
-    # Only the intervals from the first to the last one used: a sweep's few of a whole trajectory's.
+    if len(times_s) == 0:
+        return np.zeros((0, 4, 4))
+    # Slerp: R_j Exp(f log(R_j^T R_j+1)) on each knot interval, translation as np.interp. The
+    # per-time arithmetic in compiled passes (numpy's temporaries over 1024 bucket times cost more
+    # than the deskewing); scipy's log of the few intervals used, numpy's sin, cos and matrix
+    # products stay (they round differently from scalar code).
+    knots_s = np.ascontiguousarray(knots_s, dtype=np.float64)
+    poses = np.ascontiguousarray(poses, dtype=np.float64)
+    out, j, f, first, last = _intervals(knots_s, poses, np.ascontiguousarray(times_s, dtype=np.float64))
     R = poses[:, :3, :3]
-    j = np.clip(np.searchsorted(knots_s, t, side="right") - 1, 0, len(knots_s) - 2)
-    first, last = int(j.min()), int(j.max())
-    steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[first:last + 1], R[first + 1:last + 2])).as_rotvec()
-    f = (t - knots_s[j]) / np.maximum(knots_s[j + 1] - knots_s[j], 1e-15)
-    out[:, :3, :3] = R[j] @ exp_so3(steps[j - first] * f[:, None])
-    span = slice(first, last + 2)   # every time lies within these knots: np.interp's same numbers
-    for axis in range(3):
-        out[:, axis, 3] = np.interp(t, knots_s[span], poses[span, axis, 3])
+    relative = np.einsum("kji,kjl->kil", R[first:last + 1], R[first + 1:last + 2])
+    # scipy's check that they are rotations (and its SVD where not) costs most of its call: skipped
+    # where they are clearly within its tolerance, which gives its same numbers
+    steps = Rotation.from_matrix(relative, assume_valid=_clearly_rotations(relative)).as_rotvec()
+    theta, K = _scaled(steps[j - first], f)
+    out[:, :3, :3] = R[j] @ _rodrigues(theta, np.sin(theta), np.cos(theta), K, K @ K)
     return out
+
+
+@njit(cache=True, nogil=True)
+def _clearly_rotations(M):
+    """Whether every matrix (K, 3, 3) has a positive determinant and M M^T within half of scipy's
+    tolerance of the identity (atol 1e-12, rtol 1e-5): far from its bounds, round-off cannot
+    change what its own check finds."""
+    for k in range(len(M)):
+        for r in range(3):
+            for c in range(3):
+                g = M[k, r, 0] * M[k, c, 0] + M[k, r, 1] * M[k, c, 1] + M[k, r, 2] * M[k, c, 2]
+                if abs(g - (1.0 if r == c else 0.0)) > (0.5e-12 + 0.5e-5 if r == c else 0.5e-12):
+                    return False
+        det = M[k, 0, 0] * (M[k, 1, 1] * M[k, 2, 2] - M[k, 1, 2] * M[k, 2, 1]) \
+            - M[k, 0, 1] * (M[k, 1, 0] * M[k, 2, 2] - M[k, 1, 2] * M[k, 2, 0]) \
+            + M[k, 0, 2] * (M[k, 1, 0] * M[k, 2, 1] - M[k, 1, 1] * M[k, 2, 0])
+        if not det > 0.5:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _intervals(knots, poses, times):
+    """Per time (clamped to the knots): the output with its translation (np.interp's arithmetic)
+    and last row, its knot interval j and the fraction f into it, and the first and last j."""
+    n, last = len(times), len(knots) - 1
+    out = np.zeros((n, 4, 4))
+    interval, f = np.empty(n, np.int64), np.empty(n)
+    for k in range(n):
+        t = min(max(times[k], knots[0]), knots[last])
+        i = np.searchsorted(knots, t, side="right") - 1
+        j = min(max(i, 0), last - 1)
+        interval[k] = j
+        f[k] = (t - knots[j]) / max(knots[j + 1] - knots[j], 1e-15)
+        for a in range(3):
+            if i == last or t == knots[j]:
+                out[k, a, 3] = poses[i, a, 3]
+            else:
+                slope = (poses[j + 1, a, 3] - poses[j, a, 3]) / (knots[j + 1] - knots[j])
+                out[k, a, 3] = slope * (t - knots[j]) + poses[j, a, 3]
+        out[k, 3, 3] = 1.0
+    return out, interval, f, interval.min(), interval.max()
 
 
 def poses_at_ns(stamps_ns: np.ndarray, poses: np.ndarray, times_ns: np.ndarray) -> np.ndarray:

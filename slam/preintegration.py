@@ -52,11 +52,14 @@ def knot_poses(deltas, t0_ns: int, knots_ns: np.ndarray, R_i: np.ndarray, p_i: n
     """World poses (K, 4, 4) of the IMU at the knots from the start state and the preintegrated deltas
     (bias-corrected at the preintegration's bias)."""
     g = np.array([0.0, 0.0, -gravity_mps2])
+    n = len(deltas)
+    dR = np.array([d[0] for d in deltas]).reshape(n, 3, 3)
+    dP = np.array([d[1] for d in deltas]).reshape(n, 3, 1)
+    dt = ((np.asarray(knots_ns[:n], np.int64) - t0_ns) * 1e-9)[:, None]
     out = np.tile(np.eye(4), (len(knots_ns), 1, 1))
-    for k, (dR, dP, _dV) in enumerate(deltas):
-        dt = (knots_ns[k] - t0_ns) * 1e-9
-        out[k, :3, :3] = R_i @ dR
-        out[k, :3, 3] = p_i + v_i * dt + 0.5 * g * dt * dt + R_i @ dP
+    # All knots at once, each product as the one-knot one (matrix-matrix and matrix-vector)
+    out[:n, :3, :3] = R_i @ dR
+    out[:n, :3, 3] = p_i + v_i * dt + 0.5 * g * dt * dt + (R_i @ dP)[:, :, 0]
     return out
 
 

@@ -68,3 +68,42 @@ def test_fewer_buckets_leave_a_larger_smear_and_the_default_is_the_odometry_s(sw
     errors = {b: np.linalg.norm(deskew(*args, buckets=b) - world, axis=1).max() for b in (4, 16, 1024)}
     assert errors[4] > 3 * errors[16] > 3 * 10 * errors[1024]
     np.testing.assert_array_equal(deskew(*args), deskew(*args, buckets=1024))
+
+
+def slerp_formula(knots_s, poses, times_s):
+    """Slerp on each knot interval by numpy and scipy (scipy's own rotation check), np.interp."""
+    from scipy.spatial.transform import Rotation
+
+    from datasets.transforms import exp_so3
+
+    t = np.clip(times_s, knots_s[0], knots_s[-1])
+    out = np.tile(np.eye(4), (len(t), 1, 1))
+    R = poses[:, :3, :3]
+    steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec()
+    j = np.clip(np.searchsorted(knots_s, t, side="right") - 1, 0, len(knots_s) - 2)
+    f = (t - knots_s[j]) / np.maximum(knots_s[j + 1] - knots_s[j], 1e-15)
+    out[:, :3, :3] = R[j] @ exp_so3(steps[j] * f[:, None])
+    for axis in range(3):
+        out[:, axis, 3] = np.interp(t, knots_s, poses[:, axis, 3])
+    return out
+
+
+def test_the_compiled_interpolation_gives_the_numpy_formula_s_numbers_to_the_bit():
+    from scipy.spatial.transform import Rotation
+
+    from slam.deskew import interpolate_poses
+
+    rng = np.random.default_rng(3)
+    for case in range(600):
+        k = int(rng.integers(2, 25))
+        knots = np.sort(rng.uniform(0.0, 0.1, k)) if case % 2 else np.arange(k) * 0.005
+        poses = np.tile(np.eye(4), (k, 1, 1))
+        # tiny, sweep-sized, large and near-half-turn steps; every 5th set not quite rotations
+        # (scipy orthogonalises those itself)
+        scale = [1e-10, 1e-3, 0.05, 1.0, 3.0][case % 5]
+        poses[:, :3, :3] = Rotation.from_rotvec(rng.normal(size=(k, 3)) * scale).as_matrix()
+        if case % 5 == 4:
+            poses[:, :3, :3] *= 1.0 + 1e-9
+        poses[:, :3, 3] = rng.normal(size=(k, 3))
+        times = np.concatenate([rng.uniform(-0.01, 0.11, 40), knots[rng.integers(0, k, 4)], knots[[0, -1]]])
+        np.testing.assert_array_equal(interpolate_poses(knots, poses, times), slerp_formula(knots, poses, times))
