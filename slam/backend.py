@@ -77,16 +77,23 @@ class Backend:
             graph.add(gtsam.PriorFactorPose3(X(k), gtsam.Pose3(T_icp), gtsam.noiseModel.Gaussian.Information(info)))
         # 4. Wheels, when the bag has them (relative motion of the IMU frame)
         if T_prev_cur_odom is not None:
-            c = self.config
-            sig = np.r_[[c.odom_rotation_sigma_rad] * 3, [c.odom_translation_sigma_m] * 3]
             graph.add(gtsam.BetweenFactorPose3(X(i), X(k), gtsam.Pose3(T_prev_cur_odom),
-                                               gtsam.noiseModel.Diagonal.Sigmas(sig)))
+                                               gtsam.noiseModel.Diagonal.Sigmas(self.wheel_sigmas(T_prev_cur_odom))))
         values.insert(X(k), gtsam.Pose3(prediction.T_world_imu))
         values.insert(V(k), prediction.velocity_mps)
         values.insert(B(k), gtsam.imuBias.ConstantBias(prediction.accel_bias_mps2, prediction.gyro_bias_radps))
         self.smoother.update(graph, values, {X(k): t_s, V(k): t_s, B(k): t_s})
         self.key = k
         return self.estimate()
+
+    def wheel_sigmas(self, T_prev_cur: np.ndarray) -> np.ndarray:
+        """(6,) sigmas (rotation first) of a wheel increment: a floor plus shares of its distance and turn."""
+        c = self.config
+        distance = float(np.linalg.norm(T_prev_cur[:3, 3]))
+        turn = float(np.arccos(np.clip((np.trace(T_prev_cur[:3, :3]) - 1) / 2, -1.0, 1.0)))
+        rotation = c.odom_rotation_sigma_rad + c.odom_rotation_sigma_per_m * distance + c.odom_rotation_sigma_per_rad * turn
+        translation = c.odom_translation_sigma_m + c.odom_translation_sigma_per_m * distance
+        return np.r_[[rotation] * 3, [translation] * 3]
 
     def estimate(self) -> NavEstimate:
         from gtsam.symbol_shorthand import B, V, X

@@ -172,8 +172,17 @@ class BackendConfig:
     moving_start_velocity_sigma_mps: float = 0.3
     prior_gyro_bias_sigma_radps: float = 0.01
     prior_accel_bias_sigma_mps2: float = 0.2
-    odom_translation_sigma_m: float = 0.05   # per scan interval
-    odom_rotation_sigma_rad: float = 0.02
+    # Wheel odometry between two scans: its error grows with the distance driven (scale, track
+    # width, a skid-steer's longitudinal slip: a few percent; the roll and pitch of the terrain,
+    # which planar odometry does not see) and with the turn (the turn slip's variation), from a
+    # floor per interval (speed noise, the interpolation at the scan stamps). Simulated headland,
+    # 7.4 cm steps: errors 3 mm along the track (mostly systematic), 0.3-1.2 mrad of roll and
+    # pitch; a fixed 0.05 m / 0.02 rad was 15-50x that and left the factor next to no weight.
+    odom_translation_sigma_m: float = 0.002
+    odom_translation_sigma_per_m: float = 0.05
+    odom_rotation_sigma_rad: float = 0.001
+    odom_rotation_sigma_per_m: float = 0.01
+    odom_rotation_sigma_per_rad: float = 0.1
     # iSAM2 relinearises a variable whose linear update exceeds this (rad, m, m/s and bias units
     # alike); GTSAM's default is 0.1.
     relinearize_threshold: float = 0.05
@@ -185,6 +194,8 @@ class BackendConfig:
                      "prior_rotation_sigma_rad", "prior_position_sigma_m", "prior_gyro_bias_sigma_radps",
                      "prior_accel_bias_sigma_mps2", "odom_translation_sigma_m", "odom_rotation_sigma_rad"):
             require(getattr(self, name) > 0, f"{name} must be positive")
+        for name in ("odom_translation_sigma_per_m", "odom_rotation_sigma_per_m", "odom_rotation_sigma_per_rad"):
+            require(getattr(self, name) >= 0, f"{name} must be >= 0")
 
 
 @dataclass

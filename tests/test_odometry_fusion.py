@@ -118,10 +118,12 @@ def test_the_horizontal_accelerometer_bias_settles_within_the_noise_model_of_the
     assert np.all(accel_err[:2] < accel_bound), (accel_err, accel_bound)
 
 
-@pytest.mark.xfail(strict=True, reason="measured, seeds 0-3: ATE with / without wheels 0.111/0.089, 0.063/0.057, "
-                   "0.023/0.024, 0.369/0.263 m: ratios 0.80, 0.90, 1.03, 0.71, mean 0.86 < 1.2 (with the previous "
-                   "rounding of the registration 1.36, 0.93, 0.94, 0.71: mean 0.99; seed 0 alone read 1.36)")
 def test_wheel_odometry_improves_lidar_inertial_odometry_along_the_headland(runs):
+    # The wheel factor's sigmas grow with the distance and turn of the increment (BackendConfig).
+    # Measured, seeds 0-3: ATE with / without wheels 0.054/0.089, 0.025/0.057, 0.018/0.024,
+    # 0.110/0.263 m: ratios 1.65, 2.28, 1.33, 2.39 (mean 1.91). With the former fixed 0.05 m /
+    # 0.02 rad per interval (10-50x the increments' errors, which are millimetres and tenths of a
+    # milliradian) the factor carried next to nothing: 0.111, 0.063, 0.023, 0.369 m, mean 0.86.
     for seed in SEEDS:
         assert runs[seed, "lio_wheels"]["odom"] == "/odom" and runs[seed, "lio_wheels"]["mode"] == "lio"
     ate_ratio, each = mean_ratio(runs, "lio", "lio_wheels")
