@@ -249,6 +249,10 @@ def main() -> None:
             print(f"{'':>5} per scan on the processing thread, besides its CPU: waiting for a core "
                   f"p50 {wait['p50']:.1f} p99 {wait['p99']:.1f} ms, blocked (interpreter lock, locks) "
                   f"p50 {blocked['p50']:.1f} p99 {blocked['p99']:.1f} ms")
+        if "scan_queued_ms" in s:
+            queued = s["scan_queued_ms"]
+            print(f"{'':>5} arrival -> start of processing (decoding, hand-over, wake-up): "
+                  f"p50 {queued['p50']:.1f} p99 {queued['p99']:.1f} ms")
     print(f"targets: p50 <= 15 ms, p99 <= 40 ms; |d RMSE| <= 0.01 m at 2x; no growing backlog at 3x; stop <= 2 s")
     print(f"results in {work}")
 

@@ -20,6 +20,7 @@ and every scan passed over is counted. Defined behaviour for a misbehaving strea
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import threading
 import time
@@ -137,6 +138,8 @@ class LiveLocalizer:
         # held by the transport's threads, a lock): which of the three a slow scan lacked.
         self.wait_ms: deque = deque(maxlen=RECENT_SCANS)
         self.blocked_ms: deque = deque(maxlen=RECENT_SCANS)
+        # Arrival -> start of processing: decoding on the transport thread, the hand-over, the wake-up.
+        self.queued_ms: deque = deque(maxlen=RECENT_SCANS)
         # Scans the filter updated on (sliced, scored) and those posed from the odometry alone (the
         # robot had not moved update_min_d / update_min_a), by latency and CPU time: a median over
         # all scans mixes a few milliseconds with twenty.
@@ -259,6 +262,7 @@ class LiveLocalizer:
             self._check_gap()
             return False
         arrival_ns, record = item
+        self.queued_ms.append((time.monotonic_ns() - arrival_ns) * 1e-6)
         wait0, wall0, cpu0 = waiting_ns(), time.perf_counter_ns(), time.thread_time_ns()
         self._updated = None
         self._process(record, arrival_ns)
@@ -377,6 +381,9 @@ class LiveLocalizer:
         self._last_mid_ns = mid
         stats.count("processed")
         self._publish(record.stamp_ns, estimate, T_odom_stamp, arrival_ns)
+        estimate, step_ms = self._finish_filter(estimate, step_ms)
+        if not estimate.lost:
+            self._publish_cloud(record.stamp_ns)
         self.run_rows.add(estimate, odom_pose, step_ms)
 
     def _slice(self, record: LidarScan, track, T_base_lidar, mid: int, deskewed_base_points):
@@ -413,11 +420,22 @@ class LiveLocalizer:
         t0 = time.perf_counter()
         try:
             beams = None if scan is None else beam_scan_from_laser(scan, T_base_sensor)
-            estimate = self.pf.update(odom_pose, beams, mid)
+            # The resampling waits until the pose is out (`_finish_filter`).
+            estimate = self.pf.update(odom_pose, beams, mid, defer_resampling=True)
         except LocalisationError as exc:
             self.session.problems.warning("filter", f"update failed: {exc}")
             return None, 0.0
         return estimate, (time.perf_counter() - t0) * 1e3
+
+    def _finish_filter(self, estimate, step_ms: float):
+        """The filter's resampling after the pose went out: the estimate with the particle count
+        after it, and the filter's time with it."""
+        if not estimate.updated:
+            return estimate, step_ms
+        t0 = time.perf_counter()
+        self.pf.finish_update()
+        estimate = dataclasses.replace(estimate, n_particles=self.pf.particle_count)
+        return estimate, step_ms + (time.perf_counter() - t0) * 1e3
 
     # 4. Outputs of one scan.
     def _publish(self, stamp_ns: int, estimate, T_odom_stamp: np.ndarray, arrival_ns: int) -> None:
@@ -436,6 +454,10 @@ class LiveLocalizer:
             self.by_update["updated" if self._updated else "odometry_only"]["latency_ms"].append(latency_ms)
         T_map_odomraw = T_map_odom @ self.odometry.T_odom_odomraw
         self.pub_tf.put_bytes(self._builder.transform_cdr(frame, self.cfg.odom_frame, planar(T_map_odomraw), stamp_ns))
+
+    def _publish_cloud(self, stamp_ns: int) -> None:
+        """The particles (throttled), as resampled after this scan."""
+        frame = self.grid.frame
         now = time.monotonic()
         if self.cfg.particle_cloud_hz > 0 and now - self._last_cloud_wall >= 1.0 / self.cfg.particle_cloud_hz:
             self._last_cloud_wall = now
@@ -466,7 +488,8 @@ class LiveLocalizer:
             cpu = np.asarray(self.cpu_ms)
             figures["scan_cpu_ms"] = {"p50": float(np.median(cpu)), "p99": float(np.percentile(cpu, 99)),
                                       "max": float(cpu.max())}
-        for name, values in (("scan_wait_ms", self.wait_ms), ("scan_blocked_ms", self.blocked_ms)):
+        for name, values in (("scan_wait_ms", self.wait_ms), ("scan_blocked_ms", self.blocked_ms),
+                             ("scan_queued_ms", self.queued_ms)):
             if values:
                 figures[name] = _percentiles(values)
         figures["by_update"] = {kind: {name: _percentiles(values) for name, values in parts.items()}

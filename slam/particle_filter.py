@@ -88,6 +88,7 @@ class ParticleFilter:
         self._beam_model = None
         self._particles: np.ndarray | None = None
         self._weights: np.ndarray | None = None
+        self._resample_hits: np.ndarray | None = None   # a resampling left for `finish_update`
         self._reset_tracking()
 
     # -- state ------------------------------------------------------------------------------
@@ -114,6 +115,7 @@ class ParticleFilter:
     def particles(self) -> np.ndarray:
         """(M, 3) x, y, yaw in the map frame, at the last odometry pose given (the motion since
         the last prediction applied without noise)."""
+        self.finish_update()
         particles = self._require_particles()
         if self._odom_anchor is None or np.array_equal(self._odom_anchor, self._odom_last):
             return particles
@@ -123,6 +125,7 @@ class ParticleFilter:
     @property
     def weights(self) -> np.ndarray:
         """(M,) normalised weights."""
+        self.finish_update()
         self._require_particles()
         return self._weights
 
@@ -133,6 +136,7 @@ class ParticleFilter:
         return self._particles
 
     def _set_particles(self, particles: np.ndarray) -> None:
+        self.finish_update()   # its random draws come first, as without the deferral
         self._particles = particles
         self._weights = np.full(len(particles), 1.0 / len(particles))
         self._reset_tracking()
@@ -186,9 +190,16 @@ class ParticleFilter:
         return np.column_stack([xy, self._rng.uniform(-np.pi, np.pi, n)])
 
     # -- the filter step --------------------------------------------------------------------
-    def update(self, odom_pose: np.ndarray, scan: BeamScan | None, stamp_ns: int) -> PoseEstimate:
+    def update(self, odom_pose: np.ndarray, scan: BeamScan | None, stamp_ns: int,
+               defer_resampling: bool = False) -> PoseEstimate:
         """Advance with the odometry pose (3,) of base_link at the scan's time and, when given and
-        due, the scan. The first call anchors odometry (and runs the sensor update with a scan)."""
+        due, the scan. The first call anchors odometry (and runs the sensor update with a scan).
+
+        defer_resampling : leave the resampling after the sensor update to `finish_update`, so that a
+        caller can publish the estimate first (the estimate's n_particles is then the count before
+        it). Anything that reads or changes the particles finishes it first: the filter runs as
+        without the deferral, random draws included."""
+        self.finish_update()
         self._require_particles()
         odom = np.asarray(odom_pose, dtype=np.float64).reshape(-1)
         if odom.shape != (3,) or not np.all(np.isfinite(odom)):
@@ -210,9 +221,22 @@ class ParticleFilter:
             self._odom_anchor = odom
         # 2-4. The sensor update, the estimate and resampling, when a scan is due.
         updated = self._sensor_update(scan, odom) if scan is not None and self._sensor_pending else False
+        if not defer_resampling:
+            self.finish_update()
         pose = compose(self._estimate, relative(self._estimate_odom, odom))
         return PoseEstimate(int(stamp_ns), pose, self._covariance.copy(), compose(pose, inverse(odom)),
                             len(self._particles), updated, self._converged, self._lost)
+
+    def finish_update(self) -> None:
+        """Run the resampling that `update(..., defer_resampling=True)` left, if any."""
+        hits, self._resample_hits = self._resample_hits, None
+        if hits is not None:
+            self._resample(hits)
+
+    @property
+    def particle_count(self) -> int:
+        """How many particles the filter holds, its resampling finished."""
+        return len(self.particles)
 
     def sensor_due(self, odom_pose: np.ndarray) -> bool:
         """Whether `update` at this odometry pose (3,) would use a scan: one is pending, or the robot
@@ -320,7 +344,7 @@ class ParticleFilter:
         self._updates += 1
         self._weights = weights
         if self._updates % cfg.resample_interval == 0 and self._resampling_due():
-            self._resample(hits)
+            self._resample_hits = hits
         self._sensor_pending = False
         return True
 

@@ -121,6 +121,28 @@ def test_it_tracks_the_robot_and_publishes_one_pose_and_transform_per_scan(drive
     assert [by_update[k]["cpu_ms"]["count"] for k in ("updated", "odometry_only")] == [updated, len(scans) - updated]
     if summary.get("scan_wait_ms") is not None:   # Linux: what a scan waited on besides its CPU
         assert summary["scan_wait_ms"]["count"] == summary["scan_blocked_ms"]["count"] == len(scans)
+    assert summary["scan_queued_ms"]["count"] == len(scans)   # arrival -> start of processing
+
+
+def test_the_pose_goes_out_before_the_resampling_and_the_rows_count_the_particles_after_it(drive):
+    grid, start, odom, scans, _ = drive
+    amcl = dataclasses.replace(LiveLocalizeConfig().localize.amcl, min_particles=100)
+    node, session = make_node(grid, start, localize=dataclasses.replace(LiveLocalizeConfig().localize, amcl=amcl))
+    resample, resampled = node.pf._resample, []
+
+    def resample_after_publishing(hits):
+        # this scan's pose is out, its row not yet written
+        assert session.pubs["amcl_pose"].sent == len(node.run_rows.stamps_ns) + 1
+        resampled.append(len(node.run_rows.stamps_ns))
+        resample(hits)
+
+    node.pf._resample = resample_after_publishing
+    for k in range(len(scans)):
+        feed(node, session, odom, scans, k + 1, start_scan=k, odom_after_ns=20_000_000)
+        assert node.pf._resample_hits is None   # nothing left pending between scans
+        assert node.run_rows.particles[-1] == node.pf.particle_count
+    assert resampled[0] == 0 and len(resampled) > 1 and not node.lost_scans
+    assert node.run_rows.particles[0] == 101 < amcl.max_particles   # the KLD count after the first resampling
 
 
 def test_duplicated_and_out_of_order_scans_are_dropped_and_counted(drive):

@@ -204,6 +204,33 @@ def test_kld_keeps_max_to_global_particles_while_searching_and_drops_to_min_once
     assert pf.weights.shape == (estimates[-1].n_particles,)
 
 
+def test_a_deferred_resampling_leaves_the_filter_as_an_immediate_one(grid):
+    # From a global start (recovery poses, a KLD count that falls) and on into tracking: the
+    # estimates, the particle counts and the particles themselves are the immediate filter's to the
+    # bit, whether the resampling is finished at once or by whatever next reads the particles.
+    drive = Drive(grid, np.arange(5.0, 15.0, 0.1), seed=0)
+    cfg = AmclConfig(min_particles=300, max_particles=3000, global_particles=6000)
+    immediate, deferred = ParticleFilter(grid, cfg), ParticleFilter(grid, cfg)
+    immediate.set_global()
+    deferred.set_global()
+    pending = 0
+    for i in range(len(drive.truth)):
+        scan = drive.scan(i)
+        a = immediate.update(drive.odom[i], scan, i)
+        b = deferred.update(drive.odom[i], scan, i, defer_resampling=True)
+        np.testing.assert_array_equal(a.pose, b.pose)
+        np.testing.assert_array_equal(a.covariance, b.covariance)
+        assert (a.lost, a.converged, a.updated) == (b.lost, b.converged, b.updated)
+        pending += deferred._resample_hits is not None
+        if i % 3 == 0:
+            deferred.finish_update()
+        if i % 3 != 1:   # otherwise the next update finishes it
+            assert a.n_particles == deferred.particle_count
+            np.testing.assert_array_equal(immediate.particles, deferred.particles)
+    assert pending >= 10 and a.converged and a.n_particles < 3000   # resampled often, and tracking by the end
+    np.testing.assert_array_equal(immediate.weights, deferred.weights)
+
+
 def test_tempering_keeps_the_effective_sample_size_above_its_floor_and_leaves_a_mild_scan_alone():
     rng = np.random.default_rng(0)
     log_prior = np.full(5000, -np.log(5000))
