@@ -242,12 +242,11 @@ class LiveNavigator:
         """Drive the mission until it ends or `stop` is set; returns the summary."""
         from navigation.footprint import transform
         from navigation.kinematics import limit_command
-        from navigation.run_metrics import waypoint_error
 
         nav = self.cfg.navigation
         dt = nav.dwa.control_period_s
         wall0 = time.monotonic()
-        mission_t, index, dwell_until = 0.0, 0, None
+        mission_t, index, dwell_until, at_goal = 0.0, 0, None, None
         status, first_pose_s = "interrupted", None
         self.controller.start(self.waypoints[0], 0)
         tick, next_tick = 0, wall0
@@ -293,11 +292,11 @@ class LiveNavigator:
                     status = step.outcome
                     break
                 mode, v, w = step.mode, step.v_mps, step.omega_radps
+                # From the first align (or arrived) on DWA holds the goal reached: where the robot came to rest.
+                at_goal = (at_goal or (pose, truth)) if mode in ("align", "arrived") else None
                 if mode == "arrived":
                     wp = self.waypoints[index]
-                    scored = truth if truth is not None else pose
-                    self.results.append({**waypoint_error(scored, wp, self.controller.path),
-                                         "scored_with": "ground_truth" if truth is not None else "amcl_pose"})
+                    self.results.append(self._stop_record(wp, pose, truth, at_goal))
                     log.info("waypoint %d reached", index)
                     dwell_until = now + wp.dwell_s
             if pose is None:
@@ -308,6 +307,26 @@ class LiveNavigator:
             stop.wait(max(0.0, next_tick - time.monotonic()))
         self._settle(stop)
         return self.summary(status, time.monotonic() - wall0, first_pose_s, tick)
+
+    def _stop_record(self, wp, pose: np.ndarray, truth: np.ndarray | None, at_goal: tuple) -> dict:
+        """The stop error at an arrival (of the truth when there is one) and its two parts, taken
+        when DWA held the goal reached (the robot at rest; it only turns on the spot after that):
+        where the node believed it was against the truth (localisation) and against the waypoint
+        (control). The stamps (sensor clock) are those of the inputs of the arrival's pose."""
+        from navigation.run_metrics import waypoint_error
+
+        believed, true_then = at_goal
+        record = {**waypoint_error(truth if truth is not None else pose, wp, self.controller.path),
+                  "scored_with": "ground_truth" if truth is not None else "amcl_pose",
+                  "believed_xy_yaw": [float(v) for v in pose],
+                  "at_goal_believed_xy_yaw": [float(v) for v in believed],
+                  "at_goal_believed_to_waypoint_m": float(np.hypot(believed[0] - wp.x, believed[1] - wp.y)),
+                  "at_goal_believed_to_truth_m": (float(np.hypot(*(believed[:2] - true_then[:2])))
+                                                  if true_then is not None else None)}
+        for name in ("amcl_pose", "odom", "ground_truth"):
+            item, _ = self.inputs.get(name)
+            record[f"{name}_stamp_ns"] = None if item is None else int(item.stamp_ns)
+        return record
 
     def _settle(self, stop: threading.Event) -> None:
         """Zero commands for settle_s (a robot with a cmd_vel timeout stops anyway; this stops it now)."""

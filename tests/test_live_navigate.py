@@ -130,15 +130,26 @@ def test_the_live_stack_completes_the_mission_stopping_within_twice_the_offline_
 
     live_m, offline_m = position_m(nav), position_m(offline)
     live_deg, offline_deg = nav["heading_deg_mean"], offline["heading_deg_mean"]
-    assert live_m < 0.15  # measured 0.024-0.084 m live (offline 0.022 m); a regression breaks this
+    assert live_m < 0.15  # measured 0.016-0.052 m live over 10 runs (offline 0.016 m); a regression breaks this
     assert live_deg < 2.0  # measured 0.61-1.37 deg live: the bound 2 x max(offline, 1 deg) the test began with
-    # The targets (2 x offline) are kept; they are not always met. The stop error is AMCL's error at
-    # the arrival (first waypoint: 0.05-0.11 m sideways live), not the lag: commands reach the robot
-    # 15-36 ms (p50) after they are sent, and the estimate stops about as close to the first waypoint
-    # as offline (0.01-0.08 m live, 0.02-0.05 m offline). The offline AMCL errs alike along this
-    # alley: over filter seeds 0-5 its mean stop error is 0.022-0.064 m, and seed 0, the reference
-    # here, is the best of them. Heading: since DWA arrives at rest the offline loop stops 0.47 deg
-    # off; the yaw tolerance is 0.86 deg and AMCL's yaw errs by up to 0.4 deg.
+    # Where a stop error comes from. At the arrival the navigator's pose (the latest map -> odom x the
+    # latest odometry) is the localiser's latest amcl_pose (measured within 0.7 mm): neither the
+    # composition nor the stamps add to it at rest.
+    amcl = np.loadtxt(out / "loc" / "trajectory.tum", comments="#", ndmin=2)
+    for w in nav["waypoints"]:
+        latest = amcl[np.argmin(np.abs(amcl[:, 0] - w["amcl_pose_stamp_ns"] * 1e-9))]
+        assert np.hypot(*(np.array(w["believed_xy_yaw"][:2]) - latest[1:3])) < 0.005
+    # The targets (2 x offline) are kept; they are met in 6 of 10 runs. Per stop, when DWA first held
+    # the goal, over 10 live runs: the pose believed vs the truth (the localiser's error) 0.032 m mean,
+    # 0.084 max; believed vs the waypoint (control, inside the 0.03 m tolerance) 0.016 / 0.030; rolling
+    # on from there 0.006 / 0.026 (the last waypoint, reached at an angle, turned to its yaw while
+    # braking); the stop 0.034 / 0.075. The offline 0.016 m is one draw of the same localisation error:
+    # with AMCL seeds 1-5 the offline loop stops 0.007-0.039 m off, with seed 0 and each command
+    # applied 5-30 ms late 0.023-0.093 m (believed vs truth over these 11 runs 0.041 mean, 0.121 max).
+    # With the offline loop's AMCL settings (no refinement against the map) the live localiser errs
+    # more (0.10 m RMSE, stops 0.070-0.105 m); orchard-localize refines by default, as here.
+    # Heading: since DWA arrives at rest the offline loop stops 0.47 deg off; the yaw tolerance is
+    # 0.86 deg and AMCL's yaw errs by up to 0.4 deg.
     missed = []
     if live_m > 2 * offline_m:
         missed.append(f"mean stop error {live_m:.3f} m > 2 x offline {offline_m:.3f} m (waypoints "
