@@ -89,8 +89,8 @@ STAGES = (("slam.localize_inputs", None, "deskewed_base_points", "deskew"), ("ma
 def stages(folder: Path, particles: int, slowest: int) -> None:
     """The live localiser in this process, fed the bag's PointCloud2 and odometry as the transport
     would (decoded records, one scan processed as it comes), each stage under a CPU clock (thread
-    time; the filter update includes its own parts) and the garbage collector's passes timed: the
-    slowest scans, stage by stage."""
+    time; the filter update includes its own parts but the resampling, which follows the pose's
+    publication) and the garbage collector's passes timed: the slowest scans, stage by stage."""
     import dataclasses
     import gc
     import importlib

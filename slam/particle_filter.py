@@ -236,7 +236,8 @@ class ParticleFilter:
     @property
     def particle_count(self) -> int:
         """How many particles the filter holds, its resampling finished."""
-        return len(self.particles)
+        self.finish_update()
+        return len(self._require_particles())
 
     def sensor_due(self, odom_pose: np.ndarray) -> bool:
         """Whether `update` at this odometry pose (3,) would use a scan: one is pending, or the robot
