@@ -179,6 +179,26 @@ def run_speed(processes: int | None = None) -> None:
           f"{', '.join(f'{s:.1f}' for s in segments)} s CPU, a spawned process's start {startup:.1f} s; this process "
           f"{overlapped:.1f} s while they ran, {main_cpu - overlapped:.1f} s outside) -> "
           f"{'met' if estimate < 60 else 'NOT met'}", flush=True)
+    joins = [start + config.segment_warmup_s for start, _ in odometry.get("segments_s", [])[1:]]
+    errs = increment_errors_mrad(result.inputs.poses, result.inputs.epoch_ns, folder / "ground_truth_lidar_link.tum", joins)
+    print(f"  LiDAR odometry's 0.5 s rotation increments against the truth, mean error per segment (from its join): "
+          f"{', '.join(f'{e:.2f}' for e in errs)} mrad", flush=True)
+
+
+def increment_errors_mrad(poses, epoch_ns: int, truth_tum: Path, joins_s: list[float], span_s: float = 0.5) -> list[float]:
+    """Mean rotation error (mrad) of the pose stream's `span_s` increments against the truth, for the
+    poses before the first join and from each join (bag seconds, about the pose epoch's) on."""
+    from scipy.spatial.transform import Slerp
+
+    gt = np.loadtxt(truth_tum)
+    G = Slerp(gt[:, 0], Rotation.from_quat(gt[:, 4:8]))(poses.t_s + epoch_ns * 1e-9).as_matrix()
+    steps = max(1, round(span_s / np.median(np.diff(poses.t_s))))
+    R = poses.R_world_sensor
+    dR = np.einsum("kji,kjl->kil", R[:-steps], R[steps:])
+    dG = np.einsum("kji,kjl->kil", G[:-steps], G[steps:])
+    err = np.linalg.norm(Rotation.from_matrix(np.einsum("kji,kjl->kil", dG, dR)).as_rotvec(), axis=1)
+    part = np.searchsorted(joins_s, poses.t_s[:-steps], side="right")
+    return [1e3 * float(err[part == k].mean()) for k in range(len(joins_s) + 1)]
 
 
 def main() -> None:

@@ -39,10 +39,14 @@ class CalibrationConfig:
     min_scans: int = 20
     min_imu_coverage: float = 0.95          # IMU span / LiDAR span below this: refused
     odometry_processes: int = 2             # LiDAR-only odometry in this many time segments at once, at most the usable
-    # cores (0: all of them). Two: a 5-minute recording takes about 85 s on two idle cores instead of 126 s, at a cost:
-    # 145 s seed 0, LIO ATE with the calibration 1.094x the true extrinsics' (one segment 1.05x; target 1.10x); seeds 0-4
-    # within 0.011 deg, 1.4 mm, 0.21 ms of one segment's errors (their sigmas 0.05-0.09 deg, 0.9-1.2 cm, 2.3-3.0 ms).
-    # More segments: more joins and warm-ups, not measured
+    # cores (0: all of them). Two: a 5-minute recording takes about 22-26 s on two idle cores instead of 38-43 s, at a
+    # cost: 145 s seed 0, LIO ATE with the calibration 1.094x the true extrinsics' (one segment 1.05x; target 1.10x); seeds
+    # 0-4 within 0.011 deg, 1.4 mm, 0.21 ms of one segment's errors (their sigmas 0.05-0.09 deg, 0.9-1.2 cm, 2.3-3.0 ms).
+    # A later segment starts mid-motion and keeps its warm-up's sweeps in its map (the map forgets only beyond the
+    # range): after the warm-up its 0.5 s rotation increments are 1.0-2.4x as far off as one process's on the same sweeps
+    # (300 s figure-eights, starts 139-151 s; rebuilt from its last 20 sweeps at the warm-up's end, which the odometry
+    # does not offer, 0.6-1.0x with 12 % fewer ICP linearisations); the estimates do not show it (0.15 / 0.20 deg,
+    # +3.2 / +3.1 ms with two / one). More segments: more joins and warm-ups, not measured
     segment_warmup_s: float = 10.0          # a segment's first seconds (zero-velocity start, a map of its own first sweeps),
     # dropped (145 s figure-eights, a segment from 60 s: 0.5 s rotation increments 9 mrad off the truth over its first 4 s,
     # 1.2-1.7 like one run's from 8 s; 1 s accelerations 0.09-0.1 m/s^2 off until 8 s, 0.03-0.06 like one run's after)
