@@ -17,7 +17,8 @@ frame, every 3rd, every 5th: 0.8, 2.5 and 4.1 m apart), ours LiDAR-only against 
 own odometry (voxel 1.0 m, no deskew) on the same frames, and a simulated 4 m/s orchard drive
 without IMU, every scan and every 5th from a moving start (`tests/test_large_motion.py`). End-point
 drift in % of the distance; CPU time per scan (process time: the machine is shared) as median and
-max / median (target: no scan above 3x the median) and as a ratio to KISS-ICP's. Targets: every 5th
+max / median (target: no scan above 3x the median; the progress lines name the scan of the max and
+count the scans above 3x) and as a ratio to KISS-ICP's. Targets: every 5th
 KITTI frame <= 2 % and <= KISS-ICP's; every frame and every 3rd no worse than before (0.50 %, 0.43 %).
 """
 
@@ -110,7 +111,8 @@ def large_motion_rows() -> list[tuple]:
             rows.append((case, name, drift, length_m, len(poses), float(np.median(tail)),
                          float(tail.max() / np.median(tail)), float(cpu.sum() / c_kiss.sum())))
             print(f"  {case}, {name}: {drift:.2f} % of {length_m:.1f} m, CPU/scan median {np.median(tail):.3f} s, "
-                  f"max {tail.max() / np.median(tail):.1f}x median", flush=True)
+                  f"max {tail.max() / np.median(tail):.1f}x median (scan {int(np.argmax(tail)) + 1}, "
+                  f"{np.count_nonzero(tail > 3 * np.median(tail))} above 3x)", flush=True)
 
     folder = shared_data_dir() / "kitti_frames"
     if folder.is_dir():
