@@ -9,7 +9,7 @@ the reach of their neighbourhood; a point added closer than that reach makes the
 would now be among the neighbours), so a cached normal always equals the one computed afresh.
 Nothing is rebuilt per scan: the rows only grow, and are pruned to the robot's surroundings now and
 then. The rows are dense so that neither costs a scan much: growing copies the rows in one block and
-rehashes only the keys (12 bytes a slot against ~650 a row), and pruning compacts the kept rows.
+rehashes only the keys (12 bytes a slot against ~650 a row), and pruning moves only as many rows as go.
 Also here, on the same hash: the voxel subsample of a scan and the floor of its columns.
 """
 
@@ -185,9 +185,9 @@ def _z_bits(z0, z1):
 
 
 @njit(cache=True, nogil=True)
-def _occupancy(row_keys, pts, used):
-    """The occupancy bits of the first `used` rows' searchable points."""
-    bits = np.zeros(1 << (2 * _GRID_BITS), dtype=np.uint64)
+def _occupancy(row_keys, pts, used, bits):
+    """Set `bits` to the occupancy bits of the first `used` rows' searchable points."""
+    bits[:] = 0
     for r in range(used):
         for o in range(8):
             if not np.isnan(pts[r, o, 0]):
@@ -259,6 +259,33 @@ def _key_table(keys, rows, new_row, size):
         k = _slot(new_keys, keys[i])
         new_keys[k], new_rows[k] = keys[i], new_row[rows[i]]
     return new_keys, new_rows
+
+
+@njit(cache=True, nogil=True)
+def _fill_holes(keep, row_keys, vox, pts, nrm, reach):
+    """Move the last kept rows into the dropped rows below the count kept, so that the kept rows
+    come first and only as many rows move as go (row order changes no search: their results
+    follow the cells' positions, not their rows). Returns each row's new row (-1: dropped), the
+    count kept and how many searchable points went."""
+    kept, gone = 0, 0
+    for r in range(len(keep)):
+        if keep[r]:
+            kept += 1
+            continue
+        for o in range(8):
+            gone += not np.isnan(pts[r, o, 0])
+    new_row = np.full(len(keep), -1, dtype=np.int64)
+    tail = len(keep)
+    for r in range(kept):
+        if keep[r]:
+            new_row[r] = r
+            continue
+        tail -= 1
+        while not keep[tail]:  # there is a kept row at or above `kept` for each hole below it
+            tail -= 1
+        row_keys[r], vox[r], pts[r], nrm[r], reach[r] = row_keys[tail], vox[tail], pts[tail], nrm[tail], reach[tail]
+        new_row[tail] = r
+    return new_row, kept, gone
 
 
 @njit(cache=True, nogil=True)
@@ -508,7 +535,7 @@ class MapIndex:
     first in each octant is searchable.
 
     A searchable point is addressed by its slot (an int); slots stay valid until `prune` (which
-    compacts the rows): hold them only within one registration."""
+    moves rows into the dropped ones): hold them only within one registration."""
 
     def __init__(self, cell_m: float, capacity: int = 8, size: int = 1 << 14):
         self.cell_m = float(cell_m)
@@ -518,7 +545,7 @@ class MapIndex:
         self._used = 0
         self._set_rows(self._min_slots // 2)
         self._keys, self._rows = np.full(self._min_slots, _EMPTY, dtype=np.int64), np.zeros(self._min_slots, np.int64)
-        self._bits = _occupancy(self._row_keys, self._pts, 0)
+        self._bits = np.zeros(1 << (2 * _GRID_BITS), dtype=np.uint64)
         self._normals_cached = False  # until then a point published stales nothing: skip the search
         self.searchable = 0
 
@@ -564,20 +591,15 @@ class MapIndex:
         keep = _inside(self._row_keys[:used], np.asarray(centre, np.float64), float(radius_m), self.cell_m)
         if slots == len(self._keys) and keep.all():  # in a field block most prunes remove nothing
             return
-        kept = np.flatnonzero(keep)
-        new_row = np.full(used, -1, np.int64)
-        new_row[kept] = np.arange(len(kept))
-        for a in self._arrays():
-            a[: len(kept)] = a[kept]
-        self._used = len(kept)
+        new_row, self._used, gone = _fill_holes(keep, *self._arrays())
+        self.searchable -= gone
         self._rehash(new_row, slots)
-        self._bits = _occupancy(self._row_keys, self._pts, self._used)
+        _occupancy(self._row_keys, self._pts, self._used, self._bits)
         rows = len(self._vox)
         while rows > self._min_slots // 2 and 4 * self._used < rows:  # what a denser stretch left mostly empty
             rows //= 2
         if rows < len(self._vox):
             self._set_rows(rows)
-        self.searchable = int(np.count_nonzero(~np.isnan(self._pts[: self._used, :, 0])))
 
     def _rehash(self, new_row: np.ndarray, slots: int) -> None:
         """The key table at `slots` slots, row r now new_row[r] (-1: dropped). The keys go in in

@@ -166,3 +166,67 @@ def test_nearest_in_sparse_clusters_far_apart_matches_a_kd_tree_after_pruning():
     for radius_m in (0.3, 1.5, 4.0):
         slots, found = assert_nearest_matches_kdtree(index, stored, tree, queries, radius_m)
         assert 0.1 < found.mean() < 0.9
+
+
+
+def _inside_cells(points, centre, radius_m, cell_m=0.3):
+    """Whether each point's cell centre lies within radius_m of centre (the prune's rule)."""
+    centres = (np.floor(points / cell_m) + 0.5) * cell_m
+    return ((centres - centre) ** 2).sum(axis=1) <= radius_m * radius_m
+
+
+def test_prunes_keep_exactly_the_cells_within_the_radius_and_search_as_an_index_of_those_cells():
+    # Chunks arrive as the robot moves; the last one is published only after the prune (as the
+    # odometry's delayed scans are); normals are cached before the prunes (by `normals` and by the
+    # searches), away from where any later prune cuts (a neighbourhood cut there keeps its normal).
+    # After each prune the index must hold and find what an index built afresh from the points of
+    # the kept cells, in their order, holds and finds.
+    rng = np.random.default_rng(7)
+    index = MapIndex(0.3, 8, size=16)
+    as_rows = lambda a: np.sort(np.ascontiguousarray(a).view("f8,f8,f8"), axis=0)
+    prunes = [(np.array([3.0 * step, 0.5 * step, 0.0]), 9.0 - 0.5 * step) for step in range(7)]
+
+    def clear_of_cuts(points, first, margin_m):
+        """Whether each point lies farther than margin_m from the spheres of prunes[first:]."""
+        clear = np.ones(len(points), dtype=bool)
+        for c, r in prunes[first:]:
+            clear &= np.abs(np.linalg.norm(points - c, axis=1) - r) > margin_m
+        return clear
+
+    arrived, pending = [], np.empty((0, 3))
+    for step, (centre, radius_m) in enumerate(prunes):
+        index.publish(pending)
+        pending = index.add(centre + rng.uniform(-8.0, 8.0, (6000, 3)) * [1.0, 1.0, 0.2])
+        arrived.append(pending)
+        probe = index.points()[::5]
+        index.normals(index.nearest(probe[clear_of_cuts(probe, step, 1.5)], 1e-9)[1], 10)
+        index.prune(centre, radius_m)
+        arrived = [c[_inside_cells(c, centre, radius_m)] for c in arrived]
+
+        fresh = MapIndex(0.3)
+        for c in arrived[:-1]:
+            fresh.insert(c)
+        fresh.add(arrived[-1])
+        np.testing.assert_array_equal(as_rows(index.voxel_points()), as_rows(fresh.voxel_points()))
+        np.testing.assert_array_equal(as_rows(index.points()), as_rows(fresh.points()))
+        assert index.searchable == fresh.searchable == len(fresh.points())
+        assert np.all(_inside_cells(index.voxel_points(), centre, radius_m))
+        if step == 0:  # nothing searchable yet
+            continue
+
+        queries = centre + rng.uniform(-10.0, 10.0, (3000, 3)) * [1.0, 1.0, 0.3]
+        dist, slots = index.nearest(queries, 0.6)
+        fresh_dist, fresh_slots = fresh.nearest(queries, 0.6)
+        found = np.isfinite(dist)
+        np.testing.assert_array_equal(dist, fresh_dist)
+        np.testing.assert_array_equal(index.point(slots[found]), fresh.point(fresh_slots[found]))
+        queries = queries[clear_of_cuts(queries, step + 1, 2.1)]  # their matches' normals stay cached
+        T = np.eye(4)
+        T[:3, 3] = [0.02, -0.01, 0.01]
+        H, g, count, match = index.plane_system(queries, T, 0.6, 0.2, 10)
+        fresh_H, fresh_g, fresh_count, fresh_match = fresh.plane_system(queries, T, 0.6, 0.2, 10)
+        assert count == fresh_count > 50
+        np.testing.assert_array_equal(index.point(match[match != index.none]),
+                                      fresh.point(fresh_match[fresh_match != fresh.none]))
+        np.testing.assert_array_equal(H, fresh_H)
+        np.testing.assert_array_equal(g, fresh_g)
