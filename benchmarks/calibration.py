@@ -6,13 +6,14 @@
    error, per axis (aim: within 3 sigma).
 2. Planar orchard rows, no /tf_static: IMU turned 90 deg in yaw, and mounted upside down:
    rotation <= 0.5 deg, offset <= 2 ms, the axes planar driving cannot excite reported unobservable.
-3. End to end: orchard-odometry with the calibration vs with the true extrinsics, same bag: ATE within 10 %.
+3. End to end: orchard-odometry with the calibration vs with the true extrinsics, same bag: ATE within 10 %
+   (calibration seed 0; --seeds for more, --odometry-processes 2,1 to compare the segments).
 4. Speed: a 5-minute recording in under a minute (wall clock, 2 cores; CPU of all processes), with
    the LiDAR-only odometry's share (in time segments on the usable cores: the rest is the
    calibration's own cost), and the wall time on idle cores estimated from the CPU per process.
 No ROS peer (LI-Init, lidar_align) runs here: they need a ROS installation.
 
-    .venv/bin/python benchmarks/calibration.py [--quick] [--only PART] [--odometry-processes N]
+    .venv/bin/python benchmarks/calibration.py [--quick] [--only PART] [--odometry-processes N[,N..]] [--seeds S[,S..]]
 """
 
 from __future__ import annotations
@@ -118,16 +119,39 @@ def run_planar() -> None:
               f"translation err {e['translation_err_m']}, sigma {e['sigma']} -> {'met' if ok else 'NOT met'}", flush=True)
 
 
-def run_end_to_end() -> None:
+def run_end_to_end(seeds: list[int], processes: list[int | None]) -> None:
+    from calibration.config import CalibrationConfig
+
+    print(f"\n3. end to end: orchard-odometry with the calibration vs the true extrinsics (calibration seeds "
+          f"{', '.join(map(str, seeds))}; the LiDAR odometry in {' / '.join(process_label(p) for p in processes)})")
+    ratios = {p: [] for p in processes}
+    for seed in seeds:
+        ate_true, runs = end_to_end(seed, [CalibrationConfig() if p is None else CalibrationConfig(odometry_processes=p)
+                                           for p in processes])
+        for p, (ate_cal, e) in zip(processes, runs):
+            ratios[p].append(ate_cal / ate_true)
+            print(f"  seed {seed}, {process_label(p)}: ATE true extrinsics {ate_true:.4f} m, calibrated {ate_cal:.4f} m, "
+                  f"ratio {ate_cal / ate_true:.3f} (target <= 1.10) -> {'met' if ate_cal <= 1.1 * ate_true else 'NOT met'}; "
+                  f"calibration rotation {e['rotation_deg']:.3f} deg, offset {e['offset_ms']:+.2f} ms, translation "
+                  f"(excited axes) {100 * e['translation_excited_m']:.2f} cm", flush=True)
+    for p, r in ratios.items():
+        print(f"  {process_label(p)}: ratio mean {np.mean(r):.3f}, max {np.max(r):.3f}, met on {sum(x <= 1.1 for x in r)} "
+              f"of {len(r)} seeds", flush=True)
+
+
+def process_label(processes: int | None) -> str:
+    return "the default processes" if processes is None else f"{processes} process(es)" if processes else "the usable cores"
+
+
+def end_to_end(seed: int, configs: list) -> tuple[float, list[tuple[float, dict]]]:
+    """The odometry's ATE with the true extrinsics, and with each configuration's calibration (and its errors)."""
     from calibration.pipeline import calibrate
     from datasets.sim import cached_run
     from slam.pipeline import run_odometry
 
-    print("\n3. end to end: orchard-odometry with the calibration vs the true extrinsics (calibration seed 0)")
-    folder = cached_run("calibration", None, 0, imu={"time_offset_s": OFFSETS_S[0]})
+    folder = cached_run("calibration", None, seed, imu={"time_offset_s": OFFSETS_S[seed % len(OFFSETS_S)]})
     gt = folder / "ground_truth.tum"
     with tempfile.TemporaryDirectory() as tmp:
-        calibrate(folder / "bag", Path(tmp))
         # the true offset is applied with the true extrinsics too, so that only the estimate differs
         T_true, offset_true = truth(folder)
         true_file = Path(tmp) / "true.yaml"
@@ -135,9 +159,13 @@ def run_end_to_end() -> None:
         true_file.write_text(yaml.safe_dump({"T_lidar_imu": {"xyz": T_true[:3, 3].tolist(), "q_xyzw": q.tolist()},
                                              "time_offset_s": offset_true}))
         ate_true = run_odometry(folder / "bag", None, ground_truth=gt, calibration=true_file).summary["ate_rmse_m"]
-        ate_cal = run_odometry(folder / "bag", None, ground_truth=gt, calibration=Path(tmp) / "calibration.yaml").summary["ate_rmse_m"]
-    print(f"  ATE true extrinsics {ate_true:.4f} m, calibrated {ate_cal:.4f} m, ratio {ate_cal / ate_true:.3f} "
-          f"(target <= 1.10) -> {'met' if ate_cal <= 1.1 * ate_true else 'NOT met'}", flush=True)
+        runs = []
+        for k, config in enumerate(configs):
+            out = Path(tmp) / f"calibration{k}"
+            e = errors(calibrate(folder / "bag", out, config=config), folder)
+            ate = run_odometry(folder / "bag", None, ground_truth=gt, calibration=out / "calibration.yaml").summary["ate_rmse_m"]
+            runs.append((ate, e))
+    return ate_true, runs
 
 
 def cpu_s() -> float:
@@ -201,15 +229,27 @@ def increment_errors_mrad(poses, epoch_ns: int, truth_tum: Path, joins_s: list[f
     return [1e3 * float(err[part == k].mean()) for k in range(len(joins_s) + 1)]
 
 
+def int_list(text: str) -> list[int]:
+    try:
+        values = [int(v) for v in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if min(values) < 0:
+        raise argparse.ArgumentTypeError(f"expected integers >= 0, got {text!r}")
+    return values
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="two seeds, no planar/end-to-end/speed")
     parser.add_argument("--only", choices=("seeds", "planar", "e2e", "speed"), help="run one part")
-    parser.add_argument("--odometry-processes", type=int, help="speed: the LiDAR odometry's processes (0: the usable "
-                        "cores; default: the calibration's default)")
+    parser.add_argument("--odometry-processes", type=int_list, default=[None], help="speed and e2e: the LiDAR "
+                        "odometry's processes, comma-separated to compare (0: the usable cores; default: the calibration's)")
+    parser.add_argument("--seeds", type=int_list, default=[0], help="e2e: calibration seeds, comma-separated (default 0)")
     args = parser.parse_args()
-    parts = {"seeds": lambda: run_seeds(args.quick), "planar": run_planar, "e2e": run_end_to_end,
-             "speed": lambda: run_speed(args.odometry_processes)}
+    parts = {"seeds": lambda: run_seeds(args.quick), "planar": run_planar,
+             "e2e": lambda: run_end_to_end(args.seeds, args.odometry_processes),
+             "speed": lambda: [run_speed(p) for p in args.odometry_processes]}
     for name, part in parts.items():
         if args.only in (None, name) and not (args.quick and name != "seeds"):
             part()

@@ -39,17 +39,22 @@ class CalibrationConfig:
     min_scans: int = 20
     min_imu_coverage: float = 0.95          # IMU span / LiDAR span below this: refused
     odometry_processes: int = 2             # LiDAR-only odometry in this many time segments at once, at most the usable
-    # cores (0: all of them). Two: a 5-minute recording takes about 22-26 s on two idle cores instead of 38-43 s, at a
-    # cost: 145 s seed 0, LIO ATE with the calibration 1.094x the true extrinsics' (one segment 1.05x; target 1.10x); seeds
-    # 0-4 within 0.011 deg, 1.4 mm, 0.21 ms of one segment's errors (their sigmas 0.05-0.09 deg, 0.9-1.2 cm, 2.3-3.0 ms).
-    # A later segment starts mid-motion and keeps its warm-up's sweeps in its map (the map forgets only beyond the
-    # range): after the warm-up its 0.5 s rotation increments are 1.0-2.4x as far off as one process's on the same sweeps
-    # (300 s figure-eights, starts 139-151 s; rebuilt from its last 20 sweeps at the warm-up's end, which the odometry
-    # does not offer, 0.6-1.0x with 12 % fewer ICP linearisations); the estimates do not show it (0.15 / 0.20 deg,
-    # +3.2 / +3.1 ms with two / one). More segments: more joins and warm-ups, not measured
+    # cores (0: all of them). Two: a 5-minute recording takes about 22-26 s on two idle cores instead of 38-43 s (estimated
+    # from the CPU per process; at load 4-5: 31-39 s against 48-55 s), and with segment_map_sweeps as accurate: 145 s
+    # seeds 0-4, LIO ATE with the calibration / with the true extrinsics
+    # 0.98, 0.77, 1.08, 0.96, 1.02 (mean 0.96, all within the 1.10 target) against one process's 1.01, 0.91, 1.14, 0.98,
+    # 0.97 (mean 1.00) and two segments keeping the warm-up's map 1.17, 0.84, 1.03, 1.06, 0.93 (mean 1.01); rotation errors
+    # 0.047-0.113 deg (one process 0.035-0.117), offset errors within 0.2 ms of one process's. That ratio moves by 11 %
+    # with 0.003 deg and 0.2 ms of calibration difference (seed 2, two / one process: 1.03 / 1.14), so the seeds show
+    # no accuracy difference between the three. More segments: more joins, not measured
     segment_warmup_s: float = 10.0          # a segment's first seconds (zero-velocity start, a map of its own first sweeps),
     # dropped (145 s figure-eights, a segment from 60 s: 0.5 s rotation increments 9 mrad off the truth over its first 4 s,
     # 1.2-1.7 like one run's from 8 s; 1 s accelerations 0.09-0.1 m/s^2 off until 8 s, 0.03-0.06 like one run's after)
+    segment_map_sweeps: int = 40            # after its warm-up a later segment's map is rebuilt from its last this many
+    # sweeps (0: it keeps the warm-up's, whose first registrations from a start in motion stay in the map, which forgets
+    # only beyond the range). 300 s figure-eights (seed 5, start 145 s): the later segment's 0.5 s rotation increments
+    # 2.35 -> 1.02 mrad off the truth (one process on the same sweeps 0.98; 20 sweeps, of which the index delay leaves
+    # one searchable at the restart: 1.20)
     min_segment_s: float = 40.0             # segments shorter than this: fewer processes (one for short recordings)
     odometry: OdometryConfig = field(default_factory=lidar_only_odometry)
 
@@ -66,4 +71,5 @@ class CalibrationConfig:
         require(0 < self.min_imu_coverage <= 1, "min_imu_coverage must lie in (0, 1]")
         require(self.odometry_processes >= 0, "odometry_processes must be >= 0 (0: the usable cores)")
         require(self.segment_warmup_s > 0, "segment_warmup_s must be positive")
+        require(self.segment_map_sweeps >= 0, "segment_map_sweeps must be >= 0 (0: keep the warm-up's map)")
         require(self.min_segment_s > self.segment_warmup_s, "min_segment_s must exceed segment_warmup_s")

@@ -154,7 +154,8 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
                                                f"drive: {drive_advice()}")
                 # the odometry's later segments start now: they run while this process reads the IMU
                 plan = _plan(config, ((lo - reader.start_ns) * 1e-9, (hi - reader.start_ns) * 1e-9))
-                later = running.enter_context(segments.LaterSegments(bag, config.odometry, lidar_name, plan[1:]))
+                later = running.enter_context(segments.LaterSegments(
+                    bag, config.odometry, lidar_name, plan[1:], segments.WarmupMap(config.segment_warmup_s, config.segment_map_sweeps)))
             stamps, gyro, accel, imu_frame = _read_bag_imu(reader, imu_name)
             if len(stamps) < 2:
                 raise ImuCoverageError(f"the IMU on {imu_name} has {len(stamps)} message(s) in {bag}: record the IMU for the whole drive")

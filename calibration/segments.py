@@ -4,8 +4,10 @@ The estimation uses motion increments only (rotation increments, rates, accelera
 second), never the global trajectory, so the recording can be registered in pieces at once. Every
 segment but the first starts `warmup_s` early, from a zero-velocity guess and an empty map; those
 seconds are dropped: the segment is put into its predecessor's frame at their first shared sweep
-after the warm-up, and its own poses take over from there. A segment runs in a spawned process
-that reads the bag for its window only; the first runs in this one.
+after the warm-up, and its own poses take over from there. There its map is rebuilt from its last
+sweeps only (WarmupMap): the warm-up's first registrations, against a young map from a guess
+without motion, would otherwise stay in it (the map forgets only beyond the range). A segment runs
+in a spawned process that reads the bag for its window only; the first runs in this one.
 """
 
 from __future__ import annotations
@@ -76,20 +78,39 @@ def join(runs: list[SegmentRun], warmup_s: float) -> Trajectory:
     return Trajectory(stamps, poses, runs[0].frame, runs[0].body)
 
 
-def run_segment(bag: Path, config, lidar_topic: str, segment: Segment, progress=None) -> SegmentRun:
+class WarmupMap:
+    """After a later segment's warm-up, its map rebuilt from its last `sweeps` sweeps (0: kept)."""
+
+    def __init__(self, warmup_s: float, sweeps: int):
+        self.warmup_ns, self.sweeps = round(warmup_s * 1e9), sweeps
+        self._join_ns: int | None = None
+
+    def __call__(self, odometry, state) -> None:
+        if self._join_ns is None:
+            self._join_ns = state.stamp_ns + self.warmup_ns
+            odometry.matcher.remember_sweeps(self.sweeps)
+        elif self._join_ns >= 0 and state.stamp_ns >= self._join_ns:  # the join's sweep: segments.join
+            odometry.matcher.restart_map()
+            self._join_ns = -1
+
+
+def run_segment(bag: Path, config, lidar_topic: str, segment: Segment, progress=None,
+                warmup_map: WarmupMap | None = None) -> SegmentRun:
+    """The segment's odometry; `warmup_map` for a later segment (its map after the warm-up)."""
     from slam.pipeline import run_odometry
 
+    after_step = warmup_map if warmup_map is not None and warmup_map.sweeps > 0 and segment.start_s is not None else None
     result = run_odometry(bag, None, config, lidar_topic=lidar_topic, T_base_lidar=np.eye(4),
-                          start_s=segment.start_s, end_s=segment.end_s, progress=progress)
+                          start_s=segment.start_s, end_s=segment.end_s, progress=progress, after_step=after_step)
     traj = result.trajectory
     return SegmentRun(np.asarray(traj.stamps_ns), np.asarray(traj.poses), traj.frame, traj.body,
                       dict(result.summary), time.process_time())
 
 
-def _worker(connection, bag, config, lidar_topic, segment) -> None:
+def _worker(connection, bag, config, lidar_topic, warmup_map, segment) -> None:
     """Sends ("ok", SegmentRun) or ("error", exception) back; an error must not become a traceback here."""
     try:
-        message = ("ok", run_segment(bag, config, lidar_topic, segment))
+        message = ("ok", run_segment(bag, config, lidar_topic, segment, warmup_map=warmup_map))
     except OrchardError as exc:
         message = ("error", exc)
     except Exception as exc:  # a bug: reported by the caller as it would be in one process
@@ -106,8 +127,8 @@ class LaterSegments:
     while this process reads the rest of its inputs and the first segment; ended on leaving, so
     that an error here does not leave them running."""
 
-    def __init__(self, bag: Path, config, lidar_topic: str, segments: list[Segment]):
-        self._args = (bag, config, lidar_topic)
+    def __init__(self, bag: Path, config, lidar_topic: str, segments: list[Segment], warmup_map: WarmupMap | None = None):
+        self._args = (bag, config, lidar_topic, warmup_map)
         self._segments = segments
         self._workers: list = []
         self.started_cpu_s = 0.0  # this process's CPU time once they were started
@@ -155,8 +176,9 @@ class LaterSegments:
         self._workers = []
 
 
-def run_segments(bag: Path, config, lidar_topic: str, segments: list[Segment], progress=None) -> list[SegmentRun]:
+def run_segments(bag: Path, config, lidar_topic: str, segments: list[Segment], progress=None,
+                 warmup_map: WarmupMap | None = None) -> list[SegmentRun]:
     """The first segment here, the others in spawned processes at the same time."""
-    with LaterSegments(bag, config, lidar_topic, segments[1:]) as later:
+    with LaterSegments(bag, config, lidar_topic, segments[1:], warmup_map) as later:
         first = run_segment(bag, config, lidar_topic, segments[0], progress)
         return [first] + later.results()

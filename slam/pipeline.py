@@ -209,7 +209,8 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
                  imu_topic: str | None = None, odom_topic: str | None = None, ground_truth=None,
                  T_base_lidar=None, T_base_imu=None, start_s: float | None = None, end_s: float | None = None,
                  progress: Callable[[float, float], None] | None = None, calibration=None,
-                 read_ahead_chunks: int = PREFETCH_CHUNKS) -> OdometryResult:
+                 read_ahead_chunks: int = PREFETCH_CHUNKS,
+                 after_step: Callable[[object, object], None] | None = None) -> OdometryResult:
     """LiDAR-inertial odometry over a bag.
 
     ground_truth : TUM path or Trajectory (base frame) for ATE/RPE/KITTI figures. T_base_* : (4, 4)
@@ -218,6 +219,7 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     `orchard-calibrate` calibration.yaml (or a slam.extrinsics.SensorCalibration): its T_lidar_imu
     gives T_base_imu (over the config and /tf_static) and its time offset is added to IMU stamps.
     read_ahead_chunks : decoded chunks the reader thread may hold (0: decode in this thread, serially).
+    after_step : called with the LioOdometry and its OdometryState after each sweep (e.g. to restart its map).
     summary["stage_cpu_s"] : CPU seconds per stage (STAGES), decode in the reader thread.
     """
     from datasets.bags import BagReader
@@ -273,8 +275,8 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
                     sync.add_scan(record)
                     if progress is not None:
                         progress(*seen)
-                _steps(sync.ready(), odometry, log)
-            _steps(sync.ready(final=True), odometry, log)
+                _steps(sync.ready(), odometry, log, after_step)
+            _steps(sync.ready(final=True), odometry, log, after_step)
         if progress is not None:
             progress(seen[1], seen[1])
         clock.add("decode", feed.cpu_s)
@@ -326,10 +328,12 @@ class _Serial:
         pass
 
 
-def _steps(ready, odometry, log: RunLog) -> None:
+def _steps(ready, odometry, log: RunLog, after_step=None) -> None:
     for scan, imu_samples, odom in ready:
         wall0, cpu0 = time.perf_counter(), time.thread_time()
         state = odometry.step(scan, imu_samples, odom)
+        if after_step is not None:
+            after_step(odometry, state)
         log.step_cpu_s += time.thread_time() - cpu0
         log.add(state, (time.perf_counter() - wall0) * 1e3, odometry)
 

@@ -61,6 +61,7 @@ class ScanMatcher:
         self._index = self._new_index()
         self._since_prune = 0
         self._delayed: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (map points, sensor position) not yet searchable, oldest first
+        self._recent: deque[tuple[np.ndarray, np.ndarray]] | None = None  # (world points, sensor position): remember_sweeps
         self._rng = np.random.default_rng(0)
         self.clock = NO_CLOCK  # a pipeline's StageClock when the run is timed
 
@@ -160,14 +161,38 @@ class ScanMatcher:
         # searchable at once.
         # The rings are the problem only while the sensor is near where they were drawn: scans far
         # apart (a throttled topic, a car) become searchable once it has moved index_delay_m on.
-        self._delayed.append((self._index.add(insert @ T[:3, :3].T + T[:3, 3]), T[:3, 3].copy()))
-        while self._delayed and (len(self._delayed) > self.icp.index_delay_scans or self._index.searchable == 0
-                                 or np.linalg.norm(T[:3, 3] - self._delayed[0][1]) > self.icp.index_delay_m):
-            self._index.publish(self._delayed.popleft()[0])
+        world = insert @ T[:3, :3].T + T[:3, 3]
+        if self._recent is not None:
+            self._recent.append((world, T[:3, 3].copy()))
+        self._index_sweep(world, T[:3, 3])
         self._since_prune += 1
         if self._since_prune >= self.icp.index_prune_scans:
             self._index.prune(T[:3, 3], self.scan.max_range_m)
             self._since_prune = 0
+
+    def _index_sweep(self, world: np.ndarray, position: np.ndarray) -> None:
+        """A sweep's world points into the index, searchable after the delay (update_map)."""
+        self._delayed.append((self._index.add(world), position.copy()))
+        while self._delayed and (len(self._delayed) > self.icp.index_delay_scans or self._index.searchable == 0
+                                 or np.linalg.norm(position - self._delayed[0][1]) > self.icp.index_delay_m):
+            self._index.publish(self._delayed.popleft()[0])
+
+    def remember_sweeps(self, count: int) -> None:
+        """Keep the last `count` sweeps inserted from now on, for restart_map."""
+        self._recent = deque(maxlen=count)
+
+    @timed("map insert")
+    def restart_map(self) -> None:
+        """The map of the remembered sweeps only, built by update_map's rules as if the odometry had
+        started with them: what it registered before them (a start in motion) is forgotten."""
+        sweeps = list(self._recent)
+        if self._map is not None:
+            self._map._clear()
+            self._map._add_points(self._kp._Vector3dVector(np.concatenate([w for w, _ in sweeps])))
+        self._index = self._new_index()
+        self._delayed.clear()
+        for world, position in sweeps:
+            self._index_sweep(world, position)
 
     @timed("map insert")
     def reset_map(self, points_world: np.ndarray) -> None:

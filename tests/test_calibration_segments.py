@@ -113,7 +113,7 @@ def _accelerations(poses, h=10):
 def test_joined_segments_of_a_real_odometry_run_have_no_step_at_the_join(monkeypatch):
     from calibration.config import CalibrationConfig
     from calibration.inputs import _lidar_odometry, _plan
-    from calibration.segments import LaterSegments
+    from calibration.segments import LaterSegments, WarmupMap
     from datasets.sim import cached_run
     from datasets.trajectory_io import read_tum
 
@@ -121,7 +121,8 @@ def test_joined_segments_of_a_real_odometry_run_have_no_step_at_the_join(monkeyp
     folder = cached_run("calibration", 30.0, 0)
     config = CalibrationConfig(odometry_processes=2, min_segment_s=12.0)
     plan = _plan(config, (0.0, 30.0))
-    with LaterSegments(folder / "bag", config.odometry, "/points", plan[1:]) as later:
+    warmup_map = WarmupMap(config.segment_warmup_s, config.segment_map_sweeps)
+    with LaterSegments(folder / "bag", config.odometry, "/points", plan[1:], warmup_map) as later:
         traj, summary = _lidar_odometry(folder / "bag", config, "/points", plan, later, None)
     assert summary["processes"] == 2 and summary["scans"] == len(traj)
     assert np.all(np.diff(traj.stamps_ns) > 0)
@@ -138,3 +139,65 @@ def test_joined_segments_of_a_real_odometry_run_have_no_step_at_the_join(monkeyp
     # over +-1 s) off the truth, against medians of 1.5 mrad and 0.040 m over the whole run
     assert rot[near].max() <= 0.005
     assert acc[near_acc].max() <= 0.12
+
+
+def _sweeps(count, seed=0):
+    """(body points, T_world_body) of a sensor driving along x between walls."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(count):
+        x = 0.3 * k
+        walls = np.vstack([np.column_stack([rng.uniform(-20, 20, 300), np.full(300, y), rng.uniform(-1, 3, 300)]) for y in (-4.0, 4.0)]
+                          + [np.column_stack([rng.uniform(-20, 20, 300), rng.uniform(-4, 4, 300), np.full(300, -1.0)])])
+        T = make_T(Rotation.from_rotvec([0, 0, 0.01 * k]).as_matrix(), [x, 0.05 * np.sin(k), 0.0])
+        out.append(((walls - T[:3, 3]) @ T[:3, :3], T))  # body points of world walls
+    return out
+
+
+def test_a_restarted_map_is_the_map_its_remembered_sweeps_alone_would_build():
+    from calibration.config import lidar_only_odometry
+    from slam.registration import ScanMatcher
+
+    cfg = lidar_only_odometry()
+    sweeps = _sweeps(40)
+    kept = 25  # more than the index's delay (20 sweeps): some searchable, the last ones delayed
+    restarted, fresh = ScanMatcher(cfg.scan, cfg.icp), ScanMatcher(cfg.scan, cfg.icp)
+    for k, (body, T) in enumerate(sweeps):
+        warmup = make_T(np.eye(3), [0.0, 0.2, 0.0]) @ T if k < 10 else T  # the warm-up registered off
+        restarted.update_map(body, warmup)
+        if k == 5:
+            restarted.remember_sweeps(kept)
+    for body, T in sweeps[-kept:]:
+        fresh.update_map(body, T)
+    restarted.restart_map()
+    np.testing.assert_array_equal(restarted.map_points(), fresh.map_points())
+    np.testing.assert_array_equal(restarted._index.points(), fresh._index.points())
+    body, T = _sweeps(41)[-1]
+    source = restarted.source_of(body)[:800]
+    a, b = restarted.register(source, T), fresh.register(source, T)
+    np.testing.assert_array_equal(a.T_world_body, b.T_world_body)
+
+
+class _Matcher:
+    def __init__(self):
+        self.calls = []
+
+    def remember_sweeps(self, count):
+        self.calls.append(("remember", count))
+
+    def restart_map(self):
+        self.calls.append(("restart",))
+
+
+def test_a_later_segments_map_restarts_once_at_its_first_sweep_after_the_warm_up():
+    from types import SimpleNamespace
+
+    from calibration.segments import WarmupMap
+
+    odometry = SimpleNamespace(matcher=_Matcher())
+    warmup_map = WarmupMap(2.0, 30)
+    for t in range(0, 50):  # 10 Hz from 100 s: the warm-up ends at 102 s
+        warmup_map(odometry, SimpleNamespace(stamp_ns=T0 + (1000 + t) * 100_000_000))
+        if t == 19:
+            assert odometry.matcher.calls == [("remember", 30)]
+    assert odometry.matcher.calls == [("remember", 30), ("restart",)]
