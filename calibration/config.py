@@ -44,7 +44,7 @@ class CalibrationConfig:
     # seeds 0-4, LIO ATE with the calibration / with the true extrinsics
     # 0.98, 0.77, 1.08, 0.96, 1.02 (mean 0.96, all within the 1.10 target) against one process's 1.01, 0.91, 1.14, 0.98,
     # 0.97 (mean 1.00) and two segments keeping the warm-up's map 1.17, 0.84, 1.03, 1.06, 0.93 (mean 1.01); rotation errors
-    # 0.047-0.113 deg (one process 0.035-0.117), offset errors within 0.2 ms of one process's. That ratio moves by 11 %
+    # 0.047-0.113 deg (one process 0.035-0.117), offset errors within 0.23 ms of one process's. That ratio moves by 11 %
     # with 0.003 deg and 0.2 ms of calibration difference (seed 2, two / one process: 1.03 / 1.14), so the seeds show
     # no accuracy difference between the three. More segments: more joins, not measured
     segment_warmup_s: float = 10.0          # a segment's first seconds (zero-velocity start, a map of its own first sweeps),
