@@ -8,8 +8,9 @@ its slot is `row * 8 + octant`. Normals are computed when a point is first match
 the reach of their neighbourhood; a point added closer than that reach makes the normal stale (it
 would now be among the neighbours), so a cached normal always equals the one computed afresh.
 Nothing is rebuilt per scan: the rows only grow, and are pruned to the robot's surroundings now and
-then. The rows are dense so that neither costs a scan much: growing copies the rows in one block and
-rehashes only the keys (12 bytes a slot against ~650 a row), and pruning moves only as many rows as go.
+then. The rows are dense so that neither costs a scan much: they are allocated for 2^17 cells at the
+start (pages never written cost nothing), growing beyond copies them in one block and rehashes only
+the keys (12 bytes a slot against ~650 a row), and pruning moves only as many rows as go.
 Also here, on the same hash: the voxel subsample of a scan and the floor of its columns.
 """
 
@@ -537,13 +538,16 @@ class MapIndex:
     A searchable point is addressed by its slot (an int); slots stay valid until `prune` (which
     moves rows into the dropped ones): hold them only within one registration."""
 
-    def __init__(self, cell_m: float, capacity: int = 8, size: int = 1 << 14):
+    def __init__(self, cell_m: float, capacity: int = 8, size: int = 1 << 14, rows: int = 1 << 17):
         self.cell_m = float(cell_m)
         self.capacity = int(capacity)
         self.min_spacing_m = float(np.sqrt(cell_m * cell_m / capacity))  # KISS-ICP's map resolution
         self._min_slots = 1 << max(4, int(np.ceil(np.log2(max(size, 16)))))
         self._used = 0
-        self._set_rows(self._min_slots // 2)
+        # Rows for `rows` cells from the start: pages never written cost no memory, and the rows are
+        # not copied to grow below that (a 60 m map of 0.3 m cells holds ~60k; a copy cost 5-30 ms).
+        self._min_rows = max(self._min_slots // 2, int(rows))
+        self._set_rows(self._min_rows)
         self._keys, self._rows = np.full(self._min_slots, _EMPTY, dtype=np.int64), np.zeros(self._min_slots, np.int64)
         self._bits = np.zeros(1 << (2 * _GRID_BITS), dtype=np.uint64)
         self._normals_cached = False  # until then a point published stales nothing: skip the search
@@ -588,7 +592,7 @@ class MapIndex:
         slots = len(self._keys)
         while slots > self._min_slots and 8 * used < slots:  # shrink a table left mostly empty
             slots //= 2
-        keep = _inside(self._row_keys[:used], np.asarray(centre, np.float64), float(radius_m), self.cell_m)
+        keep = _inside(self._row_keys[:used], np.ascontiguousarray(centre, np.float64), float(radius_m), self.cell_m)
         if slots == len(self._keys) and keep.all():  # in a field block most prunes remove nothing
             return
         new_row, self._used, gone = _fill_holes(keep, *self._arrays())
@@ -596,7 +600,7 @@ class MapIndex:
         self._rehash(new_row, slots)
         _occupancy(self._row_keys, self._pts, self._used, self._bits)
         rows = len(self._vox)
-        while rows > self._min_slots // 2 and 4 * self._used < rows:  # what a denser stretch left mostly empty
+        while rows > self._min_rows and 4 * self._used < rows:  # what a denser stretch left mostly empty
             rows //= 2
         if rows < len(self._vox):
             self._set_rows(rows)

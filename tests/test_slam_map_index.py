@@ -42,7 +42,7 @@ def test_the_index_holds_what_kiss_icps_voxel_map_holds_and_searches_one_point_p
     from kiss_icp.pybind import kiss_icp_pybind as kp
 
     pts, _ = _cloud()
-    index = MapIndex(0.3, 8, size=16)  # small on purpose: the table must grow several times
+    index = MapIndex(0.3, 8, size=16, rows=8)  # small on purpose: the table and the rows must grow several times
     kiss = kp._VoxelHashMap(voxel_size=0.3, max_distance=1e6, max_points_per_voxel=8)
     for chunk in np.array_split(pts, 7):
         index.insert(chunk)
@@ -155,7 +155,7 @@ def test_nearest_in_sparse_clusters_far_apart_matches_a_kd_tree_after_pruning():
     centres = rng.uniform(-20.0, 20.0, (12, 3))
     blobs = centres[rng.integers(0, 12, 8000)] + rng.normal(0, 0.4, (8000, 3))
     far = blobs[:2000] + [153.6, -153.6, 19.2]
-    index = MapIndex(0.3, 8, size=16)
+    index = MapIndex(0.3, 8, size=16, rows=8)
     for chunk in (blobs[:4000], far, blobs[4000:]):
         index.insert(chunk)
     index.prune(np.zeros(3), 60.0)  # the copies go, their occupancy with them
@@ -182,7 +182,7 @@ def test_prunes_keep_exactly_the_cells_within_the_radius_and_search_as_an_index_
     # After each prune the index must hold and find what an index built afresh from the points of
     # the kept cells, in their order, holds and finds.
     rng = np.random.default_rng(7)
-    index = MapIndex(0.3, 8, size=16)
+    index = MapIndex(0.3, 8, size=16, rows=8)
     as_rows = lambda a: np.sort(np.ascontiguousarray(a).view("f8,f8,f8"), axis=0)
     prunes = [(np.array([3.0 * step, 0.5 * step, 0.0]), 9.0 - 0.5 * step) for step in range(7)]
 
