@@ -32,7 +32,8 @@ reach at an angle (the corridor box at inflation 1.0 m: entered at yaw -0.5 rad,
 corner, with a fixed 2 m). Large heading errors turn the robot in place; sharp turns (towards the
 target, or onto the path's direction at it) are driven slowly, and so is the robot near obstacles
 (Nav2 regulated pure pursuit's cost-regulated speed); near the goal the speed is capped so that it
-can brake to a stop on the goal, then turn to its yaw.
+can brake to a stop on the goal; the last centimetres are driven straight, forward or back
+(`_settle`), then it turns to the goal's yaw.
 
 The rollouts and the curves are made and read against the costmap's distance field in compiled
 passes (`rollout_lookup.py`), the guide nodes' cell reads and slide too (`guide_nodes.py`); what
@@ -59,6 +60,11 @@ ALIGN_SHARE = 0.5  # the most the path's direction at the guide node counts in t
 ALIGN_RANGE_M = 1.5  # from this distance to the guide node in, the path's direction starts to count
 NEAR_SPEED_SHARE = 0.3  # of max_speed: the floor of the speed cap near obstacles
 ARRIVAL_SPEED_MPS = 0.05  # at most this fast inside the goal tolerance counts as having stopped there
+BRAKE_LEAD_PERIODS = 2.0  # control periods of travel the braking profile looks ahead (the drives lag the command)
+SETTLE_REACH_M = 0.15  # this close, a goal on the robot's line (within SETTLE_LINE_SHARE of the tolerance) is reached straight
+SETTLE_LINE_SHARE = 0.7
+SETTLE_GAIN = 2.0  # 1/s: the straight creep's speed per metre along its line to the goal
+SETTLE_SPEED_MPS = 0.1  # the fastest straight creep (forward or back)
 
 
 def wrap(angle):
@@ -79,6 +85,11 @@ def path_direction_rad(path_xy: np.ndarray, xy: np.ndarray, start_index: int, sp
         lo, hi = max(hi - 1, 0), max(hi, 1)
     d = ahead[hi] - ahead[lo]
     return float(np.arctan2(d[1], d[0]))
+
+
+def goal_along_m(pose, goal) -> float:
+    """How far the goal lies ahead of the robot along its heading (m, negative: behind)."""
+    return float(np.cos(pose[2]) * (goal[0] - pose[0]) + np.sin(pose[2]) * (goal[1] - pose[1]))
 
 
 @dataclass(frozen=True)
@@ -305,13 +316,19 @@ class Dwa:
             self._goal_reached_xy = None
         # Arrived once inside the tolerance and (nearly) at rest there: a robot still rolling in would
         # stop wherever it happened to cross the tolerance's edge, not on the goal.
-        settled = abs(float(velocity[0])) <= ARRIVAL_SPEED_MPS or dist_goal < 0.3 * cfg.xy_tolerance_m
+        # At rest also means level with the goal along the heading: a robot that stopped short inside
+        # the tolerance creeps on to the goal first (`_settle`).
+        along = goal_along_m(pose, goal)
+        settled = (abs(float(velocity[0])) <= ARRIVAL_SPEED_MPS and abs(along) < 0.3 * cfg.xy_tolerance_m) or dist_goal < 0.3 * cfg.xy_tolerance_m
         if self._goal_reached_xy is None and dist_goal < cfg.xy_tolerance_m and settled:
             self._goal_reached_xy = goal[:2].copy()
         if self._goal_reached_xy is not None:  # on the spot: turn to the goal yaw, then stop
             if goal.shape[0] < 3 or abs(float(wrap(goal[2] - pose[2]))) < cfg.yaw_tolerance_rad:
                 return DwaCommand(0.0, 0.0, "arrived", goal[:2])
             return self._turn(pose, velocity, costmap, float(wrap(goal[2] - pose[2])), "align", goal[:2])
+        settle = self._settle(pose, velocity, costmap, goal, dist_goal)
+        if settle is not None:
+            return settle
         if dist_goal < cfg.approach_radius_m:
             target, self.leave_rad = goal[:2], None
         else:
@@ -319,9 +336,11 @@ class Dwa:
         error = float(wrap(np.arctan2(target[1] - pose[1], target[0] - pose[0]) - pose[2]))
         if abs(error) > cfg.rotate_in_place_rad:
             return self._turn(pose, velocity, costmap, error, "rotate", target)
-        # Braking profile: at 60 % of the deceleration limit, one control period of travel ahead
-        # (the drives lag the command), the robot stops on the goal.
-        ahead_m = dist_goal - abs(float(velocity[0])) * cfg.control_period_s
+        # Braking profile: at 60 % of the deceleration limit, BRAKE_LEAD_PERIODS control periods of
+        # travel ahead (the drives lag the command, more so with any actuation delay), the robot stops
+        # on the goal or just short of it, and `_settle` creeps the rest. With one period it crossed
+        # the goal at 0.14-0.24 m/s and rolled 1-3 cm past, out of the tolerance when 5-30 ms late.
+        ahead_m = dist_goal - abs(float(velocity[0])) * BRAKE_LEAD_PERIODS * cfg.control_period_s
         v_cap = np.sqrt(2.0 * 0.6 * cfg.accel_mps2 * max(ahead_m, 0.0))
         # A sharp turn towards the target, or onto the path's direction at it, is driven slowly
         # (Nav2's curvature-regulated speed): the arcs of a fast robot are wide, and it would swing
@@ -350,6 +369,43 @@ class Dwa:
         # Creeping to a halt far from the goal is DWA's local minimum: report it so the global plan is redone.
         stalled = v < 0.02 and abs(w) < 0.02 and float(velocity[0]) < 0.05 and dist_goal > cfg.approach_radius_m
         return DwaCommand(v, w, "blocked" if stalled else "track", target, traj[best], n_ok)
+
+    def _settle(self, pose, velocity, costmap, goal, dist_goal) -> DwaCommand | None:
+        """The last few centimetres, driven straight: inside the tolerance, still rolling, brake
+        without turning; a goal close by on the robot's line (rolled past it, or stopped short) is
+        reached forward or back at a creep. Turning round for a goal a few cm behind would cost about
+        2 rad on the spot twice, and the localiser drifts sideways while the robot turns. None: the
+        goal is not on the robot's line, or the robot is still driving in fast; DWA goes on."""
+        cfg = self.config
+        v0 = float(velocity[0])
+        along = goal_along_m(pose, goal)
+        across = float(np.sqrt(max(dist_goal ** 2 - along ** 2, 0.0)))
+        inside = dist_goal < cfg.xy_tolerance_m  # then the goal's foot on the robot's line is inside too
+        if inside and abs(along) < 0.3 * cfg.xy_tolerance_m:
+            return self._straight(pose, velocity, costmap, 0.0, goal[:2])
+        off_line = across >= SETTLE_LINE_SHARE * cfg.xy_tolerance_m
+        driving_in = along > 0 and v0 > SETTLE_SPEED_MPS  # DWA's braking profile brings it in
+        if not inside and (dist_goal >= SETTLE_REACH_M or off_line or driving_in):
+            return None
+        v_want = np.sign(along) * float(np.clip(SETTLE_GAIN * abs(along), 0.5 * ARRIVAL_SPEED_MPS, SETTLE_SPEED_MPS))
+        return self._straight(pose, velocity, costmap, v_want, goal[:2])
+
+    def _straight(self, pose, velocity, costmap, v_want, target) -> DwaCommand:
+        """Drive straight at v_want (m/s, either sign) within the acceleration limits, the turn rate
+        braked to zero; the footprint swept over the rest of the way is checked."""
+        cfg = self.config
+        v0, w0 = float(velocity[0]), float(velocity[1])
+        dt = cfg.control_period_s
+        v = float(np.clip(v_want, v0 - cfg.accel_mps2 * dt, v0 + cfg.accel_mps2 * dt))
+        w = float(np.clip(0.0, w0 - cfg.alpha_accel_radps2 * dt, w0 + cfg.alpha_accel_radps2 * dt))
+        travel = np.sign(v) * np.linspace(0.0, 0.5 * abs(v) + 0.02, 6)[1:]  # half a second's travel and a little
+        traj = np.column_stack([pose[0] + np.cos(pose[2]) * travel, pose[1] + np.sin(pose[2]) * travel,
+                                np.full(travel.size, pose[2])])[None]
+        margin = cfg.collision_margin_m
+        now = float(self.clearance_m(pose[None, None, :], costmap)[0])
+        if abs(v) > 1e-6 and float(self.clearance_m(traj, costmap)[0]) < (margin if now >= margin else now + 1e-3):
+            return DwaCommand(0.0, 0.0, "blocked", target)
+        return DwaCommand(v, w, "track", target, traj[0], 1)
 
     def _turn(self, pose, velocity, costmap, error_rad, mode, target) -> DwaCommand:
         """Turn in place towards `error_rad`, slowing down first; the swept footprint is checked."""
