@@ -139,15 +139,11 @@ def test_the_live_stack_completes_the_mission_stopping_within_twice_the_offline_
     for w in nav["waypoints"]:
         latest = amcl[np.argmin(np.abs(amcl[:, 0] - w["amcl_pose_stamp_ns"] * 1e-9))]
         assert np.hypot(*(np.array(w["believed_xy_yaw"][:2]) - latest[1:3])) < 0.005
-    # The targets (2 x offline) are kept; they are met in 6 of 10 runs. Per stop, when DWA first held
-    # the goal, over 10 live runs: the pose believed vs the truth (the localiser's error) 0.032 m mean,
-    # 0.084 max; believed vs the waypoint (control, inside the 0.03 m tolerance) 0.016 / 0.030; rolling
-    # on from there 0.006 / 0.026 (the last waypoint, reached at an angle, turned to its yaw while
-    # braking); the stop 0.034 / 0.075. The offline 0.016 m is one draw of the same localisation error:
-    # with AMCL seeds 1-5 the offline loop stops 0.007-0.039 m off, with seed 0 and each command
-    # applied 5-30 ms late 0.023-0.093 m (believed vs truth over these 11 runs 0.041 mean, 0.121 max).
-    # With the offline loop's AMCL settings (no refinement against the map) the live localiser errs
-    # more (0.10 m RMSE, stops 0.070-0.105 m); orchard-localize refines by default, as here.
+    # The targets (2 x offline) are kept. Before DWA's arrival survived actuation delay they were met
+    # in 6 of 10 runs: the live robot rolled a few cm past the first waypoint and turned round, and
+    # AMCL drifted sideways while it turned (the offline loop did the same with commands applied
+    # 5-30 ms late: 0.023-0.093 m). Since, 3 live runs 0.009-0.017 m against 0.027 m offline. The
+    # stop error that remains is AMCL's error at rest (believed vs truth 0.032 m mean per stop).
     # Heading: since DWA arrives at rest the offline loop stops 0.47 deg off; the yaw tolerance is
     # 0.86 deg and AMCL's yaw errs by up to 0.4 deg.
     missed = []
