@@ -1,8 +1,9 @@
-"""Shared fixtures: the real data folder and the cache for generated inputs."""
+"""Shared fixtures: the real data folder and the cache for generated inputs; shared reference formulas."""
 
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,3 +34,23 @@ def cache_dir() -> Path:
     path = Path(os.environ.get("ORCHARD_CACHE", Path.home() / ".cache" / "orchard-slam")) / "tests"
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def slerp_formula(knots_s, poses, times_s):
+    """Pose interpolation by numpy and scipy (scipy's own rotation check): slerp on each knot
+    interval, np.interp over all knots for the translation; what slam.deskew.interpolate_poses
+    must give to the bit."""
+    from scipy.spatial.transform import Rotation
+
+    from datasets.transforms import exp_so3
+
+    t = np.clip(times_s, knots_s[0], knots_s[-1])
+    out = np.tile(np.eye(4), (len(t), 1, 1))
+    R = poses[:, :3, :3]
+    steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec()
+    j = np.clip(np.searchsorted(knots_s, t, side="right") - 1, 0, len(knots_s) - 2)
+    f = (t - knots_s[j]) / np.maximum(knots_s[j + 1] - knots_s[j], 1e-15)
+    out[:, :3, :3] = R[j] @ exp_so3(steps[j] * f[:, None])
+    for axis in range(3):
+        out[:, axis, 3] = np.interp(t, knots_s, poses[:, axis, 3])
+    return out

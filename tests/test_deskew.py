@@ -6,6 +6,7 @@ import pytest
 
 from datasets.transforms import from_xyz_rpy, invert
 from slam.deskew import deskew, deskew_along
+from tests.conftest import slerp_formula
 
 SPEED_MPS, YAW_RATE_RADPS, SWEEP_NS = 1.0, 0.5, 100_000_000
 T_BASE_LIDAR = from_xyz_rpy(0.3, -0.1, 1.2, 0.01, -0.02, 0.3)
@@ -68,24 +69,6 @@ def test_fewer_buckets_leave_a_larger_smear_and_the_default_is_the_odometry_s(sw
     errors = {b: np.linalg.norm(deskew(*args, buckets=b) - world, axis=1).max() for b in (4, 16, 1024)}
     assert errors[4] > 3 * errors[16] > 3 * 10 * errors[1024]
     np.testing.assert_array_equal(deskew(*args), deskew(*args, buckets=1024))
-
-
-def slerp_formula(knots_s, poses, times_s):
-    """Slerp on each knot interval by numpy and scipy (scipy's own rotation check), np.interp."""
-    from scipy.spatial.transform import Rotation
-
-    from datasets.transforms import exp_so3
-
-    t = np.clip(times_s, knots_s[0], knots_s[-1])
-    out = np.tile(np.eye(4), (len(t), 1, 1))
-    R = poses[:, :3, :3]
-    steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec()
-    j = np.clip(np.searchsorted(knots_s, t, side="right") - 1, 0, len(knots_s) - 2)
-    f = (t - knots_s[j]) / np.maximum(knots_s[j + 1] - knots_s[j], 1e-15)
-    out[:, :3, :3] = R[j] @ exp_so3(steps[j] * f[:, None])
-    for axis in range(3):
-        out[:, axis, 3] = np.interp(t, knots_s, poses[:, axis, 3])
-    return out
 
 
 def test_the_compiled_interpolation_gives_the_numpy_formula_s_numbers_to_the_bit():

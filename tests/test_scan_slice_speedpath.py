@@ -13,6 +13,7 @@ from mapping.config import ProjectionConfig
 from slam.localize_inputs import deskewed_base_points, sweep_mid_ns
 from slam.localize_outputs import se2_matrices
 from slam.odometry_history import OdometryHistory
+from tests.conftest import slerp_formula
 
 T_BASE_LIDAR = from_xyz_rpy(0.25, 0.1, 1.15, 0.01, -0.02, 0.3)
 
@@ -70,24 +71,6 @@ def test_the_band_of_the_slice_is_the_obstacle_band_of_classify_band_also_at_the
     assert obstacles.size > 5000
 
 
-def every_interval_interpolation(knots_s, poses, times_s):
-    """slam.deskew.interpolate_poses as it was: the rotation steps of every knot interval, np.interp over all knots."""
-    from scipy.spatial.transform import Rotation
-
-    from datasets.transforms import exp_so3
-
-    t = np.clip(times_s, knots_s[0], knots_s[-1])
-    out = np.tile(np.eye(4), (len(t), 1, 1))
-    R = poses[:, :3, :3]
-    steps = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec()
-    j = np.clip(np.searchsorted(knots_s, t, side="right") - 1, 0, len(knots_s) - 2)
-    f = (t - knots_s[j]) / np.maximum(knots_s[j + 1] - knots_s[j], 1e-15)
-    out[:, :3, :3] = R[j] @ exp_so3(steps[j] * f[:, None])
-    for axis in range(3):
-        out[:, axis, 3] = np.interp(t, knots_s, poses[:, axis, 3])
-    return out
-
-
 def test_interpolating_within_a_long_trajectory_uses_its_few_intervals_with_the_same_numbers():
     from slam.deskew import interpolate_poses
 
@@ -98,4 +81,4 @@ def test_interpolating_within_a_long_trajectory_uses_its_few_intervals_with_the_
         lo = rng.uniform(-0.2, 3.0)
         times = np.append(np.linspace(lo, lo + 0.1, 16), rng.uniform(lo - 0.05, lo + 0.15, 5))
         for t in (times, knots_s[rng.integers(0, len(knots_s), 7)], np.array([knots_s[-1]]), np.zeros(0)):
-            np.testing.assert_array_equal(interpolate_poses(knots_s, poses, t), every_interval_interpolation(knots_s, poses, t))
+            np.testing.assert_array_equal(interpolate_poses(knots_s, poses, t), slerp_formula(knots_s, poses, t))
