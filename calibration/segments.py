@@ -84,14 +84,15 @@ class WarmupMap:
     def __init__(self, warmup_s: float, sweeps: int):
         self.warmup_ns, self.sweeps = round(warmup_s * 1e9), sweeps
         self._join_ns: int | None = None
+        self._restarted = False
 
     def __call__(self, odometry, state) -> None:
         if self._join_ns is None:
             self._join_ns = state.stamp_ns + self.warmup_ns
             odometry.matcher.remember_sweeps(self.sweeps)
-        elif self._join_ns >= 0 and state.stamp_ns >= self._join_ns:  # the join's sweep: segments.join
+        elif not self._restarted and state.stamp_ns >= self._join_ns:  # the join's sweep: segments.join
             odometry.matcher.restart_map()
-            self._join_ns = -1
+            self._restarted = True
 
 
 def run_segment(bag: Path, config, lidar_topic: str, segment: Segment, progress=None,

@@ -184,8 +184,9 @@ class ScanMatcher:
     @timed("map insert")
     def restart_map(self) -> None:
         """The map of the remembered sweeps only, built by update_map's rules as if the odometry had
-        started with them: what it registered before them (a start in motion) is forgotten."""
-        sweeps = list(self._recent)
+        started with them: what it registered before them (a start in motion) is forgotten. Ends
+        the remembering."""
+        sweeps, self._recent = list(self._recent), None
         if self._map is not None:
             self._map._clear()
             self._map._add_points(self._kp._Vector3dVector(np.concatenate([w for w, _ in sweeps])))
