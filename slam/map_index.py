@@ -220,9 +220,15 @@ def _publish(keys, rows, bits, pts, nrm, reach, points, cell_m, stale):
         added += 1
         if not stale:
             continue
+        span = _z_bits(cz - 1, cz + 1)
         for dx in range(-1, 2):
             for dy in range(-1, 2):
+                column = bits[_column(cx + dx, cy + dy)]
+                if column & span == 0:  # a cached normal belongs to a searchable point: its bit is set
+                    continue
                 for dz in range(-1, 2):
+                    if column & _z_bit(cz + dz) == 0:
+                        continue
                     k = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
                     if keys[k] == _EMPTY:
                         continue
@@ -368,16 +374,23 @@ def _nearest(keys, rows, bits, pts, cell_m, queries, max_dist_m, hint):
 
 
 @njit(cache=True, nogil=True)
-def _k_nearest(keys, rows, pts, cell_m, centre, k, best_d, best_j):
+def _k_nearest(keys, rows, bits, pts, cell_m, centre, k, best_d, best_j):
     """Fill best_d/best_j (k,) with the k nearest stored points within one ring of cells of `centre`,
-    ascending; returns how many were found."""
+    ascending; returns how many were found. Cells whose occupancy bit is clear are skipped without
+    a look-up (they hold no searchable point)."""
     flat = pts.reshape(len(pts) * 8, 3)
     x, y, z = centre[0], centre[1], centre[2]
     cx, cy, cz = _cell_of(x, y, z, cell_m)
+    span = _z_bits(cz - 1, cz + 1)
     found = 0
     for dx in range(-1, 2):
         for dy in range(-1, 2):
+            column = bits[_column(cx + dx, cy + dy)]
+            if column & span == 0:
+                continue
             for dz in range(-1, 2):
+                if column & _z_bit(cz + dz) == 0:
+                    continue
                 i = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
                 if keys[i] == _EMPTY:
                     continue
@@ -403,11 +416,11 @@ def _k_nearest(keys, rows, pts, cell_m, centre, k, best_d, best_j):
 
 
 @njit(cache=True, inline="always")
-def _normal_of(keys, rows, pts, flat, cache, cache_reach, cell_m, w, k, best_d, best_j, cov):
+def _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, w, k, best_d, best_j, cov):
     """The normal (3,) of flat slot w: the cached one, or computed from its k nearest and cached
     with the squared distance of their farthest (any distance while fewer than k)."""
     if np.isnan(cache[w, 0]):
-        found = _k_nearest(keys, rows, pts, cell_m, flat[w], k, best_d, best_j)
+        found = _k_nearest(keys, rows, bits, pts, cell_m, flat[w], k, best_d, best_j)
         mean = np.zeros(3)
         for c in range(found):
             for a in range(3):
@@ -424,7 +437,7 @@ def _normal_of(keys, rows, pts, flat, cache, cache_reach, cell_m, w, k, best_d, 
 
 
 @njit(cache=True, nogil=True)
-def _normals(keys, rows, pts, nrm, reach, cell_m, which, k):
+def _normals(keys, rows, bits, pts, nrm, reach, cell_m, which, k):
     """(K, 3) normals of the stored points `which` (flat slots), computed where stale."""
     flat = pts.reshape(len(pts) * 8, 3)
     cache = nrm.reshape(len(pts) * 8, 3)
@@ -434,7 +447,7 @@ def _normals(keys, rows, pts, nrm, reach, cell_m, which, k):
     best_j = np.empty(k, dtype=np.int64)
     cov = np.empty((3, 3))
     for q in range(len(which)):
-        out[q] = _normal_of(keys, rows, pts, flat, cache, cache_reach, cell_m, which[q], k, best_d, best_j, cov)
+        out[q] = _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, which[q], k, best_d, best_j, cov)
     return out
 
 
@@ -467,7 +480,7 @@ def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dis
             continue
         match[q] = j
         count += 1
-        n = _normal_of(keys, rows, pts, flat, cache, cache_reach, cell_m, j, k, best_d, best_j, cov)
+        n = _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, j, k, best_d, best_j, cov)
         r = n[0] * (x - flat[j, 0]) + n[1] * (y - flat[j, 1]) + n[2] * (z - flat[j, 2])
         mx = n[0] * R[0, 0] + n[1] * R[1, 0] + n[2] * R[2, 0]  # the normal in the body frame
         my = n[0] * R[0, 1] + n[1] * R[1, 1] + n[2] * R[2, 1]
@@ -652,7 +665,7 @@ class MapIndex:
         """(K,) slots -> (K, 3) unit normals: the smallest principal axis of the k nearest stored
         points within one cell around each (fewer where fewer exist), cached until a closer point arrives."""
         self._normals_cached = True
-        return _normals(self._keys, self._rows, self._pts, self._nrm, self._reach, self.cell_m,
+        return _normals(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach, self.cell_m,
                         np.ascontiguousarray(slots, dtype=np.int64), int(k))
 
     def plane_system(self, body: np.ndarray, T: np.ndarray, max_dist_m: float, sigma: float, k: int,
