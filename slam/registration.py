@@ -10,6 +10,7 @@ factor's information, so directions the geometry does not observe (along a row o
 from __future__ import annotations
 
 from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,6 +19,11 @@ from datasets.transforms import exp_so3, nearest_rigid
 from slam.config import IcpConfig, ScanConfig
 from slam.map_index import MapIndex, load_kernels, voxel_subsample
 from slam.stage_clock import NO_CLOCK, timed
+
+# The map's changes run in one worker thread, in the order asked: a scan's insert overlaps the next
+# scan's deskewing and preintegration (the index's kernels release the GIL), and whatever reads the
+# map waits for them first, so every registration sees the map it saw when they ran inline.
+_MAP_WORKER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="map-insert")
 
 
 @dataclass(frozen=True)
@@ -63,6 +69,7 @@ class ScanMatcher:
         self._delayed: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (map points, sensor position) not yet searchable, oldest first
         self._recent: deque[tuple[np.ndarray, np.ndarray]] | None = None  # (world points, sensor position): remember_sweeps
         self._rng = np.random.default_rng(0)
+        self._change: Future | None = None  # the map change in flight (_MAP_WORKER)
         self.clock = NO_CLOCK  # a pipeline's StageClock when the run is timed
 
     @timed("voxel subsample")
@@ -90,6 +97,7 @@ class ScanMatcher:
         refinement on the map's normals, started from the guess, removes that bias; the
         along-row direction is then observed by the trunks only, as it should be.
         """
+        self._settle()
         sigma = float(self._threshold._compute_threshold())
         if self.icp.method in ("kiss", "kiss_point_to_plane"):
             T = np.asarray(self._registration._align_points_to_map(
@@ -147,8 +155,23 @@ class ScanMatcher:
         return self._index.plane_system(p, T, min(3.0 * sigma, self.icp.max_correspondence_m), sigma,
                                         self.icp.normal_neighbours, hint)
 
-    @timed("map insert")
     def update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:
+        """Insert the body points (N, 3) at T_world_body (4, 4), in the map's thread."""
+        self._change_map(self._update_map, np.array(insert, dtype=np.float64), np.array(T_world_body, dtype=np.float64))
+
+    def _change_map(self, change, *args) -> None:
+        """Run `change(*args)` in the map's thread after the change before it; returns at once."""
+        self._settle()
+        self._change = _MAP_WORKER.submit(change, *args)
+
+    def _settle(self) -> None:
+        """Wait for the map change in flight (its error is raised here)."""
+        if self._change is not None:
+            change, self._change = self._change, None
+            change.result()
+
+    @timed("map insert")
+    def _update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:
         T = nearest_rigid(T_world_body)
         if self._map is not None:
             self._map._update(self._kp._Vector3dVector(insert), T)
@@ -179,13 +202,17 @@ class ScanMatcher:
 
     def remember_sweeps(self, count: int) -> None:
         """Keep the last `count` sweeps inserted from now on, for restart_map."""
+        self._settle()
         self._recent = deque(maxlen=count)
 
-    @timed("map insert")
     def restart_map(self) -> None:
         """The map of the remembered sweeps only, built by update_map's rules as if the odometry had
         started with them: what it registered before them (a start in motion) is forgotten. Ends
         the remembering."""
+        self._change_map(self._restart_map)
+
+    @timed("map insert")
+    def _restart_map(self) -> None:
         sweeps, self._recent = list(self._recent), None
         if self._map is not None:
             self._map._clear()
@@ -195,9 +222,12 @@ class ScanMatcher:
         for world, position in sweeps:
             self._index_sweep(world, position)
 
-    @timed("map insert")
     def reset_map(self, points_world: np.ndarray) -> None:
         """Replace the map's content (e.g. after re-levelling the odometry frame)."""
+        self._change_map(self._reset_map, np.array(points_world, dtype=np.float64))
+
+    @timed("map insert")
+    def _reset_map(self, points_world: np.ndarray) -> None:
         if self._map is not None:
             self._map._clear()
             self._map._add_points(self._kp._Vector3dVector(points_world))
@@ -207,6 +237,7 @@ class ScanMatcher:
 
     def map_points(self) -> np.ndarray:
         """(M, 3) world points of the local map."""
+        self._settle()
         return self._index.voxel_points()
 
     def _new_index(self) -> MapIndex:

@@ -287,6 +287,42 @@ def test_a_corridor_of_walls_is_degenerate_along_its_axis_and_the_information_sa
     assert abs(vectors[0, 0]) > np.cos(np.radians(5.0))  # the weakest direction is the corridor's axis
 
 
+def test_the_map_changes_in_its_own_thread_and_a_reader_sees_every_change_asked_before():
+    import threading
+
+    rng = np.random.default_rng(3)
+    config = OdometryConfig()
+    threaded, inline = ScanMatcher(config.scan, config.icp), ScanMatcher(config.scan, config.icp)
+    threads = set()
+    original = threaded._update_map
+
+    def update_map(insert, T):
+        threads.add(threading.current_thread())
+        original(insert, T)
+
+    threaded._update_map = update_map
+    for k in range(30):
+        points = rng.uniform(-10, 10, (3000, 3))
+        T = from_xyz_rpy(0.1 * k, 0.0, 0.0, 0.0, 0.0, 0.01 * k)
+        threaded.update_map(points, T)
+        inline.update_map(points, T)
+        inline._settle()
+    assert threading.current_thread() not in threads
+    np.testing.assert_array_equal(threaded.map_points(), inline.map_points())
+    source = rng.uniform(-10, 10, (800, 3))
+    np.testing.assert_array_equal(threaded.register(source, np.eye(4)).T_world_body, inline.register(source, np.eye(4)).T_world_body)
+
+
+def test_an_error_in_the_maps_thread_is_raised_by_the_next_call_that_reads_the_map():
+    config = OdometryConfig()
+    matcher = ScanMatcher(config.scan, config.icp)
+    matcher.update_map(np.zeros((5, 2)), np.eye(4))  # not (N, 3)
+    with pytest.raises(ValueError):
+        matcher.map_points()
+    matcher.update_map(np.zeros((5, 3)), np.eye(4))  # the error was handed over once
+    assert len(matcher.map_points()) == 1
+
+
 def test_an_imu_fault_that_makes_the_velocity_implausible_is_recovered_with_a_logged_reset():
     def spike(odo):
         original = odo.imu.append
