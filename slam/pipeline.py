@@ -340,9 +340,10 @@ def _steps(ready, odometry, log: RunLog, after_step=None) -> None:
 
 def _stage_figures(clock: StageClock, step_cpu_s: float) -> dict:
     """CPU seconds per stage; what the step spent outside the timed parts is deskewing, IMU
-    preintegration and the estimator's bookkeeping."""
+    preintegration and the estimator's bookkeeping (the map insert runs in the map's own thread,
+    slam/registration.py, and is not part of the step's)."""
     cpu = dict(clock.cpu_s)
-    inner = sum(cpu.get(s, 0.0) for s in ("voxel subsample", "registration", "graph update", "map insert"))
+    inner = sum(cpu.get(s, 0.0) for s in ("voxel subsample", "registration", "graph update"))
     cpu["deskew and preintegration"] = max(step_cpu_s - inner, 0.0)
     return {s: round(cpu.get(s, 0.0), 3) for s in STAGES}
 
