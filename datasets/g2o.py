@@ -12,7 +12,8 @@ Conventions, as the formats define them:
 
 Files without vertex lines (CSAIL, manhattan as published) get their poses from the odometry
 chain: edges composed outward from the first vertex along a spanning tree that prefers edges
-between consecutive ids. A malformed file raises `DatasetError` naming the file and line.
+between consecutive ids. A malformed file raises `DatasetError` naming the file and line; so
+does a graph in parts (no gauge in common: every initialisation would be singular).
 """
 
 from __future__ import annotations
@@ -257,7 +258,8 @@ def _assemble(path: Path, fmt: str, rows: dict, line_of: dict, fixed: list) -> P
         missing = np.setdiff1d(edge_ids, ids)
         if len(missing):
             k = int(np.flatnonzero(np.isin(edges, missing).any(axis=1))[0])
-            raise DatasetError(f"{path}:{line_of['edge'][k]}: edge names vertex {missing[0]}, which has no vertex line")
+            absent = edges[k][np.isin(edges[k], missing)][0]  # the id that this line names
+            raise DatasetError(f"{path}:{line_of['edge'][k]}: edge names vertex {absent}, which has no vertex line")
         if fmt == G2O_3D:
             _check_quaternions(path, vertex_rows[:, 4:8], lines)
             poses = np.tile(np.eye(4), (len(ids), 1, 1))
@@ -274,7 +276,24 @@ def _assemble(path: Path, fmt: str, rows: dict, line_of: dict, fixed: list) -> P
     unknown_fixed = sorted(set(fixed) - set(ids.tolist()))
     if unknown_fixed:
         raise DatasetError(f"{path}: FIX names vertex {unknown_fixed[0]}, which is not in the graph")
+    _check_connected(path, graph)
     return graph
+
+
+def _check_connected(path: Path, graph: PoseGraph) -> None:
+    """Every vertex must be joined by edges to the first one: a part that is not has no gauge in
+    common with it (the initialisations and the optimiser's system are singular)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = len(graph.ids)
+    idx = graph.edge_indices
+    _, component = connected_components(coo_matrix((np.ones(len(idx)), (idx[:, 0], idx[:, 1])), shape=(n, n)),
+                                        directed=False)
+    cut_off = np.flatnonzero(component != component[0])
+    if len(cut_off):
+        raise DatasetError(f"{path}: the graph is not connected: vertex {graph.ids[cut_off[0]]} cannot be reached "
+                           f"from vertex {graph.ids[0]} ({len(cut_off)} of {n} vertices cut off)")
 
 
 def _check_quaternions(path: Path, q: np.ndarray, lines) -> None:

@@ -99,6 +99,13 @@ def test_the_odometry_chain_bridges_gaps_in_the_ids_with_loop_edges(tmp_path):
     ("EDGE_SE2 0 1 1 0 0 1 0 0 -1 0 1\n", r"bad\.g2o:1: information matrix is not positive definite"),
     ("EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 2 3 1 0 0 1 0 0 1 0 1\n", r"the graph is not connected: vertex 2"),
     ("VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n", r"bad\.g2o:2: edge names vertex 1, which has no vertex line"),
+    ("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\nEDGE_SE2 0 9 1 0 0 1 0 0 1 0 1\n"
+     "EDGE_SE2 1 5 1 0 0 1 0 0 1 0 1\n", r"^\S*bad\.g2o:4: edge names vertex 9, which has no vertex line$"),
+    ("".join(f"VERTEX_SE2 {i} {i} 0 0\n" for i in range(4)) + "FIX 0 2\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n"
+     "EDGE_SE2 2 3 1 0 0 1 0 0 1 0 1\n",
+     r"^\S*bad\.g2o: the graph is not connected: vertex 2 cannot be reached from vertex 0 \(2 of 4 vertices cut off\)$"),
+    ("".join(f"VERTEX_SE2 {i} {i} 0 0\n" for i in range(3)) + "EDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n",
+     r"^\S*bad\.g2o: the graph is not connected: vertex 2 cannot be reached from vertex 0 \(1 of 3 vertices cut off\)$"),
     ("VERTEX_SE2 0 0 0 0\n", r"bad\.g2o: no edges"),
     ("EDGE_SE2 1 1 1 0 0 1 0 0 1 0 1\n", r"bad\.g2o:1: edge from vertex 1 to itself"),
     ("EDGE_SE3:QUAT 0 1 0 0 0 0 0 0 2 " + " ".join(["1"] * 21) + "\n", r"bad\.g2o:1: quaternion has norm 2"),
