@@ -19,7 +19,7 @@ replay_app = make_app("Publish a bag's messages over Zenoh (ROS 2 CDR) with thei
 
 
 @info_app.command()
-@guarded("orchard-info")
+@guarded("orchard-info", report_recovery=False)  # its report carries the notes
 def info(
     path: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder/.db3/.mcap, CARMEN log, KITTI/PCD folder."),
     output: Optional[Path] = OutputOpt,

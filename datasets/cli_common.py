@@ -52,17 +52,35 @@ def fail(command: str, message: str) -> None:
     raise typer.Exit(1)
 
 
-def guarded(command: str) -> Callable:
+def report_recovered_bags(command: str) -> None:
+    """One stderr line per bag that was read only by recovering it (a rebuilt index, a cut-off end),
+    so that a result from part of a recording does not pass for the whole of it."""
+    from datasets.ros1_recovery import RECOVERED
+
+    for path, note in RECOVERED.items():
+        typer.echo(f"{command}: note: {path}: {note}", err=True)
+    RECOVERED.clear()
+
+
+def guarded(command: str, report_recovery: bool = True) -> Callable:
     """Decorator for a command body: known errors become one line on stderr and exit status 1.
 
-    Set ORCHARD_DEBUG=1 to see the traceback of an unexpected error.
+    Set ORCHARD_DEBUG=1 to see the traceback of an unexpected error. With `report_recovery`, bags
+    read only by recovering them are named on stderr when the body returns.
     """
 
     def wrap(fn: Callable) -> Callable:
         @functools.wraps(fn)
         def inner(*args, **kwargs):
             try:
-                return fn(*args, **kwargs)
+                if report_recovery:
+                    from datasets.ros1_recovery import RECOVERED
+
+                    RECOVERED.clear()  # name only what this command read
+                result = fn(*args, **kwargs)
+                if report_recovery:
+                    report_recovered_bags(command)
+                return result
             except (typer.Exit, typer.Abort, SystemExit):
                 raise
             except KeyboardInterrupt:

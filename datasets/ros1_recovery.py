@@ -1,7 +1,10 @@
 """ROS 1 bags that rosbags cannot open as they are: header checks, and an index rebuilt from the chunks.
 
 A recorder that dies, or a copy cut short, leaves the index records at the end of a `.bag`
-damaged or missing while the chunks before them hold every message. `open_ros1` first lets
+damaged or missing while the chunks before them hold every message. A recorder that died also
+leaves the header's index position at 0 and may leave a last record cut off: such a bag keeps its
+complete chunks (the note says where it was cut). A bag whose header points at an index beyond
+its end is a copy cut short and is refused: the full file exists somewhere. `open_ros1` first lets
 rosbags read the index; when that fails it scans the chunks instead (what `rosbag reindex` does)
 and says so in the note it returns.
 """
@@ -17,6 +20,8 @@ from datasets.errors import DatasetError
 from datasets.rosbags_errors import one_line, reader_errors
 
 ROS1_MAGIC = b"#ROSBAG V2.0\n"
+# What the recovery did to each bag read in this process, {path: note}: commands report it.
+RECOVERED: dict[str, str] = {}
 
 
 def starts_with_ros1_magic(path: Path) -> bool:
@@ -25,8 +30,9 @@ def starts_with_ros1_magic(path: Path) -> bool:
         return bio.read(len(ROS1_MAGIC)) == ROS1_MAGIC
 
 
-def _check_header(path: Path) -> None:
-    """DatasetError for an empty file, a missing magic line, an unreadable bag header or an index past the end."""
+def _check_header(path: Path) -> int:
+    """The header's index position (0: the recorder never wrote its index); DatasetError for an empty
+    file, a missing magic line, an unreadable bag header or an index past the end."""
     from rosbags.rosbag1.reader import Header, RecordType, ReaderError
 
     size = path.stat().st_size
@@ -43,11 +49,14 @@ def _check_header(path: Path) -> None:
             raise DatasetError(f"{path}: truncated or corrupt ROS 1 bag header ({one_line(exc)})") from None
     if index_pos > size:
         raise DatasetError(f"{path}: truncated ROS 1 bag: index expected at byte {index_pos}, file has {size} bytes")
+    return index_pos
 
 
-def _rebuilt_reader_class():
+def _rebuilt_reader_class(keep_cut_tail: bool):
     """A rosbags ROS 1 reader whose `open` rebuilds the index from the chunks instead of trusting
-    the index records at the end of the file."""
+    the index records at the end of the file. With `keep_cut_tail` a record cut off by the end of
+    the file ends the scan (`cut_at` is its byte) instead of failing it: a recording whose recorder
+    died keeps the chunks it completed, as `rosbag reindex` recovers them."""
     from rosbags.interfaces import Connection, ConnectionExtRosbag1, MessageDefinition, MessageDefinitionFormat
     from rosbags.rosbag1 import Reader
     from rosbags.rosbag1.reader import (
@@ -56,6 +65,8 @@ def _rebuilt_reader_class():
     from rosbags.typesys.msg import normalize_msgtype
 
     class ReindexedRos1Reader(Reader):
+        cut_at: int | None = None
+
         def _connection(self, header, bio) -> Connection:
             conn_id = header.get_uint32("conn")
             topic = normalize(header.get_string("topic"))
@@ -100,6 +111,11 @@ def _rebuilt_reader_class():
                     self.bio = None
                 raise
 
+        def _stop_at_cut(self, pos: int) -> bool:
+            if keep_cut_tail:
+                self.cut_at = pos
+            return keep_cut_tail
+
         def _rebuild_index(self) -> None:
             self.bio = self.path.open("rb")
             size = os.fstat(self.bio.fileno()).st_size
@@ -114,6 +130,8 @@ def _rebuilt_reader_class():
                     datasize = read_uint32(self.bio)
                 except ReaderError as exc:
                     if self.bio.tell() >= size:
+                        if self._stop_at_cut(pos):
+                            break
                         raise DatasetError(f"truncated ROS 1 bag: record at byte {pos} is cut off by the end of the file ({size} bytes)") from None
                     raise DatasetError(f"corrupt ROS 1 bag: record at byte {pos} cannot be read ({one_line(exc)})") from None
                 datapos = self.bio.tell()
@@ -124,6 +142,8 @@ def _rebuilt_reader_class():
                 elif op == RecordType.CHUNK_INFO:
                     datasize = 8 * header.get_uint32("count")
                 if datapos + datasize > size:
+                    if self._stop_at_cut(pos):
+                        break
                     raise DatasetError(
                         f"truncated ROS 1 bag: record at byte {pos} is cut off by the end of the file ({size} bytes)")
                 if op == RecordType.CHUNK:
@@ -140,6 +160,8 @@ def _rebuilt_reader_class():
                     conn = self._connection(header, self.bio)
                     connections.setdefault(conn.id, conn)
                 self.bio.seek(datapos + datasize)
+            if self.cut_at is not None and not self.chunk_infos:
+                raise DatasetError(f"truncated ROS 1 bag: cut off at byte {self.cut_at} of {size}, before its first complete chunk")
             self.indexes = {cid: sorted(indexes[cid]) for cid in connections}
             self.connections = [conn._replace(msgcount=len(self.indexes[cid])) for cid, conn in sorted(connections.items())]
 
@@ -151,7 +173,7 @@ def open_ros1(path: Path):
     from rosbags.highlevel import AnyReader
 
     errors = reader_errors()
-    _check_header(path)
+    unindexed = _check_header(path) == 0
     reader = AnyReader([path])
     try:
         reader.open()
@@ -159,7 +181,7 @@ def open_ros1(path: Path):
     except errors as exc:
         index_problem = one_line(exc) if str(exc) else f"{type(exc).__name__} in the index records"
     reader = AnyReader([path])
-    reader.readers = [_rebuilt_reader_class()(path)]
+    reader.readers = [_rebuilt_reader_class(keep_cut_tail=unindexed)(path)]
     try:
         reader.open()
     except DatasetError as exc:
@@ -167,4 +189,10 @@ def open_ros1(path: Path):
     except errors as exc:
         raise DatasetError(f"{path}: unreadable ROS 1 bag ({index_problem}); rebuilding its index from the chunks "
                            f"failed too ({one_line(exc)})") from None
-    return reader, f"index unreadable ({index_problem}); rebuilt from the chunks"
+    note = f"index unreadable ({index_problem}); rebuilt from the chunks"
+    cut_at = reader.readers[0].cut_at
+    if cut_at is not None:
+        note += (f"; the recording ends in a record cut off at byte {cut_at} of {path.stat().st_size}: "
+                 f"read the {len(reader.readers[0].chunk_infos)} complete chunks before it")
+    RECOVERED[str(path)] = note
+    return reader, note

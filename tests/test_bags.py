@@ -1,5 +1,6 @@
 """BagWriter -> BagReader round trips (ROS 1, ROS 2 sqlite3 and mcap), errors, and the real bags."""
 
+import re
 import struct
 
 import numpy as np
@@ -450,3 +451,62 @@ def test_log_time_orders_the_stream_while_records_keep_their_header_stamps(tmp_p
     with BagReader(tmp_path / name) as bag:
         assert (bag.start_ns, bag.end_ns) == (T0_NS + 100, T0_NS + 200)
         assert [r.stamp_ns for _, r in bag.records("/imu")] == [T0_NS + 50, T0_NS + 10]
+
+
+def _unindexed_cut(path, fraction):
+    """The bag as a recorder that died leaves it: index position 0 and the file cut at `fraction`."""
+    data = bytearray(path.read_bytes())
+    at = data.index(b"index_pos=") + len(b"index_pos=")
+    struct.pack_into("<Q", data, at, 0)
+    path.write_bytes(bytes(data[: int(len(data) * fraction)]))
+    return path
+
+
+def _big_scan_records(scans=8, points=30_000):
+    """`scans` LiDAR sweeps large enough for rosbags to write several chunks, and IMU between them."""
+    rng = np.random.default_rng(3)
+    out = []
+    for i in range(scans):
+        stamp = T0_NS + i * 100_000_000
+        out.append(("/points", LidarScan(stamp, rng.uniform(-20, 20, (points, 3)),
+                                         stamp + np.sort(rng.integers(0, 99_000_000, points)), "lidar_link")))
+        out.extend(("/imu", ImuSample(stamp + k * 10_000_000, [0, 0, 0.1], [0, 0, 9.81], "imu_link")) for k in range(10))
+    return out
+
+
+def test_a_recording_whose_recorder_died_keeps_its_complete_chunks(tmp_path):
+    records = _big_scan_records()
+    full = write_bag(tmp_path / "full.bag", "ros1", "sqlite3", records=records)
+    path = _unindexed_cut(write_bag(tmp_path / "run.bag", "ros1", "sqlite3", records=records), 0.7)
+    with BagReader(full) as bag:
+        expected = [r for _, r in bag.records("/points")]
+    with BagReader(path) as bag:
+        assert re.search(r"the recording ends in a record cut off at byte \d+ of \d+: read the \d+ complete chunks "
+                         r"before it$", bag.notes[0]), bag.notes
+        got = [r for _, r in bag.records("/points")]
+    assert 0 < len(got) < len(expected)
+    for a, b in zip(expected, got):
+        assert_same(a, b)
+
+
+def test_a_recording_cut_before_its_first_complete_chunk_is_refused(tmp_path):
+    path = _unindexed_cut(write_bag(tmp_path / "run.bag", "ros1", "sqlite3", records=_big_scan_records()), 0.05)
+    with pytest.raises(DatasetError, match=r"run\.bag: truncated ROS 1 bag: cut off at byte \d+ of \d+, before its "
+                                           r"first complete chunk$"):
+        BagReader(path)
+
+
+def test_commands_name_a_bag_read_only_by_recovering_it(tmp_path, capsys):
+    from datasets.cli_common import guarded
+
+    path = _unindexed_cut(write_bag(tmp_path / "run.bag", "ros1", "sqlite3", records=_big_scan_records()), 0.7)
+
+    @guarded("orchard-test")
+    def command():
+        with BagReader(path):
+            pass
+
+    command()
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"orchard-test: note: {path}: index unreadable"), lines
+    assert "cut off at byte" in lines[0]
