@@ -3,13 +3,13 @@
 Each sensor set runs the real command end to end (start-up included) in a child process on the
 orchard-rows scenario: LiDAR + IMU + odometry (the target), all default sensors, and each of
 LiDAR, IMU and odometry alone. Reported per run: wall time, CPU time of the child (user + sys,
-all its threads, from getrusage) and the ratios of simulated seconds to each. On a shared
-machine wall time measures the load, not the simulator, so the CPU ratio is the figure to read:
-it is what one idle core would take. The "idle 2-core" column estimates the wall time on two idle
-cores from the child's per-thread CPU times (sampled from /proc every 50 ms): the serial start
-(until a second thread gets busy) plus the rest spread over two cores, but no less than its
-busiest thread; it assumes perfect overlap, so it is a lower bound on that wall time (an upper
-bound on the ratio).
+all its threads and its ray-casting processes, from getrusage) and the ratios of simulated seconds
+to each. On a shared machine wall time measures the load, not the simulator, so the CPU ratio is
+the figure to read: it is what one idle core would take. The "idle 2-core" column estimates the
+wall time on two idle cores from the per-thread CPU times of the child and of its casting
+processes (sampled from /proc every 50 ms): the serial start (until a second thread gets busy)
+plus the rest spread over two cores, but no less than its busiest thread; it assumes perfect
+overlap, so it is a lower bound on that wall time (an upper bound on the ratio).
 
 `--baseline REV` runs the same sets with the simulator of another commit (its `datasets/` from
 `git archive`, nothing checked out) alternately with this one, and prints the CPU ratio old/new.
@@ -52,13 +52,27 @@ CHILD = r"""
 import json, os, sys, threading, time
 tick, main_tid = os.sysconf("SC_CLK_TCK"), os.getpid()
 cpu, start = {}, {}
+def tasks(pid):
+    # this process's threads, then those of its child processes and theirs (the casting processes)
+    try:
+        tids = [int(name) for name in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return []
+    found = [(pid, tid) for tid in tids]
+    for tid in tids:
+        try:
+            children = open(f"/proc/{pid}/task/{tid}/children").read().split()
+        except OSError:
+            continue
+        for child in children:
+            found += tasks(int(child))
+    return found
 def sample():
-    for name in os.listdir("/proc/self/task"):
-        tid = int(name)
+    for pid, tid in tasks(main_tid):
         if tid == sampler_tid:
             continue
         try:
-            fields = open(f"/proc/self/task/{tid}/stat").read().rsplit(")", 1)[1].split()
+            fields = open(f"/proc/{pid}/task/{tid}/stat").read().rsplit(")", 1)[1].split()
         except OSError:
             continue
         cpu[tid] = (int(fields[11]) + int(fields[12])) / tick
@@ -151,19 +165,19 @@ def _line(name: str, duration_s: float, r: dict) -> str:
 
 
 # Stages of the real command: (module, attribute, label); a class attribute is wrapped on the class.
-# Inner stages are listed apart from the stage that contains them (labels say "of which").
+# Inner stages are listed apart from the stage that contains them (labels say "of which"). The
+# casting processes' work (ray-casting scenes, Embree casts, firing poses, the ground-truth map)
+# is not wrapped: `--stages` prints their CPU time as one line.
 STAGES = (
+    ("datasets.sim.run", "CastingProcesses", "start: casting processes (started; their work apart)"),
     ("datasets.sim.run", "World", "start: world (meshes)"),
-    ("datasets.sim.run", "drive", "start: drive (plant, controller)"),
-    ("datasets.sim.run", "motion_from_log", "start: motion splines"),
-    ("datasets.sim.world.World", "_build_scene", "start: ray-casting scene (meshes into Embree)"),
-    ("datasets.sim.lidar.LidarModel", "cast", "LiDAR cast (rays, Embree, gathers)"),
-    ("open3d.t.geometry.RaycastingScene", "cast_rays", "  of which Embree (cast_rays; BVH built on the first)"),
-    ("datasets.sim.motion.Motion", "frame_pose", "LiDAR firing poses (splines; also GNSS)"),
+    ("datasets.sim.trajectories", "drive", "start: drive (plant, controller)"),
+    ("datasets.sim.trajectories", "motion_from_log", "start: motion splines"),
+    ("datasets.sim.cast_process.Caster", "next_hits", "LiDAR hits from the casting processes (incl. waiting)"),
     ("datasets.sim.lidar.LidarModel", "measure", "LiDAR sensor model (noise, dropouts, points, stamps)"),
     ("datasets.sim.imu.ImuModel", "samples", "IMU samples"),
-    ("datasets.sim.run", "odometry_poses", "odometry dead reckoning"),
-    ("datasets.sim.run", "odometry_records", "odometry records"),
+    ("datasets.sim.sensors", "odometry_poses", "odometry dead reckoning"),
+    ("datasets.sim.sensors", "odometry_records", "odometry records"),
     ("datasets.bag_writer.BagWriter", "write", "bag: records to CDR + storage"),
     ("rosbags.rosbag2.storage_sqlite3.Sqlite3Writer", "write", "  of which sqlite inserts"),
     ("datasets.bag_writer", "cloud_array", "  of which PointCloud2 point packing"),
@@ -175,8 +189,6 @@ PROFILE_CHILD = r"""
 import collections, importlib, json, sys, threading, time
 t0 = time.process_time()
 from datasets.sim import scenario_config, simulate
-from datasets.sim.open3d_core import open3d
-open3d()
 import datasets.bag_writer, datasets.sim.run, rosbags.rosbag2.storage_sqlite3
 imports = time.process_time() - t0
 cpu, calls = collections.defaultdict(float), collections.defaultdict(int)
@@ -216,6 +228,7 @@ c0, w0 = time.process_time(), time.perf_counter()
 summary = simulate(cfg, sys.argv[5])
 totals["MainThread (simulate)"] = time.thread_time() - imports
 json.dump({"imports_s": imports, "simulate_cpu_s": time.process_time() - c0, "simulate_wall_s": time.perf_counter() - w0,
+           "casting_cpu_s": summary["generation_cpu_s"] - (time.process_time() - c0),
            "threads": totals, "cpu": cpu, "calls": calls, "sweeps": summary["lidar_scans"]}, sys.stdout)
 """
 
@@ -296,14 +309,16 @@ def stages(duration_s: float, seed: int, work: Path, on=SETS["LiDAR + IMU + odom
 def print_stages(result: dict) -> None:
     sweeps = result["sweeps"]
     print(f"stages of one run (CPU s per thread, thread_time; {sweeps} sweeps; "
-          f"run {result['simulate_cpu_s']:.2f} s CPU, {result['simulate_wall_s']:.2f} s wall, after imports):")
+          f"run {result['simulate_cpu_s']:.2f} s CPU in this process, {result['simulate_wall_s']:.2f} s wall, after imports):")
     print(f"  {'start: imports (numpy, scipy, open3d, rosbags, ...)':56s} {'MainThread':22s} {result['imports_s']:6.2f}")
     order = {label: i for i, (_, _, label) in enumerate(STAGES)}
     for key, seconds in sorted(result["cpu"].items(), key=lambda kv: (order[kv[0].split("|")[0]], kv[0])):
         label, thread = key.split("|")
-        per = f"  ({seconds / sweeps * 1e3:.2f} ms/sweep)" if sweeps and ("LiDAR" in label or "of which Embree" in label) else ""
+        per = f"  ({seconds / sweeps * 1e3:.2f} ms/sweep)" if sweeps and "LiDAR" in label else ""
         print(f"  {label:56s} {thread:22s} {seconds:6.2f}{per}")
     print("  threads' CPU s: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(result["threads"].items())))
+    if result["casting_cpu_s"] > 0.005:  # the stages above are this process's; the casters' are not wrapped
+        print(f"  casting processes' CPU s (imports, world, scenes, ground-truth map, casts): {result['casting_cpu_s']:.2f}")
 
 
 def main() -> None:

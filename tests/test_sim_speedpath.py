@@ -10,7 +10,10 @@ from datasets.bag_writer import LIDAR_LAYOUTS, BagWriter, _cdr_encoders, _Messag
 from datasets.records import ImuSample, LidarScan, StaticTransform, WheelOdometry
 from datasets.sim import scenario_config
 from datasets.sim.config import LidarConfig, RobotConfig
-from datasets.sim.lidar import LidarModel, SweepStream
+from datasets.sim.cast_process import CastingProcesses, hits_from_bytes, hits_to_bytes
+from datasets.sim.errors import SimError
+from datasets.sim.gt_map import ground_truth_map
+from datasets.sim.lidar import LidarModel, SweepStream, queue_sweeps
 from datasets.sim.mounting import extrinsics
 from datasets.sim.robot import SkidSteerPlant
 from datasets.sim.scenarios import plan
@@ -147,7 +150,7 @@ def test_the_plant_steps_on_local_floats_give_the_attribute_version_s_numbers():
              reference.v, reference.omega, reference.t_s)
 
 
-def test_sweeps_cast_by_two_threads_and_measured_in_order_equal_one_by_one_sweeps():
+def test_sweeps_cast_by_two_processes_and_measured_in_order_equal_one_by_one_sweeps_here():
     cfg = scenario_config("orchard-rows", duration_s=4.0, seed=6)
     world = World(cfg.world, cfg.seed)
     start_xy, start_yaw, controller = plan(cfg, world)
@@ -160,14 +163,46 @@ def test_sweeps_cast_by_two_threads_and_measured_in_order_equal_one_by_one_sweep
     one_by_one = LidarModel(lidar_cfg, seed=4)
     expected = [one_by_one.measure_moving(*one_by_one.cast_moving(scene, motion, T_base_lidar, s), epoch_ns=7)
                 for s in starts]
-    stream = SweepStream(LidarModel(lidar_cfg, seed=4), scene, motion, T_base_lidar, starts, 7, lookahead=4,
-                         derive=len, casters=2)
+    casting = CastingProcesses(cfg.world, cfg.seed, 3, scenes_from=1)
     try:
-        got = [stream.next() for _ in starts]
+        mapper, casters = casting.casters[0], casting.casters[1:]
+        mapper.gt_map(cfg.gt_map)
+        queue_sweeps(casters, lidar_cfg, motion, T_base_lidar, starts)
+        stream = SweepStream(LidarModel(lidar_cfg, seed=4), casters, starts, 7, lookahead=4, derive=len)
+        try:
+            got = [stream.next() for _ in starts]
+        finally:
+            stream.close()
+        grid = mapper.result()
     finally:
-        stream.close()
+        casting.close()
     for (scan, count), want in zip(got, expected):
         assert count == len(want) > 0
         assert scan.stamp_ns == want.stamp_ns
         for name in ("points", "point_stamps_ns", "intensity", "ring"):
             assert np.array_equal(getattr(scan, name), getattr(want, name))
+    here = ground_truth_map(world, cfg.gt_map)
+    assert np.array_equal(grid.data, here.data) and (grid.resolution_m, grid.origin_xy) == (here.resolution_m, here.origin_xy)
+
+
+def test_hits_cross_the_pipe_unchanged():
+    rng = np.random.default_rng(3)
+    n = 1000
+    cast = (np.sort(rng.choice(28800, n, replace=False)).astype(np.int64),
+            (rng.random(n) * 100).astype(np.float32).astype(np.float64),
+            rng.random((n, 2)).astype(np.float32), rng.random(n).astype(np.float32))
+    back = hits_from_bytes(hits_to_bytes(cast))
+    for a, b in zip(cast, back):
+        assert a.dtype == b.dtype and np.array_equal(a, b)
+
+
+def test_a_casting_process_that_fails_is_an_error_of_the_caller_and_ends_all_of_them():
+    cfg = scenario_config("orchard-rows", duration_s=4.0, seed=6)
+    casting = CastingProcesses(cfg.world, cfg.seed, 2)
+    try:
+        casting.casters[1].gt_map("not a GtMapConfig")  # fails inside the process
+        with pytest.raises(SimError, match="ray-casting process ended early"):
+            casting.casters[1].result()
+    finally:
+        casting.close()
+    assert casting._process.returncode is not None

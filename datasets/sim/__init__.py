@@ -19,14 +19,17 @@ Driven from outside (navigation owns the loop; poses are T_map_base (4, 4) on th
     sim.clearance_m(xy (N, 2)) -> (N,); sim.footprint_clearance_m(x, y, yaw) -> float (0: touching)
 """
 
-from datasets.sim.cache import cached_run
-from datasets.sim.closed_loop import ClosedLoopSim
-from datasets.sim.config import ObstacleConfig, SimConfig
-from datasets.sim.gt_map import ground_truth_map
-from datasets.sim.robot import PlantState, SkidSteerPlant
-from datasets.sim.run import simulate
-from datasets.sim.scenarios import scenario_config
-from datasets.sim.world import World
+from importlib import import_module
 
-__all__ = ["scenario_config", "simulate", "cached_run", "SimConfig", "ObstacleConfig", "ClosedLoopSim",
-           "World", "SkidSteerPlant", "PlantState", "ground_truth_map"]
+# Name -> module, imported on first use: `import datasets.sim.<module>` (e.g. by the ray-casting
+# processes, or `orchard-sim` before it starts them) does not pay for the whole simulator.
+_EXPORTS = {"scenario_config": "scenarios", "simulate": "run", "cached_run": "cache", "SimConfig": "config",
+            "ObstacleConfig": "config", "ClosedLoopSim": "closed_loop", "World": "world",
+            "SkidSteerPlant": "robot", "PlantState": "robot", "ground_truth_map": "gt_map"}
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name not in _EXPORTS:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(import_module(f"{__name__}.{_EXPORTS[name]}"), name)

@@ -122,40 +122,45 @@ class LidarModel:
         return self.measure(cast, stamp_ns, np.full(self.columns, stamp_ns, np.int64), noise)
 
 
+def queue_sweeps(casters: list, lidar_cfg: LidarConfig, motion, T_base_sensor: np.ndarray, starts_s) -> None:
+    """Hands the sweeps starting at `starts_s` to the casting processes (`cast_process.Caster`),
+    every `len(casters)`-th one each, as `SweepStream` reads them back."""
+    starts = [float(s) for s in starts_s]
+    for k, caster in enumerate(casters):
+        caster.sweeps(lidar_cfg, motion, T_base_sensor, starts[k::len(casters)])
+
+
 class SweepStream:
     """The sweeps starting at `starts_s`, in order, stamps offset by `epoch_ns`, prepared ahead of the
-    caller: `casters` threads cast them (Embree releases the GIL; one core each), and one thread
-    measures them in sweep order (the noise is one random sequence), while the caller writes the
-    ones before. `derive(scan)`, when given, also runs there (e.g. the 2D scan of the sweep)."""
+    caller: the casting processes given them by `queue_sweeps` cast them (one core each), and one
+    thread measures them in sweep order (the noise is one random sequence), while the caller writes
+    the ones before. `derive(scan)`, when given, also runs there (e.g. the 2D scan of the sweep). The
+    casters' answers to earlier jobs must have been read already."""
 
-    def __init__(self, lidar: LidarModel, scene, motion, T_base_sensor: np.ndarray, starts_s, epoch_ns: int = 0,
-                 lookahead: int = 2, derive=None, casters: int = 2):
+    def __init__(self, lidar: LidarModel, casters: list, starts_s, epoch_ns: int = 0, lookahead: int = 2,
+                 derive=None):
         from concurrent.futures import ThreadPoolExecutor
 
-        def measure(cast_future):
-            times_s, cast = cast_future.result()
-            scan = lidar.measure_moving(times_s, cast, epoch_ns=epoch_ns)
+        starts = [float(s) for s in starts_s]
+
+        def measure(k: int):
+            hits = casters[k % len(casters)].next_hits()
+            scan = lidar.measure_moving(starts[k] + lidar.firing_offsets_s(), hits, epoch_ns=epoch_ns)
             return scan, (derive(scan) if derive is not None else None)
 
-        def submit(start_s: float):
-            cast = self._casting.submit(lidar.cast_moving, scene, motion, T_base_sensor, start_s, 1)
-            return self._measuring.submit(measure, cast)
-
-        self._submit = submit
-        self._starts = list(starts_s)
-        self._casting = ThreadPoolExecutor(max_workers=max(1, casters), thread_name_prefix="lidar-cast")
+        self._measure, self._count = measure, len(starts)
         self._measuring = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lidar-measure")  # FIFO: in order
-        self._queue = [submit(s) for s in self._starts[:lookahead]]
+        self._queue = [self._measuring.submit(measure, k) for k in range(min(lookahead, self._count))]
         self._submitted = len(self._queue)
 
     def next(self):
         """(LidarScan, derive's result or None) of the next sweep."""
         result = self._queue.pop(0).result()
-        if self._submitted < len(self._starts):
-            self._queue.append(self._submit(self._starts[self._submitted]))
+        if self._submitted < self._count:
+            self._queue.append(self._measuring.submit(self._measure, self._submitted))
             self._submitted += 1
         return result
 
     def close(self) -> None:
-        self._measuring.shutdown(cancel_futures=True)
-        self._casting.shutdown(cancel_futures=True)
+        """Stops measuring; a measurement still waiting for its caster returns once the casters are closed."""
+        self._measuring.shutdown(wait=False, cancel_futures=True)

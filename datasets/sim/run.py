@@ -3,15 +3,17 @@
 Besides the DESIGN.md files, `ground_truth_imu_biases.csv` holds the true IMU biases at 10 Hz
 (stamp_ns at the true sample time, gyro rad/s, accel m/s^2, IMU frame).
 
-The work is spread over threads: the caller generates each chunk's records, two workers cast
-the LiDAR sweeps ahead of it (Embree releases the GIL; one core each) and a third measures them
-in order, the bag is written by a thread of its own (CDR bytes, sqlite releases the GIL), and the
-ground-truth files by another. The summary's `generation_cpu_s` is the process CPU time of the run (all
-threads; `generation_s` is its wall time).
+The work is spread over processes and threads: the caller generates each chunk's records, the
+ray-casting processes (`cast_process`: Open3D's casts hold the GIL) cast the LiDAR sweeps ahead of
+it, one core each, and build the ground-truth map; a thread measures the sweeps in order, the bag is
+written by a thread of its own (CDR bytes, sqlite releases the GIL), and the ground-truth files by
+another. The summary's `generation_cpu_s` is the CPU time of the run (all threads, and the casting
+processes once they have ended; `generation_s` is its wall time).
 """
 
 from __future__ import annotations
 
+import resource
 import time
 from pathlib import Path
 
@@ -19,20 +21,15 @@ import numpy as np
 import yaml
 
 from datasets.config import to_dict
+from datasets.cores import usable_cores
 from datasets.records import ImuSample, Trajectory
-from datasets.sim import scenarios
 from datasets.sim.bag_thread import ThreadedBagWriter
+from datasets.sim.cast_process import CastingProcesses
 from datasets.sim.config import SimConfig
 from datasets.sim.errors import SimError
-from datasets.sim.gt_map import ground_truth_map
-from datasets.sim.imu import ImuModel
-from datasets.sim.lidar import LidarModel, SweepStream
-from datasets.sim.mounting import extrinsics, static_transforms
+from datasets.sim.lidar import LidarModel, SweepStream, queue_sweeps
 from datasets.sim.robot import SkidSteerPlant
-from datasets.sim.sensors import gnss_fixes, odometry_poses, odometry_records, scan2d_from_sweep
-from datasets.sim.trajectories import drive, motion_from_log
 from datasets.sim.world import World
-from datasets.transforms import from_xyz_rpy
 
 EPOCH_NS = 1_700_000_000_000_000_000  # sim time 0 as a plausible wall-clock stamp (2023-11-14)
 CHUNK_S = 1.0
@@ -56,22 +53,47 @@ def bag_path(cfg: SimConfig, out_dir: Path) -> Path:
 
 def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     """Run the scenario of `cfg` and write the DESIGN.md files into `out_dir`; returns the summary."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from datasets.bag_writer import BagWriter
-
-    started, cpu_started = time.perf_counter(), time.process_time()
+    started, cpu_started = time.perf_counter(), _cpu_s()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     bag = bag_path(cfg, out_dir)
     if bag.exists():
         raise SimError(f"{bag}: exists already, not overwriting")
 
-    # 1. The world and the motion through it. The ray-casting scene (ground mesh, Embree's BVH) is
-    # built in the files' thread meanwhile: its large numpy operations and Embree release the GIL.
+    # 1. The casting processes start first (their imports overlap the rest of the start): the first
+    # builds the ground-truth map, the others cast the sweeps. Then the world and the motion.
+    casters = (2 if usable_cores() >= 2 else 1) if cfg.lidar.enabled else 0
+    casting = CastingProcesses(cfg.world, cfg.seed, 1 + casters, scenes_from=1)
+    try:
+        return _simulate(cfg, out_dir, bag, casting, progress, started, cpu_started)
+    finally:
+        casting.close()
+
+
+def _cpu_s() -> float:
+    """CPU s of this process (all threads) and of its ended child processes (the casters)."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
+
+
+def _simulate(cfg: SimConfig, out_dir: Path, bag: Path, casting: CastingProcesses, progress, started: float,
+              cpu_started: float) -> dict:
+    # Imported here, after the casting processes have started: scipy's share (splines, rotations)
+    # of the start-up then overlaps theirs.
+    from concurrent.futures import ThreadPoolExecutor
+
+    from datasets.bag_writer import BagWriter
+    from datasets.sim import scenarios
+    from datasets.sim.imu import ImuModel
+    from datasets.sim.mounting import extrinsics, static_transforms
+    from datasets.sim.sensors import gnss_fixes, odometry_poses, odometry_records, scan2d_from_sweep
+    from datasets.sim.trajectories import drive, motion_from_log
+
+    mapper, casters = casting.casters[0], casting.casters[1:]
+    mapper.gt_map(cfg.gt_map)
+    mapper.no_more_jobs()
     world = World(cfg.world, cfg.seed)
     files = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ground-truth")
-    scene_built = files.submit(world.scene) if cfg.lidar.enabled else None
     start_xy, start_yaw, controller = scenarios.plan(cfg, world)
     stops_xy = scenarios.planned_stops(controller)
     plant = SkidSteerPlant(cfg.robot, world.ground, start_xy, start_yaw, seed=cfg.seed)
@@ -83,7 +105,6 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     mounts = extrinsics(cfg.mount)
     lidar = LidarModel(cfg.lidar, cfg.seed)
     imu = ImuModel(cfg.imu, mounts["imu_link"], cfg.seed)
-    scene = scene_built.result() if scene_built is not None else None
     rng_odom = np.random.default_rng([cfg.seed, 7])
     rng_gnss = np.random.default_rng([cfg.seed, 8])
     ox, oy, oyaw, ov, ow = odometry_poses(log.t_s, log.wheel_v_mps, log.wheel_omega_radps, cfg.odometry, rng_odom,
@@ -91,16 +112,21 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     odom_every = max(1, int(round((1.0 / np.median(np.diff(log.t_s))) / cfg.odometry.rate_hz)))
     odom_index = np.arange(0, log.t_s.size, odom_every)
 
+    sweep_starts = [s for s in _grid_times(0.0, duration_s + 1e-9, cfg.lidar.rate_hz)
+                    if s + lidar.period_s <= duration_s + 1e-9] if cfg.lidar.enabled else []
+    if casters:
+        queue_sweeps(casters, cfg.lidar, motion, mounts["lidar_link"], sweep_starts)
+    for caster in casters:
+        caster.no_more_jobs()
+
     # 3. Ground truth, world description, map and picture: in a thread of their own, beside the bag.
-    ground_truth = files.submit(_write_ground_truth, out_dir, cfg, world, motion, mounts, duration_s,
+    ground_truth = files.submit(_write_ground_truth, out_dir, cfg, world, mapper.result, motion, mounts, duration_s,
                                 (start_xy, start_yaw, stops_xy), ox, oy)
 
     # 4. The bag, written chunk by chunk in stamp order (bounded memory).
     topics = cfg.topics
-    sweep_starts = [s for s in _grid_times(0.0, duration_s + 1e-9, cfg.lidar.rate_hz)
-                    if s + lidar.period_s <= duration_s + 1e-9] if cfg.lidar.enabled else []
     scan2d = (lambda sweep: scan2d_from_sweep(sweep, mounts["lidar_link"], cfg.scan2d)) if cfg.scan2d.enabled else None
-    sweeps = SweepStream(lidar, scene, motion, mounts["lidar_link"], sweep_starts, EPOCH_NS, LOOKAHEAD_SWEEPS, scan2d)
+    sweeps = SweepStream(lidar, casters, sweep_starts, EPOCH_NS, LOOKAHEAD_SWEEPS, scan2d)
     biases: list[np.ndarray] = []
     counts = {"scans": 0, "points": 0, "imu": 0, "odom": 0, "scan2d": 0, "fix": 0}
     kind_of = {topics.imu: "imu", topics.odom: "odom", topics.scan: "scan2d", topics.fix: "fix", topics.points: "scans"}
@@ -159,6 +185,7 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
                           "accel_bias_x_mps2,accel_bias_y_mps2,accel_bias_z_mps2")
 
     path_length_m = ground_truth.result()
+    casting.close()  # ended, so that their CPU time counts
     elapsed = time.perf_counter() - started
     return {
         "scenario": cfg.scenario, "seed": cfg.seed, "duration_s": duration_s,
@@ -167,16 +194,18 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
         "imu_samples": counts["imu"], "odometry_messages": counts["odom"], "scan2d_messages": counts["scan2d"],
         "gnss_fixes": counts["fix"], "trees": len(world.trees), "generation_s": elapsed,
         "real_time_ratio": duration_s / elapsed if elapsed > 0 else float("inf"),
-        "generation_cpu_s": time.process_time() - cpu_started,
+        "generation_cpu_s": _cpu_s() - cpu_started,
     }
 
 
-def _write_ground_truth(out_dir: Path, cfg: SimConfig, world: World, motion, mounts: dict, duration_s: float,
-                        start, ox: np.ndarray, oy: np.ndarray) -> float:
+def _write_ground_truth(out_dir: Path, cfg: SimConfig, world: World, ground_truth_map, motion, mounts: dict,
+                        duration_s: float, start, ox: np.ndarray, oy: np.ndarray) -> float:
     """The ground-truth trajectories (base_link and every sensor frame, at true times on a fixed
-    grid), the world description, the ground-truth map and the overview; returns the path length m."""
+    grid), the world description, the ground-truth map (`ground_truth_map()`, asked for last: it is
+    built meanwhile) and the overview; returns the path length m."""
     from datasets.map_io import save_map
     from datasets.trajectory_io import write_tum
+    from datasets.transforms import from_xyz_rpy
 
     start_xy, start_yaw, stops_xy = start
     t_gt = _grid_times(0.0, duration_s + 1e-9, cfg.ground_truth_rate_hz)
@@ -185,8 +214,6 @@ def _write_ground_truth(out_dir: Path, cfg: SimConfig, world: World, motion, mou
     write_tum(out_dir / "ground_truth.tum", Trajectory(stamps, T_map_base, "map", "base_link"))
     for frame in ("lidar_link", "imu_link"):
         write_tum(out_dir / f"ground_truth_{frame}.tum", Trajectory(stamps, T_map_base @ mounts[frame], "map", frame))
-    grid = ground_truth_map(world, cfg.gt_map)
-    save_map(grid, out_dir / "ground_truth_map.yaml")
     T_map_odom = from_xyz_rpy(start_xy[0], start_xy[1], 0.0, yaw=start_yaw)
     world_doc = {
         "scenario": cfg.scenario, "seed": cfg.seed, "frame": "map", "epoch_ns": EPOCH_NS,
@@ -199,6 +226,8 @@ def _write_ground_truth(out_dir: Path, cfg: SimConfig, world: World, motion, mou
     # libyaml's emitter when there is one: the same text as the pure-Python one, 6x faster
     dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
     (out_dir / "world.yaml").write_text(yaml.dump(world_doc, Dumper=dumper, sort_keys=False))
+    grid = ground_truth_map()
+    save_map(grid, out_dir / "ground_truth_map.yaml")
     _overview(out_dir / "overview.png", grid, T_map_base, T_map_odom, ox, oy)
     return float(np.linalg.norm(np.diff(T_map_base[:, :2, 3], axis=0), axis=1).sum())
 

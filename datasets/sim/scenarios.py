@@ -12,14 +12,18 @@ Every scenario stands still for its first 2 s (odometry pipelines initialise gra
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from datasets.config import from_dict, read_settings
 from datasets.errors import ConfigError
 from datasets.sim import paths
 from datasets.sim.config import SCENARIOS, SimConfig
-from datasets.sim.trajectories import Controller, PathFollower, Sequence, Spin, Wait
 from datasets.sim.world import World
+
+if TYPE_CHECKING:
+    from datasets.sim.trajectories import Controller
 
 START_STILL_S = 2.0  # standing still first: odometry pipelines initialise gravity and biases
 
@@ -65,6 +69,8 @@ def scenario_config(name: str, config_path=None, duration_s: float | None = None
 
 def plan(cfg: SimConfig, world: World) -> tuple[tuple[float, float], float, Controller]:
     """Start (x, y), start yaw and the controller that drives the scenario."""
+    from datasets.sim.trajectories import PathFollower, Sequence, Spin, Wait  # scipy: only once driving
+
     t = cfg.trajectory
     r = cfg.robot
     if t.kind == "excitation":
@@ -100,5 +106,7 @@ def plan(cfg: SimConfig, world: World) -> tuple[tuple[float, float], float, Cont
 
 def planned_stops(controller: Controller) -> list[list[float]]:
     """The (x, y) where the scenario's path followers halt (the waypoints of a stop test)."""
+    from datasets.sim.trajectories import PathFollower, Sequence
+
     steps = controller.steps if isinstance(controller, Sequence) else [controller]
     return [[float(v) for v in step.path.xy[i]] for step in steps if isinstance(step, PathFollower) for i in step.path.stops]
