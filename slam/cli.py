@@ -13,6 +13,9 @@ from datasets.cli_common import (
 )
 from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
 
+TBaseLidarOpt = typer.Option(None, "--T-base-lidar", help="x,y,z,qx,qy,qz,qw of the LiDAR in base_link.")
+TBaseImuOpt = typer.Option(None, "--T-base-imu", help="x,y,z,qx,qy,qz,qw of the IMU in base_link.")
+
 odometry_app = make_app("LiDAR-inertial odometry over a bag: trajectories, biases, diagnostics, map.")
 map_app = make_app("Build a 2D occupancy map from a bag or a laser log: odometry (3D LiDAR) or 2D SLAM "
                    "(planar laser + odometry, loop closures), projection, cleanup.")
@@ -30,8 +33,8 @@ def odometry(
     odom_topic: Optional[str] = typer.Option(None, "--odom-topic", help="Wheel odometry topic (auto when one)."),
     config: Optional[Path] = ConfigOpt,
     ground_truth: Optional[Path] = typer.Option(None, "--ground-truth", help="TUM file of the base frame for ATE/RPE."),
-    T_base_lidar: Optional[str] = typer.Option(None, "--T-base-lidar", help="x,y,z,qx,qy,qz,qw of the LiDAR in base_link."),
-    T_base_imu: Optional[str] = typer.Option(None, "--T-base-imu", help="x,y,z,qx,qy,qz,qw of the IMU in base_link."),
+    T_base_lidar: Optional[str] = TBaseLidarOpt,
+    T_base_imu: Optional[str] = TBaseImuOpt,
     calibration: Optional[Path] = typer.Option(None, "--calibration", help="calibration.yaml of orchard-calibrate: T_lidar_imu and the IMU time offset (over /tf_static)."),
     start: Optional[float] = typer.Option(None, "--start", help="Seconds from the bag start."),
     end: Optional[float] = typer.Option(None, "--end", help="Seconds from the bag start."),
@@ -79,6 +82,8 @@ def build(
                                                 "the odometry (default: on for 3D runs of 40 m or more, and for several bags)."),
     prior_map: Optional[Path] = typer.Option(None, "--prior-map", help="Results folder of an earlier orchard-map run: "
                                              "its bag joins the graph as the first session."),
+    T_base_lidar: Optional[str] = TBaseLidarOpt,
+    T_base_imu: Optional[str] = TBaseImuOpt,
     dump_config: bool = DumpConfigOpt,
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,
@@ -87,6 +92,8 @@ def build(
     from slam.map_pipeline import MapPipelineConfig, build_map
 
     cfg = load_config(MapPipelineConfig, config)
+    cfg.odometry.T_base_lidar, cfg.odometry.T_base_imu = _extrinsic_options(
+        T_base_lidar, T_base_imu, cfg.odometry.T_base_lidar, cfg.odometry.T_base_imu)
     if loop_closure is not None:
         cfg.loop_closure.enabled = loop_closure
         cfg.loop_closure.min_run_length_m = 0.0 if loop_closure else cfg.loop_closure.min_run_length_m
@@ -139,6 +146,9 @@ def localize(
     lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="PointCloud2 topic, sliced (auto when one)."),
     scan_topic: Optional[str] = typer.Option(None, "--scan-topic", help="LaserScan topic instead of a PointCloud2."),
     odom_topic: Optional[str] = typer.Option(None, "--odom-topic", help="nav_msgs/Odometry topic (auto when one)."),
+    T_base_lidar: Optional[str] = TBaseLidarOpt,
+    T_base_imu: Optional[str] = typer.Option(None, "--T-base-imu", help="x,y,z,qx,qy,qz,qw of the IMU in base_link "
+                                             "(--odometry lio)."),
     config: Optional[Path] = ConfigOpt,
     start: Optional[float] = typer.Option(None, "--start", help="Seconds from the first scan."),
     end: Optional[float] = typer.Option(None, "--end", help="Seconds from the first scan."),
@@ -159,6 +169,9 @@ def localize(
     from slam.localize_pipeline import run_localization
 
     cfg = load_config(LocalizeConfig, config)
+    cfg.lio.T_base_lidar, cfg.lio.T_base_imu = _extrinsic_options(T_base_lidar, T_base_imu, cfg.lio.T_base_lidar,
+                                                                  cfg.lio.T_base_imu)
+    cfg.T_base_lidar = T_base_lidar or cfg.T_base_lidar  # the slice of the sweep, and the LiDAR odometry
     if dump_config:
         dump_config_and_exit(cfg)
     if live:
@@ -191,6 +204,17 @@ def localize(
         write_results(None, summary, as_json=True)
     else:
         print_summary(f"orchard-localize {source.name} -> {out}", summary)
+
+
+def _extrinsic_options(T_base_lidar: str | None, T_base_imu: str | None, configured_lidar: str | None,
+                       configured_imu: str | None) -> tuple[str | None, str | None]:
+    """The options over the config's extrinsics, each checked now (a bad one fails before any work)."""
+    from datasets.transforms import parse_pose
+
+    for text, what in ((T_base_lidar, "T_base_lidar"), (T_base_imu, "T_base_imu")):
+        if text is not None:
+            parse_pose(text, what)
+    return T_base_lidar or configured_lidar, T_base_imu or configured_imu
 
 
 def odometry_main() -> None:
