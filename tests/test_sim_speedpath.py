@@ -206,3 +206,15 @@ def test_a_casting_process_that_fails_is_an_error_of_the_caller_and_ends_all_of_
     finally:
         casting.close()
     assert casting._process.returncode is not None
+
+
+def test_flushing_the_bag_to_disk_as_it_grows_leaves_its_files_as_they_are(tmp_path):
+    from datasets.sim.bag_thread import flush_to_disk
+
+    (tmp_path / "bag" / "sub").mkdir(parents=True)
+    files = {tmp_path / "bag" / "bag.db3": b"x" * 5000, tmp_path / "bag" / "sub" / "a": b"y", tmp_path / "one.bag": b"z" * 7}
+    for path, data in files.items():
+        path.write_bytes(data)
+    flush_to_disk(tmp_path / "bag")
+    flush_to_disk(tmp_path / "one.bag")
+    assert all(path.read_bytes() == data for path, data in files.items())

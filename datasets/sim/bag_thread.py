@@ -8,8 +8,10 @@ is done in the order it was handed over; a bounded queue keeps memory bounded wh
 
 from __future__ import annotations
 
+import os
 import queue
 import threading
+from pathlib import Path
 from typing import Callable
 
 _STOP = object()
@@ -19,13 +21,15 @@ class ThreadedBagWriter:
     """Context manager around `open_writer()` (a callable returning an opened BagWriter).
 
     `write_batch([(topic, record), ...])` and `call(fn)` (fn(writer), e.g. static transforms) queue
-    work; leaving the block waits for it and closes the bag. An error of the writer thread (the
+    work; leaving the block waits for it and closes the bag. With `flush_path` (the bag's file or
+    folder), every `flush_every`-th batch is followed by writing the files back to disk. An error of the writer thread (the
     bag cannot be created, a record cannot be written) is raised in the caller: at once for
     opening, otherwise by the next hand-over or on leaving.
     """
 
-    def __init__(self, open_writer: Callable, max_pending: int = 4):
+    def __init__(self, open_writer: Callable, max_pending: int = 4, flush_path=None, flush_every: int = 8):
         self._open_writer = open_writer
+        self._flush_path, self._flush_every, self._batches = flush_path, flush_every, 0
         self._queue: queue.Queue = queue.Queue(max_pending)
         self._opened = threading.Event()
         self._error: BaseException | None = None
@@ -79,3 +83,18 @@ class ThreadedBagWriter:
             for topic, record in batch:
                 writer.write(topic, record)
         self.call(write)
+        self._batches += 1
+        if self._flush_path is not None and self._batches % self._flush_every == 0:
+            self.call(lambda writer: flush_to_disk(self._flush_path))
+
+
+def flush_to_disk(path) -> None:
+    """Writes back what the files at or under `path` hold so far (fdatasync). Done as the bag grows,
+    the storage's final commit (sqlite's fsync) waits for the last batches only, not for the whole bag."""
+    path = Path(path)
+    for file in ([path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())):
+        fd = os.open(file, os.O_RDONLY)
+        try:
+            os.fdatasync(fd)
+        finally:
+            os.close(fd)

@@ -112,16 +112,16 @@ def _simulate(cfg: SimConfig, out_dir: Path, bag: Path, casting: CastingProcesse
     odom_every = max(1, int(round((1.0 / np.median(np.diff(log.t_s))) / cfg.odometry.rate_hz)))
     odom_index = np.arange(0, log.t_s.size, odom_every)
 
+    # 3. Ground truth, world description, map and picture: in a thread of their own, beside the bag
+    # (started first: this thread waits below while the casters build their scenes).
+    ground_truth = files.submit(_write_ground_truth, out_dir, cfg, world, mapper.result, motion, mounts, duration_s,
+                                (start_xy, start_yaw, stops_xy), ox, oy)
     sweep_starts = [s for s in _grid_times(0.0, duration_s + 1e-9, cfg.lidar.rate_hz)
                     if s + lidar.period_s <= duration_s + 1e-9] if cfg.lidar.enabled else []
     if casters:
         queue_sweeps(casters, cfg.lidar, motion, mounts["lidar_link"], sweep_starts)
     for caster in casters:
         caster.no_more_jobs()
-
-    # 3. Ground truth, world description, map and picture: in a thread of their own, beside the bag.
-    ground_truth = files.submit(_write_ground_truth, out_dir, cfg, world, mapper.result, motion, mounts, duration_s,
-                                (start_xy, start_yaw, stops_xy), ox, oy)
 
     # 4. The bag, written chunk by chunk in stamp order (bounded memory).
     topics = cfg.topics
@@ -132,7 +132,7 @@ def _simulate(cfg: SimConfig, out_dir: Path, bag: Path, casting: CastingProcesse
     kind_of = {topics.imu: "imu", topics.odom: "odom", topics.scan: "scan2d", topics.fix: "fix", topics.points: "scans"}
     try:
         open_bag = BagWriter(bag, fmt=cfg.bag_format, storage=cfg.bag_storage, lidar_layout=cfg.lidar.layout).open
-        with ThreadedBagWriter(open_bag) as background:
+        with ThreadedBagWriter(open_bag, flush_path=bag) as background:
             tf = static_transforms(mounts, cfg.tf_static, cfg.seed)
             if tf:
                 background.call(lambda writer: writer.write_static_transforms(tf, EPOCH_NS))
