@@ -139,7 +139,8 @@ class CastingProcesses:
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
         try:
             self._process = subprocess.Popen([sys.executable, "-c", "from datasets.sim.cast_process import main; main()",
-                                              *map(str, theirs)], pass_fds=theirs, env=env)
+                                              "sweeps" if scenes_from < count else "maps", *map(str, theirs)],
+                                             pass_fds=theirs, env=env)
         finally:
             for fd in theirs:
                 os.close(fd)
@@ -199,7 +200,8 @@ def _serve_one(job_fd: int, answer_fd: int) -> None:
 
 
 def main() -> None:
-    """The casting processes: argv holds each one's (job fd, answer fd); this one serves the first."""
+    """The casting processes: argv holds "sweeps" (some will cast sweeps) or "maps", then each one's
+    (job fd, answer fd); this one serves the first."""
     import signal
     import traceback
 
@@ -210,11 +212,12 @@ def main() -> None:
     # The imports of the serving code, once, before forking.
     import datasets.sim.gt_map  # noqa: F401
     import datasets.sim.lidar  # noqa: F401
-    import datasets.sim.motion  # noqa: F401  (scipy's splines: the sweeps' jobs hold a Motion)
     import datasets.sim.world  # noqa: F401
     from datasets.sim.open3d_core import open3d
     open3d()
-    fds = [int(a) for a in sys.argv[1:]]
+    if sys.argv[1] == "sweeps":
+        import datasets.sim.motion  # noqa: F401  (scipy's splines: the sweeps' jobs hold a Motion)
+    fds = [int(a) for a in sys.argv[2:]]
     pairs, mine, forked = list(zip(fds[::2], fds[1::2])), 0, []
     for k in range(1, len(pairs)):
         pid = os.fork()
