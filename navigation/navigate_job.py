@@ -39,6 +39,7 @@ def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConf
     else the map itself. The localiser starts at the mission's start."""
     start = mission.start or mission.waypoints[0]
     waypoints = mission.waypoints if mission.start else mission.waypoints[1:] or mission.waypoints
+    check_waypoints(grid, waypoints, config, first_index=len(mission.waypoints) - len(waypoints))
     start_pose = np.array([start.x, start.y, start.yaw or 0.0])
     seed = config.localisation.seed
     if scenario is not None:
@@ -54,6 +55,25 @@ def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConf
     if out_dir is not None:
         write_files(Path(out_dir), grid, log)
     return summary
+
+
+def check_waypoints(grid: OccupancyGrid, waypoints, config: NavigationConfig, first_index: int = 0) -> None:
+    """MissionError for a waypoint no plan can end at on the map (outside it, or in an obstacle with no
+    free cell within the planner's snap tolerance), before anything drives: the mission would
+    otherwise end in `no_path` at that waypoint, after driving the ones before it."""
+    from navigation.controller import WaypointController
+    from navigation.errors import GoalOccupied, GoalOutsideMap, MissionError
+    from navigation.planners import traversable
+    from navigation.planners.endpoints import endpoint_cell
+
+    controller = WaypointController(grid, config)  # the costmap and planner settings the mission plans with
+    costmap, planner = controller.layered.global_costmap(), controller.planner.config
+    passable = traversable(costmap, planner.allow_unknown, planner.clearance_margin_m)
+    for k, waypoint in enumerate(waypoints, start=first_index):
+        try:
+            endpoint_cell(costmap, passable, (waypoint.x, waypoint.y), "goal", planner.snap_tolerance_m)
+        except (GoalOccupied, GoalOutsideMap) as exc:
+            raise MissionError(f"waypoint {k}: {str(exc).replace('goal ', '', 1)}") from None
 
 
 def write_files(out_dir: Path, grid: OccupancyGrid, log) -> None:

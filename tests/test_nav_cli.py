@@ -86,6 +86,18 @@ def test_bad_inputs_name_the_problem(orchard_map, tmp_path):
     assert res.stderr.startswith("orchard-navigate: error: cannot start AMCL at the mission's start: initial pose (5.000, 4.000, 0.000) lies inside an obstacle")
 
 
+def test_orchard_navigate_refuses_a_waypoint_no_plan_can_reach_before_driving(orchard_map, tmp_path):
+    # Before, the robot drove the waypoints ahead of it and the mission ended in no_path, exit 0.
+    for waypoint, message in (
+            ("{x: 5.0, y: 4.0}", "waypoint 1: (5.00, 4.00) lies in lethal obstacle and no free cell is within 0.50 m"),
+            ("{x: 100.0, y: 2.0}", "waypoint 1: (100.00, 2.00) lies outside the map (x -1.00..21.00 m, y -1.00..21.00 m)")):
+        wp = tmp_path / "wp.yaml"
+        wp.write_text(f"start: {{x: 2.0, y: 2.0, yaw: 0.0}}\nwaypoints:\n  - {{x: 2.5, y: 10.0}}\n  - {waypoint}\n")
+        res = run("orchard-navigate", "--map", str(orchard_map), "--waypoints", str(wp), "--sim", "-o", str(tmp_path / "n"))
+        assert res.returncode == 1
+        assert res.stderr.strip() == f"orchard-navigate: error: {message}"
+
+
 def test_commands_answer_help_version_and_dump_config():
     for command in ("orchard-plan", "orchard-navigate"):
         assert run(command, "--help").returncode == 0
