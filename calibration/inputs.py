@@ -65,7 +65,9 @@ def parse_initial_guess(text: str) -> np.ndarray:
 
 
 def is_euroc(path: Path) -> bool:
-    return Path(path).is_dir() and any((Path(path) / sub / "imu0" / "data.csv").is_file() for sub in ("mav0", "."))
+    from datasets.euroc import is_euroc_folder
+
+    return is_euroc_folder(path)
 
 
 def check_coverage(imu: ImuStream, poses: PoseStream, imu_name: str, pose_name: str, minimum: float) -> None:

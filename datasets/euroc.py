@@ -160,6 +160,11 @@ class EurocSequence:
     noise: ImuNoise | None
 
 
+def is_euroc_folder(path) -> bool:
+    """A sequence folder: `mav0/imu0/data.csv` (or `imu0/data.csv`) inside it."""
+    return Path(path).is_dir() and any((Path(path) / sub / "imu0" / "data.csv").is_file() for sub in ("mav0", "."))
+
+
 def read_euroc(root) -> EurocSequence:
     """A sequence folder (holding `mav0/`) -> its IMU, ground truth and noise parameters."""
     root = Path(root)

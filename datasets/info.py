@@ -145,7 +145,8 @@ def _is_mcap(path: Path) -> bool:
 
 
 def describe(path: str | Path) -> dict:
-    """Report of any supported input: ROS 1 .bag, ROS 2 bag folder/.db3/.mcap, CARMEN log, KITTI/PCD folder."""
+    """Report of any supported input: ROS 1 .bag, ROS 2 bag folder/.db3/.mcap, CARMEN log, KITTI/PCD folder,
+    EuRoC sequence folder."""
     path = Path(path)
     if not path.exists():
         raise DatasetError(f"{path}: no such file or folder")
@@ -153,6 +154,8 @@ def describe(path: str | Path) -> dict:
         return describe_carmen(path)
     if _is_frame_folder(path):
         return describe_frames(path)
+    if _reader_module("euroc", "EuRoC sequence folders").is_euroc_folder(path):
+        return describe_euroc(path)
     return describe_bag(path)
 
 
@@ -316,3 +319,28 @@ def describe_frames(path: Path) -> dict:
         statics = _static_transforms(TfTree([StaticTransform("camera", frames.frame, frames.T_cam_velo)]))
     return _series_report(path, "KITTI/PCD frame folder", frames.stamp_source, frames.stamps_ns, topics, statics,
                           [f"frame stamps: {frames.stamp_source}"])
+
+
+def describe_euroc(path: Path) -> dict:
+    """Report of a EuRoC sequence folder: the IMU (with its gravity check) and the ground truth as series."""
+    from datasets.messages import gravity_check
+
+    sequence = _reader_module("euroc", "EuRoC sequence folders").read_euroc(path)
+    imu = sequence.imu
+    check = gravity_check(imu.accel_mps2[:_GRAVITY_SAMPLES])
+    topics = {"imu0": _series_entry("imu", "EuRoC IMU csv", imu.stamps_ns, {
+        "frame": imu.frame, "gravity_axis": check.axis, "gravity_mps2": round(check.magnitude_mps2, 4),
+        "gravity_alignment": round(check.alignment, 4), "rep145": check.rep145, "gravity": check.describe(),
+        "samples": int(min(imu.stamps_ns.size, _GRAVITY_SAMPLES))})}
+    stamps = [imu.stamps_ns]
+    if sequence.ground_truth is not None:
+        reference = sequence.ground_truth.trajectory
+        topics["ground_truth"] = _series_entry("pose", "EuRoC ground truth csv", reference.stamps_ns,
+                                               {"frame": reference.frame, "child_frame": reference.body})
+        stamps.append(reference.stamps_ns)
+    notes = [] if sequence.noise is not None else ["no IMU sensor.yaml: noise densities unknown"]
+    if sequence.noise is not None:
+        n = sequence.noise
+        notes.append(f"IMU noise (sensor.yaml): gyro {n.gyro_noise_density:g} rad/s/sqrt(Hz), accel "
+                     f"{n.accel_noise_density:g} m/s^2/sqrt(Hz), rate {n.rate_hz:g} Hz")
+    return _series_report(path, "EuRoC sequence folder", "csv stamps", np.concatenate(stamps), topics, [], notes)

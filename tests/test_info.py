@@ -218,6 +218,27 @@ def _truncated(path):
 
 # --- Real inputs ------------------------------------------------------------------------------
 
+def test_euroc_folder_reports_its_imu_and_ground_truth(shared_data):
+    # orchard-calibrate reads such a folder; orchard-info refused it as "not a ROS 2 bag folder".
+    report = describe(require_file(shared_data / "euroc_v102"))
+    assert report["format"] == "EuRoC sequence folder"
+    imu, truth = report["topics"]["imu0"], report["topics"]["ground_truth"]
+    assert imu["count"] == 7999 and imu["rate_hz"] == pytest.approx(200.0, rel=1e-3)
+    assert imu["gravity_axis"] == "+x" and not imu["rep145"]  # the ADIS16448 is mounted x up
+    assert truth["rate_hz"] == pytest.approx(40.0, rel=1e-2) and truth["frame"] == "world"
+    assert any("gyro 0.00016968 rad/s/sqrt(Hz)" in note for note in report["notes"])
+
+
+def test_a_bad_euroc_csv_is_one_line_naming_file_and_row(tmp_path):
+    imu = tmp_path / "seq" / "mav0" / "imu0"
+    imu.mkdir(parents=True)
+    (imu / "data.csv").write_text("#timestamp,w_x,w_y,w_z,a_x,a_y,a_z\n1000,0,0,0,9.8,0,0\n2000,0,0,x,9.8,0,0\n")
+    result = run_info(tmp_path / "seq")
+    assert result.returncode == 1
+    assert result.stderr.strip() == (f"orchard-info: error: {imu / 'data.csv'}: not an EuRoC IMU csv with 7 columns "
+                                     "(could not convert string 'x' to float64 at row 1, column 4.)")
+
+
 def test_husky_imu_reports_gravity_on_plus_y(shared_data):
     report = describe(require_file(shared_data / "ros1_bags" / "husky_imu_odom_gps.bag"))
     imu = report["topics"]["/imu/data"]
