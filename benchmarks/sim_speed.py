@@ -16,9 +16,10 @@ overlap, so it is a lower bound on that wall time (an upper bound on the ratio).
 `--stages` prints where the time goes inside one real run of the LiDAR + IMU + odometry set: CPU
 seconds per stage and thread (the stage functions wrapped with per-thread clocks, in a child
 process so that the imports count).
-`--startup N` prints the serial start-up's parts (CPU s, one fresh process per round: the command's
+`--startup N` prints the start-up's parts (CPU s, one fresh process per round: the command's
 imports, open3d, the world, the drive, the motion splines, the ray-casting scene, opening the bag and
-writing /tf_static), N rounds, alternating with `--baseline` when given.
+writing /tf_static; open3d and the scene are the casting processes' share since they exist), N
+rounds, alternating with `--baseline` when given.
 
     .venv/bin/python benchmarks/sim_speed.py [--duration 60] [--seed 11] [--baseline REV] [--stages] [--startup N]
 """
@@ -252,7 +253,7 @@ from datasets.bag_writer import BagWriter
 done("imports (command, simulator, bag writer)")
 from datasets.sim.open3d_core import open3d
 open3d()
-done("open3d")
+done("open3d (casting processes)")
 cfg = scenario_config("orchard-rows", sys.argv[1], duration_s=float(sys.argv[2]), seed=int(sys.argv[3]))
 world = World(cfg.world, cfg.seed)
 done("world (meshes)")
@@ -263,7 +264,7 @@ done("drive (plant, controller)")
 motion = motion_from_log(log, plant)
 done("motion splines")
 world.scene()
-done("ray-casting scene (ground mesh, BVH)")
+done("ray-casting scene (ground mesh, BVH; each casting process)")
 with BagWriter(os.path.join(sys.argv[4], "bag"), lidar_layout=cfg.lidar.layout) as bag:
     bag.write_static_transforms(static_transforms(extrinsics(cfg.mount), cfg.tf_static, cfg.seed), 0)
 done("bag open + /tf_static")
