@@ -25,6 +25,9 @@ _EMPTY = np.int64(-1)
 # grid (512 x 512 columns x 64 bits, 2 MB). A clear bit proves a cell holds no searchable point (a
 # set one may be another cell's alias), so a search skips empty columns and cells without a look-up.
 _GRID_BITS = 9
+# How far beyond a registration point's first match its clearance search looks (Clearance): farther
+# than its later iterations move it (millimetres), close enough to cost the first search little.
+CLEARANCE_M = 0.05
 
 
 @njit(cache=True, inline="always")
@@ -314,32 +317,36 @@ def _gap(d, f):
 
 
 @njit(cache=True, inline="always")
-def _nearest_one(keys, rows, bits, pts, flat, cell_m, rings, x, y, z, max_dist_m, h):
+def _nearest_one(keys, rows, bits, pts, flat, cell_m, rings, x, y, z, max_dist_m, h, two):
     """(squared distance, flat slot) of the searchable point nearest (x, y, z) within max_dist_m, or
-    (max_dist_m^2, -1); h : a likely match's slot (outside [0, len(flat)): none)."""
+    (max_dist_m^2, -1); h : a likely match's slot (outside [0, len(flat)): none). With `two`, also
+    a squared distance within which no other point lies: the second nearest's, but the search looks
+    only CLEARANCE_M beyond the nearest (max_dist_m^2 where it finds none there)."""
     cx, cy, cz = _cell_of(x, y, z, cell_m)
     fx, fy, fz = x / cell_m - cx, y / cell_m - cy, z / cell_m - cz
     best, best_j = max_dist_m * max_dist_m, -1
+    second = best
     if 0 <= h < len(flat) and not np.isnan(flat[h, 0]):  # a previous match bounds the search from the start
         d2 = (flat[h, 0] - x) ** 2 + (flat[h, 1] - y) ** 2 + (flat[h, 2] - z) ** 2
         if d2 < best:
             best, best_j = d2, h
+    bound = _bound(best, second, two)
     for ring in range(2):  # the own cell first: a close match prunes the others
         span = _z_bits(cz - rings * ring, cz + rings * ring)
         for dx in range(-rings * ring, rings * ring + 1):
             gx = _gap(dx, fx) * cell_m
-            if gx * gx >= best:
+            if gx * gx >= bound:
                 continue
             for dy in range(-rings * ring, rings * ring + 1):
                 gy = _gap(dy, fy) * cell_m
-                if gx * gx + gy * gy >= best:
+                if gx * gx + gy * gy >= bound:
                     continue
                 column = bits[_column(cx + dx, cy + dy)]
                 if column & span == 0:
                     continue
                 for dz in range(-rings * ring, rings * ring + 1):
                     gz = _gap(dz, fz) * cell_m
-                    if gx * gx + gy * gy + gz * gz >= best or (ring == 1 and dx == 0 and dy == 0 and dz == 0):
+                    if gx * gx + gy * gy + gz * gz >= bound or (ring == 1 and dx == 0 and dy == 0 and dz == 0):
                         continue
                     if column & _z_bit(cz + dz) == 0:
                         continue
@@ -352,8 +359,21 @@ def _nearest_one(keys, rows, bits, pts, flat, cell_m, rings, x, y, z, max_dist_m
                             continue
                         d2 = (pts[i, o, 0] - x) ** 2 + (pts[i, o, 1] - y) ** 2 + (pts[i, o, 2] - z) ** 2
                         if d2 < best:
+                            second = best
                             best, best_j = d2, i * 8 + o
-    return best, best_j
+                        elif d2 < second and i * 8 + o != best_j:  # the hint, met again
+                            second = d2
+                        bound = _bound(best, second, two)
+    return best, best_j, min(second, bound)
+
+
+@njit(cache=True, inline="always")
+def _bound(best, second, two):
+    """The squared distance beyond which a search skips cells: the nearest's, or with `two` the
+    second nearest's, at most CLEARANCE_M beyond the nearest."""
+    if not two:
+        return best
+    return min(second, (np.sqrt(best) + CLEARANCE_M) ** 2)
 
 
 @njit(cache=True, nogil=True)
@@ -365,8 +385,8 @@ def _nearest(keys, rows, bits, pts, cell_m, queries, max_dist_m, hint):
     idx = np.full(m, none, dtype=np.int64)
     rings = max(1, int(np.ceil(max_dist_m / cell_m)))
     for q in range(m):
-        best, best_j = _nearest_one(keys, rows, bits, pts, flat, cell_m, rings, queries[q, 0], queries[q, 1],
-                                    queries[q, 2], max_dist_m, hint[q])
+        best, best_j, _ = _nearest_one(keys, rows, bits, pts, flat, cell_m, rings, queries[q, 0], queries[q, 1],
+                                       queries[q, 2], max_dist_m, hint[q], False)
         if best_j >= 0:
             dist[q] = np.sqrt(best)
             idx[q] = best_j
@@ -452,11 +472,14 @@ def _normals(keys, rows, bits, pts, nrm, reach, cell_m, which, k):
 
 
 @njit(cache=True, nogil=True)
-def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dist_m, sigma, k, hint):
+def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dist_m, sigma, k, hint,
+                  mode, anchor, clear, first):
     """The point-to-plane Gauss-Newton system of `body` (N, 3) at (R, t) in one pass: per point the
     nearest searchable point within max_dist_m, its normal n, the residual r = n.(R p + t - q), the
     Jacobian J = (p x R^T n, R^T n) and the weight sigma^2 / (sigma + r^2)^2 (KISS-ICP's
-    Geman-McClure); returns H (6, 6), g (6,), the count and the matches (N,) (`none` where none)."""
+    Geman-McClure); returns H (6, 6), g (6,), the count and the matches (N,) (`none` where none).
+    mode 1 fills the clearance (anchor, clear, first: `Clearance`), mode 2 uses it and renews it where
+    it searches, 0 neither."""
     none = len(pts) * 8
     flat = pts.reshape(none, 3)
     cache = nrm.reshape(none, 3)
@@ -475,7 +498,15 @@ def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dis
         x = R[0, 0] * px + R[0, 1] * py + R[0, 2] * pz + t[0]
         y = R[1, 0] * px + R[1, 1] * py + R[1, 2] * pz + t[1]
         z = R[2, 0] * px + R[2, 1] * py + R[2, 2] * pz + t[2]
-        _, j = _nearest_one(keys, rows, bits, pts, flat, cell_m, rings, x, y, z, max_dist_m, hint[q])
+        j = -1
+        if mode == 2 and first[q] < none:
+            j = _kept_match(flat, x, y, z, anchor[q], clear[q], first[q])
+        if j < 0:
+            _, j, second = _nearest_one(keys, rows, bits, pts, flat, cell_m, rings, x, y, z, max_dist_m, hint[q], mode > 0)
+            if mode > 0:  # the clearance from here
+                anchor[q, 0], anchor[q, 1], anchor[q, 2] = x, y, z
+                clear[q] = np.sqrt(second)
+                first[q] = j if j >= 0 else none
         if j < 0:
             continue
         match[q] = j
@@ -497,6 +528,16 @@ def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dis
         for b in range(a):
             H[a, b] = H[b, a]
     return H, g, count, match
+
+
+@njit(cache=True, inline="always")
+def _kept_match(flat, x, y, z, anchor, clear, j):
+    """j where it is still the nearest searchable point of (x, y, z) without a search, else -1: no
+    other point lay within `clear` of `anchor`, so none lies within clear - |(x, y, z) - anchor| of
+    (x, y, z). The margin (1 um) stays far above the round-off of the distances a search compares."""
+    moved = np.sqrt((x - anchor[0]) ** 2 + (y - anchor[1]) ** 2 + (z - anchor[2]) ** 2)
+    d = np.sqrt((x - flat[j, 0]) ** 2 + (y - flat[j, 1]) ** 2 + (z - flat[j, 2]) ** 2)
+    return j if d + moved < clear - 1e-6 else -1
 
 
 @njit(cache=True, inline="always")
@@ -669,17 +710,39 @@ class MapIndex:
                         np.ascontiguousarray(slots, dtype=np.int64), int(k))
 
     def plane_system(self, body: np.ndarray, T: np.ndarray, max_dist_m: float, sigma: float, k: int,
-                     hint: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
+                     hint: np.ndarray | None = None, clearance: "Clearance | None" = None
+                     ) -> tuple[np.ndarray, np.ndarray, int, np.ndarray]:
         """The point-to-plane system of body points (N, 3) at T (4, 4) against the searchable points
         within max_dist_m (normals of k neighbours, as `normals`), robust weights of scale sigma:
         H (6, 6), g (6,) in (rotation, translation) order, the count of matched points and the
-        matches (N,) (`none` where none), which as `hint` give the next iteration's search a start."""
+        matches (N,) (`none` where none), which as `hint` give the next iteration's search a start.
+        clearance : a `Clearance` of these body points, filled by the first call given it and
+        sparing later calls (same max_dist_m, the index unchanged) the searches it proves needless."""
         self._normals_cached = True
         body = np.ascontiguousarray(body, dtype=np.float64)
         hint = np.full(len(body), self.none, np.int64) if hint is None else np.ascontiguousarray(hint, np.int64)
+        mode, c = 0, clearance or _NO_CLEARANCE
+        if clearance is not None:
+            mode = 2 if clearance.filled else 1
+            clearance.filled = True
         return _plane_system(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach, self.cell_m,
                              body, np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
-                             float(max_dist_m), float(sigma), int(k), hint)
+                             float(max_dist_m), float(sigma), int(k), hint, mode, c.anchor, c.clear, c.first)
+
+
+class Clearance:
+    """Per point of one registration: where it was last searched (anchor (N, 3), world), its match
+    there (first (N,)) and the distance from there within which no other searchable point lies
+    (clear (N,): the second nearest's, looked for up to CLEARANCE_M beyond the match). A later search
+    from a point still nearer that match than clear minus how far the point has moved would find it
+    again: it is kept without the search (the later iterations move most points by millimetres)."""
+
+    def __init__(self, n: int):
+        self.anchor, self.clear, self.first = np.empty((n, 3)), np.empty(n), np.empty(n, np.int64)
+        self.filled = False
+
+
+_NO_CLEARANCE = Clearance(0)
 
 
 def load_kernels() -> None:
@@ -695,7 +758,9 @@ def load_kernels() -> None:
     index = MapIndex(0.3)
     index.insert(points)
     index.normals(index.nearest(points, 0.5)[1][:2], 3)
-    index.plane_system(points, np.eye(4), 0.5, 0.1, 3)
+    clearance = Clearance(len(points))
+    for _ in range(2):  # fills the clearance, then uses it
+        index.plane_system(points, np.eye(4), 0.5, 0.1, 3, None, clearance)
     index.prune(np.zeros(3), 0.5)  # drops a cell: the compaction's kernels run too
     _kernels_loaded = True
 

@@ -17,7 +17,7 @@ import numpy as np
 
 from datasets.transforms import exp_so3, nearest_rigid
 from slam.config import IcpConfig, ScanConfig
-from slam.map_index import MapIndex, load_kernels, voxel_subsample
+from slam.map_index import Clearance, MapIndex, load_kernels, voxel_subsample
 from slam.stage_clock import NO_CLOCK, timed
 
 # The map's changes run in one worker thread, in the order asked: a scan's insert overlaps the next
@@ -108,9 +108,10 @@ class ScanMatcher:
         sub = source
         if len(source) > self.icp.hessian_points:
             sub = source[self._rng.choice(len(source), self.icp.hessian_points, replace=False)]
-        H, g, n, match = self._linearise(sub, T, sigma)
+        clearance = Clearance(len(sub))  # the later iterations skip the searches it proves needless
+        H, g, n, match = self._linearise(sub, T, sigma, None, clearance)
         if self.icp.method != "kiss":
-            T, H, n, iterations, step = self._gauss_newton(sub, T, sigma, H, g, n, match)
+            T, H, n, iterations, step = self._gauss_newton(sub, T, sigma, H, g, n, match, clearance)
         else:
             iterations, step = 0, 0.0
         T = nearest_rigid(T)
@@ -122,7 +123,7 @@ class ScanMatcher:
         unconverged_step: along a weakly observed direction, near where it would stop)."""
         return reg.iterations < self.icp.refine_iterations or reg.final_step <= self.icp.unconverged_step
 
-    def _gauss_newton(self, p, T, sigma, H, g, n, match):
+    def _gauss_newton(self, p, T, sigma, H, g, n, match, clearance):
         """Damped point-to-plane Gauss-Newton from T; steps capped at the threshold (translation) and
         icp.refine_max_rotation_step_rad (rotation). Returns T, H, the count, the iterations and the
         last step's norm (0 without a step)."""
@@ -136,7 +137,7 @@ class ScanMatcher:
             delta[:3] *= min(1.0, self.icp.refine_max_rotation_step_rad / max(np.linalg.norm(delta[:3]), 1e-12))
             delta[3:] *= min(1.0, sigma / max(np.linalg.norm(delta[3:]), 1e-12))
             T_new = _retract(T, delta)
-            H_new, g_new, n_new, match = self._linearise(p, T_new, sigma, match)
+            H_new, g_new, n_new, match = self._linearise(p, T_new, sigma, match, clearance)
             if n_new < min_count:
                 break
             T, H, g, n = T_new, H_new, g_new, n_new
@@ -146,14 +147,15 @@ class ScanMatcher:
                 break
         return T, H, n, done, step
 
-    def _linearise(self, p: np.ndarray, T: np.ndarray, sigma: float, hint: np.ndarray | None = None):
+    def _linearise(self, p: np.ndarray, T: np.ndarray, sigma: float, hint: np.ndarray | None = None,
+                   clearance: Clearance | None = None):
         """Point-to-plane Gauss-Newton system at T with KISS-ICP's robust weights: H (6, 6), g (6,),
         count, and the matches (N,) that seed the next iteration's search (one compiled pass,
-        slam/map_index.py: MapIndex.plane_system)."""
+        slam/map_index.py: MapIndex.plane_system; `clearance` as there)."""
         # The search radius is bounded: it sets the cost of a query (the cells within it) when the
         # threshold has grown after large deviations; the coarse stage covers larger ones.
         return self._index.plane_system(p, T, min(3.0 * sigma, self.icp.max_correspondence_m), sigma,
-                                        self.icp.normal_neighbours, hint)
+                                        self.icp.normal_neighbours, hint, clearance)
 
     def update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:
         """Insert the body points (N, 3) at T_world_body (4, 4), in the map's thread."""

@@ -49,3 +49,32 @@ def test_the_one_pass_system_equals_the_one_assembled_from_the_separate_searches
     np.testing.assert_allclose(H2, H, rtol=1e-12, atol=0)
     assert count2 == count
 
+
+
+def test_a_clearance_spares_searches_without_changing_any_system_of_a_converging_registration():
+    from slam.map_index import Clearance
+
+    rng = np.random.default_rng(7)
+    stored = _wavy_ground_and_posts(rng)
+    plain, cleared = MapIndex(0.3), MapIndex(0.3)
+    plain.insert(stored)
+    cleared.insert(stored)
+    body = stored[rng.choice(len(stored), 1500, replace=False)] + 0.04 * rng.standard_normal((1500, 3))
+    clearance = Clearance(len(body))
+    hint_plain = hint_cleared = None
+    # steps as a registration takes them: a large first one, then ever smaller ones, one back again
+    for step in (0.0, 0.08, 0.02, 0.005, 0.001, -0.02, 0.0005):
+        T = np.eye(4)
+        T[:3, :3] = exp_so3(np.array([0.1, -0.2, 0.3]) * step)
+        T[:3, 3] = np.array([0.5, -0.3, 0.2]) * step
+        a = plain.plane_system(body, T, 0.6, 0.2, 10, hint_plain)
+        b = cleared.plane_system(body, T, 0.6, 0.2, 10, hint_cleared, clearance)
+        np.testing.assert_array_equal(a[3], b[3])
+        np.testing.assert_array_equal(a[0], b[0])
+        np.testing.assert_array_equal(a[1], b[1])
+        assert a[2] == b[2]
+        hint_plain, hint_cleared = a[3], b[3]
+    assert clearance.filled
+    matched = clearance.first < cleared.none
+    room = clearance.clear[matched] - np.linalg.norm(clearance.anchor[matched] - cleared.point(clearance.first[matched]), axis=1)
+    assert matched.mean() > 0.9 and np.mean(room > 0.01) > 0.5  # most could move a centimetre before a search is due
