@@ -128,9 +128,10 @@ def _ended() -> SimError:
 class CastingProcesses:
     """`count` casting processes for the world of (`world_cfg`, `seed`), `casters[k]` talking to the
     k-th; those from `scenes_from` on build the LiDAR's scene at once. One interpreter is started
-    fresh; once its imports are done, and before any casting, it forks the others (no thread pool
-    exists yet to cross a fork, and the imports are paid once). `close()` ends them all: at once
-    when they still have work (an error or an early stop)."""
+    fresh; once it has imported the serving code and built the world (with the ground mesh, when
+    scenes will take it), and before any casting, it forks the others: no thread pool exists yet
+    to cross a fork, and the imports and the world are paid once. `close()` ends them all: at
+    once when they still have work (an error or an early stop)."""
 
     def __init__(self, world_cfg, seed: int, count: int, scenes_from: int = 0):
         jobs, answers = [os.pipe() for _ in range(count)], [os.pipe() for _ in range(count)]
@@ -139,11 +140,15 @@ class CastingProcesses:
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
         try:
             self._process = subprocess.Popen([sys.executable, "-c", "from datasets.sim.cast_process import main; main()",
-                                              "sweeps" if scenes_from < count else "maps", *map(str, theirs)],
-                                             pass_fds=theirs, env=env)
+                                              *map(str, theirs)], stdin=subprocess.PIPE, pass_fds=theirs, env=env)
         finally:
             for fd in theirs:
                 os.close(fd)
+        try:
+            self._process.stdin.write(pickle.dumps((world_cfg, seed, scenes_from), protocol=pickle.HIGHEST_PROTOCOL))
+            self._process.stdin.close()
+        except BrokenPipeError:
+            pass  # it ended at once: the first answer read says so
         self.casters = []
         for (_, job_write), (answer_read, _) in zip(jobs, answers):
             try:
@@ -151,8 +156,6 @@ class CastingProcesses:
             except OSError:  # a smaller limit: the default pipe size only costs lookahead
                 pass
             self.casters.append(Caster(os.fdopen(job_write, "wb"), os.fdopen(answer_read, "rb", buffering=0)))
-        for k, caster in enumerate(self.casters):
-            caster._send(("world", world_cfg, seed, k >= scenes_from))
 
     def close(self) -> None:
         # Closed pipes end every process: at its next job (end of input) or its next answer (broken pipe).
@@ -165,24 +168,17 @@ class CastingProcesses:
             self._process.wait()
 
 
-def _serve(jobs, answers) -> None:
-    """The casting process's loop: jobs from `jobs`, answers to `answers`, until `jobs` ends."""
+def _serve(world, jobs, answers) -> None:
+    """A casting process's loop: jobs from `jobs`, answers to `answers`, until `jobs` ends."""
     from datasets.sim.gt_map import ground_truth_map
     from datasets.sim.lidar import LidarModel
-    from datasets.sim.world import World
 
-    world = None
     while True:
         try:
             job = pickle.loads(_read_frame(jobs))
         except EOFError:
             return
-        if job[0] == "world":
-            _, world_cfg, seed, with_scene = job
-            world = World(world_cfg, seed)
-            if with_scene:
-                world.scene()  # the LiDAR's scene and Embree's BVH (on all cores) before the sweeps arrive
-        elif job[0] == "sweeps":
+        if job[0] == "sweeps":
             _, lidar_cfg, motion, T_base_sensor, starts_s = job
             lidar, scene = LidarModel(lidar_cfg), world.scene()
             for start_s in starts_s:
@@ -192,16 +188,18 @@ def _serve(jobs, answers) -> None:
             _write_frame(answers, pickle.dumps(ground_truth_map(world, job[1]), protocol=pickle.HIGHEST_PROTOCOL))
 
 
-def _serve_one(job_fd: int, answer_fd: int) -> None:
+def _serve_one(world, with_scene: bool, job_fd: int, answer_fd: int) -> None:
     try:
-        _serve(os.fdopen(job_fd, "rb", buffering=0), os.fdopen(answer_fd, "wb"))
+        if with_scene:
+            world.scene()  # the LiDAR's scene and Embree's BVH (on all cores) before the sweeps arrive
+        _serve(world, os.fdopen(job_fd, "rb", buffering=0), os.fdopen(answer_fd, "wb"))
     except BrokenPipeError:  # the parent stopped early
         pass
 
 
 def main() -> None:
-    """The casting processes: argv holds "sweeps" (some will cast sweeps) or "maps", then each one's
-    (job fd, answer fd); this one serves the first."""
+    """The casting processes: argv holds each one's (job fd, answer fd), stdin the pickled (world
+    settings, seed, index of the first process with a LiDAR scene); this one serves the first."""
     import signal
     import traceback
 
@@ -212,13 +210,16 @@ def main() -> None:
     # The imports of the serving code, once, before forking.
     import datasets.sim.gt_map  # noqa: F401
     import datasets.sim.lidar  # noqa: F401
-    import datasets.sim.world  # noqa: F401
     from datasets.sim.open3d_core import open3d
+    from datasets.sim.world import World
     open3d()
-    if sys.argv[1] == "sweeps":
-        import datasets.sim.motion  # noqa: F401  (scipy's splines: the sweeps' jobs hold a Motion)
-    fds = [int(a) for a in sys.argv[2:]]
+    world_cfg, seed, scenes_from = pickle.load(sys.stdin.buffer)
+    fds = [int(a) for a in sys.argv[1:]]
     pairs, mine, forked = list(zip(fds[::2], fds[1::2])), 0, []
+    world = World(world_cfg, seed)
+    if scenes_from < len(pairs):
+        import datasets.sim.motion  # noqa: F401  (scipy's splines: the sweeps' jobs hold a Motion)
+        world.ground.mesh()  # numpy only: built once here, every LiDAR scene takes it
     for k in range(1, len(pairs)):
         pid = os.fork()
         if pid == 0:
@@ -230,7 +231,7 @@ def main() -> None:
             for fd in pair:
                 os.close(fd)
     try:
-        _serve_one(*pairs[mine])
+        _serve_one(world, mine >= scenes_from, *pairs[mine])
         code = 0
     except BaseException:
         traceback.print_exc()

@@ -88,7 +88,13 @@ class Ground:
         return z
 
     def mesh(self) -> tuple[np.ndarray, np.ndarray]:
-        """Regular-grid triangle mesh: vertices (V, 3) float64, triangles (T, 3) int32."""
+        """Regular-grid triangle mesh: vertices (V, 3) float64, triangles (T, 3) int32 (read-only:
+        built once, every ray-casting scene of the world takes the same)."""
+        if getattr(self, "_mesh", None) is None:
+            self._mesh = self._build_mesh()
+        return self._mesh
+
+    def _build_mesh(self) -> tuple[np.ndarray, np.ndarray]:
         x0, y0, x1, y1 = self.bounds_xy
         res = self.cfg.mesh_resolution_m
         xs = np.linspace(x0, x1, int(np.ceil((x1 - x0) / res)) + 1)
@@ -99,4 +105,7 @@ class Ground:
         i = np.arange(ys.size - 1)[:, None] * nx + np.arange(nx - 1)[None, :]
         i = i.ravel()
         triangles = np.concatenate([np.column_stack([i, i + 1, i + nx + 1]), np.column_stack([i, i + nx + 1, i + nx])])
-        return vertices, triangles.astype(np.int32)
+        triangles = triangles.astype(np.int32)
+        vertices.setflags(write=False)
+        triangles.setflags(write=False)
+        return vertices, triangles
