@@ -3,7 +3,8 @@
 Conventions (`est` is the estimate, `ref` the reference; poses are `T_frame_body`):
 - Poses are paired by time with `trajectory_io.associate` (one-to-one, nearest stamp within
   `max_dt_ns`).
-- ATE: `ref ~ s R est + t` fitted on positions (Umeyama 1991), error = |p_ref - p_est'|.
+- ATE: `ref ~ s R est + t` fitted on positions (Umeyama 1991), error = |p_ref - p_est'|; a run
+  whose positions cannot fix that rotation (under 3 poses, or on one line) is aligned by its first pose.
 - RPE: over pose pairs (i, j), E = (ref_i^-1 ref_j)^-1 (est_i^-1 est_j); translation error |t(E)|,
   rotation error = angle(E). Pairs come from the reference (distance travelled is measured on
   it, which does not drift).
@@ -69,12 +70,25 @@ def matched_poses(est: Trajectory, ref: Trajectory, max_dt_ns: int = DEFAULT_MAX
     return est.poses[idx_est], ref.poses[idx_ref], ref.stamps_ns[idx_ref]
 
 
+def _one_place(positions: np.ndarray) -> bool:
+    """Whether (K, 3) positions leave Umeyama's rotation undetermined: fewer than 3, or all on one line."""
+    if positions.shape[0] < 3:
+        return True
+    return np.count_nonzero(np.linalg.svd(positions - positions.mean(axis=0), compute_uv=False) >
+                            np.finfo(np.float64).eps * positions.shape[0]) < 2
+
+
 def align_poses(est_poses: np.ndarray, ref_poses: np.ndarray, align: str) -> tuple[np.ndarray, float]:
-    """est (K, 4, 4) brought onto ref by `align` in {"se3", "sim3", "none"} -> (aligned (K, 4, 4), scale)."""
+    """est (K, 4, 4) brought onto ref by `align` in {"se3", "sim3", "none"} -> (aligned (K, 4, 4), scale).
+
+    A run too short for Umeyama (fewer than 3 poses, or positions on one line: one scan, a robot that
+    never moved) is aligned by its first pose instead, scale 1."""
     if align not in ("se3", "sim3", "none"):
         raise DatasetError(f"unknown alignment '{align}' (expected se3, sim3 or none)")
     if align == "none":
         return est_poses.copy(), 1.0
+    if _one_place(est_poses[:, :3, 3]) or _one_place(ref_poses[:, :3, 3]):
+        return ref_poses[0] @ invert(est_poses[0]) @ est_poses, 1.0
     R, t, s = umeyama(est_poses[:, :3, 3], ref_poses[:, :3, 3], with_scale=align == "sim3")
     out = est_poses.copy()
     out[:, :3, :3] = R @ est_poses[:, :3, :3]

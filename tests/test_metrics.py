@@ -84,6 +84,23 @@ def test_umeyama_recovers_a_known_similarity_and_matches_evo():
         umeyama(np.ones((5, 3)), np.ones((5, 3)), with_scale=False)
 
 
+@pytest.mark.parametrize("poses", [1, 2, "line"])
+def test_a_run_too_short_for_umeyama_is_aligned_by_its_first_pose(ref, poses):
+    # One scan (an Ouster capture), two, or a straight drive: before, ATE failed the whole command
+    # with "umeyama: degenerate point set".
+    if poses == "line":
+        line = np.tile(np.eye(4), (5, 1, 1))
+        line[:, 0, 3] = np.arange(5.0)
+        ref = Trajectory(ref.stamps_ns[:5], line, "map")
+        poses = 5
+    part = Trajectory(ref.stamps_ns[:poses], ref.poses[:poses], "map")
+    moved = Trajectory(part.stamps_ns, OFFSET @ part.poses, "odom")
+    moved_poses = moved.poses.copy()
+    moved_poses[-1, :3, 3] += [0.0, 0.03, 0.04]  # the last pose 5 cm off
+    result = ate(Trajectory(part.stamps_ns, moved_poses, "odom"), part, align="se3")
+    assert result["n"] == poses and result["max_m"] == pytest.approx(0.05 if poses > 1 else 0.0, abs=1e-9)
+
+
 def test_ate_of_a_rigidly_moved_copy_is_zero_after_se3_alignment_and_the_offset_without(ref):
     moved = Trajectory(ref.stamps_ns, OFFSET @ ref.poses, "odom")
     result = ate(moved, ref, align="se3")
