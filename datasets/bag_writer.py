@@ -49,6 +49,8 @@ LIDAR_LAYOUTS: dict[str, tuple[tuple[tuple[str, int, int], ...], int]] = {
     # livox (CustomMsg converted to a cloud): uint32 nanoseconds from the header stamp, line = ring
     "livox": ((("x", 0, FLOAT32), ("y", 4, FLOAT32), ("z", 8, FLOAT32), ("intensity", 12, FLOAT32),
                ("tag", 16, UINT8), ("line", 17, UINT8), ("offset_time", 20, UINT32)), 24),
+    # PCL PointXYZI (drivers and filters that drop the point times): no per-point time at all
+    "xyzi": ((("x", 0, FLOAT32), ("y", 4, FLOAT32), ("z", 8, FLOAT32), ("intensity", 16, FLOAT32)), 32),
 }
 
 def translation_quat_xyzw(T) -> tuple[tuple[float, float, float], tuple[float, float, float, float]]:
@@ -96,6 +98,8 @@ def cloud_array(rec: LidarScan, layout: str) -> np.ndarray:
     cloud["x"], cloud["y"], cloud["z"] = rec.points[:, 0], rec.points[:, 1], rec.points[:, 2]
     if rec.intensity is not None:
         cloud["intensity"] = rec.intensity
+    if layout == "xyzi":
+        return cloud
     ring = rec.ring if rec.ring is not None else np.zeros(n, np.uint16)
     offset_ns = rec.point_stamps_ns - np.int64(rec.stamp_ns)
     if layout == "robosense":

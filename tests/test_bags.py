@@ -217,6 +217,17 @@ def test_uint32_layouts_refuse_points_before_the_header_stamp(tmp_path):
             writer.write("/points", scan)
 
 
+def test_the_xyzi_layout_carries_no_point_time_and_reads_back_as_not_deskewable(tmp_path):
+    scan = next(r for t, r in make_records() if t == "/points")
+    with BagWriter(tmp_path / "x", lidar_layout="xyzi") as writer:
+        writer.write("/points", scan)
+    with BagReader(tmp_path / "x") as bag:
+        (_, got), = bag.records("/points")
+    assert not got.deskewable and (got.point_stamps_ns == got.stamp_ns).all()
+    np.testing.assert_array_equal(got.points, scan.points.astype(np.float32))
+    np.testing.assert_array_equal(got.intensity, scan.intensity)
+
+
 def test_writer_refuses_an_existing_bag_and_a_topic_with_two_types(tmp_path):
     path = write_bag(tmp_path / "a.bag", "ros1", "sqlite3", records=[])
     with pytest.raises(DatasetError, match=r"a.bag: exists already, not overwriting"):
