@@ -311,7 +311,7 @@ def print_stages(result: dict) -> None:
     sweeps = result["sweeps"]
     print(f"stages of one run (CPU s per thread, thread_time; {sweeps} sweeps; "
           f"run {result['simulate_cpu_s']:.2f} s CPU in this process, {result['simulate_wall_s']:.2f} s wall, after imports):")
-    print(f"  {'start: imports (numpy, scipy, open3d, rosbags, ...)':56s} {'MainThread':22s} {result['imports_s']:6.2f}")
+    print(f"  {'start: imports (numpy, scipy, rosbags, ...)':56s} {'MainThread':22s} {result['imports_s']:6.2f}")
     order = {label: i for i, (_, _, label) in enumerate(STAGES)}
     for key, seconds in sorted(result["cpu"].items(), key=lambda kv: (order[kv[0].split("|")[0]], kv[0])):
         label, thread = key.split("|")
