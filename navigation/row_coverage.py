@@ -23,7 +23,7 @@ from mapping.rows import RowModel, detect_rows
 from navigation.config import NavigationConfig
 from navigation.costmap import INSCRIBED, Costmap
 from navigation.errors import NoTreeRows
-from navigation.planners import GlobalPlanner, Plan
+from navigation.planners import GlobalPlanner, Plan, traversable
 from navigation.planners.postprocess import densify
 
 
@@ -91,15 +91,27 @@ def _clear(costmap: Costmap, xy: np.ndarray) -> np.ndarray:
     return costmap.cost_at(xy) < INSCRIBED
 
 
-def _pull_back(costmap: Costmap, end_xy: np.ndarray, inward_xy: np.ndarray, step_m: float) -> np.ndarray:
-    """The first clear point from `end_xy` towards `inward_xy` (the end itself when clear)."""
+def _passable_at(costmap: Costmap, passable: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    rc = costmap.world_to_grid(xy)
+    inside = costmap.inside(rc)
+    out = np.zeros(len(xy), bool)
+    out[inside] = passable[rc[inside, 0], rc[inside, 1]]
+    return out
+
+
+def _pull_back(costmap: Costmap, passable: np.ndarray, end_xy: np.ndarray, inward_xy: np.ndarray,
+               step_m: float) -> np.ndarray:
+    """The first point from `end_xy` towards `inward_xy` where a plan may end (the end itself when
+    it may, or when no point may)."""
     line = Lane(0, end_xy, inward_xy).samples_xy(step_m)
-    ok = np.flatnonzero(_clear(costmap, line))
+    ok = np.flatnonzero(_passable_at(costmap, passable, line))
     return line[ok[0]] if ok.size else end_xy
 
 
-def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5) -> list[Lane]:
-    """The lanes of the rows (ordered across the block), each from its low-along end to its high."""
+def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passable: np.ndarray | None = None) -> list[Lane]:
+    """The lanes of the rows (ordered across the block), each from its low-along end to its high.
+    passable : (H, W) cells where a plan may end (default: below inscribed cost); each lane end is
+    pulled back along the lane onto them, so a block mapped only up to its row ends still has lanes."""
     rows = model.rows
     u = rows[0].direction_xy
     normal = np.array([-u[1], u[0]])
@@ -113,14 +125,15 @@ def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5) -> list
                    for i in range(len(rows) - 1)]
     candidates += [(offsets[-1] + gap / 2, spans[-1], True)]
     step = costmap.resolution_m
+    passable = costmap.cost < INSCRIBED if passable is None else passable
     lanes = []
     for c, (lo, hi), outer in candidates:
         a = c * normal + lo * u
         b = c * normal + hi * u
         if outer and not _clear(costmap, Lane(0, a, b).samples_xy(step)).all():
             continue
-        entry = _pull_back(costmap, a - margin_m * u, a, step)
-        exit_ = _pull_back(costmap, b + margin_m * u, b, step)
+        entry = _pull_back(costmap, passable, a - margin_m * u, b, step)
+        exit_ = _pull_back(costmap, passable, b + margin_m * u, a, step)
         lanes.append(Lane(len(lanes), entry, exit_))
     return lanes
 
@@ -167,7 +180,9 @@ def plan_row_coverage(grid: OccupancyGrid, costmap: Costmap, start_xy, config: N
     model = model if model is not None else detect_rows(grid)
     if not model.found:
         raise NoTreeRows(f"no tree rows found in {map_name}: --rows needs an orchard map")
-    lanes = serpentine(lane_lines(model, costmap, margin_m), start_xy)
+    # lane ends where the planner itself may end a leg (its clearance margin, its rule on unknown cells)
+    passable = traversable(costmap, config.planner.allow_unknown, config.planner.clearance_margin_m)
+    lanes = serpentine(lane_lines(model, costmap, margin_m, passable), start_xy)
     planner = GlobalPlanner(config.planner)
     targets = [xy for lane in lanes for xy in (lane.entry_xy, lane.exit_xy)]
     yaws = [lane.yaw_rad for lane in lanes for _ in range(2)]

@@ -16,6 +16,7 @@ import yaml
 from scipy.spatial import cKDTree
 
 from datasets.map_io import load_map, save_map
+from datasets.records import OccupancyGrid
 from navigation.config import NavigationConfig
 from navigation.costmap import INSCRIBED
 from navigation.costmaps import costmap_from_grid
@@ -75,6 +76,25 @@ def test_every_lane_of_a_synthetic_orchard_is_covered_in_serpentine_order_clear_
     # the route runs from the start to the last lane's exit: 5 lanes of ~23 m plus 4 turns of ~4 m
     np.testing.assert_allclose(route.path_xy[0], [2.0, 1.5], atol=0.05)
     assert 5 * 22.0 + 4 * 4.0 <= route.length_m <= 5 * 23.5 + 4 * 8.0 + 3.0  # measured 132.9 m
+
+
+@pytest.mark.parametrize("map_end_x_m", [26.5, 25.6])
+def test_a_block_mapped_only_up_to_its_row_ends_is_still_covered(synthetic, map_end_x_m):
+    # The map stops within the 1.5 m lane margin beyond the trees (x = 25): before, the lane exits
+    # were pulled back only to cells below inscribed cost, next to the unknown space the planner
+    # keeps its clearance from, and planning failed ("goal (26.49, 2.01) lies in the clearance
+    # margin of an obstacle (cost 0)").
+    grid, _ = synthetic
+    data = grid.data.copy()
+    xs = grid.origin_xy[0] + (np.arange(data.shape[1]) + 0.5) * grid.resolution_m
+    data[:, xs > map_end_x_m] = -1
+    partial = OccupancyGrid(data, grid.resolution_m, grid.origin_xy, grid.frame)
+    costmap = costmap_from_grid(partial, CFG.costmap, CFG.footprint)
+    route, _ = plan_row_coverage(partial, costmap, (2.0, 1.5), CFG)
+    assert len(route.lanes) == 5
+    assert (route_cost(costmap, route.path_xy) < INSCRIBED).all()
+    coverage = true_lane_coverage(route.path_xy, [4, 8, 12, 16], (5.0, min(25.0, map_end_x_m - 1.0)))
+    np.testing.assert_allclose(coverage, 1.0, atol=0.01)
 
 
 def test_a_start_by_the_top_lane_sweeps_downwards_and_an_inner_start_jumps_once(synthetic):
