@@ -263,3 +263,13 @@ def test_wheel_odometry_is_blind_to_slip_and_drifts_by_its_errors():
     true_m = np.hypot(log.x_m[-1] - log.x_m[0], log.y_m[-1] - log.y_m[0])
     ratio = (1 + cfg.odometry.scale_error) / (1 - cfg.robot.longitudinal_slip)
     assert odom_m / true_m == pytest.approx(ratio, abs=0.01)
+
+
+def test_every_layout_the_bag_writer_knows_is_a_simulator_layout_and_no_other():
+    from datasets.bag_writer import LIDAR_LAYOUTS
+    from datasets.sim.config import LIDAR_LAYOUT_NAMES
+
+    assert set(LIDAR_LAYOUT_NAMES) == set(LIDAR_LAYOUTS)
+    LidarConfig(layout="xyzi")
+    with pytest.raises(ValueError, match=r"unknown lidar layout 'hesai' \(known: robosense, velodyne, ouster, livox, xyzi\)"):
+        LidarConfig(layout="hesai")

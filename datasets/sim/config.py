@@ -19,6 +19,9 @@ from dataclasses import dataclass, field
 
 from datasets.config import require
 
+# datasets.bag_writer.LIDAR_LAYOUTS' names, spelled out: importing the writer here would load scipy
+LIDAR_LAYOUT_NAMES = ("robosense", "velodyne", "ouster", "livox", "xyzi")
+
 SCENARIOS = ("orchard-rows", "waypoints", "calibration", "obstacles")
 BAG_FORMATS = ("ros1", "ros2")
 
@@ -173,7 +176,7 @@ class LidarConfig:
     range_noise_m: float = 0.02
     dropout_probability: float = 0.01
     far_dropout_start_m: float = 60.0   # beyond: returns fade out linearly to max range
-    layout: str = "robosense"           # PointCloud2 field convention
+    layout: str = "robosense"           # PointCloud2 field convention (datasets.bag_writer.LIDAR_LAYOUTS; xyzi: no point times)
     stamp_at: str = "start"             # header stamp: sweep start (points stamped after it)
 
     def __post_init__(self):
@@ -182,7 +185,7 @@ class LidarConfig:
         require(0 < self.azimuth_step_deg <= 10, "azimuth_step_deg must be in (0, 10]")
         require(0 <= self.min_range_m < self.max_range_m, "lidar ranges must satisfy 0 <= min < max")
         require(self.range_noise_m >= 0 and 0 <= self.dropout_probability < 1, "lidar noise settings out of range")
-        require(self.layout in ("robosense", "velodyne", "ouster", "livox"), f"unknown lidar layout '{self.layout}'")
+        require(self.layout in LIDAR_LAYOUT_NAMES, f"unknown lidar layout '{self.layout}' (known: {', '.join(LIDAR_LAYOUT_NAMES)})")
         require(self.stamp_at in ("start", "end"), "lidar stamp_at must be 'start' or 'end'")
 
 
