@@ -2,6 +2,8 @@
 
 1. `calibration` scenario (hill, spins, figure-eights), five seeds, IMU clock offsets -20..+20 ms:
    rotation <= 0.1 deg, translation <= 1 cm on the excited axes, time offset <= 1 ms; spread over seeds;
+   per seed also the offset from the same IMU against the true poses (the odometry's share is the
+   difference) and the gyro's Cramer-Rao bound of the offset along the true motion;
    then seeds 9, 13, 21 at 100 s (the simulator's own offset): every reported sigma against the
    error, per axis (aim: within 3 sigma).
 2. Planar orchard rows, no /tf_static: IMU turned 90 deg in yaw, and mounted upside down:
@@ -85,12 +87,14 @@ def run_seeds(quick: bool) -> None:
     rows = []
     for seed, offset in enumerate(OFFSETS_S[:2] if quick else OFFSETS_S):
         folder = cached_run("calibration", None, seed, imu={"time_offset_s": offset})
-        e = errors(calibrate(folder / "bag"), folder)
+        result = calibrate(folder / "bag")
+        e = errors(result, folder)
         rows.append(e)
         print(f"  seed {seed} offset {offset * 1e3:+.0f} ms: rotation {e['rotation_deg']:.3f} deg, translation (excited axes) "
               f"{100 * e['translation_excited_m']:.2f} cm {e['translation_err_m']}, offset {e['offset_ms']:+.2f} ms "
               f"(sigma {e['offset_sigma_ms']:.2f} ms, error/sigma {abs(e['offset_ms']) / e['offset_sigma_ms']:.2f}), "
               f"unobservable {e['unobservable']}, {e['wall_s']:.0f} s\n    error/sigma {e['per_axis']}", flush=True)
+        print("    " + offset_floor(result, folder, e), flush=True)
     for key, target in (("rotation_deg", 0.1), ("translation_excited_m", 0.01), ("offset_ms", 1.0)):
         v = np.abs([r[key] for r in rows])
         print(f"  {key}: max {v.max():.4f} mean {v.mean():.4f} spread (std over seeds) {np.std([r[key] for r in rows]):.4f} "
@@ -102,6 +106,35 @@ def run_seeds(quick: bool) -> None:
         folder = cached_run("calibration", 100.0, seed)
         e = errors(calibrate(folder / "bag"), folder)
         print(f"  seed {seed}: {e['per_axis']}", flush=True)
+
+
+def offset_floor(result, folder: Path, e: dict) -> str:
+    """The offset from the same IMU against the true poses at the LiDAR poses' stamps (what the
+    odometry's errors add is the difference), and the gyro's Cramer-Rao bound."""
+    from calibration.estimate import estimate
+    from calibration.streams import PoseStream
+    from scipy.spatial.transform import Slerp
+
+    inputs, config = result.inputs, result.config
+    gt = np.loadtxt(folder / "ground_truth_lidar_link.tum")
+    t = inputs.poses.t_s + inputs.epoch_ns * 1e-9
+    R = Slerp(gt[:, 0], Rotation.from_quat(gt[:, 4:8]))(t).as_matrix()
+    p = np.column_stack([np.interp(t, gt[:, 0], gt[:, 1 + i]) for i in range(3)])
+    true = estimate(PoseStream(inputs.poses.t_s, R, p, inputs.poses.frame), inputs.imu, inputs.prior.T_lidar_imu, config)
+    err_ms = 1e3 * (true.time_offset_s - truth(folder)[1])
+    return (f"offset from the true poses {err_ms:+.2f} ms (sigma {1e3 * true.observability.time_offset_sigma_s:.2f}), "
+            f"the odometry's share {e['offset_ms'] - err_ms:+.2f} ms; gyro bound (Cramer-Rao, exact motion) "
+            f"{offset_bound_ms(folder):.2f} ms")
+
+
+def offset_bound_ms(folder: Path) -> float:
+    """The gyro's Cramer-Rao bound of the offset along the true motion (calibration/observability.py)."""
+    from calibration.observability import offset_bound_s
+    from datasets.trajectory_io import read_tum
+
+    gt = read_tum(folder / "ground_truth_imu_link.tum")
+    density = yaml.safe_load((folder / "config.yaml").read_text())["imu"]["gyro_noise_density"]
+    return 1e3 * offset_bound_s((gt.stamps_ns - gt.stamps_ns[0]) * 1e-9, gt.poses[:, :3, :3], density)
 
 
 def run_planar() -> None:

@@ -145,3 +145,23 @@ def analyse(H: np.ndarray, R_lidar_imu: np.ndarray, config: CalibrationConfig) -
                         float(np.sqrt(max(cov[6, 6], 0))), bool(np.sqrt(max(cov[6, 6], 0)) <= config.time_offset_unobservable_s),
                         cov, rot)
     return obs
+
+
+def offset_bound_s(t_s: np.ndarray, R_world_imu: np.ndarray, gyro_noise_density: float) -> float:
+    """Cramer-Rao bound (1-sigma, s) of the time offset from a gyro with white noise of this density
+    (rad/s/sqrt(Hz)) sampled at t_s (N,) along a motion known exactly (R_world_imu (N, 3, 3)): each
+    sample sees the offset through the angular acceleration, projected out against the rotation
+    and a constant bias (dw/dphi = [w]x, dw/db = I, dw/dd = dw/dt). No estimator from that gyro
+    does better, whatever the other sensor's poses."""
+    from calibration.streams import log_so3
+
+    dt = np.diff(t_s)
+    w = log_so3(np.einsum("kji,kjl->kil", R_world_imu[:-1], R_world_imu[1:])) / dt[:, None]  # interval midpoints
+    w_dot = np.gradient(w, 0.5 * (t_s[1:] + t_s[:-1]), axis=0)
+    skew = np.zeros((len(w), 3, 3))
+    skew[:, [2, 0, 1], [1, 2, 0]] = w
+    skew -= np.swapaxes(skew, 1, 2)
+    J = np.concatenate([skew, np.broadcast_to(np.eye(3), skew.shape), w_dot[:, :, None]], axis=2).reshape(-1, 7)
+    sigma_sample = gyro_noise_density / np.sqrt(float(np.median(dt)))
+    # pinv: a rotation the motion leaves free (turns about one axis) says nothing about the offset
+    return sigma_sample * float(np.sqrt(np.linalg.pinv(J.T @ J)[6, 6]))

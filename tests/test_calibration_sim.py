@@ -118,6 +118,49 @@ def test_the_offset_sigma_covers_the_spread_a_noisy_gyro_gives():
     assert 0.5 * sigma <= spread <= 1.6 * sigma
 
 
+def test_the_offset_bound_of_a_sinusoidal_turn_is_the_textbook_one():
+    # rate A sin(2 pi f t) about z over whole periods: information T (2 pi f A)^2 / 2 / density^2
+    from calibration.observability import offset_bound_s
+
+    t = np.arange(0.0, 20.0 + 1e-9, 0.005)
+    A, f, density = 0.8, 0.5, 0.005
+    angle = -A / (2 * np.pi * f) * np.cos(2 * np.pi * f * t)
+    R = Rotation.from_rotvec(np.outer(angle, [0.0, 0.0, 1.0])).as_matrix()
+    expected = density / (2 * np.pi * f * A * np.sqrt(20.0 / 2))
+    assert offset_bound_s(t, R, density) == pytest.approx(expected, rel=0.01)
+
+
+def test_the_offset_spread_stays_near_the_gyros_cramer_rao_bound():
+    # The bound takes every gyro sample's angular acceleration along the exact motion; the 0.5 s
+    # increments against 10 Hz poses come within 1.22x of it over 40 realisations of the
+    # simulator's MEMS noise (30 s: 2.60 ms against 2.14 ms; 145 s seeds 0-4: bound 1.92-1.96 ms,
+    # so 1 ms is beyond this gyro whatever the estimator), and the reported sigma says so.
+    from dataclasses import replace
+
+    from calibration.inputs import load
+    from calibration.observability import offset_bound_s
+    from calibration.rotation import HandEye, offset_sigma_s
+    from datasets.sim import cached_run
+
+    density = 0.005  # rad/s/sqrt(Hz), the simulator's default gyro
+    folder = cached_run("calibration", 30.0, 0, imu={"time_offset_s": OFFSET_S, "noise": False})
+    T_true, _ = _truth(folder)
+    inputs = load(folder / "bag", CalibrationConfig(), trajectory=_lidar_poses(folder))
+    clean = inputs.imu
+    gt = read_tum(folder / "ground_truth_imu_link.tum")
+    bound = offset_bound_s((gt.stamps_ns - gt.stamps_ns[0]) * 1e-9, gt.poses[:, :3, :3], density)
+    errors, sigmas = [], []
+    for seed in range(40):
+        noise = np.random.default_rng(seed).normal(0, density * np.sqrt(clean.rate_hz), clean.gyro_radps.shape)
+        fit = HandEye(inputs.poses, replace(clean, gyro_radps=clean.gyro_radps + noise), 1.0, 0.2, 0.5).fit(T_true[:3, :3], 0.0, 3.0)
+        errors.append(fit.time_offset_s + OFFSET_S)
+        sigmas.append(offset_sigma_s(fit))
+    spread = float(np.sqrt(np.mean(np.square(errors))))
+    assert 1.5e-3 < bound < 3e-3
+    assert 0.9 * bound <= spread <= 1.35 * bound
+    assert 0.8 * spread <= float(np.median(sigmas)) <= 1.25 * spread
+
+
 def _trailing_poses(folder, c_s2: float) -> Trajectory:
     """True 10 Hz poses turned by -c_s2 * (angular acceleration): poses that lag behind every
     change of the rate and catch up once it is steady, as the LiDAR-only odometry's do."""
