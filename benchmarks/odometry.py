@@ -17,9 +17,10 @@ frame, every 3rd, every 5th: 0.8, 2.5 and 4.1 m apart), ours LiDAR-only against 
 own odometry (voxel 1.0 m, no deskew) on the same frames, and a simulated 4 m/s orchard drive
 without IMU, every scan and every 5th from a moving start (`tests/test_large_motion.py`). End-point
 drift in % of the distance; CPU time per scan (process time: the machine is shared) as median and
-max / median (target: no scan above 3x the median; the progress lines name the scan of the max and
-count the scans above 3x) and as a ratio to KISS-ICP's. Targets: every 5th
-KITTI frame <= 2 % and <= KISS-ICP's; every frame and every 3rd no worse than before (0.50 %, 0.43 %).
+max / median (target: no scan above 3x the median; the progress lines name the scan of the max, its
+CPU by the matcher's stages (the rest: coarse search, deskew, map copies), and count the scans above
+3x) and as a ratio to KISS-ICP's. Targets: every 5th KITTI frame <= 2 % and <= KISS-ICP's; every
+frame and every 3rd no worse than before (0.50 %, 0.43 %).
 """
 
 from __future__ import annotations
@@ -62,19 +63,30 @@ def _drift_pct(poses, reference) -> tuple[float, float]:
     return 100.0 * float(np.linalg.norm(poses[-1, :3, 3] - reference[-1, :3, 3])) / length_m, length_m
 
 
-def run_ours_on_scans(scans) -> tuple[np.ndarray, np.ndarray]:
-    """Our LiDAR-only odometry (defaults, the sensor as the body) over LidarScans: poses (N, 4, 4)
-    and CPU seconds per scan (N,)."""
+def run_ours_on_scans(scans) -> tuple[np.ndarray, np.ndarray, list[dict]]:
+    """Our LiDAR-only odometry (defaults, the sensor as the body) over LidarScans: poses (N, 4, 4),
+    CPU seconds per scan (N,) and each scan's CPU seconds by the matcher's stages (N dicts)."""
     from slam.config import OdometryConfig
     from slam.lio import LioOdometry
+    from slam.stage_clock import StageClock
 
     odometry = LioOdometry(OdometryConfig(), np.eye(4))
-    poses, cpu = [], []
+    odometry.matcher.clock = clock = StageClock()
+    poses, cpu, stages = [], [], []
     for scan in scans:
+        before = dict(clock.cpu_s)
         t0 = time.process_time()
         poses.append(odometry.step(scan).T_world_base)
         cpu.append(time.process_time() - t0)
-    return np.asarray(poses), np.asarray(cpu)
+        stages.append({name: s - before.get(name, 0.0) for name, s in clock.cpu_s.items()})
+    return np.asarray(poses), np.asarray(cpu), stages
+
+
+def stage_split(total_s: float, stages: dict) -> str:
+    """One scan's CPU by stage in ms; the rest (coarse search, deskew, map copies) is what the
+    matcher's clock does not count."""
+    parts = [f"{name} {1e3 * s:.0f}" for name, s in sorted(stages.items(), key=lambda kv: -kv[1]) if s >= 5e-4]
+    return ", ".join(parts + [f"rest {1e3 * (total_s - sum(stages.values())):.0f} ms"])
 
 
 def run_kiss_on_points(clouds, times=None) -> tuple[np.ndarray, np.ndarray]:
@@ -104,15 +116,17 @@ def large_motion_rows() -> list[tuple]:
     rows = []
 
     def add(case, reference, ours, kiss):
-        (p_ours, c_ours), (p_kiss, c_kiss) = ours, kiss
+        (p_ours, c_ours, stages), (p_kiss, c_kiss) = ours, kiss
         for name, poses, cpu in (("ours", p_ours, c_ours), ("KISS-ICP", p_kiss, c_kiss)):
             drift, length_m = _drift_pct(poses, reference)
             tail = cpu[1:]  # the first scan only fills the map
+            peak = int(np.argmax(tail)) + 1
             rows.append((case, name, drift, length_m, len(poses), float(np.median(tail)),
                          float(tail.max() / np.median(tail)), float(cpu.sum() / c_kiss.sum())))
+            split = f": {stage_split(cpu[peak], stages[peak])}" if name == "ours" else ""
             print(f"  {case}, {name}: {drift:.2f} % of {length_m:.1f} m, CPU/scan median {np.median(tail):.3f} s, "
-                  f"max {tail.max() / np.median(tail):.1f}x median (scan {int(np.argmax(tail)) + 1}, "
-                  f"{np.count_nonzero(tail > 3 * np.median(tail))} above 3x)", flush=True)
+                  f"max {tail.max() / np.median(tail):.1f}x median (scan {peak}, "
+                  f"{np.count_nonzero(tail > 3 * np.median(tail))} above 3x{split})", flush=True)
 
     folder = shared_data_dir() / "kitti_frames"
     if folder.is_dir():
