@@ -48,8 +48,17 @@ class IcpConfig:
     correlation_points: float = 20.0  # neighbouring correspondences are not independent: count one per this many
     hessian_points: int = 1200        # subsample of the scan that is registered and gives the information
     index_prune_scans: int = 50       # drop index cells beyond max_range_m this often
-    index_delay_scans: int = 20       # a scan's points are matched from this many scans on (see registration.py),
-    index_delay_m: float = 8.0        # or once the sensor has moved this far from where they were taken
+    # A scan's points are matched from index_delay_scans scans on (see registration.py), once the
+    # sensor has also moved index_delay_min_m from where they were taken: the rings it drew on the
+    # ground then lie beyond a match's reach (max_correspondence_m) and cannot pull it back. The
+    # count alone let them pull while the robot sped up from rest, worst with a LiDAR pitched down,
+    # whose rings lie close (25 s orchard bags, pitched 0.2 rad, seeds 11 / 3: ATE 0.068 / 0.105 m
+    # before, 0.040 / 0.028 m after). Sweeps far apart are matched once the sensor has moved
+    # index_delay_m on; a sensor turning on the spot, after index_delay_max_scans.
+    index_delay_scans: int = 20
+    index_delay_min_m: float = 1.5
+    index_delay_m: float = 8.0
+    index_delay_max_scans: int = 100
     normal_neighbours: int = 10
     degenerate_ratio: float = 0.02    # translation eigenvalue ratio below this: degenerate scan
     # While the motion is unknown (the first registration, dropped scans) the scan is first found
@@ -103,6 +112,8 @@ class IcpConfig:
         require(self.index_prune_scans >= 1, "index_prune_scans must be >= 1")
         require(self.index_delay_scans >= 0, "index_delay_scans must be >= 0")
         require(self.index_delay_m > 0, "index_delay_m must be positive")
+        require(0 <= self.index_delay_min_m <= self.index_delay_m, "index_delay_min_m must lie in [0, index_delay_m]")
+        require(self.index_delay_max_scans >= self.index_delay_scans, "index_delay_max_scans must be >= index_delay_scans")
         require(self.normal_neighbours >= 3, "normal_neighbours must be >= 3")
         require(0 < self.degenerate_ratio < 1, "degenerate_ratio must lie in (0, 1)")
         self.coarse_voxels_m = tuple(float(v) for v in self.coarse_voxels_m)

@@ -198,9 +198,17 @@ class ScanMatcher:
     def _index_sweep(self, world: np.ndarray, position: np.ndarray) -> None:
         """A sweep's world points into the index, searchable after the delay (update_map)."""
         self._delayed.append((self._index.add(world), position.copy()))
-        while self._delayed and (len(self._delayed) > self.icp.index_delay_scans or self._index.searchable == 0
-                                 or np.linalg.norm(position - self._delayed[0][1]) > self.icp.index_delay_m):
+        while self._delayed and (self._index.searchable == 0 or self._delay_over(position)):
             self._index.publish(self._delayed.popleft()[0])
+
+    def _delay_over(self, position: np.ndarray) -> bool:
+        """Whether the oldest delayed sweep may be searched, the sensor now at `position`. Counted
+        scans alone let its rings pull while the robot speeds up from rest, so they also wait until
+        the sensor has moved index_delay_min_m on (icp config), or for index_delay_max_scans."""
+        moved = np.linalg.norm(position - self._delayed[0][1])
+        waited = len(self._delayed)
+        return (moved > self.icp.index_delay_m or waited > self.icp.index_delay_max_scans
+                or (waited > self.icp.index_delay_scans and moved > self.icp.index_delay_min_m))
 
     def remember_sweeps(self, count: int) -> None:
         """Keep the last `count` sweeps inserted from now on, for restart_map."""
