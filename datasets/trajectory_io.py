@@ -124,6 +124,7 @@ def _check_ascending(path: Path, numbers: np.ndarray, stamps_ns: np.ndarray) -> 
 TUM_LAYOUT = "timestamp tx ty tz qx qy qz qw"
 _TUM_BLOCK_BYTES = 1 << 20  # ~10k lines a block: transient memory stays a few MB whatever the file's length
 _POSE_BLOCK_ROWS = 16384  # poses converted / formatted per block
+_KITTI_BLOCK_ROWS = 2048  # 12 strings a row: ~2 KB a row while formatted
 
 
 def _text_blocks(path: Path, what: str):
@@ -179,11 +180,29 @@ def _tum_block(path: Path, first_line: int, lines: list[str]):
 
 def read_tum(path, default_frame: str = "odom", default_body: str = "base_link") -> Trajectory:
     """A TUM file -> Trajectory of the body named by its `# frame:` first line in the frame named by
-    its `# parent:` line (else `default_body`, `default_frame`).
+    its `# parent:` line (else `default_body`, `default_frame`). Checks as `read_tum_table`."""
+    stamps_ns, values, frame, body = read_tum_table(path, default_frame, default_body)
+    poses = tum_poses(values)
+    del values  # Trajectory copies the poses: free the rest first
+    return Trajectory(stamps_ns, poses, frame, body)
 
-    Parsed block by block into (N,) int64 stamps and (N, 7) float64 values; the error reported for a
-    bad file is the one a whole-file parse would report first (field count, then not a number, then
-    non-finite, order of stamps, zero quaternion; the earliest line of that kind).
+
+def tum_poses(values: np.ndarray) -> np.ndarray:
+    """(N, 7) tx ty tz qx qy qz qw (unit quaternions) -> (N, 4, 4), in blocks (no (N, 3, 3) temporaries)."""
+    poses = np.empty((values.shape[0], 4, 4))
+    for start in range(0, values.shape[0], _POSE_BLOCK_ROWS):
+        block = slice(start, start + _POSE_BLOCK_ROWS)
+        poses[block] = from_xyz_quat_xyzw(values[block, :3], values[block, 3:])
+    return poses
+
+
+def read_tum_table(path, default_frame: str = "odom", default_body: str = "base_link"):
+    """A TUM file -> (N,) int64 stamps_ns, (N, 7) float64 tx ty tz qx qy qz qw (quaternions
+    normalised), frame, body: half the memory of (N, 4, 4) poses, for a reader that needs few of them.
+
+    Parsed block by block; the error reported for a bad file is the one a whole-file parse would
+    report first (field count, then not a number, then non-finite, order of stamps, zero
+    quaternion; the earliest line of that kind).
     """
     path = Path(path)
     head: list[str] = []
@@ -218,19 +237,7 @@ def read_tum(path, default_frame: str = "odom", default_body: str = "base_link")
         i = np.flatnonzero(norms < 1e-9)[0]
         raise DatasetError(f"{path}:{numbers[i]}: zero quaternion")
     values[:, 3:] /= norms[:, None]
-    poses = np.empty((values.shape[0], 4, 4))
-    for start in range(0, values.shape[0], _POSE_BLOCK_ROWS):  # in blocks: no (N, 3, 3) temporaries
-        block = slice(start, start + _POSE_BLOCK_ROWS)
-        poses[block] = from_xyz_quat_xyzw(values[block, :3], values[block, 3:])
-    del values, norms, numbers, finite  # Trajectory copies the poses: free the rest first
-    return Trajectory(stamps_ns, poses, frame, body)
-
-
-def _write_text(path: Path, header: list[str], rows: np.ndarray) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    body = [" ".join(row) for row in rows.tolist()]
-    path.write_text("\n".join(header + body) + "\n")
+    return stamps_ns, values, frame, body
 
 
 _TUM_ROW = "%s%d.%09d" + " %.9f" * 7  # the text ns_to_seconds_text and np.char.mod("%.9f") give
@@ -275,9 +282,16 @@ def read_kitti(path, stamps_ns: np.ndarray | None = None, frame: str = "odom",
 
 
 def write_kitti(path, traj: Trajectory) -> None:
-    """Write the top 3x4 of each pose, row-major, one pose a line (stamps are not stored)."""
-    rows = np.char.mod("%.12e", traj.poses[:, :3, :].reshape(-1, 12))
-    _write_text(path, [], rows)
+    """Write the top 3x4 of each pose, row-major, one pose a line (stamps are not stored).
+    Formatted in blocks of rows, so memory stays bounded."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("w") as f:
+        for start in range(0, len(traj), _KITTI_BLOCK_ROWS):
+            rows = np.char.mod("%.12e", traj.poses[start:start + _KITTI_BLOCK_ROWS, :3, :].reshape(-1, 12))
+            f.write("".join(" ".join(row) + "\n" for row in rows.tolist()))
+        if not len(traj):
+            f.write("\n")  # what the whole-file writer gave for no poses
 
 
 def associate(stamps_a_ns: np.ndarray, stamps_b_ns: np.ndarray, max_dt_ns: int) -> tuple[np.ndarray, np.ndarray]:

@@ -17,8 +17,10 @@ def write_csv(path: Path, header: list[str], rows: np.ndarray, fmt: str = "%.9g"
     np.savetxt(path, rows, delimiter=",", header=",".join(header), comments="", fmt=fmt)
 
 
-def write_run_files(out: Path, result, ground_truth: Trajectory | None) -> None:
+def write_run_files(out: Path, result, ground_truth_xy: np.ndarray | None) -> None:
     """trajectory.tum/.kitti, trajectory_imu_rate.tum, biases.csv, diagnostics.csv, map.pcd, trajectory.png.
+
+    ground_truth_xy : (M, 2) the ground truth in the odometry frame (`ground_truth_in_odom`), drawn in the picture.
 
     The map and the picture (binary writes and OpenCV, which release the GIL) go in a second thread
     while this one formats the text files."""
@@ -26,7 +28,7 @@ def write_run_files(out: Path, result, ground_truth: Trajectory | None) -> None:
 
     out = Path(out)
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="outputs") as pool:
-        binary = pool.submit(_write_map_and_picture, out, result, ground_truth)
+        binary = pool.submit(_write_map_and_picture, out, result, ground_truth_xy)
         _write_text_files(out, result)
         binary.result()  # its error, if any, surfaces here
 
@@ -67,27 +69,28 @@ def write_tum_in_blocks(path: Path, traj: Trajectory, block: int = 8192) -> None
             f.write("\n".join(" ".join(row) for row in rows.tolist()) + "\n")
 
 
-def _write_map_and_picture(out: Path, result, ground_truth: Trajectory | None) -> None:
+def _write_map_and_picture(out: Path, result, ground_truth_xy: np.ndarray | None) -> None:
     from datasets.pcd import write_pcd
     from datasets.pictures import draw_top_view
 
     write_pcd(out / "map.pcd", result.map_points)
     tracks = {"odometry": result.trajectory.positions_xyz[:, :2]}
-    if ground_truth is not None:
-        tracks = {"ground truth": _ground_truth_in_odom(result.trajectory, ground_truth)[:, :2], **tracks}
+    if ground_truth_xy is not None:
+        tracks = {"ground truth": ground_truth_xy, **tracks}
     pts = result.map_points
     if len(pts) > 200_000:
         pts = pts[:: len(pts) // 200_000 + 1]
     draw_top_view(out / "trajectory.png", tracks, points_xy=pts[:, :2])
 
 
-def _ground_truth_in_odom(est: Trajectory, ref: Trajectory) -> np.ndarray:
-    """(N, 3) ground-truth positions brought onto the odometry frame by the ATE's SE(3) alignment."""
+def ground_truth_in_odom(est: Trajectory, ref: Trajectory, positions_xyz: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3) ground-truth positions (`positions_xyz`, default `ref`'s) brought onto the odometry
+    frame by the ATE's SE(3) alignment of `ref` on `est`."""
     from datasets.metrics import matched_poses, umeyama
 
     est_poses, ref_poses, _ = matched_poses(est, ref)
     R, t, _ = umeyama(ref_poses[:, :3, 3], est_poses[:, :3, 3], with_scale=False)
-    return ref.positions_xyz @ R.T + t
+    return (ref.positions_xyz if positions_xyz is None else positions_xyz) @ R.T + t
 
 
 def accuracy(est: Trajectory, ref: Trajectory) -> dict:

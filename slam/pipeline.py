@@ -8,6 +8,8 @@ arrays (memory grows by a few hundred bytes a scan), and `StageClock` says where
 
 from __future__ import annotations
 
+import ctypes
+import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +22,7 @@ from datasets.transforms import invert
 from slam.config import OdometryConfig
 from slam.errors import NoImuDataError, SlamError
 from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, resolve, resolve_lidar
-from slam.outputs import DIAGNOSTIC_COLUMNS, accuracy, write_run_files
+from slam.outputs import DIAGNOSTIC_COLUMNS, accuracy, ground_truth_in_odom, write_run_files
 from slam.stage_clock import StageClock
 
 PREFETCH_CHUNKS = 8    # decoded chunks (each up to one scan and the IMU before it) read ahead
@@ -140,13 +142,15 @@ class ScanSync:
 
 class _Columns:
     """Growing (N, width) arrays without per-row Python objects, in fixed blocks: growing never
-    copies what is there (a doubling array would hold both copies at the moment it grows)."""
+    copies what is there (a doubling array would hold both copies at the moment it grows).
+    spill: full blocks go to a temporary file, so only the block being filled stays in memory."""
 
     BLOCK = 65536
 
-    def __init__(self, width: int, dtype=np.float64):
+    def __init__(self, width: int, dtype=np.float64, spill: bool = False):
         self._width, self._dtype = width, dtype
-        self._blocks: list[np.ndarray] = []
+        self._blocks: list[np.ndarray | None] = []
+        self._file = tempfile.TemporaryFile() if spill else None
         self.n = 0
 
     def append(self, row) -> None:
@@ -157,16 +161,31 @@ class _Columns:
         while done < len(rows):
             at = self.n % self.BLOCK
             if at == 0:
+                self._spill_last()
                 self._blocks.append(np.empty((self.BLOCK, self._width), self._dtype))
             take = min(self.BLOCK - at, len(rows) - done)
             self._blocks[-1][at:at + take] = rows[done:done + take]
             done += take
             self.n += take
 
+    def _spill_last(self) -> None:
+        if self._file is not None and self._blocks:
+            self._file.seek(0, 2)  # blocks are written in order: block k starts at k full blocks
+            self._blocks[-1].tofile(self._file)
+            self._blocks[-1] = None
+
+    def _block(self, k: int) -> np.ndarray:
+        if self._blocks[k] is not None:
+            return self._blocks[k]
+        self._file.seek(k * self.BLOCK * self._width * np.dtype(self._dtype).itemsize)
+        return np.fromfile(self._file, self._dtype, self.BLOCK * self._width).reshape(self.BLOCK, self._width)
+
     @property
     def array(self) -> np.ndarray:
         """(N, width), a copy."""
-        return np.concatenate(self._blocks)[:self.n] if self._blocks else np.zeros((0, self._width), self._dtype)
+        if not self._blocks:
+            return np.zeros((0, self._width), self._dtype)
+        return np.concatenate([self._block(k) for k in range(len(self._blocks))])[:self.n]
 
     def take(self, index: np.ndarray) -> np.ndarray:
         """(K, width) rows `index` (K,), without joining the blocks."""
@@ -174,7 +193,7 @@ class _Columns:
         out = np.empty((len(block), self._width), self._dtype)
         for k in np.unique(block):
             sel = block == k
-            out[sel] = self._blocks[k][offset[sel]]
+            out[sel] = self._block(k)[offset[sel]]
         return out
 
 
@@ -184,14 +203,15 @@ _NUMERIC = tuple(c for c in DIAGNOSTIC_COLUMNS if c not in ("stamp_s", "mode", "
 class RunLog:
     """What each step gave, kept compactly: biases, diagnostics, step times, modes, and the IMU-rate
     poses, moved out of the estimator's list after every step (a (4, 4) array per IMU sample is
-    ~300 bytes as Python objects, 128 here)."""
+    ~300 bytes as Python objects, 96 here) and on to a temporary file block by block (at 200 Hz
+    69 MB an hour that memory would otherwise hold until the end)."""
 
     def __init__(self):
         self.biases = _Columns(6)                      # gyro (3), accel (3)
         self.diagnostics = _Columns(len(_NUMERIC) + 1)  # the numeric columns, then step_ms
         self.modes: list[str] = []
         self.imu_stamps = _Columns(1, np.int64)
-        self.imu_poses = _Columns(12)                  # T_world_body[:3, :4] per IMU sample
+        self.imu_poses = _Columns(12, spill=True)      # T_world_body[:3, :4] per IMU sample
         self.step_cpu_s = 0.0
 
     def add(self, state, step_ms: float, odometry) -> None:
@@ -290,22 +310,25 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
         warnings.append(f"IMU coverage on {imu} too short to initialise ({sync.imu_in_span} samples over the scans): ran LiDAR-only")
     if imu is None:
         warnings.append("no IMU topic: LiDAR-only odometry (constant-velocity model)")
+    # 4. The results, one large thing at a time: the estimator and its map go first, then the
+    # ground truth (read, evaluated, let go), then the IMU-rate poses are assembled
     estimate = _Estimate(odometry)
-    del odometry  # its map is the largest thing a run holds: gone before the trajectories are assembled
-    result = _result(estimate, log, base, ext_lidar, ext_imu, {"lidar": lidar, "imu": imu, "odom": odom}, warnings)
+    del odometry
+    _return_freed_memory()
+    T_odom_world, trajectory = _scan_rate_trajectory(estimate, base)
+    metrics, ground_truth_xy = _evaluate(trajectory, ground_truth) if ground_truth is not None else ({}, None)
+    _return_freed_memory()
+    result = _result(estimate, log, trajectory, T_odom_world, ext_lidar, ext_imu,
+                     {"lidar": lidar, "imu": imu, "odom": odom}, warnings)
+    result.metrics = metrics
     step_cpu_s = log.step_cpu_s
     del estimate, log
-    gt = None
-    if ground_truth is not None:
-        from datasets.trajectory_io import read_tum
-
-        gt = ground_truth if isinstance(ground_truth, Trajectory) else read_tum(ground_truth)
-        result.metrics = accuracy(result.trajectory, gt)
+    _return_freed_memory()
     if out_dir is not None:
         result.out_dir = Path(out_dir)
         result.out_dir.mkdir(parents=True, exist_ok=True)
         with clock("output"):
-            write_run_files(result.out_dir, result, gt)
+            write_run_files(result.out_dir, result, ground_truth_xy)
     wall_s = time.perf_counter() - wall0
     result.summary = _summary(result, wall_s, result.diagnostics["step_ms"])
     result.summary["cpu_s"] = time.process_time() - cpu0  # wall time on a shared machine overstates the cost
@@ -371,12 +394,43 @@ def _imu_rate_poses(log: RunLog, keep: np.ndarray, T_odom_world: np.ndarray, T_b
     return out
 
 
-def _result(estimate: _Estimate, log: RunLog, base, ext_lidar, ext_imu, topics, warnings) -> OdometryResult:
-    stamps, T_world_body = estimate.stamps_ns, estimate.T_world_body
-    T_body_base = estimate.T_body_base
-    T_world_base = T_world_body @ T_body_base
+def _return_freed_memory() -> None:
+    """Hand the heap's free pages back to the system: glibc keeps what the map's many mid-sized
+    arrays freed, so the next phase would otherwise stack on top of the run's peak."""
+    try:
+        ctypes.CDLL(None).malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc: nothing to hand back this way
+        pass
+
+
+def _scan_rate_trajectory(estimate: _Estimate, base: str) -> tuple[np.ndarray, Trajectory]:
+    """T_odom_world (4, 4) and the scan-rate T_odom_base."""
+    T_world_base = estimate.T_world_body @ estimate.T_body_base
     T_odom_world = _odom_anchor(T_world_base[0]) if len(T_world_base) else np.eye(4)
-    traj = Trajectory(stamps, T_odom_world @ T_world_base, "odom", base)
+    return T_odom_world, Trajectory(estimate.stamps_ns, T_odom_world @ T_world_base, "odom", base)
+
+
+def _evaluate(trajectory: Trajectory, ground_truth) -> tuple[dict, np.ndarray]:
+    """ATE/RPE/KITTI figures against `ground_truth` (TUM path or Trajectory) and its (M, 2) xy in
+    the odometry frame for the picture, before the IMU-rate poses are assembled. From a file only
+    the reference poses paired with the scans become (4, 4) poses (at 200 Hz all of them are 92 MB
+    an hour): the metrics pair each scan with its nearest reference stamp, which stays the nearest
+    among the paired ones, so the pairs and figures are those of the whole reference."""
+    from datasets.metrics import DEFAULT_MAX_DT_NS
+    from datasets.trajectory_io import associate, read_tum_table, tum_poses
+
+    if isinstance(ground_truth, Trajectory):
+        return accuracy(trajectory, ground_truth), ground_truth_in_odom(trajectory, ground_truth)[:, :2].copy()
+    stamps_ns, values, frame, body = read_tum_table(ground_truth)
+    paired = associate(trajectory.stamps_ns, stamps_ns, DEFAULT_MAX_DT_NS)[1]
+    paired = paired if paired.size else np.arange(len(stamps_ns))  # no pairs: the error names the whole file
+    reference = Trajectory(stamps_ns[paired], tum_poses(values[paired]), frame, body)
+    return accuracy(trajectory, reference), ground_truth_in_odom(trajectory, reference, values[:, :3])[:, :2].copy()
+
+
+def _result(estimate: _Estimate, log: RunLog, traj: Trajectory, T_odom_world: np.ndarray, ext_lidar, ext_imu,
+            topics, warnings) -> OdometryResult:
+    stamps, T_body_base, base = estimate.stamps_ns, estimate.T_body_base, traj.body
     if log.imu_stamps.n:
         t_imu = log.imu_stamps.array[:, 0]
         keep = np.r_[True, np.diff(t_imu) > 0]

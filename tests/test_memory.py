@@ -1,0 +1,94 @@
+"""What keeps an odometry run's memory bounded over long recordings: the IMU-rate poses leave memory
+block by block during the run, the ground truth is evaluated and let go before the IMU-rate poses
+are assembled, and the trajectory files are formatted in blocks. Structure and exact results only;
+no memory figures (they depend on the machine)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from datasets.records import Trajectory
+from datasets.transforms import exp_so3
+
+
+@pytest.fixture(scope="module")
+def sim_run():
+    from datasets.sim import cached_run
+
+    return cached_run("orchard-rows", 20.0, 0)  # the bag tests/test_odometry_pipeline.py uses
+
+
+def _poses(n: int, seed: int = 3) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, :3] = exp_so3(rng.normal(0, 1, (n, 3)))
+    poses[:, :3, 3] = rng.normal(0, 50, (n, 3))
+    return poses
+
+
+def test_the_run_logs_imu_rate_poses_keep_one_block_in_memory_and_come_back_exactly():
+    from slam.pipeline import RunLog
+
+    log = RunLog()
+    cols = log.imu_poses
+    cols.BLOCK = 4
+    rows = np.random.default_rng(0).normal(0, 1e3, (11, 12))
+    cols.append(rows[0])
+    cols.extend(rows[1:7])
+    cols.extend(rows[7:])
+    assert [b is None for b in cols._blocks] == [True, True, False]  # full blocks are on disk
+    assert cols._blocks[-1].dtype == np.float64 and cols._blocks[-1].shape == (4, 12)
+    np.testing.assert_array_equal(cols.array, rows)
+    np.testing.assert_array_equal(cols.take(np.array([10, 0, 5, 4, 3])), rows[[10, 0, 5, 4, 3]])
+
+
+def test_kitti_files_written_in_blocks_are_the_whole_file_formatting(tmp_path, monkeypatch):
+    import datasets.trajectory_io as trajectory_io
+
+    poses = _poses(23)
+    expected = "".join(" ".join(row) + "\n" for row in np.char.mod("%.12e", poses[:, :3, :].reshape(-1, 12)).tolist())
+    monkeypatch.setattr(trajectory_io, "_KITTI_BLOCK_ROWS", 5)
+    trajectory_io.write_kitti(tmp_path / "blocks.kitti", Trajectory(np.arange(23), poses))
+    assert (tmp_path / "blocks.kitti").read_text() == expected
+    np.testing.assert_allclose(trajectory_io.read_kitti(tmp_path / "blocks.kitti").poses, poses, atol=1e-9)
+    trajectory_io.write_kitti(tmp_path / "empty.kitti", Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4))))
+    assert (tmp_path / "empty.kitti").read_text() == "\n"
+
+
+def test_a_run_with_ground_truth_reports_what_its_written_trajectory_scores(sim_run, tmp_path):
+    """The ground truth is read and evaluated before the results are assembled: the figures are
+    those of the trajectory the run writes, and the picture still shows the ground truth."""
+    from datasets.trajectory_io import read_tum
+    from slam.outputs import accuracy
+    from slam.pipeline import run_odometry
+
+    gt_path = sim_run / "ground_truth.tum"
+    result = run_odometry(sim_run / "bag", tmp_path, ground_truth=gt_path, end_s=6.0)
+    written = read_tum(tmp_path / "trajectory.tum")
+    np.testing.assert_array_equal(written.stamps_ns, result.trajectory.stamps_ns)
+    assert result.metrics == accuracy(result.trajectory, read_tum(gt_path))
+    assert result.summary["ate_rmse_m"] == result.metrics["ate"]["rmse_m"]
+    assert (tmp_path / "trajectory.png").stat().st_size > 0
+
+
+def test_the_ground_truth_read_for_its_paired_poses_scores_as_the_whole_reference(tmp_path):
+    """Only the reference poses paired with the scans become poses: the same pairs, the same figures
+    to the bit, the same picture track; also where two scans compete for one reference stamp, ties
+    of distance, and scans with no reference within the window."""
+    from datasets.trajectory_io import read_tum, write_tum
+    from slam.outputs import accuracy, ground_truth_in_odom
+    from slam.pipeline import _evaluate
+
+    rng = np.random.default_rng(5)
+    t0 = 1_700_000_000_000_000_000
+    ref = Trajectory(t0 + np.arange(4000) * 5_000_000, _poses(4000, seed=1), "map", "base_link")
+    write_tum(tmp_path / "gt.tum", ref)
+    stamps = t0 + np.sort(rng.choice(np.arange(0, 20_000_000_000, 1_000_000), 190, replace=False))
+    stamps = np.unique(np.r_[stamps, t0 + 7_502_500_000, t0 + 7_503_000_000, t0 + 7_507_500_000,
+                              t0 + 25_000_000_000])  # ties, two scans nearest one stamp, one out of reach
+    est = Trajectory(stamps, _poses(len(stamps), seed=2), "odom", "base_link")
+    whole = read_tum(tmp_path / "gt.tum")
+    metrics, xy = _evaluate(est, tmp_path / "gt.tum")
+    assert metrics == accuracy(est, whole)
+    np.testing.assert_array_equal(xy, ground_truth_in_odom(est, whole)[:, :2])
