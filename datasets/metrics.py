@@ -78,6 +78,16 @@ def _one_place(positions: np.ndarray) -> bool:
                             np.finfo(np.float64).eps * positions.shape[0]) < 2
 
 
+def rigid_alignment(src_poses: np.ndarray, dst_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """R (3, 3), t (3,) with dst ~ R src + t for paired (K, 4, 4) poses: Umeyama on the positions, or,
+    for a run too short for it (as `align_poses`), the first poses' relative transform."""
+    if _one_place(src_poses[:, :3, 3]) or _one_place(dst_poses[:, :3, 3]):
+        T = dst_poses[0] @ invert(src_poses[0])
+        return T[:3, :3], T[:3, 3]
+    R, t, _ = umeyama(src_poses[:, :3, 3], dst_poses[:, :3, 3], with_scale=False)
+    return R, t
+
+
 def align_poses(est_poses: np.ndarray, ref_poses: np.ndarray, align: str) -> tuple[np.ndarray, float]:
     """est (K, 4, 4) brought onto ref by `align` in {"se3", "sim3", "none"} -> (aligned (K, 4, 4), scale).
 

@@ -132,8 +132,8 @@ def _write_files(out: Path, sessions, trajectories, kf, result) -> None:
 
 def _truth_in_map(est: Trajectory, truth: Trajectory) -> np.ndarray:
     """(N, 2) ground-truth positions brought onto the estimate's frame (the ATE's alignment)."""
-    from datasets.metrics import matched_poses, umeyama
+    from datasets.metrics import matched_poses, rigid_alignment
 
     e, r, _ = matched_poses(est, truth)
-    R, t, _ = umeyama(r[:, :3, 3], e[:, :3, 3], with_scale=False)
+    R, t = rigid_alignment(r, e)
     return (truth.positions_xyz @ R.T + t)[:, :2]

@@ -86,10 +86,10 @@ def _write_map_and_picture(out: Path, result, ground_truth_xy: np.ndarray | None
 def ground_truth_in_odom(est: Trajectory, ref: Trajectory, positions_xyz: np.ndarray | None = None) -> np.ndarray:
     """(N, 3) ground-truth positions (`positions_xyz`, default `ref`'s) brought onto the odometry
     frame by the ATE's SE(3) alignment of `ref` on `est`."""
-    from datasets.metrics import matched_poses, umeyama
+    from datasets.metrics import matched_poses, rigid_alignment
 
     est_poses, ref_poses, _ = matched_poses(est, ref)
-    R, t, _ = umeyama(ref_poses[:, :3, 3], est_poses[:, :3, 3], with_scale=False)
+    R, t = rigid_alignment(ref_poses, est_poses)
     return (ref.positions_xyz if positions_xyz is None else positions_xyz) @ R.T + t
 
 

@@ -263,6 +263,8 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
         first_scan = _first_record(reader, lidar, start_s, end_s)
         if first_scan is None:
             raise SlamError(f"no LiDAR messages on {lidar} in the chosen time range of {bag}")
+        if not first_scan.deskewable:
+            warnings.append(f"the scans on {lidar} carry no per-point time: sweeps are not deskewed")
         first_imu = _first_record(reader, imu, start_s, end_s) if imu else None
         if imu is not None and first_imu is None:
             raise NoImuDataError(f"no IMU messages on {imu} in the chosen time range of {bag}")
@@ -309,14 +311,15 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     if imu is not None and odometry.init_path is None:
         warnings.append(f"IMU coverage on {imu} too short to initialise ({sync.imu_in_span} samples over the scans): ran LiDAR-only")
     if imu is None:
-        warnings.append("no IMU topic: LiDAR-only odometry (constant-velocity model)")
+        guess = "wheel odometry as the motion guess" if odom is not None else "constant-velocity model"
+        warnings.append(f"no IMU topic: LiDAR-only odometry ({guess})")
     # 4. The results, one large thing at a time: the estimator and its map go first, then the
     # ground truth (read, evaluated, let go), then the IMU-rate poses are assembled
     estimate = _Estimate(odometry)
     del odometry
     _return_freed_memory()
     T_odom_world, trajectory = _scan_rate_trajectory(estimate, base)
-    metrics, ground_truth_xy = _evaluate(trajectory, ground_truth) if ground_truth is not None else ({}, None)
+    metrics, ground_truth_xy = _evaluate(trajectory, ground_truth, warnings) if ground_truth is not None else ({}, None)
     _return_freed_memory()
     result = _result(estimate, log, trajectory, T_odom_world, ext_lidar, ext_imu,
                      {"lidar": lidar, "imu": imu, "odom": odom}, warnings)
@@ -410,18 +413,23 @@ def _scan_rate_trajectory(estimate: _Estimate, base: str) -> tuple[np.ndarray, T
     return T_odom_world, Trajectory(estimate.stamps_ns, T_odom_world @ T_world_base, "odom", base)
 
 
-def _evaluate(trajectory: Trajectory, ground_truth) -> tuple[dict, np.ndarray]:
+def _evaluate(trajectory: Trajectory, ground_truth, warnings: list[str]) -> tuple[dict, np.ndarray]:
     """ATE/RPE/KITTI figures against `ground_truth` (TUM path or Trajectory) and its (M, 2) xy in
     the odometry frame for the picture, before the IMU-rate poses are assembled. From a file only
     the reference poses paired with the scans become (4, 4) poses (at 200 Hz all of them are 92 MB
     an hour): the metrics pair each scan with its nearest reference stamp, which stays the nearest
-    among the paired ones, so the pairs and figures are those of the whole reference."""
+    among the paired ones, so the pairs and figures are those of the whole reference. A file whose
+    `# frame:` names another body than the run's base adds a line to `warnings`."""
     from datasets.metrics import DEFAULT_MAX_DT_NS
     from datasets.trajectory_io import associate, read_tum_table, tum_poses
 
     if isinstance(ground_truth, Trajectory):
         return accuracy(trajectory, ground_truth), ground_truth_in_odom(trajectory, ground_truth)[:, :2].copy()
-    stamps_ns, values, frame, body = read_tum_table(ground_truth)
+    stamps_ns, values, frame, body = read_tum_table(ground_truth, default_body="")
+    if body and body != trajectory.body:  # a file whose '# frame:' names another body than the run's base
+        warnings.append(f"ground truth {ground_truth} is the pose of '{body}', the odometry's of '{trajectory.body}': "
+                        f"the figures compare two frames (set base_frame in the config, or give the mounts)")
+    body = body or trajectory.body
     paired = associate(trajectory.stamps_ns, stamps_ns, DEFAULT_MAX_DT_NS)[1]
     paired = paired if paired.size else np.arange(len(stamps_ns))  # no pairs: the error names the whole file
     reference = Trajectory(stamps_ns[paired], tum_poses(values[paired]), frame, body)

@@ -150,3 +150,52 @@ def test_the_command_reports_bad_input_in_one_line_with_exit_status_one(tmp_path
     assert done.returncode == 1
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("orchard-odometry: error: ")
+
+
+def _still_scans(rng, count: int):
+    """Scans of one fixed random cloud (the sensor at rest), for runs whose warnings are checked."""
+    pts = rng.uniform(-10, 10, (2000, 3))
+    return [LidarScan(T0_NS + k * 100_000_000, pts, np.full(2000, T0_NS + k * 100_000_000), "lidar_link")
+            for k in range(count)]
+
+
+def test_scans_without_per_point_time_are_named_as_not_deskewed(tmp_path):
+    bag = tmp_path / "xyzi"
+    with BagWriter(bag, lidar_layout="xyzi") as writer:
+        for rec in _still_scans(np.random.default_rng(3), 3):
+            writer.write("/points", rec)
+    run = run_odometry(bag, config=OdometryConfig(use_imu=False))
+    assert run.warnings == ["the scans on /points carry no per-point time: sweeps are not deskewed",
+                            "no IMU topic: LiDAR-only odometry (constant-velocity model)"]
+
+
+def test_without_imu_the_warning_names_wheel_odometry_as_the_motion_guess(tmp_path):
+    from datasets.records import WheelOdometry
+
+    bag = tmp_path / "wheels"
+    scans = _still_scans(np.random.default_rng(4), 3)
+    with BagWriter(bag) as writer:
+        for k in range(31):
+            writer.write("/odom", WheelOdometry(T0_NS + k * 10_000_000, np.eye(4)))
+        for rec in scans:
+            writer.write("/points", rec)
+    run = run_odometry(bag, config=OdometryConfig(use_imu=False))
+    assert run.topics["odom"] == "/odom"
+    assert run.warnings == ["no IMU topic: LiDAR-only odometry (wheel odometry as the motion guess)"]
+
+
+def test_a_one_scan_run_is_scored_and_a_ground_truth_of_another_body_is_named(tmp_path):
+    bag = tmp_path / "one"
+    with BagWriter(bag) as writer:
+        writer.write("/points", _still_scans(np.random.default_rng(5), 1)[0])
+    gt = tmp_path / "gt.tum"
+    gt.write_text(f"# frame: base_link\n{T0_NS * 1e-9:.9f} 1 2 0 0 0 0 1\n")
+    run = run_odometry(bag, tmp_path / "out", config=OdometryConfig(use_imu=False), ground_truth=gt)
+    assert run.base_frame == "lidar_link" and len(run.trajectory) == 1
+    assert run.metrics["ate"]["rmse_m"] == pytest.approx(0.0, abs=1e-9)  # one pose: aligned by itself
+    assert (tmp_path / "out" / "trajectory.png").is_file()
+    assert run.warnings[-1] == (f"ground truth {gt} is the pose of 'base_link', the odometry's of 'lidar_link': "
+                                "the figures compare two frames (set base_frame in the config, or give the mounts)")
+    gt.write_text(f"# frame: lidar_link\n{T0_NS * 1e-9:.9f} 1 2 0 0 0 0 1\n")
+    assert not any("ground truth" in w for w in run_odometry(bag, config=OdometryConfig(use_imu=False),
+                                                              ground_truth=gt).warnings)
