@@ -23,6 +23,17 @@ def _frozen(array, dtype, shape=None) -> np.ndarray:
     return out
 
 
+def _adopted(array, dtype, shape: tuple) -> np.ndarray:
+    """`array` itself, checked: already `dtype`, of `shape` (-1 for any length), C-contiguous and
+    owning its data (a view's base would stay writable)."""
+    if not (isinstance(array, np.ndarray) and array.dtype == dtype and array.flags.c_contiguous
+            and array.flags.owndata):
+        raise ValueError(f"adopt takes C-contiguous {np.dtype(dtype)} arrays that own their data")
+    if array.ndim != len(shape) or any(want not in (-1, got) for want, got in zip(shape, array.shape)):
+        raise ValueError(f"expected shape {shape}, got {array.shape}")
+    return array
+
+
 @dataclass(frozen=True)
 class ImuSample:
     """One 6-axis IMU sample in the IMU frame: `gyro` (3,) rad/s, `accel` (3,) m/s^2 specific force
@@ -174,8 +185,25 @@ class Trajectory:
     body: str = "base_link"
 
     def __post_init__(self):
-        stamps = _frozen(self.stamps_ns, np.int64).reshape(-1)
-        poses = _frozen(self.poses, np.float64).reshape(-1, 4, 4)
+        self._hold(_frozen(self.stamps_ns, np.int64).reshape(-1), _frozen(self.poses, np.float64).reshape(-1, 4, 4))
+
+    @classmethod
+    def adopt(cls, stamps_ns: np.ndarray, poses: np.ndarray, frame: str = "odom",
+              body: str = "base_link") -> "Trajectory":
+        """A Trajectory holding `stamps_ns` (N,) int64 and `poses` (N, 4, 4) float64 themselves,
+        without the copy the constructor makes (at 200 Hz the poses are 92 MB an hour). Each must be
+        C-contiguous and own its data; both become read-only. The caller hands them over: it keeps
+        no writable view of them."""
+        stamps, held = _adopted(stamps_ns, np.int64, (-1,)), _adopted(poses, np.float64, (-1, 4, 4))
+        trajectory = object.__new__(cls)
+        object.__setattr__(trajectory, "frame", frame)
+        object.__setattr__(trajectory, "body", body)
+        trajectory._hold(stamps, held)  # checked before the caller's arrays turn read-only
+        stamps.setflags(write=False)
+        held.setflags(write=False)
+        return trajectory
+
+    def _hold(self, stamps: np.ndarray, poses: np.ndarray) -> None:
         if stamps.shape[0] != poses.shape[0]:
             raise ValueError("stamps_ns and poses differ in length")
         object.__setattr__(self, "stamps_ns", stamps)

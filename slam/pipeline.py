@@ -384,16 +384,32 @@ class _Estimate:
         self.events = list(odometry.events)
 
 
-def _imu_rate_poses(log: RunLog, keep: np.ndarray, T_odom_world: np.ndarray, T_body_base: np.ndarray) -> np.ndarray:
-    """(K, 4, 4) T_odom_base of the kept IMU-rate samples, assembled in blocks (no full-size temporaries)."""
+def _imu_rate_trajectory(log: RunLog, T_odom_world: np.ndarray, T_body_base: np.ndarray, base: str) -> Trajectory:
+    """The IMU-rate T_odom_base, one pose per distinct stamp, its poses built once in place and
+    handed to the Trajectory without a copy (at 200 Hz 92 MB an hour)."""
+    if not log.imu_stamps.n:
+        return Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4)), "odom", base)
+    t_imu = log.imu_stamps.array[:, 0]
+    keep = np.r_[True, np.diff(t_imu) > 0]
+    stamps_ns = t_imu[keep]
+    del t_imu  # gone before the poses are composed
+    return Trajectory.adopt(stamps_ns, _imu_rate_poses(log, keep, T_odom_world, T_body_base), "odom", base)
+
+
+def _imu_rate_poses(log: RunLog, keep: np.ndarray, T_odom_world: np.ndarray, T_body_base: np.ndarray,
+                    block: int = 16384) -> np.ndarray:
+    """(K, 4, 4) T_odom_base of the kept IMU-rate samples, composed block by block into the result
+    through two block-sized scratch arrays (no full-size temporaries)."""
     rows = np.nonzero(keep)[0]
     out = np.empty((len(rows), 4, 4))
-    for i in range(0, len(rows), 65536):
-        block = rows[i:i + 65536]
-        P = np.zeros((len(block), 4, 4))
-        P[:, :3] = log.imu_poses.take(block).reshape(-1, 3, 4)
-        P[:, 3, 3] = 1.0
-        out[i:i + 65536] = T_odom_world @ P @ T_body_base
+    T_world_body = np.zeros((min(block, len(rows)), 4, 4))
+    T_world_body[:, 3, 3] = 1.0  # the bottom rows stay [0 0 0 1]; the log holds the top three
+    T_odom_body = np.empty_like(T_world_body)
+    for i in range(0, len(rows), block):
+        n = len(rows[i:i + block])
+        T_world_body[:n, :3] = log.imu_poses.take(rows[i:i + block]).reshape(-1, 3, 4)
+        np.matmul(T_odom_world, T_world_body[:n], out=T_odom_body[:n])
+        np.matmul(T_odom_body[:n], T_body_base, out=out[i:i + n])
     return out
 
 
@@ -439,12 +455,7 @@ def _evaluate(trajectory: Trajectory, ground_truth, warnings: list[str]) -> tupl
 def _result(estimate: _Estimate, log: RunLog, traj: Trajectory, T_odom_world: np.ndarray, ext_lidar, ext_imu,
             topics, warnings) -> OdometryResult:
     stamps, T_body_base, base = estimate.stamps_ns, estimate.T_body_base, traj.body
-    if log.imu_stamps.n:
-        t_imu = log.imu_stamps.array[:, 0]
-        keep = np.r_[True, np.diff(t_imu) > 0]
-        imu_traj = Trajectory(t_imu[keep], _imu_rate_poses(log, keep, T_odom_world, T_body_base), "odom", base)
-    else:
-        imu_traj = Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4)), "odom", base)
+    imu_traj = _imu_rate_trajectory(log, T_odom_world, T_body_base, base)
     b = log.biases.array
     biases = {"stamp_ns": stamps, "gyro_radps": b[:, :3].copy(), "accel_mps2": b[:, 3:].copy()}
     d = log.diagnostics.array

@@ -24,7 +24,7 @@ def _poses(n: int, seed: int = 3) -> np.ndarray:
     poses = np.tile(np.eye(4), (n, 1, 1))
     poses[:, :3, :3] = exp_so3(rng.normal(0, 1, (n, 3)))
     poses[:, :3, 3] = rng.normal(0, 50, (n, 3))
-    return poses
+    return poses.copy()  # np.tile gives a view: this owns its data, as an array Trajectory.adopt can hold
 
 
 def test_the_run_logs_imu_rate_poses_keep_one_block_in_memory_and_come_back_exactly():
@@ -89,6 +89,55 @@ def test_the_ground_truth_read_for_its_paired_poses_scores_as_the_whole_referenc
                               t0 + 25_000_000_000])  # ties, two scans nearest one stamp, one out of reach
     est = Trajectory(stamps, _poses(len(stamps), seed=2), "odom", "base_link")
     whole = read_tum(tmp_path / "gt.tum")
-    metrics, xy = _evaluate(est, tmp_path / "gt.tum")
+    warnings = []
+    metrics, xy = _evaluate(est, tmp_path / "gt.tum", warnings)
+    assert warnings == []  # the file's body is the run's base
     assert metrics == accuracy(est, whole)
     np.testing.assert_array_equal(xy, ground_truth_in_odom(est, whole)[:, :2])
+
+
+def test_an_adopted_trajectory_holds_the_arrays_it_is_given_read_only():
+    stamps, poses = np.arange(5, dtype=np.int64), _poses(5)
+    traj = Trajectory.adopt(stamps, poses, "odom", "imu_link")
+    assert traj.stamps_ns is stamps and traj.poses is poses
+    assert not poses.flags.writeable and not stamps.flags.writeable
+    assert (traj.frame, traj.body, len(traj)) == ("odom", "imu_link", 5)
+    with pytest.raises(ValueError, match="assignment destination is read-only"):
+        traj.poses[0, 0, 0] = 2.0
+    assert Trajectory(np.arange(5), _poses(5)).poses is not poses  # the constructor still copies
+
+
+@pytest.mark.parametrize("stamps, poses, match", [
+    (np.arange(4), _poses(8)[:4], "own their data"),                   # a view: its base stays writable
+    (np.arange(4), _poses(4).astype(np.float32), "float64"),
+    (np.arange(4, dtype=np.int32), _poses(4), "int64"),
+    (np.arange(4), np.asfortranarray(_poses(4)), "C-contiguous"),
+    (np.arange(4), _poses(4).reshape(4, 16).copy(), r"expected shape \(-1, 4, 4\), got \(4, 16\)"),
+    (np.arange(3), _poses(4), "differ in length"),
+])
+def test_adopt_refuses_arrays_it_cannot_hold_as_they_are_and_leaves_them_writable(stamps, poses, match):
+    with pytest.raises(ValueError, match=match):
+        Trajectory.adopt(stamps, poses)
+    assert stamps.flags.writeable and poses.flags.writeable
+
+
+def test_the_imu_rate_trajectory_is_composed_in_blocks_exactly_and_held_without_a_copy():
+    """Poses read back from the log's file, composed in blocks of 3 (the last one short) into the
+    result: equal to the bit to composing them all at once; repeated stamps keep their first pose."""
+    from slam.pipeline import RunLog, _imu_rate_poses, _imu_rate_trajectory
+
+    log = RunLog()
+    log.imu_poses.BLOCK = log.imu_stamps.BLOCK = 4
+    T_world_body = _poses(11, seed=7)
+    stamps = np.array([0, 5, 5, 10, 15, 20, 20, 20, 25, 30, 35], np.int64)
+    log.imu_stamps.extend(stamps[:, None])
+    log.imu_poses.extend(T_world_body[:, :3].reshape(11, 12))
+    T_odom_world, T_body_base = _poses(2, seed=8)
+    keep = np.r_[True, np.diff(stamps) > 0]
+    expected = T_odom_world @ T_world_body[keep] @ T_body_base
+    np.testing.assert_array_equal(_imu_rate_poses(log, keep, T_odom_world, T_body_base, block=3), expected)
+    traj = _imu_rate_trajectory(log, T_odom_world, T_body_base, "base_link")
+    np.testing.assert_array_equal(traj.stamps_ns, np.unique(stamps))
+    np.testing.assert_array_equal(traj.poses, expected)
+    assert traj.poses.flags.owndata and not traj.poses.flags.writeable
+    assert len(_imu_rate_trajectory(RunLog(), T_odom_world, T_body_base, "base_link")) == 0
