@@ -49,14 +49,15 @@ class IcpConfig:
     hessian_points: int = 1200        # subsample of the scan that is registered and gives the information
     index_prune_scans: int = 50       # drop index cells beyond max_range_m this often
     # A scan's points are matched from index_delay_scans scans on (see registration.py), once the
-    # sensor has also moved index_delay_min_m from where they were taken: the rings it drew on the
-    # ground then lie beyond a match's reach (max_correspondence_m) and cannot pull it back. The
-    # count alone let them pull while the robot sped up from rest, worst with a LiDAR pitched down,
-    # whose rings lie close (25 s orchard bags, pitched 0.2 rad, seeds 11 / 3: ATE 0.068 / 0.105 m
-    # before, 0.040 / 0.028 m after). Sweeps far apart are matched once the sensor has moved
-    # index_delay_m on; a sensor turning on the spot, after index_delay_max_scans.
+    # sensor has also moved index_delay_min_m from where they were taken; sweeps far apart once it
+    # has moved index_delay_m on; a sensor turning on the spot, after index_delay_max_scans. For a
+    # LiDAR pitched down set index_delay_min_m to about 1.5 m (the reach of a match): its ground
+    # rings lie close, and matched while the robot speeds up from rest they pull it back (25 s
+    # orchard bags pitched 0.2 rad, seeds 11 / 3: ATE 0.068 / 0.105 m at 0, 0.042 / 0.027 m at 1.5).
+    # It stays 0 by default: on level mounts 1.5 m cost the held-out orchard worlds 4-12 % ATE and
+    # left a step where calibration's odometry segments join.
     index_delay_scans: int = 20
-    index_delay_min_m: float = 1.5
+    index_delay_min_m: float = 0.0
     index_delay_m: float = 8.0
     index_delay_max_scans: int = 100
     normal_neighbours: int = 10

@@ -202,13 +202,13 @@ class ScanMatcher:
             self._index.publish(self._delayed.popleft()[0])
 
     def _delay_over(self, position: np.ndarray) -> bool:
-        """Whether the oldest delayed sweep may be searched, the sensor now at `position`. Counted
-        scans alone let its rings pull while the robot speeds up from rest, so they also wait until
-        the sensor has moved index_delay_min_m on (icp config), or for index_delay_max_scans."""
+        """Whether the oldest delayed sweep may be searched, the sensor now at `position`: after
+        index_delay_scans once the sensor has moved index_delay_min_m on (0 by default: the count
+        alone), or once it has moved index_delay_m, or after index_delay_max_scans (icp config)."""
         moved = np.linalg.norm(position - self._delayed[0][1])
         waited = len(self._delayed)
         return (moved > self.icp.index_delay_m or waited > self.icp.index_delay_max_scans
-                or (waited > self.icp.index_delay_scans and moved > self.icp.index_delay_min_m))
+                or (waited > self.icp.index_delay_scans and moved >= self.icp.index_delay_min_m))
 
     def remember_sweeps(self, count: int) -> None:
         """Keep the last `count` sweeps inserted from now on, for restart_map."""
