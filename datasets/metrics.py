@@ -78,11 +78,19 @@ def _one_place(positions: np.ndarray) -> bool:
                             np.finfo(np.float64).eps * positions.shape[0]) < 2
 
 
+def _first_pose_transform(src_poses: np.ndarray, dst_poses: np.ndarray) -> np.ndarray | None:
+    """dst[0] src[0]^-1 (4, 4) where the paired (K, 4, 4) positions cannot fix Umeyama's rotation
+    (either side `_one_place`); None where they can."""
+    if _one_place(src_poses[:, :3, 3]) or _one_place(dst_poses[:, :3, 3]):
+        return dst_poses[0] @ invert(src_poses[0])
+    return None
+
+
 def rigid_alignment(src_poses: np.ndarray, dst_poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """R (3, 3), t (3,) with dst ~ R src + t for paired (K, 4, 4) poses: Umeyama on the positions, or,
     for a run too short for it (as `align_poses`), the first poses' relative transform."""
-    if _one_place(src_poses[:, :3, 3]) or _one_place(dst_poses[:, :3, 3]):
-        T = dst_poses[0] @ invert(src_poses[0])
+    T = _first_pose_transform(src_poses, dst_poses)
+    if T is not None:
         return T[:3, :3], T[:3, 3]
     R, t, _ = umeyama(src_poses[:, :3, 3], dst_poses[:, :3, 3], with_scale=False)
     return R, t
@@ -97,8 +105,9 @@ def align_poses(est_poses: np.ndarray, ref_poses: np.ndarray, align: str) -> tup
         raise DatasetError(f"unknown alignment '{align}' (expected se3, sim3 or none)")
     if align == "none":
         return est_poses.copy(), 1.0
-    if _one_place(est_poses[:, :3, 3]) or _one_place(ref_poses[:, :3, 3]):
-        return ref_poses[0] @ invert(est_poses[0]) @ est_poses, 1.0
+    T = _first_pose_transform(est_poses, ref_poses)
+    if T is not None:
+        return T @ est_poses, 1.0
     R, t, s = umeyama(est_poses[:, :3, 3], ref_poses[:, :3, 3], with_scale=align == "sim3")
     out = est_poses.copy()
     out[:, :3, :3] = R @ est_poses[:, :3, :3]
