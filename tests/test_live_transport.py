@@ -296,6 +296,51 @@ def test_stop_on_signals_turns_sigterm_into_a_stop_event():
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL
 
 
+SET_AT_EVERY_POINT_OF_A_WAIT = """
+import sys
+from datasets.live_signals import SignalSafeEvent
+
+def profile_events_of_a_wait() -> int:
+    stop, count = SignalSafeEvent(), [0]
+    sys.setprofile(lambda frame, event, arg: count.__setitem__(0, count[0] + 1))
+    stop.wait(0.0)
+    sys.setprofile(None)
+    return count[0]
+
+points = profile_events_of_a_wait()
+for k in range(points):
+    stop, seen = SignalSafeEvent(), [0]
+
+    def set_at_point_k(frame, event, arg):
+        if seen[0] == k:
+            sys.setprofile(None)
+            stop.set()
+        seen[0] += 1
+
+    sys.setprofile(set_at_point_k)
+    stop.wait(0.05)
+    sys.setprofile(None)
+    assert stop.is_set()
+print(points)
+"""
+
+
+def test_a_stop_set_by_a_signal_handler_at_any_point_of_a_wait_never_deadlocks():
+    """A signal's handler runs in the main thread between any two of its steps, also inside
+    stop.wait(): set the event at every call and return inside a wait, in turn (threading.Event
+    deadlocks at the first point after it took its lock: the live sim once hung on SIGTERM)."""
+    import subprocess
+    import sys
+
+    try:
+        run = subprocess.run([sys.executable, "-c", SET_AT_EVERY_POINT_OF_A_WAIT], capture_output=True, text=True,
+                             timeout=60)
+    except subprocess.TimeoutExpired:
+        raise AssertionError("stop.set() from inside stop.wait() deadlocked") from None
+    assert run.returncode == 0, run.stderr
+    assert int(run.stdout) >= 5  # the points tried: every call and return of a wait
+
+
 def test_rmw_zenoh_keys_carry_the_type_so_another_type_never_matches(builder):
     from datasets.live import LiveSession
 
