@@ -20,7 +20,7 @@ import numpy as np
 from datasets.records import ImuSample, LidarScan, Trajectory, WheelOdometry
 from datasets.transforms import invert
 from slam.config import OdometryConfig
-from slam.errors import NoImuDataError, SlamError
+from slam.errors import EmptyScanError, NoImuDataError, SlamError
 from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, resolve, resolve_lidar
 from slam.outputs import DIAGNOSTIC_COLUMNS, accuracy, ground_truth_in_odom, write_run_files
 from slam.stage_clock import StageClock
@@ -279,6 +279,7 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
         # 2. The stream, decoded ahead in a thread: a scan goes once the IMU has reached its sweep end
         topics = [t for t in (lidar, imu, odom) if t]
         sync, log = ScanSync(imu is not None, imu_shift_ns, config.imu.max_pending_scans, odom is not None), RunLog()
+        skipped = SkippedScans()
         seen = [0.0, 0.0]  # bag seconds decoded, of total: reported from this thread
         def decoded():
             return reader.records(topics, start_s=start_s, end_s=end_s,
@@ -297,14 +298,20 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
                     sync.add_scan(record)
                     if progress is not None:
                         progress(*seen)
-                _steps(sync.ready(), odometry, log, after_step)
-            _steps(sync.ready(final=True), odometry, log, after_step)
+                _steps(sync.ready(), odometry, log, skipped, after_step)
+            _steps(sync.ready(final=True), odometry, log, skipped, after_step)
         if progress is not None:
             progress(seen[1], seen[1])
         clock.add("decode", feed.cpu_s)
         clock.add("stream", time.thread_time() - main0 - log.step_cpu_s)
 
     # 3. What the run found out about its inputs
+    if not len(odometry.scans):
+        raise EmptyScanError(f"no scan on {lidar} has enough usable points: {skipped.first_reason}")
+    if skipped.stamps_s:
+        count = len(skipped.stamps_s)
+        warnings.append(f"{count} scan{'s' * (count > 1)} on {lidar} skipped, too few usable points "
+                        f"(first: {skipped.first_reason})")
     if imu is not None and sync.imu_in_span == 0:
         raise NoImuDataError(f"no IMU messages on {imu} within the LiDAR scans "
                              f"({sync.scan_span[0] * 1e-9:.3f}-{sync.scan_span[1] * 1e-9:.3f} s); set use_imu: false for LiDAR-only odometry")
@@ -354,10 +361,36 @@ class _Serial:
         pass
 
 
-def _steps(ready, odometry, log: RunLog, after_step=None) -> None:
+class SkippedScans:
+    """Sweeps the estimator refused (too few usable points: a blinded or dropped-out sensor). The
+    run goes on without them, as a LiDAR driver's dropped sweep, and their IMU samples go to the next one."""
+
+    def __init__(self):
+        self.stamps_s: list[float] = []
+        self.first_reason = ""
+        self.imu_carried: list[ImuSample] = []
+
+    def skip(self, scan: LidarScan, imu_samples: list[ImuSample], reason: EmptyScanError) -> None:
+        self.stamps_s.append(scan.stamp_ns * 1e-9)
+        self.first_reason = self.first_reason or str(reason)
+        self.imu_carried = list(imu_samples)
+
+    def with_carried(self, imu_samples: list[ImuSample]) -> list[ImuSample]:
+        if not self.imu_carried:
+            return imu_samples
+        samples, self.imu_carried = self.imu_carried + list(imu_samples), []
+        return samples
+
+
+def _steps(ready, odometry, log: RunLog, skipped: SkippedScans, after_step=None) -> None:
     for scan, imu_samples, odom in ready:
         wall0, cpu0 = time.perf_counter(), time.thread_time()
-        state = odometry.step(scan, imu_samples, odom)
+        imu_samples = skipped.with_carried(imu_samples)
+        try:
+            state = odometry.step(scan, imu_samples, odom)  # refuses a scan before it changes any state
+        except EmptyScanError as reason:
+            skipped.skip(scan, imu_samples, reason)
+            continue
         if after_step is not None:
             after_step(odometry, state)
         log.step_cpu_s += time.thread_time() - cpu0

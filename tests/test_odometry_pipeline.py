@@ -135,12 +135,48 @@ def test_a_missing_imu_extrinsic_is_an_error_naming_the_frames(tmp_path):
         run_odometry(bag)
 
 
-def test_a_scan_with_no_points_is_an_error_naming_its_time(tmp_path):
-    rng = np.random.default_rng(2)
-    empty = LidarScan(T0_NS + 100_000_000, np.zeros((0, 3)), np.zeros(0, np.int64), "lidar_link")
-    bag = write_bag(tmp_path / "empty", scans=[scan(0, rng), empty])
-    with pytest.raises(EmptyScanError, match=r"scan at 1700000000.100 s has 0 usable points"):
+def test_a_run_whose_scans_all_lack_points_is_an_error_naming_the_first(tmp_path):
+    empty = [LidarScan(T0_NS + k * 100_000_000, np.zeros((0, 3)), np.zeros(0, np.int64), "lidar_link") for k in range(3)]
+    bag = write_bag(tmp_path / "empty", scans=empty)
+    with pytest.raises(EmptyScanError, match=r"^no scan on /points has enough usable points: scan at 1700000000.000 s "
+                                             r"has 0 usable points \(need 50 within 1.0-60.0 m\)$"):
         run_odometry(bag, config=OdometryConfig(use_imu=False))
+
+
+def copy_with_empty_sweeps(src: Path, dst: Path, emptied: set[int]) -> Path:
+    """The bag with the sweeps numbered in `emptied` left without points (a blinded or dropped-out sensor)."""
+    import dataclasses
+
+    from datasets.bags import BagReader
+    from datasets.records import StaticTransform
+
+    with BagReader(src) as bag, BagWriter(dst) as out:
+        tf = bag.static_transforms()
+        out.write_static_transforms([StaticTransform("base_link", c, tf.lookup("base_link", c))
+                                     for c in ("lidar_link", "imu_link")], bag.start_ns)
+        k = 0
+        for topic, rec in bag.records(["/points", "/imu", "/odom"]):
+            if topic == "/points":
+                if k in emptied:
+                    rec = dataclasses.replace(rec, points=np.zeros((0, 3)), point_stamps_ns=np.zeros(0, np.int64),
+                                              intensity=None, ring=None)
+                k += 1
+            out.write(topic, rec)
+    return dst
+
+
+def test_sweeps_without_points_mid_run_are_skipped_and_named_and_the_run_stays_on_track(sim_run, lio_result, tmp_path):
+    # Four sweeps lost while the robot drives (at 6 s and 15 s): their IMU samples carry the
+    # estimate to the next sweep. Measured ATE 0.01344 m untouched, 0.01422 m blinded (+0.8 mm);
+    # with the lost sweeps' IMU samples dropped instead 0.01508 m (+1.6 mm).
+    bag = copy_with_empty_sweeps(sim_run / "bag", tmp_path / "blinded", {60, 61, 62, 150})
+    result = run_odometry(bag, tmp_path / "out", ground_truth=sim_run / "ground_truth.tum")
+    untouched, _ = lio_result
+    skipped = [w for w in result.warnings if "skipped" in w]
+    assert len(skipped) == 1 and skipped[0].startswith("4 scans on /points skipped, too few usable points (first: scan at ")
+    assert len(result.trajectory) == len(untouched.trajectory) - 4
+    assert result.metrics["ate"]["rmse_m"] < untouched.metrics["ate"]["rmse_m"] + 0.0012
+    assert (tmp_path / "out" / "trajectory.tum").exists()
 
 
 def test_the_command_reports_bad_input_in_one_line_with_exit_status_one(tmp_path):
