@@ -15,6 +15,7 @@ import struct
 
 import numpy as np
 
+from datasets.pointcloud import frame_name
 from datasets.records import ImuSample, WheelOdometry
 from datasets.transforms import from_xyz_quat_xyzw
 
@@ -38,7 +39,7 @@ def _header(raw: bytes) -> tuple[int, str, int] | None:
     end = 16 + length
     if length == 0 or end > len(raw):
         return None
-    frame = raw[16:end - 1].decode("utf-8", "replace")
+    frame = frame_name(raw[16:end - 1].decode("utf-8", "replace"))
     return sec * 1_000_000_000 + nanosec, frame, end
 
 
@@ -72,7 +73,7 @@ def odometry_from_cdr(raw: bytes) -> WheelOdometry | None:
     (length,) = _UINT32.unpack_from(raw, q)
     if length == 0 or q + 4 + length > len(raw):
         return None
-    child = raw[q + 4:q + 3 + length].decode("utf-8", "replace")
+    child = frame_name(raw[q + 4:q + 3 + length].decode("utf-8", "replace"))
     p = _align(q + 4 + length, 8)  # pose (7d), covariance (36d), twist linear (3d), angular (3d)
     if p + 392 > len(raw):
         return None

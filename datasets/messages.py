@@ -11,7 +11,7 @@ from typing import Any, Callable
 import numpy as np
 
 from datasets.errors import DatasetError
-from datasets.pointcloud import decode_pointcloud2, stamp_ns
+from datasets.pointcloud import decode_pointcloud2, frame_name, stamp_ns
 from datasets.records import (
     GnssFix, ImuSample, LaserScan2D, PoseStamped, StaticTransform, WheelOdometry,
 )
@@ -40,7 +40,8 @@ def _pose_T(pose) -> np.ndarray:
 
 
 def imu_to_record(msg) -> ImuSample:
-    return ImuSample(stamp_ns(msg.header), _xyz(msg.angular_velocity), _xyz(msg.linear_acceleration), msg.header.frame_id)
+    return ImuSample(stamp_ns(msg.header), _xyz(msg.angular_velocity), _xyz(msg.linear_acceleration),
+                     frame_name(msg.header.frame_id))
 
 
 def laserscan_to_record(msg) -> LaserScan2D:
@@ -48,7 +49,8 @@ def laserscan_to_record(msg) -> LaserScan2D:
     ranges = np.asarray(msg.ranges, dtype=np.float64)
     return LaserScan2D(
         stamp_ns=stamp_ns(msg.header), angle_min_rad=float(msg.angle_min), angle_increment_rad=float(msg.angle_increment),
-        ranges_m=ranges, range_min_m=float(msg.range_min), range_max_m=float(msg.range_max), frame=msg.header.frame_id,
+        ranges_m=ranges, range_min_m=float(msg.range_min), range_max_m=float(msg.range_max),
+        frame=frame_name(msg.header.frame_id),
         intensities=intensities if intensities.shape[0] == ranges.shape[0] else None,
         time_increment_s=float(msg.time_increment),
     )
@@ -58,17 +60,18 @@ def odometry_to_record(msg) -> WheelOdometry:
     return WheelOdometry(
         stamp_ns=stamp_ns(msg.header), T_odom_base=_pose_T(msg.pose.pose),
         linear_mps=_xyz(msg.twist.twist.linear), angular_radps=_xyz(msg.twist.twist.angular),
-        frame=msg.header.frame_id, child_frame=msg.child_frame_id,
+        frame=frame_name(msg.header.frame_id), child_frame=frame_name(msg.child_frame_id),
     )
 
 
 def posestamped_to_record(msg) -> PoseStamped:
-    return PoseStamped(stamp_ns(msg.header), _pose_T(msg.pose), msg.header.frame_id)
+    return PoseStamped(stamp_ns(msg.header), _pose_T(msg.pose), frame_name(msg.header.frame_id))
 
 
 def navsatfix_to_record(msg) -> GnssFix:
     cov = np.asarray(msg.position_covariance, dtype=np.float64).reshape(3, 3)
-    return GnssFix(stamp_ns(msg.header), float(msg.latitude), float(msg.longitude), float(msg.altitude), cov, msg.header.frame_id)
+    return GnssFix(stamp_ns(msg.header), float(msg.latitude), float(msg.longitude), float(msg.altitude), cov,
+                   frame_name(msg.header.frame_id))
 
 
 def tfmessage_to_transforms(msg) -> list[StaticTransform]:
@@ -78,7 +81,7 @@ def tfmessage_to_transforms(msg) -> list[StaticTransform]:
         T, _ = _rigid_T(tr.transform.translation, tr.transform.rotation)
         if T is None:
             raise DatasetError(f"transform {tr.header.frame_id} -> {tr.child_frame_id} has no valid rotation")
-        out.append(StaticTransform(tr.header.frame_id.lstrip("/"), tr.child_frame_id.lstrip("/"), T))
+        out.append(StaticTransform(frame_name(tr.header.frame_id), frame_name(tr.child_frame_id), T))
     return out
 
 

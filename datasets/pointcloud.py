@@ -120,6 +120,12 @@ def _classify(name: str, datatype: int, values: np.ndarray, header_s: float) -> 
     return None
 
 
+def frame_name(frame_id: str) -> str:
+    """A message's frame id as tf knows it: without the leading '/' of ROS 1 era names (tf2 strips it,
+    as the static transforms read here are)."""
+    return frame_id.lstrip("/")
+
+
 def stamp_ns(header) -> int:
     """header.stamp as integer nanoseconds."""
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
@@ -206,6 +212,6 @@ def decode_pointcloud2(msg) -> LidarScan:
         intensity = intensity[keep] if intensity is not None else None
         ring = ring[keep] if ring is not None else None
     return LidarScan(
-        stamp_ns=header_ns, points=points, point_stamps_ns=stamps, frame=msg.header.frame_id,
+        stamp_ns=header_ns, points=points, point_stamps_ns=stamps, frame=frame_name(msg.header.frame_id),
         deskewable=field is not None, intensity=intensity, ring=ring,
     )
