@@ -2,7 +2,9 @@
 
 YAML keys (Nav2 `map_io`): `image` (relative to the YAML file unless absolute), `resolution`
 (m/cell), `origin` [x, y, yaw] of the lower-left pixel, `negate` (0/1 or bool), `occupied_thresh`,
-`free_thresh` and the optional `mode` (trinary by default, scale, raw).
+`free_thresh` and the optional `mode` (trinary by default, scale, raw). This project adds an
+optional `frame` (the frame the map is in, when not "map"; Nav2 ignores keys it does not know), so
+that a map copied or cleaned into another folder keeps it.
 
 Loading follows Nav2's rules pixel for pixel: `shade` is the mean of the colour channels in
 [0, 1] (in trinary mode an alpha channel is averaged in, opaque counting as white), `occ` is
@@ -49,6 +51,7 @@ class MapMetadata:
     occupied_thresh: float
     free_thresh: float
     mode: str = "trinary"
+    frame: str | None = None
 
 
 def _number(doc: dict, key: str, where: Path) -> float:
@@ -108,10 +111,14 @@ def read_map_metadata(yaml_path: str | Path) -> MapMetadata:
     if mode not in MODES:
         raise MapFileError(f"map file {yaml_path}: 'mode' must be one of {', '.join(MODES)}, got {mode!r}")
 
+    frame = doc.get("frame")
+    if frame is not None and (not isinstance(frame, str) or not frame.strip()):
+        raise MapFileError(f"map file {yaml_path}: 'frame' must name a frame, got {frame!r}")
+
     return MapMetadata(
         image_path=image_path, resolution_m=resolution, origin_xy=(origin_values[0], origin_values[1]),
         origin_yaw_rad=origin_values[2], negate=negate_flag, occupied_thresh=occupied, free_thresh=free,
-        mode=mode,
+        mode=mode, frame=frame,
     )
 
 
@@ -165,8 +172,21 @@ def pixels_to_cells(image: np.ndarray, meta: MapMetadata) -> np.ndarray:
     return cells
 
 
-def load_map(yaml_path: str | Path, frame: str = "map") -> OccupancyGrid:
-    """Load a map_server map (YAML + pgm/png/bmp image) into an OccupancyGrid in `frame`.
+def _frame_of_run_beside(yaml_path: Path) -> str | None:
+    """The `frame` of the summary.json of the `orchard-map` run whose folder holds the map, if any
+    (maps saved before the YAML carried its frame)."""
+    import json
+
+    try:
+        frame = json.loads((yaml_path.parent / "summary.json").read_text()).get("frame")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return frame if isinstance(frame, str) and frame else None
+
+
+def load_map(yaml_path: str | Path, frame: str | None = None) -> OccupancyGrid:
+    """Load a map_server map (YAML + pgm/png/bmp image) into an OccupancyGrid in `frame`; by default
+    the YAML's `frame`, else that of the `orchard-map` run beside it, else "map".
 
     Row 0 of the grid is the lowest y, so the image (top row first) is flipped. The origin yaw is
     ignored, as Nav2 does; read it with `read_map_metadata` when it matters.
@@ -178,6 +198,7 @@ def load_map(yaml_path: str | Path, frame: str = "map") -> OccupancyGrid:
         )
     image = _read_image(meta.image_path)
     cells = pixels_to_cells(image, meta)
+    frame = frame or meta.frame or _frame_of_run_beside(Path(yaml_path)) or "map"
     return OccupancyGrid(np.flipud(cells), meta.resolution_m, meta.origin_xy, frame)
 
 
@@ -194,8 +215,9 @@ def grid_to_pixels(data: np.ndarray) -> np.ndarray:
 
 
 def map_yaml_text(image_name: str, grid: OccupancyGrid) -> str:
-    """The YAML a saved map carries; floats in their shortest exact form."""
+    """The YAML a saved map carries; floats in their shortest exact form; `frame` when not "map"."""
     x, y = grid.origin_xy
+    frame = f"frame: {grid.frame}\n" if grid.frame and grid.frame != "map" else ""
     return (
         f"image: {image_name}\n"
         f"mode: trinary\n"
@@ -204,6 +226,7 @@ def map_yaml_text(image_name: str, grid: OccupancyGrid) -> str:
         f"negate: 0\n"
         f"occupied_thresh: {SAVE_OCCUPIED_THRESH!r}\n"
         f"free_thresh: {SAVE_FREE_THRESH!r}\n"
+        f"{frame}"
     )
 
 

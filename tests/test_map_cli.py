@@ -108,3 +108,19 @@ def test_a_bad_config_value_is_named(tmp_path):
 def test_version_is_printed():
     result = runner.invoke(clean_map_app, ["--version"])
     assert result.exit_code == 0 and result.stdout.startswith("orchard-slam ")
+
+
+def test_a_map_cleaned_into_another_folder_keeps_the_frame_of_the_orchard_map_run(tmp_path):
+    """orchard-map's map is in its odometry frame; cleaned elsewhere it was taken for "map", and
+    orchard-localize then scored it against map-frame ground truth (3.6 m off on a 25 s orchard run)."""
+    from slam.localize_pipeline import map_frame_of
+
+    run = tmp_path / "run"
+    run.mkdir()
+    map_yaml = noisy_map(run)
+    (run / "summary.json").write_text(json.dumps({"frame": "odom", "site": "generic"}))
+    result = runner.invoke(clean_map_app, [str(map_yaml), "-o", str(tmp_path / "site" / "clean.yaml")])
+    assert result.exit_code == 0, result.output
+    assert yaml.safe_load((tmp_path / "site" / "clean.yaml").read_text())["frame"] == "odom"
+    assert map_frame_of(tmp_path / "site" / "clean.yaml") == "odom"
+    assert load_map(tmp_path / "site" / "clean.yaml").frame == "odom"

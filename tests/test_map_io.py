@@ -1,5 +1,7 @@
 """map_server / Nav2 map files: saving, loading other tools' maps, and refusing bad ones."""
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -30,10 +32,32 @@ def write_map(tmp_path, pixels: np.ndarray, name="other.png", **keys) -> str:
 
 
 def test_a_saved_map_has_exactly_the_map_server_keys_and_a_relative_image(tmp_path):
-    save_map(sample_grid(), tmp_path / "map.yaml")
+    save_map(dataclasses.replace(sample_grid(), frame="map"), tmp_path / "map.yaml")
     doc = yaml.safe_load((tmp_path / "map.yaml").read_text())
     assert doc == {"image": "map.pgm", "mode": "trinary", "resolution": 0.05, "origin": [-1.25, 3.5, 0.0],
                    "negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.196}
+
+
+def test_a_map_in_another_frame_than_map_carries_it_as_one_more_key(tmp_path):
+    save_map(sample_grid(), tmp_path / "map.yaml")
+    doc = yaml.safe_load((tmp_path / "map.yaml").read_text())
+    assert doc == {"image": "map.pgm", "mode": "trinary", "resolution": 0.05, "origin": [-1.25, 3.5, 0.0],
+                   "negate": 0, "occupied_thresh": 0.65, "free_thresh": 0.196, "frame": "odom"}
+    assert load_map(tmp_path / "map.yaml").frame == "odom"
+    assert load_map(tmp_path / "map.yaml", frame="map").frame == "map"
+
+
+def test_a_map_without_the_key_is_in_the_frame_of_the_orchard_map_run_beside_it_else_map(tmp_path):
+    save_map(dataclasses.replace(sample_grid(), frame="map"), tmp_path / "map.yaml")
+    assert load_map(tmp_path / "map.yaml").frame == "map"
+    (tmp_path / "summary.json").write_text('{"frame": "odom", "site": "orchard"}')
+    assert load_map(tmp_path / "map.yaml").frame == "odom"
+
+
+def test_a_frame_key_that_names_no_frame_is_refused(tmp_path):
+    path = write_map(tmp_path, np.full((2, 2), 254, np.uint8), frame=3)
+    with pytest.raises(MapFileError, match=r"map file .*: 'frame' must name a frame, got 3$"):
+        load_map(path)
 
 
 def test_the_saved_image_is_0_occupied_254_free_205_unknown_with_the_origin_at_the_lower_left(tmp_path):
