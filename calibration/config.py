@@ -32,6 +32,13 @@ class CalibrationConfig:
     # the odometry's errors in turn starts (145 s, 5 seeds: offset +5.8..+23 ms from 0.1 s increments, mean +1.3 ms
     # from 0.5 s), short against large rotations, whose gyro errors add up (EuRoC V1_02: 0.15 deg at 0.5 s, 0.24 at 1 s)
     robust_scale: float = 3.0               # residuals beyond this many sigma are down-weighted (soft L1)
+    gyro_alignment_sigma_deg: float = 0.03  # 1-sigma per axis of the gyro's axes against the IMU frame that a
+    # reference or a URDF names: the hand-eye finds the gyro's axes, and their factory alignment (MEMS IMUs specify
+    # +-0.05..0.1 deg axis to axis) leaves no trace in any residual. Added to the rotation's covariance. EuRoC V1_02
+    # against its reference: 0.074 / -0.115 / 0.055 deg off, 0.021 / 0.032 / 0.020 claimed from the data alone (3.5 /
+    # 3.6 / 2.8 sigma), alike from every part of the flight (refits leaving out a tenth each spread 0.02-0.04 deg) and
+    # not in the residuals' spread (reduced chi-square 1.16: scaling by it gains 8 %); with this term 2.0 / 2.6 / 1.5
+    # sigma. 0 for an ideal gyro such as the simulator's (145 s seeds 0-4: error / sigma RMS over the axes 0.86 -> 0.75)
     rotation_unobservable_deg: float = 0.5  # 1-sigma above this: "unobservable"
     translation_unobservable_m: float = 0.03
     time_offset_unobservable_s: float = 0.005
@@ -64,6 +71,7 @@ class CalibrationConfig:
         require(self.increment_s >= 0, "increment_s must be >= 0 (0: from each pose to the next)")
         require(self.substeps_per_imu_sample >= 1, "substeps_per_imu_sample must be >= 1")
         require(self.robust_scale > 0, "robust_scale must be positive")
+        require(self.gyro_alignment_sigma_deg >= 0, "gyro_alignment_sigma_deg must be >= 0")
         for name in ("rotation_unobservable_deg", "translation_unobservable_m", "time_offset_unobservable_s",
                      "min_rotation_deg"):
             require(getattr(self, name) > 0, f"{name} must be positive")

@@ -138,6 +138,8 @@ class Observability:
 def analyse(H: np.ndarray, R_lidar_imu: np.ndarray, config: CalibrationConfig) -> Observability:
     """H (15, 15) information in (phi_imu, b_g, d, p, b_a, gravity); rotation reported in the LiDAR frame."""
     cov = covariance(H)
+    # the gyro's axes against the IMU's frame: no recording shows it, so it adds to every axis
+    cov[SLICES["rotation"], SLICES["rotation"]] += np.radians(config.gyro_alignment_sigma_deg) ** 2 * np.eye(3)
     rot_imu = cov[SLICES["rotation"], SLICES["rotation"]]
     rot = R_lidar_imu @ rot_imu @ R_lidar_imu.T
     obs = Observability(block(rot, np.radians(config.rotation_unobservable_deg)),

@@ -38,6 +38,19 @@ def test_euroc_rotation_and_time_shift_are_recovered(euroc_result):
     assert abs(result.estimate.time_offset_s - SHIFT_S) <= 0.002
 
 
+def test_euroc_rotation_error_is_within_three_reported_sigmas_per_axis(euroc_result):
+    # 0.074 / -0.115 / 0.055 deg off on every part of the flight alike, with 0.021 / 0.032 / 0.020 claimed from the
+    # data alone (3.5 / 3.6 / 2.8 sigma); the gyro's alignment against the IMU's frame, which no recording shows, now
+    # counts: 0.037 / 0.044 / 0.036 (2.0 / 2.6 / 1.5 sigma)
+    result, _ = euroc_result
+    R_true = T_IMU_MOCAP[:3, :3].T
+    error_deg = np.degrees(Rotation.from_matrix(result.estimate.T_lidar_imu[:3, :3] @ R_true.T).as_rotvec())  # mocap frame
+    sigma_deg = result.summary["sigma"]["rotation_deg"]
+    for e, s in zip(error_deg, sigma_deg):
+        assert abs(e) <= 3 * s
+        assert s <= 0.1  # an uncertainty that still says something
+
+
 def test_euroc_gyro_bias_matches_the_ground_truth_estimate(euroc_result):
     result, _ = euroc_result
     np.testing.assert_allclose(result.estimate.gyro_bias_radps, [-0.00215, 0.02074, 0.07581], atol=0.002)

@@ -3,6 +3,7 @@ it (the LiDAR odometry's, which trail the turns), not only white noise."""
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from calibration.rotation import _robust_sigma, correlation_length
 from calibration.sandwich import bartlett_meat, sandwich_information, window_scores
@@ -54,6 +55,20 @@ def test_errors_largest_where_the_regressor_is_are_covered():
     assert np.all(np.median(naive, axis=0) < 0.7 * spread)
     assert np.all(np.median(robust, axis=0) > 0.8 * spread)
     assert np.all(np.median(robust, axis=0) < 1.3 * spread)
+
+
+def test_the_gyros_alignment_adds_to_every_rotation_axis_and_nothing_else():
+    from calibration.config import CalibrationConfig
+    from calibration.observability import N_FULL, analyse
+
+    H = np.eye(N_FULL) / np.radians(0.04) ** 2  # 0.04 deg from the data on every rotation axis
+    R = Rotation.from_rotvec([0.3, -0.2, 1.0]).as_matrix()
+    data_only = analyse(H, R, CalibrationConfig(gyro_alignment_sigma_deg=0.0))
+    with_alignment = analyse(H, R, CalibrationConfig(gyro_alignment_sigma_deg=0.03))
+    np.testing.assert_allclose(np.degrees(data_only.rotation.sigma), 0.04, rtol=1e-6)
+    np.testing.assert_allclose(np.degrees(with_alignment.rotation.sigma), 0.05, rtol=1e-6)
+    np.testing.assert_allclose(with_alignment.translation.sigma, data_only.translation.sigma)
+    assert with_alignment.time_offset_sigma_s == data_only.time_offset_sigma_s
 
 
 def test_the_lidar_odometrys_lever_arm_error_stays_within_three_reported_sigmas():
