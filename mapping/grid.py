@@ -154,9 +154,12 @@ class LogOddsGrid:
         cfg = self.config
         T = np.asarray(T_world_sensor, dtype=np.float64)
         yaw = math.atan2(T[1, 0], T[0, 0])
-        angles = scan.angles_rad + yaw
-        ranges = scan.ranges_m
-        returned = scan.valid_mask() & (ranges <= cfg.max_range_m)
+        # REP 117: NaN is an erroneous reading and -inf an object too close; neither says the way
+        # is free, so only the other beams without a return clear no_return_clear_m.
+        measured = ~np.isnan(scan.ranges_m) & (scan.ranges_m != -np.inf)
+        angles = scan.angles_rad[measured] + yaw
+        ranges = scan.ranges_m[measured]
+        returned = scan.valid_mask()[measured] & (ranges <= cfg.max_range_m)
         directions = np.column_stack([np.cos(angles), np.sin(angles)])
         ends = T[:2, 3] + np.where(returned, ranges, 0.0)[:, None] * directions
         early = grazing_shortening_m(directions, ends, returned, self.resolution_m, cfg.grazing_max_m)

@@ -51,6 +51,30 @@ def test_a_beam_without_return_clears_free_space_up_to_the_limit():
     assert (out.data[:, 0] == 0).all()  # 0.025 + 0.5 m lies in row 10
 
 
+def test_erroneous_and_too_close_readings_clear_nothing_while_no_return_clears():
+    """REP 117: NaN is an erroneous reading, -inf an object too close, +inf nothing in range. A wall
+    0.5 m ahead, seen once, then read as NaN or -inf ten times (dust, a hand on the sensor) keeps its
+    evidence; before, each such beam cleared no_return_clear_m through it like a beam into the open
+    (the wall then held only by the hit-share rule, as after ten +inf readings)."""
+    for reading, rays, weak in ((np.nan, 1, False), (-np.inf, 1, False), (np.inf, 11, True)):
+        grid = LogOddsGrid(GridConfig(no_return_clear_m=1.0))
+        grid.insert_laser_scan(LaserScan2D(0, 0.0, 0.0, [0.5], 0.1, 30.0), se2(0.025, 0.025, 0.0))
+        for _ in range(10):
+            grid.insert_laser_scan(LaserScan2D(0, 0.0, 0.0, [reading], 0.1, 30.0), se2(0.025, 0.025, 0.0))
+        out = grid.to_occupancy_grid(border_cells=0)
+        wall = tuple(out.world_to_grid(np.array([0.525, 0.025])))
+        assert grid.rays_cast == rays and out.data[wall] == 100, reading
+        assert grid.weak_cells(border_cells=0)[wall] == weak, reading
+
+
+def test_scans_of_only_erroneous_readings_leave_no_map():
+    grid = LogOddsGrid()
+    for _ in range(5):
+        grid.insert_laser_scan(LaserScan2D(0, -1.0, 0.01, np.full(201, np.nan), 0.1, 30.0), se2(0.0, 0.0, 0.0))
+    with pytest.raises(MappingError, match="^the grid has no observed cells: no scan reached it$"):
+        grid.to_occupancy_grid()
+
+
 def test_a_full_fan_of_beams_frees_the_disc_and_occupies_its_rim():
     angles = np.radians(np.arange(360.0))
     rim = 0.025 + np.column_stack([np.cos(angles), np.sin(angles)])
