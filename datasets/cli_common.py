@@ -11,6 +11,7 @@ import json
 import os
 import sys
 import traceback
+import warnings
 from datetime import datetime
 from pathlib import Path
 from typing import Any, Callable, Optional
@@ -62,8 +63,23 @@ def report_recovered_bags(command: str) -> None:
     RECOVERED.clear()
 
 
+def _one_line_warnings(command: str) -> Callable:
+    """A `warnings.showwarning` that prints a UserWarning as `command: warning: message` (not the
+    file, line and source of the library call); other warnings, and all with ORCHARD_DEBUG=1, as usual."""
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, UserWarning) and not os.environ.get("ORCHARD_DEBUG"):
+            typer.echo(f"{command}: warning: {message}", err=True)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    return show
+
+
 def guarded(command: str, report_recovery: bool = True) -> Callable:
-    """Decorator for a command body: known errors become one line on stderr and exit status 1.
+    """Decorator for a command body: known errors become one line on stderr and exit status 1, and
+    a library's UserWarning one `warning:` line.
 
     Set ORCHARD_DEBUG=1 to see the traceback of an unexpected error. With `report_recovery`, bags
     read only by recovering them are named on stderr when the body returns.
@@ -72,6 +88,11 @@ def guarded(command: str, report_recovery: bool = True) -> Callable:
     def wrap(fn: Callable) -> Callable:
         @functools.wraps(fn)
         def inner(*args, **kwargs):
+            with warnings.catch_warnings():
+                warnings.showwarning = _one_line_warnings(command)
+                return _run(*args, **kwargs)
+
+        def _run(*args, **kwargs):
             try:
                 if report_recovery:
                     from datasets.ros1_recovery import RECOVERED

@@ -3,6 +3,7 @@ mission in closed loop with the simulator)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Optional
 
@@ -26,7 +27,7 @@ def parse_pose(text: str, role: str) -> tuple[float, float, float | None]:
         values = [float(v) for v in text.split(",")]
     except ValueError:
         raise NavigationError(f"{role} must be X,Y[,YAW] in metres and radians, got '{text}'") from None
-    if len(values) not in (2, 3):
+    if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values):
         raise NavigationError(f"{role} must be X,Y[,YAW] in metres and radians, got '{text}'")
     return values[0], values[1], values[2] if len(values) == 3 else None
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +41,8 @@ def parse_waypoints(data, source: str = "mission") -> list[Waypoint]:
             raise MissionError(f"{source}: waypoint {i} lacks '{exc.args[0]}'") from None
         except (TypeError, ValueError):
             raise MissionError(f"{source}: waypoint {i} has a non-numeric value") from None
+        if not all(math.isfinite(v) for v in (x, y, dwell) + (() if yaw is None else (yaw,))):
+            raise MissionError(f"{source}: waypoint {i} has a value that is not a finite number")
         if dwell < 0:
             raise MissionError(f"{source}: waypoint {i} has a negative dwell_s")
         out.append(Waypoint(x, y, yaw, dwell))

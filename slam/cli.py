@@ -200,6 +200,9 @@ def localize(
         summary = run_localization(map_path, source, out, cfg, initial_pose=initial_pose, ground_truth=ground_truth,
                                    odometry=odometry, lidar_topic=lidar_topic, scan_topic=scan_topic,
                                    odom_topic=odom_topic, progress=update, start_s=start, end_s=end)
+    if summary.get("scans") and not summary.get("updates"):
+        typer.echo(f"orchard-localize: warning: none of the {summary['scans']} scans gave the filter a measurement "
+                   "(no beam with a usable range, or no motion): the poses are the odometry's alone", err=True)
     if json_out:
         write_results(None, summary, as_json=True)
     else:

@@ -48,8 +48,9 @@ def ray_cast(grid: OccupancyGrid, pose: np.ndarray, angles: np.ndarray, max_rang
     return np.where(hit.any(axis=1), steps[first], np.inf).astype(np.float64)
 
 
-def room_run(tmp_path, with_scans=True, with_odometry=True, duration_s=14.0):
-    """bag/, map.yaml and ground_truth.tum of a drive through the room (5 Hz scans, 50 Hz odometry)."""
+def room_run(tmp_path, with_scans=True, with_odometry=True, duration_s=14.0, blind=False):
+    """bag/, map.yaml and ground_truth.tum of a drive through the room (5 Hz scans, 50 Hz odometry);
+    `blind`: every range NaN (a failed or covered sensor)."""
     grid = room_grid()
     tmp_path.mkdir(parents=True, exist_ok=True)
     save_map(grid, tmp_path / "map.yaml")
@@ -78,6 +79,7 @@ def room_run(tmp_path, with_scans=True, with_odometry=True, duration_s=14.0):
             if with_scans and k % 10 == 0:
                 sensor = truth[k] + [0.2 * np.cos(yaw[k]), 0.2 * np.sin(yaw[k]), 0.0]
                 ranges = ray_cast(grid, sensor, angles) + np.random.default_rng(k).normal(0, 0.01, angles.size)
+                ranges = np.full_like(ranges, np.nan) if blind else ranges
                 bag.write("/scan", LaserScan2D(int(stamps[k]), float(angles[0]), float(np.radians(1.0)), ranges,
                                                0.1, 12.0, "laser"))
     return tmp_path / "bag", tmp_path / "map.yaml", tmp_path / "ground_truth.tum"
@@ -146,6 +148,18 @@ def error_line(result) -> str:
     lines = result.output.strip().splitlines()
     assert len(lines) == 1, result.output
     return lines[0]
+
+
+def test_scans_without_a_usable_range_give_one_warning_that_the_poses_are_the_odometrys(tmp_path):
+    # Before: exit 0, 0 updates, nothing said.
+    bag, map_yaml, truth = room_run(tmp_path / "blind", blind=True)
+    result = localize(bag, "--map", map_yaml, "--initial-pose", "1,2,0", "-o", tmp_path / "out", "--json")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["updates"] == 0
+    assert result.stderr.strip() == (
+        f"orchard-localize: warning: none of the {summary['scans']} scans gave the filter a measurement (no beam "
+        "with a usable range, or no motion): the poses are the odometry's alone")
 
 
 def test_a_map_that_does_not_load_is_one_line(room, tmp_path):

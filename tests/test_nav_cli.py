@@ -86,6 +86,27 @@ def test_bad_inputs_name_the_problem(orchard_map, tmp_path):
     assert res.stderr.startswith("orchard-navigate: error: cannot start AMCL at the mission's start: initial pose (5.000, 4.000, 0.000) lies inside an obstacle")
 
 
+def test_a_start_that_is_not_a_finite_number_is_named_as_such(orchard_map, tmp_path):
+    # Before: numpy's "invalid value encountered in cast" and "start (nan, 2.00) lies outside the map".
+    for text in ("nan,2", "2,2,inf", "1e400,2"):
+        res = run("orchard-plan", "--map", str(orchard_map), "--start", text, "--goal", "3,3", "-o", str(tmp_path))
+        assert res.returncode == 1
+        assert res.stderr.strip() == f"orchard-plan: error: start must be X,Y[,YAW] in metres and radians, got '{text}'"
+
+
+def test_a_map_whose_origin_is_rotated_is_planned_on_with_one_warning_line(orchard_map, tmp_path):
+    # Before: Python's warning format, the library file and line and the source line of the call.
+    doc = yaml.safe_load(orchard_map.read_text())
+    doc["origin"][2] = 0.5
+    doc["image"] = str(orchard_map.with_suffix(".pgm"))
+    rotated = tmp_path / "rotated.yaml"
+    rotated.write_text(yaml.safe_dump(doc))
+    res = run("orchard-plan", "--map", str(rotated), "--start", "2,2", "--goal", "18,18", "-o", str(tmp_path / "p"))
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.strip().splitlines() == [
+        f"orchard-plan: warning: map {rotated}: origin yaw 0.5 rad is ignored, as Nav2 ignores it"]
+
+
 def test_orchard_navigate_refuses_a_waypoint_no_plan_can_reach_before_driving(orchard_map, tmp_path):
     # Before, the robot drove the waypoints ahead of it and the mission ended in no_path, exit 0.
     for waypoint, message in (

@@ -21,6 +21,8 @@ def test_a_mission_file_gives_waypoints_and_the_start(tmp_path):
     ({"waypoints": [{"x": 1}]}, "m: waypoint 0 lacks 'y'"),
     ({"waypoints": [{"x": 1, "y": "a"}]}, "m: waypoint 0 has a non-numeric value"),
     ({"waypoints": [{"x": 1, "y": 2, "dwell_s": -1}]}, "m: waypoint 0 has a negative dwell_s"),
+    ({"waypoints": [{"x": float("nan"), "y": 2}]}, "^m: waypoint 0 has a value that is not a finite number$"),
+    ({"waypoints": [{"x": 1, "y": 2, "yaw": float("inf")}]}, "^m: waypoint 0 has a value that is not a finite number$"),
     ({"waypoints": [{"x": 1, "y": 2, "speed": 1}]}, "m: waypoint 0 has unknown key 'speed'"),
     ({"waypoints": [{"x": 1, "y": 2}], "goal": 1}, r"m: unknown key 'goal' \(known: start, waypoints\)"),
 ])
