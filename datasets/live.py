@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from pathlib import Path
 from typing import Any, Callable
 
 import zenoh
@@ -41,6 +42,26 @@ def _endpoints(config: "zenoh.Config", key: str) -> list[str]:
     if isinstance(value, dict):  # per-mode form {"router": [...], "peer": [...]}
         value = value.get("peer") or []
     return list(value)
+
+
+# Settings of a Zenoh configuration that name files (TLS, user/password and public-key auth).
+_FILE_KEYS = tuple(f"transport/link/tls/{name}" for name in (
+    "root_ca_certificate", "listen_certificate", "listen_private_key", "connect_certificate",
+    "connect_private_key")) + ("transport/auth/usrpwd/dictionary_file",) + tuple(
+    f"transport/auth/pubkey/{name}" for name in ("public_key_file", "private_key_file", "known_keys_file"))
+
+
+def _missing_named_file(config: "zenoh.Config", path: Path | None) -> str | None:
+    """What names the first file the configuration names that does not exist, or None (Zenoh's own
+    error names neither the setting nor the file)."""
+    for key in _FILE_KEYS:
+        try:
+            named = json.loads(config.get_json(key))
+        except (zenoh.ZError, ValueError):
+            continue
+        if isinstance(named, str) and not Path(named).expanduser().is_file():
+            return f"{path}: {key.replace('/', '.')} names {named}, which does not exist"
+    return None
 
 
 def zenoh_config(cfg: LiveConfig) -> "zenoh.Config":
@@ -104,7 +125,8 @@ class LiveSession:
         try:
             self._session = zenoh.open(config)
         except zenoh.ZError as exc:
-            raise TransportError(f"cannot open the Zenoh session ({str(exc).splitlines()[0][:200]})") from None
+            missing = _missing_named_file(config, self.cfg.zenoh_config) if self.cfg.zenoh_config else None
+            raise TransportError(missing or f"cannot open the Zenoh session ({str(exc).splitlines()[0][:200]})") from None
         self._subscribers: list = []
         self._publishers: list = []
         self.stats: dict[str, TopicStats] = {}
