@@ -13,6 +13,8 @@
 4. Speed: a 5-minute recording in under a minute (wall clock, 2 cores; CPU of all processes), with
    the LiDAR-only odometry's share (in time segments on the usable cores: the rest is the
    calibration's own cost), and the wall time on idle cores estimated from the CPU per process.
+5. EuRoC V1_02: the IMU against the Vicon reference turned and shifted by known amounts (as
+   tests/test_calibration_real.py): error and reported sigma per axis (aim: within 3 sigma).
 No ROS peer (LI-Init, lidar_align) runs here: they need a ROS installation.
 
     .venv/bin/python benchmarks/calibration.py [--quick] [--only PART] [--odometry-processes N[,N..]] [--seeds S[,S..]]
@@ -262,6 +264,28 @@ def increment_errors_mrad(poses, epoch_ns: int, truth_tum: Path, joins_s: list[f
     return [1e3 * float(err[part == k].mean()) for k in range(len(joins_s) + 1)]
 
 
+def run_euroc() -> None:
+    import tempfile
+
+    from calibration.pipeline import calibrate
+    from datasets.euroc import read_ground_truth
+    from datasets.records import Trajectory
+    from datasets.trajectory_io import write_tum
+    from datasets.transforms import from_xyz_rpy
+
+    print("\n5. EuRoC V1_02 against its Vicon reference, turned 30 / -10 / 90 deg and shifted 12.3 ms")
+    root = Path(os.environ.get("ORCHARD_DATA", Path(__file__).resolve().parents[2] / "shared" / "data")) / "euroc_v102"
+    if not root.is_dir():
+        print(f"  skipped: no {root} (set ORCHARD_DATA)")
+        return
+    shift_s, T_imu_mocap = 0.0123, from_xyz_rpy(0.0, 0.0, 0.0, np.radians(30.0), np.radians(-10.0), np.radians(90.0))
+    gt = read_ground_truth(root).trajectory
+    with tempfile.TemporaryDirectory() as tmp:
+        write_tum(Path(tmp) / "mocap.tum", Trajectory(gt.stamps_ns + int(shift_s * 1e9), gt.poses @ T_imu_mocap, "world", "mocap"))
+        result = calibrate(root, trajectory=Path(tmp) / "mocap.tum")
+    print("  error/sigma " + per_axis(result, np.linalg.inv(T_imu_mocap), shift_s), flush=True)
+
+
 def int_list(text: str) -> list[int]:
     try:
         values = [int(v) for v in text.split(",")]
@@ -275,14 +299,14 @@ def int_list(text: str) -> list[int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="two seeds, no planar/end-to-end/speed")
-    parser.add_argument("--only", choices=("seeds", "planar", "e2e", "speed"), help="run one part")
+    parser.add_argument("--only", choices=("seeds", "planar", "e2e", "speed", "euroc"), help="run one part")
     parser.add_argument("--odometry-processes", type=int_list, default=[None], help="speed and e2e: the LiDAR "
                         "odometry's processes, comma-separated to compare (0: the usable cores; default: the calibration's)")
     parser.add_argument("--seeds", type=int_list, default=[0], help="e2e: calibration seeds, comma-separated (default 0)")
     args = parser.parse_args()
     parts = {"seeds": lambda: run_seeds(args.quick), "planar": run_planar,
              "e2e": lambda: run_end_to_end(args.seeds, args.odometry_processes),
-             "speed": lambda: [run_speed(p) for p in args.odometry_processes]}
+             "speed": lambda: [run_speed(p) for p in args.odometry_processes], "euroc": run_euroc}
     for name, part in parts.items():
         if args.only in (None, name) and not (args.quick and name != "seeds"):
             part()
