@@ -265,6 +265,8 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
             raise SlamError(f"no LiDAR messages on {lidar} in the chosen time range of {bag}")
         if not first_scan.deskewable:
             warnings.append(f"the scans on {lidar} carry no per-point time: sweeps are not deskewed")
+        elif len(first_scan.point_stamps_ns) > 1 and np.ptp(first_scan.point_stamps_ns) == 0:  # KITTI's zeros
+            warnings.append(f"the scans on {lidar} give every point of a sweep the same time: sweeps are not deskewed")
         first_imu = _first_record(reader, imu, start_s, end_s) if imu else None
         if imu is not None and first_imu is None:
             raise NoImuDataError(f"no IMU messages on {imu} in the chosen time range of {bag}")

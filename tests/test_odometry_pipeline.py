@@ -191,11 +191,20 @@ def test_the_command_reports_bad_input_in_one_line_with_exit_status_one(tmp_path
 def _still_scans(rng, count: int):
     """Scans of one fixed random cloud (the sensor at rest), for runs whose warnings are checked."""
     pts = rng.uniform(-10, 10, (2000, 3))
-    return [LidarScan(T0_NS + k * 100_000_000, pts, np.full(2000, T0_NS + k * 100_000_000), "lidar_link")
+    firing = np.linspace(0, 99_000_000, 2000).astype(np.int64)  # a sweep's points are fired over 0.1 s
+    return [LidarScan(T0_NS + k * 100_000_000, pts, T0_NS + k * 100_000_000 + firing, "lidar_link")
             for k in range(count)]
 
 
 def test_scans_without_per_point_time_are_named_as_not_deskewed(tmp_path):
+    still = _still_scans(np.random.default_rng(3), 3)
+    one_time = tmp_path / "one_time"
+    with BagWriter(one_time) as writer:  # a time field that gives every point the sweep's time
+        for rec in still:
+            writer.write("/points", LidarScan(rec.stamp_ns, rec.points, np.full(len(rec.points), rec.stamp_ns), rec.frame))
+    run = run_odometry(one_time, config=OdometryConfig(use_imu=False))
+    assert run.warnings[0] == "the scans on /points give every point of a sweep the same time: sweeps are not deskewed"
+
     bag = tmp_path / "xyzi"
     with BagWriter(bag, lidar_layout="xyzi") as writer:
         for rec in _still_scans(np.random.default_rng(3), 3):
@@ -225,13 +234,13 @@ def test_a_one_scan_run_is_scored_and_a_ground_truth_of_another_body_is_named(tm
     with BagWriter(bag) as writer:
         writer.write("/points", _still_scans(np.random.default_rng(5), 1)[0])
     gt = tmp_path / "gt.tum"
-    gt.write_text(f"# frame: base_link\n{T0_NS * 1e-9:.9f} 1 2 0 0 0 0 1\n")
+    gt.write_text(f"# frame: base_link\n{(T0_NS + 99_000_000) * 1e-9:.9f} 1 2 0 0 0 0 1\n")  # at the sweep's end
     run = run_odometry(bag, tmp_path / "out", config=OdometryConfig(use_imu=False), ground_truth=gt)
     assert run.base_frame == "lidar_link" and len(run.trajectory) == 1
     assert run.metrics["ate"]["rmse_m"] == pytest.approx(0.0, abs=1e-9)  # one pose: aligned by itself
     assert (tmp_path / "out" / "trajectory.png").is_file()
     assert run.warnings[-1] == (f"ground truth {gt} is the pose of 'base_link', the odometry's of 'lidar_link': "
                                 "the figures compare two frames (set base_frame in the config, or give the mounts)")
-    gt.write_text(f"# frame: lidar_link\n{T0_NS * 1e-9:.9f} 1 2 0 0 0 0 1\n")
+    gt.write_text(f"# frame: lidar_link\n{(T0_NS + 99_000_000) * 1e-9:.9f} 1 2 0 0 0 0 1\n")
     assert not any("ground truth" in w for w in run_odometry(bag, config=OdometryConfig(use_imu=False),
                                                               ground_truth=gt).warnings)

@@ -30,7 +30,9 @@ def run(kitti_frames, tmp_path_factory):
 
 def test_kitti_frames_run_lidar_only_in_the_lidar_frame(run, kitti_frames):
     assert run.mode == "lidar"
-    assert run.warnings == ["no IMU topic: LiDAR-only odometry (constant-velocity model)"]
+    # KITTI's clouds carry no per-point time: the Velodyne layout's time field is written as zeros
+    assert run.warnings == ["the scans on /velodyne_points give every point of a sweep the same time: "
+                            "sweeps are not deskewed", "no IMU topic: LiDAR-only odometry (constant-velocity model)"]
     assert run.base_frame == "velodyne"
     assert run.extrinsics["T_base_lidar"] == "identity (sensor is the base)"
     assert np.array_equal(run.trajectory.stamps_ns, kitti_frames.reference.stamps_ns)
