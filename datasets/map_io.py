@@ -129,7 +129,12 @@ def _read_image(path: Path) -> np.ndarray:
     if not path.is_file():
         raise MapFileError(f"map image not found: {path}")
     raw = np.fromfile(path, dtype=np.uint8)
-    image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # a damaged file is our one-line error
+    try:
+        image = cv2.imdecode(raw, cv2.IMREAD_UNCHANGED) if raw.size else None
+    finally:
+        cv2.utils.logging.setLogLevel(level)
     if image is None or image.size == 0:
         raise MapFileError(f"map image {path} cannot be read as an image")
     if image.dtype not in (np.uint8, np.uint16):

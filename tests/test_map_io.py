@@ -183,6 +183,17 @@ def test_an_unreadable_image_is_named(tmp_path):
         load_map(path)
 
 
+def test_a_cut_off_pgm_is_named_and_opencv_prints_nothing_besides(tmp_path, capfd):
+    # Before, OpenCV's own "[ERROR:0@1.8] global loadsave.cpp:1412 imdecode_ ... Unexpected end of
+    # input stream" and a blank line came before the one-line error.
+    save_map(sample_grid(), tmp_path / "map.yaml")
+    pgm = tmp_path / "map.pgm"
+    pgm.write_bytes(pgm.read_bytes()[:30])
+    with pytest.raises(MapFileError, match=r"^map image .*map\.pgm cannot be read as an image$"):
+        load_map(tmp_path / "map.yaml")
+    assert capfd.readouterr().err == ""
+
+
 def test_an_empty_image_file_is_unreadable(tmp_path):
     path = write_map(tmp_path, np.array([[0]], dtype=np.uint8))
     (tmp_path / "other.png").write_bytes(b"")
