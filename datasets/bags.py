@@ -84,6 +84,11 @@ def _ros2_target(path: Path) -> Path:
         if len(storage) == 1:
             return storage[0]
         if not storage:
+            from datasets.euroc import is_euroc_folder
+
+            if is_euroc_folder(path):  # orchard-info and orchard-calibrate read these; the others need scans
+                raise DatasetError(f"{path}: an EuRoC sequence folder (IMU and ground truth, no LiDAR or laser "
+                                   "scans), not a bag")
             raise DatasetError(f"{path}: not a ROS 2 bag folder (no metadata.yaml, .db3 or .mcap inside)")
         raise DatasetError(f"{path}: no metadata.yaml and several storage files ({', '.join(p.name for p in storage)})")
     return path

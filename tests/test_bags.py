@@ -260,6 +260,16 @@ def test_files_that_are_not_bags_are_named(tmp_path):
         BagReader(tmp_path / "fake.mcap")
 
 
+def test_an_euroc_sequence_folder_given_for_a_bag_is_named_as_such(tmp_path):
+    # orchard-odometry / orchard-map on a EuRoC folder said "not a ROS 2 bag folder", as for any folder.
+    (tmp_path / "V1_02" / "mav0" / "imu0").mkdir(parents=True)
+    (tmp_path / "V1_02" / "mav0" / "imu0" / "data.csv").write_text("#timestamp [ns],w_x,w_y,w_z,a_x,a_y,a_z\n")
+    with pytest.raises(DatasetError) as error:
+        BagReader(tmp_path / "V1_02")
+    assert str(error.value) == (f"{tmp_path / 'V1_02'}: an EuRoC sequence folder (IMU and ground truth, no LiDAR or "
+                                "laser scans), not a bag")
+
+
 def _cut(path, fraction):
     data = path.read_bytes()
     path.write_bytes(data[: int(len(data) * fraction)])
