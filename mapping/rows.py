@@ -202,15 +202,18 @@ def _whole_spacings(gaps, spacing: float, cfg: RowConfig):
     return multiple, fits
 
 
-def _regular_run(positions: np.ndarray, cfg: RowConfig) -> tuple[float, np.ndarray]:
+def _regular_run(positions: np.ndarray, cfg: RowConfig, spacing_m: float | None = None) -> tuple[float, np.ndarray]:
     """Spacing and the longest run (bool (T,)) of sorted tree positions whose gaps are whole
-    multiples of the spacing (up to `max_missing_trees` missing in a row, blobs between skipped)."""
+    multiples of the spacing (up to `max_missing_trees` missing in a row, blobs between skipped);
+    the spacing near `spacing_m` when given (that of the block's other rows)."""
     gaps = np.diff(positions)
     if len(gaps) == 0:
         return float("nan"), np.zeros(len(positions), bool)
     # the spacing that makes most gaps whole multiples (a missing tree doubles a gap)
     divisors = np.arange(1, cfg.max_missing_trees + 2)
     candidates = (gaps[:, None] / divisors[None, :]).ravel()
+    if spacing_m is not None:
+        candidates = np.append(candidates[np.abs(candidates - spacing_m) <= 0.15 * spacing_m], spacing_m)
     candidates = candidates[(candidates >= cfg.min_spacing_m) & (candidates <= cfg.max_spacing_m)]
     if candidates.size == 0:
         return float("nan"), np.zeros(len(positions), bool)
@@ -250,9 +253,9 @@ def _walk(positions: np.ndarray, start: int, spacing: float, cfg: RowConfig) -> 
 
 
 def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.ndarray, cfg: RowConfig,
-                across_m: float):
+                across_m: float, spacing_m: float | None = None):
     """Rows parallel to `theta`, their blobs within `across_m` of the line -> (rows, the blob
-    indices of each row)."""
+    indices of each row); their trees `spacing_m` apart when given."""
     u = np.array([math.cos(theta), math.sin(theta)])
     normal = np.array([-u[1], u[0]])
     offset = xy @ normal
@@ -289,7 +292,7 @@ def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.nd
         row_along = xy[member] @ direction
         # 3. Trees at regular spacing along it.
         positions, _ = _merge_pieces(row_along, weights[member], cfg.min_spacing_m)
-        spacing, run = _regular_run(positions, cfg)
+        spacing, run = _regular_run(positions, cfg, spacing_m)
         if run.sum() < cfg.min_trees or not (cfg.min_spacing_m <= spacing <= cfg.max_spacing_m):
             continue
         on_line = np.abs(all_xy @ row_normal - centre) <= across_m
@@ -379,9 +382,12 @@ def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blo
             break
         across_m = measured_m
     normal = np.array([-math.sin(theta), math.cos(theta)])
-    # 4. An orchard: enough rows of one spacing.
+    # 4. An orchard: enough rows of one spacing. A row at a fraction of the others' spacing holds
+    # canopy pieces between its trees: the rows are found again at the block's spacing.
     if rows:
         reference = float(np.median([r.spacing_m for r in rows]))
+        if any(abs(r.spacing_m - reference) > 0.15 * reference for r in rows):
+            rows, _ = _rows_along(theta, xy, weights, all_xy, cfg, across_m, reference)
         rows = [r for r in rows if abs(r.spacing_m - reference) <= 0.15 * reference]
     if len(rows) < cfg.min_rows:
         return empty

@@ -201,3 +201,23 @@ def test_orchard_plan_rows_covers_every_true_lane_of_the_built_map(built_orchard
     path = np.loadtxt(plan / "path.csv", delimiter=",", skiprows=1)
     coverage = true_lane_coverage(path[:, :2], rows_y, x_range)
     assert coverage.min() >= 0.9, coverage
+
+
+def test_a_row_with_canopy_pieces_half_way_between_its_trees_is_found_at_the_blocks_spacing():
+    """Four rows of 12 trees 2.5 m apart, 4 m between rows; in the second, a canopy piece 1.25 m
+    past each tree. That row alone fits 1.25 m best and was dropped (3 rows found; on the built map
+    of a 175 s waypoints run, seed 9, a row at 1.24 m left too few and the site was 'generic')."""
+    res = 0.05
+    data = np.zeros((400, 800), np.int8)  # 20 m x 40 m, free
+    for row in range(4):
+        r = int((4.0 + 4.0 * row) / res)
+        for tree in range(12):
+            c = int((5.0 + 2.5 * tree) / res)
+            data[r - 3:r + 3, c - 3:c + 3] = 100  # a 0.3 m trunk
+            if row == 1:
+                piece = c + int(1.25 / res)
+                data[r - 2:r + 2, piece - 2:piece + 2] = 100  # a 0.2 m canopy piece
+    model = detect_rows(OccupancyGrid(data, res, (0.0, 0.0)))
+    assert len(model.rows) == 4
+    assert [r.spacing_m for r in model.rows] == pytest.approx([2.5] * 4, abs=0.01)
+    assert [len(r.trees_xy) for r in model.rows] == [12] * 4
