@@ -108,7 +108,8 @@ def _slam_poses(scans: list[LaserScan2D], T_odom_laser: np.ndarray, cfg: MapPipe
     result = run_slam2d(scans, T_odom_laser, cfg.slam2d, progress)
     summary["slam2d"] = result.summary
     T = to_matrix4(result.poses_xyt)
-    T[:, 2, 3] = T_odom_laser[:, 2, 3]
+    if T_odom_laser is not None:
+        T[:, 2, 3] = T_odom_laser[:, 2, 3]
     return T, result
 
 
@@ -154,19 +155,29 @@ def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfi
         summary["poses"] = f"{poses_path}"
     else:
         odom = reader.find_topic("odom")
-        if odom is None:
-            raise SlamError("a LaserScan bag needs poses: give --poses (TUM or corrected CARMEN log) "
-                            "or record wheel odometry in the bag")
-        records = [r for _, r in reader.records([odom])]
-        trajectory = Trajectory(np.array([r.stamp_ns for r in records]), np.stack([r.T_odom_base for r in records]),
-                                records[0].frame)
-        summary["poses"] = f"wheel odometry {odom}"
+        if odom is None and not cfg.laser_slam:
+            raise SlamError("a LaserScan bag without wheel odometry needs poses: give --poses (TUM or corrected "
+                            "CARMEN log), or leave laser_slam on to map it by scan matching alone")
+        trajectory = None
+        if odom is not None:
+            records = [r for _, r in reader.records([odom])]
+            trajectory = Trajectory(np.array([r.stamp_ns for r in records]),
+                                    np.stack([r.T_odom_base for r in records]), records[0].frame)
+            summary["poses"] = f"wheel odometry {odom}"
     scans = [r for _, r in reader.records([topic], progress=progress)]
     if not scans:
         raise SlamError(f"no LaserScan messages on {topic}")
-    valid, T_world_base = poses_at(trajectory, np.array([s.stamp_ns for s in scans]), int(cfg.max_pose_gap_s * 1e9))
     _, ext = resolve_scanner("laser", scans[0].frame, cfg.odometry.base_frame, None, None, tf, cfg.odometry.urdf)
     T_base_laser, summary["extrinsics_scan"] = ext.T_base_sensor, ext.source
+    if trajectory is None:  # scan matching alone: the first scan's base pose is the map's origin
+        T_slam, slam = _slam_poses(scans, None, cfg, summary, progress)
+        T_world_base = T_slam @ invert(T_base_laser)
+        T_world_base[:, 2, 3] = 0.0
+        summary["poses"] = "2D SLAM on the scans alone (no odometry: constant-velocity guess)"
+        idx = np.arange(0, len(scans), cfg.scan_stride)
+        used = Trajectory(np.array([scans[i].stamp_ns for i in idx], np.int64), T_world_base[idx], "map")
+        return [scans[i] for i in idx], T_world_base[idx] @ T_base_laser, used, slam
+    valid, T_world_base = poses_at(trajectory, np.array([s.stamp_ns for s in scans]), int(cfg.max_pose_gap_s * 1e9))
     slam = None
     if poses_path is None and cfg.laser_slam:
         valid_idx = np.flatnonzero(valid)

@@ -1,5 +1,6 @@
 """2D SLAM for a planar laser with odometry: scan-to-submap matching, keyframes, a GTSAM pose
-graph with verified loop closures (Olson 2009 matching, Cartographer-style submaps).
+graph with verified loop closures (Olson 2009 matching, Cartographer-style submaps). Without
+odometry `slam2d_pipeline.ConstantVelocity` stands in for it and every scan is matched.
 
 Per scan (`Slam2d.add_scan`):
 1. Predict the laser pose from the odometry increment since the last matched scan.

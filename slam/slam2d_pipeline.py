@@ -1,4 +1,4 @@
-"""2D SLAM over a list of laser scans with odometry, and its results files.
+"""2D SLAM over a list of laser scans with odometry (or without: a constant-velocity guess), and its results files.
 
 `run_slam2d` feeds `Slam2d` scan by scan; `write_slam2d_outputs` writes `loop_closures.csv`
 (every verified candidate, accepted or rejected, with its figures) and `trajectory.png` (the
@@ -8,25 +8,29 @@ SLAM trajectory over the odometry, accepted closures green, rejected red).
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
 from datasets.records import LaserScan2D
-from slam.pose2d import from_matrix
+from slam.pose2d import between, compose, from_matrix
 from slam.slam2d import Slam2d, Slam2dResult, scan_points
 from slam.slam2d_config import Slam2dConfig
 
 LEGEND_PX = 80
 
 
-def run_slam2d(scans: list[LaserScan2D], T_odom_laser: np.ndarray, config: Slam2dConfig | None = None,
+def run_slam2d(scans: list[LaserScan2D], T_odom_laser: np.ndarray | None, config: Slam2dConfig | None = None,
                progress: Callable[[float, float], None] | None = None) -> Slam2dResult:
-    """SLAM over `scans` (N) with the odometry's laser poses T_odom_laser (N, 4, 4) at their stamps."""
+    """SLAM over `scans` (N) with the odometry's laser poses T_odom_laser (N, 4, 4) at their stamps;
+    None: no odometry, every scan is matched from a constant-velocity guess (`ConstantVelocity`)."""
     cfg = config or Slam2dConfig()
+    if T_odom_laser is None:  # nothing else says the laser moved: every scan must be matched
+        cfg = replace(cfg, min_motion_m=0.0, min_motion_rad=0.0)
     slam = Slam2d(cfg)
-    odom = from_matrix(T_odom_laser)
+    odom = from_matrix(T_odom_laser) if T_odom_laser is not None else ConstantVelocity(slam, scans)
     cpu0, wall0 = time.process_time(), time.perf_counter()
     for k, scan in enumerate(scans):  # the scans arrive one by one, as on a robot
         slam.add_scan(scan_points(scan.ranges_m, scan.angles_rad, scan.valid_mask(), cfg), odom[k])
@@ -38,6 +42,27 @@ def run_slam2d(scans: list[LaserScan2D], T_odom_laser: np.ndarray, config: Slam2
     if len(scans) > 1:
         result.summary["log_duration_s"] = (scans[-1].stamp_ns - scans[0].stamp_ns) * 1e-9
     return result
+
+
+class ConstantVelocity:
+    """The odometry of a laser without wheels: the last matched motion, scaled to the next scan's
+    interval, as laser_scan_matcher and Hector SLAM predict. `[k]` is asked once per scan, in order."""
+
+    def __init__(self, slam: Slam2d, scans: list[LaserScan2D]):
+        self._slam, self._stamps_ns = slam, np.array([s.stamp_ns for s in scans], np.int64)
+        self._previous: tuple[int, np.ndarray] | None = None  # (scan index, its matched pose)
+        self._odom = np.zeros(3)
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        pose = self._slam.pose
+        if pose is not None and self._previous is not None and k >= 2:
+            j, before = self._previous
+            step = between(before, pose)
+            ratio = (self._stamps_ns[k] - self._stamps_ns[k - 1]) / max(self._stamps_ns[k - 1] - self._stamps_ns[j], 1)
+            self._odom = compose(self._odom, step * min(max(ratio, 0.0), 3.0))  # a dropped scan: up to 3 intervals
+        if pose is not None:
+            self._previous = (k - 1, pose.copy())
+        return self._odom.copy()
 
 
 def write_slam2d_outputs(out: Path, result: Slam2dResult) -> None:

@@ -100,9 +100,52 @@ def test_a_bag_without_scans_or_clouds_is_refused(tmp_path):
         build_map(path, tmp_path / "out")
 
 
-def test_a_scan_bag_without_poses_or_odometry_is_refused(tmp_path):
+def test_a_scan_bag_without_poses_or_odometry_is_refused_when_laser_slam_is_off(tmp_path):
     path = tmp_path / "scans_only"
     with BagWriter(path, fmt="ros2") as writer:
         writer.write("/scan", room_scan(0.0, 1))
-    with pytest.raises(SlamError, match="a LaserScan bag needs poses: give --poses"):
-        build_map(path, tmp_path / "out")
+    with pytest.raises(SlamError, match=r"^a LaserScan bag without wheel odometry needs poses: give --poses \(TUM or "
+                                        r"corrected CARMEN log\), or leave laser_slam on to map it by scan matching alone$"):
+        build_map(path, tmp_path / "out", MapPipelineConfig(laser_slam=False))
+
+
+def test_a_scan_bag_without_odometry_is_mapped_by_scan_matching_alone(tmp_path):
+    # The room's end walls fix the motion along x: 40 scans 0.1 m apart (1 m/s), no /odom.
+    # Measured: largest error 0.7 mm along x, 0.14 mm across.
+    path = tmp_path / "scans_only"
+    with BagWriter(path, fmt="ros2") as writer:
+        writer.write_static_transforms([StaticTransform("base_link", "laser", se2(0.0, 0.0, 0.0))], 0)
+        for k in range(40):
+            writer.write("/scan", room_scan(0.1 * k, 1_001_000_000 + k * 100_000_000))
+    summary = build_map(path, tmp_path / "out")
+    assert summary["poses"] == "2D SLAM on the scans alone (no odometry: constant-velocity guess)"
+    assert summary["slam2d"]["matched"] == 39 and summary["slam2d"]["lost"] == 0
+    xyz = read_tum(tmp_path / "out" / "trajectory.tum").positions_xyz
+    assert len(xyz) == 40
+    assert np.abs(xyz[:, 0] - 0.1 * np.arange(40)).max() < 0.005 and np.abs(xyz[:, 1]).max() < 0.005
+
+
+def test_the_real_hokuyo_bag_without_odometry_is_mapped_with_its_scans_in_register(shared_data, tmp_path):
+    """CCNY's scan_tools demo (handheld Hokuyo, 360 scans, no odometry, no ground truth): every
+    10th scan against the scans more than 2 s away from it, at the SLAM poses. Measured: the 90th
+    percentile of a scan's point-to-nearest-point distances 2.7 mm median, 6.7 mm at most; with
+    every pose left at the start (no scan matching) 15 mm and 0.60 m."""
+    from scipy.spatial import cKDTree
+
+    from datasets.bags import BagReader
+
+    bag = require_file(shared_data / "ros1_bags" / "hokuyo_scan_demo.bag")
+    summary = build_map(bag, tmp_path)
+    assert summary["poses"].startswith("2D SLAM on the scans alone") and summary["slam2d"]["lost"] == 0
+    poses = read_tum(tmp_path / "trajectory.tum").poses
+    with BagReader(bag) as reader:
+        scans = [r for _, r in reader.records([reader.find_topic("scan")])]
+    assert len(poses) == len(scans) == 360
+    points = []
+    for scan, T in zip(scans, poses):
+        ok = scan.valid_mask()
+        xy = np.column_stack([scan.ranges_m[ok] * np.cos(scan.angles_rad[ok]), scan.ranges_m[ok] * np.sin(scan.angles_rad[ok])])
+        points.append(xy @ T[:2, :2].T + T[:2, 3])
+    spread = [np.percentile(cKDTree(np.vstack(points[:max(k - 20, 0)] + points[k + 21:])).query(points[k])[0], 90)
+              for k in range(0, len(scans), 10)]
+    assert np.median(spread) < 0.005 and max(spread) < 0.02, (np.median(spread), max(spread))
