@@ -75,6 +75,18 @@ def _mcap_spans(reader2) -> dict[str, tuple[int, int]] | None:
 
 # --- Opening ----------------------------------------------------------------------------------
 
+def _refuse_other_folder(path: Path) -> None:
+    """DatasetError naming the kind of a folder other commands read (EuRoC: orchard-info and
+    orchard-calibrate; KITTI/PCD frames: orchard-odometry and orchard-info)."""
+    from datasets.euroc import is_euroc_folder
+    from datasets.kitti import is_frame_folder
+
+    if is_euroc_folder(path):
+        raise DatasetError(f"{path}: an EuRoC sequence folder (IMU and ground truth, no LiDAR or laser scans), not a bag")
+    if is_frame_folder(path):
+        raise DatasetError(f"{path}: a KITTI/PCD frame folder, not a bag (orchard-odometry and orchard-info read it)")
+
+
 def _ros2_target(path: Path) -> Path:
     """The path AnyReader should open for a ROS 2 input."""
     if path.is_dir():
@@ -84,11 +96,7 @@ def _ros2_target(path: Path) -> Path:
         if len(storage) == 1:
             return storage[0]
         if not storage:
-            from datasets.euroc import is_euroc_folder
-
-            if is_euroc_folder(path):  # orchard-info and orchard-calibrate read these; the others need scans
-                raise DatasetError(f"{path}: an EuRoC sequence folder (IMU and ground truth, no LiDAR or laser "
-                                   "scans), not a bag")
+            _refuse_other_folder(path)
             raise DatasetError(f"{path}: not a ROS 2 bag folder (no metadata.yaml, .db3 or .mcap inside)")
         raise DatasetError(f"{path}: no metadata.yaml and several storage files ({', '.join(p.name for p in storage)})")
     return path

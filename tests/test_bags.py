@@ -270,6 +270,16 @@ def test_an_euroc_sequence_folder_given_for_a_bag_is_named_as_such(tmp_path):
                                 "laser scans), not a bag")
 
 
+def test_a_frame_folder_given_for_a_bag_is_named_as_such(tmp_path):
+    # orchard-map on a KITTI/PCD frame folder (which orchard-odometry reads) said "not a ROS 2 bag folder".
+    (tmp_path / "seq" / "clouds").mkdir(parents=True)
+    (tmp_path / "seq" / "clouds" / "0.pcd").write_text("")
+    with pytest.raises(DatasetError) as error:
+        BagReader(tmp_path / "seq")
+    assert str(error.value) == (f"{tmp_path / 'seq'}: a KITTI/PCD frame folder, not a bag (orchard-odometry and "
+                                "orchard-info read it)")
+
+
 def _cut(path, fraction):
     data = path.read_bytes()
     path.write_bytes(data[: int(len(data) * fraction)])
