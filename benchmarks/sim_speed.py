@@ -167,15 +167,16 @@ def _line(name: str, duration_s: float, r: dict) -> str:
 
 # Stages of the real command: (module, attribute, label); a class attribute is wrapped on the class.
 # Inner stages are listed apart from the stage that contains them (labels say "of which"). The
-# casting processes' work (ray-casting scenes, Embree casts, firing poses, the ground-truth map)
-# is not wrapped: `--stages` prints their CPU time as one line.
+# casting processes' work (ray-casting scenes, Embree casts, the LiDAR sensor model and 2D scans
+# in the measuring process, the ground-truth map) is not wrapped: `--stages` prints their CPU time
+# as one line.
 STAGES = (
     ("datasets.sim.run", "CastingProcesses", "start: casting processes (started; their work apart)"),
     ("datasets.sim.run", "World", "start: world (meshes)"),
     ("datasets.sim.trajectories", "drive", "start: drive (plant, controller)"),
     ("datasets.sim.trajectories", "motion_from_log", "start: motion splines"),
-    ("datasets.sim.cast_process.Caster", "next_hits", "LiDAR hits from the casting processes (incl. waiting)"),
-    ("datasets.sim.lidar.LidarModel", "measure", "LiDAR sensor model (noise, dropouts, points, stamps)"),
+    ("datasets.sim.lidar.LidarModel", "firing_poses", "LiDAR firing poses (sent to the casting processes)"),
+    ("datasets.sim.cast_process.Caster", "next_scan", "LiDAR scans from the measuring process (incl. waiting)"),
     ("datasets.sim.imu.ImuModel", "samples", "IMU samples"),
     ("datasets.sim.sensors", "odometry_poses", "odometry dead reckoning"),
     ("datasets.sim.sensors", "odometry_records", "odometry records"),
@@ -319,7 +320,8 @@ def print_stages(result: dict) -> None:
         print(f"  {label:56s} {thread:22s} {seconds:6.2f}{per}")
     print("  threads' CPU s: " + ", ".join(f"{k} {v:.2f}" for k, v in sorted(result["threads"].items())))
     if result["casting_cpu_s"] > 0.005:  # the stages above are this process's; the casters' are not wrapped
-        print(f"  casting processes' CPU s (imports, world, scenes, ground-truth map, casts): {result['casting_cpu_s']:.2f}")
+        print(f"  casting processes' CPU s (imports, world, scenes, ground-truth map, casts, sensor model): "
+              f"{result['casting_cpu_s']:.2f}")
 
 
 def main() -> None:

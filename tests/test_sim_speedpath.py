@@ -10,13 +10,15 @@ from datasets.bag_writer import LIDAR_LAYOUTS, BagWriter, _cdr_encoders, _Messag
 from datasets.records import ImuSample, LidarScan, StaticTransform, WheelOdometry
 from datasets.sim import scenario_config
 from datasets.sim.config import LidarConfig, RobotConfig
-from datasets.sim.cast_process import CastingProcesses, hits_from_bytes, hits_to_bytes
+from datasets.sim.cast_process import (CastingProcesses, hits_from_bytes, hits_to_bytes, returns_from_bytes,
+                                       returns_to_parts)
 from datasets.sim.errors import SimError
 from datasets.sim.gt_map import ground_truth_map
-from datasets.sim.lidar import LidarModel, SweepStream, queue_sweeps
+from datasets.sim.lidar import LidarModel, queue_sweeps
 from datasets.sim.mounting import extrinsics
 from datasets.sim.robot import SkidSteerPlant
 from datasets.sim.scenarios import plan
+from datasets.sim.sensors import scan2d_from_sweep
 from datasets.sim.trajectories import drive, motion_from_log
 from datasets.sim.world import World
 
@@ -150,39 +152,63 @@ def test_the_plant_steps_on_local_floats_give_the_attribute_version_s_numbers():
              reference.v, reference.omega, reference.t_s)
 
 
-def test_sweeps_cast_by_two_processes_and_measured_in_order_equal_one_by_one_sweeps_here():
-    cfg = scenario_config("orchard-rows", duration_s=4.0, seed=6)
+def _world_and_motion(cfg):
     world = World(cfg.world, cfg.seed)
     start_xy, start_yaw, controller = plan(cfg, world)
     plant = SkidSteerPlant(cfg.robot, world.ground, start_xy, start_yaw, seed=cfg.seed)
-    log = drive(plant, controller, cfg.duration_s)
-    motion = motion_from_log(log, plant)
+    return world, motion_from_log(drive(plant, controller, cfg.duration_s), plant)
+
+
+def test_sweeps_cast_by_two_processes_and_measured_in_order_equal_one_by_one_sweeps_here():
+    cfg = scenario_config("orchard-rows", duration_s=4.0, seed=6)
+    world, motion = _world_and_motion(cfg)
     T_base_lidar = extrinsics(cfg.mount)["lidar_link"]
     lidar_cfg = LidarConfig(azimuth_step_deg=1.0)
     scene, starts = world.scene(), np.arange(30) / 10.0
     one_by_one = LidarModel(lidar_cfg, seed=4)
     expected = [one_by_one.measure_moving(*one_by_one.cast_moving(scene, motion, T_base_lidar, s), epoch_ns=7)
                 for s in starts]
-    casting = CastingProcesses(cfg.world, cfg.seed, 3, scenes_from=1)
+    casting = CastingProcesses(cfg.world, cfg.seed, 2)
     try:
-        mapper, casters = casting.casters[0], casting.casters[1:]
-        mapper.gt_map(cfg.gt_map)
-        queue_sweeps(casters, lidar_cfg, motion, T_base_lidar, starts)
-        stream = SweepStream(LidarModel(lidar_cfg, seed=4), casters, starts, 7, lookahead=4, derive=len)
-        try:
-            got = [stream.next() for _ in starts]
-        finally:
-            stream.close()
-        grid = mapper.result()
+        measurer = casting.measurer
+        measurer.gt_map(cfg.gt_map)
+        queue_sweeps(casting.casters, lidar_cfg, motion, T_base_lidar, starts)
+        measurer.measure(lidar_cfg, 4, starts, 7, (T_base_lidar, cfg.scan2d))
+        measurer.no_more_jobs()
+        grid = measurer.result()
+        scans = LidarModel(lidar_cfg)  # the measuring process's returns made into scans here
+        got = [(scans.scan_moving(s + scans.firing_offsets_s(), measurer.next_returns(), 7), measurer.result())
+               for s in starts]
     finally:
         casting.close()
-    for (scan, count), want in zip(got, expected):
-        assert count == len(want) > 0
-        assert scan.stamp_ns == want.stamp_ns
+    for (scan, flat), want in zip(got, expected):
+        assert len(want) > 0 and (scan.stamp_ns, scan.frame, scan.deskewable) == (want.stamp_ns, want.frame, True)
         for name in ("points", "point_stamps_ns", "intensity", "ring"):
+            assert getattr(scan, name).dtype == getattr(want, name).dtype
             assert np.array_equal(getattr(scan, name), getattr(want, name))
+        flat_here = scan2d_from_sweep(want, T_base_lidar, cfg.scan2d)
+        assert np.array_equal(flat.ranges_m, flat_here.ranges_m)
+        assert (flat.stamp_ns, flat.angle_min_rad, flat.frame) == (flat_here.stamp_ns, flat_here.angle_min_rad,
+                                                                    flat_here.frame)
     here = ground_truth_map(world, cfg.gt_map)
     assert np.array_equal(grid.data, here.data) and (grid.resolution_m, grid.origin_xy) == (here.resolution_m, here.origin_xy)
+
+
+def test_closing_the_casting_processes_while_poses_wait_on_full_pipes_ends_them_and_the_sender():
+    cfg = scenario_config("orchard-rows", duration_s=4.0, seed=6)
+    _, motion = _world_and_motion(cfg)
+    starts = np.arange(100) / 10.0  # 8.6 MB of poses, 38 MB of hits, 29 MB of returns: far more than the pipes hold
+    casting = CastingProcesses(cfg.world, cfg.seed, 2)
+    try:
+        sender = queue_sweeps(casting.casters, LidarConfig(), motion, extrinsics(cfg.mount)["lidar_link"], starts)
+        casting.measurer.measure(LidarConfig(), 0, starts, 0)
+        casting.measurer.next_returns()
+        assert sender.is_alive()  # blocked on a full pipe
+    finally:
+        casting.close()
+    sender.join(timeout=30.0)
+    assert not sender.is_alive()
+    assert casting._process.returncode is not None
 
 
 def test_hits_cross_the_pipe_unchanged():
@@ -196,13 +222,37 @@ def test_hits_cross_the_pipe_unchanged():
         assert a.dtype == b.dtype and np.array_equal(a, b)
 
 
+def test_returns_cross_the_pipe_unchanged():
+    rng = np.random.default_rng(4)
+    n = 1000
+    returns = (np.sort(rng.choice(28800, n, replace=False)).astype(np.int64), rng.random(n) * 100,
+               (rng.random(n) * 255).astype(np.float32))
+    back = returns_from_bytes(b"".join(bytes(part) for part in returns_to_parts(returns)))
+    for a, b in zip(returns, back):
+        assert np.array_equal(a, b)
+    assert (back[1].dtype, back[2].dtype) == (np.float64, np.float32)
+
+
 def test_a_casting_process_that_fails_is_an_error_of_the_caller_and_ends_all_of_them():
     cfg = scenario_config("orchard-rows", duration_s=4.0, seed=6)
-    casting = CastingProcesses(cfg.world, cfg.seed, 2)
+    casting = CastingProcesses(cfg.world, cfg.seed, 1)
     try:
-        casting.casters[1].gt_map("not a GtMapConfig")  # fails inside the process
+        casting.measurer.gt_map("not a GtMapConfig")  # fails inside the measuring process
         with pytest.raises(SimError, match="ray-casting process ended early"):
-            casting.casters[1].result()
+            casting.measurer.result()
+    finally:
+        casting.close()
+    assert casting._process.returncode is not None
+
+
+def test_a_caster_that_fails_is_an_error_of_the_caller_and_ends_all_of_them():
+    cfg = scenario_config("orchard-rows", duration_s=4.0, seed=6)
+    casting = CastingProcesses(cfg.world, cfg.seed, 1)
+    try:
+        casting.casters[0].sweeps("not a LidarConfig", 1)  # fails inside the caster
+        casting.measurer.measure(LidarConfig(), 0, [0.0], 0)
+        with pytest.raises(SimError, match="ray-casting process ended early"):
+            casting.measurer.next_returns()
     finally:
         casting.close()
     assert casting._process.returncode is not None

@@ -1,15 +1,20 @@
-"""Ray casting in processes of their own: the LiDAR sweeps and the ground-truth map.
+"""Ray casting and the LiDAR's sensor model in processes of their own; the ground-truth map.
 
 Open3D's `RaycastingScene.cast_rays` holds the GIL for the whole cast (about 6 ms a sweep), so
-casting threads of one process run one after the other and stall its other threads (measuring,
-bag writing). The casting processes (`CastingProcesses`) each rebuild the same world from its
-settings and seed and answer their jobs in order through a pipe of their own: the hits of every
-`count`-th sweep (cast with Embree on one core: the same numbers as casting here, same Embree,
-same rays), or a ground-truth map. Open3D is then imported only by them.
+casting threads of one process run one after the other and stall its other threads (bag writing).
+The processes (`CastingProcesses`) each rebuild the same world from its settings and seed and do
+their jobs in order: the casters cast every `count`-th sweep (with Embree on one core: the same
+numbers as casting here, same Embree, same rays) and send the hits to the measuring process, which
+applies the sensor model to the sweeps in sweep order (one random sequence, as measuring here) and
+answers the parent with their returns (and 2D scans), besides ground-truth maps. Open3D is then
+imported only by them, and the parent's threads keep the bag writing only. The parent sends each
+sweep's firing poses, so they need no splines either (no scipy: 0.3 s less start-up before the
+first cast).
 
-Wire format, both ways: frames of an 8-byte little-endian length and a payload. The parent's
-frames are pickles; a sweep's answer is its hits' arrays back to back (`_HIT_DTYPES`), any other
-answer a pickle.
+Wire format, all ways: frames of an 8-byte little-endian length and a payload. The parent's
+frames are pickles, but for a sweep's firing poses (float32 (C, 3, 4)); a sweep's hits are their
+arrays back to back (`_HIT_DTYPES`), its returns likewise (`_RETURN_DTYPES`), any other answer a
+pickle.
 """
 
 from __future__ import annotations
@@ -35,8 +40,15 @@ _F_SETPIPE_SZ = 1031
 
 
 def _write_frame(stream, payload) -> None:
-    stream.write(_LENGTH.pack(len(payload)))
-    stream.write(payload)
+    _write_parts(stream, [payload])
+
+
+def _write_parts(stream, parts: list) -> None:
+    """One frame of `parts` (bytes or contiguous arrays) back to back, without joining them first."""
+    views = [memoryview(part).cast("B") for part in parts]
+    stream.write(_LENGTH.pack(sum(view.nbytes for view in views)))
+    for view in views:
+        stream.write(view)
     stream.flush()
 
 
@@ -74,20 +86,45 @@ def hits_from_bytes(payload) -> tuple:
     return index.astype(np.int64), t_hit.astype(np.float64), surface, cos_incidence
 
 
-class Caster:
-    """The parent's end of one casting process; its jobs are answered in order.
+# A sweep's returns on the wire (`LidarModel.returns`): flat ray index, measured range, intensity.
+_RETURN_DTYPES = (np.int32, np.float64, np.float32)
+_RETURN_BYTES = sum(np.dtype(dtype).itemsize for dtype in _RETURN_DTYPES)
 
-    `sweeps(lidar_cfg, motion, T_base_sensor, starts_s)` queues the casts of the sweeps starting at
-    `starts_s`, `next_hits()` returns the next one's `LidarModel.cast` output; `gt_map(cfg)`
-    queues a ground-truth map, `result()` returns the next pickled answer (the OccupancyGrid).
+
+def returns_to_parts(returns: tuple) -> list:
+    """`LidarModel.returns`' output as the parts of one frame (int32 index: exact in it)."""
+    return [np.ascontiguousarray(a, dtype) for a, dtype in zip(returns, _RETURN_DTYPES)]
+
+
+def returns_from_bytes(payload) -> tuple:
+    """The inverse of `returns_to_parts` (joined)."""
+    n = len(payload) // _RETURN_BYTES
+    arrays, offset = [], 0
+    for dtype in _RETURN_DTYPES:
+        arrays.append(np.frombuffer(payload, dtype, n, offset))
+        offset += arrays[-1].nbytes
+    return tuple(arrays)
+
+
+class Caster:
+    """The parent's end of one process; its jobs are done in order.
+
+    A caster: `sweeps(lidar_cfg, count)` queues the casts of `count` sweeps, whose firing poses
+    follow, one `firing_poses(T_map_sensor)` each (the hits go to the measuring process). The
+    measuring process: `gt_map(cfg)` queues a ground-truth map, `result()` returns the next pickled
+    answer (the OccupancyGrid, a 2D scan); `measure(...)` queues the measurement of the casters'
+    sweeps, `next_returns()` returns the next one's `LidarModel.returns` output.
     """
 
-    def __init__(self, jobs, answers):
+    def __init__(self, jobs, answers=None):
         self._jobs, self._answers = jobs, answers
 
     def _send(self, job) -> None:
+        self._send_bytes(pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def _send_bytes(self, payload) -> None:
         try:
-            _write_frame(self._jobs, pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL))
+            _write_frame(self._jobs, payload)
         except (BrokenPipeError, ValueError):  # ValueError: closed here after an error elsewhere
             raise _ended() from None
 
@@ -97,11 +134,21 @@ class Caster:
         except (EOFError, ValueError):
             raise _ended() from None
 
-    def sweeps(self, lidar_cfg, motion, T_base_sensor: np.ndarray, starts_s) -> None:
-        self._send(("sweeps", lidar_cfg, motion, np.asarray(T_base_sensor, np.float64), [float(s) for s in starts_s]))
+    def sweeps(self, lidar_cfg, count: int) -> None:
+        self._send(("sweeps", lidar_cfg, int(count)))
 
-    def next_hits(self) -> tuple:
-        return hits_from_bytes(self._receive())
+    def firing_poses(self, T_map_sensor: np.ndarray) -> None:
+        """The next queued sweep's (C, 4, 4) poses, as the float32 the cast takes (the same numbers)."""
+        self._send_bytes(np.ascontiguousarray(T_map_sensor[:, :3], dtype=np.float32).tobytes())
+
+    def measure(self, lidar_cfg, seed: int, starts_s, epoch_ns: int, scan2d=None) -> None:
+        """The sweeps starting at `starts_s`, cast by the casters in turn: their returns, each followed
+        by the 2D scan of its LidarScan (stamped `epoch_ns` on) when `scan2d` is (T_base_lidar,
+        Scan2DConfig)."""
+        self._send(("measure", lidar_cfg, int(seed), [float(s) for s in starts_s], int(epoch_ns), scan2d))
+
+    def next_returns(self) -> tuple:
+        return returns_from_bytes(self._receive())
 
     def gt_map(self, gt_cfg) -> None:
         self._send(("gt_map", gt_cfg))
@@ -111,12 +158,19 @@ class Caster:
 
     def no_more_jobs(self) -> None:
         """The process ends after answering the jobs queued so far (its answers can still be read)."""
-        self._jobs.close()
+        try:
+            self._jobs.close()
+        except BrokenPipeError:  # it ended already: reading its answers says why
+            pass
 
     def close(self) -> None:
-        for stream in (self._jobs, self._answers):
+        # Answers first: a process blocked on writing one then ends (and the casters blocked on
+        # sending it hits), which frees a thread of the parent blocked on sending poses (a job
+        # stream can only be closed after that).
+        for stream in (self._answers, self._jobs):
             try:
-                stream.close()
+                if stream is not None:
+                    stream.close()
             except BrokenPipeError:
                 pass
 
@@ -126,16 +180,20 @@ def _ended() -> SimError:
 
 
 class CastingProcesses:
-    """`count` casting processes for the world of (`world_cfg`, `seed`), `casters[k]` talking to the
-    k-th; those from `scenes_from` on build the LiDAR's scene at once. One interpreter is started
-    fresh; once it has imported the serving code and built the world (with the ground mesh, when
-    scenes will take it), and before any casting, it forks the others: no thread pool exists yet
-    to cross a fork, and the imports and the world are paid once. `close()` ends them all: at
-    once when they still have work (an error or an early stop)."""
+    """The measuring process and `casters` ray-casting processes for the world of (`world_cfg`,
+    `seed`). `measurer` (a Caster) talks to the first: ground-truth maps (`gt_map`), and the
+    measurement of the sweeps (`measure`), whose hits the others send it; `casters[k]` gives the
+    k-th caster its sweeps (their answers go to the measuring process, not here).
 
-    def __init__(self, world_cfg, seed: int, count: int, scenes_from: int = 0):
-        jobs, answers = [os.pipe() for _ in range(count)], [os.pipe() for _ in range(count)]
-        theirs = [fd for (job_read, _), (_, answer_write) in zip(jobs, answers) for fd in (job_read, answer_write)]
+    One interpreter is started fresh; once it has imported the serving code and built the world
+    (with the ground mesh, when there are casters), and before any casting, it forks the casters:
+    no thread pool exists yet to cross a fork, and the imports and the world are paid once. The
+    casters build the LiDAR's scene at once. `close()` ends them all: at once when they still have
+    work (an error or an early stop)."""
+
+    def __init__(self, world_cfg, seed: int, casters: int):
+        jobs, answers = [os.pipe() for _ in range(1 + casters)], os.pipe()
+        theirs = [jobs[0][0], answers[1]] + [job_read for job_read, _ in jobs[1:]]
         root = str(Path(__file__).resolve().parents[2])  # the checkout this module comes from
         env = dict(os.environ, PYTHONPATH=os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p))
         try:
@@ -145,21 +203,19 @@ class CastingProcesses:
             for fd in theirs:
                 os.close(fd)
         try:
-            self._process.stdin.write(pickle.dumps((world_cfg, seed, scenes_from), protocol=pickle.HIGHEST_PROTOCOL))
+            self._process.stdin.write(pickle.dumps((world_cfg, seed), protocol=pickle.HIGHEST_PROTOCOL))
             self._process.stdin.close()
         except BrokenPipeError:
             pass  # it ended at once: the first answer read says so
-        self.casters = []
-        for (_, job_write), (answer_read, _) in zip(jobs, answers):
-            try:
-                fcntl.fcntl(answer_read, _F_SETPIPE_SZ, _PIPE_BYTES)
-            except OSError:  # a smaller limit: the default pipe size only costs lookahead
-                pass
-            self.casters.append(Caster(os.fdopen(job_write, "wb"), os.fdopen(answer_read, "rb", buffering=0)))
+        for fd in [answers[0]] + [job_write for _, job_write in jobs]:
+            _enlarge_pipe(fd)
+        self.measurer = Caster(os.fdopen(jobs[0][1], "wb"), os.fdopen(answers[0], "rb", buffering=0))
+        self.casters = [Caster(os.fdopen(job_write, "wb")) for _, job_write in jobs[1:]]
 
     def close(self) -> None:
-        # Closed pipes end every process: at its next job (end of input) or its next answer (broken pipe).
-        for caster in self.casters:
+        # Closed pipes end every process: at its next job (end of input) or its next answer (broken
+        # pipe). The measurer's answers first: its end ends the casters' (see `Caster.close`).
+        for caster in [self.measurer] + self.casters:
             caster.close()
         try:
             self._process.wait(timeout=5.0)
@@ -168,8 +224,16 @@ class CastingProcesses:
             self._process.wait()
 
 
-def _serve(world, jobs, answers) -> None:
-    """A casting process's loop: jobs from `jobs`, answers to `answers`, until `jobs` ends."""
+def _enlarge_pipe(fd: int) -> None:
+    try:
+        fcntl.fcntl(fd, _F_SETPIPE_SZ, _PIPE_BYTES)
+    except OSError:  # a smaller limit: the default pipe size only costs lookahead
+        pass
+
+
+def _serve(world, jobs, answers, hits=()) -> None:
+    """A process's loop: jobs from `jobs`, answers to `answers`, until `jobs` ends; `hits`: the
+    casters' streams of hits (the measuring process)."""
     from datasets.sim.gt_map import ground_truth_map
     from datasets.sim.lidar import LidarModel
 
@@ -179,29 +243,51 @@ def _serve(world, jobs, answers) -> None:
         except EOFError:
             return
         if job[0] == "sweeps":
-            _, lidar_cfg, motion, T_base_sensor, starts_s = job
+            _, lidar_cfg, count = job
             lidar, scene = LidarModel(lidar_cfg), world.scene()
-            for start_s in starts_s:
-                _, cast = lidar.cast_moving(scene, motion, T_base_sensor, start_s, nthreads=1)
-                _write_frame(answers, hits_to_bytes(cast))
+            for _ in range(count):
+                T_map_sensor = np.frombuffer(_read_frame(jobs), np.float32).reshape(lidar.columns, 3, 4)
+                _write_frame(answers, hits_to_bytes(lidar.cast(scene, T_map_sensor, nthreads=1)))
+        elif job[0] == "measure":
+            _measure_sweeps(hits, answers, *job[1:])
         elif job[0] == "gt_map":
             _write_frame(answers, pickle.dumps(ground_truth_map(world, job[1]), protocol=pickle.HIGHEST_PROTOCOL))
 
 
-def _serve_one(world, with_scene: bool, job_fd: int, answer_fd: int) -> None:
+def _measure_sweeps(hits: list, answers, lidar_cfg, seed: int, starts_s, epoch_ns: int, scan2d) -> None:
+    """The returns of the sweeps starting at `starts_s`, cast by the casters in turn, measured in
+    sweep order (the noise is one random sequence); each followed by its 2D scan (pickled) when
+    `scan2d` is (T_base_lidar, Scan2DConfig). Returns, not scans: 40 % of the bytes, and the points
+    are made once, where they are written."""
+    from datasets.sim.lidar import LidarModel
+    from datasets.sim.sensors import scan2d_from_sweep
+
+    lidar = LidarModel(lidar_cfg, seed)
+    for k, start_s in enumerate(starts_s):
+        returns = lidar.returns(hits_from_bytes(_read_frame(hits[k % len(hits)])))
+        _write_parts(answers, returns_to_parts(returns))
+        if scan2d is not None:
+            scan = lidar.scan_moving(start_s + lidar.firing_offsets_s(), returns, epoch_ns)
+            _write_frame(answers, pickle.dumps(scan2d_from_sweep(scan, *scan2d), protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _serve_one(world, jobs_fd: int, answers_fd: int, hits_fds=(), with_scene: bool = False) -> None:
+    hits = [os.fdopen(fd, "rb", buffering=0) for fd in hits_fds]
     try:
         if with_scene:
             world.scene()  # the LiDAR's scene and Embree's BVH (on all cores) before the sweeps arrive
-        _serve(world, os.fdopen(job_fd, "rb", buffering=0), os.fdopen(answer_fd, "wb"))
-    except BrokenPipeError:  # the parent stopped early
+        _serve(world, os.fdopen(jobs_fd, "rb", buffering=0), os.fdopen(answers_fd, "wb"), hits)
+    except (BrokenPipeError, EOFError):  # the parent stopped early (EOFError: amid a sweep's poses)
         pass
+    finally:
+        for stream in hits:  # a caster blocked on sending hits then ends (broken pipe)
+            stream.close()
 
 
 def main() -> None:
-    """The casting processes: argv holds each one's (job fd, answer fd), stdin the pickled (world
-    settings, seed, index of the first process with a LiDAR scene); this one serves the first."""
+    """The processes: argv holds the measuring process's (job fd, answer fd) and each caster's job
+    fd, stdin the pickled (world settings, seed); this one measures, the forked ones cast."""
     import signal
-    import traceback
 
     # Ctrl-C is the parent's to handle: it closes the pipes, which ends these processes.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -210,28 +296,40 @@ def main() -> None:
     # The imports of the serving code, once, before forking.
     import datasets.sim.gt_map  # noqa: F401
     import datasets.sim.lidar  # noqa: F401
+    import datasets.sim.sensors  # noqa: F401
     from datasets.sim.open3d_core import open3d
     from datasets.sim.world import World
     open3d()
-    world_cfg, seed, scenes_from = pickle.load(sys.stdin.buffer)
+    world_cfg, seed = pickle.load(sys.stdin.buffer)
     fds = [int(a) for a in sys.argv[1:]]
-    pairs, mine, forked = list(zip(fds[::2], fds[1::2])), 0, []
+    jobs_fd, answers_fd, caster_jobs = fds[0], fds[1], fds[2:]
     world = World(world_cfg, seed)
-    if scenes_from < len(pairs):
-        import datasets.sim.motion  # noqa: F401  (scipy's splines: the sweeps' jobs hold a Motion)
+    if caster_jobs:
         world.ground.mesh()  # numpy only: built once here, every LiDAR scene takes it
-    for k in range(1, len(pairs)):
+    hits = [os.pipe() for _ in caster_jobs]  # caster -> this process
+    for fd in [read for read, _ in hits]:
+        _enlarge_pipe(fd)
+    forked = []
+    for job_fd, (_, hits_write) in zip(caster_jobs, hits):
         pid = os.fork()
         if pid == 0:
-            mine, forked = k, []
-            break
+            for fd in [jobs_fd, answers_fd] + [f for pair in hits for f in pair] + caster_jobs:
+                if fd not in (job_fd, hits_write):
+                    os.close(fd)
+            _serve_and_end([], world, job_fd, hits_write, with_scene=True)
         forked.append(pid)
-    for k, pair in enumerate(pairs):
-        if k != mine:
-            for fd in pair:
-                os.close(fd)
+    for fd in caster_jobs + [write for _, write in hits]:
+        os.close(fd)
+    _serve_and_end(forked, world, jobs_fd, answers_fd, [read for read, _ in hits])
+
+
+def _serve_and_end(forked: list, *serving, **options) -> None:
+    """`_serve_one(*serving, **options)`, then waits for the forked processes and ends this one
+    (without exit handlers)."""
+    import traceback
+
     try:
-        _serve_one(world, mine >= scenes_from, *pairs[mine])
+        _serve_one(*serving, **options)
         code = 0
     except BaseException:
         traceback.print_exc()

@@ -9,6 +9,8 @@ starting behind the sensor, so the seam of the sweep is behind the robot.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from datasets.records import LidarScan
@@ -49,31 +51,38 @@ class LidarModel:
         (M,) float64, surface properties (M, 2) (reflectivity, mean penetration m) and |cos
         incidence| (M,) float32.
 
-        T_map_sensor : (C, 4, 4) one pose per firing, or (4, 4) for a sweep from a standing sensor.
+        T_map_sensor : (C, 4, 4) one pose per firing (or its top (C, 3, 4) rows), or (4, 4) for a
+            sweep from a standing sensor.
         nthreads : Embree's threads for this sweep (0: all cores); each ray's result is the same for any.
         """
         from datasets.sim.open3d_core import open3d
         o3d = open3d()
 
         scene, reflectivity = scene_and_reflectivity
-        T = np.broadcast_to(np.asarray(T_map_sensor, np.float32), (self.columns, 4, 4))
-        directions = np.matmul(self._directions32, T[:, :3, :3].transpose(0, 2, 1))
+        T = np.asarray(T_map_sensor, np.float32)
+        T = np.broadcast_to(T, (self.columns,) + T.shape[-2:])
         rays = np.empty((self.columns, self.beams, 6), np.float32)
-        rays[:, :, 3:] = directions
+        # The directions rotated straight into the rays (the same product as into an array of their own).
+        np.matmul(self._directions32, T[:, :3, :3].transpose(0, 2, 1), out=rays[:, :, 3:])
         rays[:, :, :3] = T[:, None, :3, 3]  # each firing's origin, broadcast over its beams
-        directions = directions.reshape(-1, 3)
-        hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays.reshape(-1, 6)), nthreads=nthreads)
+        rays = rays.reshape(-1, 6)
+        hit = scene.cast_rays(o3d.core.Tensor.from_numpy(rays), nthreads=nthreads)
         t_hit = hit["t_hit"].numpy()
         index = np.flatnonzero(np.isfinite(t_hit))
         # np.take on contiguous arrays, not fancy indexing: several times faster on (N, 3) rows.
         n = np.take(hit["primitive_normals"].numpy(), index, axis=0)
-        d = np.take(directions, index, axis=0)
+        d = np.take(rays, index, axis=0)[:, 3:]
         cos_incidence = np.abs(n[:, 0] * d[:, 0] + n[:, 1] * d[:, 1] + n[:, 2] * d[:, 2])
         surface = np.take(reflectivity, np.take(hit["geometry_ids"].numpy(), index), axis=0)
         return index, np.take(t_hit, index).astype(np.float64), surface, cos_incidence
 
     def measure(self, cast, stamp_ns: int, firing_stamps_ns: np.ndarray, noise: bool = True) -> LidarScan:
         """Apply the sensor model (noise, range limits, dropouts, intensity) to the output of `cast`."""
+        return self.scan(self.returns(cast, noise), stamp_ns, firing_stamps_ns)
+
+    def returns(self, cast, noise: bool = True) -> tuple:
+        """The sensor model (noise, range limits, dropouts, intensity) on the output of `cast`: the
+        returns kept, as their flat ray index (M,) int64, range (M,) float64 and intensity (M,) float32."""
         c = self.cfg
         index, t_hit, surface, cos_incidence = cast
         reflectivity, penetration_m = surface[:, 0], surface[:, 1]
@@ -92,25 +101,38 @@ class LidarModel:
             np.clip(far, 0, 1, out=far)
             keep &= u >= c.dropout_probability + far * (1 - c.dropout_probability)
         index, ranges = index[keep], ranges[keep]
-        points = np.take(self._directions_flat, index, axis=0)
-        points *= ranges[:, None]
         intensity = 255.0 * reflectivity[keep] * (0.3 + 0.7 * cos_incidence[keep])
         if noise:
             intensity += self._rng.standard_normal(intensity.shape, dtype=np.float32) * 2.0
         np.clip(intensity, 0, 255, out=intensity)
+        return index, ranges, intensity.astype(np.float32)
+
+    def scan(self, returns: tuple, stamp_ns: int, firing_stamps_ns: np.ndarray) -> LidarScan:
+        """The LidarScan of `returns` (their points in the sensor frame, stamped at their firing)."""
+        index, ranges, intensity = returns
+        points = np.take(self._directions_flat, index, axis=0)
+        points *= ranges[:, None]
         return LidarScan(int(stamp_ns), points, np.take(firing_stamps_ns, np.take(self._column_of, index)), self.frame,
-                         True, intensity.astype(np.float32), np.take(self._ring_of, index))
+                         True, intensity, np.take(self._ring_of, index))
+
+    def firing_poses(self, motion, T_base_sensor: np.ndarray, start_s: float) -> np.ndarray:
+        """(C, 4, 4) T_map_sensor at each firing of the sweep starting at `start_s`."""
+        return motion.frame_pose(start_s + self.firing_offsets_s(), T_base_sensor)
 
     def cast_moving(self, scene_and_reflectivity, motion, T_base_sensor: np.ndarray, start_s: float, nthreads: int = 0):
         """(firing times (C,) s, `cast` output) of the sweep starting at `start_s` from the moving robot."""
-        times = start_s + self.firing_offsets_s()
-        return times, self.cast(scene_and_reflectivity, motion.frame_pose(times, T_base_sensor), nthreads)
+        poses = self.firing_poses(motion, T_base_sensor, start_s)
+        return start_s + self.firing_offsets_s(), self.cast(scene_and_reflectivity, poses, nthreads)
 
     def measure_moving(self, times_s: np.ndarray, cast, noise: bool = True, epoch_ns: int = 0) -> LidarScan:
         """The scan of `cast_moving`'s output, stamped at the sweep start (or end, by config), plus `epoch_ns`."""
+        return self.scan_moving(times_s, self.returns(cast, noise), epoch_ns)
+
+    def scan_moving(self, times_s: np.ndarray, returns: tuple, epoch_ns: int = 0) -> LidarScan:
+        """The scan of the `returns` of a sweep fired at `times_s`, stamped as by `measure_moving`."""
         firing_ns = np.round(times_s * 1e9).astype(np.int64) + epoch_ns
         stamp = firing_ns[0] if self.cfg.stamp_at == "start" else firing_ns[-1]
-        return self.measure(cast, stamp, firing_ns, noise)
+        return self.scan(returns, stamp, firing_ns)
 
     def sweep(self, scene_and_reflectivity, motion, T_base_sensor: np.ndarray, start_s: float, noise: bool = True) -> LidarScan:
         """One sweep starting at `start_s` from the moving robot."""
@@ -122,45 +144,30 @@ class LidarModel:
         return self.measure(cast, stamp_ns, np.full(self.columns, stamp_ns, np.int64), noise)
 
 
-def queue_sweeps(casters: list, lidar_cfg: LidarConfig, motion, T_base_sensor: np.ndarray, starts_s) -> None:
+def queue_sweeps(casters: list, lidar_cfg: LidarConfig, motion, T_base_sensor: np.ndarray,
+                 starts_s) -> threading.Thread:
     """Hands the sweeps starting at `starts_s` to the casting processes (`cast_process.Caster`),
-    every `len(casters)`-th one each, as `SweepStream` reads them back."""
-    starts = [float(s) for s in starts_s]
+    every `len(casters)`-th one each, as the measuring process reads them back (`Caster.measure`);
+    their jobs end after them.
+
+    Their firing poses are sent by the thread returned, in sweep order, ahead of the casts: a full
+    pipe blocks that thread only (never the one reading the answers, which the casts wait for)."""
+    from datasets.sim.errors import SimError
+
+    starts, lidar = [float(s) for s in starts_s], LidarModel(lidar_cfg)
     for k, caster in enumerate(casters):
-        caster.sweeps(lidar_cfg, motion, T_base_sensor, starts[k::len(casters)])
+        caster.sweeps(lidar_cfg, len(starts[k::len(casters)]))
 
+    def send_poses():
+        try:
+            for k, start in enumerate(starts):
+                casters[k % len(casters)].firing_poses(lidar.firing_poses(motion, T_base_sensor, start))
+        except SimError:
+            pass  # a casting process ended: reading its answers says so
+        finally:
+            for caster in casters:
+                caster.no_more_jobs()
 
-class SweepStream:
-    """The sweeps starting at `starts_s`, in order, stamps offset by `epoch_ns`, prepared ahead of the
-    caller: the casting processes given them by `queue_sweeps` cast them (one core each), and one
-    thread measures them in sweep order (the noise is one random sequence), while the caller writes
-    the ones before. `derive(scan)`, when given, also runs there (e.g. the 2D scan of the sweep). The
-    casters' answers to earlier jobs must have been read already."""
-
-    def __init__(self, lidar: LidarModel, casters: list, starts_s, epoch_ns: int = 0, lookahead: int = 2,
-                 derive=None):
-        from concurrent.futures import ThreadPoolExecutor
-
-        starts = [float(s) for s in starts_s]
-
-        def measure(k: int):
-            hits = casters[k % len(casters)].next_hits()
-            scan = lidar.measure_moving(starts[k] + lidar.firing_offsets_s(), hits, epoch_ns=epoch_ns)
-            return scan, (derive(scan) if derive is not None else None)
-
-        self._measure, self._count = measure, len(starts)
-        self._measuring = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lidar-measure")  # FIFO: in order
-        self._queue = [self._measuring.submit(measure, k) for k in range(min(lookahead, self._count))]
-        self._submitted = len(self._queue)
-
-    def next(self):
-        """(LidarScan, derive's result or None) of the next sweep."""
-        result = self._queue.pop(0).result()
-        if self._submitted < self._count:
-            self._queue.append(self._measuring.submit(self._measure, self._submitted))
-            self._submitted += 1
-        return result
-
-    def close(self) -> None:
-        """Stops measuring; a measurement still waiting for its caster returns once the casters are closed."""
-        self._measuring.shutdown(wait=False, cancel_futures=True)
+    sender = threading.Thread(target=send_poses, name="lidar-poses", daemon=True)
+    sender.start()
+    return sender

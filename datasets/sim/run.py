@@ -3,9 +3,10 @@
 Besides the DESIGN.md files, `ground_truth_imu_biases.csv` holds the true IMU biases at 10 Hz
 (stamp_ns at the true sample time, gyro rad/s, accel m/s^2, IMU frame).
 
-The work is spread over processes and threads: the caller generates each chunk's records, the
+The work is spread over processes and threads: the caller generates each chunk's records; the
 ray-casting processes (`cast_process`: Open3D's casts hold the GIL) cast the LiDAR sweeps ahead of
-it, one core each, and build the ground-truth map; a thread measures the sweeps in order, the bag is
+it, one core each, from the firing poses a thread sends them, and a process of their own measures
+the sweeps in order (the sensor model, the 2D scans) and builds the ground-truth map; the bag is
 written by a thread of its own (CDR bytes, sqlite releases the GIL), and the ground-truth files by
 another. The summary's `generation_cpu_s` is the CPU time of the run (all threads, and the casting
 processes once they have ended; `generation_s` is its wall time).
@@ -27,13 +28,12 @@ from datasets.sim.bag_thread import ThreadedBagWriter
 from datasets.sim.cast_process import CastingProcesses
 from datasets.sim.config import SimConfig
 from datasets.sim.errors import SimError
-from datasets.sim.lidar import LidarModel, SweepStream, queue_sweeps
+from datasets.sim.lidar import LidarModel, queue_sweeps
 from datasets.sim.robot import SkidSteerPlant
 from datasets.sim.world import World
 
 EPOCH_NS = 1_700_000_000_000_000_000  # sim time 0 as a plausible wall-clock stamp (2023-11-14)
 CHUNK_S = 1.0
-LOOKAHEAD_SWEEPS = 4  # two being cast, one being measured, one ready
 BIAS_RATE_HZ = 10.0  # the true IMU biases, for checking bias estimates (they drift slowly)
 
 
@@ -61,9 +61,10 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
         raise SimError(f"{bag}: exists already, not overwriting")
 
     # 1. The casting processes start first (their imports overlap the rest of the start): the first
-    # builds the ground-truth map, the others cast the sweeps. Then the world and the motion.
+    # builds the ground-truth map and measures the sweeps, the others cast them. Then the world and
+    # the motion.
     casters = (2 if usable_cores() >= 2 else 1) if cfg.lidar.enabled else 0
-    casting = CastingProcesses(cfg.world, cfg.seed, 1 + casters, scenes_from=1)
+    casting = CastingProcesses(cfg.world, cfg.seed, casters)
     try:
         return _simulate(cfg, out_dir, bag, casting, progress, started, cpu_started)
     finally:
@@ -80,18 +81,17 @@ def _simulate(cfg: SimConfig, out_dir: Path, bag: Path, casting: CastingProcesse
               cpu_started: float) -> dict:
     # Imported here, after the casting processes have started: scipy's share (splines, rotations)
     # of the start-up then overlaps theirs.
-    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures import Future, ThreadPoolExecutor
 
     from datasets.bag_writer import BagWriter
     from datasets.sim import scenarios
     from datasets.sim.imu import ImuModel
     from datasets.sim.mounting import extrinsics, static_transforms
-    from datasets.sim.sensors import gnss_fixes, odometry_poses, odometry_records, scan2d_from_sweep
+    from datasets.sim.sensors import gnss_fixes, odometry_poses, odometry_records
     from datasets.sim.trajectories import drive, motion_from_log
 
-    mapper, casters = casting.casters[0], casting.casters[1:]
-    mapper.gt_map(cfg.gt_map)
-    mapper.no_more_jobs()
+    measurer, casters = casting.measurer, casting.casters
+    measurer.gt_map(cfg.gt_map)
     world = World(cfg.world, cfg.seed)
     files = ThreadPoolExecutor(max_workers=1, thread_name_prefix="ground-truth")
     start_xy, start_yaw, controller = scenarios.plan(cfg, world)
@@ -101,9 +101,18 @@ def _simulate(cfg: SimConfig, out_dir: Path, bag: Path, casting: CastingProcesse
     motion = motion_from_log(log, plant)
     duration_s = float(log.t_s[-1])
 
-    # 2. Sensors and their mounting.
+    # 2. The LiDAR's sweeps to the casting processes, before the rest is set up: the casts start sooner.
     mounts = extrinsics(cfg.mount)
     lidar = LidarModel(cfg.lidar, cfg.seed)
+    sweep_starts = [s for s in _grid_times(0.0, duration_s + 1e-9, cfg.lidar.rate_hz)
+                    if s + lidar.period_s <= duration_s + 1e-9] if cfg.lidar.enabled else []
+    if casters:
+        queue_sweeps(casters, cfg.lidar, motion, mounts["lidar_link"], sweep_starts)  # ends their jobs
+        scan2d = (mounts["lidar_link"], cfg.scan2d) if cfg.scan2d.enabled else None
+        measurer.measure(cfg.lidar, cfg.seed, sweep_starts, EPOCH_NS, scan2d)
+    measurer.no_more_jobs()
+
+    # 3. The other sensors.
     imu = ImuModel(cfg.imu, mounts["imu_link"], cfg.seed)
     rng_odom = np.random.default_rng([cfg.seed, 7])
     rng_gnss = np.random.default_rng([cfg.seed, 8])
@@ -112,25 +121,19 @@ def _simulate(cfg: SimConfig, out_dir: Path, bag: Path, casting: CastingProcesse
     odom_every = max(1, int(round((1.0 / np.median(np.diff(log.t_s))) / cfg.odometry.rate_hz)))
     odom_index = np.arange(0, log.t_s.size, odom_every)
 
-    # 3. Ground truth, world description, map and picture: in a thread of their own, beside the bag
-    # (started first: this thread waits below while the casters build their scenes).
-    ground_truth = files.submit(_write_ground_truth, out_dir, cfg, world, mapper.result, motion, mounts, duration_s,
+    # Ground truth, world description, map and picture: in a thread of their own, beside the bag.
+    # The map comes first from the measuring process, then the scans: read here, handed over.
+    grid = Future()
+    ground_truth = files.submit(_write_ground_truth, out_dir, cfg, world, grid.result, motion, mounts, duration_s,
                                 (start_xy, start_yaw, stops_xy), ox, oy)
-    sweep_starts = [s for s in _grid_times(0.0, duration_s + 1e-9, cfg.lidar.rate_hz)
-                    if s + lidar.period_s <= duration_s + 1e-9] if cfg.lidar.enabled else []
-    if casters:
-        queue_sweeps(casters, cfg.lidar, motion, mounts["lidar_link"], sweep_starts)
-    for caster in casters:
-        caster.no_more_jobs()
 
     # 4. The bag, written chunk by chunk in stamp order (bounded memory).
     topics = cfg.topics
-    scan2d = (lambda sweep: scan2d_from_sweep(sweep, mounts["lidar_link"], cfg.scan2d)) if cfg.scan2d.enabled else None
-    sweeps = SweepStream(lidar, casters, sweep_starts, EPOCH_NS, LOOKAHEAD_SWEEPS, scan2d)
     biases: list[np.ndarray] = []
     counts = {"scans": 0, "points": 0, "imu": 0, "odom": 0, "scan2d": 0, "fix": 0}
     kind_of = {topics.imu: "imu", topics.odom: "odom", topics.scan: "scan2d", topics.fix: "fix", topics.points: "scans"}
     try:
+        grid.set_result(measurer.result())
         open_bag = BagWriter(bag, fmt=cfg.bag_format, storage=cfg.bag_storage, lidar_layout=cfg.lidar.layout).open
         with ThreadedBagWriter(open_bag, flush_path=bag) as background:
             tf = static_transforms(mounts, cfg.tf_static, cfg.seed)
@@ -151,7 +154,8 @@ def _simulate(cfg: SimConfig, out_dir: Path, bag: Path, casting: CastingProcesse
                     for start in _grid_times(t0, t1, cfg.lidar.rate_hz):
                         if start + lidar.period_s > duration_s + 1e-9:
                             continue
-                        sweep, flat = sweeps.next()
+                        sweep = lidar.scan_moving(start + lidar.firing_offsets_s(), measurer.next_returns(), EPOCH_NS)
+                        flat = measurer.result() if cfg.scan2d.enabled else None
                         pending.append((sweep.stamp_ns, 1, topics.points, sweep))
                         counts["points"] += len(sweep)
                         if flat is not None:
@@ -173,7 +177,7 @@ def _simulate(cfg: SimConfig, out_dir: Path, bag: Path, casting: CastingProcesse
                 if progress is not None:
                     progress(t1, duration_s)
     finally:
-        sweeps.close()
+        grid.cancel()  # unless read: the files' thread then stops too
         files.shutdown(wait=True)
 
     # 5. The true IMU biases, collected while writing.

@@ -6,7 +6,6 @@ import numpy as np
 
 from datasets.records import GnssFix, LaserScan2D, LidarScan, WheelOdometry
 from datasets.sim.config import GnssConfig, OdometryConfig, Scan2DConfig
-from datasets.transforms import from_xyz_rpy
 
 EARTH_RADIUS_M = 6378137.0
 
@@ -42,6 +41,8 @@ class OdometryIntegrator:
         self.x = self.y = self.yaw = 0.0
 
     def update(self, stamp_ns: int, wheel_v_mps: float, wheel_omega_radps: float, dt_s: float) -> WheelOdometry:
+        from datasets.transforms import from_xyz_rpy  # here: the measuring process (2D scans) needs no scipy
+
         v = wheel_v_mps * (1 + self.cfg.scale_error) + self._rng.normal(0, self.cfg.speed_noise_mps)
         omega = wheel_omega_radps * self._yaw_gain
         yaw_mid = self.yaw + 0.5 * omega * dt_s
