@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Optional
 
@@ -109,6 +110,7 @@ def replay(
     from datasets.live_signals import stop_on_signals
     from datasets.replay import ReplayConfig, replay_bag
 
+    logging.basicConfig(format="orchard-replay: %(message)s", level=logging.INFO)
     live = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)
     cfg = ReplayConfig(rate=rate, topics=tuple(topics or ()), wait_for_subscribers_s=wait, start_s=start, end_s=end)
     with stop_on_signals() as stop, LiveSession(live) as session:

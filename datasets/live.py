@@ -20,6 +20,7 @@ rosbags' typestore (see README: what was and was not verified against ROS 2).
 from __future__ import annotations
 
 import json
+import re
 import threading
 import time
 from pathlib import Path
@@ -62,6 +63,18 @@ def _missing_named_file(config: "zenoh.Config", path: Path | None) -> str | None
         if isinstance(named, str) and not Path(named).expanduser().is_file():
             return f"{path}: {key.replace('/', '.')} names {named}, which does not exist"
     return None
+
+
+def _open_failure(zenoh_error: str) -> str:
+    """One line for a session that does not open: a listener's port taken by another process
+    named as such, else Zenoh's first line without the Rust source location it ends with."""
+    first = zenoh_error.splitlines()[0] if zenoh_error else ""
+    taken = re.search(r"listener bound to (\S+?):? .*Address already in use", first)
+    if taken:
+        return (f"cannot listen on {taken.group(1)}: another process listens there "
+                "(stop it, or give this one another port with --listen)")
+    reason = re.sub(r" at /\S+.*$", "", first)
+    return f"cannot open the Zenoh session ({reason[:200]})"
 
 
 def zenoh_config(cfg: LiveConfig) -> "zenoh.Config":
@@ -126,7 +139,7 @@ class LiveSession:
             self._session = zenoh.open(config)
         except zenoh.ZError as exc:
             missing = _missing_named_file(config, self.cfg.zenoh_config) if self.cfg.zenoh_config else None
-            raise TransportError(missing or f"cannot open the Zenoh session ({str(exc).splitlines()[0][:200]})") from None
+            raise TransportError(missing or _open_failure(str(exc))) from None
         self._subscribers: list = []
         self._publishers: list = []
         self.stats: dict[str, TopicStats] = {}

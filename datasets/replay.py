@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from datasets.bags import BagReader
+from datasets.live_buffer import log
 from datasets.errors import DatasetError, TopicError
 
 Inject = Callable[[str, int, bytes], list]
@@ -102,6 +103,10 @@ def replay_bag(path: str | Path, session, cfg: ReplayConfig | None = None, stop:
             matched = wait_for_subscribers(sensors, cfg.wait_for_subscribers_s, stop)
             if matched:
                 wait_for_subscribers(list(publishers.values()), 0.0, stop, settle_s=2.0)
+            elif not stop.is_set():
+                log.warning("no subscriber of %s within %g s: publishing anyway; a consumer that starts later "
+                            "misses the start of the bag (start it first, or raise --wait)",
+                            ", ".join(t for t in topics if not _latched(t)), cfg.wait_for_subscribers_s)
 
         sent: Counter = Counter()
         lateness_s: list[float] = []

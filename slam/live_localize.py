@@ -24,13 +24,14 @@ import dataclasses
 import logging
 import threading
 import time
-from collections import deque
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from datasets.live_buffer import LatestBuffer, TopicStats
+from datasets.live_config import DEFAULT_LISTEN, key_expr
 from datasets.records import LaserScan2D, LidarScan, OccupancyGrid
 from datasets.tf import TfTree
 from slam.config import LocalizeConfig
@@ -95,6 +96,7 @@ class LiveLocalizeConfig:
     odometry_jump_yaw_rate_radps: float = 6.0
     max_extrapolation_s: float = 0.2
     sensor_timeout_s: float = 1.0
+    starved_notice_s: float = 10.0      # no scan localised this long after start-up: say what is missing
     scan_buffer: int = 2
     odom_frame: str = "odom"
     picture: bool = False               # localization.png on exit (slow: the exit budget is 2 s)
@@ -158,6 +160,7 @@ class LiveLocalizer:
         self._pending_pose = None
         self._last_mid_ns: int | None = None
         self._last_scan_wall: float | None = None  # gaps count from the first scan on
+        self._starved_told = False
         self._in_gap = False
         self._last_cloud_wall = float("-inf")  # the first cloud at once, however recently the clock started
         self._points_wall = -np.inf
@@ -252,8 +255,66 @@ class LiveLocalizer:
         """Process scans until `stop` is set (checked every 50 ms)."""
         if ready is not None:
             ready.set()
+        log.info("%s", self.ready_line())
+        ready_wall = time.monotonic()
         while not stop.is_set():
             self.spin_once(0.05)
+            if not self._starved_told and time.monotonic() - ready_wall > self.cfg.starved_notice_s:
+                self._tell_starved()
+
+    def _scan_keys(self) -> list[str]:
+        from datasets.live_codec import LASERSCAN, POINTCLOUD2
+
+        t = self.cfg.topics
+        return [key_expr(topic, msgtype, self.session.cfg) for name, topic, msgtype in
+                (("points", t.points, POINTCLOUD2), ("scan", t.scan, LASERSCAN)) if name in self.buffers]
+
+    def ready_line(self) -> str:
+        """Where the node listens and what it waits for (a user starting it sees it is up)."""
+        from datasets.live_codec import ODOMETRY, TFMESSAGE
+
+        c = self.session.cfg
+        listen = list(c.listen) or ([] if c.connect else [DEFAULT_LISTEN])
+        where = "; ".join(part for part in (f"listening on {', '.join(listen)}" if listen else "",
+                                            f"connected to {', '.join(c.connect)}" if c.connect else "") if part)
+        t = self.cfg.topics
+        return (f"ready ({where}): waiting for {' or '.join(self._scan_keys())}, "
+                f"{key_expr(t.odom, ODOMETRY, c)} and {key_expr(t.tf_static, TFMESSAGE, c)}")
+
+    def starved_message(self) -> str | None:
+        """What keeps the node from localising when no scan has been localised yet, else None:
+        nothing on the scan keys (a topic name, namespace or endpoint that does not match), or
+        scans all dropped (no odometry, no extrinsic)."""
+        from datasets.live_codec import ODOMETRY
+
+        scan_stats = [self.stats[topic] for topic in self._scan_topics()]
+        if any(s.processed for s in scan_stats):
+            return None
+        if not any(s.received for s in scan_stats):
+            return (f"no scan on {' or '.join(self._scan_keys())} yet: still waiting "
+                    "(is the topic name, --namespace or endpoint right?)")
+        dropped = Counter()
+        for s in scan_stats:
+            dropped.update(s.dropped)
+        if not dropped:
+            return None
+        reasons = ", ".join(f"{n} {reason}" for reason, n in dropped.most_common())
+        hints = {"no_odometry": f"no odometry on {key_expr(self.cfg.topics.odom, ODOMETRY, self.session.cfg)}",
+                 "no_extrinsics": f"no transform from {self.cfg.localize.base_frame} to the scan's frame "
+                                  "(tf_static, --T-base-lidar)"}
+        hint = hints.get(dropped.most_common(1)[0][0])
+        return f"scans arrive but none was localised (dropped: {reasons})" + (f": {hint}" if hint else "")
+
+    def _tell_starved(self) -> None:
+        """Once, `starved_notice_s` after start-up: what keeps the node from localising, if anything."""
+        self._starved_told = True
+        message = self.starved_message()
+        if message:
+            log.warning("after %g s: %s", self.cfg.starved_notice_s, message)
+
+    def _scan_topics(self) -> list[str]:
+        t = self.cfg.topics
+        return [topic for name, topic in (("points", t.points), ("scan", t.scan)) if name in self.buffers]
 
     def spin_once(self, timeout_s: float) -> bool:
         """Process the newest waiting scan (waiting up to `timeout_s` for one); False when none came."""
@@ -378,6 +439,8 @@ class LiveLocalizer:
             stats.drop("filter_error")
             return
         self._updated = bool(estimate.updated)
+        if self._last_mid_ns is None:
+            log.info("first scan localised (%s, frame %s)", topic, record.frame)
         self._last_mid_ns = mid
         stats.count("processed")
         self._publish(record.stamp_ns, estimate, T_odom_stamp, arrival_ns)
