@@ -257,8 +257,8 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
         from datasets.bags import BagReader
 
         with BagReader(source) as reader:
-            lidar = reader.find_topic("lidar", lidar_topic)
-            scan = None if lidar else reader.find_topic("scan", scan_topic)
+            lidar = reader.find_topic("lidar", lidar_topic) if scan_topic is None or lidar_topic else None
+            scan = None if lidar else reader.find_topic("scan", scan_topic)  # --scan-topic alone: the planar laser
             if lidar is None and scan is None:
                 raise SlamError(f"no PointCloud2 or LaserScan topic in {source} "
                                 f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")

@@ -149,3 +149,12 @@ def test_the_real_hokuyo_bag_without_odometry_is_mapped_with_its_scans_in_regist
     spread = [np.percentile(cKDTree(np.vstack(points[:max(k - 20, 0)] + points[k + 21:])).query(points[k])[0], 90)
               for k in range(0, len(scans), 10)]
     assert np.median(spread) < 0.005 and max(spread) < 0.02, (np.median(spread), max(spread))
+
+
+def test_scan_topic_alone_maps_the_planar_laser_of_a_bag_that_also_has_a_lidar(tmp_path):
+    from datasets.sim import cached_run
+
+    run = cached_run("orchard-rows", 20.0, 0)  # /points, /scan, /odom, /imu
+    summary = build_map(run / "bag", tmp_path, scan_topic="/scan", config=MapPipelineConfig(laser_slam=False))
+    assert summary["poses"] == "wheel odometry /odom" and "odometry" not in summary
+    assert summary["scans_mapped"] == len(read_tum(tmp_path / "trajectory.tum")) > 150
