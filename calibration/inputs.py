@@ -9,6 +9,7 @@ than the other sensor's, an initial guess that is not a rotation.
 from __future__ import annotations
 
 import time
+import warnings
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
@@ -180,6 +181,11 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
     else:
         check_coverage(imu, poses, imu_name, lidar_name, config.min_imu_coverage)
     prior = _prior(guess, tf, lidar_frame, imu_frame, config)
+    if lidar_name is None and prior.source == IDENTITY_PRIOR and tf.has(imu_frame) and not tf.has(lidar_frame):
+        # A TUM file names its own frame (# frame:); one /tf_static does not know gives no prior.
+        warnings.warn(f"the poses' frame '{lidar_frame}' ({trajectory_path}) is not in /tf_static "
+                      f"(frames: {', '.join(tf.frames)}): no prior from it, unobservable parts keep the identity "
+                      "(name the frame in the file's '# frame:' line, or give --initial-guess)")
     base = base_frame or ("base_link" if tf.has("base_link") else None)
     T_base_lidar = None
     if base is not None and tf.has(base) and tf.has(lidar_frame):
@@ -224,6 +230,9 @@ def _first_scan_frame(reader, topic: str) -> str:
     return "lidar_link"
 
 
+IDENTITY_PRIOR = "none (identity)"
+
+
 def _prior(guess, tf, lidar_frame: str, imu_frame: str, config) -> Prior:
     if guess is not None:
         return Prior(guess, "--initial-guess")
@@ -239,4 +248,4 @@ def _prior(guess, tf, lidar_frame: str, imu_frame: str, config) -> Prior:
         tree = urdf_tree(urdf)
         if tree.has(lidar_frame) and tree.has(imu_frame):
             return Prior(tree.lookup(lidar_frame, imu_frame), f"urdf {urdf}")
-    return Prior(np.eye(4), "none (identity)")
+    return Prior(np.eye(4), IDENTITY_PRIOR)
