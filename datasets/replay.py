@@ -24,6 +24,7 @@ from datasets.errors import DatasetError, TopicError
 
 Inject = Callable[[str, int, bytes], list]
 LATCHED_TOPICS = ("tf_static",)
+CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
 
 
 @dataclass(frozen=True)
@@ -75,13 +76,34 @@ def _select_topics(reader: BagReader, requested: tuple[str, ...]) -> list[str]:
     return out
 
 
+def _is_carmen(path: Path) -> bool:
+    suffixes = [s.lower() for s in path.suffixes if s.lower() not in (".gz", ".bz2", ".xz")]
+    return path.is_file() and bool(suffixes) and suffixes[-1] in CARMEN_SUFFIXES
+
+
 def replay_bag(path: str | Path, session, cfg: ReplayConfig | None = None, stop: threading.Event | None = None,
                inject: Inject | None = None, progress: Callable[[float, float], None] | None = None) -> dict:
     """Publish the bag at `path` through `session` (a datasets.live.LiveSession); returns the summary.
 
     Messages leave at start + (log time - first log time) / rate of the wall clock; `stop` ends
     the replay early. The summary gives messages per topic, how late the schedule ran (p50/max).
+    A CARMEN log goes out as `datasets.carmen.carmen_to_bag` writes it (/scan, /odom, /tf, /tf_static).
     """
+    path = Path(path)
+    if not _is_carmen(path):
+        return _replay(path, session, cfg, stop, inject, progress)
+    import tempfile
+
+    from datasets.carmen import carmen_to_bag
+
+    with tempfile.TemporaryDirectory(prefix="orchard-replay-") as folder:
+        bag = Path(folder) / "bag"
+        carmen_to_bag(path, bag)
+        return {**_replay(bag, session, cfg, stop, inject, progress), "bag": str(path)}
+
+
+def _replay(path: Path, session, cfg: ReplayConfig | None, stop: threading.Event | None, inject: Inject | None,
+            progress: Callable[[float, float], None] | None) -> dict:
     from datasets.live import wait_for_subscribers
     from datasets.live_codec import typestore
 

@@ -576,7 +576,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     from datasets.live_heap import settle_heap
     from slam.live_outputs import StreamingRun
     from slam.localize_outputs import accuracy, draw_localization
-    from slam.localize_pipeline import load_localization_map, load_reference, parse_initial_pose
+    from slam.localize_pipeline import load_localization_map, load_reference, parse_initial_pose, reference_gap_ns
 
     cfg = cfg or LiveLocalizeConfig()
     out = Path(out_dir)
@@ -604,7 +604,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
         run = rows.full_run()
         if reference is not None:
             summary["ground_truth"] = str(ground_truth)
-            summary.update(accuracy(run, reference, cfg.localize.converged_error_m))
+            summary.update(accuracy(run, reference, cfg.localize.converged_error_m, reference_gap_ns(ground_truth, scan_matched=False)))
         if cfg.picture:
             draw_localization(out / "localization.png", run, grid, reference)
     phases["files_s"] = time.monotonic() - stopped

@@ -69,11 +69,16 @@ def load_reference(path, grid: OccupancyGrid, recording) -> Trajectory:
 
     path = Path(path)
     if is_carmen_log(path):
-        if recording is None or recording.carmen_log is None:
-            raise SlamError(f"ground truth {path} is a CARMEN log; it matches only a CARMEN SOURCE")
-        from datasets.carmen import reference_for_scans
+        from datasets.carmen import read_corrected_poses, reference_for_scans
 
-        _, reference = reference_for_scans(recording.carmen_log, path, body="base")
+        if recording is None:  # live: the replayed log's scans keep its logger stamps
+            reference = read_corrected_poses(path, body="base")
+            rising = np.r_[True, np.diff(reference.stamps_ns) > 0]  # a burst's rounded stamps repeat
+            reference = Trajectory(reference.stamps_ns[rising], reference.poses[rising], reference.frame, reference.body)
+        elif recording.carmen_log is None:
+            raise SlamError(f"ground truth {path} is a CARMEN log; it matches only a CARMEN SOURCE")
+        else:
+            _, reference = reference_for_scans(recording.carmen_log, path, body="base")
     else:
         from datasets.trajectory_io import read_tum
 
@@ -86,13 +91,17 @@ def load_reference(path, grid: OccupancyGrid, recording) -> Trajectory:
     return reference
 
 
-def reference_gap_ns(path) -> int:
+def reference_gap_ns(path, scan_matched: bool = True) -> int:
     """How far from a reference pose a scan may be and still be scored: a corrected CARMEN log
     is matched scan by scan (its own stamps only: the logger bunches stamps of buffered scans);
-    a TUM ground truth is interpolated within 10 ms of its poses."""
+    live, without the log's scans, within the match window of its rounded stamps; a TUM ground
+    truth is interpolated within 10 ms of its poses."""
+    from datasets.carmen import DEFAULT_MATCH_DT_NS
     from slam.localize_inputs import is_carmen_log
 
-    return 0 if is_carmen_log(Path(path)) else 10_000_000
+    if is_carmen_log(Path(path)):
+        return 0 if scan_matched else DEFAULT_MATCH_DT_NS
+    return 10_000_000
 
 
 def _snapshot_indices(count: int, snapshots: int) -> set[int]:
