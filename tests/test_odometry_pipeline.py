@@ -244,3 +244,30 @@ def test_a_one_scan_run_is_scored_and_a_ground_truth_of_another_body_is_named(tm
     gt.write_text(f"# frame: lidar_link\n{(T0_NS + 99_000_000) * 1e-9:.9f} 1 2 0 0 0 0 1\n")
     assert not any("ground truth" in w for w in run_odometry(bag, config=OdometryConfig(use_imu=False),
                                                               ground_truth=gt).warnings)
+
+
+def test_an_imu_that_starts_as_the_robot_drives_off_gives_a_moving_start(sim_run, lio_result, tmp_path):
+    # The IMU's first sample comes when the robot sets off (2.04 s): over the first IMU window
+    # its mean speed is low, its speed at the end is not. Measured: a moving start at 2.5 s (|v0|
+    # 0.29 m/s), no reset, ATE 0.01403 m (untouched bag 0.01344); taken for a static start before:
+    # a reset 0.2 s later (implausible IMU bias), ATE 0.01649 m.
+
+    from datasets.bags import BagReader
+    from datasets.records import StaticTransform
+    from datasets.trajectory_io import read_tum
+
+    truth = read_tum(sim_run / "ground_truth.tum")
+    speed = np.linalg.norm(np.diff(truth.positions_xyz, axis=0), axis=1) / (np.diff(truth.stamps_ns) * 1e-9)
+    drive_off_ns = int(truth.stamps_ns[np.argmax(speed > 0.05)])
+    bag = tmp_path / "late_imu"
+    with BagReader(sim_run / "bag") as source, BagWriter(bag) as out:
+        tf = source.static_transforms()
+        out.write_static_transforms([StaticTransform("base_link", c, tf.lookup("base_link", c))
+                                     for c in ("lidar_link", "imu_link")], source.start_ns)
+        for topic, rec in source.records(["/points", "/imu", "/odom"]):
+            if topic != "/imu" or rec.stamp_ns >= drive_off_ns:
+                out.write(topic, rec)
+    result = run_odometry(bag, ground_truth=sim_run / "ground_truth.tum")
+    untouched, _ = lio_result
+    assert result.summary["resets"] == 0 and any("initialised from a moving start" in e for e in result.events)
+    assert result.metrics["ate"]["rmse_m"] < untouched.metrics["ate"]["rmse_m"] + 0.0015
