@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from datasets.cli_start import quiet_interrupt_while_starting
+
+quiet_interrupt_while_starting()  # before the heavy imports
+
 import os
 
 # Before numpy loads OpenBLAS: the estimation's least squares are tall and thin (thousands of rows,

@@ -19,6 +19,7 @@ from typing import Any, Callable, Optional
 import typer
 
 from datasets import __version__
+from datasets.cli_start import running
 from datasets.errors import OrchardError
 
 # Reusable option declarations (typer reads them from the default values).
@@ -93,6 +94,7 @@ def guarded(command: str, report_recovery: bool = True) -> Callable:
                 return _run(*args, **kwargs)
 
         def _run(*args, **kwargs):
+            running()
             try:
                 if report_recovery:
                     from datasets.ros1_recovery import RECOVERED

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from datasets.cli_start import quiet_interrupt_while_starting
+
+quiet_interrupt_while_starting()  # before the heavy imports
+
 from pathlib import Path
 from typing import Optional
 

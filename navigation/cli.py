@@ -3,6 +3,10 @@ mission in closed loop with the simulator)."""
 
 from __future__ import annotations
 
+from datasets.cli_start import quiet_interrupt_while_starting
+
+quiet_interrupt_while_starting()  # before the heavy imports
+
 import math
 from pathlib import Path
 from typing import Optional
