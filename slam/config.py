@@ -50,17 +50,24 @@ class IcpConfig:
     index_prune_scans: int = 50       # drop index cells beyond max_range_m this often
     # A scan's points are matched from index_delay_scans scans on (see registration.py), once the
     # sensor has also moved index_delay_min_m from where they were taken; sweeps far apart once it
-    # has moved index_delay_m on; a sensor turning on the spot, after index_delay_max_scans. For a
-    # LiDAR pitched down set index_delay_min_m to about 1.5 m (the reach of a match): its ground
-    # rings lie close, and matched while the robot speeds up from rest they pull it back (25 s
-    # orchard bags pitched 0.2 rad, seeds 11 / 3: ATE 0.068 / 0.105 m at 0, 0.042 / 0.027 m at 1.5).
-    # It stays 0 by default: on level mounts 1.5 m cost the held-out orchard worlds 4-12 % ATE and
-    # left a step where calibration's odometry segments join.
+    # has moved index_delay_m on; a sensor turning on the spot, after index_delay_max_scans.
+    # index_delay_min_m is 0 by default: on level mounts 1.5 m cost the held-out orchard worlds
+    # 4-12 % ATE; for a LiDAR pitched or rolled, line_ratio does better.
     index_delay_scans: int = 20
     index_delay_min_m: float = 0.0
     index_delay_m: float = 8.0
     index_delay_max_scans: int = 100
     normal_neighbours: int = 10
+    # A LiDAR pitched or rolled: set line_ratio to 0.02. Where a point's neighbours lie on one line
+    # (middle eigenvalue below line_ratio of the largest: across it they spread less than a seventh
+    # of along it, as one scan line's 0.9 m does by its 2 cm range noise, while two lines 0.17 m
+    # apart reach 0.1) lying across the vertical, its normal is then the vertical, the ground's
+    # (slam/map_index.py: _surface_normal). Such lines are mostly rings drawn on the ground; their
+    # own smallest axis follows the range noise, across the beam, and pulled the sensor back as it
+    # sped up from rest, most with a tilted LiDAR, whose rings lie close and steep (25 s orchard
+    # bags, ATE at 0 -> 0.02: pitched 0.2 rad 0.068 / 0.105 -> 0.015 / 0.017 m, seeds 11 / 3).
+    # It stays 0 (off) by default: level orchard worlds of 490 s lost 0-7 % ATE with it.
+    line_ratio: float = 0.0
     degenerate_ratio: float = 0.02    # translation eigenvalue ratio below this: degenerate scan
     # While the motion is unknown (the first registration, dropped scans) the scan is first found
     # coarsely (slam/coarse_registration.py): from rest the guess is "no motion", and scans of a
@@ -116,6 +123,7 @@ class IcpConfig:
         require(0 <= self.index_delay_min_m <= self.index_delay_m, "index_delay_min_m must lie in [0, index_delay_m]")
         require(self.index_delay_max_scans >= self.index_delay_scans, "index_delay_max_scans must be >= index_delay_scans")
         require(self.normal_neighbours >= 3, "normal_neighbours must be >= 3")
+        require(0 <= self.line_ratio < 1, "line_ratio must lie in [0, 1)")
         require(0 < self.degenerate_ratio < 1, "degenerate_ratio must lie in (0, 1)")
         self.coarse_voxels_m = tuple(float(v) for v in self.coarse_voxels_m)
         require(all(v > 0 for v in self.coarse_voxels_m), "coarse_voxels_m must be positive sizes (empty: no coarse stage)")

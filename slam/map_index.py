@@ -28,6 +28,9 @@ _GRID_BITS = 9
 # How far beyond a registration point's first match its clearance search looks (Clearance): farther
 # than its later iterations move it (millimetres), close enough to cost the first search little.
 CLEARANCE_M = 0.05
+# With a line ratio (MapIndex), a line within acos(LINE_MAX_UZ) = 60 degrees of the vertical keeps
+# its smallest axis as its normal (a trunk, a post): see _surface_normal.
+LINE_MAX_UZ = 0.5
 
 
 @njit(cache=True, inline="always")
@@ -436,7 +439,7 @@ def _k_nearest(keys, rows, bits, pts, cell_m, centre, k, best_d, best_j):
 
 
 @njit(cache=True, inline="always")
-def _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, w, k, best_d, best_j, cov):
+def _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, w, k, best_d, best_j, cov, line_ratio):
     """The normal (3,) of flat slot w: the cached one, or computed from its k nearest and cached
     with the squared distance of their farthest (any distance while fewer than k)."""
     if np.isnan(cache[w, 0]):
@@ -451,13 +454,13 @@ def _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, w, k, be
             for a in range(3):
                 for b in range(3):
                     cov[a, b] += (flat[best_j[c], a] - mean[a]) * (flat[best_j[c], b] - mean[b])
-        cache[w] = _smallest_axis(cov)
+        _surface_normal(cov, cache[w], line_ratio)
         cache_reach[w] = best_d[k - 1] if found == k else np.inf
     return cache[w]
 
 
 @njit(cache=True, nogil=True)
-def _normals(keys, rows, bits, pts, nrm, reach, cell_m, which, k):
+def _normals(keys, rows, bits, pts, nrm, reach, cell_m, which, k, line_ratio):
     """(K, 3) normals of the stored points `which` (flat slots), computed where stale."""
     flat = pts.reshape(len(pts) * 8, 3)
     cache = nrm.reshape(len(pts) * 8, 3)
@@ -467,13 +470,14 @@ def _normals(keys, rows, bits, pts, nrm, reach, cell_m, which, k):
     best_j = np.empty(k, dtype=np.int64)
     cov = np.empty((3, 3))
     for q in range(len(which)):
-        out[q] = _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, which[q], k, best_d, best_j, cov)
+        out[q] = _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, which[q], k, best_d, best_j, cov,
+                            line_ratio)
     return out
 
 
 @njit(cache=True, nogil=True)
 def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dist_m, sigma, k, hint,
-                  mode, anchor, clear, first):
+                  mode, anchor, clear, first, line_ratio):
     """The point-to-plane Gauss-Newton system of `body` (N, 3) at (R, t) in one pass: per point the
     nearest searchable point within max_dist_m, its normal n, the residual r = n.(R p + t - q), the
     Jacobian J = (p x R^T n, R^T n) and the weight sigma^2 / (sigma + r^2)^2 (KISS-ICP's
@@ -511,7 +515,7 @@ def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dis
             continue
         match[q] = j
         count += 1
-        n = _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, j, k, best_d, best_j, cov)
+        n = _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, j, k, best_d, best_j, cov, line_ratio)
         r = n[0] * (x - flat[j, 0]) + n[1] * (y - flat[j, 1]) + n[2] * (z - flat[j, 2])
         mx = n[0] * R[0, 0] + n[1] * R[1, 0] + n[2] * R[2, 0]  # the normal in the body frame
         my = n[0] * R[0, 1] + n[1] * R[1, 1] + n[2] * R[2, 1]
@@ -538,6 +542,65 @@ def _kept_match(flat, x, y, z, anchor, clear, j):
     moved = np.sqrt((x - anchor[0]) ** 2 + (y - anchor[1]) ** 2 + (z - anchor[2]) ** 2)
     d = np.sqrt((x - flat[j, 0]) ** 2 + (y - flat[j, 1]) ** 2 + (z - flat[j, 2]) ** 2)
     return j if d + moved < clear - 1e-6 else -1
+
+
+@njit(cache=True, inline="always")
+def _surface_normal(A, out, line_ratio):
+    """Into out (3,): the normal of the surface that points of covariance A (3, 3) sample, their
+    smallest axis; where they lie on one line (middle eigenvalue below line_ratio of the largest;
+    0: never) across the vertical, the axis across it nearest the vertical. Such a line is mostly a
+    ring the LiDAR drew on the ground, seen from where it was drawn (the rings lie metres apart
+    there): its smallest axis is set by the range noise, across the beam, tilted towards the sensor
+    by the beam's depression, and the rings drawn as the sensor moves on are pulled back onto it,
+    towards "no motion", most with a LiDAR pitched down, whose rings lie close and steep. The
+    ground's normal is the vertical (the odometry frame is levelled, or the base's)."""
+    if line_ratio > 0.0:
+        lam = _eigenvalues(A)
+        if lam[1] < line_ratio * lam[2]:
+            u = _null_axis(A, lam[2])
+            if abs(u[2]) < LINE_MAX_UZ:
+                s = 1.0 / np.sqrt(1.0 - u[2] * u[2])
+                out[0], out[1], out[2] = -u[2] * u[0] * s, -u[2] * u[1] * s, (1.0 - u[2] * u[2]) * s
+                return
+    out[:] = _smallest_axis(A)
+
+
+@njit(cache=True, inline="always")
+def _eigenvalues(A):
+    """The eigenvalues (3,) of a symmetric (3, 3) matrix, ascending (closed form)."""
+    lam = np.empty(3)
+    q = (A[0, 0] + A[1, 1] + A[2, 2]) / 3.0
+    p1 = A[0, 1] ** 2 + A[0, 2] ** 2 + A[1, 2] ** 2
+    p2 = (A[0, 0] - q) ** 2 + (A[1, 1] - q) ** 2 + (A[2, 2] - q) ** 2 + 2.0 * p1
+    if p2 <= 1e-30:
+        lam[:] = q
+        return lam
+    p = np.sqrt(p2 / 6.0)
+    r = 0.5 * ((A[0, 0] - q) * ((A[1, 1] - q) * (A[2, 2] - q) - A[1, 2] ** 2)
+               - A[0, 1] * (A[0, 1] * (A[2, 2] - q) - A[1, 2] * A[0, 2])
+               + A[0, 2] * (A[0, 1] * A[1, 2] - (A[1, 1] - q) * A[0, 2])) / p ** 3
+    phi = np.arccos(min(1.0, max(-1.0, r))) / 3.0
+    lam[2] = q + 2.0 * p * np.cos(phi)
+    lam[0] = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    lam[1] = 3.0 * q - lam[0] - lam[2]
+    return lam
+
+
+@njit(cache=True, inline="always")
+def _null_axis(A, lam):
+    """Unit vector (3,) along the eigenvector of the simple eigenvalue lam of symmetric A (3, 3):
+    the largest cross product of two rows of A - lam I."""
+    axis = np.zeros(3)
+    best = -1.0
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        a0, a1, a2 = A[a, 0] - lam * (a == 0), A[a, 1] - lam * (a == 1), A[a, 2] - lam * (a == 2)
+        b0, b1, b2 = A[b, 0] - lam * (b == 0), A[b, 1] - lam * (b == 1), A[b, 2] - lam * (b == 2)
+        c0, c1, c2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+        n2 = c0 * c0 + c1 * c1 + c2 * c2
+        if n2 > best:
+            best = n2
+            axis[0], axis[1], axis[2] = c0, c1, c2
+    return axis / np.sqrt(best + 1e-300)
 
 
 @njit(cache=True, inline="always")
@@ -592,8 +655,10 @@ class MapIndex:
     A searchable point is addressed by its slot (an int); slots stay valid until `prune` (which
     moves rows into the dropped ones): hold them only within one registration."""
 
-    def __init__(self, cell_m: float, capacity: int = 8, size: int = 1 << 14, rows: int = 1 << 17):
+    def __init__(self, cell_m: float, capacity: int = 8, size: int = 1 << 14, rows: int = 1 << 17,
+                 line_ratio: float = 0.0):
         self.cell_m = float(cell_m)
+        self.line_ratio = float(line_ratio)  # normals of points on a line: _surface_normal
         self.capacity = int(capacity)
         self.min_spacing_m = float(np.sqrt(cell_m * cell_m / capacity))  # KISS-ICP's map resolution
         self._min_slots = 1 << max(4, int(np.ceil(np.log2(max(size, 16)))))
@@ -704,10 +769,11 @@ class MapIndex:
 
     def normals(self, slots: np.ndarray, k: int) -> np.ndarray:
         """(K,) slots -> (K, 3) unit normals: the smallest principal axis of the k nearest stored
-        points within one cell around each (fewer where fewer exist), cached until a closer point arrives."""
+        points within one cell around each (fewer where fewer exist; on one line across the vertical,
+        the axis across it nearest the vertical: _surface_normal), cached until a closer point arrives."""
         self._normals_cached = True
         return _normals(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach, self.cell_m,
-                        np.ascontiguousarray(slots, dtype=np.int64), int(k))
+                        np.ascontiguousarray(slots, dtype=np.int64), int(k), self.line_ratio)
 
     def plane_system(self, body: np.ndarray, T: np.ndarray, max_dist_m: float, sigma: float, k: int,
                      hint: np.ndarray | None = None, clearance: "Clearance | None" = None
@@ -727,7 +793,8 @@ class MapIndex:
             clearance.filled = True
         return _plane_system(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach, self.cell_m,
                              body, np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
-                             float(max_dist_m), float(sigma), int(k), hint, mode, c.anchor, c.clear, c.first)
+                             float(max_dist_m), float(sigma), int(k), hint, mode, c.anchor, c.clear, c.first,
+                             self.line_ratio)
 
 
 class Clearance:
