@@ -92,7 +92,7 @@ class LioOdometry:
         if self._nav is not None and self.imu.covers(t_prev, t_ns):
             return self._lio_step(points, stamps, t_prev, t_ns, odom)
         if self._nav is not None:
-            self.events.append(f"{t_ns * 1e-9:.3f}: IMU gap, constant-velocity step and backend restart")
+            self.events.append(f"{t_ns * 1e-9:.3f}: IMU gap, LiDAR-only step and backend restart")
         return self._lidar_step(points, stamps, t_prev, t_ns, odom)
 
     def trajectory_body(self) -> tuple[np.ndarray, np.ndarray]:

@@ -271,3 +271,25 @@ def test_an_imu_that_starts_as_the_robot_drives_off_gives_a_moving_start(sim_run
     untouched, _ = lio_result
     assert result.summary["resets"] == 0 and any("initialised from a moving start" in e for e in result.events)
     assert result.metrics["ate"]["rmse_m"] < untouched.metrics["ate"]["rmse_m"] + 0.0015
+
+
+def test_an_imu_that_stops_early_is_named_in_one_warning_and_the_run_goes_on(sim_run, lio_result, tmp_path):
+    from datasets.bags import BagReader
+    from datasets.records import StaticTransform
+
+    bag = tmp_path / "imu_stops"
+    with BagReader(sim_run / "bag") as source, BagWriter(bag) as out:
+        tf = source.static_transforms()
+        out.write_static_transforms([StaticTransform("base_link", c, tf.lookup("base_link", c))
+                                     for c in ("lidar_link", "imu_link")], source.start_ns)
+        stop_ns = source.start_ns + 15_000_000_000
+        for topic, rec in source.records(["/points", "/imu", "/odom"]):
+            if topic != "/imu" or rec.stamp_ns < stop_ns:
+                out.write(topic, rec)
+    result = run_odometry(bag, ground_truth=sim_run / "ground_truth.tum")
+    gaps = [w for w in result.warnings if "without IMU samples" in w]
+    assert len(gaps) == 1 and gaps[0].endswith(": stepped LiDAR-only"), result.warnings
+    count = int(gaps[0].split()[0])
+    assert 45 <= count <= 51  # the last 5 s of sweeps at 10 Hz
+    untouched, _ = lio_result
+    assert result.metrics["ate"]["rmse_m"] < 2 * untouched.metrics["ate"]["rmse_m"]
