@@ -196,6 +196,18 @@ def tum_poses(values: np.ndarray) -> np.ndarray:
     return poses
 
 
+def _joined(blocks: list[np.ndarray]) -> np.ndarray:
+    """np.concatenate(blocks), letting each block go once copied: the blocks and the joined array
+    never both hold the whole (at 200 Hz an hour of TUM values is 40 MB)."""
+    out = np.empty((sum(len(b) for b in blocks),) + blocks[0].shape[1:], blocks[0].dtype)
+    at = 0
+    for i in range(len(blocks)):
+        block, blocks[i] = blocks[i], None
+        out[at:at + len(block)] = block
+        at += len(block)
+    return out
+
+
 def read_tum_table(path, default_frame: str = "odom", default_body: str = "base_link"):
     """A TUM file -> (N,) int64 stamps_ns, (N, 7) float64 tx ty tz qx qy qz qw (quaternions
     normalised), frame, body: half the memory of (N, 4, 4) poses, for a reader that needs few of them.
@@ -226,8 +238,9 @@ def read_tum_table(path, default_frame: str = "odom", default_body: str = "base_
             raise DatasetError(message)
     if not parts:
         raise DatasetError(f"{path}: no poses in TUM file")
-    numbers, finite, stamps_ns, values = (np.concatenate(column) for column in zip(*parts))
+    columns = [list(column) for column in zip(*parts)]
     del parts
+    numbers, finite, stamps_ns, values = (_joined(blocks) for blocks in columns)
     if not finite.all():
         i = np.flatnonzero(~finite)[0]
         raise DatasetError(f"{path}:{numbers[i]}: non-finite value")

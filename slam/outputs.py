@@ -17,31 +17,15 @@ def write_csv(path: Path, header: list[str], rows: np.ndarray, fmt: str = "%.9g"
     np.savetxt(path, rows, delimiter=",", header=",".join(header), comments="", fmt=fmt)
 
 
-def write_run_files(out: Path, result, ground_truth_xy: np.ndarray | None) -> None:
-    """trajectory.tum/.kitti, trajectory_imu_rate.tum, biases.csv, diagnostics.csv, map.pcd, trajectory.png.
-
-    ground_truth_xy : (M, 2) the ground truth in the odometry frame (`ground_truth_in_odom`), drawn in the picture.
-
-    The map and the picture (binary writes and OpenCV, which release the GIL) go in a second thread
-    while this one formats the text files."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    out = Path(out)
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="outputs") as pool:
-        binary = pool.submit(_write_map_and_picture, out, result, ground_truth_xy)
-        _write_text_files(out, result)
-        binary.result()  # its error, if any, surfaces here
-
-
-def _write_text_files(out: Path, result) -> None:
+def write_trajectory_files(out: Path, result) -> None:
+    """trajectory.tum/.kitti, trajectory_imu_rate.tum, biases.csv and diagnostics.csv of an
+    `OdometryResult`, one after the other, each formatted in blocks."""
     from datasets.trajectory_io import write_kitti, write_tum
 
     write_tum(out / "trajectory.tum", result.trajectory)
     write_kitti(out / "trajectory.kitti", result.trajectory)
-    if len(result.trajectory_imu_rate):
-        write_tum_in_blocks(out / "trajectory_imu_rate.tum", result.trajectory_imu_rate)
-    else:  # LiDAR-only: the scan-rate poses are all there is
-        write_tum(out / "trajectory_imu_rate.tum", result.trajectory)
+    imu_rate = result.trajectory_imu_rate if len(result.trajectory_imu_rate) else result.trajectory  # LiDAR-only: the scan rate
+    write_tum(out / "trajectory_imu_rate.tum", imu_rate)
     b = result.biases
     write_csv(out / "biases.csv", ["stamp_s", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps",
                                    "accel_x_mps2", "accel_y_mps2", "accel_z_mps2"],
@@ -69,15 +53,33 @@ def write_tum_in_blocks(path: Path, traj: Trajectory, block: int = 8192) -> None
             f.write("\n".join(" ".join(row) for row in rows.tolist()) + "\n")
 
 
-def _write_map_and_picture(out: Path, result, ground_truth_xy: np.ndarray | None) -> None:
+def write_pcd_in_blocks(path: Path, points: np.ndarray, block: int = 65536) -> None:
+    """The file `datasets.pcd.write_pcd` writes, converted to float32 `block` points at a time: at
+    once its float32 copy, that copy's bytes and the file's bytes are 36 bytes a point together."""
     from datasets.pcd import write_pcd
+
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    write_pcd(path, points[:0])  # the header, then the points in place of its empty data
+    header = Path(path).read_bytes().replace(b"WIDTH 0\n", f"WIDTH {len(points)}\n".encode())
+    header = header.replace(b"POINTS 0\n", f"POINTS {len(points)}\n".encode())
+    with open(path, "wb") as f:
+        f.write(header)
+        for i in range(0, len(points), block):
+            f.write(points[i:i + block].astype("<f4").tobytes())
+
+
+def write_map_and_picture(out: Path, trajectory: Trajectory, map_points: np.ndarray,
+                          ground_truth_xy: np.ndarray | None) -> None:
+    """map.pcd and trajectory.png: the (M, 3) map and the scan-rate `trajectory` (odometry frame),
+    with `ground_truth_xy` (K, 2) (`ground_truth_in_odom`) drawn beside it. Needs no IMU-rate poses,
+    so a run writes these before it assembles them (the picture's pixel arrays scale with K)."""
     from datasets.pictures import draw_top_view
 
-    write_pcd(out / "map.pcd", result.map_points)
-    tracks = {"odometry": result.trajectory.positions_xyz[:, :2]}
+    write_pcd_in_blocks(out / "map.pcd", map_points)
+    tracks = {"odometry": trajectory.positions_xyz[:, :2]}
     if ground_truth_xy is not None:
         tracks = {"ground truth": ground_truth_xy, **tracks}
-    pts = result.map_points
+    pts = map_points
     if len(pts) > 200_000:
         pts = pts[:: len(pts) // 200_000 + 1]
     draw_top_view(out / "trajectory.png", tracks, points_xy=pts[:, :2])
@@ -90,7 +92,9 @@ def ground_truth_in_odom(est: Trajectory, ref: Trajectory, positions_xyz: np.nda
 
     est_poses, ref_poses, _ = matched_poses(est, ref)
     R, t = rigid_alignment(ref_poses, est_poses)
-    return (ref.positions_xyz if positions_xyz is None else positions_xyz) @ R.T + t
+    aligned = (ref.positions_xyz if positions_xyz is None else positions_xyz) @ R.T
+    aligned += t  # in place: at 200 Hz an hour of positions is 17 MB a copy
+    return aligned
 
 
 def accuracy(est: Trajectory, ref: Trajectory) -> dict:

@@ -22,7 +22,8 @@ from datasets.transforms import invert
 from slam.config import OdometryConfig
 from slam.errors import EmptyScanError, NoImuDataError, SlamError
 from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, resolve, resolve_lidar
-from slam.outputs import DIAGNOSTIC_COLUMNS, accuracy, ground_truth_in_odom, write_run_files
+from slam.outputs import (DIAGNOSTIC_COLUMNS, accuracy, ground_truth_in_odom, write_map_and_picture,
+                          write_trajectory_files)
 from slam.stage_clock import StageClock
 
 PREFETCH_CHUNKS = 8    # decoded chunks (each up to one scan and the IMU before it) read ahead
@@ -327,24 +328,30 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
         guess = "wheel odometry as the motion guess" if odom is not None else "constant-velocity model"
         warnings.append(f"no IMU topic: LiDAR-only odometry ({guess})")
     # 4. The results, one large thing at a time: the estimator and its map go first, then the
-    # ground truth (read, evaluated, let go), then the IMU-rate poses are assembled
+    # ground truth (read, evaluated, drawn with the map, let go), then the IMU-rate poses are assembled
     estimate = _Estimate(odometry)
     del odometry
     _return_freed_memory()
     T_odom_world, trajectory = _scan_rate_trajectory(estimate, base)
     metrics, ground_truth_xy = _evaluate(trajectory, ground_truth, warnings) if ground_truth is not None else ({}, None)
+    map_points = estimate.map_points_world @ T_odom_world[:3, :3].T + T_odom_world[:3, 3]
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with clock("output"):
+            write_map_and_picture(out_dir, trajectory, map_points, ground_truth_xy)
+    del ground_truth_xy
     _return_freed_memory()
-    result = _result(estimate, log, trajectory, T_odom_world, ext_lidar, ext_imu,
+    result = _result(estimate, log, trajectory, T_odom_world, map_points, ext_lidar, ext_imu,
                      {"lidar": lidar, "imu": imu, "odom": odom}, warnings)
     result.metrics = metrics
     step_cpu_s = log.step_cpu_s
     del estimate, log
     _return_freed_memory()
     if out_dir is not None:
-        result.out_dir = Path(out_dir)
-        result.out_dir.mkdir(parents=True, exist_ok=True)
+        result.out_dir = out_dir
         with clock("output"):
-            write_run_files(result.out_dir, result, ground_truth_xy)
+            write_trajectory_files(out_dir, result)
     wall_s = time.perf_counter() - wall0
     result.summary = _summary(result, wall_s, result.diagnostics["step_ms"])
     result.summary["cpu_s"] = time.process_time() - cpu0  # wall time on a shared machine overstates the cost
@@ -491,8 +498,8 @@ def _evaluate(trajectory: Trajectory, ground_truth, warnings: list[str]) -> tupl
     return accuracy(trajectory, reference), ground_truth_in_odom(trajectory, reference, values[:, :3])[:, :2].copy()
 
 
-def _result(estimate: _Estimate, log: RunLog, traj: Trajectory, T_odom_world: np.ndarray, ext_lidar, ext_imu,
-            topics, warnings) -> OdometryResult:
+def _result(estimate: _Estimate, log: RunLog, traj: Trajectory, T_odom_world: np.ndarray, map_points: np.ndarray,
+            ext_lidar, ext_imu, topics, warnings) -> OdometryResult:
     stamps, T_body_base, base = estimate.stamps_ns, estimate.T_body_base, traj.body
     imu_traj = _imu_rate_trajectory(log, T_odom_world, T_body_base, base)
     b = log.biases.array
@@ -505,7 +512,6 @@ def _result(estimate: _Estimate, log: RunLog, traj: Trajectory, T_odom_world: np
     modes = sorted(set(log.modes))
     mode = "lio" if "lio" in modes else "lidar"
     extrinsics = {"T_base_lidar": ext_lidar.source, "T_base_imu": ext_imu.source if ext_imu else None}
-    map_points = estimate.map_points_world @ T_odom_world[:3, :3].T + T_odom_world[:3, 3]
     return OdometryResult(traj, imu_traj, biases, diag, map_points, base, mode,
                           extrinsics, topics, estimate.events, warnings)
 

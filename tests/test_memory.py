@@ -141,3 +141,37 @@ def test_the_imu_rate_trajectory_is_composed_in_blocks_exactly_and_held_without_
     np.testing.assert_array_equal(traj.poses, expected)
     assert traj.poses.flags.owndata and not traj.poses.flags.writeable
     assert len(_imu_rate_trajectory(RunLog(), T_odom_world, T_body_base, "base_link")) == 0
+
+
+@pytest.mark.parametrize("count, block", [(0, 4), (3, 4), (8, 4), (11, 4)])
+def test_the_map_written_in_blocks_is_byte_for_byte_write_pcds(tmp_path, count, block):
+    from datasets.pcd import read_pcd, write_pcd
+    from slam.outputs import write_pcd_in_blocks
+
+    points = np.random.default_rng(count).normal(0, 30, (count, 3))
+    write_pcd(tmp_path / "whole.pcd", points)
+    write_pcd_in_blocks(tmp_path / "blocks.pcd", points, block=block)  # whole blocks, a short last one, none
+    assert (tmp_path / "blocks.pcd").read_bytes() == (tmp_path / "whole.pcd").read_bytes()
+    cloud = read_pcd(tmp_path / "blocks.pcd")
+    np.testing.assert_array_equal(np.column_stack([cloud["x"], cloud["y"], cloud["z"]]), points.astype(np.float32))
+
+
+def test_the_map_and_picture_are_written_before_the_imu_rate_poses_exist_and_the_text_files_after(
+        sim_run, tmp_path, monkeypatch):
+    """One large thing at a time, in the calling thread: the picture's pixel arrays (they scale with
+    the ground truth's length) never stack on the IMU-rate poses, nor one file's buffers on another's."""
+    import threading
+
+    from slam import pipeline
+
+    calls = []
+    for name in ("write_map_and_picture", "_imu_rate_trajectory", "write_trajectory_files"):
+        def recorded(*args, name=name, call=getattr(pipeline, name)):
+            calls.append((name, threading.current_thread()))
+            return call(*args)
+        monkeypatch.setattr(pipeline, name, recorded)
+    pipeline.run_odometry(sim_run / "bag", tmp_path, ground_truth=sim_run / "ground_truth.tum", end_s=3.0)
+    here = threading.current_thread()
+    assert calls == [("write_map_and_picture", here), ("_imu_rate_trajectory", here), ("write_trajectory_files", here)]
+    assert {p.name for p in tmp_path.iterdir()} >= {"map.pcd", "trajectory.png", "trajectory.tum", "trajectory.kitti",
+                                                    "trajectory_imu_rate.tum", "biases.csv", "diagnostics.csv"}
