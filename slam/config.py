@@ -58,7 +58,7 @@ class IcpConfig:
     index_delay_m: float = 8.0
     index_delay_max_scans: int = 100
     normal_neighbours: int = 10
-    # A LiDAR pitched or rolled: set line_ratio to 0.02. Where a point's neighbours lie on one line
+    # Where a point's neighbours lie on one line
     # (middle eigenvalue below line_ratio of the largest: across it they spread less than a seventh
     # of along it, as one scan line's 0.9 m does by its 2 cm range noise, while two lines 0.17 m
     # apart reach 0.1) lying across the vertical, its normal is then the vertical, the ground's
@@ -66,8 +66,10 @@ class IcpConfig:
     # own smallest axis follows the range noise, across the beam, and pulled the sensor back as it
     # sped up from rest, most with a tilted LiDAR, whose rings lie close and steep (25 s orchard
     # bags, ATE at 0 -> 0.02: pitched 0.2 rad 0.068 / 0.105 -> 0.015 / 0.017 m, seeds 11 / 3).
-    # It stays 0 (off) by default: level orchard worlds of 490 s lost 0-7 % ATE with it.
-    line_ratio: float = 0.0
+    # On by default, so that a tilted mount needs no setting: the level 25 s bags gain too (0.0227 /
+    # 0.0215 -> 0.0151 / 0.0187 m); the level held-out worlds of 490 s move +6 / -1 / +7 % (seeds 1 /
+    # 2 / 3; a null change of the subsample seed alone moves seed 3 by 12 %). 0 restores the PCA normal.
+    line_ratio: float = 0.02
     degenerate_ratio: float = 0.02    # translation eigenvalue ratio below this: degenerate scan
     # While the motion is unknown (the first registration, dropped scans) the scan is first found
     # coarsely (slam/coarse_registration.py): from rest the guess is "no motion", and scans of a

@@ -242,10 +242,7 @@ class LioOdometry:
         sel = self.imu.between(t_ns - int(c.init_window_s * 1e9), t_ns)
         if sel.sum() < 10 or (self.imu.t[sel].max() - self.imu.t[sel].min()) * 1e-9 < 0.8 * c.init_window_s:
             return
-        # The speed at the end counts too: a robot that sets off inside the window is not at rest
-        # now, though its mean speed over the window may be low (an IMU that starts as it drives off).
-        speed = max(self.scans.speed_mps(c.init_window_s), self.scans.speed_mps(c.init_window_s / 2))
-        init = initialise(self.imu.gyro[sel], self.imu.accel[sel], c, speed)
+        init = initialise(self.imu.gyro[sel], self.imu.accel[sel], c, self.scans.speed_mps(c.init_window_s))
         # Re-level the odometry frame: gravity measured now, as seen through the registered pose.
         R_world_imu = self.scans.poses[-1][:3, :3]
         R_fix = gravity_alignment(R_world_imu @ self.imu.accel[sel].mean(axis=0))

@@ -1,5 +1,5 @@
 """Odometry with a LiDAR pitched down (as mounted to see the ground near the robot) or rolled, with
-the setting such a mount needs (icp.line_ratio, off by default), against the ground truth."""
+the default settings (no setting a user must know), against the ground truth."""
 
 import numpy as np
 import pytest
@@ -27,10 +27,7 @@ def pitched_run():
 def tilted_result(request, tmp_path_factory):
     run = _tilted_run(request.param)
     out = tmp_path_factory.mktemp(request.param)
-    from slam.config import IcpConfig, OdometryConfig
-
-    config = OdometryConfig(icp=IcpConfig(line_ratio=0.02))
-    return run_odometry(run / "bag", out, config=config, ground_truth=run / "ground_truth.tum")
+    return run_odometry(run / "bag", out, ground_truth=run / "ground_truth.tum")
 
 
 def test_the_pitched_lidar_extrinsic_comes_from_the_bag(pitched_run):
@@ -45,8 +42,8 @@ def test_the_pitched_lidar_extrinsic_comes_from_the_bag(pitched_run):
 def test_a_tilted_lidar_is_tracked_within_two_and_a_half_centimetres_ate(tilted_result):
     # The rings a tilted LiDAR draws on the ground lie close and steep: their normals, set by the
     # range noise across the beam, pulled the robot back while it sped up from rest (pitched 0.2 rad,
-    # seed 3: 0.105 m ATE by default, 0.027 m with icp.index_delay_min_m 1.5; rolled 0.2 rad, seed
-    # 11: 0.050 m by default); with the ground's normal on such a line (line_ratio) 0.017 / 0.015 m.
+    # seed 3: 0.105 m ATE with the PCA normal, 0.027 m with icp.index_delay_min_m 1.5; rolled 0.2 rad,
+    # seed 11: 0.050 m); with the ground's normal on such a line (icp.line_ratio, the default) 0.017 / 0.015 m.
     assert tilted_result.mode == "lio"
     assert tilted_result.extrinsics["T_base_lidar"] == "/tf_static"
     assert tilted_result.metrics["ate"]["rmse_m"] < 0.025
