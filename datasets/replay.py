@@ -153,7 +153,8 @@ def _replay(path: Path, session, cfg: ReplayConfig | None, stop: threading.Event
                 if now >= next_latched:
                     for name, raw in latched.items():
                         publishers[name].put_bytes(raw)
-                    next_latched = now + cfg.latched_every_s
+                    while next_latched <= now:  # on the period's grid: a late wake-up does not push the next one
+                        next_latched += cfg.latched_every_s
                 wait = due - now
                 if wait <= 0 or stop.is_set():
                     break
