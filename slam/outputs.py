@@ -38,21 +38,6 @@ def write_trajectory_files(out: Path, result) -> None:
     (out / "diagnostics.csv").write_text("\n".join(lines) + "\n")
 
 
-def write_tum_in_blocks(path: Path, traj: Trajectory, block: int = 8192) -> None:
-    """The file `datasets.trajectory_io.write_tum` writes, formatted `block` rows at a time: 30 minutes
-    at IMU rate (378k rows) formatted at once took 790 MB of strings, in blocks 21 MB."""
-    from datasets.trajectory_io import ns_to_seconds_text
-    from datasets.transforms import to_xyz_quat_xyzw
-
-    with open(path, "w") as f:
-        f.write(f"# frame: {traj.body}\n# parent: {traj.frame}\n# timestamp tx ty tz qx qy qz qw\n")
-        for i in range(0, len(traj), block):
-            xyz, quat_xyzw = to_xyz_quat_xyzw(traj.poses[i:i + block])
-            numbers = np.char.mod("%.9f", np.column_stack([xyz, quat_xyzw]))
-            rows = np.column_stack([ns_to_seconds_text(traj.stamps_ns[i:i + block]), numbers])
-            f.write("\n".join(" ".join(row) for row in rows.tolist()) + "\n")
-
-
 def write_pcd_in_blocks(path: Path, points: np.ndarray, block: int = 65536) -> None:
     """The file `datasets.pcd.write_pcd` writes, converted to float32 `block` points at a time: at
     once its float32 copy, that copy's bytes and the file's bytes are 36 bytes a point together."""

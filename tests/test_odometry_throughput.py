@@ -147,22 +147,6 @@ def test_the_command_reports_a_broken_message_in_one_line_and_exits(sim_run, tmp
     assert len(lines) == 1 and lines[0].startswith("orchard-odometry: error: ") and "cannot read message" in lines[0]
 
 
-def test_the_imu_rate_file_written_in_blocks_is_byte_for_byte_write_tums(tmp_path):
-    from datasets.records import Trajectory
-    from datasets.trajectory_io import write_tum
-    from datasets.transforms import exp_so3
-    from slam.outputs import write_tum_in_blocks
-
-    rng = np.random.default_rng(3)
-    poses = np.tile(np.eye(4), (23, 1, 1))
-    poses[:, :3, :3] = exp_so3(rng.normal(0, 1, (23, 3)))
-    poses[:, :3, 3] = rng.normal(0, 50, (23, 3))
-    traj = Trajectory(1_700_000_000_000_000_000 + np.arange(23) * 5_000_000, poses, "odom", "base_link")
-    write_tum(tmp_path / "whole.tum", traj)
-    write_tum_in_blocks(tmp_path / "blocks.tum", traj, block=5)
-    assert (tmp_path / "blocks.tum").read_bytes() == (tmp_path / "whole.tum").read_bytes()
-
-
 def test_the_run_log_keeps_rows_across_blocks_in_order():
     from slam.pipeline import _Columns
 
