@@ -217,7 +217,8 @@ class BagReader:
             return requested
         candidates = self.topics_of_kind(kind)
         if len(candidates) > 1:
-            raise TopicError(f"several {kind} topics in {self.path.name}: {', '.join(candidates)}; choose one")
+            raise TopicError(f"several {kind} topics in {self.path.name}: {', '.join(candidates)}; "
+                             f"choose one (--{kind}-topic)")
         return candidates[0] if candidates else None
 
     # 2. Raw messages, in log-time order.

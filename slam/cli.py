@@ -80,6 +80,8 @@ def build(
                                          "(without it a planar-laser input is mapped by 2D SLAM)."),
     lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="PointCloud2 topic (auto when one)."),
     scan_topic: Optional[str] = typer.Option(None, "--scan-topic", help="LaserScan topic (auto when one)."),
+    imu_topic: Optional[str] = typer.Option(None, "--imu-topic", help="Imu topic (auto when one)."),
+    odom_topic: Optional[str] = typer.Option(None, "--odom-topic", help="Wheel odometry topic (auto when one)."),
     ground_truth: Optional[list[Path]] = typer.Option(None, "--ground-truth", help="TUM file of the base frame: the "
                                                       "odometry reports ATE/RPE (once per bag with several)."),
     loop_closure: Optional[bool] = typer.Option(None, "--loop-closure/--no-loop-closure", help="Loop closure after "
@@ -119,10 +121,11 @@ def build(
             if prior_map is not None and ground_truth:
                 ground_truth.insert(0, None)
             summary = build_session_map(sources, out, cfg, progress=update, lidar_topic=lidar_topic,
-                                        ground_truths=ground_truth)
+                                        ground_truths=ground_truth, imu_topic=imu_topic, odom_topic=odom_topic)
         else:
             summary = build_map(sources[0], out, cfg, poses=poses, progress=update, lidar_topic=lidar_topic,
-                                scan_topic=scan_topic, ground_truth=ground_truth[0] if ground_truth else None)
+                                scan_topic=scan_topic, ground_truth=ground_truth[0] if ground_truth else None,
+                                imu_topic=imu_topic, odom_topic=odom_topic)
     if json_out:
         write_results(None, summary, as_json=True)
     else:

@@ -147,14 +147,15 @@ def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary
     return scans, T_world_laser, trajectory, (slam if poses_path is None and cfg.laser_slam else None)
 
 
-def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfig, summary: dict, progress):
+def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfig, summary: dict, progress,
+                           odom_topic: str | None = None):
     """(scans, T_world_sensor (N, 4, 4), trajectory of base poses) of a planar-scan bag."""
     tf = reader.static_transforms()
     if poses_path is not None:
         trajectory = _read_poses(Path(poses_path))
         summary["poses"] = f"{poses_path}"
     else:
-        odom = reader.find_topic("odom")
+        odom = reader.find_topic("odom", odom_topic)
         if odom is None and not cfg.laser_slam:
             raise SlamError("a LaserScan bag without wheel odometry needs poses: give --poses (TUM or corrected "
                             "CARMEN log), or leave laser_slam on to map it by scan matching alone")
@@ -228,7 +229,8 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
 
 def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=None,
               progress: Callable[[float, float], None] | None = None, config_path=None,
-              lidar_topic: str | None = None, scan_topic: str | None = None, ground_truth=None) -> dict:
+              lidar_topic: str | None = None, scan_topic: str | None = None, ground_truth=None,
+              imu_topic: str | None = None, odom_topic: str | None = None) -> dict:
     """Build `map.yaml` / `map_clean.yaml` and the other results of `orchard-map` into `out_dir`.
 
     source : bag (3D LiDAR or LaserScan) or CARMEN log.  poses : TUM file (base frame) or corrected
@@ -264,14 +266,15 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
                                 f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")
             if scan is not None:
                 scans, T_world_laser, trajectory, slam = _bag_scan_observations(reader, scan, poses, cfg, summary,
-                                                                                progress)
+                                                                                progress, odom_topic)
                 builder = _grid_from_scans(scans, T_world_laser, cfg, trajectory.frame, progress, summary)
         if builder is not None:
             _write_outputs(out, builder, cfg, trajectory, True, summary)
             _write_slam_outputs(out, slam)
         else:
             builder, trajectory, ran_odometry = _grid_from_lidar_bag(source, lidar, poses, cfg, out, progress, summary,
-                                                                     ground_truth)
+                                                                     ground_truth, imu_topic=imu_topic,
+                                                                     odom_topic=odom_topic)
             _write_outputs(out, builder, cfg, trajectory, not ran_odometry, summary)
     summary["wall_s"] = time.perf_counter() - wall0
     (out / "summary.json").write_text(to_json(summary) + "\n")
@@ -298,7 +301,8 @@ def _grid_from_scans(scans: list[LaserScan2D], T_world_laser: np.ndarray, cfg: M
 
 
 def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig, out: Path, progress,
-                         summary: dict, ground_truth=None, builder: MapBuilder | None = None):
+                         summary: dict, ground_truth=None, builder: MapBuilder | None = None,
+                         imu_topic: str | None = None, odom_topic: str | None = None):
     """Odometry (unless poses are given) and loop closure when the run is long, then a second pass
     over the scans into the grid (into `builder` when given: several sessions, one map)."""
     from slam.lidar_grid import grid_pass, lidar_extrinsics
@@ -308,8 +312,8 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
         from slam.pipeline import run_odometry
 
         t0 = time.perf_counter()
-        result = run_odometry(source, out, cfg.odometry, lidar_topic=lidar, ground_truth=ground_truth,
-                              progress=progress)
+        result = run_odometry(source, out, cfg.odometry, lidar_topic=lidar, imu_topic=imu_topic, odom_topic=odom_topic,
+                              ground_truth=ground_truth, progress=progress)
         summary["odometry_s"] = time.perf_counter() - t0
         summary["odometry"] = {k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))}
         trajectory, base = result.trajectory, result.base_frame

@@ -28,7 +28,8 @@ def prior_map_bag(prior_dir: Path) -> Path:
 
 
 def build_session_map(sources: list[Path], out_dir, config=None, progress: Callable | None = None,
-                      lidar_topic: str | None = None, ground_truths: list | None = None) -> dict:
+                      lidar_topic: str | None = None, ground_truths: list | None = None,
+                      imu_topic: str | None = None, odom_topic: str | None = None) -> dict:
     """Map of several bags (3D LiDAR) in one frame -> the summary (also summary.json).
 
     ground_truths : per bag a TUM file of the base frame (or None): ATE per session."""
@@ -55,8 +56,8 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
             lidar = reader.find_topic("lidar", lidar_topic)
         if lidar is None:
             raise SlamError(f"several sessions need 3D LiDAR bags: no PointCloud2 topic in {bag}")
-        result = run_odometry(bag, out / f"session{n}", cfg.odometry, lidar_topic=lidar, ground_truth=gt,
-                              progress=progress)
+        result = run_odometry(bag, out / f"session{n}", cfg.odometry, lidar_topic=lidar, imu_topic=imu_topic,
+                              odom_topic=odom_topic, ground_truth=gt, progress=progress)
         summary["sessions"].append({k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))})
         sessions.append(Session(bag, lidar, result.trajectory, result.base_frame, gt))
     trajectories = close_session_loops(sessions, cfg.loop_closure, cfg.odometry, out, summary)

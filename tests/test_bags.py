@@ -205,7 +205,7 @@ def test_find_topic_lists_candidates_when_ambiguous_and_none_when_absent(tmp_pat
         writer.write("/imu_a", ImuSample(T0_NS, [0, 0, 0], [0, 0, 9.8]))
         writer.write("/imu_b", ImuSample(T0_NS, [0, 0, 0], [0, 0, 9.8]))
     with BagReader(path) as bag:
-        with pytest.raises(TopicError, match=r"several imu topics in two_imus.bag: /imu_a, /imu_b; choose one"):
+        with pytest.raises(TopicError, match=r"several imu topics in two_imus.bag: /imu_a, /imu_b; choose one \(--imu-topic\)$"):
             bag.find_topic("imu")
         assert bag.find_topic("lidar") is None
 

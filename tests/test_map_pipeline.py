@@ -158,3 +158,25 @@ def test_scan_topic_alone_maps_the_planar_laser_of_a_bag_that_also_has_a_lidar(t
     summary = build_map(run / "bag", tmp_path, scan_topic="/scan", config=MapPipelineConfig(laser_slam=False))
     assert summary["poses"] == "wheel odometry /odom" and "odometry" not in summary
     assert summary["scans_mapped"] == len(read_tum(tmp_path / "trajectory.tum")) > 150
+
+
+def test_a_bag_with_two_imu_topics_is_mapped_with_the_one_named(tmp_path):
+    from datasets.bags import BagReader
+    from datasets.sim import cached_run
+
+    run = cached_run("orchard-rows", 20.0, 0)
+    bag = tmp_path / "two_imus"
+    with BagReader(run / "bag") as source, BagWriter(bag) as out:
+        tf = source.static_transforms()
+        out.write_static_transforms([StaticTransform("base_link", c, tf.lookup("base_link", c))
+                                     for c in ("lidar_link", "imu_link")], source.start_ns)
+        for topic, rec in source.records(["/points", "/imu", "/odom"]):
+            out.write(topic, rec)
+            if topic == "/imu":
+                out.write("/imu_raw", rec)
+    from datasets.errors import TopicError
+
+    with pytest.raises(TopicError, match=r"^several imu topics in two_imus: /imu, /imu_raw; choose one \(--imu-topic\)$"):
+        build_map(bag, tmp_path / "refused")
+    summary = build_map(bag, tmp_path / "out", imu_topic="/imu", ground_truth=run / "ground_truth.tum")
+    assert summary["odometry"]["mode"] == "lio" and summary["odometry"]["ate_rmse_m"] < 0.05
