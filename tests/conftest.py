@@ -1,4 +1,5 @@
-"""Shared fixtures: the real data folder and the cache for generated inputs; shared reference formulas."""
+"""Shared fixtures: the real data folder and the cache for generated inputs; shared reference formulas;
+edited copies of simulated bags (inputs a user might record)."""
 
 import os
 from pathlib import Path
@@ -34,6 +35,23 @@ def cache_dir() -> Path:
     path = Path(os.environ.get("ORCHARD_CACHE", Path.home() / ".cache" / "orchard-slam")) / "tests"
     path.mkdir(parents=True, exist_ok=True)
     return path
+
+
+def copy_sim_bag(src: Path, dst: Path, edit) -> Path:
+    """The simulated bag `src` (/points, /imu, /odom and its two mounts) written to `dst`, each record
+    replaced by `edit(topic, record)`: the (topic, record) pairs to write in its place (none: dropped)."""
+    from datasets.bag_writer import BagWriter
+    from datasets.bags import BagReader
+    from datasets.records import StaticTransform
+
+    with BagReader(src) as source, BagWriter(dst) as out:
+        tf = source.static_transforms()
+        out.write_static_transforms([StaticTransform("base_link", c, tf.lookup("base_link", c))
+                                     for c in ("lidar_link", "imu_link")], source.start_ns)
+        for topic, record in source.records(["/points", "/imu", "/odom"]):
+            for pair in edit(topic, record):
+                out.write(*pair)
+    return dst
 
 
 def slerp_formula(knots_s, poses, times_s):

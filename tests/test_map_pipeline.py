@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from conftest import require_file
+from conftest import copy_sim_bag, require_file
 from datasets.bag_writer import BagWriter
 from datasets.config import from_dict, to_dict
 from datasets.map_io import load_map
@@ -161,19 +161,11 @@ def test_scan_topic_alone_maps_the_planar_laser_of_a_bag_that_also_has_a_lidar(t
 
 
 def test_a_bag_with_two_imu_topics_is_mapped_with_the_one_named(tmp_path):
-    from datasets.bags import BagReader
     from datasets.sim import cached_run
 
     run = cached_run("orchard-rows", 20.0, 0)
-    bag = tmp_path / "two_imus"
-    with BagReader(run / "bag") as source, BagWriter(bag) as out:
-        tf = source.static_transforms()
-        out.write_static_transforms([StaticTransform("base_link", c, tf.lookup("base_link", c))
-                                     for c in ("lidar_link", "imu_link")], source.start_ns)
-        for topic, rec in source.records(["/points", "/imu", "/odom"]):
-            out.write(topic, rec)
-            if topic == "/imu":
-                out.write("/imu_raw", rec)
+    bag = copy_sim_bag(run / "bag", tmp_path / "two_imus",
+                       lambda topic, rec: [(topic, rec), ("/imu_raw", rec)] if topic == "/imu" else [(topic, rec)])
     from datasets.errors import TopicError
 
     with pytest.raises(TopicError, match=r"^several imu topics in two_imus: /imu, /imu_raw; choose one \(--imu-topic\)$"):

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import copy_sim_bag
 from datasets.bag_writer import BagWriter
 from datasets.records import ImuSample, LidarScan
 from slam.config import OdometryConfig
@@ -147,22 +148,15 @@ def copy_with_empty_sweeps(src: Path, dst: Path, emptied: set[int]) -> Path:
     """The bag with the sweeps numbered in `emptied` left without points (a blinded or dropped-out sensor)."""
     import dataclasses
 
-    from datasets.bags import BagReader
-    from datasets.records import StaticTransform
+    sweeps = iter(range(10**9))
 
-    with BagReader(src) as bag, BagWriter(dst) as out:
-        tf = bag.static_transforms()
-        out.write_static_transforms([StaticTransform("base_link", c, tf.lookup("base_link", c))
-                                     for c in ("lidar_link", "imu_link")], bag.start_ns)
-        k = 0
-        for topic, rec in bag.records(["/points", "/imu", "/odom"]):
-            if topic == "/points":
-                if k in emptied:
-                    rec = dataclasses.replace(rec, points=np.zeros((0, 3)), point_stamps_ns=np.zeros(0, np.int64),
-                                              intensity=None, ring=None)
-                k += 1
-            out.write(topic, rec)
-    return dst
+    def edit(topic, rec):
+        if topic == "/points" and next(sweeps) in emptied:
+            rec = dataclasses.replace(rec, points=np.zeros((0, 3)), point_stamps_ns=np.zeros(0, np.int64),
+                                      intensity=None, ring=None)
+        return [(topic, rec)]
+
+    return copy_sim_bag(src, dst, edit)
 
 
 def test_sweeps_without_points_mid_run_are_skipped_and_named_and_the_run_stays_on_track(sim_run, lio_result, tmp_path):
@@ -255,21 +249,13 @@ def test_an_imu_that_starts_as_the_robot_drives_off_gives_a_moving_start(sim_run
     # The IMU's first sample comes when the robot sets off (2.04 s): over the first IMU window
     # its mean speed is low, its speed at the end is not.
 
-    from datasets.bags import BagReader
-    from datasets.records import StaticTransform
     from datasets.trajectory_io import read_tum
 
     truth = read_tum(sim_run / "ground_truth.tum")
     speed = np.linalg.norm(np.diff(truth.positions_xyz, axis=0), axis=1) / (np.diff(truth.stamps_ns) * 1e-9)
     drive_off_ns = int(truth.stamps_ns[np.argmax(speed > 0.05)])
-    bag = tmp_path / "late_imu"
-    with BagReader(sim_run / "bag") as source, BagWriter(bag) as out:
-        tf = source.static_transforms()
-        out.write_static_transforms([StaticTransform("base_link", c, tf.lookup("base_link", c))
-                                     for c in ("lidar_link", "imu_link")], source.start_ns)
-        for topic, rec in source.records(["/points", "/imu", "/odom"]):
-            if topic != "/imu" or rec.stamp_ns >= drive_off_ns:
-                out.write(topic, rec)
+    bag = copy_sim_bag(sim_run / "bag", tmp_path / "late_imu",
+                       lambda topic, rec: [(topic, rec)] if topic != "/imu" or rec.stamp_ns >= drive_off_ns else [])
     result = run_odometry(bag, ground_truth=sim_run / "ground_truth.tum")
     untouched, _ = lio_result
     assert result.summary["resets"] == 0 and any("initialised from a moving start" in e for e in result.events)
@@ -278,17 +264,11 @@ def test_an_imu_that_starts_as_the_robot_drives_off_gives_a_moving_start(sim_run
 
 def test_an_imu_that_stops_early_is_named_in_one_warning_and_the_run_goes_on(sim_run, lio_result, tmp_path):
     from datasets.bags import BagReader
-    from datasets.records import StaticTransform
 
-    bag = tmp_path / "imu_stops"
-    with BagReader(sim_run / "bag") as source, BagWriter(bag) as out:
-        tf = source.static_transforms()
-        out.write_static_transforms([StaticTransform("base_link", c, tf.lookup("base_link", c))
-                                     for c in ("lidar_link", "imu_link")], source.start_ns)
+    with BagReader(sim_run / "bag") as source:
         stop_ns = source.start_ns + 15_000_000_000
-        for topic, rec in source.records(["/points", "/imu", "/odom"]):
-            if topic != "/imu" or rec.stamp_ns < stop_ns:
-                out.write(topic, rec)
+    bag = copy_sim_bag(sim_run / "bag", tmp_path / "imu_stops",
+                       lambda topic, rec: [(topic, rec)] if topic != "/imu" or rec.stamp_ns < stop_ns else [])
     result = run_odometry(bag, ground_truth=sim_run / "ground_truth.tum")
     gaps = [w for w in result.warnings if "without IMU samples" in w]
     assert len(gaps) == 1 and gaps[0].endswith(": stepped LiDAR-only"), result.warnings
