@@ -37,6 +37,16 @@ from datasets.records import LaserScan2D, Trajectory, WheelOdometry
 from datasets.trajectory_io import associate
 from datasets.transforms import invert, se2
 
+CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
+
+
+def is_carmen_log(path) -> bool:
+    """A CARMEN log by its name (compressed as .gz, .bz2 or .xz, any case)."""
+    suffixes = [s.lower() for s in Path(path).suffixes]
+    while suffixes and suffixes[-1] in (".gz", ".bz2", ".xz"):
+        suffixes.pop()
+    return bool(suffixes) and suffixes[-1] in CARMEN_SUFFIXES
+
 DEFAULT_MAX_RANGE_M = 80.0  # CARMEN's guess for SICK scanners in old-format lines
 MIN_RANGE_M = 0.01  # below: a zero or error reading, not a return
 LASER_KINDS = ("FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2")

@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from datasets.carmen import is_carmen_log
 from datasets.errors import DatasetError
 from datasets.transforms import make_T, to_xyz_quat_xyzw
 
@@ -150,7 +151,7 @@ def describe(path: str | Path) -> dict:
     path = Path(path)
     if not path.exists():
         raise DatasetError(f"{path}: no such file or folder")
-    if _is_carmen(path):
+    if path.is_file() and is_carmen_log(path):
         return describe_carmen(path)
     if _is_frame_folder(path):
         return describe_frames(path)
@@ -227,16 +228,6 @@ def render(report: dict):
 
 
 # --- Logs and frame folders -------------------------------------------------------------------
-
-_CARMEN_SUFFIXES = (".clf", ".log")
-
-
-def _is_carmen(path: Path) -> bool:
-    suffixes = path.suffixes
-    if suffixes and suffixes[-1] in (".gz", ".bz2"):
-        suffixes = suffixes[:-1]
-    return path.is_file() and bool(suffixes) and suffixes[-1] in _CARMEN_SUFFIXES
-
 
 def _is_frame_folder(path: Path) -> bool:
     if not path.is_dir() or (path / "metadata.yaml").exists():

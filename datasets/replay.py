@@ -19,12 +19,12 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from datasets.bags import BagReader
+from datasets.carmen import is_carmen_log
 from datasets.live_buffer import log
 from datasets.errors import DatasetError, TopicError
 
 Inject = Callable[[str, int, bytes], list]
 LATCHED_TOPICS = ("tf_static",)
-CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
 
 
 @dataclass(frozen=True)
@@ -76,11 +76,6 @@ def _select_topics(reader: BagReader, requested: tuple[str, ...]) -> list[str]:
     return out
 
 
-def _is_carmen(path: Path) -> bool:
-    suffixes = [s.lower() for s in path.suffixes if s.lower() not in (".gz", ".bz2", ".xz")]
-    return path.is_file() and bool(suffixes) and suffixes[-1] in CARMEN_SUFFIXES
-
-
 def replay_bag(path: str | Path, session, cfg: ReplayConfig | None = None, stop: threading.Event | None = None,
                inject: Inject | None = None, progress: Callable[[float, float], None] | None = None) -> dict:
     """Publish the bag at `path` through `session` (a datasets.live.LiveSession); returns the summary.
@@ -90,7 +85,7 @@ def replay_bag(path: str | Path, session, cfg: ReplayConfig | None = None, stop:
     A CARMEN log goes out as `datasets.carmen.carmen_to_bag` writes it (/scan, /odom, /tf, /tf_static).
     """
     path = Path(path)
-    if not _is_carmen(path):
+    if not (path.is_file() and is_carmen_log(path)):
         return _replay(path, session, cfg, stop, inject, progress)
     import tempfile
 

@@ -18,11 +18,11 @@ from typing import Callable, Iterator, NamedTuple
 
 import numpy as np
 
+from datasets.carmen import is_carmen_log
 from datasets.records import LaserScan2D, LidarScan, Trajectory
 from slam.errors import SlamError
 from slam.odometry_history import OdometryHistory
 
-CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
 ODOMETRY_KINDS = ("wheel", "lio")
 REVERSE_MIN_MPS = 0.02   # slower 'reversing' is a standing robot's velocity noise
 
@@ -35,13 +35,6 @@ class Observation(NamedTuple):
     scan: LaserScan2D
     T_base_sensor: np.ndarray
     T_odom_base: np.ndarray
-
-
-def is_carmen_log(path: Path) -> bool:
-    suffixes = [s.lower() for s in Path(path).suffixes]
-    while suffixes and suffixes[-1] in (".gz", ".bz2", ".xz"):
-        suffixes.pop()
-    return bool(suffixes) and suffixes[-1] in CARMEN_SUFFIXES
 
 
 def sweep_mid_ns(scan: LidarScan) -> int:

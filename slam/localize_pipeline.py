@@ -65,7 +65,7 @@ def parse_initial_pose(text: str) -> np.ndarray:
 def load_reference(path, grid: OccupancyGrid, recording) -> Trajectory:
     """Ground truth of base_link in the map's frame: a TUM file, or (for a CARMEN log) its
     corrected log, matched scan by scan."""
-    from slam.localize_inputs import is_carmen_log
+    from datasets.carmen import is_carmen_log
 
     path = Path(path)
     if is_carmen_log(path):
@@ -97,7 +97,7 @@ def reference_gap_ns(path, scan_matched: bool = True) -> int:
     live, without the log's scans, within the match window of its rounded stamps; a TUM ground
     truth is interpolated within 10 ms of its poses."""
     from datasets.carmen import DEFAULT_MATCH_DT_NS
-    from slam.localize_inputs import is_carmen_log
+    from datasets.carmen import is_carmen_log
 
     if is_carmen_log(Path(path)):
         return 0 if scan_matched else DEFAULT_MATCH_DT_NS

@@ -19,6 +19,7 @@ from typing import Callable
 
 import numpy as np
 
+from datasets.carmen import is_carmen_log
 from datasets.pcd import write_pcd
 from datasets.records import LaserScan2D, LidarScan, Trajectory
 from datasets.transforms import invert
@@ -31,7 +32,6 @@ from slam.extrinsics import resolve_scanner
 from slam.loop_closure import LoopClosureConfig
 from slam.slam2d_config import Slam2dConfig
 
-CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
 # Poses per sweep for the grid, 1.6 ms apart at 10 Hz. benchmarks/mapping_quality.py: 64 raise the
 # cleaned map's F1 from odometry poses 0.9475 -> 0.9492 against 16 at the same CPU; the odometry's
 # 1024 cost 1.5 ms more a scan and gain nothing further (0.9486).
@@ -56,13 +56,6 @@ class MapPipelineConfig:
             raise ValueError("scan_stride must be at least 1")
         if self.max_pose_gap_s <= 0 or self.map_voxel_m <= 0:
             raise ValueError("max_pose_gap_s and map_voxel_m must be positive")
-
-
-def is_carmen_log(path: Path) -> bool:
-    suffixes = [s.lower() for s in Path(path).suffixes]
-    while suffixes and suffixes[-1] in (".gz", ".bz2"):
-        suffixes.pop()
-    return bool(suffixes) and suffixes[-1] in CARMEN_SUFFIXES
 
 
 # --- poses ----------------------------------------------------------------------------------
@@ -170,17 +163,16 @@ def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfi
         raise SlamError(f"no LaserScan messages on {topic}")
     _, ext = resolve_scanner("laser", scans[0].frame, cfg.odometry.base_frame, None, None, tf, cfg.odometry.urdf)
     T_base_laser, summary["extrinsics_scan"] = ext.T_base_sensor, ext.source
+    slam = None
     if trajectory is None:  # scan matching alone: the first scan's base pose is the map's origin
         T_slam, slam = _slam_poses(scans, None, cfg, summary, progress)
-        T_world_base = T_slam @ invert(T_base_laser)
+        valid, T_world_base, frame = np.ones(len(scans), bool), T_slam @ invert(T_base_laser), "map"
         T_world_base[:, 2, 3] = 0.0
         summary["poses"] = "2D SLAM on the scans alone (no odometry: constant-velocity guess)"
-        idx = np.arange(0, len(scans), cfg.scan_stride)
-        used = Trajectory(np.array([scans[i].stamp_ns for i in idx], np.int64), T_world_base[idx], "map")
-        return [scans[i] for i in idx], T_world_base[idx] @ T_base_laser, used, slam
-    valid, T_world_base = poses_at(trajectory, np.array([s.stamp_ns for s in scans]), int(cfg.max_pose_gap_s * 1e9))
-    slam = None
-    if poses_path is None and cfg.laser_slam:
+    else:
+        valid, T_world_base = poses_at(trajectory, np.array([s.stamp_ns for s in scans]), int(cfg.max_pose_gap_s * 1e9))
+        frame = trajectory.frame
+    if trajectory is not None and poses_path is None and cfg.laser_slam:
         valid_idx = np.flatnonzero(valid)
         T_slam, slam = _slam_poses([scans[i] for i in valid_idx], T_world_base[valid_idx] @ T_base_laser, cfg,
                                    summary, progress)
@@ -188,7 +180,7 @@ def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfi
         summary["poses"] = f"2D SLAM on the scans and {summary['poses']}"
     idx = np.flatnonzero(valid)[::cfg.scan_stride]
     stamps = np.array([scans[i].stamp_ns for i in idx], np.int64)
-    used = Trajectory(stamps, T_world_base[idx], trajectory.frame)
+    used = Trajectory(stamps, T_world_base[idx], frame)
     return [scans[i] for i in idx], T_world_base[idx] @ T_base_laser, used, slam
 
 
