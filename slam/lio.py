@@ -73,6 +73,7 @@ class LioOdometry:
         self._odom_prev: WheelOdometry | None = None  # the wheel odometry at the previous scan
         self._first_scan = None
         self._usable = 0                              # usable points of the current scan
+        self.imu_gaps_ns: list[int] = []              # scans stepped without the IMU over their interval
 
     # -- public -----------------------------------------------------------------------------
     def step(self, scan: LidarScan, imu_samples: list[ImuSample] = (), odom: WheelOdometry | None = None) -> OdometryState:
@@ -92,6 +93,7 @@ class LioOdometry:
         if self._nav is not None and self.imu.covers(t_prev, t_ns):
             return self._lio_step(points, stamps, t_prev, t_ns, odom)
         if self._nav is not None:
+            self.imu_gaps_ns.append(t_ns)
             self.events.append(f"{t_ns * 1e-9:.3f}: IMU gap, LiDAR-only step and backend restart")
         return self._lidar_step(points, stamps, t_prev, t_ns, odom)
 

@@ -311,10 +311,10 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     # 3. What the run found out about its inputs
     if not len(odometry.scans):
         raise EmptyScanError(f"no scan on {lidar} has enough usable points: {skipped.first_reason}")
-    gaps = [e.split(":")[0] for e in odometry.events if "IMU gap" in e]
+    gaps = odometry.imu_gaps_ns
     if gaps:
         warnings.append(f"{len(gaps)} scan{'s' * (len(gaps) > 1)} on {lidar} without IMU samples over their "
-                        f"interval (the first at {gaps[0]} s): stepped LiDAR-only")
+                        f"interval (the first at {gaps[0] * 1e-9:.3f} s): stepped LiDAR-only")
     if skipped.stamps_s:
         count = len(skipped.stamps_s)
         warnings.append(f"{count} scan{'s' * (count > 1)} on {lidar} skipped, too few usable points "

@@ -50,18 +50,17 @@ class ConstantVelocity:
 
     def __init__(self, slam: Slam2d, scans: list[LaserScan2D]):
         self._slam, self._stamps_ns = slam, np.array([s.stamp_ns for s in scans], np.int64)
-        self._previous: tuple[int, np.ndarray] | None = None  # (scan index, its matched pose)
+        self._before: np.ndarray | None = None  # the matched pose of scan k - 2 when scan k is asked
         self._odom = np.zeros(3)
 
     def __getitem__(self, k: int) -> np.ndarray:
-        pose = self._slam.pose
-        if pose is not None and self._previous is not None and k >= 2:
-            j, before = self._previous
-            step = between(before, pose)
-            ratio = (self._stamps_ns[k] - self._stamps_ns[k - 1]) / max(self._stamps_ns[k - 1] - self._stamps_ns[j], 1)
-            self._odom = compose(self._odom, step * min(max(ratio, 0.0), 3.0))  # a dropped scan: up to 3 intervals
+        pose = self._slam.pose  # scan k - 1's
+        if pose is not None and self._before is not None:
+            t = self._stamps_ns
+            ratio = (t[k] - t[k - 1]) / max(t[k - 1] - t[k - 2], 1)
+            self._odom = compose(self._odom, between(self._before, pose) * min(max(ratio, 0.0), 3.0))  # a dropped scan: up to 3 intervals
         if pose is not None:
-            self._previous = (k - 1, pose.copy())
+            self._before = pose.copy()
         return self._odom.copy()
 
 
