@@ -46,9 +46,34 @@ def urdf_tree(path: str | Path) -> TfTree:
     return TfTree(edges)
 
 
+def namespaced_base(base_frame: str, sensor_frame: str, tf: TfTree) -> str:
+    """`base_frame`, or the one '<ns>/<base_frame>' of /tf_static joined to `sensor_frame` when the
+    bag namespaces its frames (robot1/base_link, robot1/lidar_link) and has no plain `base_frame`."""
+    if tf.has(base_frame) or not tf.has(sensor_frame):
+        return base_frame
+    candidates = [f for f in tf.frames if f.endswith("/" + base_frame) and _joined(tf, f, sensor_frame)]
+    return candidates[0] if len(candidates) == 1 else base_frame
+
+
+def _joined(tf: TfTree, a: str, b: str) -> bool:
+    try:
+        tf.lookup(a, b)
+    except DatasetError:
+        return False
+    return True
+
+
+def same_frame(a: str, b: str) -> bool:
+    """Whether two frame names denote one frame, one of them perhaps namespaced ('robot1/base_link'
+    and 'base_link')."""
+    return a == b or a.endswith("/" + b) or b.endswith("/" + a)
+
+
 def resolve(sensor: str, frame: str, base_frame: str, explicit: np.ndarray | str | None, configured: str | None,
             tf: TfTree, urdf: str | None) -> Extrinsic:
-    """T_base_sensor for the sensor whose messages carry `frame`."""
+    """T_base_sensor for the sensor whose messages carry `frame` (a namespaced bag's
+    '<ns>/<base_frame>' stands for `base_frame`, `namespaced_base`)."""
+    base_frame = namespaced_base(base_frame, frame, tf)
     if explicit is not None:
         T = parse_pose(explicit, f"T_base_{sensor}") if isinstance(explicit, str) else np.asarray(explicit, float)
         return Extrinsic(T, "explicit")
@@ -77,6 +102,7 @@ def resolve_scanner(sensor: str, scan_frame: str, base_frame: str, explicit: np.
     """The base frame and T_base_<sensor> for scans (3D LiDAR or planar laser) in `scan_frame`. With
     no extrinsic given, no `base_frame` on /tf_static and no URDF, no robot body is known: the
     scanner's frame is the base."""
+    base_frame = namespaced_base(base_frame, scan_frame, tf)
     if explicit is None and configured is None and not tf.has(base_frame) and not urdf:
         base_frame = scan_frame
     return base_frame, resolve(sensor, scan_frame, base_frame, explicit, configured, tf, urdf)

@@ -484,11 +484,12 @@ def _evaluate(trajectory: Trajectory, ground_truth, warnings: list[str]) -> tupl
     `# frame:` names another body than the run's base adds a line to `warnings`."""
     from datasets.metrics import DEFAULT_MAX_DT_NS
     from datasets.trajectory_io import associate, read_tum_table, tum_poses
+    from slam.extrinsics import same_frame
 
     if isinstance(ground_truth, Trajectory):
         return accuracy(trajectory, ground_truth), ground_truth_in_odom(trajectory, ground_truth)[:, :2].copy()
     stamps_ns, values, frame, body = read_tum_table(ground_truth, default_body="")
-    if body and body != trajectory.body:  # a file whose '# frame:' names another body than the run's base
+    if body and not same_frame(body, trajectory.body):  # a file whose '# frame:' names another body than the run's base
         warnings.append(f"ground truth {ground_truth} is the pose of '{body}', the odometry's of '{trajectory.body}': "
                         f"the figures compare two frames (set base_frame in the config, or give the mounts)")
     body = body or trajectory.body
