@@ -77,14 +77,14 @@ def _mcap_spans(reader2) -> dict[str, tuple[int, int]] | None:
 
 def _refuse_other_folder(path: Path) -> None:
     """DatasetError naming the kind of a folder other commands read (EuRoC: orchard-info and
-    orchard-calibrate; KITTI/PCD frames: orchard-odometry and orchard-info)."""
+    orchard-calibrate; KITTI/PCD frames: orchard-odometry, orchard-map and orchard-info)."""
     from datasets.euroc import is_euroc_folder
     from datasets.kitti import is_frame_folder
 
     if is_euroc_folder(path):
         raise DatasetError(f"{path}: an EuRoC sequence folder (IMU and ground truth, no LiDAR or laser scans), not a bag")
     if is_frame_folder(path):
-        raise DatasetError(f"{path}: a KITTI/PCD frame folder, not a bag (orchard-odometry and orchard-info read it)")
+        raise DatasetError(f"{path}: a KITTI/PCD frame folder, not a bag (orchard-odometry, orchard-map and orchard-info read it)")
 
 
 def _ros2_target(path: Path) -> Path:

@@ -72,7 +72,7 @@ def odometry(
 @map_app.command()
 @guarded("orchard-map")
 def build(
-    sources: list[Path] = typer.Argument(..., help="Bag (3D LiDAR or LaserScan) or CARMEN log; several 3D bags "
+    sources: list[Path] = typer.Argument(..., help="Bag (3D LiDAR or LaserScan), KITTI/PCD frame folder or CARMEN log; several 3D bags "
                                          "of one site: one graph, one map."),
     output: Optional[Path] = OutputOpt,
     config: Optional[Path] = ConfigOpt,

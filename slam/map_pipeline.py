@@ -3,7 +3,8 @@
 Inputs: a bag with a 3D LiDAR topic (odometry runs unless `poses` is given), a bag with a planar
 LaserScan topic (poses from `poses`, else 2D SLAM on the scans and the bag's wheel odometry), or a
 CARMEN log (poses from `poses`: a corrected CARMEN log or a TUM file; else 2D SLAM on the log's
-scans and odometry, `slam.slam2d`; with `laser_slam: false` the odometry alone). Writes into
+scans and odometry, `slam.slam2d`; with `laser_slam: false` the odometry alone), or a KITTI/PCD
+frame folder (as a 3D LiDAR bag; its poses, when present, the ground truth). Writes into
 `out_dir`: `map.yaml/.pgm` (as built), `map_clean.yaml/.pgm`, `trajectory.tum` (the poses the map
 was built from), the 3D map `map.pcd` (3D input only), `map.png`, `config.yaml`, `summary.json`,
 and `map_evidence.npz` (per-cell hit counts, read by `orchard-clean-map` when it cleans map.yaml).
@@ -225,7 +226,7 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
               imu_topic: str | None = None, odom_topic: str | None = None) -> dict:
     """Build `map.yaml` / `map_clean.yaml` and the other results of `orchard-map` into `out_dir`.
 
-    source : bag (3D LiDAR or LaserScan) or CARMEN log.  poses : TUM file (base frame) or corrected
+    source : bag (3D LiDAR or LaserScan), KITTI/PCD frame folder or CARMEN log.  poses : TUM file (base frame) or corrected
     CARMEN log; given, no odometry runs.  config / config_path : MapPipelineConfig or its YAML.
     ground_truth : TUM file of the base frame; the odometry then reports ATE/RPE against it.
     Returns the summary (also written as summary.json).
@@ -238,6 +239,10 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
     out.mkdir(parents=True, exist_ok=True)
     if not source.exists():
         raise SlamError(f"input not found: {source}")
+    from datasets.kitti import is_frame_folder
+
+    if is_frame_folder(source):
+        return _map_frame_folder(source, out, cfg, poses, progress, ground_truth)
     wall0 = time.perf_counter()
     summary: dict = {"input": str(source)}
     builder = None
@@ -269,6 +274,19 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
                                                                      odom_topic=odom_topic)
             _write_outputs(out, builder, cfg, trajectory, not ran_odometry, summary)
     summary["wall_s"] = time.perf_counter() - wall0
+    (out / "summary.json").write_text(to_json(summary) + "\n")
+    return summary
+
+
+def _map_frame_folder(folder: Path, out: Path, cfg: MapPipelineConfig, poses, progress, ground_truth) -> dict:
+    """A KITTI/PCD frame folder, mapped as orchard-odometry reads it: through a temporary bag of its
+    clouds, its poses (when it has them) the ground truth."""
+    from datasets.cli_common import to_json
+    from datasets.kitti import frames_as_bag
+
+    with frames_as_bag(folder) as (bag, reference):
+        summary = build_map(bag, out, cfg, poses=poses, progress=progress, ground_truth=ground_truth or reference)
+    summary["input"] = str(folder)
     (out / "summary.json").write_text(to_json(summary) + "\n")
     return summary
 

@@ -276,8 +276,8 @@ def test_a_frame_folder_given_for_a_bag_is_named_as_such(tmp_path):
     (tmp_path / "seq" / "clouds" / "0.pcd").write_text("")
     with pytest.raises(DatasetError) as error:
         BagReader(tmp_path / "seq")
-    assert str(error.value) == (f"{tmp_path / 'seq'}: a KITTI/PCD frame folder, not a bag (orchard-odometry and "
-                                "orchard-info read it)")
+    assert str(error.value) == (f"{tmp_path / 'seq'}: a KITTI/PCD frame folder, not a bag (orchard-odometry, "
+                                "orchard-map and orchard-info read it)")
 
 
 def _cut(path, fraction):
