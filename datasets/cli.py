@@ -14,7 +14,7 @@ import typer
 
 from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
-    make_app, print_summary, progress_bar, results_dir, write_results,
+    make_app, print_summary, progress_bar, results_dir, run_and_exit, write_results,
 )
 from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
 
@@ -98,7 +98,7 @@ def replay(
     bag: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3 or .mcap."),
     rate: float = typer.Option(1.0, "--rate", help="Bag seconds per wall second (2 = twice real time)."),
     topics: Optional[list[str]] = typer.Option(None, "--topics", help="Topic to publish (repeatable; default all)."),
-    wait: float = typer.Option(5.0, "--wait", help="Seconds to wait for a subscriber before starting (0: start at once)."),
+    wait: float = typer.Option(60.0, "--wait", help="Seconds to wait for a subscriber before starting (0: start at once)."),
     start: Optional[float] = typer.Option(None, "--start", help="Seconds from the bag start."),
     end: Optional[float] = typer.Option(None, "--end", help="Seconds from the bag start."),
     listen: Optional[list[str]] = ListenOpt,
@@ -133,4 +133,4 @@ def info_main() -> None:
 
 
 def sim_main() -> None:
-    sim_app()
+    run_and_exit(sim_app)

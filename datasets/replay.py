@@ -76,6 +76,29 @@ def _select_topics(reader: BagReader, requested: tuple[str, ...]) -> list[str]:
     return out
 
 
+def _wait_for_consumer(sensors: list, publishers: list, topics: list[str], timeout_s: float,
+                       stop: threading.Event) -> bool:
+    """Wait up to `timeout_s` for a subscriber of a sensor topic, saying so when none is there at
+    once (orchard-replay waits 60 s: a consumer started with it subscribes after its start-up, 4-26 s
+    on 2 loaded cores); then the other topics' subscribers (tf_static included, whose first message
+    would otherwise be lost) get a moment to match too. True when one matched (or no wait)."""
+    from datasets.live import wait_for_subscribers
+
+    if timeout_s <= 0:
+        return True
+    sensor_topics = ", ".join(t for t in topics if not _latched(t))
+    matched = wait_for_subscribers(sensors, min(timeout_s, 0.5), stop)
+    if not matched and timeout_s > 0.5 and not stop.is_set():
+        log.info("waiting up to %g s for a subscriber of %s (--wait 0 starts at once)", timeout_s, sensor_topics)
+        matched = wait_for_subscribers(sensors, timeout_s - 0.5, stop)
+    if matched:
+        wait_for_subscribers(publishers, 0.0, stop, settle_s=2.0)
+    elif not stop.is_set():
+        log.warning("no subscriber of %s within %g s: publishing anyway; a consumer that starts later "
+                    "misses the start of the bag (start it first, or raise --wait)", sensor_topics, timeout_s)
+    return matched
+
+
 def replay_bag(path: str | Path, session, cfg: ReplayConfig | None = None, stop: threading.Event | None = None,
                inject: Inject | None = None, progress: Callable[[float, float], None] | None = None) -> dict:
     """Publish the bag at `path` through `session` (a datasets.live.LiveSession); returns the summary.
@@ -99,7 +122,6 @@ def replay_bag(path: str | Path, session, cfg: ReplayConfig | None = None, stop:
 
 def _replay(path: Path, session, cfg: ReplayConfig | None, stop: threading.Event | None, inject: Inject | None,
             progress: Callable[[float, float], None] | None) -> dict:
-    from datasets.live import wait_for_subscribers
     from datasets.live_codec import typestore
 
     cfg = cfg or ReplayConfig()
@@ -113,17 +135,7 @@ def _replay(path: Path, session, cfg: ReplayConfig | None, stop: threading.Event
             raise TopicError(f"topic {missing[0]} carries {reader.msgtype_of(missing[0])}, which has no ROS 2 definition")
         publishers = {t: session.publisher(t, reader.msgtype_of(t), drop_when_congested=False) for t in topics}
         sensors = [p for t, p in publishers.items() if not _latched(t)]
-        matched = True
-        if cfg.wait_for_subscribers_s > 0:
-            # A sensor subscriber starts the replay; the other topics' subscribers (tf_static
-            # included, whose first message would otherwise be lost) get a moment to match too.
-            matched = wait_for_subscribers(sensors, cfg.wait_for_subscribers_s, stop)
-            if matched:
-                wait_for_subscribers(list(publishers.values()), 0.0, stop, settle_s=2.0)
-            elif not stop.is_set():
-                log.warning("no subscriber of %s within %g s: publishing anyway; a consumer that starts later "
-                            "misses the start of the bag (start it first, or raise --wait)",
-                            ", ".join(t for t in topics if not _latched(t)), cfg.wait_for_subscribers_s)
+        matched = _wait_for_consumer(sensors, list(publishers.values()), topics, cfg.wait_for_subscribers_s, stop)
 
         sent: Counter = Counter()
         lateness_s: list[float] = []
