@@ -14,7 +14,7 @@ import typer
 
 from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
-    make_app, print_summary, progress_bar, results_dir, write_results,
+    make_app, print_summary, progress_bar, results_dir, run_and_exit, write_results,
 )
 from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
 
@@ -133,4 +133,4 @@ def info_main() -> None:
 
 
 def sim_main() -> None:
-    sim_app()
+    run_and_exit(sim_app)

@@ -48,6 +48,24 @@ def make_app(help_text: str) -> typer.Typer:
     )
 
 
+def run_and_exit(app: typer.Typer) -> None:
+    """Run a command's app as its console script, then end the process without the interpreter's
+    teardown: the results are written and closed by then, and the finalisers of numba's, GTSAM's
+    and numpy's objects only delay the exit (0.2-0.4 s CPU after an odometry run). The exit status
+    is the app's; an unexpected exception still ends the usual way (traceback)."""
+    try:
+        app()
+        code = 0
+    except SystemExit as exc:
+        code = exc.code
+    if isinstance(code, str):  # what sys.exit("message") would print
+        sys.stderr.write(code + "\n")
+        code = 1
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code or 0)
+
+
 def fail(command: str, message: str) -> None:
     """Print one line naming the problem and exit 1."""
     typer.echo(f"{command}: error: {message}", err=True)

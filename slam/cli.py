@@ -13,7 +13,7 @@ import typer
 
 from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
-    make_app, print_summary, progress_bar, results_dir, write_results,
+    make_app, print_summary, progress_bar, results_dir, run_and_exit, write_results,
 )
 from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
 
@@ -228,7 +228,7 @@ def _extrinsic_options(T_base_lidar: str | None, T_base_imu: str | None, configu
 
 
 def odometry_main() -> None:
-    odometry_app()
+    run_and_exit(odometry_app)
 
 
 def map_main() -> None:
