@@ -8,6 +8,9 @@ import numpy as np
 
 from slam.config import ImuConfig
 
+# chi-square 0.999 quantile, 3 dof: a change of the mean rate or specific force within the window
+STEP_CHI2 = 16.27
+
 
 @dataclass(frozen=True)
 class InitialState:
@@ -36,25 +39,60 @@ def gravity_alignment(specific_force: np.ndarray) -> np.ndarray:
     return np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]]) @ R
 
 
-def initialise(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig,
-               registered_speed_mps: float | None = None) -> InitialState:
-    """gyro, accel : (N, 3) samples of the initial window.
+def steps_within(samples: np.ndarray) -> bool:
+    """Whether the mean of (N, 3) samples moves between the window's halves by more than their own
+    scatter explains (chi-square, 3 dof, 0.999): the robot set off or began to turn inside it."""
+    first, second = samples[: len(samples) // 2], samples[len(samples) // 2:]
+    scatter = (((first - first.mean(axis=0)) ** 2).sum(axis=0) + ((second - second.mean(axis=0)) ** 2).sum(axis=0))
+    var = np.maximum(scatter / max(len(samples) - 2, 1), 1e-30) * (1 / len(first) + 1 / len(second))
+    return bool(np.sum((second.mean(axis=0) - first.mean(axis=0)) ** 2 / var) > STEP_CHI2)
 
-    Static (gyro and specific force steady): gyro bias = mean rate, gravity = mean specific force,
-    accelerometer bias = its excess over g along gravity. Moving: gravity from the mean specific
-    force, biases zero under the usual bias priors; the velocity comes from the first
-    registrations. The registered acceleration is not subtracted: from the positions of a 0.5 s
-    window (6 scans) it is known to 0.33 m/s^2 per centimetre of registration jitter, more than a
-    ground robot accelerates while it starts, so it would tilt gravity more than it corrects.
-    A steady IMU alone cannot tell rest from constant velocity: `registered_speed_mps` (from the
-    first scan registrations, when there are any) must also be below `static_speed_mps`.
+
+def start_kind(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig, registered_speed_mps: float | None = None,
+               covered_s: float | None = None) -> str | None:
+    """"static", "moving", or None while the evidence is not in (wait for the next scan).
+
+    A steady IMU alone cannot tell rest from constant velocity, nor from a constant acceleration:
+    an IMU whose first sample comes as the robot sets off reads steady. The registered speed is the
+    mean over the window, and a drive-off from rest at the window's start ends it at twice its mean:
+    only below half `static_speed_mps` is the robot at rest at the window's end whatever it did
+    before. Between half and the whole of it, or with a step of the rate or specific force inside the
+    window (a set-off within it), the next scans tell: a robot setting off reads well above
+    `static_speed_mps` one window later, registrations wandering at rest do not. `covered_s`: how
+    long the registrations and the IMU have both run; once they cover two windows the start is
+    decided (static below `static_speed_mps` without a step). None: decided now.
     """
+    steady = bool(np.linalg.norm(gyro.std(axis=0)) < config.static_gyro_std_radps
+                  and np.linalg.norm(accel.std(axis=0)) < config.static_accel_std_mps2)
+    speed = 0.0 if registered_speed_mps is None else registered_speed_mps
+    if not steady or speed >= config.static_speed_mps:
+        return "moving"
+    step = steps_within(gyro) or steps_within(accel)
+    if not step and speed < config.static_speed_mps / 2:
+        return "static"
+    if covered_s is not None and covered_s < 2 * config.init_window_s:
+        return None
+    return "moving" if step else "static"
+
+
+def initialise(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig, registered_speed_mps: float | None = None,
+               covered_s: float | None = None) -> InitialState | None:
+    """gyro, accel : (N, 3) samples of the initial window; None while `start_kind` waits.
+
+    Static: gyro bias = mean rate, gravity = mean specific force, accelerometer bias = its excess
+    over g along gravity. Moving: gravity from the mean specific force, biases zero under the usual
+    bias priors; the velocity comes from the first registrations. The registered acceleration is
+    not subtracted: from the positions of a 0.5 s window (6 scans) it is known to 0.33 m/s^2 per
+    centimetre of registration jitter, more than a ground robot accelerates while it starts, so it
+    would tilt gravity more than it corrects. `registered_speed_mps` (from the first scan
+    registrations, when there are any) and `covered_s` as `start_kind` takes them.
+    """
+    kind = start_kind(gyro, accel, config, registered_speed_mps, covered_s)
+    if kind is None:
+        return None
     mean_f = accel.mean(axis=0)
-    static = bool(np.linalg.norm(gyro.std(axis=0)) < config.static_gyro_std_radps
-                  and np.linalg.norm(accel.std(axis=0)) < config.static_accel_std_mps2
-                  and (registered_speed_mps is None or registered_speed_mps < config.static_speed_mps))
     R = gravity_alignment(mean_f)
-    if static:
+    if kind == "static":
         norm = np.linalg.norm(mean_f)
         return InitialState(R, gyro.mean(axis=0), (norm - config.gravity_mps2) * mean_f / norm, True, "static")
     return InitialState(R, np.zeros(3), np.zeros(3), False, "moving")

@@ -244,7 +244,10 @@ class LioOdometry:
         sel = self.imu.between(t_ns - int(c.init_window_s * 1e9), t_ns)
         if sel.sum() < 10 or (self.imu.t[sel].max() - self.imu.t[sel].min()) * 1e-9 < 0.8 * c.init_window_s:
             return
-        init = initialise(self.imu.gyro[sel], self.imu.accel[sel], c, self.scans.speed_mps(c.init_window_s))
+        covered_s = min(span_s, (t_ns - int(self.imu.t[0])) * 1e-9)
+        init = initialise(self.imu.gyro[sel], self.imu.accel[sel], c, self.scans.speed_mps(c.init_window_s), covered_s)
+        if init is None:  # at rest or setting off: the next scans tell
+            return
         # Re-level the odometry frame: gravity measured now, as seen through the registered pose.
         R_world_imu = self.scans.poses[-1][:3, :3]
         R_fix = gravity_alignment(R_world_imu @ self.imu.accel[sel].mean(axis=0))

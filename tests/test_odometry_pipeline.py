@@ -240,22 +240,20 @@ def test_a_one_scan_run_is_scored_and_a_ground_truth_of_another_body_is_named(tm
                                                               ground_truth=gt).warnings)
 
 
-@pytest.mark.xfail(strict=True, reason="an IMU whose first sample comes as the robot sets off (2.04 s) is taken for "
-                   "a static start (mean registered speed over its first window 0.17 m/s, below 0.2) and reset 0.2 s "
-                   "later (implausible IMU bias): ATE 0.01668 m against 0.01233 untouched. The speed over the window's "
-                   "second half (0.33 m/s) tells it, but on the synthetic static start of test_lio that speed reads "
-                   "0.24 m/s at rest (registration jitter), so it is not used")
-def test_an_imu_that_starts_as_the_robot_drives_off_gives_a_moving_start(sim_run, lio_result, tmp_path):
-    # The IMU's first sample comes when the robot sets off (2.04 s): over the first IMU window
-    # its mean speed is low, its speed at the end is not.
+@pytest.mark.parametrize("lead_s", [0.0, 0.2], ids=["at-set-off", "0.2s-before"])
+def test_an_imu_that_starts_as_the_robot_drives_off_gives_a_moving_start(sim_run, lio_result, tmp_path, lead_s):
+    # The IMU's first sample comes when the robot sets off (2.04 s), or 0.2 s before: over the first
+    # IMU window the mean registered speed is low (about 0.17 / 0.06 m/s) while the speed at its end
+    # is not (about 0.5 / 0.25 m/s). Both were taken for static starts; the first was reset 0.2 s
+    # later (implausible IMU bias), ATE 0.01668 m against 0.01233 untouched.
 
     from datasets.trajectory_io import read_tum
 
     truth = read_tum(sim_run / "ground_truth.tum")
     speed = np.linalg.norm(np.diff(truth.positions_xyz, axis=0), axis=1) / (np.diff(truth.stamps_ns) * 1e-9)
-    drive_off_ns = int(truth.stamps_ns[np.argmax(speed > 0.05)])
+    first_ns = int(truth.stamps_ns[np.argmax(speed > 0.05)]) - int(lead_s * 1e9)
     bag = copy_sim_bag(sim_run / "bag", tmp_path / "late_imu",
-                       lambda topic, rec: [(topic, rec)] if topic != "/imu" or rec.stamp_ns >= drive_off_ns else [])
+                       lambda topic, rec: [(topic, rec)] if topic != "/imu" or rec.stamp_ns >= first_ns else [])
     result = run_odometry(bag, ground_truth=sim_run / "ground_truth.tum")
     untouched, _ = lio_result
     assert result.summary["resets"] == 0 and any("initialised from a moving start" in e for e in result.events)
