@@ -47,10 +47,10 @@ def info(
 @sim_app.command()
 @guarded("orchard-sim")
 def sim(
-    scenario: str = typer.Option("orchard-rows", "--scenario", help="orchard-rows, waypoints, calibration or obstacles."),
+    scenario: Optional[str] = typer.Option(None, "--scenario", help="orchard-rows, waypoints, calibration or obstacles (default: the config's, else orchard-rows)."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Seconds to simulate (default: the scenario's)."),
-    seed: int = typer.Option(0, "--seed", help="World and noise seed; the same seed gives the same bag."),
-    bag_format: str = typer.Option("ros2", "--format", help="ros1 or ros2."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="World and noise seed; the same seed gives the same bag (default: the config's, else 0)."),
+    bag_format: Optional[str] = typer.Option(None, "--format", help="ros1 or ros2 (default: the config's, else ros2)."),
     output: Optional[Path] = OutputOpt,
     config: Optional[Path] = ConfigOpt,
     live: bool = typer.Option(False, "--live", help="Run the robot as a live node: publish its sensors over Zenoh at "
@@ -69,6 +69,7 @@ def sim(
     from datasets.sim import scenario_config, simulate
 
     cfg = scenario_config(scenario, config_path=config, duration_s=duration, seed=seed, bag_format=bag_format)
+    scenario = cfg.scenario
     if dump_config:
         dump_config_and_exit(cfg)
     out = results_dir("orchard-sim", output)

@@ -52,18 +52,18 @@ def merge_settings(base: dict, extra: dict) -> dict:
     return out
 
 
-def scenario_config(name: str, config_path=None, duration_s: float | None = None, seed: int = 0,
-                    bag_format: str = "ros2") -> SimConfig:
-    """The settings of scenario `name`, overridden by the YAML file `config_path`, then the arguments."""
+def scenario_config(name: str | None = None, config_path=None, duration_s: float | None = None,
+                    seed: int | None = None, bag_format: str | None = None) -> SimConfig:
+    """The settings of scenario `name` (else the YAML file's `scenario`, else orchard-rows), overridden
+    by the YAML file `config_path`, then by the arguments given (None: the file's value or the default)."""
+    file_settings = read_settings(config_path) if config_path is not None else {}
+    name = name or file_settings.get("scenario", "orchard-rows")
     if name not in SCENARIOS:
         raise ConfigError(f"unknown scenario '{name}' (known: {', '.join(SCENARIOS)})")
-    settings = merge_settings({"scenario": name}, _SCENARIO_SETTINGS[name])
-    if config_path is not None:
-        settings = merge_settings(settings, read_settings(config_path))
-    settings["seed"] = seed
-    settings["bag_format"] = bag_format
-    if duration_s is not None:
-        settings["duration_s"] = float(duration_s)
+    settings = merge_settings(merge_settings({"scenario": name}, _SCENARIO_SETTINGS[name]), file_settings)
+    settings["scenario"] = name
+    given = {"seed": seed, "bag_format": bag_format, "duration_s": None if duration_s is None else float(duration_s)}
+    settings.update({key: value for key, value in given.items() if value is not None})
     return from_dict(SimConfig, settings)
 
 
