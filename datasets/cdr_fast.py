@@ -12,15 +12,19 @@ builds (little-endian CDR, zero padding), without building the message objects.
 from __future__ import annotations
 
 import struct
+from typing import NamedTuple
 
 import numpy as np
 
-from datasets.pointcloud import frame_name
-from datasets.records import ImuSample, WheelOdometry
+from datasets.errors import DatasetError
+from datasets.header import frame_name
+from datasets.records import ImuSample, LidarScan, WheelOdometry
 from datasets.transforms import from_xyz_quat_xyzw
 
 _STAMP = struct.Struct("<iII")  # sec, nanosec, frame_id length (little-endian CDR after the 4-byte header)
 _UINT32 = struct.Struct("<I")
+_SEC_NANOSEC = struct.Struct("<iI")
+_FIELD_TAIL = struct.Struct("<IB3xI")  # a PointField after its name (4-aligned): offset, datatype, padding, count
 _VEC3 = struct.Struct("<3d")
 _POSE = struct.Struct("<7d")    # position xyz, orientation xyzw
 _POSE_COV = struct.Struct("<43d")  # position xyz, orientation xyzw, covariance (6, 6) row-major
@@ -85,6 +89,104 @@ def odometry_from_cdr(raw: bytes) -> WheelOdometry | None:
     # The same arithmetic as datasets.messages (bit for bit: the estimator amplifies 1e-16 differences)
     T = from_xyz_quat_xyzw(list(pose[:3]), quat / norm)
     return WheelOdometry(stamp, T, _VEC3.unpack_from(raw, p + 344), _VEC3.unpack_from(raw, p + 368), frame, child)
+
+
+class _Stamp(NamedTuple):
+    sec: int
+    nanosec: int
+
+
+class _Header(NamedTuple):
+    stamp: _Stamp
+    frame_id: str
+
+
+class _PointField(NamedTuple):
+    name: str
+    offset: int
+    datatype: int
+    count: int
+
+
+class _PointCloud2(NamedTuple):
+    """The fields of sensor_msgs/msg/PointCloud2 that `decode_pointcloud2` reads, `data` a view of the bytes."""
+
+    header: _Header
+    height: int
+    width: int
+    fields: list
+    is_bigendian: bool
+    point_step: int
+    row_step: int
+    data: np.ndarray
+
+
+def _text(raw: bytes, offset: int) -> tuple[str, int] | None:
+    """A CDR string at the 4-aligned `offset`: (text, offset after it), or None where it does not fit."""
+    if offset + 4 > len(raw):
+        return None
+    (length,) = _UINT32.unpack_from(raw, offset)
+    end = offset + 4 + length
+    if length == 0 or end > len(raw) or raw[end - 1] != 0:
+        return None
+    return raw[offset + 4:end - 1].decode("utf-8"), end
+
+
+def _pointcloud2_message(raw: bytes) -> _PointCloud2 | None:
+    """sensor_msgs/msg/PointCloud2 bytes (little-endian CDR) -> its fields, the points' bytes viewed, not copied."""
+    if len(raw) < 16 or raw[1] != 1:
+        return None
+    sec, nanosec = _SEC_NANOSEC.unpack_from(raw, 4)
+    frame = _text(raw, 12)
+    if frame is None:
+        return None
+    frame_id, p = frame
+    p = _align(p, 4)
+    if p + 12 > len(raw):
+        return None
+    height, width, count = struct.unpack_from("<III", raw, p)
+    p += 12
+    fields = []
+    for _ in range(count):
+        name = _text(raw, p)
+        if name is None:
+            return None
+        p = _align(name[1], 4)
+        if p + _FIELD_TAIL.size > len(raw):
+            return None
+        offset, datatype, field_count = _FIELD_TAIL.unpack_from(raw, p)
+        fields.append(_PointField(name[0], offset, datatype, field_count))
+        p += _FIELD_TAIL.size
+    if p + 1 > len(raw):
+        return None
+    is_bigendian = raw[p] != 0
+    p = _align(p + 1, 4)
+    if p + 12 > len(raw):
+        return None
+    point_step, row_step, size = struct.unpack_from("<III", raw, p)
+    p += 12
+    if p + size > len(raw):
+        return None
+    data = np.frombuffer(raw, np.uint8, size, p)
+    return _PointCloud2(_Header(_Stamp(sec, nanosec), frame_id), height, width, fields, is_bigendian,
+                        point_step, row_step, data)
+
+
+def pointcloud2_from_cdr(raw: bytes) -> LidarScan | None:
+    """sensor_msgs/msg/PointCloud2 bytes -> LidarScan, as `datasets.messages` gives it, or None (use the
+    generic path, which also names what is wrong with a cloud that cannot be decoded)."""
+    from datasets.pointcloud import decode_pointcloud2  # numba: not for the encoders' users (the bag writer)
+
+    try:
+        message = _pointcloud2_message(raw)
+    except UnicodeDecodeError:
+        return None
+    if message is None:
+        return None
+    try:
+        return decode_pointcloud2(message)
+    except (DatasetError, ValueError, TypeError):
+        return None
 
 
 def _padded(parts: list, length: int, size: int) -> int:
@@ -200,6 +302,7 @@ def tf_message_to_cdr(stamp_ns: int, transforms: list[tuple[str, str, tuple, tup
 
 # message type -> decoder of its CDR bytes (None: take the generic path)
 FAST_DECODERS = {
+    "sensor_msgs/msg/PointCloud2": pointcloud2_from_cdr,
     "sensor_msgs/msg/Imu": imu_from_cdr,
     "nav_msgs/msg/Odometry": odometry_from_cdr,
 }

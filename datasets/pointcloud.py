@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from datasets.errors import DatasetError
+from datasets.header import frame_name, stamp_ns
 from datasets.numba_cache import njit
 from datasets.point_fields import point_dtype
 from datasets.records import LidarScan
@@ -118,17 +119,6 @@ def _classify(name: str, datatype: int, values: np.ndarray, header_s: float) -> 
         if near_zero:
             return scale, True
     return None
-
-
-def frame_name(frame_id: str) -> str:
-    """A message's frame id as tf knows it: without the leading '/' of ROS 1 era names (tf2 strips it,
-    as the static transforms read here are)."""
-    return frame_id.lstrip("/")
-
-
-def stamp_ns(header) -> int:
-    """header.stamp as integer nanoseconds."""
-    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
 def detect_time_field(msg, points: np.ndarray | None = None) -> TimeField | None:

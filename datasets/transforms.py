@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -58,13 +60,46 @@ def nearest_rigid(T: np.ndarray) -> np.ndarray:
     return out
 
 
+def _unit_quat_matrix_entries(x, y, z, w) -> tuple:
+    """The 9 entries (row-major) of the rotation of the unit quaternion (x, y, z, w): floats, or arrays."""
+    x2, y2, z2, w2 = x * x, y * y, z * z, w * w
+    xy, zw, xz, yw, yz, xw = x * y, z * w, x * z, y * w, y * z, x * w
+    return (x2 - y2 - z2 + w2, 2 * (xy - zw), 2 * (xz + yw),
+            2 * (xy + zw), -x2 + y2 - z2 + w2, 2 * (yz - xw),
+            2 * (xz - yw), 2 * (yz + xw), -x2 - y2 + z2 + w2)
+
+
+def _zero_norm() -> ValueError:
+    return ValueError("Found zero norm quaternions in `quat`.")
+
+
 def from_xyz_quat_xyzw(xyz, quat_xyzw) -> np.ndarray:
-    """Translation (3,) and quaternion (qx, qy, qz, qw) -> (4, 4); stacks (N, 3), (N, 4) -> (N, 4, 4)."""
+    """Translation (3,) and quaternion (qx, qy, qz, qw) -> (4, 4); stacks (N, 3), (N, 4) -> (N, 4, 4).
+
+    The quaternion is normalised and turned into a matrix with the arithmetic of scipy's
+    Rotation.from_quat(q).as_matrix(), bit for bit (the estimator amplifies 1e-16 differences),
+    without its per-call overhead (80 us a pose: a bag's wheel odometry decodes one per message)."""
     xyz = np.asarray(xyz, dtype=np.float64)
     quat = np.asarray(quat_xyzw, dtype=np.float64)
-    R = Rotation.from_quat(quat).as_matrix()
+    if quat.shape[-1:] != (4,):
+        raise ValueError(f"Expected `quat` to have shape (..., 4), got {quat.shape}.")
+    if quat.ndim == 1 and xyz.shape == (3,):  # one pose: Python floats, the same IEEE double arithmetic
+        x, y, z, w = quat.tolist()
+        norm = math.sqrt(x * x + y * y + z * z + w * w)
+        if not norm > 0:  # zero or not a number, as scipy refuses them
+            raise _zero_norm()
+        r = _unit_quat_matrix_entries(x / norm, y / norm, z / norm, w / norm)
+        t = xyz.tolist()
+        return np.array([[r[0], r[1], r[2], t[0]], [r[3], r[4], r[5], t[1]], [r[6], r[7], r[8], t[2]],
+                         [0.0, 0.0, 0.0, 1.0]])
+    x, y, z, w = np.moveaxis(quat, -1, 0)
+    norm = np.sqrt(x * x + y * y + z * z + w * w)
+    if not np.all(norm > 0):
+        raise _zero_norm()
+    with np.errstate(invalid="ignore"):  # an infinite component gives NaNs, as scipy's, without a warning
+        entries = _unit_quat_matrix_entries(x / norm, y / norm, z / norm, w / norm)
     T = np.zeros(xyz.shape[:-1] + (4, 4))
-    T[..., :3, :3] = R
+    T[..., :3, :3] = np.stack(entries, axis=-1).reshape(quat.shape[:-1] + (3, 3))
     T[..., :3, 3] = xyz
     T[..., 3, 3] = 1.0
     return T

@@ -230,3 +230,51 @@ def test_absolute_nanoseconds_stored_as_float64_are_recognised():
     assert (field.unit, field.relative) == ("ns", False)
     scan = decode_pointcloud2(msg)
     assert np.abs(scan.point_stamps_ns - absolute_ns.astype(np.int64)).max() <= 256  # float64 spacing at 1.6e18
+
+
+def _same_scan(a: LidarScan, b: LidarScan) -> None:
+    assert (a.stamp_ns, a.frame, a.deskewable) == (b.stamp_ns, b.frame, b.deskewable)
+    for name in ("points", "point_stamps_ns", "intensity", "ring"):
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None), name
+        if x is not None:
+            assert (x.dtype, x.shape, x.tobytes()) == (y.dtype, y.shape, y.tobytes()), name
+
+
+def test_clouds_decoded_from_their_cdr_bytes_equal_the_generic_path_to_the_bit():
+    from datasets.cdr_fast import pointcloud2_from_cdr
+
+    n = 120
+    rng = np.random.default_rng(3)
+    xyz = {"x": rng.uniform(-9, 9, n), "y": rng.uniform(-9, 9, n), "z": rng.uniform(-1, 3, n)}
+    xyz["x"][5] = np.nan
+    xyz["x"][9] = xyz["y"][9] = xyz["z"][9] = 0.0
+    clouds = [
+        (XYZ + [("intensity", 12, FLOAT32), ("ring", 16, UINT16), ("timestamp", 18, FLOAT64)],
+         {"intensity": rng.uniform(0, 1, n), "ring": np.arange(n) % 16, "timestamp": T0_NS / 1e9 + np.arange(n) * 1e-4}, {}),
+        (XYZ + [("t", 12, UINT32), ("ring", 16, UINT16)], {"t": np.arange(n) * 1000, "ring": np.arange(n) % 8},
+         {"point_step": 20, "height": 4, "row_pad": 13}),
+        (XYZ + [("time", 16, FLOAT32)], {"time": np.where(np.arange(n) == 7, np.nan, np.arange(n) * 1e-4)},
+         {"point_step": 24, "frame": "/velodyne"}),
+        (XYZ + [("t", 12, UINT32)], {"t": np.arange(n) * 1000}, {"point_step": 16, "bigendian": True}),
+        (XYZ, {}, {"stamp_ns": 50_000_000}),
+    ]
+    store = typestore()
+    for fields, values, options in clouds:
+        msg = cloud_message(fields, {**xyz, **values}, **options)
+        raw = store.serialize_cdr(msg, "sensor_msgs/msg/PointCloud2").tobytes()
+        _same_scan(pointcloud2_from_cdr(raw), decode_pointcloud2(msg))
+
+
+def test_cdr_bytes_the_fast_decoder_cannot_read_go_the_generic_path():
+    from datasets.cdr_fast import pointcloud2_from_cdr
+
+    n = 10
+    store = typestore()
+    ones = {"x": np.ones(n), "y": np.ones(n), "z": np.ones(n)}
+    raw = store.serialize_cdr(cloud_message(XYZ, ones), "sensor_msgs/msg/PointCloud2").tobytes()
+    assert pointcloud2_from_cdr(raw) is not None
+    for cut in (10, 40, len(raw) - 20):  # truncated in the header, the fields, the points
+        assert pointcloud2_from_cdr(raw[:cut]) is None
+    no_z = cloud_message(XYZ[:2], {"x": np.ones(n), "y": np.ones(n)})  # the generic path names the problem
+    assert pointcloud2_from_cdr(store.serialize_cdr(no_z, "sensor_msgs/msg/PointCloud2").tobytes()) is None
