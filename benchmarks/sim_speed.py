@@ -88,18 +88,21 @@ sampler = threading.Thread(target=loop, daemon=True)
 sampler_tid = None
 sampler.start()
 sampler_tid = sampler.native_id
+def finish(code, exit=sys.exit):
+    sample()
+    own = open(f"/proc/self/task/{sampler_tid}/stat").read().rsplit(")", 1)[1].split()
+    json.dump({"threads_cpu_s": cpu, "main_tid": main_tid, "parallel_start": start,
+               "sampler_cpu_s": (int(own[11]) + int(own[12])) / tick}, open(os.environ["SIM_THREADS_JSON"], "w"))
+    exit(code)
+# sim_main may end the process itself (os._exit, no teardown): the figures are written first
+real_exit = os._exit
+os._exit = lambda code: finish(code, real_exit)
 from datasets.cli import sim_main
 try:
     sim_main()
 except SystemExit as exit:
-    code = exit.code
-else:
-    code = 0
-sample()
-own = open(f"/proc/self/task/{sampler_tid}/stat").read().rsplit(")", 1)[1].split()
-json.dump({"threads_cpu_s": cpu, "main_tid": main_tid, "parallel_start": start,
-           "sampler_cpu_s": (int(own[11]) + int(own[12])) / tick}, open(os.environ["SIM_THREADS_JSON"], "w"))
-sys.exit(code)
+    finish(exit.code)
+finish(0)
 """
 
 
@@ -176,7 +179,7 @@ STAGES = (
     ("datasets.sim.trajectories", "drive", "start: drive (plant, controller)"),
     ("datasets.sim.trajectories", "motion_from_log", "start: motion splines"),
     ("datasets.sim.lidar.LidarModel", "firing_poses", "LiDAR firing poses (sent to the casting processes)"),
-    ("datasets.sim.cast_process.Caster", "next_scan", "LiDAR scans from the measuring process (incl. waiting)"),
+    ("datasets.sim.cast_process.Caster", "next_returns", "LiDAR scans from the measuring process (incl. waiting)"),
     ("datasets.sim.imu.ImuModel", "samples", "IMU samples"),
     ("datasets.sim.sensors", "odometry_poses", "odometry dead reckoning"),
     ("datasets.sim.sensors", "odometry_records", "odometry records"),
