@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sqlite3
 import struct
-from collections import defaultdict
+from collections import Counter, defaultdict
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -24,6 +24,9 @@ from datasets.tf import TfTree
 
 KINDS = ("lidar", "imu", "odom", "scan", "pose", "fix")
 _PROGRESS_STEPS = 200  # progress callbacks per pass, at most
+# `records` drops a record whose header stamp is not after its topic's previous one (a message
+# recorded twice, or one out of order); a step back longer than this is a clock jump, refused.
+MAX_STAMP_STEP_BACK_NS = 1_000_000_000
 
 
 class TopicInfo(NamedTuple):
@@ -175,6 +178,7 @@ class BagReader:
         else:
             self.start_ns = self.end_ns = 0
         self._static: TfTree | None = None
+        self.dropped: Counter = Counter()  # (topic, 'repeated' or 'earlier') -> records dropped by `records`
 
     @property
     def duration_s(self) -> float:
@@ -286,10 +290,12 @@ class BagReader:
 
     # 3. Records.
     def records(self, topics: Iterable[str] | str, start_s: float | None = None, end_s: float | None = None,
-                progress: Callable[[float, float], None] | None = None) -> Iterator[tuple[str, Any]]:
+                progress: Callable[[float, float], None] | None = None,
+                in_stamp_order: bool = True) -> Iterator[tuple[str, Any]]:
         """(topic, record) in log-time order, one message in memory at a time; TFMessage topics
         give lists of StaticTransform. Time range and progress as in `messages`. IMU and wheel
-        odometry of ROS 2 bags are decoded straight from their bytes (datasets.cdr_fast)."""
+        odometry of ROS 2 bags are decoded straight from their bytes (datasets.cdr_fast). With
+        `in_stamp_order`, each topic's records come with rising header stamps (`_in_stamp_order`)."""
         from datasets.cdr_fast import FAST_DECODERS
 
         names = [topics] if isinstance(topics, str) else list(topics)
@@ -297,16 +303,39 @@ class BagReader:
             if name in self.topics and self._msgtype[name] not in CONVERTERS:
                 raise TopicError(f"topic {name} carries {self.topics[name].msgtype}, which has no record type")
         fast = {} if self.ros1 else FAST_DECODERS
+        last_ns: dict[str, int] = {}
         for topic, log_ns, message, record in self._stream(names, start_s, end_s, progress, fast):
-            if record is not None:
+            if record is None:
+                convert = CONVERTERS[self._msgtype[topic]][1]
+                try:
+                    record = convert(message)
+                except (DatasetError, ValueError, TypeError, AttributeError) as exc:
+                    raise DatasetError(f"{self.path}: {topic} at {(log_ns - self.start_ns) / 1e9:.3f} s: {one_line(exc)}") from None
+            if not in_stamp_order or self._in_stamp_order(topic, log_ns, getattr(record, "stamp_ns", None), last_ns):
                 yield topic, record
-                continue
-            convert = CONVERTERS[self._msgtype[topic]][1]
-            try:
-                record = convert(message)
-            except (DatasetError, ValueError, TypeError, AttributeError) as exc:
-                raise DatasetError(f"{self.path}: {topic} at {(log_ns - self.start_ns) / 1e9:.3f} s: {one_line(exc)}") from None
-            yield topic, record
+
+    def _in_stamp_order(self, topic: str, log_ns: int, stamp_ns: int | None, last_ns: dict[str, int]) -> bool:
+        """Whether a record stamped `stamp_ns` comes after its topic's previous one (noted in
+        `last_ns`); else it is counted in `dropped`. A step back of over a second is refused."""
+        previous = last_ns.get(topic)
+        if stamp_ns is None or previous is None or stamp_ns > previous:
+            last_ns[topic] = stamp_ns
+            return True
+        if previous - stamp_ns > MAX_STAMP_STEP_BACK_NS:
+            raise DatasetError(f"{self.path}: the header stamps of {topic} go back {(previous - stamp_ns) / 1e9:.3f} s at "
+                               f"{(log_ns - self.start_ns) / 1e9:.3f} s into the bag (a clock jump?): split the "
+                               f"recording there")
+        self.dropped[topic, "repeated" if stamp_ns == previous else "earlier"] += 1
+        return False
+
+    def dropped_notes(self) -> list[str]:
+        """One line per topic of whose records `records` dropped some (stamp not after the previous one's)."""
+        notes = []
+        for topic in sorted({t for t, _ in self.dropped}):
+            repeated, earlier = self.dropped[topic, "repeated"], self.dropped[topic, "earlier"]
+            notes.append(f"{repeated + earlier} message{'s' * (repeated + earlier > 1)} on {topic} dropped: "
+                         f"{repeated} with the previous one's header stamp, {earlier} stamped before it")
+        return notes
 
     def static_transforms(self) -> TfTree:
         """The static TF tree of every TFMessage on /tf_static (empty when the bag has none)."""

@@ -309,6 +309,7 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
         clock.add("stream", time.thread_time() - main0 - log.step_cpu_s)
 
     # 3. What the run found out about its inputs
+    warnings.extend(reader.dropped_notes())
     if not len(odometry.scans):
         raise EmptyScanError(f"no scan on {lidar} has enough usable points: {skipped.first_reason}")
     gaps = odometry.imu_gaps_ns

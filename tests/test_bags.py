@@ -481,7 +481,8 @@ def test_log_time_orders_the_stream_while_records_keep_their_header_stamps(tmp_p
         writer.write("/imu", ImuSample(T0_NS + 10, [0, 0, 1], [0, 0, 9.8]), log_time_ns=T0_NS + 200)
     with BagReader(tmp_path / name) as bag:
         assert (bag.start_ns, bag.end_ns) == (T0_NS + 100, T0_NS + 200)
-        assert [r.stamp_ns for _, r in bag.records("/imu")] == [T0_NS + 50, T0_NS + 10]
+        assert [r.stamp_ns for _, r in bag.records("/imu", in_stamp_order=False)] == [T0_NS + 50, T0_NS + 10]
+        assert [r.stamp_ns for _, r in bag.records("/imu")] == [T0_NS + 50]  # the late one dropped
 
 
 def _unindexed_cut(path, fraction):
