@@ -4,4 +4,4 @@ The bottom of the package order: nothing here imports `mapping`, `slam`, `calibr
 `navigation`.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"  # as pyproject.toml
