@@ -6,7 +6,7 @@ CPU time (user + system of that process, from wait4: on a shared machine the wal
 other processes' load, the CPU time does not), peak RSS and ATE against the simulator's ground
 truth. Prints the throughput ratios (ours / peer, wall and CPU; above 1 means faster) and where
 our CPU went per stage (`stage_cpu_s` of our summary: decode in the reader thread, the rest in
-the main thread).
+the main thread), and the CPU of our command over the bag's first 0.3 s alone: its fixed costs.
 
     .venv/bin/python benchmarks/odometry_speed.py [--duration 60] [--seeds 1] [--repeats 1]
         [--folders SIM_RUN ...] [--no-kiss]
@@ -64,6 +64,13 @@ def run_ours(bag: Path, work: Path) -> tuple[dict, Path, dict]:
     return run, work / "ours" / "trajectory.tum", json.loads(run["stdout"])
 
 
+def run_ours_fixed(bag: Path, work: Path) -> dict:
+    """Our command over the bag's first 0.3 s (two or three sweeps): what a run costs whatever the
+    bag's length (interpreter, imports, numba's cache, opening the bag, the outputs, the exit)."""
+    exe = ROOT / ".venv" / "bin" / "orchard-odometry"
+    return timed_run([str(exe), str(bag), "-o", str(work / "ours-fixed"), "--json", "--end", "0.3"])
+
+
 def run_kiss(bag: Path, work: Path) -> tuple[dict, Path]:
     config = work / "kiss.yaml"
     config.write_text("data:\n  deskew: true\n  max_range: 100.0\n  min_range: 0.5\n")
@@ -100,7 +107,7 @@ def main() -> None:
         duration_s = (gt_base.stamps_ns[-1] - gt_base.stamps_ns[0]) / 1e9
         print(f"{folder.name}: {duration_s:.0f} s, {gt_base.length_m:.0f} m, load {os.getloadavg()[0]:.1f}", flush=True)
         runs: dict[str, list] = {"ours": [], "rko_lio": [], "KISS-ICP": []}
-        stages = []
+        stages, fixed = [], []
         with tempfile.TemporaryDirectory(prefix="odometry-speed-") as tmp:
             for i in range(args.repeats):
                 work = Path(tmp) / str(i)
@@ -108,6 +115,7 @@ def main() -> None:
                 run, tum, summary = run_ours(folder / "bag", work)
                 runs["ours"].append((run, score(read_tum(tum), gt_base)["ate_rmse_m"]))
                 stages.append(summary.get("stage_cpu_s", {}))
+                fixed.append(run_ours_fixed(folder / "bag", work)["cpu_s"])
                 run, tum = run_rko(folder / "bag", work)
                 runs["rko_lio"].append((run, score(read_plain_tum(tum), gt_base)["ate_rmse_m"]))
                 if not args.no_kiss:
@@ -116,11 +124,11 @@ def main() -> None:
                 print("  run " + str(i) + ": " + ", ".join(
                     f"{name} {r[-1][0]['wall_s']:.1f} s wall {r[-1][0]['cpu_s']:.1f} s CPU ATE {r[-1][1]:.3f} m"
                     for name, r in runs.items() if r), flush=True)
-        rows.append((folder.name, duration_s, {k: v for k, v in runs.items() if v}, stages))
+        rows.append((folder.name, duration_s, {k: v for k, v in runs.items() if v}, stages, fixed))
 
     print(f"\n{'bag':34s} {'method':9s} {'wall s':>7s} {'CPU s':>6s} {'RSS MB':>7s} {'x real':>7s} {'ATE m':>7s} "
           f"{'wall x rko':>10s} {'CPU x rko':>9s}")
-    for name, duration_s, runs, _ in rows:
+    for name, duration_s, runs, _, _ in rows:
         med = {m: {k: statistics.median(r[0][k] for r in rs) for k in ("wall_s", "cpu_s", "rss_mb")} for m, rs in runs.items()}
         rko = med["rko_lio"]
         for method, rs in runs.items():
@@ -129,13 +137,14 @@ def main() -> None:
                   f"{duration_s / m['wall_s']:7.2f} {statistics.median(r[1] for r in rs):7.3f} "
                   f"{rko['wall_s'] / m['wall_s']:10.2f} {rko['cpu_s'] / m['cpu_s']:9.2f}")
     print("\nours, CPU seconds per stage (median over repeats; decode runs in the reader thread):")
-    for name, _, runs, stages in rows:
+    for name, _, runs, stages, fixed in rows:
         total = statistics.median(r[0]["cpu_s"] for r in runs["ours"])
         keys = list(stages[0])
         figures = {k: statistics.median(s.get(k, 0.0) for s in stages) for k in keys}
         start_up = total - sum(figures.values())
         print(f"  {name}: " + ", ".join(f"{k} {v:.2f}" for k, v in figures.items()) +
-              f", start-up and the rest {start_up:.2f} (process {total:.2f})")
+              f", start-up and the rest {start_up:.2f} (process {total:.2f}); "
+              f"a run over the first 0.3 s alone (the fixed costs) {statistics.median(fixed):.2f}")
     print(f"(wall ratios depend on the load: average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores at the end)")
 
 
