@@ -20,6 +20,7 @@ from datasets.errors import DatasetError, TopicError
 from datasets.messages import CONVERTERS, KIND_OF, tfmessage_to_transforms
 from datasets.ros1_recovery import open_ros1, starts_with_ros1_magic
 from datasets.rosbags_errors import one_line, reader_errors
+from datasets.records import StaticTransform
 from datasets.tf import TfTree
 
 KINDS = ("lidar", "imu", "odom", "scan", "pose", "fix")
@@ -338,15 +339,36 @@ class BagReader:
         return notes
 
     def static_transforms(self) -> TfTree:
-        """The static TF tree of every TFMessage on /tf_static (empty when the bag has none)."""
+        """The static TF tree of every TFMessage on /tf_static; a bag without /tf_static: the
+        transforms of /tf that never change (older recordings publish the mounts there)."""
         if self._static is None:
             transforms = []
-            topics = [t for t in self.topics if t.rstrip("/").endswith("tf_static") and self.kind_of(t) == "tf"]
+            tf_topics = [t for t in self.topics if self.kind_of(t) == "tf" and self.topics[t].count]
+            topics = [t for t in tf_topics if t.rstrip("/").endswith("tf_static")]
             if topics:
                 for _, _, message in self.messages(topics):
                     transforms.extend(tfmessage_to_transforms(message))
+            elif tf_topics:
+                transforms = self._unchanging_transforms(tf_topics)
             self._static = TfTree(transforms)
         return self._static
+
+    def _unchanging_transforms(self, topics: list[str]) -> list[StaticTransform]:
+        """The transforms on `topics` whose every message gives the same T_parent_child (to 1e-9)."""
+        import numpy as np
+
+        first: dict[tuple[str, str], StaticTransform] = {}
+        moving: set[tuple[str, str]] = set()
+        for _, _, message in self.messages(topics):
+            for tr in tfmessage_to_transforms(message):
+                key = (tr.parent, tr.child)
+                seen = first.setdefault(key, tr)
+                if key not in moving and not np.allclose(seen.T_parent_child, tr.T_parent_child, rtol=0.0, atol=1e-9):
+                    moving.add(key)
+        kept = [tr for key, tr in first.items() if key not in moving]
+        if kept:
+            self.notes.append(f"no /tf_static: the mounts are the {len(kept)} unchanging transforms of {', '.join(topics)}")
+        return kept
 
     def time_spans_ns(self) -> dict[str, tuple[int, int]]:
         """{topic: (first, last) log time ns}, from the index where the format has one."""
