@@ -232,11 +232,11 @@ def odometry_main() -> None:
 
 
 def map_main() -> None:
-    map_app()
+    run_and_exit(map_app)
 
 
 def localize_main() -> None:
-    localize_app()
+    run_and_exit(localize_app)
 
 
 posegraph_app = make_app("Optimise a pose graph (g2o 2D/3D, TORO 2D): optimized.g2o, objective, picture.")
