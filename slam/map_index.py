@@ -144,11 +144,14 @@ def _add(keys, rows, row_keys, vox, pts, nrm, reach, used, points, cell_m, min_s
     that rows beyond those in use need no filling."""
     capacity = vox.shape[1]
     spacing2 = min_spacing_m * min_spacing_m
+    previous, i = _EMPTY, 0  # the last point's cell and slot: a sweep's neighbours in order often share a cell
     for j in range(len(points)):
         x, y, z = points[j, 0], points[j, 1], points[j, 2]
         cx, cy, cz = _cell_of(x, y, z, cell_m)
         key = _pack(cx, cy, cz)
-        i = _slot(keys, key)
+        if key != previous:  # a slot stays its key's while the table does not grow (a new call)
+            i = _slot(keys, key)
+            previous = key
         if keys[i] == _EMPTY:
             if 2 * (used + 1) > len(keys) or used == len(vox):
                 return used, j
@@ -156,11 +159,14 @@ def _add(keys, rows, row_keys, vox, pts, nrm, reach, used, points, cell_m, min_s
             vox[used], pts[used], nrm[used], reach[used] = np.nan, np.nan, np.nan, 0.0
             used += 1
         r = rows[i]
+        if not np.isnan(vox[r, capacity - 1, 0]):  # full (a cell fills in order): most cells of a known place
+            continue
         n = 0
         crowded = False
         while n < capacity and not np.isnan(vox[r, n, 0]):
             if (vox[r, n, 0] - x) ** 2 + (vox[r, n, 1] - y) ** 2 + (vox[r, n, 2] - z) ** 2 < spacing2:
                 crowded = True
+                break
             n += 1
         if not crowded and n < capacity:
             vox[r, n, 0], vox[r, n, 1], vox[r, n, 2] = x, y, z
