@@ -9,6 +9,7 @@ by scanning the chunks, see `datasets.ros1_recovery`.
 
 from __future__ import annotations
 
+import math
 import sqlite3
 import struct
 from collections import Counter, defaultdict
@@ -228,8 +229,11 @@ class BagReader:
 
     # 2. Raw messages, in log-time order.
     def _range_ns(self, start_s: float | None, end_s: float | None) -> tuple[int | None, int | None]:
-        if start_s is not None and start_s < 0:
-            raise DatasetError(f"time range start {start_s} s is before the bag's start")
+        for name, value in (("start", start_s), ("end", end_s)):
+            if value is not None and not math.isfinite(value):
+                raise DatasetError(f"time range {name} {value} s is not a number of seconds")
+            if value is not None and value < 0:
+                raise DatasetError(f"time range {name} {value} s is before the bag's start")
         if start_s is not None and end_s is not None and end_s <= start_s:
             raise DatasetError(f"time range end {end_s} s is not after its start {start_s} s")
         start = None if start_s is None else self.start_ns + round(start_s * 1e9)

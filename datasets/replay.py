@@ -11,6 +11,7 @@ or corrupt messages on the way out.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import Counter
@@ -43,6 +44,8 @@ class ReplayConfig:
     def __post_init__(self):
         if not self.rate > 0:
             raise DatasetError(f"replay rate must be positive, got {self.rate}")
+        if any(v is not None and not math.isfinite(v) for v in (self.start_s, self.end_s, self.wait_for_subscribers_s)):
+            raise DatasetError("replay --start, --end and --wait must be numbers of seconds")
         if self.wait_for_subscribers_s < 0 or not self.latched_every_s > 0:
             raise DatasetError("wait_for_subscribers_s must be >= 0 and latched_every_s positive")
 
