@@ -1,7 +1,7 @@
 """PCD point-cloud files (PCL's format): read ascii and binary (binary_compressed through Open3D),
 write binary float32 x y z.
 
-Writing is a header and one buffer; doing it here spares a command Open3D's import (about 0.6 s,
+Writing is a header and the points in blocks; doing it here spares a command Open3D's import (about 0.6 s,
 most of it the plotly/dash stack its visualisation module pulls in) just to save a map.
 """
 
@@ -99,10 +99,17 @@ def _read_pcd_open3d(path: Path) -> np.ndarray:
     return out
 
 
-def write_pcd(path, points: np.ndarray) -> None:
-    """(N, 3) points -> binary PCD with float32 fields x y z (what PCL, Open3D and CloudCompare read)."""
-    xyz = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3), dtype="<f4")
-    n = len(xyz)
+def write_pcd(path, points: np.ndarray, block: int = 65536) -> None:
+    """(N, 3) points -> binary PCD with float32 fields x y z (what PCL, Open3D and CloudCompare read).
+
+    Converted and written `block` points at a time, so that a map of any size costs the file's
+    buffer and one block's float32 copy beyond the points themselves."""
+    points = np.asarray(points).reshape(-1, 3)
+    n = len(points)
     header = ("# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\n"
               f"COUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n")
-    Path(path).write_bytes(header.encode("ascii") + xyz.tobytes())
+    with open(path, "wb") as f:
+        f.write(header.encode("ascii"))
+        for start in range(0, n, block):
+            # through float64 as a whole-array conversion would go: the same rounding for any input type
+            f.write(np.asarray(points[start:start + block], dtype=np.float64).astype("<f4").tobytes())

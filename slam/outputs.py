@@ -38,29 +38,15 @@ def write_trajectory_files(out: Path, result) -> None:
     (out / "diagnostics.csv").write_text("\n".join(lines) + "\n")
 
 
-def write_pcd_in_blocks(path: Path, points: np.ndarray, block: int = 65536) -> None:
-    """The file `datasets.pcd.write_pcd` writes, converted to float32 `block` points at a time: at
-    once its float32 copy, that copy's bytes and the file's bytes are 36 bytes a point together."""
-    from datasets.pcd import write_pcd
-
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    write_pcd(path, points[:0])  # the header, then the points in place of its empty data
-    header = Path(path).read_bytes().replace(b"WIDTH 0\n", f"WIDTH {len(points)}\n".encode())
-    header = header.replace(b"POINTS 0\n", f"POINTS {len(points)}\n".encode())
-    with open(path, "wb") as f:
-        f.write(header)
-        for i in range(0, len(points), block):
-            f.write(points[i:i + block].astype("<f4").tobytes())
-
-
 def write_map_and_picture(out: Path, trajectory: Trajectory, map_points: np.ndarray,
                           ground_truth_xy: np.ndarray | None) -> None:
     """map.pcd and trajectory.png: the (M, 3) map and the scan-rate `trajectory` (odometry frame),
     with `ground_truth_xy` (K, 2) (`ground_truth_in_odom`) drawn beside it. Needs no IMU-rate poses,
     so a run writes these before it assembles them (the picture's pixel arrays scale with K)."""
+    from datasets.pcd import write_pcd
     from datasets.pictures import draw_top_view
 
-    write_pcd_in_blocks(out / "map.pcd", map_points)
+    write_pcd(out / "map.pcd", map_points)
     tracks = {"odometry": trajectory.positions_xyz[:, :2]}
     if ground_truth_xy is not None:
         tracks = {"ground truth": ground_truth_xy, **tracks}

@@ -144,13 +144,15 @@ def test_the_imu_rate_trajectory_is_composed_in_blocks_exactly_and_held_without_
 
 
 @pytest.mark.parametrize("count, block", [(0, 4), (3, 4), (8, 4), (11, 4)])
-def test_the_map_written_in_blocks_is_byte_for_byte_write_pcds(tmp_path, count, block):
+def test_the_map_written_in_blocks_is_the_header_and_the_float32_points_byte_for_byte(tmp_path, count, block):
     from datasets.pcd import read_pcd, write_pcd
-    from slam.outputs import write_pcd_in_blocks
 
     points = np.random.default_rng(count).normal(0, 30, (count, 3))
-    write_pcd(tmp_path / "whole.pcd", points)
-    write_pcd_in_blocks(tmp_path / "blocks.pcd", points, block=block)  # whole blocks, a short last one, none
+    write_pcd(tmp_path / "blocks.pcd", points, block=block)  # whole blocks, a short last one, none
+    header = ("# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\n"
+              f"COUNT 1 1 1\nWIDTH {count}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {count}\nDATA binary\n")
+    assert (tmp_path / "blocks.pcd").read_bytes() == header.encode() + points.astype("<f4").tobytes()
+    write_pcd(tmp_path / "whole.pcd", points, block=max(count, 1))
     assert (tmp_path / "blocks.pcd").read_bytes() == (tmp_path / "whole.pcd").read_bytes()
     cloud = read_pcd(tmp_path / "blocks.pcd")
     np.testing.assert_array_equal(np.column_stack([cloud["x"], cloud["y"], cloud["z"]]), points.astype(np.float32))
