@@ -14,7 +14,8 @@
    the LiDAR-only odometry's share (in time segments on the usable cores: the rest is the
    calibration's own cost), and the wall time on idle cores estimated from the CPU per process.
 5. EuRoC V1_02: the IMU against the Vicon reference turned and shifted by known amounts (as
-   tests/test_calibration_real.py): error and reported sigma per axis (aim: within 3 sigma).
+   tests/test_calibration_real.py): error and reported sigma per axis (aim: within 3 sigma), the
+   recording's own offset (the untouched reference) and the offset over each half.
 No ROS peer (LI-Init, lidar_align) runs here: they need a ROS installation.
 
     .venv/bin/python benchmarks/calibration.py [--quick] [--only PART] [--odometry-processes N[,N..]] [--seeds S[,S..]]
@@ -280,10 +281,17 @@ def run_euroc() -> None:
         return
     shift_s, T_imu_mocap = 0.0123, from_xyz_rpy(0.0, 0.0, 0.0, np.radians(30.0), np.radians(-10.0), np.radians(90.0))
     gt = read_ground_truth(root).trajectory
+    results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        write_tum(Path(tmp) / "mocap.tum", Trajectory(gt.stamps_ns + int(shift_s * 1e9), gt.poses @ T_imu_mocap, "world", "mocap"))
-        result = calibrate(root, trajectory=Path(tmp) / "mocap.tum")
+        for shift in (shift_s, 0.0):
+            write_tum(Path(tmp) / "mocap.tum", Trajectory(gt.stamps_ns + int(shift * 1e9), gt.poses @ T_imu_mocap, "world", "mocap"))
+            results[shift] = calibrate(root, trajectory=Path(tmp) / "mocap.tum")
+    result = results[shift_s]
     print("  error/sigma " + per_axis(result, np.linalg.inv(T_imu_mocap), shift_s), flush=True)
+    halves = 1e3 * (np.asarray(result.summary["time_offset_halves_s"]) - shift_s)
+    sigmas = 1e3 * np.asarray(result.summary["time_offset_halves_sigma_s"])
+    print(f"  the recording's own offset (untouched reference) {1e3 * results[0.0].estimate.time_offset_s:+.2f} ms; "
+          f"by half {halves[0]:+.2f} / {halves[1]:+.2f} ms (sigma {sigmas[0]:.2f} / {sigmas[1]:.2f})", flush=True)
 
 
 def int_list(text: str) -> list[int]:

@@ -17,7 +17,7 @@ from calibration.config import CalibrationConfig
 from calibration.errors import TooLittleMotionError
 from calibration.joint import N_PARAMS, Joint, yaw_search
 from calibration.observability import N_FULL, Observability, analyse, drive_advice
-from calibration.rotation import HandEye, RotationFit
+from calibration.rotation import HandEye, RotationFit, offset_scale_factor
 from calibration.streams import ImuStream, PoseStream, log_so3
 from calibration.time_offset import coarse_time_offset
 from calibration.translation import LeverArmWindows
@@ -94,6 +94,7 @@ def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: Cal
 
     # 6. Observability; unobservable directions back to the prior, the rest solved again
     obs = analyse(_information(rot, fit), fit.R_lidar_imu, config)
+    obs.time_offset_sigma_s *= offset_scale_factor(rot)  # the halves' spread, where they disagree
     kept = []
     if obs.rotation.unobservable_dirs.size or obs.translation.unobservable_dirs.size:
         x_start, free = _hold_at_prior(fit.x, prior_x, R0, R_prior, obs)

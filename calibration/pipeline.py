@@ -58,6 +58,8 @@ def _summary(result: CalibrationResult, wall_s: float) -> dict:
         "topics": inp.topics, "poses": int(len(inp.poses.t_s)), "duration_s": inp.poses.duration_s,
         "rotation_deg_total": turned, "path_length_m": travelled,
         "coarse_time_offset_s": est.coarse_offset_s, "coarse_correlation": est.coarse_correlation,
+        "time_offset_halves_s": est.rotation_fit.half_offsets_s.tolist(),
+        "time_offset_halves_sigma_s": est.rotation_fit.half_sigmas_s.tolist(),
         "gyro_bias_radps": est.gyro_bias_radps.tolist(), "accel_bias_mps2": est.accel_bias_mps2.tolist(),
         "gravity_in_pose_frame_mps2": est.gravity_mps2.tolist(),
         "hand_eye_sigma_mrad": 1e3 * est.sigma_gyro_rad, "lever_arm_sigma_mps": est.sigma_accel_mps,

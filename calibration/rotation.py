@@ -34,6 +34,8 @@ class RotationFit:
     sigma_rad: float
     residuals_rad: np.ndarray   # (K, 3) at the solution, unwhitened
     inliers: float              # share of increments within the robust scale
+    half_offsets_s: np.ndarray  # (2,) the offset over each half of the increments (half_offsets)
+    half_sigmas_s: np.ndarray   # (2,) their 1-sigma
 
 
 def wahba(a: np.ndarray, b: np.ndarray, R_prior: np.ndarray, prior_weight: float) -> np.ndarray:
@@ -102,7 +104,10 @@ class HandEye:
         info = sandwich_information(bread, bartlett_meat(scores, 2 * self.steps), correlation_length(res, 10 * self.steps))
         share = np.sqrt(np.r_[np.ones(6), self.offset_signal_share(R, offset)])  # the offset column's own gyro noise is no information
         inliers = float(np.mean(np.linalg.norm(res, axis=1) < robust_scale * sigma * np.sqrt(3)))
-        return RotationFit(R, bias, offset, info * np.outer(share, share), sigma, res, inliers)
+        info = info * np.outer(share, share)
+        halves, half_sigmas = half_offsets(jac, (res / sigma).ravel(), robust_scale, offset,
+                                           float(np.sqrt(max(np.linalg.pinv(info)[6, 6], 0.0))))
+        return RotationFit(R, bias, offset, info, sigma, res, inliers, halves, half_sigmas)
 
     def offset_column(self, R: np.ndarray, offset_s: float, smooth_s: float = 0.05) -> np.ndarray:
         """d(residual)/d(offset) (K, 3) from the gyro averaged over +-smooth_s: shifting the window
@@ -165,6 +170,43 @@ def offset_sigma_s(fit: RotationFit) -> float:
     """1-sigma of the time offset from a fit's information."""
     cov = np.linalg.pinv(fit.information)
     return float(np.sqrt(max(cov[6, 6], 0.0)))
+
+
+def half_offsets(jacobian: np.ndarray, residuals: np.ndarray, robust_scale: float, offset_s: float,
+                 sigma_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The offset (2,) s over each half of the increments, one weighted Gauss-Newton step on all seven
+    unknowns from the whole recording's solution, and their 1-sigma (2,): sigma_s scaled by the share
+    of the offset's information each half holds. jacobian (3K, 7), residuals (3K,) whitened."""
+    w = 1.0 / np.sqrt(1.0 + (residuals / robust_scale) ** 2)
+
+    def marginal_information(H):
+        return 1.0 / max(float(np.linalg.pinv(H)[6, 6]), 1e-300)
+
+    whole = marginal_information((jacobian * w[:, None]).T @ jacobian)
+    rows = len(residuals) // 3
+    offsets, sigmas = [], []
+    for part in np.array_split(np.arange(rows), 2):
+        i = (3 * part[:, None] + np.arange(3)).ravel()
+        Jw = jacobian[i] * w[i, None]
+        H = Jw.T @ jacobian[i]
+        step = -np.linalg.pinv(H) @ (Jw.T @ residuals[i])
+        offsets.append(offset_s + step[6])
+        sigmas.append(sigma_s * np.sqrt(whole / marginal_information(H)))
+    return np.array(offsets), np.array(sigmas)
+
+
+def offset_scale_factor(fit: RotationFit) -> float:
+    """sqrt(chi-square) of the two halves' offsets about their weighted mean (1 dof), at least 1.
+
+    The hand-eye model holds one offset for the whole recording; where the halves disagree beyond
+    their sigmas (EuRoC V1_02 against its Vicon reference: +1.76 and +0.61 ms, 0.24 and 0.15 ms each)
+    the clocks drift or the reference's timing varies, and the one offset's sigma is scaled by this
+    factor (the Birge ratio) so that it covers the spread."""
+    d, s = fit.half_offsets_s, fit.half_sigmas_s
+    if not (np.all(np.isfinite(d)) and np.all(s > 0)):
+        return 1.0
+    mean = float(np.sum(d / s**2) / np.sum(1.0 / s**2))
+    return float(max(1.0, np.sqrt(np.sum((d - mean) ** 2 / s**2))))
 
 
 def numeric_jacobian(fun, x: np.ndarray, steps) -> np.ndarray:

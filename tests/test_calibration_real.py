@@ -1,5 +1,15 @@
 """Real data: EuRoC V1_02's IMU against its Vicon trajectory turned and shifted by known amounts;
-the Ouster OS-1 capture, whose 0.3 s cannot determine anything and says so."""
+the Ouster OS-1 capture, whose 0.3 s cannot determine anything and says so.
+
+The recording has a time offset of its own: against the untouched reference the IMU comes out
++0.94 ms (mav0/gt0, 40 Hz; +0.95 ms from the 200 Hz evo file), so the shifted one gives SHIFT_S +
+0.94 ms. It is the data's, not the estimator's: a gyro made from the reference's own rates at the
+IMU's stamps gives the shift back within 4 us, and a plain least-squares fit of the gyro against
+the reference's rates gives the same by window length (0.26 ms over 5 ms windows, 0.97-0.99 ms over
+100-250 ms) and by half (+1.7 and +0.6 ms over 100-250 ms windows). The reference is EuRoC's batch
+estimate from the Vicon poses and this IMU with a time offset of its own: at the turn rates the
+calibration sees, its timing drifts against the gyro's by about a millisecond over the 39 s.
+"""
 
 import numpy as np
 import pytest
@@ -28,6 +38,72 @@ def euroc_result(shared_data, tmp_path_factory):
     moved = Trajectory(gt.stamps_ns + int(SHIFT_S * 1e9), gt.poses @ T_IMU_MOCAP, "world", "mocap")
     write_tum(tmp / "mocap.tum", moved)
     return calibrate(root, tmp / "out", trajectory=tmp / "mocap.tum"), tmp / "out"
+
+
+def euroc_calibration(root, out, gt, shift_s):
+    from calibration.pipeline import calibrate
+
+    out.mkdir(parents=True, exist_ok=True)
+    moved = Trajectory(gt.stamps_ns + int(round(shift_s * 1e9)), gt.poses @ T_IMU_MOCAP, "world", "mocap")
+    write_tum(out / "mocap.tum", moved)
+    return calibrate(root, trajectory=out / "mocap.tum")
+
+
+def synthetic_gyro_folder(root, dst):
+    """A copy of the EuRoC folder whose gyro is the 200 Hz reference's own rate (central differences,
+    interpolated at the IMU's stamps) plus EuRoC's gyro bias and the sensor.yaml white noise."""
+    import shutil
+
+    from datasets.euroc import read_ground_truth
+
+    shutil.copytree(root / "mav0", dst / "mav0")
+    gt = read_ground_truth(root / "evo_full_gt" / "V102_groundtruth.csv")
+    t = gt.trajectory.stamps_ns * 1e-9
+    R = gt.trajectory.poses[:, :3, :3]
+    rate = Rotation.from_matrix(np.einsum("kji,kjl->kil", R[:-1], R[1:])).as_rotvec() / np.diff(t)[:, None]
+    imu = np.loadtxt(root / "mav0" / "imu0" / "data.csv", delimiter=",", comments="#")
+    stamps = imu[:, 0].astype(np.int64)
+    gyro = np.column_stack([np.interp(stamps * 1e-9, 0.5 * (t[1:] + t[:-1]), rate[:, i]) for i in range(3)])
+    gyro += gt.gyro_bias_radps[0] + np.random.default_rng(0).normal(0, 1.6968e-4 * np.sqrt(200.0), gyro.shape)
+    rows = [f"{s},{','.join(f'{v:.9g}' for v in np.r_[g, a])}" for s, g, a in zip(stamps, gyro, imu[:, 4:7])]
+    (dst / "mav0" / "imu0" / "data.csv").write_text("#timestamp [ns],w_x,w_y,w_z,a_x,a_y,a_z\n" + "\n".join(rows) + "\n")
+    return dst
+
+
+def test_euroc_offset_is_the_recordings_own_plus_the_shift(shared_data, euroc_result, tmp_path):
+    from datasets.euroc import read_ground_truth
+
+    root = shared_data / "euroc_v102"
+    untouched = euroc_calibration(root, tmp_path, read_ground_truth(root).trajectory, 0.0)
+    shifted, _ = euroc_result
+    assert 0.5e-3 < untouched.estimate.time_offset_s < 1.5e-3  # +0.94 ms
+    info_sigma = float(np.sqrt(np.linalg.pinv(shifted.estimate.rotation_fit.information)[6, 6]))
+    assert abs(shifted.estimate.time_offset_s - untouched.estimate.time_offset_s - SHIFT_S) <= 3 * info_sigma
+
+
+def test_a_gyro_made_from_the_euroc_reference_gives_the_shift_back_within_three_sigmas(shared_data, tmp_path):
+    from datasets.euroc import read_ground_truth
+
+    root = require_file(shared_data / "euroc_v102" / "evo_full_gt" / "V102_groundtruth.csv").parents[1]
+    folder = synthetic_gyro_folder(root, tmp_path / "synthetic")
+    result = euroc_calibration(folder, tmp_path / "out", read_ground_truth(root).trajectory, SHIFT_S)
+    sigma = result.summary["sigma"]["time_offset_s"]
+    assert sigma < 1e-4  # 0.02 ms: nothing but white noise
+    first, second = result.summary["time_offset_halves_s"]
+    assert abs(first - second) <= 3 * np.hypot(*result.summary["time_offset_halves_sigma_s"])  # no drift here
+    assert abs(result.estimate.time_offset_s - SHIFT_S) <= 3 * sigma  # measured 4 us
+
+
+def test_the_euroc_offsets_drift_between_halves_widens_its_sigma_to_cover_the_error(euroc_result):
+    # halves +1.76 / +0.61 ms over the shift (0.24 / 0.15 ms each): before, the one offset claimed
+    # 0.127 ms against an error of 0.94 ms (7.4 sigma); scaled by the halves' spread, 0.51 ms
+    result, _ = euroc_result
+    first, second = np.asarray(result.summary["time_offset_halves_s"]) - SHIFT_S
+    s1, s2 = result.summary["time_offset_halves_sigma_s"]
+    assert first - second > 3 * np.hypot(s1, s2)
+    sigma = result.summary["sigma"]["time_offset_s"]
+    assert abs(result.estimate.time_offset_s - SHIFT_S) <= 2 * sigma
+    assert sigma <= 1e-3  # still well inside the 2 ms target
 
 
 def test_euroc_rotation_and_time_shift_are_recovered(euroc_result):
