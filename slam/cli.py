@@ -126,6 +126,8 @@ def build(
             summary = build_map(sources[0], out, cfg, poses=poses, progress=update, lidar_topic=lidar_topic,
                                 scan_topic=scan_topic, ground_truth=ground_truth[0] if ground_truth else None,
                                 imu_topic=imu_topic, odom_topic=odom_topic)
+    for line in summary.get("warnings", []):
+        typer.echo(f"orchard-map: warning: {line}", err=True)
     if json_out:
         write_results(None, summary, as_json=True)
     else:

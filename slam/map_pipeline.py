@@ -326,6 +326,7 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
                               ground_truth=ground_truth, progress=progress)
         summary["odometry_s"] = time.perf_counter() - t0
         summary["odometry"] = {k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))}
+        summary["warnings"] = list(result.warnings)  # orchard-map prints them as orchard-odometry does
         trajectory, base = result.trajectory, result.base_frame
         summary["poses"] = f"odometry ({result.mode})"
         from slam.loop_pipeline import Session, close_session_loops, should_close_loops
