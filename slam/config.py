@@ -152,8 +152,10 @@ class ImuConfig:
     level_samples: int = 20           # accelerometer samples averaged to level the first pose (0.1 s at 200 Hz)
     static_gyro_std_radps: float = 0.3
     static_accel_std_mps2: float = 1.0
-    static_speed_mps: float = 0.2     # registered speed below this (with a steady IMU): a static start.
+    static_speed_mps: float = 0.2     # registered mean speed below this (with a steady IMU): a static start.
     # LiDAR-only registrations wander by a few cm before the IMU joins: 0.2 m/s over the window is twice that.
+    # Below half of it (and no step between the window's halves) the start is static at once; between the
+    # two, the next window decides: a set-off at the window's start ends it at twice its mean speed.
     # Plausibility limits: beyond them the estimate has diverged and the estimator resets. They must
     # pass every platform the toolkit serves (orchard robots and a Husky at 1-2 m/s, cars on a
     # highway at 30-40 m/s, drones at up to 20 m/s) and still catch a diverged IMU integration,
