@@ -83,7 +83,7 @@ class Recording:
     scan_count: int
     description: dict
     _scans: Callable[[Callable | None], Iterator[Observation]]
-    skipped: dict = field(default_factory=lambda: {"outside_odometry": 0, "empty_slice": 0})
+    skipped: dict = field(default_factory=lambda: {"outside_odometry": 0, "empty_slice": 0, "repeated_or_late_stamp": 0})
     carmen_log: object = None
 
     def observations(self, progress: Callable[[float, float], None] | None = None) -> Iterator[Observation]:
@@ -295,6 +295,8 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
                     recording.skipped["empty_slice"] += 1
                     continue
                 yield Observation(mid, sliced.scan, sliced.T_base_slice, T_odom_base)
+            # scans recorded twice or stamped before the previous one (BagReader.records drops them)
+            recording.skipped["repeated_or_late_stamp"] = sum(reader.dropped.values())
 
     recording = Recording(path, track, count, description, scans)
     return recording

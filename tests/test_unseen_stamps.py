@@ -90,3 +90,15 @@ def test_orchard_odometry_on_a_bag_with_every_message_twice_follows_the_plain_ba
     warnings = json.loads((tmp_path / "twice" / "odo" / "summary.json").read_text())["warnings"]
     assert [w.split(":")[0] for w in warnings] == ["1200 messages on /imu dropped", "300 messages on /odom dropped",
                                                    "60 messages on /points dropped"]
+
+
+def test_orchard_localize_counts_the_scans_recorded_twice(sim_run, tmp_path):
+    from slam.cli import localize_app
+
+    twice = copy_sim_bag(sim_run / "bag", tmp_path / "twice",
+                         lambda topic, record: [(topic, record)] * (2 if topic == "/points" else 1))
+    result = runner.invoke(localize_app, [str(twice), "--map", str(sim_run / "ground_truth_map.yaml"), "-o",
+                                          str(tmp_path / "loc")])
+    assert result.exit_code == 0, result.output
+    skipped = json.loads((tmp_path / "loc" / "summary.json").read_text())["skipped"]
+    assert skipped["repeated_or_late_stamp"] == 60
