@@ -291,6 +291,16 @@ def _map_frame_folder(folder: Path, out: Path, cfg: MapPipelineConfig, poses, pr
     return summary
 
 
+def _spans_text(source: Path, lidar: str, trajectory: Trajectory) -> str:
+    """'poses A-B s, scans C-D s' (stamps in seconds), for a message about poses that miss the scans."""
+    from datasets.bags import BagReader
+
+    with BagReader(source) as reader:
+        first_ns, last_ns = reader.time_spans_ns().get(lidar, (reader.start_ns, reader.end_ns))
+    t = trajectory.stamps_ns
+    return f"poses {t[0] / 1e9:.3f}-{t[-1] / 1e9:.3f} s, scans {first_ns / 1e9:.3f}-{last_ns / 1e9:.3f} s"
+
+
 def _write_slam_outputs(out: Path, slam) -> None:
     if slam is not None:
         from slam.slam2d_pipeline import write_slam2d_outputs
@@ -345,7 +355,8 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
     done = grid_pass(source, lidar, trajectory, T_base_lidar, builder, cfg.max_pose_gap_s, not ran_odometry,
                      cfg.scan_stride, progress=progress)
     if not done.scans:
-        raise SlamError(f"no LiDAR scan of {source} lies within the poses' time span")
+        raise SlamError(f"no LiDAR scan of {source} lies within the poses' time span "
+                        f"({_spans_text(source, lidar, trajectory)}: another clock?)")
     summary.update({"grid_s": done.wall_s, "grid_cpu_s": done.cpu_s, "grid_workers": done.workers})
     if not ran_odometry:
         cloud = np.vstack([r.sample_xyz for r in done.scans])
