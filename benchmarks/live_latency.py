@@ -80,7 +80,8 @@ STAGES = (("slam.localize_inputs", None, "deskewed_base_points", "deskew"), ("ma
           ("slam.particle_filter", None, "best_cluster", "clustering"), ("slam.particle_filter", "ParticleFilter", "_refine", "refinement"),
           ("slam.particle_filter", "ParticleFilter", "_resample", "resampling"),
           ("slam.particle_filter", "ParticleFilter", "_recovery_poses", "recovery"),
-          ("slam.particle_filter", "ParticleFilter", "update", "update (all)"), ("slam.live_localize", "LiveLocalizer", "_publish", "publish"),
+          ("slam.particle_filter", "ParticleFilter", "update", "update (all)"),
+          ("slam.live_publish", "LivePublisher", "pose", "publish"), ("slam.live_publish", "LivePublisher", "tf", "publish"),
           ("slam.localize_outputs", "LocalizationRun", "add", "rows"),
           ("slam.live_odometry", "OdometryWindow", "track", "odometry window"),
           ("slam.odometry_history", "OdometryHistory", "poses_at", "interpolation (all)"))

@@ -1,0 +1,195 @@
+"""What arrives for the live localiser: the subscriptions, fed by the transport's threads into
+bounded buffers, and what the processing thread takes from them.
+
+- scans (`points` PointCloud2 and/or `scan` LaserScan): the newest wins, every scan passed over is
+  counted; with both subscribed, point clouds win while they come;
+- odometry into a window (`slam.live_odometry`), `tf_static` into the extrinsics, `initialpose`
+  held until the next scan applies it;
+- silence of the scan source (`ScanGaps`), and what to tell a user when nothing gets localised.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections import Counter
+
+import numpy as np
+
+from datasets.live_buffer import LatestBuffer, TopicStats
+from datasets.live_config import DEFAULT_LISTEN, key_expr
+from datasets.tf import TfTree
+from slam.live_odometry import OdometryWindow
+
+log = logging.getLogger("orchard.localize")
+
+
+class ScanGaps:
+    """A scan source silent for `timeout_s` is a sensor gap: logged once and counted; gaps count
+    from the first scan on."""
+
+    def __init__(self, timeout_s: float):
+        self.timeout_s = timeout_s
+        self.count = 0
+        self._last_scan_wall: float | None = None
+        self._in_gap = False
+
+    def scan_came(self) -> None:
+        now = time.monotonic()
+        if self._in_gap:
+            log.warning("scans back after %.1f s", now - self._last_scan_wall)
+            self._in_gap = False
+        self._last_scan_wall = now
+
+    def check(self) -> None:
+        """Called while no scan comes."""
+        if self._last_scan_wall is None:
+            return
+        silent_s = time.monotonic() - self._last_scan_wall
+        if not self._in_gap and silent_s > self.timeout_s:
+            self._in_gap = True
+            self.count += 1
+            log.warning("no scan for %.1f s: publishing nothing until scans come back", silent_s)
+
+
+class LiveInputs:
+    """The subscriptions of one live session (cfg : slam.live_localize.LiveLocalizeConfig; initial
+    poses are taken in `map_frame` only)."""
+
+    def __init__(self, session, cfg, map_frame: str):
+        from datasets.live_codec import LASERSCAN, ODOMETRY, POINTCLOUD2, POSE_COV_STAMPED, TFMESSAGE
+
+        self.session, self.cfg, self.map_frame = session, cfg, map_frame
+        self.extrinsics_source: str | None = None
+        self._wake = threading.Condition()
+        self._tf = TfTree()
+        self._tf_lock = threading.Lock()
+        self._extrinsics: dict[str, np.ndarray] = {}
+        self._pending_pose = None
+        self._points_wall = -np.inf
+        t = cfg.topics
+        self.stats: dict[str, TopicStats] = {}
+        self.buffers: dict[str, LatestBuffer] = {}
+        for name, topic, msgtype in (("points", t.points, POINTCLOUD2), ("scan", t.scan, LASERSCAN)):
+            if cfg.scan_source in ("auto", name):
+                stats = session.stats.setdefault(topic, TopicStats(topic))
+                self.buffers[name] = LatestBuffer(stats, cfg.scan_buffer, self._wake)
+                self.stats[topic] = session.subscribe(topic, msgtype, self.buffers[name].put)
+        odom_stats = session.stats.setdefault(t.odom, TopicStats(t.odom))
+        self.odometry = OdometryWindow(odom_stats, cfg.odometry_window_s, cfg.odometry_jump_speed_mps,
+                                       cfg.odometry_jump_yaw_rate_radps, max_gap_s=cfg.localize.max_odometry_gap_s,
+                                       max_extrapolation_s=cfg.max_extrapolation_s)
+        self.stats[t.odom] = session.subscribe(t.odom, ODOMETRY, lambda record, _: self.odometry.add(record))
+        self.stats[t.tf_static] = session.subscribe(t.tf_static, TFMESSAGE, self._on_tf_static)
+        self.stats[t.initialpose] = session.subscribe(t.initialpose, POSE_COV_STAMPED, self._on_initialpose)
+
+    # Transport threads.
+    def _on_tf_static(self, transforms, _arrival_ns) -> None:
+        with self._tf_lock:
+            self._tf = TfTree(self._tf.transforms + list(transforms))
+            self._extrinsics.clear()
+        self.stats[self.cfg.topics.tf_static].count("processed")
+
+    def _on_initialpose(self, pose, _arrival_ns) -> None:
+        frame = self.map_frame
+        if pose.frame.lstrip("/") not in (frame, ""):
+            self.stats[self.cfg.topics.initialpose].drop("wrong_frame")
+            self.session.problems.warning(self.cfg.topics.initialpose,
+                                          f"initial pose in frame '{pose.frame}', not the map's '{frame}': ignored")
+            return
+        self._pending_pose = pose
+
+    # The processing thread.
+    def next_scan(self, timeout_s: float):
+        """(arrival_ns, record) of the newest waiting scan (waiting up to `timeout_s` for one), or None."""
+        with self._wake:
+            self._wake.wait_for(self.scan_waiting, timeout_s)
+        points, scans = self.buffers.get("points"), self.buffers.get("scan")
+        if points is not None:
+            item = points.take_newest()
+            if item is not None:
+                self._points_wall = time.monotonic()
+                if scans is not None:  # auto: points win while they come
+                    scans.stats.drop("points_preferred", len(scans.take_all()))
+                return item
+        if scans is not None:
+            recent_points = time.monotonic() - self._points_wall < self.cfg.sensor_timeout_s
+            if recent_points:
+                scans.stats.drop("points_preferred", len(scans.take_all()))
+                return None
+            return scans.take_newest()
+        return None
+
+    def scan_waiting(self) -> bool:
+        return any(len(b) for b in self.buffers.values())
+
+    def take_initial_pose(self):
+        """The initial pose received since the last call, or None."""
+        pose, self._pending_pose = self._pending_pose, None
+        return pose
+
+    def extrinsic(self, frame: str, lidar: bool) -> np.ndarray | None:
+        """(4, 4) T_base_sensor of the scan's `frame` (configured, tf_static or URDF), None while unknown."""
+        from slam.errors import ExtrinsicsError
+        from slam.extrinsics import resolve
+
+        with self._tf_lock:
+            if frame not in self._extrinsics:
+                c = self.cfg.localize
+                configured = c.T_base_lidar if lidar else c.T_base_laser
+                try:
+                    ext = resolve("lidar" if lidar else "laser", frame, c.base_frame, None, configured, self._tf, c.urdf)
+                except ExtrinsicsError:
+                    return None
+                self._extrinsics[frame] = ext.T_base_sensor
+                self.extrinsics_source = ext.source
+            return self._extrinsics[frame]
+
+    # What a user starting the node is told.
+    def scan_topics(self) -> list[str]:
+        t = self.cfg.topics
+        return [topic for name, topic in (("points", t.points), ("scan", t.scan)) if name in self.buffers]
+
+    def scan_keys(self) -> list[str]:
+        from datasets.live_codec import LASERSCAN, POINTCLOUD2
+
+        t = self.cfg.topics
+        return [key_expr(topic, msgtype, self.session.cfg) for name, topic, msgtype in
+                (("points", t.points, POINTCLOUD2), ("scan", t.scan, LASERSCAN)) if name in self.buffers]
+
+    def ready_line(self) -> str:
+        """Where the node listens and what it waits for (a user starting it sees it is up)."""
+        from datasets.live_codec import ODOMETRY, TFMESSAGE
+
+        c = self.session.cfg
+        listen = list(c.listen) or ([] if c.connect else [DEFAULT_LISTEN])
+        where = "; ".join(part for part in (f"listening on {', '.join(listen)}" if listen else "",
+                                            f"connected to {', '.join(c.connect)}" if c.connect else "") if part)
+        t = self.cfg.topics
+        return (f"ready ({where}): waiting for {' or '.join(self.scan_keys())}, "
+                f"{key_expr(t.odom, ODOMETRY, c)} and {key_expr(t.tf_static, TFMESSAGE, c)}")
+
+    def starved_message(self) -> str | None:
+        """What keeps the node from localising when no scan has been localised yet, else None:
+        nothing on the scan keys (a topic name, namespace or endpoint that does not match), or
+        scans all dropped (no odometry, no extrinsic)."""
+        from datasets.live_codec import ODOMETRY
+
+        scan_stats = [self.stats[topic] for topic in self.scan_topics()]
+        if any(s.processed for s in scan_stats):
+            return None
+        if not any(s.received for s in scan_stats):
+            return (f"no scan on {' or '.join(self.scan_keys())} yet: still waiting "
+                    "(is the topic name, --namespace or endpoint right?)")
+        dropped = Counter()
+        for s in scan_stats:
+            dropped.update(s.dropped)
+        if not dropped:
+            return None
+        reasons = ", ".join(f"{n} {reason}" for reason, n in dropped.most_common())
+        hints = {"no_odometry": f"no odometry on {key_expr(self.cfg.topics.odom, ODOMETRY, self.session.cfg)}",
+                 "no_extrinsics": f"no transform from {self.cfg.localize.base_frame} to the scan's frame "
+                                  "(tf_static, --T-base-lidar)"}
+        hint = hints.get(dropped.most_common(1)[0][0])
+        return f"scans arrive but none was localised (dropped: {reasons})" + (f": {hint}" if hint else "")

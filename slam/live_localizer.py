@@ -1,0 +1,294 @@
+"""The live localiser's step per scan: the newest scan (`slam.live_inputs`), the odometry at its
+time, the particle filter, the outputs (`slam.live_publish`) and the run's rows and timings
+(`slam.live_stats`).
+
+The scan path is the offline one (`slam.localize_inputs`: the time a sweep stands for, deskewing,
+slicing; `ParticleFilter.update`). A scan is dropped, and counted on its topic, when its stamp is
+not after the last processed one ("duplicate", "out_of_order"), when its frame has no extrinsic yet
+("no_extrinsics"), when the odometry does not reach it ("no_odometry"), when its slice through the
+map's height band is empty ("empty_slice") or when the filter fails on it ("filter_error"). An
+estimate the filter flags `lost` is not published (counted in `lost_scans`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import threading
+import time
+
+import numpy as np
+
+from datasets.records import LaserScan2D, LidarScan, OccupancyGrid
+from slam.errors import LocalisationError
+from slam.live_inputs import LiveInputs, ScanGaps
+from slam.live_localize_config import LiveLocalizeConfig
+from slam.live_publish import LivePublisher
+from slam.live_stats import ScanClock, ScanTimings
+from slam.localize_outputs import LocalizationRun, planar
+
+log = logging.getLogger("orchard.localize")
+
+
+class LiveLocalizer:
+    """The filter between the subscriptions and the publishers of one live session."""
+
+    def __init__(self, grid: OccupancyGrid, session, cfg: LiveLocalizeConfig | None = None,
+                 initial_pose: np.ndarray | None = None, rows=None):
+        """rows : where the per-scan rows go (a slam.live_outputs.StreamingRun; default in memory)."""
+        from datasets.live_codec import MessageBuilder
+        from slam.particle_filter import ParticleFilter
+
+        self.cfg = cfg = cfg or LiveLocalizeConfig()
+        self.grid = grid
+        self.session = session
+        self.pf = ParticleFilter(grid, cfg.localize.amcl)
+        if initial_pose is not None:
+            self.pf.set_initial_pose(np.asarray(initial_pose, dtype=np.float64))
+        else:
+            self.pf.set_global()
+        self.start = "initial pose" if initial_pose is not None else "global"
+        self.run_rows = rows if rows is not None else LocalizationRun()
+        self.timings = ScanTimings()
+        self.gaps = ScanGaps(cfg.sensor_timeout_s)
+        self.lost_scans = 0
+        self.initial_poses = 0
+        self._last_mid_ns: int | None = None
+        self._starved_told = False
+        builder = MessageBuilder(session.cfg.distro)
+        self.warm_up(builder)
+        self.outputs = LivePublisher(session, cfg.topics, grid.frame, cfg.odom_frame, cfg.particle_cloud_hz, builder)
+        self.inputs = LiveInputs(session, cfg, grid.frame)
+
+    @property
+    def odometry(self):
+        """The odometry window (slam.live_odometry.OdometryWindow)."""
+        return self.inputs.odometry
+
+    @property
+    def sensor_gaps(self) -> int:
+        return self.gaps.count
+
+    def ready_line(self) -> str:
+        return self.inputs.ready_line()
+
+    def starved_message(self) -> str | None:
+        return self.inputs.starved_message()
+
+    def warm_up(self, builder) -> None:
+        """The decoders of the subscribed types, the filter's passes, deskew, slice and the outputs'
+        encoders on synthetic data, so that compiled kernels and serialisers are ready before the
+        first real scan (the first call of each compiles or loads for up to a second)."""
+        from datasets import live_codec
+        from datasets.records import Trajectory
+        from mapping.errors import MappingError
+        from mapping.projection import load_far_fill
+        from slam.extrinsics import resolve  # noqa: F401  (imported here, not on the first scan: ~30 ms)
+        from slam.localize_inputs import deskewed_base_points
+        from slam.odometry_history import OdometryHistory
+        from slam.particle_filter import beam_scan_from_laser
+
+        sources = [live_codec.POINTCLOUD2, live_codec.LASERSCAN] if self.cfg.scan_source == "auto" else \
+            [live_codec.POINTCLOUD2 if self.cfg.scan_source == "points" else live_codec.LASERSCAN]
+        live_codec.warm_up(sources + [live_codec.ODOMETRY, live_codec.TFMESSAGE, live_codec.POSE_COV_STAMPED],
+                           builder.distro)
+        n = 360
+        # The range cap of the slices (a LaserScan's own cap is known only once one comes).
+        range_max = self.cfg.localize.slice_range_max_m if self.cfg.scan_source != "scan" else 30.0
+        scan = LaserScan2D(0, -np.pi, 2 * np.pi / n, np.full(n, 5.0), 0.1, range_max, "warm_up")
+        self.pf.warm_up(beam_scan_from_laser(scan, np.eye(4)))
+        frame = self.grid.frame
+        builder.pose_with_covariance_cdr(0, frame, np.zeros(3), np.eye(3))
+        builder.transform_cdr(frame, self.cfg.odom_frame, np.zeros(3), 0)
+        builder.pose_array_cdr(0, frame, self.pf.particles)
+        angles = np.linspace(-np.pi, np.pi, 2000)
+        points = np.column_stack([5 * np.cos(angles), 5 * np.sin(angles), np.linspace(-1.0, 1.0, 2000)])
+        sweep = LidarScan(0, points, np.linspace(0, 1e8, 2000).astype(np.int64), "warm_up")
+        track = OdometryHistory.of(Trajectory(np.array([0, 100_000_000]), np.stack([np.eye(4), np.eye(4)]), "odom"),
+                                   "warm-up")
+        try:
+            self._slice(sweep, track, np.eye(4), 50_000_000, deskewed_base_points)
+        except MappingError:
+            pass
+        load_far_fill()  # the synthetic sweep has no point beyond the ground's reach
+
+    def run(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
+        """Process scans until `stop` is set (checked every 50 ms)."""
+        if ready is not None:
+            ready.set()
+        log.info("%s", self.ready_line())
+        ready_wall = time.monotonic()
+        while not stop.is_set():
+            self.spin_once(0.05)
+            if not self._starved_told and time.monotonic() - ready_wall > self.cfg.starved_notice_s:
+                self._tell_starved()
+
+    def _tell_starved(self) -> None:
+        """Once, `starved_notice_s` after start-up: what keeps the node from localising, if anything."""
+        self._starved_told = True
+        message = self.starved_message()
+        if message:
+            log.warning("after %g s: %s", self.cfg.starved_notice_s, message)
+
+    def spin_once(self, timeout_s: float) -> bool:
+        """Process the newest waiting scan (waiting up to `timeout_s` for one); False when none came."""
+        item = self.inputs.next_scan(timeout_s)
+        if item is None:
+            self.gaps.check()
+            return False
+        arrival_ns, record = item
+        self.timings.queued(arrival_ns)
+        clock = ScanClock()
+        updated = self._process(record, arrival_ns)
+        self.timings.processed(clock, updated)
+        # The files are written between scans, not on a scan's way to its pose.
+        if self.run_rows.flush_due and not self.inputs.scan_waiting():
+            self.run_rows.flush()
+        return True
+
+    def _process(self, record, arrival_ns: int) -> bool | None:
+        """One scan from the filter to its outputs: whether the filter updated on it, None if dropped."""
+        from slam.localize_inputs import laser_mid_ns, sweep_mid_ns
+
+        lidar = isinstance(record, LidarScan)
+        topic = self.cfg.topics.points if lidar else self.cfg.topics.scan
+        stats = self.inputs.stats[topic]
+        self.gaps.scan_came()
+        # 1. Time: strictly after the last processed scan.
+        mid = sweep_mid_ns(record) if lidar else laser_mid_ns(record)
+        if self._last_mid_ns is not None and mid <= self._last_mid_ns:
+            stats.drop("duplicate" if mid == self._last_mid_ns else "out_of_order")
+            return None
+        # 2. Extrinsic and odometry.
+        T_base_sensor = self.inputs.extrinsic(record.frame, lidar)
+        if T_base_sensor is None:
+            stats.drop("no_extrinsics")
+            return None
+        track = self._odometry_over(record, lidar, mid)
+        if track is None:
+            stats.drop("no_odometry")
+            return None
+        self._apply_initial_pose()
+        # 3. The odometry at the time the scan stands for (the filter's) and at its header stamp (the
+        #    published pose's), interpolated together.
+        T_odom_mid, T_odom_stamp = track.poses_at(np.array([mid, record.stamp_ns]))
+        odom_pose = planar(T_odom_mid)
+        # 4. The planar scan, as offline.
+        prepared = self._planar_scan(record, lidar, track, T_base_sensor, mid, odom_pose)
+        if prepared is None:
+            stats.drop("empty_slice")
+            return None
+        scan, T_base_sensor = prepared
+        # 5. The filter; its resampling waits until the pose is out.
+        estimate, step_ms = self._filter(scan, T_base_sensor, odom_pose, mid)
+        if estimate is None:
+            stats.drop("filter_error")
+            return None
+        updated = bool(estimate.updated)
+        if self._last_mid_ns is None:
+            log.info("first scan localised (%s, frame %s)", topic, record.frame)
+        self._last_mid_ns = mid
+        stats.count("processed")
+        # 6. The outputs: pose and tf first, then the resampling, the particles and the row.
+        self._publish(record.stamp_ns, estimate, T_odom_stamp, arrival_ns, updated)
+        estimate, step_ms = self._finish_filter(estimate, step_ms)
+        if not estimate.lost:
+            self.outputs.cloud(record.stamp_ns, self.pf.particles)
+        self.run_rows.add(estimate, odom_pose, step_ms)
+        return updated
+
+    def _odometry_over(self, record, lidar: bool, mid: int):
+        """The odometry (slam.odometry_history.OdometryHistory) over the scan's points and header
+        stamp, or None where the window does not reach."""
+        lo = int(record.point_stamps_ns.min()) if lidar and len(record) else mid
+        hi = int(record.point_stamps_ns.max()) if lidar and len(record) else mid
+        return self.odometry.track(min(lo, record.stamp_ns), max(hi, record.stamp_ns))
+
+    def _planar_scan(self, record, lidar: bool, track, T_base_sensor, mid: int, odom_pose: np.ndarray):
+        """(scan, T_base_sensor) for the filter: a LaserScan as it came, a sweep deskewed and sliced
+        through the map's height band (None when the slice is empty). A scan the filter would not
+        use (the robot has not moved update_min_d / update_min_a) is not prepared: (None, ...), its
+        pose comes from the odometry alone."""
+        from slam.localize_inputs import deskewed_base_points
+
+        if not self.pf.sensor_due(odom_pose):
+            return None, T_base_sensor
+        if not lidar:
+            return record, T_base_sensor
+        t0 = time.perf_counter()
+        sliced = self._slice(record, track, T_base_sensor, mid, deskewed_base_points)
+        self.timings.slice_ms.append((time.perf_counter() - t0) * 1e3)
+        return sliced
+
+    def _slice(self, record: LidarScan, track, T_base_lidar, mid: int, deskewed_base_points):
+        from mapping.scan_slice import slice_sweep
+
+        if len(record) == 0:
+            return None
+        c = self.cfg.localize
+        points = deskewed_base_points(record, track, T_base_lidar, mid)
+        sliced = slice_sweep(points, T_base_lidar, mid, c.projection, c.slice_bin_deg, c.slice_range_max_m,
+                             f"{record.frame}_slice")
+        return None if sliced.band_points == 0 else (sliced.scan, sliced.T_base_slice)
+
+    def _apply_initial_pose(self) -> None:
+        pose = self.inputs.take_initial_pose()
+        if pose is None:
+            return
+        stats = self.inputs.stats[self.cfg.topics.initialpose]
+        cov = pose.covariance if np.any(pose.covariance) else None
+        try:
+            self.pf.set_initial_pose(pose.pose, cov)
+        except LocalisationError as exc:
+            stats.drop("rejected")
+            self.session.problems.warning(self.cfg.topics.initialpose, f"initial pose rejected: {exc}")
+            return
+        stats.count("processed")
+        self.initial_poses += 1
+        self.start = "initial pose"
+        log.info("initial pose (%.2f, %.2f, %.2f) applied", *pose.pose)
+
+    def _filter(self, scan: LaserScan2D | None, T_base_sensor, odom_pose: np.ndarray, mid: int):
+        from slam.particle_filter import beam_scan_from_laser
+
+        t0 = time.perf_counter()
+        try:
+            beams = None if scan is None else beam_scan_from_laser(scan, T_base_sensor)
+            estimate = self.pf.update(odom_pose, beams, mid, defer_resampling=True)
+        except LocalisationError as exc:
+            self.session.problems.warning("filter", f"update failed: {exc}")
+            return None, 0.0
+        return estimate, (time.perf_counter() - t0) * 1e3
+
+    def _finish_filter(self, estimate, step_ms: float):
+        """The filter's resampling after the pose went out: the estimate with the particle count
+        after it, and the filter's time with it."""
+        if not estimate.updated:
+            return estimate, step_ms
+        t0 = time.perf_counter()
+        self.pf.finish_update()
+        estimate = dataclasses.replace(estimate, n_particles=self.pf.particle_count)
+        return estimate, step_ms + (time.perf_counter() - t0) * 1e3
+
+    def _publish(self, stamp_ns: int, estimate, T_odom_stamp: np.ndarray, arrival_ns: int, updated: bool) -> None:
+        """amcl_pose and tf of a scan (T_odom_stamp : (4, 4) the odometry at its header stamp)."""
+        if estimate.lost:
+            self.lost_scans += 1
+            return
+        T_map_odom = self.outputs.pose(stamp_ns, estimate, T_odom_stamp)
+        self.timings.published(arrival_ns, updated)
+        self.outputs.tf(stamp_ns, T_map_odom @ self.odometry.T_odom_odomraw)
+
+    def summary(self) -> dict:
+        from slam.localize_outputs import summary_figures
+
+        figures = {
+            "start": self.start, "scan_source": self.cfg.scan_source, "extrinsics_scan": self.inputs.extrinsics_source,
+            "messages": {topic: stats.as_dict() for topic, stats in sorted(self.session.stats.items())},
+            "published_poses": self.outputs.poses_sent, "lost_scans": self.lost_scans, "sensor_gaps": self.sensor_gaps,
+            "odometry_jumps": self.odometry.jumps, "initial_poses": self.initial_poses,
+            **self.timings.figures(),
+        }
+        rows = self.run_rows
+        figures.update(rows.figures() if hasattr(rows, "figures") else summary_figures(rows))
+        return figures

@@ -1,0 +1,114 @@
+"""The timings of a live localisation run, per scan, and their percentiles for its summary.
+
+Kept over the last RECENT_SCANS scans, so memory stays flat on a day-long run.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+
+import numpy as np
+
+RECENT_SCANS = 100_000
+UPDATE_KINDS = ("updated", "odometry_only")
+
+
+def waiting_ns() -> int | None:
+    """Nanoseconds the calling thread has spent runnable but waiting for a core (Linux schedstat);
+    None where the kernel does not say."""
+    try:
+        with open("/proc/thread-self/schedstat", "rb") as f:
+            return int(f.read().split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
+def percentiles(values) -> dict | None:
+    values = np.asarray(values, dtype=np.float64)
+    if not values.size:
+        return None
+    p50, p99 = np.percentile(values, [50, 99])
+    return {"p50": float(p50), "p99": float(p99), "max": float(values.max()), "count": int(values.size)}
+
+
+def _recent() -> deque:
+    return deque(maxlen=RECENT_SCANS)
+
+
+class ScanClock:
+    """One scan's time on the processing thread: its CPU time, the time it waited for a core
+    (other processes, or this one's other threads) and the time it was blocked (the interpreter
+    lock held by the transport's threads, a lock), which add up to its wall time."""
+
+    def __init__(self):
+        self._wait0, self._wall0, self._cpu0 = waiting_ns(), time.perf_counter_ns(), time.thread_time_ns()
+
+    def stop(self) -> tuple[float, float | None, float | None]:
+        """(cpu_ms, waited_ms, blocked_ms); the last two None where the kernel does not say."""
+        cpu_ms = (time.thread_time_ns() - self._cpu0) * 1e-6
+        wall_ms, wait1 = (time.perf_counter_ns() - self._wall0) * 1e-6, waiting_ns()
+        if self._wait0 is None or wait1 is None:
+            return cpu_ms, None, None
+        waited_ms = (wait1 - self._wait0) * 1e-6
+        return cpu_ms, waited_ms, max(wall_ms - cpu_ms - waited_ms, 0.0)
+
+
+class ScanTimings:
+    """Per scan: arrival -> start of processing, its time on the processing thread (`ScanClock`),
+    the slice's time, and arrival -> amcl_pose. The scans the filter updated on (sliced, scored) and
+    those posed from the odometry alone (the robot had not moved update_min_d / update_min_a) are
+    also kept apart: a median over all scans mixes a few milliseconds with twenty."""
+
+    def __init__(self):
+        self.latency_ms, self.slice_ms, self.queued_ms = _recent(), _recent(), _recent()
+        self.cpu_ms, self.wait_ms, self.blocked_ms = _recent(), _recent(), _recent()
+        self.by_update = {kind: {"latency_ms": _recent(), "cpu_ms": _recent()} for kind in UPDATE_KINDS}
+
+    def queued(self, arrival_ns: int) -> None:
+        """Arrival -> start of processing: decoding on the transport thread, the hand-over, the wake-up."""
+        self.queued_ms.append((time.monotonic_ns() - arrival_ns) * 1e-6)
+
+    def processed(self, clock: ScanClock, updated: bool | None) -> None:
+        """A scan's time on the processing thread; `updated` None for a scan dropped before the filter."""
+        cpu_ms, waited_ms, blocked_ms = clock.stop()
+        self.cpu_ms.append(cpu_ms)
+        if waited_ms is not None:
+            self.wait_ms.append(waited_ms)
+            self.blocked_ms.append(blocked_ms)
+        if updated is not None:
+            self._kind(updated)["cpu_ms"].append(cpu_ms)
+
+    def published(self, arrival_ns: int, updated: bool) -> None:
+        """Scan arrival -> its amcl_pose sent."""
+        latency_ms = (time.monotonic_ns() - arrival_ns) * 1e-6
+        self.latency_ms.append(latency_ms)
+        self._kind(updated)["latency_ms"].append(latency_ms)
+
+    def _kind(self, updated: bool) -> dict:
+        return self.by_update["updated" if updated else "odometry_only"]
+
+    def figures(self) -> dict:
+        figures = {}
+        latency = np.asarray(self.latency_ms)
+        if latency.size:
+            p50, p90, p99 = np.percentile(latency, [50, 90, 99])
+            third = max(latency.size // 3, 1)
+            figures["latency_ms"] = {"p50": float(p50), "p90": float(p90), "p99": float(p99),
+                                     "max": float(latency.max()), "mean": float(latency.mean()), "count": int(latency.size),
+                                     # a growing backlog shows as a later median above the earlier one
+                                     "p50_first_last_third": [float(np.median(latency[:third])),
+                                                              float(np.median(latency[-third:]))]}
+        if self.slice_ms:
+            figures["slice_ms_mean"] = float(np.mean(self.slice_ms))
+        if self.cpu_ms:
+            cpu = np.asarray(self.cpu_ms)
+            figures["scan_cpu_ms"] = {"p50": float(np.median(cpu)), "p99": float(np.percentile(cpu, 99)),
+                                      "max": float(cpu.max())}
+        for name, values in (("scan_wait_ms", self.wait_ms), ("scan_blocked_ms", self.blocked_ms),
+                             ("scan_queued_ms", self.queued_ms)):
+            if values:
+                figures[name] = percentiles(values)
+        figures["by_update"] = {kind: {name: percentiles(values) for name, values in parts.items()}
+                                for kind, parts in self.by_update.items()}
+        return figures
