@@ -13,6 +13,7 @@ import math
 import sqlite3
 import struct
 from collections import Counter, defaultdict
+from dataclasses import replace
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -21,7 +22,7 @@ from datasets.errors import DatasetError, TopicError
 from datasets.messages import CONVERTERS, KIND_OF, tfmessage_to_transforms
 from datasets.ros1_recovery import open_ros1, starts_with_ros1_magic
 from datasets.rosbags_errors import one_line, reader_errors
-from datasets.records import StaticTransform
+from datasets.records import LidarScan, StaticTransform
 from datasets.tf import TfTree
 
 KINDS = ("lidar", "imu", "odom", "scan", "pose", "fix")
@@ -181,6 +182,7 @@ class BagReader:
             self.start_ns = self.end_ns = 0
         self._static: TfTree | None = None
         self.dropped: Counter = Counter()  # (topic, 'repeated' or 'earlier') -> records dropped by `records`
+        self.unstamped: Counter = Counter()  # topic -> records of header stamp 0 that `records` stamped by log time
 
     @property
     def duration_s(self) -> float:
@@ -309,6 +311,7 @@ class BagReader:
                 raise TopicError(f"topic {name} carries {self.topics[name].msgtype}, which has no record type")
         fast = {} if self.ros1 else FAST_DECODERS
         last_ns: dict[str, int] = {}
+        unstamped: Counter = Counter()  # this pass's: a bag read twice counts its messages once
         for topic, log_ns, message, record in self._stream(names, start_s, end_s, progress, fast):
             if record is None:
                 convert = CONVERTERS[self._msgtype[topic]][1]
@@ -316,8 +319,20 @@ class BagReader:
                     record = convert(message)
                 except (DatasetError, ValueError, TypeError, AttributeError) as exc:
                     raise DatasetError(f"{self.path}: {topic} at {(log_ns - self.start_ns) / 1e9:.3f} s: {one_line(exc)}") from None
+            if getattr(record, "stamp_ns", None) == 0:
+                record = self._stamped_by_log_time(topic, record, log_ns, unstamped)
             if not in_stamp_order or self._in_stamp_order(topic, log_ns, getattr(record, "stamp_ns", None), last_ns):
                 yield topic, record
+
+    def _stamped_by_log_time(self, topic: str, record, log_ns: int, unstamped: Counter):
+        """A record whose header stamp is 0 (a driver that never set it) stamped with its log time
+        (the recorder's clock, transport delay included); counted in this pass's `unstamped`, and in
+        `self.unstamped` as the most of any pass."""
+        unstamped[topic] += 1
+        self.unstamped[topic] = max(self.unstamped[topic], unstamped[topic])
+        if isinstance(record, LidarScan):  # point times were relative to the unset stamp
+            return replace(record, stamp_ns=log_ns, point_stamps_ns=record.point_stamps_ns + log_ns)
+        return replace(record, stamp_ns=log_ns)
 
     def _in_stamp_order(self, topic: str, log_ns: int, stamp_ns: int | None, last_ns: dict[str, int]) -> bool:
         """Whether a record stamped `stamp_ns` comes after its topic's previous one (noted in
@@ -334,8 +349,10 @@ class BagReader:
         return False
 
     def dropped_notes(self) -> list[str]:
-        """One line per topic of whose records `records` dropped some (stamp not after the previous one's)."""
-        notes = []
+        """One line per topic whose records `records` stamped by log time (header stamp 0), then per topic
+        of which it dropped some (stamp not after the previous one's)."""
+        notes = [f"{count} message{'s' * (count > 1)} on {topic} with header stamp 0 (never set by the driver): "
+                 f"stamped with the bag's log time, transport delay included" for topic, count in sorted(self.unstamped.items())]
         for topic in sorted({t for t, _ in self.dropped}):
             repeated, earlier = self.dropped[topic, "repeated"], self.dropped[topic, "earlier"]
             notes.append(f"{repeated + earlier} message{'s' * (repeated + earlier > 1)} on {topic} dropped: "

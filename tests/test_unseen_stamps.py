@@ -65,6 +65,22 @@ def test_header_stamps_that_jump_back_over_a_second_are_refused_in_one_line(tmp_
                                 "bag (a clock jump?): split the recording there")
 
 
+@pytest.mark.parametrize("fmt, storage, name", FORMATS, ids=FORMAT_IDS)
+def test_header_stamps_never_set_are_replaced_by_the_log_time_and_counted(tmp_path, fmt, storage, name):
+    records = make_records()
+    unset = [(t, dataclasses.replace(r, stamp_ns=0, point_stamps_ns=r.point_stamps_ns - r.stamp_ns)
+              if t == "/points" else r, r.stamp_ns) for t, r in records]
+    with BagReader(written(tmp_path, fmt, storage, name, unset)) as bag:
+        got = [r for t, r in bag.records(["/points"])]
+        notes = bag.dropped_notes()
+    want = [r for t, r in records if t == "/points"]
+    assert [r.stamp_ns for r in got] == [r.stamp_ns for r in want]
+    for a, b in zip(got, want):
+        assert (a.point_stamps_ns == b.point_stamps_ns).all()
+    assert notes == [f"{len(want)} messages on /points with header stamp 0 (never set by the driver): stamped with "
+                     "the bag's log time, transport delay included"]
+
+
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory):
     from datasets.config import from_dict
@@ -102,3 +118,27 @@ def test_orchard_localize_counts_the_scans_recorded_twice(sim_run, tmp_path):
     assert result.exit_code == 0, result.output
     skipped = json.loads((tmp_path / "loc" / "summary.json").read_text())["skipped"]
     assert skipped["repeated_or_late_stamp"] == 60
+
+
+def test_orchard_odometry_on_sweeps_without_header_stamps_follows_the_plain_bag_and_says_so(sim_run, tmp_path):
+    # Before: every sweep but the first dropped as a repeated stamp, then 'no IMU messages on /imu
+    # within the LiDAR scans (0.009-0.090 s)'.
+    from datasets.trajectory_io import read_tum
+    from slam.cli import odometry_app
+
+    def unset(topic, record):
+        if topic != "/points":
+            return [(topic, record)]
+        relative = dataclasses.replace(record, stamp_ns=0, point_stamps_ns=record.point_stamps_ns - record.stamp_ns)
+        return [(topic, relative, record.stamp_ns)]
+
+    runs = {}
+    for name, edit in (("plain", lambda topic, record: [(topic, record)]), ("unset", unset)):
+        bag = copy_sim_bag(sim_run / "bag", tmp_path / name, edit)
+        result = runner.invoke(odometry_app, [str(bag), "-o", str(tmp_path / name / "odo")])
+        assert result.exit_code == 0, result.output
+        runs[name] = read_tum(tmp_path / name / "odo" / "trajectory.tum")
+    assert (runs["unset"].stamps_ns == runs["plain"].stamps_ns).all()
+    assert abs(runs["unset"].positions_xyz - runs["plain"].positions_xyz).max() < 1e-4
+    warnings = json.loads((tmp_path / "unset" / "odo" / "summary.json").read_text())["warnings"]
+    assert any(w.startswith("60 messages on /points with header stamp 0") for w in warnings), warnings
