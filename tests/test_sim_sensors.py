@@ -273,3 +273,26 @@ def test_every_layout_the_bag_writer_knows_is_a_simulator_layout_and_no_other():
     LidarConfig(layout="xyzi")
     with pytest.raises(ValueError, match=r"unknown lidar layout 'hesai' \(known: robosense, velodyne, ouster, livox, xyzi\)"):
         LidarConfig(layout="hesai")
+
+
+@pytest.mark.parametrize("stamp_at", ["start", "end"])
+def test_the_2d_scan_from_returns_alone_equals_the_one_from_the_full_sweep(stamp_at):
+    from datasets.sim.config import Scan2DConfig
+    from datasets.sim.sensors import scan2d_from_points, scan2d_from_sweep
+
+    lidar = LidarModel(LidarConfig(azimuth_step_deg=1.0, stamp_at=stamp_at))
+    rng = np.random.default_rng(3)
+    index = np.sort(rng.choice(lidar.columns * lidar.beams, 3000, replace=False)).astype(np.int64)
+    returns = (index, rng.uniform(0.5, 40.0, index.size), rng.uniform(0, 255, index.size).astype(np.float32))
+    times_s = 12.345678912 + lidar.firing_offsets_s()
+    T_base_lidar = from_xyz_rpy(0.2, 0.0, 0.6, roll=0.01, pitch=-0.02, yaw=0.03)
+    sweep = lidar.scan_moving(times_s, returns, epoch_ns=1_700_000_000_000_000_000)
+    stamp_ns = lidar.sweep_stamp_ns(times_s, epoch_ns=1_700_000_000_000_000_000)
+    assert stamp_ns == sweep.stamp_ns == sweep.point_stamps_ns[0 if stamp_at == "start" else -1]
+    np.testing.assert_array_equal(lidar.points(returns), sweep.points)
+    want = scan2d_from_sweep(sweep, T_base_lidar, Scan2DConfig())
+    got = scan2d_from_points(lidar.points(returns), stamp_ns, T_base_lidar, Scan2DConfig())
+    assert np.isfinite(want.ranges_m).sum() > 100
+    np.testing.assert_array_equal(got.ranges_m, want.ranges_m)
+    fields = ("stamp_ns", "angle_min_rad", "angle_increment_rad", "range_min_m", "range_max_m", "frame")
+    assert [getattr(got, f) for f in fields] == [getattr(want, f) for f in fields]

@@ -260,15 +260,17 @@ def _measure_sweeps(hits: list, answers, lidar_cfg, seed: int, starts_s, epoch_n
     `scan2d` is (T_base_lidar, Scan2DConfig). Returns, not scans: 40 % of the bytes, and the points
     are made once, where they are written."""
     from datasets.sim.lidar import LidarModel
-    from datasets.sim.sensors import scan2d_from_sweep
+    from datasets.sim.sensors import scan2d_from_points
 
     lidar = LidarModel(lidar_cfg, seed)
     for k, start_s in enumerate(starts_s):
         returns = lidar.returns(hits_from_bytes(_read_frame(hits[k % len(hits)])))
         _write_parts(answers, returns_to_parts(returns))
         if scan2d is not None:
-            scan = lidar.scan_moving(start_s + lidar.firing_offsets_s(), returns, epoch_ns)
-            _write_frame(answers, pickle.dumps(scan2d_from_sweep(scan, *scan2d), protocol=pickle.HIGHEST_PROTOCOL))
+            # The points and the header stamp only: a 2D scan needs no per-point stamps, intensities or rings.
+            stamp_ns = lidar.sweep_stamp_ns(start_s + lidar.firing_offsets_s(), epoch_ns)
+            scan = scan2d_from_points(lidar.points(returns), stamp_ns, *scan2d)
+            _write_frame(answers, pickle.dumps(scan, protocol=pickle.HIGHEST_PROTOCOL))
 
 
 def _serve_one(world, jobs_fd: int, answers_fd: int, hits_fds=(), with_scene: bool = False) -> None:

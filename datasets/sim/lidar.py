@@ -107,11 +107,17 @@ class LidarModel:
         np.clip(intensity, 0, 255, out=intensity)
         return index, ranges, intensity.astype(np.float32)
 
-    def scan(self, returns: tuple, stamp_ns: int, firing_stamps_ns: np.ndarray) -> LidarScan:
-        """The LidarScan of `returns` (their points in the sensor frame, stamped at their firing)."""
-        index, ranges, intensity = returns
+    def points(self, returns: tuple) -> np.ndarray:
+        """(M, 3) float64 points of `returns` in the sensor frame."""
+        index, ranges, _ = returns
         points = np.take(self._directions_flat, index, axis=0)
         points *= ranges[:, None]
+        return points
+
+    def scan(self, returns: tuple, stamp_ns: int, firing_stamps_ns: np.ndarray) -> LidarScan:
+        """The LidarScan of `returns` (their points in the sensor frame, stamped at their firing)."""
+        index, _, intensity = returns
+        points = self.points(returns)
         return LidarScan(int(stamp_ns), points, np.take(firing_stamps_ns, np.take(self._column_of, index)), self.frame,
                          True, intensity, np.take(self._ring_of, index))
 
@@ -130,9 +136,18 @@ class LidarModel:
 
     def scan_moving(self, times_s: np.ndarray, returns: tuple, epoch_ns: int = 0) -> LidarScan:
         """The scan of the `returns` of a sweep fired at `times_s`, stamped as by `measure_moving`."""
-        firing_ns = np.round(times_s * 1e9).astype(np.int64) + epoch_ns
-        stamp = firing_ns[0] if self.cfg.stamp_at == "start" else firing_ns[-1]
-        return self.scan(returns, stamp, firing_ns)
+        firing_ns = self._firing_ns(times_s, epoch_ns)
+        return self.scan(returns, self._sweep_stamp_ns(firing_ns), firing_ns)
+
+    def sweep_stamp_ns(self, times_s: np.ndarray, epoch_ns: int = 0) -> int:
+        """The header stamp `scan_moving` gives the sweep fired at `times_s` (C,)."""
+        return int(self._sweep_stamp_ns(self._firing_ns(times_s[[0, -1]], epoch_ns)))
+
+    def _firing_ns(self, times_s: np.ndarray, epoch_ns: int) -> np.ndarray:
+        return np.round(times_s * 1e9).astype(np.int64) + epoch_ns
+
+    def _sweep_stamp_ns(self, firing_ns: np.ndarray):
+        return firing_ns[0] if self.cfg.stamp_at == "start" else firing_ns[-1]
 
     def sweep(self, scene_and_reflectivity, motion, T_base_sensor: np.ndarray, start_s: float, noise: bool = True) -> LidarScan:
         """One sweep starting at `start_s` from the moving robot."""

@@ -76,10 +76,17 @@ def gnss_fixes(stamps_ns, antenna_xyz_m: np.ndarray, cfg: GnssConfig, rng: np.ra
 
 def scan2d_from_sweep(scan: LidarScan, T_base_lidar: np.ndarray, cfg: Scan2DConfig, frame: str = "base_link") -> LaserScan2D:
     """The height band of a sweep, flattened into a planar scan in `frame` (nearest return per bin)."""
+    return scan2d_from_points(scan.points, scan.stamp_ns, T_base_lidar, cfg, frame)
+
+
+def scan2d_from_points(points: np.ndarray, stamp_ns: int, T_base_lidar: np.ndarray, cfg: Scan2DConfig,
+                       frame: str = "base_link") -> LaserScan2D:
+    """`scan2d_from_sweep` of a sweep's (N, 3) float64 points (sensor frame) stamped `stamp_ns`:
+    what a 2D scan needs, without the sweep's per-point stamps, intensities and rings."""
     # Heights first, so that only the band's points (about a third) are transformed.
-    z = scan.points @ T_base_lidar[2, :3] + T_base_lidar[2, 3]
+    z = points @ T_base_lidar[2, :3] + T_base_lidar[2, 3]
     band = (z >= cfg.min_height_m) & (z <= cfg.max_height_m)
-    p = scan.points[band] @ T_base_lidar[:3, :3].T + T_base_lidar[:3, 3]
+    p = points[band] @ T_base_lidar[:3, :3].T + T_base_lidar[:3, 3]
     increment = np.radians(cfg.angle_increment_deg)
     bins = int(round(2 * np.pi / increment))
     r = np.hypot(p[:, 0], p[:, 1])
@@ -87,4 +94,4 @@ def scan2d_from_sweep(scan: LidarScan, T_base_lidar: np.ndarray, cfg: Scan2DConf
     ranges = np.full(bins, np.inf)
     keep = r <= cfg.range_max_m
     np.minimum.at(ranges, index[keep], r[keep])
-    return LaserScan2D(scan.stamp_ns, -np.pi + increment / 2, increment, ranges, 0.1, cfg.range_max_m, frame)
+    return LaserScan2D(stamp_ns, -np.pi + increment / 2, increment, ranges, 0.1, cfg.range_max_m, frame)
