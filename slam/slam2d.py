@@ -5,8 +5,9 @@ odometry `slam2d_pipeline.ConstantVelocity` stands in for it and every scan is m
 Per scan (`Slam2d.add_scan`):
 1. Predict the laser pose from the odometry increment since the last matched scan.
 2. Scans that barely moved are not matched; they ride on the odometry.
-3. Correlative search around the prediction on the submap of the last keyframes, then
-   Gauss-Newton point-to-line with the odometry as prior.
+3. Correlative search around the prediction on the submap of the last keyframes (their points
+   that another keyframe seen from elsewhere confirms, `slam.submap2d`), then Gauss-Newton
+   point-to-line with the odometry as prior, on the scan points near the submap.
 4. A scan far enough from the last keyframe becomes one: an edge to the previous keyframe (the
    front end's relative pose, the match's information), the submap is rebuilt.
 5. Loop closure (`slam.closures2d`): the nearest old keyframe within the search radius is
@@ -127,7 +128,8 @@ class Slam2d:
         d = float(np.hypot(u[0], u[1]))
         sigma_xy = cfg.odometry_sigma_m + cfg.odometry_sigma_per_m * d
         sigma_t = cfg.odometry_sigma_rad + cfg.odometry_sigma_per_rad * abs(u[2])
-        fit = refine_pose(self.submap.points, points_xy, cand, guess, np.array([sigma_xy, sigma_xy, sigma_t]))
+        fit = refine_pose(self.submap.points, points_xy, cand, guess, np.array([sigma_xy, sigma_xy, sigma_t]),
+                          max_distance_m=cfg.match_pair_m)
         self.stats["matched"] += 1
         self.stats["match_cpu_s"] += time.process_time() - t0
         return fit.pose_xyt, fit.information
@@ -159,7 +161,8 @@ class Slam2d:
         n = len(self.kf_poses)
         keyframes = np.arange(max(0, n - cfg.submap_keyframes), n)
         self.submap = build_submap(self.kf_points, np.asarray(self.kf_poses), keyframes, cfg.resolution_m,
-                                   cfg.field_sigma_m, LOCAL_MARGIN_M, cfg.field_levels, cfg.scan_voxel_m)
+                                   cfg.field_sigma_m, LOCAL_MARGIN_M, cfg.field_levels, cfg.scan_voxel_m,
+                                   cfg.confirm_radius_m, cfg.confirm_baseline_m)
         self.stats["submap_cpu_s"] += time.process_time() - t0
 
     # -- loop closure -----------------------------------------------------------------------
@@ -175,6 +178,8 @@ class Slam2d:
             self.stats["closure_cpu_s"] += time.process_time() - t0
             return
         lo, hi = max(0, old - cfg.loop_submap_half), min(new - cfg.loop_min_gap, old + cfg.loop_submap_half + 1)
+        # All the old points: the closure's inlier share counts the query's points against them
+        # (with only the confirmed ones Intel kept 482 of 589 closures).
         submap = build_submap(self.kf_points, poses, np.arange(lo, hi), cfg.resolution_m, cfg.field_sigma_m,
                               LOCAL_MARGIN_M, cfg.field_levels, cfg.scan_voxel_m)
         query = np.vstack([transform_points(between(poses[new], poses[m]), self.kf_points[m])

@@ -14,8 +14,13 @@ class Slam2dConfig:
     Front end: a scan moved at least `min_motion_m` / `min_motion_rad` by odometry since the last
     matched one is matched against the submap of the last `submap_keyframes` keyframes (search
     +-`local_window_m`, +-`local_window_rad` around the odometry guess, then Gauss-Newton with the
-    odometry as prior: `odometry_sigma_m` + `odometry_sigma_per_m` * distance, the same in rad).
+    odometry as prior: `odometry_sigma_m` + `odometry_sigma_per_m` * distance, the same in rad,
+    on the scan points within `match_pair_m` of the submap: the others are what the submap lacks,
+    and their pull on its nearest points would bias the match).
     A matched scan `keyframe_m` / `keyframe_rad` from the last keyframe becomes a keyframe.
+    The local submap holds the keyframe points that a keyframe at least `confirm_baseline_m` away confirms
+    within `confirm_radius_m` (returns that travel with the sensor, such as the ground in a planar
+    scan cut from a 3D sweep, are left out).
     Loop closures: every `loop_every` keyframes, keyframes older than `loop_min_gap` keyframes
     within `loop_radius_m` (+ `loop_radius_per_m` per metre since the last closure, at most
     `loop_max_radius_m`) of the current estimate; the nearest is matched against its submap
@@ -35,10 +40,13 @@ class Slam2dConfig:
     resolution_m: float = 0.05
     field_sigma_m: float = 0.07
     field_levels: int = 5
+    confirm_radius_m: float = 0.1
+    confirm_baseline_m: float = 0.2
     local_window_m: float = 0.3
     local_window_rad: float = 0.2
     angle_step_rad: float = 0.0075
     min_local_score: float = 0.25
+    match_pair_m: float = 0.1
     odometry_sigma_m: float = 0.05
     odometry_sigma_per_m: float = 0.2
     odometry_sigma_rad: float = 0.02

@@ -271,3 +271,22 @@ def test_a_bad_slam2d_setting_in_the_config_is_one_line_and_exit_status_1(tmp_pa
                                           "-o", str(tmp_path / "out")])
     assert result.exit_code == 1
     assert result.output.strip() == "orchard-map: error: slam2d: slam2d.loop_min_score must be in [0, 1], got 1.5"
+
+
+def test_a_submap_leaves_out_returns_that_travel_with_the_sensor():
+    """Three keyframes 0.25 m apart along x see a static wall at x = 5 m and, each, an arc of the
+    ground 4 m around itself (a planar scan cut from a 3D sweep's height band): only the wall
+    stays; a keyframe alone keeps all its points (nothing can confirm them yet)."""
+    from slam.submap2d import build_submap
+
+    poses = np.array([[0.25 * k, 0.0, 0.0] for k in range(3)])
+    wall = np.column_stack([np.full(81, 5.0), np.linspace(-2.0, 2.0, 81)])
+    arc = np.linspace(-0.6, 0.6, 100)                                           # across the motion
+    ground = 4.0 * np.column_stack([np.cos(arc + np.pi), np.sin(arc + np.pi)])   # behind the sensor
+    scans = [np.vstack([wall - pose[:2], ground]) for pose in poses]
+    submap = build_submap(scans, poses, np.arange(3), 0.05, 0.07, 1.0, 5, 0.05, 0.1, 0.2)
+    points = submap.points.points_xy
+    assert np.abs(points[:, 0] - 5.0).max() < 1e-9 and len(points) >= 78 and np.ptp(points[:, 1]) >= 3.95
+    alone = build_submap(scans, poses, np.arange(1), 0.05, 0.07, 1.0, 5, 0.05, 0.1, 0.2)
+    unfiltered = build_submap(scans, poses, np.arange(1), 0.05, 0.07, 1.0, 5, 0.05)
+    np.testing.assert_array_equal(alone.points.points_xy, unfiltered.points.points_xy)

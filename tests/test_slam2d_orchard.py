@@ -1,6 +1,8 @@
 """2D SLAM on the simulator's planar laser and wheel odometry in an orchard lane (25 s, 17.6 m
 straight down a row, orchard-rows seeds 3 and 11): the SLAM must be at least as good as its own
-odometry (+4 % along the row) and travel the true length."""
+odometry (+4 % along the row; here: half its ATE) and travel the true length. The planar scan is
+the height band of the 3D sweep, so it holds the ground wherever it rises into the band (about a
+quarter of the points, arcs around the sensor); the submaps leave such returns out."""
 
 import numpy as np
 import pytest
@@ -43,17 +45,16 @@ def travelled_m(estimate, truth, every: int = 10) -> tuple[float, float]:
     return path_length_m(est, every), path_length_m(ref, every)
 
 
-@pytest.mark.xfail(strict=True, reason="scan matching in the lane is noisier than the simulated wheel odometry: "
-                                       "SLAM ATE 0.254 m against the odometry's 0.204 m (seed 11: 0.311 vs 0.284). "
-                                       "Per matched scan the along-row step errs by 4.5 cm sd (seed 11: 5.7, across "
-                                       "1.5) while the odometry errs by 0.1 cm sd, +4 % scale; the match's Hessian "
-                                       "claims 0.2 cm and is as strong along the row as across (ratio 0.9-1.8), so "
-                                       "the odometry prior (6.6 cm per 8 cm step) never counts. The halves of each "
-                                       "scan (left/right, front/back) disagree by 2.7 cm; that covariance fused with "
-                                       "the odometry left seed 3 at 0.277 m, seed 11 at 0.350 m")
 def test_slam_in_an_orchard_lane_is_at_least_as_good_as_the_wheel_odometry(lane):
+    """Measured 0.046 m against the odometry's 0.204 (0.254 while the ground the planar scan holds
+    entered the submaps: the matches held it still and slid back along the row)."""
     truth, slam, odom = lane
-    assert ate(slam, truth)["rmse_m"] <= ate(odom, truth)["rmse_m"]
+    assert ate(slam, truth)["rmse_m"] <= 0.5 * ate(odom, truth)["rmse_m"]
+
+
+def test_slam_in_another_orchard_lane_is_at_least_as_good_as_the_wheel_odometry(lane_seed11):
+    truth, slam, odom = lane_seed11
+    assert ate(slam, truth)["rmse_m"] <= 0.5 * ate(odom, truth)["rmse_m"]   # measured 0.086 vs 0.284 (was 0.311)
 
 
 def test_the_wheel_odometry_of_the_lane_is_what_the_slam_must_beat(lane):
@@ -66,13 +67,10 @@ def test_the_wheel_odometry_of_the_lane_is_what_the_slam_must_beat(lane):
 def test_slam_in_an_orchard_lane_travels_the_true_length_within_one_percent(lane):
     truth, slam, _ = lane
     est, ref = travelled_m(slam, truth)
-    assert abs(est / ref - 1.0) <= 0.01                      # measured 0.997 (the odometry: 1.038)
+    assert abs(est / ref - 1.0) <= 0.01                      # measured 0.999 (the odometry: 1.038)
 
 
-@pytest.mark.xfail(strict=True, reason="seed 11: the SLAM travels 0.957 of the true length (the odometry 1.050), "
-                                       "ATE 0.311 m against the odometry's 0.284 m: along the row the matches slide "
-                                       "back (see the seed-3 ATE test's reason)")
 def test_slam_in_another_orchard_lane_travels_the_true_length_within_one_percent(lane_seed11):
     truth, slam, _ = lane_seed11
     est, ref = travelled_m(slam, truth)
-    assert abs(est / ref - 1.0) <= 0.01
+    assert abs(est / ref - 1.0) <= 0.01                      # measured 0.994 (was 0.957; the odometry 1.050)
