@@ -49,7 +49,7 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
         raise SlamError(f"input not found: {', '.join(missing)}")
     ground_truths = list(ground_truths or []) + [None] * (len(sources) - len(ground_truths or []))
     wall0 = time.perf_counter()
-    summary: dict = {"input": [str(s) for s in sources], "sessions": []}
+    summary: dict = {"input": [str(s) for s in sources], "sessions": [], "warnings": []}
     sessions = []
     for n, (bag, gt) in enumerate(zip(sources, ground_truths)):
         with BagReader(bag) as reader:
@@ -59,6 +59,7 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
         result = run_odometry(bag, out / f"session{n}", cfg.odometry, lidar_topic=lidar, imu_topic=imu_topic,
                               odom_topic=odom_topic, ground_truth=gt, progress=progress)
         summary["sessions"].append({k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))})
+        summary["warnings"] += [f"session {n} ({bag.name}): {w}" for w in result.warnings]  # printed as orchard-map's
         sessions.append(Session(bag, lidar, result.trajectory, result.base_frame, gt))
     trajectories = close_session_loops(sessions, cfg.loop_closure, cfg.odometry, out, summary)
     builder, used = None, []
