@@ -24,14 +24,17 @@ from slam.errors import LocalisationError
 from slam.live_inputs import LiveInputs, ScanGaps
 from slam.live_localize_config import LiveLocalizeConfig
 from slam.live_publish import LivePublisher
+from slam.live_slice import planar_slice
 from slam.live_stats import ScanClock, ScanTimings
+from slam.live_warm_up import warm_up
 from slam.localize_outputs import LocalizationRun, planar
 
 log = logging.getLogger("orchard.localize")
 
 
 class LiveLocalizer:
-    """The filter between the subscriptions and the publishers of one live session."""
+    """The filter between the subscriptions and the publishers of one live session: `run` loops
+    `spin_once`, which takes the newest scan and steps the filter on it (`_process`)."""
 
     def __init__(self, grid: OccupancyGrid, session, cfg: LiveLocalizeConfig | None = None,
                  initial_pose: np.ndarray | None = None, rows=None):
@@ -56,7 +59,8 @@ class LiveLocalizer:
         self._last_mid_ns: int | None = None
         self._starved_told = False
         builder = MessageBuilder(session.cfg.distro)
-        self.warm_up(builder)
+        # Compiled and ready before anything is announced or subscribed.
+        warm_up(self.pf, builder, cfg, grid.frame)
         self.outputs = LivePublisher(session, cfg.topics, grid.frame, cfg.odom_frame, cfg.particle_cloud_hz, builder)
         self.inputs = LiveInputs(session, cfg, grid.frame)
 
@@ -74,43 +78,6 @@ class LiveLocalizer:
 
     def starved_message(self) -> str | None:
         return self.inputs.starved_message()
-
-    def warm_up(self, builder) -> None:
-        """The decoders of the subscribed types, the filter's passes, deskew, slice and the outputs'
-        encoders on synthetic data, so that compiled kernels and serialisers are ready before the
-        first real scan (the first call of each compiles or loads for up to a second)."""
-        from datasets import live_codec
-        from datasets.records import Trajectory
-        from mapping.errors import MappingError
-        from mapping.projection import load_far_fill
-        from slam.extrinsics import resolve  # noqa: F401  (imported here, not on the first scan: ~30 ms)
-        from slam.localize_inputs import deskewed_base_points
-        from slam.odometry_history import OdometryHistory
-        from slam.particle_filter import beam_scan_from_laser
-
-        sources = [live_codec.POINTCLOUD2, live_codec.LASERSCAN] if self.cfg.scan_source == "auto" else \
-            [live_codec.POINTCLOUD2 if self.cfg.scan_source == "points" else live_codec.LASERSCAN]
-        live_codec.warm_up(sources + [live_codec.ODOMETRY, live_codec.TFMESSAGE, live_codec.POSE_COV_STAMPED],
-                           builder.distro)
-        n = 360
-        # The range cap of the slices (a LaserScan's own cap is known only once one comes).
-        range_max = self.cfg.localize.slice_range_max_m if self.cfg.scan_source != "scan" else 30.0
-        scan = LaserScan2D(0, -np.pi, 2 * np.pi / n, np.full(n, 5.0), 0.1, range_max, "warm_up")
-        self.pf.warm_up(beam_scan_from_laser(scan, np.eye(4)))
-        frame = self.grid.frame
-        builder.pose_with_covariance_cdr(0, frame, np.zeros(3), np.eye(3))
-        builder.transform_cdr(frame, self.cfg.odom_frame, np.zeros(3), 0)
-        builder.pose_array_cdr(0, frame, self.pf.particles)
-        angles = np.linspace(-np.pi, np.pi, 2000)
-        points = np.column_stack([5 * np.cos(angles), 5 * np.sin(angles), np.linspace(-1.0, 1.0, 2000)])
-        sweep = LidarScan(0, points, np.linspace(0, 1e8, 2000).astype(np.int64), "warm_up")
-        track = OdometryHistory.of(Trajectory(np.array([0, 100_000_000]), np.stack([np.eye(4), np.eye(4)]), "odom"),
-                                   "warm-up")
-        try:
-            self._slice(sweep, track, np.eye(4), 50_000_000, deskewed_base_points)
-        except MappingError:
-            pass
-        load_far_fill()  # the synthetic sweep has no point beyond the ground's reach
 
     def run(self, stop: threading.Event, ready: threading.Event | None = None) -> None:
         """Process scans until `stop` is set (checked every 50 ms)."""
@@ -209,27 +176,14 @@ class LiveLocalizer:
         through the map's height band (None when the slice is empty). A scan the filter would not
         use (the robot has not moved update_min_d / update_min_a) is not prepared: (None, ...), its
         pose comes from the odometry alone."""
-        from slam.localize_inputs import deskewed_base_points
-
         if not self.pf.sensor_due(odom_pose):
             return None, T_base_sensor
         if not lidar:
             return record, T_base_sensor
         t0 = time.perf_counter()
-        sliced = self._slice(record, track, T_base_sensor, mid, deskewed_base_points)
+        sliced = planar_slice(record, track, T_base_sensor, mid, self.cfg.localize)
         self.timings.slice_ms.append((time.perf_counter() - t0) * 1e3)
         return sliced
-
-    def _slice(self, record: LidarScan, track, T_base_lidar, mid: int, deskewed_base_points):
-        from mapping.scan_slice import slice_sweep
-
-        if len(record) == 0:
-            return None
-        c = self.cfg.localize
-        points = deskewed_base_points(record, track, T_base_lidar, mid)
-        sliced = slice_sweep(points, T_base_lidar, mid, c.projection, c.slice_bin_deg, c.slice_range_max_m,
-                             f"{record.frame}_slice")
-        return None if sliced.band_points == 0 else (sliced.scan, sliced.T_base_slice)
 
     def _apply_initial_pose(self) -> None:
         pose = self.inputs.take_initial_pose()
