@@ -226,6 +226,27 @@ class RunLog:
             odometry.imu_rate.clear()
 
 
+@dataclass
+class _Inputs:
+    """What a run reads: its topics (imu, odom None when absent or not used) and the mounts."""
+
+    lidar: str
+    imu: str | None
+    odom: str | None
+    base: str
+    ext_lidar: Extrinsic
+    ext_imu: Extrinsic | None
+
+
+@dataclass
+class _Stream:
+    """What streaming the bag through the estimator leaves besides the estimator itself."""
+
+    sync: ScanSync
+    log: RunLog
+    skipped: SkippedScans
+
+
 def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_topic: str | None = None,
                  imu_topic: str | None = None, odom_topic: str | None = None, ground_truth=None,
                  T_base_lidar=None, T_base_imu=None, start_s: float | None = None, end_s: float | None = None,
@@ -244,7 +265,6 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     summary["stage_cpu_s"] : CPU seconds per stage (STAGES), decode in the reader thread.
     """
     from datasets.bags import BagReader
-    from datasets.prefetch import Prefetch
     from slam.lio import LioOdometry
 
     config = config or OdometryConfig()
@@ -256,60 +276,120 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     warnings: list[str] = []
     with BagReader(bag) as reader:
         # 1. Topics and extrinsics
-        lidar = reader.find_topic("lidar", lidar_topic)
-        if lidar is None:
-            raise SlamError(f"no LiDAR (PointCloud2) topic in {bag} (topics: {', '.join(sorted(reader.topics)) or 'none'})")
-        imu = reader.find_topic("imu", imu_topic) if config.use_imu else None
-        odom = reader.find_topic("odom", odom_topic) if config.use_wheel_odometry else None
-        first_scan = _first_record(reader, lidar, start_s, end_s)
-        if first_scan is None:
-            raise SlamError(f"no LiDAR messages on {lidar} in the chosen time range of {bag}")
-        if not first_scan.deskewable:
-            warnings.append(f"the scans on {lidar} carry no per-point time: sweeps are not deskewed")
-        elif len(first_scan.point_stamps_ns) > 1 and np.ptp(first_scan.point_stamps_ns) == 0:  # KITTI's zeros
-            warnings.append(f"the scans on {lidar} give every point of a sweep the same time: sweeps are not deskewed")
-        first_imu = _first_record(reader, imu, start_s, end_s) if imu else None
-        if imu is not None and first_imu is None:
-            raise NoImuDataError(f"no IMU messages on {imu} in the chosen time range of {bag}")
-        base, ext_lidar, ext_imu = _extrinsics(reader, config, first_scan.frame,
-                                               first_imu.frame if first_imu else None, T_base_lidar, T_base_imu,
-                                               calibration)
-        odometry = LioOdometry(config, ext_lidar.T_base_sensor, ext_imu.T_base_sensor if ext_imu else None)
+        inputs = _open_inputs(reader, bag, config, (lidar_topic, imu_topic, odom_topic), (start_s, end_s),
+                              T_base_lidar, T_base_imu, calibration, warnings)
+        odometry = LioOdometry(config, inputs.ext_lidar.T_base_sensor,
+                               inputs.ext_imu.T_base_sensor if inputs.ext_imu else None)
         odometry.matcher.clock = clock
         if odometry.backend is not None:
             odometry.backend.clock = clock
-
         # 2. The stream, decoded ahead in a thread: a scan goes once the IMU has reached its sweep end
-        topics = [t for t in (lidar, imu, odom) if t]
-        sync, log = ScanSync(imu is not None, imu_shift_ns, config.imu.max_pending_scans, odom is not None), RunLog()
-        skipped = SkippedScans()
-        seen = [0.0, 0.0]  # bag seconds decoded, of total: reported from this thread
-        def decoded():
-            return reader.records(topics, start_s=start_s, end_s=end_s,
-                                  progress=lambda done, total: seen.__setitem__(slice(None), (done, total)))
-
-        feed = Prefetch(decoded, depth=read_ahead_chunks, flush=lambda item: item[0] == lidar) if read_ahead_chunks \
-            else _Serial(decoded)
-        main0 = time.thread_time()
-        with feed as records:
-            for topic, record in records:
-                if topic == imu:
-                    sync.add_imu(record)
-                elif topic == odom:
-                    sync.add_odom(record)
-                else:
-                    sync.add_scan(record)
-                    if progress is not None:
-                        progress(*seen)
-                _steps(sync.ready(), odometry, log, skipped, after_step)
-            _steps(sync.ready(final=True), odometry, log, skipped, after_step)
-        if progress is not None:
-            progress(seen[1], seen[1])
-        clock.add("decode", feed.cpu_s)
-        clock.add("stream", time.thread_time() - main0 - log.step_cpu_s)
-
+        stream = _stream(reader, inputs, odometry, ScanSync(inputs.imu is not None, imu_shift_ns,
+                                                            config.imu.max_pending_scans, inputs.odom is not None),
+                         (start_s, end_s), progress, read_ahead_chunks, after_step, clock)
     # 3. What the run found out about its inputs
     warnings.extend(reader.dropped_notes())
+    _check_inputs(odometry, inputs, stream, warnings)
+    # 4. The results, one large thing at a time: the estimator and its map go first, then the
+    # ground truth (read, evaluated, drawn with the map, let go), then the IMU-rate poses are assembled
+    log = stream.log
+    del stream
+    estimate = _Estimate(odometry)
+    del odometry
+    _return_freed_memory()
+    T_odom_world, trajectory = _scan_rate_trajectory(estimate, inputs.base)
+    metrics, ground_truth_xy = _evaluate(trajectory, ground_truth, warnings) if ground_truth is not None else ({}, None)
+    map_points = estimate.map_points_world @ T_odom_world[:3, :3].T + T_odom_world[:3, 3]
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        with clock("output"):
+            write_map_and_picture(out_dir, trajectory, map_points, ground_truth_xy)
+    del ground_truth_xy
+    _return_freed_memory()
+    result = _result(estimate, log, trajectory, T_odom_world, map_points, inputs.ext_lidar, inputs.ext_imu,
+                     {"lidar": inputs.lidar, "imu": inputs.imu, "odom": inputs.odom}, warnings)
+    result.metrics = metrics
+    step_cpu_s = log.step_cpu_s
+    del estimate, log
+    _return_freed_memory()
+    if out_dir is not None:
+        result.out_dir = out_dir
+        with clock("output"):
+            write_trajectory_files(out_dir, result)
+    wall_s = time.perf_counter() - wall0
+    result.summary = _summary(result, wall_s, result.diagnostics["step_ms"])
+    result.summary["cpu_s"] = time.process_time() - cpu0  # wall time on a shared machine overstates the cost
+    result.summary["stage_cpu_s"] = _stage_figures(clock, step_cpu_s)
+    return result
+
+
+def _open_inputs(reader, bag, config: OdometryConfig, topics, span, T_base_lidar, T_base_imu, calibration,
+                 warnings: list[str]) -> _Inputs:
+    """The run's topics (`topics`: the lidar, imu and odom topics asked for, None to look them up)
+    and mounts, from the first records within `span` (start_s, end_s); refuses a bag without LiDAR
+    or IMU messages there, and adds a line to `warnings` for sweeps that cannot be deskewed."""
+    lidar_topic, imu_topic, odom_topic = topics
+    lidar = reader.find_topic("lidar", lidar_topic)
+    if lidar is None:
+        raise SlamError(f"no LiDAR (PointCloud2) topic in {bag} (topics: {', '.join(sorted(reader.topics)) or 'none'})")
+    imu = reader.find_topic("imu", imu_topic) if config.use_imu else None
+    odom = reader.find_topic("odom", odom_topic) if config.use_wheel_odometry else None
+    first_scan = _first_record(reader, lidar, *span)
+    if first_scan is None:
+        raise SlamError(f"no LiDAR messages on {lidar} in the chosen time range of {bag}")
+    if not first_scan.deskewable:
+        warnings.append(f"the scans on {lidar} carry no per-point time: sweeps are not deskewed")
+    elif len(first_scan.point_stamps_ns) > 1 and np.ptp(first_scan.point_stamps_ns) == 0:  # KITTI's zeros
+        warnings.append(f"the scans on {lidar} give every point of a sweep the same time: sweeps are not deskewed")
+    first_imu = _first_record(reader, imu, *span) if imu else None
+    if imu is not None and first_imu is None:
+        raise NoImuDataError(f"no IMU messages on {imu} in the chosen time range of {bag}")
+    base, ext_lidar, ext_imu = _extrinsics(reader, config, first_scan.frame, first_imu.frame if first_imu else None,
+                                           T_base_lidar, T_base_imu, calibration)
+    return _Inputs(lidar, imu, odom, base, ext_lidar, ext_imu)
+
+
+def _stream(reader, inputs: _Inputs, odometry, sync: ScanSync, span, progress, read_ahead_chunks: int, after_step,
+            clock: StageClock) -> _Stream:
+    """Every record within `span` through `sync` into the estimator, decoded `read_ahead_chunks`
+    ahead in a reader thread (0: in this one); the decode and stream CPU go to `clock`."""
+    from datasets.prefetch import Prefetch
+
+    topics = [t for t in (inputs.lidar, inputs.imu, inputs.odom) if t]
+    stream = _Stream(sync, RunLog(), SkippedScans())
+    seen = [0.0, 0.0]  # bag seconds decoded, of total: reported from this thread
+
+    def decoded():
+        return reader.records(topics, start_s=span[0], end_s=span[1],
+                              progress=lambda done, total: seen.__setitem__(slice(None), (done, total)))
+
+    feed = Prefetch(decoded, depth=read_ahead_chunks, flush=lambda item: item[0] == inputs.lidar) \
+        if read_ahead_chunks else _Serial(decoded)
+    main0 = time.thread_time()
+    with feed as records:
+        for topic, record in records:
+            if topic == inputs.imu:
+                sync.add_imu(record)
+            elif topic == inputs.odom:
+                sync.add_odom(record)
+            else:
+                sync.add_scan(record)
+                if progress is not None:
+                    progress(*seen)
+            _steps(sync.ready(), odometry, stream.log, stream.skipped, after_step)
+        _steps(sync.ready(final=True), odometry, stream.log, stream.skipped, after_step)
+    if progress is not None:
+        progress(seen[1], seen[1])
+    clock.add("decode", feed.cpu_s)
+    clock.add("stream", time.thread_time() - main0 - stream.log.step_cpu_s)
+    return stream
+
+
+def _check_inputs(odometry, inputs: _Inputs, stream: _Stream, warnings: list[str]) -> None:
+    """Refuses a run that estimated nothing or got no IMU sample within its scans; adds a line to
+    `warnings` for each thing the run did without (IMU gaps, skipped scans, a short or absent IMU)."""
+    lidar, imu, sync, skipped = inputs.lidar, inputs.imu, stream.sync, stream.skipped
     if not len(odometry.scans):
         raise EmptyScanError(f"no scan on {lidar} has enough usable points: {skipped.first_reason}")
     gaps = odometry.imu_gaps_ns
@@ -326,38 +406,8 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     if imu is not None and odometry.init_path is None:
         warnings.append(f"IMU coverage on {imu} too short to initialise ({sync.imu_in_span} samples over the scans): ran LiDAR-only")
     if imu is None:
-        guess = "wheel odometry as the motion guess" if odom is not None else "constant-velocity model"
+        guess = "wheel odometry as the motion guess" if inputs.odom is not None else "constant-velocity model"
         warnings.append(f"no IMU topic: LiDAR-only odometry ({guess})")
-    # 4. The results, one large thing at a time: the estimator and its map go first, then the
-    # ground truth (read, evaluated, drawn with the map, let go), then the IMU-rate poses are assembled
-    estimate = _Estimate(odometry)
-    del odometry
-    _return_freed_memory()
-    T_odom_world, trajectory = _scan_rate_trajectory(estimate, base)
-    metrics, ground_truth_xy = _evaluate(trajectory, ground_truth, warnings) if ground_truth is not None else ({}, None)
-    map_points = estimate.map_points_world @ T_odom_world[:3, :3].T + T_odom_world[:3, 3]
-    if out_dir is not None:
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        with clock("output"):
-            write_map_and_picture(out_dir, trajectory, map_points, ground_truth_xy)
-    del ground_truth_xy
-    _return_freed_memory()
-    result = _result(estimate, log, trajectory, T_odom_world, map_points, ext_lidar, ext_imu,
-                     {"lidar": lidar, "imu": imu, "odom": odom}, warnings)
-    result.metrics = metrics
-    step_cpu_s = log.step_cpu_s
-    del estimate, log
-    _return_freed_memory()
-    if out_dir is not None:
-        result.out_dir = out_dir
-        with clock("output"):
-            write_trajectory_files(out_dir, result)
-    wall_s = time.perf_counter() - wall0
-    result.summary = _summary(result, wall_s, result.diagnostics["step_ms"])
-    result.summary["cpu_s"] = time.process_time() - cpu0  # wall time on a shared machine overstates the cost
-    result.summary["stage_cpu_s"] = _stage_figures(clock, step_cpu_s)
-    return result
 
 
 class _Serial:
