@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from datasets.atomic_write import written_atomically
 from datasets.errors import MapFileError
 from datasets.records import OccupancyGrid
 
@@ -251,8 +252,8 @@ def save_map(grid: OccupancyGrid, yaml_path: str | Path) -> None:
     ok, encoded = cv2.imencode(".pgm", pixels, [cv2.IMWRITE_PXM_BINARY, 1])
     if not ok:
         raise MapFileError(f"cannot encode map image for {image_path}")
-    try:
-        image_path.write_bytes(encoded.tobytes())
-        yaml_path.write_text(map_yaml_text(image_path.name, grid))
-    except OSError as exc:
-        raise MapFileError(f"cannot write map {yaml_path}: {exc.strerror or exc}") from None
+    # each file whole or not at all: a full disk leaves no cut image that loads as a smaller map
+    with written_atomically(image_path, MapFileError) as tmp:
+        tmp.write_bytes(encoded.tobytes())
+    with written_atomically(yaml_path, MapFileError) as tmp:
+        tmp.write_text(map_yaml_text(image_path.name, grid))

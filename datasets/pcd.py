@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datasets.atomic_write import written_atomically
 from datasets.errors import DatasetError
 
 _PCD_TYPES = {("F", 4): "f4", ("F", 8): "f8", ("I", 1): "i1", ("I", 2): "i2", ("I", 4): "i4", ("I", 8): "i8",
@@ -103,12 +104,13 @@ def write_pcd(path, points: np.ndarray, block: int = 65536) -> None:
     """(N, 3) points -> binary PCD with float32 fields x y z (what PCL, Open3D and CloudCompare read).
 
     Converted and written `block` points at a time, so that a map of any size costs the file's
-    buffer and one block's float32 copy beyond the points themselves."""
+    buffer and one block's float32 copy beyond the points themselves. Written whole or not at all
+    (`written_atomically`): a full disk leaves no cut map and says 'cannot write PATH: CAUSE'."""
     points = np.asarray(points).reshape(-1, 3)
     n = len(points)
     header = ("# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\n"
               f"COUNT 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n")
-    with open(path, "wb") as f:
+    with written_atomically(path) as tmp, open(tmp, "wb") as f:
         f.write(header.encode("ascii"))
         for start in range(0, n, block):
             # through float64 as a whole-array conversion would go: the same rounding for any input type

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datasets.atomic_write import written_atomically
 from datasets.errors import OrchardError
 from datasets.records import Trajectory
 
@@ -14,18 +15,21 @@ DIAGNOSTIC_COLUMNS = ("stamp_s", "mode", "points", "icp_iterations", "correspond
 
 
 def write_csv(path: Path, header: list[str], rows: np.ndarray, fmt: str = "%.9g") -> None:
-    np.savetxt(path, rows, delimiter=",", header=",".join(header), comments="", fmt=fmt)
+    with written_atomically(path) as tmp:
+        np.savetxt(tmp, rows, delimiter=",", header=",".join(header), comments="", fmt=fmt)
 
 
 def write_trajectory_files(out: Path, result) -> None:
     """trajectory.tum/.kitti, trajectory_imu_rate.tum, biases.csv and diagnostics.csv of an
-    `OdometryResult`, one after the other, each formatted in blocks."""
+    `OdometryResult`, one after the other, each formatted in blocks and written whole or not at all."""
     from datasets.trajectory_io import write_kitti, write_tum
 
-    write_tum(out / "trajectory.tum", result.trajectory)
-    write_kitti(out / "trajectory.kitti", result.trajectory)
     imu_rate = result.trajectory_imu_rate if len(result.trajectory_imu_rate) else result.trajectory  # LiDAR-only: the scan rate
-    write_tum(out / "trajectory_imu_rate.tum", imu_rate)
+    for name, write, trajectory in (("trajectory.tum", write_tum, result.trajectory),
+                                    ("trajectory.kitti", write_kitti, result.trajectory),
+                                    ("trajectory_imu_rate.tum", write_tum, imu_rate)):
+        with written_atomically(out / name) as tmp:
+            write(tmp, trajectory)
     b = result.biases
     write_csv(out / "biases.csv", ["stamp_s", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps",
                                    "accel_x_mps2", "accel_y_mps2", "accel_z_mps2"],
@@ -35,7 +39,8 @@ def write_trajectory_files(out: Path, result) -> None:
     lines = [",".join(DIAGNOSTIC_COLUMNS)]
     lines += [f"{t:.9f},{m}," + ",".join(f"{v:.6g}" for v in row)
               for t, m, row in zip(d["stamp_s"], d["mode"], numbers)]
-    (out / "diagnostics.csv").write_text("\n".join(lines) + "\n")
+    with written_atomically(out / "diagnostics.csv") as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
 
 
 def write_map_and_picture(out: Path, trajectory: Trajectory, map_points: np.ndarray,
@@ -53,7 +58,8 @@ def write_map_and_picture(out: Path, trajectory: Trajectory, map_points: np.ndar
     pts = map_points
     if len(pts) > 200_000:
         pts = pts[:: len(pts) // 200_000 + 1]
-    draw_top_view(out / "trajectory.png", tracks, points_xy=pts[:, :2])
+    with written_atomically(out / "trajectory.png") as tmp:
+        draw_top_view(tmp, tracks, points_xy=pts[:, :2])
 
 
 def ground_truth_in_odom(est: Trajectory, ref: Trajectory, positions_xyz: np.ndarray | None = None) -> np.ndarray:
