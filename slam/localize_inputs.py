@@ -99,6 +99,15 @@ def _read_odometry_file(path: Path) -> OdometryHistory:
     return OdometryHistory.of(trajectory, f"TUM {path}")
 
 
+def _refuse_another_clock(path: Path, track: OdometryHistory, scans_ns: tuple[int, int]) -> None:
+    """Odometry whose poses all lie before or after the scans (seconds from 0 for a bag in Unix
+    time) would have every scan skipped after the whole pass: said at once, with both spans."""
+    lo, hi = track.span_ns
+    if hi < scans_ns[0] or lo > scans_ns[1]:
+        raise SlamError(f"no scan of {path} lies within the odometry's time span (odometry {lo * 1e-9:.3f}-"
+                        f"{hi * 1e-9:.3f} s, scans {scans_ns[0] * 1e-9:.3f}-{scans_ns[1] * 1e-9:.3f} s: another clock?)")
+
+
 def _odometry_choice(odometry: str) -> str:
     if odometry in ODOMETRY_KINDS or odometry.lower().endswith(".tum"):
         return odometry
@@ -193,6 +202,7 @@ def _open_carmen(path: Path, odometry: str, cfg, window) -> Recording:
         scan_poses = None
     T_base_laser = log.T_base_laser
     stamps = log.scan_stamps_ns
+    _refuse_another_clock(path, track, (int(stamps[0]), int(stamps[-1])))
     chosen = np.flatnonzero(_in_window(stamps, int(stamps[0]), window))
     if chosen.size == 0:
         raise SlamError(f"no scan in {path} within the chosen time range")
@@ -255,12 +265,15 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
         tf = reader.static_transforms()
         first = next(iter(reader.records([topic])))[1]
         first_ns = int(first.stamp_ns)
+        log_first_ns, log_last_ns = reader.time_spans_ns().get(topic, (reader.start_ns, reader.end_ns))
+        scans_ns = (first_ns, first_ns + log_last_ns - log_first_ns)  # in header stamps: the log's may differ
         if odometry == "wheel":
             track = _wheel_track(reader, path, odom_topic, cfg)
         elif odometry != "lio":
             track = _read_odometry_file(Path(odometry))
     if odometry == "lio":
         track = _lio_track(path, lidar, cfg)
+    _refuse_another_clock(path, track, scans_ns)
     configured = cfg.T_base_lidar if lidar else cfg.T_base_laser
     ext = resolve("lidar" if lidar else "laser", first.frame, cfg.base_frame, None, configured, tf, cfg.urdf)
     description = {"scans": f"{topic} ({'sliced PointCloud2' if lidar else 'LaserScan'})",

@@ -545,7 +545,11 @@ def _evaluate(trajectory: Trajectory, ground_truth, warnings: list[str]) -> tupl
                         f"the figures compare two frames (set base_frame in the config, or give the mounts)")
     body = body or trajectory.body
     paired = associate(trajectory.stamps_ns, stamps_ns, DEFAULT_MAX_DT_NS)[1]
-    paired = paired if paired.size else np.arange(len(stamps_ns))  # no pairs: the error names the whole file
+    if not paired.size:  # most often a file on another clock (seconds from 0 for a bag in Unix time)
+        t, s = stamps_ns * 1e-9, trajectory.stamps_ns * 1e-9
+        disjoint = ": another clock?" if t[-1] < s[0] or t[0] > s[-1] else ""
+        raise SlamError(f"no pose of the ground truth {ground_truth} lies within {DEFAULT_MAX_DT_NS * 1e-9:g} s of a "
+                        f"scan (ground truth {t[0]:.3f}-{t[-1]:.3f} s, scans {s[0]:.3f}-{s[-1]:.3f} s{disjoint})")
     reference = Trajectory(stamps_ns[paired], tum_poses(values[paired]), frame, body)
     return accuracy(trajectory, reference), ground_truth_in_odom(trajectory, reference, values[:, :3])[:, :2].copy()
 
