@@ -3,8 +3,9 @@ bounded buffers, and what the processing thread takes from them.
 
 - scans (`points` PointCloud2 and/or `scan` LaserScan): the newest wins, every scan passed over is
   counted; with both subscribed, point clouds win while they come;
-- odometry into a window (`slam.live_odometry`), `tf_static` into the extrinsics, `initialpose`
-  held until the next scan applies it;
+- odometry into a window (`slam.live_odometry`), `tf_static` into the extrinsics, and the
+  transforms of `tf` that do not change (`TfMounts`: robots that publish their mounts there),
+  `initialpose` held until the next scan applies it;
 - silence of the scan source (`ScanGaps`), and what to tell a user when nothing gets localised.
 """
 
@@ -19,6 +20,7 @@ import numpy as np
 
 from datasets.live_buffer import LatestBuffer, TopicStats
 from datasets.live_config import DEFAULT_LISTEN, key_expr
+from datasets.records import StaticTransform
 from datasets.tf import TfTree
 from slam.live_odometry import OdometryWindow
 
@@ -53,6 +55,41 @@ class ScanGaps:
             log.warning("no scan for %.1f s: publishing nothing until scans come back", silent_s)
 
 
+class TfMounts:
+    """The transforms of /tf that stay the same: a mount published there (older ROS 1 drivers and
+    robot_state_publisher) is taken once two messages agree, and dropped for good when it changes;
+    the robot's own motion (odom -> base, map -> odom) is never one."""
+
+    def __init__(self, base_frame: str, map_frame: str):
+        self.base_frame, self.map_frame = base_frame, map_frame
+        self._seen: dict[tuple[str, str], tuple[StaticTransform, int]] = {}
+        self._moving: set[tuple[str, str]] = set()
+
+    def add(self, transforms) -> bool:
+        """Take one TFMessage's transforms; True when the set of mounts changed."""
+        changed = False
+        for tr in transforms:
+            key = (tr.parent.lstrip("/"), tr.child.lstrip("/"))
+            if key in self._moving or self._is_motion(*key):
+                continue
+            first, count = self._seen.get(key, (tr, 0))
+            if not np.allclose(first.T_parent_child, tr.T_parent_child, rtol=0.0, atol=1e-9):
+                self._moving.add(key)
+                changed |= self._seen.pop(key)[1] >= 2
+                continue
+            self._seen[key] = (first, count + 1)
+            changed |= count + 1 == 2
+        return changed
+
+    def transforms(self) -> list[StaticTransform]:
+        return [tr for tr, count in self._seen.values() if count >= 2]
+
+    def _is_motion(self, parent: str, child: str) -> bool:
+        from slam.extrinsics import same_frame
+
+        return same_frame(child, self.base_frame) or same_frame(parent, self.map_frame)
+
+
 class LiveInputs:
     """The subscriptions of one live session (cfg : slam.live_localize.LiveLocalizeConfig; initial
     poses are taken in `map_frame` only)."""
@@ -63,6 +100,8 @@ class LiveInputs:
         self.session, self.cfg, self.map_frame = session, cfg, map_frame
         self.extrinsics_source: str | None = None
         self._wake = threading.Condition()
+        self._static: list[StaticTransform] = []
+        self._mounts = TfMounts(cfg.localize.base_frame, map_frame)
         self._tf = TfTree()
         self._tf_lock = threading.Lock()
         self._extrinsics: dict[str, np.ndarray] = {}
@@ -82,14 +121,27 @@ class LiveInputs:
                                        max_extrapolation_s=cfg.max_extrapolation_s)
         self.stats[t.odom] = session.subscribe(t.odom, ODOMETRY, lambda record, _: self.odometry.add(record))
         self.stats[t.tf_static] = session.subscribe(t.tf_static, TFMESSAGE, self._on_tf_static)
+        self.stats[t.tf] = session.subscribe(t.tf, TFMESSAGE, self._on_tf)
         self.stats[t.initialpose] = session.subscribe(t.initialpose, POSE_COV_STAMPED, self._on_initialpose)
 
     # Transport threads.
     def _on_tf_static(self, transforms, _arrival_ns) -> None:
         with self._tf_lock:
-            self._tf = TfTree(self._tf.transforms + list(transforms))
-            self._extrinsics.clear()
+            self._static = TfTree(self._static + list(transforms)).transforms  # a repeated message replaces its edges
+            self._rebuild_tree()
         self.stats[self.cfg.topics.tf_static].count("processed")
+
+    def _on_tf(self, transforms, _arrival_ns) -> None:
+        with self._tf_lock:
+            if self._mounts.add(transforms):
+                self._rebuild_tree()
+        self.stats[self.cfg.topics.tf].count("processed")
+
+    def _rebuild_tree(self) -> None:
+        """/tf_static, then the unchanging /tf transforms of frames it does not name; called under the lock."""
+        named = {tr.child.lstrip("/") for tr in self._static}
+        self._tf = TfTree(self._static + [tr for tr in self._mounts.transforms() if tr.child.lstrip("/") not in named])
+        self._extrinsics.clear()
 
     def _on_initialpose(self, pose, _arrival_ns) -> None:
         frame = self.map_frame
@@ -143,8 +195,13 @@ class LiveInputs:
                 except ExtrinsicsError:
                     return None
                 self._extrinsics[frame] = ext.T_base_sensor
-                self.extrinsics_source = ext.source
+                self.extrinsics_source = self._source_of(ext.source, frame)
             return self._extrinsics[frame]
+
+    def _source_of(self, source: str, frame: str) -> str:
+        if source == "/tf_static" and frame.lstrip("/") not in {tr.child.lstrip("/") for tr in self._static}:
+            return f"/{self.cfg.topics.tf.lstrip('/')} (unchanging transforms)"
+        return source
 
     # What a user starting the node is told.
     def scan_topics(self) -> list[str]:
