@@ -1,0 +1,77 @@
+"""Opening a bag for reading: the format from the path (ROS 1 `.bag`, ROS 2 bag folder, `.db3`,
+`.mcap`), other folders and files refused with what they are, and every failure of rosbags as one
+line. A ROS 1 bag whose index is damaged or missing is opened with its index rebuilt
+(`datasets.ros1_recovery`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from datasets.errors import DatasetError
+from datasets.ros1_recovery import open_ros1, starts_with_ros1_magic
+from datasets.rosbags_errors import one_line, reader_errors
+
+
+def open_bag(path: Path):
+    """(an open AnyReader on `path`, a note on what opening it took or None)."""
+    if not path.exists():
+        raise DatasetError(f"{path}: no such file or folder")
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    errors = reader_errors()
+    if path.is_file() and path.suffix != ".bag" and starts_with_ros1_magic(path):
+        # rosbags picks the ROS version by suffix (a recorder's leftover `x.bag.active`, say)
+        raise DatasetError(f"{path}: a ROS 1 bag without the .bag suffix; rename it to end in .bag")
+    if path.is_file() and path.suffix == ".bag":
+        return open_ros1(path)
+
+    if path.name == "metadata.yaml":
+        path = path.parent
+    if path.is_file() and path.suffix not in (".db3", ".mcap"):
+        raise DatasetError(f"{path}: not a bag (expected a ROS 1 .bag, a ROS 2 bag folder, .db3 or .mcap)")
+    target = _ros2_target(path)
+    try:
+        reader = AnyReader([target], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader.open()
+    except errors as exc:
+        raise DatasetError(f"{path}: cannot read as a ROS 2 bag: {_ros2_problem(exc)}") from None
+    return reader, None
+
+
+def _ros2_target(path: Path) -> Path:
+    """The path AnyReader should open for a ROS 2 input."""
+    if path.is_dir():
+        if (path / "metadata.yaml").is_file():
+            return path
+        storage = sorted(path.glob("*.mcap")) + sorted(path.glob("*.db3"))
+        if len(storage) == 1:
+            return storage[0]
+        if not storage:
+            _refuse_other_folder(path)
+            raise DatasetError(f"{path}: not a ROS 2 bag folder (no metadata.yaml, .db3 or .mcap inside)")
+        raise DatasetError(f"{path}: no metadata.yaml and several storage files ({', '.join(p.name for p in storage)})")
+    return path
+
+
+def _refuse_other_folder(path: Path) -> None:
+    """DatasetError naming the kind of a folder other commands read (EuRoC: orchard-info and
+    orchard-calibrate; KITTI/PCD frames: orchard-odometry, orchard-map and orchard-info)."""
+    from datasets.euroc import is_euroc_folder
+    from datasets.kitti import is_frame_folder
+
+    if is_euroc_folder(path):
+        raise DatasetError(f"{path}: an EuRoC sequence folder (IMU and ground truth, no LiDAR or laser scans), not a bag")
+    if is_frame_folder(path):
+        raise DatasetError(f"{path}: a KITTI/PCD frame folder, not a bag (orchard-odometry, orchard-map and orchard-info read it)")
+
+
+def _ros2_problem(exc: BaseException) -> str:
+    text = one_line(exc)
+    if "end magic" in text:
+        return f"truncated MCAP file ({text})"
+    if "malformed" in text:
+        return f"truncated or corrupt sqlite3 database ({text})"
+    if "not a database" in text or "File magic is invalid" in text:
+        return f"not a bag file ({text})"
+    return text
