@@ -47,6 +47,14 @@ class IcpConfig:
     point_sigma_m: float = 0.05       # point-to-plane noise of one correspondence
     correlation_points: float = 20.0  # neighbouring correspondences are not independent: count one per this many
     hessian_points: int = 1200        # subsample of the scan that is registered and gives the information
+    # At least this share of that subsample lies off the ground (slam/coarse_registration.py:
+    # off_ground), where the scan has as many: the ground observes height, roll and pitch only. A
+    # LiDAR pitched 0.3 rad down reaches trunks and canopy only behind it: 9-13 % of its scan in
+    # the first 6 s (level 31 %), the smallest x/y/yaw eigenvalue of the information (the others
+    # marginalised) ~590 (level 1450); with 0.3 ~1130 (25 s orchard bags, ATE seeds 11 / 3 / 5:
+    # 0.115 / 0.068 / 0.018 -> 0.060 / 0.043 / 0.016 m; 0.5 did no better). Level scans hold more:
+    # the held-out 490 s worlds never fell below it (ATE identical), for 2 % more registration CPU.
+    structure_share: float = 0.3
     index_prune_scans: int = 50       # drop index cells beyond max_range_m this often
     # A scan's points are matched from index_delay_scans scans on (see registration.py), once the
     # sensor has also moved index_delay_min_m from where they were taken; sweeps far apart once it
@@ -119,6 +127,7 @@ class IcpConfig:
         require(self.point_sigma_m > 0, "point_sigma_m must be positive")
         require(self.correlation_points >= 1, "correlation_points must be >= 1")
         require(self.hessian_points >= 50, "hessian_points must be >= 50")
+        require(0 <= self.structure_share <= 1, "structure_share must lie in [0, 1]")
         require(self.index_prune_scans >= 1, "index_prune_scans must be >= 1")
         require(self.index_delay_scans >= 0, "index_delay_scans must be >= 0")
         require(self.index_delay_m > 0, "index_delay_m must be positive")

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from datasets.transforms import exp_so3, nearest_rigid
+from slam.coarse_registration import off_ground
 from slam.config import IcpConfig, ScanConfig
 from slam.map_index import Clearance, MapIndex, load_kernels, voxel_subsample
 from slam.stage_clock import NO_CLOCK, timed
@@ -69,6 +70,7 @@ class ScanMatcher:
         self._delayed: deque[tuple[np.ndarray, np.ndarray]] = deque()  # (map points, sensor position) not yet searchable, oldest first
         self._recent: deque[tuple[np.ndarray, np.ndarray]] | None = None  # (world points, sensor position): remember_sweeps
         self._rng = np.random.default_rng(0)
+        self._structure_rng = np.random.default_rng(1)  # _subsample
         self._change: Future | None = None  # the map change in flight (_MAP_WORKER)
         self.clock = NO_CLOCK  # a pipeline's StageClock when the run is timed
 
@@ -105,9 +107,7 @@ class ScanMatcher:
                 max_correspondance_distance=3.0 * sigma, kernel=sigma))
         else:
             T = T_guess
-        sub = source
-        if len(source) > self.icp.hessian_points:
-            sub = source[self._rng.choice(len(source), self.icp.hessian_points, replace=False)]
+        sub = source[self._subsample(source, T)]
         clearance = Clearance(len(sub))  # the later iterations skip the searches it proves needless
         H, g, n, match = self._linearise(sub, T, sigma, None, clearance)
         if self.icp.method != "kiss":
@@ -117,6 +117,26 @@ class ScanMatcher:
         T = nearest_rigid(T)
         self._threshold._update_model_deviation(model_deviation=nearest_rigid(np.linalg.inv(T_guess) @ T))
         return self._result(T, H, n, sigma, iterations, step)
+
+    def _subsample(self, source: np.ndarray, T: np.ndarray) -> np.ndarray:
+        """Indices of the points of `source` (N, 3, body frame at T) that are registered: a random
+        hessian_points of them, and more off the ground where fewer than structure_share x
+        hessian_points of those are (icp config); the ground's share is kept."""
+        count = self.icp.hessian_points
+        if len(source) <= count:
+            return np.arange(len(source))
+        chosen = self._rng.choice(len(source), count, replace=False)
+        if self.icp.structure_share == 0:
+            return chosen
+        structure = off_ground(source @ T[:3, :3].T + T[:3, 3])
+        missing = round(self.icp.structure_share * count) - int(structure[chosen].sum())
+        if missing <= 0:
+            return chosen
+        structure[chosen] = False
+        spare = np.flatnonzero(structure)
+        # Drawn from a stream of their own: the subsamples of later scans stay those without them.
+        extra = self._structure_rng.choice(spare, min(missing, len(spare)), replace=False)
+        return np.concatenate([chosen, extra])
 
     def converging(self, reg: Registration) -> bool:
         """Whether `reg` converged, or ran out of iterations while still creeping (steps below
