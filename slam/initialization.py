@@ -81,11 +81,16 @@ def initialise(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig, registere
 
     Static: gyro bias = mean rate, gravity = mean specific force, accelerometer bias = its excess
     over g along gravity. Moving: gravity from the mean specific force, biases zero under the usual
-    bias priors; the velocity comes from the first registrations. The registered acceleration is
-    not subtracted: from the positions of a 0.5 s window (6 scans) it is known to 0.33 m/s^2 per
-    centimetre of registration jitter, more than a ground robot accelerates while it starts, so it
-    would tilt gravity more than it corrects. `registered_speed_mps` (from the first scan
-    registrations, when there are any) and `covered_s` as `start_kind` takes them.
+    bias priors; the velocity comes from the first registrations. The mean specific force holds the
+    robot's own acceleration too, and it is not subtracted: a bag that starts inside a drive-off
+    (1.2 m/s^2) is levelled 5-7 deg off and stays so (2.5 deg with half the window accelerating).
+    From the positions of the window (6 scans in 0.5 s) the acceleration is known only to 0.33 m/s^2
+    per centimetre of registration jitter: subtracted, it tilts a start at constant speed by 4.3-5.9
+    deg instead of 0.3-0.5. Fitted over 1.5 s of registrations it levels either start to 0.1-1.1 deg
+    (orchard-map F1 of 10 s drive-off bags 0.60-0.63 -> 0.72-0.80), but by then the smoother has
+    started, and levelling again restarts it (ATE +1.0 to +2.4 mm on the 20 s drive-off bag of
+    tests/test_odometry_pipeline.py, beyond its bound). `registered_speed_mps` (from the first scan registrations, when there are any)
+    and `covered_s` as `start_kind` takes them.
     """
     kind = start_kind(gyro, accel, config, registered_speed_mps, covered_s)
     if kind is None:
