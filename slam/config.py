@@ -52,8 +52,11 @@ class IcpConfig:
     # LiDAR pitched 0.3 rad down reaches trunks and canopy only behind it: 9-13 % of its scan in
     # the first 6 s (level 31 %), the smallest x/y/yaw eigenvalue of the information (the others
     # marginalised) ~590 (level 1450); with 0.3 ~1130 (25 s orchard bags, ATE seeds 11 / 3 / 5:
-    # 0.115 / 0.068 / 0.018 -> 0.060 / 0.043 / 0.016 m; 0.5 did no better). Level scans hold more:
-    # the held-out 490 s worlds never fell below it (ATE identical), for 2 % more registration CPU.
+    # 0.115 / 0.068 / 0.018 -> 0.060 / 0.043 / 0.016 m; 0.5 did no better, 0.2 0.071 / 0.050). Level
+    # scans hold more: the held-out 490 s worlds never fell below it (ATE identical), for 2 % more
+    # registration CPU. Pitched 0.2 rad its first 60 scans gain ~150 points each: seed 11 0.014 ->
+    # 0.013 m, seed 3 0.016 / 0.015 / 0.020 -> 0.022 / 0.023 / 0.024 over three subsample seeds
+    # (0.2: 0.020); pitch 0.1 and roll 0.2 within their subsample spread.
     structure_share: float = 0.3
     index_prune_scans: int = 50       # drop index cells beyond max_range_m this often
     # A scan's points are matched from index_delay_scans scans on (see registration.py), once the
