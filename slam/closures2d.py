@@ -78,7 +78,8 @@ def verify(submap: Submap, query_xy: np.ndarray, poses_xyt: np.ndarray, old: int
 
 
 def _closure_information(H: np.ndarray, cfg: Slam2dConfig) -> np.ndarray:
-    """The match's information, capped at the floor sigmas (points are not independent)."""
+    """The match's information with the floor sigmas' covariance added: errors common to all the
+    points (a submap's own placement) do not show in the match's residuals."""
     floor = np.diag([cfg.loop_sigma_m ** 2, cfg.loop_sigma_m ** 2, cfg.loop_sigma_rad ** 2])
     try:
         cov = np.linalg.inv(H) + floor

@@ -4,7 +4,8 @@ The correlative search lands within a cell and an angle step of the optimum; thi
 to sub-centimetre on straight walls. Residual of scan point p at pose T: n_q . (T p - q), q its
 nearest submap point within `max_distance_m`, n_q the normal there; Huber weights. A prior on
 the pose (the search result, or odometry) keeps directions the walls do not observe (a corridor's
-length) where they were. The Gauss-Newton Hessian at convergence is the match's information.
+length) where they were. The Gauss-Newton Hessian at convergence, over beams counted as one per
+normal neighbourhood, is the match's information.
 """
 
 from __future__ import annotations
@@ -13,6 +14,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+# A submap normal is fitted to this many points, and the scan points paired within that support
+# share its error: the beams are counted as one per neighbourhood, not as independent.
+NORMAL_NEIGHBOURS = 8
 
 
 @dataclass(frozen=True)
@@ -24,7 +29,7 @@ class PointsWithNormals:
     tree: cKDTree
 
 
-def with_normals(points_xy: np.ndarray, neighbours: int = 8) -> PointsWithNormals:
+def with_normals(points_xy: np.ndarray, neighbours: int = NORMAL_NEIGHBOURS) -> PointsWithNormals:
     """Normals by PCA over each point's `neighbours` nearest points."""
     tree = cKDTree(points_xy)
     k = min(neighbours, len(points_xy))
@@ -38,8 +43,10 @@ def with_normals(points_xy: np.ndarray, neighbours: int = 8) -> PointsWithNormal
 
 @dataclass(frozen=True)
 class Refinement:
-    """pose_xyt (3,); information (3, 3) over (x, y, theta) with the prior left out; inlier_share :
-    the scan points within `max_distance_m` of the submap; rms_m : their residual RMS."""
+    """pose_xyt (3,); information (3, 3) over (x, y, theta) in the pose's own frame (the tangent
+    space of a between factor's error), the prior left out, neighbouring beams counted as one
+    (`NORMAL_NEIGHBOURS`); inlier_share : the scan points within `max_distance_m` of the submap;
+    rms_m : their residual RMS."""
 
     pose_xyt: np.ndarray
     information: np.ndarray
@@ -79,4 +86,13 @@ def refine_pose(submap: PointsWithNormals, points_xy: np.ndarray, guess_xyt: np.
         rms = float(np.sqrt(np.mean(r ** 2)))
         if np.abs(step[:2]).max() < 1e-4 and abs(step[2]) < 1e-5:
             break
-    return Refinement(pose, H_scan, float(inliers.mean()) if len(inliers) else 0.0, rms)
+    information = body_information(H_scan, pose[2]) / NORMAL_NEIGHBOURS
+    return Refinement(pose, information, float(inliers.mean()) if len(inliers) else 0.0, rms)
+
+
+def body_information(H_world: np.ndarray, theta_rad: float) -> np.ndarray:
+    """(3, 3) information of a pose over world (x, y, theta) increments -> over increments in the
+    pose's own frame: a world step is R(theta) times a body one."""
+    c, s = np.cos(theta_rad), np.sin(theta_rad)
+    G = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return G.T @ H_world @ G
