@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import re
 import sys
 import traceback
 import warnings
@@ -19,6 +20,7 @@ from typing import Any, Callable, Optional
 import typer
 
 from datasets import __version__
+from datasets.atomic_write import written_atomically
 from datasets.cli_start import running
 from datasets.errors import OrchardError
 
@@ -147,6 +149,7 @@ def results_dir(command: str, output: Optional[Path]) -> Path:
     if output is not None:
         output = Path(output)
         output.mkdir(parents=True, exist_ok=True)
+        remove_stale_partials(output)
         return output
     root = Path("results")
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -161,6 +164,23 @@ def results_dir(command: str, output: Optional[Path]) -> Path:
         latest.unlink()
     latest.symlink_to(out.name)
     return out
+
+
+# `written_atomically`'s temporary names: '.map.1a2b3c4d.partial.pcd'
+_PARTIAL_NAME = re.compile(r"^\..+\.[0-9a-f]{8}\.partial(\.[^.]+)?$")
+
+
+def remove_stale_partials(folder: Path) -> list[str]:
+    """Remove the temporary files a run killed outright while writing (SIGKILL, power loss) left in
+    `folder`, before a command writes there again; returns their names. A run that ends any other
+    way removes its own. Done when a command opens the folder rather than per file written, so that
+    a partial of a file the new run does not write goes too; a second command writing the same
+    folder at the same moment would lose its file in progress, but two such runs overwrite each
+    other's results anyway."""
+    stale = sorted(p for p in Path(folder).iterdir() if _PARTIAL_NAME.match(p.name) and p.is_file())
+    for path in stale:
+        path.unlink(missing_ok=True)
+    return [p.name for p in stale]
 
 
 def _jsonable(value: Any) -> Any:
@@ -185,15 +205,23 @@ def to_json(summary: dict) -> str:
     return json.dumps(_jsonable(summary), indent=2)
 
 
+def write_text_whole(path: Path, text: str) -> None:
+    """`text` into `path` whole or not at all (`written_atomically`): a full disk leaves the earlier
+    file or none, never a cut summary.json that no JSON reader takes, and says 'cannot write PATH: CAUSE'."""
+    with written_atomically(path) as tmp:
+        tmp.write_text(text)
+
+
 def write_results(out_dir: Optional[Path], summary: dict, config: Any = None, as_json: bool = False) -> None:
-    """Write summary.json (and config.yaml) into `out_dir`; print the summary as JSON when asked."""
+    """Write summary.json (and config.yaml) into `out_dir`, each whole or not at all; print the
+    summary as JSON when asked."""
     text = to_json(summary)
     if out_dir is not None:
-        (out_dir / "summary.json").write_text(text + "\n")
+        write_text_whole(out_dir / "summary.json", text + "\n")
         if config is not None:
             from datasets.config import dump_yaml
 
-            (out_dir / "config.yaml").write_text(dump_yaml(config))
+            write_text_whole(out_dir / "config.yaml", dump_yaml(config))
     if as_json:
         sys.stdout.write(text + "\n")
 

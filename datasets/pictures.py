@@ -6,10 +6,12 @@ Images are BGR `(H, W, 3) uint8`, north (max y) up. `draw_top_view`, `plot_serie
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
 
+from datasets.atomic_write import written_atomically
 from datasets.errors import DatasetError
 from datasets.records import OccupancyGrid
 
@@ -27,6 +29,7 @@ PALETTE_BGR = (
 POINT_BGR = (90, 90, 90)
 UNKNOWN_GREY = 205
 FONT = 0  # cv2.FONT_HERSHEY_SIMPLEX
+_PARTIAL = re.compile(r"^\..+\.[0-9a-f]{8}\.partial\.[^.]+$")  # datasets.atomic_write's temporary names
 
 
 def _cv2():
@@ -41,10 +44,20 @@ def colour_of(index: int) -> tuple[int, int, int]:
 
 
 def _write(path, image: np.ndarray) -> np.ndarray:
+    """Encoded first, then written whole or not at all: cv2.imwrite on a full disk says only False."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not _cv2().imwrite(str(path), image):
-        raise DatasetError(f"cannot write picture {path} (unsupported extension or unwritable folder)")
+    try:
+        ok, encoded = _cv2().imencode(path.suffix, image)
+    except _cv2().error:
+        ok = False
+    if not ok:
+        raise DatasetError(f"cannot write picture {path} (unsupported extension '{path.suffix}')")
+    if _PARTIAL.match(path.name):  # a caller's written_atomically name already: it renames, and names the file
+        path.write_bytes(encoded.tobytes())
+        return image
+    with written_atomically(path) as tmp:
+        tmp.write_bytes(encoded.tobytes())
     return image
 
 

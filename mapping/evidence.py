@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datasets.atomic_write import written_atomically
 from mapping.errors import MappingError
 
 
@@ -21,7 +22,9 @@ def evidence_path(map_yaml: Path) -> Path:
 
 
 def write_evidence(path: Path, hits: np.ndarray, weak: np.ndarray) -> None:
-    np.savez_compressed(Path(path), hits=np.asarray(hits, np.int32), weak=np.asarray(weak, bool))
+    """Whole or not at all (`written_atomically`): a cut file would refuse the next clean of its map."""
+    with written_atomically(path, MappingError) as tmp:
+        np.savez_compressed(tmp, hits=np.asarray(hits, np.int32), weak=np.asarray(weak, bool))
 
 
 def read_evidence(path: Path, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:

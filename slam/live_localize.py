@@ -50,7 +50,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
 
     live_cfg : datasets.live.LiveConfig (endpoints, key style).  ready : set once subscribed.
     """
-    from datasets.cli_common import to_json
+    from datasets.cli_common import to_json, write_text_whole
     from datasets.config import dump_yaml
     from datasets.live import LiveConfig, LiveSession
     from datasets.live_heap import settle_heap
@@ -89,8 +89,8 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
             draw_localization(out / "localization.png", run, grid, reference)
     phases["files_s"] = time.monotonic() - stopped
     summary["shutdown_s"] = phases
-    (out / "config.yaml").write_text(dump_yaml(cfg))
-    (out / "summary.json").write_text(to_json(summary) + "\n")
+    write_text_whole(out / "config.yaml", dump_yaml(cfg))
+    write_text_whole(out / "summary.json", to_json(summary) + "\n")
     log.info("stopped; results in %s after %.2f s", out, time.monotonic() - stopped)
     return summary
 

@@ -7,7 +7,8 @@ scans and odometry, `slam.slam2d`; with `laser_slam: false` the odometry alone),
 frame folder (as a 3D LiDAR bag; its poses, when present, the ground truth). Writes into
 `out_dir`: `map.yaml/.pgm` (as built), `map_clean.yaml/.pgm`, `trajectory.tum` (the poses the map
 was built from), the 3D map `map.pcd` (3D input only), `map.png`, `config.yaml`, `summary.json`,
-and `map_evidence.npz` (per-cell hit counts, read by `orchard-clean-map` when it cleans map.yaml).
+and `map_evidence.npz` (per-cell hit counts, read by `orchard-clean-map` when it cleans map.yaml),
+each whole or not at all (`datasets.atomic_write`).
 After 2D SLAM also `loop_closures.csv` and `trajectory.png` (`slam.slam2d_pipeline`).
 """
 
@@ -188,6 +189,7 @@ def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfi
 # --- outputs --------------------------------------------------------------------------------
 def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, trajectory: Trajectory,
                    write_trajectory: bool, summary: dict) -> None:
+    from datasets.cli_common import write_text_whole
     from datasets.config import dump_yaml
     from datasets.map_io import save_map
     from datasets.pictures import draw_top_view, grid_image, side_by_side
@@ -204,13 +206,18 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
     write_evidence(evidence_path(out / "map.yaml"), hits, weak)
     save_map(cleaned, out / "map_clean.yaml")
     if write_trajectory:
+        from datasets.atomic_write import written_atomically
         from datasets.trajectory_io import write_tum
 
-        write_tum(out / "trajectory.tum", trajectory)
-    top = draw_top_view(out / "map_top.png", {"trajectory": trajectory.positions_xyz[:, :2]}, grid=cleaned)
-    side_by_side(out / "map.png", [grid_image(grid), grid_image(cleaned), top], ["as built", "cleaned", "trajectory"])
-    (out / "map_top.png").unlink(missing_ok=True)
-    (out / "config.yaml").write_text(dump_yaml(cfg))
+        with written_atomically(out / "trajectory.tum") as tmp:
+            write_tum(tmp, trajectory)
+    try:  # the top view is a panel of map.png only: gone also when map.png cannot be written
+        top = draw_top_view(out / "map_top.png", {"trajectory": trajectory.positions_xyz[:, :2]}, grid=cleaned)
+        side_by_side(out / "map.png", [grid_image(grid), grid_image(cleaned), top],
+                     ["as built", "cleaned", "trajectory"])
+    finally:
+        (out / "map_top.png").unlink(missing_ok=True)
+    write_text_whole(out / "config.yaml", dump_yaml(cfg))
     summary.update({
         "map_shape": list(grid.shape), "resolution_m": grid.resolution_m, "origin_xy": list(grid.origin_xy),
         "frame": grid.frame, "cleanup": report["passes"], "cleanup_rounds": report["rounds"],
@@ -231,7 +238,7 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
     ground_truth : TUM file of the base frame; the odometry then reports ATE/RPE against it.
     Returns the summary (also written as summary.json).
     """
-    from datasets.cli_common import to_json
+    from datasets.cli_common import to_json, write_text_whole
     from datasets.config import load_config
 
     cfg = config or load_config(MapPipelineConfig, config_path)
@@ -274,20 +281,20 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
                                                                      odom_topic=odom_topic)
             _write_outputs(out, builder, cfg, trajectory, not ran_odometry, summary)
     summary["wall_s"] = time.perf_counter() - wall0
-    (out / "summary.json").write_text(to_json(summary) + "\n")
+    write_text_whole(out / "summary.json", to_json(summary) + "\n")
     return summary
 
 
 def _map_frame_folder(folder: Path, out: Path, cfg: MapPipelineConfig, poses, progress, ground_truth) -> dict:
     """A KITTI/PCD frame folder, mapped as orchard-odometry reads it: through a temporary bag of its
     clouds, its poses (when it has them) the ground truth."""
-    from datasets.cli_common import to_json
+    from datasets.cli_common import to_json, write_text_whole
     from datasets.kitti import frames_as_bag
 
     with frames_as_bag(folder) as (bag, reference):
         summary = build_map(bag, out, cfg, poses=poses, progress=progress, ground_truth=ground_truth or reference)
     summary["input"] = str(folder)
-    (out / "summary.json").write_text(to_json(summary) + "\n")
+    write_text_whole(out / "summary.json", to_json(summary) + "\n")
     return summary
 
 

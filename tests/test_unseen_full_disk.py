@@ -153,3 +153,165 @@ def test_orchard_map_past_a_file_size_limit_names_the_file_in_one_line(tmp_path,
         f"orchard-map: error: cannot write {tmp_path / 'map' / 'map.pgm'}: File too large"]
     assert not (tmp_path / "map" / "map.pgm").exists() and leftovers(tmp_path / "map") == []
     assert len(read_pcd(tmp_path / "map" / "map.pcd")) > 1000
+
+
+# --- the rest of the results: summary.json, config.yaml, map.png, map_evidence.npz, --poses' trajectory.tum
+
+
+def cut_text_of(name: str):
+    """A Path.write_text that, for files named `name` (or a temporary name of it), writes half and
+    then fails as a full disk does."""
+    from pathlib import Path
+
+    write_text = Path.write_text
+    stem, suffix = os.path.splitext(name)
+
+    def write(self, data, *args, **kwargs):
+        if self.name == name or (self.name.startswith(f".{stem}.") and self.name.endswith(f".partial{suffix}")):
+            write_text(self, data[: len(data) // 2], *args, **kwargs)
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return write_text(self, data, *args, **kwargs)
+
+    return write
+
+
+@pytest.mark.parametrize("name", ["summary.json", "config.yaml"])
+def test_orchard_odometry_on_a_full_disk_keeps_the_earlier_summary_and_config_whole(tmp_path, sim_bag, monkeypatch,
+                                                                                    name):
+    from pathlib import Path
+
+    from slam.cli import odometry_app
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / name).write_text("an earlier run's\n")
+    monkeypatch.setattr(Path, "write_text", cut_text_of(name))
+    result = runner.invoke(odometry_app, [str(sim_bag), "-o", str(run)])
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines()[-1] == (
+        f"orchard-odometry: error: cannot write {run / name}: No space left on device")
+    assert (run / name).read_text() == "an earlier run's\n" and leftovers(run) == []
+
+
+@pytest.fixture(scope="module")
+def poses(sim_bag):
+    return sim_bag.parent / "ground_truth.tum"  # orchard-map --poses: no odometry, a quick map
+
+
+@pytest.mark.parametrize("name", ["summary.json", "config.yaml"])
+def test_orchard_map_on_a_full_disk_leaves_no_cut_summary_or_config(tmp_path, sim_bag, poses, monkeypatch, name):
+    from pathlib import Path
+
+    from slam.cli import map_app
+
+    monkeypatch.setattr(Path, "write_text", cut_text_of(name))
+    result = runner.invoke(map_app, [str(sim_bag), "--poses", str(poses), "-o", str(tmp_path / "map")])
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines()[-1] == (
+        f"orchard-map: error: cannot write {tmp_path / 'map' / name}: No space left on device")
+    assert not (tmp_path / "map" / name).exists() and leftovers(tmp_path / "map") == []
+
+
+def test_orchard_map_with_poses_on_a_full_disk_leaves_no_cut_trajectory(tmp_path, sim_bag, poses, monkeypatch):
+    import datasets.trajectory_io
+    from slam.cli import map_app
+
+    def cut_tum(path, trajectory):
+        with open(path, "w") as f:
+            f.write("# frame: base_link\n1.0 0 0")
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(datasets.trajectory_io, "write_tum", cut_tum)
+    result = runner.invoke(map_app, [str(sim_bag), "--poses", str(poses), "-o", str(tmp_path / "map")])
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines()[-1] == (
+        f"orchard-map: error: cannot write {tmp_path / 'map' / 'trajectory.tum'}: No space left on device")
+    assert not (tmp_path / "map" / "trajectory.tum").exists() and leftovers(tmp_path / "map") == []
+
+
+def test_orchard_map_on_a_full_disk_leaves_no_cut_evidence(tmp_path, sim_bag, poses, monkeypatch):
+    import mapping.evidence
+    from slam.cli import map_app
+
+    savez = np.savez_compressed
+
+    def cut_savez(path, **arrays):  # the file as far as the disk took it, then the error
+        savez(path, **arrays)
+        with open(path, "r+b") as f:
+            f.truncate(os.path.getsize(path) // 2)
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(mapping.evidence.np, "savez_compressed", cut_savez)
+    result = runner.invoke(map_app, [str(sim_bag), "--poses", str(poses), "-o", str(tmp_path / "map")])
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines()[-1] == (
+        f"orchard-map: error: cannot write {tmp_path / 'map' / 'map_evidence.npz'}: No space left on device")
+    assert not (tmp_path / "map" / "map_evidence.npz").exists() and leftovers(tmp_path / "map") == []
+
+
+def test_orchard_map_names_map_png_when_it_cannot_be_written(tmp_path, sim_bag, poses):
+    from slam.cli import map_app
+
+    (tmp_path / "map" / "map.png").mkdir(parents=True)  # before: 'cannot write picture ... (unsupported extension
+    result = runner.invoke(map_app, [str(sim_bag), "--poses", str(poses), "-o", str(tmp_path / "map")])  # or ...)'
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines()[-1] == (
+        f"orchard-map: error: cannot write {tmp_path / 'map' / 'map.png'}: Is a directory")
+    assert leftovers(tmp_path / "map") == [] and not (tmp_path / "map" / "map_top.png").exists()
+
+
+def test_a_picture_past_a_file_size_limit_names_the_file_and_its_cause(tmp_path):
+    script = ("import numpy as np; from datasets.pictures import side_by_side\n"
+              "noise = np.random.default_rng(0).integers(0, 255, (400, 400, 3), dtype=np.uint8)\n"
+              f"side_by_side({str(tmp_path / 'map.png')!r}, [noise, noise], ['a', 'b'])\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, preexec_fn=limit_file_size,
+                          timeout=120)
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"datasets.errors.DatasetError: cannot write {tmp_path / 'map.png'}: File too large")
+    assert not (tmp_path / "map.png").exists() and leftovers(tmp_path) == []
+
+
+def test_the_live_localiser_on_a_full_disk_leaves_no_cut_summary(tmp_path, monkeypatch):
+    import threading
+    from pathlib import Path
+
+    import datasets.live
+    from datasets.map_io import save_map
+    from slam.live_localize import run_live_localization
+    from tests.test_unseen_live_start import FakeSession, open_grid
+
+    class Session(FakeSession):
+        def publisher(self, topic, msgtype, drop_when_congested=True):
+            return type("Pub", (), {"put_bytes": lambda self, payload: None, "sent": 0})()
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            pass
+
+    save_map(open_grid(), tmp_path / "map.yaml")
+    monkeypatch.setattr(datasets.live, "LiveSession", Session)
+    monkeypatch.setattr(Path, "write_text", cut_text_of("summary.json"))
+    stop = threading.Event()
+    stop.set()  # no scans: the session ends at once and writes its files
+    with pytest.raises(DatasetError, match=r"^cannot write .*/live/summary\.json: No space left on device$"):
+        run_live_localization(tmp_path / "map.yaml", tmp_path / "live", stop=stop)
+    assert not (tmp_path / "live" / "summary.json").exists() and leftovers(tmp_path / "live") == []
+
+
+def test_a_run_killed_while_writing_leaves_partials_that_the_next_command_into_the_folder_removes(tmp_path, sim_bag,
+                                                                                                  poses):
+    from slam.cli import map_app
+
+    out = tmp_path / "map"
+    out.mkdir()
+    stale = [".map.0badc0de.partial.pcd", ".summary.1234abcd.partial.json", ".map_evidence.deadbeef.partial.npz"]
+    for name in stale:
+        (out / name).write_bytes(b"cut")
+    (out / ".notes.partial.txt").write_text("a user's")  # not a name written_atomically makes: kept
+    result = runner.invoke(map_app, [str(sim_bag), "--poses", str(poses), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert leftovers(out) == [".notes.partial.txt"]
+    assert (out / "summary.json").is_file() and (out / "map_evidence.npz").is_file()
