@@ -236,6 +236,7 @@ class _Inputs:
     base: str
     ext_lidar: Extrinsic
     ext_imu: Extrinsic | None
+    scans_ns: tuple[int, int]  # the sweeps' start and (at most) end within the run's span
 
 
 @dataclass
@@ -278,6 +279,8 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
         # 1. Topics and extrinsics
         inputs = _open_inputs(reader, bag, config, (lidar_topic, imu_topic, odom_topic), (start_s, end_s),
                               T_base_lidar, T_base_imu, calibration, warnings)
+        if ground_truth is not None:  # a file on another clock is refused now, not after the run
+            _refuse_another_clock(ground_truth, inputs.scans_ns)
         odometry = LioOdometry(config, inputs.ext_lidar.T_base_sensor,
                                inputs.ext_imu.T_base_sensor if inputs.ext_imu else None)
         odometry.matcher.clock = clock
@@ -347,7 +350,70 @@ def _open_inputs(reader, bag, config: OdometryConfig, topics, span, T_base_lidar
         raise NoImuDataError(f"no IMU messages on {imu} in the chosen time range of {bag}")
     base, ext_lidar, ext_imu = _extrinsics(reader, config, first_scan.frame, first_imu.frame if first_imu else None,
                                            T_base_lidar, T_base_imu, calibration)
-    return _Inputs(lidar, imu, odom, base, ext_lidar, ext_imu)
+    return _Inputs(lidar, imu, odom, base, ext_lidar, ext_imu, _scans_span_ns(reader, lidar, first_scan, span))
+
+
+def _scans_span_ns(reader, lidar: str, first_scan: LidarScan, span) -> tuple[int, int]:
+    """(start, end) ns of the sweeps within `span` (start_s, end_s from the bag start), without
+    reading them: the first sweep's start, and its end plus the topic's logged length there (the
+    log's clock may differ from the header's); the end is at most a scan period late."""
+    log_first, log_last = reader.time_spans_ns().get(lidar, (reader.start_ns, reader.end_ns))
+    if span[0] is not None:
+        log_first = max(log_first, reader.start_ns + int(span[0] * 1e9))
+    if span[1] is not None:
+        log_last = min(log_last, reader.start_ns + int(span[1] * 1e9))
+    stamps = first_scan.point_stamps_ns
+    start = int(min(first_scan.stamp_ns, stamps.min(initial=first_scan.stamp_ns)))
+    end = int(max(first_scan.stamp_ns, stamps.max(initial=first_scan.stamp_ns)))  # the pose's stamp: the sweep end
+    return start, end + max(log_last - log_first, 0)
+
+
+def _refuse_another_clock(ground_truth, scans_ns: tuple[int, int]) -> None:
+    """Ground truth (TUM path or Trajectory) whose poses all lie before or after the scans (seconds
+    from 0 for a bag in Unix time) pairs with no scan: refused before any odometry work, from the
+    file's first and last stamps alone (an hour at 200 Hz is not parsed twice)."""
+    from datasets.metrics import DEFAULT_MAX_DT_NS
+
+    if isinstance(ground_truth, Trajectory):
+        truth_ns = (int(ground_truth.stamps_ns[0]), int(ground_truth.stamps_ns[-1])) if len(ground_truth) else None
+    else:
+        truth_ns = _tum_span_ns(ground_truth)
+    if truth_ns is None:
+        return  # nothing to compare: the file's own error comes when it is read
+    if truth_ns[1] < scans_ns[0] - DEFAULT_MAX_DT_NS or truth_ns[0] > scans_ns[1] + DEFAULT_MAX_DT_NS:
+        raise SlamError(f"no pose of the ground truth {ground_truth} lies within the scans' time span (ground truth "
+                        f"{truth_ns[0] * 1e-9:.3f}-{truth_ns[1] * 1e-9:.3f} s, scans {scans_ns[0] * 1e-9:.3f}-"
+                        f"{scans_ns[1] * 1e-9:.3f} s: another clock?)")
+
+
+def _tum_span_ns(path, tail_bytes: int = 65536) -> tuple[int, int] | None:
+    """(first, last) stamp ns of a TUM file from its first and last data lines (the last found in the
+    file's final `tail_bytes`), None when either is not a number; a missing file -> DatasetError as
+    read_tum gives. An hour at 200 Hz (77 MB): 16 ms, 0.2 MB."""
+    from datasets.errors import DatasetError
+    from datasets.trajectory_io import seconds_text_to_ns
+
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"TUM file not found: {path}")
+    with path.open("rb") as f:
+        first = next((line for line in f if _is_data(line)), None)
+        size = f.seek(0, 2)
+        f.seek(max(0, size - tail_bytes))
+        last = next((line for line in reversed(f.read().splitlines()) if _is_data(line)), None)
+    if first is None or last is None:
+        return None
+    stamps = [line.replace(b",", b" ").split()[0].decode("ascii", "replace") for line in (first, last)]
+    try:
+        first_ns, last_ns = (int(v) for v in seconds_text_to_ns(np.array(stamps)))
+    except ValueError:
+        return None
+    return first_ns, last_ns
+
+
+def _is_data(line: bytes) -> bool:
+    text = line.strip()
+    return bool(text) and not text.startswith(b"#")
 
 
 def _stream(reader, inputs: _Inputs, odometry, sync: ScanSync, span, progress, read_ahead_chunks: int, after_step,
