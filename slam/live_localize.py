@@ -1,7 +1,8 @@
 """`orchard-localize --live`: AMCL as a long-lived process on the live transport.
 
 Subscribes `points` (PointCloud2, sliced through the map's height band as offline) or `scan`
-(LaserScan), `odom`, `tf_static` and `initialpose`; publishes per processed scan `amcl_pose`
+(LaserScan), `odom`, `tf_static`, `tf` (for the mounts a robot publishes there unchanging,
+`slam.live_inputs.TfMounts`) and `initialpose`; publishes per processed scan `amcl_pose`
 (PoseWithCovarianceStamped, stamped with the scan's header stamp and giving the pose at that
 stamp), `tf` (map -> odom, in the robot's own odometry frame) and, throttled, `particle_cloud`.
 This module runs the session and writes the results folder; the parts, one job each:
@@ -18,7 +19,9 @@ Defined behaviour for a misbehaving stream:
 - scans with a stamp not after the last processed one: dropped ("duplicate", "out_of_order");
 - scans the odometry does not reach (before its window, after it by more than the allowed
   extrapolation, or across a gap): dropped ("no_odometry"); odometry jumps are bridged
-  (`slam.live_odometry`); scans whose frame has no extrinsic yet: dropped ("no_extrinsics");
+  (`slam.live_odometry`); scans whose frame has no extrinsic yet (configured, on `tf_static`, on
+  `tf` once two messages agree, or the URDF; a transform on `tf` that changes is never one):
+  dropped ("no_extrinsics");
 - a scan source silent for `sensor_timeout_s`: logged and counted in `sensor_gaps`; nothing is
   published meanwhile, and the first pose after it comes from a fresh scan;
 - an estimate the filter flags `lost` is not published on amcl_pose (counted in `lost_scans`).
