@@ -225,13 +225,14 @@ class LiveInputs:
                                             f"connected to {', '.join(c.connect)}" if c.connect else "") if part)
         t = self.cfg.topics
         return (f"ready ({where}): waiting for {' or '.join(self.scan_keys())}, "
-                f"{key_expr(t.odom, ODOMETRY, c)} and {key_expr(t.tf_static, TFMESSAGE, c)}")
+                f"{key_expr(t.odom, ODOMETRY, c)} and {key_expr(t.tf_static, TFMESSAGE, c)} "
+                f"(or unchanging mounts on {key_expr(t.tf, TFMESSAGE, c)})")
 
     def starved_message(self) -> str | None:
         """What keeps the node from localising when no scan has been localised yet, else None:
         nothing on the scan keys (a topic name, namespace or endpoint that does not match), or
         scans all dropped (no odometry, no extrinsic)."""
-        from datasets.live_codec import ODOMETRY
+        from datasets.live_codec import ODOMETRY, TFMESSAGE
 
         scan_stats = [self.stats[topic] for topic in self.scan_topics()]
         if any(s.processed for s in scan_stats):
@@ -245,8 +246,9 @@ class LiveInputs:
         if not dropped:
             return None
         reasons = ", ".join(f"{n} {reason}" for reason, n in dropped.most_common())
-        hints = {"no_odometry": f"no odometry on {key_expr(self.cfg.topics.odom, ODOMETRY, self.session.cfg)}",
+        t, c = self.cfg.topics, self.session.cfg
+        hints = {"no_odometry": f"no odometry on {key_expr(t.odom, ODOMETRY, c)}",
                  "no_extrinsics": f"no transform from {self.cfg.localize.base_frame} to the scan's frame "
-                                  "(tf_static, --T-base-lidar)"}
+                                  f"(tf_static, an unchanging one on {key_expr(t.tf, TFMESSAGE, c)}, --T-base-lidar)"}
         hint = hints.get(dropped.most_common(1)[0][0])
         return f"scans arrive but none was localised (dropped: {reasons})" + (f": {hint}" if hint else "")

@@ -145,8 +145,11 @@ def limit_file_size():
 def test_orchard_map_past_a_file_size_limit_names_the_file_in_one_line(tmp_path, sim_bag):
     from datasets.pcd import read_pcd
 
-    command = [os.path.join(os.path.dirname(sys.executable), "orchard-map"), str(sim_bag), "-o", str(tmp_path / "map")]
-    done = subprocess.run(command, capture_output=True, text=True, preexec_fn=limit_file_size, timeout=300)
+    command = [os.path.join(os.path.dirname(sys.executable), "orchard-map"), str(sim_bag), "-o"]
+    # once without the limit: kernels compiled on a first run write their cache files, past the limit too
+    subprocess.run(command + [str(tmp_path / "warm")], capture_output=True, timeout=300, check=True)
+    done = subprocess.run(command + [str(tmp_path / "map")], capture_output=True, text=True,
+                          preexec_fn=limit_file_size, timeout=300)
     assert done.returncode == 1
     # the 2 s map.pcd fits in 200 KB, its 0.05 m grid image does not
     assert done.stderr.strip().splitlines() == [

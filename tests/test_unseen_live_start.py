@@ -64,9 +64,10 @@ def make_node(session, **cfg):
 def test_the_localiser_says_where_it_listens_and_what_it_waits_for():
     node = make_node(FakeSession(LiveConfig(namespace="robot1")), topics=LiveTopics(points="/velodyne_points"))
     assert node.ready_line() == ("ready (listening on tcp/127.0.0.1:7447): waiting for robot1/velodyne_points or "
-                                 "robot1/scan, robot1/odom and robot1/tf_static")
+                                 "robot1/scan, robot1/odom and robot1/tf_static (or unchanging mounts on robot1/tf)")
     node = make_node(FakeSession(LiveConfig(connect=("tcp/127.0.0.1:7450",))), scan_source="scan")
-    assert node.ready_line() == "ready (connected to tcp/127.0.0.1:7450): waiting for scan, odom and tf_static"
+    assert node.ready_line() == ("ready (connected to tcp/127.0.0.1:7450): waiting for scan, odom and tf_static "
+                                 "(or unchanging mounts on tf)")
 
 
 def test_a_scan_topic_that_never_comes_is_named_after_the_notice_time(caplog):
@@ -78,7 +79,8 @@ def test_a_scan_topic_that_never_comes_is_named_after_the_notice_time(caplog):
         threading.Timer(0.6, stop.set).start()
         runner.join(5)
     assert [r.getMessage() for r in caplog.records] == [
-        "ready (listening on tcp/127.0.0.1:7447): waiting for velodyne_points or scan, odom and tf_static",
+        "ready (listening on tcp/127.0.0.1:7447): waiting for velodyne_points or scan, odom and tf_static "
+        "(or unchanging mounts on tf)",
         "after 0.2 s: no scan on velodyne_points or scan yet: still waiting (is the topic name, --namespace or "
         "endpoint right?)"]
 
@@ -98,7 +100,8 @@ def test_scans_without_odometry_or_extrinsic_say_what_is_missing():
         session.deliver("scan", LaserScan2D(T0 + (3 + k) * 10**8, -np.pi, np.pi / 18, np.full(36, 2.0), 0.1, 30.0, "laser"))
         node.spin_once(0.0)
     assert node.starved_message() == ("scans arrive but none was localised (dropped: 4 no_extrinsics, 3 no_odometry): "
-                                      "no transform from base_link to the scan's frame (tf_static, --T-base-lidar)")
+                                      "no transform from base_link to the scan's frame (tf_static, an unchanging one on tf, "
+                                      "--T-base-lidar)")
     session.deliver("scan", LaserScan2D(T0 + 7 * 10**8, -np.pi, np.pi / 18, np.full(36, 2.0), 0.1, 30.0, "base_link"))
     node.spin_once(0.0)
     assert session.stats["scan"].processed == 1
