@@ -85,10 +85,13 @@ def alignment_picture(path: Path, result) -> None:
 
 
 def write_files(out: Path, result) -> None:
+    """calibration.yaml, urdf_joint.xml, static_transform.txt and alignment.png, each whole or not at all."""
+    from datasets.cli_common import write_text_whole
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "calibration.yaml").write_text(yaml.safe_dump(calibration_document(result), sort_keys=False))
+    write_text_whole(out / "calibration.yaml", yaml.safe_dump(calibration_document(result), sort_keys=False))
     lidar, imu = result.inputs.lidar_frame, result.inputs.imu_frame
-    (out / "urdf_joint.xml").write_text(urdf_joint(result.estimate.T_lidar_imu, lidar, imu))
-    (out / "static_transform.txt").write_text(static_transform_line(result.estimate.T_lidar_imu, lidar, imu))
+    write_text_whole(out / "urdf_joint.xml", urdf_joint(result.estimate.T_lidar_imu, lidar, imu))
+    write_text_whole(out / "static_transform.txt", static_transform_line(result.estimate.T_lidar_imu, lidar, imu))
     alignment_picture(out / "alignment.png", result)

@@ -15,7 +15,7 @@ import typer
 
 from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
-    make_app, print_summary, results_dir, to_json, write_results,
+    make_app, print_summary, results_dir, to_json, write_results, write_text_whole,
 )
 from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
 
@@ -90,7 +90,7 @@ def plan(
         summary = run_row_plan(grid, (sx, sy), syaw, cfg, out, str(map_yaml))
     else:
         summary = run_plan(grid, (sx, sy), (gx, gy), gyaw, cfg, out)
-    (out / "plan.json").write_text(to_json(summary) + "\n")
+    write_text_whole(out / "plan.json", to_json(summary) + "\n")
     write_results(out, summary, cfg, as_json=json_out)
     if not json_out:
         print_summary(f"orchard-plan -> {out}", summary)

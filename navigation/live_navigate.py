@@ -375,7 +375,9 @@ class LiveNavigator:
         return figures
 
     def write_path(self, path: Path) -> None:
-        with open(path, "w", newline="") as f:
+        from datasets.atomic_write import written_atomically
+
+        with written_atomically(path) as tmp, open(tmp, "w", newline="") as f:
             writer = csv.writer(f)
             writer.writerow(["t_s", "x", "y", "yaw", "true_x", "true_y", "true_yaw", "cmd_v", "cmd_omega", "mode"])
             for row in self.rows:
@@ -386,7 +388,7 @@ def run_live_navigation(grid: OccupancyGrid, mission: Mission, out_dir, live_cfg
                         stop: threading.Event | None = None) -> dict:
     """Drive `mission` live until it ends or `stop` is set; write summary.json, path.csv and
     config.yaml into `out_dir`; return the summary. live_cfg : datasets.live.LiveConfig."""
-    from datasets.cli_common import to_json
+    from datasets.cli_common import to_json, write_text_whole
     from datasets.config import dump_yaml
     from datasets.live import LiveConfig, LiveSession
     from datasets.live_heap import settle_heap
@@ -400,8 +402,8 @@ def run_live_navigation(grid: OccupancyGrid, mission: Mission, out_dir, live_cfg
         settle_heap()
         summary = {"listen": list(session.cfg.listen), "connect": list(session.cfg.connect), **node.run(stop)}
     node.write_path(out / "path.csv")
-    (out / "config.yaml").write_text(dump_yaml(cfg))
-    (out / "summary.json").write_text(to_json(summary) + "\n")
+    write_text_whole(out / "config.yaml", dump_yaml(cfg))
+    write_text_whole(out / "summary.json", to_json(summary) + "\n")
     return summary
 
 

@@ -77,14 +77,16 @@ def check_waypoints(grid: OccupancyGrid, waypoints, config: NavigationConfig, fi
 
 
 def write_files(out_dir: Path, grid: OccupancyGrid, log) -> None:
+    from datasets.atomic_write import written_atomically
     from datasets.pictures import draw_top_view, plot_series
 
     a = log.arrays()
     if a["t_s"].size == 0:
         return
     rows = np.column_stack([a["t_s"], a["true_pose"], a["est_pose"], a["command"], a["velocity"]])
-    np.savetxt(out_dir / "driven.csv", rows, delimiter=",", fmt="%.5f", comments="",
-               header="t_s,x,y,yaw,est_x,est_y,est_yaw,cmd_v,cmd_omega,v,omega")
+    with written_atomically(out_dir / "driven.csv") as tmp:
+        np.savetxt(tmp, rows, delimiter=",", fmt="%.5f", comments="",
+                   header="t_s,x,y,yaw,est_x,est_y,est_yaw,cmd_v,cmd_omega,v,omega")
     trajectories = {f"plan {i}": p for i, p in enumerate(log.plans[:3])}
     trajectories["driven"] = a["true_pose"][:, :2]
     trajectories["estimated"] = a["est_pose"][:, :2]

@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datasets.atomic_write import written_atomically
 from datasets.records import OccupancyGrid
 from navigation.config import NavigationConfig
 from navigation.costmaps import costmap_from_grid
@@ -15,7 +16,8 @@ from navigation.planners import GlobalPlanner
 
 def write_path_csv(path: Path, xy: np.ndarray, yaw: np.ndarray) -> None:
     rows = np.column_stack([xy, yaw])
-    np.savetxt(path, rows, delimiter=",", header="x,y,yaw", comments="", fmt="%.6f")
+    with written_atomically(path) as tmp:
+        np.savetxt(tmp, rows, delimiter=",", header="x,y,yaw", comments="", fmt="%.6f")
 
 
 def run_plan(grid: OccupancyGrid, start_xy, goal_xy, goal_yaw_rad, config: NavigationConfig, out_dir: Path) -> dict:
@@ -32,6 +34,7 @@ def run_row_plan(grid: OccupancyGrid, start_xy, start_yaw_rad, config: Navigatio
     waypoints.yaml for `orchard-navigate --waypoints`)."""
     import yaml
 
+    from datasets.cli_common import write_text_whole
     from navigation.row_coverage import plan_row_coverage
 
     costmap = costmap_from_grid(grid, config.costmap, config.footprint)
@@ -41,6 +44,6 @@ def run_row_plan(grid: OccupancyGrid, start_xy, start_yaw_rad, config: Navigatio
     draw_plan(out_dir / "plan.png", costmap, {"row coverage": route.path_xy}, lines_xy=rows_xy)
     start = {"x": float(start_xy[0]), "y": float(start_xy[1]),
              "yaw": float(route.lanes[0].yaw_rad if start_yaw_rad is None else start_yaw_rad)}
-    (out_dir / "waypoints.yaml").write_text(yaml.safe_dump({"start": start, "waypoints": route.waypoints()},
-                                                           sort_keys=False, default_flow_style=None))
+    write_text_whole(out_dir / "waypoints.yaml", yaml.safe_dump({"start": start, "waypoints": route.waypoints()},
+                                                                sort_keys=False, default_flow_style=None))
     return {"planner": config.planner.name, "rows": len(model.rows), **route.summary()}

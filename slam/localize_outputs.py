@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datasets.atomic_write import written_atomically
 from datasets.records import OccupancyGrid, Trajectory
 
 COVARIANCE_HEADER = "t,xx,xy,yy,yaw-yaw,particles,converged"
@@ -173,16 +174,21 @@ def accuracy(run: LocalizationRun, reference: Trajectory, converged_error_m: flo
 
 def write_run_files(out: Path, run: LocalizationRun, grid: OccupancyGrid, reference: Trajectory | None) -> None:
     """trajectory.tum, covariance.csv, map_to_odom.tum, localization.png."""
+    from datasets.cli_common import write_text_whole
     from datasets.trajectory_io import ns_to_seconds_text, write_tum
 
     a = run.arrays()
-    write_tum(out / "trajectory.tum", run.trajectory(grid.frame))
-    write_tum(out / "map_to_odom.tum", Trajectory(a["stamps_ns"], se2_matrices(a["map_to_odom"]), grid.frame, "odom"))
+    for name, trajectory in (("trajectory.tum", run.trajectory(grid.frame)),
+                             ("map_to_odom.tum", Trajectory(a["stamps_ns"], se2_matrices(a["map_to_odom"]),
+                                                            grid.frame, "odom"))):
+        with written_atomically(out / name) as tmp:
+            write_tum(tmp, trajectory)
     cov = a["covariances"]
     numbers = np.char.mod("%.9g", np.column_stack([cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1], cov[:, 2, 2]]))
     rows = np.column_stack([ns_to_seconds_text(a["stamps_ns"]), numbers, a["particles"].astype(str),
                             a["converged"].astype(np.int64).astype(str)])
-    (out / "covariance.csv").write_text("\n".join([COVARIANCE_HEADER] + [",".join(r) for r in rows.tolist()]) + "\n")
+    lines = [COVARIANCE_HEADER] + [",".join(r) for r in rows.tolist()]
+    write_text_whole(out / "covariance.csv", "\n".join(lines) + "\n")
     draw_localization(out / "localization.png", run, grid, reference)
 
 
@@ -207,8 +213,8 @@ def draw_localization(path: Path, run: LocalizationRun, grid: OccupancyGrid, ref
         return out
 
     tracks = tracks_until(int(stamps[-1])) if stamps.size else {"estimate": np.zeros((0, 2))}
-    tmp = path.with_name(f".{path.stem}-panel.png")
-    try:
+    # The panels are drawn into the picture's own temporary file, so a full disk names localization.png
+    with written_atomically(path) as tmp:
         main = draw_top_view(tmp, tracks, grid=grid, max_side_px=1400)
         panels, titles = [], []
         t0 = stamps[0] if stamps.size else 0
@@ -223,7 +229,4 @@ def draw_localization(path: Path, run: LocalizationRun, grid: OccupancyGrid, ref
             row = cv2.resize(row, (width, max(1, int(round(row.shape[0] * width / row.shape[1])))),
                              interpolation=cv2.INTER_AREA)
             rows.append(np.pad(row, ((0, 0), (0, main.shape[1] - width), (0, 0)), constant_values=255))
-        image = np.vstack(rows)
-        cv2.imwrite(str(path), image)
-    finally:
-        tmp.unlink(missing_ok=True)
+        tmp.write_bytes(cv2.imencode(".png", np.vstack(rows))[1].tobytes())

@@ -145,7 +145,7 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
     scans to use, seconds from the first scan. recording : an opened source instead of SOURCE
     (e.g. a live one). Returns the summary (also summary.json).
     """
-    from datasets.cli_common import to_json
+    from datasets.cli_common import to_json, write_text_whole
     from datasets.config import dump_yaml
     from slam.localize_inputs import open_recording
     from slam.particle_filter import ParticleFilter
@@ -187,6 +187,6 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
     summary["wall_s"] = wall_s
     summary["cpu_s"] = time.process_time() - cpu0
     summary["realtime_factor"] = summary.get("duration_s", 0.0) / wall_s if wall_s > 0 else None
-    (out / "config.yaml").write_text(dump_yaml(cfg))
-    (out / "summary.json").write_text(to_json(summary) + "\n")
+    write_text_whole(out / "config.yaml", dump_yaml(cfg))
+    write_text_whole(out / "summary.json", to_json(summary) + "\n")
     return summary

@@ -33,8 +33,9 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
     """Map of several bags (3D LiDAR) in one frame -> the summary (also summary.json).
 
     ground_truths : per bag a TUM file of the base frame (or None): ATE per session."""
+    from datasets.atomic_write import written_atomically
     from datasets.bags import BagReader
-    from datasets.cli_common import to_json
+    from datasets.cli_common import to_json, write_text_whole
     from datasets.pcd import write_pcd
     from slam.loop_pipeline import Session, close_session_loops
     from slam.map_pipeline import MapPipelineConfig, _grid_from_lidar_bag, _write_outputs
@@ -67,12 +68,13 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
         from datasets.trajectory_io import write_tum
 
         poses = out / f"trajectory_session{n}.tum"
-        write_tum(poses, trajectory)
+        with written_atomically(poses) as tmp:
+            write_tum(tmp, trajectory)
         builder, t, _ = _grid_from_lidar_bag(s.bag, s.lidar, poses, cfg, out, progress, summary, builder=builder)
         used.append(t)
     (out / "map.pcd").unlink(missing_ok=True)  # the grid pass wrote the last session's points only
     summary["poses"] = f"{len(sessions)} sessions, odometry + loop closure"
     _write_outputs(out, builder, cfg, used[0], False, summary)
     summary["wall_s"] = time.perf_counter() - wall0
-    (out / "summary.json").write_text(to_json(summary) + "\n")
+    write_text_whole(out / "summary.json", to_json(summary) + "\n")
     return summary

@@ -58,8 +58,7 @@ def write_map_and_picture(out: Path, trajectory: Trajectory, map_points: np.ndar
     pts = map_points
     if len(pts) > 200_000:
         pts = pts[:: len(pts) // 200_000 + 1]
-    with written_atomically(out / "trajectory.png") as tmp:
-        draw_top_view(tmp, tracks, points_xy=pts[:, :2])
+    draw_top_view(out / "trajectory.png", tracks, points_xy=pts[:, :2])  # written whole by datasets.pictures
 
 
 def ground_truth_in_odom(est: Trajectory, ref: Trajectory, positions_xyz: np.ndarray | None = None) -> np.ndarray:

@@ -1,5 +1,5 @@
-"""A disk that fills up (or a file that cannot be written) while orchard-odometry / orchard-map write
-their results. Before: a cut map.pcd stayed behind (200 KB of a 658 KB map under a 200 KB file-size
+"""A disk that fills up (or a file that cannot be written) while orchard-odometry / orchard-map (and, at the
+end, orchard-localize, orchard-plan, orchard-navigate and orchard-calibrate) write their results. Before: a cut map.pcd stayed behind (200 KB of a 658 KB map under a 200 KB file-size
 limit) and the one line named no file ('orchard-map: error: File too large'). Now each result file is
 written under a temporary name and renamed into place: the file is whole or absent, an earlier run's
 stays as it was, and the line names the file and the cause."""
@@ -318,3 +318,204 @@ def test_a_run_killed_while_writing_leaves_partials_that_the_next_command_into_t
     assert result.exit_code == 0, result.output
     assert leftovers(out) == [".notes.partial.txt"]
     assert (out / "summary.json").is_file() and (out / "map_evidence.npz").is_file()
+
+
+# --- the last writers: orchard-localize, several sessions of orchard-map, orchard-plan, orchard-navigate
+# (simulated and live) and orchard-calibrate. Before, each left a cut file and said only
+# 'error: No space left on device'.
+
+
+def cut_bytes_of(name: str):
+    """Path.write_bytes that, for files named `name` (or a temporary name of it), writes half and fails."""
+    from pathlib import Path
+
+    write_bytes = Path.write_bytes
+    stem, suffix = os.path.splitext(name)
+
+    def write(self, data):
+        if self.name == name or (self.name.startswith(f".{stem}.") and self.name.endswith(f".partial{suffix}")):
+            write_bytes(self, data[: len(data) // 2])
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return write_bytes(self, data)
+
+    return write
+
+
+def cut_savetxt_of(name: str):
+    """np.savetxt that, for files named `name` (or a temporary name of it), writes a line and fails."""
+    savetxt = np.savetxt
+    stem, suffix = os.path.splitext(name)
+
+    def write(path, rows, *args, **kwargs):
+        base = os.path.basename(path)
+        if base == name or (base.startswith(f".{stem}.") and base.endswith(f".partial{suffix}")):
+            savetxt(path, rows[:1], *args, **kwargs)
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return savetxt(path, rows, *args, **kwargs)
+
+    return write
+
+
+def last_line_and_leftovers(result, out, command: str, name: str) -> None:
+    assert result.exit_code == 1, result.output
+    assert result.output.strip().splitlines()[-1] == (
+        f"{command}: error: cannot write {out / name}: No space left on device")
+    assert not (out / name).exists() and leftovers(out) == []
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory):
+    from tests.test_localize_cli import room_run
+
+    return room_run(tmp_path_factory.mktemp("room"), duration_s=6.0)
+
+
+@pytest.mark.parametrize("name", ["summary.json", "config.yaml", "covariance.csv", "localization.png"])
+def test_orchard_localize_on_a_full_disk_leaves_no_cut_file(tmp_path, room, monkeypatch, name):
+    from pathlib import Path
+
+    from slam.cli import localize_app
+
+    bag, map_yaml, _ = room
+    if name.endswith(".png"):
+        def cut_imwrite(path, image):  # cv2.imwrite on a full disk: a cut file
+            cut_bytes_of(name)(Path(path), b"\x89PNG" * 100)
+
+        monkeypatch.setattr(Path, "write_bytes", cut_bytes_of(name))
+        monkeypatch.setattr("cv2.imwrite", cut_imwrite)
+    else:
+        monkeypatch.setattr(Path, "write_text", cut_text_of(name))
+    out = tmp_path / "loc"
+    result = runner.invoke(localize_app, [str(bag), "--map", str(map_yaml), "--initial-pose", "1.25,2.2,0.08",
+                                          "-o", str(out)])
+    last_line_and_leftovers(result, out, "orchard-localize", name)
+
+
+def test_orchard_localize_leaves_no_cut_trajectory(tmp_path, room, monkeypatch):
+    import datasets.trajectory_io
+    from slam.cli import localize_app
+
+    write_tum = datasets.trajectory_io.write_tum
+
+    def cut_tum(path, trajectory):
+        if os.path.basename(path).startswith(".map_to_odom.") or os.path.basename(path) == "map_to_odom.tum":
+            with open(path, "w") as f:
+                f.write("# frame: odom\n1.0 0 0")
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        write_tum(path, trajectory)
+
+    monkeypatch.setattr(datasets.trajectory_io, "write_tum", cut_tum)
+    bag, map_yaml, _ = room
+    out = tmp_path / "loc"
+    result = runner.invoke(localize_app, [str(bag), "--map", str(map_yaml), "--initial-pose", "1.25,2.2,0.08",
+                                          "-o", str(out)])
+    last_line_and_leftovers(result, out, "orchard-localize", "map_to_odom.tum")
+    assert (out / "trajectory.tum").read_text().count("\n") > 20  # written whole before
+
+
+def test_orchard_map_of_several_sessions_on_a_full_disk_leaves_no_cut_summary(tmp_path, sim_bag, monkeypatch):
+    from pathlib import Path
+
+    from slam.cli import map_app
+
+    monkeypatch.setattr(Path, "write_text", cut_text_of("summary.json"))
+    out = tmp_path / "map"
+    result = runner.invoke(map_app, [str(sim_bag), str(sim_bag), "-o", str(out)])
+    last_line_and_leftovers(result, out, "orchard-map", "summary.json")
+
+
+@pytest.fixture(scope="module")
+def orchard_map(tmp_path_factory):
+    from datasets.map_io import save_map
+    from navigation.synthetic_maps import orchard_grid
+    from navigation.experiments import framed
+
+    path = tmp_path_factory.mktemp("nav_map") / "orchard.yaml"
+    save_map(framed(orchard_grid(20, 20)), path)
+    return path
+
+
+@pytest.mark.parametrize("name", ["plan.json", "plan.png", "path.csv"])
+def test_orchard_plan_on_a_full_disk_leaves_no_cut_plan(tmp_path, orchard_map, monkeypatch, name):
+    from pathlib import Path
+
+    import navigation.plan_job
+    from navigation.cli import plan_app
+
+    if name == "plan.json":
+        monkeypatch.setattr(Path, "write_text", cut_text_of(name))
+    elif name == "plan.png":
+        def cut_imwrite(path, image):  # cv2.imwrite on a full disk: a cut file
+            cut_bytes_of(name)(Path(path), b"\x89PNG" * 100)
+
+        monkeypatch.setattr(Path, "write_bytes", cut_bytes_of(name))
+        monkeypatch.setattr("cv2.imwrite", cut_imwrite)
+    else:
+        monkeypatch.setattr(navigation.plan_job.np, "savetxt", cut_savetxt_of(name))
+    out = tmp_path / "plan"
+    result = runner.invoke(plan_app, ["--map", str(orchard_map), "--start", "2,2", "--goal", "18,18", "-o", str(out)])
+    last_line_and_leftovers(result, out, "orchard-plan", name)
+
+
+def test_orchard_plan_rows_on_a_full_disk_leaves_no_cut_waypoints(tmp_path, orchard_map, monkeypatch):
+    from pathlib import Path
+
+    from navigation.cli import plan_app
+
+    monkeypatch.setattr(Path, "write_text", cut_text_of("waypoints.yaml"))
+    out = tmp_path / "plan"
+    result = runner.invoke(plan_app, ["--map", str(orchard_map), "--start", "2,2", "--rows", "-o", str(out)])
+    last_line_and_leftovers(result, out, "orchard-plan", "waypoints.yaml")
+
+
+def test_orchard_navigate_on_a_full_disk_leaves_no_cut_driven_csv(tmp_path, orchard_map, monkeypatch):
+    import navigation.navigate_job
+    from navigation.cli import navigate_app
+
+    wp = tmp_path / "wp.yaml"
+    wp.write_text("start: {x: 2.0, y: 2.0, yaw: 1.5708}\nwaypoints:\n  - {x: 2.0, y: 4.0, yaw: 1.5708}\n")
+    monkeypatch.setattr(navigation.navigate_job.np, "savetxt", cut_savetxt_of("driven.csv"))
+    out = tmp_path / "nav"
+    result = runner.invoke(navigate_app, ["--map", str(orchard_map), "--waypoints", str(wp), "--sim", "-o", str(out)])
+    last_line_and_leftovers(result, out, "orchard-navigate", "driven.csv")
+
+
+@pytest.mark.parametrize("name", ["summary.json", "path.csv"])
+def test_live_navigation_on_a_full_disk_leaves_no_cut_summary_or_path(tmp_path, monkeypatch, name):
+    from pathlib import Path
+
+    from datasets.live import LiveConfig
+    from navigation.live_navigate import LiveNavConfig, run_live_navigation
+    from navigation.mission import Mission, Waypoint
+    from navigation.synthetic_maps import orchard_grid
+    from tests.test_live_navigate import free_port
+
+    if name == "path.csv":
+        import navigation.live_navigate
+
+        monkeypatch.setattr(navigation.live_navigate, "open", disk_with_room(10), raising=False)
+    else:
+        monkeypatch.setattr(Path, "write_text", cut_text_of(name))
+    with pytest.raises(DatasetError, match=rf"^cannot write {tmp_path / 'live' / name}: No space left on device$"):
+        run_live_navigation(orchard_grid(20.0, 12.0, seed=2), Mission([Waypoint(8.0, 2.0)], Waypoint(2.5, 2.0)),
+                            tmp_path / "live", LiveConfig(listen=(f"tcp/127.0.0.1:{free_port()}",)),
+                            LiveNavConfig(wait_for_pose_s=0.5, settle_s=0.1))  # no localiser: ends after 0.5 s
+    assert not (tmp_path / "live" / name).exists() and leftovers(tmp_path / "live") == []
+
+
+@pytest.mark.parametrize("name", ["calibration.yaml", "urdf_joint.xml", "static_transform.txt"])
+def test_orchard_calibrate_on_a_full_disk_leaves_no_cut_calibration(tmp_path, monkeypatch, name):
+    from pathlib import Path
+
+    from calibration.cli import calibrate_app
+    from datasets.sim import cached_run
+    from datasets.trajectory_io import write_tum
+    from tests.test_calibration_sim import OFFSET_S, _lidar_poses
+
+    folder = cached_run("calibration", 30.0, 0, imu={"time_offset_s": OFFSET_S, "noise": False})
+    write_tum(tmp_path / "lidar.tum", _lidar_poses(folder))
+    monkeypatch.setattr(Path, "write_text", cut_text_of(name))
+    out = tmp_path / "cal"
+    result = runner.invoke(calibrate_app, [str(folder / "bag"), "--trajectory", str(tmp_path / "lidar.tum"),
+                                           "-o", str(out)])
+    last_line_and_leftovers(result, out, "orchard-calibrate", name)
