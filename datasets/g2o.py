@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datasets.atomic_write import written_atomically
 from datasets.errors import DatasetError
 
 G2O_2D, G2O_3D, TORO_2D = "g2o-2d", "g2o-3d", "toro-2d"
@@ -386,7 +387,8 @@ def write_pose_graph(path, graph: PoseGraph) -> None:
     if graph.fixed_ids:
         lines.append("FIX " + " ".join(str(int(i)) for i in graph.fixed_ids))
     lines.extend(format_edges(graph))
-    path.write_text("\n".join(lines) + "\n")
+    with written_atomically(path) as tmp:  # whole or not at all; a full disk names the file
+        tmp.write_text("\n".join(lines) + "\n")
 
 
 def format_edges(graph: PoseGraph) -> list[str]:

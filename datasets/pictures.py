@@ -43,8 +43,9 @@ def colour_of(index: int) -> tuple[int, int, int]:
     return PALETTE_BGR[index % len(PALETTE_BGR)]
 
 
-def _write(path, image: np.ndarray) -> np.ndarray:
-    """Encoded first, then written whole or not at all: cv2.imwrite on a full disk says only False."""
+def write_image(path, image: np.ndarray) -> np.ndarray:
+    """`image` into `path` (format by its suffix), encoded first, then written whole or not at all
+    (`written_atomically`): cv2.imwrite on a full disk says only False. Returns `image`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -216,7 +217,7 @@ def draw_top_view(
         cv2.circle(canvas, tuple(int(c) for c in uv[0]), 5, colour, 2, cv2.LINE_AA)  # start marker
     _draw_legend(canvas, list(trajectories.keys()), colours)
     _draw_scale_bar(canvas, to_px)
-    return _write(path, canvas)
+    return write_image(path, canvas)
 
 
 def _vertical_text(text: str, scale: float = 0.55) -> np.ndarray:
@@ -308,7 +309,7 @@ def plot_series(
         (tw, _), _ = cv2.getTextSize(title, FONT, 0.65, 2)
         cv2.putText(canvas, title, ((width - tw) // 2, 26), FONT, 0.65, (0, 0, 0), 2, cv2.LINE_AA)
     _draw_legend(canvas, list(data.keys()), colours, right_px=right + 8, top_px=top + 8)
-    return _write(path, canvas)
+    return write_image(path, canvas)
 
 
 def _as_bgr(image) -> np.ndarray:
@@ -353,4 +354,4 @@ def side_by_side(path, images, titles, height_px: int | None = None) -> np.ndarr
         cv2.putText(panel, title, (max(2, (width - tw) // 2), 24), FONT, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
         panels.append(panel)
         panels.append(np.full((height + band, gap, 3), 255, np.uint8))
-    return _write(path, np.hstack(panels[:-1]))
+    return write_image(path, np.hstack(panels[:-1]))

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
+from datasets.atomic_write import written_atomically
 from datasets.records import OccupancyGrid
 from mapping.config import RowConfig
 
@@ -427,7 +428,8 @@ def write_rows_csv(path: Path, model: RowModel) -> None:
     for i, r in enumerate(model.rows):
         (x0, y0), (x1, y1) = r.start_xy, r.end_xy
         lines.append(f"{i},{x0:.3f},{y0:.3f},{x1:.3f},{y1:.3f},{r.spacing_m:.3f},{r.n_positions},{len(r.trees_xy)}")
-    Path(path).write_text("\n".join(lines) + "\n")
+    with written_atomically(path) as tmp:  # whole or not at all; a full disk names the file
+        tmp.write_text("\n".join(lines) + "\n")
 
 
 def write_rows_geojson(path: Path, model: RowModel, frame: str) -> None:
@@ -440,4 +442,5 @@ def write_rows_geojson(path: Path, model: RowModel, frame: str) -> None:
                                                                             r.end_xy.round(3).tolist()]}})
         features.append({"type": "Feature", "properties": {**props, "kind": "trees"},
                          "geometry": {"type": "MultiPoint", "coordinates": r.trees_xy.round(3).tolist()}})
-    Path(path).write_text(json.dumps({"type": "FeatureCollection", "features": features}, indent=1) + "\n")
+    with written_atomically(path) as tmp:
+        tmp.write_text(json.dumps({"type": "FeatureCollection", "features": features}, indent=1) + "\n")

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from datasets.atomic_write import written_atomically
+
 CLOSURE_COLUMNS = ("session_i", "stamp_i_s", "session_j", "stamp_j_s", "source", "descriptor_distance", "overlap",
                    "rmse_m", "chi2", "dx_m", "dy_m", "dz_m", "dyaw_rad", "status")
 
@@ -21,13 +23,14 @@ def write_closures_csv(path: Path, rows: list) -> None:
                   f"{r.get('chi2', float('nan')):.3g}", f"{T[0, 3]:.4f}", f"{T[1, 3]:.4f}", f"{T[2, 3]:.4f}",
                   f"{yaw:.5f}", r["status"]]
         lines.append(",".join(str(v) for v in values))
-    Path(path).write_text("\n".join(lines) + "\n")
+    with written_atomically(path) as tmp:  # whole or not at all; a full disk names the file
+        tmp.write_text("\n".join(lines) + "\n")
 
 
 def draw_closures(path: Path, tracks: dict, positions_xy: np.ndarray, rows: list, points_xy=None) -> None:
     """`tracks` (label -> (N, 2)) from above, with accepted closures (and rejected ones, thin)
     drawn between the keyframes' optimised `positions_xy` (K, 2)."""
-    from datasets.pictures import _bounds, _WorldToPixel, _write, colour_of, draw_top_view
+    from datasets.pictures import _bounds, _WorldToPixel, colour_of, draw_top_view, write_image
 
     import cv2
 
@@ -41,4 +44,4 @@ def draw_closures(path: Path, tracks: dict, positions_xy: np.ndarray, rows: list
         a, b = np.round(to_px(positions_xy[[r["i"], r["j"]]])).astype(int)
         cv2.line(canvas, tuple(int(v) for v in a), tuple(int(v) for v in b),
                  accepted_colour if ok else rejected_colour, 2 if ok else 1, cv2.LINE_AA)
-    _write(path, canvas)
+    write_image(path, canvas)

@@ -110,15 +110,17 @@ def accuracy_against_truth(sessions, optimised, kf, result) -> dict:
 
 
 def _write_files(out: Path, sessions, trajectories, kf, result) -> None:
+    from datasets.atomic_write import written_atomically
     from datasets.trajectory_io import write_tum
     from slam.loop_outputs import draw_closures, write_closures_csv
 
     write_closures_csv(out / "loop_closures.csv", result.closures)
-    write_tum(out / "trajectory.tum", trajectories[0])
-    write_tum(out / "trajectory_odometry.tum", sessions[0].trajectory)
+    files = {"trajectory.tum": trajectories[0], "trajectory_odometry.tum": sessions[0].trajectory}
     if len(sessions) > 1:
-        for n, t in enumerate(trajectories):
-            write_tum(out / f"trajectory_session{n}.tum", t)
+        files.update({f"trajectory_session{n}.tum": t for n, t in enumerate(trajectories)})
+    for name, trajectory in files.items():
+        with written_atomically(out / name) as tmp:  # whole or not at all; a full disk names the file
+            write_tum(tmp, trajectory)
     tracks = {}
     for n, (s, t) in enumerate(zip(sessions, trajectories)):
         tag = f" {n}" if len(sessions) > 1 else ""

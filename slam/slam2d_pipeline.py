@@ -14,6 +14,8 @@ from typing import Callable
 
 import numpy as np
 
+from datasets.atomic_write import written_atomically
+from datasets.pictures import write_image
 from datasets.records import LaserScan2D
 from slam.pose2d import between, compose, from_matrix
 from slam.slam2d import Slam2d, Slam2dResult, scan_points
@@ -72,7 +74,8 @@ def write_slam2d_outputs(out: Path, result: Slam2dResult) -> None:
         rows.append(f"{c.old},{c.new},{result.keyframe_scans[c.old]},{result.keyframe_scans[c.new]},{c.status},"
                     f"{c.reason},{c.score:.4f},{c.inlier_share:.4f},{c.rms_m:.4f},"
                     f"{c.measured_xyt[0]:.4f},{c.measured_xyt[1]:.4f},{c.measured_xyt[2]:.5f}")
-    (out / "loop_closures.csv").write_text("\n".join(rows) + "\n")
+    with written_atomically(out / "loop_closures.csv") as tmp:  # whole or not at all; a full disk names the file
+        tmp.write_text("\n".join(rows) + "\n")
     draw_closures(out / "trajectory.png", result)
 
 
@@ -100,4 +103,4 @@ def draw_closures(path: Path, result: Slam2dResult, max_side_px: int = 1000) -> 
     for i, (label, colour) in enumerate([("SLAM", (200, 80, 0)), ("odometry", (150, 150, 150)),
                                          ("closure accepted", (0, 160, 0)), ("closure rejected", (0, 0, 220))]):
         cv2.putText(canvas, label, (10, 20 + 18 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.5, colour, 1, cv2.LINE_AA)
-    cv2.imwrite(str(path), canvas)
+    write_image(path, canvas)

@@ -519,3 +519,65 @@ def test_orchard_calibrate_on_a_full_disk_leaves_no_cut_calibration(tmp_path, mo
     result = runner.invoke(calibrate_app, [str(folder / "bag"), "--trajectory", str(tmp_path / "lidar.tum"),
                                            "-o", str(out)])
     last_line_and_leftovers(result, out, "orchard-calibrate", name)
+
+
+# --- the writers of orchard-posegraph, the loop closures and the row model
+
+
+def small_pose_graph(tmp_path):
+    from datasets.g2o import read_pose_graph
+
+    path = tmp_path / "in.g2o"
+    path.write_text("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nVERTEX_SE2 2 2 0 0\n"
+                    "EDGE_SE2 0 1 1 0 0 500 0 0 500 0 5000\nEDGE_SE2 1 2 1 0 0 500 0 0 500 0 5000\n")
+    return read_pose_graph(path)
+
+
+def empty_rows():
+    from mapping.rows import RowModel
+
+    return RowModel(rows=(), across_tolerance_m=0.5, along_tolerance_m=0.5, headland_m=2.0)
+
+
+def write_graph(path, tmp):
+    from datasets.g2o import write_pose_graph
+
+    write_pose_graph(path, small_pose_graph(tmp))
+
+
+def write_closures(path, _tmp):
+    from slam.loop_outputs import write_closures_csv
+
+    write_closures_csv(path, [])
+
+
+def write_rows(path, _tmp):
+    from mapping.rows import write_rows_csv
+
+    write_rows_csv(path, empty_rows())
+
+
+def write_geojson(path, _tmp):
+    from mapping.rows import write_rows_geojson
+
+    write_rows_geojson(path, empty_rows(), "map")
+
+
+WRITERS = {"optimized.g2o": write_graph, "loop_closures.csv": write_closures, "rows.csv": write_rows,
+           "rows.geojson": write_geojson}
+
+
+@pytest.mark.parametrize("name", sorted(WRITERS))
+def test_the_pose_graph_closure_and_row_files_are_whole_or_absent(tmp_path, monkeypatch, name):
+    from pathlib import Path
+
+    write = WRITERS[name]
+    out = tmp_path / "out"
+    out.mkdir()
+    write(out / name, tmp_path)  # once on a disk with room: the earlier run's file
+    before = (out / name).read_bytes()
+    monkeypatch.setattr(Path, "write_text", cut_text_of(name))
+    with pytest.raises(DatasetError) as err:
+        write(out / name, tmp_path)
+    assert str(err.value) == f"cannot write {out / name}: No space left on device"
+    assert (out / name).read_bytes() == before and leftovers(out) == []
