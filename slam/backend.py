@@ -31,6 +31,8 @@ class Backend:
         self.params = imu_params
         self.key = -1
         self.smoother = None
+        self._anchor = None  # the arguments of the last `start`
+        self._inputs = None  # (anchor, scans...) since `keep_inputs`, for `relevel`
         self.clock = NO_CLOCK  # a pipeline's StageClock when the run is timed
 
     @timed("graph update")
@@ -40,6 +42,8 @@ class Backend:
         import gtsam
         from gtsam.symbol_shorthand import B, V, X
 
+        self._anchor = (t_s, state, velocity_sigma_mps, gyro_bias_sigma, accel_bias_sigma)
+        self._inputs = None
         c = self.config
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(c.relinearize_threshold)
@@ -60,6 +64,36 @@ class Backend:
         values.insert(B(k), bias)
         self.smoother.update(graph, values, {X(k): t_s, V(k): t_s, B(k): t_s})
 
+    @property
+    def replayable(self) -> bool:
+        return self._inputs is not None
+
+    def keep_inputs(self) -> None:
+        """Keep the last start and the scans added from here on, until `relevel` or `forget_inputs`;
+        only right after `start`."""
+        self._inputs = [self._anchor]
+
+    def forget_inputs(self) -> None:
+        self._inputs = None
+
+    def relevel(self, R_fix: np.ndarray) -> NavEstimate:
+        """Smooth again all that went in since `keep_inputs`, in the world turned about its
+        origin by R_fix (3, 3): the anchor, the predictions and the registrations turn, the IMU
+        preintegrations (body frame) and wheel increments do not. Nothing is lost but the old level."""
+        T_fix = np.eye(4)
+        T_fix[:3, :3] = R_fix
+
+        def turned(n: NavEstimate) -> NavEstimate:
+            return NavEstimate(T_fix @ n.T_world_imu, R_fix @ n.velocity_mps, n.gyro_bias_radps, n.accel_bias_mps2)
+
+        (t_s, state, *sigmas), *scans = self._inputs
+        self.start(t_s, turned(state), *sigmas)
+        est = self.estimate()
+        for t_s, pim, prediction, T_icp, information, odom in scans:
+            est = self.add_scan(t_s, pim, turned(prediction), None if T_icp is None else T_fix @ T_icp, information, odom)
+        self._inputs = None
+        return est
+
     @timed("graph update")
     def add_scan(self, t_s: float, pim, prediction: NavEstimate, T_icp: np.ndarray | None,
                  information: np.ndarray | None, T_prev_cur_odom: np.ndarray | None = None) -> NavEstimate:
@@ -67,6 +101,8 @@ class Backend:
         import gtsam
         from gtsam.symbol_shorthand import B, V, X
 
+        if self._inputs is not None:
+            self._inputs.append((t_s, pim, prediction, T_icp, information, T_prev_cur_odom))
         i, k = self.key, self.key + 1
         graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
         # 2. IMU between the previous and the new state

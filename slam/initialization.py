@@ -75,6 +75,32 @@ def start_kind(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig, registere
     return "moving" if step else "static"
 
 
+# A moving start's gravity is the mean specific force less the robot's own acceleration, which
+# only the registered positions give. Their jitter (5-10 mm) makes a fit over the 6 scans of a
+# 0.5 s window scatter by 0.33 m/s^2 per centimetre (at constant speed 1.5-4.3 deg of tilt, where
+# the specific force alone is right to 0.3-0.4 deg); over 1.5 s (16 scans) by 0.026 m/s^2.
+MOVING_FIT_S = 1.5
+
+
+def registered_acceleration(stamps_ns: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """(3,) the mean world acceleration the registered positions (N, 3) at `stamps_ns` (N,) show:
+    twice the t^2 coefficient of their least-squares quadratic in time; zero from fewer than 4."""
+    if len(stamps_ns) < 4:
+        return np.zeros(3)
+    t = (np.asarray(stamps_ns, np.int64) - int(stamps_ns[0])) * 1e-9
+    t -= t.mean()  # centred: a well-conditioned fit
+    basis = np.column_stack([np.ones_like(t), t, t * t])
+    return 2.0 * np.linalg.lstsq(basis, np.asarray(positions, float), rcond=None)[0][2]
+
+
+def moving_gravity_direction(force_world: np.ndarray, stamps_ns: np.ndarray, positions: np.ndarray) -> np.ndarray:
+    """(3,) the direction of -gravity (up, unnormalised) in the world frame on a moving start: the
+    mean of the specific force samples (M, 3), each turned into the world by the registered pose at
+    its time, less the acceleration the registered positions (N, 3) at `stamps_ns` (N,) show over
+    the same span. A drive-off accelerates at about 1.2 m/s^2: taken for gravity, 7 deg of tilt."""
+    return force_world.mean(axis=0) - registered_acceleration(stamps_ns, positions)
+
+
 def initialise(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig, registered_speed_mps: float | None = None,
                covered_s: float | None = None) -> InitialState | None:
     """gyro, accel : (N, 3) samples of the initial window; None while `start_kind` waits.
@@ -82,14 +108,12 @@ def initialise(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig, registere
     Static: gyro bias = mean rate, gravity = mean specific force, accelerometer bias = its excess
     over g along gravity. Moving: gravity from the mean specific force, biases zero under the usual
     bias priors; the velocity comes from the first registrations. The mean specific force holds the
-    robot's own acceleration too, and it is not subtracted: a bag that starts inside a drive-off
-    (1.2 m/s^2) is levelled 5-7 deg off and stays so (2.5 deg with half the window accelerating).
-    From the positions of the window (6 scans in 0.5 s) the acceleration is known only to 0.33 m/s^2
-    per centimetre of registration jitter: subtracted, it tilts a start at constant speed by 4.3-5.9
-    deg instead of 0.3-0.5. Fitted over 1.5 s of registrations it levels either start to 0.1-1.1 deg
-    (orchard-map F1 of 10 s drive-off bags 0.60-0.63 -> 0.72-0.80), but by then the smoother has
-    started, and levelling again restarts it (ATE +1.0 to +2.4 mm on the 20 s drive-off bag of
-    tests/test_odometry_pipeline.py, beyond its bound). `registered_speed_mps` (from the first scan registrations, when there are any)
+    robot's own acceleration too, and it is not subtracted here: from the positions of the window (6
+    scans in 0.5 s) the acceleration is known only to 0.33 m/s^2 per centimetre of registration
+    jitter, and subtracted it tilts a start at constant speed by 4.3-5.9 deg instead of 0.3-0.5. The
+    odometry levels such a start again once its registrations span MOVING_FIT_S
+    (`moving_gravity_direction`; a bag that starts inside a drive-off, 1.2 m/s^2, is levelled 5-7 deg
+    off until then). `registered_speed_mps` (from the first scan registrations, when there are any)
     and `covered_s` as `start_kind` takes them.
     """
     kind = start_kind(gyro, accel, config, registered_speed_mps, covered_s)

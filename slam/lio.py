@@ -21,15 +21,21 @@ from datasets.transforms import invert, make_T, nearest_rigid
 from slam.backend import Backend, NavEstimate
 from slam.coarse_registration import coarse_align
 from slam.config import OdometryConfig
-from slam.deskew import deskew
+from slam.deskew import deskew, interpolate_poses
 from slam.deskew import load_kernels as load_deskew_kernels
 from slam.errors import EmptyScanError
 from slam.imu_buffer import ImuBuffer
-from slam.initialization import gravity_alignment, initialise
+from slam.initialization import MOVING_FIT_S, gravity_alignment, initialise, moving_gravity_direction
 from slam.map_index import in_range
 from slam.preintegration import combined_params, knot_poses, preintegrate
 from slam.registration import ScanMatcher
 from slam.scan_poses import ScanPoses
+
+
+# Map changes kept for a moving start's second levelling, since the map's last reset (the first
+# levelling at the initialisation resets it): it comes once the registrations span MOVING_FIT_S,
+# 15-25 sweeps later at 10 Hz.
+MAP_CHANGES_KEPT = 100
 
 
 @dataclass(frozen=True)
@@ -67,6 +73,12 @@ class LioOdometry:
         self.init_path: str | None = None
         self.imu_rate: list[tuple[int, np.ndarray]] = []  # (stamp_ns, T_world_body)
         self.scans = ScanPoses()
+        self._moving_level_pending = False  # a moving start is levelled again once its fit spans MOVING_FIT_S
+        # The map's changes since its last reset (or the first scan), kept until the start's level is
+        # final: levelled again, they are made again in the turned frame, as if it had started level.
+        # None: more than MAP_CHANGES_KEPT since the last reset.
+        self._keep_map = self.use_imu
+        self._map_changes: list[tuple] | None = []
         # the initialisation looks back two windows; a second more covers the scan being processed
         self.imu = ImuBuffer(2 * config.imu.init_window_s + 1.0, config.imu.max_gap_s)
         self._nav: NavEstimate | None = None
@@ -89,6 +101,8 @@ class LioOdometry:
             return self._first(points, stamps, t_ns, odom)
         if self.use_imu and self._nav is None:
             self._try_initialise(t_ns)
+        elif self._moving_level_pending:
+            self._level_moving_start()
         t_prev = self.scans.stamps[-1]
         if self._nav is not None and self.imu.covers(t_prev, t_ns):
             return self._lio_step(points, stamps, t_prev, t_ns, odom)
@@ -108,7 +122,7 @@ class LioOdometry:
             R0 = gravity_alignment(self.imu.accel[-self.config.imu.level_samples:].mean(axis=0))  # level the odometry frame at once
         T0 = make_T(R0, np.zeros(3))
         body = points @ self.T_body_lidar[:3, :3].T + self.T_body_lidar[:3, 3]
-        self.matcher.update_map(body, T0)
+        self._update_map(body, T0)
         self._first_scan = (points, stamps, t_ns) if len(np.unique(stamps)) > 1 else None
         self._odom_prev = odom
         return self._record(t_ns, T0, np.zeros(3), "lidar", {"points": self._usable})
@@ -121,7 +135,7 @@ class LioOdometry:
         T0 = self.scans.poses[0]
         knots = np.array([t_ns - max(int(interval_ns), int(stamps.max() - stamps.min())), t_ns], np.int64)
         body = deskew(points, stamps, knots, np.stack([T0 @ invert(delta), T0]), T0, self.T_body_lidar)
-        self.matcher.reset_map(body @ T0[:3, :3].T + T0[:3, 3])
+        self._reset_map(body @ T0[:3, :3].T + T0[:3, 3])
         self._first_scan = None
 
     def _lidar_step(self, points, stamps, t_prev, t_ns, odom) -> OdometryState:
@@ -154,7 +168,7 @@ class LioOdometry:
             # The constant-velocity guess was off: deskew again with the registered motion.
             body = deskew(points, stamps, knots, np.stack([T_last, reg.T_world_body]), reg.T_world_body, self.T_body_lidar)
             reg = self.matcher.register(self.matcher.source_of(body), reg.T_world_body)
-        self.matcher.update_map(body, reg.T_world_body)
+        self._update_map(body, reg.T_world_body)
         dt = max((t_ns - t_prev) * 1e-9, 1e-6)
         velocity = (reg.T_world_body[:3, 3] - T_last[:3, 3]) / dt
         if self._nav is not None:  # IMU gap: re-anchor the smoother after it
@@ -212,7 +226,7 @@ class LioOdometry:
             self._start_backend(t_ns, est, self.config.backend.moving_velocity_sigma_mps)
             diag["reset"] = 1
         self._nav = est
-        self.matcher.update_map(body, est.T_world_imu)
+        self._update_map(body, est.T_world_imu)
         correction = est.T_world_imu @ invert(T_pred)
         self._imu_rate_poses(knots, T_knots, correction)
         return self._record(t_ns, est.T_world_imu, est.velocity_mps, "lio", diag, est)
@@ -259,16 +273,97 @@ class LioOdometry:
         else:  # velocity from the first registrations
             v, sigma = self.scans.velocity_mps(), self.config.backend.moving_start_velocity_sigma_mps
         self.init_path = init.path
+        self._moving_level_pending = not init.static
+        if init.static:
+            self._keep_map, self._map_changes = False, None
         self.events.append(f"{t_ns * 1e-9:.3f}: initialised from a {init.path} start, |v0| = {np.linalg.norm(v):.2f} m/s")
         nav = NavEstimate(T, v, init.gyro_bias_radps, init.accel_bias_mps2)
         self.imu.hold_until(self.scans.stamps[-1])
         self._start_backend(self.scans.stamps[-1], nav, sigma)
+        if not init.static:  # for `_level_moving_start`
+            self.backend.keep_inputs()
 
-    def _relevel(self, T_fix: np.ndarray) -> None:
+    def _level_moving_start(self) -> None:
+        """Level a moving start again once the registrations span MOVING_FIT_S: the first window's
+        specific force holds the robot's own acceleration too (a drive-off: 5-7 deg of tilt). The
+        smoother and the map take again what went into them since the start, turned by the fix, so
+        that nothing is lost but the old level: a smoother restarted from its last state under the
+        start's priors cost 2.4 mm of ATE on the drive-off bag of tests/test_odometry_pipeline.py,
+        under its marginal covariances 0.8 mm without any turn."""
+        stamps, poses = self._fit_span()
+        if stamps is None:  # the registrations do not span the fit yet
+            return
+        self._moving_level_pending = False
+        R_fix = np.eye(3)
+        # after a restart or across an IMU gap within the span the first window's level stands
+        if self.backend.replayable and self.imu.covers(int(stamps[0]), int(stamps[-1])):
+            R_fix = gravity_alignment(self._moving_up(stamps, poses))
+        if np.allclose(R_fix, np.eye(3), atol=1e-9):
+            self.backend.forget_inputs()
+            self._keep_map, self._map_changes = False, None
+            return
+        self._relevel(make_T(R_fix, np.zeros(3)), again=True)
+        t_ns = self.scans.stamps[-1]
+        tilt_deg = np.degrees(np.arccos(np.clip(R_fix[2, 2], -1.0, 1.0)))
+        self.events.append(f"{t_ns * 1e-9:.3f}: moving start levelled again by {tilt_deg:.2f} deg (registered acceleration)")
+        self._nav = self.backend.relevel(R_fix)
+
+    def _fit_span(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(N,) stamps_ns and (N, 4, 4) T_world_body of the scans registered in the last MOVING_FIT_S
+        (within the IMU buffer's reach, from its first sample on); (None, None) until they span it."""
+        fit_ns = int(min(MOVING_FIT_S, 0.75 * self.imu.keep_ns * 1e-9) * 1e9)
+        stamps, poses = self.trajectory_body()
+        keep = stamps >= max(int(self.imu.t[0]), int(stamps[-1]) - fit_ns)
+        if keep.sum() < 4 or stamps[-1] - stamps[keep][0] < 0.9 * fit_ns:
+            return None, None
+        return stamps[keep], poses[keep]
+
+    def _moving_up(self, stamps: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """World up (3,) over the scans (N,) stamps_ns, (N, 4, 4) T_world_body: `moving_gravity_direction`
+        of the IMU samples between them, each turned into the world by the pose at its time."""
+        sel = self.imu.between(int(stamps[0]), int(stamps[-1]))
+        R = interpolate_poses((stamps - stamps[0]) * 1e-9, poses, (self.imu.t[sel] - stamps[0]) * 1e-9)[:, :3, :3]
+        force_world = np.einsum("nij,nj->ni", R, self.imu.accel[sel])
+        return moving_gravity_direction(force_world, stamps, poses[:, :3, 3])
+
+    def _relevel(self, T_fix: np.ndarray, again: bool = False) -> None:
+        """Turn the poses and the map by T_fix (4, 4). `again` (a moving start levelled again): the
+        map's changes since the first scan are made again turned, where they were kept; a reset with
+        the turned map points would make the last sweeps searchable before their delay (ATE +1.1 mm
+        on the drive-off bag of tests/test_odometry_pipeline.py)."""
         self.scans.relevel(T_fix)
         self.imu_rate = [(t, T_fix @ T) for t, T in self.imu_rate]
-        pts = self.matcher.map_points()
-        self.matcher.reset_map(pts @ T_fix[:3, :3].T)
+        if not (again and self._keep_map and self._map_changes is not None):
+            self._reset_map(self.matcher.map_points() @ T_fix[:3, :3].T)
+            return
+        changes, self._keep_map, self._map_changes = self._map_changes, False, None
+        self.matcher.reset_map(np.empty((0, 3)))
+        for points, T in changes:  # from the last reset on, or from the first scan
+            if T is None:
+                self.matcher.reset_map(points @ T_fix[:3, :3].T)
+            else:
+                self.matcher.update_map(points, T_fix @ T)
+
+    def _update_map(self, body: np.ndarray, T_world_body: np.ndarray) -> None:
+        self.matcher.update_map(body, T_world_body)
+        self._keep_map_change(body, T_world_body)
+
+    def _reset_map(self, points_world: np.ndarray) -> None:
+        self.matcher.reset_map(points_world)
+        self._keep_map_change(points_world, None)
+
+    def _keep_map_change(self, points: np.ndarray, T_world_body: np.ndarray | None) -> None:
+        """Keep a map change (body points and pose; world points and None for a reset) while the
+        start's level may change; beyond MAP_CHANGES_KEPT since the last reset the second levelling
+        resets the map with its turned points instead."""
+        if not self._keep_map:
+            return
+        if T_world_body is None:  # a reset replaces all that came before
+            self._map_changes = []
+        if self._map_changes is not None:
+            self._map_changes.append((points, T_world_body))
+            if len(self._map_changes) > MAP_CHANGES_KEPT:
+                self._map_changes = None
 
     def _start_backend(self, t_ns: int, nav: NavEstimate, velocity_sigma: float) -> None:
         self.backend.start(t_ns * 1e-9, nav, velocity_sigma)

@@ -3,12 +3,12 @@
 2.04-2.65 s). The moving start takes the mean specific force of its first 0.5 s window for gravity,
 and that force holds the robot's own acceleration too (slam.initialization.initialise).
 
-Measured on the 20 s orchard-rows bag (seed 0): cut at 2.1 s the odometry runs tilted by 5.0 deg
+Measured on the 20 s orchard-rows bag (seed 0): cut at 2.1 s the odometry ran tilted by 5.0 deg
 against the truth (4.7 deg over the run); cut at 5.0 s, at constant speed, by 0.3 deg. Subtracting
 the acceleration of a quadratic fit to the window's registered positions (6 scans) tilts the
-constant-speed cut by 4.3 deg instead; fitted over 1.5 s and levelled again there, both cuts come
-within 0.6 deg, but that restarts the smoother (ATE +1.0 to +2.4 mm on the drive-off bag of
-test_odometry_pipeline, beyond its bound), so it is not done yet."""
+constant-speed cut by 4.3 deg instead; the odometry now levels the start again once the
+registrations span 1.5 s (slam.lio.LioOdometry._level_moving_start), and both cuts come within
+0.6 deg."""
 
 import numpy as np
 import pytest
@@ -46,9 +46,8 @@ def cut_run(sim_run, start_s):
     return result, tilt_deg(result.trajectory.poses, truth)
 
 
-@pytest.mark.xfail(strict=True, reason="the moving start takes the drive-off's acceleration for gravity: 5.0 deg of "
-                   "tilt (levelling again after 1.5 s of registrations: 0.25 deg, but the smoother restarts)")
 def test_a_bag_cut_inside_the_drive_off_starts_level_within_the_fit_noise(sim_run):
+    # Before: 5.0 deg first pose, 4.7 over the run (the window's force alone).
     result, tilt = cut_run(sim_run, 2.1)
     assert any("initialised from a moving start" in e for e in result.events) and result.summary["resets"] == 0
     assert tilt[0] < TILT_BOUND_DEG and tilt.mean() < TILT_BOUND_DEG, (tilt[0], tilt.mean(), TILT_BOUND_DEG)
@@ -56,6 +55,30 @@ def test_a_bag_cut_inside_the_drive_off_starts_level_within_the_fit_noise(sim_ru
 
 def test_a_bag_cut_at_constant_speed_starts_level(sim_run):
     # Measured 0.3 deg first pose, 0.4 over the run; the window's fitted acceleration subtracted: 4.3 deg.
+    # No acceleration to take out: the second levelling must not add its own scatter.
     result, tilt = cut_run(sim_run, 5.0)
     assert any("initialised from a moving start" in e for e in result.events) and result.summary["resets"] == 0
     assert tilt[0] < TILT_BOUND_DEG and tilt.mean() < TILT_BOUND_DEG, (tilt[0], tilt.mean(), TILT_BOUND_DEG)
+
+
+def test_the_registered_acceleration_is_taken_out_of_the_specific_force():
+    # A constant drive-off acceleration seen by 16 scans over 1.5 s with 1 cm jitter, and 300 force
+    # samples (200 Hz) with the config's white noise: up within 3 sigma of the fit (2.65 m/s^2 per
+    # metre of jitter, per axis) and of the mean force, where the force alone is 7 deg off.
+    from slam.initialization import MOVING_FIT_S, moving_gravity_direction, registered_acceleration
+
+    rng = np.random.default_rng(3)
+    accel = np.array([1.2, 0.3, 0.0])
+    t = np.arange(16) * 0.1
+    stamps = (1_700_000_000 * 10**9 + t * 1e9).astype(np.int64)
+    positions = np.array([1.0, 2.0, 0.5]) + np.outer(t, [0.1, 0.0, 0.0]) + 0.5 * np.outer(t**2, accel)
+    positions += rng.normal(0, 0.01, positions.shape)
+    force = accel + [0, 0, G] + rng.normal(0, 0.03 * np.sqrt(200), (300, 3))
+    assert (stamps[-1] - stamps[0]) * 1e-9 == pytest.approx(MOVING_FIT_S)
+    fit_sigma = 2.65 * 0.01
+    assert np.abs(registered_acceleration(stamps, positions) - accel).max() < 3 * fit_sigma
+    up = moving_gravity_direction(force, stamps, positions)
+    sigma = np.hypot(fit_sigma, 0.03 * np.sqrt(200) / np.sqrt(300)) * np.sqrt(2)  # two horizontal axes
+    assert np.degrees(np.arccos(up[2] / np.linalg.norm(up))) < np.degrees(3 * sigma / G)
+    alone = force.mean(axis=0)
+    assert np.degrees(np.arccos(alone[2] / np.linalg.norm(alone))) > 6.0
