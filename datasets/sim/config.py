@@ -311,5 +311,7 @@ class SimConfig:
         require(self.scenario in SCENARIOS, f"unknown scenario '{self.scenario}' (known: {', '.join(SCENARIOS)})")
         require(self.bag_format in BAG_FORMATS, f"bag format must be ros1 or ros2, got '{self.bag_format}'")
         require(self.bag_storage in ("sqlite3", "mcap"), f"bag storage must be sqlite3 or mcap, got '{self.bag_storage}'")
+        # numpy seed sequences take only non-negative integers; the casting process would fail later
+        require(self.seed >= 0, f"seed must be a non-negative integer, got {self.seed}")
         require(self.duration_s is None or self.duration_s > 0, "duration_s must be positive")
         require(self.ground_truth_rate_hz > 0, "ground_truth_rate_hz must be positive")
