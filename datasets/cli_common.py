@@ -22,7 +22,7 @@ import typer
 from datasets import __version__
 from datasets.atomic_write import written_atomically
 from datasets.cli_start import running
-from datasets.errors import OrchardError
+from datasets.errors import DatasetError, OrchardError
 
 # Reusable option declarations (typer reads them from the default values).
 OutputOpt = typer.Option(None, "-o", "--output", help="Results folder (default results/<command>-<timestamp>/).")
@@ -144,11 +144,21 @@ def guarded(command: str, report_recovery: bool = True) -> Callable:
     return wrap
 
 
+def _make_folder(folder: Path) -> None:
+    """mkdir -p, a failure named as the results folder (a bare OSError names neither -o nor the cause)."""
+    if folder.exists() and not folder.is_dir():
+        raise DatasetError(f"cannot make results folder {folder}: a file of that name exists")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise DatasetError(f"cannot make results folder {folder}: {exc.strerror or exc}") from None
+
+
 def results_dir(command: str, output: Optional[Path]) -> Path:
     """The folder a command writes to: `output`, or results/<command>-<timestamp>/ with `latest` beside it."""
     if output is not None:
         output = Path(output)
-        output.mkdir(parents=True, exist_ok=True)
+        _make_folder(output)
         remove_stale_partials(output)
         return output
     root = Path("results")
@@ -158,7 +168,7 @@ def results_dir(command: str, output: Optional[Path]) -> Path:
     while out.exists():
         out = root / f"{command}-{stamp}-{suffix}"
         suffix += 1
-    out.mkdir(parents=True)
+    _make_folder(out)
     latest = root / "latest"
     if latest.is_symlink() or latest.exists():
         latest.unlink()
