@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from datasets.map_io import load_map, save_map
+from datasets.map_io import load_map, read_map_metadata, save_map
 from datasets.records import OccupancyGrid
 from mapping.cleanup import clean_map
 from mapping.config import CleanupConfig
@@ -44,6 +44,14 @@ def before_after_picture(path: Path, before: OccupancyGrid, after: OccupancyGrid
     side_by_side(path, [grid_image(before), cleaned], ["before", title])
 
 
+def refuse_overwriting_input(map_yaml: Path, out_yaml: Path) -> None:
+    """OUT.yaml, OUT.pgm and OUT.png must not be the input's YAML or image: the map cleaned from would be lost."""
+    inputs = {Path(map_yaml).resolve(), read_map_metadata(map_yaml).image_path.resolve()}
+    for written in (out_yaml, out_yaml.with_suffix(".pgm"), out_yaml.with_suffix(".png")):
+        if written.resolve() in inputs:
+            raise MappingError(f"output {out_yaml} would overwrite the input map {written}: give another name")
+
+
 def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
                    trajectory_path: Path | None = None) -> dict:
     """Clean `map_yaml` into `out_yaml` (+ .pgm, + .png, + rows.csv and rows.geojson beside it);
@@ -53,6 +61,7 @@ def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
     if out_yaml.suffix.lower() not in (".yaml", ".yml"):
         raise MappingError(f"output must be a .yaml file name, got {out_yaml}")
     grid = load_map(map_yaml)
+    refuse_overwriting_input(map_yaml, out_yaml)
     trajectory_xy = None
     if trajectory_path is not None:
         from datasets.trajectory_io import read_tum
