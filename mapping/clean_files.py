@@ -52,6 +52,16 @@ def refuse_overwriting_input(map_yaml: Path, out_yaml: Path) -> None:
             raise MappingError(f"output {out_yaml} would overwrite the input map {written}: give another name")
 
 
+def refuse_trajectory_off_map(path: Path, trajectory_xy: np.ndarray, grid: OccupancyGrid) -> None:
+    """(N, 2) positions none of which is on the grid come from another frame or site; the passes
+    would drop them all and run as if no trajectory had been given."""
+    if grid.inside(grid.world_to_grid(trajectory_xy)).any():
+        return
+    (x0, y0), (h, w), res = grid.origin_xy, grid.shape, grid.resolution_m
+    raise MappingError(f"trajectory {path}: none of its {len(trajectory_xy)} poses lies on the map "
+                       f"(x {x0:.2f}..{x0 + w * res:.2f} m, y {y0:.2f}..{y0 + h * res:.2f} m); is it in the map's frame?")
+
+
 def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
                    trajectory_path: Path | None = None) -> dict:
     """Clean `map_yaml` into `out_yaml` (+ .pgm, + .png, + rows.csv and rows.geojson beside it);
@@ -67,6 +77,7 @@ def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
         from datasets.trajectory_io import read_tum
 
         trajectory_xy = np.asarray(read_tum(trajectory_path).positions_xyz)[:, :2]
+        refuse_trajectory_off_map(trajectory_path, trajectory_xy, grid)
     zones = load_zones(config.polygons_path) if config.polygons_path else None
     hits = weak = None
     evidence = evidence_path(map_yaml)
