@@ -1,0 +1,140 @@
+"""The start of a LiDAR-inertial run: the first sweep, the initialisation from the IMU and the
+registrations, and the levellings of the odometry frame (at the first sweep, at the
+initialisation, and a moving start's second one once the registrations span MOVING_FIT_S)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from datasets.transforms import invert, make_T
+from slam.backend import Backend, NavEstimate
+from slam.config import OdometryConfig
+from slam.deskew import deskew, interpolate_poses
+from slam.imu_buffer import ImuBuffer
+from slam.initialization import MOVING_FIT_S, gravity_alignment, initialise, moving_gravity_direction
+from slam.map_changes import MapChanges
+from slam.scan_poses import ScanPoses
+
+
+class StartLeveller:
+    """Shares the odometry's `scans`, `imu`, `backend` (None: LiDAR-only), `map` and `events`;
+    `imu_rate` is its list of (stamp_ns, T_world_body), turned in place by a levelling."""
+
+    def __init__(self, config: OdometryConfig, use_imu: bool, T_body_lidar: np.ndarray, scans: ScanPoses,
+                 imu: ImuBuffer, backend: Backend | None, map_changes: MapChanges, events: list[str],
+                 imu_rate: list[tuple[int, np.ndarray]]):
+        self.config, self.use_imu, self.T_body_lidar = config, use_imu, T_body_lidar
+        self.scans, self.imu, self.backend, self.map, self.events = scans, imu, backend, map_changes, events
+        self.imu_rate = imu_rate
+        self.init_path: str | None = None
+        self.pending = False      # a moving start is levelled again once its fit spans MOVING_FIT_S
+        self.first_scan = None    # (points, stamps, t_ns) of a first sweep to deskew once the motion is known
+
+    def first(self, points: np.ndarray, stamps: np.ndarray, t_ns: int) -> np.ndarray:
+        """The first sweep's points (N, 3) into the map; returns its T_world_body (4, 4)."""
+        R0 = np.eye(3)
+        if self.use_imu and len(self.imu):
+            R0 = gravity_alignment(self.imu.accel[-self.config.imu.level_samples:].mean(axis=0))  # level the odometry frame at once
+        T0 = make_T(R0, np.zeros(3))
+        body = points @ self.T_body_lidar[:3, :3].T + self.T_body_lidar[:3, 3]
+        self.map.update(body, T0)
+        self.first_scan = (points, stamps, t_ns) if len(np.unique(stamps)) > 1 else None
+        return T0
+
+    def redeskew_first_scan(self, delta: np.ndarray, interval_ns: int) -> None:
+        """The first sweep went into the map as it came; once the motion is known, put it in straight.
+        delta : (4, 4) the motion over `interval_ns` up to the second sweep, which may span several
+        sweeps (a throttled topic): the first sweep moved by its share of it."""
+        points, stamps, t_ns = self.first_scan
+        T0 = self.scans.poses[0]
+        knots = np.array([t_ns - max(int(interval_ns), int(stamps.max() - stamps.min())), t_ns], np.int64)
+        body = deskew(points, stamps, knots, np.stack([T0 @ invert(delta), T0]), T0, self.T_body_lidar)
+        self.map.reset(body @ T0[:3, :3].T + T0[:3, 3])
+        self.first_scan = None
+
+    def initialise(self, t_ns: int) -> NavEstimate | None:
+        """The IMU's first state, the smoother started from it, once the registrations and the IMU
+        span the window; None until then."""
+        c = self.config.imu
+        span_s = (self.scans.stamps[-1] - self.scans.stamps[0]) * 1e-9
+        if len(self.scans) < 3 or span_s < 0.8 * c.init_window_s:  # rest or constant velocity: the registrations must tell
+            return None
+        sel = self.imu.between(t_ns - int(c.init_window_s * 1e9), t_ns)
+        if sel.sum() < 10 or (self.imu.t[sel].max() - self.imu.t[sel].min()) * 1e-9 < 0.8 * c.init_window_s:
+            return None
+        covered_s = min(span_s, (t_ns - int(self.imu.t[0])) * 1e-9)
+        init = initialise(self.imu.gyro[sel], self.imu.accel[sel], c, self.scans.speed_mps(c.init_window_s), covered_s)
+        if init is None:  # at rest or setting off: the next scans tell
+            return None
+        # Re-level the odometry frame: gravity measured now, as seen through the registered pose.
+        R_world_imu = self.scans.poses[-1][:3, :3]
+        R_fix = gravity_alignment(R_world_imu @ self.imu.accel[sel].mean(axis=0))
+        if not np.allclose(R_fix, np.eye(3), atol=1e-9):
+            self._relevel(make_T(R_fix, np.zeros(3)))
+        T = self.scans.poses[-1]
+        if init.static:
+            v, sigma = np.zeros(3), self.config.backend.static_velocity_sigma_mps
+        else:  # velocity from the first registrations
+            v, sigma = self.scans.velocity_mps(), self.config.backend.moving_start_velocity_sigma_mps
+        self.init_path = init.path
+        self.pending = not init.static
+        if init.static:
+            self.map.stop()
+        self.events.append(f"{t_ns * 1e-9:.3f}: initialised from a {init.path} start, |v0| = {np.linalg.norm(v):.2f} m/s")
+        nav = NavEstimate(T, v, init.gyro_bias_radps, init.accel_bias_mps2)
+        self.imu.hold_until(self.scans.stamps[-1])
+        self.backend.start(self.scans.stamps[-1] * 1e-9, nav, sigma)
+        if not init.static:  # for `level_again`
+            self.backend.keep_inputs()
+        return nav
+
+    def level_again(self) -> NavEstimate | None:
+        """Level a moving start again once the registrations span MOVING_FIT_S: the first window's
+        specific force holds the robot's own acceleration too (a drive-off: 5-7 deg of tilt). The
+        smoother and the map take again what went into them since the start, turned by the fix, so
+        that nothing is lost but the old level: a smoother restarted from its last state under the
+        start's priors cost 2.4 mm of ATE on the drive-off bag of tests/test_odometry_pipeline.py,
+        under its marginal covariances 0.8 mm without any turn. Returns the turned state, None
+        where nothing turned."""
+        stamps, poses = self._fit_span()
+        if stamps is None:  # the registrations do not span the fit yet
+            return None
+        self.pending = False
+        R_fix = np.eye(3)
+        # after a restart or across an IMU gap within the span the first window's level stands
+        if self.backend.replayable and self.imu.covers(int(stamps[0]), int(stamps[-1])):
+            R_fix = gravity_alignment(self._moving_up(stamps, poses))
+        if np.allclose(R_fix, np.eye(3), atol=1e-9):
+            self.backend.forget_inputs()
+            self.map.stop()
+            return None
+        self._relevel(make_T(R_fix, np.zeros(3)), again=True)
+        t_ns = self.scans.stamps[-1]
+        tilt_deg = np.degrees(np.arccos(np.clip(R_fix[2, 2], -1.0, 1.0)))
+        self.events.append(f"{t_ns * 1e-9:.3f}: moving start levelled again by {tilt_deg:.2f} deg (registered acceleration)")
+        return self.backend.relevel(R_fix)
+
+    def _fit_span(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """(N,) stamps_ns and (N, 4, 4) T_world_body of the scans registered in the last MOVING_FIT_S
+        (within the IMU buffer's reach, from its first sample on); (None, None) until they span it."""
+        fit_ns = int(min(MOVING_FIT_S, 0.75 * self.imu.keep_ns * 1e-9) * 1e9)
+        stamps = np.asarray(self.scans.stamps, np.int64)
+        poses = np.asarray(self.scans.poses).reshape(-1, 4, 4)
+        keep = stamps >= max(int(self.imu.t[0]), int(stamps[-1]) - fit_ns)
+        if keep.sum() < 4 or stamps[-1] - stamps[keep][0] < 0.9 * fit_ns:
+            return None, None
+        return stamps[keep], poses[keep]
+
+    def _moving_up(self, stamps: np.ndarray, poses: np.ndarray) -> np.ndarray:
+        """World up (3,) over the scans (N,) stamps_ns, (N, 4, 4) T_world_body: `moving_gravity_direction`
+        of the IMU samples between them, each turned into the world by the pose at its time."""
+        sel = self.imu.between(int(stamps[0]), int(stamps[-1]))
+        R = interpolate_poses((stamps - stamps[0]) * 1e-9, poses, (self.imu.t[sel] - stamps[0]) * 1e-9)[:, :3, :3]
+        force_world = np.einsum("nij,nj->ni", R, self.imu.accel[sel])
+        return moving_gravity_direction(force_world, stamps, poses[:, :3, 3])
+
+    def _relevel(self, T_fix: np.ndarray, again: bool = False) -> None:
+        """Turn the poses and the map by T_fix (4, 4); `again`: see MapChanges.turn."""
+        self.scans.relevel(T_fix)
+        self.imu_rate[:] = [(t, T_fix @ T) for t, T in self.imu_rate]
+        self.map.turn(T_fix, again)

@@ -1,0 +1,102 @@
+"""The LiDAR-inertial step: preintegrate the IMU since the last state, deskew the sweep with the
+predicted IMU-rate poses, register from the prediction, add the IMU, ICP (Hessian-weighted) and
+wheel factors and smooth; a faulty IMU interval or an implausible estimate restarts the smoother."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from datasets.records import WheelOdometry
+from datasets.transforms import invert
+from slam.backend import Backend, NavEstimate
+from slam.config import ImuConfig, OdometryConfig
+from slam.deskew import deskew
+from slam.imu_buffer import ImuBuffer
+from slam.lidar_step import step_diagnostics
+from slam.map_changes import MapChanges
+from slam.preintegration import knot_poses, preintegrate
+from slam.scan_poses import ScanPoses
+from slam.wheel_increments import WheelIncrements
+
+
+def implausible(est: NavEstimate, c: ImuConfig) -> str | None:
+    """Why the smoother's estimate cannot be right (a speed or a bias past its limit), or None."""
+    if not np.all(np.isfinite(est.T_world_imu)) or np.linalg.norm(est.velocity_mps) > c.max_speed_mps:
+        return f"implausible velocity {np.linalg.norm(est.velocity_mps):.1f} m/s"
+    if np.abs(est.gyro_bias_radps).max() > c.max_gyro_bias_radps or np.abs(est.accel_bias_mps2).max() > c.max_accel_bias_mps2:
+        return "implausible IMU bias"
+    return None
+
+
+class LioStep:
+    """Shares the odometry's `map` (and its matcher), `scans`, `imu`, `backend`, `wheels` and
+    `events`; appends (stamp_ns, T_world_body) to `imu_rate`."""
+
+    def __init__(self, config: OdometryConfig, params, T_body_lidar: np.ndarray, map_changes: MapChanges,
+                 scans: ScanPoses, imu: ImuBuffer, backend: Backend, wheels: WheelIncrements, events: list[str],
+                 imu_rate: list[tuple[int, np.ndarray]]):
+        self.config, self.params, self.T_body_lidar = config, params, T_body_lidar
+        self.map, self.matcher, self.scans, self.imu, self.backend = map_changes, map_changes.matcher, scans, imu, backend
+        self.wheels, self.events, self.imu_rate = wheels, events, imu_rate
+
+    def run(self, nav: NavEstimate, points: np.ndarray, stamps: np.ndarray, t_prev: int, t_ns: int,
+            odom: WheelOdometry | None, usable: int) -> tuple[NavEstimate, dict] | None:
+        """From the state `nav` at t_prev, the sweep's insert points (N, 3) and stamps (N,) registered,
+        smoothed and put into the map; returns the state at t_ns and the diagnostics, or None where
+        the IMU's prediction is implausible (the step is then LiDAR-only's)."""
+        import gtsam
+
+        bias = gtsam.imuBias.ConstantBias(nav.accel_bias_mps2, nav.gyro_bias_radps)
+        sel = self.imu.between(t_prev, t_ns)
+        pim, knots, deltas = preintegrate(self.params, bias, self.imu.t[sel], self.imu.gyro[sel], self.imu.accel[sel],
+                                          t_prev, t_ns, *self.imu.held)
+        self.imu.hold_until(t_ns)
+        R_i, p_i = nav.T_world_imu[:3, :3], nav.T_world_imu[:3, 3]
+        T_knots = knot_poses(deltas, t_prev, knots, R_i, p_i, nav.velocity_mps, self.config.imu.gravity_mps2)
+        state_i = gtsam.NavState(gtsam.Pose3(nav.T_world_imu), nav.velocity_mps)
+        pred_state = pim.predict(state_i, bias)
+        T_pred = pred_state.pose().matrix()
+        pred = NavEstimate(T_pred, np.asarray(pred_state.velocity()), nav.gyro_bias_radps, nav.accel_bias_mps2)
+        T_cv = self.scans.poses[-1] @ self.scans.constant_velocity_delta(t_ns)
+        c = self.config.imu
+        gap_m = c.max_prediction_gap_m + 0.5 * c.max_accel_change_mps2 * ((t_ns - t_prev) * 1e-9) ** 2
+        if np.linalg.norm(pred.velocity_mps) > c.max_speed_mps or np.linalg.norm(T_pred[:3, 3] - T_cv[:3, 3]) > gap_m:
+            # A faulty IMU interval: register from the constant-velocity guess and restart the smoother.
+            self.events.append(f"{t_ns * 1e-9:.3f}: reset (implausible velocity predicted by the IMU, "
+                               f"{np.linalg.norm(pred.velocity_mps):.1f} m/s)")
+            return None
+        body = deskew(points, stamps, knots, T_knots, T_pred, self.T_body_lidar)
+        reg = self.matcher.register(self.matcher.source_of(body), T_pred)
+        odom_rel = self.wheels.between(odom)
+        diag = step_diagnostics(reg, T_pred, usable)
+        try:
+            est = self.backend.add_scan(t_ns * 1e-9, pim, pred, reg.T_world_body, reg.information, odom_rel)
+            problem = implausible(est, self.config.imu)
+        except RuntimeError as exc:
+            # GTSAM's IndeterminantLinearSystemException reaches Python as a RuntimeError; 4.3 spells
+            # its message "Indeterminate linear system", older releases "Indeterminant".
+            if "indetermin" not in str(exc).lower():
+                raise
+            est, problem = None, "indeterminant linear system"
+        if problem:
+            self.events.append(f"{t_ns * 1e-9:.3f}: reset ({problem})")
+            v = (reg.T_world_body[:3, 3] - nav.T_world_imu[:3, 3]) / max((t_ns - t_prev) * 1e-9, 1e-6)
+            # Every restart (this one, an IMU gap, an implausible IMU prediction) keeps the biases of the
+            # last accepted state: they passed the plausibility check, and a real gyro's bias (EuRoC:
+            # 0.076 rad/s) zeroed would turn the next seconds of preintegration into a drift.
+            est = NavEstimate(reg.T_world_body, v, nav.gyro_bias_radps, nav.accel_bias_mps2)
+            self.backend.start(t_ns * 1e-9, est, self.config.backend.moving_velocity_sigma_mps)
+            diag["reset"] = 1
+        self.map.update(body, est.T_world_imu)
+        self._imu_rate_poses(knots, T_knots, est.T_world_imu @ invert(T_pred))
+        return est, diag
+
+    def _imu_rate_poses(self, knots: np.ndarray, T_knots: np.ndarray, correction: np.ndarray) -> None:
+        """The predicted knot poses, moved by the share of the smoother's `correction` (4, 4) at their time."""
+        import gtsam
+
+        xi = gtsam.Pose3.Logmap(gtsam.Pose3(correction))
+        span = max(int(knots[-1] - knots[0]), 1)
+        for t, T in zip(knots[1:], T_knots[1:]):
+            frac = (int(t) - int(knots[0])) / span
+            self.imu_rate.append((int(t), gtsam.Pose3.Expmap(frac * xi).matrix() @ T))
