@@ -7,7 +7,7 @@ Measured on the 20 s orchard-rows bag (seed 0): cut at 2.1 s the odometry ran ti
 against the truth (4.7 deg over the run); cut at 5.0 s, at constant speed, by 0.3 deg. Subtracting
 the acceleration of a quadratic fit to the window's registered positions (6 scans) tilts the
 constant-speed cut by 4.3 deg instead; the odometry now levels the start again once the
-registrations span 1.5 s (slam.lio.LioOdometry._level_moving_start), and both cuts come within
+registrations span 1.5 s (slam.lio_start.StartLeveller.level_again), and both cuts come within
 0.6 deg."""
 
 import numpy as np
