@@ -91,6 +91,16 @@ def load_reference(path, grid: OccupancyGrid, recording) -> Trajectory:
     return reference
 
 
+def refuse_reference_on_another_clock(path, reference: Trajectory, odometry_ns: tuple[int, int], max_gap_ns: int) -> None:
+    """A reference whose poses all lie before or after the recording (stamps from 0 against a bag
+    in Unix time) would score no scan: refused before the filter runs, with both spans."""
+    lo, hi = int(reference.stamps_ns[0]), int(reference.stamps_ns[-1])
+    if hi < odometry_ns[0] - max_gap_ns or lo > odometry_ns[1] + max_gap_ns:
+        raise SlamError(f"no pose of the ground truth {path} lies within the recording's time span (ground truth "
+                        f"{lo * 1e-9:.3f}-{hi * 1e-9:.3f} s, odometry {odometry_ns[0] * 1e-9:.3f}-"
+                        f"{odometry_ns[1] * 1e-9:.3f} s: another clock?)")
+
+
 def reference_gap_ns(path, scan_matched: bool = True) -> int:
     """How far from a reference pose a scan may be and still be scored: a corrected CARMEN log
     is matched scan by scan (its own stamps only: the logger bunches stamps of buffered scans);
@@ -168,6 +178,9 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
     if recording is None:
         recording = open_recording(source, odometry, lidar_topic, scan_topic, odom_topic, cfg, start_s, end_s)
     reference = load_reference(ground_truth, grid, recording) if ground_truth is not None else None
+    if reference is not None:
+        refuse_reference_on_another_clock(ground_truth, reference, recording.odometry.span_ns,
+                                          reference_gap_ns(ground_truth))
 
     # 3. The filter over every scan.
     run = localize(pf, recording, cfg, progress)
