@@ -86,6 +86,16 @@ def crop_to(poses: PoseStream, imu: ImuStream) -> PoseStream:
     return PoseStream(poses.t_s[keep], poses.R_world_sensor[keep], poses.p_world_sensor[keep], poses.frame)
 
 
+def refuse_another_clock(poses_ns: np.ndarray, imu_ns: np.ndarray, poses_name, imu_name: str) -> None:
+    """Given poses wholly before or after the IMU (stamps from 0 against a bag in Unix time) would
+    all be cropped away and read as 'too little motion': said as what it is, with both spans."""
+    lo, hi, imu_lo, imu_hi = int(np.min(poses_ns)), int(np.max(poses_ns)), int(np.min(imu_ns)), int(np.max(imu_ns))
+    if hi < imu_lo or lo > imu_hi:
+        poses_name = "the given poses" if isinstance(poses_name, Trajectory) else poses_name
+        raise ImuCoverageError(f"no pose of {poses_name} lies within the IMU's time span on {imu_name} (poses "
+                               f"{lo * 1e-9:.3f}-{hi * 1e-9:.3f} s, IMU {imu_lo * 1e-9:.3f}-{imu_hi * 1e-9:.3f} s: another clock?)")
+
+
 def pose_stream(traj: Trajectory, epoch_ns: int) -> PoseStream:
     t = (traj.stamps_ns - epoch_ns) * 1e-9
     return PoseStream(t, traj.poses[:, :3, :3].copy(), traj.poses[:, :3, 3].copy(), traj.body)
@@ -127,6 +137,7 @@ def load(source, config: CalibrationConfig, lidar_topic: str | None = None, imu_
         if traj is None:
             raise MissingTopicError(f"{source}: a EuRoC folder has no LiDAR; give the other sensor's poses with --trajectory FILE.tum")
         series = read_imu(source)
+        refuse_another_clock(traj.stamps_ns, series.stamps_ns, trajectory, "imu0/data.csv")
         epoch = int(min(series.stamps_ns[0], traj.stamps_ns[0]))
         imu = imu_stream(series.stamps_ns, series.gyro_radps, series.accel_mps2, epoch, series.frame)
         poses = crop_to(pose_stream(traj, epoch), imu)
@@ -177,6 +188,7 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
     imu = imu_stream(stamps, gyro, accel, epoch, imu_frame)
     poses = pose_stream(traj, epoch)
     if lidar_name is None:
+        refuse_another_clock(traj.stamps_ns, stamps, trajectory_path, imu_name)
         poses = crop_to(poses, imu)
     else:
         check_coverage(imu, poses, imu_name, lidar_name, config.min_imu_coverage)
