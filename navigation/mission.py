@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +18,13 @@ class Waypoint:
     y: float
     yaw: float | None = None
     dwell_s: float = 0.0
+
+
+def _number(value) -> float:
+    """A YAML int or float; text ('8') and booleans (yes) are not coordinates, though float() takes them."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"not a number: {value!r}")
+    return float(value)
 
 
 def parse_waypoints(data, source: str = "mission") -> list[Waypoint]:
@@ -34,9 +42,9 @@ def parse_waypoints(data, source: str = "mission") -> list[Waypoint]:
         if unknown:
             raise MissionError(f"{source}: waypoint {i} has unknown key '{unknown[0]}'")
         try:
-            x, y = float(entry["x"]), float(entry["y"])
-            yaw = None if entry.get("yaw") is None else float(entry["yaw"])
-            dwell = float(entry.get("dwell_s", 0.0))
+            x, y = _number(entry["x"]), _number(entry["y"])
+            yaw = None if entry.get("yaw") is None else _number(entry["yaw"])
+            dwell = _number(entry.get("dwell_s", 0.0))
         except KeyError as exc:
             raise MissionError(f"{source}: waypoint {i} lacks '{exc.args[0]}'") from None
         except (TypeError, ValueError):
