@@ -13,6 +13,10 @@ from datasets.records import LidarScan
 
 # A step back longer than this is a clock jump, refused.
 MAX_STAMP_STEP_BACK_NS = 1_000_000_000
+# A header stamp of 0 is one a driver never set only where it was logged later than this: a
+# recording whose clock starts at 0 (frames converted from KITTI's times.txt, a simulation)
+# stamps its first message 0 on purpose.
+UNSET_STAMP_LOG_NS = 1_000_000_000
 
 
 class StampLog:

@@ -20,7 +20,7 @@ from typing import Any
 
 from datasets.bag_open import open_bag
 from datasets.bag_spans import time_spans_ns
-from datasets.bag_stamps import MAX_STAMP_STEP_BACK_NS, StampLog, StampPass
+from datasets.bag_stamps import MAX_STAMP_STEP_BACK_NS, UNSET_STAMP_LOG_NS, StampLog, StampPass
 from datasets.bag_stream import message_stream, raw_stream, time_range_ns
 from datasets.bag_tf import all_transforms, unchanging_transforms
 from datasets.bag_topics import KINDS, BagTopics, TopicInfo
@@ -149,7 +149,7 @@ class BagReader:
         for topic, log_ns, message, record in self._stream(names, start_s, end_s, progress, fast):
             if record is None:
                 record = self._decoded(topic, msgtype[topic], log_ns, message)
-            if getattr(record, "stamp_ns", None) == 0:
+            if getattr(record, "stamp_ns", None) == 0 and log_ns > UNSET_STAMP_LOG_NS:
                 record = stamps.by_log_time(topic, record, log_ns)
             if not in_stamp_order or stamps.in_order(topic, log_ns, getattr(record, "stamp_ns", None)):
                 yield topic, record

@@ -81,6 +81,18 @@ def test_header_stamps_never_set_are_replaced_by_the_log_time_and_counted(tmp_pa
                      "the bag's log time, transport delay included"]
 
 
+def test_a_first_stamp_of_0_on_a_clock_that_starts_at_0_is_kept_without_a_word(tmp_path):
+    # frames converted from KITTI's times.txt (0.000, 0.104, ...): the first one is stamped 0 on purpose
+    records = [(t, dataclasses.replace(r, stamp_ns=r.stamp_ns - T0_NS,
+                                       point_stamps_ns=r.point_stamps_ns - T0_NS) if t == "/points"
+                else dataclasses.replace(r, stamp_ns=r.stamp_ns - T0_NS)) for t, r in make_records() if t == "/points"]
+    assert records[0][1].stamp_ns == 0
+    with BagReader(written(tmp_path, "ros2", "sqlite3", "run", [(t, r, r.stamp_ns) for t, r in records])) as bag:
+        got = [r for t, r in bag.records(["/points"])]
+        notes = bag.dropped_notes()
+    assert [r.stamp_ns for r in got] == [r.stamp_ns for t, r in records] and notes == []
+
+
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory):
     from datasets.config import from_dict
