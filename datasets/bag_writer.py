@@ -116,7 +116,8 @@ def cloud_array(rec: LidarScan, layout: str) -> np.ndarray:
         if layout == "ouster":
             cloud["t"] = offset_ns
             cloud["ring"] = ring
-            cloud["range"] = np.round(np.linalg.norm(rec.points, axis=1) * 1000.0)
+            # mm, as the Ouster driver writes it; a point without a return (nan) has range 0, as there
+            cloud["range"] = np.round(np.nan_to_num(np.linalg.norm(rec.points, axis=1), nan=0.0) * 1000.0)
         else:
             cloud["offset_time"] = offset_ns
             cloud["line"] = ring
