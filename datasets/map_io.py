@@ -127,6 +127,8 @@ def _read_image(path: Path) -> np.ndarray:
     """(H, W) or (H, W, C) image as stored (BGR[A] order from OpenCV), top row first."""
     import cv2
 
+    if path.is_dir():
+        raise MapFileError(f"map image {path} is a folder, not an image file")
     if not path.is_file():
         raise MapFileError(f"map image not found: {path}")
     raw = np.fromfile(path, dtype=np.uint8)

@@ -176,6 +176,14 @@ def test_a_missing_image_is_named(tmp_path):
         load_map(path)
 
 
+def test_an_image_that_is_a_folder_is_named_as_one(tmp_path):
+    path = write_map(tmp_path, np.array([[0]], dtype=np.uint8))
+    (tmp_path / "other.png").unlink()
+    (tmp_path / "other.png").mkdir()
+    with pytest.raises(MapFileError, match=r"^map image .*other\.png is a folder, not an image file$"):
+        load_map(path)
+
+
 def test_an_unreadable_image_is_named(tmp_path):
     path = write_map(tmp_path, np.array([[0]], dtype=np.uint8))
     (tmp_path / "other.png").write_bytes(b"not an image at all")
