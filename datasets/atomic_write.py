@@ -8,12 +8,16 @@ file or none, never a cut one that a later tool reads as a short map or trajecto
 from __future__ import annotations
 
 import os
+import re
 import secrets
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
 from datasets.errors import DatasetError
+
+# The temporary names `written_atomically` gives: '.map.1a2b3c4d.partial.pcd'
+PARTIAL_NAME = re.compile(r"^\..+\.[0-9a-f]{8}\.partial(\.[^.]+)?$")
 
 
 @contextmanager

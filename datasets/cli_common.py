@@ -9,7 +9,6 @@ from __future__ import annotations
 import functools
 import json
 import os
-import re
 import sys
 import traceback
 import warnings
@@ -20,7 +19,7 @@ from typing import Any, Callable, Optional
 import typer
 
 from datasets import __version__
-from datasets.atomic_write import written_atomically
+from datasets.atomic_write import PARTIAL_NAME, written_atomically
 from datasets.cli_start import running
 from datasets.errors import DatasetError, OrchardError
 
@@ -176,8 +175,6 @@ def results_dir(command: str, output: Optional[Path]) -> Path:
     return out
 
 
-# `written_atomically`'s temporary names: '.map.1a2b3c4d.partial.pcd'
-_PARTIAL_NAME = re.compile(r"^\..+\.[0-9a-f]{8}\.partial(\.[^.]+)?$")
 
 
 def remove_stale_partials(folder: Path) -> list[str]:
@@ -187,7 +184,7 @@ def remove_stale_partials(folder: Path) -> list[str]:
     a partial of a file the new run does not write goes too; a second command writing the same
     folder at the same moment would lose its file in progress, but two such runs overwrite each
     other's results anyway."""
-    stale = sorted(p for p in Path(folder).iterdir() if _PARTIAL_NAME.match(p.name) and p.is_file())
+    stale = sorted(p for p in Path(folder).iterdir() if PARTIAL_NAME.match(p.name) and p.is_file())
     for path in stale:
         path.unlink(missing_ok=True)
     return [p.name for p in stale]

@@ -6,7 +6,6 @@ Images are BGR `(H, W, 3) uint8`, north (max y) up. `draw_top_view`, `plot_serie
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +28,6 @@ PALETTE_BGR = (
 POINT_BGR = (90, 90, 90)
 UNKNOWN_GREY = 205
 FONT = 0  # cv2.FONT_HERSHEY_SIMPLEX
-_PARTIAL = re.compile(r"^\..+\.[0-9a-f]{8}\.partial\.[^.]+$")  # datasets.atomic_write's temporary names
 
 
 def _cv2():
@@ -54,9 +52,6 @@ def write_image(path, image: np.ndarray) -> np.ndarray:
         ok = False
     if not ok:
         raise DatasetError(f"cannot write picture {path} (unsupported extension '{path.suffix}')")
-    if _PARTIAL.match(path.name):  # a caller's written_atomically name already: it renames, and names the file
-        path.write_bytes(encoded.tobytes())
-        return image
     with written_atomically(path) as tmp:
         tmp.write_bytes(encoded.tobytes())
     return image
@@ -188,7 +183,7 @@ def draw_top_view(
 
     trajectories : label -> (N, 2) xy metres, one distinct colour per label (in order).
     points_xy : (M, 2) metres drawn as dots of `point_bgr`, `point_radius_px` around one pixel.
-    grid : drawn underneath. Returns the (H, W, 3) uint8 image written to `path`.
+    grid : drawn underneath. Returns the (H, W, 3) uint8 image, written to `path` unless it is None.
     """
     cv2 = _cv2()
     lo, hi = _bounds(trajectories, points_xy, grid)
@@ -217,7 +212,7 @@ def draw_top_view(
         cv2.circle(canvas, tuple(int(c) for c in uv[0]), 5, colour, 2, cv2.LINE_AA)  # start marker
     _draw_legend(canvas, list(trajectories.keys()), colours)
     _draw_scale_bar(canvas, to_px)
-    return write_image(path, canvas)
+    return write_image(path, canvas) if path is not None else canvas
 
 
 def _vertical_text(text: str, scale: float = 0.55) -> np.ndarray:
@@ -238,7 +233,7 @@ def plot_series(
 ) -> np.ndarray:
     """Line plot of several (t (N,), y (N,)) series with axes, ticks, labels and a legend.
 
-    Returns the (H, W, 3) uint8 image written to `path`.
+    Returns the (H, W, 3) uint8 image, written to `path` unless it is None.
     """
     cv2 = _cv2()
     width, height = size_px
@@ -309,7 +304,7 @@ def plot_series(
         (tw, _), _ = cv2.getTextSize(title, FONT, 0.65, 2)
         cv2.putText(canvas, title, ((width - tw) // 2, 26), FONT, 0.65, (0, 0, 0), 2, cv2.LINE_AA)
     _draw_legend(canvas, list(data.keys()), colours, right_px=right + 8, top_px=top + 8)
-    return write_image(path, canvas)
+    return write_image(path, canvas) if path is not None else canvas
 
 
 def _as_bgr(image) -> np.ndarray:
@@ -331,7 +326,7 @@ def _as_bgr(image) -> np.ndarray:
 def side_by_side(path, images, titles, height_px: int | None = None) -> np.ndarray:
     """Images (arrays (H, W[, 3]) or file paths) scaled to one height, a title above each.
 
-    Returns the (H, W, 3) uint8 image written to `path`.
+    Returns the (H, W, 3) uint8 image, written to `path` unless it is None.
     """
     cv2 = _cv2()
     images = [_as_bgr(image) for image in images]
@@ -354,4 +349,5 @@ def side_by_side(path, images, titles, height_px: int | None = None) -> np.ndarr
         cv2.putText(panel, title, (max(2, (width - tw) // 2), 24), FONT, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
         panels.append(panel)
         panels.append(np.full((height + band, gap, 3), 255, np.uint8))
-    return write_image(path, np.hstack(panels[:-1]))
+    image = np.hstack(panels[:-1])
+    return write_image(path, image) if path is not None else image

@@ -6,9 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from datasets.atomic_write import written_atomically
+from datasets.pictures import write_image
 from navigation.costmap import INSCRIBED, LETHAL, UNKNOWN, Costmap
-from navigation.errors import NavigationError
 
 
 def costmap_image(costmap: Costmap) -> np.ndarray:
@@ -50,8 +49,4 @@ def draw_plan(path: str | Path, costmap: Costmap, paths_xy: dict[str, np.ndarray
         colour = colours[k % len(colours)]
         cv2.polylines(img, [pts], False, colour, max(1, scale // 2 + 1), cv2.LINE_AA)
         cv2.putText(img, label, (10, 25 + 22 * k), cv2.FONT_HERSHEY_SIMPLEX, 0.6, colour, 2, cv2.LINE_AA)
-    ok, encoded = cv2.imencode(Path(path).suffix, img)
-    if not ok:
-        raise NavigationError(f"cannot write picture {path} (unsupported extension '{Path(path).suffix}')")
-    with written_atomically(path) as tmp:  # whole or not at all; a full disk names the file
-        tmp.write_bytes(encoded.tobytes())
+    write_image(path, img)  # whole or not at all; a full disk names the file

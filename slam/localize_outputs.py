@@ -196,7 +196,7 @@ def draw_localization(path: Path, run: LocalizationRun, grid: OccupancyGrid, ref
     """The map with the estimate (and the reference) on top; below, the particles at a few instants."""
     import cv2
 
-    from datasets.pictures import draw_top_view, side_by_side
+    from datasets.pictures import draw_top_view, side_by_side, write_image
 
     a = run.arrays()
     path = Path(path)
@@ -213,20 +213,18 @@ def draw_localization(path: Path, run: LocalizationRun, grid: OccupancyGrid, ref
         return out
 
     tracks = tracks_until(int(stamps[-1])) if stamps.size else {"estimate": np.zeros((0, 2))}
-    # The panels are drawn into the picture's own temporary file, so a full disk names localization.png
-    with written_atomically(path) as tmp:
-        main = draw_top_view(tmp, tracks, grid=grid, max_side_px=1400)
-        panels, titles = [], []
-        t0 = stamps[0] if stamps.size else 0
-        for stamp_ns, particles in run.snapshots:
-            panels.append(draw_top_view(tmp, tracks_until(stamp_ns), points_xy=particles[:, :2], grid=grid,
-                                        max_side_px=700, point_bgr=(40, 40, 220), point_radius_px=1))
-            titles.append(f"particles at {(stamp_ns - t0) * 1e-9:.1f} s")
-        rows = [main]
-        for i in range(0, len(panels), 2):  # two snapshots a row, each half the main view's width
-            row = side_by_side(tmp, panels[i:i + 2], titles[i:i + 2], height_px=panels[0].shape[0])
-            width = main.shape[1] if i + 2 <= len(panels) else main.shape[1] // 2
-            row = cv2.resize(row, (width, max(1, int(round(row.shape[0] * width / row.shape[1])))),
-                             interpolation=cv2.INTER_AREA)
-            rows.append(np.pad(row, ((0, 0), (0, main.shape[1] - width), (0, 0)), constant_values=255))
-        tmp.write_bytes(cv2.imencode(".png", np.vstack(rows))[1].tobytes())
+    main = draw_top_view(None, tracks, grid=grid, max_side_px=1400)
+    panels, titles = [], []
+    t0 = stamps[0] if stamps.size else 0
+    for stamp_ns, particles in run.snapshots:
+        panels.append(draw_top_view(None, tracks_until(stamp_ns), points_xy=particles[:, :2], grid=grid,
+                                    max_side_px=700, point_bgr=(40, 40, 220), point_radius_px=1))
+        titles.append(f"particles at {(stamp_ns - t0) * 1e-9:.1f} s")
+    rows = [main]
+    for i in range(0, len(panels), 2):  # two snapshots a row, each half the main view's width
+        row = side_by_side(None, panels[i:i + 2], titles[i:i + 2], height_px=panels[0].shape[0])
+        width = main.shape[1] if i + 2 <= len(panels) else main.shape[1] // 2
+        row = cv2.resize(row, (width, max(1, int(round(row.shape[0] * width / row.shape[1])))),
+                         interpolation=cv2.INTER_AREA)
+        rows.append(np.pad(row, ((0, 0), (0, main.shape[1] - width), (0, 0)), constant_values=255))
+    write_image(path, np.vstack(rows))

@@ -211,12 +211,8 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
 
         with written_atomically(out / "trajectory.tum") as tmp:
             write_tum(tmp, trajectory)
-    try:  # the top view is a panel of map.png only: gone also when map.png cannot be written
-        top = draw_top_view(out / "map_top.png", {"trajectory": trajectory.positions_xyz[:, :2]}, grid=cleaned)
-        side_by_side(out / "map.png", [grid_image(grid), grid_image(cleaned), top],
-                     ["as built", "cleaned", "trajectory"])
-    finally:
-        (out / "map_top.png").unlink(missing_ok=True)
+    top = draw_top_view(None, {"trajectory": trajectory.positions_xyz[:, :2]}, grid=cleaned)  # a panel of map.png
+    side_by_side(out / "map.png", [grid_image(grid), grid_image(cleaned), top], ["as built", "cleaned", "trajectory"])
     write_text_whole(out / "config.yaml", dump_yaml(cfg))
     summary.update({
         "map_shape": list(grid.shape), "resolution_m": grid.resolution_m, "origin_xy": list(grid.origin_xy),
