@@ -44,12 +44,23 @@ def before_after_picture(path: Path, before: OccupancyGrid, after: OccupancyGrid
     side_by_side(path, [grid_image(before), cleaned], ["before", title])
 
 
-def refuse_overwriting_input(map_yaml: Path, out_yaml: Path) -> None:
-    """OUT.yaml, OUT.pgm and OUT.png must not be the input's YAML or image: the map cleaned from would be lost."""
-    inputs = {Path(map_yaml).resolve(), read_map_metadata(map_yaml).image_path.resolve()}
-    for written in (out_yaml, out_yaml.with_suffix(".pgm"), out_yaml.with_suffix(".png")):
+def written_files(out_yaml: Path) -> tuple[Path, ...]:
+    """OUT.yaml, OUT.pgm, OUT.png and the rows found on it, OUT_rows.csv and OUT_rows.geojson: named
+    after OUT, so that each is replaced when OUT is and never belongs to another output in its folder."""
+    rows = out_yaml.with_name(f"{out_yaml.stem}_rows.csv"), out_yaml.with_name(f"{out_yaml.stem}_rows.geojson")
+    return out_yaml, out_yaml.with_suffix(".pgm"), out_yaml.with_suffix(".png"), *rows
+
+
+def refuse_overwriting_input(map_yaml: Path, out_yaml: Path, zones: Path | None = None,
+                             trajectory: Path | None = None) -> None:
+    """No file written may be an input (the map's YAML or image, the zones, the trajectory): it would be lost."""
+    inputs = {Path(map_yaml).resolve(): "input map", read_map_metadata(map_yaml).image_path.resolve(): "input map"}
+    inputs.update({Path(p).resolve(): what for p, what in ((zones, "input zones"), (trajectory, "input trajectory"))
+                   if p is not None})
+    for written in written_files(out_yaml):
         if written.resolve() in inputs:
-            raise MappingError(f"output {out_yaml} would overwrite the input map {written}: give another name")
+            raise MappingError(f"output {out_yaml} would overwrite the {inputs[written.resolve()]} {written}: "
+                               "give another name")
 
 
 def refuse_trajectory_off_map(path: Path, trajectory_xy: np.ndarray, grid: OccupancyGrid) -> None:
@@ -64,14 +75,14 @@ def refuse_trajectory_off_map(path: Path, trajectory_xy: np.ndarray, grid: Occup
 
 def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
                    trajectory_path: Path | None = None) -> dict:
-    """Clean `map_yaml` into `out_yaml` (+ .pgm, + .png, + rows.csv and rows.geojson beside it);
+    """Clean `map_yaml` into `out_yaml` (+ .pgm, + .png, + OUT_rows.csv and OUT_rows.geojson beside it);
     the hit counts of `NAME_evidence.npz` beside the map are used when present. Returns the
     summary of the passes."""
     out_yaml = Path(out_yaml)
     if out_yaml.suffix.lower() not in (".yaml", ".yml"):
         raise MappingError(f"output must be a .yaml file name, got {out_yaml}")
     grid = load_map(map_yaml)
-    refuse_overwriting_input(map_yaml, out_yaml)
+    refuse_overwriting_input(map_yaml, out_yaml, config.polygons_path, trajectory_path)
     trajectory_xy = None
     if trajectory_path is not None:
         from datasets.trajectory_io import read_tum
@@ -87,9 +98,8 @@ def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
     model = report.pop("row_model")
     out_yaml.parent.mkdir(parents=True, exist_ok=True)
     save_map(cleaned, out_yaml)
-    picture = out_yaml.with_suffix(".png")
+    _, _, picture, rows_csv, rows_geojson = written_files(out_yaml)
     before_after_picture(picture, grid, cleaned, model)
-    rows_csv, rows_geojson = out_yaml.parent / "rows.csv", out_yaml.parent / "rows.geojson"
     write_rows_csv(rows_csv, model)
     write_rows_geojson(rows_geojson, model, grid.frame)
     return {"input": str(map_yaml), "output": str(out_yaml), "picture": str(picture), "shape": list(grid.shape),

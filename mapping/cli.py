@@ -24,7 +24,8 @@ clean_map_app = make_app("Clean a map_server map: speckle, blobs in orchard lane
 @guarded("orchard-clean-map")
 def clean(
     map_yaml: Path = typer.Argument(..., help="The map_server YAML of the map to clean."),
-    output: Path = typer.Option(..., "-o", "--output", help="OUT.yaml; OUT.pgm and OUT.png are written beside it."),
+    output: Path = typer.Option(..., "-o", "--output", help="OUT.yaml; OUT.pgm, OUT.png and the tree rows "
+                                "(OUT_rows.csv, OUT_rows.geojson) are written beside it."),
     trajectory: Optional[Path] = typer.Option(None, "--trajectory", help="TUM trajectory of the robot (map frame): "
                                               "the boundary and leak passes keep what it can reach."),
     polygons: Optional[Path] = typer.Option(None, "--polygons", help="Keep-out / keep-in zones (YAML or GeoJSON)."),

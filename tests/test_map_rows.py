@@ -131,9 +131,9 @@ def test_orchard_clean_map_writes_the_rows_beside_its_output(orchard, tmp_path):
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)
     assert summary["site"] == "orchard" and summary["rows"]["rows"] == len(world["rows_y_m"])
-    lines = (tmp_path / "out" / "rows.csv").read_text().splitlines()
+    lines = (tmp_path / "out" / "clean_rows.csv").read_text().splitlines()
     assert lines[0].startswith("row,start_x,start_y,end_x,end_y,spacing_m") and len(lines) == 1 + len(world["rows_y_m"])
-    features = json.loads((tmp_path / "out" / "rows.geojson").read_text())["features"]
+    features = json.loads((tmp_path / "out" / "clean_rows.geojson").read_text())["features"]
     assert sorted({f["geometry"]["type"] for f in features}) == ["LineString", "MultiPoint"]
     assert (tmp_path / "out" / "clean.png").is_file()
 
