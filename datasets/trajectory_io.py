@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datasets.atomic_write import written_atomically
 from datasets.errors import DatasetError
 from datasets.records import Trajectory
 from datasets.transforms import from_xyz_quat_xyzw, to_xyz_quat_xyzw
@@ -258,13 +259,14 @@ _TUM_ROW = "%s%d.%09d" + " %.9f" * 7  # the text ns_to_seconds_text and np.char.
 
 def write_tum(path, traj: Trajectory) -> None:
     """Write `traj` as TUM with first lines `# frame: <traj.body>`, `# parent: <traj.frame>`;
-    stamps exact to the ns. Formatted in blocks of rows, so memory stays bounded."""
+    stamps exact to the ns. Formatted in blocks of rows, so memory stays bounded; the file is whole
+    or not written (a full disk keeps the earlier one and raises 'cannot write PATH: ...')."""
     stamps_ns = np.asarray(traj.stamps_ns, dtype=np.int64)
     magnitude = np.abs(stamps_ns)
     header = [f"# frame: {traj.body}", f"# parent: {traj.frame}", "# timestamp tx ty tz qx qy qz qw"]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w") as f:
+    with written_atomically(path) as tmp, open(tmp, "w") as f:
         f.write("\n".join(header) + "\n")
         for start in range(0, stamps_ns.shape[0], _POSE_BLOCK_ROWS):
             block = slice(start, start + _POSE_BLOCK_ROWS)
@@ -296,10 +298,10 @@ def read_kitti(path, stamps_ns: np.ndarray | None = None, frame: str = "odom",
 
 def write_kitti(path, traj: Trajectory) -> None:
     """Write the top 3x4 of each pose, row-major, one pose a line (stamps are not stored).
-    Formatted in blocks of rows, so memory stays bounded."""
+    Formatted in blocks of rows, so memory stays bounded; whole or not written, as `write_tum`."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("w") as f:
+    with written_atomically(path) as tmp, open(tmp, "w") as f:
         for start in range(0, len(traj), _KITTI_BLOCK_ROWS):
             rows = np.char.mod("%.12e", traj.poses[start:start + _KITTI_BLOCK_ROWS, :3, :].reshape(-1, 12))
             f.write("".join(" ".join(row) + "\n" for row in rows.tolist()))

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 
-from datasets.atomic_write import written_atomically
 from datasets.records import OccupancyGrid, Trajectory
 
 COVARIANCE_HEADER = "t,xx,xy,yy,yaw-yaw,particles,converged"
@@ -181,8 +180,7 @@ def write_run_files(out: Path, run: LocalizationRun, grid: OccupancyGrid, refere
     for name, trajectory in (("trajectory.tum", run.trajectory(grid.frame)),
                              ("map_to_odom.tum", Trajectory(a["stamps_ns"], se2_matrices(a["map_to_odom"]),
                                                             grid.frame, "odom"))):
-        with written_atomically(out / name) as tmp:
-            write_tum(tmp, trajectory)
+        write_tum(out / name, trajectory)
     cov = a["covariances"]
     numbers = np.char.mod("%.9g", np.column_stack([cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 1], cov[:, 2, 2]]))
     rows = np.column_stack([ns_to_seconds_text(a["stamps_ns"]), numbers, a["particles"].astype(str),

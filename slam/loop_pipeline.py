@@ -110,7 +110,6 @@ def accuracy_against_truth(sessions, optimised, kf, result) -> dict:
 
 
 def _write_files(out: Path, sessions, trajectories, kf, result) -> None:
-    from datasets.atomic_write import written_atomically
     from datasets.trajectory_io import write_tum
     from slam.loop_outputs import draw_closures, write_closures_csv
 
@@ -119,8 +118,7 @@ def _write_files(out: Path, sessions, trajectories, kf, result) -> None:
     if len(sessions) > 1:
         files.update({f"trajectory_session{n}.tum": t for n, t in enumerate(trajectories)})
     for name, trajectory in files.items():
-        with written_atomically(out / name) as tmp:  # whole or not at all; a full disk names the file
-            write_tum(tmp, trajectory)
+        write_tum(out / name, trajectory)  # whole or not at all; a full disk names the file
     tracks = {}
     for n, (s, t) in enumerate(zip(sessions, trajectories)):
         tag = f" {n}" if len(sessions) > 1 else ""

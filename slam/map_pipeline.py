@@ -206,11 +206,9 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
     write_evidence(evidence_path(out / "map.yaml"), hits, weak)
     save_map(cleaned, out / "map_clean.yaml")
     if write_trajectory:
-        from datasets.atomic_write import written_atomically
         from datasets.trajectory_io import write_tum
 
-        with written_atomically(out / "trajectory.tum") as tmp:
-            write_tum(tmp, trajectory)
+        write_tum(out / "trajectory.tum", trajectory)
     top = draw_top_view(None, {"trajectory": trajectory.positions_xyz[:, :2]}, grid=cleaned)  # a panel of map.png
     side_by_side(out / "map.png", [grid_image(grid), grid_image(cleaned), top], ["as built", "cleaned", "trajectory"])
     write_text_whole(out / "config.yaml", dump_yaml(cfg))

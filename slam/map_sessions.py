@@ -33,7 +33,6 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
     """Map of several bags (3D LiDAR) in one frame -> the summary (also summary.json).
 
     ground_truths : per bag a TUM file of the base frame (or None): ATE per session."""
-    from datasets.atomic_write import written_atomically
     from datasets.bags import BagReader
     from datasets.cli_common import to_json, write_text_whole
     from datasets.pcd import write_pcd
@@ -68,8 +67,7 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
         from datasets.trajectory_io import write_tum
 
         poses = out / f"trajectory_session{n}.tum"
-        with written_atomically(poses) as tmp:
-            write_tum(tmp, trajectory)
+        write_tum(poses, trajectory)
         builder, t, _ = _grid_from_lidar_bag(s.bag, s.lidar, poses, cfg, out, progress, summary, builder=builder)
         used.append(t)
     (out / "map.pcd").unlink(missing_ok=True)  # the grid pass wrote the last session's points only

@@ -25,11 +25,9 @@ def write_trajectory_files(out: Path, result) -> None:
     from datasets.trajectory_io import write_kitti, write_tum
 
     imu_rate = result.trajectory_imu_rate if len(result.trajectory_imu_rate) else result.trajectory  # LiDAR-only: the scan rate
-    for name, write, trajectory in (("trajectory.tum", write_tum, result.trajectory),
-                                    ("trajectory.kitti", write_kitti, result.trajectory),
-                                    ("trajectory_imu_rate.tum", write_tum, imu_rate)):
-        with written_atomically(out / name) as tmp:
-            write(tmp, trajectory)
+    write_tum(out / "trajectory.tum", result.trajectory)  # each whole or not at all
+    write_kitti(out / "trajectory.kitti", result.trajectory)
+    write_tum(out / "trajectory_imu_rate.tum", imu_rate)
     b = result.biases
     write_csv(out / "biases.csv", ["stamp_s", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps",
                                    "accel_x_mps2", "accel_y_mps2", "accel_z_mps2"],

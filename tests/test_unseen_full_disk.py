@@ -52,6 +52,18 @@ def disk_with_room(room: int):
     return opener
 
 
+def disk_with_room_for(name: str, room: int):
+    """`disk_with_room(room)` for the file `name` (or a temporary name of it), an open as usual for any other."""
+    stem, suffix = os.path.splitext(name)
+
+    def opener(path, mode="r", *args, **kwargs):
+        base = os.path.basename(path)
+        f = open(path, mode, *args, **kwargs)
+        cut = base == name or (base.startswith(f".{stem}.") and base.endswith(suffix))
+        return FillingFile(f, room) if cut and "w" in mode else f
+    return opener
+
+
 def leftovers(folder) -> list[str]:
     return sorted(p.name for p in folder.iterdir() if ".partial" in p.name)
 
@@ -83,12 +95,7 @@ def test_the_trajectory_goes_the_same_way(tmp_path, sim_bag, monkeypatch):
     import datasets.trajectory_io
     from slam.cli import odometry_app
 
-    def cut_tum(path, trajectory):
-        with open(path, "w") as f:
-            f.write("# frame: base_link\n1.0 0 0")
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-
-    monkeypatch.setattr(datasets.trajectory_io, "write_tum", cut_tum)
+    monkeypatch.setattr(datasets.trajectory_io, "open", disk_with_room_for("trajectory.tum", 100), raising=False)
     result = runner.invoke(odometry_app, [str(sim_bag), "-o", str(tmp_path / "run")])
     assert result.exit_code == 1
     assert result.output.strip().splitlines()[-1] == (
@@ -219,12 +226,7 @@ def test_orchard_map_with_poses_on_a_full_disk_leaves_no_cut_trajectory(tmp_path
     import datasets.trajectory_io
     from slam.cli import map_app
 
-    def cut_tum(path, trajectory):
-        with open(path, "w") as f:
-            f.write("# frame: base_link\n1.0 0 0")
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-
-    monkeypatch.setattr(datasets.trajectory_io, "write_tum", cut_tum)
+    monkeypatch.setattr(datasets.trajectory_io, "open", disk_with_room_for("trajectory.tum", 100), raising=False)
     result = runner.invoke(map_app, [str(sim_bag), "--poses", str(poses), "-o", str(tmp_path / "map")])
     assert result.exit_code == 1
     assert result.output.strip().splitlines()[-1] == (
@@ -395,16 +397,7 @@ def test_orchard_localize_leaves_no_cut_trajectory(tmp_path, room, monkeypatch):
     import datasets.trajectory_io
     from slam.cli import localize_app
 
-    write_tum = datasets.trajectory_io.write_tum
-
-    def cut_tum(path, trajectory):
-        if os.path.basename(path).startswith(".map_to_odom.") or os.path.basename(path) == "map_to_odom.tum":
-            with open(path, "w") as f:
-                f.write("# frame: odom\n1.0 0 0")
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        write_tum(path, trajectory)
-
-    monkeypatch.setattr(datasets.trajectory_io, "write_tum", cut_tum)
+    monkeypatch.setattr(datasets.trajectory_io, "open", disk_with_room_for("map_to_odom.tum", 100), raising=False)
     bag, map_yaml, _ = room
     out = tmp_path / "loc"
     result = runner.invoke(localize_app, [str(bag), "--map", str(map_yaml), "--initial-pose", "1.25,2.2,0.08",
@@ -561,6 +554,24 @@ def write_geojson(path, _tmp):
     from mapping.rows import write_rows_geojson
 
     write_rows_geojson(path, empty_rows(), "map")
+
+
+@pytest.mark.parametrize("name", ["trajectory.tum", "trajectory.kitti"])
+def test_a_trajectory_file_is_whole_or_absent_whoever_writes_it(tmp_path, monkeypatch, name):
+    import datasets.trajectory_io
+    from datasets.records import Trajectory
+    from datasets.trajectory_io import write_kitti, write_tum
+
+    write = write_tum if name.endswith(".tum") else write_kitti
+    poses = np.tile(np.eye(4), (500, 1, 1))
+    poses[:, 0, 3] = np.arange(500) * 0.1
+    write(tmp_path / name, Trajectory(np.arange(500) * 100_000_000, poses, "odom", "base_link"))
+    before = (tmp_path / name).read_bytes()
+    monkeypatch.setattr(datasets.trajectory_io, "open", disk_with_room(1000), raising=False)
+    with pytest.raises(DatasetError) as err:
+        write(tmp_path / name, Trajectory(np.arange(500) * 100_000_000, poses[::-1], "odom", "base_link"))
+    assert str(err.value) == f"cannot write {tmp_path / name}: No space left on device"
+    assert (tmp_path / name).read_bytes() == before and leftovers(tmp_path) == []
 
 
 WRITERS = {"optimized.g2o": write_graph, "loop_closures.csv": write_closures, "rows.csv": write_rows,
