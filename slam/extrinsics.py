@@ -137,9 +137,13 @@ def read_calibration(path: str | Path) -> SensorCalibration:
         pose = doc["T_lidar_imu"]
         xyz = np.asarray(pose["xyz"], float).reshape(3)
         quat = np.asarray(pose["q_xyzw"], float).reshape(4)
-        offset = float(doc.get("time_offset_s", 0.0))
+        offset = doc.get("time_offset_s")
+        offset = None if offset is None else float(offset)
     except (yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError):
         raise ExtrinsicsError(f"{path}: not a calibration file (needs T_lidar_imu: {{xyz: [3], q_xyzw: [4]}} and time_offset_s)") from None
+    if offset is None:  # a missing (or misspelt) offset read as 0 s would shift every IMU sample unseen
+        raise ExtrinsicsError(f"{path}: no time_offset_s (the IMU clock offset in s, added to IMU stamps; "
+                              "write 0.0 where the clocks agree)")
     norm = float(np.linalg.norm(quat))
     if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3 or not np.isfinite(xyz).all() or not np.isfinite(offset):
         raise ExtrinsicsError(f"{path}: T_lidar_imu q_xyzw must be a unit quaternion and all values finite")
