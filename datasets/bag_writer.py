@@ -326,7 +326,7 @@ class BagWriter:
 
                 plugin = StoragePlugin.MCAP if self.storage == "mcap" else StoragePlugin.SQLITE3
                 self.path.parent.mkdir(parents=True, exist_ok=True)
-                self._writer = Writer(self.path, version=8, storage_plugin=plugin)
+                self._writer = _ros2_writer_class()(self.path, version=8, storage_plugin=plugin)
                 if self.compression:
                     self._writer.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
                 self._encoders = _cdr_encoders(self.lidar_layout)
@@ -423,6 +423,36 @@ class BagWriter:
     def write_transforms(self, transforms: list[StaticTransform], stamp_ns: int, topic: str = "/tf") -> None:
         """One TFMessage with `transforms` stamped `stamp_ns` (e.g. odom -> base_link on /tf)."""
         self._write_message(topic, TF_MSGTYPE, self._tf(transforms, stamp_ns), stamp_ns)
+
+
+# sqlite's settings for writing a ROS 2 bag: ros2 bag's own defaults for writing (rosbag2_storage_sqlite3's
+# optimized pragmas: journal in memory, no fsync; a crash loses the bag either way, it is one
+# transaction) and 16 KiB pages (a PointCloud2 of 470 kB spans 29 overflow pages instead of 115: a
+# quarter of the page writes; 60 s simulated, bag thread's storage CPU 0.55-1.2 -> 0.31-0.38 s).
+# The file stays an ordinary sqlite database; readers take any page size.
+SQLITE_PAGE_BYTES = 16384
+_SQLITE_WRITE_PRAGMAS = ("PRAGMA journal_mode=MEMORY", "PRAGMA synchronous=OFF")
+
+
+def _ros2_writer_class():
+    """rosbags' ROS 2 Writer whose sqlite3 storage is written with `_SQLITE_WRITE_PRAGMAS` and
+    `SQLITE_PAGE_BYTES` pages (the storage class it picks per plugin, `STORAGE_PLUGINS`, replaced)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
+
+    class TunedSqlite3Writer(Sqlite3Writer):
+        def __init__(self, path, compression):
+            super().__init__(path, compression)  # creates the tables (4 KiB pages: sqlite's default)
+            for pragma in _SQLITE_WRITE_PRAGMAS:
+                self.conn.execute(pragma)
+            # The page size of a database that holds tables changes by rebuilding it: the empty schema, at once.
+            self.conn.execute(f"PRAGMA page_size={SQLITE_PAGE_BYTES}")
+            self.conn.execute("VACUUM")
+
+    class TunedWriter(Writer):
+        STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.SQLITE3: TunedSqlite3Writer}
+
+    return TunedWriter
 
 
 def _cdr_encoders(lidar_layout: str) -> dict[type, Callable]:

@@ -268,3 +268,27 @@ def test_flushing_the_bag_to_disk_as_it_grows_leaves_its_files_as_they_are(tmp_p
     flush_to_disk(tmp_path / "bag")
     flush_to_disk(tmp_path / "one.bag")
     assert all(path.read_bytes() == data for path, data in files.items())
+
+
+def test_ros2_sqlite_bags_are_written_in_16_kib_pages_and_read_back_as_written(tmp_path):
+    import sqlite3
+
+    from rosbags.rosbag2 import Reader
+
+    from datasets.bag_writer import SQLITE_PAGE_BYTES
+
+    rng = np.random.default_rng(5)
+    records = [rec for i in range(30) for rec in _records(rng, i)]
+    with BagWriter(tmp_path / "bag") as bag:
+        for rec in records:
+            bag.write("/" + type(rec).__name__, rec)
+    connection = sqlite3.connect(tmp_path / "bag" / "bag.db3")
+    try:
+        assert connection.execute("PRAGMA page_size").fetchone()[0] == SQLITE_PAGE_BYTES == 16384
+        assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    finally:
+        connection.close()
+    encoders = _cdr_encoders("robosense")
+    with Reader(tmp_path / "bag") as reader:
+        read = [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
+    assert sorted(read) == sorted(("/" + type(rec).__name__, rec.stamp_ns, encoders[type(rec)](rec)) for rec in records)
