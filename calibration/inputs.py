@@ -171,6 +171,8 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
                 later = running.enter_context(segments.LaterSegments(
                     bag, config.odometry, lidar_name, plan[1:], segments.WarmupMap(config.segment_warmup_s, config.segment_map_sweeps)))
             stamps, gyro, accel, imu_frame = _read_bag_imu(reader, imu_name)
+            for note in reader.dropped_notes():  # samples dropped or restamped on reading, said as orchard-odometry says them
+                warnings.warn(note)
             if len(stamps) < 2:
                 raise ImuCoverageError(f"the IMU on {imu_name} has {len(stamps)} message(s) in {bag}: record the IMU for the whole drive")
             tf = reader.static_transforms()
