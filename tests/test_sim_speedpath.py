@@ -10,7 +10,7 @@ from datasets.bag_writer import LIDAR_LAYOUTS, BagWriter, _cdr_encoders, _Messag
 from datasets.records import ImuSample, LidarScan, StaticTransform, WheelOdometry
 from datasets.sim import scenario_config
 from datasets.sim.config import LidarConfig, RobotConfig
-from datasets.sim.cast_process import (CastingProcesses, hits_from_bytes, hits_to_bytes, returns_from_bytes,
+from datasets.sim.cast_process import (CastingProcesses, hits_from_bytes, hits_to_parts, returns_from_bytes,
                                        returns_to_parts)
 from datasets.sim.errors import SimError
 from datasets.sim.gt_map import ground_truth_map
@@ -217,7 +217,7 @@ def test_hits_cross_the_pipe_unchanged():
     cast = (np.sort(rng.choice(28800, n, replace=False)).astype(np.int64),
             (rng.random(n) * 100).astype(np.float32).astype(np.float64),
             rng.random((n, 2)).astype(np.float32), rng.random(n).astype(np.float32))
-    back = hits_from_bytes(hits_to_bytes(cast))
+    back = hits_from_bytes(b"".join(bytes(part) for part in hits_to_parts(cast)))
     for a, b in zip(cast, back):
         assert a.dtype == b.dtype and np.array_equal(a, b)
 

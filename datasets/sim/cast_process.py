@@ -67,15 +67,14 @@ def _read_frame(stream) -> bytearray:
     return _read_exact(stream, _LENGTH.unpack(_read_exact(stream, _LENGTH.size))[0])
 
 
-def hits_to_bytes(cast) -> bytes:
-    """`LidarModel.cast`'s output as one payload (int32 / float32: the values are exact in them)."""
-    index, t_hit, surface, cos_incidence = cast
-    return b"".join(np.ascontiguousarray(a, dtype).tobytes()
-                    for a, (_, dtype, _) in zip((index, t_hit, surface, cos_incidence), _HIT_DTYPES))
+def hits_to_parts(cast) -> list:
+    """`LidarModel.cast`'s output as the parts of one frame (int32 / float32: the values are exact in
+    them), written as they are: joining them into bytes first cost 0.3 ms a sweep."""
+    return [np.ascontiguousarray(a, dtype) for a, (_, dtype, _) in zip(cast, _HIT_DTYPES)]
 
 
 def hits_from_bytes(payload) -> tuple:
-    """The inverse of `hits_to_bytes`, with `LidarModel.cast`'s dtypes (int64 index, float64 range)."""
+    """The inverse of `hits_to_parts` (joined), with `LidarModel.cast`'s dtypes (int64 index, float64 range)."""
     n = len(payload) // _HIT_BYTES
     arrays, offset = [], 0
     for _, dtype, width in _HIT_DTYPES:
@@ -247,7 +246,7 @@ def _serve(world, jobs, answers, hits=()) -> None:
             lidar, scene = LidarModel(lidar_cfg), world.scene()
             for _ in range(count):
                 T_map_sensor = np.frombuffer(_read_frame(jobs), np.float32).reshape(lidar.columns, 3, 4)
-                _write_frame(answers, hits_to_bytes(lidar.cast(scene, T_map_sensor, nthreads=1)))
+                _write_parts(answers, hits_to_parts(lidar.cast(scene, T_map_sensor, nthreads=1)))
         elif job[0] == "measure":
             _measure_sweeps(hits, answers, *job[1:])
         elif job[0] == "gt_map":
