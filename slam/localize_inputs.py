@@ -206,7 +206,7 @@ def _open_carmen(path: Path, odometry: str, cfg, window) -> Recording:
     chosen = np.flatnonzero(_in_window(stamps, int(stamps[0]), window))
     if chosen.size == 0:
         raise SlamError(f"no scan in {path} within the chosen time range")
-    description = {"scans": "CARMEN front laser", "extrinsics_scan": "CARMEN laser offset", "odometry": track.source}
+    description = {"scan_source": "CARMEN front laser", "extrinsics_scan": "CARMEN laser offset", "odometry": track.source}
 
     def scans(progress):
         valid = track.covers(stamps)
@@ -276,7 +276,7 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
     _refuse_another_clock(path, track, scans_ns)
     configured = cfg.T_base_lidar if lidar else cfg.T_base_laser
     ext = resolve("lidar" if lidar else "laser", first.frame, cfg.base_frame, None, configured, tf, cfg.urdf)
-    description = {"scans": f"{topic} ({'sliced PointCloud2' if lidar else 'LaserScan'})",
+    description = {"scan_source": f"{topic} ({'sliced PointCloud2' if lidar else 'LaserScan'})",
                    "extrinsics_scan": ext.source, "odometry": track.source}
 
     def scans(progress):
