@@ -292,3 +292,25 @@ def test_ros2_sqlite_bags_are_written_in_16_kib_pages_and_read_back_as_written(t
     with Reader(tmp_path / "bag") as reader:
         read = [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
     assert sorted(read) == sorted(("/" + type(rec).__name__, rec.stamp_ns, encoders[type(rec)](rec)) for rec in records)
+
+
+def _plain_bumps(ground, x, y):
+    """The bumps' sum as one expression over every neighbour slot, the table's padding included."""
+    cx, cy = ground._cell_of(x, y)
+    rows = ground._table_rows.reshape(ground._cells[0] + 2, ground._cells[1] + 2, -1)
+    near = rows[cx[:, None] + 1 + np.array([-1, -1, -1, 0, 0, 0, 1, 1, 1]),
+                cy[:, None] + 1 + np.array([-1, 0, 1, -1, 0, 1, -1, 0, 1])].reshape(x.size, -1)
+    d2 = (x[:, None] - ground._bump_x[near]) ** 2 + (y[:, None] - ground._bump_y[near]) ** 2
+    u = np.clip(1.0 - d2 / ground._bump_support2[near], 0.0, None)
+    return (u ** 3 * ground._bump_h[near]).sum(axis=1)
+
+
+@pytest.mark.parametrize("scenario,seed", [("orchard-rows", 11), ("obstacles", 3)])
+def test_the_bumps_summed_over_real_neighbours_equal_the_plain_expression_to_the_bit(scenario, seed):
+    ground = World(scenario_config(scenario, None, duration_s=10, seed=seed).world, seed).ground
+    x0, y0, x1, y1 = ground.bounds_xy
+    rng = np.random.default_rng(seed)
+    x, y = rng.uniform(x0 - 3, x1 + 3, 20000), rng.uniform(y0 - 3, y1 + 3, 20000)
+    fast, plain = ground._bumps(x, y), _plain_bumps(ground, x, y)
+    assert np.count_nonzero(plain) > 1000
+    assert np.array_equal(fast.view(np.int64), plain.view(np.int64))
