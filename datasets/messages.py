@@ -107,6 +107,9 @@ def to_record(msgtype: str, msg):
     return convert(msg)
 
 
+STANDARD_GRAVITY_MPS2 = 9.80665
+
+
 @dataclass(frozen=True)
 class GravityCheck:
     """Where the mean specific force of an IMU points (REP-145 expects +z at about 9.81 m/s^2).
@@ -125,11 +128,18 @@ class GravityCheck:
     def rep145(self) -> bool:
         return self.axis == "+z"
 
+    @property
+    def si_units(self) -> bool:
+        """Whether the magnitude is g's within half of it: readings in g (1.0) or cm/s^2 (981) are not."""
+        return abs(self.magnitude_mps2 - STANDARD_GRAVITY_MPS2) < 0.5 * STANDARD_GRAVITY_MPS2
+
     def describe(self) -> str:
-        if self.rep145:
-            return f"gravity on +z ({self.magnitude_mps2:.2f} m/s^2), as REP-145 expects"
-        return (f"gravity on {self.axis} ({self.magnitude_mps2:.2f} m/s^2), not +z as REP-145 expects: "
-                f"pass the IMU rotation explicitly")
+        where = f"gravity on {self.axis} ({self.magnitude_mps2:.2f} m/s^2)"
+        axis = "as REP-145 expects" if self.rep145 else "not +z as REP-145 expects: pass the IMU rotation explicitly"
+        if self.si_units:
+            return f"{where}, {axis}"
+        units = "not about 9.81 m/s^2: accelerations in g or another unit instead of m/s^2?"
+        return f"{where}, {units}" + ("" if self.rep145 else f"; {axis}")
 
 
 def gravity_check(accel_mps2: np.ndarray) -> GravityCheck:
