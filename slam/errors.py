@@ -11,6 +11,10 @@ class NoImuDataError(SlamError):
     """The IMU topic has no messages where the LiDAR scans are."""
 
 
+class ImuUnitsError(SlamError):
+    """The IMU's readings are not in the units sensor_msgs/Imu prescribes (m/s^2, rad/s)."""
+
+
 class EmptyScanError(SlamError):
     """A LiDAR scan has no usable points."""
 

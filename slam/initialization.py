@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from slam.config import ImuConfig
+from slam.errors import ImuUnitsError
 
 # chi-square 0.999 quantile, 3 dof: a change of the mean rate or specific force within the window
 STEP_CHI2 = 16.27
@@ -101,6 +102,16 @@ def moving_gravity_direction(force_world: np.ndarray, stamps_ns: np.ndarray, pos
     return force_world.mean(axis=0) - registered_acceleration(stamps_ns, positions)
 
 
+def refuse_other_units(specific_force_at_rest_mps2: float, gravity_mps2: float) -> None:
+    """At rest the accelerometer reads g; half of g away is no bias (a MEMS offset is tenths of
+    m/s^2) but readings in g (1.0) or cm/s^2 (981), which the smoother would take for a bias it then
+    resets on at every scan."""
+    if abs(specific_force_at_rest_mps2 - gravity_mps2) > 0.5 * gravity_mps2:
+        raise ImuUnitsError(f"the IMU's specific force at rest is {specific_force_at_rest_mps2:.2f} m/s^2, not about "
+                            f"{gravity_mps2:.2f}: accelerations in g or another unit instead of m/s^2? "
+                            "(use_imu: false runs LiDAR-only)")
+
+
 def initialise(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig, registered_speed_mps: float | None = None,
                covered_s: float | None = None) -> InitialState | None:
     """gyro, accel : (N, 3) samples of the initial window; None while `start_kind` waits.
@@ -123,5 +134,6 @@ def initialise(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig, registere
     R = gravity_alignment(mean_f)
     if kind == "static":
         norm = np.linalg.norm(mean_f)
+        refuse_other_units(norm, config.gravity_mps2)
         return InitialState(R, gyro.mean(axis=0), (norm - config.gravity_mps2) * mean_f / norm, True, "static")
     return InitialState(R, np.zeros(3), np.zeros(3), False, "moving")
