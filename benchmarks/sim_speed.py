@@ -9,7 +9,9 @@ the figure to read: it is what one idle core would take. The "idle 2-core" colum
 wall time on two idle cores from the per-thread CPU times of the child and of its casting
 processes (sampled from /proc every 50 ms): the serial start (until a second thread gets busy)
 plus the rest spread over two cores, but no less than its busiest thread; it assumes perfect
-overlap, so it is a lower bound on that wall time (an upper bound on the ratio).
+overlap, so it is a lower bound on that wall time (an upper bound on the ratio). Each run's line
+ends with the CPU s of each process from the same samples: the command's ("parent"), the measuring
+process it starts and the casters that one forks.
 
 `--baseline REV` runs the same sets with the simulator of another commit (its `datasets/` from
 `git archive`, nothing checked out) alternately with this one, and prints the CPU ratio old/new.
@@ -52,24 +54,24 @@ SETS = {  # name -> the sensors switched on (None: the scenario's defaults)
 CHILD = r"""
 import json, os, sys, threading, time
 tick, main_tid = os.sysconf("SC_CLK_TCK"), os.getpid()
-cpu, start = {}, {}
-def tasks(pid):
+cpu, start, process_of = {}, {}, {}
+def tasks(pid, depth=0):
     # this process's threads, then those of its child processes and theirs (the casting processes)
     try:
         tids = [int(name) for name in os.listdir(f"/proc/{pid}/task")]
     except OSError:
         return []
-    found = [(pid, tid) for tid in tids]
+    found = [(pid, tid, depth) for tid in tids]
     for tid in tids:
         try:
             children = open(f"/proc/{pid}/task/{tid}/children").read().split()
         except OSError:
             continue
         for child in children:
-            found += tasks(int(child))
+            found += tasks(int(child), depth + 1)
     return found
 def sample():
-    for pid, tid in tasks(main_tid):
+    for pid, tid, depth in tasks(main_tid):
         if tid == sampler_tid:
             continue
         try:
@@ -77,6 +79,7 @@ def sample():
         except OSError:
             continue
         cpu[tid] = (int(fields[11]) + int(fields[12])) / tick
+        process_of[tid] = (pid, depth)
     others = sum(v for k, v in cpu.items() if k != main_tid)
     if not start and others > 0.05:
         start.update(main=cpu[main_tid], total=sum(cpu.values()))
@@ -91,7 +94,7 @@ sampler_tid = sampler.native_id
 def finish(code, exit=sys.exit):
     sample()
     own = open(f"/proc/self/task/{sampler_tid}/stat").read().rsplit(")", 1)[1].split()
-    json.dump({"threads_cpu_s": cpu, "main_tid": main_tid, "parallel_start": start,
+    json.dump({"threads_cpu_s": cpu, "process_of": process_of, "main_tid": main_tid, "parallel_start": start,
                "sampler_cpu_s": (int(own[11]) + int(own[12])) / tick}, open(os.environ["SIM_THREADS_JSON"], "w"))
     exit(code)
 # sim_main may end the process itself (os._exit, no teardown): the figures are written first
@@ -104,6 +107,24 @@ except SystemExit as exit:
     finish(exit.code)
 finish(0)
 """
+
+
+PROCESS_ROLES = ("parent", "measuring", "casters")  # by depth under the command: its process, the one it starts, that one's forks
+
+
+def process_cpu_s(threads: dict) -> dict:
+    """CPU s per process as sampled (every 50 ms: a process's last 50 ms before it ends may be missed),
+    by role: {"parent": s, "measuring": s, "casters": [s, ...]}."""
+    per_pid: dict = {}
+    for tid, seconds in threads["threads_cpu_s"].items():
+        pid, depth = threads["process_of"][tid]
+        role = PROCESS_ROLES[min(depth, len(PROCESS_ROLES) - 1)]
+        per_pid.setdefault((role, pid), 0.0)
+        per_pid[(role, pid)] += seconds
+    roles: dict = {}
+    for (role, _), seconds in sorted(per_pid.items(), key=lambda item: item[0][1]):
+        roles.setdefault(role, []).append(seconds)
+    return {role: values if role == "casters" else sum(values) for role, values in roles.items()}
 
 
 def idle_two_core_s(threads: dict) -> float | None:
@@ -151,7 +172,8 @@ def run_command(duration_s: float, seed: int, on, work: Path, pythonpath: Path |
     shutil.rmtree(out, ignore_errors=True)
     threads = json.loads((work / "threads.json").read_text())
     cpu -= threads["sampler_cpu_s"]  # the sampler is ours, not the simulator's
-    return {"wall_s": wall, "cpu_s": cpu, "summary": summary, "idle_2core_s": idle_two_core_s(threads)}
+    return {"wall_s": wall, "cpu_s": cpu, "summary": summary, "idle_2core_s": idle_two_core_s(threads),
+            "processes": process_cpu_s(threads)}
 
 
 def baseline_tree(rev: str, work: Path) -> Path:
@@ -164,8 +186,11 @@ def baseline_tree(rev: str, work: Path) -> Path:
 
 
 def _line(name: str, duration_s: float, r: dict) -> str:
+    processes = ", ".join(f"{role} " + ("+".join(f"{v:.2f}" for v in value) if isinstance(value, list) else f"{value:.2f}")
+                          for role, value in r["processes"].items())
     return (f"  {name:24s} {r['wall_s']:6.2f} s wall {duration_s / r['wall_s']:5.1f}x | {r['cpu_s']:6.2f} s CPU "
-            f"{duration_s / r['cpu_s']:5.1f}x | idle 2-core {r['idle_2core_s']:5.2f} s {duration_s / r['idle_2core_s']:5.1f}x")
+            f"{duration_s / r['cpu_s']:5.1f}x | idle 2-core {r['idle_2core_s']:5.2f} s {duration_s / r['idle_2core_s']:5.1f}x"
+            f" | CPU s per process: {processes}")
 
 
 # Stages of the real command: (module, attribute, label); a class attribute is wrapped on the class.
