@@ -23,6 +23,10 @@ import numpy as np
 from calibration.gyro import integrate, substeps_for
 from calibration.streams import ImuStream, PoseStream
 
+# Weight of the accelerometer bias's pull to 0 in the linear solve, relative to its columns: 0.1 and
+# 1 give the same start on the planar calibration drive (bias within 0.08 m/s^2 of the truth).
+BIAS_RIDGE = 0.1
+
 
 class LeverArmWindows:
     """The windows of one recording: everything that does not depend on R_LI, p, b_a or g."""
@@ -86,11 +90,18 @@ class LeverArmWindows:
         return (self.d2p + self.d2R @ p_m - F + Mb @ accel_bias_mps2 - self.gravity_coef[:, None] * gravity_mps2)
 
     def linear_solve(self, R_lidar_imu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """Least squares with gravity free: p (3,), b_a (3,), g (3,) and the RMS residual (m/s)."""
+        """Least squares with gravity free: p (3,), b_a (3,), g (3,) and the RMS residual (m/s).
+
+        The bias is held towards 0 by rows of BIAS_RIDGE times its columns' scale: on a planar drive
+        the IMU's vertical barely turns, so the vertical bias and gravity are one unknown, and their
+        split, left to noise, can point gravity up (then the fit, which keeps g's magnitude, holds it
+        there with a bias of 2 g)."""
         F, Mb = self.forces(R_lidar_imu)
         W = len(self)
         A = np.concatenate([self.d2R, Mb, -self.gravity_coef[:, None, None] * np.eye(3)[None]], axis=2).reshape(3 * W, 9)
         y = (F - self.d2p).reshape(-1)
-        x, *_ = np.linalg.lstsq(A, y, rcond=None)
+        ridge = np.zeros((3, 9))
+        ridge[:, 3:6] = BIAS_RIDGE * np.sqrt(np.mean(np.sum(Mb**2, axis=1))) * np.eye(3)
+        x, *_ = np.linalg.lstsq(np.vstack([A, ridge]), np.r_[y, np.zeros(3)], rcond=None)
         rms = float(np.sqrt(np.mean((A @ x - y) ** 2)))
         return x[:3], x[3:6], x[6:9], rms
