@@ -19,5 +19,9 @@ class ImuCoverageError(CalibrationError):
     """The IMU covers less of the recording than the LiDAR does."""
 
 
+class ImuUnitsError(CalibrationError):
+    """The IMU's accelerations are not in m/s^2 (g, cm/s^2)."""
+
+
 class InitialGuessError(CalibrationError):
     """The `--initial-guess` is malformed or its rotation is not a rotation."""

@@ -18,7 +18,7 @@ import numpy as np
 
 from calibration import segments
 from calibration.config import CalibrationConfig
-from calibration.errors import ImuCoverageError, InitialGuessError, MissingTopicError, TooLittleMotionError
+from calibration.errors import ImuCoverageError, ImuUnitsError, InitialGuessError, MissingTopicError, TooLittleMotionError
 from calibration.observability import drive_advice
 from calibration.streams import ImuStream, PoseStream
 from datasets.cores import usable_cores
@@ -96,6 +96,17 @@ def refuse_another_clock(poses_ns: np.ndarray, imu_ns: np.ndarray, poses_name, i
                                f"{lo * 1e-9:.3f}-{hi * 1e-9:.3f} s, IMU {imu_lo * 1e-9:.3f}-{imu_hi * 1e-9:.3f} s: another clock?)")
 
 
+def refuse_other_units(accel_mps2: np.ndarray, imu_name: str) -> None:
+    """Over a drive the robot's own accelerations average out and the mean specific force is g's;
+    within half of it or not at all (readings in g or cm/s^2 fit a lever arm decimetres off)."""
+    from datasets.messages import gravity_check
+
+    check = gravity_check(accel_mps2)
+    if not check.si_units:
+        raise ImuUnitsError(f"the IMU on {imu_name} reads a mean specific force of {check.magnitude_mps2:.2f} m/s^2, "
+                            "not about 9.81: accelerations in g or another unit instead of m/s^2?")
+
+
 def pose_stream(traj: Trajectory, epoch_ns: int) -> PoseStream:
     t = (traj.stamps_ns - epoch_ns) * 1e-9
     return PoseStream(t, traj.poses[:, :3, :3].copy(), traj.poses[:, :3, 3].copy(), traj.body)
@@ -137,6 +148,7 @@ def load(source, config: CalibrationConfig, lidar_topic: str | None = None, imu_
         if traj is None:
             raise MissingTopicError(f"{source}: a EuRoC folder has no LiDAR; give the other sensor's poses with --trajectory FILE.tum")
         series = read_imu(source)
+        refuse_other_units(series.accel_mps2, "imu0/data.csv")
         refuse_another_clock(traj.stamps_ns, series.stamps_ns, trajectory, "imu0/data.csv")
         epoch = int(min(series.stamps_ns[0], traj.stamps_ns[0]))
         imu = imu_stream(series.stamps_ns, series.gyro_radps, series.accel_mps2, epoch, series.frame)
@@ -175,6 +187,7 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
                 warnings.warn(note)
             if len(stamps) < 2:
                 raise ImuCoverageError(f"the IMU on {imu_name} has {len(stamps)} message(s) in {bag}: record the IMU for the whole drive")
+            refuse_other_units(accel, imu_name)
             tf = reader.static_transforms()
             if lidar_name is not None:
                 lidar_frame = _first_scan_frame(reader, lidar_name)
