@@ -68,7 +68,8 @@ class ProjectionConfig:
 
     The ground is estimated per scan on a coarse grid: the `ground_percentile` of z per cell,
     cells that rise more steeply than `max_ground_slope` above a nearby cell (or above the
-    ground under the robot, `base_height_m` below base_link) are rejected, and the gaps are filled
+    ground under the robot, `base_height_m` below base_link) are rejected, so are accepted cells
+    that stand so above an accepted cell up to `ground_island_window_cells` away, and the gaps are filled
     from the nearest accepted cell and smoothed. A point between `min_height_m` and
     `max_height_m` above that ground is an obstacle; one below `ground_tolerance_m` is a ground
     return and marks free space. Free-space rays go to one endpoint per `azimuth_bin_deg` bin:
@@ -85,6 +86,12 @@ class ProjectionConfig:
     max_ground_slope: float = 0.25      # rise over run
     ground_slope_tolerance_m: float = 0.1
     ground_window_cells: int = 3
+    # Accepted cells are compared with the accepted cells up to this many away too (5 m; at most
+    # ground_window_cells: not at all): a canopy seen from above (a LiDAR on a 2.65 m mast, the
+    # ground under and beside the canopy hidden by it) meets the ground of a lane. Without it the
+    # canopy's top passed for ground and the canopy came into the band: occupied precision 0.53
+    # (30 s orchard-rows, seed 1, ground-truth poses; with it 0.996, the level mount's F1 0.921 -> 0.927).
+    ground_island_window_cells: int = 10
     base_height_m: float = 0.0          # base_link above the ground under the robot
     azimuth_bin_deg: float = 0.25
     min_range_m: float = 0.3            # closer returns are the robot itself
@@ -107,6 +114,7 @@ class ProjectionConfig:
         require(self.ground_sample_points >= 100, "projection ground_sample_points must be at least 100")
         require(self.max_ground_slope > 0, "projection max_ground_slope must be positive")
         require(self.ground_window_cells >= 1, "projection ground_window_cells must be at least 1")
+        require(self.ground_island_window_cells >= 0, "projection ground_island_window_cells must not be negative")
         require(self.azimuth_bin_deg > 0, "projection azimuth_bin_deg must be positive")
         require(self.min_range_m >= 0, "projection min_range_m must not be negative")
         require(self.miss_log_odds < 0, "projection miss_log_odds must be negative")

@@ -182,6 +182,43 @@ def _reject_steep_cells_kernel(z_low, cell_m, max_slope, tolerance_m, window):
     return accepted
 
 
+@njit(cache=True, nogil=True)
+def _islands_kernel(z_low, accepted, cell_m, max_slope, tolerance_m, window):
+    h, w = z_low.shape
+    kept = accepted.copy()
+    # lowest[r, c]: the lowest accepted cell within Chebyshev distance d, grown one ring per d
+    # (a 3 x 3 minimum of the previous one, by rows then by columns)
+    lowest = np.where(accepted, z_low, np.inf)
+    rows = np.empty((h, w))
+    for d in range(1, window + 1):
+        for r in range(h):
+            for c in range(w):
+                rows[r, c] = min(lowest[r, max(c - 1, 0)], lowest[r, c], lowest[r, min(c + 1, w - 1)])
+        for r in range(h):
+            for c in range(w):
+                lowest[r, c] = min(rows[max(r - 1, 0), c], rows[r, c], rows[min(r + 1, h - 1), c])
+        limit = max_slope * cell_m * d + tolerance_m
+        for r in range(h):
+            for c in range(w):
+                if kept[r, c] and z_low[r, c] - lowest[r, c] > limit:
+                    kept[r, c] = False
+    return kept
+
+
+def reject_raised_islands(z_low: np.ndarray, accepted: np.ndarray, cell_m: float, cfg: ProjectionConfig) -> np.ndarray:
+    """The accepted cells (h, w) bool less those that stand more steeply than the allowed slope
+    above an accepted cell up to `ground_island_window_cells` away. A LiDAR high on a mast sees a
+    canopy from above and the ground under and beside it not at all (hidden by the canopy): the
+    canopy's top has no seen cell below it within the steep test's window and passes for ground,
+    which puts the canopy itself in the band. Only accepted cells are compared, so that a lone
+    return from below the ground (a sunk cell, rejected) vetoes nothing this far."""
+    if cfg.ground_island_window_cells <= cfg.ground_window_cells:
+        return accepted
+    return _islands_kernel(np.ascontiguousarray(z_low, dtype=np.float64), np.ascontiguousarray(accepted),
+                           float(cell_m), float(cfg.max_ground_slope), float(cfg.ground_slope_tolerance_m),
+                           int(cfg.ground_island_window_cells))
+
+
 def _reject_steep_cells(z_low: np.ndarray, cell_m: float, cfg: ProjectionConfig) -> np.ndarray:
     """Cells that stand more steeply than the allowed slope above the lowest cell within k cells
     (k = 1..window, Chebyshev distance), or sink far below their neighbours' median, are not
@@ -254,6 +291,8 @@ def _ground_cells(points: np.ndarray, index: np.ndarray, robot_ground_xyz: np.nd
     z_low[robot_rc] = robot[2]
 
     accepted = _reject_steep_cells(z_low, cell, cfg)
+    accepted[robot_rc] = True
+    accepted = reject_raised_islands(z_low, accepted, cell, cfg)
     accepted[robot_rc] = True
     return z_low, accepted, (x0, y0), cell
 

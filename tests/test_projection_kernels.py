@@ -53,6 +53,17 @@ def reference_reject_steep_cells(z_low, cell_m, cfg):
     return valid & ~reject & ~sunk
 
 
+def reference_reject_raised_islands(z_low, accepted, cell_m, cfg):
+    if cfg.ground_island_window_cells <= cfg.ground_window_cells:
+        return accepted
+    high = np.where(accepted, z_low, np.inf)
+    kept = accepted.copy()
+    for k in range(1, cfg.ground_island_window_cells + 1):
+        lowest = ndimage.minimum_filter(high, size=2 * k + 1, mode="constant", cval=np.inf)
+        kept &= ~(z_low - lowest > cfg.max_ground_slope * cell_m * k + cfg.ground_slope_tolerance_m)
+    return kept
+
+
 def reference_height_at(surface, xy):
     u = (xy[:, 0] - surface.origin_xy[0]) / surface.cell_m - 0.5
     v = (xy[:, 1] - surface.origin_xy[1]) / surface.cell_m - 0.5
@@ -79,6 +90,8 @@ def reference_estimate_ground(points_xyz, robot_ground_xyz, cfg):
     robot_rc = (int((robot[1] - y0) // cell), int((robot[0] - x0) // cell))
     z_low[robot_rc] = robot[2]
     accepted = reference_reject_steep_cells(z_low, cell, cfg)
+    accepted[robot_rc] = True
+    accepted = reference_reject_raised_islands(z_low, accepted, cell, cfg)
     accepted[robot_rc] = True
     weight = accepted.astype(np.float64)
     values = np.where(accepted, z_low, 0.0)
