@@ -14,12 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.config import CalibrationConfig
-from calibration.errors import TooLittleMotionError
+from calibration.errors import ImuUnitsError, TooLittleMotionError
 from calibration.joint import N_PARAMS, Joint, yaw_search
 from calibration.observability import N_FULL, Observability, analyse, drive_advice
 from calibration.rotation import HandEye, RotationFit, offset_scale_factor
 from calibration.streams import ImuStream, PoseStream, log_so3
-from calibration.time_offset import coarse_time_offset
+from calibration.time_offset import coarse_time_offset, gyro_scale
 from calibration.translation import LeverArmWindows
 from datasets.transforms import exp_so3, make_T
 
@@ -62,11 +62,24 @@ def check_motion(poses: PoseStream, config: CalibrationConfig) -> None:
             f"drive: {drive_advice()}")
 
 
+def refuse_other_gyro_units(poses: PoseStream, imu: ImuStream, offset_s: float) -> None:
+    """A gyro that turns three times as fast as the poses, or a third as fast, is in other units
+    (deg/s: 57.3); the fits would otherwise call every direction unobservable and blame the motion."""
+    scale = gyro_scale(poses, imu, offset_s)
+    if scale is None:  # too few turns to compare: the fits say what they can determine
+        return
+    ratio, gyro, moved = scale
+    if not 1 / 3 < ratio < 3:
+        raise ImuUnitsError(f"the gyro turns {ratio:.1f} times as fast as the poses (mean rate {gyro:.2f} against "
+                            f"{moved:.2f} rad/s): rates in deg/s instead of rad/s?")
+
+
 def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: CalibrationConfig) -> Estimate:
     """poses: the other sensor's T_world_sensor; imu on its own clock; T_prior (4, 4) T_lidar_imu prior."""
     # 1. Enough motion, 2. coarse offset
     check_motion(poses, config)
     d0, corr, _, _ = coarse_time_offset(poses, imu, config.max_time_offset_s)
+    refuse_other_gyro_units(poses, imu, d0)
 
     # 3. Hand-eye rotation, gyro bias, time offset
     he = HandEye(poses, imu, config.substeps_per_imu_sample, config.max_time_offset_s, config.increment_s)

@@ -49,3 +49,22 @@ def coarse_time_offset(poses: PoseStream, imu: ImuStream, max_offset_s: float,
         if denom < 0:
             best += 0.5 * step_s * (corr[i - 1] - corr[i + 1]) / denom
     return float(best), float(corr[i]), candidates, corr
+
+
+# Pose intervals turning at least this fast compare the gyro's scale: there a gyro's noise over
+# 0.1 s (about 0.03 rad/s) and its bias are a few percent of the rate.
+TURNING_RADPS = 0.2
+
+
+def gyro_scale(poses: PoseStream, imu: ImuStream, offset_s: float, min_intervals: int = 10) -> tuple[float, float, float] | None:
+    """(ratio, gyro, poses): the mean gyro rate magnitude (rad/s) over the pose intervals that turn
+    at TURNING_RADPS or more and that the IMU covers at `offset_s`, the poses' own over them, and
+    their ratio: about 1 unless the gyro is in other units (57.3 for deg/s). None with fewer than
+    `min_intervals` such intervals."""
+    t0, t1, rate = rate_magnitudes(poses)
+    use = (rate >= TURNING_RADPS) & (t0 - offset_s >= imu.t_s[0]) & (t1 - offset_s <= imu.t_s[-1])
+    if use.sum() < min_intervals:
+        return None
+    gyro = float(np.linalg.norm(mean_gyro(imu, t0[use] - offset_s, t1[use] - offset_s), axis=-1).mean())
+    moved = float(rate[use].mean())
+    return gyro / moved, gyro, moved

@@ -32,3 +32,23 @@ def test_an_imu_in_g_is_refused_by_name(tmp_path):
 def test_an_imu_in_m_per_s2_is_read(tmp_path):
     bag, tum = bag_and_poses(tmp_path, 0)
     assert np.linalg.norm(load(bag, CalibrationConfig(), trajectory=tum).imu.accel_mps2.mean(axis=0)) == pytest.approx(9.81)
+
+
+def test_a_gyro_in_degrees_per_second_is_refused_by_name(tmp_path):
+    from calibration.estimate import estimate
+
+    bag, tum = bag_and_poses(tmp_path, 0)
+    inputs = load(bag, CalibrationConfig(), trajectory=tum)
+    in_deg = dataclasses.replace(inputs.imu, gyro_radps=np.degrees(inputs.imu.gyro_radps))
+    with pytest.raises(ImuUnitsError) as err:
+        estimate(inputs.poses, in_deg, inputs.prior.T_lidar_imu, CalibrationConfig())
+    assert str(err.value) == ("the gyro turns 57.3 times as fast as the poses (mean rate 28.65 against 0.50 rad/s): "
+                              "rates in deg/s instead of rad/s?")
+
+
+def test_a_gyro_in_radians_per_second_turns_as_the_poses(tmp_path):
+    from calibration.time_offset import gyro_scale
+
+    bag, tum = bag_and_poses(tmp_path, 0)
+    inputs = load(bag, CalibrationConfig(), trajectory=tum)
+    assert gyro_scale(inputs.poses, inputs.imu, 0.0)[0] == pytest.approx(1.0, abs=0.02)
