@@ -14,6 +14,7 @@ needs no typestore (0.2-0.3 s to build).
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -434,6 +435,7 @@ SQLITE_PAGE_BYTES = 16384
 _SQLITE_WRITE_PRAGMAS = ("PRAGMA journal_mode=MEMORY", "PRAGMA synchronous=OFF")
 
 
+@functools.cache
 def _ros2_writer_class():
     """rosbags' ROS 2 Writer whose sqlite3 storage is written with `_SQLITE_WRITE_PRAGMAS` and
     `SQLITE_PAGE_BYTES` pages (the storage class it picks per plugin, `STORAGE_PLUGINS`, replaced)."""
