@@ -114,6 +114,15 @@ def guarded(command: str, report_recovery: bool = True) -> Callable:
 
         def _run(*args, **kwargs):
             running()
+            global _OPENED
+            outer, _OPENED = _OPENED, []
+            try:
+                return _body(*args, **kwargs)
+            finally:
+                opened, _OPENED = _OPENED, outer
+                _settle_results_folders(command, opened)
+
+        def _body(*args, **kwargs):
             try:
                 if report_recovery:
                     from datasets.ros1_recovery import RECOVERED
@@ -153,12 +162,40 @@ def _make_folder(folder: Path) -> None:
         raise DatasetError(f"cannot make results folder {folder}: {exc.strerror or exc}") from None
 
 
+# The results folders a guarded command opened: (folder, made by this run, its `latest` link or None).
+_OPENED: list | None = None
+
+
+def _settle_results_folders(command: str, opened: list) -> None:
+    """After a command: a folder this run made and left empty (a refusal before any file) is removed,
+    and `latest` moves only to a folder that holds the run's files, so that it keeps leading to the
+    last results."""
+    for folder, made, latest in opened:
+        try:
+            if made and folder.is_dir() and not any(folder.iterdir()):
+                folder.rmdir()
+            elif latest is not None and folder.is_dir():
+                _point(latest, folder)
+        except OSError as exc:  # after the command's own outcome: said, not raised over it
+            typer.echo(f"{command}: warning: cannot settle results folder {folder}: {exc.strerror or exc}", err=True)
+
+
+def _point(latest: Path, folder: Path) -> None:
+    if latest.is_symlink() or latest.exists():
+        latest.unlink()
+    latest.symlink_to(folder.name)
+
+
 def results_dir(command: str, output: Optional[Path]) -> Path:
-    """The folder a command writes to: `output`, or results/<command>-<timestamp>/ with `latest` beside it."""
+    """The folder a command writes to: `output`, or results/<command>-<timestamp>/ with `latest` beside
+    it (under `guarded`, once the run has written there; see `_settle_results_folders`)."""
     if output is not None:
         output = Path(output)
+        made = not output.is_dir()
         _make_folder(output)
         remove_stale_partials(output)
+        if _OPENED is not None:
+            _OPENED.append((output, made, None))
         return output
     root = Path("results")
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
@@ -168,10 +205,10 @@ def results_dir(command: str, output: Optional[Path]) -> Path:
         out = root / f"{command}-{stamp}-{suffix}"
         suffix += 1
     _make_folder(out)
-    latest = root / "latest"
-    if latest.is_symlink() or latest.exists():
-        latest.unlink()
-    latest.symlink_to(out.name)
+    if _OPENED is None:  # a library caller: pointed at once
+        _point(root / "latest", out)
+    else:
+        _OPENED.append((out, True, root / "latest"))
     return out
 
 

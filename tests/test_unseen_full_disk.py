@@ -65,7 +65,8 @@ def disk_with_room_for(name: str, room: int):
 
 
 def leftovers(folder) -> list[str]:
-    return sorted(p.name for p in folder.iterdir() if ".partial" in p.name)
+    """The partials in `folder`; none where the run, having written nothing, removed the folder it made."""
+    return sorted(p.name for p in folder.iterdir() if ".partial" in p.name) if folder.exists() else []
 
 
 @pytest.fixture(scope="module")
