@@ -9,7 +9,12 @@ our CPU went per stage (`stage_cpu_s` of our summary: decode in the reader threa
 the main thread), and the CPU of our command over the bag's first 0.3 s alone: its fixed costs.
 
     .venv/bin/python benchmarks/odometry_speed.py [--duration 60] [--seeds 1] [--repeats 1]
-        [--folders SIM_RUN ...] [--no-kiss]
+        [--folders SIM_RUN ...] [--no-kiss] [--profile]
+
+--profile: ours once more, in a process whose named steps (PROFILED) count their own thread's CPU
+time, and the CPU of each thread at the end: where a run's CPU goes below the stages (the
+registration's first linearisation, which searches every point and computes the new normals,
+against the later ones; the smoother; the map's worker thread; the reader thread).
 
 rko_lio (PyPI rko-lio 0.4.0) lives in its own venv, `.benchmarks-venv-rko/` (git-ignored), made
 here when missing:  python3 -m venv .benchmarks-venv-rko && .benchmarks-venv-rko/bin/pip install rko-lio==0.4.0 rosbags
@@ -86,13 +91,102 @@ def run_rko(bag: Path, work: Path) -> tuple[dict, Path]:
     return run, next((work / "rko").rglob("*_tum.txt"))
 
 
+# "module:function" or "module:Class.method": each call's CPU time (of its own thread) is summed.
+PROFILED = (
+    "slam.pipeline:run_odometry", "slam.pipeline:_stream", "slam.pipeline:ScanSync._release",
+    "slam.lio:LioOdometry.step", "slam.lio:LioOdometry._usable_points", "slam.registration:ScanMatcher.insert_subset",
+    "slam.lio_step:LioStep.run", "slam.lio_step:preintegrate", "slam.lio_step:knot_poses", "slam.lio_step:deskew",
+    "slam.lio_step:LioStep._imu_rate_poses", "slam.registration:ScanMatcher.source_of",
+    "slam.registration:ScanMatcher.register", "slam.registration:ScanMatcher._subsample",
+    "slam.registration:ScanMatcher._gauss_newton", "slam.backend:Backend.add_scan",
+    "slam.registration:ScanMatcher._update_map", "slam.map_index:MapIndex.add", "slam.map_index:MapIndex.publish",
+    "slam.map_index:MapIndex.prune",
+)
+
+
+def profile_child(bag: Path, out: Path, report: Path) -> None:
+    """Run `orchard-odometry bag -o out` in this process with PROFILED wrapped; write the figures
+    (name -> [calls, CPU s], the first and later linearisations apart, and each thread's CPU) to `report`."""
+    import importlib
+    import threading
+
+    figures: dict[str, list] = {}
+
+    def wrapped(name, function):
+        def run(*args, **kwargs):
+            t0 = time.thread_time()
+            try:
+                return function(*args, **kwargs)
+            finally:
+                entry = figures.setdefault(name, [0, 0.0])
+                entry[0] += 1
+                entry[1] += time.thread_time() - t0
+        return run
+
+    for target in PROFILED:
+        module_name, attribute = target.split(":")
+        module = importlib.import_module(module_name)
+        owner, _, name = attribute.rpartition(".")
+        holder = getattr(module, owner) if owner else module
+        setattr(holder, name, wrapped(target, getattr(holder, name)))
+    from slam.map_index import MapIndex
+
+    plane_system = MapIndex.plane_system
+
+    def by_pass(self, body, T, max_dist_m, sigma, k, hint=None, clearance=None):
+        first = clearance is not None and not clearance.filled
+        name = "plane_system, first linearisation" if first else "plane_system, later linearisations"
+        return wrapped(name, plane_system)(self, body, T, max_dist_m, sigma, k, hint, clearance)
+
+    MapIndex.plane_system = by_pass
+    threads = {}
+
+    def finish(code):
+        ticks = os.sysconf("SC_CLK_TCK")
+        names = {t.native_id: t.name for t in threading.enumerate()}
+        for tid in os.listdir("/proc/self/task"):
+            fields = open(f"/proc/self/task/{tid}/stat").read().rsplit(")", 1)[1].split()
+            threads[names.get(int(tid), tid)] = (int(fields[11]) + int(fields[12])) / ticks
+        t = os.times()
+        report.write_text(json.dumps({"functions": figures, "threads": threads, "process_s": t.user + t.system}))
+        real_exit(code)
+
+    real_exit = os._exit
+    os._exit = finish  # the command skips the interpreter's teardown this way
+    from slam.cli import odometry_main
+
+    sys.argv = ["orchard-odometry", str(bag), "-o", str(out), "--json"]
+    try:
+        odometry_main()
+    except SystemExit as exc:
+        finish(exc.code or 0)
+
+
+def print_profile(bag: Path, work: Path) -> None:
+    report = work / "profile.json"
+    subprocess.run([sys.executable, __file__, "--profile-child", str(bag), str(work / "ours-profiled"), str(report)],
+                   check=True, stdout=subprocess.DEVNULL)
+    figures = json.loads(report.read_text())
+    alive = {name: s for name, s in figures["threads"].items() if s >= 0.005}
+    ended = figures["process_s"] - sum(figures["threads"].values())
+    print(f"  profiled run: process {figures['process_s']:.2f} s CPU; threads " +
+          ", ".join(f"{name} {s:.2f}" for name, s in alive.items()) + f", ended before the end (the reader) {ended:.2f}; "
+          "each named step's CPU in its own thread, what it calls included:")
+    for name, (calls, cpu_s) in sorted(figures["functions"].items(), key=lambda kv: -kv[1][1]):
+        print(f"  {cpu_s:7.3f} s {calls:6d} calls {cpu_s / calls * 1e3:8.3f} ms  {name}")
+
+
 def main() -> None:
+    if sys.argv[1:2] == ["--profile-child"]:
+        profile_child(*(Path(a) for a in sys.argv[2:5]))
+        return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=60.0)
     parser.add_argument("--seeds", type=int, nargs="+", default=[1])
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--folders", type=Path, nargs="+", default=None, help="simulated run folders instead of cached runs")
     parser.add_argument("--no-kiss", action="store_true", help="skip KISS-ICP (the slowest peer)")
+    parser.add_argument("--profile", action="store_true", help="ours once more with the CPU of its steps and threads")
     args = parser.parse_args()
 
     from datasets.sim import cached_run
@@ -124,6 +218,8 @@ def main() -> None:
                 print("  run " + str(i) + ": " + ", ".join(
                     f"{name} {r[-1][0]['wall_s']:.1f} s wall {r[-1][0]['cpu_s']:.1f} s CPU ATE {r[-1][1]:.3f} m"
                     for name, r in runs.items() if r), flush=True)
+            if args.profile:
+                print_profile(folder / "bag", Path(tmp))
         rows.append((folder.name, duration_s, {k: v for k, v in runs.items() if v}, stages, fixed))
 
     print(f"\n{'bag':34s} {'method':9s} {'wall s':>7s} {'CPU s':>6s} {'RSS MB':>7s} {'x real':>7s} {'ATE m':>7s} "
