@@ -146,17 +146,23 @@ def _chunks(reader) -> list[tuple[float, float]]:
     return [(a / 1e9, (b - 1) / 1e9) for a, b in zip(edges[:-1], edges[1:]) if b > a]
 
 
-def lidar_extrinsics(source, lidar: str, base: str, odometry_cfg) -> tuple[np.ndarray, str]:
+def lidar_extrinsics(source, lidar: str, base: str, odometry_cfg, poses_body: str | None = None) -> tuple[np.ndarray, str]:
     """T_base_lidar (4, 4) and where it came from (config, /tf_static or URDF), for the frame of
-    the first scan of `lidar`; without any, the LiDAR is the base."""
+    the first scan of `lidar`; without any, the LiDAR is the base. `poses_body`: the frame a poses
+    file names ('# frame:'); poses of the LiDAR itself need no mount, those of a frame /tf_static
+    knows take the mount from it instead of from `base`."""
     from datasets.bags import BagReader
-    from slam.extrinsics import resolve_lidar
+    from slam.extrinsics import resolve_lidar, same_frame
 
     with BagReader(source) as reader:
         tf = reader.static_transforms()
         first = next(reader.records([lidar]), None)
     if first is None:
         raise SlamError(f"no LiDAR scan on {lidar} in {source}")
+    if poses_body and same_frame(poses_body, first[1].frame):
+        return np.eye(4), f"none: the poses are the LiDAR's ({poses_body})"
+    if poses_body and tf.has(poses_body):
+        base = poses_body
     _, ext = resolve_lidar(first[1].frame, base, None, odometry_cfg.T_base_lidar, tf, odometry_cfg.urdf)
     return ext.T_base_sensor, ext.source
 

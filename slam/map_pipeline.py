@@ -61,8 +61,9 @@ class MapPipelineConfig:
 
 
 # --- poses ----------------------------------------------------------------------------------
-def _read_poses(path: Path) -> Trajectory:
-    """A TUM file, or a corrected CARMEN log (its laser poses)."""
+def _read_poses(path: Path, default_body: str = "base_link") -> Trajectory:
+    """A TUM file (its body `default_body` where no '# frame:' line names one), or a corrected CARMEN
+    log (its laser poses)."""
     path = Path(path)
     if is_carmen_log(path):
         from datasets.carmen import read_corrected_poses
@@ -70,7 +71,7 @@ def _read_poses(path: Path) -> Trajectory:
         return read_corrected_poses(path, body="laser")
     from datasets.trajectory_io import read_tum
 
-    return read_tum(path)
+    return read_tum(path, default_body=default_body)
 
 
 def poses_at(trajectory: Trajectory, stamps_ns: np.ndarray, max_gap_ns: int) -> tuple[np.ndarray, np.ndarray]:
@@ -347,11 +348,12 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
                                              cfg.odometry, out, summary)[0]
             summary["poses"] = f"odometry ({result.mode}) + loop closure"
     else:
-        trajectory = _read_poses(Path(poses))
+        trajectory = _read_poses(Path(poses), default_body="")
         base = cfg.odometry.base_frame
         summary["poses"] = str(poses)
     builder = builder or MapBuilder(cfg.mapping, trajectory.frame)  # the map is in the frame of its poses
-    T_base_lidar, summary["extrinsics_lidar"] = lidar_extrinsics(source, lidar, base, cfg.odometry)
+    T_base_lidar, summary["extrinsics_lidar"] = lidar_extrinsics(source, lidar, base, cfg.odometry,
+                                                                 None if ran_odometry else trajectory.body)
     # deskew, projection and ray casting, on both cores (`slam.lidar_grid`)
     done = grid_pass(source, lidar, trajectory, T_base_lidar, builder, cfg.max_pose_gap_s, not ran_odometry,
                      cfg.scan_stride, progress=progress)
