@@ -388,7 +388,7 @@ def _refuse_another_clock(ground_truth, scans_ns: tuple[int, int]) -> None:
 
 def _tum_span_ns(path, tail_bytes: int = 65536) -> tuple[int, int] | None:
     """(first, last) stamp ns of a TUM file from its first and last data lines (the last found in the
-    file's final `tail_bytes`), None when either is not a number; a missing file -> DatasetError as
+    file's final `tail_bytes`), None when either is not an 8-field row or its stamp not a number; a missing file -> DatasetError as
     read_tum gives. An hour at 200 Hz (77 MB): 16 ms, 0.2 MB."""
     from datasets.errors import DatasetError
     from datasets.trajectory_io import seconds_text_to_ns
@@ -403,7 +403,10 @@ def _tum_span_ns(path, tail_bytes: int = 65536) -> tuple[int, int] | None:
         last = next((line for line in reversed(f.read().splitlines()) if _is_data(line)), None)
     if first is None or last is None:
         return None
-    stamps = [line.replace(b",", b" ").split()[0].decode("ascii", "replace") for line in (first, last)]
+    fields = [line.replace(b",", b" ").split() for line in (first, last)]
+    if any(len(f) != 8 for f in fields):
+        return None  # not TUM rows (a KITTI file?): read_tum names what is wrong
+    stamps = [f[0].decode("ascii", "replace") for f in fields]
     try:
         first_ns, last_ns = (int(v) for v in seconds_text_to_ns(np.array(stamps)))
     except ValueError:
