@@ -14,6 +14,13 @@ Per log:
   corrected relation by this much; on relations across in-place turns, whose scans do not
   overlap, ICP bridged through the scan halfway through the turn does the same; the SLAM's
   relation is compared with the ICP one too;
+- consecutive reference poses (about 1 m or 3 s apart) whose pairwise ICP is well conditioned
+  (`consecutive_arbitration`): the SLAM's and the reference's distance from ICP there, and on the
+  worst tenth of the SLAM's relations which of the two ICP sides with;
+- with `--spread N`: the relation error of N more runs whose keyframe-edge floor is scaled by
+  1.005, 1.010, ...: which closures a run accepts follows the estimate, so a change of a setting
+  that moves the figure less than this spread has not been measured (Intel: 0.0365 at the
+  default floor, 0.0370 at 1.005 times it);
 - CPU time (process time, all threads) of the SLAM and of the whole `build_map`, against the
   log's duration; wall time is printed too but the machine is shared.
 
@@ -101,6 +108,46 @@ def reference_floor(log, idx, ref_xyt, all_xyt, i, j, stamps_ns, samples: int = 
             "turn_slam_vs_icp_m": float(bridged[:, 1].mean()) if len(bridged) else np.nan}
 
 
+WELL_OVERLAPPING = 0.75     # share of a scan's points paired within 0.1 m by pairwise ICP
+WELL_CONDITIONED = 2000.0   # smallest translational information of that ICP (1/m^2): sigma under 2.2 cm
+
+
+def consecutive_arbitration(log, idx, ref_xyt, all_xyt) -> dict:
+    """Pairwise ICP as the arbiter between the SLAM and the reference on consecutive reference
+    poses (k, k + 1) whose ICP overlaps (`WELL_OVERLAPPING`) and is well conditioned
+    (`WELL_CONDITIONED`; corridors and turns left out, where ICP itself slides). Means of
+    |SLAM - reference|, |ICP - reference| and |ICP - SLAM| (m) over them and over the tenth where
+    the SLAM differs most from the reference, and the share of that tenth where the SLAM lies
+    nearer to ICP than the reference does."""
+    from slam.pose2d import between
+    from slam.slam2d import scan_points
+    from slam.slam2d_config import Slam2dConfig
+
+    cfg, est_xyt = Slam2dConfig(), all_xyt[idx]
+
+    def points(k):
+        s = log.scans[k]
+        return scan_points(s.ranges_m, s.angles_rad, s.valid_mask(), cfg)
+
+    rows = []
+    for k in range(len(idx) - 1):  # one registration per consecutive pair
+        pa, pb = points(idx[k]), points(idx[k + 1])
+        if len(pa) < 10 or len(pb) < 10:
+            continue
+        d_ref, d_est = between(ref_xyt[k], ref_xyt[k + 1]), between(est_xyt[k], est_xyt[k + 1])
+        fit = _icp(pa, pb, d_est)
+        if fit.inlier_share < WELL_OVERLAPPING or np.linalg.eigvalsh(fit.information[:2, :2])[0] < WELL_CONDITIONED:
+            continue
+        rows.append([np.hypot(*between(d_ref, d_est)[:2]), np.hypot(*between(d_ref, fit.pose_xyt)[:2]),
+                     np.hypot(*between(d_est, fit.pose_xyt)[:2])])
+    e = np.array(rows).reshape(-1, 3)
+    worst = e[e[:, 0] >= np.percentile(e[:, 0], 90)] if len(e) else e
+    return {"pairs": len(e), "of": len(idx) - 1, "slam_vs_reference_m": float(e[:, 0].mean()),
+            "icp_vs_reference_m": float(e[:, 1].mean()), "icp_vs_slam_m": float(e[:, 2].mean()),
+            "worst_slam_vs_reference_m": float(worst[:, 0].mean()), "worst_icp_vs_reference_m": float(worst[:, 1].mean()),
+            "worst_icp_vs_slam_m": float(worst[:, 2].mean()), "worst_slam_nearer": float((worst[:, 2] < worst[:, 1]).mean())}
+
+
 def error_by_rotation(est_xyt, ref_xyt, i, j, edges_deg=(0, 45, 90, 135, 181)) -> list[tuple]:
     """(low, high, relations, mean translational error m) per bin of the relation's rotation."""
     from slam.pose2d import between
@@ -112,7 +159,7 @@ def error_by_rotation(est_xyt, ref_xyt, i, j, edges_deg=(0, 45, 90, 135, 181)) -
     return [(lo, hi, int(m.sum()), float(err[m].mean())) for lo, hi, m in masks if m.any()]
 
 
-def evaluate(name: str, data: Path, out: Path) -> dict:
+def evaluate(name: str, data: Path, out: Path, spread: int = 0) -> dict:
     from datasets.carmen import read_carmen, reference_for_scans
     from datasets.map_io import load_map
     from slam.map_pipeline import MapPipelineConfig, build_map
@@ -139,7 +186,12 @@ def evaluate(name: str, data: Path, out: Path) -> dict:
         row[label] = {**trajectory_error(xyt, ref_xyt), **relation_error(xyt, ref_xyt, i, j)}
 
     row["by_rotation"] = error_by_rotation(est, ref_xyt, i, j)
+    revisit = np.abs(ref.stamps_ns[j] - ref.stamps_ns[i]) > 10e9   # the pairs within 1 m, further apart in time
+    row["by_kind"] = [(kind, int(m.sum()), relation_error(est, ref_xyt, i[m], j[m])["trans_mean_m"])
+                      for kind, m in (("within 10 s", ~revisit), ("revisits", revisit)) if m.any()]
     row["floor"] = reference_floor(log, idx, ref_xyt, est_all, i, j, ref.stamps_ns, samples=3000)
+    row["arbitration"] = consecutive_arbitration(log, idx, ref_xyt, est_all)
+    row["spread"] = perturbed_spread(log, idx, ref_xyt, i, j, spread)
     build_map(raw, out / f"{name}-corrected", MapPipelineConfig(), poses=corrected)
     alignment = se2_alignment(est, ref_xyt)
     est_grid, ref_grid = load_map(out / f"{name}-slam" / "map.yaml"), load_map(out / f"{name}-corrected" / "map.yaml")
@@ -152,6 +204,23 @@ def evaluate(name: str, data: Path, out: Path) -> dict:
     identity = np.zeros(3)
     row["map"] = {**map_agreement(same_est, same_ref, identity, 1), **map_agreement(same_est, same_ref, identity, 2)}
     return row
+
+
+def perturbed_spread(log, idx, ref_xyt, i, j, runs: int) -> list[float]:
+    """Relation errors (m) of `runs` runs with the keyframe-edge floor 0.5 %, 1 %, ... larger."""
+    from dataclasses import replace
+
+    from slam.slam2d_config import Slam2dConfig
+    from slam.slam2d_eval import relation_error
+    from slam.slam2d_pipeline import run_slam2d
+
+    base = Slam2dConfig()
+    errors = []
+    for k in range(1, runs + 1):  # a whole SLAM run each
+        cfg = replace(base, edge_sigma_m=base.edge_sigma_m * (1.0 + 0.005 * k))
+        poses = run_slam2d(log.scans, log.scan_laser_poses.poses, cfg).poses_xyt[idx]
+        errors.append(relation_error(poses, ref_xyt, i, j)["trans_mean_m"])
+    return errors
 
 
 def _front_end_alone(log) -> np.ndarray:
@@ -177,9 +246,11 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("ORCHARD_DATA", "../shared/data")))
     parser.add_argument("--logs", nargs="+", default=list(LOGS), choices=list(LOGS))
     parser.add_argument("--out", type=Path, default=Path("/tmp/orchard-slam2d-benchmark"))
+    parser.add_argument("--spread", type=int, default=0, metavar="N",
+                        help="N more SLAM runs with the edge floor 0.5 %% larger each: the run-to-run spread")
     args = parser.parse_args()
     for name in args.logs:
-        r = evaluate(name, args.data, args.out)
+        r = evaluate(name, args.data, args.out, args.spread)
         s, o = r["slam"], r["odometry"]
         pub = PUBLISHED_M[name]
         print(f"\n== {name}: {r['duration_s']:.0f} s of data, {r['keyframes']} keyframes, closures "
@@ -194,12 +265,23 @@ def main() -> None:
               f"odometry {o['rot_mean_deg']:.3f} +- {o['rot_std_deg']:.3f} deg")
         print("relation error by the relation's rotation: " + ", ".join(
             f"{lo}-{min(hi, 180)} deg {e:.4f} m ({n})" for lo, hi, n, e in r["by_rotation"]))
+        if r["spread"]:
+            runs = np.array([s["trans_mean_m"], *r["spread"]])
+            print(f"run-to-run spread (edge floor x 1, 1.005, ...): relation error {runs.mean():.4f} +- {runs.std():.4f} m "
+                  f"over {len(runs)} runs ({', '.join(f'{e:.4f}' for e in runs)})")
+        print("relation error by kind: " + ", ".join(f"{kind} {e:.4f} m ({n})" for kind, n, e in r["by_kind"]))
         f = r["floor"]
         print(f"reference floor: on {f['pairs']} well-overlapping relations pairwise ICP differs from the corrected "
               f"poses by {f['icp_vs_reference_m']:.4f} +- {f['icp_vs_reference_std_m']:.4f} m; SLAM from ICP by "
               f"{f['slam_vs_icp_m']:.4f} m (medians {f['icp_vs_reference_median_m']:.4f} / {f['slam_vs_icp_median_m']:.4f} m); on {f['turn_pairs']} relations across turns (no overlap, bridged by ICP "
               f"through the scan halfway) the bridged ICP differs from the corrected poses by "
               f"{f['turn_icp_vs_reference_m']:.4f} m, from the SLAM by {f['turn_slam_vs_icp_m']:.4f} m")
+        a = r["arbitration"]
+        print(f"consecutive reference poses, {a['pairs']} of {a['of']} with well-conditioned pairwise ICP: SLAM vs "
+              f"reference {a['slam_vs_reference_m']:.4f} m, ICP vs reference {a['icp_vs_reference_m']:.4f} m, ICP vs SLAM "
+              f"{a['icp_vs_slam_m']:.4f} m; on the worst tenth {a['worst_slam_vs_reference_m']:.4f} / "
+              f"{a['worst_icp_vs_reference_m']:.4f} / {a['worst_icp_vs_slam_m']:.4f} m, the SLAM nearer to ICP than "
+              f"the reference in {100 * a['worst_slam_nearer']:.0f} %")
         print(f"ATE (SE(2) aligned): SLAM rmse {s['ate_rmse_m']:.3f} m, max {s['ate_max_m']:.3f} m; "
               f"odometry rmse {o['ate_rmse_m']:.3f} m (ratio {o['ate_rmse_m'] / s['ate_rmse_m']:.0f}x)")
         for label, m in (("same scans", r["map"]), ("orchard-map outputs (all scans vs corrected ones)", r["map_outputs"])):

@@ -183,18 +183,23 @@ def test_intel_first_minutes_relation_error_is_a_few_centimetres(intel_slice):
     i, j = relations(ref_xyt, stamps)
     slam = relation_error(result.poses_xyt[idx], ref_xyt, i, j)
     odom = relation_error(odom_all[idx], ref_xyt, i, j)
-    assert slam["trans_mean_m"] < 0.06           # measured 0.046 +- 0.045 m over 485 relations
+    assert slam["trans_mean_m"] < 0.06           # measured 0.045 +- 0.043 m over 485 relations
     assert slam["trans_mean_m"] < 0.05 * odom["trans_mean_m"]
     assert slam["rot_mean_deg"] < 0.6            # measured 0.38 deg
 
 
-@pytest.mark.xfail(strict=True, reason="Intel, first 8 minutes: relation error 0.046 +- 0.045 m against the published "
+@pytest.mark.xfail(strict=True, reason="Intel, first 8 minutes: relation error 0.045 +- 0.043 m against the published "
                                        "graph-mapping 0.031 +- 0.026 m (whole log: 0.037 +- 0.028 m, benchmarks/slam2d.py); "
                                        "pairwise ICP of well-overlapping relation scans differs from the corrected "
                                        "poses by 0.035 m (median 0.024), from the SLAM by 0.018 (0.008); relations "
                                        "turning 90-180 deg (39 %) average 0.042 m, and across such turns ICP bridged "
                                        "through the scan halfway differs from the corrected poses by 0.037 m, from the "
-                                       "SLAM by 0.015 m: the rest is the reference's own error")
+                                       "SLAM by 0.015 m; on the 52 of 134 consecutive reference poses whose pairwise ICP is "
+                                       "well conditioned, ICP differs from the reference by 0.023 m and from the SLAM by "
+                                       "0.007 m. The slice's error lies in its first minute (0.058 m, 140 relations) and "
+                                       "at 300-360 s (0.057 m, 108), whose relations ICP cannot arbitrate (turns, corridors); "
+                                       "tighter edge floors or odometry prior leave it at 0.0449-0.0454 m. Where ICP can "
+                                       "arbitrate, the error is the reference's own")
 def test_intel_first_minutes_relation_error_equals_the_published_graph_mapping(intel_slice):
     result, idx, ref_xyt, stamps, _ = intel_slice
     i, j = relations(ref_xyt, stamps)
