@@ -52,6 +52,10 @@ class BagTopics:
         """The topics of `kind` that hold messages."""
         return [name for name, info in self.topics.items() if self.kind_of(name) == kind and info.count > 0]
 
+    def empty_of(self, kind: str) -> list[str]:
+        """The topics of `kind` recorded without a message (a driver that never published)."""
+        return [name for name, info in self.topics.items() if self.kind_of(name) == kind and info.count == 0]
+
     def find(self, kind: str, requested: str | None = None) -> str | None:
         """The topic of `kind` to use: `requested` (checked), the only candidate, or None when none.
 

@@ -84,6 +84,9 @@ class BagReader:
     def topics_of_kind(self, kind: str) -> list[str]:
         return self._topics.of_kind(kind)
 
+    def empty_topics_of_kind(self, kind: str) -> list[str]:
+        return self._topics.empty_of(kind)
+
     def find_topic(self, kind: str, requested: str | None = None) -> str | None:
         """The topic of `kind` to use: `requested` (checked), the only candidate, or None when none.
 

@@ -237,6 +237,7 @@ class _Inputs:
     ext_lidar: Extrinsic
     ext_imu: Extrinsic | None
     scans_ns: tuple[int, int]  # the sweeps' start and (at most) end within the run's span
+    no_imu_why: str = "no IMU topic"  # what the LiDAR-only warning names when imu is None
 
 
 @dataclass
@@ -350,7 +351,15 @@ def _open_inputs(reader, bag, config: OdometryConfig, topics, span, T_base_lidar
         raise NoImuDataError(f"no IMU messages on {imu} in the chosen time range of {bag}")
     base, ext_lidar, ext_imu = _extrinsics(reader, config, first_scan.frame, first_imu.frame if first_imu else None,
                                            T_base_lidar, T_base_imu, calibration)
-    return _Inputs(lidar, imu, odom, base, ext_lidar, ext_imu, _scans_span_ns(reader, lidar, first_scan, span))
+    return _Inputs(lidar, imu, odom, base, ext_lidar, ext_imu, _scans_span_ns(reader, lidar, first_scan, span),
+                   _no_imu_why(reader, config))
+
+
+def _no_imu_why(reader, config: OdometryConfig) -> str:
+    if not config.use_imu:
+        return "IMU not used (use_imu: false)"
+    empty = reader.empty_topics_of_kind("imu")
+    return f"no IMU messages on {', '.join(empty)} (recorded empty)" if empty else "no IMU topic"
 
 
 def _scans_span_ns(reader, lidar: str, first_scan: LidarScan, span) -> tuple[int, int]:
@@ -476,7 +485,7 @@ def _check_inputs(odometry, inputs: _Inputs, stream: _Stream, warnings: list[str
         warnings.append(f"IMU coverage on {imu} too short to initialise ({sync.imu_in_span} samples over the scans): ran LiDAR-only")
     if imu is None:
         guess = "wheel odometry as the motion guess" if inputs.odom is not None else "constant-velocity model"
-        warnings.append(f"no IMU topic: LiDAR-only odometry ({guess})")
+        warnings.append(f"{inputs.no_imu_why}: LiDAR-only odometry ({guess})")
 
 
 class _Serial:

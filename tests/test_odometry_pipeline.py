@@ -88,7 +88,7 @@ def test_without_wheel_odometry_and_without_imu_the_run_stays_within_five_centim
                               ground_truth=gt, end_s=10.0)
     assert no_wheels.topics["odom"] is None and no_wheels.metrics["ate"]["rmse_m"] < 0.05
     assert lidar_only.mode == "lidar" and lidar_only.metrics["ate"]["rmse_m"] < 0.05
-    assert lidar_only.warnings == ["no IMU topic: LiDAR-only odometry (constant-velocity model)"]
+    assert lidar_only.warnings == ["IMU not used (use_imu: false): LiDAR-only odometry (constant-velocity model)"]
 
 
 def scan(k: int, rng, n_points: int = 2000, frame: str = "lidar_link") -> LidarScan:
@@ -205,7 +205,7 @@ def test_scans_without_per_point_time_are_named_as_not_deskewed(tmp_path):
             writer.write("/points", rec)
     run = run_odometry(bag, config=OdometryConfig(use_imu=False))
     assert run.warnings == ["the scans on /points carry no per-point time: sweeps are not deskewed",
-                            "no IMU topic: LiDAR-only odometry (constant-velocity model)"]
+                            "IMU not used (use_imu: false): LiDAR-only odometry (constant-velocity model)"]
 
 
 def test_without_imu_the_warning_names_wheel_odometry_as_the_motion_guess(tmp_path):
@@ -220,7 +220,7 @@ def test_without_imu_the_warning_names_wheel_odometry_as_the_motion_guess(tmp_pa
             writer.write("/points", rec)
     run = run_odometry(bag, config=OdometryConfig(use_imu=False))
     assert run.topics["odom"] == "/odom"
-    assert run.warnings == ["no IMU topic: LiDAR-only odometry (wheel odometry as the motion guess)"]
+    assert run.warnings == ["IMU not used (use_imu: false): LiDAR-only odometry (wheel odometry as the motion guess)"]
 
 
 def test_a_one_scan_run_is_scored_and_a_ground_truth_of_another_body_is_named(tmp_path):
@@ -274,3 +274,13 @@ def test_an_imu_that_stops_early_is_named_in_one_warning_and_the_run_goes_on(sim
     assert 45 <= count <= 51  # the last 5 s of sweeps at 10 Hz
     untouched, _ = lio_result
     assert result.metrics["ate"]["rmse_m"] < 2 * untouched.metrics["ate"]["rmse_m"]
+
+
+def test_an_imu_topic_recorded_empty_is_named_in_the_lidar_only_warning(tmp_path):
+    bag = tmp_path / "empty_imu"
+    with BagWriter(bag) as writer:
+        writer._connection("/imu", "sensor_msgs/msg/Imu")  # a driver that never published
+        for rec in _still_scans(np.random.default_rng(5), 3):
+            writer.write("/points", rec)
+    run = run_odometry(bag)
+    assert run.warnings == ["no IMU messages on /imu (recorded empty): LiDAR-only odometry (constant-velocity model)"]
