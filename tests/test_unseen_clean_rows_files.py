@@ -63,7 +63,8 @@ def test_keep_out_zones_named_rows_geojson_beside_the_output_are_kept(tmp_path):
     zones = keep_out_zones(tmp_path / "rows.geojson")  # before: replaced by the (empty) rows found
     before = zones.read_bytes()
     summary = clean(room_map(tmp_path), tmp_path / "clean.yaml", "--polygons", str(zones))
-    assert summary["passes"]["zones"] > 0 and zones.read_bytes() == before
+    assert summary["passes"]["zones"] == 11 * 11  # the 1 x 1 m square's cells of 0.1 m, its edges included
+    assert zones.read_bytes() == before
 
 
 def test_row_files_that_would_overwrite_the_keep_out_zones_are_refused(tmp_path):

@@ -43,7 +43,7 @@ def test_orchard_map_takes_the_mounts_from_the_options(untransformed_run, tmp_pa
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["odometry"]["extrinsics_lidar"] == "config" and summary["odometry"]["extrinsics_imu"] == "config"
-    assert summary["odometry"]["ate_rmse_m"] < 0.05, summary["odometry"]
+    assert summary["odometry"]["ate_rmse_m"] < 0.02, summary["odometry"]  # 0.0100 m
 
 
 def test_orchard_localize_takes_the_lidar_mount_from_its_option(untransformed_run, tmp_path):
@@ -51,12 +51,15 @@ def test_orchard_localize_takes_the_lidar_mount_from_its_option(untransformed_ru
             "--initial-pose", "-3,2,0", "--ground-truth", str(untransformed_run / "ground_truth.tum"),
             "-o", str(tmp_path), "--json"]
     refused = runner.invoke(localize_app, args)
-    assert refused.exit_code == 1 and "give --T-base-lidar" in refused.output, refused.output
+    assert refused.exit_code == 1, refused.output
+    assert refused.output.strip().splitlines()[-1] == (
+        "orchard-localize: error: no extrinsic for the lidar frame 'lidar_link' relative to 'base_link': give "
+        "--T-base-lidar, set it in the config, or provide /tf_static or a URDF (static frames: none)")
     result = runner.invoke(localize_app, args + ["--T-base-lidar", T_BASE_LIDAR])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
     assert summary["extrinsics_scan"] == "config"
-    assert summary["position_rmse_m"] < 0.10, summary
+    assert summary["position_rmse_m"] < 0.06, summary  # 0.031 m
 
 
 @pytest.mark.parametrize("app, name", [(map_app, "orchard-map"), (localize_app, "orchard-localize")])

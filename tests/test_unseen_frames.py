@@ -81,4 +81,5 @@ def test_orchard_odometry_follows_a_bag_whose_frames_have_a_leading_slash_as_the
         runs[name] = (tmp_path / f"odo_{name}" / "trajectory.tum").read_text()
     assert runs["slashed"] == runs["plain"]
     summary = json.loads((tmp_path / "odo_slashed" / "summary.json").read_text())
-    assert summary["scans"] >= 55 and summary["ate_rmse_m"] < 0.05, summary
+    # 6 s at 10 Hz; ATE 0.0107 m (the LiDAR taken for the base gave 0.024 m on the 25 s bag)
+    assert summary["scans"] == 60 and summary["ate_rmse_m"] < 0.02, summary

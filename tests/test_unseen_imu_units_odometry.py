@@ -48,5 +48,6 @@ def test_orchard_odometry_names_it(tmp_path):
     bag = copy_sim_bag(cached_run("orchard-rows", 20.0, 0) / "bag", tmp_path / "bag", in_g)
     result = CliRunner().invoke(odometry_app, [str(bag), "--end", "3", "-o", str(tmp_path / "run")])
     assert result.exit_code == 1
-    assert result.output.strip().splitlines()[-1].startswith(
-        "orchard-odometry: error: the IMU's specific force at rest is 1.00 m/s^2, not about 9.81")
+    assert result.output.strip().splitlines()[-1] == (
+        "orchard-odometry: error: the IMU's specific force at rest is 1.00 m/s^2, not about 9.81: accelerations "
+        "in g or another unit instead of m/s^2? (use_imu: false runs LiDAR-only)")

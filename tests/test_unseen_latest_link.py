@@ -12,6 +12,7 @@ from slam.cli import posegraph_app
 
 runner = CliRunner()
 GRAPH = "VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n"
+REFUSAL = "{path}:3: edge names vertex 7, which has no vertex line"  # the bad graph's edge to vertex 7
 
 
 def test_a_refused_run_keeps_latest_on_the_last_results(tmp_path, monkeypatch):
@@ -22,7 +23,8 @@ def test_a_refused_run_keeps_latest_on_the_last_results(tmp_path, monkeypatch):
     good = os.readlink(tmp_path / "results" / "latest")
     assert (tmp_path / "results" / good / "optimized.g2o").is_file()
     result = runner.invoke(posegraph_app, ["bad.g2o"])
-    assert result.exit_code == 1 and "no vertex line" in result.output
+    assert result.exit_code == 1
+    assert result.output.strip() == f"orchard-posegraph: error: {REFUSAL.format(path='bad.g2o')}"
     assert os.readlink(tmp_path / "results" / "latest") == good
     assert sorted(p.name for p in (tmp_path / "results").iterdir()) == sorted([good, "latest"])
 
@@ -30,11 +32,15 @@ def test_a_refused_run_keeps_latest_on_the_last_results(tmp_path, monkeypatch):
 def test_a_refused_run_into_a_new_o_folder_leaves_none(tmp_path):
     (tmp_path / "bad.g2o").write_text("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 7 1 0 0 1 0 0 1 0 1\n")
     result = runner.invoke(posegraph_app, [str(tmp_path / "bad.g2o"), "-o", str(tmp_path / "new")])
-    assert result.exit_code == 1 and not (tmp_path / "new").exists()
+    assert result.exit_code == 1
+    assert result.output.strip() == f"orchard-posegraph: error: {REFUSAL.format(path=tmp_path / 'bad.g2o')}"
+    assert not (tmp_path / "new").exists()
 
 
 def test_a_refused_run_into_an_existing_o_folder_keeps_it(tmp_path):
     (tmp_path / "bad.g2o").write_text("VERTEX_SE2 0 0 0 0\nVERTEX_SE2 1 1 0 0\nEDGE_SE2 0 7 1 0 0 1 0 0 1 0 1\n")
     (tmp_path / "old").mkdir()
     result = runner.invoke(posegraph_app, [str(tmp_path / "bad.g2o"), "-o", str(tmp_path / "old")])
-    assert result.exit_code == 1 and (tmp_path / "old").is_dir()
+    assert result.exit_code == 1
+    assert result.output.strip() == f"orchard-posegraph: error: {REFUSAL.format(path=tmp_path / 'bad.g2o')}"
+    assert (tmp_path / "old").is_dir() and list((tmp_path / "old").iterdir()) == []

@@ -45,5 +45,5 @@ def mast_map(tmp_path_factory):
 def test_a_lidar_on_a_mast_maps_the_trunks_not_the_canopy_tops(mast_map):
     grid, truth = mast_map
     quality = compare_maps(grid, truth, MATCH_M)
-    assert quality["precision"] >= 0.9, quality
-    assert quality["free_accuracy"] >= 0.95, quality
+    assert quality["precision"] >= 0.95, quality  # 0.976
+    assert quality["free_accuracy"] >= 0.97, quality  # 0.982

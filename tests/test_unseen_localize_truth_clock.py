@@ -34,4 +34,4 @@ def test_ground_truth_on_the_recordings_clock_is_scored(tmp_path):
                                           "--ground-truth", str(truth), "-o", str(tmp_path / "out"), "--json"])
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
-    assert summary["matched"] == 20 and summary["position_rmse_all_m"] < 0.2
+    assert summary["matched"] == 20 and summary["position_rmse_all_m"] < 0.04  # 0.016 m

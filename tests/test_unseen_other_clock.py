@@ -88,7 +88,9 @@ def test_odometry_with_ground_truth_in_a_window_of_the_bag_still_runs(tmp_path, 
     late = truth.stamps_ns >= truth.stamps_ns[0] + 1_000_000_000  # the second half only
     write_tum(tmp_path / "late.tum", Trajectory(truth.stamps_ns[late], truth.poses[late], truth.frame, truth.body))
     result = run_odometry(sim / "bag", ground_truth=tmp_path / "late.tum", start_s=1.0)
-    assert result.metrics["ate"]["rmse_m"] < 0.1 and len(result.trajectory) >= 8
+    # the scans of 1.0-1.9 s, all scored; ATE 0.0095 m
+    assert len(result.trajectory) == result.metrics["ate"]["n"] == 10
+    assert result.metrics["ate"]["rmse_m"] < 0.02
 
 
 def test_localize_with_odometry_on_another_clock_gives_both_spans(tmp_path, sim):
@@ -113,7 +115,7 @@ def test_localize_with_odometry_on_the_bags_clock_still_runs(tmp_path, sim):
                                           "--ground-truth", str(sim / "ground_truth.tum"), "-o", str(tmp_path / "loc")])
     assert result.exit_code == 0, result.output
     summary = json.loads((tmp_path / "loc" / "summary.json").read_text())
-    assert summary["matched"] == 20 and summary["position_rmse_m"] < 0.1  # 0.038 m on the 6 s bag
+    assert summary["matched"] == 20 and summary["position_rmse_m"] < 0.05  # 0.028 m (0.038 m on the 6 s bag)
 
 
 def test_a_carmen_log_with_odometry_on_another_clock_gives_both_spans(tmp_path):

@@ -153,4 +153,5 @@ def test_orchard_odometry_on_sweeps_without_header_stamps_follows_the_plain_bag_
     assert (runs["unset"].stamps_ns == runs["plain"].stamps_ns).all()
     assert abs(runs["unset"].positions_xyz - runs["plain"].positions_xyz).max() < 1e-4
     warnings = json.loads((tmp_path / "unset" / "odo" / "summary.json").read_text())["warnings"]
-    assert any(w.startswith("60 messages on /points with header stamp 0") for w in warnings), warnings
+    assert "60 messages on /points with header stamp 0 (never set by the driver): stamped with the bag's log time, " \
+           "transport delay included" in warnings, warnings

@@ -27,6 +27,5 @@ def test_kitti_file_as_ground_truth_is_refused_as_not_tum(tmp_path, sim):
     result = runner.invoke(odometry_app, [str(sim / "bag"), "--ground-truth", str(sim / "poses.txt"),
                                           "-o", str(tmp_path / "run")])
     assert result.exit_code == 1
-    last = result.output.strip().splitlines()[-1]
-    assert "another clock" not in last
-    assert last.startswith("orchard-odometry: error: ") and "poses.txt" in last and "8" in last
+    assert result.output.strip().splitlines() == [
+        f"orchard-odometry: error: {sim / 'poses.txt'}:1: expected 8 numbers 'timestamp tx ty tz qx qy qz qw', got 12"]
