@@ -155,6 +155,8 @@ class IcpConfig:
 @dataclass
 class ImuConfig:
     gravity_mps2: float = 9.80665
+    # White-noise densities; where the initial window's samples show clearly more (consecutive
+    # differences: slam/initialization.py, density_in_use), the preintegration uses what they show.
     gyro_noise: float = 5e-3          # rad/s/sqrt(Hz)
     accel_noise: float = 3e-2         # m/s^2/sqrt(Hz)
     gyro_bias_walk: float = 2e-5      # rad/s^2/sqrt(Hz)
@@ -162,6 +164,7 @@ class ImuConfig:
     integration_sigma: float = 1e-4
     init_window_s: float = 0.5        # IMU span used for the initial gravity and biases
     level_samples: int = 20           # accelerometer samples averaged to level the first pose (0.1 s at 200 Hz)
+    # Sample scatter of a static window; 1.5x the samples' own white noise where larger (a noisy or fast IMU)
     static_gyro_std_radps: float = 0.3
     static_accel_std_mps2: float = 1.0
     static_speed_mps: float = 0.2     # registered mean speed below this (with a steady IMU): a static start.

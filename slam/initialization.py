@@ -11,6 +11,9 @@ from slam.errors import ImuUnitsError
 
 # chi-square 0.999 quantile, 3 dof: a change of the mean rate or specific force within the window
 STEP_CHI2 = 16.27
+# At rest the scatter of the samples is their white noise; a margin over it keeps a noisy (or fast)
+# IMU at rest steady where the configured static limits assume a quieter one.
+STATIC_NOISE_MARGIN = 1.5
 
 
 @dataclass(frozen=True)
@@ -40,6 +43,34 @@ def gravity_alignment(specific_force: np.ndarray) -> np.ndarray:
     return np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]]) @ R
 
 
+def white_noise(samples: np.ndarray) -> np.ndarray:
+    """(3,) per-sample standard deviation of the white noise in (N, 3) samples, from the differences
+    of consecutive samples: a motion smooth over one sampling interval cancels in them, noise that is
+    independent from sample to sample adds twice its variance. At rest or not."""
+    if len(samples) < 3:
+        return np.zeros(3)
+    return np.diff(samples, axis=0).std(axis=0) / np.sqrt(2.0)
+
+
+def noise_density(stamps_ns: np.ndarray, samples: np.ndarray) -> float:
+    """The white-noise density (units/sqrt(Hz)) of (N, 3) samples at `stamps_ns` (N,): `white_noise`,
+    RMS over the axes, over the square root of the sampling rate."""
+    rate_hz = 1e9 / float(np.median(np.diff(np.asarray(stamps_ns, np.int64))))
+    return float(np.sqrt(np.mean(white_noise(samples) ** 2) / rate_hz))
+
+
+def density_in_use(measured: float, configured: float, count: int) -> float:
+    """The measured density where the samples show it above the configured one beyond their own
+    scatter (chi-square 0.999 on the variance of the `count` samples' differences, 3 axes; consecutive
+    differences share a sample, which leaves about 2 (count - 1) degrees of freedom), else the
+    configured one: a quieter IMU than configured keeps the configured noise, and so does one measured
+    as configured within its scatter."""
+    from scipy.stats import chi2
+
+    dof = max(2 * (count - 1), 1)
+    return measured if (measured / configured) ** 2 > chi2.ppf(0.999, dof) / dof else configured
+
+
 def steps_within(samples: np.ndarray) -> bool:
     """Whether the mean of (N, 3) samples moves between the window's halves by more than their own
     scatter explains (chi-square, 3 dof, 0.999): the robot set off or began to turn inside it."""
@@ -63,8 +94,9 @@ def start_kind(gyro: np.ndarray, accel: np.ndarray, config: ImuConfig, registere
     long the registrations and the IMU have both run; once they cover two windows the start is
     decided (static below `static_speed_mps` without a step). None: decided now.
     """
-    steady = bool(np.linalg.norm(gyro.std(axis=0)) < config.static_gyro_std_radps
-                  and np.linalg.norm(accel.std(axis=0)) < config.static_accel_std_mps2)
+    gyro_limit = max(config.static_gyro_std_radps, STATIC_NOISE_MARGIN * float(np.linalg.norm(white_noise(gyro))))
+    accel_limit = max(config.static_accel_std_mps2, STATIC_NOISE_MARGIN * float(np.linalg.norm(white_noise(accel))))
+    steady = bool(np.linalg.norm(gyro.std(axis=0)) < gyro_limit and np.linalg.norm(accel.std(axis=0)) < accel_limit)
     speed = 0.0 if registered_speed_mps is None else registered_speed_mps
     if not steady or speed >= config.static_speed_mps:
         return "moving"

@@ -11,7 +11,8 @@ from slam.backend import Backend, NavEstimate
 from slam.config import OdometryConfig
 from slam.deskew import deskew, interpolate_poses
 from slam.imu_buffer import ImuBuffer
-from slam.initialization import MOVING_FIT_S, gravity_alignment, initialise, moving_gravity_direction
+from slam.initialization import (MOVING_FIT_S, density_in_use, gravity_alignment, initialise,
+                                 moving_gravity_direction, noise_density)
 from slam.map_changes import MapChanges
 from slam.scan_poses import ScanPoses
 
@@ -82,11 +83,26 @@ class StartLeveller:
             self.map.stop()
         self.events.append(f"{t_ns * 1e-9:.3f}: initialised from a {init.path} start, |v0| = {np.linalg.norm(v):.2f} m/s")
         nav = NavEstimate(T, v, init.gyro_bias_radps, init.accel_bias_mps2)
+        self._measured_noise(t_ns, sel)
         self.imu.hold_until(self.scans.stamps[-1])
         self.backend.start(self.scans.stamps[-1] * 1e-9, nav, sigma)
         if not init.static:  # for `level_again`
             self.backend.keep_inputs()
         return nav
+
+    def _measured_noise(self, t_ns: int, sel: np.ndarray) -> None:
+        """The preintegration's white-noise densities: those the window's samples (mask `sel`) show
+        where clearly above the configured ones (`density_in_use`). A consumer IMU with ten times the
+        configured noise, taken at its configuration, had its predictions trusted ten times too much."""
+        c, t, n = self.config.imu, self.imu.t[sel], int(sel.sum())
+        gyro = density_in_use(noise_density(t, self.imu.gyro[sel]), c.gyro_noise, n)
+        accel = density_in_use(noise_density(t, self.imu.accel[sel]), c.accel_noise, n)
+        if gyro == c.gyro_noise and accel == c.accel_noise:
+            return
+        self.backend.params.setGyroscopeCovariance(np.eye(3) * gyro**2)  # shared with the step's preintegrations
+        self.backend.params.setAccelerometerCovariance(np.eye(3) * accel**2)
+        self.events.append(f"{t_ns * 1e-9:.3f}: IMU white noise measured at {gyro:.3g} rad/s/sqrt(Hz), {accel:.3g} "
+                           f"m/s^2/sqrt(Hz) (configured {c.gyro_noise:.3g}, {c.accel_noise:.3g}): preintegrated with it")
 
     def level_again(self) -> NavEstimate | None:
         """Level a moving start again once the registrations span MOVING_FIT_S: the first window's

@@ -62,8 +62,7 @@ class ScanMatcher:
                                          max_points_per_voxel=scan.max_points_per_voxel)
             self._registration = kp._Registration(max_num_iterations=icp.max_iterations,
                                                   convergence_criterion=icp.convergence, max_num_threads=icp.threads)
-        self._threshold = kp._AdaptiveThreshold(initial_threshold=icp.initial_threshold_m,
-                                                min_motion_th=icp.min_motion_m, max_range=scan.max_range_m)
+        self._threshold = None  # made at the first registration: `_adaptive_threshold`
         load_kernels()  # here, not on the first scans that use them
         self._index = self._new_index()
         self._since_prune = 0
@@ -100,6 +99,8 @@ class ScanMatcher:
         along-row direction is then observed by the trunks only, as it should be.
         """
         self._settle()
+        if self._threshold is None:
+            self._threshold = self._adaptive_threshold(source)
         sigma = float(self._threshold._compute_threshold())
         if self.icp.method in ("kiss", "kiss_point_to_plane"):
             T = np.asarray(self._registration._align_points_to_map(
@@ -117,6 +118,15 @@ class ScanMatcher:
         T = nearest_rigid(T)
         self._threshold._update_model_deviation(model_deviation=nearest_rigid(np.linalg.inv(T_guess) @ T))
         return self._result(T, H, n, sigma, iterations, step)
+
+    def _adaptive_threshold(self, source: np.ndarray):
+        """KISS-ICP's adaptive threshold with its rotation term at the median range of the first
+        scan registered (N, 3, body frame), not at max_range_m: a rotation error moves the points
+        where they are, and in an orchard most are within a few metres of a 60 m maximum (a 1 deg
+        error of a noisy gyro's prediction: 1.05 m at 60 m, grew the threshold to 1.2-1.8 m)."""
+        typical_m = float(np.median(np.linalg.norm(source, axis=1))) if len(source) else self.scan.max_range_m
+        return self._kp._AdaptiveThreshold(initial_threshold=self.icp.initial_threshold_m,
+                                           min_motion_th=self.icp.min_motion_m, max_range=typical_m)
 
     def _subsample(self, source: np.ndarray, T: np.ndarray) -> np.ndarray:
         """Indices of the points of `source` (N, 3, body frame at T) that are registered: a random

@@ -1,0 +1,87 @@
+"""A consumer-grade IMU: ten times the default white noise (gyro 0.05 rad/s/sqrt(Hz), accelerometer
+0.2 m/s^2/sqrt(Hz)). Before, its start at rest was taken for a moving one (the samples' scatter,
+1.2 rad/s, above the static limit of 0.3), the preintegration trusted it at the configured noise,
+and KISS-ICP's adaptive threshold turned its predictions' rotation errors into metres at the 60 m
+maximum range (1 deg: 1.05 m; the threshold grew to 1.8 m against 0.17 m with the default IMU).
+On the 12 s orchard-rows bag (seed 1) the odometry's ATE was 0.345 m, LiDAR-only 0.0185 m. Now the
+white noise is measured from consecutive samples' differences at the initialisation
+(slam.initialization.noise_density, used where clearly above the configured one), the static test
+allows for it, and the threshold's rotation term is taken at the scans' median range: 0.121 m."""
+
+import numpy as np
+import pytest
+
+from slam.config import ImuConfig
+
+rng = np.random.default_rng(3)
+GYRO_DENSITY, ACCEL_DENSITY = 0.05, 0.2
+
+
+def imu_at(rate_hz, gyro_density, accel_density, seconds=0.5, turn_radps=0.0):
+    """(stamps_ns, gyro, accel) of an IMU at `rate_hz` with these white-noise densities; the gyro
+    turning at a rate rising to `turn_radps` over the window (a smooth motion)."""
+    n = int(seconds * rate_hz)
+    t = np.arange(n) / rate_hz
+    gyro = rng.normal(0, gyro_density * np.sqrt(rate_hz), (n, 3))
+    gyro[:, 2] += turn_radps * t / seconds
+    accel = rng.normal(0, accel_density * np.sqrt(rate_hz), (n, 3)) + [0.1, -0.05, 9.80665]
+    return (t * 1e9).astype(np.int64) + 10**18, gyro, accel
+
+
+@pytest.mark.parametrize("rate_hz", [200, 1000])
+@pytest.mark.parametrize("turn_radps", [0.0, 0.5])
+def test_the_white_noise_density_is_measured_at_rest_or_turning(rate_hz, turn_radps):
+    from slam.initialization import noise_density
+
+    t, gyro, accel = imu_at(rate_hz, GYRO_DENSITY, ACCEL_DENSITY, turn_radps=turn_radps)
+    assert noise_density(t, gyro) == pytest.approx(GYRO_DENSITY, rel=0.1)
+    assert noise_density(t, accel) == pytest.approx(ACCEL_DENSITY, rel=0.1)
+
+
+def test_the_configured_density_stands_unless_the_samples_show_more():
+    from slam.initialization import density_in_use, noise_density
+
+    c = ImuConfig()
+    t, gyro, accel = imu_at(200, c.gyro_noise, c.accel_noise)
+    assert density_in_use(noise_density(t, gyro), c.gyro_noise, len(t)) == c.gyro_noise
+    assert density_in_use(noise_density(t, accel), c.accel_noise, len(t)) == c.accel_noise
+    assert density_in_use(0.5 * c.gyro_noise, c.gyro_noise, len(t)) == c.gyro_noise  # a quieter IMU
+    t, gyro, _ = imu_at(200, GYRO_DENSITY, ACCEL_DENSITY)
+    assert density_in_use(noise_density(t, gyro), c.gyro_noise, len(t)) == pytest.approx(GYRO_DENSITY, rel=0.1)
+
+
+@pytest.mark.parametrize("rate_hz, gyro_density, accel_density", [
+    (200, GYRO_DENSITY, ACCEL_DENSITY),   # before: scatter 1.2 rad/s against the limit 0.3: "moving"
+    (1000, 5e-3, 3e-2),                   # the default IMU at 1 kHz: accelerometer scatter 1.6 against 1.0
+])
+def test_a_noisy_or_fast_imu_at_rest_starts_static(rate_hz, gyro_density, accel_density):
+    from slam.initialization import start_kind
+
+    _, gyro, accel = imu_at(rate_hz, gyro_density, accel_density)
+    assert start_kind(gyro, accel, ImuConfig(), 0.0) == "static"
+
+
+def test_a_smooth_turn_is_still_no_rest():
+    from slam.initialization import start_kind
+
+    _, gyro, accel = imu_at(200, 5e-3, 3e-2, turn_radps=1.5)
+    assert start_kind(gyro, accel, ImuConfig(), 0.0) == "moving"
+
+
+def test_odometry_with_a_consumer_imu():
+    from datasets.sim import cached_run
+    from slam.pipeline import run_odometry
+
+    run = cached_run("orchard-rows", 12.0, 1, imu={"gyro_noise_density": GYRO_DENSITY, "accel_noise_density": ACCEL_DENSITY})
+    result = run_odometry(run / "bag", None, ground_truth=run / "ground_truth.tum")
+    assert any("initialised from a static start" in e for e in result.events), result.events
+    measured = [e for e in result.events if "IMU white noise measured" in e]
+    assert len(measured) == 1, result.events
+    gyro, accel = (float(w) for w in measured[0].split("measured at ")[1].replace(",", "").split()[0:3:2])
+    assert gyro == pytest.approx(GYRO_DENSITY, rel=0.15) and accel == pytest.approx(ACCEL_DENSITY, rel=0.15)
+    assert result.summary["resets"] == 0
+    threshold = np.asarray(result.diagnostics["threshold_m"], float)
+    assert np.median(threshold[threshold > 0]) < 0.5  # before 1.8 m; 0.17 m with the default IMU
+    # Before 0.345 m (threshold 1.8 m); now 0.121 m. LiDAR-only on the bag: 0.0185 m; the rest of
+    # the gap is the sweep's deskewing with the noisy gyro's knots.
+    assert result.metrics["ate"]["rmse_m"] < 0.17, result.metrics["ate"]
