@@ -540,5 +540,7 @@ def test_commands_name_a_bag_read_only_by_recovering_it(tmp_path, capsys):
 
     command()
     lines = capsys.readouterr().err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"orchard-test: note: {path}: index unreadable"), lines
-    assert "cut off at byte" in lines[0]
+    assert len(lines) == 1, lines
+    assert re.fullmatch(rf"orchard-test: note: {re.escape(str(path))}: index unreadable \(Bag is not indexed, reindex "
+                        r"before reading\.\); rebuilt from the chunks; the recording ends in a record cut off at byte "
+                        rf"\d+ of {path.stat().st_size}: read the 2 complete chunks before it", lines[0]), lines

@@ -142,16 +142,19 @@ def test_command_prints_the_report_as_json(tmp_path):
 
 
 @pytest.mark.parametrize("make_input, message", [
-    (lambda d: d / "missing.bag", r"missing.bag: no such file or folder"),
-    (lambda d: _text_file(d / "notes.bag"), r"notes.bag: not a ROS 1 bag"),
-    (lambda d: _truncated(write_sensor_bag(d / "cut.bag", fmt="ros1")), r"cut.bag: truncated ROS 1 bag"),
+    (lambda d: d / "missing.bag", r"no such file or folder"),
+    (lambda d: _text_file(d / "notes.bag"), r"not a ROS 1 bag \(no '#ROSBAG V2\.0' header\)"),
+    (lambda d: _truncated(write_sensor_bag(d / "cut.bag", fmt="ros1")),
+     r"truncated ROS 1 bag: index expected at byte \d+, file has {size} bytes"),
 ], ids=["missing", "not-a-bag", "truncated"])
 def test_command_reports_bad_input_in_one_line_and_exits_1(tmp_path, make_input, message):
-    result = run_info(make_input(tmp_path))
+    path = make_input(tmp_path)
+    result = run_info(path)
     assert result.returncode == 1
     lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("orchard-info: error: ")
-    assert re.search(message, lines[0])
+    size = path.stat().st_size if path.exists() else 0
+    assert len(lines) == 1, lines
+    assert re.fullmatch(f"orchard-info: error: {re.escape(str(path))}: " + message.format(size=size), lines[0]), lines
     assert "Traceback" not in result.stderr + result.stdout
 
 

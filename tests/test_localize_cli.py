@@ -171,9 +171,12 @@ def test_a_map_that_does_not_load_is_one_line(room, tmp_path):
 def test_an_initial_pose_outside_the_map_or_in_an_obstacle_is_one_line(room, tmp_path):
     bag, map_yaml, _ = room
     line = error_line(localize(bag, "--map", map_yaml, "--initial-pose", "30,2,0", "-o", tmp_path))
-    assert line.startswith("orchard-localize: error: initial pose") and "lies outside the map" in line
+    assert line == ("orchard-localize: error: initial pose (30.000, 2.000, 0.000) lies outside the map "
+                    "(x -1.00..11.00 m, y -1.00..7.00 m)")
     line = error_line(localize(bag, "--map", map_yaml, "--initial-pose", "2.2,1.2,0", "-o", tmp_path))
-    assert line.startswith("orchard-localize: error: initial pose") and "lies inside an obstacle" in line
+    # the cell of (2.2, 1.2) m from the origin (-1, -1) m at 0.05 m: row 44, column 64
+    assert line == ("orchard-localize: error: initial pose (2.200, 1.200, 0.000) lies inside an obstacle "
+                    "(map cell row 44, col 64)")
     line = error_line(localize(bag, "--map", map_yaml, "--initial-pose", "2.2,1.2", "-o", tmp_path))
     assert line == "orchard-localize: error: --initial-pose must be 'x,y,yaw' (metres, radians), got '2.2,1.2'"
 
@@ -181,7 +184,8 @@ def test_an_initial_pose_outside_the_map_or_in_an_obstacle_is_one_line(room, tmp
 def test_a_source_without_scans_or_without_odometry_is_one_line(tmp_path):
     bag, map_yaml, _ = room_run(tmp_path / "a", with_scans=False, duration_s=1.0)
     line = error_line(localize(bag, "--map", map_yaml, "--initial-pose", "1,2,0", "-o", tmp_path))
-    assert line.startswith(f"orchard-localize: error: no scan in {bag}: no PointCloud2 or LaserScan messages")
+    assert line == (f"orchard-localize: error: no scan in {bag}: no PointCloud2 or LaserScan messages "
+                    "(topics: /odom, /tf_static)")
     bag, map_yaml, _ = room_run(tmp_path / "b", with_odometry=False, duration_s=1.0)
     line = error_line(localize(bag, "--map", map_yaml, "--initial-pose", "1,2,0", "-o", tmp_path))
     assert line == (f"orchard-localize: error: no odometry in {bag}: no nav_msgs/Odometry topic "

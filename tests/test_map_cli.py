@@ -85,7 +85,7 @@ def test_a_missing_map_is_one_line_and_exit_status_1(tmp_path):
 def test_an_output_that_is_not_yaml_is_refused(tmp_path):
     result = runner.invoke(clean_map_app, [str(noisy_map(tmp_path)), "-o", str(tmp_path / "out.pgm")])
     assert result.exit_code == 1
-    assert "orchard-clean-map: error: output must be a .yaml file name" in result.output
+    assert result.output.strip() == f"orchard-clean-map: error: output must be a .yaml file name, got {tmp_path / 'out.pgm'}"
 
 
 def test_dump_config_prints_the_cleanup_settings(tmp_path):
@@ -102,7 +102,7 @@ def test_a_bad_config_value_is_named(tmp_path):
     result = runner.invoke(clean_map_app, [str(noisy_map(tmp_path)), "-o", str(tmp_path / "o.yaml"),
                                            "--config", str(tmp_path / "cfg.yaml")])
     assert result.exit_code == 1
-    assert "cleanup outside must be one of unknown, occupied" in result.output
+    assert result.output.strip() == "orchard-clean-map: error: CleanupConfig: cleanup outside must be one of unknown, occupied"
 
 
 def test_version_is_printed():

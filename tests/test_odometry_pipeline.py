@@ -179,7 +179,7 @@ def test_the_command_reports_bad_input_in_one_line_with_exit_status_one(tmp_path
                           capture_output=True, text=True)
     assert done.returncode == 1
     lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("orchard-odometry: error: ")
+    assert lines == [f"orchard-odometry: error: {tmp_path / 'missing.bag'}: no such file or folder"]
 
 
 def _still_scans(rng, count: int):

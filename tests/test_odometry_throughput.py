@@ -1,6 +1,7 @@
 """The odometry's reader thread and fast decoders: the same results as the serial path, and a
 failure while reading surfaces as the one-line error, never a hang."""
 
+import re
 import sqlite3
 import subprocess
 import sys
@@ -140,11 +141,15 @@ def test_a_message_broken_mid_bag_stops_the_run_with_the_readers_error(sim_run, 
 
 def test_the_command_reports_a_broken_message_in_one_line_and_exits(sim_run, tmp_path):
     exe = Path(sys.executable).parent / "orchard-odometry"
-    done = subprocess.run([str(exe), str(_broken_copy(sim_run, tmp_path)), "-o", str(tmp_path / "out")],
+    bag = _broken_copy(sim_run, tmp_path)
+    done = subprocess.run([str(exe), str(bag), "-o", str(tmp_path / "out")],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 1
     lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("orchard-odometry: error: ") and "cannot read message" in lines[0]
+    # the reader's line, the deserialiser's own words in brackets (they are the library's)
+    assert len(lines) == 1, lines
+    assert re.fullmatch(rf"orchard-odometry: error: {re.escape(str(bag))}: cannot read message \d+ \(Could not "
+                        r"deserialize 'sensor_msgs/msg/PointCloud2': [^\n]+\)", lines[0]), lines
 
 
 def test_the_run_log_keeps_rows_across_blocks_in_order():

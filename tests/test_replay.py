@@ -127,4 +127,5 @@ def test_the_replay_command_reports_bad_input_in_one_line(tmp_path):
     result = subprocess.run([sys.executable, "-c", code, str(tmp_path), "--listen", "tcp/127.0.0.1"],
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 1
-    assert "endpoint 'tcp/127.0.0.1' is not <protocol>/<address>:<port>" in result.stderr
+    assert result.stderr.strip().splitlines() == [
+        "orchard-replay: error: endpoint 'tcp/127.0.0.1' is not <protocol>/<address>:<port> (e.g. tcp/127.0.0.1:7447)"]

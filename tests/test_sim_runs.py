@@ -150,7 +150,8 @@ def test_the_wheel_odometry_of_the_driven_simulator_runs_at_its_rate_and_drifts_
 def test_the_command_rejects_an_unknown_scenario_in_one_line(tmp_path):
     result = CliRunner().invoke(sim_app, ["--scenario", "vineyard", "-o", str(tmp_path / "x")])
     assert result.exit_code == 1
-    assert "orchard-sim: error: unknown scenario 'vineyard'" in result.output
+    assert result.output.strip() == ("orchard-sim: error: unknown scenario 'vineyard' "
+                                     "(known: orchard-rows, waypoints, calibration, obstacles)")
 
 
 def test_sweeps_in_the_bag_placed_with_the_ground_truth_lie_on_the_worlds_surfaces(short_run):
@@ -275,7 +276,10 @@ def test_an_unknown_setting_in_the_config_file_is_named(tmp_path):
     config.write_text("imu:\n  rate: 100\n")
     result = CliRunner().invoke(sim_app, ["--config", str(config), "-o", str(tmp_path / "x")])
     assert result.exit_code == 1
-    assert "orchard-sim: error: unknown setting 'imu.rate'" in result.output
+    assert result.output.strip() == (
+        "orchard-sim: error: unknown setting 'imu.rate' (known: accel_bias_initial_mps2, accel_bias_random_walk, "
+        "accel_noise_density, enabled, gravity_mps2, gyro_bias_initial_radps, gyro_bias_random_walk, "
+        "gyro_noise_density, noise, rate_hz, time_offset_s)")
 
 
 class _FailingWriter:
