@@ -5,6 +5,7 @@ written under a temporary name and renamed into place: the file is whole or abse
 stays as it was, and the line names the file and the cause."""
 
 import errno
+import json
 import os
 import resource
 import signal
@@ -17,6 +18,7 @@ from typer.testing import CliRunner
 
 from datasets.errors import DatasetError, MapFileError
 from datasets.records import OccupancyGrid
+from datasets.trajectory_io import read_tum
 
 runner = CliRunner()
 NO_SPACE = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
@@ -102,7 +104,11 @@ def test_the_trajectory_goes_the_same_way(tmp_path, sim_bag, monkeypatch):
     assert result.output.strip().splitlines()[-1] == (
         f"orchard-odometry: error: cannot write {tmp_path / 'run' / 'trajectory.tum'}: No space left on device")
     assert not (tmp_path / "run" / "trajectory.tum").exists() and leftovers(tmp_path / "run") == []
-    assert (tmp_path / "run" / "map.pcd").stat().st_size > 100_000  # written whole before
+    # written whole before: the map of the same run on a disk with room
+    monkeypatch.undo()
+    whole = runner.invoke(odometry_app, [str(sim_bag), "-o", str(tmp_path / "whole")])
+    assert whole.exit_code == 0, whole.output
+    assert (tmp_path / "run" / "map.pcd").read_bytes() == (tmp_path / "whole" / "map.pcd").read_bytes()
 
 
 def test_a_full_disk_keeps_the_map_an_earlier_run_wrote(tmp_path, monkeypatch):
@@ -163,7 +169,7 @@ def test_orchard_map_past_a_file_size_limit_names_the_file_in_one_line(tmp_path,
     assert done.stderr.strip().splitlines() == [
         f"orchard-map: error: cannot write {tmp_path / 'map' / 'map.pgm'}: File too large"]
     assert not (tmp_path / "map" / "map.pgm").exists() and leftovers(tmp_path / "map") == []
-    assert len(read_pcd(tmp_path / "map" / "map.pcd")) > 1000
+    assert len(read_pcd(tmp_path / "map" / "map.pcd")) == len(read_pcd(tmp_path / "warm" / "map.pcd")) > 1000
 
 
 # --- the rest of the results: summary.json, config.yaml, map.png, map_evidence.npz, --poses' trajectory.tum
@@ -320,7 +326,13 @@ def test_a_run_killed_while_writing_leaves_partials_that_the_next_command_into_t
     result = runner.invoke(map_app, [str(sim_bag), "--poses", str(poses), "-o", str(out)])
     assert result.exit_code == 0, result.output
     assert leftovers(out) == [".notes.partial.txt"]
-    assert (out / "summary.json").is_file() and (out / "map_evidence.npz").is_file()
+    assert json.loads((out / "summary.json").read_text())["scans_mapped"] == 20  # the 2 s bag at 10 Hz
+    from datasets.map_io import load_map
+    from mapping.evidence import read_evidence
+
+    grid = load_map(out / "map.yaml")
+    hits, _ = read_evidence(out / "map_evidence.npz", grid.data.shape)  # whole, and of the map's shape
+    assert (hits[grid.data == 100] > 0).all()  # no occupied cell without a hit
 
 
 # --- the last writers: orchard-localize, several sessions of orchard-map, orchard-plan, orchard-navigate
@@ -404,7 +416,7 @@ def test_orchard_localize_leaves_no_cut_trajectory(tmp_path, room, monkeypatch):
     result = runner.invoke(localize_app, [str(bag), "--map", str(map_yaml), "--initial-pose", "1.25,2.2,0.08",
                                           "-o", str(out)])
     last_line_and_leftovers(result, out, "orchard-localize", "map_to_odom.tum")
-    assert (out / "trajectory.tum").read_text().count("\n") > 20  # written whole before
+    assert len(read_tum(out / "trajectory.tum")) == 30  # written whole before: a pose per scan, 6 s at 5 Hz
 
 
 def test_orchard_map_of_several_sessions_on_a_full_disk_leaves_no_cut_summary(tmp_path, sim_bag, monkeypatch):
