@@ -74,7 +74,11 @@ def test_cleanup_removes_95_percent_of_injected_noise_and_changes_at_most_1_perc
     assert noise_removed >= 0.95, f"noise removed {noise_removed:.3f}"
     assert obstacle_changed / obstacle.sum() <= 0.01, f"obstacle cells changed {obstacle_changed / obstacle.sum():.4f}"
     assert report["passes"]["speckle"] >= 400 - 5
-    assert report["passes"]["leaks"] > 0 and report["passes"]["gaps"] > 0
+    # the leak is the fan painted beyond the wall's gap, every cell of it unknown again; the gap closed
+    yy, xx = np.mgrid[300:320, 200:302]
+    fan = np.abs(xx - 251) <= (yy - 299) * 2.5
+    assert report["passes"]["leaks"] == fan.sum() and (cleaned.data[300:320, 200:302][fan] == -1).all()
+    assert report["passes"]["gaps"] >= 4 and (cleaned.data[298:300, 250:252] == 100).all()
 
 
 def test_cleaning_a_cleaned_map_changes_nothing():

@@ -115,7 +115,9 @@ def test_two_sessions_started_apart_end_in_one_frame(loop_session, tmp_path):
     est1, ref1, _ = matched_poses(closed[1], truth1)
     error1 = np.linalg.norm(est1[:, :3, 3] @ R.T + t - ref1[:, :3, 3], axis=1)
     assert np.sqrt(np.mean(error1 ** 2)) <= 0.15, np.sqrt(np.mean(error1 ** 2))
-    assert (tmp_path / "trajectory_session1.tum").is_file()
+    written = read_tum(tmp_path / "trajectory_session1.tum")  # the closed poses of session 1
+    assert written.stamps_ns.tolist() == closed[1].stamps_ns.tolist()
+    np.testing.assert_allclose(written.poses, closed[1].poses, atol=1e-6)
 
 
 def test_sessions_that_never_overlap_are_one_error_naming_them():

@@ -32,11 +32,13 @@ def lio_result(sim_run, tmp_path_factory):
     return run_odometry(sim_run / "bag", out, ground_truth=sim_run / "ground_truth.tum"), out
 
 
-def test_a_short_simulated_orchard_run_is_tracked_within_five_centimetres_ate(lio_result):
+def test_a_short_simulated_orchard_run_is_tracked_within_two_centimetres_ate(lio_result):
+    # measured ATE 0.0140 m, scan-to-scan RPE 0.0049 m over 200 scans; without the IMU (wheels as
+    # the guess) 0.0225 m and 0.0199 m, which the bounds refuse (the RPE's 0.02 before did not)
     result, _ = lio_result
-    assert result.mode == "lio"
-    assert result.metrics["ate"]["rmse_m"] < 0.05
-    assert result.metrics["rpe_frame"]["trans_rmse_m"] < 0.02
+    assert result.mode == "lio" and len(result.trajectory) == 200  # 20 s at 10 Hz
+    assert result.metrics["ate"]["rmse_m"] < 0.02
+    assert result.metrics["rpe_frame"]["trans_rmse_m"] < 0.01
     assert result.summary["resets"] == 0
     assert any("static start" in e for e in result.events)
 
@@ -81,13 +83,14 @@ def test_the_results_folder_holds_the_design_files(lio_result):
     assert iterations.max() < OdometryConfig().icp.refine_iterations
 
 
-def test_without_wheel_odometry_and_without_imu_the_run_stays_within_five_centimetres(sim_run):
+def test_without_wheel_odometry_and_without_imu_the_run_stays_within_four_centimetres(sim_run):
+    # measured ATE: no wheels 0.0207 m over 20 s, LiDAR-only 0.0250 m over the first 10 s
     gt = sim_run / "ground_truth.tum"
     no_wheels = run_odometry(sim_run / "bag", config=OdometryConfig(use_wheel_odometry=False), ground_truth=gt)
     lidar_only = run_odometry(sim_run / "bag", config=OdometryConfig(use_imu=False, use_wheel_odometry=False),
                               ground_truth=gt, end_s=10.0)
-    assert no_wheels.topics["odom"] is None and no_wheels.metrics["ate"]["rmse_m"] < 0.05
-    assert lidar_only.mode == "lidar" and lidar_only.metrics["ate"]["rmse_m"] < 0.05
+    assert no_wheels.topics["odom"] is None and no_wheels.metrics["ate"]["rmse_m"] < 0.035
+    assert lidar_only.mode == "lidar" and lidar_only.metrics["ate"]["rmse_m"] < 0.04
     assert lidar_only.warnings == ["IMU not used (use_imu: false): LiDAR-only odometry (constant-velocity model)"]
 
 
@@ -170,7 +173,11 @@ def test_sweeps_without_points_mid_run_are_skipped_and_named_and_the_run_stays_o
     assert len(skipped) == 1 and skipped[0].startswith("4 scans on /points skipped, too few usable points (first: scan at ")
     assert len(result.trajectory) == len(untouched.trajectory) - 4
     assert result.metrics["ate"]["rmse_m"] < untouched.metrics["ate"]["rmse_m"] + 0.0012
-    assert (tmp_path / "out" / "trajectory.tum").exists()
+    from datasets.trajectory_io import read_tum
+
+    written = read_tum(tmp_path / "out" / "trajectory.tum")  # the run's own poses, the lost sweeps left out
+    assert written.stamps_ns.tolist() == result.trajectory.stamps_ns.tolist()
+    np.testing.assert_allclose(written.poses, result.trajectory.poses, atol=1e-6)
 
 
 def test_the_command_reports_bad_input_in_one_line_with_exit_status_one(tmp_path):

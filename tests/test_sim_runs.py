@@ -257,6 +257,8 @@ def test_a_removed_temporary_obstacle_leaves_the_scan_and_the_clearance():
 def test_the_command_applies_a_config_file_and_writes_its_results(tmp_path):
     import json
 
+    import yaml
+
     config = tmp_path / "sim.yaml"
     config.write_text("tf_static:\n  mode: omit\nimu:\n  time_offset_s: 0.01\n")
     out = tmp_path / "run"
@@ -268,7 +270,11 @@ def test_the_command_applies_a_config_file_and_writes_its_results(tmp_path):
         assert "/tf_static" not in bag.topics
         first_imu = next(iter(bag.records(["/imu"])))[1]
     assert first_imu.stamp_ns - read_tum(out / "ground_truth.tum").stamps_ns[0] == 10_000_000
-    assert (out / "config.yaml").is_file() and (out / "summary.json").is_file()
+    # the results say what was run: the file's settings and the flags
+    written = yaml.safe_load((out / "config.yaml").read_text())
+    assert (written["scenario"], written["seed"], written["duration_s"]) == ("obstacles", 3, 0.5)
+    assert written["tf_static"]["mode"] == "omit" and written["imu"]["time_offset_s"] == 0.01
+    assert json.loads((out / "summary.json").read_text())["imu_samples"] == 100
 
 
 def test_an_unknown_setting_in_the_config_file_is_named(tmp_path):
