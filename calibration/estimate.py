@@ -3,8 +3,9 @@
 1. Enough motion?  2. Coarse time offset (angular-rate magnitudes).  3. Hand-eye rotation with
 gyro bias and the time offset refined jointly.  4. The rotation the gyro leaves free (planar
 drives) found from the accelerations.  5. Joint refinement with lever arm, accelerometer bias
-and gravity.  6. Observability; directions the data does not determine go back to the prior and
-the rest is solved again.
+and gravity.  6. Observability, the lever arm's widened where parts of the drive disagree on it
+beyond their noise; directions the data does not determine go back to the prior and the rest is
+solved again.
 """
 
 from __future__ import annotations
@@ -16,11 +17,11 @@ import numpy as np
 from calibration.config import CalibrationConfig
 from calibration.errors import ImuUnitsError, TooLittleMotionError
 from calibration.joint import N_PARAMS, Joint, yaw_search
-from calibration.observability import N_FULL, Observability, analyse, drive_advice
+from calibration.observability import N_FULL, SLICES, Observability, analyse, complement, cover_translation, drive_advice
 from calibration.rotation import HandEye, RotationFit, offset_scale_factor
 from calibration.streams import ImuStream, PoseStream, log_so3
 from calibration.time_offset import coarse_time_offset, gyro_scale
-from calibration.translation import LeverArmWindows
+from calibration.translation import LeverArmWindows, block_disagreement
 from datasets.transforms import exp_so3, make_T
 
 GRAVITY_MPS2 = 9.80665
@@ -105,14 +106,19 @@ def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: Cal
     x0 = np.r_[np.zeros(3), p, ba, 0.0, 0.0]
     fit = joint.fit(x0, np.eye(N_PARAMS), config.robust_scale, prior_x, WEAK_PRIOR_SIGMA)
 
-    # 6. Observability; unobservable directions back to the prior, the rest solved again
+    # 6. Observability; unobservable directions back to the prior, the rest solved again; then the
+    # lever arm's spread over parts of the drive, and once more if it leaves an axis undetermined
     obs = analyse(_information(rot, fit), fit.R_lidar_imu, config)
     obs.time_offset_sigma_s *= offset_scale_factor(rot)  # the halves' spread, where they disagree
-    kept = []
-    if obs.rotation.unobservable_dirs.size or obs.translation.unobservable_dirs.size:
-        x_start, free = _hold_at_prior(fit.x, prior_x, R0, R_prior, obs)
-        fit = joint.fit(x_start, free, config.robust_scale)
-        kept = [f"rotation {a}" for a in obs.rotation.unobservable_axes] + [f"translation {a}" for a in obs.translation.unobservable_axes]
+    first = fit
+    fit = _refit_held(joint, first, prior_x, R0, R_prior, obs, config)
+    held = obs.translation.unobservable_dirs.shape[1]
+    U = complement(obs.translation.unobservable_dirs)
+    cov_free = U.T @ obs.cov[SLICES["translation"], SLICES["translation"]] @ U
+    obs = cover_translation(obs, block_disagreement(windows, fit.R_lidar_imu, fit.p_m, U, cov_free), config)
+    if obs.translation.unobservable_dirs.shape[1] > held:
+        fit = _refit_held(joint, first, prior_x, R0, R_prior, obs, config)
+    kept = [f"rotation {a}" for a in obs.rotation.unobservable_axes] + [f"translation {a}" for a in obs.translation.unobservable_axes]
     offset_s = rot.time_offset_s
     if not obs.time_offset_observable:  # the prior, never a fitted number: the IMU's stamps as they are
         offset_s = 0.0
@@ -120,6 +126,14 @@ def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: Cal
     return Estimate(make_T(fit.R_lidar_imu, fit.p_m), offset_s, rot.gyro_bias_radps, fit.accel_bias_mps2,
                     fit.gravity_mps2, obs, d0, corr, rot, rot.sigma_rad, fit.sigma_accel_mps, len(windows),
                     len(he.t0), searched, kept, 0.5 * (he.t0 + he.t1))
+
+
+def _refit_held(joint: Joint, fit, prior_x, R0, R_prior, obs: Observability, config: CalibrationConfig):
+    """The fit again with the directions `obs` calls unobservable held at the prior (the fit itself when there are none)."""
+    if not (obs.rotation.unobservable_dirs.size or obs.translation.unobservable_dirs.size):
+        return fit
+    x_start, free = _hold_at_prior(fit.x, prior_x, R0, R_prior, obs)
+    return joint.fit(x_start, free, config.robust_scale)
 
 
 def _prior_x(joint: Joint, R0: np.ndarray, R_prior: np.ndarray, p_prior: np.ndarray) -> np.ndarray:

@@ -46,6 +46,9 @@ REASON = {
     ("translation", "z"): "planar motion (rotation about the vertical only) leaves the vertical lever arm without effect",
     ("time_offset", "-"): "the turn rate hardly changes, so a shift in time changes nothing",
 }
+# an axis the parts' disagreement (translation.block_disagreement) widens beyond the limit
+REASON_SPREAD = ("a few turns decide it, and the parts of the drive disagree on it beyond their noise "
+                 "({sigma_cm:.1f} cm 1-sigma with their disagreement)")
 
 
 @dataclass(frozen=True)
@@ -88,6 +91,7 @@ class Observability:
     time_offset_observable: bool
     cov: np.ndarray           # (15, 15)
     rotation_cov: np.ndarray  # (3, 3) LiDAR frame, rad^2
+    translation_spread_m: np.ndarray | None = None  # (3,) 1-sigma widened by the parts' disagreement (nan: not)
 
     def sigma_yaml(self) -> dict:
         def fmt(values, scale, digits):
@@ -105,7 +109,13 @@ class Observability:
         return out
 
     def reasons(self) -> dict:
-        return {f"{q}_{a}" if a != "-" else q: REASON[(q, a)] for q, a in self.missing()}
+        return {f"{q}_{a}" if a != "-" else q: self._reason(q, a) for q, a in self.missing()}
+
+    def _reason(self, quantity: str, axis: str) -> str:
+        spread = self.translation_spread_m
+        if quantity == "translation" and spread is not None and np.isfinite(spread[AXES.index(axis)]):
+            return REASON_SPREAD.format(sigma_cm=100 * spread[AXES.index(axis)])
+        return REASON[(quantity, axis)]
 
     def checklist(self) -> list[str]:
         return list(dict.fromkeys(DRIVE[m] for m in self.missing()))
@@ -147,6 +157,33 @@ def analyse(H: np.ndarray, R_lidar_imu: np.ndarray, config: CalibrationConfig) -
                         float(np.sqrt(max(cov[6, 6], 0))), bool(np.sqrt(max(cov[6, 6], 0)) <= config.time_offset_unobservable_s),
                         cov, rot)
     return obs
+
+
+def cover_translation(obs: Observability, birge2: float | None, config: CalibrationConfig) -> Observability:
+    """The lever arm's covariance on its observable directions scaled by birge2, the squared Birge
+    ratio of the parts of the drive (translation.block_disagreement), where they disagree beyond
+    their noise: as the time offset's sigma is scaled where the halves disagree. Axes that end
+    beyond the limit become unobservable, with that reason."""
+    if birge2 is None or birge2 <= 1.0:
+        return obs
+    cov3 = obs.cov[SLICES["translation"], SLICES["translation"]]
+    U = complement(obs.translation.unobservable_dirs)
+    P = U @ U.T
+    wide = birge2 * P @ cov3 @ P
+    cov = obs.cov.copy()
+    cov[SLICES["translation"], SLICES["translation"]] = wide + (np.eye(3) - P) @ cov3 @ (np.eye(3) - P)
+    trans = block(cov[SLICES["translation"], SLICES["translation"]], config.translation_unobservable_m)
+    was = set(obs.translation.unobservable_axes)
+    spread = np.array([np.nan if a in was else v for a, v in zip(AXES, np.sqrt(np.maximum(np.diag(wide), 0)))])
+    return Observability(obs.rotation, trans, obs.time_offset_sigma_s, obs.time_offset_observable, cov, obs.rotation_cov, spread)
+
+
+def complement(dirs: np.ndarray) -> np.ndarray:
+    """An orthonormal basis (3, 3 - m) of the directions orthogonal to dirs (3, m)."""
+    if not dirs.size:
+        return np.eye(3)
+    u, _, _ = np.linalg.svd(dirs, full_matrices=True)
+    return u[:, dirs.shape[1]:]
 
 
 def offset_bound_s(t_s: np.ndarray, R_world_imu: np.ndarray, gyro_noise_density: float) -> float:

@@ -26,6 +26,8 @@ from calibration.streams import ImuStream, PoseStream
 # Weight of the accelerometer bias's pull to 0 in the linear solve, relative to its columns: 0.1 and
 # 1 give the same start on the planar calibration drive (bias within 0.08 m/s^2 of the truth).
 BIAS_RIDGE = 0.1
+# Stretches of the recording left out in turn to see whether the parts agree on the lever arm (at most)
+DISAGREEMENT_BLOCKS = 8
 
 
 class LeverArmWindows:
@@ -105,3 +107,56 @@ class LeverArmWindows:
         x, *_ = np.linalg.lstsq(np.vstack([A, ridge]), np.r_[y, np.zeros(3)], rcond=None)
         rms = float(np.sqrt(np.mean((A @ x - y) ** 2)))
         return x[:3], x[3:6], x[6:9], rms
+
+    def lever_arm(self, R_lidar_imu: np.ndarray, keep: np.ndarray, p_held_m: np.ndarray,
+                  free_dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The linear solve on the windows `keep` (bool (W,)) with p = p_held_m + free_dirs @ z (the
+        directions the data does not determine stay where they are held): z (m,) and its plain
+        least-squares covariance (m, m) for unit noise, as the white-noise geometry of those windows."""
+        F, Mb = self.forces(R_lidar_imu)
+        F, Mb, d2R, d2p, gc = F[keep], Mb[keep], self.d2R[keep], self.d2p[keep], self.gravity_coef[keep]
+        m = free_dirs.shape[1]
+        A = np.concatenate([d2R @ free_dirs, Mb, -gc[:, None, None] * np.eye(3)[None]], axis=2).reshape(-1, m + 6)
+        y = (F - d2p - d2R @ p_held_m).reshape(-1)
+        ridge = np.zeros((3, m + 6))
+        ridge[:, m:m + 3] = BIAS_RIDGE * np.sqrt(np.mean(np.sum(Mb**2, axis=1))) * np.eye(3)
+        A = np.vstack([A, ridge])
+        x, *_ = np.linalg.lstsq(A, np.r_[y, np.zeros(3)], rcond=None)
+        return x[:m], np.linalg.pinv(A.T @ A)[:m, :m]
+
+
+def block_disagreement(windows: LeverArmWindows, R_lidar_imu: np.ndarray, p_m: np.ndarray, free_dirs: np.ndarray,
+                       cov_free: np.ndarray, blocks: int = DISAGREEMENT_BLOCKS) -> float | None:
+    """The squared Birge ratio of the lever arm's parts: its shifts when each of `blocks`
+    consecutive stretches of windows (each at least a window's span) is left out, against the shifts
+    cov_free (m, m), its covariance along free_dirs (3, m), predicts, per degree of freedom (1 where
+    they agree); None with fewer than 4 stretches or nothing free.
+
+    The lever arm is seen in the turns' starts, stops and changes of rate: a few of them decide it,
+    and an error of the poses or the IMU that lasts through one of them (the LiDAR odometry's, which
+    trails the turns) moves it by more than the residuals' sandwich says, which sees how well the
+    other windows agree with that turn, not whether the turn itself is right. Left out, a stretch
+    should move it by cov(without) - cov(all) (nested least squares): much for a stretch that holds
+    much of the information, little for the rest. The stretches' geometry comes from plain least
+    squares scaled to cov_free; observed and predicted shifts are summed over the stretches."""
+    W = len(windows)
+    count = min(blocks, W // (2 * windows.n + 1))
+    m = free_dirs.shape[1]
+    if count < 4 or m == 0:
+        return None
+    p_held = p_m - free_dirs @ (free_dirs.T @ p_m)
+    idx = np.arange(W)
+    z_all, C_all = windows.lever_arm(R_lidar_imu, idx >= 0, p_held, free_dirs)
+    S = _sqrtm(cov_free) @ np.linalg.pinv(_sqrtm(C_all))  # S C_all S^T = cov_free
+    edges = np.linspace(0, W, count + 1).astype(int)
+    observed, predicted = np.zeros((m, m)), np.zeros((m, m))
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        z, C = windows.lever_arm(R_lidar_imu, (idx < lo) | (idx >= hi), p_held, free_dirs)
+        observed += np.outer(z - z_all, z - z_all)
+        predicted += S @ (C - C_all) @ S.T
+    return float(np.trace(np.linalg.pinv(predicted) @ observed)) / m
+
+
+def _sqrtm(C: np.ndarray) -> np.ndarray:
+    w, V = np.linalg.eigh(0.5 * (C + C.T))
+    return (V * np.sqrt(np.maximum(w, 0))) @ V.T
