@@ -1,7 +1,7 @@
 """The lever arm of a short drive, where a few turns decide it (the 15 s calibration scenario, seed 0,
 with its noise and biases: still, a spin one way, a reversal). Before, the lever arm along y came
 out 0.003 m against a truth of 0.050 with a claimed sigma of 0.008 (5.8 sigma): the spin and the
-reversal disagree on it (left out, the last eighth of the windows moves it by 4.4 cm where the
+reversal disagree on it (left out, the last sixth of the windows moves it by 4.4 cm where the
 covariance predicts 1.6), which the residuals' sandwich cannot see. Now the sigma is widened by
 the parts' disagreement (its squared Birge ratio), and every axis is within 3 of its sigmas or
 reported unobservable with that reason."""
