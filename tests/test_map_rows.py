@@ -112,7 +112,11 @@ def test_a_blob_the_scans_hit_often_is_kept_even_in_a_lane(orchard):
     rc = noisy.world_to_grid(centres[:1])[0]
     hits[rc[0], rc[1]] = 50
     cleaned, report = clean_map(noisy, CleanupConfig(boundary="none", leak_width_m=0.0), hits=hits)
-    assert cleaned.data[rc[0], rc[1]] == 100
+    noise = (noisy.data == 100) & (truth.data != 100)
+    labels, _ = ndimage.label(noise)
+    often_hit = labels == labels[rc[0], rc[1]]
+    # that blob stays whole and every other one in the lanes goes (19 blobs of 1-9 cells)
+    assert np.array_equal(noise & (cleaned.data == 100), often_hit)
     assert report["passes"]["lanes"] > 0
 
 

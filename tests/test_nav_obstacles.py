@@ -4,6 +4,7 @@ Short runs with the ground-truth localiser (true pose plus 2 cm / 0.5 deg noise)
 are the local planner's; benchmarks/navigation_sim.py runs the same experiments with AMCL and 3 seeds.
 """
 
+import re
 from functools import lru_cache
 
 import numpy as np
@@ -94,7 +95,12 @@ def test_a_temporary_obstacle_on_the_path_is_passed_at_least_0_25_m_away():
 def test_when_the_gaps_are_too_narrow_the_robot_stops_and_reports_no_path():
     summary = corridor_box_trial(0.6, gap_m=0.7, config=GROUND_TRUTH)  # 0.7 m each side: narrower than the robot
     assert summary["status"] == "no_path"
-    assert "not connected through traversable cells" in summary["reason"]
+    # replanned from where it stood, before the box's face at x = 6.5 m, towards the mission's goal
+    found = re.fullmatch(r"no path from start \((-?\d+\.\d\d), (-?\d+\.\d\d)\) to goal \(12\.00, 2\.50\): they are "
+                         r"not connected through traversable cells \(\d+ cells reachable\)", summary["reason"])
+    assert found, summary["reason"]
+    x, y = float(found[1]), float(found[2])
+    assert 2.0 <= x < 6.5 and abs(y - 2.5) < 0.2, summary["reason"]
     assert not summary["collided"]
     assert summary["driven_length_m"] < 4.0  # it stopped before the box instead of wandering
 
