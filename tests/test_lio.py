@@ -189,7 +189,10 @@ def test_a_reset_restarts_the_smoother_from_the_last_accepted_biases():
 
     run(0.0, 4.0, seed=3, fault=fail_once)
     gyro, accel = seen["accepted"]
-    assert np.abs(gyro).max() > 0 and np.abs(accel).max() > 0  # estimated, not the zero start
+    # estimated by scan 15 (1.4 s), not the zero start, towards the truth: measured gyro error 1.1e-3 of a
+    # 3.7e-3 rad/s bias, accel z 0.014 against 0.02 m/s^2 (the horizontal axes trade against the tilt)
+    assert np.linalg.norm(gyro - GYRO_BIAS) < 0.5 * np.linalg.norm(GYRO_BIAS), gyro
+    assert abs(accel[2] - ACCEL_BIAS[2]) < 0.01, accel
     np.testing.assert_array_equal(seen["restart"].gyro_bias_radps, gyro)
     np.testing.assert_array_equal(seen["restart"].accel_bias_mps2, accel)
 
