@@ -120,11 +120,13 @@ class ScanMatcher:
         return self._result(T, H, n, sigma, iterations, step)
 
     def _adaptive_threshold(self, source: np.ndarray):
-        """KISS-ICP's adaptive threshold with its rotation term at the median range of the first
-        scan registered (N, 3, body frame), not at max_range_m: a rotation error moves the points
-        where they are, and in an orchard most are within a few metres of a 60 m maximum (a 1 deg
-        error of a noisy gyro's prediction: 1.05 m at 60 m, grew the threshold to 1.2-1.8 m)."""
-        typical_m = float(np.median(np.linalg.norm(source, axis=1))) if len(source) else self.scan.max_range_m
+        """KISS-ICP's adaptive threshold with its rotation term at the range that 90 % of the first
+        registered scan's points (N, 3, body frame) are within, not at max_range_m: a rotation error
+        moves nearly all points by no more than that, and in an orchard most are within a few metres
+        of a 60 m maximum (a 1 deg error of a noisy gyro's prediction: 1.05 m at 60 m, grew the
+        threshold to 1.8 m). At the median range a throttled fast drive's turns (2 m between scans)
+        went astray."""
+        typical_m = float(np.percentile(np.linalg.norm(source, axis=1), 90)) if len(source) else self.scan.max_range_m
         return self._kp._AdaptiveThreshold(initial_threshold=self.icp.initial_threshold_m,
                                            min_motion_th=self.icp.min_motion_m, max_range=typical_m)
 

@@ -6,7 +6,8 @@ maximum range (1 deg: 1.05 m; the threshold grew to 1.8 m against 0.17 m with th
 On the 12 s orchard-rows bag (seed 1) the odometry's ATE was 0.345 m, LiDAR-only 0.0185 m. Now the
 white noise is measured from consecutive samples' differences at the initialisation
 (slam.initialization.noise_density, used where clearly above the configured one), the static test
-allows for it, and the threshold's rotation term is taken at the scans' median range: 0.121 m."""
+allows for it, and the threshold's rotation term is taken at the range 90 % of the first scan's
+points are within (15 m): 0.147 m."""
 
 import numpy as np
 import pytest
@@ -81,7 +82,7 @@ def test_odometry_with_a_consumer_imu():
     assert gyro == pytest.approx(GYRO_DENSITY, rel=0.15) and accel == pytest.approx(ACCEL_DENSITY, rel=0.15)
     assert result.summary["resets"] == 0
     threshold = np.asarray(result.diagnostics["threshold_m"], float)
-    assert np.median(threshold[threshold > 0]) < 0.5  # before 1.8 m; 0.17 m with the default IMU
-    # Before 0.345 m (threshold 1.8 m); now 0.121 m. LiDAR-only on the bag: 0.0185 m; the rest of
-    # the gap is the sweep's deskewing with the noisy gyro's knots.
-    assert result.metrics["ate"]["rmse_m"] < 0.17, result.metrics["ate"]
+    assert np.median(threshold[threshold > 0]) < 1.0  # before 1.8 m, now 0.68 m; 0.17 m with the default IMU
+    # Before 0.345 m; now 0.147 m. LiDAR-only on the bag: 0.0185 m; the rest of the gap is the
+    # sweep's deskewing with the noisy gyro's knots.
+    assert result.metrics["ate"]["rmse_m"] < 0.2, result.metrics["ate"]
