@@ -304,7 +304,7 @@ def test_orchard_odometry_runs_on_a_frame_folder_against_its_own_poses(shared_da
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     # 30 frames, 24.4 m: LiDAR-only, scored against the folder's poses (measured ATE 0.016 m, 0.63 %).
     assert summary["scans"] == 30 and summary["mode"] == "lidar"
-    assert summary["ate_rmse_m"] < 0.05 and summary["kitti_t_err_pct"] < 2.0
+    assert summary["ate_rmse_m"] < 0.03 and summary["kitti_t_err_pct"] < 1.2
     gap = tmp_path / "gap"
     gap.mkdir()
     for k in (0, 1, 2, 4):

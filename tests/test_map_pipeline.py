@@ -171,4 +171,4 @@ def test_a_bag_with_two_imu_topics_is_mapped_with_the_one_named(tmp_path):
     with pytest.raises(TopicError, match=r"^several imu topics in two_imus: /imu, /imu_raw; choose one \(--imu-topic\)$"):
         build_map(bag, tmp_path / "refused")
     summary = build_map(bag, tmp_path / "out", imu_topic="/imu", ground_truth=run / "ground_truth.tum")
-    assert summary["odometry"]["mode"] == "lio" and summary["odometry"]["ate_rmse_m"] < 0.05
+    assert summary["odometry"]["mode"] == "lio" and summary["odometry"]["ate_rmse_m"] < 0.025  # 0.0124 m
