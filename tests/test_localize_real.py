@@ -50,7 +50,8 @@ def test_the_raw_intel_log_tracks_the_corrected_poses_within_5_cm(tracked):
 def test_the_raw_intel_log_stays_within_a_quarter_metre_of_the_corrected_poses(tracked):
     assert tracked["odometry"] == "CARMEN odometry of the laser lines"
     assert tracked["matched"] >= 50
-    assert tracked["position_max_m"] <= 0.25 and tracked["yaw_rmse_deg"] <= 2.0
+    # measured 0.077 m at most, yaw 0.50 deg RMSE over 59 matched scans
+    assert tracked["position_max_m"] <= 0.15 and tracked["yaw_rmse_deg"] <= 1.0
     assert tracked["position_rmse_m"] <= 0.09
 
 
@@ -91,7 +92,8 @@ def test_global_localisation_finds_itself_in_the_intel_map(intel, tmp_path):
     summary = run_localization(map_yaml, raw, tmp_path, ground_truth=corrected, start_s=first_s,
                                end_s=first_s + GLOBAL_WINDOW_S)
     assert summary["start"] == "global"
-    assert summary["within_bound_after_s"] is not None and summary["within_bound_after_s"] <= 30.0
+    # measured 3.6 s, RMSE afterwards 0.066 m
+    assert summary["within_bound_after_s"] is not None and summary["within_bound_after_s"] <= 10.0
     assert summary["position_rmse_within_bound_m"] <= 0.1
 
 
@@ -113,5 +115,6 @@ def test_global_localisation_finds_itself_in_the_fr079_map_on_every_filter_seed(
     summary = run_localization(map_yaml, raw, tmp_path, cfg, ground_truth=corrected, start_s=start_s - 1e-6,
                                end_s=start_s + GLOBAL_WINDOW_S)
     assert summary["start"] == "global"
-    assert summary["within_bound_after_driving_s"] is not None and summary["within_bound_after_driving_s"] <= 30.0
+    # measured on this window 1.1-2.1 s of driving, RMSE afterwards 0.041-0.051 m (seeds 0-4)
+    assert summary["within_bound_after_driving_s"] is not None and summary["within_bound_after_driving_s"] <= 5.0
     assert summary["position_rmse_within_bound_m"] <= 0.08
