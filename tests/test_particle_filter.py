@@ -122,25 +122,28 @@ def grid():
     return orchard_grid()
 
 
-def test_tracking_from_an_initial_pose_off_by_30_cm_and_5_deg_stays_within_5_cm_and_1_deg(grid):
+def test_tracking_from_an_initial_pose_off_by_30_cm_and_5_deg_stays_within_3_cm_and_0_3_deg(grid):
+    # measured after the first 3 m: RMSE 0.019 m and 0.14 deg, at most 0.040 m; without the scan
+    # refinement of the estimate (the cloud's mean alone) 0.032 m, at most 0.069 m
     drive = Drive(grid, np.arange(0.0, 45.0, 0.1), seed=1)   # 45 m at 1 m/s, 10 Hz
     pf = ParticleFilter(grid)
     pf.set_initial_pose(drive.truth[0] + [0.3, 0.0, np.deg2rad(5.0)])
     estimates = run(pf, drive)
     position_m, yaw_rad = errors_of(estimates[30:], drive.truth[30:])   # after the first 3 m
-    assert np.sqrt(np.mean(position_m**2)) <= 0.05
-    assert np.rad2deg(np.sqrt(np.mean(yaw_rad**2))) <= 1.0
-    assert position_m.max() <= 0.25
+    assert np.sqrt(np.mean(position_m**2)) <= 0.03
+    assert np.rad2deg(np.sqrt(np.mean(yaw_rad**2))) <= 0.3
+    assert position_m.max() <= 0.06
     assert all(e.converged for e in estimates[30:])
 
 
-def test_the_beam_model_tracks_within_5_cm_too(grid):
+def test_the_beam_model_tracks_within_3_cm_too(grid):
+    # measured RMSE 0.018 m and 0.13 deg
     drive = Drive(grid, np.arange(0.0, 15.0, 0.1), seed=4)
     pf = ParticleFilter(grid, AmclConfig(laser_model_type="beam", laser_max_range=12.0))
     pf.set_initial_pose(drive.truth[0] + [0.3, 0.0, np.deg2rad(5.0)])
     position_m, yaw_rad = errors_of(run(pf, drive)[30:], drive.truth[30:])
-    assert np.sqrt(np.mean(position_m**2)) <= 0.05
-    assert np.rad2deg(np.sqrt(np.mean(yaw_rad**2))) <= 1.0
+    assert np.sqrt(np.mean(position_m**2)) <= 0.03
+    assert np.rad2deg(np.sqrt(np.mean(yaw_rad**2))) <= 0.3
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -157,7 +160,7 @@ def test_global_localisation_converges_within_3_m_of_driving_and_stays(grid, see
     position_m, _ = errors_of(estimates, drive.truth)
     settled = np.flatnonzero(position_m > 0.25)[-1] + 1
     assert settled <= 30                                          # 3 m at 0.1 m per scan
-    assert np.sqrt(np.mean(position_m[settled:] ** 2)) <= 0.08
+    assert np.sqrt(np.mean(position_m[settled:] ** 2)) <= 0.05  # measured 0.026-0.033 m (settled after 9-18 scans)
     # Trusted once the cluster has held over search_confirm_m of driving (0.1 m per scan).
     confirmed = settled + int(round(cfg.search_confirm_m / 0.1))
     assert all(e.converged and not e.lost for e in estimates[confirmed + 10:])
@@ -165,7 +168,8 @@ def test_global_localisation_converges_within_3_m_of_driving_and_stays(grid, see
     assert not estimates[0].converged and estimates[0].lost      # searching: not to be trusted yet
 
 
-def test_a_robot_carried_21_m_is_flagged_lost_and_back_within_25_cm_in_5_s(grid):
+def test_a_robot_carried_21_m_is_flagged_lost_and_back_within_25_cm_in_2_s(grid):
+    # measured: 0.041 m at most before the carry, back after 10 scans, RMSE 0.039 m afterwards
     # 20 m along the first lane, then carried to the third lane while odometry sees an ordinary step
     s = np.concatenate([np.arange(0.0, 20.0, 0.1), np.arange(57.0, 75.0, 0.1)])
     drive = Drive(grid, s, seed=5, cut=200)
@@ -174,11 +178,11 @@ def test_a_robot_carried_21_m_is_flagged_lost_and_back_within_25_cm_in_5_s(grid)
     pf.set_initial_pose(drive.truth[0])
     estimates = run(pf, drive)
     position_m, _ = errors_of(estimates, drive.truth)
-    assert position_m[:200].max() <= 0.25 and not any(e.lost for e in estimates[:200])
+    assert position_m[:200].max() <= 0.08 and not any(e.lost for e in estimates[:200])
     first_update = next(i for i in range(200, len(s)) if estimates[i].updated)
     assert estimates[first_update].lost
     back = np.flatnonzero(position_m > 0.25)[-1] + 1
-    assert back - 200 <= 50                                        # 5 s at 10 Hz
+    assert back - 200 <= 20                                        # 2 s at 10 Hz
     wrong = np.flatnonzero(position_m[first_update:] > 0.5) + first_update
     assert all(estimates[i].lost and not estimates[i].converged for i in wrong)
     assert np.sqrt(np.mean(position_m[back:] ** 2)) <= 0.05
