@@ -14,6 +14,7 @@ STEP_CHI2 = 16.27
 # At rest the scatter of the samples is their white noise; a margin over it keeps a noisy (or fast)
 # IMU at rest steady where the configured static limits assume a quieter one.
 STATIC_NOISE_MARGIN = 1.5
+Z_0999 = 3.090232306167813  # standard normal 0.999 quantile, for `chi2_0999_over_dof`
 
 
 @dataclass(frozen=True)
@@ -65,10 +66,16 @@ def density_in_use(measured: float, configured: float, count: int) -> float:
     differences share a sample, which leaves about 2 (count - 1) degrees of freedom), else the
     configured one: a quieter IMU than configured keeps the configured noise, and so does one measured
     as configured within its scatter."""
-    from scipy.stats import chi2
-
     dof = max(2 * (count - 1), 1)
-    return measured if (measured / configured) ** 2 > chi2.ppf(0.999, dof) / dof else configured
+    return measured if (measured / configured) ** 2 > chi2_0999_over_dof(dof) else configured
+
+
+def chi2_0999_over_dof(dof: int) -> float:
+    """The chi-square 0.999 quantile over its degrees of freedom, by Wilson-Hilferty (within 0.1 % of
+    the exact one from 50 dof on, 0.015 % at a 0.5 s window's 198): scipy.stats would add 0.5 s of
+    import to every run."""
+    a = 2.0 / (9.0 * dof)
+    return (1.0 - a + Z_0999 * np.sqrt(a)) ** 3
 
 
 def steps_within(samples: np.ndarray) -> bool:

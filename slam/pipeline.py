@@ -397,8 +397,8 @@ def _refuse_another_clock(ground_truth, scans_ns: tuple[int, int]) -> None:
 
 def _tum_span_ns(path, tail_bytes: int = 65536) -> tuple[int, int] | None:
     """(first, last) stamp ns of a TUM file from its first and last data lines (the last found in the
-    file's final `tail_bytes`), None when either is not an 8-field row or its stamp not a number; a missing file -> DatasetError as
-    read_tum gives. An hour at 200 Hz (77 MB): 16 ms, 0.2 MB."""
+    file's final `tail_bytes`), None when either is not an 8-field row or its stamp not a number; a
+    missing file -> DatasetError as read_tum gives. An hour at 200 Hz (77 MB): 16 ms, 0.2 MB."""
     from datasets.errors import DatasetError
     from datasets.trajectory_io import seconds_text_to_ns
 
