@@ -102,9 +102,7 @@ class LeverArmWindows:
         W = len(self)
         A = np.concatenate([self.d2R, Mb, -self.gravity_coef[:, None, None] * np.eye(3)[None]], axis=2).reshape(3 * W, 9)
         y = (F - self.d2p).reshape(-1)
-        ridge = np.zeros((3, 9))
-        ridge[:, 3:6] = BIAS_RIDGE * np.sqrt(np.mean(np.sum(Mb**2, axis=1))) * np.eye(3)
-        x, *_ = np.linalg.lstsq(np.vstack([A, ridge]), np.r_[y, np.zeros(3)], rcond=None)
+        x, *_ = np.linalg.lstsq(np.vstack([A, _bias_ridge(Mb, 3, 9)]), np.r_[y, np.zeros(3)], rcond=None)
         rms = float(np.sqrt(np.mean((A @ x - y) ** 2)))
         return x[:3], x[3:6], x[6:9], rms
 
@@ -118,11 +116,17 @@ class LeverArmWindows:
         m = free_dirs.shape[1]
         A = np.concatenate([d2R @ free_dirs, Mb, -gc[:, None, None] * np.eye(3)[None]], axis=2).reshape(-1, m + 6)
         y = (F - d2p - d2R @ p_held_m).reshape(-1)
-        ridge = np.zeros((3, m + 6))
-        ridge[:, m:m + 3] = BIAS_RIDGE * np.sqrt(np.mean(np.sum(Mb**2, axis=1))) * np.eye(3)
-        A = np.vstack([A, ridge])
+        A = np.vstack([A, _bias_ridge(Mb, m, m + 6)])
         x, *_ = np.linalg.lstsq(A, np.r_[y, np.zeros(3)], rcond=None)
         return x[:m], np.linalg.pinv(A.T @ A)[:m, :m]
+
+
+def _bias_ridge(Mb: np.ndarray, first: int, columns: int) -> np.ndarray:
+    """(3, columns) rows holding the bias (columns first..first+2) towards 0 at BIAS_RIDGE times
+    the scale of its columns Mb (W, 3, 3)."""
+    ridge = np.zeros((3, columns))
+    ridge[:, first:first + 3] = BIAS_RIDGE * np.sqrt(np.mean(np.sum(Mb**2, axis=1))) * np.eye(3)
+    return ridge
 
 
 def block_disagreement(windows: LeverArmWindows, R_lidar_imu: np.ndarray, p_m: np.ndarray, free_dirs: np.ndarray,

@@ -110,6 +110,12 @@ def to_record(msgtype: str, msg):
 STANDARD_GRAVITY_MPS2 = 9.80665
 
 
+def gravity_in_si_units(magnitude_mps2: float, gravity_mps2: float = STANDARD_GRAVITY_MPS2) -> bool:
+    """Whether a specific force at rest (or averaged over a drive) is g's within half of it: a MEMS
+    bias is tenths of m/s^2, readings in g (1.0) or cm/s^2 (981) are not."""
+    return abs(magnitude_mps2 - gravity_mps2) < 0.5 * gravity_mps2
+
+
 @dataclass(frozen=True)
 class GravityCheck:
     """Where the mean specific force of an IMU points (REP-145 expects +z at about 9.81 m/s^2).
@@ -130,8 +136,7 @@ class GravityCheck:
 
     @property
     def si_units(self) -> bool:
-        """Whether the magnitude is g's within half of it: readings in g (1.0) or cm/s^2 (981) are not."""
-        return abs(self.magnitude_mps2 - STANDARD_GRAVITY_MPS2) < 0.5 * STANDARD_GRAVITY_MPS2
+        return gravity_in_si_units(self.magnitude_mps2)
 
     def describe(self) -> str:
         where = f"gravity on {self.axis} ({self.magnitude_mps2:.2f} m/s^2)"

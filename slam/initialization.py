@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datasets.messages import gravity_in_si_units
 from slam.config import ImuConfig
 from slam.errors import ImuUnitsError
 
@@ -142,10 +143,9 @@ def moving_gravity_direction(force_world: np.ndarray, stamps_ns: np.ndarray, pos
 
 
 def refuse_other_units(specific_force_at_rest_mps2: float, gravity_mps2: float) -> None:
-    """At rest the accelerometer reads g; half of g away is no bias (a MEMS offset is tenths of
-    m/s^2) but readings in g (1.0) or cm/s^2 (981), which the smoother would take for a bias it then
-    resets on at every scan."""
-    if abs(specific_force_at_rest_mps2 - gravity_mps2) > 0.5 * gravity_mps2:
+    """At rest the accelerometer reads g; half of g away is no bias but readings in g or cm/s^2
+    (`gravity_in_si_units`), which the smoother would take for a bias it then resets on at every scan."""
+    if not gravity_in_si_units(specific_force_at_rest_mps2, gravity_mps2):
         raise ImuUnitsError(f"the IMU's specific force at rest is {specific_force_at_rest_mps2:.2f} m/s^2, not about "
                             f"{gravity_mps2:.2f}: accelerations in g or another unit instead of m/s^2? "
                             "(use_imu: false runs LiDAR-only)")
