@@ -6,11 +6,12 @@ YAML keys (Nav2 `map_io`): `image` (relative to the YAML file unless absolute), 
 optional `frame` (the frame the map is in, when not "map"; Nav2 ignores keys it does not know), so
 that a map copied or cleaned into another folder keeps it.
 
-Loading follows Nav2's rules pixel for pixel: `shade` is the mean of the colour channels in
-[0, 1] (in trinary mode an alpha channel is averaged in, opaque counting as white), `occ` is
-`1 - shade` (`shade` when `negate`); trinary: `occ > occupied_thresh` -> 100, `occ < free_thresh`
--> 0, else -1; scale: a pixel that is not fully opaque -> -1, else the same thresholds with the
-values between scaled linearly to 0..100; raw: `round(255 shade)` when in 0..100, else -1.
+Loading follows Nav2's rules pixel for pixel: `shade` is the mean of the colour channels in [0, 1]
+(a PGM's values over its own maxval, as Magick reads them; in trinary mode an alpha channel is
+averaged in, opaque counting as white), `occ` is `1 - shade` (`shade` when `negate`); trinary:
+`occ > occupied_thresh` -> 100, `occ < free_thresh` -> 0, else -1; scale: a pixel that is not
+fully opaque -> -1, else the same thresholds with the values between scaled linearly to 0..100;
+raw: `round(255 shade)` when in 0..100, else -1.
 The origin yaw is read (see `read_map_metadata`) but, as in Nav2, not applied.
 
 Saving writes the trinary pgm of `map_saver`: 0 occupied, 254 free, 205 unknown, the origin at
@@ -123,8 +124,20 @@ def read_map_metadata(yaml_path: str | Path) -> MapMetadata:
     )
 
 
-def _read_image(path: Path) -> np.ndarray:
-    """(H, W) or (H, W, C) image as stored (BGR[A] order from OpenCV), top row first."""
+def _pnm_maxval(raw: np.ndarray) -> int | None:
+    """The maxval of a grey PGM (P2/P5) header, else None. OpenCV returns a PGM's values as stored,
+    so one whose maxval is not 255 or 65535 (100, 1000, ...) would be read on the wrong scale."""
+    head = raw[:512].tobytes()
+    if head[:2] not in (b"P2", b"P5"):
+        return None
+    lines = (line.split(b"#", 1)[0] for line in head[2:].splitlines())
+    fields = b" ".join(lines).split()
+    return int(fields[2]) if len(fields) >= 3 and fields[2].isdigit() else None
+
+
+def _read_image(path: Path) -> tuple[np.ndarray, float]:
+    """(H, W) or (H, W, C) image as stored (BGR[A] order from OpenCV), top row first, and the value
+    of a white pixel (a PGM's maxval, else the pixel type's largest)."""
     import cv2
 
     if path.is_dir():
@@ -142,14 +155,14 @@ def _read_image(path: Path) -> np.ndarray:
         raise MapFileError(f"map image {path} cannot be read as an image")
     if image.dtype not in (np.uint8, np.uint16):
         raise MapFileError(f"map image {path} has unsupported pixel type {image.dtype}")
-    return image
+    return image, float(_pnm_maxval(raw) or np.iinfo(image.dtype).max)
 
 
-def pixels_to_cells(image: np.ndarray, meta: MapMetadata) -> np.ndarray:
+def pixels_to_cells(image: np.ndarray, meta: MapMetadata, full_scale: float | None = None) -> np.ndarray:
     """Nav2's pixel rules. image : (H, W[, C]) uint8/uint16, top row first -> (H, W) int8 cells,
-    still top row first."""
-    full_scale = float(np.iinfo(image.dtype).max)
-    pixels = image.astype(np.float64) / full_scale
+    still top row first. full_scale : a white pixel's value (default the pixel type's largest)."""
+    full_scale = float(np.iinfo(image.dtype).max) if full_scale is None else full_scale
+    pixels = np.minimum(image.astype(np.float64) / full_scale, 1.0)
     if pixels.ndim == 2:
         pixels = pixels[..., None]
     channels = pixels.shape[2]
@@ -204,8 +217,8 @@ def load_map(yaml_path: str | Path, frame: str | None = None) -> OccupancyGrid:
         warnings.warn(
             f"map {yaml_path}: origin yaw {meta.origin_yaw_rad} rad is ignored, as Nav2 ignores it", stacklevel=2
         )
-    image = _read_image(meta.image_path)
-    cells = pixels_to_cells(image, meta)
+    image, full_scale = _read_image(meta.image_path)
+    cells = pixels_to_cells(image, meta, full_scale)
     frame = frame or meta.frame or _frame_of_run_beside(Path(yaml_path)) or "map"
     return OccupancyGrid(np.flipud(cells), meta.resolution_m, meta.origin_xy, frame)
 

@@ -148,6 +148,22 @@ def test_sixteen_bit_images_are_scaled_to_their_full_range(tmp_path):
     np.testing.assert_array_equal(grid.data, [[100, 0, -1]])
 
 
+def write_pgm(tmp_path, values: np.ndarray, maxval: int, comment=b"") -> str:
+    """A binary PGM of `values` (one row) with the given maxval, as other tools write them."""
+    pixels = values.astype(">u2" if maxval > 255 else np.uint8)
+    header = b"P5\n" + comment + f"{values.size} 1\n{maxval}\n".encode()
+    (tmp_path / "other.pgm").write_bytes(header + pixels.tobytes())
+    return write_map(tmp_path, np.zeros((1, 1), np.uint8), name="unused.png", image="other.pgm")
+
+
+@pytest.mark.parametrize("maxval", [100, 1000, 255, 65535])
+def test_a_pgm_is_scaled_by_its_own_maxval(tmp_path, maxval):
+    # white, black and mid-grey on the file's own scale: free, occupied, unknown
+    values = np.rint(np.array([1.0, 0.0, 0.5]) * maxval)
+    grid = load_map(write_pgm(tmp_path, values, maxval, comment=b"# written by another tool\n"))
+    np.testing.assert_array_equal(grid.data, [[0, 100, -1]])
+
+
 def test_a_non_zero_yaw_loads_with_a_warning_that_it_is_ignored(tmp_path):
     path = write_map(tmp_path, np.array([[0]], dtype=np.uint8), origin=[1.0, 2.0, 0.5])
     with pytest.warns(UserWarning, match="origin yaw 0.5 rad is ignored"):
