@@ -15,6 +15,7 @@ Sources of the sensor defaults:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from datasets.config import require
@@ -24,6 +25,9 @@ LIDAR_LAYOUT_NAMES = ("robosense", "velodyne", "ouster", "livox", "xyzi")
 
 SCENARIOS = ("orchard-rows", "waypoints", "calibration", "obstacles")
 BAG_FORMATS = ("ros1", "ros2")
+# One sweep of the default 10 Hz LiDAR; the motion's quintic spline needs six of the drive's 100 Hz
+# states, so shorter runs fail inside scipy, and an infinite one never ends.
+MIN_DURATION_S = 0.1
 
 
 @dataclass
@@ -313,5 +317,6 @@ class SimConfig:
         require(self.bag_storage in ("sqlite3", "mcap"), f"bag storage must be sqlite3 or mcap, got '{self.bag_storage}'")
         # numpy seed sequences take only non-negative integers; the casting process would fail later
         require(self.seed >= 0, f"seed must be a non-negative integer, got {self.seed}")
-        require(self.duration_s is None or self.duration_s > 0, "duration_s must be positive")
+        require(self.duration_s is None or (math.isfinite(self.duration_s) and self.duration_s >= MIN_DURATION_S),
+                f"duration_s must be finite and at least {MIN_DURATION_S} s, got {self.duration_s}")
         require(self.ground_truth_rate_hz > 0, "ground_truth_rate_hz must be positive")
