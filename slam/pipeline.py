@@ -22,6 +22,7 @@ from datasets.transforms import invert
 from slam.config import OdometryConfig
 from slam.errors import EmptyScanError, NoImuDataError, SlamError
 from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, resolve, resolve_lidar
+from slam.gyro_units import GyroUnitsCheck
 from slam.outputs import (DIAGNOSTIC_COLUMNS, accuracy, ground_truth_in_odom, write_map_and_picture,
                           write_trajectory_files)
 from slam.stage_clock import StageClock
@@ -436,6 +437,7 @@ def _stream(reader, inputs: _Inputs, odometry, sync: ScanSync, span, progress, r
 
     topics = [t for t in (inputs.lidar, inputs.imu, inputs.odom) if t]
     stream = _Stream(sync, RunLog(), SkippedScans())
+    units = GyroUnitsCheck(inputs.imu, odometry.config, odometry.T_body_lidar, odometry.use_imu)  # deg/s: refused
     seen = [0.0, 0.0]  # bag seconds decoded, of total: reported from this thread
 
     def decoded():
@@ -455,8 +457,8 @@ def _stream(reader, inputs: _Inputs, odometry, sync: ScanSync, span, progress, r
                 sync.add_scan(record)
                 if progress is not None:
                     progress(*seen)
-            _steps(sync.ready(), odometry, stream.log, stream.skipped, after_step)
-        _steps(sync.ready(final=True), odometry, stream.log, stream.skipped, after_step)
+            _steps(units.watch(sync.ready()), odometry, stream.log, stream.skipped, after_step)
+        _steps(units.watch(sync.ready(final=True)), odometry, stream.log, stream.skipped, after_step)
     if progress is not None:
         progress(seen[1], seen[1])
     clock.add("decode", feed.cpu_s)

@@ -2,9 +2,14 @@
 start took the missing 8.8 m/s^2 for an accelerometer bias, the smoother reset on it at every scan
 (55 resets of 60 scans, 'implausible IMU bias'), and the run ended with exit 0, ATE 11.6 -> 30.3
 mm and no warning. Now a static start whose specific force is not within half of g is refused in
-one line that names the likely cause."""
+one line that names the likely cause.
+
+A gyro in deg/s (57.3x its rad/s) ran to exit 0 too: the registrations start from its prediction
+and follow it (orchard-rows 20 s seed 0: 195 resets of 200 scans, ATE 11.4 m). Now two scans the
+gyro says turned beyond its noise and bias are registered LiDAR-only and the angles compared."""
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -51,3 +56,96 @@ def test_orchard_odometry_names_it(tmp_path):
     assert result.output.strip().splitlines()[-1] == (
         "orchard-odometry: error: the IMU's specific force at rest is 1.00 m/s^2, not about 9.81: accelerations "
         "in g or another unit instead of m/s^2? (use_imu: false runs LiDAR-only)")
+
+
+def in_deg_per_s(topic, record):
+    if topic == "/imu":
+        record = dataclasses.replace(record, gyro=np.degrees(record.gyro))
+    return [(topic, record)]
+
+
+GYRO_REFUSAL = re.compile(r"orchard-odometry: error: the gyro on /imu turns (\S+) deg between the scans at (\S+) and "
+                          r"(\S+) s, the LiDAR registered without it (\S+) deg: rates in deg/s instead of rad/s\? "
+                          r"\(use_imu: false runs LiDAR-only\)")
+
+
+def true_turn_deg(run, t0_s, t1_s):
+    from scipy.spatial.transform import Rotation
+
+    from datasets.trajectory_io import read_tum
+
+    truth = read_tum(run / "ground_truth_lidar_link.tum")
+    i, j = np.searchsorted(truth.stamps_ns, np.round(np.array([t0_s, t1_s]) * 1e9).astype(np.int64))
+    return np.degrees(Rotation.from_matrix(truth.poses[i, :3, :3].T @ truth.poses[j, :3, :3]).magnitude())
+
+
+def test_orchard_odometry_refuses_a_gyro_in_degrees_per_second(tmp_path):
+    from datasets.sim import cached_run
+    from slam.cli import odometry_app
+
+    run = cached_run("orchard-rows", 20.0, 0)
+    bag = copy_sim_bag(run / "bag", tmp_path / "bag", in_deg_per_s)
+    result = CliRunner().invoke(odometry_app, [str(bag), "--end", "12", "-o", str(tmp_path / "run")])
+    assert result.exit_code == 1
+    match = GYRO_REFUSAL.fullmatch(result.output.strip().splitlines()[-1])
+    assert match, result.output.strip().splitlines()[-1]
+    gyro_deg, t0_s, t1_s, lidar_deg = (float(v) for v in match.groups())
+    truth_deg = true_turn_deg(run, t0_s, t1_s)  # 0.43 deg over 0.3 s at 10 s (gyro 43.2, LiDAR 0.21)
+    assert lidar_deg == pytest.approx(truth_deg, abs=0.5)
+    assert gyro_deg > 20 * truth_deg
+
+
+def test_orchard_odometry_runs_on_the_same_gyro_in_rad_per_s(tmp_path):
+    from datasets.sim import cached_run
+    from slam.cli import odometry_app
+
+    bag = cached_run("orchard-rows", 20.0, 0) / "bag"
+    result = CliRunner().invoke(odometry_app, [str(bag), "--end", "12", "-o", str(tmp_path / "run")])
+    assert result.exit_code == 0, result.output
+
+
+def gyro_check(bag):
+    """slam.gyro_units.GyroUnitsCheck over the bag's scans and IMU samples, as the pipeline hands them."""
+    from datasets.bags import BagReader
+    from datasets.transforms import invert
+    from slam.config import OdometryConfig
+    from slam.gyro_units import GyroUnitsCheck
+    from slam.pipeline import ScanSync
+
+    with BagReader(bag) as reader:
+        tf = reader.static_transforms()
+        T_imu_lidar = invert(tf.lookup("base_link", "imu_link")) @ tf.lookup("base_link", "lidar_link")
+        check, sync = GyroUnitsCheck("/imu", OdometryConfig(), T_imu_lidar), ScanSync(True)
+        for topic, record in reader.records(["/points", "/imu"]):
+            sync.add_imu(record) if topic == "/imu" else sync.add_scan(record)
+            for _ in check.watch(sync.ready()):
+                pass
+            if check.done:
+                break
+    return check
+
+
+def turning_run():
+    from datasets.sim import cached_run
+
+    return cached_run("orchard-rows", 30.0, 0, world={"rows": 4, "row_length_m": 12.0},  # a headland turn at 8 s
+                      trajectory={"cruise_speed_mps": 2.0, "turn_speed_mps": 0.8},
+                      robot={"max_speed_mps": 2.0}, scan2d={"enabled": False}, gnss={"enabled": False})
+
+
+def test_a_gyro_in_rad_per_s_agrees_with_the_lidar_in_a_turn():
+    run = turning_run()
+    check = gyro_check(run / "bag")
+    assert check.done and len(check.pairs) == 1
+    pair = check.pairs[0]
+    truth_deg = true_turn_deg(run, pair["t0_s"], pair["t1_s"])  # 10.7 deg over 0.8 s (gyro 11.4, LiDAR 10.4)
+    assert pair["agree"] and not pair["disagree"]
+    assert np.degrees(pair["gyro_rad"]) == pytest.approx(truth_deg, abs=1.0)
+    assert np.degrees(pair["lidar_rad"]) == pytest.approx(truth_deg, abs=1.0)
+
+
+def test_the_same_turn_in_deg_per_s_is_refused(tmp_path):
+    run = turning_run()
+    bag = copy_sim_bag(run / "bag", tmp_path / "bag", in_deg_per_s)
+    with pytest.raises(ImuUnitsError, match=r"rates in deg/s instead of rad/s\?"):
+        gyro_check(bag)
