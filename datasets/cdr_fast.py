@@ -26,6 +26,7 @@ _UINT32 = struct.Struct("<I")
 _SEC_NANOSEC = struct.Struct("<iI")
 _FIELD_TAIL = struct.Struct("<IB3xI")  # a PointField after its name (4-aligned): offset, datatype, padding, count
 _VEC3 = struct.Struct("<3d")
+_F64 = struct.Struct("<d")
 _POSE = struct.Struct("<7d")    # position xyz, orientation xyzw
 _POSE_COV = struct.Struct("<43d")  # position xyz, orientation xyzw, covariance (6, 6) row-major
 _ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR little-endian, no options
@@ -58,9 +59,11 @@ def imu_from_cdr(raw: bytes) -> ImuSample | None:
     if head is None:
         return None
     stamp, frame, offset = head
-    p = _align(offset, 8)  # orientation (4d), its covariance (9d), angular velocity (3d), covariance (9d), accel (3d)
-    if p + 224 > len(raw):
+    p = _align(offset, 8)  # orientation (4d), its covariance (9d), angular velocity (3d), covariance (9d), accel (3d), ...
+    if p + 232 > len(raw):
         return None
+    if _F64.unpack_from(raw, p + 128)[0] == -1.0 or _F64.unpack_from(raw, p + 224)[0] == -1.0:
+        return None  # a vector marked not present: the generic path names it
     return ImuSample(stamp, _VEC3.unpack_from(raw, p + 104), _VEC3.unpack_from(raw, p + 200), frame)
 
 

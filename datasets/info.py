@@ -58,12 +58,15 @@ def _lidar_details(bag, topic: str) -> dict:
 
 
 def _imu_details(bag, topic: str) -> dict:
-    from datasets.messages import gravity_check
+    from datasets.messages import gravity_check, imu_to_record
 
     first = bag.first_messages(topic, _GRAVITY_SAMPLES)
     if not first:
         return {}
-    accel = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for _, m in first])
+    try:
+        accel = np.array([imu_to_record(m).accel for _, m in first])
+    except DatasetError as exc:  # an orientation-only IMU, or one without a gyro: said, not fatal here
+        return {"frame": first[0][1].header.frame_id, "samples": len(first), "gravity": str(exc)}
     check = gravity_check(accel)
     _, quat = to_xyz_quat_xyzw(make_T(check.R_rep145_imu, np.zeros(3)))
     return {

@@ -39,9 +39,19 @@ def _pose_T(pose) -> np.ndarray:
     return T
 
 
+def _present(vector, covariance, what: str) -> list[float]:
+    """`vector` as a list; refused where its covariance's first element is -1, which sensor_msgs/Imu
+    uses for a vector the sensor does not give (an orientation-only IMU, or one without a gyro)."""
+    if float(covariance[0]) == -1.0:
+        raise DatasetError(f"the IMU message has no {what} ({what.replace(' ', '_')}_covariance[0] = -1: not "
+                           f"present); a 6-axis IMU is needed (use_imu: false runs LiDAR-only)")
+    return _xyz(vector)
+
+
 def imu_to_record(msg) -> ImuSample:
-    return ImuSample(stamp_ns(msg.header), _xyz(msg.angular_velocity), _xyz(msg.linear_acceleration),
-                     frame_name(msg.header.frame_id))
+    gyro = _present(msg.angular_velocity, msg.angular_velocity_covariance, "angular velocity")
+    accel = _present(msg.linear_acceleration, msg.linear_acceleration_covariance, "linear acceleration")
+    return ImuSample(stamp_ns(msg.header), gyro, accel, frame_name(msg.header.frame_id))
 
 
 def laserscan_to_record(msg) -> LaserScan2D:
