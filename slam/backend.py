@@ -131,6 +131,14 @@ class Backend:
         translation = c.odom_translation_sigma_m + c.odom_translation_sigma_per_m * distance
         return np.r_[[rotation] * 3, [translation] * 3]
 
+    def bias_covariance(self) -> np.ndarray:
+        """(6, 6) marginal covariance of the newest bias, accelerometer (m/s^2) then gyro (rad/s) as
+        GTSAM orders them: what the smoother knows of it since its last start, the states older
+        than the lag marginalised into its prior. Computed on demand; the estimate is unchanged."""
+        from gtsam.symbol_shorthand import B
+
+        return np.asarray(self.smoother.marginalCovariance(B(self.key)))
+
     def estimate(self) -> NavEstimate:
         from gtsam.symbol_shorthand import B, V, X
 

@@ -99,9 +99,26 @@ def position_errors_m(stamps, poses):
     return np.linalg.norm(aligned[:, :3, 3] - truth[:, :3, 3], axis=1)
 
 
+SIGMA_EVERY = 10  # scans between two records of the bias's marginal covariance
+
+
+def record_bias_sigma(odo):
+    """Keep the smoother's marginal standard deviations of the bias (accel m/s^2, then gyro rad/s)
+    every SIGMA_EVERY scans, in odo.bias_sigma as (t_s, (6,)); the estimate is not touched."""
+    add_scan, odo.bias_sigma = odo.backend.add_scan, []
+
+    def recording_add_scan(t_s, *args, **kwargs):
+        est = add_scan(t_s, *args, **kwargs)
+        if odo.backend.key % SIGMA_EVERY == 0:
+            odo.bias_sigma.append((t_s, np.sqrt(np.diag(odo.backend.bias_covariance()))))
+        return est
+
+    odo.backend.add_scan = recording_add_scan
+
+
 @pytest.fixture(scope="module")
 def static_start():
-    return run(0.0, 8.0)
+    return run(0.0, 8.0, fault=record_bias_sigma)
 
 
 def bias_bounds(span_s):
@@ -124,12 +141,23 @@ def test_a_static_start_estimates_the_biases_and_tracks_the_row_within_five_cent
 
 
 @pytest.mark.xfail(strict=True, reason="from rest the horizontal accelerometer bias trades against the initial "
-                   "tilt (g * angle) and 0.1 rad of yaw swing does not separate them: measured errors -0.044, "
-                   "+0.083 m/s^2 after 8 s against a 3.2e-3 m/s^2 bound")
-def test_a_static_start_estimates_the_horizontal_accelerometer_bias(static_start):
+                   "tilt (g * angle), 0.1 rad of yaw swing does not separate them, and the smoother does not know it: "
+                   "its marginal sigma is the same on all three axes (0.0116 m/s^2 after 8 s), as the registrations "
+                   "hold the map's level, set by the first scan, as known. Measured errors -0.042, +0.076 m/s^2 "
+                   "(3.6, 6.5 sigma; the generator's noise bound is 3.2e-3)")
+def test_a_static_start_knows_the_horizontal_accelerometer_bias_as_well_as_its_sigma_says(static_start):
+    # The check of tests/test_odometry_fusion.py: within 3 sigma of the smoother's marginal, and that
+    # sigma the configured white noise averaged down (accel_noise / sqrt(T) from the smoother's start,
+    # at half the run and at its end; measured 1.11 and 1.06 of it): a constant covariance misses one.
     odo, stamps, _ = static_start
-    _, accel_bound = bias_bounds((stamps[-1] - stamps[0]) * 1e-9)
-    assert np.all(np.abs(odo._nav.accel_bias_mps2[:2] - ACCEL_BIAS[:2]) < accel_bound), odo._nav.accel_bias_mps2
+    t0_s = odo.backend._anchor[0]  # the static start's anchor (0.5 s)
+    t_half, sigma_half = odo.bias_sigma[len(odo.bias_sigma) // 2]
+    t_end, sigma_end = stamps[-1] * 1e-9, np.sqrt(np.diag(odo.backend.bias_covariance()))
+    for t_s, sigma in ((t_half, sigma_half), (t_end, sigma_end)):
+        ratio = sigma[:3] * np.sqrt(t_s - t0_s) / OdometryConfig().imu.accel_noise
+        assert np.all((ratio > 0.8) & (ratio < 1.3)), (ratio, t_s)
+    error = odo._nav.accel_bias_mps2 - ACCEL_BIAS
+    assert np.all(np.abs(error[:2]) < 3 * sigma_end[:2]), (error, sigma_end)
 
 
 def test_a_start_while_moving_takes_the_moving_path_and_still_tracks(tmp_path):

@@ -6,7 +6,9 @@ the trunks, 2.5 m apart, do. Each run is compared with the same bag's ground tru
 The segment is chaotic: millimetre changes to the first registrations at rest (a static robot's
 scans register 2-4 cm apart; a change of rounding is enough) swing one bag's LiDAR-inertial ATE
 between 0.066 and 0.126 m. So the ratios are taken on several seeds of the scenario (the same
-layout and drive; each seed its own trees, terrain and sensor noise) and their mean is asserted."""
+layout and drive; each seed its own trees, terrain and sensor noise) and their mean is asserted.
+The accelerometer bias, which a straight drive cannot tell from a tilt, is also checked on a run
+that turns 180 degrees at the end of a row."""
 
 import math
 import multiprocessing
@@ -23,6 +25,8 @@ HEADLAND = {"kind": "waypoints", "start_xy": [-4.0, -4.0], "start_yaw_rad": 0.0,
 SEEDS = (0, 1, 2, 3)
 SETTINGS = {"lio": {"use_wheel_odometry": False}, "lidar_only": {"use_imu": False, "use_wheel_odometry": False},
             "lio_wheels": {}, "lidar_only_wheels": {"use_imu": False}}
+TURN = ("lio_turn", 0)  # the lawnmower over 12 m rows: along a row, then a 180 deg headland turn (25-47 s), 55 s
+SIGMA_EVERY = 10        # scans between two records of the bias's marginal covariance
 
 
 def headland_run(seed: int):
@@ -31,16 +35,34 @@ def headland_run(seed: int):
     return cached_run("orchard-rows", 30.0, seed, trajectory=HEADLAND, world={"fence": False, "buildings": 0})
 
 
-def odometry(run, **settings):
-    return run_odometry(run / "bag", config=OdometryConfig(**settings), ground_truth=run / "ground_truth.tum")
+def turn_run(seed: int):
+    from datasets.sim import cached_run
+
+    return cached_run("orchard-rows", 55.0, seed, world={"rows": 4, "row_length_m": 12.0})
+
+
+def odometry(run, after_step=None, **settings):
+    return run_odometry(run / "bag", config=OdometryConfig(**settings), ground_truth=run / "ground_truth.tum",
+                        after_step=after_step)
 
 
 def _figures(seed: int, name: str) -> dict:
-    """One run's figures (a spawned process's return value)."""
-    result = odometry(headland_run(seed), **SETTINGS[name])
+    """One run's figures (a spawned process's return value); for the LiDAR-inertial runs also the
+    smoother's marginal standard deviations of the bias (accel m/s^2, then gyro rad/s) every
+    SIGMA_EVERY scans: stamp_ns (K,), sigma (K, 6)."""
+    sigmas = []
+
+    def record_sigma(odo, state):
+        if state.mode == "lio" and len(odo.scans) % SIGMA_EVERY == 0:
+            sigmas.append((state.stamp_ns, np.sqrt(np.diag(odo.backend.bias_covariance()))))
+
+    lio = SETTINGS.get(name, {}).get("use_imu", True)
+    run = turn_run(seed) if name == TURN[0] else headland_run(seed)
+    result = odometry(run, record_sigma if lio else None, **SETTINGS.get(name, {"use_wheel_odometry": False}))
     return {"ate": result.metrics["ate"]["rmse_m"], "rpe": result.metrics["rpe_frame"]["trans_rmse_m"],
             "mode": result.mode, "resets": result.summary["resets"], "odom": result.topics["odom"],
-            "biases": result.biases}
+            "biases": result.biases, "sigma_stamp_ns": np.array([t for t, _ in sigmas], np.int64),
+            "sigma": np.array([s for _, s in sigmas]).reshape(-1, 6)}
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +70,8 @@ def runs():
     """{(seed, setting): figures} of every seed and setting, in spawned processes on the usable cores."""
     for seed in SEEDS:  # simulated here, once, not by two processes at a time
         headland_run(seed)
-    jobs = [(seed, name) for seed in SEEDS for name in SETTINGS]
+    turn_run(TURN[1])
+    jobs = [(TURN[1], TURN[0])] + [(seed, name) for seed in SEEDS for name in SETTINGS]
     workers = min(2, usable_cores())
     if workers == 1:
         return {job: _figures(*job) for job in jobs}
@@ -106,16 +129,66 @@ def test_the_headland_bias_estimates_settle_within_the_noise_model_of_the_run(li
     assert np.linalg.norm(gyro_err) < 0.7 * np.linalg.norm(truth[j, 1:4]), (gyro_err, truth[j, 1:4])
 
 
-@pytest.mark.xfail(strict=True, reason="the horizontal accelerometer bias trades against tilt (g * angle) on a "
-                   "straight drive: measured errors 0.051, 0.027 m/s^2 at 29 s (seed 0) against a 0.014 m/s^2 3-sigma bound")
-def test_the_horizontal_accelerometer_bias_settles_within_the_noise_model_of_the_run(lio):
-    truth = np.loadtxt(headland_run(SEEDS[0]) / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
-    stamps = lio["biases"]["stamp_ns"]
-    span_s = (stamps[-1] - stamps[0]) * 1e-9
-    j = min(np.searchsorted(truth[:, 0], stamps[-1]), len(truth) - 1)
-    accel_bound = 3 * math.hypot(0.02 / math.sqrt(span_s), 5e-4 * math.sqrt(span_s))
-    accel_err = np.abs(lio["biases"]["accel_mps2"][-1] - truth[j, 4:7])
-    assert np.all(accel_err[:2] < accel_bound), (accel_err, accel_bound)
+def accel_bias_check(figures, run) -> dict:
+    """The accelerometer bias at the run's last record of its marginal covariance, against the
+    simulator's truth: error (3,), the smoother's sigma (3,) there and at the first record a quarter
+    of the way in, the random-walk bound (3 sigma of the noise model, as above) and spans (s)."""
+    truth = np.loadtxt(run / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
+    stamps, t0 = figures["sigma_stamp_ns"], figures["biases"]["stamp_ns"][0]
+    span_s = (stamps - t0) * 1e-9
+    q = int(np.searchsorted(span_s, span_s[-1] / 4))
+    end = stamps[-1]
+    at = np.searchsorted(figures["biases"]["stamp_ns"], end)
+    j = min(np.searchsorted(truth[:, 0], end), len(truth) - 1)
+    return {"error": figures["biases"]["accel_mps2"][at] - truth[j, 4:7], "truth": truth[j, 4:7],
+            "sigma": figures["sigma"][-1, :3], "sigma_quarter": figures["sigma"][q, :3],
+            "span_s": span_s[-1], "span_quarter_s": span_s[q],
+            "walk_bound": 3 * math.hypot(0.02 / math.sqrt(span_s[-1]), 5e-4 * math.sqrt(span_s[-1]))}
+
+
+def assert_the_accelerometer_bias_is_known_as_well_as_the_smoother_says(c: dict, axes=slice(0, 3)) -> None:
+    """Within 3 sigma of the smoother's own marginal; and that sigma is the white noise averaged
+    down, OdometryConfig().imu.accel_noise / sqrt(T), at a quarter of the run and at its end (a
+    covariance that stayed at a constant, the prior's or any other, misses one of them)."""
+    density = OdometryConfig().imu.accel_noise
+    for sigma, span in ((c["sigma"], c["span_s"]), (c["sigma_quarter"], c["span_quarter_s"])):
+        ratio = sigma * math.sqrt(span) / density
+        assert np.all((ratio > 0.8) & (ratio < 1.3)), (ratio, span)
+    assert np.all(np.abs(c["error"][axes]) < 3 * c["sigma"][axes]), (c["error"], c["sigma"])
+
+
+def test_after_a_headland_turn_the_accelerometer_bias_settles_within_the_noise_model_and_its_own_sigma(runs):
+    # Turning 180 deg reverses the horizontal bias in the world frame while a tilt stays put: the
+    # motion separates the two. Measured (seed 0, the last record, 54.9 s after the first estimate,
+    # past the turn): errors -0.0060, 0.0037, -0.0029 m/s^2 against a random-walk bound of 0.0138
+    # and a marginal sigma of 0.0046 (1.3, 0.8, 0.6 sigma); sigma x sqrt(T) / density 1.14 at the
+    # end, 1.06 at 13.9 s. An estimate stuck at zero (the truth 0.024, -0.007, -0.039) or at its
+    # static start (errors -0.023, 0.008, 0.041) misses the bound on x and z and the horizontal norm
+    # check; a sigma held at the prior's 0.2, or at its value at either time, misses the ratio.
+    run = runs[TURN[1], TURN[0]]
+    assert run["mode"] == "lio" and run["resets"] == 0
+    c = accel_bias_check(run, turn_run(TURN[1]))
+    assert np.all(np.abs(c["error"]) < c["walk_bound"]), (c["error"], c["walk_bound"])
+    assert np.linalg.norm(c["error"][:2]) < 0.5 * np.linalg.norm(c["truth"][:2]), (c["error"], c["truth"])
+    assert_the_accelerometer_bias_is_known_as_well_as_the_smoother_says(c)
+
+
+def test_along_the_straight_headland_the_vertical_accelerometer_bias_lies_within_its_own_sigma(lio):
+    # Measured (seed 0, 29.9 s after the first estimate): z error -0.0049 m/s^2, sigma 0.0058 (0.85
+    # sigma; zero or the static start's estimate are 6.6 and 7.1 sigma off); sigma x sqrt(T) / density
+    # 1.06 at the end, 1.07 at 7.9 s.
+    c = accel_bias_check(lio, headland_run(SEEDS[0]))
+    assert_the_accelerometer_bias_is_known_as_well_as_the_smoother_says(c, axes=slice(2, 3))
+
+
+@pytest.mark.xfail(strict=True, reason="on a straight drive the horizontal accelerometer bias trades against tilt "
+                   "(g * angle), and the smoother does not know it: its marginal sigma is the same on all three axes "
+                   "(0.0058 m/s^2 at 29.9 s, seed 0), as the registrations hold the map's level, set by the first "
+                   "scan, as known. Measured errors -0.061, -0.028 m/s^2 (10.4, 4.8 sigma; the random-walk bound "
+                   "is 0.014)")
+def test_along_the_straight_headland_the_horizontal_accelerometer_bias_lies_within_its_own_sigma(lio):
+    c = accel_bias_check(lio, headland_run(SEEDS[0]))
+    assert_the_accelerometer_bias_is_known_as_well_as_the_smoother_says(c, axes=slice(0, 2))
 
 
 def test_wheel_odometry_improves_lidar_inertial_odometry_along_the_headland(runs):
