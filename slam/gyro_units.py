@@ -28,6 +28,7 @@ RATIO = 3.0               # gyro / LiDAR angle beyond this (and beyond the allow
 REFUSE_AFTER = 2          # pairs that must disagree before the run is refused
 MAX_PAIRS = 6             # pairs registered at most
 FIT_RADIUS_M = 0.3        # a registered point within this of the earlier scan's points fits
+FIT_MARGIN = 0.05         # the share of fitting points by which one start's result must beat the other's
 NOISE_SAMPLES = 100       # gyro samples the white noise is measured from
 
 
@@ -45,6 +46,7 @@ class GyroUnitsCheck:
         self._history: deque[tuple[int, np.ndarray, LidarScan]] = deque()  # (t_ns, angle, scan)
         self._noise_rows: list[np.ndarray] = []  # (t_ns, gyro) rows until the noise is measured
         self._density: float | None = None       # rad/s/sqrt(Hz)
+        self.fits = (np.nan, np.nan)             # the last pair's fit shares from no rotation and from the gyro's
 
     def watch(self, ready: Iterable) -> Iterator:
         """Passes on (scan, imu samples, odom) items, looking at each first."""
@@ -125,7 +127,7 @@ class GyroUnitsCheck:
         disagree = gyro_rad - lidar_rad > allowance and gyro_rad > RATIO * lidar_rad
         agree = lidar_rad <= RATIO * gyro_rad and gyro_rad <= RATIO * lidar_rad
         self.pairs.append({"t0_s": t_i * 1e-9, "t1_s": t_j * 1e-9, "gyro_rad": gyro_rad, "lidar_rad": lidar_rad,
-                           "allowance_rad": allowance, "disagree": disagree, "agree": agree})
+                           "allowance_rad": allowance, "disagree": disagree, "agree": agree, "fits": self.fits})
         if disagree and sum(p["disagree"] for p in self.pairs) >= REFUSE_AFTER:
             self._refuse()
         self.done = agree or len(self.pairs) >= MAX_PAIRS
@@ -133,9 +135,9 @@ class GyroUnitsCheck:
     def _lidar_angle(self, earlier: LidarScan, later: LidarScan, R_gyro: np.ndarray) -> float | None:
         """The rotation angle (rad) of `later` against `earlier`, registered LiDAR-only (a coarse
         search, then the fine registration) from no rotation and from the gyro's R_gyro (3, 3, LiDAR
-        frame): the start whose result fits the earlier scan better wins, so that a gyro in other
-        units is not followed and a right one's large turn is still found. None where either scan
-        has too few points."""
+        frame): where the two results differ, the one that fits the earlier scan clearly better wins,
+        so that a gyro in other units is not followed and a right one's large turn is still found.
+        None where either scan has too few points or neither result fits clearly better."""
         from slam.coarse_registration import coarse_align, fit_share
         from slam.map_index import MapIndex, in_range, voxel_subsample
         from slam.registration import ScanMatcher
@@ -147,7 +149,7 @@ class GyroUnitsCheck:
         reference, insert = (p[voxel_subsample(p, c.scan.insert_voxel_m)] for p in clouds)  # as the odometry's inserts
         index = MapIndex(FIT_RADIUS_M)
         index.insert(reference)
-        best = None
+        results = []  # (fit share, T) from each start
         for R_start, yaws_deg in ((np.eye(3), c.icp.coarse_yaws_deg), (R_gyro, (0.0,))):
             T_start = coarse_align(insert, reference, make_T(R_start, np.zeros(3)), c.icp.coarse_search_m,
                                    c.icp.coarse_search_voxel_m, c.icp.coarse_voxels_m, c.icp.coarse_candidates, 1,
@@ -155,10 +157,14 @@ class GyroUnitsCheck:
             matcher = ScanMatcher(c.scan, c.icp)  # a map of the earlier scan alone
             matcher.update_map(reference, np.eye(4))
             T = matcher.register(matcher.source_of(insert), T_start).T_world_body
-            fit = fit_share(index, insert, T, FIT_RADIUS_M)
-            if best is None or fit > best[0]:
-                best = (fit, _angle_rad(T[:3, :3]))
-        return best[1]
+            results.append((fit_share(index, insert, T, FIT_RADIUS_M), T))
+        (fit_a, T_a), (fit_b, T_b) = results
+        self.fits = (fit_a, fit_b)
+        if _angle_rad(T_a[:3, :3].T @ T_b[:3, :3]) <= REGISTRATION_RAD:
+            return _angle_rad(T_a[:3, :3])
+        if abs(fit_a - fit_b) < FIT_MARGIN:  # both fit alike (only ground in view?): the scans do not tell
+            return None
+        return _angle_rad((T_a if fit_a > fit_b else T_b)[:3, :3])
 
     def _refuse(self) -> None:
         p = self.pairs[-1]

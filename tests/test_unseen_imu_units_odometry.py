@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from datasets.records import ImuSample, LidarScan
 from slam.config import ImuConfig
 from slam.errors import ImuUnitsError
 from slam.initialization import initialise
@@ -149,3 +150,28 @@ def test_the_same_turn_in_deg_per_s_is_refused(tmp_path):
     bag = copy_sim_bag(run / "bag", tmp_path / "bag", in_deg_per_s)
     with pytest.raises(ImuUnitsError, match=r"rates in deg/s instead of rad/s\?"):
         gyro_check(bag)
+
+
+def ground_sweep(t_ns, yaw_rad, height_m=1.5):
+    """A sweep that sees flat ground only: rings about the sensor, which look alike at every yaw."""
+    elevation = np.radians(np.arange(-15.0, -1.0, 2.0))
+    azimuth = np.radians(np.arange(0.0, 360.0, 0.2)) - yaw_rad
+    r = height_m / np.tan(-elevation)
+    points = np.column_stack([(r[:, None] * np.cos(azimuth)).ravel(), (r[:, None] * np.sin(azimuth)).ravel(),
+                              np.full(len(r) * len(azimuth), -height_m)])
+    return LidarScan(t_ns, points, np.full(len(points), t_ns, np.int64))
+
+
+def test_a_turn_the_scans_cannot_see_is_not_refused():
+    # Turning at 0.5 rad/s over flat ground: from no rotation and from the gyro's the registrations
+    # fit alike (1.0 / 1.0), so the LiDAR says nothing; taking the first (0.00 deg) refused it.
+    from slam.config import OdometryConfig
+    from slam.gyro_units import GyroUnitsCheck
+
+    check = GyroUnitsCheck("/imu", OdometryConfig(), np.eye(4))
+    for k in range(1, 30):
+        t_ns = k * 100_000_000
+        samples = [ImuSample(s, np.array([0.0, 0.0, 0.5]), np.array([0.0, 0.0, 9.81]))
+                   for s in range(t_ns - 95_000_000, t_ns + 1, 5_000_000)]
+        check.see(ground_sweep(t_ns, 0.5 * t_ns * 1e-9), samples)
+    assert check.pairs == [] and not check.done
