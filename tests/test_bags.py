@@ -418,27 +418,62 @@ def test_husky_bag_streams_imu_odometry_and_gps(shared_data):
     assert counts["/fix"] == pytest.approx(25, abs=1)
 
 
+# What 20 seeded corruptions (1-19 random bytes each) of make_records' bags give, per format: the
+# kind of each outcome (a full-line pattern of its message, after the bag's path) and how many
+# trials end in it. A read that goes through is a flip inside a payload's numbers (or a part not read).
+CORRUPTION_KINDS = {
+    "ros1": {
+        r"unreadable ROS 1 bag \(Bag index looks damaged: .+\); rebuilding its index from the chunks failed too \(.+\)": 4,
+        r"unreadable ROS 1 bag \(Could not parse: .+\); rebuilding its index from the chunks failed too \(.+\)": 1,
+        r"cannot read message \d+ \(.+\)": 1,
+        "read 142 records": 14,
+    },
+    "ros2-sqlite3": {
+        r"cannot read as a ROS 2 bag: truncated or corrupt sqlite3 database \(Cannot open database .+: "
+        r"database disk image is malformed\)": 2,
+        r"cannot read as a ROS 2 bag: Message type '[\w/]+' hash mismatch RIHS01_\w+ != RIHS01_\w+": 1,
+        r"cannot read as a ROS 2 bag: Could not parse: .+": 1,
+        r"cannot read message \d+ \(Could not deserialize '[\w/]+': .+\)": 1,
+        "read 142 records": 14,
+        "read 132 records": 1,  # a damaged sqlite3 page: its rows are not returned, and nothing says so
+    },
+    "ros2-mcap": {
+        r"cannot read as a ROS 2 bag: 'utf-8' codec can't decode byte 0x[0-9a-f]{2} in position \d+: .+": 4,
+        "read 142 records": 16,
+    },
+}
+
+
+def corruption_outcome(path) -> str:
+    """'read N records', or the one-line message (after the path) of the DatasetError it raised;
+    any other exception is let through, so that a traceback fails the test."""
+    try:
+        with BagReader(path) as bag:
+            return f"read {sum(1 for _ in bag.records([t for t in bag.topics if bag.kind_of(t)]))} records"
+    except DatasetError as exc:
+        message = str(exc)
+        assert message.startswith(f"{path}: ") and "\n" not in message and "Traceback" not in message, message
+        return message[len(f"{path}: "):]
+
+
 @pytest.mark.parametrize("fid", FORMAT_IDS)
-def test_randomly_corrupted_bags_fail_only_with_one_line_dataset_errors(tmp_path, fid):
+def test_randomly_corrupted_bags_are_read_whole_or_fail_with_the_one_line_error_of_their_kind(tmp_path, fid):
     fmt, storage, name = FORMATS[FORMAT_IDS.index(fid)]
     path = write_bag(tmp_path / name, fmt, storage)
     target = path if fmt == "ros1" else next(path.glob(f"*.{'db3' if storage == 'sqlite3' else 'mcap'}"))
     original = target.read_bytes()
     rng = np.random.default_rng(11)
-    failures = 0
+    seen = {}
     for _ in range(20):
         data = bytearray(original)
         for at in rng.integers(0, len(data), rng.integers(1, 20)):
             data[at] = rng.integers(0, 256)
         target.write_bytes(bytes(data))
-        try:
-            with BagReader(path) as bag:
-                for _ in bag.records([t for t in bag.topics if bag.kind_of(t)]):
-                    pass
-        except DatasetError as exc:
-            failures += 1
-            assert "\n" not in str(exc) and str(exc).startswith(str(path))
-    assert failures > 0  # the corruption was noticed at least sometimes
+        outcome = corruption_outcome(path)
+        kinds = [k for k in CORRUPTION_KINDS[fid] if re.fullmatch(k, outcome)]
+        assert len(kinds) == 1, f"no known kind for: {outcome}"
+        seen[kinds[0]] = seen.get(kinds[0], 0) + 1
+    assert seen == CORRUPTION_KINDS[fid]
 
 
 def test_ros1_bag_without_its_suffix_is_named_as_such(tmp_path):
