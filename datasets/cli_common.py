@@ -143,6 +143,9 @@ def guarded(command: str, report_recovery: bool = True) -> Callable:
                 name = f": {exc.filename}" if exc.filename else ""
                 fail(command, f"{exc.strerror or exc}{name}")
             except Exception as exc:  # a bug: still one line, the traceback on request
+                if _raised_by_interrupt(exc):
+                    typer.echo(f"{command}: interrupted", err=True)
+                    raise typer.Exit(130) from None
                 if os.environ.get("ORCHARD_DEBUG"):
                     traceback.print_exc()
                 fail(command, f"internal error ({type(exc).__name__}: {exc}); rerun with ORCHARD_DEBUG=1 for details")
@@ -150,6 +153,19 @@ def guarded(command: str, report_recovery: bool = True) -> Callable:
         return inner
 
     return wrap
+
+
+def _raised_by_interrupt(exc: BaseException) -> bool:
+    """Whether a KeyboardInterrupt caused `exc`: Ctrl-C inside a compiled function or an extension's
+    import comes back wrapped (numba's 'SystemError: ... returned a result with an exception set',
+    'ImportError: initialization failed' of gtsam)."""
+    seen = set()
+    while exc is not None and id(exc) not in seen:
+        if isinstance(exc, KeyboardInterrupt):
+            return True
+        seen.add(id(exc))
+        exc = exc.__cause__ or exc.__context__
+    return False
 
 
 def _make_folder(folder: Path) -> None:

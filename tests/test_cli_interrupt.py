@@ -4,6 +4,8 @@ still importing (`datasets/cli_start.py`) and once its body runs (`cli_common.gu
 import subprocess
 import sys
 
+import pytest
+
 STARTING = """
 import os, signal, sys, time
 sys.argv[0] = "/usr/local/bin/orchard-test"
@@ -33,6 +35,26 @@ def body():
 app()
 """
 
+# Ctrl-C inside a numba function or an extension's import comes back as another exception
+WRAPPED = """
+import sys
+sys.argv[0] = "/usr/local/bin/orchard-test"
+import typer
+from datasets.cli_common import guarded
+
+app = typer.Typer()
+
+@app.command()
+@guarded("orchard-test")
+def body():
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt as exc:
+        raise {wrapper}("returned a result with an exception set") from exc
+
+app()
+"""
+
 ELSEWHERE = """
 import signal, sys
 from datasets.cli_start import quiet_interrupt_while_starting
@@ -53,6 +75,19 @@ def test_ctrl_c_while_a_command_starts_is_one_line_and_status_130():
 def test_ctrl_c_once_the_command_runs_is_its_own_interrupted_line_and_status_130():
     done = run(RUNNING)
     assert (done.returncode, done.stderr) == (130, "orchard-test: interrupted\n")
+
+
+@pytest.mark.parametrize("wrapper", ["SystemError", "ImportError"])
+def test_ctrl_c_that_comes_back_as_another_exception_is_still_interrupted_and_status_130(wrapper):
+    done = run(WRAPPED.format(wrapper=wrapper))
+    assert (done.returncode, done.stderr) == (130, "orchard-test: interrupted\n")
+
+
+def test_an_error_not_caused_by_ctrl_c_is_still_an_internal_error():
+    done = run(WRAPPED.format(wrapper="SystemError").replace("KeyboardInterrupt", "ValueError"))
+    assert done.returncode == 1
+    assert done.stderr == ("orchard-test: error: internal error (SystemError: returned a result with an exception "
+                           "set); rerun with ORCHARD_DEBUG=1 for details\n")
 
 
 def test_a_program_that_imports_a_command_module_keeps_its_own_ctrl_c():
