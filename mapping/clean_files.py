@@ -63,6 +63,16 @@ def refuse_overwriting_input(map_yaml: Path, out_yaml: Path, zones: Path | None 
                                "give another name")
 
 
+def refuse_map_without_free_cells(map_yaml: Path, grid: OccupancyGrid) -> None:
+    """Every pass keeps, removes or fills around free cells: a map with none would be written back
+    unchanged, as if it had been cleaned (a map read with the wrong thresholds or negate looks so)."""
+    if (grid.data == OccupancyGrid.FREE).any():
+        return
+    occupied = int((grid.data > OccupancyGrid.FREE).sum())
+    raise MappingError(f"map {map_yaml} has no free cells ({grid.data.size - occupied} unknown, {occupied} "
+                       f"occupied): nothing to clean; are its free_thresh and negate right?")
+
+
 def refuse_trajectory_off_map(path: Path, trajectory_xy: np.ndarray, grid: OccupancyGrid) -> None:
     """(N, 2) positions none of which is on the grid come from another frame or site; the passes
     would drop them all and run as if no trajectory had been given."""
@@ -82,6 +92,7 @@ def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
     if out_yaml.suffix.lower() not in (".yaml", ".yml"):
         raise MappingError(f"output must be a .yaml file name, got {out_yaml}")
     grid = load_map(map_yaml)
+    refuse_map_without_free_cells(map_yaml, grid)
     refuse_overwriting_input(map_yaml, out_yaml, config.polygons_path, trajectory_path)
     trajectory_xy = None
     if trajectory_path is not None:
