@@ -4,7 +4,7 @@ The odometry's own registrations cannot tell: once the IMU has joined they start
 prediction and follow it. So where the gyro's integrated rotation between two scans is beyond what
 its noise and a plausible bias explain, those two scans are registered LiDAR-only, scan to scan,
 from no rotation and from the gyro's (slam/registration.py, each in a map of its own), and the
-angles compared. A few registrations, only until one pair agrees.
+angles compared. A few registrations, only until one pair agrees, within the first CHECK_S.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from slam.config import OdometryConfig
 from slam.errors import ImuUnitsError
 
 MAX_PAIR_S = 2.0          # scans compared at most this far apart (the coarse search reaches metres)
+CHECK_S = 120.0           # a gyro that never turned beyond its allowance by then is left unchecked
 # The gyro's integrated white noise: its norm (3 axes, sigma sqrt(T) each) exceeds 3.5 sigma sqrt(T)
 # with chance 0.0066; a pair is registered only beyond that and a plausible bias, and REFUSE_AFTER pairs must disagree.
 NOISE_SIGMAS = 3.5
@@ -30,6 +31,7 @@ MAX_PAIRS = 6             # pairs registered at most
 FIT_RADIUS_M = 0.3        # a registered point within this of the earlier scan's points fits
 FIT_MARGIN = 0.05         # the share of fitting points by which one start's result must beat the other's
 NOISE_SAMPLES = 100       # gyro samples the white noise is measured from
+KEPT_POINTS = 10000       # points kept of each sweep for a pair (a 16-beam sweep has ~16000)
 
 
 class GyroUnitsCheck:
@@ -43,7 +45,9 @@ class GyroUnitsCheck:
         self.pairs: list[dict] = []   # each registered pair's figures
         self._angle = np.zeros(3)     # the gyro's integrated rotation vector (rad) since the check began
         self._last_ns: int | None = None
-        self._history: deque[tuple[int, np.ndarray, LidarScan]] = deque()  # (t_ns, angle, scan)
+        # (t_ns, angle, the sweep's points in range, one per insert voxel, float32 (M, 3)) over MAX_PAIR_S
+        self._history: deque[tuple[int, np.ndarray, np.ndarray]] = deque()
+        self._first_ns: int | None = None
         self._noise_rows: list[np.ndarray] = []  # (t_ns, gyro) rows until the noise is measured
         self._density: float | None = None       # rad/s/sqrt(Hz)
         self.fits = (np.nan, np.nan)             # the last pair's fit shares from no rotation and from the gyro's
@@ -61,12 +65,27 @@ class GyroUnitsCheck:
         if self._density is None or not len(scan):
             return
         t_ns = int(scan.point_stamps_ns.max(initial=scan.stamp_ns))
+        self._first_ns = t_ns if self._first_ns is None else self._first_ns
+        if t_ns - self._first_ns > CHECK_S * 1e9:
+            self.done, self._history = True, deque()
+            return
         while self._history and t_ns - self._history[0][0] > MAX_PAIR_S * 1e9:
             self._history.popleft()
-        self._history.append((t_ns, self._angle.copy(), scan))
+        self._history.append((t_ns, self._angle.copy(), self._points(scan)))
         pair = self._pair()
         if pair is not None:
             self._compare(*pair)
+
+    def _points(self, scan: LidarScan) -> np.ndarray:
+        """The sweep's points kept for a pair: in range, every k-th of them up to KEPT_POINTS, float32
+        (2 s of a 128-beam sensor's raw sweeps would hold 60 MB; a voxel subsample of each sweep
+        would cost 0.6 ms of a scan's 50)."""
+        from slam.map_index import in_range
+
+        c = self.config.scan
+        points = in_range(scan.points, scan.point_stamps_ns, c.min_range_m, c.max_range_m)[0]
+        step = max(1, -(-len(points) // KEPT_POINTS))  # the ceiling of N / KEPT_POINTS
+        return points[::step].astype(np.float32)
 
     # -- the gyro ------------------------------------------------------------------------------
     def _integrate(self, samples: list[ImuSample]) -> None:
@@ -132,21 +151,21 @@ class GyroUnitsCheck:
             self._refuse()
         self.done = agree or len(self.pairs) >= MAX_PAIRS
 
-    def _lidar_angle(self, earlier: LidarScan, later: LidarScan, R_gyro: np.ndarray) -> float | None:
-        """The rotation angle (rad) of `later` against `earlier`, registered LiDAR-only (a coarse
+    def _lidar_angle(self, earlier: np.ndarray, later: np.ndarray, R_gyro: np.ndarray) -> float | None:
+        """The rotation angle (rad) of the points `later` (N, 3) against `earlier` (M, 3), registered LiDAR-only (a coarse
         search, then the fine registration) from no rotation and from the gyro's R_gyro (3, 3, LiDAR
         frame): where the two results differ, the one that fits the earlier scan clearly better wins,
         so that a gyro in other units is not followed and a right one's large turn is still found.
-        None where either scan has too few points or neither result fits clearly better."""
+        None where either has too few points or neither result fits clearly better."""
         from slam.coarse_registration import coarse_align, fit_share
-        from slam.map_index import MapIndex, in_range, voxel_subsample
+        from slam.map_index import MapIndex, voxel_subsample
         from slam.registration import ScanMatcher
 
         c = self.config
-        clouds = [in_range(s.points, s.point_stamps_ns, c.scan.min_range_m, c.scan.max_range_m)[0] for s in (earlier, later)]
-        if min(len(p) for p in clouds) < c.scan.min_points:
+        if min(len(earlier), len(later)) < c.scan.min_points:
             return None
-        reference, insert = (p[voxel_subsample(p, c.scan.insert_voxel_m)] for p in clouds)  # as the odometry's inserts
+        reference, insert = (p[voxel_subsample(p, c.scan.insert_voxel_m)] for p in (earlier.astype(np.float64),
+                                                                             later.astype(np.float64)))
         index = MapIndex(FIT_RADIUS_M)
         index.insert(reference)
         results = []  # (fit share, T) from each start
