@@ -108,6 +108,15 @@ def _refuse_another_clock(path: Path, track: OdometryHistory, scans_ns: tuple[in
                         f"{hi * 1e-9:.3f} s, scans {scans_ns[0] * 1e-9:.3f}-{scans_ns[1] * 1e-9:.3f} s: another clock?)")
 
 
+def _refuse_start_past_scans(path: Path, scans_ns: tuple[int, int], window) -> None:
+    """A --start after the last scan leaves none: said with the scans' span before the odometry is
+    read (after the whole pass it read as 'no scan lies within the odometry's time span')."""
+    span_s = (scans_ns[1] - scans_ns[0]) * 1e-9
+    if window[0] is not None and window[0] > span_s:
+        raise SlamError(f"time range start {window[0]} s is past the last scan of {path} "
+                        f"({span_s:.3f} s after the first)")
+
+
 def _odometry_choice(odometry: str) -> str:
     if odometry in ODOMETRY_KINDS or odometry.lower().endswith(".tum"):
         return odometry
@@ -267,6 +276,7 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
         first_ns = int(first.stamp_ns)
         log_first_ns, log_last_ns = reader.time_spans_ns().get(topic, (reader.start_ns, reader.end_ns))
         scans_ns = (first_ns, first_ns + log_last_ns - log_first_ns)  # in header stamps: the log's may differ
+        _refuse_start_past_scans(path, scans_ns, window)
         if odometry == "wheel":
             track = _wheel_track(reader, path, odom_topic, cfg)
         elif odometry != "lio":

@@ -1,0 +1,35 @@
+"""orchard-localize --start past the last scan of the bag: before, the filter read the odometry,
+passed over the whole bag and then said 'no scan of BAG lies within the odometry's time span', as if
+the odometry were on another clock. Now the command says at once that the start is past the scans."""
+
+import pytest
+from typer.testing import CliRunner
+
+from slam.cli import localize_app
+from tests.test_localize_cli import room_run
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def room(tmp_path_factory):
+    return room_run(tmp_path_factory.mktemp("room"), duration_s=4.0)
+
+
+def run(room, tmp_path, *window):
+    bag, map_yaml, _ = room
+    return runner.invoke(localize_app, [str(bag), "--map", str(map_yaml), "--initial-pose", "1,2,0",
+                                        "-o", str(tmp_path / "run"), *window])
+
+
+def test_a_start_past_the_last_scan_is_one_line_with_the_scans_span(room, tmp_path):
+    result = run(room, tmp_path, "--start", "25")
+    assert result.exit_code == 1
+    assert result.output.strip() == (
+        f"orchard-localize: error: time range start 25.0 s is past the last scan of {room[0]} (3.800 s after the first)")
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_start_before_the_last_scan_still_runs(room, tmp_path):
+    result = run(room, tmp_path, "--start", "3.5")
+    assert result.exit_code == 0, result.output
