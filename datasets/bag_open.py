@@ -64,6 +64,12 @@ def _refuse_other_folder(path: Path) -> None:
         raise DatasetError(f"{path}: an EuRoC sequence folder (IMU and ground truth, no LiDAR or laser scans), not a bag")
     if is_frame_folder(path):
         raise DatasetError(f"{path}: a KITTI/PCD frame folder, not a bag (orchard-odometry, orchard-map and orchard-info read it)")
+    # a results folder of orchard-sim (bag/ or orchard.bag inside), or a folder of recordings
+    inside = sorted(p for p in path.iterdir() if (p / "metadata.yaml").is_file() or p.suffix == ".bag" and p.is_file())
+    if inside:
+        names = ", ".join(str(p) for p in inside[:3]) + (", ..." if len(inside) > 3 else "")
+        what = "a bag" if len(inside) == 1 else f"{len(inside)} bags"
+        raise DatasetError(f"{path}: a folder holding {what}, not a bag itself: {names}")
 
 
 def _ros2_problem(exc: BaseException) -> str:
