@@ -105,7 +105,9 @@ def test_it_tracks_the_robot_and_publishes_one_pose_and_transform_per_scan(drive
     assert len(poses) == len(scans) == session.stats["scan"].processed
     assert [p.stamp_ns for p in poses] == [s.stamp_ns for s in scans]
     error = np.hypot(*(np.array([p.pose[:2] for p in poses]) - truth[:, :2]).T)
-    assert error.max() < 0.25  # the filter on its own reaches 0.05-0.07 m RMSE on these runs
+    # The filter is seeded and the session fake: the same figures each run. Measured: max 0.102 m
+    # (RMSE 0.081); the bounds of this file are about 1.5 x what each test measures.
+    assert error.max() < 0.15
     # map -> odom composed with the odometry at the last scan gives the published pose.
     (tf,) = lc.message_to_record(lc.TFMESSAGE, session.pubs["tf"].messages[-1])
     assert (tf.parent, tf.child) == ("map", "odom")
@@ -193,7 +195,7 @@ def test_an_odometry_jump_is_bridged_and_map_to_odom_stays_in_the_robot_frame(dr
     assert node.odometry.jumps == 1
     poses = published_poses(session)
     error = np.hypot(*(np.array([p.pose[:2] for p in poses]) - truth[:, :2]).T)
-    assert error.max() < 0.25
+    assert error.max() < 0.15  # measured 0.105 m
     (tf,) = lc.message_to_record(lc.TFMESSAGE, session.pubs["tf"].messages[-1])
     raw = [o for o in jumped if o.stamp_ns == scans[-1].stamp_ns][0].T_odom_base
     T = tf.T_parent_child @ raw
@@ -213,7 +215,7 @@ def test_a_sensor_that_stops_is_reported_and_its_return_gives_fresh_poses(drive)
     feed(node, session, odom, scans, 40, start_scan=25, odom_after_ns=20_000_000)  # 1.5 s of scans missed
     poses = published_poses(session)[sent:]
     assert [p.stamp_ns for p in poses] == [s.stamp_ns for s in scans[25:40]]
-    assert np.hypot(*(poses[-1].pose[:2] - truth[39, :2])) < 0.25
+    assert np.hypot(*(poses[-1].pose[:2] - truth[39, :2])) < 0.2  # measured 0.133 m
 
 
 def test_initial_poses_in_another_frame_or_inside_obstacles_are_refused(drive):
@@ -354,7 +356,7 @@ def test_a_late_scan_is_posed_with_the_odometry_of_its_own_time(drive):
     assert node.spin_once(0.0)
     pose = published_poses(session)[-1]
     assert pose.stamp_ns == scans[12].stamp_ns
-    assert np.hypot(*(pose.pose[:2] - truth[12, :2])) < 0.25
+    assert np.hypot(*(pose.pose[:2] - truth[12, :2])) < 0.13  # measured 0.085 m
 
 
 def test_the_particle_cloud_is_throttled_and_carries_every_particle(drive):

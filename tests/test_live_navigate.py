@@ -113,7 +113,10 @@ def test_the_live_stack_completes_the_mission_stopping_within_twice_the_offline_
     assert nav["status"] == "completed" and nav["waypoints_reached"] == 2
     assert nav["stop_errors_from"] == "ground_truth"
     assert nav["collided"] is False and nav["closest_obstacle_m"] > 0.0
-    assert sim["commands_received"] > 50 and loc["published_poses"] > 20
+    # Every command the navigator sent reached the robot (measured 234 of 234), and the localiser
+    # posed nearly every 10 Hz scan while the navigator ran (230 in 23.8 s; load 13 on 2 cores).
+    assert sim["commands_received"] >= 0.95 * nav["commands_sent"] > 0
+    assert loc["published_poses"] > 0.8 * 10.0 * nav["wall_s"]
     saved = json.loads((out / "nav" / "summary.json").read_text())
     assert saved["waypoints"] == nav["waypoints"]
     path = np.genfromtxt(out / "nav" / "path.csv", delimiter=",", names=True, dtype=None, encoding=None)
@@ -130,8 +133,11 @@ def test_the_live_stack_completes_the_mission_stopping_within_twice_the_offline_
 
     live_m, offline_m = position_m(nav), position_m(offline)
     live_deg, offline_deg = nav["heading_deg_mean"], offline["heading_deg_mean"]
-    assert live_m < 0.15  # measured 0.016-0.052 m live over 10 runs (offline 0.016 m); a regression breaks this
-    assert live_deg < 2.0  # measured 0.61-1.37 deg live: the bound 2 x max(offline, 1 deg) the test began with
+    # Measured 0.016-0.052 m live over 10 runs before DWA's arrival survived actuation delay, since
+    # 0.009-0.026 m (6 runs; offline 0.027 m); heading 0.44-1.37 deg (the yaw tolerance 0.86 deg plus
+    # AMCL's up to 0.4 deg).
+    assert live_m < 0.06
+    assert live_deg < 1.5
     # Where a stop error comes from. At the arrival the navigator's pose (the latest map -> odom x the
     # latest odometry) is the localiser's latest amcl_pose (measured within 0.7 mm): neither the
     # composition nor the stamps add to it at rest.
@@ -226,12 +232,14 @@ def test_the_node_drives_on_a_fresh_pose_and_stops_when_it_goes_stale_or_uncerta
             thread.join(timeout=10)
     assert not thread.is_alive()
     fresh, lost, uncertain, back = (fake.commands_between(*phases[k]) for k in ("fresh", "lost", "uncertain", "back"))
-    assert len(fresh) >= 5 and (fresh[:, 0] > 0.05).all()      # heads down the alley
-    assert len(lost) >= 5 and np.all(lost == 0.0)                 # no amcl_pose for 1 s: zero cmd_vel
-    assert len(uncertain) >= 5 and np.all(uncertain == 0.0)       # sigma 2 m > max_position_sigma_m
-    assert len(back) >= 5 and (back[:, 0] > 0.05).all()
+    # Each window is 0.8 s of 10 Hz ticks: measured 8-9 commands each (twice, load 13 on 2 cores);
+    # stopped ticks 11 stale (1 s of the 2 s without a pose) and 20-21 uncertain (2 s).
+    assert len(fresh) >= 6 and (fresh[:, 0] > 0.05).all()      # heads down the alley
+    assert len(lost) >= 6 and np.all(lost == 0.0)                 # no amcl_pose for 1 s: zero cmd_vel
+    assert len(uncertain) >= 6 and np.all(uncertain == 0.0)       # sigma 2 m > max_position_sigma_m
+    assert len(back) >= 6 and (back[:, 0] > 0.05).all()
     assert result["status"] == "interrupted" and result["waypoints_reached"] == 0
-    assert result["stopped_ticks"]["stale_pose"] >= 5 and result["stopped_ticks"]["uncertain_pose"] >= 5
+    assert result["stopped_ticks"]["stale_pose"] >= 8 and result["stopped_ticks"]["uncertain_pose"] >= 16
     assert result["stop_errors_from"] is None and result["collided"] is None  # no ground truth here
     assert fake.commands[-1][1] == (0.0, 0.0)                     # it stopped the robot on its way out
 

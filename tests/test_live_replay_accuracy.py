@@ -90,7 +90,7 @@ def test_live_at_twice_real_time_matches_offline_and_opens_only_its_loopback_lis
     points = summary["messages"]["points"]
     assert points["received"] == 200 and points["malformed"] == 0
     assert points["processed"] + points["dropped_total"] == 200
-    assert abs(summary["position_rmse_m"] - offline_rmse) <= 0.01
+    assert abs(summary["position_rmse_m"] - offline_rmse) <= 0.005  # measured 0.0013, 0.0012 m (load 13)
     written = json.loads((tmp_path / "live" / "summary.json").read_text())
     assert written["position_rmse_m"] == summary["position_rmse_m"]
     lines = (tmp_path / "live" / "trajectory.tum").read_text().splitlines()
@@ -98,7 +98,7 @@ def test_live_at_twice_real_time_matches_offline_and_opens_only_its_loopback_lis
     assert len([line for line in lines if not line.startswith("#")]) == points["processed"]
 
 
-def test_with_dropped_scans_and_malformed_messages_it_stays_within_two_centimetres(run20, offline_rmse, tmp_path):
+def test_with_dropped_scans_and_malformed_messages_it_stays_within_five_millimetres_of_offline(run20, offline_rmse, tmp_path):
     from datasets.live import LiveConfig, LiveSession
     from datasets.replay import ReplayConfig, replay_bag
 
@@ -139,4 +139,4 @@ def test_with_dropped_scans_and_malformed_messages_it_stays_within_two_centimetr
     messages = summary["messages"]
     assert sum(m["malformed"] for m in messages.values()) == 50
     assert messages["points"]["received"] == 190 + 20
-    assert abs(summary["position_rmse_m"] - offline_rmse) <= 0.02
+    assert abs(summary["position_rmse_m"] - offline_rmse) <= 0.005  # measured 0.0005, 0.0010 m (load 13)

@@ -61,7 +61,10 @@ def test_the_live_robot_follows_cmd_vel_then_stops_when_commands_cease(tmp_path)
     assert np.all(np.diff(stamps) == 20_000_000)
     truth = read_tum(tmp_path / "ground_truth.tum")
     moved = np.hypot(*(truth.positions_xyz[-1, :2] - truth.positions_xyz[0, :2]))
-    assert 0.3 < moved < 1.0                   # about 0.5 m/s for 1 s plus ramps and the timeout
+    # 0.5 m/s for 1 s, then until the 0.5 s timeout (simulated time): at most 0.75 m, less the ramps.
+    # Measured 0.59, 0.64 m (load 13 on 2 cores). Estimated: a stop with the last command (no
+    # timeout) about 0.5 m, a timeout in wall-clock time (1 s simulated at 2x) up to 1.0 m.
+    assert 0.5 < moved < 0.8
     tail = truth.positions_xyz[-50:, :2]       # the last simulated second: standing
     assert np.hypot(*(tail[-1] - tail[0])) < 1e-3
     (tf,) = [lc.message_to_record(lc.TFMESSAGE, session.pubs["tf_static"].messages[0])]

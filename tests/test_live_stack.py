@@ -62,12 +62,15 @@ def test_the_simulated_robot_is_localised_live_while_it_drives_from_cmd_vel(tmp_
     assert sim.returncode == 0, sim_err
     assert loc.returncode == 0, loc_err
     sim_summary, loc_summary = json.loads(sim_out), json.loads(loc_out)
-    assert sim_summary["commands_received"] > 50
+    # Measured twice at load 13 on 2 cores: 119 commands (at most 120: 20 Hz for 6 s), 3.34 / 3.29 m
+    # driven (0.6 m/s for 6 s, less the ramp), 60 / 58 poses after the first (10 Hz scans), poses
+    # stamped at the truth's stamps, the last 10 within 0.023 / 0.017 m (all within 0.049 m).
+    assert sim_summary["commands_received"] >= 100
     truth = read_tum(tmp_path / "sim" / "ground_truth.tum")
-    assert truth.length_m > 2.0                                   # it drove
-    assert first >= 1 and len(poses) - first >= 20 and loc_summary["published_poses"] >= len(poses)
+    assert truth.length_m > 3.0                                   # it drove
+    assert first >= 1 and len(poses) - first >= 50 and loc_summary["published_poses"] >= len(poses)
     stamps = np.array([p.stamp_ns for p in poses])
     k = np.searchsorted(truth.stamps_ns, stamps).clip(0, len(truth) - 1)
     error = np.hypot(*(np.array([p.pose[:2] for p in poses]) - truth.positions_xyz[k, :2]).T)
     assert np.abs(truth.stamps_ns[k] - stamps).max() <= 20_000_000  # poses stamped with the scans' sim time
-    assert error[-10:].max() < 0.25
+    assert error[-10:].max() < 0.08
