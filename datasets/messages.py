@@ -44,7 +44,7 @@ def _present(vector, covariance, what: str) -> list[float]:
     uses for a vector the sensor does not give (an orientation-only IMU, or one without a gyro)."""
     if float(covariance[0]) == -1.0:
         raise DatasetError(f"the IMU message has no {what} ({what.replace(' ', '_')}_covariance[0] = -1: not "
-                           f"present); a 6-axis IMU is needed (use_imu: false runs LiDAR-only)")
+                           f"present); a 6-axis IMU is needed (the odometry runs LiDAR-only with use_imu: false)")
     return _xyz(vector)
 
 

@@ -54,7 +54,7 @@ def test_an_imu_sample_without_a_vector_is_refused_naming_it(tmp_path, monkeypat
         list(bag.records(["/imu"]))
     assert str(refused.value) == (
         f"{path}: /imu at 0.000 s: the IMU message has no {what} ({what.replace(' ', '_')}_covariance[0] = -1: "
-        f"not present); a 6-axis IMU is needed (use_imu: false runs LiDAR-only)")
+        f"not present); a 6-axis IMU is needed (the odometry runs LiDAR-only with use_imu: false)")
 
 
 @pytest.mark.parametrize("fmt", ["ros1", "ros2"])
@@ -70,6 +70,6 @@ def test_orchard_info_says_the_vector_is_missing_and_describes_the_rest(tmp_path
     report = describe(write_bag(tmp_path / "run.bag", "ros1", "both", monkeypatch))
     imu = report["topics"]["/imu"]
     assert imu["gravity"] == ("the IMU message has no angular velocity (angular_velocity_covariance[0] = -1: not "
-                              "present); a 6-axis IMU is needed (use_imu: false runs LiDAR-only)")
+                              "present); a 6-axis IMU is needed (the odometry runs LiDAR-only with use_imu: false)")
     assert (imu["count"], imu["samples"]) == (101, 101)
     assert report["topics"]["/points"]["count"] == 11
