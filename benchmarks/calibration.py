@@ -111,19 +111,32 @@ def run_seeds(quick: bool) -> None:
         print(f"  seed {seed}: {e['per_axis']}", flush=True)
 
 
-def offset_floor(result, folder: Path, e: dict) -> str:
-    """The offset from the same IMU against the true poses at the LiDAR poses' stamps (what the
-    odometry's errors add is the difference), and the gyro's Cramer-Rao bound."""
+def true_pose_estimate(result, folder: Path):
+    """The estimation again on the same IMU against the true poses at the LiDAR poses' stamps: what
+    the odometry's errors add is the difference."""
     from calibration.estimate import estimate
     from calibration.streams import PoseStream
     from scipy.spatial.transform import Slerp
 
-    inputs, config = result.inputs, result.config
+    inputs = result.inputs
     gt = np.loadtxt(folder / "ground_truth_lidar_link.tum")
     t = inputs.poses.t_s + inputs.epoch_ns * 1e-9
     R = Slerp(gt[:, 0], Rotation.from_quat(gt[:, 4:8]))(t).as_matrix()
     p = np.column_stack([np.interp(t, gt[:, 0], gt[:, 1 + i]) for i in range(3)])
-    true = estimate(PoseStream(inputs.poses.t_s, R, p, inputs.poses.frame), inputs.imu, inputs.prior.T_lidar_imu, config)
+    return estimate(PoseStream(inputs.poses.t_s, R, p, inputs.poses.frame), inputs.imu, inputs.prior.T_lidar_imu, result.config)
+
+
+def tilt_and_yaw(T: np.ndarray, T_true: np.ndarray) -> str:
+    """The rotation error (LiDAR frame) split into tilt (about x and y, the axes gravity and the
+    terrain's roll and pitch show) and yaw (about z, the turns' axis), deg."""
+    e = np.degrees(Rotation.from_matrix(T[:3, :3] @ T_true[:3, :3].T).as_rotvec())
+    return f"tilt {np.hypot(e[0], e[1]):.3f} (x {e[0]:+.3f}, y {e[1]:+.3f}), yaw {e[2]:+.3f} deg"
+
+
+def offset_floor(result, folder: Path, e: dict) -> str:
+    """The offset from the same IMU against the true poses (true_pose_estimate) and the gyro's
+    Cramer-Rao bound."""
+    true = true_pose_estimate(result, folder)
     err_ms = 1e3 * (true.time_offset_s - truth(folder)[1])
     return (f"offset from the true poses {err_ms:+.2f} ms (sigma {1e3 * true.observability.time_offset_sigma_s:.2f}), "
             f"the odometry's share {e['offset_ms'] - err_ms:+.2f} ms; gyro bound (Cramer-Rao, exact motion) "
@@ -148,11 +161,15 @@ def run_planar() -> None:
     for name, rpy, offset in (("yaw90", YAW_90, 0.009), ("upside-down", UPSIDE_DOWN, -0.014)):
         folder = cached_run("orchard-rows", None, 1, tf_static={"mode": "omit"}, mount={"imu_in_lidar_rpy_rad": rpy},
                             imu={"time_offset_s": offset})
-        e = errors(calibrate(folder / "bag"), folder)
+        result = calibrate(folder / "bag")
+        e = errors(result, folder)
         ok = e["rotation_deg"] <= 0.5 and abs(e["offset_ms"]) <= 2.0 and "translation_z" in e["unobservable"]
         print(f"  {name}: rotation {e['rotation_deg']:.3f} deg, offset {e['offset_ms']:+.2f} ms (sigma {e['offset_sigma_ms']:.2f} ms, "
               f"error/sigma {abs(e['offset_ms']) / e['offset_sigma_ms']:.2f}), unobservable {e['unobservable']}, "
               f"translation err {e['translation_err_m']}, sigma {e['sigma']} -> {'met' if ok else 'NOT met'}", flush=True)
+        T_true = truth(folder)[0]
+        print(f"    error/sigma {e['per_axis']}\n    {tilt_and_yaw(result.estimate.T_lidar_imu, T_true)}; from the true "
+              f"poses {tilt_and_yaw(true_pose_estimate(result, folder).T_lidar_imu, T_true)}", flush=True)
 
 
 def run_end_to_end(seeds: list[int], processes: list[int | None]) -> None:
