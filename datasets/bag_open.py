@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from datasets.bag_damage import definition_problem, missing_from_storage
 from datasets.errors import DatasetError
 from datasets.ros1_recovery import open_ros1, starts_with_ros1_magic
 from datasets.rosbags_errors import one_line, reader_errors
@@ -35,7 +36,11 @@ def open_bag(path: Path):
         reader = AnyReader([target], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
         reader.open()
     except errors as exc:
-        raise DatasetError(f"{path}: cannot read as a ROS 2 bag: {_ros2_problem(exc)}") from None
+        raise DatasetError(f"{path}: cannot read as a ROS 2 bag: {_ros2_problem(exc, target)}") from None
+    missing = missing_from_storage(reader.readers[0])
+    if missing:
+        reader.close()
+        raise DatasetError(f"{path}: {missing}")
     return reader, None
 
 
@@ -72,8 +77,10 @@ def _refuse_other_folder(path: Path) -> None:
         raise DatasetError(f"{path}: a folder holding {what}, not a bag itself: {names}")
 
 
-def _ros2_problem(exc: BaseException) -> str:
-    text = one_line(exc)
+def _ros2_problem(exc: BaseException, target: Path) -> str:
+    from rosbags.rosbag2 import Reader
+
+    text = definition_problem(one_line(exc), lambda: Reader(target))
     if "end magic" in text:
         return f"truncated MCAP file ({text})"
     if "malformed" in text:

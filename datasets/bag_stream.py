@@ -8,6 +8,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
+from datasets.bag_damage import ros1_misread
 from datasets.errors import DatasetError
 from datasets.rosbags_errors import one_line, reader_errors
 
@@ -57,7 +58,8 @@ def message_stream(reader, path: Path, connections: list, start: int | None, sto
         except DatasetError:
             raise
         except errors as exc:
-            raise DatasetError(f"{path}: cannot read message {count + 1} ({one_line(exc)})") from None
+            raise DatasetError(f"{path}: cannot read message {count + 1} "
+                               f"({_problem(reader, connections, start, stop, count + 1, exc, span_ns[0])})") from None
         count += 1
         if progress is not None and (log_ns - first) / 1e9 >= next_report:
             progress((log_ns - first) / 1e9, total_s)
@@ -65,6 +67,16 @@ def message_stream(reader, path: Path, connections: list, start: int | None, sto
         yield conn.topic, log_ns, message, record
     if progress is not None:
         progress(total_s, total_s)
+
+
+def _problem(reader, connections, start, stop, number: int, exc: BaseException, bag_start_ns: int) -> str:
+    """What went wrong with message `number`: rosbags' words, or for a ROS 1 bag, whose rosbags reader
+    fails on some damage with a bare assertion, the message's topic, time and chunk and what it means."""
+    if not reader.is2:
+        found = ros1_misread(reader.readers[0], connections, start, stop, number, exc, bag_start_ns)
+        if found:
+            return found
+    return one_line(exc)
 
 
 def raw_stream(reader, path: Path, connections: list) -> Iterator[tuple[str, int, bytes]]:

@@ -16,6 +16,7 @@ from collections import defaultdict
 from io import BytesIO
 from pathlib import Path
 
+from datasets.bag_damage import definition_problem
 from datasets.errors import DatasetError
 from datasets.rosbags_errors import one_line, reader_errors
 
@@ -171,6 +172,7 @@ def _rebuilt_reader_class(keep_cut_tail: bool):
 def open_ros1(path: Path):
     """(open AnyReader on the `.bag` at `path`, note or None): the note says when the index was rebuilt."""
     from rosbags.highlevel import AnyReader
+    from rosbags.rosbag1 import Reader
 
     errors = reader_errors()
     unindexed = _check_header(path) == 0
@@ -179,16 +181,18 @@ def open_ros1(path: Path):
         reader.open()
         return reader, None
     except errors as exc:
-        index_problem = one_line(exc) if str(exc) else f"{type(exc).__name__} in the index records"
+        index_problem = (definition_problem(one_line(exc), lambda: Reader(path)) if str(exc)
+                         else f"{type(exc).__name__} in the index records")
+    rebuilt = _rebuilt_reader_class(keep_cut_tail=unindexed)
     reader = AnyReader([path])
-    reader.readers = [_rebuilt_reader_class(keep_cut_tail=unindexed)(path)]
+    reader.readers = [rebuilt(path)]
     try:
         reader.open()
     except DatasetError as exc:
         raise DatasetError(f"{path}: {exc}") from None
     except errors as exc:
         raise DatasetError(f"{path}: unreadable ROS 1 bag ({index_problem}); rebuilding its index from the chunks "
-                           f"failed too ({one_line(exc)})") from None
+                           f"failed too ({definition_problem(one_line(exc), lambda: rebuilt(path))})") from None
     note = f"index unreadable ({index_problem}); rebuilt from the chunks"
     cut_at = reader.readers[0].cut_at
     if cut_at is not None:

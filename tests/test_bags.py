@@ -418,27 +418,39 @@ def test_husky_bag_streams_imu_odometry_and_gps(shared_data):
     assert counts["/fix"] == pytest.approx(25, abs=1)
 
 
-# What 20 seeded corruptions (1-19 random bytes each) of make_records' bags give, per format: the
-# kind of each outcome (a full-line pattern of its message, after the bag's path) and how many
-# trials end in it. A read that goes through is a flip inside a payload's numbers (or a part not read).
-CORRUPTION_KINDS = {
+# What 20 seeded corruptions (1-19 random bytes each) of make_records' bags give, per format: each
+# outcome's exact line (after the bag's path; {db3} is the storage file's path) and how many trials end
+# in it. A read that goes through is a flip inside a payload's numbers (or a part not read).
+ROS1_DAMAGED_INDEX = ("unreadable ROS 1 bag (Bag index looks damaged: (\"Could not read string field 'message_definition'.\",)); "
+                      "rebuilding its index from the chunks failed too (Could not read string field 'message_definition'.)")
+CORRUPTION_OUTCOMES = {
     "ros1": {
-        r"unreadable ROS 1 bag \(Bag index looks damaged: .+\); rebuilding its index from the chunks failed too \(.+\)": 4,
-        r"unreadable ROS 1 bag \(Could not parse: .+\); rebuilding its index from the chunks failed too \(.+\)": 1,
-        r"cannot read message \d+ \(.+\)": 1,
+        ROS1_DAMAGED_INDEX: 4,
+        "unreadable ROS 1 bag (the message definition stored for /tf (tf2_msgs/msg/TFMessage) does not parse); "
+        "rebuilding its index from the chunks failed too (Could not read string field 'message_definition'.)": 1,
+        "cannot read message 54 (/imu at 0.350 s, in the chunk at byte 4109: the record there has another time "
+        "than the index gives; the chunk or the index is corrupt)": 1,
         "read 142 records": 14,
     },
     "ros2-sqlite3": {
-        r"cannot read as a ROS 2 bag: truncated or corrupt sqlite3 database \(Cannot open database .+: "
-        r"database disk image is malformed\)": 2,
-        r"cannot read as a ROS 2 bag: Message type '[\w/]+' hash mismatch RIHS01_\w+ != RIHS01_\w+": 1,
-        r"cannot read as a ROS 2 bag: Could not parse: .+": 1,
-        r"cannot read message \d+ \(Could not deserialize '[\w/]+': .+\)": 1,
+        "cannot read as a ROS 2 bag: truncated or corrupt sqlite3 database (Cannot open database {db3}: "
+        "database disk image is malformed)": 2,
+        "cannot read as a ROS 2 bag: Message type 'sensor_msgs/msg/Imu' hash mismatch "
+        "RIHS01_125579264311d80dd51c8ad71f2385cf63f312f19c57d5ddca8eca3833b34d6f != "
+        "RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b": 1,
+        "cannot read as a ROS 2 bag: the message definition stored for /points (sensor_msgs/msg/PointCloud2) "
+        "does not parse": 1,
+        "cannot read message 131 (Could not deserialize 'sensor_msgs/msg/PointCloud2': 'utf-8' codec can't decode "
+        "byte 0xcc in position 0: invalid continuation byte)": 1,
+        # the topics table's type hash of /odom damaged: rosbags pairs no storage topic with it and reads none
+        "metadata.yaml lists 10 messages on /odom (nav_msgs/msg/Odometry), run.db3 holds none of them (its type "
+        "hash differs in run.db3 from metadata.yaml's); the bag is corrupt": 1,
         "read 142 records": 14,
-        "read 132 records": 1,  # a damaged sqlite3 page: its rows are not returned, and nothing says so
     },
     "ros2-mcap": {
-        r"cannot read as a ROS 2 bag: 'utf-8' codec can't decode byte 0x[0-9a-f]{2} in position \d+: .+": 4,
+        **{f"cannot read as a ROS 2 bag: 'utf-8' codec can't decode byte 0x{byte} in position {at}: invalid {what} byte": 1
+           for byte, at, what in (("fe", 460, "start"), ("c7", 64, "continuation"), ("96", 205, "start"),
+                                  ("cc", 443, "continuation"))},
         "read 142 records": 16,
     },
 }
@@ -470,10 +482,8 @@ def test_randomly_corrupted_bags_are_read_whole_or_fail_with_the_one_line_error_
             data[at] = rng.integers(0, 256)
         target.write_bytes(bytes(data))
         outcome = corruption_outcome(path)
-        kinds = [k for k in CORRUPTION_KINDS[fid] if re.fullmatch(k, outcome)]
-        assert len(kinds) == 1, f"no known kind for: {outcome}"
-        seen[kinds[0]] = seen.get(kinds[0], 0) + 1
-    assert seen == CORRUPTION_KINDS[fid]
+        seen[outcome] = seen.get(outcome, 0) + 1
+    assert seen == {line.replace("{db3}", str(target)): n for line, n in CORRUPTION_OUTCOMES[fid].items()}
 
 
 def test_ros1_bag_without_its_suffix_is_named_as_such(tmp_path):
