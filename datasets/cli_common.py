@@ -10,6 +10,7 @@ import functools
 import json
 import os
 import sys
+import time
 import traceback
 import warnings
 from datetime import datetime
@@ -116,11 +117,14 @@ def guarded(command: str, report_recovery: bool = True) -> Callable:
             running()
             global _OPENED
             outer, _OPENED = _OPENED, []
+            started_s, succeeded = time.time(), False
             try:
-                return _body(*args, **kwargs)
+                result = _body(*args, **kwargs)
+                succeeded = True
+                return result
             finally:
                 opened, _OPENED = _OPENED, outer
-                _settle_results_folders(command, opened)
+                _settle_results_folders(command, opened, started_s if succeeded else None)
 
         def _body(*args, **kwargs):
             try:
@@ -182,18 +186,35 @@ def _make_folder(folder: Path) -> None:
 _OPENED: list | None = None
 
 
-def _settle_results_folders(command: str, opened: list) -> None:
+def _settle_results_folders(command: str, opened: list, started_s: float | None = None) -> None:
     """After a command: a folder this run made and left empty (a refusal before any file) is removed,
     and `latest` moves only to a folder that holds the run's files, so that it keeps leading to the
-    last results."""
+    last results. After a run that succeeded (`started_s`: when it started), an -o folder that also
+    holds files it did not write is said to (a failure stays its one line)."""
     for folder, made, latest in opened:
         try:
             if made and folder.is_dir() and not any(folder.iterdir()):
                 folder.rmdir()
             elif latest is not None and folder.is_dir():
                 _point(latest, folder)
+            elif not made and started_s is not None and folder.is_dir():
+                _warn_earlier_files(command, folder, started_s)
         except OSError as exc:  # after the command's own outcome: said, not raised over it
             typer.echo(f"{command}: warning: cannot settle results folder {folder}: {exc.strerror or exc}", err=True)
+
+
+def _warn_earlier_files(command: str, folder: Path, started_s: float) -> None:
+    """A run into an existing folder replaces the files it writes; the rest (another session count's
+    trajectory_session<N>.tum, loop_closures.csv of a longer drive, another command's files) would
+    pass for this run's. Said when the run wrote there."""
+    modified = {p.name: p.lstat().st_mtime for p in sorted(folder.iterdir())}
+    # 2 s of slack: file systems that keep whole seconds would date this run's first files earlier
+    earlier = [name for name, mtime in modified.items() if mtime < started_s - 2.0]
+    if not earlier or not any(mtime >= started_s for mtime in modified.values()):
+        return
+    names = ", ".join(earlier[:5]) + (", ..." if len(earlier) > 5 else "")
+    typer.echo(f"{command}: warning: {folder} also holds {len(earlier)} file{'s' * (len(earlier) > 1)} this run "
+               f"did not write (an earlier run's?): {names}", err=True)
 
 
 def _point(latest: Path, folder: Path) -> None:
