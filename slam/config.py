@@ -65,6 +65,9 @@ class IcpConfig:
     # index_delay_min_m is 0 by default: on level mounts 1.5 m cost the held-out orchard worlds
     # 4-12 % ATE; for a LiDAR pitched or rolled, line_ratio does better.
     index_delay_scans: int = 20
+    # ... for a LiDAR up to this high above the ground (the default 1.15 m, a 1.5 m mast); a higher one
+    # waits in proportion to its height (registration.py: _delay_for_height).
+    index_delay_height_m: float = 1.5
     index_delay_min_m: float = 0.0
     index_delay_m: float = 8.0
     index_delay_max_scans: int = 100
@@ -134,6 +137,7 @@ class IcpConfig:
         require(self.index_prune_scans >= 1, "index_prune_scans must be >= 1")
         require(self.index_delay_scans >= 0, "index_delay_scans must be >= 0")
         require(self.index_delay_m > 0, "index_delay_m must be positive")
+        require(self.index_delay_height_m > 0, "index_delay_height_m must be positive")
         require(0 <= self.index_delay_min_m <= self.index_delay_m, "index_delay_min_m must lie in [0, index_delay_m]")
         require(self.index_delay_max_scans >= self.index_delay_scans, "index_delay_max_scans must be >= index_delay_scans")
         require(self.normal_neighbours >= 3, "normal_neighbours must be >= 3")

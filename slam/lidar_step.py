@@ -34,6 +34,7 @@ class LidarStep:
         self.config, self.T_body_lidar = config, T_body_lidar
         self.map, self.matcher, self.scans, self.wheels, self.start, self.events = (
             map_changes, map_changes.matcher, scans, wheels, start, events)
+        self.matcher.sensor_in_body = T_body_lidar[:3, 3].copy()  # for the sensor's height (ScanMatcher)
 
     def run(self, points: np.ndarray, stamps: np.ndarray, t_prev: int, t_ns: int, odom: WheelOdometry | None,
             usable: int) -> tuple[np.ndarray, np.ndarray, dict]:

@@ -25,6 +25,9 @@ from slam.stage_clock import NO_CLOCK, timed
 # scan's deskewing and preintegration (the index's kernels release the GIL), and whatever reads the
 # map waits for them first, so every registration sees the map it saw when they ran inline.
 _MAP_WORKER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="map-insert")
+# The ground a sensor's height is measured on (ScanMatcher.sensor_height): a 2.65 m mast's lowest beam
+# (-15 deg) reaches it at 10 m, and within 20 m an orchard's slopes move it by centimetres.
+SENSOR_GROUND_RADIUS_M = 20.0
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,9 @@ class ScanMatcher:
         self._rng = np.random.default_rng(0)
         self._structure_rng = np.random.default_rng(1)  # _subsample
         self._change: Future | None = None  # the map change in flight (_MAP_WORKER)
+        self.sensor_in_body: np.ndarray | None = None  # the LiDAR's origin (3,) in the body frame, where known
+        self._delay_scans = icp.index_delay_scans  # for this sensor's height, from the first insert on
+        self._height_measured = False
         self.clock = NO_CLOCK  # a pipeline's StageClock when the run is timed
 
     @timed("voxel subsample")
@@ -219,6 +225,8 @@ class ScanMatcher:
         # The rings are the problem only while the sensor is near where they were drawn: scans far
         # apart (a throttled topic, a car) become searchable once it has moved index_delay_m on.
         world = insert @ T[:3, :3].T + T[:3, 3]
+        if not self._height_measured:
+            self._delay_scans, self._height_measured = self._delay_for_height(world, T), True
         if self._recent is not None:
             self._recent.append((world, T[:3, 3].copy()))
         self._index_sweep(world, T[:3, 3])
@@ -240,7 +248,36 @@ class ScanMatcher:
         moved = np.linalg.norm(position - self._delayed[0][1])
         waited = len(self._delayed)
         return (moved > self.icp.index_delay_m or waited > self.icp.index_delay_max_scans
-                or (waited > self.icp.index_delay_scans and moved >= self.icp.index_delay_min_m))
+                or (waited > self._delay_scans and moved >= self.icp.index_delay_min_m))
+
+    @property
+    def delay_scans(self) -> int:
+        """The scans a sweep waits before it is searchable: index_delay_scans, for this sensor's
+        height from the first insert on."""
+        self._settle()
+        return self._delay_scans
+
+    def _delay_for_height(self, world: np.ndarray, T: np.ndarray) -> int:
+        """index_delay_scans, grown in proportion to the LiDAR's height above the ground beyond
+        index_delay_height_m: the rings it draws on the ground lie at distances set by that height
+        (h / tan of each beam's depression), so a higher sensor must move on proportionally further
+        before its sweeps are matched. The height is measured on the first
+        sweep's world points (N, 3) with the body at T (4, 4): the sensor above the median of its
+        ground (`off_ground`'s) within SENSOR_GROUND_RADIUS_M."""
+        height = self.sensor_height(world, T)
+        if not np.isfinite(height) or height <= self.icp.index_delay_height_m:
+            return self.icp.index_delay_scans
+        return int(round(self.icp.index_delay_scans * height / self.icp.index_delay_height_m))
+
+    def sensor_height(self, world: np.ndarray, T: np.ndarray) -> float:
+        """The LiDAR's height (m) above the ground of a sweep's world points (N, 3), the body at T
+        (4, 4); nan where its position in the body is not known or it sees no ground near it."""
+        if self.sensor_in_body is None:
+            return float("nan")
+        sensor = T[:3, :3] @ self.sensor_in_body + T[:3, 3]
+        ground = ~off_ground(world, centre_xy=sensor[:2], radius_m=SENSOR_GROUND_RADIUS_M)
+        ground &= np.linalg.norm(world[:, :2] - sensor[:2], axis=1) <= SENSOR_GROUND_RADIUS_M
+        return float(sensor[2] - np.median(world[ground, 2])) if ground.any() else float("nan")
 
     def remember_sweeps(self, count: int) -> None:
         """Keep the last `count` sweeps inserted from now on, for restart_map."""
