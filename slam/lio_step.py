@@ -14,7 +14,7 @@ from slam.deskew import deskew
 from slam.imu_buffer import ImuBuffer
 from slam.lidar_step import step_diagnostics
 from slam.map_changes import MapChanges
-from slam.preintegration import knot_poses, preintegrate
+from slam.preintegration import blend_rotations, knot_poses, preintegrate
 from slam.scan_poses import ScanPoses
 from slam.wheel_increments import WheelIncrements
 
@@ -28,6 +28,31 @@ def implausible(est: NavEstimate, c: ImuConfig) -> str | None:
     return None
 
 
+class GuessSpread:
+    """How far another motion guess's rotation over a scan interval falls from the registrations:
+    the running mean square per axis of its error over the interval's square (rad^2/s^2), over
+    about SPREAD_WINDOW_S; an error of the rate, it grows with the square of the interval."""
+
+    def __init__(self):
+        self.rate_ms: float | None = None
+
+    def variance_rad2(self, dt_s: float) -> float:
+        """Per axis, over an interval of dt_s; infinite before the first measurement."""
+        return np.inf if self.rate_ms is None else self.rate_ms * dt_s**2
+
+    def add(self, dR_guess: np.ndarray, dR_registered: np.ndarray, dt_s: float) -> None:
+        """The guess's rotation (3, 3) over dt_s against the registered one (3, 3)."""
+        from scipy.spatial.transform import Rotation
+
+        err = Rotation.from_matrix(dR_guess.T @ dR_registered).as_rotvec()
+        ms = float(err @ err) / 3.0 / max(dt_s, 1e-6) ** 2
+        share = min(dt_s / SPREAD_WINDOW_S, 1.0)
+        self.rate_ms = ms if self.rate_ms is None else self.rate_ms + share * (ms - self.rate_ms)
+
+
+SPREAD_WINDOW_S = 2.0  # a few turns' onsets and ends: the constant-velocity guess errs most there
+
+
 class LioStep:
     """Shares the odometry's `map` (and its matcher), `scans`, `imu`, `backend`, `wheels` and
     `events`; appends (stamp_ns, T_world_body) to `imu_rate`."""
@@ -38,6 +63,7 @@ class LioStep:
         self.config, self.params, self.T_body_lidar = config, params, T_body_lidar
         self.map, self.matcher, self.scans, self.imu, self.backend = map_changes, map_changes.matcher, scans, imu, backend
         self.wheels, self.events, self.imu_rate = wheels, events, imu_rate
+        self.spread = GuessSpread()  # of the LiDAR step's motion guess, which the knots' rotations blend with
 
     def run(self, nav: NavEstimate, points: np.ndarray, stamps: np.ndarray, t_prev: int, t_ns: int,
             odom: WheelOdometry | None, usable: int) -> tuple[NavEstimate, dict] | None:
@@ -65,10 +91,20 @@ class LioStep:
             self.events.append(f"{t_ns * 1e-9:.3f}: reset (implausible velocity predicted by the IMU, "
                                f"{np.linalg.norm(pred.velocity_mps):.1f} m/s)")
             return None
-        body = deskew(points, stamps, knots, T_knots, T_pred, self.T_body_lidar)
-        reg = self.matcher.register(self.matcher.source_of(body), T_pred)
+        # The sweep's rotation from the gyro where it is the better known, else from the motion
+        # guess of a LiDAR step (wheels or constant velocity): a noisy gyro's knots skew the sweep.
+        dt_s = (t_ns - t_prev) * 1e-9
+        dR_guess = self.wheels.motion_guess(t_prev, t_ns, odom, self.scans)[:3, :3]
+        excess_var, T_guess = self._excess_rotation_var(pim), T_pred
+        if excess_var > 0:
+            T_knots = blend_rotations(knots, T_knots, dR_guess, excess_var, self.spread.variance_rad2(dt_s))
+            T_guess = T_pred.copy()
+            T_guess[:3, :3] = T_knots[-1, :3, :3]
+        body = deskew(points, stamps, knots, T_knots, T_guess, self.T_body_lidar)
+        reg = self.matcher.register(self.matcher.source_of(body), T_guess)
+        self.spread.add(dR_guess, R_i.T @ reg.T_world_body[:3, :3], dt_s)
         odom_rel = self.wheels.between(odom)
-        diag = step_diagnostics(reg, T_pred, usable)
+        diag = step_diagnostics(reg, T_guess, usable)
         try:
             est = self.backend.add_scan(t_ns * 1e-9, pim, pred, reg.T_world_body, reg.information, odom_rel)
             problem = implausible(est, self.config.imu)
@@ -88,8 +124,16 @@ class LioStep:
             self.backend.start(t_ns * 1e-9, est, self.config.backend.moving_velocity_sigma_mps)
             diag["reset"] = 1
         self.map.update(body, est.T_world_imu)
-        self._imu_rate_poses(knots, T_knots, est.T_world_imu @ invert(T_pred))
+        self._imu_rate_poses(knots, T_knots, est.T_world_imu @ invert(T_guess))
         return est, diag
+
+    def _excess_rotation_var(self, pim) -> float:
+        """Per axis (rad^2), the preintegrated rotation's variance from the white noise the samples
+        show beyond the configured density (slam/initialization.py, density_in_use): up to it the
+        knots are trusted as they are, as the odometry was tuned and measured with them."""
+        measured = float(self.params.getGyroscopeCovariance()[0, 0])
+        excess = max(1.0 - self.config.imu.gyro_noise**2 / measured, 0.0) if measured > 0 else 0.0
+        return excess * float(np.trace(pim.preintMeasCov()[:3, :3])) / 3.0
 
     def _imu_rate_poses(self, knots: np.ndarray, T_knots: np.ndarray, correction: np.ndarray) -> None:
         """The predicted knot poses, moved by the share of the smoother's `correction` (4, 4) at their time."""

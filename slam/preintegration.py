@@ -80,3 +80,38 @@ def predict_from_state(params, T_world_imu: np.ndarray, velocity_mps: np.ndarray
                              gyro[held], accel[held])
     state = pim.predict(gtsam.NavState(gtsam.Pose3(T_world_imu), velocity_mps), bias)
     return state.pose().matrix(), np.asarray(state.velocity())
+
+
+def blend_rotations(knots_ns: np.ndarray, T_knots: np.ndarray, dR_other: np.ndarray, imu_var_rad2: float,
+                    other_var_rad2: float) -> np.ndarray:
+    """The knot poses (K, 4, 4) with their rotations blended with another guess's, dR_other (3, 3)
+    over the knots' span at a constant rate, by the inverse of the two variances. Variances per axis
+    over the whole span (rad^2): the IMU's (the preintegrated rotation's) grows linearly in time,
+    white gyro noise integrated; the other's with the square of the time, an error of the rate.
+    The last knot, where the registration starts, from the first one; the others relative to the
+    last, as the sweep is deskewed. Translations unchanged.
+
+    A consumer gyro (0.05 rad/s/sqrt(Hz)) turns its knots 0.9 deg off (1 sigma) over a 10 Hz sweep
+    where the registrations' motion is off by a sixth of that (orchard-rows); the default one
+    (0.005) by 0.09 deg."""
+    from scipy.spatial.transform import Rotation
+
+    if imu_var_rad2 <= 0 or not np.isfinite(other_var_rad2) or len(knots_ns) < 2:
+        return T_knots
+    t = np.asarray(knots_ns, np.int64) - int(knots_ns[0])
+    f = t / max(float(t[-1]), 1.0)
+    R0 = T_knots[0, :3, :3]
+    xi_imu = Rotation.from_matrix(R0.T @ T_knots[:, :3, :3]).as_rotvec()  # (K, 3) in the first knot's frame
+    xi_other = Rotation.from_matrix(dR_other).as_rotvec()
+    end = xi_other + _imu_share(1.0, imu_var_rad2, other_var_rad2) * (xi_imu[-1] - xi_other)
+    # back from the last knot (small angles): the IMU's error there grows with (1 - f), the other's with its square
+    back_imu, back_other = xi_imu - xi_imu[-1], -(1.0 - f)[:, None] * xi_other
+    w = _imu_share(1.0 - f, imu_var_rad2, other_var_rad2)[:, None]
+    out = T_knots.copy()
+    out[:, :3, :3] = R0 @ Rotation.from_rotvec(end + back_other + w * (back_imu - back_other)).as_matrix()
+    return out
+
+
+def _imu_share(g, imu_var_rad2: float, other_var_rad2: float):
+    """The IMU's weight over a share g of the span: g^2 v_other / (g v_imu + g^2 v_other)."""
+    return g * other_var_rad2 / np.maximum(imu_var_rad2 + g * other_var_rad2, 1e-300)

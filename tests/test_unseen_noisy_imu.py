@@ -7,7 +7,11 @@ On the 12 s orchard-rows bag (seed 1) the odometry's ATE was 0.345 m, LiDAR-only
 white noise is measured from consecutive samples' differences at the initialisation
 (slam.initialization.noise_density, used where clearly above the configured one), the static test
 allows for it, and the threshold's rotation term is taken at the range 90 % of the first scan's
-points are within (15 m): 0.147 m."""
+points are within (15 m): 0.147 m. Most of the rest was the sweeps deskewed with the noisy gyro's
+knots (1.7 deg off at a sweep's start) and registered from its prediction: the knots' rotations
+are now blended with the LiDAR step's motion guess by their variances, the preintegrated
+rotation's beyond the configured noise against the guess's measured spread
+(slam.preintegration.blend_rotations): 0.030 m (LiDAR-only 0.017)."""
 
 import numpy as np
 import pytest
@@ -82,7 +86,7 @@ def test_odometry_with_a_consumer_imu():
     assert gyro == pytest.approx(GYRO_DENSITY, rel=0.15) and accel == pytest.approx(ACCEL_DENSITY, rel=0.15)
     assert result.summary["resets"] == 0
     threshold = np.asarray(result.diagnostics["threshold_m"], float)
-    assert np.median(threshold[threshold > 0]) < 1.0  # before 1.8 m, now 0.68 m; 0.17 m with the default IMU
-    # Before 0.345 m; now 0.147 m. LiDAR-only on the bag: 0.0185 m; the rest of the gap is the
-    # sweep's deskewing with the noisy gyro's knots.
-    assert result.metrics["ate"]["rmse_m"] < 0.2, result.metrics["ate"]
+    # 1.8 m, then 0.68 m, now 0.27 m (from the blended prediction); 0.17 m with the default IMU
+    assert np.median(threshold[threshold > 0]) < 0.35
+    # 0.345 m, then 0.147 m, now 0.030 m. LiDAR-only on the bag: 0.017 m.
+    assert result.metrics["ate"]["rmse_m"] < 0.04, result.metrics["ate"]
