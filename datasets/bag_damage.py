@@ -1,11 +1,13 @@
 """Damage in a bag named in words where rosbags fails without saying what is wrong, or says
-nothing at all: a stored message definition that does not parse (its topic and type, not the
-definition's text), a ROS 2 topic whose storage file disagrees with metadata.yaml (rosbags then
-silently reads none of its messages), and a ROS 1 message whose record disagrees with the index."""
+nothing at all: a stored message definition that does not parse or does not give the type hash
+stored with it (its topic and type, not the definition's text or the hashes), a ROS 2 topic whose
+storage file disagrees with metadata.yaml (rosbags then silently reads none of its messages), and a
+ROS 1 message whose record disagrees with the index."""
 
 from __future__ import annotations
 
 import heapq
+import re
 from itertools import islice
 
 
@@ -36,8 +38,12 @@ def _parse(msgdef, msgtype: str) -> None:
 
 
 def definition_problem(text: str, open_reader) -> str:
-    """`text` (rosbags' one-line error), or for a 'Could not parse' one, which topic's definition it is:
-    `open_reader()` gives a context manager of the bag's reader on its own, whose connections are tried."""
+    """`text` (rosbags' one-line error), or for a 'Could not parse' or 'hash mismatch' one, which topic's
+    definition it is: `open_reader()` gives a context manager of the bag's reader on its own, whose
+    connections are tried."""
+    mismatch = re.fullmatch(r"Message type '([^']+)' hash mismatch \S+ != \S+", text)
+    if mismatch:
+        return _hash_mismatch(mismatch[1], open_reader)
     if not text.startswith("Could not parse"):
         return text
     try:
@@ -46,6 +52,18 @@ def definition_problem(text: str, open_reader) -> str:
     except Exception:  # the bag does not open on its own either: keep the parse error, shortened
         found = None
     return found or "a stored message definition does not parse"
+
+
+def _hash_mismatch(msgtype: str, open_reader) -> str:
+    """The topics of `msgtype` whose stored definition does not give the type hash (ROS 2 RIHS01, ROS 1
+    MD5 sum) stored beside it, in words: one of the two was damaged after recording."""
+    try:
+        with open_reader() as bag:
+            topics = sorted({c.topic for c in bag.connections if c.msgtype == msgtype})
+    except Exception:  # the bag does not open on its own either: the type alone
+        topics = []
+    what = f"{', '.join(topics)} ({msgtype})" if topics else msgtype
+    return f"the message definition stored for {what} differs from the type hash stored with it; the bag is corrupt"
 
 
 # 2. ROS 2 metadata.yaml against its storage files.

@@ -47,6 +47,7 @@ def message_stream(reader, path: Path, connections: list, start: int | None, sto
     count = 0
     stream = reader.messages(connections=connections, start=start, stop=stop)
     while True:
+        item = None
         try:
             item = next(stream, None)
             if item is None:
@@ -58,8 +59,8 @@ def message_stream(reader, path: Path, connections: list, start: int | None, sto
         except DatasetError:
             raise
         except errors as exc:
-            raise DatasetError(f"{path}: cannot read message {count + 1} "
-                               f"({_problem(reader, connections, start, stop, count + 1, exc, span_ns[0])})") from None
+            where = (reader, connections, start, stop, count + 1, item, span_ns[0])
+            raise DatasetError(f"{path}: cannot read message {count + 1} ({_problem(*where, exc)})") from None
         count += 1
         if progress is not None and (log_ns - first) / 1e9 >= next_report:
             progress((log_ns - first) / 1e9, total_s)
@@ -69,13 +70,17 @@ def message_stream(reader, path: Path, connections: list, start: int | None, sto
         progress(total_s, total_s)
 
 
-def _problem(reader, connections, start, stop, number: int, exc: BaseException, bag_start_ns: int) -> str:
-    """What went wrong with message `number`: rosbags' words, or for a ROS 1 bag, whose rosbags reader
-    fails on some damage with a bare assertion, the message's topic, time and chunk and what it means."""
+def _problem(reader, connections, start, stop, number: int, item, bag_start_ns: int, exc: BaseException) -> str:
+    """What went wrong with message `number` (`item`: what the stream gave, None when it failed itself):
+    for a ROS 1 bag, whose rosbags reader fails on some damage with a bare assertion, the message's
+    topic, time and chunk and what it means; else rosbags' words after the topic and time where known."""
     if not reader.is2:
         found = ros1_misread(reader.readers[0], connections, start, stop, number, exc, bag_start_ns)
         if found:
             return found
+    if item is not None:  # read, but its bytes do not decode
+        conn, log_ns, _ = item
+        return f"{conn.topic} at {(log_ns - bag_start_ns) / 1e9:.3f} s: {one_line(exc)}"
     return one_line(exc)
 
 

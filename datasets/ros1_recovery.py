@@ -6,12 +6,13 @@ leaves the header's index position at 0 and may leave a last record cut off: suc
 complete chunks (the note says where it was cut). A bag whose header points at an index beyond
 its end is a copy cut short and is refused: the full file exists somewhere. `open_ros1` first lets
 rosbags read the index; when that fails it scans the chunks instead (what `rosbag reindex` does)
-and says so in the note it returns.
+and says so in the note it returns, naming the index record that is damaged.
 """
 
 from __future__ import annotations
 
 import os
+import re
 from collections import defaultdict
 from io import BytesIO
 from pathlib import Path
@@ -53,11 +54,68 @@ def _check_header(path: Path) -> int:
     return index_pos
 
 
-def _rebuilt_reader_class(keep_cut_tail: bool):
+def _field_problem(exc: BaseException) -> str:
+    """What a rosbags 'Could not read string field' error of a record's field means, in words."""
+    text = one_line(exc)
+    field = re.fullmatch(r"Could not read \w+ field '(\w+)'\.", text)
+    if field is None:
+        return text
+    name = field[1].replace("md5sum", "MD5 sum").replace("_", " ")
+    if isinstance(exc.__cause__, KeyError):
+        return f"has no {name} field"
+    if isinstance(exc.__cause__, UnicodeDecodeError):
+        return f"holds a {name} that is not UTF-8 text"
+    return f"holds an unreadable {name}"
+
+
+def _damaged_index_record(path: Path, index_pos: int) -> str | None:
+    """The first record of the index at `index_pos` (connections, then chunk infos) that rosbags
+    cannot read, in words: 'the connection record for TOPIC at byte N holds ...'; None when all read."""
+    from rosbags.rosbag1.reader import Header, ReaderError, RecordType
+
+    with path.open("rb") as bio:
+        bio.readline()
+        header = Header.read(bio, RecordType.BAGHEADER)
+        counts = header.get_uint32("conn_count"), header.get_uint32("chunk_count")
+        bio.seek(index_pos)
+        for kind, count in zip(("connection", "chunk info"), counts):
+            for _ in range(count):
+                pos, topic = bio.tell(), ""
+                try:
+                    record = Header.read(bio, RecordType.CONNECTION if kind == "connection" else RecordType.CHUNK_INFO)
+                    if kind == "connection":
+                        topic = f" for {record.get_string('topic')}"
+                        data = Header.read(bio)
+                        for field in ("type", "md5sum", "message_definition"):
+                            data.get_string(field)
+                    else:
+                        bio.seek(8 * record.get_uint32("count"), os.SEEK_CUR)
+                except (ReaderError, ValueError) as exc:
+                    return f"the {kind} record{topic} at byte {pos} {_field_problem(exc)}"
+    return None
+
+
+def _index_problem(exc: BaseException, path: Path, index_pos: int) -> str:
+    """Why rosbags could not open the ROS 1 bag at `path` by its index, in one sentence."""
+    from rosbags.rosbag1 import Reader
+
+    if not str(exc):
+        return f"{type(exc).__name__} in the index records"
+    if not str(exc).startswith("Bag index looks damaged"):  # rosbags quotes the error's args tuple
+        return definition_problem(one_line(exc), lambda: Reader(path))
+    try:
+        found = _damaged_index_record(path, index_pos)
+    except Exception:  # the index is damaged beyond naming a record
+        found = None
+    return found or "the index records at its end are damaged"
+
+
+def _rebuilt_reader_class(keep_cut_tail: bool, index_pos: int):
     """A rosbags ROS 1 reader whose `open` rebuilds the index from the chunks instead of trusting
-    the index records at the end of the file. With `keep_cut_tail` a record cut off by the end of
-    the file ends the scan (`cut_at` is its byte) instead of failing it: a recording whose recorder
-    died keeps the chunks it completed, as `rosbag reindex` recovers them."""
+    the index records at the end of the file, which start at `index_pos` (0: none) and are not read.
+    With `keep_cut_tail` a record cut off by the end of the file ends the scan (`cut_at` is its
+    byte) instead of failing it: a recording whose recorder died keeps the chunks it completed, as
+    `rosbag reindex` recovers them."""
     from rosbags.interfaces import Connection, ConnectionExtRosbag1, MessageDefinition, MessageDefinitionFormat
     from rosbags.rosbag1 import Reader
     from rosbags.rosbag1.reader import (
@@ -68,9 +126,15 @@ def _rebuilt_reader_class(keep_cut_tail: bool):
     class ReindexedRos1Reader(Reader):
         cut_at: int | None = None
 
-        def _connection(self, header, bio) -> Connection:
+        def _connection(self, header, bio, where: str) -> Connection:
             conn_id = header.get_uint32("conn")
             topic = normalize(header.get_string("topic"))
+            try:
+                return self._read_connection(conn_id, topic, bio)
+            except ReaderError as exc:
+                raise ReaderError(f"the connection record for {topic} {where} {_field_problem(exc)}") from None
+
+        def _read_connection(self, conn_id: int, topic: str, bio) -> Connection:
             data = Header.read(bio)
             latching = data.get_string("latching") if "latching" in data else None
             # Bags from before ROS Diamondback define Header as roslib/Header.
@@ -92,7 +156,7 @@ def _rebuilt_reader_class(keep_cut_tail: bool):
                 header = Header.read(bio)
                 op = header.get_uint8("op")
                 if op == RecordType.CONNECTION:
-                    conn = self._connection(header, bio)
+                    conn = self._connection(header, bio, f"in the chunk at byte {chunk_pos}")
                     connections.setdefault(conn.id, conn)
                 elif op == RecordType.MSGDATA:
                     time = header.get_time("time")
@@ -123,13 +187,19 @@ def _rebuilt_reader_class(keep_cut_tail: bool):
             self.bio.readline()
             connections: dict[int, Connection] = {}
             indexes: dict[int, list] = defaultdict(list)
+            # The index records at the end, possibly what is damaged, are only checked to be whole:
+            # the chunks before them define every connection and message the index lists.
+            in_index = False
             while self.bio.tell() < size:
                 pos = self.bio.tell()
+                in_index = in_index or pos == index_pos
                 try:
                     header = Header.read(self.bio)
                     op = header.get_uint8("op")
                     datasize = read_uint32(self.bio)
-                except ReaderError as exc:
+                except (ReaderError, ValueError) as exc:
+                    if in_index and self.bio.tell() < size:
+                        break
                     if self.bio.tell() >= size:
                         if self._stop_at_cut(pos):
                             break
@@ -156,9 +226,9 @@ def _rebuilt_reader_class(keep_cut_tail: bool):
                     raw = chunk.decompressor(self.bio.read(datasize))
                     start, end = self._scan_chunk(pos, raw, connections, indexes)
                     self.chunk_infos.append(ChunkInfo(pos, start, end, {}))
-                elif op == RecordType.CONNECTION:
+                elif op == RecordType.CONNECTION and not in_index:
                     self.bio.seek(datapos - 4)  # its data is itself a length-prefixed header
-                    conn = self._connection(header, self.bio)
+                    conn = self._connection(header, self.bio, f"at byte {pos}")
                     connections.setdefault(conn.id, conn)
                 self.bio.seek(datapos + datasize)
             if self.cut_at is not None and not self.chunk_infos:
@@ -172,18 +242,16 @@ def _rebuilt_reader_class(keep_cut_tail: bool):
 def open_ros1(path: Path):
     """(open AnyReader on the `.bag` at `path`, note or None): the note says when the index was rebuilt."""
     from rosbags.highlevel import AnyReader
-    from rosbags.rosbag1 import Reader
 
     errors = reader_errors()
-    unindexed = _check_header(path) == 0
+    index_pos = _check_header(path)
     reader = AnyReader([path])
     try:
         reader.open()
         return reader, None
     except errors as exc:
-        index_problem = (definition_problem(one_line(exc), lambda: Reader(path)) if str(exc)
-                         else f"{type(exc).__name__} in the index records")
-    rebuilt = _rebuilt_reader_class(keep_cut_tail=unindexed)
+        index_problem = _index_problem(exc, path, index_pos)
+    rebuilt = _rebuilt_reader_class(keep_cut_tail=index_pos == 0, index_pos=index_pos)
     reader = AnyReader([path])
     reader.readers = [rebuilt(path)]
     try:

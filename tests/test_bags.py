@@ -420,28 +420,31 @@ def test_husky_bag_streams_imu_odometry_and_gps(shared_data):
 
 # What 20 seeded corruptions (1-19 random bytes each) of make_records' bags give, per format: each
 # outcome's exact line (after the bag's path; {db3} is the storage file's path) and how many trials end
-# in it. A read that goes through is a flip inside a payload's numbers (or a part not read).
-ROS1_DAMAGED_INDEX = ("unreadable ROS 1 bag (Bag index looks damaged: (\"Could not read string field 'message_definition'.\",)); "
-                      "rebuilding its index from the chunks failed too (Could not read string field 'message_definition'.)")
+# in it. A read that goes through is a flip inside a payload's numbers (or a part not read), or for
+# ROS 1 in the index at the end, which is rebuilt from the chunks.
 CORRUPTION_OUTCOMES = {
     "ros1": {
-        ROS1_DAMAGED_INDEX: 4,
+        "unreadable ROS 1 bag (the connection record for /tf at byte 261644 holds a message definition that is "
+        "not UTF-8 text); rebuilding its index from the chunks failed too (the message definition stored for "
+        "/tf_static (tf2_msgs/msg/TFMessage) does not parse)": 1,
         "unreadable ROS 1 bag (the message definition stored for /tf (tf2_msgs/msg/TFMessage) does not parse); "
-        "rebuilding its index from the chunks failed too (Could not read string field 'message_definition'.)": 1,
+        "rebuilding its index from the chunks failed too (the connection record for /odom in the chunk at byte "
+        "4109 holds a message definition that is not UTF-8 text)": 1,
         "cannot read message 54 (/imu at 0.350 s, in the chunk at byte 4109: the record there has another time "
         "than the index gives; the chunk or the index is corrupt)": 1,
-        "read 142 records": 14,
+        # its index damaged and rebuilt, a chunk's point cloud too
+        "/points at 0.100 s: PointCloud2 field 'intensity' (offset 12, 121860 bytes) lies outside point_step 32": 1,
+        "read 142 records": 16,
     },
     "ros2-sqlite3": {
         "cannot read as a ROS 2 bag: truncated or corrupt sqlite3 database (Cannot open database {db3}: "
         "database disk image is malformed)": 2,
-        "cannot read as a ROS 2 bag: Message type 'sensor_msgs/msg/Imu' hash mismatch "
-        "RIHS01_125579264311d80dd51c8ad71f2385cf63f312f19c57d5ddca8eca3833b34d6f != "
-        "RIHS01_7d9a00ff131080897a5ec7e26e315954b8eae3353c3f995c55faf71574000b5b": 1,
+        "cannot read as a ROS 2 bag: the message definition stored for /imu (sensor_msgs/msg/Imu) differs from "
+        "the type hash stored with it; the bag is corrupt": 1,
         "cannot read as a ROS 2 bag: the message definition stored for /points (sensor_msgs/msg/PointCloud2) "
         "does not parse": 1,
-        "cannot read message 131 (Could not deserialize 'sensor_msgs/msg/PointCloud2': 'utf-8' codec can't decode "
-        "byte 0xcc in position 0: invalid continuation byte)": 1,
+        "cannot read message 131 (/points at 0.900 s: Could not deserialize 'sensor_msgs/msg/PointCloud2': "
+        "'utf-8' codec can't decode byte 0xcc in position 0: invalid continuation byte)": 1,
         # the topics table's type hash of /odom damaged: rosbags pairs no storage topic with it and reads none
         "metadata.yaml lists 10 messages on /odom (nav_msgs/msg/Odometry), run.db3 holds none of them (its type "
         "hash differs in run.db3 from metadata.yaml's); the bag is corrupt": 1,

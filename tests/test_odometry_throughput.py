@@ -1,7 +1,6 @@
 """The odometry's reader thread and fast decoders: the same results as the serial path, and a
 failure while reading surfaces as the one-line error, never a hang."""
 
-import re
 import sqlite3
 import subprocess
 import sys
@@ -134,9 +133,17 @@ def _broken_copy(sim_run, tmp_path) -> Path:
     return bag
 
 
+# the reader's line: the message's topic and time, then the deserialiser's own words (they are the library's)
+BROKEN_MESSAGE = ("cannot read message 756 (/points at 2.900 s: Could not deserialize 'sensor_msgs/msg/PointCloud2': "
+                  "unpack_from requires a buffer of at least 100 bytes for unpacking 4 bytes at offset 96 "
+                  "(actual buffer size is 96))")
+
+
 def test_a_message_broken_mid_bag_stops_the_run_with_the_readers_error(sim_run, tmp_path):
-    with pytest.raises(DatasetError, match=r"broken: cannot read message \d+ \("):
-        run_odometry(_broken_copy(sim_run, tmp_path))
+    bag = _broken_copy(sim_run, tmp_path)
+    with pytest.raises(DatasetError) as refused:
+        run_odometry(bag)
+    assert str(refused.value) == f"{bag}: {BROKEN_MESSAGE}"
 
 
 def test_the_command_reports_a_broken_message_in_one_line_and_exits(sim_run, tmp_path):
@@ -146,10 +153,7 @@ def test_the_command_reports_a_broken_message_in_one_line_and_exits(sim_run, tmp
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 1
     lines = done.stderr.strip().splitlines()
-    # the reader's line, the deserialiser's own words in brackets (they are the library's)
-    assert len(lines) == 1, lines
-    assert re.fullmatch(rf"orchard-odometry: error: {re.escape(str(bag))}: cannot read message \d+ \(Could not "
-                        r"deserialize 'sensor_msgs/msg/PointCloud2': [^\n]+\)", lines[0]), lines
+    assert lines == [f"orchard-odometry: error: {bag}: {BROKEN_MESSAGE}"]
 
 
 def test_the_run_log_keeps_rows_across_blocks_in_order():

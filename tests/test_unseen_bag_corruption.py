@@ -2,9 +2,13 @@
 ROS 2 bag whose storage file disagrees with metadata.yaml on a topic (its type hash, its name, its
 row count) was read without that topic's missing messages and without a word; a ROS 1 message whose
 record disagrees with the index failed with 'cannot read message N (AssertionError)'; a stored
-message definition that does not parse was refused with the whole definition pasted in. Now each is
-one line naming the topic and what is wrong, and the commands end with it, exit 1."""
+message definition that does not parse was refused with the whole definition pasted in, one whose
+type hash differs with the two hashes and no topic. A ROS 1 index whose connection record is damaged
+was not rebuilt from the intact chunks, and was named as a Python tuple; a ROS 2 message that does not
+deserialise named no topic. Now each is one line naming the topic and what is wrong (or the damaged
+ROS 1 index is rebuilt, with a note), and the commands end with it, exit 1."""
 
+import re
 import sqlite3
 import subprocess
 import sys
@@ -115,15 +119,98 @@ def test_a_ros1_definition_that_does_not_parse_is_named_by_topic_and_type(tmp_pa
                             f"failed too ({named})")
 
 
-# 4. The commands end with the one line.
-@pytest.mark.parametrize("command", ["orchard-info", "orchard-odometry"])
-def test_commands_end_with_the_one_line_on_a_corrupted_bag(tmp_path, command):
+def test_a_db3_definition_that_does_not_give_its_type_hash_is_named_by_topic_and_type(tmp_path):
+    bag = write_bag(tmp_path / "run")
+    # still parses, but hashes to another RIHS01 than the one stored with the topic
+    edit_db3(bag, "UPDATE message_definitions SET encoded_message_definition = "
+                  "replace(encoded_message_definition, 'orientation_covariance', 'orientation_variance') "
+                  "WHERE topic_type = 'sensor_msgs/msg/Imu'")
+    assert refusal(bag) == (f"{bag}: cannot read as a ROS 2 bag: the message definition stored for /imu "
+                            "(sensor_msgs/msg/Imu) differs from the type hash stored with it; the bag is corrupt")
+
+
+# 4. ROS 1: a damaged connection record, in the index at the end or in a chunk.
+def _spoil_ros1_definition(bag, topic: str, in_index: bool, in_chunk: bool) -> int:
+    """A non-UTF-8 byte in `topic`'s stored definition, in the index's connection record and/or the
+    chunk's; the byte of the chunk holding the topic's first message."""
+    from rosbags.rosbag1 import Reader
+
+    with Reader(bag) as reader:
+        conn = next(c for c in reader.connections if c.topic == topic)
+        chunk_pos = reader.indexes[conn.id][0].chunk_pos
+    data = bytearray(bag.read_bytes())
+    index_pos = int.from_bytes(data[data.index(b"index_pos=") + 10:][:8], "little")
+    marker = b"topic=" + topic.encode()
+    for at, spoil in ((data.index(marker, chunk_pos), in_chunk), (data.index(marker, index_pos), in_index)):
+        if spoil:
+            data[data.index(b"message_definition=", at) + len(b"message_definition=")] = 0xFF
+    bag.write_bytes(bytes(data))
+    return chunk_pos
+
+
+def test_a_ros1_index_whose_connection_record_is_damaged_is_rebuilt_from_the_chunks(tmp_path):
+    bag = write_bag(tmp_path / "run.bag", fmt="ros1")
+    _spoil_ros1_definition(bag, "/imu", in_index=True, in_chunk=False)
+    with BagReader(bag) as reader:
+        counts = {}
+        for topic, _ in reader.records(list(reader.topics)):
+            counts[topic] = counts.get(topic, 0) + 1
+        notes = reader.notes
+    assert counts == {"/imu": 100, "/odom": 10}
+    assert re.fullmatch(r"index unreadable \(the connection record for /imu at byte \d+ holds a message definition "
+                        r"that is not UTF-8 text\); rebuilt from the chunks", notes[0]), notes
+
+
+def test_a_ros1_connection_record_damaged_in_index_and_chunk_is_named_in_both(tmp_path):
+    bag = write_bag(tmp_path / "run.bag", fmt="ros1")
+    chunk_pos = _spoil_ros1_definition(bag, "/imu", in_index=True, in_chunk=True)
+    message = refusal(bag)
+    assert re.fullmatch(
+        rf"{re.escape(str(bag))}: unreadable ROS 1 bag \(the connection record for /imu at byte \d+ holds a message "
+        rf"definition that is not UTF-8 text\); rebuilding its index from the chunks failed too \(the connection "
+        rf"record for /imu in the chunk at byte {chunk_pos} holds a message definition that is not UTF-8 text\)",
+        message), message
+
+
+# 5. ROS 2: a message whose bytes do not deserialise.
+def test_a_ros2_message_that_does_not_deserialise_names_its_topic_and_time(tmp_path):
+    bag = write_bag(tmp_path / "run")
+    edit_db3(bag, "UPDATE messages SET data = substr(data, 1, 30) WHERE id = (SELECT messages.id FROM messages "
+                  "JOIN topics ON topic_id = topics.id WHERE name = '/odom' ORDER BY timestamp LIMIT 1 OFFSET 3)")
+    assert refusal(bag) == f"{bag}: cannot read message 35 (/odom at 0.300 s: Invalid string length 10 at offset 20.)"
+
+
+# 6. The commands end with the one line.
+def _renamed_topic(tmp_path):
     bag = write_bag(tmp_path / "run")
     edit_db3(bag, "UPDATE topics SET name = '/odon' WHERE name = '/odom'")
+    return bag, ("metadata.yaml lists 10 messages on /odom (nav_msgs/msg/Odometry), run.db3 holds none of them "
+                 "(no topic /odom there); the bag is corrupt")
+
+
+def _hash_mismatch(tmp_path):
+    bag = write_bag(tmp_path / "run")
+    edit_db3(bag, "UPDATE message_definitions SET encoded_message_definition = "
+                  "replace(encoded_message_definition, 'orientation_covariance', 'orientation_variance') "
+                  "WHERE topic_type = 'sensor_msgs/msg/Imu'")
+    return bag, ("cannot read as a ROS 2 bag: the message definition stored for /imu (sensor_msgs/msg/Imu) differs "
+                 "from the type hash stored with it; the bag is corrupt")
+
+
+def _ros1_connection_damaged(tmp_path):
+    bag = write_bag(tmp_path / "run.bag", fmt="ros1")
+    chunk_pos = _spoil_ros1_definition(bag, "/imu", in_index=True, in_chunk=True)
+    what = "holds a message definition that is not UTF-8 text"
+    return bag, (f"unreadable ROS 1 bag (the connection record for /imu at byte 52120 {what}); rebuilding its index "
+                 f"from the chunks failed too (the connection record for /imu in the chunk at byte {chunk_pos} {what})")
+
+
+@pytest.mark.parametrize("damage", [_renamed_topic, _hash_mismatch, _ros1_connection_damaged])
+@pytest.mark.parametrize("command", ["orchard-info", "orchard-odometry"])
+def test_commands_end_with_the_one_line_on_a_corrupted_bag(tmp_path, command, damage):
+    bag, line = damage(tmp_path)
     exe = Path(sys.executable).parent / command
     done = subprocess.run([str(exe), str(bag), "-o", str(tmp_path / "out")] if command == "orchard-odometry"
                           else [str(exe), str(bag)], capture_output=True, text=True, timeout=300)
     assert done.returncode == 1
-    assert done.stderr.strip().splitlines() == [
-        f"{command}: error: {bag}: metadata.yaml lists 10 messages on /odom (nav_msgs/msg/Odometry), run.db3 "
-        "holds none of them (no topic /odom there); the bag is corrupt"]
+    assert done.stderr.strip().splitlines() == [f"{command}: error: {bag}: {line}"]
