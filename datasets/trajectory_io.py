@@ -115,15 +115,8 @@ def ns_to_seconds_text(stamps_ns: np.ndarray) -> np.ndarray:
     return np.char.add(np.char.add(np.char.add(sign, whole), "."), frac)
 
 
-def _check_ascending(path: Path, numbers: np.ndarray, stamps_ns: np.ndarray) -> None:
-    bad = np.flatnonzero(np.diff(stamps_ns) <= 0)
-    if bad.size:
-        i = bad[0] + 1
-        raise DatasetError(f"{path}:{numbers[i]}: timestamp not after the previous line's (stamps must increase)")
-
-
 TUM_LAYOUT = "timestamp tx ty tz qx qy qz qw"
-_TUM_BLOCK_BYTES = 1 << 20  # ~10k lines a block: transient memory stays a few MB whatever the file's length
+_TUM_BLOCK_BYTES = 1 << 18  # ~2.4k lines a block: the parse holds about 5 MB whatever the file's length
 _POSE_BLOCK_ROWS = 16384  # poses converted / formatted per block
 _KITTI_BLOCK_ROWS = 2048  # 12 strings a row: ~2 KB a row while formatted
 
@@ -176,7 +169,7 @@ def _tum_block(path: Path, first_line: int, lines: list[str]):
     finite = np.isfinite(values).all(axis=1)
     stamps_ns = np.zeros(len(texts), np.int64)
     stamps_ns[finite] = seconds_text_to_ns(fields[finite, 0])
-    return (numbers, finite, stamps_ns, np.ascontiguousarray(values[:, 1:])), None
+    return (numbers, finite, stamps_ns, values[:, 1:]), None
 
 
 def read_tum(path, default_frame: str = "odom", default_body: str = "base_link") -> Trajectory:
@@ -197,29 +190,90 @@ def tum_poses(values: np.ndarray) -> np.ndarray:
     return poses
 
 
-def _joined(blocks: list[np.ndarray]) -> np.ndarray:
-    """np.concatenate(blocks), letting each block go once copied: the blocks and the joined array
-    never both hold the whole (at 200 Hz an hour of TUM values is 40 MB)."""
-    out = np.empty((sum(len(b) for b in blocks),) + blocks[0].shape[1:], blocks[0].dtype)
-    at = 0
-    for i in range(len(blocks)):
-        block, blocks[i] = blocks[i], None
-        out[at:at + len(block)] = block
-        at += len(block)
-    return out
+def _line_capacity(path: Path) -> int:
+    """At least the number of '\n'-ended lines of a file (a cheap pass over its bytes), so its rows
+    can be filled into arrays sized once."""
+    count = 1
+    with Path(path).open("rb") as f:
+        while chunk := f.read(_TUM_BLOCK_BYTES):
+            count += chunk.count(b"\n")
+    return count
+
+
+class _TumRows:
+    """A TUM file's stamps and values filled block by block into arrays sized for its line count
+    (no per-block arrays to join: at 200 Hz an hour is 46 MB, the blocks and their join were twice
+    that and left the heap fragmented), and the first line of each kind a whole-file check reports:
+    non-finite, a stamp not after the one before, a zero quaternion. Quaternions are normalised
+    as their block comes in."""
+
+    def __init__(self, capacity: int):
+        self.stamps_ns = np.empty(capacity, np.int64)
+        self.values = np.empty((capacity, 7))
+        self.n = 0
+        self.non_finite = self.unordered = self.zero_quaternion = None  # line numbers
+
+    def add(self, numbers: np.ndarray, finite: np.ndarray, stamps_ns: np.ndarray, values: np.ndarray) -> None:
+        at, count = self.n, len(numbers)
+        if at + count > len(self.stamps_ns):  # lines ended by '\r' or other separators than '\n'
+            self._grow(at + count)
+        self.stamps_ns[at:at + count] = stamps_ns
+        self.values[at:at + count] = values
+        quat = self.values[at:at + count, 3:]
+        norms = np.linalg.norm(quat, axis=1)
+        usable = finite & (norms >= 1e-9)
+        np.divide(quat, norms[:, None], out=quat, where=usable[:, None])
+        self.n += count
+        previous = self.stamps_ns[at - 1] if at else None
+        self.non_finite = self.non_finite or _first_line(numbers, ~finite)
+        self.unordered = self.unordered or _first_line(numbers, _not_after(previous, stamps_ns))
+        self.zero_quaternion = self.zero_quaternion or _first_line(numbers, finite & (norms < 1e-9))
+
+    def _grow(self, needed: int) -> None:
+        capacity = max(2 * len(self.stamps_ns), needed)
+        for name in ("stamps_ns", "values"):
+            old = getattr(self, name)
+            new = np.empty((capacity,) + old.shape[1:], old.dtype)
+            new[:self.n] = old[:self.n]
+            setattr(self, name, new)
+
+    def first_error(self, path: Path) -> str | None:
+        """The message a whole-file check gives first, or None."""
+        for line, what in ((self.non_finite, "non-finite value"),
+                           (self.unordered, "timestamp not after the previous line's (stamps must increase)"),
+                           (self.zero_quaternion, "zero quaternion")):
+            if line is not None:
+                return f"{path}:{line}: {what}"
+        return None
+
+
+def _not_after(previous: int | None, stamps_ns: np.ndarray) -> np.ndarray:
+    """(n,) bool: each stamp not after the one before it (the first against `previous`, if any)."""
+    bad = np.zeros(len(stamps_ns), bool)
+    bad[1:] = np.diff(stamps_ns) <= 0
+    if previous is not None and len(stamps_ns):
+        bad[0] = stamps_ns[0] <= previous
+    return bad
+
+
+def _first_line(numbers: np.ndarray, bad: np.ndarray) -> int | None:
+    """The line number of the first True in `bad`, or None."""
+    index = np.flatnonzero(bad)
+    return int(numbers[index[0]]) if index.size else None
 
 
 def read_tum_table(path, default_frame: str = "odom", default_body: str = "base_link"):
     """A TUM file -> (N,) int64 stamps_ns, (N, 7) float64 tx ty tz qx qy qz qw (quaternions
     normalised), frame, body: half the memory of (N, 4, 4) poses, for a reader that needs few of them.
 
-    Parsed block by block; the error reported for a bad file is the one a whole-file parse would
-    report first (field count, then not a number, then non-finite, order of stamps, zero
-    quaternion; the earliest line of that kind).
+    Parsed block by block into arrays sized once (the returned arrays may be views of slightly
+    longer ones); the error reported for a bad file is the one a whole-file parse would report
+    first (field count, then not a number, then non-finite, order of stamps, zero quaternion; the
+    earliest line of that kind).
     """
     path = Path(path)
     head: list[str] = []
-    parts, first_error = [], [None, None]
+    rows, first_error = _TumRows(_line_capacity(path) if path.is_file() else 0), [None, None]
     for first_line, lines in _text_blocks(path, "TUM"):
         if len(head) < 3:
             head += lines[:3 - len(head)]
@@ -228,30 +282,18 @@ def read_tum_table(path, default_frame: str = "odom", default_body: str = "base_
         part, error = _tum_block(path, first_line, lines)
         if error is not None and first_error[error[0]] is None:
             first_error[error[0]] = error[1]
-        if part is not None:
-            parts.append(part)
+        if part is not None and first_error[1] is None:
+            rows.add(*part)
     match = _FRAME_LINE.match(head[0].strip()) if head else None
     body = match.group(1) if match else default_body
     parents = [m.group(1) for m in map(_PARENT_LINE.match, (line.strip() for line in head)) if m]
     frame = parents[0] if parents else default_frame
-    for message in first_error:
+    for message in first_error + [rows.first_error(path)]:
         if message is not None:
             raise DatasetError(message)
-    if not parts:
+    if not rows.n:
         raise DatasetError(f"{path}: no poses in TUM file")
-    columns = [list(column) for column in zip(*parts)]
-    del parts
-    numbers, finite, stamps_ns, values = (_joined(blocks) for blocks in columns)
-    if not finite.all():
-        i = np.flatnonzero(~finite)[0]
-        raise DatasetError(f"{path}:{numbers[i]}: non-finite value")
-    _check_ascending(path, numbers, stamps_ns)
-    norms = np.linalg.norm(values[:, 3:], axis=1)
-    if (norms < 1e-9).any():
-        i = np.flatnonzero(norms < 1e-9)[0]
-        raise DatasetError(f"{path}:{numbers[i]}: zero quaternion")
-    values[:, 3:] /= norms[:, None]
-    return stamps_ns, values, frame, body
+    return rows.stamps_ns[:rows.n], rows.values[:rows.n], frame, body
 
 
 _TUM_ROW = "%s%d.%09d" + " %.9f" * 7  # the text ns_to_seconds_text and np.char.mod("%.9f") give

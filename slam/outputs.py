@@ -71,6 +71,21 @@ def ground_truth_in_odom(est: Trajectory, ref: Trajectory, positions_xyz: np.nda
     return aligned
 
 
+def ground_truth_xy_in_odom(est: Trajectory, ref: Trajectory, positions_xyz: np.ndarray,
+                            block: int = 16384) -> np.ndarray:
+    """(N, 2) xy of `ground_truth_in_odom`, to the bit, aligned block by block into the result: no
+    (N, 3) temporary (at 200 Hz an hour of positions is 17 MB)."""
+    from datasets.metrics import matched_poses, rigid_alignment
+
+    est_poses, ref_poses, _ = matched_poses(est, ref)
+    R, t = rigid_alignment(ref_poses, est_poses)
+    xy = np.empty((len(positions_xyz), 2))
+    for start in range(0, len(positions_xyz), block):
+        aligned = positions_xyz[start:start + block] @ R.T
+        np.add(aligned[:, :2], t[:2], out=xy[start:start + block])
+    return xy
+
+
 def accuracy(est: Trajectory, ref: Trajectory) -> dict:
     """ATE (SE(3)-aligned), RPE per metre and per frame, and KITTI errors over lengths the run allows."""
     from datasets.metrics import ate, kitti_errors, rpe

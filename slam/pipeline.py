@@ -23,8 +23,8 @@ from slam.config import OdometryConfig
 from slam.errors import EmptyScanError, NoImuDataError, SlamError
 from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, resolve, resolve_lidar
 from slam.gyro_units import GyroUnitsCheck
-from slam.outputs import (DIAGNOSTIC_COLUMNS, accuracy, ground_truth_in_odom, write_map_and_picture,
-                          write_trajectory_files)
+from slam.outputs import (DIAGNOSTIC_COLUMNS, accuracy, ground_truth_in_odom, ground_truth_xy_in_odom,
+                          write_map_and_picture, write_trajectory_files)
 from slam.stage_clock import StageClock
 
 PREFETCH_CHUNKS = 8    # decoded chunks (each up to one scan and the IMU before it) read ahead
@@ -631,7 +631,9 @@ def _evaluate(trajectory: Trajectory, ground_truth, warnings: list[str]) -> tupl
         raise SlamError(f"no pose of the ground truth {ground_truth} lies within {DEFAULT_MAX_DT_NS * 1e-9:g} s of a "
                         f"scan (ground truth {t[0]:.3f}-{t[-1]:.3f} s, scans {s[0]:.3f}-{s[-1]:.3f} s{disjoint})")
     reference = Trajectory(stamps_ns[paired], tum_poses(values[paired]), frame, body)
-    return accuracy(trajectory, reference), ground_truth_in_odom(trajectory, reference, values[:, :3])[:, :2].copy()
+    xy = ground_truth_xy_in_odom(trajectory, reference, values[:, :3])
+    del stamps_ns, values  # the whole reference goes before the figures' temporaries stack on it
+    return accuracy(trajectory, reference), xy
 
 
 def _result(estimate: _Estimate, log: RunLog, traj: Trajectory, T_odom_world: np.ndarray, map_points: np.ndarray,

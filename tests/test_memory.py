@@ -1,7 +1,7 @@
 """What keeps an odometry run's memory bounded over long recordings: the IMU-rate poses leave memory
 block by block during the run, the ground truth is evaluated and let go before the IMU-rate poses
-are assembled, and the trajectory files are formatted in blocks. Structure and exact results only;
-no memory figures (they depend on the machine)."""
+are assembled, and the trajectory files are formatted in blocks. Structure and exact results, and
+what Python's allocation tracer sees held; no RSS figures (they depend on the machine)."""
 
 from __future__ import annotations
 
@@ -94,6 +94,40 @@ def test_the_ground_truth_read_for_its_paired_poses_scores_as_the_whole_referenc
     assert warnings == []  # the file's body is the run's base
     assert metrics == accuracy(est, whole)
     np.testing.assert_array_equal(xy, ground_truth_in_odom(est, whole)[:, :2])
+
+
+def test_the_ground_truth_table_is_let_go_before_the_figures_and_its_xy_aligned_in_blocks(tmp_path, monkeypatch):
+    """While the figures are computed only the paired reference and the (N, 2) xy are held, not the
+    (N,) stamps and (N, 7) values of the whole file; the xy aligned in blocks of 7 rows equals the
+    whole-array alignment to the bit."""
+    import tracemalloc
+
+    from datasets.trajectory_io import read_tum, write_tum
+    from slam import outputs, pipeline
+
+    t0 = 1_700_000_000_000_000_000
+    ref = Trajectory(t0 + np.arange(40_000) * 5_000_000, _poses(40_000, seed=1), "map", "base_link")
+    write_tum(tmp_path / "gt.tum", ref)
+    est = Trajectory(t0 + np.arange(2000) * 100_000_000 + 1_000_000, _poses(2000, seed=2), "odom", "base_link")
+    held = []
+
+    def measured(*args, call=pipeline.accuracy):
+        held.append(tracemalloc.get_traced_memory()[0] - before)
+        return call(*args)
+
+    monkeypatch.setattr(pipeline, "accuracy", measured)
+    tracemalloc.start()
+    try:
+        before = tracemalloc.get_traced_memory()[0]
+        metrics, xy = pipeline._evaluate(est, tmp_path / "gt.tum", [])
+    finally:
+        tracemalloc.stop()
+    whole = read_tum(tmp_path / "gt.tum")
+    assert held[0] < 40_000 * 64 // 2  # xy 640 kB and the 2000 paired poses 256 kB: the table (2.56 MB) is gone
+    np.testing.assert_array_equal(xy, outputs.ground_truth_in_odom(est, whole)[:, :2])
+    blocks = outputs.ground_truth_xy_in_odom(est, whole, whole.positions_xyz, block=7)
+    np.testing.assert_array_equal(blocks, xy)
+    assert metrics == outputs.accuracy(est, whole)
 
 
 def test_an_adopted_trajectory_holds_the_arrays_it_is_given_read_only():

@@ -107,6 +107,41 @@ def test_errors_rank_as_a_whole_file_parse_ranks_them(tmp_path, monkeypatch):
         tio.read_tum(tmp_path / "empty.tum")
 
 
+def test_the_reader_fills_one_table_and_holds_little_else(tmp_path, monkeypatch):
+    """Traced peak of reading 40k rows: the (N,) stamps and (N, 7) values (2.56 MB) plus one block's
+    parse; per-block arrays joined at the end held about twice the table."""
+    import tracemalloc
+
+    monkeypatch.setattr(tio, "_TUM_BLOCK_BYTES", 1 << 14)
+    traj = random_trajectory(40_000, 6, 1_700_000_000_000_000_000)
+    tio.write_tum(tmp_path / "long.tum", traj)
+    tracemalloc.start()
+    try:
+        stamps_ns, values, frame, body = tio.read_tum_table(tmp_path / "long.tum")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    table = stamps_ns.nbytes + values.nbytes
+    assert table == 40_000 * 64 and peak < table + 700_000
+    assert np.array_equal(stamps_ns, traj.stamps_ns) and (frame, body) == ("map", "base_link")
+    np.testing.assert_array_equal(values, tio.read_tum_table(tmp_path / "long.tum")[1])
+
+
+def test_lines_ended_by_carriage_returns_alone_grow_the_table(tmp_path, monkeypatch):
+    """Old Mac line ends: `str.splitlines` splits them though no '\\n' counts them up front."""
+    monkeypatch.setattr(tio, "_TUM_BLOCK_BYTES", 256)
+    lines = ["# frame: base_link"] + [f"{10 + k}.5 {k} 0 0 0 0 0 2" for k in range(300)]
+    (tmp_path / "cr.tum").write_bytes("\r".join(lines).encode())
+    stamps_ns, values, _, _ = tio.read_tum_table(tmp_path / "cr.tum")
+    assert stamps_ns.tolist() == [10_500_000_000 + k * 1_000_000_000 for k in range(300)]
+    np.testing.assert_array_equal(values[:, 0], np.arange(300.0))
+    np.testing.assert_array_equal(values[:, 3:], np.tile([0.0, 0.0, 0.0, 1.0], (300, 1)))
+    lines[200] = "200.0 0 0 0 0 0 0 1"
+    (tmp_path / "cr.tum").write_bytes("\r".join(lines).encode())
+    with pytest.raises(DatasetError, match=r"cr.tum:201: timestamp not after the previous line's"):
+        tio.read_tum_table(tmp_path / "cr.tum")
+
+
 @pytest.mark.parametrize("seed, n, t0_ns", [(0, 1000, 1_700_000_000_000_000_001), (1, 150, -200_000_000_000), (2, 64, 0)])
 def test_write_tum_gives_the_bytes_of_the_row_by_row_writer(tmp_path, monkeypatch, seed, n, t0_ns):
     monkeypatch.setattr(tio, "_POSE_BLOCK_ROWS", 64)
