@@ -305,6 +305,7 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     T_odom_world, trajectory = _scan_rate_trajectory(estimate, inputs.base)
     metrics, ground_truth_xy = _evaluate(trajectory, ground_truth, warnings) if ground_truth is not None else ({}, None)
     map_points = estimate.map_points_world @ T_odom_world[:3, :3].T + T_odom_world[:3, 3]
+    estimate.map_points_world = None  # only the odometry-frame copy is kept (500k points: 12 MB)
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -576,17 +577,19 @@ def _imu_rate_trajectory(log: RunLog, T_odom_world: np.ndarray, T_body_base: np.
 def _imu_rate_poses(log: RunLog, keep: np.ndarray, T_odom_world: np.ndarray, T_body_base: np.ndarray,
                     block: int = 16384) -> np.ndarray:
     """(K, 4, 4) T_odom_base of the kept IMU-rate samples, composed block by block into the result
-    through two block-sized scratch arrays (no full-size temporaries)."""
-    rows = np.nonzero(keep)[0]
-    out = np.empty((len(rows), 4, 4))
-    T_world_body = np.zeros((min(block, len(rows)), 4, 4))
+    through two block-sized scratch arrays (no full-size temporaries, not even the kept rows' index)."""
+    out = np.empty((int(np.count_nonzero(keep)), 4, 4))
+    T_world_body = np.zeros((min(block, len(keep)), 4, 4))
     T_world_body[:, 3, 3] = 1.0  # the bottom rows stay [0 0 0 1]; the log holds the top three
     T_odom_body = np.empty_like(T_world_body)
-    for i in range(0, len(rows), block):
-        n = len(rows[i:i + block])
-        T_world_body[:n, :3] = log.imu_poses.take(rows[i:i + block]).reshape(-1, 3, 4)
+    done = 0
+    for i in range(0, len(keep), block):
+        rows = np.flatnonzero(keep[i:i + block]) + i
+        n = len(rows)
+        T_world_body[:n, :3] = log.imu_poses.take(rows).reshape(-1, 3, 4)
         np.matmul(T_odom_world, T_world_body[:n], out=T_odom_body[:n])
-        np.matmul(T_odom_body[:n], T_body_base, out=out[i:i + n])
+        np.matmul(T_odom_body[:n], T_body_base, out=out[done:done + n])
+        done += n
     return out
 
 

@@ -170,6 +170,8 @@ def test_the_imu_rate_trajectory_is_composed_in_blocks_exactly_and_held_without_
     keep = np.r_[True, np.diff(stamps) > 0]
     expected = T_odom_world @ T_world_body[keep] @ T_body_base
     np.testing.assert_array_equal(_imu_rate_poses(log, keep, T_odom_world, T_body_base, block=3), expected)
+    # in blocks of 2 log rows: rows 6-7 (repeated stamps) keep none
+    np.testing.assert_array_equal(_imu_rate_poses(log, keep, T_odom_world, T_body_base, block=2), expected)
     traj = _imu_rate_trajectory(log, T_odom_world, T_body_base, "base_link")
     np.testing.assert_array_equal(traj.stamps_ns, np.unique(stamps))
     np.testing.assert_array_equal(traj.poses, expected)
