@@ -47,6 +47,11 @@ class Backend:
         c = self.config
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(c.relinearize_threshold)
+        if (gyro_bias_sigma or 0.0) > c.prior_gyro_bias_sigma_radps:
+            # GTSAM's Cholesky refuses a clique whose factor's diagonal spans more than 2^12 (an
+            # "indeterminate" system): a 0.07 rad/s prior against one step's bias walk (2e-5 rad/s^2/sqrt(Hz)
+            # over 0.1 s: 6.3e-6 rad/s) spans 1.1e4, above 0.027 rad/s it fails. QR has no such test.
+            params.setFactorization("QR")
         self.smoother = gtsam.IncrementalFixedLagSmoother(c.lag_s, params)
         self.key += 1
         k = self.key

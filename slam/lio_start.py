@@ -83,14 +83,28 @@ class StartLeveller:
             self.map.stop()
         self.events.append(f"{t_ns * 1e-9:.3f}: initialised from a {init.path} start, |v0| = {np.linalg.norm(v):.2f} m/s")
         nav = NavEstimate(T, v, init.gyro_bias_radps, init.accel_bias_mps2)
-        self._measured_noise(t_ns, sel)
+        gyro_density = self._measured_noise(t_ns, sel)
         self.imu.hold_until(self.scans.stamps[-1])
-        self.backend.start(self.scans.stamps[-1] * 1e-9, nav, sigma)
+        bias_sigma = self._gyro_bias_sigma(init, gyro_density, sel)
+        wider = {} if bias_sigma is None else {"gyro_bias_sigma": bias_sigma}
+        self.backend.start(self.scans.stamps[-1] * 1e-9, nav, sigma, **wider)
         if not init.static:  # for `level_again`
             self.backend.keep_inputs()
         return nav
 
-    def _measured_noise(self, t_ns: int, sel: np.ndarray) -> None:
+    def _gyro_bias_sigma(self, init, gyro_density: float, sel: np.ndarray) -> float | None:
+        """The start's gyro-bias prior sigma: a static start's bias is the mean rate of the window
+        (mask `sel`), known to the white noise's density over the root of its span; a consumer
+        gyro's 0.5 s (0.05 rad/s/sqrt(Hz): 0.07 rad/s) under the configured 0.01 held a bias that far
+        off. None: the configured one."""
+        configured = self.config.backend.prior_gyro_bias_sigma_radps
+        if not init.static:
+            return None
+        t = self.imu.t[sel]
+        sigma = gyro_density / np.sqrt(max((t.max() - t.min()) * 1e-9, 1e-3))
+        return float(sigma) if sigma > configured else None
+
+    def _measured_noise(self, t_ns: int, sel: np.ndarray) -> float:
         """The preintegration's white-noise densities: those the window's samples (mask `sel`) show
         where clearly above the configured ones (`density_in_use`). A consumer IMU with ten times the
         configured noise, taken at its configuration, had its predictions trusted ten times too much."""
@@ -98,11 +112,12 @@ class StartLeveller:
         gyro = density_in_use(noise_density(t, self.imu.gyro[sel]), c.gyro_noise, n)
         accel = density_in_use(noise_density(t, self.imu.accel[sel]), c.accel_noise, n)
         if gyro == c.gyro_noise and accel == c.accel_noise:
-            return
+            return gyro
         self.backend.params.setGyroscopeCovariance(np.eye(3) * gyro**2)  # shared with the step's preintegrations
         self.backend.params.setAccelerometerCovariance(np.eye(3) * accel**2)
         self.events.append(f"{t_ns * 1e-9:.3f}: IMU white noise measured at {gyro:.3g} rad/s/sqrt(Hz), {accel:.3g} "
                            f"m/s^2/sqrt(Hz) (configured {c.gyro_noise:.3g}, {c.accel_noise:.3g}): preintegrated with it")
+        return gyro
 
     def level_again(self) -> NavEstimate | None:
         """Level a moving start again once the registrations span MOVING_FIT_S: the first window's

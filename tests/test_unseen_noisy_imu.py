@@ -11,7 +11,10 @@ points are within (15 m): 0.147 m. Most of the rest was the sweeps deskewed with
 knots (1.7 deg off at a sweep's start) and registered from its prediction: the knots' rotations
 are now blended with the LiDAR step's motion guess by their variances, the preintegrated
 rotation's beyond the configured noise against the guess's measured spread
-(slam.preintegration.blend_rotations): 0.030 m (LiDAR-only 0.017)."""
+(slam.preintegration.blend_rotations): 0.030 m (LiDAR-only 0.017). The static start's gyro bias,
+the mean of its 0.5 s window, is known only to the density over the root of the window (0.07
+rad/s): its prior takes that sigma rather than the configured 0.01, which held the bias 0.06 rad/s
+off for the whole run (GTSAM then solves by QR: its Cholesky calls such a prior indeterminate)."""
 
 import numpy as np
 import pytest
@@ -73,6 +76,30 @@ def test_a_smooth_turn_is_still_no_rest():
     assert start_kind(gyro, accel, ImuConfig(), 0.0) == "moving"
 
 
+@pytest.mark.parametrize("gyro_bias_sigma", [0.01, 0.07])
+def test_a_static_start_solves_under_a_wide_gyro_bias_prior(gyro_bias_sigma):
+    """0.5 s of a consumer gyro at rest gives its bias to 0.07 rad/s; under that prior GTSAM's
+    Cholesky called the first step indeterminate (the prior against one step's bias walk spans more
+    than 2^12 in its factor), so the smoother reset. The bias is pulled toward the step's rate."""
+    import gtsam
+
+    from slam.backend import Backend, NavEstimate
+    from slam.config import BackendConfig
+    from slam.preintegration import combined_params
+
+    c = ImuConfig()
+    params = combined_params(c)
+    params.setGyroscopeCovariance(np.eye(3) * GYRO_DENSITY**2)
+    backend = Backend(BackendConfig(), params)
+    start = NavEstimate(np.eye(4), np.zeros(3), np.array([0.05, -0.04, 0.03]), np.zeros(3))
+    backend.start(0.0, start, 0.02, gyro_bias_sigma)
+    pim = gtsam.PreintegratedCombinedMeasurements(params, gtsam.imuBias.ConstantBias(np.zeros(3), start.gyro_bias_radps))
+    for _ in range(20):  # 0.1 s at rest, 200 Hz, a true bias of zero
+        pim.integrateMeasurement(np.array([0.0, 0.0, c.gravity_mps2]), np.zeros(3), 0.005)
+    est = backend.add_scan(0.1, pim, start, np.eye(4), np.diag([1e6] * 3 + [1e4] * 3))
+    assert np.all(np.abs(est.gyro_bias_radps) < np.abs(start.gyro_bias_radps))
+
+
 def test_odometry_with_a_consumer_imu():
     from datasets.sim import cached_run
     from slam.pipeline import run_odometry
@@ -88,5 +115,12 @@ def test_odometry_with_a_consumer_imu():
     threshold = np.asarray(result.diagnostics["threshold_m"], float)
     # 1.8 m, then 0.68 m, now 0.27 m (from the blended prediction); 0.17 m with the default IMU
     assert np.median(threshold[threshold > 0]) < 0.35
-    # 0.345 m, then 0.147 m, now 0.030 m. LiDAR-only on the bag: 0.017 m.
+    # 0.345 m, then 0.147 m, then 0.030 m, now 0.034 m (the bias prior below). LiDAR-only: 0.017 m.
     assert result.metrics["ate"]["rmse_m"] < 0.04, result.metrics["ate"]
+    # The start's gyro bias, the mean of 0.5 s at rest, is 0.07 rad/s off; under the configured prior
+    # (0.01) it stayed 0.058 rad/s off (RMS over 6-12 s), under 0.07 rad/s it is 0.018 off.
+    truth = np.loadtxt(run / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
+    t, gyro_bias = np.asarray(result.biases["stamp_ns"]), np.asarray(result.biases["gyro_radps"])
+    true_bias = np.column_stack([np.interp(t, truth[:, 0], truth[:, k]) for k in (1, 2, 3)])
+    late = (t - t[0]) * 1e-9 >= 6.0
+    assert np.sqrt(np.mean(np.sum((gyro_bias - true_bias)[late] ** 2, axis=1))) < 0.03
