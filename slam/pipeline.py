@@ -60,6 +60,16 @@ def _first_record(reader, topic: str, start_s, end_s):
     return None
 
 
+def _refuse_start_past_end(reader, bag, topic: str, span) -> None:
+    """A --start after the topic's last message: said so, with where it ends (else it read as a topic
+    with no messages)."""
+    last_ns = reader.time_spans_ns().get(topic, (reader.start_ns, reader.end_ns))[1]
+    last_s = (last_ns - reader.start_ns) * 1e-9
+    if span[0] is not None and span[0] > last_s:
+        raise SlamError(f"time range start {span[0]} s is past the last message on {topic} of {bag} "
+                        f"({last_s:.3f} s after the bag's first)")
+
+
 def _interpolate_odometry(buffer: list[WheelOdometry], t_ns: int) -> WheelOdometry | None:
     """Wheel odometry at `t_ns` from the two records around it (or the nearest within 50 ms)."""
     if not buffer:
@@ -343,6 +353,7 @@ def _open_inputs(reader, bag, config: OdometryConfig, topics, span, T_base_lidar
     odom = reader.find_topic("odom", odom_topic) if config.use_wheel_odometry else None
     first_scan = _first_record(reader, lidar, *span)
     if first_scan is None:
+        _refuse_start_past_end(reader, bag, lidar, span)
         raise SlamError(f"no LiDAR messages on {lidar} in the chosen time range of {bag}")
     if not first_scan.deskewable:
         warnings.append(f"the scans on {lidar} carry no per-point time: sweeps are not deskewed")
