@@ -73,13 +73,18 @@ def _bag(path, seconds=4.0):
     return path
 
 
+def past_end(bag) -> str:
+    """The one line of a segment that starts after the bag's 4 s of scans."""
+    return f"time range start 50.0 s is past the last message on /points of {bag} (3.900 s after the bag's first)"
+
+
 def test_an_error_in_a_segments_process_is_raised_here_as_its_one_line(tmp_path):
     from calibration.config import lidar_only_odometry
 
     bag = _bag(tmp_path / "b")
     with pytest.raises(SlamError) as caught:
         run_segments(bag, lidar_only_odometry(), "/points", [Segment(None, 2.0), Segment(50.0, None)])
-    assert str(caught.value) == f"no LiDAR messages on /points in the chosen time range of {bag}"
+    assert str(caught.value) == past_end(bag)
     assert caught.value.__cause__ is None and caught.value.__suppress_context__
 
 
@@ -96,7 +101,7 @@ def test_the_command_prints_a_segments_error_as_one_line(tmp_path, capsys):
         command()
     assert caught.value.exit_code == 1
     err = capsys.readouterr().err
-    assert err.strip().splitlines() == [f"orchard-calibrate: error: no LiDAR messages on /points in the chosen time range of {bag}"]
+    assert err.strip().splitlines() == [f"orchard-calibrate: error: {past_end(bag)}"]
 
 
 def _rotation_increments(poses, k=5):
