@@ -59,13 +59,18 @@ def write_map_and_picture(out: Path, trajectory: Trajectory, map_points: np.ndar
     draw_top_view(out / "trajectory.png", tracks, points_xy=pts[:, :2])  # written whole by datasets.pictures
 
 
-def ground_truth_in_odom(est: Trajectory, ref: Trajectory, positions_xyz: np.ndarray | None = None) -> np.ndarray:
-    """(N, 3) ground-truth positions (`positions_xyz`, default `ref`'s) brought onto the odometry
-    frame by the ATE's SE(3) alignment of `ref` on `est`."""
+def _onto_odom(est: Trajectory, ref: Trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """(R (3, 3), t (3,)): the ATE's SE(3) alignment of `ref` on `est`."""
     from datasets.metrics import matched_poses, rigid_alignment
 
     est_poses, ref_poses, _ = matched_poses(est, ref)
-    R, t = rigid_alignment(ref_poses, est_poses)
+    return rigid_alignment(ref_poses, est_poses)
+
+
+def ground_truth_in_odom(est: Trajectory, ref: Trajectory, positions_xyz: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3) ground-truth positions (`positions_xyz`, default `ref`'s) brought onto the odometry
+    frame by the ATE's SE(3) alignment of `ref` on `est`."""
+    R, t = _onto_odom(est, ref)
     aligned = (ref.positions_xyz if positions_xyz is None else positions_xyz) @ R.T
     aligned += t  # in place: at 200 Hz an hour of positions is 17 MB a copy
     return aligned
@@ -75,10 +80,7 @@ def ground_truth_xy_in_odom(est: Trajectory, ref: Trajectory, positions_xyz: np.
                             block: int = 16384) -> np.ndarray:
     """(N, 2) xy of `ground_truth_in_odom`, to the bit, aligned block by block into the result: no
     (N, 3) temporary (at 200 Hz an hour of positions is 17 MB)."""
-    from datasets.metrics import matched_poses, rigid_alignment
-
-    est_poses, ref_poses, _ = matched_poses(est, ref)
-    R, t = rigid_alignment(ref_poses, est_poses)
+    R, t = _onto_odom(est, ref)
     xy = np.empty((len(positions_xyz), 2))
     for start in range(0, len(positions_xyz), block):
         aligned = positions_xyz[start:start + block] @ R.T

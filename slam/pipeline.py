@@ -23,7 +23,7 @@ from slam.config import OdometryConfig
 from slam.errors import EmptyScanError, NoImuDataError, SlamError
 from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, resolve, resolve_lidar
 from slam.gyro_units import GyroUnitsCheck
-from slam.outputs import (DIAGNOSTIC_COLUMNS, accuracy, ground_truth_in_odom, ground_truth_xy_in_odom,
+from slam.outputs import (DIAGNOSTIC_COLUMNS, accuracy, ground_truth_xy_in_odom,
                           write_map_and_picture, write_trajectory_files)
 from slam.stage_clock import StageClock
 
@@ -632,7 +632,7 @@ def _evaluate(trajectory: Trajectory, ground_truth, warnings: list[str]) -> tupl
     from slam.extrinsics import same_frame
 
     if isinstance(ground_truth, Trajectory):
-        return accuracy(trajectory, ground_truth), ground_truth_in_odom(trajectory, ground_truth)[:, :2].copy()
+        return accuracy(trajectory, ground_truth), ground_truth_xy_in_odom(trajectory, ground_truth, ground_truth.positions_xyz)
     stamps_ns, values, frame, body = read_tum_table(ground_truth, default_body="")
     if body and not same_frame(body, trajectory.body):  # a file whose '# frame:' names another body than the run's base
         warnings.append(f"ground truth {ground_truth} is the pose of '{body}', the odometry's of '{trajectory.body}': "
