@@ -48,6 +48,11 @@ def exp_so3(rotvec: np.ndarray) -> np.ndarray:
     return R[0] if single else R
 
 
+def rotation_angle_rad(R: np.ndarray) -> float:
+    """The angle (rad) of the rotation (3, 3), from its trace."""
+    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+
+
 def nearest_rigid(T: np.ndarray) -> np.ndarray:
     """(4, 4) -> the nearest rigid transform (rotation by SVD, last row exact): round-off removed
     (KISS-ICP's Sophus refuses rotations off by round-off)."""

@@ -15,7 +15,7 @@ from typing import Iterable, Iterator
 import numpy as np
 
 from datasets.records import ImuSample, LidarScan
-from datasets.transforms import exp_so3, make_T
+from datasets.transforms import exp_so3, make_T, rotation_angle_rad
 from slam.config import OdometryConfig
 from slam.errors import ImuUnitsError
 
@@ -179,11 +179,11 @@ class GyroUnitsCheck:
             results.append((fit_share(index, insert, T, FIT_RADIUS_M), T))
         (fit_a, T_a), (fit_b, T_b) = results
         self.fits = (fit_a, fit_b)
-        if _angle_rad(T_a[:3, :3].T @ T_b[:3, :3]) <= REGISTRATION_RAD:
-            return _angle_rad(T_a[:3, :3])
+        if rotation_angle_rad(T_a[:3, :3].T @ T_b[:3, :3]) <= REGISTRATION_RAD:
+            return rotation_angle_rad(T_a[:3, :3])
         if abs(fit_a - fit_b) < FIT_MARGIN:  # both fit alike (only ground in view?): the scans do not tell
             return None
-        return _angle_rad((T_a if fit_a > fit_b else T_b)[:3, :3])
+        return rotation_angle_rad((T_a if fit_a > fit_b else T_b)[:3, :3])
 
     def _refuse(self) -> None:
         p = self.pairs[-1]
@@ -191,7 +191,3 @@ class GyroUnitsCheck:
                             f"{p['t0_s']:.3f} and {p['t1_s']:.3f} s, the LiDAR registered without it "
                             f"{np.degrees(p['lidar_rad']):.2f} deg: rates in deg/s instead of rad/s? "
                             f"(use_imu: false runs LiDAR-only)")
-
-
-def _angle_rad(R: np.ndarray) -> float:
-    return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from datasets.records import Trajectory
-from datasets.transforms import invert
+from datasets.transforms import invert, rotation_angle_rad
 from slam.errors import SlamError
 
 
@@ -73,7 +73,7 @@ def select_keyframes(poses: np.ndarray, spacing_m: float, spacing_rad: float) ->
     keep = [0]
     for i in range(1, len(poses)):
         R = poses[keep[-1], :3, :3].T @ poses[i, :3, :3]
-        angle = np.arccos(np.clip((np.trace(R) - 1) / 2, -1.0, 1.0))
+        angle = rotation_angle_rad(R)
         if s[i] - s[keep[-1]] >= spacing_m or angle >= spacing_rad:
             keep.append(i)
     return np.asarray(keep, np.int64)
