@@ -150,6 +150,14 @@ def _text_blocks(path: Path, what: str):
                 return
 
 
+_MAX_STAMP_S = np.iinfo(np.int64).max // 1_000_000_000  # 2262-04-11, the last second int64 ns hold
+
+
+def _stamp_unit_guess(stamp: float) -> str:
+    """The unit a too-large stamp of this century is in: 1.7e18 ns, 1.7e15 us, 1.7e12 ms."""
+    return "nanoseconds" if abs(stamp) >= 1e17 else "microseconds" if abs(stamp) >= 1e14 else "milliseconds"
+
+
 def _tum_block(path: Path, first_line: int, lines: list[str]):
     """One block's data lines -> ((numbers (n,), finite (n,) bool, stamps (n,) int64 ns, values (n, 7)
     float64), None), or (None, (kind, message)) for its first error, kind 0 = field count, 1 = not a
@@ -167,6 +175,11 @@ def _tum_block(path: Path, first_line: int, lines: list[str]):
     except DatasetError as exc:
         return None, (1, str(exc))
     finite = np.isfinite(values).all(axis=1)
+    huge = np.flatnonzero(finite & (np.abs(values[:, 0]) >= _MAX_STAMP_S))
+    if huge.size:  # would overflow int64 ns without a word
+        k = huge[0]
+        return None, (1, f"{path}:{numbers[k]}: timestamp {fields[k, 0]} is not in seconds (past the year 2262): "
+                         f"{_stamp_unit_guess(values[k, 0])}? TUM stamps are seconds")
     stamps_ns = np.zeros(len(texts), np.int64)
     stamps_ns[finite] = seconds_text_to_ns(fields[finite, 0])
     return (numbers, finite, stamps_ns, values[:, 1:]), None
