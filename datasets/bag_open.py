@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from datasets.bag_damage import definition_problem, missing_from_storage
+from datasets.bag_damage import definition_problem, mcap_open_problem, missing_from_storage, sqlite_open_problem
 from datasets.errors import DatasetError
 from datasets.ros1_recovery import open_ros1, starts_with_ros1_magic
 from datasets.rosbags_errors import one_line, reader_errors
@@ -59,6 +59,19 @@ def _ros2_target(path: Path) -> Path:
     return path
 
 
+def _storage_damage(exc: BaseException, target: Path, text: str) -> str | None:
+    """The damaged part of a ROS 2 bag's storage file, in words (datasets.bag_damage), where rosbags'
+    `text` says only that a file does not read."""
+    found = mcap_open_problem(exc)
+    if found or "malformed" not in text:
+        return found
+    for path in sorted(target.glob("*.db3")) if target.is_dir() else [target]:
+        found = sqlite_open_problem(path, exc)
+        if found:
+            return found
+    return None
+
+
 def _refuse_other_folder(path: Path) -> None:
     """DatasetError naming the kind of a folder other commands read (EuRoC: orchard-info and
     orchard-calibrate; KITTI/PCD frames: orchard-odometry, orchard-map and orchard-info)."""
@@ -83,6 +96,9 @@ def _ros2_problem(exc: BaseException, target: Path) -> str:
     text = definition_problem(one_line(exc), lambda: Reader(target))
     if "end magic" in text:
         return f"truncated MCAP file ({text})"
+    damage = _storage_damage(exc, target, text)
+    if damage:
+        return damage
     if "malformed" in text:
         return f"truncated or corrupt sqlite3 database ({text})"
     if "not a database" in text or "File magic is invalid" in text:

@@ -8,7 +8,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from datasets.bag_damage import ros1_misread
+from datasets.bag_damage import ros1_misread, unread_ros2_message
 from datasets.errors import DatasetError
 from datasets.rosbags_errors import one_line, reader_errors
 
@@ -44,7 +44,7 @@ def message_stream(reader, path: Path, connections: list, start: int | None, sto
     total_s = max((last - first) / 1e9, 0.0)
     step_s, next_report = total_s / PROGRESS_STEPS, 0.0
     errors = reader_errors()
-    count = 0
+    count, last_ns = 0, None
     stream = reader.messages(connections=connections, start=start, stop=stop)
     while True:
         item = None
@@ -59,9 +59,9 @@ def message_stream(reader, path: Path, connections: list, start: int | None, sto
         except DatasetError:
             raise
         except errors as exc:
-            where = (reader, connections, start, stop, count + 1, item, span_ns[0])
+            where = (reader, connections, start, stop, count + 1, item, last_ns, span_ns[0])
             raise DatasetError(f"{path}: cannot read message {count + 1} ({_problem(*where, exc)})") from None
-        count += 1
+        count, last_ns = count + 1, log_ns
         if progress is not None and (log_ns - first) / 1e9 >= next_report:
             progress((log_ns - first) / 1e9, total_s)
             next_report += step_s
@@ -70,12 +70,19 @@ def message_stream(reader, path: Path, connections: list, start: int | None, sto
         progress(total_s, total_s)
 
 
-def _problem(reader, connections, start, stop, number: int, item, bag_start_ns: int, exc: BaseException) -> str:
-    """What went wrong with message `number` (`item`: what the stream gave, None when it failed itself):
-    for a ROS 1 bag, whose rosbags reader fails on some damage with a bare assertion, the message's
-    topic, time and chunk and what it means; else rosbags' words after the topic and time where known."""
+def _problem(reader, connections, start, stop, number: int, item, last_ns: int | None, bag_start_ns: int,
+             exc: BaseException) -> str:
+    """What went wrong with message `number` (`item`: what the stream gave, None when it failed itself;
+    `last_ns`: the log time of the message before it): for a ROS 1 bag, whose rosbags reader fails on some
+    damage with a bare assertion, the message's topic, time and chunk and what it means; for a ROS 2
+    storage file that does not read, the message's topic and time or the MCAP chunk's; else rosbags'
+    words after the topic and time where known."""
     if not reader.is2:
         found = ros1_misread(reader.readers[0], connections, start, stop, number, exc, bag_start_ns)
+        if found:
+            return found
+    elif item is None:
+        found = unread_ros2_message(reader.readers[0], connections, last_ns, exc, bag_start_ns)
         if found:
             return found
     if item is not None:  # read, but its bytes do not decode

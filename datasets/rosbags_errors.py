@@ -23,7 +23,21 @@ def reader_errors() -> tuple[type[BaseException], ...]:
         errors.append(apsw.Error)
     except ImportError:
         pass
+    errors.extend(_zstd_errors())
     return tuple(errors)
+
+
+def _zstd_errors() -> list[type[BaseException]]:
+    """The error of the zstd module rosbags decompresses with (MCAP chunks, ROS 2 messages): a damaged
+    stream raises it, an Exception of its own."""
+    try:
+        from compression import zstd  # Python 3.14
+    except ImportError:
+        try:
+            from backports import zstd
+        except ImportError:
+            return []
+    return [zstd.ZstdError]
 
 
 def one_line(exc: BaseException) -> str:

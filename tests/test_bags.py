@@ -287,7 +287,7 @@ def _cut(path, fraction):
 
 @pytest.mark.parametrize("fid, message", [
     ("ros1", r"truncated ROS 1 bag: index expected at byte \d+, file has \d+ bytes"),
-    ("ros2-sqlite3", r"cannot read as a ROS 2 bag: truncated or corrupt sqlite3 database"),
+    ("ros2-sqlite3", r"cannot read as a ROS 2 bag: the bag is damaged: run.db3 is cut off: \d+ of the \d+ bytes its header gives$"),
     ("ros2-mcap", r"cannot read as a ROS 2 bag: truncated MCAP file"),
 ], ids=FORMAT_IDS)
 def test_truncated_bags_fail_with_one_line(tmp_path, fid, message):
@@ -419,9 +419,9 @@ def test_husky_bag_streams_imu_odometry_and_gps(shared_data):
 
 
 # What 20 seeded corruptions (1-19 random bytes each) of make_records' bags give, per format: each
-# outcome's exact line (after the bag's path; {db3} is the storage file's path) and how many trials end
-# in it. A read that goes through is a flip inside a payload's numbers (or a part not read), or for
-# ROS 1 in the index at the end, which is rebuilt from the chunks.
+# outcome's exact line (after the bag's path) and how many trials end in it. A read that goes through
+# is a flip inside a payload's numbers (or a part not read), or for ROS 1 in the index at the end,
+# which is rebuilt from the chunks.
 CORRUPTION_OUTCOMES = {
     "ros1": {
         "unreadable ROS 1 bag (the connection record for /tf at byte 261644 holds a message definition that is "
@@ -437,8 +437,11 @@ CORRUPTION_OUTCOMES = {
         "read 142 records": 16,
     },
     "ros2-sqlite3": {
-        "cannot read as a ROS 2 bag: truncated or corrupt sqlite3 database (Cannot open database {db3}: "
-        "database disk image is malformed)": 2,
+        # sqlite's 'database disk image is malformed' named by the part that does not read
+        "cannot read as a ROS 2 bag: the bag is damaged: the message_definitions table of run.db3 does not read: "
+        "database disk image is malformed": 1,
+        "cannot read as a ROS 2 bag: the bag is damaged: the time index of the messages of run.db3 does not read: "
+        "database disk image is malformed": 1,
         "cannot read as a ROS 2 bag: the message definition stored for /imu (sensor_msgs/msg/Imu) differs from "
         "the type hash stored with it; the bag is corrupt": 1,
         "cannot read as a ROS 2 bag: the message definition stored for /points (sensor_msgs/msg/PointCloud2) "
@@ -451,7 +454,8 @@ CORRUPTION_OUTCOMES = {
         "read 142 records": 14,
     },
     "ros2-mcap": {
-        **{f"cannot read as a ROS 2 bag: 'utf-8' codec can't decode byte 0x{byte} in position {at}: invalid {what} byte": 1
+        **{"cannot read as a ROS 2 bag: the bag is damaged: the summary at the end of run.mcap (its topics and chunks) "
+           f"does not read: 'utf-8' codec can't decode byte 0x{byte} in position {at}: invalid {what} byte": 1
            for byte, at, what in (("fe", 460, "start"), ("c7", 64, "continuation"), ("96", 205, "start"),
                                   ("cc", 443, "continuation"))},
         "read 142 records": 16,
@@ -486,7 +490,7 @@ def test_randomly_corrupted_bags_are_read_whole_or_fail_with_the_one_line_error_
         target.write_bytes(bytes(data))
         outcome = corruption_outcome(path)
         seen[outcome] = seen.get(outcome, 0) + 1
-    assert seen == {line.replace("{db3}", str(target)): n for line, n in CORRUPTION_OUTCOMES[fid].items()}
+    assert seen == CORRUPTION_OUTCOMES[fid]
 
 
 def test_ros1_bag_without_its_suffix_is_named_as_such(tmp_path):
