@@ -50,6 +50,7 @@ def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConf
         world = world or MapWorld(grid, config.costmap.occupied_threshold, seed=seed)
         robot = MapRobot(world, simulated_plant(grid, start_pose[:2], start_pose[2], seed))
     localiser = make_localiser(config.localisation, grid, start_pose, robot.true_pose)
+    check_start(grid, start, config)  # after AMCL's own check, which names a start in an obstacle
     summary, log = run_mission(grid, waypoints, robot, localiser, config, events=events)
     summary = {"localisation": config.localisation.method, **summary}
     if out_dir is not None:
@@ -61,19 +62,43 @@ def check_waypoints(grid: OccupancyGrid, waypoints, config: NavigationConfig, fi
     """MissionError for a waypoint no plan can end at on the map (outside it, or in an obstacle with no
     free cell within the planner's snap tolerance), before anything drives: the mission would
     otherwise end in `no_path` at that waypoint, after driving the ones before it."""
-    from navigation.controller import WaypointController
     from navigation.errors import GoalOccupied, GoalOutsideMap, MissionError
-    from navigation.planners import traversable
     from navigation.planners.endpoints import endpoint_cell
 
-    controller = WaypointController(grid, config)  # the costmap and planner settings the mission plans with
-    costmap, planner = controller.layered.global_costmap(), controller.planner.config
-    passable = traversable(costmap, planner.allow_unknown, planner.clearance_margin_m)
+    costmap, passable, snap_m = _planning_costmap(grid, config)
     for k, waypoint in enumerate(waypoints, start=first_index):
         try:
-            endpoint_cell(costmap, passable, (waypoint.x, waypoint.y), "goal", planner.snap_tolerance_m)
+            endpoint_cell(costmap, passable, (waypoint.x, waypoint.y), "goal", snap_m)
         except (GoalOccupied, GoalOutsideMap) as exc:
             raise MissionError(f"waypoint {k}: {str(exc).replace('goal ', '', 1)}") from None
+
+
+def check_start(grid: OccupancyGrid, start, config: NavigationConfig) -> None:
+    """MissionError for a start no plan can leave (in an obstacle, or in unknown space or inflation
+    with no free cell within the snap tolerance), before anything drives: the mission would otherwise
+    end in `no_path` where it stands, exit 0 (AMCL accepts a start in unknown space; the
+    ground-truth localiser checks nothing)."""
+    from navigation.costmap import LETHAL
+    from navigation.errors import MissionError, StartOccupied, StartOutsideMap
+    from navigation.planners.endpoints import endpoint_cell
+
+    costmap, passable, snap_m = _planning_costmap(grid, config)
+    rc = costmap.world_to_grid(np.array([start.x, start.y]))
+    in_obstacle = costmap.inside(rc) and costmap.cost[rc[0], rc[1]] == LETHAL  # no snapping out of a trunk
+    try:
+        endpoint_cell(costmap, passable, (start.x, start.y), "start", 0.0 if in_obstacle else snap_m)
+    except (StartOccupied, StartOutsideMap) as exc:
+        raise MissionError(f"the mission's {exc}") from None
+
+
+def _planning_costmap(grid: OccupancyGrid, config: NavigationConfig):
+    """The global costmap, its passable cells and the snap tolerance (m) the mission plans with."""
+    from navigation.controller import WaypointController
+    from navigation.planners import traversable
+
+    controller = WaypointController(grid, config)
+    costmap, planner = controller.layered.global_costmap(), controller.planner.config
+    return costmap, traversable(costmap, planner.allow_unknown, planner.clearance_margin_m), planner.snap_tolerance_m
 
 
 def write_files(out_dir: Path, grid: OccupancyGrid, log) -> None:
