@@ -98,15 +98,28 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     return summary
 
 
+# Offline options the live node has no use for, and why: given, they would be ignored without a word.
+_OFFLINE_ONLY = {
+    "--odometry": "the odometry comes on the odom topic (--odom-topic names another)",
+    "--start": "scans are localised as they come (orchard-replay --start / --end replays a part of a bag)",
+    "--end": "scans are localised as they come (orchard-replay --start / --end replays a part of a bag)",
+}
+
+
 def live_command(source, map_path, output, localize_cfg: LocalizeConfig, live_cfg, initial_pose, ground_truth,
-                 lidar_topic: str | None, scan_topic: str | None, odom_topic: str | None) -> tuple[dict, Path]:
+                 lidar_topic: str | None, scan_topic: str | None, odom_topic: str | None,
+                 offline: dict | None = None) -> tuple[dict, Path]:
     """`orchard-localize --live`: the options of the offline command mapped onto the live node, run
-    until SIGINT/SIGTERM; returns the summary and the results folder."""
+    until SIGINT/SIGTERM; returns the summary and the results folder. offline : option -> value
+    given of the offline-only options (None where not given); any given is refused."""
     from datasets.cli_common import results_dir
     from datasets.live_signals import stop_on_signals
 
     if source is not None:
         raise SlamError(f"--live takes no SOURCE ({source}): scans and odometry come over Zenoh")
+    for option, value in (offline or {}).items():
+        if value is not None:
+            raise SlamError(f"--live takes no {option} ({value}): {_OFFLINE_ONLY[option]}")
     logging.basicConfig(format="orchard-localize: %(message)s", level=logging.INFO)
     defaults = LiveTopics()
     topics = LiveTopics(points=lidar_topic or defaults.points, scan=scan_topic or defaults.scan,
