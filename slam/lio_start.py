@@ -17,6 +17,24 @@ from slam.map_changes import MapChanges
 from slam.scan_poses import ScanPoses
 
 
+def replay_guesses(spread, scans: ScanPoses, window_s: float) -> None:
+    """Feed `spread` (slam/lio_step.py, GuessSpread) the constant-velocity guesses of the scans
+    registered in the last `window_s` (LiDAR-only, before the IMU joined) against their registrations.
+    Unmeasured, a first LIO step trusted a noisy gyro's knots alone: a consumer gyro's 0.1 s turns
+    them 0.9 deg (1 sigma) off where the registrations at rest agree to hundredths of that, and the
+    sweep registered from them went into the map 1.2-1.4 deg off (orchard-rows, 0.05 rad/s/sqrt(Hz)),
+    to draw the registrations 10 cm astray once searchable (the drive-off, 2 s later). With wheels the
+    LiDAR steps' guess was the wheels', which errs no more than this one: the knots keep at least their weight."""
+    replay = ScanPoses()
+    for t_ns, T in zip(scans.stamps, scans.poses):
+        if (scans.stamps[-1] - t_ns) * 1e-9 > window_s:
+            continue
+        if len(replay) >= 2:  # the guess from a registered motion, not the first one's from rest
+            dR_guess = replay.constant_velocity_delta(t_ns)[:3, :3]
+            spread.add(dR_guess, replay.poses[-1][:3, :3].T @ T[:3, :3], (t_ns - replay.stamps[-1]) * 1e-9)
+        replay.append(t_ns, T)
+
+
 class StartLeveller:
     """Shares the odometry's `scans`, `imu`, `backend` (None: LiDAR-only), `map` and `events`;
     `imu_rate` is its list of (stamp_ns, T_world_body), turned in place by a levelling."""

@@ -13,6 +13,7 @@ from slam.config import ImuConfig, OdometryConfig
 from slam.deskew import deskew
 from slam.imu_buffer import ImuBuffer
 from slam.lidar_step import step_diagnostics
+from slam.lio_start import replay_guesses
 from slam.map_changes import MapChanges
 from slam.preintegration import blend_rotations, knot_poses, preintegrate
 from slam.scan_poses import ScanPoses
@@ -97,6 +98,8 @@ class LioStep:
         dR_guess = self.wheels.motion_guess(t_prev, t_ns, odom, self.scans)[:3, :3]
         excess_var, T_guess = self._excess_rotation_var(pim), T_pred
         if excess_var > 0:
+            if self.spread.rate_ms is None:  # the first step: the LiDAR-only steps' guesses tell
+                replay_guesses(self.spread, self.scans, SPREAD_WINDOW_S)
             T_knots = blend_rotations(knots, T_knots, dR_guess, excess_var, self.spread.variance_rad2(dt_s))
             T_guess = T_pred.copy()
             T_guess[:3, :3] = T_knots[-1, :3, :3]

@@ -14,7 +14,11 @@ rotation's beyond the configured noise against the guess's measured spread
 (slam.preintegration.blend_rotations): 0.030 m (LiDAR-only 0.017). The static start's gyro bias,
 the mean of its 0.5 s window, is known only to the density over the root of the window (0.07
 rad/s): its prior takes that sigma rather than the configured 0.01, which held the bias 0.06 rad/s
-off for the whole run (GTSAM then solves by QR: its Cholesky calls such a prior indeterminate)."""
+off for the whole run (GTSAM then solves by QR: its Cholesky calls such a prior indeterminate).
+The first LIO step had no measured spread of the motion guess yet and took the gyro's knots alone
+(0.9 deg off over 0.1 s): its sweep went into the map 1.4 deg off, and 20 scans later, searchable,
+it drew the drive-off's registrations 10 cm astray. The LiDAR-only steps before the initialisation
+measure that spread (slam.lio_start.replay_guesses)."""
 
 import numpy as np
 import pytest
@@ -100,12 +104,45 @@ def test_a_static_start_solves_under_a_wide_gyro_bias_prior(gyro_bias_sigma):
     assert np.all(np.abs(est.gyro_bias_radps) < np.abs(start.gyro_bias_radps))
 
 
-def test_odometry_with_a_consumer_imu():
+def test_the_guess_spread_before_the_imu_joins_is_measured_from_the_registrations():
+    """Registrations at rest jittering by 1 mrad per axis: the constant-velocity guess errs by their
+    second difference, 6 mrad^2 per axis, over each 0.1 s interval; unmeasured it was infinite."""
+    from slam.lio_start import replay_guesses
+    from slam.lio_step import GuessSpread
+    from slam.scan_poses import ScanPoses
+    from scipy.spatial.transform import Rotation
+
+    scans, spread, jitter = ScanPoses(), GuessSpread(), 1e-3
+    for k in range(40):
+        T = np.eye(4)
+        T[:3, :3] = Rotation.from_rotvec(rng.normal(0, jitter, 3)).as_matrix()
+        scans.append(10**18 + k * 10**8, T)
+    assert spread.variance_rad2(0.1) == np.inf
+    replay_guesses(spread, scans, 2.0)
+    assert spread.variance_rad2(0.1) == pytest.approx(6 * jitter**2, rel=0.5)
+
+
+@pytest.fixture(scope="module")
+def consumer_run():
     from datasets.sim import cached_run
     from slam.pipeline import run_odometry
 
     run = cached_run("orchard-rows", 12.0, 1, imu={"gyro_noise_density": GYRO_DENSITY, "accel_noise_density": ACCEL_DENSITY})
-    result = run_odometry(run / "bag", None, ground_truth=run / "ground_truth.tum")
+    return run, run_odometry(run / "bag", None, ground_truth=run / "ground_truth.tum")
+
+
+def test_the_first_lio_step_at_rest_keeps_the_registered_attitude(consumer_run):
+    """At rest the LiDAR-only poses agree to 0.1 deg; the first LIO step turned 1.37 deg from them."""
+    from scipy.spatial.transform import Rotation
+
+    _, result = consumer_run
+    first = int(np.argmax(np.asarray(result.diagnostics["mode"]) == "lio"))
+    R = result.trajectory.poses[first - 1:first + 1, :3, :3]
+    assert first > 0 and np.degrees(Rotation.from_matrix(R[0].T @ R[1]).magnitude()) < 0.3
+
+
+def test_odometry_with_a_consumer_imu(consumer_run):
+    run, result = consumer_run
     assert any("initialised from a static start" in e for e in result.events), result.events
     measured = [e for e in result.events if "IMU white noise measured" in e]
     assert len(measured) == 1, result.events
@@ -115,8 +152,9 @@ def test_odometry_with_a_consumer_imu():
     threshold = np.asarray(result.diagnostics["threshold_m"], float)
     # 1.8 m, then 0.68 m, now 0.27 m (from the blended prediction); 0.17 m with the default IMU
     assert np.median(threshold[threshold > 0]) < 0.35
-    # 0.345 m, then 0.147 m, then 0.030 m, now 0.034 m (the bias prior below). LiDAR-only: 0.017 m.
-    assert result.metrics["ate"]["rmse_m"] < 0.04, result.metrics["ate"]
+    # 0.345 m, then 0.147 m, then 0.030 m, then 0.034 m (the bias prior below), now 0.0135 m (the
+    # first step's guess spread measured). LiDAR-only: 0.017 m.
+    assert result.metrics["ate"]["rmse_m"] < 0.02, result.metrics["ate"]
     # The start's gyro bias, the mean of 0.5 s at rest, is 0.07 rad/s off; under the configured prior
     # (0.01) it stayed 0.058 rad/s off (RMS over 6-12 s), under 0.07 rad/s it is 0.018 off.
     truth = np.loadtxt(run / "ground_truth_imu_biases.csv", delimiter=",", skiprows=1)
