@@ -18,7 +18,6 @@ def open_bag(path: Path):
     if not path.exists():
         raise DatasetError(f"{path}: no such file or folder")
     from rosbags.highlevel import AnyReader
-    from rosbags.typesys import Stores, get_typestore
 
     errors = reader_errors()
     if path.is_file() and path.suffix != ".bag" and starts_with_ros1_magic(path):
@@ -33,7 +32,7 @@ def open_bag(path: Path):
         raise DatasetError(f"{path}: not a bag (expected a ROS 1 .bag, a ROS 2 bag folder, .db3 or .mcap)")
     target = _ros2_target(path)
     try:
-        reader = AnyReader([target], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+        reader = AnyReader([target], default_typestore=_HumbleTypes())
         reader.open()
     except errors as exc:
         raise DatasetError(f"{path}: cannot read as a ROS 2 bag: {_ros2_problem(exc, target)}") from None
@@ -42,6 +41,17 @@ def open_bag(path: Path):
         reader.close()
         raise DatasetError(f"{path}: {missing}")
     return reader, None
+
+
+class _HumbleTypes:
+    """The types AnyReader falls back on for a ROS 2 bag that stores no message definitions (before
+    Iron): ROS 2 Humble's typestore, built only for such a bag (0.1-0.2 s that others never need)."""
+
+    @property
+    def fielddefs(self):
+        from rosbags.typesys import Stores, get_typestore
+
+        return get_typestore(Stores.ROS2_HUMBLE).fielddefs
 
 
 def _ros2_target(path: Path) -> Path:

@@ -21,7 +21,7 @@ import typer
 
 from datasets import __version__
 from datasets.atomic_write import PARTIAL_NAME, written_atomically
-from datasets.cli_start import running
+from datasets.cli_start import running, started
 from datasets.errors import DatasetError, OrchardError
 
 # Reusable option declarations (typer reads them from the default values).
@@ -98,12 +98,15 @@ def _one_line_warnings(command: str) -> Callable:
     return show
 
 
-def guarded(command: str, report_recovery: bool = True) -> Callable:
+def guarded(command: str, report_recovery: bool = True, started_by_progress: bool = False) -> Callable:
     """Decorator for a command body: known errors become one line on stderr and exit status 1, and
     a library's UserWarning one `warning:` line.
 
     Set ORCHARD_DEBUG=1 to see the traceback of an unexpected error. With `report_recovery`, bags
-    read only by recovering them are named on stderr when the body returns.
+    read only by recovering them are named on stderr when the body returns. The start-up ends
+    (`cli_start.started`: the garbage collector runs again) as the body begins, or with
+    `started_by_progress` at its first progress report (`progress_bar`), once the body's own
+    imports and set-up are done.
     """
 
     def wrap(fn: Callable) -> Callable:
@@ -115,6 +118,8 @@ def guarded(command: str, report_recovery: bool = True) -> Callable:
 
         def _run(*args, **kwargs):
             running()
+            if not started_by_progress:
+                started()
             global _OPENED
             outer, _OPENED = _OPENED, []
             started_s, succeeded = time.time(), False
@@ -123,6 +128,7 @@ def guarded(command: str, report_recovery: bool = True) -> Callable:
                 succeeded = True
                 return result
             finally:
+                started()
                 opened, _OPENED = _OPENED, outer
                 _settle_results_folders(command, opened, started_s if succeeded else None)
 
@@ -318,7 +324,8 @@ class progress_bar:
     """Context manager yielding `update(done, total)` for library progress callbacks.
 
     Drawn on stderr with rich, so that `--json` output on stdout stays clean; silent when
-    stderr is not a terminal unless `force` is set.
+    stderr is not a terminal unless `force` is set. A report ends the command's start-up
+    (`guarded`'s started_by_progress).
     """
 
     def __init__(self, description: str, force: bool = False):
@@ -327,7 +334,7 @@ class progress_bar:
 
     def __enter__(self) -> Callable[[float, float], None]:
         if not self.enabled:
-            return lambda done, total: None
+            return lambda done, total: started()
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TimeRemainingColumn
 
@@ -339,6 +346,7 @@ class progress_bar:
         self._task = self._progress.add_task(self.description, total=None)
 
         def update(done: float, total: float) -> None:
+            started()
             self._progress.update(self._task, completed=done, total=total)
 
         return update

@@ -1,16 +1,25 @@
-"""Ctrl-C while a command is still starting ends it as quietly as once it runs.
+"""While a command is still starting: Ctrl-C ends it as quietly as once it runs, and the garbage
+collector waits.
 
 Python's own SIGINT handler raises KeyboardInterrupt wherever the interpreter is: during the
 imports of a command (half a second on a loaded machine) that is a traceback. Until the command's
 body runs (`cli_common.guarded` puts Python's handler back), SIGINT prints one line and exits 130.
+
+The cyclic collector's passes over the heap that the imports build (numpy, scipy, numba and its
+kernels, GTSAM, rosbags) cost an odometry run 0.14 s CPU before its first scan, and find about
+2000 objects to free; `collector_off_while_starting` holds it until `started`.
+
 Only in a console script of this project: a program that imports a command module keeps its own.
 """
 
 from __future__ import annotations
 
+import gc
 import os
 import signal
 import sys
+
+_collector_held = False
 
 
 def _interrupted(signum, frame) -> None:
@@ -18,9 +27,31 @@ def _interrupted(signum, frame) -> None:
     raise SystemExit(130)
 
 
+def _console_script() -> bool:
+    return os.path.basename(sys.argv[0]).startswith("orchard-")
+
+
 def quiet_interrupt_while_starting() -> None:
-    if os.path.basename(sys.argv[0]).startswith("orchard-") and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+    if _console_script() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         signal.signal(signal.SIGINT, _interrupted)
+
+
+def collector_off_while_starting() -> None:
+    """No cyclic garbage collection until `started`."""
+    global _collector_held
+    if _console_script() and gc.isenabled():
+        gc.disable()
+        _collector_held = True
+
+
+def started() -> None:
+    """Start-up is over: what is alive now is frozen out of the collector's passes (never walked
+    again; the few cycles among it stay until exit) and the collector runs as usual."""
+    global _collector_held
+    if _collector_held:
+        _collector_held = False
+        gc.freeze()
+        gc.enable()
 
 
 def running() -> None:

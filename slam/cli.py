@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from datasets.cli_start import quiet_interrupt_while_starting
+from datasets.cli_start import collector_off_while_starting, quiet_interrupt_while_starting
 
 quiet_interrupt_while_starting()  # before the heavy imports
+collector_off_while_starting()
 
 from pathlib import Path
 from typing import Optional
@@ -27,7 +28,7 @@ localize_app = make_app("Localise a recording in a 2D map with a particle filter
 
 
 @odometry_app.command()
-@guarded("orchard-odometry")
+@guarded("orchard-odometry", started_by_progress=True)
 def odometry(
     bag: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3 or .mcap, or a KITTI/PCD frame folder "
                                          "(its poses, when present, are the ground truth)."),
@@ -70,7 +71,7 @@ def odometry(
 
 
 @map_app.command()
-@guarded("orchard-map")
+@guarded("orchard-map", started_by_progress=True)
 def build(
     sources: list[Path] = typer.Argument(..., help="Bag (3D LiDAR or LaserScan), KITTI/PCD frame folder or CARMEN log; several 3D bags "
                                          "of one site: one graph, one map."),

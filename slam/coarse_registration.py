@@ -117,10 +117,38 @@ def start_candidates(map_structure: np.ndarray, scan_structure: np.ndarray, T_gu
     return starts
 
 
+SCAN_REACH_M = 40.0  # beyond this a scan overlaps the map too little to count: the search looks within it
+
+
+def overlap_radius_m(search_m: float) -> float:
+    """How far from the guess (horizontally) map points can overlap a scan searched within `search_m`."""
+    return SCAN_REACH_M + search_m
+
+
 def fit_share(index: MapIndex, source_body: np.ndarray, T_world_body: np.ndarray, radius_m: float) -> float:
     """Share of the points `source_body` (N, 3) that land within `radius_m` of a map point at T (4, 4)."""
     world = source_body @ T_world_body[:3, :3].T + T_world_body[:3, 3]
     return float(np.isfinite(index.nearest(world, radius_m)[0]).mean())
+
+
+def distinct_starts(screened: list[np.ndarray], fits: np.ndarray, eligible: np.ndarray, points: np.ndarray,
+                    apart_m: float) -> list[int]:
+    """Ascending indices of the `eligible` (S,) screened poses (S of (4, 4)) that are worth
+    refining: of those that place every one of `points` (N, 3) within `apart_m` of where another
+    places it, only the best fitting (`fits` (S,); the first of equals). Screening brings the starts
+    of one basin together (KITTI from rest: the guess and a shift 1 m on, 6 cm apart after 5
+    iterations), and each would be refined to the same pose."""
+    chosen: list[int] = []
+    for i in np.argsort(-fits, kind="stable"):
+        if eligible[i] and all(_largest_move(screened[i], screened[j], points) >= apart_m for j in chosen):
+            chosen.append(int(i))
+    return sorted(chosen)
+
+
+def _largest_move(A: np.ndarray, B: np.ndarray, points: np.ndarray) -> float:
+    """How far apart the poses A and B (4, 4) place the farthest apart of `points` (N, 3)."""
+    D = A - B
+    return float(np.linalg.norm(points @ D[:3, :3].T + D[:3, 3], axis=1).max())
 
 
 def nested_subsample(points: np.ndarray, fine: np.ndarray, fine_m: float, voxel_m: float) -> np.ndarray:
@@ -151,7 +179,7 @@ def coarse_align(source_body: np.ndarray, map_world: np.ndarray, T_guess: np.nda
     if not voxels_m or len(map_world) < 3 or len(source_body) < 3:
         return rivals[0]
     scan_structure = source_body[off_ground(source_body)]
-    map_structure = map_world[off_ground(map_world, centre_xy=T_guess[:2, 3], radius_m=40.0 + search_m)]  # what a scan overlaps
+    map_structure = map_world[off_ground(map_world, centre_xy=T_guess[:2, 3], radius_m=overlap_radius_m(search_m))]
     if len(scan_structure) < 3 or len(map_structure) < 3:
         return rivals[0]
     fine_m = min(voxels_m)
@@ -184,9 +212,10 @@ def coarse_align(source_body: np.ndarray, map_world: np.ndarray, T_guess: np.nda
         screen = kp._Registration(max_num_iterations=screen_iterations, convergence_criterion=1e-4,
                                   max_num_threads=threads)
         sample = probe[:: max(1, len(probe) // 1000)]  # the same points for every start: the ranking is paired
-        fits = np.array([fit_share(index, sample, nearest_rigid(refine(screen, T, levels[0])), 0.5 * fine_m)
-                         for T in starts])
-        starts = [T for T, fit in zip(starts, fits) if fit >= fits.max() - margin]
+        screened = [nearest_rigid(refine(screen, T, levels[0])) for T in starts]
+        fits = np.array([fit_share(index, sample, T, 0.5 * fine_m) for T in screened])
+        kept = distinct_starts(screened, fits, fits >= fits.max() - margin, sample, 0.25 * voxels_m[0])
+        starts = [starts[i] for i in kept]
     registration = kp._Registration(max_num_iterations=500, convergence_criterion=1e-4, max_num_threads=threads)
     results = list(rivals)
     for T in starts:

@@ -9,7 +9,7 @@ import numpy as np
 
 from datasets.records import WheelOdometry
 from datasets.transforms import invert, nearest_rigid
-from slam.coarse_registration import coarse_align
+from slam.coarse_registration import coarse_align, overlap_radius_m
 from slam.config import OdometryConfig
 from slam.deskew import deskew
 from slam.lio_start import StartLeveller
@@ -80,6 +80,7 @@ class LidarStep:
         c = self.config.icp
         # One thread: KISS-ICP's multi-threaded sums differ from run to run, and a different first
         # pose makes a different run (ATE 0.017-0.019 m on one 60 s bag); the search runs rarely.
-        return coarse_align(body, self.matcher.map_points(), T_guess, c.coarse_search_m, c.coarse_search_voxel_m,
+        near = self.matcher.map_points_near(T_guess[:2, 3], overlap_radius_m(c.coarse_search_m))  # what it can overlap
+        return coarse_align(body, near, T_guess, c.coarse_search_m, c.coarse_search_voxel_m,
                             c.coarse_voxels_m, c.coarse_candidates, 1, tuple(np.radians(yaws_deg)), T_rival,
                             screen_iterations=c.coarse_screen_iterations)

@@ -316,6 +316,25 @@ def _inside(row_keys, centre, radius_m, cell_m):
     return keep
 
 
+@njit(cache=True, nogil=True)
+def _voxel_points_near(keys, rows, vox, used, cx, cy, radius_m):
+    """The points the `used` cells hold (in slot order, each cell's in order) that lie within
+    `radius_m` of (cx, cy) horizontally: one pass over the table, no copy of the cells beyond."""
+    out = np.empty((used * vox.shape[1], 3))  # pages left unwritten cost nothing
+    r2 = radius_m * radius_m
+    n = 0
+    for i in range(len(keys)):
+        if keys[i] == _EMPTY:
+            continue
+        r = rows[i]
+        for c in range(vox.shape[1]):
+            x, y = vox[r, c, 0], vox[r, c, 1]
+            if not np.isnan(x) and (x - cx) ** 2 + (y - cy) ** 2 < r2:
+                out[n, 0], out[n, 1], out[n, 2] = x, y, vox[r, c, 2]
+                n += 1
+    return out[:n]
+
+
 # --- searches -------------------------------------------------------------------------------
 @njit(cache=True, inline="always")
 def _gap(d, f):
@@ -757,6 +776,12 @@ class MapIndex:
         flat = self._vox[self._rows_in_slot_order()].reshape(-1, 3)
         return flat[~np.isnan(flat[:, 0])]
 
+    def voxel_points_near(self, centre_xy, radius_m: float) -> np.ndarray:
+        """(M, 3) those of `voxel_points` within `radius_m` of `centre_xy` (2,) horizontally, in
+        the same order: what a search near a place needs, without copying the rest of the map."""
+        return _voxel_points_near(self._keys, self._rows, self._vox, self._used, float(centre_xy[0]),
+                                  float(centre_xy[1]), float(radius_m))
+
     def points(self) -> np.ndarray:
         """(M, 3) the searchable points, cells in slot order."""
         flat = self._pts[self._rows_in_slot_order()].reshape(-1, 3)
@@ -831,6 +856,7 @@ def load_kernels() -> None:
     index = MapIndex(0.3)
     index.insert(points)
     index.normals(index.nearest(points, 0.5)[1][:2], 3)
+    index.voxel_points_near((0.0, 0.0), 1.0)
     clearance = Clearance(len(points))
     for _ in range(2):  # fills the clearance, then uses it
         index.plane_system(points, np.eye(4), 0.5, 0.1, 3, None, clearance)

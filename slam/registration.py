@@ -319,6 +319,11 @@ class ScanMatcher:
         self._settle()
         return self._index.voxel_points()
 
+    def map_points_near(self, centre_xy: np.ndarray, radius_m: float) -> np.ndarray:
+        """(M, 3) those of `map_points` within `radius_m` of `centre_xy` (2,) horizontally, in its order."""
+        self._settle()
+        return self._index.voxel_points_near(centre_xy, radius_m)
+
     def _new_index(self) -> MapIndex:
         return MapIndex(self.scan.map_voxel_m, self.scan.max_points_per_voxel, line_ratio=self.icp.line_ratio)
 

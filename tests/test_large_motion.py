@@ -10,10 +10,10 @@ from datasets.bags import BagReader
 from datasets.trajectory_io import read_tum
 from datasets.transforms import invert
 from slam.backend import NavEstimate
-from slam.coarse_registration import nested_subsample, off_ground
+from slam.coarse_registration import distinct_starts, nested_subsample, off_ground
 from slam.config import IcpConfig, ImuConfig, OdometryConfig
 from slam.lio import LioOdometry
-from slam.map_index import voxel_subsample
+from slam.map_index import MapIndex, voxel_subsample
 from slam.pipeline import run_odometry
 
 # 4 m/s between the rows of a 50 m block, no IMU in the bag: at every 5th scan (2 Hz) the
@@ -131,3 +131,32 @@ def test_the_coarse_stage_s_ground_mask_and_nested_subsamples_are_the_direct_one
     fine = pts[voxel_subsample(pts, 0.25)]
     for voxel_m in (0.25, 0.5, 1.0, 4.0, 0.75):  # 0.75 does not nest: taken from all the points
         np.testing.assert_array_equal(nested_subsample(pts, fine, 0.25, voxel_m), pts[voxel_subsample(pts, voxel_m)])
+
+
+def test_the_map_near_the_guess_is_the_index_s_points_within_the_radius_in_their_order():
+    rng = np.random.default_rng(7)
+    index = MapIndex(0.3, 8, size=16, rows=8)  # the table and the rows grow, and a prune moves rows
+    for _ in range(5):
+        index.insert(rng.uniform(-40.0, 40.0, (6000, 3)) * [1.0, 1.0, 0.1])
+    index.prune(np.array([5.0, 0.0, 0.0]), 38.0)
+    every = index.voxel_points()
+    centre, radius = np.array([-6.0, 4.0]), 25.0
+    near = every[(every[:, 0] - centre[0]) ** 2 + (every[:, 1] - centre[1]) ** 2 < radius**2]
+    assert 0 < len(near) < len(every)
+    np.testing.assert_array_equal(index.voxel_points_near(centre, radius), near)
+    # What the search keeps of it is what it kept of the whole map
+    np.testing.assert_array_equal(near[off_ground(near, centre_xy=centre, radius_m=radius)],
+                                  every[off_ground(every, centre_xy=centre, radius_m=radius)])
+
+
+def test_starts_that_screening_brings_together_are_refined_once():
+    points = np.random.default_rng(3).uniform(-20.0, 20.0, (500, 3))
+    shifted = lambda x, yaw=0.0: np.array([[np.cos(yaw), -np.sin(yaw), 0, x], [np.sin(yaw), np.cos(yaw), 0, 0],
+                                           [0, 0, 1, 0], [0, 0, 0, 1.0]])
+    # The guess and a shift screened to 6 cm apart (as KITTI's from rest), a third 2 m off, a fourth
+    # where the first is but turned 1 degree (0.35 m at 20 m)
+    screened = [shifted(0.64), shifted(0.70), shifted(2.7), shifted(0.64, np.radians(1.0))]
+    fits = np.array([0.869, 0.873, 0.85, 0.86])
+    assert distinct_starts(screened, fits, np.ones(4, bool), points, 0.25) == [1, 2, 3]
+    assert distinct_starts(screened, fits, np.array([True, False, False, True]), points, 0.25) == [0, 3]
+    assert distinct_starts(screened, np.full(4, 0.87), np.ones(4, bool), points, 0.25) == [0, 2, 3]  # equals: the first
