@@ -142,6 +142,15 @@ def localize(pf, recording, cfg: LocalizeConfig, progress: Callable | None = Non
     return run
 
 
+def _no_scan_reason(recording, start_s: float | None, end_s: float | None) -> str:
+    """Why no scan was localised: the time range held none (no scan was even passed over), else the
+    odometry covered none of them."""
+    if (start_s is not None or end_s is not None) and not any(recording.skipped.values()):
+        bounds = " ".join(f"{word} {value} s" for word, value in (("from", start_s), ("to", end_s)) if value is not None)
+        return f"no scan of {recording.path} lies within the time range {bounds} (seconds after its first scan)"
+    return f"no scan of {recording.path} lies within the odometry's time span"
+
+
 def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = None,
                      initial_pose: str | np.ndarray | None = None, ground_truth=None, odometry: str = "wheel",
                      lidar_topic: str | None = None, scan_topic: str | None = None, odom_topic: str | None = None,
@@ -185,7 +194,7 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
     # 3. The filter over every scan.
     run = localize(pf, recording, cfg, progress)
     if not run.stamps_ns:
-        raise SlamError(f"no scan of {recording.path} lies within the odometry's time span")
+        raise SlamError(_no_scan_reason(recording, start_s, end_s))
 
     # 4. Results.
     summary: dict = {"input": str(recording.path), "map": str(map_path), "frame": grid.frame,
