@@ -25,3 +25,7 @@ class ImuUnitsError(CalibrationError):
 
 class InitialGuessError(CalibrationError):
     """The `--initial-guess` is malformed or its rotation is not a rotation."""
+
+
+class UnknownFrameError(CalibrationError):
+    """A frame asked for (`--base-frame`) that /tf_static cannot join to the LiDAR."""

@@ -18,7 +18,9 @@ import numpy as np
 
 from calibration import segments
 from calibration.config import CalibrationConfig
-from calibration.errors import ImuCoverageError, ImuUnitsError, InitialGuessError, MissingTopicError, TooLittleMotionError
+from calibration.errors import (
+    ImuCoverageError, ImuUnitsError, InitialGuessError, MissingTopicError, TooLittleMotionError, UnknownFrameError,
+)
 from calibration.observability import drive_advice
 from calibration.streams import ImuStream, PoseStream
 from datasets.cores import usable_cores
@@ -191,6 +193,8 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
             tf = reader.static_transforms()
             if lidar_name is not None:
                 lidar_frame = _first_scan_frame(reader, lidar_name)
+            refuse_unknown_base(base_frame, tf, lidar_frame if lidar_name is not None else traj.body, bag)
+            if lidar_name is not None:
                 epoch = int(min(stamps[0], lo))
                 probe = PoseStream((np.array([lo, hi]) - epoch) * 1e-9, np.zeros((2, 3, 3)), np.zeros((2, 3)))
                 check_coverage(imu_stream(stamps, gyro, accel, epoch, imu_frame), probe, imu_name, lidar_name, config.min_imu_coverage)
@@ -219,6 +223,20 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
         T_base_lidar = tf.lookup(base, lidar_frame)
     return Inputs(imu, poses, epoch, prior, lidar_frame, imu_frame, {"imu": imu_name, "lidar": lidar_name},
                   base if T_base_lidar is not None else None, T_base_lidar, odometry_summary)
+
+
+def refuse_unknown_base(base_frame: str | None, tf, lidar_frame: str, bag: Path) -> None:
+    """A --base-frame that /tf_static cannot join to the LiDAR would leave T_base_imu out without a
+    word, after the whole odometry: said before it."""
+    if base_frame is None:
+        return
+    frames = ", ".join(tf.frames) or "none"
+    if not tf.has(base_frame):
+        raise UnknownFrameError(f"--base-frame {base_frame} is not in /tf_static of {bag} (frames: {frames}): "
+                                f"T_base_imu needs its transform to {lidar_frame}")
+    if not tf.has(lidar_frame):
+        raise UnknownFrameError(f"--base-frame {base_frame}: the LiDAR's frame {lidar_frame} is not in /tf_static of "
+                                f"{bag} (frames: {frames}): T_base_imu needs its transform to {base_frame}")
 
 
 def _plan(config: CalibrationConfig, span_s: tuple[float, float]) -> list:
