@@ -120,8 +120,9 @@ def guarded(command: str, report_recovery: bool = True, started_by_progress: boo
             running()
             if not started_by_progress:
                 started()
-            global _OPENED
+            global _OPENED, _SUMMARIES
             outer, _OPENED = _OPENED, []
+            outer_summaries, _SUMMARIES = _SUMMARIES, _Summaries(command)
             started_s, succeeded = time.time(), False
             try:
                 result = _body(*args, **kwargs)
@@ -130,6 +131,9 @@ def guarded(command: str, report_recovery: bool = True, started_by_progress: boo
             finally:
                 started()
                 opened, _OPENED = _OPENED, outer
+                summaries, _SUMMARIES = _SUMMARIES, outer_summaries
+                if succeeded:
+                    summaries.warn_replaced()
                 _settle_results_folders(command, opened, started_s if succeeded else None)
 
         def _body(*args, **kwargs):
@@ -223,6 +227,48 @@ def _warn_earlier_files(command: str, folder: Path, started_s: float) -> None:
                f"did not write (an earlier run's?): {names}", err=True)
 
 
+class _Summaries:
+    """The summaries a command writes and prints carry `"command": NAME` first (`to_json`), so that a
+    folder several commands wrote into says whose summary.json it holds; one that replaced another
+    command's is said after a run that succeeded, in the style of `_warn_earlier_files`: 'orchard-map:
+    warning: OUT/summary.json was orchard-odometry's; replaced'. One place for every command: the
+    pipelines write their own summaries, through `to_json` and `write_text_whole`."""
+
+    def __init__(self, command: str):
+        self.command = command
+        self.replaced: dict[Path, str] = {}  # path -> the command whose summary it held
+
+    def replacing(self, path: Path) -> None:
+        """Note whose summary.json `path` holds, before this command writes it."""
+        earlier = _summary_command(path)
+        if earlier is not None and earlier != self.command:
+            self.replaced.setdefault(path, earlier)
+
+    def warn_replaced(self) -> None:
+        for path, earlier in self.replaced.items():
+            typer.echo(f"{self.command}: warning: {path} was {earlier}'s; replaced", err=True)
+
+
+def with_command(summary: dict, command: str) -> dict:
+    """`summary` with `"command": command` as its first key."""
+    return {"command": command, **{k: v for k, v in summary.items() if k != "command"}}
+
+
+def _summary_command(path: Path) -> str | None:
+    """The command named in the summary.json at `path`, None where there is none (an older summary,
+    not JSON, no file)."""
+    try:
+        command = json.loads(path.read_text()).get("command")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return command if isinstance(command, str) else None
+
+
+# The summaries of the guarded command running (None: a library caller, whose summaries name no command).
+_SUMMARIES: _Summaries | None = None
+SUMMARY_NAME = "summary.json"
+
+
 def _point(latest: Path, folder: Path) -> None:
     if latest.is_symlink() or latest.exists():
         latest.unlink()
@@ -289,12 +335,18 @@ def _jsonable(value: Any) -> Any:
 
 
 def to_json(summary: dict) -> str:
+    """A summary as JSON; under a guarded command, with `"command": NAME` first."""
+    if _SUMMARIES is not None and isinstance(summary, dict):
+        summary = with_command(summary, _SUMMARIES.command)
     return json.dumps(_jsonable(summary), indent=2)
 
 
 def write_text_whole(path: Path, text: str) -> None:
     """`text` into `path` whole or not at all (`written_atomically`): a full disk leaves the earlier
-    file or none, never a cut summary.json that no JSON reader takes, and says 'cannot write PATH: CAUSE'."""
+    file or none, never a cut summary.json that no JSON reader takes, and says 'cannot write PATH: CAUSE'.
+    Under a command, whose summary.json it replaces is noted (`_Summaries`)."""
+    if _SUMMARIES is not None and Path(path).name == SUMMARY_NAME:
+        _SUMMARIES.replacing(Path(path))
     with written_atomically(path) as tmp:
         tmp.write_text(text)
 
