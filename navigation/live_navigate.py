@@ -415,10 +415,14 @@ def live_command(map_path, waypoints_path, output, nav_cfg: NavigationConfig, li
     from datasets.live_signals import stop_on_signals
     from datasets.map_io import load_map
     from navigation.mission import load_mission
+    from navigation.navigate_job import check_waypoints
 
     logging.basicConfig(format="orchard-navigate: %(message)s", level=logging.INFO)
     grid = load_map(map_path)
     mission = load_mission(waypoints_path)
+    # a waypoint no plan can reach is refused before anything drives, as offline
+    waypoints = mission.waypoints if mission.start else mission.waypoints[1:] or mission.waypoints
+    check_waypoints(grid, waypoints, nav_cfg, first_index=len(mission.waypoints) - len(waypoints))
     cfg = LiveNavConfig(navigation=nav_cfg, scan_source=scan_source, wait_for_pose_s=wait_for_pose_s)
     out = results_dir("orchard-navigate", output)
     with stop_on_signals() as stop:
