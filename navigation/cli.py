@@ -131,6 +131,8 @@ def navigate(
 
         if sim or scenario is not None:
             raise NavigationError("--live drives a robot over Zenoh: it takes no --sim or --scenario")
+        if wait_for_pose is not None and not (math.isfinite(wait_for_pose) and wait_for_pose > 0):
+            raise NavigationError(f"--wait-for-pose must be a positive number of seconds, got {wait_for_pose:g}")
         endpoints = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)
         summary, out = live_command(map_yaml, waypoints, output, cfg, endpoints, scan_source, wait_for_pose)
         write_results(None, summary, as_json=json_out)
@@ -139,6 +141,12 @@ def navigate(
         return
     if not sim:
         raise NavigationError("give --sim (closed loop with the simulator) or --live (a robot over Zenoh)")
+    live_only = {"--scan-source": scan_source != "auto", "--wait-for-pose": wait_for_pose is not None,
+                 "--listen": bool(listen), "--connect": bool(connect), "--zenoh-config": zenoh_config is not None,
+                 "--namespace": namespace != "", "--key-style": key_style != "bridge", "--domain-id": domain_id != 0}
+    given = [option for option, is_given in live_only.items() if is_given]
+    if given:  # the simulated loop would ignore them without a word
+        raise NavigationError(f"{given[0]} is an option of --live (a robot over Zenoh); --sim takes none")
     from datasets.map_io import load_map
     from navigation.mission import load_mission
     from navigation.navigate_job import run_navigation
