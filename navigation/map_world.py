@@ -9,6 +9,7 @@ import dataclasses
 
 import numpy as np
 
+from datasets.numba_cache import njit
 from datasets.records import LaserScan2D, OccupancyGrid, WheelOdometry
 from navigation.costmap import distance_to_cells_m
 from navigation.footprint import distance_to_cells_m as polygon_to_cells_m
@@ -55,20 +56,10 @@ class MapWorld:
         increment = 2 * np.pi / self.beams
         beam_angles = -np.pi + increment * np.arange(self.beams)
         unit = np.column_stack([np.cos(pose[2] + beam_angles), np.sin(pose[2] + beam_angles)])
-        # Sphere tracing on the distance field: a sample whose cell centre lies d from the nearest
-        # occupied centre has no occupied cell within d - sqrt(2) res; below that, half-cell steps.
-        ranges = np.full(self.beams, 0.5 * res)
-        hit = np.zeros(self.beams, dtype=bool)
-        active = np.arange(self.beams)
-        while active.size:
-            rc = self.grid.world_to_grid(pose[:2] + ranges[active, None] * unit[active])
-            inside = self.grid.inside(rc)
-            rc = np.clip(rc, 0, np.array(self.occupied.shape) - 1)
-            occupied = self.occupied[rc[:, 0], rc[:, 1]] & inside
-            hit[active[occupied]] = True
-            step = np.maximum(self._distance[rc[:, 0], rc[:, 1]] - 1.415 * res, 0.5 * res)
-            ranges[active] += np.where(occupied, 0.0, step)
-            active = active[~occupied & inside & (ranges[active] <= self.max_range_m)]
+        # the step's arithmetic in the distance field's own precision (float32), as numpy's was
+        ranges, hit = _march(pose[:2], unit, self.occupied, self._distance, self.grid.origin_xy[0], self.grid.origin_xy[1],
+                             res, self._distance.dtype.type(1.415 * res), self._distance.dtype.type(0.5 * res),
+                             self.max_range_m)
         ranges = np.where(hit, ranges, np.inf) + self.rng.normal(0.0, self.range_noise_m, self.beams)
         return LaserScan2D(0, float(beam_angles[0]), float(increment), ranges, 0.1, self.max_range_m, "base_link")
 
@@ -91,6 +82,35 @@ class MapWorld:
             return float(reach_m)
         centres = self.grid.grid_to_world(np.column_stack([rows + r0, cols + c0]))
         return float(min(polygon_to_cells_m(polygon_xy, centres, 0.5 * self.grid.resolution_m).min(), reach_m))
+
+
+@njit(nogil=True)
+def _march(xy, unit, occupied, distance, origin_x, origin_y, res, margin, least_step, max_range_m):
+    """Each beam (B, 2 unit vectors) marched from xy (2,) over the grid's cells -> (ranges (B,), hit
+    (B,) bool). Sphere tracing on the distance field: a sample whose cell centre lies d from the
+    nearest occupied centre has no occupied cell within d - sqrt(2) res (margin); below that,
+    half-cell steps (least_step). One compiled pass per beam: stepping all beams together in numpy
+    cost a dozen array operations a step, some 70 steps a scan. A sample's cell is
+    OccupancyGrid.world_to_grid's."""
+    h, w = occupied.shape
+    n = unit.shape[0]
+    ranges = np.full(n, 0.5 * res)
+    hit = np.zeros(n, np.bool_)
+    for b in range(n):
+        r = ranges[b]
+        while True:
+            col = int(np.floor((xy[0] + r * unit[b, 0] - origin_x) / res))
+            row = int(np.floor((xy[1] + r * unit[b, 1] - origin_y) / res))
+            inside = 0 <= row < h and 0 <= col < w
+            rr, cc = min(max(row, 0), h - 1), min(max(col, 0), w - 1)
+            if inside and occupied[rr, cc]:
+                hit[b] = True
+                break
+            r += max(distance[rr, cc] - margin, least_step)
+            if not inside or not r <= max_range_m:
+                break
+        ranges[b] = r
+    return ranges, hit
 
 
 class MapRobot:
