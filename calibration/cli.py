@@ -50,10 +50,12 @@ def calibrate(
     cfg = load_config(CalibrationConfig, config)
     if dump_config:
         dump_config_and_exit(cfg)
-    if bag is None:
-        from calibration.errors import CalibrationError
+    from calibration.errors import CalibrationError
 
+    if bag is None:
         raise CalibrationError("give a recording: orchard-calibrate BAG [-o DIR] ...")
+    if trajectory is not None and lidar_topic is not None:  # it would be ignored without a word
+        raise CalibrationError(f"--trajectory gives the poses, so no LiDAR odometry runs: it takes no --lidar-topic ({lidar_topic})")
     out = results_dir("orchard-calibrate", output)
     with progress_bar(f"calibrating {bag.name}") as update:
         result = run(bag, out, cfg, lidar_topic, imu_topic, trajectory, initial_guess, base_frame, progress=update)

@@ -19,7 +19,8 @@ import numpy as np
 from calibration import segments
 from calibration.config import CalibrationConfig
 from calibration.errors import (
-    ImuCoverageError, ImuUnitsError, InitialGuessError, MissingTopicError, TooLittleMotionError, UnknownFrameError,
+    CalibrationError, ImuCoverageError, ImuUnitsError, InitialGuessError, MissingTopicError, TooLittleMotionError,
+    UnknownFrameError,
 )
 from calibration.observability import drive_advice
 from calibration.streams import ImuStream, PoseStream
@@ -149,6 +150,9 @@ def load(source, config: CalibrationConfig, lidar_topic: str | None = None, imu_
 
         if traj is None:
             raise MissingTopicError(f"{source}: a EuRoC folder has no LiDAR; give the other sensor's poses with --trajectory FILE.tum")
+        given = [option for option, value in (("--imu-topic", imu_topic), ("--base-frame", base_frame)) if value is not None]
+        if given:  # a EuRoC folder has one IMU and no /tf_static: the option would be ignored
+            raise CalibrationError(f"{source}: a EuRoC folder has one IMU (imu0) and no /tf_static: it takes no {given[0]}")
         series = read_imu(source)
         refuse_other_units(series.accel_mps2, "imu0/data.csv")
         refuse_another_clock(traj.stamps_ns, series.stamps_ns, trajectory, "imu0/data.csv")
