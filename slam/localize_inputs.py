@@ -94,6 +94,9 @@ def _read_odometry_file(path: Path) -> OdometryHistory:
     from datasets.trajectory_io import read_tum
 
     trajectory = read_tum(path)
+    if trajectory.body != "base_link":  # a sensor's poses would place every scan off by its mount
+        raise SlamError(f"--odometry {path} describes '{trajectory.body}' (its '# frame:' line), not base_link: "
+                        "give base_link's poses")
     if len(trajectory) < 2:
         raise SlamError(f"no odometry in {path}: fewer than two poses")
     return OdometryHistory.of(trajectory, f"TUM {path}")
