@@ -5,8 +5,9 @@ after the other on the same bag, `--repeats` times (the median counts). For each
 CPU time (user + system of that process, from wait4: on a shared machine the wall time counts the
 other processes' load, the CPU time does not), peak RSS and ATE against the simulator's ground
 truth. Prints the throughput ratios (ours / peer, wall and CPU; above 1 means faster) and where
-our CPU went per stage (`stage_cpu_s` of our summary: decode in the reader thread, the rest in
-the main thread), and the CPU of our command over the bag's first 0.3 s alone: its fixed costs.
+our CPU went per stage (`stage_cpu_s` of our summary: decode and stream, the scans' pairing with
+their IMU samples and the gyro-units check, in the reader thread, the rest in the main thread and
+the map's worker), and the CPU of our command over the bag's first 0.3 s alone: its fixed costs.
 
     .venv/bin/python benchmarks/odometry_speed.py [--duration 60] [--seeds 1] [--repeats 1]
         [--folders SIM_RUN ...] [--no-kiss] [--profile]
@@ -232,7 +233,7 @@ def main() -> None:
             print(f"{name[:34]:34s} {method:9s} {m['wall_s']:7.1f} {m['cpu_s']:6.1f} {m['rss_mb']:7.0f} "
                   f"{duration_s / m['wall_s']:7.2f} {statistics.median(r[1] for r in rs):7.3f} "
                   f"{rko['wall_s'] / m['wall_s']:10.2f} {rko['cpu_s'] / m['cpu_s']:9.2f}")
-    print("\nours, CPU seconds per stage (median over repeats; decode runs in the reader thread):")
+    print("\nours, CPU seconds per stage (median over repeats; decode and stream run in the reader thread):")
     for name, _, runs, stages, fixed in rows:
         total = statistics.median(r[0]["cpu_s"] for r in runs["ours"])
         keys = list(stages[0])

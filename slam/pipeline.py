@@ -1,8 +1,8 @@
 """`run_odometry`: a bag in, trajectories, biases, diagnostics and a map out.
 
 Owns the files and the progress; the estimation itself is `LioOdometry.step`. The bag is decoded
-in a reader thread (datasets.prefetch) while the estimator works; `ScanSync` hands each scan to
-the estimator with the IMU samples of its sweep, `RunLog` keeps what the run found in compact
+in a reader thread (datasets.prefetch) while the estimator works; there `ScanSync` hands each scan
+on with the IMU samples of its sweep, `RunLog` keeps what the run found in compact
 arrays (memory grows by a few hundred bytes a scan), and `StageClock` says where the CPU went.
 """
 
@@ -27,7 +27,7 @@ from slam.outputs import (DIAGNOSTIC_COLUMNS, accuracy, ground_truth_xy_in_odom,
                           write_map_and_picture, write_trajectory_files)
 from slam.stage_clock import StageClock
 
-PREFETCH_CHUNKS = 8    # decoded chunks (each up to one scan and the IMU before it) read ahead
+PREFETCH_CHUNKS = 8    # scans (each with the IMU samples of its sweep) decoded and released ahead
 STAGES = ("decode", "voxel subsample", "deskew and preintegration", "registration", "graph update", "map insert",
           "stream", "output")
 
@@ -114,7 +114,7 @@ class ScanSync:
         self.scan_span: list[int | None] = [None, None]
         self._imu: list[ImuSample] = []
         self._odom: list[WheelOdometry] = []
-        self._pending: list[tuple[LidarScan, int]] = []  # with the sweep's end stamp
+        self._pending: list[tuple[LidarScan, int, int, int]] = []  # with its end (sync), first and last point stamps
         self._imu_latest = -1
         self._odom_latest = -1
 
@@ -129,19 +129,25 @@ class ScanSync:
         self._odom_latest = record.stamp_ns
 
     def add_scan(self, scan: LidarScan) -> None:
-        self._pending.append((scan, int(scan.point_stamps_ns.max(initial=scan.stamp_ns))))
+        stamps = scan.point_stamps_ns
+        lo, hi = (int(stamps.min()), int(stamps.max())) if len(scan) else (scan.stamp_ns, scan.stamp_ns)
+        self._pending.append((scan, max(hi, scan.stamp_ns), lo, hi))
+
+    @property
+    def waiting(self) -> bool:
+        """Whether a scan waits to be released."""
+        return bool(self._pending)
 
     def ready(self, final: bool = False):
         """(scan, imu samples, wheel odometry or None) for each scan that can go now (all when final)."""
         while self._pending and (final or len(self._pending) > self.max_pending_scans or self._streams_reach(self._pending[0][1])):
-            yield self._release(self._pending.pop(0)[0])
+            scan, _, lo, end = self._pending.pop(0)
+            yield self._release(scan, lo, end)
 
     def _streams_reach(self, end_ns: int) -> bool:
         return (not self.has_imu or self._imu_latest >= end_ns) and (not self.has_odom or self._odom_latest >= end_ns)
 
-    def _release(self, scan: LidarScan):
-        end = int(scan.point_stamps_ns.max()) if len(scan) else scan.stamp_ns
-        lo = int(scan.point_stamps_ns.min()) if len(scan) else scan.stamp_ns
+    def _release(self, scan: LidarScan, lo: int, end: int):
         split = next((i for i, s in enumerate(self._imu) if s.stamp_ns > end), len(self._imu))
         ready, self._imu = self._imu[:split], self._imu[split:]
         self.imu_in_span += sum(1 for s in ready if s.stamp_ns >= lo - 100_000_000)
@@ -227,7 +233,7 @@ class RunLog:
         self.step_cpu_s = 0.0
 
     def add(self, state, step_ms: float, odometry) -> None:
-        self.biases.append(np.r_[state.gyro_bias_radps, state.accel_bias_mps2])
+        self.biases.append(np.concatenate((state.gyro_bias_radps, state.accel_bias_mps2)))
         self.diagnostics.append([state.diagnostics.get(c, 0) for c in _NUMERIC] + [step_ms])
         self.modes.append(state.mode)
         if odometry.imu_rate:
@@ -273,9 +279,9 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     the bag start. Writes the DESIGN.md files into `out_dir` when given. calibration : path of an
     `orchard-calibrate` calibration.yaml (or a slam.extrinsics.SensorCalibration): its T_lidar_imu
     gives T_base_imu (over the config and /tf_static) and its time offset is added to IMU stamps.
-    read_ahead_chunks : decoded chunks the reader thread may hold (0: decode in this thread, serially).
+    read_ahead_chunks : released scans the reader thread may hold (0: decode in this thread, serially).
     after_step : called with the LioOdometry and its OdometryState after each sweep (e.g. to restart its map).
-    summary["stage_cpu_s"] : CPU seconds per stage (STAGES), decode in the reader thread.
+    summary["stage_cpu_s"] : CPU seconds per stage (STAGES), decode and stream in the reader thread.
     """
     from datasets.bags import BagReader
     from slam.lio import LioOdometry
@@ -443,38 +449,50 @@ def _is_data(line: bytes) -> bool:
 
 def _stream(reader, inputs: _Inputs, odometry, sync: ScanSync, span, progress, read_ahead_chunks: int, after_step,
             clock: StageClock) -> _Stream:
-    """Every record within `span` through `sync` into the estimator, decoded `read_ahead_chunks`
-    ahead in a reader thread (0: in this one); the decode and stream CPU go to `clock`."""
+    """Every record within `span` through `sync` and the gyro-units check into the estimator. The
+    decoding, `sync` and the check run up to `read_ahead_chunks` scans ahead in a reader thread
+    (0: in this one), so that the estimator's thread only steps; the decode and stream CPU go to `clock`."""
     from datasets.prefetch import Prefetch
 
     topics = [t for t in (inputs.lidar, inputs.imu, inputs.odom) if t]
     stream = _Stream(sync, RunLog(), SkippedScans())
     units = GyroUnitsCheck(inputs.imu, odometry.config, odometry.T_body_lidar, odometry.use_imu)  # deg/s: refused
     seen = [0.0, 0.0]  # bag seconds decoded, of total: reported from this thread
+    decode_s = [0.0]   # the CPU of the decoding alone, in whichever thread reads
 
-    def decoded():
-        return reader.records(topics, start_s=span[0], end_s=span[1],
-                              progress=lambda done, total: seen.__setitem__(slice(None), (done, total)))
-
-    feed = Prefetch(decoded, depth=read_ahead_chunks, flush=lambda item: item[0] == inputs.lidar) \
-        if read_ahead_chunks else _Serial(decoded)
-    main0 = time.thread_time()
-    with feed as records:
-        for topic, record in records:
+    def released():
+        """(scan, imu samples, wheel odometry or None) as `sync` releases them, each seen by the check."""
+        records = iter(reader.records(topics, start_s=span[0], end_s=span[1],
+                                      progress=lambda done, total: seen.__setitem__(slice(None), (done, total))))
+        while True:
+            cpu0 = time.thread_time()
+            item = next(records, None)
+            decode_s[0] += time.thread_time() - cpu0
+            if item is None:
+                break
+            topic, record = item
             if topic == inputs.imu:
                 sync.add_imu(record)
             elif topic == inputs.odom:
                 sync.add_odom(record)
             else:
                 sync.add_scan(record)
-                if progress is not None:
-                    progress(*seen)
-            _steps(units.watch(sync.ready()), odometry, stream.log, stream.skipped, after_step)
-        _steps(units.watch(sync.ready(final=True)), odometry, stream.log, stream.skipped, after_step)
+            if sync.waiting:  # most records are IMU samples between scans, with nothing to release
+                yield from units.watch(sync.ready())
+        yield from units.watch(sync.ready(final=True))
+
+    feed = Prefetch(released, depth=read_ahead_chunks, flush=lambda item: True) if read_ahead_chunks \
+        else _Serial(released)
+    main0 = time.thread_time()
+    with feed as ready:
+        for item in ready:
+            if progress is not None:
+                progress(*seen)
+            _steps((item,), odometry, stream.log, stream.skipped, after_step)
     if progress is not None:
         progress(seen[1], seen[1])
-    clock.add("decode", feed.cpu_s)
-    clock.add("stream", time.thread_time() - main0 - stream.log.step_cpu_s)
+    clock.add("decode", decode_s[0])
+    clock.add("stream", feed.cpu_s + time.thread_time() - main0 - stream.log.step_cpu_s - decode_s[0])
     return stream
 
 
@@ -503,7 +521,7 @@ def _check_inputs(odometry, inputs: _Inputs, stream: _Stream, warnings: list[str
 
 
 class _Serial:
-    """Prefetch's interface without the thread (decode time then counts in the stream stage)."""
+    """Prefetch's interface without the thread."""
 
     cpu_s = 0.0
 

@@ -115,7 +115,22 @@ def test_the_threaded_run_gives_the_serial_runs_trajectory(sim_run):
     np.testing.assert_array_equal(threaded.diagnostics["correspondences"], serial.diagnostics["correspondences"])
     assert threaded.metrics["ate"]["rmse_m"] < 0.05
     stages = threaded.summary["stage_cpu_s"]
-    assert stages["decode"] > 0 and stages["registration"] > 0 and serial.summary["stage_cpu_s"]["decode"] == 0
+    assert stages["decode"] > 0 and stages["registration"] > 0 and serial.summary["stage_cpu_s"]["decode"] > 0
+
+
+def test_the_reader_thread_pairs_the_scans_with_their_imu_and_checks_the_gyro_units(sim_run, monkeypatch):
+    from slam.gyro_units import GyroUnitsCheck
+    from slam.pipeline import ScanSync
+
+    threads = set()
+    for cls, name in ((ScanSync, "add_imu"), (ScanSync, "_release"), (GyroUnitsCheck, "see")):
+        def spy(*args, _original=getattr(cls, name), _name=name, **kwargs):
+            threads.add((_name, threading.current_thread().name))
+            return _original(*args, **kwargs)
+        monkeypatch.setattr(cls, name, spy)
+    result = run_odometry(sim_run / "bag", end_s=3.0)
+    assert threads == {("add_imu", "prefetch"), ("_release", "prefetch"), ("see", "prefetch")}
+    assert result.summary["stage_cpu_s"]["stream"] > 0 and len(result.trajectory) > 25
 
 
 def _broken_copy(sim_run, tmp_path) -> Path:
