@@ -27,9 +27,22 @@ def _number(value) -> float:
     return float(value)
 
 
+def _not_a_mapping(data) -> str:
+    """What a waypoint file holds instead of a mapping (yaml.safe_load reads a CSV as one string)."""
+    if data is None:
+        return "nothing"
+    if isinstance(data, str):
+        return "text, not YAML keys (a CSV?)"
+    if isinstance(data, list):
+        return "a bare list (put it under 'waypoints:')"
+    return "a number" if isinstance(data, numbers.Number) else f"a {type(data).__name__}"
+
+
 def parse_waypoints(data, source: str = "mission") -> list[Waypoint]:
     """A mapping with a `waypoints` list -> waypoints; names the bad entry."""
-    if not isinstance(data, dict) or not isinstance(data.get("waypoints"), list) or not data["waypoints"]:
+    if not isinstance(data, dict):
+        raise MissionError(f"{source} holds {_not_a_mapping(data)}: expected 'waypoints: [{{x, y, yaw, dwell_s}}]' (YAML)")
+    if not isinstance(data.get("waypoints"), list) or not data["waypoints"]:
         raise MissionError(f"{source}: expected a non-empty list under 'waypoints'")
     extra = sorted(set(data) - {"waypoints", "start"})
     if extra:
