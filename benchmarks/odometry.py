@@ -65,7 +65,9 @@ def _drift_pct(poses, reference) -> tuple[float, float]:
 
 def run_ours_on_scans(scans) -> tuple[np.ndarray, np.ndarray, list[dict]]:
     """Our LiDAR-only odometry (defaults, the sensor as the body) over LidarScans: poses (N, 4, 4),
-    CPU seconds per scan (N,) and each scan's CPU seconds by the matcher's stages (N dicts)."""
+    CPU seconds per scan (N,) (a scan's map insert runs in the map's thread while the next scan is
+    prepared, and is counted with it; the first scan's, the whole map, with the first scan) and each
+    scan's CPU seconds by the matcher's stages (N dicts)."""
     from slam.config import OdometryConfig
     from slam.lio import LioOdometry
     from slam.stage_clock import StageClock
@@ -77,6 +79,10 @@ def run_ours_on_scans(scans) -> tuple[np.ndarray, np.ndarray, list[dict]]:
         before = dict(clock.cpu_s)
         t0 = time.process_time()
         poses.append(odometry.step(scan).T_world_base)
+        if len(poses) == 1:
+            # The first scan only fills the map, in the map's thread: counted with it, not with the
+            # second scan, which would otherwise wait for it (the later inserts overlap the next scan)
+            odometry.matcher._settle()
         cpu.append(time.process_time() - t0)
         stages.append({name: s - before.get(name, 0.0) for name, s in clock.cpu_s.items()})
     return np.asarray(poses), np.asarray(cpu), stages
