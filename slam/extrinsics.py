@@ -121,6 +121,7 @@ class SensorCalibration:
     T_lidar_imu: np.ndarray
     time_offset_s: float
     source: str
+    lidar_frame: str | None = None  # the frame T_lidar_imu is in (its `frames: lidar`), when the file says
 
 
 def read_calibration(path: str | Path) -> SensorCalibration:
@@ -147,4 +148,21 @@ def read_calibration(path: str | Path) -> SensorCalibration:
     norm = float(np.linalg.norm(quat))
     if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3 or not np.isfinite(xyz).all() or not np.isfinite(offset):
         raise ExtrinsicsError(f"{path}: T_lidar_imu q_xyzw must be a unit quaternion and all values finite")
-    return SensorCalibration(from_xyz_quat_xyzw(xyz, quat / norm), offset, f"calibration {path}")
+    frames = doc.get("frames")
+    frame = frames.get("lidar") if isinstance(frames, dict) else None
+    return SensorCalibration(from_xyz_quat_xyzw(xyz, quat / norm), offset, f"calibration {path}",
+                             frame if isinstance(frame, str) and frame else None)
+
+
+def T_base_calibration_frame(calibration: SensorCalibration, scan_frame: str, base: str,
+                             T_base_lidar: np.ndarray) -> np.ndarray:
+    """(4, 4) T_base_<the frame the calibration's IMU pose is in>. orchard-calibrate against given
+    poses of base_link writes the IMU's pose in base_link under T_lidar_imu (its `frames: lidar`
+    names it): composed with the LiDAR's mount it would be off by that mount without a word."""
+    frame = calibration.lidar_frame
+    if frame is None or frame == scan_frame:
+        return T_base_lidar
+    if frame == base:
+        return np.eye(4)
+    raise ExtrinsicsError(f"{calibration.source} gives the IMU's pose in '{frame}', but this bag's LiDAR is "
+                          f"'{scan_frame}' on '{base}': a calibration of another sensor setup?")

@@ -21,7 +21,9 @@ from datasets.records import ImuSample, LidarScan, Trajectory, WheelOdometry
 from datasets.transforms import invert
 from slam.config import OdometryConfig
 from slam.errors import EmptyScanError, NoImuDataError, SlamError
-from slam.extrinsics import Extrinsic, SensorCalibration, read_calibration, resolve, resolve_lidar
+from slam.extrinsics import (
+    Extrinsic, SensorCalibration, T_base_calibration_frame, read_calibration, resolve, resolve_lidar,
+)
 from slam.gyro_units import GyroUnitsCheck
 from slam.outputs import (DIAGNOSTIC_COLUMNS, accuracy, ground_truth_xy_in_odom,
                           write_map_and_picture, write_trajectory_files)
@@ -94,7 +96,8 @@ def _extrinsics(reader, config, scan_frame, imu_frame, T_base_lidar, T_base_imu,
     imu = None
     if imu_frame is not None and calibration is not None and T_base_imu is None:
         # a calibration wins over the config and /tf_static; the IMU follows the LiDAR's extrinsic
-        imu = Extrinsic(lidar.T_base_sensor @ calibration.T_lidar_imu, calibration.source)
+        T_base_frame = T_base_calibration_frame(calibration, scan_frame, base, lidar.T_base_sensor)
+        imu = Extrinsic(T_base_frame @ calibration.T_lidar_imu, calibration.source)
     elif imu_frame is not None:
         imu = resolve("imu", imu_frame, base, T_base_imu, config.T_base_imu, tf, config.urdf)
     return base, lidar, imu
