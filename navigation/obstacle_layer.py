@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from datasets.numba_cache import njit
 from datasets.records import OccupancyGrid
 from navigation.config import CostmapConfig
 
@@ -59,10 +60,23 @@ class ObstacleLayer:
             return
         dist = np.arange(n_steps) * (0.5 * res)  # (S,)
         unit = offsets / np.maximum(ranges, 1e-9)[:, None]  # (N, 2)
-        samples = sensor_xy + unit[:, None, :] * dist[None, :, None]  # (N, S, 2)
-        keep = dist[None, :] <= reach[:, None]
-        rc, ok = self._cells(samples[keep])
-        self.marks[rc[ok, 0], rc[ok, 1]] = False
+        _clear_rays(self.marks, float(sensor_xy[0]), float(sensor_xy[1]), unit, reach, dist, *self.origin_xy, res)
 
     def clear_all(self) -> None:
         self.marks[:] = False
+
+
+@njit(nogil=True)
+def _clear_rays(marks, sensor_x, sensor_y, unit, reach, dist, origin_x, origin_y, res):
+    """Unmark the cells (OccupancyGrid.world_to_grid's) of the samples at `dist` (S,) ascending
+    along each ray (N, 2 unit vectors) from the sensor, up to its `reach` (N,). One compiled pass
+    per ray instead of (N, S, 2) samples and their cells as numpy temporaries."""
+    h, w = marks.shape
+    for n in range(unit.shape[0]):
+        for k in range(dist.shape[0]):
+            if not dist[k] <= reach[n]:
+                break
+            col = int(np.floor((sensor_x + unit[n, 0] * dist[k] - origin_x) / res))
+            row = int(np.floor((sensor_y + unit[n, 1] * dist[k] - origin_y) / res))
+            if 0 <= row < h and 0 <= col < w:
+                marks[row, col] = False

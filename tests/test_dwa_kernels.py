@@ -154,6 +154,6 @@ def test_the_install_time_step_compiles_every_controller_kernel_and_a_fresh_proc
                               text=True, check=True)
         return json.loads(done.stdout.strip().splitlines()[-1])
 
-    kernels = {"_lookup", "_arcs", "_curves", "_cell_values", "_centre_costs", "_slide", "_march"}
+    kernels = {"_lookup", "_arcs", "_curves", "_cell_values", "_centre_costs", "_slide", "_march", "_clear_rays"}
     assert precompile() == dict.fromkeys(kernels, "compiled")
     assert precompile() == dict.fromkeys(kernels, "loaded")
