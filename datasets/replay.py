@@ -102,6 +102,18 @@ def _wait_for_consumer(sensors: list, publishers: list, topics: list[str], timeo
     return matched
 
 
+def _replay_range(reader: BagReader, cfg: ReplayConfig) -> tuple[int, int]:
+    """The log times (ns) that `cfg`'s --start / --end pick; refused before any subscriber is waited for
+    when they hold nothing."""
+    first_ns = reader.start_ns + round((cfg.start_s or 0.0) * 1e9)
+    last_ns = reader.end_ns if cfg.end_s is None else reader.start_ns + round(cfg.end_s * 1e9)
+    if last_ns < first_ns or first_ns > reader.end_ns:
+        end = "the end" if cfg.end_s is None else f"{cfg.end_s:g} s"
+        raise DatasetError(f"replay range {cfg.start_s or 0.0:g} s to {end} is empty: the bag spans "
+                           f"{(reader.end_ns - reader.start_ns) / 1e9:.1f} s (--start and --end count from its first message)")
+    return first_ns, last_ns
+
+
 def replay_bag(path: str | Path, session, cfg: ReplayConfig | None = None, stop: threading.Event | None = None,
                inject: Inject | None = None, progress: Callable[[float, float], None] | None = None) -> dict:
     """Publish the bag at `path` through `session` (a datasets.live.LiveSession); returns the summary.
@@ -132,6 +144,7 @@ def _replay(path: Path, session, cfg: ReplayConfig | None, stop: threading.Event
     distro = session.cfg.distro
     with BagReader(path) as reader:
         topics = _select_topics(reader, cfg.topics)
+        first_ns, last_ns = _replay_range(reader, cfg)
         store = typestore(distro)
         missing = [t for t in topics if reader.msgtype_of(t) not in store.types]
         if missing:
@@ -143,10 +156,6 @@ def _replay(path: Path, session, cfg: ReplayConfig | None, stop: threading.Event
         sent: Counter = Counter()
         lateness_s: list[float] = []
         latched: dict[str, bytes] = {}
-        first_ns = reader.start_ns + round((cfg.start_s or 0.0) * 1e9)
-        last_ns = reader.end_ns if cfg.end_s is None else reader.start_ns + round(cfg.end_s * 1e9)
-        if last_ns < first_ns:
-            raise DatasetError(f"replay range {cfg.start_s} .. {cfg.end_s} s is empty")
         total_s = (last_ns - first_ns) / 1e9 / cfg.rate
         start_wall = time.monotonic()
         next_latched = start_wall + cfg.latched_every_s

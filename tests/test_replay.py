@@ -116,6 +116,11 @@ def test_bad_replay_requests_name_the_problem(tmp_path):
             replay_bag(bag, session, ReplayConfig(topics=("/nope",)))
         with pytest.raises(DatasetError, match="no such file or folder"):
             replay_bag(tmp_path / "missing", session)
+        span = r"the bag spans 1\.0 s \(--start and --end count from its first message\)$"
+        with pytest.raises(DatasetError, match=r"^replay range 30 s to the end is empty: " + span):
+            replay_bag(bag, session, ReplayConfig(start_s=30.0))
+        with pytest.raises(DatasetError, match=r"^replay range 0\.6 s to 0\.2 s is empty: " + span):
+            replay_bag(bag, session, ReplayConfig(start_s=0.6, end_s=0.2))
 
 
 def test_the_replay_command_reports_bad_input_in_one_line(tmp_path):
