@@ -258,9 +258,10 @@ class OccupancyGrid:
     def world_to_grid(self, xy: np.ndarray) -> np.ndarray:
         """(..., 2) metres -> (..., 2) int (row, col); may fall outside the grid."""
         xy = np.asarray(xy, dtype=np.float64)
-        col = np.floor((xy[..., 0] - self.origin_xy[0]) / self.resolution_m)
-        row = np.floor((xy[..., 1] - self.origin_xy[1]) / self.resolution_m)
-        return np.stack([row, col], axis=-1).astype(np.int64)
+        with np.errstate(over="ignore"):  # a point 1e308 m away is outside all the same
+            col = np.floor((xy[..., 0] - self.origin_xy[0]) / self.resolution_m)
+            row = np.floor((xy[..., 1] - self.origin_xy[1]) / self.resolution_m)
+        return np.clip(np.stack([row, col], axis=-1), -2.0**62, 2.0**62).astype(np.int64)
 
     def grid_to_world(self, rc: np.ndarray) -> np.ndarray:
         """(..., 2) (row, col) -> (..., 2) metres at the cell centres."""

@@ -94,6 +94,14 @@ def test_a_start_that_is_not_a_finite_number_is_named_as_such(orchard_map, tmp_p
         assert res.stderr.strip() == f"orchard-plan: error: start must be X,Y[,YAW] in metres and radians, got '{text}'"
 
 
+def test_a_start_far_beyond_the_map_is_named_outside_in_one_line(orchard_map, tmp_path):
+    # Before: numpy's overflow and cast warnings, then the coordinate written out in 309 digits.
+    res = run("orchard-plan", "--map", str(orchard_map), "--start", "1e308,2", "--goal", "3,3", "-o", str(tmp_path))
+    assert res.returncode == 1
+    assert res.stderr.strip() == ("orchard-plan: error: start (1e+308, 2.00) lies outside the map "
+                                  "(x -1.00..21.00 m, y -1.00..21.00 m)")
+
+
 def test_a_map_whose_origin_is_rotated_is_planned_on_with_one_warning_line(orchard_map, tmp_path):
     # Before: Python's warning format, the library file and line and the source line of the call.
     doc = yaml.safe_load(orchard_map.read_text())

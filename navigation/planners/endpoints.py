@@ -23,7 +23,7 @@ def endpoint_cell(costmap: Costmap, passable: np.ndarray, xy, role: str, snap_to
     outside, occupied = (StartOutsideMap, StartOccupied) if role == "start" else (GoalOutsideMap, GoalOccupied)
     xy = np.asarray(xy, dtype=np.float64)[:2]
     rc = costmap.world_to_grid(xy)
-    where = f"({xy[0]:.2f}, {xy[1]:.2f})"
+    where = "(" + ", ".join(f"{v:.2f}" if abs(v) < 1e9 else f"{v:.3g}" for v in xy) + ")"
     if not costmap.inside(rc):
         raise outside(f"{role} {where} lies outside the map ({_bounds(costmap)})")
     if passable[rc[0], rc[1]]:
