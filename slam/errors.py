@@ -1,6 +1,6 @@
 """Exception types of the odometry and SLAM layer."""
 
-from datasets.errors import OrchardError
+from datasets.errors import DatasetError, OrchardError
 
 
 class SlamError(OrchardError):
@@ -45,3 +45,12 @@ class NoFreeSpaceError(LocalisationError):
 
 class NotInitialisedError(LocalisationError):
     """The filter was updated before it was given an initial pose or told to localise globally."""
+
+
+class PartialRunError(DatasetError):
+    """A bag that stopped reading mid-stream (`cause`), after scans were registered: `result` holds the
+    run up to there, written into its results folder when there is one (the message then says where)."""
+
+    def __init__(self, message: str, cause: DatasetError, result):
+        super().__init__(message)
+        self.cause, self.result = cause, result

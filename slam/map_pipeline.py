@@ -22,6 +22,7 @@ from typing import Callable
 import numpy as np
 
 from datasets.carmen import is_carmen_log
+from datasets.errors import DatasetError
 from datasets.pcd import write_pcd
 from datasets.records import LaserScan2D, LidarScan, Trajectory
 from datasets.transforms import invert
@@ -29,7 +30,7 @@ from mapping.builder import MapBuilder
 from mapping.config import MappingConfig
 from slam.config import OdometryConfig
 from slam.deskew import deskew_along, poses_at_ns
-from slam.errors import SlamError
+from slam.errors import PartialRunError, SlamError
 from slam.extrinsics import resolve_scanner
 from slam.loop_closure import LoopClosureConfig
 from slam.slam2d_config import Slam2dConfig
@@ -277,6 +278,9 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
             _write_outputs(out, builder, cfg, trajectory, not ran_odometry, summary)
     summary["wall_s"] = time.perf_counter() - wall0
     write_text_whole(out / "summary.json", to_json(summary) + "\n")
+    if summary.get("complete") is False:  # the odometry stopped at a damaged part of the bag
+        raise PartialRunError(f"{summary['error']}; the results up to {summary['stopped_at_s']:.3f} s are in {out}",
+                              DatasetError(summary["error"]), None)
     return summary
 
 
@@ -329,13 +333,17 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
     over the scans into the grid (into `builder` when given: several sessions, one map)."""
     from slam.lidar_grid import grid_pass, lidar_extrinsics
 
-    ran_odometry = poses is None
+    ran_odometry, stopped = poses is None, None
     if ran_odometry:
         from slam.pipeline import run_odometry
 
         t0 = time.perf_counter()
-        result = run_odometry(source, out, cfg.odometry, lidar_topic=lidar, imu_topic=imu_topic, odom_topic=odom_topic,
-                              ground_truth=ground_truth, progress=progress)
+        try:
+            result = run_odometry(source, out, cfg.odometry, lidar_topic=lidar, imu_topic=imu_topic,
+                                  odom_topic=odom_topic, ground_truth=ground_truth, progress=progress)
+        except PartialRunError as exc:  # a bag damaged mid-stream: the map of the poses up to there
+            stopped, result = exc, exc.result
+            summary.update({k: result.summary[k] for k in ("complete", "stopped_at_s", "error")})
         summary["odometry_s"] = time.perf_counter() - t0
         summary["odometry"] = {k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))}
         summary["warnings"] = list(result.warnings)  # orchard-map prints them as orchard-odometry does
@@ -343,7 +351,7 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
         summary["poses"] = f"odometry ({result.mode})"
         from slam.loop_pipeline import Session, close_session_loops, should_close_loops
 
-        if should_close_loops(cfg.loop_closure, [trajectory]):
+        if stopped is None and should_close_loops(cfg.loop_closure, [trajectory]):  # its keyframes read the whole bag
             trajectory = close_session_loops([Session(source, lidar, trajectory, base, ground_truth)], cfg.loop_closure,
                                              cfg.odometry, out, summary)[0]
             summary["poses"] = f"odometry ({result.mode}) + loop closure"
@@ -354,9 +362,11 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
     builder = builder or MapBuilder(cfg.mapping, trajectory.frame)  # the map is in the frame of its poses
     T_base_lidar, summary["extrinsics_lidar"] = lidar_extrinsics(source, lidar, base, cfg.odometry,
                                                                  None if ran_odometry else trajectory.body)
-    # deskew, projection and ray casting, on both cores (`slam.lidar_grid`)
-    done = grid_pass(source, lidar, trajectory, T_base_lidar, builder, cfg.max_pose_gap_s, not ran_odometry,
-                     cfg.scan_stride, progress=progress)
+    if stopped is not None:
+        done = _grid_before_damage(source, lidar, trajectory, T_base_lidar, builder, cfg, summary["stopped_at_s"])
+    else:  # deskew, projection and ray casting, on both cores (`slam.lidar_grid`)
+        done = grid_pass(source, lidar, trajectory, T_base_lidar, builder, cfg.max_pose_gap_s, not ran_odometry,
+                         cfg.scan_stride, progress=progress)
     if not done.scans:
         raise SlamError(f"no LiDAR scan of {source} lies within the poses' time span "
                         f"({_spans_text(source, lidar, trajectory)}: another clock?)")
@@ -368,3 +378,27 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
         trajectory = Trajectory(np.array([r.stamp_ns for r in done.scans], np.int64),
                                 np.stack([r.T_world_base for r in done.scans]), trajectory.frame)
     return builder, trajectory, ran_odometry
+
+
+def _grid_before_damage(source: Path, lidar: str, trajectory: Trajectory, T_base_lidar: np.ndarray,
+                        builder: MapBuilder, cfg: MapPipelineConfig, end_s: float):
+    """The grid pass of odometry poses the bag stopped (`slam.lidar_grid`'s single pass, in bag order):
+    the scans logged up to `end_s` (s from the bag start: the last pose) and `max_pose_gap_s` after it (a
+    driver's latency), ending at the damage should they reach it or share its part of the storage (an MCAP
+    chunk). The two-process pass cuts the whole bag into chunks."""
+    from datasets.bags import BagReader
+    from slam.lidar_grid import GridPass, _Job, _observe
+
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    job = _Job(str(source), lidar, trajectory, np.asarray(T_base_lidar, float), builder,
+               int(cfg.max_pose_gap_s * 1e9), False)
+    kept = []
+    with BagReader(source) as reader:
+        try:
+            for k, (_, scan) in enumerate(reader.records([lidar], end_s=end_s + cfg.max_pose_gap_s)):
+                if k % cfg.scan_stride == 0 and (result := _observe(job, scan)) is not None:
+                    builder.add_observation(result.observation)
+                    kept.append(result._replace(observation=None))
+        except DatasetError:  # the damage the odometry stopped at (its line says so)
+            pass
+    return GridPass(kept, time.perf_counter() - wall0, time.process_time() - cpu0, 0.0, 1)

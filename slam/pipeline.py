@@ -17,10 +17,11 @@ from typing import Callable
 
 import numpy as np
 
+from datasets.errors import DatasetError
 from datasets.records import ImuSample, LidarScan, Trajectory, WheelOdometry
 from datasets.transforms import invert
 from slam.config import OdometryConfig
-from slam.errors import EmptyScanError, NoImuDataError, SlamError
+from slam.errors import EmptyScanError, NoImuDataError, PartialRunError, SlamError
 from slam.extrinsics import (
     Extrinsic, SensorCalibration, T_base_calibration_frame, read_calibration, resolve, resolve_lidar,
 )
@@ -267,6 +268,7 @@ class _Stream:
     sync: ScanSync
     log: RunLog
     skipped: SkippedScans
+    stopped_by: DatasetError | None = None  # the bag stopped reading there: the stream ended early
 
 
 def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_topic: str | None = None,
@@ -285,6 +287,9 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     read_ahead_chunks : released scans the reader thread may hold (0: decode in this thread, serially).
     after_step : called with the LioOdometry and its OdometryState after each sweep (e.g. to restart its map).
     summary["stage_cpu_s"] : CPU seconds per stage (STAGES), decode and stream in the reader thread.
+    A bag that stops reading mid-stream ends the stream there, as its end would: with a scan registered
+    before it, the results up to there are made (and written, summary.json and config.yaml too, its
+    "complete" false), then PartialRunError; else the reader's error.
     """
     from datasets.bags import BagReader
     from slam.lio import LioOdometry
@@ -311,6 +316,10 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
         stream = _stream(reader, inputs, odometry, ScanSync(inputs.imu is not None, imu_shift_ns,
                                                             config.imu.max_pending_scans, inputs.odom is not None),
                          (start_s, end_s), progress, read_ahead_chunks, after_step, clock)
+        bag_start_ns = reader.start_ns
+    stopped_by = stream.stopped_by
+    if stopped_by is not None and len(odometry.scans) < 2:
+        raise stopped_by  # no scan registered (the first only fills the map): its line alone, nothing written
     # 3. What the run found out about its inputs
     warnings.extend(reader.dropped_notes())
     _check_inputs(odometry, inputs, stream, warnings)
@@ -346,7 +355,23 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     result.summary = _summary(result, wall_s, result.diagnostics["step_ms"])
     result.summary["cpu_s"] = time.process_time() - cpu0  # wall time on a shared machine overstates the cost
     result.summary["stage_cpu_s"] = _stage_figures(clock, step_cpu_s)
+    if stopped_by is not None:
+        _stopped(result, stopped_by, bag_start_ns, config)
     return result
+
+
+def _stopped(result: OdometryResult, cause: DatasetError, bag_start_ns: int, config: OdometryConfig) -> None:
+    """Ends a run the bag stopped mid-stream: its summary says so (and, with the results written,
+    summary.json and config.yaml join them, as the command would write them), then PartialRunError."""
+    from datasets.cli_common import write_results
+
+    up_to_s = (int(result.trajectory.stamps_ns[-1]) - bag_start_ns) * 1e-9
+    result.summary.update({"complete": False, "stopped_at_s": up_to_s, "error": str(cause)})
+    message = str(cause)
+    if result.out_dir is not None:
+        write_results(result.out_dir, result.summary, config)
+        message += f"; the results up to {up_to_s:.3f} s are in {result.out_dir}"
+    raise PartialRunError(message, cause, result) from None
 
 
 def _open_inputs(reader, bag, config: OdometryConfig, topics, span, T_base_lidar, T_base_imu, calibration,
@@ -469,7 +494,10 @@ def _stream(reader, inputs: _Inputs, odometry, sync: ScanSync, span, progress, r
                                       progress=lambda done, total: seen.__setitem__(slice(None), (done, total))))
         while True:
             cpu0 = time.thread_time()
-            item = next(records, None)
+            try:
+                item = next(records, None)
+            except DatasetError as exc:  # a bag damaged mid-stream: what read so far goes on as the stream's end
+                stream.stopped_by, item = exc, None
             decode_s[0] += time.thread_time() - cpu0
             if item is None:
                 break

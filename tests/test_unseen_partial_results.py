@@ -1,0 +1,155 @@
+"""A bag whose storage stops reading mid-stream: the runs keep what they read. Before, orchard-odometry and
+orchard-map on the 20 s bag with its 100th point cloud's row damaged said 'cannot read message 2576 (/points at
+9.900 s: the bag is damaged: ...)' and wrote nothing: 9.9 s of odometry lost. Now the stream ends at the damage
+as at a bag's end, the results of the part that read are written (summary.json with "complete": false, the
+stamp of the last pose and the error), and the line says where they are, exit 1. Every pose before the last
+is the intact bag's to the bit; the last scan lacks the IMU samples logged after the damage."""
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slam.errors import PartialRunError
+from slam.pipeline import run_odometry
+from test_unseen_bag_storage_damage import MALFORMED, spoil_overflow_page, storage_file
+
+ODOMETRY_FILES = ["biases.csv", "config.yaml", "diagnostics.csv", "map.pcd", "notes.txt", "summary.json",
+                  "trajectory.kitti", "trajectory.png", "trajectory.tum", "trajectory_imu_rate.tum"]
+
+
+@pytest.fixture(scope="module")
+def sim_run():
+    from datasets.sim import cached_run
+
+    return cached_run("orchard-rows", 20.0, 0)  # the bag tests/test_odometry_pipeline.py uses
+
+
+@pytest.fixture(scope="module")
+def intact(sim_run, tmp_path_factory):
+    out = tmp_path_factory.mktemp("intact")
+    run_odometry(sim_run / "bag", out)
+    return out
+
+
+def damaged(sim_run, tmp_path, cloud: int) -> Path:
+    """The 20 s bag (10 Hz clouds) with the row of cloud `cloud` (from 0) not reading."""
+    bag = tmp_path / "broken"
+    shutil.copytree(sim_run / "bag", bag)
+    spoil_overflow_page(storage_file(bag), "/points", cloud)
+    return bag
+
+
+def run(command: str, bag: Path, out: Path) -> subprocess.CompletedProcess:
+    out.mkdir()
+    (out / "notes.txt").write_text("the user's own file\n")
+    return subprocess.run([str(Path(sys.executable).parent / command), str(bag), "-o", str(out)],
+                          capture_output=True, text=True, timeout=600)
+
+
+def damage_line(bag: Path) -> str:
+    return (f"{bag}: cannot read message 2576 (/points at 9.900 s: the bag is damaged: its row in bag.db3 does not "
+            f"read ({MALFORMED}))")
+
+
+def rows(path: Path) -> list[str]:
+    return [line for line in path.read_text().splitlines() if not line.startswith("#")]
+
+
+def test_odometry_stopped_by_damage_writes_the_part_that_read_and_says_where(sim_run, intact, tmp_path):
+    bag, out = damaged(sim_run, tmp_path, 99), tmp_path / "out"
+    done = run("orchard-odometry", bag, out)
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines() == [
+        f"orchard-odometry: error: {damage_line(bag)}; the results up to 9.900 s are in {out}"]
+    assert sorted(p.name for p in out.iterdir()) == ODOMETRY_FILES
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["command"] == "orchard-odometry" and summary["complete"] is False
+    assert summary["stopped_at_s"] == pytest.approx(9.8999, abs=1e-4)  # the last sweep's end
+    assert summary["error"] == damage_line(bag) and summary["scans"] == 99
+    # 99 of the intact run's 200 scans; all but the last pose to the bit
+    partial, whole = rows(out / "trajectory.tum"), rows(intact / "trajectory.tum")
+    assert len(partial) == 99 and len(whole) == 200
+    assert partial[:98] == whole[:98]
+    a, b = (np.array(r[98].split(), float) for r in (partial, whole))
+    assert a[0] == b[0] and np.linalg.norm(a[1:4] - b[1:4]) < 0.01
+    partial, whole = rows(out / "trajectory_imu_rate.tum"), rows(intact / "trajectory_imu_rate.tum")
+    assert len(partial) == 1974 and partial[:1953] == whole[:1953]  # the last sweep's 21 differ
+    assert rows(out / "biases.csv")[:99] == rows(intact / "biases.csv")[:99]  # header and 98 rows
+
+
+def test_the_library_raises_the_readers_line_with_the_run_up_to_the_damage(sim_run, intact, tmp_path):
+    bag = damaged(sim_run, tmp_path, 99)
+    with pytest.raises(PartialRunError) as stopped:
+        run_odometry(bag)
+    assert str(stopped.value) == damage_line(bag)  # no folder: no word of one
+    result = stopped.value.result
+    assert len(result.trajectory) == 99 and result.summary["complete"] is False
+    assert str(stopped.value.cause) == damage_line(bag)
+
+
+def test_damage_before_any_scan_is_registered_writes_nothing(sim_run, tmp_path):
+    bag, out = damaged(sim_run, tmp_path, 1), tmp_path / "out"  # the first scan only fills the map
+    done = run("orchard-odometry", bag, out)
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines() == [
+        f"orchard-odometry: error: {bag}: cannot read message 28 (/points at 0.100 s: the bag is damaged: its row in "
+        f"bag.db3 does not read ({MALFORMED}))"]
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+def test_map_stopped_by_damage_maps_the_poses_that_read(sim_run, tmp_path):
+    bag, out = damaged(sim_run, tmp_path, 99), tmp_path / "out"
+    done = run("orchard-map", bag, out)
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines() == [
+        f"orchard-map: error: {damage_line(bag)}; the results up to 9.900 s are in {out}"]
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(ODOMETRY_FILES + ["map.yaml", "map.pgm", "map_clean.yaml", "map_clean.pgm", "map.png",
+                                             "map_evidence.npz"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["command"] == "orchard-map" and summary["complete"] is False
+    assert summary["error"] == damage_line(bag) and summary["stopped_at_s"] == pytest.approx(9.8999, abs=1e-4)
+    assert summary["odometry"]["scans"] == 99
+    assert summary["scans_mapped"] == 98  # every cloud within the poses' span (the first sweep starts before it)
+    assert summary["occupied_cells"] > 1000
+    assert "mapping:" in (out / "config.yaml").read_text()  # the map's settings, not the odometry's
+
+
+def mcap_copy(sim_run, tmp_path) -> Path:
+    """The 20 s bag written again as MCAP (chunks of about 0.3 s)."""
+    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+
+    dst = tmp_path / "run"
+    writer = Writer(dst, version=8, storage_plugin=StoragePlugin.MCAP)
+    with Reader(sim_run / "bag") as reader, writer:
+        conns = {c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest,
+                                             serialization_format=c.ext.serialization_format,
+                                             offered_qos_profiles=c.ext.offered_qos_profiles)
+                 for c in reader.connections}
+        for conn, stamp, raw in reader.messages():
+            writer.write(conns[conn.id], stamp, raw)
+    return dst
+
+
+def test_an_mcap_chunk_that_does_not_read_ends_the_run_before_it(sim_run, intact, tmp_path):
+    from test_unseen_bag_storage_damage import _chunks, spoil
+
+    bag = mcap_copy(sim_run, tmp_path)
+    mcap = storage_file(bag)
+    chunk = next(c for c in _chunks(mcap) if c.message_start_time - 1_700_000_000_000_000_000 == 9_800_000_000)
+    spoil(mcap, chunk.chunk_start_offset + 9 + 40 + len(chunk.compression) + 1, (2**63 - 1).to_bytes(8, "little"))
+    out = tmp_path / "out"
+    with pytest.raises(PartialRunError) as stopped:
+        run_odometry(bag, out)
+    assert str(stopped.value) == (
+        f"{bag}: cannot read message 2549 (the bag is damaged: the chunk at byte {chunk.chunk_start_offset} of "
+        "run.mcap (/imu, /odom, /points at 9.800-10.100 s) does not read: Truncated record at offset 9: expected "
+        f"9223372036854775807 bytes, got 1542641.); the results up to 9.800 s are in {out}")
+    partial, whole = rows(out / "trajectory.tum"), rows(intact / "trajectory.tum")
+    assert len(partial) == 98 and partial[:97] == whole[:97]  # the scans before the chunk's
+    assert json.loads((out / "summary.json").read_text())["complete"] is False
