@@ -167,8 +167,8 @@ def test_the_command_reports_a_broken_message_in_one_line_and_exits(sim_run, tmp
     done = subprocess.run([str(exe), str(bag), "-o", str(tmp_path / "out")],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 1
-    lines = done.stderr.strip().splitlines()
-    assert lines == [f"orchard-odometry: error: {bag}: {BROKEN_MESSAGE}"]
+    lines = done.stderr.strip().splitlines()  # the 29 scans before it are kept (tests/test_unseen_partial_results.py)
+    assert lines == [f"orchard-odometry: error: {bag}: {BROKEN_MESSAGE}; the results up to 2.900 s are in {tmp_path / 'out'}"]
 
 
 def test_the_run_log_keeps_rows_across_blocks_in_order():

@@ -7,6 +7,7 @@ internal error of the commands); an MCAP summary that does not read as rosbags' 
 codec can't decode byte 0xff ...", 'MemoryError'). Now each is one line naming the file, the topic
 and time where the storage gives them, and the damaged part, and the commands end with it, exit 1."""
 
+import json
 import shutil
 import sqlite3
 import subprocess
@@ -239,7 +240,7 @@ def sim_run():
     return cached_run("orchard-rows", 20.0, 0)  # the bag tests/test_odometry_pipeline.py uses
 
 
-def test_odometry_stopped_by_a_row_that_does_not_read_names_it_and_keeps_the_folder(sim_run, tmp_path):
+def test_odometry_stopped_by_a_row_that_does_not_read_names_it_and_keeps_the_users_files(sim_run, tmp_path):
     bag = tmp_path / "broken"
     shutil.copytree(sim_run / "bag", bag)
     spoil_overflow_page(storage_file(bag), "/points", 29)
@@ -250,5 +251,7 @@ def test_odometry_stopped_by_a_row_that_does_not_read_names_it_and_keeps_the_fol
     assert done.returncode == 1
     assert done.stderr.strip().splitlines() == [
         f"orchard-odometry: error: {bag}: cannot read message 756 (/points at 2.900 s: the bag is damaged: its row in "
-        f"bag.db3 does not read ({MALFORMED}))"]
-    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+        f"bag.db3 does not read ({MALFORMED})); the results up to 2.900 s are in {out}"]
+    assert {"notes.txt", "trajectory.tum", "summary.json"} <= {p.name for p in out.iterdir()}  # the user's file stays
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is False and summary["stopped_at_s"] == pytest.approx(2.9, abs=0.01)
