@@ -19,8 +19,8 @@ import pytest
 
 from datasets.bag_writer import BagWriter
 from datasets.bags import BagReader
-from datasets.errors import DatasetError
 from datasets.records import ImuSample, LidarScan
+from test_unseen_bag_corruption import refusal
 
 T0_NS = 1_700_000_000_000_000_000
 MALFORMED = "database disk image is malformed"
@@ -40,14 +40,6 @@ def write_bag(path, storage="sqlite3", compression=None, points=2000, scans=10):
                                                   True, rng.uniform(0, 255, points).astype(np.float32),
                                                   np.arange(points) % 16))
     return path
-
-
-def refusal(path) -> str:
-    with pytest.raises(DatasetError) as refused:
-        with BagReader(path) as bag:
-            for _ in bag.records(list(bag.topics)):
-                pass
-    return str(refused.value)
 
 
 def storage_file(bag) -> Path:
@@ -157,13 +149,15 @@ def test_an_mcap_chunk_that_does_not_read_is_named_by_byte_topics_and_times(tmp_
                             "Truncated record at offset 9: expected 9223372036854775807 bytes, got 1170666.)")
 
 
-def _zstd_chunked(src: Path, dst: Path) -> Path:
-    """The MCAP bag `src` written again with zstd chunks, as `ros2 bag record` compresses them."""
+def mcap_copy(src: Path, dst: Path, zstd: bool = False) -> Path:
+    """The bag `src` written again as MCAP at `dst`, with zstd chunks (as `ros2 bag record` compresses
+    them) when `zstd`."""
     from rosbags.rosbag2 import Reader, StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
     writer = Writer(dst, version=8, storage_plugin=StoragePlugin.MCAP)
-    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    if zstd:
+        writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
     with Reader(src) as reader, writer:
         conns = {c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest,
                                              serialization_format=c.ext.serialization_format,
@@ -175,7 +169,7 @@ def _zstd_chunked(src: Path, dst: Path) -> Path:
 
 
 def test_an_mcap_chunk_that_does_not_decompress_is_named_by_byte_topics_and_times(tmp_path):
-    bag = _zstd_chunked(write_bag(tmp_path / "plain", storage="mcap", points=4000, scans=20), tmp_path / "run")
+    bag = mcap_copy(write_bag(tmp_path / "plain", storage="mcap", points=4000, scans=20), tmp_path / "run", zstd=True)
     mcap = storage_file(bag)
     chunk = _chunks(mcap)[1]
     assert chunk.compression == "zstd"
@@ -195,7 +189,7 @@ def test_an_mcap_summary_that_does_not_read_is_named_so(tmp_path):
 
 
 def test_an_intact_zstd_chunked_mcap_reads_every_message(tmp_path):
-    bag = _zstd_chunked(write_bag(tmp_path / "plain", storage="mcap", points=4000, scans=20), tmp_path / "run")
+    bag = mcap_copy(write_bag(tmp_path / "plain", storage="mcap", points=4000, scans=20), tmp_path / "run", zstd=True)
     with BagReader(bag) as reader:
         counts = {}
         for topic, _ in reader.records(list(reader.topics)):

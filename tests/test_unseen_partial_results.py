@@ -16,7 +16,7 @@ import pytest
 
 from slam.errors import PartialRunError
 from slam.pipeline import run_odometry
-from test_unseen_bag_storage_damage import MALFORMED, spoil_overflow_page, storage_file
+from test_unseen_bag_storage_damage import MALFORMED, mcap_copy, spoil_overflow_page, storage_file
 
 ODOMETRY_FILES = ["biases.csv", "config.yaml", "diagnostics.csv", "map.pcd", "notes.txt", "summary.json",
                   "trajectory.kitti", "trajectory.png", "trajectory.tum", "trajectory_imu_rate.tum"]
@@ -120,26 +120,10 @@ def test_map_stopped_by_damage_maps_the_poses_that_read(sim_run, tmp_path):
     assert "mapping:" in (out / "config.yaml").read_text()  # the map's settings, not the odometry's
 
 
-def mcap_copy(sim_run, tmp_path) -> Path:
-    """The 20 s bag written again as MCAP (chunks of about 0.3 s)."""
-    from rosbags.rosbag2 import Reader, StoragePlugin, Writer
-
-    dst = tmp_path / "run"
-    writer = Writer(dst, version=8, storage_plugin=StoragePlugin.MCAP)
-    with Reader(sim_run / "bag") as reader, writer:
-        conns = {c.id: writer.add_connection(c.topic, c.msgtype, msgdef=c.msgdef.data, rihs01=c.digest,
-                                             serialization_format=c.ext.serialization_format,
-                                             offered_qos_profiles=c.ext.offered_qos_profiles)
-                 for c in reader.connections}
-        for conn, stamp, raw in reader.messages():
-            writer.write(conns[conn.id], stamp, raw)
-    return dst
-
-
 def test_an_mcap_chunk_that_does_not_read_ends_the_run_before_it(sim_run, intact, tmp_path):
     from test_unseen_bag_storage_damage import _chunks, spoil
 
-    bag = mcap_copy(sim_run, tmp_path)
+    bag = mcap_copy(sim_run / "bag", tmp_path / "run")  # chunks of about 0.3 s
     mcap = storage_file(bag)
     chunk = next(c for c in _chunks(mcap) if c.message_start_time - 1_700_000_000_000_000_000 == 9_800_000_000)
     spoil(mcap, chunk.chunk_start_offset + 9 + 40 + len(chunk.compression) + 1, (2**63 - 1).to_bytes(8, "little"))
