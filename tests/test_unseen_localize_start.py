@@ -1,6 +1,8 @@
 """orchard-localize --start past the last scan of the bag: before, the filter read the odometry,
 passed over the whole bag and then said 'no scan of BAG lies within the odometry's time span', as if
-the odometry were on another clock. Now the command says at once that the start is past the scans."""
+the odometry were on another clock. Now the command says at once that the start is past the scans.
+A range that holds no scan although the odometry covers them all (`--end -1`, or `--start 1.01 --end
+1.05` between two 5 Hz scans) said the same after the whole bag; now it names the range."""
 
 import pytest
 from typer.testing import CliRunner
@@ -33,3 +35,22 @@ def test_a_start_past_the_last_scan_is_one_line_with_the_scans_span(room, tmp_pa
 def test_a_start_before_the_last_scan_still_runs(room, tmp_path):
     result = run(room, tmp_path, "--start", "3.5")
     assert result.exit_code == 0, result.output
+
+
+@pytest.mark.parametrize("window, said", [
+    (("--end", "-1"), "to -1.0 s"),
+    (("--start", "1.01", "--end", "1.05"), "from 1.01 s to 1.05 s"),
+])
+def test_a_range_without_scans_is_named_as_the_range(room, tmp_path, window, said):
+    result = run(room, tmp_path, *window)
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines()[-1] == (
+        f"orchard-localize: error: no scan of {room[0]} lies within the time range {said} "
+        "(seconds after its first scan)")
+
+
+def test_a_range_holding_one_scan_localises_it(room, tmp_path):
+    result = run(room, tmp_path, "--start", "1.0", "--end", "1.05")
+    assert result.exit_code == 0, result.output
+    rows = [line for line in (tmp_path / "run" / "trajectory.tum").read_text().splitlines() if not line.startswith("#")]
+    assert len(rows) == 1
