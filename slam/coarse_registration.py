@@ -189,7 +189,9 @@ def coarse_align(source_body: np.ndarray, map_world: np.ndarray, T_guess: np.nda
     starts = [T_guess] + start_candidates(nested_subsample(map_structure, map_fine, 0.25 * fine_m, search_voxel_m),
                                           scan_structure, T_guess, search_m, search_voxel_m, yaws_rad, candidates)
     # The score: the share of the scan near map points
-    index = MapIndex(0.5 * fine_m)
+    # Rows for as many cells as points, at most: the default reserve (2^17 cells, for a growing
+    # map) costs more to set up than this index's few thousand cells (14k points: 3.1-4.7 -> 1.7-3.3 ms)
+    index = MapIndex(0.5 * fine_m, rows=len(map_fine))
     index.insert(map_fine)
     probe = scan_structure[voxel_subsample(scan_structure, 0.5 * fine_m)]
     scores = [fit_share(index, probe, T, 0.5 * fine_m) for T in rivals]
