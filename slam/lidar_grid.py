@@ -7,7 +7,8 @@ into chunks of `CHUNK_S` of log time; the main process and one forked worker eac
 unclaimed chunk from a shared counter, read it with their own reader and turn its scans into
 `CloudObservation`s, and the main process integrates them strictly in bag order (a chunk that is
 done early waits in memory). A scan stride other than 1 counts messages over the whole bag and
-runs the single pass.
+runs the single pass. A run that a damaged bag stopped maps its scans up to its last pose, the
+pass ending at the damage as at the bag's end.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from datasets.cores import usable_cores
+from datasets.errors import DatasetError
 from slam.errors import SlamError
 
 CHUNK_S = 2.0       # bag seconds per unit of work
@@ -61,6 +63,7 @@ class _Job(NamedTuple):
     builder: object
     max_gap_ns: int
     keep_points: bool
+    to_damage: bool     # a message that does not read ends the scans (the damage a run stopped at)
 
 
 def _near_a_pose(stamps_ns: np.ndarray, stamp_ns: int, max_gap_ns: int) -> bool:
@@ -81,13 +84,21 @@ def _observe(job: _Job, scan) -> ScanResult | None:
                       sample)
 
 
-def _observe_chunk(job: _Job, reader, start_s: float, end_s: float) -> list[ScanResult]:
-    out = []
-    for _, scan in reader.records([job.lidar], start_s=start_s, end_s=end_s):
-        result = _observe(job, scan)
-        if result is not None:
-            out.append(result)
-    return out
+def _observed(job: _Job, reader, start_s: float | None, end_s: float | None, stride: int = 1):
+    """The observations of every `stride`-th scan logged in [start_s, end_s], in bag order; with
+    `job.to_damage`, a message that does not read ends them with a None."""
+    try:
+        for k, (_, scan) in enumerate(reader.records([job.lidar], start_s=start_s, end_s=end_s)):
+            if k % stride == 0 and (result := _observe(job, scan)) is not None:
+                yield result
+    except DatasetError:
+        if not job.to_damage:
+            raise
+        yield None
+
+
+def _observe_chunk(job: _Job, reader, start_s: float, end_s: float) -> list[ScanResult | None]:
+    return list(_observed(job, reader, start_s, end_s))
 
 
 def _claim(counter, n_chunks: int) -> int | None:
@@ -97,6 +108,13 @@ def _claim(counter, n_chunks: int) -> int | None:
             return None
         counter.value = c + 1
         return c
+
+
+def _stop(counter, chunks) -> int:
+    """No chunk is claimed after the damage: the chunk count, for the integration to end."""
+    with counter.get_lock():
+        counter.value = len(chunks)
+    return len(chunks)
 
 
 def _worker(job: _Job, chunks, counter, results) -> None:
@@ -138,12 +156,18 @@ def _drain(results, pending: dict, state: dict, worker, wait: bool) -> None:
         wait = False
 
 
-def _chunks(reader) -> list[tuple[float, float]]:
-    """[start_s, end_s] (end inclusive, to the nanosecond) covering the bag without overlap."""
+def _chunks(reader, end_s: float | None) -> list[tuple[float, float]]:
+    """[start_s, end_s] (end inclusive, to the nanosecond) covering the bag up to `end_s` (None: its
+    end) without overlap."""
     span_ns = max(reader.end_ns - reader.start_ns, 0)
+    if end_s is not None:
+        span_ns = min(span_ns, round(end_s * 1e9))
     step_ns = int(CHUNK_S * 1e9)
-    edges = list(range(0, span_ns + 1, step_ns)) + [span_ns + 1]
-    return [(a / 1e9, (b - 1) / 1e9) for a, b in zip(edges[:-1], edges[1:]) if b > a]
+    edges = list(range(0, span_ns + 1, step_ns))
+    if len(edges) > 1 and edges[-1] == span_ns:  # a last chunk of one nanosecond is no time range
+        edges.pop()
+    edges.append(span_ns + 1)
+    return [(a / 1e9, (b - 1) / 1e9) for a, b in zip(edges[:-1], edges[1:])]
 
 
 def lidar_extrinsics(source, lidar: str, base: str, odometry_cfg, poses_body: str | None = None) -> tuple[np.ndarray, str]:
@@ -168,12 +192,17 @@ def lidar_extrinsics(source, lidar: str, base: str, odometry_cfg, poses_body: st
 
 
 def grid_pass(source, lidar: str, trajectory, T_base_lidar: np.ndarray, builder, max_gap_s: float,
-              keep_points: bool, stride: int = 1, workers: int | None = None, progress=None) -> GridPass:
+              keep_points: bool, stride: int = 1, workers: int | None = None, progress=None,
+              end_ns: int | None = None) -> GridPass:
     """Every `stride`-th scan of `lidar` within `max_gap_s` of a pose of `trajectory`, deskewed,
     projected and integrated into `builder` (a MapBuilder) in bag order.
 
     workers : processes observing scans (default: 2 where this process may use two cores, else 1;
     always 1 with a stride other than 1 or where processes cannot be forked).
+    end_ns : the last pose's stamp of a run that a damaged bag stopped: the scans logged up to
+    `max_gap_s` after it (a driver's latency) are read, and a message that does not read ends the
+    pass as the bag's end would (the damage the run stopped at). None: the whole bag, a message
+    that does not read raised.
     """
     from datasets.bags import BagReader
 
@@ -182,23 +211,28 @@ def grid_pass(source, lidar: str, trajectory, T_base_lidar: np.ndarray, builder,
     if stride != 1 or "fork" not in mp.get_all_start_methods():
         workers = 1
     job = _Job(str(source), lidar, trajectory, np.asarray(T_base_lidar, float), builder, int(max_gap_s * 1e9),
-               keep_points)
+               keep_points, end_ns is not None)
     wall0, cpu0 = time.perf_counter(), time.process_time()
     kept: list[ScanResult] = []
 
-    def integrate(results: list[ScanResult]) -> None:
+    def integrate(results: list[ScanResult | None]) -> bool:
+        """False once the damage is reached (its None)."""
         for r in results:
+            if r is None:
+                return False
             builder.add_observation(r.observation)
             kept.append(r._replace(observation=None))
         if progress is not None and (len(results) > 1 or len(kept) % 20 == 0):
             progress(len(kept), total)
+        return True
 
     with BagReader(source) as reader:
-        total, chunks = reader.topics[lidar].count, _chunks(reader)
+        end_s = None if end_ns is None else (int(end_ns) - reader.start_ns) * 1e-9 + max_gap_s
+        total, chunks = reader.topics[lidar].count, _chunks(reader, end_s)
         if workers == 1:
-            for k, (_, scan) in enumerate(reader.records([lidar])):
-                if k % stride == 0 and (result := _observe(job, scan)) is not None:
-                    integrate([result])
+            for result in _observed(job, reader, None, end_s, stride):
+                if not integrate([result]):
+                    break
             return GridPass(kept, time.perf_counter() - wall0, time.process_time() - cpu0, 0.0, 1)
     ctx = mp.get_context("fork")  # before our reader opens: no database handle crosses the fork
     counter, results = ctx.Value("i", 0), ctx.Queue()
@@ -216,8 +250,7 @@ def grid_pass(source, lidar: str, trajectory, T_base_lidar: np.ndarray, builder,
                 # nothing left to claim: wait for the worker's chunks
                 _drain(results, pending, state, worker, wait=mine is None and next_chunk not in pending)
                 while next_chunk in pending:
-                    integrate(pending.pop(next_chunk))
-                    next_chunk += 1
+                    next_chunk = next_chunk + 1 if integrate(pending.pop(next_chunk)) else _stop(counter, chunks)
         while state["worker_cpu_s"] is None:
             _drain(results, pending, state, worker, wait=True)
     except BaseException:

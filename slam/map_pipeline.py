@@ -362,11 +362,10 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
     builder = builder or MapBuilder(cfg.mapping, trajectory.frame)  # the map is in the frame of its poses
     T_base_lidar, summary["extrinsics_lidar"] = lidar_extrinsics(source, lidar, base, cfg.odometry,
                                                                  None if ran_odometry else trajectory.body)
-    if stopped is not None:
-        done = _grid_before_damage(source, lidar, trajectory, T_base_lidar, builder, cfg, summary["stopped_at_s"])
-    else:  # deskew, projection and ray casting, on both cores (`slam.lidar_grid`)
-        done = grid_pass(source, lidar, trajectory, T_base_lidar, builder, cfg.max_pose_gap_s, not ran_odometry,
-                         cfg.scan_stride, progress=progress)
+    # deskew, projection and ray casting, on both cores (`slam.lidar_grid`); a stopped run's up to its damage
+    done = grid_pass(source, lidar, trajectory, T_base_lidar, builder, cfg.max_pose_gap_s, not ran_odometry,
+                     cfg.scan_stride, progress=progress,
+                     end_ns=None if stopped is None else int(trajectory.stamps_ns[-1]))
     if not done.scans:
         raise SlamError(f"no LiDAR scan of {source} lies within the poses' time span "
                         f"({_spans_text(source, lidar, trajectory)}: another clock?)")
@@ -379,26 +378,3 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
                                 np.stack([r.T_world_base for r in done.scans]), trajectory.frame)
     return builder, trajectory, ran_odometry
 
-
-def _grid_before_damage(source: Path, lidar: str, trajectory: Trajectory, T_base_lidar: np.ndarray,
-                        builder: MapBuilder, cfg: MapPipelineConfig, end_s: float):
-    """The grid pass of odometry poses the bag stopped (`slam.lidar_grid`'s single pass, in bag order):
-    the scans logged up to `end_s` (s from the bag start: the last pose) and `max_pose_gap_s` after it (a
-    driver's latency), ending at the damage should they reach it or share its part of the storage (an MCAP
-    chunk). The two-process pass cuts the whole bag into chunks."""
-    from datasets.bags import BagReader
-    from slam.lidar_grid import GridPass, _Job, _observe
-
-    wall0, cpu0 = time.perf_counter(), time.process_time()
-    job = _Job(str(source), lidar, trajectory, np.asarray(T_base_lidar, float), builder,
-               int(cfg.max_pose_gap_s * 1e9), False)
-    kept = []
-    with BagReader(source) as reader:
-        try:
-            for k, (_, scan) in enumerate(reader.records([lidar], end_s=end_s + cfg.max_pose_gap_s)):
-                if k % cfg.scan_stride == 0 and (result := _observe(job, scan)) is not None:
-                    builder.add_observation(result.observation)
-                    kept.append(result._replace(observation=None))
-        except DatasetError:  # the damage the odometry stopped at (its line says so)
-            pass
-    return GridPass(kept, time.perf_counter() - wall0, time.process_time() - cpu0, 0.0, 1)

@@ -3,7 +3,9 @@ orchard-map on the 20 s bag with its 100th point cloud's row damaged said 'canno
 9.900 s: the bag is damaged: ...)' and wrote nothing: 9.9 s of odometry lost. Now the stream ends at the damage
 as at a bag's end, the results of the part that read are written (summary.json with "complete": false, the
 stamp of the last pose and the error), and the line says where they are, exit 1. Every pose before the last
-is the intact bag's to the bit; the last scan lacks the IMU samples logged after the damage."""
+is the intact bag's to the bit; the last scan lacks the IMU samples logged after the damage. The map of a
+stopped run goes through the grid pass of a whole one, bounded by the last pose (`grid_pass(end_ns=...)`): its
+cells are those of the intact bag mapped with the same poses."""
 
 import json
 import shutil
@@ -42,6 +44,17 @@ def damaged(sim_run, tmp_path, cloud: int) -> Path:
     shutil.copytree(sim_run / "bag", bag)
     spoil_overflow_page(storage_file(bag), "/points", cloud)
     return bag
+
+
+def damaged_mcap(sim_run, tmp_path) -> tuple[Path, object]:
+    """An MCAP copy of the 20 s bag (chunks of about 0.3 s) whose chunk from 9.8 s does not read, and that chunk."""
+    from test_unseen_bag_storage_damage import _chunks, spoil
+
+    bag = mcap_copy(sim_run / "bag", tmp_path / "run")
+    mcap = storage_file(bag)
+    chunk = next(c for c in _chunks(mcap) if c.message_start_time - 1_700_000_000_000_000_000 == 9_800_000_000)
+    spoil(mcap, chunk.chunk_start_offset + 9 + 40 + len(chunk.compression) + 1, (2**63 - 1).to_bytes(8, "little"))
+    return bag, chunk
 
 
 def run(command: str, bag: Path, out: Path) -> subprocess.CompletedProcess:
@@ -121,12 +134,7 @@ def test_map_stopped_by_damage_maps_the_poses_that_read(sim_run, tmp_path):
 
 
 def test_an_mcap_chunk_that_does_not_read_ends_the_run_before_it(sim_run, intact, tmp_path):
-    from test_unseen_bag_storage_damage import _chunks, spoil
-
-    bag = mcap_copy(sim_run / "bag", tmp_path / "run")  # chunks of about 0.3 s
-    mcap = storage_file(bag)
-    chunk = next(c for c in _chunks(mcap) if c.message_start_time - 1_700_000_000_000_000_000 == 9_800_000_000)
-    spoil(mcap, chunk.chunk_start_offset + 9 + 40 + len(chunk.compression) + 1, (2**63 - 1).to_bytes(8, "little"))
+    bag, chunk = damaged_mcap(sim_run, tmp_path)
     out = tmp_path / "out"
     with pytest.raises(PartialRunError) as stopped:
         run_odometry(bag, out)
@@ -137,3 +145,42 @@ def test_an_mcap_chunk_that_does_not_read_ends_the_run_before_it(sim_run, intact
     partial, whole = rows(out / "trajectory.tum"), rows(intact / "trajectory.tum")
     assert len(partial) == 98 and partial[:97] == whole[:97]  # the scans before the chunk's
     assert json.loads((out / "summary.json").read_text())["complete"] is False
+
+
+def poses_before(sim_run, up_to_s: float):
+    """The ground-truth base poses up to `up_to_s` s after the bag's first message, and T_base_lidar."""
+    from datasets.bags import BagReader
+    from datasets.records import Trajectory
+    from datasets.trajectory_io import read_tum
+    from slam.config import OdometryConfig
+    from slam.lidar_grid import lidar_extrinsics
+
+    truth = read_tum(sim_run / "ground_truth.tum")
+    with BagReader(sim_run / "bag") as reader:
+        keep = truth.stamps_ns <= reader.start_ns + round(up_to_s * 1e9)
+    T_base_lidar, _ = lidar_extrinsics(sim_run / "bag", "/points", "base_link", OdometryConfig())
+    return Trajectory(truth.stamps_ns[keep], truth.poses[keep], truth.frame), T_base_lidar
+
+
+def grid_cells(bag, trajectory, T_base_lidar, workers: int, end_ns=None):
+    from mapping.builder import MapBuilder
+    from slam.lidar_grid import grid_pass
+
+    builder = MapBuilder(frame=trajectory.frame)
+    done = grid_pass(bag, "/points", trajectory, T_base_lidar, builder, 0.5, False, workers=workers, end_ns=end_ns)
+    return done, builder.grid().data, builder.hit_counts()
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_the_grid_pass_bounded_by_the_last_pose_maps_a_damaged_bag_as_the_intact_one(sim_run, tmp_path, storage):
+    if storage == "sqlite3":  # cloud 99 (9.9 s) does not read; the poses end before it, as the odometry's
+        bag, up_to_s = damaged(sim_run, tmp_path, 99), 9.8999
+    else:  # the chunk from 9.8 s does not read
+        bag, up_to_s = damaged_mcap(sim_run, tmp_path)[0], 9.7999
+    trajectory, T_base_lidar = poses_before(sim_run, up_to_s)
+    _, whole_cells, whole_hits = grid_cells(sim_run / "bag", trajectory, T_base_lidar, workers=1)
+    for workers in (1, 2):  # the damage lies within the bound (the last pose + 0.5 s) either way
+        done, cells, hits = grid_cells(bag, trajectory, T_base_lidar, workers, end_ns=trajectory.stamps_ns[-1])
+        assert done.workers == workers and len(done.scans) == (99 if storage == "sqlite3" else 98)  # all before it
+        np.testing.assert_array_equal(cells, whole_cells)
+        np.testing.assert_array_equal(hits, whole_hits)
