@@ -4,6 +4,8 @@ Each bag runs the odometry; the keyframes of all sessions go into one loop-closu
 (sessions linked by place recognition and verification, no shared start assumed); each bag's
 scans then go into one grid with its optimised trajectory, in the map frame (session 0's
 odometry frame). `--prior-map DIR` adds the bag of an earlier `orchard-map` run as session 0.
+A bag that stops reading mid-stream ends the run without a map (the keyframes of the loop closure
+read every bag whole): the odometry up to its damage is kept, and the line says where.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from slam.errors import SlamError
+from slam.errors import PartialRunError, SlamError
 
 
 def prior_map_bag(prior_dir: Path) -> Path:
@@ -56,8 +58,11 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
             lidar = reader.find_topic("lidar", lidar_topic)
         if lidar is None:
             raise SlamError(f"several sessions need 3D LiDAR bags: no PointCloud2 topic in {bag}")
-        result = run_odometry(bag, out / f"session{n}", cfg.odometry, lidar_topic=lidar, imu_topic=imu_topic,
-                              odom_topic=odom_topic, ground_truth=gt, progress=progress)
+        try:
+            result = run_odometry(bag, out / f"session{n}", cfg.odometry, lidar_topic=lidar, imu_topic=imu_topic,
+                                  odom_topic=odom_topic, ground_truth=gt, progress=progress)
+        except PartialRunError as exc:
+            _stopped(exc, n, len(sources), out, summary)
         summary["sessions"].append({k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))})
         summary["warnings"] += [f"session {n} ({bag.name}): {w}" for w in result.warnings]  # printed as orchard-map's
         sessions.append(Session(bag, lidar, result.trajectory, result.base_frame, gt))
@@ -76,3 +81,23 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
     summary["wall_s"] = time.perf_counter() - wall0
     write_text_whole(out / "summary.json", to_json(summary) + "\n")
     return summary
+
+
+def _stopped(exc: PartialRunError, n: int, n_bags: int, out: Path, summary: dict) -> None:
+    """Ends a run whose bag `n` stopped mid-stream: summary.json ("complete" false) and a line that says
+    what is kept, each read session's odometry folder; then PartialRunError."""
+    from datasets.cli_common import to_json, write_text_whole
+
+    result = exc.result
+    summary["sessions"].append({k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))})
+    summary.update({"complete": False, "stopped_session": n, "stopped_at_s": result.summary["stopped_at_s"],
+                    "error": str(exc.cause)})
+    write_text_whole(out / "summary.json", to_json(summary) + "\n")
+    kept = f"the odometry up to {summary['stopped_at_s']:.3f} s is in {out / f'session{n}'}"
+    if n:
+        kept += f", that of the bag{'s' * (n > 1)} before it in {', '.join(str(out / f'session{k}') for k in range(n))}"
+    later = n_bags - 1 - n
+    if later:
+        kept += "; the bag after it was not read" if later == 1 else f"; the {later} after it were not read"
+    raise PartialRunError(f"{exc.cause}; no map (the loop closure reads every bag whole): {kept}", exc.cause,
+                          result) from None

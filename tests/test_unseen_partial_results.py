@@ -5,7 +5,8 @@ as at a bag's end, the results of the part that read are written (summary.json w
 stamp of the last pose and the error), and the line says where they are, exit 1. Every pose before the last
 is the intact bag's to the bit; the last scan lacks the IMU samples logged after the damage. The map of a
 stopped run goes through the grid pass of a whole one, bounded by the last pose (`grid_pass(end_ns=...)`): its
-cells are those of the intact bag mapped with the same poses."""
+cells are those of the intact bag mapped with the same poses. Several bags, one of them stopped: no map (the
+loop closure reads every bag whole), the odometry folders kept and named."""
 
 import json
 import shutil
@@ -184,3 +185,25 @@ def test_the_grid_pass_bounded_by_the_last_pose_maps_a_damaged_bag_as_the_intact
         assert done.workers == workers and len(done.scans) == (99 if storage == "sqlite3" else 98)  # all before it
         np.testing.assert_array_equal(cells, whole_cells)
         np.testing.assert_array_equal(hits, whole_hits)
+
+
+def test_several_bags_one_stopped_by_damage_keep_the_odometry_and_say_there_is_no_map(sim_run, tmp_path):
+    bag = damaged(sim_run, tmp_path, 99)
+    out = tmp_path / "out"
+    out.mkdir()
+    done = subprocess.run([str(Path(sys.executable).parent / "orchard-map"), str(sim_run / "bag"), str(bag),
+                           "-o", str(out)], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines() == [
+        f"orchard-map: error: {damage_line(bag)}; no map (the loop closure reads every bag whole): the odometry up "
+        f"to 9.900 s is in {out / 'session1'}, that of the bag before it in {out / 'session0'}"]
+    assert sorted(p.name for p in out.iterdir()) == ["session0", "session1", "summary.json"]
+    whole = set(ODOMETRY_FILES) - {"notes.txt", "config.yaml", "summary.json"}  # the session folders' files
+    assert sorted(p.name for p in (out / "session0").iterdir()) == sorted(whole)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["command"] == "orchard-map" and summary["complete"] is False
+    assert summary["stopped_session"] == 1 and summary["error"] == damage_line(bag)
+    assert summary["stopped_at_s"] == pytest.approx(9.8999, abs=1e-4)
+    assert [s["scans"] for s in summary["sessions"]] == [200, 99]
+    session = json.loads((out / "session1" / "summary.json").read_text())
+    assert session["complete"] is False and session["scans"] == 99
