@@ -8,6 +8,7 @@ refuses unknown keys and wrong types with a message naming the key; nothing is s
 from __future__ import annotations
 
 import dataclasses
+import re
 import types
 import typing
 from pathlib import Path
@@ -18,6 +19,8 @@ import yaml
 from datasets.errors import ConfigError
 
 C = TypeVar("C")
+# YAML 1.1 (PyYAML) reads 1e-4 as a string: it wants a dot in the mantissa, YAML 1.2 does not.
+_EXPONENT_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
 
 
 def _coerce(value: Any, hint: Any, key: str) -> Any:
@@ -48,6 +51,8 @@ def _coerce(value: Any, hint: Any, key: str) -> Any:
         out = [_coerce(v, elem, f"{key}[{i}]") for i, v in enumerate(value)]
         return tuple(out) if origin is tuple else out
     if hint is float:
+        if isinstance(value, str) and _EXPONENT_FLOAT.fullmatch(value.strip()):
+            return float(value)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"setting '{key}' must be a number, got {value!r}")
         return float(value)
