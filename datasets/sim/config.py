@@ -28,6 +28,8 @@ BAG_FORMATS = ("ros1", "ros2")
 # One sweep of the default 10 Hz LiDAR; the motion's quintic spline needs six of the drive's 100 Hz
 # states, so shorter runs fail inside scipy, and an infinite one never ends.
 MIN_DURATION_S = 0.1
+GROUND_MARGIN_M = 12.0  # ground beyond the fence, so far beams still hit something
+MAX_MESH_VERTICES = 4_000_000  # a 2.5 cm mesh over a 50 x 50 m ground: ~200 MB of vertices and triangles
 
 
 @dataclass
@@ -105,6 +107,25 @@ class WorldConfig:
         require(0 < self.trunk_radius_m[0] <= self.trunk_radius_m[1], "trunk_radius_m must be (min, max) > 0")
         require(self.headland_m >= 2.0, "headland_m must be >= 2 m (the robot turns there)")
         require(self.canopy_lobes >= 1, "canopy_lobes must be >= 1")
+        _check_mesh_size(self.ground.mesh_resolution_m, self.ground_bounds_xy())
+
+    def ground_bounds_xy(self) -> tuple[float, float, float, float]:
+        """(x0, y0, x1, y1) m of the ground: the fence (the headland round the rows) plus a margin."""
+        (ox, oy), h, m = self.origin_xy, self.headland_m, GROUND_MARGIN_M
+        last_row_y = oy + self.row_spacing_m * (self.rows - 1)
+        return ox - h - m, oy - h - m, ox + self.row_length_m + h + m, last_row_y + h + m
+
+
+def _check_mesh_size(res_m: float, bounds_xy) -> None:
+    # Checked with the settings: the mesh is built in each ray-casting process, where running out
+    # of memory would end the run with a traceback.
+    x0, y0, x1, y1 = bounds_xy
+    nx, ny = math.ceil((x1 - x0) / res_m) + 1, math.ceil((y1 - y0) / res_m) + 1
+    coarsest = math.ceil(1000 * math.sqrt((x1 - x0) * (y1 - y0) / MAX_MESH_VERTICES)) / 1000
+    require(nx * ny <= MAX_MESH_VERTICES,
+            f"ground.mesh_resolution_m {res_m:g} makes a {nx} x {ny} ground mesh over the {x1 - x0:g} x "
+            f"{y1 - y0:g} m ground ({float(nx) * ny:.2g} vertices, at most {MAX_MESH_VERTICES:,}): use "
+            f"{coarsest:g} m or coarser")
 
 
 @dataclass

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from datasets.sim import meshes
-from datasets.sim.config import ObstacleConfig, WorldConfig
+from datasets.sim.config import GROUND_MARGIN_M, ObstacleConfig, WorldConfig
 from datasets.sim.errors import SimError
 from datasets.sim.terrain import Ground
 
@@ -24,7 +24,6 @@ REFLECTIVITY = {"ground": 0.25, "trunk": 0.35, "canopy": 0.55, "post": 0.6, "fen
 # leaf returns come from inside the canopy's outer layer (exponentially distributed depth).
 PENETRATION_M = {"canopy": 0.15}
 MATERIALS = tuple(REFLECTIVITY)
-GROUND_MARGIN_M = 12.0  # ground beyond the fence, so far beams still hit something
 SINK_M = 0.15           # solids start below the ground so slopes leave no gap
 
 
