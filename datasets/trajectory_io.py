@@ -317,19 +317,31 @@ def write_tum(path, traj: Trajectory) -> None:
     stamps exact to the ns. Formatted in blocks of rows, so memory stays bounded; the file is whole
     or not written (a full disk keeps the earlier one and raises 'cannot write PATH: ...')."""
     stamps_ns = np.asarray(traj.stamps_ns, dtype=np.int64)
-    magnitude = np.abs(stamps_ns)
-    header = [f"# frame: {traj.body}", f"# parent: {traj.frame}", "# timestamp tx ty tz qx qy qz qw"]
+    blocks = ((stamps_ns[s:s + _POSE_BLOCK_ROWS], traj.poses[s:s + _POSE_BLOCK_ROWS])
+              for s in range(0, stamps_ns.shape[0], _POSE_BLOCK_ROWS))
+    write_tum_blocks(path, blocks, traj.frame, traj.body)
+
+
+def write_tum_blocks(path, blocks, frame: str = "odom", body: str = "base_link") -> None:
+    """`write_tum` of the poses `blocks` yields, (stamps_ns (n,), poses (n, 4, 4)) in order: the same
+    text wherever the blocks are cut, without the whole trajectory in memory at once."""
+    header = [f"# frame: {body}", f"# parent: {frame}", "# timestamp tx ty tz qx qy qz qw"]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with written_atomically(path) as tmp, open(tmp, "w") as f:
         f.write("\n".join(header) + "\n")
-        for start in range(0, stamps_ns.shape[0], _POSE_BLOCK_ROWS):
-            block = slice(start, start + _POSE_BLOCK_ROWS)
-            sign = np.where(stamps_ns[block] < 0, "-", "").tolist()
-            columns = [sign, (magnitude[block] // 1_000_000_000).tolist(), (magnitude[block] % 1_000_000_000).tolist()]
-            xyz, quat_xyzw = to_xyz_quat_xyzw(traj.poses[block])
-            columns += np.column_stack([xyz, quat_xyzw]).T.tolist()
-            f.write("".join([_TUM_ROW % row + "\n" for row in zip(*columns)]))
+        for stamps_ns, poses in blocks:
+            f.write(_tum_text(np.asarray(stamps_ns, dtype=np.int64), poses))
+
+
+def _tum_text(stamps_ns: np.ndarray, poses: np.ndarray) -> str:
+    """The TUM lines of (n,) stamps and (n, 4, 4) poses, each formatted on its own."""
+    magnitude = np.abs(stamps_ns)
+    sign = np.where(stamps_ns < 0, "-", "").tolist()
+    columns = [sign, (magnitude // 1_000_000_000).tolist(), (magnitude % 1_000_000_000).tolist()]
+    xyz, quat_xyzw = to_xyz_quat_xyzw(poses)
+    columns += np.column_stack([xyz, quat_xyzw]).T.tolist()
+    return "".join([_TUM_ROW % row + "\n" for row in zip(*columns)])
 
 
 def read_kitti(path, stamps_ns: np.ndarray | None = None, frame: str = "odom",

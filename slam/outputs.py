@@ -21,13 +21,18 @@ def write_csv(path: Path, header: list[str], rows: np.ndarray, fmt: str = "%.9g"
 
 def write_trajectory_files(out: Path, result) -> None:
     """trajectory.tum/.kitti, trajectory_imu_rate.tum, biases.csv and diagnostics.csv of an
-    `OdometryResult`, one after the other, each formatted in blocks and written whole or not at all."""
-    from datasets.trajectory_io import write_kitti, write_tum
+    `OdometryResult`, one after the other, each formatted in blocks and written whole or not at all;
+    the IMU-rate poses are composed block by block as they are written, never all at once (at 200 Hz
+    92 MB an hour)."""
+    from datasets.trajectory_io import write_kitti, write_tum, write_tum_blocks
 
-    imu_rate = result.trajectory_imu_rate if len(result.trajectory_imu_rate) else result.trajectory  # LiDAR-only: the scan rate
     write_tum(out / "trajectory.tum", result.trajectory)  # each whole or not at all
     write_kitti(out / "trajectory.kitti", result.trajectory)
-    write_tum(out / "trajectory_imu_rate.tum", imu_rate)
+    imu_rate = result.imu_rate
+    if len(imu_rate):
+        write_tum_blocks(out / "trajectory_imu_rate.tum", imu_rate.blocks(), imu_rate.frame, imu_rate.body)
+    else:  # LiDAR-only: the scan rate
+        write_tum(out / "trajectory_imu_rate.tum", result.trajectory)
     b = result.biases
     write_csv(out / "biases.csv", ["stamp_s", "gyro_x_radps", "gyro_y_radps", "gyro_z_radps",
                                    "accel_x_mps2", "accel_y_mps2", "accel_z_mps2"],

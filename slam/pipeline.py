@@ -38,11 +38,11 @@ STAGES = ("decode", "voxel subsample", "deskew and preintegration", "registratio
 @dataclass
 class OdometryResult:
     """trajectory : scan-rate T_odom_base (frame named in `base_frame`); trajectory_imu_rate : the same at
-    IMU rate; biases : stamp_ns (N,), gyro_radps (N, 3), accel_mps2 (N, 3); diagnostics : column -> (N,);
-    map_points : (M, 3) odometry frame."""
+    IMU rate, composed from `imu_rate` on first use; biases : stamp_ns (N,), gyro_radps (N, 3),
+    accel_mps2 (N, 3); diagnostics : column -> (N,); map_points : (M, 3) odometry frame."""
 
     trajectory: Trajectory
-    trajectory_imu_rate: Trajectory
+    imu_rate: ImuRatePoses
     biases: dict
     diagnostics: dict
     map_points: np.ndarray
@@ -55,6 +55,10 @@ class OdometryResult:
     metrics: dict = field(default_factory=dict)
     summary: dict = field(default_factory=dict)
     out_dir: Path | None = None
+
+    @property
+    def trajectory_imu_rate(self) -> Trajectory:
+        return self.imu_rate.trajectory
 
 
 def _first_record(reader, topic: str, start_s, end_s):
@@ -622,34 +626,71 @@ class _Estimate:
         self.events = list(odometry.events)
 
 
-def _imu_rate_trajectory(log: RunLog, T_odom_world: np.ndarray, T_body_base: np.ndarray, base: str) -> Trajectory:
-    """The IMU-rate T_odom_base, one pose per distinct stamp, its poses built once in place and
-    handed to the Trajectory without a copy (at 200 Hz 92 MB an hour)."""
-    if not log.imu_stamps.n:
-        return Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4)), "odom", base)
-    t_imu = log.imu_stamps.array[:, 0]
-    keep = np.r_[True, np.diff(t_imu) > 0]
-    stamps_ns = t_imu[keep]
-    del t_imu  # gone before the poses are composed
-    return Trajectory.adopt(stamps_ns, _imu_rate_poses(log, keep, T_odom_world, T_body_base), "odom", base)
+class ImuRatePoses:
+    """A run's IMU-rate T_odom_base, one pose per distinct stamp, composed from the run log's file
+    when asked for: block by block for a file (`blocks`), or whole (`trajectory`, built once and
+    kept; at 200 Hz 92 MB an hour, which a run that only writes its files never holds)."""
+
+    def __init__(self, log: RunLog, T_odom_world: np.ndarray, T_body_base: np.ndarray, base: str):
+        t_imu = log.imu_stamps.array[:, 0]
+        self._keep = np.r_[True, np.diff(t_imu) > 0] if len(t_imu) else np.zeros(0, bool)
+        self.stamps_ns = t_imu[self._keep]
+        self.frame, self.body = "odom", base
+        self._log_poses, self._T = log.imu_poses, (T_odom_world, T_body_base)
+        self._trajectory: Trajectory | None = None
+
+    def __len__(self) -> int:
+        return len(self.stamps_ns)
+
+    def blocks(self, block: int = 16384):
+        """Yield (stamps_ns (n,), poses (n, 4, 4)) in order, `block` log rows' worth at a time; each
+        poses array is valid until the next is asked for."""
+        if self._trajectory is not None:
+            for i in range(0, len(self), block):
+                yield self.stamps_ns[i:i + block], self._trajectory.poses[i:i + block]
+            return
+        done = 0
+        for poses in _imu_rate_blocks(self._log_poses, self._keep, *self._T, block):
+            yield self.stamps_ns[done:done + len(poses)], poses
+            done += len(poses)
+
+    @property
+    def trajectory(self) -> Trajectory:
+        if self._trajectory is None:
+            poses = _imu_rate_poses(self._log_poses, self._keep, *self._T)
+            self._trajectory = Trajectory.adopt(self.stamps_ns, poses, self.frame, self.body)
+            self._log_poses = None  # the log's file closes with it
+        return self._trajectory
 
 
-def _imu_rate_poses(log: RunLog, keep: np.ndarray, T_odom_world: np.ndarray, T_body_base: np.ndarray,
-                    block: int = 16384) -> np.ndarray:
-    """(K, 4, 4) T_odom_base of the kept IMU-rate samples, composed block by block into the result
-    through two block-sized scratch arrays (no full-size temporaries, not even the kept rows' index)."""
-    out = np.empty((int(np.count_nonzero(keep)), 4, 4))
+def _imu_rate_blocks(log_poses, keep: np.ndarray, T_odom_world: np.ndarray, T_body_base: np.ndarray,
+                     block: int = 16384):
+    """Yield the (n, 4, 4) T_odom_base of the kept rows of each `block` rows of `log_poses` (the run
+    log's T_world_body[:3, :4]) that keeps any, through two block-sized scratch arrays; the array
+    yielded is overwritten by the next block."""
     T_world_body = np.zeros((min(block, len(keep)), 4, 4))
     T_world_body[:, 3, 3] = 1.0  # the bottom rows stay [0 0 0 1]; the log holds the top three
-    T_odom_body = np.empty_like(T_world_body)
-    done = 0
+    T_odom_body, T_odom_base = np.empty_like(T_world_body), np.empty_like(T_world_body)
     for i in range(0, len(keep), block):
         rows = np.flatnonzero(keep[i:i + block]) + i
         n = len(rows)
-        T_world_body[:n, :3] = log.imu_poses.take(rows).reshape(-1, 3, 4)
+        if not n:
+            continue
+        T_world_body[:n, :3] = log_poses.take(rows).reshape(-1, 3, 4)
         np.matmul(T_odom_world, T_world_body[:n], out=T_odom_body[:n])
-        np.matmul(T_odom_body[:n], T_body_base, out=out[done:done + n])
-        done += n
+        np.matmul(T_odom_body[:n], T_body_base, out=T_odom_base[:n])
+        yield T_odom_base[:n]
+
+
+def _imu_rate_poses(log_poses, keep: np.ndarray, T_odom_world: np.ndarray, T_body_base: np.ndarray,
+                    block: int = 16384) -> np.ndarray:
+    """(K, 4, 4) T_odom_base of the kept IMU-rate samples, composed block by block into the result
+    (no full-size temporaries, not even the kept rows' index)."""
+    out = np.empty((int(np.count_nonzero(keep)), 4, 4))
+    done = 0
+    for poses in _imu_rate_blocks(log_poses, keep, T_odom_world, T_body_base, block):
+        out[done:done + len(poses)] = poses
+        done += len(poses)
     return out
 
 
@@ -702,7 +743,7 @@ def _evaluate(trajectory: Trajectory, ground_truth, warnings: list[str]) -> tupl
 def _result(estimate: _Estimate, log: RunLog, traj: Trajectory, T_odom_world: np.ndarray, map_points: np.ndarray,
             ext_lidar, ext_imu, topics, warnings) -> OdometryResult:
     stamps, T_body_base, base = estimate.stamps_ns, estimate.T_body_base, traj.body
-    imu_traj = _imu_rate_trajectory(log, T_odom_world, T_body_base, base)
+    imu_rate = ImuRatePoses(log, T_odom_world, T_body_base, base)  # composed when written or asked for
     b = log.biases.array
     biases = {"stamp_ns": stamps, "gyro_radps": b[:, :3].copy(), "accel_mps2": b[:, 3:].copy()}
     d = log.diagnostics.array
@@ -713,7 +754,7 @@ def _result(estimate: _Estimate, log: RunLog, traj: Trajectory, T_odom_world: np
     modes = sorted(set(log.modes))
     mode = "lio" if "lio" in modes else "lidar"
     extrinsics = {"T_base_lidar": ext_lidar.source, "T_base_imu": ext_imu.source if ext_imu else None}
-    return OdometryResult(traj, imu_traj, biases, diag, map_points, base, mode,
+    return OdometryResult(traj, imu_rate, biases, diag, map_points, base, mode,
                           extrinsics, topics, estimate.events, warnings)
 
 

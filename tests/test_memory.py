@@ -158,7 +158,7 @@ def test_adopt_refuses_arrays_it_cannot_hold_as_they_are_and_leaves_them_writabl
 def test_the_imu_rate_trajectory_is_composed_in_blocks_exactly_and_held_without_a_copy():
     """Poses read back from the log's file, composed in blocks of 3 (the last one short) into the
     result: equal to the bit to composing them all at once; repeated stamps keep their first pose."""
-    from slam.pipeline import RunLog, _imu_rate_poses, _imu_rate_trajectory
+    from slam.pipeline import ImuRatePoses, RunLog, _imu_rate_poses
 
     log = RunLog()
     log.imu_poses.BLOCK = log.imu_stamps.BLOCK = 4
@@ -169,14 +169,23 @@ def test_the_imu_rate_trajectory_is_composed_in_blocks_exactly_and_held_without_
     T_odom_world, T_body_base = _poses(2, seed=8)
     keep = np.r_[True, np.diff(stamps) > 0]
     expected = T_odom_world @ T_world_body[keep] @ T_body_base
-    np.testing.assert_array_equal(_imu_rate_poses(log, keep, T_odom_world, T_body_base, block=3), expected)
+    np.testing.assert_array_equal(_imu_rate_poses(log.imu_poses, keep, T_odom_world, T_body_base, block=3), expected)
     # in blocks of 2 log rows: rows 6-7 (repeated stamps) keep none
-    np.testing.assert_array_equal(_imu_rate_poses(log, keep, T_odom_world, T_body_base, block=2), expected)
-    traj = _imu_rate_trajectory(log, T_odom_world, T_body_base, "base_link")
+    np.testing.assert_array_equal(_imu_rate_poses(log.imu_poses, keep, T_odom_world, T_body_base, block=2), expected)
+    imu_rate = ImuRatePoses(log, T_odom_world, T_body_base, "base_link")
+    for block in (2, 3):  # the blocks a file is written from: the same poses, none empty
+        pieces = [(t.copy(), p.copy()) for t, p in imu_rate.blocks(block)]
+        assert all(len(t) == len(p) > 0 for t, p in pieces)
+        np.testing.assert_array_equal(np.concatenate([t for t, _ in pieces]), np.unique(stamps))
+        np.testing.assert_array_equal(np.concatenate([p for _, p in pieces]), expected)
+    traj = imu_rate.trajectory
+    assert imu_rate.trajectory is traj  # built once
     np.testing.assert_array_equal(traj.stamps_ns, np.unique(stamps))
     np.testing.assert_array_equal(traj.poses, expected)
     assert traj.poses.flags.owndata and not traj.poses.flags.writeable
-    assert len(_imu_rate_trajectory(RunLog(), T_odom_world, T_body_base, "base_link")) == 0
+    np.testing.assert_array_equal(np.concatenate([p for _, p in imu_rate.blocks(3)]), expected)
+    empty = ImuRatePoses(RunLog(), T_odom_world, T_body_base, "base_link")
+    assert len(empty) == 0 and list(empty.blocks()) == [] and len(empty.trajectory) == 0
 
 
 @pytest.mark.parametrize("count, block", [(0, 4), (3, 4), (8, 4), (11, 4)])
@@ -203,13 +212,61 @@ def test_the_map_and_picture_are_written_before_the_imu_rate_poses_exist_and_the
     from slam import pipeline
 
     calls = []
-    for name in ("write_map_and_picture", "_imu_rate_trajectory", "write_trajectory_files"):
+    for name in ("write_map_and_picture", "ImuRatePoses", "write_trajectory_files"):
         def recorded(*args, name=name, call=getattr(pipeline, name)):
             calls.append((name, threading.current_thread()))
             return call(*args)
         monkeypatch.setattr(pipeline, name, recorded)
     pipeline.run_odometry(sim_run / "bag", tmp_path, ground_truth=sim_run / "ground_truth.tum", end_s=3.0)
     here = threading.current_thread()
-    assert calls == [("write_map_and_picture", here), ("_imu_rate_trajectory", here), ("write_trajectory_files", here)]
+    assert calls == [("write_map_and_picture", here), ("ImuRatePoses", here), ("write_trajectory_files", here)]
     assert {p.name for p in tmp_path.iterdir()} >= {"map.pcd", "trajectory.png", "trajectory.tum", "trajectory.kitti",
                                                     "trajectory_imu_rate.tum", "biases.csv", "diagnostics.csv"}
+
+
+def test_a_run_writes_its_imu_rate_file_without_composing_all_its_poses(sim_run, tmp_path, monkeypatch):
+    """The IMU-rate file is written from the run log block by block: the whole (N, 4, 4) array (at
+    200 Hz 92 MB an hour) is composed only when the result's trajectory_imu_rate is asked for, and
+    the file is that trajectory's text to the byte."""
+    from datasets.trajectory_io import write_tum
+    from slam import pipeline
+
+    composed = []
+
+    def recorded(*args, call=pipeline._imu_rate_poses):
+        composed.append(call(*args))
+        return composed[-1]
+
+    monkeypatch.setattr(pipeline, "_imu_rate_poses", recorded)
+    result = pipeline.run_odometry(sim_run / "bag", tmp_path, end_s=3.0)
+    assert composed == []
+    traj = result.trajectory_imu_rate
+    assert len(composed) == 1 and len(traj) > 10 * len(result.trajectory)  # 200 Hz IMU, 10 Hz scans
+    write_tum(tmp_path / "whole.tum", traj)
+    assert (tmp_path / "trajectory_imu_rate.tum").read_bytes() == (tmp_path / "whole.tum").read_bytes()
+
+
+def test_the_imu_rate_file_written_from_the_log_holds_one_block_of_poses(tmp_path):
+    """100k logged samples (12.8 MB of (4, 4) poses) written in blocks of 2048 log rows: what the
+    allocation tracer sees at most is a few blocks' worth, and the text is write_tum's of the whole."""
+    import tracemalloc
+
+    from datasets.trajectory_io import write_tum, write_tum_blocks
+    from slam.pipeline import ImuRatePoses, RunLog
+
+    n = 100_000
+    log = RunLog()
+    log.imu_poses.BLOCK = log.imu_stamps.BLOCK = 4096
+    log.imu_stamps.extend(1_700_000_000_000_000_000 + np.arange(n, dtype=np.int64)[:, None] * 5_000_000)
+    log.imu_poses.extend(_poses(n, seed=9)[:, :3].reshape(n, 12))
+    T_odom_world, T_body_base = _poses(2, seed=10)
+    imu_rate = ImuRatePoses(log, T_odom_world, T_body_base, "base_link")
+    tracemalloc.start()
+    try:
+        write_tum_blocks(tmp_path / "blocks.tum", imu_rate.blocks(2048), imu_rate.frame, imu_rate.body)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < n * 128 // 4  # about 2 MB whatever n: the block's scratch arrays and its text
+    write_tum(tmp_path / "whole.tum", imu_rate.trajectory)
+    assert (tmp_path / "blocks.tum").read_bytes() == (tmp_path / "whole.tum").read_bytes()
