@@ -175,6 +175,7 @@ def read_pose_graph(path) -> PoseGraph:
     fmt = None
     rows: dict[str, list] = {"vertex": [], "edge": []}
     line_of: dict[str, list] = {"vertex": [], "edge": []}
+    id_rows: dict[str, list] = {"vertex": [], "edge": []}  # as integers: a float holds ids up to 2^53 only
     fixed = []
     for number, line in enumerate(text.splitlines(), start=1):
         tokens = line.split("#", 1)[0].split()
@@ -205,15 +206,31 @@ def read_pose_graph(path) -> PoseGraph:
             bad = next(t for t in tokens[1:] if not _is_number(t))
             raise DatasetError(f"{where}: {tag}: {bad!r} is not a number") from None
         n_ids = 1 if kind == "vertex" else 2
-        if any(v != int(v) or v < 0 for v in values[:n_ids]):
-            raise DatasetError(f"{where}: {tag}: vertex ids must be non-negative integers")
+        ids = [_vertex_id(t, where, tag) for t in tokens[1:1 + n_ids]]
         if not np.all(np.isfinite(values)):
             raise DatasetError(f"{where}: {tag}: values must be finite")
         rows[kind].append(values)
+        id_rows[kind].append(ids)
         line_of[kind].append(number)
     if not rows["edge"]:
         raise DatasetError(f"{path}: no edges (EDGE_SE2, EDGE_SE3:QUAT or EDGE2 lines)")
-    return _assemble(path, fmt, rows, line_of, fixed)
+    return _assemble(path, fmt, rows, line_of, fixed, id_rows)
+
+
+def _vertex_id(token: str, where: str, tag: str) -> int:
+    """A vertex id as written (`7`, or a whole float such as `7.0`), within int64."""
+    try:
+        value = int(token)
+    except ValueError:
+        number = float(token)
+        if not (np.isfinite(number) and number == int(number)):
+            raise DatasetError(f"{where}: {tag}: vertex ids must be non-negative integers") from None
+        value = int(number)
+    if value < 0:
+        raise DatasetError(f"{where}: {tag}: vertex ids must be non-negative integers")
+    if value > np.iinfo(np.int64).max:
+        raise DatasetError(f"{where}: {tag}: vertex id {token} is beyond 2^63 - 1")
+    return value
 
 
 def _is_number(token: str) -> bool:
@@ -224,9 +241,9 @@ def _is_number(token: str) -> bool:
         return False
 
 
-def _assemble(path: Path, fmt: str, rows: dict, line_of: dict, fixed: list) -> PoseGraph:
+def _assemble(path: Path, fmt: str, rows: dict, line_of: dict, fixed: list, id_rows: dict) -> PoseGraph:
     edge_rows = np.asarray(rows["edge"], dtype=float)
-    edges = edge_rows[:, :2].astype(np.int64)
+    edges = np.asarray(id_rows["edge"], dtype=np.int64)
     self_loops = np.flatnonzero(edges[:, 0] == edges[:, 1])
     if len(self_loops):
         raise DatasetError(f"{path}:{line_of['edge'][self_loops[0]]}: edge from vertex {edges[self_loops[0], 0]} to itself")
@@ -249,7 +266,7 @@ def _assemble(path: Path, fmt: str, rows: dict, line_of: dict, fixed: list) -> P
     edge_ids = np.unique(edges)
     if rows["vertex"]:
         vertex_rows = np.asarray(rows["vertex"], dtype=float)
-        ids = vertex_rows[:, 0].astype(np.int64)
+        ids = np.asarray(id_rows["vertex"], dtype=np.int64)[:, 0]
         order = np.argsort(ids, kind="stable")
         ids, vertex_rows = ids[order], vertex_rows[order]
         lines = np.asarray(line_of["vertex"])[order]
