@@ -44,6 +44,7 @@ _UNSUPPORTED = {
     "VERTEX_TRACKXYZ": "landmark vertices are not supported (pose graphs only)",
     "EDGE_SE3_TRACKXYZ": "landmark edges are not supported (pose graphs only)",
 }
+MAX_INFORMATION = 1e200  # a standard deviation of 1e-100: every real graph is far below
 _TORO_TO_G2O_2D = [0, 1, 4, 2, 5, 3]  # TORO's I11 I12 I22 I33 I13 I23 -> g2o's I11 I12 I13 I22 I23 I33
 
 
@@ -322,10 +323,17 @@ def _check_quaternions(path: Path, q: np.ndarray, lines) -> None:
 
 
 def _check_information(path: Path, information: np.ndarray, lines) -> None:
+    # Bounded: the optimiser sums information over a vertex's edges, and near the float range
+    # those sums overflow (1e308 chains came out with vertices moved).
+    largest = np.abs(information).max(axis=(1, 2))
+    huge = np.flatnonzero(largest > MAX_INFORMATION)
+    if len(huge):
+        raise DatasetError(f"{path}:{lines[huge[0]]}: information entry {largest[huge[0]]:.3g} is beyond "
+                           f"{MAX_INFORMATION:.0e}: the optimiser's sums would overflow; scale the file's information "
+                           f"down (a common factor leaves the optimum where it is)")
     # Positive definite, as every Gaussian information matrix is.
     smallest = np.linalg.eigvalsh(information)[:, 0]
-    scale = np.abs(information).max(axis=(1, 2))
-    bad = np.flatnonzero(~(smallest > 1e-12 * np.maximum(scale, 1e-300)))
+    bad = np.flatnonzero(~(smallest > 1e-12 * np.maximum(largest, 1e-300)))
     if len(bad):
         raise DatasetError(f"{path}:{lines[bad[0]]}: information matrix is not positive definite "
                            f"(smallest eigenvalue {smallest[bad[0]]:.3g})")
