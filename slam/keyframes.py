@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from datasets.errors import DatasetError
 from datasets.records import Trajectory
 from datasets.transforms import invert, rotation_angle_rad
 from slam.errors import SlamError
@@ -102,9 +103,29 @@ def _scan_in_odom(scan, trajectory: Trajectory, T_base_lidar: np.ndarray) -> np.
     return body @ T_knots[-1, :3, :3].T + T_knots[-1, :3, 3]
 
 
+def _scans_to(reader, lidar: str, end_ns: int | None):
+    """The scans of `lidar` in bag order; with `end_ns`, those stamped up to it, a message that does not
+    read once a scan reaching it is read ending the scans (the damage the run stopped at)."""
+    reached = end_ns is None
+    try:
+        for _, scan in reader.records([lidar]):
+            if end_ns is not None and scan.stamp_ns > end_ns:
+                return
+            # the odometry stamps a scan's pose at its last point (or its header stamp, if later)
+            last = max(int(scan.point_stamps_ns.max()), int(scan.stamp_ns)) if len(scan) else int(scan.stamp_ns)
+            reached = reached or last >= end_ns
+            yield scan
+    except DatasetError:
+        if end_ns is None or not reached:  # damage before the run's last pose: not the part it read
+            raise
+
+
 def build_keyframes(bag: Path, lidar: str, trajectory: Trajectory, T_base_lidar: np.ndarray,
-                    config: KeyframeConfig, session: int = 0) -> Keyframes:
-    """Keyframes of `trajectory` (T_odom_base at scan rate) with their local clouds from `bag`."""
+                    config: KeyframeConfig, session: int = 0, end_ns: int | None = None) -> Keyframes:
+    """Keyframes of `trajectory` (T_odom_base at scan rate) with their local clouds from `bag`.
+
+    end_ns : the last pose's stamp of a run that a damaged bag stopped: the scans are read up to it,
+    and a message past it that does not read ends them as the bag's end would. None: the whole bag."""
     from datasets.bags import BagReader
     from slam.map_index import voxel_subsample
 
@@ -118,7 +139,7 @@ def build_keyframes(bag: Path, lidar: str, trajectory: Trajectory, T_base_lidar:
     half = config.window_m / 2
     t = trajectory.stamps_ns
     with BagReader(bag) as reader:
-        for k, (_, scan) in enumerate(reader.records([lidar])):
+        for k, scan in enumerate(_scans_to(reader, lidar, end_ns)):
             if k % config.scan_stride or len(scan) == 0 or not t[0] <= scan.stamp_ns <= t[-1]:
                 continue
             s_scan = np.interp(scan.stamp_ns, t, s_all)

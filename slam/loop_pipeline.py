@@ -28,6 +28,7 @@ class Session:
     trajectory: Trajectory
     base_frame: str
     ground_truth: Trajectory | None = None   # or a TUM path (read here)
+    end_ns: int | None = None   # a run that a damaged bag stopped: its last pose's stamp (the bag is read up to it)
 
     def __post_init__(self):
         if self.ground_truth is not None and not isinstance(self.ground_truth, Trajectory):
@@ -55,7 +56,8 @@ def close_session_loops(sessions: list[Session], config: LoopClosureConfig, odom
     for n, s in enumerate(sessions):
         with BagReader(s.bag) as reader:
             T_base_lidar = lidar_extrinsic(reader, s.lidar, s.base_frame, odometry_config)
-        parts.append(build_keyframes(s.bag, s.lidar, s.trajectory, T_base_lidar, config.keyframes, session=n))
+        parts.append(build_keyframes(s.bag, s.lidar, s.trajectory, T_base_lidar, config.keyframes, session=n,
+                                     end_ns=s.end_ns))
         parts[-1].frames = [str(s.bag)]
     kf = Keyframes.joined(parts)
     result = close_loops(kf, config)

@@ -4,8 +4,9 @@ Each bag runs the odometry; the keyframes of all sessions go into one loop-closu
 (sessions linked by place recognition and verification, no shared start assumed); each bag's
 scans then go into one grid with its optimised trajectory, in the map frame (session 0's
 odometry frame). `--prior-map DIR` adds the bag of an earlier `orchard-map` run as session 0.
-A bag that stops reading mid-stream ends the run without a map (the keyframes of the loop closure
-read every bag whole): the odometry up to its damage is kept, and the line says where.
+A bag that stops reading mid-stream ends the sessions there: the bags before it and its part up to
+the damage are joined into the map (its keyframes and grid pass read it up to its last pose), the
+later bags are not read, and the line says what the map covers.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ import json
 import time
 from pathlib import Path
 from typing import Callable
+
+import numpy as np
 
 from slam.errors import PartialRunError, SlamError
 
@@ -37,9 +40,8 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
     ground_truths : per bag a TUM file of the base frame (or None): ATE per session."""
     from datasets.bags import BagReader
     from datasets.cli_common import to_json, write_text_whole
-    from datasets.pcd import write_pcd
     from slam.loop_pipeline import Session, close_session_loops
-    from slam.map_pipeline import MapPipelineConfig, _grid_from_lidar_bag, _write_outputs
+    from slam.map_pipeline import MapPipelineConfig, _write_outputs
     from slam.pipeline import run_odometry
 
     cfg = config or MapPipelineConfig()
@@ -52,7 +54,7 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
     ground_truths = list(ground_truths or []) + [None] * (len(sources) - len(ground_truths or []))
     wall0 = time.perf_counter()
     summary: dict = {"input": [str(s) for s in sources], "sessions": [], "warnings": []}
-    sessions = []
+    sessions, stopped = [], None
     for n, (bag, gt) in enumerate(zip(sources, ground_truths)):
         with BagReader(bag) as reader:
             lidar = reader.find_topic("lidar", lidar_topic)
@@ -61,43 +63,62 @@ def build_session_map(sources: list[Path], out_dir, config=None, progress: Calla
         try:
             result = run_odometry(bag, out / f"session{n}", cfg.odometry, lidar_topic=lidar, imu_topic=imu_topic,
                                   odom_topic=odom_topic, ground_truth=gt, progress=progress)
-        except PartialRunError as exc:
-            _stopped(exc, n, len(sources), out, summary)
+        except PartialRunError as exc:  # the map of what read: this bag up to its damage, no later bag
+            stopped, result = exc, exc.result
+            summary.update({"complete": False, "stopped_session": n, "stopped_at_s": result.summary["stopped_at_s"],
+                            "error": str(exc.cause)})
         summary["sessions"].append({k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))})
         summary["warnings"] += [f"session {n} ({bag.name}): {w}" for w in result.warnings]  # printed as orchard-map's
-        sessions.append(Session(bag, lidar, result.trajectory, result.base_frame, gt))
+        sessions.append(Session(bag, lidar, result.trajectory, result.base_frame, gt,
+                                None if stopped is None else int(result.trajectory.stamps_ns[-1])))
+        if stopped is not None:
+            break
     trajectories = close_session_loops(sessions, cfg.loop_closure, cfg.odometry, out, summary)
     builder, used = None, []
     for n, (s, trajectory) in enumerate(zip(sessions, trajectories)):
-        from datasets.trajectory_io import write_tum
-
-        poses = out / f"trajectory_session{n}.tum"
-        write_tum(poses, trajectory)
-        builder, t, _ = _grid_from_lidar_bag(s.bag, s.lidar, poses, cfg, out, progress, summary, builder=builder)
+        builder, t = _session_grid(s, trajectory, out / f"trajectory_session{n}.tum", cfg, progress, summary, builder)
         used.append(t)
-    (out / "map.pcd").unlink(missing_ok=True)  # the grid pass wrote the last session's points only
-    summary["poses"] = f"{len(sessions)} sessions, odometry + loop closure"
+    summary["poses"] = f"{len(sessions)} session{'s' * (len(sessions) > 1)}, odometry + loop closure"
     _write_outputs(out, builder, cfg, used[0], False, summary)
     summary["wall_s"] = time.perf_counter() - wall0
     write_text_whole(out / "summary.json", to_json(summary) + "\n")
+    if stopped is not None:
+        raise PartialRunError(f"{stopped.cause}; {_covered(summary, len(sessions) - 1, len(sources), out)}",
+                              stopped.cause, stopped.result) from None
     return summary
 
 
-def _stopped(exc: PartialRunError, n: int, n_bags: int, out: Path, summary: dict) -> None:
-    """Ends a run whose bag `n` stopped mid-stream: summary.json ("complete" false) and a line that says
-    what is kept, each read session's odometry folder; then PartialRunError."""
-    from datasets.cli_common import to_json, write_text_whole
+def _session_grid(s, trajectory, poses: Path, cfg, progress, summary: dict, builder):
+    """One session's scans into the map's grid (`builder`, made for the first) with its loop-closed poses
+    (written to `poses` and read back, as `orchard-map --poses` reads them); a stopped session's up to
+    its last pose. -> the builder and the poses of the scans mapped."""
+    from datasets.records import Trajectory
+    from datasets.trajectory_io import write_tum
+    from mapping.builder import MapBuilder
+    from slam.lidar_grid import grid_pass, lidar_extrinsics
+    from slam.map_pipeline import _read_poses, _spans_text
 
-    result = exc.result
-    summary["sessions"].append({k: v for k, v in result.summary.items() if not isinstance(v, (dict, list))})
-    summary.update({"complete": False, "stopped_session": n, "stopped_at_s": result.summary["stopped_at_s"],
-                    "error": str(exc.cause)})
-    write_text_whole(out / "summary.json", to_json(summary) + "\n")
-    kept = f"the odometry up to {summary['stopped_at_s']:.3f} s is in {out / f'session{n}'}"
-    if n:
-        kept += f", that of the bag{'s' * (n > 1)} before it in {', '.join(str(out / f'session{k}') for k in range(n))}"
+    write_tum(poses, trajectory)
+    trajectory = _read_poses(poses, default_body="")
+    builder = builder or MapBuilder(cfg.mapping, trajectory.frame)
+    T_base_lidar, summary["extrinsics_lidar"] = lidar_extrinsics(s.bag, s.lidar, cfg.odometry.base_frame,
+                                                                 cfg.odometry, trajectory.body)
+    done = grid_pass(s.bag, s.lidar, trajectory, T_base_lidar, builder, cfg.max_pose_gap_s, False, cfg.scan_stride,
+                     progress=progress, end_ns=s.end_ns)
+    if not done.scans:
+        raise SlamError(f"no LiDAR scan of {s.bag} lies within the poses' time span "
+                        f"({_spans_text(s.bag, s.lidar, trajectory)}: another clock?)")
+    summary.update({"grid_s": done.wall_s, "grid_cpu_s": done.cpu_s, "grid_workers": done.workers})
+    return builder, Trajectory(np.array([r.stamp_ns for r in done.scans], np.int64),
+                               np.stack([r.T_world_base for r in done.scans]), trajectory.frame)
+
+
+def _covered(summary: dict, n: int, n_bags: int, out: Path) -> str:
+    """What the map of a run stopped in bag `n` covers: 'the map in OUT covers the bag before it and this
+    one up to 9.900 s; the bag after it was not read'."""
+    before = "" if n == 0 else "the bag before it and " if n == 1 else f"the {n} bags before it and "
+    line = f"the map in {out} covers {before}{'this one' if n else 'this bag'} up to {summary['stopped_at_s']:.3f} s"
     later = n_bags - 1 - n
     if later:
-        kept += "; the bag after it was not read" if later == 1 else f"; the {later} after it were not read"
-    raise PartialRunError(f"{exc.cause}; no map (the loop closure reads every bag whole): {kept}", exc.cause,
-                          result) from None
+        line += "; the bag after it was not read" if later == 1 else f"; the {later} after it were not read"
+    return line

@@ -5,8 +5,9 @@ as at a bag's end, the results of the part that read are written (summary.json w
 stamp of the last pose and the error), and the line says where they are, exit 1. Every pose before the last
 is the intact bag's to the bit; the last scan lacks the IMU samples logged after the damage. The map of a
 stopped run goes through the grid pass of a whole one, bounded by the last pose (`grid_pass(end_ns=...)`): its
-cells are those of the intact bag mapped with the same poses. Several bags, one of them stopped: no map (the
-loop closure reads every bag whole), the odometry folders kept and named."""
+cells are those of the intact bag mapped with the same poses. Several bags, one of them stopped: the bags before it and
+its part up to the damage are joined into one map (the loop closure's keyframes read it up to its last pose too),
+later bags are not read, and the line says what the map covers."""
 
 import json
 import shutil
@@ -187,19 +188,57 @@ def test_the_grid_pass_bounded_by_the_last_pose_maps_a_damaged_bag_as_the_intact
         np.testing.assert_array_equal(hits, whole_hits)
 
 
-def test_several_bags_one_stopped_by_damage_keep_the_odometry_and_say_there_is_no_map(sim_run, tmp_path):
-    bag = damaged(sim_run, tmp_path, 99)
+def keyframes_of(bag, trajectory, T_base_lidar, end_ns=None):
+    from slam.keyframes import KeyframeConfig, build_keyframes
+
+    return build_keyframes(bag, "/points", trajectory, T_base_lidar, KeyframeConfig(), end_ns=end_ns)
+
+
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_the_keyframes_bounded_by_the_last_pose_read_a_damaged_bag_as_the_intact_one(sim_run, tmp_path, storage):
+    from datasets.errors import DatasetError
+
+    if storage == "sqlite3":
+        bag, up_to_s = damaged(sim_run, tmp_path, 99), 9.8999
+    else:
+        bag, up_to_s = damaged_mcap(sim_run, tmp_path)[0], 9.7999
+    trajectory, T_base_lidar = poses_before(sim_run, up_to_s)
+    whole = keyframes_of(sim_run / "bag", trajectory, T_base_lidar)
+    with pytest.raises(DatasetError, match="the bag is damaged"):  # unbounded, the damage is met
+        keyframes_of(bag, trajectory, T_base_lidar)
+    cut = keyframes_of(bag, trajectory, T_base_lidar, end_ns=int(trajectory.stamps_ns[-1]))
+    assert len(cut) == len(whole) == 3  # 0, 4.8 and 7.4 s
+    np.testing.assert_array_equal(cut.stamps_ns, whole.stamps_ns)
+    np.testing.assert_array_equal(cut.poses, whole.poses)
+    for a, b in zip(cut.clouds, whole.clouds):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_keyframes_bounded_past_the_damage_name_it(sim_run, tmp_path):
+    from datasets.errors import DatasetError
+
+    bag = damaged(sim_run, tmp_path, 50)  # 5.0 s: within poses that run to 9.9 s
+    trajectory, T_base_lidar = poses_before(sim_run, 9.8999)
+    with pytest.raises(DatasetError, match="cannot read message .* at 5.000 s"):
+        keyframes_of(bag, trajectory, T_base_lidar, end_ns=int(trajectory.stamps_ns[-1]))
+
+
+def test_several_bags_one_stopped_by_damage_are_mapped_up_to_it_and_the_line_says_what_the_map_covers(sim_run,
+                                                                                                    tmp_path):
+    from datasets.trajectory_io import read_tum
+
+    bag, truth = damaged(sim_run, tmp_path, 99), str(sim_run / "ground_truth.tum")
     out = tmp_path / "out"
     out.mkdir()
     done = subprocess.run([str(Path(sys.executable).parent / "orchard-map"), str(sim_run / "bag"), str(bag),
-                           "-o", str(out)], capture_output=True, text=True, timeout=900)
+                           "-o", str(out), "--ground-truth", truth, "--ground-truth", truth],
+                          capture_output=True, text=True, timeout=900)
     assert done.returncode == 1
     assert done.stderr.strip().splitlines() == [
-        f"orchard-map: error: {damage_line(bag)}; no map (the loop closure reads every bag whole): the odometry up "
-        f"to 9.900 s is in {out / 'session1'}, that of the bag before it in {out / 'session0'}"]
-    assert sorted(p.name for p in out.iterdir()) == ["session0", "session1", "summary.json"]
-    whole = set(ODOMETRY_FILES) - {"notes.txt", "config.yaml", "summary.json"}  # the session folders' files
-    assert sorted(p.name for p in (out / "session0").iterdir()) == sorted(whole)
+        f"orchard-map: error: {damage_line(bag)}; the map in {out} covers the bag before it and this one up to "
+        f"9.900 s"]
+    assert {"map.pgm", "map.yaml", "loop_closures.csv", "trajectory_session0.tum", "trajectory_session1.tum",
+            "session0", "session1", "summary.json"} <= {p.name for p in out.iterdir()}
     summary = json.loads((out / "summary.json").read_text())
     assert summary["command"] == "orchard-map" and summary["complete"] is False
     assert summary["stopped_session"] == 1 and summary["error"] == damage_line(bag)
@@ -207,3 +246,23 @@ def test_several_bags_one_stopped_by_damage_keep_the_odometry_and_say_there_is_n
     assert [s["scans"] for s in summary["sessions"]] == [200, 99]
     session = json.loads((out / "session1" / "summary.json").read_text())
     assert session["complete"] is False and session["scans"] == 99
+    # the stopped session is mapped up to its last pose, put by the loop closure onto the whole drive's
+    whole, cut = read_tum(out / "trajectory_session0.tum"), read_tum(out / "trajectory_session1.tum")
+    assert len(whole) == 200 and len(cut) == 99
+    np.testing.assert_array_equal(cut.stamps_ns, whole.stamps_ns[:99])
+    assert np.linalg.norm(cut.positions_xyz - whole.positions_xyz[:99], axis=1).max() < 0.02  # the same drive: 6 mm
+    lc = summary["loop_closure"]
+    assert lc["sessions"] == 2 and lc["accepted"] >= 2 and lc["false_accepted"] == 0
+    assert max(lc["ate_loop_closed_m"]) < 0.03  # 1.2 / 1.1 cm
+    assert summary["scans_mapped"] == 199 + 98  # each scan within the poses' span, as the single bag's map
+
+
+def test_the_line_of_a_stopped_multi_bag_map_names_the_bags_it_covers(tmp_path):
+    from slam.map_sessions import _covered
+
+    summary = {"stopped_at_s": 2.9}
+    assert _covered(summary, 0, 2, tmp_path) == f"the map in {tmp_path} covers this bag up to 2.900 s; the bag after " \
+                                                 "it was not read"
+    assert _covered(summary, 2, 4, tmp_path) == f"the map in {tmp_path} covers the 2 bags before it and this one up " \
+                                                 "to 2.900 s; the bag after it was not read"
+    assert _covered(summary, 1, 4, tmp_path).endswith("; the 2 after it were not read")
