@@ -546,8 +546,11 @@ def _check_inputs(odometry, inputs: _Inputs, stream: _Stream, warnings: list[str
         warnings.append(f"{count} scan{'s' * (count > 1)} on {lidar} skipped, too few usable points "
                         f"(first: {skipped.first_reason})")
     if imu is not None and sync.imu_in_span == 0:
-        raise NoImuDataError(f"no IMU messages on {imu} within the LiDAR scans "
-                             f"({sync.scan_span[0] * 1e-9:.3f}-{sync.scan_span[1] * 1e-9:.3f} s); set use_imu: false for LiDAR-only odometry")
+        span = f"({sync.scan_span[0] * 1e-9:.3f}-{sync.scan_span[1] * 1e-9:.3f} s)"
+        if sync.imu_shift_ns:  # the calibration's clock offset may be what moved them off the scans
+            raise NoImuDataError(f"no IMU messages on {imu} within the LiDAR scans {span} once the calibration's "
+                                 f"time_offset_s {sync.imu_shift_ns * 1e-9:g} s is added to their stamps: is that offset right?")
+        raise NoImuDataError(f"no IMU messages on {imu} within the LiDAR scans {span}; set use_imu: false for LiDAR-only odometry")
     if imu is not None and odometry.init_path is None:
         warnings.append(f"IMU coverage on {imu} too short to initialise ({sync.imu_in_span} samples over the scans): ran LiDAR-only")
     if imu is None:
