@@ -160,7 +160,22 @@ def describe(path: str | Path) -> dict:
         return describe_frames(path)
     if _reader_module("euroc", "EuRoC sequence folders").is_euroc_folder(path):
         return describe_euroc(path)
+    _refuse_other_inputs(path)
     return describe_bag(path)
+
+
+POSE_GRAPH_SUFFIXES = (".g2o", ".graph", ".toro")
+
+
+def _refuse_other_inputs(path: Path) -> None:
+    """What is not a bag but is often given: a folder of CARMEN logs, a pose-graph file."""
+    if path.is_file() and path.suffix.lower() in POSE_GRAPH_SUFFIXES:
+        raise DatasetError(f"{path}: a pose graph, not a bag or log: orchard-posegraph reads it")
+    if not path.is_dir() or any(path.glob("*.db3")) or any(path.glob("*.mcap")) or (path / "metadata.yaml").exists():
+        return
+    logs = sorted(p.name for p in path.iterdir() if p.is_file() and is_carmen_log(p))
+    if logs:
+        raise DatasetError(f"{path}: a folder of CARMEN logs ({', '.join(logs)}), not a bag: give orchard-info one of them")
 
 
 def _fmt(value, digits: int = 4) -> str:
