@@ -176,6 +176,10 @@ def _refuse_other_inputs(path: Path) -> None:
     logs = sorted(p.name for p in path.iterdir() if p.is_file() and is_carmen_log(p))
     if logs:
         raise DatasetError(f"{path}: a folder of CARMEN logs ({', '.join(logs)}), not a bag: give orchard-info one of them")
+    graphs = sorted(p.name for p in path.iterdir() if p.is_file() and p.suffix.lower() in POSE_GRAPH_SUFFIXES)
+    if graphs:
+        raise DatasetError(f"{path}: a folder of pose graphs ({', '.join(graphs)}), not a bag: orchard-posegraph reads "
+                           "each of them")
 
 
 def _fmt(value, digits: int = 4) -> str:

@@ -1,5 +1,5 @@
-"""orchard-info on a folder of CARMEN logs, or on a pose-graph file, says what it holds and what to
-give instead of calling it a broken ROS 2 bag or 'not a bag'."""
+"""orchard-info on a folder of CARMEN logs or pose graphs, or on a pose-graph file, says what it
+holds and what to give instead of calling it a broken ROS 2 bag or 'not a bag'."""
 
 import pytest
 
@@ -22,6 +22,15 @@ def test_a_pose_graph_file_is_sent_to_orchard_posegraph(tmp_path):
     with pytest.raises(DatasetError) as err:
         describe(path)
     assert str(err.value) == f"{path}: a pose graph, not a bag or log: orchard-posegraph reads it"
+
+
+def test_a_folder_of_pose_graphs_names_them(tmp_path):
+    for name in ("sphere2500.g2o", "intel.g2o", "w10000.toro", "README.md"):
+        (tmp_path / name).write_text("")
+    with pytest.raises(DatasetError) as err:
+        describe(tmp_path)
+    assert str(err.value) == (f"{tmp_path}: a folder of pose graphs (intel.g2o, sphere2500.g2o, w10000.toro), not a bag: "
+                              "orchard-posegraph reads each of them")
 
 
 def test_an_empty_folder_keeps_its_line(tmp_path):
