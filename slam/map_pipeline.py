@@ -326,13 +326,35 @@ def _grid_from_scans(scans: list[LaserScan2D], T_world_laser: np.ndarray, cfg: M
     return builder
 
 
+def grid_of_poses(source: Path, lidar: str, trajectory, base: str, body: str | None, cfg: MapPipelineConfig, progress,
+                  summary: dict, builder: MapBuilder | None, keep_points: bool, end_ns: int | None = None):
+    """The scans of `lidar` within reach of `trajectory`'s poses (of `body`, None: the odometry's base)
+    into the grid (`builder`, made here for the first session), deskewed, projected and ray cast on both
+    cores (`slam.lidar_grid`), up to `end_ns` when given. -> (builder, slam.lidar_grid.GridPass)."""
+    from slam.lidar_grid import grid_pass, lidar_extrinsics
+
+    builder = builder or MapBuilder(cfg.mapping, trajectory.frame)  # the map is in the frame of its poses
+    T_base_lidar, summary["extrinsics_lidar"] = lidar_extrinsics(source, lidar, base, cfg.odometry, body)
+    done = grid_pass(source, lidar, trajectory, T_base_lidar, builder, cfg.max_pose_gap_s, keep_points,
+                     cfg.scan_stride, progress=progress, end_ns=end_ns)
+    if not done.scans:
+        raise SlamError(f"no LiDAR scan of {source} lies within the poses' time span "
+                        f"({_spans_text(source, lidar, trajectory)}: another clock?)")
+    summary.update({"grid_s": done.wall_s, "grid_cpu_s": done.cpu_s, "grid_workers": done.workers})
+    return builder, done
+
+
+def mapped_poses(done, frame: str) -> Trajectory:
+    """The poses of the scans a grid pass mapped (`done`: slam.lidar_grid.GridPass)."""
+    return Trajectory(np.array([r.stamp_ns for r in done.scans], np.int64),
+                      np.stack([r.T_world_base for r in done.scans]), frame)
+
+
 def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig, out: Path, progress,
                          summary: dict, ground_truth=None, builder: MapBuilder | None = None,
                          imu_topic: str | None = None, odom_topic: str | None = None):
     """Odometry (unless poses are given) and loop closure when the run is long, then a second pass
     over the scans into the grid (into `builder` when given: several sessions, one map)."""
-    from slam.lidar_grid import grid_pass, lidar_extrinsics
-
     ran_odometry, stopped = poses is None, None
     if ran_odometry:
         from slam.pipeline import run_odometry
@@ -359,22 +381,13 @@ def _grid_from_lidar_bag(source: Path, lidar: str, poses, cfg: MapPipelineConfig
         trajectory = _read_poses(Path(poses), default_body="")
         base = cfg.odometry.base_frame
         summary["poses"] = str(poses)
-    builder = builder or MapBuilder(cfg.mapping, trajectory.frame)  # the map is in the frame of its poses
-    T_base_lidar, summary["extrinsics_lidar"] = lidar_extrinsics(source, lidar, base, cfg.odometry,
-                                                                 None if ran_odometry else trajectory.body)
-    # deskew, projection and ray casting, on both cores (`slam.lidar_grid`); a stopped run's up to its damage
-    done = grid_pass(source, lidar, trajectory, T_base_lidar, builder, cfg.max_pose_gap_s, not ran_odometry,
-                     cfg.scan_stride, progress=progress,
-                     end_ns=None if stopped is None else int(trajectory.stamps_ns[-1]))
-    if not done.scans:
-        raise SlamError(f"no LiDAR scan of {source} lies within the poses' time span "
-                        f"({_spans_text(source, lidar, trajectory)}: another clock?)")
-    summary.update({"grid_s": done.wall_s, "grid_cpu_s": done.cpu_s, "grid_workers": done.workers})
+    end_ns = None if stopped is None else int(trajectory.stamps_ns[-1])  # a stopped run's up to its damage
+    builder, done = grid_of_poses(source, lidar, trajectory, base, None if ran_odometry else trajectory.body, cfg,
+                                  progress, summary, builder, keep_points=not ran_odometry, end_ns=end_ns)
     if not ran_odometry:
         cloud = np.vstack([r.sample_xyz for r in done.scans])
         keys = np.unique(np.floor(cloud / cfg.map_voxel_m).astype(np.int64), axis=0, return_index=True)[1]
         write_pcd(out / "map.pcd", cloud[np.sort(keys)])
-        trajectory = Trajectory(np.array([r.stamp_ns for r in done.scans], np.int64),
-                                np.stack([r.T_world_base for r in done.scans]), trajectory.frame)
+        trajectory = mapped_poses(done, trajectory.frame)
     return builder, trajectory, ran_odometry
 

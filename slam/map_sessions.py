@@ -16,8 +16,6 @@ import time
 from pathlib import Path
 from typing import Callable
 
-import numpy as np
-
 from slam.errors import PartialRunError, SlamError
 
 
@@ -92,25 +90,14 @@ def _session_grid(s, trajectory, poses: Path, cfg, progress, summary: dict, buil
     """One session's scans into the map's grid (`builder`, made for the first) with its loop-closed poses
     (written to `poses` and read back, as `orchard-map --poses` reads them); a stopped session's up to
     its last pose. -> the builder and the poses of the scans mapped."""
-    from datasets.records import Trajectory
     from datasets.trajectory_io import write_tum
-    from mapping.builder import MapBuilder
-    from slam.lidar_grid import grid_pass, lidar_extrinsics
-    from slam.map_pipeline import _read_poses, _spans_text
+    from slam.map_pipeline import _read_poses, grid_of_poses, mapped_poses
 
     write_tum(poses, trajectory)
     trajectory = _read_poses(poses, default_body="")
-    builder = builder or MapBuilder(cfg.mapping, trajectory.frame)
-    T_base_lidar, summary["extrinsics_lidar"] = lidar_extrinsics(s.bag, s.lidar, cfg.odometry.base_frame,
-                                                                 cfg.odometry, trajectory.body)
-    done = grid_pass(s.bag, s.lidar, trajectory, T_base_lidar, builder, cfg.max_pose_gap_s, False, cfg.scan_stride,
-                     progress=progress, end_ns=s.end_ns)
-    if not done.scans:
-        raise SlamError(f"no LiDAR scan of {s.bag} lies within the poses' time span "
-                        f"({_spans_text(s.bag, s.lidar, trajectory)}: another clock?)")
-    summary.update({"grid_s": done.wall_s, "grid_cpu_s": done.cpu_s, "grid_workers": done.workers})
-    return builder, Trajectory(np.array([r.stamp_ns for r in done.scans], np.int64),
-                               np.stack([r.T_world_base for r in done.scans]), trajectory.frame)
+    builder, done = grid_of_poses(s.bag, s.lidar, trajectory, cfg.odometry.base_frame, trajectory.body, cfg, progress,
+                                  summary, builder, keep_points=False, end_ns=s.end_ns)
+    return builder, mapped_poses(done, trajectory.frame)
 
 
 def _covered(summary: dict, n: int, n_bags: int, out: Path) -> str:
