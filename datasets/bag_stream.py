@@ -91,18 +91,21 @@ def _problem(reader, connections, start, stop, number: int, item, last_ns: int |
     return one_line(exc)
 
 
-def raw_stream(reader, path: Path, connections: list) -> Iterator[tuple[str, int, bytes]]:
-    """(topic, log_time_ns, bytes as stored) of `connections` of the open AnyReader `reader`."""
+def raw_stream(reader, path: Path, connections: list, bag_start_ns: int) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log_time_ns, bytes as stored) of `connections` of the open AnyReader `reader`; damage is
+    named as message_stream names it (topic and time, or the chunk), `bag_start_ns` the bag's first log time."""
     errors = reader_errors()
     stream = reader.messages(connections=connections)
-    count = 0
+    count, last_ns = 0, None
     while True:
         try:
             item = next(stream, None)
         except errors as exc:
-            raise DatasetError(f"{path}: cannot read message {count + 1} ({one_line(exc)})") from None
+            where = (reader, connections, None, None, count + 1, None, last_ns, bag_start_ns)
+            raise DatasetError(f"{path}: cannot read message {count + 1} ({_problem(*where, exc)})") from None
         if item is None:
             return
         count += 1
         conn, log_ns, raw = item
+        last_ns = log_ns
         yield conn.topic, log_ns, bytes(raw)

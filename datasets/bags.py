@@ -129,7 +129,7 @@ class BagReader:
 
     def raw_messages(self, topics: Iterable[str] | str) -> Iterator[tuple[str, int, bytes]]:
         """(topic, log_time_ns, bytes as stored: CDR in ROS 2 bags, ROS 1 wire format in ROS 1 bags)."""
-        yield from raw_stream(self._reader, self.path, self._topics.selected(topics))
+        yield from raw_stream(self._reader, self.path, self._topics.selected(topics), self.start_ns)
 
     # 3. Records.
     def records(self, topics: Iterable[str] | str, start_s: float | None = None, end_s: float | None = None,

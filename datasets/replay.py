@@ -17,7 +17,7 @@ import time
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Iterator
 
 from datasets.bags import BagReader
 from datasets.carmen import is_carmen_log
@@ -64,6 +64,21 @@ def _payloads(reader: BagReader, topics: list[str], distro: str) -> Iterable[tup
     for topic, log_ns, message in reader.messages(topics):
         msgtype = reader.msgtype_of(topic)
         yield topic, log_ns, encode(msgtype, ros1_to_ros2(message, msgtype, distro), distro)
+
+
+def _read_on(payloads: Iterable[tuple[str, int, bytes]], sent: Counter,
+             bag_start_ns: int) -> Iterator[tuple[str, int, bytes]]:
+    """`payloads`; damage met on the way is refused with what had been published before it (the
+    subscribers have that much of the bag)."""
+    last_ns = None
+    try:
+        for item in payloads:
+            yield item
+            last_ns = item[1]
+    except DatasetError as exc:
+        sent_n = sum(sent.values())
+        upto = f" up to {(last_ns - bag_start_ns) / 1e9:.3f} s" if sent_n and last_ns is not None else ""
+        raise DatasetError(f"{exc}; the replay stopped there, {sent_n} messages{upto} published") from None
 
 
 def _select_topics(reader: BagReader, requested: tuple[str, ...]) -> list[str]:
@@ -159,7 +174,7 @@ def _replay(path: Path, session, cfg: ReplayConfig | None, stop: threading.Event
         total_s = (last_ns - first_ns) / 1e9 / cfg.rate
         start_wall = time.monotonic()
         next_latched = start_wall + cfg.latched_every_s
-        for topic, log_ns, payload in _payloads(reader, topics, distro):
+        for topic, log_ns, payload in _read_on(_payloads(reader, topics, distro), sent, reader.start_ns):
             if stop.is_set() or log_ns > last_ns:
                 break
             if log_ns < first_ns:
