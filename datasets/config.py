@@ -8,6 +8,7 @@ refuses unknown keys and wrong types with a message naming the key; nothing is s
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 import types
 import typing
@@ -52,10 +53,16 @@ def _coerce(value: Any, hint: Any, key: str) -> Any:
         return tuple(out) if origin is tuple else out
     if hint is float:
         if isinstance(value, str) and _EXPONENT_FLOAT.fullmatch(value.strip()):
-            return float(value)
+            value = float(value)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"setting '{key}' must be a number, got {value!r}")
-        return float(value)
+        # An integer beyond a float's range counts as infinite (float() would raise OverflowError).
+        number = float(value) if isinstance(value, float) or abs(value) < 1e308 else math.inf
+        # YAML's .inf and .nan: no setting means 'unbounded' by them, and most checks (x > 0) let inf through.
+        if not math.isfinite(number):
+            shown = value if isinstance(value, float) else f"an integer of {len(str(abs(value)))} digits"
+            raise ConfigError(f"setting '{key}' must be a finite number, got {shown}")
+        return number
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"setting '{key}' must be an integer, got {value!r}")
