@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import re
+import socket
 import threading
 import time
 from pathlib import Path
@@ -30,7 +31,7 @@ import zenoh
 
 from datasets.live_buffer import RateLimitedLog, TopicStats, log
 from datasets.live_codec import MalformedMessageError, decode, encode, message_to_record
-from datasets.live_config import DEFAULT_LISTEN, LiveConfig, TransportError, check_endpoint, key_expr
+from datasets.live_config import DEFAULT_LISTEN, LiveConfig, TransportError, check_endpoint, endpoint_host_port, key_expr
 
 __all__ = ["DEFAULT_LISTEN", "LiveConfig", "LivePublisher", "LiveSession", "TransportError", "check_endpoint",
            "key_expr", "wait_for_subscribers", "zenoh_config"]
@@ -75,6 +76,19 @@ def _open_failure(zenoh_error: str) -> str:
                 "(stop it, or give this one another port with --listen)")
     reason = re.sub(r" at /\S+.*$", "", first)
     return f"cannot open the Zenoh session ({reason[:200]})"
+
+
+def _unknown_host(endpoints: list[str]) -> str | None:
+    """The first endpoint to connect to whose host name does not resolve, in words, else None: Zenoh
+    would retry it in the background for ever and the process would wait for data from nowhere."""
+    for endpoint in endpoints:
+        host, port = endpoint_host_port(endpoint)
+        try:
+            socket.getaddrinfo(host, port)
+        except socket.gaierror as exc:
+            if exc.errno in (socket.EAI_NONAME, getattr(socket, "EAI_NODATA", socket.EAI_NONAME)):
+                return f"cannot connect to {endpoint}: no address is known for the host name {host} ({exc.strerror})"
+    return None
 
 
 def zenoh_config(cfg: LiveConfig) -> "zenoh.Config":
@@ -135,6 +149,9 @@ class LiveSession:
     def __init__(self, cfg: LiveConfig | None = None):
         self.cfg = cfg or LiveConfig()
         config = zenoh_config(self.cfg)
+        unknown = _unknown_host(_endpoints(config, "connect/endpoints"))
+        if unknown:
+            raise TransportError(unknown)
         try:
             self._session = zenoh.open(config)
         except zenoh.ZError as exc:

@@ -60,6 +60,12 @@ def check_endpoint(endpoint: str) -> str:
     return endpoint
 
 
+def endpoint_host_port(endpoint: str) -> tuple[str, int]:
+    """The address (brackets of an IPv6 one removed) and port of a checked endpoint."""
+    match = _IP_ENDPOINT.match(check_endpoint(endpoint))
+    return match.group(2).strip("[]"), int(match.group(3))
+
+
 # --- key expressions ----------------------------------------------------------------------------
 
 def key_expr(topic: str, msgtype: str, cfg: LiveConfig) -> str:
