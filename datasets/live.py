@@ -165,6 +165,10 @@ class LiveSession:
     def key(self, topic: str, msgtype: str) -> str:
         return key_expr(topic, msgtype, self.cfg)
 
+    def peer_count(self) -> int:
+        """How many other processes this session is connected to now."""
+        return len(list(self._session.info.peers_zid()))
+
     def publisher(self, topic: str, msgtype: str, drop_when_congested: bool = True) -> LivePublisher:
         congestion = zenoh.CongestionControl.DROP if drop_when_congested else zenoh.CongestionControl.BLOCK
         pub = self._session.declare_publisher(self.key(topic, msgtype), congestion_control=congestion)

@@ -215,18 +215,33 @@ class LiveInputs:
         return [key_expr(topic, msgtype, self.session.cfg) for name, topic, msgtype in
                 (("points", t.points, POINTCLOUD2), ("scan", t.scan, LASERSCAN)) if name in self.buffers]
 
+    def _listening(self) -> list[str]:
+        c = self.session.cfg
+        return list(c.listen) or ([] if c.connect else [DEFAULT_LISTEN])
+
     def ready_line(self) -> str:
         """Where the node listens and what it waits for (a user starting it sees it is up)."""
         from datasets.live_codec import ODOMETRY, TFMESSAGE
 
         c = self.session.cfg
-        listen = list(c.listen) or ([] if c.connect else [DEFAULT_LISTEN])
+        listen = self._listening()
         where = "; ".join(part for part in (f"listening on {', '.join(listen)}" if listen else "",
                                             f"connected to {', '.join(c.connect)}" if c.connect else "") if part)
         t = self.cfg.topics
         return (f"ready ({where}): waiting for {' or '.join(self.scan_keys())}, "
                 f"{key_expr(t.odom, ODOMETRY, c)} and {key_expr(t.tf_static, TFMESSAGE, c)} "
                 f"(or unchanging mounts on {key_expr(t.tf, TFMESSAGE, c)})")
+
+    def _unconnected(self) -> str | None:
+        """'no process is connected (...)' naming the endpoints when the session has no peer, else None
+        (also where the session cannot tell)."""
+        count = getattr(self.session, "peer_count", None)
+        if count is None or count() > 0:
+            return None
+        c, listen = self.session.cfg, self._listening()
+        parts = ([f"nothing answers at {', '.join(c.connect)}"] if c.connect else []) + (
+            [f"nothing has connected to {', '.join(listen)}"] if listen else [])
+        return f"no process is connected ({'; '.join(parts)}): is the robot or orchard-replay running there?"
 
     def starved_message(self) -> str | None:
         """What keeps the node from localising when no scan has been localised yet, else None:
@@ -238,6 +253,9 @@ class LiveInputs:
         if any(s.processed for s in scan_stats):
             return None
         if not any(s.received for s in scan_stats):
+            alone = self._unconnected()
+            if alone:
+                return f"no scan on {' or '.join(self.scan_keys())} yet: still waiting, and {alone}"
             return (f"no scan on {' or '.join(self.scan_keys())} yet: still waiting "
                     "(is the topic name, --namespace or endpoint right?)")
         dropped = Counter()

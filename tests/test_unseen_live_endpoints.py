@@ -1,12 +1,16 @@
 """Starting the live localiser where nothing can reach it. Before: a --connect host name that does not
 resolve opened the session (Zenoh retries it in the background for ever) and the localiser waited for
-scans from nowhere."""
+scans from nowhere; after 10 s it asked 'is the topic name, --namespace or endpoint right?' whether or
+not any process had connected."""
+
+import time
 
 import pytest
 
 from datasets.live import LiveConfig, LiveSession
 from datasets.live_config import TransportError
 from test_replay import free_port
+from test_unseen_live_start import FakeSession, make_node
 
 
 def test_a_connect_host_name_that_does_not_resolve_is_refused_in_one_line():
@@ -15,3 +19,38 @@ def test_a_connect_host_name_that_does_not_resolve_is_refused_in_one_line():
         LiveSession(LiveConfig(connect=(endpoint,)))
     assert str(refused.value) == (f"cannot connect to {endpoint}: no address is known for the host name "
                                   "no-such-robot.invalid (Name or service not known)")
+
+
+def test_a_session_counts_the_processes_connected_to_it():
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with LiveSession(LiveConfig(listen=(endpoint,))) as listener:
+        assert listener.peer_count() == 0
+        with LiveSession(LiveConfig(connect=(endpoint,))) as other:
+            deadline = time.monotonic() + 5.0
+            while listener.peer_count() == 0 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert (listener.peer_count(), other.peer_count()) == (1, 1)
+
+
+class PeerlessSession(FakeSession):
+    def __init__(self, cfg=None, peers=0):
+        super().__init__(cfg)
+        self.peers = peers
+
+    def peer_count(self):
+        return self.peers
+
+
+def test_no_scan_and_no_peer_names_the_endpoints_nobody_reached():
+    node = make_node(PeerlessSession(LiveConfig(connect=("tcp/127.0.0.1:7450",), listen=("tcp/127.0.0.1:7451",))),
+                     scan_source="scan")
+    assert node.starved_message() == (
+        "no scan on scan yet: still waiting, and no process is connected (nothing answers at tcp/127.0.0.1:7450; "
+        "nothing has connected to tcp/127.0.0.1:7451): is the robot or orchard-replay running there?")
+    node = make_node(PeerlessSession(LiveConfig()), scan_source="scan")
+    assert node.starved_message() == (
+        "no scan on scan yet: still waiting, and no process is connected (nothing has connected to "
+        "tcp/127.0.0.1:7447): is the robot or orchard-replay running there?")
+    node = make_node(PeerlessSession(LiveConfig(), peers=1), scan_source="scan")  # someone there: the names
+    assert node.starved_message() == ("no scan on scan yet: still waiting (is the topic name, --namespace or "
+                                      "endpoint right?)")
