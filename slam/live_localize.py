@@ -70,17 +70,18 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
         initial_pose = parse_initial_pose(initial_pose)
     reference = load_reference(ground_truth, grid, None) if ground_truth is not None else None
     wall0 = time.monotonic()
-    rows = StreamingRun(out, grid.frame)
-    try:
-        with LiveSession(live_cfg or LiveConfig()) as session:
-            node = LiveLocalizer(grid, session, cfg, initial_pose, rows)
-            settle_heap()
+    with LiveSession(live_cfg or LiveConfig()) as session:
+        node = LiveLocalizer(grid, session, cfg, initial_pose)
+        # The files are opened once the start can no longer be refused: a refused one leaves `out` as it was.
+        node.run_rows = rows = StreamingRun(out, grid.frame)
+        settle_heap()
+        try:
             node.run(stop, ready)
-            stopped = time.monotonic()
-            summary = {"map": str(map_path), "frame": grid.frame, "listen": list(session.cfg.listen),
-                       "connect": list(session.cfg.connect), **node.summary()}
-    finally:
-        rows.close()
+        finally:
+            rows.close()
+        stopped = time.monotonic()
+        summary = {"map": str(map_path), "frame": grid.frame, "listen": list(session.cfg.listen),
+                   "connect": list(session.cfg.connect), **node.summary()}
     phases = {"close_s": time.monotonic() - stopped}
     summary["wall_s"] = time.monotonic() - wall0
     if rows.count and (reference is not None or cfg.picture):
