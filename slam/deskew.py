@@ -5,12 +5,14 @@ bucket times across the sweep, interpolated by `interpolate_poses`."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import intrinsic
 from scipy.spatial.transform import Rotation
 
 from datasets.transforms import invert
-from slam.odometry_history import _rodrigues, _scaled
 
 BUCKETS = 1024  # the odometry's poses across the sweep (0.1 ms apart at 10 Hz); each point takes its bucket's pose
 
@@ -22,9 +24,9 @@ def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarra
     if len(times_s) == 0:
         return np.zeros((0, 4, 4))
     # Slerp: R_j Exp(f log(R_j^T R_j+1)) on each knot interval, translation as np.interp. The
-    # per-time arithmetic in compiled passes (numpy's temporaries over 1024 bucket times cost more
-    # than the deskewing); scipy's log of the few intervals used, numpy's sin, cos and matrix
-    # products stay (they round differently from scalar code).
+    # per-time arithmetic in compiled passes (numpy's temporaries and batched 3 x 3 products over
+    # 1024 bucket times cost more than the deskewing); scipy's log of the few intervals used and
+    # numpy's sin and cos stay, the products round as numpy's do (`_matmul`).
     knots_s = np.ascontiguousarray(knots_s, dtype=np.float64)
     poses = np.ascontiguousarray(poses, dtype=np.float64)
     out, j, f, first, last = _intervals(knots_s, poses, np.ascontiguousarray(times_s, dtype=np.float64))
@@ -33,9 +35,71 @@ def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarra
     # scipy's check that they are rotations (and its SVD where not) costs most of its call: skipped
     # where they are clearly within its tolerance, which gives its same numbers
     steps = Rotation.from_matrix(relative, assume_valid=_clearly_rotations(relative)).as_rotvec()
-    theta, K = _scaled(steps[j - first], f)
-    out[:, :3, :3] = R[j] @ _rodrigues(theta, np.sin(theta), np.cos(theta), K, K @ K)
+    v, theta = _fractions(steps, j - first, f)
+    _rotations(out, poses, j, v, theta, np.sin(theta), np.cos(theta), _numpy_fuses())
     return out
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a * b + c rounded once (llvm.fma)."""
+    def codegen(context, builder, signature, args):
+        return builder.fma(*args)
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+@njit(cache=True, inline="always")
+def _matmul(A, B, out, n, fused):
+    """out = A @ B over the leading n x n blocks, each entry summed in order from zero as numpy's
+    BLAS sums it (`_numpy_fuses`): the poses stay those of the numpy formula, and the estimator
+    amplifies 1e-16 differences."""
+    for r in range(n):
+        for c in range(n):
+            s = 0.0
+            for i in range(n):
+                s = _fma(A[r, i], B[i, c], s) if fused else s + A[r, i] * B[i, c]
+            out[r, c] = s
+
+
+@functools.cache
+def _numpy_fuses() -> bool:
+    """Whether numpy's small matrix products round as fused multiply-adds (OpenBLAS's kernels on a
+    CPU with FMA) rather than a product and a sum per term, found on random 4 x 4 products."""
+    rng = np.random.default_rng(0)
+    A, B = rng.normal(size=(64, 4, 4)), rng.normal(size=(4, 4))
+    return np.array_equal(A @ B, _products(np.eye(4), A, B, False, True))
+
+
+@njit(cache=True, nogil=True)
+def _fractions(steps, interval, f):
+    """The rotation vectors f * steps[interval] (M, 3) and their angles (M,)."""
+    n = len(f)
+    v, theta = np.empty((n, 3)), np.empty(n)
+    for k in range(n):
+        for a in range(3):
+            v[k, a] = steps[interval[k], a] * f[k]
+        theta[k] = np.sqrt(v[k, 0] * v[k, 0] + v[k, 1] * v[k, 1] + v[k, 2] * v[k, 2])
+    return v, theta
+
+
+@njit(cache=True, nogil=True)
+def _rotations(out, poses, j, v, theta, sin, cos, fused):
+    """out[k, :3, :3] = R_j[k] Exp(v[k]): Rodrigues' formula I + a K + b K^2 (series near zero),
+    as datasets.transforms.exp_so3."""
+    K, KK, E, RE = np.zeros((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3))
+    for k in range(len(theta)):
+        K[0, 1], K[0, 2], K[1, 2] = -v[k, 2], v[k, 1], -v[k, 0]
+        K[1, 0], K[2, 0], K[2, 1] = v[k, 2], -v[k, 1], v[k, 0]
+        _matmul(K, K, KK, 3, fused)
+        if theta[k] < 1e-8:
+            a, b = 1.0 - theta[k] * theta[k] / 6, 0.5 - theta[k] * theta[k] / 24
+        else:
+            a, b = sin[k] / theta[k], (1.0 - cos[k]) / (theta[k] * theta[k])
+        for r in range(3):
+            for c in range(3):
+                E[r, c] = ((1.0 if r == c else 0.0) + a * K[r, c]) + b * KK[r, c]
+        _matmul(poses[j[k]], E, RE, 3, fused)
+        out[k, :3, :3] = RE
 
 
 @njit(cache=True, nogil=True)
@@ -137,8 +201,27 @@ def _by_buckets(points, times, poses_at, T_left, T_right, buckets) -> np.ndarray
 
 
 def _product(T_left, T, T_right):
-    """(T_left @ T) @ T_right in this order (round-off), T_left None: the identity."""
-    return (T if T_left is None else T_left @ T) @ T_right
+    """(T_left @ T) @ T_right in this order (round-off), T_left None: the identity; T (4, 4) or (K, 4, 4)."""
+    if T.ndim == 2:
+        return (T if T_left is None else T_left @ T) @ T_right
+    T_right = np.ascontiguousarray(T_right, dtype=np.float64)
+    if T_left is None:
+        return _products(np.eye(4), T, T_right, False, _numpy_fuses())
+    return _products(np.ascontiguousarray(T_left, dtype=np.float64), T, T_right, True, _numpy_fuses())
+
+
+@njit(cache=True, nogil=True)
+def _products(T_left, T, T_right, left, fused):
+    """(K, 4, 4): (T_left @ T[k]) @ T_right, or T[k] @ T_right without `left`, rounded as numpy's."""
+    out = np.empty_like(T)
+    LT = np.empty((4, 4))
+    for k in range(len(T)):
+        if left:
+            _matmul(T_left, T[k], LT, 4, fused)
+            _matmul(LT, T_right, out[k], 4, fused)
+        else:
+            _matmul(T[k], T_right, out[k], 4, fused)
+    return out
 
 
 @njit(cache=True, nogil=True)

@@ -90,3 +90,15 @@ def test_the_compiled_interpolation_gives_the_numpy_formula_s_numbers_to_the_bit
         poses[:, :3, 3] = rng.normal(size=(k, 3))
         times = np.concatenate([rng.uniform(-0.01, 0.11, 40), knots[rng.integers(0, k, 4)], knots[[0, -1]]])
         np.testing.assert_array_equal(interpolate_poses(knots, poses, times), slerp_formula(knots, poses, times))
+
+
+def test_the_bucket_poses_go_to_the_sweep_s_frames_as_numpy_s_products_to_the_bit():
+    from slam.deskew import _product
+
+    rng = np.random.default_rng(5)
+    for buckets in (2, 16, 1024):
+        T = np.tile(np.eye(4), (buckets, 1, 1))
+        T[:, :3, :] = rng.normal(size=(buckets, 3, 4)) * [1.0, 1.0, 1.0, 50.0]
+        T_left, T_right = invert(from_xyz_rpy(*rng.normal(size=6))), T_BASE_LIDAR
+        np.testing.assert_array_equal(_product(T_left, T, T_right), (T_left @ T) @ T_right)
+        np.testing.assert_array_equal(_product(None, T, T_right), T @ T_right)
