@@ -54,10 +54,24 @@ def check_endpoint(endpoint: str) -> str:
     """An endpoint with an explicit address and port (tcp/127.0.0.1:7447), or TransportError."""
     match = _IP_ENDPOINT.match(endpoint)
     if match is None:
-        raise TransportError(f"endpoint '{endpoint}' is not <protocol>/<address>:<port> (e.g. tcp/127.0.0.1:7447)")
+        meant = _meant_endpoint(endpoint)
+        hint = f": did you mean {meant}?" if meant else " (e.g. tcp/127.0.0.1:7447)"
+        raise TransportError(f"endpoint '{endpoint}' is not <protocol>/<address>:<port>{hint}")
     if not 0 <= int(match.group(3)) <= 65535:
         raise TransportError(f"endpoint '{endpoint}': port {match.group(3)} is out of range")
+    if int(match.group(3)) == 0:  # the system would pick a port that no other process is told
+        raise TransportError(f"endpoint '{endpoint}': port 0 is not a port another process can reach; give its number (e.g. 7447)")
     return endpoint
+
+
+def _meant_endpoint(endpoint: str) -> str | None:
+    """The endpoint a common slip stands for: spaces around it, a URL's '://', no protocol (tcp)."""
+    text = endpoint.strip()
+    url = re.fullmatch(r"(tcp|tls|udp|quic|ws)://(.*)", text)
+    for guess in (text, f"{url[1]}/{url[2]}" if url else None, f"tcp/{text}"):
+        if guess and guess != endpoint and _IP_ENDPOINT.match(guess):
+            return guess
+    return None
 
 
 def endpoint_host_port(endpoint: str) -> tuple[str, int]:
