@@ -34,7 +34,7 @@ def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarra
     relative = np.einsum("kji,kjl->kil", R[first:last + 1], R[first + 1:last + 2])
     # scipy's check that they are rotations (and its SVD where not) costs most of its call: skipped
     # where they are clearly within its tolerance, which gives its same numbers
-    steps = Rotation.from_matrix(relative, assume_valid=_clearly_rotations(relative)).as_rotvec()
+    steps = Rotation.from_matrix(relative, assume_valid=clearly_rotations(relative)).as_rotvec()
     v, theta = _fractions(steps, j - first, f)
     _rotations(out, poses, j, v, theta, np.sin(theta), np.cos(theta), _numpy_fuses())
     return out
@@ -103,7 +103,7 @@ def _rotations(out, poses, j, v, theta, sin, cos, fused):
 
 
 @njit(cache=True, nogil=True)
-def _clearly_rotations(M):
+def clearly_rotations(M):
     """Whether every matrix (K, 3, 3) has a positive determinant and M M^T within half of scipy's
     tolerance of the identity (atol 1e-12, rtol 1e-5): far from its bounds, round-off cannot
     change what its own check finds."""
