@@ -556,6 +556,20 @@ def _check_inputs(odometry, inputs: _Inputs, stream: _Stream, warnings: list[str
     if imu is None:
         guess = "wheel odometry as the motion guess" if inputs.odom is not None else "constant-velocity model"
         warnings.append(f"{inputs.no_imu_why}: LiDAR-only odometry ({guess})")
+    _note_frequent_resets(odometry, lidar, imu, warnings)
+
+
+def _note_frequent_resets(odometry, lidar: str, imu: str | None, warnings: list[str]) -> None:
+    """A line when the smoother restarted on a tenth of the scans or more: an IMU in other units
+    (a gyro in deg/s on a straight drive, which the units check cannot see) resets at every scan,
+    a sound one does not reset at all; the run is then nearly LiDAR-only."""
+    resets = [e for e in odometry.events if ": reset (" in e]
+    if imu is None or not resets or len(resets) < 0.1 * len(odometry.scans):
+        return
+    at_s, why = resets[0].split(": reset (", 1)
+    warnings.append(f"the smoother reset on {len(resets)} of {len(odometry.scans)} scans on {lidar} (the first at "
+                    f"{at_s} s: {why[:-1]}): are the rates on {imu} in rad/s and its accelerations in m/s^2? "
+                    "(use_imu: false runs LiDAR-only)")
 
 
 class _Serial:
