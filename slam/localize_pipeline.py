@@ -45,10 +45,19 @@ def map_frame_of(map_path: Path) -> str:
 
 
 def load_localization_map(map_path) -> OccupancyGrid:
-    from datasets.map_io import load_map
+    """The map, refused when no cell is occupied: the filter would have nothing to weigh scans by."""
+    from datasets.map_io import load_map, read_map_metadata
+    from slam.sensor_model import free_mask, occupied_mask
 
     map_path = Path(map_path)
-    return load_map(map_path, frame=map_frame_of(map_path))
+    grid = load_map(map_path, frame=map_frame_of(map_path))
+    if not occupied_mask(grid).any():
+        free = int(free_mask(grid).sum())
+        hint = ("; mode raw reads pixel values 0-100 as occupancy percentages, a map_saver image "
+                "(0 occupied, 254 free, 205 unknown) is mode trinary") if read_map_metadata(map_path).mode == "raw" else ""
+        raise SlamError(f"map {map_path}: no cell is occupied ({free} free, {grid.data.size - free} not free): "
+                        f"scans have nothing to be matched against{hint}")
+    return grid
 
 
 def parse_initial_pose(text: str) -> np.ndarray:
