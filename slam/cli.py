@@ -215,6 +215,9 @@ def localize(
     if summary.get("scans") and not summary.get("updates"):
         typer.echo(f"orchard-localize: warning: none of the {summary['scans']} scans gave the filter a measurement "
                    "(no beam with a usable range, or no motion): the poses are the odometry's alone", err=True)
+    elif summary.get("updates") and summary.get("lost_scans") == summary["scans"]:
+        typer.echo(f"orchard-localize: warning: the filter was lost on all {summary['scans']} scans: no pose in the map "
+                   "fits them (is it the map of this site, at its resolution, and the start right?)", err=True)
     if json_out:
         write_results(None, summary, as_json=True)
     else:
