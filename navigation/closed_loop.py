@@ -114,7 +114,7 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], robot: Robot, lo
     arrays = log.arrays()
     summary = {
         "status": status, "reason": reason if status != "completed" else "",
-        "waypoints_reached": len(results), "waypoints": results, "replans": controller.replans,
+        "waypoints_reached": len(results), "waypoints": results, "replans": controller.replans, "escapes": controller.escapes,
         "blocked_steps": controller.blocked_steps, "duration_s": t, "collided": bool(collided),
         "closest_obstacle_m": float(closest_m) if np.isfinite(closest_m) else None,
         "driven_length_m": float(np.hypot(*np.diff(arrays["true_pose"][:, :2], axis=0).T).sum()) if len(log.t_s) > 1 else 0.0,

@@ -41,3 +41,7 @@ class LocalisationStartError(NavigationError):
 
 class NoTreeRows(NavigationError):
     """A row-coverage route asked of a map in which no tree rows are found."""
+
+
+class StartTrapped(NavigationError):
+    """The robot's footprint at the start overlaps an obstacle, or no short manoeuvre gets it out."""

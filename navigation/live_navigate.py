@@ -359,7 +359,7 @@ class LiveNavigator:
             "waypoints_reached": len(results), "waypoints_total": len(self.waypoints), "waypoints": results,
             "stop_errors_from": ("ground_truth" if results and all(r["scored_with"] == "ground_truth" for r in results)
                                  else "amcl_pose" if results else None),
-            "replans": self.controller.replans, "blocked_steps": self.controller.blocked_steps,
+            "replans": self.controller.replans, "escapes": self.controller.escapes, "blocked_steps": self.controller.blocked_steps,
             "wall_s": wall_s, "first_pose_s": first_pose_s, "control_ticks": ticks,
             "commands_sent": self.pub_cmd.sent, "stopped_ticks": dict(sorted(self.stops.items())),
             "collided": bool(self.collided) if self.truth_seen else None,

@@ -50,7 +50,7 @@ def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConf
         world = world or MapWorld(grid, config.costmap.occupied_threshold, seed=seed)
         robot = MapRobot(world, simulated_plant(grid, start_pose[:2], start_pose[2], seed))
     localiser = make_localiser(config.localisation, grid, start_pose, robot.true_pose)
-    check_start(grid, start, config)  # after AMCL's own check, which names a start in an obstacle
+    check_start(grid, start, config, waypoints[0])  # after AMCL's own check, which names a start in an obstacle
     summary, log = run_mission(grid, waypoints, robot, localiser, config, events=events)
     summary = {"localisation": config.localisation.method, **summary}
     if out_dir is not None:
@@ -65,7 +65,7 @@ def check_waypoints(grid: OccupancyGrid, waypoints, config: NavigationConfig, fi
     from navigation.errors import GoalOccupied, GoalOutsideMap, MissionError
     from navigation.planners.endpoints import endpoint_cell
 
-    costmap, passable, snap_m = _planning_costmap(grid, config)
+    costmap, passable, snap_m, _ = _planning_costmap(grid, config)
     for k, waypoint in enumerate(waypoints, start=first_index):
         try:
             endpoint_cell(costmap, passable, (waypoint.x, waypoint.y), "goal", snap_m)
@@ -73,32 +73,44 @@ def check_waypoints(grid: OccupancyGrid, waypoints, config: NavigationConfig, fi
             raise MissionError(f"waypoint {k}: {str(exc).replace('goal ', '', 1)}") from None
 
 
-def check_start(grid: OccupancyGrid, start, config: NavigationConfig) -> None:
+def check_start(grid: OccupancyGrid, start, config: NavigationConfig, waypoint=None) -> None:
     """MissionError for a start no plan can leave (in an obstacle, or in unknown space or inflation
     with no free cell within the snap tolerance), before anything drives: the mission would otherwise
     end in `no_path` where it stands, exit 0 (AMCL accepts a start in unknown space; the
-    ground-truth localiser checks nothing)."""
-    from navigation.costmap import LETHAL
-    from navigation.errors import MissionError, StartOccupied, StartOutsideMap
+    ground-truth localiser checks nothing). A start where DWA could not turn towards `waypoint`
+    (the first) needs a manoeuvre out (`WaypointController.escape_for`): the footprint overlapping
+    an obstacle there, or no manoeuvre found, is refused too."""
+    from navigation.costmap import LETHAL, UNKNOWN
+    from navigation.errors import MissionError, StartOccupied, StartOutsideMap, StartTrapped
     from navigation.planners.endpoints import endpoint_cell
 
-    costmap, passable, snap_m = _planning_costmap(grid, config)
+    costmap, passable, snap_m, controller = _planning_costmap(grid, config)
     rc = costmap.world_to_grid(np.array([start.x, start.y]))
     in_obstacle = costmap.inside(rc) and costmap.cost[rc[0], rc[1]] == LETHAL  # no snapping out of a trunk
     try:
-        endpoint_cell(costmap, passable, (start.x, start.y), "start", 0.0 if in_obstacle else snap_m)
+        if not costmap.inside(rc) or costmap.cost[rc[0], rc[1]] in (LETHAL, UNKNOWN):
+            endpoint_cell(costmap, passable, (start.x, start.y), "start", 0.0 if in_obstacle else snap_m)
+        if waypoint is not None:
+            controller.start(waypoint, 0)
+            if controller.escape_for(np.array([start.x, start.y, start.yaw or 0.0])) is not None:
+                return  # the manoeuvre ends where the planner may start
+        endpoint_cell(costmap, passable, (start.x, start.y), "start", snap_m)
+    except StartTrapped as exc:
+        raise MissionError(f"the mission's start {exc}") from None
     except (StartOccupied, StartOutsideMap) as exc:
         raise MissionError(f"the mission's {exc}") from None
 
 
 def _planning_costmap(grid: OccupancyGrid, config: NavigationConfig):
-    """The global costmap, its passable cells and the snap tolerance (m) the mission plans with."""
+    """The global costmap, its passable cells, the snap tolerance (m) the mission plans with and the
+    controller they are of."""
     from navigation.controller import WaypointController
     from navigation.planners import traversable
 
     controller = WaypointController(grid, config)
     costmap, planner = controller.layered.global_costmap(), controller.planner.config
-    return costmap, traversable(costmap, planner.allow_unknown, planner.clearance_margin_m), planner.snap_tolerance_m
+    return (costmap, traversable(costmap, planner.allow_unknown, planner.clearance_margin_m), planner.snap_tolerance_m,
+            controller)
 
 
 def write_files(out_dir: Path, grid: OccupancyGrid, log) -> None:
