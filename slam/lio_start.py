@@ -16,6 +16,8 @@ from slam.initialization import (MOVING_FIT_S, density_in_use, gravity_alignment
 from slam.map_changes import MapChanges
 from slam.scan_poses import ScanPoses
 
+MIN_INIT_SAMPLES = 10  # IMU samples within init_window_s the initialisation takes at least
+
 
 def replay_guesses(spread, scans: ScanPoses, window_s: float) -> None:
     """Feed `spread` (slam/lio_step.py, GuessSpread) the constant-velocity guesses of the scans
@@ -79,7 +81,7 @@ class StartLeveller:
         if len(self.scans) < 3 or span_s < 0.8 * c.init_window_s:  # rest or constant velocity: the registrations must tell
             return None
         sel = self.imu.between(t_ns - int(c.init_window_s * 1e9), t_ns)
-        if sel.sum() < 10 or (self.imu.t[sel].max() - self.imu.t[sel].min()) * 1e-9 < 0.8 * c.init_window_s:
+        if sel.sum() < MIN_INIT_SAMPLES or (self.imu.t[sel].max() - self.imu.t[sel].min()) * 1e-9 < 0.8 * c.init_window_s:
             return None
         covered_s = min(span_s, (t_ns - int(self.imu.t[0])) * 1e-9)
         init = initialise(self.imu.gyro[sel], self.imu.accel[sel], c, self.scans.speed_mps(c.init_window_s), covered_s)

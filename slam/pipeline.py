@@ -552,11 +552,26 @@ def _check_inputs(odometry, inputs: _Inputs, stream: _Stream, warnings: list[str
                                  f"time_offset_s {sync.imu_shift_ns * 1e-9:g} s is added to their stamps: is that offset right?")
         raise NoImuDataError(f"no IMU messages on {imu} within the LiDAR scans {span}; set use_imu: false for LiDAR-only odometry")
     if imu is not None and odometry.init_path is None:
-        warnings.append(f"IMU coverage on {imu} too short to initialise ({sync.imu_in_span} samples over the scans): ran LiDAR-only")
+        warnings.append(_no_initialisation_line(imu, sync, odometry.config.imu.init_window_s))
     if imu is None:
         guess = "wheel odometry as the motion guess" if inputs.odom is not None else "constant-velocity model"
         warnings.append(f"{inputs.no_imu_why}: LiDAR-only odometry ({guess})")
     _note_frequent_resets(odometry, lidar, imu, warnings)
+
+
+def _no_initialisation_line(imu: str, sync, init_window_s: float) -> str:
+    """Why the IMU never joined: too few samples over the scans, or a rate too low to give any
+    window of the initialisation its samples (a 10 Hz IMU: 5 in half a second, at every scan)."""
+    from slam.lio_start import MIN_INIT_SAMPLES
+
+    span_s = (sync.scan_span[1] - sync.scan_span[0]) * 1e-9
+    rate_hz, needed_hz = sync.imu_in_span / max(span_s, 1e-9), MIN_INIT_SAMPLES / init_window_s
+    if span_s >= 2 * init_window_s and rate_hz < needed_hz:
+        window_s = np.ceil(3 * MIN_INIT_SAMPLES / max(rate_hz, 1e-3)) / 2  # half as many samples again, in half seconds
+        return (f"the IMU on {imu} runs at {rate_hz:.0f} Hz, too slow to initialise ({MIN_INIT_SAMPLES} samples within "
+                f"init_window_s {init_window_s:g} s take {needed_hz:.0f} Hz or more; imu.init_window_s: {window_s:g} "
+                "would give them): ran LiDAR-only")
+    return f"IMU coverage on {imu} too short to initialise ({sync.imu_in_span} samples over the scans): ran LiDAR-only"
 
 
 def _note_frequent_resets(odometry, lidar: str, imu: str | None, warnings: list[str]) -> None:
