@@ -46,8 +46,14 @@ class ReplayConfig:
             raise DatasetError(f"replay rate must be positive, got {self.rate}")
         if any(v is not None and not math.isfinite(v) for v in (self.start_s, self.end_s, self.wait_for_subscribers_s)):
             raise DatasetError("replay --start, --end and --wait must be numbers of seconds")
-        if self.wait_for_subscribers_s < 0 or not self.latched_every_s > 0:
-            raise DatasetError("wait_for_subscribers_s must be >= 0 and latched_every_s positive")
+        if self.wait_for_subscribers_s < 0:
+            raise DatasetError(f"replay --wait must be 0 or more seconds, got {self.wait_for_subscribers_s:g}")
+        for option, value in (("--start", self.start_s), ("--end", self.end_s)):
+            if value is not None and value < 0:
+                raise DatasetError(f"replay {option} {value:g} s is before the bag's start "
+                                   "(--start and --end count from its first message)")
+        if not self.latched_every_s > 0:
+            raise DatasetError(f"latched_every_s must be positive, got {self.latched_every_s}")
 
 
 def _latched(topic: str) -> bool:
