@@ -22,7 +22,7 @@ from datasets.bag_open import open_bag
 from datasets.bag_spans import time_spans_ns
 from datasets.bag_stamps import MAX_STAMP_STEP_BACK_NS, UNSET_STAMP_LOG_NS, StampLog, StampPass
 from datasets.bag_stream import message_stream, raw_stream, time_range_ns
-from datasets.bag_tf import all_transforms, unchanging_transforms
+from datasets.bag_tf import all_transforms, replaced_transforms, unchanging_transforms
 from datasets.bag_topics import KINDS, BagTopics, TopicInfo
 from datasets.errors import DatasetError, TopicError
 from datasets.messages import CONVERTERS
@@ -179,6 +179,7 @@ class BagReader:
             topics = [t for t in tf_topics if t.rstrip("/").endswith("tf_static")]
             if topics:
                 transforms = all_transforms(m for _, _, m in self.messages(topics))
+                self.notes.extend(replaced_transforms(transforms, ", ".join(topics)))
             elif tf_topics:
                 transforms = unchanging_transforms(m for _, _, m in self.messages(tf_topics))
                 if transforms:
