@@ -16,7 +16,10 @@ from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
     make_app, print_summary, progress_bar, results_dir, run_and_exit, write_results,
 )
-from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
+from datasets.errors import ConfigError
+from datasets.live_cli import (
+    ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config, refuse_without_live,
+)
 
 info_app = make_app("Describe a bag, log or frame folder: topics, rates, LiDAR fields, IMU gravity, static transforms.")
 sim_app = make_app("Simulate an orchard run and write a bag with ground truth.")
@@ -55,7 +58,7 @@ def sim(
     config: Optional[Path] = ConfigOpt,
     live: bool = typer.Option(False, "--live", help="Run the robot as a live node: publish its sensors over Zenoh at "
                               "real time, drive from cmd_vel (until Ctrl-C, or --duration)."),
-    sensor: str = typer.Option("points", "--sensor", help="--live: points (PointCloud2) or scan (LaserScan)."),
+    sensor: Optional[str] = typer.Option(None, "--sensor", help="--live: points (PointCloud2, the default) or scan (LaserScan)."),
     listen: Optional[list[str]] = ListenOpt,
     connect: Optional[list[str]] = ConnectOpt,
     zenoh_config: Optional[Path] = ZenohConfigOpt,
@@ -68,6 +71,11 @@ def sim(
 ) -> None:
     from datasets.sim import scenario_config, simulate
 
+    if live and bag_format is not None:
+        raise ConfigError(f"--live publishes over Zenoh and writes no bag: it takes no --format ({bag_format})")
+    if not live:
+        refuse_without_live(listen, connect, zenoh_config, namespace, key_style, domain_id,
+                            "orchard-sim writes a bag of every sensor and opens no connection", ("--sensor",) if sensor else ())
     cfg = scenario_config(scenario, config_path=config, duration_s=duration, seed=seed, bag_format=bag_format)
     scenario = cfg.scenario
     if dump_config:
@@ -78,7 +86,7 @@ def sim(
         from datasets.live_signals import stop_on_signals
         from datasets.sim.live_node import LiveSimConfig, run_live_sim
 
-        node = LiveSimConfig(sensor=sensor, duration_s=duration)
+        node = LiveSimConfig(sensor=sensor or "points", duration_s=duration)
         endpoints = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)
         with stop_on_signals() as stop, LiveSession(endpoints) as session:
             summary = run_live_sim(cfg, session, node, out, stop=stop)

@@ -30,3 +30,17 @@ def live_config(listen: Optional[list[str]], connect: Optional[list[str]], zenoh
 
         raise ConfigError(f"{zenoh_config}: no such Zenoh configuration file")
     return LiveConfig(tuple(listen or ()), tuple(connect or ()), zenoh_config, namespace, key_style, domain_id)
+
+
+def refuse_without_live(listen: Optional[list[str]], connect: Optional[list[str]], zenoh_config: Optional[Path],
+                        namespace: str, key_style: str, domain_id: int, without: str, others: tuple[str, ...] = ()) -> None:
+    """The live options above (and `others`, names of options given) given to a run without --live,
+    refused: they would be ignored without a word. without : what the run does instead."""
+    from datasets.errors import ConfigError
+
+    given = [name for name, value, default in (
+        ("--listen", listen, None), ("--connect", connect, None), ("--zenoh-config", zenoh_config, None),
+        ("--namespace", namespace, ""), ("--key-style", key_style, "bridge"), ("--domain-id", domain_id, 0))
+        if value not in (default, [], ())] + list(others)
+    if given:
+        raise ConfigError(f"{', '.join(given)} {'go' if len(given) > 1 else 'goes'} with --live only: without it {without}")

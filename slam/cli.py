@@ -16,7 +16,9 @@ from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
     make_app, print_summary, progress_bar, results_dir, run_and_exit, write_results,
 )
-from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
+from datasets.live_cli import (
+    ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config, refuse_without_live,
+)
 
 TBaseLidarOpt = typer.Option(None, "--T-base-lidar", help="x,y,z,qx,qy,qz,qw of the LiDAR in base_link.")
 TBaseImuOpt = typer.Option(None, "--T-base-imu", help="x,y,z,qx,qy,qz,qw of the IMU in base_link.")
@@ -203,6 +205,8 @@ def localize(
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(0)
+    refuse_without_live(listen, connect, zenoh_config, namespace, key_style, domain_id,
+                        "orchard-localize reads SOURCE and opens no connection")
     if source is None:
         from slam.errors import SlamError
 
