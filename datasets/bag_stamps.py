@@ -1,15 +1,16 @@
 """Header stamps of a bag's records: a stamp of 0 (a driver that never set it) replaced by the log
 time, each topic's records kept in rising stamp order (a message recorded twice, or one out of
-order, dropped), and the warnings that say so."""
+order, dropped), IMU samples that are not finite dropped, and the warnings that say so."""
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import replace
 from pathlib import Path
 
 from datasets.errors import DatasetError
-from datasets.records import LidarScan
+from datasets.records import ImuSample, LidarScan
 
 # A step back longer than this is a clock jump, refused.
 MAX_STAMP_STEP_BACK_NS = 1_000_000_000
@@ -37,8 +38,13 @@ class StampLog:
                  f"stamped with the bag's log time, transport delay included" for topic, count in sorted(self.unstamped.items())]
         for topic in sorted({t for t, _ in self.dropped}):
             repeated, earlier = self.dropped[topic, "repeated"], self.dropped[topic, "earlier"]
-            notes.append(f"{repeated + earlier} message{'s' * (repeated + earlier > 1)} on {topic} dropped: "
-                         f"{repeated} with the previous one's header stamp, {earlier} stamped before it")
+            if repeated + earlier:
+                notes.append(f"{repeated + earlier} message{'s' * (repeated + earlier > 1)} on {topic} dropped: "
+                             f"{repeated} with the previous one's header stamp, {earlier} stamped before it")
+            if self.dropped[topic, "non-finite"]:
+                count = self.dropped[topic, "non-finite"]
+                notes.append(f"{count} message{'s' * (count > 1)} on {topic} dropped: a rate or acceleration not "
+                             "finite (NaN or inf)")
         return notes
 
 
@@ -60,6 +66,14 @@ class StampPass:
         if isinstance(record, LidarScan):  # point times were relative to the unset stamp
             return replace(record, stamp_ns=log_ns, point_stamps_ns=record.point_stamps_ns + log_ns)
         return replace(record, stamp_ns=log_ns)
+
+    def finite(self, topic: str, record) -> bool:
+        """Whether an IMU sample's rates and accelerations are all finite; else it is counted in the
+        log's `dropped` (a driver's NaN sample, which would turn the whole preintegration to NaN)."""
+        if type(record) is not ImuSample or math.isfinite(sum(record.gyro.tolist()) + sum(record.accel.tolist())):
+            return True
+        self.log.dropped[topic, "non-finite"] += 1
+        return False
 
     def in_order(self, topic: str, log_ns: int, stamp_ns: int | None) -> bool:
         """Whether a record stamped `stamp_ns` comes after its topic's previous one; else it is

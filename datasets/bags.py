@@ -37,8 +37,9 @@ class BagReader:
 
     topics : {name: TopicInfo}.  start_ns / end_ns : first and last log time.  duration_s.
     notes : what the reader had to do to read the file (e.g. a rebuilt index), for reports.
-    dropped : (topic, 'repeated' or 'earlier') -> records dropped by `records` (stamp not after the
-    previous one's).  unstamped : topic -> records of header stamp 0 that `records` stamped by log time.
+    dropped : (topic, 'repeated', 'earlier' or 'non-finite') -> records dropped by `records` (stamp not
+    after the previous one's; an IMU sample with a NaN or inf).  unstamped : topic -> records of
+    header stamp 0 that `records` stamped by log time.
     """
 
     def __init__(self, path: str | Path):
@@ -139,7 +140,7 @@ class BagReader:
         give lists of StaticTransform. Time range and progress as in `messages`. IMU and wheel
         odometry of ROS 2 bags are decoded straight from their bytes (datasets.cdr_fast). A record
         of header stamp 0 is stamped with its log time; with `in_stamp_order`, each topic's records
-        come with rising header stamps (datasets.bag_stamps)."""
+        come with rising header stamps; an IMU sample that is not finite is dropped (datasets.bag_stamps)."""
         from datasets.cdr_fast import FAST_DECODERS
 
         names = [topics] if isinstance(topics, str) else list(topics)
@@ -154,6 +155,8 @@ class BagReader:
                 record = self._decoded(topic, msgtype[topic], log_ns, message)
             if getattr(record, "stamp_ns", None) == 0 and log_ns > UNSET_STAMP_LOG_NS:
                 record = stamps.by_log_time(topic, record, log_ns)
+            if not stamps.finite(topic, record):
+                continue
             if not in_stamp_order or stamps.in_order(topic, log_ns, getattr(record, "stamp_ns", None)):
                 yield topic, record
 
@@ -166,7 +169,7 @@ class BagReader:
 
     def dropped_notes(self) -> list[str]:
         """One line per topic whose records `records` stamped by log time (header stamp 0), then per topic
-        of which it dropped some (stamp not after the previous one's)."""
+        of which it dropped some (stamp not after the previous one's, or not finite)."""
         return self._stamps.notes()
 
     # 4. What the index and the TF topics tell.
