@@ -4,7 +4,8 @@ until the heading error fell below 0.9 rad, then found no admissible arc out of 
 mission ended 'stuck' after 10 s (11 of 18 such gaps of 1.2-1.7 m in orchard-rows; one more
 collided). Now it first drives a short manoeuvre checked with its real footprint polygon
 (navigation.escape), then the plan and DWA; a start that overlaps a trunk, or from which no
-manoeuvre gets out, is refused with its line before anything drives."""
+manoeuvre gets out, is refused with its line before anything drives. The same in a synthetic
+orchard's 1.5 m gaps between round trunks (before: stuck there too)."""
 
 import subprocess
 import sys
@@ -103,3 +104,23 @@ def test_the_footprint_check_takes_every_heading_at_once_and_matches_the_polygon
     want = [min(distance_to_cells_m(transform(polygon(footprint), p), cells, 0.025).min(), 0.3) for p in poses]
     np.testing.assert_allclose(got, want, atol=1e-9)
     assert 0.10 < got.min() < 0.13 and got.max() == pytest.approx(0.3)  # turning there keeps about 0.11 m
+
+
+@pytest.mark.parametrize("start_xy", [(6.0, 4.0), (12.0, 8.0)])
+def test_a_robot_in_a_1_5_m_gap_of_round_trunks_turns_on_the_spot_and_keeps_its_clearance(start_xy):
+    from navigation.drive_clearance import ClearanceTrack
+    from navigation.experiments import framed
+    from navigation.map_world import MapWorld
+    from navigation.synthetic_maps import orchard_grid
+
+    grid = framed(orchard_grid(20, 20, jitter_m=0.0))  # trunks of 0.25 m radius every 2 m: gaps of 1.5 m
+    cfg = NavigationConfig(mission=MissionConfig(max_duration_s=60.0))
+    track = ClearanceTrack(MapWorld(grid, cfg.costmap.occupied_threshold, seed=0))
+    x, y = start_xy
+    summary = run_navigation(grid, Mission([Waypoint(x + 3.0, y + 2.0, 0.0)], Waypoint(x, y, 0.0)), cfg, None, world=track)
+    assert summary["status"] == "completed", summary["reason"]  # before: stuck
+    assert [e["segments"] for e in summary["escapes"]] == [1] and not summary["collided"]
+    assert abs(summary["escapes"][0]["turned_deg"] - 60.0) < 1e-6  # a turn on the spot, to face the path
+    assert track.figures()["exact_clearance_min_m"] == pytest.approx(0.125, abs=0.01)  # 1.0 - 0.25 - 0.625 m turning
+    stop = summary["waypoints"][0]
+    assert abs(stop["lateral_m"]) < 0.03 and abs(stop["longitudinal_m"]) < 0.03 and abs(stop["heading_deg"]) < 2.0
