@@ -55,6 +55,7 @@ class LiveLocalizer:
         self.timings = ScanTimings()
         self.gaps = ScanGaps(cfg.sensor_timeout_s)
         self.lost_scans = 0
+        self.unusable_scans = 0   # due for the filter, without a usable beam
         self.initial_poses = 0
         self._last_mid_ns: int | None = None
         self._starved_told = False
@@ -152,6 +153,8 @@ class LiveLocalizer:
             stats.drop("filter_error")
             return None
         updated = bool(estimate.updated)
+        if scan is not None and not updated:  # due, yet not one beam to weigh the particles by
+            self._unusable_scan(topic)
         if self._last_mid_ns is None:
             log.info("first scan localised (%s, frame %s)", topic, record.frame)
         self._last_mid_ns = mid
@@ -184,6 +187,11 @@ class LiveLocalizer:
         sliced = planar_slice(record, track, T_base_sensor, mid, self.cfg.localize)
         self.timings.slice_ms.append((time.perf_counter() - t0) * 1e3)
         return sliced
+
+    def _unusable_scan(self, topic: str) -> None:
+        self.unusable_scans += 1
+        self.session.problems.warning(topic, "a scan without a usable beam (every range NaN, inf or outside "
+                                             "range_min..range_max): posed from the odometry alone")
 
     def _apply_initial_pose(self) -> None:
         pose = self.inputs.take_initial_pose()
@@ -239,7 +247,8 @@ class LiveLocalizer:
         figures = {
             "start": self.start, "scan_source": self.cfg.scan_source, "extrinsics_scan": self.inputs.extrinsics_source,
             "messages": {topic: stats.as_dict() for topic, stats in sorted(self.session.stats.items())},
-            "published_poses": self.outputs.poses_sent, "lost_scans": self.lost_scans, "sensor_gaps": self.sensor_gaps,
+            "published_poses": self.outputs.poses_sent, "lost_scans": self.lost_scans,
+            "unusable_scans": self.unusable_scans, "sensor_gaps": self.sensor_gaps,
             "odometry_jumps": self.odometry.jumps, "initial_poses": self.initial_poses,
             **self.timings.figures(),
         }
