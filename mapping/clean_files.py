@@ -12,8 +12,13 @@ from mapping.cleanup import clean_map
 from mapping.config import CleanupConfig
 from mapping.errors import MappingError
 from mapping.evidence import evidence_path, read_evidence
+from mapping.map_blocks import (
+    LARGE_MAP_CELLS, image_size_px, load_map_in_blocks, refuse_map_too_large, save_map_in_blocks, thumbnail,
+)
 from mapping.polygons import load_zones
 from mapping.rows import RowModel, write_rows_csv, write_rows_geojson
+
+PICTURE_MAX_PX = 4096
 
 
 def draw_rows(image: np.ndarray, grid: OccupancyGrid, model: RowModel) -> np.ndarray:
@@ -33,9 +38,11 @@ def draw_rows(image: np.ndarray, grid: OccupancyGrid, model: RowModel) -> np.nda
 
 
 def before_after_picture(path: Path, before: OccupancyGrid, after: OccupancyGrid, model: RowModel | None = None) -> None:
-    """OUT.png: the map before and after cleanup, north up, the tree rows drawn on the second."""
+    """OUT.png: the map before and after cleanup, north up, the tree rows drawn on the second; a map
+    larger than PICTURE_MAX_PX a side is drawn at a whole multiple of its resolution that fits."""
     from datasets.pictures import grid_image, side_by_side
 
+    before, after = thumbnail(before, PICTURE_MAX_PX), thumbnail(after, PICTURE_MAX_PX)
     cleaned = grid_image(after)
     title = "after cleanup"
     if model is not None and model.found:
@@ -83,6 +90,21 @@ def refuse_trajectory_off_map(path: Path, trajectory_xy: np.ndarray, grid: Occup
                        f"(x {x0:.2f}..{x0 + w * res:.2f} m, y {y0:.2f}..{y0 + h * res:.2f} m); is it in the map's frame?")
 
 
+def _load(map_yaml: Path) -> OccupancyGrid:
+    """The map, read in blocks of rows when its image is large."""
+    size = image_size_px(read_map_metadata(map_yaml).image_path)
+    if size is not None and size[0] * size[1] > LARGE_MAP_CELLS:
+        return load_map_in_blocks(map_yaml)
+    return load_map(map_yaml)
+
+
+def _clipped(hits: np.ndarray, protect_hits: int) -> np.ndarray:
+    """Hit counts beyond `protect_hits` say no more than it (a cell is protected or not): held in
+    the smallest integer type that keeps it."""
+    dtype = np.uint8 if protect_hits <= 255 else np.uint16 if protect_hits <= 65535 else np.int32
+    return np.minimum(hits, protect_hits).astype(dtype)
+
+
 def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
                    trajectory_path: Path | None = None) -> dict:
     """Clean `map_yaml` into `out_yaml` (+ .pgm, + .png, + OUT_rows.csv and OUT_rows.geojson beside it);
@@ -91,7 +113,9 @@ def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
     out_yaml = Path(out_yaml)
     if out_yaml.suffix.lower() not in (".yaml", ".yml"):
         raise MappingError(f"output must be a .yaml file name, got {out_yaml}")
-    grid = load_map(map_yaml)
+    evidence = evidence_path(map_yaml)
+    refuse_map_too_large(map_yaml, evidence.is_file())
+    grid = _load(map_yaml)
     refuse_map_without_free_cells(map_yaml, grid)
     refuse_overwriting_input(map_yaml, out_yaml, config.polygons_path, trajectory_path)
     trajectory_xy = None
@@ -102,17 +126,19 @@ def clean_map_file(map_yaml: Path, out_yaml: Path, config: CleanupConfig,
         refuse_trajectory_off_map(trajectory_path, trajectory_xy, grid)
     zones = load_zones(config.polygons_path) if config.polygons_path else None
     hits = weak = None
-    evidence = evidence_path(map_yaml)
     if evidence.is_file():  # written by orchard-map beside the map it built
         hits, weak = read_evidence(evidence, grid.shape)
+        hits = _clipped(hits, config.protect_hits)
+    used_evidence = hits is not None
     cleaned, report = clean_map(grid, config, trajectory_xy=trajectory_xy, zones=zones, hits=hits, weak=weak)
+    del hits, weak
     model = report.pop("row_model")
     out_yaml.parent.mkdir(parents=True, exist_ok=True)
-    save_map(cleaned, out_yaml)
+    (save_map_in_blocks if cleaned.data.size > LARGE_MAP_CELLS else save_map)(cleaned, out_yaml)
     _, _, picture, rows_csv, rows_geojson = written_files(out_yaml)
     before_after_picture(picture, grid, cleaned, model)
     write_rows_csv(rows_csv, model)
     write_rows_geojson(rows_geojson, model, grid.frame)
     return {"input": str(map_yaml), "output": str(out_yaml), "picture": str(picture), "shape": list(grid.shape),
             "resolution_m": grid.resolution_m, "rows_csv": str(rows_csv), "rows_geojson": str(rows_geojson),
-            "evidence": str(evidence) if hits is not None else None, **report}
+            "evidence": str(evidence) if used_evidence else None, **report}

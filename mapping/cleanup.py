@@ -196,16 +196,23 @@ def delineate(t: np.ndarray, mode: str, outside: str, margin_cells: int,
     explored: the known cells; reachable: the free cells connected to the robot's trajectory;
     either grown by `margin_cells` (so the structure bounding it stays inside) with holes filled.
     """
-    if mode == "none":
+    region = operational_region(t, mode, margin_cells, trajectory_rc)
+    if region is None:
         return t
-    core = (t != UNK) if mode == "explored" else reachable_free(t, trajectory_rc)
-    if not core.any():
-        return t
-    region = ndimage.binary_dilation(core, structure=_EIGHT, iterations=max(margin_cells, 0)) if margin_cells else core
-    region = ndimage.binary_fill_holes(region)
     out = t.copy()
     out[~region] = OCC if outside == "occupied" else UNK
     return out
+
+
+def operational_region(t: np.ndarray, mode: str, margin_cells: int, trajectory_rc: np.ndarray | None):
+    """(H, W) bool, the region `delineate` keeps, or None where it keeps everything."""
+    if mode == "none":
+        return None
+    core = (t != UNK) if mode == "explored" else reachable_free(t, trajectory_rc)
+    if not core.any():
+        return None
+    region = ndimage.binary_dilation(core, structure=_EIGHT, iterations=max(margin_cells, 0)) if margin_cells else core
+    return ndimage.binary_fill_holes(region)
 
 
 def apply_zones(t: np.ndarray, grid: OccupancyGrid, zones: Zones | None) -> np.ndarray:
@@ -223,6 +230,11 @@ def apply_zones(t: np.ndarray, grid: OccupancyGrid, zones: Zones | None) -> np.n
 PASSES = ("speckle", "lanes", "unknown_islands", "gaps", "leaks", "boundary", "zones")
 
 
+def cells_per_working_cell(resolution_m: float, work_resolution_m: float) -> int:
+    """k: the whole number of map cells to a working cell's side that keeps it at most `work_resolution_m`."""
+    return max(1, int(math.floor(work_resolution_m / resolution_m + 1e-9)))
+
+
 def clean_map(grid: OccupancyGrid, config: CleanupConfig | None = None, trajectory_xy: np.ndarray | None = None,
               zones: Zones | None = None, hits: np.ndarray | None = None,
               weak: np.ndarray | None = None) -> tuple[OccupancyGrid, dict]:
@@ -236,9 +248,18 @@ def clean_map(grid: OccupancyGrid, config: CleanupConfig | None = None, trajecto
     (`MapBuilder.weak_cells`): passed through far more often than hit, real but thin evidence
     (fuzzy wall fringes, things that moved). The structural passes run without them, and they
     come back where the cleaned map is free.
+
+    A map finer than `work_resolution_m` is cleaned on a working grid (`mapping.fine_cleanup`):
+    the same passes, the metre-scale ones judged on cells at most that fine.
     """
     cfg = config or CleanupConfig()
     res = grid.resolution_m
+    k = cells_per_working_cell(res, cfg.work_resolution_m)
+    if k > 1:  # a fine map: the metre-scale passes decide on a coarser working grid
+        from mapping.fine_cleanup import clean_on_working_grid
+
+        cleaned, report = clean_on_working_grid(grid, cfg, k, trajectory_xy, zones, hits, weak)
+        return grid.with_data(cleaned), report
     traj_rc = None if trajectory_xy is None else grid.world_to_grid(np.asarray(trajectory_xy).reshape(-1, 2))
     t = trinary(grid.data)
     model = detect_rows(grid.with_data(t), cfg.rows) if cfg.orchard else RowModel((), 0.0, 0.0, 0.0)

@@ -191,8 +191,13 @@ class CleanupConfig:
     boundary_margin_m: float = 0.15      # structure this close to the region stays inside it
     polygons_path: str | None = None     # keep-out / keep-in polygons (YAML or GeoJSON), map frame
     max_rounds: int = 5
+    # The metre-scale passes (rows, lane blobs, gaps, leaks, boundary) judge a finer map on a
+    # working grid of whole cells at most this fine, and carry their decisions to its cells:
+    # their cost then grows with the map's area, not its cells (a 1 mm map has 2500 per 5 cm cell).
+    work_resolution_m: float = 0.05
 
     def __post_init__(self):
+        require(self.work_resolution_m > 0, "cleanup work_resolution_m must be positive")
         require(self.speckle_max_cells >= 0, "cleanup speckle_max_cells must not be negative")
         require(self.lane_blob_max_m >= 0, "cleanup lane_blob_max_m must not be negative")
         require(self.lane_clearance_m >= 0, "cleanup lane_clearance_m must not be negative")

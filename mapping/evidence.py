@@ -36,4 +36,4 @@ def read_evidence(path: Path, shape: tuple[int, int]) -> tuple[np.ndarray, np.nd
         raise MappingError(f"{path}: not a map evidence file (hits, weak): {exc}") from None
     if hits.shape != tuple(shape) or weak.shape != tuple(shape):
         raise MappingError(f"{path}: evidence of shape {list(hits.shape)} does not fit the map's {list(shape)}")
-    return hits.astype(np.int32), weak.astype(bool)
+    return hits.astype(np.int32, copy=False), weak.astype(bool, copy=False)

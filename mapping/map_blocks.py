@@ -1,0 +1,153 @@
+"""Map files of fine maps (a 1 mm map of a 50 m block holds 2.5e9 cells) read and written in
+blocks of rows, and the check that one fits in memory before it is read.
+
+`datasets.map_io` converts a whole image through float64 colour channels (some 40 bytes a cell)
+and encodes a whole copy to write one; here the same per-pixel rules run block by block, so a
+map takes its int8 cells and one image's bytes. The files are those of `datasets.map_io`, to the byte.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from datasets import map_io
+from datasets.atomic_write import written_atomically
+from datasets.errors import MapFileError
+from datasets.records import OccupancyGrid
+from mapping.errors import MappingError
+
+BLOCK_ROWS = 512
+# Maps above this many cells are read, cleaned and written in blocks (smaller ones as always).
+LARGE_MAP_CELLS = 1 << 24
+# Peak bytes per cell of cleaning a map (its image, the cells read, the cleaned cells, masks),
+# measured 2.6-2.9 on 0.005 and 0.001 m maps; evidence beside the map (hit counts) adds its own.
+CLEAN_BYTES_PER_CELL = 3.5
+EVIDENCE_BYTES_PER_CELL = 5.0
+FIXED_BYTES = 600 << 20  # the interpreter, its libraries and the tiles' labels
+
+
+def image_size_px(path: Path) -> tuple[int, int] | None:
+    """(height, width) from a PGM/PPM or PNG header without decoding the image; None for other
+    formats or a header that does not read."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(512)
+    except OSError:
+        return None
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+        width, height = struct.unpack(">II", head[16:24])
+        return int(height), int(width)
+    if head[:2] in (b"P5", b"P6", b"P2", b"P3"):
+        fields = b" ".join(line.split(b"#", 1)[0] for line in head[2:].splitlines()).split()
+        if len(fields) >= 2 and fields[0].isdigit() and fields[1].isdigit():
+            return int(fields[1]), int(fields[0])
+    return None
+
+
+def available_bytes() -> int | None:
+    """What this process may still take: MemAvailable, within the cgroup's room where one is set."""
+    room = []
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                room.append(int(line.split()[1]) * 1024)
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        if limit != "max":
+            room.append(int(limit) - int(Path("/sys/fs/cgroup/memory.current").read_text()))
+    except (OSError, ValueError):
+        pass
+    return min(room) if room else None
+
+
+def _gb(n: float) -> str:
+    return f"{n / 1e9:.1f} GB"
+
+
+def refuse_map_too_large(map_yaml: Path, with_evidence: bool) -> None:
+    """A map whose cleaning would not fit in memory is refused before its image is read, with its
+    size and the resolution that would fit."""
+    meta = map_io.read_map_metadata(map_yaml)
+    size = image_size_px(meta.image_path)
+    room = available_bytes()
+    if size is None or room is None:
+        return
+    cells = size[0] * size[1]
+    per_cell = CLEAN_BYTES_PER_CELL + (EVIDENCE_BYTES_PER_CELL if with_evidence else 0.0)
+    need = per_cell * cells + FIXED_BYTES
+    if need <= room:
+        return
+    fits = meta.resolution_m * math.sqrt(need / max(room - FIXED_BYTES, 1))
+    raise MappingError(f"map {map_yaml}: {size[1]} x {size[0]} cells at {meta.resolution_m:g} m ({cells:.2g} cells) "
+                       f"needs about {_gb(need)} to clean, {_gb(room)} available: resample it to "
+                       f"{_coarser(fits)} m or coarser")
+
+
+def _coarser(resolution_m: float) -> str:
+    """A round resolution at least `resolution_m`: 1, 2 or 5 times a power of ten."""
+    power = 10.0 ** math.floor(math.log10(resolution_m))
+    step = next(m * power for m in (1, 2, 5, 10) if m * power >= resolution_m * (1 - 1e-9))
+    return f"{step:g}"
+
+
+def load_map_in_blocks(yaml_path: Path) -> OccupancyGrid:
+    """`datasets.map_io.load_map`, the pixels converted BLOCK_ROWS rows at a time."""
+    meta = map_io.read_map_metadata(yaml_path)
+    if meta.origin_yaw_rad != 0.0:
+        warnings.warn(f"map {yaml_path}: origin yaw {meta.origin_yaw_rad} rad is ignored, as Nav2 ignores it",
+                      stacklevel=2)
+    image, full_scale = map_io._read_image(meta.image_path)
+    h = image.shape[0]
+    cells = np.empty(image.shape[:2], np.int8)
+    # A grey pixel's cell depends on its value alone: the rules run once per value, then a look-up.
+    lut = None if image.ndim != 2 else map_io.pixels_to_cells(
+        np.arange(np.iinfo(image.dtype).max + 1, dtype=image.dtype)[None, :], meta, full_scale)[0]
+    for r0 in range(0, h, BLOCK_ROWS):  # image rows r0..r1 are grid rows h - r1 .. h - r0, flipped
+        r1 = min(r0 + BLOCK_ROWS, h)
+        block = map_io.pixels_to_cells(image[r0:r1], meta, full_scale) if lut is None else lut[image[r0:r1]]
+        cells[h - r1:h - r0] = block[::-1]
+    del image
+    frame = meta.frame or map_io._frame_of_run_beside(Path(yaml_path)) or "map"
+    return OccupancyGrid(cells, meta.resolution_m, meta.origin_xy, frame)
+
+
+def save_map_in_blocks(grid: OccupancyGrid, yaml_path: Path) -> None:
+    """`datasets.map_io.save_map`, the image encoded and written BLOCK_ROWS rows at a time (the
+    binary PGM that OpenCV writes: its header, then the rows top first)."""
+    yaml_path = Path(yaml_path)
+    if yaml_path.suffix.lower() not in (".yaml", ".yml"):
+        raise MapFileError(f"map file name must end in .yaml, got {yaml_path}")
+    if not yaml_path.parent.is_dir():
+        raise MapFileError(f"cannot save map: folder {yaml_path.parent} does not exist")
+    h, w = grid.shape
+    if h == 0 or w == 0:
+        raise MapFileError(f"cannot save an empty map of shape {grid.data.shape} to {yaml_path}")
+    image_path = yaml_path.with_suffix(".pgm")
+    with written_atomically(image_path, MapFileError) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(f"P5\n{w} {h}\n255\n".encode())
+            for r1 in range(h, 0, -BLOCK_ROWS):  # the top image row is the last grid row
+                r0 = max(r1 - BLOCK_ROWS, 0)
+                f.write(np.ascontiguousarray(map_io.grid_to_pixels(grid.data[r0:r1])[::-1]).data)
+    with written_atomically(yaml_path, MapFileError) as tmp:
+        tmp.write_text(map_io.map_yaml_text(image_path.name, grid))
+
+
+def thumbnail(grid: OccupancyGrid, max_side_px: int) -> OccupancyGrid:
+    """The grid at whole multiples of its resolution, at most `max_side_px` cells a side, each cell
+    occupied where any of its cells is, else free where any is (thin walls stay in sight);
+    the grid itself when it is that small."""
+    k = -(-max(grid.shape) // max_side_px)
+    if k <= 1:
+        return grid
+    from mapping.working_grid import WorkingGrid
+
+    work = WorkingGrid(np.ascontiguousarray(grid.data), k, grid)
+    return work.as_grid(work.classes())
