@@ -1,6 +1,7 @@
 """Header stamps of a bag's records: a stamp of 0 (a driver that never set it) replaced by the log
 time, each topic's records kept in rising stamp order (a message recorded twice, or one out of
-order, dropped), IMU samples that are not finite dropped, and the warnings that say so."""
+order, dropped), IMU and wheel odometry samples that are not finite dropped, and the warnings
+that say so."""
 
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from datasets.errors import DatasetError
-from datasets.records import ImuSample, LidarScan
+from datasets.records import ImuSample, LidarScan, WheelOdometry
 
 # A step back longer than this is a clock jump, refused.
 MAX_STAMP_STEP_BACK_NS = 1_000_000_000
@@ -43,8 +44,8 @@ class StampLog:
                              f"{repeated} with the previous one's header stamp, {earlier} stamped before it")
             if self.dropped[topic, "non-finite"]:
                 count = self.dropped[topic, "non-finite"]
-                notes.append(f"{count} message{'s' * (count > 1)} on {topic} dropped: a rate or acceleration not "
-                             "finite (NaN or inf)")
+                notes.append(f"{count} message{'s' * (count > 1)} on {topic} dropped: a value not finite (NaN or "
+                             "inf)")
         return notes
 
 
@@ -68,9 +69,17 @@ class StampPass:
         return replace(record, stamp_ns=log_ns)
 
     def finite(self, topic: str, record) -> bool:
-        """Whether an IMU sample's rates and accelerations are all finite; else it is counted in the
-        log's `dropped` (a driver's NaN sample, which would turn the whole preintegration to NaN)."""
-        if type(record) is not ImuSample or math.isfinite(sum(record.gyro.tolist()) + sum(record.accel.tolist())):
+        """Whether an IMU sample's rates and accelerations, or wheel odometry's pose and twist, are all
+        finite; else it is counted in the log's `dropped` (a driver's NaN sample would turn the whole
+        preintegration, or the wheel factors, to NaN)."""
+        kind = type(record)
+        if kind is ImuSample:
+            total = sum(record.gyro.tolist()) + sum(record.accel.tolist())
+        elif kind is WheelOdometry:
+            total = float(record.T_odom_base.sum()) + sum(record.linear_mps.tolist()) + sum(record.angular_radps.tolist())
+        else:
+            return True
+        if math.isfinite(total):
             return True
         self.log.dropped[topic, "non-finite"] += 1
         return False

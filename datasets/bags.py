@@ -38,7 +38,7 @@ class BagReader:
     topics : {name: TopicInfo}.  start_ns / end_ns : first and last log time.  duration_s.
     notes : what the reader had to do to read the file (e.g. a rebuilt index), for reports.
     dropped : (topic, 'repeated', 'earlier' or 'non-finite') -> records dropped by `records` (stamp not
-    after the previous one's; an IMU sample with a NaN or inf).  unstamped : topic -> records of
+    after the previous one's; an IMU or wheel odometry sample with a NaN or inf).  unstamped : topic -> records of
     header stamp 0 that `records` stamped by log time.
     """
 
@@ -140,7 +140,8 @@ class BagReader:
         give lists of StaticTransform. Time range and progress as in `messages`. IMU and wheel
         odometry of ROS 2 bags are decoded straight from their bytes (datasets.cdr_fast). A record
         of header stamp 0 is stamped with its log time; with `in_stamp_order`, each topic's records
-        come with rising header stamps; an IMU sample that is not finite is dropped (datasets.bag_stamps)."""
+        come with rising header stamps; an IMU or wheel odometry sample that is not finite is dropped
+        (datasets.bag_stamps)."""
         from datasets.cdr_fast import FAST_DECODERS
 
         names = [topics] if isinstance(topics, str) else list(topics)
