@@ -76,6 +76,7 @@ def _odometry() -> None:
 
 def _localiser() -> None:
     from datasets.records import LaserScan2D, OccupancyGrid
+    from slam.odometry_history import OdometryHistory
     from slam.particle_filter import ParticleFilter, beam_scan_from_laser
 
     data = np.zeros((120, 120), np.int8)
@@ -85,6 +86,12 @@ def _localiser() -> None:
     pf.set_initial_pose(np.array([3.0, 3.0, 0.0]))
     n = 360
     pf.warm_up(beam_scan_from_laser(LaserScan2D(0, -np.pi, 2 * np.pi / n, np.full(n, 2.0), 0.1, 30.0), np.eye(4)))
+    odometry = OdometryHistory()  # the odometry's pose at each scan's stamp
+    for k, x in enumerate((0.0, 0.1)):
+        T = np.eye(4)
+        T[0, 3] = x
+        odometry.insert(k * SCAN_PERIOD_NS, T)
+    odometry.poses_at(np.array([SCAN_PERIOD_NS // 2]))
 
 
 def kernels() -> dict[str, CPUDispatcher]:
@@ -93,7 +100,7 @@ def kernels() -> dict[str, CPUDispatcher]:
 
     found = {}
     for name in ("map_index", "deskew", "scan_refinement", "sensor_model", "resampling", "pose_clusters",
-                 "histogram_cells", "scan_matcher2d"):
+                 "histogram_cells", "scan_matcher2d", "odometry_history"):
         module = importlib.import_module(f"slam.{name}")
         found.update({f"{name}.{attr}": value for attr, value in vars(module).items()
                       if isinstance(value, CPUDispatcher)})
