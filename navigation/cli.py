@@ -89,7 +89,7 @@ def plan(
     if rows:
         summary = run_row_plan(grid, (sx, sy), syaw, cfg, out, str(map_yaml))
     else:
-        summary = run_plan(grid, (sx, sy), (gx, gy), gyaw, cfg, out)
+        summary = run_plan(grid, (sx, sy), (gx, gy), gyaw, cfg, out, syaw)
     write_text_whole(out / "plan.json", to_json(summary) + "\n")
     write_results(out, summary, cfg, as_json=json_out)
     if not json_out:

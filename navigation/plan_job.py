@@ -20,12 +20,36 @@ def write_path_csv(path: Path, xy: np.ndarray, yaw: np.ndarray) -> None:
         np.savetxt(tmp, rows, delimiter=",", header="x,y,yaw", comments="", fmt="%.6f")
 
 
-def run_plan(grid: OccupancyGrid, start_xy, goal_xy, goal_yaw_rad, config: NavigationConfig, out_dir: Path) -> dict:
+def run_plan(grid: OccupancyGrid, start_xy, goal_xy, goal_yaw_rad, config: NavigationConfig, out_dir: Path,
+             start_yaw_rad: float | None = None) -> dict:
+    """One plan. With the start's yaw, a start where DWA could not turn (between two trunks, facing
+    along the row) begins with the manoeuvre out of it (`WaypointController.escape_for`): its poses
+    lead path.csv, the plan goes on from its end, and the summary's `escape` describes it; a start
+    whose footprint overlaps an obstacle or that no manoeuvre gets out of is refused (StartTrapped)."""
     costmap = costmap_from_grid(grid, config.costmap, config.footprint)
-    plan = GlobalPlanner(config.planner).plan(costmap, start_xy, goal_xy, goal_yaw_rad)
-    write_path_csv(out_dir / "path.csv", plan.path_xy, plan.yaw_rad)
-    draw_plan(out_dir / "plan.png", costmap, {plan.planner: plan.path_xy})
-    return plan.summary()
+    escape = None if start_yaw_rad is None else _escape(grid, start_xy, start_yaw_rad, goal_xy, goal_yaw_rad, config)
+    from_xy = start_xy if escape is None else escape.poses[-1, :2]
+    plan = GlobalPlanner(config.planner).plan(costmap, from_xy, goal_xy, goal_yaw_rad)
+    xy, yaw = plan.path_xy, plan.yaw_rad
+    if escape is not None:
+        xy, yaw = np.vstack([escape.poses[:, :2], xy]), np.concatenate([escape.poses[:, 2], yaw])
+    write_path_csv(out_dir / "path.csv", xy, yaw)
+    paths = {plan.planner: plan.path_xy} if escape is None else {"escape": escape.poses[:, :2], plan.planner: plan.path_xy}
+    draw_plan(out_dir / "plan.png", costmap, paths)
+    return plan.summary() if escape is None else {**plan.summary(), "escape": escape.summary()}
+
+
+def _escape(grid: OccupancyGrid, start_xy, start_yaw_rad: float, goal_xy, goal_yaw_rad, config: NavigationConfig):
+    from navigation.controller import WaypointController
+    from navigation.errors import StartTrapped
+    from navigation.mission import Waypoint
+
+    controller = WaypointController(grid, config)
+    controller.start(Waypoint(float(goal_xy[0]), float(goal_xy[1]), goal_yaw_rad), 0)
+    try:
+        return controller.escape_for(np.array([start_xy[0], start_xy[1], start_yaw_rad], dtype=np.float64))
+    except StartTrapped as exc:
+        raise StartTrapped(f"start {exc}") from None
 
 
 def run_row_plan(grid: OccupancyGrid, start_xy, start_yaw_rad, config: NavigationConfig, out_dir: Path,

@@ -124,3 +124,33 @@ def test_a_robot_in_a_1_5_m_gap_of_round_trunks_turns_on_the_spot_and_keeps_its_
     assert track.figures()["exact_clearance_min_m"] == pytest.approx(0.125, abs=0.01)  # 1.0 - 0.25 - 0.625 m turning
     stop = summary["waypoints"][0]
     assert abs(stop["lateral_m"]) < 0.03 and abs(stop["longitudinal_m"]) < 0.03 and abs(stop["heading_deg"]) < 2.0
+
+
+def plan(orchard_map, tmp_path, start):
+    return subprocess.run([str(BIN / "orchard-plan"), "--map", str(orchard_map), "--start", start, "--goal", "5.75,6.0",
+                           "-o", str(tmp_path / "plan"), "--json"], capture_output=True, text=True, timeout=300)
+
+
+def test_orchard_plan_from_a_row_gap_with_a_yaw_begins_with_the_manoeuvre_out(orchard_map, tmp_path):
+    import json
+
+    res = plan(orchard_map, tmp_path, "1.75,4.0,0")
+    assert res.returncode == 0, res.stderr
+    escape = json.loads(res.stdout)["escape"]
+    assert escape["segments"] >= 1 and escape["clearance_m"] >= 0.06 and escape["moved_m"] <= 0.2
+    rows = np.loadtxt(tmp_path / "plan" / "path.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(rows[0], [1.75, 4.0, 0.0])  # the start as given, then the turn on the spot
+    np.testing.assert_allclose(rows[1, :2], [1.75, 4.0])
+    assert abs(rows[escape["segments"], 2] - escape["end"][2]) < 1e-6
+    # Without the yaw the start is a point, planned from as before.
+    res = plan(orchard_map, tmp_path, "1.75,4.0")
+    assert res.returncode == 0 and "escape" not in json.loads(res.stdout)
+
+
+def test_orchard_plan_refuses_a_boxed_in_start_with_the_same_line(orchard_map, tmp_path):
+    res = plan(orchard_map, tmp_path, "13.95,8.0,0")
+    assert res.returncode == 1
+    assert res.stderr.strip() == (
+        "orchard-plan: error: start (13.95, 8.00, yaw 0 deg): boxed in: no turn on the spot or manoeuvre of turns and "
+        "straight moves within 2.0 m (60 moves) gets it out to face the path with 0.06 m clearance on the way "
+        "(turning on the spot needs 0.69 m round the centre; the nearest obstacle cell is 0.66 m from it)")
