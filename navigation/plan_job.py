@@ -9,6 +9,7 @@ import numpy as np
 from datasets.atomic_write import written_atomically
 from datasets.records import OccupancyGrid
 from navigation.config import NavigationConfig
+from navigation.costmap import LETHAL, UNKNOWN
 from navigation.costmaps import costmap_from_grid
 from navigation.picture import draw_plan
 from navigation.planners import GlobalPlanner
@@ -27,7 +28,8 @@ def run_plan(grid: OccupancyGrid, start_xy, goal_xy, goal_yaw_rad, config: Navig
     lead path.csv, the plan goes on from its end, and the summary's `escape` describes it; a start
     whose footprint overlaps an obstacle or that no manoeuvre gets out of is refused (StartTrapped)."""
     costmap = costmap_from_grid(grid, config.costmap, config.footprint)
-    escape = None if start_yaw_rad is None else _escape(grid, start_xy, start_yaw_rad, goal_xy, goal_yaw_rad, config)
+    in_obstacle = int(costmap.cost_at(np.asarray(start_xy, dtype=np.float64))) in (LETHAL, UNKNOWN)  # the planner names those
+    escape = None if start_yaw_rad is None or in_obstacle else _escape(grid, start_xy, start_yaw_rad, goal_xy, goal_yaw_rad, config)
     from_xy = start_xy if escape is None else escape.poses[-1, :2]
     plan = GlobalPlanner(config.planner).plan(costmap, from_xy, goal_xy, goal_yaw_rad)
     xy, yaw = plan.path_xy, plan.yaw_rad

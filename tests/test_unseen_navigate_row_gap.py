@@ -154,3 +154,10 @@ def test_orchard_plan_refuses_a_boxed_in_start_with_the_same_line(orchard_map, t
         "orchard-plan: error: start (13.95, 8.00, yaw 0 deg): boxed in: no turn on the spot or manoeuvre of turns and "
         "straight moves within 2.0 m (60 moves) gets it out to face the path with 0.06 m clearance on the way "
         "(turning on the spot needs 0.69 m round the centre; the nearest obstacle cell is 0.66 m from it)")
+
+
+def test_orchard_plan_names_a_start_inside_a_trunk_as_before_with_or_without_a_yaw(orchard_map, tmp_path):
+    for start in ("2.68,4.08,0", "2.68,4.08"):
+        res = plan(orchard_map, tmp_path, start)
+        assert res.returncode == 1
+        assert res.stderr.strip() == "orchard-plan: error: start (2.68, 4.08) lies in lethal obstacle (cost 254)"
