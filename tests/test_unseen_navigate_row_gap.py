@@ -161,3 +161,17 @@ def test_orchard_plan_names_a_start_inside_a_trunk_as_before_with_or_without_a_y
         res = plan(orchard_map, tmp_path, start)
         assert res.returncode == 1
         assert res.stderr.strip() == "orchard-plan: error: start (2.68, 4.08) lies in lethal obstacle (cost 254)"
+
+
+def test_the_controller_the_live_node_drives_escapes_first_and_ends_stuck_at_once_where_boxed_in(sim_and_map):
+    from navigation.controller import WaypointController
+
+    controller = WaypointController(sim_and_map[1], NavigationConfig())
+    controller.start(Waypoint(5.75, 6.0, 0.0), 0)
+    step = controller.step(0.0, np.array([1.75, 4.0, 0.0]), (0.0, 0.0))
+    assert step.mode == "escape" and step.outcome is None and step.v_mps == 0.0 and step.omega_radps > 0.0
+    assert len(controller.escapes) == 1
+    controller.start(Waypoint(17.95, 10.0, 0.0), 1)
+    step = controller.step(1.0, np.array([13.95, 8.0, 0.0]), (0.0, 0.0))
+    assert step.outcome == "stuck" and (step.v_mps, step.omega_radps) == (0.0, 0.0)
+    assert controller.reason.startswith("waypoint 1: the robot at (13.95, 8.00, yaw 0 deg): boxed in: no turn on the spot")
