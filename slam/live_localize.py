@@ -89,6 +89,8 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
         if reference is not None:
             summary["ground_truth"] = str(ground_truth)
             summary.update(accuracy(run, reference, cfg.localize.converged_error_m, reference_gap_ns(ground_truth, scan_matched=False)))
+            if not summary["matched"]:
+                log.warning("%s", _unscored(ground_truth, reference, run.stamps_ns))
         if cfg.picture:
             draw_localization(out / "localization.png", run, grid, reference)
     phases["files_s"] = time.monotonic() - stopped
@@ -97,6 +99,14 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     write_text_whole(out / "summary.json", to_json(summary) + "\n")
     log.info("stopped; results in %s after %.2f s", out, time.monotonic() - stopped)
     return summary
+
+
+def _unscored(path, reference, stamps_ns) -> str:
+    """Why a run against ground truth has no error figures: no scan has a reference pose near it
+    (offline, such a file is refused before the run; live, the scans' times are known only now)."""
+    span = lambda a: f"{int(a[0]) * 1e-9:.3f}-{int(a[-1]) * 1e-9:.3f} s"
+    return (f"no scan was scored: none of the {len(stamps_ns)} scans ({span(stamps_ns)}) has a pose of the ground truth "
+            f"{path} ({span(reference.stamps_ns)}) near it: another clock?")
 
 
 # Offline options the live node has no use for, and why: given, they would be ignored without a word.
