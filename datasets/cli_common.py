@@ -156,6 +156,9 @@ def guarded(command: str, report_recovery: bool = True, started_by_progress: boo
             except OSError as exc:
                 name = f": {exc.filename}" if exc.filename else ""
                 fail(command, f"{exc.strerror or exc}{name}")
+            except MemoryError as exc:  # the input or its settings, not a bug: numpy names the array it wanted
+                fail(command, f"out of memory{f': {exc}' if str(exc) else ''} (a grid resolution or an input too large "
+                              "for this machine?)")
             except Exception as exc:  # a bug: still one line, the traceback on request
                 if _raised_by_interrupt(exc):
                     typer.echo(f"{command}: interrupted", err=True)

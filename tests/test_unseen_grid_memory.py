@@ -57,3 +57,21 @@ def test_a_grid_no_machine_holds_is_refused_on_this_one():
 
     with pytest.raises(ConfigError, match=r"7000001 x 7000001 cells, 1274000.4 GB while the grid grows"):
         _refuse_grid_beyond_memory(GridConfig(resolution_m=1e-5))
+
+
+def test_memory_that_runs_out_anyway_is_said_so_not_called_an_internal_error(tmp_path, monkeypatch):
+    # 2D SLAM's submaps at slam2d.resolution_m 0.001 on the Intel log under a 6 GB address-space limit:
+    # 'internal error (MemoryError: Unable to allocate ...); rerun with ORCHARD_DEBUG=1 for details'.
+    from slam.cli import map_app
+
+    def allocate(*args, **kwargs):
+        raise MemoryError("Unable to allocate 1.50 GiB for an array with shape (2, 5239, 19196) and data type float64")
+
+    monkeypatch.setattr("slam.map_pipeline.build_map", allocate)
+    log = tmp_path / "intel.clf"
+    log.write_text("")
+    result = CliRunner().invoke(map_app, [str(log), "-o", str(tmp_path / "out")])
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines()[-1] == (
+        "orchard-map: error: out of memory: Unable to allocate 1.50 GiB for an array with shape (2, 5239, 19196) and "
+        "data type float64 (a grid resolution or an input too large for this machine?)")
