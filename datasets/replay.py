@@ -87,6 +87,19 @@ def _read_on(payloads: Iterable[tuple[str, int, bytes]], sent: Counter,
         raise DatasetError(f"{exc}; the replay stopped there, {sent_n} messages{upto} published") from None
 
 
+def _with_definitions(reader: BagReader, topics: list[str], store, requested: bool) -> tuple[list[str], dict]:
+    """(topics to publish, {topic: type} left out): a type without a ROS 2 definition in the typestore
+    (a vendor's own message) cannot be keyed or converted; asked for by --topics it is refused, else the
+    bag's other topics go out and the left-out ones are named."""
+    skipped = {t: reader.msgtype_of(t) for t in topics if reader.msgtype_of(t) not in store.types}
+    if skipped and requested:
+        topic, msgtype = next(iter(skipped.items()))
+        raise TopicError(f"topic {topic} carries {msgtype}, which has no ROS 2 definition here: it cannot be published")
+    for topic, msgtype in skipped.items():
+        log.warning("%s (%s) is not published: its type has no ROS 2 definition here", topic, msgtype)
+    return [t for t in topics if t not in skipped], skipped
+
+
 def _select_topics(reader: BagReader, requested: tuple[str, ...]) -> list[str]:
     if not requested:
         return [t for t, info in reader.topics.items() if info.count > 0]
@@ -167,9 +180,7 @@ def _replay(path: Path, session, cfg: ReplayConfig | None, stop: threading.Event
         topics = _select_topics(reader, cfg.topics)
         first_ns, last_ns = _replay_range(reader, cfg)
         store = typestore(distro)
-        missing = [t for t in topics if reader.msgtype_of(t) not in store.types]
-        if missing:
-            raise TopicError(f"topic {missing[0]} carries {reader.msgtype_of(missing[0])}, which has no ROS 2 definition")
+        topics, skipped = _with_definitions(reader, topics, store, bool(cfg.topics))
         publishers = {t: session.publisher(t, reader.msgtype_of(t), drop_when_congested=False) for t in topics}
         sensors = [p for t, p in publishers.items() if not _latched(t)]
         matched = _wait_for_consumer(sensors, list(publishers.values()), topics, cfg.wait_for_subscribers_s, stop)
@@ -215,7 +226,7 @@ def _replay(path: Path, session, cfg: ReplayConfig | None, stop: threading.Event
     return {
         "bag": str(path), "rate": cfg.rate, "topics": {t: int(sent[t]) for t in topics},
         "messages": int(sum(sent.values())), "wall_s": elapsed, "bag_s": reader.duration_s,
-        "subscribers_matched": matched, "stopped_early": stop.is_set(),
+        "subscribers_matched": matched, "stopped_early": stop.is_set(), "not_published": skipped,
         "lateness_p50_ms": float(np.median(late)) if late.size else 0.0,
         "lateness_max_ms": float(late.max()) if late.size else 0.0,
     }
