@@ -24,8 +24,8 @@ from mapping.errors import MappingError
 BLOCK_ROWS = 512
 # Maps above this many cells are read, cleaned and written in blocks (smaller ones as always).
 LARGE_MAP_CELLS = 1 << 24
-# Peak bytes per cell of cleaning a map (its image, the cells read, the cleaned cells, masks),
-# measured 2.6-2.9 on 0.005 and 0.001 m maps; evidence beside the map (hit counts) adds its own.
+# Peak bytes per cell of cleaning a map (the cells read, those cleaned, their copy returned, masks):
+# 3.0 measured on a 0.001 m map of 1.8e9 cells (5.3 GB); evidence beside it (hit counts) adds its own.
 CLEAN_BYTES_PER_CELL = 3.5
 EVIDENCE_BYTES_PER_CELL = 5.0
 FIXED_BYTES = 600 << 20  # the interpreter, its libraries and the tiles' labels
@@ -97,23 +97,53 @@ def _coarser(resolution_m: float) -> str:
     return f"{step:g}"
 
 
+def _binary_pgm(path: Path) -> tuple[np.ndarray, float] | None:
+    """The pixels of a binary PGM (P5) mapped from the file as they are stored (OpenCV decodes no
+    more than 2^30 pixels and would hold a decoded copy), and its maxval; None for other files."""
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    if head[:2] != b"P5":
+        return None
+    fields, i = [], 2
+    while len(fields) < 3 and i < len(head):  # width, height, maxval; '#' comments to the line's end
+        if head[i:i + 1].isspace():
+            i += 1
+        elif head[i:i + 1] == b"#":
+            i = head.find(b"\n", i) if head.find(b"\n", i) >= 0 else len(head)
+        else:
+            j = i
+            while j < len(head) and not head[j:j + 1].isspace() and head[j:j + 1] != b"#":
+                j += 1
+            fields.append(head[i:j])
+            i = j
+    if len(fields) < 3 or not all(f.isdigit() for f in fields) or i >= len(head):
+        return None
+    width, height, maxval = (int(f) for f in fields)
+    dtype = np.dtype(np.uint8) if maxval < 256 else np.dtype(">u2")
+    if not 0 < maxval < 65536 or path.stat().st_size < i + 1 + width * height * dtype.itemsize:
+        return None
+    return np.memmap(path, dtype, "r", offset=i + 1, shape=(height, width)), float(maxval)
+
+
 def load_map_in_blocks(yaml_path: Path) -> OccupancyGrid:
     """`datasets.map_io.load_map`, the pixels converted BLOCK_ROWS rows at a time."""
     meta = map_io.read_map_metadata(yaml_path)
     if meta.origin_yaw_rad != 0.0:
         warnings.warn(f"map {yaml_path}: origin yaw {meta.origin_yaw_rad} rad is ignored, as Nav2 ignores it",
                       stacklevel=2)
-    image, full_scale = map_io._read_image(meta.image_path)
+    pgm = _binary_pgm(meta.image_path) if meta.image_path.is_file() else None
+    image, full_scale = pgm or map_io._read_image(meta.image_path)
     h = image.shape[0]
     cells = np.empty(image.shape[:2], np.int8)
     # A grey pixel's cell depends on its value alone: the rules run once per value, then a look-up.
+    values = np.dtype(image.dtype).newbyteorder("=")
     lut = None if image.ndim != 2 else map_io.pixels_to_cells(
-        np.arange(np.iinfo(image.dtype).max + 1, dtype=image.dtype)[None, :], meta, full_scale)[0]
+        np.arange(np.iinfo(values).max + 1, dtype=values)[None, :], meta, full_scale)[0]
     for r0 in range(0, h, BLOCK_ROWS):  # image rows r0..r1 are grid rows h - r1 .. h - r0, flipped
         r1 = min(r0 + BLOCK_ROWS, h)
         block = map_io.pixels_to_cells(image[r0:r1], meta, full_scale) if lut is None else lut[image[r0:r1]]
         cells[h - r1:h - r0] = block[::-1]
-    del image
+    del image, pgm  # the file's pages go before the grid takes its copy
     frame = meta.frame or map_io._frame_of_run_beside(Path(yaml_path)) or "map"
     return OccupancyGrid(cells, meta.resolution_m, meta.origin_xy, frame)
 

@@ -113,6 +113,18 @@ def test_map_files_read_and_written_in_blocks_are_those_of_map_io(tmp_path, monk
     assert (loaded.resolution_m, loaded.origin_xy, loaded.frame) == (expected.resolution_m, expected.origin_xy, "odom")
 
 
+@pytest.mark.parametrize("maxval, mode", [(255, "trinary"), (100, "scale"), (1000, "raw"), (65535, "scale")])
+def test_binary_pgm_pixels_read_from_the_file_give_the_cells_map_io_gives(tmp_path, maxval, mode):
+    pixels = np.random.default_rng(maxval).integers(0, maxval + 1, (61, 47))
+    data = pixels.astype(np.uint8 if maxval < 256 else ">u2").tobytes()
+    (tmp_path / "m.pgm").write_bytes(f"P5\n# a comment\n47 61\n{maxval}\n".encode() + data)
+    (tmp_path / "m.yaml").write_text(f"image: m.pgm\nmode: {mode}\nresolution: 0.002\norigin: [1.0, 2.0, 0.0]\n"
+                                     "negate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    assert map_blocks._binary_pgm(tmp_path / "m.pgm") is not None
+    np.testing.assert_array_equal(map_blocks.load_map_in_blocks(tmp_path / "m.yaml").data,
+                                  load_map(tmp_path / "m.yaml").data)
+
+
 def test_a_map_too_large_to_clean_is_refused_in_one_line_before_it_is_read(tmp_path):
     # a 1 mm map of a 200 m x 150 m site: 3e10 cells; only the header is written
     (tmp_path / "huge.pgm").write_bytes(b"P5\n200000 150000\n255\n" + bytes(1000))
