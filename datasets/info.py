@@ -31,6 +31,16 @@ def _first_message(bag, topic: str):
     return first[0][1] if first else None
 
 
+def _returns(msg) -> int:
+    """Points of the cloud with a return: finite and not at the origin (an organised cloud pads the
+    beams without one with NaN or zeros; the reader drops them)."""
+    from datasets.pointcloud import structured_points
+
+    cloud = structured_points(msg)
+    xyz = np.stack([cloud["x"], cloud["y"], cloud["z"]], axis=1).astype(np.float64)
+    return int((np.isfinite(xyz).all(axis=1) & xyz.any(axis=1)).sum())
+
+
 def _lidar_details(bag, topic: str) -> dict:
     from datasets.pointcloud import TIME_FIELDS, TYPE_NAMES, detect_time_field, field_names
 
@@ -51,6 +61,8 @@ def _lidar_details(bag, topic: str) -> dict:
         "fields": names,
         "field_types": {f.name: TYPE_NAMES.get(int(f.datatype), str(f.datatype)) for f in msg.fields},
         "points_per_scan": int(msg.width) * int(msg.height),
+        "rows": int(msg.height),
+        "returns_per_scan": _returns(msg),
         "time_field": field.name if field else candidate,
         "time_convention": convention,
         "deskewable": field is not None,
@@ -190,13 +202,22 @@ def _fmt(value, digits: int = 4) -> str:
     return str(value)
 
 
+def _points_text(entry: dict) -> str:
+    """'15806 points', or for a cloud with padding '28624 points (16 rows of 1789), 15806 with a return'."""
+    total, rows, returns = entry["points_per_scan"], entry.get("rows", 1), entry.get("returns_per_scan")
+    text = f"{total} points" + (f" ({rows} rows of {total // rows})" if rows > 1 else "")
+    return text + (f", {returns} with a return" if returns is not None and returns != total else "")
+
+
 def _details(entry: dict) -> list[str]:
     """One line per detail of a topic: frame, LiDAR fields and time convention, gravity check, beams."""
     lines = []
     if entry.get("frame"):
         lines.append(f"frame {entry['frame']}" + (f", child {entry['child_frame']}" if entry.get("child_frame") else ""))
+    elif entry.get("frame") == "":
+        lines.append("frame none (header.frame_id is empty): /tf_static cannot place it")
     if "fields" in entry:
-        lines.append(f"{entry['points_per_scan']} points, fields " + " ".join(entry["fields"]))
+        lines.append(_points_text(entry) + ", fields " + " ".join(entry["fields"]))
         lines.append(f"per-point time '{entry['time_field']}': {entry['time_convention']}" if entry["time_field"]
                      else f"per-point time: {entry['time_convention']}")
     if "gravity" in entry:
