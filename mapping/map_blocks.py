@@ -29,6 +29,7 @@ LARGE_MAP_CELLS = 1 << 24
 CLEAN_BYTES_PER_CELL = 3.5
 EVIDENCE_BYTES_PER_CELL = 5.0
 FIXED_BYTES = 600 << 20  # the interpreter, its libraries and the tiles' labels
+DECODER_MAX_PIXELS = 1 << 30  # OpenCV's CV_IO_MAX_IMAGE_PIXELS
 
 
 def image_size_px(path: Path) -> tuple[int, int] | None:
@@ -132,6 +133,10 @@ def load_map_in_blocks(yaml_path: Path) -> OccupancyGrid:
         warnings.warn(f"map {yaml_path}: origin yaw {meta.origin_yaw_rad} rad is ignored, as Nav2 ignores it",
                       stacklevel=2)
     pgm = _binary_pgm(meta.image_path) if meta.image_path.is_file() else None
+    size = image_size_px(meta.image_path)
+    if pgm is None and size is not None and size[0] * size[1] > DECODER_MAX_PIXELS:
+        raise MappingError(f"map image {meta.image_path}: {size[1]} x {size[0]} pixels, more than OpenCV decodes "
+                           f"({DECODER_MAX_PIXELS:.3g}): save it as a binary PGM (P5), which is read as stored")
     image, full_scale = pgm or map_io._read_image(meta.image_path)
     h = image.shape[0]
     cells = np.empty(image.shape[:2], np.int8)

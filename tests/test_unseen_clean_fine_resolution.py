@@ -14,6 +14,7 @@ from mapping import cleanup, fine_cleanup, map_blocks
 from mapping.cleanup import clean_map
 from mapping.cli import clean_map_app
 from mapping.config import CleanupConfig
+from mapping.errors import MappingError
 from mapping.working_grid import WorkingGrid
 from tests.test_cleanup import RES, inject_noise, orchard_truth
 
@@ -138,6 +139,17 @@ def test_a_map_too_large_to_clean_is_refused_in_one_line_before_it_is_read(tmp_p
                            "(3e+10 cells) needs about 105.6 GB to clean, ")
     assert "available: resample it to " in line and line.endswith(" m or coarser")
     assert not (tmp_path / "out.yaml").exists()
+
+
+def test_a_png_beyond_what_opencv_decodes_is_named_in_one_line(tmp_path):
+    # only the header: 40000 x 30000 pixels (1.2e9), 8-bit grey
+    header = b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR" + (40000).to_bytes(4, "big") + (30000).to_bytes(4, "big")
+    (tmp_path / "big.png").write_bytes(header + b"\x08\x00\x00\x00\x00" + bytes(100))
+    (tmp_path / "big.yaml").write_text("image: big.png\nresolution: 0.001\norigin: [0.0, 0.0, 0.0]\nnegate: 0\n"
+                                       "occupied_thresh: 0.65\nfree_thresh: 0.196\n")
+    with pytest.raises(MappingError, match=r"^map image .*big.png: 40000 x 30000 pixels, more than OpenCV decodes "
+                                           r"\(1\.07e\+09\): save it as a binary PGM \(P5\), which is read as stored$"):
+        map_blocks.load_map_in_blocks(tmp_path / "big.yaml")
 
 
 def test_a_fine_map_cleaned_from_its_file_gives_the_clean_map_and_a_picture_of_bounded_size(tmp_path):
