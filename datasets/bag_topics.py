@@ -12,6 +12,20 @@ from datasets.messages import KIND_OF
 
 KINDS = ("lidar", "imu", "odom", "scan", "pose", "fix")
 
+# LiDAR drivers' own message types, which carry the sweeps but are not PointCloud2: what each is and
+# what gives the PointCloud2 the commands read.
+_LIVOX = "Livox's own point format (its driver publishes PointCloud2 with xfer_format 0)"
+DRIVER_LIDAR_TYPES = {
+    "livox_ros_driver/msg/CustomMsg": _LIVOX,
+    "livox_ros_driver2/msg/CustomMsg": _LIVOX,
+    "velodyne_msgs/msg/VelodyneScan": "Velodyne's raw packets (velodyne_pointcloud turns them into PointCloud2)",
+    "ouster_ros/msg/PacketMsg": "Ouster's raw packets (ouster-ros' os_cloud turns them into PointCloud2)",
+    "ouster_sensor_msgs/msg/PacketMsg": "Ouster's raw packets (ouster-ros' os_cloud turns them into PointCloud2)",
+    "pandar_msgs/msg/PandarScan": "Hesai's raw packets (its driver publishes PointCloud2 from them)",
+    "hesai_ros_driver/msg/UdpFrame": "Hesai's raw packets (its driver publishes PointCloud2 from them)",
+    "rslidar_msg/msg/RslidarPacket": "RoboSense's raw packets (rslidar_sdk publishes PointCloud2 from them)",
+}
+
 
 class TopicInfo(NamedTuple):
     """One topic of a bag: name and message type spelled as in the bag, message count."""
@@ -55,6 +69,11 @@ class BagTopics:
     def empty_of(self, kind: str) -> list[str]:
         """The topics of `kind` recorded without a message (a driver that never published)."""
         return [name for name, info in self.topics.items() if self.kind_of(name) == kind and info.count == 0]
+
+    def unread_lidar(self) -> list[str]:
+        """One line per topic of a LiDAR driver's own message type, which is not read."""
+        return [f"{name} carries {info.msgtype}, {DRIVER_LIDAR_TYPES[self.msgtype[name]]}, which is not read"
+                for name, info in self.topics.items() if self.msgtype[name] in DRIVER_LIDAR_TYPES and info.count > 0]
 
     def find(self, kind: str, requested: str | None = None) -> str | None:
         """The topic of `kind` to use: `requested` (checked), the only candidate, or None when none.

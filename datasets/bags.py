@@ -95,6 +95,11 @@ class BagReader:
         """
         return self._topics.find(kind, requested)
 
+    def unread_lidar(self) -> list[str]:
+        """One line per topic of a LiDAR driver's own message type (Livox CustomMsg, raw packets): the
+        sweeps are there but not as PointCloud2."""
+        return self._topics.unread_lidar()
+
     def msgtype_of(self, topic: str) -> str:
         """The topic's message type spelled the rosbags way, pkg/msg/Name."""
         return self._topics.msgtype[topic]

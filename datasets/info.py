@@ -128,7 +128,8 @@ def describe_bag(path: Path) -> dict:
         usable = [name for name, info in bag.topics.items() if bag.kind_of(name) and info.count]
         if not usable:
             found = ", ".join(f"{t.name} ({t.msgtype})" for t in bag.topics.values())
-            raise DatasetError(f"{path}: no usable topics (LiDAR, IMU, odometry, scans, poses, GNSS or TF); found {found}")
+            unread = "".join(f": {line}" for line in bag.unread_lidar()[:1])
+            raise DatasetError(f"{path}: no usable topics (LiDAR, IMU, odometry, scans, poses, GNSS or TF); found {found}{unread}")
         spans = bag.time_spans_ns()
         topics: dict[str, Any] = {}
         for name, info in bag.topics.items():
@@ -152,7 +153,7 @@ def describe_bag(path: Path) -> dict:
             "message_count": sum(t.count for t in bag.topics.values()),
             "topics": topics,
             "static_transforms": _static_transforms(bag.static_transforms()),
-            "notes": list(bag.notes),
+            "notes": list(bag.notes) + bag.unread_lidar(),
         }
 
 

@@ -386,7 +386,8 @@ def _open_inputs(reader, bag, config: OdometryConfig, topics, span, T_base_lidar
     lidar_topic, imu_topic, odom_topic = topics
     lidar = reader.find_topic("lidar", lidar_topic)
     if lidar is None:
-        raise SlamError(f"no LiDAR (PointCloud2) topic in {bag} (topics: {', '.join(sorted(reader.topics)) or 'none'})")
+        unread = "".join(f": {line}" for line in reader.unread_lidar()[:1])  # a driver's own format
+        raise SlamError(f"no LiDAR (PointCloud2) topic in {bag} (topics: {', '.join(sorted(reader.topics)) or 'none'}){unread}")
     imu = reader.find_topic("imu", imu_topic) if config.use_imu else None
     odom = reader.find_topic("odom", odom_topic) if config.use_wheel_odometry else None
     first_scan = _first_record(reader, lidar, *span)
