@@ -104,6 +104,7 @@ def _slam_poses(scans: list[LaserScan2D], T_odom_laser: np.ndarray, cfg: MapPipe
 
     result = run_slam2d(scans, T_odom_laser, cfg.slam2d, progress)
     summary["slam2d"] = result.summary
+    summary.setdefault("warnings", []).extend(result.warnings)
     T = to_matrix4(result.poses_xyt)
     if T_odom_laser is not None:
         T[:, 2, 3] = T_odom_laser[:, 2, 3]

@@ -39,7 +39,8 @@ SMALL_CORRECTION_BATCH = 20     # closures that move nothing are optimised in ba
 class Slam2dResult:
     """poses_xyt : (N, 3) laser pose of every scan (world = the first scan's odometry frame);
     keyframe_scans : (K,) scan index of each keyframe; keyframe_poses_xyt : (K, 3);
-    odometry_xyt : (N, 3) the input odometry; closures : every verified candidate."""
+    odometry_xyt : (N, 3) the input odometry; closures : every verified candidate;
+    warnings : lines for the user about the inputs."""
 
     poses_xyt: np.ndarray
     keyframe_scans: np.ndarray
@@ -47,6 +48,7 @@ class Slam2dResult:
     odometry_xyt: np.ndarray
     closures: list = field(default_factory=list)
     summary: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
 
 
 def scan_points(ranges_m: np.ndarray, angles_rad: np.ndarray, valid: np.ndarray, cfg: Slam2dConfig) -> np.ndarray:

@@ -29,6 +29,13 @@ def run_slam2d(scans: list[LaserScan2D], T_odom_laser: np.ndarray | None, config
     """SLAM over `scans` (N) with the odometry's laser poses T_odom_laser (N, 4, 4) at their stamps;
     None: no odometry, every scan is matched from a constant-velocity guess (`ConstantVelocity`)."""
     cfg = config or Slam2dConfig()
+    warnings, origin = [], None
+    if T_odom_laser is not None and len(scans) > 1 and _never_moves(T_odom_laser):
+        # A frozen odometry would pin every scan to one pose (no scan counts as moved): match them all
+        warnings.append(f"the odometry never moves over the {len(scans)} scans (every pose at x {T_odom_laser[0, 0, 3]:.3f}"
+                        f" y {T_odom_laser[0, 1, 3]:.3f} m): every scan matched from a constant-velocity guess, "
+                        "as without odometry")
+        origin, T_odom_laser = from_matrix(T_odom_laser[:1])[0], None
     if T_odom_laser is None:  # nothing else says the laser moved: every scan must be matched
         cfg = replace(cfg, min_motion_m=0.0, min_motion_rad=0.0)
     slam = Slam2d(cfg)
@@ -39,11 +46,23 @@ def run_slam2d(scans: list[LaserScan2D], T_odom_laser: np.ndarray | None, config
         if progress is not None and k % 100 == 0:
             progress(k, len(scans))
     result = slam.finish()
+    result.warnings.extend(warnings)
+    if origin is not None:  # the poses stay in the odometry's frame, from its one pose
+        result = replace(result, poses_xyt=compose(origin, result.poses_xyt),
+                         keyframe_poses_xyt=compose(origin, result.keyframe_poses_xyt),
+                         odometry_xyt=compose(origin, result.odometry_xyt))
     result.summary["slam_cpu_s"] = time.process_time() - cpu0
     result.summary["slam_wall_s"] = time.perf_counter() - wall0
     if len(scans) > 1:
         result.summary["log_duration_s"] = (scans[-1].stamp_ns - scans[0].stamp_ns) * 1e-9
     return result
+
+
+def _never_moves(T_odom_laser: np.ndarray, tol_m: float = 1e-3, tol_rad: float = 1e-3) -> bool:
+    """Whether every pose of (N, 4, 4) lies within tol_m and tol_rad of the first."""
+    xyt = from_matrix(T_odom_laser)
+    step = between(xyt[0], xyt)
+    return bool((np.hypot(step[:, 0], step[:, 1]) <= tol_m).all() and (np.abs(step[:, 2]) <= tol_rad).all())
 
 
 class ConstantVelocity:
