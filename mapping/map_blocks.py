@@ -18,6 +18,7 @@ import numpy as np
 from datasets import map_io
 from datasets.atomic_write import written_atomically
 from datasets.errors import MapFileError
+from datasets.memory import available_bytes
 from datasets.records import OccupancyGrid
 from mapping.errors import MappingError
 
@@ -50,24 +51,6 @@ def image_size_px(path: Path) -> tuple[int, int] | None:
     return None
 
 
-def available_bytes() -> int | None:
-    """What this process may still take: MemAvailable, within the cgroup's room where one is set."""
-    room = []
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemAvailable:"):
-                room.append(int(line.split()[1]) * 1024)
-    except (OSError, ValueError, IndexError):
-        pass
-    try:
-        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
-        if limit != "max":
-            room.append(int(limit) - int(Path("/sys/fs/cgroup/memory.current").read_text()))
-    except (OSError, ValueError):
-        pass
-    return min(room) if room else None
-
-
 def _gb(n: float) -> str:
     return f"{n / 1e9:.1f} GB"
 
@@ -78,7 +61,7 @@ def refuse_map_too_large(map_yaml: Path, with_evidence: bool) -> None:
     meta = map_io.read_map_metadata(map_yaml)
     size = image_size_px(meta.image_path)
     room = available_bytes()
-    if size is None or room is None:
+    if size is None:
         return
     cells = size[0] * size[1]
     per_cell = CLEAN_BYTES_PER_CELL + (EVIDENCE_BYTES_PER_CELL if with_evidence else 0.0)
