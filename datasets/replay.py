@@ -42,6 +42,8 @@ class ReplayConfig:
     end_s: float | None = None
 
     def __post_init__(self):
+        if math.isinf(self.rate):  # the timing is what a replay is for: no "as fast as possible" mode
+            raise DatasetError(f"replay --rate must be a finite positive number, got {self.rate:g}")
         if not self.rate > 0:
             raise DatasetError(f"replay rate must be positive, got {self.rate}")
         if any(v is not None and not math.isfinite(v) for v in (self.start_s, self.end_s, self.wait_for_subscribers_s)):
