@@ -209,7 +209,9 @@ def test_precompile_runs_every_grid_kernel():
     done = subprocess.run([sys.executable, "-m", "mapping.precompile"], capture_output=True, text=True, check=True)
     report = json.loads(done.stdout.strip().splitlines()[-1])
     assert set(report) == {"window_cells", "fan_pixels", "draw_beams", "mark_hits", "mask_runs", "apply_runs",
-                           "all_finite", "condense", "returns", "fill_far", "cells_read"}
+                           "all_finite", "condense", "returns", "fill_far", "cells_read",
+                           "trinary_cells", "refresh_bits", "any_in_blocks", "carry_changes", "fill_outside",
+                           "clear_stranded_free", "label_extents", "erase_labels", "label_neighbours", "paint_labels"}
     assert set(report.values()) <= {"loaded", "compiled"}, report
 
 
