@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-
 from numba.core.registry import CPUDispatcher
 
 from datasets.numba_cache import warm_up
@@ -22,8 +21,7 @@ from datasets.numba_cache import warm_up
 def precompile() -> dict[str, str]:
     from datasets import pointcloud
     from datasets.records import LaserScan2D
-    from mapping import beams, projection, raycast
-    from mapping import working_grid
+    from mapping import beams, projection, raycast, working_grid
     from mapping.builder import MapBuilder
     from mapping.cleanup import clean_map
 
