@@ -52,6 +52,9 @@ MIN_RANGE_M = 0.01  # below: a zero or error reading, not a return
 LASER_KINDS = ("FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2")
 # Corrected logs print stamps with 6 significant digits (10 ms steps past 1000 s).
 DEFAULT_MATCH_DT_NS = 20_000_000
+# Loggers write lines up to about a second out of time order (Intel: 0.90 s); a clock that goes
+# back further is two recordings joined or a reset clock, which sorting would interleave.
+MAX_BACK_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -261,6 +264,21 @@ def _se2_stack(xy_theta: np.ndarray) -> np.ndarray:
     return T
 
 
+def _check_clock(path: Path, kind: str, line_no: np.ndarray, stamps_s: np.ndarray) -> None:
+    """Refuse a laser line's logger time more than MAX_BACK_S before an earlier one's; a time of 0 is no
+    time and is not compared. (ODOM lines are not checked: the scans carry their own odometry pose,
+    and the FR079 corrected log's ODOM times are 0 on 4772 lines and jump back by 1050 s.)"""
+    order = np.argsort(line_no, kind="stable")
+    t = np.asarray(stamps_s, np.float64)[order]
+    latest = np.maximum.accumulate(t)
+    back = np.flatnonzero((t < latest - MAX_BACK_S) & (t != 0.0))
+    if back.size:
+        k = back[0]
+        raise DatasetError(f"{path}:{line_no[order][k]}: {kind} logger time {t[k]:.3f} s is {latest[k] - t[k]:.1f} s "
+                           f"before an earlier {kind} line's ({latest[k]:.3f} s): the log joins two recordings or its "
+                           "clock was reset; cut it there")
+
+
 def _seconds_to_ns(seconds: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(seconds, np.float64) * 1e9).astype(np.int64)
 
@@ -283,8 +301,9 @@ def _scans_of(table: _ScanTable, frame: str, path: Path, offset_param: str | Non
     if not table.line_no:
         empty = Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4)), "odom")
         return [], empty, empty, np.eye(4)
-    stamps_ns = _seconds_to_ns(np.concatenate(table.stamp_s))
     line_no = np.asarray(table.line_no)
+    _check_clock(path, "front laser" if frame == "laser" else "rear laser", line_no, np.concatenate(table.stamp_s))
+    stamps_ns = _seconds_to_ns(np.concatenate(table.stamp_s))
     order = np.lexsort((line_no, stamps_ns))
     angle_min, angle_inc = np.concatenate(table.angle_min)[order], np.concatenate(table.angle_inc)[order]
     range_max = np.concatenate(table.range_max)[order]

@@ -1,5 +1,5 @@
 """2D SLAM inputs a user may bring that the logs of the benchmarks do not: CARMEN logs whose
-odometry never moves."""
+odometry never moves, or whose clock jumps back."""
 
 from __future__ import annotations
 
@@ -32,3 +32,31 @@ def test_a_log_whose_odometry_never_moves_is_mapped_by_matching_every_scan(ring,
     est = read_tum(tmp_path / "out" / "trajectory.tum")
     assert np.allclose(est.positions_xyz[0, :2], [1.0, 2.0], atol=1e-6)  # still in the odometry's frame
     assert trajectory_error(from_matrix(est.poses), truth)["ate_rmse_m"] < 0.05
+
+
+def _shift_stamps(scans, from_index: int, by_s: float):
+    from dataclasses import replace
+
+    return [replace(s, stamp_ns=s.stamp_ns + int(by_s * 1e9)) if k >= from_index else s for k, s in enumerate(scans)]
+
+
+def test_a_log_whose_clock_goes_back_is_refused_at_the_line(ring, tmp_path):
+    from datasets.carmen import read_carmen
+    from datasets.errors import DatasetError
+
+    scans, _, odom = ring
+    write_carmen_log(tmp_path / "joined.clf", _shift_stamps(scans, 100, -30.0), odom)
+    # two PARAM lines, then FLASER and ODOM per scan: scan 100 is on line 203
+    with pytest.raises(DatasetError, match=r"joined.clf:203: front laser logger time -10.000 s is 29.8 s before an "
+                                           r"earlier front laser line's \(19.800 s\): the log joins two recordings or "
+                                           r"its clock was reset; cut it there$"):
+        read_carmen(tmp_path / "joined.clf")
+
+
+def test_lines_a_second_out_of_time_order_are_read_in_time_order(ring, tmp_path):
+    from datasets.carmen import read_carmen
+
+    scans, _, odom = ring
+    write_carmen_log(tmp_path / "jitter.clf", _shift_stamps(scans, 100, -0.9)[:110], odom[:110])  # as Intel's logger
+    stamps = read_carmen(tmp_path / "jitter.clf").scan_stamps_ns
+    assert len(stamps) == 110 and (np.diff(stamps) >= 0).all()
