@@ -263,9 +263,13 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
             lidar = reader.find_topic("lidar", lidar_topic) if scan_topic is None or lidar_topic else None
             scan = None if lidar else reader.find_topic("scan", scan_topic)  # --scan-topic alone: the planar laser
             if lidar is None and scan is None:
+                unread = "".join(f": {line}" for line in reader.unread_lidar()[:1])  # a driver's own format
                 raise SlamError(f"no PointCloud2 or LaserScan topic in {source} "
-                                f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")
+                                f"(topics: {', '.join(sorted(reader.topics)) or 'none'}){unread}")
             if scan is not None:
+                if lidar_topic is None and scan_topic is None:  # the 3D LiDAR's own format: said, not guessed
+                    summary.setdefault("warnings", []).extend(
+                        f"{line}: mapped from the LaserScan {scan} in 2D" for line in reader.unread_lidar())
                 scans, T_world_laser, trajectory, slam = _bag_scan_observations(reader, scan, poses, cfg, summary,
                                                                                 progress, odom_topic)
                 builder = _grid_from_scans(scans, T_world_laser, cfg, trajectory.frame, progress, summary)

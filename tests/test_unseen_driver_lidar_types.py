@@ -77,3 +77,58 @@ def test_orchard_odometry_names_it_in_its_refusal(tmp_path):
     assert result.exit_code == 1
     assert result.output.strip().splitlines()[-1] == (
         f"orchard-odometry: error: no LiDAR (PointCloud2) topic in {bag} (topics: /livox/lidar): {LINE}")
+
+
+def test_orchard_map_names_it_in_its_refusal(tmp_path):
+    from slam.cli import map_app
+
+    bag = _livox_bag(tmp_path / "livox")
+    result = CliRunner().invoke(map_app, [str(bag), "-o", str(tmp_path / "map")])
+    assert result.exit_code == 1
+    assert result.output.strip().splitlines()[-1] == (
+        f"orchard-map: error: no PointCloud2 or LaserScan topic in {bag} (topics: /livox/lidar): {LINE}")
+
+
+def _sim_bag_with_livox_sweeps(path, end_s=3.0):
+    """The simulated bag's first seconds with /points rewritten as CustomMsg on /livox/lidar (a few
+    points of each sweep), its /scan, /odom and /tf_static as they are."""
+    from pathlib import Path
+
+    from rosbags.highlevel import AnyReader
+
+    from datasets.sim import cached_run
+
+    store = get_typestore(Stores.ROS2_HUMBLE)
+    store.register({**get_types_from_msg(CUSTOM_POINT, "livox_ros_driver2/msg/CustomPoint"),
+                    **get_types_from_msg(CUSTOM_MSG, "livox_ros_driver2/msg/CustomMsg")})
+    Point, Msg = store.types["livox_ros_driver2/msg/CustomPoint"], store.types["livox_ros_driver2/msg/CustomMsg"]
+    with AnyReader([Path(cached_run("orchard-rows", 20.0, 0) / "bag")], default_typestore=store) as reader, \
+            Writer(path, version=8) as writer:
+        out = {}
+        start = reader.start_time
+        for conn, t_ns, raw in reader.messages([c for c in reader.connections if c.topic in
+                                                ("/points", "/scan", "/odom", "/tf_static")]):
+            if t_ns - start > end_s * 1e9:
+                break
+            msg = reader.deserialize(raw, conn.msgtype)
+            topic, msgtype = conn.topic, conn.msgtype
+            if topic == "/points":
+                topic, msgtype = "/livox/lidar", "livox_ros_driver2/msg/CustomMsg"
+                points = [Point(offset_time=0, x=1.0, y=0.0, z=0.0, reflectivity=0, tag=0, line=0)] * 10
+                msg = Msg(header=msg.header, timebase=t_ns, point_num=10, lidar_id=0, rsvd=np.zeros(3, np.uint8),
+                          points=points)
+            if topic not in out:
+                out[topic] = writer.add_connection(topic, msgtype, typestore=store)
+            writer.write(out[topic], t_ns, store.serialize_cdr(msg, msgtype))
+    return path
+
+
+def test_orchard_map_that_falls_back_to_the_laser_scan_says_why(tmp_path):
+    from slam.cli import map_app
+
+    bag = _sim_bag_with_livox_sweeps(tmp_path / "livox")
+    result = CliRunner().invoke(map_app, [str(bag), "-o", str(tmp_path / "map")])
+    assert result.exit_code == 0, result.output
+    line = f"{LINE}: mapped from the LaserScan /scan in 2D"
+    assert f"orchard-map: warning: {line}" in result.output.splitlines()
+    assert line in json.loads((tmp_path / "map" / "summary.json").read_text())["warnings"]
