@@ -1,7 +1,9 @@
 """CARMEN logs (`.clf`/`.log`, plain, gzip or bzip2): laser scans, wheel odometry, corrected poses.
 
 Messages read: `FLASER`/`RLASER` (front/rear laser with the laser and robot poses at scan time),
-`ROBOTLASER1`/`ROBOTLASER2` (the same with the laser configuration), `ODOM` and `PARAM`; other
+`ROBOTLASER1`/`ROBOTLASER2` (the same with the laser configuration), `RAWLASER1`/`RAWLASER2` (the
+laser configuration and readings alone: the robot pose is the ODOM pose interpolated at the scan's
+stamp, the front laser `robot_frontlaser_offset` ahead of it), `ODOM` and `PARAM`; other
 messages (NEFF, SYNC, TRUEPOS, NMEA...) are counted in `CarmenLog.skipped`.
 
 Time: every line ends with `ipc_timestamp ipc_hostname logger_timestamp`. Records use the
@@ -49,7 +51,7 @@ def is_carmen_log(path) -> bool:
 
 DEFAULT_MAX_RANGE_M = 80.0  # CARMEN's guess for SICK scanners in old-format lines
 MIN_RANGE_M = 0.01  # below: a zero or error reading, not a return
-LASER_KINDS = ("FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2")
+LASER_KINDS = ("FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2", "RAWLASER1", "RAWLASER2")
 # Corrected logs print stamps with 6 significant digits (10 ms steps past 1000 s).
 DEFAULT_MATCH_DT_NS = 20_000_000
 # Loggers write lines up to about a second out of time order (Intel: 0.90 s); a clock that goes
@@ -228,9 +230,10 @@ def _old_lasers(path: Path, kind: str, lines, range_max_m: float, table: _ScanTa
         table.robot_pose.append(block[:, 4 + n:7 + n])
 
 
-def _robot_lasers(path: Path, kind: str, lines, table: _ScanTable) -> None:
+def _robot_lasers(path: Path, kind: str, lines, table: _ScanTable, with_poses: bool = True) -> None:
     """ROBOTLASER1: type start fov res max acc mode n ranges(n) m remissions(m) laser(3) robot(3)
-    tv rv forward_safety side_safety turn_axis ipc logger."""
+    tv rv forward_safety side_safety turn_axis ipc logger. RAWLASER1 (with_poses False): the same
+    up to the remissions, then ipc logger; its poses are left NaN for the odometry to fill."""
     by_shape: dict[tuple[int, int], list] = {}
     for no, rest in lines:
         tokens = rest.split()
@@ -241,7 +244,7 @@ def _robot_lasers(path: Path, kind: str, lines, table: _ScanTable) -> None:
             raise DatasetError(f"{path}:{no}: {kind} line: no valid beam/remission counts") from None
         by_shape.setdefault((n, m), []).append((no, rest))
     for (n, m), group in by_shape.items():
-        block = _parse_block(path, kind, group, n + m + 22, check_col=7, check_value=n)
+        block = _parse_block(path, kind, group, n + m + (22 if with_poses else 11), check_col=7, check_value=n)
         pose_at = 9 + n + m
         table.line_no.extend(no for no, _ in group)
         table.stamp_s.append(block[:, -1])
@@ -250,8 +253,33 @@ def _robot_lasers(path: Path, kind: str, lines, table: _ScanTable) -> None:
         table.range_max.append(block[:, 4])
         table.ranges.extend(block[:, 8:8 + n])
         table.intensities.extend(block[:, 9 + n:9 + n + m] if m == n else [None] * len(group))
-        table.laser_pose.append(block[:, pose_at:pose_at + 3])
-        table.robot_pose.append(block[:, pose_at + 3:pose_at + 6])
+        if with_poses:
+            table.laser_pose.append(block[:, pose_at:pose_at + 3])
+            table.robot_pose.append(block[:, pose_at + 3:pose_at + 6])
+        else:
+            table.laser_pose.append(np.full((len(group), 3), np.nan))
+            table.robot_pose.append(np.full((len(group), 3), np.nan))
+
+
+def _poses_from_odometry(table: _ScanTable, odometry: list[WheelOdometry], offset_param: str | None) -> None:
+    """Fill the poses of lines that carry none (RAWLASER) with the ODOM pose at their stamps (held at the
+    ends; the origin without ODOM lines) and the laser `offset_param` m ahead of it."""
+    if odometry:
+        t = np.array([o.stamp_ns for o in odometry], np.float64) * 1e-9
+        xyt = np.array([[o.T_odom_base[0, 3], o.T_odom_base[1, 3],
+                         np.arctan2(o.T_odom_base[1, 0], o.T_odom_base[0, 0])] for o in odometry])
+        xyt[:, 2] = np.unwrap(xyt[:, 2])
+    offset = float(offset_param) if offset_param is not None and _is_number(offset_param) else 0.0
+    for k, robot in enumerate(table.robot_pose):  # one block per line shape
+        if not np.isnan(robot).any():
+            continue
+        stamps = table.stamp_s[k]
+        robot = (np.column_stack([np.interp(stamps, t, xyt[:, j]) for j in range(3)]) if odometry
+                 else np.zeros((len(stamps), 3)))
+        laser = robot.copy()
+        laser[:, 0] += offset * np.cos(robot[:, 2])
+        laser[:, 1] += offset * np.sin(robot[:, 2])
+        table.robot_pose[k], table.laser_pose[k] = robot, laser
 
 
 def _se2_stack(xy_theta: np.ndarray) -> np.ndarray:
@@ -368,7 +396,13 @@ def read_carmen(path) -> CarmenLog:
         _robot_lasers(path, "ROBOTLASER1", groups["ROBOTLASER1"], front)
     if "ROBOTLASER2" in groups:
         _robot_lasers(path, "ROBOTLASER2", groups["ROBOTLASER2"], rear)
+    if "RAWLASER1" in groups:
+        _robot_lasers(path, "RAWLASER1", groups["RAWLASER1"], front, with_poses=False)
+    if "RAWLASER2" in groups:
+        _robot_lasers(path, "RAWLASER2", groups["RAWLASER2"], rear, with_poses=False)
     odometry = _odometry_of(path, groups.get("ODOM", []))
+    _poses_from_odometry(front, odometry, params.get("robot_frontlaser_offset"))
+    _poses_from_odometry(rear, odometry, None)
     if not front.line_no and not rear.line_no and not odometry:
         raise DatasetError(f"{path}: no CARMEN laser or odometry messages ({', '.join(LASER_KINDS)}, ODOM)")
     # Front mounting: the configured offset first (corrected logs overwrite both poses of a line

@@ -1,5 +1,5 @@
 """2D SLAM inputs a user may bring that the logs of the benchmarks do not: CARMEN logs whose
-odometry never moves, or whose clock jumps back."""
+odometry never moves, whose clock jumps back, or whose scans come as RAWLASER1 lines."""
 
 from __future__ import annotations
 
@@ -60,3 +60,38 @@ def test_lines_a_second_out_of_time_order_are_read_in_time_order(ring, tmp_path)
     write_carmen_log(tmp_path / "jitter.clf", _shift_stamps(scans, 100, -0.9)[:110], odom[:110])  # as Intel's logger
     stamps = read_carmen(tmp_path / "jitter.clf").scan_stamps_ns
     assert len(stamps) == 110 and (np.diff(stamps) >= 0).all()
+
+
+def write_rawlaser_log(path, scans, odom_xyt) -> None:
+    """A CARMEN log of RAWLASER1 lines (readings and laser configuration, no pose) and an ODOM line
+    between consecutive scans."""
+    lines = ["PARAM robot_frontlaser_offset 0.0 nohost 0.0"]
+    for k, (scan, pose) in enumerate(zip(scans, odom_xyt)):  # one line per scan
+        r = np.where(np.isfinite(scan.ranges_m), scan.ranges_m, 81.83)
+        t = scan.stamp_ns * 1e-9
+        fov = scan.angle_increment_rad * (len(r) - 1)
+        lines.append(f"RAWLASER1 0 {scan.angle_min_rad:.6f} {fov:.6f} {scan.angle_increment_rad:.6f} 81.9 0.01 0 "
+                     f"{len(r)} {' '.join(f'{v:.4f}' for v in r)} 0 {t:.6f} sim {t:.6f}")
+        if k + 1 < len(scans):
+            mid = (pose + odom_xyt[k + 1]) / 2  # no wrap: the ring's steps turn by 10 deg at most
+            p = " ".join(f"{v:.6f}" for v in mid)
+            lines.append(f"ODOM {p} 0.5 0.0 0.0 {t + 0.1:.6f} sim {t + 0.1:.6f}")
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_rawlaser_lines_are_scans_posed_by_the_odometry_between_them(ring, tmp_path):
+    from datasets.carmen import read_carmen
+    from datasets.trajectory_io import read_tum
+    from slam.map_pipeline import build_map
+
+    scans, truth, odom = ring
+    write_rawlaser_log(tmp_path / "raw.log", scans, odom)
+    log = read_carmen(tmp_path / "raw.log")
+    assert len(log.scans) == SCANS and log.scans[0].ranges_m.shape == (181,)
+    inner = from_matrix(log.scan_odometry.poses)[1:-1]  # half-way between the ODOM lines on both sides
+    expected = (odom[:-2] + 2 * odom[1:-1] + odom[2:]) / 4
+    assert np.abs(inner - expected).max() < 1e-5
+    summary = build_map(tmp_path / "raw.log", tmp_path / "out")
+    assert summary["scans_mapped"] == SCANS
+    est = read_tum(tmp_path / "out" / "trajectory.tum")
+    assert trajectory_error(from_matrix(est.poses), truth)["ate_rmse_m"] < 0.03
