@@ -179,6 +179,7 @@ def localize(
 ) -> None:
     from datasets.config import load_config
     from slam.config import LocalizeConfig
+    from slam.live_stats import lost_on_all_scans
     from slam.localize_pipeline import run_localization
 
     cfg = load_config(LocalizeConfig, config)
@@ -219,9 +220,8 @@ def localize(
     if summary.get("scans") and not summary.get("updates"):
         typer.echo(f"orchard-localize: warning: none of the {summary['scans']} scans gave the filter a measurement "
                    "(no beam with a usable range, or no motion): the poses are the odometry's alone", err=True)
-    elif summary.get("updates") and summary.get("lost_scans") == summary["scans"]:
-        typer.echo(f"orchard-localize: warning: the filter was lost on all {summary['scans']} scans: no pose in the map "
-                   "fits them (is it the map of this site, at its resolution, and the start right?)", err=True)
+    elif lost := lost_on_all_scans(summary):
+        typer.echo(f"orchard-localize: warning: {lost}", err=True)
     if json_out:
         write_results(None, summary, as_json=True)
     else:

@@ -24,7 +24,8 @@ Defined behaviour for a misbehaving stream:
   dropped ("no_extrinsics");
 - a scan source silent for `sensor_timeout_s`: logged and counted in `sensor_gaps`; nothing is
   published meanwhile, and the first pose after it comes from a fresh scan;
-- an estimate the filter flags `lost` is not published on amcl_pose (counted in `lost_scans`).
+- an estimate the filter flags `lost` is not published on amcl_pose (counted in `lost_scans`); lost
+  on every scan, the node says so while it runs (rate-limited) and as it stops.
 """
 
 from __future__ import annotations
@@ -58,6 +59,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     from datasets.live import LiveConfig, LiveSession
     from datasets.live_heap import settle_heap
     from slam.live_outputs import StreamingRun
+    from slam.live_stats import lost_on_all_scans
     from slam.localize_outputs import accuracy, draw_localization
     from slam.localize_pipeline import load_localization_map, load_reference, parse_initial_pose, reference_gap_ns
 
@@ -82,6 +84,8 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
         stopped = time.monotonic()
         summary = {"map": str(map_path), "frame": grid.frame, "listen": list(session.cfg.listen),
                    "connect": list(session.cfg.connect), **node.summary()}
+    if lost := lost_on_all_scans(summary):
+        log.warning("warning: %s", lost)  # the whole run's count, as offline
     phases = {"close_s": time.monotonic() - stopped}
     summary["wall_s"] = time.monotonic() - wall0
     if rows.count and (reference is not None or cfg.picture):

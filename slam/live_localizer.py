@@ -7,7 +7,8 @@ slicing; `ParticleFilter.update`). A scan is dropped, and counted on its topic, 
 not after the last processed one ("duplicate", "out_of_order"), when its frame has no extrinsic yet
 ("no_extrinsics"), when the odometry does not reach it ("no_odometry"), when its slice through the
 map's height band is empty ("empty_slice") or when the filter fails on it ("filter_error"). An
-estimate the filter flags `lost` is not published (counted in `lost_scans`).
+estimate the filter flags `lost` is not published (counted in `lost_scans`); lost on every scan for
+`starved_notice_s` of scan time, the node says so, rate-limited, as `orchard-localize` offline does.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from slam.live_inputs import LiveInputs, ScanGaps
 from slam.live_localize_config import LiveLocalizeConfig
 from slam.live_publish import LivePublisher
 from slam.live_slice import planar_slice
-from slam.live_stats import ScanClock, ScanTimings
+from slam.live_stats import ScanClock, ScanTimings, lost_on_all_scans
 from slam.live_warm_up import warm_up
 from slam.localize_outputs import LocalizationRun, planar
 
@@ -55,6 +56,8 @@ class LiveLocalizer:
         self.timings = ScanTimings()
         self.gaps = ScanGaps(cfg.sensor_timeout_s)
         self.lost_scans = 0
+        self._localised = self._updates = 0   # scans processed, and those the filter weighed
+        self._first_mid_ns: int | None = None
         self.unusable_scans = 0   # due for the filter, without a usable beam
         self.initial_poses = 0
         self._last_mid_ns: int | None = None
@@ -157,13 +160,18 @@ class LiveLocalizer:
             self._unusable_scan(topic)
         if self._last_mid_ns is None:
             log.info("first scan localised (%s, frame %s)", topic, record.frame)
+            self._first_mid_ns = mid
         self._last_mid_ns = mid
         stats.count("processed")
+        self._localised += 1
+        self._updates += updated
         # 6. The outputs: pose and tf first, then the resampling, the particles and the row.
         self._publish(record.stamp_ns, estimate, T_odom_stamp, arrival_ns, updated)
         estimate, step_ms = self._finish_filter(estimate, step_ms)
         if not estimate.lost:
             self.outputs.cloud(record.stamp_ns, self.pf.particles)
+        else:
+            self._tell_lost(mid)
         self.run_rows.add(estimate, odom_pose, step_ms)
         return updated
 
@@ -187,6 +195,16 @@ class LiveLocalizer:
         sliced = planar_slice(record, track, T_base_sensor, mid, self.cfg.localize)
         self.timings.slice_ms.append((time.perf_counter() - t0) * 1e3)
         return sliced
+
+    def _tell_lost(self, mid: int) -> None:
+        """Rate-limited, while the filter has been lost on every scan so far, once that has lasted
+        `starved_notice_s` of scan time (a global start is lost until it converges)."""
+        if mid - self._first_mid_ns < self.cfg.starved_notice_s * 1e9:
+            return
+        message = lost_on_all_scans({"scans": self._localised, "updates": self._updates, "lost_scans": self.lost_scans})
+        if message:
+            # Keyed "warning" so that the line reads as offline's: "orchard-localize: warning: the filter was lost ..."
+            self.session.problems.warning("warning", message)
 
     def _unusable_scan(self, topic: str) -> None:
         self.unusable_scans += 1

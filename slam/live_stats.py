@@ -1,4 +1,5 @@
-"""The timings of a live localisation run, per scan, and their percentiles for its summary.
+"""The timings of a live localisation run, per scan, and their percentiles for its summary; and
+the warning a localisation summary calls for when the filter was lost on every scan (offline and live).
 
 Kept over the last RECENT_SCANS scans, so memory stays flat on a day-long run.
 """
@@ -30,6 +31,16 @@ def percentiles(values) -> dict | None:
         return None
     p50, p99 = np.percentile(values, [50, 99])
     return {"p50": float(p50), "p99": float(p99), "max": float(values.max()), "count": int(values.size)}
+
+
+def lost_on_all_scans(figures: dict) -> str | None:
+    """The warning for a run (figures: scans, updates, lost_scans) whose filter weighed scans and was
+    lost on every one: no pose in the map explains them, so the map or the start is wrong; None otherwise."""
+    scans = figures.get("scans")
+    if not figures.get("updates") or figures.get("lost_scans") != scans:
+        return None
+    return (f"the filter was lost on all {scans} scans: no pose in the map fits them (is it the map of this site, "
+            "at its resolution, and the start right?)")
 
 
 def _recent() -> deque:
