@@ -43,6 +43,25 @@ def open_bag(path: Path):
     return reader, None
 
 
+def split_part_note(path: Path) -> str | None:
+    """A line when `path` is one storage file of a bag split over several (its folder's metadata.yaml
+    lists them): read alone, the other files' messages, and often the mounts, are not there."""
+    metadata = path.parent / "metadata.yaml"
+    if not path.is_file() or not metadata.is_file():
+        return None
+    import yaml
+
+    try:
+        files = yaml.safe_load(metadata.read_text())["rosbag2_bagfile_information"]["relative_file_paths"]
+    except (OSError, yaml.YAMLError, KeyError, TypeError):
+        return None
+    names = [Path(str(f)).name for f in files or []]
+    if len(names) < 2 or path.name not in names:
+        return None
+    return (f"{path.name} is file {names.index(path.name) + 1} of the {len(names)} of the bag {path.parent}: "
+            "give the folder to read the whole recording")
+
+
 class _HumbleTypes:
     """The types AnyReader falls back on for a ROS 2 bag that stores no message definitions (before
     Iron): ROS 2 Humble's typestore, built only for such a bag (0.1-0.2 s that others never need)."""

@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
-from datasets.bag_open import open_bag
+from datasets.bag_open import open_bag, split_part_note
 from datasets.bag_spans import time_spans_ns
 from datasets.bag_stamps import MAX_STAMP_STEP_BACK_NS, UNSET_STAMP_LOG_NS, StampLog, StampPass
 from datasets.bag_stream import message_stream, raw_stream, time_range_ns
@@ -45,7 +45,8 @@ class BagReader:
     def __init__(self, path: str | Path):
         self.path = Path(path)
         self._reader, note = open_bag(self.path)
-        self.notes = [note] if note else []
+        self.split_part = split_part_note(self.path)  # one file of a split bag, read alone
+        self.notes = [n for n in (note, self.split_part) if n]
         self.ros1 = not self._reader.is2
         self._topics = BagTopics(self._reader.connections, self.ros1, self.path.name)
         self.topics: dict[str, TopicInfo] = self._topics.topics
@@ -172,6 +173,11 @@ class BagReader:
             return CONVERTERS[msgtype][1](message)
         except (DatasetError, ValueError, TypeError, AttributeError) as exc:
             raise DatasetError(f"{self.path}: {topic} at {(log_ns - self.start_ns) / 1e9:.3f} s: {one_line(exc)}") from None
+
+    def run_notes(self) -> list[str]:
+        """What a run over the records says of its input: one file of a split bag read alone, then
+        `dropped_notes`."""
+        return ([self.split_part] if self.split_part else []) + self.dropped_notes()
 
     def dropped_notes(self) -> list[str]:
         """One line per topic whose records `records` stamped by log time (header stamp 0), then per topic

@@ -325,7 +325,7 @@ def run_odometry(bag, out_dir=None, config: OdometryConfig | None = None, lidar_
     if stopped_by is not None and len(odometry.scans) < 2:
         raise stopped_by  # no scan registered (the first only fills the map): its line alone, nothing written
     # 3. What the run found out about its inputs
-    warnings.extend(reader.dropped_notes())
+    warnings.extend(reader.run_notes())
     _check_inputs(odometry, inputs, stream, warnings)
     # 4. The results, one large thing at a time: the estimator and its map go first, then the
     # ground truth (read, evaluated, drawn with the map, let go), then the IMU-rate poses are assembled
