@@ -484,6 +484,18 @@ def match_reference(log: CarmenLog, reference: Trajectory, max_dt_ns: int = DEFA
     return scan_idx[keep], ref_idx[keep]
 
 
+def _same_readings(scans: list[LaserScan2D], reference_scans: list[LaserScan2D], scan_idx: np.ndarray,
+                   ref_idx: np.ndarray, tol_m: float = 0.01) -> np.ndarray:
+    """(K,) whether each pair's ranges agree within tol_m on at least half the beams read in both
+    (a corrected log keeps the raw readings)."""
+    beams = max(s.ranges_m.shape[0] for s in (*scans, *reference_scans))
+    raw = _ranges_matrix([scans[i] for i in scan_idx], beams)
+    ref = _ranges_matrix([reference_scans[i] for i in ref_idx], beams)
+    read = (raw >= 0) & (ref >= 0)
+    agree = (np.abs(raw - ref) <= tol_m + 1e-9) & read
+    return agree.sum(axis=1) * 2 >= np.maximum(read.sum(axis=1), 1)
+
+
 def reference_for_scans(log: CarmenLog, corrected_path, body: str = "laser",
                         max_dt_ns: int = DEFAULT_MATCH_DT_NS) -> tuple[np.ndarray, Trajectory]:
     """The corrected poses of a corrected log, matched to the log's scans (ranges break time ties).
@@ -496,6 +508,12 @@ def reference_for_scans(log: CarmenLog, corrected_path, body: str = "laser",
     scan_idx, ref_idx = match_reference(log, reference, max_dt_ns, corrected.scans)
     if scan_idx.size == 0:
         raise DatasetError(f"{corrected_path}: no corrected pose within {max_dt_ns * 1e-9:g} s of a scan of {log.path}")
+    same = _same_readings(log.scans, corrected.scans, scan_idx, ref_idx)
+    if same.sum() * 2 < same.size:  # another recording's poses, paired by a clock that starts at 0 in both
+        raise DatasetError(f"{corrected_path} is not the corrected log of {log.path}: of the {same.size} scans paired "
+                           f"by time, {same.size - same.sum()} differ in their ranges (more than half their beams by "
+                           "over 1 cm)")
+    scan_idx, ref_idx = scan_idx[same], ref_idx[same]
     return scan_idx, Trajectory(log.scan_stamps_ns[scan_idx], reference.poses[ref_idx], "map", reference.body)
 
 

@@ -95,3 +95,23 @@ def test_rawlaser_lines_are_scans_posed_by_the_odometry_between_them(ring, tmp_p
     assert summary["scans_mapped"] == SCANS
     est = read_tum(tmp_path / "out" / "trajectory.tum")
     assert trajectory_error(from_matrix(est.poses), truth)["ate_rmse_m"] < 0.03
+
+
+def test_the_corrected_log_of_another_recording_is_refused(tmp_path):
+    from dataclasses import replace
+
+    from datasets.carmen import read_carmen, reference_for_scans
+    from datasets.errors import DatasetError
+
+    scans, truth, odom = simulated_log(seed=3)
+    write_carmen_log(tmp_path / "run.clf", scans[:SCANS], odom[:SCANS])
+    write_carmen_log(tmp_path / "run-corrected.log", scans[:SCANS], truth[:SCANS])
+    elsewhere = [replace(s, stamp_ns=scans[k].stamp_ns) for k, s in enumerate(scans[100:100 + SCANS])]
+    write_carmen_log(tmp_path / "other-corrected.log", elsewhere, truth[100:100 + SCANS])  # same clock, other place
+    log = read_carmen(tmp_path / "run.clf")
+    idx, reference = reference_for_scans(log, tmp_path / "run-corrected.log")
+    assert len(idx) == SCANS and np.abs(from_matrix(reference.poses) - truth[:SCANS]).max() < 1e-5
+    with pytest.raises(DatasetError, match=rf"other-corrected.log is not the corrected log of .*run.clf: of the {SCANS} "
+                                           rf"scans paired by time, {SCANS} differ in their ranges \(more than half "
+                                           r"their beams by over 1 cm\)$"):
+        reference_for_scans(log, tmp_path / "other-corrected.log")
