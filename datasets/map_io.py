@@ -135,7 +135,7 @@ def _pnm_maxval(raw: np.ndarray) -> int | None:
     return int(fields[2]) if len(fields) >= 3 and fields[2].isdigit() else None
 
 
-def _read_image(path: Path) -> tuple[np.ndarray, float]:
+def read_image(path: Path) -> tuple[np.ndarray, float]:
     """(H, W) or (H, W, C) image as stored (BGR[A] order from OpenCV), top row first, and the value
     of a white pixel (a PGM's maxval, else the pixel type's largest)."""
     import cv2
@@ -193,7 +193,7 @@ def pixels_to_cells(image: np.ndarray, meta: MapMetadata, full_scale: float | No
     return cells
 
 
-def _frame_of_run_beside(yaml_path: Path) -> str | None:
+def frame_of_run_beside(yaml_path: Path) -> str | None:
     """The `frame` of the summary.json of the `orchard-map` run whose folder holds the map, if any
     (maps saved before the YAML carried its frame)."""
     import json
@@ -217,9 +217,9 @@ def load_map(yaml_path: str | Path, frame: str | None = None) -> OccupancyGrid:
         warnings.warn(
             f"map {yaml_path}: origin yaw {meta.origin_yaw_rad} rad is ignored, as Nav2 ignores it", stacklevel=2
         )
-    image, full_scale = _read_image(meta.image_path)
+    image, full_scale = read_image(meta.image_path)
     cells = pixels_to_cells(image, meta, full_scale)
-    frame = frame or meta.frame or _frame_of_run_beside(Path(yaml_path)) or "map"
+    frame = frame or meta.frame or frame_of_run_beside(Path(yaml_path)) or "map"
     return OccupancyGrid(np.flipud(cells), meta.resolution_m, meta.origin_xy, frame)
 
 

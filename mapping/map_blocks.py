@@ -120,7 +120,7 @@ def load_map_in_blocks(yaml_path: Path) -> OccupancyGrid:
     if pgm is None and size is not None and size[0] * size[1] > DECODER_MAX_PIXELS:
         raise MappingError(f"map image {meta.image_path}: {size[1]} x {size[0]} pixels, more than OpenCV decodes "
                            f"({DECODER_MAX_PIXELS:.3g}): save it as a binary PGM (P5), which is read as stored")
-    image, full_scale = pgm or map_io._read_image(meta.image_path)
+    image, full_scale = pgm or map_io.read_image(meta.image_path)
     h = image.shape[0]
     cells = np.empty(image.shape[:2], np.int8)
     # A grey pixel's cell depends on its value alone: the rules run once per value, then a look-up.
@@ -132,7 +132,7 @@ def load_map_in_blocks(yaml_path: Path) -> OccupancyGrid:
         block = map_io.pixels_to_cells(image[r0:r1], meta, full_scale) if lut is None else lut[image[r0:r1]]
         cells[h - r1:h - r0] = block[::-1]
     del image, pgm  # the file's pages go before the grid takes its copy
-    frame = meta.frame or map_io._frame_of_run_beside(Path(yaml_path)) or "map"
+    frame = meta.frame or map_io.frame_of_run_beside(Path(yaml_path)) or "map"
     return OccupancyGrid(cells, meta.resolution_m, meta.origin_xy, frame)
 
 
