@@ -156,11 +156,21 @@ def _parse_block(path: Path, kind: str, lines: list[tuple[int, str]], width: int
         table = flat.reshape(len(lines), width)
         if check_col is None or (table[:, check_col] == check_value).all():
             return table
-    for (no, _), body in zip(lines, bodies):  # malformed: find and name the first bad line
+    for (no, rest), body in zip(lines, bodies):  # malformed: find and name the first bad line
         tokens = body.split()
         if len(tokens) != width or not all(_is_number(t) for t in tokens):
-            raise _line_error(path, kind, no, body, width)
+            raise DatasetError(f"{_line_error(path, kind, no, body, width)}{_tail_hint(rest)}")
     raise DatasetError(f"{path}: {kind} lines are malformed")
+
+
+def _tail_hint(rest: str) -> str:
+    """Why a bad line may be bad at its end: the host word or the logger time is not where it goes."""
+    end = rest.rsplit(None, 3)[-3:]
+    if len(end) == 3 and not _is_number(end[2]):
+        return f" (it ends '{' '.join(end[1:])}': is its logger_timestamp after the host missing?)"
+    if len(end) == 3 and _is_number(end[1]):
+        return f" (it ends '{' '.join(end)}', no host name: a line ends 'ipc_timestamp ipc_hostname logger_timestamp')"
+    return ""
 
 
 def _is_number(token: str) -> bool:

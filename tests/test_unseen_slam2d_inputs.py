@@ -115,3 +115,23 @@ def test_the_corrected_log_of_another_recording_is_refused(tmp_path):
                                            rf"scans paired by time, {SCANS} differ in their ranges \(more than half "
                                            r"their beams by over 1 cm\)$"):
         reference_for_scans(log, tmp_path / "other-corrected.log")
+
+
+@pytest.mark.parametrize("cut, message", [
+    (2, r"FLASER line has 189 numbers, expected 190 \(it ends '0.002195 0.200000 0.200000', no host name: a line "
+        r"ends 'ipc_timestamp ipc_hostname logger_timestamp'\)$"),
+    (1, r"FLASER line: 'sim' is not a number \(it ends '0.200000 sim': is its logger_timestamp after the host "
+        r"missing\?\)$"),
+])
+def test_a_line_without_its_host_or_logger_time_says_so(ring, tmp_path, cut, message):
+    from datasets.carmen import read_carmen
+    from datasets.errors import DatasetError
+
+    scans, _, odom = ring
+    write_carmen_log(tmp_path / "cut.clf", scans[:3], odom[:3])
+    lines = (tmp_path / "cut.clf").read_text().splitlines()
+    words = lines[4].split()  # the second FLASER line: ... ipc host logger
+    lines[4] = " ".join(words[:-2] + words[-1:] if cut == 2 else words[:-1])
+    (tmp_path / "cut.clf").write_text("\n".join(lines) + "\n")
+    with pytest.raises(DatasetError, match=r"cut.clf:5: " + message):
+        read_carmen(tmp_path / "cut.clf")
