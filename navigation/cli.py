@@ -36,6 +36,33 @@ def parse_pose(text: str, role: str) -> tuple[float, float, float | None]:
     return values[0], values[1], values[2] if len(values) == 3 else None
 
 
+def _exit_with(fn):
+    """A command body that returns a non-zero status exits with it once `guarded` has settled its
+    results folder (a failed mission keeps its results and the warnings of a finished run)."""
+    import functools
+
+    @functools.wraps(fn)
+    def inner(*args, **kwargs):
+        code = fn(*args, **kwargs)
+        if code:
+            raise typer.Exit(code)
+
+    return inner
+
+
+def mission_failure(summary: dict) -> str | None:
+    """How a mission that was driven failed, in words; None when it completed without a collision."""
+    if summary["status"] != "completed":
+        reason = f" ({summary['reason']})" if summary.get("reason") else ""
+        return f"the mission ended '{summary['status']}'{reason}"
+    if summary.get("collided"):
+        return f"the mission completed but the robot collided (closest obstacle {summary['closest_obstacle_m']:.3f} m)"
+    return None
+
+
+MISSION_FAILED = 3  # 1 is bad input refused before driving, 2 the command line's usage
+
+
 def _config(config_path, planner: Optional[str] = None, localisation: Optional[str] = None):
     import dataclasses
 
@@ -97,6 +124,7 @@ def plan(
 
 
 @navigate_app.command()
+@_exit_with
 @guarded("orchard-navigate")
 def navigate(
     map_yaml: Path = typer.Option(..., "--map", help="map_server YAML file."),
@@ -120,7 +148,7 @@ def navigate(
     dump_config: bool = DumpConfigOpt,
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,
-) -> None:
+) -> int:
     cfg = _config(config, localisation=localisation)
     if dump_config:
         dump_config_and_exit(cfg)
@@ -138,7 +166,7 @@ def navigate(
         write_results(None, summary, as_json=json_out)
         if not json_out:
             print_summary(f"orchard-navigate --live -> {out}", summary)
-        return
+        return 0
     if not sim:
         raise NavigationError("give --sim (closed loop with the simulator) or --live (a robot over Zenoh)")
     live_only = {"--scan-source": scan_source != "auto", "--wait-for-pose": wait_for_pose is not None,
@@ -158,6 +186,11 @@ def navigate(
     write_results(out, summary, cfg, as_json=json_out)
     if not json_out:
         print_summary(f"orchard-navigate -> {out}", summary)
+    failure = mission_failure(summary)
+    if failure is None:
+        return 0
+    typer.echo(f"orchard-navigate: error: {failure}; its results are in {out}", err=True)
+    return MISSION_FAILED
 
 
 def plan_main() -> None:

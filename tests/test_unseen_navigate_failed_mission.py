@@ -1,0 +1,53 @@
+"""orchard-navigate --sim with a mission that does not complete (it times out, or the robot gets
+stuck) or that collides. Before, the command exited 0 with status 'timeout' / 'stuck' only in the
+summary, so `orchard-navigate ... && next` went on. Now the results are written as before, one
+line names how the mission ended, and the exit status is 3 (1 stays the refusal of bad input)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from datasets.map_io import save_map
+from navigation.experiments import framed
+from navigation.synthetic_maps import orchard_grid
+
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def orchard_map(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("map") / "orchard.yaml"
+    save_map(framed(orchard_grid(20, 20)), path)
+    return path
+
+
+def navigate(orchard_map, tmp_path, config_text: str):
+    wp = tmp_path / "wp.yaml"
+    wp.write_text("start: {x: 2.5, y: 2.0, yaw: 1.5708}\nwaypoints:\n  - {x: 2.5, y: 10.0, yaw: 1.5708}\n")
+    config = tmp_path / "config.yaml"
+    config.write_text(config_text)
+    return subprocess.run([str(BIN / "orchard-navigate"), "--map", str(orchard_map), "--waypoints", str(wp), "--sim",
+                           "--localisation", "ground-truth", "--config", str(config), "-o", str(tmp_path / "nav"),
+                           "--json"], capture_output=True, text=True, timeout=300)
+
+
+def test_a_mission_that_times_out_exits_3_with_one_line_and_its_results(orchard_map, tmp_path):
+    res = navigate(orchard_map, tmp_path, "mission:\n  max_duration_s: 2.0\n")
+    assert res.returncode == 3, res.stderr
+    out = tmp_path / "nav"
+    assert res.stderr.strip() == (f"orchard-navigate: error: the mission ended 'timeout' (waypoint 0 not reached "
+                                  f"within 2 s); its results are in {out}")
+    summary = json.loads(res.stdout)
+    assert summary["status"] == "timeout" and summary["waypoints_reached"] == 0
+    assert json.loads((out / "summary.json").read_text())["status"] == "timeout"
+    assert (out / "driven.csv").is_file() and (out / "config.yaml").is_file()
+
+
+def test_a_completed_mission_still_exits_0_without_a_line(orchard_map, tmp_path):
+    res = navigate(orchard_map, tmp_path, "mission:\n  max_duration_s: 120.0\n")
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.strip() == ""
+    assert json.loads(res.stdout)["status"] == "completed"
