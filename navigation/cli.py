@@ -26,6 +26,7 @@ navigate_app = make_app("Drive a waypoint mission on a map in closed loop with t
 
 def parse_pose(text: str, role: str) -> tuple[float, float, float | None]:
     from navigation.errors import NavigationError
+    from navigation.mission import radians_check
 
     try:
         values = [float(v) for v in text.split(",")]
@@ -33,6 +34,9 @@ def parse_pose(text: str, role: str) -> tuple[float, float, float | None]:
         raise NavigationError(f"{role} must be X,Y[,YAW] in metres and radians, got '{text}'") from None
     if len(values) not in (2, 3) or not all(math.isfinite(v) for v in values):
         raise NavigationError(f"{role} must be X,Y[,YAW] in metres and radians, got '{text}'")
+    why = radians_check(values[2], f"{role} yaw") if len(values) == 3 else None
+    if why:
+        raise NavigationError(why)
     return values[0], values[1], values[2] if len(values) == 3 else None
 
 

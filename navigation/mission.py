@@ -27,6 +27,13 @@ def _number(value) -> float:
     return float(value)
 
 
+def radians_check(yaw: float, what: str) -> str | None:
+    """Why a yaw is not radians, or None: beyond a full turn it was most likely written in degrees."""
+    if abs(yaw) <= 2 * math.pi + 1e-9:
+        return None
+    return f"{what} {yaw:g} is beyond a full turn (2 pi): yaws are radians ({yaw:g} deg is {math.radians(yaw):.4f})"
+
+
 def _not_a_mapping(data) -> str:
     """What a waypoint file holds instead of a mapping (yaml.safe_load reads a CSV as one string)."""
     if data is None:
@@ -66,6 +73,9 @@ def parse_waypoints(data, source: str = "mission") -> list[Waypoint]:
             raise MissionError(f"{source}: waypoint {i} has a value that is not a finite number")
         if dwell < 0:
             raise MissionError(f"{source}: waypoint {i} has a negative dwell_s")
+        why = None if yaw is None else radians_check(yaw, "yaw")
+        if why:
+            raise MissionError(f"{source}: waypoint {i} {why}")
         out.append(Waypoint(x, y, yaw, dwell))
     return out
 
