@@ -21,6 +21,20 @@ MAX_STAMP_STEP_BACK_NS = 1_000_000_000
 UNSET_STAMP_LOG_NS = 1_000_000_000
 
 
+def finite_values(record) -> bool:
+    """Whether an IMU sample's rates and accelerations, or wheel odometry's pose and twist, are all
+    finite (other records: True). A driver's NaN sample would turn the whole preintegration, the
+    wheel factors or a live filter's motion to NaN; the bag readers and the live decoder drop it."""
+    kind = type(record)
+    if kind is ImuSample:
+        total = sum(record.gyro.tolist()) + sum(record.accel.tolist())
+    elif kind is WheelOdometry:
+        total = float(record.T_odom_base.sum()) + sum(record.linear_mps.tolist()) + sum(record.angular_radps.tolist())
+    else:
+        return True
+    return math.isfinite(total)
+
+
 class StampLog:
     """What the passes of a reader did to stamps, for its warnings.
 
@@ -69,17 +83,8 @@ class StampPass:
         return replace(record, stamp_ns=log_ns)
 
     def finite(self, topic: str, record) -> bool:
-        """Whether an IMU sample's rates and accelerations, or wheel odometry's pose and twist, are all
-        finite; else it is counted in the log's `dropped` (a driver's NaN sample would turn the whole
-        preintegration, or the wheel factors, to NaN)."""
-        kind = type(record)
-        if kind is ImuSample:
-            total = sum(record.gyro.tolist()) + sum(record.accel.tolist())
-        elif kind is WheelOdometry:
-            total = float(record.T_odom_base.sum()) + sum(record.linear_mps.tolist()) + sum(record.angular_radps.tolist())
-        else:
-            return True
-        if math.isfinite(total):
+        """Whether `record` passes `finite_values`; else it is counted in the log's `dropped`."""
+        if finite_values(record):
             return True
         self.log.dropped[topic, "non-finite"] += 1
         return False

@@ -18,6 +18,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from datasets.bag_stamps import finite_values
 from datasets.errors import DatasetError
 from datasets.messages import to_record
 from datasets.pointcloud import stamp_ns
@@ -183,7 +184,10 @@ def message_to_record(msgtype: str, message):
             if not (np.isfinite(command).all() and np.all(np.abs(command) <= _MAX_COMMAND)):
                 raise MalformedMessageError(f"Twist carries an implausible command {tuple(command)}")
             return command
-        return to_record(msgtype, message)
+        record = to_record(msgtype, message)
+        if not finite_values(record):  # offline the bag readers drop these too
+            raise MalformedMessageError(f"{msgtype}: a value not finite (NaN or inf)")
+        return record
     except MalformedMessageError:
         raise
     except (DatasetError, ValueError, TypeError, AttributeError, IndexError) as exc:
