@@ -22,7 +22,7 @@ from datasets.records import OccupancyGrid
 from mapping.rows import RowModel, detect_rows
 from navigation.config import NavigationConfig
 from navigation.costmap import INSCRIBED, Costmap
-from navigation.errors import NoTreeRows
+from navigation.errors import NavigationError, NoTreeRows
 from navigation.planners import GlobalPlanner, Plan, traversable
 from navigation.planners.postprocess import densify
 
@@ -172,6 +172,13 @@ def lane_coverage(lanes: list[Lane], path_xy: np.ndarray, radius_m: float, step_
     return np.array([float((tree.query(lane.samples_xy(step_m))[0] <= radius_m).mean()) for lane in lanes])
 
 
+def _leg_failure(lane: Lane, end: int, n_lanes: int, n_rows: int, exc: Exception) -> str:
+    """A leg's planner error with the lane it was for: its goal is a lane end the user never gave."""
+    (ax, ay), (bx, by) = lane.entry_xy, lane.exit_xy
+    return (f"lane {lane.index} of the {n_lanes} between the {n_rows} tree rows found, from ({ax:.2f}, {ay:.2f}) "
+            f"to ({bx:.2f}, {by:.2f}): its {('entry', 'exit')[end]}: {exc}")
+
+
 def plan_row_coverage(grid: OccupancyGrid, costmap: Costmap, start_xy, config: NavigationConfig,
                       margin_m: float = 1.5, coverage_radius_m: float = 0.3,
                       model: RowModel | None = None, map_name: str = "the map") -> tuple[CoverageRoute, RowModel]:
@@ -187,8 +194,11 @@ def plan_row_coverage(grid: OccupancyGrid, costmap: Costmap, start_xy, config: N
     targets = [xy for lane in lanes for xy in (lane.entry_xy, lane.exit_xy)]
     yaws = [lane.yaw_rad for lane in lanes for _ in range(2)]
     legs, here = [], np.asarray(start_xy, float)
-    for goal, yaw in zip(targets, yaws):  # one plan per waypoint: 2 per lane, a few dozen at most
-        legs.append(planner.plan(costmap, tuple(here), tuple(goal), yaw))
+    for k, (goal, yaw) in enumerate(zip(targets, yaws)):  # one plan per waypoint: 2 per lane, a few dozen at most
+        try:
+            legs.append(planner.plan(costmap, tuple(here), tuple(goal), yaw))
+        except NavigationError as exc:
+            raise type(exc)(_leg_failure(lanes[k // 2], k % 2, len(lanes), len(model.rows), exc)) from None
         here = legs[-1].path_xy[-1]
     path = np.vstack([legs[0].path_xy] + [leg.path_xy[1:] for leg in legs[1:]])
     yaw = np.concatenate([legs[0].yaw_rad] + [leg.yaw_rad[1:] for leg in legs[1:]])
