@@ -53,6 +53,11 @@ class GridConfig:
         require(0 < self.free_probability < 0.5 < self.occupied_probability < 1,
                 "grid probabilities must satisfy 0 < free_probability < 0.5 < occupied_probability < 1")
         require(self.max_range_m > 0 and self.max_free_range_m > 0, "grid ranges must be positive")
+        # A cell wider than a tenth of the farthest return mapped leaves a scan under 20 cells across:
+        # no trunk, row or wall could show.
+        require(self.resolution_m <= self.max_range_m / 10,
+                f"grid resolution_m {self.resolution_m:g} is coarser than a tenth of max_range_m {self.max_range_m:g} "
+                f"(a scan would span under 20 cells, too few to map anything): use {self.max_range_m / 10:g} m or finer")
         require(self.no_return_clear_m >= 0, "grid no_return_clear_m must not be negative")
         require(self.max_beam_gap_deg > 0, "grid max_beam_gap_deg must be positive")
         require(self.grow_margin_m >= 0, "grid grow_margin_m must not be negative")
