@@ -17,7 +17,7 @@ Beam geometry of the old FLASER/RLASER lines follows CARMEN's own reader (`readl
 at -90 deg, 1 deg apart for 180/181 beams, 0.5 deg for 360/361, 0.25 deg for 400/401, otherwise
 180 deg spread over the beams; maximum range `robot_front_laser_max` (PARAM) or 80 m. Readings
 beyond the maximum are the scanner's "no return" (Intel logs 81.83 m for them), readings under
-1 cm are errors.
+1 cm are errors, read as NaN (REP 117: they clear no cells, as a beam without return would).
 
 Numbers are parsed per message type in one batch (`np.fromstring` over the joined lines); only a
 malformed log falls back to line-by-line parsing, to name the bad line.
@@ -335,6 +335,12 @@ def _mounting(param: str | None, laser_T: np.ndarray, robot_T: np.ndarray, path:
     return se2(float(x), float(y), float(yaw))
 
 
+def _errors_as_nan(ranges_m: np.ndarray) -> np.ndarray:
+    """Readings under MIN_RANGE_M (0, negative) as NaN: erroneous (REP 117), so that they clear no
+    cells as a beam without return would."""
+    return np.where(ranges_m < MIN_RANGE_M, np.nan, ranges_m)
+
+
 def _scans_of(table: _ScanTable, frame: str, path: Path, offset_param: str | None, param_name: str):
     if not table.line_no:
         empty = Trajectory(np.zeros(0, np.int64), np.zeros((0, 4, 4)), "odom")
@@ -349,7 +355,7 @@ def _scans_of(table: _ScanTable, frame: str, path: Path, offset_param: str | Non
     robot_T = _se2_stack(np.concatenate(table.robot_pose))[order]
     stamps_ns = stamps_ns[order]
     scans = [
-        LaserScan2D(int(stamps_ns[k]), float(angle_min[k]), float(angle_inc[k]), table.ranges[i], MIN_RANGE_M,
+        LaserScan2D(int(stamps_ns[k]), float(angle_min[k]), float(angle_inc[k]), _errors_as_nan(table.ranges[i]), MIN_RANGE_M,
                     float(range_max[k]), frame, table.intensities[i])
         for k, i in enumerate(order.tolist())
     ]

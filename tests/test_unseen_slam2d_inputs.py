@@ -135,3 +135,40 @@ def test_a_line_without_its_host_or_logger_time_says_so(ring, tmp_path, cut, mes
     (tmp_path / "cut.clf").write_text("\n".join(lines) + "\n")
     with pytest.raises(DatasetError, match=r"cut.clf:5: " + message):
         read_carmen(tmp_path / "cut.clf")
+
+
+def _with_readings(scans, every: int, value: float):
+    from dataclasses import replace
+
+    out = []
+    for s in scans:  # one copy per scan
+        r = s.ranges_m.copy()
+        r[::every] = value
+        out.append(replace(s, ranges_m=r))
+    return out
+
+
+def test_zero_and_negative_readings_clear_no_cells_as_nan_ones(ring, tmp_path):
+    from datasets.carmen import read_carmen
+    from slam.map_pipeline import build_map
+
+    scans, _, odom = ring
+    write_carmen_log(tmp_path / "errors.clf", _with_readings(_with_readings(scans, 3, 0.0), 5, -1.0), odom)
+    words = [w if w not in ("0.0000", "-1.0000") else "nan" for w in (tmp_path / "errors.clf").read_text().split(" ")]
+    (tmp_path / "nan.clf").write_text(" ".join(words))  # the same log, its error readings written 'nan'
+    ranges = read_carmen(tmp_path / "errors.clf").scans[0].ranges_m
+    assert np.isnan(ranges[::3]).all() and np.isnan(ranges[::5]).all() and np.isfinite(ranges[1:3]).all()
+    errors = build_map(tmp_path / "errors.clf", tmp_path / "errors")
+    nan = build_map(tmp_path / "nan.clf", tmp_path / "nan")
+    assert errors["free_cells"] == nan["free_cells"] and errors["occupied_cells"] == nan["occupied_cells"]
+    assert (tmp_path / "errors" / "map.pgm").read_bytes() == (tmp_path / "nan" / "map.pgm").read_bytes()
+
+
+def test_a_log_of_error_readings_alone_maps_nothing(ring, tmp_path):
+    from mapping.errors import MappingError
+    from slam.map_pipeline import build_map
+
+    scans, _, odom = ring
+    write_carmen_log(tmp_path / "zeros.clf", _with_readings(scans[:20], 1, 0.0), odom[:20])
+    with pytest.raises(MappingError, match=r"^the grid has no observed cells: no scan reached it$"):
+        build_map(tmp_path / "zeros.clf", tmp_path / "out")
