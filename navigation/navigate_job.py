@@ -12,6 +12,7 @@ import numpy as np
 from datasets.records import OccupancyGrid
 from navigation.closed_loop import run_mission
 from navigation.config import NavigationConfig
+from navigation.errors import NavigationError
 from navigation.localisation import make_localiser
 from navigation.map_world import MapRobot, MapWorld
 from navigation.mission import Mission
@@ -46,6 +47,7 @@ def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConf
         from navigation.sim_world import scenario_robot
 
         robot = scenario_robot(scenario, start_pose[:2], start_pose[2], seed)
+        check_world(grid, robot, scenario, seed, config.costmap.occupied_threshold)
     else:
         world = world or MapWorld(grid, config.costmap.occupied_threshold, seed=seed)
         robot = MapRobot(world, simulated_plant(grid, start_pose[:2], start_pose[2], seed))
@@ -56,6 +58,32 @@ def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConf
     if out_dir is not None:
         write_files(Path(out_dir), grid, log)
     return summary
+
+
+# A map of the scenario's world has its occupied cells on that world's obstacles, to within its
+# cells and a SLAM map's blur; a map of another seed's trees (or frame) leaves a quarter of them off.
+WORLD_OFF_M = 0.3
+WORLD_OFF_SHARE = 0.1
+
+
+def check_world(grid: OccupancyGrid, robot, scenario: str, seed: int, occupied_threshold: int) -> None:
+    """Refuse a map whose obstacles are not the scenario's world's: AMCL on it and the robot in that
+    world would drive apart (a stuck, colliding run whose localisation error is the worlds' offset)."""
+    rc = np.argwhere(grid.data >= occupied_threshold)
+    if len(rc) == 0:
+        return
+    rc = rc[np.random.default_rng(0).permutation(len(rc))[:20000]]  # a sample is enough for a share
+    xy = np.asarray(grid.origin_xy) + (rc[:, ::-1] + 0.5) * grid.resolution_m
+    off = float((robot.truth_distance(xy) > WORLD_OFF_M).mean())
+    if off <= WORLD_OFF_SHARE:
+        return
+    share = f"{100 * off:.0f} % of its occupied cells lie more than {WORLD_OFF_M:.1f} m from that world's obstacles"
+    if grid.frame != "map":  # the simulator's worlds are in "map"
+        raise NavigationError(
+            f"the map is in the '{grid.frame}' frame, the simulator's '{scenario}' world in 'map': {share} "
+            f"(orchard-map's map of a simulated bag is in the odometry frame, the robot's start at the origin)")
+    raise NavigationError(f"the map is not of the simulator's '{scenario}' world (seed {seed}): {share} (a map of "
+                          f"another seed? the world's seed is localisation.seed in --config)")
 
 
 def check_waypoints(grid: OccupancyGrid, waypoints, config: NavigationConfig, first_index: int = 0) -> None:
