@@ -119,7 +119,11 @@ class LiveInputs:
         self.odometry = OdometryWindow(odom_stats, cfg.odometry_window_s, cfg.odometry_jump_speed_mps,
                                        cfg.odometry_jump_yaw_rate_radps, max_gap_s=cfg.localize.max_odometry_gap_s,
                                        max_extrapolation_s=cfg.max_extrapolation_s)
-        self.stats[t.odom] = session.subscribe(t.odom, ODOMETRY, lambda record, _: self.odometry.add(record))
+        self._odom_stats = odom_stats
+        self._odom_mounts: dict[str, np.ndarray | None] = {}
+        self._odom_unjoined: str | None = None   # what a dropped odometry's child frame lacks
+        self._odom_frame_named = False
+        self.stats[t.odom] = session.subscribe(t.odom, ODOMETRY, self._on_odometry)
         self.stats[t.tf_static] = session.subscribe(t.tf_static, TFMESSAGE, self._on_tf_static)
         self.stats[t.tf] = session.subscribe(t.tf, TFMESSAGE, self._on_tf)
         self.stats[t.initialpose] = session.subscribe(t.initialpose, POSE_COV_STAMPED, self._on_initialpose)
@@ -142,6 +146,38 @@ class LiveInputs:
         named = {tr.child.lstrip("/") for tr in self._static}
         self._tf = TfTree(self._static + [tr for tr in self._mounts.transforms() if tr.child.lstrip("/") not in named])
         self._extrinsics.clear()
+        self._odom_mounts.clear()
+
+    def _on_odometry(self, record, _arrival_ns) -> None:
+        """Odometry of a child frame off the base (an IMU's, a wheel encoder's) is moved onto the base
+        with the mounts known so far; while none joins them it is dropped ('unknown_child_frame'),
+        said with the frame."""
+        from slam.wheel_increments import odometry_in_base, odometry_mount, unknown_mount
+
+        c, topic, child = self.cfg.localize, self.cfg.topics.odom, record.child_frame
+        self._name_odometry_frame(record.frame)
+        with self._tf_lock:
+            if child not in self._odom_mounts:
+                self._odom_mounts[child] = odometry_mount(child, c.base_frame, self._tf, c.urdf)
+            T_base_child = self._odom_mounts[child]
+        if T_base_child is None:
+            self._odom_unjoined = unknown_mount(topic, child, c.base_frame)
+            self._odom_stats.drop("unknown_child_frame")
+            self.session.problems.warning(topic, f"dropped until tf_static joins '{child}' to {c.base_frame}: the "
+                                                 f"messages give the poses of '{child}' (their child_frame_id), "
+                                                 f"not {c.base_frame}'s")
+            return
+        self.odometry.add(odometry_in_base(record, T_base_child, c.base_frame))
+
+    def _name_odometry_frame(self, frame: str) -> None:
+        """map -> odom goes out to the configured odometry frame: one of another name is said once."""
+        from slam.extrinsics import same_frame
+
+        if self._odom_frame_named or not frame or same_frame(frame, self.cfg.odom_frame):
+            return
+        self._odom_frame_named = True
+        log.warning("%s is in frame '%s': map -> odom is published as %s -> %s (set odom_frame to match)",
+                    self.cfg.topics.odom, frame, self.map_frame, self.cfg.odom_frame)
 
     def _on_initialpose(self, pose, _arrival_ns) -> None:
         frame = self.map_frame
@@ -268,5 +304,7 @@ class LiveInputs:
         hints = {"no_odometry": f"no odometry on {key_expr(t.odom, ODOMETRY, c)}",
                  "no_extrinsics": f"no transform from {self.cfg.localize.base_frame} to the scan's frame "
                                   f"(tf_static, an unchanging one on {key_expr(t.tf, TFMESSAGE, c)}, --T-base-lidar)"}
+        if self._odom_unjoined is not None:
+            hints["no_odometry"] = f"{self._odom_unjoined} (publish it on tf_static)"
         hint = hints.get(dropped.most_common(1)[0][0])
         return f"scans arrive but none was localised (dropped: {reasons})" + (f": {hint}" if hint else "")

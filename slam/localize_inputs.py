@@ -2,8 +2,9 @@
 
 Sources: a ROS 1 or ROS 2 bag (PointCloud2 sliced through the map's height band, or LaserScan),
 or a CARMEN log (FLASER / ROBOTLASER1). Odometry: the recording's wheel odometry
-(nav_msgs/Odometry; for CARMEN the odometry pose of each laser line), this project's LiDAR-inertial
-odometry, or a TUM file of base_link in an odometry frame.
+(nav_msgs/Odometry, moved onto base_link by /tf_static when its child_frame_id is another frame;
+for CARMEN the odometry pose of each laser line), this project's LiDAR-inertial odometry, or a TUM
+file of base_link in an odometry frame.
 
 A 3D sweep stands for the middle of its sweep: its points are deskewed with the odometry into
 base_link at that time, and the odometry pose is taken there too (the robot moves about 8 cm
@@ -238,18 +239,35 @@ def _open_carmen(path: Path, odometry: str, cfg, window) -> Recording:
 
 
 # --- bags -----------------------------------------------------------------------------------
-def _wheel_track(reader, path: Path, odom_topic: str | None, cfg) -> OdometryHistory:
+def _one_frame(path: Path, topic: str, frames: set[str], what: str) -> str:
+    """The one header or child frame of a topic's messages: poses of two frames are no one track."""
+    if len(frames) > 1:
+        raise SlamError(f"{topic} of {path} mixes {what} frames {', '.join(sorted(repr(f) for f in frames))}: "
+                        "give one odometry track (--odom-topic, --odometry lio or FILE.tum)")
+    return frames.pop()
+
+
+def _wheel_track(reader, path: Path, odom_topic: str | None, cfg, tf) -> OdometryHistory:
+    from slam.wheel_increments import odometry_mount, poses_in_base, unknown_mount
+
     topic = reader.find_topic("odom", odom_topic)
     if topic is None:
         raise SlamError(f"no odometry in {path}: no nav_msgs/Odometry topic (give --odometry lio or --odometry FILE.tum)")
     records = [r for _, r in reader.records([topic])]
     if len(records) < 2:
         raise SlamError(f"no odometry in {path}: {len(records)} message(s) on {topic}")
+    frame = _one_frame(path, topic, {r.frame for r in records}, "header")
+    child = _one_frame(path, topic, {r.child_frame for r in records}, "child")
+    T_base_child = odometry_mount(child, cfg.base_frame, tf, cfg.urdf)
+    if T_base_child is None:  # a sensor's poses taken as the base's would place every scan off by its mount
+        raise SlamError(f"{unknown_mount(topic, child, cfg.base_frame)} (give --odometry lio or FILE.tum)")
     stamps = np.array([r.stamp_ns for r in records], np.int64)
     order = np.argsort(stamps, kind="stable")
-    poses = np.stack([r.T_odom_base for r in records])[order]
-    return OdometryHistory.of(Trajectory(stamps[order], poses, records[0].frame), f"wheel odometry {topic}",
-                         int(cfg.max_odometry_gap_s * 1e9))
+    poses = poses_in_base(np.stack([r.T_odom_base for r in records])[order], T_base_child)
+    moved = f" ({child} moved to {cfg.base_frame} by its mount)" if not np.array_equal(T_base_child, np.eye(4)) else ""
+    named = f" in frame '{frame}' (map_to_odom.tum's odom)" if frame not in ("odom", "") else ""
+    return OdometryHistory.of(Trajectory(stamps[order], poses, frame), f"wheel odometry {topic}{named}{moved}",
+                              int(cfg.max_odometry_gap_s * 1e9))
 
 
 def _lio_track(path: Path, lidar: str | None, cfg) -> OdometryHistory:
@@ -281,7 +299,7 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
         scans_ns = (first_ns, first_ns + log_last_ns - log_first_ns)  # in header stamps: the log's may differ
         _refuse_start_past_scans(path, scans_ns, window)
         if odometry == "wheel":
-            track = _wheel_track(reader, path, odom_topic, cfg)
+            track = _wheel_track(reader, path, odom_topic, cfg, tf)
         elif odometry != "lio":
             track = _read_odometry_file(Path(odometry))
     if odometry == "lio":

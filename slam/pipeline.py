@@ -263,6 +263,7 @@ class _Inputs:
     ext_imu: Extrinsic | None
     scans_ns: tuple[int, int]  # the sweeps' start and (at most) end within the run's span
     no_imu_why: str = "no IMU topic"  # what the LiDAR-only warning names when imu is None
+    T_base_odom_child: np.ndarray = field(default_factory=lambda: np.eye(4))  # the wheel odometry's child frame
 
 
 @dataclass
@@ -403,8 +404,27 @@ def _open_inputs(reader, bag, config: OdometryConfig, topics, span, T_base_lidar
         raise NoImuDataError(f"no IMU messages on {imu} in the chosen time range of {bag}")
     base, ext_lidar, ext_imu = _extrinsics(reader, config, first_scan.frame, first_imu.frame if first_imu else None,
                                            T_base_lidar, T_base_imu, calibration)
+    odom, T_base_odom_child = _odometry_mount(reader, odom, base, config, span, warnings)
     return _Inputs(lidar, imu, odom, base, ext_lidar, ext_imu, _scans_span_ns(reader, lidar, first_scan, span),
-                   _no_imu_why(reader, config))
+                   _no_imu_why(reader, config), T_base_odom_child)
+
+
+def _odometry_mount(reader, odom: str | None, base: str, config: OdometryConfig, span,
+                    warnings: list[str]) -> tuple[str | None, np.ndarray]:
+    """The wheel odometry topic and its child frame's mount; an odometry of a frame no transform
+    joins to the base is left out with a warning (its increments are not the base's). One of the
+    configured base frame is the base's even where no mount names it (the LiDAR's frame is then the base)."""
+    from slam.extrinsics import same_frame
+    from slam.wheel_increments import odometry_mount, unknown_mount
+
+    first = _first_record(reader, odom, *span) if odom else None
+    if first is None or same_frame(first.child_frame, config.base_frame):
+        return odom, np.eye(4)
+    T = odometry_mount(first.child_frame, base, reader.static_transforms(), config.urdf)
+    if T is None:
+        warnings.append(f"{unknown_mount(odom, first.child_frame, base)}: run without the wheel odometry")
+        return None, np.eye(4)
+    return odom, T
 
 
 def _no_imu_why(reader, config: OdometryConfig) -> str:
@@ -486,6 +506,7 @@ def _stream(reader, inputs: _Inputs, odometry, sync: ScanSync, span, progress, r
     decoding, `sync` and the check run up to `read_ahead_chunks` scans ahead in a reader thread
     (0: in this one), so that the estimator's thread only steps; the decode and stream CPU go to `clock`."""
     from datasets.prefetch import Prefetch
+    from slam.wheel_increments import odometry_in_base
 
     topics = [t for t in (inputs.lidar, inputs.imu, inputs.odom) if t]
     stream = _Stream(sync, RunLog(), SkippedScans())
@@ -510,7 +531,7 @@ def _stream(reader, inputs: _Inputs, odometry, sync: ScanSync, span, progress, r
             if topic == inputs.imu:
                 sync.add_imu(record)
             elif topic == inputs.odom:
-                sync.add_odom(record)
+                sync.add_odom(odometry_in_base(record, inputs.T_base_odom_child, inputs.base))
             else:
                 sync.add_scan(record)
             if sync.waiting:  # most records are IMU samples between scans, with nothing to release
