@@ -73,9 +73,16 @@ class MapBuilder:
         return self.log_odds.to_occupancy_grid(min_hit_share=self._min_hit_share())
 
     def hit_counts(self) -> np.ndarray:
-        """(H, W) int32 observations that hit each cell of `grid()` (cleanup protects supported cells)."""
+        """(H, W) uint16 observations that hit each cell of `grid()` (cleanup protects supported cells)."""
         return self.log_odds.hit_counts()
 
     def weak_cells(self) -> np.ndarray:
         """(H, W) bool cells of `grid()` occupied through the hit-share rule alone."""
         return self.log_odds.weak_cells(min_hit_share=self._min_hit_share())
+
+    def finish(self) -> tuple[OccupancyGrid, np.ndarray, np.ndarray]:
+        """`grid()`, `hit_counts()` and `weak_cells()` in one pass, the grid's cells then released
+        (the builder's last use: what follows holds the map, not the grid as well)."""
+        exported = self.log_odds.export(min_hit_share=self._min_hit_share())
+        self.log_odds.release()
+        return exported

@@ -5,7 +5,7 @@ OpenCV's `polylines` does for 8-connected lines with fractional bits (the same p
 against it in the tests), without building one Python object per beam.
 `mask_runs` reads the window mask back as row runs of missed cells and a list of hit cells, and
 `apply_runs` updates each of those cells once: a hit wins over a miss, log-odds clamped, hit and
-miss counts kept.
+miss counts kept (a cell is observed where either count is not zero).
 """
 
 from __future__ import annotations
@@ -182,7 +182,7 @@ def mask_runs(mask, width, max_hits):
 
 
 @njit(cache=True, nogil=True)
-def apply_runs(runs, hit_rc, log_odds, observed, hits, misses, r0, c0, miss_step, hit_step, lo_clamp, hi_clamp):
+def apply_runs(runs, hit_rc, log_odds, hits, misses, r0, c0, miss_step, hit_step, lo_clamp, hi_clamp):
     """`apply_observation` of the cells `mask_runs` gives (window cells offset by r0, c0): each
     cell of a run updated once as a miss, each hit cell once as a hit."""
     miss32, hit32 = np.float32(miss_step), np.float32(hit_step)
@@ -196,9 +196,7 @@ def apply_runs(runs, hit_rc, log_odds, observed, hits, misses, r0, c0, miss_step
         miss_row = misses[r, a:b]
         for j in range(b - a):
             miss_row[j] += 1
-        observed[r, a:b] = True
     for k in range(hit_rc.shape[0]):
         r, c = r0 + hit_rc[k, 0], c0 + hit_rc[k, 1]
         log_odds[r, c] = min(max(log_odds[r, c] + hit32, lo32), hi32)
         hits[r, c] += 1
-        observed[r, c] = True

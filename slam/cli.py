@@ -242,7 +242,8 @@ def _extrinsic_options(T_base_lidar: str | None, T_base_imu: str | None, configu
 def _refuse_grid_beyond_memory(grid) -> None:
     """A grid resolution too fine for this machine's memory fails before any work, not with the run
     killed once the odometry is done: the square of cells one scan reaches (max_range_m about the
-    sensor, the growth margin beyond) must fit twice, as a growing grid copies itself."""
+    sensor, the growth margin beyond) must fit with its cells' bytes, and while it grows one of its
+    arrays copied (a growing grid copies its arrays one at a time)."""
     import math
 
     from datasets.errors import ConfigError
@@ -251,19 +252,21 @@ def _refuse_grid_beyond_memory(grid) -> None:
 
     res = grid.resolution_m
     empty = LogOddsGrid(grid)
-    cell_bytes = sum(a.itemsize for a in (empty.log_odds, empty.observed, empty.hits, empty.misses))
+    arrays = [a.itemsize for a in (empty.log_odds, empty.hits, empty.misses)]
+    held, cell_bytes = sum(arrays), sum(arrays) + max(arrays)
     side_m = 2 * (grid.max_range_m + grid.grow_margin_m)
     cells = math.ceil(2 * grid.max_range_m / res) + 1 + 2 * max(math.ceil(grid.grow_margin_m / res), 1)
-    need, available = 2 * cells**2 * cell_bytes, available_bytes()
+    need, available = cells**2 * cell_bytes, available_bytes()
     if need <= available:
         return
-    finest = side_m / math.sqrt(available / (2 * cell_bytes))
+    finest = side_m / math.sqrt(available / cell_bytes)
     step = 10.0 ** (math.floor(math.log10(finest)) - 1)  # two significant digits, rounded up
     raise ConfigError(
         f"mapping.grid.resolution_m {res:g} makes the {side_m:g} x {side_m:g} m one scan may reach (max_range_m "
         f"{grid.max_range_m:g} about the sensor, grow_margin_m {grid.grow_margin_m:g} beyond) {cells} x {cells} "
-        f"cells, {need / 1e9:.1f} GB while the grid grows ({cell_bytes} bytes a cell, twice); {available / 1e9:.1f} GB "
-        f"of memory is available: use {math.ceil(finest / step) * step:.2g} m or coarser, or a shorter max_range_m")
+        f"cells, {need / 1e9:.1f} GB while the grid grows ({cell_bytes} bytes a cell: {held} held, "
+        f"{cell_bytes - held} copied); {available / 1e9:.1f} GB of memory is available: use "
+        f"{math.ceil(finest / step) * step:.2g} m or coarser, or a shorter max_range_m")
 
 
 def odometry_main() -> None:

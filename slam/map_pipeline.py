@@ -39,6 +39,7 @@ from slam.slam2d_config import Slam2dConfig
 # cleaned map's F1 from odometry poses 0.9475 -> 0.9492 against 16 at the same CPU; the odometry's
 # 1024 cost 1.5 ms more a scan and gain nothing further (0.9486).
 GRID_BUCKETS = 64
+PICTURE_SIDE_PX = 2000  # map.png's panels: finer maps are drawn at a coarser cell
 
 
 @dataclass
@@ -199,8 +200,7 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
     from mapping.cleanup import clean_map
     from mapping.evidence import evidence_path, write_evidence
 
-    grid = builder.grid()
-    hits, weak = builder.hit_counts(), builder.weak_cells()
+    grid, hits, weak = builder.finish()
     t0 = time.perf_counter()
     cleaned, report = clean_map(grid, cfg.mapping.cleanup, trajectory_xy=trajectory.positions_xyz[:, :2],
                                 hits=hits, weak=weak)
@@ -212,8 +212,11 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
         from datasets.trajectory_io import write_tum
 
         write_tum(out / "trajectory.tum", trajectory)
-    top = draw_top_view(None, {"trajectory": trajectory.positions_xyz[:, :2]}, grid=cleaned)  # a panel of map.png
-    side_by_side(out / "map.png", [grid_image(grid), grid_image(cleaned), top], ["as built", "cleaned", "trajectory"])
+    built_px, cleaned_px = _picture_grid(grid), _picture_grid(cleaned)
+    top = draw_top_view(None, {"trajectory": trajectory.positions_xyz[:, :2]}, grid=cleaned_px)  # a panel of map.png
+    side_by_side(out / "map.png", [grid_image(built_px), grid_image(cleaned_px), top],
+                 ["as built", "cleaned", "trajectory"])
+    del built_px, cleaned_px
     write_text_whole(out / "config.yaml", dump_yaml(cfg))
     summary.update({
         "map_shape": list(grid.shape), "resolution_m": grid.resolution_m, "origin_xy": list(grid.origin_xy),
@@ -222,6 +225,19 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
         "occupied_cells": report["after"]["occupied"], "free_cells": report["after"]["free"],
         "rays": builder.log_odds.rays_cast, "hits": builder.log_odds.hits_inserted, "scans_mapped": builder.scans,
     })
+
+
+def _picture_grid(grid):
+    """`grid` as map.png draws it: at most PICTURE_SIDE_PX cells a side, a coarser cell occupied
+    where any of its cells is, else free where any is (`mapping.working_grid`), so that a fine
+    map's picture holds no RGB copies of all of its cells."""
+    from mapping.working_grid import WorkingGrid
+
+    k = -(-max(grid.shape) // PICTURE_SIDE_PX)
+    if k <= 1:
+        return grid
+    work = WorkingGrid(grid.data, k, grid)
+    return work.as_grid(work.classes())
 
 
 def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=None,

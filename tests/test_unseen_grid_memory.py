@@ -4,7 +4,12 @@ Before, resolution_m 0.001 on an 8 s orchard-rows bag ran the odometry, then gre
 the kernel killed the process (23.8 GB resident after 131 s on a 23 GB machine): no line, no map,
 exit -9. A scan reaching max_range_m 25 m takes a 70 x 70 m square of cells (with the growth
 margin), 70001 x 70001 of them at 1 mm.
+
+A grid cell holds 8 bytes (float32 log-odds, uint16 hit and miss counts), 12 while the grid grows
+(one array copied at a time); before, 13 (an observed flag, int32 counts), 26 while it grew.
 """
+
+import numpy as np
 
 import pytest
 from typer.testing import CliRunner
@@ -30,8 +35,8 @@ def test_orchard_map_refuses_a_millimetre_grid_on_8_gb_before_reading_the_bag(tm
     assert result.exit_code == 1
     assert result.output.strip().splitlines()[-1] == (
         "orchard-map: error: mapping.grid.resolution_m 0.001 makes the 70 x 70 m one scan may reach (max_range_m 25 "
-        "about the sensor, grow_margin_m 10 beyond) 70001 x 70001 cells, 127.4 GB while the grid grows (13 bytes a "
-        "cell, twice); 8.0 GB of memory is available: use 0.004 m or coarser, or a shorter max_range_m")
+        "about the sensor, grow_margin_m 10 beyond) 70001 x 70001 cells, 58.8 GB while the grid grows (12 bytes a cell: "
+        "8 held, 4 copied); 8.0 GB of memory is available: use 0.0028 m or coarser, or a shorter max_range_m")
     assert not (tmp_path / "out").exists()
 
 
@@ -39,23 +44,23 @@ def test_the_resolution_it_names_and_the_default_pass(monkeypatch):
     from slam.cli import _refuse_grid_beyond_memory
 
     monkeypatch.setattr("datasets.memory.available_bytes", lambda: 8 * GB)
-    _refuse_grid_beyond_memory(GridConfig(resolution_m=0.004))  # 17.5k cells a side: 7.96 GB
-    _refuse_grid_beyond_memory(GridConfig())                    # 0.05 m: 51 MB
-    with pytest.raises(ConfigError, match=r"use 0.004 m or coarser"):
-        _refuse_grid_beyond_memory(GridConfig(resolution_m=0.0039))
+    _refuse_grid_beyond_memory(GridConfig(resolution_m=0.0028))  # 25k cells a side: 7.50 GB
+    _refuse_grid_beyond_memory(GridConfig())                     # 0.05 m: 24 MB
+    with pytest.raises(ConfigError, match=r"use 0.0028 m or coarser"):
+        _refuse_grid_beyond_memory(GridConfig(resolution_m=0.0027))
 
 
 def test_a_shorter_range_is_the_other_way_out(monkeypatch):
     from slam.cli import _refuse_grid_beyond_memory
 
     monkeypatch.setattr("datasets.memory.available_bytes", lambda: 8 * GB)
-    _refuse_grid_beyond_memory(GridConfig(resolution_m=0.001, max_range_m=5.0, grow_margin_m=1.0))  # 12k cells: 3.7 GB
+    _refuse_grid_beyond_memory(GridConfig(resolution_m=0.001, max_range_m=5.0, grow_margin_m=1.0))  # 12k cells: 1.7 GB
 
 
 def test_a_grid_no_machine_holds_is_refused_on_this_one():
     from slam.cli import _refuse_grid_beyond_memory
 
-    with pytest.raises(ConfigError, match=r"7000001 x 7000001 cells, 1274000.4 GB while the grid grows"):
+    with pytest.raises(ConfigError, match=r"7000001 x 7000001 cells, 588000.2 GB while the grid grows"):
         _refuse_grid_beyond_memory(GridConfig(resolution_m=1e-5))
 
 
@@ -75,3 +80,51 @@ def test_memory_that_runs_out_anyway_is_said_so_not_called_an_internal_error(tmp
     assert result.output.strip().splitlines()[-1] == (
         "orchard-map: error: out of memory: Unable to allocate 1.50 GiB for an array with shape (2, 5239, 19196) and "
         "data type float64 (a grid resolution or an input too large for this machine?)")
+
+
+def _observed_square(side_m, resolution_m=0.01):
+    """A grid that has seen a `side_m` square once: a fan of 720 beams from its centre."""
+    from mapping.grid import LogOddsGrid
+
+    grid = LogOddsGrid(GridConfig(resolution_m=resolution_m, grow_margin_m=0.0, max_free_range_m=side_m))
+    angles = np.linspace(-np.pi, np.pi, 720, endpoint=False)
+    reach = side_m / 2 / np.maximum(np.abs(np.cos(angles)), np.abs(np.sin(angles)))
+    ends = np.column_stack([np.cos(angles), np.sin(angles)]) * reach[:, None]
+    grid.integrate([0.0, 0.0], angles, reach - resolution_m, ends)
+    return grid
+
+
+def test_a_grid_cell_holds_eight_bytes():
+    grid = _observed_square(4.0)
+    cells = grid.log_odds.size
+    assert cells > 160_000
+    assert grid.log_odds.nbytes + grid.hits.nbytes + grid.misses.nbytes == 8 * cells
+    assert "observed" not in vars(grid) and grid.observed.sum() > 0.95 * cells
+
+
+def test_counts_widen_before_they_could_overflow_and_keep_their_values():
+    grid = _observed_square(1.0)
+    cell = tuple(np.argwhere(grid.hits == 1)[0])
+    grid.hits[cell] = 65535
+    grid.observations = 65535  # as if every one of them had hit it
+    grid.merge(_observed_square(1.0))
+    assert grid.hits.dtype == np.uint32 and grid.hits[cell] == 65536 and grid.observations == 65536
+
+
+def test_the_export_of_a_fine_grid_holds_no_temporary_of_the_whole_crop():
+    import tracemalloc
+
+    from mapping.builder import MapBuilder
+
+    builder = MapBuilder()
+    builder.log_odds = _observed_square(30.0)  # 3000 x 3000 cells
+    cells = builder.log_odds.log_odds.size
+    tracemalloc.start()
+    grid, hits, weak = builder.finish()
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    # the map (int8), its hit counts (uint16) and weak cells (bool), and one band's temporaries;
+    # before, 13 bytes a cell (int32 counts, float64 hit shares, bool masks of the whole crop)
+    assert grid.data.size == hits.size == weak.size >= 0.99 * cells
+    assert peak < 4 * cells + 30e6, peak / cells
+    assert builder.log_odds.log_odds.size == 0  # released: what follows holds the map, not the grid too
