@@ -7,6 +7,7 @@ SLAM trajectory over the odometry, accepted closures green, rejected red).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -29,6 +30,7 @@ def run_slam2d(scans: list[LaserScan2D], T_odom_laser: np.ndarray | None, config
     """SLAM over `scans` (N) with the odometry's laser poses T_odom_laser (N, 4, 4) at their stamps;
     None: no odometry, every scan is matched from a constant-velocity guess (`ConstantVelocity`)."""
     cfg = config or Slam2dConfig()
+    refuse_fields_beyond_memory(cfg)
     warnings, origin = [], None
     if T_odom_laser is not None and len(scans) > 1 and _never_moves(T_odom_laser):
         # A frozen odometry would pin every scan to one pose (no scan counts as moved): match them all
@@ -56,6 +58,31 @@ def run_slam2d(scans: list[LaserScan2D], T_odom_laser: np.ndarray | None, config
     if len(scans) > 1:
         result.summary["log_duration_s"] = (scans[-1].stamp_ns - scans[0].stamp_ns) * 1e-9
     return result
+
+
+def refuse_fields_beyond_memory(cfg: Slam2dConfig) -> None:
+    """A `resolution_m` too fine for this machine's memory fails before the first scan is matched,
+    not with the run killed: the likelihood field of the square one scan may reach (max_range_m about
+    the laser, the submap margin beyond) must fit, the local submap's field held while the next one
+    is built (its levels in float32 and, measured, 17 more bytes a cell for the distance transform)."""
+    from datasets.errors import ConfigError
+    from datasets.memory import available_bytes
+    from slam.slam2d import LOCAL_MARGIN_M
+
+    side_m = 2 * (cfg.max_range_m + LOCAL_MARGIN_M)
+    cells = math.ceil(side_m / cfg.resolution_m) + 1
+    cell_bytes = 2 * 4 * cfg.field_levels + 17
+    need, available = cells**2 * cell_bytes, available_bytes()
+    if need <= available:
+        return
+    finest = side_m / math.sqrt(available / cell_bytes)
+    step = 10.0 ** (math.floor(math.log10(finest)) - 1)  # two significant digits, rounded up
+    raise ConfigError(
+        f"slam2d.resolution_m {cfg.resolution_m:g} makes the {side_m:g} x {side_m:g} m one scan may reach (max_range_m "
+        f"{cfg.max_range_m:g} about the laser, {LOCAL_MARGIN_M:g} m margin) {cells} x {cells} cells, {need / 1e9:.1f} GB "
+        f"for the scan matcher's likelihood fields ({cell_bytes} bytes a cell: one held, one built); "
+        f"{available / 1e9:.1f} GB of memory is available: use {math.ceil(finest / step) * step:.2g} m or coarser, or a "
+        f"shorter slam2d.max_range_m")
 
 
 def _never_moves(T_odom_laser: np.ndarray, tol_m: float = 1e-3, tol_rad: float = 1e-3) -> bool:
