@@ -29,7 +29,7 @@ import bz2
 import gzip
 import lzma
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -432,6 +432,21 @@ def read_carmen(path) -> CarmenLog:
                      T_front, T_rear, params, skipped)
 
 
+def mapped_laser(log: CarmenLog) -> tuple[CarmenLog, str | None]:
+    """The log with the scans to map as its front scans, and a note on the laser left out, if any.
+
+    A log with a rear laser alone gives the rear one (its mounting from its lines' poses); with both,
+    the front laser, and the rear one is named as not mapped.
+    """
+    if log.scans or not log.rear_scans:
+        note = (f"two lasers: the front laser's {len(log.scans)} scans are mapped, the rear laser's "
+                f"{len(log.rear_scans)} are not" if log.scans and log.rear_scans else None)
+        return log, note
+    rear = replace(log, scans=log.rear_scans, scan_odometry=log.rear_scan_odometry,
+                   scan_laser_poses=log.rear_scan_laser_poses, T_base_laser=log.T_base_rear_laser)
+    return rear, None
+
+
 def read_corrected_poses(path, body: str = "laser") -> Trajectory:
     """The SLAM-corrected poses of a corrected CARMEN log as a reference Trajectory (frame "map").
 
@@ -440,7 +455,7 @@ def read_corrected_poses(path, body: str = "laser") -> Trajectory:
     """
     if body not in ("laser", "base"):
         raise DatasetError(f"corrected poses: body must be 'laser' or 'base', got '{body}'")
-    log = read_carmen(path)
+    log = mapped_laser(read_carmen(path))[0]
     if not log.scans:
         raise DatasetError(f"{path}: no laser lines with corrected poses")
     poses = log.scan_laser_poses.poses
@@ -519,7 +534,7 @@ def reference_for_scans(log: CarmenLog, corrected_path, body: str = "laser",
     Returns scan_idx (K,) and a reference Trajectory (K,) in frame "map", stamped with the matched
     scans' own (full-precision) stamps.
     """
-    corrected = read_carmen(corrected_path)
+    corrected = mapped_laser(read_carmen(corrected_path))[0]
     reference = read_corrected_poses(corrected_path, body)
     scan_idx, ref_idx = match_reference(log, reference, max_dt_ns, corrected.scans)
     if scan_idx.size == 0:

@@ -114,11 +114,14 @@ def _slam_poses(scans: list[LaserScan2D], T_odom_laser: np.ndarray, cfg: MapPipe
 
 def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary: dict, progress=None):
     """(scans, T_world_laser (N, 4, 4), trajectory of base poses, Slam2dResult or None)."""
-    from datasets.carmen import read_carmen, reference_for_scans
+    from datasets.carmen import mapped_laser, read_carmen, reference_for_scans
 
-    log = read_carmen(path)
+    log, note = mapped_laser(read_carmen(path))
     if not log.scans:
         raise SlamError(f"{path}: no laser scans to map")
+    summary["laser"] = "front" if log.scans[0].frame == "laser" else "rear (the log's only laser)"
+    if note:
+        summary.setdefault("warnings", []).append(note)
     if poses_path is not None and is_carmen_log(Path(poses_path)):
         idx, reference = reference_for_scans(log, poses_path, body="laser")
         summary["poses"] = f"corrected CARMEN log {poses_path}"

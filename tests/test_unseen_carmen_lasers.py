@@ -1,0 +1,58 @@
+"""CARMEN logs of a rear laser alone or of two lasers."""
+
+from __future__ import annotations
+
+import bz2
+
+import pytest
+
+from tests.conftest import require_file
+
+SCANS = 300
+
+
+@pytest.fixture(scope="module")
+def intel_cut(shared_data, tmp_path_factory):
+    """The first SCANS FLASER lines of the Intel log with its PARAM and ODOM lines up to them."""
+    lines, scans = [], 0
+    with bz2.open(require_file(shared_data / "carmen" / "intel.clf.bz2"), "rt") as log:
+        for line in log:  # the log's head only
+            scans += line.startswith("FLASER")
+            if scans > SCANS:
+                break
+            lines.append(line)
+    path = tmp_path_factory.mktemp("intel") / "cut.clf"
+    path.write_text("".join(lines))
+    return path
+
+
+def _as_rear(text: str) -> str:
+    return "".join(("RLASER" + line[6:]) if line.startswith("FLASER") else line for line in text.splitlines(True))
+
+
+def test_a_log_of_a_rear_laser_alone_maps_it(intel_cut, tmp_path):
+    from slam.map_pipeline import build_map
+
+    rear = tmp_path / "rear.clf"
+    rear.write_text(_as_rear(intel_cut.read_text()))
+    summary = build_map(rear, tmp_path / "rear")
+    front = build_map(intel_cut, tmp_path / "front")
+    assert summary["scans_mapped"] == SCANS and summary["laser"] == "rear (the log's only laser)"
+    assert summary.get("warnings", []) == []
+    # Intel's laser poses are its robot poses: the rear laser mounted as the front one maps the same
+    assert summary["occupied_cells"] == front["occupied_cells"] == 1176
+    assert (tmp_path / "rear" / "map.pgm").read_bytes() == (tmp_path / "front" / "map.pgm").read_bytes()
+
+
+def test_a_log_of_two_lasers_maps_the_front_one_and_says_so(intel_cut, tmp_path):
+    from slam.map_pipeline import build_map
+
+    text = intel_cut.read_text()
+    both = tmp_path / "both.clf"
+    both.write_text(text + "".join(line for line in _as_rear(text).splitlines(True) if line.startswith("RLASER")))
+    summary = build_map(both, tmp_path / "both")
+    front = build_map(intel_cut, tmp_path / "front")
+    assert summary["warnings"] == [f"two lasers: the front laser's {SCANS} scans are mapped, the rear laser's {SCANS} "
+                                   "are not"]
+    assert summary["laser"] == "front" and summary["occupied_cells"] == front["occupied_cells"]
+    assert (tmp_path / "both" / "map.pgm").read_bytes() == (tmp_path / "front" / "map.pgm").read_bytes()
