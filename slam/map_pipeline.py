@@ -130,6 +130,10 @@ def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary
         reference = _read_poses(Path(poses_path))
         valid, T_world_base = poses_at(reference, log.scan_stamps_ns, int(cfg.max_pose_gap_s * 1e9))
         idx = np.flatnonzero(valid)
+        if idx.size == 0:
+            t, s = reference.stamps_ns / 1e9, log.scan_stamps_ns / 1e9
+            raise SlamError(f"no scan of {path} lies within the poses' time span (poses {t[0]:.3f}-{t[-1]:.3f} s, "
+                            f"scans {s[0]:.3f}-{s[-1]:.3f} s: another clock?)")
         T_world_laser, frame = T_world_base[idx] @ log.T_base_laser, reference.frame
         summary["poses"] = f"TUM {poses_path} (base frame)"
     elif cfg.laser_slam:
@@ -141,12 +145,21 @@ def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary
         idx = np.arange(len(log.scans))
         T_world_laser, frame = log.scan_laser_poses.poses, log.scan_laser_poses.frame
         summary["poses"] = "the log's own odometry"
+    if len(idx) < len(log.scans):
+        summary.setdefault("warnings", []).append(_poses_miss_scans(Path(poses_path), log.scan_stamps_ns, idx))
     keep = np.arange(0, len(idx), cfg.scan_stride)
     scans = [log.scans[i] for i in idx[keep]]
     T_world_laser = T_world_laser[keep]
     stamps = np.array([s.stamp_ns for s in scans], np.int64)
     trajectory = Trajectory(stamps, T_world_laser @ invert(log.T_base_laser), frame)
     return scans, T_world_laser, trajectory, (slam if poses_path is None and cfg.laser_slam else None)
+
+
+def _poses_miss_scans(poses_path: Path, stamps_ns: np.ndarray, idx: np.ndarray) -> str:
+    """The warning for --poses that give poses to `idx` (some) of the scans stamped `stamps_ns` (N,) alone."""
+    t, s = stamps_ns[idx] / 1e9, stamps_ns / 1e9
+    return (f"{poses_path.name} gives poses to {idx.size} of the {s.size} scans (poses {t[0]:.3f}-{t[-1]:.3f} s, "
+            f"scans {s[0]:.3f}-{s[-1]:.3f} s): only those are mapped")
 
 
 def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfig, summary: dict, progress,

@@ -1,4 +1,4 @@
-"""CARMEN logs of a rear laser alone or of two lasers."""
+"""CARMEN logs of a rear laser alone or of two lasers, and poses that cover only part of a log."""
 
 from __future__ import annotations
 
@@ -56,3 +56,44 @@ def test_a_log_of_two_lasers_maps_the_front_one_and_says_so(intel_cut, tmp_path)
                                    "are not"]
     assert summary["laser"] == "front" and summary["occupied_cells"] == front["occupied_cells"]
     assert (tmp_path / "both" / "map.pgm").read_bytes() == (tmp_path / "front" / "map.pgm").read_bytes()
+
+
+def test_a_corrected_log_that_poses_some_scans_says_how_many(intel_cut, shared_data, tmp_path):
+    from slam.map_pipeline import build_map
+
+    corrected = require_file(shared_data / "carmen" / "intel-corrected.log.gz")
+    summary = build_map(intel_cut, tmp_path / "out", poses=corrected)
+    assert summary["scans_mapped"] == 12
+    assert summary["warnings"] == [f"intel-corrected.log.gz gives poses to 12 of the {SCANS} scans (poses 32.907-52.858 "
+                                   "s, scans 0.000-58.427 s): only those are mapped"]
+
+
+def _odometry_tum(intel_cut, path, keep: slice, shift_s: float = 0.0):
+    """The cut's own odometry poses `keep` as a TUM file, its stamps shifted by shift_s."""
+    from dataclasses import replace
+
+    from datasets.carmen import read_carmen
+    from datasets.trajectory_io import write_tum
+
+    odom = read_carmen(intel_cut).scan_odometry
+    write_tum(path, replace(odom, stamps_ns=odom.stamps_ns[keep] + int(shift_s * 1e9), poses=odom.poses[keep]))
+    return path
+
+
+def test_tum_poses_that_cover_part_of_a_log_say_how_many_scans_they_pose(intel_cut, tmp_path):
+    from slam.map_pipeline import build_map
+
+    summary = build_map(intel_cut, tmp_path / "out", poses=_odometry_tum(intel_cut, tmp_path / "part.tum", slice(100)))
+    assert summary["scans_mapped"] == 100
+    assert summary["warnings"] == [f"part.tum gives poses to 100 of the {SCANS} scans (poses 0.000-19.247 s, scans "
+                                   "0.000-58.427 s): only those are mapped"]
+
+
+def test_tum_poses_that_cover_no_scan_of_a_log_are_refused_with_both_spans(intel_cut, tmp_path):
+    from slam.errors import SlamError
+    from slam.map_pipeline import build_map
+
+    far = _odometry_tum(intel_cut, tmp_path / "far.tum", slice(100), shift_s=1000.0)
+    with pytest.raises(SlamError, match=r"^no scan of .*cut.clf lies within the poses' time span \(poses "
+                                        r"1000.000-1019.247 s, scans 0.000-58.427 s: another clock\?\)$"):
+        build_map(intel_cut, tmp_path / "out", poses=far)
