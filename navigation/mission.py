@@ -90,8 +90,11 @@ class Mission:
 
 def load_mission(path: str | Path) -> Mission:
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise MissionError(f"waypoint file not found: {path}")
+    if path.is_dir():
+        raise MissionError(f"waypoint file {path} is a folder")
+    # a pipe (--waypoints <(...), /dev/stdin) is read as a file is
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:

@@ -32,3 +32,22 @@ def test_a_mapping_without_waypoints_keeps_its_line(tmp_path):
     with pytest.raises(MissionError) as caught:
         load_mission(path)
     assert str(caught.value) == f"{path}: expected a non-empty list under 'waypoints'"
+
+
+def test_a_waypoint_file_given_through_a_pipe_is_read(tmp_path):
+    """--waypoints <(...) or /dev/stdin: before, 'waypoint file not found: /dev/fd/63' (not a regular file)."""
+    import os
+    import threading
+
+    fifo = tmp_path / "wp.fifo"
+    os.mkfifo(fifo)
+    writer = threading.Thread(target=lambda: fifo.write_text("waypoints:\n  - {x: 1.0, y: 2.0, yaw: 0.5}\n"), daemon=True)
+    writer.start()
+    mission = load_mission(fifo)
+    writer.join(timeout=10)
+    assert [(w.x, w.y, w.yaw) for w in mission.waypoints] == [(1.0, 2.0, 0.5)]
+
+
+def test_a_folder_given_as_the_waypoint_file_is_named_as_such(tmp_path):
+    with pytest.raises(MissionError, match=f"^waypoint file {tmp_path} is a folder$"):
+        load_mission(tmp_path)
