@@ -102,9 +102,21 @@ def _frame_details(bag, topic: str) -> dict:
     if hasattr(msg, "child_frame_id"):
         out["child_frame"] = msg.child_frame_id
     if hasattr(msg, "ranges"):
-        beams = len(msg.ranges)
-        out["beams"] = beams
-        out["fov_deg"] = round(float(np.degrees(msg.angle_increment * max(beams - 1, 0))), 3)
+        out.update(_beam_details(bag, topic, msg))
+    return out
+
+
+def _beam_details(bag, topic: str, msg) -> dict:
+    """Beams and field of view (|angle_max - angle_min|, its sense) of the first scan with any beam
+    among the first _GRAVITY_SAMPLES (a driver's first scan may be empty)."""
+    first_empty = not len(msg.ranges)
+    if first_empty:
+        msg = next((m for _, m in bag.first_messages(topic, _GRAVITY_SAMPLES) if len(m.ranges)), msg)
+    beams = len(msg.ranges)
+    out = {"beams": beams, "fov_deg": round(float(np.degrees(abs(msg.angle_increment) * max(beams - 1, 0))), 3),
+           "sense": "clockwise" if msg.angle_increment < 0 else "counter-clockwise"}
+    if first_empty and beams:
+        out["first_scan_empty"] = True
     return out
 
 
@@ -224,8 +236,16 @@ def _details(entry: dict) -> list[str]:
     if "gravity" in entry:
         lines.append(entry["gravity"])
     if "beams" in entry:
-        lines.append(f"{entry['beams']} beams" + (f" over {entry['fov_deg']:g} deg" if "fov_deg" in entry else ""))
+        lines.append(_beams_text(entry))
     return lines
+
+
+def _beams_text(entry: dict) -> str:
+    """'681 beams over 240 deg', ', clockwise' for a negative angle_increment (an upside-down laser)."""
+    text = f"{entry['beams']} beams" + (f" over {entry['fov_deg']:g} deg" if "fov_deg" in entry else "")
+    if entry.get("sense") == "clockwise":
+        text += ", clockwise (negative angle_increment: mounted upside down?)"
+    return text + ("; the first scan has none" if entry.get("first_scan_empty") else "")
 
 
 class _IndentedLines:
@@ -315,8 +335,11 @@ def describe_carmen(path: Path) -> dict:
     topics = {}
     for name, scans in (("front_laser", log.scans), ("rear_laser", log.rear_scans)):
         if scans:
-            topics[name] = _series_entry("scan", "LaserScan2D", [s.stamp_ns for s in scans],
-                                         {"frame": scans[0].frame, "beams": int(scans[0].ranges_m.shape[0])})
+            beams = next((s.ranges_m.shape[0] for s in scans if s.ranges_m.shape[0]), 0)  # the first with any
+            extra = {"frame": scans[0].frame, "beams": int(beams)}
+            if beams and not scans[0].ranges_m.shape[0]:
+                extra["first_scan_empty"] = True
+            topics[name] = _series_entry("scan", "LaserScan2D", [s.stamp_ns for s in scans], extra)
     if log.odometry:
         topics["odometry"] = _series_entry("odom", "WheelOdometry", [o.stamp_ns for o in log.odometry],
                                            {"frame": log.odometry[0].frame})

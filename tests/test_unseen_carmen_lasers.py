@@ -1,9 +1,12 @@
-"""CARMEN logs of a rear laser alone or of two lasers, and poses that cover only part of a log."""
+"""CARMEN logs of a rear laser alone or of two lasers, corrected logs that cover only part of a log,
+and what orchard-info says of an upside-down or empty LaserScan."""
 
 from __future__ import annotations
 
 import bz2
+import math
 
+import numpy as np
 import pytest
 
 from tests.conftest import require_file
@@ -97,3 +100,42 @@ def test_tum_poses_that_cover_no_scan_of_a_log_are_refused_with_both_spans(intel
     with pytest.raises(SlamError, match=r"^no scan of .*cut.clf lies within the poses' time span \(poses "
                                         r"1000.000-1019.247 s, scans 0.000-58.427 s: another clock\?\)$"):
         build_map(intel_cut, tmp_path / "out", poses=far)
+
+
+def _scan_bag(path, scans):
+    from datasets.bag_writer import BagWriter
+
+    with BagWriter(path) as bag:
+        for scan in scans:  # one message each
+            bag.write("/scan", scan)
+    return path
+
+
+def test_info_gives_an_upside_down_scan_its_field_of_view_and_sense_and_skips_an_empty_first_scan(tmp_path):
+    from datasets.info import describe, render
+    from datasets.records import LaserScan2D
+    from rich.console import Console
+
+    inc = -math.radians(0.5)
+    scans = [LaserScan2D(1_000_000_000, math.pi, inc, np.zeros(0), 0.1, 30.0)]
+    scans += [LaserScan2D(1_000_000_000 + k * 100_000_000, math.pi, inc, np.full(720, 5.0), 0.1, 30.0)
+              for k in range(1, 6)]
+    report = describe(_scan_bag(tmp_path / "upside_down", scans))
+    entry = report["topics"]["/scan"]
+    assert entry["beams"] == 720 and entry["fov_deg"] == pytest.approx(359.5)
+    console = Console(width=200, record=True)
+    console.print(render(report))
+    assert ("720 beams over 359.5 deg, clockwise (negative angle_increment: mounted upside down?); the first scan has "
+            "none") in console.export_text()
+
+
+def test_info_gives_a_log_whose_first_scan_is_empty_the_beams_of_the_next(intel_cut, tmp_path):
+    from datasets.info import _details, describe
+
+    lines = intel_cut.read_text().splitlines(True)
+    at = next(k for k, line in enumerate(lines) if line.startswith("FLASER"))
+    lines.insert(at, "FLASER 0 0.0 0.0 0.0 0.0 0.0 0.0 0.000001 nohost 0.000001\n")  # a scan of no beam first
+    (tmp_path / "empty_first.clf").write_text("".join(lines))
+    entry = describe(tmp_path / "empty_first.clf")["topics"]["front_laser"]
+    assert entry["count"] == SCANS + 1 and entry["beams"] == 180
+    assert _details(entry)[-1] == "180 beams; the first scan has none"
