@@ -130,10 +130,7 @@ def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary
         reference = _read_poses(Path(poses_path))
         valid, T_world_base = poses_at(reference, log.scan_stamps_ns, int(cfg.max_pose_gap_s * 1e9))
         idx = np.flatnonzero(valid)
-        if idx.size == 0:
-            t, s = reference.stamps_ns / 1e9, log.scan_stamps_ns / 1e9
-            raise SlamError(f"no scan of {path} lies within the poses' time span (poses {t[0]:.3f}-{t[-1]:.3f} s, "
-                            f"scans {s[0]:.3f}-{s[-1]:.3f} s: another clock?)")
+        _refuse_no_scan_posed(path, reference.stamps_ns, log.scan_stamps_ns, idx)
         T_world_laser, frame = T_world_base[idx] @ log.T_base_laser, reference.frame
         summary["poses"] = f"TUM {poses_path} (base frame)"
     elif cfg.laser_slam:
@@ -153,6 +150,14 @@ def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary
     stamps = np.array([s.stamp_ns for s in scans], np.int64)
     trajectory = Trajectory(stamps, T_world_laser @ invert(log.T_base_laser), frame)
     return scans, T_world_laser, trajectory, (slam if poses_path is None and cfg.laser_slam else None)
+
+
+def _refuse_no_scan_posed(source: Path, pose_stamps_ns: np.ndarray, scan_stamps_ns: np.ndarray, idx: np.ndarray) -> None:
+    """The 3D path's refusal where poses were given to none (`idx` empty) of the scans."""
+    if idx.size == 0:
+        t, s = pose_stamps_ns / 1e9, scan_stamps_ns / 1e9
+        raise SlamError(f"no scan of {source} lies within the poses' time span (poses {t[0]:.3f}-{t[-1]:.3f} s, "
+                        f"scans {s[0]:.3f}-{s[-1]:.3f} s: another clock?)")
 
 
 def _poses_miss_scans(poses_path: Path, stamps_ns: np.ndarray, idx: np.ndarray) -> str:
@@ -192,8 +197,14 @@ def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfi
         T_world_base[:, 2, 3] = 0.0
         summary["poses"] = "2D SLAM on the scans alone (no odometry: constant-velocity guess)"
     else:
-        valid, T_world_base = poses_at(trajectory, np.array([s.stamp_ns for s in scans]), int(cfg.max_pose_gap_s * 1e9))
+        stamps_ns = np.array([s.stamp_ns for s in scans], np.int64)
+        valid, T_world_base = poses_at(trajectory, stamps_ns, int(cfg.max_pose_gap_s * 1e9))
         frame = trajectory.frame
+        if poses_path is not None:
+            _refuse_no_scan_posed(Path(reader.path), trajectory.stamps_ns, stamps_ns, np.flatnonzero(valid))
+            if not valid.all():
+                summary.setdefault("warnings", []).append(_poses_miss_scans(Path(poses_path), stamps_ns,
+                                                                            np.flatnonzero(valid)))
     if trajectory is not None and poses_path is None and cfg.laser_slam:
         valid_idx = np.flatnonzero(valid)
         T_slam, slam = _slam_poses([scans[i] for i in valid_idx], T_world_base[valid_idx] @ T_base_laser, cfg,

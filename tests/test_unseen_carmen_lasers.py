@@ -139,3 +139,35 @@ def test_info_gives_a_log_whose_first_scan_is_empty_the_beams_of_the_next(intel_
     entry = describe(tmp_path / "empty_first.clf")["topics"]["front_laser"]
     assert entry["count"] == SCANS + 1 and entry["beams"] == 180
     assert _details(entry)[-1] == "180 beams; the first scan has none"
+
+
+def _ring_bag(path, scans: int = 20):
+    """A LaserScan bag at 10 Hz from 1 s: 360 beams, a wall 5 m round the laser."""
+    from datasets.records import LaserScan2D
+
+    return _scan_bag(path, [LaserScan2D(1_000_000_000 + k * 100_000_000, -math.pi, math.radians(1.0),
+                                        np.full(360, 5.0), 0.1, 30.0) for k in range(scans)])
+
+
+def _still_tum(path, stamps_ns):
+    from datasets.records import Trajectory
+    from datasets.trajectory_io import write_tum
+
+    write_tum(path, Trajectory(np.asarray(stamps_ns, np.int64), np.tile(np.eye(4), (len(stamps_ns), 1, 1)), "map",
+                               "base_link"))
+    return path
+
+
+def test_tum_poses_that_cover_part_of_a_laser_scan_bag_say_how_many_scans_they_pose(tmp_path):
+    from slam.errors import SlamError
+    from slam.map_pipeline import build_map
+
+    bag = _ring_bag(tmp_path / "ring")
+    stamps = 1_000_000_000 + np.arange(10) * 100_000_000  # the first 10 scans
+    summary = build_map(bag, tmp_path / "out", poses=_still_tum(tmp_path / "part.tum", stamps))
+    assert summary["scans_mapped"] == 10
+    assert summary["warnings"] == ["part.tum gives poses to 10 of the 20 scans (poses 1.000-1.900 s, scans "
+                                   "1.000-2.900 s): only those are mapped"]
+    with pytest.raises(SlamError, match=r"^no scan of .*ring lies within the poses' time span \(poses "
+                                        r"1001.000-1001.900 s, scans 1.000-2.900 s: another clock\?\)$"):
+        build_map(bag, tmp_path / "far", poses=_still_tum(tmp_path / "far.tum", stamps + 1000 * 10**9))
