@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -72,4 +73,19 @@ def run_row_plan(grid: OccupancyGrid, start_xy, start_yaw_rad, config: Navigatio
              "yaw": float(route.lanes[0].yaw_rad if start_yaw_rad is None else start_yaw_rad)}
     write_text_whole(out_dir / "waypoints.yaml", yaml.safe_dump({"start": start, "waypoints": route.waypoints()},
                                                                 sort_keys=False, default_flow_style=None))
-    return {"planner": config.planner.name, "rows": len(model.rows), **route.summary()}
+    summary = {"planner": config.planner.name, "rows": len(model.rows), **route.summary()}
+    short = _short_lanes(route)
+    if short:
+        warnings.warn(short)
+        summary["warnings"] = [short]
+    return summary
+
+
+def _short_lanes(route, full: float = 0.95) -> str | None:
+    """The lanes the route leaves partly uncovered, in words (a footprint wider than the lane, a block)."""
+    low = [(lane.index, share) for lane, share in zip(route.lanes, route.coverage) if share < full]
+    if not low:
+        return None
+    lanes = ", ".join(f"lane {index} {100 * share:.0f} %" for index, share in sorted(low))
+    return (f"the route leaves lanes uncovered ({lanes} of the centre line within {route.coverage_radius_m:.1f} m): "
+            f"the robot does not fit between those rows, or something blocks them")

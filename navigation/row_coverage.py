@@ -22,7 +22,7 @@ from datasets.records import OccupancyGrid
 from mapping.rows import RowModel, detect_rows
 from navigation.config import NavigationConfig
 from navigation.costmap import INSCRIBED, Costmap
-from navigation.errors import NavigationError, NoTreeRows
+from navigation.errors import NavigationError, NoTreeRows, StartOccupied, StartOutsideMap
 from navigation.planners import GlobalPlanner, Plan, traversable
 from navigation.planners.postprocess import densify
 
@@ -198,6 +198,8 @@ def plan_row_coverage(grid: OccupancyGrid, costmap: Costmap, start_xy, config: N
         try:
             legs.append(planner.plan(costmap, tuple(here), tuple(goal), yaw))
         except NavigationError as exc:
+            if k == 0 and isinstance(exc, (StartOccupied, StartOutsideMap)):
+                raise  # the user's own start: the planner's line names it
             raise type(exc)(_leg_failure(lanes[k // 2], k % 2, len(lanes), len(model.rows), exc)) from None
         here = legs[-1].path_xy[-1]
     path = np.vstack([legs[0].path_xy] + [leg.path_xy[1:] for leg in legs[1:]])

@@ -2,6 +2,7 @@
 a goal the user never gave, 'no path from start (26.53, 2.12) to goal (26.65, 6.10): ...', with no
 word that it was a lane's end; now the line says which lane, where it runs and which of its ends."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -41,3 +42,30 @@ def test_a_lane_no_leg_reaches_is_named_with_its_end(tmp_path):
     assert line.startswith("orchard-plan: error: lane 1 of the 3 between the 2 tree rows found, from ("), line
     assert "): its entry: no path from start (" in line and "not connected through traversable cells" in line, line
     assert not (tmp_path / "plan").exists()
+
+
+def test_lanes_the_robot_does_not_fit_are_named_in_a_warning(tmp_path):
+    """A 3.4 m wide footprint between rows 4 m apart: before, exit 0 with coverage 0.03 in the summary only."""
+    map_yaml = tmp_path / "rows.yaml"
+    save_map(framed(orchard_grid(30, 13)), map_yaml)
+    config = tmp_path / "wide.yaml"
+    config.write_text("footprint:\n  length_m: 3.5\n  width_m: 3.4\n")
+    res = subprocess.run([str(BIN / "orchard-plan"), "--map", str(map_yaml), "--start", "2,6", "--rows", "--config",
+                          str(config), "-o", str(tmp_path / "plan"), "--json"], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads(res.stdout)
+    low = [share for share in summary["coverage_per_lane"] if share < 0.95]
+    assert low and max(low) < 0.1
+    line = ("the route leaves lanes uncovered (lane 0 3 %, lane 1 3 % of the centre line within 0.3 m): the robot "
+            "does not fit between those rows, or something blocks them")
+    assert res.stderr.strip() == f"orchard-plan: warning: {line}"
+    assert summary["warnings"] == [line]
+
+
+def test_a_start_in_an_obstacle_keeps_the_planners_line(tmp_path):
+    map_yaml = tmp_path / "rows.yaml"
+    save_map(framed(orchard_grid(30, 13)), map_yaml)
+    res = subprocess.run([str(BIN / "orchard-plan"), "--map", str(map_yaml), "--start", "-0.02,6", "--rows",
+                          "-o", str(tmp_path / "plan")], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 1
+    assert res.stderr.strip() == "orchard-plan: error: start (-0.02, 6.00) lies in inscribed inflation (cost 253)"
