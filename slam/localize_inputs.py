@@ -193,11 +193,11 @@ def reversals_mirrored(scan_odometry: Trajectory, odometry: list) -> tuple[Traje
 
 
 def _open_carmen(path: Path, odometry: str, cfg, window) -> Recording:
-    from datasets.carmen import read_carmen
+    from datasets.carmen import mapped_laser, read_carmen
 
-    log = read_carmen(path)
+    log, _ = mapped_laser(read_carmen(path))  # the front laser, or a rear one where it is the only one
     if not log.scans:
-        raise SlamError(f"no scan in {path}: no FLASER or ROBOTLASER1 lines")
+        raise SlamError(f"no scan in {path}: no FLASER, RLASER, ROBOTLASER1 or RAWLASER lines")
     if odometry == "lio":
         raise SlamError(f"--odometry lio needs a 3D LiDAR bag; {path} is a CARMEN log (use wheel or a .tum file)")
     if odometry == "wheel":
@@ -219,7 +219,8 @@ def _open_carmen(path: Path, odometry: str, cfg, window) -> Recording:
     chosen = np.flatnonzero(_in_window(stamps, int(stamps[0]), window))
     if chosen.size == 0:
         raise SlamError(f"no scan in {path} within the chosen time range")
-    description = {"scan_source": "CARMEN front laser", "extrinsics_scan": "CARMEN laser offset", "odometry": track.source}
+    laser = "front" if log.scans[0].frame == "laser" else "rear"
+    description = {"scan_source": f"CARMEN {laser} laser", "extrinsics_scan": "CARMEN laser offset", "odometry": track.source}
 
     def scans(progress):
         valid = track.covers(stamps)

@@ -171,3 +171,18 @@ def test_tum_poses_that_cover_part_of_a_laser_scan_bag_say_how_many_scans_they_p
     with pytest.raises(SlamError, match=r"^no scan of .*ring lies within the poses' time span \(poses "
                                         r"1001.000-1001.900 s, scans 1.000-2.900 s: another clock\?\)$"):
         build_map(bag, tmp_path / "far", poses=_still_tum(tmp_path / "far.tum", stamps + 1000 * 10**9))
+
+
+def test_a_log_of_a_rear_laser_alone_localises_as_the_front_one(intel_cut, tmp_path):
+    # Before: 'no scan in rear.clf: no FLASER or ROBOTLASER1 lines', exit 1.
+    from slam.localize_pipeline import run_localization
+    from slam.map_pipeline import build_map
+
+    rear = tmp_path / "rear.clf"
+    rear.write_text(_as_rear(intel_cut.read_text()))
+    build_map(intel_cut, tmp_path / "map")
+    start = "0,0,0"  # the map's origin is the first scan's pose
+    front = run_localization(tmp_path / "map" / "map.yaml", intel_cut, tmp_path / "front", initial_pose=start)
+    summary = run_localization(tmp_path / "map" / "map.yaml", rear, tmp_path / "rear", initial_pose=start)
+    assert summary["scan_source"] == "CARMEN rear laser" and front["scan_source"] == "CARMEN front laser"
+    assert (tmp_path / "rear" / "trajectory.tum").read_text() == (tmp_path / "front" / "trajectory.tum").read_text()
