@@ -167,6 +167,26 @@ def _poses_miss_scans(poses_path: Path, stamps_ns: np.ndarray, idx: np.ndarray) 
             f"scans {s[0]:.3f}-{s[-1]:.3f} s): only those are mapped")
 
 
+def _wheel_trajectory(reader, odom: str, tf, cfg: MapPipelineConfig, summary: dict) -> Trajectory | None:
+    """The base's poses from the wheel odometry on `odom`, moved from its child frame onto the base
+    (as orchard-odometry and orchard-localize do); None, with a warning, where no transform joins
+    them and scan matching can map alone."""
+    from slam.wheel_increments import odometry_mount, poses_in_base, unknown_mount
+
+    records = [r for _, r in reader.records([odom])]
+    base = cfg.odometry.base_frame
+    T_base_child = odometry_mount(records[0].child_frame, base, tf, cfg.odometry.urdf)
+    if T_base_child is None:
+        line = unknown_mount(odom, records[0].child_frame, base)
+        if not cfg.laser_slam:
+            raise SlamError(f"{line}: give --poses, or leave laser_slam on to map it by scan matching alone")
+        summary.setdefault("warnings", []).append(f"{line}: mapped by scan matching alone")
+        return None
+    summary["poses"] = f"wheel odometry {odom}"
+    poses = poses_in_base(np.stack([r.T_odom_base for r in records]), T_base_child)
+    return Trajectory(np.array([r.stamp_ns for r in records]), poses, records[0].frame)
+
+
 def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfig, summary: dict, progress,
                            odom_topic: str | None = None):
     """(scans, T_world_sensor (N, 4, 4), trajectory of base poses) of a planar-scan bag."""
@@ -181,10 +201,7 @@ def _bag_scan_observations(reader, topic: str, poses_path, cfg: MapPipelineConfi
                             "CARMEN log), or leave laser_slam on to map it by scan matching alone")
         trajectory = None
         if odom is not None:
-            records = [r for _, r in reader.records([odom])]
-            trajectory = Trajectory(np.array([r.stamp_ns for r in records]),
-                                    np.stack([r.T_odom_base for r in records]), records[0].frame)
-            summary["poses"] = f"wheel odometry {odom}"
+            trajectory = _wheel_trajectory(reader, odom, tf, cfg, summary)
     scans = [r for _, r in reader.records([topic], progress=progress)]
     if not scans:
         raise SlamError(f"no LaserScan messages on {topic}")

@@ -161,3 +161,41 @@ def test_localize_names_an_odometry_frame_other_than_odom(sim_bag, tmp_path):
     mixed = _odometry_frames_bag(sim_bag, tmp_path / "mixed", lambda t: "odom" if t < 1.5 else "wheel_odom")
     with pytest.raises(SlamError, match=r"/odom of .* mixes header frames 'odom', 'wheel_odom': give one odometry"):
         open_recording(mixed)
+
+
+def _scan_bag(src, dst, child: str, with_mount: bool, end_s: float = 6.0):
+    """The simulated bag's LaserScan, its mounts and /odom (as `child`'s poses) alone: a 2D robot's bag."""
+    from datasets.bag_writer import BagWriter
+    from datasets.bags import BagReader
+
+    with BagReader(src) as source, BagWriter(dst) as out:
+        tf = source.static_transforms()
+        first = next(r for _, r in source.records(["/scan"]))
+        mounts = [StaticTransform("base_link", first.frame, tf.lookup("base_link", first.frame))]
+        if with_mount:
+            mounts.append(StaticTransform("base_link", "wheel_link", T_BASE_WHEEL))
+        out.write_static_transforms(mounts, source.start_ns)
+        for topic, record in source.records(["/scan", "/odom"], end_s=end_s):
+            out.write(topic, as_wheel_link(record) if topic == "/odom" and child == "wheel_link" else record)
+    return dst
+
+
+def test_orchard_map_of_a_laser_scan_bag_moves_the_odometry_onto_the_base(sim_bag, tmp_path):
+    # Before: the wheel_link's poses were taken as the base's: the scans placed 0.5 m aside and turned 90 deg.
+    from datasets.trajectory_io import read_tum
+    from slam.map_pipeline import build_map
+
+    base = build_map(_scan_bag(sim_bag, tmp_path / "base_bag", "base_link", False), tmp_path / "base")
+    moved = build_map(_scan_bag(sim_bag, tmp_path / "wheel_bag", "wheel_link", True), tmp_path / "wheel")
+    assert moved["poses"] == base["poses"] == "2D SLAM on the scans and wheel odometry /odom"
+    a, b = (read_tum(tmp_path / name / "trajectory.tum") for name in ("base", "wheel"))
+    assert np.abs(a.poses - b.poses).max() < 1e-3
+
+
+def test_orchard_map_of_a_laser_scan_bag_maps_by_scan_matching_where_no_mount_is_known(sim_bag, tmp_path):
+    from slam.map_pipeline import build_map
+
+    summary = build_map(_scan_bag(sim_bag, tmp_path / "bag", "wheel_link", False, end_s=3.0), tmp_path / "out")
+    assert summary["poses"] == "2D SLAM on the scans alone (no odometry: constant-velocity guess)"
+    assert summary["warnings"] == ["/odom gives the poses of 'wheel_link' (its child_frame_id), not base_link, and "
+                                   "no /tf_static or URDF transform joins them: mapped by scan matching alone"]
