@@ -170,7 +170,7 @@ def navigate(
         write_results(None, summary, as_json=json_out)
         if not json_out:
             print_summary(f"orchard-navigate --live -> {out}", summary)
-        return 0
+        return _mission_status(summary, out)
     if not sim:
         raise NavigationError("give --sim (closed loop with the simulator) or --live (a robot over Zenoh)")
     live_only = {"--scan-source": scan_source != "auto", "--wait-for-pose": wait_for_pose is not None,
@@ -190,7 +190,13 @@ def navigate(
     write_results(out, summary, cfg, as_json=json_out)
     if not json_out:
         print_summary(f"orchard-navigate -> {out}", summary)
-    failure = mission_failure(summary)
+    return _mission_status(summary, out)
+
+
+def _mission_status(summary: dict, out) -> int:
+    """0 for a mission completed without a collision or stopped by the user (Ctrl-C, --live), else
+    MISSION_FAILED with its one line."""
+    failure = None if summary["status"] == "interrupted" else mission_failure(summary)
     if failure is None:
         return 0
     typer.echo(f"orchard-navigate: error: {failure}; its results are in {out}", err=True)

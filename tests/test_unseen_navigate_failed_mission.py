@@ -51,3 +51,19 @@ def test_a_completed_mission_still_exits_0_without_a_line(orchard_map, tmp_path)
     assert res.returncode == 0, res.stderr
     assert res.stderr.strip() == ""
     assert json.loads(res.stdout)["status"] == "completed"
+
+
+def test_a_live_mission_that_gets_no_pose_exits_3_with_its_reason(orchard_map, tmp_path):
+    # --live as --sim: before, exit 0 with status 'no_pose' in the summary alone.
+    from tests.test_live_navigate import free_port
+
+    wp = tmp_path / "wp.yaml"
+    wp.write_text("start: {x: 2.5, y: 2.0, yaw: 1.5708}\nwaypoints:\n  - {x: 2.5, y: 10.0, yaw: 1.5708}\n")
+    res = subprocess.run([str(BIN / "orchard-navigate"), "--map", str(orchard_map), "--waypoints", str(wp), "--live",
+                          "--listen", f"tcp/127.0.0.1:{free_port()}", "--wait-for-pose", "1", "-o", str(tmp_path / "nav"),
+                          "--json"], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 3, res.stderr
+    assert res.stderr.strip().splitlines()[-1] == (
+        "orchard-navigate: error: the mission ended 'no_pose' (no pose (amcl_pose and tf map -> odom) within 1 s); "
+        f"its results are in {tmp_path / 'nav'}")
+    assert json.loads((tmp_path / "nav" / "summary.json").read_text())["status"] == "no_pose"
