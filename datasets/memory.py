@@ -3,6 +3,7 @@ swapping, within the cgroup's limit where one is set (a container)."""
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -34,3 +35,11 @@ def available_bytes() -> int:
     if not found:
         return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
     return max(0, min(found))
+
+
+def finest_fitting_m(side_m: float, bytes_per_cell: float, available: int) -> float:
+    """The finest cell size, two significant digits rounded up, at which a square of side_m metres
+    of cells of bytes_per_cell fits in `available` bytes."""
+    finest = side_m / math.sqrt(max(available, 1) / bytes_per_cell)
+    step = 10.0 ** (math.floor(math.log10(finest)) - 1)
+    return math.ceil(finest / step) * step

@@ -247,7 +247,7 @@ def _refuse_grid_beyond_memory(grid) -> None:
     import math
 
     from datasets.errors import ConfigError
-    from datasets.memory import available_bytes
+    from datasets.memory import available_bytes, finest_fitting_m
     from mapping.grid import LogOddsGrid
 
     res = grid.resolution_m
@@ -259,14 +259,13 @@ def _refuse_grid_beyond_memory(grid) -> None:
     need, available = cells**2 * cell_bytes, available_bytes()
     if need <= available:
         return
-    finest = side_m / math.sqrt(available / cell_bytes)
-    step = 10.0 ** (math.floor(math.log10(finest)) - 1)  # two significant digits, rounded up
+    finest = finest_fitting_m(side_m, cell_bytes, available)
     raise ConfigError(
         f"mapping.grid.resolution_m {res:g} makes the {side_m:g} x {side_m:g} m one scan may reach (max_range_m "
         f"{grid.max_range_m:g} about the sensor, grow_margin_m {grid.grow_margin_m:g} beyond) {cells} x {cells} "
         f"cells, {need / 1e9:.1f} GB while the grid grows ({cell_bytes} bytes a cell: {held} held, "
         f"{cell_bytes - held} copied); {available / 1e9:.1f} GB of memory is available: use "
-        f"{math.ceil(finest / step) * step:.2g} m or coarser, or a shorter max_range_m")
+        f"{finest:.2g} m or coarser, or a shorter max_range_m")
 
 
 def odometry_main() -> None:

@@ -66,7 +66,7 @@ def refuse_fields_beyond_memory(cfg: Slam2dConfig) -> None:
     the laser, the submap margin beyond) must fit, the local submap's field held while the next one
     is built (its levels in float32 and, measured, 17 more bytes a cell for the distance transform)."""
     from datasets.errors import ConfigError
-    from datasets.memory import available_bytes
+    from datasets.memory import available_bytes, finest_fitting_m
     from slam.slam2d import LOCAL_MARGIN_M
 
     side_m = 2 * (cfg.max_range_m + LOCAL_MARGIN_M)
@@ -75,13 +75,12 @@ def refuse_fields_beyond_memory(cfg: Slam2dConfig) -> None:
     need, available = cells**2 * cell_bytes, available_bytes()
     if need <= available:
         return
-    finest = side_m / math.sqrt(available / cell_bytes)
-    step = 10.0 ** (math.floor(math.log10(finest)) - 1)  # two significant digits, rounded up
+    finest = finest_fitting_m(side_m, cell_bytes, available)
     raise ConfigError(
         f"slam2d.resolution_m {cfg.resolution_m:g} makes the {side_m:g} x {side_m:g} m one scan may reach (max_range_m "
         f"{cfg.max_range_m:g} about the laser, {LOCAL_MARGIN_M:g} m margin) {cells} x {cells} cells, {need / 1e9:.1f} GB "
         f"for the scan matcher's likelihood fields ({cell_bytes} bytes a cell: one held, one built); "
-        f"{available / 1e9:.1f} GB of memory is available: use {math.ceil(finest / step) * step:.2g} m or coarser, or a "
+        f"{available / 1e9:.1f} GB of memory is available: use {finest:.2g} m or coarser, or a "
         f"shorter slam2d.max_range_m")
 
 
