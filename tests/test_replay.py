@@ -1,5 +1,7 @@
 """orchard-replay: a bag's messages on the wire, in order, with their timing scaled by the rate."""
 
+import json
+import signal
 import socket
 import subprocess
 import sys
@@ -24,6 +26,28 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def localize_replayed(bag, map_yaml, out, *options, rate=2.0, topics=()):
+    """`orchard-localize --live MAP --scan-topic /scan OPTIONS` on a free loopback port (scouting is
+    off in every session), fed `bag` (its `topics`, () for all) at `rate`, stopped with Ctrl-C
+    1.5 s after the replay: (its summary, its stderr lines); it must exit 0."""
+    port = free_port()
+    node = subprocess.Popen([sys.executable, "-c", "from slam.cli import localize_main; localize_main()", "--live",
+                             "--map", str(map_yaml), "--scan-topic", "/scan", *options,
+                             "--listen", f"tcp/127.0.0.1:{port}", "-o", str(out), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        with LiveSession(LiveConfig(connect=(f"tcp/127.0.0.1:{port}",))) as session:
+            sent = replay_bag(bag, session, ReplayConfig(rate=rate, topics=topics, wait_for_subscribers_s=120.0))
+        assert sent["subscribers_matched"]
+        time.sleep(1.5)
+        node.send_signal(signal.SIGINT)
+        stdout, stderr = node.communicate(timeout=60)
+    finally:
+        node.kill()
+    assert node.returncode == 0, stderr
+    return json.loads(stdout), stderr.splitlines()
 
 
 def write_bag(path, fmt="ros2", seconds=1.0):

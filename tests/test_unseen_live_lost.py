@@ -5,18 +5,11 @@ replayed at 4x against its map with the resolution written twice its size, 199 o
 while it runs (once every scan has been lost for starved_notice_s of scan time, so that a global
 start still converging is not taken for it) and with the whole run's count as it stops."""
 
-import json
 import re
-import signal
-import subprocess
-import sys
-import time
 
 import pytest
 
-from datasets.live import LiveConfig, LiveSession
-from datasets.replay import ReplayConfig, replay_bag
-from test_replay import free_port
+from test_replay import localize_replayed
 from test_unseen_localize_map_mistakes import edited_map
 
 LOST = ("orchard-localize: warning: the filter was lost on all {} scans: no pose in the map fits them (is it the map "
@@ -31,25 +24,8 @@ def sim_run():
 
 
 def localize_live(bag, map_yaml, out, *start):
-    """The live node fed the bag's /scan, /odom and /tf_static at 4x over a free loopback port (scouting
-    is off in every session): (summary, stderr lines)."""
-    port = free_port()
-    node = subprocess.Popen([sys.executable, "-c", "from slam.cli import localize_main; localize_main()", "--live",
-                             "--map", str(map_yaml), "--scan-topic", "/scan", *start,
-                             "--listen", f"tcp/127.0.0.1:{port}", "-o", str(out), "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        with LiveSession(LiveConfig(connect=(f"tcp/127.0.0.1:{port}",))) as session:
-            sent = replay_bag(bag, session, ReplayConfig(rate=4.0, topics=("/scan", "/odom", "/tf_static"),
-                                                         wait_for_subscribers_s=120.0))
-        assert sent["subscribers_matched"]
-        time.sleep(1.5)
-        node.send_signal(signal.SIGINT)
-        stdout, stderr = node.communicate(timeout=60)
-    finally:
-        node.kill()
-    assert node.returncode == 0, stderr
-    return json.loads(stdout), stderr.splitlines()
+    """The live node fed the bag's /scan, /odom and /tf_static at 4x: (summary, stderr lines)."""
+    return localize_replayed(bag, map_yaml, out, *start, rate=4.0, topics=("/scan", "/odom", "/tf_static"))
 
 
 def test_a_live_run_lost_on_every_scan_says_so_as_it_runs_and_as_it_stops(sim_run, tmp_path):

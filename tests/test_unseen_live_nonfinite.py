@@ -5,23 +5,15 @@ must be three finite numbers x, y, yaw, got [nan nan 0.]' and the scan it covere
 (filter_error). An IMU sample, which the live localiser does not subscribe to, is decoded by the same
 rule wherever it is."""
 
-import json
-import signal
-import subprocess
-import sys
-import time
-
 import numpy as np
 import pytest
 
 from datasets.bag_writer import BagWriter
-from datasets.live import LiveConfig, LiveSession
 from datasets.live_codec import MalformedMessageError, MessageBuilder, message_to_record
 from datasets.map_io import save_map
 from datasets.records import ImuSample, LaserScan2D, StaticTransform, WheelOdometry
-from datasets.replay import ReplayConfig, replay_bag
 from datasets.transforms import se2
-from test_replay import T0, free_port
+from test_replay import T0, localize_replayed
 from test_unseen_live_start import open_grid
 
 NOT_FINITE = "a value not finite (NaN or inf)"
@@ -74,24 +66,9 @@ def _spoiled_bag(path, seconds=2.0):
 def test_the_live_localiser_skips_a_nan_odometry_message_and_counts_it(tmp_path):
     bag = _spoiled_bag(tmp_path / "bag")
     save_map(open_grid(), tmp_path / "map.yaml")
-    port = free_port()
-    node = subprocess.Popen([sys.executable, "-c", "from slam.cli import localize_main; localize_main()", "--live",
-                             "--map", str(tmp_path / "map.yaml"), "--scan-topic", "/scan", "--initial-pose", "0,0,0",
-                             "--listen", f"tcp/127.0.0.1:{port}", "-o", str(tmp_path / "out"), "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        with LiveSession(LiveConfig(connect=(f"tcp/127.0.0.1:{port}",))) as session:
-            sent = replay_bag(bag, session, ReplayConfig(rate=2.0, wait_for_subscribers_s=120.0))
-        assert sent["subscribers_matched"]
-        time.sleep(1.5)
-        node.send_signal(signal.SIGINT)
-        stdout, stderr = node.communicate(timeout=60)
-    finally:
-        node.kill()
-    assert node.returncode == 0, stderr
-    messages = json.loads(stdout)["messages"]
+    summary, lines = localize_replayed(bag, tmp_path / "map.yaml", tmp_path / "out", "--initial-pose", "0,0,0")
+    messages = summary["messages"]
     assert messages["odom"]["malformed"] == 1 and messages["odom"]["processed"] == messages["odom"]["received"] - 1
-    assert "filter_error" not in messages["/scan"]["dropped"], stderr
-    lines = stderr.splitlines()
+    assert "filter_error" not in messages["/scan"]["dropped"], lines
     assert f"orchard-localize: odom: malformed message skipped: nav_msgs/msg/Odometry: {NOT_FINITE}" in lines
-    assert not [line for line in lines if "update failed" in line], stderr
+    assert not [line for line in lines if "update failed" in line], lines
