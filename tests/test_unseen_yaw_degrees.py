@@ -3,25 +3,12 @@ read as radians without a word: 90 rad is 1.33 rad (76 deg) once wrapped, and th
 ended facing there. Now a yaw beyond a full turn is refused with its value in radians, exit 1."""
 
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
-from datasets.map_io import save_map
 from navigation.errors import MissionError
-from navigation.experiments import framed
 from navigation.mission import parse_waypoints
-from navigation.synthetic_maps import orchard_grid
-
-BIN = Path(sys.executable).parent
-
-
-@pytest.fixture(scope="module")
-def orchard_map(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("map") / "orchard.yaml"
-    save_map(framed(orchard_grid(20, 20)), path)
-    return path
+from test_unseen_navigate_failed_mission import BIN, orchard_map  # noqa: F401 (orchard_map: a fixture)
 
 
 @pytest.mark.parametrize("option, value, line", [
