@@ -23,8 +23,9 @@ from datasets.records import OccupancyGrid
 from mapping.errors import MappingError
 
 BLOCK_ROWS = 512
-# Maps above this many cells are read, cleaned and written in blocks (smaller ones as always).
-LARGE_MAP_CELLS = 1 << 24
+# Maps above this many cells are read and written in blocks (smaller ones as always): map_io's
+# whole-image conversion holds some 40 bytes a cell (a 16M-cell map peaked at 913 MB, 340 MB in blocks).
+LARGE_MAP_CELLS = 1 << 22
 # Peak bytes per cell of cleaning a map (the cells read, those cleaned, their copy returned, masks):
 # 3.0 measured on a 0.001 m map of 1.8e9 cells (5.3 GB); evidence beside it (hit counts) adds its own.
 CLEAN_BYTES_PER_CELL = 3.5
