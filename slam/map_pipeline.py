@@ -272,16 +272,11 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
 
 
 def _picture_grid(grid):
-    """`grid` as map.png draws it: at most PICTURE_SIDE_PX cells a side, a coarser cell occupied
-    where any of its cells is, else free where any is (`mapping.working_grid`), so that a fine
-    map's picture holds no RGB copies of all of its cells."""
-    from mapping.working_grid import WorkingGrid
+    """`grid` as map.png draws it: at most PICTURE_SIDE_PX cells a side (`mapping.map_blocks.thumbnail`,
+    as orchard-clean-map's picture), so that a fine map's picture holds no RGB copies of all of its cells."""
+    from mapping.map_blocks import thumbnail
 
-    k = -(-max(grid.shape) // PICTURE_SIDE_PX)
-    if k <= 1:
-        return grid
-    work = WorkingGrid(grid.data, k, grid)
-    return work.as_grid(work.classes())
+    return thumbnail(grid, PICTURE_SIDE_PX)
 
 
 def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=None,
