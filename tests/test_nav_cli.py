@@ -42,8 +42,8 @@ def test_orchard_plan_writes_the_path_the_plan_and_its_picture(orchard_map, tmp_
     assert summary["length_m"] == pytest.approx(np.hypot(*np.diff(rows[:, :2], axis=0).T).sum(), rel=1e-6)
     assert np.hypot(16, 16) <= summary["length_m"] < 1.02 * np.hypot(16, 16)
     assert (out / "path.csv").read_text().splitlines()[0] == "x,y,yaw"
-    np.testing.assert_allclose(rows[0, :2], [2.025, 2.025], atol=1e-6)
-    np.testing.assert_allclose(rows[-1], [18.025, 18.025, 1.57], atol=1e-6)
+    np.testing.assert_allclose(rows[0, :2], [2.0, 2.0], atol=1e-6)  # the asked ends, not their cells' centres
+    np.testing.assert_allclose(rows[-1], [18.0, 18.0, 1.57], atol=1e-6)
     assert from_dict(NavigationConfig, yaml.safe_load((out / "config.yaml").read_text())) == NavigationConfig()
     assert json.loads((out / "summary.json").read_text()) == summary
     # plan.png: the 440 x 440 costmap at the picture module's whole-pixel scale (1000 // 440 = 2),

@@ -94,7 +94,7 @@ class GlobalPlanner:
                 f"{goal_xy[1]:.2f}): they are not connected through traversable cells "
                 f"({result.nodes_expanded} cells reachable)")
         raw = costmap.grid_to_world(result.cells)
-        path = raw
+        path = _exact_ends(costmap, passable, raw, start_xy, goal_xy, start, goal)
         if path.shape[0] > 2 and (cfg.shortcut or cfg.smooth):
             table = segment_table(costmap, passable)
             if cfg.shortcut:
@@ -109,6 +109,23 @@ class GlobalPlanner:
             min_clearance_m=path_metrics.min_clearance_m(costmap, path),
             smoothness_rad=path_metrics.smoothness_rad(path),
             start_cell=(int(start[0]), int(start[1])), goal_cell=(int(goal[0]), int(goal[1])))
+
+
+def _exact_ends(costmap: Costmap, passable: np.ndarray, xy: np.ndarray, start_xy, goal_xy, start_rc, goal_rc) -> np.ndarray:
+    """The searched cells' centres xy (N, 2) with the first and last replaced by the start and goal
+    asked, where each lies in its own (unsnapped) cell and the segment to the next point crosses
+    traversable cells only; the search is unchanged, the ends no longer sit on cell centres."""
+    start_xy, goal_xy = np.asarray(start_xy, np.float64)[:2], np.asarray(goal_xy, np.float64)[:2]
+    out = xy[[0, 0]] if xy.shape[0] == 1 else xy.copy()  # one cell: start and goal both in it
+    for end, asked, cell, neighbour in ((0, start_xy, start_rc, 1), (-1, goal_xy, goal_rc, -2)):
+        if tuple(costmap.world_to_grid(asked)) != tuple(cell):
+            continue  # snapped to another cell: the asked point is not traversable
+        step = out[neighbour] - asked
+        t = np.linspace(0.0, 1.0, int(np.hypot(*step) / (0.25 * costmap.resolution_m)) + 3)[:, None]
+        rc = costmap.world_to_grid(asked + t * step)
+        if passable[rc[:, 0], rc[:, 1]].all():
+            out[end] = asked
+    return out
 
 
 def plan_path(costmap: Costmap, start_xy, goal_xy, config: PlannerConfig | None = None,
