@@ -10,7 +10,8 @@ cleanup removes, at most `max_tree_m` across: a trunk with the low canopy around
    `across_tolerance_m` and follows the measured scatter of the rows' blobs (a built map's
    trunks and canopy pieces scatter more than a drawn map's), bounded by a share of the
    distance between rows; rows and direction are found again until it settles;
-3. along each line, blobs closer than `min_spacing_m` merge into one tree, and the longest run of
+3. along each line, blobs closer than `min_spacing_m` (or half the row's measured spacing, where
+   the trees stand closer) merge into one tree, and the longest run of
    trees at whole multiples of one spacing makes the row (at least `min_trees`, at least
    `min_tree_share` of its positions filled), grown at its ends by blobs of any size (thin trunks)
    at the next lattice positions;
@@ -194,6 +195,30 @@ def _merge_pieces(along: np.ndarray, weights: np.ndarray, min_gap_m: float) -> t
     return positions, tree
 
 
+def _tree_lattice(along: np.ndarray, weights: np.ndarray, cfg: RowConfig, spacing_m: float | None = None):
+    """Tree positions (T,) along a row from its blobs' along-row positions (N,), their spacing and
+    the longest regular run (bool (T,)). Blobs closer than `min_spacing_m` are pieces of one tree,
+    unless the trees themselves stand closer: pieces lie within half a spacing of their own tree
+    (nearer it than the next), so they merge below half the measured spacing (that of the blobs
+    merged at half the smallest spacing allowed; the block's `spacing_m` when given). Merging at
+    `min_spacing_m` on a 1 m lattice joined neighbouring trees whose jitter brought them closer."""
+    measured_m = spacing_m
+    if measured_m is None:
+        measured_m = _regular_run(_merge_pieces(along, weights, 0.5 * cfg.min_spacing_m)[0], cfg)[0]
+        measured_m = measured_m if _spacing_in_bounds(measured_m, cfg) else math.inf
+    merge_m = min(cfg.min_spacing_m, 0.5 * measured_m)
+    positions, _ = _merge_pieces(along, weights, merge_m)
+    spacing, run = _regular_run(positions, cfg, spacing_m)
+    return positions, spacing, run
+
+
+def _spacing_in_bounds(spacing: float, cfg: RowConfig) -> bool:
+    """Within `min_spacing_m`..`max_spacing_m`, to within `spacing_tolerance` (a jittered lattice at
+    the bound refits a little below it)."""
+    tol = cfg.spacing_tolerance
+    return bool((1.0 - tol) * cfg.min_spacing_m <= spacing <= (1.0 + tol) * cfg.max_spacing_m)
+
+
 def _whole_spacings(gaps, spacing: float, cfg: RowConfig):
     """(multiple, fits) of gaps (array or scalar): the whole number of spacings each spans, and
     whether it is one to `max_missing_trees` + 1 of them to within `spacing_tolerance`."""
@@ -292,9 +317,8 @@ def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.nd
         row_normal = normal
         row_along = xy[member] @ direction
         # 3. Trees at regular spacing along it.
-        positions, _ = _merge_pieces(row_along, weights[member], cfg.min_spacing_m)
-        spacing, run = _regular_run(positions, cfg, spacing_m)
-        if run.sum() < cfg.min_trees or not (cfg.min_spacing_m <= spacing <= cfg.max_spacing_m):
+        positions, spacing, run = _tree_lattice(row_along, weights[member], cfg, spacing_m)
+        if run.sum() < cfg.min_trees or not _spacing_in_bounds(spacing, cfg):
             continue
         on_line = np.abs(all_xy @ row_normal - centre) <= across_m
         trees_s = _extend(positions[run], spacing, all_xy[on_line] @ direction, cfg)

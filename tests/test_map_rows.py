@@ -225,3 +225,18 @@ def test_a_row_with_canopy_pieces_half_way_between_its_trees_is_found_at_the_blo
     assert len(model.rows) == 4
     assert [r.spacing_m for r in model.rows] == pytest.approx([2.5] * 4, abs=0.01)
     assert [len(r.trees_xy) for r in model.rows] == [12] * 4
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_rows_of_trees_1_m_apart_are_all_found_at_their_spacing(seed):
+    """29 rows 4 m apart of 31 trunks 0.5 m across, 1 m apart (0.1 m jitter): pieces merged at the
+    1 m minimum spacing joined neighbouring trees, so 17 / 18 rows were found at about 1.9 m."""
+    from navigation.experiments import framed
+    from navigation.synthetic_maps import orchard_grid
+
+    model = detect_rows(framed(orchard_grid(40, 120, tree_spacing_m=1.0, seed=seed)))
+    assert len(model.rows) == 29
+    offsets = [float(r.point_xy @ np.array([-r.direction_xy[1], r.direction_xy[0]])) for r in model.rows]
+    np.testing.assert_allclose(np.abs(offsets), 4.0 * np.arange(1, 30), atol=0.1)
+    assert [r.spacing_m for r in model.rows] == pytest.approx([1.0] * 29, abs=0.05)
+    assert sum(len(r.trees_xy) for r in model.rows) >= 0.97 * 29 * 31
