@@ -17,7 +17,10 @@ Also here, on the same hash: the voxel subsample of a scan and the floor of its 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 _OFFSET = 1 << 20  # cell coordinates in [-2^20, 2^20): +-100 km at 0.1 m cells
 _EMPTY = np.int64(-1)
@@ -39,11 +42,17 @@ def _pack(ix, iy, iz):
 
 
 @njit(cache=True, inline="always")
-def _slot(keys, key):
-    mask = len(keys) - 1
+def _home(keys, key):
+    """The slot where the probe for `key` starts."""
     h = key ^ (key >> 29)  # mix the high (x, y) bits into the low ones the mask keeps
     h = h * np.int64(-4658895280553007687)
-    i = (h ^ (h >> 32)) & mask
+    return (h ^ (h >> 32)) & (len(keys) - 1)
+
+
+@njit(cache=True, inline="always")
+def _slot(keys, key):
+    mask = len(keys) - 1
+    i = _home(keys, key)
     while keys[i] != _EMPTY and keys[i] != key:
         i = (i + 1) & mask
     return i
@@ -266,18 +275,23 @@ def _outside(key, centre, radius_m, cell_m):
         (iz + 0.5) * cell_m - centre[2]) ** 2 > radius_m * radius_m
 
 
+def _new_table(slots: int) -> tuple[np.ndarray, np.ndarray]:
+    """(keys, rows) of `slots` empty slots, interleaved in one (slots, 2) block: a look-up reads a
+    slot's key and row from one cache line (the table is megabytes, and most look-ups miss)."""
+    table = np.empty((slots, 2), np.int64)
+    table[:, 0], table[:, 1] = _EMPTY, 0
+    return table[:, 0], table[:, 1]
+
+
 @njit(cache=True, nogil=True)
-def _key_table(keys, rows, new_row, size):
-    """A table of `size` slots for the keys of (keys, rows), taken in their slot order, each now
-    at row new_row[row] (-1: dropped)."""
-    new_keys = np.full(size, _EMPTY, dtype=np.int64)
-    new_rows = np.zeros(size, dtype=np.int64)
+def _key_table(keys, rows, new_row, new_keys, new_rows):
+    """Into the empty table (new_keys, new_rows): the keys of (keys, rows), taken in their slot
+    order, each now at row new_row[row] (-1: dropped)."""
     for i in range(len(keys)):
         if keys[i] == _EMPTY or new_row[rows[i]] < 0:
             continue
         k = _slot(new_keys, keys[i])
         new_keys[k], new_rows[k] = keys[i], new_row[rows[i]]
-    return new_keys, new_rows
 
 
 @njit(cache=True, nogil=True)
@@ -421,67 +435,108 @@ def _nearest(keys, rows, bits, pts, cell_m, queries, max_dist_m, hint):
     return dist, idx
 
 
+@intrinsic
+def _prefetch(typingctx, array, index):
+    """Ask the CPU to fetch the cache line of array[index] (1-D) ahead of its use."""
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [args[1]])
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [
+            ir.IntType(8).as_pointer(), ir.IntType(32), ir.IntType(32), ir.IntType(32)]), "llvm.prefetch.p0i8")
+        builder.call(fn, [builder.bitcast(ptr, ir.IntType(8).as_pointer()), ir.Constant(ir.IntType(32), 0),
+                          ir.Constant(ir.IntType(32), 3), ir.Constant(ir.IntType(32), 1)])
+        return context.get_dummy_value()
+    return types.void(array, types.intp), codegen
+
+
 @njit(cache=True, nogil=True)
-def _k_nearest(keys, rows, bits, pts, cell_m, centre, k, best_d, best_j):
-    """Fill best_d/best_j (k,) with the k nearest stored points within one ring of cells of `centre`,
+def _k_nearest(keys, rows, bits, pts, cell_m, x, y, z, k, best_d, best_j, found_rows):
+    """Fill best_d/best_j (k,) with the k nearest stored points within one ring of cells of (x, y, z),
     ascending; returns how many were found. Cells whose occupancy bit is clear are skipped without
-    a look-up (they hold no searchable point)."""
+    a look-up (they hold no searchable point). In three passes over the 27 cells (their slots, their
+    rows, their points; found_rows (27,) holds the rows), so that the table's and the rows' cache
+    misses of different cells overlap instead of following one another."""
     flat = pts.reshape(len(pts) * 8, 3)
-    x, y, z = centre[0], centre[1], centre[2]
+    coords = pts.reshape(len(pts) * 24)
     cx, cy, cz = _cell_of(x, y, z, cell_m)
     span = _z_bits(cz - 1, cz + 1)
-    found = 0
+    n = 0
     for dx in range(-1, 2):
         for dy in range(-1, 2):
             column = bits[_column(cx + dx, cy + dy)]
             if column & span == 0:
                 continue
             for dz in range(-1, 2):
-                if column & _z_bit(cz + dz) == 0:
-                    continue
-                i = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
-                if keys[i] == _EMPTY:
-                    continue
-                for o in range(8):
-                    j = rows[i] * 8 + o
-                    if np.isnan(flat[j, 0]):
-                        continue
-                    d2 = (flat[j, 0] - x) ** 2 + (flat[j, 1] - y) ** 2 + (flat[j, 2] - z) ** 2
-                    if found < k:
-                        pos = found
-                        found += 1
-                    elif d2 < best_d[k - 1]:
-                        pos = k - 1
-                    else:
-                        continue
-                    while pos > 0 and best_d[pos - 1] > d2:  # insertion into the sorted short list
-                        best_d[pos] = best_d[pos - 1]
-                        best_j[pos] = best_j[pos - 1]
-                        pos -= 1
-                    best_d[pos] = d2
-                    best_j[pos] = j
+                if column & _z_bit(cz + dz) != 0:
+                    found_rows[n] = _pack(cx + dx, cy + dy, cz + dz)
+                    _prefetch(keys, _home(keys, found_rows[n]))  # the slot's key and row share a line
+                    n += 1
+    mask = len(keys) - 1
+    cells = 0
+    for c in range(n):
+        key = found_rows[c]
+        i = _home(keys, key)
+        while keys[i] != _EMPTY and keys[i] != key:
+            i = (i + 1) & mask
+        if keys[i] != _EMPTY:
+            found_rows[cells] = rows[i]
+            for line in range(0, 24, 8):  # the row's 8 points: 192 bytes, three lines
+                _prefetch(coords, found_rows[cells] * 24 + line)
+            cells += 1
+    found = 0
+    for c in range(cells):
+        for o in range(8):
+            j = found_rows[c] * 8 + o
+            if np.isnan(flat[j, 0]):
+                continue
+            d2 = (flat[j, 0] - x) ** 2 + (flat[j, 1] - y) ** 2 + (flat[j, 2] - z) ** 2
+            if found < k:
+                pos = found
+                found += 1
+            elif d2 < best_d[k - 1]:
+                pos = k - 1
+            else:
+                continue
+            while pos > 0 and best_d[pos - 1] > d2:  # insertion into the sorted short list
+                best_d[pos] = best_d[pos - 1]
+                best_j[pos] = best_j[pos - 1]
+                pos -= 1
+            best_d[pos] = d2
+            best_j[pos] = j
     return found
 
 
 @njit(cache=True, inline="always")
-def _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, w, k, best_d, best_j, cov, line_ratio):
-    """The normal (3,) of flat slot w: the cached one, or computed from its k nearest and cached
-    with the squared distance of their farthest (any distance while fewer than k)."""
-    if np.isnan(cache[w, 0]):
-        found = _k_nearest(keys, rows, bits, pts, cell_m, flat[w], k, best_d, best_j)
-        mean = np.zeros(3)
-        for c in range(found):
-            for a in range(3):
-                mean[a] += flat[best_j[c], a]
-        mean /= found
-        cov[:] = 0.0
-        for c in range(found):
-            for a in range(3):
-                for b in range(3):
-                    cov[a, b] += (flat[best_j[c], a] - mean[a]) * (flat[best_j[c], b] - mean[b])
-        _surface_normal(cov, cache[w], line_ratio)
-        cache_reach[w] = best_d[k - 1] if found == k else np.inf
-    return cache[w]
+def _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, w, k, best_d, best_j, found_rows, cov,
+               line_ratio):
+    """Where flat slot w has no cached normal: compute it from its k nearest and cache it with the
+    squared distance of their farthest (any distance while fewer than k). Sums in scalars (no
+    per-point arrays), each in the order of a sum over the neighbours."""
+    if not np.isnan(cache[w, 0]):
+        return
+    found = _k_nearest(keys, rows, bits, pts, cell_m, flat[w, 0], flat[w, 1], flat[w, 2], k, best_d, best_j, found_rows)
+    mx = my = mz = 0.0
+    for c in range(found):
+        j = best_j[c]
+        mx += flat[j, 0]
+        my += flat[j, 1]
+        mz += flat[j, 2]
+    mx, my, mz = mx / found, my / found, mz / found
+    sxx = sxy = sxz = syy = syz = szz = 0.0
+    for c in range(found):
+        j = best_j[c]
+        dx, dy, dz = flat[j, 0] - mx, flat[j, 1] - my, flat[j, 2] - mz
+        sxx += dx * dx
+        sxy += dx * dy
+        sxz += dx * dz
+        syy += dy * dy
+        syz += dy * dz
+        szz += dz * dz
+    cov[0, 0], cov[0, 1], cov[0, 2] = sxx, sxy, sxz
+    cov[1, 0], cov[1, 1], cov[1, 2] = sxy, syy, syz
+    cov[2, 0], cov[2, 1], cov[2, 2] = sxz, syz, szz
+    _surface_normal(cov, cache[w], line_ratio)
+    cache_reach[w] = best_d[k - 1] if found == k else np.inf
 
 
 @njit(cache=True, nogil=True)
@@ -493,11 +548,32 @@ def _normals(keys, rows, bits, pts, nrm, reach, cell_m, which, k, line_ratio):
     out = np.empty((len(which), 3))
     best_d = np.empty(k)
     best_j = np.empty(k, dtype=np.int64)
+    found_rows = np.empty(27, dtype=np.int64)
     cov = np.empty((3, 3))
     for q in range(len(which)):
-        out[q] = _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, which[q], k, best_d, best_j, cov,
-                            line_ratio)
+        _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, which[q], k, best_d, best_j, found_rows, cov,
+                   line_ratio)
+        out[q] = cache[which[q]]
     return out
+
+
+_AHEAD = 2  # queries: how far ahead _plane_system asks for the memory a query will read
+
+
+@njit(cache=True, inline="always")
+def _prefetch_query(keys, coords, normals, body, R, t, cell_m, q, mode, first, none):
+    """Prefetch what query q of _plane_system reads first: its kept match's point and normal, or
+    the table slot of its own cell."""
+    if q >= len(body):
+        return
+    if mode == 2 and first[q] < none:
+        _prefetch(coords, first[q] * 3)
+        _prefetch(normals, first[q] * 3)
+        return
+    px, py, pz = body[q, 0], body[q, 1], body[q, 2]
+    cx, cy, cz = _cell_of(R[0, 0] * px + R[0, 1] * py + R[0, 2] * pz + t[0], R[1, 0] * px + R[1, 1] * py + R[1, 2] * pz + t[1],
+                          R[2, 0] * px + R[2, 1] * py + R[2, 2] * pz + t[2], cell_m)
+    _prefetch(keys, _home(keys, _pack(cx, cy, cz)))
 
 
 @njit(cache=True, nogil=True)
@@ -520,9 +596,12 @@ def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dis
     match = np.full(len(body), none, dtype=np.int64)
     best_d = np.empty(k)
     best_j = np.empty(k, dtype=np.int64)
+    found_rows = np.empty(27, dtype=np.int64)
     cov = np.empty((3, 3))
+    coords, normals = pts.reshape(none * 3), nrm.reshape(none * 3)
     count = 0
     for q in range(len(body)):
+        _prefetch_query(keys, coords, normals, body, R, t, cell_m, q + _AHEAD, mode, first, none)
         px, py, pz = body[q, 0], body[q, 1], body[q, 2]
         x = R[0, 0] * px + R[0, 1] * py + R[0, 2] * pz + t[0]
         y = R[1, 0] * px + R[1, 1] * py + R[1, 2] * pz + t[1]
@@ -540,11 +619,12 @@ def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dis
             continue
         match[q] = j
         count += 1
-        n = _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, j, k, best_d, best_j, cov, line_ratio)
-        r = n[0] * (x - flat[j, 0]) + n[1] * (y - flat[j, 1]) + n[2] * (z - flat[j, 2])
-        mx = n[0] * R[0, 0] + n[1] * R[1, 0] + n[2] * R[2, 0]  # the normal in the body frame
-        my = n[0] * R[0, 1] + n[1] * R[1, 1] + n[2] * R[2, 1]
-        mz = n[0] * R[0, 2] + n[1] * R[1, 2] + n[2] * R[2, 2]
+        _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, j, k, best_d, best_j, found_rows, cov, line_ratio)
+        n0, n1, n2 = cache[j, 0], cache[j, 1], cache[j, 2]
+        r = n0 * (x - flat[j, 0]) + n1 * (y - flat[j, 1]) + n2 * (z - flat[j, 2])
+        mx = n0 * R[0, 0] + n1 * R[1, 0] + n2 * R[2, 0]  # the normal in the body frame
+        my = n0 * R[0, 1] + n1 * R[1, 1] + n2 * R[2, 1]
+        mz = n0 * R[0, 2] + n1 * R[1, 2] + n2 * R[2, 2]
         J[0], J[1], J[2] = py * mz - pz * my, pz * mx - px * mz, px * my - py * mx
         J[3], J[4], J[5] = mx, my, mz
         w = sigma * sigma / (sigma + r * r) ** 2
@@ -692,7 +772,7 @@ class MapIndex:
         # not copied to grow below that (a 60 m map of 0.3 m cells holds ~60k; a copy cost 5-30 ms).
         self._min_rows = max(self._min_slots // 2, int(rows))
         self._set_rows(self._min_rows)
-        self._keys, self._rows = np.full(self._min_slots, _EMPTY, dtype=np.int64), np.zeros(self._min_slots, np.int64)
+        self._keys, self._rows = _new_table(self._min_slots)
         self._bits = np.zeros(1 << (2 * _GRID_BITS), dtype=np.uint64)
         self._normals_cached = False  # until then a point published stales nothing: skip the search
         self.searchable = 0
@@ -753,7 +833,9 @@ class MapIndex:
         """The key table at `slots` slots, row r now new_row[r] (-1: dropped). The keys go in in
         their slot order, so the table (and the order of `points`) is the one the same insertions
         into a table of that size make."""
-        self._keys, self._rows = _key_table(self._keys, self._rows, new_row, slots)
+        keys, rows = _new_table(slots)
+        _key_table(self._keys, self._rows, new_row, keys, rows)
+        self._keys, self._rows = keys, rows
 
     def _arrays(self) -> tuple:
         return self._row_keys, self._vox, self._pts, self._nrm, self._reach
