@@ -135,6 +135,10 @@ def navigate(
     waypoints: Path = typer.Option(..., "--waypoints", help="YAML: waypoints: [{x, y, yaw, dwell_s}]."),
     sim: bool = typer.Option(False, "--sim", help="Close the loop with the simulator."),
     scenario: Optional[str] = typer.Option(None, "--scenario", help="Simulator world (orchard-rows, waypoints, obstacles, ...); default: the map itself."),
+    map_in_world: Optional[str] = typer.Option(None, "--map-in-world", help="X,Y,YAW: the map frame's pose in the "
+                                               "--scenario world (m, rad), for a map in another frame; default: "
+                                               "for an orchard-map map of a simulated bag, its run's start "
+                                               "(T_map_odom_at_start in the run's world.yaml)."),
     localisation: Optional[str] = typer.Option(None, "--localisation", help="amcl (default: particle filter from the scans and wheel odometry) or ground-truth (the true pose plus noise)."),
     live: bool = typer.Option(False, "--live", help="Drive a robot over Zenoh: amcl_pose/tf, odom, points/scan in, "
                               "cmd_vel out, until the mission ends or Ctrl-C."),
@@ -161,8 +165,8 @@ def navigate(
     if live:
         from navigation.live_navigate import live_command
 
-        if sim or scenario is not None:
-            raise NavigationError("--live drives a robot over Zenoh: it takes no --sim or --scenario")
+        if sim or scenario is not None or map_in_world is not None:
+            raise NavigationError("--live drives a robot over Zenoh: it takes no --sim, --scenario or --map-in-world")
         if wait_for_pose is not None and not (math.isfinite(wait_for_pose) and wait_for_pose > 0):
             raise NavigationError(f"--wait-for-pose must be a positive number of seconds, got {wait_for_pose:g}")
         endpoints = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)
@@ -185,12 +189,43 @@ def navigate(
 
     grid = load_map(map_yaml)
     mission = load_mission(waypoints)
+    placed = _map_in_world(map_yaml, grid.frame, scenario, map_in_world, cfg.localisation.seed)
     out = results_dir("orchard-navigate", output)
-    summary = run_navigation(grid, mission, cfg, out, scenario=scenario)
+    summary = run_navigation(grid, mission, cfg, out, scenario=scenario,
+                             map_in_world=None if placed is None else placed[0])
+    if placed is not None:
+        summary["map_in_world"] = {"pose": [float(v) for v in placed[0]], "from": placed[1]}
     write_results(out, summary, cfg, as_json=json_out)
     if not json_out:
         print_summary(f"orchard-navigate -> {out}", summary)
     return _mission_status(summary, out)
+
+
+def _map_in_world(map_yaml: Path, frame: str, scenario: Optional[str], given: Optional[str], seed: int):
+    """(the map frame's (x, y, yaw) in the --scenario world, where it comes from) or None: given,
+    else for a map not in "map", its simulated run's start from the world.yaml beside the bag its
+    orchard-map run read (a run of another scenario or seed is named: that world is not this one)."""
+    import numpy as np
+
+    from navigation.errors import NavigationError
+    from navigation.world_frame import map_pose_in_world, run_world_file
+
+    if given is not None:
+        if scenario is None:
+            raise NavigationError("--map-in-world places the map in the --scenario world: give --scenario too")
+        x, y, yaw = parse_pose(given, "--map-in-world")
+        return np.array([x, y, yaw or 0.0]), "--map-in-world"
+    world_yaml = run_world_file(map_yaml) if scenario is not None and frame != "map" else None
+    if world_yaml is None:
+        return None
+    pose, run = map_pose_in_world(world_yaml)
+    if run["scenario"] != scenario or run["seed"] != seed:
+        raise NavigationError(
+            f"the map was built from a simulated run of the '{run['scenario']}' world, seed {run['seed']} "
+            f"({world_yaml}); the loop's world is '{scenario}', seed {seed} (--scenario, localisation.seed in --config)")
+    typer.echo(f"orchard-navigate: note: the map's '{frame}' frame is placed in the '{scenario}' world at its run's "
+               f"start ({pose[0]:.3f}, {pose[1]:.3f}, yaw {pose[2]:.4f}), T_map_odom_at_start of {world_yaml}", err=True)
+    return pose, str(world_yaml)
 
 
 def _mission_status(summary: dict, out) -> int:

@@ -34,19 +34,19 @@ def simulated_plant(grid: OccupancyGrid, start_xy, start_yaw_rad: float, seed: i
 
 
 def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConfig, out_dir: Path | None,
-                   world: MapWorld | None = None, events=None, scenario: str | None = None) -> dict:
+                   world: MapWorld | None = None, events=None, scenario: str | None = None,
+                   map_in_world=None) -> dict:
     """Drive the mission. The world: the simulator's scenario `scenario` when given (its plant,
-    sensors and obstacles; `grid` is then only the map planned and localised on), else `world`,
-    else the map itself. The localiser starts at the mission's start."""
+    sensors and obstacles; `grid` is then only the map planned and localised on, its frame at
+    `map_in_world` (x, y, yaw) in that world when given: a map in the odometry frame), else
+    `world`, else the map itself. The localiser starts at the mission's start."""
     start = mission.start or mission.waypoints[0]
     waypoints = mission.waypoints if mission.start else mission.waypoints[1:] or mission.waypoints
     check_waypoints(grid, waypoints, config, first_index=len(mission.waypoints) - len(waypoints))
     start_pose = np.array([start.x, start.y, start.yaw or 0.0])
     seed = config.localisation.seed
     if scenario is not None:
-        from navigation.sim_world import scenario_robot
-
-        robot = scenario_robot(scenario, start_pose[:2], start_pose[2], seed)
+        robot = _scenario_robot(scenario, start_pose, seed, map_in_world)
         check_world(grid, robot, scenario, seed, config.costmap.occupied_threshold)
     else:
         world = world or MapWorld(grid, config.costmap.occupied_threshold, seed=seed)
@@ -58,6 +58,19 @@ def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConf
     if out_dir is not None:
         write_files(Path(out_dir), grid, log)
     return summary
+
+
+def _scenario_robot(scenario: str, start_pose: np.ndarray, seed: int, map_in_world=None):
+    """The scenario's robot at the mission's start, seen from the map's frame where that stands at
+    `map_in_world` (x, y, yaw) in the world."""
+    from navigation.localisation import compose
+    from navigation.sim_world import scenario_robot
+    from navigation.world_frame import WorldFramedRobot
+
+    if map_in_world is None:
+        return scenario_robot(scenario, start_pose[:2], start_pose[2], seed)
+    start = compose(np.asarray(map_in_world, dtype=np.float64), start_pose)
+    return WorldFramedRobot(scenario_robot(scenario, start[:2], start[2], seed), map_in_world)
 
 
 # A map of the scenario's world has its occupied cells on that world's obstacles, to within its
@@ -78,10 +91,15 @@ def check_world(grid: OccupancyGrid, robot, scenario: str, seed: int, occupied_t
     if off <= WORLD_OFF_SHARE:
         return
     share = f"{100 * off:.0f} % of its occupied cells lie more than {WORLD_OFF_M:.1f} m from that world's obstacles"
-    if grid.frame != "map":  # the simulator's worlds are in "map"
+    aligned = getattr(robot, "map_in_world", None)
+    if aligned is not None:
+        x, y, yaw = aligned
+        share += f" with the map's '{grid.frame}' frame at ({x:.3f}, {y:.3f}, yaw {yaw:.4f}) in the world"
+    elif grid.frame != "map":  # the simulator's worlds are in "map"
         raise NavigationError(
             f"the map is in the '{grid.frame}' frame, the simulator's '{scenario}' world in 'map': {share} "
-            f"(orchard-map's map of a simulated bag is in the odometry frame, the robot's start at the origin)")
+            f"(orchard-map's map of a simulated bag is in the odometry frame, the robot's start at the origin): "
+            f"give that start with --map-in-world X,Y,YAW (T_map_odom_at_start in the simulated run's world.yaml)")
     raise NavigationError(f"the map is not of the simulator's '{scenario}' world (seed {seed}): {share} (a map of "
                           f"another seed? the world's seed is localisation.seed in --config)")
 
