@@ -26,7 +26,9 @@ from datasets.bag_tf import all_transforms, replaced_transforms, unchanging_tran
 from datasets.bag_topics import KINDS, BagTopics, TopicInfo
 from datasets.errors import DatasetError, TopicError
 from datasets.messages import CONVERTERS
+from datasets.pointcloud import decode_pointcloud2, detect_time_field
 from datasets.rosbags_errors import one_line
+from datasets.sweep_stamps import SAMPLE_SWEEPS, SweepTimes, header_position, stamped_at_end
 from datasets.tf import TfTree
 
 __all__ = ["KINDS", "MAX_STAMP_STEP_BACK_NS", "BagReader", "TopicInfo"]
@@ -59,6 +61,8 @@ class BagReader:
         self._stamps = StampLog()
         self.dropped = self._stamps.dropped
         self.unstamped = self._stamps.unstamped
+        self._header_at: dict[str, str] = {}  # LiDAR topic -> where its header stamps lie in the sweep
+        self._sweep_notes: list[str] = []
 
     @property
     def duration_s(self) -> float:
@@ -157,9 +161,12 @@ class BagReader:
                 raise TopicError(f"topic {name} carries {self.topics[name].msgtype}, which has no record type")
         fast = {} if self.ros1 else FAST_DECODERS
         stamps = StampPass(self._stamps, self.path, self.start_ns)
+        at_end = {name for name in names if self.header_stamp_at(name) == "end"}
         for topic, log_ns, message, record in self._stream(names, start_s, end_s, progress, fast):
             if record is None:
                 record = self._decoded(topic, msgtype[topic], log_ns, message)
+            if topic in at_end:
+                record = stamped_at_end(record)
             if getattr(record, "stamp_ns", None) == 0 and log_ns > UNSET_STAMP_LOG_NS:
                 record = stamps.by_log_time(topic, record, log_ns)
             if not stamps.finite(topic, record):
@@ -174,10 +181,36 @@ class BagReader:
         except (DatasetError, ValueError, TypeError, AttributeError) as exc:
             raise DatasetError(f"{self.path}: {topic} at {(log_ns - self.start_ns) / 1e9:.3f} s: {one_line(exc)}") from None
 
+    def header_stamp_at(self, topic: str) -> str:
+        """'start' or 'end': where a PointCloud2 topic's header stamps lie in its sweeps, as
+        `records` reads them (datasets.sweep_stamps: the setting, else its first sweeps' log times);
+        other topics 'start'."""
+        if topic not in self._header_at:
+            position, note = "start", None
+            if self.topics.get(topic) is not None and self._topics.msgtype[topic] == "sensor_msgs/msg/PointCloud2":
+                position, note = header_position(topic, self._first_sweeps(topic))
+            self._header_at[topic] = position
+            self._sweep_notes.extend([note] if note else [])
+        return self._header_at[topic]
+
+    def _first_sweeps(self, topic: str) -> list[SweepTimes]:
+        """The times of the topic's first sweeps with points, one sweep decoded at a time; none where
+        they cannot be decoded (`records` names that)."""
+        sweeps = []
+        try:
+            for _, log_ns, m in self.messages([topic]):
+                sweep = SweepTimes.of(log_ns, decode_pointcloud2(m), detect_time_field(m))
+                sweeps.extend([sweep] if sweep else [])
+                if len(sweeps) >= SAMPLE_SWEEPS:
+                    break
+        except DatasetError:
+            return []
+        return sweeps
+
     def run_notes(self) -> list[str]:
-        """What a run over the records says of its input: one file of a split bag read alone, then
-        `dropped_notes`."""
-        return ([self.split_part] if self.split_part else []) + self.dropped_notes()
+        """What a run over the records says of its input: one file of a split bag read alone, where
+        its LiDAR's header stamps were found to lie, then `dropped_notes`."""
+        return ([self.split_part] if self.split_part else []) + self._sweep_notes + self.dropped_notes()
 
     def dropped_notes(self) -> list[str]:
         """One line per topic whose records `records` stamped by log time (header stamp 0), then per topic

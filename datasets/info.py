@@ -52,6 +52,8 @@ def _lidar_details(bag, topic: str) -> dict:
     candidate = next((name for name in TIME_FIELDS if name in names), None)
     if field is not None:
         convention = field.convention
+        if bag.header_stamp_at(topic) == "end":  # offsets counted from the start, the header at the end
+            convention += " (counted from the sweep's start: the header stamp lies at its end, as the log times tell)"
     elif candidate is not None:
         convention = "unrecognised: values fit neither the header stamp nor offsets from it (scans cannot be deskewed)"
     else:

@@ -22,6 +22,8 @@ from datasets.live_cli import (
 
 TBaseLidarOpt = typer.Option(None, "--T-base-lidar", help="x,y,z,qx,qy,qz,qw of the LiDAR in base_link.")
 TBaseImuOpt = typer.Option(None, "--T-base-imu", help="x,y,z,qx,qy,qz,qw of the IMU in base_link.")
+HeaderStampOpt = typer.Option(None, "--lidar-header-stamp", help="start or end: where a sweep's header stamp lies when "
+                              "its point times count up from it, e.g. Ouster's 't' (default: a live recording's log times tell, else start).")
 
 odometry_app = make_app("LiDAR-inertial odometry over a bag: trajectories, biases, diagnostics, map.")
 map_app = make_app("Build a 2D occupancy map from a bag or a laser log: odometry (3D LiDAR) or 2D SLAM "
@@ -45,6 +47,7 @@ def odometry(
     calibration: Optional[Path] = typer.Option(None, "--calibration", help="calibration.yaml of orchard-calibrate: T_lidar_imu and the IMU time offset (over /tf_static)."),
     start: Optional[float] = typer.Option(None, "--start", help="Seconds from the bag start."),
     end: Optional[float] = typer.Option(None, "--end", help="Seconds from the bag start."),
+    lidar_header_stamp: Optional[str] = HeaderStampOpt,
     dump_config: bool = DumpConfigOpt,
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,
@@ -54,15 +57,18 @@ def odometry(
     from slam.pipeline import run_odometry
 
     cfg = load_config(OdometryConfig, config)
+    _header_stamp_option(cfg, lidar_header_stamp)
     if dump_config:
         dump_config_and_exit(cfg)
     from contextlib import nullcontext
 
     from datasets.kitti import frames_as_bag, is_frame_folder
+    from datasets.sweep_stamps import header_stamps_at
 
     out = results_dir("orchard-odometry", output)
     source = frames_as_bag(bag) if is_frame_folder(bag) else nullcontext((bag, None))
-    with source as (bag_path, reference), progress_bar(f"odometry {bag.name}") as update:
+    with (header_stamps_at(cfg.lidar_header_stamp), source as (bag_path, reference),
+          progress_bar(f"odometry {bag.name}") as update):
         result = run_odometry(bag_path, out, cfg, lidar_topic, imu_topic, odom_topic, ground_truth or reference,
                               T_base_lidar, T_base_imu, start, end, progress=update, calibration=calibration)
     for line in result.warnings:
@@ -93,6 +99,7 @@ def build(
                                              "its bag joins the graph as the first session."),
     T_base_lidar: Optional[str] = TBaseLidarOpt,
     T_base_imu: Optional[str] = TBaseImuOpt,
+    lidar_header_stamp: Optional[str] = HeaderStampOpt,
     dump_config: bool = DumpConfigOpt,
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,
@@ -101,6 +108,7 @@ def build(
     from slam.map_pipeline import MapPipelineConfig, build_map
 
     cfg = load_config(MapPipelineConfig, config)
+    _header_stamp_option(cfg.odometry, lidar_header_stamp)
     cfg.odometry.T_base_lidar, cfg.odometry.T_base_imu = _extrinsic_options(
         T_base_lidar, T_base_imu, cfg.odometry.T_base_lidar, cfg.odometry.T_base_imu)
     if loop_closure is not None:
@@ -118,7 +126,9 @@ def build(
     ground_truth = list(ground_truth or [])
     out = results_dir("orchard-map", output)
     name = " + ".join(s.name for s in sources)
-    with progress_bar(f"mapping {name}") as update:
+    from datasets.sweep_stamps import header_stamps_at
+
+    with header_stamps_at(cfg.odometry.lidar_header_stamp), progress_bar(f"mapping {name}") as update:
         if len(sources) > 1:
             from slam.map_sessions import build_session_map
 
@@ -237,6 +247,16 @@ def _extrinsic_options(T_base_lidar: str | None, T_base_imu: str | None, configu
         if text is not None:
             parse_pose(text, what)
     return T_base_lidar or configured_lidar, T_base_imu or configured_imu
+
+
+def _header_stamp_option(cfg, option: str | None) -> None:
+    """--lidar-header-stamp over the config's lidar_header_stamp."""
+    from datasets.errors import ConfigError
+
+    if option is not None:
+        if option not in ("start", "end"):
+            raise ConfigError(f"--lidar-header-stamp must be start or end, got '{option}'")
+        cfg.lidar_header_stamp = option
 
 
 def _refuse_grid_beyond_memory(grid) -> None:

@@ -254,6 +254,13 @@ class OdometryConfig:
     T_base_imu: str | None = None
     urdf: str | None = None
     base_frame: str = "base_link"
+    # Where a sweep's header stamp lies when its point times count up from it: auto, start or end
+    # (auto: a live recording's log times tell, else the start). orchard-odometry and orchard-map
+    # read every bag of their run so (datasets.sweep_stamps.header_stamps_at).
+    lidar_header_stamp: str = "auto"
+
+    def __post_init__(self):
+        require(self.lidar_header_stamp in ("auto", "start", "end"), "lidar_header_stamp must be auto, start or end")
 
 
 @dataclass(frozen=True)

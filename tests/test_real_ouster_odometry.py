@@ -22,6 +22,10 @@ from tests.conftest import require_file
 OS1_BAG = "OS-1-128_lb_n3_converted.bag"
 OS1_POSES = "OS-1-128_v2.3.0_1024x10_lb_n3_poses_kitti.txt"
 OS0_BAG = "OS-0-128-U1_converted.bag"
+# The converted captures' log times are their header stamps: they cannot tell where the header lies.
+UNTOLD_HEADER = ("/ouster/points: Ouster point times 't' read from a header stamp at the sweep's start; the log times "
+                 "cannot tell (they are the header stamps): a driver that stamps the sweep's end needs "
+                 "--lidar-header-stamp end")
 
 
 @pytest.fixture(scope="module")
@@ -70,7 +74,7 @@ def test_os1_runs_over_its_three_sweeps_lidar_only_with_a_warning_and_tf_static_
     messages, usable = imu_over_the_sweeps(ouster / OS1_BAG)
     assert messages == 30  # 0.3 s at 100 Hz
     assert os1_run.warnings == [
-        f"IMU coverage on /ouster/imu too short to initialise ({usable} samples over the scans): ran LiDAR-only"]
+        UNTOLD_HEADER, f"IMU coverage on /ouster/imu too short to initialise ({usable} samples over the scans): ran LiDAR-only"]
     assert os1_run.topics == {"lidar": "/ouster/points", "imu": "/ouster/imu", "odom": None}
     assert os1_run.base_frame == "os_sensor"  # the clouds are published in os_sensor, the base without base_link
     assert os1_run.extrinsics == {"T_base_lidar": "identity (sensor is the base)", "T_base_imu": "/tf_static"}
@@ -104,5 +108,5 @@ def test_os0_single_sweep_with_imu_only_after_it_runs_lidar_only_with_a_warning(
     messages, usable = imu_over_the_sweeps(ouster / OS0_BAG)
     assert (messages, usable) == (10, 8)  # 803-893 ms against the sweep's 780-880 ms: the last two after it
     assert result.warnings == [
-        f"IMU coverage on /ouster/imu too short to initialise ({usable} samples over the scans): ran LiDAR-only"]
+        UNTOLD_HEADER, f"IMU coverage on /ouster/imu too short to initialise ({usable} samples over the scans): ran LiDAR-only"]
     assert result.extrinsics["T_base_imu"] == "/tf_static"
