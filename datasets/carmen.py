@@ -271,9 +271,11 @@ def _robot_lasers(path: Path, kind: str, lines, table: _ScanTable, with_poses: b
             table.robot_pose.append(np.full((len(group), 3), np.nan))
 
 
-def _poses_from_odometry(table: _ScanTable, odometry: list[WheelOdometry], offset_param: str | None) -> None:
+def _poses_from_odometry(table: _ScanTable, odometry: list[WheelOdometry], offset_param: str | None,
+                         rear: bool = False) -> None:
     """Fill the poses of lines that carry none (RAWLASER) with the ODOM pose at their stamps (held at the
-    ends; the origin without ODOM lines) and the laser `offset_param` m ahead of it."""
+    ends; the origin without ODOM lines) and the laser `offset_param` m ahead of it; a `rear` laser
+    faces backwards, `offset_param` m behind, as CARMEN's robot module poses RLASER lines."""
     if odometry:
         t = np.array([o.stamp_ns for o in odometry], np.float64) * 1e-9
         xyt = np.array([[o.T_odom_base[0, 3], o.T_odom_base[1, 3],
@@ -287,8 +289,9 @@ def _poses_from_odometry(table: _ScanTable, odometry: list[WheelOdometry], offse
         robot = (np.column_stack([np.interp(stamps, t, xyt[:, j]) for j in range(3)]) if odometry
                  else np.zeros((len(stamps), 3)))
         laser = robot.copy()
-        laser[:, 0] += offset * np.cos(robot[:, 2])
-        laser[:, 1] += offset * np.sin(robot[:, 2])
+        laser[:, 2] += np.pi if rear else 0.0
+        laser[:, 0] += offset * np.cos(laser[:, 2])
+        laser[:, 1] += offset * np.sin(laser[:, 2])
         table.robot_pose[k], table.laser_pose[k] = robot, laser
 
 
@@ -418,7 +421,7 @@ def read_carmen(path) -> CarmenLog:
         _robot_lasers(path, "RAWLASER2", groups["RAWLASER2"], rear, with_poses=False)
     odometry = _odometry_of(path, groups.get("ODOM", []))
     _poses_from_odometry(front, odometry, params.get("robot_frontlaser_offset"))
-    _poses_from_odometry(rear, odometry, None)
+    _poses_from_odometry(rear, odometry, params.get("robot_rearlaser_offset"), rear=True)
     if not front.line_no and not rear.line_no and not odometry:
         raise DatasetError(f"{path}: no CARMEN laser or odometry messages ({', '.join(LASER_KINDS)}, ODOM)")
     # Front mounting: the configured offset first (corrected logs overwrite both poses of a line
