@@ -72,3 +72,39 @@ def test_a_rawlaser2_rear_laser_faces_backwards_from_its_offset_behind_the_base(
     np.testing.assert_allclose(log.T_base_rear_laser, se2(-REAR_OFFSET_M, 0.0, np.pi), atol=1e-9)
     assert off_the_walls_m(log.rear_scans, log.rear_scan_odometry.poses, log.T_base_rear_laser) < 0.005
     assert off_the_walls_m(log.scans, log.scan_odometry.poses, log.T_base_laser) < 0.005
+
+
+@pytest.mark.parametrize("front, rear", [("RAWLASER1", "RAWLASER2"), ("RAWLASER1", None), (None, "RAWLASER2")])
+def test_carmen_to_bag_writes_the_rear_laser_on_its_own_topic_in_its_own_frame(tmp_path, front, rear):
+    # Before: /scan alone; the rear laser's scans were not written (a rear-only log: odometry alone).
+    from datasets.bags import BagReader
+    from datasets.carmen import carmen_to_bag, read_carmen
+
+    path = two_laser_log(tmp_path / "two.clf", front or "SKIP1", rear or "SKIP2")
+    log = read_carmen(path)
+    summary = carmen_to_bag(path, tmp_path / "bag")
+    assert (summary["scans"], summary["rear_scans"], summary["odometry"]) == (
+        SCANS * bool(front), SCANS * bool(rear), 2 * SCANS)
+    with BagReader(tmp_path / "bag") as bag:
+        counts = {name: info.count for name, info in bag.topics.items()}
+        tf = bag.static_transforms()
+        scans = {topic: [r for _, r in bag.records([topic])] for topic in ("/scan", "/rear_scan") if topic in counts}
+        odom = {r.stamp_ns: r.T_odom_base for _, r in bag.records(["/odom"])}
+    assert counts == {**({"/scan": SCANS} if front else {}), **({"/rear_scan": SCANS} if rear else {}),
+                      "/odom": 2 * SCANS, "/tf": 2 * SCANS, "/tf_static": 1}
+    for topic, frame, mine in (("/scan", "laser", log.scans), ("/rear_scan", "rear_laser", log.rear_scans)):
+        if not mine:
+            continue
+        assert [s.frame for s in scans[topic]] == [frame] * SCANS
+        assert [s.stamp_ns for s in scans[topic]] == [s.stamp_ns for s in mine]
+        np.testing.assert_allclose(scans[topic][3].ranges_m, mine[3].ranges_m, atol=1e-4)
+        # Placed with the bag's own odometry (half-way between its messages) and mount: on the walls.
+        stamps = np.array(sorted(odom))
+        poses = []
+        for s in scans[topic]:
+            j = np.searchsorted(stamps, s.stamp_ns)
+            a, b = odom[stamps[j - 1]], odom[stamps[j]]
+            T = a.copy()
+            T[:3, 3] = (a[:3, 3] + b[:3, 3]) / 2
+            poses.append(T)
+        assert off_the_walls_m(scans[topic], poses, tf.lookup("base_link", frame)) < 0.005
