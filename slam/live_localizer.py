@@ -26,7 +26,7 @@ from slam.live_inputs import LiveInputs, ScanGaps
 from slam.live_localize_config import LiveLocalizeConfig
 from slam.live_publish import LivePublisher
 from slam.live_slice import planar_slice
-from slam.live_stats import ScanClock, ScanTimings, lost_on_all_scans
+from slam.live_stats import BehindNotice, ScanClock, ScanTimings, lost_on_all_scans
 from slam.live_warm_up import warm_up
 from slam.localize_outputs import LocalizationRun, planar
 
@@ -55,6 +55,7 @@ class LiveLocalizer:
         self.run_rows = rows if rows is not None else LocalizationRun()
         self.timings = ScanTimings()
         self.gaps = ScanGaps(cfg.sensor_timeout_s)
+        self.behind = BehindNotice()
         self.lost_scans = 0
         self._localised = self._updates = 0   # scans processed, and those the filter weighed
         self._first_mid_ns: int | None = None
@@ -112,6 +113,7 @@ class LiveLocalizer:
         clock = ScanClock()
         updated = self._process(record, arrival_ns)
         self.timings.processed(clock, updated)
+        self._tell_behind()
         # The files are written between scans, not on a scan's way to its pose.
         if self.run_rows.flush_due and not self.inputs.scan_waiting():
             self.run_rows.flush()
@@ -195,6 +197,12 @@ class LiveLocalizer:
         sliced = planar_slice(record, track, T_base_sensor, mid, self.cfg.localize)
         self.timings.slice_ms.append((time.perf_counter() - t0) * 1e3)
         return sliced
+
+    def _tell_behind(self) -> None:
+        """Rate-limited, per scan topic: scans passed over for newer ones since the last notice."""
+        for topic in self.inputs.scan_topics():
+            if message := self.behind.check(topic, self.inputs.stats[topic]):
+                log.warning("%s: %s", topic, message)
 
     def _tell_lost(self, mid: int) -> None:
         """Rate-limited, while the filter has been lost on every scan so far, once that has lasted

@@ -1,5 +1,6 @@
 """The timings of a live localisation run, per scan, and their percentiles for its summary; and
-the warning a localisation summary calls for when the filter was lost on every scan (offline and live).
+the warning a localisation summary calls for when the filter was lost on every scan (offline and live);
+and the notice of scans passed over because the localiser fell behind.
 
 Kept over the last RECENT_SCANS scans, so memory stays flat on a day-long run.
 """
@@ -13,6 +14,7 @@ import numpy as np
 
 RECENT_SCANS = 100_000
 UPDATE_KINDS = ("updated", "odometry_only")
+BEHIND_REASONS = ("buffer_full", "superseded")   # drops of a localiser that does not keep up
 
 
 def waiting_ns() -> int | None:
@@ -41,6 +43,31 @@ def lost_on_all_scans(figures: dict) -> str | None:
         return None
     return (f"the filter was lost on all {scans} scans: no pose in the map fits them (is it the map of this site, "
             "at its resolution, and the start right?)")
+
+
+class BehindNotice:
+    """Scans passed over because newer ones came while one was processed (`BEHIND_REASONS`): said
+    at the first, then at most every `interval_s` with the count since the last notice; the
+    summary's per-topic counts alone left a run that localised a third of its scans silent."""
+
+    def __init__(self, interval_s: float = 10.0):
+        self.interval_s = interval_s
+        self._told: dict[str, tuple[float, int]] = {}   # topic -> (monotonic s, scans passed over) at the last notice
+
+    def check(self, topic: str, stats) -> str | None:
+        """The notice for `topic` (its datasets.live_buffer.TopicStats) when one is due, else None."""
+        counts = stats.as_dict()
+        behind = {reason: counts["dropped"].get(reason, 0) for reason in BEHIND_REASONS}
+        total, now = sum(behind.values()), time.monotonic()
+        last_s, told = self._told.get(topic, (-np.inf, 0))
+        if total == told or now - last_s < self.interval_s:
+            return None
+        self._told[topic] = (now, total)
+        since = "" if told == 0 else " since the last notice"
+        reasons = ", ".join(f"{reason} {n}" for reason, n in behind.items() if n)
+        return (f"{total - told} scans passed over{since} ({reasons} in all; {counts['processed']} of "
+                f"{counts['received']} localised): scans come faster than this process localises them, "
+                "the newest wins")
 
 
 def _recent() -> deque:
