@@ -94,6 +94,7 @@ class LiveLocalizer:
             self.spin_once(0.05)
             if not self._starved_told and time.monotonic() - ready_wall > self.cfg.starved_notice_s:
                 self._tell_starved()
+        self._tell_behind(final=True)
 
     def _tell_starved(self) -> None:
         """Once, `starved_notice_s` after start-up: what keeps the node from localising, if anything."""
@@ -198,10 +199,11 @@ class LiveLocalizer:
         self.timings.slice_ms.append((time.perf_counter() - t0) * 1e3)
         return sliced
 
-    def _tell_behind(self) -> None:
-        """Rate-limited, per scan topic: scans passed over for newer ones since the last notice."""
+    def _tell_behind(self, final: bool = False) -> None:
+        """Rate-limited, per scan topic: scans passed over for newer ones since the last notice
+        (`final`: those since, as the run stops)."""
         for topic in self.inputs.scan_topics():
-            if message := self.behind.check(topic, self.inputs.stats[topic]):
+            if message := self.behind.check(topic, self.inputs.stats[topic], final):
                 log.warning("%s: %s", topic, message)
 
     def _tell_lost(self, mid: int) -> None:

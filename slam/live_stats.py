@@ -54,13 +54,14 @@ class BehindNotice:
         self.interval_s = interval_s
         self._told: dict[str, tuple[float, int]] = {}   # topic -> (monotonic s, scans passed over) at the last notice
 
-    def check(self, topic: str, stats) -> str | None:
-        """The notice for `topic` (its datasets.live_buffer.TopicStats) when one is due, else None."""
+    def check(self, topic: str, stats, final: bool = False) -> str | None:
+        """The notice for `topic` (its datasets.live_buffer.TopicStats) when one is due (`final`: as
+        the run stops, whatever the interval), else None."""
         counts = stats.as_dict()
         behind = {reason: counts["dropped"].get(reason, 0) for reason in BEHIND_REASONS}
         total, now = sum(behind.values()), time.monotonic()
         last_s, told = self._told.get(topic, (-np.inf, 0))
-        if total == told or now - last_s < self.interval_s:
+        if total == told or (now - last_s < self.interval_s and not final):
             return None
         self._told[topic] = (now, total)
         since = "" if told == 0 else " since the last notice"
