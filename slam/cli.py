@@ -189,7 +189,7 @@ def localize(
 ) -> None:
     from datasets.config import load_config
     from slam.config import LocalizeConfig
-    from slam.live_stats import lost_on_all_scans
+    from slam.live_stats import lost_at_end, lost_on_all_scans
     from slam.localize_pipeline import run_localization
 
     cfg = load_config(LocalizeConfig, config)
@@ -230,7 +230,7 @@ def localize(
     if summary.get("scans") and not summary.get("updates"):
         typer.echo(f"orchard-localize: warning: none of the {summary['scans']} scans gave the filter a measurement "
                    "(no beam with a usable range, or no motion): the poses are the odometry's alone", err=True)
-    elif lost := lost_on_all_scans(summary):
+    elif lost := lost_on_all_scans(summary) or lost_at_end(summary):
         typer.echo(f"orchard-localize: warning: {lost}", err=True)
     if json_out:
         write_results(None, summary, as_json=True)

@@ -59,7 +59,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     from datasets.live import LiveConfig, LiveSession
     from datasets.live_heap import settle_heap
     from slam.live_outputs import StreamingRun
-    from slam.live_stats import lost_on_all_scans
+    from slam.live_stats import lost_at_end, lost_on_all_scans
     from slam.localize_outputs import accuracy, draw_localization
     from slam.localize_pipeline import load_localization_map, load_reference, parse_initial_pose, reference_gap_ns
 
@@ -84,7 +84,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
         stopped = time.monotonic()
         summary = {"map": str(map_path), "frame": grid.frame, "listen": list(session.cfg.listen),
                    "connect": list(session.cfg.connect), **node.summary()}
-    if lost := lost_on_all_scans(summary):
+    if lost := lost_on_all_scans(summary) or lost_at_end(summary):
         log.warning("warning: %s", lost)  # the whole run's count, as offline
     phases = {"close_s": time.monotonic() - stopped}
     summary["wall_s"] = time.monotonic() - wall0

@@ -51,6 +51,7 @@ class StreamingRun:
         self._last_particles, self._last_converged = 0, False
         self._converged_at: tuple[float, float] | None = None   # (s, driving s) of the first converged scan
         self._drive_s, self._previous = 0.0, None               # driving seconds so far, last (stamp, odom)
+        self._lost_tail, self._lost_from_ns = 0, None            # the lost scans at the end so far, from when
 
     def add(self, estimate, odom_pose: np.ndarray, step_ms: float) -> None:
         self._chunk.add(estimate, odom_pose, step_ms)
@@ -90,6 +91,7 @@ class StreamingRun:
         t["particles_sum"] += int(a["particles"].sum())
         t["particles_max"] = max(t["particles_max"], int(a["particles"].max()))
         t["lost"] += int(a["lost"].sum())
+        self._track_lost_tail(a["lost"], a["stamps_ns"])
         stamps, odom = a["stamps_ns"], a["odom_poses"]
         if self._previous is not None:  # continue the driving time across chunks
             stamps, odom = np.r_[self._previous[0], stamps], np.vstack([self._previous[1], odom])
@@ -105,6 +107,16 @@ class StreamingRun:
         self._previous = (int(a["stamps_ns"][-1]), a["odom_poses"][-1])
         self._last_ns = int(a["stamps_ns"][-1])
         self._last_particles, self._last_converged = int(a["particles"][-1]), bool(a["converged"][-1])
+
+    def _track_lost_tail(self, lost: np.ndarray, stamps_ns: np.ndarray) -> None:
+        """The run of lost scans at the end, across chunks (a chunk with one scan kept starts it again)."""
+        kept = np.flatnonzero(~lost)
+        if kept.size:
+            self._lost_tail, self._lost_from_ns = 0, None
+            lost, stamps_ns = lost[kept[-1] + 1:], stamps_ns[kept[-1] + 1:]
+        if lost.size:
+            self._lost_from_ns = self._lost_from_ns if self._lost_tail else int(stamps_ns[0])
+            self._lost_tail += int(lost.size)
 
     def close(self) -> None:
         self.flush()
@@ -127,6 +139,8 @@ class StreamingRun:
             "lost_scans": t["lost"], "converged_at_end": self._last_converged,
             "converged_after_s": self._converged_at[0] if self._converged_at else None,
             "converged_after_driving_s": self._converged_at[1] if self._converged_at else None,
+            "lost_at_end_scans": self._lost_tail,
+            "lost_at_end_from_s": (self._lost_from_ns - self._first_ns) * 1e-9 if self._lost_tail else None,
         })
         return out
 

@@ -71,6 +71,17 @@ class BehindNotice:
                 "the newest wins")
 
 
+def lost_at_end(figures: dict) -> str | None:
+    """The warning for a run (figures: scans, lost_at_end_scans, lost_at_end_from_s) whose filter
+    was lost on its last scans but not on all of them; None otherwise."""
+    scans, count = figures.get("scans"), figures.get("lost_at_end_scans")
+    if not count or count == scans:
+        return None
+    return (f"the filter was lost on the last {count} of the {scans} scans (from {figures['lost_at_end_from_s']:.1f} s "
+            "after the first scan on): their poses are its guesses, not a localisation (covariance.csv's converged "
+            "column is 0 there); a wrong start, a look-alike place, or a part of the site the map does not show?")
+
+
 def _recent() -> deque:
     return deque(maxlen=RECENT_SCANS)
 

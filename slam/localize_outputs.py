@@ -118,7 +118,17 @@ def summary_figures(run: LocalizationRun) -> dict:
     hit = np.flatnonzero(a["converged"])
     out["converged_after_s"] = float(t_s[hit[0]]) if hit.size else None
     out["converged_after_driving_s"] = float(driving_seconds(a["stamps_ns"], a["odom_poses"])[hit[0]]) if hit.size else None
+    out.update(lost_at_end_figures(a["lost"], t_s))
     return out
+
+
+def lost_at_end_figures(lost: np.ndarray, t_s: np.ndarray) -> dict:
+    """The run of lost scans (N,) bool at the end: how many, and from when (seconds after the first
+    scan, t_s (N,)); the last poses of such a run are the filter's guesses, not a localisation."""
+    kept = np.flatnonzero(~lost)
+    first_lost = int(kept[-1]) + 1 if kept.size else 0
+    count = int(lost.shape[0] - first_lost)
+    return {"lost_at_end_scans": count, "lost_at_end_from_s": float(t_s[first_lost]) if count else None}
 
 
 def errors_against(run: LocalizationRun, reference: Trajectory, max_gap_ns: int = 10_000_000):
