@@ -63,6 +63,55 @@ def _cell_of(x, y, z, cell_m):
     return np.int64(np.floor(x / cell_m)), np.int64(np.floor(y / cell_m)), np.int64(np.floor(z / cell_m))
 
 
+@intrinsic
+def _prefetch(typingctx, array, index):
+    """Ask the CPU to fetch the cache line of array[index] (1-D) ahead of its use."""
+    def codegen(context, builder, signature, args):
+        ary = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [args[1]])
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [
+            ir.IntType(8).as_pointer(), ir.IntType(32), ir.IntType(32), ir.IntType(32)]), "llvm.prefetch.p0i8")
+        builder.call(fn, [builder.bitcast(ptr, ir.IntType(8).as_pointer()), ir.Constant(ir.IntType(32), 0),
+                          ir.Constant(ir.IntType(32), 3), ir.Constant(ir.IntType(32), 1)])
+        return context.get_dummy_value()
+    return types.void(array, types.intp), codegen
+
+
+@njit(cache=True, inline="always")
+def _rows_around(keys, rows, bits, cx, cy, cz, found_rows):
+    """Into found_rows (27,): the rows of the cells within one cell of (cx, cy, cz) that hold a
+    searchable point; returns their count. Two passes (the slots, prefetched, then the look-ups), so
+    that the table's cache misses of different cells overlap instead of following one another;
+    cells whose occupancy bit is clear are skipped without a look-up."""
+    span = _z_bits(cz - 1, cz + 1)
+    n = 0
+    for dx in range(-1, 2):
+        for dy in range(-1, 2):
+            column = bits[_column(cx + dx, cy + dy)]
+            if column & span == 0:
+                continue
+            for dz in range(-1, 2):
+                if column & _z_bit(cz + dz) != 0:
+                    found_rows[n] = _pack(cx + dx, cy + dy, cz + dz)
+                    _prefetch(keys, _home(keys, found_rows[n]))  # the slot's key and row share a line
+                    n += 1
+    cells = 0
+    for c in range(n):
+        i = _slot(keys, found_rows[c])
+        if keys[i] != _EMPTY:
+            found_rows[cells] = rows[i]
+            cells += 1
+    return cells
+
+
+@njit(cache=True, inline="always")
+def _prefetch_rows(data, found_rows, cells):
+    """Prefetch the (8, 3) float64 rows (192 bytes, three lines) found_rows[:cells] of `data` (flat)."""
+    for c in range(cells):
+        for line in range(0, 24, 8):
+            _prefetch(data, found_rows[c] * 24 + line)
+
+
 # --- voxel subsample ------------------------------------------------------------------------
 @njit(cache=True, nogil=True)
 def _first_per_voxel(points, voxel_m):
@@ -226,6 +275,8 @@ def _publish(keys, rows, bits, pts, nrm, reach, points, cell_m, stale):
     enter. Returns how many became searchable."""
     half = 0.5 * cell_m
     added = 0
+    found_rows = np.empty(27, dtype=np.int64)
+    normals = nrm.reshape(len(nrm) * 24)
     for j in range(len(points)):
         x, y, z = points[j, 0], points[j, 1], points[j, 2]
         cx, cy, cz = _cell_of(x, y, z, cell_m)
@@ -241,23 +292,15 @@ def _publish(keys, rows, bits, pts, nrm, reach, points, cell_m, stale):
         added += 1
         if not stale:
             continue
-        span = _z_bits(cz - 1, cz + 1)
-        for dx in range(-1, 2):
-            for dy in range(-1, 2):
-                column = bits[_column(cx + dx, cy + dy)]
-                if column & span == 0:  # a cached normal belongs to a searchable point: its bit is set
-                    continue
-                for dz in range(-1, 2):
-                    if column & _z_bit(cz + dz) == 0:
-                        continue
-                    k = _slot(keys, _pack(cx + dx, cy + dy, cz + dz))
-                    if keys[k] == _EMPTY:
-                        continue
-                    k = rows[k]
-                    for c in range(8):
-                        if not np.isnan(nrm[k, c, 0]) and (
-                                (pts[k, c, 0] - x) ** 2 + (pts[k, c, 1] - y) ** 2 + (pts[k, c, 2] - z) ** 2 < reach[k, c]):
-                            nrm[k, c, 0] = np.nan
+        # a cached normal belongs to a searchable point: its cell's bit is set
+        cells = _rows_around(keys, rows, bits, cx, cy, cz, found_rows)
+        _prefetch_rows(normals, found_rows, cells)
+        for c in range(cells):
+            k = found_rows[c]
+            for o in range(8):
+                if not np.isnan(nrm[k, o, 0]) and (
+                        (pts[k, o, 0] - x) ** 2 + (pts[k, o, 1] - y) ** 2 + (pts[k, o, 2] - z) ** 2 < reach[k, o]):
+                    nrm[k, o, 0] = np.nan
     return added
 
 
@@ -435,54 +478,15 @@ def _nearest(keys, rows, bits, pts, cell_m, queries, max_dist_m, hint):
     return dist, idx
 
 
-@intrinsic
-def _prefetch(typingctx, array, index):
-    """Ask the CPU to fetch the cache line of array[index] (1-D) ahead of its use."""
-    def codegen(context, builder, signature, args):
-        ary = context.make_array(signature.args[0])(context, builder, args[0])
-        ptr = cgutils.get_item_pointer(context, builder, signature.args[0], ary, [args[1]])
-        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [
-            ir.IntType(8).as_pointer(), ir.IntType(32), ir.IntType(32), ir.IntType(32)]), "llvm.prefetch.p0i8")
-        builder.call(fn, [builder.bitcast(ptr, ir.IntType(8).as_pointer()), ir.Constant(ir.IntType(32), 0),
-                          ir.Constant(ir.IntType(32), 3), ir.Constant(ir.IntType(32), 1)])
-        return context.get_dummy_value()
-    return types.void(array, types.intp), codegen
-
-
 @njit(cache=True, nogil=True)
 def _k_nearest(keys, rows, bits, pts, cell_m, x, y, z, k, best_d, best_j, found_rows):
     """Fill best_d/best_j (k,) with the k nearest stored points within one ring of cells of (x, y, z),
-    ascending; returns how many were found. Cells whose occupancy bit is clear are skipped without
-    a look-up (they hold no searchable point). In three passes over the 27 cells (their slots, their
-    rows, their points; found_rows (27,) holds the rows), so that the table's and the rows' cache
-    misses of different cells overlap instead of following one another."""
+    ascending; returns how many were found. The cells' rows first, then their points, prefetched
+    (found_rows (27,): room for the rows)."""
     flat = pts.reshape(len(pts) * 8, 3)
-    coords = pts.reshape(len(pts) * 24)
     cx, cy, cz = _cell_of(x, y, z, cell_m)
-    span = _z_bits(cz - 1, cz + 1)
-    n = 0
-    for dx in range(-1, 2):
-        for dy in range(-1, 2):
-            column = bits[_column(cx + dx, cy + dy)]
-            if column & span == 0:
-                continue
-            for dz in range(-1, 2):
-                if column & _z_bit(cz + dz) != 0:
-                    found_rows[n] = _pack(cx + dx, cy + dy, cz + dz)
-                    _prefetch(keys, _home(keys, found_rows[n]))  # the slot's key and row share a line
-                    n += 1
-    mask = len(keys) - 1
-    cells = 0
-    for c in range(n):
-        key = found_rows[c]
-        i = _home(keys, key)
-        while keys[i] != _EMPTY and keys[i] != key:
-            i = (i + 1) & mask
-        if keys[i] != _EMPTY:
-            found_rows[cells] = rows[i]
-            for line in range(0, 24, 8):  # the row's 8 points: 192 bytes, three lines
-                _prefetch(coords, found_rows[cells] * 24 + line)
-            cells += 1
+    cells = _rows_around(keys, rows, bits, cx, cy, cz, found_rows)
+    _prefetch_rows(pts.reshape(len(pts) * 24), found_rows, cells)
     found = 0
     for c in range(cells):
         for o in range(8):
