@@ -44,7 +44,7 @@ class CalibrationConfig:
     time_offset_unobservable_s: float = 0.005
     min_rotation_deg: float = 20.0          # less total rotation than this: too little motion for anything
     min_scans: int = 20
-    min_imu_coverage: float = 0.95          # IMU span / LiDAR span below this: refused
+    min_imu_coverage: float = 0.95          # IMU span / LiDAR span below this: said, and the overlap alone used
     odometry_processes: int = 2             # LiDAR-only odometry in this many time segments at once, at most the usable
     # cores (0: all of them). Two: a 5-minute recording takes about 22-26 s on two idle cores instead of 38-43 s (estimated
     # from the CPU per process; at load 4-5: 31-39 s against 48-55 s), and with segment_map_sweeps as accurate: 145 s

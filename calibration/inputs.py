@@ -74,13 +74,21 @@ def is_euroc(path: Path) -> bool:
     return is_euroc_folder(path)
 
 
-def check_coverage(imu: ImuStream, poses: PoseStream, imu_name: str, pose_name: str, minimum: float) -> None:
+def check_coverage(imu: ImuStream, poses: PoseStream, imu_name: str, pose_name: str, minimum: float) -> bool:
+    """Whether the IMU covers less than `minimum` of the poses' span (an IMU that starts late or
+    stops early): said, and only the overlap is calibrated on (`crop_to`). Refused without overlap."""
     lo, hi = max(imu.t_s[0], poses.t_s[0]), min(imu.t_s[-1], poses.t_s[-1])
     span = poses.duration_s
     share = max(hi - lo, 0.0) / span if span > 0 else 0.0
-    if share < minimum:
-        raise ImuCoverageError(f"the IMU on {imu_name} covers {max(hi - lo, 0.0):.1f} s of the {span:.1f} s of {pose_name} "
-                               f"({100 * share:.0f} %, needs {100 * minimum:.0f} %): record the IMU for the whole drive")
+    if hi <= lo:
+        raise ImuCoverageError(f"the IMU on {imu_name} ({imu.t_s[0] - poses.t_s[0]:.1f}-{imu.t_s[-1] - poses.t_s[0]:.1f} s "
+                               f"after the first pose of {pose_name}) covers none of its {span:.1f} s: record the IMU "
+                               "for the drive")
+    if share >= minimum:
+        return False
+    warnings.warn(f"the IMU on {imu_name} covers {hi - lo:.1f} s of the {span:.1f} s of {pose_name} ({100 * share:.0f} %): "
+                  f"only those ({lo - poses.t_s[0]:.1f}-{hi - poses.t_s[0]:.1f} s after its first pose) are calibrated on")
+    return True
 
 
 def crop_to(poses: PoseStream, imu: ImuStream) -> PoseStream:
@@ -201,7 +209,8 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
             if lidar_name is not None:
                 epoch = int(min(stamps[0], lo))
                 probe = PoseStream((np.array([lo, hi]) - epoch) * 1e-9, np.zeros((2, 3, 3)), np.zeros((2, 3)))
-                check_coverage(imu_stream(stamps, gyro, accel, epoch, imu_frame), probe, imu_name, lidar_name, config.min_imu_coverage)
+                short_imu = check_coverage(imu_stream(stamps, gyro, accel, epoch, imu_frame), probe, imu_name, lidar_name,
+                                           config.min_imu_coverage)
         odometry_summary = None
         if traj is None:
             traj, odometry_summary = _lidar_odometry(bag, config, lidar_name, plan, later, progress)
@@ -213,8 +222,8 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
     if lidar_name is None:
         refuse_another_clock(traj.stamps_ns, stamps, trajectory_path, imu_name)
         poses = crop_to(poses, imu)
-    else:
-        check_coverage(imu, poses, imu_name, lidar_name, config.min_imu_coverage)
+    elif short_imu:  # said above, from the LiDAR's span
+        poses = crop_to(poses, imu)
     prior = _prior(guess, tf, lidar_frame, imu_frame, config)
     if lidar_name is None and prior.source == IDENTITY_PRIOR and tf.has(imu_frame) and not tf.has(lidar_frame):
         # A TUM file names its own frame (# frame:); one /tf_static does not know gives no prior.

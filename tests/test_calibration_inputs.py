@@ -50,10 +50,10 @@ def test_a_bag_without_a_lidar_topic_is_refused_and_the_trajectory_option_named(
         load(bag, CalibrationConfig())
 
 
-def test_imu_coverage_shorter_than_the_lidars_is_refused(tmp_path):
-    bag = _bag(tmp_path / "b", lidar_s=(0.0, 10.0), imu_s=(0.0, 4.0))
-    with pytest.raises(ImuCoverageError, match=r"^the IMU on /imu covers 4\.0 s of the 9\.9 s of /points \(40 %, needs 95 %\): "
-                                               r"record the IMU for the whole drive$"):
+def test_an_imu_that_covers_none_of_the_lidars_drive_is_refused(tmp_path):
+    bag = _bag(tmp_path / "b", lidar_s=(0.0, 10.0), imu_s=(12.0, 14.0))
+    with pytest.raises(ImuCoverageError, match=r"^the IMU on /imu \(12\.0-14\.0 s after the first pose of /points\) "
+                                               r"covers none of its 9\.9 s: record the IMU for the drive$"):
         load(bag, CalibrationConfig())
 
 
