@@ -66,7 +66,8 @@ class BehindNotice:
         self._told[topic] = (now, total)
         since = "" if told == 0 else " since the last notice"
         reasons = ", ".join(f"{reason} {n}" for reason, n in behind.items() if n)
-        return (f"{total - told} scans passed over{since} ({reasons} in all; {counts['processed']} of "
+        n = total - told
+        return (f"{n} scan{'s' if n != 1 else ''} passed over{since} ({reasons} in all; {counts['processed']} of "
                 f"{counts['received']} localised): scans come faster than this process localises them, "
                 "the newest wins")
 

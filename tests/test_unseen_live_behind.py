@@ -70,3 +70,15 @@ def test_a_localiser_that_keeps_up_says_nothing(drive, caplog):
             node.spin_once(0.0)
     assert session.stats["scan"].processed == 10
     assert [r.getMessage() for r in caplog.records] == []
+
+
+def test_one_scan_passed_over_is_one_scan(drive, caplog):
+    grid, start, odom, scans, _ = drive
+    node, session = make_node(grid, start, scan_buffer=2)
+    for o in odom[:30]:
+        session.deliver("odom", o)
+    with caplog.at_level(logging.WARNING, logger="orchard.localize"):
+        for scan in scans[:2]:
+            session.deliver("scan", scan)
+        node.spin_once(0.0)
+    assert [r.getMessage().split(" (")[0] for r in caplog.records] == ["scan: 1 scan passed over"]
