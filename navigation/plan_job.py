@@ -32,7 +32,7 @@ def run_plan(grid: OccupancyGrid, start_xy, goal_xy, goal_yaw_rad, config: Navig
     in_obstacle = int(costmap.cost_at(np.asarray(start_xy, dtype=np.float64))) in (LETHAL, UNKNOWN)  # the planner names those
     escape = None if start_yaw_rad is None or in_obstacle else _escape(grid, start_xy, start_yaw_rad, goal_xy, goal_yaw_rad, config)
     from_xy = start_xy if escape is None else escape.poses[-1, :2]
-    plan = GlobalPlanner(config.planner).plan(costmap, from_xy, goal_xy, goal_yaw_rad)
+    plan = GlobalPlanner(config.planner).plan(costmap, from_xy, goal_xy, goal_yaw_rad, exact_ends=True)
     xy, yaw = plan.path_xy, plan.yaw_rad
     if escape is not None:
         xy, yaw = np.vstack([escape.poses[:, :2], xy]), np.concatenate([escape.poses[:, 2], yaw])

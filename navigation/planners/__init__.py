@@ -73,9 +73,11 @@ class GlobalPlanner:
         if self.name not in SEARCH_KIND:
             raise UnknownPlanner(f"unknown planner '{self.name}' (known: {', '.join(SEARCH_KIND)})")
 
-    def plan(self, costmap: Costmap, start_xy, goal_xy, goal_yaw_rad: float | None = None) -> Plan:
-        """Plan from start (x, y) to goal (x, y) metres. Raises StartOutsideMap, GoalOutsideMap,
-        StartOccupied, GoalOccupied or NoPathFound."""
+    def plan(self, costmap: Costmap, start_xy, goal_xy, goal_yaw_rad: float | None = None,
+             exact_ends: bool = False) -> Plan:
+        """Plan from start (x, y) to goal (x, y) metres; with `exact_ends` the path runs from the start
+        to the goal asked (`_exact_ends`), else between their cells' centres, what the closed loop's
+        replans follow. Raises StartOutsideMap, GoalOutsideMap, StartOccupied, GoalOccupied or NoPathFound."""
         cfg = self.config
         t0 = time.perf_counter()
         passable = traversable(costmap, cfg.allow_unknown, cfg.clearance_margin_m)
@@ -94,7 +96,7 @@ class GlobalPlanner:
                 f"{goal_xy[1]:.2f}): they are not connected through traversable cells "
                 f"({result.nodes_expanded} cells reachable)")
         raw = costmap.grid_to_world(result.cells)
-        path = _exact_ends(costmap, passable, raw, start_xy, goal_xy, start, goal)
+        path = _exact_ends(costmap, passable, raw, start_xy, goal_xy, start, goal) if exact_ends else raw
         if path.shape[0] > 2 and (cfg.shortcut or cfg.smooth):
             table = segment_table(costmap, passable)
             if cfg.shortcut:
