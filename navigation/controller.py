@@ -144,7 +144,9 @@ class WaypointController:
         local = self.layered.local_costmap(pose[:2])
         if self.dwa.pose_clearance_m(pose, local) >= self.dwa.keep_clear_m(local):
             return None
-        costmap, planner = self.layered.global_costmap(), self.escape_planner.config
+        # The mapped trunks as the map has them, not a cell wider where the first scan's returns
+        # on their surfaces fell: a start the map check passed by less than a cell stays passable.
+        costmap, planner = self.layered.surface_costmap(), self.escape_planner.config
         if FootprintChecker(costmap, self.config.footprint, 0.01, lethal_only=True).clearance_m(pose[None])[0][0] > 0.0 and \
                 FootprintChecker(costmap, self.config.footprint, 0.01).clearance_m(pose[None])[0][0] <= 0.0:
             return None  # only unknown space under the footprint: DWA backs out of it as before

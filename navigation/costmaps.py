@@ -7,6 +7,7 @@ robot, aligned with the global cells (outside the map counts as unknown).
 from __future__ import annotations
 
 import numpy as np
+from scipy.ndimage import binary_dilation
 
 from datasets.records import OccupancyGrid
 from navigation.config import CostmapConfig, FootprintConfig
@@ -37,6 +38,15 @@ class LayeredCostmap:
 
     def global_costmap(self) -> Costmap:
         return self._inflate(self.lethal, self.unknown & ~self.obstacles.marks, self.origin_xy)
+
+    def surface_costmap(self) -> Costmap:
+        """The global costmap less the obstacle layer's marks beside a static obstacle cell: the map
+        marks the cells whose centres lie in an obstacle, a return on its surface lands in the cell
+        beyond as often, so the first scan widens each mapped trunk by a cell that no obstacle fills.
+        Marks apart from the map's obstacles (something new) count as in `global_costmap`."""
+        beside = binary_dilation(self.static_lethal, np.ones((3, 3), bool))
+        marks = self.obstacles.marks & ~beside
+        return self._inflate(self.static_lethal | marks, self.unknown & ~marks, self.origin_xy)
 
     def local_costmap(self, center_xy) -> Costmap:
         """The rolling window (local_size_m square) centred on `center_xy`, on the global cells."""

@@ -175,3 +175,42 @@ def test_the_controller_the_live_node_drives_escapes_first_and_ends_stuck_at_onc
     step = controller.step(1.0, np.array([13.95, 8.0, 0.0]), (0.0, 0.0))
     assert step.outcome == "stuck" and (step.v_mps, step.omega_radps) == (0.0, 0.0)
     assert controller.reason.startswith("waypoint 1: the robot at (13.95, 8.00, yaw 0 deg): boxed in: no turn on the spot")
+
+
+@pytest.mark.parametrize("start_x", [6.15, 6.2])
+def test_a_start_the_map_check_passes_by_less_than_a_cell_is_not_stuck_by_the_first_scan(start_x):
+    """A robot in a synthetic 1.5 m gap, 0.05-0.1 m short of the trunk ahead (7.0, 4.0): the map check
+    passes, but the first scan's returns on the trunk land in the cell beyond the map's, so the
+    manoeuvre planned on the obstacle layer found the footprint overlapping (6.73, 3.88) (6.20) or
+    boxed in (6.15) and the mission ended 'stuck' at once. Marks beside a mapped obstacle are now
+    left out of the manoeuvre's costmap."""
+    from navigation.drive_clearance import ClearanceTrack
+    from navigation.experiments import framed
+    from navigation.map_world import MapWorld
+    from navigation.synthetic_maps import orchard_grid
+
+    grid = framed(orchard_grid(20, 20, jitter_m=0.0))
+    cfg = NavigationConfig(mission=MissionConfig(max_duration_s=60.0))
+    track = ClearanceTrack(MapWorld(grid, cfg.costmap.occupied_threshold, seed=0))
+    summary = run_navigation(grid, Mission([Waypoint(start_x + 3.0, 6.0, 0.0)], Waypoint(start_x, 4.0, 0.0)), cfg, None,
+                             world=track)
+    assert summary["status"] == "completed", summary["reason"]
+    assert len(summary["escapes"]) == 1 and not summary["collided"]
+    assert track.figures()["exact_clearance_min_m"] > 0.02
+
+
+def test_the_manoeuvres_costmap_keeps_marks_apart_from_the_map_and_drops_those_beside_it():
+    from navigation.costmap import LETHAL
+    from navigation.costmaps import LayeredCostmap
+    from navigation.experiments import framed
+    from navigation.synthetic_maps import orchard_grid
+
+    cfg = NavigationConfig()
+    layered = LayeredCostmap(framed(orchard_grid(20, 20, jitter_m=0.0)), cfg.costmap, cfg.footprint)
+    beside, apart = np.array([6.725, 4.025]), np.array([9.025, 6.025])  # left of the trunk at (7, 4); a lane
+    for xy in (beside, apart):
+        rc = layered.global_costmap().world_to_grid(xy)
+        layered.obstacles.marks[rc[0], rc[1]] = True
+    full, surface = layered.global_costmap(), layered.surface_costmap()
+    assert full.cost_at(beside[None])[0] == LETHAL and full.cost_at(apart[None])[0] == LETHAL
+    assert surface.cost_at(beside[None])[0] != LETHAL and surface.cost_at(apart[None])[0] == LETHAL
