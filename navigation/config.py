@@ -7,6 +7,7 @@ those radii apart, so both costmaps default to 0.05 m.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from datasets.config import require
@@ -194,3 +195,11 @@ class NavigationConfig:
     kinematics: KinematicsConfig = field(default_factory=KinematicsConfig)
     localisation: LocalisationConfig = field(default_factory=LocalisationConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
+
+    def __post_init__(self):
+        # DWA scores the footprint on the rolling window, whose outside reads unknown: a window
+        # narrower than the robot blocks every motion (a 1 m window: 'stuck' after 10 s).
+        diagonal_m = math.hypot(self.footprint.length_m, self.footprint.width_m)
+        require(self.costmap.local_size_m >= diagonal_m,
+                f"costmap local_size_m {self.costmap.local_size_m:g} is smaller than the footprint's diagonal "
+                f"({diagonal_m:.2f} m): the local costmap must hold the robot")
