@@ -15,8 +15,11 @@ warnings), and what the index or the TF topics tell (datasets.bag_spans, dataset
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from datasets.bag_open import open_bag, split_part_note
 from datasets.bag_spans import time_spans_ns
@@ -27,6 +30,7 @@ from datasets.bag_topics import KINDS, BagTopics, TopicInfo
 from datasets.errors import DatasetError, TopicError
 from datasets.messages import CONVERTERS
 from datasets.pointcloud import decode_pointcloud2, detect_time_field
+from datasets.records import LidarScan
 from datasets.rosbags_errors import one_line
 from datasets.sweep_stamps import SAMPLE_SWEEPS, SweepTimes, header_position, stamped_at_end
 from datasets.tf import TfTree
@@ -63,6 +67,8 @@ class BagReader:
         self.unstamped = self._stamps.unstamped
         self._header_at: dict[str, str] = {}  # LiDAR topic -> where its header stamps lie in the sweep
         self._sweep_notes: list[str] = []
+        self._sweep_frame: dict[str, str] = {}  # LiDAR topic -> the frame its scans are read in (its first's)
+        self._frame_moves: dict[tuple[str, str], np.ndarray] = {}  # (topic, other frame) -> T_first_other
 
     @property
     def duration_s(self) -> float:
@@ -167,6 +173,8 @@ class BagReader:
                 record = self._decoded(topic, msgtype[topic], log_ns, message)
             if topic in at_end:
                 record = stamped_at_end(record)
+            if type(record) is LidarScan and self._sweep_frame.setdefault(topic, record.frame) != record.frame:
+                record = self._in_first_frame(topic, record)
             if getattr(record, "stamp_ns", None) == 0 and log_ns > UNSET_STAMP_LOG_NS:
                 record = stamps.by_log_time(topic, record, log_ns)
             if not stamps.finite(topic, record):
@@ -193,13 +201,33 @@ class BagReader:
             self._sweep_notes.extend([note] if note else [])
         return self._header_at[topic]
 
+    def _in_first_frame(self, topic: str, scan: LidarScan) -> LidarScan:
+        """A sweep in another frame than the topic's first (two sensors on one topic, a renamed
+        frame) moved into the first by /tf_static, said once; refused where /tf_static does not
+        link the two, since one mounting would place it wrongly."""
+        first, key = self._sweep_frame[topic], (topic, scan.frame)
+        if key not in self._frame_moves:
+            with BagReader(self.path) as again:  # its own handle: this reader is mid-stream
+                tf = again.static_transforms()
+            if not (tf.has(first) and tf.has(scan.frame)):
+                raise DatasetError(f"{self.path}: {topic} carries sweeps in frame {scan.frame} (from "
+                                   f"{(scan.stamp_ns - self.start_ns) / 1e9:.3f} s) besides {first}, and /tf_static does "
+                                   f"not link the two: one topic per sensor is needed")
+            self._frame_moves[key] = tf.lookup(first, scan.frame)
+            self._sweep_notes.append(f"{topic}: sweeps in frame {scan.frame} are moved into {first}, the topic's "
+                                     f"first frame, by /tf_static (two sensors or a renamed frame on one topic?)")
+        T = self._frame_moves[key]
+        return replace(scan, points=scan.points @ T[:3, :3].T + T[:3, 3], frame=first)
+
     def _first_sweeps(self, topic: str) -> list[SweepTimes]:
         """The times of the topic's first sweeps with points, one sweep decoded at a time; none where
         they cannot be decoded (`records` names that)."""
         sweeps = []
         try:
             for _, log_ns, m in self.messages([topic]):
-                sweep = SweepTimes.of(log_ns, decode_pointcloud2(m), detect_time_field(m))
+                scan = decode_pointcloud2(m)
+                self._sweep_frame.setdefault(topic, scan.frame)
+                sweep = SweepTimes.of(log_ns, scan, detect_time_field(m))
                 sweeps.extend([sweep] if sweep else [])
                 if len(sweeps) >= SAMPLE_SWEEPS:
                     break
