@@ -67,6 +67,7 @@ class BagReader:
         self.unstamped = self._stamps.unstamped
         self._header_at: dict[str, str] = {}  # LiDAR topic -> where its header stamps lie in the sweep
         self._sweep_notes: list[str] = []
+        self._sweeps: dict[str, list[SweepTimes]] = {}  # PointCloud2 topic -> its first sweeps' times
         self._sweep_frame: dict[str, str] = {}  # LiDAR topic -> the frame its scans are read in (its first's)
         self._frame_moves: dict[tuple[str, str], np.ndarray] = {}  # (topic, other frame) -> T_first_other
 
@@ -196,7 +197,8 @@ class BagReader:
         if topic not in self._header_at:
             position, note = "start", None
             if self.topics.get(topic) is not None and self._topics.msgtype[topic] == "sensor_msgs/msg/PointCloud2":
-                position, note = header_position(topic, self._first_sweeps(topic))
+                self._sweeps[topic] = self._first_sweeps(topic)
+                position, note = header_position(topic, self._sweeps[topic])
             self._header_at[topic] = position
             self._sweep_notes.extend([note] if note else [])
         return self._header_at[topic]
@@ -218,6 +220,13 @@ class BagReader:
                                      f"first frame, by /tf_static (two sensors or a renamed frame on one topic?)")
         T = self._frame_moves[key]
         return replace(scan, points=scan.points @ T[:3, :3].T + T[:3, 3], frame=first)
+
+    def sweep_times(self, topic: str) -> list[SweepTimes]:
+        """The log and point times of a PointCloud2 topic's first sweeps (as read from a header at
+        their start), those `header_stamp_at` decides by; none for other topics."""
+        if topic not in self._sweeps:
+            self.header_stamp_at(topic)
+        return self._sweeps.get(topic, [])
 
     def _first_sweeps(self, topic: str) -> list[SweepTimes]:
         """The times of the topic's first sweeps with points, one sweep decoded at a time; none where

@@ -17,6 +17,7 @@ from typing import Callable
 
 import numpy as np
 
+from datasets.bag_clocks import clocks_apart_note
 from datasets.errors import DatasetError
 from datasets.records import ImuSample, LidarScan, Trajectory, WheelOdometry
 from datasets.transforms import invert
@@ -405,6 +406,7 @@ def _open_inputs(reader, bag, config: OdometryConfig, topics, span, T_base_lidar
     base, ext_lidar, ext_imu = _extrinsics(reader, config, first_scan.frame, first_imu.frame if first_imu else None,
                                            T_base_lidar, T_base_imu, calibration)
     odom, T_base_odom_child = _odometry_mount(reader, odom, base, config, span, warnings)
+    warnings.extend(note for note in [clocks_apart_note(reader, lidar, imu if calibration is None else None)] if note)
     return _Inputs(lidar, imu, odom, base, ext_lidar, ext_imu, _scans_span_ns(reader, lidar, first_scan, span),
                    _no_imu_why(reader, config), T_base_odom_child)
 
