@@ -388,11 +388,34 @@ def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blo
     if len(xy) < cfg.min_trees * cfg.min_rows:
         return empty
     all_xy = blobs.centroids_xy[blobs.extent_m <= cfg.max_tree_m + 1e-9]
-    # 1. The direction of the rows: the Hough peak, then refined on the rows it gives (the
-    # pooled within-row scatter of their blobs). On a built map the blobs of a row scatter
-    # across it more than on a drawn one (canopy pieces, pose error): the tolerance across the
-    # rows then follows the measured scatter, and rows and direction are found again with it.
+    # 1. The direction of the rows: the Hough peak. A lattice of trees reads as lines both ways,
+    # and the peak takes the lines holding more trees: on a block of many short rows, its columns.
+    # Rows are the lines whose trees stand closer than the lines do (the lanes are wider than the
+    # gaps between trees): where the peak's lines are not, the perpendicular is tried.
     theta = _canonical(_best_direction(xy, weights, cfg))
+    model = _model_along(theta, xy, weights, all_xy, cfg, empty)
+    if model.found and not _trees_closer_than_rows(model):
+        turned = _model_along(_canonical(theta + math.pi / 2), xy, weights, all_xy, cfg, empty)
+        if turned.found and _trees_closer_than_rows(turned):
+            return turned
+    return model
+
+
+def _trees_closer_than_rows(model: RowModel) -> bool:
+    """The rows' trees stand closer along them than the rows stand apart (medians; true for one row)."""
+    if len(model.rows) < 2:
+        return True
+    u = model.rows[0].direction_xy
+    offsets = np.sort([float(r.point_xy @ np.array([-u[1], u[0]])) for r in model.rows])
+    return float(np.median([r.spacing_m for r in model.rows])) < float(np.median(np.diff(offsets)))
+
+
+def _model_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.ndarray, cfg: RowConfig,
+                 empty: RowModel) -> RowModel:
+    """The rows near the direction `theta`, refined on the rows it gives (the pooled within-row
+    scatter of their blobs); `empty` when they do not make an orchard. On a built map the blobs of
+    a row scatter across it more than on a drawn one (canopy pieces, pose error): the tolerance
+    across the rows then follows the measured scatter, and rows and direction are found again."""
     across_m = cfg.across_tolerance_m
     for _ in range(4):
         rows, groups = _rows_along(theta, xy, weights, all_xy, cfg, across_m)

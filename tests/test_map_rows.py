@@ -240,3 +240,17 @@ def test_rows_of_trees_1_m_apart_are_all_found_at_their_spacing(seed):
     np.testing.assert_allclose(np.abs(offsets), 4.0 * np.arange(1, 30), atol=0.1)
     assert [r.spacing_m for r in model.rows] == pytest.approx([1.0] * 29, abs=0.05)
     assert sum(len(r.trees_xy) for r in model.rows) >= 0.97 * 29 * 31
+
+
+@pytest.mark.parametrize("tree_spacing_m", [1.5, 2.5])
+def test_a_block_of_many_short_rows_is_read_along_its_rows_not_its_columns(tree_spacing_m):
+    """29 rows of 30 m, 4 m apart: each column across them holds 29 trees, a row 13-21, so the
+    Hough peak took the columns: 13 / 21 'rows' 1.5-2.5 m apart with trees 4 m apart. Rows are the
+    lines whose trees stand closer than the lines do."""
+    from navigation.experiments import framed
+    from navigation.synthetic_maps import orchard_grid
+
+    model = detect_rows(framed(orchard_grid(40, 120, tree_spacing_m=tree_spacing_m)))
+    assert len(model.rows) == 29
+    assert abs(np.angle(np.exp(2j * model.heading_rad))) / 2 < np.radians(1.0)  # along x
+    assert [r.spacing_m for r in model.rows] == pytest.approx([tree_spacing_m] * 29, abs=0.05)
