@@ -91,6 +91,18 @@ def check_coverage(imu: ImuStream, poses: PoseStream, imu_name: str, pose_name: 
     return True
 
 
+def warn_gaps(imu: ImuStream, imu_name: str) -> None:
+    """Gaps in the IMU's samples (a driver that stalled, a bag that lost them): said; the
+    increments and windows across them are left out (ImuStream.covers)."""
+    starts, ends = imu.gaps()
+    if starts.size:
+        longest = int(np.argmax(ends - starts))
+        warnings.warn(f"the IMU on {imu_name} has {starts.size} gap{'s' if starts.size > 1 else ''} without samples "
+                      f"({ends[longest] - starts[longest]:.2f} s the longest, {starts[longest] - imu.t_s[0]:.1f}-"
+                      f"{ends[longest] - imu.t_s[0]:.1f} s after its first sample): the poses across "
+                      f"{'them' if starts.size > 1 else 'it'} are left out")
+
+
 def crop_to(poses: PoseStream, imu: ImuStream) -> PoseStream:
     """A given trajectory (motion capture, GNSS/INS) may outlast the IMU: only the overlap counts."""
     keep = (poses.t_s >= imu.t_s[0]) & (poses.t_s <= imu.t_s[-1])
@@ -166,6 +178,7 @@ def load(source, config: CalibrationConfig, lidar_topic: str | None = None, imu_
         refuse_another_clock(traj.stamps_ns, series.stamps_ns, trajectory, "imu0/data.csv")
         epoch = int(min(series.stamps_ns[0], traj.stamps_ns[0]))
         imu = imu_stream(series.stamps_ns, series.gyro_radps, series.accel_mps2, epoch, series.frame)
+        warn_gaps(imu, "imu0/data.csv")
         poses = crop_to(pose_stream(traj, epoch), imu)
         prior = Prior(guess, "--initial-guess") if guess is not None else Prior(np.eye(4), "none (identity)")
         return Inputs(imu, poses, epoch, prior, traj.body, series.frame, {"imu": "imu0/data.csv", "poses": str(trajectory)})
@@ -218,6 +231,7 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
             lidar_frame = traj.body
     epoch = int(min(stamps[0], traj.stamps_ns[0]))
     imu = imu_stream(stamps, gyro, accel, epoch, imu_frame)
+    warn_gaps(imu, imu_name)
     poses = pose_stream(traj, epoch)
     if lidar_name is None:
         refuse_another_clock(traj.stamps_ns, stamps, trajectory_path, imu_name)

@@ -63,7 +63,7 @@ def alignment_picture(path: Path, result) -> None:
     t0, t1 = poses.t_s[:-1], poses.t_s[1:]
     rotvec, dt = poses.rate_increments()
     rate_L = rotvec / dt[:, None]
-    covered = (t0 - 0.2 >= imu.t_s[0]) & (t1 + 0.2 <= imu.t_s[-1])
+    covered = imu.covers(t0 - 0.2, t1 + 0.2)
     t0, t1, rate_L = t0[covered], t1[covered], rate_L[covered]
     before = mean_gyro(imu, t0, t1) @ inp.prior.T_lidar_imu[:3, :3].T
     after = (mean_gyro(imu, t0 - est.time_offset_s, t1 - est.time_offset_s) - est.gyro_bias_radps) @ est.T_lidar_imu[:3, :3].T

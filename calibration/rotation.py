@@ -64,7 +64,7 @@ class HandEye:
         t = poses.t_s
         steps = 1 if len(t) < 2 else int(np.clip(round(span_s / np.median(np.diff(t))), 1, len(t) - 1))
         t0, t1 = t[:-steps], t[steps:]
-        inside = (t0 - max_offset_s >= imu.t_s[0]) & (t1 + max_offset_s <= imu.t_s[-1])
+        inside = imu.covers(t0 - max_offset_s, t1 + max_offset_s)
         self.t0, self.t1, self.steps = t0[inside], t1[inside], steps
         R = poses.R_world_sensor
         self.poses_dR = np.einsum("kji,kjl->kil", R[:-steps], R[steps:])[inside]

@@ -11,6 +11,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+GAP_SAMPLES = 10     # a stretch without samples this many sample periods long is a gap ...
+MIN_GAP_S = 0.05     # ... and at least this long (a few dropped samples are no gap)
+
 
 @dataclass(frozen=True)
 class ImuStream:
@@ -31,6 +34,23 @@ class ImuStream:
     @property
     def rate_hz(self) -> float:
         return float(1.0 / np.median(np.diff(self.t_s))) if self.t_s.size > 1 else 0.0
+
+    def gaps(self) -> tuple[np.ndarray, np.ndarray]:
+        """(starts (G,), ends (G,)) s of the stretches without a sample longer than GAP_SAMPLES
+        periods (at least MIN_GAP_S): there the interpolated gyro and accelerometer are made up."""
+        if self.t_s.size < 2:
+            return np.zeros(0), np.zeros(0)
+        step = np.diff(self.t_s)
+        wide = np.flatnonzero(step > max(GAP_SAMPLES * float(np.median(step)), MIN_GAP_S))
+        return self.t_s[wide], self.t_s[wide + 1]
+
+    def covers(self, t0_s: np.ndarray, t1_s: np.ndarray) -> np.ndarray:
+        """Whether samples span each IMU-clock interval [t0, t1] (...,) throughout: inside the
+        stream and across none of its gaps -> (...,) bool."""
+        t0_s, t1_s = np.asarray(t0_s, dtype=np.float64), np.asarray(t1_s, dtype=np.float64)
+        g0, g1 = self.gaps()
+        across = np.searchsorted(g0, t1_s, side="left") > np.searchsorted(g1, t0_s, side="right")
+        return (t0_s >= self.t_s[0]) & (t1_s <= self.t_s[-1]) & ~across
 
 
 @dataclass(frozen=True)

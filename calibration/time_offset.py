@@ -36,7 +36,7 @@ def coarse_time_offset(poses: PoseStream, imu: ImuStream, max_offset_s: float,
     t0, t1, rate = rate_magnitudes(poses)
     candidates = np.arange(-max_offset_s, max_offset_s + step_s / 2, step_s)
     # only intervals the IMU covers for every candidate
-    inside = (t0 - max_offset_s >= imu.t_s[0]) & (t1 + max_offset_s <= imu.t_s[-1])
+    inside = imu.covers(t0 - max_offset_s, t1 + max_offset_s)
     t0, t1, rate = t0[inside], t1[inside], rate[inside]
     gyro = np.linalg.norm(mean_gyro(imu, t0[None, :] - candidates[:, None], t1[None, :] - candidates[:, None]), axis=-1)
     a = rate - rate.mean()
@@ -62,7 +62,7 @@ def gyro_scale(poses: PoseStream, imu: ImuStream, offset_s: float, min_intervals
     their ratio: about 1 unless the gyro is in other units (57.3 for deg/s). None with fewer than
     `min_intervals` such intervals."""
     t0, t1, rate = rate_magnitudes(poses)
-    use = (rate >= TURNING_RADPS) & (t0 - offset_s >= imu.t_s[0]) & (t1 - offset_s <= imu.t_s[-1])
+    use = (rate >= TURNING_RADPS) & imu.covers(t0 - offset_s, t1 - offset_s)
     if use.sum() < min_intervals:
         return None
     gyro = float(np.linalg.norm(mean_gyro(imu, t0[use] - offset_s, t1[use] - offset_s), axis=-1).mean())

@@ -38,7 +38,7 @@ class LeverArmWindows:
         t = poses.t_s
         n = max(1, int(round(window_s / float(np.median(np.diff(t))))))
         t0, t1 = t[:-1], t[1:]
-        covered = (t0 - offset_s >= imu.t_s[0]) & (t1 - offset_s <= imu.t_s[-1])
+        covered = imu.covers(t0 - offset_s, t1 - offset_s)
         M = substeps_for(imu, t0, t1, substeps_per_sample)
         gi = integrate(imu, t0, t1, gyro_bias_radps, offset_s, M, partials=True)
         f = imu.accel_at(gi.tau_s - offset_s)                          # (K-1, M, 3)
