@@ -110,6 +110,8 @@ def cloud_array(rec: LidarScan, layout: str) -> np.ndarray:
         cloud["ring"] = ring
         cloud["time"] = offset_ns / 1e9
     else:
+        if n and offset_ns.max() <= 0 < -offset_ns.min():  # stamped at the sweep's end: counted from its start,
+            offset_ns = offset_ns - offset_ns.min()        # as Ouster recordings stamped so count `t`
         if n and (offset_ns.min() < 0 or offset_ns.max() > np.iinfo(np.uint32).max):
             raise DatasetError(
                 f"{layout} layout stores point times as uint32 ns after the header stamp; "

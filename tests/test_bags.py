@@ -210,11 +210,23 @@ def test_find_topic_lists_candidates_when_ambiguous_and_none_when_absent(tmp_pat
         assert bag.find_topic("lidar") is None
 
 
-def test_uint32_layouts_refuse_points_before_the_header_stamp(tmp_path):
-    scan = LidarScan(T0_NS, np.ones((2, 3)), [T0_NS - 1000, T0_NS], "lidar")
+def test_uint32_layouts_refuse_points_on_both_sides_of_the_header_stamp(tmp_path):
+    scan = LidarScan(T0_NS, np.ones((2, 3)), [T0_NS - 1000, T0_NS + 1000], "lidar")
     with BagWriter(tmp_path / "x", lidar_layout="ouster") as writer:
         with pytest.raises(DatasetError, match=r"ouster layout stores point times as uint32 ns after the header stamp"):
             writer.write("/points", scan)
+
+
+def test_uint32_layouts_count_a_sweep_stamped_at_its_end_from_its_start(tmp_path):
+    from datasets.sweep_stamps import header_stamps_at
+
+    scan = LidarScan(T0_NS, np.ones((3, 3)), [T0_NS - 1000, T0_NS - 400, T0_NS], "lidar")
+    with BagWriter(tmp_path / "x", lidar_layout="ouster") as writer:
+        writer.write("/points", scan)
+    with BagReader(tmp_path / "x") as bag:
+        assert next(bag.records(["/points"]))[1].point_stamps_ns.tolist() == [T0_NS, T0_NS + 600, T0_NS + 1000]
+    with header_stamps_at("end"), BagReader(tmp_path / "x") as bag:
+        assert next(bag.records(["/points"]))[1].point_stamps_ns.tolist() == scan.point_stamps_ns.tolist()
 
 
 def test_the_xyzi_layout_carries_no_point_time_and_reads_back_as_not_deskewable(tmp_path):

@@ -139,3 +139,21 @@ def test_start_stamped_live_log_times_and_offsets_up_to_the_header_need_no_chang
     assert header_position("/l", [sweep(h, h, ramp, livox) for h in starts]) == ("start", None)
     with header_stamps_at("end"):
         assert header_position("/os", live_start) == ("end", None)
+
+
+def test_the_simulator_writes_an_ouster_bag_stamped_at_the_end_that_reads_back_with_the_setting(tmp_path):
+    # Before: 'orchard-sim: error: ouster layout stores point times as uint32 ns after the header stamp;
+    # this scan spans -99944444..0 ns', with the bag half written.
+    from datasets.bags import BagReader
+    from datasets.sim import cached_run
+
+    sweeps = {}
+    for layout in ("robosense", "ouster"):  # RoboSense's absolute stamps read right whatever the header
+        run = cached_run("obstacles", 0.3, 5, root=tmp_path, lidar={"layout": layout, "stamp_at": "end"},
+                         imu={"enabled": False}, odometry={"enabled": False}, gnss={"enabled": False})
+        with header_stamps_at("end"), BagReader(run / "bag") as bag:
+            sweeps[layout] = [scan for _, scan in bag.records(["/points"])]
+    assert len(sweeps["ouster"]) == len(sweeps["robosense"]) == 3
+    for a, b in zip(sweeps["robosense"], sweeps["ouster"]):
+        assert a.stamp_ns == b.stamp_ns == int(b.point_stamps_ns.max())
+        np.testing.assert_allclose(b.point_stamps_ns, a.point_stamps_ns, atol=1000)  # 1 us
