@@ -29,6 +29,11 @@ def open_bag(path: Path):
     if path.name == "metadata.yaml":
         path = path.parent
     if path.is_file() and path.suffix not in (".db3", ".mcap"):
+        from datasets.carmen import is_carmen_log
+
+        if is_carmen_log(path):
+            raise DatasetError(f"{path}: not a bag but, by its name, a CARMEN log: orchard-map (alone), orchard-localize, "
+                               "orchard-info and orchard-replay read it")
         raise DatasetError(f"{path}: not a bag (expected a ROS 1 .bag, a ROS 2 bag folder, .db3 or .mcap)")
     target = _ros2_target(path)
     try:

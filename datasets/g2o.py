@@ -44,6 +44,7 @@ _UNSUPPORTED = {
     "VERTEX_TRACKXYZ": "landmark vertices are not supported (pose graphs only)",
     "EDGE_SE3_TRACKXYZ": "landmark edges are not supported (pose graphs only)",
 }
+CARMEN_TAGS = ("PARAM", "ODOM", "FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2", "RAWLASER1", "RAWLASER2")
 MAX_INFORMATION = 1e200  # a standard deviation of 1e-100: every real graph is far below
 _TORO_TO_G2O_2D = [0, 1, 4, 2, 5, 3]  # TORO's I11 I12 I22 I33 I13 I23 -> g2o's I11 I12 I13 I22 I23 I33
 
@@ -167,6 +168,8 @@ def _upper_to_symmetric(upper: np.ndarray, k: int) -> np.ndarray:
 def read_pose_graph(path) -> PoseGraph:
     """Read a g2o (2D or 3D) or TORO 2D file; see the module docstring for the conventions."""
     path = Path(path)
+    if path.is_dir():
+        raise DatasetError(f"{path}: a folder, not a pose-graph file (g2o or TORO text)")
     if not path.is_file():
         raise DatasetError(f"{path}: no such pose-graph file")
     try:
@@ -192,6 +195,8 @@ def read_pose_graph(path) -> PoseGraph:
             continue
         if tag in _UNSUPPORTED:
             raise DatasetError(f"{where}: {tag}: {_UNSUPPORTED[tag]}")
+        if tag in CARMEN_TAGS:
+            raise DatasetError(f"{where}: {tag}: a CARMEN log, not a pose graph: orchard-map maps it")
         if tag not in _TAGS:
             raise DatasetError(f"{where}: unknown record {tag!r} (expected one of {', '.join(_TAGS)}, FIX)")
         tag_format, kind, count = _TAGS[tag]
