@@ -165,8 +165,10 @@ def navigate(
     if live:
         from navigation.live_navigate import live_command
 
-        if sim or scenario is not None or map_in_world is not None:
-            raise NavigationError("--live drives a robot over Zenoh: it takes no --sim, --scenario or --map-in-world")
+        if sim or scenario is not None:
+            raise NavigationError("--live drives a robot over Zenoh: it takes no --sim or --scenario")
+        if map_in_world is not None:
+            raise NavigationError("--live drives a robot over Zenoh: --map-in-world places the map in a --sim world")
         if wait_for_pose is not None and not (math.isfinite(wait_for_pose) and wait_for_pose > 0):
             raise NavigationError(f"--wait-for-pose must be a positive number of seconds, got {wait_for_pose:g}")
         endpoints = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)

@@ -138,3 +138,14 @@ def test_an_odom_map_of_a_run_of_another_seed_names_both_worlds(odom_map_run, tm
         f"({odom_map_run / 'sim' / 'world.yaml'}); the loop's world is 'waypoints', seed 0 (--scenario, "
         f"localisation.seed in --config)")
     assert not (tmp_path / "nav").exists()
+
+
+@pytest.mark.parametrize("extra, line", [
+    (["--live"], "orchard-navigate: error: --live drives a robot over Zenoh: --map-in-world places the map in a --sim world"),
+    (["--sim"], "orchard-navigate: error: --map-in-world places the map in the --scenario world: give --scenario too")])
+def test_map_in_world_outside_a_scenario_is_refused_in_one_line(odom_map_run, tmp_path, extra, line):
+    res = subprocess.run([str(BIN / "orchard-navigate"), "--map", str(odom_map_run / "map" / "map.yaml"), "--waypoints",
+                          str(odom_map_run / "wp.yaml"), "--map-in-world", "-3,2,0", *extra, "-o", str(tmp_path / "nav")],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 1 and res.stderr.strip() == line
+    assert not (tmp_path / "nav").exists()
