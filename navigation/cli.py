@@ -210,7 +210,7 @@ def _map_in_world(map_yaml: Path, frame: str, scenario: Optional[str], given: Op
     import numpy as np
 
     from navigation.errors import NavigationError
-    from navigation.world_frame import map_pose_in_world, run_world_file
+    from navigation.world_frame import map_pose_in_world, other_world_settings, run_world_file
 
     if given is not None:
         if scenario is None:
@@ -225,6 +225,11 @@ def _map_in_world(map_yaml: Path, frame: str, scenario: Optional[str], given: Op
         raise NavigationError(
             f"the map was built from a simulated run of the '{run['scenario']}' world, seed {run['seed']} "
             f"({world_yaml}); the loop's world is '{scenario}', seed {seed} (--scenario, localisation.seed in --config)")
+    differ = other_world_settings(scenario, seed, run["settings"])
+    if differ:
+        raise NavigationError(
+            f"the map was built from a simulated run of another '{scenario}' block ({world_yaml}): its world settings "
+            f"{', '.join(differ[:4])} are not the scenario's (in parentheses), whose world the loop drives")
     typer.echo(f"orchard-navigate: note: the map's '{frame}' frame is placed in the '{scenario}' world at its run's "
                f"start ({pose[0]:.3f}, {pose[1]:.3f}, yaw {pose[2]:.4f}), T_map_odom_at_start of {world_yaml}", err=True)
     return pose, str(world_yaml)

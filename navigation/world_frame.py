@@ -38,7 +38,20 @@ def map_pose_in_world(world_yaml: Path) -> tuple[np.ndarray, dict]:
             raise ValueError("not a finite 4 x 4 matrix")
     except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
         raise NavigationError(f"{world_yaml}: no usable T_map_odom_at_start ({exc})") from None
-    return planar_pose(T), {"scenario": doc.get("scenario"), "seed": doc.get("seed")}
+    return planar_pose(T), {"scenario": doc.get("scenario"), "seed": doc.get("seed"), "settings": doc.get("settings")}
+
+
+def other_world_settings(scenario: str, seed: int, settings) -> list[str]:
+    """The world settings (`world.yaml`'s `settings`) that differ from the scenario's own world, as
+    'name value (scenario's value)' (the loop builds the scenario's world; a run of another block
+    maps other trees)."""
+    from datasets.config import to_dict
+    from datasets.sim import scenario_config
+
+    if not isinstance(settings, dict):
+        return []
+    own = to_dict(scenario_config(scenario, seed=seed).world)
+    return [f"{key} {settings[key]} ({own[key]})" for key in own if key in settings and settings[key] != own[key]]
 
 
 class WorldFramedRobot:

@@ -149,3 +149,19 @@ def test_map_in_world_outside_a_scenario_is_refused_in_one_line(odom_map_run, tm
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 1 and res.stderr.strip() == line
     assert not (tmp_path / "nav").exists()
+
+
+def test_an_odom_map_of_a_run_of_another_block_names_its_settings(odom_map_run, tmp_path):
+    import shutil
+
+    root = tmp_path / "run"
+    shutil.copytree(odom_map_run, root)
+    world = root / "sim" / "world.yaml"
+    world.write_text(world.read_text() + "settings:\n  rows: 3\n  row_length_m: 6.0\n")
+    (root / "map" / "summary.json").write_text(json.dumps({"input": str(root / "sim" / "bag"), "frame": "odom"}))
+    res = navigate_cli(root, tmp_path, "--config", str(root / "seed3.yaml"))
+    assert res.returncode == 1
+    assert res.stderr.strip() == (
+        f"orchard-navigate: error: the map was built from a simulated run of another 'waypoints' block ({world}): its "
+        f"world settings rows 3 (4), row_length_m 6.0 (30.0) are not the scenario's (in parentheses), whose world the "
+        f"loop drives")
