@@ -30,7 +30,7 @@ from datasets.bag_topics import KINDS, BagTopics, TopicInfo
 from datasets.errors import DatasetError, TopicError
 from datasets.messages import CONVERTERS
 from datasets.pointcloud import decode_pointcloud2, detect_time_field
-from datasets.records import LidarScan
+from datasets.records import LaserScan2D, LidarScan
 from datasets.rosbags_errors import one_line
 from datasets.sweep_stamps import SAMPLE_SWEEPS, SweepTimes, header_position, stamped_at_end
 from datasets.tf import TfTree
@@ -174,7 +174,7 @@ class BagReader:
                 record = self._decoded(topic, msgtype[topic], log_ns, message)
             if topic in at_end:
                 record = stamped_at_end(record)
-            if type(record) is LidarScan and self._sweep_frame.setdefault(topic, record.frame) != record.frame:
+            if type(record) in (LidarScan, LaserScan2D) and self._sweep_frame.setdefault(topic, record.frame) != record.frame:
                 record = self._in_first_frame(topic, record)
             if getattr(record, "stamp_ns", None) == 0 and log_ns > UNSET_STAMP_LOG_NS:
                 record = stamps.by_log_time(topic, record, log_ns)
@@ -203,22 +203,30 @@ class BagReader:
             self._sweep_notes.extend([note] if note else [])
         return self._header_at[topic]
 
-    def _in_first_frame(self, topic: str, scan: LidarScan) -> LidarScan:
-        """A sweep in another frame than the topic's first (two sensors on one topic, a renamed
-        frame) moved into the first by /tf_static, said once; refused where /tf_static does not
-        link the two, since one mounting would place it wrongly."""
+    def _in_first_frame(self, topic: str, scan):
+        """A sweep or planar scan in another frame than the topic's first (two sensors on one topic,
+        a renamed frame) moved into the first by /tf_static, said once; refused where /tf_static does
+        not link the two, or, for a planar scan, where the two are not one spot turned about z (its
+        beams cannot start elsewhere), since one mounting would place it wrongly."""
         first, key = self._sweep_frame[topic], (topic, scan.frame)
+        what = "sweeps" if type(scan) is LidarScan else "scans"
         if key not in self._frame_moves:
             with BagReader(self.path) as again:  # its own handle: this reader is mid-stream
                 tf = again.static_transforms()
+            where = (f"{self.path}: {topic} carries {what} in frame {scan.frame} (from "
+                     f"{(scan.stamp_ns - self.start_ns) / 1e9:.3f} s) besides {first}")
             if not (tf.has(first) and tf.has(scan.frame)):
-                raise DatasetError(f"{self.path}: {topic} carries sweeps in frame {scan.frame} (from "
-                                   f"{(scan.stamp_ns - self.start_ns) / 1e9:.3f} s) besides {first}, and /tf_static does "
-                                   f"not link the two: one topic per sensor is needed")
-            self._frame_moves[key] = tf.lookup(first, scan.frame)
-            self._sweep_notes.append(f"{topic}: sweeps in frame {scan.frame} are moved into {first}, the topic's "
+                raise DatasetError(f"{where}, and /tf_static does not link the two: one topic per sensor is needed")
+            T = tf.lookup(first, scan.frame)
+            if what == "scans" and (np.linalg.norm(T[:3, 3]) > 1e-3 or T[2, 2] < 1 - 1e-9):
+                raise DatasetError(f"{where}, mounted {np.linalg.norm(T[:3, 3]):.3f} m apart or tilted: a planar scan "
+                                   f"cannot be moved into another laser's frame: one topic per laser is needed")
+            self._frame_moves[key] = T
+            self._sweep_notes.append(f"{topic}: {what} in frame {scan.frame} are moved into {first}, the topic's "
                                      f"first frame, by /tf_static (two sensors or a renamed frame on one topic?)")
         T = self._frame_moves[key]
+        if what == "scans":
+            return replace(scan, angle_min_rad=scan.angle_min_rad + float(np.arctan2(T[1, 0], T[0, 0])), frame=first)
         return replace(scan, points=scan.points @ T[:3, :3].T + T[:3, 3], frame=first)
 
     def sweep_times(self, topic: str) -> list[SweepTimes]:

@@ -90,3 +90,40 @@ def test_sweeps_in_a_frame_tf_static_does_not_link_are_refused_in_one_line(bags,
         f"orchard-odometry: error: {unlinked}: /points carries sweeps in frame lidar_b (from 0.100 s) besides "
         "lidar_link, and /tf_static does not link the two: one topic per sensor is needed")
     assert not (tmp_path / "odo").exists()
+
+
+def laser_bag(path, T_base_laser_b):
+    """Two LaserScans on /scan: one in frame laser, then the same beams in frame laser_b."""
+    from datasets.bag_writer import BagWriter
+    from datasets.records import LaserScan2D
+
+    yaw_b = float(np.arctan2(T_base_laser_b[1, 0], T_base_laser_b[0, 0]))  # laser is the base
+    ranges = np.linspace(1.0, 3.0, 181)
+    with BagWriter(path) as out:
+        out.write_static_transforms([StaticTransform("base_link", "laser", np.eye(4)),
+                                     StaticTransform("base_link", "laser_b", T_base_laser_b)], 10**9)
+        out.write("/scan", LaserScan2D(10**9, -np.pi / 2, np.pi / 180, ranges, 0.1, 30.0, "laser"))
+        out.write("/scan", LaserScan2D(10**9 + 10**8, -np.pi / 2 - yaw_b, np.pi / 180, ranges, 0.1, 30.0, "laser_b"))
+    return path
+
+
+def test_a_planar_scan_in_a_frame_turned_about_z_is_read_in_the_first_frame_and_one_mounted_elsewhere_is_refused(
+        tmp_path):
+    from datasets.bags import BagReader
+    from datasets.errors import DatasetError
+
+    turned = laser_bag(tmp_path / "turned", TURN)
+    with BagReader(turned) as bag:
+        scans = [scan for _, scan in bag.records(["/scan"])]
+        notes = bag.run_notes()
+    assert [s.frame for s in scans] == ["laser", "laser"]
+    assert scans[1].angle_min_rad == pytest.approx(scans[0].angle_min_rad, abs=1e-6)  # float32 in the message
+    assert notes == ["/scan: scans in frame laser_b are moved into laser, the topic's first frame, by /tf_static "
+                     "(two sensors or a renamed frame on one topic?)"]
+    aside = TURN.copy()
+    aside[0, 3] = 0.3
+    with BagReader(laser_bag(tmp_path / "aside", aside)) as bag, pytest.raises(DatasetError) as err:
+        list(bag.records(["/scan"]))
+    assert str(err.value) == (f"{tmp_path / 'aside'}: /scan carries scans in frame laser_b (from 0.100 s) besides laser, "
+                              "mounted 0.300 m apart or tilted: a planar scan cannot be moved into another laser's frame: "
+                              "one topic per laser is needed")
