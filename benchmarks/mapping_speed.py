@@ -78,16 +78,15 @@ def staged_pass(bag, trajectory, T_base_lidar):
 def baseline_pass(bag, trajectory, T_base_lidar):
     """The previous implementation, one process -> (CPU s, grid)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from test_grid_speedpath import reference_integrate
+    from test_grid_speedpath import ReferenceGrid, reference_integrate
 
     from datasets.bags import BagReader
     from mapping.config import MappingConfig
-    from mapping.grid import LogOddsGrid
     from mapping.projection import project_scan
     from slam.deskew import poses_at_ns
 
     cfg = MappingConfig()
-    grid = LogOddsGrid(cfg.grid, trajectory.frame)
+    grid = ReferenceGrid(cfg.grid)
     cpu0 = time.process_time()
     with BagReader(bag) as reader:
         for _, scan in reader.records(["/points"]):
@@ -145,15 +144,16 @@ def main() -> None:
           f"{critical_s / duration_s:.4f} of the recording (target <= {TARGET:.4f}: "
           f"{'met' if critical_s / duration_s <= TARGET else 'not met'}); wall {done.wall_s:.2f} s = "
           f"{done.wall_s / duration_s:.4f} on this machine as loaded now")
-    same = all(np.array_equal(getattr(builder.log_odds, n), getattr(grid, n))
-               for n in ("offset_rc", "log_odds", "hits", "misses", "observed"))
+    window = (grid.offset_rc, grid.log_odds.shape)  # the one-process grid's tiles
+    same = all(np.array_equal(a, b) for a, b in zip(builder.log_odds.cells(*window), grid.cells(*window)))
     print(f"  its grid equals the one-process grid cell for cell: {same}")
 
     # 3. The previous implementation.
     if not args.no_baseline:
         baseline_s, reference = baseline_pass(bag, trajectory, T_base_lidar)
-        same = all(np.array_equal(getattr(reference, n), getattr(grid, n))
-                   for n in ("offset_rc", "log_odds", "hits", "misses", "observed"))
+        from test_grid_speedpath import same_cells  # on the path since baseline_pass
+
+        same = same_cells(grid, reference)
         print(f"previous implementation, one process: CPU {baseline_s:.2f} s = {baseline_s / duration_s:.4f} of the "
               f"recording; ratios: one process {baseline_s / serial_s:.2f}x, two processes (critical path) "
               f"{baseline_s / critical_s:.2f}x; same cells: {same}")

@@ -83,6 +83,4 @@ class MapBuilder:
     def finish(self) -> tuple[OccupancyGrid, np.ndarray, np.ndarray]:
         """`grid()`, `hit_counts()` and `weak_cells()` in one pass, the grid's cells then released
         (the builder's last use: what follows holds the map, not the grid as well)."""
-        exported = self.log_odds.export(min_hit_share=self._min_hit_share())
-        self.log_odds.release()
-        return exported
+        return self.log_odds.export(min_hit_share=self._min_hit_share(), release=True)

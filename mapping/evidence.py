@@ -21,10 +21,31 @@ def evidence_path(map_yaml: Path) -> Path:
     return map_yaml.with_name(map_yaml.stem + "_evidence.npz")
 
 
+_BAND_CELLS = 1 << 21  # cells converted at a time while writing (8 MB of int32)
+
+
 def write_evidence(path: Path, hits: np.ndarray, weak: np.ndarray) -> None:
-    """Whole or not at all (`written_atomically`): a cut file would refuse the next clean of its map."""
+    """Whole or not at all (`written_atomically`): a cut file would refuse the next clean of its map.
+    The file `numpy.savez_compressed` writes, its arrays converted a band of rows at a time: no
+    int32 copy of a fine map's counts beside them."""
+    import zipfile
+
     with written_atomically(path, MappingError) as tmp:
-        np.savez_compressed(tmp, hits=np.asarray(hits, np.int32), weak=np.asarray(weak, bool))
+        with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED, allowZip64=True) as archive:
+            _write_member(archive, "hits", np.asarray(hits), np.int32)
+            _write_member(archive, "weak", np.asarray(weak), bool)
+
+
+def _write_member(archive, name: str, array: np.ndarray, dtype) -> None:
+    """`array` (H, W) as NAME.npy of `dtype` in the open zip `archive`, as `numpy.savez` writes a member."""
+    from numpy.lib import format
+
+    header = {"descr": format.dtype_to_descr(np.dtype(dtype)), "fortran_order": False, "shape": array.shape}
+    rows = max(1, _BAND_CELLS // max(array.shape[1] if array.ndim > 1 else 1, 1))
+    with archive.open(name + ".npy", "w", force_zip64=True) as member:
+        format.write_array_header_1_0(member, header)
+        for start in range(0, array.shape[0], rows):
+            member.write(memoryview(np.ascontiguousarray(array[start:start + rows], dtype=dtype)).cast("B"))
 
 
 def read_evidence(path: Path, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:

@@ -1,7 +1,7 @@
 """Log-odds occupancy grid with bulk ray casting.
 
-Cells are indexed by global integers `(floor(y / res), floor(x / res))`, so the array can grow in
-any direction without resampling; `offset_rc` is the global index of array cell (0, 0). One
+Cells are indexed by global integers `(floor(y / res), floor(x / res))`, so the grid can grow in
+any direction without resampling; a tile holds the cells whose indices share their high bits. One
 `integrate` call is one observation from one sensor position: free space is rasterised into a
 window of the grid (one OpenCV polygon fill for the fan of all beams, the beams' own lines by a
 compiled walker that sets OpenCV's pixels, `mapping.footprint`), hits are marked in the same
@@ -11,15 +11,19 @@ observations that hit it and those that passed through it: a wall seen at a graz
 from slightly inconsistent poses is passed through far more often than it is hit, and the counts
 let the export keep it (`GridConfig.min_hit_share`) and let cleanup protect well-supported cells.
 
-Memory: 8 bytes a cell (float32 log-odds, uint16 counts; a cell is observed where a count is not
-zero). No count exceeds the observations integrated, so the counts widen to uint32 only once a
-grid has taken 65535 of them; the export works in bands of rows, so it holds no temporary of the
-whole grid.
+Memory: the cells are held in tiles of TILE x TILE, over the window of each observation, in
+mappings of their own from which the system gives a page (1024 cells) only where a cell is first
+written: the grid holds about the cells that were seen, and no margin beside them, at 8 bytes a
+cell (float32 log-odds, uint16 counts; a cell is observed where a count is not zero). No count
+exceeds the observations integrated, so the counts widen to uint32 only once a grid has taken
+65535 of them; the export works tile by tile, so it holds no temporary of the whole grid, and the
+last export gives each tile back once its cells are in the map.
 """
 
 from __future__ import annotations
 
 import math
+import mmap
 
 import numpy as np
 
@@ -29,7 +33,9 @@ from mapping.config import GridConfig
 from mapping.errors import MappingError
 from mapping.footprint import Footprint, rasterise
 _GRAZING_NEIGHBOUR_M = 1.0  # returns farther apart along the scan lie on different surfaces
-_BAND_CELLS = 1 << 20       # cells per band of rows in the whole-grid passes (about 20 MB of temporaries)
+TILE_SHIFT = 8              # tiles of 256 x 256 cells: 512 KB each, 12.8 m a side at 0.05 m
+TILE = 1 << TILE_SHIFT
+CHUNK_TILES = 1024          # tiles to a mapping of their own (512 MB of address space), and to a call of the update
 
 
 def _logit(p: float) -> float:
@@ -60,11 +66,78 @@ def grazing_shortening_m(directions: np.ndarray, ends_xy: np.ndarray, returned: 
     return out
 
 
-def _bands(rows: slice, cols: slice):
-    """Bands of `rows` (slices) of about `_BAND_CELLS` cells of `cols` each."""
-    step = max(1, _BAND_CELLS // max(cols.stop - cols.start, 1))
-    for a in range(rows.start, rows.stop, step):
-        yield slice(a, min(a + step, rows.stop))
+class _TilePool:
+    """Tiles of TILE x TILE cells by id: log-odds (float32), hit and miss counts, CHUNK_TILES of
+    them to a mapping of their own. The system gives a page only where a cell is first written
+    (a tile allocated and never written costs nothing), and takes a dropped tile's pages back at
+    once (malloc would keep freed blocks for reuse: the process would stay as large as its grid)."""
+
+    def __init__(self, count_dtype=np.uint16):
+        self.count_dtype = np.dtype(count_dtype)
+        self.chunks: list = []  # (buffer, log_odds (CHUNK_TILES, TILE, TILE), hits, misses); None once dropped
+        self.live: list = []    # tiles not dropped, per chunk
+        self.size = 0           # ids handed out
+
+    def add(self, n: int) -> np.ndarray:
+        """n new zero tiles -> their ids (n,) int32."""
+        ids = np.arange(self.size, self.size + n, dtype=np.int32)
+        self.size += n
+        while len(self.chunks) * CHUNK_TILES < self.size:
+            self.chunks.append(self._new_chunk())
+            self.live.append(0)
+        for c, n_new in zip(*np.unique(ids // CHUNK_TILES, return_counts=True)):
+            self.live[c] += int(n_new)
+        return ids
+
+    def _new_chunk(self):
+        cells = CHUNK_TILES * TILE * TILE
+        counts = cells * self.count_dtype.itemsize
+        buffer = mmap.mmap(-1, 4 * cells + 2 * counts, flags=mmap.MAP_PRIVATE)
+        shape = (CHUNK_TILES * TILE, TILE)  # a tile's rows after another's
+        return (buffer, np.frombuffer(buffer, np.float32, cells).reshape(shape),
+                np.frombuffer(buffer, self.count_dtype, cells, offset=4 * cells).reshape(shape),
+                np.frombuffer(buffer, self.count_dtype, cells, offset=4 * cells + counts).reshape(shape))
+
+    def chunk(self, c: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The log-odds, hits and misses (CHUNK_TILES * TILE, TILE) of tiles c * CHUNK_TILES onwards."""
+        return self.chunks[c][1:]
+
+    def cells(self, tile: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The log-odds, hits and misses (TILE, TILE) of `tile`, views."""
+        c, k = divmod(int(tile), CHUNK_TILES)
+        return tuple(a[k * TILE:(k + 1) * TILE] for a in self.chunks[c][1:])
+
+    def drop(self, tile: int) -> None:
+        """Give `tile`'s pages back (its cells read zero after), and its chunk's once all of them are."""
+        c, k = divmod(int(tile), CHUNK_TILES)
+        buffer, *arrays = self.chunks[c]
+        self.live[c] -= 1
+        if self.live[c] == 0:
+            self.chunks[c] = None
+            return
+        if hasattr(buffer, "madvise"):
+            offset = 0
+            for a in arrays:
+                tile_bytes = a.nbytes // CHUNK_TILES
+                buffer.madvise(mmap.MADV_DONTNEED, offset + k * tile_bytes, tile_bytes)
+                offset += a.nbytes
+
+    def widened(self) -> "_TilePool":
+        """The same tiles with uint32 counts, a chunk at a time."""
+        wide = _TilePool(np.uint32)
+        wide.size, wide.live = self.size, list(self.live)
+        for chunk in self.chunks:
+            new = None if chunk is None else wide._new_chunk()
+            if chunk is not None:
+                for a, b in zip(new[1:], chunk[1:]):
+                    a[...] = b
+            wide.chunks.append(new)
+        return wide
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the tiles not dropped."""
+        return sum(self.live) * TILE * TILE * (4 + 2 * self.count_dtype.itemsize)
 
 
 def checked_observation(sensor_xy, angles_rad, free_ranges_m, hits_xy, max_free_range_m: float):
@@ -84,15 +157,15 @@ def checked_observation(sensor_xy, angles_rad, free_ranges_m, hits_xy, max_free_
 
 
 class LogOddsGrid:
-    """A growing (H, W) float32 log-odds grid in one world frame (metres, x right, y up)."""
+    """A log-odds grid in one world frame (metres, x right, y up), unbounded: its cells are held in
+    tiles allocated where observations fall."""
 
     def __init__(self, config: GridConfig | None = None, frame: str = "odom"):
         self.config = config or GridConfig()
         self.frame = frame
-        self.log_odds = np.zeros((0, 0), dtype=np.float32)
-        self.hits = np.zeros((0, 0), dtype=np.uint16)    # observations that hit each cell
-        self.misses = np.zeros((0, 0), dtype=np.uint16)  # observations that passed through it
-        self.offset_rc = np.zeros(2, dtype=np.int64)
+        self._pool = _TilePool()
+        self._index = np.full((0, 0), -1, dtype=np.int32)      # tile id of each global tile (-1: none)
+        self._index_first = np.zeros(2, dtype=np.int64)         # the global tile of _index[0, 0]
         self.observations = 0  # integrated so far: no count exceeds it
         self.rays_cast = 0
         self.hits_inserted = 0
@@ -102,14 +175,14 @@ class LogOddsGrid:
         return self.config.resolution_m
 
     @property
-    def observed(self) -> np.ndarray:
-        """(H, W) bool: the cells some observation hit or passed through."""
-        return (self.hits != 0) | (self.misses != 0)
+    def nbytes(self) -> int:
+        """Bytes held by the tiles' cells (at most: a page never written is not taken)."""
+        return self._pool.nbytes
 
     def _widen_counts(self, observations: int) -> None:
-        """Counts that `observations` could overflow become uint32 (the values unchanged)."""
-        if observations > np.iinfo(self.hits.dtype).max:
-            self.hits, self.misses = self.hits.astype(np.uint32), self.misses.astype(np.uint32)
+        """Counts that `observations` could overflow become uint32 (the values unchanged), a chunk of tiles at a time."""
+        if observations > np.iinfo(self._pool.count_dtype).max:
+            self._pool = self._pool.widened()
 
     # --- geometry -------------------------------------------------------------------------
     def global_cells(self, xy: np.ndarray) -> np.ndarray:
@@ -117,27 +190,87 @@ class LogOddsGrid:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
         return np.floor(xy[:, ::-1] / self.resolution_m).astype(np.int64)
 
-    def _ensure(self, lo_rc: np.ndarray, hi_rc: np.ndarray) -> None:
-        """Grow the arrays so that global cells lo_rc..hi_rc (inclusive) exist."""
-        h, w = self.log_odds.shape
-        if h and w:
-            cur_lo, cur_hi = self.offset_rc, self.offset_rc + np.array([h - 1, w - 1])
-            if (lo_rc >= cur_lo).all() and (hi_rc <= cur_hi).all():
-                return
-        else:
-            cur_lo, cur_hi = lo_rc, hi_rc
-        margin = max(int(math.ceil(self.config.grow_margin_m / self.resolution_m)), 1)
-        new_lo = np.where(lo_rc < cur_lo, lo_rc - margin, cur_lo) if h else lo_rc - margin
-        new_hi = np.where(hi_rc > cur_hi, hi_rc + margin, cur_hi) if h else hi_rc + margin
-        shape = tuple(int(v) for v in new_hi - new_lo + 1)
-        r0, c0 = (self.offset_rc - new_lo).astype(int) if h and w else (0, 0)
-        for name in ("log_odds", "hits", "misses"):  # one at a time: one old array beside the new ones
-            old = getattr(self, name)
-            grown = np.zeros(shape, dtype=old.dtype)
-            grown[r0:r0 + h, c0:c0 + w] = old
-            setattr(self, name, grown)
-            del old, grown
-        self.offset_rc = new_lo.astype(np.int64)
+    def _index_tiles(self, first: np.ndarray, last: np.ndarray) -> None:
+        """Grow the tile index so that global tiles first..last (inclusive) have an entry; it grows
+        by at least grow_margin_m where it must (it holds 4 bytes a tile)."""
+        h, w = self._index.shape
+        cur_first, cur_last = self._index_first, self._index_first + np.array([h - 1, w - 1])
+        if h and (first >= cur_first).all() and (last <= cur_last).all():
+            return
+        margin = int(math.ceil(self.config.grow_margin_m / self.resolution_m)) >> TILE_SHIFT
+        new_first = np.where(first < cur_first, first - margin, cur_first) if h else first - margin
+        new_last = np.where(last > cur_last, last + margin, cur_last) if h else last + margin
+        index = np.full(tuple(int(v) for v in new_last - new_first + 1), -1, dtype=np.int32)
+        r0, c0 = (cur_first - new_first).astype(int)
+        index[r0:r0 + h, c0:c0 + w] = self._index
+        self._index, self._index_first = index, new_first.astype(np.int64)
+
+    def _tiles_of(self, first: np.ndarray, last: np.ndarray) -> np.ndarray:
+        """The ids (h, w) of global tiles first..last (inclusive), a view of the index, allocated where missing."""
+        self._index_tiles(first, last)
+        (r0, c0), (r1, c1) = first - self._index_first, last - self._index_first + 1
+        window = self._index[r0:r1, c0:c1]
+        missing = window < 0
+        if missing.any():
+            window[missing] = self._pool.add(int(missing.sum()))
+        return window
+
+    def _live_tiles(self) -> tuple[np.ndarray, np.ndarray]:
+        """The allocated tiles' ids (T,) and global first cells (T, 2) int64, row by row of tiles."""
+        where = np.argwhere(self._index >= 0)
+        return self._index[where[:, 0], where[:, 1]], (where + self._index_first) << TILE_SHIFT
+
+    def cells(self, first_rc, shape) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The log-odds, hits and misses (H, W) of the global cells from `first_rc` (row, col), as
+        dense copies (zero where no tile is allocated): for a look at a window, not the whole grid."""
+        first_rc = np.asarray(first_rc, np.int64)
+        out = [np.zeros(tuple(shape), np.float32), np.zeros(tuple(shape), self._pool.count_dtype),
+               np.zeros(tuple(shape), self._pool.count_dtype)]
+        for tile, tile_first in zip(*self._live_tiles()):
+            lo = np.maximum(tile_first, first_rc)
+            hi = np.minimum(tile_first + TILE, first_rc + np.asarray(shape))
+            if (hi <= lo).any():
+                continue
+            src = (slice(lo[0] - tile_first[0], hi[0] - tile_first[0]), slice(lo[1] - tile_first[1], hi[1] - tile_first[1]))
+            dst = (slice(lo[0] - first_rc[0], hi[0] - first_rc[0]), slice(lo[1] - first_rc[1], hi[1] - first_rc[1]))
+            for array, cells in zip(out, self._pool.cells(tile)):
+                array[dst] = cells[src]
+        return out[0], out[1], out[2]
+
+    # Dense copies of the allocated tiles' bounding box, for looking at small grids.
+    @property
+    def offset_rc(self) -> np.ndarray:
+        """The global (row, col) of cell (0, 0) of `log_odds`, `hits`, `misses` and `observed`."""
+        ids, first = self._live_tiles()
+        return first.min(axis=0) if len(ids) else np.zeros(2, np.int64)
+
+    def _dense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        ids, first = self._live_tiles()
+        lo = first.min(axis=0) if len(ids) else np.zeros(2, np.int64)
+        arrays = self.cells(lo, first.max(axis=0) + TILE - lo if len(ids) else (0, 0))
+        for a in arrays:
+            a.flags.writeable = False  # copies: a write would change nothing
+        return arrays
+
+    @property
+    def log_odds(self) -> np.ndarray:
+        return self._dense()[0]
+
+    @property
+    def hits(self) -> np.ndarray:
+        """Observations that hit each cell."""
+        return self._dense()[1]
+
+    @property
+    def misses(self) -> np.ndarray:
+        """Observations that passed through each cell."""
+        return self._dense()[2]
+
+    @property
+    def observed(self) -> np.ndarray:
+        """The cells some observation hit or passed through."""
+        _, hits, misses = self._dense()
+        return (hits != 0) | (misses != 0)
 
     # --- updates ----------------------------------------------------------------------------
     def integrate(self, sensor_xy, angles_rad, free_ranges_m, hits_xy=None,
@@ -163,12 +296,15 @@ class LogOddsGrid:
         """One rasterised observation (`footprint.rasterise`): each of its cells updated once,
         a hit by `hit_log_odds`, a miss by `miss_log_odds` (default: the config's)."""
         cfg = self.config
-        self._ensure(footprint.lo_rc, footprint.hi_rc)
         self._widen_counts(self.observations + 1)
-        r0, c0 = (footprint.lo_rc - self.offset_rc).astype(int)
         miss = cfg.miss_log_odds if miss_log_odds is None else miss_log_odds
-        raycast.apply_runs(footprint.miss_runs, footprint.hit_rc, self.log_odds, self.hits, self.misses, r0, c0,
-                           miss, cfg.hit_log_odds, cfg.min_log_odds, cfg.max_log_odds)
+        # Every tile of the window is allocated: one never written takes no memory.
+        ids = self._tiles_of(footprint.lo_rc >> TILE_SHIFT, footprint.hi_rc >> TILE_SHIFT)
+        r0, c0 = (footprint.lo_rc - (self._index_first << TILE_SHIFT)).astype(int)
+        for c in np.unique(ids // CHUNK_TILES):
+            raycast.apply_runs(footprint.miss_runs, footprint.hit_rc, self._index, r0, c0, TILE_SHIFT,
+                               int(c) * CHUNK_TILES, *self._pool.chunk(int(c)), miss, cfg.hit_log_odds,
+                               cfg.min_log_odds, cfg.max_log_odds)
         self.observations += 1
         self.rays_cast += footprint.rays
         self.hits_inserted += footprint.hits
@@ -197,68 +333,93 @@ class LogOddsGrid:
             raise MappingError(f"cannot merge grids of {other.resolution_m} m and {self.resolution_m} m cells")
         if other._observed_span() is None:
             return
-        lo = other.offset_rc
-        hi = other.offset_rc + np.array(other.log_odds.shape) - 1
-        self._ensure(lo, hi)
         self._widen_counts(self.observations + other.observations)
-        r0, c0 = (lo - self.offset_rc).astype(int)
-        h, w = other.log_odds.shape
-        window = self.log_odds[r0:r0 + h, c0:c0 + w]
-        window += other.log_odds
-        np.clip(window, self.config.min_log_odds, self.config.max_log_odds, out=window)
-        self.hits[r0:r0 + h, c0:c0 + w] += other.hits
-        self.misses[r0:r0 + h, c0:c0 + w] += other.misses
+        ids, firsts = other._live_tiles()
+        for tile, first_rc in zip(ids, firsts):
+            first = first_rc >> TILE_SHIFT
+            mine = self._tiles_of(first, first)[0, 0]
+            (log_odds, hits, misses), theirs = self._pool.cells(mine), other._pool.cells(tile)
+            log_odds += theirs[0]
+            np.clip(log_odds, self.config.min_log_odds, self.config.max_log_odds, out=log_odds)
+            hits += theirs[1]
+            misses += theirs[2]
         self.observations += other.observations
         self.rays_cast += other.rays_cast
         self.hits_inserted += other.hits_inserted
 
     # --- export -----------------------------------------------------------------------------
     def _observed_span(self) -> tuple[slice, slice] | None:
-        """The rows and columns that hold observed cells, band by band (None: no cell)."""
-        h, w = self.log_odds.shape
-        rows, cols = np.zeros(h, bool), np.zeros(w, bool)
-        for band in _bands(slice(0, h), slice(0, w)):
-            seen = (self.hits[band] != 0) | (self.misses[band] != 0)
-            rows[band] = seen.any(axis=1)
-            cols |= seen.any(axis=0)
-        if not rows.any():
+        """The global rows and columns that hold observed cells, tile by tile (None: no cell)."""
+        lo, hi = np.full(2, np.iinfo(np.int64).max), np.full(2, np.iinfo(np.int64).min)
+        for tile, first in zip(*self._live_tiles()):
+            _, hits, misses = self._pool.cells(tile)
+            seen = (hits != 0) | (misses != 0)
+            rows, cols = np.flatnonzero(seen.any(axis=1)), np.flatnonzero(seen.any(axis=0))
+            if rows.size:
+                lo = np.minimum(lo, first + [rows[0], cols[0]])
+                hi = np.maximum(hi, first + [rows[-1], cols[-1]])
+        if lo[0] > hi[0]:
             return None
-        r, c = np.flatnonzero(rows), np.flatnonzero(cols)
-        return slice(int(r[0]), int(r[-1]) + 1), slice(int(c[0]), int(c[-1]) + 1)
+        return slice(int(lo[0]), int(hi[0]) + 1), slice(int(lo[1]), int(hi[1]) + 1)
 
     def _crop(self, border_cells: int) -> tuple[slice, slice]:
-        """The observed cells plus `border_cells`, as array slices."""
+        """The global rows and columns of the observed cells plus `border_cells`."""
         span = self._observed_span()
         if span is None:
             raise MappingError("the grid has no observed cells: no scan reached it")
-        (rows, cols), (h, w) = span, self.log_odds.shape
-        return (slice(max(rows.start - border_cells, 0), min(rows.stop + border_cells, h)),
-                slice(max(cols.start - border_cells, 0), min(cols.stop + border_cells, w)))
+        rows, cols = span
+        return (slice(rows.start - border_cells, rows.stop + border_cells),
+                slice(cols.start - border_cells, cols.stop + border_cells))
 
-    def _classes(self, rows: slice, cols: slice, share: float) -> tuple[np.ndarray, np.ndarray]:
-        """Trinary classes (H, W) int8 of the cells `rows`, `cols` and the cells among them occupied
-        through the hit-share rule alone (H, W) bool, band by band."""
+    def _classify_tile(self, tile: int, src, share: float, data: np.ndarray, weak: np.ndarray) -> None:
+        """The trinary classes of the cells `src` (slices) of `tile` into `data` (int8), and those
+        occupied through the hit-share rule alone into `weak` (bool), both of src's shape."""
         cfg = self.config
-        free_lo, occupied_lo = _logit(cfg.free_probability), _logit(cfg.occupied_probability)
+        lo, hits, misses = (cells[src] for cells in self._pool.cells(tile))
+        seen = (hits != 0) | (misses != 0)
+        data[seen & (lo < _logit(cfg.free_probability))] = OccupancyGrid.FREE
+        by_log_odds = seen & (lo > _logit(cfg.occupied_probability))
+        data[by_log_odds] = OccupancyGrid.OCCUPIED
+        if share < 1.0:
+            total = hits.astype(np.int64) + misses
+            by_share = (hits >= cfg.min_hits) & (hits >= share * total)
+            data[by_share] = OccupancyGrid.OCCUPIED
+            weak[...] = by_share & ~by_log_odds
+
+    def _classes(self, rows: slice, cols: slice, share: float, release: bool
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Trinary classes (H, W) int8 of the global cells `rows`, `cols`, their hit counts and the
+        cells among them occupied through the hit-share rule alone (H, W) bool, tile by tile, a
+        row of tiles at a time; with `release`, each tile is dropped once its cells are out."""
         shape = (rows.stop - rows.start, cols.stop - cols.start)
-        data = np.full(shape, OccupancyGrid.UNKNOWN, dtype=np.int8)
-        weak = np.zeros(shape, dtype=bool)
-        for band in _bands(rows, cols):
-            lo, hits, misses = self.log_odds[band, cols], self.hits[band, cols], self.misses[band, cols]
-            out = data[band.start - rows.start:band.stop - rows.start]
-            seen = (hits != 0) | (misses != 0)
-            out[seen & (lo < free_lo)] = OccupancyGrid.FREE
-            by_log_odds = seen & (lo > occupied_lo)
-            out[by_log_odds] = OccupancyGrid.OCCUPIED
-            if share < 1.0:
-                total = hits.astype(np.int64) + misses
-                by_share = (hits >= cfg.min_hits) & (hits >= share * total)
-                out[by_share] = OccupancyGrid.OCCUPIED
-                weak[band.start - rows.start:band.stop - rows.start] = by_share & ~by_log_odds
-        return data, weak
+        data = np.empty(shape, dtype=np.int8)  # filled a row of tiles at a time: no page before it is needed
+        hit_counts, weak = np.zeros(shape, dtype=self._pool.count_dtype), np.zeros(shape, dtype=bool)
+        ids, firsts = self._live_tiles()
+        band_start = rows.start
+        while band_start < rows.stop:
+            band_stop = min(((band_start >> TILE_SHIFT) + 1) << TILE_SHIFT, rows.stop)
+            data[band_start - rows.start:band_stop - rows.start] = OccupancyGrid.UNKNOWN
+            for k in np.flatnonzero(firsts[:, 0] == (band_start >> TILE_SHIFT) << TILE_SHIFT):
+                lo = np.maximum(firsts[k], [band_start, cols.start])
+                hi = np.minimum(firsts[k] + TILE, [band_stop, cols.stop])
+                if (hi <= lo).any():
+                    continue
+                src = (slice(lo[0] - firsts[k][0], hi[0] - firsts[k][0]), slice(lo[1] - firsts[k][1], hi[1] - firsts[k][1]))
+                dst = (slice(lo[0] - rows.start, hi[0] - rows.start), slice(lo[1] - cols.start, hi[1] - cols.start))
+                self._classify_tile(ids[k], src, share, data[dst], weak[dst])
+                hit_counts[dst] = self._pool.cells(ids[k])[1][src]
+                if release:
+                    self._drop_tile(ids[k], firsts[k])
+            band_start = band_stop
+        return data, hit_counts, weak
+
+    def _drop_tile(self, tile: int, first_rc: np.ndarray) -> None:
+        """Give back `tile`, whose first cell is global `first_rc`."""
+        self._pool.drop(tile)
+        self._index[tuple((first_rc >> TILE_SHIFT) - self._index_first)] = -1
 
     def _origin_xy(self, rows: slice, cols: slice) -> tuple[float, float]:
-        return ((self.offset_rc[1] + cols.start) * self.resolution_m, (self.offset_rc[0] + rows.start) * self.resolution_m)
+        return (cols.start * self.resolution_m, rows.start * self.resolution_m)
 
     def to_occupancy_grid(self, border_cells: int = 10, min_hit_share: float | None = None) -> OccupancyGrid:
         """Trinary grid (-1 / 0 / 100) cropped to the observed cells plus `border_cells`.
@@ -268,20 +429,23 @@ class LogOddsGrid:
         """
         return self.export(border_cells, min_hit_share)[0]
 
-    def export(self, border_cells: int = 10, min_hit_share: float | None = None
+    def export(self, border_cells: int = 10, min_hit_share: float | None = None, release: bool = False
                ) -> tuple[OccupancyGrid, np.ndarray, np.ndarray]:
-        """`to_occupancy_grid`, `hit_counts` and `weak_cells` in one pass over the grid."""
+        """`to_occupancy_grid`, `hit_counts` and `weak_cells` in one pass over the grid; with
+        `release` (the grid's last use), its tiles are dropped as their cells go into the map."""
         share = self.config.min_hit_share if min_hit_share is None else min_hit_share
         rows, cols = self._crop(border_cells)
-        data, weak = self._classes(rows, cols, share)
+        data, hits, weak = self._classes(rows, cols, share, release)
+        if release:
+            self.release()
         grid = OccupancyGrid(data, self.resolution_m, self._origin_xy(rows, cols), self.frame)
-        return grid, self.hits[rows, cols].copy(), weak
+        return grid, hits, weak
 
     def hit_counts(self, border_cells: int = 10) -> np.ndarray:
         """(H, W) uint16 (uint32 past 65535 observations) observations that hit each cell, on the
         crop of `to_occupancy_grid`."""
         rows, cols = self._crop(border_cells)
-        return self.hits[rows, cols].copy()
+        return self.cells((rows.start, cols.start), (rows.stop - rows.start, cols.stop - cols.start))[1]
 
     def weak_cells(self, border_cells: int = 10, min_hit_share: float | None = None) -> np.ndarray:
         """(H, W) bool, on the crop of `to_occupancy_grid`: the cells occupied through the
@@ -290,5 +454,5 @@ class LogOddsGrid:
 
     def release(self) -> None:
         """Drop the cells of a grid exported for the last time (its counters stay, for the summary)."""
-        for name in ("log_odds", "hits", "misses"):
-            setattr(self, name, np.zeros((0, 0), dtype=getattr(self, name).dtype))
+        self._pool = _TilePool(self._pool.count_dtype)
+        self._index = np.full((0, 0), -1, dtype=np.int32)

@@ -182,21 +182,39 @@ def mask_runs(mask, width, max_hits):
 
 
 @njit(cache=True, nogil=True)
-def apply_runs(runs, hit_rc, log_odds, hits, misses, r0, c0, miss_step, hit_step, lo_clamp, hi_clamp):
-    """`apply_observation` of the cells `mask_runs` gives (window cells offset by r0, c0): each
-    cell of a run updated once as a miss, each hit cell once as a hit."""
+def apply_runs(runs, hit_rc, index, r0, c0, shift, first_tile, log_odds, hits, misses, miss_step, hit_step,
+               lo_clamp, hi_clamp):
+    """`apply_observation` of the cells `mask_runs` gives (window cells offset by r0, c0 from the
+    first cell of the first tile of `index`) in a tiled grid: `index` (TR, TC) int32 holds the id
+    of each tile (2**shift cells a side), `log_odds`, `hits` and `misses` (n * side, side) the
+    cells of tiles first_tile .. first_tile + n - 1, a tile's rows after another's (the other
+    tiles' cells are left to their own call). Each cell of a run updated once as a miss, each hit
+    cell once as a hit."""
     miss32, hit32 = np.float32(miss_step), np.float32(hit_step)
     lo32, hi32 = np.float32(lo_clamp), np.float32(hi_clamp)
+    low = (1 << shift) - 1
+    n = log_odds.shape[0] >> shift
     for k in range(runs.shape[0]):
-        r, a, b = r0 + runs[k, 0], c0 + runs[k, 1], c0 + runs[k, 2]
-        # one array per loop: each vectorises
-        lo_row = log_odds[r, a:b]
-        for j in range(b - a):
-            lo_row[j] = min(max(lo_row[j] + miss32, lo32), hi32)
-        miss_row = misses[r, a:b]
-        for j in range(b - a):
-            miss_row[j] += 1
+        r = r0 + runs[k, 0]
+        a, b = c0 + runs[k, 1], c0 + runs[k, 2]
+        row, tiles = r & low, index[r >> shift]
+        while a < b:  # the run's part in each tile it crosses
+            end = min(b, (a | low) + 1)
+            t = tiles[a >> shift] - first_tile
+            if 0 <= t < n:
+                at, j0, m = (t << shift) + row, a & low, end - a
+                # one array per loop: each vectorises
+                lo_row = log_odds[at, j0:j0 + m]
+                for j in range(m):
+                    lo_row[j] = min(max(lo_row[j] + miss32, lo32), hi32)
+                miss_row = misses[at, j0:j0 + m]
+                for j in range(m):
+                    miss_row[j] += 1
+            a = end
     for k in range(hit_rc.shape[0]):
         r, c = r0 + hit_rc[k, 0], c0 + hit_rc[k, 1]
-        log_odds[r, c] = min(max(log_odds[r, c] + hit32, lo32), hi32)
-        hits[r, c] += 1
+        t = index[r >> shift, c >> shift] - first_tile
+        if 0 <= t < n:
+            at, j = (t << shift) + (r & low), c & low
+            log_odds[at, j] = min(max(log_odds[at, j] + hit32, lo32), hi32)
+            hits[at, j] += 1

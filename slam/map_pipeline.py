@@ -245,12 +245,14 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
     from mapping.evidence import evidence_path, write_evidence
 
     grid, hits, weak = builder.finish()
+    save_map(grid, out / "map.yaml")
+    write_evidence(evidence_path(out / "map.yaml"), hits, weak)
+    hits = _protecting_hits(hits, cfg.mapping.cleanup.protect_hits)  # the cleanup holds 1 byte a cell of them
     t0 = time.perf_counter()
     cleaned, report = clean_map(grid, cfg.mapping.cleanup, trajectory_xy=trajectory.positions_xyz[:, :2],
                                 hits=hits, weak=weak)
     summary["cleanup_s"] = time.perf_counter() - t0
-    save_map(grid, out / "map.yaml")
-    write_evidence(evidence_path(out / "map.yaml"), hits, weak)
+    del hits
     save_map(cleaned, out / "map_clean.yaml")
     if write_trajectory:
         from datasets.trajectory_io import write_tum
@@ -269,6 +271,14 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
         "occupied_cells": report["after"]["occupied"], "free_cells": report["after"]["free"],
         "rays": builder.log_odds.rays_cast, "hits": builder.log_odds.hits_inserted, "scans_mapped": builder.scans,
     })
+
+
+def _protecting_hits(hits: np.ndarray, protect_hits: int) -> np.ndarray:
+    """The hit counts (H, W) as the cleanup reads them, cells hit `protect_hits` times or more
+    protected: clipped there into uint8 where it fits (the cleanup's outcome the same)."""
+    if protect_hits > np.iinfo(np.uint8).max:
+        return hits
+    return np.clip(hits, 0, protect_hits, out=np.empty(hits.shape, np.uint8), casting="unsafe")
 
 
 def _picture_grid(grid):

@@ -19,8 +19,50 @@ from mapping.config import MappingConfig
 from mapping.raycast import MISS, draw_beams
 
 
-def reference_integrate(grid, sensor_xy, angles_rad, free_ranges_m, hits_xy, miss_log_odds):
-    """The previous `LogOddsGrid.integrate` (OpenCV fill and lines, numpy masked updates)."""
+class ReferenceGrid:
+    """The grid's previous storage, which `reference_integrate` updates: one dense array per field,
+    grown by the config's margin where an observation reaches beyond it."""
+
+    def __init__(self, config):
+        self.config, self.resolution_m = config, config.resolution_m
+        self.log_odds = np.zeros((0, 0), np.float32)
+        self.hits, self.misses = np.zeros((0, 0), np.uint16), np.zeros((0, 0), np.uint16)
+        self.offset_rc = np.zeros(2, np.int64)
+        self.rays_cast = self.hits_inserted = 0
+
+    @property
+    def observed(self):
+        return (self.hits != 0) | (self.misses != 0)
+
+    def global_cells(self, xy):
+        return np.floor(np.asarray(xy, float).reshape(-1, 2)[:, ::-1] / self.resolution_m).astype(np.int64)
+
+    def _ensure(self, lo_rc, hi_rc):
+        h, w = self.log_odds.shape
+        cur_lo, cur_hi = (self.offset_rc, self.offset_rc + [h - 1, w - 1]) if h else (lo_rc, hi_rc)
+        if h and (lo_rc >= cur_lo).all() and (hi_rc <= cur_hi).all():
+            return
+        margin = max(int(math.ceil(self.config.grow_margin_m / self.resolution_m)), 1)
+        new_lo = np.where(lo_rc < cur_lo, lo_rc - margin, cur_lo) if h else lo_rc - margin
+        new_hi = np.where(hi_rc > cur_hi, hi_rc + margin, cur_hi) if h else hi_rc + margin
+        r0, c0 = (self.offset_rc - new_lo).astype(int) if h else (0, 0)
+        for name in ("log_odds", "hits", "misses"):
+            grown = np.zeros(tuple(int(v) for v in new_hi - new_lo + 1), getattr(self, name).dtype)
+            grown[r0:r0 + h, c0:c0 + w] = getattr(self, name)
+            setattr(self, name, grown)
+        self.offset_rc = new_lo.astype(np.int64)
+
+
+def same_cells(grid, reference: ReferenceGrid) -> bool:
+    """Whether the tiled `grid` (mapping.grid.LogOddsGrid) holds the cells of `reference`, to the
+    bit, and observed none beyond them."""
+    log_odds, hits, misses = grid.cells(reference.offset_rc, reference.log_odds.shape)
+    return (np.array_equal(log_odds, reference.log_odds) and np.array_equal(hits, reference.hits)
+            and np.array_equal(misses, reference.misses) and grid.observed.sum() == reference.observed.sum())
+
+
+def reference_integrate(grid: ReferenceGrid, sensor_xy, angles_rad, free_ranges_m, hits_xy, miss_log_odds):
+    """The previous `LogOddsGrid.integrate` (OpenCV fill and lines, numpy masked updates, dense arrays)."""
     import cv2
 
     cfg, res, scale, shift = grid.config, grid.resolution_m, 16.0, 4
@@ -125,7 +167,6 @@ def test_the_compiled_virtual_scan_is_project_scan_to_the_bit(sim_bag):
 
 def test_the_two_process_grid_pass_builds_the_cells_of_the_reference_implementation(sim_bag):
     from datasets.bags import BagReader
-    from mapping.grid import LogOddsGrid
     from mapping.projection import project_scan
     from slam.lidar_grid import grid_pass
 
@@ -139,7 +180,7 @@ def test_the_two_process_grid_pass_builds_the_cells_of_the_reference_implementat
     from slam.deskew import poses_at_ns
     from slam.map_pipeline import GRID_BUCKETS
 
-    reference = LogOddsGrid(cfg.grid, trajectory.frame)
+    reference = ReferenceGrid(cfg.grid)
     stamps = []
     with BagReader(bag) as reader:
         for _, scan in reader.records(["/points"]):
@@ -157,11 +198,14 @@ def test_the_two_process_grid_pass_builds_the_cells_of_the_reference_implementat
             stamps.append(scan.stamp_ns)
     grid = builder.log_odds
     assert [r.stamp_ns for r in done.scans] == stamps and builder.scans == len(stamps) == 200
-    for name in ("offset_rc", "log_odds", "observed", "hits", "misses"):
-        np.testing.assert_array_equal(getattr(grid, name), getattr(reference, name), err_msg=name)
+    assert same_cells(grid, reference)
     assert grid.rays_cast == reference.rays_cast and grid.hits_inserted == reference.hits_inserted
-    occupied = builder.grid().data == 100
-    assert occupied.sum() > 1000 and np.array_equal(occupied, reference.to_occupancy_grid(min_hit_share=1.0).data == 100)
+    exported = builder.log_odds.to_occupancy_grid(min_hit_share=1.0)
+    first = grid.global_cells(np.array(exported.origin_xy) + grid.resolution_m / 2)[0] - reference.offset_rc
+    window = tuple(slice(a, a + n) for a, n in zip(first, exported.shape))
+    occ = cfg.grid.occupied_probability
+    occupied = reference.observed[window] & (reference.log_odds[window] > math.log(occ / (1 - occ)))
+    assert occupied.sum() > 1000 and np.array_equal(exported.data == 100, occupied)
     assert all(r.sample_xyz.shape[1] == 3 and len(r.sample_xyz) >= 1000 for r in done.scans)
 
 

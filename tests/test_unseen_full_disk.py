@@ -245,15 +245,13 @@ def test_orchard_map_on_a_full_disk_leaves_no_cut_evidence(tmp_path, sim_bag, po
     import mapping.evidence
     from slam.cli import map_app
 
-    savez = np.savez_compressed
+    write_member = mapping.evidence._write_member
 
-    def cut_savez(path, **arrays):  # the file as far as the disk took it, then the error
-        savez(path, **arrays)
-        with open(path, "r+b") as f:
-            f.truncate(os.path.getsize(path) // 2)
+    def cut_member(archive, name, array, dtype):  # the first member as far as the disk took it, then the error
+        write_member(archive, name, array[:len(array) // 2], dtype)
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
-    monkeypatch.setattr(mapping.evidence.np, "savez_compressed", cut_savez)
+    monkeypatch.setattr(mapping.evidence, "_write_member", cut_member)
     result = runner.invoke(map_app, [str(sim_bag), "--poses", str(poses), "-o", str(tmp_path / "map")])
     assert result.exit_code == 1
     assert result.output.strip().splitlines()[-1] == (

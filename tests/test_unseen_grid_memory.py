@@ -1,12 +1,15 @@
-"""orchard-map with a grid resolution too fine for the machine's memory is refused before any work.
+"""orchard-map with a grid resolution too fine for the machine's memory is refused before any work,
+and a fine grid holds its cells and little else.
 
 Before, resolution_m 0.001 on an 8 s orchard-rows bag ran the odometry, then grew the grid until
 the kernel killed the process (23.8 GB resident after 131 s on a 23 GB machine): no line, no map,
 exit -9. A scan reaching max_range_m 25 m takes a 70 x 70 m square of cells (with the growth
 margin), 70001 x 70001 of them at 1 mm.
 
-A grid cell holds 8 bytes (float32 log-odds, uint16 hit and miss counts), 12 while the grid grows
-(one array copied at a time); before, 13 (an observed flag, int32 counts), 26 while it grew.
+A grid cell holds 8 bytes (float32 log-odds, uint16 hit and miss counts); before, 13 (an observed
+flag, int32 counts). The grid is held in tiles where observations fall; before, in arrays grown
+with a 10 m margin, 2.15 times the map's cells on the 20 s orchard-rows bag at 0.01 m (17 bytes a
+map cell at the peak).
 """
 
 import numpy as np
@@ -94,21 +97,86 @@ def _observed_square(side_m, resolution_m=0.01):
     return grid
 
 
-def test_a_grid_cell_holds_eight_bytes():
-    grid = _observed_square(4.0)
-    cells = grid.log_odds.size
-    assert cells > 160_000
-    assert grid.log_odds.nbytes + grid.hits.nbytes + grid.misses.nbytes == 8 * cells
-    assert "observed" not in vars(grid) and grid.observed.sum() > 0.95 * cells
+def test_a_grid_cell_holds_eight_bytes_in_tiles_where_the_observations_fell():
+    from mapping.grid import TILE
+
+    grid = _observed_square(10.0)  # 1001 x 1001 cells about the origin: tiles -2..1 a side
+    assert grid.nbytes == 8 * 16 * TILE * TILE
+    assert grid.observed.sum() > 0.95 * 1001 * 1001
+    assert grid.to_occupancy_grid(border_cells=0).shape == (1001, 1001)
 
 
 def test_counts_widen_before_they_could_overflow_and_keep_their_values():
     grid = _observed_square(1.0)
-    cell = tuple(np.argwhere(grid.hits == 1)[0])
-    grid.hits[cell] = 65535
-    grid.observations = 65535  # as if every one of them had hit it
-    grid.merge(_observed_square(1.0))
-    assert grid.hits.dtype == np.uint32 and grid.hits[cell] == 65536 and grid.observations == 65536
+    peak = int(grid.hits.max())
+    for _ in range(16):  # each merge doubles every count: 65536 observations
+        grid.merge(grid)
+    assert grid.hits.dtype == np.uint32 and int(grid.hits.max()) == peak * 65536 and grid.observations == 65536
+
+
+_PEAK_SCRIPT = """
+import re, sys
+import numpy as np
+from mapping.builder import MapBuilder
+from mapping.config import GridConfig, MappingConfig
+
+
+def rss_kb(key):
+    return int(re.search(key + r":\\s+(\\d+)", open("/proc/self/status").read()).group(1))
+
+
+def observe(builder, x):
+    # a 360 degree fan between two walls 5 m either side of the lane, as a robot driving a row
+    angles = np.linspace(-np.pi, np.pi, 2880, endpoint=False)
+    reach = np.minimum(5.0 / np.maximum(np.abs(np.sin(angles)), 1e-9), 6.0)
+    ends = np.column_stack([x + reach * np.cos(angles), reach * np.sin(angles)])
+    builder.log_odds.integrate([x, 0.0], angles, reach - 0.01, ends)
+    builder.scans += 1
+
+
+builder = MapBuilder(MappingConfig(grid=GridConfig(resolution_m=0.01)))
+observe(builder, 0.0)
+builder.finish()  # compiled, imported, warmed
+builder = MapBuilder(MappingConfig(grid=GridConfig(resolution_m=0.01)))
+open("/proc/self/clear_refs", "w").write("5")  # the peak from here on
+before = rss_kb("VmRSS")
+for x in np.arange(0.0, 30.0, 1.0):
+    observe(builder, x)
+grid, hits, weak = builder.finish()
+print(grid.data.size, (rss_kb("VmHWM") - before) * 1024)
+"""
+
+
+def test_a_fine_grid_and_its_export_peak_at_about_nine_bytes_a_map_cell():
+    # 30 fans 1 m apart down a 10 m wide lane at 0.01 m (4.2M map cells): 9.3 bytes a map cell.
+    # Before: the grid's arrays with their 10 m margin, 38.4 bytes a map cell at the peak.
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", _PEAK_SCRIPT], capture_output=True, text=True, check=True)
+    cells, peak_bytes = (int(v) for v in done.stdout.split())
+    assert 4.1e6 < cells < 4.3e6
+    assert peak_bytes / cells < 10.0, peak_bytes / cells
+
+
+def test_the_evidence_file_is_numpys_written_without_an_int32_copy_of_the_counts(tmp_path):
+    import tracemalloc
+
+    from mapping.evidence import read_evidence, write_evidence
+
+    rng = np.random.default_rng(5)
+    hits = np.zeros((4096, 4096), np.uint16)
+    hits[rng.integers(0, 4096, 20000), rng.integers(0, 4096, 20000)] = rng.integers(1, 70, 20000)
+    weak = hits == 3
+    np.savez_compressed(tmp_path / "numpy.npz", hits=hits.astype(np.int32), weak=weak)
+    tracemalloc.start()
+    write_evidence(tmp_path / "map_evidence.npz", hits, weak)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert (tmp_path / "map_evidence.npz").read_bytes() == (tmp_path / "numpy.npz").read_bytes()
+    assert peak < 0.75 * hits.size, peak / hits.size  # before: 4 bytes a cell, the int32 copy
+    got_hits, got_weak = read_evidence(tmp_path / "map_evidence.npz", hits.shape)
+    assert np.array_equal(got_hits, hits) and np.array_equal(got_weak, weak)
 
 
 def test_the_export_of_a_fine_grid_holds_no_temporary_of_the_whole_crop():
@@ -117,14 +185,14 @@ def test_the_export_of_a_fine_grid_holds_no_temporary_of_the_whole_crop():
     from mapping.builder import MapBuilder
 
     builder = MapBuilder()
-    builder.log_odds = _observed_square(30.0)  # 3000 x 3000 cells
-    cells = builder.log_odds.log_odds.size
+    builder.log_odds = _observed_square(30.0)  # 3001 x 3001 cells
     tracemalloc.start()
     grid, hits, weak = builder.finish()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     # the map (int8), its hit counts (uint16) and weak cells (bool), and one band's temporaries;
     # before, 13 bytes a cell (int32 counts, float64 hit shares, bool masks of the whole crop)
-    assert grid.data.size == hits.size == weak.size >= 0.99 * cells
+    cells = grid.data.size
+    assert hits.size == weak.size == cells >= 3021 * 3021  # the square and the map's border
     assert peak < 4 * cells + 30e6, peak / cells
-    assert builder.log_odds.log_odds.size == 0  # released: what follows holds the map, not the grid too
+    assert builder.log_odds.nbytes == 0  # released: what follows holds the map, not the grid too
