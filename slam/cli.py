@@ -262,8 +262,8 @@ def _header_stamp_option(cfg, option: str | None) -> None:
 def _refuse_grid_beyond_memory(grid) -> None:
     """A grid resolution too fine for this machine's memory fails before any work, not with the run
     killed once the odometry is done: the square of cells one scan reaches (max_range_m about the
-    sensor, the growth margin beyond) must fit with its cells' bytes, and while it grows one of its
-    arrays copied (a growing grid copies its arrays one at a time)."""
+    sensor) must fit with its cells' bytes. The grid is stored in tiles allocated where rays land,
+    so its growth costs no margin and no copy."""
     import math
 
     from datasets.errors import ConfigError
@@ -272,20 +272,18 @@ def _refuse_grid_beyond_memory(grid) -> None:
 
     res = grid.resolution_m
     empty = LogOddsGrid(grid)
-    arrays = [a.itemsize for a in (empty.log_odds, empty.hits, empty.misses)]
-    held, cell_bytes = sum(arrays), sum(arrays) + max(arrays)
-    side_m = 2 * (grid.max_range_m + grid.grow_margin_m)
-    cells = math.ceil(2 * grid.max_range_m / res) + 1 + 2 * max(math.ceil(grid.grow_margin_m / res), 1)
+    cell_bytes = sum(a.itemsize for a in (empty.log_odds, empty.hits, empty.misses))
+    side_m = 2 * grid.max_range_m
+    cells = math.ceil(side_m / res) + 1
     need, available = cells**2 * cell_bytes, available_bytes()
     if need <= available:
         return
     finest = finest_fitting_m(side_m, cell_bytes, available)
     raise ConfigError(
         f"mapping.grid.resolution_m {res:g} makes the {side_m:g} x {side_m:g} m one scan may reach (max_range_m "
-        f"{grid.max_range_m:g} about the sensor, grow_margin_m {grid.grow_margin_m:g} beyond) {cells} x {cells} "
-        f"cells, {need / 1e9:.1f} GB while the grid grows ({cell_bytes} bytes a cell: {held} held, "
-        f"{cell_bytes - held} copied); {available / 1e9:.1f} GB of memory is available: use "
-        f"{finest:.2g} m or coarser, or a shorter max_range_m")
+        f"{grid.max_range_m:g} about the sensor) {cells} x {cells} cells, {need / 1e9:.1f} GB ({cell_bytes} bytes "
+        f"a cell); {available / 1e9:.1f} GB of memory is available: use {finest:.2g} m or coarser, or a shorter "
+        f"max_range_m")
 
 
 def odometry_main() -> None:

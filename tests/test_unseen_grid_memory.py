@@ -37,9 +37,9 @@ def test_orchard_map_refuses_a_millimetre_grid_on_8_gb_before_reading_the_bag(tm
                                           "-o", str(tmp_path / "out")])
     assert result.exit_code == 1
     assert result.output.strip().splitlines()[-1] == (
-        "orchard-map: error: mapping.grid.resolution_m 0.001 makes the 70 x 70 m one scan may reach (max_range_m 25 "
-        "about the sensor, grow_margin_m 10 beyond) 70001 x 70001 cells, 58.8 GB while the grid grows (12 bytes a cell: "
-        "8 held, 4 copied); 8.0 GB of memory is available: use 0.0028 m or coarser, or a shorter max_range_m")
+        "orchard-map: error: mapping.grid.resolution_m 0.001 makes the 50 x 50 m one scan may reach (max_range_m 25 "
+        "about the sensor) 50001 x 50001 cells, 20.0 GB (8 bytes a cell); 8.0 GB of memory is available: use "
+        "0.0016 m or coarser, or a shorter max_range_m")
     assert not (tmp_path / "out").exists()
 
 
@@ -47,23 +47,23 @@ def test_the_resolution_it_names_and_the_default_pass(monkeypatch):
     from slam.cli import _refuse_grid_beyond_memory
 
     monkeypatch.setattr("datasets.memory.available_bytes", lambda: 8 * GB)
-    _refuse_grid_beyond_memory(GridConfig(resolution_m=0.0028))  # 25k cells a side: 7.50 GB
-    _refuse_grid_beyond_memory(GridConfig())                     # 0.05 m: 24 MB
-    with pytest.raises(ConfigError, match=r"use 0.0028 m or coarser"):
-        _refuse_grid_beyond_memory(GridConfig(resolution_m=0.0027))
+    _refuse_grid_beyond_memory(GridConfig(resolution_m=0.0016))  # 31k cells a side: 7.81 GB
+    _refuse_grid_beyond_memory(GridConfig())                     # 0.05 m: 8 MB
+    with pytest.raises(ConfigError, match=r"use 0.0016 m or coarser"):
+        _refuse_grid_beyond_memory(GridConfig(resolution_m=0.0015))
 
 
 def test_a_shorter_range_is_the_other_way_out(monkeypatch):
     from slam.cli import _refuse_grid_beyond_memory
 
     monkeypatch.setattr("datasets.memory.available_bytes", lambda: 8 * GB)
-    _refuse_grid_beyond_memory(GridConfig(resolution_m=0.001, max_range_m=5.0, grow_margin_m=1.0))  # 12k cells: 1.7 GB
+    _refuse_grid_beyond_memory(GridConfig(resolution_m=0.001, max_range_m=5.0))  # 10k cells: 0.8 GB
 
 
 def test_a_grid_no_machine_holds_is_refused_on_this_one():
     from slam.cli import _refuse_grid_beyond_memory
 
-    with pytest.raises(ConfigError, match=r"7000001 x 7000001 cells, 588000.2 GB while the grid grows"):
+    with pytest.raises(ConfigError, match=r"5000001 x 5000001 cells, 200000.1 GB \(8 bytes"):
         _refuse_grid_beyond_memory(GridConfig(resolution_m=1e-5))
 
 
