@@ -252,6 +252,12 @@ class BagReader:
             return []
         return sweeps
 
+    @property
+    def sweep_notes(self) -> list[str]:
+        """What reading the LiDAR topics so far found of their sweeps: where the header stamps were
+        found (or could not be told) to lie, sweeps moved from a second frame."""
+        return list(self._sweep_notes)
+
     def run_notes(self) -> list[str]:
         """What a run over the records says of its input: one file of a split bag read alone, where
         its LiDAR's header stamps were found to lie, then `dropped_notes`."""

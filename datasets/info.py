@@ -167,7 +167,7 @@ def describe_bag(path: Path) -> dict:
             "message_count": sum(t.count for t in bag.topics.values()),
             "topics": topics,
             "static_transforms": _static_transforms(bag.static_transforms()),
-            "notes": list(bag.notes) + bag.unread_lidar(),
+            "notes": list(bag.notes) + bag.unread_lidar() + bag.sweep_notes,
         }
 
 

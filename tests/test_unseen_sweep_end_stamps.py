@@ -108,7 +108,11 @@ def test_orchard_info_says_where_the_header_lies_when_the_log_times_tell(bags):
     assert describe_bag(bag["end_live"])["topics"]["/points"]["time_convention"] == (
         "uint32 ns relative to the header stamp (counted from the sweep's start: the header stamp lies at its end, "
         "as the log times tell)")
-    assert describe_bag(bag["end"])["topics"]["/points"]["time_convention"] == "uint32 ns relative to the header stamp"
+    untold = describe_bag(bag["end"])
+    assert untold["topics"]["/points"]["time_convention"] == "uint32 ns relative to the header stamp"
+    assert untold["notes"] == [  # before: no note
+        "/points: Ouster point times 't' read from a header stamp at the sweep's start; the log times cannot tell "
+        "(they are the header stamps): a driver that stamps the sweep's end needs --lidar-header-stamp end"]
 
 
 def test_a_bad_lidar_header_stamp_is_one_line(bags, tmp_path):
