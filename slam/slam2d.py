@@ -13,7 +13,10 @@ Per scan (`Slam2d.add_scan`):
 5. Loop closure (`slam.closures2d`): the nearest old keyframe within the search radius is
    verified against its own submap; consistent closures join the graph and the graph is
    re-optimised (Levenberg-Marquardt, robust kernel on loop edges, `slam.posegraph`).
-`finish` optimises once more and gives every scan its pose, relative to its keyframe.
+`finish` optimises once more and gives every scan its pose, relative to its keyframe; then every
+keyframe, and every scan after it, is refined against the keyframes around it in time placed by
+the optimised poses (`final_refinement`): the front end matched a scan against the keyframes
+before it, as they were placed then, while the final map also holds the later ones.
 """
 
 from __future__ import annotations
@@ -28,11 +31,12 @@ from slam.pose2d import between, compose, to_matrix3, transform_points
 from slam.scan_matcher2d import correlative_match
 from slam.scan_refine2d import refine_pose
 from slam.slam2d_config import Slam2dConfig
-from slam.submap2d import Submap, build_submap, voxel_subsample
+from slam.submap2d import Submap, build_submap, refinement_points, voxel_subsample
 
 PENDING_KEYFRAMES = 10          # a closure waits this many keyframes for a consistent partner
 LOCAL_MARGIN_M = 1.0
 SMALL_CORRECTION_BATCH = 20     # closures that move nothing are optimised in batches
+FINAL_PRIOR_SIGMA = np.array([0.05, 0.05, 0.02])  # m, m, rad: the final refinement stays near the graph's pose
 
 
 @dataclass
@@ -73,19 +77,21 @@ class Slam2d:
         self.scan_keyframe: list[int] = []
         self.scan_rel: list[np.ndarray] = []
         self.odometry: list[np.ndarray] = []
+        self.scan_points: list[np.ndarray] = []   # every scan's, for the final refinement
         self.pose = None
         self.last_odom = None
         self.submap: Submap | None = None
         self.since_closure_m = 0.0
         self.unoptimised_loops = 0
         self.stats = {"matched": 0, "lost": 0, "optimisations": 0, "match_cpu_s": 0.0, "submap_cpu_s": 0.0,
-                      "closure_cpu_s": 0.0, "optimise_cpu_s": 0.0}
+                      "closure_cpu_s": 0.0, "optimise_cpu_s": 0.0, "refine_cpu_s": 0.0}
 
     # -- per scan ---------------------------------------------------------------------------
     def add_scan(self, points_xy: np.ndarray, odom_xyt: np.ndarray) -> None:
         """One scan: points (M, 2) in the laser frame, odometry laser pose (3,) at its stamp."""
         odom_xyt = np.asarray(odom_xyt, np.float64)
         self.odometry.append(odom_xyt)
+        self.scan_points.append(points_xy if self.cfg.final_refinement else points_xy[:0])
         if self.pose is None:
             self.pose, self.last_odom = odom_xyt.copy(), odom_xyt
             self._add_keyframe(points_xy, None, len(self.odometry) - 1)
@@ -255,10 +261,49 @@ class Slam2d:
         if any(i + 1 != j for i, j, _, _ in self.edges):
             self._optimise(max_iterations=100)
         kf = np.asarray(self.kf_poses)
-        rel = np.asarray(self.scan_rel)
-        poses = compose(kf[np.asarray(self.scan_keyframe)], rel)
+        if self.cfg.final_refinement:
+            kf, poses = self._refine_on_final_map(kf)
+        else:
+            poses = compose(kf[np.asarray(self.scan_keyframe)], np.asarray(self.scan_rel))
         accepted = sum(c.status == "accepted" for c in self.closures)
         summary = {"scans": len(poses), "keyframes": len(kf), "loop_closures_accepted": accepted,
                    "loop_closures_rejected": len(self.closures) - accepted, **self.stats}
         return Slam2dResult(poses, np.asarray(self.kf_scans), kf, np.asarray(self.odometry), list(self.closures),
                             summary)
+
+    def _refine_on_final_map(self, kf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(K, 3) keyframe and (N, 3) scan poses, each refined against the keyframes within
+        `final_window_keyframes` of its keyframe, before and after it, at the optimised poses `kf`."""
+        cfg = self.cfg
+        t0 = time.process_time()
+        n, window = len(kf), cfg.final_window_keyframes
+        confirm = (cfg.scan_voxel_m, cfg.confirm_radius_m, cfg.confirm_baseline_m)  # as the local submaps
+
+        def around(k: int, own: bool) -> list[int]:
+            return [m for m in range(max(0, k - window), min(n, k + window + 1)) if own or m != k]
+
+        # 1. Each keyframe against its neighbours, itself left out (its own points would hold it).
+        refined = np.array([self._refined(refinement_points(self.kf_points, kf, around(k, False), *confirm),
+                                           self.kf_points[k], kf[k]) for k in range(n)]).reshape(-1, 3)
+        refined[:1] = kf[:1]   # the first keyframe fixes the map's frame (the odometry's)
+        # 2. Each scan that is no keyframe against its keyframe's neighbourhood, that keyframe included.
+        scan_kf = np.asarray(self.scan_keyframe)
+        poses = compose(refined[scan_kf], np.asarray(self.scan_rel))
+        bounds = np.searchsorted(scan_kf, np.arange(n + 1))   # a keyframe's scans follow it
+        for k in range(n):  # one map per keyframe, shared by its scans
+            members = [s for s in range(bounds[k], bounds[k + 1]) if s != self.kf_scans[k]]
+            if not members:
+                continue
+            submap = refinement_points(self.kf_points, refined, around(k, True), *confirm)
+            for s in members:
+                poses[s] = self._refined(submap, self.scan_points[s], poses[s])
+        self.stats["refine_cpu_s"] += time.process_time() - t0
+        return refined, poses
+
+    def _refined(self, submap, points_xy: np.ndarray, pose_xyt: np.ndarray) -> np.ndarray:
+        """The pose of scan points (M, 2) refined on `submap` from `pose_xyt` (3,), which it keeps
+        when the submap is empty or pairs too few of the points."""
+        if submap is None or len(points_xy) < 10:
+            return pose_xyt
+        fit = refine_pose(submap, points_xy, pose_xyt, pose_xyt, FINAL_PRIOR_SIGMA, max_distance_m=self.cfg.match_pair_m)
+        return fit.pose_xyt if fit.inlier_share >= self.cfg.min_local_score else pose_xyt

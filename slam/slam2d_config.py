@@ -28,6 +28,8 @@ class Slam2dConfig:
     accepted when its score reaches `loop_min_score`, `loop_min_inliers` of the points lie within
     0.1 m after refinement, and its correction of the current pose agrees with the graph's (within
     `consistency_m` / `consistency_rad`) or with another recent closure's.
+    At the end, with `final_refinement`, every keyframe and then every scan is refined against the
+    keyframes within `final_window_keyframes` of its keyframe, placed by the optimised poses.
     """
 
     max_range_m: float = 25.0
@@ -69,6 +71,8 @@ class Slam2dConfig:
     consistency_rad: float = 0.03
     robust_loops: str = "cauchy"
     robust_kernel_width: float = 3.0
+    final_refinement: bool = True
+    final_window_keyframes: int = 20
 
     def __post_init__(self):
         positive = {k: v for k, v in vars(self).items() if isinstance(v, (int, float)) and not isinstance(v, bool) and k not in (

@@ -85,12 +85,17 @@ def _sector(bearing_rad: np.ndarray) -> np.ndarray:
     return (np.floor(wrap_rad(bearing_rad) / (2 * np.pi) * VIEW_SECTORS).astype(np.int64) + VIEW_SECTORS // 2) % VIEW_SECTORS
 
 
-def build_submap(scan_points: list, poses_xyt: np.ndarray, keyframes: np.ndarray, resolution_m: float,
-                 sigma_m: float, margin_m: float, n_levels: int, voxel_m: float,
-                 confirm_radius_m: float = 0.0, confirm_baseline_m: float = 0.0) -> Submap | None:
-    """The submap of `keyframes` (K,): scan_points[k] (M_k, 2) sensor frame, poses_xyt (N, 3),
-    one point per `voxel_m`. With `confirm_radius_m` > 0 only the points another view confirms
-    (`confirmed_by_another_view`). None when the keyframes hold no points."""
+def refinement_points(scan_points: list, poses_xyt: np.ndarray, keyframes, voxel_m: float, confirm_radius_m: float,
+                      confirm_baseline_m: float) -> PointsWithNormals | None:
+    """The confirmed points of `keyframes` with normals, for the refinement alone (no likelihood
+    field; see `build_submap`); None under 3 points."""
+    points = submap_points(scan_points, poses_xyt, keyframes, voxel_m, confirm_radius_m, confirm_baseline_m)
+    return with_normals(points) if points is not None else None
+
+
+def submap_points(scan_points: list, poses_xyt: np.ndarray, keyframes, voxel_m: float, confirm_radius_m: float = 0.0,
+                  confirm_baseline_m: float = 0.0) -> np.ndarray | None:
+    """(P, 2) world points of `keyframes` (see `build_submap`); None under 3."""
     keyframes = [k for k in keyframes if len(scan_points[k])]
     if not keyframes:
         return None
@@ -100,8 +105,17 @@ def build_submap(scan_points: list, poses_xyt: np.ndarray, keyframes: np.ndarray
         labels = np.repeat(np.arange(len(keyframes)), [len(scan_points[k]) for k in keyframes])
         keep = keep[confirmed_by_another_view(world, labels, keep, poses_xyt[keyframes], confirm_radius_m,
                                               confirm_baseline_m)]
-    points = world[keep]
-    if len(points) < 3:
+    return world[keep] if len(keep) >= 3 else None
+
+
+def build_submap(scan_points: list, poses_xyt: np.ndarray, keyframes: np.ndarray, resolution_m: float,
+                 sigma_m: float, margin_m: float, n_levels: int, voxel_m: float,
+                 confirm_radius_m: float = 0.0, confirm_baseline_m: float = 0.0) -> Submap | None:
+    """The submap of `keyframes` (K,): scan_points[k] (M_k, 2) sensor frame, poses_xyt (N, 3),
+    one point per `voxel_m`. With `confirm_radius_m` > 0 only the points another view confirms
+    (`confirmed_by_another_view`). None when the keyframes hold no points."""
+    points = submap_points(scan_points, poses_xyt, keyframes, voxel_m, confirm_radius_m, confirm_baseline_m)
+    if points is None:
         return None
     field = likelihood_field(points, resolution_m, sigma_m, margin_m, n_levels)
-    return Submap(field, with_normals(points), np.asarray(keyframes))
+    return Submap(field, with_normals(points), np.asarray([k for k in keyframes if len(scan_points[k])]))

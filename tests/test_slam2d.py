@@ -188,6 +188,13 @@ def test_intel_first_minutes_relation_error_is_a_few_centimetres(intel_slice):
     assert slam["rot_mean_deg"] < 0.6            # measured 0.38 deg
 
 
+def test_intel_first_minutes_rotation_error_falls_with_the_scans_refined_on_the_final_map(intel_slice):
+    result, idx, ref_xyt, stamps, _ = intel_slice
+    i, j = relations(ref_xyt, stamps)
+    # measured 0.393 deg with each scan where the front end left it, 0.328 refined on the final map
+    assert relation_error(result.poses_xyt[idx], ref_xyt, i, j)["rot_mean_deg"] < 0.35
+
+
 @pytest.mark.xfail(strict=True, reason="Intel, first 8 minutes: relation error 0.045 +- 0.043 m against the published "
                                        "graph-mapping 0.031 +- 0.026 m (whole log: 0.037 +- 0.028 m, benchmarks/slam2d.py); "
                                        "pairwise ICP of well-overlapping relation scans differs from the corrected "
