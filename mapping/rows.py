@@ -12,9 +12,9 @@ cleanup removes, at most `max_tree_m` across: a trunk with the low canopy around
    distance between rows; rows and direction are found again until it settles;
 3. along each line, blobs closer than `min_spacing_m` (or half the row's measured spacing, where
    the trees stand closer) merge into one tree, and the longest run of
-   trees at whole multiples of one spacing makes the row (at least `min_trees`, at least
-   `min_tree_share` of its positions filled), grown at its ends by blobs of any size (thin trunks)
-   at the next lattice positions;
+   trees at whole multiples of one spacing makes the row (at least `min_trees`), grown at its ends
+   by blobs of any size (thin trunks) at the next lattice positions; at least `min_tree_share` of
+   the positions it then spans hold a tree;
 4. a site is an orchard when at least `min_rows` rows of one spacing (within 15 %) are found
    and they hold most (`min_on_row_share`) of the tree-sized blobs of the block they span.
 A site that is not an orchard gets an empty model, and cleanup then keeps its generic rules.
@@ -324,7 +324,9 @@ def _rows_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.nd
         trees_s = _extend(positions[run], spacing, all_xy[on_line] @ direction, cfg)
         first = float(trees_s[0])
         n_positions = int(round((trees_s[-1] - first) / spacing)) + 1
-        if run.sum() < cfg.min_tree_share * n_positions:
+        # the share counts every tree at the row's positions, also the thin trunks (blobs too small
+        # to find rows from) the row grew by: they bridge gaps the regular run could not cross
+        if len(trees_s) < cfg.min_tree_share * n_positions:
             continue
         groups.append(np.flatnonzero(member))
         rows.append(TreeRow(point_xy=centre * row_normal, direction_xy=direction, first_s=first, spacing_m=spacing,
