@@ -8,6 +8,7 @@ those radii apart, so both costmaps default to 0.05 m.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 
 from datasets.config import require
@@ -203,3 +204,16 @@ class NavigationConfig:
         require(self.costmap.local_size_m >= diagonal_m,
                 f"costmap local_size_m {self.costmap.local_size_m:g} is smaller than the footprint's diagonal "
                 f"({diagonal_m:.2f} m): the local costmap must hold the robot")
+        if self.costmap.inflation_radius_m < self.footprint.inscribed_radius_m:
+            warnings.warn(_inflation_below_inscribed(self.costmap.inflation_radius_m, self.footprint.inscribed_radius_m,
+                                                     self.planner.clearance_margin_m), stacklevel=3)
+
+
+def _inflation_below_inscribed(inflation_m: float, inscribed_m: float, margin_m: float) -> str:
+    """As Nav2's costmap warns: the inscribed cost then stops short of the footprint. Allowed, not
+    refused: the paper's 0.3 m trials drive so; the global plan keeps its distance from obstacles
+    all the same while clearance_margin_m > 0 (planners.traversable reads the distances)."""
+    plan = (f"plans keep {inscribed_m + margin_m:.3g} m from obstacles by planner clearance_margin_m" if margin_m > 0
+            else "with planner clearance_margin_m 0 plans may pass where the footprint collides")
+    return (f"costmap inflation_radius_m {inflation_m:.3g} m is below the footprint's inscribed radius "
+            f"{inscribed_m:.3g} m: the inflated cost does not cover the footprint ({plan})")
