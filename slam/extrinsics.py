@@ -122,6 +122,7 @@ class SensorCalibration:
     time_offset_s: float
     source: str
     lidar_frame: str | None = None  # the frame T_lidar_imu is in (its `frames: lidar`), when the file says
+    imu_frame: str | None = None    # the IMU frame it calibrated (its `frames: imu`), when the file says
 
 
 def read_calibration(path: str | Path) -> SensorCalibration:
@@ -148,17 +149,26 @@ def read_calibration(path: str | Path) -> SensorCalibration:
     norm = float(np.linalg.norm(quat))
     if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3 or not np.isfinite(xyz).all() or not np.isfinite(offset):
         raise ExtrinsicsError(f"{path}: T_lidar_imu q_xyzw must be a unit quaternion and all values finite")
-    frames = doc.get("frames")
-    frame = frames.get("lidar") if isinstance(frames, dict) else None
     return SensorCalibration(from_xyz_quat_xyzw(xyz, quat / norm), offset, f"calibration {path}",
-                             frame if isinstance(frame, str) and frame else None)
+                             _named_frame(doc, "lidar"), _named_frame(doc, "imu"))
+
+
+def _named_frame(doc: dict, sensor: str) -> str | None:
+    """The frame a calibration file names for `sensor` under `frames:`, if any."""
+    frames = doc.get("frames")
+    frame = frames.get(sensor) if isinstance(frames, dict) else None
+    return frame if isinstance(frame, str) and frame else None
 
 
 def T_base_calibration_frame(calibration: SensorCalibration, scan_frame: str, base: str,
-                             T_base_lidar: np.ndarray) -> np.ndarray:
+                             T_base_lidar: np.ndarray, imu_frame: str | None = None) -> np.ndarray:
     """(4, 4) T_base_<the frame the calibration's IMU pose is in>. orchard-calibrate against given
     poses of base_link writes the IMU's pose in base_link under T_lidar_imu (its `frames: lidar`
-    names it): composed with the LiDAR's mount it would be off by that mount without a word."""
+    names it): composed with the LiDAR's mount it would be off by that mount without a word.
+    imu_frame: the frame of the bag's IMU messages, refused when the file calibrated another."""
+    if imu_frame is not None and calibration.imu_frame is not None and not same_frame(calibration.imu_frame, imu_frame):
+        raise ExtrinsicsError(f"{calibration.source} calibrates the IMU frame '{calibration.imu_frame}', but this "
+                              f"bag's IMU is '{imu_frame}': a calibration of another sensor setup?")
     frame = calibration.lidar_frame
     if frame is None or frame == scan_frame:
         return T_base_lidar

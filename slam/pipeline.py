@@ -102,7 +102,7 @@ def _extrinsics(reader, config, scan_frame, imu_frame, T_base_lidar, T_base_imu,
     imu = None
     if imu_frame is not None and calibration is not None and T_base_imu is None:
         # a calibration wins over the config and /tf_static; the IMU follows the LiDAR's extrinsic
-        T_base_frame = T_base_calibration_frame(calibration, scan_frame, base, lidar.T_base_sensor)
+        T_base_frame = T_base_calibration_frame(calibration, scan_frame, base, lidar.T_base_sensor, imu_frame)
         imu = Extrinsic(T_base_frame @ calibration.T_lidar_imu, calibration.source)
     elif imu_frame is not None:
         imu = resolve("imu", imu_frame, base, T_base_imu, config.T_base_imu, tf, config.urdf)
