@@ -23,6 +23,7 @@ from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
     make_app, print_summary, progress_bar, results_dir, write_results,
 )
+from slam.cli import HeaderStampOpt, _header_stamp_option
 
 calibrate_app = make_app("LiDAR-IMU extrinsic and time offset from an ordinary recording, with what the motion "
                          "could and could not determine.")
@@ -38,6 +39,7 @@ def calibrate(
     trajectory: Optional[Path] = typer.Option(None, "--trajectory", help="TUM poses of the other sensor instead of LiDAR odometry."),
     initial_guess: Optional[str] = typer.Option(None, "--initial-guess", help="x,y,z,qx,qy,qz,qw of the IMU in the LiDAR frame (the prior)."),
     base_frame: Optional[str] = typer.Option(None, "--base-frame", help="Robot frame for T_base_imu (default base_link when in /tf_static)."),
+    lidar_header_stamp: Optional[str] = HeaderStampOpt,
     config: Optional[Path] = ConfigOpt,
     dump_config: bool = DumpConfigOpt,
     json_out: bool = JsonOpt,
@@ -48,16 +50,20 @@ def calibrate(
     from datasets.config import load_config
 
     cfg = load_config(CalibrationConfig, config)
+    _header_stamp_option(cfg.odometry, lidar_header_stamp)  # the LiDAR odometry's sweeps
     if dump_config:
         dump_config_and_exit(cfg)
     from calibration.errors import CalibrationError
 
     if bag is None:
         raise CalibrationError("give a recording: orchard-calibrate BAG [-o DIR] ...")
-    if trajectory is not None and lidar_topic is not None:  # it would be ignored without a word
-        raise CalibrationError(f"--trajectory gives the poses, so no LiDAR odometry runs: it takes no --lidar-topic ({lidar_topic})")
+    for option, value in (("--lidar-topic", lidar_topic), ("--lidar-header-stamp", lidar_header_stamp)):
+        if trajectory is not None and value is not None:  # it would be ignored without a word
+            raise CalibrationError(f"--trajectory gives the poses, so no LiDAR odometry runs: it takes no {option} ({value})")
     out = results_dir("orchard-calibrate", output)
-    with progress_bar(f"calibrating {bag.name}") as update:
+    from datasets.sweep_stamps import header_stamps_at
+
+    with header_stamps_at(cfg.odometry.lidar_header_stamp), progress_bar(f"calibrating {bag.name}") as update:
         result = run(bag, out, cfg, lidar_topic, imu_topic, trajectory, initial_guess, base_frame, progress=update)
     write_results(out, result.summary, cfg, as_json=json_out)
     if not json_out:

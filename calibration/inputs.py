@@ -218,6 +218,8 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
             tf = reader.static_transforms()
             if lidar_name is not None:
                 lidar_frame = _first_scan_frame(reader, lidar_name)
+                for note in reader.sweep_notes:  # where its header stamps lie, as orchard-odometry says it
+                    warnings.warn(note)
             refuse_unknown_base(base_frame, tf, lidar_frame if lidar_name is not None else traj.body, bag)
             if lidar_name is not None:
                 epoch = int(min(stamps[0], lo))

@@ -110,8 +110,11 @@ def run_segment(bag: Path, config, lidar_topic: str, segment: Segment, progress=
 
 def _worker(connection, bag, config, lidar_topic, warmup_map, segment) -> None:
     """Sends ("ok", SegmentRun) or ("error", exception) back; an error must not become a traceback here."""
+    from datasets.sweep_stamps import header_stamps_at
+
     try:
-        message = ("ok", run_segment(bag, config, lidar_topic, segment, warmup_map=warmup_map))
+        with header_stamps_at(config.lidar_header_stamp):  # a spawned process starts from 'auto'
+            message = ("ok", run_segment(bag, config, lidar_topic, segment, warmup_map=warmup_map))
     except OrchardError as exc:
         message = ("error", exc)
     except Exception as exc:  # a bug: reported by the caller as it would be in one process

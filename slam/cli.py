@@ -172,6 +172,7 @@ def localize(
     T_base_lidar: Optional[str] = TBaseLidarOpt,
     T_base_imu: Optional[str] = typer.Option(None, "--T-base-imu", help="x,y,z,qx,qy,qz,qw of the IMU in base_link "
                                              "(--odometry lio)."),
+    lidar_header_stamp: Optional[str] = HeaderStampOpt,
     config: Optional[Path] = ConfigOpt,
     start: Optional[float] = typer.Option(None, "--start", help="Seconds from the first scan."),
     end: Optional[float] = typer.Option(None, "--end", help="Seconds from the first scan."),
@@ -196,6 +197,7 @@ def localize(
     cfg.lio.T_base_lidar, cfg.lio.T_base_imu = _extrinsic_options(T_base_lidar, T_base_imu, cfg.lio.T_base_lidar,
                                                                   cfg.lio.T_base_imu)
     cfg.T_base_lidar = T_base_lidar or cfg.T_base_lidar  # the slice of the sweep, and the LiDAR odometry
+    _header_stamp_option(cfg.lio, lidar_header_stamp)  # the sliced sweeps, and the LiDAR odometry's
     if dump_config:
         dump_config_and_exit(cfg)
     if live:
@@ -223,7 +225,9 @@ def localize(
 
         raise SlamError("SOURCE is missing: give a bag or CARMEN log, or --live")
     out = results_dir("orchard-localize", output)
-    with progress_bar(f"localising {source.name}") as update:
+    from datasets.sweep_stamps import header_stamps_at
+
+    with header_stamps_at(cfg.lio.lidar_header_stamp), progress_bar(f"localising {source.name}") as update:
         summary = run_localization(map_path, source, out, cfg, initial_pose=initial_pose, ground_truth=ground_truth,
                                    odometry=odometry, lidar_topic=lidar_topic, scan_topic=scan_topic,
                                    odom_topic=odom_topic, progress=update, start_s=start, end_s=end)

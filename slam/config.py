@@ -255,8 +255,9 @@ class OdometryConfig:
     urdf: str | None = None
     base_frame: str = "base_link"
     # Where a sweep's header stamp lies when its point times count up from it: auto, start or end
-    # (auto: a live recording's log times tell, else the start). orchard-odometry and orchard-map
-    # read every bag of their run so (datasets.sweep_stamps.header_stamps_at).
+    # (auto: a live recording's log times tell, else the start). orchard-odometry, orchard-map,
+    # orchard-localize (lio.) and orchard-calibrate (odometry.) read every bag of their run so
+    # (datasets.sweep_stamps.header_stamps_at).
     lidar_header_stamp: str = "auto"
 
     def __post_init__(self):

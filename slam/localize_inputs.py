@@ -13,6 +13,7 @@ during one sweep at 0.8 m/s; taking the pose at the sweep's start or end biases 
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterator, NamedTuple
@@ -295,6 +296,8 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
         count = reader.topics[topic].count
         tf = reader.static_transforms()
         first = next(iter(reader.records([topic])))[1]
+        for note in reader.sweep_notes:  # where a sweep's header stamp lies, as orchard-odometry says it
+            warnings.warn(note)
         first_ns = int(first.stamp_ns)
         log_first_ns, log_last_ns = reader.time_spans_ns().get(topic, (reader.start_ns, reader.end_ns))
         scans_ns = (first_ns, first_ns + log_last_ns - log_first_ns)  # in header stamps: the log's may differ
