@@ -21,6 +21,8 @@ class SignalSafeEvent:
         self._read_fd, self._write_fd = os.pipe()
         os.set_blocking(self._write_fd, False)
         self._flag = False
+        self.starting = 0        # > 0 while a start-up runs that does not look at the event
+        self.by_signal = False   # set by a signal (not by code)
 
     def is_set(self) -> bool:
         return self._flag
@@ -53,9 +55,11 @@ def stop_on_signals(signals=(signal.SIGINT, signal.SIGTERM)) -> Iterator[SignalS
         return
 
     def handler(signum, frame):
-        if stop.is_set():
-            raise KeyboardInterrupt
+        interrupt = stop.is_set() or stop.starting > 0
+        stop.by_signal = True
         stop.set()
+        if interrupt:
+            raise KeyboardInterrupt
 
     previous = {s: signal.signal(s, handler) for s in signals}
     try:
@@ -63,3 +67,21 @@ def stop_on_signals(signals=(signal.SIGINT, signal.SIGTERM)) -> Iterator[SignalS
     finally:
         for s, old in previous.items():
             signal.signal(s, old)
+
+
+@contextmanager
+def interrupt_while_starting(stop) -> Iterator[None]:
+    """A start-up that does not look at `stop` (a warm-up, a scene build: seconds) is cut short by a
+    signal of `stop_on_signals` (KeyboardInterrupt: the command exits 130 'interrupted' before it
+    writes results), as a ROS node stops on Ctrl-C at any time. A signal already come when it starts
+    interrupts at once. Any other event (set by code) is looked at only once the loop runs."""
+    if not isinstance(stop, SignalSafeEvent):
+        yield
+        return
+    if stop.by_signal:
+        raise KeyboardInterrupt
+    stop.starting += 1
+    try:
+        yield
+    finally:
+        stop.starting -= 1

@@ -58,6 +58,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     from datasets.config import dump_yaml
     from datasets.live import LiveConfig, LiveSession
     from datasets.live_heap import settle_heap
+    from datasets.live_signals import interrupt_while_starting
     from slam.live_outputs import StreamingRun
     from slam.live_stats import lost_at_end, lost_on_all_scans
     from slam.localize_outputs import accuracy, draw_localization
@@ -73,7 +74,8 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     reference = load_reference(ground_truth, grid, None) if ground_truth is not None else None
     wall0 = time.monotonic()
     with LiveSession(live_cfg or LiveConfig()) as session:
-        node = LiveLocalizer(grid, session, cfg, initial_pose)
+        with interrupt_while_starting(stop):  # the warm-up: seconds that do not look at `stop`
+            node = LiveLocalizer(grid, session, cfg, initial_pose)
         # The files are opened once the start can no longer be refused: a refused one leaves `out` as it was.
         node.run_rows = rows = StreamingRun(out, grid.frame)
         settle_heap()

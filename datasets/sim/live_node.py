@@ -94,13 +94,15 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
     """Run the robot of `cfg` on `session` (datasets.live.LiveSession) until `stop` or the duration."""
     from datasets.live_codec import LASERSCAN, ODOMETRY, POINTCLOUD2, TFMESSAGE, TWIST, MessageBuilder
     from datasets.live_heap import settle_heap
+    from datasets.live_signals import interrupt_while_starting
     from datasets.sim.closed_loop import ClosedLoopSim
     from datasets.sim.mounting import static_transforms
 
     live = live or LiveSimConfig()
     stop = stop or threading.Event()
-    # 1. The robot, its sensors, the wire.
-    sim = ClosedLoopSim(cfg, start_xy=live.start_xy, start_yaw_rad=live.start_yaw_rad)
+    # 1. The robot, its sensors, the wire (a signal meanwhile interrupts: the loop alone looks at `stop`).
+    with interrupt_while_starting(stop):
+        sim = ClosedLoopSim(cfg, start_xy=live.start_xy, start_yaw_rad=live.start_yaw_rad)
     builder = MessageBuilder(session.cfg.distro, "ouster")
     command = _Command()
     session.subscribe(live.cmd_vel_topic, TWIST, command.set)
@@ -117,7 +119,8 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
         save_map(sim.ground_truth_map(), Path(out_dir) / "ground_truth_map.yaml")
     # Sweeps from a standing sensor: every point carries the sweep's stamp (nothing to deskew).
     scan_record = sim.scan3d if live.sensor == "points" else sim.scan2d
-    scan_record()  # builds the ray-casting scene (about a second) before the clock starts
+    with interrupt_while_starting(stop):
+        scan_record()  # builds the ray-casting scene (about a second) before the clock starts
     settle_heap()
 
     # 2. The loop: one plant step per tick, sensors when due, sleeping off the rest of the tick.
