@@ -22,15 +22,20 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def interrupt_when(args: list[str], started: Path, delay_s: float):
-    """Run `args`, send SIGINT `delay_s` after `started` exists (the command's body runs);
-    return (exit status, stderr, seconds from the signal to the exit)."""
+def listening(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def interrupt_when(args: list[str], started) -> tuple[int, str, float]:
+    """Run `args`, send SIGINT once `started()` (the start-up has begun: a fixed delay would land in
+    the imports on a loaded machine, after the start-up on an idle one); return (exit status,
+    stderr, seconds from the signal to the exit)."""
     node = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 60
-        while not started.exists() and node.poll() is None and time.monotonic() < deadline:
+        while not started() and node.poll() is None and time.monotonic() < deadline:
             time.sleep(0.01)
-        time.sleep(delay_s)
         sent = time.monotonic()
         node.send_signal(signal.SIGINT)
         _, err = node.communicate(timeout=30)
@@ -47,11 +52,11 @@ def test_ctrl_c_during_the_live_localisers_warm_up_exits_130_at_once_without_res
     walls = np.zeros((100, 100), np.int8)
     walls[[0, -1], :] = walls[:, [0, -1]] = 100
     save_map(OccupancyGrid(walls, 0.1, (-5.0, -5.0)), tmp_path / "map.yaml")
-    out = tmp_path / "loc"
-    # The folder appears as the body starts; the warm-up takes about 3 s after it (measured: 3.0 s).
+    out, port = tmp_path / "loc", free_port()
+    # The session listens, then the warm-up runs (measured: 1-3 s on 2 loaded cores).
     status, err, took_s = interrupt_when(
         [str(BIN / "orchard-localize"), "--map", str(tmp_path / "map.yaml"), "--live",
-         "--listen", f"tcp/127.0.0.1:{free_port()}", "-o", str(out)], out, 0.5)
+         "--listen", f"tcp/127.0.0.1:{port}", "-o", str(out)], lambda: listening(port))
     assert (status, err.splitlines()[-1:]) == (130, ["orchard-localize: interrupted"]), err
     assert took_s < 2.0                     # before: 3.0 s, then exit 0 with empty trajectory.tum
     assert not out.exists()                 # the folder it made is left out, as after any refusal
@@ -62,7 +67,7 @@ def test_ctrl_c_during_the_live_simulators_scene_build_exits_130_at_once_without
     # The map is written just before the ray-casting scene is built (measured: 2.5 s on 2 loaded cores).
     status, err, took_s = interrupt_when(
         [str(BIN / "orchard-sim"), "--live", "--listen", f"tcp/127.0.0.1:{free_port()}", "-o", str(out)],
-        out / "ground_truth_map.yaml", 0.0)
+        (out / "ground_truth_map.yaml").exists)
     assert (status, err.splitlines()[-1:]) == (130, ["orchard-sim: interrupted"]), err
     assert took_s < 2.0
     # What is there is whole (the map); nothing of the run that never ran.
