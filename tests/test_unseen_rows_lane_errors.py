@@ -58,7 +58,9 @@ def test_lanes_the_robot_does_not_fit_are_named_in_a_warning(tmp_path):
     assert low and max(low) < 0.1
     line = ("the route leaves lanes uncovered (lane 0 3 %, lane 1 3 % of the centre line within 0.3 m): the robot "
             "does not fit between those rows, or something blocks them")
-    assert res.stderr.strip() == f"orchard-plan: warning: {line}"
+    inflation = ("costmap inflation_radius_m 0.6 m is below the footprint's inscribed radius 1.7 m: the inflated cost "
+                 "does not cover the footprint (plans keep 1.85 m from obstacles by planner clearance_margin_m)")
+    assert res.stderr.strip().splitlines() == [f"orchard-plan: warning: {inflation}", f"orchard-plan: warning: {line}"]
     assert summary["warnings"] == [line]
 
 
