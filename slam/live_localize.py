@@ -120,6 +120,7 @@ _OFFLINE_ONLY = {
     "--odometry": "the odometry comes on the odom topic (--odom-topic names another)",
     "--start": "scans are localised as they come (orchard-replay --start / --end replays a part of a bag)",
     "--end": "scans are localised as they come (orchard-replay --start / --end replays a part of a bag)",
+    "--lidar-header-stamp": "the live node poses each sweep at its header stamp",
 }
 
 

@@ -33,6 +33,8 @@ def live(tmp_path, *options):
                        "(orchard-replay --start / --end replays a part of a bag)"),
     (("--end", "20"), "--live takes no --end (20.0): scans are localised as they come "
                       "(orchard-replay --start / --end replays a part of a bag)"),
+    (("--lidar-header-stamp", "end"), "--live takes no --lidar-header-stamp (end): the live node poses each sweep "
+                                      "at its header stamp"),
 ])
 def test_an_offline_only_option_is_refused_in_one_line(tmp_path, options, line):
     result = live(tmp_path, *options)
