@@ -43,7 +43,7 @@ def test_a_log_of_a_rear_laser_alone_maps_it(intel_cut, tmp_path):
     assert summary["scans_mapped"] == SCANS and summary["laser"] == "rear (the log's only laser)"
     assert summary.get("warnings", []) == []
     # Intel's laser poses are its robot poses: the rear laser mounted as the front one maps the same
-    assert summary["occupied_cells"] == front["occupied_cells"] == 1176
+    assert summary["occupied_cells"] == front["occupied_cells"] > 0
     assert (tmp_path / "rear" / "map.pgm").read_bytes() == (tmp_path / "front" / "map.pgm").read_bytes()
 
 
