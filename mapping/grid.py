@@ -32,6 +32,7 @@ from mapping import raycast
 from mapping.config import GridConfig
 from mapping.errors import MappingError
 from mapping.footprint import Footprint, rasterise
+
 _GRAZING_NEIGHBOUR_M = 1.0  # returns farther apart along the scan lie on different surfaces
 TILE_SHIFT = 8              # tiles of 256 x 256 cells: 512 KB each, 12.8 m a side at 0.05 m
 TILE = 1 << TILE_SHIFT
@@ -135,9 +136,14 @@ class _TilePool:
         return wide
 
     @property
+    def cell_bytes(self) -> int:
+        """Bytes a cell: float32 log-odds and two counts."""
+        return 4 + 2 * self.count_dtype.itemsize
+
+    @property
     def nbytes(self) -> int:
         """Bytes of the tiles not dropped."""
-        return sum(self.live) * TILE * TILE * (4 + 2 * self.count_dtype.itemsize)
+        return sum(self.live) * TILE * TILE * self.cell_bytes
 
 
 def checked_observation(sensor_xy, angles_rad, free_ranges_m, hits_xy, max_free_range_m: float):
@@ -178,6 +184,11 @@ class LogOddsGrid:
     def nbytes(self) -> int:
         """Bytes held by the tiles' cells (at most: a page never written is not taken)."""
         return self._pool.nbytes
+
+    @property
+    def cell_bytes(self) -> int:
+        """Bytes a written cell takes (8 until the counts widen)."""
+        return self._pool.cell_bytes
 
     def _widen_counts(self, observations: int) -> None:
         """Counts that `observations` could overflow become uint32 (the values unchanged), a chunk of tiles at a time."""

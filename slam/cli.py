@@ -276,8 +276,7 @@ def _refuse_grid_beyond_memory(grid) -> None:
     from mapping.grid import LogOddsGrid
 
     res = grid.resolution_m
-    empty = LogOddsGrid(grid)
-    cell_bytes = sum(a.itemsize for a in (empty.log_odds, empty.hits, empty.misses))
+    cell_bytes = LogOddsGrid(grid).cell_bytes
     side_m = 2 * grid.max_range_m
     cells = math.ceil(side_m / res) + 1
     need, available = cells**2 * cell_bytes, available_bytes()
