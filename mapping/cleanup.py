@@ -74,7 +74,7 @@ def _blob_max(values: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
 def remove_lane_blobs(t: np.ndarray, grid: OccupancyGrid, model: RowModel, max_cells: int, clearance_cells: int,
                       hits: np.ndarray | None = None, protect_hits: int = 0) -> np.ndarray:
     """Small occupied blobs (at most `max_cells` across) in the lanes and headlands of an
-    orchard vanish like speckle: inside the block of `model`'s rows, off every row, farther than
+    orchard vanish like speckle: inside the block of `model`'s rows, off every row's line, farther than
     `clearance_cells` from other structure, and (with hits (H, W)) none of their cells hit
     `protect_hits` times or more. Without rows nothing changes."""
     if not model.found or max_cells <= 0:
@@ -93,7 +93,7 @@ def remove_lane_blobs(t: np.ndarray, grid: OccupancyGrid, model: RowModel, max_c
         near_structure = np.zeros(n + 1, bool)
     centre_rc = np.asarray(ndimage.center_of_mass(np.ones_like(labels), labels, np.arange(1, n + 1))).reshape(-1, 2)
     centre_xy = grid.grid_to_world(centre_rc)
-    lane = np.r_[False, model.in_block(centre_xy) & ~model.on_row(centre_xy)]
+    lane = np.r_[False, model.in_block(centre_xy) & ~model.on_row_line(centre_xy)]
     remove = small & lane & ~near_structure
     if hits is not None:
         remove &= _blob_max(hits, labels, n) < protect_hits

@@ -123,6 +123,31 @@ class RowModel:
             out |= (np.abs(across) <= self.across_tolerance_m) & span
         return out
 
+    def on_row_line(self, xy: np.ndarray) -> np.ndarray:
+        """(N, 2) -> (N,) bool: on the line of a row anywhere along the block (one spacing beyond
+        its first and last positions, where the end posts stand), or on the line of a row missing
+        between two rows a whole number of row distances apart. A row found shorter than it is (its
+        trees joined by their canopies into blobs too large for trees) has its thin trunks and
+        posts on that line, and so has a row that was not found between two that were."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        if not self.rows:
+            return np.zeros(len(xy), bool)
+        first = self.rows[0]
+        offsets = np.sort([float(first.coordinates(r.point_xy)[1][0]) for r in self.rows])
+        gaps = np.diff(offsets)
+        distance = float(np.median(gaps)) if len(gaps) else 0.0
+        if distance > 2.0 * self.across_tolerance_m:  # closer lines are pieces of one row
+            multiple = np.round(gaps / distance)
+            missing = (multiple >= 2) & (np.abs(gaps - multiple * distance) <= 0.25 * distance)
+            between = [o + g / k * np.arange(1, k) for o, g, k in
+                       zip(offsets[:-1][missing], gaps[missing], multiple[missing].astype(int))]
+            offsets = np.concatenate([offsets, *between])
+        spacing = max(r.spacing_m for r in self.rows)
+        ends = np.concatenate([first.coordinates(np.vstack([r.start_xy, r.end_xy]))[0] for r in self.rows])
+        along, across = first.coordinates(xy)
+        span = (along >= ends.min() - spacing) & (along <= ends.max() + spacing)
+        return span & (np.abs(across[:, None] - offsets[None, :]).min(axis=1) <= self.across_tolerance_m)
+
     def at_tree_position(self, xy: np.ndarray) -> np.ndarray:
         """(N, 2) -> (N,) bool: on a row line and near one of its lattice positions (also those
         of missing trees)."""
