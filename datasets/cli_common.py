@@ -28,7 +28,21 @@ from datasets.errors import DatasetError, OrchardError
 OutputOpt = typer.Option(None, "-o", "--output", help="Results folder (default results/<command>-<timestamp>/).")
 JsonOpt = typer.Option(False, "--json", help="Print the summary as one JSON object.")
 ConfigOpt = typer.Option(None, "--config", help="YAML file overriding the default settings.")
-DumpConfigOpt = typer.Option(False, "--dump-config", help="Print the settings in effect as YAML and exit.")
+
+
+def _dump_needs_no_input(ctx: typer.Context, value: bool) -> bool:
+    """With --dump-config the command's inputs are not asked for: it prints the settings before
+    it reads any (`orchard-map --dump-config > map.yaml`, as `orchard-sim --dump-config`)."""
+    if value:
+        required = [param for param in ctx.command.params if param.required]
+        for param in required:
+            param.required = False
+        ctx.call_on_close(lambda: [setattr(param, "required", True) for param in required])
+    return value
+
+
+DumpConfigOpt = typer.Option(False, "--dump-config", callback=_dump_needs_no_input, is_eager=True,
+                             help="Print the settings in effect as YAML and exit.")
 
 
 def _print_version(value: bool) -> None:
