@@ -72,13 +72,14 @@ class SweepTimes(NamedTuple):
         return bool(self.field is not None and self.field.relative and self.first_ns >= self.header_ns)
 
 
-def header_position(topic: str, sweeps: list[SweepTimes]) -> tuple[str, str | None]:
+def header_position(topic: str, sweeps: list[SweepTimes], setting: str | None = None) -> tuple[str, str | None]:
     """('start' or 'end', a warning line or None) for a topic from its first sweeps; 'start' where
-    the points' times need no change."""
+    the points' times need no change. setting : auto, start or end (default: `header_stamps_at`'s)."""
+    setting = _configured if setting is None else setting
     if not sweeps or not all(s.counts_up for s in sweeps):
         return "start", None
-    if _configured != "auto":
-        return _configured, None
+    if setting != "auto":
+        return setting, None
     lag_ns = np.array([s.log_ns - s.header_ns for s in sweeps], dtype=np.int64)
     span_ns = np.array([s.last_ns - s.header_ns for s in sweeps], dtype=np.int64)
     told = np.any(lag_ns != 0) and np.all((lag_ns >= 0) & (lag_ns < _SAME_CLOCK_NS))

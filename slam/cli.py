@@ -206,8 +206,7 @@ def localize(
         endpoints = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)
         summary, out = live_command(source, map_path, output, cfg, endpoints, initial_pose, ground_truth,
                                     lidar_topic, scan_topic, odom_topic,
-                                    {"--odometry": None if odometry == "wheel" else odometry, "--start": start, "--end": end,
-                                     "--lidar-header-stamp": lidar_header_stamp})
+                                    {"--odometry": None if odometry == "wheel" else odometry, "--start": start, "--end": end})
         write_results(None, summary, as_json=json_out)
         if not json_out:
             print_summary(f"orchard-localize --live -> {out}", summary)

@@ -3,6 +3,7 @@ bounded buffers, and what the processing thread takes from them.
 
 - scans (`points` PointCloud2 and/or `scan` LaserScan): the newest wins, every scan passed over is
   counted; with both subscribed, point clouds win while they come;
+- sweeps with their point times read from the header stamp where it lies (`LiveSweepStamps`);
 - odometry into a window (`slam.live_odometry`), `tf_static` into the extrinsics, and the
   transforms of `tf` that do not change (`TfMounts`: robots that publish their mounts there),
   `initialpose` held until the next scan applies it;
@@ -23,6 +24,7 @@ from datasets.live_config import DEFAULT_LISTEN, key_expr
 from datasets.records import StaticTransform
 from datasets.tf import TfTree
 from slam.live_odometry import OdometryWindow
+from slam.live_sweep_stamps import LiveSweepStamps
 
 log = logging.getLogger("orchard.localize")
 
@@ -110,11 +112,14 @@ class LiveInputs:
         t = cfg.topics
         self.stats: dict[str, TopicStats] = {}
         self.buffers: dict[str, LatestBuffer] = {}
+        # Sweeps with their point times read from the header where it lies, as offline.
+        self.sweep_stamps = LiveSweepStamps(t.points, cfg.localize.lio.lidar_header_stamp)
         for name, topic, msgtype in (("points", t.points, POINTCLOUD2), ("scan", t.scan, LASERSCAN)):
             if cfg.scan_source in ("auto", name):
                 stats = session.stats.setdefault(topic, TopicStats(topic))
                 self.buffers[name] = LatestBuffer(stats, cfg.scan_buffer, self._wake)
-                self.stats[topic] = session.subscribe(topic, msgtype, self.buffers[name].put)
+                convert = self.sweep_stamps.convert if name == "points" else None
+                self.stats[topic] = session.subscribe(topic, msgtype, self.buffers[name].put, convert)
         odom_stats = session.stats.setdefault(t.odom, TopicStats(t.odom))
         self.odometry = OdometryWindow(odom_stats, cfg.odometry_window_s, cfg.odometry_jump_speed_mps,
                                        cfg.odometry_jump_yaw_rate_radps, max_gap_s=cfg.localize.max_odometry_gap_s,

@@ -10,6 +10,8 @@ This module runs the session and writes the results folder; the parts, one job e
 - `slam.live_localize_config`: the settings (`LiveLocalizeConfig`, `LiveTopics`);
 - `slam.live_inputs`: what arrives, in bounded buffers (the newest scan wins, every scan passed
   over is counted), and silence of the scan source;
+- `slam.live_sweep_stamps`: where a sweep's header stamp lies (`--lidar-header-stamp`, else the
+  first sweeps' arrival), as offline;
 - `slam.live_localizer`: the step per scan (`LiveLocalizer.spin_once`), the filter as offline;
 - `slam.live_publish`: what is published;
 - `slam.live_stats` and `slam.live_outputs`: the run's timings and rows, for its summary and files.
@@ -86,6 +88,8 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
         stopped = time.monotonic()
         summary = {"map": str(map_path), "frame": grid.frame, "listen": list(session.cfg.listen),
                    "connect": list(session.cfg.connect), **node.summary()}
+        if "points" in node.inputs.buffers:
+            summary["lidar_header_stamp"] = node.inputs.sweep_stamps.position
     if lost := lost_on_all_scans(summary) or lost_at_end(summary):
         log.warning("warning: %s", lost)  # the whole run's count, as offline
     phases = {"close_s": time.monotonic() - stopped}
@@ -120,7 +124,6 @@ _OFFLINE_ONLY = {
     "--odometry": "the odometry comes on the odom topic (--odom-topic names another)",
     "--start": "scans are localised as they come (orchard-replay --start / --end replays a part of a bag)",
     "--end": "scans are localised as they come (orchard-replay --start / --end replays a part of a bag)",
-    "--lidar-header-stamp": "the live node poses each sweep at its header stamp",
 }
 
 

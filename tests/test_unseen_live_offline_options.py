@@ -1,7 +1,8 @@
 """orchard-localize --live with options only the offline command uses: `--odometry lio` (or a TUM
 file), `--start`, `--end`. Before, the live node took its odometry from the odom topic and every
 scan as it came, and said nothing: a user who asked for LiDAR-inertial odometry got the wheels'.
-Now each is refused in one line, before the map is read or a port is taken."""
+Now each is refused in one line, before the map is read or a port is taken. (--lidar-header-stamp
+is taken live as offline: tests/test_live_sweep_end_stamps.py.)"""
 
 import socket
 import subprocess
@@ -33,8 +34,6 @@ def live(tmp_path, *options):
                        "(orchard-replay --start / --end replays a part of a bag)"),
     (("--end", "20"), "--live takes no --end (20.0): scans are localised as they come "
                       "(orchard-replay --start / --end replays a part of a bag)"),
-    (("--lidar-header-stamp", "end"), "--live takes no --lidar-header-stamp (end): the live node poses each sweep "
-                                      "at its header stamp"),
 ])
 def test_an_offline_only_option_is_refused_in_one_line(tmp_path, options, line):
     result = live(tmp_path, *options)
