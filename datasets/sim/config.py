@@ -175,6 +175,14 @@ class TrajectoryConfig:
                 f"trajectory kind must be lawnmower, waypoints or excitation, got '{self.kind}'")
         require(self.cruise_speed_mps > 0 and self.turn_speed_mps > 0, "speeds must be positive")
         require(self.lookahead_m > 0, "lookahead_m must be positive")
+        # the start pose is the path's own unless start_xy is given; the excitation drive always
+        # starts beside its hill: a start the drive would not take is refused, not ignored
+        require(self.kind != "excitation" or (self.start_xy is None and self.start_yaw_rad == 0.0),
+                "start_xy and start_yaw_rad are not used by the excitation drive (calibration "
+                "scenario), which starts beside its hill: leave them out")
+        require(self.start_xy is not None or self.start_yaw_rad == 0.0,
+                f"start_yaw_rad {self.start_yaw_rad:g} needs start_xy: without it the robot starts "
+                "on its path, facing along it")
 
 
 @dataclass
