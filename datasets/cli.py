@@ -80,20 +80,17 @@ def sim(
     scenario = cfg.scenario
     if dump_config:
         dump_config_and_exit(cfg)
-    out = results_dir("orchard-sim", output)
     if live:
-        from datasets.live import LiveSession
-        from datasets.live_signals import stop_on_signals
-        from datasets.sim.live_node import LiveSimConfig, run_live_sim
+        from datasets.sim.live_node import LiveSimConfig, live_command
 
         node = LiveSimConfig(sensor=sensor or "points", duration_s=duration)
         endpoints = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)
-        with stop_on_signals() as stop, LiveSession(endpoints) as session:
-            summary = run_live_sim(cfg, session, node, out, stop=stop)
+        summary, out = live_command(cfg, node, endpoints, output)
         write_results(out, summary, cfg, as_json=json_out)
         if not json_out:
             print_summary(f"orchard-sim --live {scenario} -> {out}", summary)
         return
+    out = results_dir("orchard-sim", output)
     with progress_bar(f"simulating {scenario}") as update:
         summary = simulate(cfg, out, progress=update)
     write_results(out, summary, cfg, as_json=json_out)

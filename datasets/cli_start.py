@@ -3,7 +3,9 @@ collector waits.
 
 Python's own SIGINT handler raises KeyboardInterrupt wherever the interpreter is: during the
 imports of a command (half a second on a loaded machine) that is a traceback. Until the command's
-body runs (`cli_common.guarded` puts Python's handler back), SIGINT prints one line and exits 130.
+body runs (`cli_common.guarded` puts Python's handler back), SIGINT prints one line and exits 130,
+and so does SIGTERM, which would otherwise end the process without a word (status -15); in a live
+node (`--live`) until the node's own handler takes over.
 
 The cyclic collector's passes over the heap that the imports build (numpy, scipy, numba and its
 kernels, GTSAM, rosbags) cost an odometry run 0.14 s CPU before its first scan, and find about
@@ -27,19 +29,25 @@ def _interrupted(signum, frame) -> None:
     raise SystemExit(130)
 
 
-def _console_script() -> bool:
+def console_script() -> bool:
+    """Whether this process is one of the project's commands (orchard-*)."""
     return os.path.basename(sys.argv[0]).startswith("orchard-")
 
 
 def quiet_interrupt_while_starting() -> None:
-    if _console_script() and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+    """Ctrl-C, and SIGTERM (a supervisor stopping a node that is still starting), as one line."""
+    if not console_script():
+        return
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
         signal.signal(signal.SIGINT, _interrupted)
+    if signal.getsignal(signal.SIGTERM) == signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _interrupted)
 
 
 def collector_off_while_starting() -> None:
     """No cyclic garbage collection until `started`."""
     global _collector_held
-    if _console_script() and gc.isenabled():
+    if console_script() and gc.isenabled():
         gc.disable()
         _collector_held = True
 
@@ -58,3 +66,8 @@ def running() -> None:
     """The body runs: Ctrl-C is a KeyboardInterrupt again, which the command handles."""
     if signal.getsignal(signal.SIGINT) is _interrupted:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+    # SIGTERM ends a command at once again (its worker processes too), but for a live node that is
+    # still starting: as on Ctrl-C, one line and 130 until its own handler takes over
+    # (datasets.live_signals.stop_on_signals).
+    if signal.getsignal(signal.SIGTERM) is _interrupted and "--live" not in sys.argv[1:]:
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)

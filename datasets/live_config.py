@@ -7,7 +7,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from datasets.errors import DatasetError
-from datasets.live_codec import type_hash
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 KEY_STYLES = ("bridge", "rmw_zenoh")
@@ -92,5 +91,7 @@ def key_expr(topic: str, msgtype: str, cfg: LiveConfig) -> str:
     if cfg.key_style == "bridge":
         return full
     pkg, _, type_name = msgtype.partition("/msg/")
+    from datasets.live_codec import type_hash  # rosbags' typestore: not on the way to --help or a refusal
+
     digest = type_hash(msgtype, cfg.distro)
     return f"{cfg.domain_id}/{full}/{pkg}::msg::dds_::{type_name}_/{digest}"

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import _thread
+import atexit
 import os
 import select
 import signal
+import sys
 import threading
+import time
 from contextlib import contextmanager
+from functools import partial
 from typing import Iterator
 
 
@@ -74,14 +79,56 @@ def interrupt_while_starting(stop) -> Iterator[None]:
     """A start-up that does not look at `stop` (a warm-up, a scene build: seconds) is cut short by a
     signal of `stop_on_signals` (KeyboardInterrupt: the command exits 130 'interrupted' before it
     writes results), as a ROS node stops on Ctrl-C at any time. A signal already come when it starts
-    interrupts at once. Any other event (set by code) is looked at only once the loop runs."""
+    interrupts at once. Any other event (set by code) is looked at only once the loop runs.
+
+    The interrupt can land in a finaliser (a compiler's object freed mid warm-up), where Python
+    prints it as ignored and the start-up runs on: it is then raised again, quietly, at once."""
     if not isinstance(stop, SignalSafeEvent):
         yield
         return
     if stop.by_signal:
         raise KeyboardInterrupt
     stop.starting += 1
+    outer_hook = sys.unraisablehook
+    sys.unraisablehook = partial(_interrupt_again, outer_hook, stop)
     try:
         yield
+    except KeyboardInterrupt:
+        _exit_at_once()
+        raise
     finally:
         stop.starting -= 1
+        sys.unraisablehook = outer_hook
+    if stop.by_signal:  # caught on its way by the start-up's own code: interrupted all the same
+        _exit_at_once()
+        raise KeyboardInterrupt
+
+
+def _exit_at_once() -> None:
+    """The command ends 'interrupted' (exit 130, its results folder settled) without the
+    interpreter's teardown after it: the finalisers of what a start-up loaded (compiled kernels,
+    the transport) take a second or more on a loaded machine, and nothing of them is needed."""
+    from datasets.cli_start import console_script
+
+    def exit_now():
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+
+    if console_script():  # a program (a test) that runs a node in its own process keeps its exit
+        atexit.register(exit_now)  # the last registered runs first, before any other exit handler
+
+
+def _interrupt_again(outer_hook, stop, unraisable) -> None:
+    """An interrupt ignored in a finaliser is raised again in the main thread once it is out of it
+    (from another thread: raised from here, it would be ignored as the hook's own)."""
+    if isinstance(unraisable.exc_value, KeyboardInterrupt):
+        threading.Thread(target=_interrupt_if_starting, args=(stop,), daemon=True).start()
+        return
+    outer_hook(unraisable)
+
+
+def _interrupt_if_starting(stop) -> None:
+    time.sleep(0.01)  # the main thread out of the hook and the finaliser
+    if stop.starting > 0:
+        _thread.interrupt_main(signal.SIGINT)  # the stop_on_signals handler: raises while starting

@@ -11,7 +11,8 @@ reads it. The node commands zero velocity, and counts why, whenever it must not 
 - the pose's standard deviation above `max_position_sigma_m` (the localiser is unsure);
 - no odometry for `odom_timeout_s`, or no scan for `scan_timeout_s` (blind to new obstacles).
 Mission time counts only while it drives, so that a pause does not eat the blocked timeouts.
-SIGINT/SIGTERM end it: zero velocity, then `summary.json`, `path.csv` and `config.yaml`.
+SIGINT/SIGTERM end it: zero velocity, then `summary.json`, `path.csv` and `config.yaml`; during
+its start-up (the map's checks, the session, the warm-up) they stop it at once: exit 130, no results.
 """
 
 from __future__ import annotations
@@ -392,13 +393,15 @@ def run_live_navigation(grid: OccupancyGrid, mission: Mission, out_dir, live_cfg
     from datasets.config import dump_yaml
     from datasets.live import LiveConfig, LiveSession
     from datasets.live_heap import settle_heap
+    from datasets.live_signals import interrupt_while_starting
 
     cfg = cfg or LiveNavConfig()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stop = stop or threading.Event()
     with LiveSession(live_cfg or LiveConfig()) as session:
-        node = LiveNavigator(grid, mission, session, cfg)
+        with interrupt_while_starting(stop):  # the warm-up: seconds that do not look at `stop`
+            node = LiveNavigator(grid, mission, session, cfg)
         settle_heap()
         summary = {"listen": list(session.cfg.listen), "connect": list(session.cfg.connect), **node.run(stop)}
     node.write_path(out / "path.csv")
@@ -412,19 +415,21 @@ def live_command(map_path, waypoints_path, output, nav_cfg: NavigationConfig, li
     """`orchard-navigate --live`: load the map and mission, drive until the mission ends or
     SIGINT/SIGTERM; returns the summary and the results folder."""
     from datasets.cli_common import results_dir
-    from datasets.live_signals import stop_on_signals
-    from datasets.map_io import load_map
-    from navigation.mission import load_mission
-    from navigation.navigate_job import check_waypoints
+    from datasets.live_signals import interrupt_while_starting, stop_on_signals
 
     logging.basicConfig(format="orchard-navigate: %(message)s", level=logging.INFO)
-    grid = load_map(map_path)
-    mission = load_mission(waypoints_path)
-    # a waypoint no plan can reach is refused before anything drives, as offline
-    waypoints = mission.waypoints if mission.start else mission.waypoints[1:] or mission.waypoints
-    check_waypoints(grid, waypoints, nav_cfg, first_index=len(mission.waypoints) - len(waypoints))
-    cfg = LiveNavConfig(navigation=nav_cfg, scan_source=scan_source, wait_for_pose_s=wait_for_pose_s)
-    out = results_dir("orchard-navigate", output)
     with stop_on_signals() as stop:
+        with interrupt_while_starting(stop):  # Ctrl-C or SIGTERM from here on: exit 130, no results
+            from datasets.map_io import load_map
+            from navigation.mission import load_mission
+            from navigation.navigate_job import check_waypoints
+
+            grid = load_map(map_path)
+            mission = load_mission(waypoints_path)
+            # a waypoint no plan can reach is refused before anything drives, as offline
+            waypoints = mission.waypoints if mission.start else mission.waypoints[1:] or mission.waypoints
+            check_waypoints(grid, waypoints, nav_cfg, first_index=len(mission.waypoints) - len(waypoints))
+        cfg = LiveNavConfig(navigation=nav_cfg, scan_source=scan_source, wait_for_pose_s=wait_for_pose_s)
+        out = results_dir("orchard-navigate", output)
         summary = run_live_navigation(grid, mission, out, live_cfg, cfg, stop)
     return summary, out

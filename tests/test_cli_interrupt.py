@@ -63,12 +63,26 @@ print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)
 """
 
 
-def run(script: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+def run(script: str, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, timeout=60)
 
 
 def test_ctrl_c_while_a_command_starts_is_one_line_and_status_130():
     done = run(STARTING)
+    assert (done.returncode, done.stderr) == (130, "orchard-test: interrupted\n")
+
+
+def test_sigterm_while_a_command_starts_is_one_line_and_status_130():
+    done = run(STARTING.replace("signal.SIGINT", "signal.SIGTERM"))  # before: killed without a word (-15)
+    assert (done.returncode, done.stderr) == (130, "orchard-test: interrupted\n")
+
+
+def test_sigterm_once_the_command_runs_ends_it_at_once_but_a_live_nodes_start_up_says_so():
+    sigterm = RUNNING.replace("signal.SIGINT)\n    time", "signal.SIGTERM)\n    time").replace(
+        "def body():", "def body(live: bool = typer.Option(False, '--live')):")
+    done = run(sigterm)
+    assert (done.returncode, done.stderr) == (-15, "")   # the default: it and its workers end at once
+    done = run(sigterm, "--live")                        # until the node's own handler takes over
     assert (done.returncode, done.stderr) == (130, "orchard-test: interrupted\n")
 
 

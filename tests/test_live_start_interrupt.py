@@ -91,3 +91,89 @@ def test_a_signal_during_a_start_up_interrupts_it_and_one_before_it_interrupts_a
         stop.set()  # set by code (a test, a caller's thread): the loop that follows sees it
         with interrupt_while_starting(stop):
             pass
+
+
+# SIGTERM (a supervisor stopping the node) at a set point of the start-up: as the given import
+# begins, or as the navigator's warm-up does. Before: killed without a word (status -15, the
+# simulator's empty results folder left behind) while importing, and a navigator in its warm-up
+# warmed up, then wrote the results of a mission that never ran and exited 0.
+SIGTERM_AT = """
+import builtins, os, signal, sys
+sys.argv[0] = "/usr/local/bin/{command}"
+real_import, fired = builtins.__import__, []
+
+def terminate_once():
+    if not fired:
+        fired.append(True)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+def importing(name, *args, **kwargs):
+    if name == {at!r}:
+        terminate_once()
+    return real_import(name, *args, **kwargs)
+
+builtins.__import__ = importing
+if {at!r} == "warm-up":
+    import navigation.live_navigate as node
+    warm_up = node.LiveNavigator.__init__
+    node.LiveNavigator.__init__ = lambda self, *a, **k: (terminate_once(), warm_up(self, *a, **k))[1]
+from {module} import {main}
+{main}()
+"""
+
+
+def terminated_at(at: str, command: str, module: str, main: str, args: list[str]) -> tuple[int, str]:
+    script = SIGTERM_AT.format(at=at, command=command, module=module, main=main)
+    done = subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, timeout=120)
+    return done.returncode, done.stderr
+
+
+@pytest.mark.parametrize("at", ["typer", "datasets.sim.live_node", "zenoh"])
+def test_sigterm_while_the_live_simulator_imports_is_one_line_and_status_130_without_results(tmp_path, at):
+    out = tmp_path / "sim"
+    status, err = terminated_at(at, "orchard-sim", "datasets.cli", "sim_main",
+                                ["--live", "--listen", f"tcp/127.0.0.1:{free_port()}", "-o", str(out)])
+    assert (status, err) == (130, "orchard-sim: interrupted\n")
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("at", ["typer", "navigation.live_navigate", "zenoh", "warm-up"])
+def test_sigterm_while_the_live_navigator_starts_is_one_line_and_status_130_without_results(tmp_path, at):
+    from datasets.map_io import save_map
+    from datasets.records import OccupancyGrid
+
+    walls = np.zeros((100, 100), np.int8)
+    walls[[0, -1], :] = walls[:, [0, -1]] = 100
+    save_map(OccupancyGrid(walls, 0.1, (-5.0, -5.0)), tmp_path / "map.yaml")
+    (tmp_path / "mission.yaml").write_text("start: {x: 0.0, y: 0.0, yaw: 0.0}\nwaypoints:\n  - {x: 2.0, y: 0.0}\n")
+    out = tmp_path / "nav"
+    status, err = terminated_at(at, "orchard-navigate", "navigation.cli", "navigate_main",
+                                ["--map", str(tmp_path / "map.yaml"), "--waypoints", str(tmp_path / "mission.yaml"),
+                                 "--live", "--listen", f"tcp/127.0.0.1:{free_port()}", "-o", str(out)])
+    assert (status, err) == (130, "orchard-navigate: interrupted\n")
+    assert not out.exists()
+
+
+class SignalInFinaliser:
+    """A start-up's object whose finaliser runs as the signal comes (Python prints an interrupt
+    raised there as ignored, and goes on)."""
+
+    def __del__(self):
+        os.kill(os.getpid(), signal.SIGTERM)
+
+
+def test_an_interrupt_landing_in_a_finaliser_or_caught_by_the_start_up_still_interrupts_it(capsys):
+    from datasets.live_signals import interrupt_while_starting, stop_on_signals
+
+    with stop_on_signals() as stop:
+        with pytest.raises(KeyboardInterrupt), interrupt_while_starting(stop):
+            SignalInFinaliser()  # freed at once: the interrupt is raised in its __del__
+            time.sleep(5)
+    assert "Exception ignored" not in capsys.readouterr().err
+    with stop_on_signals() as stop:
+        with pytest.raises(KeyboardInterrupt), interrupt_while_starting(stop):
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                time.sleep(5)
+            except BaseException:  # a library that swallows it
+                pass

@@ -89,19 +89,38 @@ def _restamp(record, offset_ns: int):
                          "odom", "base_link")
 
 
+def live_command(cfg: SimConfig, live: LiveSimConfig, endpoints, output) -> tuple[dict, Path]:
+    """`orchard-sim --live`: the robot on a session of `endpoints` (datasets.live.LiveConfig) until
+    SIGINT/SIGTERM or the duration; (summary, results folder). A signal while it starts (the results
+    folder, Zenoh's import, the session, the world and its scene) stops it at once:
+    KeyboardInterrupt, the command exits 130."""
+    from datasets.cli_common import results_dir
+    from datasets.live_signals import interrupt_while_starting, stop_on_signals
+
+    with stop_on_signals() as stop:
+        with interrupt_while_starting(stop):
+            from datasets.live import LiveSession
+
+            out = results_dir("orchard-sim", output)
+            session = LiveSession(endpoints)
+        with session:
+            return run_live_sim(cfg, session, live, out, stop=stop), out
+
+
 def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out_dir=None,
                  stop: threading.Event | None = None, ready: threading.Event | None = None) -> dict:
     """Run the robot of `cfg` on `session` (datasets.live.LiveSession) until `stop` or the duration."""
     from datasets.live_codec import LASERSCAN, ODOMETRY, POINTCLOUD2, TFMESSAGE, TWIST, MessageBuilder
     from datasets.live_heap import settle_heap
     from datasets.live_signals import interrupt_while_starting
-    from datasets.sim.closed_loop import ClosedLoopSim
     from datasets.sim.mounting import static_transforms
 
     live = live or LiveSimConfig()
     stop = stop or threading.Event()
     # 1. The robot, its sensors, the wire (a signal meanwhile interrupts: the loop alone looks at `stop`).
     with interrupt_while_starting(stop):
+        from datasets.sim.closed_loop import ClosedLoopSim
+
         sim = ClosedLoopSim(cfg, start_xy=live.start_xy, start_yaw_rad=live.start_yaw_rad)
     builder = MessageBuilder(session.cfg.distro, "ouster")
     command = _Command()
