@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from datasets.errors import ConfigError
 
@@ -112,13 +111,64 @@ def from_xyz_quat_xyzw(xyz, quat_xyzw) -> np.ndarray:
 
 def to_xyz_quat_xyzw(T: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(…, 4, 4) -> translation (…, 3) and quaternion (…, 4) in (qx, qy, qz, qw) order, qw >= 0."""
-    quat = Rotation.from_matrix(T[..., :3, :3]).as_quat()
+    quat = quat_xyzw_of(T[..., :3, :3])
     quat = np.where(quat[..., 3:4] < 0, -quat, quat)
     return T[..., :3, 3].copy(), quat
 
 
+def quat_xyzw_of(R: np.ndarray) -> np.ndarray:
+    """Rotation matrices (…, 3, 3) -> unit quaternions (…, 4) in (qx, qy, qz, qw) order: scipy's
+    Rotation.from_matrix(R).as_quat() to the bit, in numpy. Without scipy's import (a third of a
+    second, most of a short command's start), where the matrices are clearly rotations; scipy's own
+    (which projects the others onto SO(3) first, or rejects them) elsewhere."""
+    R = np.asarray(R, dtype=np.float64)
+    if not _clearly_rotations(R):
+        from scipy.spatial.transform import Rotation
+
+        return Rotation.from_matrix(R).as_quat()
+    m00, m01, m02 = R[..., 0, 0], R[..., 0, 1], R[..., 0, 2]
+    m10, m11, m12 = R[..., 1, 0], R[..., 1, 1], R[..., 1, 2]
+    m20, m21, m22 = R[..., 2, 0], R[..., 2, 1], R[..., 2, 2]
+    trace = m00 + m11 + m22
+    # Markley's branches: the first maximum of (m00, m11, m22, trace) picks one, as scipy's argmax does
+    choice = np.argmax(np.stack([m00, m11, m22, trace], axis=-1), axis=-1)[..., None]
+    branches = [np.stack(q, axis=-1) for q in (
+        (1.0 - trace + 2.0 * m00, m10 + m01, m20 + m02, m21 - m12),
+        (m10 + m01, 1.0 - trace + 2.0 * m11, m21 + m12, m02 - m20),
+        (m20 + m02, m21 + m12, 1.0 - trace + 2.0 * m22, m10 - m01),
+        (m21 - m12, m02 - m20, m10 - m01, 1.0 + trace))]
+    q = np.select([choice == i for i in range(4)], branches)
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    return q / np.sqrt(x * x + y * y + z * z + w * w)[..., None]
+
+
+def rotvec_of(R: np.ndarray) -> np.ndarray:
+    """Rotation matrices (…, 3, 3) -> rotation vectors (…, 3) (rad): scipy's
+    Rotation.from_matrix(R).as_rotvec() to the bit (its series below 1e-3 rad), as quat_xyzw_of."""
+    q = quat_xyzw_of(R)
+    q = np.where(q[..., 3:4] < 0, -q, q)
+    x, y, z, w = np.moveaxis(q, -1, 0)
+    angle = 2.0 * np.arctan2(np.sqrt(x * x + y * y + z * z), w)
+    a2 = angle * angle
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where(angle <= 1e-3, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.sin(angle / 2.0))
+    return scale[..., None] * q[..., :3]
+
+
+def _clearly_rotations(R: np.ndarray) -> bool:
+    """Whether every matrix (…, 3, 3) has a positive determinant and R R^T within half of scipy's
+    tolerance of the identity (atol 1e-12, rtol 1e-5): far from its bounds, round-off cannot change
+    what its own check finds, so the matrices are used as they are."""
+    eye = np.eye(3)
+    with np.errstate(invalid="ignore", over="ignore"):
+        off = np.abs(R @ np.swapaxes(R, -1, -2) - eye)
+        return bool(np.all(off <= 0.5e-12 + 0.5e-5 * eye) and np.all(np.linalg.det(R) > 0.5))
+
+
 def from_xyz_rpy(x=0.0, y=0.0, z=0.0, roll=0.0, pitch=0.0, yaw=0.0) -> np.ndarray:
     """Translation in metres and roll/pitch/yaw in radians (R = Rz(yaw) Ry(pitch) Rx(roll))."""
+    from scipy.spatial.transform import Rotation
+
     R = Rotation.from_euler("ZYX", [yaw, pitch, roll]).as_matrix()
     return make_T(R, [x, y, z])
 

@@ -10,9 +10,8 @@ import functools
 import numpy as np
 from numba import njit, types
 from numba.extending import intrinsic
-from scipy.spatial.transform import Rotation
 
-from datasets.transforms import invert
+from datasets.transforms import invert, rotvec_of
 
 BUCKETS = 1024  # the odometry's poses across the sweep (0.1 ms apart at 10 Hz); each point takes its bucket's pose
 
@@ -25,16 +24,15 @@ def interpolate_poses(knots_s: np.ndarray, poses: np.ndarray, times_s: np.ndarra
         return np.zeros((0, 4, 4))
     # Slerp: R_j Exp(f log(R_j^T R_j+1)) on each knot interval, translation as np.interp. The
     # per-time arithmetic in compiled passes (numpy's temporaries and batched 3 x 3 products over
-    # 1024 bucket times cost more than the deskewing); scipy's log of the few intervals used and
-    # numpy's sin and cos stay, the products round as numpy's do (`_matmul`).
+    # 1024 bucket times cost more than the deskewing); the log of the few intervals used (scipy's
+    # formula, datasets.transforms.rotvec_of) and numpy's sin and cos stay, the products round as
+    # numpy's do (`_matmul`).
     knots_s = np.ascontiguousarray(knots_s, dtype=np.float64)
     poses = np.ascontiguousarray(poses, dtype=np.float64)
     out, j, f, first, last = _intervals(knots_s, poses, np.ascontiguousarray(times_s, dtype=np.float64))
     R = poses[:, :3, :3]
     relative = np.einsum("kji,kjl->kil", R[first:last + 1], R[first + 1:last + 2])
-    # scipy's check that they are rotations (and its SVD where not) costs most of its call: skipped
-    # where they are clearly within its tolerance, which gives its same numbers
-    steps = Rotation.from_matrix(relative, assume_valid=clearly_rotations(relative)).as_rotvec()
+    steps = rotvec_of(relative)
     v, theta = _fractions(steps, j - first, f)
     _rotations(out, poses, j, v, theta, np.sin(theta), np.cos(theta), _numpy_fuses())
     return out
@@ -100,25 +98,6 @@ def _rotations(out, poses, j, v, theta, sin, cos, fused):
                 E[r, c] = ((1.0 if r == c else 0.0) + a * K[r, c]) + b * KK[r, c]
         _matmul(poses[j[k]], E, RE, 3, fused)
         out[k, :3, :3] = RE
-
-
-@njit(cache=True, nogil=True)
-def clearly_rotations(M):
-    """Whether every matrix (K, 3, 3) has a positive determinant and M M^T within half of scipy's
-    tolerance of the identity (atol 1e-12, rtol 1e-5): far from its bounds, round-off cannot
-    change what its own check finds."""
-    for k in range(len(M)):
-        for r in range(3):
-            for c in range(3):
-                g = M[k, r, 0] * M[k, c, 0] + M[k, r, 1] * M[k, c, 1] + M[k, r, 2] * M[k, c, 2]
-                if abs(g - (1.0 if r == c else 0.0)) > (0.5e-12 + 0.5e-5 if r == c else 0.5e-12):
-                    return False
-        det = M[k, 0, 0] * (M[k, 1, 1] * M[k, 2, 2] - M[k, 1, 2] * M[k, 2, 1]) \
-            - M[k, 0, 1] * (M[k, 1, 0] * M[k, 2, 2] - M[k, 1, 2] * M[k, 2, 0]) \
-            + M[k, 0, 2] * (M[k, 1, 0] * M[k, 2, 1] - M[k, 1, 1] * M[k, 2, 0])
-        if not det > 0.5:
-            return False
-    return True
 
 
 @njit(cache=True, nogil=True)

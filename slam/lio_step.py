@@ -7,10 +7,10 @@ from __future__ import annotations
 import numpy as np
 
 from datasets.records import WheelOdometry
-from datasets.transforms import invert
+from datasets.transforms import invert, rotvec_of
 from slam.backend import Backend, NavEstimate
 from slam.config import ImuConfig, OdometryConfig
-from slam.deskew import clearly_rotations, deskew
+from slam.deskew import deskew
 from slam.imu_buffer import ImuBuffer
 from slam.lidar_step import step_diagnostics
 from slam.lio_start import replay_guesses
@@ -43,11 +43,7 @@ class GuessSpread:
 
     def add(self, dR_guess: np.ndarray, dR_registered: np.ndarray, dt_s: float) -> None:
         """The guess's rotation (3, 3) over dt_s against the registered one (3, 3)."""
-        from scipy.spatial.transform import Rotation
-
-        dR = dR_guess.T @ dR_registered
-        # scipy's rotation check is most of its call: skipped where it cannot change the numbers
-        err = Rotation.from_matrix(dR, assume_valid=clearly_rotations(dR[None])).as_rotvec()
+        err = rotvec_of(dR_guess.T @ dR_registered)
         ms = float(err @ err) / 3.0 / max(dt_s, 1e-6) ** 2
         share = min(dt_s / SPREAD_WINDOW_S, 1.0)
         self.rate_ms = ms if self.rate_ms is None else self.rate_ms + share * (ms - self.rate_ms)

@@ -11,7 +11,7 @@ from slam.precompile import kernels
 # clustering) call from Python. The others are called from inside these (compiled with them, never
 # dispatched once their callers load from the cache) or lie off the default paths (the beam sensor
 # model, the 2D SLAM scan matcher).
-DISPATCHED = {"deskew.transform_each", "deskew._intervals", "deskew.clearly_rotations", "deskew._fractions",
+DISPATCHED = {"deskew.transform_each", "deskew._intervals", "deskew._fractions",
               "deskew._rotations", "deskew._products", "map_index._add", "map_index._column_floor", "map_index._fill_holes", "map_index._first_per_voxel",
               "map_index._inside", "map_index._key_table", "map_index._nearest", "map_index._normals",
               "map_index._occupancy", "map_index._plane_system", "map_index._publish", "map_index._voxel_points_near",

@@ -42,3 +42,64 @@ def test_one_pose_at_a_time_equals_scipys_matrix_to_the_bit():
 def test_quaternions_without_a_norm_are_refused_as_scipy_refuses_them(quat):
     with pytest.raises(ValueError, match="zero norm"):
         from_xyz_quat_xyzw(np.zeros(np.shape(quat)[:-1] + (3,)), quat)
+
+
+def _rotations_of_every_size() -> np.ndarray:
+    """Random rotations, small ones down to 1e-9 rad (scipy's series below 1e-3), ones near pi and
+    products of nearby rotations (the deskewing's knot intervals): (N, 3, 3)."""
+    rng = np.random.default_rng(11)
+    axes = rng.normal(size=(20000, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    parts = [Rotation.random(20000, random_state=3).as_matrix()]
+    parts += [Rotation.from_rotvec(rng.normal(size=(20000, 3)) * s).as_matrix() for s in (1e-2, 1e-3, 1e-5, 1e-9)]
+    parts.append(Rotation.from_rotvec(axes * (np.pi - 10 ** rng.uniform(-9, -1, (20000, 1)))).as_matrix())
+    A = Rotation.random(20000, random_state=4).as_matrix()
+    B = A @ Rotation.from_rotvec(rng.normal(size=(20000, 3)) * 1e-3).as_matrix()
+    parts += [np.einsum("kji,kjl->kil", A, B), np.eye(3)[None]]
+    return np.concatenate(parts)
+
+
+def test_rotation_vectors_and_quaternions_of_matrices_equal_scipys_to_the_bit():
+    from datasets.transforms import quat_xyzw_of, rotvec_of, to_xyz_quat_xyzw
+
+    R = _rotations_of_every_size()
+    np.testing.assert_array_equal(rotvec_of(R), Rotation.from_matrix(R).as_rotvec())
+    np.testing.assert_array_equal(quat_xyzw_of(R), Rotation.from_matrix(R).as_quat())
+    np.testing.assert_array_equal(rotvec_of(R[7]), Rotation.from_matrix(R[7]).as_rotvec())  # one matrix
+    T = np.tile(np.eye(4), (len(R), 1, 1))
+    T[:, :3, :3] = R
+    quat = Rotation.from_matrix(R).as_quat()
+    np.testing.assert_array_equal(to_xyz_quat_xyzw(T)[1], np.where(quat[:, 3:] < 0, -quat, quat))
+
+
+def test_matrices_that_are_not_clearly_rotations_take_scipys_projection_or_its_refusal():
+    from datasets.transforms import quat_xyzw_of, rotvec_of
+
+    R = Rotation.from_rotvec([[0.3, -0.2, 0.1], [1.0, 2.0, -0.5]]).as_matrix()
+    skewed = R * [[1.0], [1.0 + 1e-4], [1.0]]  # scipy projects it onto SO(3) first
+    np.testing.assert_array_equal(rotvec_of(skewed), Rotation.from_matrix(skewed).as_rotvec())
+    np.testing.assert_array_equal(quat_xyzw_of(skewed), Rotation.from_matrix(skewed).as_quat())
+    with pytest.raises(ValueError, match="Non-positive determinant"):
+        rotvec_of(-R)
+
+
+def test_the_odometry_command_runs_without_importing_scipys_rotations(tmp_path):
+    # scipy.spatial costs a third of a second of CPU to import, a fifth of a short run's fixed cost
+    import subprocess
+    import sys
+
+    from datasets.sim import cached_run
+
+    bag = cached_run("orchard-rows", 20.0, 0) / "bag"  # the bag tests/test_odometry_pipeline.py uses
+    # the command leaves by os._exit (no interpreter teardown): the modules are listed there
+    script = ("import os, sys; from slam.cli import odometry_main\n"
+              "leave = os._exit\n"
+              "def listed(code):\n"
+              "    print(sorted(m for m in sys.modules if m.startswith('scipy.spatial')), flush=True)\n"
+              "    leave(code)\n"
+              "os._exit = listed\n"
+              f"sys.argv = ['orchard-odometry', {str(bag)!r}, '-o', {str(tmp_path / 'out')!r}, '--end', '2']\n"
+              "odometry_main()\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0 and (tmp_path / "out" / "trajectory.tum").is_file()
+    assert done.stdout.strip().splitlines()[-1] == "[]"
