@@ -318,6 +318,7 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
 
     if is_carmen_log(source):
         scans, T_world_laser, trajectory, slam = _carmen_observations(source, poses, cfg, summary, progress)
+        summary.update(_planar_accuracy(trajectory, ground_truth))
         builder = _grid_from_scans(scans, T_world_laser, cfg, trajectory.frame, progress, summary)
         _write_outputs(out, builder, cfg, trajectory, True, summary)
         _write_slam_outputs(out, slam)
@@ -337,6 +338,7 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
                         f"{line}: mapped from the LaserScan {scan} in 2D" for line in reader.unread_lidar())
                 scans, T_world_laser, trajectory, slam = _bag_scan_observations(reader, scan, poses, cfg, summary,
                                                                                 progress, odom_topic)
+                summary.update(_planar_accuracy(trajectory, ground_truth))
                 builder = _grid_from_scans(scans, T_world_laser, cfg, trajectory.frame, progress, summary)
         if builder is not None:
             _write_outputs(out, builder, cfg, trajectory, True, summary)
@@ -352,6 +354,30 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
         raise PartialRunError(f"{summary['error']}; the results up to {summary['stopped_at_s']:.3f} s are in {out}",
                               DatasetError(summary["error"]), None)
     return summary
+
+
+def _planar_accuracy(trajectory: Trajectory, ground_truth) -> dict:
+    """ATE of the mapped base poses of a planar laser's run (2D SLAM, or the poses given) against
+    `ground_truth` (TUM of the base frame, or a corrected CARMEN log) after their SE(2) alignment in
+    the plane (an SE(3) one turns a straight drive about its own line). None: nothing."""
+    if ground_truth is None:
+        return {}
+    from datasets.carmen import is_carmen_log, read_corrected_poses
+    from datasets.metrics import DEFAULT_MAX_DT_NS, matched_poses
+    from datasets.trajectory_io import associate, read_tum
+    from slam.slam2d_eval import trajectory_error
+
+    reference = read_corrected_poses(ground_truth, body="base") if is_carmen_log(ground_truth) else read_tum(ground_truth)
+    if not associate(trajectory.stamps_ns, reference.stamps_ns, DEFAULT_MAX_DT_NS)[0].size:  # as the odometry says it
+        t, s = reference.stamps_ns * 1e-9, trajectory.stamps_ns * 1e-9
+        disjoint = ": another clock?" if t[-1] < s[0] or t[0] > s[-1] else ""
+        raise SlamError(f"no pose of the ground truth {ground_truth} lies within {DEFAULT_MAX_DT_NS * 1e-9:g} s of a "
+                        f"scan (ground truth {t[0]:.3f}-{t[-1]:.3f} s, scans {s[0]:.3f}-{s[-1]:.3f} s{disjoint})")
+    est, ref, _ = matched_poses(trajectory, reference)
+    figures = trajectory_error(*(np.column_stack([T[:, 0, 3], T[:, 1, 3], np.arctan2(T[:, 1, 0], T[:, 0, 0])])
+                                 for T in (est, ref)))
+    figures["ate_poses"] = figures.pop("poses")  # the summary's "poses" says where the poses came from
+    return {"ground_truth": str(ground_truth), **figures}
 
 
 def _map_frame_folder(folder: Path, out: Path, cfg: MapPipelineConfig, poses, progress, ground_truth) -> dict:
