@@ -63,12 +63,18 @@ def simulate(cfg: SimConfig, out_dir, progress=None) -> dict:
     # 1. The casting processes start first (their imports overlap the rest of the start): the first
     # builds the ground-truth map and measures the sweeps, the others cast them. Then the world and
     # the motion.
-    casters = (2 if usable_cores() >= 2 else 1) if cfg.lidar.enabled else 0
+    casters = (2 if usable_cores() >= 2 else 1) if _sweeps_cast(cfg) else 0
     casting = CastingProcesses(cfg.world, cfg.seed, casters)
     try:
         return _simulate(cfg, out_dir, bag, casting, progress, started, cpu_started)
     finally:
         casting.close()
+
+
+def _sweeps_cast(cfg: SimConfig) -> bool:
+    """The LiDAR's sweeps are cast for its PointCloud2 and for the LaserScan sliced from them: a
+    robot with a planar laser alone (lidar off, scan2d on) still gets its /scan."""
+    return cfg.lidar.enabled or cfg.scan2d.enabled
 
 
 def _cpu_s() -> float:
@@ -105,7 +111,7 @@ def _simulate(cfg: SimConfig, out_dir: Path, bag: Path, casting: CastingProcesse
     mounts = extrinsics(cfg.mount)
     lidar = LidarModel(cfg.lidar, cfg.seed)
     sweep_starts = [s for s in _grid_times(0.0, duration_s + 1e-9, cfg.lidar.rate_hz)
-                    if s + lidar.period_s <= duration_s + 1e-9] if cfg.lidar.enabled else []
+                    if s + lidar.period_s <= duration_s + 1e-9] if _sweeps_cast(cfg) else []
     if casters:
         queue_sweeps(casters, cfg.lidar, motion, mounts["lidar_link"], sweep_starts)  # ends their jobs
         scan2d = (mounts["lidar_link"], cfg.scan2d) if cfg.scan2d.enabled else None
@@ -150,14 +156,15 @@ def _simulate(cfg: SimConfig, out_dir: Path, bag: Path, casting: CastingProcesse
                     pending += [(int(st), 0, topics.imu, ImuSample(int(st), g, a)) for st, g, a in zip(stamps, s["gyro"], s["accel"])]
                     every = max(1, int(round(cfg.imu.rate_hz / BIAS_RATE_HZ)))
                     biases.append(np.column_stack([t, s["gyro_bias"], s["accel_bias"]])[::every])
-                if cfg.lidar.enabled:
+                if _sweeps_cast(cfg):
                     for start in _grid_times(t0, t1, cfg.lidar.rate_hz):
                         if start + lidar.period_s > duration_s + 1e-9:
                             continue
                         sweep = lidar.scan_moving(start + lidar.firing_offsets_s(), measurer.next_returns(), EPOCH_NS)
                         flat = measurer.result() if cfg.scan2d.enabled else None
-                        pending.append((sweep.stamp_ns, 1, topics.points, sweep))
-                        counts["points"] += len(sweep)
+                        if cfg.lidar.enabled:
+                            pending.append((sweep.stamp_ns, 1, topics.points, sweep))
+                            counts["points"] += len(sweep)
                         if flat is not None:
                             pending.append((sweep.stamp_ns, 2, topics.scan, flat))
                 if cfg.odometry.enabled:
