@@ -114,9 +114,11 @@ def test_the_live_stack_completes_the_mission_stopping_within_twice_the_offline_
     assert nav["stop_errors_from"] == "ground_truth"
     assert nav["collided"] is False and nav["closest_obstacle_m"] > 0.0
     # Every command the navigator sent reached the robot (measured 234 of 234), and the localiser
-    # posed nearly every 10 Hz scan while the navigator ran (230 in 23.8 s; load 13 on 2 cores).
+    # posed nearly every 10 Hz scan while the navigator ran (230 in 23.8 s; load 13 on 2 cores):
+    # counted against the scans the navigator saw meanwhile, not 10 a wall second, which a loaded
+    # machine's simulator (slower than the wall clock there) does not publish.
     assert sim["commands_received"] >= 0.95 * nav["commands_sent"] > 0
-    assert loc["published_poses"] > 0.8 * 10.0 * nav["wall_s"]
+    assert nav["messages"]["amcl_pose"]["received"] > 0.8 * nav["messages"]["scan"]["received"] > 0
     saved = json.loads((out / "nav" / "summary.json").read_text())
     assert saved["waypoints"] == nav["waypoints"]
     path = np.genfromtxt(out / "nav" / "path.csv", delimiter=",", names=True, dtype=None, encoding=None)

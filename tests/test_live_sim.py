@@ -77,3 +77,44 @@ def test_bad_live_settings_are_refused():
         LiveSimConfig(sensor="radar")
     with pytest.raises(SimError, match="duration must be positive, got 0"):
         LiveSimConfig(duration_s=0)
+
+
+class CommandedOdometry(Publisher):
+    """The odometry publisher of a driver that answers each of the first `count` odometry messages
+    with a command: commands on the robot's own clock, however fast the simulation runs."""
+
+    def __init__(self, session, count):
+        super().__init__()
+        self.session, self.count = session, count
+
+    def put(self, message):
+        super().put(message)
+        if len(self.messages) <= self.count:
+            self.session.sinks["cmd_vel"](lc.VelocityCommand(0.5, 0.0), 0)
+
+
+def drive_on_the_robots_clock(tmp_path, real_time_factor: float) -> tuple[float, dict]:
+    from datasets.sim import scenario_config
+    from datasets.trajectory_io import read_tum
+
+    session = Session()
+    publisher = session.publisher
+    session.publisher = lambda topic, msgtype, drop_when_congested=True: (
+        session.pubs.setdefault(topic, CommandedOdometry(session, 50)) if topic == "odom" else publisher(topic, msgtype))
+    live = LiveSimConfig(sensor="scan", duration_s=2.5, real_time_factor=real_time_factor)
+    summary = run_live_sim(scenario_config("orchard-rows"), session, live, tmp_path)
+    truth = read_tum(tmp_path / "ground_truth.tum")
+    return float(np.hypot(*(truth.positions_xyz[-1, :2] - truth.positions_xyz[0, :2]))), summary
+
+
+def test_the_command_timeout_is_simulated_time_so_a_slower_simulation_drives_the_same(tmp_path):
+    # 1 s of commands (50 odometry messages at 50 Hz), then the 0.5 s timeout: the same drive at
+    # real time and asked to run 50x, which the machine cannot (it runs as fast as it can).
+    # Before, the timeout was 0.5 s / real_time_factor of wall time: at 50x 10 ms, a few ticks.
+    moved_1x, at_1x = drive_on_the_robots_clock(tmp_path / "1x", 1.0)
+    moved_50x, at_50x = drive_on_the_robots_clock(tmp_path / "50x", 50.0)
+    assert at_50x["sim_s"] == at_1x["sim_s"] == pytest.approx(2.5)
+    assert at_50x["wall_s"] > 2.5 / 50  # it did run slower than asked
+    assert at_1x["commands_received"] == at_50x["commands_received"] == 50
+    assert moved_50x == pytest.approx(moved_1x, abs=1e-9)
+    assert 0.6 < moved_1x < 0.75  # 0.5 m/s for 1.5 s, less the ramps

@@ -38,19 +38,24 @@ def test_the_simulated_robot_is_localised_live_while_it_drives_from_cmd_vel(tmp_
                                 "--listen", f"tcp/127.0.0.1:{localiser}", "--connect", f"tcp/127.0.0.1:{robot}",
                                 "--initial-pose", "-3.0,2.0,0.0", "-o", str(tmp_path / "loc"), "--json"],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        poses = []
+        poses, robot_time_ns = [], []
         with LiveSession(LiveConfig(connect=(f"tcp/127.0.0.1:{robot}", f"tcp/127.0.0.1:{localiser}"))) as driver:
             driver.subscribe("amcl_pose", lc.POSE_COV_STAMPED, lambda pose, arrival_ns: poses.append(pose))
+            driver.subscribe("ground_truth", lc.ODOMETRY, lambda truth, arrival_ns: robot_time_ns.append(truth.stamp_ns))
             cmd = driver.publisher("cmd_vel", lc.TWIST)
             builder = lc.MessageBuilder()
             deadline = time.monotonic() + 90
-            while not poses and time.monotonic() < deadline:  # the robot stands until it is localised
+            while not (poses and robot_time_ns) and time.monotonic() < deadline:  # it stands until localised
                 time.sleep(0.05)
             first = len(poses)
-            drive_until = time.monotonic() + 6.0
-            while time.monotonic() < drive_until and sim.poll() is None:
+            # 6 s of the robot's own time (its stamps): a loaded machine runs the simulator slower
+            # than the wall clock (it slips rather than step blind), and 6 s of wall time drove less.
+            # Commands at 20 Hz of wall time, on a schedule that a late wake-up does not shift.
+            drive_until_ns, next_command = robot_time_ns[-1] + 6_000_000_000, time.monotonic()
+            while robot_time_ns[-1] < drive_until_ns and sim.poll() is None and time.monotonic() < deadline + 60:
                 cmd.put(builder.twist(0.6, 0.08))
-                time.sleep(0.05)
+                next_command += 0.05
+                time.sleep(max(0.0, next_command - time.monotonic()))
             sim.send_signal(signal.SIGTERM)
             sim_out, sim_err = sim.communicate(timeout=30)
     finally:
@@ -65,6 +70,8 @@ def test_the_simulated_robot_is_localised_live_while_it_drives_from_cmd_vel(tmp_
     # Measured twice at load 13 on 2 cores: 119 commands (at most 120: 20 Hz for 6 s), 3.34 / 3.29 m
     # driven (0.6 m/s for 6 s, less the ramp), 60 / 58 poses after the first (10 Hz scans), poses
     # stamped at the truth's stamps, the last 10 within 0.023 / 0.017 m (all within 0.049 m).
+    # Before, it drove 6 s of wall time with sleep(0.05) between commands: 93 / 102 / 107 commands
+    # at load 18-31, and as little of the robot's time as the simulator managed meanwhile.
     assert sim_summary["commands_received"] >= 100
     truth = read_tum(tmp_path / "sim" / "ground_truth.tum")
     assert truth.length_m > 3.0                                   # it drove

@@ -1,9 +1,9 @@
 """`orchard-sim --live`: the simulated robot as a live node on the transport.
 
 At real time (scaled by `real_time_factor`) the node steps the plant with the latest `cmd_vel`
-(geometry_msgs/Twist; the robot stops when none came for `cmd_timeout_s`), and publishes what a
-robot's drivers would: `odom` (nav_msgs/Odometry) at the odometry rate, `points` (PointCloud2 in
-lidar_link) or `scan` (LaserScan in base_link) at the LiDAR rate, and `tf_static` every
+(geometry_msgs/Twist; the robot stops when none came for `cmd_timeout_s` of simulated time), and
+publishes what a robot's drivers would: `odom` (nav_msgs/Odometry) at the odometry rate, `points`
+(PointCloud2 in lidar_link) or `scan` (LaserScan in base_link) at the LiDAR rate, and `tf_static` every
 `tf_static_every_s` (Zenoh has no latching: late joiners learn the extrinsics within a period).
 Stamps are the wall clock at the start plus simulated time. The true trajectory is written to
 `ground_truth.tum` when the node stops, and published on `ground_truth` (nav_msgs/Odometry in the
@@ -57,23 +57,29 @@ class LiveSimConfig:
 
 
 class _Command:
-    """The latest velocity command and when it arrived (transport thread -> loop)."""
+    """The latest velocity command (transport thread -> loop) and the simulated time it came at:
+    the tick that first sees it. The timeout is simulated time, as Gazebo's: a loaded machine that
+    runs the simulation slower than asked (or stalls the sender and the loop together) does not
+    cut a drive short."""
 
     def __init__(self):
         self.v_mps = self.omega_radps = 0.0
-        self.arrival_s = -np.inf
         self.count = 0
+        self._seen = 0
+        self._arrival_sim_s = -np.inf
         self._lock = threading.Lock()
 
     def set(self, command, _arrival_ns) -> None:
         with self._lock:
             self.v_mps, self.omega_radps = command.v_mps, command.omega_radps
-            self.arrival_s = time.monotonic()
             self.count += 1
 
-    def get(self, timeout_s: float) -> tuple[float, float]:
+    def get(self, t_s: float, timeout_s: float) -> tuple[float, float]:
+        """(v, omega) at simulated time `t_s`; zero when none came for `timeout_s` of it."""
         with self._lock:
-            if time.monotonic() - self.arrival_s > timeout_s:
+            if self.count != self._seen:
+                self._seen, self._arrival_sim_s = self.count, t_s
+            if t_s - self._arrival_sim_s > timeout_s:
                 return 0.0, 0.0
             return self.v_mps, self.omega_radps
 
@@ -175,7 +181,7 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
         if k % scan_every == 0:
             pub_scan.put(builder.record(_restamp(scan_record(), epoch_ns))[1])
             counts["scans"] += 1
-        v, omega = command.get(live.cmd_timeout_s / live.real_time_factor)  # the timeout is simulated time
+        v, omega = command.get(t_s, live.cmd_timeout_s)
         sim.step(v, omega, dt_s)
         k += 1
         wait = wall0 + slipped_s + k * dt_s / live.real_time_factor - time.monotonic()
