@@ -7,7 +7,7 @@ the simulator's ground truth; throughput as x real time and as a ratio to KISS-I
 The peers are run as `benchmarks/peers_on_sim.py` runs them.
 
     .venv/bin/python benchmarks/odometry.py [--seeds 1 2 3] [--rows 6] [--row-length 60] [--no-peers]
-        [--folders SIM_RUN ...] [--no-orchard] [--no-kitti]
+        [--folders SIM_RUN ...] [--no-orchard] [--no-kitti] [--mounts | --no-mounts] [--mount-seeds 1 2 3 4 5]
 
 Targets: ATE RMSE <= 0.10 m, <= half of KISS-ICP's and below rko_lio's; throughput >= 0.75x
 KISS-ICP's and >= 5x real time.
@@ -21,6 +21,11 @@ max / median (target: no scan above 3x the median; the progress lines name the s
 CPU by the matcher's stages (the rest: coarse search, deskew, map copies), and count the scans above
 3x) and as a ratio to KISS-ICP's. Targets: every 5th KITTI frame <= 2 % and <= KISS-ICP's; every
 frame and every 3rd no worse than before (0.50 %, 0.43 %).
+
+A LiDAR on its side (before the orchard worlds; `--mounts` for these alone, `--no-mounts` to
+skip): 30 s orchard-rows bags of seeds `--mount-seeds` with the default mount and the LiDAR rolled
+90 degrees (its rings vertical; `tests/test_sideways_mount.py`), `orchard-odometry` with the
+default settings; ATE and its ratio to the default mount's on the same world. Target: within 2x.
 """
 
 from __future__ import annotations
@@ -165,6 +170,38 @@ def large_motion_rows() -> list[tuple]:
     return rows
 
 
+# (roll, pitch, yaw) of the LiDAR on the base: the default mount and one on its side
+MOUNTS = {"default": (0.0, 0.0, 0.0), "rolled 90": (np.pi / 2, 0.0, 0.0)}
+
+
+def mount_rows(seeds) -> list[tuple]:
+    """(seed, mount, ATE m, ratio to the default mount's ATE) on 30 s orchard-rows bags."""
+    from datasets.sim import cached_run
+    from datasets.trajectory_io import read_tum
+    from peers_on_sim import score
+
+    rows = []
+    for seed in seeds:
+        ate_m = {}
+        for mount, rpy in MOUNTS.items():
+            folder = cached_run("orchard-rows", 30.0, seed, **({"mount": {"lidar_rpy_rad": list(rpy)}} if any(rpy) else {}))
+            with tempfile.TemporaryDirectory(prefix="odometry-bench-") as tmp:
+                _, tum, _ = run_ours(folder / "bag", folder / "ground_truth.tum", Path(tmp), "ours", {})
+                ate_m[mount] = score(read_tum(tum), read_tum(folder / "ground_truth.tum"))["ate_rmse_m"]
+            rows.append((seed, mount, ate_m[mount], ate_m[mount] / ate_m["default"]))
+            print(f"  seed {seed}, {mount}: ATE {ate_m[mount]:.4f} m ({rows[-1][3]:.2f}x the default mount's)", flush=True)
+    return rows
+
+
+def print_mounts(seeds) -> None:
+    print("a LiDAR on its side (30 s orchard-rows bags, ATE):", flush=True)
+    rows = mount_rows(seeds)
+    for mount in MOUNTS:
+        mine = [r for r in rows if r[1] == mount]
+        print(f"{mount:10s} ATE mean {np.mean([r[2] for r in mine]):.4f} m, "
+              f"{np.mean([r[3] for r in mine]):.2f}x the default mount's (seeds {seeds})", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[1, 2, 3])
@@ -176,7 +213,14 @@ def main() -> None:
                         help="simulated run folders to use instead of generating them (one per seed)")
     parser.add_argument("--no-orchard", action="store_true", help="only the large-motion cases")
     parser.add_argument("--no-kitti", action="store_true", help="skip the large-motion cases")
+    parser.add_argument("--mounts", action="store_true", help="only the LiDAR-on-its-side cases")
+    parser.add_argument("--no-mounts", action="store_true", help="skip the LiDAR-on-its-side cases")
+    parser.add_argument("--mount-seeds", type=int, nargs="+", default=[1, 2, 3, 4, 5])
     args = parser.parse_args()
+
+    if args.mounts:
+        print_mounts(args.mount_seeds)
+        return
 
     if not args.no_kitti:
         print("large motion between scans (LiDAR-only, CPU time per scan):", flush=True)
@@ -188,6 +232,8 @@ def main() -> None:
         if args.no_orchard:
             return
 
+    if not args.no_mounts:
+        print_mounts(args.mount_seeds)
     from datasets.sim import cached_run
     from datasets.trajectory_io import read_tum
     from peers_on_sim import read_plain_tum, run_kiss, run_rko, score

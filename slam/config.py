@@ -72,6 +72,18 @@ class IcpConfig:
     index_delay_m: float = 8.0
     index_delay_max_scans: int = 100
     normal_neighbours: int = 10
+    # A LiDAR whose spin axis leans more than sideways_tilt_deg from the vertical (on its side, its
+    # rings vertical: registration.py, _mount_settings) takes these instead of normal_neighbours and
+    # correlation_points: it sees the ground only along the travel line and the trunks and canopy
+    # from about 3x fewer separate places (43-46 1 m cells against 116-135 upright, as many matched
+    # points), so its normals need more neighbours and its matches count less. 30 s orchard-rows
+    # bags rolled 90 deg, seeds 1-7: ATE mean 0.0314 -> 0.0264 m (upright 0.0115 m: 2.74x -> 2.30x;
+    # another subsample seed, seeds 1-5: 0.0297 -> 0.0260 m); seeds 1-5 with 15 / 20 / 30 neighbours
+    # 0.0265 / 0.0253 / 0.0262 m, correlation 30 or 60 no better, 100 worse. For every mount, 30
+    # neighbours and a third of the information cost the upright one 12-18 %.
+    sideways_tilt_deg: float = 45.0
+    sideways_normal_neighbours: int = 20
+    sideways_correlation_points: float = 40.0
     # Where a point's neighbours lie on one line
     # (middle eigenvalue below line_ratio of the largest: across it they spread less than a seventh
     # of along it, as one scan line's 0.9 m does by its 2 cm range noise, while two lines 0.17 m
@@ -141,6 +153,9 @@ class IcpConfig:
         require(0 <= self.index_delay_min_m <= self.index_delay_m, "index_delay_min_m must lie in [0, index_delay_m]")
         require(self.index_delay_max_scans >= self.index_delay_scans, "index_delay_max_scans must be >= index_delay_scans")
         require(self.normal_neighbours >= 3, "normal_neighbours must be >= 3")
+        require(self.sideways_normal_neighbours >= 3, "sideways_normal_neighbours must be >= 3")
+        require(0 <= self.sideways_tilt_deg <= 90, "sideways_tilt_deg must lie in [0, 90]")
+        require(self.sideways_correlation_points >= 1, "sideways_correlation_points must be >= 1")
         require(0 <= self.line_ratio < 1, "line_ratio must lie in [0, 1)")
         require(0 < self.degenerate_ratio < 1, "degenerate_ratio must lie in (0, 1)")
         self.coarse_voxels_m = tuple(float(v) for v in self.coarse_voxels_m)

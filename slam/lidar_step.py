@@ -35,6 +35,7 @@ class LidarStep:
         self.map, self.matcher, self.scans, self.wheels, self.start, self.events = (
             map_changes, map_changes.matcher, scans, wheels, start, events)
         self.matcher.sensor_in_body = T_body_lidar[:3, 3].copy()  # for the sensor's height (ScanMatcher)
+        self.matcher.sensor_axis_in_body = T_body_lidar[:3, 2].copy()  # for its mount's settings (ScanMatcher)
 
     def run(self, points: np.ndarray, stamps: np.ndarray, t_prev: int, t_ns: int, odom: WheelOdometry | None,
             usable: int) -> tuple[np.ndarray, np.ndarray, dict]:

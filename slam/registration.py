@@ -75,6 +75,9 @@ class ScanMatcher:
         self._structure_rng = np.random.default_rng(1)  # _subsample
         self._change: Future | None = None  # the map change in flight (_MAP_WORKER)
         self.sensor_in_body: np.ndarray | None = None  # the LiDAR's origin (3,) in the body frame, where known
+        self.sensor_axis_in_body: np.ndarray | None = None  # the LiDAR's spin axis (3,) in the body frame, where known
+        # for this sensor's mount, from the first insert on (_mount_settings)
+        self._normal_neighbours, self._correlation_points = icp.normal_neighbours, icp.correlation_points
         self._delay_scans = icp.index_delay_scans  # for this sensor's height, from the first insert on
         self._height_measured = False
         self.clock = NO_CLOCK  # a pipeline's StageClock when the run is timed
@@ -193,7 +196,7 @@ class ScanMatcher:
         # The search radius is bounded: it sets the cost of a query (the cells within it) when the
         # threshold has grown after large deviations; the coarse stage covers larger ones.
         return self._index.plane_system(p, T, min(3.0 * sigma, self.icp.max_correspondence_m), sigma,
-                                        self.icp.normal_neighbours, hint, clearance)
+                                        self._normal_neighbours, hint, clearance)
 
     def update_map(self, insert: np.ndarray, T_world_body: np.ndarray) -> None:
         """Insert the body points (N, 3) at T_world_body (4, 4), in the map's thread."""
@@ -227,6 +230,7 @@ class ScanMatcher:
         world = insert @ T[:3, :3].T + T[:3, 3]
         if not self._height_measured:
             self._delay_scans, self._height_measured = self._delay_for_height(world, T), True
+            self._normal_neighbours, self._correlation_points = self._mount_settings(T)
         if self._recent is not None:
             self._recent.append((world, T[:3, 3].copy()))
         self._index_sweep(world, T[:3, 3])
@@ -268,6 +272,31 @@ class ScanMatcher:
         if not np.isfinite(height) or height <= self.icp.index_delay_height_m:
             return self.icp.index_delay_scans
         return int(round(self.icp.index_delay_scans * height / self.icp.index_delay_height_m))
+
+    @property
+    def mount_settings(self) -> tuple[int, float]:
+        """(normal neighbours, correlation points) in use: the icp config's, or its sideways_* ones for
+        a LiDAR on its side, from the first insert on."""
+        self._settle()
+        return self._normal_neighbours, self._correlation_points
+
+    def _mount_settings(self, T: np.ndarray) -> tuple[int, float]:
+        """(normal neighbours, correlation points) for the LiDAR's spin axis with the body at the first
+        insert's pose T (4, 4), levelled: a LiDAR on its side (axis more than sideways_tilt_deg from the
+        vertical) draws its rings up the trunks and along the travel line, each ring a vertical line
+        whose few neighbours across it lie one ring spacing away, and its matches crowd into fewer
+        places (icp config: sideways_*)."""
+        if self.sensor_axis_in_body is None or self.mount_tilt_deg(T) <= self.icp.sideways_tilt_deg:
+            return self.icp.normal_neighbours, self.icp.correlation_points
+        return self.icp.sideways_normal_neighbours, self.icp.sideways_correlation_points
+
+    def mount_tilt_deg(self, T: np.ndarray) -> float:
+        """The angle (deg) of the LiDAR's spin axis from the world's vertical, the body at T (4, 4); nan
+        where the axis is not known."""
+        if self.sensor_axis_in_body is None:
+            return float("nan")
+        axis = T[:3, :3] @ self.sensor_axis_in_body
+        return float(np.degrees(np.arccos(min(1.0, abs(axis[2]) / np.linalg.norm(axis)))))
 
     def sensor_height(self, world: np.ndarray, T: np.ndarray) -> float:
         """The LiDAR's height (m) above the ground of a sweep's world points (N, 3), the body at T
@@ -328,7 +357,7 @@ class ScanMatcher:
         return MapIndex(self.scan.map_voxel_m, self.scan.max_points_per_voxel, line_ratio=self.icp.line_ratio)
 
     def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float, iterations: int, step: float) -> Registration:
-        scale = 1.0 / (self.icp.point_sigma_m**2 * self.icp.correlation_points)
+        scale = 1.0 / (self.icp.point_sigma_m**2 * self._correlation_points)
         ev_t = np.linalg.eigvalsh(H[3:, 3:])
         ratio = float(ev_t[0] / ev_t[-1]) if ev_t[-1] > 0 else 0.0
         return Registration(T, H * scale, count, np.linalg.eigvalsh(H), ratio,
