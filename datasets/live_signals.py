@@ -96,6 +96,13 @@ def interrupt_while_starting(stop) -> Iterator[None]:
     except KeyboardInterrupt:
         _exit_at_once()
         raise
+    except Exception as exc:
+        if not stop.by_signal:
+            raise
+        # Broken by the interrupt on its way (numba's "no compiled object yet" after one landed in
+        # its compiler's callback): an interrupt, not an internal error.
+        _exit_at_once()
+        raise KeyboardInterrupt from exc
     finally:
         stop.starting -= 1
         sys.unraisablehook = outer_hook

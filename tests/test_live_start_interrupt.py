@@ -177,3 +177,18 @@ def test_an_interrupt_landing_in_a_finaliser_or_caught_by_the_start_up_still_int
                 time.sleep(5)
             except BaseException:  # a library that swallows it
                 pass
+
+
+def test_a_start_up_that_the_interrupt_breaks_on_its_way_is_interrupted_not_an_internal_error():
+    from datasets.live_signals import interrupt_while_starting, stop_on_signals
+
+    with stop_on_signals() as stop:
+        with pytest.raises(KeyboardInterrupt), interrupt_while_starting(stop):
+            try:
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(5)
+            except KeyboardInterrupt:  # as in numba's compiler callback: swallowed, the compile then fails
+                raise RuntimeError("no compiled object yet") from None
+    with stop_on_signals() as stop:
+        with pytest.raises(RuntimeError, match="a start-up's own error"), interrupt_while_starting(stop):
+            raise RuntimeError("a start-up's own error")  # no signal came: raised as it is
