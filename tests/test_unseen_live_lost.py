@@ -24,8 +24,10 @@ def sim_run():
 
 
 def localize_live(bag, map_yaml, out, *start):
-    """The live node fed the bag's /scan, /odom and /tf_static at 4x: (summary, stderr lines)."""
-    return localize_replayed(bag, map_yaml, out, *start, rate=4.0, topics=("/scan", "/odom", "/tf_static"))
+    """The live node fed the bag's /scan, /odom and /tf_static at 2x: (summary, stderr lines). At 4x
+    (40 scans a second, the filter lost on each) a loaded machine's node passed over some for newer
+    ones (at load 15: 23 of 200, 79 localised in the first 10 s of scans, under the 80 below)."""
+    return localize_replayed(bag, map_yaml, out, *start, rate=2.0, topics=("/scan", "/odom", "/tf_static"))
 
 
 def test_a_live_run_lost_on_every_scan_says_so_as_it_runs_and_as_it_stops(sim_run, tmp_path):
