@@ -2,10 +2,10 @@
 
 1. `calibration` scenario (hill, spins, figure-eights), five seeds, IMU clock offsets -20..+20 ms:
    rotation <= 0.1 deg, translation <= 1 cm on the excited axes, time offset <= 1 ms; spread over seeds;
-   per seed also the offset from the same IMU against the true poses (the odometry's share is the
-   difference) and the gyro's Cramer-Rao bound of the offset along the true motion;
+   per seed also the offset and the lever arm from the same IMU against the true poses (the odometry's
+   share is the difference) and the gyro's Cramer-Rao bound of the offset along the true motion;
    then seeds 9, 13, 21 at 100 s (the simulator's own offset): every reported sigma against the
-   error, per axis (aim: within 3 sigma).
+   error, per axis (aim: within 3 sigma), and the odometry's shares.
 2. Planar orchard rows, no /tf_static: IMU turned 90 deg in yaw, and mounted upside down:
    rotation <= 0.5 deg, offset <= 2 ms, the axes planar driving cannot excite reported unobservable.
 3. End to end: orchard-odometry with the calibration vs with the true extrinsics, same bag: ATE within 10 %
@@ -97,7 +97,7 @@ def run_seeds(quick: bool) -> None:
               f"{100 * e['translation_excited_m']:.2f} cm {e['translation_err_m']}, offset {e['offset_ms']:+.2f} ms "
               f"(sigma {e['offset_sigma_ms']:.2f} ms, error/sigma {abs(e['offset_ms']) / e['offset_sigma_ms']:.2f}), "
               f"unobservable {e['unobservable']}, {e['wall_s']:.0f} s\n    error/sigma {e['per_axis']}", flush=True)
-        print("    " + offset_floor(result, folder, e), flush=True)
+        print("    " + odometry_share(result, folder, e), flush=True)
     for key, target in (("rotation_deg", 0.1), ("translation_excited_m", 0.01), ("offset_ms", 1.0)):
         v = np.abs([r[key] for r in rows])
         print(f"  {key}: max {v.max():.4f} mean {v.mean():.4f} spread (std over seeds) {np.std([r[key] for r in rows]):.4f} "
@@ -107,8 +107,9 @@ def run_seeds(quick: bool) -> None:
     print("\n1b. calibration scenario, 100 s, seeds 9, 13, 21: error/sigma per axis")
     for seed in (9, 13, 21):
         folder = cached_run("calibration", 100.0, seed)
-        e = errors(calibrate(folder / "bag"), folder)
-        print(f"  seed {seed}: {e['per_axis']}", flush=True)
+        result = calibrate(folder / "bag")
+        e = errors(result, folder)
+        print(f"  seed {seed}: {e['per_axis']}\n    {odometry_share(result, folder, e)}", flush=True)
 
 
 def true_pose_estimate(result, folder: Path):
@@ -133,14 +134,15 @@ def tilt_and_yaw(T: np.ndarray, T_true: np.ndarray) -> str:
     return f"tilt {np.hypot(e[0], e[1]):.3f} (x {e[0]:+.3f}, y {e[1]:+.3f}), yaw {e[2]:+.3f} deg"
 
 
-def offset_floor(result, folder: Path, e: dict) -> str:
-    """The offset from the same IMU against the true poses (true_pose_estimate) and the gyro's
-    Cramer-Rao bound."""
+def odometry_share(result, folder: Path, e: dict) -> str:
+    """The offset and the lever arm from the same IMU against the true poses (true_pose_estimate):
+    the odometry's share is the difference; and the gyro's Cramer-Rao bound of the offset."""
     true = true_pose_estimate(result, folder)
     err_ms = 1e3 * (true.time_offset_s - truth(folder)[1])
+    lever_cm = 100 * (result.estimate.T_lidar_imu[:3, 3] - true.T_lidar_imu[:3, 3])
     return (f"offset from the true poses {err_ms:+.2f} ms (sigma {1e3 * true.observability.time_offset_sigma_s:.2f}), "
             f"the odometry's share {e['offset_ms'] - err_ms:+.2f} ms; gyro bound (Cramer-Rao, exact motion) "
-            f"{offset_bound_ms(folder):.2f} ms")
+            f"{offset_bound_ms(folder):.2f} ms; the lever arm's odometry share x {lever_cm[0]:+.2f}, y {lever_cm[1]:+.2f} cm")
 
 
 def offset_bound_ms(folder: Path) -> float:

@@ -3,7 +3,8 @@
     result = calibrate("recording.bag", "out/")        # CalibrationResult; writes calibration.yaml & co.
     result.estimate.T_lidar_imu, result.estimate.time_offset_s, result.summary["sigma"]
 
-Modules in the order of the method: `inputs` (IMU, the other sensor's poses, the prior), `time_offset`
+Modules in the order of the method: `inputs` (IMU, the other sensor's poses, the prior), `deskew_lag`
+(the LiDAR odometry's poses, which trail each change of the turn rate, back at the sweep ends), `time_offset`
 (rate-magnitude correlation), `gyro` (integration over intervals), `rotation` (hand-eye with gyro
 bias and offset), `translation` (lever arm, accelerometer bias, gravity from second differences),
 `joint` (both together), `sandwich` (information from errors that are correlated and largest in the

@@ -16,7 +16,8 @@ def lidar_only_odometry() -> OdometryConfig:
     """The project's registration without the IMU (the IMU is what is being calibrated) and without
     wheel odometry (its frame is the base, not the LiDAR). Every sweep is deskewed again with its
     registered motion: the constant-velocity guess lags in the spin starts and stops that carry the
-    time offset (30 s calibration bag: 22 ms offset error without, 7 ms with)."""
+    time offset (30 s calibration bag: 22 ms offset error without, 7 ms with). Its poses still trail
+    each change of the rate by that scheme; calibration.deskew_lag puts them back at the sweep ends."""
     cfg = OdometryConfig(use_imu=False, use_wheel_odometry=False)
     cfg.scan.redeskew_m = 0.0
     return cfg

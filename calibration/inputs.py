@@ -18,6 +18,7 @@ import numpy as np
 
 from calibration import segments
 from calibration.config import CalibrationConfig
+from calibration.deskew_lag import deskews_twice, sweep_end_poses
 from calibration.errors import (
     CalibrationError, ImuCoverageError, ImuUnitsError, InitialGuessError, MissingTopicError, TooLittleMotionError,
     UnknownFrameError,
@@ -235,6 +236,8 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
     imu = imu_stream(stamps, gyro, accel, epoch, imu_frame)
     warn_gaps(imu, imu_name)
     poses = pose_stream(traj, epoch)
+    if lidar_name is not None and deskews_twice(config.odometry):  # its poses trail each change of the rate
+        poses = sweep_end_poses(poses)
     if lidar_name is None:
         refuse_another_clock(traj.stamps_ns, stamps, trajectory_path, imu_name)
         poses = crop_to(poses, imu)
