@@ -305,5 +305,13 @@ def clean_map(grid: OccupancyGrid, config: CleanupConfig | None = None, trajecto
                                "rows": model.summary(), "site": site, "row_model": model}
 
 
+def uncleaned_report(grid: OccupancyGrid, reason: str) -> dict:
+    """`clean_map`'s report of a map left as it is (`reason`: why): no pass ran, no rows."""
+    counts = _counts(trinary(grid.data))
+    none = RowModel((), 0.0, 0.0, 0.0)
+    return {"passes": dict.fromkeys(PASSES, 0), "rounds": 0, "before": counts, "after": counts,
+            "rows": none.summary(), "site": f"not cleaned: {reason}", "row_model": none}
+
+
 def _counts(t: np.ndarray) -> dict:
     return {"occupied": int((t == OCC).sum()), "free": int((t == FREE).sum()), "unknown": int((t == UNK).sum())}

@@ -241,7 +241,8 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
     from datasets.config import dump_yaml
     from datasets.map_io import save_map
     from datasets.pictures import draw_top_view, grid_image, side_by_side
-    from mapping.cleanup import clean_map
+    from datasets.records import OccupancyGrid
+    from mapping.cleanup import clean_map, uncleaned_report
     from mapping.evidence import evidence_path, write_evidence
 
     grid, hits, weak = builder.finish()
@@ -249,8 +250,15 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
     write_evidence(evidence_path(out / "map.yaml"), hits, weak)
     hits = _protecting_hits(hits, cfg.mapping.cleanup.protect_hits)  # the cleanup holds 1 byte a cell of them
     t0 = time.perf_counter()
-    cleaned, report = clean_map(grid, cfg.mapping.cleanup, trajectory_xy=trajectory.positions_xyz[:, :2],
-                                hits=hits, weak=weak)
+    if (grid.data == OccupancyGrid.FREE).any():
+        cleaned, report = clean_map(grid, cfg.mapping.cleanup, trajectory_xy=trajectory.positions_xyz[:, :2],
+                                    hits=hits, weak=weak)
+    else:  # every pass keeps, removes or fills around free cells: without any it fills the unseen as occupied
+        cleaned, report = grid, uncleaned_report(grid, "no free cell")
+        summary.setdefault("warnings", []).append(
+            f"the map has no free cell: its {builder.scans} scans crossed no cell often enough to clear it (a cell "
+            f"reads free below probability {cfg.mapping.grid.free_probability:g}, after several scans' misses); "
+            f"map_clean.yaml is the map as built: map a longer recording")
     summary["cleanup_s"] = time.perf_counter() - t0
     del hits
     save_map(cleaned, out / "map_clean.yaml")
