@@ -96,6 +96,10 @@ class IcpConfig:
     # 0.0215 -> 0.0151 / 0.0187 m); the level held-out worlds of 490 s move +6 / -1 / +7 % (seeds 1 /
     # 2 / 3; a null change of the subsample seed alone moves seed 3 by 12 %). 0 restores the PCA normal.
     line_ratio: float = 0.02
+    # A map point's cached normal (of normal_neighbours) is recomputed once this share of its
+    # neighbourhood has arrived since (slam/map_index.py: MapIndex refresh_share; 0: at each point
+    # that arrives within it, exact).
+    normal_refresh_share: float = 0.5
     degenerate_ratio: float = 0.02    # translation eigenvalue ratio below this: degenerate scan
     # While the motion is unknown (the first registration, dropped scans) the scan is first found
     # coarsely (slam/coarse_registration.py): from rest the guess is "no motion", and scans of a
@@ -157,6 +161,7 @@ class IcpConfig:
         require(0 <= self.sideways_tilt_deg <= 90, "sideways_tilt_deg must lie in [0, 90]")
         require(self.sideways_correlation_points >= 1, "sideways_correlation_points must be >= 1")
         require(0 <= self.line_ratio < 1, "line_ratio must lie in [0, 1)")
+        require(0 <= self.normal_refresh_share <= 1, "normal_refresh_share must lie in [0, 1]")
         require(0 < self.degenerate_ratio < 1, "degenerate_ratio must lie in (0, 1)")
         self.coarse_voxels_m = tuple(float(v) for v in self.coarse_voxels_m)
         require(all(v > 0 for v in self.coarse_voxels_m), "coarse_voxels_m must be positive sizes (empty: no coarse stage)")

@@ -6,7 +6,8 @@ points, none closer than KISS-ICP's map resolution, first come), so the index ho
 map holds; of those, the first point in each octant (a sub-voxel of cell_m / 2) is searchable, and
 its slot is `row * 8 + octant`. Normals are computed when a point is first matched and cached with
 the reach of their neighbourhood; a point added closer than that reach makes the normal stale (it
-would now be among the neighbours), so a cached normal always equals the one computed afresh.
+would now be among the neighbours), so a cached normal equals the one computed afresh (or, with a
+refresh share, once a share of its neighbours has arrived: MapIndex).
 Nothing is rebuilt per scan: the rows only grow, and are pruned to the robot's surroundings now and
 then. The rows are dense so that neither costs a scan much: they are allocated for 2^17 cells at the
 start (pages never written cost nothing), growing beyond copies them in one block and rehashes only
@@ -195,7 +196,7 @@ def column_floor(points: np.ndarray, cell_m: float, centre_xy=(0.0, 0.0), radius
 
 # --- the index's table ----------------------------------------------------------------------
 @njit(cache=True, nogil=True)
-def _add(keys, rows, row_keys, vox, pts, nrm, reach, used, points, cell_m, min_spacing_m, taken):
+def _add(keys, rows, row_keys, vox, pts, nrm, reach, left, used, points, cell_m, min_spacing_m, taken):
     """KISS-ICP's rule: a cell takes a point while it holds fewer than its capacity and none closer
     than min_spacing_m. Marks `taken`; returns (cells in use, points done): fewer than all when the
     table (kept under half load) or the rows must grow first. A new cell's row is emptied here, so
@@ -269,10 +270,11 @@ def _occupancy(row_keys, pts, used, bits):
 
 
 @njit(cache=True, nogil=True)
-def _publish(keys, rows, bits, pts, nrm, reach, points, cell_m, stale):
+def _publish(keys, rows, bits, pts, nrm, reach, left, points, cell_m, stale):
     """Make points searchable where their octant is empty (cells pruned meanwhile are skipped), set
-    their occupancy bits, and (with `stale`) stale the cached normals whose neighbourhood they
-    enter. Returns how many became searchable."""
+    their occupancy bits, and (with `stale`) count them into the cached normals whose
+    neighbourhood they enter, staling those that have taken as many as they absorb (`left`,
+    set by _normal_of). Returns how many became searchable."""
     half = 0.5 * cell_m
     added = 0
     found_rows = np.empty(27, dtype=np.int64)
@@ -300,7 +302,9 @@ def _publish(keys, rows, bits, pts, nrm, reach, points, cell_m, stale):
             for o in range(8):
                 if not np.isnan(nrm[k, o, 0]) and (
                         (pts[k, o, 0] - x) ** 2 + (pts[k, o, 1] - y) ** 2 + (pts[k, o, 2] - z) ** 2 < reach[k, o]):
-                    nrm[k, o, 0] = np.nan
+                    left[k, o] -= 1
+                    if left[k, o] <= 0:
+                        nrm[k, o, 0] = np.nan
     return added
 
 
@@ -338,7 +342,7 @@ def _key_table(keys, rows, new_row, new_keys, new_rows):
 
 
 @njit(cache=True, nogil=True)
-def _fill_holes(keep, row_keys, vox, pts, nrm, reach):
+def _fill_holes(keep, row_keys, vox, pts, nrm, reach, left):
     """Move the last kept rows into the dropped rows below the count kept, so that the kept rows
     come first and only as many rows move as go (row order changes no search: their results
     follow the cells' positions, not their rows). Returns each row's new row (-1: dropped), the
@@ -360,6 +364,7 @@ def _fill_holes(keep, row_keys, vox, pts, nrm, reach):
         while not keep[tail]:  # there is a kept row at or above `kept` for each hole below it
             tail -= 1
         row_keys[r], vox[r], pts[r], nrm[r], reach[r] = row_keys[tail], vox[tail], pts[tail], nrm[tail], reach[tail]
+        left[r] = left[tail]
         new_row[tail] = r
     return new_row, kept, gone
 
@@ -511,11 +516,12 @@ def _k_nearest(keys, rows, bits, pts, cell_m, x, y, z, k, best_d, best_j, found_
 
 
 @njit(cache=True, inline="always")
-def _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, w, k, best_d, best_j, found_rows, cov,
-               line_ratio):
+def _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cache_left, cell_m, w, k, absorb, best_d, best_j,
+               found_rows, cov, line_ratio):
     """Where flat slot w has no cached normal: compute it from its k nearest and cache it with the
-    squared distance of their farthest (any distance while fewer than k). Sums in scalars (no
-    per-point arrays), each in the order of a sum over the neighbours."""
+    squared distance of their farthest (any distance while fewer than k) and the count of points
+    arriving within it that it absorbs before it is stale (`absorb`; one while fewer than k: each
+    weighs much). Sums in scalars (no per-point arrays), each in the order of a sum over the neighbours."""
     if not np.isnan(cache[w, 0]):
         return
     found = _k_nearest(keys, rows, bits, pts, cell_m, flat[w, 0], flat[w, 1], flat[w, 2], k, best_d, best_j, found_rows)
@@ -541,22 +547,24 @@ def _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, w, k, be
     cov[2, 0], cov[2, 1], cov[2, 2] = sxz, syz, szz
     _surface_normal(cov, cache[w], line_ratio)
     cache_reach[w] = best_d[k - 1] if found == k else np.inf
+    cache_left[w] = absorb if found == k else 1
 
 
 @njit(cache=True, nogil=True)
-def _normals(keys, rows, bits, pts, nrm, reach, cell_m, which, k, line_ratio):
+def _normals(keys, rows, bits, pts, nrm, reach, left, cell_m, which, k, absorb, line_ratio):
     """(K, 3) normals of the stored points `which` (flat slots), computed where stale."""
     flat = pts.reshape(len(pts) * 8, 3)
     cache = nrm.reshape(len(pts) * 8, 3)
     cache_reach = reach.reshape(len(pts) * 8)
+    cache_left = left.reshape(len(pts) * 8)
     out = np.empty((len(which), 3))
     best_d = np.empty(k)
     best_j = np.empty(k, dtype=np.int64)
     found_rows = np.empty(27, dtype=np.int64)
     cov = np.empty((3, 3))
     for q in range(len(which)):
-        _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, which[q], k, best_d, best_j, found_rows, cov,
-                   line_ratio)
+        _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cache_left, cell_m, which[q], k, absorb, best_d,
+                   best_j, found_rows, cov, line_ratio)
         out[q] = cache[which[q]]
     return out
 
@@ -581,7 +589,7 @@ def _prefetch_query(keys, coords, normals, body, R, t, cell_m, q, mode, first, n
 
 
 @njit(cache=True, nogil=True)
-def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dist_m, sigma, k, hint,
+def _plane_system(keys, rows, bits, pts, nrm, reach, left, cell_m, body, R, t, max_dist_m, sigma, k, absorb, hint,
                   mode, anchor, clear, first, line_ratio):
     """The point-to-plane Gauss-Newton system of `body` (N, 3) at (R, t) in one pass: per point the
     nearest searchable point within max_dist_m, its normal n, the residual r = n.(R p + t - q), the
@@ -593,6 +601,7 @@ def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dis
     flat = pts.reshape(none, 3)
     cache = nrm.reshape(none, 3)
     cache_reach = reach.reshape(none)
+    cache_left = left.reshape(none)
     rings = max(1, int(np.ceil(max_dist_m / cell_m)))
     H = np.zeros((6, 6))
     g = np.zeros(6)
@@ -623,7 +632,8 @@ def _plane_system(keys, rows, bits, pts, nrm, reach, cell_m, body, R, t, max_dis
             continue
         match[q] = j
         count += 1
-        _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cell_m, j, k, best_d, best_j, found_rows, cov, line_ratio)
+        _normal_of(keys, rows, bits, pts, flat, cache, cache_reach, cache_left, cell_m, j, k, absorb, best_d, best_j,
+                   found_rows, cov, line_ratio)
         n0, n1, n2 = cache[j, 0], cache[j, 1], cache[j, 2]
         r = n0 * (x - flat[j, 0]) + n1 * (y - flat[j, 1]) + n2 * (z - flat[j, 2])
         mx = n0 * R[0, 0] + n1 * R[1, 0] + n2 * R[2, 0]  # the normal in the body frame
@@ -762,12 +772,18 @@ class MapIndex:
     first in each octant is searchable.
 
     A searchable point is addressed by its slot (an int); slots stay valid until `prune` (which
-    moves rows into the dropped ones): hold them only within one registration."""
+    moves rows into the dropped ones): hold them only within one registration.
+
+    refresh_share : a cached normal of k neighbours is recomputed once round(refresh_share x k)
+    points (at least one) have arrived within its reach; 0: at the first, so that a cached normal
+    always equals the one computed afresh. One more point among k >= 10 turns a surface's normal
+    by little, and most of a map's points arrive next to points already there."""
 
     def __init__(self, cell_m: float, capacity: int = 8, size: int = 1 << 14, rows: int = 1 << 17,
-                 line_ratio: float = 0.0):
+                 line_ratio: float = 0.0, refresh_share: float = 0.0):
         self.cell_m = float(cell_m)
         self.line_ratio = float(line_ratio)  # normals of points on a line: _surface_normal
+        self.refresh_share = float(refresh_share)
         self.capacity = int(capacity)
         self.min_spacing_m = float(np.sqrt(cell_m * cell_m / capacity))  # KISS-ICP's map resolution
         self._min_slots = 1 << max(4, int(np.ceil(np.log2(max(size, 16)))))
@@ -806,7 +822,7 @@ class MapIndex:
 
     def publish(self, points: np.ndarray) -> None:
         """Make taken points (M, 3) searchable: each that finds its octant empty."""
-        self.searchable += _publish(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach,
+        self.searchable += _publish(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach, self._left,
                                     np.ascontiguousarray(points, dtype=np.float64), self.cell_m,
                                     self._normals_cached)
 
@@ -842,17 +858,17 @@ class MapIndex:
         self._keys, self._rows = keys, rows
 
     def _arrays(self) -> tuple:
-        return self._row_keys, self._vox, self._pts, self._nrm, self._reach
+        return self._row_keys, self._vox, self._pts, self._nrm, self._reach, self._left
 
     def _set_rows(self, rows: int) -> None:
         """Resize the per-cell arrays to `rows`, keeping the rows in use (the others are emptied when
         taken: left unwritten, the pages of a grown block cost nothing until then)."""
         fresh = (np.empty(rows, np.int64), np.empty((rows, self.capacity, 3)), np.empty((rows, 8, 3)),
-                 np.empty((rows, 8, 3)), np.empty((rows, 8)))
+                 np.empty((rows, 8, 3)), np.empty((rows, 8)), np.empty((rows, 8), np.int32))
         if self._used:
             for new, old in zip(fresh, self._arrays()):
                 new[: self._used] = old[: self._used]
-        self._row_keys, self._vox, self._pts, self._nrm, self._reach = fresh
+        self._row_keys, self._vox, self._pts, self._nrm, self._reach, self._left = fresh
 
     def _rows_in_slot_order(self) -> np.ndarray:
         return self._rows[self._keys != _EMPTY]
@@ -889,8 +905,12 @@ class MapIndex:
         points within one cell around each (fewer where fewer exist; on one line across the vertical,
         the axis across it nearest the vertical: _surface_normal), cached until a closer point arrives."""
         self._normals_cached = True
-        return _normals(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach, self.cell_m,
-                        np.ascontiguousarray(slots, dtype=np.int64), int(k), self.line_ratio)
+        return _normals(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach, self._left, self.cell_m,
+                        np.ascontiguousarray(slots, dtype=np.int64), int(k), self._absorb(k), self.line_ratio)
+
+    def _absorb(self, k: int) -> int:
+        """The points arriving within a normal of k neighbours' reach that it absorbs before it is stale."""
+        return max(1, int(round(self.refresh_share * k)))
 
     def plane_system(self, body: np.ndarray, T: np.ndarray, max_dist_m: float, sigma: float, k: int,
                      hint: np.ndarray | None = None, clearance: "Clearance | None" = None
@@ -908,9 +928,9 @@ class MapIndex:
         if clearance is not None:
             mode = 2 if clearance.filled else 1
             clearance.filled = True
-        return _plane_system(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach, self.cell_m,
-                             body, np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
-                             float(max_dist_m), float(sigma), int(k), hint, mode, c.anchor, c.clear, c.first,
+        return _plane_system(self._keys, self._rows, self._bits, self._pts, self._nrm, self._reach, self._left,
+                             self.cell_m, body, np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]),
+                             float(max_dist_m), float(sigma), int(k), self._absorb(k), hint, mode, c.anchor, c.clear, c.first,
                              self.line_ratio)
 
 

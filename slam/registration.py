@@ -354,7 +354,8 @@ class ScanMatcher:
         return self._index.voxel_points_near(centre_xy, radius_m)
 
     def _new_index(self) -> MapIndex:
-        return MapIndex(self.scan.map_voxel_m, self.scan.max_points_per_voxel, line_ratio=self.icp.line_ratio)
+        return MapIndex(self.scan.map_voxel_m, self.scan.max_points_per_voxel, line_ratio=self.icp.line_ratio,
+                        refresh_share=self.icp.normal_refresh_share)
 
     def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float, iterations: int, step: float) -> Registration:
         scale = 1.0 / (self.icp.point_sigma_m**2 * self._correlation_points)

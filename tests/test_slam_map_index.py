@@ -1,5 +1,6 @@
 """The map's incremental index holds what KISS-ICP's voxel map holds, finds what a KD-tree over its
-points finds, and its cached normals are the ones computed afresh."""
+points finds, and its cached normals are the ones computed afresh (with a refresh share: once that
+share of their neighbours has arrived)."""
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -90,6 +91,75 @@ def test_cached_normals_equal_fresh_ones_after_points_arrive_around_them():
     fresh = _fresh_normals(index.points(), probe)
     np.testing.assert_allclose(np.abs(np.einsum("qi,qi->q", cached, fresh)), 1.0, atol=1e-9)
     np.testing.assert_allclose(np.linalg.norm(cached, axis=1), 1.0, atol=1e-9)
+
+
+def test_with_a_refresh_share_a_cached_normal_is_recomputed_at_the_arrival_that_completes_the_share():
+    # 25 points on the plane z = 0.075, one an octant (all searchable), normals of k = 10: with
+    # refresh_share 0.3 the centre point's normal absorbs 2 points arriving within its reach (above
+    # the plane, on one side: they turn the fresh normal) and is recomputed, from the 10 nearest, at the 3rd.
+    octants = (0.075, 0.225, 0.375, 0.525, 0.675)
+    grid = np.array([[x, y, 0.075] for x in octants for y in octants])
+    centre = np.array([[0.375, 0.375, 0.075]])
+    tilted = np.array([[0.525, 0.375, 0.2], [0.375, 0.525, 0.2], [0.525, 0.525, 0.22]])
+    index, exact = MapIndex(0.3, refresh_share=0.3), MapIndex(0.3)
+    for m in (index, exact):
+        m.insert(grid)
+    slot = index.nearest(centre, 1e-9)[1]
+    np.testing.assert_allclose(np.abs(index.normals(slot, 10)[0]), [0.0, 0.0, 1.0], atol=1e-12)
+    for arrived in range(1, 4):
+        for m in (index, exact):
+            m.insert(tilted[arrived - 1:arrived])
+        cached = index.normals(slot, 10)[0]
+        fresh = exact.normals(exact.nearest(centre, 1e-9)[1], 10)[0]
+        assert abs(fresh[2]) < 0.999  # the fresh normal has turned with the tilted points
+        if arrived < 3:
+            np.testing.assert_allclose(np.abs(cached), [0.0, 0.0, 1.0], atol=1e-12)
+        else:
+            np.testing.assert_array_equal(cached, fresh)
+
+
+def test_with_a_refresh_share_kept_normals_stay_within_degrees_of_fresh_ones_and_as_near_the_surface():
+    # A plane of 0.01 m noise: normals of 10 neighbours; 2000 points, then 2000 and 4000 more (the
+    # neighbourhoods grow by about 1x and then 2x their points). With refresh_share 0.3 some cached
+    # normals are kept a neighbour or two behind: within a few degrees of the fresh ones, and on
+    # average as near the plane's normal as they are (the noise of 10 neighbours: ~2 degrees).
+    rng = np.random.default_rng(3)
+    normal = np.array([0.2, 0.1, 1.0]) / np.linalg.norm([0.2, 0.1, 1.0])
+    u = np.cross(normal, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    uv = rng.uniform(-3.0, 3.0, (8000, 2))
+    plane = uv[:, :1] * u + uv[:, 1:] * v + rng.normal(0, 0.01, (8000, 1)) * normal
+    shared, exact = MapIndex(0.3, refresh_share=0.3), MapIndex(0.3)
+    for index in (shared, exact):
+        index.insert(plane[:2000])
+    probe = exact.points()[::10]
+    for index in (shared, exact):
+        index.normals(index.nearest(probe, 1e-9)[1], 10)
+    for chunk in (plane[2000:4000], plane[4000:]):
+        for index in (shared, exact):
+            index.insert(chunk)
+        np.testing.assert_array_equal(shared.points(), exact.points())
+        cached = shared.normals(shared.nearest(probe, 1e-9)[1], 10)
+        fresh = exact.normals(exact.nearest(probe, 1e-9)[1], 10)
+        apart_deg = np.degrees(np.arccos(np.clip(np.abs(np.einsum("qi,qi->q", cached, fresh)), 0.0, 1.0)))
+        assert np.any(apart_deg > 0.1)  # some kept
+        assert np.percentile(apart_deg, 95) < 3.0 and apart_deg.max() < 6.0
+        off_deg = lambda n: np.degrees(np.arccos(np.clip(np.abs(n @ normal), 0.0, 1.0))).mean()
+        assert off_deg(cached) < 1.1 * off_deg(fresh)
+    np.testing.assert_allclose(np.abs(fresh), np.abs(_fresh_normals(exact.points(), probe)), atol=1e-9)
+
+
+def test_with_a_refresh_share_a_normal_of_fewer_than_k_neighbours_is_recomputed_at_the_next_point():
+    # Three points on the x axis (normal across the line), then a fourth above the middle one: the
+    # neighbourhood had fewer than k = 10 points, so the one point turns the normal of the (x, z) plane
+    # they now span onto its axis, y.
+    index = MapIndex(0.3, refresh_share=0.5)
+    index.insert(np.array([[0.05, 0.05, 0.05], [0.2, 0.05, 0.05], [0.35, 0.05, 0.05]]))
+    slots = index.nearest(np.array([[0.2, 0.05, 0.05]]), 1e-9)[1]
+    assert abs(index.normals(slots, 10)[0, 0]) < 1e-9
+    index.insert(np.array([[0.2, 0.05, 0.25]]))
+    np.testing.assert_allclose(np.abs(index.normals(slots, 10)[0]), [0.0, 1.0, 0.0], atol=1e-9)
 
 
 def test_closed_form_normals_match_lapack_for_blobs_and_take_an_axis_across_lines():
