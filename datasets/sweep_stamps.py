@@ -72,9 +72,11 @@ class SweepTimes(NamedTuple):
         return bool(self.field is not None and self.field.relative and self.first_ns >= self.header_ns)
 
 
-def header_position(topic: str, sweeps: list[SweepTimes], setting: str | None = None) -> tuple[str, str | None]:
+def header_position(topic: str, sweeps: list[SweepTimes], setting: str | None = None,
+                    live: bool = False) -> tuple[str, str | None]:
     """('start' or 'end', a warning line or None) for a topic from its first sweeps; 'start' where
-    the points' times need no change. setting : auto, start or end (default: `header_stamps_at`'s)."""
+    the points' times need no change. setting : auto, start or end (default: `header_stamps_at`'s).
+    live : the sweeps' `log_ns` are their arrival at a live node (the line says so)."""
     setting = _configured if setting is None else setting
     if not sweeps or not all(s.counts_up for s in sweeps):
         return "start", None
@@ -84,14 +86,16 @@ def header_position(topic: str, sweeps: list[SweepTimes], setting: str | None = 
     span_ns = np.array([s.last_ns - s.header_ns for s in sweeps], dtype=np.int64)
     told = np.any(lag_ns != 0) and np.all((lag_ns >= 0) & (lag_ns < _SAME_CLOCK_NS))
     if told and np.median(lag_ns) < np.median(span_ns) - _MARGIN_NS:
-        return "end", (f"{topic}: header stamps lie at the sweep's end (sweeps logged {np.median(lag_ns) / 1e6:.1f} ms "
+        return "end", (f"{topic}: header stamps lie at the sweep's end (sweeps {'arrive' if live else 'logged'} "
+                       f"{np.median(lag_ns) / 1e6:.1f} ms "
                        f"after their stamp, before their last point at +{np.median(span_ns) / 1e6:.1f} ms): "
                        f"point times counted back from it (--lidar-header-stamp start reads them from the start)")
     if told or sweeps[0].field.name != "t":
         return "start", None
-    return "start", (f"{topic}: Ouster point times 't' read from a header stamp at the sweep's start; the log times "
-                     f"cannot tell (they are the header stamps): a driver that stamps the sweep's end needs "
-                     f"--lidar-header-stamp end")
+    untold = ("their arrival cannot tell (the stamps are of another clock than this machine's)" if live else
+              "the log times cannot tell (they are the header stamps)")
+    return "start", (f"{topic}: Ouster point times 't' read from a header stamp at the sweep's start; {untold}: a "
+                     f"driver that stamps the sweep's end needs --lidar-header-stamp end")
 
 
 def stamped_at_end(scan: LidarScan) -> LidarScan:

@@ -47,7 +47,7 @@ class LiveSweepStamps:
             return
         with self._lock:
             self._sweeps.append(sweep)
-            self.position, note = header_position(self.topic, self._sweeps, self.setting)
+            self.position, note = header_position(self.topic, self._sweeps, self.setting, live=True)
             self.decided = len(self._sweeps) >= SAMPLE_SWEEPS
         if self.decided and note:
             log.warning("warning: %s", note)

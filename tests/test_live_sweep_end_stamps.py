@@ -21,8 +21,9 @@ from datasets.live_codec import POINTCLOUD2, MessageBuilder
 from datasets.records import LidarScan
 from slam.live_sweep_stamps import LiveSweepStamps
 
-UNTOLD = ("warning: points: Ouster point times 't' read from a header stamp at the sweep's start; the log times "
-          "cannot tell (they are the header stamps): a driver that stamps the sweep's end needs --lidar-header-stamp end")
+UNTOLD = ("warning: points: Ouster point times 't' read from a header stamp at the sweep's start; their arrival "
+          "cannot tell (the stamps are of another clock than this machine's): a driver that stamps the sweep's end "
+          "needs --lidar-header-stamp end")
 SPAN_NS = 99_000_000  # a 10 Hz sweep's first to last point
 
 
@@ -63,7 +64,7 @@ def test_sweeps_arriving_just_after_a_header_stamp_at_their_end_are_read_back_fr
         assert np.array_equal(record.point_stamps_ns, measured)
         assert record.stamp_ns == measured[-1]
     assert len(caplog.messages) == 1
-    assert caplog.messages[0].startswith("warning: points: header stamps lie at the sweep's end (sweeps logged ")
+    assert caplog.messages[0].startswith("warning: points: header stamps lie at the sweep's end (sweeps arrive ")
     assert caplog.messages[0].endswith(": point times counted back from it (--lidar-header-stamp start reads them "
                                        "from the start)")
 
