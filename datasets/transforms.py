@@ -122,6 +122,9 @@ def quat_xyzw_of(R: np.ndarray) -> np.ndarray:
     second, most of a short command's start), where the matrices are clearly rotations; scipy's own
     (which projects the others onto SO(3) first, or rejects them) elsewhere."""
     R = np.asarray(R, dtype=np.float64)
+    few = _few_quats(R)
+    if few is not None:
+        return few
     if not _clearly_rotations(R):
         from scipy.spatial.transform import Rotation
 
@@ -147,12 +150,65 @@ def rotvec_of(R: np.ndarray) -> np.ndarray:
     Rotation.from_matrix(R).as_rotvec() to the bit (its series below 1e-3 rad), as quat_xyzw_of."""
     q = quat_xyzw_of(R)
     q = np.where(q[..., 3:4] < 0, -q, q)
+    if q.size <= 4 * _FEW:
+        return np.array([_rotvec_of_quat(*row) for row in q.reshape(-1, 4).tolist()]).reshape(q.shape[:-1] + (3,))
     x, y, z, w = np.moveaxis(q, -1, 0)
     angle = 2.0 * np.arctan2(np.sqrt(x * x + y * y + z * z), w)
     a2 = angle * angle
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = np.where(angle <= 1e-3, 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0, angle / np.sin(angle / 2.0))
     return scale[..., None] * q[..., :3]
+
+
+# Up to this many matrices the conversions run on plain floats, the same arithmetic: numpy's ~20 calls
+# on tiny arrays cost ~0.5 ms, more than scipy's whole call (the odometry converts 1-3 a scan).
+_FEW = 8
+
+
+def _few_quats(R: np.ndarray) -> np.ndarray | None:
+    """quat_xyzw_of on plain floats for at most _FEW matrices (…, 3, 3); None for more, or where one
+    is not clearly a rotation."""
+    if R.size > 9 * _FEW or R.shape[-2:] != (3, 3):
+        return None
+    quats = []
+    for m in R.reshape(-1, 9).tolist():
+        q = _quat_of_rotation(*m)
+        if q is None:
+            return None
+        quats.append(q)
+    return np.array(quats).reshape(R.shape[:-2] + (4,))
+
+
+def _quat_of_rotation(m00, m01, m02, m10, m11, m12, m20, m21, m22) -> tuple | None:
+    """One matrix's quaternion (qx, qy, qz, qw) as quat_xyzw_of computes it, or None where the matrix
+    is not clearly a rotation (_clearly_rotations' bounds)."""
+    rows = ((m00, m01, m02), (m10, m11, m12), (m20, m21, m22))
+    for r in range(3):
+        for c in range(r, 3):
+            gram = rows[r][0] * rows[c][0] + rows[r][1] * rows[c][1] + rows[r][2] * rows[c][2]
+            if not abs(gram - (r == c)) <= (0.5e-12 + 0.5e-5 if r == c else 0.5e-12):
+                return None
+    if not m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20) + m02 * (m10 * m21 - m11 * m20) > 0.5:
+        return None
+    trace = m00 + m11 + m22
+    if m00 >= m11 and m00 >= m22 and m00 >= trace:  # the first maximum, as argmax picks it
+        q = (1.0 - trace + 2.0 * m00, m10 + m01, m20 + m02, m21 - m12)
+    elif m11 >= m22 and m11 >= trace:
+        q = (m10 + m01, 1.0 - trace + 2.0 * m11, m21 + m12, m02 - m20)
+    elif m22 >= trace:
+        q = (m20 + m02, m21 + m12, 1.0 - trace + 2.0 * m22, m10 - m01)
+    else:
+        q = (m21 - m12, m02 - m20, m10 - m01, 1.0 + trace)
+    norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return q[0] / norm, q[1] / norm, q[2] / norm, q[3] / norm
+
+
+def _rotvec_of_quat(x, y, z, w) -> tuple:
+    """rotvec_of's arithmetic for one quaternion with w >= 0, on plain floats."""
+    angle = 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), w)
+    a2 = angle * angle
+    scale = 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0 if angle <= 1e-3 else angle / math.sin(angle / 2.0)
+    return scale * x, scale * y, scale * z
 
 
 def _clearly_rotations(R: np.ndarray) -> bool:

@@ -66,6 +66,10 @@ def test_rotation_vectors_and_quaternions_of_matrices_equal_scipys_to_the_bit():
     np.testing.assert_array_equal(rotvec_of(R), Rotation.from_matrix(R).as_rotvec())
     np.testing.assert_array_equal(quat_xyzw_of(R), Rotation.from_matrix(R).as_quat())
     np.testing.assert_array_equal(rotvec_of(R[7]), Rotation.from_matrix(R[7]).as_rotvec())  # one matrix
+    for k in range(0, len(R), 97):  # a few at a time: on plain floats
+        few = R[k:k + 3]
+        np.testing.assert_array_equal(rotvec_of(few), Rotation.from_matrix(few).as_rotvec())
+        np.testing.assert_array_equal(quat_xyzw_of(few), Rotation.from_matrix(few).as_quat())
     T = np.tile(np.eye(4), (len(R), 1, 1))
     T[:, :3, :3] = R
     quat = Rotation.from_matrix(R).as_quat()
