@@ -62,10 +62,11 @@ def offset_start(folder: Path) -> np.ndarray:
 class ListedRecording:
     """Observations held in memory (what a Recording yields), so that several runs share one pass."""
 
-    def __init__(self, observations, path, description, carmen_log=None):
+    def __init__(self, observations, path, description, carmen_log=None, odometry=None):
         self._observations = list(observations)
         self.path = path
         self.description = description
+        self.odometry = odometry   # the odometry track (its span_ns checks a reference's clock)
         self.skipped = {}
         self.carmen_log = carmen_log
         self.scan_count = len(self._observations)
@@ -78,7 +79,8 @@ def read_once(source: Path, start_s=None, end_s=None) -> ListedRecording:
     from slam.localize_inputs import open_recording
 
     recording = open_recording(source, "wheel", start_s=start_s, end_s=end_s)
-    listed = ListedRecording(recording.observations(), recording.path, recording.description, recording.carmen_log)
+    listed = ListedRecording(recording.observations(), recording.path, recording.description, recording.carmen_log,
+                             recording.odometry)
     listed.skipped = dict(recording.skipped)
     return listed
 
@@ -258,7 +260,7 @@ def cut_recording(rec: ListedRecording, gt, cut_from_s: float, min_carry_m: floa
     # After the cut odometry continues from where it stopped: T' = T_a T_b^-1 T.
     fix = obs[a].T_odom_base @ invert(obs[b].T_odom_base)
     kept = obs[:a] + [Observation(o.stamp_ns, o.scan, o.T_base_sensor, fix @ o.T_odom_base) for o in obs[b:]]
-    listed = ListedRecording(kept, rec.path, rec.description)
+    listed = ListedRecording(kept, rec.path, rec.description, odometry=rec.odometry)
     truth = gt
     carry = float(np.hypot(*(gt.poses[np.searchsorted(gt.stamps_ns, stamps[b]), :2, 3]
                              - gt.poses[np.searchsorted(gt.stamps_ns, stamps[a]), :2, 3])))

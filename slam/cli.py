@@ -189,6 +189,7 @@ def localize(
     version: bool = VersionOpt,
 ) -> None:
     from datasets.config import load_config
+    from slam.amcl_alternatives import relocalised_message
     from slam.config import LocalizeConfig
     from slam.live_stats import lost_at_end, lost_on_all_scans
     from slam.localize_pipeline import run_localization
@@ -236,6 +237,8 @@ def localize(
                    "(no beam with a usable range, or no motion): the poses are the odometry's alone", err=True)
     elif lost := lost_on_all_scans(summary) or lost_at_end(summary):
         typer.echo(f"orchard-localize: warning: {lost}", err=True)
+    for relocalised in summary.get("relocalised", []):
+        typer.echo(f"orchard-localize: warning: {relocalised_message(relocalised)}", err=True)
     if json_out:
         write_results(None, summary, as_json=True)
     else:

@@ -372,6 +372,18 @@ class AmclConfig:
     refine_max_beams: int = 360
     refine_sigma_m: float = 0.05       # end point to obstacle, about the map's resolution
     refine_outlier_m: float = 0.3      # end points further from any obstacle do not pull
+    # Beyond Nav2: while tracking, every alternatives_interval sensor updates, scan-ranked
+    # free-space poses are refined and scored with the same beams as the estimate
+    # (slam.amcl_alternatives); one that beats it by alternatives_margin (mean log-likelihood per
+    # beam) on every check over alternatives_confirm_m of driving restarts the particles there.
+    # A start one orchard alley over explains the scans too, only worse, for the whole run.
+    alternatives_check: bool = True
+    alternatives_interval: int = 4
+    alternatives_candidates: int = 2000
+    alternatives_pool: int = 4
+    alternatives_margin: float = 0.3
+    alternatives_confirm_m: float = 2.0
+    alternatives_min_distance_m: float = 1.0   # nearer hypotheses are the filter's own cloud
     seed: int = 0
 
     def __post_init__(self):
@@ -393,6 +405,10 @@ class AmclConfig:
         require(self.recovery_candidates >= 0, f"recovery_candidates must be >= 0, got {self.recovery_candidates}")
         require(self.resample_interval >= 1, f"resample_interval must be >= 1, got {self.resample_interval}")
         require(self.refine_max_beams >= 3, f"refine_max_beams must be >= 3, got {self.refine_max_beams}")
+        for name in ("alternatives_interval", "alternatives_candidates", "alternatives_pool"):
+            require(getattr(self, name) >= 1, f"{name} must be >= 1, got {getattr(self, name)}")
+        for name in ("alternatives_margin", "alternatives_confirm_m", "alternatives_min_distance_m"):
+            require(getattr(self, name) >= 0, f"{name} must be >= 0, got {getattr(self, name)}")
         require(0 < self.resample_neff_ratio <= 1,
                 f"resample_neff_ratio must lie in (0, 1], got {self.resample_neff_ratio}")
         require(0 <= self.recovery_alpha_slow <= self.recovery_alpha_fast <= 1,

@@ -165,6 +165,8 @@ class LiveLocalizer:
             log.info("first scan localised (%s, frame %s)", topic, record.frame)
             self._first_mid_ns = mid
         self._last_mid_ns = mid
+        if estimate.relocalised:
+            self._tell_relocalised()
         stats.count("processed")
         self._localised += 1
         self._updates += updated
@@ -215,6 +217,13 @@ class LiveLocalizer:
         if message:
             # Keyed "warning" so that the line reads as offline's: "orchard-localize: warning: the filter was lost ..."
             self.session.problems.warning("warning", message)
+
+    def _tell_relocalised(self) -> None:
+        """One line when the filter restarted at a place that explains the scans clearly better, as
+        offline's: "orchard-localize: warning: at 6.0 s the scans fit a place ..."."""
+        from slam.amcl_alternatives import relocalisation_figures, relocalised_message
+
+        log.warning("warning: %s", relocalised_message(relocalisation_figures(self.pf.relocalisations[-1:], self._first_mid_ns)[0]))
 
     def _unusable_scan(self, topic: str) -> None:
         self.unusable_scans += 1
@@ -270,6 +279,7 @@ class LiveLocalizer:
         self.outputs.tf(stamp_ns, T_map_odom @ self.odometry.T_odom_odomraw)
 
     def summary(self) -> dict:
+        from slam.amcl_alternatives import relocalisation_figures
         from slam.localize_outputs import summary_figures
 
         figures = {
@@ -278,6 +288,7 @@ class LiveLocalizer:
             "published_poses": self.outputs.poses_sent, "lost_scans": self.lost_scans,
             "unusable_scans": self.unusable_scans, "sensor_gaps": self.sensor_gaps,
             "odometry_jumps": self.odometry.jumps, "initial_poses": self.initial_poses,
+            "relocalised": relocalisation_figures(self.pf.relocalisations, self._first_mid_ns or 0),
             **self.timings.figures(),
         }
         rows = self.run_rows

@@ -175,6 +175,7 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
     """
     from datasets.cli_common import to_json, write_text_whole
     from datasets.config import dump_yaml
+    from slam.amcl_alternatives import relocalisation_figures
     from slam.localize_inputs import open_recording
     from slam.particle_filter import ParticleFilter
 
@@ -210,6 +211,7 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
                      "start": "initial pose" if initial_pose is not None else "global",
                      **recording.description, "skipped": dict(recording.skipped)}
     summary.update(summary_figures(run))
+    summary["relocalised"] = relocalisation_figures(pf.relocalisations, run.stamps_ns[0])
     if reference is not None:
         summary["ground_truth"] = str(ground_truth)
         summary.update(accuracy(run, reference, cfg.converged_error_m, reference_gap_ns(ground_truth)))

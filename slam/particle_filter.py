@@ -4,11 +4,12 @@ Each `update` (1) predicts every particle with the odometry since the last predi
 robot has moved update_min_d / update_min_a (the gate decides when the sensor update is due; the
 motion below it is kept, not lost), (2) weights them with the laser when a scan is due, (3) takes
 the pose from the heaviest cluster and judges it (explained beams, short/long-term likelihood,
-cluster weight) and, once converged, refines it against the map with the whole scan, (4)
-resamples (selectively when so configured) with a KLD-adaptive count, injecting scan-ranked
-random free-space poses when the short-term likelihood falls below the long-term one, or while
-searching (global start, lost) until converged (augmented MCL). Between sensor updates the pose
-is the last estimate composed with odometry.
+cluster weight) and, once converged, refines it against the map with the whole scan; while
+tracking, it restarts the particles where another place explains the scans clearly better (a start
+one orchard alley over, slam.amcl_alternatives), (4) resamples (selectively when so configured)
+with a KLD-adaptive count, injecting scan-ranked random free-space poses when the short-term
+likelihood falls below the long-term one, or while searching (global start, lost) until converged
+(augmented MCL). Between sensor updates the pose is the last estimate composed with odometry.
 
 While searching, look-alike places are kept in play: a global start spreads global_particles
 (KLD-adaptive down to max_particles), each scan's likelihood is tempered so that it cannot
@@ -16,8 +17,9 @@ collapse the cloud onto the first place that explains it, and the best cluster i
 once it has held over search_confirm_m of driving.
 
 The steps live in their own modules, in the order above: slam.amcl_motion (1),
-slam.amcl_sensor_update (2), slam.amcl_estimate (3), slam.amcl_resampling (4); slam.amcl_start
-places the first particles and the random ones, slam.beam_scan holds the scan and its beams.
+slam.amcl_sensor_update (2), slam.amcl_estimate and slam.amcl_alternatives (3),
+slam.amcl_resampling (4); slam.amcl_start places the first particles and the random ones,
+slam.beam_scan holds the scan and its beams.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import numpy as np
 
 from datasets.records import OccupancyGrid
 from slam import errors
+from slam.amcl_alternatives import CHECK_BEAMS, AlternativeCheck, Relocalisation
 from slam.amcl_estimate import EstimateTracker
 from slam.amcl_motion import MotionUpdate
 from slam.amcl_resampling import LikelihoodTrend, Resampler, resampling_due
@@ -39,7 +42,7 @@ from slam.config import AmclConfig
 from slam.motion_model import compose, inverse
 from slam.pose_clusters import ClusterStats, best_cluster, weighted_pose_stats
 
-__all__ = ["BeamScan", "ParticleFilter", "PoseEstimate", "beam_scan_from_laser"]
+__all__ = ["BeamScan", "ParticleFilter", "PoseEstimate", "Relocalisation", "beam_scan_from_laser"]
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,7 @@ class PoseEstimate:
     updated: bool             # True when this call ran the sensor update
     converged: bool           # the filter believes it is localised (not just small covariance)
     lost: bool                # short-term likelihood collapsed / diverged: do not trust `pose`
+    relocalised: bool = False # this update restarted the filter at a place that explains the scans better
 
 
 class ParticleFilter:
@@ -64,6 +68,8 @@ class ParticleFilter:
         self._free_space = FreeSpace(grid)
         self._sensor = SensorUpdate(grid, self.config)
         self._resampler = Resampler(self.config, self._free_space, self._sensor.field)
+        self._alternatives = AlternativeCheck(self.config, self._free_space, self._sensor.field)
+        self.relocalisations: list[Relocalisation] = []   # every restart at a better place, in order
         self._particles: np.ndarray | None = None
         self._weights: np.ndarray | None = None
         self._resample_hits: np.ndarray | None = None   # a resampling left for `finish_update`
@@ -74,6 +80,7 @@ class ParticleFilter:
         self._motion = MotionUpdate(self.config)
         self._trend = LikelihoodTrend(self.config)
         self._estimate = EstimateTracker(self.config, self._sensor.field)
+        self._alternatives.reset()
         self._updates = 0
 
     @property
@@ -164,15 +171,18 @@ class ParticleFilter:
         # 1. Predict with the whole step since the last prediction.
         self._particles = self._motion.predict(self._particles, odom, scan is not None, self._rng)
         # 2-4. The sensor update, the estimate and resampling, when a scan is due.
-        updated = self._sensor_update(scan, odom) if scan is not None and self._motion.sensor_pending else False
+        relocalised_before = len(self.relocalisations)
+        updated = self._sensor_update(scan, odom, stamp_ns) if scan is not None and self._motion.sensor_pending \
+            else False
         if not defer_resampling:
             self.finish_update()
         est = self._estimate
         pose = est.at(odom)
         return PoseEstimate(int(stamp_ns), pose, est.covariance.copy(), compose(pose, inverse(odom)),
-                            len(self._particles), updated, est.converged, est.lost)
+                            len(self._particles), updated, est.converged, est.lost,
+                            len(self.relocalisations) > relocalised_before)
 
-    def _sensor_update(self, scan: BeamScan, odom: np.ndarray) -> bool:
+    def _sensor_update(self, scan: BeamScan, odom: np.ndarray, stamp_ns: int) -> bool:
         cfg = self.config
         beams = self._beams(scan)
         if len(beams.ranges_m) == 0:
@@ -186,6 +196,12 @@ class ParticleFilter:
         self._estimate.update(self._particles, weighted.weights, hits, odom, self._trend.ratio)
         if self._estimate.converged and cfg.refine_estimate:
             self._estimate.refine(scan)
+        #    While tracking, whether another place explains the scans clearly better.
+        if cfg.alternatives_check and not self._estimate.searching and self._alternatives.due():
+            found = self._alternatives.step(self._estimate.pose, odom, self._beams(scan, CHECK_BEAMS).hits, stamp_ns)
+            if found is not None:
+                self._restart_at(found, odom)
+                return True
         # 4. Resample (KLD count), part of it random poses while the likelihood collapses.
         self._updates += 1
         self._weights = weighted.weights
@@ -194,6 +210,21 @@ class ParticleFilter:
             self._resample_hits = hits
         self._motion.sensor_pending = False
         return True
+
+    def _restart_at(self, found: Relocalisation, odom: np.ndarray) -> None:
+        """Particles drawn around the better place (the initial covariance), at odometry pose
+        `odom` (3,), where the motion update left the old ones; the judgement starts anew."""
+        cfg = self.config
+        covariance = initial_covariance(cfg, None)
+        self._particles = poses_around(found.to_pose, covariance, cfg.max_particles, self._rng)
+        self._weights = np.full(len(self._particles), 1.0 / len(self._particles))
+        self._trend = LikelihoodTrend(cfg)
+        self._estimate = EstimateTracker(cfg, self._sensor.field)
+        self._estimate.start(self._particles, self._weights)
+        self._estimate.pose, self._estimate.odom = found.to_pose.copy(), odom
+        self._alternatives.reset()
+        self._motion.sensor_pending = False
+        self.relocalisations.append(found)
 
     def finish_update(self) -> None:
         """Run the resampling that `update(..., defer_resampling=True)` left, if any."""

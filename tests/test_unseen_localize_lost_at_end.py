@@ -2,7 +2,11 @@
 the side of the truth with a 0.1 m spread) loses track 9.8 s in and searches until it has held a
 place over 5 m of driving; a run that ends before that (--end 15, 150 scans) ended with its last 52
 lost, their poses the filter's guesses, and said nothing (only lost_scans in the summary; the
-warning came only when every scan was lost). Now it says so, with the count and from when."""
+warning came only when every scan was lost). Now it says so, with the count and from when.
+
+The alternative check (slam.amcl_alternatives) finds the right place of this start before the filter
+is lost (relocalised at 6.0 s, no scan lost; tests/test_localize_wrong_alley.py): it is off here, so
+that the runs reach the lost stretch these tests are about."""
 
 import json
 
@@ -11,7 +15,8 @@ import yaml
 
 from test_unseen_localize_map_mistakes import localize
 
-SMALL_SPREAD = {"amcl": {"initial_cov_xx": 0.01, "initial_cov_yy": 0.01, "initial_cov_aa": 0.003}}
+SMALL_SPREAD = {"amcl": {"initial_cov_xx": 0.01, "initial_cov_yy": 0.01, "initial_cov_aa": 0.003,
+                         "alternatives_check": False}}
 
 
 @pytest.fixture(scope="module")
