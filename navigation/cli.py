@@ -61,6 +61,27 @@ def mission_failure(summary: dict) -> str | None:
         return f"the mission ended '{summary['status']}'{reason}"
     if summary.get("collided"):
         return f"the mission completed but the robot collided (closest obstacle {summary['closest_obstacle_m']:.3f} m)"
+    missed = _waypoint_missed(summary.get("waypoints") or [])
+    if missed is not None:
+        lost_s = summary.get("localisation_lost_s") or 0.0
+        lost = f"; the localisation was lost for {lost_s:.1f} s" if lost_s > 0 else ""
+        return f"the mission completed by the robot's estimate, but {missed}{lost}"
+    return None
+
+
+# A stop this far from its waypoint (its true pose) was reached only by a wrong estimate: far beyond
+# any goal tolerance or localisation error of a mission that went right.
+MISSED_WAYPOINT_M, MISSED_WAYPOINT_DEG = 0.5, 45.0
+
+
+def _waypoint_missed(results: list[dict]) -> str | None:
+    """The first stop (its errors from the true pose) `MISSED_WAYPOINT_M` or `MISSED_WAYPOINT_DEG`
+    off its waypoint, in words; None when every stop is within them."""
+    for r in results:
+        off_m = math.hypot(r["longitudinal_m"], r["lateral_m"])
+        if off_m > MISSED_WAYPOINT_M or abs(r["heading_deg"]) > MISSED_WAYPOINT_DEG:
+            return (f"the robot stopped {off_m:.2f} m and {abs(r['heading_deg']):.1f} deg from the waypoint at "
+                    f"({r['x']:.2f}, {r['y']:.2f})")
     return None
 
 
