@@ -20,7 +20,9 @@ Defined behaviour for a misbehaving stream:
 - malformed payloads: counted per topic and logged (rate-limited) by the transport, skipped;
 - scans with a stamp not after the last processed one: dropped ("duplicate", "out_of_order");
 - scans the odometry does not reach (before its window, after it by more than the allowed
-  extrapolation, or across a gap): dropped ("no_odometry"); odometry jumps are bridged
+  extrapolation, or across a gap): dropped ("no_odometry"), but for one ahead of the odometry (at
+  start-up, a sweep before any odometry), held until the odometry over it comes, a newer scan
+  does or `slam.live_inputs.ODOMETRY_HOLD_S` pass; odometry jumps are bridged
   (`slam.live_odometry`); scans whose frame has no extrinsic yet (configured, on `tf_static`, on
   `tf` once two messages agree, or the URDF; a transform on `tf` that changes is never one):
   dropped ("no_extrinsics");

@@ -94,6 +94,7 @@ class LiveLocalizer:
             self.spin_once(0.05)
             if not self._starved_told and time.monotonic() - ready_wall > self.cfg.starved_notice_s:
                 self._tell_starved()
+        self.inputs.drop_held()
         self._tell_behind(final=True)
 
     def _tell_starved(self) -> None:
@@ -140,7 +141,8 @@ class LiveLocalizer:
             return None
         track = self._odometry_over(record, lidar, mid)
         if track is None:
-            stats.drop("no_odometry")
+            if not self.inputs.hold_for_odometry(arrival_ns, record):
+                stats.drop("no_odometry")
             return None
         self._apply_initial_pose()
         # 3. The odometry at the time the scan stands for (the filter's) and at its header stamp (the
