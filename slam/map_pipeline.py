@@ -355,6 +355,8 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
             builder, trajectory, ran_odometry = _grid_from_lidar_bag(source, lidar, poses, cfg, out, progress, summary,
                                                                      ground_truth, imu_topic=imu_topic,
                                                                      odom_topic=odom_topic)
+            if not ran_odometry:  # the poses given: scored here, as the odometry scores its own
+                summary.update(_planar_accuracy(trajectory, ground_truth))
             _write_outputs(out, builder, cfg, trajectory, not ran_odometry, summary)
     summary["wall_s"] = time.perf_counter() - wall0
     write_text_whole(out / "summary.json", to_json(summary) + "\n")
@@ -365,7 +367,8 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
 
 
 def _planar_accuracy(trajectory: Trajectory, ground_truth) -> dict:
-    """ATE of the mapped base poses of a planar laser's run (2D SLAM, or the poses given) against
+    """ATE of the mapped base poses of a planar laser's run (2D SLAM, or the poses given; a 3D
+    LiDAR's run with poses given too) against
     `ground_truth` (TUM of the base frame, or a corrected CARMEN log) after their SE(2) alignment in
     the plane (an SE(3) one turns a straight drive about its own line). None: nothing."""
     if ground_truth is None:
