@@ -14,7 +14,13 @@ Exact for a steady turn, the poses trail every change of the turn rate (spin sta
 calibration drive: 6-8 mrad for 0.3 s, where the rate changes carry the time offset). The sweep
 means m_k are read back from the poses, and the sweep-end pose of a motion that is quadratic over
 three sweeps is x_k = m_{k+1} / 3 + 5 m_k / 6 - m_{k-1} / 6: five poses, weights END_WEIGHTS, in
-the tangent space at pose k (positions are deskewed the same way).
+the tangent space at pose k.
+
+Rotations only: a sweep determines its rotation all round, its translation along an orchard row
+only by the trunks, so the premise holds for the rotations; the positions turned back as well made
+the planar rows' calibration worse (175 s, IMU turned 90 deg / upside down: rotation error 0.499 /
+0.456 deg from the odometry's poses, 0.508 / 0.450 with the rotations turned back, 0.562 / 0.477
+with the positions too). The positions stay the odometry's.
 """
 
 from __future__ import annotations
@@ -37,9 +43,10 @@ def deskews_twice(odometry_config) -> bool:
 
 
 def sweep_end_poses(poses: PoseStream) -> PoseStream:
-    """The poses (K,) at their stamps, from the odometry's; poses whose five neighbours do not lie
-    at the regular sweep interval (the first ones, dropped sweeps, the last) stay as they are."""
-    t, R, p = poses.t_s, poses.R_world_sensor, poses.p_world_sensor
+    """The poses (K,) with their rotations at the sweep ends, from the odometry's; poses whose five
+    neighbours do not lie at the regular sweep interval (the first ones, dropped sweeps, the last)
+    stay as they are. Positions are kept."""
+    t, R = poses.t_s, poses.R_world_sensor
     lo, hi = -min(END_WEIGHTS), max(END_WEIGHTS)
     if len(t) < lo + hi + 1:
         return poses
@@ -48,12 +55,10 @@ def sweep_end_poses(poses: PoseStream) -> PoseStream:
     k = np.arange(lo, len(t) - hi)
     window = np.all([regular[k + j - 1] for j in range(-lo + 1, hi + 1)], axis=0)
     k = k[window]
-    phi, dp = np.zeros((len(k), 3)), np.zeros((len(k), 3))
+    phi = np.zeros((len(k), 3))
     for j, w in END_WEIGHTS.items():
         if j:
             phi += w * log_so3(np.swapaxes(R[k], 1, 2) @ R[k + j])
-            dp += w * (p[k + j] - p[k])
-    R_end, p_end = R.copy(), p.copy()
+    R_end = R.copy()
     R_end[k] = R[k] @ exp_so3(phi)
-    p_end[k] = p[k] + dp
-    return PoseStream(t, R_end, p_end, poses.frame)
+    return PoseStream(t, R_end, poses.p_world_sensor, poses.frame)

@@ -49,16 +49,18 @@ def _errors_mrad_mm(poses, t):
     return rot, 1e3 * np.linalg.norm(poses.p_world_sensor - p, axis=1)
 
 
-def test_the_odometrys_scheme_trails_a_spin_start_and_the_sweep_end_poses_far_less():
+def test_the_odometrys_scheme_trails_a_spin_start_and_the_sweep_end_rotations_far_less():
     t = np.arange(1, 41) * SWEEP_S
     odometry = _odometry(t)
     rot, pos = _errors_mrad_mm(odometry, t)
     assert rot.max() > 6.0 and pos.max() > 1.5          # 6.1 mrad and 1.5 mm behind at 2.2 s
     assert pos[-8:].min() > 0.2                         # and inside the circle of a steady spin (0.22 mm)
-    rot, pos = _errors_mrad_mm(sweep_end_poses(odometry), t)
+    ends = sweep_end_poses(odometry)
+    rot, _ = _errors_mrad_mm(ends, t)
     # left: the rate's smoothstep is not quadratic over three sweeps at its corners (1.16 mrad at 2.4 s)
-    assert rot.max() < 1.2 and pos.max() < 0.3
-    assert rot[-8:-1].max() < 1e-6 and pos[-8:-1].max() < 0.01
+    assert rot.max() < 1.2
+    assert rot[-8:-1].max() < 1e-6
+    np.testing.assert_array_equal(ends.p_world_sensor, odometry.p_world_sensor)  # positions: the odometry's
 
 
 def test_a_steady_turn_at_a_steady_speed_is_left_as_it_is():
