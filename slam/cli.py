@@ -211,14 +211,7 @@ def localize(
         write_results(None, summary, as_json=json_out)
         if not json_out:
             print_summary(f"orchard-localize --live -> {out}", summary)
-        # Results are on disk and printed: skip the interpreter's teardown (about 0.5-1.5 s of
-        # finalisers), so that SIGTERM ends the process well within its 2 s budget.
-        import os
-        import sys
-
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(0)
+        return  # `localize_main` skips the interpreter's teardown once `guarded` has settled the folder
     refuse_without_live(listen, connect, zenoh_config, namespace, key_style, domain_id,
                         "orchard-localize reads SOURCE and opens no connection")
     if source is None:
