@@ -29,8 +29,10 @@ replay_app = make_app("Publish a bag's messages over Zenoh (ROS 2 CDR) with thei
 @info_app.command()
 @guarded("orchard-info", report_recovery=False)  # its report carries the notes
 def info(
-    path: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder/.db3/.mcap, CARMEN log, KITTI/PCD folder."),
-    output: Optional[Path] = OutputOpt,
+    path: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder/.db3/.mcap, CARMEN log, KITTI/PCD folder "
+                                "or EuRoC sequence folder."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Folder to write summary.json to (default: "
+                                          "none, the report is printed)."),
     json_out: bool = JsonOpt,
     version: bool = VersionOpt,
 ) -> None:
@@ -101,7 +103,7 @@ def sim(
 @replay_app.command()
 @guarded("orchard-replay")
 def replay(
-    bag: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3 or .mcap."),
+    bag: Path = typer.Argument(..., help="ROS 1 .bag, ROS 2 bag folder, .db3, .mcap or CARMEN log."),
     rate: float = typer.Option(1.0, "--rate", help="Bag seconds per wall second (2 = twice real time)."),
     topics: Optional[list[str]] = typer.Option(None, "--topics", help="Topic to publish (repeatable; default all)."),
     wait: float = typer.Option(60.0, "--wait", help="Seconds to wait for a subscriber before starting (0: start at once)."),
