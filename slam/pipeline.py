@@ -143,9 +143,10 @@ class ScanSync:
         self._pending.append((scan, max(hi, scan.stamp_ns), lo, hi))
 
     @property
-    def waiting(self) -> bool:
-        """Whether a scan waits to be released."""
-        return bool(self._pending)
+    def releasable(self) -> bool:
+        """Whether `ready()` releases a scan now."""
+        return bool(self._pending) and (len(self._pending) > self.max_pending_scans
+                                        or self._streams_reach(self._pending[0][1]))
 
     def ready(self, final: bool = False):
         """(scan, imu samples, wheel odometry or None) for each scan that can go now (all when final)."""
@@ -514,19 +515,20 @@ def _stream(reader, inputs: _Inputs, odometry, sync: ScanSync, span, progress, r
     stream = _Stream(sync, RunLog(), SkippedScans())
     units = GyroUnitsCheck(inputs.imu, odometry.config, odometry.T_body_lidar, odometry.use_imu)  # deg/s: refused
     seen = [0.0, 0.0]  # bag seconds decoded, of total: reported from this thread
-    decode_s = [0.0]   # the CPU of the decoding alone, in whichever thread reads
+    decode_s = [0.0]   # the CPU of the decoding (and the buffering of its records), in whichever thread reads
 
     def released():
         """(scan, imu samples, wheel odometry or None) as `sync` releases them, each seen by the check."""
         records = iter(reader.records(topics, start_s=span[0], end_s=span[1],
                                       progress=lambda done, total: seen.__setitem__(slice(None), (done, total))))
+        # The clock is read around the releases only (once a scan), not around each record: a read
+        # costs ~4 us, and at 200 Hz the IMU's records are most of a bag's 16k a minute.
+        cpu0 = time.thread_time()
         while True:
-            cpu0 = time.thread_time()
             try:
                 item = next(records, None)
             except DatasetError as exc:  # a bag damaged mid-stream: what read so far goes on as the stream's end
                 stream.stopped_by, item = exc, None
-            decode_s[0] += time.thread_time() - cpu0
             if item is None:
                 break
             topic, record = item
@@ -536,8 +538,11 @@ def _stream(reader, inputs: _Inputs, odometry, sync: ScanSync, span, progress, r
                 sync.add_odom(odometry_in_base(record, inputs.T_base_odom_child, inputs.base))
             else:
                 sync.add_scan(record)
-            if sync.waiting:  # most records are IMU samples between scans, with nothing to release
+            if sync.releasable:  # most records are IMU samples between scans, with nothing to release
+                decode_s[0] += time.thread_time() - cpu0
                 yield from units.watch(sync.ready())
+                cpu0 = time.thread_time()
+        decode_s[0] += time.thread_time() - cpu0
         yield from units.watch(sync.ready(final=True))
 
     feed = Prefetch(released, depth=read_ahead_chunks, flush=lambda item: True) if read_ahead_chunks \
