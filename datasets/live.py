@@ -213,6 +213,22 @@ class LiveSession:
         self._subscribers.append(self._session.declare_subscriber(self.key(topic, msgtype), on_sample))
         return stats
 
+    def probe_keys(self, topic: str, msgtype: str) -> set[str]:
+        """The keys `topic` arrives on under any namespace or domain, this session's own included:
+        a set filled on the transport's thread, for telling a user why nothing comes on the key
+        this session uses. Payloads are not read."""
+        name = topic.strip("/")
+        pattern = f"**/{name}" if self.cfg.key_style == "bridge" else f"*/**/{name}/**"
+        keys: set[str] = set()
+
+        def on_sample(sample) -> None:
+            key = str(sample.key_expr)
+            if key not in keys:
+                keys.add(key)
+
+        self._subscribers.append(self._session.declare_subscriber(pattern, on_sample))
+        return keys
+
     def close(self) -> None:
         if self._session is None:
             return

@@ -130,6 +130,7 @@ class LiveInputs:
         t = cfg.topics
         self.stats: dict[str, TopicStats] = {}
         self.buffers: dict[str, LatestBuffer] = {}
+        self._probes: dict[str, tuple[str, set[str]]] = {}
         # Sweeps with their point times read from the header where it lies, as offline.
         self.sweep_stamps = LiveSweepStamps(t.points, cfg.localize.lio.lidar_header_stamp)
         for name, topic, msgtype in (("points", t.points, POINTCLOUD2), ("scan", t.scan, LASERSCAN)):
@@ -138,6 +139,8 @@ class LiveInputs:
                 self.buffers[name] = LatestBuffer(stats, cfg.scan_buffer, self._wake)
                 convert = self.sweep_stamps.convert if name == "points" else None
                 self.stats[topic] = session.subscribe(topic, msgtype, self.buffers[name].put, convert)
+                if hasattr(session, "probe_keys"):   # where the scans go instead, if nothing comes
+                    self._probes[topic] = (key_expr(topic, msgtype, session.cfg), session.probe_keys(topic, msgtype))
         odom_stats = session.stats.setdefault(t.odom, TopicStats(t.odom))
         self.odometry = OdometryWindow(odom_stats, cfg.odometry_window_s, cfg.odometry_jump_speed_mps,
                                        cfg.odometry_jump_yaw_rate_radps, max_gap_s=cfg.localize.max_odometry_gap_s,
@@ -349,6 +352,10 @@ class LiveInputs:
             [f"nothing has connected to {', '.join(listen)}"] if listen else [])
         return f"no process is connected ({'; '.join(parts)}): is the robot or orchard-replay running there?"
 
+    def _keys_elsewhere(self) -> list[str]:
+        """The keys the scan topics arrived on, other than those subscribed."""
+        return sorted(key for own, keys in self._probes.values() for key in list(keys) if key != own)
+
     def starved_message(self) -> str | None:
         """What keeps the node from localising when no scan has been localised yet, else None:
         nothing on the scan keys (a topic name, namespace or endpoint that does not match), or
@@ -359,6 +366,11 @@ class LiveInputs:
         if any(s.processed for s in scan_stats):
             return None
         if not any(s.received for s in scan_stats):
+            elsewhere = self._keys_elsewhere()
+            if elsewhere:
+                return (f"no scan on {' or '.join(self.scan_keys())} yet, but they arrive on {', '.join(elsewhere)}: "
+                        f"published under another --namespace{', --domain-id' if self.session.cfg.key_style != 'bridge' else ''} "
+                        f"than this node's ({self.session.cfg.namespace.strip('/') or 'none'})")
             alone = self._unconnected()
             if alone:
                 return f"no scan on {' or '.join(self.scan_keys())} yet: still waiting, and {alone}"
