@@ -148,10 +148,13 @@ def quat_xyzw_of(R: np.ndarray) -> np.ndarray:
 def rotvec_of(R: np.ndarray) -> np.ndarray:
     """Rotation matrices (…, 3, 3) -> rotation vectors (…, 3) (rad): scipy's
     Rotation.from_matrix(R).as_rotvec() to the bit (its series below 1e-3 rad), as quat_xyzw_of."""
+    R = np.asarray(R, dtype=np.float64)
+    if R.size <= 9 * _FEW and R.shape[-2:] == (3, 3):
+        quats = [_quat_of_rotation(*m) for m in R.reshape(-1, 9).tolist()]
+        if None not in quats:
+            return np.array([_rotvec_of_quat(*q) for q in quats]).reshape(R.shape[:-2] + (3,))
     q = quat_xyzw_of(R)
     q = np.where(q[..., 3:4] < 0, -q, q)
-    if q.size <= 4 * _FEW:
-        return np.array([_rotvec_of_quat(*row) for row in q.reshape(-1, 4).tolist()]).reshape(q.shape[:-1] + (3,))
     x, y, z, w = np.moveaxis(q, -1, 0)
     angle = 2.0 * np.arctan2(np.sqrt(x * x + y * y + z * z), w)
     a2 = angle * angle
@@ -204,7 +207,9 @@ def _quat_of_rotation(m00, m01, m02, m10, m11, m12, m20, m21, m22) -> tuple | No
 
 
 def _rotvec_of_quat(x, y, z, w) -> tuple:
-    """rotvec_of's arithmetic for one quaternion with w >= 0, on plain floats."""
+    """rotvec_of's arithmetic for one quaternion, on plain floats (w made >= 0 first, as there)."""
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
     angle = 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), w)
     a2 = angle * angle
     scale = 2.0 + a2 / 12.0 + 7.0 * a2 * a2 / 2880.0 if angle <= 1e-3 else angle / math.sin(angle / 2.0)
