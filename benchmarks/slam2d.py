@@ -14,6 +14,8 @@ Per log:
   corrected relation by this much; on relations across in-place turns, whose scans do not
   overlap, ICP bridged through the scan halfway through the turn does the same; the SLAM's
   relation is compared with the ICP one too;
+- the relation error split by the relation's rotation and by its length, and the minutes of the
+  log whose relations add most to the mean (each relation counted at its first pose);
 - consecutive reference poses (about 1 m or 3 s apart) whose pairwise ICP is well conditioned
   (`consecutive_arbitration`): the SLAM's and the reference's distance from ICP there, and on the
   worst tenth of the SLAM's relations which of the two ICP sides with;
@@ -148,15 +150,38 @@ def consecutive_arbitration(log, idx, ref_xyt, all_xyt) -> dict:
             "worst_icp_vs_slam_m": float(worst[:, 2].mean()), "worst_slam_nearer": float((worst[:, 2] < worst[:, 1]).mean())}
 
 
-def error_by_rotation(est_xyt, ref_xyt, i, j, edges_deg=(0, 45, 90, 135, 181)) -> list[tuple]:
-    """(low, high, relations, mean translational error m) per bin of the relation's rotation."""
+def _relation_errors(est_xyt, ref_xyt, i, j) -> tuple[np.ndarray, np.ndarray]:
+    """(R,) translational error (m) of each relation (i, j), and (R, 3) the reference relations."""
     from slam.pose2d import between
 
     d_ref = between(ref_xyt[i], ref_xyt[j])
-    err = np.linalg.norm(between(d_ref, between(est_xyt[i], est_xyt[j]))[:, :2], axis=1)
-    rot = np.degrees(np.abs(d_ref[:, 2]))
-    masks = [(lo, hi, (rot >= lo) & (rot < hi)) for lo, hi in zip(edges_deg[:-1], edges_deg[1:])]
+    return np.linalg.norm(between(d_ref, between(est_xyt[i], est_xyt[j]))[:, :2], axis=1), d_ref
+
+
+def _binned(err: np.ndarray, value: np.ndarray, edges) -> list[tuple]:
+    masks = [(lo, hi, (value >= lo) & (value < hi)) for lo, hi in zip(edges[:-1], edges[1:])]
     return [(lo, hi, int(m.sum()), float(err[m].mean())) for lo, hi, m in masks if m.any()]
+
+
+def error_by_rotation(est_xyt, ref_xyt, i, j, edges_deg=(0, 45, 90, 135, 181)) -> list[tuple]:
+    """(low, high, relations, mean translational error m) per bin of the relation's rotation."""
+    err, d_ref = _relation_errors(est_xyt, ref_xyt, i, j)
+    return _binned(err, np.degrees(np.abs(d_ref[:, 2])), edges_deg)
+
+
+def error_by_length(est_xyt, ref_xyt, i, j, edges_m=(0.0, 0.5, 1.0, 2.0, 4.0, np.inf)) -> list[tuple]:
+    """(low, high, relations, mean translational error m) per bin of the relation's length."""
+    err, d_ref = _relation_errors(est_xyt, ref_xyt, i, j)
+    return _binned(err, np.linalg.norm(d_ref[:, :2], axis=1), edges_m)
+
+
+def worst_minutes(est_xyt, ref_xyt, i, j, stamps_ns, count: int = 5) -> list[tuple]:
+    """(minute of the log, relations, mean translational error m) of the `count` minutes whose
+    relations (counted at their first pose) add most to the mean error: where in the log it lies."""
+    err, _ = _relation_errors(est_xyt, ref_xyt, i, j)
+    minute = ((np.asarray(stamps_ns)[i] - stamps_ns[0]) // 60_000_000_000).astype(np.int64)
+    rows = [(int(m), int((minute == m).sum()), float(err[minute == m].mean())) for m in np.unique(minute)]
+    return sorted(rows, key=lambda r: -r[2] * r[1])[:count]
 
 
 def evaluate(name: str, data: Path, out: Path, spread: int = 0) -> dict:
@@ -186,6 +211,8 @@ def evaluate(name: str, data: Path, out: Path, spread: int = 0) -> dict:
         row[label] = {**trajectory_error(xyt, ref_xyt), **relation_error(xyt, ref_xyt, i, j)}
 
     row["by_rotation"] = error_by_rotation(est, ref_xyt, i, j)
+    row["by_length"] = error_by_length(est, ref_xyt, i, j)
+    row["worst_minutes"] = worst_minutes(est, ref_xyt, i, j, ref.stamps_ns)
     revisit = np.abs(ref.stamps_ns[j] - ref.stamps_ns[i]) > 10e9   # the pairs within 1 m, further apart in time
     row["by_kind"] = [(kind, int(m.sum()), relation_error(est, ref_xyt, i[m], j[m])["trans_mean_m"])
                       for kind, m in (("within 10 s", ~revisit), ("revisits", revisit)) if m.any()]
@@ -265,6 +292,10 @@ def main() -> None:
               f"odometry {o['rot_mean_deg']:.3f} +- {o['rot_std_deg']:.3f} deg")
         print("relation error by the relation's rotation: " + ", ".join(
             f"{lo}-{min(hi, 180)} deg {e:.4f} m ({n})" for lo, hi, n, e in r["by_rotation"]))
+        print("relation error by the relation's length: " + ", ".join(
+            f"{lo:g}-{hi:g} m {e:.4f} m ({n})" for lo, hi, n, e in r["by_length"]))
+        print("minutes of the log whose relations add most error: " + ", ".join(
+            f"minute {m} {e:.4f} m ({n})" for m, n, e in r["worst_minutes"]))
         if r["spread"]:
             runs = np.array([s["trans_mean_m"], *r["spread"]])
             print(f"run-to-run spread (edge floor x 1, 1.005, ...): relation error {runs.mean():.4f} +- {runs.std():.4f} m "
