@@ -390,5 +390,8 @@ class LiveInputs:
                                   f"(tf_static, an unchanging one on {key_expr(t.tf, TFMESSAGE, c)}, --T-base-lidar)"}
         if self._odom_unjoined is not None:
             hints["no_odometry"] = f"{self._odom_unjoined} (publish it on tf_static)"
-        hint = hints.get(dropped.most_common(1)[0][0])
+        first = dropped.most_common(1)[0][0]
+        hint = hints.get(first)
+        if hint and first != "no_odometry" and not self._odom_stats.received:   # the next thing missing, said now
+            hint += f"; and nothing on {key_expr(t.odom, ODOMETRY, c)} yet"
         return f"scans arrive but none was localised (dropped: {reasons})" + (f": {hint}" if hint else "")

@@ -58,4 +58,4 @@ def test_scans_under_another_namespace_are_named_with_this_nodes():
 def test_scans_on_the_nodes_own_key_are_not_taken_for_another_namespace():
     assert starved_after_a_sweep("robot1", "robot1") == (
         "scans arrive but none was localised (dropped: 1 no_extrinsics): no transform from base_link to the scan's "
-        "frame (tf_static, an unchanging one on robot1/tf, --T-base-lidar)")
+        "frame (tf_static, an unchanging one on robot1/tf, --T-base-lidar); and nothing on robot1/odom yet")
