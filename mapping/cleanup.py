@@ -190,13 +190,14 @@ def remove_leaks(t: np.ndarray, width_cells: int, trajectory_rc: np.ndarray | No
 
 
 def delineate(t: np.ndarray, mode: str, outside: str, margin_cells: int,
-              trajectory_rc: np.ndarray | None) -> np.ndarray:
+              trajectory_rc: np.ndarray | None, keep: np.ndarray | None = None) -> np.ndarray:
     """Everything outside the operational region becomes `outside` (unknown or occupied).
 
     explored: the known cells; reachable: the free cells connected to the robot's trajectory;
     either grown by `margin_cells` (so the structure bounding it stays inside) with holes filled.
+    keep (H, W) bool: cells that stay inside all the same (`row_tree_cells`).
     """
-    region = operational_region(t, mode, margin_cells, trajectory_rc)
+    region = operational_region(t, mode, margin_cells, trajectory_rc, keep)
     if region is None:
         return t
     out = t.copy()
@@ -204,7 +205,8 @@ def delineate(t: np.ndarray, mode: str, outside: str, margin_cells: int,
     return out
 
 
-def operational_region(t: np.ndarray, mode: str, margin_cells: int, trajectory_rc: np.ndarray | None):
+def operational_region(t: np.ndarray, mode: str, margin_cells: int, trajectory_rc: np.ndarray | None,
+                       keep: np.ndarray | None = None):
     """(H, W) bool, the region `delineate` keeps, or None where it keeps everything."""
     if mode == "none":
         return None
@@ -212,7 +214,25 @@ def operational_region(t: np.ndarray, mode: str, margin_cells: int, trajectory_r
     if not core.any():
         return None
     region = ndimage.binary_dilation(core, structure=_EIGHT, iterations=max(margin_cells, 0)) if margin_cells else core
+    if keep is not None:
+        region |= keep
     return ndimage.binary_fill_holes(region)
+
+
+def row_tree_cells(t: np.ndarray, grid: OccupancyGrid, model: RowModel, margin_cells: int) -> np.ndarray | None:
+    """(H, W) bool: the occupied blobs of `t` centred on `model`'s rows (trees, thin trunks, end
+    posts), grown by `margin_cells`, or None without rows. The boundary keeps them:
+    the sensor sees trees far beyond the free space the robot's trajectory reaches, and a row cut
+    back to that free space loses its far trees (a shorter row, or none left of it)."""
+    if not model.found:
+        return None
+    labels, n = ndimage.label(t == OCC, structure=_EIGHT)
+    if n == 0:
+        return None
+    centre_rc = np.asarray(ndimage.center_of_mass(np.ones_like(labels), labels, np.arange(1, n + 1))).reshape(-1, 2)
+    on_row = np.r_[False, model.on_row(grid.grid_to_world(centre_rc))]
+    trees = on_row[labels]
+    return ndimage.binary_dilation(trees, structure=_EIGHT, iterations=margin_cells) if margin_cells > 0 else trees
 
 
 def apply_zones(t: np.ndarray, grid: OccupancyGrid, zones: Zones | None) -> np.ndarray:
@@ -265,6 +285,8 @@ def clean_map(grid: OccupancyGrid, config: CleanupConfig | None = None, trajecto
     model = detect_rows(grid.with_data(t), cfg.rows) if cfg.orchard else RowModel((), 0.0, 0.0, 0.0)
     lane_cells = int(round(cfg.lane_blob_max_m / res))
     clearance_cells = int(round(cfg.lane_clearance_m / res))
+    margin_cells = int(math.ceil(cfg.boundary_margin_m / res))
+    row_trees = row_tree_cells(t, grid, model, margin_cells)  # the rows of the map as built
     small_passes = {
         "speckle": lambda t: remove_speckle(t, cfg.speckle_max_cells, hits, cfg.protect_hits),
         "lanes": lambda t: remove_lane_blobs(t, grid, model, lane_cells, clearance_cells, hits, cfg.protect_hits),
@@ -274,8 +296,7 @@ def clean_map(grid: OccupancyGrid, config: CleanupConfig | None = None, trajecto
         "unknown_islands": lambda t: fill_unknown_islands(t, cfg.unknown_island_max_cells),
         "gaps": lambda t: close_gaps(t, int(round(cfg.gap_close_m / res))),
         "leaks": lambda t: remove_leaks(t, int(round(cfg.leak_width_m / res)), traj_rc),
-        "boundary": lambda t: delineate(t, cfg.boundary, cfg.outside, int(math.ceil(cfg.boundary_margin_m / res)),
-                                        traj_rc),
+        "boundary": lambda t: delineate(t, cfg.boundary, cfg.outside, margin_cells, traj_rc, row_trees),
         "zones": lambda t: apply_zones(t, grid, zones),
     }
     before = _counts(t)

@@ -90,8 +90,8 @@ def _leaks(work: WorkingGrid, width_cells: int, trajectory_rc) -> int:
     return changed + clear_stranded_free(work.t, work.k, work.bits)
 
 
-def _boundary(work: WorkingGrid, cfg: CleanupConfig, margin_cells: int, trajectory_rc) -> int:
-    region = cleanup.operational_region(work.classes(), cfg.boundary, margin_cells, trajectory_rc)
+def _boundary(work: WorkingGrid, cfg: CleanupConfig, margin_cells: int, trajectory_rc, row_trees) -> int:
+    region = cleanup.operational_region(work.classes(), cfg.boundary, margin_cells, trajectory_rc, row_trees)
     if region is None:
         return 0
     return fill_outside(work.t, work.k, region, np.int8(OCC if cfg.outside == "occupied" else UNK), work.bits)
@@ -125,6 +125,8 @@ def clean_on_working_grid(grid: OccupancyGrid, cfg: CleanupConfig, k: int, traje
     protected_work = None if protected is None else any_in_blocks(protected, k).astype(np.int64)
     model = detect_rows(work.as_grid(work.classes()), cfg.rows) if cfg.orchard else RowModel((), 0.0, 0.0, 0.0)
     lane_cells, clearance_cells = int(round(cfg.lane_blob_max_m / res)), int(round(cfg.lane_clearance_m / res))
+    margin_cells = int(math.ceil(cfg.boundary_margin_m / res))
+    row_trees = cleanup.row_tree_cells(work.classes(), work.grid, model, margin_cells)  # the rows as built
     small_passes = {
         "speckle": lambda: remove_speckle_in_tiles(work, cfg.speckle_max_cells, protected),
         "lanes": lambda: _carried(work, lambda c: cleanup.remove_lane_blobs(
@@ -135,7 +137,7 @@ def clean_on_working_grid(grid: OccupancyGrid, cfg: CleanupConfig, k: int, traje
         "unknown_islands": lambda: fill_unknown_islands_in_tiles(work, cfg.unknown_island_max_cells),
         "gaps": lambda: _carried(work, lambda c: cleanup.close_gaps(c, int(round(cfg.gap_close_m / res)))),
         "leaks": lambda: _leaks(work, int(round(cfg.leak_width_m / res)), traj_rc),
-        "boundary": lambda: _boundary(work, cfg, int(math.ceil(cfg.boundary_margin_m / res)), traj_rc),
+        "boundary": lambda: _boundary(work, cfg, margin_cells, traj_rc, row_trees),
         "zones": lambda: _zones(work, grid, zones),
     }
     before = cleanup._counts(t)
