@@ -205,8 +205,11 @@ def test_intel_first_minutes_rotation_error_falls_with_the_scans_refined_on_the_
                                        "well conditioned, ICP differs from the reference by 0.023 m and from the SLAM by "
                                        "0.007 m. The slice's error lies in its first minute (0.058 m, 140 relations) and "
                                        "at 300-360 s (0.057 m, 108), whose relations ICP cannot arbitrate (turns, corridors); "
-                                       "tighter edge floors or odometry prior leave it at 0.0449-0.0454 m. Where ICP can "
-                                       "arbitrate, the error is the reference's own")
+                                       "tighter edge floors or odometry prior leave it at 0.0449-0.0454 m; an odometry "
+                                       "calibration learnt from the matches (Intel: distance x 0.96-0.97, turns x 0.97, "
+                                       "1.9-2.6 deg/m heading drift, laser 6-10 cm ahead of the turning centre) at "
+                                       "0.0439-0.0448 m (whole log 0.0357 -> 0.0358-0.0364). Where ICP can arbitrate, the error "
+                                       "is the reference's own")
 def test_intel_first_minutes_relation_error_equals_the_published_graph_mapping(intel_slice):
     result, idx, ref_xyt, stamps, _ = intel_slice
     i, j = relations(ref_xyt, stamps)
