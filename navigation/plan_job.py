@@ -74,16 +74,34 @@ def run_row_plan(grid: OccupancyGrid, start_xy, start_yaw_rad, config: Navigatio
     write_text_whole(out_dir / "waypoints.yaml", yaml.safe_dump({"start": start, "waypoints": route.waypoints()},
                                                                 sort_keys=False, default_flow_style=None))
     summary = {"planner": config.planner.name, "rows": len(model.rows), **route.summary()}
-    short = _short_lanes(route)
-    if short:
-        warnings.warn(short)
-        summary["warnings"] = [short]
+    lines = [line for line in (_cut_lanes(route), _short_lanes(route)) if line]
+    for line in lines:
+        warnings.warn(line)
+    if lines:
+        summary["warnings"] = lines
     return summary
+
+
+def _cut_short_m(lane) -> float:
+    """How far the lane's driven line falls short of its measured one (ends pulled back from the rows)."""
+    return float(np.linalg.norm(lane.measured.exit_xy - lane.measured.entry_xy) - np.linalg.norm(lane.exit_xy - lane.entry_xy))
+
+
+def _cut_lanes(route, tolerance_m: float = 0.5) -> str | None:
+    """The lanes whose ends were pulled back short of the row ends, in words (the map not known or
+    not reachable from the start that far along the rows)."""
+    cut = sorted((lane.index, _cut_short_m(lane)) for lane in route.lanes if _cut_short_m(lane) > tolerance_m)
+    if not cut:
+        return None
+    lanes = ", ".join(f"lane {index} {short:.1f} m" for index, short in cut)
+    return (f"the route stops short of the row ends ({lanes}): the map beyond is unknown or not reachable "
+            f"from the start")
 
 
 def _short_lanes(route, full: float = 0.95) -> str | None:
     """The lanes the route leaves partly uncovered, in words (a footprint wider than the lane, a block)."""
-    low = [(lane.index, share) for lane, share in zip(route.lanes, route.coverage) if share < full]
+    low = [(lane.index, share) for lane, share in zip(route.lanes, route.coverage)
+           if share < full and _cut_short_m(lane) <= 0.5]
     if not low:
         return None
     lanes = ", ".join(f"lane {index} {100 * share:.0f} %" for index, share in sorted(low))

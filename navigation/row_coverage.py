@@ -24,17 +24,25 @@ from navigation.config import NavigationConfig
 from navigation.costmap import INSCRIBED, Costmap
 from navigation.errors import NavigationError, NoTreeRows, StartOccupied, StartOutsideMap
 from navigation.planners import GlobalPlanner, Plan, traversable
+from navigation.planners.endpoints import endpoint_cell
 from navigation.planners.postprocess import densify
 
 
 @dataclass(frozen=True)
 class Lane:
     """One lane's centre line from `entry_xy` to `exit_xy` (the direction it is driven);
-    `index` counts the lanes across the block, in the order of the rows' offsets."""
+    `index` counts the lanes across the block, in the order of the rows' offsets; `span_xy` (2, 2)
+    the ends of the whole line its coverage is measured on (entry to exit, and on to the row ends
+    where an end was pulled back short of them), in driving order."""
 
     index: int
     entry_xy: np.ndarray
     exit_xy: np.ndarray
+    span_xy: np.ndarray | None = None
+
+    @property
+    def measured(self) -> "Lane":
+        return self if self.span_xy is None else Lane(self.index, self.span_xy[0], self.span_xy[1])
 
     @property
     def yaw_rad(self) -> float:
@@ -42,7 +50,7 @@ class Lane:
         return float(np.arctan2(d[1], d[0]))
 
     def reversed(self) -> "Lane":
-        return Lane(self.index, self.exit_xy, self.entry_xy)
+        return Lane(self.index, self.exit_xy, self.entry_xy, None if self.span_xy is None else self.span_xy[::-1])
 
     def samples_xy(self, step_m: float) -> np.ndarray:
         """(N, 2) points along the centre line every `step_m`, both ends included."""
@@ -111,7 +119,8 @@ def _pull_back(costmap: Costmap, passable: np.ndarray, end_xy: np.ndarray, inwar
 def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passable: np.ndarray | None = None) -> list[Lane]:
     """The lanes of the rows (ordered across the block), each from its low-along end to its high.
     passable : (H, W) cells where a plan may end (default: below inscribed cost); each lane end is
-    pulled back along the lane onto them, so a block mapped only up to its row ends still has lanes."""
+    pulled back along the lane onto them, so a block mapped only up to its row ends still has lanes
+    (given the cells reachable from the start, a block explored only partway along its rows too)."""
     rows = model.rows
     u = rows[0].direction_xy
     normal = np.array([-u[1], u[0]])
@@ -134,7 +143,10 @@ def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passabl
             continue
         entry = _pull_back(costmap, passable, a - margin_m * u, b, step)
         exit_ = _pull_back(costmap, passable, b + margin_m * u, a, step)
-        lanes.append(Lane(len(lanes), entry, exit_))
+        # coverage is measured up to the row ends, so a lane cut short by unreached space says so
+        along = np.array([min(float(entry @ u), lo), max(float(exit_ @ u), hi)])
+        span = c * normal + along[:, None] * u
+        lanes.append(Lane(len(lanes), entry, exit_, span))
     return lanes
 
 
@@ -169,7 +181,17 @@ def lane_coverage(lanes: list[Lane], path_xy: np.ndarray, radius_m: float, step_
     """(L,) share of each lane's centre line (sampled every `step_m`) within `radius_m` of the
     route `path_xy` (N, 2), the route densified to `step_m / 2`."""
     tree = cKDTree(densify(path_xy, step_m / 2))
-    return np.array([float((tree.query(lane.samples_xy(step_m))[0] <= radius_m).mean()) for lane in lanes])
+    return np.array([float((tree.query(lane.measured.samples_xy(step_m))[0] <= radius_m).mean()) for lane in lanes])
+
+
+def _reachable_from(costmap: Costmap, passable: np.ndarray, start_xy, snap_tolerance_m: float) -> np.ndarray:
+    """(H, W) the `passable` cells joined to the start's cell through passable cells (8-connected, as
+    the planner searches): a lane end on a passable pocket the start cannot reach is no end."""
+    from scipy import ndimage
+
+    start = endpoint_cell(costmap, passable, np.asarray(start_xy, float), "start", snap_tolerance_m)
+    labels, _ = ndimage.label(passable, structure=np.ones((3, 3), bool))
+    return labels == labels[start[0], start[1]]
 
 
 def _leg_failure(lane: Lane, end: int, n_lanes: int, n_rows: int, exc: Exception) -> str:
@@ -189,6 +211,7 @@ def plan_row_coverage(grid: OccupancyGrid, costmap: Costmap, start_xy, config: N
         raise NoTreeRows(f"no tree rows found in {map_name}: --rows needs an orchard map")
     # lane ends where the planner itself may end a leg (its clearance margin, its rule on unknown cells)
     passable = traversable(costmap, config.planner.allow_unknown, config.planner.clearance_margin_m)
+    passable = _reachable_from(costmap, passable, start_xy, config.planner.snap_tolerance_m)
     lanes = serpentine(lane_lines(model, costmap, margin_m, passable), start_xy)
     planner = GlobalPlanner(config.planner)
     targets = [xy for lane in lanes for xy in (lane.entry_xy, lane.exit_xy)]
