@@ -74,7 +74,8 @@ def run_row_plan(grid: OccupancyGrid, start_xy, start_yaw_rad, config: Navigatio
     write_text_whole(out_dir / "waypoints.yaml", yaml.safe_dump({"start": start, "waypoints": route.waypoints()},
                                                                 sort_keys=False, default_flow_style=None))
     summary = {"planner": config.planner.name, "rows": len(model.rows), **route.summary()}
-    lines = [line for line in (_cut_lanes(route), _short_lanes(route)) if line]
+    lines = [f"left out {reason}" for reason in route.left_out]
+    lines += [line for line in (_cut_lanes(route), _short_lanes(route)) if line]
     for line in lines:
         warnings.warn(line)
     if lines:

@@ -22,7 +22,7 @@ from datasets.records import OccupancyGrid
 from mapping.rows import RowModel, detect_rows
 from navigation.config import NavigationConfig
 from navigation.costmap import INSCRIBED, Costmap
-from navigation.errors import NavigationError, NoTreeRows, StartOccupied, StartOutsideMap
+from navigation.errors import NavigationError, NoPathFound, NoTreeRows, StartOccupied, StartOutsideMap
 from navigation.planners import GlobalPlanner, Plan, traversable
 from navigation.planners.endpoints import endpoint_cell
 from navigation.planners.postprocess import densify
@@ -70,6 +70,7 @@ class CoverageRoute:
     legs: tuple[Plan, ...]
     coverage: np.ndarray
     coverage_radius_m: float
+    left_out: tuple[str, ...] = ()
 
     @property
     def length_m(self) -> float:
@@ -92,7 +93,8 @@ class CoverageRoute:
                 "coverage_per_lane": [round(float(c), 4) for c in self.coverage],
                 "n_waypoints": 2 * len(self.lanes), "n_poses": int(len(self.path_xy)),
                 "min_clearance_m": round(min(p.min_clearance_m for p in self.legs), 3),
-                "plan_time_s": round(sum(p.time_s for p in self.legs), 3)}
+                "plan_time_s": round(sum(p.time_s for p in self.legs), 3),
+                **({"lanes_left_out": list(self.left_out)} if self.left_out else {})}
 
 
 def _clear(costmap: Costmap, xy: np.ndarray) -> np.ndarray:
@@ -116,11 +118,14 @@ def _pull_back(costmap: Costmap, passable: np.ndarray, end_xy: np.ndarray, inwar
     return line[ok[0]] if ok.size else end_xy
 
 
-def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passable: np.ndarray | None = None) -> list[Lane]:
+def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passable: np.ndarray | None = None,
+               left_out: list[str] | None = None) -> list[Lane]:
     """The lanes of the rows (ordered across the block), each from its low-along end to its high.
     passable : (H, W) cells where a plan may end (default: below inscribed cost); each lane end is
     pulled back along the lane onto them, so a block mapped only up to its row ends still has lanes
-    (given the cells reachable from the start, a block explored only partway along its rows too)."""
+    (given the cells reachable from the start, a block explored only partway along its rows too).
+    A lane with no free cell anywhere on its line (unseen space) is left out, its reason appended
+    to `left_out`; one walled off from the start keeps its ends, for the planner to name."""
     rows = model.rows
     u = rows[0].direction_xy
     normal = np.array([-u[1], u[0]])
@@ -135,18 +140,24 @@ def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passabl
     candidates += [(offsets[-1] + gap / 2, spans[-1], True)]
     step = costmap.resolution_m
     passable = costmap.cost < INSCRIBED if passable is None else passable
+    left_out = [] if left_out is None else left_out
     lanes = []
     for c, (lo, hi), outer in candidates:
         a = c * normal + lo * u
         b = c * normal + hi * u
         if outer and not _clear(costmap, Lane(0, a, b).samples_xy(step)).all():
             continue
+        line = Lane(0, a - margin_m * u, b + margin_m * u).samples_xy(step)
+        if not _passable_at(costmap, passable, line).any() and not _clear(costmap, line).any():
+            left_out.append(f"lane {len(lanes) + len(left_out)} from ({a[0]:.2f}, {a[1]:.2f}) to ({b[0]:.2f}, "
+                            f"{b[1]:.2f}): no free cell of the map on it (unseen space)")
+            continue
         entry = _pull_back(costmap, passable, a - margin_m * u, b, step)
         exit_ = _pull_back(costmap, passable, b + margin_m * u, a, step)
         # coverage is measured up to the row ends, so a lane cut short by unreached space says so
         along = np.array([min(float(entry @ u), lo), max(float(exit_ @ u), hi)])
         span = c * normal + along[:, None] * u
-        lanes.append(Lane(len(lanes), entry, exit_, span))
+        lanes.append(Lane(len(lanes) + len(left_out), entry, exit_, span))
     return lanes
 
 
@@ -205,14 +216,20 @@ def plan_row_coverage(grid: OccupancyGrid, costmap: Costmap, start_xy, config: N
                       margin_m: float = 1.5, coverage_radius_m: float = 0.3,
                       model: RowModel | None = None, map_name: str = "the map") -> tuple[CoverageRoute, RowModel]:
     """The coverage route of every lane of `grid`'s rows, planned on `costmap` from `start_xy`.
-    Raises NoTreeRows when the map holds no rows, and the planner's errors for a leg."""
+    Raises NoTreeRows when the map holds no rows, NoPathFound when no lane has a free cell on it, and
+    the planner's errors for a leg; lanes in unseen space are left out (the route's `left_out`)."""
     model = model if model is not None else detect_rows(grid)
     if not model.found:
         raise NoTreeRows(f"no tree rows found in {map_name}: --rows needs an orchard map")
     # lane ends where the planner itself may end a leg (its clearance margin, its rule on unknown cells)
     passable = traversable(costmap, config.planner.allow_unknown, config.planner.clearance_margin_m)
     passable = _reachable_from(costmap, passable, start_xy, config.planner.snap_tolerance_m)
-    lanes = serpentine(lane_lines(model, costmap, margin_m, passable), start_xy)
+    left_out: list[str] = []
+    found = lane_lines(model, costmap, margin_m, passable, left_out)
+    if not found:
+        raise NoPathFound(f"no lane of the {len(left_out)} between the {len(model.rows)} tree rows found in {map_name} "
+                          f"has a free cell of the map on it: the rows lie in unseen space")
+    lanes = serpentine(found, start_xy)
     planner = GlobalPlanner(config.planner)
     targets = [xy for lane in lanes for xy in (lane.entry_xy, lane.exit_xy)]
     yaws = [lane.yaw_rad for lane in lanes for _ in range(2)]
@@ -228,4 +245,4 @@ def plan_row_coverage(grid: OccupancyGrid, costmap: Costmap, start_xy, config: N
     path = np.vstack([legs[0].path_xy] + [leg.path_xy[1:] for leg in legs[1:]])
     yaw = np.concatenate([legs[0].yaw_rad] + [leg.yaw_rad[1:] for leg in legs[1:]])
     coverage = lane_coverage(lanes, path, coverage_radius_m)
-    return CoverageRoute(tuple(lanes), path, yaw, tuple(legs), coverage, coverage_radius_m), model
+    return CoverageRoute(tuple(lanes), path, yaw, tuple(legs), coverage, coverage_radius_m, tuple(left_out)), model

@@ -64,3 +64,47 @@ def test_the_command_warns_how_far_short_of_the_row_ends_the_route_stops(explore
     assert [str(w.message) for w in caught] == [line]
     assert summary["warnings"] == [line]
     assert (tmp_path / "path.csv").exists() and (tmp_path / "waypoints.yaml").exists()
+
+
+def test_a_lane_wholly_in_unseen_space_is_left_out_with_its_reason_not_the_plan_refused(explored_partway, tmp_path):
+    import warnings
+
+    from navigation.plan_job import run_row_plan
+
+    grid, _ = explored_partway
+    data = grid.data.copy()
+    ys = grid.origin_xy[1] + (np.arange(data.shape[0]) + 0.5) * grid.resolution_m
+    data[ys > 12.3] = np.where(data[ys > 12.3] == 100, 100, -1)  # nothing seen of the ground beyond the third row
+    unseen_top = OccupancyGrid(data, grid.resolution_m, grid.origin_xy, grid.frame)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        summary = run_row_plan(unseen_top, (2.0, 1.5), None, CFG, tmp_path, "the map")
+    reason = "lane 2 from (5.02, 13.99) to (25.06, 14.03): no free cell of the map on it (unseen space)"
+    cut = ("the route stops short of the row ends (lane 0 13.7 m, lane 1 13.7 m): the map beyond is unknown or not "
+           "reachable from the start")
+    assert [str(w.message) for w in caught] == [f"left out {reason}", cut]
+    assert summary["warnings"] == [f"left out {reason}", cut] and summary["lanes_left_out"] == [reason]
+    assert summary["lanes"] == 2 and summary["lane_order"] == [0, 1]
+    assert summary["coverage_per_lane"] == [0.383, 0.3853]
+    np.testing.assert_allclose(summary["route_length_m"], 26.37, atol=0.3)  # 2 lanes of 8 m, 1 turn, the way in
+
+
+def test_rows_wholly_in_unseen_space_are_refused_in_one_line(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from datasets.map_io import save_map
+
+    grid = framed(orchard_grid(30, 20))
+    data = grid.data.copy()
+    ys = grid.origin_xy[1] + (np.arange(data.shape[0]) + 0.5) * grid.resolution_m
+    data[ys > 1.8] = np.where(data[ys > 1.8] == 100, 100, -1)  # only the strip by the start seen
+    save_map(OccupancyGrid(data, grid.resolution_m, grid.origin_xy, grid.frame), tmp_path / "unseen.yaml")
+    res = subprocess.run([str(Path(sys.executable).parent / "orchard-plan"), "--map", str(tmp_path / "unseen.yaml"),
+                          "--start", "2,0.9", "--rows", "-o", str(tmp_path / "plan")], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 1
+    assert res.stderr.strip() == (f"orchard-plan: error: no lane of the 3 between the 4 tree rows found in "
+                                  f"{tmp_path / 'unseen.yaml'} has a free cell of the map on it: the rows lie in unseen space")
+    assert not (tmp_path / "plan").exists()
