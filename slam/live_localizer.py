@@ -226,6 +226,8 @@ class LiveLocalizer:
         from slam.amcl_alternatives import relocalisation_figures, relocalised_message
 
         log.warning("warning: %s", relocalised_message(relocalisation_figures(self.pf.relocalisations[-1:], self._first_mid_ns)[0]))
+        if hasattr(self.run_rows, "restart"):
+            self.run_rows.restart(self.pf.relocalisations[-1].stamp_ns)
 
     def _unusable_scan(self, topic: str) -> None:
         self.unusable_scans += 1
@@ -280,6 +282,11 @@ class LiveLocalizer:
         self.timings.published(arrival_ns, updated)
         self.outputs.tf(stamp_ns, T_map_odom @ self.odometry.T_odom_odomraw)
 
+    @property
+    def restarted_ns(self) -> int | None:
+        """When the filter last restarted at a better place (None: never)."""
+        return self.pf.relocalisations[-1].stamp_ns if self.pf.relocalisations else None
+
     def summary(self) -> dict:
         from slam.amcl_alternatives import relocalisation_figures
         from slam.localize_outputs import summary_figures
@@ -294,5 +301,5 @@ class LiveLocalizer:
             **self.timings.figures(),
         }
         rows = self.run_rows
-        figures.update(rows.figures() if hasattr(rows, "figures") else summary_figures(rows))
+        figures.update(rows.figures() if hasattr(rows, "figures") else summary_figures(rows, self.restarted_ns))
         return figures

@@ -13,7 +13,7 @@ import numpy as np
 
 from datasets.trajectory_io import ns_to_seconds_text
 from datasets.transforms import to_xyz_quat_xyzw
-from slam.localize_outputs import COVARIANCE_HEADER, LocalizationRun, driving_seconds, planar, se2_matrices
+from slam.localize_outputs import COVARIANCE_HEADER, LocalizationRun, driving_seconds, first_converged, planar, se2_matrices
 
 FLUSH_AT_LATEST = 4
 _TUM_HEADER = "# frame: {body}\n# parent: {parent}\n# timestamp tx ty tz qx qy qz qw\n"
@@ -50,6 +50,7 @@ class StreamingRun:
         self._first_ns = self._last_ns = None
         self._last_particles, self._last_converged = 0, False
         self._converged_at: tuple[float, float] | None = None   # (s, driving s) of the first converged scan
+        self.restarted_ns: int | None = None                     # the filter's last restart at a better place
         self._drive_s, self._previous = 0.0, None               # driving seconds so far, last (stamp, odom)
         self._lost_tail, self._lost_from_ns = 0, None            # the lost scans at the end so far, from when
 
@@ -100,7 +101,7 @@ class StreamingRun:
             drive = drive[1:]
         if self._first_ns is None:
             self._first_ns = int(a["stamps_ns"][0])
-        hit = np.flatnonzero(a["converged"])
+        hit = first_converged(a["converged"], a["stamps_ns"], self.restarted_ns)
         if self._converged_at is None and hit.size:
             self._converged_at = ((int(a["stamps_ns"][hit[0]]) - self._first_ns) * 1e-9, float(drive[hit[0]]))
         self._drive_s = float(drive[-1])
@@ -117,6 +118,10 @@ class StreamingRun:
         if lost.size:
             self._lost_from_ns = self._lost_from_ns if self._lost_tail else int(stamps_ns[0])
             self._lost_tail += int(lost.size)
+
+    def restart(self, stamp_ns: int) -> None:
+        """The filter restarted at a better place at `stamp_ns`: convergence counts from there."""
+        self.restarted_ns, self._converged_at = int(stamp_ns), None
 
     def close(self) -> None:
         self.flush()

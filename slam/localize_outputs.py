@@ -95,8 +95,16 @@ def driving_seconds(stamps_ns: np.ndarray, odom_poses: np.ndarray, min_speed_mps
     return np.concatenate([[0.0], np.cumsum(np.where(moving & (dt > 0), dt, 0.0))])
 
 
-def summary_figures(run: LocalizationRun) -> dict:
-    """Updates, time per update, particles, time to convergence (the filter's own verdict)."""
+def first_converged(converged: np.ndarray, stamps_ns: np.ndarray, restarted_ns: int | None) -> np.ndarray:
+    """Indices of the converged scans that count: those at or after the filter's last restart at a
+    better place (`restarted_ns`; None: every one), since a convergence before it was the wrong place's."""
+    counts = converged if restarted_ns is None else converged & (stamps_ns >= restarted_ns)
+    return np.flatnonzero(counts)
+
+
+def summary_figures(run: LocalizationRun, restarted_ns: int | None = None) -> dict:
+    """Updates, time per update, particles, time to convergence (the filter's own verdict, counted
+    from its last restart at a better place, `restarted_ns`, when there was one)."""
     a = run.arrays()
     n = a["stamps_ns"].shape[0]
     out = {"scans": n}
@@ -115,7 +123,7 @@ def summary_figures(run: LocalizationRun) -> dict:
         "lost_scans": int(a["lost"].sum()),
         "converged_at_end": bool(a["converged"][-1]),
     })
-    hit = np.flatnonzero(a["converged"])
+    hit = first_converged(a["converged"], a["stamps_ns"], restarted_ns)
     out["converged_after_s"] = float(t_s[hit[0]]) if hit.size else None
     out["converged_after_driving_s"] = float(driving_seconds(a["stamps_ns"], a["odom_poses"])[hit[0]]) if hit.size else None
     out.update(lost_at_end_figures(a["lost"], t_s))
@@ -144,8 +152,9 @@ def errors_against(run: LocalizationRun, reference: Trajectory, max_gap_ns: int 
 
 
 def accuracy(run: LocalizationRun, reference: Trajectory, converged_error_m: float,
-             max_gap_ns: int = 10_000_000) -> dict:
-    """Position/yaw RMSE and max after convergence (the filter's first `converged`), and when the
+             max_gap_ns: int = 10_000_000, restarted_ns: int | None = None) -> dict:
+    """Position/yaw RMSE and max after convergence (the filter's first `converged`, from its last
+    restart at a better place, `restarted_ns`, when there was one), and when the
     estimate came within `converged_error_m` of the reference to stay. Scans further than
     `max_gap_ns` from a reference pose are not scored."""
     a = run.arrays()
@@ -155,7 +164,7 @@ def accuracy(run: LocalizationRun, reference: Trajectory, converged_error_m: flo
     t_s = (a["stamps_ns"] - a["stamps_ns"][0]) * 1e-9
     drive_s = driving_seconds(a["stamps_ns"], a["odom_poses"])
     out = {"matched": int(idx.size)}
-    hit = np.flatnonzero(a["converged"][idx])
+    hit = first_converged(a["converged"][idx], a["stamps_ns"][idx], restarted_ns)
     after = slice(hit[0], None) if hit.size else slice(0, 0)
 
     def stats(sel, suffix):

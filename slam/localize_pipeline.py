@@ -210,11 +210,12 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
     summary: dict = {"input": str(recording.path), "map": str(map_path), "frame": grid.frame,
                      "start": "initial pose" if initial_pose is not None else "global",
                      **recording.description, "skipped": dict(recording.skipped)}
-    summary.update(summary_figures(run))
+    restarted_ns = pf.relocalisations[-1].stamp_ns if pf.relocalisations else None
+    summary.update(summary_figures(run, restarted_ns))
     summary["relocalised"] = relocalisation_figures(pf.relocalisations, run.stamps_ns[0])
     if reference is not None:
         summary["ground_truth"] = str(ground_truth)
-        summary.update(accuracy(run, reference, cfg.converged_error_m, reference_gap_ns(ground_truth)))
+        summary.update(accuracy(run, reference, cfg.converged_error_m, reference_gap_ns(ground_truth), restarted_ns))
     write_run_files(out, run, grid, reference)
     wall_s = time.perf_counter() - wall0
     summary["wall_s"] = wall_s

@@ -71,6 +71,10 @@ def test_a_start_one_alley_over_is_relocalised_in_the_right_alley_within_10_s(se
     after = error_m[t_s >= 10.0]
     assert np.sqrt(np.mean(after**2)) <= 0.06 and after.max() <= 0.2
     assert relocalised_message(found).startswith(f"at {found['at_s']:.1f} s the scans fit a place ")
+    # The summary's convergence and its figures count from the restart: a convergence in the wrong
+    # alley before it is not the localisation's (the summary read 0.72 m "after convergence" there).
+    assert summary["converged_after_s"] >= found["at_s"] - 0.1
+    assert summary["position_rmse_m"] <= 0.1
 
 
 @pytest.mark.parametrize("seed,row_spacing_m", WORLDS[:2])
