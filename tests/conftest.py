@@ -72,3 +72,30 @@ def slerp_formula(knots_s, poses, times_s):
     for axis in range(3):
         out[:, axis, 3] = np.interp(t, knots_s, poses[:, axis, 3])
     return out
+
+
+class FakeSession:
+    """The subset of datasets.live.LiveSession the live localiser uses, without a network: messages
+    are handed to its subscribers by `deliver`, arriving at `clock()` ns (0 unless given)."""
+
+    def __init__(self, cfg=None, clock=None):
+        from datasets.live_buffer import RateLimitedLog
+        from datasets.live_config import LiveConfig
+
+        self.cfg = cfg or LiveConfig()
+        self.clock = clock or (lambda: 0)
+        self.stats, self.sinks = {}, {}
+        self.problems = RateLimitedLog()
+
+    def subscribe(self, topic, msgtype, sink, convert=None):
+        from datasets.live_buffer import TopicStats
+
+        self.sinks[topic] = sink
+        return self.stats.setdefault(topic, TopicStats(topic))
+
+    def publisher(self, topic, msgtype, drop_when_congested=True):
+        return type("Pub", (), {"put_bytes": lambda self, payload: None, "put": lambda self, m: None})()
+
+    def deliver(self, topic, record):
+        self.stats[topic].count("received")
+        self.sinks[topic](record, self.clock())

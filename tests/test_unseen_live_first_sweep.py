@@ -13,12 +13,12 @@ import pytest
 
 from datasets.bag_writer import BagWriter
 from datasets.live import LiveConfig, LiveSession
-from datasets.live_buffer import RateLimitedLog, TopicStats
 from datasets.records import LidarScan, OccupancyGrid, StaticTransform, WheelOdometry
 from datasets.replay import ReplayConfig, replay_bag
 from datasets.transforms import se2
 from slam import live_inputs
 from slam.live_localize import LiveLocalizeConfig, LiveLocalizer
+from tests.conftest import FakeSession
 
 T0 = 1_700_000_000_000_000_000
 SPEED = 0.5           # m/s along x
@@ -71,24 +71,6 @@ def odometry(k: int) -> WheelOdometry:
 MOUNT = StaticTransform("base_link", "lidar_link", np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, LIDAR_Z], [0, 0, 0, 1.0]]))
 
 
-class FakeSession:
-    """The subset of datasets.live.LiveSession the localiser uses, without a network."""
-
-    def __init__(self):
-        self.cfg = LiveConfig()
-        self.stats, self.sinks = {}, {}
-        self.problems = RateLimitedLog()
-
-    def subscribe(self, topic, msgtype, sink, convert=None):
-        self.sinks[topic] = sink
-        return self.stats.setdefault(topic, TopicStats(topic))
-
-    def publisher(self, topic, msgtype, drop_when_congested=True):
-        return type("Pub", (), {"put_bytes": lambda self, payload: None, "put": lambda self, m: None})()
-
-    def deliver(self, topic, record):
-        self.stats[topic].count("received")
-        self.sinks[topic](record, time.monotonic_ns())
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +83,7 @@ def make_node(session):
 
 
 def test_a_sweep_before_any_odometry_is_held_and_localised_once_the_odometry_over_it_comes(sweeps):
-    session = FakeSession()
+    session = FakeSession(clock=time.monotonic_ns)
     node = make_node(session)
     session.deliver("tf_static", [MOUNT])
     session.deliver("points", sweeps[0])
@@ -121,7 +103,7 @@ def test_a_sweep_before_any_odometry_is_held_and_localised_once_the_odometry_ove
 
 
 def test_a_held_sweep_is_dropped_once_a_newer_comes_or_its_hold_is_over(sweeps, monkeypatch):
-    session = FakeSession()
+    session = FakeSession(clock=time.monotonic_ns)
     node = make_node(session)
     session.deliver("tf_static", [MOUNT])
     session.deliver("points", sweeps[0])

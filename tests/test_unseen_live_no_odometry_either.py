@@ -7,31 +7,14 @@ import time
 
 import numpy as np
 
-from datasets.live_buffer import RateLimitedLog, TopicStats
-from datasets.live_config import LiveConfig
 from datasets.records import LidarScan, OccupancyGrid, WheelOdometry
 from datasets.transforms import se2
 from slam.live_localize import LiveLocalizeConfig, LiveLocalizer, LiveTopics
+from tests.conftest import FakeSession
 
 T0 = 1_700_000_000_000_000_000
 
 
-class FakeSession:
-    def __init__(self):
-        self.cfg = LiveConfig()
-        self.stats, self.sinks = {}, {}
-        self.problems = RateLimitedLog()
-
-    def subscribe(self, topic, msgtype, sink, convert=None):
-        self.sinks[topic] = sink
-        return self.stats.setdefault(topic, TopicStats(topic))
-
-    def publisher(self, topic, msgtype, drop_when_congested=True):
-        return type("Pub", (), {"put_bytes": lambda self, payload: None, "put": lambda self, m: None})()
-
-    def deliver(self, topic, record):
-        self.stats[topic].count("received")
-        self.sinks[topic](record, time.monotonic_ns())
 
 
 def sweep(k: int) -> LidarScan:
@@ -42,7 +25,7 @@ def sweep(k: int) -> LidarScan:
 def node_and_session():
     cells = np.zeros((40, 40), dtype=np.int8)
     cells[[0, -1], :] = cells[:, [0, -1]] = 100
-    session = FakeSession()
+    session = FakeSession(clock=time.monotonic_ns)
     node = LiveLocalizer(OccupancyGrid(cells, 0.1, np.array([-2.0, -2.0]), "map"), session,
                          LiveLocalizeConfig(particle_cloud_hz=0, topics=LiveTopics(points="/ouster/points")), np.zeros(3))
     return node, session

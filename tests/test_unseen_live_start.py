@@ -15,12 +15,12 @@ import pytest
 from datasets import live_codec as lc
 from datasets.bag_writer import BagWriter
 from datasets.live import LiveSession
-from datasets.live_buffer import RateLimitedLog, TopicStats
 from datasets.live_config import LiveConfig, TransportError
 from datasets.records import LaserScan2D, OccupancyGrid, StaticTransform, WheelOdometry
 from datasets.replay import ReplayConfig, replay_bag
 from datasets.transforms import se2
 from slam.live_localize import LiveLocalizeConfig, LiveLocalizer, LiveTopics
+from tests.conftest import FakeSession
 
 T0 = 1_700_000_000_000_000_000
 
@@ -31,24 +31,6 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-class FakeSession:
-    """The subset of datasets.live.LiveSession the localiser uses, without a network."""
-
-    def __init__(self, cfg=None):
-        self.cfg = cfg or LiveConfig()
-        self.stats, self.sinks = {}, {}
-        self.problems = RateLimitedLog()
-
-    def subscribe(self, topic, msgtype, sink, convert=None):
-        self.sinks[topic] = sink
-        return self.stats.setdefault(topic, TopicStats(topic))
-
-    def publisher(self, topic, msgtype, drop_when_congested=True):
-        return type("Pub", (), {"put_bytes": lambda self, payload: None, "put": lambda self, m: None})()
-
-    def deliver(self, topic, record):
-        self.stats[topic].count("received")
-        self.sinks[topic](record, 0)
 
 
 def open_grid() -> OccupancyGrid:
