@@ -369,8 +369,9 @@ def build_map(source, out_dir, config: MapPipelineConfig | None = None, poses=No
 def _planar_accuracy(trajectory: Trajectory, ground_truth) -> dict:
     """ATE of the mapped base poses of a planar laser's run (2D SLAM, or the poses given; a 3D
     LiDAR's run with poses given too) against
-    `ground_truth` (TUM of the base frame, or a corrected CARMEN log) after their SE(2) alignment in
-    the plane (an SE(3) one turns a straight drive about its own line). None: nothing."""
+    `ground_truth` (TUM of the base frame, a corrected CARMEN log, or a Trajectory: a frame folder's own
+    poses) after their SE(2) alignment in the plane (an SE(3) one turns a straight drive about its own
+    line). None: nothing."""
     if ground_truth is None:
         return {}
     from datasets.carmen import is_carmen_log, read_corrected_poses
@@ -378,7 +379,12 @@ def _planar_accuracy(trajectory: Trajectory, ground_truth) -> dict:
     from datasets.trajectory_io import associate, read_tum
     from slam.slam2d_eval import trajectory_error
 
-    reference = read_corrected_poses(ground_truth, body="base") if is_carmen_log(ground_truth) else read_tum(ground_truth)
+    if isinstance(ground_truth, Trajectory):
+        reference, ground_truth = ground_truth, "the frame folder's poses"
+    elif is_carmen_log(ground_truth):
+        reference = read_corrected_poses(ground_truth, body="base")
+    else:
+        reference = read_tum(ground_truth)
     if not associate(trajectory.stamps_ns, reference.stamps_ns, DEFAULT_MAX_DT_NS)[0].size:  # as the odometry says it
         t, s = reference.stamps_ns * 1e-9, trajectory.stamps_ns * 1e-9
         disjoint = ": another clock?" if t[-1] < s[0] or t[0] > s[-1] else ""

@@ -33,6 +33,10 @@ def test_orchard_map_maps_a_frame_folder_as_the_folders_own_poses_map_it(shared_
     write_tum(tmp_path / "truth.tum", read_kitti_frames(folder).reference)
     result = runner.invoke(map_app, [str(folder), "--poses", str(tmp_path / "truth.tum"), "-o", str(tmp_path / "truth")])
     assert result.exit_code == 0, result.output
+    # The poses given are scored against the folder's own (the same poses: 4e-10 m over 30).
+    truth_summary = json.loads((tmp_path / "truth" / "summary.json").read_text())
+    assert truth_summary["ground_truth"] == "the frame folder's poses" and truth_summary["ate_poses"] == 30
+    assert truth_summary["ate_rmse_m"] < 1e-6
     agreement = map_agreement(load_map(tmp_path / "map" / "map.yaml"), load_map(tmp_path / "truth" / "map.yaml"),
                               np.zeros(3), tolerance_cells=1)
     # Measured (5 cm cells, 71 k occupied): F1 within a cell 0.9967, IoU 0.744. The odometry's map
