@@ -149,10 +149,9 @@ def rotvec_of(R: np.ndarray) -> np.ndarray:
     """Rotation matrices (…, 3, 3) -> rotation vectors (…, 3) (rad): scipy's
     Rotation.from_matrix(R).as_rotvec() to the bit (its series below 1e-3 rad), as quat_xyzw_of."""
     R = np.asarray(R, dtype=np.float64)
-    if R.size <= 9 * _FEW and R.shape[-2:] == (3, 3):
-        quats = [_quat_of_rotation(*m) for m in R.reshape(-1, 9).tolist()]
-        if None not in quats:
-            return np.array([_rotvec_of_quat(*q) for q in quats]).reshape(R.shape[:-2] + (3,))
+    few = _few_quats(R)
+    if few is not None:   # a few matrices: plain floats all the way
+        return np.array([_rotvec_of_quat(*q) for q in few.reshape(-1, 4).tolist()]).reshape(R.shape[:-2] + (3,))
     q = quat_xyzw_of(R)
     q = np.where(q[..., 3:4] < 0, -q, q)
     x, y, z, w = np.moveaxis(q, -1, 0)
