@@ -15,7 +15,7 @@ from scipy import ndimage
 from datasets.records import OccupancyGrid
 from mapping.config import CleanupConfig
 from mapping.polygons import Zones, rasterize
-from mapping.rows import RowModel, detect_rows
+from mapping.rows import RowModel, detect_rows, occupied_blobs
 
 OCC, FREE, UNK = OccupancyGrid.OCCUPIED, OccupancyGrid.FREE, OccupancyGrid.UNKNOWN
 _EIGHT = np.ones((3, 3), dtype=bool)
@@ -226,12 +226,10 @@ def row_tree_cells(t: np.ndarray, grid: OccupancyGrid, model: RowModel, margin_c
     back to that free space loses its far trees (a shorter row, or none left of it)."""
     if not model.found:
         return None
-    labels, n = ndimage.label(t == OCC, structure=_EIGHT)
-    if n == 0:
+    blobs = occupied_blobs(grid.with_data(t))
+    if not len(blobs.cells):
         return None
-    centre_rc = np.asarray(ndimage.center_of_mass(np.ones_like(labels), labels, np.arange(1, n + 1))).reshape(-1, 2)
-    on_row = np.r_[False, model.on_row(grid.grid_to_world(centre_rc))]
-    trees = on_row[labels]
+    trees = np.r_[False, model.on_row(blobs.centroids_xy)][blobs.labels]
     return ndimage.binary_dilation(trees, structure=_EIGHT, iterations=margin_cells) if margin_cells > 0 else trees
 
 
