@@ -7,9 +7,8 @@ bounded buffers, and what the processing thread takes from them.
 - odometry into a window (`slam.live_odometry`), `tf_static` into the extrinsics, and the
   transforms of `tf` that do not change (`TfMounts`: robots that publish their mounts there),
   `initialpose` held until the next scan applies it;
-- a scan the odometry does not reach yet (at start-up a sweep arrives before any odometry) held
-  for it (`hold_for_odometry`) until odometry arrives, a newer scan does, or `ODOMETRY_HOLD_S` pass:
-  offline would use it, and the odometry over a sweep comes while and after it is measured;
+- a scan the odometry does not reach yet, or whose mount is not known yet, held for it
+  (`slam.live_held_scans`, in arrival order with the scans after it): offline would use it;
 - silence of the scan source (`ScanGaps`), and what to tell a user when nothing gets localised.
 """
 
@@ -19,7 +18,6 @@ import logging
 import threading
 import time
 from collections import Counter
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,22 +25,11 @@ from datasets.live_buffer import LatestBuffer, TopicStats
 from datasets.live_config import DEFAULT_LISTEN, key_expr
 from datasets.records import StaticTransform
 from datasets.tf import TfTree
+from slam.live_held_scans import HeldScans
 from slam.live_odometry import OdometryWindow
 from slam.live_sweep_stamps import LiveSweepStamps
 
 log = logging.getLogger("orchard.localize")
-ODOMETRY_HOLD_S = 0.5   # wall time a scan waits for the odometry over it: several periods of a 10-20 Hz odometry
-
-
-@dataclass
-class HeldScan:
-    """A scan waiting for odometry: retried once the newest odometry stamp passes `odometry_ns`."""
-
-    arrival_ns: int
-    record: object
-    stats: TopicStats
-    deadline: float
-    odometry_ns: int | None
 
 
 class ScanGaps:
@@ -125,8 +112,8 @@ class LiveInputs:
         self._extrinsics: dict[str, np.ndarray] = {}
         self._pending_pose = None
         self._points_wall = -np.inf
-        self._held: HeldScan | None = None       # waiting for odometry
-        self._retrying: HeldScan | None = None   # handed back for another try
+        self._tf_version = 0   # counts the changes of the transforms
+        self.held = HeldScans(lambda reason: self._tf_version if reason == "no_extrinsics" else self.odometry.newest_ns())
         t = cfg.topics
         self.stats: dict[str, TopicStats] = {}
         self.buffers: dict[str, LatestBuffer] = {}
@@ -160,12 +147,16 @@ class LiveInputs:
             self._static = TfTree(self._static + list(transforms)).transforms  # a repeated message replaces its edges
             self._rebuild_tree()
         self.stats[self.cfg.topics.tf_static].count("processed")
+        self._wake_held()
 
     def _on_tf(self, transforms, _arrival_ns) -> None:
         with self._tf_lock:
-            if self._mounts.add(transforms):
+            changed = self._mounts.add(transforms)
+            if changed:
                 self._rebuild_tree()
         self.stats[self.cfg.topics.tf].count("processed")
+        if changed:
+            self._wake_held()
 
     def _rebuild_tree(self) -> None:
         """/tf_static, then the unchanging /tf transforms of frames it does not name; called under the lock."""
@@ -173,6 +164,12 @@ class LiveInputs:
         self._tf = TfTree(self._static + [tr for tr in self._mounts.transforms() if tr.child.lstrip("/") not in named])
         self._extrinsics.clear()
         self._odom_mounts.clear()
+        self._tf_version += 1
+
+    def _wake_held(self) -> None:
+        if len(self.held):
+            with self._wake:
+                self._wake.notify_all()
 
     def _on_odometry(self, record, _arrival_ns) -> None:
         """Odometry of a child frame off the base (an IMU's, a wheel encoder's) is moved onto the base
@@ -194,9 +191,7 @@ class LiveInputs:
                                                  f"not {c.base_frame}'s")
             return
         self.odometry.add(odometry_in_base(record, T_base_child, c.base_frame))
-        if self._held is not None:
-            with self._wake:
-                self._wake.notify_all()
+        self._wake_held()
 
     def _name_odometry_frame(self, frame: str) -> None:
         """map -> odom goes out to the configured odometry frame: one of another name is said once."""
@@ -220,10 +215,10 @@ class LiveInputs:
     # The processing thread.
     def next_scan(self, timeout_s: float):
         """(arrival_ns, record) of the newest waiting scan (waiting up to `timeout_s` for one), or None;
-        a held scan once odometry came since or its hold is over, unless a newer scan waits."""
+        first the oldest held scan due another try (what it waits for changed, or its hold is over)."""
         with self._wake:
-            self._wake.wait_for(lambda: self.scan_waiting() or self._held_due(), timeout_s)
-        held = self._take_held()
+            self._wake.wait_for(lambda: self.scan_waiting() or self.held.any_due(), timeout_s)
+        held = self.held.take_due()
         if held is not None:
             return held
         points, scans = self.buffers.get("points"), self.buffers.get("scan")
@@ -245,45 +240,24 @@ class LiveInputs:
     def scan_waiting(self) -> bool:
         return any(len(b) for b in self.buffers.values())
 
-    def hold_for_odometry(self, arrival_ns: int, record) -> bool:
-        """Hold a scan the odometry does not reach (True) while odometry may still come over it:
-        none yet, or the newest before the scan's end; False when its hold is over or odometry past
-        it came (the caller drops it)."""
+    def hold(self, arrival_ns: int, record, reason: str) -> bool:
+        """Hold a scan (True) that lacks its extrinsic ('no_extrinsics') or its odometry
+        ('no_odometry') while that may still come: for the odometry, while fewer than two poses
+        came or the newest lies before the scan's end. False: the caller drops it."""
         from datasets.records import LidarScan
 
-        now = time.monotonic()
-        retried, self._retrying = self._retrying, None
-        deadline = retried.deadline if retried is not None and retried.record is record else now + ODOMETRY_HOLD_S
         lidar = isinstance(record, LidarScan)
-        end_ns = max(int(record.point_stamps_ns.max()), record.stamp_ns) if lidar and len(record) else record.stamp_ns
-        newest = self.odometry.newest_ns()
-        if now >= deadline or (newest is not None and newest >= end_ns):
-            return False
+        if reason == "no_odometry":
+            end_ns = max(int(record.point_stamps_ns.max()), record.stamp_ns) if lidar and len(record) else record.stamp_ns
+            newest = self.odometry.newest_ns()
+            if len(self.odometry) >= 2 and newest >= end_ns:
+                return False
         stats = self.stats[self.cfg.topics.points if lidar else self.cfg.topics.scan]
-        self._held = HeldScan(arrival_ns, record, stats, deadline, newest)
-        return True
+        return self.held.hold(arrival_ns, record, stats, reason)
 
     def drop_held(self) -> None:
-        """The held scan given up (a newer one came, or the run stops): dropped as 'no_odometry'."""
-        held, self._held = self._held, None
-        if held is not None:
-            held.stats.drop("no_odometry")
-
-    def _held_due(self) -> bool:
-        held = self._held
-        return held is not None and (time.monotonic() >= held.deadline or self.odometry.newest_ns() != held.odometry_ns)
-
-    def _take_held(self):
-        """(arrival_ns, record) of the held scan when it is due another try; a newer scan supersedes it."""
-        if self._held is None:
-            return None
-        if self.scan_waiting():
-            self.drop_held()
-            return None
-        if not self._held_due():
-            return None
-        self._retrying, self._held = self._held, None
-        return self._retrying.arrival_ns, self._retrying.record
+        """The held scans given up as the run stops, counted by what they waited for."""
+        self.held.drop_all()
 
     def take_initial_pose(self):
         """The initial pose received since the last call, or None."""
@@ -379,8 +353,7 @@ class LiveInputs:
         dropped = Counter()
         for s in scan_stats:
             dropped.update(s.dropped)
-        if self._held is not None:   # waiting for the odometry that has not come
-            dropped["no_odometry"] += 1
+        dropped.update(self.held.reasons())   # waiting for what has not come
         if not dropped:
             return None
         reasons = ", ".join(f"{n} {reason}" for reason, n in dropped.most_common())

@@ -4,11 +4,12 @@ time, the particle filter, the outputs (`slam.live_publish`) and the run's rows 
 
 The scan path is the offline one (`slam.localize_inputs`: the time a sweep stands for, deskewing,
 slicing; `ParticleFilter.update`). A scan is dropped, and counted on its topic, when its stamp is
-not after the last processed one ("duplicate", "out_of_order"), when its frame has no extrinsic yet
-("no_extrinsics"), when the odometry does not reach it ("no_odometry"), when its slice through the
-map's height band is empty ("empty_slice") or when the filter fails on it ("filter_error"). An
-estimate the filter flags `lost` is not published (counted in `lost_scans`); lost on every scan for
-`starved_notice_s` of scan time, the node says so, rate-limited, as `orchard-localize` offline does.
+not after the last processed one ("duplicate", "out_of_order"), when its frame has no extrinsic
+("no_extrinsics") or the odometry does not reach it ("no_odometry") once its hold for them is over
+(`slam.live_held_scans`), when its slice through the map's height band is empty ("empty_slice") or
+when the filter fails on it ("filter_error"). An estimate the filter flags `lost` is not published
+(counted in `lost_scans`); lost on every scan for `starved_notice_s` of scan time, the node says
+so, rate-limited, as `orchard-localize` offline does.
 """
 
 from __future__ import annotations
@@ -136,13 +137,11 @@ class LiveLocalizer:
             return None
         # 2. Extrinsic and odometry.
         T_base_sensor = self.inputs.extrinsic(record.frame, lidar)
-        if T_base_sensor is None:
-            stats.drop("no_extrinsics")
-            return None
-        track = self._odometry_over(record, lidar, mid)
-        if track is None:
-            if not self.inputs.hold_for_odometry(arrival_ns, record):
-                stats.drop("no_odometry")
+        track = None if T_base_sensor is None else self._odometry_over(record, lidar, mid)
+        if track is None:   # held while what it lacks may still come
+            reason = "no_extrinsics" if T_base_sensor is None else "no_odometry"
+            if not self.inputs.hold(arrival_ns, record, reason):
+                stats.drop(reason)
             return None
         self._apply_initial_pose()
         # 3. The odometry at the time the scan stands for (the filter's) and at its header stamp (the

@@ -10,6 +10,8 @@ Defined behaviour for what a live odometry stream does wrong:
   odometry frame.
 - a scan after the newest pose: the odometry is extrapolated with the velocity of the last
   `velocity_window_s`, for at most `max_extrapolation_s`; beyond that the scan has no coverage.
+  So is a scan before the oldest pose, with the velocity of the first `velocity_window_s`: a log
+  whose first scan precedes its first odometry (FR079's by 1 ms) has it placed, as offline.
 """
 
 from __future__ import annotations
@@ -75,17 +77,24 @@ class OdometryWindow:
         dt_s = max(dt_s, 0.02)  # stamps closer than a driver's period: judge against 20 ms
         return distance > self.max_speed_mps * dt_s or turn > self.max_yaw_rate_radps * dt_s
 
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._history)
+
     def newest_ns(self) -> int | None:
         with self._lock:
             return self._history.span_ns[1] if len(self._history) else None
 
     def track(self, lo_ns: int, hi_ns: int) -> OdometryHistory | None:
-        """The odometry around [lo_ns, hi_ns], extrapolated past the newest pose when allowed;
+        """The odometry around [lo_ns, hi_ns], extrapolated past either end when allowed;
         None when it does not reach there (the scan has no odometry coverage)."""
         with self._lock:
-            if len(self._history) < 2 or lo_ns < self._history.span_ns[0]:
+            first = self._history.span_ns[0] if len(self._history) else None
+            if len(self._history) < 2 or lo_ns < first - self.max_extrapolation_ns:
                 return None
-            part = self._history.between(lo_ns, hi_ns, self.velocity_window_ns)
+            # before the first pose: with the first poses' motion to extrapolate back with
+            reach_ns = max(hi_ns, first + self.velocity_window_ns) if lo_ns < first else hi_ns
+            part = self._history.between(lo_ns, reach_ns, self.velocity_window_ns)
         trajectory = part.trajectory
         stamps, poses = trajectory.stamps_ns, trajectory.poses
         if hi_ns > stamps[-1]:
@@ -93,6 +102,8 @@ class OdometryWindow:
             if ahead > self.max_extrapolation_ns:
                 return None
             part.insert(hi_ns, self._extrapolate(stamps, poses, ahead))
+        if lo_ns < stamps[0]:
+            part.insert(lo_ns, self._extrapolate_back(stamps, poses, stamps[0] - lo_ns))
         if not part.covers(np.array([lo_ns, hi_ns])).all():
             return None
         return part
@@ -105,3 +116,12 @@ class OdometryWindow:
         step = invert(poses[j]) @ poses[-1]
         scale = ahead_ns * 1e-9 / dt
         return poses[-1] @ se2(step[0, 3] * scale, step[1, 3] * scale, float(yaw_of(step)) * scale)
+
+    def _extrapolate_back(self, stamps: np.ndarray, poses: np.ndarray, before_ns: int) -> np.ndarray:
+        """The oldest pose moved back for `before_ns` with the planar velocity of the first poses."""
+        j = int(np.searchsorted(stamps, stamps[0] + self.velocity_window_ns, side="left"))
+        j = min(max(j, 1), len(stamps) - 1)
+        dt = (stamps[j] - stamps[0]) * 1e-9
+        step = invert(poses[0]) @ poses[j]
+        scale = -before_ns * 1e-9 / dt
+        return poses[0] @ se2(step[0, 3] * scale, step[1, 3] * scale, float(yaw_of(step)) * scale)

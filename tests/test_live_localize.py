@@ -158,18 +158,22 @@ def test_duplicated_and_out_of_order_scans_are_dropped_and_counted(drive):
     assert session.pubs["amcl_pose"].sent == 10
 
 
-def test_scans_the_odometry_does_not_reach_are_dropped(drive):
+def test_scans_the_odometry_does_not_reach_are_dropped_once_their_hold_is_over(drive, monkeypatch):
+    from slam import live_held_scans
+
+    monkeypatch.setitem(live_held_scans.HOLD_S, "no_odometry", 0.05)
     grid, start, odom, scans, _ = drive
     node, session = make_node(grid, start, max_extrapolation_s=0.1)
-    session.deliver("scan", scans[0])          # no odometry yet
-    node.spin_once(0.0)
     for o in odom[:20]:                        # odometry until 0.38 s
         session.deliver("odom", o)
-    session.deliver("scan", scans[9])          # 0.9 s: 0.52 s past the newest odometry
-    node.spin_once(0.0)
     session.deliver("scan", scans[4])          # 0.4 s: 20 ms ahead, extrapolated
     node.spin_once(0.0)
-    assert session.stats["scan"].dropped == {"no_odometry": 2}
+    session.deliver("scan", scans[9])          # 0.9 s: 0.52 s past the newest odometry, held for it
+    node.spin_once(0.0)
+    assert session.stats["scan"].dropped == {} and session.stats["scan"].processed == 1
+    time.sleep(0.1)                            # no odometry came
+    node.spin_once(0.0)
+    assert session.stats["scan"].dropped == {"no_odometry": 1}
     assert session.stats["scan"].processed == 1
 
 
@@ -256,7 +260,10 @@ def test_the_odometry_window_extrapolates_only_as_far_as_allowed():
     track = window.track(newest - 40_000_000, newest + 60_000_000)
     np.testing.assert_allclose(track.poses_at(np.array([newest + 60_000_000]))[0][:2, 3], [0.12, 0.0], atol=1e-9)
     assert window.track(newest - 40_000_000, newest + 150_000_000) is None
-    assert window.track(EPOCH - 1, newest) is None
+    # before the first pose: extrapolated back with the first poses' motion, as far as allowed
+    np.testing.assert_allclose(window.track(EPOCH - 40_000_000, newest).poses_at(np.array([EPOCH - 40_000_000]))[0][:2, 3],
+                               [-0.02, 0.0], atol=1e-9)
+    assert window.track(EPOCH - 100_000_001, newest) is None
 
 
 def test_car_speed_odometry_is_motion_and_a_restart_is_a_jump():

@@ -16,7 +16,7 @@ from datasets.live import LiveConfig, LiveSession
 from datasets.records import LidarScan, OccupancyGrid, StaticTransform, WheelOdometry
 from datasets.replay import ReplayConfig, replay_bag
 from datasets.transforms import se2
-from slam import live_inputs
+from slam import live_held_scans
 from slam.live_localize import LiveLocalizeConfig, LiveLocalizer
 from tests.conftest import FakeSession
 
@@ -102,16 +102,20 @@ def test_a_sweep_before_any_odometry_is_held_and_localised_once_the_odometry_ove
     assert session.stats["points"].processed == 1
 
 
-def test_a_held_sweep_is_dropped_once_a_newer_comes_or_its_hold_is_over(sweeps, monkeypatch):
+def test_a_held_sweep_waits_behind_newer_ones_and_is_dropped_once_its_hold_is_over(sweeps, monkeypatch):
     session = FakeSession(clock=time.monotonic_ns)
     node = make_node(session)
     session.deliver("tf_static", [MOUNT])
     session.deliver("points", sweeps[0])
     node.spin_once(0.0)
-    session.deliver("points", sweeps[1])      # the newest wins
+    session.deliver("points", sweeps[1])      # held behind it: the odometry may still come over both
     node.spin_once(0.0)
-    assert session.stats["points"].dropped == {"no_odometry": 1}
-    monkeypatch.setattr(live_inputs, "ODOMETRY_HOLD_S", 0.05)
+    assert session.stats["points"].dropped == {} and len(node.inputs.held) == 2
+    time.sleep(live_held_scans.HOLD_S["no_odometry"] + 0.05)
+    node.spin_once(0.0)
+    node.spin_once(0.0)
+    assert session.stats["points"].dropped == {"no_odometry": 2}
+    monkeypatch.setitem(live_held_scans.HOLD_S, "no_odometry", 0.05)
     session.deliver("points", sweeps[2])
     node.spin_once(0.0)
     assert session.stats["points"].dropped == {"no_odometry": 2}

@@ -76,6 +76,7 @@ def test_scans_without_odometry_or_extrinsic_say_what_is_missing():
         session.deliver("scan", LaserScan2D(T0 + k * 10**8, -np.pi, np.pi / 18, np.full(36, 2.0), 0.1, 30.0, "base_link"))
         node.spin_once(0.0)
     assert node.starved_message() == "scans arrive but none was localised (dropped: 3 no_odometry): no odometry on odom"
+    node.inputs.drop_held()   # given up, as at the end of their hold: the odometry below would place them
     for k in range(40):
         session.deliver("odom", WheelOdometry(T0 + k * 20_000_000, se2(0.01 * k, 0, 0), [0.5, 0, 0], [0, 0, 0]))
     for k in range(4):   # a frame that /tf_static does not name

@@ -1,0 +1,85 @@
+"""Scans the live localiser cannot place yet, held until what they wait for arrives.
+
+At start-up a sweep often arrives before what it needs: the odometry over its points (a driver
+publishes the odometry while and after the sweep is measured, and a robot's odometry may lag its
+LiDAR by more than a sweep) or its mount (tf_static from a bridge or a replay that joins late: the
+replay republishes it every second). Offline would use the scan, so it is held, in arrival order
+with the scans after it, instead of dropped: retried when the odometry or the transforms change,
+and dropped with its reason ("no_odometry", "no_extrinsics") when its hold is over or when
+`MAX_HELD` newer scans wait behind it.
+"""
+
+from __future__ import annotations
+
+import bisect
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+
+MAX_HELD = 20   # scans held at once: a second of a 20 Hz LiDAR
+HOLD_S = {"no_odometry": 0.5,     # several periods of a 10-20 Hz odometry
+          "no_extrinsics": 1.5}   # past orchard-replay's one-second republishing of tf_static
+
+
+@dataclass(order=True)
+class HeldScan:
+    """A scan waiting for `reason`: due again once `state()` differs from `state_then`, or at `deadline`."""
+
+    arrival_ns: int
+    record: object = field(compare=False)
+    stats: object = field(compare=False)     # its topic's TopicStats
+    reason: str = field(compare=False)
+    deadline: float = field(compare=False)
+    state_then: object = field(compare=False)
+
+
+class HeldScans:
+    """The held scans of one session, oldest first. state(reason) : what the scans held for
+    `reason` wait to change (the newest odometry stamp, the transforms' version)."""
+
+    def __init__(self, state):
+        self._state = state
+        self._held: list[HeldScan] = []
+        self._retrying: HeldScan | None = None   # handed back for another try
+
+    def __len__(self) -> int:
+        return len(self._held)
+
+    def hold(self, arrival_ns: int, record, stats, reason: str) -> bool:
+        """Hold a scan for `reason` (True), or False when its hold for that reason is over (the
+        caller drops it). A scan handed back by `take_due` keeps its deadline for the same reason."""
+        now = time.monotonic()
+        retried, self._retrying = self._retrying, None
+        same = retried is not None and retried.record is record and retried.reason == reason
+        deadline = retried.deadline if same else now + HOLD_S[reason]
+        if now >= deadline:
+            return False
+        bisect.insort(self._held, HeldScan(arrival_ns, record, stats, reason, deadline, self._state(reason)))
+        if len(self._held) > MAX_HELD:   # the oldest waited longest: given up first
+            oldest = self._held.pop(0)
+            oldest.stats.drop(oldest.reason)
+        return True
+
+    def any_due(self) -> bool:
+        return any(self._due(h) for h in self._held)
+
+    def take_due(self):
+        """(arrival_ns, record) of the oldest scan due another try, or None."""
+        for k, held in enumerate(self._held):
+            if self._due(held):
+                self._retrying = self._held.pop(k)
+                return held.arrival_ns, held.record
+        return None
+
+    def drop_all(self) -> None:
+        """Every held scan given up (the run stops), each counted with its reason."""
+        for held in self._held:
+            held.stats.drop(held.reason)
+        self._held.clear()
+
+    def reasons(self) -> Counter:
+        """How many scans are held, by reason."""
+        return Counter(h.reason for h in self._held)
+
+    def _due(self, held: HeldScan) -> bool:
+        return time.monotonic() >= held.deadline or self._state(held.reason) != held.state_then
