@@ -3,7 +3,8 @@
 ROS 2 bags hold CDR already: their bytes are published as they are. ROS 1 messages are converted
 field by field to their ROS 2 definitions (Header.seq dropped) and encoded to CDR. The last
 message of each latched topic (/tf_static) is published again every `latched_every_s`, so that a
-process that joins late still learns the extrinsics, as a transient-local subscriber would.
+process that joins late still learns the extrinsics, as a transient-local subscriber would; one
+logged before `start_s` goes out with the first message.
 
 `inject(topic, log_ns, payload) -> list[bytes]` lets tests and demos drop (return []), duplicate
 or corrupt messages on the way out.
@@ -192,7 +193,7 @@ def _replay(path: Path, session, cfg: ReplayConfig | None, stop: threading.Event
         latched: dict[str, bytes] = {}
         total_s = (last_ns - first_ns) / 1e9 / cfg.rate
         start_wall = time.monotonic()
-        next_latched = start_wall + cfg.latched_every_s
+        next_latched = start_wall   # the latched messages logged before --start go out with the first message
         for topic, log_ns, payload in _read_on(_payloads(reader, topics, distro), sent, reader.start_ns):
             if stop.is_set() or log_ns > last_ns:
                 break
