@@ -3,7 +3,8 @@ bounded buffers, and what the processing thread takes from them.
 
 - scans (`points` PointCloud2 and/or `scan` LaserScan): the newest wins, every scan passed over is
   counted; with both subscribed, point clouds win while they come;
-- sweeps with their point times read from the header stamp where it lies (`LiveSweepStamps`);
+- sweeps with their point times read from the header stamp where it lies (`LiveSweepStamps`, told
+  by their arrival on the odometry's clock);
 - odometry into a window (`slam.live_odometry`), `tf_static` into the extrinsics, and the
   transforms of `tf` that do not change (`TfMounts`: robots that publish their mounts there),
   `initialpose` held until the next scan applies it;
@@ -178,6 +179,7 @@ class LiveInputs:
         from slam.wheel_increments import odometry_in_base, odometry_mount, unknown_mount
 
         c, topic, child = self.cfg.localize, self.cfg.topics.odom, record.child_frame
+        self.sweep_stamps.odometry_came(record.stamp_ns)   # the sensors' clock against this machine's
         self._name_odometry_frame(record.frame)
         with self._tf_lock:
             if child not in self._odom_mounts:

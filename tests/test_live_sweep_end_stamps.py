@@ -7,6 +7,7 @@ stream was localised one sweep late."""
 
 import json
 import logging
+import re
 import signal
 import socket
 import subprocess
@@ -94,12 +95,14 @@ def test_stamps_of_another_clock_tell_nothing_the_option_decides(caplog):
     assert all(np.array_equal(record.point_stamps_ns, measured) for record, measured in received)
 
 
-# --- the command, on a replayed bag (its stamps on the simulator's clock: nothing tells) ------------
+# --- the command, on a replayed bag (its stamps on the simulator's clock, read by the odometry's) -----
 # The simulator logs a sweep at its header stamp: stamped at the start, that is before its points
 # were measured, and the odometry over it has not come yet. Each start-stamped sweep is held back
 # until the next comes (published once measured, as a driver does, and as the end-stamped bag is
-# logged). Both streams send the same sweeps: not the first SKIPPED (the odometry comes first, as
-# on a robot whose localiser starts while it runs), nor the last (the start-stamped one's has no next).
+# logged): it arrives after its last point and tells; an end-stamped one arrives before it, as a
+# start-stamped sweep logged at its header stamp would, and cannot tell. Both streams send the same
+# sweeps: not the first SKIPPED (the odometry comes first, as on a robot whose localiser starts while
+# it runs), nor the last (the start-stamped one's has no next).
 SWEEPS = 40   # in the 4 s bags
 SKIPPED = 3
 
@@ -171,7 +174,8 @@ def start_stamped(tmp_path_factory):
 
 def test_live_with_the_option_localises_an_end_stamped_stream_as_the_start_stamped_one(start_stamped, tmp_path):
     start, said = start_stamped
-    assert said == [f"orchard-localize: {UNTOLD}"]  # the start-stamped bag cannot tell either: read from the start
+    assert said == []   # arriving after their last point on the odometry's clock: stamped at the start
+    assert start["lidar_header_stamp"] == "start"
     assert start["messages"]["points"]["received"] == SWEEPS - 1 - SKIPPED
     told, said = localize_live(ouster("end"), tmp_path / "told", "--lidar-header-stamp", "end")
     assert said == []
@@ -185,6 +189,11 @@ def test_live_with_the_option_localises_an_end_stamped_stream_as_the_start_stamp
 def test_live_without_the_option_says_it_cannot_tell_and_is_one_sweep_late(start_stamped, tmp_path):
     start, _ = start_stamped
     untold, said = localize_live(ouster("end"), tmp_path / "untold")
-    assert said == [f"orchard-localize: {UNTOLD}"]
+    assert len(said) == 1
+    assert re.fullmatch(r"orchard-localize: warning: points: Ouster point times 't' read from a header stamp at the "
+                        r"sweep's start; their arrival cannot tell \(on the odometry's clock, which runs -\d+\.\d{3} s "
+                        r"from this machine's, they arrive [+-]\d+\.\d to [+-]\d+\.\d ms after their stamp, their "
+                        r"last point at \+\d+\.\d ms: a replayed bag, whose sweeps may have been logged at their "
+                        r"header stamps\): a driver that stamps the sweep's end needs --lidar-header-stamp end", said[0])
     assert untold["lidar_header_stamp"] == "start"
     assert untold["position_rmse_m"] > 2 * start["position_rmse_m"]
