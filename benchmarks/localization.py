@@ -75,10 +75,11 @@ class ListedRecording:
         return iter(self._observations)
 
 
-def read_once(source: Path, start_s=None, end_s=None) -> ListedRecording:
+def read_once(source: Path, cfg=None, start_s=None, end_s=None) -> ListedRecording:
+    """The observations of SOURCE read once, sliced with cfg's settings (levelling included)."""
     from slam.localize_inputs import open_recording
 
-    recording = open_recording(source, "wheel", start_s=start_s, end_s=end_s)
+    recording = open_recording(source, "wheel", config=cfg, start_s=start_s, end_s=end_s)
     listed = ListedRecording(recording.observations(), recording.path, recording.description, recording.carmen_log,
                              recording.odometry)
     listed.skipped = dict(recording.skipped)
@@ -183,7 +184,7 @@ def tracking(args, cfg, results):
         folder = sim_folder(seed, args.duration)
         grid = load_localization_map(folder / "ground_truth_map.yaml")
         gt = read_tum(folder / "ground_truth.tum")
-        rec = read_once(folder / "bag")
+        rec = read_once(folder / "bag", cfg)
         start = offset_start(folder)
         with tempfile.TemporaryDirectory() as tmp:
             t, p, summary = ours(folder / "ground_truth_map.yaml", rec, Path(tmp), cfg, start)
@@ -209,7 +210,7 @@ def global_runs(args, cfg, results):
     for seed in args.seeds[:args.global_worlds]:
         folder = sim_folder(seed, args.duration)
         gt = read_tum(folder / "ground_truth.tum")
-        rec = read_once(folder / "bag", end_s=args.global_window)
+        rec = read_once(folder / "bag", cfg, end_s=args.global_window)
         verdicts = []
         for filter_seed in args.global_seeds:
             run_cfg = dataclasses.replace(cfg, amcl=dataclasses.replace(cfg.amcl, seed=filter_seed))
@@ -275,7 +276,7 @@ def kidnap(args, cfg, results):
     for seed in args.seeds:
         folder = sim_folder(seed, args.duration)
         gt = read_tum(folder / "ground_truth.tum")
-        rec = read_once(folder / "bag")
+        rec = read_once(folder / "bag", cfg)
         cut, reference, resume_ns, carry = cut_recording(rec, gt, args.kidnap_at, 20.0)
         start = offset_start(folder)
         with tempfile.TemporaryDirectory() as tmp:
@@ -323,7 +324,7 @@ def real_logs(args, cfg, results):
         log = read_carmen(raw_path)
         idx, reference = reference_for_scans(log, corrected_path, body="base")
         first_s = (log.scan_stamps_ns[idx[0]] - log.scan_stamps_ns[0]) * 1e-9
-        rec = read_once(raw_path, start_s=first_s - 1e-6)
+        rec = read_once(raw_path, cfg, start_s=first_s - 1e-6)
         start = planar(reference.poses[0])
         grid = load_localization_map(map_dir / "map.yaml")
         runs = [("initial pose", start, cfg)] + [

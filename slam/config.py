@@ -459,6 +459,12 @@ class LocalizeConfig:
     max_odometry_gap_s: float = 0.5     # a scan further than this from any odometry pose is skipped
     particle_snapshots: int = 4         # particle clouds drawn in localization.png (the first included)
     converged_error_m: float = 0.25     # with ground truth: converged once the error stays below this
+    # A sweep is levelled on the base's tilt before it is sliced (slam.base_tilt): from the attitude
+    # of --odometry lio, else from the bag's IMU over windows of level_window_s; a median tilt
+    # beyond level_max_tilt_deg is refused (an IMU mount that is wrong).
+    level_sweeps: bool = True
+    level_window_s: float = 0.5
+    level_max_tilt_deg: float = 30.0
     base_frame: str = "base_link"
     # Extrinsics 'x,y,z,qx,qy,qz,qw'; None: from /tf_static, else the URDF.
     T_base_lidar: str | None = None
@@ -472,3 +478,5 @@ class LocalizeConfig:
         require(self.max_odometry_gap_s > 0, "max_odometry_gap_s must be positive")
         require(self.particle_snapshots >= 1, "particle_snapshots must be >= 1")
         require(self.converged_error_m > 0, "converged_error_m must be positive")
+        require(self.level_window_s > 0, "level_window_s must be positive")
+        require(0 < self.level_max_tilt_deg < 90, "level_max_tilt_deg must lie between 0 and 90")

@@ -282,6 +282,46 @@ def _lio_track(path: Path, lidar: str | None, cfg) -> OdometryHistory:
     return OdometryHistory.of(trajectory, f"LiDAR-inertial odometry ({result.mode})", int(cfg.max_odometry_gap_s * 1e9))
 
 
+def _imu_tilt(reader, path: Path, track: OdometryHistory, cfg, tf):
+    """The base's tilt from the bag's one IMU topic, or (None, why not)."""
+    from slam.base_tilt import checked_tilt, tilt_from_imu
+    from slam.extrinsics import ExtrinsicsError, resolve
+
+    topics = [t for t in reader.topics_of_kind("imu") if reader.topics[t].count > 1]
+    if len(topics) != 1:
+        return None, f"none ({'no IMU topic' if not topics else f'{len(topics)} IMU topics'})"
+    samples = [r for _, r in reader.records(topics)]
+    try:
+        mount = resolve("imu", samples[0].frame, cfg.base_frame, cfg.lio.T_base_imu, None, tf, cfg.urdf)
+    except ExtrinsicsError:
+        warnings.warn(f"the sweeps are sliced as the robot stood, not levelled on its tilt: no mount for the IMU "
+                      f"frame '{samples[0].frame}' of {topics[0]} (give --T-base-imu)")
+        return None, f"none (no mount for the IMU frame '{samples[0].frame}')"
+    source = f"IMU {topics[0]} ({mount.source}), {cfg.level_window_s:g} s windows"
+    track_tilt = tilt_from_imu(np.array([r.stamp_ns for r in samples], np.int64), np.stack([r.accel for r in samples]),
+                               mount.T_base_sensor, track, cfg.level_window_s, source)
+    return checked_tilt(track_tilt, cfg.level_max_tilt_deg), source
+
+
+def _odometry_tilt(track: OdometryHistory, cfg):
+    """The tilt of LiDAR-inertial odometry's own attitude (its odom frame is levelled on gravity)."""
+    from slam.base_tilt import checked_tilt, tilt_from_attitude
+
+    trajectory = track.trajectory
+    source = "LiDAR-inertial odometry's attitude"
+    return checked_tilt(tilt_from_attitude(trajectory.stamps_ns, trajectory.poses[:, :3, :3], source),
+                        cfg.level_max_tilt_deg), source
+
+
+def levelled(points_base: np.ndarray, T_base_lidar: np.ndarray, R_level_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A sweep's points (N, 3) and its LiDAR mount (4, 4) turned from base_link into the levelled
+    frame at the same place and heading (R_level_base (3, 3), slam.base_tilt)."""
+    T = np.array(T_base_lidar, dtype=np.float64)
+    T[:3, :3] = R_level_base @ T[:3, :3]
+    T[:3, 3] = R_level_base @ T[:3, 3]
+    return points_base @ R_level_base.T, T
+
+
 def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cfg, window) -> Recording:
     from datasets.bags import BagReader
     from slam.extrinsics import resolve
@@ -306,13 +346,18 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
             track = _wheel_track(reader, path, odom_topic, cfg, tf)
         elif odometry != "lio":
             track = _read_odometry_file(Path(odometry))
+        tilt, levelling = None, "off (level_sweeps: false)" if lidar else "none (a planar scan)"
+        if lidar and cfg.level_sweeps and odometry != "lio":
+            tilt, levelling = _imu_tilt(reader, path, track, cfg, tf)
     if odometry == "lio":
         track = _lio_track(path, lidar, cfg)
+        if cfg.level_sweeps:
+            tilt, levelling = _odometry_tilt(track, cfg)
     _refuse_another_clock(path, track, scans_ns)
     configured = cfg.T_base_lidar if lidar else cfg.T_base_laser
     ext = resolve("lidar" if lidar else "laser", first.frame, cfg.base_frame, None, configured, tf, cfg.urdf)
     description = {"scan_source": f"{topic} ({'sliced PointCloud2' if lidar else 'LaserScan'})",
-                   "extrinsics_scan": ext.source, "odometry": track.source}
+                   "extrinsics_scan": ext.source, "odometry": track.source, "levelling": levelling}
 
     def scans(progress):
         from mapping.scan_slice import slice_sweep
@@ -336,8 +381,10 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
                 if len(record) == 0:
                     recording.skipped["empty_slice"] += 1
                     continue
-                points = deskewed_base_points(record, track, ext.T_base_sensor, mid)
-                sliced = slice_sweep(points, ext.T_base_sensor, mid, cfg.projection, cfg.slice_bin_deg,
+                points, T_base_lidar = deskewed_base_points(record, track, ext.T_base_sensor, mid), ext.T_base_sensor
+                if tilt is not None:
+                    points, T_base_lidar = levelled(points, T_base_lidar, tilt.rotation_at(mid))
+                sliced = slice_sweep(points, T_base_lidar, mid, cfg.projection, cfg.slice_bin_deg,
                                      cfg.slice_range_max_m, f"{record.frame}_slice")
                 if sliced.band_points == 0:
                     recording.skipped["empty_slice"] += 1

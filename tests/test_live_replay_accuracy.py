@@ -30,10 +30,14 @@ def run20():
 
 @pytest.fixture(scope="module")
 def offline_rmse(run20, tmp_path_factory):
+    from slam.config import LocalizeConfig
     from slam.localize_pipeline import run_localization
 
+    # The live localiser takes no IMU, so its sweeps are sliced as the robot stands: the offline
+    # run to match is the one with the sweeps unlevelled (levelled offline: 0.0204 m, live 0.0398 m).
     summary = run_localization(run20 / "ground_truth_map.yaml", run20 / "bag", tmp_path_factory.mktemp("offline"),
-                               initial_pose=START, ground_truth=run20 / "ground_truth.tum")
+                               LocalizeConfig(level_sweeps=False), initial_pose=START,
+                               ground_truth=run20 / "ground_truth.tum")
     return summary["position_rmse_m"]
 
 

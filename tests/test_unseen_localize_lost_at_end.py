@@ -1,7 +1,7 @@
 """orchard-localize started one alley off (the 20 s orchard-rows bag, seed 0, --initial-pose 4 m to
-the side of the truth with a 0.1 m spread) loses track 9.8 s in and searches until it has held a
-place over 5 m of driving; a run that ends before that (--end 15, 150 scans) ended with its last 52
-lost, their poses the filter's guesses, and said nothing (only lost_scans in the summary; the
+the side of the truth with a 0.1 m spread) loses track 9.4 s in (9.8 s before the sweeps were
+levelled on the base's tilt) and searches until it has held a place over 5 m of driving; a run
+that ends before that (--end 15, 150 scans) ended with its last 56 lost, their poses the filter's guesses, and said nothing (only lost_scans in the summary; the
 warning came only when every scan was lost). Now it says so, with the count and from when.
 
 The alternative check (slam.amcl_alternatives) finds the right place of this start before the filter
@@ -37,9 +37,9 @@ def run(sim_run, tmp_path, *options):
 
 def test_a_run_that_ends_lost_says_from_when(sim_run, tmp_path):
     summary, lines = run(sim_run, tmp_path, "--initial-pose", "-3,-2,0", "--end", "15")
-    assert summary["scans"] == 150 and summary["lost_at_end_scans"] == summary["lost_scans"] == 52
+    assert summary["scans"] == 150 and summary["lost_at_end_scans"] == summary["lost_scans"] == 56
     assert lines == [
-        "orchard-localize: warning: the filter was lost on the last 52 of the 150 scans (from 9.8 s after the first "
+        "orchard-localize: warning: the filter was lost on the last 56 of the 150 scans (from 9.4 s after the first "
         "scan on): their poses are its guesses, not a localisation (covariance.csv's converged column is 0 there); "
         "a wrong start, a look-alike place, or a part of the site the map does not show?"]
 
