@@ -146,8 +146,12 @@ def read_calibration(path: str | Path) -> SensorCalibration:
     if offset is None:  # a missing (or misspelt) offset read as 0 s would shift every IMU sample unseen
         raise ExtrinsicsError(f"{path}: no time_offset_s (the IMU clock offset in s, added to IMU stamps; "
                               "write 0.0 where the clocks agree)")
+    if not np.isfinite(offset):
+        raise ExtrinsicsError(f"{path}: time_offset_s must be a finite number of seconds, got {offset}")
+    if not np.isfinite(xyz).all():
+        raise ExtrinsicsError(f"{path}: T_lidar_imu xyz must be three finite numbers (m), got {xyz.tolist()}")
     norm = float(np.linalg.norm(quat))
-    if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3 or not np.isfinite(xyz).all() or not np.isfinite(offset):
+    if not np.isfinite(norm) or abs(norm - 1.0) > 1e-3:
         raise ExtrinsicsError(f"{path}: T_lidar_imu q_xyzw must be a unit quaternion and all values finite")
     return SensorCalibration(from_xyz_quat_xyzw(xyz, quat / norm), offset, f"calibration {path}",
                              _named_frame(doc, "lidar"), _named_frame(doc, "imu"))

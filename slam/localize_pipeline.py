@@ -151,12 +151,18 @@ def localize(pf, recording, cfg: LocalizeConfig, progress: Callable | None = Non
     return run
 
 
-def _no_scan_reason(recording, start_s: float | None, end_s: float | None) -> str:
-    """Why no scan was localised: the time range held none (no scan was even passed over), else the
-    odometry covered none of them."""
+def _no_scan_reason(recording, start_s: float | None, end_s: float | None, cfg: LocalizeConfig) -> str:
+    """Why no scan was localised: the time range held none (no scan was even passed over), the
+    sweeps were empty or missed the height band, else the odometry covered none of them."""
     if (start_s is not None or end_s is not None) and not any(recording.skipped.values()):
         bounds = " ".join(f"{word} {value} s" for word, value in (("from", start_s), ("to", end_s)) if value is not None)
         return f"no scan of {recording.path} lies within the time range {bounds} (seconds after its first scan)"
+    empty, outside = recording.skipped.get("empty_slice", 0), recording.skipped.get("outside_odometry", 0)
+    if empty:  # said as the odometry's span, a robot whose sweeps are all empty was sent to its clocks
+        band = f"{cfg.projection.min_height_m:g}-{cfg.projection.max_height_m:g} m above the local ground"
+        also = f"; {outside} more lie outside the odometry's time span" if outside else ""
+        return (f"no scan of {recording.path} could be localised: {'all ' if not outside else ''}{empty} "
+                f"sweep{'s' if empty != 1 else ''} had no point, or none in the map's height band ({band}){also}")
     return f"no scan of {recording.path} lies within the odometry's time span"
 
 
@@ -204,7 +210,7 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
     # 3. The filter over every scan.
     run = localize(pf, recording, cfg, progress)
     if not run.stamps_ns:
-        raise SlamError(_no_scan_reason(recording, start_s, end_s))
+        raise SlamError(_no_scan_reason(recording, start_s, end_s, cfg))
 
     # 4. Results.
     summary: dict = {"input": str(recording.path), "map": str(map_path), "frame": grid.frame,

@@ -35,6 +35,12 @@ def test_a_malformed_calibration_file_is_refused_by_name(tmp_path):
     (tmp_path / "d.yaml").write_text("T_lidar_imu: {xyz: [0, 0, 0], q_xyzw: [0, 0, 0, 2]}\ntime_offset_s: 0.0\n")
     with pytest.raises(ExtrinsicsError, match=r"d\.yaml: T_lidar_imu q_xyzw must be a unit quaternion and all values finite$"):
         read_calibration(tmp_path / "d.yaml")
+    (tmp_path / "e.yaml").write_text("T_lidar_imu: {xyz: [0, 0, 0], q_xyzw: [0, 0, 0, 1]}\ntime_offset_s: .nan\n")
+    with pytest.raises(ExtrinsicsError, match=r"e\.yaml: time_offset_s must be a finite number of seconds, got nan$"):
+        read_calibration(tmp_path / "e.yaml")
+    (tmp_path / "f.yaml").write_text("T_lidar_imu: {xyz: [0, .inf, 0], q_xyzw: [0, 0, 0, 1]}\ntime_offset_s: 0.0\n")
+    with pytest.raises(ExtrinsicsError, match=r"f\.yaml: T_lidar_imu xyz must be three finite numbers \(m\), got \[0\.0, inf, 0\.0\]$"):
+        read_calibration(tmp_path / "f.yaml")
     with pytest.raises(ExtrinsicsError, match=r"^calibration file not found: .*missing\.yaml$"):
         read_calibration(tmp_path / "missing.yaml")
 
