@@ -23,9 +23,11 @@ HOLD_S = {"no_odometry": 0.5,     # several periods of a 10-20 Hz odometry
 
 @dataclass(order=True)
 class HeldScan:
-    """A scan waiting for `reason`: due again once `state()` differs from `state_then`, or at `deadline`."""
+    """A scan waiting for `reason`: due again once `state()` differs from `state_then`, or at `deadline`;
+    ordered by arrival, then by when it was first held."""
 
     arrival_ns: int
+    order: int
     record: object = field(compare=False)
     stats: object = field(compare=False)     # its topic's TopicStats
     reason: str = field(compare=False)
@@ -41,6 +43,7 @@ class HeldScans:
         self._state = state
         self._held: list[HeldScan] = []
         self._retrying: HeldScan | None = None   # handed back for another try
+        self._count = 0
 
     def __len__(self) -> int:
         return len(self._held)
@@ -50,11 +53,13 @@ class HeldScans:
         caller drops it). A scan handed back by `take_due` keeps its deadline for the same reason."""
         now = time.monotonic()
         retried, self._retrying = self._retrying, None
-        same = retried is not None and retried.record is record and retried.reason == reason
-        deadline = retried.deadline if same else now + HOLD_S[reason]
+        again = retried is not None and retried.record is record
+        deadline = retried.deadline if again and retried.reason == reason else now + HOLD_S[reason]
         if now >= deadline:
             return False
-        bisect.insort(self._held, HeldScan(arrival_ns, record, stats, reason, deadline, self._state(reason)))
+        order = retried.order if again else self._count
+        self._count += 1
+        bisect.insort(self._held, HeldScan(arrival_ns, order, record, stats, reason, deadline, self._state(reason)))
         if len(self._held) > MAX_HELD:   # the oldest waited longest: given up first
             oldest = self._held.pop(0)
             oldest.stats.drop(oldest.reason)

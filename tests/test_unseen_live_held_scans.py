@@ -171,3 +171,20 @@ def test_a_log_whose_first_scan_precedes_its_first_odom_line_is_localised_from_i
     assert node.run_rows.stamps_ns[0] == 50_000_000
     # the odometry 50 ms before its first pose (x 0.05 m at 0.1 s; 0.1 m, yaw 0.01 at 0.2 s)
     np.testing.assert_allclose(node.run_rows.odom_poses[0], [0.025, 0.0, -0.005], atol=1e-6)
+
+
+def test_a_held_sweep_held_again_for_something_else_keeps_its_place_before_later_ones(sweeps):
+    session = FakeSession()                   # every message arrives at 0 ns: the order held decides
+    node = make_node(session)
+    for k in range(2):                        # neither mount nor odometry yet
+        session.deliver("points", sweeps[k])
+        node.spin_once(0.0)
+    session.deliver("tf_static", [MOUNT])     # both retried, both held again for the odometry
+    node.spin_once(0.0)
+    node.spin_once(0.0)
+    assert session.stats["points"].dropped == {} and node.inputs.held.reasons() == {"no_odometry": 2}
+    odometry_up_to(session, T0 + 2 * SWEEP_NS)
+    for _ in range(3):
+        node.spin_once(0.0)
+    assert session.stats["points"].processed == 2 and session.stats["points"].dropped == {}
+    assert node.run_rows.stamps_ns == [s.point_stamps_ns[0] + 49_500_000 for s in sweeps[:2]]
