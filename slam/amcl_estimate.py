@@ -1,6 +1,7 @@
 """The particle filter's pose estimate: the heaviest cluster's mean after each sensor update,
 carried by odometry in between, and whether to trust it (explained beams, short/long-term
-likelihood, cluster weight and spread; while searching, a cluster that held over driving).
+likelihood, cluster weight and spread; while searching, a cluster that held over driving, or
+since a loss while tracking the tracked place that kept the weight).
 Once converged, it is refined against the map with the whole scan."""
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ class EstimateTracker:
         self.lost = False
         self.searching = False            # global localisation or lost: random poses until converged
         self._held_m = 0.0                # driving over which the best cluster has held while searching
+        self._tracked_place = False       # searching since a loss while tracking, the best cluster still there
+        self._was_converged = False       # since the start: a tracked place to come back to
         self.explained_fraction = 0.0     # of the last scan's beams at the estimate
         self._explained_slow = 1.0        # its long-term level, from "a good map explains every beam"
         self.cluster_weight = 0.0         # share of the weight in the best cluster
@@ -69,9 +72,17 @@ class EstimateTracker:
         self._explained_slow += cfg.recovery_alpha_slow * (self.explained_fraction - self._explained_slow)
         explained_enough = self.explained_fraction >= cfg.converged_explained_fraction * self._explained_slow
         self._held_m = self._held_distance(searching, held_before, stats.mean, step_m)
-        self.converged = bool(not lost_now and explained_enough
-                              and stats.weight >= cfg.converged_cluster_weight and spread_m <= cfg.converged_std_m
-                              and (not searching or self._held_m >= cfg.search_confirm_m))
+        # A search since a loss while tracking that the tracked place survives (the best cluster
+        # where odometry carried it, holding the weight against the scan-ranked random poses) was
+        # a stretch of scans the map explains less well (returns off the map), not another place:
+        # trusted again once the likelihood is back, without driving (a turn on the spot has none).
+        if not searching:
+            self._tracked_place = lost_now and self._was_converged
+        confirmed = (searching and self._tracked_place) \
+            or (explained_enough and (not searching or self._held_m >= cfg.search_confirm_m))
+        self.converged = bool(not lost_now and confirmed
+                              and stats.weight >= cfg.converged_cluster_weight and spread_m <= cfg.converged_std_m)
+        self._was_converged |= self.converged
         # Searching (globally, or since the filter got lost) until it converges; the pose is not
         # to be trusted all that time.
         self.searching = (searching or lost_now) and not self.converged
@@ -79,12 +90,13 @@ class EstimateTracker:
 
     def _held_distance(self, searching: bool, predicted: np.ndarray | None, best: np.ndarray, step_m: float) -> float:
         """Driving over which the best cluster has stayed where odometry carried the last one (a
-        jump to another place starts the count again); 0 while tracking."""
+        jump to another place starts the count again, and leaves the tracked place); 0 while tracking."""
         if not searching:
             return 0.0
         cfg = self.config
         jumped = (np.hypot(*(best[:2] - predicted[:2])) > 2.0 * cfg.kld_bin_m
                   or abs(wrap_angle(best[2] - predicted[2])) > 3.0 * cfg.kld_bin_rad)
+        self._tracked_place &= not jumped
         return 0.0 if jumped else self._held_m + step_m
 
     def refine(self, scan: BeamScan) -> None:

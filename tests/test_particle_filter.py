@@ -188,6 +188,44 @@ def test_a_robot_carried_21_m_is_flagged_lost_and_back_within_25_cm_in_2_s(grid)
     assert np.sqrt(np.mean(position_m[back:] ** 2)) <= 0.05
 
 
+def test_a_loss_from_returns_off_the_map_while_turning_on_the_spot_ends_once_the_scans_fit_again(grid):
+    """10 m along the first lane, then a whole turn on the spot, 0.05 rad a step; from 0.5 m before
+    the stop, the beams within 63 deg of ahead end on the ground 2 m in front (where a tilted scan
+    plane meets it: returns the map cannot explain). The likelihood dips below the lost level and
+    the filter searches, but the tracked place keeps the weight; a turn has no driving, so a search
+    that waited for search_confirm_m of it stayed lost for the whole turn (111 of 130 steps, the last
+    20 too). Measured: lost on 25 steps, none of the last 20; at most 0.24 m off, 0.06 m over the last 20."""
+    rng = np.random.default_rng(0)
+    drive = serpentine_pose(np.arange(0.0, 10.0, 0.1))
+    stop = drive[-1]
+    turn = np.column_stack([np.full((125, 2), stop[:2]), wrap_angle(stop[2] + np.arange(1, 126) * 0.05)])
+    truth = np.vstack([drive, turn])
+    steps = np.array([relative(a, b) for a, b in zip(truth[:-1], truth[1:])])
+    steps[:, :2] *= 1.03                     # wheel scale error
+    steps[:, 2] *= 0.98
+    steps += rng.normal(0.0, [0.005, 0.002, 0.002], steps.shape)
+    odom = [np.zeros(3)]
+    for step in steps:
+        odom.append(compose(odom[-1], step))
+    angles = np.linspace(-np.pi, np.pi, 180, endpoint=False)
+    ground_m = np.where(np.abs(angles) < 0.35 * np.pi, 2.0 / np.maximum(np.cos(angles), 1e-3), np.inf)
+    pf = ParticleFilter(grid)
+    pf.set_initial_pose(truth[0])
+    corrupted = len(drive) - 5
+    estimates = []
+    for i in range(len(truth)):
+        ranges = ray_cast(grid, truth[i], angles, 12.0) + rng.normal(0.0, 0.02, angles.shape)
+        if i >= corrupted:
+            ranges = np.minimum(ranges, ground_m)
+        estimates.append(pf.update(odom[i], BeamScan(i * 100_000_000, ranges, angles, np.zeros(3), 0.2, 12.0),
+                                   i * 100_000_000))
+    position_m, _ = errors_of(estimates, truth)
+    lost = np.array([e.lost for e in estimates])
+    assert not lost[:corrupted].any() and lost[corrupted:].any()   # it did get lost
+    assert lost[corrupted:].sum() <= 40 and not lost[-20:].any()
+    assert position_m[corrupted:].max() <= 0.3 and position_m[-20:].max() <= 0.1
+
+
 def test_kld_bound_matches_nav2s_formula():
     # one cell: the minimum (Nav2: the maximum); k = 100 cells:
     # (k - 1) / (2 pf_err) * (1 - 2/(9(k-1)) + sqrt(2/(9(k-1))) z)^3 = 990 * 1.04466^3 = 1128.6
