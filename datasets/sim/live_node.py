@@ -7,11 +7,14 @@ publishes what a robot's drivers would: `odom` (nav_msgs/Odometry) at the odomet
 `tf_static_every_s` (Zenoh has no latching: late joiners learn the extrinsics within a period).
 Stamps are the wall clock at the start plus simulated time. The true trajectory is written to
 `ground_truth.tum` when the node stops, and published on `ground_truth` (nav_msgs/Odometry in the
-map frame, as Gazebo's ground-truth plugin does) with the odometry, for scoring only.
+map frame, as Gazebo's ground-truth plugin does) with the odometry, for scoring only. Once the
+clock starts it says in one line where it listens, where the robot starts (a localiser's
+`--initial-pose`) and the keys it publishes and drives from.
 """
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from dataclasses import dataclass
@@ -24,6 +27,7 @@ from datasets.sim.config import SimConfig
 from datasets.sim.errors import SimError
 
 SENSORS = ("points", "scan")
+log = logging.getLogger("orchard.sim")
 
 
 @dataclass(frozen=True)
@@ -84,6 +88,24 @@ class _Command:
             return self.v_mps, self.omega_radps
 
 
+def ready_line(session, live: LiveSimConfig, T_map_base: np.ndarray) -> str:
+    """Where the node listens, where the robot starts and what it publishes (a user starting a
+    localiser on it needs all three)."""
+    from datasets.live_codec import LASERSCAN, ODOMETRY, POINTCLOUD2, TFMESSAGE, TWIST
+    from datasets.live_config import DEFAULT_LISTEN, key_expr
+    from datasets.transforms import yaw_of
+
+    c = session.cfg
+    listen = list(c.listen) or ([] if c.connect else [DEFAULT_LISTEN])
+    where = "; ".join(part for part in (f"listening on {', '.join(listen)}" if listen else "",
+                                        f"connected to {', '.join(c.connect)}" if c.connect else "") if part)
+    scan = key_expr(live.points_topic, POINTCLOUD2, c) if live.sensor == "points" else key_expr(live.scan_topic, LASERSCAN, c)
+    x, y, yaw = T_map_base[0, 3], T_map_base[1, 3], yaw_of(T_map_base)
+    return (f"ready ({where}): the robot starts at ({x:.2f}, {y:.2f}, {yaw:.2f}) in the map (--initial-pose "
+            f"{x:.2f},{y:.2f},{yaw:.2f}); publishing {scan}, {key_expr(live.odom_topic, ODOMETRY, c)} and "
+            f"{key_expr(live.tf_static_topic, TFMESSAGE, c)}, driving from {key_expr(live.cmd_vel_topic, TWIST, c)}")
+
+
 def _restamp(record, offset_ns: int):
     if isinstance(record, LidarScan):
         return LidarScan(record.stamp_ns + offset_ns, record.points, record.point_stamps_ns + offset_ns, record.frame,
@@ -103,6 +125,7 @@ def live_command(cfg: SimConfig, live: LiveSimConfig, endpoints, output) -> tupl
     from datasets.cli_common import results_dir
     from datasets.live_signals import interrupt_while_starting, stop_on_signals
 
+    logging.basicConfig(format="orchard-sim: %(message)s", level=logging.INFO)
     with stop_on_signals() as stop:
         with interrupt_while_starting(stop):
             from datasets.live import LiveSession
@@ -157,6 +180,7 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
     counts = {"odom": 0, "scans": 0, "late_ticks": 0}
     if ready is not None:
         ready.set()
+    log.info("%s", ready_line(session, live, sim.pose()))
     wall0, next_tf = time.monotonic(), 0.0
     slipped_s = 0.0  # wall time the schedule gave up: a starved node slows down rather than step blind
     k = 0
