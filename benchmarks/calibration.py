@@ -3,7 +3,8 @@
 1. `calibration` scenario (hill, spins, figure-eights), five seeds, IMU clock offsets -20..+20 ms:
    rotation <= 0.1 deg, translation <= 1 cm on the excited axes, time offset <= 1 ms; spread over seeds;
    per seed also the offset and the lever arm from the same IMU against the true poses (the odometry's
-   share is the difference) and the gyro's Cramer-Rao bound of the offset along the true motion;
+   share is the difference), the gyro's Cramer-Rao bound of the offset and the accelerometer's of the
+   lever arm along the true motion, and the noise levels the lever-arm windows were weighted by;
    then seeds 9, 13, 21 at 100 s (the simulator's own offset): every reported sigma against the
    error, per axis (aim: within 3 sigma), and the odometry's shares.
 2. Planar orchard rows, no /tf_static: IMU turned 90 deg in yaw, and mounted upside down:
@@ -140,9 +141,12 @@ def odometry_share(result, folder: Path, e: dict) -> str:
     true = true_pose_estimate(result, folder)
     err_ms = 1e3 * (true.time_offset_s - truth(folder)[1])
     lever_cm = 100 * (result.estimate.T_lidar_imu[:3, 3] - true.T_lidar_imu[:3, 3])
+    bound = 100 * lever_arm_bound_m(folder)
     return (f"offset from the true poses {err_ms:+.2f} ms (sigma {1e3 * true.observability.time_offset_sigma_s:.2f}), "
             f"the odometry's share {e['offset_ms'] - err_ms:+.2f} ms; gyro bound (Cramer-Rao, exact motion) "
-            f"{offset_bound_ms(folder):.2f} ms; the lever arm's odometry share x {lever_cm[0]:+.2f}, y {lever_cm[1]:+.2f} cm")
+            f"{offset_bound_ms(folder):.2f} ms; the lever arm's odometry share x {lever_cm[0]:+.2f}, y {lever_cm[1]:+.2f} cm, "
+            f"accelerometer bound (Cramer-Rao, exact motion) x {bound[0]:.2f}, y {bound[1]:.2f} cm; the windows' noise: "
+            f"{noise_text(result.summary['lever_arm_noise'])}")
 
 
 def offset_bound_ms(folder: Path) -> float:
@@ -153,6 +157,23 @@ def offset_bound_ms(folder: Path) -> float:
     gt = read_tum(folder / "ground_truth_imu_link.tum")
     density = yaml.safe_load((folder / "config.yaml").read_text())["imu"]["gyro_noise_density"]
     return 1e3 * offset_bound_s((gt.stamps_ns - gt.stamps_ns[0]) * 1e-9, gt.poses[:, :3, :3], density)
+
+
+def lever_arm_bound_m(folder: Path) -> np.ndarray:
+    """The accelerometer's Cramer-Rao bound (3,) m of the lever arm along the true motion (calibration/observability.py)."""
+    from calibration.observability import lever_arm_bound_m as bound
+    from datasets.trajectory_io import read_tum
+
+    gt = read_tum(folder / "ground_truth_imu_link.tum")
+    density = yaml.safe_load((folder / "config.yaml").read_text())["imu"]["accel_noise_density"]
+    return bound((gt.stamps_ns - gt.stamps_ns[0]) * 1e-9, gt.poses[:, :3, :3], truth(folder)[0][:3, :3], density)
+
+
+def noise_text(noise: dict | None) -> str:
+    if noise is None:
+        return "not measured (unweighted)"
+    return (f"accelerometer {noise['accelerometer_density_mps2_per_rthz']:.4f} m/s^2/sqrt(Hz), position jitter "
+            f"{1e3 * noise['position_jitter_m']:.1f} mm, own {1e3 * noise['own_error_mps']:.1f} mm/s")
 
 
 def run_planar() -> None:

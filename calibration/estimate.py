@@ -3,7 +3,8 @@
 1. Enough motion?  2. Coarse time offset (angular-rate magnitudes).  3. Hand-eye rotation with
 gyro bias and the time offset refined jointly.  4. The rotation the gyro leaves free (planar
 drives) found from the accelerations.  5. Joint refinement with lever arm, accelerometer bias
-and gravity.  6. Observability, the lever arm's widened where parts of the drive disagree on it
+and gravity, the lever-arm windows weighted by how their errors are correlated (measured from
+their residuals, `window_noise.py`).  6. Observability, the lever arm's widened where parts of the drive disagree on it
 beyond their noise; directions the data does not determine go back to the prior and the rest is
 solved again.
 """
@@ -22,6 +23,7 @@ from calibration.rotation import HandEye, RotationFit, offset_scale_factor
 from calibration.streams import ImuStream, PoseStream, log_so3
 from calibration.time_offset import coarse_time_offset, gyro_scale
 from calibration.translation import LeverArmWindows, block_disagreement
+from calibration.window_noise import WindowNoise
 from datasets.transforms import exp_so3, make_T
 
 GRAVITY_MPS2 = 9.80665
@@ -46,6 +48,7 @@ class Estimate:
     yaw_searched: bool
     kept_prior: list
     increment_t_s: np.ndarray        # (K,) midpoints of the hand-eye increments
+    window_noise: WindowNoise | None = None  # what the lever-arm windows' residuals showed (window_noise.py)
 
 
 def motion_amount(poses: PoseStream) -> tuple[float, float]:
@@ -99,7 +102,8 @@ def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: Cal
     if searched:
         R0 = yaw_search(windows, R0, V[:, -1])
 
-    # 5. Joint refinement
+    # 5. Joint refinement, the windows weighted by their measured correlation
+    windows.weigh(R0)
     p, ba, g, _ = windows.linear_solve(R0)
     joint = Joint(windows, he.poses_dR, imu_dR, R0, g, GRAVITY_MPS2, rot.sigma_rad)
     prior_x = _prior_x(joint, R0, R_prior, T_prior[:3, 3])
@@ -125,7 +129,7 @@ def estimate(poses: PoseStream, imu: ImuStream, T_prior: np.ndarray, config: Cal
         kept.append("time offset")
     return Estimate(make_T(fit.R_lidar_imu, fit.p_m), offset_s, rot.gyro_bias_radps, fit.accel_bias_mps2,
                     fit.gravity_mps2, obs, d0, corr, rot, rot.sigma_rad, fit.sigma_accel_mps, len(windows),
-                    len(he.t0), searched, kept, 0.5 * (he.t0 + he.t1))
+                    len(he.t0), searched, kept, 0.5 * (he.t0 + he.t1), windows.noise)
 
 
 def _refit_held(joint: Joint, fit, prior_x, R0, R_prior, obs: Observability, config: CalibrationConfig):

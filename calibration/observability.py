@@ -204,3 +204,32 @@ def offset_bound_s(t_s: np.ndarray, R_world_imu: np.ndarray, gyro_noise_density:
     sigma_sample = gyro_noise_density / np.sqrt(float(np.median(dt)))
     # pinv: a rotation the motion leaves free (turns about one axis) says nothing about the offset
     return sigma_sample * float(np.sqrt(np.linalg.pinv(J.T @ J)[6, 6]))
+
+
+def lever_arm_bound_m(t_s: np.ndarray, R_world_imu: np.ndarray, R_lidar_imu: np.ndarray, accel_noise_density: float,
+                      gravity_mps2: float = 9.80665) -> np.ndarray:
+    """Cramer-Rao bound (1-sigma per LiDAR axis, m) of the lever arm from an accelerometer with white
+    noise of this density (m/s^2/sqrt(Hz)) sampled at t_s (N,) along a motion known exactly
+    (R_world_imu (N, 3, 3)), the rotation R_lidar_imu known: each sample sees the lever arm p through
+    the rigid body's angular acceleration and centripetal terms, d f / d p = ([alpha]x + [w]x^2) R_IL,
+    projected out against a constant bias and the direction of gravity (two angles). No estimator from
+    that accelerometer does better, whatever the other sensor's poses."""
+    from calibration.streams import log_so3
+
+    dt = np.diff(t_s)
+    w = log_so3(np.einsum("kji,kjl->kil", R_world_imu[:-1], R_world_imu[1:])) / dt[:, None]  # interval midpoints
+    alpha = np.gradient(w, 0.5 * (t_s[1:] + t_s[:-1]), axis=0)
+
+    def skew(v):
+        S = np.zeros(v.shape[:-1] + (3, 3))
+        S[..., [2, 0, 1], [1, 2, 0]] = v
+        return S - np.swapaxes(S, -1, -2)
+
+    W = skew(w)
+    J_p = (skew(alpha) + W @ W) @ R_lidar_imu.T
+    g = np.array([0.0, 0.0, -gravity_mps2])
+    J_g = np.stack([np.einsum("kji,j->ki", R_world_imu[:-1], np.cross(e, g)) for e in np.eye(3)[:2]], axis=2)
+    J = np.concatenate([J_p, np.broadcast_to(np.eye(3), J_p.shape), J_g], axis=2).reshape(-1, 8)
+    sigma_sample = accel_noise_density / np.sqrt(float(np.median(dt)))
+    # a direction the motion leaves free (the vertical arm of a planar drive) comes out unbounded
+    return sigma_sample * np.sqrt(np.diag(covariance(J.T @ J))[:3])

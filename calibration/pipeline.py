@@ -65,6 +65,7 @@ def _summary(result: CalibrationResult, wall_s: float) -> dict:
         "hand_eye_sigma_mrad": 1e3 * est.sigma_gyro_rad, "lever_arm_sigma_mps": est.sigma_accel_mps,
         "hand_eye_inliers": est.rotation_fit.inliers, "increments": est.increments, "windows": est.windows,
         "rotation_from_accelerations": est.yaw_searched, "wall_s": wall_s,
+        "lever_arm_noise": _window_noise(est),
     }
     if result.T_base_imu is not None:
         bxyz, bq = to_xyz_quat_xyzw(result.T_base_imu)
@@ -72,3 +73,12 @@ def _summary(result: CalibrationResult, wall_s: float) -> dict:
     if inp.odometry_summary:
         s["lidar_odometry"] = inp.odometry_summary
     return s
+
+
+def _window_noise(est: Estimate) -> dict | None:
+    """The noise levels the lever-arm windows' residuals showed, by which they were weighted."""
+    noise = est.window_noise
+    if noise is None:
+        return None
+    return {"accelerometer_density_mps2_per_rthz": noise.accel_density, "position_jitter_m": noise.position_jitter_m,
+            "own_error_mps": noise.own_sigma_mps}

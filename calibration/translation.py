@@ -14,6 +14,8 @@ with the IMU orientation R_wI(s) = R_wL(t_k) R_LI dR_I(t_k -> s) anchored at the
 each interval (gyro integrated with its bias and the time offset of `rotation.py`). The lever arm
 enters through the rotation of the sensor, so it is seen only in the directions the rotations
 excite: for planar driving the vertical component stays undetermined, which the information says.
+Neighbouring windows share most of their samples: once `weigh` has measured how (`window_noise`),
+every fit weights them by the inverse of that correlation.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import numpy as np
 
 from calibration.gyro import integrate, substeps_for
 from calibration.streams import ImuStream, PoseStream
+from calibration.window_noise import WindowNoise, estimate_noise
 
 # Weight of the accelerometer bias's pull to 0 in the linear solve, relative to its columns: 0.1 and
 # 1 give the same start on the planar calibration drive (bias within 0.08 m/s^2 of the truth).
@@ -36,7 +39,8 @@ class LeverArmWindows:
     def __init__(self, poses: PoseStream, imu: ImuStream, gyro_bias_radps: np.ndarray, offset_s: float,
                  window_s: float, substeps_per_sample: float):
         t = poses.t_s
-        n = max(1, int(round(window_s / float(np.median(np.diff(t))))))
+        self.period_s = float(np.median(np.diff(t)))
+        n = max(1, int(round(window_s / self.period_s)))
         t0, t1 = t[:-1], t[1:]
         covered = imu.covers(t0 - offset_s, t1 - offset_s)
         M = substeps_for(imu, t0, t1, substeps_per_sample)
@@ -74,6 +78,24 @@ class LeverArmWindows:
         self.d2R = (R[centres + n] - R[centres]) / d2[:, :, None] - (R[centres] - R[centres - n]) / d1[:, :, None]
         self.gravity_coef = 0.5 * (hi - lo)
         self._last = (None, None)
+        self.noise: WindowNoise | None = None
+        self._whiten = _unweighted
+
+    def weigh(self, R_lidar_imu: np.ndarray) -> WindowNoise | None:
+        """Measure the windows' correlated noise from the residuals of the unweighted linear solve
+        at R_lidar_imu, and weight every later fit by it (None, unweighted, when it cannot be told)."""
+        self.noise, self._whiten = None, _unweighted
+        p, b, g, _ = self.linear_solve(R_lidar_imu)
+        noise = estimate_noise(self.residuals(R_lidar_imu, p, b, g), self.centres, self.n, self.period_s)
+        if noise is not None:
+            self.noise, self._whiten = noise, noise.whitener(self.centres)
+        return noise
+
+    def _whitener(self, keep: np.ndarray):
+        """The weighting of the windows `keep` (bool (W,)) among themselves."""
+        if self.noise is None:
+            return _unweighted
+        return self._whiten if keep.all() else self.noise.whitener(self.centres[keep])
 
     def __len__(self) -> int:
         return len(self.centres)
@@ -87,9 +109,10 @@ class LeverArmWindows:
         return self._last[1]
 
     def residuals(self, R_lidar_imu, p_m, accel_bias_mps2, gravity_mps2) -> np.ndarray:
-        """(W, 3) m/s: positions' second difference minus the IMU's."""
+        """(W, 3) m/s: positions' second difference minus the IMU's, weighted (`weigh`) to be
+        uncorrelated at a lone window's scale."""
         F, Mb = self.forces(R_lidar_imu)
-        return (self.d2p + self.d2R @ p_m - F + Mb @ accel_bias_mps2 - self.gravity_coef[:, None] * gravity_mps2)
+        return self._whiten(self.d2p + self.d2R @ p_m - F + Mb @ accel_bias_mps2 - self.gravity_coef[:, None] * gravity_mps2)
 
     def linear_solve(self, R_lidar_imu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """Least squares with gravity free: p (3,), b_a (3,), g (3,) and the RMS residual (m/s).
@@ -100,9 +123,10 @@ class LeverArmWindows:
         there with a bias of 2 g)."""
         F, Mb = self.forces(R_lidar_imu)
         W = len(self)
-        A = np.concatenate([self.d2R, Mb, -self.gravity_coef[:, None, None] * np.eye(3)[None]], axis=2).reshape(3 * W, 9)
-        y = (F - self.d2p).reshape(-1)
-        x, *_ = np.linalg.lstsq(np.vstack([A, _bias_ridge(Mb, 3, 9)]), np.r_[y, np.zeros(3)], rcond=None)
+        A = self._whiten(np.concatenate([self.d2R, Mb, -self.gravity_coef[:, None, None] * np.eye(3)[None]], axis=2))
+        ridge = _bias_ridge(A[:, :, 3:6], 3, 9)
+        A, y = A.reshape(3 * W, 9), self._whiten(F - self.d2p).reshape(-1)
+        x, *_ = np.linalg.lstsq(np.vstack([A, ridge]), np.r_[y, np.zeros(3)], rcond=None)
         rms = float(np.sqrt(np.mean((A @ x - y) ** 2)))
         return x[:3], x[3:6], x[6:9], rms
 
@@ -114,16 +138,21 @@ class LeverArmWindows:
         F, Mb = self.forces(R_lidar_imu)
         F, Mb, d2R, d2p, gc = F[keep], Mb[keep], self.d2R[keep], self.d2p[keep], self.gravity_coef[keep]
         m = free_dirs.shape[1]
-        A = np.concatenate([d2R @ free_dirs, Mb, -gc[:, None, None] * np.eye(3)[None]], axis=2).reshape(-1, m + 6)
-        y = (F - d2p - d2R @ p_held_m).reshape(-1)
-        A = np.vstack([A, _bias_ridge(Mb, m, m + 6)])
+        whiten = self._whitener(keep)
+        A = whiten(np.concatenate([d2R @ free_dirs, Mb, -gc[:, None, None] * np.eye(3)[None]], axis=2))
+        ridge = _bias_ridge(A[:, :, m:m + 3], m, m + 6)
+        A, y = np.vstack([A.reshape(-1, m + 6), ridge]), whiten(F - d2p - d2R @ p_held_m).reshape(-1)
         x, *_ = np.linalg.lstsq(A, np.r_[y, np.zeros(3)], rcond=None)
         return x[:m], np.linalg.pinv(A.T @ A)[:m, :m]
 
 
+def _unweighted(x: np.ndarray) -> np.ndarray:
+    return x
+
+
 def _bias_ridge(Mb: np.ndarray, first: int, columns: int) -> np.ndarray:
     """(3, columns) rows holding the bias (columns first..first+2) towards 0 at BIAS_RIDGE times
-    the scale of its columns Mb (W, 3, 3)."""
+    the scale of its columns Mb (W, 3, 3), as weighted in the fit."""
     ridge = np.zeros((3, columns))
     ridge[:, first:first + 3] = BIAS_RIDGE * np.sqrt(np.mean(np.sum(Mb**2, axis=1))) * np.eye(3)
     return ridge
