@@ -47,12 +47,16 @@ class TiltTrack:
     up_base: np.ndarray
     source: str
 
+    def __post_init__(self):
+        object.__setattr__(self, "_rotations", level_rotation(self.up_base))
+
     def rotation_at(self, stamp_ns: int) -> np.ndarray:
-        """(3, 3) R_level_base at `stamp_ns` (held at the ends)."""
-        t = (self.stamps_ns - self.stamps_ns[0]) * 1e-9
-        s = (int(stamp_ns) - int(self.stamps_ns[0])) * 1e-9
-        up = np.array([np.interp(s, t, self.up_base[:, k]) for k in range(3)])
-        return level_rotation(up[None])[0]
+        """(3, 3) R_level_base at the nearest of the track's stamps to `stamp_ns` (GRID_S apart
+        from the IMU; the tilt hardly changes in 10 ms)."""
+        j = int(np.searchsorted(self.stamps_ns, stamp_ns))
+        if j == len(self.stamps_ns) or (j > 0 and stamp_ns - self.stamps_ns[j - 1] < self.stamps_ns[j] - stamp_ns):
+            j -= 1
+        return self._rotations[j]
 
     def tilt_deg(self) -> np.ndarray:
         """(K,) the angle between base_link's z and the vertical."""

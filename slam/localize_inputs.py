@@ -53,13 +53,17 @@ def laser_mid_ns(scan: LaserScan2D) -> int:
 
 
 def deskewed_base_points(scan: LidarScan, odometry: OdometryHistory, T_base_lidar: np.ndarray,
-                         mid_ns: int) -> np.ndarray:
-    """The sweep's points (N, 3) in base_link at `mid_ns`, each moved with the odometry at its stamp."""
+                         mid_ns: int, R_level_base: np.ndarray | None = None) -> np.ndarray:
+    """The sweep's points (N, 3) in base_link at `mid_ns`, each moved with the odometry at its stamp;
+    with R_level_base (3, 3), in the levelled frame at base_link's place (slam.base_tilt), in the
+    same pass."""
     from slam.deskew import deskew
 
     lo, hi = int(scan.point_stamps_ns.min()), int(scan.point_stamps_ns.max())
     if not scan.deskewable or hi == lo:
-        return scan.points @ T_base_lidar[:3, :3].T + T_base_lidar[:3, 3]
+        R = T_base_lidar[:3, :3] if R_level_base is None else R_level_base @ T_base_lidar[:3, :3]
+        t = T_base_lidar[:3, 3] if R_level_base is None else R_level_base @ T_base_lidar[:3, 3]
+        return scan.points @ R.T + t
     # The poses around the sweep (to the first after its end, so that a stamp on a pose takes the
     # interval the whole history would) interpolate as the whole history does, without copying a
     # whole recording's odometry per sweep.
@@ -69,6 +73,8 @@ def deskewed_base_points(scan: LidarScan, odometry: OdometryHistory, T_base_lida
     knots = np.concatenate([[lo], inner, [hi]]).astype(np.int64)
     T_knots = around.poses_at(knots)
     T_mid = around.poses_at(np.array([mid_ns]))[0]
+    if R_level_base is not None:  # the levelled frame's pose: points land in it, R_level_base p_base
+        T_mid[:3, :3] = T_mid[:3, :3] @ R_level_base.T
     return deskew(scan.points, scan.point_stamps_ns, knots, T_knots, T_mid, T_base_lidar)
 
 
@@ -313,13 +319,13 @@ def _odometry_tilt(track: OdometryHistory, cfg):
                         cfg.level_max_tilt_deg), source
 
 
-def levelled(points_base: np.ndarray, T_base_lidar: np.ndarray, R_level_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A sweep's points (N, 3) and its LiDAR mount (4, 4) turned from base_link into the levelled
-    frame at the same place and heading (R_level_base (3, 3), slam.base_tilt)."""
+def levelled_mount(T_base_lidar: np.ndarray, R_level_base: np.ndarray) -> np.ndarray:
+    """The LiDAR mount (4, 4) in the levelled frame at base_link's place and heading
+    (R_level_base (3, 3), slam.base_tilt): where the slice's origin lies."""
     T = np.array(T_base_lidar, dtype=np.float64)
     T[:3, :3] = R_level_base @ T[:3, :3]
     T[:3, 3] = R_level_base @ T[:3, 3]
-    return points_base @ R_level_base.T, T
+    return T
 
 
 def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cfg, window) -> Recording:
@@ -381,9 +387,9 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
                 if len(record) == 0:
                     recording.skipped["empty_slice"] += 1
                     continue
-                points, T_base_lidar = deskewed_base_points(record, track, ext.T_base_sensor, mid), ext.T_base_sensor
-                if tilt is not None:
-                    points, T_base_lidar = levelled(points, T_base_lidar, tilt.rotation_at(mid))
+                R_level = None if tilt is None else tilt.rotation_at(mid)
+                points = deskewed_base_points(record, track, ext.T_base_sensor, mid, R_level)
+                T_base_lidar = ext.T_base_sensor if tilt is None else levelled_mount(ext.T_base_sensor, R_level)
                 sliced = slice_sweep(points, T_base_lidar, mid, cfg.projection, cfg.slice_bin_deg,
                                      cfg.slice_range_max_m, f"{record.frame}_slice")
                 if sliced.band_points == 0:
