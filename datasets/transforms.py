@@ -163,8 +163,9 @@ def rotvec_of(R: np.ndarray) -> np.ndarray:
 
 
 # Up to this many matrices the conversions run on plain floats, the same arithmetic: numpy's ~20 calls
-# on tiny arrays cost ~0.5 ms, more than scipy's whole call (the odometry converts 1-3 a scan).
-_FEW = 8
+# on tiny arrays cost ~0.25 ms whatever the count, plain floats ~4 us a matrix (the odometry converts
+# 1-3 a scan, its deskew one per IMU interval of the sweep, ~20 at 200 Hz).
+_FEW = 48
 
 
 def _few_quats(R: np.ndarray) -> np.ndarray | None:
@@ -181,15 +182,20 @@ def _few_quats(R: np.ndarray) -> np.ndarray | None:
     return np.array(quats).reshape(R.shape[:-2] + (4,))
 
 
+_DIAGONAL_TOLERANCE = 0.5e-12 + 0.5e-5
+
+
 def _quat_of_rotation(m00, m01, m02, m10, m11, m12, m20, m21, m22) -> tuple | None:
     """One matrix's quaternion (qx, qy, qz, qw) as quat_xyzw_of computes it, or None where the matrix
     is not clearly a rotation (_clearly_rotations' bounds)."""
-    rows = ((m00, m01, m02), (m10, m11, m12), (m20, m21, m22))
-    for r in range(3):
-        for c in range(r, 3):
-            gram = rows[r][0] * rows[c][0] + rows[r][1] * rows[c][1] + rows[r][2] * rows[c][2]
-            if not abs(gram - (r == c)) <= (0.5e-12 + 0.5e-5 if r == c else 0.5e-12):
-                return None
+    # R R^T: the three diagonal and three off-diagonal entries, written out (a loop over the rows cost
+    # as much as the rest of the conversion)
+    diagonal = (m00 * m00 + m01 * m01 + m02 * m02, m10 * m10 + m11 * m11 + m12 * m12, m20 * m20 + m21 * m21 + m22 * m22)
+    off = (m00 * m10 + m01 * m11 + m02 * m12, m00 * m20 + m01 * m21 + m02 * m22, m10 * m20 + m11 * m21 + m12 * m22)
+    if not (abs(diagonal[0] - 1) <= _DIAGONAL_TOLERANCE and abs(diagonal[1] - 1) <= _DIAGONAL_TOLERANCE
+            and abs(diagonal[2] - 1) <= _DIAGONAL_TOLERANCE and abs(off[0]) <= 0.5e-12 and abs(off[1]) <= 0.5e-12
+            and abs(off[2]) <= 0.5e-12):
+        return None
     if not m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20) + m02 * (m10 * m21 - m11 * m20) > 0.5:
         return None
     trace = m00 + m11 + m22

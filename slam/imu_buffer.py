@@ -23,11 +23,15 @@ class ImuBuffer:
     def append(self, samples: list[ImuSample]) -> None:
         if not len(samples):
             return
-        self.t = np.r_[self.t, [s.stamp_ns for s in samples]].astype(np.int64)
-        self.gyro = np.vstack([self.gyro, [s.gyro for s in samples]])
-        self.accel = np.vstack([self.accel, [s.accel for s in samples]])
-        keep = self.t >= self.t[-1] - self.keep_ns
-        self.t, self.gyro, self.accel = self.t[keep], self.gyro[keep], self.accel[keep]
+        # few numpy calls: a scan brings ~20 samples, and each call on arrays this small costs more
+        # than its arithmetic
+        t = np.concatenate((self.t, np.array([s.stamp_ns for s in samples], np.int64)))
+        rates = np.array([(s.gyro, s.accel) for s in samples])  # (N, 2, 3)
+        gyro, accel = np.concatenate((self.gyro, rates[:, 0])), np.concatenate((self.accel, rates[:, 1]))
+        keep = t >= t[-1] - self.keep_ns
+        if not keep.all():
+            t, gyro, accel = t[keep], gyro[keep], accel[keep]
+        self.t, self.gyro, self.accel = t, gyro, accel
 
     def __len__(self) -> int:
         return len(self.t)
@@ -40,7 +44,7 @@ class ImuBuffer:
         """Whether (t0, t1] is sampled without a gap above max_gap_s and a state holds a sample."""
         if self.held is None or not len(self.t):
             return False
-        edges = np.r_[t0_ns, self.t[self.between(t0_ns, t1_ns)], t1_ns]
+        edges = np.concatenate(([t0_ns], self.t[self.between(t0_ns, t1_ns)], [t1_ns]))
         return bool(np.diff(edges).max() <= self.max_gap_ns and self.t[-1] >= t1_ns - self.max_gap_ns)
 
     def hold_until(self, t_ns: int) -> None:

@@ -141,7 +141,7 @@ class LioStep:
         import gtsam
 
         xi = gtsam.Pose3.Logmap(gtsam.Pose3(correction))
-        span = max(int(knots[-1] - knots[0]), 1)
-        for t, T in zip(knots[1:], T_knots[1:]):
-            frac = (int(t) - int(knots[0])) / span
-            self.imu_rate.append((int(t), gtsam.Pose3.Expmap(frac * xi).matrix() @ T))
+        stamps = knots.tolist()  # Python ints: numpy scalars cost more than the arithmetic here
+        span = max(stamps[-1] - stamps[0], 1)
+        for t, T in zip(stamps[1:], T_knots[1:]):
+            self.imu_rate.append((t, gtsam.Pose3.Expmap((t - stamps[0]) / span * xi).matrix() @ T))

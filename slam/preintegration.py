@@ -25,24 +25,25 @@ def preintegrate(params, bias, stamps_ns: np.ndarray, gyro: np.ndarray, accel: n
     """Integrate (zero-order hold) from t0 to t1.
 
     stamps_ns : (N,) samples inside (t0, t1]; gyro, accel : (N, 3); held_* : the sample in force at t0.
-    Returns the PreintegratedCombinedMeasurements and the knot times (K,) ns with the partial
-    integrations' (deltaTij) ends, for `knot_states`.
+    Returns the PreintegratedCombinedMeasurements, the knot times (K,) ns at the partial
+    integrations' ends and their (deltaRij (3, 3), deltaPij (3,)), for `knot_poses`.
     """
     import gtsam
 
     pim = gtsam.PreintegratedCombinedMeasurements(params, bias)
     knots_ns = [t0_ns]
-    deltas = [(np.eye(3), np.zeros(3), np.zeros(3))]
+    deltas = [(np.eye(3), np.zeros(3))]
     t_prev, w, a = t0_ns, held_gyro, held_accel
-    ends = np.append(stamps_ns[stamps_ns < t1_ns], t1_ns)
-    for i, t_end in enumerate(ends):
-        dt = (int(t_end) - t_prev) * 1e-9
+    # Python ints in the loop: numpy scalars cost more than the integration's own step here
+    inside = stamps_ns[stamps_ns < t1_ns].tolist()
+    for i, t_end in enumerate(inside + [int(t1_ns)]):
+        dt = (t_end - t_prev) * 1e-9
         if dt > 0:
             pim.integrateMeasurement(a, w, dt)
-            knots_ns.append(int(t_end))
-            deltas.append((pim.deltaRij().matrix(), pim.deltaPij(), pim.deltaVij()))
-        t_prev = int(t_end)
-        if i < len(stamps_ns) and stamps_ns[i] < t1_ns:
+            knots_ns.append(t_end)
+            deltas.append((pim.deltaRij().matrix(), pim.deltaPij()))
+        t_prev = t_end
+        if i < len(inside):
             w, a = gyro[i], accel[i]
     return pim, np.asarray(knots_ns, dtype=np.int64), deltas
 

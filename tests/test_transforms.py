@@ -66,10 +66,11 @@ def test_rotation_vectors_and_quaternions_of_matrices_equal_scipys_to_the_bit():
     np.testing.assert_array_equal(rotvec_of(R), Rotation.from_matrix(R).as_rotvec())
     np.testing.assert_array_equal(quat_xyzw_of(R), Rotation.from_matrix(R).as_quat())
     np.testing.assert_array_equal(rotvec_of(R[7]), Rotation.from_matrix(R[7]).as_rotvec())  # one matrix
-    for k in range(0, len(R), 97):  # a few at a time: on plain floats
-        few = R[k:k + 3]
-        np.testing.assert_array_equal(rotvec_of(few), Rotation.from_matrix(few).as_rotvec())
-        np.testing.assert_array_equal(quat_xyzw_of(few), Rotation.from_matrix(few).as_quat())
+    for size, stride in ((3, 97), (20, 997), (48, 1999), (49, 1999)):  # up to 48 at a time: on plain floats
+        for k in range(0, len(R) - size, stride):
+            few = R[k:k + size]
+            np.testing.assert_array_equal(rotvec_of(few), Rotation.from_matrix(few).as_rotvec())
+            np.testing.assert_array_equal(quat_xyzw_of(few), Rotation.from_matrix(few).as_quat())
     T = np.tile(np.eye(4), (len(R), 1, 1))
     T[:, :3, :3] = R
     quat = Rotation.from_matrix(R).as_quat()
@@ -83,6 +84,9 @@ def test_matrices_that_are_not_clearly_rotations_take_scipys_projection_or_its_r
     skewed = R * [[1.0], [1.0 + 1e-4], [1.0]]  # scipy projects it onto SO(3) first
     np.testing.assert_array_equal(rotvec_of(skewed), Rotation.from_matrix(skewed).as_rotvec())
     np.testing.assert_array_equal(quat_xyzw_of(skewed), Rotation.from_matrix(skewed).as_quat())
+    batch = np.concatenate([Rotation.random(19, random_state=5).as_matrix(), skewed[:1]])  # one skewed among 20
+    np.testing.assert_array_equal(rotvec_of(batch), Rotation.from_matrix(batch).as_rotvec())
+    np.testing.assert_array_equal(quat_xyzw_of(batch), Rotation.from_matrix(batch).as_quat())
     with pytest.raises(ValueError, match="Non-positive determinant"):
         rotvec_of(-R)
 
