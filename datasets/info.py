@@ -82,18 +82,32 @@ def _imu_details(bag, topic: str) -> dict:
     except DatasetError as exc:  # an orientation-only IMU, or one without a gyro: said, not fatal here
         return {"frame": first[0][1].header.frame_id, "samples": len(first), "gravity": str(exc)}
     check = gravity_check(accel)
+    frame = first[0][1].header.frame_id
     _, quat = to_xyz_quat_xyzw(make_T(check.R_rep145_imu, np.zeros(3)))
     return {
-        "frame": first[0][1].header.frame_id,
+        "frame": frame,
         "gravity_axis": check.axis,
         "gravity_mps2": round(check.magnitude_mps2, 4),
         "gravity_alignment": round(check.alignment, 4),
         "rep145": check.rep145,
         # the axis-aligned rotation that would put gravity on +z, for the user to pass explicitly
         "rotation_to_rep145_xyzw": [round(float(v), 9) for v in quat],
-        "gravity": check.describe(),
+        "gravity": check.describe(_mount_turning_up(bag, frame, accel.mean(axis=0))),
         "samples": len(first),
     }
+
+
+def _mount_turning_up(bag, frame: str, accel_mean: np.ndarray, base: str = "base_link") -> str | None:
+    """'base_link -> FRAME' where the bag's static transforms hold that mount and it turns the IMU's
+    mean specific force to within 30 deg of the base's +z; else None."""
+    tf = bag.static_transforms()
+    if frame == base or not (tf.has(frame) and tf.has(base)):
+        return None
+    try:
+        up = tf.lookup(base, frame)[:3, :3] @ accel_mean
+    except DatasetError:
+        return None
+    return f"{base} -> {frame}" if up[2] > np.cos(np.radians(30.0)) * np.linalg.norm(up) else None
 
 
 def _frame_details(bag, topic: str) -> dict:

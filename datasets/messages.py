@@ -148,9 +148,16 @@ class GravityCheck:
     def si_units(self) -> bool:
         return gravity_in_si_units(self.magnitude_mps2)
 
-    def describe(self) -> str:
+    def describe(self, mounted: str | None = None) -> str:
+        """One line; mounted: the static transform ('base_link -> imu_link') that already turns
+        gravity onto the base's +z, where the bag holds one."""
         where = f"gravity on {self.axis} ({self.magnitude_mps2:.2f} m/s^2)"
-        axis = "as REP-145 expects" if self.rep145 else "not +z as REP-145 expects: pass the IMU rotation explicitly"
+        if self.rep145:
+            axis = "as REP-145 expects"
+        elif mounted is not None:  # the mount is known: nothing for the user to pass
+            axis = f"not +z as REP-145 expects, but /tf_static's {mounted} turns it onto the base's +z"
+        else:
+            axis = "not +z as REP-145 expects: pass the IMU rotation explicitly"
         if self.si_units:
             return f"{where}, {axis}"
         units = "not about 9.81 m/s^2: accelerations in g or another unit instead of m/s^2?"
