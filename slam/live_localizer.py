@@ -211,10 +211,15 @@ class LiveLocalizer:
 
     def _tell_lost(self, mid: int) -> None:
         """Rate-limited, while the filter has been lost on every scan so far, once that has lasted
-        `starved_notice_s` of scan time (a global start is lost until it converges)."""
+        `starved_notice_s` of scan time (a global start is lost until it converges, and is said to be
+        still searching)."""
         if mid - self._first_mid_ns < self.cfg.starved_notice_s * 1e9:
             return
         message = lost_on_all_scans({"scans": self._localised, "updates": self._updates, "lost_scans": self.lost_scans})
+        if message and self.start == "global":   # still searching: the map may well be right
+            message = (f"the filter has been lost on all {self._localised} scans so far, {(mid - self._first_mid_ns) / 1e9:.1f} s "
+                       "of them: a global start that has not settled yet (if it does not, is it the map of this site, "
+                       "at its resolution? --initial-pose or initialpose give it the start)")
         if message:
             # Keyed "warning" so that the line reads as offline's: "orchard-localize: warning: the filter was lost ..."
             self.session.problems.warning("warning", message)
