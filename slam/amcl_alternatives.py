@@ -20,7 +20,7 @@ import numpy as np
 from slam.amcl_start import FreeSpace
 from slam.config import AmclConfig
 from slam.motion_model import compose, relative, wrap_angle
-from slam.scan_refinement import refine_pose
+from slam.scan_refinement import refine_poses
 from slam.sensor_model import LikelihoodField
 
 COARSE_BEAMS = 30   # a coarse look at the scan is enough to rank the candidates (as recovery does)
@@ -97,7 +97,9 @@ class AlternativeCheck:
         held = np.concatenate([self.held_m, np.zeros(len(fresh))])
         credit = np.concatenate([np.full(len(self.poses), step_m), np.zeros(len(fresh))])   # driving seen
         # 3. Every hypothesis and the estimate refined onto the map, scored on the same beams.
-        refined = np.array([self._refined(p, hits_base) for p in np.vstack([estimate, poses])])
+        prior = np.diag([cfg.initial_cov_xx, cfg.initial_cov_yy, cfg.initial_cov_aa])
+        refined = refine_poses(self.field, np.vstack([estimate, poses]), hits_base, prior, cfg.refine_sigma_m,
+                               cfg.refine_outlier_m)
         sum_log, _ = self.field.beam_sums(refined, hits_base, cubes=False)
         gain = (sum_log[1:] - sum_log[0]) / len(hits_base)
         poses = refined[1:]
@@ -141,12 +143,6 @@ class AlternativeCheck:
         sum_log, _ = self.field.beam_sums(candidates, hits_base[::stride], cubes=False)
         top = np.argsort(-sum_log)[:8 * cfg.alternatives_pool]
         return candidates[_distinct(candidates, top, cfg.kld_bin_m, cfg.kld_bin_rad, FRESH_CANDIDATES)]
-
-    def _refined(self, pose: np.ndarray, hits_base: np.ndarray) -> np.ndarray:
-        cfg = self.config
-        prior = np.diag([cfg.initial_cov_xx, cfg.initial_cov_yy, cfg.initial_cov_aa])
-        refined = refine_pose(self.field, pose, hits_base, prior, cfg.refine_sigma_m, cfg.refine_outlier_m)
-        return pose if refined is None else refined
 
 
 def relocalisation_figures(relocalisations, first_ns: int) -> list[dict]:

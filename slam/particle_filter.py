@@ -249,14 +249,15 @@ class ParticleFilter:
 
     def warm_up(self, scan: BeamScan) -> None:
         """Run every compiled pass of an update once (motion, sensor update, clustering, refinement,
-        KLD resampling with recovery poses) on a copy of this filter, which is left as it was but for
-        its likelihood tables, built for the range cap of scans like `scan`: the first call of each
-        pass loads or compiles it (up to a second) and a new range cap rebuilds the tables (~25 ms),
-        which would otherwise fall on the first real scans."""
+        the wrong-place check, KLD resampling with recovery poses) on a copy of this filter, which is
+        left as it was but for its likelihood tables, built for the range cap of scans like `scan`: the
+        first call of each pass loads or compiles it (up to a second) and a new range cap rebuilds the
+        tables (~25 ms), which would otherwise fall on the first real scans."""
         pf = copy.deepcopy(self)
         pf.update(np.zeros(3), scan, 0)
         pf.update(np.array([0.3, 0.0, 0.1]), scan, 1)
         pf._estimate.refine(scan)
+        pf._alternatives.step(pf._estimate.pose, np.array([0.3, 0.0, 0.1]), pf._beams(scan, CHECK_BEAMS).hits, 1)
         pf._trend.ratio = 0.0  # a collapsed likelihood: resampling injects recovery poses
         pf._resample(pf._beams(scan).ends_base)
         self._sensor.set_range_max(self._beams(scan).range_max_m)

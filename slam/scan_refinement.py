@@ -50,6 +50,18 @@ def _normal_equations(dist_flat, width, height, inv_res, origin_x, origin_y, end
     return JtJ, Jtr, inliers
 
 
+@njit(cache=True, nogil=True)
+def _normal_equations_each(dist_flat, width, height, inv_res, origin_x, origin_y, ends, poses, active, outlier_m):
+    """`_normal_equations` at each of the poses (P, 3) marked active (P,): (P, 3, 3), (P, 3), (P,)."""
+    n = poses.shape[0]
+    JtJ, Jtr, inliers = np.zeros((n, 3, 3)), np.zeros((n, 3)), np.zeros(n, np.int64)
+    for p in range(n):
+        if active[p]:
+            JtJ[p], Jtr[p], inliers[p] = _normal_equations(dist_flat, width, height, inv_res, origin_x, origin_y,
+                                                           ends, poses[p], outlier_m)
+    return JtJ, Jtr, inliers
+
+
 def refine_pose(field: LikelihoodField, pose: np.ndarray, endpoints_base: np.ndarray, prior_cov: np.ndarray,
                 sigma_m: float, outlier_m: float, iterations: int = 6, min_inliers: int = 10) -> np.ndarray | None:
     """The pose (3,) x, y, yaw in the map frame that best puts endpoints_base (N, 2, base frame)
@@ -74,3 +86,35 @@ def refine_pose(field: LikelihoodField, pose: np.ndarray, endpoints_base: np.nda
             break
     x[2] = wrap_angle(x[2])
     return x
+
+
+def refine_poses(field: LikelihoodField, poses: np.ndarray, endpoints_base: np.ndarray, prior_cov: np.ndarray,
+                 sigma_m: float, outlier_m: float, iterations: int = 6, min_inliers: int = 10) -> np.ndarray:
+    """`refine_pose` of each of the poses (P, 3) at once, each near itself: (P, 3), a pose with too
+    few inliers (refine_pose's None) given back as it was. The same steps as one pose at a time,
+    in one compiled pass and one solve per iteration instead of one per pose."""
+    ends = np.ascontiguousarray(endpoints_base, dtype=np.float64).reshape(-1, 2)
+    prior = np.array(poses, dtype=np.float64).reshape(-1, 3)
+    info_prior = np.linalg.inv(np.asarray(prior_cov, dtype=np.float64) + 1e-6 * np.eye(3))
+    height, width = field.dist_m.shape
+    inv_res = 1.0 / field.grid.resolution_m
+    ox, oy = float(field.grid.origin_xy[0]), float(field.grid.origin_xy[1])
+    x = prior.copy()
+    active = np.ones(len(x), dtype=np.bool_)
+    failed = np.zeros(len(x), dtype=np.bool_)
+    for _ in range(iterations):
+        if not active.any():
+            break
+        JtJ, Jtr, inliers = _normal_equations_each(field.dist_flat_m, width, height, inv_res, ox, oy, ends, x,
+                                                   active, outlier_m)
+        failed |= active & (inliers < min_inliers)
+        active &= ~failed
+        idx = np.flatnonzero(active)
+        offset = x[idx] - prior[idx]
+        offset[:, 2] = wrap_angle(offset[:, 2])
+        rhs = Jtr[idx] / sigma_m**2 + (info_prior @ offset[..., None])[..., 0]   # refine_pose's products, bit for bit
+        step = -np.linalg.solve(JtJ[idx] / sigma_m**2 + info_prior, rhs[..., None])[..., 0]
+        x[idx] = x[idx] + step
+        active[idx] = ~((np.abs(step[:, :2]).max(axis=1) < 1e-4) & (np.abs(step[:, 2]) < 1e-4))
+    x[:, 2] = wrap_angle(x[:, 2])
+    return np.where(failed[:, None], prior, x)

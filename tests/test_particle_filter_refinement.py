@@ -10,7 +10,7 @@ import pytest
 from slam.config import AmclConfig
 from slam.motion_model import compose
 from slam.particle_filter import ParticleFilter
-from slam.scan_refinement import refine_pose
+from slam.scan_refinement import refine_pose, refine_poses
 from slam.sensor_model import LikelihoodField
 from test_particle_filter import Drive, errors_of, orchard_grid, ray_cast, run
 
@@ -64,6 +64,21 @@ def test_what_the_scan_cannot_see_stays_where_the_prior_put_it():
 def test_a_scan_that_explains_nothing_gives_no_refinement(grid):
     far = np.column_stack([np.full(50, 100.0), np.zeros(50)])   # end points off the map
     assert refine_pose(field_of(grid), np.array([12.0, 6.0, 0.0]), far, np.eye(3) * 0.01, 0.05, 0.3) is None
+
+
+def test_poses_refined_at_once_are_those_refined_one_by_one_to_the_bit(grid):
+    """refine_poses (the wrong-alley check's pool) against refine_pose on each: near the truth, a
+    metre off, turned, and one whose end points land on nothing (given back as it was)."""
+    truth = np.array([12.3, 6.1, 0.4])
+    ends = end_points(grid, truth, n_beams=120, noise_m=0.01)
+    poses = np.array([compose(truth, np.array([0.04, -0.045, np.radians(2.0)])), truth + [1.0, 0.0, 0.0],
+                      truth + [0.0, 0.3, 0.2], [100.0, 100.0, 0.0]])
+    prior = np.diag([0.25, 0.25, 0.0685])
+    one_by_one = [refine_pose(field_of(grid), p, ends, prior, 0.05, 0.3) for p in poses]
+    assert one_by_one[-1] is None
+    expected = np.array([p if r is None else r for p, r in zip(poses, one_by_one)])
+    assert np.array_equal(refine_poses(field_of(grid), poses, ends, prior, 0.05, 0.3), expected)
+    assert np.hypot(*(expected[0, :2] - truth[:2])) <= 0.02   # measured 0.012 m
 
 
 def test_refinement_tightens_tracking_over_the_cloud_mean(grid):

@@ -16,6 +16,7 @@ DISPATCHED = {"deskew.transform_each", "deskew._intervals", "deskew._fractions",
               "map_index._inside", "map_index._key_table", "map_index._nearest", "map_index._normals",
               "map_index._occupancy", "map_index._plane_system", "map_index._publish", "map_index._voxel_points_near",
               "pose_clusters._heaviest_cluster", "pose_clusters._pose_stats", "resampling._first_enough", "scan_refinement._normal_equations",
+              "scan_refinement._normal_equations_each",
               "sensor_model._beam_sums",
               "odometry_history._intervals", "odometry_history._rotation_vectors", "odometry_history._scaled",
               "odometry_history._rodrigues"}
