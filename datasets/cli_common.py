@@ -425,6 +425,22 @@ class progress_bar:
             self._progress.stop()
 
 
+NO_FIGURE = "-"   # what the table shows where summary.json has null (None, NaN, inf)
+
+
+def table_cell(value) -> str:
+    """A scalar figure as the summary table shows it: NO_FIGURE where summary.json has null."""
+    import math
+
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        value = value.item()
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return NO_FIGURE
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
 def print_summary(title: str, summary: dict) -> None:
     """A person-readable two-column table of the top-level scalar figures of a summary."""
     from rich.console import Console
@@ -432,8 +448,6 @@ def print_summary(title: str, summary: dict) -> None:
 
     table = Table(title=title, show_header=False)
     for key, value in summary.items():
-        if isinstance(value, float):
-            value = f"{value:.4g}"
         if not isinstance(value, (dict, list)):
-            table.add_row(str(key), str(value))
+            table.add_row(str(key), table_cell(value))
     Console().print(table)
