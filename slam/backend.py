@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from datasets.transforms import invert
 from slam.config import BackendConfig
 from slam.stage_clock import NO_CLOCK, timed
 
@@ -26,9 +27,13 @@ class NavEstimate:
 
 
 class Backend:
-    def __init__(self, config: BackendConfig, imu_params):
+    def __init__(self, config: BackendConfig, imu_params, T_body_base: np.ndarray | None = None):
+        """T_body_base (4, 4): the base in the body (IMU) frame, where the wheel factor's sigmas
+        (the base's) are carried to; identity when None."""
         self.config = config
         self.params = imu_params
+        self.T_body_base = np.eye(4) if T_body_base is None else np.asarray(T_body_base, dtype=np.float64)
+        self.lidar_on_its_side = False  # set by the odometry once the map knows its mount (ScanMatcher.on_its_side)
         self.key = -1
         self.smoother = None
         self._anchor = None  # the arguments of the last `start`
@@ -116,22 +121,45 @@ class Backend:
             graph.add(gtsam.PriorFactorPose3(X(k), gtsam.Pose3(T_icp), gtsam.noiseModel.Gaussian.Information(info)))
         # 4. Wheels, when the bag has them (relative motion of the IMU frame)
         if T_prev_cur_odom is not None:
-            graph.add(gtsam.BetweenFactorPose3(X(i), X(k), gtsam.Pose3(T_prev_cur_odom),
-                                               gtsam.noiseModel.Diagonal.Sigmas(self.wheel_sigmas(T_prev_cur_odom))))
+            graph.add(gtsam.BetweenFactorPose3(X(i), X(k), gtsam.Pose3(T_prev_cur_odom), self.wheel_noise(T_prev_cur_odom)))
         _insert_state(values, k, gtsam.Pose3(prediction.T_world_imu), prediction.velocity_mps,
                       gtsam.imuBias.ConstantBias(prediction.accel_bias_mps2, prediction.gyro_bias_radps))
         self.smoother.update(graph, values, {X(k): t_s, V(k): t_s, B(k): t_s})
         self.key = k
         return self.estimate()
 
+    @property
+    def knows_sideways_motion(self) -> bool:
+        """Whether the wheel factor takes the base's sideways sigma (BackendConfig.odom_lateral_mounts)."""
+        return self.config.odom_lateral_mounts == "all" or self.lidar_on_its_side
+
     def wheel_sigmas(self, T_prev_cur: np.ndarray) -> np.ndarray:
-        """(6,) sigmas (rotation first) of a wheel increment: a floor plus shares of its distance and turn."""
+        """(6,) sigmas of a wheel increment (4, 4): rotation (3), then translation along the base's
+        x (along the track), y (sideways) and z; a floor plus shares of its distance and turn. The
+        sideways one is the along-track one unless knows_sideways_motion."""
         c = self.config
         distance = float(np.linalg.norm(T_prev_cur[:3, 3]))
         turn = float(np.arccos(np.clip((np.trace(T_prev_cur[:3, :3]) - 1) / 2, -1.0, 1.0)))
         rotation = c.odom_rotation_sigma_rad + c.odom_rotation_sigma_per_m * distance + c.odom_rotation_sigma_per_rad * turn
         translation = c.odom_translation_sigma_m + c.odom_translation_sigma_per_m * distance
-        return np.r_[[rotation] * 3, [translation] * 3]
+        if not self.knows_sideways_motion:
+            return np.r_[[rotation] * 3, [translation] * 3]
+        sideways = c.odom_lateral_sigma_m + c.odom_lateral_sigma_per_m * distance
+        return np.r_[[rotation] * 3, translation, sideways, translation]
+
+    def wheel_noise(self, T_prev_cur: np.ndarray):
+        """The wheel factor's noise model for the body increment (4, 4): wheel_sigmas are the base's
+        motion errors, carried to the body by the adjoint of T_body_base, so a body above or beside
+        the base moves sideways with the base's roll and yaw errors (a body 0.8 m up: 0.8 m x roll),
+        and that much of its motion is tied to the rotation rather than free. Unless
+        knows_sideways_motion, the model the odometry was tuned with: wheel_sigmas on the body's axes."""
+        import gtsam
+
+        if not self.knows_sideways_motion:
+            return gtsam.noiseModel.Diagonal.Sigmas(self.wheel_sigmas(T_prev_cur))
+        base_increment = invert(self.T_body_base) @ T_prev_cur @ self.T_body_base
+        adjoint = gtsam.Pose3(self.T_body_base).AdjointMap()
+        return gtsam.noiseModel.Gaussian.Covariance(adjoint @ np.diag(self.wheel_sigmas(base_increment) ** 2) @ adjoint.T)
 
     def bias_covariance(self) -> np.ndarray:
         """(6, 6) marginal covariance of the newest bias, accelerometer (m/s^2) then gyro (rad/s) as

@@ -246,6 +246,18 @@ class BackendConfig:
     odom_rotation_sigma_rad: float = 0.001
     odom_rotation_sigma_per_m: float = 0.01
     odom_rotation_sigma_per_rad: float = 0.1
+    # The base's sideways motion: its odometry says none, and a skid-steer creeps sideways only on a
+    # cross slope (simulated rows: 0.1 mm RMS in 0.1 s, at most 0.34 mm), so across the track the
+    # increment is known far better than along it (the sigmas carried to the IMU by its mount's
+    # adjoint: Backend.wheel_noise). Used for the mounts odom_lateral_mounts names: "sideways" (a
+    # LiDAR on its side, icp.sideways_tilt_deg, which sees the rows from few places and drifted
+    # sideways with its registrations: 30 s orchard rows, seeds 1-7, ATE 0.0270 -> 0.0159 m) or
+    # "all" (upright too: 0.0116 -> 0.0094 m, every seed better, but a moving start then costs 2.5
+    # mm of ATE over a static one on tests/test_odometry_pipeline.py's 20 s drive-off, 0.3 mm
+    # before: not yet the default); elsewhere the sideways sigma is the along-track one.
+    odom_lateral_sigma_m: float = 0.0005
+    odom_lateral_sigma_per_m: float = 0.01
+    odom_lateral_mounts: str = "sideways"
     # iSAM2 relinearises a variable whose linear update exceeds this (rad, m, m/s and bias units
     # alike); GTSAM's default is 0.1.
     relinearize_threshold: float = 0.05
@@ -253,11 +265,14 @@ class BackendConfig:
     def __post_init__(self):
         require(self.lag_s > 0, "lag_s must be positive")
         require(self.relinearize_threshold > 0, "relinearize_threshold must be positive")
+        require(self.odom_lateral_mounts in ("sideways", "all"), "odom_lateral_mounts must be sideways or all")
         for name in ("static_velocity_sigma_mps", "moving_velocity_sigma_mps", "moving_start_velocity_sigma_mps",
                      "prior_rotation_sigma_rad", "prior_position_sigma_m", "prior_gyro_bias_sigma_radps",
-                     "prior_accel_bias_sigma_mps2", "odom_translation_sigma_m", "odom_rotation_sigma_rad"):
+                     "prior_accel_bias_sigma_mps2", "odom_translation_sigma_m", "odom_rotation_sigma_rad",
+                     "odom_lateral_sigma_m"):
             require(getattr(self, name) > 0, f"{name} must be positive")
-        for name in ("odom_translation_sigma_per_m", "odom_rotation_sigma_per_m", "odom_rotation_sigma_per_rad"):
+        for name in ("odom_translation_sigma_per_m", "odom_rotation_sigma_per_m", "odom_rotation_sigma_per_rad",
+                     "odom_lateral_sigma_per_m"):
             require(getattr(self, name) >= 0, f"{name} must be >= 0")
 
 

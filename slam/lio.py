@@ -68,7 +68,7 @@ class LioOdometry:
         self.matcher = ScanMatcher(config.scan, config.icp)
         load_deskew_kernels()  # here, not on the first scan that deskews
         self.params = combined_params(config.imu) if self.use_imu else None
-        self.backend = Backend(config.backend, self.params) if self.use_imu else None
+        self.backend = Backend(config.backend, self.params, self.T_body_base) if self.use_imu else None
         self.events: list[str] = []                   # initialisation path, resets, fallbacks
         self.imu_rate: list[tuple[int, np.ndarray]] = []  # (stamp_ns, T_world_body); its parts append and turn it in place
         self.scans = ScanPoses()

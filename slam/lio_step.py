@@ -105,6 +105,7 @@ class LioStep:
         reg = self.matcher.register(self.matcher.source_of(body), T_guess)
         self.spread.add(dR_guess, R_i.T @ reg.T_world_body[:3, :3], dt_s)
         odom_rel = self.wheels.between(odom)
+        self.backend.lidar_on_its_side = self.matcher.on_its_side
         diag = step_diagnostics(reg, T_guess, usable)
         try:
             est = self.backend.add_scan(t_ns * 1e-9, pim, pred, reg.T_world_body, reg.information, odom_rel)

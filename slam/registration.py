@@ -78,6 +78,7 @@ class ScanMatcher:
         self.sensor_axis_in_body: np.ndarray | None = None  # the LiDAR's spin axis (3,) in the body frame, where known
         # for this sensor's mount, from the first insert on (_mount_settings)
         self._normal_neighbours, self._correlation_points = icp.normal_neighbours, icp.correlation_points
+        self._on_its_side = False
         self._delay_scans = icp.index_delay_scans  # for this sensor's height, from the first insert on
         self._height_measured = False
         self.clock = NO_CLOCK  # a pipeline's StageClock when the run is timed
@@ -230,6 +231,7 @@ class ScanMatcher:
         world = insert @ T[:3, :3].T + T[:3, 3]
         if not self._height_measured:
             self._delay_scans, self._height_measured = self._delay_for_height(world, T), True
+            self._on_its_side = self._lies_on_its_side(T)
             self._normal_neighbours, self._correlation_points = self._mount_settings(T)
         if self._recent is not None:
             self._recent.append((world, T[:3, 3].copy()))
@@ -280,13 +282,24 @@ class ScanMatcher:
         self._settle()
         return self._normal_neighbours, self._correlation_points
 
+    @property
+    def on_its_side(self) -> bool:
+        """Whether the LiDAR lies on its side (_lies_on_its_side), from the first insert on."""
+        self._settle()
+        return self._on_its_side
+
+    def _lies_on_its_side(self, T: np.ndarray) -> bool:
+        """Whether the LiDAR's spin axis leans more than sideways_tilt_deg from the vertical, the body
+        at the first insert's pose T (4, 4), levelled; False where the axis is not known."""
+        return self.sensor_axis_in_body is not None and self.mount_tilt_deg(T) > self.icp.sideways_tilt_deg
+
     def _mount_settings(self, T: np.ndarray) -> tuple[int, float]:
         """(normal neighbours, correlation points) for the LiDAR's spin axis with the body at the first
         insert's pose T (4, 4), levelled: a LiDAR on its side (axis more than sideways_tilt_deg from the
         vertical) draws its rings up the trunks and along the travel line, each ring a vertical line
         whose few neighbours across it lie one ring spacing away, and its matches crowd into fewer
         places (icp config: sideways_*)."""
-        if self.sensor_axis_in_body is None or self.mount_tilt_deg(T) <= self.icp.sideways_tilt_deg:
+        if not self._lies_on_its_side(T):
             return self.icp.normal_neighbours, self.icp.correlation_points
         return self.icp.sideways_normal_neighbours, self.icp.sideways_correlation_points
 
