@@ -51,25 +51,33 @@ class LidarStep:
             T_start = self._coarse(body, T_guess)
         # From a coarse start the threshold learns the fine stage's deviation only: a motion model's
         # error it never made would widen the kernel (to 3 m after a 4 m start) and let the rings pull.
-        reg = self.matcher.register(self.matcher.source_of(body), T_start)
+        source = self.matcher.source_index(body)  # the same points are registered again below
+        reg = self.matcher.register(body[source], T_start, halve_far_steps=True)
+        skewed = stamps.max() > stamps.min()  # without per-point time deskewing changes nothing
+        T_deskewed = T_guess  # the end of the motion the sweep is deskewed with
         if not self.matcher.converging(reg):
             # The fine stage is still stepping far from its start: the motion may have changed more
             # than the model follows (a turn ending between scans 0.5 s apart). Search turned copies
             # too, before deskewing again with a motion that may be wrong; a result is kept only
-            # where it fits clearly better. The registration after deskewing again starts where
-            # this one ended and is not searched.
+            # where it fits clearly better, and the sweep is deskewed with its motion before it is
+            # registered from there (the guess's motion can be as far off: 18 deg of yaw at the
+            # throttled fast drive's worst turn). The registration after deskewing again starts
+            # where this one ended and is not searched.
             T_coarse = self._coarse(body, T_guess, reg.T_world_body, self.config.icp.coarse_yaws_deg)
             if not np.array_equal(T_coarse, nearest_rigid(reg.T_world_body)):
-                reg = self.matcher.register(self.matcher.source_of(body), T_coarse)
+                if skewed:
+                    body = deskew(points, stamps, knots, np.stack([T_last, T_coarse]), T_coarse, self.T_body_lidar)
+                    T_deskewed = T_coarse
+                reg = self.matcher.register_again(body[source], T_coarse, halve_far_steps=True)
                 self.events.append(f"{t_ns * 1e-9:.3f}: registration searched again (did not converge)")
         if len(self.scans) == 1 and self.start.first_scan is not None:
             self.start.redeskew_first_scan(invert(T_last) @ reg.T_world_body, t_ns - t_prev)
-        correction = invert(T_guess) @ reg.T_world_body
-        skewed = stamps.max() > stamps.min()  # without per-point time deskewing changes nothing
+        correction = invert(T_deskewed) @ reg.T_world_body
         if skewed and (np.linalg.norm(correction[:3, 3]) > self.config.scan.redeskew_m or len(self.scans) == 1):
-            # The constant-velocity guess was off: deskew again with the registered motion.
+            # The motion the sweep was deskewed with was off: deskew again with the registered
+            # one. The points move by centimetres: the registration goes on from its matches.
             body = deskew(points, stamps, knots, np.stack([T_last, reg.T_world_body]), reg.T_world_body, self.T_body_lidar)
-            reg = self.matcher.register(self.matcher.source_of(body), reg.T_world_body)
+            reg = self.matcher.register_again(body[source], reg.T_world_body, halve_far_steps=True)
         self.map.update(body, reg.T_world_body)
         dt = max((t_ns - t_prev) * 1e-9, 1e-6)
         velocity = (reg.T_world_body[:3, 3] - T_last[:3, 3]) / dt

@@ -621,7 +621,7 @@ def _plane_system(keys, rows, bits, pts, nrm, reach, left, cell_m, body, R, t, m
         z = R[2, 0] * px + R[2, 1] * py + R[2, 2] * pz + t[2]
         j = -1
         if mode == 2 and first[q] < none:
-            j = _kept_match(flat, x, y, z, anchor[q], clear[q], first[q])
+            j = _kept_match(flat, x, y, z, anchor[q], clear[q], first[q], max_dist_m)
         if j < 0:
             _, j, second = _nearest_one(keys, rows, bits, pts, flat, cell_m, rings, x, y, z, max_dist_m, hint[q], mode > 0)
             if mode > 0:  # the clearance from here
@@ -654,13 +654,15 @@ def _plane_system(keys, rows, bits, pts, nrm, reach, left, cell_m, body, R, t, m
 
 
 @njit(cache=True, inline="always")
-def _kept_match(flat, x, y, z, anchor, clear, j):
+def _kept_match(flat, x, y, z, anchor, clear, j, max_dist_m):
     """j where it is still the nearest searchable point of (x, y, z) without a search, else -1: no
     other point lay within `clear` of `anchor`, so none lies within clear - |(x, y, z) - anchor| of
-    (x, y, z). The margin (1 um) stays far above the round-off of the distances a search compares."""
+    (x, y, z). The margin (1 um) stays far above the round-off of the distances a search compares.
+    Beyond max_dist_m a search finds nothing: a clearance kept from a registration with a larger
+    threshold keeps no match there either."""
     moved = np.sqrt((x - anchor[0]) ** 2 + (y - anchor[1]) ** 2 + (z - anchor[2]) ** 2)
     d = np.sqrt((x - flat[j, 0]) ** 2 + (y - flat[j, 1]) ** 2 + (z - flat[j, 2]) ** 2)
-    return j if d + moved < clear - 1e-6 else -1
+    return j if d + moved < clear - 1e-6 and d < max_dist_m else -1
 
 
 @njit(cache=True, inline="always")
@@ -944,6 +946,17 @@ class Clearance:
     def __init__(self, n: int):
         self.anchor, self.clear, self.first = np.empty((n, 3)), np.empty(n), np.empty(n, np.int64)
         self.filled = False
+
+    def part(self, which) -> "Clearance":
+        """A copy of the points `which` (an index or slice) of this clearance."""
+        out = Clearance(0)
+        out.anchor, out.clear, out.first = self.anchor[which].copy(), self.clear[which].copy(), self.first[which].copy()
+        out.filled = self.filled
+        return out
+
+    def put(self, which, part: "Clearance") -> None:
+        """Write `part` (from `part(which)`, searched since) back."""
+        self.anchor[which], self.clear[which], self.first[which] = part.anchor, part.clear, part.first
 
 
 _NO_CLEARANCE = Clearance(0)

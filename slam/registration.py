@@ -31,6 +31,18 @@ SENSOR_GROUND_RADIUS_M = 20.0
 
 
 @dataclass(frozen=True)
+class _LastFit:
+    """What a registration of `points` source points leaves for registering them again: the
+    subsample's indices (M,), its Clearance, its last matches (M,) and the map's change count."""
+
+    points: int
+    chosen: np.ndarray
+    clearance: Clearance
+    match: np.ndarray
+    map_changes: int
+
+
+@dataclass(frozen=True)
 class Registration:
     """T_world_body (4, 4); information (6, 6) in GTSAM's Pose3 tangent order (rotation, translation)."""
 
@@ -74,6 +86,8 @@ class ScanMatcher:
         self._rng = np.random.default_rng(0)
         self._structure_rng = np.random.default_rng(1)  # _subsample
         self._change: Future | None = None  # the map change in flight (_MAP_WORKER)
+        self._map_changes = 0  # changes asked for so far: a registration's clearance holds while none follows
+        self._last_fit: _LastFit | None = None  # what register_again reuses
         self.sensor_in_body: np.ndarray | None = None  # the LiDAR's origin (3,) in the body frame, where known
         self.sensor_axis_in_body: np.ndarray | None = None  # the LiDAR's spin axis (3,) in the body frame, where known
         # for this sensor's mount, from the first insert on (_mount_settings)
@@ -89,10 +103,14 @@ class ScanMatcher:
         deskewing, so only these points are deskewed (the choice barely depends on the skew)."""
         return voxel_subsample(points, self.scan.insert_voxel_m)
 
-    @timed("voxel subsample")
     def source_of(self, insert: np.ndarray) -> np.ndarray:
         """The subsample of the insert points (M, 3) that is registered: one per source voxel."""
-        return insert[voxel_subsample(insert, self.scan.source_voxel_m)]
+        return insert[self.source_index(insert)]
+
+    @timed("voxel subsample")
+    def source_index(self, insert: np.ndarray) -> np.ndarray:
+        """Indices of `source_of`'s points in the insert points (M, 3)."""
+        return voxel_subsample(insert, self.scan.source_voxel_m)
 
     def voxelize(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) -> (source points to register, points to insert into the map)."""
@@ -100,14 +118,31 @@ class ScanMatcher:
         return self.source_of(insert), insert
 
     @timed("registration")
-    def register(self, source: np.ndarray, T_guess: np.ndarray) -> Registration:
+    def register(self, source: np.ndarray, T_guess: np.ndarray, halve_far_steps: bool = False) -> Registration:
         """Align `source` (N, 3, body frame) to the map starting from `T_guess` (4, 4).
+        `halve_far_steps`: the steps far from the end on every other point (_gauss_newton).
 
         KISS-ICP's point-to-point solution is biased towards "no motion" along a row: the rings a
         16-beam sensor draws on flat ground and canopy move with the sensor. A point-to-plane
         refinement on the map's normals, started from the guess, removes that bias; the
         along-row direction is then observed by the trunks only, as it should be.
         """
+        return self._register(source, T_guess, None, halve_far_steps)
+
+    @timed("registration")
+    def register_again(self, source: np.ndarray, T_guess: np.ndarray, halve_far_steps: bool = False) -> Registration:
+        """`register` of the last registration's points again, moved by centimetres (deskewed anew:
+        the same N points in the same order) or started elsewhere, the map unchanged since: its
+        subsample, its matches as the searches' first bound and its clearance are kept, so the
+        first linearisation searches again only where points moved out of their clearance (a fresh
+        one searches every point: 3-4x a later iteration's cost). Otherwise as `register`."""
+        last = self._last_fit
+        if last is None or last.points != len(source) or last.map_changes != self._map_changes:
+            return self._register(source, T_guess, None, halve_far_steps)
+        return self._register(source, T_guess, last, halve_far_steps)
+
+    def _register(self, source: np.ndarray, T_guess: np.ndarray, last: "_LastFit | None",
+                  halve_far_steps: bool) -> Registration:
         self._settle()
         if self._threshold is None:
             self._threshold = self._adaptive_threshold(source)
@@ -118,13 +153,18 @@ class ScanMatcher:
                 max_correspondance_distance=3.0 * sigma, kernel=sigma))
         else:
             T = T_guess
-        sub = source[self._subsample(source, T)]
-        clearance = Clearance(len(sub))  # the later iterations skip the searches it proves needless
-        H, g, n, match = self._linearise(sub, T, sigma, None, clearance)
+        if last is None:
+            chosen = self._subsample(source, T)
+            clearance, hint = Clearance(len(chosen)), None  # the later iterations skip the searches it proves needless
+        else:
+            chosen, clearance, hint = last.chosen, last.clearance, last.match
+        sub = source[chosen]
+        H, g, n, match = self._linearise(sub, T, sigma, hint, clearance)
         if self.icp.method != "kiss":
-            T, H, n, iterations, step = self._gauss_newton(sub, T, sigma, H, g, n, match, clearance)
+            T, H, n, iterations, step, match = self._gauss_newton(sub, T, sigma, H, g, n, match, clearance, halve_far_steps)
         else:
             iterations, step = 0, 0.0
+        self._last_fit = _LastFit(len(source), chosen, clearance, match, self._map_changes)
         T = nearest_rigid(T)
         self._threshold._update_model_deviation(model_deviation=nearest_rigid(np.linalg.inv(T_guess) @ T))
         return self._result(T, H, n, sigma, iterations, step)
@@ -165,29 +205,60 @@ class ScanMatcher:
         unconverged_step: along a weakly observed direction, near where it would stop)."""
         return reg.iterations < self.icp.refine_iterations or reg.final_step <= self.icp.unconverged_step
 
-    def _gauss_newton(self, p, T, sigma, H, g, n, match, clearance):
+    def _gauss_newton(self, p, T, sigma, H, g, n, match, clearance, halve_far_steps=False):
         """Damped point-to-plane Gauss-Newton from T; steps capped at the threshold (translation) and
-        icp.refine_max_rotation_step_rad (rotation). Returns T, H, the count, the iterations and the
-        last step's norm (0 without a step)."""
+        icp.refine_max_rotation_step_rad (rotation). Returns T, H, the count, the iterations, the
+        last step's norm (0 without a step) and the last matches.
+
+        With `halve_far_steps`, while the steps are longer than icp.unconverged_step the pose is far
+        from its end (a guess degrees off, the 10 iterations before a search): every other point
+        steers such a step as well as all of them, at half the cost; the steps near the end, and so
+        H and the count the registration returns, use all of them. The LiDAR-only step asks for it;
+        the LIO step's few far steps (a start on the move) keep all points: on half of them the
+        late-IMU starts of tests/test_odometry_pipeline.py reached ATE 0.0144 / 0.0140 m against
+        0.0124 untouched."""
         min_count = max(30, len(p) // 10)
-        done, step = 0, 0.0
+        done, step, partial = 0, 0.0, False
+        every_other = slice(0, None, 2)
         for _ in range(self.icp.refine_iterations):
             if n < min_count:
                 break
-            damping = self.icp.refine_damping * np.trace(H) / 6 + 1e-9
-            delta = -np.linalg.solve(H + damping * np.eye(6), g)
-            delta[:3] *= min(1.0, self.icp.refine_max_rotation_step_rad / max(np.linalg.norm(delta[:3]), 1e-12))
-            delta[3:] *= min(1.0, sigma / max(np.linalg.norm(delta[3:]), 1e-12))
+            delta, far = self._step(H, g, sigma)
+            far = far and halve_far_steps
             T_new = _retract(T, delta)
-            H_new, g_new, n_new, match = self._linearise(p, T_new, sigma, match, clearance)
+            if far:
+                half = clearance.part(every_other)
+                H_new, g_new, n_new, half_match = self._linearise(p[every_other], T_new, sigma, match[every_other], half)
+                clearance.put(every_other, half)
+                match = match.copy()
+                match[every_other] = half_match
+                n_new *= 2
+            else:
+                H_new, g_new, n_new, match = self._linearise(p, T_new, sigma, match, clearance)
             if n_new < min_count:
                 break
-            T, H, g, n = T_new, H_new, g_new, n_new
+            T, H, g, n, partial = T_new, H_new, g_new, n_new, far
             done += 1
             step = float(np.linalg.norm(delta))
             if step < self.icp.refine_convergence:
                 break
-        return T, H, n, done, step
+        if partial:  # out of iterations while still far
+            H, g, n, match = self._linearise(p, T, sigma, match, clearance)
+        if done == self.icp.refine_iterations:
+            # Out of iterations: whether it is still stepping (`converging`) is told by the step it
+            # would take next on all its points, not by the last one, taken on half of them maybe.
+            step = float(np.linalg.norm(self._step(H, g, sigma)[0]))
+        return T, H, n, done, step, match
+
+    def _step(self, H: np.ndarray, g: np.ndarray, sigma: float) -> tuple[np.ndarray, bool]:
+        """The damped Gauss-Newton step (6,) of the system H, g, capped, and whether it is far from
+        the end (longer than icp.unconverged_step before the caps)."""
+        damping = self.icp.refine_damping * np.trace(H) / 6 + 1e-9
+        delta = -np.linalg.solve(H + damping * np.eye(6), g)
+        far = bool(np.linalg.norm(delta) > self.icp.unconverged_step)
+        delta[:3] *= min(1.0, self.icp.refine_max_rotation_step_rad / max(np.linalg.norm(delta[:3]), 1e-12))
+        delta[3:] *= min(1.0, sigma / max(np.linalg.norm(delta[3:]), 1e-12))
+        return delta, far
 
     def _linearise(self, p: np.ndarray, T: np.ndarray, sigma: float, hint: np.ndarray | None = None,
                    clearance: Clearance | None = None):
@@ -207,6 +278,7 @@ class ScanMatcher:
         """Run `change(*args)` in the map's thread after the change before it; returns at once."""
         self._settle()
         self._change = _MAP_WORKER.submit(change, *args)
+        self._map_changes += 1
 
     def _settle(self) -> None:
         """Wait for the map change in flight (its error is raised here)."""
