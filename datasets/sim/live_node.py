@@ -9,7 +9,8 @@ Stamps are the wall clock at the start plus simulated time. The true trajectory 
 `ground_truth.tum` when the node stops, and published on `ground_truth` (nav_msgs/Odometry in the
 map frame, as Gazebo's ground-truth plugin does) with the odometry, for scoring only. Once the
 clock starts it says in one line where it listens, where the robot starts (a localiser's
-`--initial-pose`) and the keys it publishes and drives from.
+`--initial-pose`) and the keys it publishes and drives from; and, while it runs, when it falls
+behind real time (`datasets.sim.live_pace`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import numpy as np
 from datasets.records import LaserScan2D, LidarScan, Trajectory, WheelOdometry
 from datasets.sim.config import SimConfig
 from datasets.sim.errors import SimError
+from datasets.sim.live_pace import PaceNotice
 
 SENSORS = ("points", "scan")
 log = logging.getLogger("orchard.sim")
@@ -183,6 +185,7 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
     log.info("%s", ready_line(session, live, sim.pose()))
     wall0, next_tf = time.monotonic(), 0.0
     slipped_s = 0.0  # wall time the schedule gave up: a starved node slows down rather than step blind
+    pace = PaceNotice(live.real_time_factor)
     k = 0
     while not stop.is_set():
         t_s = k * dt_s
@@ -217,6 +220,8 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
             # able to react (as Gazebo, simulated time runs slower than the wall clock instead).
             if wait < -dt_s / live.real_time_factor:
                 slipped_s -= wait
+                if line := pace.check(k * dt_s, time.monotonic() - wall0, slipped_s):
+                    log.warning("%s", line)
 
     # 3. What happened, and the truth.
     summary = {"scenario": cfg.scenario, "sensor": live.sensor, "sim_s": k * dt_s, "wall_s": time.monotonic() - wall0,
