@@ -82,9 +82,9 @@ class HeldScans:
             held.stats.drop(held.reason)
         self._held.clear()
 
-    def reasons(self) -> Counter:
-        """How many scans are held, by reason."""
-        return Counter(h.reason for h in self._held)
+    def reasons(self, topic: str | None = None) -> Counter:
+        """How many scans are held (of `topic`; None: of all), by reason."""
+        return Counter(h.reason for h in self._held if topic is None or h.stats.topic == topic)
 
     def _due(self, held: HeldScan) -> bool:
         return time.monotonic() >= held.deadline or self._state(held.reason) != held.state_then

@@ -204,9 +204,9 @@ class LiveLocalizer:
 
     def _tell_behind(self, final: bool = False) -> None:
         """Rate-limited, per scan topic: scans passed over for newer ones since the last notice
-        (`final`: those since, as the run stops)."""
+        (`final`: those since, as the run stops), and what the held scans wait for, if any."""
         for topic in self.inputs.scan_topics():
-            if message := self.behind.check(topic, self.inputs.stats[topic], final):
+            if message := self.behind.check(topic, self.inputs.stats[topic], final, self.inputs.held.reasons(topic)):
                 log.warning("%s: %s", topic, message)
 
     def _tell_lost(self, mid: int) -> None:

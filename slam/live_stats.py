@@ -15,6 +15,7 @@ import numpy as np
 RECENT_SCANS = 100_000
 UPDATE_KINDS = ("updated", "odometry_only")
 BEHIND_REASONS = ("buffer_full", "superseded")   # drops of a localiser that does not keep up
+WAITING_FOR = {"no_odometry": "odometry", "no_extrinsics": "their mount on tf_static"}   # what held scans lack
 
 
 def waiting_ns() -> int | None:
@@ -48,28 +49,37 @@ def lost_on_all_scans(figures: dict) -> str | None:
 class BehindNotice:
     """Scans passed over because newer ones came while one was processed (`BEHIND_REASONS`): said
     at the first, then at most every `interval_s` with the count since the last notice; the
-    summary's per-topic counts alone left a run that localised a third of its scans silent."""
+    summary's per-topic counts alone left a run that localised a third of its scans silent. While
+    scans wait for what they need (`WAITING_FOR`: held, or given up for it since the last notice)
+    that is what the notice names, not the localiser's speed: scans waiting for an odometry that
+    never came were said to "come faster than this process localises them"."""
 
     def __init__(self, interval_s: float = 10.0):
         self.interval_s = interval_s
-        self._told: dict[str, tuple[float, int]] = {}   # topic -> (monotonic s, scans passed over) at the last notice
+        # topic -> (monotonic s, scans passed over, scans given up waiting) at the last notice
+        self._told: dict[str, tuple[float, int, int]] = {}
 
-    def check(self, topic: str, stats, final: bool = False) -> str | None:
-        """The notice for `topic` (its datasets.live_buffer.TopicStats) when one is due (`final`: as
-        the run stops, whatever the interval), else None."""
-        counts = stats.as_dict()
+    def check(self, topic: str, stats, final: bool = False, held=None) -> str | None:
+        """The notice for `topic` (its datasets.live_buffer.TopicStats; held: its scans held now, a
+        Counter by reason) when one is due (`final`: as the run stops, whatever the interval), else None."""
+        counts, held = stats.as_dict(), held or {}
         behind = {reason: counts["dropped"].get(reason, 0) for reason in BEHIND_REASONS}
+        given_up = {reason: counts["dropped"].get(reason, 0) for reason in WAITING_FOR}
         total, now = sum(behind.values()), time.monotonic()
-        last_s, told = self._told.get(topic, (-np.inf, 0))
+        last_s, told, given_up_told = self._told.get(topic, (-np.inf, 0, 0))
         if total == told or (now - last_s < self.interval_s and not final):
             return None
-        self._told[topic] = (now, total)
+        self._told[topic] = (now, total, sum(given_up.values()))
         since = "" if told == 0 else " since the last notice"
         reasons = ", ".join(f"{reason} {n}" for reason, n in behind.items() if n)
         n = total - told
-        return (f"{n} scan{'s' if n != 1 else ''} passed over{since} ({reasons} in all; {counts['processed']} of "
-                f"{counts['received']} localised): scans come faster than this process localises them, "
-                "the newest wins")
+        head = (f"{n} scan{'s' if n != 1 else ''} passed over{since} ({reasons} in all; {counts['processed']} of "
+                f"{counts['received']} localised)")
+        waiting = [f"for {what} ({held.get(reason, 0)} held now, {given_up[reason]} given up as {reason} in all)"
+                   for reason, what in WAITING_FOR.items() if held.get(reason, 0) or given_up[reason]]
+        if any(held.values()) or sum(given_up.values()) > given_up_told:
+            return f"{head}: scans wait {' and '.join(waiting)}, the newest wins"
+        return f"{head}: scans come faster than this process localises them, the newest wins"
 
 
 def lost_at_end(figures: dict) -> str | None:
