@@ -17,6 +17,9 @@ cleanup removes, at most `max_tree_m` across: a trunk with the low canopy around
    the positions it then spans hold a tree;
 4. a site is an orchard when at least `min_rows` rows of one spacing (within 15 %) are found
    and they hold most (`min_on_row_share`) of the tree-sized blobs of the block they span.
+On an orchard the rows are also found from every blob up to a tree's size, each counted once (the
+thin trunks of close rows whose canopies merge and scatter across the lanes), and kept where they
+give more rows on lines their blobs lie closer to.
 A site that is not an orchard gets an empty model, and cleanup then keeps its generic rules.
 """
 
@@ -412,29 +415,72 @@ def detect_rows(grid: OccupancyGrid, config: RowConfig | None = None, blobs: Blo
     area_m2 = blobs.cells * grid.resolution_m ** 2
     tree_like = (blobs.extent_m <= cfg.max_tree_m + 1e-9) & (area_m2 >= cfg.min_tree_area_m2 - 1e-12)
     xy, weights = blobs.centroids_xy[tree_like], np.sqrt(blobs.cells[tree_like].astype(float))
+    all_xy = blobs.centroids_xy[blobs.extent_m <= cfg.max_tree_m + 1e-9]
+    model = _rows_from(xy, weights, all_xy, cfg, empty)
+    if not model.found:  # the tree-sized blobs decide whether the site is an orchard
+        return model
+    # Where the canopies of close rows (1-1.5 m apart) merge and scatter across the lanes, the
+    # thin trunks are what stands on the rows' lines: the rows are also found from every blob up
+    # to a tree's size, each counted once, and kept where they give more rows on lines their
+    # blobs lie closer to (speckle in the lanes also lines up, but scatters across its lines).
+    # On 6 rows 1.5 m apart the canopies alone gave 4 rows, on 8 rows 1 m apart 7 rows 9 deg off.
+    # Small blobs line up along an office's walls too (FR079: 9 'rows'): only an orchard's rows
+    # are placed so.
+    from_trunks = _rows_from(all_xy, np.ones(len(all_xy)), all_xy, cfg, empty)
+    if len(from_trunks.rows) > len(model.rows) and _across_scatter_m(from_trunks, all_xy) < \
+            _across_scatter_m(model, all_xy):
+        return from_trunks
+    return model
+
+
+def _tree_count(model: RowModel) -> int:
+    return int(sum(len(r.trees_xy) for r in model.rows))
+
+
+def _across_scatter_m(model: RowModel, xy: np.ndarray) -> float:
+    """Robust standard deviation (1.4826 MAD) of the offsets of the blobs `xy` (N, 2) on the
+    model's rows from their row's line (inf for no rows)."""
+    residuals = []
+    for row in model.rows:
+        along, across = row.coordinates(xy)
+        span = (along >= row.first_s - row.spacing_m) & (along <= row.first_s + row.n_positions * row.spacing_m)
+        residuals.append(across[span & (np.abs(across) <= model.across_tolerance_m)])
+    residuals = np.concatenate(residuals) if residuals else np.zeros(0)
+    return 1.4826 * float(np.median(np.abs(residuals))) if residuals.size else math.inf
+
+
+def _rows_from(xy: np.ndarray, weights: np.ndarray, all_xy: np.ndarray, cfg: RowConfig,
+               empty: RowModel) -> RowModel:
+    """The rows through the blob centres `xy` (N, 2) weighted by `weights` (N,)."""
     if len(xy) < cfg.min_trees * cfg.min_rows:
         return empty
-    all_xy = blobs.centroids_xy[blobs.extent_m <= cfg.max_tree_m + 1e-9]
     # 1. The direction of the rows: the Hough peak. A lattice of trees reads as lines both ways,
     # and the peak takes the lines holding more trees: on a block of many short rows, its columns.
     # Rows are the lines whose trees stand closer than the lines do (the lanes are wider than the
-    # gaps between trees): where the peak's lines are not, the perpendicular is tried.
+    # gaps between trees): where the peak's lines are not, the perpendicular is tried, and kept
+    # where it holds nearly as many trees (5 rows 1.25 m apart of trees 1.25 m apart: 14 broken
+    # columns held 63 trees, the 5 rows 96).
     theta = _canonical(_best_direction(xy, weights, cfg))
     model = _model_along(theta, xy, weights, all_xy, cfg, empty)
     if model.found and not _trees_closer_than_rows(model):
         turned = _model_along(_canonical(theta + math.pi / 2), xy, weights, all_xy, cfg, empty)
-        if turned.found and _trees_closer_than_rows(turned):
+        if turned.found and _trees_closer_than_rows(turned, margin=0.1) and \
+                _tree_count(turned) >= 0.9 * _tree_count(model):
             return turned
     return model
 
 
-def _trees_closer_than_rows(model: RowModel) -> bool:
-    """The rows' trees stand closer along them than the rows stand apart (medians; true for one row)."""
+def _trees_closer_than_rows(model: RowModel, margin: float = 0.0) -> bool:
+    """The rows' trees stand closer along them than the rows stand apart, by more than `margin`
+    of the distance (medians; true for one row). The perpendicular replaces the Hough peak's
+    lines only where it is clearly so: on a square lattice (trees 1 m apart in rows 1 m apart)
+    the two read alike and the jitter picked the short columns."""
     if len(model.rows) < 2:
         return True
     u = model.rows[0].direction_xy
     offsets = np.sort([float(r.point_xy @ np.array([-u[1], u[0]])) for r in model.rows])
-    return float(np.median([r.spacing_m for r in model.rows])) < float(np.median(np.diff(offsets)))
+    distance = float(np.median(np.diff(offsets)))
+    return float(np.median([r.spacing_m for r in model.rows])) < (1.0 - margin) * distance
 
 
 def _model_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.ndarray, cfg: RowConfig,
