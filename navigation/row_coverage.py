@@ -39,6 +39,7 @@ class Lane:
     entry_xy: np.ndarray
     exit_xy: np.ndarray
     span_xy: np.ndarray | None = None
+    dead_end: bool = False  # walled off beyond its exit: entered at its entry only
 
     @property
     def measured(self) -> "Lane":
@@ -50,7 +51,8 @@ class Lane:
         return float(np.arctan2(d[1], d[0]))
 
     def reversed(self) -> "Lane":
-        return Lane(self.index, self.exit_xy, self.entry_xy, None if self.span_xy is None else self.span_xy[::-1])
+        return Lane(self.index, self.exit_xy, self.entry_xy, None if self.span_xy is None else self.span_xy[::-1],
+                    self.dead_end)
 
     def samples_xy(self, step_m: float) -> np.ndarray:
         """(N, 2) points along the centre line every `step_m`, both ends included."""
@@ -118,9 +120,33 @@ def _pull_back(costmap: Costmap, passable: np.ndarray, end_xy: np.ndarray, inwar
     return line[ok[0]] if ok.size else end_xy
 
 
+def _walled_ends(costmap: Costmap, passable: np.ndarray, entry_xy: np.ndarray, exit_xy: np.ndarray,
+                 u: np.ndarray, lo: float, hi: float, step_m: float) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+    """The lane's ends moved in front of a wall across it beyond the rows (a fence, a crate at the
+    row ends): the stretch of the line past the wall lies in the headland, reachable round the
+    block, so a leg to it went round and came back into the lane through the trees. Only where
+    the lane is open over the rows' span [lo, hi] (along `u`); anything blocking it there is left
+    to the planner and the coverage warning. -> entry, exit, whether each was walled."""
+    line = Lane(0, entry_xy, exit_xy).samples_xy(step_m)
+    ok = _passable_at(costmap, passable, line)
+    along = line @ u
+    in_span = (along >= min(lo, hi)) & (along <= max(lo, hi))
+    inner = np.flatnonzero(in_span)
+    if inner.size == 0 or ok.all() or not ok[in_span].all():
+        return entry_xy, exit_xy, False, False
+    blocked = np.flatnonzero(~ok)
+    first = blocked[blocked < inner[0]]  # walls between the entry and the rows' first free sample
+    last = blocked[blocked > inner[-1]]
+    entry_walled, exit_walled = first.size > 0, last.size > 0
+    entry = line[first[-1] + 1] if entry_walled else entry_xy
+    exit_ = line[last[0] - 1] if exit_walled else exit_xy
+    return entry, exit_, entry_walled, exit_walled
+
+
 def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passable: np.ndarray | None = None,
                left_out: list[str] | None = None) -> list[Lane]:
-    """The lanes of the rows (ordered across the block), each from its low-along end to its high.
+    """The lanes of the rows (ordered across the block), each from its low-along end to its high
+    (a lane walled off at one end from its open end, `dead_end`).
     passable : (H, W) cells where a plan may end (default: below inscribed cost); each lane end is
     pulled back along the lane onto them, so a block mapped only up to its row ends still has lanes
     (given the cells reachable from the start, a block explored only partway along its rows too).
@@ -154,10 +180,13 @@ def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passabl
             continue
         entry = _pull_back(costmap, passable, a - margin_m * u, b, step)
         exit_ = _pull_back(costmap, passable, b + margin_m * u, a, step)
+        entry, exit_, entry_walled, exit_walled = _walled_ends(costmap, passable, entry, exit_, u, lo, hi, step)
         # coverage is measured up to the row ends, so a lane cut short by unreached space says so
         along = np.array([min(float(entry @ u), lo), max(float(exit_ @ u), hi)])
         span = c * normal + along[:, None] * u
-        lanes.append(Lane(len(lanes) + len(left_out), entry, exit_, span))
+        lane = Lane(len(lanes) + len(left_out), entry, exit_, span, entry_walled or exit_walled)
+        # a lane walled at one end is driven in from the other and out again the way it came
+        lanes.append(lane.reversed() if entry_walled and not exit_walled else lane)
     return lanes
 
 
@@ -181,7 +210,7 @@ def serpentine(lanes: list[Lane], start_xy) -> list[Lane]:
     out, here = [], start
     for i in order:
         lane = lanes[i]
-        if np.linalg.norm(lane.exit_xy - here) < np.linalg.norm(lane.entry_xy - here):
+        if not lane.dead_end and np.linalg.norm(lane.exit_xy - here) < np.linalg.norm(lane.entry_xy - here):
             lane = lane.reversed()
         out.append(lane)
         here = lane.exit_xy
