@@ -79,6 +79,21 @@ def ray_cast(grid: OccupancyGrid, pose: np.ndarray, angles_rad: np.ndarray, max_
     return np.where(hit.any(axis=1), steps[first], np.inf)
 
 
+def wheel_odometry(truth: np.ndarray, rng: np.random.Generator, cut: int | None = None) -> np.ndarray:
+    """(N, 3) odometry poses along `truth`: its steps with a wheel scale error and noise; at `cut`
+    the robot is carried and the odometry sees an ordinary step."""
+    steps = np.array([relative(a, b) for a, b in zip(truth[:-1], truth[1:])])
+    if cut is not None:
+        steps[cut - 1] = steps[cut - 2]
+    steps[:, :2] *= 1.03                     # wheel scale error
+    steps[:, 2] *= 0.98
+    steps += rng.normal(0.0, [0.005, 0.002, 0.002], steps.shape)
+    odom = [np.zeros(3)]
+    for step in steps:
+        odom.append(compose(odom[-1], step))
+    return np.array(odom)
+
+
 class Drive:
     """Truth, odometry and scans of a drive at speed_mps, 10 Hz, odometry with scale errors."""
 
@@ -86,16 +101,7 @@ class Drive:
                  noise_m: float = 0.02):
         rng = np.random.default_rng(seed)
         self.truth = serpentine_pose(s_m)
-        steps = np.array([relative(a, b) for a, b in zip(self.truth[:-1], self.truth[1:])])
-        if cut is not None:
-            steps[cut - 1] = steps[cut - 2]      # carried: odometry sees an ordinary step
-        steps[:, :2] *= 1.03                     # wheel scale error
-        steps[:, 2] *= 0.98
-        steps += rng.normal(0.0, [0.005, 0.002, 0.002], steps.shape)
-        odom = [np.zeros(3)]
-        for step in steps:
-            odom.append(compose(odom[-1], step))
-        self.odom = np.array(odom)
+        self.odom = wheel_odometry(self.truth, rng, cut)
         self.angles = np.linspace(-np.pi, np.pi, n_beams, endpoint=False)
         self.grid, self.rng, self.noise_m = grid, rng, noise_m
 
@@ -200,13 +206,7 @@ def test_a_loss_from_returns_off_the_map_while_turning_on_the_spot_ends_once_the
     stop = drive[-1]
     turn = np.column_stack([np.full((125, 2), stop[:2]), wrap_angle(stop[2] + np.arange(1, 126) * 0.05)])
     truth = np.vstack([drive, turn])
-    steps = np.array([relative(a, b) for a, b in zip(truth[:-1], truth[1:])])
-    steps[:, :2] *= 1.03                     # wheel scale error
-    steps[:, 2] *= 0.98
-    steps += rng.normal(0.0, [0.005, 0.002, 0.002], steps.shape)
-    odom = [np.zeros(3)]
-    for step in steps:
-        odom.append(compose(odom[-1], step))
+    odom = wheel_odometry(truth, rng)
     angles = np.linspace(-np.pi, np.pi, 180, endpoint=False)
     ground_m = np.where(np.abs(angles) < 0.35 * np.pi, 2.0 / np.maximum(np.cos(angles), 1e-3), np.inf)
     pf = ParticleFilter(grid)
