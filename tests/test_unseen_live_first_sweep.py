@@ -82,6 +82,29 @@ def make_node(session):
     return LiveLocalizer(box_grid(), session, LiveLocalizeConfig(particle_cloud_hz=0), np.zeros(3))
 
 
+def replay_into_node(path, topics: tuple, rate: float, key: str, expected: int):
+    """Replays `path` over loopback into a live localiser (make_node) until `expected` scans on `key`
+    are processed or dropped (at most 10 s after the replay); returns the node and the replay's summary."""
+    port = free_port()
+    stop, ready = threading.Event(), threading.Event()
+    with LiveSession(LiveConfig(listen=(f"tcp/127.0.0.1:{port}",))) as rx:
+        node = make_node(rx)
+        runner = threading.Thread(target=node.run, args=(stop, ready))
+        runner.start()
+        try:
+            ready.wait(30)
+            with LiveSession(LiveConfig(connect=(f"tcp/127.0.0.1:{port}",))) as tx:
+                summary = replay_bag(path, tx, ReplayConfig(rate=rate, wait_for_subscribers_s=10.0, topics=topics))
+            deadline = time.monotonic() + 10
+            stats = node.inputs.stats[key]
+            while stats.processed + sum(stats.dropped.values()) < expected and time.monotonic() < deadline:
+                time.sleep(0.05)
+        finally:
+            stop.set()
+            runner.join(30)
+    return node, summary
+
+
 def test_a_sweep_before_any_odometry_is_held_and_localised_once_the_odometry_over_it_comes(sweeps):
     session = FakeSession(clock=time.monotonic_ns)
     node = make_node(session)
@@ -133,25 +156,8 @@ def test_a_replay_whose_first_sweep_precedes_its_first_odometry_message_localise
             writer.write("/points", scan)                       # logged at its header stamp, as the simulator does
         for k in range(len(sweeps) * SWEEP_NS // ODOM_NS + 1):
             writer.write("/odom", odometry(k), T0 + k * ODOM_NS + 10_000_000)   # 10 ms after its stamp
-    port = free_port()
-    stop, ready = threading.Event(), threading.Event()
-    with LiveSession(LiveConfig(listen=(f"tcp/127.0.0.1:{port}",))) as rx:
-        node = make_node(rx)
-        runner = threading.Thread(target=node.run, args=(stop, ready))
-        runner.start()
-        try:
-            ready.wait(30)
-            with LiveSession(LiveConfig(connect=(f"tcp/127.0.0.1:{port}",))) as tx:
-                # a quarter of real time: a loaded machine keeps up, and nothing is superseded
-                summary = replay_bag(bag, tx, ReplayConfig(rate=0.25, wait_for_subscribers_s=10.0,
-                                                           topics=("/points", "/odom", "/tf_static")))
-            deadline = time.monotonic() + 10
-            while node.inputs.stats["points"].processed + sum(node.inputs.stats["points"].dropped.values()) < 5 \
-                    and time.monotonic() < deadline:
-                time.sleep(0.05)
-        finally:
-            stop.set()
-            runner.join(30)
+    # a quarter of real time: a loaded machine keeps up, and nothing is superseded
+    node, summary = replay_into_node(bag, ("/points", "/odom", "/tf_static"), 0.25, "points", 5)
     assert summary["topics"]["/points"] == 5
     assert node.inputs.stats["points"].dropped == {}
     assert node.inputs.stats["points"].processed == 5

@@ -5,22 +5,18 @@ Before, the first was dropped 'no_extrinsics', a held sweep was dropped 'no_odom
 the next one came (an odometry lagging by 0.25 s localised 1 of 3 sweeps), and FR079's first scan
 (1 ms before its first ODOM line) was dropped 'no_odometry'."""
 
-import socket
-import threading
 import time
 
 import numpy as np
 import pytest
 
-from datasets.live import LiveConfig, LiveSession
 from datasets.live_buffer import TopicStats
 from datasets.records import WheelOdometry
-from datasets.replay import ReplayConfig, replay_bag
 from datasets.transforms import se2
 from slam import live_held_scans
 from slam.live_odometry import OdometryWindow
 from test_carmen import small_log
-from test_unseen_live_first_sweep import MOUNT, SPEED, SWEEP_NS, T0, box_grid, make_node, odometry, sweep
+from test_unseen_live_first_sweep import MOUNT, SPEED, SWEEP_NS, T0, box_grid, make_node, odometry, replay_into_node, sweep
 from tests.conftest import FakeSession
 
 
@@ -136,35 +132,12 @@ def test_a_scan_shortly_before_the_first_odometry_is_placed_by_the_first_motion_
     assert window.track(100_000_000 - 200_000_001, 100_000_000) is None
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_a_log_whose_first_scan_precedes_its_first_odom_line_is_localised_from_its_first_scan(tmp_path):
     lines = small_log(scans=15).splitlines(keepends=True)
     first_odom = next(k for k, line in enumerate(lines) if line.startswith("ODOM"))
     path = tmp_path / "late-odom.clf"
     path.write_text("".join(lines[:first_odom] + lines[first_odom + 1:]))  # the first scan 50 ms before any ODOM
-    port = free_port()
-    stop, ready = threading.Event(), threading.Event()
-    with LiveSession(LiveConfig(listen=(f"tcp/127.0.0.1:{port}",))) as rx:
-        node = make_node(rx)
-        runner = threading.Thread(target=node.run, args=(stop, ready))
-        runner.start()
-        try:
-            ready.wait(30)
-            with LiveSession(LiveConfig(connect=(f"tcp/127.0.0.1:{port}",))) as tx:
-                summary = replay_bag(path, tx, ReplayConfig(rate=1.0, wait_for_subscribers_s=10.0,
-                                                            topics=("/scan", "/odom", "/tf_static")))
-            deadline = time.monotonic() + 10
-            while node.inputs.stats["scan"].processed + sum(node.inputs.stats["scan"].dropped.values()) < 15 \
-                    and time.monotonic() < deadline:
-                time.sleep(0.05)
-        finally:
-            stop.set()
-            runner.join(30)
+    node, summary = replay_into_node(path, ("/scan", "/odom", "/tf_static"), 1.0, "scan", 15)
     assert summary["topics"]["/scan"] == 15
     assert node.inputs.stats["scan"].dropped == {}
     assert node.inputs.stats["scan"].processed == 15
