@@ -60,7 +60,8 @@ def live(folder: Path, config: Path, source: str, rate: float, out: Path) -> dic
     proc = subprocess.Popen(localize, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     replay = subprocess.run([sys.executable, "-c", "from datasets.cli import replay_main; replay_main()",
                              str(folder / "bag"), "--rate", str(rate), "--connect", f"tcp/127.0.0.1:{port}", "--wait", "60",
-                             "--topics", topic, "--topics", "/odom", "--topics", "/tf_static", "--json"],
+                             "--topics", topic, *(["--topics", "/imu"] if source != "scan" else []),   # the IMU levels sweeps
+                             "--topics", "/odom", "--topics", "/tf_static", "--json"],
                             capture_output=True, text=True)
     time.sleep(0.5)
     signalled = time.perf_counter()
@@ -84,11 +85,12 @@ STAGES = (("slam.localize_inputs", None, "deskewed_base_points", "deskew"), ("ma
           ("slam.live_publish", "LivePublisher", "pose", "publish"), ("slam.live_publish", "LivePublisher", "tf", "publish"),
           ("slam.localize_outputs", "LocalizationRun", "add", "rows"),
           ("slam.live_odometry", "OdometryWindow", "track", "odometry window"),
+          ("slam.live_levelling", "LiveLevelling", "rotation_at", "levelling"),
           ("slam.odometry_history", "OdometryHistory", "poses_at", "interpolation (all)"))
 
 
 def stages(folder: Path, particles: int, slowest: int) -> None:
-    """The live localiser in this process, fed the bag's PointCloud2 and odometry as the transport
+    """The live localiser in this process, fed the bag's PointCloud2, IMU and odometry as the transport
     would (decoded records, one scan processed as it comes), each stage under a CPU clock (thread
     time; the filter update includes its own parts but the resampling, which follows the pose's
     publication) and the garbage collector's passes timed: the slowest scans, stage by stage."""
@@ -162,7 +164,7 @@ def stages(folder: Path, particles: int, slowest: int) -> None:
     settle_heap()   # as orchard-localize --live does after its warm-up
     rows, decoding = [], defaultdict(list)
     with BagReader(folder / "bag") as reader:
-        for topic, _, payload in reader.raw_messages(["/points", "/odom", "/tf_static"]):
+        for topic, _, payload in reader.raw_messages(["/points", "/imu", "/odom", "/tf_static"]):
             sink, msgtype = session.sinks[topic]
             t0 = time.thread_time_ns()
             record = message_to_record(msgtype, decode(msgtype, payload))

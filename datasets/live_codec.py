@@ -32,7 +32,8 @@ TFMESSAGE = "tf2_msgs/msg/TFMessage"
 POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
 POSE_ARRAY = "geometry_msgs/msg/PoseArray"
 TWIST = "geometry_msgs/msg/Twist"
-LIVE_TYPES = (POINTCLOUD2, LASERSCAN, ODOMETRY, TFMESSAGE, POSE_COV_STAMPED, POSE_ARRAY, TWIST)
+IMU = "sensor_msgs/msg/Imu"
+LIVE_TYPES = (POINTCLOUD2, LASERSCAN, ODOMETRY, TFMESSAGE, POSE_COV_STAMPED, POSE_ARRAY, TWIST, IMU)
 DISTROS = ("humble", "jazzy")
 
 _CDR_HEADERS = (b"\x00\x01\x00\x00", b"\x00\x00\x00\x00")  # little / big endian plain CDR
@@ -171,7 +172,7 @@ def _pose3(pose) -> np.ndarray:
 
 def message_to_record(msgtype: str, message):
     """The project's record of a decoded live message: LidarScan, LaserScan2D, WheelOdometry,
-    [StaticTransform], PoseWithCovariance2D, (M, 3) poses of a PoseArray, VelocityCommand."""
+    ImuSample, [StaticTransform], PoseWithCovariance2D, (M, 3) poses of a PoseArray, VelocityCommand."""
     try:
         if msgtype == POSE_COV_STAMPED:
             pose = _pose3(message.pose.pose)
@@ -207,7 +208,7 @@ class MessageBuilder:
         self.T = self._bag.T
 
     def record(self, record):
-        """(msgtype, message) for a LidarScan, LaserScan2D or WheelOdometry."""
+        """(msgtype, message) for a LidarScan, LaserScan2D, WheelOdometry or ImuSample."""
         from datasets.bag_writer import _MESSAGE_OF
 
         kind = _MESSAGE_OF.get(type(record))
@@ -273,7 +274,7 @@ def warm_up(msgtypes, distro: str = "humble") -> None:
     """Decode and convert one small message of each of `msgtypes`: the first of a type generates
     rosbags' deserialiser and loads the converters' compiled kernels (~1.5 s for a PointCloud2,
     ~80 ms for an Odometry), which would otherwise fall on the first real message."""
-    from datasets.records import LaserScan2D, LidarScan, WheelOdometry
+    from datasets.records import ImuSample, LaserScan2D, LidarScan, WheelOdometry
 
     builder = MessageBuilder(distro)
     zeros = np.zeros(3)
@@ -285,6 +286,7 @@ def warm_up(msgtypes, distro: str = "humble") -> None:
         POSE_COV_STAMPED: lambda: builder.pose_with_covariance(0, "map", zeros, np.eye(3)),
         POSE_ARRAY: lambda: builder.pose_array(0, "map", np.zeros((2, 3))),
         TWIST: lambda: builder.twist(0.0, 0.0),
+        IMU: lambda: builder.record(ImuSample(0, zeros, np.array([0.0, 0.0, 9.81])))[1],
     }
     for msgtype in msgtypes:
         message_to_record(msgtype, decode(msgtype, encode(msgtype, samples[msgtype](), distro), distro))

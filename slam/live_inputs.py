@@ -5,6 +5,7 @@ bounded buffers, and what the processing thread takes from them.
   counted; with both subscribed, point clouds win while they come;
 - sweeps with their point times read from the header stamp where it lies (`LiveSweepStamps`, told
   by their arrival on the odometry's clock);
+- the IMU's samples for levelling the sweeps on the base's tilt (`slam.live_levelling`);
 - odometry into a window (`slam.live_odometry`), `tf_static` into the extrinsics, and the
   transforms of `tf` that do not change (`TfMounts`: robots that publish their mounts there),
   `initialpose` held until the next scan applies it;
@@ -27,6 +28,7 @@ from datasets.live_config import DEFAULT_LISTEN, key_expr
 from datasets.records import StaticTransform
 from datasets.tf import TfTree
 from slam.live_held_scans import HeldScans
+from slam.live_levelling import LiveLevelling
 from slam.live_odometry import OdometryWindow
 from slam.live_sweep_stamps import LiveSweepStamps
 
@@ -114,6 +116,7 @@ class LiveInputs:
         self._pending_pose = None
         self._points_wall = -np.inf
         self._tf_version = 0   # counts the changes of the transforms
+        self._imu_mount: tuple = (None, None)   # ((frame, _tf_version), its Extrinsic or None)
         self.held = HeldScans(lambda reason: self._tf_version if reason == "no_extrinsics" else self.odometry.newest_ns())
         t = cfg.topics
         self.stats: dict[str, TopicStats] = {}
@@ -138,6 +141,8 @@ class LiveInputs:
         self._odom_unjoined: str | None = None   # what a dropped odometry's child frame lacks
         self._odom_frame_named = False
         self.stats[t.odom] = session.subscribe(t.odom, ODOMETRY, self._on_odometry)
+        # The IMU's samples level the sweeps on the base's tilt, as offline (none: sliced as they stand).
+        self.levelling = LiveLevelling(session, t.imu, cfg.localize, self.imu_mount)
         self.stats[t.tf_static] = session.subscribe(t.tf_static, TFMESSAGE, self._on_tf_static)
         self.stats[t.tf] = session.subscribe(t.tf, TFMESSAGE, self._on_tf)
         self.stats[t.initialpose] = session.subscribe(t.initialpose, POSE_COV_STAMPED, self._on_initialpose)
@@ -282,6 +287,23 @@ class LiveInputs:
                 self._extrinsics[frame] = ext.T_base_sensor
                 self.extrinsics_source = self._source_of(ext.source, frame)
             return self._extrinsics[frame]
+
+    def imu_mount(self, frame: str):
+        """slam.extrinsics.Extrinsic of the IMU's `frame` (configured, tf_static or URDF), None while
+        unknown; resolved again only once the transforms change."""
+        from slam.errors import ExtrinsicsError
+        from slam.extrinsics import resolve
+
+        with self._tf_lock:
+            key = (frame, self._tf_version)
+            if self._imu_mount[0] != key:
+                c = self.cfg.localize
+                try:
+                    mount = resolve("imu", frame, c.base_frame, c.lio.T_base_imu, None, self._tf, c.urdf)
+                except ExtrinsicsError:
+                    mount = None
+                self._imu_mount = (key, mount)
+            return self._imu_mount[1]
 
     def _source_of(self, source: str, frame: str) -> str:
         if source == "/tf_static" and frame.lstrip("/") not in {tr.child.lstrip("/") for tr in self._static}:

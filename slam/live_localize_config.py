@@ -17,6 +17,7 @@ class LiveTopics:
     points: str = "points"
     scan: str = "scan"
     odom: str = "odom"
+    imu: str = "imu"            # levels the sweeps on the base's tilt (slam.live_levelling)
     tf_static: str = "tf_static"
     initialpose: str = "initialpose"
     amcl_pose: str = "amcl_pose"

@@ -3,7 +3,7 @@ time, the particle filter, the outputs (`slam.live_publish`) and the run's rows 
 (`slam.live_stats`).
 
 The scan path is the offline one (`slam.localize_inputs`: the time a sweep stands for, deskewing,
-slicing; `ParticleFilter.update`). A scan is dropped, and counted on its topic, when its stamp is
+levelling on the base's tilt from the IMU (`slam.live_levelling`), slicing; `ParticleFilter.update`). A scan is dropped, and counted on its topic, when its stamp is
 not after the last processed one ("duplicate", "out_of_order"), when its frame has no extrinsic
 ("no_extrinsics") or the odometry does not reach it ("no_odometry") once its hold for them is over
 (`slam.live_held_scans`), when its slice through the map's height band is empty ("empty_slice") or
@@ -198,9 +198,18 @@ class LiveLocalizer:
         if not lidar:
             return record, T_base_sensor
         t0 = time.perf_counter()
-        sliced = planar_slice(record, track, T_base_sensor, mid, self.cfg.localize)
+        sliced = planar_slice(record, track, T_base_sensor, mid, self.cfg.localize, self._level_rotation(track, mid))
         self.timings.slice_ms.append((time.perf_counter() - t0) * 1e3)
         return sliced
+
+    def _level_rotation(self, track, mid: int) -> np.ndarray | None:
+        """R_level_base of the sweep standing for `mid` from the IMU (None: sliced as it stands); the
+        base's own acceleration over the IMU's window from the odometry window, else the sweep's."""
+        from slam.base_tilt import DIFF_S
+
+        reach_ns = int((0.5 * self.cfg.localize.level_window_s + DIFF_S) * 1e9)
+        around = self.odometry.track(mid - reach_ns, int(track.span_ns[1]))
+        return self.inputs.levelling.rotation_at(mid, track if around is None else around)
 
     def _tell_behind(self, final: bool = False) -> None:
         """Rate-limited, per scan topic: scans passed over for newer ones since the last notice
@@ -291,12 +300,18 @@ class LiveLocalizer:
         """When the filter last restarted at a better place (None: never)."""
         return self.pf.relocalisations[-1].stamp_ns if self.pf.relocalisations else None
 
+    def _sweeps_came(self) -> bool:
+        """Whether the scans are sweeps (PointCloud2), not planar LaserScans: subscribed to alone, or came."""
+        points = self.inputs.stats.get(self.cfg.topics.points)
+        return self.cfg.scan_source == "points" or (points is not None and points.received > 0)
+
     def summary(self) -> dict:
         from slam.amcl_alternatives import relocalisation_figures
         from slam.localize_outputs import summary_figures
 
         figures = {
             "start": self.start, "scan_source": self.cfg.scan_source, "extrinsics_scan": self.inputs.extrinsics_source,
+            **self.inputs.levelling.figures(self._sweeps_came()),
             "messages": {topic: stats.as_dict() for topic, stats in sorted(self.session.stats.items())},
             "published_poses": self.outputs.poses_sent, "lost_scans": self.lost_scans,
             "unusable_scans": self.unusable_scans, "sensor_gaps": self.sensor_gaps,

@@ -24,8 +24,12 @@ def warm_up(pf, builder, cfg, map_frame: str) -> None:
 
     sources = [live_codec.POINTCLOUD2, live_codec.LASERSCAN] if cfg.scan_source == "auto" else \
         [live_codec.POINTCLOUD2 if cfg.scan_source == "points" else live_codec.LASERSCAN]
-    live_codec.warm_up(sources + [live_codec.ODOMETRY, live_codec.TFMESSAGE, live_codec.POSE_COV_STAMPED],
-                       builder.distro)
+    # The IMU's too where it levels the sweeps: the first sample would otherwise come after the first sweep.
+    levels = cfg.localize.level_sweeps and cfg.scan_source != "scan"
+    live_codec.warm_up(sources + [live_codec.ODOMETRY, live_codec.TFMESSAGE, live_codec.POSE_COV_STAMPED]
+                       + ([live_codec.IMU] if levels else []), builder.distro)
+    if levels:
+        import slam.base_tilt  # noqa: F401  (imported here, not on the first sweep)
     n = 360
     # The range cap of the slices (a LaserScan's own cap is known only once one comes).
     range_max = cfg.localize.slice_range_max_m if cfg.scan_source != "scan" else 30.0

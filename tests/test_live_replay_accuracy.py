@@ -1,5 +1,6 @@
-"""`orchard-localize --live` driven by a replayed bag at 2x: as accurate as offline, clean shutdown,
-and only the sockets it was told to open. 20 s simulated run, 200 sweeps."""
+"""`orchard-localize --live` driven by a replayed bag at 2x, its IMU levelling the sweeps as offline:
+as accurate as offline, clean shutdown, and only the sockets it was told to open. 20 s simulated
+run, 200 sweeps."""
 
 import json
 import signal
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 START = "-3.0,2.0,0.0"  # the scenario's start pose (world.yaml)
-TOPICS = ("/points", "/odom", "/tf_static")
+TOPICS = ("/points", "/imu", "/odom", "/tf_static")
 
 
 def free_port() -> int:
@@ -30,14 +31,12 @@ def run20():
 
 @pytest.fixture(scope="module")
 def offline_rmse(run20, tmp_path_factory):
-    from slam.config import LocalizeConfig
     from slam.localize_pipeline import run_localization
 
-    # The live localiser takes no IMU, so its sweeps are sliced as the robot stands: the offline
-    # run to match is the one with the sweeps unlevelled (levelled offline: 0.0204 m, live 0.0398 m).
+    # Both level the sweeps on the base's tilt from the IMU (unlevelled: offline 0.0401 m, live 0.0398).
     summary = run_localization(run20 / "ground_truth_map.yaml", run20 / "bag", tmp_path_factory.mktemp("offline"),
-                               LocalizeConfig(level_sweeps=False), initial_pose=START,
-                               ground_truth=run20 / "ground_truth.tum")
+                               initial_pose=START, ground_truth=run20 / "ground_truth.tum")
+    assert summary["levelling"] == "IMU /imu (/tf_static), 0.5 s windows"
     return summary["position_rmse_m"]
 
 
@@ -93,8 +92,9 @@ def test_live_at_twice_real_time_matches_offline_and_opens_only_its_loopback_lis
     assert udp == [] and addresses == {"127.0.0.1"}
     points = summary["messages"]["points"]
     assert points["received"] == 200 and points["malformed"] == 0
+    assert summary["levelling"] == "IMU imu (/tf_static), 0.5 s windows" and summary["unlevelled_sweeps"] == {}
     assert points["processed"] + points["dropped_total"] == 200
-    assert abs(summary["position_rmse_m"] - offline_rmse) <= 0.005  # measured 0.0013, 0.0012 m (load 13)
+    assert abs(summary["position_rmse_m"] - offline_rmse) <= 0.005  # measured 0.0016 (0.0210 vs 0.0194 m, both levelled)
     written = json.loads((tmp_path / "live" / "summary.json").read_text())
     assert written["position_rmse_m"] == summary["position_rmse_m"]
     lines = (tmp_path / "live" / "trajectory.tum").read_text().splitlines()
@@ -107,8 +107,8 @@ def test_with_dropped_scans_and_malformed_messages_it_stays_within_five_millimet
     from datasets.replay import ReplayConfig, replay_bag
 
     rng = np.random.default_rng(5)
-    counts = {"points": 0, "odom": 0}
-    plan = {"/points": 20, "/odom": 29, "/tf_static": 1}  # 50 malformed payloads in all
+    counts = {"points": 0, "odom": 0, "imu": 0}
+    plan = {"/points": 20, "/odom": 29, "/imu": 10, "/tf_static": 1}  # 60 malformed payloads in all
     injected = {t: 0 for t in plan}
 
     def inject(topic, log_ns, payload):
@@ -124,6 +124,11 @@ def test_with_dropped_scans_and_malformed_messages_it_stays_within_five_millimet
             counts["odom"] += 1
             if counts["odom"] % 30 == 0 and injected[topic] < plan[topic]:
                 out = [b"\x00\x01\x00\x00" + rng.bytes(200)] + out  # random bytes
+                injected[topic] += 1
+        elif topic == "/imu":
+            counts["imu"] += 1
+            if counts["imu"] % 100 == 0 and injected[topic] < plan[topic]:
+                out = [payload[: len(payload) // 2]] + out          # truncated CDR
                 injected[topic] += 1
         elif injected[topic] < plan[topic]:
             out = [payload[8:]] + out                               # a header-less payload
@@ -141,6 +146,8 @@ def test_with_dropped_scans_and_malformed_messages_it_stays_within_five_millimet
         summary = stop_localizer(proc)
     assert injected == plan
     messages = summary["messages"]
-    assert sum(m["malformed"] for m in messages.values()) == 50
+    assert sum(m["malformed"] for m in messages.values()) == 60
+    assert messages["imu"]["malformed"] == 10 and messages["imu"]["processed"] == 4000
+    assert summary["levelling"] == "IMU imu (/tf_static), 0.5 s windows"
     assert messages["points"]["received"] == 190 + 20
-    assert abs(summary["position_rmse_m"] - offline_rmse) <= 0.005  # measured 0.0005, 0.0010 m (load 13)
+    assert abs(summary["position_rmse_m"] - offline_rmse) <= 0.005  # measured 0.0019 (0.0213 vs 0.0194 m)

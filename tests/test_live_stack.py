@@ -81,3 +81,7 @@ def test_the_simulated_robot_is_localised_live_while_it_drives_from_cmd_vel(tmp_
     error = np.hypot(*(np.array([p.pose[:2] for p in poses]) - truth.positions_xyz[k, :2]).T)
     assert np.abs(truth.stamps_ns[k] - stamps).max() <= 20_000_000  # poses stamped with the scans' sim time
     assert error[-10:].max() < 0.08
+    # The robot's IMU (one sample per 50 Hz tick) levels the localiser's sweeps.
+    assert sim_summary["imu_messages"] >= 0.9 * sim_summary["odometry_messages"]
+    assert loc_summary["levelling"] == "IMU imu (/tf_static), 0.5 s windows"
+    assert loc_summary["levelled_sweeps"] >= 20 and loc_summary["unlevelled_sweeps"] == {}   # measured 29 (3.3 m, every 0.1 m)

@@ -3,8 +3,10 @@
 At real time (scaled by `real_time_factor`) the node steps the plant with the latest `cmd_vel`
 (geometry_msgs/Twist; the robot stops when none came for `cmd_timeout_s` of simulated time), and
 publishes what a robot's drivers would: `odom` (nav_msgs/Odometry) at the odometry rate, `points`
-(PointCloud2 in lidar_link) or `scan` (LaserScan in base_link) at the LiDAR rate, and `tf_static` every
-`tf_static_every_s` (Zenoh has no latching: late joiners learn the extrinsics within a period).
+(PointCloud2 in lidar_link) or `scan` (LaserScan in base_link) at the LiDAR rate, with `points` the
+IMU on `imu` (sensor_msgs/Imu in imu_link, one per control tick, `datasets.sim.live_imu`: a
+localiser levels its sweeps on it), and `tf_static` every `tf_static_every_s` (Zenoh has no
+latching: late joiners learn the extrinsics within a period).
 Stamps are the wall clock at the start plus simulated time. The true trajectory is written to
 `ground_truth.tum` when the node stops, and published on `ground_truth` (nav_msgs/Odometry in the
 map frame, as Gazebo's ground-truth plugin does) with the odometry, for scoring only. Once the
@@ -48,6 +50,7 @@ class LiveSimConfig:
     points_topic: str = "points"
     scan_topic: str = "scan"
     odom_topic: str = "odom"
+    imu_topic: str | None = "imu"   # with the points sensor (None, or the IMU disabled: none)
     tf_static_topic: str = "tf_static"
     cmd_vel_topic: str = "cmd_vel"
     ground_truth_topic: str | None = "ground_truth"  # None: the truth stays in ground_truth.tum
@@ -90,10 +93,10 @@ class _Command:
             return self.v_mps, self.omega_radps
 
 
-def ready_line(session, live: LiveSimConfig, T_map_base: np.ndarray) -> str:
+def ready_line(session, live: LiveSimConfig, T_map_base: np.ndarray, imu: bool = False) -> str:
     """Where the node listens, where the robot starts and what it publishes (a user starting a
-    localiser on it needs all three)."""
-    from datasets.live_codec import LASERSCAN, ODOMETRY, POINTCLOUD2, TFMESSAGE, TWIST
+    localiser on it needs all three; imu: the IMU too)."""
+    from datasets.live_codec import IMU, LASERSCAN, ODOMETRY, POINTCLOUD2, TFMESSAGE, TWIST
     from datasets.live_config import DEFAULT_LISTEN, key_expr
     from datasets.transforms import yaw_of
 
@@ -102,6 +105,8 @@ def ready_line(session, live: LiveSimConfig, T_map_base: np.ndarray) -> str:
     where = "; ".join(part for part in (f"listening on {', '.join(listen)}" if listen else "",
                                         f"connected to {', '.join(c.connect)}" if c.connect else "") if part)
     scan = key_expr(live.points_topic, POINTCLOUD2, c) if live.sensor == "points" else key_expr(live.scan_topic, LASERSCAN, c)
+    if imu:
+        scan += f", {key_expr(live.imu_topic, IMU, c)}"
     x, y, yaw = T_map_base[0, 3], T_map_base[1, 3], yaw_of(T_map_base)
     return (f"ready ({where}): the robot starts at ({x:.2f}, {y:.2f}, {yaw:.2f}) in the map (--initial-pose "
             f"{x:.2f},{y:.2f},{yaw:.2f}); publishing {scan}, {key_expr(live.odom_topic, ODOMETRY, c)} and "
@@ -141,7 +146,7 @@ def live_command(cfg: SimConfig, live: LiveSimConfig, endpoints, output) -> tupl
 def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out_dir=None,
                  stop: threading.Event | None = None, ready: threading.Event | None = None) -> dict:
     """Run the robot of `cfg` on `session` (datasets.live.LiveSession) until `stop` or the duration."""
-    from datasets.live_codec import LASERSCAN, ODOMETRY, POINTCLOUD2, TFMESSAGE, TWIST, MessageBuilder
+    from datasets.live_codec import IMU, LASERSCAN, ODOMETRY, POINTCLOUD2, TFMESSAGE, TWIST, MessageBuilder
     from datasets.live_heap import settle_heap
     from datasets.live_signals import interrupt_while_starting
     from datasets.sim.mounting import static_transforms
@@ -161,6 +166,13 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
     pub_truth = session.publisher(live.ground_truth_topic, ODOMETRY) if live.ground_truth_topic else None
     pub_scan = (session.publisher(live.points_topic, POINTCLOUD2) if live.sensor == "points"
                 else session.publisher(live.scan_topic, LASERSCAN))
+    imu = None
+    if live.sensor == "points" and live.imu_topic and cfg.imu.enabled:
+        from datasets.cdr_fast import imu_to_cdr
+        from datasets.sim.live_imu import LiveImu
+
+        imu = LiveImu(cfg.imu, sim.mounts["imu_link"], live.control_rate_hz, cfg.seed)
+        pub_imu = session.publisher(live.imu_topic, IMU)
     tf_static = static_transforms(sim.mounts, cfg.tf_static, cfg.seed)
     if out_dir is not None:  # the map a localiser can load before the robot moves
         from datasets.map_io import save_map
@@ -179,10 +191,10 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
     scan_every = max(1, int(round(live.control_rate_hz / cfg.lidar.rate_hz)))
     epoch_ns = time.time_ns() - int(round(sim.plant.t_s * 1e9))
     stamps, poses = [], []
-    counts = {"odom": 0, "scans": 0, "late_ticks": 0}
+    counts = {"odom": 0, "scans": 0, "imu": 0, "late_ticks": 0}
     if ready is not None:
         ready.set()
-    log.info("%s", ready_line(session, live, sim.pose()))
+    log.info("%s", ready_line(session, live, sim.pose(), imu is not None))
     wall0, next_tf = time.monotonic(), 0.0
     slipped_s = 0.0  # wall time the schedule gave up: a starved node slows down rather than step blind
     pace = PaceNotice(live.real_time_factor)
@@ -197,6 +209,10 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
             next_tf = now + live.tf_static_every_s
         stamps.append(epoch_ns + int(round(sim.plant.t_s * 1e9)))
         poses.append(sim.pose())
+        sample = None if imu is None else imu.add(stamps[-1], poses[-1])
+        if sample is not None:
+            pub_imu.put_bytes(imu_to_cdr(sample.stamp_ns, sample.frame, sample.gyro, sample.accel))
+            counts["imu"] += 1
         if k % odom_every == 0:
             pub_odom.put(builder.record(_restamp(sim.wheel_odometry(), epoch_ns))[1])
             counts["odom"] += 1
@@ -225,7 +241,8 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
 
     # 3. What happened, and the truth.
     summary = {"scenario": cfg.scenario, "sensor": live.sensor, "sim_s": k * dt_s, "wall_s": time.monotonic() - wall0,
-               "odometry_messages": counts["odom"], "scan_messages": counts["scans"], "late_ticks": counts["late_ticks"],
+               "odometry_messages": counts["odom"], "scan_messages": counts["scans"],
+               "imu_messages": counts["imu"], "late_ticks": counts["late_ticks"],
                "slipped_s": slipped_s,
                "commands_received": command.count,
                "final_pose_xy_yaw": [float(sim.state.x_m), float(sim.state.y_m), float(sim.state.yaw_rad)]}

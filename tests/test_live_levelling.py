@@ -1,0 +1,105 @@
+"""orchard-localize --live levels its sweeps on the base's tilt from the IMU, as offline does
+(slam.live_levelling on slam.base_tilt): the simulated bag of an orchard on a 6 % / 3 % slope
+(seed 31, 20 s) delivered message by message in its order (each sweep localised on the IMU that
+came before it), and orchard-sim --live's IMU (datasets.sim.live_imu)."""
+
+import numpy as np
+import pytest
+import yaml
+
+from tests.conftest import FakeSession
+from slam.config import LocalizeConfig
+
+
+@pytest.fixture(scope="module")
+def slope():
+    from datasets.sim import cached_run
+
+    return cached_run("orchard-rows", 20.0, 31, world={"ground": {"slope_x": 0.06, "slope_y": 0.03}})
+
+
+def start_of(run) -> np.ndarray:
+    world = yaml.safe_load((run / "world.yaml").read_text())
+    return np.array([*world["start"]["xy_m"], world["start"]["yaw_rad"]])
+
+
+def live_run(run, topics=("/points", "/imu", "/odom"), level_sweeps=True) -> dict:
+    """The live node's levelling figures (as in its summary) and messages, and its RMSE against the
+    ground truth (`rmse_m`)."""
+    from datasets.bags import BagReader
+    from datasets.map_io import load_map
+    from datasets.trajectory_io import read_tum
+    from slam.live_localize_config import LiveLocalizeConfig
+    from slam.live_localizer import LiveLocalizer
+
+    session = FakeSession()
+    cfg = LiveLocalizeConfig(localize=LocalizeConfig(level_sweeps=level_sweeps), scan_source="points",
+                             particle_cloud_hz=0)
+    node = LiveLocalizer(load_map(run / "ground_truth_map.yaml"), session, cfg, start_of(run))
+    with BagReader(run / "bag") as reader:
+        session.deliver("tf_static", reader.static_transforms().transforms)
+        for topic, record in reader.records(list(topics)):
+            session.deliver(topic.strip("/"), record)
+            if topic == "/points":
+                node.spin_once(0.0)
+    summary = {**node.inputs.levelling.figures(True), "messages": {t: v.as_dict() for t, v in session.stats.items()}}
+    rows, truth = node.run_rows, read_tum(run / "ground_truth.tum")
+    stamps = np.array(rows.stamps_ns)
+    poses = np.array(rows.poses)
+    x = np.interp(stamps, truth.stamps_ns, truth.poses[:, 0, 3])
+    y = np.interp(stamps, truth.stamps_ns, truth.poses[:, 1, 3])
+    summary["rmse_m"] = float(np.sqrt(np.mean((poses[:, 0] - x) ** 2 + (poses[:, 1] - y) ** 2)))
+    return summary
+
+
+@pytest.fixture(scope="module")
+def offline_levelled(slope, tmp_path_factory):
+    from slam.localize_pipeline import run_localization
+
+    summary = run_localization(slope / "ground_truth_map.yaml", slope / "bag", tmp_path_factory.mktemp("offline"),
+                               initial_pose=start_of(slope), ground_truth=slope / "ground_truth.tum")
+    assert summary["levelling"] == "IMU /imu (/tf_static), 0.5 s windows"
+    return summary["position_rmse_m"]   # measured 0.0133 (0.1071 unlevelled)
+
+
+def test_live_sweeps_levelled_on_the_imu_match_the_levelled_offline_run_on_a_slope(slope, offline_levelled):
+    summary = live_run(slope)
+    assert summary["levelling"] == "IMU imu (/tf_static), 0.5 s windows"
+    assert summary["levelled_sweeps"] >= 80 and summary["unlevelled_sweeps"] == {}
+    assert summary["messages"]["imu"]["processed"] == 4000
+    assert abs(summary["rmse_m"] - offline_levelled) <= 0.005
+
+
+def test_without_an_imu_the_sweeps_are_sliced_as_they_stand_and_the_summary_says_so(slope):
+    summary = live_run(slope, topics=("/points", "/odom"))
+    assert summary["levelling"] == "none (no IMU on imu)"
+    assert summary["levelled_sweeps"] == 0 and summary["unlevelled_sweeps"]["no_imu"] >= 80
+    assert summary["rmse_m"] >= 0.07      # the slice leaned with the robot (offline unlevelled: 0.1071 m)
+    off = live_run(slope, topics=("/points", "/odom"), level_sweeps=False)   # not subscribed to
+    assert off["levelling"] == "off (level_sweeps: false)" and off["levelled_sweeps"] == 0
+
+
+def test_the_live_simulator_imu_reads_gravity_along_the_tilted_base_and_the_turn_rate():
+    from datasets.config import from_dict, to_dict
+    from datasets.sim import ClosedLoopSim, SimConfig, scenario_config
+    from datasets.sim.scenarios import merge_settings
+    from datasets.sim.live_imu import LiveImu
+
+    cfg = from_dict(SimConfig, merge_settings(to_dict(scenario_config("orchard-rows", seed=31)), {
+        "world": {"ground": {"slope_x": 0.06, "slope_y": 0.03}}, "imu": {"noise": False}}))
+    sim = ClosedLoopSim(cfg)
+    R_base_imu = sim.mounts["imu_link"][:3, :3]
+    imu = LiveImu(cfg.imu, sim.mounts["imu_link"], 50.0)
+    standing = [imu.add(k * 20_000_000, sim.pose()) for k in range(3)][-1]
+    up = R_base_imu @ standing.accel                      # standing: gravity alone, in base_link
+    true_up = sim.pose()[2, :3]                           # the map's z in base_link
+    assert np.linalg.norm(up) == pytest.approx(cfg.imu.gravity_mps2, abs=1e-6)
+    assert np.degrees(np.arccos(up @ true_up / np.linalg.norm(up))) <= 0.01
+    assert np.degrees(np.arccos(true_up[2])) >= 5.0       # the slope tilts the base (measured 6.2 deg)
+    rates = []
+    for k in range(3, 100):
+        sim.step(0.5, 0.4, 0.02)
+        sample = imu.add(k * 20_000_000, sim.pose())
+        if k > 60:   # the wheels have spun up
+            rates.append((R_base_imu @ sample.gyro)[2] - sim.state.omega_radps)
+    assert np.max(np.abs(rates)) <= 0.01                  # rad/s about base_link's z (measured 0.0026 of 0.30)
