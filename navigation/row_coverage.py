@@ -144,14 +144,17 @@ def _walled_ends(costmap: Costmap, passable: np.ndarray, entry_xy: np.ndarray, e
 
 
 def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passable: np.ndarray | None = None,
-               left_out: list[str] | None = None) -> list[Lane]:
+               left_out: list[str] | None = None, fits: np.ndarray | None = None) -> list[Lane]:
     """The lanes of the rows (ordered across the block), each from its low-along end to its high
     (a lane walled off at one end from its open end, `dead_end`).
     passable : (H, W) cells where a plan may end (default: below inscribed cost); each lane end is
     pulled back along the lane onto them, so a block mapped only up to its row ends still has lanes
     (given the cells reachable from the start, a block explored only partway along its rows too).
     A lane with no free cell anywhere on its line (unseen space) is left out, its reason appended
-    to `left_out`; one walled off from the start keeps its ends, for the planner to name."""
+    to `left_out`; one walled off from the start keeps its ends, for the planner to name. fits : (H, W)
+    the cells the robot's footprint clears, reached from the start or not (default: `passable`): a
+    lane with an end no plan may take, none of its line between the row ends reached and most of
+    it not clearing the footprint is left out too (rows closer than the robot fits between)."""
     rows = model.rows
     u = rows[0].direction_xy
     normal = np.array([-u[1], u[0]])
@@ -180,6 +183,17 @@ def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passabl
             continue
         entry = _pull_back(costmap, passable, a - margin_m * u, b, step)
         exit_ = _pull_back(costmap, passable, b + margin_m * u, a, step)
+        # an end no plan may take, and a line the start reaches nowhere between the row ends that
+        # mostly does not clear the footprint: the rows stand closer than the robot fits between
+        # (1.5 m rows: 0 % reached, 10 % clear); a lane walled off from the start clears it all along
+        ends_ok = _passable_at(costmap, passable, np.vstack([entry, exit_]))
+        span_line = Lane(0, a, b).samples_xy(step)
+        if not ends_ok.all() and not _passable_at(costmap, passable, span_line).any() and \
+                _passable_at(costmap, passable if fits is None else fits, span_line).mean() < 0.5:
+            left_out.append(f"lane {len(lanes) + len(left_out)} from ({a[0]:.2f}, {a[1]:.2f}) to ({b[0]:.2f}, "
+                            f"{b[1]:.2f}): the robot does not fit between its rows (the start reaches no cell of it "
+                            f"between the row ends)")
+            continue
         entry, exit_, entry_walled, exit_walled = _walled_ends(costmap, passable, entry, exit_, u, lo, hi, step)
         # coverage is measured up to the row ends, so a lane cut short by unreached space says so
         along = np.array([min(float(entry @ u), lo), max(float(exit_ @ u), hi)])
@@ -251,11 +265,14 @@ def plan_row_coverage(grid: OccupancyGrid, costmap: Costmap, start_xy, config: N
     if not model.found:
         raise NoTreeRows(f"no tree rows found in {map_name}: --rows needs an orchard map")
     # lane ends where the planner itself may end a leg (its clearance margin, its rule on unknown cells)
-    passable = traversable(costmap, config.planner.allow_unknown, config.planner.clearance_margin_m)
-    passable = _reachable_from(costmap, passable, start_xy, config.planner.snap_tolerance_m)
+    fits = traversable(costmap, config.planner.allow_unknown, config.planner.clearance_margin_m)
+    passable = _reachable_from(costmap, fits, start_xy, config.planner.snap_tolerance_m)
     left_out: list[str] = []
-    found = lane_lines(model, costmap, margin_m, passable, left_out)
+    found = lane_lines(model, costmap, margin_m, passable, left_out, fits)
     if not found:
+        if any("does not fit" in reason for reason in left_out):
+            raise NoPathFound(f"no lane of the {len(left_out)} between the {len(model.rows)} tree rows found in "
+                              f"{map_name} can be driven: the robot does not fit between its rows")
         raise NoPathFound(f"no lane of the {len(left_out)} between the {len(model.rows)} tree rows found in {map_name} "
                           f"has a free cell of the map on it: the rows lie in unseen space")
     lanes = serpentine(found, start_xy)
