@@ -77,10 +77,10 @@ def live(folder: Path, config: Path, source: str, rate: float, out: Path) -> dic
 
 
 STAGES = (("slam.localize_inputs", None, "deskewed_base_points", "deskew"), ("mapping.scan_slice", None, "slice_sweep", "slice"),
-          ("slam.particle_filter", None, "sample_motion", "motion"), ("slam.sensor_model", "LikelihoodField", "beam_sums", "likelihood"),
-          ("slam.particle_filter", None, "best_cluster", "clustering"), ("slam.particle_filter", "ParticleFilter", "_refine", "refinement"),
+          ("slam.amcl_motion", None, "sample_motion", "motion"), ("slam.sensor_model", "LikelihoodField", "beam_sums", "likelihood"),
+          ("slam.particle_filter", None, "best_cluster", "clustering"), ("slam.amcl_estimate", "EstimateTracker", "refine", "refinement"),
           ("slam.particle_filter", "ParticleFilter", "_resample", "resampling"),
-          ("slam.particle_filter", "ParticleFilter", "_recovery_poses", "recovery"),
+          ("slam.amcl_resampling", "Resampler", "recovery_poses", "recovery"),
           ("slam.particle_filter", "ParticleFilter", "update", "update (all)"),
           ("slam.live_publish", "LivePublisher", "pose", "publish"), ("slam.live_publish", "LivePublisher", "tf", "publish"),
           ("slam.localize_outputs", "LocalizationRun", "add", "rows"),
