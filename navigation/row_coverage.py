@@ -121,12 +121,15 @@ def _pull_back(costmap: Costmap, passable: np.ndarray, end_xy: np.ndarray, inwar
 
 
 def _walled_ends(costmap: Costmap, passable: np.ndarray, entry_xy: np.ndarray, exit_xy: np.ndarray,
-                 u: np.ndarray, lo: float, hi: float, step_m: float) -> tuple[np.ndarray, np.ndarray, bool, bool]:
+                 u: np.ndarray, lo: float, hi: float, step_m: float,
+                 back_off_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, bool, bool]:
     """The lane's ends moved in front of a wall across it beyond the rows (a fence, a crate at the
     row ends): the stretch of the line past the wall lies in the headland, reachable round the
     block, so a leg to it went round and came back into the lane through the trees. Only where
     the lane is open over the rows' span [lo, hi] (along `u`); anything blocking it there is left
-    to the planner and the coverage warning. -> entry, exit, whether each was walled."""
+    to the planner and the coverage warning. A walled end keeps `back_off_m` more from the wall
+    than a plan's end needs: the controller stopped 0.17 m short of an end 0.5 m from the fence,
+    with no admissible motion left. -> entry, exit, whether each was walled."""
     line = Lane(0, entry_xy, exit_xy).samples_xy(step_m)
     ok = _passable_at(costmap, passable, line)
     along = line @ u
@@ -138,13 +141,15 @@ def _walled_ends(costmap: Costmap, passable: np.ndarray, entry_xy: np.ndarray, e
     first = blocked[blocked < inner[0]]  # walls between the entry and the rows' first free sample
     last = blocked[blocked > inner[-1]]
     entry_walled, exit_walled = first.size > 0, last.size > 0
-    entry = line[first[-1] + 1] if entry_walled else entry_xy
-    exit_ = line[last[0] - 1] if exit_walled else exit_xy
+    back = int(round(back_off_m / step_m))
+    entry = line[min(first[-1] + 1 + back, inner[-1])] if entry_walled else entry_xy
+    exit_ = line[max(last[0] - 1 - back, inner[0])] if exit_walled else exit_xy
     return entry, exit_, entry_walled, exit_walled
 
 
 def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passable: np.ndarray | None = None,
-               left_out: list[str] | None = None, fits: np.ndarray | None = None) -> list[Lane]:
+               left_out: list[str] | None = None, fits: np.ndarray | None = None,
+               wall_back_off_m: float = 0.0) -> list[Lane]:
     """The lanes of the rows (ordered across the block), each from its low-along end to its high
     (a lane walled off at one end from its open end, `dead_end`).
     passable : (H, W) cells where a plan may end (default: below inscribed cost); each lane end is
@@ -194,9 +199,12 @@ def lane_lines(model: RowModel, costmap: Costmap, margin_m: float = 1.5, passabl
                             f"{b[1]:.2f}): the robot does not fit between its rows (the start reaches no cell of it "
                             f"between the row ends)")
             continue
-        entry, exit_, entry_walled, exit_walled = _walled_ends(costmap, passable, entry, exit_, u, lo, hi, step)
-        # coverage is measured up to the row ends, so a lane cut short by unreached space says so
-        along = np.array([min(float(entry @ u), lo), max(float(exit_ @ u), hi)])
+        entry, exit_, entry_walled, exit_walled = _walled_ends(costmap, passable, entry, exit_, u, lo, hi, step,
+                                                               wall_back_off_m)
+        # coverage is measured up to the row ends, so a lane cut short by unreached space says so;
+        # a walled end ends the lane (the footprint's front reaches past the last trees there)
+        along = np.array([float(entry @ u) if entry_walled else min(float(entry @ u), lo),
+                          float(exit_ @ u) if exit_walled else max(float(exit_ @ u), hi)])
         span = c * normal + along[:, None] * u
         lane = Lane(len(lanes) + len(left_out), entry, exit_, span, entry_walled or exit_walled)
         # a lane walled at one end is driven in from the other and out again the way it came
@@ -268,7 +276,7 @@ def plan_row_coverage(grid: OccupancyGrid, costmap: Costmap, start_xy, config: N
     fits = traversable(costmap, config.planner.allow_unknown, config.planner.clearance_margin_m)
     passable = _reachable_from(costmap, fits, start_xy, config.planner.snap_tolerance_m)
     left_out: list[str] = []
-    found = lane_lines(model, costmap, margin_m, passable, left_out, fits)
+    found = lane_lines(model, costmap, margin_m, passable, left_out, fits, config.footprint.length_m / 2)
     if not found:
         if any("does not fit" in reason for reason in left_out):
             raise NoPathFound(f"no lane of the {len(left_out)} between the {len(model.rows)} tree rows found in "

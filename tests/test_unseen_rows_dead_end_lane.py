@@ -4,7 +4,9 @@ robot to pass between them). The lane's far end, 1.5 m beyond the row ends, lies
 in the headland, reachable round the block: the leg to it went round, and the lane was driven
 from there back along the far side of the fence. Before: that lane 3 % covered (a warning), the
 route 112.5 m; now the lane is entered at its open end, driven up to the fence and left the way
-it came, every lane 100 % covered."""
+it came, every lane 100 % covered (up to the fence). On the same block with trees 2 m apart
+orchard-navigate --sim drives the route: 8 of 8 waypoints, closest approach 0.244 m (with the
+lane's end 0.5 m from the fence the controller was stuck 0.17 m short of it)."""
 
 import json
 import subprocess
@@ -12,6 +14,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
 from datasets.map_io import save_map
@@ -46,4 +49,6 @@ def test_a_lane_walled_off_at_one_end_is_driven_in_from_its_open_end_and_out_aga
     points = [(w["x"], w["y"]) for w in mission["waypoints"]]
     entry, exit_ = np.array(points[2]), np.array(points[3])  # lane 1, between the rows at 4 and 8 m
     np.testing.assert_allclose(entry, [3.5, 6.0], atol=0.05)  # its open end, 1.5 m before the rows
-    assert abs(exit_[1] - 6.0) < 0.05 and 25.0 <= exit_[0] < 25.6  # in front of the fence
+    # in front of the fence, half the footprint's length more than a plan's end needs (0.5 m from
+    # the fence the controller found no admissible motion 0.17 m short of it)
+    assert abs(exit_[1] - 6.0) < 0.05 and exit_[0] == pytest.approx(24.56, abs=0.06)
