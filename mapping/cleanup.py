@@ -202,6 +202,11 @@ def delineate(t: np.ndarray, mode: str, outside: str, margin_cells: int,
         return t
     out = t.copy()
     out[~region] = OCC if outside == "occupied" else UNK
+    if outside == "occupied" and keep is not None:
+        # the row trees kept beyond the region stay apart from the occupied outside: canopy pieces
+        # beside them (kept in their margin) touched it and joined them to it
+        band = ndimage.binary_dilation(keep, structure=_EIGHT) & ~region
+        out[band] = UNK
     return out
 
 
