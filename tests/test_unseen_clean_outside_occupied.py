@@ -4,9 +4,12 @@ each tree's line) whose free space ends at x = 12 m. The trees beyond stay (the 
 the rows' trees with a 0.15 m margin), but the pieces beside them, off the row line, kept their
 value inside that margin and touched the occupied outside, joining each far tree to it. Before:
 the cleaned map's rows held 5 of their 12 trees each (outside: unknown 12); on the 128-beam trial
-map (orchard-sim seed 8, 15 s) 35 trees against 46 with outside: unknown; now 12 and 47."""
+map (orchard-sim seed 8, 15 s) 35 trees against 46 with outside: unknown; now 12 and 47. At
+2.5 cm (cleaned on a 5 cm working grid, whose boundary works per working cell) they were kept
+before too."""
 
 import numpy as np
+import pytest
 
 from datasets.records import OccupancyGrid
 from mapping.cleanup import clean_map
@@ -30,8 +33,9 @@ def block_with_canopy_pieces(resolution_m: float = 0.05) -> OccupancyGrid:
     return OccupancyGrid(data, resolution_m, origin, "map")
 
 
-def test_the_rows_beyond_the_free_space_keep_their_trees_with_an_occupied_outside():
-    grid = block_with_canopy_pieces()
+@pytest.mark.parametrize("resolution_m", [0.05, 0.025])  # the cleanup's own grid, and its working grid
+def test_the_rows_beyond_the_free_space_keep_their_trees_with_an_occupied_outside(resolution_m):
+    grid = block_with_canopy_pieces(resolution_m)
     trajectory = np.column_stack([np.linspace(0.0, 10.0, 50), np.full(50, 6.0)])
     cleaned, _ = clean_map(grid, CleanupConfig(outside="occupied"), trajectory_xy=trajectory)
     model = detect_rows(cleaned)
