@@ -158,6 +158,10 @@ class LocalisationConfig:
     # worlds of navigation.experiments: corridor RMSE 3.0 -> 0.7 cm); wrong where the scan reaches
     # into foliage (the simulator's LiDAR band: obstacles scenario 3.0 -> 5.9 cm). 0: the map as built.
     surface_upsample: int = 0
+    # The simulator's sweeps are sliced level on the base's tilt, as offline orchard-localize slices
+    # and levels a bag's (slam.base_tilt): the band of a LiDAR 0.8 m up a tilted robot leans with it
+    # (a 6 %/3 % slope: 0.10 -> 0.023 m RMSE). false: sliced as the tilted robot stands.
+    level_sweeps: bool = True
     seed: int = 0
     # The robot stops within 3 cm of a waypoint: sensor updates every 0.1 m / 0.1 rad. Nav2's
     # 0.25 m / 0.2 rad: 1.3-1.9 cm RMS along an orchard alley instead of 0.7-1.1 cm. A config file

@@ -46,7 +46,7 @@ def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConf
     start_pose = np.array([start.x, start.y, start.yaw or 0.0])
     seed = config.localisation.seed
     if scenario is not None:
-        robot = _scenario_robot(scenario, start_pose, seed, map_in_world)
+        robot = _scenario_robot(scenario, start_pose, seed, map_in_world, config.localisation.level_sweeps)
         check_world(grid, robot, scenario, seed, config.costmap.occupied_threshold)
     else:
         world = world or MapWorld(grid, config.costmap.occupied_threshold, seed=seed)
@@ -54,13 +54,14 @@ def run_navigation(grid: OccupancyGrid, mission: Mission, config: NavigationConf
     localiser = make_localiser(config.localisation, grid, start_pose, robot.true_pose)
     check_start(grid, start, config, waypoints[0])  # after AMCL's own check, which names a start in an obstacle
     summary, log = run_mission(grid, waypoints, robot, localiser, config, events=events)
-    summary = {"localisation": config.localisation.method, **summary}
+    summary = {"localisation": config.localisation.method,
+               "levelling": getattr(robot, "levelling", "none (a planar world)"), **summary}
     if out_dir is not None:
         write_files(Path(out_dir), grid, log)
     return summary
 
 
-def _scenario_robot(scenario: str, start_pose: np.ndarray, seed: int, map_in_world=None):
+def _scenario_robot(scenario: str, start_pose: np.ndarray, seed: int, map_in_world=None, level_sweeps: bool = True):
     """The scenario's robot at the mission's start, seen from the map's frame where that stands at
     `map_in_world` (x, y, yaw) in the world."""
     from navigation.localisation import compose
@@ -68,9 +69,9 @@ def _scenario_robot(scenario: str, start_pose: np.ndarray, seed: int, map_in_wor
     from navigation.world_frame import WorldFramedRobot
 
     if map_in_world is None:
-        return scenario_robot(scenario, start_pose[:2], start_pose[2], seed)
+        return scenario_robot(scenario, start_pose[:2], start_pose[2], seed, level_sweeps)
     start = compose(np.asarray(map_in_world, dtype=np.float64), start_pose)
-    return WorldFramedRobot(scenario_robot(scenario, start[:2], start[2], seed), map_in_world)
+    return WorldFramedRobot(scenario_robot(scenario, start[:2], start[2], seed, level_sweeps), map_in_world)
 
 
 # A map of the scenario's world has its occupied cells on that world's obstacles, to within its
