@@ -221,6 +221,9 @@ def navigate(
     write_results(out, summary, cfg, as_json=json_out)
     if not json_out:
         print_summary(f"orchard-navigate -> {out}", summary)
+    if summary.get("stopped_lost_steps"):
+        typer.echo(f"orchard-navigate: the robot stood still {summary['stopped_lost_s']:.1f} s "
+                   f"({summary['stopped_lost_steps']} control steps) while the localiser was lost", err=True)
     return _mission_status(summary, out)
 
 

@@ -63,7 +63,9 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], robot: Robot, lo
     """Drive through the waypoints. Returns (summary, log). The summary's `status` is "completed",
     "no_path" (stopped: no path existed for blocked_timeout_s), "stuck" (stopped: a path existed but
     no admissible motion along it for blocked_timeout_s) or "timeout"; the stop errors are of the
-    true pose, the localisation errors of the estimate against it at every control step."""
+    true pose, the localisation errors of the estimate against it at every control step. While the
+    localiser says it is lost the robot is commanded zero velocity (mode "lost"; `stopped_lost_steps`
+    and `stopped_lost_s` count them) and the mission waits, up to max_duration_s, for it to recover."""
     cfg = config or NavigationConfig()
     dt = cfg.dwa.control_period_s
     controller = WaypointController(grid, cfg)
@@ -72,13 +74,15 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], robot: Robot, lo
     t = 0.0
     status, reason = "completed", ""
     closest_m, collided = np.inf, False
+    lost_s, lost_steps = 0.0, 0
     results = []
 
     for index, wp in enumerate(waypoints):
         controller.start(wp, index)
         while True:
             if t > cfg.mission.max_duration_s:
-                status, reason = "timeout", f"waypoint {index} not reached within {cfg.mission.max_duration_s:.0f} s"
+                lost = f" (stopped {lost_s:.1f} s of it while the localiser was lost)" if lost_s > 0 else ""
+                status, reason = "timeout", f"waypoint {index} not reached within {cfg.mission.max_duration_s:.0f} s{lost}"
                 break
             if events is not None:
                 events(t)
@@ -87,18 +91,24 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], robot: Robot, lo
             scan, T_base_sensor = robot.scan()
             fix = localiser.update(odom, scan, T_base_sensor)
             est = fix.pose
-            # 2. The scan into the obstacle layer; replan, DWA with the velocity the wheels report.
-            controller.observe(scan, T_base_sensor, est)
-            step = controller.step(t, est, (float(odom.linear_mps[0]), float(odom.angular_radps[2])))
-            if step.outcome is not None:
-                status, reason = step.outcome, controller.reason
-                break
-            _record(log, t, robot, est, (step.v_mps, step.omega_radps), step.mode, fix.lost)  # estimate and truth at the same instant
-            if step.mode == "arrived":
+            if fix.lost:  # as the live navigator: zero velocity, nothing drawn or planned on a lost pose
+                command, mode = (0.0, 0.0), "lost"
+                lost_s, lost_steps = lost_s + dt, lost_steps + 1
+            else:
+                # 2. The scan into the obstacle layer; replan, DWA with the velocity the wheels report.
+                controller.observe(scan, T_base_sensor, est)
+                # The controller's clock runs only while it drives: a stop while lost eats no blocked timeout.
+                step = controller.step(t - lost_s, est, (float(odom.linear_mps[0]), float(odom.angular_radps[2])))
+                if step.outcome is not None:
+                    status, reason = step.outcome, controller.reason
+                    break
+                command, mode = (step.v_mps, step.omega_radps), step.mode
+            _record(log, t, robot, est, command, mode, fix.lost)  # estimate and truth at the same instant
+            if mode == "arrived":
                 results.append(waypoint_error(robot.true_pose(), wp, controller.path))
                 break
             # 3. Drive; score the footprint against the real obstacles.
-            v, w = limit_command(step.v_mps, step.omega_radps, cfg.kinematics)
+            v, w = limit_command(command[0], command[1], cfg.kinematics)
             robot.step(float(v), float(w), dt)
             t += dt
             d = float(robot.truth_distance(transform(outline, robot.true_pose())).min())
@@ -115,7 +125,8 @@ def run_mission(grid: OccupancyGrid, waypoints: list[Waypoint], robot: Robot, lo
     summary = {
         "status": status, "reason": reason if status != "completed" else "",
         "waypoints_reached": len(results), "waypoints": results, "replans": controller.replans, "escapes": controller.escapes,
-        "blocked_steps": controller.blocked_steps, "duration_s": t, "collided": bool(collided),
+        "blocked_steps": controller.blocked_steps, "stopped_lost_steps": lost_steps, "stopped_lost_s": lost_s,
+        "duration_s": t, "collided": bool(collided),
         "closest_obstacle_m": float(closest_m) if np.isfinite(closest_m) else None,
         "driven_length_m": float(np.hypot(*np.diff(arrays["true_pose"][:, :2], axis=0).T).sum()) if len(log.t_s) > 1 else 0.0,
     }
