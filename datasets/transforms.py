@@ -162,6 +162,27 @@ def rotvec_of(R: np.ndarray) -> np.ndarray:
     return scale[..., None] * q[..., :3]
 
 
+def rotvec_matrix(rotvec: np.ndarray) -> np.ndarray:
+    """Rotation vectors (…, 3) (rad) -> matrices (…, 3, 3): scipy's Rotation.from_rotvec(v).as_matrix()
+    to the bit (its series below 1e-3 rad, the quaternion used as it comes), on plain floats for up to
+    _FEW vectors; scipy's own for more or for non-finite ones."""
+    v = np.asarray(rotvec, dtype=np.float64)
+    if v.size > 3 * _FEW or v.shape[-1:] != (3,) or not np.isfinite(v).all():
+        from scipy.spatial.transform import Rotation
+
+        return Rotation.from_rotvec(v).as_matrix()
+    entries = []
+    for x, y, z in v.reshape(-1, 3).tolist():
+        angle = math.sqrt(x * x + y * y + z * z)
+        if angle <= 1e-3:
+            a2 = angle * angle
+            scale = 0.5 - a2 / 48 + a2 * a2 / 3840
+        else:
+            scale = math.sin(angle / 2) / angle
+        entries.append(_unit_quat_matrix_entries(scale * x, scale * y, scale * z, math.cos(angle / 2)))
+    return np.array(entries).reshape(v.shape[:-1] + (3, 3))
+
+
 # Up to this many matrices the conversions run on plain floats, the same arithmetic: numpy's ~20 calls
 # on tiny arrays cost ~0.25 ms whatever the count, plain floats ~4 us a matrix (the odometry converts
 # 1-3 a scan, its deskew one per IMU interval of the sweep, ~20 at 200 Hz).

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from datasets.transforms import rotvec_matrix, rotvec_of
 from slam.config import ImuConfig
 
 
@@ -95,21 +96,19 @@ def blend_rotations(knots_ns: np.ndarray, T_knots: np.ndarray, dR_other: np.ndar
     A consumer gyro (0.05 rad/s/sqrt(Hz)) turns its knots 0.9 deg off (1 sigma) over a 10 Hz sweep
     where the registrations' motion is off by a sixth of that (orchard-rows); the default one
     (0.005) by 0.09 deg."""
-    from scipy.spatial.transform import Rotation
-
     if imu_var_rad2 <= 0 or not np.isfinite(other_var_rad2) or len(knots_ns) < 2:
         return T_knots
     t = np.asarray(knots_ns, np.int64) - int(knots_ns[0])
     f = t / max(float(t[-1]), 1.0)
     R0 = T_knots[0, :3, :3]
-    xi_imu = Rotation.from_matrix(R0.T @ T_knots[:, :3, :3]).as_rotvec()  # (K, 3) in the first knot's frame
-    xi_other = Rotation.from_matrix(dR_other).as_rotvec()
+    xi_imu = rotvec_of(R0.T @ T_knots[:, :3, :3])  # (K, 3) in the first knot's frame
+    xi_other = rotvec_of(dR_other)
     end = xi_other + _imu_share(1.0, imu_var_rad2, other_var_rad2) * (xi_imu[-1] - xi_other)
     # back from the last knot (small angles): the IMU's error there grows with (1 - f), the other's with its square
     back_imu, back_other = xi_imu - xi_imu[-1], -(1.0 - f)[:, None] * xi_other
     w = _imu_share(1.0 - f, imu_var_rad2, other_var_rad2)[:, None]
     out = T_knots.copy()
-    out[:, :3, :3] = R0 @ Rotation.from_rotvec(end + back_other + w * (back_imu - back_other)).as_matrix()
+    out[:, :3, :3] = R0 @ rotvec_matrix(end + back_other + w * (back_imu - back_other))
     return out
 
 

@@ -77,6 +77,23 @@ def test_rotation_vectors_and_quaternions_of_matrices_equal_scipys_to_the_bit():
     np.testing.assert_array_equal(to_xyz_quat_xyzw(T)[1], np.where(quat[:, 3:] < 0, -quat, quat))
 
 
+def test_rotation_matrices_of_rotation_vectors_equal_scipys_to_the_bit():
+    from datasets.transforms import rotvec_matrix
+
+    rng = np.random.default_rng(12)
+    v = np.concatenate([rng.normal(size=(4000, 3)) * s for s in (1e-9, 1e-5, 1e-3, 1.2e-3, 1e-2, 1.0, 3.0)])
+    v[:7] = [[0.0, 0.0, 0.0], [5e-4, 0.0, 0.0], [1e-3, 0.0, 0.0], [0.0, -1e-3, 0.0], [np.pi, 0, 0], [0, 0, -np.pi],
+             [1.0, 2.0, 2.0]]  # zero, the series' bound, half turns
+    for size, stride in ((1, 1), (20, 97), (48, 193), (49, 193)):  # up to 48 at a time: on plain floats
+        for k in range(0, len(v) - size, stride):
+            few = v[k:k + size]
+            np.testing.assert_array_equal(rotvec_matrix(few), Rotation.from_rotvec(few).as_matrix())
+    np.testing.assert_array_equal(rotvec_matrix(v[9]), Rotation.from_rotvec(v[9]).as_matrix())  # one vector
+    np.testing.assert_array_equal(rotvec_matrix(v), Rotation.from_rotvec(v).as_matrix())
+    odd = np.array([[np.nan, 0.0, 0.0], [np.inf, 0.0, 0.0], [0.1, 0.2, 0.3]])
+    np.testing.assert_array_equal(rotvec_matrix(odd), Rotation.from_rotvec(odd).as_matrix())
+
+
 def test_matrices_that_are_not_clearly_rotations_take_scipys_projection_or_its_refusal():
     from datasets.transforms import quat_xyzw_of, rotvec_of
 
@@ -91,8 +108,9 @@ def test_matrices_that_are_not_clearly_rotations_take_scipys_projection_or_its_r
         rotvec_of(-R)
 
 
-def test_the_odometry_command_runs_without_importing_scipys_rotations(tmp_path):
-    # scipy.spatial costs a third of a second of CPU to import, a fifth of a short run's fixed cost
+def test_the_odometry_command_runs_without_importing_scipys_rotations_or_linear_algebra(tmp_path):
+    # scipy.spatial costs a third of a second of CPU to import, a fifth of a short run's fixed cost;
+    # scipy.linalg, which numba's BLAS probe would import (datasets.numba_cache), 0.18 s
     import subprocess
     import sys
 
@@ -103,7 +121,7 @@ def test_the_odometry_command_runs_without_importing_scipys_rotations(tmp_path):
     script = ("import os, sys; from slam.cli import odometry_main\n"
               "leave = os._exit\n"
               "def listed(code):\n"
-              "    print(sorted(m for m in sys.modules if m.startswith('scipy.spatial')), flush=True)\n"
+              "    print(sorted(m for m in sys.modules if m.startswith(('scipy.spatial', 'scipy.linalg'))), flush=True)\n"
               "    leave(code)\n"
               "os._exit = listed\n"
               f"sys.argv = ['orchard-odometry', {str(bag)!r}, '-o', {str(tmp_path / 'out')!r}, '--end', '2']\n"
