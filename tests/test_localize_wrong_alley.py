@@ -58,8 +58,9 @@ def test_a_start_one_alley_over_is_relocalised_in_the_right_alley_within_10_s(se
     wrong = true_start + np.array([0.0, spacing, 0.0])   # the alley on the far side of the next row
     summary = run_localization(run / "ground_truth_map.yaml", run / "bag", tmp_path, initial_pose=wrong,
                                ground_truth=run / "ground_truth.tum")
-    # Measured (4 m rows, seeds 0-4; 3 m rows, seeds 0-2): one relocalisation at 6.0-6.8 s (2.6 m of
-    # driving), 1.07-1.49 more log-likelihood per beam, the row spacing to within 0.1 m.
+    # Measured (4 m rows, seeds 0-4; 3 m rows, seeds 0-2; filter seed 0): one relocalisation at 6.0-8.4 s
+    # and at 10.0 s on 3 m rows seed 0 (whose right-alley pose joins the pool only at the 6th check),
+    # 1.07-1.48 more log-likelihood per beam, the row spacing to within 0.2 m.
     assert len(summary["relocalised"]) == 1
     found = summary["relocalised"][0]
     assert found["at_s"] <= 10.0
@@ -67,7 +68,7 @@ def test_a_start_one_alley_over_is_relocalised_in_the_right_alley_within_10_s(se
     assert found["gain_per_beam"] >= 0.5
     t_s, error_m = position_errors(tmp_path, run)
     assert error_m[0] == pytest.approx(spacing, abs=0.3)   # it did start in the wrong alley
-    # measured after 10 s: RMSE 0.035-0.052 m, max 0.072-0.107 m
+    # measured after 10 s: RMSE 0.013-0.022 m, max 0.030-0.053 m
     after = error_m[t_s >= 10.0]
     assert np.sqrt(np.mean(after**2)) <= 0.06 and after.max() <= 0.2
     assert relocalised_message(found).startswith(f"at {found['at_s']:.1f} s the scans fit a place ")
