@@ -80,15 +80,18 @@ def test_a_start_one_alley_over_is_relocalised_in_the_right_alley_within_10_s(se
 
 @pytest.mark.parametrize("seed,row_spacing_m", WORLDS[:2])
 def test_without_the_check_the_start_one_alley_over_is_tracked_in_the_wrong_alley(seed, row_spacing_m, tmp_path):
-    """What the check is for: the filter alone stays one alley over (measured 3.9-4.2 m all run)."""
+    """What the check is for: the filter alone stays one alley over, here for at least twice the
+    10 s the check takes. Measured with levelled sweeps: seed 0 3.9-4.2 m off all run; seed 1 as
+    far until 26.2 s, when it loses track and its search ends in the right alley (all run before)."""
     run = sim_run(seed, row_spacing_m)
     true_start, spacing = starts(run)
     summary = run_localization(run / "ground_truth_map.yaml", run / "bag", tmp_path, without_check(),
                                initial_pose=true_start + np.array([0.0, spacing, 0.0]),
                                ground_truth=run / "ground_truth.tum")
     assert summary["relocalised"] == []
-    _, error_m = position_errors(tmp_path, run)
-    assert np.all(np.abs(error_m - spacing) <= 0.4)
+    t_s, error_m = position_errors(tmp_path, run)
+    assert t_s.max() >= 25.0
+    assert np.all(np.abs(error_m[t_s < 20.0] - spacing) <= 0.4)
 
 
 @pytest.mark.parametrize("seed,row_spacing_m", WORLDS)
