@@ -38,10 +38,11 @@ def _disk(diameter_cells: int) -> np.ndarray:
     return (yy - c) ** 2 + (xx - c) ** 2 <= (d / 2.0) ** 2 + 1e-9
 
 
-def remove_speckle(t: np.ndarray, max_cells: int, hits: np.ndarray | None = None, protect_hits: int = 0) -> np.ndarray:
+def remove_speckle(t: np.ndarray, max_cells: int, hits: np.ndarray | None = None, protect_hits: int = 0,
+                   keep: np.ndarray | None = None) -> np.ndarray:
     """Occupied 8-connected clusters of at most `max_cells` cells vanish: they become free, or
     unknown where they touch unknown cells. With hits (H, W), clusters with a cell hit
-    `protect_hits` times or more stay."""
+    `protect_hits` times or more stay; so do clusters with a cell in keep (H, W) bool."""
     if max_cells <= 0:
         return t
     labels, n = ndimage.label(t == OCC, structure=_EIGHT)
@@ -52,6 +53,8 @@ def remove_speckle(t: np.ndarray, max_cells: int, hits: np.ndarray | None = None
     small[0] = False
     if hits is not None:
         small &= _blob_max(hits, labels, n) < protect_hits
+    if keep is not None:
+        small &= np.bincount(labels[keep], minlength=n + 1) == 0
     return _erase(t, small[labels])
 
 
@@ -238,6 +241,29 @@ def row_tree_cells(t: np.ndarray, grid: OccupancyGrid, model: RowModel, margin_c
     return ndimage.binary_dilation(trees, structure=_EIGHT, iterations=margin_cells) if margin_cells > 0 else trees
 
 
+def row_tree_blobs(t: np.ndarray, grid: OccupancyGrid, model: RowModel) -> np.ndarray | None:
+    """(H, W) bool: the occupied blobs of `t` that `model` took as the trees of its rows and that
+    stand mostly in unknown space (at least half the cells around them), or None without rows. A
+    far tree beyond the explored space, seen by a few beams, is a blob as small as speckle: the
+    speckle pass keeps these (a row lost its last tree 33 m out to it). Speckle in explored space,
+    on a row's line or not, is surrounded by free cells and still goes."""
+    if not model.found:
+        return None
+    blobs = occupied_blobs(grid.with_data(t))
+    if not len(blobs.cells):
+        return None
+    tree = np.zeros(len(blobs.centroids_xy), bool)
+    for row in model.rows:
+        along, across = row.coordinates(blobs.centroids_xy)
+        at_tree = np.abs(along[:, None] - row.trees_xy @ row.direction_xy).min(axis=1) <= 1e-6
+        tree |= at_tree & (np.abs(across) <= model.across_tolerance_m)
+    around = ndimage.grey_dilation(blobs.labels, footprint=_EIGHT) * (blobs.labels == 0)
+    n = len(tree) + 1
+    unknown_share = np.bincount(around[t == UNK], minlength=n) / np.maximum(np.bincount(around.ravel(), minlength=n), 1)
+    tree &= unknown_share[1:] >= 0.5
+    return np.r_[False, tree][blobs.labels]
+
+
 def apply_zones(t: np.ndarray, grid: OccupancyGrid, zones: Zones | None) -> np.ndarray:
     """Keep-out polygons and everything outside the keep-in polygons become occupied."""
     if zones is None or (not zones.keep_out and not zones.keep_in):
@@ -290,8 +316,9 @@ def clean_map(grid: OccupancyGrid, config: CleanupConfig | None = None, trajecto
     clearance_cells = int(round(cfg.lane_clearance_m / res))
     margin_cells = int(math.ceil(cfg.boundary_margin_m / res))
     row_trees = row_tree_cells(t, grid, model, margin_cells)  # the rows of the map as built
+    tree_blobs = row_tree_blobs(t, grid, model)
     small_passes = {
-        "speckle": lambda t: remove_speckle(t, cfg.speckle_max_cells, hits, cfg.protect_hits),
+        "speckle": lambda t: remove_speckle(t, cfg.speckle_max_cells, hits, cfg.protect_hits, tree_blobs),
         "lanes": lambda t: remove_lane_blobs(t, grid, model, lane_cells, clearance_cells, hits, cfg.protect_hits),
     }
     steps = {
