@@ -15,22 +15,11 @@ from datasets.records import OccupancyGrid
 from mapping.cleanup import clean_map
 from mapping.config import CleanupConfig
 from mapping.rows import detect_rows
-
-ROWS_Y_M, TREES_X_M = 4.0 * np.arange(4), 2.0 + 2.5 * np.arange(12)
+from test_unseen_rows_beyond_free_space import ROWS_Y_M, drawn_block
 
 
 def block_with_canopy_pieces(resolution_m: float = 0.05) -> OccupancyGrid:
-    origin = np.array([-2.0, -3.0])
-    h, w = int(round(18.0 / resolution_m)), int(round(34.0 / resolution_m))
-    data = np.full((h, w), OccupancyGrid.UNKNOWN, np.int8)
-    x = origin[0] + (np.arange(w) + 0.5) * resolution_m
-    data[:, x < 12.0] = OccupancyGrid.FREE
-    yy, xx = np.meshgrid(origin[1] + (np.arange(h) + 0.5) * resolution_m, x, indexing="ij")
-    for y in ROWS_Y_M:
-        for tx in TREES_X_M:
-            data[(np.abs(xx - tx) <= 0.3) & (np.abs(yy - y) <= 0.3)] = OccupancyGrid.OCCUPIED
-            data[(np.abs(xx - tx) <= 0.05) & (yy - y >= 0.4) & (yy - y <= 0.6)] = OccupancyGrid.OCCUPIED
-    return OccupancyGrid(data, resolution_m, origin, "map")
+    return drawn_block(resolution_m, tree_half_m=0.3, canopy_pieces=True)
 
 
 @pytest.mark.parametrize("resolution_m", [0.05, 0.025])  # the cleanup's own grid, and its working grid

@@ -19,8 +19,9 @@ from mapping.rows import detect_rows
 ROWS_Y_M, TREES_X_M = 4.0 * np.arange(4), 2.0 + 2.5 * np.arange(12)
 
 
-def drawn_block(resolution_m: float) -> OccupancyGrid:
-    """Unknown beyond x = 12 m, free before it (the robot drove along y = 6 m), 0.2 m trunks."""
+def drawn_block(resolution_m: float, tree_half_m: float = 0.1, canopy_pieces: bool = False) -> OccupancyGrid:
+    """Unknown beyond x = 12 m, free before it (the robot drove along y = 6 m), trees 2 tree_half_m
+    across; canopy_pieces: a 0.1 m piece 0.4-0.6 m to the side of every tree."""
     origin = np.array([-2.0, -3.0])
     h, w = int(round(18.0 / resolution_m)), int(round(34.0 / resolution_m))
     data = np.full((h, w), OccupancyGrid.UNKNOWN, np.int8)
@@ -29,7 +30,9 @@ def drawn_block(resolution_m: float) -> OccupancyGrid:
     yy, xx = np.meshgrid(origin[1] + (np.arange(h) + 0.5) * resolution_m, x, indexing="ij")
     for y in ROWS_Y_M:
         for tx in TREES_X_M:
-            data[(np.abs(xx - tx) <= 0.1) & (np.abs(yy - y) <= 0.1)] = OccupancyGrid.OCCUPIED
+            data[(np.abs(xx - tx) <= tree_half_m) & (np.abs(yy - y) <= tree_half_m)] = OccupancyGrid.OCCUPIED
+            if canopy_pieces:
+                data[(np.abs(xx - tx) <= 0.05) & (yy - y >= 0.4) & (yy - y <= 0.6)] = OccupancyGrid.OCCUPIED
     return OccupancyGrid(data, resolution_m, origin, "map")
 
 
