@@ -20,6 +20,7 @@ def lidar_only_odometry() -> OdometryConfig:
     each change of the rate by that scheme; calibration.deskew_lag puts them back at the sweep ends."""
     cfg = OdometryConfig(use_imu=False, use_wheel_odometry=False)
     cfg.scan.redeskew_m = 0.0
+    cfg.icp.reuse_last_fit = False   # every sweep registered afresh once deskewed again
     return cfg
 
 

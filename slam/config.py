@@ -125,6 +125,12 @@ class IcpConfig:
     # direction near its end (simulated 4 m/s drive: 2-12 mm an iteration, the search kept every one
     # of them), not stepping 0.1 m and 1 deg an iteration out of a guess 17 degrees off.
     unconverged_step: float = 0.03
+    # LiDAR-only: a sweep deskewed again (or searched) is registered again from where its first
+    # registration left off, on the same subsample and matches (3-4x cheaper a first iteration).
+    # Off: afresh on a new subsample, as calibration's odometry registers: with the reuse its poses
+    # trailed a spin start by up to 11.0 mrad (8.7 afresh), 4.6 mrad at the sweep ends (3.1 afresh;
+    # 15 s calibration drive, seed 0).
+    reuse_last_fit: bool = True
     # Correspondences are searched within 3 thresholds, at most this far: a query's cost grows with
     # the cube of the radius, and after large deviations the threshold grows to metres (scans 4 m
     # apart: 3.5 m); what lies further is the coarse stage's job. KISS-ICP's reach is similar (the

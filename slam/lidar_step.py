@@ -68,7 +68,7 @@ class LidarStep:
                 if skewed:
                     body = deskew(points, stamps, knots, np.stack([T_last, T_coarse]), T_coarse, self.T_body_lidar)
                     T_deskewed = T_coarse
-                reg = self.matcher.register_again(body[source], T_coarse, halve_far_steps=True)
+                reg = self._register_again(body, source, T_coarse)
                 self.events.append(f"{t_ns * 1e-9:.3f}: registration searched again (did not converge)")
         if len(self.scans) == 1 and self.start.first_scan is not None:
             self.start.redeskew_first_scan(invert(T_last) @ reg.T_world_body, t_ns - t_prev)
@@ -77,11 +77,18 @@ class LidarStep:
             # The motion the sweep was deskewed with was off: deskew again with the registered
             # one. The points move by centimetres: the registration goes on from its matches.
             body = deskew(points, stamps, knots, np.stack([T_last, reg.T_world_body]), reg.T_world_body, self.T_body_lidar)
-            reg = self.matcher.register_again(body[source], reg.T_world_body, halve_far_steps=True)
+            reg = self._register_again(body, source, reg.T_world_body)
         self.map.update(body, reg.T_world_body)
         dt = max((t_ns - t_prev) * 1e-9, 1e-6)
         velocity = (reg.T_world_body[:3, 3] - T_last[:3, 3]) / dt
         return reg.T_world_body, velocity, step_diagnostics(reg, T_guess, usable)
+
+    def _register_again(self, body: np.ndarray, source: np.ndarray, T_start: np.ndarray):
+        """The sweep's registration after it was deskewed again or searched: from where the first
+        left off (its subsample and matches), or afresh on a new subsample (icp.reuse_last_fit off)."""
+        if self.config.icp.reuse_last_fit:
+            return self.matcher.register_again(body[source], T_start, halve_far_steps=True)
+        return self.matcher.register(self.matcher.source_of(body), T_start)
 
     def _coarse(self, body: np.ndarray, T_guess: np.ndarray, T_rival: np.ndarray | None = None,
                 yaws_deg: tuple[float, ...] = (0.0,)) -> np.ndarray:
