@@ -227,21 +227,22 @@ def operational_region(t: np.ndarray, mode: str, margin_cells: int, trajectory_r
     return ndimage.binary_fill_holes(region)
 
 
-def row_tree_cells(t: np.ndarray, grid: OccupancyGrid, model: RowModel, margin_cells: int) -> np.ndarray | None:
+def row_tree_cells(t: np.ndarray, grid: OccupancyGrid, model: RowModel, margin_cells: int,
+                   blobs=None) -> np.ndarray | None:
     """(H, W) bool: the occupied blobs of `t` centred on `model`'s rows (trees, thin trunks, end
     posts), grown by `margin_cells`, or None without rows. The boundary keeps them:
     the sensor sees trees far beyond the free space the robot's trajectory reaches, and a row cut
     back to that free space loses its far trees (a shorter row, or none left of it)."""
     if not model.found:
         return None
-    blobs = occupied_blobs(grid.with_data(t))
+    blobs = occupied_blobs(grid.with_data(t)) if blobs is None else blobs
     if not len(blobs.cells):
         return None
     trees = np.r_[False, model.on_row(blobs.centroids_xy)][blobs.labels]
     return ndimage.binary_dilation(trees, structure=_EIGHT, iterations=margin_cells) if margin_cells > 0 else trees
 
 
-def row_tree_blobs(t: np.ndarray, grid: OccupancyGrid, model: RowModel) -> np.ndarray | None:
+def row_tree_blobs(t: np.ndarray, grid: OccupancyGrid, model: RowModel, blobs=None) -> np.ndarray | None:
     """(H, W) bool: the occupied blobs of `t` that `model` took as the trees of its rows and that
     stand mostly in unknown space (at least half the cells around them), or None without rows. A
     far tree beyond the explored space, seen by a few beams, is a blob as small as speckle: the
@@ -249,7 +250,7 @@ def row_tree_blobs(t: np.ndarray, grid: OccupancyGrid, model: RowModel) -> np.nd
     on a row's line or not, is surrounded by free cells and still goes."""
     if not model.found:
         return None
-    blobs = occupied_blobs(grid.with_data(t))
+    blobs = occupied_blobs(grid.with_data(t)) if blobs is None else blobs
     if not len(blobs.cells):
         return None
     tree = np.zeros(len(blobs.centroids_xy), bool)
@@ -315,8 +316,9 @@ def clean_map(grid: OccupancyGrid, config: CleanupConfig | None = None, trajecto
     lane_cells = int(round(cfg.lane_blob_max_m / res))
     clearance_cells = int(round(cfg.lane_clearance_m / res))
     margin_cells = int(math.ceil(cfg.boundary_margin_m / res))
-    row_trees = row_tree_cells(t, grid, model, margin_cells)  # the rows of the map as built
-    tree_blobs = row_tree_blobs(t, grid, model)
+    blobs = occupied_blobs(grid.with_data(t)) if model.found else None   # the map as built's
+    row_trees = row_tree_cells(t, grid, model, margin_cells, blobs)  # the rows of the map as built
+    tree_blobs = row_tree_blobs(t, grid, model, blobs)
     small_passes = {
         "speckle": lambda t: remove_speckle(t, cfg.speckle_max_cells, hits, cfg.protect_hits, tree_blobs),
         "lanes": lambda t: remove_lane_blobs(t, grid, model, lane_cells, clearance_cells, hits, cfg.protect_hits),

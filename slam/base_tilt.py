@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from datasets.messages import STANDARD_GRAVITY_MPS2
+from datasets.transforms import yaw_of
 from slam.errors import SlamError
 
 GRID_S = 0.02     # the tilt's time step
@@ -88,8 +89,7 @@ def _base_motion(odometry, t_ns: np.ndarray, r_imu: np.ndarray) -> np.ndarray:
         return out
     t = t_ns[ok]
     before, after = odometry.poses_at(t - d_ns), odometry.poses_at(t + d_ns)
-    yaw_b = np.arctan2(before[:, 1, 0], before[:, 0, 0])
-    yaw_a = np.arctan2(after[:, 1, 0], after[:, 0, 0])
+    yaw_b, yaw_a = yaw_of(before), yaw_of(after)
     dyaw = np.angle(np.exp(1j * (yaw_a - yaw_b)))
     mid_yaw = yaw_b + 0.5 * dyaw
     step = after[:, :2, 3] - before[:, :2, 3]
