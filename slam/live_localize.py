@@ -100,8 +100,8 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
         run = rows.full_run()
         if reference is not None:
             summary["ground_truth"] = str(ground_truth)
-            summary.update(accuracy(run, reference, cfg.localize.converged_error_m, reference_gap_ns(ground_truth, scan_matched=False),
-                                    node.restarted_ns))
+            gap_ns = reference_gap_ns(ground_truth, scan_matched=False, reference=reference)
+            summary.update(accuracy(run, reference, cfg.localize.converged_error_m, gap_ns, node.restarted_ns))
             if not summary["matched"]:
                 log.warning("%s", _unscored(ground_truth, reference, run.stamps_ns))
         if cfg.picture:

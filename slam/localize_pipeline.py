@@ -110,17 +110,20 @@ def refuse_reference_on_another_clock(path, reference: Trajectory, odometry_ns: 
                         f"{odometry_ns[1] * 1e-9:.3f} s: another clock?)")
 
 
-def reference_gap_ns(path, scan_matched: bool = True) -> int:
+def reference_gap_ns(path, scan_matched: bool = True, reference: Trajectory | None = None) -> int:
     """How far from a reference pose a scan may be and still be scored: a corrected CARMEN log
     is matched scan by scan (its own stamps only: the logger bunches stamps of buffered scans);
     live, without the log's scans, within the match window of its rounded stamps; a TUM ground
-    truth is interpolated within 10 ms of its poses."""
+    truth (`reference`) is interpolated within one median spacing of its poses, at least 10 ms: a
+    10 Hz track (GNSS/INS, another run's trajectory) scored no scan posed at mid-sweep, while a
+    dropout in it still scores none."""
     from datasets.carmen import DEFAULT_MATCH_DT_NS
     from datasets.carmen import is_carmen_log
 
     if is_carmen_log(Path(path)):
         return 0 if scan_matched else DEFAULT_MATCH_DT_NS
-    return 10_000_000
+    spacing_ns = np.diff(reference.stamps_ns) if reference is not None else np.empty(0)
+    return max(10_000_000, int(np.median(spacing_ns))) if spacing_ns.size else 10_000_000
 
 
 def _snapshot_indices(count: int, snapshots: int) -> set[int]:
@@ -204,8 +207,8 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
         recording = open_recording(source, odometry, lidar_topic, scan_topic, odom_topic, cfg, start_s, end_s)
     reference = load_reference(ground_truth, grid, recording) if ground_truth is not None else None
     if reference is not None:
-        refuse_reference_on_another_clock(ground_truth, reference, recording.odometry.span_ns,
-                                          reference_gap_ns(ground_truth))
+        gap_ns = reference_gap_ns(ground_truth, reference=reference)
+        refuse_reference_on_another_clock(ground_truth, reference, recording.odometry.span_ns, gap_ns)
 
     # 3. The filter over every scan.
     run = localize(pf, recording, cfg, progress)
@@ -221,7 +224,7 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
     summary["relocalised"] = relocalisation_figures(pf.relocalisations, run.stamps_ns[0])
     if reference is not None:
         summary["ground_truth"] = str(ground_truth)
-        summary.update(accuracy(run, reference, cfg.converged_error_m, reference_gap_ns(ground_truth), restarted_ns))
+        summary.update(accuracy(run, reference, cfg.converged_error_m, gap_ns, restarted_ns))
     write_run_files(out, run, grid, reference)
     wall_s = time.perf_counter() - wall0
     summary["wall_s"] = wall_s
