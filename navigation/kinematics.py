@@ -34,10 +34,3 @@ def limit_command(v_mps, omega_radps, config: KinematicsConfig):
     peak = np.maximum(np.abs(v_left), np.abs(v_right))
     scale = np.where(peak > config.max_wheel_speed_mps, config.max_wheel_speed_mps / np.maximum(peak, 1e-12), 1.0)
     return np.asarray(v_mps, float) * scale, np.asarray(omega_radps, float) * scale
-
-
-def wheel_command(v_mps: float, omega_radps: float, config: KinematicsConfig) -> tuple[float, float]:
-    """A body command -> the limited wheel speeds (v_left_mps, v_right_mps) to send to the drives."""
-    v, omega = limit_command(v_mps, omega_radps, config)
-    v_left, v_right = inverse(v, omega, config.track_width_m)
-    return float(v_left), float(v_right)

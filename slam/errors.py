@@ -23,10 +23,6 @@ class ExtrinsicsError(SlamError):
     """A sensor's mounting transform is neither given nor in the bag."""
 
 
-class EstimatorDivergedError(SlamError):
-    """The estimate left the plausible range (speed, bias) or the linear system became singular."""
-
-
 class LocalisationError(SlamError):
     """The particle filter cannot start or continue on the given input."""
 

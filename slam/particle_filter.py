@@ -40,7 +40,7 @@ from slam.amcl_start import FreeSpace, global_particle_count, initial_covariance
 from slam.beam_scan import BeamScan, Beams, beam_scan_from_laser, select_beams
 from slam.config import AmclConfig
 from slam.motion_model import compose, inverse
-from slam.pose_clusters import ClusterStats, best_cluster, weighted_pose_stats
+from slam.pose_clusters import ClusterStats, best_cluster
 
 __all__ = ["BeamScan", "ParticleFilter", "PoseEstimate", "Relocalisation", "beam_scan_from_laser"]
 
@@ -265,7 +265,3 @@ class ParticleFilter:
     def cluster(self) -> ClusterStats:
         """The heaviest cluster of the current weighted set."""
         return best_cluster(self.particles, self._weights, self.config.kld_bin_m, self.config.kld_bin_rad)
-
-    def mean_and_covariance(self) -> tuple[np.ndarray, np.ndarray]:
-        """(3,), (3, 3) of the whole weighted set."""
-        return weighted_pose_stats(self.particles, self._weights)

@@ -127,12 +127,6 @@ def _pose_stats(particles, weights, members):
     return mean, cov
 
 
-def weighted_pose_stats(particles: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(3,) weighted mean (circular in yaw) and (3, 3) covariance of particles (M, 3)."""
-    return _pose_stats(np.ascontiguousarray(particles, dtype=np.float64), np.asarray(weights, dtype=np.float64),
-                       np.ones(len(particles), dtype=bool))
-
-
 def best_cluster(particles: np.ndarray, weights: np.ndarray, bin_m: float, bin_rad: float) -> ClusterStats:
     """Statistics of the heaviest cluster of the weighted set (M, 3), (M,)."""
     particles = np.ascontiguousarray(particles, dtype=np.float64)

@@ -23,7 +23,6 @@ REFLECTIVITY = {"ground": 0.25, "trunk": 0.35, "canopy": 0.55, "post": 0.6, "fen
 # Mean depth (m) a beam travels into the material before a return: foliage is not a hard shell,
 # leaf returns come from inside the canopy's outer layer (exponentially distributed depth).
 PENETRATION_M = {"canopy": 0.15}
-MATERIALS = tuple(REFLECTIVITY)
 SINK_M = 0.15           # solids start below the ground so slopes leave no gap
 
 
