@@ -3,11 +3,13 @@ with its free threshold or negate wrong): before, every pass found nothing to do
 written back unchanged with a summary of zeros, exit 0, as if it had been cleaned. Now the command
 refuses in one line, counting the cells, and writes nothing."""
 
+import json
+
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from datasets.map_io import save_map
+from datasets.map_io import load_map, save_map
 from datasets.records import OccupancyGrid
 from mapping.cli import clean_map_app
 
@@ -34,6 +36,10 @@ def test_a_map_without_free_cells_is_refused_and_nothing_written(tmp_path, fill,
 def test_a_map_with_one_free_cell_is_cleaned(tmp_path):
     cells = np.full((40, 60), 100)
     cells[20, 30] = 0
-    result = runner.invoke(clean_map_app, [str(saved(tmp_path, cells)), "-o", str(tmp_path / "out.yaml")])
+    result = runner.invoke(clean_map_app, [str(saved(tmp_path, cells)), "-o", str(tmp_path / "out.yaml"), "--json"])
     assert result.exit_code == 0, result.output
-    assert (tmp_path / "out.yaml").is_file()
+    # the free cell is a one-cell hole in the walls, under the gap size: the gap pass fills it
+    summary = json.loads(result.output)
+    assert summary["passes"]["gaps"] == 1 and summary["after"] == {"occupied": 2400, "free": 0, "unknown": 0}
+    cleaned = load_map(tmp_path / "out.yaml")
+    assert cleaned.shape == (40, 60) and cleaned.resolution_m == 0.1 and (cleaned.data == 100).all()

@@ -3,6 +3,7 @@ the bare OSError came out as 'File exists: m.yaml' or 'Not a directory: m.yaml/s
 neither the option nor what was wrong; now the line says it is the results folder that cannot be
 made, and the file is left as it was."""
 
+import numpy as np
 from typer.testing import CliRunner
 
 from slam.cli import posegraph_app
@@ -35,8 +36,12 @@ def test_a_results_folder_under_a_file_names_the_folder(tmp_path):
 
 def test_a_new_results_folder_is_still_made_with_its_parents(tmp_path):
     graph = tmp_path / "g.g2o"
-    graph.write_text(GRAPH)
+    graph.write_text(GRAPH.replace("VERTEX_SE2 1 1 0 0", "VERTEX_SE2 1 0.7 0.2 0.1"))  # a guess off the edge
     out = tmp_path / "a" / "b"
     result = runner.invoke(posegraph_app, [str(graph), "-o", str(out)])
     assert result.exit_code == 0, result.output
-    assert (out / "optimized.g2o").is_file()
+    assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "optimized.g2o", "posegraph.png", "summary.json"]
+    # the one edge puts vertex 1 a metre ahead of vertex 0 (fixed at the origin), heading unchanged
+    vertex = next(line.split() for line in (out / "optimized.g2o").read_text().splitlines()
+                  if line.startswith("VERTEX_SE2 1 "))
+    assert np.allclose([float(v) for v in vertex[2:]], [1.0, 0.0, 0.0], atol=1e-6), vertex
