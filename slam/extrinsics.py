@@ -70,9 +70,10 @@ def same_frame(a: str, b: str) -> bool:
 
 
 def resolve(sensor: str, frame: str, base_frame: str, explicit: np.ndarray | str | None, configured: str | None,
-            tf: TfTree, urdf: str | None) -> Extrinsic:
+            tf: TfTree, urdf: str | None, config_key: str | None = None) -> Extrinsic:
     """T_base_sensor for the sensor whose messages carry `frame` (a namespaced bag's
-    '<ns>/<base_frame>' stands for `base_frame`, `namespaced_base`)."""
+    '<ns>/<base_frame>' stands for `base_frame`, `namespaced_base`). config_key : the command's
+    config key of a planar laser's mount, named in the error where it has one."""
     base_frame = namespaced_base(base_frame, frame, tf)
     if explicit is not None:
         T = parse_pose(explicit, f"T_base_{sensor}") if isinstance(explicit, str) else np.asarray(explicit, float)
@@ -91,8 +92,9 @@ def resolve(sensor: str, frame: str, base_frame: str, explicit: np.ndarray | str
         if tree.has(frame) and tree.has(base_frame):
             return Extrinsic(tree.lookup(base_frame, frame), f"urdf {urdf}")
     known = ", ".join(tf.frames) or "none"
-    # a planar laser's mount has no option or config key of its own (orchard-map reads /tf_static or the URDF)
-    remedy = "provide" if sensor == "laser" else f"give --T-base-{sensor}, set it in the config, or provide"
+    # a planar laser's mount has no option of its own; orchard-map reads /tf_static or the URDF alone
+    laser = f"set {config_key}: 'x,y,z,qx,qy,qz,qw' in a --config file, or provide" if config_key else "provide"
+    remedy = laser if sensor == "laser" else f"give --T-base-{sensor}, set it in the config, or provide"
     raise ExtrinsicsError(f"no extrinsic for the {sensor} frame '{frame}' relative to '{base_frame}': {remedy} "
                           f"/tf_static or a URDF (static frames: {known})")
 

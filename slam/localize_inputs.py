@@ -361,7 +361,8 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
             tilt, levelling = _odometry_tilt(track, cfg)
     _refuse_another_clock(path, track, scans_ns)
     configured = cfg.T_base_lidar if lidar else cfg.T_base_laser
-    ext = resolve("lidar" if lidar else "laser", first.frame, cfg.base_frame, None, configured, tf, cfg.urdf)
+    ext = resolve("lidar" if lidar else "laser", first.frame, cfg.base_frame, None, configured, tf, cfg.urdf,
+                  config_key="T_base_laser")
     description = {"scan_source": f"{topic} ({'sliced PointCloud2' if lidar else 'LaserScan'})",
                    "extrinsics_scan": ext.source, "odometry": track.source, "levelling": levelling}
 
