@@ -16,7 +16,7 @@ from mapping.map_blocks import (
     LARGE_MAP_CELLS, image_size_px, load_map_in_blocks, refuse_map_too_large, save_map_in_blocks, thumbnail,
 )
 from mapping.polygons import load_zones
-from mapping.rows import RowModel, write_rows_csv, write_rows_geojson
+from mapping.row_model import RowModel, write_rows_csv, write_rows_geojson
 
 PICTURE_MAX_PX = 4096
 

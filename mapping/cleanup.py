@@ -15,7 +15,8 @@ from scipy import ndimage
 from datasets.records import OccupancyGrid
 from mapping.config import CleanupConfig
 from mapping.polygons import Zones, rasterize
-from mapping.rows import RowModel, detect_rows, occupied_blobs
+from mapping.row_model import RowModel
+from mapping.rows import detect_rows, occupied_blobs
 
 OCC, FREE, UNK = OccupancyGrid.OCCUPIED, OccupancyGrid.FREE, OccupancyGrid.UNKNOWN
 _EIGHT = np.ones((3, 3), dtype=bool)

@@ -17,7 +17,8 @@ from datasets.records import OccupancyGrid
 from mapping import cleanup
 from mapping.config import CleanupConfig
 from mapping.polygons import Zones, rasterize
-from mapping.rows import RowModel, detect_rows
+from mapping.row_model import RowModel
+from mapping.rows import detect_rows
 from mapping.working_grid import (
     OCC_BIT, UNK_BIT, WorkingGrid, any_in_blocks, carry_changes, clear_stranded_free, erase_labels, fill_outside,
     label_neighbours, paint_labels, small_owned_labels, tiles, trinary_cells,

@@ -19,7 +19,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from datasets.records import OccupancyGrid
-from mapping.rows import RowModel, detect_rows
+from mapping.row_model import RowModel
+from mapping.rows import detect_rows
 from navigation.config import NavigationConfig
 from navigation.costmap import INSCRIBED, Costmap
 from navigation.errors import NavigationError, NoPathFound, NoTreeRows, StartOccupied, StartOutsideMap

@@ -538,7 +538,7 @@ def small_pose_graph(tmp_path):
 
 
 def empty_rows():
-    from mapping.rows import RowModel
+    from mapping.row_model import RowModel
 
     return RowModel(rows=(), across_tolerance_m=0.5, along_tolerance_m=0.5, headland_m=2.0)
 
@@ -556,13 +556,13 @@ def write_closures(path, _tmp):
 
 
 def write_rows(path, _tmp):
-    from mapping.rows import write_rows_csv
+    from mapping.row_model import write_rows_csv
 
     write_rows_csv(path, empty_rows())
 
 
 def write_geojson(path, _tmp):
-    from mapping.rows import write_rows_geojson
+    from mapping.row_model import write_rows_geojson
 
     write_rows_geojson(path, empty_rows(), "map")
 
