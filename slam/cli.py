@@ -169,6 +169,8 @@ def localize(
     lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="PointCloud2 topic, sliced (auto when one)."),
     scan_topic: Optional[str] = typer.Option(None, "--scan-topic", help="LaserScan topic instead of a PointCloud2."),
     odom_topic: Optional[str] = typer.Option(None, "--odom-topic", help="nav_msgs/Odometry topic (auto when one)."),
+    imu_topic: Optional[str] = typer.Option(None, "--imu-topic", help="Imu topic that levels the sweeps (auto when "
+                                            "one; --live: imu)."),
     T_base_lidar: Optional[str] = TBaseLidarOpt,
     T_base_imu: Optional[str] = typer.Option(None, "--T-base-imu", help="x,y,z,qx,qy,qz,qw of the IMU in base_link "
                                              "(--odometry lio)."),
@@ -207,7 +209,8 @@ def localize(
         endpoints = live_config(listen, connect, zenoh_config, namespace, key_style, domain_id)
         summary, out = live_command(source, map_path, output, cfg, endpoints, initial_pose, ground_truth,
                                     lidar_topic, scan_topic, odom_topic,
-                                    {"--odometry": None if odometry == "wheel" else odometry, "--start": start, "--end": end})
+                                    {"--odometry": None if odometry == "wheel" else odometry, "--start": start, "--end": end},
+                                    imu_topic=imu_topic)
         write_results(None, summary, as_json=json_out)
         if not json_out:
             print_summary(f"orchard-localize --live -> {out}", summary)
@@ -224,7 +227,8 @@ def localize(
     with header_stamps_at(cfg.lio.lidar_header_stamp), progress_bar(f"localising {source.name}") as update:
         summary = run_localization(map_path, source, out, cfg, initial_pose=initial_pose, ground_truth=ground_truth,
                                    odometry=odometry, lidar_topic=lidar_topic, scan_topic=scan_topic,
-                                   odom_topic=odom_topic, progress=update, start_s=start, end_s=end)
+                                   odom_topic=odom_topic, progress=update, start_s=start, end_s=end,
+                                   imu_topic=imu_topic)
     if summary.get("scans") and not summary.get("updates"):
         typer.echo(f"orchard-localize: warning: none of the {summary['scans']} scans gave the filter a measurement "
                    "(no beam with a usable range, or no motion): the poses are the odometry's alone", err=True)

@@ -486,6 +486,10 @@ class LocalizeConfig:
     level_sweeps: bool = True
     level_window_s: float = 0.5
     level_max_tilt_deg: float = 30.0
+    # --live: a sweep waits (at most 0.5 s) for the IMU to reach this far past its time; 0 levels
+    # it on the samples up to its time, half level_window_s centres the window as offline does,
+    # at that much more latency.
+    level_live_ahead_s: float = 0.0
     base_frame: str = "base_link"
     # Extrinsics 'x,y,z,qx,qy,qz,qw'; None: from /tf_static, else the URDF.
     T_base_lidar: str | None = None
@@ -501,3 +505,5 @@ class LocalizeConfig:
         require(self.converged_error_m > 0, "converged_error_m must be positive")
         require(self.level_window_s > 0, "level_window_s must be positive")
         require(0 < self.level_max_tilt_deg < 90, "level_max_tilt_deg must lie between 0 and 90")
+        require(0 <= self.level_live_ahead_s <= 0.5 * self.level_window_s,
+                "level_live_ahead_s must lie between 0 and half level_window_s")

@@ -6,7 +6,8 @@ LiDAR by more than a sweep) or its mount (tf_static from a bridge or a replay th
 replay republishes it every second). Offline would use the scan, so it is held, in arrival order
 with the scans after it, instead of dropped: retried when the odometry or the transforms change,
 and dropped with its reason ("no_odometry", "no_extrinsics") when its hold is over or when
-`MAX_HELD` newer scans wait behind it.
+`MAX_HELD` newer scans wait behind it. A sweep held for the IMU ("no_imu", `slam.live_levelling`)
+is not dropped when its hold is over: it is levelled on the samples that came.
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from dataclasses import dataclass, field
 
 MAX_HELD = 20   # scans held at once: a second of a 20 Hz LiDAR
 HOLD_S = {"no_odometry": 0.5,     # several periods of a 10-20 Hz odometry
-          "no_extrinsics": 1.5}   # past orchard-replay's one-second republishing of tf_static
+          "no_extrinsics": 1.5,   # past orchard-replay's one-second republishing of tf_static
+          "no_imu": 0.5}          # an IMU that lags the LiDAR or starts after it (levelling)
 
 
 @dataclass(order=True)
@@ -44,6 +46,8 @@ class HeldScans:
         self._held: list[HeldScan] = []
         self._retrying: HeldScan | None = None   # handed back for another try
         self._count = 0
+        self.started: Counter = Counter()   # scans held, by reason (once per scan and reason)
+        self.expired: Counter = Counter()   # holds that ran out, by reason
 
     def __len__(self) -> int:
         return len(self._held)
@@ -54,9 +58,12 @@ class HeldScans:
         now = time.monotonic()
         retried, self._retrying = self._retrying, None
         again = retried is not None and retried.record is record
-        deadline = retried.deadline if again and retried.reason == reason else now + HOLD_S[reason]
+        fresh = not (again and retried.reason == reason)
+        deadline = now + HOLD_S[reason] if fresh else retried.deadline
         if now >= deadline:
+            self.expired[reason] += 1
             return False
+        self.started[reason] += fresh
         order = retried.order if again else self._count
         self._count += 1
         bisect.insort(self._held, HeldScan(arrival_ns, order, record, stats, reason, deadline, self._state(reason)))

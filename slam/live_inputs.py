@@ -9,8 +9,9 @@ bounded buffers, and what the processing thread takes from them.
 - odometry into a window (`slam.live_odometry`), `tf_static` into the extrinsics, and the
   transforms of `tf` that do not change (`TfMounts`: robots that publish their mounts there),
   `initialpose` held until the next scan applies it;
-- a scan the odometry does not reach yet, or whose mount is not known yet, held for it
-  (`slam.live_held_scans`, in arrival order with the scans after it): offline would use it;
+- a scan the odometry does not reach yet, or whose mount is not known yet, or a sweep the IMU
+  has not reached yet, held for it (`slam.live_held_scans`, in arrival order with the scans after
+  it): offline would use it;
 - silence of the scan source (`ScanGaps`), and what to tell a user when nothing gets localised.
 """
 
@@ -117,7 +118,7 @@ class LiveInputs:
         self._points_wall = -np.inf
         self._tf_version = 0   # counts the changes of the transforms
         self._imu_mount: tuple = (None, None)   # ((frame, _tf_version), its Extrinsic or None)
-        self.held = HeldScans(lambda reason: self._tf_version if reason == "no_extrinsics" else self.odometry.newest_ns())
+        self.held = HeldScans(self._held_state)
         t = cfg.topics
         self.stats: dict[str, TopicStats] = {}
         self.buffers: dict[str, LatestBuffer] = {}
@@ -142,7 +143,7 @@ class LiveInputs:
         self._odom_frame_named = False
         self.stats[t.odom] = session.subscribe(t.odom, ODOMETRY, self._on_odometry)
         # The IMU's samples level the sweeps on the base's tilt, as offline (none: sliced as they stand).
-        self.levelling = LiveLevelling(session, t.imu, cfg.localize, self.imu_mount)
+        self.levelling = LiveLevelling(session, t.imu, cfg.localize, self.imu_mount, self._wake_held)
         self.stats[t.tf_static] = session.subscribe(t.tf_static, TFMESSAGE, self._on_tf_static)
         self.stats[t.tf] = session.subscribe(t.tf, TFMESSAGE, self._on_tf)
         self.stats[t.initialpose] = session.subscribe(t.initialpose, POSE_COV_STAMPED, self._on_initialpose)
@@ -171,6 +172,12 @@ class LiveInputs:
         self._extrinsics.clear()
         self._odom_mounts.clear()
         self._tf_version += 1
+
+    def _held_state(self, reason: str):
+        """What the scans held for `reason` wait to change."""
+        if reason == "no_extrinsics":
+            return self._tf_version
+        return self.levelling.newest_ns() if reason == "no_imu" else self.odometry.newest_ns()
 
     def _wake_held(self) -> None:
         if len(self.held):
@@ -248,9 +255,11 @@ class LiveInputs:
         return any(len(b) for b in self.buffers.values())
 
     def hold(self, arrival_ns: int, record, reason: str) -> bool:
-        """Hold a scan (True) that lacks its extrinsic ('no_extrinsics') or its odometry
-        ('no_odometry') while that may still come: for the odometry, while fewer than two poses
-        came or the newest lies before the scan's end. False: the caller drops it."""
+        """Hold a scan (True) that lacks its extrinsic ('no_extrinsics'), its odometry
+        ('no_odometry') or the IMU's samples over it ('no_imu', the caller asked
+        `levelling.should_wait`) while that may still come: for the odometry, while fewer than two
+        poses came or the newest lies before the scan's end. False: its hold is over (the caller
+        drops it, or, for the IMU, levels it on what came)."""
         from datasets.records import LidarScan
 
         lidar = isinstance(record, LidarScan)
@@ -261,6 +270,10 @@ class LiveInputs:
                 return False
         stats = self.stats[self.cfg.topics.points if lidar else self.cfg.topics.scan]
         return self.held.hold(arrival_ns, record, stats, reason)
+
+    def imu_waits(self) -> dict:
+        """The sweeps held for the IMU, and those whose hold ran out (levelled on what had come)."""
+        return {"sweeps": self.held.started["no_imu"], "given_up": self.held.expired["no_imu"]}
 
     def drop_held(self) -> None:
         """The held scans given up as the run stops, counted by what they waited for."""

@@ -3,6 +3,12 @@
 those within `level_window_s` of the time the sweep stands for (those that came so far), less the
 base's own acceleration from the odometry.
 
+A sweep that arrives before the IMU has reached its time (`level_live_ahead_s` past it; an IMU that
+lags the LiDAR) waits for it, held as a sweep waits for its odometry (`slam.live_held_scans`,
+"no_imu"), for at most `HOLD_S["no_imu"]`; given up, it is levelled on what came (counted). No
+sweep waits before the first sample (a robot without an IMU), nor for an IMU that lags by more
+than the hold (it stopped, or is too far behind to be waited for).
+
 Without an IMU, before its mount is known, or with `level_sweeps: false`, a sweep is sliced as the
 robot stands; the summary's `levelling` says which, as offline's does, and counts the sweeps of each.
 """
@@ -17,6 +23,7 @@ from collections import Counter
 import numpy as np
 
 from slam.errors import SlamError
+from slam.live_held_scans import HOLD_S
 
 log = logging.getLogger("orchard.localize")
 KEEP_S = 2.0   # IMU samples kept behind the newest, at least: a sweep's window reaches back half a window
@@ -28,12 +35,14 @@ class LiveLevelling:
     localize_cfg : slam.config.LocalizeConfig.  mount_of : IMU frame -> slam.extrinsics.Extrinsic
     of base_link -> that frame, None while unknown."""
 
-    def __init__(self, session, topic: str, localize_cfg, mount_of):
+    def __init__(self, session, topic: str, localize_cfg, mount_of, sample_came=lambda: None):
+        """sample_came : called after each sample is kept (wakes the sweeps held for it)."""
         from datasets.live_buffer import TopicStats
         from datasets.live_codec import IMU
         from datasets.live_config import key_expr
 
         self.cfg, self.topic, self.session, self.mount_of = localize_cfg, topic, session, mount_of
+        self._sample_came = sample_came
         self.key = key_expr(topic, IMU, session.cfg)
         self._lock = threading.Lock()
         self._stamps: list[int] = []     # in stamp order, KEEP_S to 2 KEEP_S of them
@@ -60,6 +69,22 @@ class LiveLevelling:
                 old = bisect.bisect_left(self._stamps, stamp - int(KEEP_S * 1e9))
                 del self._stamps[:old], self._accel[:old]
         self.stats.count("processed")
+        self._sample_came()
+
+    def newest_ns(self) -> int | None:
+        """The newest sample's stamp (None before the first): what a held sweep waits to change."""
+        with self._lock:
+            return self._stamps[-1] if self._stamps else None
+
+    def should_wait(self, stamp_ns: int) -> bool:
+        """Whether a sweep waits for the IMU to reach `stamp_ns`: levelling is on, samples came, and
+        the newest lies before `stamp_ns` by no more than the hold (an IMU further behind stopped,
+        or is too late to be waited for). Before the first sample no sweep waits: a robot may have
+        no IMU, and its sweeps would all be late."""
+        newest = self.newest_ns()
+        if not self.cfg.level_sweeps or newest is None:
+            return False
+        return 0 < stamp_ns - newest <= HOLD_S["no_imu"] * 1e9
 
     def rotation_at(self, mid_ns: int, odometry) -> np.ndarray | None:
         """(3, 3) R_level_base of the sweep standing for `mid_ns` (odometry : an OdometryHistory
@@ -98,8 +123,9 @@ class LiveLevelling:
         self.levelled += 1
         return track.rotation_at(mid_ns)
 
-    def figures(self, lidar: bool) -> dict:
-        """`levelling` (as offline's: the source, or why none) and the sweeps of each kind."""
+    def figures(self, lidar: bool, waits: dict) -> dict:
+        """`levelling` (as offline's: the source, or why none), the sweeps of each kind, and
+        `imu_waits` (waits : the sweeps held for the IMU, and those whose hold ran out)."""
         if not self.cfg.level_sweeps:
             levelling = "off (level_sweeps: false)"
         elif not lidar:
@@ -113,4 +139,5 @@ class LiveLevelling:
         else:
             levelling = "none (no IMU sample near the sweeps)"
         return {"levelling": levelling, "levelled_sweeps": self.levelled,
-                "unlevelled_sweeps": dict(sorted(self.unlevelled.items()))}
+                "unlevelled_sweeps": dict(sorted(self.unlevelled.items())),
+                "imu_waits": waits}

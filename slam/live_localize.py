@@ -1,7 +1,8 @@
 """`orchard-localize --live`: AMCL as a long-lived process on the live transport.
 
 Subscribes `points` (PointCloud2, sliced through the map's height band as offline) or `scan`
-(LaserScan), `odom`, `tf_static`, `tf` (for the mounts a robot publishes there unchanging,
+(LaserScan), `odom`, `imu` (levels the sweeps on the base's tilt; `--imu-topic` names another, as
+offline), `tf_static`, `tf` (for the mounts a robot publishes there unchanging,
 `slam.live_inputs.TfMounts`) and `initialpose`; publishes per processed scan `amcl_pose`
 (PoseWithCovarianceStamped, stamped with the scan's header stamp and giving the pose at that
 stamp), `tf` (map -> odom, in the robot's own odometry frame) and, throttled, `particle_cloud`.
@@ -46,7 +47,8 @@ from slam.errors import SlamError
 from slam.live_localize_config import SCAN_SOURCES, LiveLocalizeConfig, LiveTopics
 from slam.live_localizer import LiveLocalizer
 
-__all__ = ["SCAN_SOURCES", "LiveLocalizeConfig", "LiveLocalizer", "LiveTopics", "live_command", "run_live_localization"]
+__all__ = ["SCAN_SOURCES", "LiveLocalizeConfig", "LiveLocalizer", "LiveTopics", "live_command", "live_topics",
+           "run_live_localization"]
 log = logging.getLogger("orchard.localize")
 
 
@@ -132,10 +134,11 @@ _OFFLINE_ONLY = {
 
 def live_command(source, map_path, output, localize_cfg: LocalizeConfig, live_cfg, initial_pose, ground_truth,
                  lidar_topic: str | None, scan_topic: str | None, odom_topic: str | None,
-                 offline: dict | None = None) -> tuple[dict, Path]:
+                 offline: dict | None = None, imu_topic: str | None = None) -> tuple[dict, Path]:
     """`orchard-localize --live`: the options of the offline command mapped onto the live node, run
     until SIGINT/SIGTERM; returns the summary and the results folder. offline : option -> value
-    given of the offline-only options (None where not given); any given is refused."""
+    given of the offline-only options (None where not given); any given is refused. A topic given is
+    checked as a key before the map is read (a bad name: one line)."""
     from datasets.cli_common import results_dir
     from datasets.live_signals import stop_on_signals
 
@@ -145,12 +148,32 @@ def live_command(source, map_path, output, localize_cfg: LocalizeConfig, live_cf
         if value is not None:
             raise SlamError(f"--live takes no {option} ({value}): {_OFFLINE_ONLY[option]}")
     logging.basicConfig(format="orchard-localize: %(message)s", level=logging.INFO)
-    defaults = LiveTopics()
-    topics = LiveTopics(points=lidar_topic or defaults.points, scan=scan_topic or defaults.scan,
-                        odom=odom_topic or defaults.odom)
+    topics = live_topics(live_cfg, lidar_topic, scan_topic, odom_topic, imu_topic)
     source_kind = "scan" if scan_topic else "points" if lidar_topic else "auto"
     cfg = LiveLocalizeConfig(localize=localize_cfg, topics=topics, scan_source=source_kind)
     out = results_dir("orchard-localize", output)
     with stop_on_signals() as stop:
         summary = run_live_localization(map_path, out, live_cfg, cfg, initial_pose, ground_truth, stop=stop)
     return summary, out
+
+
+def live_topics(live_cfg, lidar_topic: str | None = None, scan_topic: str | None = None,
+                odom_topic: str | None = None, imu_topic: str | None = None) -> LiveTopics:
+    """The topics of the command's options (None: the default name), each given one checked as the
+    key it subscribes to under `live_cfg` (datasets.live.LiveConfig: namespace, key style): a name
+    that is not a ROS name is refused in one line naming the option."""
+    from datasets.live_codec import IMU, LASERSCAN, ODOMETRY, POINTCLOUD2
+    from datasets.live_config import LiveConfig, TransportError, key_expr
+
+    given = {"--lidar-topic": (lidar_topic, POINTCLOUD2), "--scan-topic": (scan_topic, LASERSCAN),
+             "--odom-topic": (odom_topic, ODOMETRY), "--imu-topic": (imu_topic, IMU)}
+    for option, (topic, msgtype) in given.items():
+        if topic is None:
+            continue
+        try:
+            key_expr(topic, msgtype, live_cfg or LiveConfig())
+        except TransportError as exc:
+            raise SlamError(f"{option}: {exc}") from None
+    defaults = LiveTopics()
+    return LiveTopics(points=lidar_topic or defaults.points, scan=scan_topic or defaults.scan,
+                      odom=odom_topic or defaults.odom, imu=imu_topic or defaults.imu)

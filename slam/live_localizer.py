@@ -6,7 +6,8 @@ The scan path is the offline one (`slam.localize_inputs`: the time a sweep stand
 levelling on the base's tilt from the IMU (`slam.live_levelling`), slicing; `ParticleFilter.update`). A scan is dropped, and counted on its topic, when its stamp is
 not after the last processed one ("duplicate", "out_of_order"), when its frame has no extrinsic
 ("no_extrinsics") or the odometry does not reach it ("no_odometry") once its hold for them is over
-(`slam.live_held_scans`), when its slice through the map's height band is empty ("empty_slice") or
+(`slam.live_held_scans`; a sweep held for the IMU over it, "no_imu", is levelled on what came once
+its hold is over), when its slice through the map's height band is empty ("empty_slice") or
 when the filter fails on it ("filter_error"). An estimate the filter flags `lost` is not published
 (counted in `lost_scans`); lost on every scan for `starved_notice_s` of scan time, the node says
 so, rate-limited, as `orchard-localize` offline does.
@@ -148,6 +149,10 @@ class LiveLocalizer:
         #    published pose's), interpolated together.
         T_odom_mid, T_odom_stamp = track.poses_at(np.array([mid, record.stamp_ns]))
         odom_pose = planar(T_odom_mid)
+        # A sweep the filter will weigh waits for the IMU to reach it (its levelling), within a hold.
+        if lidar and self.pf.sensor_due(odom_pose) and self._waits_for_imu(mid) \
+                and self.inputs.hold(arrival_ns, record, "no_imu"):
+            return None
         # 4. The planar scan, as offline.
         prepared = self._planar_scan(record, lidar, track, T_base_sensor, mid, odom_pose)
         if prepared is None:
@@ -202,13 +207,18 @@ class LiveLocalizer:
         self.timings.slice_ms.append((time.perf_counter() - t0) * 1e3)
         return sliced
 
+    def _waits_for_imu(self, mid: int) -> bool:
+        """Whether the sweep standing for `mid` waits for the IMU to reach `level_live_ahead_s` past it."""
+        return self.inputs.levelling.should_wait(mid + int(self.cfg.localize.level_live_ahead_s * 1e9))
+
     def _level_rotation(self, track, mid: int) -> np.ndarray | None:
         """R_level_base of the sweep standing for `mid` from the IMU (None: sliced as it stands); the
         base's own acceleration over the IMU's window from the odometry window, else the sweep's."""
         from slam.base_tilt import DIFF_S
 
         reach_ns = int((0.5 * self.cfg.localize.level_window_s + DIFF_S) * 1e9)
-        around = self.odometry.track(mid - reach_ns, int(track.span_ns[1]))
+        newest = self.odometry.newest_ns() or 0
+        around = self.odometry.track(mid - reach_ns, max(int(track.span_ns[1]), min(mid + reach_ns, newest)))
         return self.inputs.levelling.rotation_at(mid, track if around is None else around)
 
     def _tell_behind(self, final: bool = False) -> None:
@@ -311,7 +321,7 @@ class LiveLocalizer:
 
         figures = {
             "start": self.start, "scan_source": self.cfg.scan_source, "extrinsics_scan": self.inputs.extrinsics_source,
-            **self.inputs.levelling.figures(self._sweeps_came()),
+            **self.inputs.levelling.figures(self._sweeps_came(), self.inputs.imu_waits()),
             "messages": {topic: stats.as_dict() for topic, stats in sorted(self.session.stats.items())},
             "published_poses": self.outputs.poses_sent, "lost_scans": self.lost_scans,
             "unusable_scans": self.unusable_scans, "sensor_gaps": self.sensor_gaps,

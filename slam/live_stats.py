@@ -15,7 +15,8 @@ import numpy as np
 RECENT_SCANS = 100_000
 UPDATE_KINDS = ("updated", "odometry_only")
 BEHIND_REASONS = ("buffer_full", "superseded")   # drops of a localiser that does not keep up
-WAITING_FOR = {"no_odometry": "odometry", "no_extrinsics": "their mount on tf_static"}   # what held scans lack
+WAITING_FOR = {"no_odometry": "odometry", "no_extrinsics": "their mount on tf_static",
+               "no_imu": "the IMU over them"}   # what held scans lack
 
 
 def waiting_ns() -> int | None:

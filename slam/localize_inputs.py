@@ -136,10 +136,11 @@ def _odometry_choice(odometry: str) -> str:
 
 def open_recording(source, odometry: str = "wheel", lidar_topic: str | None = None, scan_topic: str | None = None,
                    odom_topic: str | None = None, config=None, start_s: float | None = None,
-                   end_s: float | None = None) -> Recording:
+                   end_s: float | None = None, imu_topic: str | None = None) -> Recording:
     """Open SOURCE (bag or CARMEN log) with the chosen odometry ('wheel', 'lio' or a .tum path).
 
     start_s, end_s : the scans to use, in seconds from the first scan of SOURCE (end inclusive).
+    imu_topic : the IMU that levels the sweeps (and feeds `lio`); None: the bag's one IMU topic.
     """
     from slam.config import LocalizeConfig
 
@@ -152,8 +153,10 @@ def open_recording(source, odometry: str = "wheel", lidar_topic: str | None = No
         raise SlamError(f"time range end {end_s} s is not after its start {start_s} s")
     window = (start_s, end_s)
     if is_carmen_log(source):
+        if imu_topic is not None:
+            raise SlamError(f"--imu-topic {imu_topic}: {source} is a CARMEN log, which has no IMU")
         return _open_carmen(source, odometry, cfg, window)
-    return _open_bag(source, odometry, lidar_topic, scan_topic, odom_topic, cfg, window)
+    return _open_bag(source, odometry, lidar_topic, scan_topic, odom_topic, cfg, window, imu_topic)
 
 
 def _in_window(stamps_ns: np.ndarray, first_ns: int, window) -> np.ndarray:
@@ -278,24 +281,29 @@ def _wheel_track(reader, path: Path, odom_topic: str | None, cfg, tf) -> Odometr
                               int(cfg.max_odometry_gap_s * 1e9))
 
 
-def _lio_track(path: Path, lidar: str | None, cfg) -> OdometryHistory:
+def _lio_track(path: Path, lidar: str | None, cfg, imu_topic: str | None) -> OdometryHistory:
     from slam.pipeline import run_odometry
 
     if lidar is None:
         raise SlamError(f"--odometry lio needs a PointCloud2 topic; {path} has none")
-    result = run_odometry(path, None, cfg.lio, lidar_topic=lidar)
+    result = run_odometry(path, None, cfg.lio, lidar_topic=lidar, imu_topic=imu_topic)
     trajectory = result.trajectory_imu_rate if len(result.trajectory_imu_rate) > 1 else result.trajectory
     return OdometryHistory.of(trajectory, f"LiDAR-inertial odometry ({result.mode})", int(cfg.max_odometry_gap_s * 1e9))
 
 
-def _imu_tilt(reader, path: Path, track: OdometryHistory, cfg, tf):
-    """The base's tilt from the bag's one IMU topic, or (None, why not)."""
+def _imu_tilt(reader, path: Path, track: OdometryHistory, cfg, tf, imu_topic: str | None):
+    """The base's tilt from `imu_topic` (checked), else the bag's one IMU topic, or (None, why not)."""
     from slam.base_tilt import checked_tilt, tilt_from_imu
     from slam.extrinsics import ExtrinsicsError, resolve
 
-    topics = [t for t in reader.topics_of_kind("imu") if reader.topics[t].count > 1]
+    if imu_topic is not None:
+        if reader.topics[imu_topic].count < 2:
+            return None, f"none ({reader.topics[imu_topic].count} IMU samples on {imu_topic})"
+        topics = [imu_topic]
+    else:
+        topics = [t for t in reader.topics_of_kind("imu") if reader.topics[t].count > 1]
     if len(topics) != 1:
-        return None, f"none ({'no IMU topic' if not topics else f'{len(topics)} IMU topics'})"
+        return None, f"none ({'no IMU topic' if not topics else f'{len(topics)} IMU topics: --imu-topic chooses'})"
     samples = [r for _, r in reader.records(topics)]
     try:
         mount = resolve("imu", samples[0].frame, cfg.base_frame, cfg.lio.T_base_imu, None, tf, cfg.urdf)
@@ -328,11 +336,13 @@ def levelled_mount(T_base_lidar: np.ndarray, R_level_base: np.ndarray) -> np.nda
     return T
 
 
-def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cfg, window) -> Recording:
+def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cfg, window, imu_topic=None) -> Recording:
     from datasets.bags import BagReader
     from slam.extrinsics import resolve
 
     with BagReader(path) as reader:
+        if imu_topic is not None:   # checked before any work: a topic missing or of another kind
+            reader.find_topic("imu", imu_topic)
         lidar = None if scan_topic is not None else reader.find_topic("lidar", lidar_topic)
         scan = None if lidar is not None else reader.find_topic("scan", scan_topic)
         topic = lidar or scan
@@ -354,9 +364,9 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
             track = _read_odometry_file(Path(odometry))
         tilt, levelling = None, "off (level_sweeps: false)" if lidar else "none (a planar scan)"
         if lidar and cfg.level_sweeps and odometry != "lio":
-            tilt, levelling = _imu_tilt(reader, path, track, cfg, tf)
+            tilt, levelling = _imu_tilt(reader, path, track, cfg, tf, imu_topic)
     if odometry == "lio":
-        track = _lio_track(path, lidar, cfg)
+        track = _lio_track(path, lidar, cfg, imu_topic)
         if cfg.level_sweeps:
             tilt, levelling = _odometry_tilt(track, cfg)
     _refuse_another_clock(path, track, scans_ns)

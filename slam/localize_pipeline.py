@@ -173,13 +173,14 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
                      initial_pose: str | np.ndarray | None = None, ground_truth=None, odometry: str = "wheel",
                      lidar_topic: str | None = None, scan_topic: str | None = None, odom_topic: str | None = None,
                      progress: Callable[[float, float], None] | None = None, recording=None,
-                     start_s: float | None = None, end_s: float | None = None) -> dict:
+                     start_s: float | None = None, end_s: float | None = None, imu_topic: str | None = None) -> dict:
     """Localise SOURCE (bag or CARMEN log) in the map; write the results files into `out_dir`.
 
     initial_pose : 'x,y,yaw' or (3,) in the map frame; None: global localisation over the map's
     free space. ground_truth : TUM file of base_link in the map's frame (or the corrected CARMEN
     log of a CARMEN SOURCE). odometry : 'wheel', 'lio' or a .tum file. start_s, end_s : the
-    scans to use, seconds from the first scan. recording : an opened source instead of SOURCE
+    scans to use, seconds from the first scan. imu_topic : the IMU that levels the sweeps (None: the
+    bag's one IMU topic). recording : an opened source instead of SOURCE
     (e.g. a live one). Returns the summary (also summary.json).
     """
     from datasets.cli_common import to_json, write_text_whole
@@ -204,7 +205,7 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
 
     # 2. The inputs and the reference.
     if recording is None:
-        recording = open_recording(source, odometry, lidar_topic, scan_topic, odom_topic, cfg, start_s, end_s)
+        recording = open_recording(source, odometry, lidar_topic, scan_topic, odom_topic, cfg, start_s, end_s, imu_topic)
     reference = load_reference(ground_truth, grid, recording) if ground_truth is not None else None
     if reference is not None:
         gap_ns = reference_gap_ns(ground_truth, reference=reference)

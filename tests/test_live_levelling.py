@@ -23,9 +23,10 @@ def start_of(run) -> np.ndarray:
     return np.array([*world["start"]["xy_m"], world["start"]["yaw_rad"]])
 
 
-def live_run(run, topics=("/points", "/imu", "/odom"), level_sweeps=True) -> dict:
+def live_run(run, topics=("/points", "/imu", "/odom"), level_sweeps=True, imu_lag_s=0.0, ahead_s=0.0) -> dict:
     """The live node's levelling figures (as in its summary) and messages, and its RMSE against the
-    ground truth (`rmse_m`)."""
+    ground truth (`rmse_m`). imu_lag_s : each IMU sample arrives this much later in the bag's time
+    than it is stamped (an IMU driver that lags the LiDAR). ahead_s : level_live_ahead_s."""
     from datasets.bags import BagReader
     from datasets.map_io import load_map
     from datasets.trajectory_io import read_tum
@@ -33,16 +34,27 @@ def live_run(run, topics=("/points", "/imu", "/odom"), level_sweeps=True) -> dic
     from slam.live_localizer import LiveLocalizer
 
     session = FakeSession()
-    cfg = LiveLocalizeConfig(localize=LocalizeConfig(level_sweeps=level_sweeps), scan_source="points",
-                             particle_cloud_hz=0)
+    cfg = LiveLocalizeConfig(localize=LocalizeConfig(level_sweeps=level_sweeps, level_live_ahead_s=ahead_s),
+                             scan_source="points", particle_cloud_hz=0)
     node = LiveLocalizer(load_map(run / "ground_truth_map.yaml"), session, cfg, start_of(run))
+    late: list = []   # IMU samples on their way
+    lag_ns, first_ns = int(imu_lag_s * 1e9), None
     with BagReader(run / "bag") as reader:
         session.deliver("tf_static", reader.static_transforms().transforms)
         for topic, record in reader.records(list(topics)):
-            session.deliver(topic.strip("/"), record)
-            if topic == "/points":
-                node.spin_once(0.0)
-    summary = {**node.inputs.levelling.figures(True), "messages": {t: v.as_dict() for t, v in session.stats.items()}}
+            first_ns = record.stamp_ns if first_ns is None else first_ns
+            if topic == "/imu":
+                late.append(record)
+            elif record.stamp_ns - first_ns >= lag_ns:   # the node starts once the IMU flows
+                session.deliver(topic.strip("/"), record)
+            while late and late[0].stamp_ns + lag_ns <= record.stamp_ns:
+                session.deliver("imu", late.pop(0))
+                while node.spin_once(0.0):   # a sweep held for the IMU that now reached it
+                    pass
+            while node.spin_once(0.0):
+                pass
+    summary = {**node.inputs.levelling.figures(True, node.inputs.imu_waits()),
+               "messages": {t: v.as_dict() for t, v in session.stats.items()}}
     rows, truth = node.run_rows, read_tum(run / "ground_truth.tum")
     stamps = np.array(rows.stamps_ns)
     poses = np.array(rows.poses)
@@ -68,6 +80,77 @@ def test_live_sweeps_levelled_on_the_imu_match_the_levelled_offline_run_on_a_slo
     assert summary["levelled_sweeps"] >= 80 and summary["unlevelled_sweeps"] == {}
     assert summary["messages"]["imu"]["processed"] == 4000
     assert abs(summary["rmse_m"] - offline_levelled) <= 0.005
+
+
+@pytest.fixture
+def long_imu_hold(monkeypatch):
+    """Holds for the IMU of 5 s: fed in-process, the bag runs slower than its clock on a loaded
+    machine, and a 0.5 s hold would run out before the bag's IMU reached the sweep."""
+    from slam import live_held_scans
+
+    monkeypatch.setitem(live_held_scans.HOLD_S, "no_imu", 5.0)
+
+
+def test_sweeps_ahead_of_their_imu_wait_for_it_and_are_levelled_up_to_their_time(slope, offline_levelled, long_imu_hold):
+    # A simulated bag logs each sweep at its start: without the hold its window ended 50 ms short
+    # of the sweep's time (in-process 0.0161 m, offline 0.0133).
+    summary = live_run(slope)
+    assert summary["imu_waits"]["sweeps"] >= 80 and summary["imu_waits"]["given_up"] == 0
+    assert summary["levelled_sweeps"] >= 80 and summary["unlevelled_sweeps"] == {}
+    assert summary["rmse_m"] <= 0.0158   # measured 0.0153
+
+
+def test_sweeps_ahead_of_an_imu_that_lags_by_more_than_a_sweep_wait_and_are_levelled_as_offline(
+        slope, offline_levelled, long_imu_hold):
+    summary = live_run(slope, imu_lag_s=0.3)   # before: every sweep unlevelled, 0.1071 m
+    assert summary["imu_waits"]["sweeps"] >= 80 and summary["imu_waits"]["given_up"] == 0
+    assert summary["levelled_sweeps"] >= 80 and summary["unlevelled_sweeps"] == {}
+    assert abs(summary["rmse_m"] - offline_levelled) <= 0.005
+
+
+def test_an_imu_lagging_by_more_than_the_hold_is_not_waited_for(slope):
+    summary = live_run(slope, imu_lag_s=0.8)
+    assert summary["imu_waits"] == {"sweeps": 0, "given_up": 0}
+    assert summary["levelled_sweeps"] == 0 and summary["unlevelled_sweeps"]["no_imu_samples_near"] >= 80
+    assert summary["levelling"] == "none (no IMU sample near the sweeps)"
+    assert summary["rmse_m"] >= 0.07     # sliced as the robot stands (offline unlevelled: 0.1071 m)
+
+
+def test_with_the_window_centred_as_offline_live_is_offline(slope, offline_levelled, long_imu_hold):
+    summary = live_run(slope, ahead_s=0.25)   # each sweep waits until the IMU is 0.25 s past it
+    assert summary["imu_waits"]["sweeps"] >= 80 and summary["imu_waits"]["given_up"] == 0
+    assert summary["levelled_sweeps"] >= 80
+    assert abs(summary["rmse_m"] - offline_levelled) <= 0.001   # measured 0.0130 vs 0.0133
+
+
+def test_a_sweep_the_imu_stops_short_of_waits_out_its_hold_and_is_levelled_on_what_came(monkeypatch):
+    import time
+
+    from datasets.records import ImuSample
+    from slam import live_held_scans
+    from test_unseen_live_first_sweep import MOUNT, T0, make_node, odometry, sweep
+
+    monkeypatch.setitem(live_held_scans.HOLD_S, "no_imu", 0.2)
+    session = FakeSession(clock=time.monotonic_ns)
+    node = make_node(session)
+    session.deliver("tf_static", [MOUNT])
+    for k in range(11):                           # odometry over 0-200 ms
+        session.deliver("odom", odometry(k))
+    for k in range(5):                            # IMU over 0-40 ms, standing level; then it stops
+        session.deliver("imu", ImuSample(T0 + k * 10_000_000, np.zeros(3), np.array([0.0, 0.0, 9.81]), "base_link"))
+    session.deliver("points", sweep(0))           # its time: 49.5 ms
+    node.spin_once(0.0)
+    assert session.stats["points"].processed == 0 and node.inputs.held.reasons() == {"no_imu": 1}
+    time.sleep(0.3)
+    node.spin_once(0.0)
+    figures = node.inputs.levelling.figures(True, node.inputs.imu_waits())
+    assert session.stats["points"].processed == 1 and session.stats["points"].dropped == {}
+    assert figures["imu_waits"] == {"sweeps": 1, "given_up": 1} and figures["levelled_sweeps"] == 1
+
+
+def test_level_live_ahead_s_beyond_half_the_window_is_refused():
+    with pytest.raises(ValueError, match=r"^level_live_ahead_s must lie between 0 and half level_window_s$"):
+        LocalizeConfig(level_live_ahead_s=0.3)
 
 
 def test_without_an_imu_the_sweeps_are_sliced_as_they_stand_and_the_summary_says_so(slope):
