@@ -121,10 +121,22 @@ class IcpConfig:
     # fits better: a turn that starts or ends between scans 0.5 s apart leaves the constant-velocity
     # guess 10-20 degrees off.
     coarse_yaws_deg: tuple[float, ...] = (0.0, -10.0, 10.0, -20.0, 20.0)
+    # That search's candidates and screening iterations: it has the registration's pose to beat, and
+    # at the simulated 4 m/s drive's turn end (every 5th scan, subsample seeds 0-5) two candidates
+    # screened for 3 iterations found it to the bit as three for 5 did, in 16-19 ms against 19-23.
+    coarse_retry_candidates: int = 2
+    coarse_retry_screen_iterations: int = 3
     # ... unless its last step is below this (rad and m): then it is creeping along a weakly observed
     # direction near its end (simulated 4 m/s drive: 2-12 mm an iteration, the search kept every one
     # of them), not stepping 0.1 m and 1 deg an iteration out of a guess 17 degrees off.
     unconverged_step: float = 0.03
+    # The LiDAR-only step's first registration gives up (and the search follows at once) where its
+    # steps stay longer than stall_step on each of the last three after stall_iterations: out of its
+    # basin, it would run out of iterations still stepping (simulated 4 m/s drive every 5th scan,
+    # subsample seeds 0-5: the steps 4-6 of every other registration include one below 0.04, of the
+    # turn's end 18 deg off 0.06-0.15 m; converging ones shrink below 0.035 by then). 0: never.
+    stall_iterations: int = 6
+    stall_step: float = 0.05
     # LiDAR-only: a sweep deskewed again (or searched) is registered again from where its first
     # registration left off, on the same subsample and matches (3-4x cheaper a first iteration).
     # Off: afresh on a new subsample, as calibration's odometry registers: with the reuse its poses
@@ -175,8 +187,12 @@ class IcpConfig:
         require(self.coarse_search_voxel_m > 0, "coarse_search_voxel_m must be positive")
         require(self.coarse_candidates >= 1, "coarse_candidates must be >= 1")
         require(self.coarse_screen_iterations >= 1, "coarse_screen_iterations must be >= 1")
+        require(self.coarse_retry_candidates >= 1, "coarse_retry_candidates must be >= 1")
+        require(self.coarse_retry_screen_iterations >= 1, "coarse_retry_screen_iterations must be >= 1")
         self.coarse_yaws_deg = tuple(float(v) for v in self.coarse_yaws_deg) or (0.0,)
         require(self.unconverged_step >= 0, "unconverged_step must be >= 0")
+        require(self.stall_iterations >= 0, "stall_iterations must be >= 0")
+        require(self.stall_step > 0, "stall_step must be positive")
         require(self.max_correspondence_m > 0, "max_correspondence_m must be positive")
         require(self.refine_damping >= 0, "refine_damping must be >= 0")
         require(self.refine_max_rotation_step_rad > 0, "refine_max_rotation_step_rad must be positive")

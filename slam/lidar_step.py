@@ -52,7 +52,7 @@ class LidarStep:
         # From a coarse start the threshold learns the fine stage's deviation only: a motion model's
         # error it never made would widen the kernel (to 3 m after a 4 m start) and let the rings pull.
         source = self.matcher.source_index(body)  # the same points are registered again below
-        reg = self.matcher.register(body[source], T_start, halve_far_steps=True)
+        reg = self.matcher.register(body[source], T_start, halve_far_steps=True, give_up_stalled=True)
         skewed = stamps.max() > stamps.min()  # without per-point time deskewing changes nothing
         T_deskewed = T_guess  # the end of the motion the sweep is deskewed with
         if not self.matcher.converging(reg):
@@ -63,13 +63,15 @@ class LidarStep:
             # registered from there (the guess's motion can be as far off: 18 deg of yaw at the
             # throttled fast drive's worst turn). The registration after deskewing again starts
             # where this one ended and is not searched.
-            T_coarse = self._coarse(body, T_guess, reg.T_world_body, self.config.icp.coarse_yaws_deg)
+            T_coarse = self._coarse(body, T_guess, reg.T_world_body, self.config.icp.coarse_yaws_deg, retry=True)
             if not np.array_equal(T_coarse, nearest_rigid(reg.T_world_body)):
                 if skewed:
                     body = deskew(points, stamps, knots, np.stack([T_last, T_coarse]), T_coarse, self.T_body_lidar)
                     T_deskewed = T_coarse
                 reg = self._register_again(body, source, T_coarse)
                 self.events.append(f"{t_ns * 1e-9:.3f}: registration searched again (did not converge)")
+            elif reg.stalled:  # kept: it goes on from where it gave up
+                reg = self._register_again(body, source, reg.T_world_body)
         if len(self.scans) == 1 and self.start.first_scan is not None:
             self.start.redeskew_first_scan(invert(T_last) @ reg.T_world_body, t_ns - t_prev)
         correction = invert(T_deskewed) @ reg.T_world_body
@@ -91,12 +93,15 @@ class LidarStep:
         return self.matcher.register(self.matcher.source_of(body), T_start)
 
     def _coarse(self, body: np.ndarray, T_guess: np.ndarray, T_rival: np.ndarray | None = None,
-                yaws_deg: tuple[float, ...] = (0.0,)) -> np.ndarray:
-        """The coarse alignment (slam/coarse_registration.py) of the insert points `body` (N, 3)."""
+                yaws_deg: tuple[float, ...] = (0.0,), retry: bool = False) -> np.ndarray:
+        """The coarse alignment (slam/coarse_registration.py) of the insert points `body` (N, 3);
+        `retry`: after a registration that did not converge, with the retry's candidates and screen."""
         c = self.config.icp
         # One thread: KISS-ICP's multi-threaded sums differ from run to run, and a different first
         # pose makes a different run (ATE 0.017-0.019 m on one 60 s bag); the search runs rarely.
         near = self.matcher.map_points_near(T_guess[:2, 3], overlap_radius_m(c.coarse_search_m))  # what it can overlap
+        candidates, screen = ((c.coarse_retry_candidates, c.coarse_retry_screen_iterations) if retry
+                              else (c.coarse_candidates, c.coarse_screen_iterations))
         return coarse_align(body, near, T_guess, c.coarse_search_m, c.coarse_search_voxel_m,
-                            c.coarse_voxels_m, c.coarse_candidates, 1, tuple(np.radians(yaws_deg)), T_rival,
-                            screen_iterations=c.coarse_screen_iterations)
+                            c.coarse_voxels_m, candidates, 1, tuple(np.radians(yaws_deg)), T_rival,
+                            screen_iterations=screen)

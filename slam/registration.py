@@ -55,6 +55,7 @@ class Registration:
     threshold_m: float
     iterations: int = 0          # point-to-plane Gauss-Newton iterations to convergence
     final_step: float = 0.0      # |last step| (rad and m): below refine_convergence, converged
+    stalled: bool = False        # gave up still stepping far (register's give_up_stalled)
 
 
 class ScanMatcher:
@@ -118,16 +119,18 @@ class ScanMatcher:
         return self.source_of(insert), insert
 
     @timed("registration")
-    def register(self, source: np.ndarray, T_guess: np.ndarray, halve_far_steps: bool = False) -> Registration:
+    def register(self, source: np.ndarray, T_guess: np.ndarray, halve_far_steps: bool = False,
+                 give_up_stalled: bool = False) -> Registration:
         """Align `source` (N, 3, body frame) to the map starting from `T_guess` (4, 4).
-        `halve_far_steps`: the steps far from the end on every other point (_gauss_newton).
+        `halve_far_steps`: the steps far from the end on every other point; `give_up_stalled`: stop
+        where the steps stay long (icp.stall_iterations; _gauss_newton), not `converging` then.
 
         KISS-ICP's point-to-point solution is biased towards "no motion" along a row: the rings a
         16-beam sensor draws on flat ground and canopy move with the sensor. A point-to-plane
         refinement on the map's normals, started from the guess, removes that bias; the
         along-row direction is then observed by the trunks only, as it should be.
         """
-        return self._register(source, T_guess, None, halve_far_steps)
+        return self._register(source, T_guess, None, halve_far_steps, give_up_stalled)
 
     @timed("registration")
     def register_again(self, source: np.ndarray, T_guess: np.ndarray, halve_far_steps: bool = False) -> Registration:
@@ -142,7 +145,7 @@ class ScanMatcher:
         return self._register(source, T_guess, last, halve_far_steps)
 
     def _register(self, source: np.ndarray, T_guess: np.ndarray, last: "_LastFit | None",
-                  halve_far_steps: bool) -> Registration:
+                  halve_far_steps: bool, give_up_stalled: bool = False) -> Registration:
         self._settle()
         if self._threshold is None:
             self._threshold = self._adaptive_threshold(source)
@@ -161,13 +164,14 @@ class ScanMatcher:
         sub = source[chosen]
         H, g, n, match = self._linearise(sub, T, sigma, hint, clearance)
         if self.icp.method != "kiss":
-            T, H, n, iterations, step, match = self._gauss_newton(sub, T, sigma, H, g, n, match, clearance, halve_far_steps)
+            T, H, n, iterations, step, match, stalled = self._gauss_newton(sub, T, sigma, H, g, n, match, clearance,
+                                                                           halve_far_steps, give_up_stalled)
         else:
-            iterations, step = 0, 0.0
+            iterations, step, stalled = 0, 0.0, False
         self._last_fit = _LastFit(len(source), chosen, clearance, match, self._map_changes)
         T = nearest_rigid(T)
         self._threshold._update_model_deviation(model_deviation=nearest_rigid(np.linalg.inv(T_guess) @ T))
-        return self._result(T, H, n, sigma, iterations, step)
+        return self._result(T, H, n, sigma, iterations, step, stalled)
 
     def _adaptive_threshold(self, source: np.ndarray):
         """KISS-ICP's adaptive threshold with its rotation term at the range that 90 % of the first
@@ -202,13 +206,23 @@ class ScanMatcher:
 
     def converging(self, reg: Registration) -> bool:
         """Whether `reg` converged, or ran out of iterations while still creeping (steps below
-        unconverged_step: along a weakly observed direction, near where it would stop)."""
+        unconverged_step: along a weakly observed direction, near where it would stop); a stalled
+        one did not."""
+        if reg.stalled:
+            return False
         return reg.iterations < self.icp.refine_iterations or reg.final_step <= self.icp.unconverged_step
 
-    def _gauss_newton(self, p, T, sigma, H, g, n, match, clearance, halve_far_steps=False):
+    def _gauss_newton(self, p, T, sigma, H, g, n, match, clearance, halve_far_steps=False, give_up_stalled=False):
         """Damped point-to-plane Gauss-Newton from T; steps capped at the threshold (translation) and
         icp.refine_max_rotation_step_rad (rotation). Returns T, H, the count, the iterations, the
-        last step's norm (0 without a step) and the last matches.
+        last step's norm (0 without a step), the last matches and whether it stalled.
+
+        With `give_up_stalled` it stops after icp.stall_iterations or more where each of the last
+        three steps was longer than icp.stall_step: a registration out of its basin (a guess 18 deg
+        off) steps 0.06-0.15 m an iteration as long as it runs, one that converges has shrunk its
+        steps by then; the search that follows a stalled one need not wait for the iterations' end.
+        A stalled one's H and count are those of its last step's points (half of them, maybe): it is
+        searched, and registered again where the search keeps it.
 
         With `halve_far_steps`, while the steps are longer than icp.unconverged_step the pose is far
         from its end (a guess degrees off, the 10 iterations before a search): every other point
@@ -218,7 +232,8 @@ class ScanMatcher:
         late-IMU starts of tests/test_odometry_pipeline.py reached ATE 0.0144 / 0.0140 m against
         0.0124 untouched."""
         min_count = max(30, len(p) // 10)
-        done, step, partial = 0, 0.0, False
+        done, step, partial, long_steps, stalled = 0, 0.0, False, 0, False
+        stall_after = self.icp.stall_iterations if give_up_stalled and self.icp.stall_iterations > 0 else None
         every_other = slice(0, None, 2)
         for _ in range(self.icp.refine_iterations):
             if n < min_count:
@@ -242,13 +257,17 @@ class ScanMatcher:
             step = float(np.linalg.norm(delta))
             if step < self.icp.refine_convergence:
                 break
-        if partial:  # out of iterations while still far
+            long_steps = long_steps + 1 if step > self.icp.stall_step else 0
+            if stall_after is not None and stall_after <= done < self.icp.refine_iterations and long_steps >= 3:
+                stalled = True
+                break
+        if partial and not stalled:  # out of iterations while still far (a stalled one is searched first)
             H, g, n, match = self._linearise(p, T, sigma, match, clearance)
         if done == self.icp.refine_iterations:
             # Out of iterations: whether it is still stepping (`converging`) is told by the step it
             # would take next on all its points, not by the last one, taken on half of them maybe.
             step = float(np.linalg.norm(self._step(H, g, sigma)[0]))
-        return T, H, n, done, step, match
+        return T, H, n, done, step, match, stalled
 
     def _step(self, H: np.ndarray, g: np.ndarray, sigma: float) -> tuple[np.ndarray, bool]:
         """The damped Gauss-Newton step (6,) of the system H, g, capped, and whether it is far from
@@ -442,12 +461,13 @@ class ScanMatcher:
         return MapIndex(self.scan.map_voxel_m, self.scan.max_points_per_voxel, line_ratio=self.icp.line_ratio,
                         refresh_share=self.icp.normal_refresh_share)
 
-    def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float, iterations: int, step: float) -> Registration:
+    def _result(self, T: np.ndarray, H: np.ndarray, count: int, sigma: float, iterations: int, step: float,
+                stalled: bool = False) -> Registration:
         scale = 1.0 / (self.icp.point_sigma_m**2 * self._correlation_points)
         ev_t = np.linalg.eigvalsh(H[3:, 3:])
         ratio = float(ev_t[0] / ev_t[-1]) if ev_t[-1] > 0 else 0.0
         return Registration(T, H * scale, count, np.linalg.eigvalsh(H), ratio,
-                            ratio < self.icp.degenerate_ratio, sigma, iterations, step)
+                            ratio < self.icp.degenerate_ratio, sigma, iterations, step, stalled)
 
 
 def _retract(T: np.ndarray, delta: np.ndarray) -> np.ndarray:

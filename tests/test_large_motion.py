@@ -109,6 +109,14 @@ def test_large_motion_settings_are_validated():
         IcpConfig(unconverged_step=-0.01)
     with pytest.raises(ValueError, match="coarse_screen_iterations must be >= 1"):
         IcpConfig(coarse_screen_iterations=0)
+    with pytest.raises(ValueError, match="coarse_retry_candidates must be >= 1"):
+        IcpConfig(coarse_retry_candidates=0)
+    with pytest.raises(ValueError, match="coarse_retry_screen_iterations must be >= 1"):
+        IcpConfig(coarse_retry_screen_iterations=0)
+    with pytest.raises(ValueError, match="stall_iterations must be >= 0"):
+        IcpConfig(stall_iterations=-1)
+    with pytest.raises(ValueError, match="stall_step must be positive"):
+        IcpConfig(stall_step=0.0)
     with pytest.raises(ValueError, match="max_accel_change_mps2 must be >= 0"):
         ImuConfig(max_accel_change_mps2=-1.0)
     with pytest.raises(ValueError, match="max_speed_mps must be positive"):

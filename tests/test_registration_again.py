@@ -101,3 +101,27 @@ def test_a_registration_far_from_its_end_converges_and_returns_the_information_o
     assert reg.correspondences == count
     scale = reg.information[5, 5] / H[5, 5]
     np.testing.assert_allclose(reg.information, H * scale, rtol=1e-9, atol=1e-9 * np.abs(reg.information).max())
+
+
+
+def test_a_registration_whose_steps_stay_long_gives_up_and_goes_on_from_there_when_registered_again():
+    rng = np.random.default_rng(9)
+    matcher, source, T_true = _matcher_and_scan(rng)
+    matcher.register(source, T_true)  # the threshold's first sample
+    T_guess = _pose([0.0, 0.0, 0.02 + np.radians(15.0)], [0.8, -0.2, 0.0])  # 0.5 m and 15 deg off
+    whole = matcher.register(source, T_guess, halve_far_steps=True)
+    # Measured: converged after 9 iterations (steps 0.067 / 0.067 / 0.108 / 0.152 / 0.122 / 0.078 /
+    # 0.027 ...), 1.7 mm and 0.001 deg off
+    dt, dr = _errors(whole.T_world_body, T_true)
+    assert not whole.stalled and whole.iterations < matcher.icp.refine_iterations and matcher.converging(whole)
+    assert dt < 0.004 and dr < 0.02
+    stalled = matcher.register(source, T_guess, halve_far_steps=True, give_up_stalled=True)
+    # Measured: steps 0.085 / 0.125 / 0.199 / 0.226 / 0.187 / 0.051: it gives up after 6, 1.1 cm and
+    # 0.04 deg off, and is not converging (in the LiDAR-only step the search follows, and keeps it)
+    assert stalled.stalled and stalled.iterations == matcher.icp.stall_iterations and not matcher.converging(stalled)
+    assert _errors(stalled.T_world_body, T_true)[0] > 0.005
+    again = matcher.register_again(source, stalled.T_world_body, halve_far_steps=True)
+    # Measured: 2 iterations, 0.7 mm and 0.006 deg off
+    dt, dr = _errors(again.T_world_body, T_true)
+    assert not again.stalled and again.iterations <= 3 and matcher.converging(again)
+    assert dt < 0.004 and dr < 0.02
