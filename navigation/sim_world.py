@@ -1,7 +1,7 @@
 """The simulator's world (`datasets.sim.ClosedLoopSim`) as the closed loop's robot: its plant, its
-wheel odometry and its 2D scan (the LiDAR sweep sliced and levelled on the base's tilt as offline
-`orchard-localize` slices a bag's sweeps); and, for scoring only, the true pose and the true
-clearance of points."""
+wheel odometry and its 2D scan (the LiDAR sweep sliced as offline `orchard-localize` slices a bag's
+sweeps, levelled on the base's tilt from the simulated IMU as the live localiser levels them:
+`navigation.sim_levelling`); and, for scoring only, the true pose and the true clearance of points."""
 
 from __future__ import annotations
 
@@ -13,17 +13,28 @@ from datasets.records import LaserScan2D, WheelOdometry
 class SimRobot:
     """Wraps a ClosedLoopSim: `step`, `wheel_odometry()`, `scan()`; truth: `true_pose()`,
     `true_velocity()`, `truth_distance(points_xy)`. level_sweeps: slice each sweep level on the
-    base's tilt (the IMU's attitude, as an AHRS gives it: the plant's roll and pitch, noise-free)."""
+    base's tilt from the simulated IMU (its noise and biases, the samples that came so far), as
+    the live localiser does; never on the plant's own attitude, which a robot does not have."""
 
     def __init__(self, sim, level_sweeps: bool = True):
+        from navigation.sim_levelling import SimImuLevelling
         from slam.config import LocalizeConfig
 
         self.sim, self.level_sweeps = sim, level_sweeps
-        self.slicing = LocalizeConfig()   # its projection is orchard-map's, the maps' own
-        self.levelling = "the simulator's attitude (roll, pitch)" if level_sweeps else "off (level_sweeps: false)"
+        self.slicing = LocalizeConfig()   # its projection is orchard-map's, the maps' own; its level_* settings
+        self.imu = SimImuLevelling(sim, self.slicing) if level_sweeps and sim.cfg.imu.enabled else None
+        self.levelling = ("off (level_sweeps: false)" if not level_sweeps else "none (the simulated robot has no IMU)"
+                          if self.imu is None else f"the simulated IMU, {self.slicing.level_window_s:g} s windows")
 
     def step(self, v_cmd: float, omega_cmd: float, dt: float) -> None:
-        self.sim.step(v_cmd, omega_cmd, dt)
+        """The plant driven for dt in odometry periods (as the simulator steps it), the IMU sampled after each."""
+        if self.imu is None:
+            self.sim.step(v_cmd, omega_cmd, dt)
+            return
+        n = max(1, int(round(dt / (self.imu.period_ns * 1e-9))))
+        for _ in range(n):
+            self.sim.step(v_cmd, omega_cmd, dt / n)
+            self.imu.tick()
 
     def wheel_odometry(self) -> WheelOdometry:
         return self.sim.wheel_odometry()
@@ -33,16 +44,15 @@ class SimRobot:
         (mapping.scan_slice, its obstacle band above the ground; levelled: in the level frame at
         base_link's place and heading): the LaserScan2D and T_base_sensor, the slice's origin."""
         from mapping.scan_slice import slice_sweep
-        from slam.base_tilt import level_rotation
         from slam.localize_inputs import levelled_mount
 
         cfg = self.slicing
         sweep, T_base_lidar = self.sim.scan3d(), self.sim.mounts["lidar_link"]
         points = sweep.points @ T_base_lidar[:3, :3].T + T_base_lidar[:3, 3]
-        if self.level_sweeps:
+        if self.imu is not None:
             # On a slope the LiDAR 0.8 m up leans off the base's vertical and the band with it: cut
-            # level, as offline (slam.base_tilt), on the vertical seen in base_link.
-            R_level_base = level_rotation(self.sim.pose()[2:3, :3])[0]
+            # level, as the localisers do (slam.base_tilt), on the vertical the IMU sees in base_link.
+            R_level_base = self.imu.rotation_at(sweep.stamp_ns)
             points, T_base_lidar = points @ R_level_base.T, levelled_mount(T_base_lidar, R_level_base)
         sliced = slice_sweep(points, T_base_lidar, sweep.stamp_ns, cfg.projection, cfg.slice_bin_deg,
                              cfg.slice_range_max_m, "base_link")
