@@ -97,12 +97,20 @@ def test_orchard_odometry_refuses_a_gyro_in_degrees_per_second(tmp_path):
 
 
 def test_orchard_odometry_runs_on_the_same_gyro_in_rad_per_s(tmp_path):
+    import json
+
     from datasets.sim import cached_run
     from slam.cli import odometry_app
 
-    bag = cached_run("orchard-rows", 20.0, 0) / "bag"
-    result = CliRunner().invoke(odometry_app, [str(bag), "--end", "12", "-o", str(tmp_path / "run")])
+    run = cached_run("orchard-rows", 20.0, 0)
+    result = CliRunner().invoke(odometry_app, [str(run / "bag"), "--end", "12", "-o", str(tmp_path / "run"),
+                                               "--ground-truth", str(run / "ground_truth.tum"), "--json"])
     assert result.exit_code == 0, result.output
+    # the check lets the IMU in: LiDAR-inertial throughout, no reset, and as accurate as the odometry is
+    # on this bag (measured ATE 0.0117 m; the same gyro in deg/s ran to 11.4 m before the check)
+    summary = json.loads(result.stdout)
+    assert summary["mode"] == "lio" and summary["resets"] == 0 and summary["scans"] == 121  # 0-12 s at 10 Hz
+    assert summary["ate_rmse_m"] < 0.025
 
 
 def gyro_check(bag):

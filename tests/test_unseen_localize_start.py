@@ -8,7 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from slam.cli import localize_app
-from tests.test_localize_cli import room_run
+from tests.test_localize_cli import T0_NS, room_run
 
 runner = CliRunner()
 
@@ -32,9 +32,16 @@ def test_a_start_past_the_last_scan_is_one_line_with_the_scans_span(room, tmp_pa
     assert not (tmp_path / "run").exists()
 
 
+def posed_seconds(run_dir) -> list[float]:
+    """The stamps (s after the bag's first scan) of the poses in trajectory.tum."""
+    rows = [line for line in (run_dir / "trajectory.tum").read_text().splitlines() if not line.startswith("#")]
+    return [round(float(row.split()[0]) - T0_NS * 1e-9, 6) for row in rows]
+
+
 def test_a_start_before_the_last_scan_still_runs(room, tmp_path):
     result = run(room, tmp_path, "--start", "3.5")
     assert result.exit_code == 0, result.output
+    assert posed_seconds(tmp_path / "run") == [3.6, 3.8]  # the 5 Hz scans from 3.5 s to the bag's end
 
 
 @pytest.mark.parametrize("window, said", [
@@ -52,5 +59,4 @@ def test_a_range_without_scans_is_named_as_the_range(room, tmp_path, window, sai
 def test_a_range_holding_one_scan_localises_it(room, tmp_path):
     result = run(room, tmp_path, "--start", "1.0", "--end", "1.05")
     assert result.exit_code == 0, result.output
-    rows = [line for line in (tmp_path / "run" / "trajectory.tum").read_text().splitlines() if not line.startswith("#")]
-    assert len(rows) == 1
+    assert posed_seconds(tmp_path / "run") == [1.0]
