@@ -11,10 +11,10 @@ observations that hit it and those that passed through it: a wall seen at a graz
 from slightly inconsistent poses is passed through far more often than it is hit, and the counts
 let the export keep it (`GridConfig.min_hit_share`) and let cleanup protect well-supported cells.
 
-Memory: the cells are held in tiles of TILE x TILE, over the window of each observation, in
-mappings of their own from which the system gives a page (1024 cells) only where a cell is first
-written: the grid holds about the cells that were seen, and no margin beside them, at 8 bytes a
-cell (float32 log-odds, uint16 counts; a cell is observed where a count is not zero). No count
+Memory: the cells are held in tiles of TILE x TILE (`mapping.tile_pool`), over the window of each
+observation, in mappings of their own from which the system gives a page (1024 cells) only where a
+cell is first written: the grid holds about the cells that were seen, and no margin beside them,
+at 8 bytes a cell (float32 log-odds, uint16 counts; a cell is observed where a count is not zero). No count
 exceeds the observations integrated, so the counts widen to uint32 only once a grid has taken
 65535 of them; the export works tile by tile, so it holds no temporary of the whole grid, and the
 last export gives each tile back once its cells are in the map.
@@ -23,7 +23,6 @@ last export gives each tile back once its cells are in the map.
 from __future__ import annotations
 
 import math
-import mmap
 
 import numpy as np
 
@@ -32,11 +31,9 @@ from mapping import raycast
 from mapping.config import GridConfig
 from mapping.errors import MappingError
 from mapping.footprint import Footprint, rasterise
+from mapping.tile_pool import CHUNK_TILES, TILE, TILE_SHIFT, TilePool
 
 _GRAZING_NEIGHBOUR_M = 1.0  # returns farther apart along the scan lie on different surfaces
-TILE_SHIFT = 8              # tiles of 256 x 256 cells: 512 KB each, 12.8 m a side at 0.05 m
-TILE = 1 << TILE_SHIFT
-CHUNK_TILES = 1024          # tiles to a mapping of their own (512 MB of address space), and to a call of the update
 
 
 def _logit(p: float) -> float:
@@ -67,85 +64,6 @@ def grazing_shortening_m(directions: np.ndarray, ends_xy: np.ndarray, returned: 
     return out
 
 
-class _TilePool:
-    """Tiles of TILE x TILE cells by id: log-odds (float32), hit and miss counts, CHUNK_TILES of
-    them to a mapping of their own. The system gives a page only where a cell is first written
-    (a tile allocated and never written costs nothing), and takes a dropped tile's pages back at
-    once (malloc would keep freed blocks for reuse: the process would stay as large as its grid)."""
-
-    def __init__(self, count_dtype=np.uint16):
-        self.count_dtype = np.dtype(count_dtype)
-        self.chunks: list = []  # (buffer, log_odds (CHUNK_TILES, TILE, TILE), hits, misses); None once dropped
-        self.live: list = []    # tiles not dropped, per chunk
-        self.size = 0           # ids handed out
-
-    def add(self, n: int) -> np.ndarray:
-        """n new zero tiles -> their ids (n,) int32."""
-        ids = np.arange(self.size, self.size + n, dtype=np.int32)
-        self.size += n
-        while len(self.chunks) * CHUNK_TILES < self.size:
-            self.chunks.append(self._new_chunk())
-            self.live.append(0)
-        for c, n_new in zip(*np.unique(ids // CHUNK_TILES, return_counts=True)):
-            self.live[c] += int(n_new)
-        return ids
-
-    def _new_chunk(self):
-        cells = CHUNK_TILES * TILE * TILE
-        counts = cells * self.count_dtype.itemsize
-        buffer = mmap.mmap(-1, 4 * cells + 2 * counts, flags=mmap.MAP_PRIVATE)
-        shape = (CHUNK_TILES * TILE, TILE)  # a tile's rows after another's
-        return (buffer, np.frombuffer(buffer, np.float32, cells).reshape(shape),
-                np.frombuffer(buffer, self.count_dtype, cells, offset=4 * cells).reshape(shape),
-                np.frombuffer(buffer, self.count_dtype, cells, offset=4 * cells + counts).reshape(shape))
-
-    def chunk(self, c: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The log-odds, hits and misses (CHUNK_TILES * TILE, TILE) of tiles c * CHUNK_TILES onwards."""
-        return self.chunks[c][1:]
-
-    def cells(self, tile: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The log-odds, hits and misses (TILE, TILE) of `tile`, views."""
-        c, k = divmod(int(tile), CHUNK_TILES)
-        return tuple(a[k * TILE:(k + 1) * TILE] for a in self.chunks[c][1:])
-
-    def drop(self, tile: int) -> None:
-        """Give `tile`'s pages back (its cells read zero after), and its chunk's once all of them are."""
-        c, k = divmod(int(tile), CHUNK_TILES)
-        buffer, *arrays = self.chunks[c]
-        self.live[c] -= 1
-        if self.live[c] == 0:
-            self.chunks[c] = None
-            return
-        if hasattr(buffer, "madvise"):
-            offset = 0
-            for a in arrays:
-                tile_bytes = a.nbytes // CHUNK_TILES
-                buffer.madvise(mmap.MADV_DONTNEED, offset + k * tile_bytes, tile_bytes)
-                offset += a.nbytes
-
-    def widened(self) -> "_TilePool":
-        """The same tiles with uint32 counts, a chunk at a time."""
-        wide = _TilePool(np.uint32)
-        wide.size, wide.live = self.size, list(self.live)
-        for chunk in self.chunks:
-            new = None if chunk is None else wide._new_chunk()
-            if chunk is not None:
-                for a, b in zip(new[1:], chunk[1:]):
-                    a[...] = b
-            wide.chunks.append(new)
-        return wide
-
-    @property
-    def cell_bytes(self) -> int:
-        """Bytes a cell: float32 log-odds and two counts."""
-        return 4 + 2 * self.count_dtype.itemsize
-
-    @property
-    def nbytes(self) -> int:
-        """Bytes of the tiles not dropped."""
-        return sum(self.live) * TILE * TILE * self.cell_bytes
-
-
 def checked_observation(sensor_xy, angles_rad, free_ranges_m, hits_xy, max_free_range_m: float):
     """The inputs of `LogOddsGrid.integrate` checked: -> sensor_xy (2,), angles (B,), free ranges
     (B,) in [0, max_free_range_m] (NaN and inf: 0), finite hits (H, 2), all float64."""
@@ -169,7 +87,7 @@ class LogOddsGrid:
     def __init__(self, config: GridConfig | None = None, frame: str = "odom"):
         self.config = config or GridConfig()
         self.frame = frame
-        self._pool = _TilePool()
+        self._pool = TilePool()
         self._index = np.full((0, 0), -1, dtype=np.int32)      # tile id of each global tile (-1: none)
         self._index_first = np.zeros(2, dtype=np.int64)         # the global tile of _index[0, 0]
         self.observations = 0  # integrated so far: no count exceeds it
@@ -465,5 +383,5 @@ class LogOddsGrid:
 
     def release(self) -> None:
         """Drop the cells of a grid exported for the last time (its counters stay, for the summary)."""
-        self._pool = _TilePool(self._pool.count_dtype)
+        self._pool = TilePool(self._pool.count_dtype)
         self._index = np.full((0, 0), -1, dtype=np.int32)
