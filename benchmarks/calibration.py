@@ -2,9 +2,10 @@
 
 1. `calibration` scenario (hill, spins, figure-eights), five seeds, IMU clock offsets -20..+20 ms:
    rotation <= 0.1 deg, translation <= 1 cm on the excited axes, time offset <= 1 ms; spread over seeds;
-   per seed also the offset and the lever arm from the same IMU against the true poses (the odometry's
-   share is the difference), the gyro's Cramer-Rao bound of the offset and the accelerometer's of the
-   lever arm along the true motion, and the noise levels the lever-arm windows were weighted by;
+   per seed also the rotation, the offset and the lever arm from the same IMU against the true poses (the
+   odometry's share is the difference), the IMU's Cramer-Rao bound of the rotation, the gyro's of the
+   offset and the accelerometer's of the lever arm along the true motion, and the noise levels the
+   lever-arm windows were weighted by;
    then seeds 9, 13, 21 at 100 s (the simulator's own offset): every reported sigma against the
    error, per axis (aim: within 3 sigma), and the odometry's shares.
 2. Planar orchard rows, no /tf_static: IMU turned 90 deg in yaw, and mounted upside down:
@@ -142,7 +143,11 @@ def odometry_share(result, folder: Path, e: dict) -> str:
     err_ms = 1e3 * (true.time_offset_s - truth(folder)[1])
     lever_cm = 100 * (result.estimate.T_lidar_imu[:3, 3] - true.T_lidar_imu[:3, 3])
     bound = 100 * lever_arm_bound_m(folder)
-    return (f"offset from the true poses {err_ms:+.2f} ms (sigma {1e3 * true.observability.time_offset_sigma_s:.2f}), "
+    rot_true = np.degrees(np.linalg.norm(Rotation.from_matrix(true.T_lidar_imu[:3, :3].T @ truth(folder)[0][:3, :3]).as_rotvec()))
+    rot_bound = np.degrees(rotation_bound_rad(folder))
+    return (f"rotation from the true poses {rot_true:.3f} deg, IMU bound (Cramer-Rao, exact motion) {np.linalg.norm(rot_bound):.3f} "
+            f"(x {rot_bound[0]:.3f}, y {rot_bound[1]:.3f}, z {rot_bound[2]:.3f}); "
+            f"offset from the true poses {err_ms:+.2f} ms (sigma {1e3 * true.observability.time_offset_sigma_s:.2f}), "
             f"the odometry's share {e['offset_ms'] - err_ms:+.2f} ms; gyro bound (Cramer-Rao, exact motion) "
             f"{offset_bound_ms(folder):.2f} ms; the lever arm's odometry share x {lever_cm[0]:+.2f}, y {lever_cm[1]:+.2f} cm, "
             f"accelerometer bound (Cramer-Rao, exact motion) x {bound[0]:.2f}, y {bound[1]:.2f} cm; the windows' noise: "
@@ -157,6 +162,18 @@ def offset_bound_ms(folder: Path) -> float:
     gt = read_tum(folder / "ground_truth_imu_link.tum")
     density = yaml.safe_load((folder / "config.yaml").read_text())["imu"]["gyro_noise_density"]
     return 1e3 * offset_bound_s((gt.stamps_ns - gt.stamps_ns[0]) * 1e-9, gt.poses[:, :3, :3], density)
+
+
+def rotation_bound_rad(folder: Path) -> np.ndarray:
+    """The IMU's (gyro and accelerometer) Cramer-Rao bound (3,) rad of the rotation per LiDAR axis along the
+    true motion (calibration/observability.py); the error's norm spreads about the root of their squares' sum."""
+    from calibration.observability import rotation_bound_rad as bound
+    from datasets.trajectory_io import read_tum
+
+    gt = read_tum(folder / "ground_truth_imu_link.tum")
+    imu = yaml.safe_load((folder / "config.yaml").read_text())["imu"]
+    return bound((gt.stamps_ns - gt.stamps_ns[0]) * 1e-9, gt.poses[:, :3, :3], gt.poses[:, :3, 3], truth(folder)[0][:3, :3],
+                 imu["gyro_noise_density"], imu["accel_noise_density"])
 
 
 def lever_arm_bound_m(folder: Path) -> np.ndarray:

@@ -233,3 +233,41 @@ def lever_arm_bound_m(t_s: np.ndarray, R_world_imu: np.ndarray, R_lidar_imu: np.
     sigma_sample = accel_noise_density / np.sqrt(float(np.median(dt)))
     # a direction the motion leaves free (the vertical arm of a planar drive) comes out unbounded
     return sigma_sample * np.sqrt(np.diag(covariance(J.T @ J))[:3])
+
+
+def rotation_bound_rad(t_s: np.ndarray, R_world_imu: np.ndarray, p_world_imu: np.ndarray, R_lidar_imu: np.ndarray,
+                       gyro_noise_density: float, accel_noise_density: float, gravity_mps2: float = 9.80665) -> np.ndarray:
+    """Cramer-Rao bound (1-sigma per LiDAR axis, rad) of the rotation from a gyro and an accelerometer
+    with white noise of these densities sampled at t_s (N,) along a motion known exactly (the IMU's
+    R_world_imu (N, 3, 3), p_world_imu (N, 3)): the gyro sees it through the rate, dw/dphi = [w]x,
+    against its bias and the offset; the accelerometer through the specific force, df/dphi = [f]x,
+    against its bias, the lever arm and the direction of gravity (two angles); phi in the IMU frame,
+    as the fits perturb it. No estimator from that IMU does better, whatever the other sensor's poses;
+    the error's norm spreads about the root of the sum of the three squares."""
+    from calibration.streams import log_so3
+
+    dt = np.diff(t_s)
+    w = log_so3(np.einsum("kji,kjl->kil", R_world_imu[:-1], R_world_imu[1:])) / dt[:, None]  # interval midpoints
+    alpha = np.gradient(w, 0.5 * (t_s[1:] + t_s[:-1]), axis=0)
+    a_world = np.gradient(np.gradient(p_world_imu, t_s, axis=0), t_s, axis=0)
+    g = np.array([0.0, 0.0, -gravity_mps2])
+    R = R_world_imu[:-1]
+    f = np.einsum("kji,kj->ki", R, 0.5 * (a_world[1:] + a_world[:-1]) - g)  # specific force, IMU frame
+    eye, none = np.broadcast_to(np.eye(3), (len(w), 3, 3)), np.zeros((len(w), 3, 4))
+    W = _skew(w)
+    J_p = (_skew(alpha) + W @ W) @ R_lidar_imu.T
+    J_g = np.stack([np.einsum("kji,j->ki", R, np.cross(e, g)) for e in np.eye(3)[:2]], axis=2)
+    # columns (phi 3, b_g 3, d 1 | p 3, b_a 3, gravity 2), each sensor's rows whitened by its per-sample sigma
+    root_dt = np.sqrt(float(np.median(dt)))
+    J_gyro = np.concatenate([W, eye, alpha[:, :, None], none, none], axis=2) * (root_dt / gyro_noise_density)
+    J_accel = np.concatenate([_skew(f), none, J_p, eye, J_g], axis=2) * (root_dt / accel_noise_density)
+    J = np.concatenate([J_gyro.reshape(-1, 15), J_accel.reshape(-1, 15)])
+    cov_phi = covariance(J.T @ J)[:3, :3]
+    return np.sqrt(np.maximum(np.diag(R_lidar_imu @ cov_phi @ R_lidar_imu.T), 0.0))
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """(..., 3) vectors -> (..., 3, 3) cross-product matrices."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., [2, 0, 1], [1, 2, 0]] = v
+    return S - np.swapaxes(S, -1, -2)

@@ -246,3 +246,60 @@ def test_planar_rows_keep_the_initial_guess_where_they_cannot_see():
         assert result.estimate.time_offset_s == 0.0 and "time offset" in s["kept_prior_for"]
     else:
         assert abs(result.estimate.time_offset_s - -0.007) < 3 * s["sigma"]["time_offset_s"]
+
+
+def test_the_rotation_bound_of_a_sinusoidal_turn_is_the_textbook_one():
+    # rate A sin(2 pi f t) about z, the IMU on the axis: the gyro sees a tilt of the mount through
+    # the rate (w x phi), information T A^2 / 2 / density^2 about x and y; the specific force is
+    # gravity alone, constant in the IMU frame, so its bias takes whatever a tilt would show there;
+    # nothing shows a rotation about the turn's own axis
+    from calibration.observability import rotation_bound_rad
+
+    t = np.arange(0.0, 20.0 + 1e-9, 0.005)
+    A, f, density = 0.8, 0.5, 0.005
+    angle = -A / (2 * np.pi * f) * np.cos(2 * np.pi * f * t)
+    R = Rotation.from_rotvec(np.outer(angle, [0.0, 0.0, 1.0])).as_matrix()
+    bound = rotation_bound_rad(t, R, np.zeros((len(t), 3)), np.eye(3), density, 0.02)
+    expected = density / (A * np.sqrt(20.0 / 2))
+    assert bound[:2] == pytest.approx([expected, expected], rel=0.01)
+    assert bound[2] > 1.0  # unbounded, not zero
+
+
+def test_the_rotation_spread_stays_near_the_imus_cramer_rao_bound():
+    # Exact 10 Hz poses of the 30 s drive, 16 realisations of the simulator's MEMS noise on gyro and
+    # accelerometer: the fitted rotation spreads as the bound says an efficient estimator would
+    # (measured norm 0.334 deg RMS against 0.362; per axis 0.115 / 0.094 / 0.299 against 0.088 /
+    # 0.085 / 0.340: about the turns' axis only the accelerations see it), and the reported sigmas
+    # say so (median 0.078 / 0.079 / 0.320 deg). Over 145 s the bound is 0.10-0.11 deg: the 0.1 deg
+    # target is at the IMU's floor.
+    from dataclasses import replace
+
+    from calibration.estimate import estimate
+    from calibration.inputs import load
+    from calibration.observability import rotation_bound_rad
+    from datasets.sim import cached_run
+
+    gyro_density, accel_density = 0.005, 0.02  # the simulator's defaults
+    folder = cached_run("calibration", 30.0, 0, imu={"time_offset_s": OFFSET_S, "noise": False})
+    T_true, _ = _truth(folder)
+    config = CalibrationConfig()
+    inputs = load(folder / "bag", config, trajectory=_lidar_poses(folder))
+    clean = inputs.imu
+    gt = read_tum(folder / "ground_truth_imu_link.tum")
+    bound = rotation_bound_rad((gt.stamps_ns - gt.stamps_ns[0]) * 1e-9, gt.poses[:, :3, :3], gt.poses[:, :3, 3],
+                               T_true[:3, :3], gyro_density, accel_density)
+    root_hz = np.sqrt(clean.rate_hz)
+    errors, sigmas = [], []
+    for seed in range(16):
+        rng = np.random.default_rng(seed)
+        imu = replace(clean, gyro_radps=clean.gyro_radps + rng.normal(0, gyro_density * root_hz, clean.gyro_radps.shape),
+                      accel_mps2=clean.accel_mps2 + rng.normal(0, accel_density * root_hz, clean.accel_mps2.shape))
+        est = estimate(inputs.poses, imu, np.eye(4), config)  # an identity prior: nothing held at the truth
+        errors.append(Rotation.from_matrix(est.T_lidar_imu[:3, :3] @ T_true[:3, :3].T).as_rotvec())
+        sigmas.append(est.observability.rotation.sigma)
+    spread = np.sqrt(np.mean(np.square(errors), axis=0))
+    claimed = np.median(sigmas, axis=0)
+    assert np.radians(0.3) < np.linalg.norm(bound) < np.radians(0.45)
+    assert 0.75 * np.linalg.norm(bound) <= np.linalg.norm(spread) <= 1.3 * np.linalg.norm(bound)
+    assert 0.75 * np.linalg.norm(spread) <= np.linalg.norm(claimed) <= 1.3 * np.linalg.norm(spread)
+    assert np.all(claimed >= 0.6 * spread)
