@@ -25,8 +25,8 @@ HOLD_S = {"no_odometry": 0.5,     # several periods of a 10-20 Hz odometry
 
 @dataclass(order=True)
 class HeldScan:
-    """A scan waiting for `reason`: due again once `state()` differs from `state_then`, or at `deadline`;
-    ordered by arrival, then by when it was first held."""
+    """A scan waiting for `reason`: due again once `state()` differs from `state_then` (or, given
+    `until`, has reached it), or at `deadline`; ordered by arrival, then by when it was first held."""
 
     arrival_ns: int
     order: int
@@ -35,6 +35,7 @@ class HeldScan:
     reason: str = field(compare=False)
     deadline: float = field(compare=False)
     state_then: object = field(compare=False)
+    until: object = field(compare=False, default=None)
 
 
 class HeldScans:
@@ -52,9 +53,11 @@ class HeldScans:
     def __len__(self) -> int:
         return len(self._held)
 
-    def hold(self, arrival_ns: int, record, stats, reason: str) -> bool:
+    def hold(self, arrival_ns: int, record, stats, reason: str, until=None) -> bool:
         """Hold a scan for `reason` (True), or False when its hold for that reason is over (the
-        caller drops it). A scan handed back by `take_due` keeps its deadline for the same reason."""
+        caller drops it). A scan handed back by `take_due` keeps its deadline for the same reason.
+        until : the state it waits for (due once `state(reason)` reaches it, not at every change:
+        an IMU changes it at each sample)."""
         now = time.monotonic()
         retried, self._retrying = self._retrying, None
         again = retried is not None and retried.record is record
@@ -66,7 +69,7 @@ class HeldScans:
         self.started[reason] += fresh
         order = retried.order if again else self._count
         self._count += 1
-        bisect.insort(self._held, HeldScan(arrival_ns, order, record, stats, reason, deadline, self._state(reason)))
+        bisect.insort(self._held, HeldScan(arrival_ns, order, record, stats, reason, deadline, self._state(reason), until))
         if len(self._held) > MAX_HELD:   # the oldest waited longest: given up first
             oldest = self._held.pop(0)
             oldest.stats.drop(oldest.reason)
@@ -94,4 +97,7 @@ class HeldScans:
         return Counter(h.reason for h in self._held if topic is None or h.stats.topic == topic)
 
     def _due(self, held: HeldScan) -> bool:
-        return time.monotonic() >= held.deadline or self._state(held.reason) != held.state_then
+        if time.monotonic() >= held.deadline:
+            return True
+        state = self._state(held.reason)
+        return state != held.state_then if held.until is None else state is not None and state >= held.until

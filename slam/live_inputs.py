@@ -254,12 +254,12 @@ class LiveInputs:
     def scan_waiting(self) -> bool:
         return any(len(b) for b in self.buffers.values())
 
-    def hold(self, arrival_ns: int, record, reason: str) -> bool:
+    def hold(self, arrival_ns: int, record, reason: str, until=None) -> bool:
         """Hold a scan (True) that lacks its extrinsic ('no_extrinsics'), its odometry
         ('no_odometry') or the IMU's samples over it ('no_imu', the caller asked
         `levelling.should_wait`) while that may still come: for the odometry, while fewer than two
-        poses came or the newest lies before the scan's end. False: its hold is over (the caller
-        drops it, or, for the IMU, levels it on what came)."""
+        poses came or the newest lies before the scan's end. until : for the IMU, the stamp it waits
+        for. False: its hold is over (the caller drops it, or, for the IMU, levels it on what came)."""
         from datasets.records import LidarScan
 
         lidar = isinstance(record, LidarScan)
@@ -269,7 +269,7 @@ class LiveInputs:
             if len(self.odometry) >= 2 and newest >= end_ns:
                 return False
         stats = self.stats[self.cfg.topics.points if lidar else self.cfg.topics.scan]
-        return self.held.hold(arrival_ns, record, stats, reason)
+        return self.held.hold(arrival_ns, record, stats, reason, until)
 
     def imu_waits(self) -> dict:
         """The sweeps held for the IMU, and those whose hold ran out (levelled on what had come)."""

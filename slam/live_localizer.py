@@ -150,8 +150,9 @@ class LiveLocalizer:
         T_odom_mid, T_odom_stamp = track.poses_at(np.array([mid, record.stamp_ns]))
         odom_pose = planar(T_odom_mid)
         # A sweep the filter will weigh waits for the IMU to reach it (its levelling), within a hold.
-        if lidar and self.pf.sensor_due(odom_pose) and self._waits_for_imu(mid) \
-                and self.inputs.hold(arrival_ns, record, "no_imu"):
+        imu_due = mid + int(self.cfg.localize.level_live_ahead_s * 1e9)
+        if lidar and self.pf.sensor_due(odom_pose) and self.inputs.levelling.should_wait(imu_due) \
+                and self.inputs.hold(arrival_ns, record, "no_imu", imu_due):
             return None
         # 4. The planar scan, as offline.
         prepared = self._planar_scan(record, lidar, track, T_base_sensor, mid, odom_pose)
@@ -206,10 +207,6 @@ class LiveLocalizer:
         sliced = planar_slice(record, track, T_base_sensor, mid, self.cfg.localize, self._level_rotation(track, mid))
         self.timings.slice_ms.append((time.perf_counter() - t0) * 1e3)
         return sliced
-
-    def _waits_for_imu(self, mid: int) -> bool:
-        """Whether the sweep standing for `mid` waits for the IMU to reach `level_live_ahead_s` past it."""
-        return self.inputs.levelling.should_wait(mid + int(self.cfg.localize.level_live_ahead_s * 1e9))
 
     def _level_rotation(self, track, mid: int) -> np.ndarray | None:
         """R_level_base of the sweep standing for `mid` from the IMU (None: sliced as it stands); the

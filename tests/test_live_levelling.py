@@ -148,6 +148,30 @@ def test_a_sweep_the_imu_stops_short_of_waits_out_its_hold_and_is_levelled_on_wh
     assert figures["imu_waits"] == {"sweeps": 1, "given_up": 1} and figures["levelled_sweeps"] == 1
 
 
+def test_a_held_sweep_is_tried_again_once_the_imu_reaches_it_not_at_every_sample():
+    import time
+
+    from datasets.records import ImuSample
+    from test_unseen_live_first_sweep import MOUNT, T0, make_node, odometry, sweep
+
+    session = FakeSession(clock=time.monotonic_ns)
+    node = make_node(session)
+    session.deliver("tf_static", [MOUNT])
+    for k in range(11):
+        session.deliver("odom", odometry(k))
+    imu = lambda ms: ImuSample(T0 + ms * 1_000_000, np.zeros(3), np.array([0.0, 0.0, 9.81]), "base_link")
+    session.deliver("imu", imu(0))
+    session.deliver("points", sweep(0))           # its time: 49.5 ms
+    assert node.spin_once(0.0) and node.inputs.held.reasons() == {"no_imu": 1}
+    for ms in range(5, 50, 5):                    # samples short of it: nothing to try again
+        session.deliver("imu", imu(ms))
+        assert not node.spin_once(0.0)
+    session.deliver("imu", imu(50))
+    assert node.spin_once(0.0) and session.stats["points"].processed == 1
+    figures = node.inputs.levelling.figures(True, node.inputs.imu_waits())
+    assert figures["imu_waits"] == {"sweeps": 1, "given_up": 0} and figures["levelled_sweeps"] == 1
+
+
 def test_level_live_ahead_s_beyond_half_the_window_is_refused():
     with pytest.raises(ValueError, match=r"^level_live_ahead_s must lie between 0 and half level_window_s$"):
         LocalizeConfig(level_live_ahead_s=0.3)
