@@ -61,13 +61,18 @@ def load_localization_map(map_path) -> OccupancyGrid:
 
 
 def parse_initial_pose(text: str) -> np.ndarray:
-    """'x,y,yaw' (metres, radians) -> (3,)."""
+    """'x,y,yaw' (metres, radians) -> (3,). A yaw beyond a full turn was most likely written in
+    degrees (orchard-navigate refuses such a waypoint yaw too): the filter started from it lost
+    the pose for 9 s."""
     try:
         values = [float(v) for v in str(text).replace(" ", "").split(",")]
     except ValueError:
         values = []
     if len(values) != 3 or not np.isfinite(values).all():
         raise SlamError(f"--initial-pose must be 'x,y,yaw' (metres, radians), got '{text}'")
+    if abs(values[2]) > 2 * np.pi + 1e-9:
+        raise SlamError(f"--initial-pose yaw {values[2]:g} is beyond a full turn (2 pi): yaws are radians "
+                        f"({values[2]:g} deg is {np.radians(values[2]):.4f})")
     return np.asarray(values)
 
 
