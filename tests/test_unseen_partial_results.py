@@ -92,8 +92,16 @@ def test_odometry_stopped_by_damage_writes_the_part_that_read_and_says_where(sim
     assert partial[:98] == whole[:98]
     a, b = (np.array(r[98].split(), float) for r in (partial, whole))
     assert a[0] == b[0] and np.linalg.norm(a[1:4] - b[1:4]) < 0.01
-    partial, whole = rows(out / "trajectory_imu_rate.tum"), rows(intact / "trajectory_imu_rate.tum")
-    assert len(partial) == 1974 and partial[:1953] == whole[:1953]  # the last sweep's 21 differ
+    # at IMU rate: the intact run's rows up to the last pose, those before the last sweep to the bit
+    # (measured 1974 rows, the last sweep's 21 differ)
+    imu_partial, imu_whole = rows(out / "trajectory_imu_rate.tum"), rows(intact / "trajectory_imu_rate.tum")
+    whole_s = np.array([float(r.split()[0]) for r in imu_whole])
+    assert np.median(np.diff(whole_s)) == pytest.approx(0.005, rel=0.01)  # the 200 Hz IMU, to the last pose
+    assert whole_s[-1] == pytest.approx(float(whole[-1].split()[0]), abs=0.005)
+    last_s, before_last_s = (float(r.split()[0]) for r in (partial[98], partial[97]))
+    assert len(imu_partial) == np.count_nonzero(whole_s <= last_s + 1e-6)
+    same = np.count_nonzero(whole_s <= before_last_s + 1e-6)
+    assert imu_partial[:same] == imu_whole[:same] and len(imu_partial) > same and imu_partial[same] != imu_whole[same]
     assert rows(out / "biases.csv")[:99] == rows(intact / "biases.csv")[:99]  # header and 98 rows
 
 
