@@ -35,6 +35,7 @@ from navigation.mission import Mission
 
 log = logging.getLogger("orchard.navigate")
 SCAN_SOURCES = ("auto", "points", "scan")
+AT_FIRST_WAYPOINT_M = 0.5   # a robot this close stands at it: a stop further off is a missed waypoint (navigation.cli)
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,8 @@ class LiveNavigator:
         self.cfg = cfg = cfg or LiveNavConfig()
         nav = cfg.navigation
         self.grid, self.session = grid, session
-        # As offline: without a `start`, the first waypoint is where the mission starts.
+        # As offline: without a `start`, the first waypoint is where the mission starts (`_join_first`).
+        self.mission = mission
         self.waypoints = mission.waypoints if mission.start else mission.waypoints[1:] or mission.waypoints
         self.controller = WaypointController(grid, nav)
         self.static_costmap = costmap_from_grid(grid, nav.costmap, nav.footprint)  # scoring: true footprint vs map
@@ -263,6 +265,7 @@ class LiveNavigator:
             if first_pose_s is None:
                 if pose is not None:
                     first_pose_s = now - wall0
+                    self._join_first(pose)
                 elif self.cfg.wait_for_pose_s is not None and now - wall0 > self.cfg.wait_for_pose_s:
                     status = "no_pose"
                     self.controller.reason = f"no pose (amcl_pose and tf map -> odom) within {self.cfg.wait_for_pose_s:g} s"
@@ -308,6 +311,19 @@ class LiveNavigator:
             stop.wait(max(0.0, next_tick - time.monotonic()))
         self._settle(stop)
         return self.summary(status, time.monotonic() - wall0, first_pose_s, tick)
+
+    def _join_first(self, pose: np.ndarray) -> None:
+        """Without a `start` the first waypoint stands for where the mission starts: offline the
+        robot is put there; a live robot stands where it is, and one that stands away from it drives
+        to it first (it was left out without a word: its dwell too)."""
+        first = self.mission.waypoints[0]
+        away_m = float(np.hypot(pose[0] - first.x, pose[1] - first.y))
+        if self.mission.start is not None or len(self.mission.waypoints) < 2 or away_m <= AT_FIRST_WAYPOINT_M:
+            return
+        log.info("the mission has no start and the robot stands %.2f m from its first waypoint (%.2f, %.2f): "
+                 "driving to it first", away_m, first.x, first.y)
+        self.waypoints = self.mission.waypoints
+        self.controller.start(self.waypoints[0], 0)
 
     def _stop_record(self, wp, pose: np.ndarray, truth: np.ndarray | None, at_goal: tuple) -> dict:
         """The stop error at an arrival (of the truth when there is one) and its two parts, taken
