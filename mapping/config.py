@@ -141,6 +141,9 @@ class RowConfig:
     across_sigmas: float = 2.5
     max_across_share: float = 0.25
     spacing_tolerance: float = 0.3      # gaps between trees are whole spacings to within this share
+    # The rows of one block share a tree spacing to within this share: a row measured at a fraction
+    # of the others' spacing holds canopy pieces between its trees, and is found again at theirs.
+    same_spacing_tolerance: float = 0.15
     min_trees: int = 4                  # a row has at least this many trees
     min_tree_share: float = 0.5         # of its lattice positions, at least this share hold a tree
     max_missing_trees: int = 3          # a row ends after this many missing trees in a row
@@ -157,6 +160,7 @@ class RowConfig:
         require(self.across_sigmas > 0, "rows across_sigmas must be positive")
         require(0 < self.max_across_share < 0.5, "rows max_across_share must be in (0, 0.5)")
         require(0 < self.spacing_tolerance < 0.5, "rows spacing_tolerance must be in (0, 0.5)")
+        require(0 < self.same_spacing_tolerance < 0.5, "rows same_spacing_tolerance must be in (0, 0.5)")
         require(self.min_trees >= 3, "rows min_trees must be at least 3")
         require(0 < self.min_tree_share <= 1, "rows min_tree_share must be in (0, 1]")
         require(self.max_missing_trees >= 0, "rows max_missing_trees must not be negative")

@@ -15,7 +15,7 @@ cleanup removes, at most `max_tree_m` across: a trunk with the low canopy around
    trees at whole multiples of one spacing makes the row (at least `min_trees`), grown at its ends
    by blobs of any size (thin trunks) at the next lattice positions; at least `min_tree_share` of
    the positions it then spans hold a tree;
-4. a site is an orchard when at least `min_rows` rows of one spacing (within 15 %) are found
+4. a site is an orchard when at least `min_rows` rows of one spacing (`same_spacing_tolerance`) are found
    and they hold most (`min_on_row_share`) of the tree-sized blobs of the block they span.
 On an orchard the rows are also found from every blob up to a tree's size, each counted once (the
 thin trunks of close rows whose canopies merge and scatter across the lanes), and kept where they
@@ -139,7 +139,8 @@ def _regular_run(positions: np.ndarray, cfg: RowConfig, spacing_m: float | None 
     divisors = np.arange(1, cfg.max_missing_trees + 2)
     candidates = (gaps[:, None] / divisors[None, :]).ravel()
     if spacing_m is not None:
-        candidates = np.append(candidates[np.abs(candidates - spacing_m) <= 0.15 * spacing_m], spacing_m)
+        near = np.abs(candidates - spacing_m) <= cfg.same_spacing_tolerance * spacing_m
+        candidates = np.append(candidates[near], spacing_m)
     candidates = candidates[(candidates >= cfg.min_spacing_m) & (candidates <= cfg.max_spacing_m)]
     if candidates.size == 0:
         return float("nan"), np.zeros(len(positions), bool)
@@ -379,9 +380,9 @@ def _model_along(theta: float, xy: np.ndarray, weights: np.ndarray, all_xy: np.n
     # canopy pieces between its trees: the rows are found again at the block's spacing.
     if rows:
         reference = float(np.median([r.spacing_m for r in rows]))
-        if any(abs(r.spacing_m - reference) > 0.15 * reference for r in rows):
+        if any(abs(r.spacing_m - reference) > cfg.same_spacing_tolerance * reference for r in rows):
             rows, _ = _rows_along(theta, xy, weights, all_xy, cfg, across_m, reference)
-        rows = [r for r in rows if abs(r.spacing_m - reference) <= 0.15 * reference]
+        rows = [r for r in rows if abs(r.spacing_m - reference) <= cfg.same_spacing_tolerance * reference]
     if len(rows) < cfg.min_rows:
         return empty
     rows.sort(key=lambda r: float(r.point_xy @ normal))

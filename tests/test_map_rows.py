@@ -94,6 +94,8 @@ def test_bad_row_tolerance_settings_are_named():
         RowConfig(max_across_share=0.5)
     with pytest.raises(ValueError, match="^rows across_sigmas must be positive$"):
         RowConfig(across_sigmas=0.0)
+    with pytest.raises(ValueError, match=r"^rows same_spacing_tolerance must be in \(0, 0.5\)$"):
+        RowConfig(same_spacing_tolerance=0.0)
 
 
 def test_without_rows_the_lane_rule_does_not_fire_and_says_so():
