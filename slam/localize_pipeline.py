@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+import warnings
 from pathlib import Path
 from typing import Callable
 
@@ -131,6 +132,14 @@ def reference_gap_ns(path, scan_matched: bool = True, reference: Trajectory | No
     return max(10_000_000, int(np.median(spacing_ns))) if spacing_ns.size else 10_000_000
 
 
+def _unscored(path, reference: Trajectory, stamps_ns, gap_ns: int) -> str:
+    """Why a run against ground truth has no error figures (a reference of another part of the
+    recording than the scans chosen: one on another clock is refused before the run)."""
+    span = lambda a: f"{int(a[0]) * 1e-9:.3f}-{int(a[-1]) * 1e-9:.3f} s"
+    return (f"no scan was scored: none of the {len(stamps_ns)} scans ({span(stamps_ns)}) lies within "
+            f"{gap_ns * 1e-9:g} s of a pose of the ground truth {path} ({span(reference.stamps_ns)})")
+
+
 def _snapshot_indices(count: int, snapshots: int) -> set[int]:
     return set(np.round(np.linspace(0, max(count - 1, 0), snapshots)).astype(int).tolist())
 
@@ -231,6 +240,8 @@ def run_localization(map_path, source, out_dir, config: LocalizeConfig | None = 
     if reference is not None:
         summary["ground_truth"] = str(ground_truth)
         summary.update(accuracy(run, reference, cfg.converged_error_m, gap_ns, restarted_ns))
+        if not summary["matched"]:
+            warnings.warn(_unscored(ground_truth, reference, run.stamps_ns, gap_ns))
     write_run_files(out, run, grid, reference)
     wall_s = time.perf_counter() - wall0
     summary["wall_s"] = wall_s
