@@ -13,17 +13,28 @@ from mapping.cli import clean_map_app
 from navigation.cli import navigate_app, plan_app
 from slam.cli import localize_app, map_app, odometry_app, posegraph_app
 
-# each command's app and a setting its dump holds (key path)
+# each command's app, a setting its dump holds (key path), and the config it dumps
 COMMANDS = {
-    "orchard-odometry": (odometry_app, ("scan", "max_range_m")),
-    "orchard-map": (map_app, ("mapping", "grid", "resolution_m")),
-    "orchard-localize": (localize_app, ("amcl", "max_particles")),
-    "orchard-posegraph": (posegraph_app, ("initialisation",)),
-    "orchard-clean-map": (clean_map_app, ("speckle_max_cells",)),
-    "orchard-calibrate": (calibrate_app, ("increment_s",)),
-    "orchard-plan": (plan_app, ("costmap", "inflation_radius_m")),
-    "orchard-navigate": (navigate_app, ("costmap", "inflation_radius_m")),
+    "orchard-odometry": (odometry_app, ("scan", "max_range_m"), "slam.config.OdometryConfig"),
+    "orchard-map": (map_app, ("mapping", "grid", "resolution_m"), "slam.map_pipeline.MapPipelineConfig"),
+    "orchard-localize": (localize_app, ("amcl", "max_particles"), "slam.config.LocalizeConfig"),
+    "orchard-posegraph": (posegraph_app, ("initialisation",), "slam.posegraph.PoseGraphConfig"),
+    "orchard-clean-map": (clean_map_app, ("speckle_max_cells",), "mapping.config.CleanupConfig"),
+    "orchard-calibrate": (calibrate_app, ("increment_s",), "calibration.config.CalibrationConfig"),
+    "orchard-plan": (plan_app, ("costmap", "inflation_radius_m"), "navigation.config.NavigationConfig"),
+    "orchard-navigate": (navigate_app, ("costmap", "inflation_radius_m"), "navigation.config.NavigationConfig"),
 }
+
+
+def default_settings(dotted: str) -> dict:
+    """The settings of config class `dotted` at its defaults, as YAML reads them back (lists, not tuples)."""
+    import importlib
+    import json
+
+    from datasets.config import to_dict
+
+    module, name = dotted.rsplit(".", 1)
+    return json.loads(json.dumps(to_dict(getattr(importlib.import_module(module), name)())))
 
 
 def setting(dumped: str, path: tuple):
@@ -35,15 +46,15 @@ def setting(dumped: str, path: tuple):
 
 @pytest.mark.parametrize("command", list(COMMANDS))
 def test_dump_config_alone_prints_the_settings(command):
-    app, path = COMMANDS[command]
+    app, _, config = COMMANDS[command]
     result = CliRunner().invoke(app, ["--dump-config"])
     assert result.exit_code == 0, result.output
-    assert setting(result.stdout, path) is not None
+    assert yaml.safe_load(result.stdout) == default_settings(config)  # every setting, at its default
 
 
 @pytest.mark.parametrize("command", ["orchard-map", "orchard-plan"])
 def test_dump_config_alone_shows_the_config_file_it_is_given(command, tmp_path):
-    app, path = COMMANDS[command]
+    app, path, _ = COMMANDS[command]
     nested = {}
     leaf = nested
     for key in path[:-1]:
