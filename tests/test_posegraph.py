@@ -103,7 +103,7 @@ def test_shonan_averaging_certifies_the_intel_rotations(shared_data):
     graph = read_pose_graph(posegraph_file(shared_data, "intel"))
     result = optimise_pose_graph(graph, PoseGraphConfig(initialisation="shonan", isotropic=True))
     assert result.summary["shonan"]["certified"]
-    assert result.summary["sesync_objective"] == pytest.approx(52.35, rel=1e-3)
+    assert result.summary["sesync_objective"] == pytest.approx(PUBLISHED_OPTIMA["intel"], rel=1e-3)
 
 
 def test_ten_percent_wrong_loop_edges_on_intel_are_all_rejected_and_the_clean_optimum_returns(shared_data):
@@ -159,7 +159,7 @@ def test_the_command_writes_the_results_folder(shared_data, tmp_path):
     run = CliRunner().invoke(posegraph_app, [str(source), "-o", str(out), "--isotropic", "--json"])
     assert run.exit_code == 0, run.output
     summary = json.loads(run.stdout)
-    assert summary["sesync_objective"] == pytest.approx(31.70, rel=1e-3)
+    assert summary["sesync_objective"] == pytest.approx(PUBLISHED_OPTIMA["CSAIL"], rel=1e-3)
     assert sorted(p.name for p in out.iterdir()) == ["config.yaml", "optimized.g2o", "posegraph.png", "summary.json"]
     optimised = read_pose_graph(out / "optimized.g2o")
     original = read_pose_graph(source)
