@@ -172,6 +172,22 @@ def test_a_held_sweep_is_tried_again_once_the_imu_reaches_it_not_at_every_sample
     assert figures["imu_waits"] == {"sweeps": 1, "given_up": 0} and figures["levelled_sweeps"] == 1
 
 
+def test_the_behind_notice_names_sweeps_waiting_for_the_imu():
+    from collections import Counter
+
+    from datasets.live_buffer import TopicStats
+    from slam.live_stats import BehindNotice
+
+    stats = TopicStats("points")
+    for _ in range(4):
+        stats.count("received")
+    stats.drop("superseded")
+    # Before, the held sweep's reason was left out: "... localised): scans wait , the newest wins".
+    assert BehindNotice().check("points", stats, held=Counter({"no_imu": 1})) == (
+        "1 scan passed over (superseded 1 in all; 0 of 4 localised): scans wait for the IMU over them "
+        "(1 held now, 0 given up as no_imu in all), the newest wins")
+
+
 def test_level_live_ahead_s_beyond_half_the_window_is_refused():
     with pytest.raises(ValueError, match=r"^level_live_ahead_s must lie between 0 and half level_window_s$"):
         LocalizeConfig(level_live_ahead_s=0.3)
