@@ -62,9 +62,6 @@ class ObstacleLayer:
         unit = offsets / np.maximum(ranges, 1e-9)[:, None]  # (N, 2)
         _clear_rays(self.marks, float(sensor_xy[0]), float(sensor_xy[1]), unit, reach, dist, *self.origin_xy, res)
 
-    def clear_all(self) -> None:
-        self.marks[:] = False
-
 
 @njit(nogil=True)
 def _clear_rays(marks, sensor_x, sensor_y, unit, reach, dist, origin_x, origin_y, res):

@@ -98,7 +98,7 @@ def _observed_square(side_m, resolution_m=0.01):
 
 
 def test_a_grid_cell_holds_eight_bytes_in_tiles_where_the_observations_fell():
-    from mapping.grid import TILE
+    from mapping.tile_pool import TILE
 
     grid = _observed_square(10.0)  # 1001 x 1001 cells about the origin: tiles -2..1 a side
     assert grid.nbytes == 8 * 16 * TILE * TILE
