@@ -78,8 +78,13 @@ def test_a_drifting_loop_is_closed_and_its_error_at_least_halved(drifted_loop):
     assert after <= 0.5 * before, (before, after)
     assert after <= 0.10
     assert (out / "loop_closures.csv").read_text().count("accepted") == lc["accepted"]
-    assert (out / "trajectory.png").stat().st_size > 10_000 and (out / "trajectory_odometry.tum").is_file()
-    assert len(read_tum(out / "trajectory.tum")) == len(drifted.trajectory)
+    assert (out / "trajectory.png").stat().st_size > 10_000
+    # the files hold the closed trajectory and, beside it, the odometry it was closed from
+    written, odometry = read_tum(out / "trajectory.tum"), read_tum(out / "trajectory_odometry.tum")
+    np.testing.assert_array_equal(written.stamps_ns, drifted.trajectory.stamps_ns)
+    np.testing.assert_allclose(written.poses, closed.poses, atol=1e-6)
+    np.testing.assert_array_equal(odometry.stamps_ns, drifted.trajectory.stamps_ns)
+    np.testing.assert_allclose(odometry.poses, drifted.trajectory.poses, atol=1e-6)
 
 
 def test_alike_alleys_give_candidates_but_no_false_closure():
