@@ -219,7 +219,11 @@ def test_a_cached_run_names_its_own_bag_and_its_config(tmp_path):
 
     folder = cached_run("obstacles", 0.3, 2, root=tmp_path, bag_format="ros1")
     summary = json.loads((folder / "summary.json").read_text())
-    assert summary["bag"] == str(folder / "orchard.bag") and (folder / "orchard.bag").is_file()
+    assert summary["bag"] == str(folder / "orchard.bag")
+    with BagReader(folder / "orchard.bag") as bag:  # a ROS 1 bag of 0.3 s: 10 Hz clouds, 200 Hz IMU, 50 Hz odometry
+        topics = {name: (info.msgtype, info.count) for name, info in bag.topics.items()}
+    assert {name: topics[name] for name in ("/points", "/imu", "/odom")} == {
+        "/points": ("sensor_msgs/PointCloud2", 3), "/imu": ("sensor_msgs/Imu", 60), "/odom": ("nav_msgs/Odometry", 15)}
     assert yaml.safe_load((folder / "world.yaml").read_text())["seed"] == 2
     assert yaml.safe_load((folder / "config.yaml").read_text())["bag_format"] == "ros1"
 
