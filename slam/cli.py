@@ -193,7 +193,7 @@ def localize(
     from datasets.config import load_config
     from slam.amcl_alternatives import relocalised_message
     from slam.config import LocalizeConfig
-    from slam.live_stats import lost_at_end, lost_on_all_scans
+    from slam.live_stats import localisation_warning
     from slam.localize_pipeline import run_localization
 
     cfg = load_config(LocalizeConfig, config)
@@ -232,7 +232,7 @@ def localize(
     if summary.get("scans") and not summary.get("updates"):
         typer.echo(f"orchard-localize: warning: none of the {summary['scans']} scans gave the filter a measurement "
                    "(no beam with a usable range, or no motion): the poses are the odometry's alone", err=True)
-    elif lost := lost_on_all_scans(summary) or lost_at_end(summary):
+    elif lost := localisation_warning(summary):
         typer.echo(f"orchard-localize: warning: {lost}", err=True)
     for relocalised in summary.get("relocalised", []):
         typer.echo(f"orchard-localize: warning: {relocalised_message(relocalised)}", err=True)

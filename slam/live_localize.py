@@ -66,7 +66,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
     from datasets.live_heap import settle_heap
     from datasets.live_signals import interrupt_while_starting
     from slam.live_outputs import StreamingRun
-    from slam.live_stats import lost_at_end, lost_on_all_scans
+    from slam.live_stats import localisation_warning
     from slam.localize_outputs import accuracy, draw_localization
     from slam.localize_pipeline import load_localization_map, load_reference, parse_initial_pose, reference_gap_ns
 
@@ -94,7 +94,7 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
                    "connect": list(session.cfg.connect), **node.summary()}
         if "points" in node.inputs.buffers:
             summary["lidar_header_stamp"] = node.inputs.sweep_stamps.position
-    if lost := lost_on_all_scans(summary) or lost_at_end(summary):
+    if lost := localisation_warning(summary):
         log.warning("warning: %s", lost)  # the whole run's count, as offline
     phases = {"close_s": time.monotonic() - stopped}
     summary["wall_s"] = time.monotonic() - wall0

@@ -1,6 +1,7 @@
 """The timings of a live localisation run, per scan, and their percentiles for its summary; and
-the warning a localisation summary calls for when the filter was lost on every scan (offline and live);
-and the notice of scans passed over because the localiser fell behind.
+the warnings a localisation summary calls for when the filter was lost on every scan, never
+converged or was lost at its end (offline and live); and the notice of scans passed over because
+the localiser fell behind.
 
 Kept over the last RECENT_SCANS scans, so memory stays flat on a day-long run.
 """
@@ -92,6 +93,27 @@ def lost_at_end(figures: dict) -> str | None:
     return (f"the filter was lost on the last {count} of the {scans} scans (from {figures['lost_at_end_from_s']:.1f} s "
             "after the first scan on): their poses are its guesses, not a localisation (covariance.csv's converged "
             "column is 0 there); a wrong start, a look-alike place, or a part of the site the map does not show?")
+
+
+def never_converged(figures: dict) -> str | None:
+    """The warning for a run (figures: scans, updates, converged_after_s, lost_at_end_scans,
+    lost_at_end_from_s) whose filter weighed scans and was never judged converged, but was not lost
+    on all of them: its poses are guesses, also before a lost end (a map of another site tracked
+    43 s without being lost, then lost); None otherwise."""
+    scans, tail = figures.get("scans"), figures.get("lost_at_end_scans")
+    if not figures.get("updates") or figures.get("converged_after_s", 0.0) is not None:
+        return None
+    lost = (f" (lost on the last {tail}, from {figures['lost_at_end_from_s']:.1f} s after the first scan on)"
+            if tail else "")
+    return (f"the filter never converged over the {scans} scans{lost}: their poses are its guesses, not a "
+            "localisation (covariance.csv's converged column is 0 throughout); the map of another site, or a "
+            "wrong start?")
+
+
+def localisation_warning(figures: dict) -> str | None:
+    """The one warning a localisation summary calls for (lost on all scans, never converged, lost
+    at the end, in that order), or None."""
+    return lost_on_all_scans(figures) or never_converged(figures) or lost_at_end(figures)
 
 
 def _recent() -> deque:

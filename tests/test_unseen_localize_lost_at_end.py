@@ -39,10 +39,12 @@ def test_a_run_that_ends_lost_says_from_when(sim_run, tmp_path):
     summary, lines = run(sim_run, tmp_path, "--initial-pose", "-3,-2,0", "--end", "15")
     # levelled sweeps (the tilt from each sweep's nearest IMU window): lost from 9.8 s on, 52 scans
     assert summary["scans"] == 150 and summary["lost_at_end_scans"] == summary["lost_scans"] == 52
+    # one alley off, the filter was never judged converged: its poses before the lost end were guesses too
+    assert summary["converged_after_s"] is None
     assert lines == [
-        "orchard-localize: warning: the filter was lost on the last 52 of the 150 scans (from 9.8 s after the first "
-        "scan on): their poses are its guesses, not a localisation (covariance.csv's converged column is 0 there); "
-        "a wrong start, a look-alike place, or a part of the site the map does not show?"]
+        "orchard-localize: warning: the filter never converged over the 150 scans (lost on the last 52, from 9.8 s "
+        "after the first scan on): their poses are its guesses, not a localisation (covariance.csv's converged "
+        "column is 0 throughout); the map of another site, or a wrong start?"]
 
 
 def test_a_run_that_found_its_place_again_says_nothing(sim_run, tmp_path):

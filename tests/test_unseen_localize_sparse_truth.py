@@ -78,9 +78,10 @@ def test_a_truth_of_another_part_of_the_recording_is_said_to_score_no_scan(tmp_p
     truth = read_tum(truth_path)
     first = truth.stamps_ns < truth.stamps_ns[0] + 1_000_000_000
     write_tum(tmp_path / "first_second.tum", Trajectory(truth.stamps_ns[first], truth.poses[first], "map", "base_link"))
+    truth_path = tmp_path / "first_second.tum"
     result = runner.invoke(localize_app, [str(bag), "--map", str(map_yaml), "--initial-pose", "2,2,0", "--start", "2",
-                                          "--ground-truth", str(tmp_path / "first_second.tum"), "-o", str(tmp_path / "out")])
+                                          "--ground-truth", str(truth_path), "-o", str(tmp_path / "out")])
     assert result.exit_code == 0, result.output
     assert ("orchard-localize: warning: no scan was scored: none of the 10 scans (1002.000-1003.800 s) lies within "
-            f"0.02 s of a pose of the ground truth {tmp_path / 'first_second.tum'} (1000.000-1000.980 s)") in result.output
+            f"0.02 s of a pose of the ground truth {truth_path} (1000.000-1000.980 s)") in result.output
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["matched"] == 0
