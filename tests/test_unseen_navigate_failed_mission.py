@@ -8,7 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+import yaml
 
 from datasets.map_io import save_map
 from navigation.experiments import framed
@@ -43,7 +45,13 @@ def test_a_mission_that_times_out_exits_3_with_one_line_and_its_results(orchard_
     summary = json.loads(res.stdout)
     assert summary["status"] == "timeout" and summary["waypoints_reached"] == 0
     assert json.loads((out / "summary.json").read_text())["status"] == "timeout"
-    assert (out / "driven.csv").is_file() and (out / "config.yaml").is_file()
+    # driven.csv: every 0.1 s control step of the 2 s from the start pose, the robot heading for the
+    # waypoint no faster than the cruise speed (measured 1.14 m); config.yaml: the settings it ran with
+    driven = np.loadtxt(out / "driven.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(driven[:, 0], 0.1 * np.arange(20), atol=1e-6)
+    np.testing.assert_allclose(driven[0, 1:4], [2.5, 2.0, 1.5708], atol=1e-4)
+    assert 0.5 < driven[-1, 2] - 2.0 <= 0.8 * 2.0 and abs(driven[-1, 1] - 2.5) < 0.1
+    assert yaml.safe_load((out / "config.yaml").read_text())["mission"]["max_duration_s"] == 2.0
 
 
 def test_a_completed_mission_still_exits_0_without_a_line(orchard_map, tmp_path):
