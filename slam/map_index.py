@@ -194,17 +194,48 @@ def column_floor(points: np.ndarray, cell_m: float, centre_xy=(0.0, 0.0), radius
                          float(centre_xy[1]), float(radius_m))
 
 
+_SLOT_AHEAD, _ROW_AHEAD = 16, 8  # points: how far ahead _add and _publish ask for a cell's slot, then its row
+
+
+@njit(cache=True, inline="always")
+def _prefetch_slot(keys, points, a, cell_m):
+    """Prefetch the table slot where the look-up of points[a]'s cell starts (none beyond the points)."""
+    if a < len(points):
+        cx, cy, cz = _cell_of(points[a, 0], points[a, 1], points[a, 2], cell_m)
+        _prefetch(keys, _home(keys, _pack(cx, cy, cz)))
+
+
+@njit(cache=True, inline="always")
+def _row_ahead(keys, rows, points, b, cell_m):
+    """The row of points[b]'s cell, looked up ahead of its use (its slot prefetched earlier); -1
+    where the cell is not in the table (yet) or b lies beyond the points."""
+    if b >= len(points):
+        return -1
+    cx, cy, cz = _cell_of(points[b, 0], points[b, 1], points[b, 2], cell_m)
+    s = _slot(keys, _pack(cx, cy, cz))
+    return rows[s] if keys[s] != _EMPTY else -1
+
+
 # --- the index's table ----------------------------------------------------------------------
 @njit(cache=True, nogil=True)
 def _add(keys, rows, row_keys, vox, pts, nrm, reach, left, used, points, cell_m, min_spacing_m, taken):
     """KISS-ICP's rule: a cell takes a point while it holds fewer than its capacity and none closer
     than min_spacing_m. Marks `taken`; returns (cells in use, points done): fewer than all when the
     table (kept under half load) or the rows must grow first. A new cell's row is emptied here, so
-    that rows beyond those in use need no filling."""
+    that rows beyond those in use need no filling. Each point's table slot and row are asked for
+    ahead (_SLOT_AHEAD, _ROW_AHEAD): a sweep's points in order lie all over the map, and their
+    look-ups' cache misses now overlap."""
     capacity = vox.shape[1]
+    row_len = capacity * 3
+    flat = vox.reshape(len(vox) * row_len)
     spacing2 = min_spacing_m * min_spacing_m
     previous, i = _EMPTY, 0  # the last point's cell and slot: a sweep's neighbours in order often share a cell
     for j in range(len(points)):
+        _prefetch_slot(keys, points, j + _SLOT_AHEAD, cell_m)
+        ahead = _row_ahead(keys, rows, points, j + _ROW_AHEAD, cell_m)
+        if ahead >= 0:  # the row's first point and its last, which says whether the cell is full
+            _prefetch(flat, ahead * row_len)
+            _prefetch(flat, ahead * row_len + row_len - 3)
         x, y, z = points[j, 0], points[j, 1], points[j, 2]
         cx, cy, cz = _cell_of(x, y, z, cell_m)
         key = _pack(cx, cy, cz)
@@ -274,12 +305,18 @@ def _publish(keys, rows, bits, pts, nrm, reach, left, points, cell_m, stale):
     """Make points searchable where their octant is empty (cells pruned meanwhile are skipped), set
     their occupancy bits, and (with `stale`) count them into the cached normals whose
     neighbourhood they enter, staling those that have taken as many as they absorb (`left`,
-    set by _normal_of). Returns how many became searchable."""
+    set by _normal_of). Returns how many became searchable. Slots and rows asked for ahead, as in _add."""
     half = 0.5 * cell_m
     added = 0
     found_rows = np.empty(27, dtype=np.int64)
     normals = nrm.reshape(len(nrm) * 24)
+    coords = pts.reshape(len(pts) * 24)
     for j in range(len(points)):
+        _prefetch_slot(keys, points, j + _SLOT_AHEAD, cell_m)
+        ahead = _row_ahead(keys, rows, points, j + _ROW_AHEAD, cell_m)
+        if ahead >= 0:  # the cell's (8, 3) searchable points: three lines
+            for line in range(0, 24, 8):
+                _prefetch(coords, ahead * 24 + line)
         x, y, z = points[j, 0], points[j, 1], points[j, 2]
         cx, cy, cz = _cell_of(x, y, z, cell_m)
         i = _slot(keys, _pack(cx, cy, cz))
