@@ -141,7 +141,24 @@ def test_orchard_clean_map_writes_the_rows_beside_its_output(orchard, tmp_path):
     assert lines[0].startswith("row,start_x,start_y,end_x,end_y,spacing_m") and len(lines) == 1 + len(world["rows_y_m"])
     features = json.loads((tmp_path / "out" / "clean_rows.geojson").read_text())["features"]
     assert sorted({f["geometry"]["type"] for f in features}) == ["LineString", "MultiPoint"]
-    assert (tmp_path / "out" / "clean.png").is_file()
+    # clean.png: the map before and after at one pixel a cell under a 34-pixel title band, the rows
+    # drawn on the second only: green lines as long as the rows, a red circle round each tree
+    import cv2
+
+    from datasets.pictures import grid_image
+
+    picture = cv2.imread(str(tmp_path / "out" / "clean.png")).astype(int)
+    h, w = truth.shape
+    assert picture.shape == (34 + h, 2 * w + 10, 3)
+    np.testing.assert_array_equal(picture[34:, :w], grid_image(truth))
+    b, g, r = np.moveaxis(picture[34:, w + 10:], 2, 0)
+    rows_px = sum(np.hypot(*(row["geometry"]["coordinates"][1][k] - row["geometry"]["coordinates"][0][k]
+                             for k in (0, 1))) for row in features if row["geometry"]["type"] == "LineString")
+    green = ((g > r + 60) & (g > b + 60)).sum()
+    red = ((r > g + 100) & (r > b + 100)).sum()
+    # measured: green 1.21x / 0.90x the rows' length in cells, red 16 pixels a tree on both worlds
+    assert 0.7 * rows_px / truth.resolution_m <= green <= 1.5 * rows_px / truth.resolution_m
+    assert 12 * summary["rows"]["trees"] <= red <= 20 * summary["rows"]["trees"]
 
 
 # --- rows on a map built from a simulated bag ------------------------------------------------------
