@@ -152,12 +152,12 @@ def test_orchard_clean_map_writes_the_rows_beside_its_output(orchard, tmp_path):
     assert picture.shape == (34 + h, 2 * w + 10, 3)
     np.testing.assert_array_equal(picture[34:, :w], grid_image(truth))
     b, g, r = np.moveaxis(picture[34:, w + 10:], 2, 0)
-    rows_px = sum(np.hypot(*(row["geometry"]["coordinates"][1][k] - row["geometry"]["coordinates"][0][k]
+    rows_m = sum(np.hypot(*(row["geometry"]["coordinates"][1][k] - row["geometry"]["coordinates"][0][k]
                              for k in (0, 1))) for row in features if row["geometry"]["type"] == "LineString")
     green = ((g > r + 60) & (g > b + 60)).sum()
     red = ((r > g + 100) & (r > b + 100)).sum()
     # measured: green 1.21x / 0.90x the rows' length in cells, red 16 pixels a tree on both worlds
-    assert 0.7 * rows_px / truth.resolution_m <= green <= 1.5 * rows_px / truth.resolution_m
+    assert 0.7 * rows_m / truth.resolution_m <= green <= 1.5 * rows_m / truth.resolution_m
     assert 12 * summary["rows"]["trees"] <= red <= 20 * summary["rows"]["trees"]
 
 
