@@ -93,9 +93,10 @@ class _Command:
             return self.v_mps, self.omega_radps
 
 
-def ready_line(session, live: LiveSimConfig, T_map_base: np.ndarray, imu: bool = False) -> str:
+def ready_line(session, live: LiveSimConfig, T_map_base: np.ndarray, imu: bool = False, mounts: bool = True) -> str:
     """Where the node listens, where the robot starts and what it publishes (a user starting a
-    localiser on it needs all three; imu: the IMU too)."""
+    localiser on it needs all three; imu: the IMU too; mounts: False where tf_static is sent empty,
+    the world's tf_static mode omit, so that a localiser waits for mounts that never come)."""
     from datasets.live_codec import IMU, LASERSCAN, ODOMETRY, POINTCLOUD2, TFMESSAGE, TWIST
     from datasets.live_config import DEFAULT_LISTEN, key_expr
     from datasets.transforms import yaw_of
@@ -110,7 +111,8 @@ def ready_line(session, live: LiveSimConfig, T_map_base: np.ndarray, imu: bool =
     x, y, yaw = T_map_base[0, 3], T_map_base[1, 3], yaw_of(T_map_base)
     return (f"ready ({where}): the robot starts at ({x:.2f}, {y:.2f}, {yaw:.2f}) in the map (--initial-pose "
             f"{x:.2f},{y:.2f},{yaw:.2f}); publishing {scan}, {key_expr(live.odom_topic, ODOMETRY, c)} and "
-            f"{key_expr(live.tf_static_topic, TFMESSAGE, c)}, driving from {key_expr(live.cmd_vel_topic, TWIST, c)}")
+            f"{key_expr(live.tf_static_topic, TFMESSAGE, c)}{'' if mounts else ' (empty: tf_static mode omit)'}, "
+            f"driving from {key_expr(live.cmd_vel_topic, TWIST, c)}")
 
 
 def _restamp(record, offset_ns: int):
@@ -194,7 +196,7 @@ def run_live_sim(cfg: SimConfig, session, live: LiveSimConfig | None = None, out
     counts = {"odom": 0, "scans": 0, "imu": 0, "late_ticks": 0}
     if ready is not None:
         ready.set()
-    log.info("%s", ready_line(session, live, sim.pose(), imu is not None))
+    log.info("%s", ready_line(session, live, sim.pose(), imu is not None, bool(tf_static)))
     wall0, next_tf = time.monotonic(), 0.0
     slipped_s = 0.0  # wall time the schedule gave up: a starved node slows down rather than step blind
     pace = PaceNotice(live.real_time_factor)
