@@ -80,10 +80,15 @@ class StartLeveller:
         span_s = (self.scans.stamps[-1] - self.scans.stamps[0]) * 1e-9
         if len(self.scans) < 3 or span_s < 0.8 * c.init_window_s:  # rest or constant velocity: the registrations must tell
             return None
-        sel = self.imu.between(t_ns - int(c.init_window_s * 1e9), t_ns)
+        # The IMU's window ends where the registrations do once more than half of it would lie past
+        # them (a LiDAR slower than 4 Hz, a throttled topic): they alone tell rest from a steady
+        # acceleration. At 1.25 Hz a set-off 0.5 s before the sweep read as a static start on the
+        # three sweeps at rest before it, its 2.5 m/s^2 taken for gravity 14 deg off.
+        end_ns = t_ns if t_ns - self.scans.stamps[-1] <= c.init_window_s * 0.5e9 else int(self.scans.stamps[-1])
+        sel = self.imu.between(end_ns - int(c.init_window_s * 1e9), end_ns)
         if sel.sum() < MIN_INIT_SAMPLES or (self.imu.t[sel].max() - self.imu.t[sel].min()) * 1e-9 < 0.8 * c.init_window_s:
             return None
-        covered_s = min(span_s, (t_ns - int(self.imu.t[0])) * 1e-9)
+        covered_s = min(span_s, (end_ns - int(self.imu.t[0])) * 1e-9)
         init = initialise(self.imu.gyro[sel], self.imu.accel[sel], c, self.scans.speed_mps(c.init_window_s), covered_s)
         if init is None:  # at rest or setting off: the next scans tell
             return None
