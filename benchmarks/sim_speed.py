@@ -210,7 +210,7 @@ STAGES = (
     ("datasets.sim.sensors", "odometry_records", "odometry records"),
     ("datasets.bag_writer.BagWriter", "write", "bag: records to CDR + storage"),
     ("rosbags.rosbag2.storage_sqlite3.Sqlite3Writer", "write", "  of which sqlite inserts"),
-    ("datasets.bag_writer", "cloud_array", "  of which PointCloud2 point packing"),
+    ("datasets.record_messages", "cloud_array", "  of which PointCloud2 point packing"),
     ("datasets.bag_writer.BagWriter", "close", "bag: close (commit)"),
     ("datasets.sim.run", "_write_ground_truth", "ground truth files (TUM, map, world, overview)"),
 )
@@ -219,7 +219,7 @@ PROFILE_CHILD = r"""
 import collections, importlib, json, sys, threading, time
 t0 = time.process_time()
 from datasets.sim import scenario_config, simulate
-import datasets.bag_writer, datasets.sim.run, rosbags.rosbag2.storage_sqlite3
+import datasets.bag_writer, datasets.record_messages, datasets.sim.run, rosbags.rosbag2.storage_sqlite3
 imports = time.process_time() - t0
 cpu, calls = collections.defaultdict(float), collections.defaultdict(int)
 def owner_of(path):

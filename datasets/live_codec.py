@@ -6,7 +6,7 @@ strict: the payload must start with a CDR encapsulation header and be exactly as
 message it decodes to (rosbags checks this, give or take the final alignment padding), which
 catches most wrong-type payloads.
 
-Outgoing messages are built with the same builders the bag writer uses (`_Messages`), plus the
+Outgoing messages are built with the same builders the bag writer uses (`datasets.record_messages`), plus the
 localisation and control types: PoseWithCovarianceStamped, PoseArray, Twist.
 """
 
@@ -201,17 +201,17 @@ class MessageBuilder:
     """Builds ROS 2 messages of the live topics from records and arrays."""
 
     def __init__(self, distro: str = "humble", lidar_layout: str = "ouster"):
-        from datasets.bag_writer import _Messages
+        from datasets.record_messages import RecordMessages
 
         self.distro = distro
-        self._bag = _Messages(typestore(distro), False, lidar_layout)
+        self._bag = RecordMessages(typestore(distro), False, lidar_layout)
         self.T = self._bag.T
 
     def record(self, record):
         """(msgtype, message) for a LidarScan, LaserScan2D, WheelOdometry or ImuSample."""
-        from datasets.bag_writer import _MESSAGE_OF
+        from datasets.record_messages import MESSAGE_OF
 
-        kind = _MESSAGE_OF.get(type(record))
+        kind = MESSAGE_OF.get(type(record))
         if kind is None:
             raise DatasetError(f"no live message for a {type(record).__name__}")
         return kind[0], getattr(self._bag, kind[1])(record)

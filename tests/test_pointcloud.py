@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from conftest import require_file
-from datasets.bag_writer import LIDAR_LAYOUTS, BagWriter
+from datasets.bag_writer import BagWriter
+from datasets.record_messages import LIDAR_LAYOUTS
 from datasets.bags import BagReader
 from datasets.errors import DatasetError
 from datasets.pointcloud import decode_pointcloud2, detect_time_field, structured_points

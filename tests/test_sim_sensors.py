@@ -266,7 +266,7 @@ def test_wheel_odometry_is_blind_to_slip_and_drifts_by_its_errors():
 
 
 def test_every_layout_the_bag_writer_knows_is_a_simulator_layout_and_no_other():
-    from datasets.bag_writer import LIDAR_LAYOUTS
+    from datasets.record_messages import LIDAR_LAYOUTS
     from datasets.sim.config import LIDAR_LAYOUT_NAMES
 
     assert set(LIDAR_LAYOUT_NAMES) == set(LIDAR_LAYOUTS)

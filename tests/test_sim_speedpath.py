@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from datasets.bag_writer import LIDAR_LAYOUTS, BagWriter, _cdr_encoders, _Messages, _typestore, tf_message_to_cdr
+from datasets.bag_writer import BagWriter, _typestore
+from datasets.record_messages import LIDAR_LAYOUTS, RecordMessages, cdr_encoders, tf_message_to_cdr
 from datasets.records import ImuSample, LidarScan, StaticTransform, WheelOdometry
 from datasets.sim import scenario_config
 from datasets.sim.config import LidarConfig, RobotConfig
@@ -46,7 +47,7 @@ def _records(rng, i: int):
 @pytest.mark.parametrize("layout", sorted(LIDAR_LAYOUTS))
 def test_the_direct_cdr_bytes_equal_rosbags_serialisation_of_the_built_messages(layout):
     store = _typestore("ros2")
-    messages, encoders = _Messages(store, False, layout), _cdr_encoders(layout)
+    messages, encoders = RecordMessages(store, False, layout), cdr_encoders(layout)
     builders = {ImuSample: messages.imu, WheelOdometry: messages.odometry, LidarScan: messages.pointcloud}
     rng = np.random.default_rng(3)
     compared = 0
@@ -60,7 +61,7 @@ def test_the_direct_cdr_bytes_equal_rosbags_serialisation_of_the_built_messages(
 
 def test_the_direct_tf_message_bytes_equal_rosbags_serialisation():
     store = _typestore("ros2")
-    messages = _Messages(store, False, "robosense")
+    messages = RecordMessages(store, False, "robosense")
     rng = np.random.default_rng(5)
     for n in range(5):
         for _ in range(20):
@@ -288,7 +289,7 @@ def test_ros2_sqlite_bags_are_written_in_16_kib_pages_and_read_back_as_written(t
         assert connection.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
     finally:
         connection.close()
-    encoders = _cdr_encoders("robosense")
+    encoders = cdr_encoders("robosense")
     with Reader(tmp_path / "bag") as reader:
         read = [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
     assert sorted(read) == sorted(("/" + type(rec).__name__, rec.stamp_ns, encoders[type(rec)](rec)) for rec in records)

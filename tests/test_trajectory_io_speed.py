@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import datasets.trajectory_io as tio
-from datasets.bag_writer import translation_quat_xyzw
+from datasets.record_messages import translation_quat_xyzw
 from datasets.errors import DatasetError
 from datasets.records import Trajectory
 from datasets.transforms import from_xyz_quat_xyzw, to_xyz_quat_xyzw

@@ -9,7 +9,7 @@ Now the reader refuses such a sample in one line naming the vector, and orchard-
 import numpy as np
 import pytest
 
-from datasets import bag_writer
+from datasets import bag_writer, record_messages
 from datasets.bags import BagReader
 from datasets.errors import DatasetError
 from datasets.info import describe
@@ -24,7 +24,7 @@ FIRST_MISSING = {"gyro": "angular velocity", "accel": "linear acceleration", "bo
 def write_bag(path, fmt, absent, monkeypatch):
     """1 s of IMU at 100 Hz (at rest, +z up) and LiDAR at 10 Hz; `absent` names the IMU vectors
     whose covariance[0] is -1."""
-    plain = bag_writer._Messages.imu
+    plain = record_messages.RecordMessages.imu
 
     def marked(self, rec):
         message = plain(self, rec)
@@ -32,7 +32,7 @@ def write_bag(path, fmt, absent, monkeypatch):
             setattr(message, name, np.array([-1.0] + [0.0] * 8))
         return message
 
-    monkeypatch.setattr(bag_writer._Messages, "imu", marked)
+    monkeypatch.setattr(record_messages.RecordMessages, "imu", marked)
     rng = np.random.default_rng(0)
     with bag_writer.BagWriter(path, fmt=fmt, storage="sqlite3") as writer:
         if writer._encoders:  # ROS 2: IMU samples through the message path above, not the direct encoder

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 from datasets.config import require
 
-# datasets.bag_writer.LIDAR_LAYOUTS' names, spelled out: importing the writer here would load scipy
+# datasets.record_messages.LIDAR_LAYOUTS' names, spelled out: importing the builders here would load scipy
 LIDAR_LAYOUT_NAMES = ("robosense", "velodyne", "ouster", "livox", "xyzi")
 
 SCENARIOS = ("orchard-rows", "waypoints", "calibration", "obstacles")
@@ -209,7 +209,7 @@ class LidarConfig:
     range_noise_m: float = 0.02
     dropout_probability: float = 0.01
     far_dropout_start_m: float = 60.0   # beyond: returns fade out linearly to max range
-    layout: str = "robosense"           # PointCloud2 field convention (datasets.bag_writer.LIDAR_LAYOUTS; xyzi: no point times)
+    layout: str = "robosense"           # PointCloud2 field convention (datasets.record_messages.LIDAR_LAYOUTS; xyzi: no point times)
     stamp_at: str = "start"             # header stamp: sweep start (points stamped after it)
 
     def __post_init__(self):
