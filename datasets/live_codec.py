@@ -33,7 +33,6 @@ POSE_COV_STAMPED = "geometry_msgs/msg/PoseWithCovarianceStamped"
 POSE_ARRAY = "geometry_msgs/msg/PoseArray"
 TWIST = "geometry_msgs/msg/Twist"
 IMU = "sensor_msgs/msg/Imu"
-LIVE_TYPES = (POINTCLOUD2, LASERSCAN, ODOMETRY, TFMESSAGE, POSE_COV_STAMPED, POSE_ARRAY, TWIST, IMU)
 DISTROS = ("humble", "jazzy")
 
 _CDR_HEADERS = (b"\x00\x01\x00\x00", b"\x00\x00\x00\x00")  # little / big endian plain CDR

@@ -65,25 +65,6 @@ def knot_poses(deltas, t0_ns: int, knots_ns: np.ndarray, R_i: np.ndarray, p_i: n
     return out
 
 
-def predict_from_state(params, T_world_imu: np.ndarray, velocity_mps: np.ndarray, gyro_bias_radps: np.ndarray,
-                       accel_bias_mps2: np.ndarray, stamps_ns: np.ndarray, gyro: np.ndarray, accel: np.ndarray,
-                       t0_ns: int, t1_ns: int) -> tuple[np.ndarray, np.ndarray]:
-    """The state at t1 predicted from a known state at t0: (T_world_imu (4, 4), velocity (3,)).
-
-    stamps_ns (N,), gyro, accel (N, 3): samples covering [t0, t1]; the one at or before t0 is held first.
-    """
-    import gtsam
-
-    bias = gtsam.imuBias.ConstantBias(accel_bias_mps2, gyro_bias_radps)
-    before = np.flatnonzero(stamps_ns <= t0_ns)
-    held = before[-1] if len(before) else 0
-    inside = (stamps_ns > t0_ns) & (stamps_ns <= t1_ns)
-    pim, _, _ = preintegrate(params, bias, stamps_ns[inside], gyro[inside], accel[inside], t0_ns, t1_ns,
-                             gyro[held], accel[held])
-    state = pim.predict(gtsam.NavState(gtsam.Pose3(T_world_imu), velocity_mps), bias)
-    return state.pose().matrix(), np.asarray(state.velocity())
-
-
 def blend_rotations(knots_ns: np.ndarray, T_knots: np.ndarray, dR_other: np.ndarray, imu_var_rad2: float,
                     other_var_rad2: float) -> np.ndarray:
     """The knot poses (K, 4, 4) with their rotations blended with another guess's, dR_other (3, 3)
