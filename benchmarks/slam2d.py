@@ -13,9 +13,14 @@ Per log:
   0.1 m after alignment), the pose of direct pairwise point-to-line ICP differs from the
   corrected relation by this much; on relations across in-place turns, whose scans do not
   overlap, ICP bridged through the scan halfway through the turn does the same; the SLAM's
-  relation is compared with the ICP one too;
+  relation is compared with the ICP one too, and with the corrected one on the relations ICP
+  overlaps and on those it does not (within 10 s and revisits apart);
 - the relation error split by the relation's rotation and by its length, and the minutes of the
   log whose relations add most to the mean (each relation counted at its first pose);
+- how well each pose set, the corrected log's and the SLAM's, lays the reference scans on one
+  another (`self_consistency`: point-to-line distance to the nearest endpoint of another pass and
+  of the same pass): where the relations cannot be checked by pairwise ICP, which set the scans
+  themselves side with;
 - consecutive reference poses (about 1 m or 3 s apart) whose pairwise ICP is well conditioned
   (`consecutive_arbitration`): the SLAM's and the reference's distance from ICP there, and on the
   worst tenth of the SLAM's relations which of the two ICP sides with;
@@ -77,7 +82,7 @@ def reference_floor(log, idx, ref_xyt, all_xyt, i, j, stamps_ns, samples: int = 
         return scan_points(s.ranges_m, s.angles_rad, s.valid_mask(), cfg)
 
     pick = np.random.default_rng(seed).choice(len(i), min(samples, len(i)), replace=False)
-    direct, bridged = [], []
+    direct, bridged, split = [], [], []
     for a, b in zip(i[pick], j[pick]):  # one registration (or two) per sampled relation
         sa, sb = idx[a], idx[b]
         pa, pb = points(sa), points(sb)
@@ -85,6 +90,7 @@ def reference_floor(log, idx, ref_xyt, all_xyt, i, j, stamps_ns, samples: int = 
             continue
         d, d_est = between(ref_xyt[a], ref_xyt[b]), between(est_xyt[a], est_xyt[b])
         fit = _icp(pa, pb, d)
+        split.append((t_s[b] - t_s[a] > 10.0, fit.inlier_share >= 0.7, np.hypot(*between(d, d_est)[:2])))
         if fit.inlier_share >= 0.7:
             direct.append((np.hypot(*between(d, fit.pose_xyt)[:2]), np.hypot(*between(d_est, fit.pose_xyt)[:2])))
             continue
@@ -102,12 +108,19 @@ def reference_floor(log, idx, ref_xyt, all_xyt, i, j, stamps_ns, samples: int = 
         across = compose(first.pose_xyt, second.pose_xyt)
         bridged.append((np.hypot(*between(d, across)[:2]), np.hypot(*between(d_est, across)[:2])))
     direct, bridged = np.array(direct).reshape(-1, 2), np.array(bridged).reshape(-1, 2)
+    revisit, overlapping, slam_vs_reference = np.array(split, float).reshape(-1, 3).T
+    by_overlap = []  # SLAM vs reference where ICP checks the relation (overlapping) and where it cannot
+    for kind, is_revisit in (("within 10 s", 1.0 - revisit), ("revisits", revisit)):
+        for label, is_overlapping in (("overlapping", overlapping), ("not", 1.0 - overlapping)):
+            m = (is_revisit * is_overlapping) > 0
+            if m.any():
+                by_overlap.append((kind, label, int(m.sum()), float(slam_vs_reference[m].mean())))
     return {"pairs": len(direct), "icp_vs_reference_m": float(direct[:, 0].mean()),
             "icp_vs_reference_std_m": float(direct[:, 0].std()), "slam_vs_icp_m": float(direct[:, 1].mean()),
             "icp_vs_reference_median_m": float(np.median(direct[:, 0])),
             "slam_vs_icp_median_m": float(np.median(direct[:, 1])), "turn_pairs": len(bridged),
             "turn_icp_vs_reference_m": float(bridged[:, 0].mean()) if len(bridged) else np.nan,
-            "turn_slam_vs_icp_m": float(bridged[:, 1].mean()) if len(bridged) else np.nan}
+            "turn_slam_vs_icp_m": float(bridged[:, 1].mean()) if len(bridged) else np.nan, "by_overlap": by_overlap}
 
 
 WELL_OVERLAPPING = 0.75     # share of a scan's points paired within 0.1 m by pairwise ICP
@@ -148,6 +161,54 @@ def consecutive_arbitration(log, idx, ref_xyt, all_xyt) -> dict:
             "icp_vs_reference_m": float(e[:, 1].mean()), "icp_vs_slam_m": float(e[:, 2].mean()),
             "worst_slam_vs_reference_m": float(worst[:, 0].mean()), "worst_icp_vs_reference_m": float(worst[:, 1].mean()),
             "worst_icp_vs_slam_m": float(worst[:, 2].mean()), "worst_slam_nearer": float((worst[:, 2] < worst[:, 1]).mean())}
+
+
+PASS_GAP_S = 10.0           # scans further apart in time than this belong to different passes
+CONSISTENCY_PAIR_M = 0.3    # an endpoint's partner lies within this of it
+CONSISTENCY_CAP_M = 0.1     # a distance counts at most this much in the mean
+
+
+def self_consistency(log, idx, xyt, stamps_ns, neighbours: int = 32, chunk: int = 100_000) -> dict:
+    """How well poses (K, 3) of the reference scans `idx` lay those scans on one another: each
+    endpoint's point-to-line distance to the nearest endpoint (within `CONSISTENCY_PAIR_M`) of
+    another scan of another pass (more than `PASS_GAP_S` apart) and of the same pass, the line's
+    normal fitted to its 8 nearest endpoints. Mean (each capped at `CONSISTENCY_CAP_M`), median
+    and share under 2 cm, per kind: a pose set that puts the walls of two passes on one line
+    scores lower, whichever set the relations are taken from."""
+    from scipy.spatial import cKDTree
+
+    from slam.pose2d import transform_points
+    from slam.slam2d import scan_points
+    from slam.slam2d_config import Slam2dConfig
+
+    cfg = Slam2dConfig()
+    local = [scan_points(log.scans[k].ranges_m, log.scans[k].angles_rad, log.scans[k].valid_mask(), cfg) for k in idx]
+    label = np.repeat(np.arange(len(idx)), [len(p) for p in local])
+    t_s = (np.asarray(stamps_ns) - stamps_ns[0]) * 1e-9
+    world = np.vstack([transform_points(xyt[k], p) for k, p in enumerate(local)])  # one transform per scan
+    tree = cKDTree(world)
+    distances = {"other_pass": [], "same_pass": []}
+    for lo in range(0, len(world), chunk):  # bounded memory: (chunk, neighbours) at a time
+        w = world[lo:lo + chunk]
+        d, q = tree.query(w, k=neighbours, distance_upper_bound=CONSISTENCY_PAIR_M)
+        found = np.isfinite(d)
+        q = np.where(found, q, 0)
+        own = label[lo:lo + chunk, None]
+        gap = np.abs(t_s[label[q]] - t_s[own])
+        for kind, same in (("other_pass", False), ("same_pass", True)):
+            ok = found & (label[q] != own) & ((gap <= PASS_GAP_S) == same)
+            has = ok.any(axis=1)
+            partner = q[np.arange(len(w)), np.argmax(ok, axis=1)][has]
+            _, pnb = tree.query(world[partner], k=8)
+            pc = world[pnb] - world[pnb].mean(axis=1, keepdims=True)
+            pn = np.linalg.eigh(np.einsum("kni,knj->kij", pc, pc))[1][:, :, 0]
+            distances[kind].append(np.abs(np.einsum("ki,ki->k", pn, w[has] - world[partner])))
+    out = {}
+    for kind, parts in distances.items():
+        r = np.concatenate(parts)
+        out[kind] = {"points": int(len(r)), "mean_m": float(np.minimum(r, CONSISTENCY_CAP_M).mean()),
+                     "median_m": float(np.median(r)), "within_2cm": float((r < 0.02).mean())}
+    return out
 
 
 def _relation_errors(est_xyt, ref_xyt, i, j) -> tuple[np.ndarray, np.ndarray]:
@@ -218,6 +279,8 @@ def evaluate(name: str, data: Path, out: Path, spread: int = 0) -> dict:
                       for kind, m in (("within 10 s", ~revisit), ("revisits", revisit)) if m.any()]
     row["floor"] = reference_floor(log, idx, ref_xyt, est_all, i, j, ref.stamps_ns, samples=3000)
     row["arbitration"] = consecutive_arbitration(log, idx, ref_xyt, est_all)
+    row["consistency"] = {label: self_consistency(log, idx, xyt, ref.stamps_ns)
+                          for label, xyt in (("corrected", ref_xyt), ("SLAM", est))}
     row["spread"] = perturbed_spread(log, idx, ref_xyt, i, j, spread)
     build_map(raw, out / f"{name}-corrected", MapPipelineConfig(), poses=corrected)
     alignment = se2_alignment(est, ref_xyt)
@@ -268,6 +331,11 @@ def _grid(scans, T_world_laser: np.ndarray):
     return builder.grid()
 
 
+def _laid(consistency: dict, kind: str) -> str:
+    c = consistency[kind]
+    return f"mean {c['mean_m'] * 100:.2f} cm, median {c['median_m'] * 100:.2f} cm, {100 * c['within_2cm']:.1f} % within 2 cm"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=Path(os.environ.get("ORCHARD_DATA", "../shared/data")))
@@ -307,12 +375,17 @@ def main() -> None:
               f"{f['slam_vs_icp_m']:.4f} m (medians {f['icp_vs_reference_median_m']:.4f} / {f['slam_vs_icp_median_m']:.4f} m); on {f['turn_pairs']} relations across turns (no overlap, bridged by ICP "
               f"through the scan halfway) the bridged ICP differs from the corrected poses by "
               f"{f['turn_icp_vs_reference_m']:.4f} m, from the SLAM by {f['turn_slam_vs_icp_m']:.4f} m")
+        print("SLAM vs corrected poses on the sampled relations, by whether pairwise ICP overlaps them (70 %): " + ", ".join(
+            f"{kind} {ov} {e:.4f} m ({n})" for kind, ov, n, e in f["by_overlap"]))
         a = r["arbitration"]
         print(f"consecutive reference poses, {a['pairs']} of {a['of']} with well-conditioned pairwise ICP: SLAM vs "
               f"reference {a['slam_vs_reference_m']:.4f} m, ICP vs reference {a['icp_vs_reference_m']:.4f} m, ICP vs SLAM "
               f"{a['icp_vs_slam_m']:.4f} m; on the worst tenth {a['worst_slam_vs_reference_m']:.4f} / "
               f"{a['worst_icp_vs_reference_m']:.4f} / {a['worst_icp_vs_slam_m']:.4f} m, the SLAM nearer to ICP than "
               f"the reference in {100 * a['worst_slam_nearer']:.0f} %")
+        print("the reference scans laid on one another (point-to-line, capped at 0.1 m), another pass / the same "
+              "pass: " + "; ".join(f"{label} poses {_laid(c, 'other_pass')} / {_laid(c, 'same_pass')}"
+                                   for label, c in r["consistency"].items()))
         print(f"ATE (SE(2) aligned): SLAM rmse {s['ate_rmse_m']:.3f} m, max {s['ate_max_m']:.3f} m; "
               f"odometry rmse {o['ate_rmse_m']:.3f} m (ratio {o['ate_rmse_m'] / s['ate_rmse_m']:.0f}x)")
         for label, m in (("same scans", r["map"]), ("orchard-map outputs (all scans vs corrected ones)", r["map_outputs"])):
