@@ -173,7 +173,7 @@ def localize(
                                             "one; --live: imu)."),
     T_base_lidar: Optional[str] = TBaseLidarOpt,
     T_base_imu: Optional[str] = typer.Option(None, "--T-base-imu", help="x,y,z,qx,qy,qz,qw of the IMU in base_link "
-                                             "(--odometry lio)."),
+                                             "(levels the sweeps; --odometry lio)."),
     lidar_header_stamp: Optional[str] = HeaderStampOpt,
     config: Optional[Path] = ConfigOpt,
     start: Optional[float] = typer.Option(None, "--start", help="Seconds from the first scan."),
