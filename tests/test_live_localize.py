@@ -126,9 +126,32 @@ def test_it_tracks_the_robot_and_publishes_one_pose_and_transform_per_scan(drive
     assert summary["scan_queued_ms"]["count"] == len(scans)   # arrival -> start of processing
 
 
-def test_the_pose_goes_out_before_the_resampling_and_the_rows_count_the_particles_after_it(drive):
+def kld_count(particles, draw, min_n, max_n, pf_err, pf_z, bin_m, bin_rad):
+    """The KLD sample count of a draw (Fox 2003, as Nav2 applies it): the first prefix c of the drawn
+    particles (M, 3)[draw] with c above the bound for the k histogram cells it hits,
+    (k - 1) / (2 pf_err) (1 - 2 / (9 (k - 1)) + sqrt(2 / (9 (k - 1))) pf_z)^3, in [min_n, max_n]."""
+    p = particles[draw]
+    yaw = (p[:, 2] + np.pi) % (2.0 * np.pi)                  # from -pi, wrapped
+    cells = np.stack([np.floor(p[:, 0] / bin_m), np.floor(p[:, 1] / bin_m),
+                      np.floor(yaw / bin_rad) % np.ceil(2.0 * np.pi / bin_rad)], axis=1)
+    new_cell = np.zeros(len(draw), dtype=np.int64)
+    new_cell[np.unique(cells, axis=0, return_index=True)[1]] = 1
+    k = np.cumsum(new_cell).astype(np.float64)             # cells hit by each prefix
+    b = 2.0 / (9.0 * np.maximum(k - 1.0, 1.0))
+    bound = np.where(k <= 1, min_n, np.ceil((k - 1.0) / (2.0 * pf_err) * (1.0 - b + np.sqrt(b) * pf_z) ** 3))
+    c = np.arange(1, len(draw) + 1)
+    enough = np.flatnonzero(c > np.clip(bound, min_n, max_n))
+    return int(np.clip(c[enough[0]] if enough.size else len(draw), min_n, max_n))
+
+
+# 100: every count is the floor, min_particles + 1; 10: the bound for the cells hit sets the counts
+@pytest.mark.parametrize("min_particles", [100, 10])
+def test_the_pose_goes_out_before_the_resampling_and_the_rows_count_the_particles_after_it(drive, monkeypatch,
+                                                                                            min_particles):
+    from slam import amcl_resampling, resampling
+
     grid, start, odom, scans, _ = drive
-    amcl = dataclasses.replace(LiveLocalizeConfig().localize.amcl, min_particles=100)
+    amcl = dataclasses.replace(LiveLocalizeConfig().localize.amcl, min_particles=min_particles)
     node, session = make_node(grid, start, localize=dataclasses.replace(LiveLocalizeConfig().localize, amcl=amcl))
     resample, resampled = node.pf._resample, []
 
@@ -139,12 +162,34 @@ def test_the_pose_goes_out_before_the_resampling_and_the_rows_count_the_particle
         resample(hits)
 
     node.pf._resample = resample_after_publishing
+    draws, counts = [], []
+    first_enough, sample_count = resampling._first_enough, amcl_resampling.kld_sample_count
+
+    def recording_first_enough(particles, draw, *rest):
+        draws.append((particles.copy(), draw.copy()))
+        return first_enough(particles, draw, *rest)
+
+    def recording_sample_count(*args):
+        counts.append((args[3:], sample_count(*args)))   # (min_n, max_n, pf_err, pf_z, bin_m, bin_rad), n
+        return counts[-1][1]
+
+    monkeypatch.setattr(resampling, "_first_enough", recording_first_enough)
+    monkeypatch.setattr(amcl_resampling, "kld_sample_count", recording_sample_count)
     for k in range(len(scans)):
         feed(node, session, odom, scans, k + 1, start_scan=k, odom_after_ns=20_000_000)
         assert node.pf._resample_hits is None   # nothing left pending between scans
         assert node.run_rows.particles[-1] == node.pf.particle_count
     assert resampled[0] == 0 and len(resampled) > 1 and not node.lost_scans
-    assert node.run_rows.particles[0] == 101 < amcl.max_particles   # the KLD count after the first resampling
+    # Each resampling's count is the KLD bound's for the cells its draw hits, the first one's the count
+    # the first row gives, below max_particles. Measured over the 19 resamplings: with 100, 101 each
+    # (1-4 cells); with 10, 11 (one cell) 15 times, 21 (two cells) 3 times and 53 (four) once.
+    assert len(draws) == len(counts) == len(resampled) > 10
+    for (particles, draw), (settings, n) in zip(draws, counts):
+        assert settings[:2] == (amcl.min_particles, amcl.max_particles)
+        assert n == kld_count(particles, draw, *settings)
+    assert node.run_rows.particles[0] == counts[0][1] < amcl.max_particles
+    if min_particles == 10:   # the bound, not the floor, decided some counts
+        assert max(n for _, n in counts) > 2 * min_particles
 
 
 def test_duplicated_and_out_of_order_scans_are_dropped_and_counted(drive):
