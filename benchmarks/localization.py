@@ -301,7 +301,8 @@ def kidnap(args, cfg, results):
 def real_logs(args, cfg, results):
     import dataclasses
 
-    from datasets.carmen import read_carmen, reference_for_scans
+    from datasets.carmen import read_carmen
+    from datasets.carmen_reference import reference_for_scans
     from slam.localize_outputs import planar
     from slam.localize_pipeline import load_localization_map
     from slam.map_pipeline import build_map

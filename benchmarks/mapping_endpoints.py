@@ -77,7 +77,8 @@ def build(scans, poses, grid_kwargs: dict):
 
 
 def carmen_split(data: Path, raw: str, corrected: str):
-    from datasets.carmen import read_carmen, reference_for_scans
+    from datasets.carmen import read_carmen
+    from datasets.carmen_reference import reference_for_scans
 
     log = read_carmen(data / "carmen" / raw)
     idx, reference = reference_for_scans(log, data / "carmen" / corrected, body="laser")

@@ -246,7 +246,8 @@ def worst_minutes(est_xyt, ref_xyt, i, j, stamps_ns, count: int = 5) -> list[tup
 
 
 def evaluate(name: str, data: Path, out: Path, spread: int = 0) -> dict:
-    from datasets.carmen import read_carmen, reference_for_scans
+    from datasets.carmen import read_carmen
+    from datasets.carmen_reference import reference_for_scans
     from datasets.map_io import load_map
     from slam.map_pipeline import MapPipelineConfig, build_map
     from slam.pose2d import compose, from_matrix, to_matrix4

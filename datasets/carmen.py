@@ -1,4 +1,4 @@
-"""CARMEN logs (`.clf`/`.log`, plain, gzip or bzip2): laser scans, wheel odometry, corrected poses.
+"""CARMEN logs (`.clf`/`.log`, plain, gzip or bzip2): laser scans, wheel odometry, the poses on their lines.
 
 Messages read: `FLASER`/`RLASER` (front/rear laser with the laser and robot poses at scan time),
 `ROBOTLASER1`/`ROBOTLASER2` (the same with the laser configuration), `RAWLASER1`/`RAWLASER2` (the
@@ -21,6 +21,9 @@ beyond the maximum are the scanner's "no return" (Intel logs 81.83 m for them), 
 
 Numbers are parsed per message type in one batch (`np.fromstring` over the joined lines); only a
 malformed log falls back to line-by-line parsing, to name the bad line.
+
+A corrected log's poses as a reference for a raw log: `datasets.carmen_reference`; a log written
+as a bag: `datasets.carmen_bag`.
 """
 
 from __future__ import annotations
@@ -36,7 +39,6 @@ import numpy as np
 
 from datasets.errors import DatasetError
 from datasets.records import LaserScan2D, Trajectory, WheelOdometry
-from datasets.trajectory_io import associate
 from datasets.transforms import invert, se2
 
 CARMEN_SUFFIXES = (".clf", ".log", ".carmen")
@@ -49,11 +51,10 @@ def is_carmen_log(path) -> bool:
         suffixes.pop()
     return bool(suffixes) and suffixes[-1] in CARMEN_SUFFIXES
 
+
 DEFAULT_MAX_RANGE_M = 80.0  # CARMEN's guess for SICK scanners in old-format lines
 MIN_RANGE_M = 0.01  # below: a zero or error reading, not a return
 LASER_KINDS = ("FLASER", "RLASER", "ROBOTLASER1", "ROBOTLASER2", "RAWLASER1", "RAWLASER2")
-# Corrected logs print stamps with 6 significant digits (10 ms steps past 1000 s).
-DEFAULT_MATCH_DT_NS = 20_000_000
 # Loggers write lines up to about a second out of time order (Intel: 0.90 s); a clock that goes
 # back further is two recordings joined or a reset clock, which sorting would interleave.
 MAX_BACK_S = 2.0
@@ -448,139 +449,3 @@ def mapped_laser(log: CarmenLog) -> tuple[CarmenLog, str | None]:
     rear = replace(log, scans=log.rear_scans, scan_odometry=log.rear_scan_odometry,
                    scan_laser_poses=log.rear_scan_laser_poses, T_base_laser=log.T_base_rear_laser)
     return rear, None
-
-
-def read_corrected_poses(path, body: str = "laser") -> Trajectory:
-    """The SLAM-corrected poses of a corrected CARMEN log as a reference Trajectory (frame "map").
-
-    The corrected pose is the laser pose of each front-scan line (T_map_laser); body="base" gives
-    T_map_base through the log's laser mounting.
-    """
-    if body not in ("laser", "base"):
-        raise DatasetError(f"corrected poses: body must be 'laser' or 'base', got '{body}'")
-    log = mapped_laser(read_carmen(path))[0]
-    if not log.scans:
-        raise DatasetError(f"{path}: no laser lines with corrected poses")
-    poses = log.scan_laser_poses.poses
-    if body == "base":
-        poses = poses @ invert(log.T_base_laser)
-    return Trajectory(log.scan_laser_poses.stamps_ns, poses, "map", "base_link" if body == "base" else "laser")
-
-
-def _ranges_matrix(scans: list[LaserScan2D], beams: int) -> np.ndarray:
-    """(N, beams) ranges, -1 where a scan has no such beam or a non-finite reading."""
-    out = np.full((len(scans), beams), -1.0)
-    for k, scan in enumerate(scans):  # one row copy per scan
-        n = min(beams, scan.ranges_m.shape[0])
-        out[k, :n] = scan.ranges_m[:n]
-    out[~np.isfinite(out)] = -1.0
-    return out
-
-
-def match_reference(log: CarmenLog, reference: Trajectory, max_dt_ns: int = DEFAULT_MATCH_DT_NS,
-                    reference_scans: list[LaserScan2D] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Indices (scan_idx (K,), ref_idx (K,)) pairing the log's front scans with reference poses.
-
-    By logger time, one-to-one, within `max_dt_ns`. Loggers write bursts of scans a millisecond
-    apart while corrected logs print stamps with 6 significant digits, so time alone can be
-    ambiguous: given `reference_scans` (the corrected log's scans, one per reference pose), each
-    reference pose takes, among the scans within `max_dt_ns`, the one whose ranges agree with its
-    own (to 1 cm), the nearest in time on a tie.
-    """
-    if reference_scans is None:
-        return associate(log.scan_stamps_ns, reference.stamps_ns, max_dt_ns)
-    if len(reference_scans) != len(reference):
-        raise DatasetError(f"match: {len(reference)} reference poses but {len(reference_scans)} reference scans")
-    raw, ref = log.scan_stamps_ns, reference.stamps_ns
-    empty = np.zeros(0, np.int64)
-    if raw.size == 0 or ref.size == 0:
-        return empty, empty
-    lo = np.searchsorted(raw, ref - max_dt_ns, side="left")
-    hi = np.searchsorted(raw, ref + max_dt_ns, side="right")
-    beams = max(s.ranges_m.shape[0] for s in (*log.scans, *reference_scans))
-    raw_ranges, ref_ranges = _ranges_matrix(log.scans, beams), _ranges_matrix(reference_scans, beams)
-    best_cost = np.full(ref.size, np.inf)
-    best_idx = np.full(ref.size, -1, np.int64)
-    for offset in range(int((hi - lo).max(initial=0))):  # the few candidates around each stamp
-        cand = lo + offset
-        valid = cand < hi
-        cand = np.minimum(cand, raw.size - 1)
-        mismatch_cm = np.ceil(np.abs(raw_ranges[cand] - ref_ranges).max(axis=1) * 100.0 - 1e-6)
-        cost = np.maximum(mismatch_cm, 1.0) * 1e12 + np.abs(raw[cand] - ref)  # ranges first, then time
-        better = valid & (cost < best_cost)
-        best_cost[better], best_idx[better] = cost[better], cand[better]
-    ref_idx = np.flatnonzero(best_idx >= 0)
-    scan_idx, cost = best_idx[ref_idx], best_cost[ref_idx]
-    order = np.lexsort((cost, scan_idx))  # one-to-one: per scan, the best reference pose
-    first = np.ones(order.size, bool)
-    first[1:] = scan_idx[order][1:] != scan_idx[order][:-1]
-    keep = np.sort(order[first])
-    return scan_idx[keep], ref_idx[keep]
-
-
-def _same_readings(scans: list[LaserScan2D], reference_scans: list[LaserScan2D], scan_idx: np.ndarray,
-                   ref_idx: np.ndarray, tol_m: float = 0.01) -> np.ndarray:
-    """(K,) whether each pair's ranges agree within tol_m on at least half the beams read in both
-    (a corrected log keeps the raw readings)."""
-    beams = max(s.ranges_m.shape[0] for s in (*scans, *reference_scans))
-    raw = _ranges_matrix([scans[i] for i in scan_idx], beams)
-    ref = _ranges_matrix([reference_scans[i] for i in ref_idx], beams)
-    read = (raw >= 0) & (ref >= 0)
-    agree = (np.abs(raw - ref) <= tol_m + 1e-9) & read
-    return agree.sum(axis=1) * 2 >= np.maximum(read.sum(axis=1), 1)
-
-
-def reference_for_scans(log: CarmenLog, corrected_path, body: str = "laser",
-                        max_dt_ns: int = DEFAULT_MATCH_DT_NS) -> tuple[np.ndarray, Trajectory]:
-    """The corrected poses of a corrected log, matched to the log's scans (ranges break time ties).
-
-    Returns scan_idx (K,) and a reference Trajectory (K,) in frame "map", stamped with the matched
-    scans' own (full-precision) stamps.
-    """
-    corrected = mapped_laser(read_carmen(corrected_path))[0]
-    reference = read_corrected_poses(corrected_path, body)
-    scan_idx, ref_idx = match_reference(log, reference, max_dt_ns, corrected.scans)
-    if scan_idx.size == 0:
-        raise DatasetError(f"{corrected_path}: no corrected pose within {max_dt_ns * 1e-9:g} s of a scan of {log.path}")
-    same = _same_readings(log.scans, corrected.scans, scan_idx, ref_idx)
-    if same.sum() * 2 < same.size:  # another recording's poses, paired by a clock that starts at 0 in both
-        raise DatasetError(f"{corrected_path} is not the corrected log of {log.path}: of the {same.size} scans paired "
-                           f"by time, {same.size - same.sum()} differ in their ranges (more than half their beams by "
-                           "over 1 cm)")
-    scan_idx, ref_idx = scan_idx[same], ref_idx[same]
-    return scan_idx, Trajectory(log.scan_stamps_ns[scan_idx], reference.poses[ref_idx], "map", reference.body)
-
-
-REAR_SCAN_TOPIC = "/rear_scan"
-
-
-def carmen_to_bag(log_path, bag_path, fmt: str = "ros2", storage: str = "sqlite3") -> dict:
-    """Convert a CARMEN log into a bag: `/scan` (LaserScan of the front laser, frame laser),
-    `/rear_scan` (the rear laser's, frame rear_laser: RLASER, ROBOTLASER2, RAWLASER2), `/odom`
-    (Odometry), `/tf` (odom -> base_link at each odometry message) and `/tf_static` (base_link ->
-    each laser). Returns counts."""
-    from datasets.bag_writer import BagWriter
-    from datasets.records import StaticTransform
-
-    log = read_carmen(log_path)
-    if not log.scans and not log.rear_scans and not log.odometry:
-        raise DatasetError(f"{log_path}: nothing to convert")
-    streams = (log.scans, log.rear_scans, log.odometry)  # written in this order at equal stamps
-    stamps = np.concatenate([np.array([r.stamp_ns for r in records], np.int64) for records in streams])
-    kinds = np.concatenate([np.full(len(records), k, np.int8) for k, records in enumerate(streams)])
-    index = np.concatenate([np.arange(len(records)) for records in streams])
-    order = np.lexsort((kinds, stamps))
-    with BagWriter(bag_path, fmt=fmt, storage=storage) as bag:
-        static = [StaticTransform("base_link", "laser", log.T_base_laser)] if log.scans or not log.rear_scans else []
-        if log.rear_scans:
-            static.append(StaticTransform("base_link", "rear_laser", log.T_base_rear_laser))
-        bag.write_static_transforms(static, int(stamps[order[0]]))
-        for kind, i in zip(kinds[order].tolist(), index[order].tolist()):  # one message each
-            if kind < 2:
-                bag.write(REAR_SCAN_TOPIC if kind else "/scan", streams[kind][i])
-            else:
-                odom = log.odometry[i]
-                bag.write("/odom", odom)
-                bag.write_transforms([StaticTransform("odom", "base_link", odom.T_odom_base)], odom.stamp_ns)
-    return {"scans": len(log.scans), "rear_scans": len(log.rear_scans), "odometry": len(log.odometry),
-            "tf": len(log.odometry), "start_ns": int(stamps.min()), "end_ns": int(stamps.max())}

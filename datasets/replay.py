@@ -157,14 +157,14 @@ def replay_bag(path: str | Path, session, cfg: ReplayConfig | None = None, stop:
 
     Messages leave at start + (log time - first log time) / rate of the wall clock; `stop` ends
     the replay early. The summary gives messages per topic, how late the schedule ran (p50/max).
-    A CARMEN log goes out as `datasets.carmen.carmen_to_bag` writes it (/scan, /odom, /tf, /tf_static).
+    A CARMEN log goes out as `datasets.carmen_bag.carmen_to_bag` writes it (/scan, /odom, /tf, /tf_static).
     """
     path = Path(path)
     if not (path.is_file() and is_carmen_log(path)):
         return _replay(path, session, cfg, stop, inject, progress)
     import tempfile
 
-    from datasets.carmen import carmen_to_bag
+    from datasets.carmen_bag import carmen_to_bag
 
     with tempfile.TemporaryDirectory(prefix="orchard-replay-") as folder:
         bag = Path(folder) / "bag"

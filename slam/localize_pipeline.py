@@ -84,7 +84,7 @@ def load_reference(path, grid: OccupancyGrid, recording) -> Trajectory:
 
     path = Path(path)
     if is_carmen_log(path):
-        from datasets.carmen import read_corrected_poses, reference_for_scans
+        from datasets.carmen_reference import read_corrected_poses, reference_for_scans
 
         if recording is None:  # live: the replayed log's scans keep its logger stamps
             reference = read_corrected_poses(path, body="base")
@@ -123,7 +123,7 @@ def reference_gap_ns(path, scan_matched: bool = True, reference: Trajectory | No
     truth (`reference`) is interpolated within one median spacing of its poses, at least 10 ms: a
     10 Hz track (GNSS/INS, another run's trajectory) scored no scan posed at mid-sweep, while a
     dropout in it still scores none."""
-    from datasets.carmen import DEFAULT_MATCH_DT_NS
+    from datasets.carmen_reference import DEFAULT_MATCH_DT_NS
     from datasets.carmen import is_carmen_log
 
     if is_carmen_log(Path(path)):

@@ -68,7 +68,7 @@ def _read_poses(path: Path, default_body: str = "base_link") -> Trajectory:
     log (its laser poses)."""
     path = Path(path)
     if is_carmen_log(path):
-        from datasets.carmen import read_corrected_poses
+        from datasets.carmen_reference import read_corrected_poses
 
         return read_corrected_poses(path, body="laser")
     from datasets.trajectory_io import read_tum
@@ -114,7 +114,8 @@ def _slam_poses(scans: list[LaserScan2D], T_odom_laser: np.ndarray, cfg: MapPipe
 
 def _carmen_observations(path: Path, poses_path, cfg: MapPipelineConfig, summary: dict, progress=None):
     """(scans, T_world_laser (N, 4, 4), trajectory of base poses, Slam2dResult or None)."""
-    from datasets.carmen import mapped_laser, read_carmen, reference_for_scans
+    from datasets.carmen import mapped_laser, read_carmen
+    from datasets.carmen_reference import reference_for_scans
 
     log, note = mapped_laser(read_carmen(path))
     if not log.scans:
@@ -374,7 +375,8 @@ def _planar_accuracy(trajectory: Trajectory, ground_truth) -> dict:
     line). None: nothing."""
     if ground_truth is None:
         return {}
-    from datasets.carmen import is_carmen_log, read_corrected_poses
+    from datasets.carmen import is_carmen_log
+    from datasets.carmen_reference import read_corrected_poses
     from datasets.metrics import DEFAULT_MAX_DT_NS, matched_poses
     from datasets.trajectory_io import associate, read_tum
     from slam.slam2d_eval import trajectory_error

@@ -6,9 +6,9 @@ import gzip
 import numpy as np
 import pytest
 
-from datasets.carmen import (
-    carmen_to_bag, match_reference, read_carmen, read_corrected_poses, reference_for_scans,
-)
+from datasets.carmen import read_carmen
+from datasets.carmen_bag import carmen_to_bag
+from datasets.carmen_reference import match_reference, read_corrected_poses, reference_for_scans
 from datasets.errors import DatasetError
 from datasets.metrics import ate, rpe
 from datasets.records import Trajectory

@@ -19,7 +19,8 @@ FR079_WINDOW_S = (280.0, 400.0)   # seconds from the log's first scan
 
 @pytest.fixture(scope="module")
 def intel(shared_data, tmp_path_factory):
-    from datasets.carmen import read_carmen, reference_for_scans
+    from datasets.carmen import read_carmen
+    from datasets.carmen_reference import reference_for_scans
     from slam.localize_outputs import planar
     from slam.map_pipeline import build_map
 
@@ -57,7 +58,8 @@ def test_the_raw_intel_log_stays_within_a_quarter_metre_of_the_corrected_poses(t
 
 @pytest.fixture(scope="module")
 def fr079(shared_data, tmp_path_factory):
-    from datasets.carmen import read_carmen, reference_for_scans
+    from datasets.carmen import read_carmen
+    from datasets.carmen_reference import reference_for_scans
     from slam.map_pipeline import build_map
 
     raw = require_file(shared_data / "carmen" / "fr079.clf.bz2")

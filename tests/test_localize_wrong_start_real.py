@@ -18,7 +18,8 @@ BACK_ALONG_CORRIDOR_M = 3.0  # the robot starts heading east along it (yaw -0.35
 
 @pytest.fixture(scope="module")
 def intel(shared_data, tmp_path_factory):
-    from datasets.carmen import read_carmen, reference_for_scans
+    from datasets.carmen import read_carmen
+    from datasets.carmen_reference import reference_for_scans
     from slam.localize_outputs import planar
     from slam.map_pipeline import build_map
 

@@ -12,7 +12,8 @@ import pytest
 from scipy import ndimage
 
 from conftest import require_file
-from datasets.carmen import read_carmen, reference_for_scans
+from datasets.carmen import read_carmen
+from datasets.carmen_reference import reference_for_scans
 from datasets.records import OccupancyGrid
 from mapping.builder import MapBuilder
 from mapping.cleanup import clean_map

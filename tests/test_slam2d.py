@@ -166,7 +166,8 @@ INTEL_MINUTES = 8.0
 
 @pytest.fixture(scope="module")
 def intel_slice(shared_data):
-    from datasets.carmen import read_carmen, reference_for_scans
+    from datasets.carmen import read_carmen
+    from datasets.carmen_reference import reference_for_scans
     from slam.pose2d import from_matrix
 
     log = read_carmen(require_file(shared_data / "carmen" / "intel.clf.bz2"))
@@ -257,7 +258,7 @@ def test_orchard_map_maps_a_laser_log_without_poses_by_slam(tmp_path):
 
 
 def test_orchard_map_maps_a_laserscan_bag_with_wheel_odometry_by_slam(tmp_path):
-    from datasets.carmen import carmen_to_bag
+    from datasets.carmen_bag import carmen_to_bag
     from datasets.trajectory_io import read_tum
     from slam.map_pipeline import build_map
     from slam.pose2d import from_matrix

@@ -78,7 +78,8 @@ def test_a_rawlaser2_rear_laser_faces_backwards_from_its_offset_behind_the_base(
 def test_carmen_to_bag_writes_the_rear_laser_on_its_own_topic_in_its_own_frame(tmp_path, front, rear):
     # Before: /scan alone; the rear laser's scans were not written (a rear-only log: odometry alone).
     from datasets.bags import BagReader
-    from datasets.carmen import carmen_to_bag, read_carmen
+    from datasets.carmen import read_carmen
+    from datasets.carmen_bag import carmen_to_bag
 
     path = two_laser_log(tmp_path / "two.clf", front or "SKIP1", rear or "SKIP2")
     log = read_carmen(path)

@@ -100,7 +100,8 @@ def test_rawlaser_lines_are_scans_posed_by_the_odometry_between_them(ring, tmp_p
 def test_the_corrected_log_of_another_recording_is_refused(tmp_path):
     from dataclasses import replace
 
-    from datasets.carmen import read_carmen, reference_for_scans
+    from datasets.carmen import read_carmen
+    from datasets.carmen_reference import reference_for_scans
     from datasets.errors import DatasetError
 
     scans, truth, odom = simulated_log(seed=3)
