@@ -156,14 +156,16 @@ def _drain(results, pending: dict, state: dict, worker, wait: bool) -> None:
         wait = False
 
 
-def _chunks(reader, end_s: float | None) -> list[tuple[float, float]]:
-    """[start_s, end_s] (end inclusive, to the nanosecond) covering the bag up to `end_s` (None: its
-    end) without overlap."""
-    span_ns = max(reader.end_ns - reader.start_ns, 0)
+def _chunks(reader, lidar: str, end_s: float | None) -> list[tuple[float, float]]:
+    """[start_s, end_s] (end inclusive, to the nanosecond) covering the log times of `lidar` up to
+    `end_s` (None: its last) without overlap. Not the bag's whole span: a static transform logged at
+    time 0 (a bag written again) made it 53 years, whose list of 2 s edges took all memory."""
+    first_ns, last_ns = reader.time_spans_ns().get(lidar, (reader.start_ns, reader.end_ns))
+    begin_ns, span_ns = max(first_ns - reader.start_ns, 0), max(last_ns - reader.start_ns, 0)
     if end_s is not None:
         span_ns = min(span_ns, round(end_s * 1e9))
     step_ns = int(CHUNK_S * 1e9)
-    edges = list(range(0, span_ns + 1, step_ns))
+    edges = list(range(begin_ns, max(span_ns, begin_ns) + 1, step_ns))
     if len(edges) > 1 and edges[-1] == span_ns:  # a last chunk of one nanosecond is no time range
         edges.pop()
     edges.append(span_ns + 1)
@@ -228,7 +230,7 @@ def grid_pass(source, lidar: str, trajectory, T_base_lidar: np.ndarray, builder,
 
     with BagReader(source) as reader:
         end_s = None if end_ns is None else (int(end_ns) - reader.start_ns) * 1e-9 + max_gap_s
-        total, chunks = reader.topics[lidar].count, _chunks(reader, end_s)
+        total, chunks = reader.topics[lidar].count, _chunks(reader, lidar, end_s)
         if workers == 1:
             for result in _observed(job, reader, None, end_s, stride):
                 if not integrate([result]):
