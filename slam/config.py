@@ -502,10 +502,11 @@ class LocalizeConfig:
     level_sweeps: bool = True
     level_window_s: float = 0.5
     level_max_tilt_deg: float = 30.0
-    # --live: a sweep waits (at most 0.5 s) for the IMU to reach this far past its time; 0 levels
-    # it on the samples up to its time, half level_window_s centres the window as offline does,
-    # at that much more latency.
-    level_live_ahead_s: float = 0.0
+    # --live: a sweep waits (at most 0.5 s) for the IMU samples before its first point (None: it is
+    # levelled on those, and with a driver in step with its IMU waits for nothing), or for the IMU
+    # to reach this far past its time: 0 the samples up to its time, half level_window_s centres the
+    # window as offline does, at that wait in the latency where sweeps come before their points.
+    level_live_ahead_s: float | None = None
     base_frame: str = "base_link"
     # Extrinsics 'x,y,z,qx,qy,qz,qw'; None: from /tf_static, else the URDF.
     T_base_lidar: str | None = None
@@ -521,5 +522,5 @@ class LocalizeConfig:
         require(self.converged_error_m > 0, "converged_error_m must be positive")
         require(self.level_window_s > 0, "level_window_s must be positive")
         require(0 < self.level_max_tilt_deg < 90, "level_max_tilt_deg must lie between 0 and 90")
-        require(0 <= self.level_live_ahead_s <= 0.5 * self.level_window_s,
+        require(self.level_live_ahead_s is None or 0 <= self.level_live_ahead_s <= 0.5 * self.level_window_s,
                 "level_live_ahead_s must lie between 0 and half level_window_s")

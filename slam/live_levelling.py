@@ -3,11 +3,12 @@
 those within `level_window_s` of the time the sweep stands for (those that came so far), less the
 base's own acceleration from the odometry.
 
-A sweep that arrives before the IMU has reached its time (`level_live_ahead_s` past it; an IMU that
-lags the LiDAR) waits for it, held as a sweep waits for its odometry (`slam.live_held_scans`,
-"no_imu"), for at most `HOLD_S["no_imu"]`; given up, it is levelled on what came (counted). No
-sweep waits before the first sample (a robot without an IMU), nor for an IMU that lags by more
-than the hold (it stopped, or is too far behind to be waited for).
+A sweep that arrives while IMU samples before its first point are still to come (an IMU that lags
+the LiDAR; with `level_live_ahead_s` set, until the IMU is that far past the sweep's time) waits for
+them, held as a sweep waits for its odometry (`slam.live_held_scans`, "no_imu"), for at most
+`HOLD_S["no_imu"]`; given up, it is levelled on what came (counted). No sweep waits before the
+first sample (a robot without an IMU), nor for an IMU that lags by more than the hold (it stopped,
+or is too far behind to be waited for).
 
 Without an IMU, before its mount is known, or with `level_sweeps: false`, a sweep is sliced as the
 robot stands; the summary's `levelling` says which, as offline's does, and counts the sweeps of each.
@@ -75,6 +76,19 @@ class LiveLevelling:
         """The newest sample's stamp (None before the first): what a held sweep waits to change."""
         with self._lock:
             return self._stamps[-1] if self._stamps else None
+
+    def due_ns(self, first_ns: int, mid_ns: int) -> int:
+        """The IMU stamp a sweep (first point `first_ns`, time `mid_ns`) waits for: by default one
+        sample spacing before its first point, the last sample before it (an IMU in step with a
+        driver that publishes a sweep after its last point is past it; one that lags is waited
+        for), or level_live_ahead_s past its time when set (a sweep that comes before its points, as
+        a replayed bag's, then waits for them to be taken)."""
+        ahead = self.cfg.level_live_ahead_s
+        if ahead is not None:
+            return mid_ns + int(ahead * 1e9)
+        with self._lock:
+            spacing = self._stamps[-1] - self._stamps[-2] if len(self._stamps) >= 2 else 0
+        return first_ns - spacing
 
     def should_wait(self, stamp_ns: int) -> bool:
         """Whether a sweep waits for the IMU to reach `stamp_ns`: levelling is on, samples came, and

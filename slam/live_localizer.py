@@ -149,11 +149,11 @@ class LiveLocalizer:
         #    published pose's), interpolated together.
         T_odom_mid, T_odom_stamp = track.poses_at(np.array([mid, record.stamp_ns]))
         odom_pose = planar(T_odom_mid)
-        # A sweep the filter will weigh waits for the IMU to reach it (its levelling), within a hold.
-        imu_due = mid + int(self.cfg.localize.level_live_ahead_s * 1e9)
-        if lidar and self.pf.sensor_due(odom_pose) and self.inputs.levelling.should_wait(imu_due) \
-                and self.inputs.hold(arrival_ns, record, "no_imu", imu_due):
-            return None
+        # A sweep the filter will weigh waits for the IMU over it (its levelling), within a hold.
+        if lidar and self.pf.sensor_due(odom_pose):
+            imu_due = self.inputs.levelling.due_ns(int(record.point_stamps_ns.min()) if len(record) else mid, mid)
+            if self.inputs.levelling.should_wait(imu_due) and self.inputs.hold(arrival_ns, record, "no_imu", imu_due):
+                return None
         # 4. The planar scan, as offline.
         prepared = self._planar_scan(record, lidar, track, T_base_sensor, mid, odom_pose)
         if prepared is None:

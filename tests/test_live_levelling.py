@@ -23,7 +23,7 @@ def start_of(run) -> np.ndarray:
     return np.array([*world["start"]["xy_m"], world["start"]["yaw_rad"]])
 
 
-def live_run(run, topics=("/points", "/imu", "/odom"), level_sweeps=True, imu_lag_s=0.0, ahead_s=0.0) -> dict:
+def live_run(run, topics=("/points", "/imu", "/odom"), level_sweeps=True, imu_lag_s=0.0, ahead_s=None) -> dict:
     """The live node's levelling figures (as in its summary) and messages, and its RMSE against the
     ground truth (`rmse_m`). imu_lag_s : each IMU sample arrives this much later in the bag's time
     than it is stamped (an IMU driver that lags the LiDAR). ahead_s : level_live_ahead_s."""
@@ -91,10 +91,21 @@ def long_imu_hold(monkeypatch):
     monkeypatch.setitem(live_held_scans.HOLD_S, "no_imu", 5.0)
 
 
-def test_sweeps_ahead_of_their_imu_wait_for_it_and_are_levelled_up_to_their_time(slope, offline_levelled, long_imu_hold):
-    # A simulated bag logs each sweep at its start: without the hold its window ended 50 ms short
-    # of the sweep's time (in-process 0.0161 m, offline 0.0133).
+def test_sweeps_logged_at_their_start_wait_for_nothing_by_default(slope, offline_levelled, long_imu_hold):
+    # A simulated bag logs each sweep at its start, the IMU in step: the IMU has reached its first
+    # point (its point times lie up to 0.1 us past the sample at its start: waiting for the next
+    # sample held 35 sweeps); waiting for its middle put half a sweep (50 ms at 1x) into every
+    # pose's latency.
     summary = live_run(slope)
+    assert summary["imu_waits"] == {"sweeps": 0, "given_up": 0}
+    assert summary["levelled_sweeps"] >= 80 and summary["unlevelled_sweeps"] == {}
+    assert abs(summary["rmse_m"] - offline_levelled) <= 0.005   # measured 0.0161 vs 0.0133
+
+
+def test_sweeps_ahead_of_their_imu_wait_for_it_and_are_levelled_up_to_their_time(slope, offline_levelled, long_imu_hold):
+    # level_live_ahead_s 0: each sweep waits for the IMU to reach its time; without that its window
+    # ended 50 ms short of it (in-process 0.0161 m, offline 0.0133).
+    summary = live_run(slope, ahead_s=0.0)
     assert summary["imu_waits"]["sweeps"] >= 80 and summary["imu_waits"]["given_up"] == 0
     assert summary["levelled_sweeps"] >= 80 and summary["unlevelled_sweeps"] == {}
     assert summary["rmse_m"] <= 0.0158   # measured 0.0153
@@ -138,7 +149,7 @@ def test_a_sweep_the_imu_stops_short_of_waits_out_its_hold_and_is_levelled_on_wh
         session.deliver("odom", odometry(k))
     for k in range(5):                            # IMU over 0-40 ms, standing level; then it stops
         session.deliver("imu", ImuSample(T0 + k * 10_000_000, np.zeros(3), np.array([0.0, 0.0, 9.81]), "base_link"))
-    session.deliver("points", sweep(0))           # its time: 49.5 ms
+    session.deliver("points", sweep(1))           # its first point: 100 ms
     node.spin_once(0.0)
     assert session.stats["points"].processed == 0 and node.inputs.held.reasons() == {"no_imu": 1}
     time.sleep(0.3)
@@ -161,12 +172,12 @@ def test_a_held_sweep_is_tried_again_once_the_imu_reaches_it_not_at_every_sample
         session.deliver("odom", odometry(k))
     imu = lambda ms: ImuSample(T0 + ms * 1_000_000, np.zeros(3), np.array([0.0, 0.0, 9.81]), "base_link")
     session.deliver("imu", imu(0))
-    session.deliver("points", sweep(0))           # its time: 49.5 ms
+    session.deliver("points", sweep(1))           # its first point: 100 ms
     assert node.spin_once(0.0) and node.inputs.held.reasons() == {"no_imu": 1}
-    for ms in range(5, 50, 5):                    # samples short of it: nothing to try again
+    for ms in range(5, 100, 5):                   # samples short of it: nothing to try again
         session.deliver("imu", imu(ms))
         assert not node.spin_once(0.0)
-    session.deliver("imu", imu(50))
+    session.deliver("imu", imu(100))
     assert node.spin_once(0.0) and session.stats["points"].processed == 1
     figures = node.inputs.levelling.figures(True, node.inputs.imu_waits())
     assert figures["imu_waits"] == {"sweeps": 1, "given_up": 0} and figures["levelled_sweeps"] == 1
