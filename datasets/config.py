@@ -115,9 +115,12 @@ def read_settings(path: str | Path) -> dict:
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as exc:
         raise ConfigError(f"config file {path} is not valid YAML: {str(exc).splitlines()[0]}") from None
+    if data is None:  # a failed dump or a wrong file: the defaults would run without a word
+        raise ConfigError(f"config file {path} holds no settings (it is empty or all comments): "
+                          "leave --config out to run the defaults")
     if not isinstance(data, dict):
         raise ConfigError(f"config file {path} must hold a mapping of settings")
     return data
