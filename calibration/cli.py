@@ -21,8 +21,9 @@ import typer
 
 from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
-    make_app, print_summary, progress_bar, results_dir, write_results,
+    make_app, print_summary, progress_bar, write_results,
 )
+from datasets.results_folder import results_dir
 from slam.cli import HeaderStampOpt, _header_stamp_option
 
 calibrate_app = make_app("LiDAR-IMU extrinsic and time offset from an ordinary recording, with what the motion "

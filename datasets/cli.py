@@ -14,12 +14,13 @@ import typer
 
 from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
-    make_app, print_summary, progress_bar, results_dir, run_and_exit, write_results,
+    make_app, print_summary, progress_bar, run_and_exit, write_results,
 )
 from datasets.errors import ConfigError
 from datasets.live_cli import (
     ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config, refuse_without_live,
 )
+from datasets.results_folder import results_dir
 
 info_app = make_app("Describe a bag, log or frame folder: topics, rates, LiDAR fields, IMU gravity, static transforms.")
 sim_app = make_app("Simulate an orchard run and write a bag with ground truth.")

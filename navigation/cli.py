@@ -15,9 +15,10 @@ import typer
 
 from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
-    make_app, print_summary, results_dir, to_json, write_results, write_text_whole,
+    make_app, print_summary, to_json, write_results, write_text_whole,
 )
 from datasets.live_cli import ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config
+from datasets.results_folder import results_dir
 
 plan_app = make_app("Plan a global path on a map_server map: path.csv, plan.json, plan.png.")
 navigate_app = make_app("Drive a waypoint mission on a map in closed loop with the simulator, localised by AMCL; "

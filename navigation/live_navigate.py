@@ -430,7 +430,7 @@ def live_command(map_path, waypoints_path, output, nav_cfg: NavigationConfig, li
                  wait_for_pose_s: float | None = None) -> tuple[dict, Path]:
     """`orchard-navigate --live`: load the map and mission, drive until the mission ends or
     SIGINT/SIGTERM; returns the summary and the results folder."""
-    from datasets.cli_common import results_dir
+    from datasets.results_folder import results_dir
     from datasets.live_signals import interrupt_while_starting, stop_on_signals
 
     logging.basicConfig(format="orchard-navigate: %(message)s", level=logging.INFO)

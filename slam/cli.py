@@ -14,11 +14,12 @@ import typer
 
 from datasets.cli_common import (
     ConfigOpt, DumpConfigOpt, JsonOpt, OutputOpt, VersionOpt, dump_config_and_exit, guarded,
-    make_app, print_summary, progress_bar, results_dir, run_and_exit, write_results,
+    make_app, print_summary, progress_bar, run_and_exit, write_results,
 )
 from datasets.live_cli import (
     ConnectOpt, DomainOpt, KeyStyleOpt, ListenOpt, NamespaceOpt, ZenohConfigOpt, live_config, refuse_without_live,
 )
+from datasets.results_folder import results_dir
 
 TBaseLidarOpt = typer.Option(None, "--T-base-lidar", help="x,y,z,qx,qy,qz,qw of the LiDAR in base_link.")
 TBaseImuOpt = typer.Option(None, "--T-base-imu", help="x,y,z,qx,qy,qz,qw of the IMU in base_link.")

@@ -139,7 +139,7 @@ def live_command(source, map_path, output, localize_cfg: LocalizeConfig, live_cf
     until SIGINT/SIGTERM; returns the summary and the results folder. offline : option -> value
     given of the offline-only options (None where not given); any given is refused. A topic given is
     checked as a key before the map is read (a bad name: one line)."""
-    from datasets.cli_common import results_dir
+    from datasets.results_folder import results_dir
     from datasets.live_signals import stop_on_signals
 
     if source is not None:

@@ -14,7 +14,8 @@ SCRIPT = """
 import sys
 from pathlib import Path
 import typer
-from datasets.cli_common import guarded, results_dir
+from datasets.cli_common import guarded
+from datasets.results_folder import results_dir
 
 app = typer.Typer()
 

@@ -17,7 +17,8 @@ SCRIPT = """
 import os
 from pathlib import Path
 import typer
-from datasets.cli_common import guarded, results_dir, to_json, write_results, write_text_whole
+from datasets.cli_common import guarded, to_json, write_results, write_text_whole
+from datasets.results_folder import results_dir
 
 app = typer.Typer()
 

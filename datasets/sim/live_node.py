@@ -131,7 +131,7 @@ def live_command(cfg: SimConfig, live: LiveSimConfig, endpoints, output) -> tupl
     SIGINT/SIGTERM or the duration; (summary, results folder). A signal while it starts (the results
     folder, Zenoh's import, the session, the world and its scene) stops it at once:
     KeyboardInterrupt, the command exits 130."""
-    from datasets.cli_common import results_dir
+    from datasets.results_folder import results_dir
     from datasets.live_signals import interrupt_while_starting, stop_on_signals
 
     logging.basicConfig(format="orchard-sim: %(message)s", level=logging.INFO)
