@@ -25,6 +25,7 @@ from calibration.time_offset import coarse_time_offset, gyro_scale
 from calibration.translation import LeverArmWindows, block_disagreement
 from calibration.window_noise import WindowNoise
 from datasets.transforms import exp_so3, make_T
+from datasets.wording import counted
 
 GRAVITY_MPS2 = 9.80665
 WEAK_PRIOR_SIGMA = np.array([0.5] * 3 + [1.0] * 3 + [1.0] * 3 + [1.0] * 2)  # keeps unseen directions put
@@ -61,8 +62,8 @@ def check_motion(poses: PoseStream, config: CalibrationConfig) -> None:
     turned, travelled = motion_amount(poses)
     if len(poses.t_s) < config.min_scans or turned < config.min_rotation_deg:
         raise TooLittleMotionError(
-            f"too little motion for anything: {len(poses.t_s)} poses over {poses.duration_s:.1f} s, {turned:.1f} deg of rotation, "
-            f"{travelled:.1f} m of travel (needs >= {config.min_scans} poses and >= {config.min_rotation_deg:g} deg of rotation); "
+            f"too little motion for anything: {counted(len(poses.t_s), 'pose')} over {poses.duration_s:.1f} s, {turned:.1f} deg of rotation, "
+            f"{travelled:.1f} m of travel (needs >= {counted(config.min_scans, 'pose')} and >= {config.min_rotation_deg:g} deg of rotation); "
             f"drive: {drive_advice()}")
 
 

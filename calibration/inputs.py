@@ -28,6 +28,7 @@ from calibration.streams import ImuStream, PoseStream
 from datasets.cores import usable_cores
 from datasets.errors import DatasetError
 from datasets.records import Trajectory
+from datasets.wording import counted
 from datasets.transforms import from_xyz_quat_xyzw
 
 
@@ -98,7 +99,7 @@ def warn_gaps(imu: ImuStream, imu_name: str) -> None:
     starts, ends = imu.gaps()
     if starts.size:
         longest = int(np.argmax(ends - starts))
-        warnings.warn(f"the IMU on {imu_name} has {starts.size} gap{'s' if starts.size > 1 else ''} without samples "
+        warnings.warn(f"the IMU on {imu_name} has {counted(starts.size, 'gap')} without samples "
                       f"({ends[longest] - starts[longest]:.2f} s the longest, {starts[longest] - imu.t_s[0]:.1f}-"
                       f"{ends[longest] - imu.t_s[0]:.1f} s after its first sample): the poses across "
                       f"{'them' if starts.size > 1 else 'it'} are left out")
@@ -203,8 +204,8 @@ def _load_bag(bag: Path, config, lidar_topic, imu_topic, traj, trajectory_path, 
                 lo, hi = reader.time_spans_ns()[lidar_name]
                 scans = reader.topics[lidar_name].count
                 if scans < config.min_scans:  # before anything else: nothing could be determined
-                    raise TooLittleMotionError(f"too little motion for anything: {scans} scans over {(hi - lo) * 1e-9:.1f} s on {lidar_name} "
-                                               f"(needs >= {config.min_scans} poses and >= {config.min_rotation_deg:g} deg of rotation); "
+                    raise TooLittleMotionError(f"too little motion for anything: {counted(scans, 'scan')} over {(hi - lo) * 1e-9:.1f} s on {lidar_name} "
+                                               f"(needs >= {counted(config.min_scans, 'pose')} and >= {config.min_rotation_deg:g} deg of rotation); "
                                                f"drive: {drive_advice()}")
                 # the odometry's later segments start now: they run while this process reads the IMU
                 plan = _plan(config, ((lo - reader.start_ns) * 1e-9, (hi - reader.start_ns) * 1e-9))

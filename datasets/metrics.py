@@ -29,6 +29,7 @@ from datasets.errors import DatasetError
 from datasets.records import Trajectory
 from datasets.trajectory_io import associate
 from datasets.transforms import invert
+from datasets.wording import counted
 
 KITTI_LENGTHS_M = (100.0, 200.0, 300.0, 400.0, 500.0, 600.0, 700.0, 800.0)
 DEFAULT_MAX_DT_NS = 10_000_000  # 10 ms, evo's default association window
@@ -65,7 +66,7 @@ def matched_poses(est: Trajectory, ref: Trajectory, max_dt_ns: int = DEFAULT_MAX
     idx_est, idx_ref = associate(est.stamps_ns, ref.stamps_ns, max_dt_ns)
     if idx_est.size == 0:
         raise DatasetError(
-            f"no matching stamps between estimate ({len(est)} poses) and reference ({len(ref)} poses) "
+            f"no matching stamps between estimate ({counted(len(est), 'pose')}) and reference ({counted(len(ref), 'pose')}) "
             f"within {max_dt_ns * 1e-9:g} s")
     return est.poses[idx_est], ref.poses[idx_ref], ref.stamps_ns[idx_ref]
 

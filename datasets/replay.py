@@ -24,6 +24,7 @@ from datasets.bags import BagReader
 from datasets.carmen import is_carmen_log
 from datasets.live_buffer import log
 from datasets.errors import DatasetError, TopicError
+from datasets.wording import counted
 
 Inject = Callable[[str, int, bytes], list]
 LATCHED_TOPICS = ("tf_static",)
@@ -87,7 +88,7 @@ def _read_on(payloads: Iterable[tuple[str, int, bytes]], sent: Counter,
     except DatasetError as exc:
         sent_n = sum(sent.values())
         upto = f" up to {(last_ns - bag_start_ns) / 1e9:.3f} s" if sent_n and last_ns is not None else ""
-        raise DatasetError(f"{exc}; the replay stopped there, {sent_n} messages{upto} published") from None
+        raise DatasetError(f"{exc}; the replay stopped there, {counted(sent_n, 'message')}{upto} published") from None
 
 
 def _with_definitions(reader: BagReader, topics: list[str], store, requested: bool) -> tuple[list[str], dict]:

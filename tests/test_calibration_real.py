@@ -153,3 +153,11 @@ def test_ouster_capture_is_too_little_motion_said_clearly(shared_data, tmp_path)
         "orchard-calibrate: error: too little motion for anything: 3 scans over 0.2 s on /ouster/points (needs >= 20 poses "
         "and >= 20 deg of rotation); drive: turn it: turns in place both ways, figure-eights; pitch it: drive up and down a "
         "slope, over a kerb; roll it: drive across a side slope, put one side over a kerb")
+
+
+def test_a_one_scan_capture_says_one_scan(shared_data, tmp_path):
+    bag = require_file(shared_data / "ouster" / "OS-0-128-U1_converted.bag")
+    result = CliRunner().invoke(calibrate_app, [str(bag), "-o", str(tmp_path)])
+    assert result.exit_code == 1
+    assert result.output.strip().startswith(
+        "orchard-calibrate: error: too little motion for anything: 1 scan over 0.0 s on /ouster/points (needs >= 20 poses ")
