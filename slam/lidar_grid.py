@@ -222,6 +222,10 @@ def grid_pass(source, lidar: str, trajectory, T_base_lidar: np.ndarray, builder,
         for r in results:
             if r is None:
                 return False
+            if kept and r.stamp_ns == kept[-1].stamp_ns:
+                # a sweep logged on a chunk's edge, which seconds that far from the bag's start
+                # cannot split (float64 holds 0.24 us at 53 years), comes in both chunks
+                continue
             builder.add_observation(r.observation)
             kept.append(r._replace(observation=None))
         if progress is not None and (len(results) > 1 or len(kept) % 20 == 0):

@@ -2,12 +2,13 @@
 stamps (a bag written again by a script, as tests/test_large_motion.py writes one): the bag's log
 span is then 53 years. The grid pass cut that span into 2 s chunks, a list of 850 million edges: the
 process took 23 GB and the kernel killed it (orchard-odometry on the same bag ran). The chunks now
-cover the LiDAR topic's own log times."""
+cover the LiDAR topic's own log times, and a sweep on a chunk's edge, which seconds that far from the
+bag's start cannot split, is mapped once."""
 
 import numpy as np
 import pytest
 
-SCANS = 20
+SCANS = 60  # 6 s: three chunks, sweeps logged on their edges (2.0 and 4.0 s)
 
 
 def first_sweeps(folder, bag, static_log_ns):
@@ -43,8 +44,8 @@ def test_the_grid_pass_chunks_the_lidar_s_log_times_not_the_bag_s_span(static_at
         first_ns, last_ns = reader.time_spans_ns()["/points"]
         assert reader.start_ns == 0 and first_ns > 1.6e18
         chunks = _chunks(reader, "/points", None)
-    # 20 sweeps at 10 Hz: 1.9 s of log time from the first, one chunk
-    assert len(chunks) == int((last_ns - first_ns) / 1e9 // CHUNK_S) + 1 == 1
+    # 60 sweeps at 10 Hz: 5.9 s of log time from the first, three chunks
+    assert len(chunks) == int((last_ns - first_ns) / 1e9 // CHUNK_S) + 1 == 3
     assert chunks[0][0] == pytest.approx(first_ns * 1e-9, abs=1e-9) and chunks[-1][1] == pytest.approx(last_ns * 1e-9, abs=1e-9)
 
 
