@@ -122,7 +122,7 @@ class LiveLevelling:
                                                       f"its tilt: no mount for the IMU frame '{frame}' (tf_static, "
                                                       "--T-base-imu)")
             return None
-        source = f"IMU {self.topic} ({mount.source}), {self.cfg.level_window_s:g} s windows"
+        source = f"IMU {self.key} ({mount.source}), {self.cfg.level_window_s:g} s windows"
         try:
             track = checked_tilt(tilt_from_imu(np.array(stamps, np.int64), np.array(accel, np.float64),
                                                mount.T_base_sensor, odometry, self.cfg.level_window_s, source),

@@ -237,3 +237,25 @@ def test_the_live_simulator_imu_reads_gravity_along_the_tilted_base_and_the_turn
         if k > 60:   # the wheels have spun up
             rates.append((R_base_imu @ sample.gyro)[2] - sim.state.omega_radps)
     assert np.max(np.abs(rates)) <= 0.01                  # rad/s about base_link's z (measured 0.0026 of 0.30)
+
+
+def test_the_levelling_line_names_the_imu_key_under_the_namespace():
+    # Before, "IMU imu (...), ..." under --namespace robot1, where every other key read robot1/...
+    import time
+
+    from datasets.live_config import LiveConfig
+    from datasets.records import ImuSample
+    from test_unseen_live_first_sweep import MOUNT, T0, make_node, odometry, sweep
+
+    session = FakeSession(cfg=LiveConfig(namespace="robot1"), clock=time.monotonic_ns)
+    node = make_node(session)
+    session.deliver("tf_static", [MOUNT])
+    for k in range(11):
+        session.deliver("odom", odometry(k))
+    for ms in range(0, 105, 5):
+        session.deliver("imu", ImuSample(T0 + ms * 1_000_000, np.zeros(3), np.array([0.0, 0.0, 9.81]), "base_link"))
+    session.deliver("points", sweep(1))
+    node.spin_once(0.0)
+    figures = node.inputs.levelling.figures(True, node.inputs.imu_waits())
+    assert figures["levelled_sweeps"] == 1
+    assert figures["levelling"] == "IMU robot1/imu (identity (sensor is the base)), 0.5 s windows"
