@@ -91,7 +91,7 @@ def test_live_the_named_imu_topic_is_subscribed_under_the_namespace_and_levels_t
         session.deliver("ouster/imu", ImuSample(T0 + k * 10_000_000, np.zeros(3), UP, "base_link"))
     session.deliver("points", sweep(0))
     node.spin_once(0.0)
-    assert levelling()["levelling"] == "IMU ouster/imu (identity (sensor is the base)), 0.5 s windows"
+    assert levelling()["levelling"] == "IMU robot1/ouster/imu (identity (sensor is the base)), 0.5 s windows"
     assert levelling()["levelled_sweeps"] == 1 and session.stats["ouster/imu"].processed == 12
 
 
