@@ -155,6 +155,9 @@ def open_recording(source, odometry: str = "wheel", lidar_topic: str | None = No
     if is_carmen_log(source):
         if imu_topic is not None:
             raise SlamError(f"--imu-topic {imu_topic}: {source} is a CARMEN log, which has no IMU")
+        if cfg.T_base_lidar is not None:
+            raise SlamError(f"T_base_lidar (--T-base-lidar) mounts a PointCloud2 LiDAR: {source} is a CARMEN log, "
+                            "whose laser is mounted by the log's own laser offset")
         return _open_carmen(source, odometry, cfg, window)
     return _open_bag(source, odometry, lidar_topic, scan_topic, odom_topic, cfg, window, imu_topic)
 
@@ -349,6 +352,9 @@ def _open_bag(path: Path, odometry: str, lidar_topic, scan_topic, odom_topic, cf
         if topic is None or reader.topics[topic].count == 0:
             raise SlamError(f"no scan in {path}: no PointCloud2 or LaserScan messages "
                             f"(topics: {', '.join(sorted(reader.topics)) or 'none'})")
+        if lidar is None and odometry != "lio" and cfg.T_base_lidar is not None:  # else the laser's mount is another
+            raise SlamError(f"T_base_lidar (--T-base-lidar) mounts a PointCloud2 LiDAR, and {scan} is a LaserScan: "
+                            "set the laser's mount as T_base_laser: 'x,y,z,qx,qy,qz,qw' in a --config file")
         count = reader.topics[topic].count
         tf = reader.static_transforms()
         first = next(iter(reader.records([topic])))[1]

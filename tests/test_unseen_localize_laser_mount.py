@@ -60,3 +60,30 @@ def test_the_config_key_named_places_the_laser(tmp_path):
     summary = json.loads(result.stdout)
     assert summary["extrinsics_scan"] == "config" and summary["matched"] == 20
     assert summary["position_rmse_all_m"] < 0.03
+
+
+def test_the_lidar_mount_given_for_a_laser_is_refused_naming_the_laser_key(tmp_path):
+    # Before, --T-base-lidar was silently not the laser's: with the laser's mount on /tf_static or in
+    # T_base_laser the run went on without it (here: refused for the missing laser mount instead).
+    bag, map_yaml, _ = _bag_without_tf_static(tmp_path)
+    result = runner.invoke(localize_app, [str(bag), "--map", str(map_yaml), "--initial-pose", "1,2,0",
+                                          "--T-base-lidar", "0.2,0,0,0,0,0,1", "-o", str(tmp_path / "out")])
+    assert result.exit_code == 1, result.output
+    assert result.output.strip() == (
+        "orchard-localize: error: T_base_lidar (--T-base-lidar) mounts a PointCloud2 LiDAR, and /scan is a LaserScan: "
+        "set the laser's mount as T_base_laser: 'x,y,z,qx,qy,qz,qw' in a --config file")
+
+
+def test_the_lidar_mount_given_for_a_carmen_log_is_refused(tmp_path):
+    # Before, a CARMEN log's laser took the log's own offset and --T-base-lidar went unused without a word.
+    import pytest
+
+    from slam.config import LocalizeConfig
+    from slam.errors import SlamError
+    from slam.localize_inputs import open_recording
+
+    log = tmp_path / "run.clf"
+    log.write_text("FLASER 3 1.0 1.0 1.0 0 0 0 0 0 0 1.0 host 1.0\n")
+    with pytest.raises(SlamError, match=r"^T_base_lidar \(--T-base-lidar\) mounts a PointCloud2 LiDAR: .*run\.clf is a "
+                                        r"CARMEN log, whose laser is mounted by the log's own laser offset$"):
+        open_recording(log, config=LocalizeConfig(T_base_lidar="0.2,0,0,0,0,0,1"))
