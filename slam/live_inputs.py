@@ -114,6 +114,7 @@ class LiveInputs:
         self._tf = TfTree()
         self._tf_lock = threading.Lock()
         self._extrinsics: dict[str, np.ndarray] = {}
+        self._lidar_mount_told = False
         self._pending_pose = None
         self._points_wall = -np.inf
         self._tf_version = 0   # counts the changes of the transforms
@@ -292,6 +293,8 @@ class LiveInputs:
         with self._tf_lock:
             if frame not in self._extrinsics:
                 c = self.cfg.localize
+                if not lidar:
+                    self._tell_lidar_mount_unused()
                 configured = c.T_base_lidar if lidar else c.T_base_laser
                 try:
                     ext = resolve("lidar" if lidar else "laser", frame, c.base_frame, None, configured, self._tf, c.urdf)
@@ -300,6 +303,17 @@ class LiveInputs:
                 self._extrinsics[frame] = ext.T_base_sensor
                 self.extrinsics_source = self._source_of(ext.source, frame)
             return self._extrinsics[frame]
+
+    def _tell_lidar_mount_unused(self) -> None:
+        """Once, at the first LaserScan while no PointCloud2 came: T_base_lidar is the 3D LiDAR's mount,
+        not the laser's (offline refuses it for a LaserScan bag; live subscribes to both, so it can only say so)."""
+        points = self.stats.get(self.cfg.topics.points)
+        if self._lidar_mount_told or self.cfg.localize.T_base_lidar is None or (points and points.received):
+            return
+        self._lidar_mount_told = True
+        log.warning("%s: T_base_lidar (--T-base-lidar) mounts a PointCloud2 LiDAR, and this is a LaserScan: it is not "
+                    "used for the laser (set the laser's mount as T_base_laser: 'x,y,z,qx,qy,qz,qw' in a --config "
+                    "file, or publish it on tf_static)", self.cfg.topics.scan)
 
     def imu_mount(self, frame: str):
         """slam.extrinsics.Extrinsic of the IMU's `frame` (configured, tf_static or URDF), None while
