@@ -231,8 +231,10 @@ def localize(
                                    odom_topic=odom_topic, progress=update, start_s=start, end_s=end,
                                    imu_topic=imu_topic)
     if summary.get("scans") and not summary.get("updates"):
-        typer.echo(f"orchard-localize: warning: none of the {summary['scans']} scans gave the filter a measurement "
-                   "(no beam with a usable range, or no motion): the poses are the odometry's alone", err=True)
+        which, poses = (("the one scan gave the filter no", "pose is") if summary["scans"] == 1 else
+                        (f"none of the {summary['scans']} scans gave the filter a", "poses are"))
+        typer.echo(f"orchard-localize: warning: {which} measurement (no beam with a usable range, or no motion): "
+                   f"the {poses} the odometry's alone", err=True)
     elif lost := localisation_warning(summary):
         typer.echo(f"orchard-localize: warning: {lost}", err=True)
     for relocalised in summary.get("relocalised", []):

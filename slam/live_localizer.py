@@ -233,9 +233,11 @@ class LiveLocalizer:
             return
         message = lost_on_all_scans({"scans": self._localised, "updates": self._updates, "lost_scans": self.lost_scans})
         if message and self.start == "global":   # still searching: the map may well be right
-            message = (f"the filter has been lost on all {self._localised} scans so far, {(mid - self._first_mid_ns) / 1e9:.1f} s "
-                       "of them: a global start that has not settled yet (if it does not, is it the map of this site, "
-                       "at its resolution? --initial-pose or initialpose give it the start)")
+            which = ("the one scan so far" if self._localised == 1 else
+                     f"all {self._localised} scans so far, {(mid - self._first_mid_ns) / 1e9:.1f} s of them")
+            message = (f"the filter has been lost on {which}: a global start that has not settled yet (if it does "
+                       "not, is it the map of this site, at its resolution? --initial-pose or initialpose give it "
+                       "the start)")
         if message:
             # Keyed "warning" so that the line reads as offline's: "orchard-localize: warning: the filter was lost ..."
             self.session.problems.warning("warning", message)

@@ -44,8 +44,9 @@ def lost_on_all_scans(figures: dict) -> str | None:
     scans = figures.get("scans")
     if not figures.get("updates") or figures.get("lost_scans") != scans:
         return None
-    return (f"the filter was lost on all {scans} scans: no pose in the map fits them (is it the map of this site, "
-            "at its resolution, and the start right?)")
+    which = ("the one scan: no pose in the map fits it" if scans == 1 else
+             f"all {scans} scans: no pose in the map fits them")
+    return f"the filter was lost on {which} (is it the map of this site, at its resolution, and the start right?)"
 
 
 class BehindNotice:
@@ -90,8 +91,10 @@ def lost_at_end(figures: dict) -> str | None:
     scans, count = figures.get("scans"), figures.get("lost_at_end_scans")
     if not count or count == scans:
         return None
-    return (f"the filter was lost on the last {count} of the {scans} scans (from {figures['lost_at_end_from_s']:.1f} s "
-            "after the first scan on): their poses are its guesses, not a localisation (covariance.csv's converged "
+    which, guesses = (("last", "its pose is the filter's guess") if count == 1 else
+                      (f"last {count}", "their poses are its guesses"))
+    return (f"the filter was lost on the {which} of the {scans} scans (from {figures['lost_at_end_from_s']:.1f} s "
+            f"after the first scan on): {guesses}, not a localisation (covariance.csv's converged "
             "column is 0 there); a wrong start, a look-alike place, or a part of the site the map does not show?")
 
 
@@ -103,9 +106,11 @@ def never_converged(figures: dict) -> str | None:
     scans, tail = figures.get("scans"), figures.get("lost_at_end_scans")
     if not figures.get("updates") or figures.get("converged_after_s", 0.0) is not None:
         return None
-    lost = (f" (lost on the last {tail}, from {figures['lost_at_end_from_s']:.1f} s after the first scan on)"
-            if tail else "")
-    return (f"the filter never converged over the {scans} scans{lost}: their poses are its guesses, not a "
+    lost = (f" (lost on the last {'one' if tail == 1 else tail}, from {figures['lost_at_end_from_s']:.1f} s after "
+            "the first scan on)" if tail else "")
+    which, guesses = (("the one scan", "its pose is the filter's guess") if scans == 1 else
+                      (f"the {scans} scans", "their poses are its guesses"))
+    return (f"the filter never converged over {which}{lost}: {guesses}, not a "
             "localisation (covariance.csv's converged column is 0 throughout); the map of another site, or a "
             "wrong start?")
 

@@ -135,9 +135,11 @@ def reference_gap_ns(path, scan_matched: bool = True, reference: Trajectory | No
 def _unscored(path, reference: Trajectory, stamps_ns, gap_ns: int) -> str:
     """Why a run against ground truth has no error figures (a reference of another part of the
     recording than the scans chosen: one on another clock is refused before the run)."""
-    span = lambda a: f"{int(a[0]) * 1e-9:.3f}-{int(a[-1]) * 1e-9:.3f} s"
-    return (f"no scan was scored: none of the {len(stamps_ns)} scans ({span(stamps_ns)}) lies within "
-            f"{gap_ns * 1e-9:g} s of a pose of the ground truth {path} ({span(reference.stamps_ns)})")
+    span = lambda a: f"{int(a[0]) * 1e-9:.3f} s" if len(a) == 1 else f"{int(a[0]) * 1e-9:.3f}-{int(a[-1]) * 1e-9:.3f} s"
+    which = (f"the one scan ({span(stamps_ns)}) does not lie" if len(stamps_ns) == 1 else
+             f"none of the {len(stamps_ns)} scans ({span(stamps_ns)}) lies")
+    return (f"no scan was scored: {which} within {gap_ns * 1e-9:g} s of a pose of the ground truth {path} "
+            f"({span(reference.stamps_ns)})")
 
 
 def _snapshot_indices(count: int, snapshots: int) -> set[int]:

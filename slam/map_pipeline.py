@@ -256,8 +256,9 @@ def _write_outputs(out: Path, builder: MapBuilder, cfg: MapPipelineConfig, traje
                                     hits=hits, weak=weak)
     else:  # every pass keeps, removes or fills around free cells: without any it fills the unseen as occupied
         cleaned, report = grid, uncleaned_report(grid, "no free cell")
+        scans = "one scan" if builder.scans == 1 else f"{builder.scans} scans"
         summary.setdefault("warnings", []).append(
-            f"the map has no free cell: its {builder.scans} scans crossed no cell often enough to clear it (a cell "
+            f"the map has no free cell: its {scans} crossed no cell often enough to clear it (a cell "
             f"reads free below probability {cfg.mapping.grid.free_probability:g}, after several scans' misses); "
             f"map_clean.yaml is the map as built: map a longer recording")
     summary["cleanup_s"] = time.perf_counter() - t0
