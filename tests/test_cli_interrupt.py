@@ -1,6 +1,7 @@
 """Ctrl-C at any time gives one line and exit status 130, never a traceback: while a command is
 still importing (`datasets/cli_start.py`) and once its body runs (`cli_common.guarded`)."""
 
+import signal
 import subprocess
 import sys
 
@@ -63,8 +64,15 @@ print(signal.getsignal(signal.SIGINT) is signal.default_int_handler)
 """
 
 
+def _interruptible() -> None:
+    # A job started in the background of a non-interactive shell inherits SIGINT ignored, and
+    # Python then leaves it so: the command would run as it was told, not as a terminal starts it.
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def run(script: str, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, timeout=60)
+    return subprocess.run([sys.executable, "-c", script, *args], capture_output=True, text=True, timeout=60,
+                          preexec_fn=_interruptible)
 
 
 def test_ctrl_c_while_a_command_starts_is_one_line_and_status_130():
