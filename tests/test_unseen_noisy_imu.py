@@ -112,14 +112,22 @@ def test_the_guess_spread_before_the_imu_joins_is_measured_from_the_registration
     from slam.scan_poses import ScanPoses
     from scipy.spatial.transform import Rotation
 
-    scans, spread, jitter = ScanPoses(), GuessSpread(), 1e-3
-    for k in range(40):
-        T = np.eye(4)
-        T[:3, :3] = Rotation.from_rotvec(rng.normal(0, jitter, 3)).as_matrix()
-        scans.append(10**18 + k * 10**8, T)
-    assert spread.variance_rad2(0.1) == np.inf
-    replay_guesses(spread, scans, 2.0)
-    assert spread.variance_rad2(0.1) == pytest.approx(6 * jitter**2, rel=0.5)
+    jitter, local = 1e-3, np.random.default_rng(17)
+
+    def measured(spread: GuessSpread) -> float:
+        scans = ScanPoses()
+        for k in range(40):
+            T = np.eye(4)
+            T[:3, :3] = Rotation.from_rotvec(local.normal(0, jitter, 3)).as_matrix()
+            scans.append(10**18 + k * 10**8, T)
+        replay_guesses(spread, scans, 2.0)
+        return spread.variance_rad2(0.1)
+
+    assert GuessSpread().variance_rad2(0.1) == np.inf
+    # One 2 s window measures it within 0.44-2.1x (1-99 %); the mean of 100 within 5 % (0.95-1.05
+    # over three generators): 15 % is 4 standard errors.
+    ratios = np.array([measured(GuessSpread()) for _ in range(100)]) / (6 * jitter**2)
+    assert ratios.mean() == pytest.approx(1.0, rel=0.15)
 
 
 @pytest.fixture(scope="module")
