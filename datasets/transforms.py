@@ -162,6 +162,13 @@ def rotvec_of(R: np.ndarray) -> np.ndarray:
     return scale[..., None] * q[..., :3]
 
 
+def radians_check(yaw: float, what: str) -> str | None:
+    """Why a yaw is not radians, or None: beyond a full turn it was most likely written in degrees."""
+    if abs(yaw) <= 2 * math.pi + 1e-9:
+        return None
+    return f"{what} {yaw:g} is beyond a full turn (2 pi): yaws are radians ({yaw:g} deg is {math.radians(yaw):.4f})"
+
+
 def rotvec_matrix(rotvec: np.ndarray) -> np.ndarray:
     """Rotation vectors (…, 3) (rad) -> matrices (…, 3, 3): scipy's Rotation.from_rotvec(v).as_matrix()
     to the bit (its series below 1e-3 rad, the quaternion used as it comes), on plain floats for up to

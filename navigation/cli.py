@@ -27,7 +27,7 @@ navigate_app = make_app("Drive a waypoint mission on a map in closed loop with t
 
 def parse_pose(text: str, role: str) -> tuple[float, float, float | None]:
     from navigation.errors import NavigationError
-    from navigation.mission import radians_check
+    from datasets.transforms import radians_check
 
     try:
         values = [float(v) for v in text.split(",")]

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import yaml
 
+from datasets.transforms import radians_check
 from navigation.errors import MissionError
 
 
@@ -25,13 +26,6 @@ def _number(value) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TypeError(f"not a number: {value!r}")
     return float(value)
-
-
-def radians_check(yaw: float, what: str) -> str | None:
-    """Why a yaw is not radians, or None: beyond a full turn it was most likely written in degrees."""
-    if abs(yaw) <= 2 * math.pi + 1e-9:
-        return None
-    return f"{what} {yaw:g} is beyond a full turn (2 pi): yaws are radians ({yaw:g} deg is {math.radians(yaw):.4f})"
 
 
 def _not_a_mapping(data) -> str:

@@ -17,6 +17,7 @@ import numpy as np
 import yaml
 
 from datasets.records import OccupancyGrid, Trajectory
+from datasets.transforms import radians_check
 from slam.config import LocalizeConfig
 from slam.errors import SlamError
 from slam.localize_outputs import LocalizationRun, accuracy, planar, summary_figures, write_run_files
@@ -71,9 +72,8 @@ def parse_initial_pose(text: str) -> np.ndarray:
         values = []
     if len(values) != 3 or not np.isfinite(values).all():
         raise SlamError(f"--initial-pose must be 'x,y,yaw' (metres, radians), got '{text}'")
-    if abs(values[2]) > 2 * np.pi + 1e-9:
-        raise SlamError(f"--initial-pose yaw {values[2]:g} is beyond a full turn (2 pi): yaws are radians "
-                        f"({values[2]:g} deg is {np.radians(values[2]):.4f})")
+    if why := radians_check(values[2], "--initial-pose yaw"):
+        raise SlamError(why)
     return np.asarray(values)
 
 
