@@ -119,10 +119,11 @@ def run_live_localization(map_path, out_dir, live_cfg=None, cfg: LiveLocalizeCon
 def _unscored(path, reference, stamps_ns) -> str:
     """Why a run against ground truth has no error figures: no scan has a reference pose near it
     (offline, such a file is refused before the run; live, the scans' times are known only now)."""
-    span = lambda a: f"{int(a[0]) * 1e-9:.3f} s" if len(a) == 1 else f"{int(a[0]) * 1e-9:.3f}-{int(a[-1]) * 1e-9:.3f} s"
-    which = (f"the one scan ({span(stamps_ns)}) has no" if len(stamps_ns) == 1 else
-             f"none of the {len(stamps_ns)} scans ({span(stamps_ns)}) has a")
-    return (f"no scan was scored: {which} pose of the ground truth {path} ({span(reference.stamps_ns)}) near it: "
+    from slam.localize_pipeline import stamps_span
+
+    which = (f"the one scan ({stamps_span(stamps_ns)}) has no" if len(stamps_ns) == 1 else
+             f"none of the {len(stamps_ns)} scans ({stamps_span(stamps_ns)}) has a")
+    return (f"no scan was scored: {which} pose of the ground truth {path} ({stamps_span(reference.stamps_ns)}) near it: "
             "another clock?")
 
 

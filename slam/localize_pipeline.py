@@ -132,14 +132,19 @@ def reference_gap_ns(path, scan_matched: bool = True, reference: Trajectory | No
     return max(10_000_000, int(np.median(spacing_ns))) if spacing_ns.size else 10_000_000
 
 
+def stamps_span(stamps_ns) -> str:
+    """'12.300 s', or '12.300-45.600 s' from the first to the last of `stamps_ns` (ns)."""
+    first, last = int(stamps_ns[0]) * 1e-9, int(stamps_ns[-1]) * 1e-9
+    return f"{first:.3f} s" if len(stamps_ns) == 1 else f"{first:.3f}-{last:.3f} s"
+
+
 def _unscored(path, reference: Trajectory, stamps_ns, gap_ns: int) -> str:
     """Why a run against ground truth has no error figures (a reference of another part of the
     recording than the scans chosen: one on another clock is refused before the run)."""
-    span = lambda a: f"{int(a[0]) * 1e-9:.3f} s" if len(a) == 1 else f"{int(a[0]) * 1e-9:.3f}-{int(a[-1]) * 1e-9:.3f} s"
-    which = (f"the one scan ({span(stamps_ns)}) does not lie" if len(stamps_ns) == 1 else
-             f"none of the {len(stamps_ns)} scans ({span(stamps_ns)}) lies")
+    which = (f"the one scan ({stamps_span(stamps_ns)}) does not lie" if len(stamps_ns) == 1 else
+             f"none of the {len(stamps_ns)} scans ({stamps_span(stamps_ns)}) lies")
     return (f"no scan was scored: {which} within {gap_ns * 1e-9:g} s of a pose of the ground truth {path} "
-            f"({span(reference.stamps_ns)})")
+            f"({stamps_span(reference.stamps_ns)})")
 
 
 def _snapshot_indices(count: int, snapshots: int) -> set[int]:
